@@ -1,0 +1,192 @@
+"""Physical parameters of the brachiation robot and of the ladder of bars it swings along.
+
+Units are SI throughout (m, kg, kg m^2, s). Conventions (see ``docs/model.md``):
+
+* The swing is planar in the world X-Z plane (rotation about Y). Each link is a body whose
+  long axis is its local z. Of the paper's inertia table, the X value is used as the link's in-plane
+  moment of inertia about its centre of mass (rotation about the world Y axis, i.e. the swing) and the
+  Z value as the moment about the link's long axis. The third principal moment, which the planar
+  motion never excites, is set equal to the in-plane one (a link with a square-ish cross section).
+* Centres of mass sit at link midpoints.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import asdict, dataclass, field, replace
+
+import numpy as np
+
+GRAVITY_MPS2 = 9.81
+
+
+def _check_positive(name: str, value: float) -> None:
+    if not isinstance(value, (int, float)) or not math.isfinite(value) or value <= 0.0:
+        raise ValueError(f"RobotParams.{name} = {value!r}: must be a finite number > 0")
+
+
+@dataclass(frozen=True)
+class RobotParams:
+    """Geometry and mass properties of the three-link robot (arms are identical).
+
+    Attributes:
+        arm_length_m: bar (gripper centre) to shoulder axis, L.
+        arm_mass_kg: mass of one arm including its gripper.
+        arm_inertia_inplane_kgm2: arm's moment of inertia about its COM for the swing rotation (table "X").
+        arm_inertia_axial_kgm2: arm's moment of inertia about its long axis (table "Z").
+        body_length_m: shoulder axis to the lower end of the body, L_b.
+        body_mass_kg, body_inertia_inplane_kgm2, body_inertia_axial_kgm2: as for the arm.
+        bar_radius_m: radius of a monkey bar.
+        capture_radius_m: largest distance between gripper centre and bar axis at which a closing gripper
+            still catches the bar (set by the jaw opening of the four-bar gripper).
+        gripper_width_m: extent of a gripper along the ladder; two hands cannot hold bars closer than this.
+    """
+
+    arm_length_m: float
+    arm_mass_kg: float
+    arm_inertia_inplane_kgm2: float
+    arm_inertia_axial_kgm2: float
+    body_length_m: float
+    body_mass_kg: float
+    body_inertia_inplane_kgm2: float
+    body_inertia_axial_kgm2: float
+    bar_radius_m: float = 0.0125
+    capture_radius_m: float = 0.02
+    gripper_width_m: float = 0.06
+    name: str = field(default="robot", compare=False)
+
+    def __post_init__(self) -> None:
+        for f in (
+            "arm_length_m", "arm_mass_kg", "arm_inertia_inplane_kgm2", "arm_inertia_axial_kgm2",
+            "body_length_m", "body_mass_kg", "body_inertia_inplane_kgm2", "body_inertia_axial_kgm2",
+            "bar_radius_m", "capture_radius_m", "gripper_width_m",
+        ):
+            _check_positive(f, getattr(self, f))
+        # A rigid body's principal moments obey the triangle inequality I_a + I_b >= I_c. With the third
+        # moment equal to the in-plane one, that leaves: axial <= 2 * in-plane.
+        for link in ("arm", "body"):
+            inplane = getattr(self, f"{link}_inertia_inplane_kgm2")
+            axial = getattr(self, f"{link}_inertia_axial_kgm2")
+            if axial > 2.0 * inplane:
+                raise ValueError(
+                    f"RobotParams.{link}_inertia_axial_kgm2 = {axial!r} exceeds 2 * {link}_inertia_inplane_kgm2 "
+                    f"= {2 * inplane!r}: no rigid body has such inertia (allowed range: 0 < axial <= 2 * in-plane)"
+                )
+        if self.capture_radius_m >= self.arm_length_m:
+            raise ValueError(
+                f"RobotParams.capture_radius_m = {self.capture_radius_m!r} must be smaller than the arm length "
+                f"{self.arm_length_m!r}"
+            )
+
+    @property
+    def total_mass_kg(self) -> float:
+        return 2.0 * self.arm_mass_kg + self.body_mass_kg
+
+    @property
+    def arm_mass_fraction(self) -> float:
+        """Share of the total mass in one arm (the paper's 13.3 %)."""
+        return self.arm_mass_kg / self.total_mass_kg
+
+    def replace(self, **changes) -> RobotParams:
+        """A copy with some fields changed (validated again)."""
+        return replace(self, **changes)
+
+    def to_dict(self) -> dict:
+        return asdict(self)
+
+
+def cuboid_link_inertia(mass_kg: float, length_m: float, width_m: float) -> tuple[float, float]:
+    """(in-plane, axial) moments of a uniform cuboid link of square cross section ``width_m``.
+
+    The design study's body model: I_inplane = m (l^2 + w^2) / 12, I_axial = m w^2 / 6.
+    """
+    if mass_kg <= 0 or length_m < 0 or width_m <= 0:
+        raise ValueError(
+            f"cuboid_link_inertia(mass={mass_kg}, length={length_m}, width={width_m}): need mass > 0, "
+            "length >= 0, width > 0"
+        )
+    return mass_kg * (length_m**2 + width_m**2) / 12.0, mass_kg * width_m**2 / 6.0
+
+
+PAPER_ROBOT = RobotParams(
+    arm_length_m=0.3098,
+    arm_mass_kg=0.384,
+    arm_inertia_inplane_kgm2=0.001694,
+    arm_inertia_axial_kgm2=0.0002355,
+    body_length_m=0.08182,
+    body_mass_kg=2.111,
+    body_inertia_inplane_kgm2=0.01712,
+    body_inertia_axial_kgm2=0.01230,
+    name="paper_robot",
+)
+"""The hardware robot of the paper's parameter table."""
+
+
+def _disturbance_robot() -> RobotParams:
+    # 9 kg in all with 2 kg per arm (the paper's disturbance experiment). The paper gives no lengths; these
+    # are the paper robot's proportions scaled up until T = 2 T_freefall = 1.2 s over bars spaced
+    # 1.3 L apart (the paper robot's 0.4 m / 0.31 m): L = 1.0 m, L_b = 0.25 m. Links are uniform cuboids.
+    arm_length, body_length = 1.0, 0.25
+    arm_inplane, arm_axial = cuboid_link_inertia(2.0, arm_length, 0.06)
+    body_inplane, body_axial = cuboid_link_inertia(5.0, body_length, 0.25)
+    return RobotParams(
+        arm_length_m=arm_length,
+        arm_mass_kg=2.0,
+        arm_inertia_inplane_kgm2=arm_inplane,
+        arm_inertia_axial_kgm2=arm_axial,
+        body_length_m=body_length,
+        body_mass_kg=5.0,
+        body_inertia_inplane_kgm2=body_inplane,
+        body_inertia_axial_kgm2=body_axial,
+        capture_radius_m=0.04,
+        gripper_width_m=0.12,
+        name="disturbance_robot",
+    )
+
+
+DISTURBANCE_ROBOT = _disturbance_robot()
+"""The 9 kg robot with 2 kg arms of the paper's disturbance experiment (lengths chosen here, see above)."""
+
+DISTURBANCE_SPACING_M = 1.3
+"""Bar spacing of the disturbance experiment (1.3 arm lengths, as for the paper robot at 0.4 m)."""
+
+
+@dataclass(frozen=True)
+class Ladder:
+    """A row of bars: bar 0 at the origin, bar i+1 at bar i + (spacings[i], heights[i]).
+
+    Attributes:
+        spacings_m: horizontal distance to the next bar, one per gap (> 0).
+        heights_m: vertical rise to the next bar, one per gap (default all 0).
+    """
+
+    spacings_m: tuple[float, ...]
+    heights_m: tuple[float, ...] | None = None
+
+    def __post_init__(self) -> None:
+        spacings = tuple(float(s) for s in self.spacings_m)
+        if len(spacings) < 1:
+            raise ValueError("Ladder.spacings_m: need at least one gap (two bars)")
+        heights = (0.0,) * len(spacings) if self.heights_m is None else tuple(float(h) for h in self.heights_m)
+        if len(heights) != len(spacings):
+            raise ValueError(
+                f"Ladder.heights_m has {len(heights)} entries but spacings_m has {len(spacings)}: one height per gap"
+            )
+        for i, s in enumerate(spacings):
+            if not math.isfinite(s) or s <= 0:
+                raise ValueError(f"Ladder.spacings_m[{i}] = {s!r}: must be a finite number > 0")
+        for i, h in enumerate(heights):
+            if not math.isfinite(h):
+                raise ValueError(f"Ladder.heights_m[{i}] = {h!r}: must be finite")
+        object.__setattr__(self, "spacings_m", spacings)
+        object.__setattr__(self, "heights_m", heights)
+
+    @property
+    def num_bars(self) -> int:
+        return len(self.spacings_m) + 1
+
+    @property
+    def bar_positions(self) -> np.ndarray:
+        """(num_bars, 2) world (x, z) of each bar's axis."""
+        steps = np.column_stack([self.spacings_m, self.heights_m])
+        return np.vstack([np.zeros(2), np.cumsum(steps, axis=0)])
