@@ -273,14 +273,22 @@ def free_fall_time(
 
     model = model or SwingModel(params)
     q0, _ = swing_configurations(params, spacing, height, previous_bar)
-    L = params.arm_length_m
-    dt = 2e-4
-    duration = 4.0 * np.pi * np.sqrt(2.0 * L / GRAVITY_MPS2)  # generous: two small-swing periods of an arm
-    swing = simulate_passive_swing(model, q0, duration, dt)
-    zdot = np.array([(model.hand_jacobian(x[:3]) @ x[3:])[1] for x in swing.x])
-    rising = np.flatnonzero((zdot[:-1] < 0.0) & (zdot[1:] >= 0.0))
-    if rising.size == 0:
-        raise RuntimeError(f"the passive swing from q0 = {q0} never reached a lowest point in {duration:.2f} s")
-    i = rising[0]
-    # Linear interpolation of the zero crossing of the hand's vertical velocity.
-    return float(swing.t[i] + dt * (-zdot[i]) / (zdot[i + 1] - zdot[i]))
+    plant = model.plant
+    context = plant.CreateDefaultContext()
+    plant.get_actuation_input_port().FixValue(context, np.zeros(2))
+    plant.SetPositions(context, q0)
+    simulator = Simulator(plant, context)
+    simulator.get_mutable_integrator().set_target_accuracy(1e-10)
+    dt = 1e-3
+    t_max = 4.0 * np.pi * np.sqrt(2.0 * params.arm_length_m / GRAVITY_MPS2)  # two small-swing periods of an arm
+    zdot_prev, t = 0.0, 0.0
+    while t < t_max:
+        t += dt
+        simulator.AdvanceTo(t)
+        x = plant.GetPositionsAndVelocities(context)
+        zdot = (model.hand_jacobian(x[:3]) @ x[3:])[1]
+        if zdot_prev < 0.0 <= zdot:
+            # Linear interpolation of the zero crossing of the hand's vertical velocity.
+            return float(t - dt + dt * (-zdot_prev) / (zdot - zdot_prev))
+        zdot_prev = zdot
+    raise RuntimeError(f"the passive swing from q0 = {q0} never reached a lowest point in {t_max:.2f} s")

@@ -13,6 +13,7 @@ Units are SI throughout (m, kg, kg m^2, s). Conventions (see ``docs/model.md``):
 from __future__ import annotations
 
 import math
+import numbers
 from dataclasses import asdict, dataclass, field, replace
 
 import numpy as np
@@ -21,7 +22,8 @@ GRAVITY_MPS2 = 9.81
 
 
 def _check_positive(name: str, value: float) -> None:
-    if not isinstance(value, (int, float)) or not math.isfinite(value) or value <= 0.0:
+    # numbers.Real admits numpy scalars; bool is an int but never a length or a mass.
+    if isinstance(value, bool) or not isinstance(value, numbers.Real) or not math.isfinite(value) or value <= 0.0:
         raise ValueError(f"RobotParams.{name} = {value!r}: must be a finite number > 0")
 
 

@@ -1,0 +1,727 @@
+"""A generic iterative LQR (iLQR) solver for discrete dynamics and a quadratic cost, numpy only.
+
+It knows a :class:`DiscreteDynamics` (batched ``step`` and all-knot ``linearize``) and a
+:class:`QuadraticCost`, not robots. The update is the plain iLQR of Li & Todorov (2004), as described in
+the paper (Sec. IV-B): ``u_{j+1} = u_j + alpha k_j + K_j (x_{j+1} - x_j)``, plus the safeguards that
+make iLQR dependable:
+
+* W. Li, E. Todorov, "Iterative linear quadratic regulator design for nonlinear biological movement
+  systems", ICINCO 2004.
+* Y. Tassa, T. Erez, E. Todorov, "Synthesis and stabilization of complex behaviors through online
+  trajectory optimization", IROS 2012 (regularization, value update, line search).
+* Y. Tassa, N. Mansard, E. Todorov, "Control-limited differential dynamic programming", ICRA 2014
+  (box-constrained backward pass).
+
+Rules, in short:
+
+* Regularization (Tassa 2012, Sec. II-F): the value Hessian is regularized, ``Quu~ = luu + B^T (Vxx' +
+  mu I) B`` and ``Qux~ = B^T (Vxx' + mu I) A``; the gains use ``Quu~, Qux~``, the value update uses the
+  unregularized ``Quu, Qux``. Schedule with ``delta0`` (default 2): on a non-PD ``Quu~`` (the backward
+  pass is repeated) or a rejected line search, ``delta = max(delta0, delta * delta0)``,
+  ``mu = max(mu_min, mu * delta)``; on an accepted step ``delta = min(1 / delta0, delta / delta0)``,
+  ``mu = mu * delta`` if that is ``>= mu_min`` else 0. ``mu > mu_max`` ends the solve (not converged).
+* Line search: all candidate step sizes ``alpha`` are rolled out at once (one batched rollout; optionally
+  one at a time). Expected change ``dV(alpha) = alpha dV1 + alpha^2 dV2`` with ``dV1 = sum k^T Qu`` and
+  ``dV2 = sum k^T Quu k / 2``; the largest ``alpha`` with a finite rollout and
+  ``(J - J_alpha) / (-dV(alpha)) > c1`` (``c1 = 1e-4``) is accepted. If the expected reduction is not
+  positive, ``sign(J - J_alpha)`` replaces the ratio. Each rollout clamps its controls to the box after
+  applying ``alpha k + K (x_alpha - x_nominal)``.
+* Convergence (the paper's rule): after an accepted step, ``|J_old - J_new| / max(|J_old|, tiny) <
+  tolerance``. Also converged: no step is accepted and the full-step expected reduction ``-dV(1)`` is
+  below ``tolerance * max(|J|, tiny)`` (a stationary point; the paper's rule would see no change).
+  Otherwise the solve ends at ``max_iterations`` (not converged).
+* Control limits (Tassa 2014): per knot, ``min_du Qu^T du + du^T Quu~ du / 2`` s.t. ``u_min <= u + du <=
+  u_max`` is solved by a small projected-Newton QP (warm-started from the clamped unconstrained step);
+  the rows of ``K`` of the directions clamped at its solution are zero, the free rows are
+  ``-Quu~_ff^{-1} Qux~_f``.
+
+Non-finite values never leave the solver: rejected rollouts are discarded, non-finite derivatives end the
+solve, and the returned ``x, u`` are always the last finite accepted iterate. The returned ``k, K`` are
+from a backward pass at the returned ``x, u`` (one extra linearization and backward pass after the last
+accepted step), except when the solve ends because that was impossible (non-finite derivatives,
+``mu > mu_max``): then they are from the last successful backward pass.
+"""
+
+from __future__ import annotations
+
+import logging
+import time
+from collections.abc import Callable
+from dataclasses import dataclass
+from typing import Protocol, runtime_checkable
+
+import numpy as np
+
+logger = logging.getLogger("brach_drake.ilqr")
+
+_TINY = np.finfo(float).tiny
+
+
+# ----------------------------------------------------------------------------------------------------------
+# Validation helpers
+# ----------------------------------------------------------------------------------------------------------
+
+
+def _readonly(a: np.ndarray) -> np.ndarray:
+    a.flags.writeable = False
+    return a
+
+
+def _float_array(name: str, value, shape: tuple[int, ...] | None = None,
+                 ndim: int | None = None) -> np.ndarray:
+    """A finite float copy of ``value``; ValueError naming ``name`` if the shape or values are wrong."""
+    try:
+        a = np.array(value, dtype=float)
+    except (TypeError, ValueError) as exc:
+        raise ValueError(f"{name} must be a real numeric array, got {type(value).__name__}: {exc}") from exc
+    if ndim is not None and a.ndim != ndim:
+        raise ValueError(f"{name} must be {ndim}-D, got shape {a.shape}")
+    if shape is not None and a.shape != shape:
+        raise ValueError(f"{name} must have shape {shape}, got {a.shape}")
+    if not np.all(np.isfinite(a)):
+        raise ValueError(f"{name} must be finite (no NaN/inf)")
+    return a
+
+
+def _symmetric_matrix(name: str, value, size: int | None, definite: bool) -> np.ndarray:
+    a = _float_array(name, value, ndim=2)
+    if a.shape[0] != a.shape[1] or (size is not None and a.shape[0] != size):
+        want = f"({size}, {size})" if size is not None else "square"
+        raise ValueError(f"{name} must be {want}, got shape {a.shape}")
+    if a.shape[0] == 0:
+        raise ValueError(f"{name} must not be empty")
+    scale = max(1.0, float(np.abs(a).max()))
+    if np.abs(a - a.T).max() > 1e-10 * scale:
+        raise ValueError(f"{name} must be symmetric (max |{name} - {name}^T| = {np.abs(a - a.T).max():.3g})")
+    a = 0.5 * (a + a.T)
+    eig_min = float(np.linalg.eigvalsh(a).min())
+    if definite and eig_min <= 0.0:
+        raise ValueError(f"{name} must be positive definite (smallest eigenvalue {eig_min:.3g})")
+    if not definite and eig_min < -1e-10 * scale:
+        raise ValueError(f"{name} must be positive semidefinite (smallest eigenvalue {eig_min:.3g})")
+    return a
+
+
+# ----------------------------------------------------------------------------------------------------------
+# Public types
+# ----------------------------------------------------------------------------------------------------------
+
+
+@dataclass(frozen=True, eq=False)
+class QuadraticCost:
+    """Quadratic tracking cost (``scale`` = ``running_scale``)::
+
+        J = (x_N - x_goal)^T Qf (x_N - x_goal)
+            + scale * sum_{i=0}^{N-1} [(x_i - x_ref)^T Q (x_i - x_ref) + u_i^T R u_i]
+
+    No factor 1/2 anywhere. Inputs are validated (shapes, symmetry, Q, Qf PSD, R PD, finite) and stored as
+    read-only float copies; ``x_ref`` defaults to zeros; ``running_scale`` (e.g. dt) must be > 0.
+    """
+
+    Q: np.ndarray
+    R: np.ndarray
+    Qf: np.ndarray
+    x_goal: np.ndarray
+    x_ref: np.ndarray | None = None
+    running_scale: float = 1.0
+
+    def __post_init__(self) -> None:
+        Q = _symmetric_matrix("Q", self.Q, None, definite=False)
+        n = Q.shape[0]
+        R = _symmetric_matrix("R", self.R, None, definite=True)
+        Qf = _symmetric_matrix("Qf", self.Qf, n, definite=False)
+        x_goal = _float_array("x_goal", self.x_goal, shape=(n,))
+        x_ref = np.zeros(n) if self.x_ref is None else _float_array("x_ref", self.x_ref, shape=(n,))
+        try:
+            scale = float(self.running_scale)
+        except (TypeError, ValueError) as exc:
+            raise ValueError(f"running_scale must be a positive float, got {self.running_scale!r}") from exc
+        if not (np.isfinite(scale) and scale > 0.0):
+            raise ValueError(f"running_scale must be finite and > 0, got {scale}")
+        for name, value in (("Q", Q), ("R", R), ("Qf", Qf), ("x_goal", x_goal), ("x_ref", x_ref)):
+            object.__setattr__(self, name, _readonly(value))
+        object.__setattr__(self, "running_scale", scale)
+
+    @property
+    def n(self) -> int:
+        """State dimension."""
+        return self.Q.shape[0]
+
+    @property
+    def m(self) -> int:
+        """Control dimension."""
+        return self.R.shape[0]
+
+    def total(self, x: np.ndarray, u: np.ndarray) -> np.ndarray:
+        """Cost of ``x (..., N+1, n)``, ``u (..., N, m)`` -> ``(...)``, batched over the leading axes."""
+        x = np.asarray(x, dtype=float)
+        u = np.asarray(u, dtype=float)
+        if x.ndim < 2 or x.shape[-1] != self.n:
+            raise ValueError(f"x must have shape (..., N+1, {self.n}), got {x.shape}")
+        if u.ndim < 2 or u.shape[-1] != self.m or u.shape[-2] != x.shape[-2] - 1:
+            raise ValueError(f"u must have shape (..., N, {self.m}) with N = {x.shape[-2] - 1}, "
+                             f"got {u.shape}")
+        ex = x[..., :-1, :] - self.x_ref
+        running = np.sum((ex @ self.Q) * ex, axis=(-2, -1)) + np.sum((u @ self.R) * u, axis=(-2, -1))
+        eN = x[..., -1, :] - self.x_goal
+        return np.asarray(np.sum((eN @ self.Qf) * eN, axis=-1) + self.running_scale * running)
+
+
+@runtime_checkable
+class DiscreteDynamics(Protocol):
+    """x_{i+1} = step(x_i, u_i, i). ``step`` must not modify its inputs."""
+
+    n: int
+    m: int
+
+    def step(self, x: np.ndarray, u: np.ndarray, i: int) -> np.ndarray:
+        """Batched: x (B, n), u (B, m) -> (B, n); knot index i for time-varying systems."""
+        ...
+
+    def linearize(self, x: np.ndarray, u: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """All knots: x (N, n), u (N, m) -> A (N, n, n) = d step/dx, B (N, n, m) = d step/du."""
+        ...
+
+
+def _default_alphas() -> tuple[float, ...]:
+    return tuple(float(a) for a in 10.0 ** np.linspace(0, -3, 11))
+
+
+@dataclass(frozen=True, eq=False)
+class IlqrOptions:
+    """Solver options (validated on construction; ValueError says what is wrong and what is allowed).
+
+    ``u_min``/``u_max`` are (m,) box limits (entries may be -inf/+inf) or None. ``mu_*`` and
+    ``mu_delta0`` set the regularization schedule, ``line_search_alphas`` the candidate step sizes (tried
+    largest first), ``line_search_c1`` the acceptance threshold of the actual/expected reduction ratio.
+    ``batch_line_search=False`` rolls out one alpha at a time (backtracking) instead of all at once, for
+    dynamics whose batched step is not cheaper than B single steps.
+    """
+
+    max_iterations: int = 100
+    tolerance: float = 1e-4
+    u_min: np.ndarray | None = None
+    u_max: np.ndarray | None = None
+    mu_init: float = 1e-6
+    mu_min: float = 1e-8
+    mu_max: float = 1e10
+    mu_delta0: float = 2.0
+    line_search_alphas: tuple[float, ...] = _default_alphas()
+    line_search_c1: float = 1e-4
+    batch_line_search: bool = True
+
+    def __post_init__(self) -> None:
+        mi = self.max_iterations
+        if isinstance(mi, bool) or not isinstance(mi, (int, np.integer)) or mi < 1:
+            raise ValueError(f"max_iterations must be an integer >= 1, got {mi!r}")
+        object.__setattr__(self, "max_iterations", int(mi))
+        for name in ("tolerance", "mu_init", "mu_min", "mu_max", "mu_delta0", "line_search_c1"):
+            value = getattr(self, name)
+            try:
+                value = float(value)
+            except (TypeError, ValueError) as exc:
+                raise ValueError(f"{name} must be a float, got {value!r}") from exc
+            if not np.isfinite(value):
+                raise ValueError(f"{name} must be finite, got {value}")
+            object.__setattr__(self, name, value)
+        if self.tolerance <= 0.0:
+            raise ValueError(f"tolerance must be > 0 (relative change of J), got {self.tolerance}")
+        if self.mu_min <= 0.0:
+            raise ValueError(f"mu_min must be > 0, got {self.mu_min}")
+        if self.mu_max <= self.mu_min:
+            raise ValueError(f"mu_max must be > mu_min = {self.mu_min}, got {self.mu_max}")
+        if not 0.0 <= self.mu_init <= self.mu_max:
+            raise ValueError(f"mu_init must be in [0, mu_max = {self.mu_max}], got {self.mu_init}")
+        if self.mu_delta0 <= 1.0:
+            raise ValueError(f"mu_delta0 must be > 1, got {self.mu_delta0}")
+        if not 0.0 <= self.line_search_c1 < 1.0:
+            raise ValueError(f"line_search_c1 must be in [0, 1), got {self.line_search_c1}")
+        alphas = np.array(self.line_search_alphas, dtype=float).ravel()
+        if alphas.size == 0 or not np.all(np.isfinite(alphas)) or np.any(alphas <= 0.0):
+            raise ValueError(f"line_search_alphas must be a non-empty sequence of finite values > 0, "
+                             f"got {alphas}")
+        object.__setattr__(self, "line_search_alphas", tuple(float(a) for a in np.unique(alphas)[::-1]))
+        limits = {}
+        for name in ("u_min", "u_max"):
+            value = getattr(self, name)
+            if value is None:
+                limits[name] = None
+                continue
+            a = np.array(value, dtype=float)
+            if a.ndim != 1 or a.size == 0:
+                raise ValueError(f"{name} must be a 1-D array of shape (m,) or None, got shape {a.shape}")
+            if np.any(np.isnan(a)):
+                raise ValueError(f"{name} must not contain NaN (use -inf/+inf for an unbounded input)")
+            limits[name] = a
+            object.__setattr__(self, name, _readonly(a))
+        lo, hi = limits["u_min"], limits["u_max"]
+        if lo is not None and hi is not None:
+            if lo.shape != hi.shape:
+                raise ValueError(f"u_min and u_max must have the same shape, got {lo.shape} and {hi.shape}")
+            bad = np.flatnonzero(lo > hi)
+            if bad.size:
+                raise ValueError(f"u_min must be <= u_max elementwise; violated at indices {bad.tolist()} "
+                                 f"(u_min={lo[bad].tolist()}, u_max={hi[bad].tolist()})")
+        if lo is not None and np.any(lo == np.inf):
+            raise ValueError("u_min must not be +inf")
+        if hi is not None and np.any(hi == -np.inf):
+            raise ValueError("u_max must not be -inf")
+
+
+@dataclass(frozen=True)
+class IterationInfo:
+    """Progress record of one iteration (one backward pass and one line search).
+
+    ``cost`` is the cost after the iteration (unchanged if the step was rejected), ``alpha`` the accepted
+    step size (0.0 if rejected), ``mu`` the regularization used by this iteration's backward pass,
+    ``expected_reduction`` = -dV(alpha) (for alpha = 1 if rejected), ``actual_reduction`` = J_old - J_new
+    (0.0 if rejected), ``wall_time_s`` the time since the solve started; ``time_*_s`` this iteration's
+    split (the linearization is the one its backward pass used, 0 if the trajectory had not changed).
+    """
+
+    iteration: int
+    cost: float
+    alpha: float
+    mu: float
+    expected_reduction: float
+    actual_reduction: float
+    accepted: bool
+    wall_time_s: float
+    time_linearize_s: float
+    time_backward_s: float
+    time_forward_s: float
+
+
+@dataclass(frozen=True, eq=False)
+class IlqrResult:
+    """Result of :func:`solve_ilqr`. Arrays are read-only.
+
+    x (N+1, n), u (N, m): the last accepted (finite) iterate. k (N, m), K (N, m, n): feedforward and
+    feedback gains of a backward pass at (x, u) (see the module docstring for the exceptions).
+    cost_history: cost of each accepted iterate, starting with the initial rollout's. iterations: number
+    of iterations (backward pass + line search), accepted or not.
+    """
+
+    x: np.ndarray
+    u: np.ndarray
+    k: np.ndarray
+    K: np.ndarray
+    cost_history: list[float]
+    iterations: int
+    converged: bool
+    reason: str
+    wall_time_s: float
+    time_linearize_s: float
+    time_backward_s: float
+    time_forward_s: float
+
+
+# ----------------------------------------------------------------------------------------------------------
+# Numerical kernels
+# ----------------------------------------------------------------------------------------------------------
+
+
+def _box_qp(H: np.ndarray, g: np.ndarray, lower: np.ndarray, upper: np.ndarray, x: np.ndarray,
+            max_iterations: int = 100) -> tuple[np.ndarray, np.ndarray]:
+    """Projected Newton for min 0.5 x^T H x + g^T x s.t. lower <= x <= upper (Tassa 2014, Alg. 1).
+
+    H must be positive definite and ``x`` feasible. Returns the solution and the mask of the free
+    (not clamped) dimensions there: clamped = at a bound with the gradient pointing out of the box.
+    """
+    value = x @ (0.5 * (H @ x) + g)
+    for _ in range(max_iterations):
+        grad = g + H @ x
+        free = ~(((x <= lower) & (grad > 0.0)) | ((x >= upper) & (grad < 0.0)))
+        if not free.any():
+            break
+        search = np.zeros_like(x)
+        search[free] = -np.linalg.solve(H[np.ix_(free, free)], grad[free])
+        sdotg = search @ grad
+        if sdotg > -1e-13 * abs(value):  # Newton step on the free set is ~zero: optimal
+            break
+        step = 1.0
+        while True:  # Armijo backtracking along the projected arc
+            xc = np.minimum(np.maximum(x + step * search, lower), upper)
+            vc = xc @ (0.5 * (H @ xc) + g)
+            if vc - value <= 0.1 * step * sdotg:
+                break
+            step *= 0.6
+            if step < 1e-20:
+                xc, vc = x, value
+                break
+        improvement = value - vc
+        x, value = xc, vc
+        if improvement <= 1e-14 * abs(value):
+            break
+    grad = g + H @ x
+    free = ~(((x <= lower) & (grad > 0.0)) | ((x >= upper) & (grad < 0.0)))
+    return x, free
+
+
+def _linearize(dynamics, cost: QuadraticCost, x: np.ndarray, u: np.ndarray, Qs2: np.ndarray, Rs2: np.ndarray):
+    """Everything the backward pass needs at (x, u), in augmented form, or None if A or B is not finite.
+
+    With z = [dx, 1, du] (size p = n + 1 + m): F (N, n+1, p) maps z to [dx', 1]; L (N, p, p) holds the
+    cost derivatives [[lxx, lx, 0], [lx^T, 0, lu^T], [0, lu, luu]]; R (N, m, p) = [B^T A, 0, B^T B] is the
+    mu-regularization pattern; V (n+1, n+1) = [[Vxx, Vx], [Vx^T, 0]] is the terminal value.
+    """
+    N, m = u.shape
+    n = x.shape[1]
+    A, B = dynamics.linearize(x[:-1], u)
+    A = np.asarray(A, dtype=float)
+    B = np.asarray(B, dtype=float)
+    if A.shape != (N, n, n) or B.shape != (N, n, m):
+        raise ValueError(f"dynamics.linearize must return A ({N}, {n}, {n}) and B ({N}, {n}, {m}), "
+                         f"got {A.shape} and {B.shape}")
+    if not (np.all(np.isfinite(A)) and np.all(np.isfinite(B))):
+        return None
+    r = n + 1
+    p = r + m
+    F = np.zeros((N, r, p))
+    F[:, :n, :n] = A
+    F[:, :n, r:] = B
+    F[:, n, n] = 1.0
+    Ft = np.ascontiguousarray(F.transpose(0, 2, 1))
+    Bt = B.transpose(0, 2, 1)
+    R = np.zeros((N, m, p))
+    R[:, :, :n] = Bt @ A
+    R[:, :, r:] = Bt @ B
+    lx = (x[:-1] - cost.x_ref) @ Qs2
+    lu = u @ Rs2
+    L = np.zeros((N, p, p))
+    L[:, :n, :n] = Qs2
+    L[:, r:, r:] = Rs2
+    L[:, :n, n] = lx
+    L[:, n, :n] = lx
+    L[:, r:, n] = lu
+    L[:, n, r:] = lu
+    V = np.zeros((r, r))
+    V[:n, :n] = 2.0 * cost.Qf
+    V[:n, n] = V[n, :n] = 2.0 * cost.Qf @ (x[-1] - cost.x_goal)
+    return F, Ft, R, L, V
+
+
+def _backward_pass(lin, mu: float, du_lo: list | None, du_hi: list | None):
+    """Regularized, box-constrained backward pass (Tassa 2012 eq. 10-11 with Tassa 2014's QP).
+
+    ``du_lo``/``du_hi`` are per-knot lists of the bounds on du (u_min - u_i, u_max - u_i), or None (no
+    limits). Returns (k, K, dV1, dV2), or None if Quu~ is not positive definite at some knot or the result
+    is not finite.
+    """
+    F, Ft, Rg, L, V = lin
+    N, r, p = F.shape
+    n = r - 1
+    m = p - r
+    KK = np.empty((N, m, r))  # [K_i, k_i]
+    Hs = np.empty((N, m, p))  # unregularized [Qux, Qu, Quu] for dV
+    G = np.zeros((p, r))  # z = G [dx, 1]: G = [[I], [K_i, k_i]]
+    G[:r] = np.eye(r)
+    Gu = G[r:]
+    Gt = G.T
+    reg = mu * Rg if mu > 0.0 else None
+    box = du_lo is not None
+    for i in range(N - 1, -1, -1):
+        Q = Ft[i] @ (V @ F[i])
+        Q += L[i]
+        Hs[i] = Q[r:]
+        H = Q[r:] + reg[i] if reg is not None else Q[r:]  # [Qux~, Qu, Quu~]
+        sol = KK[i]
+        if m == 2:
+            (a, b), (b2, c) = H[:, r:].tolist()
+            b = 0.5 * (b + b2)
+            det = a * c - b * b
+            if not (a > 0.0 and det > 0.0):
+                return None
+            s = -1.0 / det
+            np.matmul(np.array(((c * s, -b * s), (-b * s, a * s))), H[:, :r], out=sol)  # -Quu~^-1 [Qux~, Qu]
+        elif m == 1:
+            a = H[0, r]
+            if not a > 0.0:
+                return None
+            np.multiply(H[:, :r], -1.0 / a, out=sol)
+        else:
+            try:
+                np.linalg.cholesky(H[:, r:])
+            except np.linalg.LinAlgError:
+                return None
+            np.negative(np.linalg.solve(H[:, r:], H[:, :r]), out=sol)
+        if box:
+            lo = du_lo[i]
+            hi = du_hi[i]
+            kl = sol[:, n].tolist()
+            if any(kj < lj or kj > hj for kj, lj, hj in zip(kl, lo, hi, strict=True)):
+                if m == 1:  # the 1-D QP: clamp; the bound is active, so the feedback row is zero
+                    sol[0, n] = min(max(kl[0], lo[0]), hi[0])
+                    sol[0, :n] = 0.0
+                else:
+                    lo_a = np.array(lo)
+                    hi_a = np.array(hi)
+                    Huu = H[:, r:]
+                    start = np.minimum(np.maximum(sol[:, n], lo_a), hi_a)
+                    kc, free = _box_qp(Huu, H[:, n], lo_a, hi_a, start)
+                    sol[:, n] = kc
+                    sol[:, :n] = 0.0
+                    if free.any():
+                        sol[free, :n] = -np.linalg.solve(Huu[np.ix_(free, free)], H[free, :n])
+        Gu[:] = sol
+        V = Gt @ (Q @ G)
+        V = 0.5 * (V + V.T)
+    if not (np.all(np.isfinite(V)) and np.all(np.isfinite(KK))):
+        return None
+    k = np.ascontiguousarray(KK[:, :, n])
+    K = np.ascontiguousarray(KK[:, :, :n])
+    dV1 = float(np.sum(k * Hs[:, :, n]))
+    dV2 = 0.5 * float(np.einsum("ti,tij,tj->", k, Hs[:, :, r:], k))
+    return k, K, dV1, dV2
+
+
+def _rollout_open_loop(dynamics, x0: np.ndarray, u: np.ndarray) -> np.ndarray:
+    """x (N+1, n) of u (N, m) from x0, with B = 1 steps; checks the shape ``step`` returns."""
+    N = u.shape[0]
+    n = x0.size
+    x = np.empty((N + 1, n))
+    x[0] = x0
+    for i in range(N):
+        xn = np.asarray(dynamics.step(x[i:i + 1], u[i:i + 1], i), dtype=float)
+        if i == 0 and xn.shape != (1, n):
+            raise ValueError(f"dynamics.step must return shape (B, n) = (1, {n}) for x (1, {n}) and "
+                             f"u (1, {u.shape[1]}), got {xn.shape}")
+        x[i + 1] = xn[0]
+    return x
+
+
+def _rollout_closed_loop(dynamics, x0, x_nom, u_nom, k, K, alphas, lo, hi):
+    """Roll out u = clamp(u_nom + alpha k + K (x - x_nom)) for all alphas at once.
+
+    Returns x (L, N+1, n), u (L, N, m) (views of (N+1, L, n) buffers)."""
+    N, m = u_nom.shape
+    n = x0.size
+    L = alphas.size
+    xs = np.empty((N + 1, L, n))
+    us = np.empty((N, L, m))
+    xs[0] = x0
+    ak = alphas[None, :, None] * k[:, None, :]  # (N, L, m)
+    ak += u_nom[:, None, :]
+    box = lo is not None
+    for i in range(N):
+        ui = us[i]
+        np.matmul(xs[i] - x_nom[i], K[i].T, out=ui)
+        ui += ak[i]
+        if box:
+            np.maximum(ui, lo, out=ui)
+            np.minimum(ui, hi, out=ui)
+        xs[i + 1] = dynamics.step(xs[i], ui, i)
+    return xs.transpose(1, 0, 2), us.transpose(1, 0, 2)
+
+
+def _line_search(dynamics, cost, x0, x, u, J, k, K, dV1, dV2, alphas, c1, batch, lo, hi):
+    """Returns (index of the accepted alpha or -1, x_new, u_new, J_new, number of finite rollouts, number of
+    rollouts). With ``batch`` all alphas are rolled out at once, else one at a time, largest first."""
+    candidates = [alphas] if batch else [alphas[j:j + 1] for j in range(alphas.size)]
+    offset = 0
+    n_finite = 0
+    for a in candidates:
+        xs, us = _rollout_closed_loop(dynamics, x0, x, u, k, K, a, lo, hi)
+        with np.errstate(all="ignore"):
+            costs = np.asarray(cost.total(xs, us), dtype=float).reshape(a.size)
+            finite = (np.isfinite(costs) & np.all(np.isfinite(xs), axis=(1, 2))
+                      & np.all(np.isfinite(us), axis=(1, 2)))
+            expected = -(a * dV1 + a * a * dV2)
+            actual = J - costs
+            positive = expected > 0.0
+            ratio = np.where(positive, actual / np.where(positive, expected, 1.0), np.sign(actual))
+        n_finite += int(np.count_nonzero(finite))
+        ok = np.flatnonzero(finite & (ratio > c1))
+        offset += a.size
+        if ok.size:
+            j = int(ok[0])
+            return offset - a.size + j, np.array(xs[j]), np.array(us[j]), float(costs[j]), n_finite, offset
+    return -1, None, None, None, n_finite, offset
+
+
+# ----------------------------------------------------------------------------------------------------------
+# Solver
+# ----------------------------------------------------------------------------------------------------------
+
+
+def _check_dimension(dynamics, name: str) -> int:
+    value = getattr(dynamics, name, None)
+    if isinstance(value, bool) or not isinstance(value, (int, np.integer)) or value < 1:
+        raise ValueError(f"dynamics.{name} must be a positive integer, got {value!r}")
+    return int(value)
+
+
+def solve_ilqr(dynamics: DiscreteDynamics, cost: QuadraticCost, x0: np.ndarray, u_init: np.ndarray,
+               options: IlqrOptions = IlqrOptions(),  # noqa: B008  (frozen, immutable)
+               callback: Callable[[IterationInfo], bool | None] | None = None) -> IlqrResult:
+    """Minimize ``cost`` over u (N, m) for x_{i+1} = dynamics.step(x_i, u_i, i) from ``x0``, starting at
+    ``u_init`` (clamped to the control box if there is one).
+
+    ``callback(IterationInfo)`` is called after every iteration; returning True stops the solve
+    (reason "stopped by callback"). Each iteration is also logged at INFO on ``brach_drake.ilqr``.
+    Raises ValueError for invalid inputs and for a non-finite initial rollout; any later failure ends
+    with ``converged=False`` and a reason.
+    """
+    t_start = time.perf_counter()
+    for method in ("step", "linearize"):
+        if not callable(getattr(dynamics, method, None)):
+            raise ValueError(f"dynamics must have a callable {method}() (see DiscreteDynamics)")
+    n = _check_dimension(dynamics, "n")
+    m = _check_dimension(dynamics, "m")
+    if not isinstance(cost, QuadraticCost):
+        raise ValueError(f"cost must be a QuadraticCost, got {type(cost).__name__}")
+    if cost.n != n or cost.m != m:
+        raise ValueError(f"cost is for n = {cost.n}, m = {cost.m} (Q, R shapes) but dynamics has "
+                         f"n = {n}, m = {m}")
+    if not isinstance(options, IlqrOptions):
+        raise ValueError(f"options must be an IlqrOptions, got {type(options).__name__}")
+    if callback is not None and not callable(callback):
+        raise ValueError("callback must be callable or None")
+    x0 = _float_array("x0", x0, shape=(n,))
+    u = _float_array("u_init", u_init, ndim=2)
+    if u.shape[0] < 1 or u.shape[1] != m:
+        raise ValueError(f"u_init must have shape (N, {m}) with N >= 1, got {u.shape}")
+    N = u.shape[0]
+    lo = hi = None
+    if options.u_min is not None or options.u_max is not None:
+        for name in ("u_min", "u_max"):
+            value = getattr(options, name)
+            if value is not None and value.shape != (m,):
+                raise ValueError(f"options.{name} must have shape ({m},) (dynamics.m), got {value.shape}")
+        lo = np.full(m, -np.inf) if options.u_min is None else np.array(options.u_min)
+        hi = np.full(m, np.inf) if options.u_max is None else np.array(options.u_max)
+        if not (np.any(np.isfinite(lo)) or np.any(np.isfinite(hi))):
+            lo = hi = None
+        else:
+            u = np.minimum(np.maximum(u, lo), hi)
+
+    with np.errstate(all="ignore"):
+        x = _rollout_open_loop(dynamics, x0, u)
+        J = float(cost.total(x, u))
+    if not (np.all(np.isfinite(x)) and np.isfinite(J)):
+        bad = np.flatnonzero(~np.all(np.isfinite(x), axis=1))
+        where = f"first non-finite state at knot {int(bad[0])}" if bad.size else f"cost = {J}"
+        raise ValueError(f"the initial rollout of u_init from x0 is not finite ({where}); "
+                         "give an initial guess whose rollout stays finite")
+
+    # Cost derivatives (exact: the cost is quadratic).
+    s2 = 2.0 * cost.running_scale
+    Qs2 = s2 * cost.Q
+    Rs2 = s2 * cost.R
+    alphas = np.array(options.line_search_alphas)
+    tol = options.tolerance
+    delta0 = options.mu_delta0
+    mu, delta = options.mu_init, 1.0
+
+    t_lin = t_bwd = t_fwd = 0.0
+    t_lin_iter = 0.0
+    history = [J]
+    k = np.zeros((N, m))
+    K = np.zeros((N, m, n))
+    iteration = 0
+    rejections = 0  # consecutive rejected line searches
+    converged = False
+    reason = ""
+    pending: tuple[bool, str] | None = None  # decided outcome, waiting for the gains at the final iterate
+
+    def linearize(x, u):
+        nonlocal t_lin, t_lin_iter
+        t0 = time.perf_counter()
+        lin = _linearize(dynamics, cost, x, u, Qs2, Rs2)
+        dt = time.perf_counter() - t0
+        t_lin += dt
+        t_lin_iter += dt
+        return lin
+
+    lin = linearize(x, u)
+    if lin is None:
+        reason = "non-finite derivatives (A or B) from dynamics.linearize at the initial trajectory"
+    while lin is not None:
+        # Backward pass, increasing mu until Quu~ is positive definite.
+        t0 = time.perf_counter()
+        du_lo = None if lo is None else (lo - u).tolist()
+        du_hi = None if hi is None else (hi - u).tolist()
+        while True:
+            out = _backward_pass(lin, mu, du_lo, du_hi)
+            if out is not None:
+                break
+            delta = max(delta0, delta * delta0)
+            mu = max(options.mu_min, mu * delta)
+            if mu > options.mu_max:
+                break
+        dt_bwd = time.perf_counter() - t0
+        t_bwd += dt_bwd
+        if out is None:
+            converged, reason = pending if pending is not None else (
+                False, f"regularization mu exceeded mu_max ({options.mu_max:g}): Quu not positive definite "
+                       "in the backward pass")
+            break
+        k, K, dV1, dV2 = out
+        if pending is not None:
+            converged, reason = pending
+            break
+        if iteration >= options.max_iterations:
+            reason = f"max_iterations ({options.max_iterations}) reached"
+            break
+
+        # Line search (all alphas in one batched rollout by default).
+        iteration += 1
+        mu_used = mu
+        t0 = time.perf_counter()
+        j, x_new, u_new, J_new, n_finite, n_tried = _line_search(
+            dynamics, cost, x0, x, u, J, k, K, dV1, dV2, alphas, options.line_search_c1,
+            options.batch_line_search, lo, hi)
+        dt_fwd = time.perf_counter() - t0
+        t_fwd += dt_fwd
+        t_lin_used, t_lin_iter = t_lin_iter, 0.0
+        if j >= 0:
+            alpha = float(alphas[j])
+            expected = -(alpha * dV1 + alpha * alpha * dV2)
+            actual = J - J_new
+            rel = abs(actual) / max(abs(J), _TINY)
+            x, u, J = x_new, u_new, J_new
+            history.append(J)
+            rejections = 0
+            delta = min(1.0 / delta0, delta / delta0)
+            mu = mu * delta if mu * delta >= options.mu_min else 0.0
+            if rel < tol:
+                pending = (True, f"converged: relative cost change {rel:.3g} < tolerance {tol:g}")
+            lin = linearize(x, u)
+            if lin is None:
+                converged = False
+                reason = (f"non-finite derivatives (A or B) from dynamics.linearize at the iterate "
+                          f"accepted in iteration {iteration}")
+        else:
+            alpha, actual = 0.0, 0.0
+            expected = -(dV1 + dV2)
+            delta = max(delta0, delta * delta0)
+            mu = max(options.mu_min, mu * delta)
+            rejections += 1
+            # Stationary: right after an accepted step (mu not yet inflated by rejections) the model
+            # predicts less than the tolerance and no finite rollout improves.
+            if rejections == 1 and n_finite == n_tried and expected <= tol * max(abs(J), _TINY):
+                converged = True
+                reason = (f"converged: no line-search step lowered the cost and the expected reduction "
+                          f"{expected:.3g} is below tolerance * |J|")
+            elif mu > options.mu_max:
+                cause = ("every line-search rollout was non-finite" if n_finite == 0
+                         else "no line-search step decreased the cost enough")
+                reason = f"regularization mu exceeded mu_max ({options.mu_max:g}): {cause}"
+
+        info = IterationInfo(iteration=iteration, cost=J, alpha=alpha, mu=mu_used,
+                             expected_reduction=expected, actual_reduction=actual, accepted=j >= 0,
+                             wall_time_s=time.perf_counter() - t_start, time_linearize_s=t_lin_used,
+                             time_backward_s=dt_bwd, time_forward_s=dt_fwd)
+        logger.info("iter %3d  cost %.6e  alpha %.3g  mu %.2e  expected %.3e  actual %.3e  %s  %.4f s",
+                    iteration, J, alpha, mu_used, expected, actual, "accepted" if j >= 0 else "rejected",
+                    info.wall_time_s)
+        if callback is not None and callback(info) is True and not reason and pending is None:
+            pending = (False, "stopped by callback")
+        if reason:
+            break
+
+    wall = time.perf_counter() - t_start
+    logger.info("iLQR finished after %d iterations: %s (cost %.6e, %.3f s)", iteration, reason, J, wall)
+    return IlqrResult(x=_readonly(x), u=_readonly(u), k=_readonly(k), K=_readonly(K), cost_history=history,
+                      iterations=iteration, converged=converged, reason=reason, wall_time_s=wall,
+                      time_linearize_s=t_lin, time_backward_s=t_bwd, time_forward_s=t_fwd)

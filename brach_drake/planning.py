@@ -1,0 +1,362 @@
+"""The paper's swing problem (Sec. IV) and the plan it yields.
+
+    min_u  J = (x_N - x*_T)^T Qf (x_N - x*_T) + dt * sum_{i=0}^{N-1} (x_i^T Q x_i + u_i^T R u_i)   (eq. 2)
+    s.t.   x_{i+1} = x_i + f(x_i, u_i) dt,  x_0 = [q0, 0]                                           (eq. 3-4)
+
+with N = 300, dt = T / N, T = 2 T_freefall, Q = diag(0, 0, 0, .02, .02, .02), R = diag(.3, .3),
+Qf = diag(6400, 6400, 6400, 1e-5, 1e-5, 1e-5), solved by iLQR from zero controls.
+
+Cost convention: the running cost is scaled by dt (a Riemann sum of the integral). Unscaled, the
+velocity term alone of any swing that reaches the bar is of order 100, so the paper's final cost of 1.14
+would be impossible; scaled, the paper's 2640 (zero control) and 1.14 (optimum) are both reachable. See
+``docs/planning.md``.
+"""
+
+from __future__ import annotations
+
+import json
+import logging
+import os
+import tempfile
+from dataclasses import asdict, dataclass, field, fields
+from pathlib import Path
+from typing import Literal
+
+import numpy as np
+from pydrake.trajectories import PiecewisePolynomial
+
+from .ilqr import IlqrOptions, IlqrResult, QuadraticCost, solve_ilqr
+from .kinematics import swing_configurations
+from .model import SwingModel, free_fall_time
+from .params import RobotParams
+from .symbolic_dynamics import SymbolicSwingDynamics
+
+logger = logging.getLogger(__name__)
+
+PAPER_SWING_TIME_S = 0.66
+"""The swing time the paper reports for its robot (Sec. VI-B)."""
+
+GM6020_CONTINUOUS_TORQUE_NM = 1.2
+"""The shoulder motors' continuous torque (DJI RoboMaster GM6020)."""
+
+
+@dataclass(frozen=True)
+class PlanOptions:
+    """Options of the swing problem; the defaults are the paper's.
+
+    Attributes:
+        duration_s: swing time T; None for the paper's rule T = 2 T_freefall of the model.
+        num_steps: N, the number of Euler steps (dt = T / N).
+        velocity_weight: the diagonal of Q on the joint rates (Q is zero on the angles).
+        torque_weight: the diagonal of R.
+        terminal_position_weight: Qf on the angles.
+        terminal_velocity_weight: Qf on the rates (the paper's 1e-5; raise it for gentler catches).
+        torque_limit_nm: box limit |u| <= limit in the plan, or None for unlimited.
+        max_iterations, tolerance: iLQR stopping rules (relative change of J below ``tolerance``).
+        derivatives: "symbolic" (Drake's symbolic derivatives compiled to code, all knots at once) or
+            "autodiff" (Drake AutoDiffXd through the plant, knot by knot). Both exact; tested equal.
+    """
+
+    duration_s: float | None = None
+    num_steps: int = 300
+    velocity_weight: float = 0.02
+    torque_weight: float = 0.3
+    terminal_position_weight: float = 6400.0
+    terminal_velocity_weight: float = 1e-5
+    torque_limit_nm: float | None = None
+    max_iterations: int = 100
+    tolerance: float = 1e-6
+    derivatives: Literal["symbolic", "autodiff"] = "symbolic"
+
+    def __post_init__(self) -> None:
+        if self.duration_s is not None and not (np.isfinite(self.duration_s) and self.duration_s > 0):
+            raise ValueError(f"PlanOptions.duration_s = {self.duration_s!r}: must be > 0 s, or None for 2 T_freefall")
+        if not isinstance(self.num_steps, (int, np.integer)) or self.num_steps < 2:
+            raise ValueError(f"PlanOptions.num_steps = {self.num_steps!r}: must be an integer >= 2")
+        for name in ("velocity_weight", "terminal_position_weight", "terminal_velocity_weight"):
+            if not (np.isfinite(getattr(self, name)) and getattr(self, name) >= 0):
+                raise ValueError(f"PlanOptions.{name} = {getattr(self, name)!r}: must be finite and >= 0")
+        if not (np.isfinite(self.torque_weight) and self.torque_weight > 0):
+            raise ValueError(f"PlanOptions.torque_weight = {self.torque_weight!r}: must be > 0 (R positive definite)")
+        if self.torque_limit_nm is not None and not (self.torque_limit_nm > 0):
+            raise ValueError(f"PlanOptions.torque_limit_nm = {self.torque_limit_nm!r}: must be > 0 N m, or None")
+        if self.derivatives not in ("symbolic", "autodiff"):
+            raise ValueError(f"PlanOptions.derivatives = {self.derivatives!r}: allowed 'symbolic' or 'autodiff'")
+
+    @staticmethod
+    def from_kwargs(**options) -> PlanOptions:
+        known = {f.name for f in fields(PlanOptions)}
+        unknown = sorted(set(options) - known)
+        if unknown:
+            raise ValueError(f"unknown plan option(s) {unknown}; allowed: {sorted(known)}")
+        return PlanOptions(**options)
+
+
+class EulerSwingDynamics:
+    """x_{i+1} = x_i + f(x_i, u_i) dt for the swing model (the paper's discretization, eq. 3).
+
+    Implements ``brach_drake.ilqr.DiscreteDynamics``. ``derivatives`` chooses how the Jacobians are
+    obtained from Drake: compiled symbolic derivatives (fast) or AutoDiffXd (reference).
+    """
+
+    n = 6
+    m = 2
+
+    def __init__(self, params: RobotParams, dt_s: float, derivatives: str = "symbolic",
+                 model: SwingModel | None = None):
+        self.dt = float(dt_s)
+        self.derivatives = derivatives
+        self.symbolic = SymbolicSwingDynamics(params)
+        self.model = model if derivatives == "autodiff" and model is not None else (
+            SwingModel(params) if derivatives == "autodiff" else None)
+
+    def step(self, x: np.ndarray, u: np.ndarray, i: int = 0) -> np.ndarray:
+        out = np.empty_like(x, dtype=float)
+        acc = self.symbolic.accelerations
+        dt = self.dt
+        for b in range(x.shape[0]):
+            xb = x[b]
+            a0, a1, a2 = acc(xb[:3], xb[3:], u[b])
+            out[b, :3] = xb[:3] + dt * xb[3:]
+            out[b, 3] = xb[3] + dt * a0
+            out[b, 4] = xb[4] + dt * a1
+            out[b, 5] = xb[5] + dt * a2
+        return out
+
+    def linearize(self, x: np.ndarray, u: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        if self.derivatives == "symbolic":
+            _, fx, fu = self.symbolic.jacobians(x, u)
+        else:
+            pairs = [self.model.dynamics_jacobians(xi, ui) for xi, ui in zip(x, u)]
+            fx = np.array([p[0] for p in pairs])
+            fu = np.array([p[1] for p in pairs])
+        return np.eye(6) + self.dt * fx, self.dt * fu
+
+
+@dataclass(frozen=True, eq=False)
+class SwingPlan:
+    """An optimal swing: the planned states and torques, gains, and the references the controllers track.
+
+    Times in s, angles in rad, torques in N m, hand positions in m (holding bar at the origin).
+    ``u[i]`` is held on [t[i], t[i+1]).
+    """
+
+    params: RobotParams
+    spacing_m: float
+    height_m: float
+    previous_bar: tuple[float, float]
+    q0: np.ndarray
+    qT: np.ndarray
+    t: np.ndarray
+    x: np.ndarray
+    u: np.ndarray
+    K: np.ndarray
+    cost_history: np.ndarray
+    iterations: int
+    converged: bool
+    reason: str
+    solve_time_s: float
+    hand_path: np.ndarray
+    options: PlanOptions = field(default_factory=PlanOptions)
+
+    @property
+    def duration_s(self) -> float:
+        return float(self.t[-1])
+
+    @property
+    def initial_cost(self) -> float:
+        """J of the zero-control rollout (the paper's 2640 for its problem)."""
+        return float(self.cost_history[0])
+
+    @property
+    def final_cost(self) -> float:
+        return float(self.cost_history[-1])
+
+    @property
+    def target_bar(self) -> np.ndarray:
+        return np.array([self.spacing_m, self.height_m])
+
+    @property
+    def final_hand_error_m(self) -> float:
+        """Distance of the planned swing hand from the target bar at T."""
+        return float(np.linalg.norm(self.hand_path[-1] - self.target_bar))
+
+    def accelerations(self) -> np.ndarray:
+        """qdd at every knot (N+1, 3) along the plan (the last knot repeats the last torque)."""
+        dyn = SymbolicSwingDynamics(self.params)
+        u_ext = np.vstack([self.u, self.u[-1:]])
+        return np.array([dyn.accelerations(x[:3], x[3:], u) for x, u in zip(self.x, u_ext)])
+
+    # -- references for the controllers (the forward pass of u* through the model) -------------
+    def q_desired(self) -> PiecewisePolynomial:
+        """q_d(t), 3 rows, cubic Hermite through the planned angles with the planned rates as slopes."""
+        return PiecewisePolynomial.CubicHermite(self.t, self.x[:, :3].T, self.x[:, 3:].T)
+
+    def v_desired(self) -> PiecewisePolynomial:
+        """v_d(t), 3 rows, cubic Hermite through the planned rates with the model's accelerations."""
+        return PiecewisePolynomial.CubicHermite(self.t, self.x[:, 3:].T, self.accelerations().T)
+
+    def u_desired(self) -> PiecewisePolynomial:
+        """u*(t), 2 rows, zero-order hold (the plan's feedforward torque)."""
+        return PiecewisePolynomial.ZeroOrderHold(self.t, np.vstack([self.u, self.u[-1:]]).T)
+
+    def hand_references(self) -> tuple[PiecewisePolynomial, PiecewisePolynomial, PiecewisePolynomial]:
+        """(p_d, pdot_d, pddot_d) of the swing hand, 2 rows each (world x, z).
+
+        p_d = FK(q_d), pdot_d = J v_d, pddot_d = J qdd_d + Jdot v_d along the plan.
+        """
+        model = SwingModel(self.params)
+        qdd = self.accelerations()
+        p = np.array([model.hand_position(x[:3]) for x in self.x])
+        J = np.array([model.hand_jacobian(x[:3]) for x in self.x])
+        pdot = np.einsum("nij,nj->ni", J, self.x[:, 3:])
+        pddot = np.einsum("nij,nj->ni", J, qdd) + np.array(
+            [model.hand_jacobian_dot_times_v(x[:3], x[3:]) for x in self.x]
+        )
+        return (
+            PiecewisePolynomial.CubicHermite(self.t, p.T, pdot.T),
+            PiecewisePolynomial.CubicHermite(self.t, pdot.T, pddot.T),
+            PiecewisePolynomial.FirstOrderHold(self.t, pddot.T),
+        )
+
+    # -- persistence ---------------------------------------------------------------------------
+    _ARRAYS = ("q0", "qT", "t", "x", "u", "K", "cost_history", "hand_path")
+
+    def save(self, path: str | os.PathLike) -> tuple[Path, Path]:
+        """Write ``<path>.npz`` (arrays) and ``<path>.json`` (metadata); each file is replaced atomically."""
+        base = Path(path)
+        if base.suffix in (".npz", ".json"):
+            base = base.with_suffix("")
+        base.parent.mkdir(parents=True, exist_ok=True)
+        meta = {
+            "format": "brach_drake.SwingPlan/1",
+            "params": self.params.to_dict(),
+            "spacing_m": self.spacing_m,
+            "height_m": self.height_m,
+            "previous_bar": list(self.previous_bar),
+            "iterations": self.iterations,
+            "converged": self.converged,
+            "reason": self.reason,
+            "solve_time_s": self.solve_time_s,
+            "options": asdict(self.options),
+        }
+        npz, js = base.with_suffix(".npz"), base.with_suffix(".json")
+        _atomic_write(npz, lambda f: np.savez(f, **{k: getattr(self, k) for k in self._ARRAYS}), binary=True)
+        _atomic_write(js, lambda f: f.write(json.dumps(meta, indent=2)), binary=False)
+        return npz, js
+
+    @classmethod
+    def load(cls, path: str | os.PathLike) -> SwingPlan:
+        """Read a plan written by :meth:`save` (ValueError if a file is missing or not a plan)."""
+        base = Path(path)
+        if base.suffix in (".npz", ".json"):
+            base = base.with_suffix("")
+        npz, js = base.with_suffix(".npz"), base.with_suffix(".json")
+        for p in (npz, js):
+            if not p.is_file():
+                raise ValueError(f"SwingPlan.load: {p} does not exist (a plan is saved as <name>.npz + <name>.json)")
+        try:
+            meta = json.loads(js.read_text())
+            if meta.get("format") != "brach_drake.SwingPlan/1":
+                raise ValueError(f"format {meta.get('format')!r}")
+            with np.load(npz) as data:
+                arrays = {k: np.array(data[k]) for k in cls._ARRAYS}
+        except (ValueError, KeyError, OSError, json.JSONDecodeError) as exc:
+            raise ValueError(f"SwingPlan.load: {base} is not a valid saved plan ({exc})") from exc
+        return cls(
+            params=RobotParams(**meta["params"]),
+            spacing_m=meta["spacing_m"],
+            height_m=meta["height_m"],
+            previous_bar=tuple(meta["previous_bar"]),
+            iterations=meta["iterations"],
+            converged=meta["converged"],
+            reason=meta["reason"],
+            solve_time_s=meta["solve_time_s"],
+            options=PlanOptions(**meta["options"]),
+            **arrays,
+        )
+
+
+def _atomic_write(path: Path, write, binary: bool) -> None:
+    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=path.name, suffix=".tmp")
+    try:
+        with os.fdopen(fd, "wb" if binary else "w") as f:
+            write(f)
+        os.replace(tmp, path)
+    except BaseException:
+        Path(tmp).unlink(missing_ok=True)
+        raise
+
+
+def swing_cost(params: RobotParams, dt_s: float, x_goal: np.ndarray, options: PlanOptions) -> QuadraticCost:
+    """The paper's cost (eq. 2) with the running cost scaled by dt."""
+    o = options
+    return QuadraticCost(
+        Q=np.diag([0.0, 0.0, 0.0] + [o.velocity_weight] * 3),
+        R=np.diag([o.torque_weight] * 2),
+        Qf=np.diag([o.terminal_position_weight] * 3 + [o.terminal_velocity_weight] * 3),
+        x_goal=x_goal,
+        running_scale=dt_s,
+    )
+
+
+def plan_swing(
+    params: RobotParams,
+    spacing: float,
+    height: float = 0.0,
+    previous_bar: tuple[float, float] | None = None,
+    callback=None,
+    **options,
+) -> SwingPlan:
+    """Solve the paper's swing problem for a swing to the bar ``spacing`` m ahead and ``height`` m up.
+
+    ``options`` are :class:`PlanOptions` fields (e.g. ``duration_s=0.66``, ``torque_limit_nm=1.2``).
+    ``callback`` receives each iteration's :class:`brach_drake.ilqr.IterationInfo`. Raises ValueError for
+    a bar out of reach or an invalid option.
+    """
+    opts = PlanOptions.from_kwargs(**options)
+    q0, qT = swing_configurations(params, spacing, height, previous_bar)
+    prev = tuple(float(c) for c in (previous_bar if previous_bar is not None else (-spacing, -height)))
+    T = opts.duration_s if opts.duration_s is not None else 2.0 * free_fall_time(params, spacing, height, prev)
+    N = int(opts.num_steps)
+    dt = T / N
+    dynamics = EulerSwingDynamics(params, dt, opts.derivatives)
+    cost = swing_cost(params, dt, np.concatenate([qT, np.zeros(3)]), opts)
+    limit = opts.torque_limit_nm
+    ilqr_options = IlqrOptions(
+        max_iterations=opts.max_iterations,
+        tolerance=opts.tolerance,
+        u_min=None if limit is None else -np.full(2, limit),
+        u_max=None if limit is None else np.full(2, limit),
+        batch_line_search=False,
+    )
+    x0 = np.concatenate([q0, np.zeros(3)])
+    result: IlqrResult = solve_ilqr(dynamics, cost, x0, np.zeros((N, 2)), ilqr_options, callback)
+    logger.info(
+        "plan_swing: spacing %.3f m, height %.3f m, T %.3f s: J %.4g -> %.4g in %d iterations (%s), %.2f s",
+        spacing, height, T, result.cost_history[0], result.cost_history[-1], result.iterations,
+        result.reason, result.wall_time_s,
+    )
+    L = params.arm_length_m
+    shoulder = L * np.stack([np.sin(result.x[:, 0]), -np.cos(result.x[:, 0])], axis=1)
+    phi = result.x[:, 0] + result.x[:, 1] + result.x[:, 2]
+    hand = shoulder - L * np.stack([np.sin(phi), -np.cos(phi)], axis=1)  # FK, kinematics.hand_position
+    return SwingPlan(
+        params=params,
+        spacing_m=float(spacing),
+        height_m=float(height),
+        previous_bar=prev,
+        q0=q0,
+        qT=qT,
+        t=np.linspace(0.0, T, N + 1),
+        x=np.array(result.x),
+        u=np.array(result.u),
+        K=np.array(result.K),
+        cost_history=np.array(result.cost_history),
+        iterations=result.iterations,
+        converged=result.converged,
+        reason=result.reason,
+        solve_time_s=result.wall_time_s,
+        hand_path=hand,
+        options=opts,
+    )

@@ -1,0 +1,573 @@
+"""Design studies: sweeps of robot designs, each judged by the final iLQR cost of the paper's swing problem.
+
+The paper (Sec. VI-B, Fig. 4 and the arm-mass study) varies the body length and the distribution of mass
+between body and arms at fixed total mass and arm length, plans one swing per design with iLQR
+(T = 2 T_freefall of that design, Q, R, Qf as in Sec. VI-A) and compares the final costs.
+
+Body model of a varied design (stated once, used for every design): each link is a uniform cuboid of
+fixed square cross section (:func:`brach_drake.params.cuboid_link_inertia`), centre of mass at its
+midpoint. The cross sections are the paper robot's, from its table's axial ("Z") inertias, w = sqrt(6 I_z / m):
+arm 0.0607 m, body 0.187 m. Changing a link's length or mass at fixed cross section changes its density.
+
+Sweeps run on any :class:`concurrent.futures.Executor` (default: a local process pool over all cores; a
+Dask cluster through ``distributed.Client.get_executor()`` or Ray's executor work the same way). Results
+stream to a JSON-lines file, one flushed line per finished design; rerunning with the same file resumes
+and skips the designs already there (a partially written last line is discarded).
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import os
+import traceback
+from collections.abc import Callable, Iterable, Sequence
+from concurrent.futures import Executor, Future, ProcessPoolExecutor, as_completed
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from .params import PAPER_ROBOT, RobotParams, cuboid_link_inertia
+
+PAPER_ARM_WIDTH_M = math.sqrt(6.0 * PAPER_ROBOT.arm_inertia_axial_kgm2 / PAPER_ROBOT.arm_mass_kg)
+"""Cross section of a study arm (0.0607 m): the paper robot's arm as a cuboid, I_z = m w^2 / 6."""
+
+PAPER_BODY_WIDTH_M = math.sqrt(6.0 * PAPER_ROBOT.body_inertia_axial_kgm2 / PAPER_ROBOT.body_mass_kg)
+"""Cross section of a study body (0.187 m): the paper robot's body as a cuboid, I_z = m w^2 / 6."""
+
+DEFAULT_SPACING_M = 0.4
+"""Bar spacing of every study swing: the paper robot's 0.4 m (Sec. VI-B), 1.29 arm lengths."""
+
+MIN_BODY_LENGTH_M = 1e-3
+"""Stand-in for the paper's body length 0 (RobotParams needs a length > 0): a 1 mm body."""
+
+ANIMAL_ARM_FRACTIONS = {"siamang": 0.091, "gibbon": 0.119}
+"""One arm's share of the total mass in animals (paper, Sec. VI-B: Michilsens 2011; Bertram 1999)."""
+
+STATUSES = ("converged", "not_converged", "infeasible", "error")
+
+
+def _finite_positive(owner: str, name: str, value) -> float:
+    if isinstance(value, bool) or not isinstance(value, (int, float, np.floating, np.integer)):
+        raise ValueError(f"{owner}.{name} = {value!r}: must be a finite number > 0")
+    value = float(value)
+    if not math.isfinite(value) or value <= 0.0:
+        raise ValueError(f"{owner}.{name} = {value!r}: must be a finite number > 0")
+    return value
+
+
+@dataclass(frozen=True)
+class Design:
+    """One robot design of a study: masses and body length vary; arm length and cross sections are fixed.
+
+    Attributes:
+        name: unique label of the design in its sweep (the resume key includes it).
+        case: the study and curve it belongs to ("case1", "case2", "case3", "arm_mass", ...).
+        body_length_m: shoulder axis to the lower end of the body.
+        body_mass_kg: body mass.
+        arm_mass_kg: mass of ONE arm (as RobotParams.arm_mass_kg).
+        arm_length_m: bar to shoulder (default: the paper robot's 0.3098 m).
+        arm_width_m, body_width_m: square cross sections of the cuboid links (see the module docstring).
+    """
+
+    name: str
+    case: str
+    body_length_m: float
+    body_mass_kg: float
+    arm_mass_kg: float
+    arm_length_m: float = PAPER_ROBOT.arm_length_m
+    arm_width_m: float = PAPER_ARM_WIDTH_M
+    body_width_m: float = PAPER_BODY_WIDTH_M
+
+    def __post_init__(self) -> None:
+        for f in ("name", "case"):
+            if not isinstance(getattr(self, f), str) or not getattr(self, f):
+                raise ValueError(f"Design.{f} = {getattr(self, f)!r}: must be a non-empty string")
+        for f in ("body_length_m", "body_mass_kg", "arm_mass_kg", "arm_length_m", "arm_width_m", "body_width_m"):
+            object.__setattr__(self, f, _finite_positive("Design", f, getattr(self, f)))
+
+    @property
+    def total_mass_kg(self) -> float:
+        return self.body_mass_kg + 2.0 * self.arm_mass_kg
+
+    @property
+    def arm_mass_fraction(self) -> float:
+        """One arm's share of the total mass (the paper's 13.3 % for its robot)."""
+        return self.arm_mass_kg / self.total_mass_kg
+
+    def to_params(self) -> RobotParams:
+        """The RobotParams of this design, link inertias from the cuboid body model."""
+        arm_inplane, arm_axial = cuboid_link_inertia(self.arm_mass_kg, self.arm_length_m, self.arm_width_m)
+        body_inplane, body_axial = cuboid_link_inertia(self.body_mass_kg, self.body_length_m, self.body_width_m)
+        return RobotParams(
+            arm_length_m=self.arm_length_m,
+            arm_mass_kg=self.arm_mass_kg,
+            arm_inertia_inplane_kgm2=arm_inplane,
+            arm_inertia_axial_kgm2=arm_axial,
+            body_length_m=self.body_length_m,
+            body_mass_kg=self.body_mass_kg,
+            body_inertia_inplane_kgm2=body_inplane,
+            body_inertia_axial_kgm2=body_axial,
+            name=self.name,
+        )
+
+
+@dataclass(frozen=True)
+class MassCase:
+    """A mass distribution of the body-length study: body mass and the mass of ONE arm."""
+
+    name: str
+    body_mass_kg: float
+    arm_mass_kg: float
+
+    @property
+    def total_mass_kg(self) -> float:
+        return self.body_mass_kg + 2.0 * self.arm_mass_kg
+
+
+PAPER_MASS_CASES = (
+    MassCase("case1", 3.5, 2.025),
+    MassCase("case2", 3.0, 3.025),
+    MassCase("case3", 3.0675, 3.0675),
+)
+"""The three mass cases of the paper's Fig. 4, "arm mass" read as the mass of one arm (total 7.55, 9.05,
+9.2 kg): the paper's parameter table uses "arm mass" per arm (0.384 kg = 13.3 % of 2.879 kg), and these
+totals match the ~9 kg robot with 2 kg arms the paper simulates in Sec. V."""
+
+
+def body_length_designs(
+    lengths_m: Iterable[float], cases: Sequence[MassCase] = PAPER_MASS_CASES, **design_kwargs
+) -> list[Design]:
+    """Designs of the body-length study (Fig. 4): every case at every length, masses fixed per case.
+
+    A length of 0 stands for "no body" and becomes :data:`MIN_BODY_LENGTH_M` (the body's mass stays, at the
+    shoulder, with its fixed cross section).
+    """
+    lengths = [float(x) for x in lengths_m]
+    if not lengths:
+        raise ValueError("body_length_designs: lengths_m is empty; give at least one body length (m)")
+    for x in lengths:
+        if not math.isfinite(x) or x < 0.0:
+            raise ValueError(f"body_length_designs: length {x!r} m is not allowed; lengths must be finite and >= 0")
+    designs = []
+    for case in cases:
+        for x in lengths:
+            length = max(x, MIN_BODY_LENGTH_M)
+            designs.append(Design(f"{case.name}_Lb{length:.4f}", case.name, length, case.body_mass_kg,
+                                  case.arm_mass_kg, **design_kwargs))
+    return designs
+
+
+def arm_mass_designs(
+    arm_fractions: Iterable[float],
+    total_mass_kg: float = PAPER_ROBOT.total_mass_kg,
+    body_length_m: float = PAPER_ROBOT.body_length_m,
+    case: str = "arm_mass",
+    **design_kwargs,
+) -> list[Design]:
+    """Designs of the arm-mass study: one arm takes ``fraction`` of a fixed total mass, the body the rest.
+
+    Defaults: the paper robot's total mass (2.879 kg) and body length (0.0818 m).
+    """
+    fractions = [float(f) for f in arm_fractions]
+    if not fractions:
+        raise ValueError("arm_mass_designs: arm_fractions is empty; give at least one fraction in (0, 0.5)")
+    total = _finite_positive("arm_mass_designs", "total_mass_kg", total_mass_kg)
+    designs = []
+    for f in fractions:
+        if not (math.isfinite(f) and 0.0 < f < 0.5):
+            raise ValueError(f"arm_mass_designs: arm fraction {f!r} is not allowed; one arm's share of the total "
+                             "mass must be in (0, 0.5) so that the body keeps some mass")
+        designs.append(Design(f"{case}_f{f:.4f}", case, body_length_m, total * (1.0 - 2.0 * f), total * f,
+                              **design_kwargs))
+    return designs
+
+
+@dataclass(frozen=True)
+class DesignResult:
+    """The outcome of planning one design's swing.
+
+    status: "converged"; "not_converged" (the plan ended at max_iterations or by regularization); "infeasible"
+    (the bars are out of reach, ``message`` says why); "error" (any other exception, ``message`` has it).
+    Metrics (None unless a plan exists):
+        final_cost, initial_cost: J of the last and of the first (zero-torque) iterate.
+        peak_torque_nm: max |u_i| over both shoulders and all knots.
+        energy_j: absolute mechanical work, sum_i |u_i . qdot_shoulders,i| dt (qdot at the start of each
+            zero-order-hold interval, as in the explicit-Euler rollout).
+        effort_n2m2s: integral of u^T u dt (the R-weighted term of the cost without R).
+    """
+
+    design: Design
+    spacing_m: float
+    height_m: float
+    options: dict
+    status: str
+    message: str = ""
+    final_cost: float | None = None
+    initial_cost: float | None = None
+    iterations: int | None = None
+    converged: bool = False
+    duration_s: float | None = None
+    peak_torque_nm: float | None = None
+    energy_j: float | None = None
+    effort_n2m2s: float | None = None
+    solve_time_s: float | None = None
+    extra: dict = field(default_factory=dict)
+
+    def __post_init__(self) -> None:
+        if self.status not in STATUSES:
+            raise ValueError(f"DesignResult.status = {self.status!r}: must be one of {STATUSES}")
+
+    @property
+    def valid(self) -> bool:
+        """True for a converged plan: the only results plotted as design points."""
+        return self.status == "converged"
+
+    @property
+    def key(self) -> str:
+        return sweep_key(self.design, self.spacing_m, self.height_m, self.options)
+
+    def to_record(self) -> dict:
+        record = asdict(self)
+        record["key"] = self.key
+        return record
+
+    @classmethod
+    def from_record(cls, record: dict) -> DesignResult:
+        record = dict(record)
+        record.pop("key", None)
+        record["design"] = Design(**record["design"])
+        return cls(**record)
+
+
+def sweep_key(design: Design, spacing_m: float, height_m: float, options: dict) -> str:
+    """Identity of one evaluation in a results file: the design, the bars and the planner options."""
+    return json.dumps({"design": asdict(design), "spacing_m": float(spacing_m), "height_m": float(height_m),
+                       "options": options}, sort_keys=True)
+
+
+def plan_metrics(plan) -> dict:
+    """Final/initial cost, iterations, T, peak torque, energy and effort of a SwingPlan (see DesignResult)."""
+    u = np.asarray(plan.u, float)
+    x = np.asarray(plan.x, float)
+    dt = np.diff(np.asarray(plan.t, float))
+    shoulder_rates = x[:-1, 4:6]
+    power = np.einsum("ij,ij->i", u, shoulder_rates)
+    return {
+        "final_cost": float(plan.cost_history[-1]),
+        "initial_cost": float(plan.cost_history[0]),
+        "iterations": int(plan.iterations),
+        "converged": bool(plan.converged),
+        "duration_s": float(plan.t[-1] - plan.t[0]),
+        "peak_torque_nm": float(np.max(np.abs(u))) if u.size else 0.0,
+        "energy_j": float(np.sum(np.abs(power) * dt)),
+        "effort_n2m2s": float(np.sum(np.einsum("ij,ij->i", u, u) * dt)),
+        "solve_time_s": float(plan.solve_time_s),
+    }
+
+
+def evaluate_design(design: Design, spacing_m: float, height_m: float, options: dict) -> DesignResult:
+    """Plan the paper's swing for ``design`` with :func:`brach_drake.planning.plan_swing` (``**options``).
+
+    Never raises for a bad design: out-of-reach bars give status "infeasible", other failures "error".
+    """
+    from .kinematics import swing_configurations
+    from .planning import plan_swing
+
+    common = dict(design=design, spacing_m=float(spacing_m), height_m=float(height_m), options=dict(options))
+    try:
+        params = design.to_params()
+        swing_configurations(params, spacing_m, height_m)
+    except ValueError as exc:
+        return DesignResult(status="infeasible", message=str(exc), **common)
+    try:
+        plan = plan_swing(params, spacing_m, height_m, **options)
+    except Exception as exc:  # noqa: BLE001 - recorded, so that one bad design does not end the sweep
+        return DesignResult(status="error", message=_describe(exc), **common)
+    metrics = plan_metrics(plan)
+    status = "converged" if metrics["converged"] else "not_converged"
+    message = "" if metrics["converged"] else f"not converged after {metrics['iterations']} iterations"
+    return DesignResult(status=status, message=message, **common, **metrics)
+
+
+def _describe(exc: BaseException) -> str:
+    frames = traceback.extract_tb(exc.__traceback__)
+    where = f" (at {frames[-1].filename}:{frames[-1].lineno})" if frames else ""
+    return f"{type(exc).__name__}: {exc}{where}"
+
+
+class SerialExecutor(Executor):
+    """An Executor that runs each task at submit time, in this process (for debugging and comparisons)."""
+
+    def submit(self, fn, /, *args, **kwargs) -> Future:
+        future: Future = Future()
+        try:
+            future.set_result(fn(*args, **kwargs))
+        except BaseException as exc:  # noqa: BLE001 - delivered through the future, as other executors do
+            future.set_exception(exc)
+        return future
+
+
+def read_results(path: str | os.PathLike, repair: bool = True) -> list[dict]:
+    """Records of a JSON-lines results file. Lines that are not complete JSON objects (a last line cut off
+    by an interrupted run, or a damaged line) are skipped; with ``repair`` the file is rewritten without them.
+    A missing file has no records.
+    """
+    path = Path(path)
+    if not path.exists():
+        return []
+    data = path.read_bytes()
+    lines = data.split(b"\n")
+    # Everything after the last newline is a partial line (empty if the file ends with a newline).
+    complete, tail = lines[:-1], lines[-1]
+    records, good, damaged = [], [], bool(tail.strip())
+    for line in complete:
+        if not line.strip():
+            continue
+        try:
+            record = json.loads(line)
+        except (json.JSONDecodeError, UnicodeDecodeError):
+            damaged = True
+            continue
+        if not isinstance(record, dict) or "key" not in record:
+            damaged = True
+            continue
+        records.append(record)
+        good.append(line)
+    if damaged and repair:
+        tmp = path.with_name(path.name + ".repair")
+        tmp.write_bytes(b"".join(line + b"\n" for line in good))
+        os.replace(tmp, path)
+    return records
+
+
+def run_sweep(
+    designs: Sequence[Design],
+    spacing_m: float = DEFAULT_SPACING_M,
+    height_m: float = 0.0,
+    *,
+    output: str | os.PathLike | None = None,
+    executor: Executor | None = None,
+    max_workers: int | None = None,
+    evaluate: Callable[[Design, float, float, dict], DesignResult] = evaluate_design,
+    plan_options: dict | None = None,
+    progress: bool = True,
+) -> list[DesignResult]:
+    """Evaluate every design (``evaluate(design, spacing_m, height_m, plan_options)``) and return the
+    results in the order of ``designs``.
+
+    executor: any concurrent.futures.Executor (not shut down here); None makes a local ProcessPoolExecutor
+        with ``max_workers`` processes (default: all cores; ``max_workers=1`` runs serially in this process).
+    output: JSON-lines file; each result is appended as one flushed line as soon as it finishes. Designs
+        whose result is already in the file (same design, bars and options) are not evaluated again.
+    evaluate: a picklable top-level callable (default: the paper's planner, :func:`evaluate_design`).
+    """
+    designs = list(designs)
+    if not designs:
+        raise ValueError("run_sweep: designs is empty; give at least one Design")
+    for d in designs:
+        if not isinstance(d, Design):
+            raise ValueError(f"run_sweep: {d!r} is not a Design")
+    if not (isinstance(spacing_m, (int, float)) and math.isfinite(spacing_m) and spacing_m > 0):
+        raise ValueError(f"run_sweep: spacing_m = {spacing_m!r}: must be a finite distance > 0 (m)")
+    if not (isinstance(height_m, (int, float)) and math.isfinite(height_m)):
+        raise ValueError(f"run_sweep: height_m = {height_m!r}: must be a finite number (m)")
+    if max_workers is not None and (not isinstance(max_workers, int) or max_workers < 1):
+        raise ValueError(f"run_sweep: max_workers = {max_workers!r}: must be an integer >= 1 or None")
+    options = dict(plan_options or {})
+    json.dumps(options)  # options travel in the results file: they must be JSON values
+    keys = [sweep_key(d, spacing_m, height_m, options) for d in designs]
+    if len(set(keys)) != len(keys):
+        dup = sorted({d.name for d, k in zip(designs, keys, strict=True) if keys.count(k) > 1})
+        raise ValueError(f"run_sweep: duplicate designs {dup}; every design of a sweep must be distinct")
+
+    done: dict[str, DesignResult] = {}
+    if output is not None:
+        wanted = set(keys)
+        for record in read_results(output):
+            if record["key"] in wanted:
+                done[record["key"]] = DesignResult.from_record(record)
+    todo = [(k, d) for k, d in zip(keys, designs, strict=True) if k not in done]
+
+    from tqdm.auto import tqdm
+
+    bar = tqdm(total=len(designs), initial=len(designs) - len(todo), desc="designs", unit="design",
+               disable=not progress)
+    own_executor = None
+    if executor is None and todo:
+        workers = max_workers or os.cpu_count() or 1
+        if workers == 1:
+            executor = SerialExecutor()
+        else:
+            import multiprocessing
+
+            own_executor = executor = ProcessPoolExecutor(
+                max_workers=min(workers, len(todo)), mp_context=multiprocessing.get_context("spawn")
+            )
+    sink = None
+    try:
+        if output is not None:
+            Path(output).parent.mkdir(parents=True, exist_ok=True)
+            sink = open(output, "a", encoding="utf-8")  # noqa: SIM115 - closed in finally
+        futures = {executor.submit(evaluate, d, float(spacing_m), float(height_m), options): k for k, d in todo}
+        for future in as_completed(futures):
+            result = future.result()
+            if not isinstance(result, DesignResult):
+                raise TypeError(f"run_sweep: evaluate returned {type(result).__name__}, not a DesignResult")
+            done[futures[future]] = result
+            if sink is not None:
+                sink.write(json.dumps(result.to_record(), sort_keys=True) + "\n")
+                sink.flush()
+                os.fsync(sink.fileno())
+            bar.update(1)
+    finally:
+        bar.close()
+        if sink is not None:
+            sink.close()
+        if own_executor is not None:
+            own_executor.shutdown(wait=True, cancel_futures=True)
+    return [done[k] for k in keys]
+
+
+# ----------------------------------------------------------------------------------------------------------
+# Curves, summaries and plots
+# ----------------------------------------------------------------------------------------------------------
+
+
+@dataclass(frozen=True)
+class StudyCurve:
+    """One curve of a study, sorted by ``x``: every design (status, cost) and the converged ones only."""
+
+    case: str
+    x: np.ndarray               # body length (m) or arm fraction, every design of the case
+    final_cost: np.ndarray      # NaN where no plan exists (infeasible, error)
+    converged: np.ndarray       # bool
+    status: tuple[str, ...]
+
+    @property
+    def valid_x(self) -> np.ndarray:
+        return self.x[self.converged]
+
+    @property
+    def valid_cost(self) -> np.ndarray:
+        return self.final_cost[self.converged]
+
+    @property
+    def optimum(self) -> float | None:
+        """x of the lowest final cost among the converged designs (None if there is none)."""
+        if not self.converged.any():
+            return None
+        return float(self.valid_x[int(np.argmin(self.valid_cost))])
+
+
+def study_curves(results: Iterable[DesignResult], quantity: str = "body_length") -> dict[str, StudyCurve]:
+    """Group results by case into curves of ``quantity``: "body_length" (m) or "arm_fraction"."""
+    if quantity not in ("body_length", "arm_fraction"):
+        raise ValueError(f"study_curves: quantity = {quantity!r}; allowed: 'body_length', 'arm_fraction'")
+    by_case: dict[str, list[DesignResult]] = {}
+    for r in results:
+        by_case.setdefault(r.design.case, []).append(r)
+    curves = {}
+    for case, rs in by_case.items():
+        xs = np.array([r.design.body_length_m if quantity == "body_length" else r.design.arm_mass_fraction
+                       for r in rs])
+        order = np.argsort(xs, kind="stable")
+        rs = [rs[i] for i in order]
+        curves[case] = StudyCurve(
+            case=case,
+            x=xs[order],
+            final_cost=np.array([np.nan if r.final_cost is None else r.final_cost for r in rs]),
+            converged=np.array([r.valid for r in rs], bool),
+            status=tuple(r.status for r in rs),
+        )
+    return curves
+
+
+def _nan_to_none(values: np.ndarray) -> list:
+    return [None if not np.isfinite(v) else float(v) for v in values]
+
+
+def study_summary(body_results: Iterable[DesignResult], arm_results: Iterable[DesignResult]) -> dict:
+    """The --json summary: per body-length case lengths_m, final_cost, converged, optimum_m; the arm-mass
+    curve's arm_fraction, final_cost, converged (final_cost None where no plan exists)."""
+    body = {
+        case: {
+            "lengths_m": c.x.tolist(),
+            "final_cost": _nan_to_none(c.final_cost),
+            "converged": c.converged.tolist(),
+            "status": list(c.status),
+            "optimum_m": c.optimum,
+        }
+        for case, c in sorted(study_curves(body_results, "body_length").items())
+    }
+    arm_curves = list(study_curves(arm_results, "arm_fraction").values())
+    if len(arm_curves) > 1:
+        raise ValueError(f"study_summary: the arm-mass results hold {len(arm_curves)} cases; expected one")
+    arm = {}
+    if arm_curves:
+        c = arm_curves[0]
+        arm = {"arm_fraction": c.x.tolist(), "final_cost": _nan_to_none(c.final_cost),
+               "converged": c.converged.tolist(), "status": list(c.status), "optimum_fraction": c.optimum}
+    return {"body_length": body, "arm_mass": arm}
+
+
+def _not_converged_marks(ax, curve: StudyCurve, color, scale: float = 1.0) -> None:
+    bad = ~curve.converged & np.isfinite(curve.final_cost)
+    if bad.any():
+        # Drawn on the x axis (axes coordinates in y), never as a cost point.
+        ax.plot(curve.x[bad] * scale, np.zeros(int(bad.sum())), "x", color=color, clip_on=False,
+                transform=ax.get_xaxis_transform(), label=f"{curve.case}: not converged", gid="not_converged")
+
+
+def plot_body_length_study(results: Iterable[DesignResult], ax=None):
+    """Fig. 4: final cost against body length, one curve per mass case; converged designs only (designs
+    that did not converge are marked with x on the axis). Returns the Axes."""
+    import matplotlib.pyplot as plt
+
+    if ax is None:
+        _, ax = plt.subplots(figsize=(6.4, 4.2))
+    for case, curve in sorted(study_curves(results, "body_length").items()):
+        (line,) = ax.plot(curve.valid_x, curve.valid_cost, "o-", label=case, gid=f"curve:{case}")
+        if curve.optimum is not None:
+            ax.plot([curve.optimum], [curve.valid_cost.min()], "*", ms=14, color=line.get_color(),
+                    gid=f"optimum:{case}")
+        _not_converged_marks(ax, curve, line.get_color())
+    ax.set_xlabel("body length $L_b$ (m)")
+    ax.set_ylabel("final iLQR cost $J$")
+    ax.set_yscale("log")
+    ax.grid(True, which="both", alpha=0.3)
+    ax.legend()
+    return ax
+
+
+def plot_arm_mass_study(results: Iterable[DesignResult], ax=None, robot_fraction: float | None = None):
+    """Final cost against one arm's share of the total mass (converged designs only), with the paper
+    robot's share (13.3 %) and the animals' (siamang 9.1 %, gibbon 11.9 %) marked. Returns the Axes."""
+    import matplotlib.pyplot as plt
+
+    if ax is None:
+        _, ax = plt.subplots(figsize=(6.4, 4.2))
+    robot_fraction = PAPER_ROBOT.arm_mass_fraction if robot_fraction is None else robot_fraction
+    for case, curve in sorted(study_curves(results, "arm_fraction").items()):
+        (line,) = ax.plot(100 * curve.valid_x, curve.valid_cost, "o-", label=case, gid=f"curve:{case}")
+        _not_converged_marks(ax, curve, line.get_color(), scale=100.0)
+    marks = {**ANIMAL_ARM_FRACTIONS, "paper robot": robot_fraction}
+    for (label, f), style in zip(marks.items(), (":", "--", "-"), strict=True):
+        ax.axvline(100 * f, color="0.4", ls=style, lw=1)
+        ax.text(100 * f, 0.98, f" {label} {100 * f:.1f} %", rotation=90, va="top", ha="right", fontsize=8,
+                transform=ax.get_xaxis_transform())
+    ax.set_xlabel("one arm's share of total mass (%)")
+    ax.set_ylabel("final iLQR cost $J$")
+    ax.set_yscale("log")
+    ax.grid(True, which="both", alpha=0.3)
+    ax.legend(loc="lower right")
+    return ax
+
+
+__all__ = [
+    "ANIMAL_ARM_FRACTIONS", "DEFAULT_SPACING_M", "Design", "DesignResult", "MIN_BODY_LENGTH_M", "MassCase",
+    "PAPER_ARM_WIDTH_M", "PAPER_BODY_WIDTH_M", "PAPER_MASS_CASES", "SerialExecutor", "StudyCurve",
+    "arm_mass_designs", "body_length_designs", "evaluate_design", "plan_metrics", "plot_arm_mass_study",
+    "plot_body_length_study", "read_results", "run_sweep", "study_curves", "study_summary", "sweep_key",
+]
