@@ -45,6 +45,7 @@ accepted step), except when the solve ends because that was impossible (non-fini
 from __future__ import annotations
 
 import logging
+import operator
 import time
 from collections.abc import Callable
 from dataclasses import dataclass
@@ -321,39 +322,49 @@ class IlqrResult:
 # ----------------------------------------------------------------------------------------------------------
 
 
+def _free_solve(H: np.ndarray, free: np.ndarray, b: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """(indices of ``free``, H_ff^{-1} b_f) for a vector or matrix b; scalar fast path for one free dim."""
+    idx = np.flatnonzero(free)
+    if idx.size == 1:
+        j = int(idx[0])
+        return idx, b[idx] / H[j, j]
+    return idx, np.linalg.solve(H[idx[:, None], idx], b[idx])
+
+
 def _box_qp(H: np.ndarray, g: np.ndarray, lower: np.ndarray, upper: np.ndarray, x: np.ndarray,
-            max_iterations: int = 100) -> tuple[np.ndarray, np.ndarray]:
+            max_iterations: int = 50) -> tuple[np.ndarray, np.ndarray]:
     """Projected Newton for min 0.5 x^T H x + g^T x s.t. lower <= x <= upper (Tassa 2014, Alg. 1).
 
     H must be positive definite and ``x`` feasible. Returns the solution and the mask of the free
     (not clamped) dimensions there: clamped = at a bound with the gradient pointing out of the box.
     """
-    value = x @ (0.5 * (H @ x) + g)
+    grad = g + H.dot(x)
+    value = x.dot(0.5 * (grad + g))
     for _ in range(max_iterations):
-        grad = g + H @ x
         free = ~(((x <= lower) & (grad > 0.0)) | ((x >= upper) & (grad < 0.0)))
         if not free.any():
             break
         search = np.zeros_like(x)
-        search[free] = -np.linalg.solve(H[np.ix_(free, free)], grad[free])
-        sdotg = search @ grad
-        if sdotg > -1e-13 * abs(value):  # Newton step on the free set is ~zero: optimal
+        idx, step_f = _free_solve(H, free, grad)
+        search[idx] = -step_f  # Newton step on the free dims, clamped dims fixed
+        sdotg = search.dot(grad)
+        if sdotg > -1e-13 * abs(value):  # the Newton step is ~zero: optimal
             break
         step = 1.0
         while True:  # Armijo backtracking along the projected arc
             xc = np.minimum(np.maximum(x + step * search, lower), upper)
-            vc = xc @ (0.5 * (H @ xc) + g)
+            gc = g + H.dot(xc)
+            vc = xc.dot(0.5 * (gc + g))
             if vc - value <= 0.1 * step * sdotg:
                 break
             step *= 0.6
             if step < 1e-20:
-                xc, vc = x, value
+                xc, gc, vc = x, grad, value
                 break
         improvement = value - vc
-        x, value = xc, vc
+        x, grad, value = xc, gc, vc
         if improvement <= 1e-14 * abs(value):
             break
-    grad = g + H @ x
     free = ~(((x <= lower) & (grad > 0.0)) | ((x >= upper) & (grad < 0.0)))
     return x, free
 
@@ -421,7 +432,7 @@ def _backward_pass(lin, mu: float, du_lo: list | None, du_hi: list | None):
     reg = mu * Rg if mu > 0.0 else None
     box = du_lo is not None
     for i in range(N - 1, -1, -1):
-        Q = Ft[i] @ (V @ F[i])
+        Q = Ft[i].dot(V.dot(F[i]))  # ndarray.dot: less call overhead than @ for tiny matrices
         Q += L[i]
         Hs[i] = Q[r:]
         H = Q[r:] + reg[i] if reg is not None else Q[r:]  # [Qux~, Qu, Quu~]
@@ -433,7 +444,7 @@ def _backward_pass(lin, mu: float, du_lo: list | None, du_hi: list | None):
             if not (a > 0.0 and det > 0.0):
                 return None
             s = -1.0 / det
-            np.matmul(np.array(((c * s, -b * s), (-b * s, a * s))), H[:, :r], out=sol)  # -Quu~^-1 [Qux~, Qu]
+            np.array(((c * s, -b * s), (-b * s, a * s))).dot(H[:, :r], out=sol)  # -Quu~^-1 [Qux~, Qu]
         elif m == 1:
             a = H[0, r]
             if not a > 0.0:
@@ -449,7 +460,7 @@ def _backward_pass(lin, mu: float, du_lo: list | None, du_hi: list | None):
             lo = du_lo[i]
             hi = du_hi[i]
             kl = sol[:, n].tolist()
-            if any(kj < lj or kj > hj for kj, lj, hj in zip(kl, lo, hi, strict=True)):
+            if any(map(operator.lt, kl, lo)) or any(map(operator.gt, kl, hi)):
                 if m == 1:  # the 1-D QP: clamp; the bound is active, so the feedback row is zero
                     sol[0, n] = min(max(kl[0], lo[0]), hi[0])
                     sol[0, :n] = 0.0
@@ -462,10 +473,12 @@ def _backward_pass(lin, mu: float, du_lo: list | None, du_hi: list | None):
                     sol[:, n] = kc
                     sol[:, :n] = 0.0
                     if free.any():
-                        sol[free, :n] = -np.linalg.solve(Huu[np.ix_(free, free)], H[free, :n])
+                        idx, Kf = _free_solve(Huu, free, H[:, :n])
+                        sol[idx, :n] = -Kf
         Gu[:] = sol
-        V = Gt @ (Q @ G)
-        V = 0.5 * (V + V.T)
+        V = Gt.dot(Q.dot(G))
+        V += V.T
+        V *= 0.5
     if not (np.all(np.isfinite(V)) and np.all(np.isfinite(KK))):
         return None
     k = np.ascontiguousarray(KK[:, :, n])

@@ -30,14 +30,19 @@ def hand_position(params: RobotParams, q) -> np.ndarray:
     return shoulder_position(params, q) - params.arm_length_m * unit(q[0] + q[1] + q[2])
 
 
+def _reach_text(params: RobotParams) -> str:
+    lo, hi = params.gripper_width_m, 2.0 * params.arm_length_m
+    return f"Reachable distances are {lo:.4g} m (gripper width) <= |P| < {hi:.4g} m (2 x arm length)"
+
+
 def _check_reach(params: RobotParams, p: np.ndarray, which: str) -> float:
     """Distance |P| to a bar, or ValueError if the bar cannot be held together with the holding bar."""
     dist = float(np.hypot(*p))
     lo, hi = params.gripper_width_m, 2.0 * params.arm_length_m
     if not (np.all(np.isfinite(p)) and lo <= dist < hi):
         raise ValueError(
-            f"{which} bar at (x, z) = ({p[0]:.4g}, {p[1]:.4g}) m is {dist:.4g} m from the holding bar: out of reach. "
-            f"Reachable distances are {lo:.4g} m (gripper width) <= |P| < {hi:.4g} m (2 x arm length)"
+            f"{which} bar at (x, z) = ({p[0]:.4g}, {p[1]:.4g}) m is {dist:.4g} m from the holding bar: "
+            "out of reach. " + _reach_text(params)
         )
     return dist
 
@@ -59,11 +64,16 @@ def swing_configurations(
     -2 theta_T), not up through the holding bar; the two branches differ by 2 pi.
     """
     if not (math.isfinite(spacing) and spacing > 0):
-        raise ValueError(f"spacing = {spacing!r}: must be a finite distance > 0 to the next bar (m)")
+        raise ValueError(
+            f"spacing = {spacing!r}: must be a finite distance > 0 to the next bar (m). "
+            + _reach_text(params)
+        )
     p_next = np.array([spacing, height], float)
     p_prev = np.array([-spacing, -height] if previous_bar is None else previous_bar, float)
     if p_prev.shape != (2,) or not p_prev[0] < 0:
-        raise ValueError(f"previous_bar = {previous_bar!r}: must be (x, z) with x < 0 (behind the holding bar)")
+        raise ValueError(
+            f"previous_bar = {previous_bar!r}: must be (x, z) with x < 0 (behind the holding bar)"
+        )
     L = params.arm_length_m
     d_next = _check_reach(params, p_next, "next")
     d_prev = _check_reach(params, p_prev, "previous")

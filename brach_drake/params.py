@@ -23,7 +23,8 @@ GRAVITY_MPS2 = 9.81
 
 def _check_positive(name: str, value: float) -> None:
     # numbers.Real admits numpy scalars; bool is an int but never a length or a mass.
-    if isinstance(value, bool) or not isinstance(value, numbers.Real) or not math.isfinite(value) or value <= 0.0:
+    is_real = isinstance(value, numbers.Real) and not isinstance(value, bool)
+    if not is_real or not math.isfinite(value) or value <= 0.0:
         raise ValueError(f"RobotParams.{name} = {value!r}: must be a finite number > 0")
 
 
@@ -71,13 +72,14 @@ class RobotParams:
             axial = getattr(self, f"{link}_inertia_axial_kgm2")
             if axial > 2.0 * inplane:
                 raise ValueError(
-                    f"RobotParams.{link}_inertia_axial_kgm2 = {axial!r} exceeds 2 * {link}_inertia_inplane_kgm2 "
-                    f"= {2 * inplane!r}: no rigid body has such inertia (allowed range: 0 < axial <= 2 * in-plane)"
+                    f"RobotParams.{link}_inertia_axial_kgm2 = {axial!r} exceeds "
+                    f"2 * {link}_inertia_inplane_kgm2 = {2 * inplane!r}: no rigid body has such inertia "
+                    "(allowed range: 0 < axial <= 2 * in-plane)"
                 )
         if self.capture_radius_m >= self.arm_length_m:
             raise ValueError(
-                f"RobotParams.capture_radius_m = {self.capture_radius_m!r} must be smaller than the arm length "
-                f"{self.arm_length_m!r}"
+                f"RobotParams.capture_radius_m = {self.capture_radius_m!r} must be smaller than the arm "
+                f"length {self.arm_length_m!r}"
             )
 
     @property
@@ -169,10 +171,13 @@ class Ladder:
         spacings = tuple(float(s) for s in self.spacings_m)
         if len(spacings) < 1:
             raise ValueError("Ladder.spacings_m: need at least one gap (two bars)")
-        heights = (0.0,) * len(spacings) if self.heights_m is None else tuple(float(h) for h in self.heights_m)
+        heights = (
+            (0.0,) * len(spacings) if self.heights_m is None else tuple(float(h) for h in self.heights_m)
+        )
         if len(heights) != len(spacings):
             raise ValueError(
-                f"Ladder.heights_m has {len(heights)} entries but spacings_m has {len(spacings)}: one height per gap"
+                f"Ladder.heights_m has {len(heights)} entries but spacings_m has {len(spacings)}: "
+                "one height per gap"
             )
         for i, s in enumerate(spacings):
             if not math.isfinite(s) or s <= 0:

@@ -6,8 +6,9 @@ between body and arms at fixed total mass and arm length, plans one swing per de
 
 Body model of a varied design (stated once, used for every design): each link is a uniform cuboid of
 fixed square cross section (:func:`brach_drake.params.cuboid_link_inertia`), centre of mass at its
-midpoint. The cross sections are the paper robot's, from its table's axial ("Z") inertias, w = sqrt(6 I_z / m):
-arm 0.0607 m, body 0.187 m. Changing a link's length or mass at fixed cross section changes its density.
+midpoint. The cross sections are the paper robot's, from its table's axial ("Z") inertias,
+w = sqrt(6 I_z / m): arm 0.0607 m, body 0.187 m. Changing a link's length or mass at fixed cross
+section changes its density.
 
 Sweeps run on any :class:`concurrent.futures.Executor` (default: a local process pool over all cores; a
 Dask cluster through ``distributed.Client.get_executor()`` or Ray's executor work the same way). Results
@@ -84,7 +85,8 @@ class Design:
         for f in ("name", "case"):
             if not isinstance(getattr(self, f), str) or not getattr(self, f):
                 raise ValueError(f"Design.{f} = {getattr(self, f)!r}: must be a non-empty string")
-        for f in ("body_length_m", "body_mass_kg", "arm_mass_kg", "arm_length_m", "arm_width_m", "body_width_m"):
+        for f in ("body_length_m", "body_mass_kg", "arm_mass_kg", "arm_length_m", "arm_width_m",
+                  "body_width_m"):
             object.__setattr__(self, f, _finite_positive("Design", f, getattr(self, f)))
 
     @property
@@ -99,7 +101,9 @@ class Design:
     def to_params(self) -> RobotParams:
         """The RobotParams of this design, link inertias from the cuboid body model."""
         arm_inplane, arm_axial = cuboid_link_inertia(self.arm_mass_kg, self.arm_length_m, self.arm_width_m)
-        body_inplane, body_axial = cuboid_link_inertia(self.body_mass_kg, self.body_length_m, self.body_width_m)
+        body_inplane, body_axial = cuboid_link_inertia(
+            self.body_mass_kg, self.body_length_m, self.body_width_m
+        )
         return RobotParams(
             arm_length_m=self.arm_length_m,
             arm_mass_kg=self.arm_mass_kg,
@@ -149,7 +153,9 @@ def body_length_designs(
         raise ValueError("body_length_designs: lengths_m is empty; give at least one body length (m)")
     for x in lengths:
         if not math.isfinite(x) or x < 0.0:
-            raise ValueError(f"body_length_designs: length {x!r} m is not allowed; lengths must be finite and >= 0")
+            raise ValueError(
+                f"body_length_designs: length {x!r} m is not allowed; lengths must be finite and >= 0"
+            )
     designs = []
     for case in cases:
         for x in lengths:
@@ -177,8 +183,8 @@ def arm_mass_designs(
     designs = []
     for f in fractions:
         if not (math.isfinite(f) and 0.0 < f < 0.5):
-            raise ValueError(f"arm_mass_designs: arm fraction {f!r} is not allowed; one arm's share of the total "
-                             "mass must be in (0, 0.5) so that the body keeps some mass")
+            raise ValueError(f"arm_mass_designs: arm fraction {f!r} is not allowed; one arm's share of the "
+                             "total mass must be in (0, 0.5) so that the body keeps some mass")
         designs.append(Design(f"{case}_f{f:.4f}", case, body_length_m, total * (1.0 - 2.0 * f), total * f,
                               **design_kwargs))
     return designs
@@ -273,7 +279,6 @@ def evaluate_design(design: Design, spacing_m: float, height_m: float, options: 
     Never raises for a bad design: out-of-reach bars give status "infeasible", other failures "error".
     """
     from .kinematics import swing_configurations
-    from .planning import plan_swing
 
     common = dict(design=design, spacing_m=float(spacing_m), height_m=float(height_m), options=dict(options))
     try:
@@ -281,6 +286,8 @@ def evaluate_design(design: Design, spacing_m: float, height_m: float, options: 
         swing_configurations(params, spacing_m, height_m)
     except ValueError as exc:
         return DesignResult(status="infeasible", message=str(exc), **common)
+    from .planning import plan_swing
+
     try:
         plan = plan_swing(params, spacing_m, height_m, **options)
     except Exception as exc:  # noqa: BLE001 - recorded, so that one bad design does not end the sweep
@@ -410,7 +417,9 @@ def run_sweep(
         if output is not None:
             Path(output).parent.mkdir(parents=True, exist_ok=True)
             sink = open(output, "a", encoding="utf-8")  # noqa: SIM115 - closed in finally
-        futures = {executor.submit(evaluate, d, float(spacing_m), float(height_m), options): k for k, d in todo}
+        futures = {
+            executor.submit(evaluate, d, float(spacing_m), float(height_m), options): k for k, d in todo
+        }
         for future in as_completed(futures):
             result = future.result()
             if not isinstance(result, DesignResult):

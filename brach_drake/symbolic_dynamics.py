@@ -91,7 +91,8 @@ class SymbolicSwingDynamics:
         plant.SetPositions(context, q)
         plant.SetVelocities(context, v)
         M = plant.CalcMassMatrix(context)
-        h = plant.CalcBiasTerm(context) - plant.CalcGravityGeneralizedForces(context)  # C + G of eq. (1)
+        C, tau_g = plant.CalcBiasTerm(context), plant.CalcGravityGeneralizedForces(context)
+        h = [C[i] - tau_g[i] for i in range(3)]  # C + G of eq. (1)
         names = {**{q[i]: f"q{i}" for i in range(3)}, **{v[i]: f"v{i}" for i in range(3)}}
         args = [f"q{i}" for i in range(3)] + [f"v{i}" for i in range(3)]
 

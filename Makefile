@@ -1,0 +1,33 @@
+# brach-drake: the two set-up commands are `make demo` and `make test`.
+PYTHON ?= python3
+VENV := .venv
+PY := $(VENV)/bin/python
+OUT ?= out
+STAMP := $(VENV)/.installed
+
+.PHONY: setup demo test lint firmware-test clean
+
+$(STAMP): pyproject.toml
+	$(PYTHON) -m venv $(VENV)
+	$(PY) -m pip install --quiet --upgrade pip
+	$(PY) -m pip install --quiet -e '.[test]'
+	touch $(STAMP)
+
+setup: $(STAMP)
+
+demo: setup
+	MPLBACKEND=Agg $(PY) diagrams/ladder.py --out $(OUT)
+
+firmware-test:
+	$(MAKE) -C embedded test
+
+test: setup
+	$(MAKE) firmware-test
+	$(PY) -m ruff check brach_drake diagrams tests benchmarks
+	MPLBACKEND=Agg $(PY) -m pytest -n 2 --durations=15
+
+lint: setup
+	$(PY) -m ruff check brach_drake diagrams tests benchmarks
+
+clean:
+	rm -rf $(VENV) $(OUT) embedded/build

@@ -1,0 +1,243 @@
+"""The paper's configuration-space controller u_config: a cascaded (position -> velocity) PID per shoulder.
+
+Paper, Sec. V-A:  u_i,config = PID(PID(q_i^d - q_i, theta_pos) + qdot_i^d - qdot_i, theta_vel),  i = 2, 3.
+
+The law, its defaults and its order of operations are the firmware's (``embedded/firmware/
+controller_defaults.h``); per actuated joint, with dt = 1 / rate:
+
+    e_q   = q_d - q
+    v_cmd = Kp_pos e_q + Ki_pos I_pos + Kd_pos (v_d - v)
+    e_v   = v_cmd + v_d - v
+    tau_u = Kp_vel e_v + Ki_vel I_vel + Kd_vel (e_v - e_v_prev) / dt  (+ u_ff) (+ u_add)
+    tau   = clamp(tau_u, -tau_max, tau_max)
+
+after which I_pos += e_q dt and I_vel += e_v dt, except (conditional-integration anti-windup) while
+|tau_u| > tau_max and the loop's error has the sign of tau_u; then |I| <= I_max. e_v_prev = e_v at the
+first sample (no derivative kick).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field, replace
+
+import numpy as np
+from pydrake.systems.framework import BasicVector, LeafSystem
+
+__all__ = ["PidGains", "CascadedPidParams", "CascadedPid", "PidLawState", "cascaded_pid_law"]
+
+
+def _check_gain(owner: str, name: str, value: float) -> None:
+    if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value) or value < 0:
+        raise ValueError(f"{owner}.{name} = {value!r}: must be a finite number >= 0")
+
+
+@dataclass(frozen=True)
+class PidGains:
+    """Gains of one PID loop, o = kp e + ki int(e) + kd de/dt.
+
+    Units for the position loop (output: velocity command, rad/s): kp 1/s, ki 1/s^2, kd 1 (acts on
+    v_d - v). For the velocity loop (output: torque, N m): kp N m s/rad, ki N m/rad, kd N m s^2/rad.
+    """
+
+    kp: float
+    ki: float = 0.0
+    kd: float = 0.0
+
+    def __post_init__(self) -> None:
+        for name in ("kp", "ki", "kd"):
+            _check_gain("PidGains", name, getattr(self, name))
+
+    def scaled(self, factor: float) -> PidGains:
+        """All three gains times ``factor`` (> 0)."""
+        if not (math.isfinite(factor) and factor > 0):
+            raise ValueError(f"PidGains.scaled(factor={factor!r}): factor must be a finite number > 0")
+        return PidGains(self.kp * factor, self.ki * factor, self.kd * factor)
+
+
+@dataclass(frozen=True)
+class CascadedPidParams:
+    """Parameters of :class:`CascadedPid`; the defaults equal ``embedded/firmware/controller_defaults.h``.
+
+    Attributes:
+        position: outer loop gains (``BD_PID_POS_*``).
+        velocity: inner loop gains (``BD_PID_VEL_*``).
+        rate_hz: sample rate of the law (``BD_CTRL_RATE_HZ``; the MCU's 1 kHz loop).
+        integrator_limit: |I| <= I_max for both loops' integrators (``BD_PID_I_MAX``; rad s and rad).
+        torque_limit_nm: |tau| <= tau_max (``BD_TAU_MAX``, the GM6020's continuous torque); None: no limit.
+        feedforward: add the plan's u* (input port ``u_feedforward``) before saturation (``BD_UFF_ENABLE``).
+        anti_windup: conditional integration while saturated (switch off only to study wind-up).
+    """
+
+    position: PidGains = field(default_factory=lambda: PidGains(20.0, 0.0, 0.0))
+    velocity: PidGains = field(default_factory=lambda: PidGains(1.0, 0.0, 0.0))
+    rate_hz: float = 1000.0
+    integrator_limit: float = 1.0
+    torque_limit_nm: float | None = 1.2
+    feedforward: bool = False
+    anti_windup: bool = True
+
+    def __post_init__(self) -> None:
+        for name in ("position", "velocity"):
+            if not isinstance(getattr(self, name), PidGains):
+                raise ValueError(f"CascadedPidParams.{name} = {getattr(self, name)!r}: must be a PidGains")
+        if not (isinstance(self.rate_hz, (int, float)) and math.isfinite(self.rate_hz) and self.rate_hz > 0):
+            raise ValueError(f"CascadedPidParams.rate_hz = {self.rate_hz!r}: must be a finite rate > 0 (Hz)")
+        if not (isinstance(self.integrator_limit, (int, float)) and self.integrator_limit >= 0
+                and not math.isnan(self.integrator_limit)):
+            raise ValueError(
+                f"CascadedPidParams.integrator_limit = {self.integrator_limit!r}: must be >= 0 (inf: no clamp)"
+            )
+        if self.torque_limit_nm is not None and not (
+            isinstance(self.torque_limit_nm, (int, float)) and self.torque_limit_nm > 0
+            and not math.isnan(self.torque_limit_nm)
+        ):
+            raise ValueError(
+                f"CascadedPidParams.torque_limit_nm = {self.torque_limit_nm!r}: must be > 0 (N m) or None (no limit)"
+            )
+
+    @property
+    def period_s(self) -> float:
+        return 1.0 / self.rate_hz
+
+    @property
+    def tau_max(self) -> float:
+        """The saturation bound (inf without a limit)."""
+        return math.inf if self.torque_limit_nm is None else float(self.torque_limit_nm)
+
+    def replace(self, **changes) -> CascadedPidParams:
+        return replace(self, **changes)
+
+    def scaled_for_inertia(self, inertia_ratio: float, torque_ratio: float | None = None) -> CascadedPidParams:
+        """Gains for a robot whose joint inertias are ``inertia_ratio`` times larger.
+
+        The outer loop's output is a velocity, so its gains are kept; the inner loop's gains (torque per
+        velocity error) scale with the inertia, which keeps both loops' bandwidths. The torque limit
+        scales with ``torque_ratio`` (default: the same ratio).
+        """
+        torque_ratio = inertia_ratio if torque_ratio is None else torque_ratio
+        limit = None if self.torque_limit_nm is None else self.torque_limit_nm * torque_ratio
+        return replace(self, velocity=self.velocity.scaled(inertia_ratio), torque_limit_nm=limit)
+
+
+@dataclass
+class PidLawState:
+    """The law's memory for both joints: integrators, previous velocity error, and whether it has run."""
+
+    i_pos: np.ndarray
+    i_vel: np.ndarray
+    e_v_prev: np.ndarray
+    started: bool = False
+
+    @classmethod
+    def zeros(cls) -> PidLawState:
+        return cls(np.zeros(2), np.zeros(2), np.zeros(2), False)
+
+
+def cascaded_pid_law(
+    params: CascadedPidParams, q_d, v_d, q, v, memory: PidLawState, u_add=None
+) -> tuple[np.ndarray, np.ndarray, PidLawState]:
+    """One sample of the cascaded PID for the two actuated joints.
+
+    Args:
+        q_d, v_d, q, v: desired and measured (q2, q3) and their rates (2-vectors, rad and rad/s).
+        memory: the law's state before the sample.
+        u_add: torque added before saturation (feedforward u_ff and/or alpha u_task), default 0.
+
+    Returns:
+        (tau, u_config, memory'): saturated command, the PID's own (unsaturated) torque, updated memory.
+    """
+    p, g_pos, g_vel = params, params.position, params.velocity
+    dt = p.period_s
+    e_q = np.asarray(q_d, float) - np.asarray(q, float)
+    rate_err = np.asarray(v_d, float) - np.asarray(v, float)
+    v_cmd = g_pos.kp * e_q + g_pos.ki * memory.i_pos + g_pos.kd * rate_err
+    e_v = v_cmd + rate_err
+    e_v_prev = memory.e_v_prev if memory.started else e_v
+    u_config = g_vel.kp * e_v + g_vel.ki * memory.i_vel + g_vel.kd * (e_v - e_v_prev) / dt
+    tau_u = u_config + (0.0 if u_add is None else np.asarray(u_add, float))
+    tau = np.clip(tau_u, -p.tau_max, p.tau_max)
+    saturated = np.abs(tau_u) > p.tau_max
+
+    def integrate(i, e):
+        hold = saturated & (np.sign(e) * np.sign(tau_u) > 0) if p.anti_windup else np.zeros(2, bool)
+        return np.clip(np.where(hold, i, i + e * dt), -p.integrator_limit, p.integrator_limit)
+
+    new = PidLawState(integrate(memory.i_pos, e_q), integrate(memory.i_vel, e_v), e_v, True)
+    return tau, u_config, new
+
+
+# Discrete state layout of CascadedPid.
+_I_POS, _I_VEL, _E_PREV, _STARTED, _TAU, _U_CFG = (slice(0, 2), slice(2, 4), slice(4, 6), 6, slice(7, 9),
+                                                    slice(9, 11))
+_NX = 11
+
+
+class CascadedPid(LeafSystem):
+    """Sampled cascaded PID for the shoulders q2, q3 (zero-order hold between samples).
+
+    Input ports:
+        ``state`` (6): the plant's x = [q1, q2, q3, v1, v2, v3] (or a sensor model's estimate of it).
+        ``q_desired`` (2): desired actuated joint angles [q2_d, q3_d] (rad); only the actuated joints are
+            inputs, q1 is not controllable by this loop.
+        ``v_desired`` (2): their desired rates (rad/s).
+        ``u_feedforward`` (2): the plan's u* (N m); declared only with ``params.feedforward``.
+        ``u_add`` (2): torque added before saturation (the tracking controller connects alpha u_task);
+            optional, zero when unconnected.
+    Output ports:
+        ``torque`` (2): the saturated command for the shoulder motors (N m), held between samples.
+        ``u_config`` (2): the PID's own torque (plus u_ff), before saturation (N m); for plots.
+
+    Discrete state (11): I_pos (2), I_vel (2), e_v_prev (2), started flag, torque (2), u_config (2).
+    The first sample is at t = 0.
+    """
+
+    def __init__(self, params: CascadedPidParams | None = None):
+        super().__init__()
+        self.params = params or CascadedPidParams()
+        if not isinstance(self.params, CascadedPidParams):
+            raise ValueError(f"CascadedPid(params={params!r}): params must be a CascadedPidParams")
+        self._state = self.DeclareVectorInputPort("state", 6)
+        self._q_d = self.DeclareVectorInputPort("q_desired", 2)
+        self._v_d = self.DeclareVectorInputPort("v_desired", 2)
+        self._u_ff = self.DeclareVectorInputPort("u_feedforward", 2) if self.params.feedforward else None
+        self._u_add = self.DeclareVectorInputPort("u_add", 2)
+        self._xd = self.DeclareDiscreteState(_NX)
+        self.DeclarePeriodicDiscreteUpdateEvent(self.params.period_s, 0.0, self._update)
+        ticket = {self.xd_ticket()}
+        self.DeclareVectorOutputPort("torque", BasicVector(2), self._calc_torque, prerequisites_of_calc=ticket)
+        self.DeclareVectorOutputPort("u_config", BasicVector(2), self._calc_u_config,
+                                     prerequisites_of_calc=ticket)
+
+    def _update(self, context, discrete_state) -> None:
+        xd = context.get_discrete_state(self._xd).get_value()
+        x = self._state.Eval(context)
+        if np.shape(x) != (6,):
+            raise ValueError(f"CascadedPid: state input has size {np.size(x)}, expected 6")
+        memory = PidLawState(xd[_I_POS].copy(), xd[_I_VEL].copy(), xd[_E_PREV].copy(), bool(xd[_STARTED]))
+        u_add = np.zeros(2)
+        if self._u_ff is not None:
+            u_add = u_add + self._u_ff.Eval(context)
+        if self._u_add.HasValue(context):
+            u_add = u_add + self._u_add.Eval(context)
+        tau, u_config, new = cascaded_pid_law(
+            self.params, self._q_d.Eval(context), self._v_d.Eval(context), x[1:3], x[4:6], memory, u_add
+        )
+        if self._u_ff is not None:
+            u_config = u_config + self._u_ff.Eval(context)
+        out = np.empty(_NX)
+        out[_I_POS], out[_I_VEL], out[_E_PREV], out[_STARTED] = new.i_pos, new.i_vel, new.e_v_prev, 1.0
+        out[_TAU], out[_U_CFG] = tau, u_config
+        discrete_state.get_mutable_vector(self._xd).SetFromVector(out)
+
+    def _calc_torque(self, context, output) -> None:
+        output.SetFromVector(context.get_discrete_state(self._xd).get_value()[_TAU])
+
+    def _calc_u_config(self, context, output) -> None:
+        output.SetFromVector(context.get_discrete_state(self._xd).get_value()[_U_CFG])
+
+    # -- convenience -----------------------------------------------------------------------------
+    def integrators(self, context) -> tuple[np.ndarray, np.ndarray]:
+        """(I_pos, I_vel) in ``context`` (this system's context)."""
+        xd = context.get_discrete_state(self._xd).get_value()
+        return xd[_I_POS].copy(), xd[_I_VEL].copy()

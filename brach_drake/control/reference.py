@@ -1,0 +1,152 @@
+"""Reference signals of one swing for the tracking controller, from a :class:`~brach_drake.planning.SwingPlan`.
+
+The references are the plan's forward pass through the model (paper, Sec. V-A): q_d, v_d (cubic Hermite),
+the plan's u* (zero-order hold) and the swing hand's p_d = FK(q_d), pdot_d, pddot_d. Before t = 0 and after
+the plan's end T they are clamped: positions (q_d, p_d) hold their end values and all rates and
+accelerations are zero (a held reference is at rest, so the PID's position and velocity loops agree); u*
+holds its last value.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+from pydrake.systems.framework import BasicVector, LeafSystem
+from pydrake.trajectories import PiecewisePolynomial
+
+from ..model import SwingModel
+
+__all__ = ["ReferenceTrajectories", "SwingReference"]
+
+
+def _rows(name: str, traj: PiecewisePolynomial, rows: int) -> PiecewisePolynomial:
+    if not isinstance(traj, PiecewisePolynomial) or traj.rows() != rows or traj.cols() != 1:
+        shape = (traj.rows(), traj.cols()) if isinstance(traj, PiecewisePolynomial) else type(traj).__name__
+        raise ValueError(f"ReferenceTrajectories.{name}: expected a PiecewisePolynomial with {rows} rows "
+                         f"and 1 column, got {shape}")
+    return traj
+
+
+@dataclass(frozen=True)
+class ReferenceTrajectories:
+    """The desired signals of one swing (SI units; hand coordinates world (x, z), holding bar at origin).
+
+    Attributes:
+        q (3 rows), v (3 rows): desired joint angles and rates; u (2 rows): the plan's u*;
+        p, pdot, pddot (2 rows each): the swing hand's desired position, velocity, acceleration.
+        target_bar: (2,) the bar the swing hand should catch at the end.
+    """
+
+    q: PiecewisePolynomial
+    v: PiecewisePolynomial
+    u: PiecewisePolynomial
+    p: PiecewisePolynomial
+    pdot: PiecewisePolynomial
+    pddot: PiecewisePolynomial
+    target_bar: np.ndarray
+
+    def __post_init__(self) -> None:
+        for name, rows in (("q", 3), ("v", 3), ("u", 2), ("p", 2), ("pdot", 2), ("pddot", 2)):
+            _rows(name, getattr(self, name), rows)
+        t0, t1 = self.q.start_time(), self.q.end_time()
+        if not (abs(t0) < 1e-12 and t1 > 0):
+            raise ValueError(f"ReferenceTrajectories: q must start at t = 0 and end at T > 0, got [{t0}, {t1}]")
+        object.__setattr__(self, "target_bar", np.asarray(self.target_bar, float).reshape(2))
+
+    @property
+    def duration_s(self) -> float:
+        return float(self.q.end_time())
+
+    @property
+    def x0(self) -> np.ndarray:
+        """The reference's initial state [q_d(0), v_d(0)]."""
+        return np.concatenate([self.q.value(0.0).ravel(), self.v.value(0.0).ravel()])
+
+    @classmethod
+    def from_plan(cls, plan) -> ReferenceTrajectories:
+        """From a :class:`~brach_drake.planning.SwingPlan` (its q_desired, v_desired, u_desired, hand refs)."""
+        p, pdot, pddot = plan.hand_references()
+        return cls(plan.q_desired(), plan.v_desired(), plan.u_desired(), p, pdot, pddot,
+                   np.array([plan.spacing_m, plan.height_m]))
+
+    @classmethod
+    def from_states(cls, model: SwingModel, t, x, u, target_bar=None) -> ReferenceTrajectories:
+        """From sampled states x (N+1, 6) and torques u (N or N+1, 2) of a trajectory of ``model``.
+
+        Joint accelerations come from the model's dynamics; the hand references from its kinematics.
+        ``target_bar`` defaults to the final hand position.
+        """
+        t, x, u = np.asarray(t, float), np.asarray(x, float), np.asarray(u, float)
+        if x.ndim != 2 or x.shape[1] != 6 or t.shape != (x.shape[0],):
+            raise ValueError(f"from_states: need t (N+1,) and x (N+1, 6), got {t.shape} and {x.shape}")
+        if u.shape == (x.shape[0] - 1, 2):
+            u = np.vstack([u, u[-1:]])
+        if u.shape != (x.shape[0], 2):
+            raise ValueError(f"from_states: u must be (N, 2) or (N+1, 2), got {u.shape}")
+        qdd = np.array([model.accelerations(xi[:3], xi[3:], ui) for xi, ui in zip(x, u)])
+        p = np.array([model.hand_position(xi[:3]) for xi in x])
+        J = np.array([model.hand_jacobian(xi[:3]) for xi in x])
+        pdot = np.einsum("nij,nj->ni", J, x[:, 3:])
+        pddot = np.einsum("nij,nj->ni", J, qdd) + np.array(
+            [model.hand_jacobian_dot_times_v(xi[:3], xi[3:]) for xi in x])
+        bar = p[-1] if target_bar is None else target_bar
+        return cls(
+            PiecewisePolynomial.CubicHermite(t, x[:, :3].T, x[:, 3:].T),
+            PiecewisePolynomial.CubicHermite(t, x[:, 3:].T, qdd.T),
+            PiecewisePolynomial.ZeroOrderHold(t, u.T),
+            PiecewisePolynomial.CubicHermite(t, p.T, pdot.T),
+            PiecewisePolynomial.CubicHermite(t, pdot.T, pddot.T),
+            PiecewisePolynomial.FirstOrderHold(t, pddot.T),
+            bar,
+        )
+
+    def at(self, t: float) -> dict[str, np.ndarray]:
+        """All signals at time ``t`` with the clamping rule of the module docstring."""
+        T = self.duration_s
+        tc = min(max(float(t), 0.0), T)
+        inside = 0.0 <= t <= T
+        rate = 1.0 if inside else 0.0
+        return {
+            "q": self.q.value(tc).ravel(),
+            "v": rate * self.v.value(tc).ravel(),
+            "u": self.u.value(tc).ravel(),
+            "p": self.p.value(tc).ravel(),
+            "pdot": rate * self.pdot.value(tc).ravel(),
+            "pddot": rate * self.pddot.value(tc).ravel(),
+        }
+
+    def sample(self, t) -> dict[str, np.ndarray]:
+        """:meth:`at` for an array of times: each entry (len(t), n)."""
+        rows = [self.at(ti) for ti in np.asarray(t, float)]
+        return {k: np.array([r[k] for r in rows]) for k in rows[0]}
+
+
+class SwingReference(LeafSystem):
+    """Source of a swing's references (clamped outside [0, T]; see the module docstring).
+
+    Output ports: ``q_desired`` (2: q2, q3), ``v_desired`` (2), ``x_desired`` (6: all of [q, v]),
+    ``u_desired`` (2: u*), ``p_desired``, ``pdot_desired``, ``pddot_desired`` (2 each: hand x, z).
+    """
+
+    def __init__(self, reference: ReferenceTrajectories):
+        super().__init__()
+        if not isinstance(reference, ReferenceTrajectories):
+            reference = ReferenceTrajectories.from_plan(reference)
+        self.reference = reference
+        ticket = {self.time_ticket()}
+        for name, key, sl in (
+            ("q_desired", "q", slice(1, 3)), ("v_desired", "v", slice(1, 3)), ("x_desired", "x", None),
+            ("u_desired", "u", None), ("p_desired", "p", None), ("pdot_desired", "pdot", None),
+            ("pddot_desired", "pddot", None),
+        ):
+            n = 6 if key == "x" else (2 if sl is not None or key in ("u", "p", "pdot", "pddot") else 3)
+            self.DeclareVectorOutputPort(name, BasicVector(n), self._make_calc(key, sl),
+                                         prerequisites_of_calc=ticket)
+
+    def _make_calc(self, key, sl):
+        def calc(context, output):
+            r = self.reference.at(context.get_time())
+            value = np.concatenate([r["q"], r["v"]]) if key == "x" else r[key]
+            output.SetFromVector(value if sl is None else value[sl])
+        return calc

@@ -1,0 +1,270 @@
+"""Disturbances and sensor/actuator imperfections, as small systems placed around the plant.
+
+* :class:`SpatialForceDisturbance` pushes a body of a MultibodyPlant at a point with world forces during
+  time windows (connect to ``plant.get_applied_spatial_force_input_port()``); by default the swing hand
+  (body ``arm_right`` at the origin of frame ``hand_right``). :func:`random_pushes` draws a seeded schedule.
+* :class:`EncoderQuantizer`, :class:`SensorNoise` sit between the plant's state and the controller;
+  :func:`add_sensor_chain` inserts them, :func:`add_actuator_delay` puts a sampled delay between the
+  controller and the actuation input.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+from typing import List
+
+import numpy as np
+from pydrake.multibody.math import SpatialForce
+from pydrake.multibody.plant import ExternallyAppliedSpatialForce, MultibodyPlant
+from pydrake.systems.framework import AbstractValue, BasicVector, DiagramBuilder, InputPort, LeafSystem, OutputPort
+from pydrake.systems.primitives import DiscreteTimeDelay
+
+__all__ = [
+    "Push", "random_pushes", "SpatialForceDisturbance", "EncoderQuantizer", "SensorNoise", "SensorOptions",
+    "add_sensor_chain", "add_actuator_delay", "GM6020_COUNTS_PER_REV",
+]
+
+GM6020_COUNTS_PER_REV = 8192
+"""The GM6020's absolute encoder: 13 bit per mechanical revolution."""
+
+
+@dataclass(frozen=True)
+class Push:
+    """A constant world force (N) on a body point during [start_s, start_s + duration_s).
+
+    Attributes:
+        start_s, duration_s: the window (s; duration > 0).
+        force_n: world force (fx, fy, fz); the paper's planar robot uses fx, fz.
+        body: name of the body pushed; point_m: the point in that body's frame, or None for the origin of
+            the frame ``frame`` (default: the swing hand's gripper centre).
+    """
+
+    start_s: float
+    duration_s: float
+    force_n: tuple[float, float, float]
+    body: str = "arm_right"
+    frame: str | None = "hand_right"
+    point_m: tuple[float, float, float] | None = None
+
+    def __post_init__(self) -> None:
+        if not (math.isfinite(self.start_s) and math.isfinite(self.duration_s) and self.duration_s > 0):
+            raise ValueError(f"Push(start_s={self.start_s!r}, duration_s={self.duration_s!r}): need a finite "
+                             "start and a finite duration > 0 (s)")
+        f = np.asarray(self.force_n, float)
+        if f.shape != (3,) or not np.all(np.isfinite(f)):
+            raise ValueError(f"Push.force_n = {self.force_n!r}: must be a finite world force (fx, fy, fz) in N")
+        object.__setattr__(self, "force_n", tuple(float(c) for c in f))
+        if self.point_m is not None:
+            p = np.asarray(self.point_m, float)
+            if p.shape != (3,) or not np.all(np.isfinite(p)):
+                raise ValueError(f"Push.point_m = {self.point_m!r}: must be a finite point (x, y, z) in m")
+            object.__setattr__(self, "point_m", tuple(float(c) for c in p))
+
+    @property
+    def end_s(self) -> float:
+        return self.start_s + self.duration_s
+
+    def active(self, t: float) -> bool:
+        return self.start_s <= t < self.end_s
+
+
+def random_pushes(
+    seed: int,
+    horizon_s: float,
+    count: int = 1,
+    force_range_n: tuple[float, float] = (5.0, 20.0),
+    duration_range_s: tuple[float, float] = (0.05, 0.1),
+    body: str = "arm_right",
+    frame: str | None = "hand_right",
+) -> tuple[Push, ...]:
+    """``count`` pushes at uniform random times in [0, horizon - duration), random in-plane directions and
+    magnitudes uniform in ``force_range_n``; reproducible from ``seed``."""
+    if count < 0 or not horizon_s > 0:
+        raise ValueError(f"random_pushes(count={count}, horizon_s={horizon_s}): need count >= 0, horizon > 0")
+    lo, hi = force_range_n
+    dlo, dhi = duration_range_s
+    if not (0 <= lo <= hi and 0 < dlo <= dhi < horizon_s):
+        raise ValueError(f"random_pushes: need 0 <= force_range_n[0] <= [1] (got {force_range_n}) and "
+                         f"0 < duration_range_s[0] <= [1] < horizon (got {duration_range_s})")
+    rng = np.random.default_rng(seed)
+    pushes = []
+    for _ in range(count):
+        duration = rng.uniform(dlo, dhi)
+        start = rng.uniform(0.0, horizon_s - duration)
+        angle = rng.uniform(0.0, 2.0 * math.pi)
+        magnitude = rng.uniform(lo, hi)
+        force = (magnitude * math.cos(angle), 0.0, magnitude * math.sin(angle))
+        pushes.append(Push(start, duration, force, body, frame))
+    return tuple(pushes)
+
+
+class SpatialForceDisturbance(LeafSystem):
+    """Output ``spatial_forces``: the list of ExternallyAppliedSpatialForce of the pushes active at t.
+
+    Resolves body and point names against ``plant`` (finalized) at construction, so a wrong name fails
+    early with the names that exist.
+    """
+
+    def __init__(self, plant: MultibodyPlant, pushes):
+        super().__init__()
+        if not plant.is_finalized():
+            raise ValueError("SpatialForceDisturbance: finalize the plant first")
+        self.pushes = tuple(pushes)
+        self._resolved = []
+        for push in self.pushes:
+            if not isinstance(push, Push):
+                raise ValueError(f"SpatialForceDisturbance: {push!r} is not a Push")
+            if not plant.HasBodyNamed(push.body):
+                names = [plant.get_body(i).name() for i in plant.GetBodyIndices(plant.GetModelInstanceByName(
+                    "brachiation_robot"))] if plant.HasModelInstanceNamed("brachiation_robot") else []
+                raise ValueError(f"Push.body = {push.body!r}: no such body in the plant (bodies: {names})")
+            body = plant.GetBodyByName(push.body)
+            if push.point_m is not None:
+                p_BoBq_B = np.asarray(push.point_m)
+            elif push.frame is not None:
+                if not plant.HasFrameNamed(push.frame):
+                    raise ValueError(f"Push.frame = {push.frame!r}: no such frame in the plant")
+                frame = plant.GetFrameByName(push.frame)
+                if frame.body().index() != body.index():
+                    raise ValueError(f"Push.frame = {push.frame!r} is on body {frame.body().name()!r}, "
+                                     f"not on Push.body = {push.body!r}")
+                p_BoBq_B = frame.GetFixedPoseInBodyFrame().translation()
+            else:
+                p_BoBq_B = np.zeros(3)
+            self._resolved.append((body.index(), np.array(p_BoBq_B, float), np.array(push.force_n)))
+        self.DeclareAbstractOutputPort(
+            "spatial_forces", lambda: AbstractValue.Make(List[ExternallyAppliedSpatialForce]()), self._calc,
+            prerequisites_of_calc={self.time_ticket()},
+        )
+
+    def forces_at(self, t: float) -> list:
+        out = []
+        for push, (index, p, f) in zip(self.pushes, self._resolved):
+            if push.active(t):
+                force = ExternallyAppliedSpatialForce()
+                force.body_index = index
+                force.p_BoBq_B = p
+                force.F_Bq_W = SpatialForce(np.zeros(3), f)
+                out.append(force)
+        return out
+
+    def _calc(self, context, output) -> None:
+        output.set_value(self.forces_at(context.get_time()))
+
+
+class EncoderQuantizer(LeafSystem):
+    """Rounds the joint angles of a state [q, v] to whole encoder counts (velocities pass through).
+
+    ``counts_per_rev`` (default the GM6020's 8192) and which angles are quantized (default all three; on
+    the robot the passive wrist angle is estimated, not read from an encoder, so exclude it if wanted).
+    """
+
+    def __init__(self, counts_per_rev: int = GM6020_COUNTS_PER_REV, num_positions: int = 3,
+                 joints: tuple[int, ...] | None = None):
+        super().__init__()
+        if not (isinstance(counts_per_rev, (int, np.integer)) and counts_per_rev > 0):
+            raise ValueError(f"EncoderQuantizer(counts_per_rev={counts_per_rev!r}): must be an integer > 0")
+        joints = tuple(range(num_positions)) if joints is None else tuple(joints)
+        if any(not 0 <= j < num_positions for j in joints):
+            raise ValueError(f"EncoderQuantizer(joints={joints}): indices must be in [0, {num_positions})")
+        self.resolution_rad = 2.0 * math.pi / counts_per_rev
+        self._joints = list(joints)
+        n = 2 * num_positions
+        self._in = self.DeclareVectorInputPort("state", n)
+        self.DeclareVectorOutputPort("state_measured", BasicVector(n), self._calc)
+
+    def _calc(self, context, output) -> None:
+        x = np.array(self._in.Eval(context), float)
+        x[self._joints] = self.resolution_rad * np.round(x[self._joints] / self.resolution_rad)
+        output.SetFromVector(x)
+
+
+class SensorNoise(LeafSystem):
+    """Adds zero-mean Gaussian noise to a vector, redrawn every ``period_s`` (held in between).
+
+    Sample k's noise is a pure function of (seed, k), so runs are reproducible and no generator state is
+    kept outside the context.
+    """
+
+    def __init__(self, std, seed: int, period_s: float = 1e-3):
+        super().__init__()
+        self.std = np.asarray(std, float).ravel()
+        if self.std.size == 0 or not np.all(np.isfinite(self.std)) or np.any(self.std < 0):
+            raise ValueError(f"SensorNoise(std={std!r}): need a vector of finite standard deviations >= 0")
+        if not period_s > 0:
+            raise ValueError(f"SensorNoise(period_s={period_s!r}): must be > 0 (s)")
+        self.seed, self.period_s = int(seed), float(period_s)
+        n = self.std.size
+        self._in = self.DeclareVectorInputPort("in", n)
+        self.DeclareVectorOutputPort("out", BasicVector(n), self._calc)
+
+    def noise(self, t: float) -> np.ndarray:
+        k = int(math.floor(t / self.period_s + 1e-9))
+        return self.std * np.random.default_rng([self.seed, max(k, 0)]).standard_normal(self.std.size)
+
+    def _calc(self, context, output) -> None:
+        output.SetFromVector(self._in.Eval(context) + self.noise(context.get_time()))
+
+
+@dataclass(frozen=True)
+class SensorOptions:
+    """Imperfections of the controller's inputs and outputs, as on the real robot.
+
+    Attributes:
+        counts_per_rev: encoder quantization of the joint angles (None: exact angles).
+        quantized_joints: which of q1, q2, q3 are quantized.
+        noise_std_rad, noise_std_radps: Gaussian noise on angles and rates (0: none), seeded by ``seed``.
+        actuator_delay_s: transport delay of the torque command (0: none), a whole number of ``period_s``.
+        period_s: sample period of noise and delay (the controller's).
+    """
+
+    counts_per_rev: int | None = None
+    quantized_joints: tuple[int, ...] = (0, 1, 2)
+    noise_std_rad: float = 0.0
+    noise_std_radps: float = 0.0
+    actuator_delay_s: float = 0.0
+    seed: int = 0
+    period_s: float = 1e-3
+    extra: dict = field(default_factory=dict, compare=False)
+
+    def __post_init__(self) -> None:
+        if self.actuator_delay_s < 0 or not math.isfinite(self.actuator_delay_s):
+            raise ValueError(f"SensorOptions.actuator_delay_s = {self.actuator_delay_s!r}: must be >= 0 (s)")
+        steps = self.actuator_delay_s / self.period_s
+        if abs(steps - round(steps)) > 1e-6:
+            raise ValueError(f"SensorOptions.actuator_delay_s = {self.actuator_delay_s!r}: must be a whole "
+                             f"number of periods of {self.period_s} s")
+        if self.noise_std_rad < 0 or self.noise_std_radps < 0:
+            raise ValueError("SensorOptions: noise standard deviations must be >= 0")
+
+    @property
+    def delay_steps(self) -> int:
+        return int(round(self.actuator_delay_s / self.period_s))
+
+
+def add_sensor_chain(builder: DiagramBuilder, state_port: OutputPort, options: SensorOptions) -> OutputPort:
+    """Insert quantization and noise after ``state_port`` (size 6); returns the port the controller reads."""
+    port = state_port
+    if options.counts_per_rev is not None:
+        q = builder.AddNamedSystem("encoder_quantizer", EncoderQuantizer(options.counts_per_rev, 3,
+                                                                         options.quantized_joints))
+        builder.Connect(port, q.get_input_port())
+        port = q.get_output_port()
+    if options.noise_std_rad > 0 or options.noise_std_radps > 0:
+        std = [options.noise_std_rad] * 3 + [options.noise_std_radps] * 3
+        n = builder.AddNamedSystem("sensor_noise", SensorNoise(std, options.seed, options.period_s))
+        builder.Connect(port, n.get_input_port())
+        port = n.get_output_port()
+    return port
+
+
+def add_actuator_delay(builder: DiagramBuilder, actuation_port: InputPort, options: SensorOptions,
+                       size: int = 2) -> InputPort:
+    """Put a sampled ``options.actuator_delay_s`` delay before ``actuation_port``; returns the port the
+    controller should drive (``actuation_port`` itself without delay)."""
+    if options.delay_steps == 0:
+        return actuation_port
+    delay = builder.AddNamedSystem("actuator_delay", DiscreteTimeDelay(options.period_s, options.delay_steps, size))
+    builder.Connect(delay.get_output_port(), actuation_port)
+    return delay.get_input_port()

@@ -1,0 +1,110 @@
+/* Firmware core: protocol handling, mode machine, safety rules, controller. No HAL calls: main.c feeds it
+ * received bytes and sensor readings each 1 ms tick and takes actuator commands and bytes to send. */
+#ifndef BD_FIRMWARE_H
+#define BD_FIRMWARE_H
+
+#include <stddef.h>
+#include <stdint.h>
+
+#include "control.h"
+#include "estimator.h"
+#include "hal.h"
+#include "protocol.h"
+#include "traj.h"
+
+enum bd_mode { BD_MODE_IDLE = 0, BD_MODE_HOMING = 1, BD_MODE_READY = 2, BD_MODE_SWING = 3, BD_MODE_HOLD = 4,
+               BD_MODE_FAULT = 5 };
+enum bd_gripper_state { BD_GRIP_OPEN = 0, BD_GRIP_CLOSED = 1, BD_GRIP_OPENING = 2, BD_GRIP_CLOSING = 3 };
+
+/* fault bits (telemetry fault_flags, latched until CLEAR_FAULT) */
+#define BD_FAULT_LINK_LOST (1u << 0)
+#define BD_FAULT_SENSOR (1u << 1)
+#define BD_FAULT_MOTOR_FEEDBACK (1u << 2)
+#define BD_FAULT_OVER_TEMP (1u << 3)
+#define BD_FAULT_STATE_RANGE (1u << 4)
+#define BD_FAULT_TRACKING (1u << 5)
+#define BD_FAULT_RESET (1u << 6)
+#define BD_FAULT_CONTROL_NAN (1u << 7)
+/* faults a running swing rides out (it completes its catch first); the others stop it at once */
+#define BD_FAULT_DEFERRABLE (BD_FAULT_LINK_LOST | BD_FAULT_TRACKING)
+
+/* telemetry flags */
+#define BD_TFLAG_SESSION 0x01u
+#define BD_TFLAG_TRAJ_VALID 0x02u
+#define BD_TFLAG_RAMP 0x04u
+#define BD_TFLAG_MOTORS 0x08u
+#define BD_TFLAG_UFF 0x10u
+#define BD_TFLAG_FAULT_PENDING 0x20u
+
+/* event codes (besides fault bit numbers 0..15) */
+#define BD_EVT_HOMING_DONE 32
+#define BD_EVT_SWING_STARTED 33
+#define BD_EVT_CATCH_COMMANDED 34
+#define BD_EVT_SWING_DONE 35
+#define BD_EVT_STOPPED 36
+#define BD_EVT_FAULT_CLEARED 37
+
+#define BD_TX_RING 2048
+#define BD_TELEMETRY_PERIOD_MS_DEFAULT 10
+#define BD_LINK_TIMEOUT_MS_DEFAULT 500
+#define BD_RAMP_MS 200
+#define BD_GRIPPER_MOVE_MS 100
+#define BD_TRACKING_LIMIT_RAD 1.0f
+#define BD_TRACKING_TIME_MS 200
+#define BD_STATE_Q_LIMIT_RAD 12.6f
+#define BD_STATE_V_LIMIT_RADPS 50.0f
+#define BD_TEMP_LIMIT_C 80.0f
+
+typedef struct {
+    /* session and protocol */
+    uint8_t session, last_seq, tx_seq;
+    bd_rx_t rx;
+    uint8_t last_reply[BD_MAX_FRAME_ENCODED + 1];
+    size_t last_reply_len;
+    uint8_t tx[BD_TX_RING];
+    size_t tx_head, tx_tail, tx_count;
+    uint32_t tx_total;
+    uint16_t tx_dropped, rx_errors;
+    uint16_t telemetry_period_ms, link_timeout_ms;
+    uint32_t last_rx_tick;
+    uint8_t reset_cause;
+    uint32_t boot_count;
+    /* time */
+    uint32_t tick;
+    float dt;
+    /* modes */
+    uint8_t mode;
+    uint16_t faults;       /* latched */
+    uint8_t fault_pending; /* a deferrable fault during a swing */
+    uint8_t stop_after_swing;
+    uint8_t holding_hand, swing_hand;
+    float hold_target[2];
+    float homing_start[2], homing_goal[2], homing_T, homing_t;
+    float swing_t, swing_T, alpha, catch_lead;
+    uint8_t catch_sent;
+    uint32_t tracking_bad_ms;
+    /* torque ramp to zero */
+    uint8_t ramp_active;
+    uint32_t ramp_left;
+    float ramp_from[2];
+    /* grippers */
+    uint8_t grip_cmd[2];
+    uint16_t grip_timer[2];
+    /* estimation and control */
+    bd_est_t est;
+    float q[3], v[3];
+    float tau[2];       /* joint torques tau2, tau3 last applied */
+    bd_pid_params_t pid;
+    bd_pid_state_t pid_state[2];
+    bd_robot_t robot;
+    bd_iol_params_t iol;
+    bd_traj_t traj;
+} bd_fw_t;
+
+void bd_fw_init(bd_fw_t *fw, uint8_t reset_cause, uint32_t boot_count);
+void bd_fw_rx(bd_fw_t *fw, const uint8_t *data, size_t n);
+void bd_fw_step(bd_fw_t *fw, const bd_sensors_t *s, bd_actuators_t *a);
+size_t bd_fw_tx_pop(bd_fw_t *fw, uint8_t *out, size_t max);
+uint8_t bd_fw_gripper_state(const bd_fw_t *fw, int hand);
+
+#endif

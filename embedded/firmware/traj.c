@@ -1,0 +1,154 @@
+#include "traj.h"
+
+#include <math.h>
+#include <string.h>
+
+void bd_traj_reset(bd_traj_t *t)
+{
+    t->n_expected = t->n_received = 0;
+    t->crc = 0xFFFF;
+    t->flags = 0;
+    t->uploading = t->valid = 0;
+    t->cursor = 0;
+}
+
+int bd_traj_begin(bd_traj_t *t, uint16_t n_points, uint8_t flags, uint32_t *detail)
+{
+    if (n_points < 2 || n_points > BD_TRAJ_MAX_POINTS) {
+        *detail = BD_TRAJ_MAX_POINTS;
+        return BD_ERR_TOO_MANY_POINTS;
+    }
+    if (flags & ~1u) {
+        *detail = 1;
+        return BD_ERR_RANGE;
+    }
+    bd_traj_reset(t);
+    t->n_expected = n_points;
+    t->flags = flags;
+    t->uploading = 1;
+    return BD_ERR_OK;
+}
+
+static const struct { int first, count; float limit; } k_limits[] = {
+    {BD_P_Q, 3, BD_TRAJ_Q_MAX_RAD},   {BD_P_V, 3, BD_TRAJ_V_MAX_RADPS},      {BD_P_P, 2, BD_TRAJ_P_MAX_M},
+    {BD_P_PD, 2, BD_TRAJ_PDOT_MAX_MPS}, {BD_P_PDD, 2, BD_TRAJ_PDDOT_MAX_MPS2}, {BD_P_UFF, 2, BD_TRAJ_UFF_MAX_NM},
+};
+
+int bd_point_check(const bd_point_t *p, const bd_point_t *prev, uint32_t *field)
+{
+    for (int j = 0; j < BD_POINT_FLOATS; j++)
+        if (!isfinite(p->v[j])) {
+            *field = (uint32_t)j;
+            return BD_ERR_NOT_FINITE;
+        }
+    *field = 0;
+    if (prev == NULL ? p->v[0] != 0.0f : !(p->v[0] > prev->v[0])) return BD_ERR_TIME_ORDER;
+    if (p->v[0] > BD_TRAJ_T_MAX_S) return BD_ERR_RANGE;
+    for (size_t k = 0; k < sizeof k_limits / sizeof k_limits[0]; k++)
+        for (int j = k_limits[k].first; j < k_limits[k].first + k_limits[k].count; j++)
+            if (fabsf(p->v[j]) > k_limits[k].limit) {
+                *field = (uint32_t)j;
+                return BD_ERR_RANGE;
+            }
+    return BD_ERR_OK;
+}
+
+static uint16_t crc_point(uint16_t crc, const bd_point_t *p)
+{
+    uint8_t b[BD_POINT_SIZE];
+    for (int j = 0; j < BD_POINT_FLOATS; j++) {
+        uint32_t u;
+        memcpy(&u, &p->v[j], 4);
+        b[4 * j] = (uint8_t)u;
+        b[4 * j + 1] = (uint8_t)(u >> 8);
+        b[4 * j + 2] = (uint8_t)(u >> 16);
+        b[4 * j + 3] = (uint8_t)(u >> 24);
+    }
+    return bd_crc16(b, sizeof b, crc);
+}
+
+int bd_traj_chunk(bd_traj_t *t, uint16_t first, uint8_t count, const bd_point_t *pts, uint32_t *detail)
+{
+    if (!t->uploading) {
+        *detail = 0;
+        return BD_ERR_NO_TRAJECTORY;
+    }
+    if (count < 1 || count > BD_MAX_CHUNK_POINTS || (uint32_t)first + count > t->n_expected) {
+        *detail = t->n_expected;
+        return BD_ERR_RANGE;
+    }
+    if (first > t->n_received) {
+        *detail = t->n_received;
+        return BD_ERR_CHUNK_ORDER;
+    }
+    if ((uint32_t)first + count <= t->n_received) { /* a resend of stored points: fine if identical */
+        if (memcmp(&t->pts[first], pts, (size_t)count * sizeof(bd_point_t)) == 0) return BD_ERR_OK;
+        *detail = t->n_received;
+        return BD_ERR_CHUNK_ORDER;
+    }
+    if (first != t->n_received) { /* partial overlap */
+        *detail = t->n_received;
+        return BD_ERR_CHUNK_ORDER;
+    }
+    for (int i = 0; i < count; i++) {
+        uint32_t field;
+        const bd_point_t *prev = (first + i == 0) ? NULL : (i == 0 ? &t->pts[first - 1] : &pts[i - 1]);
+        int err = bd_point_check(&pts[i], prev, &field);
+        if (err != BD_ERR_OK) {
+            *detail = (uint32_t)(first + i);
+            return err;
+        }
+    }
+    for (int i = 0; i < count; i++) {
+        t->pts[first + i] = pts[i];
+        t->crc = crc_point(t->crc, &pts[i]);
+    }
+    t->n_received = (uint16_t)(first + count);
+    return BD_ERR_OK;
+}
+
+int bd_traj_end(bd_traj_t *t, uint16_t n_points, uint16_t crc, uint32_t *detail)
+{
+    if (!t->uploading) {
+        *detail = 0;
+        return BD_ERR_NO_TRAJECTORY;
+    }
+    if (n_points != t->n_expected || t->n_received != t->n_expected) {
+        *detail = t->n_received;
+        return BD_ERR_INCOMPLETE;
+    }
+    if (crc != t->crc) {
+        *detail = t->crc;
+        return BD_ERR_TRAJ_CRC;
+    }
+    t->uploading = 0;
+    t->valid = 1;
+    t->cursor = 0;
+    return BD_ERR_OK;
+}
+
+float bd_traj_duration(const bd_traj_t *t)
+{
+    return t->n_expected ? t->pts[t->n_expected - 1].v[0] : 0.0f;
+}
+
+void bd_traj_sample(bd_traj_t *t, float s, bd_point_t *out)
+{
+    uint16_t n = t->n_expected;
+    if (n == 0) {
+        memset(out, 0, sizeof *out);
+        return;
+    }
+    if (t->cursor >= n || (t->cursor > 0 && t->pts[t->cursor].v[0] > s)) t->cursor = 0;
+    while (t->cursor + 1 < n && t->pts[t->cursor + 1].v[0] <= s) t->cursor++;
+    const bd_point_t *a = &t->pts[t->cursor];
+    if (t->cursor + 1 >= n || s <= a->v[0]) {
+        *out = *a;
+        out->v[0] = s;
+        return;
+    }
+    const bd_point_t *b = &t->pts[t->cursor + 1];
+    float w = (s - a->v[0]) / (b->v[0] - a->v[0]);
+    for (int j = 1; j < BD_POINT_FLOATS; j++) out->v[j] = a->v[j] + w * (b->v[j] - a->v[j]);
+    out->v[0] = s;
+}

@@ -1,0 +1,33 @@
+/* Trajectory buffer: chunked upload with validation, then linear interpolation in time. */
+#ifndef BD_TRAJ_H
+#define BD_TRAJ_H
+
+#include <stdint.h>
+
+#include "protocol.h"
+
+enum { BD_P_T = 0, BD_P_Q = 1, BD_P_V = 4, BD_P_P = 7, BD_P_PD = 9, BD_P_PDD = 11, BD_P_UFF = 13 };
+
+typedef struct {
+    bd_point_t pts[BD_TRAJ_MAX_POINTS];
+    uint16_t n_expected, n_received;
+    uint16_t crc; /* running CRC-16 of the received points in wire format */
+    uint8_t flags;
+    uint8_t uploading, valid;
+    uint16_t cursor;
+} bd_traj_t;
+
+void bd_traj_reset(bd_traj_t *t);
+/* each returns a bd_error; *detail gets the NACK detail */
+int bd_traj_begin(bd_traj_t *t, uint16_t n_points, uint8_t flags, uint32_t *detail);
+int bd_traj_chunk(bd_traj_t *t, uint16_t first, uint8_t count, const bd_point_t *pts, uint32_t *detail);
+int bd_traj_end(bd_traj_t *t, uint16_t n_points, uint16_t crc, uint32_t *detail);
+/* check one point against the limits (and its predecessor's time, prev may be NULL); returns bd_error and
+ * sets *field to the offending field index */
+int bd_point_check(const bd_point_t *p, const bd_point_t *prev, uint32_t *field);
+
+float bd_traj_duration(const bd_traj_t *t);
+/* linear interpolation at time s (clamped to [0, T]); advances the cursor monotonically when possible */
+void bd_traj_sample(bd_traj_t *t, float s, bd_point_t *out);
+
+#endif

@@ -1,0 +1,158 @@
+"""The paper's swing problem: derivatives, the optimal plan, references, persistence and bad input."""
+
+import numpy as np
+import pytest
+
+from brach_drake.kinematics import hand_position
+from brach_drake.model import SwingModel
+from brach_drake.params import PAPER_ROBOT
+from brach_drake.planning import PAPER_SWING_TIME_S, EulerSwingDynamics, SwingPlan, plan_swing
+
+
+@pytest.fixture(scope="module")
+def paper_plan() -> SwingPlan:
+    return plan_swing(PAPER_ROBOT, 0.4, duration_s=PAPER_SWING_TIME_S)
+
+
+def _random_states(n, seed=3):
+    rng = np.random.default_rng(seed)
+    x = np.column_stack([rng.uniform(-np.pi, np.pi, (n, 3)), rng.normal(0, 3, (n, 3))])
+    return x, rng.normal(0, 1, (n, 2))
+
+
+def test_autodiff_jacobians_of_discrete_dynamics_match_central_differences():
+    dyn = EulerSwingDynamics(PAPER_ROBOT, 0.0022, derivatives="autodiff")
+    x, u = _random_states(4)
+    A, B = dyn.linearize(x, u)
+    h = 1e-6
+    for i in range(len(x)):
+        for j in range(6):
+            e = np.zeros(6)
+            e[j] = h
+            fd = (dyn.step(x[i:i + 1] + e, u[i:i + 1])[0] - dyn.step(x[i:i + 1] - e, u[i:i + 1])[0]) / (2 * h)
+            np.testing.assert_allclose(A[i, :, j], fd, atol=1e-7)
+        for j in range(2):
+            e = np.zeros(2)
+            e[j] = h
+            fd = (dyn.step(x[i:i + 1], u[i:i + 1] + e)[0] - dyn.step(x[i:i + 1], u[i:i + 1] - e)[0]) / (2 * h)
+            np.testing.assert_allclose(B[i, :, j], fd, atol=1e-7)
+
+
+def test_compiled_symbolic_path_equals_autodiff_path():
+    x, u = _random_states(20, seed=11)
+    A_ad, B_ad = EulerSwingDynamics(PAPER_ROBOT, 0.002, derivatives="autodiff").linearize(x, u)
+    dyn = EulerSwingDynamics(PAPER_ROBOT, 0.002, derivatives="symbolic")
+    A_s, B_s = dyn.linearize(x, u)
+    np.testing.assert_allclose(A_s, A_ad, rtol=1e-10, atol=1e-10)
+    np.testing.assert_allclose(B_s, B_ad, rtol=1e-10, atol=1e-10)
+    model = SwingModel(PAPER_ROBOT)
+    stepped = dyn.step(x, u)
+    for i in range(len(x)):
+        np.testing.assert_allclose(stepped[i], x[i] + 0.002 * model.dynamics(x[i], u[i]), rtol=1e-12, atol=1e-12)
+
+
+def test_paper_problem_reaches_the_next_bar(paper_plan):
+    p = paper_plan
+    assert p.converged, p.reason
+    assert p.iterations <= 30  # the paper: most problems within 30 iterations
+    assert p.final_hand_error_m < 0.01
+    np.testing.assert_allclose(p.hand_path[-1], [0.4, 0.0], atol=0.01)
+    # Same order as the paper's costs (2640 -> 1.14); the model differences are discussed in docs/planning.md.
+    assert 1000 < p.initial_cost < 4000
+    assert p.final_cost < 1.14
+    # The swing arm passes below the body: q3 runs continuously from 2 theta - 2 pi to -2 theta.
+    assert p.x[0, 2] < -np.pi and abs(p.x[-1, 2] - p.qT[2]) < 0.05
+    arm = p.x[:, 0] + p.x[:, 1] + p.x[:, 2] + np.pi  # swing arm's absolute angle, 0 = pointing down
+    assert arm.min() < 0 < arm.max()
+
+
+def test_cost_never_increases_and_iterations_improve(paper_plan):
+    hist = paper_plan.cost_history
+    assert np.all(np.diff(hist) <= 1e-12 * hist[:-1])
+    assert hist[-1] < 1e-3 * hist[0]
+
+
+def test_torque_limit_is_respected_and_bar_still_reached():
+    limit = 0.8
+    p = plan_swing(PAPER_ROBOT, 0.4, torque_limit_nm=limit)
+    free = plan_swing(PAPER_ROBOT, 0.4)
+    assert np.abs(free.u).max() > limit  # the limit is active
+    assert np.abs(p.u).max() <= limit + 1e-12
+    assert p.final_hand_error_m < 0.01
+    assert p.final_cost >= free.final_cost - 1e-9
+
+
+def test_terminal_velocity_weight_slows_the_catch():
+    model = SwingModel(PAPER_ROBOT)
+    fast = plan_swing(PAPER_ROBOT, 0.3)
+    slow = plan_swing(PAPER_ROBOT, 0.3, terminal_velocity_weight=1.0)
+
+    def hand_speed(p):
+        return np.linalg.norm(model.hand_jacobian(p.x[-1, :3]) @ p.x[-1, 3:])
+
+    assert slow.final_hand_error_m < 0.01
+    assert hand_speed(slow) < 0.5 * hand_speed(fast)
+
+
+def test_references_follow_the_plan(paper_plan):
+    p = paper_plan
+    q_d, v_d = p.q_desired(), p.v_desired()
+    p_d, pdot_d, pddot_d = p.hand_references()
+    for i in (0, 37, 150, 299, 300):
+        t = p.t[i]
+        np.testing.assert_allclose(q_d.value(t).ravel(), p.x[i, :3], atol=1e-12)
+        np.testing.assert_allclose(v_d.value(t).ravel(), p.x[i, 3:], atol=1e-12)
+        np.testing.assert_allclose(p_d.value(t).ravel(), hand_position(PAPER_ROBOT, p.x[i, :3]), atol=1e-12)
+    # pdot_d, pddot_d are the time derivatives of p_d along the plan (central differences of p_d), up to
+    # the explicit-Euler plan's own inconsistency of order dt * |acceleration| between knots.
+    dt = p.t[1] - p.t[0]
+    acc = max(np.abs(pddot_d.value(t)).max() for t in p.t)
+    for t in (0.1, 0.33, 0.5):
+        h = 1e-5
+        fd = (p_d.value(t + h) - p_d.value(t - h)).ravel() / (2 * h)
+        np.testing.assert_allclose(pdot_d.value(t).ravel(), fd, atol=dt * acc)
+        fd2 = (pdot_d.value(t + h) - pdot_d.value(t - h)).ravel() / (2 * h)
+        np.testing.assert_allclose(pddot_d.value(t).ravel(), fd2, atol=0.05 * acc)
+
+
+def test_save_load_round_trip(paper_plan, tmp_path):
+    npz, js = paper_plan.save(tmp_path / "plans" / "swing_0.4")
+    assert npz.is_file() and js.is_file()
+    loaded = SwingPlan.load(tmp_path / "plans" / "swing_0.4")
+    for name in SwingPlan._ARRAYS:
+        np.testing.assert_array_equal(getattr(loaded, name), getattr(paper_plan, name))
+    assert loaded.params == paper_plan.params and loaded.options == paper_plan.options
+    assert (loaded.spacing_m, loaded.converged, loaded.iterations) == (0.4, True, paper_plan.iterations)
+    np.testing.assert_array_equal(loaded.q_desired().value(0.2), paper_plan.q_desired().value(0.2))
+    # A second save replaces the files whole; a damaged file gives a clear error.
+    js.write_text("{ not json")
+    with pytest.raises(ValueError, match="not a valid saved plan"):
+        SwingPlan.load(js)
+    with pytest.raises(ValueError, match="does not exist"):
+        SwingPlan.load(tmp_path / "nothing")
+
+
+@pytest.mark.parametrize("spacing, height, match", [
+    (0.62, 0.0, "Reachable distances"),
+    (0.7, 0.0, "Reachable distances"),
+    (0.03, 0.0, "Reachable distances"),
+    (float("nan"), 0.0, "spacing"),
+    (-0.3, 0.0, "spacing"),
+    (0.4, 0.5, "Reachable distances"),
+])
+def test_unreachable_bars_are_rejected(spacing, height, match):
+    with pytest.raises(ValueError, match=match):
+        plan_swing(PAPER_ROBOT, spacing, height)
+
+
+@pytest.mark.parametrize("options, match", [
+    ({"duration_s": -1.0}, "duration_s"),
+    ({"num_steps": 1}, "num_steps"),
+    ({"torque_weight": 0.0}, "torque_weight"),
+    ({"torque_limit_nm": -1.2}, "torque_limit_nm"),
+    ({"derivatives": "finite_differences"}, "derivatives"),
+    ({"horizon": 3}, "unknown plan option"),
+])
+def test_invalid_options_are_rejected(options, match):
+    with pytest.raises(ValueError, match=match):
+        plan_swing(PAPER_ROBOT, 0.4, **options)
