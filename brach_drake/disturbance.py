@@ -11,7 +11,7 @@
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from typing import List
 
 import numpy as np
@@ -226,7 +226,6 @@ class SensorOptions:
     actuator_delay_s: float = 0.0
     seed: int = 0
     period_s: float = 1e-3
-    extra: dict = field(default_factory=dict, compare=False)
 
     def __post_init__(self) -> None:
         if self.actuator_delay_s < 0 or not math.isfinite(self.actuator_delay_s):

@@ -513,12 +513,13 @@ def _rollout_closed_loop(dynamics, x0, x_nom, u_nom, k, K, alphas, lo, hi):
     xs = np.empty((N + 1, L, n))
     us = np.empty((N, L, m))
     xs[0] = x0
+    KT = np.ascontiguousarray(K.transpose(0, 2, 1))
     ak = alphas[None, :, None] * k[:, None, :]  # (N, L, m)
     ak += u_nom[:, None, :]
     box = lo is not None
     for i in range(N):
         ui = us[i]
-        np.matmul(xs[i] - x_nom[i], K[i].T, out=ui)
+        (xs[i] - x_nom[i]).dot(KT[i], out=ui)
         ui += ak[i]
         if box:
             np.maximum(ui, lo, out=ui)
@@ -608,9 +609,11 @@ def solve_ilqr(dynamics: DiscreteDynamics, cost: QuadraticCost, x0: np.ndarray, 
         else:
             u = np.minimum(np.maximum(u, lo), hi)
 
+    t0 = time.perf_counter()
     with np.errstate(all="ignore"):
         x = _rollout_open_loop(dynamics, x0, u)
         J = float(cost.total(x, u))
+    t_fwd_init = time.perf_counter() - t0
     if not (np.all(np.isfinite(x)) and np.isfinite(J)):
         bad = np.flatnonzero(~np.all(np.isfinite(x), axis=1))
         where = f"first non-finite state at knot {int(bad[0])}" if bad.size else f"cost = {J}"
@@ -626,7 +629,8 @@ def solve_ilqr(dynamics: DiscreteDynamics, cost: QuadraticCost, x0: np.ndarray, 
     delta0 = options.mu_delta0
     mu, delta = options.mu_init, 1.0
 
-    t_lin = t_bwd = t_fwd = 0.0
+    t_lin = t_bwd = 0.0
+    t_fwd = t_fwd_init  # the initial rollout counts as forward time
     t_lin_iter = 0.0
     history = [J]
     k = np.zeros((N, m))

@@ -317,7 +317,7 @@ def test_swing_diagram_ports_and_passive_motion():
     diagram, plant, scene_graph = build_swing_diagram(PAPER_ROBOT)
     assert diagram.GetInputPort("u").size() == 2
     assert diagram.GetOutputPort("state").size() == 6
-    assert scene_graph.num_sources() >= 1 and plant.num_positions() == 3
+    assert scene_graph.model_inspector().num_frames() > 1 and plant.num_positions() == 3
     context = diagram.CreateDefaultContext()
     q0, _ = swing_configurations(PAPER_ROBOT, 0.4)
     plant.SetPositions(plant.GetMyMutableContextFromRoot(context), q0)

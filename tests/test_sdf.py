@@ -55,13 +55,13 @@ def test_drake_parses_variants_with_the_intended_mass_properties(params):
     }
     for body_name, (mass, com_z, inplane, axial) in expected.items():
         body = plant.GetBodyByName(body_name)
-        assert body.default_mass() == pytest.approx(mass, rel=1e-5)
+        assert body.default_mass() == pytest.approx(mass, rel=1e-15)  # no rounding in the SDF text
         np.testing.assert_allclose(body.default_com(), [0.0, 0.0, com_z], rtol=1e-5, atol=1e-12)  # midpoint
         # Drake stores the inertia about the body origin (the shoulder); shift back to the COM.
         I_origin = body.default_rotational_inertia().CopyToFullMatrix3()
         I_com = I_origin - mass * (com_z**2 * np.diag([1.0, 1.0, 0.0]))
         # In-plane moment (swing about Y) = table X value; long axis z = table Z value (docs/model.md).
-        np.testing.assert_allclose(np.diag(I_com), [inplane, inplane, axial], rtol=1e-5)
+        np.testing.assert_allclose(np.diag(I_com), [inplane, inplane, axial], rtol=1e-12)
     # The hands sit at the arm's far end, on its long axis.
     for side in ("left", "right"):
         frame = plant.GetFrameByName(f"hand_{side}")

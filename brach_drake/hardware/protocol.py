@@ -359,21 +359,22 @@ class TrajEnd(Message):
 
 @dataclass(frozen=True)
 class MoveToInitial(Message):
-    """Move q2, q3 to the trajectory's first point within duration_s (0.1..10 s)."""
+    """Move q2, q3 to the trajectory's first point within duration_s (0.1..10 s); swing_hand is the hand
+    that will let go (the other one holds: it must be closed)."""
 
     TYPE = MsgType.MOVE_TO_INITIAL
-    FMT = "<f"
+    FMT = "<fB"
     duration_s: float = 1.0
+    swing_hand: int = Hand.RIGHT
 
 
 @dataclass(frozen=True)
 class StartSwing(Message):
-    """swing_hand: the hand that lets go; alpha in [0, 1] weights u_task; the swing hand's gripper is
-    commanded closed catch_lead_s (0..0.5 s) before the trajectory's end."""
+    """Needs mode READY. alpha in [0, 1] weights u_task; the swing hand (set by MOVE_TO_INITIAL) opens at
+    once and is commanded closed catch_lead_s (0..0.5 s) before the trajectory's end."""
 
     TYPE = MsgType.START_SWING
-    FMT = "<Bff"
-    swing_hand: int = Hand.RIGHT
+    FMT = "<ff"
     alpha: float = 0.0
     catch_lead_s: float = 0.0
 

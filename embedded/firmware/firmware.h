@@ -61,9 +61,9 @@ typedef struct {
     bd_rx_t rx;
     uint8_t last_reply[BD_MAX_FRAME_ENCODED + 1];
     size_t last_reply_len;
+    uint8_t last_reply_seq;
     uint8_t tx[BD_TX_RING];
     size_t tx_head, tx_tail, tx_count;
-    uint32_t tx_total;
     uint16_t tx_dropped, rx_errors;
     uint16_t telemetry_period_ms, link_timeout_ms;
     uint32_t last_rx_tick;
@@ -79,8 +79,9 @@ typedef struct {
     uint8_t stop_after_swing;
     uint8_t holding_hand, swing_hand;
     float hold_target[2];
-    float homing_start[2], homing_goal[2], homing_T, homing_t;
-    float swing_t, swing_T, alpha, catch_lead;
+    float homing_start[2], homing_goal[2], homing_T;
+    uint32_t homing_k, swing_k;
+    float swing_T, alpha, catch_lead;
     uint8_t catch_sent;
     uint32_t tracking_bad_ms;
     /* torque ramp to zero */
@@ -93,6 +94,9 @@ typedef struct {
     /* estimation and control */
     bd_est_t est;
     float q[3], v[3];
+    float phi[2], phidot[2], beta, gyro; /* last sensor values */
+    uint32_t sensor_status;
+    float last_extra[2];
     float tau[2];       /* joint torques tau2, tau3 last applied */
     bd_pid_params_t pid;
     bd_pid_state_t pid_state[2];

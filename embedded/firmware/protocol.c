@@ -73,8 +73,8 @@ int bd_payload_len(uint8_t type)
     case BD_MSG_TRAJ_BEGIN: return 3;
     case BD_MSG_TRAJ_CHUNK: return -2;
     case BD_MSG_TRAJ_END: return 4;
-    case BD_MSG_MOVE_TO_INITIAL: return 4;
-    case BD_MSG_START_SWING: return 9;
+    case BD_MSG_MOVE_TO_INITIAL: return 5;
+    case BD_MSG_START_SWING: return 8;
     case BD_MSG_STOP: return 1;
     case BD_MSG_GRIPPER: return 2;
     case BD_MSG_CLEAR_FAULT: return 0;
@@ -104,9 +104,9 @@ int bd_pack_payload(const bd_msg_t *m, uint8_t *out, size_t cap)
             for (int j = 0; j < BD_POINT_FLOATS; j++) wf(&w, m->u.traj_chunk.points[i].v[j]);
         break;
     case BD_MSG_TRAJ_END: w16(&w, m->u.traj_end.n_points); w16(&w, m->u.traj_end.crc); break;
-    case BD_MSG_MOVE_TO_INITIAL: wf(&w, m->u.move_to_initial.duration_s); break;
+    case BD_MSG_MOVE_TO_INITIAL: wf(&w, m->u.move_to_initial.duration_s); w8(&w, m->u.move_to_initial.swing_hand); break;
     case BD_MSG_START_SWING:
-        w8(&w, m->u.start_swing.swing_hand); wf(&w, m->u.start_swing.alpha); wf(&w, m->u.start_swing.catch_lead_s);
+        wf(&w, m->u.start_swing.alpha); wf(&w, m->u.start_swing.catch_lead_s);
         break;
     case BD_MSG_STOP: w8(&w, m->u.stop.immediate); break;
     case BD_MSG_GRIPPER: w8(&w, m->u.gripper.hand); w8(&w, m->u.gripper.close); break;
@@ -166,9 +166,11 @@ int bd_unpack_payload(uint8_t type, const uint8_t *p, size_t n, bd_msg_t *m)
         break;
     }
     case BD_MSG_TRAJ_END: m->u.traj_end.n_points = r16(&r); m->u.traj_end.crc = r16(&r); break;
-    case BD_MSG_MOVE_TO_INITIAL: m->u.move_to_initial.duration_s = rf(&r); break;
+    case BD_MSG_MOVE_TO_INITIAL:
+        m->u.move_to_initial.duration_s = rf(&r); m->u.move_to_initial.swing_hand = r8(&r);
+        break;
     case BD_MSG_START_SWING:
-        m->u.start_swing.swing_hand = r8(&r); m->u.start_swing.alpha = rf(&r); m->u.start_swing.catch_lead_s = rf(&r);
+        m->u.start_swing.alpha = rf(&r); m->u.start_swing.catch_lead_s = rf(&r);
         break;
     case BD_MSG_STOP: m->u.stop.immediate = r8(&r); break;
     case BD_MSG_GRIPPER: m->u.gripper.hand = r8(&r); m->u.gripper.close = r8(&r); break;

@@ -89,8 +89,8 @@ typedef struct {
         struct { uint16_t n_points; uint8_t flags; } traj_begin;
         struct { uint16_t first_index; uint8_t count; bd_point_t points[BD_MAX_CHUNK_POINTS]; } traj_chunk;
         struct { uint16_t n_points, crc; } traj_end;
-        struct { float duration_s; } move_to_initial;
-        struct { uint8_t swing_hand; float alpha, catch_lead_s; } start_swing;
+        struct { float duration_s; uint8_t swing_hand; } move_to_initial;
+        struct { float alpha, catch_lead_s; } start_swing;
         struct { uint8_t immediate; } stop;
         struct { uint8_t hand, close; } gripper;
         struct { uint8_t version, fw_major, fw_minor, reset_cause; uint16_t max_points; uint8_t max_chunk_points;

@@ -1,0 +1,24 @@
+"""Hardware interface of the brachiation robot: serial protocol codec, serial link, the
+``HardwareInterface`` LeafSystem, an operator session, and the software-in-the-loop bridge.
+
+The protocol is specified in ``embedded/PROTOCOL.md``; ``brach_drake.hardware.protocol`` is its codec.
+This package knows nothing of the simulator except through ports.
+"""
+
+from brach_drake.hardware.protocol import (  # noqa: F401
+    PROTOCOL_VERSION,
+    CrcError,
+    Fault,
+    FramingError,
+    GripperState,
+    Hand,
+    LinkTimeoutError,
+    McuResetError,
+    MessageError,
+    Mode,
+    NackError,
+    ProtocolError,
+    SequenceError,
+    TrajectoryError,
+    VersionMismatchError,
+)

@@ -1,0 +1,621 @@
+#include "firmware.h"
+
+#include <math.h>
+#include <string.h>
+
+#include "controller_defaults.h"
+
+/* ---------------------------------------------------------------- transmit */
+
+static size_t tx_free(const bd_fw_t *fw) { return BD_TX_RING - fw->tx_count; }
+
+static int tx_push(bd_fw_t *fw, const uint8_t *b, size_t n)
+{
+    if (n > tx_free(fw)) return 0;
+    for (size_t i = 0; i < n; i++) {
+        fw->tx[fw->tx_head] = b[i];
+        fw->tx_head = (fw->tx_head + 1) % BD_TX_RING;
+    }
+    fw->tx_count += n;
+    return 1;
+}
+
+size_t bd_fw_tx_pop(bd_fw_t *fw, uint8_t *out, size_t max)
+{
+    size_t n = 0;
+    while (n < max && fw->tx_count > 0) {
+        out[n++] = fw->tx[fw->tx_tail];
+        fw->tx_tail = (fw->tx_tail + 1) % BD_TX_RING;
+        fw->tx_count--;
+    }
+    return n;
+}
+
+/* reserve: bytes that must stay free after a telemetry frame so replies and events always fit */
+static int send_msg(bd_fw_t *fw, bd_msg_t *m, int is_reply, size_t reserve)
+{
+    uint8_t buf[BD_MAX_FRAME_ENCODED + 1];
+    m->seq = fw->tx_seq;
+    size_t n = bd_encode(m, buf, sizeof buf);
+    if (n == 0) return 0;
+    if (is_reply) {
+        memcpy(fw->last_reply, buf, n);
+        fw->last_reply_len = n;
+    }
+    if (n + reserve > tx_free(fw) || !tx_push(fw, buf, n)) {
+        if (fw->tx_dropped < 0xFFFF) fw->tx_dropped++;
+        return 0;
+    }
+    fw->tx_seq++;
+    return 1;
+}
+
+static void send_ack(bd_fw_t *fw, const bd_msg_t *req)
+{
+    bd_msg_t m;
+    memset(&m, 0, sizeof m);
+    m.type = BD_MSG_ACK;
+    m.u.ack.acked_type = req->type;
+    m.u.ack.acked_seq = req->seq;
+    send_msg(fw, &m, 1, 0);
+    fw->last_reply_seq = req->seq;
+}
+
+static void send_nack(bd_fw_t *fw, const bd_msg_t *req, uint8_t code, uint32_t detail, int remember)
+{
+    bd_msg_t m;
+    memset(&m, 0, sizeof m);
+    m.type = BD_MSG_NACK;
+    m.u.nack.acked_type = req->type;
+    m.u.nack.acked_seq = req->seq;
+    m.u.nack.code = code;
+    m.u.nack.detail = detail;
+    send_msg(fw, &m, remember, 0);
+    if (remember) fw->last_reply_seq = req->seq;
+}
+
+static void reply(bd_fw_t *fw, const bd_msg_t *req, int err, uint32_t detail)
+{
+    if (err == BD_ERR_OK)
+        send_ack(fw, req);
+    else
+        send_nack(fw, req, (uint8_t)err, detail, 1);
+}
+
+static void send_event(bd_fw_t *fw, uint8_t code, float value)
+{
+    bd_msg_t m;
+    memset(&m, 0, sizeof m);
+    m.type = BD_MSG_EVENT;
+    m.u.event.code = code;
+    m.u.event.mode = fw->mode;
+    m.u.event.fault_flags = fw->faults;
+    m.u.event.time_ms = fw->tick;
+    m.u.event.value = value;
+    send_msg(fw, &m, 0, 0);
+}
+
+/* ---------------------------------------------------------------- grippers, ramp, faults */
+
+uint8_t bd_fw_gripper_state(const bd_fw_t *fw, int hand)
+{
+    if (fw->grip_timer[hand] > 0) return fw->grip_cmd[hand] ? BD_GRIP_CLOSING : BD_GRIP_OPENING;
+    return fw->grip_cmd[hand] ? BD_GRIP_CLOSED : BD_GRIP_OPEN;
+}
+
+static void gripper_command(bd_fw_t *fw, int hand, uint8_t close)
+{
+    if (fw->grip_cmd[hand] == close) return;
+    fw->grip_cmd[hand] = close;
+    fw->grip_timer[hand] = BD_GRIPPER_MOVE_MS;
+}
+
+static void start_ramp(bd_fw_t *fw)
+{
+    fw->ramp_active = 1;
+    fw->ramp_left = BD_RAMP_MS;
+    fw->ramp_from[0] = isfinite(fw->tau[0]) ? fw->tau[0] : 0.0f;
+    fw->ramp_from[1] = isfinite(fw->tau[1]) ? fw->tau[1] : 0.0f;
+}
+
+static void enter_fault(bd_fw_t *fw)
+{
+    fw->fault_pending = 0;
+    fw->stop_after_swing = 0;
+    if (fw->mode == BD_MODE_FAULT) return;
+    fw->mode = BD_MODE_FAULT;
+    start_ramp(fw); /* grippers are left exactly as they are */
+}
+
+static void enter_idle(bd_fw_t *fw)
+{
+    fw->stop_after_swing = 0;
+    if (fw->mode != BD_MODE_IDLE && fw->mode != BD_MODE_FAULT) start_ramp(fw);
+    if (fw->mode != BD_MODE_FAULT) fw->mode = BD_MODE_IDLE;
+    send_event(fw, BD_EVT_STOPPED, 0.0f);
+}
+
+static int bit_index(uint16_t bit)
+{
+    int i = 0;
+    while (bit > 1u) {
+        bit >>= 1;
+        i++;
+    }
+    return i;
+}
+
+static void raise_fault(bd_fw_t *fw, uint16_t bit, float value)
+{
+    if (fw->faults & bit) return;
+    fw->faults |= bit;
+    send_event(fw, (uint8_t)bit_index(bit), value);
+    if (fw->mode == BD_MODE_SWING && (bit & BD_FAULT_DEFERRABLE)) {
+        fw->fault_pending = 1; /* the swing completes its catch, then the fault takes over */
+        return;
+    }
+    enter_fault(fw);
+}
+
+/* faults whose condition is present right now (CLEAR_FAULT refuses while any is) */
+static uint16_t active_conditions(const bd_fw_t *fw)
+{
+    uint16_t f = 0;
+    if (fw->sensor_status & BD_SENSOR_IMU_FAIL) f |= BD_FAULT_SENSOR;
+    if (fw->sensor_status & (BD_SENSOR_MOTOR_TIMEOUT_L | BD_SENSOR_MOTOR_TIMEOUT_R)) f |= BD_FAULT_MOTOR_FEEDBACK;
+    if (fw->sensor_status & BD_SENSOR_OVERTEMP) f |= BD_FAULT_OVER_TEMP;
+    for (int i = 0; i < 3; i++)
+        if (!isfinite(fw->q[i]) || !isfinite(fw->v[i]) || fabsf(fw->q[i]) > BD_STATE_Q_LIMIT_RAD ||
+            fabsf(fw->v[i]) > BD_STATE_V_LIMIT_RADPS)
+            f |= BD_FAULT_STATE_RANGE;
+    return f;
+}
+
+/* ---------------------------------------------------------------- init */
+
+void bd_fw_init(bd_fw_t *fw, uint8_t reset_cause, uint32_t boot_count)
+{
+    memset(fw, 0, sizeof *fw);
+    bd_rx_init(&fw->rx);
+    fw->telemetry_period_ms = BD_TELEMETRY_PERIOD_MS_DEFAULT;
+    fw->link_timeout_ms = BD_LINK_TIMEOUT_MS_DEFAULT;
+    fw->reset_cause = reset_cause;
+    fw->boot_count = boot_count;
+    fw->dt = 1.0f / (float)BD_CTRL_RATE_HZ;
+    fw->mode = BD_MODE_IDLE;
+    fw->faults = BD_FAULT_RESET; /* informational until the host's HELLO: "the MCU (re)booted" */
+    fw->holding_hand = 0;
+    fw->swing_hand = 1;
+    fw->grip_cmd[0] = fw->grip_cmd[1] = 1; /* a reset never opens a gripper */
+    bd_est_init(&fw->est, fw->dt);
+    bd_pid_default_params(&fw->pid);
+    bd_pid_reset(&fw->pid_state[0]);
+    bd_pid_reset(&fw->pid_state[1]);
+    bd_robot_default(&fw->robot);
+    bd_iol_default_params(&fw->iol);
+    fw->alpha = (float)BD_IOL_ALPHA;
+    bd_traj_reset(&fw->traj);
+    bd_msg_t m;
+    memset(&m, 0, sizeof m);
+    m.type = BD_MSG_BOOT;
+    m.u.boot.version = BD_PROTOCOL_VERSION;
+    m.u.boot.reset_cause = reset_cause;
+    m.u.boot.boot_count = boot_count;
+    send_msg(fw, &m, 0, 0);
+}
+
+/* ---------------------------------------------------------------- commands */
+
+static void joints_from_last_sensors(bd_fw_t *fw)
+{
+    bd_motors_to_joints(fw->holding_hand, fw->phi, fw->phidot, &fw->q[1], &fw->q[2], &fw->v[1], &fw->v[2]);
+    fw->q[0] = fw->beta - fw->q[1];
+    fw->v[0] = fw->gyro - fw->v[1];
+}
+
+static void handle_hello(bd_fw_t *fw, const bd_msg_t *m)
+{
+    if (m->u.hello.version != BD_PROTOCOL_VERSION) {
+        send_nack(fw, m, BD_ERR_BAD_VERSION, BD_PROTOCOL_VERSION, 0);
+        return;
+    }
+    fw->session = 1;
+    fw->last_seq = m->seq;
+    fw->last_rx_tick = fw->tick;
+    fw->faults &= (uint16_t)~BD_FAULT_RESET;
+    bd_msg_t r;
+    memset(&r, 0, sizeof r);
+    r.type = BD_MSG_HELLO_REPLY;
+    r.u.hello_reply.version = BD_PROTOCOL_VERSION;
+    r.u.hello_reply.fw_major = BD_FW_MAJOR;
+    r.u.hello_reply.fw_minor = BD_FW_MINOR;
+    r.u.hello_reply.reset_cause = fw->reset_cause;
+    r.u.hello_reply.max_points = BD_TRAJ_MAX_POINTS;
+    r.u.hello_reply.max_chunk_points = BD_MAX_CHUNK_POINTS;
+    r.u.hello_reply.control_rate_hz = BD_CTRL_RATE_HZ;
+    r.u.hello_reply.uptime_ms = fw->tick;
+    send_msg(fw, &r, 1, 0);
+    fw->last_reply_seq = m->seq;
+}
+
+static int gripper_settled_closed(const bd_fw_t *fw, int hand)
+{
+    return bd_fw_gripper_state(fw, hand) == BD_GRIP_CLOSED;
+}
+
+static void dispatch(bd_fw_t *fw, const bd_msg_t *m)
+{
+    uint32_t detail = 0;
+    int err = BD_ERR_OK;
+    uint8_t mode = fw->mode;
+    switch (m->type) {
+    case BD_MSG_HEARTBEAT:
+        return; /* no reply: telemetry shows the MCU is alive */
+    case BD_MSG_CONFIG:
+        if (m->u.config.telemetry_period_ms > 1000) {
+            err = BD_ERR_RANGE;
+            detail = 0;
+        } else if (m->u.config.link_timeout_ms < 50 || m->u.config.link_timeout_ms > 10000) {
+            err = BD_ERR_RANGE;
+            detail = 1;
+        } else {
+            fw->telemetry_period_ms = m->u.config.telemetry_period_ms;
+            fw->link_timeout_ms = m->u.config.link_timeout_ms;
+        }
+        break;
+    case BD_MSG_TRAJ_BEGIN:
+    case BD_MSG_TRAJ_CHUNK:
+    case BD_MSG_TRAJ_END:
+        if (mode == BD_MODE_SWING || mode == BD_MODE_HOMING) {
+            err = BD_ERR_BAD_MODE;
+            detail = mode;
+        } else if (m->type == BD_MSG_TRAJ_BEGIN) {
+            err = bd_traj_begin(&fw->traj, m->u.traj_begin.n_points, m->u.traj_begin.flags, &detail);
+            if (err == BD_ERR_OK && mode == BD_MODE_READY) fw->mode = BD_MODE_HOLD; /* keeps its hold target */
+        } else if (m->type == BD_MSG_TRAJ_CHUNK) {
+            err = bd_traj_chunk(&fw->traj, m->u.traj_chunk.first_index, m->u.traj_chunk.count,
+                                m->u.traj_chunk.points, &detail);
+        } else {
+            err = bd_traj_end(&fw->traj, m->u.traj_end.n_points, m->u.traj_end.crc, &detail);
+        }
+        break;
+    case BD_MSG_MOVE_TO_INITIAL: {
+        float T = m->u.move_to_initial.duration_s;
+        uint8_t sh = m->u.move_to_initial.swing_hand;
+        if (!(mode == BD_MODE_IDLE || mode == BD_MODE_READY || mode == BD_MODE_HOLD || mode == BD_MODE_HOMING)) {
+            err = BD_ERR_BAD_MODE;
+            detail = mode;
+        } else if (!fw->traj.valid) {
+            err = BD_ERR_NO_TRAJECTORY;
+        } else if (!(T >= 0.1f && T <= 10.0f)) {
+            err = BD_ERR_RANGE;
+            detail = 0;
+        } else if (sh > 1) {
+            err = BD_ERR_RANGE;
+            detail = 1;
+        } else if (!gripper_settled_closed(fw, 1 - sh)) {
+            err = BD_ERR_UNSAFE;
+            detail = 1u - sh;
+        } else {
+            fw->swing_hand = sh;
+            fw->holding_hand = (uint8_t)(1 - sh);
+            joints_from_last_sensors(fw);
+            fw->homing_start[0] = fw->q[1];
+            fw->homing_start[1] = fw->q[2];
+            fw->homing_goal[0] = fw->traj.pts[0].v[BD_P_Q + 1];
+            fw->homing_goal[1] = fw->traj.pts[0].v[BD_P_Q + 2];
+            fw->homing_T = T;
+            fw->homing_k = 0;
+            fw->ramp_active = 0;
+            fw->tracking_bad_ms = 0;
+            bd_pid_reset(&fw->pid_state[0]);
+            bd_pid_reset(&fw->pid_state[1]);
+            fw->mode = BD_MODE_HOMING;
+        }
+        break;
+    }
+    case BD_MSG_START_SWING: {
+        float al = m->u.start_swing.alpha, cl = m->u.start_swing.catch_lead_s;
+        if (mode != BD_MODE_READY) {
+            err = BD_ERR_BAD_MODE;
+            detail = mode;
+        } else if (!fw->traj.valid) {
+            err = BD_ERR_NO_TRAJECTORY;
+        } else if (!(al >= 0.0f && al <= 1.0f)) {
+            err = BD_ERR_RANGE;
+            detail = 0;
+        } else if (!(cl >= 0.0f && cl <= 0.5f)) {
+            err = BD_ERR_RANGE;
+            detail = 1;
+        } else if (!gripper_settled_closed(fw, fw->holding_hand)) {
+            err = BD_ERR_UNSAFE;
+            detail = fw->holding_hand;
+        } else {
+            fw->alpha = al;
+            fw->catch_lead = cl;
+            fw->swing_T = bd_traj_duration(&fw->traj);
+            fw->swing_k = 0;
+            fw->catch_sent = 0;
+            fw->traj.cursor = 0;
+            fw->tracking_bad_ms = 0;
+            bd_pid_reset(&fw->pid_state[0]);
+            bd_pid_reset(&fw->pid_state[1]);
+            gripper_command(fw, fw->swing_hand, 0); /* release the swing hand */
+            fw->mode = BD_MODE_SWING;
+            send_event(fw, BD_EVT_SWING_STARTED, fw->swing_T);
+        }
+        break;
+    }
+    case BD_MSG_STOP:
+        if (m->u.stop.immediate > 1) {
+            err = BD_ERR_RANGE;
+        } else if (mode == BD_MODE_SWING && !m->u.stop.immediate) {
+            fw->stop_after_swing = 1;
+        } else {
+            enter_idle(fw);
+        }
+        break;
+    case BD_MSG_GRIPPER: {
+        uint8_t h = m->u.gripper.hand, c = m->u.gripper.close;
+        if (h > 1 || c > 1) {
+            err = BD_ERR_RANGE;
+            detail = h > 1 ? 0u : 1u;
+        } else if (mode == BD_MODE_SWING) {
+            err = BD_ERR_UNSAFE; /* the MCU owns the grippers during a swing */
+            detail = h;
+        } else if (!c && (mode == BD_MODE_FAULT || mode == BD_MODE_HOMING || !gripper_settled_closed(fw, 1 - h))) {
+            err = BD_ERR_UNSAFE; /* never let go of the only bar */
+            detail = h;
+        } else {
+            gripper_command(fw, h, c);
+        }
+        break;
+    }
+    case BD_MSG_CLEAR_FAULT: {
+        uint16_t act = active_conditions(fw);
+        if (act) {
+            err = BD_ERR_FAULT_ACTIVE;
+            detail = act;
+        } else if (mode == BD_MODE_FAULT || fw->faults) {
+            fw->faults = 0;
+            fw->fault_pending = 0;
+            if (fw->mode == BD_MODE_FAULT) fw->mode = BD_MODE_IDLE;
+            send_event(fw, BD_EVT_FAULT_CLEARED, 0.0f);
+        }
+        break;
+    }
+    default:
+        err = BD_ERR_UNKNOWN_TYPE;
+        break;
+    }
+    reply(fw, m, err, detail);
+}
+
+static void handle_frame(bd_fw_t *fw, const uint8_t *frame, size_t len)
+{
+    bd_msg_t m;
+    memset(&m, 0, sizeof m);
+    int st = bd_decode(frame, len, &m);
+    if (st == BD_DEC_FRAMING || st == BD_DEC_CRC || st == BD_DEC_OVERSIZE) {
+        if (fw->rx_errors < 0xFFFF) fw->rx_errors++;
+        return; /* nothing trustworthy to answer: the host retries on its timeout */
+    }
+    if (st == BD_DEC_UNKNOWN_TYPE || (m.type & 0x80u)) {
+        if (fw->rx_errors < 0xFFFF) fw->rx_errors++;
+        send_nack(fw, &m, BD_ERR_UNKNOWN_TYPE, m.type, 0);
+        return;
+    }
+    if (st == BD_DEC_BAD_LENGTH) {
+        if (fw->rx_errors < 0xFFFF) fw->rx_errors++;
+        int want = bd_payload_len(m.type);
+        send_nack(fw, &m, BD_ERR_BAD_LENGTH, want >= 0 ? (uint32_t)want : 3u + BD_POINT_SIZE, 0);
+        return;
+    }
+    if (m.type == BD_MSG_HELLO) {
+        handle_hello(fw, &m);
+        return;
+    }
+    if (!fw->session) {
+        send_nack(fw, &m, BD_ERR_NO_SESSION, 0, 0);
+        return;
+    }
+    fw->last_rx_tick = fw->tick;
+    int8_t d = (int8_t)(uint8_t)(m.seq - fw->last_seq);
+    if (d == 0) { /* a retry whose reply was lost: answer again, do not act twice */
+        if (fw->last_reply_len && fw->last_reply_seq == m.seq) tx_push(fw, fw->last_reply, fw->last_reply_len);
+        return;
+    }
+    if (d < 0) {
+        send_nack(fw, &m, BD_ERR_SEQUENCE, fw->last_seq, 0);
+        return;
+    }
+    fw->last_seq = m.seq;
+    fw->last_reply_len = 0;
+    dispatch(fw, &m);
+}
+
+void bd_fw_rx(bd_fw_t *fw, const uint8_t *data, size_t n)
+{
+    while (n > 0) {
+        int flen;
+        size_t used = bd_rx_push(&fw->rx, data, n, &flen);
+        if (flen > 0)
+            handle_frame(fw, fw->rx.buf, (size_t)flen);
+        else if (flen < 0 && fw->rx_errors < 0xFFFF)
+            fw->rx_errors++;
+        data += used;
+        n -= used;
+    }
+}
+
+/* ---------------------------------------------------------------- the 1 kHz step */
+
+static void telemetry(bd_fw_t *fw)
+{
+    bd_msg_t m;
+    memset(&m, 0, sizeof m);
+    m.type = BD_MSG_TELEMETRY;
+    bd_telemetry_t *t = &m.u.telemetry;
+    t->time_ms = fw->tick;
+    for (int i = 0; i < 3; i++) {
+        t->q[i] = fw->q[i];
+        t->v[i] = fw->v[i];
+    }
+    t->tau[0] = fw->tau[0];
+    t->tau[1] = fw->tau[1];
+    t->mode = fw->mode;
+    t->grippers = (uint8_t)(bd_fw_gripper_state(fw, 0) | (bd_fw_gripper_state(fw, 1) << 2));
+    t->holding_hand = fw->holding_hand;
+    t->flags = (uint8_t)((fw->session ? BD_TFLAG_SESSION : 0) | (fw->traj.valid ? BD_TFLAG_TRAJ_VALID : 0) |
+                         (fw->ramp_active ? BD_TFLAG_RAMP : 0) |
+                         ((fw->mode != BD_MODE_IDLE && fw->mode != BD_MODE_FAULT) || fw->ramp_active
+                              ? BD_TFLAG_MOTORS
+                              : 0) |
+                         ((fw->traj.flags & 1u) ? BD_TFLAG_UFF : 0) | (fw->fault_pending ? BD_TFLAG_FAULT_PENDING : 0));
+    t->fault_flags = fw->faults;
+    t->traj_index = fw->traj.cursor;
+    t->swing_time_s = fw->mode == BD_MODE_SWING || fw->mode == BD_MODE_HOLD ? (float)fw->swing_k * fw->dt : 0.0f;
+    t->tx_dropped = fw->tx_dropped;
+    t->rx_errors = fw->rx_errors;
+    send_msg(fw, &m, 0, 128);
+}
+
+static void check_tracking(bd_fw_t *fw, float e2, float e3)
+{
+    if (fabsf(e2) > BD_TRACKING_LIMIT_RAD || fabsf(e3) > BD_TRACKING_LIMIT_RAD) {
+        if (++fw->tracking_bad_ms > BD_TRACKING_TIME_MS) raise_fault(fw, BD_FAULT_TRACKING, fabsf(e2) + fabsf(e3));
+    } else {
+        fw->tracking_bad_ms = 0;
+    }
+}
+
+static void track(bd_fw_t *fw, const float qd[2], const float vd[2], const float extra[2], float tau[2])
+{
+    for (int j = 0; j < 2; j++)
+        tau[j] = bd_pid_step(&fw->pid, &fw->pid_state[j], qd[j], fw->q[j + 1], vd[j], fw->v[j + 1], extra[j], NULL);
+    check_tracking(fw, qd[0] - fw->q[1], qd[1] - fw->q[2]);
+}
+
+void bd_fw_step(bd_fw_t *fw, const bd_sensors_t *s, bd_actuators_t *a)
+{
+    fw->tick = s->tick;
+    /* ---- estimation */
+    for (int k = 0; k < 2; k++) {
+        fw->phi[k] = s->motor_angle[k];
+        fw->phidot[k] = s->motor_speed[k];
+    }
+    fw->gyro = s->gyro;
+    fw->sensor_status = s->status;
+    fw->beta = bd_est_update(&fw->est, s->gyro, s->accel[0], s->accel[1], fw->dt);
+    joints_from_last_sensors(fw);
+
+    /* ---- fault detection */
+    if (s->status & BD_SENSOR_IMU_FAIL) raise_fault(fw, BD_FAULT_SENSOR, 0.0f);
+    if (s->status & (BD_SENSOR_MOTOR_TIMEOUT_L | BD_SENSOR_MOTOR_TIMEOUT_R))
+        raise_fault(fw, BD_FAULT_MOTOR_FEEDBACK, (float)s->status);
+    if ((s->status & BD_SENSOR_OVERTEMP) || s->motor_temp[0] > BD_TEMP_LIMIT_C || s->motor_temp[1] > BD_TEMP_LIMIT_C)
+        raise_fault(fw, BD_FAULT_OVER_TEMP, fmaxf(s->motor_temp[0], s->motor_temp[1]));
+    if (active_conditions(fw) & BD_FAULT_STATE_RANGE) raise_fault(fw, BD_FAULT_STATE_RANGE, 0.0f);
+    if (fw->session && (uint32_t)(fw->tick - fw->last_rx_tick) > fw->link_timeout_ms)
+        raise_fault(fw, BD_FAULT_LINK_LOST, (float)(fw->tick - fw->last_rx_tick));
+
+    for (int h = 0; h < 2; h++)
+        if (fw->grip_timer[h] > 0) fw->grip_timer[h]--;
+
+    /* ---- mode machine and control */
+    float tau[2] = {0.0f, 0.0f};
+    const float zero[2] = {0.0f, 0.0f};
+    switch (fw->mode) {
+    case BD_MODE_HOMING: {
+        float T = fw->homing_T, t = (float)fw->homing_k * fw->dt;
+        float x = t / T > 1.0f ? 1.0f : t / T;
+        float sm = x * x * (3.0f - 2.0f * x), dsm = 6.0f * x * (1.0f - x) / T;
+        float qd[2], vd[2];
+        for (int j = 0; j < 2; j++) {
+            float d = fw->homing_goal[j] - fw->homing_start[j];
+            qd[j] = fw->homing_start[j] + d * sm;
+            vd[j] = d * dsm;
+        }
+        track(fw, qd, vd, zero, tau);
+        fw->homing_k++;
+        if ((float)fw->homing_k * fw->dt >= T && fw->mode == BD_MODE_HOMING) {
+            fw->hold_target[0] = fw->homing_goal[0];
+            fw->hold_target[1] = fw->homing_goal[1];
+            fw->mode = BD_MODE_READY;
+            send_event(fw, BD_EVT_HOMING_DONE, fw->homing_goal[1] - fw->q[2]);
+        }
+        break;
+    }
+    case BD_MODE_READY:
+    case BD_MODE_HOLD:
+        track(fw, fw->hold_target, zero, zero, tau);
+        break;
+    case BD_MODE_SWING: {
+        float t = (float)fw->swing_k * fw->dt;
+        bd_point_t r;
+        bd_traj_sample(&fw->traj, t, &r);
+        float extra[2] = {0.0f, 0.0f};
+        if (fw->traj.flags & 1u) {
+            extra[0] = r.v[BD_P_UFF];
+            extra[1] = r.v[BD_P_UFF + 1];
+        }
+        if (fw->alpha > 0.0f) {
+            float ut[2];
+            if (bd_iol_task(&fw->robot, &fw->iol, fw->q, fw->v, &r.v[BD_P_P], &r.v[BD_P_PD], &r.v[BD_P_PDD], ut) == 0) {
+                extra[0] += fw->alpha * ut[0];
+                extra[1] += fw->alpha * ut[1];
+            }
+        }
+        fw->last_extra[0] = extra[0];
+        fw->last_extra[1] = extra[1];
+        track(fw, &r.v[BD_P_Q + 1], &r.v[BD_P_V + 1], extra, tau);
+        if (fw->mode != BD_MODE_SWING) break; /* a critical fault stopped the swing */
+        if (!fw->catch_sent && t >= fw->swing_T - fw->catch_lead - 0.5f * fw->dt) {
+            gripper_command(fw, fw->swing_hand, 1);
+            fw->catch_sent = 1;
+            send_event(fw, BD_EVT_CATCH_COMMANDED, t);
+        }
+        if (t >= fw->swing_T - 0.5f * fw->dt) {
+            fw->hold_target[0] = r.v[BD_P_Q + 1];
+            fw->hold_target[1] = r.v[BD_P_Q + 2];
+            fw->mode = BD_MODE_HOLD;
+            send_event(fw, BD_EVT_SWING_DONE, t);
+            fw->tau[0] = tau[0];
+            fw->tau[1] = tau[1];
+            if (fw->fault_pending)
+                enter_fault(fw);
+            else if (fw->stop_after_swing)
+                enter_idle(fw);
+        } else {
+            fw->swing_k++;
+        }
+        break;
+    }
+    default:
+        break;
+    }
+    if (fw->mode == BD_MODE_IDLE || fw->mode == BD_MODE_FAULT) {
+        tau[0] = tau[1] = 0.0f;
+        if (fw->ramp_active) {
+            float w = (float)fw->ramp_left / (float)BD_RAMP_MS;
+            tau[0] = fw->ramp_from[0] * w;
+            tau[1] = fw->ramp_from[1] * w;
+            if (fw->ramp_left > 0) fw->ramp_left--;
+            if (fw->ramp_left == 0) fw->ramp_active = 0;
+        }
+    }
+    if (!isfinite(tau[0]) || !isfinite(tau[1])) {
+        tau[0] = tau[1] = 0.0f;
+        fw->tau[0] = fw->tau[1] = 0.0f;
+        raise_fault(fw, BD_FAULT_CONTROL_NAN, 0.0f);
+    }
+    fw->tau[0] = tau[0];
+    fw->tau[1] = tau[1];
+
+    /* ---- outputs */
+    bd_joints_to_motor_torque(fw->holding_hand, tau[0], tau[1], a->motor_torque);
+    a->gripper_close[0] = fw->grip_cmd[0];
+    a->gripper_close[1] = fw->grip_cmd[1];
+    a->motor_enable = (uint8_t)((fw->mode != BD_MODE_IDLE && fw->mode != BD_MODE_FAULT) || fw->ramp_active);
+    if (fw->telemetry_period_ms && fw->tick % fw->telemetry_period_ms == 0) telemetry(fw);
+}
