@@ -12,12 +12,12 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
-from typing import List
 
 import numpy as np
 from pydrake.multibody.math import SpatialForce
 from pydrake.multibody.plant import ExternallyAppliedSpatialForce, MultibodyPlant
-from pydrake.systems.framework import AbstractValue, BasicVector, DiagramBuilder, InputPort, LeafSystem, OutputPort
+from pydrake.common.value import Value
+from pydrake.systems.framework import BasicVector, DiagramBuilder, InputPort, LeafSystem, OutputPort
 from pydrake.systems.primitives import DiscreteTimeDelay
 
 __all__ = [
@@ -134,7 +134,7 @@ class SpatialForceDisturbance(LeafSystem):
                 p_BoBq_B = np.zeros(3)
             self._resolved.append((body.index(), np.array(p_BoBq_B, float), np.array(push.force_n)))
         self.DeclareAbstractOutputPort(
-            "spatial_forces", lambda: AbstractValue.Make(List[ExternallyAppliedSpatialForce]()), self._calc,
+            "spatial_forces", lambda: Value[list[ExternallyAppliedSpatialForce]](), self._calc,
             prerequisites_of_calc={self.time_ticket()},
         )
 

@@ -300,7 +300,8 @@ class IlqrResult:
     x (N+1, n), u (N, m): the last accepted (finite) iterate. k (N, m), K (N, m, n): feedforward and
     feedback gains of a backward pass at (x, u) (see the module docstring for the exceptions).
     cost_history: cost of each accepted iterate, starting with the initial rollout's. iterations: number
-    of iterations (backward pass + line search), accepted or not.
+    of iterations (backward pass + line search), accepted or not. Timing: total wall time and its split
+    (time_forward_s includes the initial rollout and every line search).
     """
 
     x: np.ndarray
@@ -413,7 +414,7 @@ def _linearize(dynamics, cost: QuadraticCost, x: np.ndarray, u: np.ndarray, Qs2:
 
 
 def _backward_pass(lin, mu: float, du_lo: list | None, du_hi: list | None):
-    """Regularized, box-constrained backward pass (Tassa 2012 eq. 10-11 with Tassa 2014's QP).
+    """Regularized (Tassa 2012, Sec. II-F), box-constrained (Tassa 2014) backward pass, augmented form.
 
     ``du_lo``/``du_hi`` are per-knot lists of the bounds on du (u_min - u_i, u_max - u_i), or None (no
     limits). Returns (k, K, dV1, dV2), or None if Quu~ is not positive definite at some knot or the result
@@ -571,7 +572,7 @@ def solve_ilqr(dynamics: DiscreteDynamics, cost: QuadraticCost, x0: np.ndarray, 
     """Minimize ``cost`` over u (N, m) for x_{i+1} = dynamics.step(x_i, u_i, i) from ``x0``, starting at
     ``u_init`` (clamped to the control box if there is one).
 
-    ``callback(IterationInfo)`` is called after every iteration; returning True stops the solve
+    ``callback(IterationInfo)`` is called after every iteration; returning a true value stops the solve
     (reason "stopped by callback"). Each iteration is also logged at INFO on ``brach_drake.ilqr``.
     Raises ValueError for invalid inputs and for a non-finite initial rollout; any later failure ends
     with ``converged=False`` and a reason.
@@ -670,8 +671,8 @@ def solve_ilqr(dynamics: DiscreteDynamics, cost: QuadraticCost, x0: np.ndarray, 
         t_bwd += dt_bwd
         if out is None:
             converged, reason = pending if pending is not None else (
-                False, f"regularization mu exceeded mu_max ({options.mu_max:g}): Quu not positive definite "
-                       "in the backward pass")
+                False, f"regularization mu exceeded mu_max ({options.mu_max:g}): Quu~ not positive definite "
+                       "(or the backward pass not finite)")
             break
         k, K, dV1, dV2 = out
         if pending is not None:
@@ -732,7 +733,7 @@ def solve_ilqr(dynamics: DiscreteDynamics, cost: QuadraticCost, x0: np.ndarray, 
         logger.info("iter %3d  cost %.6e  alpha %.3g  mu %.2e  expected %.3e  actual %.3e  %s  %.4f s",
                     iteration, J, alpha, mu_used, expected, actual, "accepted" if j >= 0 else "rejected",
                     info.wall_time_s)
-        if callback is not None and callback(info) is True and not reason and pending is None:
+        if callback is not None and callback(info) and not reason and pending is None:
             pending = (False, "stopped by callback")
         if reason:
             break

@@ -165,7 +165,9 @@ class SwingModel:
         x = np.asarray(x)
         u = np.asarray(u)
         if x.shape != (6,) or u.shape != (2,):
-            raise ValueError(f"dynamics: x must have shape (6,) and u shape (2,), got {x.shape} and {u.shape}")
+            raise ValueError(
+                f"dynamics: x must have shape (6,) and u shape (2,), got {x.shape} and {u.shape}"
+            )
         return np.concatenate([x[3:], self.accelerations(x[:3], x[3:], u)])
 
     def dynamics_jacobians(self, x, u) -> tuple[np.ndarray, np.ndarray]:
@@ -255,7 +257,7 @@ def simulate_passive_swing(model: SwingModel, q0, duration_s: float, dt_s: float
 
 __all__ = [
     "B_ACTUATION", "SwingModel", "PassiveSwing", "add_swing_robot", "build_swing_diagram",
-    "make_swing_plant", "simulate_passive_swing",
+    "free_fall_time", "make_swing_plant", "simulate_passive_swing",
 ]
 
 
@@ -280,7 +282,8 @@ def free_fall_time(
     simulator = Simulator(plant, context)
     simulator.get_mutable_integrator().set_target_accuracy(1e-10)
     dt = 1e-3
-    t_max = 4.0 * np.pi * np.sqrt(2.0 * params.arm_length_m / GRAVITY_MPS2)  # two small-swing periods of an arm
+    # Generous: two small-swing periods of an arm.
+    t_max = 4.0 * np.pi * np.sqrt(2.0 * params.arm_length_m / GRAVITY_MPS2)
     zdot_prev, t = 0.0, 0.0
     while t < t_max:
         t += dt

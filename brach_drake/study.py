@@ -136,7 +136,7 @@ PAPER_MASS_CASES = (
     MassCase("case3", 3.0675, 3.0675),
 )
 """The three mass cases of the paper's Fig. 4, "arm mass" read as the mass of one arm (total 7.55, 9.05,
-9.2 kg): the paper's parameter table uses "arm mass" per arm (0.384 kg = 13.3 % of 2.879 kg), and these
+9.2025 kg): the paper's parameter table uses "arm mass" per arm (0.384 kg = 13.3 % of 2.879 kg), and these
 totals match the ~9 kg robot with 2 kg arms the paper simulates in Sec. V."""
 
 
@@ -202,6 +202,8 @@ class DesignResult:
         energy_j: absolute mechanical work, sum_i |u_i . qdot_shoulders,i| dt (qdot at the start of each
             zero-order-hold interval, as in the explicit-Euler rollout).
         effort_n2m2s: integral of u^T u dt (the R-weighted term of the cost without R).
+        final_hand_error_m: distance of the planned swing hand from the next bar at T (a converged plan
+            far from the bar is a poor local minimum of iLQR, not a swing).
     """
 
     design: Design
@@ -219,6 +221,7 @@ class DesignResult:
     energy_j: float | None = None
     effort_n2m2s: float | None = None
     solve_time_s: float | None = None
+    final_hand_error_m: float | None = None
     extra: dict = field(default_factory=dict)
 
     def __post_init__(self) -> None:
@@ -254,7 +257,8 @@ def sweep_key(design: Design, spacing_m: float, height_m: float, options: dict) 
 
 
 def plan_metrics(plan) -> dict:
-    """Final/initial cost, iterations, T, peak torque, energy and effort of a SwingPlan (see DesignResult)."""
+    """Final/initial cost, iterations, T, peak torque, energy, effort and final hand error of a SwingPlan
+    (see DesignResult)."""
     u = np.asarray(plan.u, float)
     x = np.asarray(plan.x, float)
     dt = np.diff(np.asarray(plan.t, float))
@@ -270,6 +274,8 @@ def plan_metrics(plan) -> dict:
         "energy_j": float(np.sum(np.abs(power) * dt)),
         "effort_n2m2s": float(np.sum(np.einsum("ij,ij->i", u, u) * dt)),
         "solve_time_s": float(plan.solve_time_s),
+        "final_hand_error_m": float(np.linalg.norm(np.asarray(plan.hand_path, float)[-1]
+                                                   - np.array([plan.spacing_m, plan.height_m]))),
     }
 
 
@@ -289,7 +295,9 @@ def evaluate_design(design: Design, spacing_m: float, height_m: float, options: 
     from .planning import plan_swing
 
     try:
-        plan = plan_swing(params, spacing_m, height_m, **options)
+        # Rejected line-search rollouts may overflow; the solver discards them, so stay quiet about it.
+        with np.errstate(over="ignore", invalid="ignore"):
+            plan = plan_swing(params, spacing_m, height_m, **options)
     except Exception as exc:  # noqa: BLE001 - recorded, so that one bad design does not end the sweep
         return DesignResult(status="error", message=_describe(exc), **common)
     metrics = plan_metrics(plan)
@@ -349,6 +357,22 @@ def read_results(path: str | os.PathLike, repair: bool = True) -> list[dict]:
     return records
 
 
+def _results_as_completed(executor, evaluate, todo, spacing_m, height_m, options):
+    """(key, result) pairs as the evaluations finish. A SerialExecutor is fed one design at a time, so that
+    each result is written before the next design starts."""
+    if isinstance(executor, SerialExecutor):
+        for k, d in todo:
+            yield k, executor.submit(evaluate, d, spacing_m, height_m, options).result()
+        return
+    futures = {executor.submit(evaluate, d, spacing_m, height_m, options): k for k, d in todo}
+    try:
+        for future in as_completed(futures):
+            yield futures[future], future.result()
+    finally:
+        for future in futures:
+            future.cancel()  # no-op for finished ones; leaves a shared executor free of our leftovers
+
+
 def run_sweep(
     designs: Sequence[Design],
     spacing_m: float = DEFAULT_SPACING_M,
@@ -394,10 +418,13 @@ def run_sweep(
         wanted = set(keys)
         for record in read_results(output):
             if record["key"] in wanted:
-                done[record["key"]] = DesignResult.from_record(record)
+                try:
+                    done[record["key"]] = DesignResult.from_record(record)
+                except (TypeError, ValueError, KeyError):
+                    continue  # a record of an older format: evaluate the design again
     todo = [(k, d) for k, d in zip(keys, designs, strict=True) if k not in done]
 
-    from tqdm.auto import tqdm
+    from tqdm import tqdm
 
     bar = tqdm(total=len(designs), initial=len(designs) - len(todo), desc="designs", unit="design",
                disable=not progress)
@@ -417,14 +444,11 @@ def run_sweep(
         if output is not None:
             Path(output).parent.mkdir(parents=True, exist_ok=True)
             sink = open(output, "a", encoding="utf-8")  # noqa: SIM115 - closed in finally
-        futures = {
-            executor.submit(evaluate, d, float(spacing_m), float(height_m), options): k for k, d in todo
-        }
-        for future in as_completed(futures):
-            result = future.result()
+        for k, result in _results_as_completed(executor, evaluate, todo, float(spacing_m), float(height_m),
+                                               options):
             if not isinstance(result, DesignResult):
                 raise TypeError(f"run_sweep: evaluate returned {type(result).__name__}, not a DesignResult")
-            done[futures[future]] = result
+            done[k] = result
             if sink is not None:
                 sink.write(json.dumps(result.to_record(), sort_keys=True) + "\n")
                 sink.flush()

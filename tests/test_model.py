@@ -104,8 +104,9 @@ class ClosedFormChain:
         phi, w, L = A @ q, A @ v, self.params.arm_length_m
         return -L * _u(phi[0]) * w[0] ** 2 + L * _u(phi[2]) * w[2] ** 2
 
-    def xdot(self, x, u=np.zeros(2)):
+    def xdot(self, x, u=None):
         q, v = x[:3], x[3:]
+        u = np.zeros(2) if u is None else u
         qdd = np.linalg.solve(self.mass_matrix(q), B_ACTUATION @ u - self.bias(q, v) - self.gravity(q))
         return np.concatenate([v, qdd])
 
@@ -129,9 +130,16 @@ PARAMS = [
     PAPER_ROBOT,
     DISTURBANCE_ROBOT,
     # Unequal, non-cuboid numbers so that no coincidence can hide a swapped term.
-    PAPER_ROBOT.replace(arm_length_m=0.41, body_length_m=0.23, arm_mass_kg=0.7, body_mass_kg=1.3,
-                        arm_inertia_inplane_kgm2=0.011, body_inertia_inplane_kgm2=0.004,
-                        body_inertia_axial_kgm2=0.002, name="odd"),
+    PAPER_ROBOT.replace(
+        arm_length_m=0.41,
+        body_length_m=0.23,
+        arm_mass_kg=0.7,
+        body_mass_kg=1.3,
+        arm_inertia_inplane_kgm2=0.011,
+        body_inertia_inplane_kgm2=0.004,
+        body_inertia_axial_kgm2=0.002,
+        name="odd",
+    ),
 ]
 
 
@@ -177,7 +185,9 @@ def test_accelerations_match_closed_form(model_and_reference, rng):
     model, ref = model_and_reference
     for q, v in zip(*_random_states(rng, 10), strict=True):
         u = rng.uniform(-3.0, 3.0, size=2)
-        np.testing.assert_allclose(model.dynamics(np.r_[q, v], u), ref.xdot(np.r_[q, v], u), rtol=1e-8, atol=1e-8)
+        np.testing.assert_allclose(
+            model.dynamics(np.r_[q, v], u), ref.xdot(np.r_[q, v], u), rtol=1e-8, atol=1e-8
+        )
 
 
 def test_the_comparison_can_fail(rng):
@@ -202,7 +212,9 @@ def test_holding_hand_is_pinned_at_the_bar(paper_model, rng):
     context = plant.CreateDefaultContext()
     for q, _ in zip(*_random_states(rng, 5), strict=True):
         plant.SetPositions(context, q)
-        p = plant.CalcPointsPositions(context, plant.GetFrameByName("hand_left"), np.zeros(3), plant.world_frame())
+        p = plant.CalcPointsPositions(
+            context, plant.GetFrameByName("hand_left"), np.zeros(3), plant.world_frame()
+        )
         np.testing.assert_allclose(p[:, 0], 0.0, atol=1e-14)
 
 
@@ -213,10 +225,18 @@ def test_dynamics_jacobians_match_central_differences(paper_model, rng):
         fx, fu = paper_model.dynamics_jacobians(x, u)
         assert fx.shape == (6, 6) and fu.shape == (6, 2)
         h = 1e-6
-        fx_fd = np.column_stack([(paper_model.dynamics(x + h * e, u) - paper_model.dynamics(x - h * e, u)) / (2 * h)
-                                 for e in np.eye(6)])
-        fu_fd = np.column_stack([(paper_model.dynamics(x, u + h * e) - paper_model.dynamics(x, u - h * e)) / (2 * h)
-                                 for e in np.eye(2)])
+        fx_fd = np.column_stack(
+            [
+                (paper_model.dynamics(x + h * e, u) - paper_model.dynamics(x - h * e, u)) / (2 * h)
+                for e in np.eye(6)
+            ]
+        )
+        fu_fd = np.column_stack(
+            [
+                (paper_model.dynamics(x, u + h * e) - paper_model.dynamics(x, u - h * e)) / (2 * h)
+                for e in np.eye(2)
+            ]
+        )
         np.testing.assert_allclose(fx, fx_fd, rtol=1e-6, atol=1e-5)
         np.testing.assert_allclose(fu, fu_fd, rtol=1e-6, atol=1e-6)
         # The kinematic rows are exact: d qdot / d v = I, d qdot / d (q, u) = 0.
@@ -231,9 +251,13 @@ def test_autodiff_values_equal_double_values(paper_model, rng):
     u = rng.uniform(-2.0, 2.0, 2)
     x_ad = InitializeAutoDiff(x).ravel()
     f_ad = paper_model.dynamics(x_ad, u)
-    np.testing.assert_allclose([fi.value() for fi in f_ad], paper_model.dynamics(x, u), rtol=1e-12, atol=1e-12)
+    np.testing.assert_allclose(
+        [fi.value() for fi in f_ad], paper_model.dynamics(x, u), rtol=1e-12, atol=1e-12
+    )
     M_ad = paper_model.mass_matrix(x_ad[:3])
-    np.testing.assert_allclose(np.vectorize(lambda a: a.value())(M_ad), paper_model.mass_matrix(x[:3]), atol=1e-14)
+    np.testing.assert_allclose(
+        np.vectorize(lambda a: a.value())(M_ad), paper_model.mass_matrix(x[:3]), atol=1e-14
+    )
 
 
 def test_passive_swing_conserves_energy_and_keeps_m_spd(paper_model):
@@ -241,7 +265,7 @@ def test_passive_swing_conserves_energy_and_keeps_m_spd(paper_model):
     swing = simulate_passive_swing(paper_model, q0, duration_s=1.5, dt_s=5e-3)
     energy = np.array([paper_model.energy(x) for x in swing.x])
     scale = PAPER_ROBOT.total_mass_kg * GRAVITY_MPS2 * PAPER_ROBOT.arm_length_m  # ~8.7 J
-    assert np.abs(energy - energy[0]).max() < 1e-7 * scale
+    assert np.abs(energy - energy[0]).max() < 1e-8 * scale  # measured: 8e-11 J
     # The swing is far from trivial: the energy moves between potential and kinetic.
     kinetic = np.array([0.5 * x[3:] @ paper_model.mass_matrix(x[:3]) @ x[3:] for x in swing.x])
     assert kinetic.max() > 0.1 * scale
@@ -256,8 +280,15 @@ def test_passive_swing_matches_independent_integration(paper_model):
     q0, _ = swing_configurations(PAPER_ROBOT, 0.3)
     swing = simulate_passive_swing(paper_model, q0, duration_s=0.6, dt_s=0.01)
     ref = ClosedFormChain(PAPER_ROBOT)
-    sol = solve_ivp(lambda t, x: ref.xdot(x), (0.0, 0.6), np.r_[q0, np.zeros(3)], method="DOP853",
-                    t_eval=swing.t, rtol=1e-11, atol=1e-12)
+    sol = solve_ivp(
+        lambda t, x: ref.xdot(x),
+        (0.0, 0.6),
+        np.r_[q0, np.zeros(3)],
+        method="DOP853",
+        t_eval=swing.t,
+        rtol=1e-11,
+        atol=1e-12,
+    )
     np.testing.assert_allclose(swing.x, sol.y.T, atol=1e-6)
 
 
@@ -271,8 +302,16 @@ def _reference_free_fall_time(params: RobotParams, spacing: float) -> float:
         return (ref.hand_jacobian(x[:3]) @ x[3:])[1]
 
     hand_zdot.terminal, hand_zdot.direction = True, 1.0
-    sol = solve_ivp(lambda t, x: ref.xdot(x), (0.0, 5.0), np.r_[q0, np.zeros(3)], method="DOP853",
-                    events=hand_zdot, rtol=1e-11, atol=1e-12, dense_output=True)
+    sol = solve_ivp(
+        lambda t, x: ref.xdot(x),
+        (0.0, 5.0),
+        np.r_[q0, np.zeros(3)],
+        method="DOP853",
+        events=hand_zdot,
+        rtol=1e-11,
+        atol=1e-12,
+        dense_output=True,
+    )
     (t_event,) = sol.t_events[0]
     # The event is a minimum of hand height: lower than just before and just after.
     z = [ref.hand_position(sol.sol(t)[:3])[1] for t in (t_event - 0.01, t_event, t_event + 0.01)]
@@ -280,15 +319,21 @@ def _reference_free_fall_time(params: RobotParams, spacing: float) -> float:
     return float(t_event)
 
 
-@pytest.mark.parametrize(("params", "spacing", "expected_s"), [
-    (PAPER_ROBOT, 0.3, 0.3249),  # docs/model.md
-    (PAPER_ROBOT, 0.4, 0.3101),
-    (DISTURBANCE_ROBOT, 1.3, 0.5973),
-], ids=["paper-0.3", "paper-0.4", "disturbance-1.3"])
-def test_free_fall_time_matches_independent_event(params, spacing, expected_s, paper_model, disturbance_model):
+@pytest.mark.parametrize(
+    ("params", "spacing", "expected_s"),
+    [
+        (PAPER_ROBOT, 0.3, 0.3249),  # docs/model.md
+        (PAPER_ROBOT, 0.4, 0.3101),
+        (DISTURBANCE_ROBOT, 1.3, 0.5973),
+    ],
+    ids=["paper-0.3", "paper-0.4", "disturbance-1.3"],
+)
+def test_free_fall_time_matches_independent_event(
+    params, spacing, expected_s, paper_model, disturbance_model
+):
     model = paper_model if params is PAPER_ROBOT else disturbance_model
     t_ff = free_fall_time(params, spacing, model=model)
-    assert t_ff == pytest.approx(_reference_free_fall_time(params, spacing), abs=2e-5)
+    assert t_ff == pytest.approx(_reference_free_fall_time(params, spacing), abs=2e-6)
     assert t_ff == pytest.approx(expected_s, abs=1e-4)
 
 

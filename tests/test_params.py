@@ -20,9 +20,17 @@ from brach_drake.params import (
 )
 
 POSITIVE_FIELDS = [
-    "arm_length_m", "arm_mass_kg", "arm_inertia_inplane_kgm2", "arm_inertia_axial_kgm2",
-    "body_length_m", "body_mass_kg", "body_inertia_inplane_kgm2", "body_inertia_axial_kgm2",
-    "bar_radius_m", "capture_radius_m", "gripper_width_m",
+    "arm_length_m",
+    "arm_mass_kg",
+    "arm_inertia_inplane_kgm2",
+    "arm_inertia_axial_kgm2",
+    "body_length_m",
+    "body_mass_kg",
+    "body_inertia_inplane_kgm2",
+    "body_inertia_axial_kgm2",
+    "bar_radius_m",
+    "capture_radius_m",
+    "gripper_width_m",
 ]
 
 
@@ -104,7 +112,7 @@ def test_paper_robot_inertias_are_physical():
 
 
 def test_cuboid_link_inertia_closed_form():
-    # A uniform 2 x 1 x 1 cuboid of 12 kg: I about the long axis = m (1 + 1)/12 = 2, across = m (4 + 1)/12 = 5.
+    # A uniform 2 x 1 x 1 cuboid of 12 kg: about the long axis m (1 + 1)/12 = 2, across m (4 + 1)/12 = 5.
     inplane, axial = cuboid_link_inertia(12.0, 2.0, 1.0)
     assert inplane == pytest.approx(5.0) and axial == pytest.approx(2.0)
     # A cube: all moments equal m w^2 / 6.

@@ -49,9 +49,24 @@ def test_drake_parses_variants_with_the_intended_mass_properties(params):
         assert isinstance(joint, RevoluteJoint)
         np.testing.assert_allclose(joint.revolute_axis(), [0.0, -1.0, 0.0])
     expected = {
-        "arm_left": (params.arm_mass_kg, L / 2, params.arm_inertia_inplane_kgm2, params.arm_inertia_axial_kgm2),
-        "arm_right": (params.arm_mass_kg, L / 2, params.arm_inertia_inplane_kgm2, params.arm_inertia_axial_kgm2),
-        "body": (params.body_mass_kg, -Lb / 2, params.body_inertia_inplane_kgm2, params.body_inertia_axial_kgm2),
+        "arm_left": (
+            params.arm_mass_kg,
+            L / 2,
+            params.arm_inertia_inplane_kgm2,
+            params.arm_inertia_axial_kgm2,
+        ),
+        "arm_right": (
+            params.arm_mass_kg,
+            L / 2,
+            params.arm_inertia_inplane_kgm2,
+            params.arm_inertia_axial_kgm2,
+        ),
+        "body": (
+            params.body_mass_kg,
+            -Lb / 2,
+            params.body_inertia_inplane_kgm2,
+            params.body_inertia_axial_kgm2,
+        ),
     }
     for body_name, (mass, com_z, inplane, axial) in expected.items():
         body = plant.GetBodyByName(body_name)

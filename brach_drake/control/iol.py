@@ -58,7 +58,7 @@ class IolParams:
 
     kp: float | tuple[float, float] = 100.0   # 1/s^2
     kd: float | tuple[float, float] = 20.0    # 1/s
-    singular_value_ratio: float = 0.02
+    singular_value_ratio: float = 0.1
 
     def __post_init__(self) -> None:
         _as_gain("kp", self.kp)

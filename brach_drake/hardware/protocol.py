@@ -218,7 +218,8 @@ def cobs_encode(data: bytes) -> bytes:
     """COBS-encode ``data`` (no trailing delimiter)."""
     out = bytearray([0])
     code_pos, code = 0, 1
-    for b in data:
+    last = len(data) - 1
+    for i, b in enumerate(data):
         if b == 0:
             out[code_pos] = code
             code_pos, code = len(out), 1
@@ -226,7 +227,7 @@ def cobs_encode(data: bytes) -> bytes:
         else:
             out.append(b)
             code += 1
-            if code == 0xFF:
+            if code == 0xFF and i != last:
                 out[code_pos] = code
                 code_pos, code = len(out), 1
                 out.append(0)

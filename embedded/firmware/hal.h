@@ -44,7 +44,7 @@ uint8_t hal_reset_cause(void);
 /* wait for the next 1 ms tick and read the sensors; returns 0, 1 when the run should end, <0 on error.
  * *reset is set to 1 when the MCU must re-initialise (SIL: simulated reset). */
 int hal_wait_tick(bd_sensors_t *s, int *reset);
-void hal_write_actuators(const bd_actuators_t *a, uint32_t uart_tx_total);
+void hal_write_actuators(const bd_actuators_t *a);
 size_t hal_uart_read(uint8_t *buf, size_t max);          /* non-blocking */
 size_t hal_uart_tx_room(void);                           /* bytes the UART accepts this tick */
 size_t hal_uart_write(const uint8_t *buf, size_t n);     /* non-blocking, returns bytes accepted */

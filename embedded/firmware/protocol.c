@@ -23,7 +23,7 @@ size_t bd_cobs_encode(const uint8_t *in, size_t n, uint8_t *out)
             code = 1;
         } else {
             out[o++] = in[i];
-            if (++code == 0xFF) {
+            if (++code == 0xFF && i + 1 < n) {
                 out[code_pos] = code;
                 code_pos = o++;
                 code = 1;
@@ -78,7 +78,7 @@ int bd_payload_len(uint8_t type)
     case BD_MSG_STOP: return 1;
     case BD_MSG_GRIPPER: return 2;
     case BD_MSG_CLEAR_FAULT: return 0;
-    case BD_MSG_HELLO_REPLY: return 12;
+    case BD_MSG_HELLO_REPLY: return 13;
     case BD_MSG_ACK: return 2;
     case BD_MSG_NACK: return 7;
     case BD_MSG_TELEMETRY: return 52;

@@ -1,0 +1,616 @@
+"""Multi-swing brachiation along a ladder: the supervisor that sequences the swings, and the traverse diagram.
+
+Swing k goes from bar k (trailing hand) over bar k + 1 (holding hand) to bar k + 2; the robot starts
+hanging from bars 0 and 1 in swing 0's initial configuration q0, the left hand holding bar 1. Each swing:
+
+1. PREPARE (both hands hold). The body is moved with the shoulders to the swing's q0 along a quintic joint
+   trajectory (``reposition_s``), then held (``hold_s``). After a catch the robot is at [-theta, 2 theta, 0]
+   in the new role while the plan starts at q0 = [-theta, 0, 2 theta - 2 pi]: the same hand positions (the
+   closed chain leaves only the body angle free), so the target keeps q2 + q3 (and q1) and sets q2 = q0[1].
+2. SWING. The trailing hand releases; the plan's references (clamped after T) drive the tracking
+   controller; the swing hand's gripper starts closing at T - ``close_lead_s`` (the servo's 0.1 s, so that
+   it finishes closing as the hand arrives, paper Sec. VI-C).
+3. When the swing hand's gripper is CLOSED on bar k + 2 the roles swap (:func:`kinematics.swap_roles`) and
+   the next swing's PREPARE begins; if it closed on nothing (MISSED), on another bar, or did not close in
+   time, the traverse FAILS: the holding hand keeps holding and the shoulders hold still.
+
+Plans are per distinct (spacing, height, previous bar) and reused for repeats (:func:`plan_ladder`).
+Torque: the controller works in the current role's swing coordinates; :class:`SwingTorqueMap` maps its
+[tau2, tau3] to the two shoulder motors.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from dataclasses import dataclass, field
+from enum import IntEnum
+
+import numpy as np
+from pydrake.all import AbstractValue, BasicVector, DiagramBuilder, LeafSystem, LogVectorOutput, Simulator, ValueProducer
+
+from .control.iol import IolParams, TaskSpaceIol
+from .control.pid import CascadedPid, CascadedPidParams
+from .control.reference import ReferenceTrajectories
+from .gripper import GripperMode, GripperParams, Grippers, HoldSwitcher
+from .kinematics import hand_position
+from .ladder import (
+    DEFAULT_TIME_STEP_S,
+    NUM_STATES,
+    LadderPlant,
+    add_ladder_plant,
+    hand_positions,
+    ladder_to_swing,
+    swing_to_ladder,
+    swing_torque_to_actuation,
+)
+from .model import SwingModel
+from .params import Ladder, RobotParams
+
+
+class Phase(IntEnum):
+    PREPARE = 0
+    SWING = 1
+    DONE = 2
+    FAILED = 3
+
+
+class SwingStatus(IntEnum):
+    PENDING = 0
+    CAUGHT = 1
+    MISSED = 2
+
+
+@dataclass(frozen=True)
+class SupervisorParams:
+    """Timing of the sequence (s).
+
+    Attributes:
+        reposition_s: duration of the quintic joint move to the next swing's q0 (both hands holding).
+        hold_s: time held at q0 before releasing the trailing hand.
+        close_lead_s: the swing hand's gripper starts closing this long before the plan's end T.
+        catch_timeout_s: after T + this, a swing hand that is not holding a bar counts as missed.
+        period_s: sample period of the sequencing logic.
+    """
+
+    reposition_s: float = 0.5
+    hold_s: float = 0.2
+    close_lead_s: float = 0.1
+    catch_timeout_s: float = 0.15
+    period_s: float = 1e-3
+
+    def __post_init__(self) -> None:
+        for name in ("reposition_s", "hold_s", "close_lead_s", "catch_timeout_s", "period_s"):
+            v = getattr(self, name)
+            if not (isinstance(v, (int, float)) and math.isfinite(v) and v > 0):
+                raise ValueError(f"SupervisorParams.{name} = {v!r}: must be a finite number > 0 (s)")
+
+
+def swing_geometry(ladder: Ladder, k: int) -> tuple[float, float, tuple[float, float]]:
+    """(spacing, height, previous_bar) of swing k (from bar k over bar k + 1 to bar k + 2), in swing coordinates."""
+    n = ladder.num_bars - 2
+    if not 0 <= k < n:
+        raise ValueError(f"swing {k}: a ladder of {ladder.num_bars} bars has swings 0..{n - 1}")
+    s, h = ladder.spacings_m, ladder.heights_m
+    return float(s[k + 1]), float(h[k + 1]), (-float(s[k]), -float(h[k]))
+
+
+def plan_ladder(params: RobotParams, ladder: Ladder, planner=None, **plan_options) -> list:
+    """One plan per swing, solved once per distinct (spacing, height, previous bar) and reused for repeats.
+
+    ``planner`` defaults to :func:`brach_drake.planning.plan_swing`; ``plan_options`` go to it.
+    """
+    if ladder.num_bars < 3:
+        raise ValueError(f"a traverse needs at least 3 bars (one swing); the ladder has {ladder.num_bars}")
+    if planner is None:
+        from .planning import plan_swing as planner
+    cache: dict = {}
+    plans = []
+    for k in range(ladder.num_bars - 2):
+        spacing, height, prev = swing_geometry(ladder, k)
+        key = (round(spacing, 9), round(height, 9), round(prev[0], 9), round(prev[1], 9))
+        if key not in cache:
+            cache[key] = planner(params, spacing, height, prev, **plan_options)
+        plans.append(cache[key])
+    return plans
+
+
+# Supervisor discrete-state layout.
+_PHASE, _K, _HOLD, _T0, _QS, _QT, _TREL = 0, 1, 2, 3, slice(4, 7), slice(7, 10), 10
+_HEAD = 11
+# Layout of the references vector (cache entry): key -> slice.
+_REF_KEYS = ("q", "v", "u", "p", "pdot", "pddot", "gate", "hold", "cmd")
+_REF_SIZES = (3, 3, 2, 2, 2, 2, 1, 1, 2)
+_REF_SLICES = {}
+_o = 0
+for _k, _n in zip(_REF_KEYS, _REF_SIZES):
+    _REF_SLICES[_k] = slice(_o, _o + _n)
+    _o += _n
+_NREF = _o
+_REF_SLICES["q2"] = slice(_REF_SLICES["q"].start + 1, _REF_SLICES["q"].stop)
+_REF_SLICES["v2"] = slice(_REF_SLICES["v"].start + 1, _REF_SLICES["v"].stop)
+_REF_SLICES["x"] = slice(0, 6)
+_REC = 6  # per swing: status, t_release, t_catch (end of closing), hand error (m), hand speed (m/s), jaw work
+
+
+@dataclass(frozen=True)
+class SwingRecord:
+    """What happened in one swing (times in s from the start of the traverse)."""
+
+    index: int
+    status: SwingStatus
+    t_release_s: float
+    t_catch_s: float
+    hand_error_m: float
+    hand_speed_mps: float
+
+    @property
+    def caught(self) -> bool:
+        return self.status == SwingStatus.CAUGHT
+
+
+class Supervisor(LeafSystem):
+    """Sequencing of the swings along a ladder (see the module docstring).
+
+    Input ports: ``ladder_state`` (10), ``gripper_state`` (12, :class:`~brach_drake.gripper.Grippers`).
+    Output ports (swing coordinates of the current role): ``gripper_command`` (2, left/right),
+    ``swing_state`` (6, wrapped to the reference's branch), ``q_desired``, ``v_desired`` (2 each: q2, q3),
+    ``u_feedforward`` (2), ``p_desired``, ``pdot_desired``, ``pddot_desired`` (2 each, holding bar at the
+    origin), ``task_gate`` (1: 1 while swinging, else 0), ``holding_hand`` (1), ``x_desired`` (6),
+    ``supervisor_state`` (the discrete state, for logs).
+    """
+
+    def __init__(self, params: RobotParams, ladder: Ladder, plans, supervisor_params: SupervisorParams | None = None):
+        super().__init__()
+        self.robot, self.ladder = params, ladder
+        self.sp = supervisor_params or SupervisorParams()
+        n = ladder.num_bars - 2
+        if n < 1:
+            raise ValueError(f"Supervisor: a traverse needs at least 3 bars; the ladder has {ladder.num_bars}")
+        plans = list(plans)
+        if len(plans) != n:
+            raise ValueError(f"Supervisor: {len(plans)} plans for {n} swings; need one per swing (plan_ladder)")
+        self.plans = plans
+        self.refs = [ReferenceTrajectories.from_plan(p) for p in plans]
+        self.num_swings = n
+        self.bars = ladder.bar_positions
+        self._x = self.DeclareVectorInputPort("ladder_state", NUM_STATES)
+        self._g = self.DeclareVectorInputPort("gripper_state", 12)
+        init = np.zeros(_HEAD + _REC * n)
+        init[_PHASE], init[_K], init[_HOLD] = Phase.PREPARE, 0, 0
+        q0 = self.refs[0].x0[:3]
+        init[_QS], init[_QT] = q0, q0
+        self._xd = self.DeclareDiscreteState(init)
+        self.DeclarePeriodicDiscreteUpdateEvent(self.sp.period_s, 0.0, self._update)
+        deps = {self.xd_ticket(), self.time_ticket()}
+        # The references are computed once per context change (a cache entry) and shared by the ports.
+        self._ref_cache = self.DeclareCacheEntry(
+            "references", ValueProducer(allocate=lambda: AbstractValue.Make(np.zeros(_NREF)),
+                                        calc=self._calc_ref_cache), deps)
+        deps = {self._ref_cache.ticket()}
+        for name, size, key in (
+            ("q_desired", 2, "q2"), ("v_desired", 2, "v2"), ("u_feedforward", 2, "u"), ("p_desired", 2, "p"),
+            ("pdot_desired", 2, "pdot"), ("pddot_desired", 2, "pddot"), ("x_desired", 6, "x"),
+            ("task_gate", 1, "gate"), ("holding_hand", 1, "hold"), ("gripper_command", 2, "cmd"),
+        ):
+            self.DeclareVectorOutputPort(name, BasicVector(size), self._make_calc(key), prerequisites_of_calc=deps)
+        self.DeclareVectorOutputPort("swing_state", BasicVector(6), self._calc_swing_state,
+                                     prerequisites_of_calc={self.xd_ticket(), self._ref_cache.ticket(),
+                                                            self._x.ticket()})
+        self.DeclareVectorOutputPort("supervisor_state", BasicVector(len(init)), self._calc_state,
+                                     prerequisites_of_calc={self.xd_ticket()})
+
+    # -- reference ---------------------------------------------------------------------------------
+    def reference_at(self, xd, t: float) -> dict[str, np.ndarray]:
+        """All desired signals at time ``t`` for discrete state ``xd`` (swing coordinates of the role)."""
+        phase, k = int(xd[_PHASE]), min(int(xd[_K]), self.num_swings - 1)
+        hold = int(xd[_HOLD])
+        swing_hand = 1 - hold
+        cmd = np.ones(2)
+        gate = 0.0
+        if phase == Phase.SWING:
+            ref = self.refs[k]
+            tau = t - xd[_TREL]
+            r = ref.at(tau)
+            gate = 1.0 if tau <= ref.duration_s else 0.0
+            cmd[swing_hand] = 1.0 if tau >= ref.duration_s - self.sp.close_lead_s else 0.0
+            q, v, u = r["q"], r["v"], r["u"]
+            p, pdot, pddot = r["p"], r["pdot"], r["pddot"]
+        else:
+            qs, qt = xd[_QS], xd[_QT]
+            if phase in (Phase.PREPARE, Phase.DONE):
+                s = min(max((t - xd[_T0]) / self.sp.reposition_s, 0.0), 1.0)
+                blend = 10 * s**3 - 15 * s**4 + 6 * s**5
+                rate = (30 * s**2 - 60 * s**3 + 30 * s**4) / self.sp.reposition_s
+            else:  # FAILED: hold the shoulders where they were
+                blend, rate = 1.0, 0.0
+                cmd[swing_hand] = 0.0
+            q = qs + (qt - qs) * blend
+            v = (qt - qs) * rate
+            u = np.zeros(2)
+            p, pdot, pddot = hand_position(self.robot, q), np.zeros(2), np.zeros(2)
+        return {"q": q, "v": v, "u": u, "p": p, "pdot": pdot, "pddot": pddot, "gate": np.array([gate]),
+                "hold": np.array([float(hold)]), "cmd": cmd}
+
+    def _calc_ref_cache(self, context, value) -> None:
+        r = self.reference_at(context.get_discrete_state(self._xd).get_value(), context.get_time())
+        value.set_value(np.concatenate([r[k] for k in _REF_KEYS]))
+
+    def _make_calc(self, key):
+        sl = _REF_SLICES[key]
+
+        def calc(context, output):
+            output.SetFromVector(self._ref_cache.Eval(context)[sl])
+        return calc
+
+    def _calc_swing_state(self, context, output) -> None:
+        xd = context.get_discrete_state(self._xd).get_value()
+        q_ref = self._ref_cache.Eval(context)[_REF_SLICES["x"]][:3]
+        x_sw, _ = ladder_to_swing(self.robot, self._x.Eval(context), int(xd[_HOLD]), branch=q_ref)
+        output.SetFromVector(x_sw)
+
+    def _calc_state(self, context, output) -> None:
+        output.SetFromVector(context.get_discrete_state(self._xd).get_value())
+
+    # -- sequencing --------------------------------------------------------------------------------
+    def _begin_prepare(self, xd, t: float, x_ladder, k: int, hold: int) -> None:
+        q0 = self.refs[k].x0[:3]
+        x_sw, _ = ladder_to_swing(self.robot, x_ladder, hold, branch=q0)
+        qs = x_sw[:3]
+        # Both hands hold: q1 and q1 + q2 + q3 are fixed by the bars; only the body angle moves.
+        qt = np.array([qs[0], q0[1], qs[1] + qs[2] - q0[1]])
+        xd[_PHASE], xd[_K], xd[_HOLD], xd[_T0] = Phase.PREPARE, k, hold, t
+        xd[_QS], xd[_QT] = qs, qt
+
+    def _update(self, context, discrete_state) -> None:
+        t = context.get_time()
+        xd = context.get_discrete_state(self._xd).get_value().copy()
+        x = self._x.Eval(context)
+        g = self._g.Eval(context)
+        phase, k, hold = int(xd[_PHASE]), int(xd[_K]), int(xd[_HOLD])
+        sp = self.sp
+        if phase == Phase.PREPARE:
+            if t == 0.0 and k == 0:
+                self._begin_prepare(xd, t, x, 0, hold)
+            elif t - xd[_T0] >= sp.reposition_s + sp.hold_s - 1e-9:
+                xd[_PHASE], xd[_TREL] = Phase.SWING, t
+                xd[_HEAD + _REC * k + 1] = t
+        elif phase == Phase.SWING:
+            swing_hand = 1 - hold
+            reading = Grippers.reading(g, swing_hand)
+            target = k + 2
+            rec = _HEAD + _REC * k
+            tau = t - xd[_TREL]
+            T = self.refs[k].duration_s
+            # Only what the gripper did after this swing's release counts (it still holds bar k at first).
+            fresh = reading.mode_start_s > xd[_TREL] + 1e-9
+            finished_closing = fresh and reading.mode in (GripperMode.SEATING, GripperMode.CLOSED, GripperMode.MISSED)
+            if finished_closing and xd[rec + 2] == 0.0:
+                xd[rec + 2] = reading.mode_start_s
+                xd[rec + 4] = reading.speed_at_close_mps
+                xd[rec + 3] = reading.gap_at_close_m if reading.bar == target else float(
+                    np.hypot(*(hand_positions(self.robot, x)[swing_hand] - self.bars[target])))
+            if fresh and reading.mode == GripperMode.CLOSED and reading.bar == target:
+                xd[rec] = SwingStatus.CAUGHT
+                xd[rec + 5] = reading.jaw_work_j
+                if k + 1 < self.num_swings:
+                    self._begin_prepare(xd, t, x, k + 1, swing_hand)
+                else:
+                    xd[_PHASE], xd[_K], xd[_HOLD], xd[_T0] = Phase.DONE, k + 1, swing_hand, t
+                    x_sw, _ = ladder_to_swing(self.robot, x, swing_hand)
+                    xd[_QS] = xd[_QT] = x_sw[:3]
+            elif (fresh and (reading.mode == GripperMode.MISSED
+                             or (reading.mode == GripperMode.CLOSED and reading.bar != target))) \
+                    or tau > T + sp.catch_timeout_s:
+                xd[rec] = SwingStatus.MISSED
+                if xd[rec + 2] == 0.0:
+                    xd[rec + 2] = t
+                    xd[rec + 3] = float(np.hypot(*(hand_positions(self.robot, x)[swing_hand] - self.bars[target])))
+                xd[_PHASE], xd[_T0] = Phase.FAILED, t
+                r = self.reference_at(context.get_discrete_state(self._xd).get_value(), t)
+                x_sw, _ = ladder_to_swing(self.robot, x, hold, branch=r["q"])
+                xd[_QS] = xd[_QT] = x_sw[:3]
+        discrete_state.get_mutable_vector(self._xd).SetFromVector(xd)
+
+    # -- decoding ----------------------------------------------------------------------------------
+    def records(self, xd) -> list[SwingRecord]:
+        out = []
+        for k in range(self.num_swings):
+            r = np.asarray(xd)[_HEAD + _REC * k: _HEAD + _REC * (k + 1)]
+            out.append(SwingRecord(k, SwingStatus(int(r[0])), float(r[1]), float(r[2]), float(r[3]), float(r[4])))
+        return out
+
+    @staticmethod
+    def phase_of(xd) -> Phase:
+        return Phase(int(np.asarray(xd)[_PHASE]))
+
+
+class SwingTorqueMap(LeafSystem):
+    """Shoulder-motor torques from the controller's swing-coordinate [tau2, tau3] and the holding hand.
+
+    Inputs ``u_swing`` (2), ``holding_hand`` (1); output ``u`` (2: left, right shoulder). Direct feedthrough.
+    """
+
+    def __init__(self):
+        super().__init__()
+        self._u = self.DeclareVectorInputPort("u_swing", 2)
+        self._h = self.DeclareVectorInputPort("holding_hand", 1)
+        self.DeclareVectorOutputPort("u", BasicVector(2), self._calc)
+
+    def _calc(self, context, output) -> None:
+        output.SetFromVector(swing_torque_to_actuation(self._u.Eval(context), int(round(self._h.Eval(context)[0]))))
+
+
+class TaskGate(LeafSystem):
+    """u_add = alpha * gate * u_task: the task-space term only while a swing is tracked (one hand holding)."""
+
+    def __init__(self, alpha: float):
+        super().__init__()
+        self.alpha = float(alpha)
+        self._u = self.DeclareVectorInputPort("u_task", 2)
+        self._gate = self.DeclareVectorInputPort("gate", 1)
+        self.DeclareVectorOutputPort("u_add", BasicVector(2), self._calc)
+
+    def _calc(self, context, output) -> None:
+        gate = float(self._gate.Eval(context)[0])
+        output.SetFromVector(self.alpha * gate * self._u.Eval(context) if gate != 0.0 else np.zeros(2))
+
+
+@dataclass(frozen=True)
+class TraverseOptions:
+    """Controller and simulation settings of a traverse.
+
+    Attributes:
+        pid: cascaded-PID parameters (default: the firmware's, with the plan's u* fed forward).
+        alpha: weight of the task-space term (0: u_config only).
+        zero_torque: apply no torque at all (the passive robot; for the miss test).
+        time_step_s: the discrete plant's step.
+        supervisor, gripper: sequencing and gripper parameters.
+        log_period_s: sampling of the logs.
+    """
+
+    pid: CascadedPidParams = field(default_factory=lambda: CascadedPidParams(feedforward=True))
+    alpha: float = 0.0
+    iol: IolParams | None = None
+    zero_torque: bool = False
+    time_step_s: float = DEFAULT_TIME_STEP_S
+    supervisor: SupervisorParams = field(default_factory=SupervisorParams)
+    gripper: GripperParams = field(default_factory=GripperParams)
+    log_period_s: float = 1e-3
+
+    def __post_init__(self) -> None:
+        if not (isinstance(self.alpha, (int, float)) and math.isfinite(self.alpha) and self.alpha >= 0):
+            raise ValueError(f"TraverseOptions.alpha = {self.alpha!r}: must be a finite number >= 0")
+        if not isinstance(self.pid, CascadedPidParams):
+            raise ValueError(f"TraverseOptions.pid = {self.pid!r}: must be a CascadedPidParams")
+
+
+@dataclass
+class TraverseParts:
+    """Named subsystems of the traverse diagram."""
+
+    ladder_plant: LadderPlant
+    grippers: Grippers
+    supervisor: Supervisor
+    pid: CascadedPid | None
+    iol: TaskSpaceIol | None
+    torque_map: SwingTorqueMap
+    logs: dict
+
+
+def build_traverse_diagram(
+    params: RobotParams, ladder: Ladder, plans, options: TraverseOptions | None = None, meshcat=None,
+):
+    """The ladder plant, grippers, supervisor and tracking controller (see the module docstring).
+
+    Returns (diagram, TraverseParts).
+    """
+    from pydrake.all import ConstantVectorSource
+
+    opts = options or TraverseOptions()
+    builder = DiagramBuilder()
+    lp = add_ladder_plant(builder, params, ladder, opts.time_step_s)
+    plant = lp.plant
+    grippers = builder.AddNamedSystem("grippers", Grippers(lp, opts.gripper))
+    sup = builder.AddNamedSystem("supervisor", Supervisor(params, ladder, plans, opts.supervisor))
+    tmap = builder.AddNamedSystem("torque_map", SwingTorqueMap())
+    builder.Connect(plant.get_state_output_port(), grippers.GetInputPort("ladder_state"))
+    builder.Connect(grippers.GetOutputPort("jaw_forces"), plant.get_applied_spatial_force_input_port())
+    builder.Connect(plant.get_state_output_port(), sup.GetInputPort("ladder_state"))
+    builder.Connect(grippers.GetOutputPort("gripper_state"), sup.GetInputPort("gripper_state"))
+    builder.Connect(sup.GetOutputPort("gripper_command"), grippers.GetInputPort("command"))
+    builder.Connect(sup.GetOutputPort("holding_hand"), tmap.GetInputPort("holding_hand"))
+    pid = iol = None
+    if opts.zero_torque:
+        zero = builder.AddNamedSystem("zero_torque", ConstantVectorSource(np.zeros(2)))
+        builder.Connect(zero.get_output_port(), tmap.GetInputPort("u_swing"))
+    else:
+        pid = builder.AddNamedSystem("cascaded_pid", CascadedPid(opts.pid))
+        builder.Connect(sup.GetOutputPort("swing_state"), pid.GetInputPort("state"))
+        builder.Connect(sup.GetOutputPort("q_desired"), pid.GetInputPort("q_desired"))
+        builder.Connect(sup.GetOutputPort("v_desired"), pid.GetInputPort("v_desired"))
+        if opts.pid.feedforward:
+            builder.Connect(sup.GetOutputPort("u_feedforward"), pid.GetInputPort("u_feedforward"))
+        if opts.alpha > 0:
+            iol = builder.AddNamedSystem("task_space_iol", TaskSpaceIol(SwingModel(params), opts.iol))
+            gate = builder.AddNamedSystem("task_gate", TaskGate(opts.alpha))
+            builder.Connect(sup.GetOutputPort("swing_state"), iol.GetInputPort("state"))
+            for name in ("p_desired", "pdot_desired", "pddot_desired"):
+                builder.Connect(sup.GetOutputPort(name), iol.GetInputPort(name))
+            builder.Connect(iol.GetOutputPort("u_task"), gate.GetInputPort("u_task"))
+            builder.Connect(sup.GetOutputPort("task_gate"), gate.GetInputPort("gate"))
+            builder.Connect(gate.GetOutputPort("u_add"), pid.GetInputPort("u_add"))
+        builder.Connect(pid.GetOutputPort("torque"), tmap.GetInputPort("u_swing"))
+    builder.Connect(tmap.GetOutputPort("u"), plant.get_actuation_input_port())
+    dt = opts.log_period_s
+    logs = {
+        "state": LogVectorOutput(plant.get_state_output_port(), builder, dt),
+        "torque": LogVectorOutput(tmap.GetOutputPort("u"), builder, dt),
+        "gripper": LogVectorOutput(grippers.GetOutputPort("gripper_state"), builder, dt),
+        "supervisor": LogVectorOutput(sup.GetOutputPort("supervisor_state"), builder, dt),
+        "x_desired": LogVectorOutput(sup.GetOutputPort("x_desired"), builder, dt),
+        "swing_state": LogVectorOutput(sup.GetOutputPort("swing_state"), builder, dt),
+    }
+    if meshcat is not None:
+        from pydrake.all import MeshcatVisualizer
+
+        MeshcatVisualizer.AddToBuilder(builder, lp.scene_graph, meshcat)
+    diagram = builder.Build()
+    return diagram, TraverseParts(lp, grippers, sup, pid, iol, tmap, logs)
+
+
+@dataclass(frozen=True)
+class SwingSummary:
+    """One swing of a traverse (SI units). ``energy_j`` = integral of |tau qdot| over both shoulders from
+    release to catch (the motors' absolute mechanical work: braking counts as spent, as in motors without
+    regeneration); ``positive_work_j`` = integral of max(tau qdot, 0)."""
+
+    index: int
+    caught: bool
+    hand_error_m: float
+    hand_speed_mps: float
+    duration_s: float
+    energy_j: float
+    positive_work_j: float
+    spacing_m: float
+    height_m: float
+    t_release_s: float
+    t_catch_s: float
+
+    def to_dict(self) -> dict:
+        return {
+            "index": self.index, "caught": bool(self.caught), "hand_error_m": self.hand_error_m,
+            "hand_speed_mps": self.hand_speed_mps, "duration_s": self.duration_s, "energy_j": self.energy_j,
+            "positive_work_j": self.positive_work_j, "spacing_m": self.spacing_m, "height_m": self.height_m,
+            "t_release_s": self.t_release_s, "t_catch_s": self.t_catch_s,
+        }
+
+
+@dataclass(frozen=True)
+class TraverseResult:
+    """A simulated traverse: per-swing summaries and the logs (sampled every log period)."""
+
+    params: RobotParams
+    ladder: Ladder
+    swings: list[SwingSummary]
+    phase_final: Phase
+    t: np.ndarray
+    x: np.ndarray            # (n, 10) ladder states
+    u: np.ndarray            # (n, 2) shoulder torques (left, right), N m
+    gripper: np.ndarray      # (n, 12) gripper state (see Grippers)
+    supervisor: np.ndarray   # (n, m) supervisor state
+    hands: np.ndarray        # (n, 2, 2) world (x, z) of left and right hand
+    energy: np.ndarray       # (n,) total mechanical energy (J)
+    hold_switches: list
+    wall_time_s: float
+    sim_time_s: float
+
+    @property
+    def all_caught(self) -> bool:
+        return all(s.caught for s in self.swings)
+
+    @property
+    def wall_per_sim_s(self) -> float:
+        return self.wall_time_s / self.sim_time_s
+
+    def to_dict(self) -> dict:
+        return {"all_caught": self.all_caught, "swings": [s.to_dict() for s in self.swings],
+                "final_phase": self.phase_final.name, "wall_time_s": self.wall_time_s,
+                "sim_time_s": self.sim_time_s}
+
+
+def initial_ladder_state(params: RobotParams, ladder: Ladder, plan) -> np.ndarray:
+    """The ladder state at rest in swing 0's q0: left hand on bar 1, right hand on bar 0."""
+    return swing_to_ladder(params, np.concatenate([plan.q0, np.zeros(3)]), 0, ladder.bar_positions[1])
+
+
+def simulate_traverse(
+    params: RobotParams,
+    ladder: Ladder,
+    plans=None,
+    options: TraverseOptions | None = None,
+    meshcat=None,
+    extra_time_s: float = 0.3,
+    plan_options: dict | None = None,
+) -> TraverseResult:
+    """Plan (unless ``plans`` are given), build and simulate a traverse until it is done or failed.
+
+    The simulation runs swing by swing and stops ``extra_time_s`` after the last catch or the miss.
+    """
+    opts = options or TraverseOptions()
+    if plans is None:
+        plans = plan_ladder(params, ladder, **(plan_options or {}))
+    diagram, parts = build_traverse_diagram(params, ladder, plans, opts, meshcat)
+    simulator = Simulator(diagram)
+    context = simulator.get_mutable_context()
+    lp, gr, sup = parts.ladder_plant, parts.grippers, parts.supervisor
+    plant_context = lp.plant.GetMyMutableContextFromRoot(context)
+    lp.plant.SetPositionsAndVelocities(plant_context, initial_ladder_state(params, ladder, plans[0]))
+    gr.set_holds(gr.GetMyMutableContextFromRoot(context), (1, 0))
+    switcher = HoldSwitcher(diagram, lp, gr)
+    switcher.install(simulator)
+    sup_context = sup.GetMyContextFromRoot(context)
+    sp = opts.supervisor
+    # An upper bound on the traverse's duration; the loop stops early when done or failed.
+    budget = sum(sp.reposition_s + sp.hold_s + p.duration_s + sp.catch_timeout_s for p in plans) + extra_time_s
+    if meshcat is not None:
+        meshcat.StartRecording()
+    start = time.perf_counter()
+    simulator.Initialize()
+    t, t_end = 0.0, budget
+    chunk = 0.05
+    while t < t_end - 1e-12:
+        t = min(t + chunk, t_end)
+        switcher.advance_to(simulator, t)
+        phase = Supervisor.phase_of(sup_context.get_discrete_state(0).get_value())
+        if phase in (Phase.DONE, Phase.FAILED) and t_end == budget:
+            t_end = min(budget, t + extra_time_s)
+    wall = time.perf_counter() - start
+    if meshcat is not None:
+        meshcat.StopRecording()
+        meshcat.PublishRecording()
+    return _collect(params, ladder, plans, parts, context, switcher, wall, t)
+
+
+def _collect(params, ladder, plans, parts, context, switcher, wall, sim_time) -> TraverseResult:
+    logs = {k: v.FindLog(context) for k, v in parts.logs.items()}
+    t = logs["state"].sample_times()
+    x = logs["state"].data().T
+    u = logs["torque"].data().T
+    n = min(len(t), len(u))
+    t, x, u = t[:n], x[:n], u[:n]
+    g = logs["gripper"].data().T[:n]
+    s = logs["supervisor"].data().T[:n]
+    hands = np.array([hand_positions(params, xi) for xi in x])
+    plant = parts.ladder_plant.plant
+    scratch = plant.CreateDefaultContext()
+    energy = np.empty(n)
+    for i, xi in enumerate(x):
+        plant.SetPositionsAndVelocities(scratch, xi)
+        energy[i] = plant.CalcKineticEnergy(scratch) + plant.CalcPotentialEnergy(scratch)
+    sup_xd = parts.supervisor.GetMyContextFromRoot(context).get_discrete_state(0).get_value()
+    power = u * x[:, 8:10]  # tau * qdot per shoulder (ladder velocities 8, 9 are the shoulders)
+    dt = np.diff(t, prepend=t[0])
+    summaries = []
+    for rec in parts.supervisor.records(sup_xd):
+        k = rec.index
+        spacing, height, _ = swing_geometry(ladder, k)
+        if rec.status == SwingStatus.PENDING and rec.t_release_s == 0.0 and k > 0:
+            continue  # never started
+        t1 = rec.t_catch_s if rec.t_catch_s > 0 else t[-1]
+        window = (t > rec.t_release_s) & (t <= t1)
+        energy_j = float(np.sum(np.abs(power[window]).sum(axis=1) * dt[window]))
+        positive = float(np.sum(np.clip(power[window], 0, None).sum(axis=1) * dt[window]))
+        summaries.append(SwingSummary(
+            k, rec.caught, rec.hand_error_m, rec.hand_speed_mps, t1 - rec.t_release_s, energy_j, positive,
+            spacing, height, rec.t_release_s, rec.t_catch_s,
+        ))
+    return TraverseResult(params, ladder, summaries, Supervisor.phase_of(sup_xd), t, x, u, g, s, hands, energy,
+                          list(switcher.switch_times), wall, sim_time)
+
+
+__all__ = [
+    "Phase", "SwingStatus", "SupervisorParams", "Supervisor", "SwingRecord", "SwingTorqueMap", "TaskGate",
+    "TraverseOptions", "TraverseParts", "TraverseResult", "SwingSummary", "build_traverse_diagram",
+    "simulate_traverse", "plan_ladder", "swing_geometry", "initial_ladder_state",
+]

@@ -1,0 +1,134 @@
+"""Brachiation along a ladder: plan each distinct swing, simulate the whole traverse with grippers and roles.
+
+    python diagrams/ladder.py [--spacings 0.3,0.3,0.4,0.35,0.3] [--heights ...] [--out DIR] [--json]
+                              [--terminal-velocity-weight W] [--alpha A] [--no-html]
+
+Writes DIR/ladder.html (a standalone Meshcat animation), DIR/ladder.png (joint angles, torques, gripper
+modes, hand paths over the bars) and DIR/ladder.json, and prints one line per swing: caught or missed,
+hand error at the end of closing, hand speed there, duration (release to catch) and the motors' energy,
+the integral of |tau qdot| over both shoulders (``positive_work_j``: of max(tau qdot, 0)).
+Exits with status 1 if a swing was missed.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+import warnings
+from pathlib import Path
+
+import matplotlib
+
+matplotlib.use("Agg")
+import matplotlib.pyplot as plt  # noqa: E402
+import numpy as np  # noqa: E402
+
+from brach_drake.gripper import GripperMode  # noqa: E402
+from brach_drake.params import PAPER_ROBOT, Ladder  # noqa: E402
+from brach_drake.supervisor import TraverseOptions, TraverseResult, plan_ladder, simulate_traverse  # noqa: E402
+
+DEFAULT_SPACINGS_M = (0.3, 0.3, 0.4, 0.35, 0.3)
+"""The demo ladder: six bars, four swings, three distinct plans (0.3 after 0.3 is reused)."""
+
+
+def _floats(text: str) -> tuple[float, ...]:
+    try:
+        return tuple(float(v) for v in text.split(",") if v.strip())
+    except ValueError as e:
+        raise argparse.ArgumentTypeError(f"{text!r}: expected comma-separated numbers in metres") from e
+
+
+def plot_traverse(result: TraverseResult, path: Path) -> None:
+    t, x, u = result.t, result.x, result.u
+    fig, ax = plt.subplots(4, 1, figsize=(10, 12), constrained_layout=True)
+    ax[0].plot(t, x[:, 2], label="q1 left wrist")
+    ax[0].plot(t, x[:, 3], label="left shoulder")
+    ax[0].plot(t, x[:, 4], label="right shoulder")
+    ax[0].set_ylabel("angle (rad)")
+    ax[0].legend(loc="upper left")
+    ax[1].plot(t, u[:, 0], label="left shoulder")
+    ax[1].plot(t, u[:, 1], label="right shoulder")
+    ax[1].set_ylabel("torque (N m)")
+    ax[1].legend(loc="upper left")
+    modes = result.gripper[:, [0, 6]]
+    ax[2].step(t, modes[:, 0], where="post", label="left gripper")
+    ax[2].step(t, modes[:, 1] + 0.05, where="post", label="right gripper")
+    ax[2].set_yticks([m.value for m in GripperMode], [m.name.lower() for m in GripperMode])
+    ax[2].set_xlabel("time (s)")
+    ax[2].legend(loc="upper left")
+    for s in result.swings:
+        for a in ax[:3]:
+            a.axvspan(s.t_release_s, s.t_catch_s, color="0.9" if s.caught else "mistyrose", zorder=0)
+    bars = result.ladder.bar_positions
+    ax[3].plot(result.hands[:, 0, 0], result.hands[:, 0, 1], label="left hand")
+    ax[3].plot(result.hands[:, 1, 0], result.hands[:, 1, 1], label="right hand")
+    ax[3].plot(bars[:, 0], bars[:, 1], "ko", ms=8, label="bars")
+    circle = np.linspace(0, 2 * np.pi, 60)
+    r = result.params.capture_radius_m
+    for b in bars:
+        ax[3].plot(b[0] + r * np.cos(circle), b[1] + r * np.sin(circle), "k:", lw=0.7)
+    ax[3].set_aspect("equal")
+    ax[3].set_xlabel("x (m)")
+    ax[3].set_ylabel("z (m)")
+    ax[3].legend(loc="lower right")
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+
+
+def main(argv: list[str] | None = None) -> dict:
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--spacings", type=_floats, default=DEFAULT_SPACINGS_M, help="gaps between bars (m)")
+    ap.add_argument("--heights", type=_floats, default=None, help="rise to each next bar (m), default all 0")
+    ap.add_argument("--out", default="out/ladder", help="directory for ladder.html, ladder.png, ladder.json")
+    ap.add_argument("--json", action="store_true", help="print the summary as one JSON object")
+    ap.add_argument("--terminal-velocity-weight", type=float, default=None,
+                    help="planner Qf weight on the final joint rates (default: the paper's 1e-5)")
+    ap.add_argument("--alpha", type=float, default=0.0, help="weight of the task-space term u_task")
+    ap.add_argument("--no-html", action="store_true", help="skip the Meshcat animation")
+    args = ap.parse_args(argv)
+    try:
+        ladder = Ladder(args.spacings, args.heights)
+        options = TraverseOptions(alpha=args.alpha)
+    except ValueError as e:
+        ap.error(str(e))
+    plan_options = {}
+    if args.terminal_velocity_weight is not None:
+        plan_options["terminal_velocity_weight"] = args.terminal_velocity_weight
+    out = Path(args.out)
+    out.mkdir(parents=True, exist_ok=True)
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", RuntimeWarning)  # the planner's line search may overflow a trial
+        try:
+            plans = plan_ladder(PAPER_ROBOT, ladder, **plan_options)
+        except ValueError as e:
+            ap.error(str(e))
+    meshcat = None
+    if not args.no_html:
+        from pydrake.geometry import Meshcat
+
+        meshcat = Meshcat()
+    result = simulate_traverse(PAPER_ROBOT, ladder, plans, options, meshcat=meshcat)
+    if meshcat is not None:
+        (out / "ladder.html").write_text(meshcat.StaticHtml())
+    plot_traverse(result, out / "ladder.png")
+    summary = result.to_dict()
+    summary["distinct_plans"] = len({id(p) for p in plans})
+    summary["wall_per_sim_s"] = result.wall_per_sim_s
+    (out / "ladder.json").write_text(json.dumps(summary, indent=2))
+    if args.json:
+        print(json.dumps(summary))
+    else:
+        for s in result.swings:
+            print(f"swing {s.index}: {'caught' if s.caught else 'MISSED'} bar {s.index + 2} "
+                  f"(spacing {s.spacing_m:.3f} m, height {s.height_m:+.3f} m): hand error {1e3 * s.hand_error_m:.1f} mm, "
+                  f"speed {s.hand_speed_mps:.2f} m/s, duration {s.duration_s:.3f} s, energy {s.energy_j:.3f} J "
+                  f"(positive work {s.positive_work_j:.3f} J)")
+        print(f"{'all swings caught' if result.all_caught else 'traverse failed'} ({result.phase_final.name}); "
+              f"{summary['distinct_plans']} distinct plans; simulated {result.sim_time_s:.2f} s in "
+              f"{result.wall_time_s:.1f} s wall; wrote {out}/ladder.{{html,png,json}}")
+    return summary
+
+
+if __name__ == "__main__":
+    sys.exit(0 if main()["all_caught"] else 1)

@@ -1,0 +1,881 @@
+/* Unit tests of the firmware core (host build, run under ASan + UBSan by `make test-host`).
+ * Usage: test_main <path to golden.json> */
+#include <math.h>
+#include <stdarg.h>
+#include <stdio.h>
+#include <stdlib.h>
+#include <string.h>
+
+#include "../firmware/controller_defaults.h"
+#include "../firmware/firmware.h"
+#include "json_mini.h"
+
+static int g_fail, g_checks;
+#define CHECK(cond, ...)                                                             \
+    do {                                                                             \
+        g_checks++;                                                                  \
+        if (!(cond)) {                                                               \
+            g_fail++;                                                                \
+            fprintf(stderr, "FAIL %s:%d: %s: ", __FILE__, __LINE__, #cond);          \
+            fprintf(stderr, __VA_ARGS__);                                            \
+            fprintf(stderr, "\n");                                                   \
+        }                                                                            \
+    } while (0)
+#define NEAR(a, b, tol) (fabs((double)(a) - (double)(b)) <= (tol))
+
+static size_t unhex(const char *h, uint8_t *out, size_t cap)
+{
+    size_t n = strlen(h) / 2;
+    if (n > cap) n = cap;
+    for (size_t i = 0; i < n; i++) {
+        unsigned v;
+        sscanf(h + 2 * i, "%2x", &v);
+        out[i] = (uint8_t)v;
+    }
+    return n;
+}
+
+/* ------------------------------------------------------------------ golden vectors */
+
+static double fnum(const jv_t *fields, const char *k)
+{
+    jv_t *v = json_get(fields, k);
+    if (!v) {
+        fprintf(stderr, "golden: missing field %s\n", k);
+        g_fail++;
+        return 0;
+    }
+    return v->num;
+}
+
+static void point_from_json(const jv_t *arr, bd_point_t *p)
+{
+    for (int j = 0; j < BD_POINT_FLOATS; j++) p->v[j] = (float)json_at(arr, (size_t)j)->num;
+}
+
+static int msg_from_json(const jv_t *e, bd_msg_t *m)
+{
+    const jv_t *f = json_get(e, "fields");
+    memset(m, 0, sizeof *m);
+    m->type = (uint8_t)json_get(e, "type")->num;
+    m->seq = (uint8_t)json_get(e, "seq")->num;
+    switch (m->type) {
+    case BD_MSG_HELLO: m->u.hello.version = (uint8_t)fnum(f, "version"); m->u.hello.flags = (uint8_t)fnum(f, "flags"); break;
+    case BD_MSG_HEARTBEAT: m->u.heartbeat.host_time_ms = (uint32_t)fnum(f, "host_time_ms"); break;
+    case BD_MSG_CONFIG:
+        m->u.config.telemetry_period_ms = (uint16_t)fnum(f, "telemetry_period_ms");
+        m->u.config.link_timeout_ms = (uint16_t)fnum(f, "link_timeout_ms");
+        break;
+    case BD_MSG_TRAJ_BEGIN:
+        m->u.traj_begin.n_points = (uint16_t)fnum(f, "n_points");
+        m->u.traj_begin.flags = (uint8_t)fnum(f, "flags");
+        break;
+    case BD_MSG_TRAJ_CHUNK: {
+        jv_t *pts = json_get(f, "points");
+        m->u.traj_chunk.first_index = (uint16_t)fnum(f, "first_index");
+        m->u.traj_chunk.count = (uint8_t)json_len(pts);
+        for (size_t i = 0; i < json_len(pts) && i < BD_MAX_CHUNK_POINTS; i++)
+            point_from_json(json_at(pts, i), &m->u.traj_chunk.points[i]);
+        break;
+    }
+    case BD_MSG_TRAJ_END: m->u.traj_end.n_points = (uint16_t)fnum(f, "n_points"); m->u.traj_end.crc = (uint16_t)fnum(f, "crc"); break;
+    case BD_MSG_MOVE_TO_INITIAL:
+        m->u.move_to_initial.duration_s = (float)fnum(f, "duration_s");
+        m->u.move_to_initial.swing_hand = (uint8_t)fnum(f, "swing_hand");
+        break;
+    case BD_MSG_START_SWING:
+        m->u.start_swing.alpha = (float)fnum(f, "alpha");
+        m->u.start_swing.catch_lead_s = (float)fnum(f, "catch_lead_s");
+        break;
+    case BD_MSG_STOP: m->u.stop.immediate = (uint8_t)fnum(f, "immediate"); break;
+    case BD_MSG_GRIPPER: m->u.gripper.hand = (uint8_t)fnum(f, "hand"); m->u.gripper.close = (uint8_t)fnum(f, "close"); break;
+    case BD_MSG_CLEAR_FAULT: break;
+    case BD_MSG_HELLO_REPLY:
+        m->u.hello_reply.version = (uint8_t)fnum(f, "version");
+        m->u.hello_reply.fw_major = (uint8_t)fnum(f, "fw_major");
+        m->u.hello_reply.fw_minor = (uint8_t)fnum(f, "fw_minor");
+        m->u.hello_reply.reset_cause = (uint8_t)fnum(f, "reset_cause");
+        m->u.hello_reply.max_points = (uint16_t)fnum(f, "max_points");
+        m->u.hello_reply.max_chunk_points = (uint8_t)fnum(f, "max_chunk_points");
+        m->u.hello_reply.control_rate_hz = (uint16_t)fnum(f, "control_rate_hz");
+        m->u.hello_reply.uptime_ms = (uint32_t)fnum(f, "uptime_ms");
+        break;
+    case BD_MSG_ACK: m->u.ack.acked_type = (uint8_t)fnum(f, "acked_type"); m->u.ack.acked_seq = (uint8_t)fnum(f, "acked_seq"); break;
+    case BD_MSG_NACK:
+        m->u.nack.acked_type = (uint8_t)fnum(f, "acked_type");
+        m->u.nack.acked_seq = (uint8_t)fnum(f, "acked_seq");
+        m->u.nack.code = (uint8_t)fnum(f, "code");
+        m->u.nack.detail = (uint32_t)fnum(f, "detail");
+        break;
+    case BD_MSG_TELEMETRY: {
+        bd_telemetry_t *t = &m->u.telemetry;
+        static const char *qn[3] = {"q1", "q2", "q3"}, *vn[3] = {"v1", "v2", "v3"};
+        t->time_ms = (uint32_t)fnum(f, "time_ms");
+        for (int i = 0; i < 3; i++) {
+            t->q[i] = (float)fnum(f, qn[i]);
+            t->v[i] = (float)fnum(f, vn[i]);
+        }
+        t->tau[0] = (float)fnum(f, "tau2");
+        t->tau[1] = (float)fnum(f, "tau3");
+        t->mode = (uint8_t)fnum(f, "mode");
+        t->grippers = (uint8_t)fnum(f, "grippers");
+        t->holding_hand = (uint8_t)fnum(f, "holding_hand");
+        t->flags = (uint8_t)fnum(f, "flags");
+        t->fault_flags = (uint16_t)fnum(f, "fault_flags");
+        t->traj_index = (uint16_t)fnum(f, "traj_index");
+        t->swing_time_s = (float)fnum(f, "swing_time_s");
+        t->tx_dropped = (uint16_t)fnum(f, "tx_dropped");
+        t->rx_errors = (uint16_t)fnum(f, "rx_errors");
+        break;
+    }
+    case BD_MSG_EVENT:
+        m->u.event.code = (uint8_t)fnum(f, "code");
+        m->u.event.mode = (uint8_t)fnum(f, "mode");
+        m->u.event.fault_flags = (uint16_t)fnum(f, "fault_flags");
+        m->u.event.time_ms = (uint32_t)fnum(f, "time_ms");
+        m->u.event.value = (float)fnum(f, "value");
+        break;
+    case BD_MSG_BOOT:
+        m->u.boot.version = (uint8_t)fnum(f, "version");
+        m->u.boot.reset_cause = (uint8_t)fnum(f, "reset_cause");
+        m->u.boot.boot_count = (uint32_t)fnum(f, "boot_count");
+        break;
+    default: return -1;
+    }
+    return 0;
+}
+
+static void test_golden(const char *path)
+{
+    char *text = read_file(path);
+    CHECK(text != NULL, "cannot read %s", path);
+    if (!text) return;
+    jv_t *g = json_parse(text);
+    free(text);
+    CHECK(g != NULL, "cannot parse %s", path);
+    if (!g) return;
+    CHECK((int)json_get(g, "protocol_version")->num == BD_PROTOCOL_VERSION, "protocol version");
+    uint8_t a[1024], b[1024], c[1024];
+    jv_t *crc = json_get(g, "crc");
+    size_t n = unhex(json_get(crc, "input_hex")->str, a, sizeof a);
+    CHECK(bd_crc16(a, n, 0xFFFF) == (uint16_t)json_get(crc, "value")->num, "crc check value");
+
+    jv_t *cobs = json_get(g, "cobs");
+    for (size_t i = 0; i < json_len(cobs); i++) {
+        jv_t *e = json_at(cobs, i);
+        size_t nd = unhex(json_get(e, "decoded")->str, a, sizeof a);
+        size_t ne = unhex(json_get(e, "encoded")->str, b, sizeof b);
+        size_t got = bd_cobs_encode(a, nd, c);
+        CHECK(got == ne && memcmp(c, b, ne) == 0, "cobs encode case %zu", i);
+        int dec = bd_cobs_decode(b, ne, c);
+        CHECK(dec == (int)nd && memcmp(c, a, nd) == 0, "cobs decode case %zu (%d vs %zu)", i, dec, nd);
+    }
+
+    jv_t *msgs = json_get(g, "messages");
+    CHECK(json_len(msgs) >= 17, "message vectors present");
+    for (size_t i = 0; i < json_len(msgs); i++) {
+        jv_t *e = json_at(msgs, i);
+        const char *name = json_get(e, "name")->str;
+        bd_msg_t m, d;
+        CHECK(msg_from_json(e, &m) == 0, "%s: type known", name);
+        size_t nf = unhex(json_get(e, "frame")->str, b, sizeof b);
+        size_t ne = bd_encode(&m, c, sizeof c);
+        CHECK(ne == nf && memcmp(c, b, nf) == 0, "%s: C encoding equals the golden frame", name);
+        memset(&d, 0, sizeof d);
+        int st = bd_decode(b, nf - 1, &d);
+        CHECK(st == BD_DEC_OK, "%s: golden frame decodes (%d)", name, st);
+        size_t nr = bd_encode(&d, a, sizeof a);
+        CHECK(nr == nf && memcmp(a, b, nf) == 0, "%s: decode/encode round trip", name);
+        CHECK(d.type == m.type && d.seq == m.seq, "%s: type/seq", name);
+    }
+
+    jv_t *bad = json_get(g, "bad_frames");
+    for (size_t i = 0; i < json_len(bad); i++) {
+        jv_t *e = json_at(bad, i);
+        const char *name = json_get(e, "name")->str, *err = json_get(e, "error")->str;
+        size_t nf = unhex(json_get(e, "frame")->str, b, sizeof b);
+        bd_msg_t d;
+        int st = bd_decode(b, nf - 1, &d);
+        int want = !strcmp(err, "crc") ? BD_DEC_CRC : !strcmp(err, "framing") ? BD_DEC_FRAMING
+                   : !strcmp(err, "unknown_type") ? BD_DEC_UNKNOWN_TYPE : BD_DEC_BAD_LENGTH;
+        CHECK(st == want, "bad frame %s: got %d want %d", name, st, want);
+    }
+    json_free(g);
+}
+
+/* ------------------------------------------------------------------ controller */
+
+static void test_pid(void)
+{
+    bd_pid_params_t p;
+    bd_pid_state_t s;
+    bd_pid_default_params(&p);
+    CHECK(NEAR(p.kp_pos, BD_PID_POS_KP, 1e-6) && NEAR(p.tau_max, BD_TAU_MAX, 1e-6) && NEAR(p.dt, 1e-3, 1e-9), "defaults");
+    bd_pid_reset(&s);
+    /* P only: tau = Kp_vel (Kp_pos e_q + v_d - v) */
+    float tau = bd_pid_step(&p, &s, 0.01f, 0.0f, 0.2f, 0.1f, 0.0f, NULL);
+    CHECK(NEAR(tau, 1.0 * (20.0 * 0.01 + 0.1), 1e-6), "P law: %g", tau);
+    /* saturation */
+    float un;
+    tau = bd_pid_step(&p, &s, 1.0f, 0.0f, 0.0f, 0.0f, 0.0f, &un);
+    CHECK(NEAR(tau, 1.2, 1e-6) && NEAR(un, 20.0, 1e-5), "saturation %g %g", tau, un);
+    /* integrators, clamp and conditional integration */
+    p.ki_pos = 0.0f;
+    p.ki_vel = 10.0f;
+    p.kp_pos = 0.0f;
+    p.kp_vel = 0.1f;
+    bd_pid_reset(&s);
+    for (int k = 0; k < 100; k++) bd_pid_step(&p, &s, 0.0f, 0.0f, 1.0f, 0.0f, 0.0f, NULL); /* e_v = 1, u < tau_max */
+    CHECK(NEAR(s.i_vel, 0.1, 1e-5), "integrates e dt: %g", s.i_vel);
+    for (int k = 0; k < 5000; k++) bd_pid_step(&p, &s, 0.0f, 0.0f, 1.0f, 0.0f, 0.0f, NULL);
+    /* u = 0.1 + 10 I saturates at 1.2 once I >= 0.11: integration stops there (no windup) */
+    CHECK(s.i_vel > 0.109f && s.i_vel < 0.112f, "anti-windup holds the integrator: %g", s.i_vel);
+    tau = bd_pid_step(&p, &s, 0.0f, 0.0f, -1.0f, 0.0f, 0.0f, NULL); /* error of the other sign integrates again */
+    CHECK(s.i_vel < 0.11f, "integrates out of saturation");
+    p.ki_vel = 0.01f;
+    bd_pid_reset(&s);
+    for (int k = 0; k < 3000; k++) bd_pid_step(&p, &s, 0.0f, 0.0f, 1.0f, 0.0f, 0.0f, NULL);
+    CHECK(NEAR(s.i_vel, 1.0, 1e-6), "clamp |I| <= I_max: %g", s.i_vel);
+    /* derivative term: zero at the first step, (e - e_prev)/dt after */
+    bd_pid_default_params(&p);
+    p.kd_vel = 0.01f;
+    p.kp_vel = 0.0f;
+    bd_pid_reset(&s);
+    tau = bd_pid_step(&p, &s, 0.0f, 0.0f, 0.5f, 0.0f, 0.0f, NULL);
+    CHECK(NEAR(tau, 0.0, 1e-7), "no derivative kick at the first step");
+    tau = bd_pid_step(&p, &s, 0.0f, 0.0f, 0.6f, 0.0f, 0.0f, NULL);
+    CHECK(NEAR(tau, 0.01 * 0.1 / 1e-3, 1e-4), "derivative %g", tau);
+}
+
+static double energy(const bd_robot_t *r, const float q[3], const float v[3])
+{
+    float M[3][3], C[3], G[3];
+    bd_dynamics(r, q, v, M, C, G);
+    double ke = 0;
+    for (int i = 0; i < 3; i++)
+        for (int j = 0; j < 3; j++) ke += 0.5 * v[i] * M[i][j] * v[j];
+    double L = r->L, Lb = r->Lb, p1 = q[0], p2 = q[0] + q[1], p3 = q[0] + q[1] + q[2];
+    double V = -r->g * ((r->ma * L / 2 + r->mb * L + r->ma * L) * cos(p1) + r->mb * Lb / 2 * cos(p2) - r->ma * L / 2 * cos(p3));
+    return ke + V;
+}
+
+static void solve3(float M[3][3], const float b[3], float x[3])
+{
+    double a[3][4];
+    for (int i = 0; i < 3; i++) {
+        for (int j = 0; j < 3; j++) a[i][j] = M[i][j];
+        a[i][3] = b[i];
+    }
+    for (int k = 0; k < 3; k++)
+        for (int i = k + 1; i < 3; i++) {
+            double f = a[i][k] / a[k][k];
+            for (int j = k; j < 4; j++) a[i][j] -= f * a[k][j];
+        }
+    for (int i = 2; i >= 0; i--) {
+        double s = a[i][3];
+        for (int j = i + 1; j < 3; j++) s -= a[i][j] * x[j];
+        x[i] = (float)(s / a[i][i]);
+    }
+}
+
+static void accel(const bd_robot_t *r, const float q[3], const float v[3], const float u[2], float qdd[3])
+{
+    float M[3][3], C[3], G[3], b[3];
+    bd_dynamics(r, q, v, M, C, G);
+    b[0] = -C[0] - G[0];
+    b[1] = u[0] - C[1] - G[1];
+    b[2] = u[1] - C[2] - G[2];
+    solve3(M, b, qdd);
+}
+
+static void test_dynamics(void)
+{
+    bd_robot_t r;
+    bd_robot_default(&r);
+    float q[3] = {0.3f, -0.4f, -5.0f}, v[3] = {1.0f, -2.0f, 3.0f}, M[3][3], C[3], G[3];
+    bd_dynamics(&r, q, v, M, C, G);
+    for (int i = 0; i < 3; i++)
+        for (int j = 0; j < 3; j++) CHECK(NEAR(M[i][j], M[j][i], 1e-7), "M symmetric");
+    CHECK(M[0][0] > 0 && M[0][0] * M[1][1] - M[0][1] * M[1][0] > 0, "M positive definite (minors)");
+    /* passive motion conserves energy (checks C and G against M): RK4, 1 s at 0.5 ms */
+    float x[6] = {0.6f, 0.2f, -5.6f, 0.0f, 0.0f, 0.0f};
+    const float u[2] = {0, 0};
+    double e0 = energy(&r, x, x + 3);
+    for (int k = 0; k < 2000; k++) {
+        float h = 0.5e-3f, k1[6], k2[6], k3[6], k4[6], t[6];
+        for (int i = 0; i < 3; i++) k1[i] = x[3 + i];
+        accel(&r, x, x + 3, u, k1 + 3);
+        for (int i = 0; i < 6; i++) t[i] = x[i] + 0.5f * h * k1[i];
+        for (int i = 0; i < 3; i++) k2[i] = t[3 + i];
+        accel(&r, t, t + 3, u, k2 + 3);
+        for (int i = 0; i < 6; i++) t[i] = x[i] + 0.5f * h * k2[i];
+        for (int i = 0; i < 3; i++) k3[i] = t[3 + i];
+        accel(&r, t, t + 3, u, k3 + 3);
+        for (int i = 0; i < 6; i++) t[i] = x[i] + h * k3[i];
+        for (int i = 0; i < 3; i++) k4[i] = t[3 + i];
+        accel(&r, t, t + 3, u, k4 + 3);
+        for (int i = 0; i < 6; i++) x[i] += h / 6.0f * (k1[i] + 2 * k2[i] + 2 * k3[i] + k4[i]);
+    }
+    double e1 = energy(&r, x, x + 3);
+    CHECK(NEAR(e0, e1, 2e-3), "energy conserved: %g -> %g", e0, e1);
+    /* G is the gradient of the potential */
+    for (int i = 0; i < 3; i++) {
+        float qp[3] = {q[0], q[1], q[2]}, qm[3] = {q[0], q[1], q[2]}, z[3] = {0, 0, 0};
+        qp[i] += 1e-3f;
+        qm[i] -= 1e-3f;
+        double dV = (energy(&r, qp, z) - energy(&r, qm, z)) / 2e-3;
+        CHECK(NEAR(dV, G[i], 2e-3), "G[%d] %g vs dV/dq %g", i, G[i], dV);
+    }
+    /* FK / Jacobian consistency */
+    float p0[2], J[2][3];
+    bd_fk(&r, q, p0);
+    bd_jacobian(&r, q, J);
+    for (int j = 0; j < 3; j++) {
+        float qp[3] = {q[0], q[1], q[2]}, pp[2];
+        qp[j] += 1e-3f;
+        bd_fk(&r, qp, pp);
+        CHECK(NEAR((pp[0] - p0[0]) / 1e-3, J[0][j], 2e-3) && NEAR((pp[1] - p0[1]) / 1e-3, J[1][j], 2e-3), "J col %d", j);
+    }
+    float zq[3] = {0, 0, 0};
+    bd_fk(&r, zq, p0);
+    CHECK(NEAR(p0[0], 0, 1e-6) && NEAR(p0[1], 0, 1e-6), "q = 0: swing hand at the holding bar");
+}
+
+static void test_iol(void)
+{
+    bd_robot_t r;
+    bd_iol_params_t ip;
+    bd_robot_default(&r);
+    bd_iol_default_params(&ip);
+    ip.lambda = 0.0f;
+    float q[3] = {-0.7f, 0.1f, -4.9f}, v[3] = {1.2f, 0.5f, -1.0f};
+    float pd[2] = {0.1f, -0.2f}, pdd[2] = {0.3f, 0.1f}, pddd[2] = {1.0f, -2.0f}, u[2], qdd[3];
+    CHECK(bd_iol_task(&r, &ip, q, v, pd, pdd, pddd, u) == 0, "iol ok");
+    accel(&r, q, v, u, qdd);
+    float J[2][3], jd[2], p[2];
+    bd_jacobian(&r, q, J);
+    bd_jdot_qdot(&r, q, v, jd);
+    bd_fk(&r, q, p);
+    for (int i = 0; i < 2; i++) {
+        double y = pd[i] - p[i], yd = pdd[i] - (J[i][0] * v[0] + J[i][1] * v[1] + J[i][2] * v[2]);
+        double ydd = pddd[i] - (J[i][0] * qdd[0] + J[i][1] * qdd[1] + J[i][2] * qdd[2]) - jd[i];
+        double nu = -ip.kp * y - ip.kd * yd;
+        CHECK(NEAR(ydd, nu, 2e-2 * (1 + fabs(nu))), "IOL gives ydd = nu: %g vs %g", ydd, nu);
+    }
+    /* Jdot qdot by finite differences of J(q(t)) qdot */
+    float J2[2][3], q2[3];
+    for (int j = 0; j < 3; j++) q2[j] = q[j] + 1e-3f * v[j];
+    bd_jacobian(&r, q2, J2);
+    for (int i = 0; i < 2; i++) {
+        double fd = 0;
+        for (int j = 0; j < 3; j++) fd += (J2[i][j] - J[i][j]) / 1e-3 * v[j];
+        CHECK(NEAR(fd, jd[i], 5e-3 * (1 + fabs(jd[i]))), "Jdot qdot %g vs %g", jd[i], fd);
+    }
+}
+
+/* ------------------------------------------------------------------ trajectory */
+
+static bd_traj_t g_traj;
+
+static void mkpoint(bd_point_t *p, float t)
+{
+    memset(p, 0, sizeof *p);
+    p->v[0] = t;
+    p->v[1] = -0.7f + t;
+    p->v[2] = 0.0f;
+    p->v[3] = -4.9f + 2.0f * t;
+    p->v[4] = 1.0f;
+    p->v[6] = 2.0f;
+}
+
+static void test_traj(void)
+{
+    uint32_t d = 0;
+    bd_point_t pts[4];
+    CHECK(bd_traj_begin(&g_traj, 1, 0, &d) == BD_ERR_TOO_MANY_POINTS, "1 point refused");
+    CHECK(bd_traj_begin(&g_traj, BD_TRAJ_MAX_POINTS + 1, 0, &d) == BD_ERR_TOO_MANY_POINTS && d == BD_TRAJ_MAX_POINTS, "too many");
+    CHECK(bd_traj_begin(&g_traj, 8, 0, &d) == BD_ERR_OK, "begin");
+    for (int i = 0; i < 4; i++) mkpoint(&pts[i], 0.1f * (float)(i + 4));
+    CHECK(bd_traj_chunk(&g_traj, 4, 4, pts, &d) == BD_ERR_CHUNK_ORDER && d == 0, "chunk out of order");
+    for (int i = 0; i < 4; i++) mkpoint(&pts[i], 0.1f * (float)i);
+    pts[2].v[5] = NAN;
+    CHECK(bd_traj_chunk(&g_traj, 0, 4, pts, &d) == BD_ERR_NOT_FINITE && d == 2, "NaN refused at its index");
+    pts[2].v[5] = 0.0f;
+    pts[3].v[2] = 8.0f;
+    CHECK(bd_traj_chunk(&g_traj, 0, 4, pts, &d) == BD_ERR_RANGE && d == 3, "out of range q refused");
+    pts[3].v[2] = 0.0f;
+    pts[1].v[0] = 0.0f;
+    CHECK(bd_traj_chunk(&g_traj, 0, 4, pts, &d) == BD_ERR_TIME_ORDER && d == 1, "time not increasing");
+    pts[1].v[0] = 0.1f;
+    CHECK(bd_traj_chunk(&g_traj, 0, 4, pts, &d) == BD_ERR_OK, "chunk 0");
+    CHECK(bd_traj_chunk(&g_traj, 0, 4, pts, &d) == BD_ERR_OK, "identical resend accepted");
+    CHECK(bd_traj_end(&g_traj, 8, g_traj.crc, &d) == BD_ERR_INCOMPLETE && d == 4, "incomplete");
+    for (int i = 0; i < 4; i++) mkpoint(&pts[i], 0.1f * (float)(i + 4));
+    CHECK(bd_traj_chunk(&g_traj, 4, 4, pts, &d) == BD_ERR_OK, "chunk 1");
+    CHECK(bd_traj_end(&g_traj, 8, (uint16_t)(g_traj.crc ^ 1), &d) == BD_ERR_TRAJ_CRC, "crc mismatch");
+    CHECK(bd_traj_end(&g_traj, 8, g_traj.crc, &d) == BD_ERR_OK && g_traj.valid, "end");
+    bd_point_t s;
+    bd_traj_sample(&g_traj, 0.25f, &s);
+    CHECK(NEAR(s.v[1], -0.45, 1e-5) && NEAR(s.v[3], -4.4, 1e-5), "interpolation %g %g", s.v[1], s.v[3]);
+    bd_traj_sample(&g_traj, 5.0f, &s);
+    CHECK(NEAR(s.v[1], -0.7 + 0.7, 1e-5), "clamped at the end");
+    bd_traj_sample(&g_traj, 0.05f, &s);
+    CHECK(NEAR(s.v[1], -0.65, 1e-5), "cursor rewinds");
+}
+
+/* ------------------------------------------------------------------ firmware in a closed loop */
+
+static bd_fw_t g_fw;
+static uint8_t g_host_seq;
+
+typedef struct {
+    float q[3], v[3];
+} plant_t;
+
+static void host_send(bd_msg_t *m)
+{
+    uint8_t buf[BD_MAX_FRAME_ENCODED + 2];
+    m->seq = ++g_host_seq;
+    size_t n = bd_encode(m, buf, sizeof buf);
+    bd_fw_rx(&g_fw, buf, n);
+}
+
+#define MAXF 4096
+static bd_msg_t g_rxm[MAXF];
+static int g_nrx;
+static bd_rx_t g_hrx;
+
+static void host_collect(void)
+{
+    uint8_t buf[512];
+    size_t n;
+    while ((n = bd_fw_tx_pop(&g_fw, buf, sizeof buf)) > 0) {
+        const uint8_t *p = buf;
+        while (n > 0) {
+            int fl;
+            size_t used = bd_rx_push(&g_hrx, p, n, &fl);
+            if (fl > 0 && g_nrx < MAXF && bd_decode(g_hrx.buf, (size_t)fl, &g_rxm[g_nrx]) == BD_DEC_OK) g_nrx++;
+            p += used;
+            n -= used;
+        }
+    }
+}
+
+static int last_reply(uint8_t *code, uint32_t *detail)
+{
+    host_collect();
+    for (int i = g_nrx - 1; i >= 0; i--) {
+        if (g_rxm[i].type == BD_MSG_ACK) {
+            *code = 0;
+            return g_rxm[i].u.ack.acked_seq;
+        }
+        if (g_rxm[i].type == BD_MSG_NACK) {
+            *code = g_rxm[i].u.nack.code;
+            if (detail) *detail = g_rxm[i].u.nack.detail;
+            return g_rxm[i].u.nack.acked_seq;
+        }
+    }
+    *code = 0xFF;
+    return -1;
+}
+
+static int count_type(uint8_t type)
+{
+    int c = 0;
+    for (int i = 0; i < g_nrx; i++) c += g_rxm[i].type == type;
+    return c;
+}
+
+static uint32_t g_tick;
+
+static void plant_sensors(const plant_t *pl, int holding, bd_sensors_t *s)
+{
+    memset(s, 0, sizeof *s);
+    s->tick = g_tick;
+    bd_joints_to_motors(holding, pl->q[1], pl->q[2], pl->v[1], pl->v[2], s->motor_angle, s->motor_speed);
+    float beta = pl->q[0] + pl->q[1];
+    s->gyro = pl->v[0] + pl->v[1];
+    s->accel[0] = 9.81f * sinf(beta);
+    s->accel[1] = 9.81f * cosf(beta);
+    s->motor_temp[0] = s->motor_temp[1] = 30.0f;
+}
+
+static bd_actuators_t g_act;
+static uint32_t g_sensor_status;
+
+/* one tick: firmware step, then the plant (pinned at the holding bar) integrates 1 ms */
+static void tick(plant_t *pl)
+{
+    bd_sensors_t s;
+    bd_robot_t r;
+    bd_robot_default(&r);
+    plant_sensors(pl, g_fw.holding_hand, &s);
+    s.status = g_sensor_status;
+    bd_fw_step(&g_fw, &s, &g_act);
+    float u[2] = {0, 0}, qdd[3];
+    if (g_act.motor_enable) { /* motor torques back to joint torques: tau_h = -tau2, tau_s = tau3 */
+        u[0] = -g_act.motor_torque[g_fw.holding_hand];
+        u[1] = g_act.motor_torque[1 - g_fw.holding_hand];
+    }
+    for (int sub = 0; sub < 4; sub++) {
+        accel(&r, pl->q, pl->v, u, qdd);
+        for (int i = 0; i < 3; i++) {
+            pl->v[i] += 0.25e-3f * qdd[i];
+            pl->q[i] += 0.25e-3f * pl->v[i];
+        }
+    }
+    g_tick++;
+}
+
+static void run(plant_t *pl, int ms, int heartbeat)
+{
+    for (int k = 0; k < ms; k++) {
+        if (heartbeat && k % 100 == 0) {
+            bd_msg_t m = {.type = BD_MSG_HEARTBEAT};
+            host_send(&m);
+        }
+        tick(pl);
+    }
+    host_collect();
+}
+
+static void fw_restart(plant_t *pl)
+{
+    g_nrx = 0;
+    g_host_seq = 0;
+    g_tick = 0;
+    g_sensor_status = 0;
+    bd_rx_init(&g_hrx);
+    bd_fw_init(&g_fw, BD_RESET_POWER_ON, 0);
+    /* hanging from two bars 0.3 m apart: q0 = [-theta, 0, 2 theta - 2 pi] */
+    float th = asinf(0.3f / (2 * 0.3098f));
+    plant_t p0 = {{-th, 0.0f, 2 * th - 6.2831853f}, {0, 0, 0}};
+    *pl = p0;
+}
+
+static void upload_swing(float T, int n)
+{
+    bd_msg_t m;
+    memset(&m, 0, sizeof m);
+    m.type = BD_MSG_TRAJ_BEGIN;
+    m.u.traj_begin.n_points = (uint16_t)n;
+    host_send(&m);
+    float th = asinf(0.3f / (2 * 0.3098f));
+    uint16_t crc = 0xFFFF;
+    for (int i = 0; i < n; i += 4) {
+        memset(&m, 0, sizeof m);
+        m.type = BD_MSG_TRAJ_CHUNK;
+        m.u.traj_chunk.first_index = (uint16_t)i;
+        m.u.traj_chunk.count = (uint8_t)(n - i < 4 ? n - i : 4);
+        for (int j = 0; j < m.u.traj_chunk.count; j++) {
+            float t = T * (float)(i + j) / (float)(n - 1), x = t / T;
+            float sm = x * x * (3 - 2 * x), dsm = 6 * x * (1 - x) / T;
+            bd_point_t *p = &m.u.traj_chunk.points[j];
+            memset(p, 0, sizeof *p);
+            p->v[0] = t;
+            p->v[1] = -th + 2 * th * sm;
+            p->v[2] = 0.0f;
+            p->v[3] = (2 * th - 6.2831853f) + (6.2831853f - 4 * th) * sm;
+            p->v[4] = 2 * th * dsm;
+            p->v[6] = (6.2831853f - 4 * th) * dsm;
+            uint8_t b[BD_POINT_SIZE];
+            for (int k = 0; k < BD_POINT_FLOATS; k++) memcpy(b + 4 * k, &p->v[k], 4);
+            crc = bd_crc16(b, sizeof b, crc);
+        }
+        host_send(&m);
+    }
+    memset(&m, 0, sizeof m);
+    m.type = BD_MSG_TRAJ_END;
+    m.u.traj_end.n_points = (uint16_t)n;
+    m.u.traj_end.crc = crc;
+    host_send(&m);
+}
+
+static void hello(void)
+{
+    bd_msg_t m = {.type = BD_MSG_HELLO};
+    m.u.hello.version = BD_PROTOCOL_VERSION;
+    host_send(&m);
+}
+
+static void test_session(void)
+{
+    plant_t pl;
+    uint8_t code;
+    uint32_t detail = 0;
+    fw_restart(&pl);
+    host_collect();
+    CHECK(count_type(BD_MSG_BOOT) == 1, "BOOT frame at start");
+    /* no session yet */
+    bd_msg_t m = {.type = BD_MSG_GRIPPER};
+    m.u.gripper.hand = 1;
+    host_send(&m);
+    last_reply(&code, NULL);
+    CHECK(code == BD_ERR_NO_SESSION, "no session: %d", code);
+    /* wrong version */
+    m.type = BD_MSG_HELLO;
+    m.u.hello.version = 9;
+    host_send(&m);
+    last_reply(&code, &detail);
+    CHECK(code == BD_ERR_BAD_VERSION && detail == BD_PROTOCOL_VERSION && !g_fw.session, "bad version");
+    hello();
+    host_collect();
+    CHECK(count_type(BD_MSG_HELLO_REPLY) == 1 && g_fw.session && !(g_fw.faults & BD_FAULT_RESET), "hello");
+    run(&pl, 50, 1);
+    CHECK(count_type(BD_MSG_TELEMETRY) >= 5, "telemetry at 100 Hz: %d", count_type(BD_MSG_TELEMETRY));
+    /* sequence: a duplicate gets the same reply again, an older one a NACK */
+    m.type = BD_MSG_CONFIG;
+    m.u.config.telemetry_period_ms = 10;
+    m.u.config.link_timeout_ms = 500;
+    host_send(&m);
+    int acks = (host_collect(), count_type(BD_MSG_ACK));
+    g_host_seq--;
+    host_send(&m);
+    host_collect();
+    CHECK(count_type(BD_MSG_ACK) == acks + 1, "duplicate re-acknowledged");
+    g_host_seq -= 3;
+    host_send(&m);
+    last_reply(&code, NULL);
+    CHECK(code == BD_ERR_SEQUENCE, "old seq refused: %d", code);
+    g_host_seq += 3;
+    m.u.config.link_timeout_ms = 20;
+    host_send(&m);
+    last_reply(&code, &detail);
+    CHECK(code == BD_ERR_RANGE && detail == 1, "config range");
+    /* commands that need a trajectory */
+    m.type = BD_MSG_MOVE_TO_INITIAL;
+    m.u.move_to_initial.duration_s = 0.5f;
+    m.u.move_to_initial.swing_hand = 1;
+    host_send(&m);
+    last_reply(&code, NULL);
+    CHECK(code == BD_ERR_NO_TRAJECTORY, "move needs a trajectory");
+    m.type = BD_MSG_START_SWING;
+    m.u.start_swing.alpha = 0;
+    host_send(&m);
+    last_reply(&code, NULL);
+    CHECK(code == BD_ERR_BAD_MODE, "start needs READY");
+    /* unsafe gripper opening: only hand 1 may open while hand 0 holds, never both */
+    m.type = BD_MSG_GRIPPER;
+    m.u.gripper.hand = 1;
+    m.u.gripper.close = 0;
+    host_send(&m);
+    last_reply(&code, NULL);
+    CHECK(code == 0, "open hand 1 while hand 0 holds");
+    run(&pl, 150, 1);
+    m.u.gripper.hand = 0;
+    host_send(&m);
+    last_reply(&code, NULL);
+    CHECK(code == BD_ERR_UNSAFE, "refuses to open the last holding hand");
+    m.u.gripper.hand = 1;
+    m.u.gripper.close = 1;
+    host_send(&m);
+    run(&pl, 150, 1);
+    CHECK(bd_fw_gripper_state(&g_fw, 1) == BD_GRIP_CLOSED, "closed again");
+
+    /* upload, move, swing */
+    upload_swing(0.6f, 61);
+    last_reply(&code, NULL);
+    CHECK(code == 0 && g_fw.traj.valid, "upload ok (%d)", code);
+    m.type = BD_MSG_MOVE_TO_INITIAL;
+    m.u.move_to_initial.duration_s = 0.3f;
+    m.u.move_to_initial.swing_hand = 1;
+    host_send(&m);
+    run(&pl, 200, 1);
+    CHECK(g_fw.mode == BD_MODE_HOMING, "homing");
+    run(&pl, 200, 1);
+    CHECK(g_fw.mode == BD_MODE_READY, "ready: mode %d", g_fw.mode);
+    m.type = BD_MSG_START_SWING;
+    m.u.start_swing.alpha = 0.0f;
+    m.u.start_swing.catch_lead_s = 0.05f;
+    host_send(&m);
+    last_reply(&code, NULL);
+    CHECK(code == 0, "start swing: %d", code);
+    run(&pl, 10, 1);
+    CHECK(g_fw.mode == BD_MODE_SWING && bd_fw_gripper_state(&g_fw, 1) == BD_GRIP_OPENING, "swing, hand released");
+    m.type = BD_MSG_GRIPPER;
+    m.u.gripper.hand = 0;
+    m.u.gripper.close = 0;
+    host_send(&m);
+    last_reply(&code, NULL);
+    CHECK(code == BD_ERR_UNSAFE, "no gripper commands during a swing");
+    run(&pl, 700, 1);
+    CHECK(g_fw.mode == BD_MODE_HOLD, "hold after the swing: %d", g_fw.mode);
+    CHECK(g_act.gripper_close[0] && g_act.gripper_close[1], "both grippers closed after the catch");
+    CHECK(count_type(BD_MSG_EVENT) >= 3, "events");
+    float pd[2], r_q[3] = {pl.q[0], pl.q[1], pl.q[2]};
+    bd_robot_t r;
+    bd_robot_default(&r);
+    bd_fk(&r, r_q, pd);
+    printf("  closed-loop run of a naive (not dynamically planned) reference: final hand at (%.3f, %.3f)\n", pd[0], pd[1]);
+}
+
+static void session_to_swing(plant_t *pl)
+{
+    fw_restart(pl);
+    hello();
+    upload_swing(0.6f, 61);
+    bd_msg_t m = {.type = BD_MSG_MOVE_TO_INITIAL};
+    m.u.move_to_initial.duration_s = 0.2f;
+    m.u.move_to_initial.swing_hand = 1;
+    host_send(&m);
+    run(pl, 300, 1);
+}
+
+static void start_swing(void)
+{
+    bd_msg_t m = {.type = BD_MSG_START_SWING};
+    host_send(&m);
+}
+
+static void test_faults(void)
+{
+    plant_t pl;
+    uint8_t code;
+    /* link lost while READY: fault, torques ramp to zero, grippers untouched */
+    session_to_swing(&pl);
+    CHECK(g_fw.mode == BD_MODE_READY, "ready");
+    run(&pl, 390, 0); /* the last heartbeat was 100 ms ago: 490 ms of silence */
+    CHECK(g_fw.mode == BD_MODE_READY, "still ready before the timeout");
+    run(&pl, 20, 0);
+    CHECK(g_fw.mode == BD_MODE_FAULT && (g_fw.faults & BD_FAULT_LINK_LOST) && g_fw.ramp_active, "link lost -> fault");
+    float t0 = fabsf(g_fw.tau[0]) + fabsf(g_fw.tau[1]);
+    run(&pl, 100, 0);
+    float t1 = fabsf(g_fw.tau[0]) + fabsf(g_fw.tau[1]);
+    CHECK(t1 <= t0 + 1e-6f, "ramping down");
+    run(&pl, 120, 0);
+    CHECK(g_fw.tau[0] == 0.0f && g_fw.tau[1] == 0.0f && !g_act.motor_enable, "torques reached zero, motors off");
+    CHECK(g_act.gripper_close[0] && g_act.gripper_close[1], "a fault never opens a gripper");
+    CHECK(count_type(BD_MSG_EVENT) >= 1, "fault reported");
+    /* gripper open refused in FAULT, fault cleared by CLEAR_FAULT */
+    bd_msg_t m = {.type = BD_MSG_GRIPPER};
+    m.u.gripper.hand = 1;
+    m.u.gripper.close = 0;
+    host_send(&m);
+    last_reply(&code, NULL);
+    CHECK(code == BD_ERR_UNSAFE, "no gripper opening in fault");
+    m.type = BD_MSG_CLEAR_FAULT;
+    host_send(&m);
+    last_reply(&code, NULL);
+    CHECK(code == 0 && g_fw.mode == BD_MODE_IDLE && g_fw.faults == 0, "fault cleared");
+
+    /* link lost mid-swing: the swing completes its catch, then the fault takes over */
+    session_to_swing(&pl);
+    start_swing();
+    run(&pl, 100, 1);
+    run(&pl, 700, 0);
+    CHECK(g_fw.faults & BD_FAULT_LINK_LOST, "link loss latched");
+    CHECK(g_fw.mode == BD_MODE_FAULT, "fault after the swing: mode %d", g_fw.mode);
+    CHECK(g_act.gripper_close[1] && g_act.gripper_close[0], "the catch happened (swing gripper closed)");
+    int swing_done = 0, fault_evt = 0;
+    for (int i = 0; i < g_nrx; i++)
+        if (g_rxm[i].type == BD_MSG_EVENT) {
+            if (g_rxm[i].u.event.code == BD_EVT_SWING_DONE) swing_done = i;
+            if (g_rxm[i].u.event.code == 0) fault_evt = i;
+        }
+    CHECK(fault_evt > 0 && swing_done > fault_evt, "fault raised during the swing, swing done after it");
+
+    /* a sensor fault mid-swing stops at once, the holding gripper stays closed */
+    session_to_swing(&pl);
+    start_swing();
+    run(&pl, 100, 1);
+    g_sensor_status = BD_SENSOR_MOTOR_TIMEOUT_L;
+    run(&pl, 5, 1);
+    CHECK(g_fw.mode == BD_MODE_FAULT && (g_fw.faults & BD_FAULT_MOTOR_FEEDBACK), "motor feedback lost -> fault");
+    CHECK(g_act.gripper_close[0], "holding gripper stays closed");
+    m.type = BD_MSG_CLEAR_FAULT;
+    host_send(&m);
+    last_reply(&code, NULL);
+    CHECK(code == BD_ERR_FAULT_ACTIVE, "cannot clear while the condition persists");
+    g_sensor_status = 0;
+
+    /* STOP during a swing (not immediate) waits for the catch */
+    session_to_swing(&pl);
+    start_swing();
+    run(&pl, 100, 1);
+    m.type = BD_MSG_STOP;
+    m.u.stop.immediate = 0;
+    host_send(&m);
+    run(&pl, 50, 1);
+    CHECK(g_fw.mode == BD_MODE_SWING, "safe stop lets the swing finish");
+    run(&pl, 600, 1);
+    CHECK(g_fw.mode == BD_MODE_IDLE && g_act.gripper_close[1], "idle after the catch");
+
+    /* state out of range (NaN from the sensors) */
+    session_to_swing(&pl);
+    pl.v[0] = NAN;
+    run(&pl, 2, 1);
+    CHECK(g_fw.mode == BD_MODE_FAULT && (g_fw.faults & BD_FAULT_STATE_RANGE), "NaN state -> fault");
+    CHECK(isfinite(g_act.motor_torque[0]) && isfinite(g_act.motor_torque[1]), "torques stay finite");
+
+    /* an MCU reset: BOOT again, RESET flag, session gone */
+    plant_t p2;
+    fw_restart(&p2);
+    bd_fw_init(&g_fw, BD_RESET_WATCHDOG, 1);
+    host_collect();
+    m.type = BD_MSG_HEARTBEAT;
+    host_send(&m);
+    last_reply(&code, NULL);
+    CHECK(code == BD_ERR_NO_SESSION && (g_fw.faults & BD_FAULT_RESET), "after a reset: no session, reset flag");
+
+    /* corrupted and oversized frames are counted, not answered */
+    fw_restart(&p2);
+    hello();
+    uint8_t junk[600];
+    for (size_t i = 0; i < sizeof junk; i++) junk[i] = (uint8_t)(i % 255 + 1); /* no delimiter */
+    bd_fw_rx(&g_fw, junk, sizeof junk);
+    uint8_t z = 0;
+    bd_fw_rx(&g_fw, &z, 1);
+    uint8_t bad[] = {0x03, 0x02, 0x05, 0x01, 0x00};
+    bd_fw_rx(&g_fw, bad, sizeof bad);
+    CHECK(g_fw.rx_errors == 2, "rx errors counted: %u", g_fw.rx_errors);
+}
+
+static void test_telemetry_rate(void)
+{
+    /* at 1 ms telemetry period the TX ring fills; frames are dropped and counted, replies still fit */
+    plant_t pl;
+    fw_restart(&pl);
+    hello();
+    bd_msg_t m = {.type = BD_MSG_CONFIG};
+    m.u.config.telemetry_period_ms = 1;
+    m.u.config.link_timeout_ms = 500;
+    host_send(&m);
+    uint8_t buf[16];
+    int frames = 0;
+    bd_rx_t rx;
+    bd_rx_init(&rx);
+    for (int k = 0; k < 2000; k++) {
+        tick(&pl);
+        size_t room = 11 + (k % 25 < 13); /* 11.52 bytes per ms */
+        size_t n = bd_fw_tx_pop(&g_fw, buf, room < sizeof buf ? room : sizeof buf);
+        const uint8_t *p = buf;
+        while (n > 0) {
+            int fl;
+            size_t used = bd_rx_push(&rx, p, n, &fl);
+            bd_msg_t d;
+            if (fl > 0 && k >= 1000 && bd_decode(rx.buf, (size_t)fl, &d) == BD_DEC_OK && d.type == BD_MSG_TELEMETRY)
+                frames++;
+            p += used;
+            n -= used;
+        }
+    }
+    CHECK(g_fw.tx_dropped > 1000, "telemetry frames dropped on a slow link: %u", g_fw.tx_dropped);
+    CHECK(frames > 190 && frames < 200, "the link carries about 198 telemetry frames/s: %d", frames);
+    printf("  telemetry over 115200 baud at a 1 ms period: %d frames/s delivered, %u dropped in 2 s\n", frames,
+           g_fw.tx_dropped);
+}
+
+int main(int argc, char **argv)
+{
+    const char *golden = argc > 1 ? argv[1] : "test_vectors/golden.json";
+    test_golden(golden);
+    test_pid();
+    test_dynamics();
+    test_iol();
+    test_traj();
+    test_session();
+    test_faults();
+    test_telemetry_rate();
+    printf("%d checks, %d failures\n", g_checks, g_fail);
+    return g_fail ? 1 : 0;
+}

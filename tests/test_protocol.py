@@ -1,0 +1,170 @@
+"""The Python codec of the host <-> MCU protocol: golden vectors, framing, errors, fuzzing."""
+
+from __future__ import annotations
+
+import json
+import math
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+from hypothesis import HealthCheck, given, settings
+from hypothesis import strategies as st
+
+from brach_drake.hardware import protocol as p
+
+ROOT = Path(__file__).resolve().parents[1]
+GOLDEN = ROOT / "embedded" / "test_vectors" / "golden.json"
+
+
+@pytest.fixture(scope="module")
+def golden():
+    return json.loads(GOLDEN.read_text())
+
+
+def test_golden_file_is_what_the_generator_writes():
+    sys.path.insert(0, str(GOLDEN.parent))
+    try:
+        import make_golden
+    finally:
+        sys.path.pop(0)
+    assert make_golden.render() == GOLDEN.read_text(), "golden.json is stale: run make_golden.py on purpose"
+
+
+def test_crc_check_value(golden):
+    assert p.crc16_ccitt_false(bytes.fromhex(golden["crc"]["input_hex"])) == golden["crc"]["value"] == 0x29B1
+
+
+def test_cobs_vectors(golden):
+    for case in golden["cobs"]:
+        dec, enc = bytes.fromhex(case["decoded"]), bytes.fromhex(case["encoded"])
+        assert p.cobs_encode(dec) == enc
+        assert p.cobs_decode(enc) == dec
+        assert 0 not in enc
+
+
+def test_every_message_type_has_a_golden_vector(golden):
+    types = {m["type"] for m in golden["messages"]}
+    assert types == {int(t) for t in p.MsgType}
+
+
+def test_golden_messages_encode_and_decode(golden):
+    for entry in golden["messages"]:
+        cls = p.MESSAGE_CLASSES[entry["type"]]
+        fields = dict(entry["fields"])
+        if cls is p.TrajChunk:
+            msg = p.TrajChunk(fields["first_index"], tuple(tuple(pt) for pt in fields["points"]))
+        else:
+            msg = cls(**fields)
+        frame = bytes.fromhex(entry["frame"])
+        assert p.encode_frame(msg, entry["seq"]) == frame, entry["name"]
+        decoded = p.decode_frame(frame)
+        assert decoded.seq == entry["seq"] and decoded.message == msg, entry["name"]
+
+
+def test_golden_bad_frames(golden):
+    kinds = {"crc": p.CrcError, "framing": p.FramingError, "unknown_type": p.MessageError,
+             "bad_length": p.MessageError}
+    for entry in golden["bad_frames"]:
+        with pytest.raises(kinds[entry["error"]]):
+            p.decode_frame(bytes.fromhex(entry["frame"]))
+
+
+def test_error_messages_say_what_is_wrong_and_what_is_allowed():
+    with pytest.raises(p.MessageError, match="exactly 4"):
+        p.Heartbeat.unpack_payload(b"\x01\x02")
+    with pytest.raises(p.FramingError, match="exceeds the maximum"):
+        p.decode_frame(b"\x01" * 300)
+    with pytest.raises(p.MessageError, match="allowed 1..4"):
+        p.encode_frame(p.TrajChunk(0, ()), 0)
+    err = p.Nack(p.MsgType.TRAJ_CHUNK, 3, p.ErrorCode.CHUNK_ORDER, 8).error()
+    assert "TRAJ_CHUNK" in str(err) and "CHUNK_ORDER" in str(err) and "8" in str(err)
+    with pytest.raises(ValueError, match="0..255"):
+        p.encode_frame(p.Heartbeat(), 256)
+
+
+def test_stream_decoder_resynchronises_after_garbage():
+    frames = [p.encode_frame(p.Heartbeat(i), i) for i in range(5)]
+    corrupted = bytearray(frames[2])
+    corrupted[4] ^= 0xFF
+    stream = b"\x13\x37" + frames[0] + frames[1] + bytes(corrupted) + b"\x01" * 400 + b"\x00" + frames[3] + frames[4]
+    state, out = p.DecoderState(), []
+    for i in range(0, len(stream), 7):  # arbitrary split points
+        state, res = p.feed(state, stream[i : i + 7])
+        out += res.frames
+    assert [f.seq for f in out] == [1, 3, 4]  # frame 0 is glued to the leading garbage
+    assert state.crc_errors + state.framing_errors == 3
+    assert state.framing_errors >= 1  # the 400-byte run is oversized
+
+
+def _points(n=5):
+    t = np.linspace(0.0, 0.5, n)
+    pts = np.zeros((n, p.POINT_FLOATS))
+    pts[:, 0] = t
+    pts[:, 1:4] = [-0.7, 0.0, -4.9]
+    return pts
+
+
+def test_trajectory_validation_messages():
+    ok = p.validate_points(_points())
+    assert ok.dtype == np.float32
+    bad = _points()
+    bad[2, 5] = math.nan
+    with pytest.raises(p.TrajectoryError, match="point 2: v2_d is nan"):
+        p.validate_points(bad)
+    with pytest.raises(p.TrajectoryError, match="2..2000"):
+        p.validate_points(_points(2001))
+    bad = _points()
+    bad[3, 3] = 9.0
+    with pytest.raises(p.TrajectoryError, match=r"point 3: q3_d = 9 outside the allowed \|q_d\| <= 7"):
+        p.validate_points(bad)
+    bad = _points()
+    bad[2, 0] = bad[1, 0]
+    with pytest.raises(p.TrajectoryError, match="strictly increase"):
+        p.validate_points(bad)
+    bad = _points()
+    bad[:, 0] += 0.1
+    with pytest.raises(p.TrajectoryError, match="start at t = 0"):
+        p.validate_points(bad)
+
+
+def test_chunks_cover_the_trajectory_and_crc_matches_chunk_bytes():
+    pts = p.validate_points(_points(10))
+    chunks = p.chunk_messages(pts)
+    assert [c.first_index for c in chunks] == [0, 4, 8] and len(chunks[-1].points) == 2
+    body = b"".join(c.pack_payload()[3:] for c in chunks)
+    assert p.crc16_ccitt_false(body) == p.trajectory_crc(pts)
+
+
+@settings(max_examples=300, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@given(st.binary(max_size=600))
+def test_fuzz_decoder_never_raises_unexpectedly(data):
+    try:
+        p.decode_frame(data)
+    except p.ProtocolError:
+        pass
+    state, res = p.feed(p.DecoderState(), data)
+    assert len(state.buffer) <= p.MAX_FRAME_ENCODED
+    for f in res.frames:
+        assert isinstance(f.message, p.Message)
+
+
+@settings(max_examples=200, deadline=None)
+@given(st.integers(0, 255), st.integers(0, 2**32 - 1), st.binary(max_size=300), st.integers(0, 40))
+def test_fuzz_roundtrip_and_mutations(seq, value, junk, flip):
+    frame = p.encode_frame(p.Heartbeat(value), seq)
+    assert p.decode_frame(frame) == p.Frame(seq, p.Heartbeat(value))
+    mutated = bytearray(frame)
+    mutated[flip % (len(frame) - 1)] ^= 1 << (flip % 8)
+    state, res = p.feed(p.DecoderState(), junk + b"\x00" + bytes(mutated) + frame)
+    assert res.frames[-1] == p.Frame(seq, p.Heartbeat(value))  # the good frame always survives
+    for f in res.frames[:-1]:
+        assert isinstance(f.message, p.Message)
+
+
+@settings(max_examples=100, deadline=None)
+@given(st.binary(max_size=300))
+def test_fuzz_cobs_roundtrip(data):
+    enc = p.cobs_encode(data)
+    assert 0 not in enc and p.cobs_decode(enc) == data
