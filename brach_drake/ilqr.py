@@ -370,6 +370,51 @@ def _box_qp(H: np.ndarray, g: np.ndarray, lower: np.ndarray, upper: np.ndarray, 
     return x, free
 
 
+def _box_qp2(a: float, b: float, c: float, g0: float, g1: float, l0: float, l1: float, u0: float, u1: float,
+             x0: float, x1: float, max_iterations: int = 50) -> tuple[float, float, bool, bool]:
+    """:func:`_box_qp` for m = 2 in Python floats (H = [[a, b], [b, c]] positive definite): the same
+    projected-Newton iteration without numpy call overhead. Returns (x0, x1, free0, free1)."""
+    r0 = g0 + a * x0 + b * x1
+    r1 = g1 + b * x0 + c * x1
+    value = 0.5 * (x0 * (r0 + g0) + x1 * (r1 + g1))
+    for _ in range(max_iterations):
+        f0 = not ((x0 <= l0 and r0 > 0.0) or (x0 >= u0 and r0 < 0.0))
+        f1 = not ((x1 <= l1 and r1 > 0.0) or (x1 >= u1 and r1 < 0.0))
+        if f0 and f1:
+            det = a * c - b * b
+            s0 = -(c * r0 - b * r1) / det
+            s1 = -(a * r1 - b * r0) / det
+        elif f0:
+            s0, s1 = -r0 / a, 0.0
+        elif f1:
+            s0, s1 = 0.0, -r1 / c
+        else:
+            break
+        sdotg = s0 * r0 + s1 * r1
+        if sdotg > -1e-13 * abs(value):
+            break
+        step = 1.0
+        while True:
+            y0 = min(max(x0 + step * s0, l0), u0)
+            y1 = min(max(x1 + step * s1, l1), u1)
+            q0 = g0 + a * y0 + b * y1
+            q1 = g1 + b * y0 + c * y1
+            v = 0.5 * (y0 * (q0 + g0) + y1 * (q1 + g1))
+            if v - value <= 0.1 * step * sdotg:
+                break
+            step *= 0.6
+            if step < 1e-20:
+                y0, y1, q0, q1, v = x0, x1, r0, r1, value
+                break
+        improvement = value - v
+        x0, x1, r0, r1, value = y0, y1, q0, q1, v
+        if improvement <= 1e-14 * abs(value):
+            break
+    f0 = not ((x0 <= l0 and r0 > 0.0) or (x0 >= u0 and r0 < 0.0))
+    f1 = not ((x1 <= l1 and r1 > 0.0) or (x1 >= u1 and r1 < 0.0))
+    return x0, x1, f0, f1
+
+
 def _linearize(dynamics, cost: QuadraticCost, x: np.ndarray, u: np.ndarray, Qs2: np.ndarray, Rs2: np.ndarray):
     """Everything the backward pass needs at (x, u), in augmented form, or None if A or B is not finite.
 
@@ -465,6 +510,23 @@ def _backward_pass(lin, mu: float, du_lo: list | None, du_hi: list | None):
                 if m == 1:  # the 1-D QP: clamp; the bound is active, so the feedback row is zero
                     sol[0, n] = min(max(kl[0], lo[0]), hi[0])
                     sol[0, :n] = 0.0
+                elif m == 2:
+                    k0, k1 = kl
+                    g0, g1 = H[:, n].tolist()
+                    k0, k1, f0, f1 = _box_qp2(a, b, c, g0, g1, lo[0], lo[1], hi[0], hi[1],
+                                              min(max(k0, lo[0]), hi[0]), min(max(k1, lo[1]), hi[1]))
+                    sol[0, n] = k0
+                    sol[1, n] = k1
+                    # Rows of clamped dims are zero; a lone free dim j gets -Qux~_j / Quu~_jj; with both free
+                    # the unconstrained K stays.
+                    if not f0:
+                        sol[0, :n] = 0.0
+                    elif not f1:
+                        sol[0, :n] = H[0, :n] * (-1.0 / a)
+                    if not f1:
+                        sol[1, :n] = 0.0
+                    elif not f0:
+                        sol[1, :n] = H[1, :n] * (-1.0 / c)
                 else:
                     lo_a = np.array(lo)
                     hi_a = np.array(hi)

@@ -23,6 +23,7 @@ from brach_drake.ilqr import (
     IterationInfo,
     QuadraticCost,
     _box_qp,
+    _box_qp2,
     _rollout_closed_loop,
     solve_ilqr,
 )
@@ -314,12 +315,16 @@ def test_box_qp_matches_active_set_enumeration(m):
                 if val < best_val:
                     best, best_val = x, val
         start = np.clip(-np.linalg.solve(H, g), lower, upper)
-        x, free = _box_qp(H, g, lower, upper, start)
-        np.testing.assert_allclose(x, best, rtol=0, atol=1e-7)
-        grad = g + H @ x
-        clamped = ((x <= lower) & (grad > 0)) | ((x >= upper) & (grad < 0))
-        np.testing.assert_array_equal(free, ~clamped)
-        assert np.all(np.abs(grad[free]) < 1e-7)
+        solutions = [_box_qp(H, g, lower, upper, start)]
+        if m == 2:  # the scalar m = 2 version used by the backward pass
+            x0, x1, f0, f1 = _box_qp2(H[0, 0], H[0, 1], H[1, 1], *g, *lower, *upper, *start)
+            solutions.append((np.array([x0, x1]), np.array([f0, f1])))
+        for x, free in solutions:
+            np.testing.assert_allclose(x, best, rtol=0, atol=1e-7)
+            grad = g + H @ x
+            clamped = ((x <= lower) & (grad > 0)) | ((x >= upper) & (grad < 0))
+            np.testing.assert_array_equal(free, ~clamped)
+            assert np.all(np.abs(grad[free]) < 1e-7)
 
 
 # ----------------------------------------------------------------------------------------------------------
