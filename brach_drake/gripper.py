@@ -79,14 +79,23 @@ class GripperParams:
     period_s: float = 1e-3
 
     def __post_init__(self) -> None:
-        for name in ("closing_time_s", "seat_tolerance_m", "max_seating_time_s", "jaw_stiffness_npm",
-                     "jaw_damping_nspm", "jaw_force_limit_n", "period_s"):
+        for name in (
+            "closing_time_s",
+            "seat_tolerance_m",
+            "max_seating_time_s",
+            "jaw_stiffness_npm",
+            "jaw_damping_nspm",
+            "jaw_force_limit_n",
+            "period_s",
+        ):
             v = getattr(self, name)
             if not (isinstance(v, (int, float)) and math.isfinite(v) and v > 0):
                 raise ValueError(f"GripperParams.{name} = {v!r}: must be a finite number > 0")
         r = self.capture_radius_m
         if r is not None and not (isinstance(r, (int, float)) and math.isfinite(r) and r > 0):
-            raise ValueError(f"GripperParams.capture_radius_m = {r!r}: must be > 0 m, or None for the robot's")
+            raise ValueError(
+                f"GripperParams.capture_radius_m = {r!r}: must be > 0 m, or None for the robot's"
+            )
 
     def radius(self, params: RobotParams) -> float:
         return params.capture_radius_m if self.capture_radius_m is None else float(self.capture_radius_m)
@@ -146,10 +155,13 @@ class Grippers(LeafSystem):
         ticket = {self.xd_ticket()}
         self.DeclareVectorOutputPort("holds", BasicVector(2), self._calc_holds, prerequisites_of_calc=ticket)
         self.DeclareVectorOutputPort("modes", BasicVector(2), self._calc_modes, prerequisites_of_calc=ticket)
-        self.DeclareVectorOutputPort("gripper_state", BasicVector(_NX_PUBLIC), self._calc_state,
-                                     prerequisites_of_calc=ticket)
+        self.DeclareVectorOutputPort(
+            "gripper_state", BasicVector(_NX_PUBLIC), self._calc_state, prerequisites_of_calc=ticket
+        )
         self.DeclareAbstractOutputPort(
-            "jaw_forces", lambda: AbstractValue.Make([ExternallyAppliedSpatialForce()]), self._calc_forces,
+            "jaw_forces",
+            lambda: AbstractValue.Make([ExternallyAppliedSpatialForce()]),
+            self._calc_forces,
             prerequisites_of_calc={self.xd_ticket(), self._x.ticket()},
         )
 
@@ -160,7 +172,9 @@ class Grippers(LeafSystem):
         for h, bar in enumerate(holds):
             bar = int(bar)
             if not -1 <= bar < len(self.bars):
-                raise ValueError(f"holds[{h}] = {bar}: must be -1 (none) or a bar index 0..{len(self.bars) - 1}")
+                raise ValueError(
+                    f"holds[{h}] = {bar}: must be -1 (none) or a bar index 0..{len(self.bars) - 1}"
+                )
             o = _PER_HAND * h
             xd[o + _MODE] = GripperMode.CLOSED if bar >= 0 else GripperMode.OPEN
             xd[o + _BAR] = bar
@@ -173,8 +187,14 @@ class Grippers(LeafSystem):
     @staticmethod
     def reading(xd, hand: int) -> GripperReading:
         o = _PER_HAND * hand
-        return GripperReading(GripperMode(int(round(xd[o + _MODE]))), float(xd[o + _T]), int(round(xd[o + _BAR])),
-                              float(xd[o + _GAP]), float(xd[o + _SPEED]), float(xd[o + _WORK]))
+        return GripperReading(
+            GripperMode(int(round(xd[o + _MODE]))),
+            float(xd[o + _T]),
+            int(round(xd[o + _BAR])),
+            float(xd[o + _GAP]),
+            float(xd[o + _SPEED]),
+            float(xd[o + _WORK]),
+        )
 
     def nearest_bar(self, p) -> tuple[int, float]:
         d = np.hypot(*(self.bars - np.asarray(p, float)).T)
@@ -203,9 +223,9 @@ class Grippers(LeafSystem):
             mode, bar = int(round(xd[o + _MODE])), int(round(xd[o + _BAR]))
             w = _NX_PUBLIC + 4 * h
             # jaw work over the last step: the force the plant was given then, times the hand's displacement
-            xd[o + _WORK] += float(xd[w:w + 2] @ (P[h] - xd[w + 2:w + 4]))
+            xd[o + _WORK] += float(xd[w : w + 2] @ (P[h] - xd[w + 2 : w + 4]))
             # the force the plant gets over the coming step (computed, like the output, from the state now)
-            xd[w:w + 2], xd[w + 2:w + 4] = self._jaw_force(mode, bar, P[h], V[h]), P[h]
+            xd[w : w + 2], xd[w + 2 : w + 4] = self._jaw_force(mode, bar, P[h], V[h]), P[h]
             close = cmd[h] > 0.5
             if not close:
                 if mode != GripperMode.OPEN:
@@ -230,8 +250,10 @@ class Grippers(LeafSystem):
     # -- outputs ---------------------------------------------------------------------------------
     def _calc_holds(self, context, output) -> None:
         xd = context.get_discrete_state(self._xd).get_value()
-        out = [xd[_PER_HAND * h + _BAR] if round(xd[_PER_HAND * h + _MODE]) == GripperMode.CLOSED else -1.0
-               for h in range(2)]
+        out = [
+            xd[_PER_HAND * h + _BAR] if round(xd[_PER_HAND * h + _MODE]) == GripperMode.CLOSED else -1.0
+            for h in range(2)
+        ]
         output.SetFromVector(out)
 
     def _calc_modes(self, context, output) -> None:
@@ -317,11 +339,16 @@ class HoldSwitcher:
             if status.reason() == status.ReturnReason.kReachedBoundaryTime:
                 return
             if not self.sync(simulator.get_mutable_context()):
-                raise RuntimeError(f"simulation stopped at t = {status.return_time():.4f} s: {status.FormatMessage()}")
+                raise RuntimeError(
+                    f"simulation stopped at t = {status.return_time():.4f} s: {status.FormatMessage()}"
+                )
 
 
 def build_ladder_with_grippers(
-    params: RobotParams, ladder, gripper_params: GripperParams | None = None, time_step_s: float = 1e-3,
+    params: RobotParams,
+    ladder,
+    gripper_params: GripperParams | None = None,
+    time_step_s: float = 1e-3,
     meshcat=None,
 ):
     """Ladder plant and grippers wired together (jaw forces into the plant, plant state into the grippers).
@@ -349,4 +376,11 @@ def build_ladder_with_grippers(
     return builder.Build(), lp, grippers
 
 
-__all__ = ["GripperMode", "GripperParams", "GripperReading", "Grippers", "HoldSwitcher", "build_ladder_with_grippers"]
+__all__ = [
+    "GripperMode",
+    "GripperParams",
+    "GripperReading",
+    "Grippers",
+    "HoldSwitcher",
+    "build_ladder_with_grippers",
+]

@@ -76,7 +76,7 @@ class LadderPlant:
         return len(self.bar_positions)
 
     def set_holds(self, plant_context, holds) -> None:
-        """Activate exactly the constraints of ``holds`` = (bar of the left hand, bar of the right hand), -1 = none."""
+        """Activate exactly the holds ``holds`` = (bar of the left hand, bar of the right hand), -1 = none."""
         for hand, bar_ids in enumerate(self.hold_constraints):
             for bar, cid in enumerate(bar_ids):
                 self.plant.SetConstraintActiveStatus(plant_context, cid, bool(int(holds[hand]) == bar))
@@ -85,7 +85,9 @@ class LadderPlant:
         """(bar held by the left hand, by the right hand) as active in ``plant_context``, -1 = none."""
         out = []
         for bar_ids in self.hold_constraints:
-            active = [b for b, cid in enumerate(bar_ids) if self.plant.GetConstraintActiveStatus(plant_context, cid)]
+            active = [
+                b for b, cid in enumerate(bar_ids) if self.plant.GetConstraintActiveStatus(plant_context, cid)
+            ]
             out.append(active[0] if active else -1)
         return out[0], out[1]
 
@@ -97,9 +99,14 @@ def add_ladder_plant(
     time_step_s: float = DEFAULT_TIME_STEP_S,
     bar_length_m: float = 0.4,
 ) -> LadderPlant:
-    """Add the free planar robot, the bars and the (inactive) hold constraints to ``builder``; finalize the plant."""
+    """Add the free planar robot, the bars and the hold constraints to ``builder``; finalize the plant.
+
+    All constraints are active in a new context (Drake's default): set holds with ``LadderPlant.set_holds``.
+    """
     if not (np.isfinite(time_step_s) and time_step_s > 0):
-        raise ValueError(f"time_step_s = {time_step_s!r}: the ladder plant is discrete (SAP); need a step > 0 s")
+        raise ValueError(
+            f"time_step_s = {time_step_s!r}: the ladder plant is discrete (SAP); need a step > 0 s"
+        )
     plant, scene_graph = AddMultibodyPlantSceneGraph(builder, time_step=time_step_s)
     plant.set_discrete_contact_approximation(DiscreteContactApproximation.kSap)
     parser = Parser(plant)
@@ -113,7 +120,9 @@ def add_ladder_plant(
     bar_bodies = []
     positions = ladder.bar_positions
     for i, (x, z) in enumerate(positions):
-        (bar,) = parser.AddModelsFromString(bar_sdf(params.bar_radius_m, bar_length_m, name=f"bar_{i}"), "sdf")
+        (bar,) = parser.AddModelsFromString(
+            bar_sdf(params.bar_radius_m, bar_length_m, name=f"bar_{i}"), "sdf"
+        )
         body = plant.GetBodyByName("bar", bar)
         plant.WeldFrames(plant.world_frame(), body.body_frame(), RigidTransform([x, 0.0, z]))
         bar_bodies.append(body)
@@ -128,7 +137,9 @@ def add_ladder_plant(
 
 def _check_ladder_coordinates(plant: MultibodyPlant) -> None:
     j = plant.GetJointByName("ladder_planar")
-    order = [j.position_start()] + [plant.GetJointByName(n).position_start() for n in ("shoulder_left", "shoulder_right")]
+    order = [j.position_start()] + [
+        plant.GetJointByName(n).position_start() for n in ("shoulder_left", "shoulder_right")
+    ]
     vorder = [j.velocity_start()] + [
         plant.GetJointByName(n).velocity_start() for n in ("shoulder_left", "shoulder_right")
     ]
@@ -137,7 +148,8 @@ def _check_ladder_coordinates(plant: MultibodyPlant) -> None:
     expected_act[3, 0] = expected_act[4, 1] = 1.0
     if order != [0, 3, 4] or vorder != [0, 3, 4] or not np.array_equal(act, expected_act):
         raise RuntimeError(
-            f"ladder plant coordinates are not [x, z, q1_L, q_sl, q_sr] (got {order}, {vorder}); the model changed"
+            f"ladder plant coordinates are not [x, z, q1_L, q_sl, q_sr] (got {order}, {vorder}); "
+            "the model changed"
         )
     if plant.num_model_instances() < 2 or not plant.HasModelInstanceNamed(ROBOT_MODEL_NAME):
         raise RuntimeError("ladder plant has no robot model instance")
@@ -198,7 +210,9 @@ def hand_velocities(params: RobotParams, x_ladder) -> np.ndarray:
     return np.vstack([left, right])
 
 
-def ladder_to_swing(params: RobotParams, x_ladder, holding_hand: int, branch=None) -> tuple[np.ndarray, np.ndarray]:
+def ladder_to_swing(
+    params: RobotParams, x_ladder, holding_hand: int, branch=None
+) -> tuple[np.ndarray, np.ndarray]:
     """Swing-coordinate state [q1, q2, q3, v1, v2, v3] for ``holding_hand`` and the holding hand's (x, z).
 
     The swing coordinates put the holding hand at the origin (its bar, when it holds). With ``branch`` (a
@@ -216,9 +230,9 @@ def ladder_to_swing(params: RobotParams, x_ladder, holding_hand: int, branch=Non
 
 
 def swing_to_ladder(params: RobotParams, x_swing, holding_hand: int, holding_point) -> np.ndarray:
-    """Ladder state of the robot whose ``holding_hand`` is at ``holding_point`` (x, z) with swing state ``x_swing``.
+    """Ladder state of the robot with swing state ``x_swing`` whose ``holding_hand`` is at ``holding_point``.
 
-    The holding hand's velocity is zero (it holds); the inverse of :func:`ladder_to_swing` up to 2 pi in angles.
+    The holding hand's velocity is zero (it holds): the inverse of :func:`ladder_to_swing` up to 2 pi.
     """
     hand = _check_hand(holding_hand)
     x_swing = np.asarray(x_swing, float)
@@ -238,7 +252,7 @@ def swing_to_ladder(params: RobotParams, x_swing, holding_hand: int, holding_poi
 def swing_torque_to_actuation(u_swing, holding_hand: int) -> np.ndarray:
     """Shoulder torques [tau_shoulder_left, tau_shoulder_right] (N m) from swing-model torques [tau2, tau3].
 
-    With the left hand holding they are the same. With the right hand holding, q = S q_left (swap_roles) so the
+    With the left hand holding they are the same. With the right hand holding, q = S q_left (swap_roles), so
     generalized forces map by S^T: [0, tau2, tau3] -> [0, -tau3, -tau2] (the wrist stays passive).
     """
     hand = _check_hand(holding_hand)
@@ -261,7 +275,18 @@ def shoulder_from_hands(params: RobotParams, p_hold, p_other) -> np.ndarray:
 
 
 __all__ = [
-    "HANDS", "LadderPlant", "add_ladder_plant", "build_ladder_diagram", "hand_positions", "hand_velocities",
-    "ladder_to_swing", "swing_to_ladder", "swing_torque_to_actuation", "shoulder_from_hands", "unit",
-    "NUM_STATES", "NUM_POSITIONS", "DEFAULT_TIME_STEP_S",
+    "HANDS",
+    "LadderPlant",
+    "add_ladder_plant",
+    "build_ladder_diagram",
+    "hand_positions",
+    "hand_velocities",
+    "ladder_to_swing",
+    "swing_to_ladder",
+    "swing_torque_to_actuation",
+    "shoulder_from_hands",
+    "unit",
+    "NUM_STATES",
+    "NUM_POSITIONS",
+    "DEFAULT_TIME_STEP_S",
 ]

@@ -111,9 +111,17 @@ class EulerSwingDynamics:
             SwingModel(params) if derivatives == "autodiff" else None)
 
     def step(self, x: np.ndarray, u: np.ndarray, i: int = 0) -> np.ndarray:
+        """One Euler step for each row of x (B, 6), u (B, 2). A diverging trial rollout may overflow to
+        inf/NaN here without a warning: the solver rejects non-finite rollouts."""
         out = np.empty_like(x, dtype=float)
         acc = self.symbolic.accelerations
         dt = self.dt
+        with np.errstate(over="ignore", invalid="ignore"):
+            self._step_rows(x, u, out, acc, dt)
+        return out
+
+    @staticmethod
+    def _step_rows(x, u, out, acc, dt) -> None:
         for b in range(x.shape[0]):
             xb = x[b]
             a0, a1, a2 = acc(xb[:3], xb[3:], u[b])
@@ -121,7 +129,6 @@ class EulerSwingDynamics:
             out[b, 3] = xb[3] + dt * a0
             out[b, 4] = xb[4] + dt * a1
             out[b, 5] = xb[5] + dt * a2
-        return out
 
     def linearize(self, x: np.ndarray, u: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         if self.derivatives == "symbolic":

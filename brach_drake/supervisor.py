@@ -27,7 +27,15 @@ from dataclasses import dataclass, field
 from enum import IntEnum
 
 import numpy as np
-from pydrake.all import AbstractValue, BasicVector, DiagramBuilder, LeafSystem, LogVectorOutput, Simulator, ValueProducer
+from pydrake.all import (
+    AbstractValue,
+    BasicVector,
+    DiagramBuilder,
+    LeafSystem,
+    LogVectorOutput,
+    Simulator,
+    ValueProducer,
+)
 
 from .control.iol import IolParams, TaskSpaceIol
 from .control.pid import CascadedPid, CascadedPidParams
@@ -87,7 +95,7 @@ class SupervisorParams:
 
 
 def swing_geometry(ladder: Ladder, k: int) -> tuple[float, float, tuple[float, float]]:
-    """(spacing, height, previous_bar) of swing k (from bar k over bar k + 1 to bar k + 2), in swing coordinates."""
+    """(spacing, height, previous_bar) of swing k (bar k over bar k + 1 to bar k + 2), swing coordinates."""
     n = ladder.num_bars - 2
     if not 0 <= k < n:
         raise ValueError(f"swing {k}: a ladder of {ladder.num_bars} bars has swings 0..{n - 1}")
@@ -123,7 +131,7 @@ _REF_KEYS = ("q", "v", "u", "p", "pdot", "pddot", "gate", "hold", "cmd")
 _REF_SIZES = (3, 3, 2, 2, 2, 2, 1, 1, 2)
 _REF_SLICES = {}
 _o = 0
-for _k, _n in zip(_REF_KEYS, _REF_SIZES):
+for _k, _n in zip(_REF_KEYS, _REF_SIZES, strict=True):
     _REF_SLICES[_k] = slice(_o, _o + _n)
     _o += _n
 _NREF = _o
@@ -160,16 +168,22 @@ class Supervisor(LeafSystem):
     ``supervisor_state`` (the discrete state, for logs).
     """
 
-    def __init__(self, params: RobotParams, ladder: Ladder, plans, supervisor_params: SupervisorParams | None = None):
+    def __init__(
+        self, params: RobotParams, ladder: Ladder, plans, supervisor_params: SupervisorParams | None = None
+    ):
         super().__init__()
         self.robot, self.ladder = params, ladder
         self.sp = supervisor_params or SupervisorParams()
         n = ladder.num_bars - 2
         if n < 1:
-            raise ValueError(f"Supervisor: a traverse needs at least 3 bars; the ladder has {ladder.num_bars}")
+            raise ValueError(
+                f"Supervisor: a traverse needs at least 3 bars; the ladder has {ladder.num_bars}"
+            )
         plans = list(plans)
         if len(plans) != n:
-            raise ValueError(f"Supervisor: {len(plans)} plans for {n} swings; need one per swing (plan_ladder)")
+            raise ValueError(
+                f"Supervisor: {len(plans)} plans for {n} swings; need one per swing (plan_ladder)"
+            )
         self.plans = plans
         self.refs = [ReferenceTrajectories.from_plan(p) for p in plans]
         self.num_swings = n
@@ -185,20 +199,38 @@ class Supervisor(LeafSystem):
         deps = {self.xd_ticket(), self.time_ticket()}
         # The references are computed once per context change (a cache entry) and shared by the ports.
         self._ref_cache = self.DeclareCacheEntry(
-            "references", ValueProducer(allocate=lambda: AbstractValue.Make(np.zeros(_NREF)),
-                                        calc=self._calc_ref_cache), deps)
+            "references",
+            ValueProducer(allocate=lambda: AbstractValue.Make(np.zeros(_NREF)), calc=self._calc_ref_cache),
+            deps,
+        )
         deps = {self._ref_cache.ticket()}
         for name, size, key in (
-            ("q_desired", 2, "q2"), ("v_desired", 2, "v2"), ("u_feedforward", 2, "u"), ("p_desired", 2, "p"),
-            ("pdot_desired", 2, "pdot"), ("pddot_desired", 2, "pddot"), ("x_desired", 6, "x"),
-            ("task_gate", 1, "gate"), ("holding_hand", 1, "hold"), ("gripper_command", 2, "cmd"),
+            ("q_desired", 2, "q2"),
+            ("v_desired", 2, "v2"),
+            ("u_feedforward", 2, "u"),
+            ("p_desired", 2, "p"),
+            ("pdot_desired", 2, "pdot"),
+            ("pddot_desired", 2, "pddot"),
+            ("x_desired", 6, "x"),
+            ("task_gate", 1, "gate"),
+            ("holding_hand", 1, "hold"),
+            ("gripper_command", 2, "cmd"),
         ):
-            self.DeclareVectorOutputPort(name, BasicVector(size), self._make_calc(key), prerequisites_of_calc=deps)
-        self.DeclareVectorOutputPort("swing_state", BasicVector(6), self._calc_swing_state,
-                                     prerequisites_of_calc={self.xd_ticket(), self._ref_cache.ticket(),
-                                                            self._x.ticket()})
-        self.DeclareVectorOutputPort("supervisor_state", BasicVector(len(init)), self._calc_state,
-                                     prerequisites_of_calc={self.xd_ticket()})
+            self.DeclareVectorOutputPort(
+                name, BasicVector(size), self._make_calc(key), prerequisites_of_calc=deps
+            )
+        self.DeclareVectorOutputPort(
+            "swing_state",
+            BasicVector(6),
+            self._calc_swing_state,
+            prerequisites_of_calc={self.xd_ticket(), self._ref_cache.ticket(), self._x.ticket()},
+        )
+        self.DeclareVectorOutputPort(
+            "supervisor_state",
+            BasicVector(len(init)),
+            self._calc_state,
+            prerequisites_of_calc={self.xd_ticket()},
+        )
 
     # -- reference ---------------------------------------------------------------------------------
     def reference_at(self, xd, t: float) -> dict[str, np.ndarray]:
@@ -229,8 +261,17 @@ class Supervisor(LeafSystem):
             v = (qt - qs) * rate
             u = np.zeros(2)
             p, pdot, pddot = hand_position(self.robot, q), np.zeros(2), np.zeros(2)
-        return {"q": q, "v": v, "u": u, "p": p, "pdot": pdot, "pddot": pddot, "gate": np.array([gate]),
-                "hold": np.array([float(hold)]), "cmd": cmd}
+        return {
+            "q": q,
+            "v": v,
+            "u": u,
+            "p": p,
+            "pdot": pdot,
+            "pddot": pddot,
+            "gate": np.array([gate]),
+            "hold": np.array([float(hold)]),
+            "cmd": cmd,
+        }
 
     def _calc_ref_cache(self, context, value) -> None:
         r = self.reference_at(context.get_discrete_state(self._xd).get_value(), context.get_time())
@@ -241,6 +282,7 @@ class Supervisor(LeafSystem):
 
         def calc(context, output):
             output.SetFromVector(self._ref_cache.Eval(context)[sl])
+
         return calc
 
     def _calc_swing_state(self, context, output) -> None:
@@ -284,12 +326,19 @@ class Supervisor(LeafSystem):
             T = self.refs[k].duration_s
             # Only what the gripper did after this swing's release counts (it still holds bar k at first).
             fresh = reading.mode_start_s > xd[_TREL] + 1e-9
-            finished_closing = fresh and reading.mode in (GripperMode.SEATING, GripperMode.CLOSED, GripperMode.MISSED)
+            finished_closing = fresh and reading.mode in (
+                GripperMode.SEATING,
+                GripperMode.CLOSED,
+                GripperMode.MISSED,
+            )
             if finished_closing and xd[rec + 2] == 0.0:
                 xd[rec + 2] = reading.mode_start_s
                 xd[rec + 4] = reading.speed_at_close_mps
-                xd[rec + 3] = reading.gap_at_close_m if reading.bar == target else float(
-                    np.hypot(*(hand_positions(self.robot, x)[swing_hand] - self.bars[target])))
+                xd[rec + 3] = (
+                    reading.gap_at_close_m
+                    if reading.bar == target
+                    else float(np.hypot(*(hand_positions(self.robot, x)[swing_hand] - self.bars[target])))
+                )
             if fresh and reading.mode == GripperMode.CLOSED and reading.bar == target:
                 xd[rec] = SwingStatus.CAUGHT
                 xd[rec + 5] = reading.jaw_work_j
@@ -299,13 +348,19 @@ class Supervisor(LeafSystem):
                     xd[_PHASE], xd[_K], xd[_HOLD], xd[_T0] = Phase.DONE, k + 1, swing_hand, t
                     x_sw, _ = ladder_to_swing(self.robot, x, swing_hand)
                     xd[_QS] = xd[_QT] = x_sw[:3]
-            elif (fresh and (reading.mode == GripperMode.MISSED
-                             or (reading.mode == GripperMode.CLOSED and reading.bar != target))) \
-                    or tau > T + sp.catch_timeout_s:
+            elif (
+                fresh
+                and (
+                    reading.mode == GripperMode.MISSED
+                    or (reading.mode == GripperMode.CLOSED and reading.bar != target)
+                )
+            ) or tau > T + sp.catch_timeout_s:
                 xd[rec] = SwingStatus.MISSED
                 if xd[rec + 2] == 0.0:
                     xd[rec + 2] = t
-                    xd[rec + 3] = float(np.hypot(*(hand_positions(self.robot, x)[swing_hand] - self.bars[target])))
+                    xd[rec + 3] = float(
+                        np.hypot(*(hand_positions(self.robot, x)[swing_hand] - self.bars[target]))
+                    )
                 xd[_PHASE], xd[_T0] = Phase.FAILED, t
                 r = self.reference_at(context.get_discrete_state(self._xd).get_value(), t)
                 x_sw, _ = ladder_to_swing(self.robot, x, hold, branch=r["q"])
@@ -316,8 +371,10 @@ class Supervisor(LeafSystem):
     def records(self, xd) -> list[SwingRecord]:
         out = []
         for k in range(self.num_swings):
-            r = np.asarray(xd)[_HEAD + _REC * k: _HEAD + _REC * (k + 1)]
-            out.append(SwingRecord(k, SwingStatus(int(r[0])), float(r[1]), float(r[2]), float(r[3]), float(r[4])))
+            r = np.asarray(xd)[_HEAD + _REC * k : _HEAD + _REC * (k + 1)]
+            out.append(
+                SwingRecord(k, SwingStatus(int(r[0])), float(r[1]), float(r[2]), float(r[3]), float(r[4]))
+            )
         return out
 
     @staticmethod
@@ -338,7 +395,9 @@ class SwingTorqueMap(LeafSystem):
         self.DeclareVectorOutputPort("u", BasicVector(2), self._calc)
 
     def _calc(self, context, output) -> None:
-        output.SetFromVector(swing_torque_to_actuation(self._u.Eval(context), int(round(self._h.Eval(context)[0]))))
+        output.SetFromVector(
+            swing_torque_to_actuation(self._u.Eval(context), int(round(self._h.Eval(context)[0])))
+        )
 
 
 class TaskGate(LeafSystem):
@@ -399,7 +458,11 @@ class TraverseParts:
 
 
 def build_traverse_diagram(
-    params: RobotParams, ladder: Ladder, plans, options: TraverseOptions | None = None, meshcat=None,
+    params: RobotParams,
+    ladder: Ladder,
+    plans,
+    options: TraverseOptions | None = None,
+    meshcat=None,
 ):
     """The ladder plant, grippers, supervisor and tracking controller (see the module docstring).
 
@@ -479,10 +542,17 @@ class SwingSummary:
 
     def to_dict(self) -> dict:
         return {
-            "index": self.index, "caught": bool(self.caught), "hand_error_m": self.hand_error_m,
-            "hand_speed_mps": self.hand_speed_mps, "duration_s": self.duration_s, "energy_j": self.energy_j,
-            "positive_work_j": self.positive_work_j, "spacing_m": self.spacing_m, "height_m": self.height_m,
-            "t_release_s": self.t_release_s, "t_catch_s": self.t_catch_s,
+            "index": self.index,
+            "caught": bool(self.caught),
+            "hand_error_m": self.hand_error_m,
+            "hand_speed_mps": self.hand_speed_mps,
+            "duration_s": self.duration_s,
+            "energy_j": self.energy_j,
+            "positive_work_j": self.positive_work_j,
+            "spacing_m": self.spacing_m,
+            "height_m": self.height_m,
+            "t_release_s": self.t_release_s,
+            "t_catch_s": self.t_catch_s,
         }
 
 
@@ -495,12 +565,12 @@ class TraverseResult:
     swings: list[SwingSummary]
     phase_final: Phase
     t: np.ndarray
-    x: np.ndarray            # (n, 10) ladder states
-    u: np.ndarray            # (n, 2) shoulder torques (left, right), N m
-    gripper: np.ndarray      # (n, 12) gripper state (see Grippers)
-    supervisor: np.ndarray   # (n, m) supervisor state
-    hands: np.ndarray        # (n, 2, 2) world (x, z) of left and right hand
-    energy: np.ndarray       # (n,) total mechanical energy (J)
+    x: np.ndarray  # (n, 10) ladder states
+    u: np.ndarray  # (n, 2) shoulder torques (left, right), N m
+    gripper: np.ndarray  # (n, 12) gripper state (see Grippers)
+    supervisor: np.ndarray  # (n, m) supervisor state
+    hands: np.ndarray  # (n, 2, 2) world (x, z) of left and right hand
+    energy: np.ndarray  # (n,) total mechanical energy (J)
     hold_switches: list
     wall_time_s: float
     sim_time_s: float
@@ -514,9 +584,13 @@ class TraverseResult:
         return self.wall_time_s / self.sim_time_s
 
     def to_dict(self) -> dict:
-        return {"all_caught": self.all_caught, "swings": [s.to_dict() for s in self.swings],
-                "final_phase": self.phase_final.name, "wall_time_s": self.wall_time_s,
-                "sim_time_s": self.sim_time_s}
+        return {
+            "all_caught": self.all_caught,
+            "swings": [s.to_dict() for s in self.swings],
+            "final_phase": self.phase_final.name,
+            "wall_time_s": self.wall_time_s,
+            "sim_time_s": self.sim_time_s,
+        }
 
 
 def initial_ladder_state(params: RobotParams, ladder: Ladder, plan) -> np.ndarray:
@@ -552,7 +626,9 @@ def simulate_traverse(
     sup_context = sup.GetMyContextFromRoot(context)
     sp = opts.supervisor
     # An upper bound on the traverse's duration; the loop stops early when done or failed.
-    budget = sum(sp.reposition_s + sp.hold_s + p.duration_s + sp.catch_timeout_s for p in plans) + extra_time_s
+    budget = (
+        sum(sp.reposition_s + sp.hold_s + p.duration_s + sp.catch_timeout_s for p in plans) + extra_time_s
+    )
     if meshcat is not None:
         meshcat.StartRecording()
     start = time.perf_counter()
@@ -601,16 +677,54 @@ def _collect(params, ladder, plans, parts, context, switcher, wall, sim_time) ->
         window = (t > rec.t_release_s) & (t <= t1)
         energy_j = float(np.sum(np.abs(power[window]).sum(axis=1) * dt[window]))
         positive = float(np.sum(np.clip(power[window], 0, None).sum(axis=1) * dt[window]))
-        summaries.append(SwingSummary(
-            k, rec.caught, rec.hand_error_m, rec.hand_speed_mps, t1 - rec.t_release_s, energy_j, positive,
-            spacing, height, rec.t_release_s, rec.t_catch_s,
-        ))
-    return TraverseResult(params, ladder, summaries, Supervisor.phase_of(sup_xd), t, x, u, g, s, hands, energy,
-                          list(switcher.switch_times), wall, sim_time)
+        summaries.append(
+            SwingSummary(
+                k,
+                rec.caught,
+                rec.hand_error_m,
+                rec.hand_speed_mps,
+                t1 - rec.t_release_s,
+                energy_j,
+                positive,
+                spacing,
+                height,
+                rec.t_release_s,
+                rec.t_catch_s,
+            )
+        )
+    return TraverseResult(
+        params,
+        ladder,
+        summaries,
+        Supervisor.phase_of(sup_xd),
+        t,
+        x,
+        u,
+        g,
+        s,
+        hands,
+        energy,
+        list(switcher.switch_times),
+        wall,
+        sim_time,
+    )
 
 
 __all__ = [
-    "Phase", "SwingStatus", "SupervisorParams", "Supervisor", "SwingRecord", "SwingTorqueMap", "TaskGate",
-    "TraverseOptions", "TraverseParts", "TraverseResult", "SwingSummary", "build_traverse_diagram",
-    "simulate_traverse", "plan_ladder", "swing_geometry", "initial_ladder_state",
+    "Phase",
+    "SwingStatus",
+    "SupervisorParams",
+    "Supervisor",
+    "SwingRecord",
+    "SwingTorqueMap",
+    "TaskGate",
+    "TraverseOptions",
+    "TraverseParts",
+    "TraverseResult",
+    "SwingSummary",
+    "build_traverse_diagram",
+    "simulate_traverse",
+    "plan_ladder",
+    "swing_geometry",
+    "initial_ladder_state",
 ]

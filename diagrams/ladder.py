@@ -29,7 +29,7 @@ from brach_drake.params import PAPER_ROBOT, Ladder  # noqa: E402
 from brach_drake.supervisor import TraverseOptions, TraverseResult, plan_ladder, simulate_traverse  # noqa: E402
 
 DEFAULT_SPACINGS_M = (0.3, 0.3, 0.4, 0.35, 0.3)
-"""The demo ladder: six bars, four swings, three distinct plans (0.3 after 0.3 is reused)."""
+"""The demo ladder: six bars, four swings; each swing has its own (spacing, previous bar), so four plans."""
 
 
 def _floats(text: str) -> tuple[float, ...]:
@@ -82,8 +82,12 @@ def main(argv: list[str] | None = None) -> dict:
     ap.add_argument("--heights", type=_floats, default=None, help="rise to each next bar (m), default all 0")
     ap.add_argument("--out", default="out/ladder", help="directory for ladder.html, ladder.png, ladder.json")
     ap.add_argument("--json", action="store_true", help="print the summary as one JSON object")
-    ap.add_argument("--terminal-velocity-weight", type=float, default=None,
-                    help="planner Qf weight on the final joint rates (default: the paper's 1e-5)")
+    ap.add_argument(
+        "--terminal-velocity-weight",
+        type=float,
+        default=None,
+        help="planner Qf weight on the final joint rates (default: the paper's 1e-5)",
+    )
     ap.add_argument("--alpha", type=float, default=0.0, help="weight of the task-space term u_task")
     ap.add_argument("--no-html", action="store_true", help="skip the Meshcat animation")
     args = ap.parse_args(argv)
@@ -120,13 +124,18 @@ def main(argv: list[str] | None = None) -> dict:
         print(json.dumps(summary))
     else:
         for s in result.swings:
-            print(f"swing {s.index}: {'caught' if s.caught else 'MISSED'} bar {s.index + 2} "
-                  f"(spacing {s.spacing_m:.3f} m, height {s.height_m:+.3f} m): hand error {1e3 * s.hand_error_m:.1f} mm, "
-                  f"speed {s.hand_speed_mps:.2f} m/s, duration {s.duration_s:.3f} s, energy {s.energy_j:.3f} J "
-                  f"(positive work {s.positive_work_j:.3f} J)")
-        print(f"{'all swings caught' if result.all_caught else 'traverse failed'} ({result.phase_final.name}); "
-              f"{summary['distinct_plans']} distinct plans; simulated {result.sim_time_s:.2f} s in "
-              f"{result.wall_time_s:.1f} s wall; wrote {out}/ladder.{{html,png,json}}")
+            print(
+                f"swing {s.index}: {'caught' if s.caught else 'MISSED'} bar {s.index + 2} "
+                f"(spacing {s.spacing_m:.3f} m, height {s.height_m:+.3f} m): "
+                f"hand error {1e3 * s.hand_error_m:.1f} mm, "
+                f"speed {s.hand_speed_mps:.2f} m/s, duration {s.duration_s:.3f} s, energy {s.energy_j:.3f} J "
+                f"(positive work {s.positive_work_j:.3f} J)"
+            )
+        print(
+            f"{'all swings caught' if result.all_caught else 'traverse failed'} ({result.phase_final.name}); "
+            f"{summary['distinct_plans']} distinct plans; simulated {result.sim_time_s:.2f} s in "
+            f"{result.wall_time_s:.1f} s wall; wrote {out}/ladder.{{html,png,json}}"
+        )
     return summary
 
 

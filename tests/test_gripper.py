@@ -46,7 +46,7 @@ def _energy(lp, pc):
 
 
 def test_one_hand_hold_is_rigid(rig):
-    """Hanging still from one bar (zero torque, q = 0): the robot drifts < 1 mm in 2 s; without it, it falls."""
+    """Hanging still from one bar (zero torque, q = 0): drift < 1 mm in 2 s; with an open gripper it falls."""
     _, lp, _ = rig
     x = swing_to_ladder(P, np.zeros(6), 0, lp.bar_positions[1])
     sim, sw, pc, _ = _start(rig, x, (1, -1))
@@ -54,7 +54,9 @@ def test_one_hand_hold_is_rigid(rig):
     gaps = []
     for t in np.arange(0.1, 2.0 + 1e-9, 0.1):
         sw.advance_to(sim, t)
-        gaps.append(np.linalg.norm(hand_positions(P, lp.plant.GetPositionsAndVelocities(pc))[0] - lp.bar_positions[1]))
+        gaps.append(
+            np.linalg.norm(hand_positions(P, lp.plant.GetPositionsAndVelocities(pc))[0] - lp.bar_positions[1])
+        )
     p1 = hand_positions(P, lp.plant.GetPositionsAndVelocities(pc))
     assert max(gaps) < 1e-3
     assert np.abs(p1 - p0).max() < 1e-3
@@ -102,7 +104,9 @@ def test_closing_takes_the_servo_time_and_captures(rig):
     assert lp.active_holds(pc) == (1, 1)
     assert abs(r.mode_start_s - 0.1) < 1.5e-3
     sw.advance_to(sim, 0.5)
-    assert np.abs(hand_positions(P, lp.plant.GetPositionsAndVelocities(pc)) - lp.bar_positions[1]).max() < 1e-6
+    assert (
+        np.abs(hand_positions(P, lp.plant.GetPositionsAndVelocities(pc)) - lp.bar_positions[1]).max() < 1e-6
+    )
 
 
 def test_miss_outside_capture_radius(rig):
@@ -126,11 +130,19 @@ def test_catch_loses_the_plastic_impact_energy(rig):
     x[5:7] = 0.0  # the left hand holds
     sim, sw, pc, gc = _start(rig, x, (1, -1), closing_right_since=-0.1)
     M = plant.CalcMassMatrix(pc)
-    J = np.vstack([
-        plant.CalcJacobianTranslationalVelocity(
-            pc, JacobianWrtVariable.kV, plant.GetFrameByName(f"hand_{s}"), np.zeros(3), plant.world_frame(),
-            plant.world_frame())[[0, 2]]
-        for s in ("left", "right")])
+    J = np.vstack(
+        [
+            plant.CalcJacobianTranslationalVelocity(
+                pc,
+                JacobianWrtVariable.kV,
+                plant.GetFrameByName(f"hand_{s}"),
+                np.zeros(3),
+                plant.world_frame(),
+                plant.world_frame(),
+            )[[0, 2]]
+            for s in ("left", "right")
+        ]
+    )
     Jv = J @ x[5:]
     loss_closed_form = 0.5 * Jv @ np.linalg.solve(J @ np.linalg.solve(M, J.T), Jv)
     assert np.linalg.norm(hand_velocities(P, x)[1]) > 0.3

@@ -247,16 +247,18 @@ def test_pendulum_control_limits(pendulum_unlimited, u_max):
     assert np.all(np.abs(res.K[~at_limit]).sum(axis=(1, 2)) > 0.0)
 
 
-def test_two_input_limits_and_clamped_rows():
-    """A coupled 2-input linear system with tight limits: exercises the m = 2 box-QP path."""
+@pytest.mark.parametrize("m", [2, 3])
+def test_multi_input_limits_and_clamped_rows(m):
+    """A coupled multi-input linear system with tight limits: the m = 2 and the generic box-QP paths."""
     rng = np.random.default_rng(7)
-    n, m, N = 4, 2, 60
+    n, N = 4, 60
     A, B, Q, R, Qf = random_lq(rng, n, m)
     cost = QuadraticCost(Q=Q, R=0.01 * R, Qf=100 * Qf, x_goal=np.zeros(n))
     x0 = 3.0 * rng.standard_normal(n)
     free = solve_ilqr(LinearDynamics(A, B), cost, x0, np.zeros((N, m)))
     lim = 0.3 * np.abs(free.u).max(axis=0)
-    res = solve_ilqr(LinearDynamics(A, B), cost, x0, np.zeros((N, m)), IlqrOptions(u_min=-lim, u_max=lim))
+    res = solve_ilqr(LinearDynamics(A, B), cost, x0, np.zeros((N, m)),
+                     IlqrOptions(u_min=-lim, u_max=lim, mu_init=0.0))
     assert res.converged, res.reason
     assert np.all(np.abs(res.u) <= lim)
     assert res.cost_history[-1] < res.cost_history[0]
@@ -267,6 +269,20 @@ def test_two_input_limits_and_clamped_rows():
     assert at_limit.any() and not at_limit.all()
     assert np.all(res.K[at_limit] == 0.0)
     assert np.all(np.abs(res.K[~at_limit]).sum(axis=-1) > 0.0)
+    partly = at_limit.any(axis=1) & ~at_limit.all(axis=1)
+    assert partly.any()  # knots with clamped and free inputs
+    # Independent truth for the gains: with the clamped inputs held fixed, the backward pass is the Riccati
+    # recursion using only the free columns of B (mu = 0).
+    P = 100 * Qf
+    K_ref = np.zeros((N, m, n))
+    for i in range(N - 1, -1, -1):
+        f = ~at_limit[i]
+        Bf = B[:, f]
+        Kf = -np.linalg.solve(0.01 * R[np.ix_(f, f)] + Bf.T @ P @ Bf, Bf.T @ P @ A)
+        K_ref[i, f] = Kf
+        P = Q + A.T @ P @ (A + Bf @ Kf)
+        P = 0.5 * (P + P.T)
+    np.testing.assert_allclose(res.K, K_ref, rtol=0, atol=1e-8 * np.abs(K_ref).max())
 
 
 def test_batched_rollout_applies_own_deviation_and_clamps():
@@ -315,10 +331,12 @@ def test_box_qp_matches_active_set_enumeration(m):
                 if val < best_val:
                     best, best_val = x, val
         start = np.clip(-np.linalg.solve(H, g), lower, upper)
-        solutions = [_box_qp(H, g, lower, upper, start)]
+        feasible = rng.uniform(lower, upper)
+        solutions = [_box_qp(H, g, lower, upper, start), _box_qp(H, g, lower, upper, feasible)]
         if m == 2:  # the scalar m = 2 version used by the backward pass
-            x0, x1, f0, f1 = _box_qp2(H[0, 0], H[0, 1], H[1, 1], *g, *lower, *upper, *start)
-            solutions.append((np.array([x0, x1]), np.array([f0, f1])))
+            for x_start in (start, feasible):
+                x0, x1, f0, f1 = _box_qp2(H[0, 0], H[0, 1], H[1, 1], *g, *lower, *upper, *x_start)
+                solutions.append((np.array([x0, x1]), np.array([f0, f1])))
         for x, free in solutions:
             np.testing.assert_allclose(x, best, rtol=0, atol=1e-7)
             grad = g + H @ x

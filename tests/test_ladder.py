@@ -56,9 +56,10 @@ def test_role_swap_maps_to_the_mirrored_state_and_back():
         x = swing_to_ladder(P, x_sw, 0, [0.0, 0.0])
         right, p_right = ladder_to_swing(P, x, 1)
         assert np.array_equal(right, swap_roles(x_sw))
-        assert np.array_equal(swap_roles(swap_roles(x_sw)), x_sw)
+        assert np.allclose(swap_roles(swap_roles(x_sw)), x_sw, rtol=0, atol=1e-14)  # to rounding
         back = swing_to_ladder(P, right, 1, p_right)
-        assert np.allclose(back, x, atol=1e-12)
+        # positions and joint rates come back; the map takes the holding hand at rest (here it is not)
+        assert np.allclose(back[:5], x[:5], atol=1e-12) and np.allclose(back[7:], x[7:], atol=1e-12)
     # after a catch at even spacing: [-theta, 2 theta, 0] in the new role, the same hands as the plan's q0
     q0, qT = swing_configurations(P, 0.3)
     caught = swap_roles(qT)
@@ -103,16 +104,20 @@ def _plans(ladder, **options):
 
 
 def _assert_no_energy_created(result):
-    """At each catch: E(after) - E(before) <= the motors' work over the window (J)."""
-    power = np.einsum("ij,ij->i", result.u, result.x[:, 8:10])
-    dt = np.diff(result.t, prepend=result.t[0])
+    """At each catch: E(after) - E(before) <= the work of the motors and of the jaws over the window (J).
+
+    The motors' work is sum u_k . (q_{k+1} - q_k): exact for the discrete plant (torque held over a step).
+    """
+    dq = np.diff(result.x[:, 3:5], axis=0)
+    work_steps = np.einsum("ij,ij->i", result.u[:-1], dq)
+    jaw = result.gripper[:, 5] + result.gripper[:, 11]
     for s in result.swings:
         if not s.caught:
             continue
-        i0 = np.searchsorted(result.t, s.t_catch_s - 0.002)
-        i1 = np.searchsorted(result.t, s.t_catch_s + 0.05)
-        work = float(np.sum(power[i0 + 1:i1 + 1] * dt[i0 + 1:i1 + 1]))
-        assert result.energy[i1] - result.energy[i0] <= work + 2e-3, f"swing {s.index}"
+        i0 = int(np.searchsorted(result.t, s.t_catch_s - 0.002))
+        i1 = int(np.searchsorted(result.t, s.t_catch_s + 0.06))
+        work = float(work_steps[i0:i1].sum()) + float(jaw[i1] - jaw[i0])
+        assert result.energy[i1] - result.energy[i0] <= work + 1e-3, f"swing {s.index}"
 
 
 def test_equal_spacing_traverse_catches_every_bar():
@@ -158,7 +163,7 @@ def test_zero_torque_misses_and_reports():
 
 
 def test_plan_for_the_wrong_spacing_misses():
-    """A plan for a bar 0.4 m ahead on a ladder whose bar is 0.3 m ahead: the hand closes 10 cm off, misses."""
+    """A plan for a bar 0.4 m ahead on a ladder whose bar is 0.3 m ahead: the hand closes 10 cm off."""
     ladder = Ladder((0.3, 0.3))
     with warnings.catch_warnings():
         warnings.simplefilter("ignore", RuntimeWarning)

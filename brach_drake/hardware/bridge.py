@@ -1,0 +1,206 @@
+"""Software in the loop: the host-built MCU firmware as its own process, in lockstep with a Drake plant.
+
+:class:`SilFirmware` starts ``embedded/build/host/brach_fw_sil`` with two pipes (sensor packets in,
+actuator packets out, one of each per 1 ms tick) and a pseudo-terminal as its UART; the host side of the
+pty is a :class:`~brach_drake.hardware.link.SerialLink` opened with pyserial, for a
+:class:`~brach_drake.hardware.interface.HardwareInterface`. The firmware releases UART bytes at 115200
+baud of simulated time (11.52 bytes per tick), so telemetry rates are those of the real link.
+
+:class:`FirmwareBridge` is the LeafSystem between the plant and the firmware: every 1 ms (a periodic
+discrete update) it turns the plant's state into the sensor packet the firmware's HAL expects (shoulder
+encoder angles and rates, IMU gyro and accelerometer), exchanges one tick with the process, and outputs
+the joint torques and gripper commands it got back. Packet layouts: ``embedded/PROTOCOL.md``.
+"""
+
+from __future__ import annotations
+
+import os
+import struct
+import subprocess
+import tty
+from pathlib import Path
+
+import numpy as np
+from pydrake.systems.framework import BasicVector, LeafSystem
+
+from ..params import PAPER_ROBOT, RobotParams
+from .link import SerialLink
+from .protocol import Hand, LinkTimeoutError
+
+ROOT = Path(__file__).resolve().parents[2]
+EMBEDDED = ROOT / "embedded"
+SIL_EXECUTABLE = EMBEDDED / "build" / "host" / "brach_fw_sil"
+SENSOR_MAGIC, ACT_MAGIC = 0x4E534442, 0x43414442
+SENSOR_FMT, ACT_FMT = "<4I9fI", "<3I2f4B"
+TICK_S = 1e-3
+STATUS_IMU_FAIL, STATUS_MOTOR_TIMEOUT_L, STATUS_MOTOR_TIMEOUT_R, STATUS_OVERTEMP = 1, 2, 4, 8
+
+
+def build_sil_firmware(asan: bool = False) -> Path:
+    """``make -C embedded sil`` (incremental); returns the executable."""
+    target = "sil-asan" if asan else "sil"
+    r = subprocess.run(["make", "-C", str(EMBEDDED), "--no-print-directory", target], capture_output=True,
+                       text=True, timeout=600)
+    if r.returncode != 0:
+        raise RuntimeError(f"building the SIL firmware failed:\n{r.stdout}\n{r.stderr}")
+    return SIL_EXECUTABLE.with_name("brach_fw_sil_asan") if asan else SIL_EXECUTABLE
+
+
+class SilFirmware:
+    """The firmware process, its lockstep pipes and its pty. Use as a context manager or call :meth:`close`.
+
+    Args:
+        executable: the SIL binary (default: build ``embedded/build/host/brach_fw_sil`` if needed; the
+            environment variable BD_SIL_FIRMWARE overrides it, e.g. with the ASan build).
+        baudrate: simulated UART rate.
+    """
+
+    def __init__(self, executable: str | os.PathLike | None = None, baudrate: int = 115200):
+        exe = executable or os.environ.get("BD_SIL_FIRMWARE") or build_sil_firmware()
+        self.baudrate = baudrate
+        master, slave = os.openpty()
+        tty.setraw(slave)
+        self.pty_name = os.ttyname(slave)
+        fw_sensor_r, self._sensor_w = os.pipe()
+        self._act_r, fw_act_w = os.pipe()
+        self.process = subprocess.Popen(
+            [str(exe), "--sensor-fd", str(fw_sensor_r), "--actuator-fd", str(fw_act_w), "--uart-fd", str(master),
+             "--baud", str(baudrate)],
+            pass_fds=(fw_sensor_r, fw_act_w, master), stdin=subprocess.DEVNULL)
+        for fd in (fw_sensor_r, fw_act_w, master):
+            os.close(fd)
+        self.link = SerialLink(self.pty_name, baudrate)
+        os.close(slave)
+        self.tick = 0
+        self._reset_next = False
+        self._act_size = struct.calcsize(ACT_FMT)
+
+    def reset_mcu(self) -> None:
+        """Simulate an MCU reset at the next tick (RAM state, session and trajectory lost)."""
+        self._reset_next = True
+
+    def step(self, sensors: np.ndarray, status: int = 0) -> tuple[np.ndarray, np.ndarray, bool]:
+        """One 1 ms tick. ``sensors``: phi_L, phi_R, phidot_L, phidot_R, gyro, f_x, f_z, temp_L, temp_R.
+
+        Returns (motor torques [left, right] N m, gripper_close [left, right], motors enabled).
+        """
+        flags = 1 if self._reset_next else 0
+        self._reset_next = False
+        pkt = struct.pack(SENSOR_FMT, SENSOR_MAGIC, self.tick & 0xFFFFFFFF, flags, self.link.tx_total & 0xFFFFFFFF,
+                          *[float(s) for s in sensors], int(status))
+        try:
+            os.write(self._sensor_w, pkt)
+            data = b""
+            while len(data) < self._act_size:
+                chunk = os.read(self._act_r, self._act_size - len(data))
+                if not chunk:
+                    raise LinkTimeoutError(f"the SIL firmware exited (code {self.process.poll()})")
+                data += chunk
+        except BrokenPipeError as e:
+            raise LinkTimeoutError(f"the SIL firmware exited (code {self.process.poll()})") from e
+        magic, tick, uart_total, tl, tr, gl, gr, enable, _ = struct.unpack(ACT_FMT, data)
+        if magic != ACT_MAGIC or tick != self.tick & 0xFFFFFFFF:
+            raise LinkTimeoutError(f"SIL firmware out of step: magic 0x{magic:08x}, tick {tick} != {self.tick}")
+        self.link.expect_rx_total(uart_total)
+        self.tick += 1
+        return np.array([tl, tr]), np.array([gl, gr], float), bool(enable)
+
+    def close(self) -> None:
+        if self.process.poll() is None:
+            try:
+                os.write(self._sensor_w, struct.pack(SENSOR_FMT, SENSOR_MAGIC, self.tick, 2, 0, *[0.0] * 9, 0))
+            except OSError:
+                pass
+            try:
+                self.process.wait(timeout=2.0)
+            except subprocess.TimeoutExpired:
+                self.process.kill()
+                self.process.wait()
+        for fd in (self._sensor_w, self._act_r):
+            try:
+                os.close(fd)
+            except OSError:
+                pass
+        self.link.close()
+
+    def __enter__(self):
+        return self
+
+    def __exit__(self, *exc):
+        self.close()
+
+
+def _u(phi):
+    return np.array([np.sin(phi), -np.cos(phi)])
+
+
+def _n(phi):
+    return np.array([np.cos(phi), np.sin(phi)])
+
+
+class FirmwareBridge(LeafSystem):
+    """The plant <-> firmware bridge, in lockstep at 1 kHz.
+
+    Input ports:
+        ``state`` (6): the swing plant's x = [q1, q2, q3, v1, v2, v3] (holding hand ``holding_hand``).
+        ``sensor_status`` (1, optional): HAL status bits to inject (1 IMU fail, 2/4 left/right motor
+            feedback timeout, 8 over-temperature); 0 when unconnected.
+    Output ports:
+        ``torque`` (2): [tau2, tau3] joint torques (N m) the firmware commands, zero with motors disabled.
+        ``gripper_close`` (2): left, right (1 closed, 0 open).
+        ``motor_enable`` (1).
+
+    Sensors: shoulder angles phi_h = pi - q2, phi_s = q3 + pi and their rates (estimator.h); the IMU at
+    the body's midpoint measures the body rate v1 + v2 and the specific force, its acceleration taken
+    as the change of the IMU point's velocity over the last tick.
+
+    Discrete state (9): torque (2), grippers (2), enable, IMU point velocity (2), valid flag, unused.
+    """
+
+    def __init__(self, sil: SilFirmware, params: RobotParams = PAPER_ROBOT, holding_hand: int = Hand.LEFT,
+                 motor_temp_c: float = 35.0):
+        super().__init__()
+        self.sil = sil
+        self.params = params
+        self.h = int(holding_hand)
+        self.temp = motor_temp_c
+        self._x = self.DeclareVectorInputPort("state", 6)
+        self._status = self.DeclareVectorInputPort("sensor_status", 1)
+        init = np.zeros(9)
+        init[2:4] = 1.0
+        self._xd = self.DeclareDiscreteState(init)
+        self.DeclarePeriodicDiscreteUpdateEvent(TICK_S, 0.0, self._update)
+        ticket = {self.xd_ticket()}
+        self.DeclareVectorOutputPort("torque", BasicVector(2), lambda c, o: o.SetFromVector(self._d(c)[0:2]), ticket)
+        self.DeclareVectorOutputPort("gripper_close", BasicVector(2), lambda c, o: o.SetFromVector(self._d(c)[2:4]),
+                                     ticket)
+        self.DeclareVectorOutputPort("motor_enable", BasicVector(1), lambda c, o: o.SetFromVector(self._d(c)[4:5]),
+                                     ticket)
+
+    def _d(self, context):
+        return context.get_discrete_state(self._xd).get_value()
+
+    def sensors(self, x, v_imu_prev, valid) -> tuple[np.ndarray, np.ndarray]:
+        """(sensor vector for SilFirmware.step, IMU point velocity) at state ``x``."""
+        q1, q2, q3, v1, v2, v3 = x
+        L, Lb = self.params.arm_length_m, self.params.body_length_m
+        phi, phid = np.zeros(2), np.zeros(2)
+        phi[self.h], phi[1 - self.h] = np.pi - q2, q3 + np.pi
+        phid[self.h], phid[1 - self.h] = -v2, v3
+        beta, wb = q1 + q2, v1 + v2
+        v_imu = L * _n(q1) * v1 + 0.5 * Lb * _n(beta) * wb
+        a = (v_imu - v_imu_prev) / TICK_S if valid else np.zeros(2)
+        f = a + np.array([0.0, 9.81])
+        fx = f @ np.array([np.cos(beta), np.sin(beta)])
+        fz = f @ np.array([-np.sin(beta), np.cos(beta)])
+        return np.array([phi[0], phi[1], phid[0], phid[1], wb, fx, fz, self.temp, self.temp]), v_imu
+
+    def _update(self, context, discrete_state):
+        x = self._x.Eval(context)
+        d = self._d(context)
+        status = int(self._status.Eval(context)[0]) if self._status.HasValue(context) else 0
+        sensors, v_imu = self.sensors(x, d[5:7], d[7] > 0.5)
+        motor_tau, grip, enable = self.sil.step(sensors, status)
+        tau = np.array([-motor_tau[self.h], motor_tau[1 - self.h]]) if enable else np.zeros(2)
+        discrete_state.get_mutable_vector(self._xd).SetFromVector(
+            np.concatenate([tau, grip, [float(enable)], v_imu, [1.0, 0.0]]))
