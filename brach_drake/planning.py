@@ -124,7 +124,10 @@ class EulerSwingDynamics:
     def _step_rows(x, u, out, acc, dt) -> None:
         for b in range(x.shape[0]):
             xb = x[b]
-            a0, a1, a2 = acc(xb[:3], xb[3:], u[b])
+            try:
+                a0, a1, a2 = acc(xb[:3], xb[3:], u[b])
+            except (ValueError, OverflowError):  # math.sin(inf) and friends on a diverged trial
+                a0 = a1 = a2 = np.nan
             out[b, :3] = xb[:3] + dt * xb[3:]
             out[b, 3] = xb[3] + dt * a0
             out[b, 4] = xb[4] + dt * a1

@@ -546,16 +546,21 @@ def study_summary(body_results: Iterable[DesignResult], arm_results: Iterable[De
 
 
 def _not_converged_marks(ax, curve: StudyCurve, color, scale: float = 1.0) -> None:
-    bad = ~curve.converged & np.isfinite(curve.final_cost)
-    if bad.any():
-        # Drawn on the x axis (axes coordinates in y), never as a cost point.
-        ax.plot(curve.x[bad] * scale, np.zeros(int(bad.sum())), "x", color=color, clip_on=False,
-                transform=ax.get_xaxis_transform(), label=f"{curve.case}: not converged", gid="not_converged")
+    """Designs without a valid point, drawn on the x axis (axes coordinates in y), never as cost points:
+    x for a plan that did not converge, v for an infeasible design or a failed plan."""
+    status = np.array(curve.status)
+    for gid, mask, marker, what in (
+        ("not_converged", status == "not_converged", "x", "not converged"),
+        ("failed", (status == "infeasible") | (status == "error"), "v", "infeasible / failed"),
+    ):
+        if mask.any():
+            ax.plot(curve.x[mask] * scale, np.zeros(int(mask.sum())), marker, color=color, clip_on=False,
+                    transform=ax.get_xaxis_transform(), label=f"{curve.case}: {what}", gid=gid)
 
 
 def plot_body_length_study(results: Iterable[DesignResult], ax=None):
-    """Fig. 4: final cost against body length, one curve per mass case; converged designs only (designs
-    that did not converge are marked with x on the axis). Returns the Axes."""
+    """Fig. 4: final cost against body length, one curve per mass case; converged designs only (the others
+    are marked on the x axis). Returns the Axes."""
     import matplotlib.pyplot as plt
 
     if ax is None:

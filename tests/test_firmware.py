@@ -22,8 +22,13 @@ EMB = ROOT / "embedded"
 
 
 def _make(*targets: str, env=None) -> subprocess.CompletedProcess:
-    return subprocess.run(["make", "-C", str(EMB), "--no-print-directory", *targets], capture_output=True,
-                          text=True, env={**os.environ, **(env or {})}, timeout=600)
+    return subprocess.run(
+        ["make", "-C", str(EMB), "--no-print-directory", *targets],
+        capture_output=True,
+        text=True,
+        env={**os.environ, **(env or {})},
+        timeout=600,
+    )
 
 
 @pytest.fixture(scope="module")
@@ -39,13 +44,19 @@ def lib():
 
 
 class PidParams(ctypes.Structure):
-    _fields_ = [(n, ctypes.c_float) for n in
-                ("kp_pos", "ki_pos", "kd_pos", "kp_vel", "ki_vel", "kd_vel", "i_max", "tau_max", "dt")]
+    _fields_ = [
+        (n, ctypes.c_float)
+        for n in ("kp_pos", "ki_pos", "kd_pos", "kp_vel", "ki_vel", "kd_vel", "i_max", "tau_max", "dt")
+    ]
 
 
 class PidState(ctypes.Structure):
-    _fields_ = [("i_pos", ctypes.c_float), ("i_vel", ctypes.c_float), ("ev_prev", ctypes.c_float),
-                ("started", ctypes.c_int)]
+    _fields_ = [
+        ("i_pos", ctypes.c_float),
+        ("i_vel", ctypes.c_float),
+        ("ev_prev", ctypes.c_float),
+        ("started", ctypes.c_int),
+    ]
 
 
 class Robot(ctypes.Structure):
@@ -90,19 +101,29 @@ def test_robot_header_is_the_papers_robot():
     text = (EMB / "firmware" / "robot_params.h").read_text()
     d = {k: float(v) for k, v in re.findall(r"#define BD_ROBOT_(\w+) ([-0-9.eE]+)", text)}
     P = PAPER_ROBOT
-    assert d == pytest.approx({"ARM_LENGTH": P.arm_length_m, "ARM_MASS": P.arm_mass_kg,
-                               "ARM_INERTIA": P.arm_inertia_inplane_kgm2, "BODY_LENGTH": P.body_length_m,
-                               "BODY_MASS": P.body_mass_kg, "BODY_INERTIA": P.body_inertia_inplane_kgm2,
-                               "GRAVITY": 9.81})
+    assert d == pytest.approx(
+        {
+            "ARM_LENGTH": P.arm_length_m,
+            "ARM_MASS": P.arm_mass_kg,
+            "ARM_INERTIA": P.arm_inertia_inplane_kgm2,
+            "BODY_LENGTH": P.body_length_m,
+            "BODY_MASS": P.body_mass_kg,
+            "BODY_INERTIA": P.body_inertia_inplane_kgm2,
+            "GRAVITY": 9.81,
+        }
+    )
 
 
 def test_firmware_pid_equals_the_python_law_sample_by_sample(lib):
     """Same law, same order of operations, including saturation, anti-windup and the derivative term."""
     gains = dict(kp_pos=20.0, ki_pos=3.0, kd_pos=0.5, kp_vel=1.0, ki_vel=8.0, kd_vel=0.002)
     cp = PidParams(**gains, i_max=0.05, tau_max=1.2, dt=1e-3)
-    py = CascadedPidParams(position=PidGains(gains["kp_pos"], gains["ki_pos"], gains["kd_pos"]),
-                           velocity=PidGains(gains["kp_vel"], gains["ki_vel"], gains["kd_vel"]),
-                           integrator_limit=0.05, torque_limit_nm=1.2)
+    py = CascadedPidParams(
+        position=PidGains(gains["kp_pos"], gains["ki_pos"], gains["kd_pos"]),
+        velocity=PidGains(gains["kp_vel"], gains["ki_vel"], gains["kd_vel"]),
+        integrator_limit=0.05,
+        torque_limit_nm=1.2,
+    )
     states = [PidState(), PidState()]
     memory = PidLawState.zeros()
     rng = np.random.default_rng(7)
@@ -113,8 +134,12 @@ def test_firmware_pid_equals_the_python_law_sample_by_sample(lib):
         u_add = rng.normal(0, 0.5, 2) if k % 3 == 0 else np.zeros(2)
         q_d, q, v_d, v, u_add = (np.float32(a).astype(float) for a in (q_d, q, v_d, v, u_add))
         tau_py, _, memory = cascaded_pid_law(py, q_d, v_d, q, v, memory, u_add)
-        tau_c = [lib.bd_pid_step(ctypes.byref(cp), ctypes.byref(states[j]), q_d[j], q[j], v_d[j], v[j],
-                                 u_add[j], None) for j in range(2)]
+        tau_c = [
+            lib.bd_pid_step(
+                ctypes.byref(cp), ctypes.byref(states[j]), q_d[j], q[j], v_d[j], v[j], u_add[j], None
+            )
+            for j in range(2)
+        ]
         saturated += int(np.any(np.abs(tau_py) >= 1.2 - 1e-9))
         np.testing.assert_allclose(tau_c, tau_py, rtol=2e-4, atol=2e-5, err_msg=f"sample {k}")
         np.testing.assert_allclose([s.i_vel for s in states], memory.i_vel, atol=2e-6)
@@ -143,7 +168,9 @@ def test_firmware_dynamics_equal_drake(lib):
         lib.bd_jdot_qdot(ctypes.byref(robot), _f(q32), _f(v32), jd)
         np.testing.assert_allclose(_np(p, 2), model.hand_position(q32), atol=2e-6)
         np.testing.assert_allclose(_np(J, (2, 3)), model.hand_jacobian(q32), atol=2e-6)
-        np.testing.assert_allclose(_np(jd, 2), model.hand_jacobian_dot_times_v(q32, v32), rtol=1e-4, atol=2e-5)
+        np.testing.assert_allclose(
+            _np(jd, 2), model.hand_jacobian_dot_times_v(q32, v32), rtol=1e-4, atol=2e-5
+        )
 
 
 def test_firmware_iol_term_linearises_the_hand_error(lib):
@@ -157,8 +184,12 @@ def test_firmware_iol_term_linearises_the_hand_error(lib):
     v = np.float32([1.5, -0.5, 2.0]).astype(float)
     p_d, pdot_d, pddot_d = np.array([0.1, -0.3]), np.array([0.4, 0.2]), np.array([1.0, -2.0])
     u = (ctypes.c_float * 2)()
-    assert lib.bd_iol_task(ctypes.byref(robot), ctypes.byref(iol), _f(q), _f(v), _f(p_d), _f(pdot_d),
-                           _f(pddot_d), u) == 0
+    assert (
+        lib.bd_iol_task(
+            ctypes.byref(robot), ctypes.byref(iol), _f(q), _f(v), _f(p_d), _f(pdot_d), _f(pddot_d), u
+        )
+        == 0
+    )
     u = _np(u, 2)
     qdd = model.accelerations(q, v, u)
     J = model.hand_jacobian(q)

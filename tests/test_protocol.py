@@ -64,8 +64,12 @@ def test_golden_messages_encode_and_decode(golden):
 
 
 def test_golden_bad_frames(golden):
-    kinds = {"crc": p.CrcError, "framing": p.FramingError, "unknown_type": p.MessageError,
-             "bad_length": p.MessageError}
+    kinds = {
+        "crc": p.CrcError,
+        "framing": p.FramingError,
+        "unknown_type": p.MessageError,
+        "bad_length": p.MessageError,
+    }
     for entry in golden["bad_frames"]:
         with pytest.raises(kinds[entry["error"]]):
             p.decode_frame(bytes.fromhex(entry["frame"]))
@@ -88,7 +92,16 @@ def test_stream_decoder_resynchronises_after_garbage():
     frames = [p.encode_frame(p.Heartbeat(i), i) for i in range(5)]
     corrupted = bytearray(frames[2])
     corrupted[4] ^= 0xFF
-    stream = b"\x13\x37" + frames[0] + frames[1] + bytes(corrupted) + b"\x01" * 400 + b"\x00" + frames[3] + frames[4]
+    stream = (
+        b"\x13\x37"
+        + frames[0]
+        + frames[1]
+        + bytes(corrupted)
+        + b"\x01" * 400
+        + b"\x00"
+        + frames[3]
+        + frames[4]
+    )
     state, out = p.DecoderState(), []
     for i in range(0, len(stream), 7):  # arbitrary split points
         state, res = p.feed(state, stream[i : i + 7])

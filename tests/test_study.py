@@ -274,7 +274,9 @@ def test_unreachable_bar_is_recorded_as_infeasible(tmp_path):
     (rec,) = read_results(out)
     assert rec["status"] == "infeasible" and "out of reach" in rec["message"]
     ax = plot_body_length_study([r])
-    assert all(len(line.get_xdata()) == 0 for line in ax.lines)
+    lines = {line.get_gid(): line for line in ax.lines}
+    assert len(lines["curve:case1"].get_xdata()) == 0 and "optimum:case1" not in lines
+    assert lines["failed"].get_xdata().tolist() == [0.2]  # marked on the axis
     plt.close("all")
 
 

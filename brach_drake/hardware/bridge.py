@@ -39,8 +39,12 @@ STATUS_IMU_FAIL, STATUS_MOTOR_TIMEOUT_L, STATUS_MOTOR_TIMEOUT_R, STATUS_OVERTEMP
 def build_sil_firmware(asan: bool = False) -> Path:
     """``make -C embedded sil`` (incremental); returns the executable."""
     target = "sil-asan" if asan else "sil"
-    r = subprocess.run(["make", "-C", str(EMBEDDED), "--no-print-directory", target], capture_output=True,
-                       text=True, timeout=600)
+    r = subprocess.run(
+        ["make", "-C", str(EMBEDDED), "--no-print-directory", target],
+        capture_output=True,
+        text=True,
+        timeout=600,
+    )
     if r.returncode != 0:
         raise RuntimeError(f"building the SIL firmware failed:\n{r.stdout}\n{r.stderr}")
     return SIL_EXECUTABLE.with_name("brach_fw_sil_asan") if asan else SIL_EXECUTABLE
@@ -64,9 +68,20 @@ class SilFirmware:
         fw_sensor_r, self._sensor_w = os.pipe()
         self._act_r, fw_act_w = os.pipe()
         self.process = subprocess.Popen(
-            [str(exe), "--sensor-fd", str(fw_sensor_r), "--actuator-fd", str(fw_act_w), "--uart-fd", str(master),
-             "--baud", str(baudrate)],
-            pass_fds=(fw_sensor_r, fw_act_w, master), stdin=subprocess.DEVNULL)
+            [
+                str(exe),
+                "--sensor-fd",
+                str(fw_sensor_r),
+                "--actuator-fd",
+                str(fw_act_w),
+                "--uart-fd",
+                str(master),
+                "--baud",
+                str(baudrate),
+            ],
+            pass_fds=(fw_sensor_r, fw_act_w, master),
+            stdin=subprocess.DEVNULL,
+        )
         for fd in (fw_sensor_r, fw_act_w, master):
             os.close(fd)
         self.link = SerialLink(self.pty_name, baudrate)
@@ -86,8 +101,15 @@ class SilFirmware:
         """
         flags = 1 if self._reset_next else 0
         self._reset_next = False
-        pkt = struct.pack(SENSOR_FMT, SENSOR_MAGIC, self.tick & 0xFFFFFFFF, flags, self.link.tx_total & 0xFFFFFFFF,
-                          *[float(s) for s in sensors], int(status))
+        pkt = struct.pack(
+            SENSOR_FMT,
+            SENSOR_MAGIC,
+            self.tick & 0xFFFFFFFF,
+            flags,
+            self.link.tx_total & 0xFFFFFFFF,
+            *[float(s) for s in sensors],
+            int(status),
+        )
         try:
             os.write(self._sensor_w, pkt)
             data = b""
@@ -100,7 +122,9 @@ class SilFirmware:
             raise LinkTimeoutError(f"the SIL firmware exited (code {self.process.poll()})") from e
         magic, tick, uart_total, tl, tr, gl, gr, enable, _ = struct.unpack(ACT_FMT, data)
         if magic != ACT_MAGIC or tick != self.tick & 0xFFFFFFFF:
-            raise LinkTimeoutError(f"SIL firmware out of step: magic 0x{magic:08x}, tick {tick} != {self.tick}")
+            raise LinkTimeoutError(
+                f"SIL firmware out of step: magic 0x{magic:08x}, tick {tick} != {self.tick}"
+            )
         self.link.expect_rx_total(uart_total)
         self.tick += 1
         return np.array([tl, tr]), np.array([gl, gr], float), bool(enable)
@@ -108,7 +132,9 @@ class SilFirmware:
     def close(self) -> None:
         if self.process.poll() is None:
             try:
-                os.write(self._sensor_w, struct.pack(SENSOR_FMT, SENSOR_MAGIC, self.tick, 2, 0, *[0.0] * 9, 0))
+                os.write(
+                    self._sensor_w, struct.pack(SENSOR_FMT, SENSOR_MAGIC, self.tick, 2, 0, *[0.0] * 9, 0)
+                )
             except OSError:
                 pass
             try:
@@ -157,8 +183,13 @@ class FirmwareBridge(LeafSystem):
     Discrete state (9): torque (2), grippers (2), enable, IMU point velocity (2), valid flag, unused.
     """
 
-    def __init__(self, sil: SilFirmware, params: RobotParams = PAPER_ROBOT, holding_hand: int = Hand.LEFT,
-                 motor_temp_c: float = 35.0):
+    def __init__(
+        self,
+        sil: SilFirmware,
+        params: RobotParams = PAPER_ROBOT,
+        holding_hand: int = Hand.LEFT,
+        motor_temp_c: float = 35.0,
+    ):
         super().__init__()
         self.sil = sil
         self.params = params
@@ -171,11 +202,15 @@ class FirmwareBridge(LeafSystem):
         self._xd = self.DeclareDiscreteState(init)
         self.DeclarePeriodicDiscreteUpdateEvent(TICK_S, 0.0, self._update)
         ticket = {self.xd_ticket()}
-        self.DeclareVectorOutputPort("torque", BasicVector(2), lambda c, o: o.SetFromVector(self._d(c)[0:2]), ticket)
-        self.DeclareVectorOutputPort("gripper_close", BasicVector(2), lambda c, o: o.SetFromVector(self._d(c)[2:4]),
-                                     ticket)
-        self.DeclareVectorOutputPort("motor_enable", BasicVector(1), lambda c, o: o.SetFromVector(self._d(c)[4:5]),
-                                     ticket)
+        self.DeclareVectorOutputPort(
+            "torque", BasicVector(2), lambda c, o: o.SetFromVector(self._d(c)[0:2]), ticket
+        )
+        self.DeclareVectorOutputPort(
+            "gripper_close", BasicVector(2), lambda c, o: o.SetFromVector(self._d(c)[2:4]), ticket
+        )
+        self.DeclareVectorOutputPort(
+            "motor_enable", BasicVector(1), lambda c, o: o.SetFromVector(self._d(c)[4:5]), ticket
+        )
 
     def _d(self, context):
         return context.get_discrete_state(self._xd).get_value()
@@ -203,4 +238,19 @@ class FirmwareBridge(LeafSystem):
         motor_tau, grip, enable = self.sil.step(sensors, status)
         tau = np.array([-motor_tau[self.h], motor_tau[1 - self.h]]) if enable else np.zeros(2)
         discrete_state.get_mutable_vector(self._xd).SetFromVector(
-            np.concatenate([tau, grip, [float(enable)], v_imu, [1.0, 0.0]]))
+            np.concatenate([tau, grip, [float(enable)], v_imu, [1.0, 0.0]])
+        )
+
+
+def add_firmware_in_the_loop(builder, state_port, actuation_port, sil: SilFirmware, params: RobotParams = PAPER_ROBOT,
+                             holding_hand: int = Hand.LEFT, interface_period_s: float | None = None):
+    """Wire a :class:`FirmwareBridge` between a swing plant's ``state_port`` (6) and ``actuation_port`` (2)
+    inside ``builder``, and a :class:`~brach_drake.hardware.interface.HardwareInterface` on the firmware's
+    pty. Returns (bridge, hardware_interface); the interface's ``command`` input is left for a session."""
+    from .interface import DEFAULT_PERIOD_S, HardwareInterface
+
+    bridge = builder.AddSystem(FirmwareBridge(sil, params, holding_hand))
+    hw = builder.AddSystem(HardwareInterface(sil.link, interface_period_s or DEFAULT_PERIOD_S))
+    builder.Connect(state_port, bridge.GetInputPort("state"))
+    builder.Connect(bridge.GetOutputPort("torque"), actuation_port)
+    return bridge, hw

@@ -143,13 +143,21 @@ _KEEP = 64
 class HardwareInterface(LeafSystem):
     """See the module docstring. ``link`` needs ``write(bytes)`` and ``read_available() -> bytes``."""
 
-    def __init__(self, link, period_s: float = DEFAULT_PERIOD_S, heartbeat_period_s: float = DEFAULT_HEARTBEAT_S,
-                 reply_timeout_s: float = DEFAULT_REPLY_TIMEOUT_S, attempts: int = DEFAULT_ATTEMPTS):
+    def __init__(
+        self,
+        link,
+        period_s: float = DEFAULT_PERIOD_S,
+        heartbeat_period_s: float = DEFAULT_HEARTBEAT_S,
+        reply_timeout_s: float = DEFAULT_REPLY_TIMEOUT_S,
+        attempts: int = DEFAULT_ATTEMPTS,
+    ):
         super().__init__()
         if not (period_s > 0 and heartbeat_period_s > 0 and reply_timeout_s > 0 and attempts >= 1):
-            raise ValueError("HardwareInterface: period_s, heartbeat_period_s, reply_timeout_s must be > 0 "
-                             f"and attempts >= 1 (got {period_s}, {heartbeat_period_s}, {reply_timeout_s}, "
-                             f"{attempts})")
+            raise ValueError(
+                "HardwareInterface: period_s, heartbeat_period_s, reply_timeout_s must be > 0 "
+                f"and attempts >= 1 (got {period_s}, {heartbeat_period_s}, {reply_timeout_s}, "
+                f"{attempts})"
+            )
         self.link = link
         self.period_s = period_s
         self.heartbeat_period_s = heartbeat_period_s
@@ -163,8 +171,12 @@ class HardwareInterface(LeafSystem):
         self.DeclareVectorOutputPort("torque", BasicVector(2), self._calc_torque, ticket)
         self.DeclareVectorOutputPort("mode", BasicVector(1), self._calc_mode, ticket)
         self.DeclareVectorOutputPort("gripper_states", BasicVector(2), self._calc_grippers, ticket)
-        self.DeclareAbstractOutputPort("telemetry", lambda: AbstractValue.Make(None), self._calc_telemetry, ticket)
-        self.DeclareAbstractOutputPort("status", lambda: AbstractValue.Make(HwState()), self._calc_status, ticket)
+        self.DeclareAbstractOutputPort(
+            "telemetry", lambda: AbstractValue.Make(None), self._calc_telemetry, ticket
+        )
+        self.DeclareAbstractOutputPort(
+            "status", lambda: AbstractValue.Make(HwState()), self._calc_status, ticket
+        )
 
     # -- outputs ---------------------------------------------------------------------------------
     def hw_state(self, context) -> HwState:
@@ -228,11 +240,17 @@ class HardwareInterface(LeafSystem):
             if isinstance(msg, p.Telemetry):
                 prev = s.telemetry
                 if prev is not None and msg.time_ms + 5 < prev.time_ms:  # MCU clock went back: it rebooted
-                    s = self._mcu_reset(s, now, "telemetry time went back from "
-                                        f"{prev.time_ms} ms to {msg.time_ms} ms")
+                    s = self._mcu_reset(
+                        s, now, f"telemetry time went back from {prev.time_ms} ms to {msg.time_ms} ms"
+                    )
                 batch.append(msg)
-                s = replace(s, telemetry=msg, mcu_tx_dropped=msg.tx_dropped, mcu_rx_errors=msg.rx_errors,
-                            telemetry_frames=s.telemetry_frames + 1)
+                s = replace(
+                    s,
+                    telemetry=msg,
+                    mcu_tx_dropped=msg.tx_dropped,
+                    mcu_rx_errors=msg.rx_errors,
+                    telemetry_frames=s.telemetry_frames + 1,
+                )
             elif isinstance(msg, p.Event):
                 events.append((now, msg))
             elif isinstance(msg, p.Boot):
@@ -247,9 +265,13 @@ class HardwareInterface(LeafSystem):
     def _mcu_reset(self, s: HwState, now: float, why: str) -> HwState:
         s = replace(s, session=False, mcu_resets=s.mcu_resets + 1, last_mcu_seq=None)
         if s.pending is not None:
-            s = self._finish(s, now, False, "McuResetError",
-                             f"the MCU was reset ({why}): its session and trajectory are gone; connect and "
-                             "upload again")
+            s = self._finish(
+                s,
+                now,
+                False,
+                "McuResetError",
+                f"the MCU was reset ({why}): its session and trajectory are gone; connect and upload again",
+            )
         return s
 
     def _on_reply(self, s: HwState, now: float, msg, queue: CommandQueue) -> HwState:
@@ -260,22 +282,37 @@ class HardwareInterface(LeafSystem):
             if pend.msg_type != p.MsgType.HELLO:
                 return s
             if msg.version != p.PROTOCOL_VERSION:
-                return self._finish(s, now, False, "VersionMismatchError",
-                                    f"MCU speaks protocol {msg.version}, host {p.PROTOCOL_VERSION}")
+                return self._finish(
+                    s,
+                    now,
+                    False,
+                    "VersionMismatchError",
+                    f"MCU speaks protocol {msg.version}, host {p.PROTOCOL_VERSION}",
+                )
             s = replace(s, session=True, hello=msg)
             return self._next_step(s, now, queue)
         if msg.acked_seq != pend.seq or msg.acked_type != pend.msg_type:
             return s  # a late reply to an earlier attempt or request
         if isinstance(msg, p.Nack):
             s = replace(s, nacks=s.nacks + 1)
-            if msg.code == p.ErrorCode.CHUNK_ORDER and pend.msg_type == p.MsgType.TRAJ_CHUNK:
+            if (
+                msg.code == p.ErrorCode.CHUNK_ORDER
+                and pend.msg_type == p.MsgType.TRAJ_CHUNK
+                and isinstance(self._request(queue, pend.serial), Upload)
+            ):
                 # resume where the MCU says (step 1 + chunk index)
-                return self._start_step(replace(s, pending=replace(pend, step=1 + msg.detail // p.MAX_CHUNK_POINTS)),
-                                        now, queue)
+                return self._start_step(
+                    replace(s, pending=replace(pend, step=1 + msg.detail // p.MAX_CHUNK_POINTS)), now, queue
+                )
             if msg.code == p.ErrorCode.BAD_VERSION:
-                return self._finish(s, now, False, "VersionMismatchError",
-                                    f"MCU refused protocol version: it speaks version {msg.detail}, "
-                                    f"host sent {self._request(queue, pend.serial).version}")
+                return self._finish(
+                    s,
+                    now,
+                    False,
+                    "VersionMismatchError",
+                    f"MCU refused protocol version: it speaks version {msg.detail}, "
+                    f"host sent {self._request(queue, pend.serial).version}",
+                )
             if msg.code == p.ErrorCode.NO_SESSION:
                 s = replace(s, session=False)
             return self._finish(s, now, False, "NackError", str(msg.error()))
@@ -294,8 +331,11 @@ class HardwareInterface(LeafSystem):
             return [p.Hello(req.version)] + ([req.config] if req.config is not None else [])
         if isinstance(req, Upload):
             pts = req.points
-            return ([p.TrajBegin(len(pts), req.flags)] + p.chunk_messages(pts)
-                    + [p.TrajEnd(len(pts), p.trajectory_crc(pts))])
+            return (
+                [p.TrajBegin(len(pts), req.flags)]
+                + p.chunk_messages(pts)
+                + [p.TrajEnd(len(pts), p.trajectory_crc(pts))]
+            )
         if isinstance(req, Send):
             return [req.message]
         raise TypeError(f"unknown request {req!r}: use Connect, Upload or Send")
@@ -310,8 +350,10 @@ class HardwareInterface(LeafSystem):
             return self._finish(s, now, True)
         msg = steps[pend.step]
         s, frame = self._send(s, msg)
-        return replace(s, pending=replace(pend, frame=frame, seq=s.tx_seq, msg_type=int(msg.TYPE), sent_s=now,
-                                          attempts=1))
+        return replace(
+            s,
+            pending=replace(pend, frame=frame, seq=s.tx_seq, msg_type=int(msg.TYPE), sent_s=now, attempts=1),
+        )
 
     def _next_step(self, s: HwState, now: float, queue: CommandQueue) -> HwState:
         return self._start_step(replace(s, pending=replace(s.pending, step=s.pending.step + 1)), now, queue)
@@ -320,17 +362,25 @@ class HardwareInterface(LeafSystem):
         pend = s.pending
         if pend is not None and now - pend.sent_s >= self.reply_timeout_s - 1e-9:
             if pend.attempts >= self.attempts:
-                return self._finish(s, now, False, "LinkTimeoutError",
-                                    f"no reply to {p.MsgType(pend.msg_type).name} (seq {pend.seq}) after "
-                                    f"{pend.attempts} attempts of {self.reply_timeout_s} s")
+                return self._finish(
+                    s,
+                    now,
+                    False,
+                    "LinkTimeoutError",
+                    f"no reply to {p.MsgType(pend.msg_type).name} (seq {pend.seq}) after "
+                    f"{pend.attempts} attempts of {self.reply_timeout_s} s",
+                )
             self.link.write(pend.frame)  # the same seq: the MCU answers a retry without acting twice
-            s = replace(s, pending=replace(pend, sent_s=now, attempts=pend.attempts + 1), retries=s.retries + 1)
+            s = replace(
+                s, pending=replace(pend, sent_s=now, attempts=pend.attempts + 1), retries=s.retries + 1
+            )
         if s.pending is None:
             for serial, req in queue.items:
                 if serial > s.last_serial:
                     s = replace(s, last_serial=serial, pending=Pending(serial, 0, b"", 0, 0, now, 0))
                     if not s.session and not isinstance(req, Connect):
-                        return self._finish(s, now, False, "NackError",
-                                            "no session with the MCU: connect (HELLO) first")
+                        return self._finish(
+                            s, now, False, "NackError", "no session with the MCU: connect (HELLO) first"
+                        )
                     return self._start_step(s, now, queue)
         return s

@@ -31,15 +31,23 @@ class SerialLink:
         lockstep_timeout_s: longest wait for bytes announced with :meth:`expect_rx_total`.
     """
 
-    def __init__(self, port: str = DEFAULT_PORT, baudrate: int = DEFAULT_BAUD, serial_port=None,
-                 lockstep_timeout_s: float = 5.0):
+    def __init__(
+        self,
+        port: str = DEFAULT_PORT,
+        baudrate: int = DEFAULT_BAUD,
+        serial_port=None,
+        lockstep_timeout_s: float = 5.0,
+    ):
         if not isinstance(baudrate, int) or baudrate <= 0:
             raise ValueError(f"SerialLink(baudrate={baudrate!r}): must be a positive integer (e.g. 115200)")
         self.port = port
         self.baudrate = baudrate
         try:
-            self._ser = serial_port if serial_port is not None else serial.Serial(
-                port, baudrate=baudrate, timeout=0, write_timeout=2.0)
+            self._ser = (
+                serial_port
+                if serial_port is not None
+                else serial.Serial(port, baudrate=baudrate, timeout=0, write_timeout=2.0)
+            )
         except serial.SerialException as e:
             raise LinkTimeoutError(f"cannot open serial port {port!r} at {baudrate} baud: {e}") from e
         self.tx_total = 0
@@ -77,7 +85,8 @@ class SerialLink:
             chunk = self._ser.read(missing)
             if not chunk:
                 raise LinkTimeoutError(
-                    f"lockstep: {missing} announced bytes did not arrive within {self.lockstep_timeout_s} s")
+                    f"lockstep: {missing} announced bytes did not arrive within {self.lockstep_timeout_s} s"
+                )
             out += chunk
             self.rx_total += len(chunk)
             missing = self._missing()

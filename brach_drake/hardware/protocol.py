@@ -321,7 +321,7 @@ class TrajBegin(Message):
 
 @dataclass(frozen=True)
 class TrajChunk(Message):
-    """``points`` is a tuple of 1..4 tuples of 15 floats: t, q_d[3], v_d[3], p_d[2], pdot_d[2], pddot_d[2], u_ff[2]."""
+    """``points``: 1..4 tuples of 15 floats, t, q_d[3], v_d[3], p_d[2], pdot_d[2], pddot_d[2], u_ff[2]."""
 
     TYPE = MsgType.TRAJ_CHUNK
     first_index: int = 0
@@ -518,8 +518,23 @@ class Boot(Message):
 MESSAGE_CLASSES: dict[int, type[Message]] = {
     cls.TYPE: cls
     for cls in (
-        Hello, Heartbeat, Config, TrajBegin, TrajChunk, TrajEnd, MoveToInitial, StartSwing, Stop, Gripper,
-        ClearFault, HelloReply, Ack, Nack, Telemetry, Event, Boot,
+        Hello,
+        Heartbeat,
+        Config,
+        TrajBegin,
+        TrajChunk,
+        TrajEnd,
+        MoveToInitial,
+        StartSwing,
+        Stop,
+        Gripper,
+        ClearFault,
+        HelloReply,
+        Ack,
+        Nack,
+        Telemetry,
+        Event,
+        Boot,
     )
 }
 
@@ -551,13 +566,17 @@ def decode_frame(encoded: bytes) -> Frame:
         raise FramingError(f"frame of {len(encoded)} encoded bytes exceeds the maximum {MAX_FRAME_ENCODED}")
     body = cobs_decode(encoded)
     if len(body) < 4:
-        raise FramingError(f"frame of {len(body)} bytes is shorter than type + seq + CRC (4 bytes): truncated")
+        raise FramingError(
+            f"frame of {len(body)} bytes is shorter than type + seq + CRC (4 bytes): truncated"
+        )
     if len(body) > MAX_FRAME_DECODED:
         raise FramingError(f"frame of {len(body)} bytes exceeds the protocol maximum {MAX_FRAME_DECODED}")
     (crc,) = struct.unpack("<H", body[-2:])
     calc = crc16_ccitt_false(body[:-2])
     if crc != calc:
-        raise CrcError(f"CRC mismatch: frame says 0x{crc:04x}, contents give 0x{calc:04x} (corrupted or truncated)")
+        raise CrcError(
+            f"CRC mismatch: frame says 0x{crc:04x}, contents give 0x{calc:04x} (corrupted or truncated)"
+        )
     cls = MESSAGE_CLASSES.get(body[0])
     if cls is None:
         raise MessageError(f"unknown message type 0x{body[0]:02x}")
@@ -590,8 +609,12 @@ def feed(state: DecoderState, data: bytes) -> tuple[DecoderState, StreamResult]:
     res = StreamResult()
     buf = bytearray(state.buffer)
     overflow = state.overflow
-    counts = {"frames": state.frames, "crc": state.crc_errors, "framing": state.framing_errors,
-              "message": state.message_errors}
+    counts = {
+        "frames": state.frames,
+        "crc": state.crc_errors,
+        "framing": state.framing_errors,
+        "message": state.message_errors,
+    }
     start = 0
     while True:
         idx = data.find(b"\x00", start)
@@ -623,7 +646,9 @@ def feed(state: DecoderState, data: bytes) -> tuple[DecoderState, StreamResult]:
                     counts["message"] += 1
                     res.errors.append(e)
         buf, overflow = bytearray(), False
-    new = DecoderState(bytes(buf), overflow, counts["frames"], counts["crc"], counts["framing"], counts["message"])
+    new = DecoderState(
+        bytes(buf), overflow, counts["frames"], counts["crc"], counts["framing"], counts["message"]
+    )
     return new, res
 
 
@@ -663,22 +688,41 @@ def validate_points(points: np.ndarray) -> np.ndarray:
     dt = np.diff(t)
     if (dt <= 0).any():
         i = int(np.argmax(dt <= 0)) + 1
-        raise TrajectoryError(f"trajectory time must strictly increase: t[{i}] = {t[i]} after t[{i - 1}] = {t[i - 1]}")
+        raise TrajectoryError(
+            f"trajectory time must strictly increase: t[{i}] = {t[i]} after t[{i - 1}] = {t[i - 1]}"
+        )
     if t[-1] > TRAJ_T_MAX_S:
         raise TrajectoryError(f"trajectory lasts {t[-1]} s, at most {TRAJ_T_MAX_S} s allowed")
+    pts32 = pts.astype(np.float32)  # the MCU compares binary32 values with binary32 limits
     for cols, limit, what in _POINT_LIMITS:
-        block = np.abs(pts[:, cols])
-        if (block > limit).any():
-            i, j = np.argwhere(block > limit)[0]
+        block = np.abs(pts32[:, cols])
+        if (block > np.float32(limit)).any():
+            i, j = np.argwhere(block > np.float32(limit))[0]
             name = POINT_FIELD_NAMES[cols.start + j]
             raise TrajectoryError(
-                f"trajectory point {i}: {name} = {pts[i, cols.start + j]:.6g} outside the allowed |{what}| <= {limit}"
+                f"trajectory point {i}: {name} = {pts[i, cols.start + j]:.6g} outside the allowed "
+                f"|{what}| <= {limit}"
             )
-    return pts.astype(np.float32)
+    return pts32
 
 
-POINT_FIELD_NAMES = ["t", "q1_d", "q2_d", "q3_d", "v1_d", "v2_d", "v3_d", "px_d", "pz_d", "pdx_d", "pdz_d",
-                     "pddx_d", "pddz_d", "uff2", "uff3"]
+POINT_FIELD_NAMES = [
+    "t",
+    "q1_d",
+    "q2_d",
+    "q3_d",
+    "v1_d",
+    "v2_d",
+    "v3_d",
+    "px_d",
+    "pz_d",
+    "pdx_d",
+    "pdz_d",
+    "pddx_d",
+    "pddz_d",
+    "uff2",
+    "uff3",
+]
 _POINT_LIMITS = [
     (slice(1, 4), TRAJ_Q_MAX_RAD, "q_d"),
     (slice(4, 7), TRAJ_V_MAX_RADPS, "v_d"),

@@ -18,8 +18,17 @@ from ..params import PAPER_ROBOT, RobotParams
 from . import protocol as p
 from .interface import CommandQueue, Connect, HardwareInterface, Send, Upload
 
-_ERRORS = {c.__name__: c for c in (p.NackError, p.LinkTimeoutError, p.McuResetError, p.VersionMismatchError,
-                                    p.ProtocolError, p.TrajectoryError)}
+_ERRORS = {
+    c.__name__: c
+    for c in (
+        p.NackError,
+        p.LinkTimeoutError,
+        p.McuResetError,
+        p.VersionMismatchError,
+        p.ProtocolError,
+        p.TrajectoryError,
+    )
+}
 
 
 def _error(name: str, message: str) -> p.ProtocolError:
@@ -71,8 +80,9 @@ def plan_to_points(plan, params: RobotParams = PAPER_ROBOT, use_uff: bool = True
         L = params.arm_length_m
         phi1, phi3 = q_d[:, 0], q_d.sum(axis=1)
         w1, w3 = v_d[:, 0], v_d.sum(axis=1)
-        pdot_d = np.column_stack([L * (np.cos(phi1) * w1 - np.cos(phi3) * w3),
-                                  L * (np.sin(phi1) * w1 - np.sin(phi3) * w3)])
+        pdot_d = np.column_stack(
+            [L * (np.cos(phi1) * w1 - np.cos(phi3) * w3), L * (np.sin(phi1) * w1 - np.sin(phi3) * w3)]
+        )
     if pddot_d is None:
         pddot_d = np.gradient(np.asarray(pdot_d, float), t, axis=0)
     u_ff = _get(plan, "u_ff")
@@ -81,8 +91,17 @@ def plan_to_points(plan, params: RobotParams = PAPER_ROBOT, use_uff: bool = True
     u_ff = np.zeros((n, 2)) if u_ff is None or not use_uff else np.asarray(u_ff, float)
     if u_ff.shape == (n - 1, 2):
         u_ff = np.vstack([u_ff, u_ff[-1:]])
-    pts = np.column_stack([t - t[0], q_d, v_d, np.asarray(p_d, float), np.asarray(pdot_d, float),
-                           np.asarray(pddot_d, float), u_ff])
+    pts = np.column_stack(
+        [
+            t - t[0],
+            q_d,
+            v_d,
+            np.asarray(p_d, float),
+            np.asarray(pdot_d, float),
+            np.asarray(pddot_d, float),
+            u_ff,
+        ]
+    )
     return p.validate_points(pts)
 
 
@@ -195,19 +214,27 @@ class HardwareSession:
             if t is not None and t.mode in modes:
                 return t
         t = self.status.telemetry
-        raise p.LinkTimeoutError(f"MCU not in mode {sorted(p.Mode(m).name for m in modes)} within {timeout_s} s "
-                                 f"(mode {None if t is None else p.Mode(t.mode).name}, "
-                                 f"faults {[] if t is None else [f.name for f in t.faults]})")
+        raise p.LinkTimeoutError(
+            f"MCU not in mode {sorted(p.Mode(m).name for m in modes)} within {timeout_s} s "
+            f"(mode {None if t is None else p.Mode(t.mode).name}, "
+            f"faults {[] if t is None else [f.name for f in t.faults]})"
+        )
 
     # -- results -------------------------------------------------------------------------------------
     def swing_log(self) -> dict[str, np.ndarray]:
         """Telemetry of the swing (modes SWING and after) as arrays: t (swing time), q, v, tau, mode."""
-        rows = [t for t in self.log if t.mode == p.Mode.SWING or (t.swing_time_s > 0 and t.mode == p.Mode.HOLD)]
+        rows = [
+            t for t in self.log if t.mode == p.Mode.SWING or (t.swing_time_s > 0 and t.mode == p.Mode.HOLD)
+        ]
         if not rows:
             return {k: np.zeros((0,)) for k in ("t", "q", "v", "tau", "mode")}
-        return {"t": np.array([r.swing_time_s for r in rows]), "q": np.array([r.q for r in rows]),
-                "v": np.array([r.v for r in rows]), "tau": np.array([r.tau for r in rows]),
-                "mode": np.array([r.mode for r in rows])}
+        return {
+            "t": np.array([r.swing_time_s for r in rows]),
+            "q": np.array([r.q for r in rows]),
+            "v": np.array([r.v for r in rows]),
+            "tau": np.array([r.tau for r in rows]),
+            "mode": np.array([r.mode for r in rows]),
+        }
 
     def clear_log(self) -> None:
         self.log.clear()

@@ -37,22 +37,68 @@ def messages() -> list[tuple[str, int, p.Message]]:
         ("stop", 10, p.Stop(immediate=1)),
         ("gripper", 11, p.Gripper(hand=0, close=1)),
         ("clear_fault", 12, p.ClearFault()),
-        ("hello_reply", 0, p.HelloReply(version=1, fw_major=0, fw_minor=1, reset_cause=3, max_points=2000,
-                                        max_chunk_points=4, control_rate_hz=1000, uptime_ms=98765)),
+        (
+            "hello_reply",
+            0,
+            p.HelloReply(
+                version=1,
+                fw_major=0,
+                fw_minor=1,
+                reset_cause=3,
+                max_points=2000,
+                max_chunk_points=4,
+                control_rate_hz=1000,
+                uptime_ms=98765,
+            ),
+        ),
         ("ack", 1, p.Ack(acked_type=0x11, acked_seq=5)),
         ("nack", 2, p.Nack(acked_type=0x11, acked_seq=5, code=p.ErrorCode.CHUNK_ORDER, detail=8)),
-        ("telemetry", 255, p.Telemetry(time_ms=4242, q1=-0.5, q2=0.125, q3=-5.25, v1=1.5, v2=-0.75, v3=2.25,
-                                       tau2=0.375, tau3=-1.125, mode=p.Mode.SWING, grippers=0b0100 | 1,
-                                       holding_hand=0, flags=0x0B, fault_flags=0x0001, traj_index=17,
-                                       swing_time_s=0.25, tx_dropped=3, rx_errors=2)),
-        ("event", 3, p.Event(code=p.Fault.LINK_LOST, mode=p.Mode.SWING, fault_flags=1, time_ms=5000, value=512.0)),
+        (
+            "telemetry",
+            255,
+            p.Telemetry(
+                time_ms=4242,
+                q1=-0.5,
+                q2=0.125,
+                q3=-5.25,
+                v1=1.5,
+                v2=-0.75,
+                v3=2.25,
+                tau2=0.375,
+                tau3=-1.125,
+                mode=p.Mode.SWING,
+                grippers=0b0100 | 1,
+                holding_hand=0,
+                flags=0x0B,
+                fault_flags=0x0001,
+                traj_index=17,
+                swing_time_s=0.25,
+                tx_dropped=3,
+                rx_errors=2,
+            ),
+        ),
+        (
+            "event",
+            3,
+            p.Event(code=p.Fault.LINK_LOST, mode=p.Mode.SWING, fault_flags=1, time_ms=5000, value=512.0),
+        ),
         ("boot", 0, p.Boot(version=1, reset_cause=4, boot_count=2)),
     ]
 
 
-COBS_CASES = [b"", b"\x00", b"\x00\x00", b"\x11\x22\x00\x33", b"\x11\x22\x33\x44", b"\x11\x00\x00\x00",
-              bytes(range(1, 255)), bytes(range(0, 255)), bytes(range(1, 256)), bytes(range(2, 256)) + b"\x00",
-              bytes(range(3, 256)) + b"\x00\x01"]
+COBS_CASES = [
+    b"",
+    b"\x00",
+    b"\x00\x00",
+    b"\x11\x22\x00\x33",
+    b"\x11\x22\x33\x44",
+    b"\x11\x00\x00\x00",
+    bytes(range(1, 255)),
+    bytes(range(0, 255)),
+    bytes(range(1, 256)),
+    bytes(range(2, 256)) + b"\x00",
+    bytes(range(3, 256)) + b"\x00\x01",
+]
 
 
 def golden() -> dict:
@@ -63,14 +109,23 @@ def golden() -> dict:
         "crc": {"name": "CRC-16/CCITT-FALSE", "input_hex": b"123456789".hex(), "value": 0x29B1},
         "cobs": [{"decoded": d.hex(), "encoded": p.cobs_encode(d).hex()} for d in COBS_CASES],
         "messages": [
-            {"name": name, "type": int(m.TYPE), "type_name": m.TYPE.name, "seq": seq,
-             "fields": {k: (int(v) if isinstance(v, int) else v) for k, v in m.fields_dict().items()},
-             "frame": p.encode_frame(m, seq).hex()}
+            {
+                "name": name,
+                "type": int(m.TYPE),
+                "type_name": m.TYPE.name,
+                "seq": seq,
+                "fields": {k: (int(v) if isinstance(v, int) else v) for k, v in m.fields_dict().items()},
+                "frame": p.encode_frame(m, seq).hex(),
+            }
             for name, seq, m in messages()
         ],
         "bad_frames": [
             {"name": "crc_flipped", "frame": _flip(p.encode_frame(p.Heartbeat(7), 1)), "error": "crc"},
-            {"name": "truncated", "frame": p.encode_frame(p.Heartbeat(7), 1)[:-4].hex() + "00", "error": "crc"},
+            {
+                "name": "truncated",
+                "frame": p.encode_frame(p.Heartbeat(7), 1)[:-4].hex() + "00",
+                "error": "crc",
+            },
             {"name": "too_short", "frame": "02010200", "error": "framing"},
             {"name": "bad_cobs", "frame": "0511223300", "error": "framing"},
             {"name": "unknown_type", "frame": _raw(bytes([0x55, 1, 9])), "error": "unknown_type"},

@@ -1,0 +1,703 @@
+"""Benchmark of the iLQR swing planner (issue 3): wall time, time split, scaling with N and two peers.
+
+The problem is the paper's swing (Sec. IV, eq. 2-4; ``brach_drake.planning``): PAPER_ROBOT, bars 0.4 m
+apart, N = 300 explicit Euler steps, from zero torques, for T = 0.66 s (the paper's swing time) and
+T = 2 T_freefall (the paper's rule). Measured, in one run:
+
+* our iLQR (``solve_ilqr`` on ``EulerSwingDynamics`` + ``swing_cost``, built as ``plan_swing`` builds it, and
+  ``plan_swing`` end to end), both derivative paths; the time split into linearization, backward and
+  forward pass; the solve time for N = 150, 300, 600, 1200 and its fitted exponent;
+* Drake's ``DirectTranscription`` of the continuous plant with a fixed time step (Drake's constraint is
+  then x_{i+1} = x_i + dt f(x_i, u_i): our Euler step, checked below), same cost, x0 fixed, solved by
+  SNOPT and IPOPT from the zero-torque rollout and from our iLQR solution (the second measures the optimum);
+* Crocoddyl's FDDP (optional ``bench`` extra) on a Pinocchio model of the same chain. Its
+  ``IntegratedActionModelEuler`` is semi-implicit (v+ = v + dt a, q+ = q + dt v+), so it solves a
+  slightly different problem; we compare with it as it is, and run our iLQR on that same semi-implicit
+  problem too (``SemiImplicitEulerSwingDynamics``) for a like-for-like time and cost.
+
+The machine has 2 cores shared with other work: every time is a median of repeated runs (ours and
+Crocoddyl's interleaved, so that both see the same load); the load average is recorded in the results.
+
+Usage: ``python benchmarks/bench_ilqr.py [--quick] [--out benchmarks/results/ilqr.json]``
+"""
+
+from __future__ import annotations
+
+import argparse
+import importlib.metadata
+import json
+import os
+import platform
+import re
+import statistics
+import sys
+import tempfile
+import time
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from brach_drake.ilqr import IlqrOptions, IlqrResult, QuadraticCost, solve_ilqr
+from brach_drake.kinematics import swing_configurations
+from brach_drake.model import make_swing_plant
+from brach_drake.params import GRAVITY_MPS2, PAPER_ROBOT, RobotParams
+from brach_drake.planning import PAPER_SWING_TIME_S, EulerSwingDynamics, PlanOptions, plan_swing, swing_cost
+from brach_drake.symbolic_dynamics import SymbolicSwingDynamics
+
+REPO_ROOT = Path(__file__).resolve().parent.parent
+DEFAULT_OUT = REPO_ROOT / "benchmarks" / "results" / "ilqr.json"
+SPACING_M = 0.4
+SCALING_STEPS = (150, 300, 600, 1200)
+
+
+# ----------------------------------------------------------------------------------------------------------
+# The problem, built as plan_swing builds it
+# ----------------------------------------------------------------------------------------------------------
+
+
+@dataclass(frozen=True, eq=False)
+class SwingProblem:
+    """One instance of the paper's swing problem (eq. 2-4) with everything a solver needs."""
+
+    name: str
+    params: RobotParams
+    spacing_m: float
+    duration_s: float
+    num_steps: int
+    x0: np.ndarray
+    x_goal: np.ndarray
+    cost: QuadraticCost
+    ilqr_options: IlqrOptions
+
+    @property
+    def dt_s(self) -> float:
+        return self.duration_s / self.num_steps
+
+
+def paper_problem(duration_s: float | None, num_steps: int = 300, params: RobotParams = PAPER_ROBOT,
+                  spacing_m: float = SPACING_M, name: str = "") -> SwingProblem:
+    """The problem ``plan_swing(params, spacing_m, duration_s=duration_s, num_steps=num_steps)`` solves.
+
+    ``duration_s=None`` is the paper's T = 2 T_freefall.
+    """
+    from brach_drake.model import free_fall_time
+
+    opts = PlanOptions(duration_s=duration_s, num_steps=num_steps)
+    q0, qT = swing_configurations(params, spacing_m)
+    T = opts.duration_s if opts.duration_s is not None else 2.0 * free_fall_time(
+        params, spacing_m, 0.0, (-spacing_m, 0.0))
+    dt = T / num_steps
+    cost = swing_cost(params, dt, np.concatenate([qT, np.zeros(3)]), opts)
+    ilqr_options = IlqrOptions(max_iterations=opts.max_iterations, tolerance=opts.tolerance,
+                               batch_line_search=False)
+    return SwingProblem(name=name or (f"T={T:.3f}s" if duration_s is None else f"T={duration_s:g}s"),
+                        params=params, spacing_m=spacing_m, duration_s=float(T), num_steps=int(num_steps),
+                        x0=np.concatenate([q0, np.zeros(3)]), x_goal=cost.x_goal, cost=cost,
+                        ilqr_options=ilqr_options)
+
+
+class SemiImplicitEulerSwingDynamics:
+    """v+ = v + dt a(q, v, u), q+ = q + dt v+: the discretization of Crocoddyl's IntegratedActionModelEuler.
+
+    Implements ``brach_drake.ilqr.DiscreteDynamics`` on the same compiled symbolic dynamics as
+    ``EulerSwingDynamics``, so that our iLQR can solve exactly the problem Crocoddyl solves.
+    """
+
+    n = 6
+    m = 2
+
+    def __init__(self, params: RobotParams, dt_s: float, symbolic: SymbolicSwingDynamics | None = None):
+        self.dt = float(dt_s)
+        self.symbolic = symbolic if symbolic is not None else SymbolicSwingDynamics(params)
+
+    def step(self, x: np.ndarray, u: np.ndarray, i: int = 0) -> np.ndarray:
+        out = np.empty_like(x, dtype=float)
+        acc = self.symbolic.accelerations
+        dt = self.dt
+        for b in range(x.shape[0]):
+            xb = x[b]
+            a = np.array(acc(xb[:3], xb[3:], u[b]))
+            v = xb[3:] + dt * a
+            out[b, 3:] = v
+            out[b, :3] = xb[:3] + dt * v
+        return out
+
+    def linearize(self, x: np.ndarray, u: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        _, fx, fu = self.symbolic.jacobians(x, u)
+        dt = self.dt
+        N = x.shape[0]
+        Av = dt * fx[:, 3:, :]  # d v+/dx = [0, I] + dt d a/dx
+        Av[:, :, 3:] += np.eye(3)
+        Aq = dt * Av  # d q+/dx = [I, 0] + dt d v+/dx
+        Aq[:, :, :3] += np.eye(3)
+        Bv = dt * fu[:, 3:, :]
+        A = np.concatenate([Aq, Av], axis=1)
+        B = np.concatenate([dt * Bv, Bv], axis=1)
+        assert A.shape == (N, 6, 6) and B.shape == (N, 6, 2)
+        return A, B
+
+
+def rollout(dynamics, x0: np.ndarray, u: np.ndarray) -> np.ndarray:
+    """x (N+1, n) of the open-loop controls u (N, m) from x0."""
+    x = np.empty((u.shape[0] + 1, x0.size))
+    x[0] = x0
+    for i in range(u.shape[0]):
+        x[i + 1] = dynamics.step(x[i:i + 1], u[i:i + 1], i)[0]
+    return x
+
+
+def fit_exponent(n: list[float], t: list[float]) -> float:
+    """p of the least-squares fit t = c n^p (in log-log)."""
+    p, _ = np.polyfit(np.log(np.asarray(n, float)), np.log(np.asarray(t, float)), 1)
+    return float(p)
+
+
+def _median(values: list[float]) -> float:
+    return float(statistics.median(values))
+
+
+# ----------------------------------------------------------------------------------------------------------
+# Our iLQR
+# ----------------------------------------------------------------------------------------------------------
+
+
+def _ilqr_record(result: IlqrResult) -> dict:
+    it = max(result.iterations, 1)
+    return {
+        "wall_s": result.wall_time_s, "iterations": result.iterations, "cost": float(result.cost_history[-1]),
+        "initial_cost": float(result.cost_history[0]), "converged": result.converged, "reason": result.reason,
+        "linearize_s": result.time_linearize_s, "backward_s": result.time_backward_s,
+        "forward_s": result.time_forward_s,
+        "per_iteration_ms": {
+            "total": 1e3 * result.wall_time_s / it, "linearize": 1e3 * result.time_linearize_s / it,
+            "backward": 1e3 * result.time_backward_s / it, "forward": 1e3 * result.time_forward_s / it,
+        },
+    }
+
+
+def _summarize(runs: list[dict]) -> dict:
+    """Median over runs of the times; the solver outcome of the median run (all runs are identical)."""
+    walls = [r["wall_s"] for r in runs]
+    mid = runs[int(np.argsort(walls)[len(walls) // 2])]
+    out = dict(mid)
+    out.update(median_s=_median(walls), min_s=min(walls), max_s=max(walls), runs=len(runs),
+               wall_s_all=walls)
+    for key in ("linearize_s", "backward_s", "forward_s"):
+        out[key] = _median([r[key] for r in runs])
+    it = max(out["iterations"], 1)
+    out["per_iteration_ms"] = {"total": 1e3 * out["median_s"] / it}
+    for key in ("linearize_s", "backward_s", "forward_s"):
+        out["per_iteration_ms"][key[:-2]] = 1e3 * out[key] / it
+    out.pop("wall_s", None)
+    return out
+
+
+def solve_ours(problem: SwingProblem, dynamics) -> IlqrResult:
+    N = problem.num_steps
+    return solve_ilqr(dynamics, problem.cost, problem.x0, np.zeros((N, 2)), problem.ilqr_options)
+
+
+def bench_ilqr(problem: SwingProblem, derivatives: str, repeats: int) -> tuple[dict, IlqrResult]:
+    t0 = time.perf_counter()
+    dynamics = EulerSwingDynamics(problem.params, problem.dt_s, derivatives)
+    build_s = time.perf_counter() - t0
+    runs, result = [], None
+    for _ in range(repeats):
+        result = solve_ours(problem, dynamics)
+        runs.append(_ilqr_record(result))
+    out = _summarize(runs)
+    out.update(problem=problem.name, duration_s=problem.duration_s, num_steps=problem.num_steps,
+               derivatives=derivatives, build_s=build_s)
+    return out, result
+
+
+def bench_plan_swing(duration_s: float | None, repeats: int) -> dict:
+    """plan_swing end to end (it compiles the symbolic dynamics on every call)."""
+    walls, plan = [], None
+    for _ in range(repeats):
+        t0 = time.perf_counter()
+        plan = plan_swing(PAPER_ROBOT, SPACING_M, duration_s=duration_s)
+        walls.append(time.perf_counter() - t0)
+    return {"median_s": _median(walls), "min_s": min(walls), "runs": repeats, "solve_s": plan.solve_time_s,
+            "iterations": plan.iterations, "cost": plan.final_cost, "converged": plan.converged,
+            "duration_s": plan.duration_s}
+
+
+# ----------------------------------------------------------------------------------------------------------
+# Peer 1: Drake's DirectTranscription
+# ----------------------------------------------------------------------------------------------------------
+
+
+@dataclass(eq=False)
+class Transcription:
+    """Drake's DirectTranscription of a problem; decision-variable indices of x (N+1, 6) and u (N, 2)."""
+
+    trajopt: object
+    prog: object
+    x_index: np.ndarray
+    u_index: np.ndarray
+    build_s: float
+
+    def guess(self, x: np.ndarray, u: np.ndarray) -> np.ndarray:
+        """The full decision vector for states x and inputs u (the unused last input is 0)."""
+        z = np.zeros(self.prog.num_vars())
+        z[self.x_index] = x
+        z[self.u_index] = u
+        return z
+
+    def total_cost(self, z: np.ndarray) -> float:
+        return float(sum(self.prog.EvalBinding(b, z)[0] for b in self.prog.GetAllCosts()))
+
+    def defects(self, z: np.ndarray) -> np.ndarray:
+        """The dynamics constraints' values (N, 6), knot by knot (zero on a feasible trajectory)."""
+        return np.array([self.prog.EvalBinding(b, z) for b in self.prog.generic_constraints()])
+
+
+def build_transcription(problem: SwingProblem) -> Transcription:
+    """DirectTranscription with a fixed time step of the continuous plant: Drake's constraint is then
+    x_{i+1} = x_i + dt f(x_i, u_i) (explicit Euler, eq. 3); cost eq. 2 with the running cost times dt."""
+    from pydrake.planning import DirectTranscription
+
+    t0 = time.perf_counter()
+    N, dt, c = problem.num_steps, problem.dt_s, problem.cost
+    plant = make_swing_plant(problem.params)
+    context = plant.CreateDefaultContext()
+    trajopt = DirectTranscription(plant, context, N + 1, DirectTranscription.TimeStep(dt),
+                                  plant.get_actuation_input_port().get_index())
+    prog = trajopt.prog()
+    prog.AddBoundingBoxConstraint(problem.x0, problem.x0, trajopt.initial_state())
+    prog.AddBoundingBoxConstraint(np.zeros(2), np.zeros(2), trajopt.input(N))  # acts on nothing: pin it
+    for i in range(N):
+        # Drake's QuadraticErrorCost is (x - x_d)^T W (x - x_d), no factor 1/2: the same form as ours.
+        prog.AddQuadraticErrorCost(c.running_scale * c.Q, c.x_ref, trajopt.state(i))
+        prog.AddQuadraticErrorCost(c.running_scale * c.R, np.zeros(2), trajopt.input(i))
+    prog.AddQuadraticErrorCost(c.Qf, c.x_goal, trajopt.state(N))
+    x_index = np.array([prog.FindDecisionVariableIndices(trajopt.state(i)) for i in range(N + 1)])
+    u_index = np.array([prog.FindDecisionVariableIndices(trajopt.input(i)) for i in range(N)])
+    return Transcription(trajopt, prog, x_index, u_index, time.perf_counter() - t0)
+
+
+def _iterations_from_log(text: str) -> int | None:
+    for pattern in (r"No\. of major iterations\s+(\d+)", r"Number of Iterations\.+:\s*(\d+)"):
+        found = re.findall(pattern, text)
+        if found:
+            return int(found[-1])
+    return None
+
+
+def solve_transcription(tr: Transcription, problem: SwingProblem, solver_name: str, x_init: np.ndarray,
+                        u_init: np.ndarray, time_limit_s: float | None = None) -> dict:
+    """One solve (these take seconds to minutes; timing noise is small against that)."""
+    from pydrake.solvers import CommonSolverOption, IpoptSolver, SnoptSolver, SolverOptions
+
+    solver = {"snopt": SnoptSolver, "ipopt": IpoptSolver}[solver_name]()
+    if not solver.available() or not solver.enabled():
+        return {"solver": solver_name, "available": False}
+    options = SolverOptions()
+    with tempfile.TemporaryDirectory() as tmp:
+        log = os.path.join(tmp, f"{solver_name}.log")
+        options.SetOption(CommonSolverOption.kPrintFileName, log)
+        if time_limit_s is not None and solver_name == "ipopt":
+            options.SetOption(solver.solver_id(), "max_wall_time", float(time_limit_s))
+        t0 = time.perf_counter()
+        result = solver.Solve(tr.prog, tr.guess(x_init, u_init), options)
+        wall = time.perf_counter() - t0
+        text = Path(log).read_text(errors="replace") if os.path.exists(log) else ""
+    z = result.GetSolution()
+    x, u = z[tr.x_index], z[tr.u_index]
+    details = result.get_solver_details()
+    if solver_name == "snopt":
+        status, status_text = int(details.info), f"SNOPT info {int(details.info)}"
+    else:
+        status, status_text = int(details.status), details.ConvertStatusToString()
+    x_euler = rollout(EulerSwingDynamics(problem.params, problem.dt_s), problem.x0, u)
+    return {
+        "solver": solver_name, "available": True, "success": bool(result.is_success()),
+        "result": str(result.get_solution_result()).split(".")[-1], "status": status,
+        "status_text": status_text,
+        "wall_s": wall, "iterations": _iterations_from_log(text), "cost": float(result.get_optimal_cost()),
+        "cost_ours_on_its_x_u": float(problem.cost.total(x, u)),
+        "max_defect": float(np.abs(x_euler - x).max()), "u": u,
+    }
+
+
+# ----------------------------------------------------------------------------------------------------------
+# Peer 2: Crocoddyl FDDP (optional)
+# ----------------------------------------------------------------------------------------------------------
+
+CROCODDYL_VERSIONS = {"crocoddyl": "3.2.1", "pin": "4.0.0"}
+
+
+def crocoddyl_status() -> tuple[bool, str]:
+    """(importable, message): Crocoddyl and Pinocchio at the versions of the ``bench`` extra."""
+    try:
+        import crocoddyl  # noqa: F401
+        import pinocchio  # noqa: F401
+    except ImportError as exc:
+        return False, f"not installed ({exc}); pip install '.[bench]'"
+    versions = {name: importlib.metadata.version(name) for name in CROCODDYL_VERSIONS}
+    if versions != CROCODDYL_VERSIONS:
+        return True, f"versions {versions} differ from the pinned {CROCODDYL_VERSIONS} (checked below)"
+    return True, f"crocoddyl {versions['crocoddyl']}, pin {versions['pin']}"
+
+
+def pinocchio_swing_model(params: RobotParams):
+    """The swing chain in Pinocchio, by hand: three revolute joints about -Y (docs/conventions_draft.md).
+
+    The wrist is named ``root_joint``, so that Crocoddyl's ActuationModelFloatingBase leaves exactly it
+    unactuated: tau = [0, u2, u3] = B u (the paper's B). Frames as in brach_drake.sdf: joint 1 at the
+    holding hand (world origin), the shoulder L below it at q = 0; inertias from RobotParams (in-plane about
+    the two axes normal to the link, axial about it).
+    """
+    import pinocchio as pin
+
+    model = pin.Model()
+    L, Lb = params.arm_length_m, params.body_length_m
+    axis = np.array([0.0, -1.0, 0.0])
+
+    def inertia(mass, com_z, inplane, axial):
+        return pin.Inertia(mass, np.array([0.0, 0.0, com_z]), np.diag([inplane, inplane, axial]))
+
+    wrist = model.addJoint(0, pin.JointModelRevoluteUnaligned(axis), pin.SE3.Identity(), "root_joint")
+    model.appendBodyToJoint(wrist, inertia(params.arm_mass_kg, -L / 2, params.arm_inertia_inplane_kgm2,
+                                           params.arm_inertia_axial_kgm2), pin.SE3.Identity())
+    left = model.addJoint(wrist, pin.JointModelRevoluteUnaligned(axis),
+                          pin.SE3(np.eye(3), np.array([0.0, 0.0, -L])), "shoulder_left")
+    model.appendBodyToJoint(left, inertia(params.body_mass_kg, -Lb / 2, params.body_inertia_inplane_kgm2,
+                                          params.body_inertia_axial_kgm2), pin.SE3.Identity())
+    right = model.addJoint(left, pin.JointModelRevoluteUnaligned(axis), pin.SE3.Identity(), "shoulder_right")
+    model.appendBodyToJoint(right, inertia(params.arm_mass_kg, L / 2, params.arm_inertia_inplane_kgm2,
+                                           params.arm_inertia_axial_kgm2), pin.SE3.Identity())
+    model.gravity = pin.Motion(np.array([0.0, 0.0, -GRAVITY_MPS2]), np.zeros(3))
+    return model
+
+
+def crocoddyl_problem(problem: SwingProblem, nthreads: int = 1):
+    """ShootingProblem with our cost: Crocoddyl's quadratic costs are (1/2) r^T W r and its running
+    costs are multiplied by dt (its terminal model has dt = 0, unscaled), so W = 2 Q, 2 R, 2 Qf."""
+    import crocoddyl
+
+    c = problem.cost
+    state = crocoddyl.StateMultibody(pinocchio_swing_model(problem.params))
+    actuation = crocoddyl.ActuationModelFloatingBase(state)
+    nu = actuation.nu
+
+    def weighted(residual, weights):
+        return crocoddyl.CostModelResidual(state, crocoddyl.ActivationModelWeightedQuad(weights), residual)
+
+    running = crocoddyl.CostModelSum(state, nu)
+    running.addCost("x", weighted(crocoddyl.ResidualModelState(state, c.x_ref, nu), 2.0 * np.diag(c.Q)), 1.0)
+    running.addCost("u", weighted(crocoddyl.ResidualModelControl(state, nu), 2.0 * np.diag(c.R)), 1.0)
+    terminal = crocoddyl.CostModelSum(state, nu)
+    terminal.addCost("x", weighted(crocoddyl.ResidualModelState(state, c.x_goal, nu), 2.0 * np.diag(c.Qf)),
+                     1.0)
+    run_model = crocoddyl.IntegratedActionModelEuler(
+        crocoddyl.DifferentialActionModelFreeFwdDynamics(state, actuation, running), problem.dt_s)
+    term_model = crocoddyl.IntegratedActionModelEuler(
+        crocoddyl.DifferentialActionModelFreeFwdDynamics(state, actuation, terminal), 0.0)
+    shooting = crocoddyl.ShootingProblem(problem.x0, [run_model] * problem.num_steps, term_model)
+    shooting.nthreads = nthreads
+    return shooting, nu
+
+
+def check_crocoddyl(problem: SwingProblem, u: np.ndarray, symbolic: SymbolicSwingDynamics) -> dict:
+    """Crocoddyl's model against ours: ABA accelerations at random states, its rollout of our u against our
+    semi-implicit rollout, its cost against our cost of the same trajectory."""
+    import pinocchio as pin
+
+    model = pinocchio_swing_model(problem.params)
+    data = model.createData()
+    B = np.array([[0.0, 0.0], [1.0, 0.0], [0.0, 1.0]])
+    rng = np.random.default_rng(3)
+    acc_err = 0.0
+    for _ in range(200):
+        q, v, tau = rng.uniform(-np.pi, np.pi, 3), rng.uniform(-6, 6, 3), rng.uniform(-2, 2, 2)
+        a = pin.aba(model, data, q, v, B @ tau)
+        acc_err = max(acc_err, float(np.abs(a - np.array(symbolic.accelerations(q, v, tau))).max()))
+    shooting, nu = crocoddyl_problem(problem)
+    if nu != 2:
+        return {"ok": False, "reason": f"actuation has nu = {nu}, expected 2"}
+    xs = np.array(shooting.rollout(list(u)))
+    semi = SemiImplicitEulerSwingDynamics(problem.params, problem.dt_s, symbolic)
+    x_semi = rollout(semi, problem.x0, u)
+    x_explicit = rollout(EulerSwingDynamics(problem.params, problem.dt_s), problem.x0, u)
+    cost_croc = float(shooting.calc(list(xs), list(u)))
+    cost_ours = float(problem.cost.total(x_semi, u))
+    rollout_err = float(np.abs(xs - x_semi).max())
+    cost_rel = abs(cost_croc - cost_ours) / abs(cost_ours)
+    ok = acc_err < 1e-9 and rollout_err < 1e-9 and cost_rel < 1e-9
+    return {"ok": bool(ok), "max_acceleration_error": acc_err,
+            "max_rollout_error_vs_semi_implicit": rollout_err,
+            "max_rollout_difference_vs_explicit": float(np.abs(xs - x_explicit).max()),
+            "cost_crocoddyl": cost_croc, "cost_ours_same_trajectory": cost_ours,
+            "cost_relative_error": cost_rel}
+
+
+def head_to_head(problem: SwingProblem, repeats: int, croc_ok: bool) -> list[dict]:
+    """Our iLQR (explicit and semi-implicit Euler) and Crocoddyl FDDP (1 and 2 threads), interleaved."""
+    symbolic = SymbolicSwingDynamics(problem.params)
+    explicit = EulerSwingDynamics(problem.params, problem.dt_s)
+    explicit.symbolic = symbolic
+    semi = SemiImplicitEulerSwingDynamics(problem.params, problem.dt_s, symbolic)
+    N = problem.num_steps
+    cases: dict[str, list] = {"ilqr explicit": [], "ilqr semi-implicit": []}
+    solvers = {}
+    if croc_ok:
+        import crocoddyl
+
+        for threads, name in ((1, "fddp 1 thread"), (2, "fddp 2 threads")):
+            shooting, _ = crocoddyl_problem(problem, nthreads=threads)
+            solvers[name] = (crocoddyl.SolverFDDP(shooting), shooting)
+            cases[name] = []
+    for _ in range(repeats):
+        for name, dyn in (("ilqr explicit", explicit), ("ilqr semi-implicit", semi)):
+            cases[name].append(_ilqr_record(solve_ours(problem, dyn)))
+        for name, (solver, shooting) in solvers.items():
+            us0 = [np.zeros(2)] * N
+            xs0 = shooting.rollout(us0)  # the zero-torque rollout, as our iLQR starts
+            t0 = time.perf_counter()
+            converged = solver.solve(xs0, us0, problem.ilqr_options.max_iterations, False)
+            wall = time.perf_counter() - t0
+            cases[name].append({"wall_s": wall, "iterations": int(solver.iter), "cost": float(solver.cost),
+                                "converged": bool(converged), "stop": float(solver.stop)})
+    rows = []
+    for name, runs in cases.items():
+        if name.startswith("ilqr"):
+            row = _summarize(runs)
+        else:
+            walls = [r["wall_s"] for r in runs]
+            row = dict(runs[0], median_s=_median(walls), min_s=min(walls), max_s=max(walls), runs=len(runs),
+                       wall_s_all=walls)
+            row.pop("wall_s")
+            row["per_iteration_ms"] = {"total": 1e3 * row["median_s"] / max(row["iterations"], 1)}
+        row.update(case=name, problem=problem.name,
+                   discretization="explicit" if name == "ilqr explicit" else "semi-implicit")
+        rows.append(row)
+    return rows
+
+
+# ----------------------------------------------------------------------------------------------------------
+# The run
+# ----------------------------------------------------------------------------------------------------------
+
+
+def _progress(text: str) -> None:
+    print(text, flush=True)
+
+
+def _rel(a: float, b: float) -> float:
+    return abs(a - b) / abs(b)
+
+
+def run(quick: bool, out: Path, time_limit_s: float) -> dict:
+    repeats = 3 if quick else 7
+    repeats_slow = 1 if quick else 3
+    t_start = time.perf_counter()
+    croc_ok, croc_msg = crocoddyl_status()
+    results: dict = {
+        "benchmark": "benchmarks/bench_ilqr.py", "quick": quick,
+        "machine": {"cpu_count": os.cpu_count(), "platform": platform.platform(),
+                    "python": sys.version.split()[0], "load_average_start": list(os.getloadavg()),
+                    "numpy": np.__version__, "drake": importlib.metadata.version("drake")},
+        "repeats": {"fast": repeats, "slow": repeats_slow, "transcription": 1},
+        "crocoddyl": {"available": croc_ok, "message": croc_msg},
+        "ilqr": [], "plan_swing": [], "scaling": {}, "transcription": [], "head_to_head": [], "checks": {},
+    }
+    _progress(f"[setup] crocoddyl: {croc_msg}; repeats {repeats} (autodiff {repeats_slow}); "
+              f"load average {os.getloadavg()[0]:.1f}")
+
+    problems = [paper_problem(PAPER_SWING_TIME_S, name="T=0.66s"), paper_problem(None, name="T=2Tff")]
+    ours: dict[str, IlqrResult] = {}
+    for problem in problems:
+        for derivatives in ("symbolic", "autodiff"):
+            n_runs = repeats if derivatives == "symbolic" else repeats_slow
+            row, result = bench_ilqr(problem, derivatives, n_runs)
+            results["ilqr"].append(row)
+            if derivatives == "symbolic":
+                ours[problem.name] = result
+            per_it = row["per_iteration_ms"]
+            _progress(f"[ilqr] {problem.name} (T = {problem.duration_s:.3f} s) N={problem.num_steps} "
+                      f"{derivatives}: median {row['median_s']:.3f} s over {row['runs']}, "
+                      f"{row['iterations']} it, J = {row['cost']:.6f}, per it lin/bwd/fwd "
+                      f"{per_it['linearize']:.1f}/{per_it['backward']:.1f}/{per_it['forward']:.1f} ms")
+        duration = PAPER_SWING_TIME_S if problem.name == "T=0.66s" else None
+        row = bench_plan_swing(duration, repeats_slow)
+        row["problem"] = problem.name
+        results["plan_swing"].append(row)
+        same = row["iterations"] == ours[problem.name].iterations and _rel(
+            row["cost"], float(ours[problem.name].cost_history[-1])) < 1e-12
+        results["checks"][f"plan_swing_matches_problem[{problem.name}]"] = bool(same)
+        _progress(f"[plan_swing] {problem.name}: median {row['median_s']:.3f} s end to end (solve "
+                  f"{row['solve_s']:.3f} s), same problem as above: {same}")
+
+    # Scaling with N (T = 0.66 s, symbolic derivatives).
+    scaling = []
+    for N in SCALING_STEPS:
+        problem = paper_problem(PAPER_SWING_TIME_S, num_steps=N, name=f"T=0.66s,N={N}")
+        row, _ = bench_ilqr(problem, "symbolic", repeats)
+        scaling.append(row)
+        _progress(f"[scaling] N={N}: median {row['median_s']:.3f} s, {row['iterations']} it, "
+                  f"{row['per_iteration_ms']['total']:.1f} ms/it, J = {row['cost']:.6f}")
+    Ns = [r["num_steps"] for r in scaling]
+    results["scaling"] = {
+        "problem": "T=0.66s", "derivatives": "symbolic", "num_steps": Ns,
+        "median_s": [r["median_s"] for r in scaling], "iterations": [r["iterations"] for r in scaling],
+        "per_iteration_ms": [r["per_iteration_ms"]["total"] for r in scaling],
+        "cost": [r["cost"] for r in scaling],
+        "exponent_solve_time": fit_exponent(Ns, [r["median_s"] for r in scaling]),
+        "exponent_time_per_iteration": fit_exponent(Ns, [r["per_iteration_ms"]["total"] for r in scaling]),
+    }
+    _progress(f"[scaling] fitted exponent: solve time ~ N^{results['scaling']['exponent_solve_time']:.2f}, "
+              f"time per iteration ~ N^{results['scaling']['exponent_time_per_iteration']:.2f}")
+
+    # Peers.
+    for problem in problems:
+        mine = ours[problem.name]
+        tr = build_transcription(problem)
+        z = tr.guess(mine.x, mine.u)
+        check = {"max_defect_at_our_solution": float(np.abs(tr.defects(z)).max()),
+                 "cost_at_our_solution": tr.total_cost(z), "our_cost": float(mine.cost_history[-1])}
+        results["checks"][f"transcription[{problem.name}]"] = check
+        _progress(f"[transcription] {problem.name}: built in {tr.build_s:.2f} s; at our solution its defects "
+                  f"{check['max_defect_at_our_solution']:.1e}, its cost {check['cost_at_our_solution']:.9f} "
+                  f"(ours {check['our_cost']:.9f})")
+        N = problem.num_steps
+        u_zero = np.zeros((N, 2))
+        x_zero = rollout(EulerSwingDynamics(problem.params, problem.dt_s), problem.x0, u_zero)
+        solvers = ("snopt", "ipopt") if problem.name == "T=0.66s" else ("snopt",)
+        for solver in solvers:
+            for init, xi, ui in (("zero torque", x_zero, u_zero), ("our iLQR solution", mine.x, mine.u)):
+                row = solve_transcription(tr, problem, solver, xi, ui, time_limit_s)
+                row.pop("u", None)
+                row.update(problem=problem.name, init=init, build_s=tr.build_s)
+                results["transcription"].append(row)
+                if not row["available"]:
+                    _progress(f"[transcription] {problem.name} {solver}: not available")
+                    continue
+                _progress(f"[transcription] {problem.name} {solver} from {init}: {row['result']} "
+                          f"in {row['wall_s']:.1f} s, {row['iterations']} it, J = {row['cost']:.9f} "
+                          f"(ours {float(mine.cost_history[-1]):.9f})")
+
+        croc_valid = False
+        if croc_ok:
+            check = check_crocoddyl(problem, np.array(mine.u), SymbolicSwingDynamics(problem.params))
+            results["checks"][f"crocoddyl[{problem.name}]"] = check
+            croc_valid = check["ok"]
+            verdict = "ok" if check["ok"] else "FAILED (not timed)"
+            _progress(f"[crocoddyl] {problem.name}: model check {verdict} "
+                      f"(accelerations {check['max_acceleration_error']:.1e}, rollout vs semi-implicit "
+                      f"{check['max_rollout_error_vs_semi_implicit']:.1e}, cost rel. "
+                      f"{check['cost_relative_error']:.1e})")
+        rows = head_to_head(problem, repeats, croc_valid)
+        for row in rows:
+            _progress(f"[head-to-head] {problem.name} {row['case']}: median {row['median_s'] * 1e3:.1f} ms, "
+                      f"{row['iterations']} it, J = {row['cost']:.9f}")
+        results["head_to_head"].extend(rows)
+
+    results["summary"] = summarize(results)
+    results["machine"]["load_average_end"] = list(os.getloadavg())
+    results["wall_time_s"] = time.perf_counter() - t_start
+    out.parent.mkdir(parents=True, exist_ok=True)
+    out.write_text(json.dumps(results, indent=2, default=_json_default) + "\n")
+    return results
+
+
+def _json_default(value):
+    if isinstance(value, np.generic):
+        return value.item()
+    if isinstance(value, np.ndarray):
+        return value.tolist()
+    raise TypeError(f"not JSON serializable: {type(value).__name__}")
+
+
+def summarize(results: dict) -> dict:
+    """Targets of issue 3 and the ratios to the peers, per problem."""
+    summary: dict = {"problems": {}}
+    for row in results["ilqr"]:
+        if row["derivatives"] != "symbolic":
+            continue
+        name = row["problem"]
+        s = {"ilqr_median_s": row["median_s"], "ilqr_iterations": row["iterations"], "ilqr_cost": row["cost"],
+             "target_iterations_le_30": row["iterations"] <= 30, "target_solve_lt_1s": row["median_s"] < 1.0}
+        ad = next(r for r in results["ilqr"] if r["problem"] == name and r["derivatives"] == "autodiff")
+        s["autodiff_over_symbolic"] = ad["median_s"] / row["median_s"]
+        converged = [r for r in results["transcription"] if r["problem"] == name and r.get("available")
+                     and r["success"]]
+        if converged:
+            best = min(converged, key=lambda r: r["cost"])
+            s["transcription_best_cost"] = best["cost"]
+            s["cost_rel_diff_to_transcription"] = (row["cost"] - best["cost"]) / best["cost"]
+            s["target_cost_within_0.1pct"] = abs(s["cost_rel_diff_to_transcription"]) < 1e-3
+        for r in results["transcription"]:
+            if r["problem"] == name and r.get("available"):
+                key = f"{r['solver']} from {r['init']}"
+                s[f"time_ratio[{key} / ilqr]"] = r["wall_s"] / row["median_s"]
+        h2h = {r["case"]: r for r in results["head_to_head"] if r["problem"] == name}
+        for case in ("fddp 1 thread", "fddp 2 threads"):
+            if case in h2h:
+                s[f"time_ratio[ilqr explicit / {case}]"] = (h2h["ilqr explicit"]["median_s"]
+                                                            / h2h[case]["median_s"])
+                s[f"time_ratio[ilqr semi-implicit / {case}]"] = (h2h["ilqr semi-implicit"]["median_s"]
+                                                                 / h2h[case]["median_s"])
+                s[f"cost_rel_diff[ilqr semi-implicit vs {case}]"] = (
+                    (h2h["ilqr semi-implicit"]["cost"] - h2h[case]["cost"]) / h2h[case]["cost"])
+        summary["problems"][name] = s
+    sc = results["scaling"]
+    summary["scaling_exponent"] = sc["exponent_solve_time"]
+    summary["scaling_exponent_per_iteration"] = sc["exponent_time_per_iteration"]
+    return summary
+
+
+def print_table(results: dict) -> None:
+    lines = ["", "| problem | solver | start | iterations | final J | time (median) | ratio to our iLQR |",
+             "| --- | --- | --- | --- | --- | --- | --- |"]
+    for name in results["summary"]["problems"]:
+        ours = next(r for r in results["ilqr"] if r["problem"] == name and r["derivatives"] == "symbolic")
+        base = ours["median_s"]
+        for r in (x for x in results["ilqr"] if x["problem"] == name):
+            lines.append(f"| {name} | iLQR ({r['derivatives']}) | zero torque | {r['iterations']} | "
+                         f"{r['cost']:.6f} | {r['median_s']:.3f} s | {r['median_s'] / base:.2f} |")
+        ps = next(r for r in results["plan_swing"] if r["problem"] == name)
+        lines.append(f"| {name} | plan_swing end to end | zero torque | {ps['iterations']} | "
+                     f"{ps['cost']:.6f} | {ps['median_s']:.3f} s | {ps['median_s'] / base:.2f} |")
+        for r in (x for x in results["transcription"] if x["problem"] == name and x.get("available")):
+            lines.append(f"| {name} | DirectTranscription + {r['solver'].upper()} ({r['result']}) | "
+                         f"{r['init']} | {r['iterations']} | {r['cost']:.6f} | {r['wall_s']:.2f} s | "
+                         f"{r['wall_s'] / base:.1f} |")
+        for r in (x for x in results["head_to_head"] if x["problem"] == name):
+            labels = {"ilqr explicit": "iLQR (explicit Euler)",
+                      "ilqr semi-implicit": "iLQR (semi-implicit Euler)"}
+            label = labels.get(r["case"], f"Crocoddyl FDDP, {r['case'][5:]} (semi-implicit)")
+            h2h_base = next(x for x in results["head_to_head"]
+                            if x["problem"] == name and x["case"] == "ilqr explicit")["median_s"]
+            lines.append(f"| {name} | {label}, interleaved | zero torque | {r['iterations']} | "
+                         f"{r['cost']:.6f} | {1e3 * r['median_s']:.1f} ms | {r['median_s'] / h2h_base:.2f} |")
+    sc = results["scaling"]
+    lines += ["", "| N | iterations | time (median) | per iteration | final J |",
+              "| --- | --- | --- | --- | --- |"]
+    for N, it, t, pi, J in zip(sc["num_steps"], sc["iterations"], sc["median_s"], sc["per_iteration_ms"],
+                               sc["cost"], strict=True):
+        lines.append(f"| {N} | {it} | {t:.3f} s | {pi:.1f} ms | {J:.6f} |")
+    lines.append(f"\nsolve time ~ N^{sc['exponent_solve_time']:.2f}, "
+                 f"time per iteration ~ N^{sc['exponent_time_per_iteration']:.2f}")
+    print("\n".join(lines))
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--quick", action="store_true", help="fewer repeats (3 instead of 7; autodiff 1)")
+    parser.add_argument("--out", type=Path, default=DEFAULT_OUT, help=f"results JSON (default {DEFAULT_OUT})")
+    parser.add_argument("--ipopt-time-limit", type=float, default=30.0,
+                        help="IPOPT's max_cpu_time per solve, s (default 30)")
+    args = parser.parse_args(argv)
+    if args.ipopt_time_limit <= 0:
+        parser.error(f"--ipopt-time-limit must be > 0 s, got {args.ipopt_time_limit}")
+    results = run(args.quick, args.out, args.ipopt_time_limit)
+    print_table(results)
+    print(f"\nwrote {args.out} ({results['wall_time_s']:.0f} s)")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
