@@ -26,6 +26,7 @@ from __future__ import annotations
 import argparse
 import importlib.metadata
 import json
+import math
 import os
 import platform
 import re
@@ -97,45 +98,87 @@ def paper_problem(duration_s: float | None, num_steps: int = 300, params: RobotP
                         ilqr_options=ilqr_options)
 
 
+_FLOAT_ERRORS = (OverflowError, ValueError, ZeroDivisionError)
+_NAN3 = (math.nan, math.nan, math.nan)
+
+
+class FloatStepEulerSwingDynamics(EulerSwingDynamics):
+    """``EulerSwingDynamics`` with the faster forward step proposed for the library (see docs/benchmarks.md).
+
+    The same arithmetic as ``EulerSwingDynamics.step``, done on Python floats (``tolist``) instead of numpy
+    float64 scalars: the compiled M, h code is about 8x faster on floats. Results are bitwise identical.
+    Where numpy scalars give inf/NaN (a diverging line-search rollout), float arithmetic raises
+    (``x ** 2.0`` OverflowError, ``math.sin(inf)`` ValueError): such a row is NaN, which the solver rejects
+    as it rejects the numpy path's inf.
+    """
+
+    def step(self, x: np.ndarray, u: np.ndarray, i: int = 0) -> np.ndarray:
+        acc = self.symbolic.accelerations
+        dt = self.dt
+        rows = []
+        for (q0, q1, q2, v0, v1, v2), ub in zip(x.tolist(), u.tolist(), strict=True):
+            try:
+                a0, a1, a2 = acc((q0, q1, q2), (v0, v1, v2), ub)
+            except _FLOAT_ERRORS:
+                a0, a1, a2 = _NAN3
+            rows.append((q0 + dt * v0, q1 + dt * v1, q2 + dt * v2, v0 + dt * a0, v1 + dt * a1, v2 + dt * a2))
+        return np.array(rows)
+
+
 class SemiImplicitEulerSwingDynamics:
     """v+ = v + dt a(q, v, u), q+ = q + dt v+: the discretization of Crocoddyl's IntegratedActionModelEuler.
 
     Implements ``brach_drake.ilqr.DiscreteDynamics`` on the same compiled symbolic dynamics as
-    ``EulerSwingDynamics``, so that our iLQR can solve exactly the problem Crocoddyl solves.
+    ``EulerSwingDynamics``, so that our iLQR can solve exactly the problem Crocoddyl solves. ``float_step``
+    selects the float arithmetic of ``FloatStepEulerSwingDynamics``; otherwise the step is written like the
+    library's ``EulerSwingDynamics.step`` (numpy scalars), so that the two discretizations are timed alike.
     """
 
     n = 6
     m = 2
 
-    def __init__(self, params: RobotParams, dt_s: float, symbolic: SymbolicSwingDynamics | None = None):
+    def __init__(self, params: RobotParams, dt_s: float, symbolic: SymbolicSwingDynamics | None = None,
+                 float_step: bool = False):
         self.dt = float(dt_s)
         self.symbolic = symbolic if symbolic is not None else SymbolicSwingDynamics(params)
+        self.float_step = bool(float_step)
 
     def step(self, x: np.ndarray, u: np.ndarray, i: int = 0) -> np.ndarray:
-        out = np.empty_like(x, dtype=float)
         acc = self.symbolic.accelerations
         dt = self.dt
-        for b in range(x.shape[0]):
-            xb = x[b]
-            a = np.array(acc(xb[:3], xb[3:], u[b]))
-            v = xb[3:] + dt * a
-            out[b, 3:] = v
-            out[b, :3] = xb[:3] + dt * v
+        if self.float_step:
+            rows = []
+            for (q0, q1, q2, v0, v1, v2), ub in zip(x.tolist(), u.tolist(), strict=True):
+                try:
+                    a0, a1, a2 = acc((q0, q1, q2), (v0, v1, v2), ub)
+                except _FLOAT_ERRORS:
+                    a0, a1, a2 = _NAN3
+                v0, v1, v2 = v0 + dt * a0, v1 + dt * a1, v2 + dt * a2
+                rows.append((q0 + dt * v0, q1 + dt * v1, q2 + dt * v2, v0, v1, v2))
+            return np.array(rows)
+        out = np.empty_like(x, dtype=float)
+        with np.errstate(over="ignore", invalid="ignore"):
+            for b in range(x.shape[0]):
+                xb = x[b]
+                try:
+                    a0, a1, a2 = acc(xb[:3], xb[3:], u[b])
+                except _FLOAT_ERRORS:
+                    a0, a1, a2 = _NAN3
+                out[b, 3] = xb[3] + dt * a0
+                out[b, 4] = xb[4] + dt * a1
+                out[b, 5] = xb[5] + dt * a2
+                out[b, :3] = xb[:3] + dt * out[b, 3:]
         return out
 
     def linearize(self, x: np.ndarray, u: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         _, fx, fu = self.symbolic.jacobians(x, u)
         dt = self.dt
-        N = x.shape[0]
         Av = dt * fx[:, 3:, :]  # d v+/dx = [0, I] + dt d a/dx
         Av[:, :, 3:] += np.eye(3)
         Aq = dt * Av  # d q+/dx = [I, 0] + dt d v+/dx
         Aq[:, :, :3] += np.eye(3)
         Bv = dt * fu[:, 3:, :]
-        A = np.concatenate([Aq, Av], axis=1)
-        B = np.concatenate([dt * Bv, Bv], axis=1)
-        assert A.shape == (N, 6, 6) and B.shape == (N, 6, 2)
-        return A, B
+        return np.concatenate([Aq, Av], axis=1), np.concatenate([dt * Bv, Bv], axis=1)
 
 
 def rollout(dynamics, x0: np.ndarray, u: np.ndarray) -> np.ndarray:
@@ -434,14 +477,29 @@ def check_crocoddyl(problem: SwingProblem, u: np.ndarray, symbolic: SymbolicSwin
             "cost_relative_error": cost_rel}
 
 
+HEAD_TO_HEAD_LABELS = {
+    "ilqr explicit": "iLQR, explicit Euler (library)",
+    "ilqr explicit, float step": "iLQR, explicit Euler, proposed float step",
+    "ilqr semi-implicit": "iLQR, semi-implicit Euler",
+    "ilqr semi-implicit, float step": "iLQR, semi-implicit Euler, proposed float step",
+    "fddp 1 thread": "Crocoddyl FDDP, semi-implicit Euler, 1 thread",
+    "fddp 2 threads": "Crocoddyl FDDP, semi-implicit Euler, 2 threads",
+}
+
+
 def head_to_head(problem: SwingProblem, repeats: int, croc_ok: bool) -> list[dict]:
-    """Our iLQR (explicit and semi-implicit Euler) and Crocoddyl FDDP (1 and 2 threads), interleaved."""
+    """Our iLQR (explicit and semi-implicit Euler, library step and float step) and Crocoddyl FDDP (1 and
+    2 threads), all from the zero-torque rollout, interleaved run by run so that all see the same load."""
     symbolic = SymbolicSwingDynamics(problem.params)
-    explicit = EulerSwingDynamics(problem.params, problem.dt_s)
-    explicit.symbolic = symbolic
-    semi = SemiImplicitEulerSwingDynamics(problem.params, problem.dt_s, symbolic)
+    dt = problem.dt_s
+    explicit = EulerSwingDynamics(problem.params, dt)
+    explicit_float = FloatStepEulerSwingDynamics(problem.params, dt)
+    ours = {"ilqr explicit": explicit, "ilqr explicit, float step": explicit_float,
+            "ilqr semi-implicit": SemiImplicitEulerSwingDynamics(problem.params, dt, symbolic),
+            "ilqr semi-implicit, float step": SemiImplicitEulerSwingDynamics(problem.params, dt, symbolic,
+                                                                             float_step=True)}
     N = problem.num_steps
-    cases: dict[str, list] = {"ilqr explicit": [], "ilqr semi-implicit": []}
+    cases: dict[str, list] = {name: [] for name in ours}
     solvers = {}
     if croc_ok:
         import crocoddyl
@@ -451,7 +509,7 @@ def head_to_head(problem: SwingProblem, repeats: int, croc_ok: bool) -> list[dic
             solvers[name] = (crocoddyl.SolverFDDP(shooting), shooting)
             cases[name] = []
     for _ in range(repeats):
-        for name, dyn in (("ilqr explicit", explicit), ("ilqr semi-implicit", semi)):
+        for name, dyn in ours.items():
             cases[name].append(_ilqr_record(solve_ours(problem, dyn)))
         for name, (solver, shooting) in solvers.items():
             us0 = [np.zeros(2)] * N
@@ -471,9 +529,13 @@ def head_to_head(problem: SwingProblem, repeats: int, croc_ok: bool) -> list[dic
                        wall_s_all=walls)
             row.pop("wall_s")
             row["per_iteration_ms"] = {"total": 1e3 * row["median_s"] / max(row["iterations"], 1)}
-        row.update(case=name, problem=problem.name,
-                   discretization="explicit" if name == "ilqr explicit" else "semi-implicit")
+        row.update(case=name, label=HEAD_TO_HEAD_LABELS[name], problem=problem.name,
+                   discretization="explicit" if name.startswith("ilqr explicit") else "semi-implicit")
         rows.append(row)
+    if "ilqr explicit, float step" in cases:  # the proposal changes nothing but the time
+        same = all(np.array_equal(a["cost"], b["cost"]) and a["iterations"] == b["iterations"]
+                   for a, b in zip(cases["ilqr explicit"], cases["ilqr explicit, float step"], strict=True))
+        next(r for r in rows if r["case"] == "ilqr explicit, float step")["identical_to_library"] = bool(same)
     return rows
 
 
@@ -634,14 +696,17 @@ def summarize(results: dict) -> dict:
                 key = f"{r['solver']} from {r['init']}"
                 s[f"time_ratio[{key} / ilqr]"] = r["wall_s"] / row["median_s"]
         h2h = {r["case"]: r for r in results["head_to_head"] if r["problem"] == name}
+        s["float_step_speedup"] = (h2h["ilqr explicit"]["median_s"]
+                                   / h2h["ilqr explicit, float step"]["median_s"])
         for case in ("fddp 1 thread", "fddp 2 threads"):
-            if case in h2h:
-                s[f"time_ratio[ilqr explicit / {case}]"] = (h2h["ilqr explicit"]["median_s"]
-                                                            / h2h[case]["median_s"])
-                s[f"time_ratio[ilqr semi-implicit / {case}]"] = (h2h["ilqr semi-implicit"]["median_s"]
-                                                                 / h2h[case]["median_s"])
-                s[f"cost_rel_diff[ilqr semi-implicit vs {case}]"] = (
-                    (h2h["ilqr semi-implicit"]["cost"] - h2h[case]["cost"]) / h2h[case]["cost"])
+            if case not in h2h:
+                continue
+            for mine in (c for c in h2h if c.startswith("ilqr")):
+                s[f"time_ratio[{mine} / {case}]"] = h2h[mine]["median_s"] / h2h[case]["median_s"]
+                s[f"time_per_iteration_ratio[{mine} / {case}]"] = (
+                    h2h[mine]["per_iteration_ms"]["total"] / h2h[case]["per_iteration_ms"]["total"])
+            s[f"cost_rel_diff[ilqr semi-implicit vs {case}]"] = (
+                (h2h["ilqr semi-implicit"]["cost"] - h2h[case]["cost"]) / h2h[case]["cost"])
         summary["problems"][name] = s
     sc = results["scaling"]
     summary["scaling_exponent"] = sc["exponent_solve_time"]
@@ -666,13 +731,20 @@ def print_table(results: dict) -> None:
                          f"{r['init']} | {r['iterations']} | {r['cost']:.6f} | {r['wall_s']:.2f} s | "
                          f"{r['wall_s'] / base:.1f} |")
         for r in (x for x in results["head_to_head"] if x["problem"] == name):
-            labels = {"ilqr explicit": "iLQR (explicit Euler)",
-                      "ilqr semi-implicit": "iLQR (semi-implicit Euler)"}
-            label = labels.get(r["case"], f"Crocoddyl FDDP, {r['case'][5:]} (semi-implicit)")
+            label = r["label"]
             h2h_base = next(x for x in results["head_to_head"]
                             if x["problem"] == name and x["case"] == "ilqr explicit")["median_s"]
             lines.append(f"| {name} | {label}, interleaved | zero torque | {r['iterations']} | "
                          f"{r['cost']:.6f} | {1e3 * r['median_s']:.1f} ms | {r['median_s'] / h2h_base:.2f} |")
+    if not results["crocoddyl"]["available"]:
+        msg = results["crocoddyl"]["message"]
+        lines.append(f"| - | Crocoddyl FDDP | - | - | - | unavailable: {msg} | - |")
+    lines += ["", "| problem | derivatives | per iteration | linearize | backward pass | forward pass |",
+              "| --- | --- | --- | --- | --- | --- |"]
+    for r in results["ilqr"]:
+        pi = r["per_iteration_ms"]
+        lines.append(f"| {r['problem']} | {r['derivatives']} | {pi['total']:.1f} ms | "
+                     f"{pi['linearize']:.1f} ms | {pi['backward']:.1f} ms | {pi['forward']:.1f} ms |")
     sc = results["scaling"]
     lines += ["", "| N | iterations | time (median) | per iteration | final J |",
               "| --- | --- | --- | --- | --- |"]

@@ -14,15 +14,22 @@ import math
 from dataclasses import dataclass
 
 import numpy as np
+from pydrake.common.value import Value
 from pydrake.multibody.math import SpatialForce
 from pydrake.multibody.plant import ExternallyAppliedSpatialForce, MultibodyPlant
-from pydrake.common.value import Value
 from pydrake.systems.framework import BasicVector, DiagramBuilder, InputPort, LeafSystem, OutputPort
-from pydrake.systems.primitives import DiscreteTimeDelay
+from pydrake.systems.primitives import DiscreteTimeDelay, ZeroOrderHold
 
 __all__ = [
-    "Push", "random_pushes", "SpatialForceDisturbance", "EncoderQuantizer", "SensorNoise", "SensorOptions",
-    "add_sensor_chain", "add_actuator_delay", "GM6020_COUNTS_PER_REV",
+    "Push",
+    "random_pushes",
+    "SpatialForceDisturbance",
+    "EncoderQuantizer",
+    "SensorNoise",
+    "SensorOptions",
+    "add_sensor_chain",
+    "add_actuator_delay",
+    "GM6020_COUNTS_PER_REV",
 ]
 
 GM6020_COUNTS_PER_REV = 8192
@@ -49,11 +56,15 @@ class Push:
 
     def __post_init__(self) -> None:
         if not (math.isfinite(self.start_s) and math.isfinite(self.duration_s) and self.duration_s > 0):
-            raise ValueError(f"Push(start_s={self.start_s!r}, duration_s={self.duration_s!r}): need a finite "
-                             "start and a finite duration > 0 (s)")
+            raise ValueError(
+                f"Push(start_s={self.start_s!r}, duration_s={self.duration_s!r}): need a finite "
+                "start and a finite duration > 0 (s)"
+            )
         f = np.asarray(self.force_n, float)
         if f.shape != (3,) or not np.all(np.isfinite(f)):
-            raise ValueError(f"Push.force_n = {self.force_n!r}: must be a finite world force (fx, fy, fz) in N")
+            raise ValueError(
+                f"Push.force_n = {self.force_n!r}: must be a finite world force (fx, fy, fz) in N"
+            )
         object.__setattr__(self, "force_n", tuple(float(c) for c in f))
         if self.point_m is not None:
             p = np.asarray(self.point_m, float)
@@ -85,8 +96,10 @@ def random_pushes(
     lo, hi = force_range_n
     dlo, dhi = duration_range_s
     if not (0 <= lo <= hi and 0 < dlo <= dhi < horizon_s):
-        raise ValueError(f"random_pushes: need 0 <= force_range_n[0] <= [1] (got {force_range_n}) and "
-                         f"0 < duration_range_s[0] <= [1] < horizon (got {duration_range_s})")
+        raise ValueError(
+            f"random_pushes: need 0 <= force_range_n[0] <= [1] (got {force_range_n}) and "
+            f"0 < duration_range_s[0] <= [1] < horizon (got {duration_range_s})"
+        )
     rng = np.random.default_rng(seed)
     pushes = []
     for _ in range(count):
@@ -116,8 +129,14 @@ class SpatialForceDisturbance(LeafSystem):
             if not isinstance(push, Push):
                 raise ValueError(f"SpatialForceDisturbance: {push!r} is not a Push")
             if not plant.HasBodyNamed(push.body):
-                names = [plant.get_body(i).name() for i in plant.GetBodyIndices(plant.GetModelInstanceByName(
-                    "brachiation_robot"))] if plant.HasModelInstanceNamed("brachiation_robot") else []
+                names = (
+                    [
+                        plant.get_body(i).name()
+                        for i in plant.GetBodyIndices(plant.GetModelInstanceByName("brachiation_robot"))
+                    ]
+                    if plant.HasModelInstanceNamed("brachiation_robot")
+                    else []
+                )
                 raise ValueError(f"Push.body = {push.body!r}: no such body in the plant (bodies: {names})")
             body = plant.GetBodyByName(push.body)
             if push.point_m is not None:
@@ -127,20 +146,24 @@ class SpatialForceDisturbance(LeafSystem):
                     raise ValueError(f"Push.frame = {push.frame!r}: no such frame in the plant")
                 frame = plant.GetFrameByName(push.frame)
                 if frame.body().index() != body.index():
-                    raise ValueError(f"Push.frame = {push.frame!r} is on body {frame.body().name()!r}, "
-                                     f"not on Push.body = {push.body!r}")
+                    raise ValueError(
+                        f"Push.frame = {push.frame!r} is on body {frame.body().name()!r}, "
+                        f"not on Push.body = {push.body!r}"
+                    )
                 p_BoBq_B = frame.GetFixedPoseInBodyFrame().translation()
             else:
                 p_BoBq_B = np.zeros(3)
             self._resolved.append((body.index(), np.array(p_BoBq_B, float), np.array(push.force_n)))
         self.DeclareAbstractOutputPort(
-            "spatial_forces", lambda: Value[list[ExternallyAppliedSpatialForce]](), self._calc,
+            "spatial_forces",
+            lambda: Value[list[ExternallyAppliedSpatialForce]](),
+            self._calc,
             prerequisites_of_calc={self.time_ticket()},
         )
 
     def forces_at(self, t: float) -> list:
         out = []
-        for push, (index, p, f) in zip(self.pushes, self._resolved):
+        for push, (index, p, f) in zip(self.pushes, self._resolved, strict=True):
             if push.active(t):
                 force = ExternallyAppliedSpatialForce()
                 force.body_index = index
@@ -160,8 +183,12 @@ class EncoderQuantizer(LeafSystem):
     the robot the passive wrist angle is estimated, not read from an encoder, so exclude it if wanted).
     """
 
-    def __init__(self, counts_per_rev: int = GM6020_COUNTS_PER_REV, num_positions: int = 3,
-                 joints: tuple[int, ...] | None = None):
+    def __init__(
+        self,
+        counts_per_rev: int = GM6020_COUNTS_PER_REV,
+        num_positions: int = 3,
+        joints: tuple[int, ...] | None = None,
+    ):
         super().__init__()
         if not (isinstance(counts_per_rev, (int, np.integer)) and counts_per_rev > 0):
             raise ValueError(f"EncoderQuantizer(counts_per_rev={counts_per_rev!r}): must be an integer > 0")
@@ -232,8 +259,10 @@ class SensorOptions:
             raise ValueError(f"SensorOptions.actuator_delay_s = {self.actuator_delay_s!r}: must be >= 0 (s)")
         steps = self.actuator_delay_s / self.period_s
         if abs(steps - round(steps)) > 1e-6:
-            raise ValueError(f"SensorOptions.actuator_delay_s = {self.actuator_delay_s!r}: must be a whole "
-                             f"number of periods of {self.period_s} s")
+            raise ValueError(
+                f"SensorOptions.actuator_delay_s = {self.actuator_delay_s!r}: must be a whole "
+                f"number of periods of {self.period_s} s"
+            )
         if self.noise_std_rad < 0 or self.noise_std_radps < 0:
             raise ValueError("SensorOptions: noise standard deviations must be >= 0")
 
@@ -246,8 +275,9 @@ def add_sensor_chain(builder: DiagramBuilder, state_port: OutputPort, options: S
     """Insert quantization and noise after ``state_port`` (size 6); returns the port the controller reads."""
     port = state_port
     if options.counts_per_rev is not None:
-        q = builder.AddNamedSystem("encoder_quantizer", EncoderQuantizer(options.counts_per_rev, 3,
-                                                                         options.quantized_joints))
+        q = builder.AddNamedSystem(
+            "encoder_quantizer", EncoderQuantizer(options.counts_per_rev, 3, options.quantized_joints)
+        )
         builder.Connect(port, q.get_input_port())
         port = q.get_output_port()
     if options.noise_std_rad > 0 or options.noise_std_radps > 0:
@@ -258,12 +288,22 @@ def add_sensor_chain(builder: DiagramBuilder, state_port: OutputPort, options: S
     return port
 
 
-def add_actuator_delay(builder: DiagramBuilder, actuation_port: InputPort, options: SensorOptions,
-                       size: int = 2) -> InputPort:
-    """Put a sampled ``options.actuator_delay_s`` delay before ``actuation_port``; returns the port the
-    controller should drive (``actuation_port`` itself without delay)."""
-    if options.delay_steps == 0:
+def add_actuator_delay(
+    builder: DiagramBuilder, actuation_port: InputPort, options: SensorOptions, size: int = 2
+) -> InputPort:
+    """Put a transport delay of ``options.actuator_delay_s`` before ``actuation_port``; returns the port the
+    controller should drive (``actuation_port`` itself without delay).
+
+    The delay is counted relative to a controller sampled every ``options.period_s`` at the same instants
+    (the cascaded PID): a discrete system reading it at a shared sample sees the value from the previous
+    sample, so one period of delay is a sample-and-hold and n periods a hold plus n - 1 delay steps.
+    """
+    steps = options.delay_steps
+    if steps == 0:
         return actuation_port
-    delay = builder.AddNamedSystem("actuator_delay", DiscreteTimeDelay(options.period_s, options.delay_steps, size))
+    if steps == 1:
+        delay = builder.AddNamedSystem("actuator_delay", ZeroOrderHold(options.period_s, size))
+    else:
+        delay = builder.AddNamedSystem("actuator_delay", DiscreteTimeDelay(options.period_s, steps - 1, size))
     builder.Connect(delay.get_output_port(), actuation_port)
     return delay.get_input_port()

@@ -1,4 +1,4 @@
-"""The paper's disturbance experiment (Sec. V-B, Fig. 3 and Fig. 5): u_config alone vs u_config + alpha u_task.
+"""The paper's disturbance experiment (Sec. V-B, Figs. 3 and 5): u_config alone vs u_config + alpha u_task.
 
 The 9 kg robot (2 kg arms) swings over DISTURBANCE_SPACING_M in T = 2 T_freefall (1.195 s); a 20 N force
 along +z pushes the swing hand from 0.078 s to 0.178 s. Prints max_error_m, final_error_m, final_error_x_m,
@@ -75,11 +75,21 @@ def main(argv=None) -> dict:
     ap.add_argument("--iol-kp", type=float, default=400.0, help="IOL Kp (1/s^2)")
     ap.add_argument("--iol-kd", type=float, default=40.0, help="IOL Kd (1/s)")
     ap.add_argument("--pid-kp-pos", type=float, default=None, help="outer loop Kp (1/s); default 20")
-    ap.add_argument("--pid-kp-vel", type=float, default=None,
-                    help="inner loop Kp (N m s/rad); default the GM6020 defaults scaled to this robot (x34.5)")
-    ap.add_argument("--torque-limit", type=float, default=None,
-                    help="torque limit (N m); default a GM6020 scaled x10.1 (12.1 N m); <= 0: none")
-    ap.add_argument("--out", type=Path, default=Path("out/disturbance_rejection"), help="folder for the plots")
+    ap.add_argument(
+        "--pid-kp-vel",
+        type=float,
+        default=None,
+        help="inner loop Kp (N m s/rad); default the GM6020 defaults scaled to this robot (x34.5)",
+    )
+    ap.add_argument(
+        "--torque-limit",
+        type=float,
+        default=None,
+        help="torque limit (N m); default a GM6020 scaled x10.1 (12.1 N m); <= 0: none",
+    )
+    ap.add_argument(
+        "--out", type=Path, default=Path("out/disturbance_rejection"), help="folder for the plots"
+    )
     ap.add_argument("--json", action="store_true", help="print one JSON object")
     args = ap.parse_args(argv)
 
@@ -91,7 +101,9 @@ def main(argv=None) -> dict:
     if args.torque_limit is not None:
         pid = pid.replace(torque_limit_nm=args.torque_limit if args.torque_limit > 0 else None)
     assert isinstance(pid, CascadedPidParams)
-    exp = DisturbanceExperiment(alpha=args.alpha, pid_params=pid, iol_params=IolParams(args.iol_kp, args.iol_kd))
+    exp = DisturbanceExperiment(
+        alpha=args.alpha, pid_params=pid, iol_params=IolParams(args.iol_kp, args.iol_kd)
+    )
     results = run_disturbance_experiment(exp)
 
     args.out.mkdir(parents=True, exist_ok=True)
@@ -102,8 +114,11 @@ def main(argv=None) -> dict:
         print(json.dumps(summary, indent=2))
     else:
         p = results["experiment"].pid_params
-        print(f"plan T = {results['plan'].duration_s:.3f} s, alpha = {args.alpha}, PID Kp_pos {p.position.kp:.3g}, "
-              f"Kp_vel {p.velocity.kp:.3g}, tau_max {p.torque_limit_nm}")
+        print(
+            f"plan T = {results['plan'].duration_s:.3f} s, alpha = {args.alpha}, "
+            f"PID Kp_pos {p.position.kp:.3g}, "
+            f"Kp_vel {p.velocity.kp:.3g}, tau_max {p.torque_limit_nm}"
+        )
         for key, s in summary.items():
             print(f"{key:17s} " + "  ".join(f"{k} {v:+.4f}" for k, v in s.items()))
         print(f"plots in {args.out}/")

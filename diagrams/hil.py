@@ -30,14 +30,16 @@ from brach_drake.model import build_swing_diagram
 from brach_drake.params import PAPER_ROBOT
 from brach_drake.planning import SwingPlan, plan_swing
 
+
 def run_hil(plan, alpha: float = 0.0, catch_lead_s: float = 0.0, params=PAPER_ROBOT, settle_s: float = 0.3):
     """The swing with the firmware in the loop; returns a dict of arrays and link statistics."""
     with SilFirmware() as sil:
         builder = DiagramBuilder()
         plant_diagram, plant, _ = build_swing_diagram(params)
         plant_sys = builder.AddSystem(plant_diagram)
-        bridge, hw = add_firmware_in_the_loop(builder, plant_sys.GetOutputPort("state"),
-                                              plant_sys.GetInputPort("u"), sil, params)
+        bridge, hw = add_firmware_in_the_loop(
+            builder, plant_sys.GetOutputPort("state"), plant_sys.GetInputPort("u"), sil, params
+        )
         diagram = builder.Build()
         sim = Simulator(diagram)
         root = sim.get_mutable_context()
@@ -45,7 +47,17 @@ def run_hil(plan, alpha: float = 0.0, catch_lead_s: float = 0.0, params=PAPER_RO
         x0 = np.concatenate([plan.x[0, :3], np.zeros(3)])
         plant.SetPositionsAndVelocities(pc, x0)
         sim.Initialize()
-        session = HardwareSession(sim, hw)
+        bctx = bridge.GetMyContextFromRoot(root)
+        released = [False]  # the two bars hold the robot at q0 until the firmware lets the swing hand go
+
+        def hold(_session):
+            if not released[0]:
+                if bridge.GetOutputPort("gripper_close").Eval(bctx)[p.Hand.RIGHT] < 0.5:
+                    released[0] = True  # opened in the step just simulated: the plant moved freely in it
+                else:
+                    plant.SetPositionsAndVelocities(pc, x0)
+
+        session = HardwareSession(sim, hw, on_step=hold)
         wall = time.perf_counter()
         session.connect()
         t_up = session.time
@@ -54,37 +66,48 @@ def run_hil(plan, alpha: float = 0.0, catch_lead_s: float = 0.0, params=PAPER_RO
         session.move_to_initial(0.2, p.Hand.RIGHT)
         rate_start = session.time
         session.run_for(settle_s)
-        # the two bars hold the robot at q0 until the firmware lets the swing hand go
-        bctx = bridge.GetMyContextFromRoot(root)
-
         serial = session.submit(Send(p.StartSwing(alpha, catch_lead_s)))
-        while bridge.GetOutputPort("gripper_close").Eval(bctx)[p.Hand.RIGHT] > 0.5:
-            plant.SetPositionsAndVelocities(pc, x0)
+        limit = session.time + 1.0
+        while not released[0]:
             session.step(1e-3)
+            if session.time > limit:
+                session.wait(serial)  # raises the MCU's refusal, if that is why
+                raise p.ProtocolError(
+                    f"the firmware did not release the swing hand: {session.status.telemetry}"
+                )
         t0 = session.time - 1e-3  # the firmware's swing time 0 is the tick that opened the gripper
-        session.wait(serial)
         T = plan.duration_s
-        ts, xs = [], []
+        ts, xs = [0.0], [x0]
         while session.time < t0 + T + 0.2 - 1e-9:
             ts.append(session.time - t0)
             xs.append(plant.GetPositionsAndVelocities(pc).copy())
             session.step(1e-3)
+        session.wait(serial)  # START_SWING's acknowledgement arrived long ago: raises only on a refusal
         status = session.status
         result = {
-            "t": np.array(ts), "x": np.array(xs), "telemetry": session.swing_log(),
+            "t": np.array(ts),
+            "x": np.array(xs),
+            "telemetry": session.swing_log(),
             "telemetry_rate_hz": session.telemetry_rate_hz(since_s=rate_start),
-            "frames_dropped": status.frames_dropped, "crc_errors": status.crc_errors,
-            "retries": status.retries, "upload_s": upload_s, "mode": p.Mode(status.telemetry.mode).name,
+            "frames_dropped": status.frames_dropped,
+            "crc_errors": status.crc_errors,
+            "retries": status.retries,
+            "upload_s": upload_s,
+            "mode": p.Mode(status.telemetry.mode).name,
             "faults": [f.name for f in status.telemetry.faults],
-            "sim_time_s": session.time, "wall_time_s": time.perf_counter() - wall,
+            "sim_time_s": session.time,
+            "wall_time_s": time.perf_counter() - wall,
         }
         return result
+
 
 def main(argv=None) -> dict:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--spacing", type=float, default=0.4, help="distance to the next bar [m]")
     ap.add_argument("--duration", type=float, default=None, help="swing time T [s] (default 2 T_freefall)")
-    ap.add_argument("--alpha", type=float, default=0.0, help="weight of the IOL task term on both controllers")
+    ap.add_argument(
+        "--alpha", type=float, default=0.0, help="weight of the IOL task term on both controllers"
+    )
     ap.add_argument("--catch-lead", type=float, default=0.0, help="close the gripper this long before T [s]")
     ap.add_argument("--plan", type=Path, default=None, help="a saved SwingPlan (.npz) instead of planning")
     ap.add_argument("--json", action="store_true", help="print one JSON object instead of the summary")
@@ -130,6 +153,7 @@ def main(argv=None) -> dict:
         for k, v in summary.items():
             print(f"{k:36s} {v}")
     return summary
+
 
 if __name__ == "__main__":
     main()

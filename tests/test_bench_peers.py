@@ -81,6 +81,28 @@ def test_semi_implicit_step_uses_the_updated_velocity(bench):
         np.testing.assert_allclose(stepped[i, :3], x[i, :3] + dt * v_next, rtol=1e-12, atol=1e-12)
 
 
+def test_float_steps_are_bitwise_the_library_step(bench):
+    x, u = _random_trajectory(30, seed=9)
+    x = x[:-1]
+    library = EulerSwingDynamics(PAPER_ROBOT, 0.0022)
+    proposed = bench.FloatStepEulerSwingDynamics(PAPER_ROBOT, 0.0022)
+    np.testing.assert_array_equal(proposed.step(x, u), library.step(x, u))
+    semi = bench.SemiImplicitEulerSwingDynamics(PAPER_ROBOT, 0.0022, library.symbolic)
+    semi_float = bench.SemiImplicitEulerSwingDynamics(PAPER_ROBOT, 0.0022, library.symbolic, float_step=True)
+    np.testing.assert_array_equal(semi_float.step(x, u), semi.step(x, u))
+    # A diverging rollout: numpy scalars give inf/NaN where floats raise; each must give a non-finite row.
+    x[3, 3:] = 1e200
+    for dyn in (library, proposed, semi, semi_float):
+        with np.errstate(all="ignore"):
+            out = dyn.step(x, u)
+        assert not np.isfinite(out[3]).all()
+        assert np.isfinite(np.delete(out, 3, axis=0)).all()
+    x[5, 0] = np.inf  # math.sin(inf) raises ValueError: caught, the row is NaN
+    for dyn in (proposed, semi, semi_float):
+        out = dyn.step(x, u)
+        assert not np.isfinite(out[3]).all() and not np.isfinite(out[5]).all()
+
+
 def test_semi_implicit_jacobians_match_central_differences(bench):
     dyn = bench.SemiImplicitEulerSwingDynamics(PAPER_ROBOT, 0.01)
     x, u = _random_trajectory(3, seed=8)

@@ -31,7 +31,7 @@ from brach_drake.control import (
 )
 from brach_drake.kinematics import hand_position, swing_configurations
 from brach_drake.model import B_ACTUATION, SwingModel, make_swing_plant, simulate_passive_swing
-from brach_drake.params import DISTURBANCE_ROBOT, DISTURBANCE_SPACING_M, PAPER_ROBOT
+from brach_drake.params import DISTURBANCE_ROBOT, PAPER_ROBOT
 from brach_drake.planning import plan_swing
 
 HEADER = "embedded/firmware/controller_defaults.h"
@@ -63,15 +63,26 @@ def test_defaults_equal_the_firmware_header(repo_root):
         f"{HEADER} is missing: the PID defaults must be checked against the firmware's header "
         "(BD_CTRL_RATE_HZ, BD_PID_POS_KP/KI/KD, BD_PID_VEL_KP/KI/KD, BD_PID_I_MAX, BD_TAU_MAX, BD_UFF_ENABLE)"
     )
-    defines = {m[1]: float(m[2].rstrip("fF")) for m in
-               re.finditer(r"^\s*#define\s+BD_(\w+)\s+([-+0-9.eE]+[fF]?)\s*(?:/\*.*)?$", path.read_text(), re.M)}
+    defines = {
+        m[1]: float(m[2].rstrip("fF"))
+        for m in re.finditer(
+            r"^\s*#define\s+BD_(\w+)\s+([-+0-9.eE]+[fF]?)\s*(?:/\*.*)?$", path.read_text(), re.M
+        )
+    }
     p, iol = CascadedPidParams(), IolParams()
     expected = {
         "CTRL_RATE_HZ": p.rate_hz,
-        "PID_POS_KP": p.position.kp, "PID_POS_KI": p.position.ki, "PID_POS_KD": p.position.kd,
-        "PID_VEL_KP": p.velocity.kp, "PID_VEL_KI": p.velocity.ki, "PID_VEL_KD": p.velocity.kd,
-        "PID_I_MAX": p.integrator_limit, "TAU_MAX": p.torque_limit_nm, "UFF_ENABLE": float(p.feedforward),
-        "IOL_KP": iol.kp, "IOL_KD": iol.kd,
+        "PID_POS_KP": p.position.kp,
+        "PID_POS_KI": p.position.ki,
+        "PID_POS_KD": p.position.kd,
+        "PID_VEL_KP": p.velocity.kp,
+        "PID_VEL_KI": p.velocity.ki,
+        "PID_VEL_KD": p.velocity.kd,
+        "PID_I_MAX": p.integrator_limit,
+        "TAU_MAX": p.torque_limit_nm,
+        "UFF_ENABLE": float(p.feedforward),
+        "IOL_KP": iol.kp,
+        "IOL_KD": iol.kd,
         "IOL_ALPHA": inspect.signature(add_tracking_controller).parameters["alpha"].default,
     }
     missing = sorted(set(expected) - set(defines))
@@ -84,7 +95,12 @@ def test_defaults_equal_the_firmware_header(repo_root):
 def test_pid_law_matches_hand_computation():
     p = CascadedPidParams(PidGains(20.0, 3.0, 0.5), PidGains(1.5, 2.0, 0.01), torque_limit_nm=None)
     mem = PidLawState(np.array([0.1, -0.2]), np.array([0.05, 0.3]), np.array([0.2, -0.1]), True)
-    q_d, v_d, q, v = np.array([0.3, -1.0]), np.array([1.0, 0.5]), np.array([0.35, -0.9]), np.array([-0.5, 0.9])
+    q_d, v_d, q, v = (
+        np.array([0.3, -1.0]),
+        np.array([1.0, 0.5]),
+        np.array([0.35, -0.9]),
+        np.array([-0.5, 0.9]),
+    )
     dt = 1e-3
     e_q = q_d - q
     e_v = 20 * e_q + 3 * mem.i_pos + 0.5 * (v_d - v) + v_d - v
@@ -105,7 +121,9 @@ def test_pid_law_matches_hand_computation():
     assert not np.all(np.sign(e_q) == np.sign(expect))  # the case mixes holding and integrating
     # First sample: no derivative kick (e_v_prev := e_v).
     _, u0, _ = cascaded_pid_law(p, q_d, v_d, q, v, PidLawState.zeros())
-    _, u0_nokd, _ = cascaded_pid_law(p.replace(velocity=PidGains(1.5, 2.0, 0.0)), q_d, v_d, q, v, PidLawState.zeros())
+    _, u0_nokd, _ = cascaded_pid_law(
+        p.replace(velocity=PidGains(1.5, 2.0, 0.0)), q_d, v_d, q, v, PidLawState.zeros()
+    )
     np.testing.assert_allclose(u0, u0_nokd)
 
 
@@ -130,8 +148,8 @@ def test_pid_anti_windup_holds_integrators_while_saturated():
     (w_pos, w_vel), tau_w, *_ = _run_pid(base.replace(anti_windup=False), [1.0, -1.0])
     np.testing.assert_allclose(i_pos, 0.0, atol=1e-12)
     np.testing.assert_allclose(i_vel, 0.0, atol=1e-12)
-    np.testing.assert_allclose(np.abs(w_pos), 0.5, rtol=0.01)   # integrates e_q = 1 rad for 0.5 s
-    assert np.all(np.abs(w_vel) > 5.0)                          # and e_v = 20 rad/s + ...
+    np.testing.assert_allclose(np.abs(w_pos), 0.5, rtol=0.01)  # integrates e_q = 1 rad for 0.5 s
+    assert np.all(np.abs(w_vel) > 5.0)  # and e_v = 20 rad/s + ...
     assert np.abs(tau).max() <= 1.2 + 1e-12 and np.abs(tau_w).max() <= 1.2 + 1e-12
     # The clamp |I| <= I_max holds without anti-windup too.
     (c_pos, c_vel), *_ = _run_pid(base.replace(anti_windup=False, integrator_limit=0.2), [1.0, -1.0])
@@ -150,10 +168,15 @@ def test_pid_integrates_when_not_saturated_and_holds_output_between_samples():
     np.testing.assert_array_equal(pid.GetOutputPort("torque").Eval(pid.GetMyContextFromRoot(ctx)), before)
 
 
-@pytest.mark.parametrize("bad", [
-    dict(position=PidGains(1.0), rate_hz=0.0), dict(integrator_limit=-1.0), dict(torque_limit_nm=0.0),
-    dict(position=1.0),
-])
+@pytest.mark.parametrize(
+    "bad",
+    [
+        dict(position=PidGains(1.0), rate_hz=0.0),
+        dict(integrator_limit=-1.0),
+        dict(torque_limit_nm=0.0),
+        dict(position=1.0),
+    ],
+)
 def test_invalid_pid_params_raise(bad):
     with pytest.raises(ValueError, match="CascadedPidParams"):
         CascadedPidParams(**bad)
@@ -193,7 +216,9 @@ def test_iol_linearizes_the_hand_error_dynamics(paper_model, rng):
         # v from the definition, with closed-form kinematics: y = p_d - FK(q), ydot = pdot_d - d/dt FK.
         y = p_d - hand_position(PAPER_ROBOT, x[:3])
         h = 1e-6
-        ydot = pdot_d - (hand_position(PAPER_ROBOT, x[:3] + h * x[3:]) - hand_position(PAPER_ROBOT, x[:3] - h * x[3:])) / (2 * h)
+        ydot = pdot_d - (
+            hand_position(PAPER_ROBOT, x[:3] + h * x[3:]) - hand_position(PAPER_ROBOT, x[:3] - h * x[3:])
+        ) / (2 * h)
         v = -np.array([80.0, 120.0]) * y - np.array([15.0, 25.0]) * ydot
         np.testing.assert_allclose(yddot, v, atol=2e-3 * (1 + np.abs(v).max()))
         checked += 1
@@ -202,21 +227,31 @@ def test_iol_linearizes_the_hand_error_dynamics(paper_model, rng):
 
 def test_iol_closed_loop_follows_the_linear_error_dynamics(paper_model):
     """u_task alone (continuous, exact model) drives the hand to a fixed target from an initial error: y(t)
-    is the critically damped solution (y0 (1 + w t) + ydot0 t) e^{-w t} of yddot = -w^2 y - 2 w ydot."""
+    is the critically damped solution (y0 (1 + w t) + ydot0 t) e^{-w t} of yddot = -w^2 y - 2 w ydot.
+
+    (Only the output is linearized: the zero dynamics, the body spinning between the arms, are unstable
+    under u_task alone, so the window ends at 0.12 s, before they reach a singular configuration.)"""
     from pydrake.multibody.plant import AddMultibodyPlantSceneGraph
     from pydrake.trajectories import PiecewisePolynomial
 
     from brach_drake.model import add_swing_robot
 
-    w = 12.0
+    w = 20.0
     q_target = np.array([-0.4, 0.1, -4.0])
     p_target = hand_position(PAPER_ROBOT, q_target)
 
     def hold(value):
         return PiecewisePolynomial.ZeroOrderHold([0.0, 1.0], np.column_stack([value, value]))
 
-    ref = ReferenceTrajectories(hold(q_target), hold(np.zeros(3)), hold(np.zeros(2)), hold(p_target),
-                                hold(np.zeros(2)), hold(np.zeros(2)), p_target)
+    ref = ReferenceTrajectories(
+        hold(q_target),
+        hold(np.zeros(3)),
+        hold(np.zeros(2)),
+        hold(p_target),
+        hold(np.zeros(2)),
+        hold(np.zeros(2)),
+        p_target,
+    )
     builder = DiagramBuilder()
     plant, _ = AddMultibodyPlantSceneGraph(builder, 0.0)
     add_swing_robot(plant, PAPER_ROBOT)
@@ -229,17 +264,17 @@ def test_iol_closed_loop_follows_the_linear_error_dynamics(paper_model):
     builder.Connect(iol.GetOutputPort("u_task"), plant.get_actuation_input_port())
     log = LogVectorOutput(iol.GetOutputPort("hand_error"), builder, 0.01)
     sim = Simulator(builder.Build())
-    x0 = np.concatenate([q_target + [0.1, 0.2, -0.15], [0.5, 0.0, 0.0]])
+    x0 = np.concatenate([q_target + [0.05, 0.0, 0.0], [0.0, 0.3, -0.3]])
     plant.SetPositionsAndVelocities(plant.GetMyMutableContextFromRoot(sim.get_mutable_context()), x0)
     sim.get_mutable_integrator().set_target_accuracy(1e-9)
-    sim.AdvanceTo(0.5)
+    sim.AdvanceTo(0.12)
     data = log.FindLog(sim.get_context())
     t, y = data.sample_times(), data.data().T
     y0 = p_target - hand_position(PAPER_ROBOT, x0[:3])
     ydot0 = -paper_model.hand_jacobian(x0[:3]) @ x0[3:]
     expected = np.outer((1 + w * t) * np.exp(-w * t), y0) + np.outer(t * np.exp(-w * t), ydot0)
-    assert np.linalg.norm(y0) > 0.05
-    np.testing.assert_allclose(y, expected, atol=1e-6 * np.linalg.norm(y0) * 100)
+    assert np.linalg.norm(y0) > 0.02 and np.linalg.norm(y[-1]) < 0.4 * np.linalg.norm(y0)
+    np.testing.assert_allclose(y, expected, atol=1e-6)
 
 
 def test_damped_inverse_is_exact_when_well_conditioned_and_bounded_near_singular():
@@ -296,9 +331,13 @@ def test_disturbance_experiment_u_task_reduces_the_error(disturbance_results):
     for r in (cfg, task):
         assert np.abs(r.u).max() <= limit + 1e-12
     # Without the push the same controller lands on the plan.
-    clean = simulate_tracked_swing(DISTURBANCE_ROBOT, disturbance_results["plan"], alpha=1.0,
-                                   pid_params=disturbance_results["experiment"].pid_params,
-                                   iol_params=disturbance_results["experiment"].iol_params)
+    clean = simulate_tracked_swing(
+        DISTURBANCE_ROBOT,
+        disturbance_results["plan"],
+        alpha=1.0,
+        pid_params=disturbance_results["experiment"].pid_params,
+        iol_params=disturbance_results["experiment"].iol_params,
+    )
     assert clean.max_error_m < 0.02
 
 
@@ -324,8 +363,9 @@ def test_misconnected_or_invalid_controller_raises_at_build_time(paper_model, pa
     with pytest.raises(ValueError, match="actuation_port must be a pydrake InputPort"):
         add_tracking_controller(builder, state, plant.get_state_output_port(), paper_model, passive_reference)
     with pytest.raises(ValueError, match="actuation_port.*size"):
-        add_tracking_controller(builder, state, plant.get_applied_generalized_force_input_port(), paper_model,
-                                passive_reference)
+        add_tracking_controller(
+            builder, state, plant.get_applied_generalized_force_input_port(), paper_model, passive_reference
+        )
     with pytest.raises(ValueError, match="alpha"):
         add_tracking_controller(builder, state, act, paper_model, passive_reference, alpha=-0.5)
     with pytest.raises(ValueError, match="controller_model"):
@@ -334,7 +374,9 @@ def test_misconnected_or_invalid_controller_raises_at_build_time(paper_model, pa
         add_tracking_controller(builder, state, act, paper_model, passive_reference, pid_params=PidGains(1.0))
     other, other_plant = _builder_with_plant()
     with pytest.raises(ValueError, match="not in this builder"):
-        add_tracking_controller(builder, other_plant.get_state_output_port(), act, paper_model, passive_reference)
+        add_tracking_controller(
+            builder, other_plant.get_state_output_port(), act, paper_model, passive_reference
+        )
     src = builder.AddSystem(ConstantVectorSource(np.zeros(2)))
     builder.Connect(src.get_output_port(), act)
     with pytest.raises(ValueError, match="already connected"):

@@ -288,3 +288,25 @@ def test_live_plot_draws_desired_and_actual(rig):
     s.run_for(0.3)
     plot.update(s)
     assert len(plot.actual[0].get_xdata()) > 20
+
+
+def test_hil_diagram_catches_and_matches_the_python_controller(firmware):
+    import json
+    import subprocess
+    import sys
+    from pathlib import Path
+
+    root = Path(__file__).resolve().parents[1]
+    r = subprocess.run(
+        [sys.executable, str(root / "diagrams" / "hil.py"), "--json"],
+        capture_output=True,
+        text=True,
+        timeout=300,
+        cwd=root,
+    )
+    assert r.returncode == 0, r.stderr[-3000:]
+    out = json.loads(r.stdout.strip().splitlines()[-1])
+    assert out["caught"] and out["final_hand_error_m"] < 0.02
+    assert out["max_joint_difference_rad"] < 1e-3  # firmware (float32, linear refs) vs Python controller
+    assert out["frames_dropped"] == 0 and out["crc_errors"] == 0
+    assert 95 < out["telemetry_rate_hz"] < 105

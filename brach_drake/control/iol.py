@@ -44,8 +44,10 @@ __all__ = ["IolParams", "TaskSpaceIol", "IolTerms", "iol_law", "damped_inverse"]
 def _as_gain(name: str, value) -> np.ndarray:
     g = np.broadcast_to(np.asarray(value, float), (2,)).copy() if np.ndim(value) <= 1 else None
     if g is None or g.shape != (2,) or not np.all(np.isfinite(g)) or np.any(g <= 0):
-        raise ValueError(f"IolParams.{name} = {value!r}: must be a number or a 2-vector, finite and > 0 "
-                         "(diagonal gain on the hand's x and z error)")
+        raise ValueError(
+            f"IolParams.{name} = {value!r}: must be a number or a 2-vector, finite and > 0 "
+            "(diagonal gain on the hand's x and z error)"
+        )
     return g
 
 
@@ -56,8 +58,8 @@ class IolParams:
     Defaults equal ``BD_IOL_KP``, ``BD_IOL_KD`` of the firmware header (critically damped, 10 rad/s).
     """
 
-    kp: float | tuple[float, float] = 100.0   # 1/s^2
-    kd: float | tuple[float, float] = 20.0    # 1/s
+    kp: float | tuple[float, float] = 100.0  # 1/s^2
+    kd: float | tuple[float, float] = 20.0  # 1/s
     singular_value_ratio: float = 0.1
 
     def __post_init__(self) -> None:
@@ -90,12 +92,12 @@ def damped_inverse(A: np.ndarray, ratio: float) -> tuple[np.ndarray, float]:
 class IolTerms:
     """Everything the law computed at one state (for tests and plots)."""
 
-    u_task: np.ndarray    # (2,) N m
-    y: np.ndarray         # (2,) p_d - FK(q), m
-    ydot: np.ndarray      # (2,) m/s
-    v: np.ndarray         # (2,) commanded yddot, m/s^2
-    A: np.ndarray         # (2, 2) -J M^-1 B
-    damping: float        # lambda used
+    u_task: np.ndarray  # (2,) N m
+    y: np.ndarray  # (2,) p_d - FK(q), m
+    ydot: np.ndarray  # (2,) m/s
+    v: np.ndarray  # (2,) commanded yddot, m/s^2
+    A: np.ndarray  # (2, 2) -J M^-1 B
+    damping: float  # lambda used
 
 
 def iol_law(model: SwingModel, params: IolParams, x, p_d, pdot_d, pddot_d) -> IolTerms:
@@ -127,14 +129,18 @@ class TaskSpaceIol(LeafSystem):
     def __init__(self, model: SwingModel, params: IolParams | None = None):
         super().__init__()
         if not isinstance(model, SwingModel):
-            raise ValueError(f"TaskSpaceIol(model={model!r}): model must be a brach_drake.model.SwingModel "
-                             "(the controller's own model, e.g. SwingModel(params_controller))")
+            raise ValueError(
+                f"TaskSpaceIol(model={model!r}): model must be a brach_drake.model.SwingModel "
+                "(the controller's own model, e.g. SwingModel(params_controller))"
+            )
         self.model = model
         self.params = params or IolParams()
         if not isinstance(self.params, IolParams):
             raise ValueError(f"TaskSpaceIol(params={params!r}): params must be an IolParams")
-        self._ports = [self.DeclareVectorInputPort(name, n) for name, n in (
-            ("state", 6), ("p_desired", 2), ("pdot_desired", 2), ("pddot_desired", 2))]
+        self._ports = [
+            self.DeclareVectorInputPort(name, n)
+            for name, n in (("state", 6), ("p_desired", 2), ("pdot_desired", 2), ("pddot_desired", 2))
+        ]
         self.DeclareVectorOutputPort("u_task", BasicVector(2), self._calc_u)
         self.DeclareVectorOutputPort("hand_error", BasicVector(2), self._calc_y)
 

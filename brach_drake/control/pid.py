@@ -28,7 +28,12 @@ __all__ = ["PidGains", "CascadedPidParams", "CascadedPid", "PidLawState", "casca
 
 
 def _check_gain(owner: str, name: str, value: float) -> None:
-    if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value) or value < 0:
+    if (
+        isinstance(value, bool)
+        or not isinstance(value, (int, float))
+        or not math.isfinite(value)
+        or value < 0
+    ):
         raise ValueError(f"{owner}.{name} = {value!r}: must be a finite number >= 0")
 
 
@@ -83,17 +88,23 @@ class CascadedPidParams:
                 raise ValueError(f"CascadedPidParams.{name} = {getattr(self, name)!r}: must be a PidGains")
         if not (isinstance(self.rate_hz, (int, float)) and math.isfinite(self.rate_hz) and self.rate_hz > 0):
             raise ValueError(f"CascadedPidParams.rate_hz = {self.rate_hz!r}: must be a finite rate > 0 (Hz)")
-        if not (isinstance(self.integrator_limit, (int, float)) and self.integrator_limit >= 0
-                and not math.isnan(self.integrator_limit)):
+        if not (
+            isinstance(self.integrator_limit, (int, float))
+            and self.integrator_limit >= 0
+            and not math.isnan(self.integrator_limit)
+        ):
             raise ValueError(
-                f"CascadedPidParams.integrator_limit = {self.integrator_limit!r}: must be >= 0 (inf: no clamp)"
+                f"CascadedPidParams.integrator_limit = {self.integrator_limit!r}: "
+                "must be >= 0 (inf: no clamp)"
             )
         if self.torque_limit_nm is not None and not (
-            isinstance(self.torque_limit_nm, (int, float)) and self.torque_limit_nm > 0
+            isinstance(self.torque_limit_nm, (int, float))
+            and self.torque_limit_nm > 0
             and not math.isnan(self.torque_limit_nm)
         ):
             raise ValueError(
-                f"CascadedPidParams.torque_limit_nm = {self.torque_limit_nm!r}: must be > 0 (N m) or None (no limit)"
+                f"CascadedPidParams.torque_limit_nm = {self.torque_limit_nm!r}: "
+                "must be > 0 (N m) or None (no limit)"
             )
 
     @property
@@ -108,7 +119,9 @@ class CascadedPidParams:
     def replace(self, **changes) -> CascadedPidParams:
         return replace(self, **changes)
 
-    def scaled_for_inertia(self, inertia_ratio: float, torque_ratio: float | None = None) -> CascadedPidParams:
+    def scaled_for_inertia(
+        self, inertia_ratio: float, torque_ratio: float | None = None
+    ) -> CascadedPidParams:
         """Gains for a robot whose joint inertias are ``inertia_ratio`` times larger.
 
         The outer loop's output is a velocity, so its gains are kept; the inner loop's gains (torque per
@@ -168,8 +181,14 @@ def cascaded_pid_law(
 
 
 # Discrete state layout of CascadedPid.
-_I_POS, _I_VEL, _E_PREV, _STARTED, _TAU, _U_CFG = (slice(0, 2), slice(2, 4), slice(4, 6), 6, slice(7, 9),
-                                                    slice(9, 11))
+_I_POS, _I_VEL, _E_PREV, _STARTED, _TAU, _U_CFG = (
+    slice(0, 2),
+    slice(2, 4),
+    slice(4, 6),
+    6,
+    slice(7, 9),
+    slice(9, 11),
+)
 _NX = 11
 
 
@@ -205,9 +224,12 @@ class CascadedPid(LeafSystem):
         self._xd = self.DeclareDiscreteState(_NX)
         self.DeclarePeriodicDiscreteUpdateEvent(self.params.period_s, 0.0, self._update)
         ticket = {self.xd_ticket()}
-        self.DeclareVectorOutputPort("torque", BasicVector(2), self._calc_torque, prerequisites_of_calc=ticket)
-        self.DeclareVectorOutputPort("u_config", BasicVector(2), self._calc_u_config,
-                                     prerequisites_of_calc=ticket)
+        self.DeclareVectorOutputPort(
+            "torque", BasicVector(2), self._calc_torque, prerequisites_of_calc=ticket
+        )
+        self.DeclareVectorOutputPort(
+            "u_config", BasicVector(2), self._calc_u_config, prerequisites_of_calc=ticket
+        )
 
     def _update(self, context, discrete_state) -> None:
         xd = context.get_discrete_state(self._xd).get_value()

@@ -1,4 +1,4 @@
-"""Reference signals of one swing for the tracking controller, from a :class:`~brach_drake.planning.SwingPlan`.
+"""Reference signals of one swing for the tracking controller, from a planning.SwingPlan.
 
 The references are the plan's forward pass through the model (paper, Sec. V-A): q_d, v_d (cubic Hermite),
 the plan's u* (zero-order hold) and the swing hand's p_d = FK(q_d), pdot_d, pddot_d. Before t = 0 and after
@@ -23,8 +23,10 @@ __all__ = ["ReferenceTrajectories", "SwingReference"]
 def _rows(name: str, traj: PiecewisePolynomial, rows: int) -> PiecewisePolynomial:
     if not isinstance(traj, PiecewisePolynomial) or traj.rows() != rows or traj.cols() != 1:
         shape = (traj.rows(), traj.cols()) if isinstance(traj, PiecewisePolynomial) else type(traj).__name__
-        raise ValueError(f"ReferenceTrajectories.{name}: expected a PiecewisePolynomial with {rows} rows "
-                         f"and 1 column, got {shape}")
+        raise ValueError(
+            f"ReferenceTrajectories.{name}: expected a PiecewisePolynomial with {rows} rows "
+            f"and 1 column, got {shape}"
+        )
     return traj
 
 
@@ -51,7 +53,9 @@ class ReferenceTrajectories:
             _rows(name, getattr(self, name), rows)
         t0, t1 = self.q.start_time(), self.q.end_time()
         if not (abs(t0) < 1e-12 and t1 > 0):
-            raise ValueError(f"ReferenceTrajectories: q must start at t = 0 and end at T > 0, got [{t0}, {t1}]")
+            raise ValueError(
+                f"ReferenceTrajectories: q must start at t = 0 and end at T > 0, got [{t0}, {t1}]"
+            )
         object.__setattr__(self, "target_bar", np.asarray(self.target_bar, float).reshape(2))
 
     @property
@@ -65,10 +69,17 @@ class ReferenceTrajectories:
 
     @classmethod
     def from_plan(cls, plan) -> ReferenceTrajectories:
-        """From a :class:`~brach_drake.planning.SwingPlan` (its q_desired, v_desired, u_desired, hand refs)."""
+        """From a :class:`~brach_drake.planning.SwingPlan`: q_desired, v_desired, u_desired, hand refs."""
         p, pdot, pddot = plan.hand_references()
-        return cls(plan.q_desired(), plan.v_desired(), plan.u_desired(), p, pdot, pddot,
-                   np.array([plan.spacing_m, plan.height_m]))
+        return cls(
+            plan.q_desired(),
+            plan.v_desired(),
+            plan.u_desired(),
+            p,
+            pdot,
+            pddot,
+            np.array([plan.spacing_m, plan.height_m]),
+        )
 
     @classmethod
     def from_states(cls, model: SwingModel, t, x, u, target_bar=None) -> ReferenceTrajectories:
@@ -84,12 +95,13 @@ class ReferenceTrajectories:
             u = np.vstack([u, u[-1:]])
         if u.shape != (x.shape[0], 2):
             raise ValueError(f"from_states: u must be (N, 2) or (N+1, 2), got {u.shape}")
-        qdd = np.array([model.accelerations(xi[:3], xi[3:], ui) for xi, ui in zip(x, u)])
+        qdd = np.array([model.accelerations(xi[:3], xi[3:], ui) for xi, ui in zip(x, u, strict=True)])
         p = np.array([model.hand_position(xi[:3]) for xi in x])
         J = np.array([model.hand_jacobian(xi[:3]) for xi in x])
         pdot = np.einsum("nij,nj->ni", J, x[:, 3:])
         pddot = np.einsum("nij,nj->ni", J, qdd) + np.array(
-            [model.hand_jacobian_dot_times_v(xi[:3], xi[3:]) for xi in x])
+            [model.hand_jacobian_dot_times_v(xi[:3], xi[3:]) for xi in x]
+        )
         bar = p[-1] if target_bar is None else target_bar
         return cls(
             PiecewisePolynomial.CubicHermite(t, x[:, :3].T, x[:, 3:].T),
@@ -136,17 +148,23 @@ class SwingReference(LeafSystem):
         self.reference = reference
         ticket = {self.time_ticket()}
         for name, key, sl in (
-            ("q_desired", "q", slice(1, 3)), ("v_desired", "v", slice(1, 3)), ("x_desired", "x", None),
-            ("u_desired", "u", None), ("p_desired", "p", None), ("pdot_desired", "pdot", None),
+            ("q_desired", "q", slice(1, 3)),
+            ("v_desired", "v", slice(1, 3)),
+            ("x_desired", "x", None),
+            ("u_desired", "u", None),
+            ("p_desired", "p", None),
+            ("pdot_desired", "pdot", None),
             ("pddot_desired", "pddot", None),
         ):
             n = 6 if key == "x" else (2 if sl is not None or key in ("u", "p", "pdot", "pddot") else 3)
-            self.DeclareVectorOutputPort(name, BasicVector(n), self._make_calc(key, sl),
-                                         prerequisites_of_calc=ticket)
+            self.DeclareVectorOutputPort(
+                name, BasicVector(n), self._make_calc(key, sl), prerequisites_of_calc=ticket
+            )
 
     def _make_calc(self, key, sl):
         def calc(context, output):
             r = self.reference.at(context.get_time())
             value = np.concatenate([r["q"], r["v"]]) if key == "x" else r[key]
             output.SetFromVector(value if sl is None else value[sl])
+
         return calc

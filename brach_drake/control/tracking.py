@@ -32,8 +32,14 @@ from .pid import CascadedPid, CascadedPidParams
 from .reference import ReferenceTrajectories, SwingReference
 
 __all__ = [
-    "TrackingSubsystems", "add_tracking_controller", "TrackedSwingParts", "build_tracked_swing_diagram",
-    "TrackingResult", "simulate_tracked_swing", "scaled_pid_params", "DisturbanceExperiment",
+    "TrackingSubsystems",
+    "add_tracking_controller",
+    "TrackedSwingParts",
+    "build_tracked_swing_diagram",
+    "TrackingResult",
+    "simulate_tracked_swing",
+    "scaled_pid_params",
+    "DisturbanceExperiment",
     "run_disturbance_experiment",
 ]
 
@@ -54,18 +60,22 @@ class TrackingSubsystems:
         return self.pid.GetOutputPort("torque")
 
 
+_LAYOUT = {6: "x = [q1, q2, q3, v1, v2, v3]", 2: "u = [tau2, tau3]"}
+
+
 def _describe(port) -> str:
     return f"'{port.get_system().get_name()}.{port.get_name()}'"
 
 
 def _check_port(port, kind, size: int, what: str) -> None:
     if not isinstance(port, kind):
-        raise ValueError(f"add_tracking_controller: {what} must be a pydrake {kind.__name__}, got "
-                         f"{type(port).__name__}")
+        raise ValueError(
+            f"add_tracking_controller: {what} must be a pydrake {kind.__name__}, got {type(port).__name__}"
+        )
     if port.get_data_type() != PortDataType.kVectorValued or port.size() != size:
         raise ValueError(
             f"add_tracking_controller: {what} {_describe(port)} has size {port.size()}; expected a "
-            f"vector port of size {size} ({'x = [q1, q2, q3, v1, v2, v3]' if size == 6 else 'u = [tau2, tau3]'})"
+            f"vector port of size {size} ({_LAYOUT[size]})"
         )
 
 
@@ -97,24 +107,39 @@ def add_tracking_controller(
     a wrong model type, or invalid gains or alpha.
     """
     if not isinstance(builder, DiagramBuilder):
-        raise ValueError(f"add_tracking_controller: builder must be a DiagramBuilder, got {type(builder).__name__}")
+        raise ValueError(
+            f"add_tracking_controller: builder must be a DiagramBuilder, got {type(builder).__name__}"
+        )
     _check_port(plant_state_port, OutputPort, 6, "plant_state_port")
     _check_port(actuation_port, InputPort, 2, "actuation_port")
     for port, what in ((plant_state_port, "plant_state_port"), (actuation_port, "actuation_port")):
         if not _in_builder(builder, port):
-            raise ValueError(f"add_tracking_controller: {what} {_describe(port)} belongs to a system "
-                             "that is not in this builder")
+            raise ValueError(
+                f"add_tracking_controller: {what} {_describe(port)} belongs to a system "
+                "that is not in this builder"
+            )
     if builder.IsConnectedOrExported(actuation_port):
-        raise ValueError(f"add_tracking_controller: actuation_port {_describe(actuation_port)} is "
-                         "already connected or exported; the controller must be its only driver")
+        raise ValueError(
+            f"add_tracking_controller: actuation_port {_describe(actuation_port)} is "
+            "already connected or exported; the controller must be its only driver"
+        )
     if not isinstance(controller_model, SwingModel):
-        raise ValueError(f"add_tracking_controller: controller_model must be a SwingModel, got "
-                         f"{type(controller_model).__name__}")
-    if isinstance(alpha, bool) or not isinstance(alpha, (int, float)) or not math.isfinite(alpha) or alpha < 0:
+        raise ValueError(
+            f"add_tracking_controller: controller_model must be a SwingModel, got "
+            f"{type(controller_model).__name__}"
+        )
+    if (
+        isinstance(alpha, bool)
+        or not isinstance(alpha, (int, float))
+        or not math.isfinite(alpha)
+        or alpha < 0
+    ):
         raise ValueError(f"add_tracking_controller: alpha = {alpha!r} must be a finite number >= 0")
     pid_params = pid_params or CascadedPidParams()
     if not isinstance(pid_params, CascadedPidParams):
-        raise ValueError(f"add_tracking_controller: pid_params must be a CascadedPidParams, got {pid_params!r}")
+        raise ValueError(
+            f"add_tracking_controller: pid_params must be a CascadedPidParams, got {pid_params!r}"
+        )
     reference = plan if isinstance(plan, ReferenceTrajectories) else ReferenceTrajectories.from_plan(plan)
 
     ref = builder.AddNamedSystem(f"{name_prefix}reference", SwingReference(reference))
@@ -126,7 +151,9 @@ def add_tracking_controller(
         builder.Connect(ref.GetOutputPort("u_desired"), pid.GetInputPort("u_feedforward"))
     iol = gain = None
     if alpha != 0.0:
-        iol = builder.AddNamedSystem(f"{name_prefix}task_space_iol", TaskSpaceIol(controller_model, iol_params))
+        iol = builder.AddNamedSystem(
+            f"{name_prefix}task_space_iol", TaskSpaceIol(controller_model, iol_params)
+        )
         builder.Connect(plant_state_port, iol.GetInputPort("state"))
         for name in ("p_desired", "pdot_desired", "pddot_desired"):
             builder.Connect(ref.GetOutputPort(name), iol.GetInputPort(name))
@@ -156,7 +183,9 @@ def scaled_pid_params(
         return float(np.trace(SwingModel(p).mass_matrix(np.zeros(3))[1:, 1:]))
 
     inertia_ratio = shoulder_inertia(robot) / shoulder_inertia(base_robot)
-    torque_ratio = (robot.total_mass_kg * robot.arm_length_m) / (base_robot.total_mass_kg * base_robot.arm_length_m)
+    torque_ratio = (robot.total_mass_kg * robot.arm_length_m) / (
+        base_robot.total_mass_kg * base_robot.arm_length_m
+    )
     return base.scaled_for_inertia(inertia_ratio, torque_ratio)
 
 
@@ -191,7 +220,9 @@ def build_tracked_swing_diagram(
     ``controller_model`` defaults to the exact model ``SwingModel(plant_params)``.
     """
     if not isinstance(plant_params, RobotParams):
-        raise ValueError(f"build_tracked_swing_diagram: plant_params must be RobotParams, got {plant_params!r}")
+        raise ValueError(
+            f"build_tracked_swing_diagram: plant_params must be RobotParams, got {plant_params!r}"
+        )
     if not (time_step_s == 0.0 or time_step_s > 0):
         raise ValueError(f"build_tracked_swing_diagram: time_step_s = {time_step_s!r}: 0 (continuous) or > 0")
     if controller_model is None:
@@ -210,15 +241,19 @@ def build_tracked_swing_diagram(
     sensors = sensors or SensorOptions()
     state_port = add_sensor_chain(builder, plant.get_state_output_port(), sensors)
     actuation = add_actuator_delay(builder, plant.get_actuation_input_port(), sensors)
-    ctrl = add_tracking_controller(builder, state_port, actuation, controller_model, plan, alpha, pid_params,
-                                   iol_params)
+    ctrl = add_tracking_controller(
+        builder, state_port, actuation, controller_model, plan, alpha, pid_params, iol_params
+    )
     state_log = LogVectorOutput(plant.get_state_output_port(), builder, log_period_s)
     torque_log = LogVectorOutput(ctrl.pid.GetOutputPort("torque"), builder, log_period_s)
     u_config_log = LogVectorOutput(ctrl.pid.GetOutputPort("u_config"), builder, log_period_s)
-    u_task_log = None if ctrl.iol is None else LogVectorOutput(ctrl.iol.GetOutputPort("u_task"), builder,
-                                                                log_period_s)
+    u_task_log = (
+        None if ctrl.iol is None else LogVectorOutput(ctrl.iol.GetOutputPort("u_task"), builder, log_period_s)
+    )
     diagram = builder.Build()
-    return diagram, TrackedSwingParts(plant, ctrl, disturbance, state_log, torque_log, u_config_log, u_task_log)
+    return diagram, TrackedSwingParts(
+        plant, ctrl, disturbance, state_log, torque_log, u_config_log, u_task_log
+    )
 
 
 @dataclass(frozen=True)
@@ -278,9 +313,12 @@ class TrackingResult:
 
     def summary(self) -> dict:
         return {
-            "max_error_m": self.max_error_m, "final_error_m": self.final_error_m,
-            "final_error_x_m": self.final_error_x_m, "final_error_z_m": self.final_error_z_m,
-            "final_bar_distance_m": self.final_bar_distance_m, "peak_torque_nm": self.peak_torque_nm,
+            "max_error_m": self.max_error_m,
+            "final_error_m": self.final_error_m,
+            "final_error_x_m": self.final_error_x_m,
+            "final_error_z_m": self.final_error_z_m,
+            "final_bar_distance_m": self.final_bar_distance_m,
+            "peak_torque_nm": self.peak_torque_nm,
             "alpha": self.alpha,
         }
 
@@ -302,8 +340,18 @@ def simulate_tracked_swing(
 ) -> TrackingResult:
     """Build (see :func:`build_tracked_swing_diagram`) and simulate one swing from ``x0`` (default: the
     plan's initial state, at rest on the previous bar) for ``duration_s`` (default the plan's T)."""
-    diagram, parts = build_tracked_swing_diagram(plant_params, plan, controller_model, alpha, pid_params,
-                                                 iol_params, pushes, sensors, time_step_s, log_period_s)
+    diagram, parts = build_tracked_swing_diagram(
+        plant_params,
+        plan,
+        controller_model,
+        alpha,
+        pid_params,
+        iol_params,
+        pushes,
+        sensors,
+        time_step_s,
+        log_period_s,
+    )
     ctrl = parts.controller
     reference = ctrl.reference.reference
     T = reference.duration_s if duration_s is None else float(duration_s)
@@ -325,15 +373,21 @@ def simulate_tracked_swing(
         return log.FindLog(context).data().T
 
     logs = [parts.state_log, parts.torque_log, parts.u_config_log] + (
-        [] if parts.u_task_log is None else [parts.u_task_log])
+        [] if parts.u_task_log is None else [parts.u_task_log]
+    )
     t = parts.state_log.FindLog(context).sample_times()
     series = [data(log) for log in logs]
     if t[-1] < T - 1e-9:  # the log period does not divide T: add the state at T
         t = np.append(t, T)
-        sources = [parts.plant.get_state_output_port(), ctrl.pid.GetOutputPort("torque"),
-                   ctrl.pid.GetOutputPort("u_config")] + ([] if ctrl.iol is None else [ctrl.iol.GetOutputPort("u_task")])
-        series = [np.vstack([s, port.Eval(port.get_system().GetMyContextFromRoot(context))])
-                  for s, port in zip(series, sources, strict=True)]
+        sources = [
+            parts.plant.get_state_output_port(),
+            ctrl.pid.GetOutputPort("torque"),
+            ctrl.pid.GetOutputPort("u_config"),
+        ] + ([] if ctrl.iol is None else [ctrl.iol.GetOutputPort("u_task")])
+        series = [
+            np.vstack([s, port.Eval(port.get_system().GetMyContextFromRoot(context))])
+            for s, port in zip(series, sources, strict=True)
+        ]
     x, u, u_config = series[:3]
     u_task = np.zeros_like(u) if ctrl.iol is None else series[3]
     ref = reference.sample(t)
@@ -341,9 +395,18 @@ def simulate_tracked_swing(
     hand_d = ref["p"]
     pid_params = parts.controller.pid.params
     return TrackingResult(
-        t=t, x=x, u=u, u_config=u_config, u_task=u_task,
-        x_desired=np.hstack([ref["q"], ref["v"]]), hand=hand, hand_desired=hand_d, hand_error=hand_d - hand,
-        target_bar=reference.target_bar, alpha=parts.controller.alpha, torque_limit_nm=pid_params.tau_max,
+        t=t,
+        x=x,
+        u=u,
+        u_config=u_config,
+        u_task=u_task,
+        x_desired=np.hstack([ref["q"], ref["v"]]),
+        hand=hand,
+        hand_desired=hand_d,
+        hand_error=hand_d - hand,
+        target_bar=reference.target_bar,
+        alpha=parts.controller.alpha,
+        torque_limit_nm=pid_params.tau_max,
         wall_time_s=wall,
     )
 
@@ -373,8 +436,14 @@ class DisturbanceExperiment:
 
         robot = self.robot or DISTURBANCE_ROBOT
         return DisturbanceExperiment(
-            robot, DISTURBANCE_SPACING_M if self.spacing_m is None else self.spacing_m, self.force_n,
-            self.start_s, self.end_s, self.alpha, self.pid_params or scaled_pid_params(robot), self.iol_params,
+            robot,
+            DISTURBANCE_SPACING_M if self.spacing_m is None else self.spacing_m,
+            self.force_n,
+            self.start_s,
+            self.end_s,
+            self.alpha,
+            self.pid_params or scaled_pid_params(robot),
+            self.iol_params,
             self.time_step_s,
         )
 
@@ -394,8 +463,9 @@ def run_disturbance_experiment(experiment: DisturbanceExperiment | None = None, 
         from ..planning import plan_swing
 
         plan = plan_swing(exp.robot, exp.spacing_m)
-    common = dict(pid_params=exp.pid_params, iol_params=exp.iol_params, pushes=exp.pushes,
-                  time_step_s=exp.time_step_s)
+    common = dict(
+        pid_params=exp.pid_params, iol_params=exp.iol_params, pushes=exp.pushes, time_step_s=exp.time_step_s
+    )
     return {
         "config_only": simulate_tracked_swing(exp.robot, plan, alpha=0.0, **common),
         "config_plus_task": simulate_tracked_swing(exp.robot, plan, alpha=exp.alpha, **common),

@@ -242,8 +242,15 @@ class FirmwareBridge(LeafSystem):
         )
 
 
-def add_firmware_in_the_loop(builder, state_port, actuation_port, sil: SilFirmware, params: RobotParams = PAPER_ROBOT,
-                             holding_hand: int = Hand.LEFT, interface_period_s: float | None = None):
+def add_firmware_in_the_loop(
+    builder,
+    state_port,
+    actuation_port,
+    sil: SilFirmware,
+    params: RobotParams = PAPER_ROBOT,
+    holding_hand: int = Hand.LEFT,
+    interface_period_s: float | None = None,
+):
     """Wire a :class:`FirmwareBridge` between a swing plant's ``state_port`` (6) and ``actuation_port`` (2)
     inside ``builder``, and a :class:`~brach_drake.hardware.interface.HardwareInterface` on the firmware's
     pty. Returns (bridge, hardware_interface); the interface's ``command`` input is left for a session."""

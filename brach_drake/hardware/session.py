@@ -112,9 +112,11 @@ class HardwareSession:
         simulator: the Drake Simulator of the diagram that contains ``hw``.
         hw: the HardwareInterface.
         max_wait_s: default time limit of a blocking call (simulated/context time).
+        on_step: optional ``callable(session)`` run after every advance of the simulator (a live plot, or
+            a test rig that holds the plant while the robot hangs from two bars).
     """
 
-    def __init__(self, simulator, hw: HardwareInterface, max_wait_s: float = 10.0):
+    def __init__(self, simulator, hw: HardwareInterface, max_wait_s: float = 10.0, on_step=None):
         self.simulator = simulator
         self.hw = hw
         self.max_wait_s = max_wait_s
@@ -126,6 +128,7 @@ class HardwareSession:
         self.arrivals: list[float] = []
         """context time at which each logged telemetry frame was read"""
         self._batch_seen = 0
+        self.on_step = on_step
         hw.GetInputPort("command").FixValue(self._ctx, self._queue)
 
     # -- plumbing --------------------------------------------------------------------------------
@@ -148,6 +151,8 @@ class HardwareSession:
                 self._batch_seen = s.batch_id
                 self.log.extend(s.telemetry_batch)
                 self.arrivals.extend([self.time] * len(s.telemetry_batch))
+            if self.on_step is not None:
+                self.on_step(self)
 
     def run_for(self, seconds: float) -> None:
         self.step(seconds)
