@@ -241,30 +241,41 @@ def solve_ours(problem: SwingProblem, dynamics) -> IlqrResult:
     return solve_ilqr(dynamics, problem.cost, problem.x0, np.zeros((N, 2)), problem.ilqr_options)
 
 
-def bench_ilqr(problem: SwingProblem, derivatives: str, repeats: int) -> tuple[dict, IlqrResult]:
-    t0 = time.perf_counter()
-    dynamics = EulerSwingDynamics(problem.params, problem.dt_s, derivatives)
-    build_s = time.perf_counter() - t0
-    runs, result = [], None
+def bench_ilqr(cases: list[tuple[SwingProblem, str]], repeats: int) -> list[tuple[dict, IlqrResult]]:
+    """Time solve_ilqr on each (problem, derivatives) case, round-robin (one run of each case per round),
+    so that a burst of load from other work hits all cases alike. Returns (row, last result) per case."""
+    built = []
+    for problem, derivatives in cases:
+        t0 = time.perf_counter()
+        dynamics = EulerSwingDynamics(problem.params, problem.dt_s, derivatives)
+        built.append((dynamics, time.perf_counter() - t0))
+    runs: list[list[dict]] = [[] for _ in cases]
+    results: list[IlqrResult | None] = [None] * len(cases)
     for _ in range(repeats):
-        result = solve_ours(problem, dynamics)
-        runs.append(_ilqr_record(result))
-    out = _summarize(runs)
-    out.update(problem=problem.name, duration_s=problem.duration_s, num_steps=problem.num_steps,
-               derivatives=derivatives, build_s=build_s)
-    return out, result
+        for j, (problem, _) in enumerate(cases):
+            results[j] = solve_ours(problem, built[j][0])
+            runs[j].append(_ilqr_record(results[j]))
+    out = []
+    for (problem, derivatives), (_, build_s), case_runs, result in zip(cases, built, runs, results,
+                                                                       strict=True):
+        row = _summarize(case_runs)
+        row.update(problem=problem.name, duration_s=problem.duration_s, num_steps=problem.num_steps,
+                   derivatives=derivatives, build_s=build_s)
+        out.append((row, result))
+    return out
 
 
 def bench_plan_swing(duration_s: float | None, repeats: int) -> dict:
-    """plan_swing end to end (it compiles the symbolic dynamics on every call)."""
-    walls, plan = [], None
+    """plan_swing end to end (it compiles the symbolic dynamics on every call) and its solve time."""
+    walls, solves, plan = [], [], None
     for _ in range(repeats):
         t0 = time.perf_counter()
         plan = plan_swing(PAPER_ROBOT, SPACING_M, duration_s=duration_s)
         walls.append(time.perf_counter() - t0)
-    return {"median_s": _median(walls), "min_s": min(walls), "runs": repeats, "solve_s": plan.solve_time_s,
-            "iterations": plan.iterations, "cost": plan.final_cost, "converged": plan.converged,
-            "duration_s": plan.duration_s}
+        solves.append(plan.solve_time_s)
+    return {"median_s": _median(walls), "min_s": min(walls), "runs": repeats,
+            "solve_median_s": _median(solves), "iterations": plan.iterations, "cost": plan.final_cost,
+            "converged": plan.converged, "duration_s": plan.duration_s}
 
 
 # ----------------------------------------------------------------------------------------------------------
@@ -571,18 +582,18 @@ def run(quick: bool, out: Path, time_limit_s: float) -> dict:
 
     problems = [paper_problem(PAPER_SWING_TIME_S, name="T=0.66s"), paper_problem(None, name="T=2Tff")]
     ours: dict[str, IlqrResult] = {}
-    for problem in problems:
-        for derivatives in ("symbolic", "autodiff"):
-            n_runs = repeats if derivatives == "symbolic" else repeats_slow
-            row, result = bench_ilqr(problem, derivatives, n_runs)
+    for derivatives, n_runs in (("symbolic", repeats), ("autodiff", repeats_slow)):
+        for row, result in bench_ilqr([(problem, derivatives) for problem in problems], n_runs):
             results["ilqr"].append(row)
             if derivatives == "symbolic":
-                ours[problem.name] = result
+                ours[row["problem"]] = result
             per_it = row["per_iteration_ms"]
-            _progress(f"[ilqr] {problem.name} (T = {problem.duration_s:.3f} s) N={problem.num_steps} "
+            _progress(f"[ilqr] {row['problem']} (T = {row['duration_s']:.3f} s) N={row['num_steps']} "
                       f"{derivatives}: median {row['median_s']:.3f} s over {row['runs']}, "
                       f"{row['iterations']} it, J = {row['cost']:.6f}, per it lin/bwd/fwd "
                       f"{per_it['linearize']:.1f}/{per_it['backward']:.1f}/{per_it['forward']:.1f} ms")
+    results["ilqr"].sort(key=lambda r: (r["problem"] != "T=0.66s", r["derivatives"]))
+    for problem in problems:
         duration = PAPER_SWING_TIME_S if problem.name == "T=0.66s" else None
         row = bench_plan_swing(duration, repeats_slow)
         row["problem"] = problem.name
@@ -591,27 +602,31 @@ def run(quick: bool, out: Path, time_limit_s: float) -> dict:
             row["cost"], float(ours[problem.name].cost_history[-1])) < 1e-12
         results["checks"][f"plan_swing_matches_problem[{problem.name}]"] = bool(same)
         _progress(f"[plan_swing] {problem.name}: median {row['median_s']:.3f} s end to end (solve "
-                  f"{row['solve_s']:.3f} s), same problem as above: {same}")
+                  f"{row['solve_median_s']:.3f} s), same problem as above: {same}")
 
-    # Scaling with N (T = 0.66 s, symbolic derivatives).
-    scaling = []
-    for N in SCALING_STEPS:
-        problem = paper_problem(PAPER_SWING_TIME_S, num_steps=N, name=f"T=0.66s,N={N}")
-        row, _ = bench_ilqr(problem, "symbolic", repeats)
-        scaling.append(row)
-        _progress(f"[scaling] N={N}: median {row['median_s']:.3f} s, {row['iterations']} it, "
+    # Scaling with N (T = 0.66 s, symbolic derivatives), the four N round-robin.
+    cases = [(paper_problem(PAPER_SWING_TIME_S, num_steps=N, name=f"T=0.66s,N={N}"), "symbolic")
+             for N in SCALING_STEPS]
+    scaling = [row for row, _ in bench_ilqr(cases, repeats)]
+    for row in scaling:
+        _progress(f"[scaling] N={row['num_steps']}: median {row['median_s']:.3f} s, {row['iterations']} it, "
                   f"{row['per_iteration_ms']['total']:.1f} ms/it, J = {row['cost']:.6f}")
     Ns = [r["num_steps"] for r in scaling]
     results["scaling"] = {
         "problem": "T=0.66s", "derivatives": "symbolic", "num_steps": Ns,
-        "median_s": [r["median_s"] for r in scaling], "iterations": [r["iterations"] for r in scaling],
+        "median_s": [r["median_s"] for r in scaling], "min_s": [r["min_s"] for r in scaling],
+        "iterations": [r["iterations"] for r in scaling],
         "per_iteration_ms": [r["per_iteration_ms"]["total"] for r in scaling],
         "cost": [r["cost"] for r in scaling],
         "exponent_solve_time": fit_exponent(Ns, [r["median_s"] for r in scaling]),
         "exponent_time_per_iteration": fit_exponent(Ns, [r["per_iteration_ms"]["total"] for r in scaling]),
+        "exponent_time_per_iteration_from_min": fit_exponent(
+            Ns, [r["min_s"] / max(r["iterations"], 1) for r in scaling]),
     }
-    _progress(f"[scaling] fitted exponent: solve time ~ N^{results['scaling']['exponent_solve_time']:.2f}, "
-              f"time per iteration ~ N^{results['scaling']['exponent_time_per_iteration']:.2f}")
+    sc = results["scaling"]
+    _progress(f"[scaling] fitted exponent: solve time ~ N^{sc['exponent_solve_time']:.2f}, time per "
+              f"iteration ~ N^{sc['exponent_time_per_iteration']:.2f} (from the fastest runs: "
+              f"N^{sc['exponent_time_per_iteration_from_min']:.2f})")
 
     # Peers.
     for problem in problems:
@@ -751,8 +766,9 @@ def print_table(results: dict) -> None:
     for N, it, t, pi, J in zip(sc["num_steps"], sc["iterations"], sc["median_s"], sc["per_iteration_ms"],
                                sc["cost"], strict=True):
         lines.append(f"| {N} | {it} | {t:.3f} s | {pi:.1f} ms | {J:.6f} |")
-    lines.append(f"\nsolve time ~ N^{sc['exponent_solve_time']:.2f}, "
-                 f"time per iteration ~ N^{sc['exponent_time_per_iteration']:.2f}")
+    lines.append(f"\nsolve time ~ N^{sc['exponent_solve_time']:.2f}, time per iteration ~ "
+                 f"N^{sc['exponent_time_per_iteration']:.2f} (fastest runs: "
+                 f"N^{sc['exponent_time_per_iteration_from_min']:.2f})")
     print("\n".join(lines))
 
 
