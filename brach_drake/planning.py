@@ -70,18 +70,26 @@ class PlanOptions:
 
     def __post_init__(self) -> None:
         if self.duration_s is not None and not (np.isfinite(self.duration_s) and self.duration_s > 0):
-            raise ValueError(f"PlanOptions.duration_s = {self.duration_s!r}: must be > 0 s, or None for 2 T_freefall")
+            raise ValueError(
+                f"PlanOptions.duration_s = {self.duration_s!r}: must be > 0 s, or None for 2 T_freefall"
+            )
         if not isinstance(self.num_steps, (int, np.integer)) or self.num_steps < 2:
             raise ValueError(f"PlanOptions.num_steps = {self.num_steps!r}: must be an integer >= 2")
         for name in ("velocity_weight", "terminal_position_weight", "terminal_velocity_weight"):
             if not (np.isfinite(getattr(self, name)) and getattr(self, name) >= 0):
                 raise ValueError(f"PlanOptions.{name} = {getattr(self, name)!r}: must be finite and >= 0")
         if not (np.isfinite(self.torque_weight) and self.torque_weight > 0):
-            raise ValueError(f"PlanOptions.torque_weight = {self.torque_weight!r}: must be > 0 (R positive definite)")
+            raise ValueError(
+                f"PlanOptions.torque_weight = {self.torque_weight!r}: must be > 0 (R positive definite)"
+            )
         if self.torque_limit_nm is not None and not (self.torque_limit_nm > 0):
-            raise ValueError(f"PlanOptions.torque_limit_nm = {self.torque_limit_nm!r}: must be > 0 N m, or None")
+            raise ValueError(
+                f"PlanOptions.torque_limit_nm = {self.torque_limit_nm!r}: must be > 0 N m, or None"
+            )
         if self.derivatives not in ("symbolic", "autodiff"):
-            raise ValueError(f"PlanOptions.derivatives = {self.derivatives!r}: allowed 'symbolic' or 'autodiff'")
+            raise ValueError(
+                f"PlanOptions.derivatives = {self.derivatives!r}: allowed 'symbolic' or 'autodiff'"
+            )
 
     @staticmethod
     def from_kwargs(**options) -> PlanOptions:
@@ -102,13 +110,17 @@ class EulerSwingDynamics:
     n = 6
     m = 2
 
-    def __init__(self, params: RobotParams, dt_s: float, derivatives: str = "symbolic",
-                 model: SwingModel | None = None):
+    def __init__(
+        self, params: RobotParams, dt_s: float, derivatives: str = "symbolic", model: SwingModel | None = None
+    ):
         self.dt = float(dt_s)
         self.derivatives = derivatives
         self.symbolic = SymbolicSwingDynamics(params)
-        self.model = model if derivatives == "autodiff" and model is not None else (
-            SwingModel(params) if derivatives == "autodiff" else None)
+        self.model = (
+            model
+            if derivatives == "autodiff" and model is not None
+            else (SwingModel(params) if derivatives == "autodiff" else None)
+        )
 
     def step(self, x: np.ndarray, u: np.ndarray, i: int = 0) -> np.ndarray:
         """One Euler step for each row of x (B, 6), u (B, 2). A diverging trial rollout may overflow to
@@ -137,7 +149,7 @@ class EulerSwingDynamics:
         if self.derivatives == "symbolic":
             _, fx, fu = self.symbolic.jacobians(x, u)
         else:
-            pairs = [self.model.dynamics_jacobians(xi, ui) for xi, ui in zip(x, u)]
+            pairs = [self.model.dynamics_jacobians(xi, ui) for xi, ui in zip(x, u, strict=True)]
             fx = np.array([p[0] for p in pairs])
             fu = np.array([p[1] for p in pairs])
         return np.eye(6) + self.dt * fx, self.dt * fu
@@ -195,7 +207,7 @@ class SwingPlan:
         """qdd at every knot (N+1, 3) along the plan (the last knot repeats the last torque)."""
         dyn = SymbolicSwingDynamics(self.params)
         u_ext = np.vstack([self.u, self.u[-1:]])
-        return np.array([dyn.accelerations(x[:3], x[3:], u) for x, u in zip(self.x, u_ext)])
+        return np.array([dyn.accelerations(x[:3], x[3:], u) for x, u in zip(self.x, u_ext, strict=True)])
 
     # -- references for the controllers (the forward pass of u* through the model) -------------
     def q_desired(self) -> PiecewisePolynomial:
@@ -264,7 +276,9 @@ class SwingPlan:
         npz, js = base.with_suffix(".npz"), base.with_suffix(".json")
         for p in (npz, js):
             if not p.is_file():
-                raise ValueError(f"SwingPlan.load: {p} does not exist (a plan is saved as <name>.npz + <name>.json)")
+                raise ValueError(
+                    f"SwingPlan.load: {p} does not exist (a plan is saved as <name>.npz + <name>.json)"
+                )
         try:
             meta = json.loads(js.read_text())
             if meta.get("format") != "brach_drake.SwingPlan/1":
@@ -327,7 +341,11 @@ def plan_swing(
     opts = PlanOptions.from_kwargs(**options)
     q0, qT = swing_configurations(params, spacing, height, previous_bar)
     prev = tuple(float(c) for c in (previous_bar if previous_bar is not None else (-spacing, -height)))
-    T = opts.duration_s if opts.duration_s is not None else 2.0 * free_fall_time(params, spacing, height, prev)
+    T = (
+        opts.duration_s
+        if opts.duration_s is not None
+        else 2.0 * free_fall_time(params, spacing, height, prev)
+    )
     N = int(opts.num_steps)
     dt = T / N
     dynamics = EulerSwingDynamics(params, dt, opts.derivatives)
@@ -344,8 +362,14 @@ def plan_swing(
     result: IlqrResult = solve_ilqr(dynamics, cost, x0, np.zeros((N, 2)), ilqr_options, callback)
     logger.info(
         "plan_swing: spacing %.3f m, height %.3f m, T %.3f s: J %.4g -> %.4g in %d iterations (%s), %.2f s",
-        spacing, height, T, result.cost_history[0], result.cost_history[-1], result.iterations,
-        result.reason, result.wall_time_s,
+        spacing,
+        height,
+        T,
+        result.cost_history[0],
+        result.cost_history[-1],
+        result.iterations,
+        result.reason,
+        result.wall_time_s,
     )
     L = params.arm_length_m
     shoulder = L * np.stack([np.sin(result.x[:, 0]), -np.cos(result.x[:, 0])], axis=1)

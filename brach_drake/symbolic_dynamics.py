@@ -18,9 +18,15 @@ from .model import B_ACTUATION, make_swing_plant
 from .params import RobotParams
 
 _UNARY = {
-    sym.ExpressionKind.Sin: "sin", sym.ExpressionKind.Cos: "cos", sym.ExpressionKind.Tan: "tan",
-    sym.ExpressionKind.Sqrt: "sqrt", sym.ExpressionKind.Exp: "exp", sym.ExpressionKind.Log: "log",
-    sym.ExpressionKind.Abs: "abs", sym.ExpressionKind.Asin: "asin", sym.ExpressionKind.Acos: "acos",
+    sym.ExpressionKind.Sin: "sin",
+    sym.ExpressionKind.Cos: "cos",
+    sym.ExpressionKind.Tan: "tan",
+    sym.ExpressionKind.Sqrt: "sqrt",
+    sym.ExpressionKind.Exp: "exp",
+    sym.ExpressionKind.Log: "log",
+    sym.ExpressionKind.Abs: "abs",
+    sym.ExpressionKind.Asin: "asin",
+    sym.ExpressionKind.Acos: "acos",
     sym.ExpressionKind.Atan: "atan",
 }
 
@@ -67,7 +73,11 @@ class _CodeWriter:
 
 
 def _compile(name: str, args: list[str], writer: _CodeWriter, outputs: list[str], namespace: dict):
-    src = f"def {name}({', '.join(args)}):\n" + "\n".join(writer.lines) + f"\n    return ({', '.join(outputs)},)\n"
+    src = (
+        f"def {name}({', '.join(args)}):\n"
+        + "\n".join(writer.lines)
+        + f"\n    return ({', '.join(outputs)},)\n"
+    )
     scope = dict(namespace)
     exec(compile(src, f"<brach_drake.symbolic_dynamics.{name}>", "exec"), scope)  # noqa: S102
     return scope[name], src
@@ -142,7 +152,7 @@ class SymbolicSwingDynamics:
         vals = [np.broadcast_to(np.asarray(a, float), (n,)) for a in vals]
         M = _sym3(vals[0:6], n)
         h = np.stack(vals[6:9], axis=-1)
-        dM = np.stack([_sym3(vals[9 + 6 * k: 15 + 6 * k], n) for k in range(3)], axis=1)  # (n, k, 3, 3)
+        dM = np.stack([_sym3(vals[9 + 6 * k : 15 + 6 * k], n) for k in range(3)], axis=1)  # (n, k, 3, 3)
         dh_dq = np.stack(vals[27:36], axis=-1).reshape(n, 3, 3)
         dh_dv = np.stack(vals[36:45], axis=-1).reshape(n, 3, 3)
         Minv = np.linalg.inv(M)
@@ -161,7 +171,7 @@ class SymbolicSwingDynamics:
 
 def _sym3(upper: list[np.ndarray], n: int) -> np.ndarray:
     out = np.empty((n, 3, 3))
-    for (i, j), a in zip(_UPPER, upper):
+    for (i, j), a in zip(_UPPER, upper, strict=True):
         out[:, i, j] = a
         out[:, j, i] = a
     return out

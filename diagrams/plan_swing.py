@@ -1,6 +1,6 @@
 """Plan one swing of the paper's robot with iLQR and plot it.
 
-    python diagrams/plan_swing.py --spacing 0.4 [--height 0] [--duration 0.66] [--torque-limit 1.2] [--json]
+python diagrams/plan_swing.py --spacing 0.4 [--height 0] [--duration 0.66] [--torque-limit 1.2] [--json]
 """
 
 from __future__ import annotations
@@ -21,7 +21,9 @@ from brach_drake.plotting import plot_plan
 def main(argv=None) -> dict:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--spacing", type=float, default=0.4, help="distance to the next bar [m]")
-    ap.add_argument("--height", type=float, default=0.0, help="height of the next bar above the holding bar [m]")
+    ap.add_argument(
+        "--height", type=float, default=0.0, help="height of the next bar above the holding bar [m]"
+    )
     ap.add_argument("--duration", type=float, default=None, help="swing time T [s] (default 2 T_freefall)")
     ap.add_argument("--torque-limit", type=float, default=None, help="shoulder torque limit [N m]")
     ap.add_argument("--terminal-velocity-weight", type=float, default=1e-5)
@@ -31,7 +33,11 @@ def main(argv=None) -> dict:
     if not args.json:
         logging.basicConfig(level=logging.INFO, format="%(message)s")
     plan = plan_swing(
-        PAPER_ROBOT, args.spacing, args.height, duration_s=args.duration, torque_limit_nm=args.torque_limit,
+        PAPER_ROBOT,
+        args.spacing,
+        args.height,
+        duration_s=args.duration,
+        torque_limit_nm=args.torque_limit,
         terminal_velocity_weight=args.terminal_velocity_weight,
     )
     args.out.mkdir(parents=True, exist_ok=True)

@@ -29,12 +29,16 @@ def test_autodiff_jacobians_of_discrete_dynamics_match_central_differences():
         for j in range(6):
             e = np.zeros(6)
             e[j] = h
-            fd = (dyn.step(x[i:i + 1] + e, u[i:i + 1])[0] - dyn.step(x[i:i + 1] - e, u[i:i + 1])[0]) / (2 * h)
+            fd = (
+                dyn.step(x[i : i + 1] + e, u[i : i + 1])[0] - dyn.step(x[i : i + 1] - e, u[i : i + 1])[0]
+            ) / (2 * h)
             np.testing.assert_allclose(A[i, :, j], fd, atol=1e-7)
         for j in range(2):
             e = np.zeros(2)
             e[j] = h
-            fd = (dyn.step(x[i:i + 1], u[i:i + 1] + e)[0] - dyn.step(x[i:i + 1], u[i:i + 1] - e)[0]) / (2 * h)
+            fd = (
+                dyn.step(x[i : i + 1], u[i : i + 1] + e)[0] - dyn.step(x[i : i + 1], u[i : i + 1] - e)[0]
+            ) / (2 * h)
             np.testing.assert_allclose(B[i, :, j], fd, atol=1e-7)
 
 
@@ -48,7 +52,9 @@ def test_compiled_symbolic_path_equals_autodiff_path():
     model = SwingModel(PAPER_ROBOT)
     stepped = dyn.step(x, u)
     for i in range(len(x)):
-        np.testing.assert_allclose(stepped[i], x[i] + 0.002 * model.dynamics(x[i], u[i]), rtol=1e-12, atol=1e-12)
+        np.testing.assert_allclose(
+            stepped[i], x[i] + 0.002 * model.dynamics(x[i], u[i]), rtol=1e-12, atol=1e-12
+        )
 
 
 def test_paper_problem_reaches_the_next_bar(paper_plan):
@@ -132,27 +138,33 @@ def test_save_load_round_trip(paper_plan, tmp_path):
         SwingPlan.load(tmp_path / "nothing")
 
 
-@pytest.mark.parametrize("spacing, height, match", [
-    (0.62, 0.0, "Reachable distances"),
-    (0.7, 0.0, "Reachable distances"),
-    (0.03, 0.0, "Reachable distances"),
-    (float("nan"), 0.0, "spacing"),
-    (-0.3, 0.0, "spacing"),
-    (0.4, 0.5, "Reachable distances"),
-])
+@pytest.mark.parametrize(
+    "spacing, height, match",
+    [
+        (0.62, 0.0, "Reachable distances"),
+        (0.7, 0.0, "Reachable distances"),
+        (0.03, 0.0, "Reachable distances"),
+        (float("nan"), 0.0, "spacing"),
+        (-0.3, 0.0, "spacing"),
+        (0.4, 0.5, "Reachable distances"),
+    ],
+)
 def test_unreachable_bars_are_rejected(spacing, height, match):
     with pytest.raises(ValueError, match=match):
         plan_swing(PAPER_ROBOT, spacing, height)
 
 
-@pytest.mark.parametrize("options, match", [
-    ({"duration_s": -1.0}, "duration_s"),
-    ({"num_steps": 1}, "num_steps"),
-    ({"torque_weight": 0.0}, "torque_weight"),
-    ({"torque_limit_nm": -1.2}, "torque_limit_nm"),
-    ({"derivatives": "finite_differences"}, "derivatives"),
-    ({"horizon": 3}, "unknown plan option"),
-])
+@pytest.mark.parametrize(
+    "options, match",
+    [
+        ({"duration_s": -1.0}, "duration_s"),
+        ({"num_steps": 1}, "num_steps"),
+        ({"torque_weight": 0.0}, "torque_weight"),
+        ({"torque_limit_nm": -1.2}, "torque_limit_nm"),
+        ({"derivatives": "finite_differences"}, "derivatives"),
+        ({"horizon": 3}, "unknown plan option"),
+    ],
+)
 def test_invalid_options_are_rejected(options, match):
     with pytest.raises(ValueError, match=match):
         plan_swing(PAPER_ROBOT, 0.4, **options)
