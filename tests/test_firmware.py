@@ -64,7 +64,7 @@ class Robot(ctypes.Structure):
 
 
 class IolParams(ctypes.Structure):
-    _fields_ = [(n, ctypes.c_float) for n in ("kp", "kd", "lambda_")]
+    _fields_ = [(n, ctypes.c_float) for n in ("kp", "kd", "sv_ratio")]
 
 
 def _f(a) -> ctypes.Array:
@@ -174,12 +174,12 @@ def test_firmware_dynamics_equal_drake(lib):
 
 
 def test_firmware_iol_term_linearises_the_hand_error(lib):
-    """u_task of the MCU makes yddot = nu on the Drake model (away from singular A, lambda = 1e-3)."""
+    """u_task of the MCU makes yddot = nu on the Drake model (away from singular A: no damping)."""
     model = SwingModel(PAPER_ROBOT)
     robot, iol = Robot(), IolParams()
     lib.bd_robot_default(ctypes.byref(robot))
     lib.bd_iol_default_params(ctypes.byref(iol))
-    assert (iol.kp, iol.kd) == pytest.approx((100.0, 20.0)) and iol.lambda_ == pytest.approx(1e-3)
+    assert (iol.kp, iol.kd) == pytest.approx((100.0, 20.0)) and iol.sv_ratio == pytest.approx(0.1)
     q = np.float32([-0.5, 0.2, -4.4]).astype(float)
     v = np.float32([1.5, -0.5, 2.0]).astype(float)
     p_d, pdot_d, pddot_d = np.array([0.1, -0.3]), np.array([0.4, 0.2]), np.array([1.0, -2.0])
@@ -197,3 +197,32 @@ def test_firmware_iol_term_linearises_the_hand_error(lib):
     ydot = pdot_d - J @ v
     yddot = pddot_d - J @ qdd - model.hand_jacobian_dot_times_v(q, v)
     np.testing.assert_allclose(yddot, -100.0 * y - 20.0 * ydot, rtol=1e-3, atol=1e-3)
+
+
+def test_firmware_iol_term_equals_the_python_law_near_singular_configurations(lib):
+    """The MCU's u_task equals brach_drake.control.iol.iol_law, also where the damping rule is active."""
+    from brach_drake.control.iol import IolParams as PyIolParams
+    from brach_drake.control.iol import iol_law
+    from brach_drake.planning import plan_swing
+
+    model = SwingModel(PAPER_ROBOT)
+    robot, iol = Robot(), IolParams()
+    lib.bd_robot_default(ctypes.byref(robot))
+    lib.bd_iol_default_params(ctypes.byref(iol))
+    params = PyIolParams(kp=iol.kp, kd=iol.kd, singular_value_ratio=iol.sv_ratio)
+    plan = plan_swing(PAPER_ROBOT, 0.4)
+    rng = np.random.default_rng(5)
+    damped = 0
+    for k in range(0, len(plan.t), 15):
+        x = plan.x[k].astype(np.float32).astype(float)
+        p_d, pdot_d, pddot_d = rng.normal(0, 0.3, 2), rng.normal(0, 0.5, 2), rng.normal(0, 2.0, 2)
+        ref = iol_law(model, params, x, p_d, pdot_d, pddot_d)
+        damped += ref.damping > 0
+        u = (ctypes.c_float * 2)()
+        status = lib.bd_iol_task(
+            ctypes.byref(robot), ctypes.byref(iol), _f(x[:3]), _f(x[3:]), _f(p_d), _f(pdot_d), _f(pddot_d), u
+        )
+        assert status == 0
+        scale = max(1.0, np.abs(ref.u_task).max())
+        np.testing.assert_allclose(_np(u, 2), ref.u_task, atol=2e-3 * scale, err_msg=f"knot {k}")
+    assert damped >= 2  # the swing passes configurations where the damping rule is engaged

@@ -141,7 +141,7 @@ void bd_iol_default_params(bd_iol_params_t *p)
 {
     p->kp = (float)BD_IOL_KP;
     p->kd = (float)BD_IOL_KD;
-    p->lambda = (float)BD_IOL_LAMBDA;
+    p->sv_ratio = (float)BD_IOL_SV_RATIO;
 }
 
 static int inv3(float M[3][3], float Mi[3][3])
@@ -187,11 +187,17 @@ int bd_iol_task(const bd_robot_t *r, const bd_iol_params_t *p, const float q[3],
         float jmcg = JMi[i][0] * (C[0] + G[0]) + JMi[i][1] * (C[1] + G[1]) + JMi[i][2] * (C[2] + G[2]);
         rhs[i] = nu - pddot_d[i] - jmcg + jd[i];
     }
-    /* damped pseudo-inverse A^T (A A^T + lambda^2 I)^-1 */
-    float l2 = p->lambda * p->lambda;
-    float S00 = A[0][0] * A[0][0] + A[0][1] * A[0][1] + l2;
+    /* damped pseudo-inverse A^T (A A^T + lambda^2 I)^-1, lambda^2 = max(0, (r s_max)^2 - s_min^2);
+     * the squared singular values of A are the eigenvalues of A A^T */
+    float P00 = A[0][0] * A[0][0] + A[0][1] * A[0][1];
     float S01 = A[0][0] * A[1][0] + A[0][1] * A[1][1];
-    float S11 = A[1][0] * A[1][0] + A[1][1] * A[1][1] + l2;
+    float P11 = A[1][0] * A[1][0] + A[1][1] * A[1][1];
+    float half_tr = 0.5f * (P00 + P11);
+    float disc = sqrtf(fmaxf(0.0f, 0.25f * (P00 - P11) * (P00 - P11) + S01 * S01));
+    float e_max = half_tr + disc, e_min = fmaxf(0.0f, half_tr - disc);
+    float l2 = fmaxf(0.0f, p->sv_ratio * p->sv_ratio * e_max - e_min);
+    float S00 = P00 + l2;
+    float S11 = P11 + l2;
     float det = S00 * S11 - S01 * S01;
     if (!(fabsf(det) > 1e-20f)) return -1;
     float w0 = (S11 * rhs[0] - S01 * rhs[1]) / det;

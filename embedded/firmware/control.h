@@ -33,7 +33,7 @@ void bd_jacobian(const bd_robot_t *r, const float q[3], float J[2][3]); /* dp/dq
 void bd_jdot_qdot(const bd_robot_t *r, const float q[3], const float v[3], float out[2]);
 
 typedef struct {
-    float kp, kd, lambda;
+    float kp, kd, sv_ratio;
 } bd_iol_params_t;
 
 void bd_iol_default_params(bd_iol_params_t *p);

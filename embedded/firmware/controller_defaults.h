@@ -35,6 +35,8 @@
 #define BD_IOL_ALPHA 0.0
 #define BD_IOL_KP 100.0
 #define BD_IOL_KD 20.0
-#define BD_IOL_LAMBDA 0.001
+/* damped inverse A^T (A A^T + lambda^2 I)^-1 of A = -J M^-1 B with
+ * lambda^2 = max(0, (r sigma_max)^2 - sigma_min^2): undamped while cond(A) <= 1/r (the Python IolParams rule) */
+#define BD_IOL_SV_RATIO 0.1
 
 #endif

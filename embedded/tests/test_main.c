@@ -347,7 +347,7 @@ static void test_iol(void)
     bd_iol_params_t ip;
     bd_robot_default(&r);
     bd_iol_default_params(&ip);
-    ip.lambda = 0.0f;
+    ip.sv_ratio = 0.0f;
     float q[3] = {-0.7f, 0.1f, -4.9f}, v[3] = {1.2f, 0.5f, -1.0f};
     float pd[2] = {0.1f, -0.2f}, pdd[2] = {0.3f, 0.1f}, pddd[2] = {1.0f, -2.0f}, u[2], qdd[3];
     CHECK(bd_iol_task(&r, &ip, q, v, pd, pdd, pddd, u) == 0, "iol ok");
