@@ -10,15 +10,19 @@ T = 2 T_freefall (the paper's rule). Measured, in one run:
 * Drake's ``DirectTranscription`` of the continuous plant with a fixed time step (Drake's constraint is
   then x_{i+1} = x_i + dt f(x_i, u_i): our Euler step, checked below), same cost, x0 fixed, solved by
   SNOPT and IPOPT from the zero-torque rollout and from our iLQR solution (the second measures the optimum);
-* Crocoddyl's FDDP (optional ``bench`` extra) on a Pinocchio model of the same chain. Its
-  ``IntegratedActionModelEuler`` is semi-implicit (v+ = v + dt a, q+ = q + dt v+), so it solves a
-  slightly different problem; we compare with it as it is, and run our iLQR on that same semi-implicit
-  problem too (``SemiImplicitEulerSwingDynamics``) for a like-for-like time and cost.
+* Crocoddyl's FDDP (optional ``bench`` extra) on a Pinocchio model of the same chain, after checking its
+  dynamics, rollout and cost against ours. Its ``IntegratedActionModelEuler`` is semi-implicit
+  (v+ = v + dt a, q+ = q + dt v+), so it solves a slightly different problem; we compare with it as it is,
+  and also run our iLQR on that same semi-implicit problem (``SemiImplicitEulerSwingDynamics``) for a
+  like-for-like time and cost;
+* the faster forward step proposed for the library (``FloatStepEulerSwingDynamics``), side by side.
 
-The machine has 2 cores shared with other work: every time is a median of repeated runs (ours and
-Crocoddyl's interleaved, so that both see the same load); the load average is recorded in the results.
+The machine has 2 cores shared with other work, so timings are noisy: every time is a median of repeated
+runs, taken round-robin over the cases compared (one run of each per round, so that a burst of load hits
+all alike); the load average is recorded. The transcription solves take seconds to minutes and run once.
 
-Usage: ``python benchmarks/bench_ilqr.py [--quick] [--out benchmarks/results/ilqr.json]``
+Usage: ``python benchmarks/bench_ilqr.py [--quick] [--out benchmarks/results/ilqr.json]
+[--ipopt-time-limit 30]``
 """
 
 from __future__ import annotations
@@ -41,7 +45,7 @@ import numpy as np
 
 from brach_drake.ilqr import IlqrOptions, IlqrResult, QuadraticCost, solve_ilqr
 from brach_drake.kinematics import swing_configurations
-from brach_drake.model import make_swing_plant
+from brach_drake.model import free_fall_time, make_swing_plant
 from brach_drake.params import GRAVITY_MPS2, PAPER_ROBOT, RobotParams
 from brach_drake.planning import PAPER_SWING_TIME_S, EulerSwingDynamics, PlanOptions, plan_swing, swing_cost
 from brach_drake.symbolic_dynamics import SymbolicSwingDynamics
@@ -82,8 +86,6 @@ def paper_problem(duration_s: float | None, num_steps: int = 300, params: RobotP
 
     ``duration_s=None`` is the paper's T = 2 T_freefall.
     """
-    from brach_drake.model import free_fall_time
-
     opts = PlanOptions(duration_s=duration_s, num_steps=num_steps)
     q0, qT = swing_configurations(params, spacing_m)
     T = opts.duration_s if opts.duration_s is not None else 2.0 * free_fall_time(
@@ -592,7 +594,7 @@ def run(quick: bool, out: Path, time_limit_s: float) -> dict:
                       f"{derivatives}: median {row['median_s']:.3f} s over {row['runs']}, "
                       f"{row['iterations']} it, J = {row['cost']:.6f}, per it lin/bwd/fwd "
                       f"{per_it['linearize']:.1f}/{per_it['backward']:.1f}/{per_it['forward']:.1f} ms")
-    results["ilqr"].sort(key=lambda r: (r["problem"] != "T=0.66s", r["derivatives"]))
+    results["ilqr"].sort(key=lambda r: (r["problem"] != "T=0.66s", r["derivatives"] != "symbolic"))
     for problem in problems:
         duration = PAPER_SWING_TIME_S if problem.name == "T=0.66s" else None
         row = bench_plan_swing(duration, repeats_slow)

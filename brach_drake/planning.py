@@ -246,10 +246,8 @@ class SwingPlan:
 
     def save(self, path: str | os.PathLike) -> tuple[Path, Path]:
         """Write ``<path>.npz`` (arrays) and ``<path>.json`` (metadata); each file is replaced atomically."""
-        base = Path(path)
-        if base.suffix in (".npz", ".json"):
-            base = base.with_suffix("")
-        base.parent.mkdir(parents=True, exist_ok=True)
+        npz, js = _plan_files(path)
+        npz.parent.mkdir(parents=True, exist_ok=True)
         meta = {
             "format": "brach_drake.SwingPlan/1",
             "params": self.params.to_dict(),
@@ -262,7 +260,6 @@ class SwingPlan:
             "solve_time_s": self.solve_time_s,
             "options": asdict(self.options),
         }
-        npz, js = base.with_suffix(".npz"), base.with_suffix(".json")
         _atomic_write(npz, lambda f: np.savez(f, **{k: getattr(self, k) for k in self._ARRAYS}), binary=True)
         _atomic_write(js, lambda f: f.write(json.dumps(meta, indent=2)), binary=False)
         return npz, js
@@ -270,10 +267,8 @@ class SwingPlan:
     @classmethod
     def load(cls, path: str | os.PathLike) -> SwingPlan:
         """Read a plan written by :meth:`save` (ValueError if a file is missing or not a plan)."""
-        base = Path(path)
-        if base.suffix in (".npz", ".json"):
-            base = base.with_suffix("")
-        npz, js = base.with_suffix(".npz"), base.with_suffix(".json")
+        npz, js = _plan_files(path)
+        base = npz.with_suffix("")
         for p in (npz, js):
             if not p.is_file():
                 raise ValueError(
@@ -299,6 +294,14 @@ class SwingPlan:
             options=PlanOptions(**meta["options"]),
             **arrays,
         )
+
+
+def _plan_files(path: str | os.PathLike) -> tuple[Path, Path]:
+    """``<path>.npz`` and ``<path>.json`` (a given .npz/.json suffix is dropped; other dots are kept)."""
+    base = Path(path)
+    if base.suffix in (".npz", ".json"):
+        base = base.with_suffix("")
+    return base.parent / f"{base.name}.npz", base.parent / f"{base.name}.json"
 
 
 def _atomic_write(path: Path, write, binary: bool) -> None:

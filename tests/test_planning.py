@@ -123,6 +123,7 @@ def test_references_follow_the_plan(paper_plan):
 
 def test_save_load_round_trip(paper_plan, tmp_path):
     npz, js = paper_plan.save(tmp_path / "plans" / "swing_0.4")
+    assert npz.name == "swing_0.4.npz" and js.name == "swing_0.4.json"
     assert npz.is_file() and js.is_file()
     loaded = SwingPlan.load(tmp_path / "plans" / "swing_0.4")
     for name in SwingPlan._ARRAYS:
