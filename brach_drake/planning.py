@@ -51,7 +51,8 @@ class PlanOptions:
         torque_weight: the diagonal of R.
         terminal_position_weight: Qf on the angles.
         terminal_velocity_weight: Qf on the rates (the paper's 1e-5; raise it for gentler catches).
-        torque_limit_nm: box limit |u| <= limit in the plan, or None for unlimited.
+        torque_limit_nm: box limit |u| <= limit in the plan, or None for unlimited (the paper's problem).
+            Plans for the hardware use ``GM6020_CONTINUOUS_TORQUE_NM``: the MCU refuses feedforward above it.
         max_iterations, tolerance: iLQR stopping rules (relative change of J below ``tolerance``).
         derivatives: "symbolic" (Drake's symbolic derivatives compiled to code, all knots at once) or
             "autodiff" (Drake AutoDiffXd through the plant, knot by knot). Both exact; tested equal.

@@ -37,8 +37,11 @@ def run_hil(plan, alpha: float = 0.0, catch_lead_s: float = 0.0, params=PAPER_RO
         builder = DiagramBuilder()
         plant_diagram, plant, _ = build_swing_diagram(params)
         plant_sys = builder.AddSystem(plant_diagram)
+        # The interface runs at the MCU's 1 kHz so the plant can be held still between the bars every tick
+        # (at 5 ms the held plant jumps, which the IMU-based q1 estimate reads as accelerations).
         bridge, hw = add_firmware_in_the_loop(
-            builder, plant_sys.GetOutputPort("state"), plant_sys.GetInputPort("u"), sil, params
+            builder, plant_sys.GetOutputPort("state"), plant_sys.GetInputPort("u"), sil, params,
+            interface_period_s=1e-3,
         )
         diagram = builder.Build()
         sim = Simulator(diagram)

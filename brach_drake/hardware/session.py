@@ -184,7 +184,7 @@ class HardwareSession:
 
     def upload(self, plan, params: RobotParams = PAPER_ROBOT, use_uff: bool = False):
         """Send a swing plan (see :func:`plan_to_points`); ``use_uff`` adds the plan's torques on the MCU."""
-        pts = plan if isinstance(plan, np.ndarray) else plan_to_points(plan, params, use_uff=True)
+        pts = plan if isinstance(plan, np.ndarray) else plan_to_points(plan, params, use_uff=use_uff)
         self.points = p.validate_points(pts)
         n_chunks = -(-len(self.points) // p.MAX_CHUNK_POINTS)
         timeout = max(self.max_wait_s, 0.05 * n_chunks + 2.0)
