@@ -19,6 +19,7 @@ import logging
 import os
 import tempfile
 from dataclasses import asdict, dataclass, field, fields
+from functools import lru_cache
 from pathlib import Path
 from typing import Literal
 
@@ -29,7 +30,7 @@ from .ilqr import IlqrOptions, IlqrResult, QuadraticCost, solve_ilqr
 from .kinematics import swing_configurations
 from .model import SwingModel, free_fall_time
 from .params import RobotParams
-from .symbolic_dynamics import SymbolicSwingDynamics
+from .symbolic_dynamics import compiled_swing_dynamics
 
 logger = logging.getLogger(__name__)
 
@@ -116,7 +117,7 @@ class EulerSwingDynamics:
     ):
         self.dt = float(dt_s)
         self.derivatives = derivatives
-        self.symbolic = SymbolicSwingDynamics(params)
+        self.symbolic = compiled_swing_dynamics(params)
         self.model = (
             model
             if derivatives == "autodiff" and model is not None
@@ -136,15 +137,13 @@ class EulerSwingDynamics:
     @staticmethod
     def _step_rows(x, u, out, acc, dt) -> None:
         for b in range(x.shape[0]):
-            xb = x[b]
+            xb = x[b].tolist()  # plain floats: the compiled code runs 2x faster than on numpy scalars
             try:
-                a0, a1, a2 = acc(xb[:3], xb[3:], u[b])
-            except (ValueError, OverflowError):  # math.sin(inf) and friends on a diverged trial
+                a0, a1, a2 = acc(xb[:3], xb[3:], u[b].tolist())
+            except (ValueError, OverflowError, ZeroDivisionError):  # math.sin(inf) etc. on a diverged trial
                 a0 = a1 = a2 = np.nan
-            out[b, :3] = xb[:3] + dt * xb[3:]
-            out[b, 3] = xb[3] + dt * a0
-            out[b, 4] = xb[4] + dt * a1
-            out[b, 5] = xb[5] + dt * a2
+            q0, q1, q2, v0, v1, v2 = xb
+            out[b] = (q0 + dt * v0, q1 + dt * v1, q2 + dt * v2, v0 + dt * a0, v1 + dt * a1, v2 + dt * a2)
 
     def linearize(self, x: np.ndarray, u: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         if self.derivatives == "symbolic":
@@ -206,7 +205,7 @@ class SwingPlan:
 
     def accelerations(self) -> np.ndarray:
         """qdd at every knot (N+1, 3) along the plan (the last knot repeats the last torque)."""
-        dyn = SymbolicSwingDynamics(self.params)
+        dyn = compiled_swing_dynamics(self.params)
         u_ext = np.vstack([self.u, self.u[-1:]])
         return np.array([dyn.accelerations(x[:3], x[3:], u) for x, u in zip(self.x, u_ext, strict=True)])
 
@@ -297,6 +296,14 @@ class SwingPlan:
         )
 
 
+@lru_cache(maxsize=64)
+def _free_fall_time(
+    params: RobotParams, spacing: float, height: float, previous_bar: tuple[float, float]
+) -> float:
+    """T_freefall, simulated once per (design, bars): a pure function of its frozen arguments."""
+    return free_fall_time(params, spacing, height, previous_bar)
+
+
 def _plan_files(path: str | os.PathLike) -> tuple[Path, Path]:
     """``<path>.npz`` and ``<path>.json`` (a given .npz/.json suffix is dropped; other dots are kept)."""
     base = Path(path)
@@ -348,7 +355,7 @@ def plan_swing(
     T = (
         opts.duration_s
         if opts.duration_s is not None
-        else 2.0 * free_fall_time(params, spacing, height, prev)
+        else 2.0 * _free_fall_time(params, float(spacing), float(height), prev)
     )
     N = int(opts.num_steps)
     dt = T / N

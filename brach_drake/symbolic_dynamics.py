@@ -10,6 +10,7 @@ symbolic derivatives of Drake's own dynamics, checked against the AutoDiffXd pat
 from __future__ import annotations
 
 import math
+from functools import lru_cache
 
 import numpy as np
 import pydrake.symbolic as sym
@@ -175,3 +176,9 @@ def _sym3(upper: list[np.ndarray], n: int) -> np.ndarray:
         out[:, i, j] = a
         out[:, j, i] = a
     return out
+
+
+@lru_cache(maxsize=32)
+def compiled_swing_dynamics(params: RobotParams) -> SymbolicSwingDynamics:
+    """The compiled dynamics of ``params``, built once per design (a pure function of the frozen params)."""
+    return SymbolicSwingDynamics(params)
