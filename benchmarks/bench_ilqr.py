@@ -4,9 +4,12 @@ The problem is the paper's swing (Sec. IV, eq. 2-4; ``brach_drake.planning``): P
 apart, N = 300 explicit Euler steps, from zero torques, for T = 0.66 s (the paper's swing time) and
 T = 2 T_freefall (the paper's rule). Measured, in one run:
 
-* our iLQR (``solve_ilqr`` on ``EulerSwingDynamics`` + ``swing_cost``, built as ``plan_swing`` builds it, and
-  ``plan_swing`` end to end), both derivative paths; the time split into linearization, backward and
-  forward pass; the solve time for N = 150, 300, 600, 1200 and its fitted exponent;
+* our iLQR (``solve_ilqr`` on ``EulerSwingDynamics`` + ``swing_cost``, built as ``plan_swing`` builds
+  it), both derivative paths; the time split into linearization, backward and forward pass; the solve time for
+  N = 150, 300, 600, 1200 and its fitted exponent;
+* ``plan_swing`` end to end, warm (the design's compiled dynamics and T_freefall already cached, as in a
+  ladder traversal or a study) and cold (the first call for a design not seen before: it compiles the
+  dynamics and, for T = 2 T_freefall, simulates the free fall);
 * Drake's ``DirectTranscription`` of the continuous plant with a fixed time step (Drake's constraint is
   then x_{i+1} = x_i + dt f(x_i, u_i): our Euler step, checked below), same cost, x0 fixed, solved by
   SNOPT and IPOPT from the zero-torque rollout and from our iLQR solution (the second measures the optimum);
@@ -14,8 +17,7 @@ T = 2 T_freefall (the paper's rule). Measured, in one run:
   dynamics, rollout and cost against ours. Its ``IntegratedActionModelEuler`` is semi-implicit
   (v+ = v + dt a, q+ = q + dt v+), so it solves a slightly different problem; we compare with it as it is,
   and also run our iLQR on that same semi-implicit problem (``SemiImplicitEulerSwingDynamics``) for a
-  like-for-like time and cost;
-* the faster forward step proposed for the library (``FloatStepEulerSwingDynamics``), side by side.
+  like-for-like time and cost.
 
 The machine has 2 cores shared with other work, so timings are noisy: every time is a median of repeated
 runs, taken round-robin over the cases compared (one run of each per round, so that a burst of load hits
@@ -29,6 +31,7 @@ from __future__ import annotations
 
 import argparse
 import importlib.metadata
+import itertools
 import json
 import math
 import os
@@ -38,7 +41,7 @@ import statistics
 import sys
 import tempfile
 import time
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from pathlib import Path
 
 import numpy as np
@@ -48,7 +51,7 @@ from brach_drake.kinematics import swing_configurations
 from brach_drake.model import free_fall_time, make_swing_plant
 from brach_drake.params import GRAVITY_MPS2, PAPER_ROBOT, RobotParams
 from brach_drake.planning import PAPER_SWING_TIME_S, EulerSwingDynamics, PlanOptions, plan_swing, swing_cost
-from brach_drake.symbolic_dynamics import SymbolicSwingDynamics
+from brach_drake.symbolic_dynamics import SymbolicSwingDynamics, compiled_swing_dynamics
 
 REPO_ROOT = Path(__file__).resolve().parent.parent
 DEFAULT_OUT = REPO_ROOT / "benchmarks" / "results" / "ilqr.json"
@@ -100,76 +103,38 @@ def paper_problem(duration_s: float | None, num_steps: int = 300, params: RobotP
                         ilqr_options=ilqr_options)
 
 
-_FLOAT_ERRORS = (OverflowError, ValueError, ZeroDivisionError)
-_NAN3 = (math.nan, math.nan, math.nan)
-
-
-class FloatStepEulerSwingDynamics(EulerSwingDynamics):
-    """``EulerSwingDynamics`` with the faster forward step proposed for the library (see docs/benchmarks.md).
-
-    The same arithmetic as ``EulerSwingDynamics.step``, done on Python floats (``tolist``) instead of numpy
-    float64 scalars: the compiled M, h code is about 8x faster on floats. Results are bitwise identical.
-    Where numpy scalars give inf/NaN (a diverging line-search rollout), float arithmetic raises
-    (``x ** 2.0`` OverflowError, ``math.sin(inf)`` ValueError): such a row is NaN, which the solver rejects
-    as it rejects the numpy path's inf.
-    """
-
-    def step(self, x: np.ndarray, u: np.ndarray, i: int = 0) -> np.ndarray:
-        acc = self.symbolic.accelerations
-        dt = self.dt
-        rows = []
-        for (q0, q1, q2, v0, v1, v2), ub in zip(x.tolist(), u.tolist(), strict=True):
-            try:
-                a0, a1, a2 = acc((q0, q1, q2), (v0, v1, v2), ub)
-            except _FLOAT_ERRORS:
-                a0, a1, a2 = _NAN3
-            rows.append((q0 + dt * v0, q1 + dt * v1, q2 + dt * v2, v0 + dt * a0, v1 + dt * a1, v2 + dt * a2))
-        return np.array(rows)
+_FLOAT_ERRORS = (OverflowError, ValueError, ZeroDivisionError)  # what EulerSwingDynamics.step catches
 
 
 class SemiImplicitEulerSwingDynamics:
     """v+ = v + dt a(q, v, u), q+ = q + dt v+: the discretization of Crocoddyl's IntegratedActionModelEuler.
 
     Implements ``brach_drake.ilqr.DiscreteDynamics`` on the same compiled symbolic dynamics as
-    ``EulerSwingDynamics``, so that our iLQR can solve exactly the problem Crocoddyl solves. ``float_step``
-    selects the float arithmetic of ``FloatStepEulerSwingDynamics``; otherwise the step is written like the
-    library's ``EulerSwingDynamics.step`` (numpy scalars), so that the two discretizations are timed alike.
+    ``EulerSwingDynamics``, and steps as the library's ``EulerSwingDynamics.step`` does (Python floats; a
+    diverging row, where the float arithmetic raises, is NaN), so that our iLQR can solve exactly the
+    problem Crocoddyl solves and the two discretizations are timed alike.
     """
 
     n = 6
     m = 2
 
-    def __init__(self, params: RobotParams, dt_s: float, symbolic: SymbolicSwingDynamics | None = None,
-                 float_step: bool = False):
+    def __init__(self, params: RobotParams, dt_s: float, symbolic: SymbolicSwingDynamics | None = None):
         self.dt = float(dt_s)
-        self.symbolic = symbolic if symbolic is not None else SymbolicSwingDynamics(params)
-        self.float_step = bool(float_step)
+        self.symbolic = symbolic if symbolic is not None else compiled_swing_dynamics(params)
 
     def step(self, x: np.ndarray, u: np.ndarray, i: int = 0) -> np.ndarray:
         acc = self.symbolic.accelerations
         dt = self.dt
-        if self.float_step:
-            rows = []
-            for (q0, q1, q2, v0, v1, v2), ub in zip(x.tolist(), u.tolist(), strict=True):
-                try:
-                    a0, a1, a2 = acc((q0, q1, q2), (v0, v1, v2), ub)
-                except _FLOAT_ERRORS:
-                    a0, a1, a2 = _NAN3
-                v0, v1, v2 = v0 + dt * a0, v1 + dt * a1, v2 + dt * a2
-                rows.append((q0 + dt * v0, q1 + dt * v1, q2 + dt * v2, v0, v1, v2))
-            return np.array(rows)
         out = np.empty_like(x, dtype=float)
-        with np.errstate(over="ignore", invalid="ignore"):
-            for b in range(x.shape[0]):
-                xb = x[b]
-                try:
-                    a0, a1, a2 = acc(xb[:3], xb[3:], u[b])
-                except _FLOAT_ERRORS:
-                    a0, a1, a2 = _NAN3
-                out[b, 3] = xb[3] + dt * a0
-                out[b, 4] = xb[4] + dt * a1
-                out[b, 5] = xb[5] + dt * a2
-                out[b, :3] = xb[:3] + dt * out[b, 3:]
+        for b in range(x.shape[0]):
+            xb = x[b].tolist()
+            try:
+                a0, a1, a2 = acc(xb[:3], xb[3:], u[b].tolist())
+            except _FLOAT_ERRORS:
+                a0 = a1 = a2 = math.nan
+            q0, q1, q2, v0, v1, v2 = xb
+            v0, v1, v2 = v0 + dt * a0, v1 + dt * a1, v2 + dt * a2
+            out[b] = (q0 + dt * v0, q1 + dt * v1, q2 + dt * v2, v0, v1, v2)
         return out
 
     def linearize(self, x: np.ndarray, u: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -267,17 +232,49 @@ def bench_ilqr(cases: list[tuple[SwingProblem, str]], repeats: int) -> list[tupl
     return out
 
 
-def bench_plan_swing(duration_s: float | None, repeats: int) -> dict:
-    """plan_swing end to end (it compiles the symbolic dynamics on every call) and its solve time."""
-    walls, solves, plan = [], [], None
+_DESIGN_IDS = itertools.count(1)
+
+
+def new_design(k: int) -> RobotParams:
+    """PAPER_ROBOT with the body mass changed by k parts per billion (k >= 1): a design of its own.
+
+    ``plan_swing`` caches the compiled dynamics and T_freefall per (frozen, hashed by value) ``RobotParams``;
+    a design not planned before misses both caches, which is the cost of a first call. The problem is the
+    paper's to about k 1e-9.
+    """
+    if k < 1:
+        raise ValueError(f"k must be >= 1 (k = 0 is PAPER_ROBOT itself), got {k}")
+    return replace(PAPER_ROBOT, body_mass_kg=PAPER_ROBOT.body_mass_kg * (1.0 + 1e-9 * k))
+
+
+def bench_plan_swing(duration_s: float | None, repeats: int) -> list[dict]:
+    """plan_swing end to end for PAPER_ROBOT, warm and cold, round-robin (one run of each per round).
+
+    Warm: after an untimed call, so the design's compiled dynamics (and T_freefall for ``duration_s=None``)
+    are cached. Cold: the first call for a new design (``new_design``), which compiles the dynamics and
+    simulates the free fall.
+    """
+    plan_swing(PAPER_ROBOT, SPACING_M, duration_s=duration_s)  # fills the caches for the warm runs
+    runs: dict[str, list] = {"warm": [], "cold": []}
+    plans = {}
     for _ in range(repeats):
-        t0 = time.perf_counter()
-        plan = plan_swing(PAPER_ROBOT, SPACING_M, duration_s=duration_s)
-        walls.append(time.perf_counter() - t0)
-        solves.append(plan.solve_time_s)
-    return {"median_s": _median(walls), "min_s": min(walls), "runs": repeats,
-            "solve_median_s": _median(solves), "iterations": plan.iterations, "cost": plan.final_cost,
-            "converged": plan.converged, "duration_s": plan.duration_s}
+        for mode, params in (("warm", PAPER_ROBOT), ("cold", new_design(next(_DESIGN_IDS)))):
+            t0 = time.perf_counter()
+            plans[mode] = plan_swing(params, SPACING_M, duration_s=duration_s)
+            runs[mode].append((time.perf_counter() - t0, plans[mode].solve_time_s))
+    designs = {"warm": "PAPER_ROBOT, caches filled by an untimed call",
+               "cold": "PAPER_ROBOT with body mass + k ppb, a new k per run (misses every cache)"}
+    rows = []
+    for mode, mode_runs in runs.items():
+        walls = [w for w, _ in mode_runs]
+        plan = plans[mode]
+        rows.append({"mode": mode, "design": designs[mode], "median_s": _median(walls), "min_s": min(walls),
+                     "max_s": max(walls), "runs": repeats, "wall_s_all": walls,
+                     "solve_median_s": _median([s for _, s in mode_runs]),
+                     "outside_solve_median_s": _median([w - s for w, s in mode_runs]),
+                     "iterations": plan.iterations, "cost": plan.final_cost, "converged": plan.converged,
+                     "duration_s": plan.duration_s})
+    return rows
 
 
 # ----------------------------------------------------------------------------------------------------------
@@ -492,25 +489,19 @@ def check_crocoddyl(problem: SwingProblem, u: np.ndarray, symbolic: SymbolicSwin
 
 HEAD_TO_HEAD_LABELS = {
     "ilqr explicit": "iLQR, explicit Euler (library)",
-    "ilqr explicit, float step": "iLQR, explicit Euler, proposed float step",
     "ilqr semi-implicit": "iLQR, semi-implicit Euler",
-    "ilqr semi-implicit, float step": "iLQR, semi-implicit Euler, proposed float step",
     "fddp 1 thread": "Crocoddyl FDDP, semi-implicit Euler, 1 thread",
     "fddp 2 threads": "Crocoddyl FDDP, semi-implicit Euler, 2 threads",
 }
 
 
 def head_to_head(problem: SwingProblem, repeats: int, croc_ok: bool) -> list[dict]:
-    """Our iLQR (explicit and semi-implicit Euler, library step and float step) and Crocoddyl FDDP (1 and
-    2 threads), all from the zero-torque rollout, interleaved run by run so that all see the same load."""
-    symbolic = SymbolicSwingDynamics(problem.params)
+    """Our iLQR (the library's explicit Euler and the semi-implicit Euler) and Crocoddyl FDDP (1 and 2
+    threads), all from the zero-torque rollout, interleaved run by run so that all see the same load."""
     dt = problem.dt_s
     explicit = EulerSwingDynamics(problem.params, dt)
-    explicit_float = FloatStepEulerSwingDynamics(problem.params, dt)
-    ours = {"ilqr explicit": explicit, "ilqr explicit, float step": explicit_float,
-            "ilqr semi-implicit": SemiImplicitEulerSwingDynamics(problem.params, dt, symbolic),
-            "ilqr semi-implicit, float step": SemiImplicitEulerSwingDynamics(problem.params, dt, symbolic,
-                                                                             float_step=True)}
+    ours = {"ilqr explicit": explicit,
+            "ilqr semi-implicit": SemiImplicitEulerSwingDynamics(problem.params, dt, explicit.symbolic)}
     N = problem.num_steps
     cases: dict[str, list] = {name: [] for name in ours}
     solvers = {}
@@ -545,10 +536,6 @@ def head_to_head(problem: SwingProblem, repeats: int, croc_ok: bool) -> list[dic
         row.update(case=name, label=HEAD_TO_HEAD_LABELS[name], problem=problem.name,
                    discretization="explicit" if name.startswith("ilqr explicit") else "semi-implicit")
         rows.append(row)
-    if "ilqr explicit, float step" in cases:  # the proposal changes nothing but the time
-        same = all(np.array_equal(a["cost"], b["cost"]) and a["iterations"] == b["iterations"]
-                   for a, b in zip(cases["ilqr explicit"], cases["ilqr explicit, float step"], strict=True))
-        next(r for r in rows if r["case"] == "ilqr explicit, float step")["identical_to_library"] = bool(same)
     return rows
 
 
@@ -597,14 +584,22 @@ def run(quick: bool, out: Path, time_limit_s: float) -> dict:
     results["ilqr"].sort(key=lambda r: (r["problem"] != "T=0.66s", r["derivatives"] != "symbolic"))
     for problem in problems:
         duration = PAPER_SWING_TIME_S if problem.name == "T=0.66s" else None
-        row = bench_plan_swing(duration, repeats_slow)
-        row["problem"] = problem.name
-        results["plan_swing"].append(row)
-        same = row["iterations"] == ours[problem.name].iterations and _rel(
-            row["cost"], float(ours[problem.name].cost_history[-1])) < 1e-12
-        results["checks"][f"plan_swing_matches_problem[{problem.name}]"] = bool(same)
-        _progress(f"[plan_swing] {problem.name}: median {row['median_s']:.3f} s end to end (solve "
-                  f"{row['solve_median_s']:.3f} s), same problem as above: {same}")
+        mine = ours[problem.name]
+        for row in bench_plan_swing(duration, repeats):
+            row["problem"] = problem.name
+            results["plan_swing"].append(row)
+            if row["mode"] == "warm":  # PAPER_ROBOT itself: exactly the problem timed above
+                same = row["iterations"] == mine.iterations and _rel(
+                    row["cost"], float(mine.cost_history[-1])) < 1e-12
+                results["checks"][f"plan_swing_matches_problem[{problem.name}]"] = bool(same)
+            else:  # a design 1e-9 away: the same iterations, the cost to ~1e-8
+                same = row["iterations"] == mine.iterations and _rel(
+                    row["cost"], float(mine.cost_history[-1])) < 1e-6
+                results["checks"][f"plan_swing_cold_design_is_the_problem[{problem.name}]"] = bool(same)
+            _progress(f"[plan_swing] {problem.name} {row['mode']}: median {row['median_s']:.3f} s end to end "
+                      f"(solve {row['solve_median_s']:.3f} s, outside it "
+                      f"{row['outside_solve_median_s']:.3f} s), {row['iterations']} it, "
+                      f"same problem as above: {same}")
 
     # Scaling with N (T = 0.66 s, symbolic derivatives), the four N round-robin.
     cases = [(paper_problem(PAPER_SWING_TIME_S, num_steps=N, name=f"T=0.66s,N={N}"), "symbolic")
@@ -660,7 +655,7 @@ def run(quick: bool, out: Path, time_limit_s: float) -> dict:
 
         croc_valid = False
         if croc_ok:
-            check = check_crocoddyl(problem, np.array(mine.u), SymbolicSwingDynamics(problem.params))
+            check = check_crocoddyl(problem, np.array(mine.u), compiled_swing_dynamics(problem.params))
             results["checks"][f"crocoddyl[{problem.name}]"] = check
             croc_valid = check["ok"]
             verdict = "ok" if check["ok"] else "FAILED (not timed)"
@@ -713,8 +708,6 @@ def summarize(results: dict) -> dict:
                 key = f"{r['solver']} from {r['init']}"
                 s[f"time_ratio[{key} / ilqr]"] = r["wall_s"] / row["median_s"]
         h2h = {r["case"]: r for r in results["head_to_head"] if r["problem"] == name}
-        s["float_step_speedup"] = (h2h["ilqr explicit"]["median_s"]
-                                   / h2h["ilqr explicit, float step"]["median_s"])
         for case in ("fddp 1 thread", "fddp 2 threads"):
             if case not in h2h:
                 continue
@@ -740,9 +733,10 @@ def print_table(results: dict) -> None:
         for r in (x for x in results["ilqr"] if x["problem"] == name):
             lines.append(f"| {name} | iLQR ({r['derivatives']}) | zero torque | {r['iterations']} | "
                          f"{r['cost']:.6f} | {r['median_s']:.3f} s | {r['median_s'] / base:.2f} |")
-        ps = next(r for r in results["plan_swing"] if r["problem"] == name)
-        lines.append(f"| {name} | plan_swing end to end | zero torque | {ps['iterations']} | "
-                     f"{ps['cost']:.6f} | {ps['median_s']:.3f} s | {ps['median_s'] / base:.2f} |")
+        for ps in (r for r in results["plan_swing"] if r["problem"] == name):
+            lines.append(f"| {name} | plan_swing end to end, {ps['mode']} | zero torque | "
+                         f"{ps['iterations']} | {ps['cost']:.6f} | {ps['median_s']:.3f} s | "
+                         f"{ps['median_s'] / base:.2f} |")
         for r in (x for x in results["transcription"] if x["problem"] == name and x.get("available")):
             lines.append(f"| {name} | DirectTranscription + {r['solver'].upper()} ({r['result']}) | "
                          f"{r['init']} | {r['iterations']} | {r['cost']:.6f} | {r['wall_s']:.2f} s | "

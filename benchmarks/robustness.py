@@ -51,10 +51,15 @@ def main(argv=None) -> dict:
     ap.add_argument("--force", type=float, nargs=2, default=(2.0, 6.0), help="push magnitude range (N)")
     ap.add_argument("--iol-kp", type=float, default=IolParams().kp, help="IOL Kp (1/s^2)")
     ap.add_argument("--iol-kd", type=float, default=IolParams().kd, help="IOL Kd (1/s)")
+    ap.add_argument(
+        "--plan-torque-limit", type=float, default=None,
+        help="plan with |u| <= this (N m), leaving the motors' headroom to the feedback; default: the paper's"
+        " unlimited problem",
+    )
     ap.add_argument("--out", type=Path, default=Path(__file__).parent / "results" / "robustness.json")
     args = ap.parse_args(argv)
 
-    plan = plan_swing(PAPER_ROBOT, args.spacing)
+    plan = plan_swing(PAPER_ROBOT, args.spacing, torque_limit_nm=args.plan_torque_limit)
     controller_model = SwingModel(PAPER_ROBOT)
     pid, iol = CascadedPidParams(), IolParams(args.iol_kp, args.iol_kd)
     T = plan.duration_s
@@ -84,6 +89,7 @@ def main(argv=None) -> dict:
         "plan_duration_s": T,
         "num_swings": args.num,
         "alpha": args.alpha,
+        "plan_torque_limit_nm": args.plan_torque_limit,
         "mass_inertia_mismatch": args.mismatch,
         "push_force_range_n": list(args.force),
         "push_duration_range_s": [0.05, 0.1],

@@ -57,6 +57,8 @@ class PlanOptions:
         max_iterations, tolerance: iLQR stopping rules (relative change of J below ``tolerance``).
         derivatives: "symbolic" (Drake's symbolic derivatives compiled to code, all knots at once) or
             "autodiff" (Drake AutoDiffXd through the plant, knot by knot). Both exact; tested equal.
+        discretization: "explicit_euler" (the paper's eq. 3) or "semi_implicit_euler" (same cost, and its
+            torques drive the continuous robot to within a few mm of the planned end instead of 1 - 4 cm).
     """
 
     duration_s: float | None = None
@@ -69,6 +71,7 @@ class PlanOptions:
     max_iterations: int = 100
     tolerance: float = 1e-6
     derivatives: Literal["symbolic", "autodiff"] = "symbolic"
+    discretization: Literal["explicit_euler", "semi_implicit_euler"] = "explicit_euler"
 
     def __post_init__(self) -> None:
         if self.duration_s is not None and not (np.isfinite(self.duration_s) and self.duration_s > 0):
@@ -88,6 +91,11 @@ class PlanOptions:
             raise ValueError(
                 f"PlanOptions.torque_limit_nm = {self.torque_limit_nm!r}: must be > 0 N m, or None"
             )
+        if self.discretization not in ("explicit_euler", "semi_implicit_euler"):
+            raise ValueError(
+                f"PlanOptions.discretization = {self.discretization!r}: allowed 'explicit_euler' "
+                "(the paper's) or 'semi_implicit_euler'"
+            )
         if self.derivatives not in ("symbolic", "autodiff"):
             raise ValueError(
                 f"PlanOptions.derivatives = {self.derivatives!r}: allowed 'symbolic' or 'autodiff'"
@@ -103,39 +111,42 @@ class PlanOptions:
 
 
 class EulerSwingDynamics:
-    """x_{i+1} = x_i + f(x_i, u_i) dt for the swing model (the paper's discretization, eq. 3).
+    """The swing model stepped by Euler's method: ``brach_drake.ilqr.DiscreteDynamics``.
 
-    Implements ``brach_drake.ilqr.DiscreteDynamics``. ``derivatives`` chooses how the Jacobians are
-    obtained from Drake: compiled symbolic derivatives (fast) or AutoDiffXd (reference).
+    ``scheme="explicit"`` is the paper's x_{i+1} = x_i + f(x_i, u_i) dt (eq. 3); ``scheme="semi_implicit"``
+    is the symplectic v_{i+1} = v_i + qdd(x_i, u_i) dt, q_{i+1} = q_i + v_{i+1} dt, which costs the same and
+    follows the continuous dynamics an order of magnitude more closely (``docs/planning.md``).
+    ``derivatives`` chooses how the Jacobians are obtained from Drake: compiled symbolic derivatives
+    (fast) or AutoDiffXd (reference).
     """
 
     n = 6
     m = 2
 
     def __init__(
-        self, params: RobotParams, dt_s: float, derivatives: str = "symbolic", model: SwingModel | None = None
+        self,
+        params: RobotParams,
+        dt_s: float,
+        derivatives: str = "symbolic",
+        model: SwingModel | None = None,
+        scheme: str = "explicit",
     ):
+        if scheme not in ("explicit", "semi_implicit"):
+            raise ValueError(
+                f"EulerSwingDynamics: scheme = {scheme!r}; allowed 'explicit' or 'semi_implicit'"
+            )
         self.dt = float(dt_s)
         self.derivatives = derivatives
+        self.semi_implicit = scheme == "semi_implicit"
         self.symbolic = compiled_swing_dynamics(params)
-        self.model = (
-            model
-            if derivatives == "autodiff" and model is not None
-            else (SwingModel(params) if derivatives == "autodiff" else None)
-        )
+        self.model = (model or SwingModel(params)) if derivatives == "autodiff" else None
 
     def step(self, x: np.ndarray, u: np.ndarray, i: int = 0) -> np.ndarray:
-        """One Euler step for each row of x (B, 6), u (B, 2). A diverging trial rollout may overflow to
-        inf/NaN here without a warning: the solver rejects non-finite rollouts."""
+        """One step for each row of x (B, 6), u (B, 2). A diverging trial rollout may overflow to inf/NaN
+        here without a warning: the solver rejects non-finite rollouts."""
         out = np.empty_like(x, dtype=float)
         acc = self.symbolic.accelerations
         dt = self.dt
-        with np.errstate(over="ignore", invalid="ignore"):
-            self._step_rows(x, u, out, acc, dt)
-        return out
-
-    @staticmethod
-    def _step_rows(x, u, out, acc, dt) -> None:
         for b in range(x.shape[0]):
             xb = x[b].tolist()  # plain floats: the compiled code runs 2x faster than on numpy scalars
             try:
@@ -143,7 +154,12 @@ class EulerSwingDynamics:
             except (ValueError, OverflowError, ZeroDivisionError):  # math.sin(inf) etc. on a diverged trial
                 a0 = a1 = a2 = np.nan
             q0, q1, q2, v0, v1, v2 = xb
-            out[b] = (q0 + dt * v0, q1 + dt * v1, q2 + dt * v2, v0 + dt * a0, v1 + dt * a1, v2 + dt * a2)
+            w0, w1, w2 = v0 + dt * a0, v1 + dt * a1, v2 + dt * a2
+            if self.semi_implicit:
+                out[b] = (q0 + dt * w0, q1 + dt * w1, q2 + dt * w2, w0, w1, w2)
+            else:
+                out[b] = (q0 + dt * v0, q1 + dt * v1, q2 + dt * v2, w0, w1, w2)
+        return out
 
     def linearize(self, x: np.ndarray, u: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         if self.derivatives == "symbolic":
@@ -152,7 +168,13 @@ class EulerSwingDynamics:
             pairs = [self.model.dynamics_jacobians(xi, ui) for xi, ui in zip(x, u, strict=True)]
             fx = np.array([p[0] for p in pairs])
             fu = np.array([p[1] for p in pairs])
-        return np.eye(6) + self.dt * fx, self.dt * fu
+        dt = self.dt
+        A, B = np.eye(6) + dt * fx, dt * fu
+        if self.semi_implicit:  # q+ = q + dt v+: its rows are [I, dt I] + dt (rows of v+)
+            A[:, :3, :] = dt * A[:, 3:, :]
+            A[:, :3, :3] += np.eye(3)
+            B[:, :3, :] = dt * B[:, 3:, :]
+        return A, B
 
 
 @dataclass(frozen=True, eq=False)
@@ -359,7 +381,8 @@ def plan_swing(
     )
     N = int(opts.num_steps)
     dt = T / N
-    dynamics = EulerSwingDynamics(params, dt, opts.derivatives)
+    scheme = "semi_implicit" if opts.discretization == "semi_implicit_euler" else "explicit"
+    dynamics = EulerSwingDynamics(params, dt, opts.derivatives, scheme=scheme)
     cost = swing_cost(params, dt, np.concatenate([qT, np.zeros(3)]), opts)
     limit = opts.torque_limit_nm
     ilqr_options = IlqrOptions(

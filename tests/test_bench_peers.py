@@ -3,7 +3,8 @@
 Drake's DirectTranscription (fixed time step, continuous plant) must impose exactly our explicit Euler step
 (eq. 3) and have exactly our cost (eq. 2, running cost times dt); the semi-implicit Euler model, on which
 our iLQR solves Crocoddyl's problem, must step as v+ = v + dt a, q+ = q + dt v+ with Drake's accelerations
-and linearize to its own finite differences. (Crocoddyl itself is optional; the benchmark script checks it.)
+and linearize to its own finite differences; both steps must turn a diverging row into NaN, not an error.
+(Crocoddyl itself is optional; the benchmark script checks it.)
 """
 
 import importlib.util
@@ -81,26 +82,22 @@ def test_semi_implicit_step_uses_the_updated_velocity(bench):
         np.testing.assert_allclose(stepped[i, :3], x[i, :3] + dt * v_next, rtol=1e-12, atol=1e-12)
 
 
-def test_float_steps_are_bitwise_the_library_step(bench):
+def test_steps_give_nan_rows_not_errors_on_a_diverging_state(bench):
+    """A diverging line-search trial: the float arithmetic of the library step (and of the semi-implicit step
+    written like it) raises OverflowError (x ** 2.0) or ValueError (math.sin(inf)); the row must come back
+    non-finite, for the solver to reject, and the other rows unchanged."""
     x, u = _random_trajectory(30, seed=9)
     x = x[:-1]
     library = EulerSwingDynamics(PAPER_ROBOT, 0.0022)
-    proposed = bench.FloatStepEulerSwingDynamics(PAPER_ROBOT, 0.0022)
-    np.testing.assert_array_equal(proposed.step(x, u), library.step(x, u))
-    semi = bench.SemiImplicitEulerSwingDynamics(PAPER_ROBOT, 0.0022, library.symbolic)
-    semi_float = bench.SemiImplicitEulerSwingDynamics(PAPER_ROBOT, 0.0022, library.symbolic, float_step=True)
-    np.testing.assert_array_equal(semi_float.step(x, u), semi.step(x, u))
-    # A diverging rollout: numpy scalars give inf/NaN where floats raise; each must give a non-finite row.
-    x[3, 3:] = 1e200
-    for dyn in (library, proposed, semi, semi_float):
-        with np.errstate(all="ignore"):
-            out = dyn.step(x, u)
-        assert not np.isfinite(out[3]).all()
-        assert np.isfinite(np.delete(out, 3, axis=0)).all()
-    x[5, 0] = np.inf  # math.sin(inf) raises ValueError: caught, the row is NaN
-    for dyn in (proposed, semi, semi_float):
+    semi = bench.SemiImplicitEulerSwingDynamics(PAPER_ROBOT, 0.0022)
+    clean = {dyn: dyn.step(x, u) for dyn in (library, semi)}
+    x[3, 3:] = 1e200  # overflows in the compiled M, h code
+    x[5, 0] = np.inf  # math.sin(inf)
+    for dyn in (library, semi):
         out = dyn.step(x, u)
-        assert not np.isfinite(out[3]).all() and not np.isfinite(out[5]).all()
+        assert np.isnan(out[3, 3:]).all() and np.isnan(out[5, 3:]).all()  # the velocities: NaN
+        rest = np.delete(np.arange(30), [3, 5])
+        np.testing.assert_array_equal(out[rest], clean[dyn][rest])
 
 
 def test_semi_implicit_jacobians_match_central_differences(bench):

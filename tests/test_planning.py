@@ -169,3 +169,55 @@ def test_unreachable_bars_are_rejected(spacing, height, match):
 def test_invalid_options_are_rejected(options, match):
     with pytest.raises(ValueError, match=match):
         plan_swing(PAPER_ROBOT, 0.4, **options)
+
+
+def _continuous_end(plan: SwingPlan) -> np.ndarray:
+    """Hand position at T when the plan's torques (zero-order hold) drive the continuous model (RK45)."""
+    from scipy.integrate import solve_ivp
+
+    model = SwingModel(PAPER_ROBOT)
+    dt = plan.t[1]
+    sol = solve_ivp(
+        lambda t, x: model.dynamics(x, plan.u[min(int(t / dt), len(plan.u) - 1)]),
+        (0.0, plan.duration_s),
+        plan.x[0],
+        rtol=1e-9,
+        atol=1e-9,
+        max_step=dt,
+    )
+    return hand_position(PAPER_ROBOT, sol.y[:3, -1])
+
+
+def test_semi_implicit_plans_follow_the_continuous_dynamics_more_closely():
+    bars = dict(spacing=0.4, previous_bar=(-0.3, 0.0))
+    explicit = plan_swing(PAPER_ROBOT, **bars)
+    semi = plan_swing(PAPER_ROBOT, **bars, discretization="semi_implicit_euler")
+    assert semi.converged and semi.final_hand_error_m < 0.01
+    # Semi-implicit Euler's step differs from explicit Euler's in q (q + dt v_next).
+    np.testing.assert_allclose(semi.x[1, :3], semi.x[0, :3] + semi.t[1] * semi.x[1, 3:], atol=1e-14)
+    miss_explicit = np.linalg.norm(_continuous_end(explicit) - [0.4, 0.0])
+    miss_semi = np.linalg.norm(_continuous_end(semi) - [0.4, 0.0])
+    assert miss_semi < 0.005 < miss_explicit
+    assert abs(semi.final_cost - explicit.final_cost) < 0.5 * explicit.final_cost
+
+
+def test_semi_implicit_jacobians_match_central_differences():
+    dyn = EulerSwingDynamics(PAPER_ROBOT, 0.003, scheme="semi_implicit")
+    x, u = _random_states(3, seed=8)
+    A, B = dyn.linearize(x, u)
+    h = 1e-6
+    for i in range(len(x)):
+        for j in range(6):
+            e = np.zeros(6)
+            e[j] = h
+            fd = (
+                dyn.step(x[i : i + 1] + e, u[i : i + 1])[0] - dyn.step(x[i : i + 1] - e, u[i : i + 1])[0]
+            ) / (2 * h)
+            np.testing.assert_allclose(A[i, :, j], fd, atol=1e-7)
+        for j in range(2):
+            e = np.zeros(2)
+            e[j] = h
+            fd = (
+                dyn.step(x[i : i + 1], u[i : i + 1] + e)[0] - dyn.step(x[i : i + 1], u[i : i + 1] - e)[0]
+            ) / (2 * h)
+            np.testing.assert_allclose(B[i, :, j], fd, atol=1e-7)
