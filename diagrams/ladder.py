@@ -88,6 +88,12 @@ def main(argv: list[str] | None = None) -> dict:
         default=None,
         help="planner Qf weight on the final joint rates (default: the paper's 1e-5)",
     )
+    ap.add_argument(
+        "--discretization",
+        choices=("explicit_euler", "semi_implicit_euler"),
+        default="explicit_euler",
+        help="planner discretization (default: the paper's explicit Euler)",
+    )
     ap.add_argument("--alpha", type=float, default=0.0, help="weight of the task-space term u_task")
     ap.add_argument("--no-html", action="store_true", help="skip the Meshcat animation")
     args = ap.parse_args(argv)
@@ -96,7 +102,7 @@ def main(argv: list[str] | None = None) -> dict:
         options = TraverseOptions(alpha=args.alpha)
     except ValueError as e:
         ap.error(str(e))
-    plan_options = {}
+    plan_options = {"discretization": args.discretization}
     if args.terminal_velocity_weight is not None:
         plan_options["terminal_velocity_weight"] = args.terminal_velocity_weight
     out = Path(args.out)
