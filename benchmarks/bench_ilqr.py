@@ -16,8 +16,9 @@ T = 2 T_freefall (the paper's rule). Measured, in one run:
 * Crocoddyl's FDDP (optional ``bench`` extra) on a Pinocchio model of the same chain, after checking its
   dynamics, rollout and cost against ours. Its ``IntegratedActionModelEuler`` is semi-implicit
   (v+ = v + dt a, q+ = q + dt v+), so it solves a slightly different problem; we compare with it as it is,
-  and also run our iLQR on that same semi-implicit problem (``SemiImplicitEulerSwingDynamics``) for a
-  like-for-like time and cost.
+  and also run our iLQR on that same semi-implicit problem (the library's
+  ``EulerSwingDynamics(scheme="semi_implicit")``, ``plan_swing(discretization="semi_implicit_euler")``) for
+  a like-for-like time and cost.
 
 The machine has 2 cores shared with other work, so timings are noisy: every time is a median of repeated
 runs, taken round-robin over the cases compared (one run of each per round, so that a burst of load hits
@@ -33,7 +34,6 @@ import argparse
 import importlib.metadata
 import itertools
 import json
-import math
 import os
 import platform
 import re
@@ -101,51 +101,6 @@ def paper_problem(duration_s: float | None, num_steps: int = 300, params: RobotP
                         params=params, spacing_m=spacing_m, duration_s=float(T), num_steps=int(num_steps),
                         x0=np.concatenate([q0, np.zeros(3)]), x_goal=cost.x_goal, cost=cost,
                         ilqr_options=ilqr_options)
-
-
-_FLOAT_ERRORS = (OverflowError, ValueError, ZeroDivisionError)  # what EulerSwingDynamics.step catches
-
-
-class SemiImplicitEulerSwingDynamics:
-    """v+ = v + dt a(q, v, u), q+ = q + dt v+: the discretization of Crocoddyl's IntegratedActionModelEuler.
-
-    Implements ``brach_drake.ilqr.DiscreteDynamics`` on the same compiled symbolic dynamics as
-    ``EulerSwingDynamics``, and steps as the library's ``EulerSwingDynamics.step`` does (Python floats; a
-    diverging row, where the float arithmetic raises, is NaN), so that our iLQR can solve exactly the
-    problem Crocoddyl solves and the two discretizations are timed alike.
-    """
-
-    n = 6
-    m = 2
-
-    def __init__(self, params: RobotParams, dt_s: float, symbolic: SymbolicSwingDynamics | None = None):
-        self.dt = float(dt_s)
-        self.symbolic = symbolic if symbolic is not None else compiled_swing_dynamics(params)
-
-    def step(self, x: np.ndarray, u: np.ndarray, i: int = 0) -> np.ndarray:
-        acc = self.symbolic.accelerations
-        dt = self.dt
-        out = np.empty_like(x, dtype=float)
-        for b in range(x.shape[0]):
-            xb = x[b].tolist()
-            try:
-                a0, a1, a2 = acc(xb[:3], xb[3:], u[b].tolist())
-            except _FLOAT_ERRORS:
-                a0 = a1 = a2 = math.nan
-            q0, q1, q2, v0, v1, v2 = xb
-            v0, v1, v2 = v0 + dt * a0, v1 + dt * a1, v2 + dt * a2
-            out[b] = (q0 + dt * v0, q1 + dt * v1, q2 + dt * v2, v0, v1, v2)
-        return out
-
-    def linearize(self, x: np.ndarray, u: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        _, fx, fu = self.symbolic.jacobians(x, u)
-        dt = self.dt
-        Av = dt * fx[:, 3:, :]  # d v+/dx = [0, I] + dt d a/dx
-        Av[:, :, 3:] += np.eye(3)
-        Aq = dt * Av  # d q+/dx = [I, 0] + dt d v+/dx
-        Aq[:, :, :3] += np.eye(3)
-        Bv = dt * fu[:, 3:, :]
-        return np.concatenate([Aq, Av], axis=1), np.concatenate([dt * Bv, Bv], axis=1)
 
 
 def rollout(dynamics, x0: np.ndarray, u: np.ndarray) -> np.ndarray:
@@ -472,7 +427,7 @@ def check_crocoddyl(problem: SwingProblem, u: np.ndarray, symbolic: SymbolicSwin
     if nu != 2:
         return {"ok": False, "reason": f"actuation has nu = {nu}, expected 2"}
     xs = np.array(shooting.rollout(list(u)))
-    semi = SemiImplicitEulerSwingDynamics(problem.params, problem.dt_s, symbolic)
+    semi = EulerSwingDynamics(problem.params, problem.dt_s, scheme="semi_implicit")
     x_semi = rollout(semi, problem.x0, u)
     x_explicit = rollout(EulerSwingDynamics(problem.params, problem.dt_s), problem.x0, u)
     cost_croc = float(shooting.calc(list(xs), list(u)))
@@ -489,19 +444,18 @@ def check_crocoddyl(problem: SwingProblem, u: np.ndarray, symbolic: SymbolicSwin
 
 HEAD_TO_HEAD_LABELS = {
     "ilqr explicit": "iLQR, explicit Euler (library)",
-    "ilqr semi-implicit": "iLQR, semi-implicit Euler",
+    "ilqr semi-implicit": "iLQR, semi-implicit Euler (library)",
     "fddp 1 thread": "Crocoddyl FDDP, semi-implicit Euler, 1 thread",
     "fddp 2 threads": "Crocoddyl FDDP, semi-implicit Euler, 2 threads",
 }
 
 
 def head_to_head(problem: SwingProblem, repeats: int, croc_ok: bool) -> list[dict]:
-    """Our iLQR (the library's explicit Euler and the semi-implicit Euler) and Crocoddyl FDDP (1 and 2
-    threads), all from the zero-torque rollout, interleaved run by run so that all see the same load."""
+    """Our iLQR (the library's explicit and semi-implicit Euler) and Crocoddyl FDDP (1 and 2 threads), all
+    from the zero-torque rollout, interleaved run by run so that all see the same load."""
     dt = problem.dt_s
-    explicit = EulerSwingDynamics(problem.params, dt)
-    ours = {"ilqr explicit": explicit,
-            "ilqr semi-implicit": SemiImplicitEulerSwingDynamics(problem.params, dt, explicit.symbolic)}
+    ours = {"ilqr explicit": EulerSwingDynamics(problem.params, dt),
+            "ilqr semi-implicit": EulerSwingDynamics(problem.params, dt, scheme="semi_implicit")}
     N = problem.num_steps
     cases: dict[str, list] = {name: [] for name in ours}
     solvers = {}

@@ -1,10 +1,11 @@
 """The iLQR benchmark's peer models against ours (benchmarks/bench_ilqr.py).
 
 Drake's DirectTranscription (fixed time step, continuous plant) must impose exactly our explicit Euler step
-(eq. 3) and have exactly our cost (eq. 2, running cost times dt); the semi-implicit Euler model, on which
-our iLQR solves Crocoddyl's problem, must step as v+ = v + dt a, q+ = q + dt v+ with Drake's accelerations
-and linearize to its own finite differences; both steps must turn a diverging row into NaN, not an error.
-(Crocoddyl itself is optional; the benchmark script checks it.)
+(eq. 3) and have exactly our cost (eq. 2, running cost times dt); the library's semi-implicit Euler, on
+which our iLQR solves Crocoddyl's problem, must step as Crocoddyl's IntegratedActionModelEuler does,
+v+ = v + dt a, q+ = q + dt v+, with Drake's accelerations (its Jacobians are tested in test_planning.py);
+both schemes must turn a diverging row into NaN, not an error. (Crocoddyl itself is optional; the benchmark
+script checks it against these.)
 """
 
 import importlib.util
@@ -17,6 +18,7 @@ import pytest
 from brach_drake.model import SwingModel
 from brach_drake.params import PAPER_ROBOT
 from brach_drake.planning import EulerSwingDynamics, plan_swing
+from brach_drake.symbolic_dynamics import compiled_swing_dynamics
 
 BENCH_PATH = Path(__file__).resolve().parent.parent / "benchmarks" / "bench_ilqr.py"
 
@@ -70,9 +72,9 @@ def test_transcription_cost_and_initial_state_are_ours(bench, small_problem):
     assert not any(j in pinned for j in tr.x_index[1:].ravel())  # only x0 is fixed
 
 
-def test_semi_implicit_step_uses_the_updated_velocity(bench):
+def test_semi_implicit_step_uses_the_updated_velocity():
     dt = 0.0022
-    dyn = bench.SemiImplicitEulerSwingDynamics(PAPER_ROBOT, dt)
+    dyn = EulerSwingDynamics(PAPER_ROBOT, dt, scheme="semi_implicit")
     model = SwingModel(PAPER_ROBOT)
     x, u = _random_trajectory(5, seed=7)
     stepped = dyn.step(x[:-1], u)
@@ -82,41 +84,33 @@ def test_semi_implicit_step_uses_the_updated_velocity(bench):
         np.testing.assert_allclose(stepped[i, :3], x[i, :3] + dt * v_next, rtol=1e-12, atol=1e-12)
 
 
-def test_steps_give_nan_rows_not_errors_on_a_diverging_state(bench):
-    """A diverging line-search trial: the float arithmetic of the library step (and of the semi-implicit step
-    written like it) raises OverflowError (x ** 2.0) or ValueError (math.sin(inf)); the row must come back
-    non-finite, for the solver to reject, and the other rows unchanged."""
+@pytest.mark.parametrize("scheme", ["explicit", "semi_implicit"])
+def test_steps_give_nan_rows_not_errors_on_a_diverging_state(scheme):
+    """A diverging line-search trial: the step's float arithmetic raises OverflowError (x ** 2.0) or
+    ValueError (math.sin(inf)); the row must come back NaN, for the solver to reject, and the other rows
+    unchanged."""
     x, u = _random_trajectory(30, seed=9)
     x = x[:-1]
-    library = EulerSwingDynamics(PAPER_ROBOT, 0.0022)
-    semi = bench.SemiImplicitEulerSwingDynamics(PAPER_ROBOT, 0.0022)
-    clean = {dyn: dyn.step(x, u) for dyn in (library, semi)}
+    dyn = EulerSwingDynamics(PAPER_ROBOT, 0.0022, scheme=scheme)
+    clean = dyn.step(x, u)
     x[3, 3:] = 1e200  # overflows in the compiled M, h code
     x[5, 0] = np.inf  # math.sin(inf)
-    for dyn in (library, semi):
-        out = dyn.step(x, u)
-        assert np.isnan(out[3, 3:]).all() and np.isnan(out[5, 3:]).all()  # the velocities: NaN
-        rest = np.delete(np.arange(30), [3, 5])
-        np.testing.assert_array_equal(out[rest], clean[dyn][rest])
+    out = dyn.step(x, u)
+    assert np.isnan(out[3, 3:]).all() and np.isnan(out[5, 3:]).all()  # the velocities: NaN
+    rest = np.delete(np.arange(30), [3, 5])
+    np.testing.assert_array_equal(out[rest], clean[rest])
 
 
-def test_semi_implicit_jacobians_match_central_differences(bench):
-    dyn = bench.SemiImplicitEulerSwingDynamics(PAPER_ROBOT, 0.01)
-    x, u = _random_trajectory(3, seed=8)
-    x, u = x[:-1], u
-    A, B = dyn.linearize(x, u)
-    h = 1e-6
-    for i in range(3):
-        for j in range(6):
-            e = np.zeros(6)
-            e[j] = h
-            fd = (dyn.step(x[i:i + 1] + e, u[i:i + 1])[0] - dyn.step(x[i:i + 1] - e, u[i:i + 1])[0]) / (2 * h)
-            np.testing.assert_allclose(A[i, :, j], fd, atol=1e-7)
-        for j in range(2):
-            e = np.zeros(2)
-            e[j] = h
-            fd = (dyn.step(x[i:i + 1], u[i:i + 1] + e)[0] - dyn.step(x[i:i + 1], u[i:i + 1] - e)[0]) / (2 * h)
-            np.testing.assert_allclose(B[i, :, j], fd, atol=1e-7)
+def test_cold_plan_swing_designs_miss_the_caches(bench):
+    """The cold plan_swing timing needs a design the lru caches have not seen, that is still the paper's."""
+    warm = compiled_swing_dynamics(PAPER_ROBOT)
+    assert compiled_swing_dynamics(PAPER_ROBOT) is warm  # the warm path: cached
+    design = bench.new_design(7)
+    assert design != PAPER_ROBOT and design != bench.new_design(8)
+    assert compiled_swing_dynamics(design) is not warm  # a cache miss: compiled anew
+    assert design.body_mass_kg == pytest.approx(PAPER_ROBOT.body_mass_kg, rel=1e-8)
+    with pytest.raises(ValueError, match="k must be >= 1"):
+        bench.new_design(0)
 
 
 def test_benchmark_problem_is_plan_swings_problem(bench):
