@@ -20,26 +20,25 @@ def _random_states(n, seed=3):
     return x, rng.normal(0, 1, (n, 2))
 
 
-def test_autodiff_jacobians_of_discrete_dynamics_match_central_differences():
-    dyn = EulerSwingDynamics(PAPER_ROBOT, 0.0022, derivatives="autodiff")
+@pytest.mark.parametrize(
+    "derivatives, scheme",
+    [("autodiff", "explicit"), ("autodiff", "semi_implicit"), ("symbolic", "semi_implicit")],
+)
+def test_jacobians_of_discrete_dynamics_match_central_differences(derivatives, scheme):
+    dyn = EulerSwingDynamics(PAPER_ROBOT, 0.0022, derivatives=derivatives, scheme=scheme)
     x, u = _random_states(4)
     A, B = dyn.linearize(x, u)
     h = 1e-6
     for i in range(len(x)):
-        for j in range(6):
-            e = np.zeros(6)
+        for j in range(8):
+            e = np.zeros(8)
             e[j] = h
+            xu_plus, xu_minus = np.r_[x[i], u[i]] + e, np.r_[x[i], u[i]] - e
             fd = (
-                dyn.step(x[i : i + 1] + e, u[i : i + 1])[0] - dyn.step(x[i : i + 1] - e, u[i : i + 1])[0]
+                dyn.step(xu_plus[None, :6], xu_plus[None, 6:])[0]
+                - dyn.step(xu_minus[None, :6], xu_minus[None, 6:])[0]
             ) / (2 * h)
-            np.testing.assert_allclose(A[i, :, j], fd, atol=1e-7)
-        for j in range(2):
-            e = np.zeros(2)
-            e[j] = h
-            fd = (
-                dyn.step(x[i : i + 1], u[i : i + 1] + e)[0] - dyn.step(x[i : i + 1], u[i : i + 1] - e)[0]
-            ) / (2 * h)
-            np.testing.assert_allclose(B[i, :, j], fd, atol=1e-7)
+            np.testing.assert_allclose(A[i, :, j] if j < 6 else B[i, :, j - 6], fd, atol=1e-7)
 
 
 def test_compiled_symbolic_path_equals_autodiff_path():
@@ -199,25 +198,3 @@ def test_semi_implicit_plans_follow_the_continuous_dynamics_more_closely():
     miss_semi = np.linalg.norm(_continuous_end(semi) - [0.4, 0.0])
     assert miss_semi < 0.005 < miss_explicit
     assert abs(semi.final_cost - explicit.final_cost) < 0.5 * explicit.final_cost
-
-
-def test_semi_implicit_jacobians_match_central_differences():
-    dyn = EulerSwingDynamics(PAPER_ROBOT, 0.003, scheme="semi_implicit")
-    x, u = _random_states(3, seed=8)
-    A, B = dyn.linearize(x, u)
-    h = 1e-6
-    for i in range(len(x)):
-        for j in range(6):
-            e = np.zeros(6)
-            e[j] = h
-            fd = (
-                dyn.step(x[i : i + 1] + e, u[i : i + 1])[0] - dyn.step(x[i : i + 1] - e, u[i : i + 1])[0]
-            ) / (2 * h)
-            np.testing.assert_allclose(A[i, :, j], fd, atol=1e-7)
-        for j in range(2):
-            e = np.zeros(2)
-            e[j] = h
-            fd = (
-                dyn.step(x[i : i + 1], u[i : i + 1] + e)[0] - dyn.step(x[i : i + 1], u[i : i + 1] - e)[0]
-            ) / (2 * h)
-            np.testing.assert_allclose(B[i, :, j], fd, atol=1e-7)
