@@ -351,7 +351,7 @@ def crocoddyl_status() -> tuple[bool, str]:
 
 
 def pinocchio_swing_model(params: RobotParams):
-    """The swing chain in Pinocchio, by hand: three revolute joints about -Y (docs/conventions_draft.md).
+    """The swing chain in Pinocchio, by hand: three revolute joints about -Y (docs/model.md).
 
     The wrist is named ``root_joint``, so that Crocoddyl's ActuationModelFloatingBase leaves exactly it
     unactuated: tau = [0, u2, u3] = B u (the paper's B). Frames as in brach_drake.sdf: joint 1 at the

@@ -2,7 +2,7 @@
 
 The robot is the SDF of :func:`brach_drake.sdf.robot_sdf`; a :class:`PlanarJoint` added in code lets it move
 in the world X-Z plane. The joint's frame F on the world has its z axis along the world -Y (the axis of every
-joint of the robot, see ``docs/conventions_draft.md``), its x axis along world X and so its y axis along world
+joint of the robot, see ``docs/model.md``), its x axis along world X and so its y axis along world
 Z; the frame M on the robot is the left gripper centre (frame ``hand_left``) turned the same way. The planar
 coordinates are therefore exactly
 

@@ -1,5 +1,5 @@
 /* Tracking controller: cascaded PID per actuated joint and the IOL task-space term (controller_defaults.h).
- * Closed-form planar dynamics of the three-link chain in the conventions of docs/conventions_draft.md. */
+ * Closed-form planar dynamics of the three-link chain in the conventions of docs/model.md. */
 #ifndef BD_CONTROL_H
 #define BD_CONTROL_H
 

@@ -1,4 +1,4 @@
-/* The paper's robot (docs/conventions_draft.md) as the firmware uses it for the IOL term and the
+/* The paper's robot (docs/model.md) as the firmware uses it for the IOL term and the
  * state limits. Units SI. Arms are identical; centres of mass at link midpoints. */
 #ifndef BD_ROBOT_PARAMS_H
 #define BD_ROBOT_PARAMS_H
