@@ -179,7 +179,10 @@ def test_firmware_iol_term_linearises_the_hand_error(lib):
     robot, iol = Robot(), IolParams()
     lib.bd_robot_default(ctypes.byref(robot))
     lib.bd_iol_default_params(ctypes.byref(iol))
-    assert (iol.kp, iol.kd) == pytest.approx((100.0, 20.0)) and iol.sv_ratio == pytest.approx(0.1)
+    from brach_drake.control.iol import IolParams as PyIolParams
+
+    py = PyIolParams()  # the MCU's defaults are the library's
+    assert (iol.kp, iol.kd, iol.sv_ratio) == pytest.approx((py.kp, py.kd, py.singular_value_ratio))
     q = np.float32([-0.5, 0.2, -4.4]).astype(float)
     v = np.float32([1.5, -0.5, 2.0]).astype(float)
     p_d, pdot_d, pddot_d = np.array([0.1, -0.3]), np.array([0.4, 0.2]), np.array([1.0, -2.0])
