@@ -7,6 +7,9 @@ hanging from bars 0 and 1 in swing 0's initial configuration q0, the left hand h
    trajectory (``reposition_s``), then held (``hold_s``). After a catch the robot is at [-theta, 2 theta, 0]
    in the new role while the plan starts at q0 = [-theta, 0, 2 theta - 2 pi]: the same hand positions (the
    closed chain leaves only the body angle free), so the target keeps q2 + q3 (and q1) and sets q2 = q0[1].
+   The static torque that holds the closed chain still against gravity (:func:`hold_torque`) is fed
+   forward along the move, so the P-only position loop has no steady error and the robot is released at
+   q0 (without it the body sags by ~10 mrad).
 2. SWING. The trailing hand releases; the plan's references (clamped after T) drive the tracking
    controller; the swing hand's gripper starts closing at T - ``close_lead_s`` (the servo's 0.1 s, so that
    it finishes closing as the hand arrives, paper Sec. VI-C).
@@ -52,7 +55,7 @@ from .ladder import (
     swing_to_ladder,
     swing_torque_to_actuation,
 )
-from .model import SwingModel
+from .model import B_ACTUATION, SwingModel
 from .params import Ladder, RobotParams
 
 
@@ -79,6 +82,7 @@ class SupervisorParams:
         close_lead_s: the swing hand's gripper starts closing this long before the plan's end T.
         catch_timeout_s: after T + this, a swing hand that is not holding a bar counts as missed.
         period_s: sample period of the sequencing logic.
+        hold_gravity_compensation: feed forward :func:`hold_torque` while both hands hold (PREPARE, DONE).
     """
 
     reposition_s: float = 0.5
@@ -86,12 +90,36 @@ class SupervisorParams:
     close_lead_s: float = 0.1
     catch_timeout_s: float = 0.15
     period_s: float = 1e-3
+    hold_gravity_compensation: bool = True
 
     def __post_init__(self) -> None:
+        if not isinstance(self.hold_gravity_compensation, bool):
+            raise ValueError(
+                f"SupervisorParams.hold_gravity_compensation = {self.hold_gravity_compensation!r}: "
+                "must be True or False"
+            )
         for name in ("reposition_s", "hold_s", "close_lead_s", "catch_timeout_s", "period_s"):
             v = getattr(self, name)
             if not (isinstance(v, (int, float)) and math.isfinite(v) and v > 0):
                 raise ValueError(f"SupervisorParams.{name} = {v!r}: must be a finite number > 0 (s)")
+
+
+def hold_torque(model: SwingModel, q) -> np.ndarray:
+    """The minimum-norm shoulder torques [tau2, tau3] (N m) holding the closed chain at rest in ``q``.
+
+    Both hands hold: the trailing hand (the swing model's swing hand) is pinned to its bar, so at rest
+    G(q) = B tau + J^T lambda (eq. 1 with the trailing hand's constraint force lambda, J its 2x3 Jacobian).
+    Only the free direction n of the chain (J n = 0, the body angle) needs torque: n^T G = n^T B tau, and
+    the minimum-norm solution is tau = B^T n (n^T G) / |B^T n|^2.
+    """
+    q = np.asarray(q, float)
+    J = model.hand_jacobian(q)
+    n = np.cross(J[0], J[1])  # spans the null space of the 2x3 J (rank 2 away from singular poses)
+    b = B_ACTUATION.T @ n
+    bb = float(b @ b)
+    if bb < 1e-12 * float(n @ n):
+        return np.zeros(2)  # the shoulders cannot move the chain's free direction (singular pose)
+    return b * float(n @ model.gravity(q)) / bb
 
 
 def swing_geometry(ladder: Ladder, k: int) -> tuple[float, float, tuple[float, float]]:
@@ -174,6 +202,7 @@ class Supervisor(LeafSystem):
         super().__init__()
         self.robot, self.ladder = params, ladder
         self.sp = supervisor_params or SupervisorParams()
+        self._model = SwingModel(params) if self.sp.hold_gravity_compensation else None
         n = ladder.num_bars - 2
         if n < 1:
             raise ValueError(
@@ -259,7 +288,8 @@ class Supervisor(LeafSystem):
                 cmd[swing_hand] = 0.0
             q = qs + (qt - qs) * blend
             v = (qt - qs) * rate
-            u = np.zeros(2)
+            both_hold = phase != Phase.FAILED
+            u = hold_torque(self._model, q) if both_hold and self._model is not None else np.zeros(2)
             p, pdot, pddot = hand_position(self.robot, q), np.zeros(2), np.zeros(2)
         return {
             "q": q,
@@ -726,5 +756,6 @@ __all__ = [
     "simulate_traverse",
     "plan_ladder",
     "swing_geometry",
+    "hold_torque",
     "initial_ladder_state",
 ]

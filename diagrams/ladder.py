@@ -1,13 +1,17 @@
 """Brachiation along a ladder: plan each distinct swing, simulate the whole traverse with grippers and roles.
 
     python diagrams/ladder.py [--spacings 0.3,0.3,0.4,0.35,0.3] [--heights ...] [--out DIR] [--json]
-                              [--terminal-velocity-weight W] [--alpha A] [--no-html]
+                              [--terminal-velocity-weight W] [--alpha A] [--time-step DT] [--no-html]
 
 Writes DIR/ladder.html (a standalone Meshcat animation), DIR/ladder.png (joint angles, torques, gripper
 modes, hand paths over the bars) and DIR/ladder.json, and prints one line per swing: caught or missed,
 hand error at the end of closing, hand speed there, duration (release to catch) and the motors' energy,
 the integral of |tau qdot| over both shoulders (``positive_work_j``: of max(tau qdot, 0)).
 Exits with status 1 if a swing was missed.
+
+The plant's step defaults to 0.25 ms, not the library's 1 ms: a right-hand hold is a ball constraint at the
+tip of the plant's kinematic chain, whose first-order SAP step dissipates energy in proportion to the step
+and made the right-hand swings miss the bar by up to 13 mm at 1 ms (``docs/ladder.md``).
 """
 
 from __future__ import annotations
@@ -28,6 +32,8 @@ from brach_drake.gripper import GripperMode  # noqa: E402
 from brach_drake.params import PAPER_ROBOT, Ladder  # noqa: E402
 from brach_drake.supervisor import TraverseOptions, TraverseResult, plan_ladder, simulate_traverse  # noqa: E402
 
+DEFAULT_TIME_STEP_S = 2.5e-4
+"""The demo's plant step (s); see the module docstring."""
 DEFAULT_SPACINGS_M = (0.3, 0.3, 0.4, 0.35, 0.3)
 """The demo ladder: six bars, four swings; each swing has its own (spacing, previous bar), so four plans."""
 
@@ -95,11 +101,19 @@ def main(argv: list[str] | None = None) -> dict:
         help="planner discretization (default: the paper's explicit Euler)",
     )
     ap.add_argument("--alpha", type=float, default=0.0, help="weight of the task-space term u_task")
+    ap.add_argument(
+        "--time-step",
+        type=float,
+        default=DEFAULT_TIME_STEP_S,
+        help=f"the discrete plant's step (s), default {DEFAULT_TIME_STEP_S:g}",
+    )
     ap.add_argument("--no-html", action="store_true", help="skip the Meshcat animation")
     args = ap.parse_args(argv)
     try:
         ladder = Ladder(args.spacings, args.heights)
-        options = TraverseOptions(alpha=args.alpha)
+        options = TraverseOptions(alpha=args.alpha, time_step_s=args.time_step)
+        if not (np.isfinite(args.time_step) and args.time_step > 0):
+            raise ValueError(f"--time-step {args.time_step!r}: the plant step must be a number > 0 s")
     except ValueError as e:
         ap.error(str(e))
     plan_options = {"discretization": args.discretization}

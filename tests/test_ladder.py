@@ -171,3 +171,94 @@ def test_plan_for_the_wrong_spacing_misses():
     r = simulate_traverse(P, ladder, [wrong])
     assert not r.all_caught and r.phase_final == Phase.FAILED
     assert r.swings[0].hand_error_m == pytest.approx(0.1, abs=0.02)
+
+
+def _held_chain(hand: int, q, time_step_s: float = 1e-3):
+    """A ladder plant hanging from bars 1 (``hand``) and 0 (the other hand) at rest in swing coordinates q."""
+    from pydrake.all import Simulator
+
+    ladder = Ladder((0.3, 0.3))
+    diagram, lp = build_ladder_diagram(P, ladder, time_step_s)
+    simulator = Simulator(diagram)
+    context = simulator.get_mutable_context()
+    pc = lp.plant.GetMyMutableContextFromRoot(context)
+    lp.set_holds(pc, (1, 0) if hand == 0 else (0, 1))
+    x0 = swing_to_ladder(P, np.r_[q, 0, 0, 0], hand, ladder.bar_positions[1])
+    lp.plant.SetPositionsAndVelocities(pc, x0)
+    return diagram, lp, simulator, context, pc
+
+
+def test_hold_torque_keeps_the_closed_chain_still():
+    """hold_torque (from G and the trailing hand's J) is a static balance of the ladder plant, either role."""
+    from brach_drake.model import SwingModel
+    from brach_drake.supervisor import hold_torque
+
+    model = SwingModel(P)
+    q0, _ = swing_configurations(P, 0.3)
+    tau = hold_torque(model, q0)
+    # independent check: all (tau, lambda) with [B J^T] [tau; lambda] = G are a line (SVD); its shortest tau
+    J = model.hand_jacobian(q0)
+    A = np.hstack([np.array([[0.0, 0.0], [1.0, 0.0], [0.0, 1.0]]), J.T])
+    G = model.gravity(q0)
+    particular = np.linalg.lstsq(A, G, rcond=None)[0]
+    z = np.linalg.svd(A)[2][-1]  # A z = 0
+    s_best = -(particular[:2] @ z[:2]) / (z[:2] @ z[:2])
+    assert np.allclose(tau, particular[:2] + s_best * z[:2], atol=1e-9)
+    assert np.linalg.norm(tau) > 0.1  # the body's weight needs torque at this pose
+    for hand in (0, 1):
+        drift = {}
+        for label, u in (("balanced", swing_torque_to_actuation(tau, hand)), ("zero", np.zeros(2))):
+            diagram, lp, simulator, context, pc = _held_chain(hand, q0)
+            diagram.get_input_port(0).FixValue(context, u)
+            simulator.AdvanceTo(0.3)
+            x_sw, _ = ladder_to_swing(P, lp.plant.GetPositionsAndVelocities(pc), hand, branch=q0)
+            drift[label] = float(np.abs(x_sw[:3] - q0).max())
+        assert drift["balanced"] < 1e-5 and drift["zero"] > 0.1, (hand, drift)
+
+
+def test_traverse_releases_at_the_plans_q0():
+    """The hold phase feeds hold_torque forward: at release the robot is at rest in the plan's q0 (< 1 mrad).
+
+    Without it the P-only position loop leaves the body ~10 mrad off (its spring balances gravity).
+    """
+    from brach_drake.supervisor import SupervisorParams
+
+    ladder = Ladder((0.3, 0.3))
+    plans = _plans(ladder)
+    offsets = {}
+    for comp in (True, False):
+        opts = TraverseOptions(supervisor=SupervisorParams(hold_gravity_compensation=comp))
+        r = simulate_traverse(P, ladder, plans, opts)
+        assert r.all_caught
+        i = int(np.searchsorted(r.t, r.swings[0].t_release_s - 1e-9))
+        x_sw, _ = ladder_to_swing(P, r.x[i], 0, branch=plans[0].q0)
+        offsets[comp] = float(np.abs(x_sw[:3] - plans[0].q0).max())
+        assert np.abs(x_sw[3:]).max() < 1e-3
+    assert offsets[True] < 1e-3 and offsets[False] > 5e-3, offsets
+
+
+def test_right_hand_hold_dissipates_at_first_order_in_the_time_step():
+    """Why right-hand swings miss by more: the plant's base is the left hand, so a left hold is a linear
+    constraint on the base coordinates (energy kept), while a right hold is a ball constraint at the tip of
+    the chain, linearized once per SAP step: a passive swing loses energy in proportion to dt."""
+    from pydrake.all import Simulator
+
+    q0, _ = swing_configurations(P, 0.4, 0.0, (-0.3, 0.0))
+    loss = {}
+    for hand in (0, 1):
+        for dt in (1e-3, 5e-4):
+            ladder = Ladder((0.3, 0.4))
+            diagram, lp = build_ladder_diagram(P, ladder, dt)
+            simulator = Simulator(diagram)
+            context = simulator.get_mutable_context()
+            pc = lp.plant.GetMyMutableContextFromRoot(context)
+            lp.set_holds(pc, (1, -1) if hand == 0 else (-1, 1))
+            lp.plant.SetPositionsAndVelocities(
+                pc, swing_to_ladder(P, np.r_[q0, 0, 0, 0], hand, ladder.bar_positions[1])
+            )
+            diagram.get_input_port(0).FixValue(context, np.zeros(2))
+            e0 = lp.plant.CalcPotentialEnergy(pc)
+            simulator.AdvanceTo(0.65)
+            loss[hand, dt] = e0 - lp.plant.CalcKineticEnergy(pc) - lp.plant.CalcPotentialEnergy(pc)
+    assert abs(loss[0, 1e-3]) < 0.02 and abs(loss[0, 5e-4]) < 0.01
+    assert loss[1, 1e-3] > 0.05 and loss[1, 1e-3] / loss[1, 5e-4] == pytest.approx(2.0, rel=0.2), loss
