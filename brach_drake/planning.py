@@ -27,7 +27,7 @@ import numpy as np
 from pydrake.trajectories import PiecewisePolynomial
 
 from .ilqr import IlqrOptions, IlqrResult, QuadraticCost, solve_ilqr
-from .kinematics import swing_configurations
+from .kinematics import hand_position, swing_configurations
 from .model import SwingModel, free_fall_time
 from .params import RobotParams
 from .symbolic_dynamics import compiled_swing_dynamics
@@ -405,10 +405,7 @@ def plan_swing(
         result.reason,
         result.wall_time_s,
     )
-    L = params.arm_length_m
-    shoulder = L * np.stack([np.sin(result.x[:, 0]), -np.cos(result.x[:, 0])], axis=1)
-    phi = result.x[:, 0] + result.x[:, 1] + result.x[:, 2]
-    hand = shoulder - L * np.stack([np.sin(phi), -np.cos(phi)], axis=1)  # FK, kinematics.hand_position
+    hand = hand_position(params, result.x[:, :3].T).T
     return SwingPlan(
         params=params,
         spacing_m=float(spacing),

@@ -13,7 +13,6 @@ returns a :class:`TrackingResult`.
 
 from __future__ import annotations
 
-import math
 import time
 from dataclasses import dataclass
 
@@ -28,7 +27,7 @@ from ..kinematics import hand_position
 from ..model import SwingModel, _check_coordinates, add_swing_robot
 from ..params import RobotParams
 from .iol import IolParams, TaskSpaceIol
-from .pid import CascadedPid, CascadedPidParams
+from .pid import CascadedPid, CascadedPidParams, _check_gain
 from .reference import ReferenceTrajectories, SwingReference
 
 __all__ = [
@@ -128,13 +127,7 @@ def add_tracking_controller(
             f"add_tracking_controller: controller_model must be a SwingModel, got "
             f"{type(controller_model).__name__}"
         )
-    if (
-        isinstance(alpha, bool)
-        or not isinstance(alpha, (int, float))
-        or not math.isfinite(alpha)
-        or alpha < 0
-    ):
-        raise ValueError(f"add_tracking_controller: alpha = {alpha!r} must be a finite number >= 0")
+    _check_gain("add_tracking_controller", "alpha", alpha)
     pid_params = pid_params or CascadedPidParams()
     if not isinstance(pid_params, CascadedPidParams):
         raise ValueError(
