@@ -22,6 +22,8 @@ WARN := -Wall -Wextra -Wshadow
 HOST_CFLAGS := -std=c11 $(WARN) -Werror -Ifirmware
 SAN := -g -O1 -fsanitize=address,undefined -fno-sanitize-recover=all -fno-omit-frame-pointer
 FUZZ_SECONDS ?= 0.7
+# every test binary runs under a time limit: a firmware step that never returns is a failure, not a hang
+TEST_TIMEOUT := timeout --signal=KILL 120
 
 # STM32F427xI: 2048 KB flash, 192 KB SRAM (SRAM1+2+3; the 64 KB CCM RAM is not used)
 FLASH_LIMIT := 2097152
@@ -62,8 +64,8 @@ sil-asan: $(B)/host/brach_fw_sil_asan
 lib: $(B)/host/libbdfw.so
 
 test-host: $(B)/host/test_main $(B)/host/fuzz
-	ASAN_OPTIONS=detect_leaks=1 $(B)/host/test_main test_vectors/golden.json
-	for seed in 1 2 3; do $(B)/host/fuzz $$seed $(FUZZ_SECONDS) || exit 1; done
+	ASAN_OPTIONS=detect_leaks=1 $(TEST_TIMEOUT) $(B)/host/test_main test_vectors/golden.json
+	for seed in 1 2 3; do $(TEST_TIMEOUT) $(B)/host/fuzz $$seed $(FUZZ_SECONDS) || exit 1; done
 
 bench: $(B)/host/bench
 	$(B)/host/bench

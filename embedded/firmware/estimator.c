@@ -11,12 +11,8 @@ void bd_est_init(bd_est_t *e, float dt)
     e->k_acc = dt / BD_EST_TAU_S;
 }
 
-static float wrap_pi(float x)
-{
-    while (x > BD_PI) x -= 2.0f * BD_PI;
-    while (x < -BD_PI) x += 2.0f * BD_PI;
-    return x;
-}
+/* x mapped to [-pi, pi] in constant time (a subtraction loop never ends once x - 2 pi == x) */
+static float wrap_pi(float x) { return remainderf(x, 2.0f * BD_PI); }
 
 float bd_est_update(bd_est_t *e, float gyro, float f_x, float f_z, float dt)
 {
@@ -29,6 +25,10 @@ float bd_est_update(bd_est_t *e, float gyro, float f_x, float f_z, float dt)
     }
     if (isfinite(gyro)) e->beta += gyro * dt;
     if (acc_ok) e->beta += e->k_acc * wrap_pi(beta_acc - e->beta);
+    if (!isfinite(e->beta)) { /* never keep a damaged estimate: start again from the accelerometer */
+        e->beta = beta_acc;
+        e->initialised = acc_ok && isfinite(beta_acc);
+    }
     return e->beta;
 }
 

@@ -161,7 +161,7 @@ static void raise_fault(bd_fw_t *fw, uint16_t bit, float value)
 static uint16_t active_conditions(const bd_fw_t *fw)
 {
     uint16_t f = 0;
-    if (fw->sensor_status & BD_SENSOR_IMU_FAIL) f |= BD_FAULT_SENSOR;
+    if ((fw->sensor_status & BD_SENSOR_IMU_FAIL) || fw->sensor_bad) f |= BD_FAULT_SENSOR;
     if (fw->sensor_status & (BD_SENSOR_MOTOR_TIMEOUT_L | BD_SENSOR_MOTOR_TIMEOUT_R)) f |= BD_FAULT_MOTOR_FEEDBACK;
     if (fw->sensor_status & BD_SENSOR_OVERTEMP) f |= BD_FAULT_OVER_TEMP;
     for (int i = 0; i < 3; i++)
@@ -379,6 +379,7 @@ static void dispatch(bd_fw_t *fw, const bd_msg_t *m)
         } else if (mode == BD_MODE_FAULT || fw->faults) {
             fw->faults = 0;
             fw->fault_pending = 0;
+            bd_est_init(&fw->est, fw->dt); /* a fault may have left a damaged estimate: start again */
             if (fw->mode == BD_MODE_FAULT) fw->mode = BD_MODE_IDLE;
             send_event(fw, BD_EVT_FAULT_CLEARED, 0.0f);
         }
@@ -496,20 +497,43 @@ static void track(bd_fw_t *fw, const float qd[2], const float vd[2], const float
     check_tracking(fw, qd[0] - fw->q[1], qd[1] - fw->q[2]);
 }
 
+static int within(float x, float lo, float hi) { return x >= lo && x <= hi; } /* false for NaN */
+
+/* index of the first non-physical reading (NaN, infinite or beyond the sensor's physical limit), or -1:
+ * 0/1 motor angle, 2/3 motor speed, 4 gyro, 5/6 accelerometer, 7/8 motor temperature */
+static int implausible_reading(const bd_sensors_t *s)
+{
+    for (int k = 0; k < 2; k++) {
+        if (!within(s->motor_angle[k], -BD_SENSOR_MOTOR_ANGLE_MAX_RAD, BD_SENSOR_MOTOR_ANGLE_MAX_RAD)) return k;
+        if (!within(s->motor_speed[k], -BD_SENSOR_MOTOR_SPEED_MAX_RADPS, BD_SENSOR_MOTOR_SPEED_MAX_RADPS)) return 2 + k;
+    }
+    if (!within(s->gyro, -BD_SENSOR_GYRO_MAX_RADPS, BD_SENSOR_GYRO_MAX_RADPS)) return 4;
+    for (int k = 0; k < 2; k++)
+        if (!within(s->accel[k], -BD_SENSOR_ACCEL_MAX_MPS2, BD_SENSOR_ACCEL_MAX_MPS2)) return 5 + k;
+    for (int k = 0; k < 2; k++)
+        if (!within(s->motor_temp[k], BD_SENSOR_TEMP_MIN_C, BD_SENSOR_TEMP_MAX_C)) return 7 + k;
+    return -1;
+}
+
 void bd_fw_step(bd_fw_t *fw, const bd_sensors_t *s, bd_actuators_t *a)
 {
     fw->tick = s->tick;
-    /* ---- estimation */
-    for (int k = 0; k < 2; k++) {
-        fw->phi[k] = s->motor_angle[k];
-        fw->phidot[k] = s->motor_speed[k];
-    }
-    fw->gyro = s->gyro;
     fw->sensor_status = s->status;
-    fw->beta = bd_est_update(&fw->est, s->gyro, s->accel[0], s->accel[1], fw->dt);
+    /* ---- estimation, from plausible readings only (the last good ones are kept otherwise) */
+    int bad_reading = implausible_reading(s);
+    fw->sensor_bad = bad_reading >= 0;
+    if (!fw->sensor_bad) {
+        for (int k = 0; k < 2; k++) {
+            fw->phi[k] = s->motor_angle[k];
+            fw->phidot[k] = s->motor_speed[k];
+        }
+        fw->gyro = s->gyro;
+        fw->beta = bd_est_update(&fw->est, s->gyro, s->accel[0], s->accel[1], fw->dt);
+    }
     joints_from_last_sensors(fw);
 
     /* ---- fault detection */
+    if (fw->sensor_bad) raise_fault(fw, BD_FAULT_SENSOR, (float)(1 + bad_reading)); /* value: 1 + reading index */
     if (s->status & BD_SENSOR_IMU_FAIL) raise_fault(fw, BD_FAULT_SENSOR, 0.0f);
     if (s->status & (BD_SENSOR_MOTOR_TIMEOUT_L | BD_SENSOR_MOTOR_TIMEOUT_R))
         raise_fault(fw, BD_FAULT_MOTOR_FEEDBACK, (float)s->status);

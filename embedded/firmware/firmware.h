@@ -54,6 +54,14 @@ enum bd_gripper_state { BD_GRIP_OPEN = 0, BD_GRIP_CLOSED = 1, BD_GRIP_OPENING = 
 #define BD_STATE_Q_LIMIT_RAD 12.6f
 #define BD_STATE_V_LIMIT_RADPS 50.0f
 #define BD_TEMP_LIMIT_C 80.0f
+/* physical limits of the sensors: a reading beyond one cannot come from a working sensor, so it is a latched
+ * SENSOR fault (the reading is not used; the estimator starts again at CLEAR_FAULT) */
+#define BD_SENSOR_GYRO_MAX_RADPS 35.0f        /* MPU6500 full scale +-2000 deg/s = 34.9 rad/s */
+#define BD_SENSOR_ACCEL_MAX_MPS2 80.0f        /* MPU6500 full scale +-8 g = 78.5 m/s^2 */
+#define BD_SENSOR_MOTOR_SPEED_MAX_RADPS 70.0f /* twice the GM6020's no-load speed (24 V / Ke = 33.5 rad/s) */
+#define BD_SENSOR_MOTOR_ANGLE_MAX_RAD 20.0f   /* unwrapped arm angle: about three turns either way */
+#define BD_SENSOR_TEMP_MIN_C (-40.0f)         /* GM6020 temperature feedback outside [-40, 150] C */
+#define BD_SENSOR_TEMP_MAX_C 150.0f
 
 typedef struct {
     /* session and protocol */
@@ -96,6 +104,7 @@ typedef struct {
     float q[3], v[3];
     float phi[2], phidot[2], beta, gyro; /* last sensor values */
     uint32_t sensor_status;
+    uint8_t sensor_bad; /* the last reading had a non-physical value (BD_SENSOR_*_MAX) */
     float last_extra[2];
     float tau[2];       /* joint torques tau2, tau3 last applied */
     bd_pid_params_t pid;

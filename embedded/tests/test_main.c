@@ -502,6 +502,18 @@ static void plant_sensors(const plant_t *pl, int holding, bd_sensors_t *s)
 
 static bd_actuators_t g_act;
 static uint32_t g_sensor_status;
+/* a sensor glitch: reading g_glitch_index (0..8, as in firmware.c's implausible_reading) is replaced by
+ * g_glitch_value while g_glitch_on */
+static int g_glitch_on, g_glitch_index;
+static float g_glitch_value;
+
+static void apply_glitch(bd_sensors_t *s)
+{
+    if (!g_glitch_on) return;
+    float *r[9] = {&s->motor_angle[0], &s->motor_angle[1], &s->motor_speed[0], &s->motor_speed[1], &s->gyro,
+                   &s->accel[0], &s->accel[1], &s->motor_temp[0], &s->motor_temp[1]};
+    *r[g_glitch_index] = g_glitch_value;
+}
 
 /* one tick: firmware step, then the plant (pinned at the holding bar) integrates 1 ms */
 static void tick(plant_t *pl)
@@ -511,6 +523,7 @@ static void tick(plant_t *pl)
     bd_robot_default(&r);
     plant_sensors(pl, g_fw.holding_hand, &s);
     s.status = g_sensor_status;
+    apply_glitch(&s);
     bd_fw_step(&g_fw, &s, &g_act);
     float u[2] = {0, 0}, qdd[3];
     if (g_act.motor_enable) { /* motor torques back to joint torques: tau_h = -tau2, tau_s = tau3 */
@@ -545,6 +558,7 @@ static void fw_restart(plant_t *pl)
     g_host_seq = 0;
     g_tick = 0;
     g_sensor_status = 0;
+    g_glitch_on = 0;
     bd_rx_init(&g_hrx);
     bd_fw_init(&g_fw, BD_RESET_POWER_ON, 0);
     /* hanging from two bars 0.3 m apart: q0 = [-theta, 0, 2 theta - 2 pi] */
@@ -800,11 +814,11 @@ static void test_faults(void)
     run(&pl, 600, 1);
     CHECK(g_fw.mode == BD_MODE_IDLE && g_act.gripper_close[1], "idle after the catch");
 
-    /* state out of range (NaN from the sensors) */
+    /* state out of range (plausible readings, impossible joint angle) */
     session_to_swing(&pl);
-    pl.v[0] = NAN;
+    pl.q[1] = 13.0f;
     run(&pl, 2, 1);
-    CHECK(g_fw.mode == BD_MODE_FAULT && (g_fw.faults & BD_FAULT_STATE_RANGE), "NaN state -> fault");
+    CHECK(g_fw.mode == BD_MODE_FAULT && (g_fw.faults & BD_FAULT_STATE_RANGE), "|q2| > 12.6 rad -> fault");
     CHECK(isfinite(g_act.motor_torque[0]) && isfinite(g_act.motor_torque[1]), "torques stay finite");
 
     /* an MCU reset: BOOT again, RESET flag, session gone */
@@ -828,6 +842,75 @@ static void test_faults(void)
     uint8_t bad[] = {0x03, 0x02, 0x05, 0x01, 0x00};
     bd_fw_rx(&g_fw, bad, sizeof bad);
     CHECK(g_fw.rx_errors == 2, "rx errors counted: %u", g_fw.rx_errors);
+}
+
+/* One glitch of reading `index` with value `value` while READY (swing = 0) or mid-swing (swing = 1): a latched
+ * SENSOR fault at once, torques finite and ramping, the holding gripper closed; CLEAR_FAULT is refused while
+ * the glitch lasts, accepted after it, and the estimator then starts again from the accelerometer. */
+static void sensor_glitch_case(int index, float value, int swing, const char *what)
+{
+    plant_t pl;
+    uint8_t code;
+    uint32_t detail = 0;
+    session_to_swing(&pl);
+    CHECK(g_fw.mode == BD_MODE_READY, "%s: ready", what);
+    if (swing) {
+        start_swing();
+        run(&pl, 100, 1);
+        CHECK(g_fw.mode == BD_MODE_SWING, "%s: swinging", what);
+    }
+    int holding = g_fw.holding_hand;
+    g_glitch_on = 1;
+    g_glitch_index = index;
+    g_glitch_value = value;
+    run(&pl, 3, 1);
+    CHECK(g_fw.mode == BD_MODE_FAULT && (g_fw.faults & BD_FAULT_SENSOR), "%s: sensor fault latched (mode %d, faults 0x%x)",
+          what, g_fw.mode, g_fw.faults);
+    CHECK(g_act.gripper_close[holding], "%s: the holding gripper stays closed", what);
+    CHECK(isfinite(g_fw.beta) && fabsf(g_fw.beta) < 7.0f, "%s: the estimate keeps the last good reading: %g", what,
+          (double)g_fw.beta);
+    bd_msg_t m = {.type = BD_MSG_CLEAR_FAULT};
+    host_send(&m);
+    last_reply(&code, &detail);
+    CHECK(code == BD_ERR_FAULT_ACTIVE && (detail & BD_FAULT_SENSOR), "%s: no clearing while the glitch lasts", what);
+    run(&pl, 200, 1);
+    CHECK(g_fw.tau[0] == 0.0f && g_fw.tau[1] == 0.0f && !g_act.motor_enable, "%s: torques ramped to zero", what);
+    CHECK(g_act.gripper_close[holding], "%s: the holding gripper is still closed", what);
+    g_glitch_on = 0;
+    run(&pl, 1, 1);
+    host_send(&m);
+    last_reply(&code, NULL);
+    CHECK(code == 0 && g_fw.mode == BD_MODE_IDLE && g_fw.faults == 0, "%s: cleared after the glitch (%d)", what, code);
+    CHECK(!g_fw.est.initialised, "%s: CLEAR_FAULT re-initialises the estimator", what);
+    float beta = pl.q[0] + pl.q[1]; /* what the sensors read at the next tick */
+    run(&pl, 1, 1);
+    CHECK(g_fw.est.initialised && NEAR(g_fw.beta, beta, 1e-3), "%s: estimate back from the accelerometer: %g vs %g",
+          what, (double)g_fw.beta, (double)beta);
+}
+
+static void test_sensor_glitches(void)
+{
+    /* the finding: one finite but huge gyro sample used to make wrap_pi loop for ever (x - 2 pi == x) */
+    sensor_glitch_case(4, 1.4e11f, 0, "gyro 1.4e11 rad/s while READY");
+    sensor_glitch_case(4, 1.4e11f, 1, "gyro 1.4e11 rad/s mid-swing");
+    sensor_glitch_case(4, NAN, 0, "gyro NaN");
+    sensor_glitch_case(4, -INFINITY, 1, "gyro -inf mid-swing");
+    sensor_glitch_case(4, BD_SENSOR_GYRO_MAX_RADPS * 1.01f, 0, "gyro just beyond full scale");
+    sensor_glitch_case(0, 1e9f, 1, "left encoder 1e9 rad mid-swing");
+    sensor_glitch_case(1, BD_SENSOR_MOTOR_ANGLE_MAX_RAD + 0.5f, 0, "right encoder beyond three turns");
+    sensor_glitch_case(3, INFINITY, 1, "right motor speed inf");
+    sensor_glitch_case(6, NAN, 0, "accelerometer NaN");
+    sensor_glitch_case(7, NAN, 0, "motor temperature NaN");
+    /* the estimator alone: a huge finite rate returns at once and leaves a wrapped, finite correction */
+    bd_est_t e;
+    bd_est_init(&e, 1e-3f);
+    bd_est_update(&e, 0.0f, 0.0f, 9.81f, 1e-3f);
+    float b = bd_est_update(&e, 1.4e11f, 0.0f, 9.81f, 1e-3f);
+    CHECK(isfinite(b), "estimator survives a huge rate: %g", (double)b);
+    b = bd_est_update(&e, 3e38f, 0.0f, 9.81f, 1e-3f); /* 3e38 * 1e-3 overflows nothing, beta += 3e35 */
+    b = bd_est_update(&e, 3e38f, 0.0f, 9.81f, 1e3f);  /* beta overflows to inf: starts again from the accelerometer */
+    CHECK(isfinite(b) && NEAR(b, 0.0, 1e-6), "estimator restarts from the accelerometer after an overflow: %g",
+          (double)b);
 }
 
 static void test_telemetry_rate(void)
@@ -875,6 +958,7 @@ int main(int argc, char **argv)
     test_traj();
     test_session();
     test_faults();
+    test_sensor_glitches();
     test_telemetry_rate();
     printf("%d checks, %d failures\n", g_checks, g_fail);
     return g_fail ? 1 : 0;
