@@ -14,40 +14,63 @@ the joint torques and gripper commands it got back. Packet layouts: ``embedded/P
 
 from __future__ import annotations
 
+import importlib.resources
 import os
+import select
 import struct
 import subprocess
+import time
 import tty
 from pathlib import Path
 
 import numpy as np
 from pydrake.systems.framework import BasicVector, LeafSystem
 
-from ..params import PAPER_ROBOT, RobotParams
+from ..params import GRAVITY_MPS2, PAPER_ROBOT, RobotParams
 from .link import SerialLink
 from .protocol import Hand, LinkTimeoutError
 
-ROOT = Path(__file__).resolve().parents[2]
-EMBEDDED = ROOT / "embedded"
-SIL_EXECUTABLE = EMBEDDED / "build" / "host" / "brach_fw_sil"
+EMBEDDED_DIR_ENV = "BD_EMBEDDED_DIR"
+"""Environment variable naming the firmware's ``embedded/`` directory (default: the source checkout's)."""
 SENSOR_MAGIC, ACT_MAGIC = 0x4E534442, 0x43414442
 SENSOR_FMT, ACT_FMT = "<4I9fI", "<3I2f4B"
 TICK_S = 1e-3
+DEFAULT_STEP_TIMEOUT_S = 5.0
+"""Longest wall-clock wait for the firmware's answer to one tick (it normally takes microseconds)."""
 STATUS_IMU_FAIL, STATUS_MOTOR_TIMEOUT_L, STATUS_MOTOR_TIMEOUT_R, STATUS_OVERTEMP = 1, 2, 4, 8
+GYRO_FULL_SCALE_RADPS = 2000.0 * np.pi / 180.0
+"""The MPU6500's gyro range as the firmware sets it (+-2000 deg/s); the simulated IMU saturates there."""
+ACCEL_FULL_SCALE_MPS2 = 8.0 * GRAVITY_MPS2
+"""The MPU6500's accelerometer range as configured (+-8 g)."""
+
+
+def embedded_dir() -> Path:
+    """The firmware sources (``embedded/``): ``$BD_EMBEDDED_DIR``, else next to the package in a source
+    checkout. Raises FileNotFoundError saying how to point at them."""
+    env = os.environ.get(EMBEDDED_DIR_ENV)
+    path = Path(env) if env else Path(str(importlib.resources.files("brach_drake"))).parent / "embedded"
+    if not (path / "Makefile").is_file() or not (path / "firmware").is_dir():
+        source = f"${EMBEDDED_DIR_ENV} = {env!r}" if env else "the source checkout next to the package"
+        raise FileNotFoundError(
+            f"no firmware sources at {path} ({source}): set {EMBEDDED_DIR_ENV} to the embedded/ directory "
+            "of a brach-drake source checkout"
+        )
+    return path
 
 
 def build_sil_firmware(asan: bool = False) -> Path:
     """``make -C embedded sil`` (incremental); returns the executable."""
+    emb = embedded_dir()
     target = "sil-asan" if asan else "sil"
     r = subprocess.run(
-        ["make", "-C", str(EMBEDDED), "--no-print-directory", target],
+        ["make", "-C", str(emb), "--no-print-directory", target],
         capture_output=True,
         text=True,
         timeout=600,
     )
     if r.returncode != 0:
         raise RuntimeError(f"building the SIL firmware failed:\n{r.stdout}\n{r.stderr}")
-    return SIL_EXECUTABLE.with_name("brach_fw_sil_asan") if asan else SIL_EXECUTABLE
+    return emb / "build" / "host" / ("brach_fw_sil_asan" if asan else "brach_fw_sil")
 
 
 class SilFirmware:
@@ -57,10 +80,21 @@ class SilFirmware:
         executable: the SIL binary (default: build ``embedded/build/host/brach_fw_sil`` if needed; the
             environment variable BD_SIL_FIRMWARE overrides it, e.g. with the ASan build).
         baudrate: simulated UART rate.
+        step_timeout_s: longest wall-clock wait for the firmware's answer to one tick; a firmware that
+            does not answer in time is killed and :meth:`step` raises LinkTimeoutError.
     """
 
-    def __init__(self, executable: str | os.PathLike | None = None, baudrate: int = 115200):
+    def __init__(
+        self,
+        executable: str | os.PathLike | None = None,
+        baudrate: int = 115200,
+        step_timeout_s: float = DEFAULT_STEP_TIMEOUT_S,
+    ):
+        if not step_timeout_s > 0:
+            raise ValueError(f"SilFirmware(step_timeout_s={step_timeout_s!r}): must be > 0 s")
         exe = executable or os.environ.get("BD_SIL_FIRMWARE") or build_sil_firmware()
+        self.executable = str(exe)
+        self.step_timeout_s = float(step_timeout_s)
         self.baudrate = baudrate
         master, slave = os.openpty()
         tty.setraw(slave)
@@ -112,22 +146,42 @@ class SilFirmware:
         )
         try:
             os.write(self._sensor_w, pkt)
-            data = b""
-            while len(data) < self._act_size:
-                chunk = os.read(self._act_r, self._act_size - len(data))
-                if not chunk:
-                    raise LinkTimeoutError(f"the SIL firmware exited (code {self.process.poll()})")
-                data += chunk
+            data = self._read_actuators()
         except BrokenPipeError as e:
-            raise LinkTimeoutError(f"the SIL firmware exited (code {self.process.poll()})") from e
+            raise LinkTimeoutError(f"{self._name()} exited (code {self.process.poll()})") from e
         magic, tick, uart_total, tl, tr, gl, gr, enable, _ = struct.unpack(ACT_FMT, data)
         if magic != ACT_MAGIC or tick != self.tick & 0xFFFFFFFF:
             raise LinkTimeoutError(
-                f"SIL firmware out of step: magic 0x{magic:08x}, tick {tick} != {self.tick}"
+                f"{self._name()} out of step: magic 0x{magic:08x}, tick {tick} != {self.tick}"
             )
         self.link.expect_rx_total(uart_total)
         self.tick += 1
         return np.array([tl, tr]), np.array([gl, gr], float), bool(enable)
+
+    def _name(self) -> str:
+        return f"the SIL firmware {self.executable} (pid {self.process.pid})"
+
+    def _read_actuators(self) -> bytes:
+        """The actuator packet of this tick, waiting at most ``step_timeout_s`` (wall clock) in all."""
+        data = b""
+        poller = select.poll()
+        poller.register(self._act_r, select.POLLIN)
+        deadline = time.monotonic() + self.step_timeout_s
+        while len(data) < self._act_size:
+            left = deadline - time.monotonic()
+            if left <= 0 or not poller.poll(max(1, int(left * 1000))):
+                if self.process.poll() is None:
+                    self.process.kill()  # a firmware that does not return from its tick is of no further use
+                    self.process.wait()
+                raise LinkTimeoutError(
+                    f"{self._name()} did not answer tick {self.tick} within {self.step_timeout_s} s "
+                    "(it hangs inside its 1 ms step); it was stopped"
+                )
+            chunk = os.read(self._act_r, self._act_size - len(data))
+            if not chunk:
+                raise LinkTimeoutError(f"{self._name()} exited (code {self.process.poll()})")
+            data += chunk
+        return data
 
     def close(self) -> None:
         if self.process.poll() is None:
@@ -178,7 +232,8 @@ class FirmwareBridge(LeafSystem):
 
     Sensors: shoulder angles phi_h = pi - q2, phi_s = q3 + pi and their rates (estimator.h); the IMU at
     the body's midpoint measures the body rate v1 + v2 and the specific force, its acceleration taken
-    as the change of the IMU point's velocity over the last tick.
+    as the change of the IMU point's velocity over the last tick; both saturate at the MPU6500's full scale
+    as the real sensor does.
 
     Discrete state (9): torque (2), grippers (2), enable, IMU point velocity (2), valid flag, unused.
     """
@@ -225,10 +280,14 @@ class FirmwareBridge(LeafSystem):
         beta, wb = q1 + q2, v1 + v2
         v_imu = L * _n(q1) * v1 + 0.5 * Lb * _n(beta) * wb
         a = (v_imu - v_imu_prev) / TICK_S if valid else np.zeros(2)
-        f = a + np.array([0.0, 9.81])
-        fx = f @ np.array([np.cos(beta), np.sin(beta)])
-        fz = f @ np.array([-np.sin(beta), np.cos(beta)])
-        return np.array([phi[0], phi[1], phid[0], phid[1], wb, fx, fz, self.temp, self.temp]), v_imu
+        f = a + np.array([0.0, GRAVITY_MPS2])
+        fx, fz = np.clip(
+            [f @ np.array([np.cos(beta), np.sin(beta)]), f @ np.array([-np.sin(beta), np.cos(beta)])],
+            -ACCEL_FULL_SCALE_MPS2,
+            ACCEL_FULL_SCALE_MPS2,
+        )
+        gyro = float(np.clip(wb, -GYRO_FULL_SCALE_RADPS, GYRO_FULL_SCALE_RADPS))
+        return np.array([phi[0], phi[1], phid[0], phid[1], gyro, fx, fz, self.temp, self.temp]), v_imu
 
     def _update(self, context, discrete_state):
         x = self._x.Eval(context)

@@ -15,7 +15,7 @@ import time
 
 import serial
 
-from .protocol import LinkTimeoutError
+from .protocol import LinkLostError, LinkTimeoutError
 
 DEFAULT_BAUD = 115200
 DEFAULT_PORT = "/dev/rfcomm0"
@@ -68,15 +68,37 @@ class SerialLink:
         return (self._rx_expected - self.rx_total) % (1 << 32)
 
     # -- I/O -----------------------------------------------------------------------------------
+    def _lost(self, what: str, e: Exception) -> LinkLostError:
+        return LinkLostError(
+            f"serial link to the MCU on {self.port!r} lost while {what}: {e}. The MCU faults to its safe "
+            "state on its own after its link timeout; reconnect, then connect (HELLO) again"
+        )
+
     def write(self, data: bytes) -> None:
         if not self.connected:
             return
-        self._ser.write(data)
-        self._ser.flush()
+        try:
+            self._ser.write(data)
+            self._ser.flush()
+        except serial.SerialTimeoutException as e:
+            raise LinkTimeoutError(
+                f"serial port {self.port!r}: {len(data)} bytes not accepted within the write timeout: {e}"
+            ) from e
+        except (serial.SerialException, OSError) as e:
+            raise self._lost(f"writing {len(data)} bytes", e) from e
         self.tx_total += len(data)
 
     def read_available(self) -> bytes:
-        """Every byte received so far (non-blocking, except for bytes announced by the lockstep bridge)."""
+        """Every byte received so far (non-blocking, except for bytes announced by the lockstep bridge).
+
+        Raises :class:`LinkLostError` (naming the port) when the port fails, :class:`LinkTimeoutError` when
+        announced bytes do not arrive within ``lockstep_timeout_s``."""
+        try:
+            return self._read_available()
+        except (serial.SerialException, OSError) as e:
+            raise self._lost("reading", e) from e
+
+    def _read_available(self) -> bytes:
         out = bytearray()
         missing = self._missing()
         deadline = time.monotonic() + self.lockstep_timeout_s
@@ -85,7 +107,8 @@ class SerialLink:
             chunk = self._ser.read(missing)
             if not chunk:
                 raise LinkTimeoutError(
-                    f"lockstep: {missing} announced bytes did not arrive within {self.lockstep_timeout_s} s"
+                    f"lockstep on {self.port!r}: {missing} announced bytes did not arrive within "
+                    f"{self.lockstep_timeout_s} s"
                 )
             out += chunk
             self.rx_total += len(chunk)

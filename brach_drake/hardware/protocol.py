@@ -68,6 +68,10 @@ class LinkTimeoutError(ProtocolError):
     """No (valid) reply from the MCU within the allowed time."""
 
 
+class LinkLostError(ProtocolError):
+    """The byte stream to the MCU itself failed (a serial port that vanished or reports an I/O error)."""
+
+
 class McuResetError(ProtocolError):
     """The MCU rebooted: its session, trajectory and mode are gone."""
 
