@@ -3,15 +3,19 @@ in lockstep with the Drake swing plant, driven through HardwareInterface over a 
 with the pure-Python tracking controller on the same plan.
 
     python diagrams/hil.py [--spacing 0.4] [--duration 0.62] [--alpha 0] [--plan out/plan.npz] [--json]
+                           [--allow-robot-mismatch]
 
 The session mirrors the paper's GUI: connect, upload the plan, move to the initial configuration, start
-the swing. Until the firmware opens the swing hand, the previous bar holds the robot at q0 (the plant is
-kept there); the swing starts at that tick in both runs.
+the swing. The MCU is told the robot it runs on (HELLO) and the robot the plan was made for (TRAJ_BEGIN), and
+refuses a plan for another robot; a --plan for another robot than the one run here is refused before any work
+(exit 2) unless --allow-robot-mismatch. Until the firmware opens the swing hand, the previous bar holds the
+robot at q0 (the plant is kept there); the swing starts at that tick in both runs.
 """
 
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import json
 import time
 from pathlib import Path
@@ -27,12 +31,32 @@ from brach_drake.hardware.interface import Send
 from brach_drake.hardware.session import HardwareSession
 from brach_drake.kinematics import hand_position
 from brach_drake.model import build_swing_diagram
-from brach_drake.params import PAPER_ROBOT
+from brach_drake.params import PAPER_ROBOT, RobotParams
 from brach_drake.planning import SwingPlan, plan_swing
 
 
-def run_hil(plan, alpha: float = 0.0, catch_lead_s: float = 0.0, params=PAPER_ROBOT, settle_s: float = 0.3):
-    """The swing with the firmware in the loop; returns a dict of arrays and link statistics."""
+def robot_mismatch(plan_params: RobotParams, params: RobotParams) -> str:
+    """'' if the plan's robot is ``params``, else a sentence naming the differing parameters."""
+    diff = [
+        f"{f.name} {getattr(plan_params, f.name)!r} (run: {getattr(params, f.name)!r})"
+        for f in dataclasses.fields(RobotParams)
+        if f.compare and getattr(plan_params, f.name) != getattr(params, f.name)
+    ]
+    return "" if not diff else "the plan was made for another robot: " + ", ".join(diff)
+
+
+def run_hil(
+    plan,
+    alpha: float = 0.0,
+    catch_lead_s: float = 0.0,
+    params=PAPER_ROBOT,
+    settle_s: float = 0.3,
+    allow_robot_mismatch: bool = False,
+):
+    """The swing with the firmware in the loop; returns a dict of arrays and link statistics.
+
+    The MCU runs ``params``; the plan is uploaded as made for ``plan.params`` (so the MCU refuses it if those
+    differ), or for ``params`` with ``allow_robot_mismatch``."""
     with SilFirmware() as sil:
         builder = DiagramBuilder()
         plant_diagram, plant, _ = build_swing_diagram(params)
@@ -62,9 +86,9 @@ def run_hil(plan, alpha: float = 0.0, catch_lead_s: float = 0.0, params=PAPER_RO
 
         session = HardwareSession(sim, hw, on_step=hold)
         wall = time.perf_counter()
-        session.connect()
+        session.connect(params=params)
         t_up = session.time
-        session.upload(plan, params)
+        session.upload(plan, params if allow_robot_mismatch else plan.params)
         upload_s = session.time - t_up
         session.move_to_initial(0.2, p.Hand.RIGHT)
         rate_start = session.time
@@ -114,13 +138,27 @@ def main(argv=None) -> dict:
     ap.add_argument("--catch-lead", type=float, default=0.0, help="close the gripper this long before T [s]")
     ap.add_argument("--plan", type=Path, default=None, help="a saved SwingPlan (.npz) instead of planning")
     ap.add_argument("--json", action="store_true", help="print one JSON object instead of the summary")
+    ap.add_argument(
+        "--allow-robot-mismatch",
+        action="store_true",
+        help="run a --plan made for another robot than the paper robot run here (it will miss the bar)",
+    )
     args = ap.parse_args(argv)
     params = PAPER_ROBOT
     if args.plan is not None:
-        plan = SwingPlan.load(args.plan)
+        try:
+            plan = SwingPlan.load(args.plan)
+        except ValueError as e:
+            ap.error(f"argument --plan: {e}")
+        why = robot_mismatch(plan.params, params)
+        if why and not args.allow_robot_mismatch:
+            ap.error(
+                f"argument --plan: {args.plan}: {why}. This run uses the paper robot; plan for it, or pass "
+                "--allow-robot-mismatch to run the plan anyway"
+            )
     else:
         plan = plan_swing(params, args.spacing, duration_s=args.duration, torque_limit_nm=1.2)
-    hil = run_hil(plan, args.alpha, args.catch_lead, params)
+    hil = run_hil(plan, args.alpha, args.catch_lead, params, allow_robot_mismatch=args.allow_robot_mismatch)
     ref = simulate_tracked_swing(params, plan, alpha=args.alpha, duration_s=plan.duration_s + 0.2)
     T = plan.duration_s
     inside = hil["t"] <= T + 1e-9

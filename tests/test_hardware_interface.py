@@ -122,22 +122,24 @@ def test_output_ports_mirror_telemetry(rig):
     np.testing.assert_array_equal(rig.hw.GetOutputPort("gripper_states").Eval(ctx), [1, 1])
     np.testing.assert_allclose(rig.hw.GetOutputPort("torque").Eval(ctx), t.tau)
     assert rig.hw.GetOutputPort("telemetry").Eval(ctx) == t
-    np.testing.assert_allclose(t.q[1:], rig.q0[1:], atol=0.05)
+    # the MCU's PID has no integrator: a joint holds with an offset tau / (kp_pos kp_vel), at most
+    # tau_max / 20 = 0.06 rad while the unpinned body swings (the phase depends on the link's timing)
+    np.testing.assert_allclose(t.q[1:], rig.q0[1:], atol=1.2 / 20.0 + 0.005)
 
 
-def test_link_sustains_about_198_telemetry_frames_per_second(rig):
+def test_link_sustains_about_192_telemetry_frames_per_second(rig):
     s = rig.session
     s.connect(telemetry_period_ms=1)
     s.run_for(0.3)  # let the MCU's transmit buffer fill up: steady state
     start = s.time
     s.run_for(1.0)
     rate = s.telemetry_rate_hz(since_s=start)
-    assert 185 < rate < 200, rate  # 11520 bytes/s / 58 bytes per frame = 198.6
+    assert 180 < rate < 193.5, rate  # 11520 bytes/s / 60 bytes per frame = 192
     assert s.status.mcu_tx_dropped > 700  # the rest is dropped (and counted) by the MCU
 
 
 def test_wrong_protocol_version(rig):
-    with pytest.raises(p.VersionMismatchError, match="speaks version 1"):
+    with pytest.raises(p.VersionMismatchError, match=f"speaks version {p.PROTOCOL_VERSION}"):
         rig.session.request(Connect(version=7))
 
 

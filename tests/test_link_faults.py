@@ -7,6 +7,7 @@ import struct
 import sys
 import threading
 import time
+from dataclasses import replace
 
 import numpy as np
 import pytest
@@ -16,9 +17,10 @@ from pydrake.systems.framework import DiagramBuilder
 
 from brach_drake.hardware import protocol as p
 from brach_drake.hardware.bridge import ACT_FMT, ACT_MAGIC, SENSOR_FMT, SilFirmware, build_sil_firmware
-from brach_drake.hardware.interface import HardwareInterface
+from brach_drake.hardware.interface import Connect, HardwareInterface, Upload
 from brach_drake.hardware.link import SerialLink
 from brach_drake.hardware.session import HardwareSession
+from brach_drake.params import PAPER_ROBOT
 
 # A stand-in for the SIL firmware: answers `answered` ticks correctly, then reads on but never answers
 # (the firmware stuck inside its step, as the estimator's wrap_pi loop used to be).
@@ -172,3 +174,31 @@ def test_a_port_lost_mid_session_surfaces_from_the_simulator_as_link_lost():
     with pytest.raises(p.LinkLostError, match="/dev/rfcomm7"):
         session.connect()
     assert link._ser.written.startswith(p.encode_frame(p.Hello(), 1))  # HELLO went out before the loss
+
+
+def test_the_mcu_refuses_a_plan_for_another_robot_and_uses_the_hello_robot():
+    """Protocol 2: HELLO names the robot, TRAJ_BEGIN the plan's robot; a plan for 0.36 m arms is refused on
+    the paper robot, the same points tagged with the session's robot are accepted."""
+    long_arms = replace(PAPER_ROBOT, arm_length_m=0.36)
+    with SilFirmware(build_sil_firmware()) as sil:
+        b = DiagramBuilder()
+        hw = b.AddSystem(HardwareInterface(sil.link))
+        sim = Simulator(b.Build())
+        sim.Initialize()
+        session = HardwareSession(sim, hw, max_wait_s=2.0)
+
+        def tick_firmware(_s):  # no plant: the firmware runs at rest, in lockstep with the interface
+            for _ in range(5):
+                sil.step([np.pi, np.pi - 2.0, 0.0, 0.0, 0.0, 0.0, 9.81, 30.0, 30.0])
+
+        session.on_step = tick_firmware
+        with pytest.raises(p.NackError, match="RANGE"):  # a robot the MCU cannot be (g on the Moon)
+            session.request(Connect(robot=p.PAPER_MODEL[:6] + (1.62,)))
+        session.connect(params=PAPER_ROBOT)
+        t = np.linspace(0.0, 0.5, 11)
+        plan = {"t": t, "q_d": np.zeros((11, 3)), "v_d": np.zeros((11, 3)), "params": long_arms}
+        with pytest.raises(p.NackError, match="ROBOT_MISMATCH.*detail = 0"):
+            session.upload(plan)  # tagged with the plan's own params
+        session.request(Upload(session.points, robot=p.robot_model(PAPER_ROBOT)))
+        session.run_for(0.05)
+        assert session.status.telemetry.flags & 0x02  # trajectory valid

@@ -37,18 +37,22 @@ DEFAULT_ATTEMPTS = 5
 # ---------------------------------------------------------------------------------------------- requests
 @dataclass(frozen=True)
 class Connect:
-    """HELLO handshake (then CONFIG if given)."""
+    """HELLO handshake (then CONFIG if given). ``robot``: the robot model the MCU is to use
+    (:func:`protocol.robot_model`), the paper's robot by default."""
 
     version: int = p.PROTOCOL_VERSION
     config: p.Config | None = None
+    robot: tuple = p.PAPER_MODEL
 
 
 @dataclass(frozen=True)
 class Upload:
-    """Upload (N, 15) float32 trajectory points (validated by :func:`protocol.validate_points`)."""
+    """Upload (N, 15) float32 trajectory points (validated by :func:`protocol.validate_points`), planned
+    for ``robot`` (:func:`protocol.robot_model`); the MCU refuses a plan for a robot not the session's."""
 
     points: np.ndarray
     flags: int = 0
+    robot: tuple = p.PAPER_MODEL
 
     def __post_init__(self):
         object.__setattr__(self, "points", p.validate_points(self.points))
@@ -328,11 +332,11 @@ class HardwareInterface(LeafSystem):
     def _steps(self, req) -> list:
         """The messages of a request, in order."""
         if isinstance(req, Connect):
-            return [p.Hello(req.version)] + ([req.config] if req.config is not None else [])
+            return [p.Hello(req.version, 0, req.robot)] + ([req.config] if req.config is not None else [])
         if isinstance(req, Upload):
             pts = req.points
             return (
-                [p.TrajBegin(len(pts), req.flags)]
+                [p.TrajBegin(len(pts), req.flags, req.robot)]
                 + p.chunk_messages(pts)
                 + [p.TrajEnd(len(pts), p.trajectory_crc(pts))]
             )

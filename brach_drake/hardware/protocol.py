@@ -13,14 +13,15 @@ The module is pure Python (no Drake) so the firmware tests, the SIL bridge and t
 
 from __future__ import annotations
 
-import math
 import struct
 from dataclasses import dataclass, field, fields
 from enum import IntEnum
 
 import numpy as np
 
-PROTOCOL_VERSION = 1
+from ..params import GRAVITY_MPS2, PAPER_ROBOT, RobotParams
+
+PROTOCOL_VERSION = 2
 MAX_FRAME_DECODED = 256
 """Largest decoded frame (type + seq + payload + CRC) either side accepts."""
 MAX_FRAME_ENCODED = MAX_FRAME_DECODED + MAX_FRAME_DECODED // 254 + 1
@@ -38,6 +39,50 @@ TRAJ_P_MAX_M = 2.0
 TRAJ_PDOT_MAX_MPS = 20.0
 TRAJ_PDDOT_MAX_MPS2 = 500.0
 TRAJ_UFF_MAX_NM = 1.2
+
+# Command limits the MCU enforces (named as BD_* in embedded/firmware/protocol.h; a test compares them).
+CONFIG_TELEMETRY_PERIOD_MAX_MS = 1000
+"""CONFIG telemetry_period_ms: 0 (off) or 1..this."""
+CONFIG_LINK_TIMEOUT_MIN_MS = 50
+CONFIG_LINK_TIMEOUT_MAX_MS = 10000
+HOMING_DURATION_MIN_S = 0.1
+HOMING_DURATION_MAX_S = 10.0
+ALPHA_MAX = 1.0
+CATCH_LEAD_MAX_S = 0.5
+
+# The robot model that HELLO and TRAJ_BEGIN carry: 7 binary32 values in this order, each within its range.
+ROBOT_FLOATS = 7
+ROBOT_FIELD_NAMES = (
+    "arm_length_m",
+    "body_length_m",
+    "arm_mass_kg",
+    "body_mass_kg",
+    "arm_inertia_kgm2",
+    "body_inertia_kgm2",
+    "gravity_mps2",
+)
+ROBOT_LENGTH_MIN_M, ROBOT_LENGTH_MAX_M = 0.01, 2.0
+ROBOT_MASS_MIN_KG, ROBOT_MASS_MAX_KG = 0.01, 50.0
+ROBOT_INERTIA_MIN_KGM2, ROBOT_INERTIA_MAX_KGM2 = 1e-7, 10.0
+ROBOT_GRAVITY_MIN_MPS2, ROBOT_GRAVITY_MAX_MPS2 = 9.7, 9.9
+
+
+def robot_model(params: RobotParams) -> tuple[float, ...]:
+    """The 7 values of the MCU's model of ``params`` (L, L_b, m_a, m_b, in-plane I_a, I_b, g), rounded to
+    binary32 as they travel, so equal robots give equal tuples on both sides."""
+    vals = (
+        params.arm_length_m,
+        params.body_length_m,
+        params.arm_mass_kg,
+        params.body_mass_kg,
+        params.arm_inertia_inplane_kgm2,
+        params.body_inertia_inplane_kgm2,
+        GRAVITY_MPS2,
+    )
+    return tuple(float(np.float32(v)) for v in vals)
+
+
+PAPER_MODEL = robot_model(PAPER_ROBOT)
 
 
 class ProtocolError(Exception):
@@ -58,10 +103,6 @@ class MessageError(ProtocolError):
 
 class VersionMismatchError(ProtocolError):
     """The MCU speaks another protocol version."""
-
-
-class SequenceError(ProtocolError):
-    """A reply that does not belong to the request it should answer."""
 
 
 class LinkTimeoutError(ProtocolError):
@@ -121,6 +162,10 @@ class Hand(IntEnum):
     RIGHT = 1
 
 
+TFLAG_IOL_FAILED = 0x40
+"""Telemetry ``flags`` bit: the IOL term u_task could not be computed at least once this swing."""
+
+
 class Fault(IntEnum):
     """Bit numbers of the telemetry's ``fault_flags`` (latched until CLEAR_FAULT)."""
 
@@ -152,6 +197,7 @@ class ErrorCode(IntEnum):
     TIME_ORDER = 14
     FAULT_ACTIVE = 15
     TRAJ_CRC = 16
+    ROBOT_MISMATCH = 17
 
 
 ERROR_TEXT = {
@@ -171,6 +217,8 @@ ERROR_TEXT = {
     ErrorCode.TIME_ORDER: "trajectory times must start at 0 and strictly increase (detail = point index)",
     ErrorCode.FAULT_ACTIVE: "fault condition still present (detail = active fault flags)",
     ErrorCode.TRAJ_CRC: "trajectory CRC mismatch (detail = CRC the MCU computed)",
+    ErrorCode.ROBOT_MISMATCH: "the trajectory was planned for another robot than the session's (HELLO) robot "
+    "(detail = index of the first differing value in ROBOT_FIELD_NAMES)",
 }
 
 
@@ -288,12 +336,46 @@ class Message:
         return {f.name: getattr(self, f.name) for f in fields(self)}
 
 
+class _WithRobot(Message):
+    """A message whose last field ``robot`` is the 7-value robot model (:data:`ROBOT_FIELD_NAMES`)."""
+
+    HEAD = "<"
+
+    def __post_init__(self):
+        object.__setattr__(self, "robot", tuple(float(x) for x in self.robot))  # lists compare equal too
+
+    def pack_payload(self) -> bytes:
+        if len(self.robot) != ROBOT_FLOATS:
+            raise MessageError(f"{self.TYPE.name}: robot needs {ROBOT_FLOATS} values {ROBOT_FIELD_NAMES}")
+        head = [getattr(self, f.name) for f in fields(self) if f.name != "robot"]
+        return struct.pack(self.HEAD, *head) + struct.pack(f"<{ROBOT_FLOATS}f", *self.robot)
+
+    @classmethod
+    def unpack_payload(cls, payload: bytes):
+        size = struct.calcsize(cls.HEAD) + 4 * ROBOT_FLOATS
+        if len(payload) != size:
+            raise MessageError(
+                f"{cls.TYPE.name}: payload of {len(payload)} bytes, the protocol defines exactly {size}"
+            )
+        head = struct.unpack_from(cls.HEAD, payload)
+        robot = struct.unpack_from(f"<{ROBOT_FLOATS}f", payload, struct.calcsize(cls.HEAD))
+        return cls(*head, robot=tuple(robot))
+
+    def fields_dict(self) -> dict:
+        d = super().fields_dict()
+        d["robot"] = list(self.robot)
+        return d
+
+
 @dataclass(frozen=True)
-class Hello(Message):
+class Hello(_WithRobot):
+    """Opens the session and tells the MCU the robot it runs on (its IOL model; :func:`robot_model`)."""
+
     TYPE = MsgType.HELLO
-    FMT = "<BB"
+    HEAD = "<BB"
     version: int = PROTOCOL_VERSION
     flags: int = 0
+    robot: tuple = PAPER_MODEL
 
 
 @dataclass(frozen=True)
@@ -314,13 +396,15 @@ class Config(Message):
 
 
 @dataclass(frozen=True)
-class TrajBegin(Message):
-    """flags bit 0: add the plan's feed-forward torque u_ff to the controller output."""
+class TrajBegin(_WithRobot):
+    """flags bit 0: add the plan's feed-forward torque u_ff to the controller output. ``robot``: the model
+    the plan was made for; the MCU refuses (ROBOT_MISMATCH) a plan for another robot than the session's."""
 
     TYPE = MsgType.TRAJ_BEGIN
-    FMT = "<HB"
+    HEAD = "<HB"
     n_points: int = 0
     flags: int = 0
+    robot: tuple = PAPER_MODEL
 
 
 @dataclass(frozen=True)
@@ -445,7 +529,7 @@ class Nack(Message):
 @dataclass(frozen=True)
 class Telemetry(Message):
     TYPE = MsgType.TELEMETRY
-    FMT = "<I3f3f2fBBBBHHfHH"
+    FMT = "<I3f3f2fBBBBHHfHHH"
     time_ms: int = 0
     q1: float = 0.0
     q2: float = 0.0
@@ -460,12 +544,19 @@ class Telemetry(Message):
     """bits 0-1: left GripperState, bits 2-3: right GripperState."""
     holding_hand: int = Hand.LEFT
     flags: int = 0
-    """bit 0: handshake done, bit 1: trajectory valid, bit 2: torque ramp active, bit 3: motors enabled."""
+    """bit 0: handshake done, 1: trajectory valid, 2: torque ramp active, 3: motors enabled, 4: u_ff on,
+    5: deferred fault pending, 6: the IOL term failed (and was left out) at least once this swing."""
     fault_flags: int = 0
     traj_index: int = 0
     swing_time_s: float = 0.0
     tx_dropped: int = 0
     rx_errors: int = 0
+    uart_dropped: int = 0
+    """bytes the MCU's UART did not accept (lost on the MCU side)."""
+
+    @property
+    def iol_failed(self) -> bool:
+        return bool(self.flags & TFLAG_IOL_FAILED)
 
     @property
     def q(self) -> np.ndarray:
@@ -656,17 +747,6 @@ def feed(state: DecoderState, data: bytes) -> tuple[DecoderState, StreamResult]:
     return new, res
 
 
-class FrameDecoder:
-    """Convenience mutable wrapper around :func:`feed` for scripts and tests."""
-
-    def __init__(self):
-        self.state = DecoderState()
-
-    def feed(self, data: bytes) -> list[Frame]:
-        self.state, res = feed(self.state, data)
-        return res.frames
-
-
 # ----------------------------------------------------------------------------------------------------------
 # Trajectories
 
@@ -749,7 +829,3 @@ def chunk_messages(points_f32: np.ndarray, chunk_points: int = MAX_CHUNK_POINTS)
         block = points_f32[i : i + chunk_points]
         out.append(TrajChunk(i, tuple(tuple(float(x) for x in p) for p in block)))
     return out
-
-
-def is_finite_float32(x: float) -> bool:
-    return math.isfinite(float(np.float32(x)))

@@ -177,18 +177,29 @@ class HardwareSession:
         return self.wait(self.submit(request), timeout_s)
 
     # -- the GUI's buttons -------------------------------------------------------------------------
-    def connect(self, telemetry_period_ms: int = 10, link_timeout_ms: int = 500) -> p.HelloReply:
-        """Handshake (protocol version) and link configuration."""
-        self.request(Connect(config=p.Config(telemetry_period_ms, link_timeout_ms)))
+    def connect(
+        self, telemetry_period_ms: int = 10, link_timeout_ms: int = 500, params: RobotParams = PAPER_ROBOT
+    ) -> p.HelloReply:
+        """Handshake (protocol version, the robot ``params`` the MCU runs on) and link configuration."""
+        self.request(
+            Connect(config=p.Config(telemetry_period_ms, link_timeout_ms), robot=p.robot_model(params))
+        )
         return self.status.hello
 
-    def upload(self, plan, params: RobotParams = PAPER_ROBOT, use_uff: bool = False):
-        """Send a swing plan (see :func:`plan_to_points`); ``use_uff`` adds the plan's torques on the MCU."""
+    def upload(self, plan, params: RobotParams | None = None, use_uff: bool = False):
+        """Send a swing plan (see :func:`plan_to_points`); ``use_uff`` adds the plan's torques on the MCU.
+
+        ``params``: the robot the plan was made for (default: the plan's own ``params`` if it has them, else
+        the paper's robot). The MCU refuses the plan (NackError ROBOT_MISMATCH) if that is not the robot of
+        the session (:meth:`connect`)."""
+        if params is None:
+            params = _get(plan, "params") if isinstance(_get(plan, "params"), RobotParams) else PAPER_ROBOT
         pts = plan if isinstance(plan, np.ndarray) else plan_to_points(plan, params, use_uff=use_uff)
         self.points = p.validate_points(pts)
         n_chunks = -(-len(self.points) // p.MAX_CHUNK_POINTS)
         timeout = max(self.max_wait_s, 0.05 * n_chunks + 2.0)
-        return self.request(Upload(self.points, flags=1 if use_uff else 0), timeout)
+        upload = Upload(self.points, flags=1 if use_uff else 0, robot=p.robot_model(params))
+        return self.request(upload, timeout)
 
     def move_to_initial(self, duration_s: float = 1.0, swing_hand: int = p.Hand.RIGHT, wait: bool = True):
         self.request(Send(p.MoveToInitial(duration_s, int(swing_hand))))

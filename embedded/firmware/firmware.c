@@ -31,6 +31,26 @@ size_t bd_fw_tx_pop(bd_fw_t *fw, uint8_t *out, size_t max)
     return n;
 }
 
+size_t bd_fw_uart_transmit(bd_fw_t *fw, size_t room, size_t (*write)(const uint8_t *buf, size_t n))
+{
+    uint8_t buf[64];
+    size_t sent = 0;
+    while (room > 0) {
+        size_t n = bd_fw_tx_pop(fw, buf, room < sizeof buf ? room : sizeof buf);
+        if (n == 0) break;
+        size_t ok = write(buf, n);
+        if (ok > n) ok = n;
+        sent += ok;
+        if (ok < n) { /* the UART is fuller than it said: the rest of this chunk is lost, and counted */
+            size_t lost = n - ok;
+            fw->uart_dropped = (uint16_t)(fw->uart_dropped + lost < 0xFFFFu ? fw->uart_dropped + lost : 0xFFFFu);
+            break;
+        }
+        room -= n;
+    }
+    return sent;
+}
+
 /* reserve: bytes that must stay free after a telemetry frame so replies and events always fit */
 static int send_msg(bd_fw_t *fw, bd_msg_t *m, int is_reply, size_t reserve)
 {
@@ -191,10 +211,18 @@ void bd_fw_init(bd_fw_t *fw, uint8_t reset_cause, uint32_t boot_count)
     bd_pid_default_params(&fw->pid);
     bd_pid_reset(&fw->pid_state[0]);
     bd_pid_reset(&fw->pid_state[1]);
-    bd_robot_default(&fw->robot);
+    bd_robot_default(&fw->robot); /* robot_params.h until a HELLO brings the session's robot */
+    {
+        const bd_robot_t *r = &fw->robot;
+        const float w[BD_ROBOT_FLOATS] = {r->L, r->Lb, r->ma, r->mb, r->Ia, r->Ib, r->g};
+        memcpy(fw->robot_wire, w, sizeof w);
+    }
     bd_iol_default_params(&fw->iol);
     fw->alpha = (float)BD_IOL_ALPHA;
     bd_traj_reset(&fw->traj);
+    /* a delimiter first: a frame the reset cut short on the wire ends here instead of swallowing BOOT */
+    const uint8_t delimiter = 0;
+    tx_push(fw, &delimiter, 1);
     bd_msg_t m;
     memset(&m, 0, sizeof m);
     m.type = BD_MSG_BOOT;
@@ -213,12 +241,51 @@ static void joints_from_last_sensors(bd_fw_t *fw)
     fw->v[0] = fw->gyro - fw->v[1];
 }
 
+int bd_robot_check(const float robot[BD_ROBOT_FLOATS])
+{
+    static const float lo[BD_ROBOT_FLOATS] = {BD_ROBOT_LENGTH_MIN_M, BD_ROBOT_LENGTH_MIN_M, BD_ROBOT_MASS_MIN_KG,
+                                              BD_ROBOT_MASS_MIN_KG, BD_ROBOT_INERTIA_MIN_KGM2, BD_ROBOT_INERTIA_MIN_KGM2,
+                                              BD_ROBOT_GRAVITY_MIN_MPS2};
+    static const float hi[BD_ROBOT_FLOATS] = {BD_ROBOT_LENGTH_MAX_M, BD_ROBOT_LENGTH_MAX_M, BD_ROBOT_MASS_MAX_KG,
+                                              BD_ROBOT_MASS_MAX_KG, BD_ROBOT_INERTIA_MAX_KGM2, BD_ROBOT_INERTIA_MAX_KGM2,
+                                              BD_ROBOT_GRAVITY_MAX_MPS2};
+    for (int i = 0; i < BD_ROBOT_FLOATS; i++)
+        if (!(robot[i] >= lo[i] && robot[i] <= hi[i])) return i;
+    return -1;
+}
+
+static void robot_from_wire(const float w[BD_ROBOT_FLOATS], bd_robot_t *r)
+{
+    r->L = w[0];
+    r->Lb = w[1];
+    r->ma = w[2];
+    r->mb = w[3];
+    r->Ia = w[4];
+    r->Ib = w[5];
+    r->g = w[6];
+}
+
+/* index of the first robot value in which a and b differ (bit for bit), or -1 */
+static int robot_diff(const float a[BD_ROBOT_FLOATS], const float b[BD_ROBOT_FLOATS])
+{
+    for (int i = 0; i < BD_ROBOT_FLOATS; i++)
+        if (memcmp(&a[i], &b[i], sizeof a[i]) != 0) return i;
+    return -1;
+}
+
 static void handle_hello(bd_fw_t *fw, const bd_msg_t *m)
 {
     if (m->u.hello.version != BD_PROTOCOL_VERSION) {
         send_nack(fw, m, BD_ERR_BAD_VERSION, BD_PROTOCOL_VERSION, 0);
         return;
     }
+    int bad = bd_robot_check(m->u.hello.robot);
+    if (bad >= 0) {
+        send_nack(fw, m, BD_ERR_RANGE, (uint32_t)bad, 0);
+        return;
+    }
+    memcpy(fw->robot_wire, m->u.hello.robot, sizeof fw->robot_wire);
+    robot_from_wire(fw->robot_wire, &fw->robot); /* the IOL model is the session's robot from now on */
     fw->session = 1;
     fw->last_seq = m->seq;
     fw->last_rx_tick = fw->tick;
@@ -252,10 +319,11 @@ static void dispatch(bd_fw_t *fw, const bd_msg_t *m)
     case BD_MSG_HEARTBEAT:
         return; /* no reply: telemetry shows the MCU is alive */
     case BD_MSG_CONFIG:
-        if (m->u.config.telemetry_period_ms > 1000) {
+        if (m->u.config.telemetry_period_ms > BD_CONFIG_TELEMETRY_PERIOD_MAX_MS) {
             err = BD_ERR_RANGE;
             detail = 0;
-        } else if (m->u.config.link_timeout_ms < 50 || m->u.config.link_timeout_ms > 10000) {
+        } else if (m->u.config.link_timeout_ms < BD_CONFIG_LINK_TIMEOUT_MIN_MS ||
+                   m->u.config.link_timeout_ms > BD_CONFIG_LINK_TIMEOUT_MAX_MS) {
             err = BD_ERR_RANGE;
             detail = 1;
         } else {
@@ -270,7 +338,14 @@ static void dispatch(bd_fw_t *fw, const bd_msg_t *m)
             err = BD_ERR_BAD_MODE;
             detail = mode;
         } else if (m->type == BD_MSG_TRAJ_BEGIN) {
+            int diff = robot_diff(m->u.traj_begin.robot, fw->robot_wire);
+            if (diff >= 0) { /* a plan for another robot: refused, the stored trajectory stays as it was */
+                err = BD_ERR_ROBOT_MISMATCH;
+                detail = (uint32_t)diff;
+                break;
+            }
             err = bd_traj_begin(&fw->traj, m->u.traj_begin.n_points, m->u.traj_begin.flags, &detail);
+            if (err == BD_ERR_OK) memcpy(fw->traj_robot, m->u.traj_begin.robot, sizeof fw->traj_robot);
             if (err == BD_ERR_OK && mode == BD_MODE_READY) fw->mode = BD_MODE_HOLD; /* keeps its hold target */
         } else if (m->type == BD_MSG_TRAJ_CHUNK) {
             err = bd_traj_chunk(&fw->traj, m->u.traj_chunk.first_index, m->u.traj_chunk.count,
@@ -282,12 +357,17 @@ static void dispatch(bd_fw_t *fw, const bd_msg_t *m)
     case BD_MSG_MOVE_TO_INITIAL: {
         float T = m->u.move_to_initial.duration_s;
         uint8_t sh = m->u.move_to_initial.swing_hand;
-        if (!(mode == BD_MODE_IDLE || mode == BD_MODE_READY || mode == BD_MODE_HOLD || mode == BD_MODE_HOMING)) {
+        int diff = robot_diff(fw->traj_robot, fw->robot_wire);
+        /* not in HOMING: a second homing would restart from a moving arm, possibly with the hands swapped */
+        if (!(mode == BD_MODE_IDLE || mode == BD_MODE_READY || mode == BD_MODE_HOLD)) {
             err = BD_ERR_BAD_MODE;
             detail = mode;
         } else if (!fw->traj.valid) {
             err = BD_ERR_NO_TRAJECTORY;
-        } else if (!(T >= 0.1f && T <= 10.0f)) {
+        } else if (diff >= 0) { /* a HELLO for another robot came after the upload */
+            err = BD_ERR_ROBOT_MISMATCH;
+            detail = (uint32_t)diff;
+        } else if (!(T >= BD_HOMING_DURATION_MIN_S && T <= BD_HOMING_DURATION_MAX_S)) {
             err = BD_ERR_RANGE;
             detail = 0;
         } else if (sh > 1) {
@@ -316,15 +396,19 @@ static void dispatch(bd_fw_t *fw, const bd_msg_t *m)
     }
     case BD_MSG_START_SWING: {
         float al = m->u.start_swing.alpha, cl = m->u.start_swing.catch_lead_s;
+        int diff = robot_diff(fw->traj_robot, fw->robot_wire);
         if (mode != BD_MODE_READY) {
             err = BD_ERR_BAD_MODE;
             detail = mode;
         } else if (!fw->traj.valid) {
             err = BD_ERR_NO_TRAJECTORY;
-        } else if (!(al >= 0.0f && al <= 1.0f)) {
+        } else if (diff >= 0) {
+            err = BD_ERR_ROBOT_MISMATCH;
+            detail = (uint32_t)diff;
+        } else if (!(al >= 0.0f && al <= BD_ALPHA_MAX)) {
             err = BD_ERR_RANGE;
             detail = 0;
-        } else if (!(cl >= 0.0f && cl <= 0.5f)) {
+        } else if (!(cl >= 0.0f && cl <= BD_CATCH_LEAD_MAX_S)) {
             err = BD_ERR_RANGE;
             detail = 1;
         } else if (!gripper_settled_closed(fw, fw->holding_hand)) {
@@ -336,6 +420,7 @@ static void dispatch(bd_fw_t *fw, const bd_msg_t *m)
             fw->swing_T = bd_traj_duration(&fw->traj);
             fw->swing_k = 0;
             fw->catch_sent = 0;
+            fw->iol_failed = 0;
             fw->traj.cursor = 0;
             fw->tracking_bad_ms = 0;
             bd_pid_reset(&fw->pid_state[0]);
@@ -408,6 +493,10 @@ static void handle_frame(bd_fw_t *fw, const uint8_t *frame, size_t len)
     }
     if (st == BD_DEC_BAD_LENGTH) {
         if (fw->rx_errors < 0xFFFF) fw->rx_errors++;
+        if (m.type == BD_MSG_HELLO && m.u.hello.version != BD_PROTOCOL_VERSION) {
+            send_nack(fw, &m, BD_ERR_BAD_VERSION, BD_PROTOCOL_VERSION, 0); /* a host of another version */
+            return;
+        }
         int want = bd_payload_len(m.type);
         send_nack(fw, &m, BD_ERR_BAD_LENGTH, want >= 0 ? (uint32_t)want : 3u + BD_POINT_SIZE, 0);
         return;
@@ -472,12 +561,14 @@ static void telemetry(bd_fw_t *fw)
                          ((fw->mode != BD_MODE_IDLE && fw->mode != BD_MODE_FAULT) || fw->ramp_active
                               ? BD_TFLAG_MOTORS
                               : 0) |
-                         ((fw->traj.flags & 1u) ? BD_TFLAG_UFF : 0) | (fw->fault_pending ? BD_TFLAG_FAULT_PENDING : 0));
+                         ((fw->traj.flags & 1u) ? BD_TFLAG_UFF : 0) | (fw->fault_pending ? BD_TFLAG_FAULT_PENDING : 0) |
+                         (fw->iol_failed ? BD_TFLAG_IOL_FAILED : 0));
     t->fault_flags = fw->faults;
     t->traj_index = fw->traj.cursor;
     t->swing_time_s = fw->mode == BD_MODE_SWING || fw->mode == BD_MODE_HOLD ? (float)fw->swing_k * fw->dt : 0.0f;
     t->tx_dropped = fw->tx_dropped;
     t->rx_errors = fw->rx_errors;
+    t->uart_dropped = fw->uart_dropped;
     send_msg(fw, &m, 0, 128);
 }
 
@@ -588,6 +679,8 @@ void bd_fw_step(bd_fw_t *fw, const bd_sensors_t *s, bd_actuators_t *a)
             if (bd_iol_task(&fw->robot, &fw->iol, fw->q, fw->v, &r.v[BD_P_P], &r.v[BD_P_PD], &r.v[BD_P_PDD], ut) == 0) {
                 extra[0] += fw->alpha * ut[0];
                 extra[1] += fw->alpha * ut[1];
+            } else {
+                fw->iol_failed = 1; /* the PID (and u_ff) carry on alone; telemetry flags it */
             }
         }
         fw->last_extra[0] = extra[0];

@@ -35,6 +35,7 @@ enum bd_gripper_state { BD_GRIP_OPEN = 0, BD_GRIP_CLOSED = 1, BD_GRIP_OPENING = 
 #define BD_TFLAG_MOTORS 0x08u
 #define BD_TFLAG_UFF 0x10u
 #define BD_TFLAG_FAULT_PENDING 0x20u
+#define BD_TFLAG_IOL_FAILED 0x40u /* u_task could not be computed (and was left out) at least once this swing */
 
 /* event codes (besides fault bit numbers 0..15) */
 #define BD_EVT_HOMING_DONE 32
@@ -73,6 +74,7 @@ typedef struct {
     uint8_t tx[BD_TX_RING];
     size_t tx_head, tx_tail, tx_count;
     uint16_t tx_dropped, rx_errors;
+    uint16_t uart_dropped; /* bytes the UART did not accept (bd_fw_uart_transmit) */
     uint16_t telemetry_period_ms, link_timeout_ms;
     uint32_t last_rx_tick;
     uint8_t reset_cause;
@@ -109,7 +111,10 @@ typedef struct {
     float tau[2];       /* joint torques tau2, tau3 last applied */
     bd_pid_params_t pid;
     bd_pid_state_t pid_state[2];
-    bd_robot_t robot;
+    bd_robot_t robot;                    /* the model of the IOL term: the session's (HELLO) robot */
+    float robot_wire[BD_ROBOT_FLOATS];   /* the same as it came in the HELLO */
+    float traj_robot[BD_ROBOT_FLOATS];   /* the robot the stored trajectory was planned for (TRAJ_BEGIN) */
+    uint8_t iol_failed;
     bd_iol_params_t iol;
     bd_traj_t traj;
 } bd_fw_t;
@@ -118,6 +123,11 @@ void bd_fw_init(bd_fw_t *fw, uint8_t reset_cause, uint32_t boot_count);
 void bd_fw_rx(bd_fw_t *fw, const uint8_t *data, size_t n);
 void bd_fw_step(bd_fw_t *fw, const bd_sensors_t *s, bd_actuators_t *a);
 size_t bd_fw_tx_pop(bd_fw_t *fw, uint8_t *out, size_t max);
+/* hand up to `room` queued bytes to `write` (the HAL's UART: returns the bytes it accepted); bytes it does not
+ * accept are lost and counted in uart_dropped (telemetry). Returns the bytes accepted. */
+size_t bd_fw_uart_transmit(bd_fw_t *fw, size_t room, size_t (*write)(const uint8_t *buf, size_t n));
+/* index of the first of the 7 robot values outside its range (PROTOCOL.md), or -1 */
+int bd_robot_check(const float robot[BD_ROBOT_FLOATS]);
 uint8_t bd_fw_gripper_state(const bd_fw_t *fw, int hand);
 
 #endif

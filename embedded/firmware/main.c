@@ -22,12 +22,7 @@ int main(int argc, char **argv)
         if (reset) bd_fw_init(&g_fw, BD_RESET_SIL, ++boots);
         while ((n = hal_uart_read(buf, sizeof buf)) > 0) bd_fw_rx(&g_fw, buf, n);
         bd_fw_step(&g_fw, &s, &a);
-        size_t room = hal_uart_tx_room();
-        while (room > 0) {
-            n = bd_fw_tx_pop(&g_fw, buf, room < sizeof buf ? room : sizeof buf);
-            if (n == 0) break;
-            room -= hal_uart_write(buf, n);
-        }
+        bd_fw_uart_transmit(&g_fw, hal_uart_tx_room(), hal_uart_write);
         hal_write_actuators(&a);
         hal_watchdog_kick();
     }

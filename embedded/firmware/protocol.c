@@ -67,10 +67,10 @@ static float rf(rd_t *r) { uint32_t v = r32(r); float f; memcpy(&f, &v, 4); retu
 int bd_payload_len(uint8_t type)
 {
     switch (type) {
-    case BD_MSG_HELLO: return 2;
+    case BD_MSG_HELLO: return 2 + 4 * BD_ROBOT_FLOATS;
     case BD_MSG_HEARTBEAT: return 4;
     case BD_MSG_CONFIG: return 4;
-    case BD_MSG_TRAJ_BEGIN: return 3;
+    case BD_MSG_TRAJ_BEGIN: return 3 + 4 * BD_ROBOT_FLOATS;
     case BD_MSG_TRAJ_CHUNK: return -2;
     case BD_MSG_TRAJ_END: return 4;
     case BD_MSG_MOVE_TO_INITIAL: return 5;
@@ -81,7 +81,7 @@ int bd_payload_len(uint8_t type)
     case BD_MSG_HELLO_REPLY: return 13;
     case BD_MSG_ACK: return 2;
     case BD_MSG_NACK: return 7;
-    case BD_MSG_TELEMETRY: return 52;
+    case BD_MSG_TELEMETRY: return 54;
     case BD_MSG_EVENT: return 12;
     case BD_MSG_BOOT: return 6;
     default: return -1;
@@ -92,10 +92,16 @@ int bd_pack_payload(const bd_msg_t *m, uint8_t *out, size_t cap)
 {
     wr_t w = {out, 0, cap, 0};
     switch (m->type) {
-    case BD_MSG_HELLO: w8(&w, m->u.hello.version); w8(&w, m->u.hello.flags); break;
+    case BD_MSG_HELLO:
+        w8(&w, m->u.hello.version); w8(&w, m->u.hello.flags);
+        for (int i = 0; i < BD_ROBOT_FLOATS; i++) wf(&w, m->u.hello.robot[i]);
+        break;
     case BD_MSG_HEARTBEAT: w32(&w, m->u.heartbeat.host_time_ms); break;
     case BD_MSG_CONFIG: w16(&w, m->u.config.telemetry_period_ms); w16(&w, m->u.config.link_timeout_ms); break;
-    case BD_MSG_TRAJ_BEGIN: w16(&w, m->u.traj_begin.n_points); w8(&w, m->u.traj_begin.flags); break;
+    case BD_MSG_TRAJ_BEGIN:
+        w16(&w, m->u.traj_begin.n_points); w8(&w, m->u.traj_begin.flags);
+        for (int i = 0; i < BD_ROBOT_FLOATS; i++) wf(&w, m->u.traj_begin.robot[i]);
+        break;
     case BD_MSG_TRAJ_CHUNK:
         if (m->u.traj_chunk.count < 1 || m->u.traj_chunk.count > BD_MAX_CHUNK_POINTS) return -1;
         w16(&w, m->u.traj_chunk.first_index);
@@ -129,7 +135,7 @@ int bd_pack_payload(const bd_msg_t *m, uint8_t *out, size_t cap)
         for (int i = 0; i < 2; i++) wf(&w, t->tau[i]);
         w8(&w, t->mode); w8(&w, t->grippers); w8(&w, t->holding_hand); w8(&w, t->flags);
         w16(&w, t->fault_flags); w16(&w, t->traj_index); wf(&w, t->swing_time_s);
-        w16(&w, t->tx_dropped); w16(&w, t->rx_errors);
+        w16(&w, t->tx_dropped); w16(&w, t->rx_errors); w16(&w, t->uart_dropped);
         break;
     }
     case BD_MSG_EVENT:
@@ -146,14 +152,24 @@ int bd_unpack_payload(uint8_t type, const uint8_t *p, size_t n, bd_msg_t *m)
 {
     int want = bd_payload_len(type);
     if (want == -1) return BD_DEC_UNKNOWN_TYPE;
-    if (want >= 0 && (size_t)want != n) return BD_DEC_BAD_LENGTH;
+    if (want >= 0 && (size_t)want != n) {
+        /* a HELLO of another protocol version has another length: keep its version for the NACK */
+        if (type == BD_MSG_HELLO && n >= 1) m->u.hello.version = p[0];
+        return BD_DEC_BAD_LENGTH;
+    }
     rd_t r = {p, n, 0};
     m->type = type;
     switch (type) {
-    case BD_MSG_HELLO: m->u.hello.version = r8(&r); m->u.hello.flags = r8(&r); break;
+    case BD_MSG_HELLO:
+        m->u.hello.version = r8(&r); m->u.hello.flags = r8(&r);
+        for (int i = 0; i < BD_ROBOT_FLOATS; i++) m->u.hello.robot[i] = rf(&r);
+        break;
     case BD_MSG_HEARTBEAT: m->u.heartbeat.host_time_ms = r32(&r); break;
     case BD_MSG_CONFIG: m->u.config.telemetry_period_ms = r16(&r); m->u.config.link_timeout_ms = r16(&r); break;
-    case BD_MSG_TRAJ_BEGIN: m->u.traj_begin.n_points = r16(&r); m->u.traj_begin.flags = r8(&r); break;
+    case BD_MSG_TRAJ_BEGIN:
+        m->u.traj_begin.n_points = r16(&r); m->u.traj_begin.flags = r8(&r);
+        for (int i = 0; i < BD_ROBOT_FLOATS; i++) m->u.traj_begin.robot[i] = rf(&r);
+        break;
     case BD_MSG_TRAJ_CHUNK: {
         if (n < 3) return BD_DEC_BAD_LENGTH;
         m->u.traj_chunk.first_index = r16(&r);
@@ -194,7 +210,7 @@ int bd_unpack_payload(uint8_t type, const uint8_t *p, size_t n, bd_msg_t *m)
         for (int i = 0; i < 2; i++) t->tau[i] = rf(&r);
         t->mode = r8(&r); t->grippers = r8(&r); t->holding_hand = r8(&r); t->flags = r8(&r);
         t->fault_flags = r16(&r); t->traj_index = r16(&r); t->swing_time_s = rf(&r);
-        t->tx_dropped = r16(&r); t->rx_errors = r16(&r);
+        t->tx_dropped = r16(&r); t->rx_errors = r16(&r); t->uart_dropped = r16(&r);
         break;
     }
     case BD_MSG_EVENT:

@@ -7,9 +7,9 @@
 #include <stddef.h>
 #include <stdint.h>
 
-#define BD_PROTOCOL_VERSION 1
+#define BD_PROTOCOL_VERSION 2
 #define BD_FW_MAJOR 0
-#define BD_FW_MINOR 1
+#define BD_FW_MINOR 2
 
 #define BD_MAX_FRAME_DECODED 256 /* type + seq + payload + crc */
 #define BD_MAX_FRAME_ENCODED (BD_MAX_FRAME_DECODED + BD_MAX_FRAME_DECODED / 254 + 1)
@@ -27,6 +27,26 @@
 #define BD_TRAJ_PDOT_MAX_MPS 20.0f
 #define BD_TRAJ_PDDOT_MAX_MPS2 500.0f
 #define BD_TRAJ_UFF_MAX_NM 1.2f
+
+/* command limits (PROTOCOL.md; mirrored in brach_drake/hardware/protocol.py, compared by tests/test_fw_parity.py) */
+#define BD_CONFIG_TELEMETRY_PERIOD_MAX_MS 1000 /* 0 turns telemetry off */
+#define BD_CONFIG_LINK_TIMEOUT_MIN_MS 50
+#define BD_CONFIG_LINK_TIMEOUT_MAX_MS 10000
+#define BD_HOMING_DURATION_MIN_S 0.1f
+#define BD_HOMING_DURATION_MAX_S 10.0f
+#define BD_ALPHA_MAX 1.0f /* START_SWING alpha in [0, BD_ALPHA_MAX] */
+#define BD_CATCH_LEAD_MAX_S 0.5f
+
+/* robot model sent with HELLO and TRAJ_BEGIN: 7 f32, L, Lb, ma, mb, Ia, Ib, g (the order of bd_robot_t) */
+#define BD_ROBOT_FLOATS 7
+#define BD_ROBOT_LENGTH_MIN_M 0.01f /* arm and body length */
+#define BD_ROBOT_LENGTH_MAX_M 2.0f
+#define BD_ROBOT_MASS_MIN_KG 0.01f
+#define BD_ROBOT_MASS_MAX_KG 50.0f
+#define BD_ROBOT_INERTIA_MIN_KGM2 1e-7f
+#define BD_ROBOT_INERTIA_MAX_KGM2 10.0f
+#define BD_ROBOT_GRAVITY_MIN_MPS2 9.7f /* the Earth's surface */
+#define BD_ROBOT_GRAVITY_MAX_MPS2 9.9f
 
 enum bd_msg_type {
     BD_MSG_HELLO = 0x01,
@@ -65,7 +85,8 @@ enum bd_error {
     BD_ERR_UNSAFE = 13,
     BD_ERR_TIME_ORDER = 14,
     BD_ERR_FAULT_ACTIVE = 15,
-    BD_ERR_TRAJ_CRC = 16
+    BD_ERR_TRAJ_CRC = 16,
+    BD_ERR_ROBOT_MISMATCH = 17
 };
 
 typedef struct { float v[BD_POINT_FLOATS]; } bd_point_t; /* t q_d[3] v_d[3] p_d[2] pdot_d[2] pddot_d[2] u_ff[2] */
@@ -76,17 +97,17 @@ typedef struct {
     uint8_t mode, grippers, holding_hand, flags;
     uint16_t fault_flags, traj_index;
     float swing_time_s;
-    uint16_t tx_dropped, rx_errors;
+    uint16_t tx_dropped, rx_errors, uart_dropped;
 } bd_telemetry_t;
 
 typedef struct {
     uint8_t type;
     uint8_t seq;
     union {
-        struct { uint8_t version, flags; } hello;
+        struct { uint8_t version, flags; float robot[BD_ROBOT_FLOATS]; } hello;
         struct { uint32_t host_time_ms; } heartbeat;
         struct { uint16_t telemetry_period_ms, link_timeout_ms; } config;
-        struct { uint16_t n_points; uint8_t flags; } traj_begin;
+        struct { uint16_t n_points; uint8_t flags; float robot[BD_ROBOT_FLOATS]; } traj_begin;
         struct { uint16_t first_index; uint8_t count; bd_point_t points[BD_MAX_CHUNK_POINTS]; } traj_chunk;
         struct { uint16_t n_points, crc; } traj_end;
         struct { float duration_s; uint8_t swing_hand; } move_to_initial;

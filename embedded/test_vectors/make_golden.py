@@ -22,13 +22,17 @@ def _point(k: int) -> list[float]:
     return [0.25 * k, -0.5, 0.125, -4.75, 1.5, -2.0, 0.75, 0.375, -0.25, 1.0, -1.0, 3.5, -6.25, 0.5, -0.5]
 
 
+# a robot model of binary32-exact values (L, L_b, m_a, m_b, I_a, I_b, g)
+ROBOT = (0.3125, 0.078125, 0.375, 2.125, 0.001953125, 0.015625, 9.8125)
+
+
 def messages() -> list[tuple[str, int, p.Message]]:
     return [
-        ("hello", 0, p.Hello(version=1, flags=0)),
-        ("hello_wrong_version", 1, p.Hello(version=7, flags=0)),
+        ("hello", 0, p.Hello(version=p.PROTOCOL_VERSION, flags=0, robot=ROBOT)),
+        ("hello_wrong_version", 1, p.Hello(version=7, flags=0, robot=ROBOT)),
         ("heartbeat", 2, p.Heartbeat(host_time_ms=123456)),
         ("config", 3, p.Config(telemetry_period_ms=10, link_timeout_ms=500)),
-        ("traj_begin", 4, p.TrajBegin(n_points=301, flags=1)),
+        ("traj_begin", 4, p.TrajBegin(n_points=301, flags=1, robot=ROBOT)),
         ("traj_chunk_1", 5, p.TrajChunk(0, (tuple(_point(0)),))),
         ("traj_chunk_4", 6, p.TrajChunk(4, tuple(tuple(_point(k)) for k in range(4, 8)))),
         ("traj_end", 7, p.TrajEnd(n_points=301, crc=0xBEEF)),
@@ -41,9 +45,9 @@ def messages() -> list[tuple[str, int, p.Message]]:
             "hello_reply",
             0,
             p.HelloReply(
-                version=1,
+                version=p.PROTOCOL_VERSION,
                 fw_major=0,
-                fw_minor=1,
+                fw_minor=2,
                 reset_cause=3,
                 max_points=2000,
                 max_chunk_points=4,
@@ -69,12 +73,13 @@ def messages() -> list[tuple[str, int, p.Message]]:
                 mode=p.Mode.SWING,
                 grippers=0b0100 | 1,
                 holding_hand=0,
-                flags=0x0B,
+                flags=0x4B,
                 fault_flags=0x0001,
                 traj_index=17,
                 swing_time_s=0.25,
                 tx_dropped=3,
                 rx_errors=2,
+                uart_dropped=5,
             ),
         ),
         (
@@ -82,7 +87,7 @@ def messages() -> list[tuple[str, int, p.Message]]:
             3,
             p.Event(code=p.Fault.LINK_LOST, mode=p.Mode.SWING, fault_flags=1, time_ms=5000, value=512.0),
         ),
-        ("boot", 0, p.Boot(version=1, reset_cause=4, boot_count=2)),
+        ("boot", 0, p.Boot(version=p.PROTOCOL_VERSION, reset_cause=4, boot_count=2)),
     ]
 
 

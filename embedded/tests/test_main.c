@@ -53,6 +53,16 @@ static void point_from_json(const jv_t *arr, bd_point_t *p)
     for (int j = 0; j < BD_POINT_FLOATS; j++) p->v[j] = (float)json_at(arr, (size_t)j)->num;
 }
 
+static void robot_from_json(const jv_t *arr, float robot[BD_ROBOT_FLOATS])
+{
+    if (!arr || json_len(arr) != BD_ROBOT_FLOATS) {
+        fprintf(stderr, "golden: robot needs %d values\n", BD_ROBOT_FLOATS);
+        g_fail++;
+        return;
+    }
+    for (int j = 0; j < BD_ROBOT_FLOATS; j++) robot[j] = (float)json_at(arr, (size_t)j)->num;
+}
+
 static int msg_from_json(const jv_t *e, bd_msg_t *m)
 {
     const jv_t *f = json_get(e, "fields");
@@ -60,7 +70,11 @@ static int msg_from_json(const jv_t *e, bd_msg_t *m)
     m->type = (uint8_t)json_get(e, "type")->num;
     m->seq = (uint8_t)json_get(e, "seq")->num;
     switch (m->type) {
-    case BD_MSG_HELLO: m->u.hello.version = (uint8_t)fnum(f, "version"); m->u.hello.flags = (uint8_t)fnum(f, "flags"); break;
+    case BD_MSG_HELLO:
+        m->u.hello.version = (uint8_t)fnum(f, "version");
+        m->u.hello.flags = (uint8_t)fnum(f, "flags");
+        robot_from_json(json_get(f, "robot"), m->u.hello.robot);
+        break;
     case BD_MSG_HEARTBEAT: m->u.heartbeat.host_time_ms = (uint32_t)fnum(f, "host_time_ms"); break;
     case BD_MSG_CONFIG:
         m->u.config.telemetry_period_ms = (uint16_t)fnum(f, "telemetry_period_ms");
@@ -69,6 +83,7 @@ static int msg_from_json(const jv_t *e, bd_msg_t *m)
     case BD_MSG_TRAJ_BEGIN:
         m->u.traj_begin.n_points = (uint16_t)fnum(f, "n_points");
         m->u.traj_begin.flags = (uint8_t)fnum(f, "flags");
+        robot_from_json(json_get(f, "robot"), m->u.traj_begin.robot);
         break;
     case BD_MSG_TRAJ_CHUNK: {
         jv_t *pts = json_get(f, "points");
@@ -126,6 +141,7 @@ static int msg_from_json(const jv_t *e, bd_msg_t *m)
         t->swing_time_s = (float)fnum(f, "swing_time_s");
         t->tx_dropped = (uint16_t)fnum(f, "tx_dropped");
         t->rx_errors = (uint16_t)fnum(f, "rx_errors");
+        t->uart_dropped = (uint16_t)fnum(f, "uart_dropped");
         break;
     }
     case BD_MSG_EVENT:
@@ -502,6 +518,8 @@ static void plant_sensors(const plant_t *pl, int holding, bd_sensors_t *s)
 
 static bd_actuators_t g_act;
 static uint32_t g_sensor_status;
+static float g_plan_robot[BD_ROBOT_FLOATS]; /* the robot upload_swing's TRAJ_BEGIN names (default: paper's) */
+static int g_plan_robot_set;
 /* a sensor glitch: reading g_glitch_index (0..8, as in firmware.c's implausible_reading) is replaced by
  * g_glitch_value while g_glitch_on */
 static int g_glitch_on, g_glitch_index;
@@ -559,6 +577,7 @@ static void fw_restart(plant_t *pl)
     g_tick = 0;
     g_sensor_status = 0;
     g_glitch_on = 0;
+    g_plan_robot_set = 0;
     bd_rx_init(&g_hrx);
     bd_fw_init(&g_fw, BD_RESET_POWER_ON, 0);
     /* hanging from two bars 0.3 m apart: q0 = [-theta, 0, 2 theta - 2 pi] */
@@ -567,12 +586,26 @@ static void fw_restart(plant_t *pl)
     *pl = p0;
 }
 
+/* the robot of robot_params.h as it travels in HELLO and TRAJ_BEGIN */
+static void default_robot_wire(float w[BD_ROBOT_FLOATS])
+{
+    bd_robot_t r;
+    bd_robot_default(&r);
+    const float v[BD_ROBOT_FLOATS] = {r.L, r.Lb, r.ma, r.mb, r.Ia, r.Ib, r.g};
+    memcpy(w, v, sizeof v);
+}
+
+
 static void upload_swing(float T, int n)
 {
     bd_msg_t m;
     memset(&m, 0, sizeof m);
     m.type = BD_MSG_TRAJ_BEGIN;
     m.u.traj_begin.n_points = (uint16_t)n;
+    if (g_plan_robot_set)
+        memcpy(m.u.traj_begin.robot, g_plan_robot, sizeof g_plan_robot);
+    else
+        default_robot_wire(m.u.traj_begin.robot);
     host_send(&m);
     float th = asinf(0.3f / (2 * 0.3098f));
     uint16_t crc = 0xFFFF;
@@ -605,11 +638,19 @@ static void upload_swing(float T, int n)
     host_send(&m);
 }
 
-static void hello(void)
+static void hello_robot(const float robot[BD_ROBOT_FLOATS])
 {
     bd_msg_t m = {.type = BD_MSG_HELLO};
     m.u.hello.version = BD_PROTOCOL_VERSION;
+    memcpy(m.u.hello.robot, robot, sizeof m.u.hello.robot);
     host_send(&m);
+}
+
+static void hello(void)
+{
+    float w[BD_ROBOT_FLOATS];
+    default_robot_wire(w);
+    hello_robot(w);
 }
 
 static void test_session(void)
@@ -913,6 +954,170 @@ static void test_sensor_glitches(void)
           (double)b);
 }
 
+static size_t g_uart_accept; /* a UART that takes at most this many bytes per call */
+static size_t half_uart_write(const uint8_t *buf, size_t n)
+{
+    (void)buf;
+    return n < g_uart_accept ? n : g_uart_accept;
+}
+
+static const bd_msg_t *last_of_type(uint8_t type)
+{
+    for (int i = g_nrx - 1; i >= 0; i--)
+        if (g_rxm[i].type == type) return &g_rxm[i];
+    return NULL;
+}
+
+/* protocol 2: the robot model in HELLO and TRAJ_BEGIN, the named limits, IOL failure and UART drops in telemetry */
+static void test_robot_model_and_status(void)
+{
+    plant_t pl;
+    uint8_t code;
+    uint32_t detail = 0;
+    float paper[BD_ROBOT_FLOATS], other[BD_ROBOT_FLOATS];
+    default_robot_wire(paper);
+    memcpy(other, paper, sizeof other);
+    other[0] = 0.36f; /* 0.36 m arms */
+
+    /* a HELLO of protocol 1 (2-byte payload) gets BAD_VERSION, not BAD_LENGTH */
+    fw_restart(&pl);
+    uint8_t body[8] = {BD_MSG_HELLO, 1, 1, 0}, frame[16];
+    uint16_t crc = bd_crc16(body, 4, 0xFFFF);
+    body[4] = (uint8_t)crc;
+    body[5] = (uint8_t)(crc >> 8);
+    size_t fl = bd_cobs_encode(body, 6, frame);
+    frame[fl++] = 0;
+    bd_fw_rx(&g_fw, frame, fl);
+    last_reply(&code, &detail);
+    CHECK(code == BD_ERR_BAD_VERSION && detail == BD_PROTOCOL_VERSION && !g_fw.session, "old HELLO: BAD_VERSION (%d)", code);
+    /* a HELLO with a non-physical robot is refused, no session */
+    float bad[BD_ROBOT_FLOATS];
+    memcpy(bad, paper, sizeof bad);
+    bad[3] = NAN;
+    hello_robot(bad);
+    last_reply(&code, &detail);
+    CHECK(code == BD_ERR_RANGE && detail == 3 && !g_fw.session, "HELLO with body mass NaN refused (%d, %u)", code, detail);
+    bad[3] = paper[3];
+    bad[6] = 1.62f; /* the Moon */
+    hello_robot(bad);
+    last_reply(&code, &detail);
+    CHECK(code == BD_ERR_RANGE && detail == 6 && !g_fw.session, "HELLO with g = 1.62 refused (%d, %u)", code, detail);
+    /* the HELLO's robot is the IOL model */
+    hello_robot(other);
+    host_collect();
+    CHECK(g_fw.session && g_fw.robot.L == 0.36f && g_fw.robot.mb == paper[3], "the IOL model is the HELLO's robot");
+    /* a plan for another robot is refused at TRAJ_BEGIN, and nothing is stored */
+    upload_swing(0.6f, 61); /* names the paper robot */
+    host_collect();
+    int mismatch = 0;
+    for (int i = 0; i < g_nrx; i++)
+        if (g_rxm[i].type == BD_MSG_NACK && g_rxm[i].u.nack.acked_type == BD_MSG_TRAJ_BEGIN)
+            mismatch = g_rxm[i].u.nack.code == BD_ERR_ROBOT_MISMATCH && g_rxm[i].u.nack.detail == 0;
+    CHECK(mismatch && !g_fw.traj.valid, "TRAJ_BEGIN for another robot: ROBOT_MISMATCH (detail = arm length)");
+    /* the same plan with the session's robot is accepted */
+    memcpy(g_plan_robot, other, sizeof other);
+    g_plan_robot_set = 1;
+    upload_swing(0.6f, 61);
+    last_reply(&code, NULL);
+    CHECK(code == 0 && g_fw.traj.valid, "plan for the session's robot accepted (%d)", code);
+    /* a new HELLO for another robot after the upload: no homing, no swing on that plan */
+    hello_robot(paper);
+    bd_msg_t m = {.type = BD_MSG_MOVE_TO_INITIAL};
+    m.u.move_to_initial.duration_s = 0.2f;
+    m.u.move_to_initial.swing_hand = 1;
+    host_send(&m);
+    last_reply(&code, &detail);
+    CHECK(code == BD_ERR_ROBOT_MISMATCH && detail == 0 && g_fw.mode == BD_MODE_IDLE, "MOVE_TO_INITIAL refused (%d)", code);
+    hello_robot(other);
+    host_send(&m);
+    last_reply(&code, NULL);
+    CHECK(code == 0 && g_fw.mode == BD_MODE_HOMING, "homing on the matching robot (%d)", code);
+    /* MOVE_TO_INITIAL is refused while HOMING (a second homing would start from a moving arm) */
+    run(&pl, 50, 1);
+    host_send(&m);
+    last_reply(&code, &detail);
+    CHECK(code == BD_ERR_BAD_MODE && detail == BD_MODE_HOMING && g_fw.mode == BD_MODE_HOMING, "no MOVE_TO_INITIAL in HOMING");
+    run(&pl, 250, 1);
+    CHECK(g_fw.mode == BD_MODE_READY, "ready: %d", g_fw.mode);
+    hello_robot(paper);
+    m.type = BD_MSG_START_SWING;
+    host_send(&m);
+    last_reply(&code, &detail);
+    CHECK(code == BD_ERR_ROBOT_MISMATCH && g_fw.mode == BD_MODE_READY, "START_SWING on another robot's plan refused");
+
+    /* an IOL term that cannot be computed is flagged in telemetry (a tiny robot: M is numerically singular) */
+    float tiny[BD_ROBOT_FLOATS] = {0.01f, 0.01f, 0.01f, 0.01f, 1e-7f, 1e-7f, 9.81f};
+    fw_restart(&pl);
+    hello_robot(tiny);
+    memcpy(g_plan_robot, tiny, sizeof tiny);
+    g_plan_robot_set = 1;
+    upload_swing(0.6f, 61);
+    m.type = BD_MSG_MOVE_TO_INITIAL;
+    host_send(&m);
+    run(&pl, 300, 1);
+    const bd_msg_t *t = last_of_type(BD_MSG_TELEMETRY);
+    CHECK(t && !(t->u.telemetry.flags & BD_TFLAG_IOL_FAILED), "no IOL flag before the swing");
+    m.type = BD_MSG_START_SWING;
+    m.u.start_swing.alpha = 1.0f;
+    m.u.start_swing.catch_lead_s = 0.0f;
+    host_send(&m);
+    run(&pl, 50, 1);
+    t = last_of_type(BD_MSG_TELEMETRY);
+    CHECK(g_fw.mode == BD_MODE_SWING && t && (t->u.telemetry.flags & BD_TFLAG_IOL_FAILED), "IOL failure flagged (mode %d)",
+          g_fw.mode);
+    CHECK(isfinite(g_fw.tau[0]) && isfinite(g_fw.tau[1]), "the PID carries on");
+
+    /* named command limits at their boundaries */
+    fw_restart(&pl);
+    hello();
+    m.type = BD_MSG_CONFIG;
+    m.u.config.telemetry_period_ms = BD_CONFIG_TELEMETRY_PERIOD_MAX_MS;
+    m.u.config.link_timeout_ms = BD_CONFIG_LINK_TIMEOUT_MAX_MS;
+    host_send(&m);
+    last_reply(&code, NULL);
+    CHECK(code == 0, "CONFIG at the maxima accepted");
+    m.u.config.link_timeout_ms = BD_CONFIG_LINK_TIMEOUT_MAX_MS + 1;
+    host_send(&m);
+    last_reply(&code, &detail);
+    CHECK(code == BD_ERR_RANGE && detail == 1, "link timeout above the maximum refused");
+    m.u.config.link_timeout_ms = BD_CONFIG_LINK_TIMEOUT_MIN_MS - 1;
+    host_send(&m);
+    last_reply(&code, &detail);
+    CHECK(code == BD_ERR_RANGE && detail == 1, "link timeout below the minimum refused");
+    m.u.config.link_timeout_ms = BD_CONFIG_LINK_TIMEOUT_MIN_MS;
+    m.u.config.telemetry_period_ms = BD_CONFIG_TELEMETRY_PERIOD_MAX_MS + 1;
+    host_send(&m);
+    last_reply(&code, &detail);
+    CHECK(code == BD_ERR_RANGE && detail == 0, "telemetry period above the maximum refused");
+
+    /* UART bytes the HAL does not accept are counted and reported */
+    fw_restart(&pl);
+    hello();
+    m.type = BD_MSG_CONFIG;
+    m.u.config.telemetry_period_ms = 10;
+    m.u.config.link_timeout_ms = 500;
+    host_send(&m);
+    g_nrx = 0;
+    host_collect(); /* drain: BOOT, HELLO_REPLY, ACK */
+    for (int k = 0; k < 10; k++) tick(&pl); /* one telemetry frame queued, not collected */
+    size_t queued = g_fw.tx_count;
+    CHECK(queued == 60, "one telemetry frame of 60 bytes queued: %zu", queued);
+    g_uart_accept = 20;
+    size_t sent = bd_fw_uart_transmit(&g_fw, 64, half_uart_write);
+    CHECK(sent == 20 && g_fw.uart_dropped == 40 && g_fw.tx_count == 0, "UART drops counted: %u of %zu",
+          g_fw.uart_dropped, queued);
+    uint16_t dropped = g_fw.uart_dropped;
+    g_uart_accept = 1000;
+    for (int k = 0; k < 10; k++) tick(&pl);
+    bd_fw_uart_transmit(&g_fw, 1000, half_uart_write);
+    CHECK(g_fw.uart_dropped == dropped && g_fw.tx_count == 0, "a UART that takes everything drops nothing");
+    g_nrx = 0;
+    run(&pl, 10, 0);
+    host_collect();
+    t = last_of_type(BD_MSG_TELEMETRY);
+    CHECK(t && t->u.telemetry.uart_dropped == dropped && dropped > 0, "telemetry reports the UART drops");
+}
+
 static void test_telemetry_rate(void)
 {
     /* at 1 ms telemetry period the TX ring fills; frames are dropped and counted, replies still fit */
@@ -943,7 +1148,7 @@ static void test_telemetry_rate(void)
         }
     }
     CHECK(g_fw.tx_dropped > 1000, "telemetry frames dropped on a slow link: %u", g_fw.tx_dropped);
-    CHECK(frames > 190 && frames < 200, "the link carries about 198 telemetry frames/s: %d", frames);
+    CHECK(frames >= 186 && frames <= 193, "the link carries about 192 telemetry frames/s (60 bytes each): %d", frames);
     printf("  telemetry over 115200 baud at a 1 ms period: %d frames/s delivered, %u dropped in 2 s\n", frames,
            g_fw.tx_dropped);
 }
@@ -959,6 +1164,7 @@ int main(int argc, char **argv)
     test_session();
     test_faults();
     test_sensor_glitches();
+    test_robot_model_and_status();
     test_telemetry_rate();
     printf("%d checks, %d failures\n", g_checks, g_fail);
     return g_fail ? 1 : 0;
