@@ -8,7 +8,9 @@
 #   make size-check    target build fits the MCU's flash and RAM
 #   make bench         control-loop rate of the host build
 #   make toolchain     install gcc-arm-none-eabi with apt-get when missing (root only; BD_NO_APT=1 forbids)
-# Environment: FUZZ_SECONDS (per seed, default 0.7), BD_REQUIRE_TARGET=1 makes a missing cross compiler an error.
+#   make coverage      gcov line coverage of the firmware core by the unit tests and the stateful fuzzer
+#                      (COVERAGE_UNIT_TESTS=0: the fuzzer alone)
+# Environment: FUZZ_SECONDS (per seed, default 0.7), FUZZ_SESSION_TICKS (stateful fuzzer, per seed, 200000), BD_REQUIRE_TARGET=1 makes a missing cross compiler an error.
 
 CC ?= gcc
 ARM_CC ?= arm-none-eabi-gcc
@@ -22,6 +24,7 @@ WARN := -Wall -Wextra -Wshadow
 HOST_CFLAGS := -std=c11 $(WARN) -Werror -Ifirmware
 SAN := -g -O1 -fsanitize=address,undefined -fno-sanitize-recover=all -fno-omit-frame-pointer
 FUZZ_SECONDS ?= 0.7
+FUZZ_SESSION_TICKS ?= 200000
 # every test binary runs under a time limit: a firmware step that never returns is a failure, not a hang
 TEST_TIMEOUT := timeout --signal=KILL 120
 
@@ -34,7 +37,7 @@ ARM_LDFLAGS := -Ttarget/stm32f427.ld -nostartfiles --specs=nano.specs --specs=no
   -Wl,-Map=$(B)/target/brach_fw.map
 TARGET_SRC := $(CORE) firmware/main.c target/startup.c target/hal_stm32.c
 
-.PHONY: all test test-host sil sil-asan lib target size-check bench toolchain clean
+.PHONY: all test test-host sil sil-asan lib target size-check bench toolchain coverage clean
 
 all: sil lib
 
@@ -46,6 +49,9 @@ $(B)/host/test_main: $(CORE) tests/test_main.c tests/json_mini.c $(HDRS) | $(B)/
 
 $(B)/host/fuzz: $(CORE) tests/fuzz.c $(HDRS) | $(B)/host
 	$(CC) $(HOST_CFLAGS) $(SAN) $(CORE) tests/fuzz.c -lm -o $@
+
+$(B)/host/fuzz_session: $(CORE) tests/fuzz_session.c $(HDRS) | $(B)/host
+	$(CC) $(HOST_CFLAGS) $(SAN) $(CORE) tests/fuzz_session.c -lm -o $@
 
 $(B)/host/brach_fw_sil: $(CORE) firmware/main.c host/hal_sil.c $(HDRS) | $(B)/host
 	$(CC) $(HOST_CFLAGS) -O2 -g $(CORE) firmware/main.c host/hal_sil.c -lm -o $@
@@ -63,9 +69,27 @@ sil: $(B)/host/brach_fw_sil
 sil-asan: $(B)/host/brach_fw_sil_asan
 lib: $(B)/host/libbdfw.so
 
-test-host: $(B)/host/test_main $(B)/host/fuzz
+test-host: $(B)/host/test_main $(B)/host/fuzz $(B)/host/fuzz_session
 	ASAN_OPTIONS=detect_leaks=1 $(TEST_TIMEOUT) $(B)/host/test_main test_vectors/golden.json
 	for seed in 1 2 3; do $(TEST_TIMEOUT) $(B)/host/fuzz $$seed $(FUZZ_SECONDS) || exit 1; done
+	for seed in 1 2; do $(TEST_TIMEOUT) $(B)/host/fuzz_session $$seed $(FUZZ_SESSION_TICKS) || exit 1; done
+
+# line coverage (gcov) of the core by test_main and fuzz_session together (the same instrumented objects, no
+# sanitizers, -O0); build/coverage/summary.txt has the numbers, build/coverage/*.gcov the annotated lines
+COV := $(B)/coverage
+COVERAGE_TICKS ?= 1000000
+COVERAGE_UNIT_TESTS ?= 1 # 0: the stateful fuzzer alone
+coverage: | $(B)/host
+	@rm -rf $(COV) && mkdir -p $(COV)
+	cd $(COV) && for f in $(CORE); do $(CC) $(HOST_CFLAGS:-Ifirmware=-I$(CURDIR)/firmware) -O0 --coverage -c $(CURDIR)/$$f \
+	  -o $$(basename $$f .c).o || exit 1; done
+	$(CC) $(HOST_CFLAGS) -O0 --coverage $(COV)/*.o tests/test_main.c tests/json_mini.c -lm -o $(COV)/test_main
+	$(CC) $(HOST_CFLAGS) -O0 --coverage $(COV)/*.o tests/fuzz_session.c -lm -o $(COV)/fuzz_session
+	$(if $(filter 1,$(COVERAGE_UNIT_TESTS)),$(TEST_TIMEOUT) $(COV)/test_main test_vectors/golden.json > $(COV)/test_main.log)
+	$(TEST_TIMEOUT) $(COV)/fuzz_session 1 $(COVERAGE_TICKS) > $(COV)/fuzz_session.log
+	@cd $(COV) && gcov $(notdir $(CORE:.c=.o)) 2>/dev/null \
+	  | awk '/^File .*firmware\/.*\.c/ {f=$$2} /^Lines executed/ && f {sub("executed:", "", $$2); print f, $$2, $$3, $$4; f=""}' \
+	  | tr -d "'" | tee summary.txt
 
 bench: $(B)/host/bench
 	$(B)/host/bench

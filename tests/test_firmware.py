@@ -82,6 +82,16 @@ def test_host_unit_tests_and_fuzzer_under_sanitizers():
     assert r.returncode == 0, out[-4000:]
     assert re.search(r"\d+ checks, 0 failures", out), out[-2000:]
     assert out.count("fuzz: seed") == 3 and "runtime error" not in out and "AddressSanitizer" not in out
+    # the stateful fuzzer went through every mode, completed swings, and met its invariants every tick
+    runs = re.findall(
+        r"fuzz_session: seed \d+, \d+ ticks: IDLE (\d+) HOMING (\d+) READY (\d+) SWING (\d+) HOLD (\d+) "
+        r"FAULT (\d+); (\d+) swings completed.*: ok",
+        out,
+    )
+    assert len(runs) == 2, out[-2000:]
+    for run in runs:
+        visits = list(map(int, run))
+        assert min(visits[:6]) > 1000 and visits[6] >= 10, run
 
 
 def test_target_build_links_and_fits_the_stm32f427():

@@ -1,5 +1,5 @@
-"""diagrams/hil.py --plan refuses a plan made for another robot than the one it runs (exit 2, before any work),
-unless --allow-robot-mismatch."""
+"""diagrams/hil.py --plan refuses a plan made for another robot than the one it runs (exit 2, before any
+work), unless --allow-robot-mismatch."""
 
 from __future__ import annotations
 
