@@ -7,7 +7,8 @@
 #   make target        build/target/brach_fw.elf/.bin for the STM32F427 (arm-none-eabi-gcc)
 #   make size-check    target build fits the MCU's flash and RAM
 #   make bench         control-loop rate of the host build
-#   make toolchain     install gcc-arm-none-eabi with apt-get when missing (root only; BD_NO_APT=1 forbids)
+#   make toolchain     install gcc-arm-none-eabi with apt-get when missing (needs root or sudo; BD_NO_APT=1 forbids);
+#                      `make test` runs it first
 #   make coverage      gcov line coverage of the firmware core by the unit tests and the stateful fuzzer
 #                      (COVERAGE_UNIT_TESTS=0: the fuzzer alone)
 # Environment: FUZZ_SECONDS (per seed, default 0.7), FUZZ_SESSION_TICKS (stateful fuzzer, per seed, 200000), BD_REQUIRE_TARGET=1 makes a missing cross compiler an error.
@@ -111,15 +112,17 @@ size-check: $(B)/target/brach_fw.elf
 	        flash, fl, 100*flash/fl, ram, rl, 100*ram/rl; \
 	        if (flash > fl || ram > rl) { print "ERROR: the firmware does not fit the STM32F427"; exit 1 } }'
 
+# as root apt-get runs directly, otherwise through sudo if sudo works without a password prompt (sudo -n)
 toolchain:
 	@if command -v $(ARM_CC) >/dev/null 2>&1; then \
 	  echo "cross compiler: $$($(ARM_CC) --version | head -n1)"; \
-	elif [ "$$(id -u)" = 0 ] && [ -z "$(BD_NO_APT)" ] && command -v apt-get >/dev/null 2>&1; then \
-	  echo "installing gcc-arm-none-eabi with apt-get ..."; \
-	  (apt-get update -qq && DEBIAN_FRONTEND=noninteractive apt-get install -y -qq gcc-arm-none-eabi libnewlib-arm-none-eabi) \
+	elif [ -z "$(BD_NO_APT)" ] && command -v apt-get >/dev/null 2>&1 && \
+	     { [ "$$(id -u)" = 0 ] && as=env || { command -v sudo >/dev/null 2>&1 && sudo -n true 2>/dev/null && as="sudo -n"; }; }; then \
+	  echo "installing gcc-arm-none-eabi with apt-get ($$as) ..."; \
+	  ($$as apt-get update -qq && $$as env DEBIAN_FRONTEND=noninteractive apt-get install -y -qq gcc-arm-none-eabi libnewlib-arm-none-eabi) \
 	    || echo "!!!!!!!! apt-get install of gcc-arm-none-eabi FAILED: the target build will be skipped !!!!!!!!"; \
 	else \
-	  echo "!!!!!!!! SKIPPING the cross-compiler install (not root, no apt-get, or BD_NO_APT set) !!!!!!!!"; \
+	  echo "!!!!!!!! SKIPPING the cross-compiler install (needs root or sudo, and apt-get; or BD_NO_APT is set) !!!!!!!!"; \
 	fi
 
 test: test-host toolchain
