@@ -5,7 +5,7 @@ PY := $(VENV)/bin/python
 OUT ?= out
 STAMP := $(VENV)/.installed
 
-.PHONY: setup demo test lint firmware-test clean
+.PHONY: setup demo test lint firmware-test coverage clean
 
 $(STAMP): pyproject.toml
 	$(PYTHON) -m venv $(VENV)
@@ -18,8 +18,14 @@ setup: $(STAMP)
 demo: setup
 	MPLBACKEND=Agg $(PY) diagrams/ladder.py --out $(OUT)
 
+# the firmware's host tests, fuzzers and the STM32 build; installs the ARM toolchain with apt-get when it is
+# missing (needs root or sudo; embedded/Makefile `toolchain`)
 firmware-test:
 	$(MAKE) -C embedded test
+
+# gcov line coverage of the firmware core (embedded/build/coverage/summary.txt)
+coverage:
+	$(MAKE) -C embedded coverage
 
 test: setup
 	$(MAKE) firmware-test

@@ -105,6 +105,12 @@ def test_target_build_links_and_fits_the_stm32f427():
     assert flash_max == 2048 * 1024 and ram_max == 192 * 1024
     assert 0 < flash < flash_max and 0 < ram < ram_max
     assert (EMB / "build" / "target" / "brach_fw.bin").stat().st_size > 1000
+    # the README quotes the measured figure (within 2 %: small firmware changes need not touch it)
+    readme = (ROOT / "README.md").read_text()
+    quoted = re.search(r"([0-9.]+) KiB flash \(([0-9 ]+) bytes\)", readme)
+    assert quoted, "README: firmware row must give 'N KiB flash (M bytes)'"
+    kib, nbytes = float(quoted.group(1)), int(quoted.group(2).replace(" ", ""))
+    assert abs(nbytes - flash) <= 0.02 * flash and abs(kib * 1024 - nbytes) < 52, (quoted.group(0), flash)
 
 
 def test_robot_header_is_the_papers_robot():
