@@ -1,6 +1,7 @@
 # brach-drake MCU firmware.
-#   make test          host unit tests + fuzzer under ASan/UBSan, then the STM32F427 build and its size check
-#   make test-host     only the host tests (unit tests with the golden vectors, seeded fuzzer)
+#   make test          host unit tests + fuzzers under ASan/UBSan, then the STM32F427 build and its size check
+#   make test-host     only the host tests (unit tests with the golden vectors, seeded byte fuzzer, stateful
+#                      session fuzzer tests/fuzz_session.c)
 #   make sil           the software-in-the-loop firmware (build/host/brach_fw_sil) used by brach_drake.hardware.bridge
 #   make sil-asan      the same under ASan/UBSan (build/host/brach_fw_sil_asan; BD_SIL_FIRMWARE selects it)
 #   make lib           build/host/libbdfw.so (firmware core for ctypes cross-checks in tests/test_firmware.py)

@@ -8,9 +8,10 @@
  *   - the commanded torques are finite and within tau_max;
  *   - every tick returns within a fixed step budget: BD_FUZZ_STEP_BUDGET_US of thread CPU time per tick (a CPU-time
  *     alarm catches a tick that never returns), and at most BD_FUZZ_SLOW_FRACTION of the ticks above
- *     BD_FUZZ_SLOW_TICK_US (a normal tick takes about a microsecond; a shared virtual machine adds rare spikes
- *     of a few ms to any tick, which the fraction allows while a systematic slowdown, such as the old
- *     estimator's 0.9 ms per update after a huge gyro sample, fails it).
+ *     BD_FUZZ_SLOW_TICK_US (a normal tick takes about a microsecond; a loaded shared virtual machine adds rare
+ *     spikes of up to a few ms to any tick, 5.6 ms in 1e7 ticks at load 7 on 2 cores, which the budget and the
+ *     fraction allow, while a systematic slowdown, such as the old estimator's 0.9 ms per update after a huge
+ *     gyro sample, fails the fraction and a hang trips the alarm).
  * Usage: fuzz_session [seed] [ticks]. Prints the mode visits and the step time statistics. */
 #define _POSIX_C_SOURCE 200809L
 #include <math.h>
@@ -25,7 +26,7 @@
 #include "../firmware/controller_defaults.h"
 #include "../firmware/firmware.h"
 
-#define BD_FUZZ_STEP_BUDGET_US 10000.0 /* ten MCU periods */
+#define BD_FUZZ_STEP_BUDGET_US 25000.0 /* 25 MCU periods: far above any real tick, below any hang */
 #define BD_FUZZ_SLOW_TICK_US 100.0
 #define BD_FUZZ_SLOW_FRACTION 1e-3
 
