@@ -1,0 +1,80 @@
+"""The shared flag validation: ranges, non-finite values, output paths, and the exit codes of cli.run."""
+
+from __future__ import annotations
+
+import argparse
+import subprocess
+import sys
+
+import pytest
+
+from brach_drake import cli
+
+
+def _parser():
+    ap = argparse.ArgumentParser(prog="prog")
+    ap.add_argument("--duration", type=cli.real(0.05, 10.0))
+    ap.add_argument("--limit", type=cli.real(0.0, None, lo_open=True))
+    ap.add_argument("--n", type=cli.integer(1, 100))
+    ap.add_argument("--spacings", type=cli.real_list(0.0, 2.0, lo_open=True))
+    ap.add_argument("--out", type=cli.out_dir)
+    return ap
+
+
+@pytest.mark.parametrize(
+    "argv, fragment",
+    [
+        (["--duration", "nan"], "argument --duration: 'nan' is not finite"),
+        (["--duration", "inf"], "argument --duration: 'inf' is not finite"),
+        (["--duration", "1e-6"], "argument --duration: 1e-06 is out of range: must be a finite number in"),
+        (["--duration", "1e12"], "[0.05, 10]"),
+        (["--duration", "abc"], "'abc' is not a number"),
+        (["--limit", "0"], "argument --limit: 0 is out of range: must be a finite number in (0, inf)"),
+        (["--n", "0"], "argument --n: 0 is out of range: must be a finite integer in [1, 100]"),
+        (["--n", "2.5"], "'2.5' is not an integer"),
+        (["--spacings", "0.3,,0.4"], "expected comma-separated numbers"),
+        (["--spacings", "0.3,nan"], "item 'nan'"),
+    ],
+)
+def test_bad_values_name_the_flag_and_the_range(argv, fragment, capsys):
+    with pytest.raises(SystemExit) as exc:
+        _parser().parse_args(argv)
+    assert exc.value.code == cli.EXIT_USAGE
+    assert fragment in capsys.readouterr().err
+
+
+def test_good_values_parse():
+    argv = ["--duration", "0.66", "--limit", "1.2", "--n", "3", "--spacings", "0.3, 0.4"]
+    args = _parser().parse_args(argv)
+    assert (args.duration, args.limit, args.n, args.spacings) == (0.66, 1.2, 3, (0.3, 0.4))
+
+
+def test_out_dir_rejects_an_existing_file_before_any_work(tmp_path, capsys):
+    f = tmp_path / "taken"
+    f.write_text("keep me")
+    with pytest.raises(SystemExit):
+        _parser().parse_args(["--out", str(f)])
+    assert "is an existing file" in capsys.readouterr().err
+    with pytest.raises(SystemExit):
+        _parser().parse_args(["--out", str(f / "sub")])
+    assert f.read_text() == "keep me"
+    assert _parser().parse_args(["--out", str(tmp_path / "new" / "dir")]).out == tmp_path / "new" / "dir"
+
+
+def _run_script(body: str) -> subprocess.CompletedProcess:
+    code = f"from brach_drake import cli\ndef main():\n    {body}\ncli.run(main, prog='demo')\n"
+    return subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=60)
+
+
+def test_run_turns_value_error_into_exit_2_without_traceback():
+    r = _run_script("raise ValueError('bar out of reach: spacing 3 m > 2 L')")
+    assert r.returncode == 2
+    assert r.stderr.strip() == "demo: error: bar out of reach: spacing 3 m > 2 L"
+    assert "Traceback" not in r.stderr
+
+
+def test_run_exit_codes_follow_main():
+    assert _run_script("return 1").returncode == 1
+    assert _run_script("return {'converged': True}").returncode == 0
+    r = _run_script("raise KeyboardInterrupt")
+    assert (r.returncode, "Traceback" in r.stderr) == (130, False)
