@@ -14,11 +14,9 @@ would be impossible; scaled, the paper's 2640 (zero control) and 1.14 (optimum) 
 
 from __future__ import annotations
 
-import json
 import logging
 import os
-import tempfile
-from dataclasses import asdict, dataclass, field, fields
+from dataclasses import dataclass, field, fields
 from functools import lru_cache
 from pathlib import Path
 from typing import Literal
@@ -26,6 +24,7 @@ from typing import Literal
 import numpy as np
 from pydrake.trajectories import PiecewisePolynomial
 
+from . import plan_io
 from .ilqr import IlqrOptions, IlqrResult, QuadraticCost, solve_ilqr
 from .kinematics import hand_position, swing_configurations
 from .model import SwingModel, free_fall_time
@@ -263,59 +262,27 @@ class SwingPlan:
             PiecewisePolynomial.FirstOrderHold(self.t, pddot.T),
         )
 
-    # -- persistence ---------------------------------------------------------------------------
-    _ARRAYS = ("q0", "qT", "t", "x", "u", "K", "cost_history", "hand_path")
+    # -- persistence (brach_drake.plan_io) --------------------------------------------------------
+    _ARRAYS = plan_io.ARRAYS
+
+    @property
+    def reaches_bar(self) -> bool:
+        """Whether the planned swing hand ends within the robot's capture radius of the target bar."""
+        return self.final_hand_error_m <= self.params.capture_radius_m
 
     def save(self, path: str | os.PathLike) -> tuple[Path, Path]:
         """Write ``<path>.npz`` (arrays) and ``<path>.json`` (metadata); each file is replaced atomically."""
-        npz, js = _plan_files(path)
-        npz.parent.mkdir(parents=True, exist_ok=True)
-        meta = {
-            "format": "brach_drake.SwingPlan/1",
-            "params": self.params.to_dict(),
-            "spacing_m": self.spacing_m,
-            "height_m": self.height_m,
-            "previous_bar": list(self.previous_bar),
-            "iterations": self.iterations,
-            "converged": self.converged,
-            "reason": self.reason,
-            "solve_time_s": self.solve_time_s,
-            "options": asdict(self.options),
-        }
-        _atomic_write(npz, lambda f: np.savez(f, **{k: getattr(self, k) for k in self._ARRAYS}), binary=True)
-        _atomic_write(js, lambda f: f.write(json.dumps(meta, indent=2)), binary=False)
-        return npz, js
+        return plan_io.save_plan(self, path)
 
     @classmethod
-    def load(cls, path: str | os.PathLike) -> SwingPlan:
-        """Read a plan written by :meth:`save` (ValueError if a file is missing or not a plan)."""
-        npz, js = _plan_files(path)
-        base = npz.with_suffix("")
-        for p in (npz, js):
-            if not p.is_file():
-                raise ValueError(
-                    f"SwingPlan.load: {p} does not exist (a plan is saved as <name>.npz + <name>.json)"
-                )
-        try:
-            meta = json.loads(js.read_text())
-            if meta.get("format") != "brach_drake.SwingPlan/1":
-                raise ValueError(f"format {meta.get('format')!r}")
-            with np.load(npz) as data:
-                arrays = {k: np.array(data[k]) for k in cls._ARRAYS}
-        except (ValueError, KeyError, OSError, json.JSONDecodeError) as exc:
-            raise ValueError(f"SwingPlan.load: {base} is not a valid saved plan ({exc})") from exc
-        return cls(
-            params=RobotParams(**meta["params"]),
-            spacing_m=meta["spacing_m"],
-            height_m=meta["height_m"],
-            previous_bar=tuple(meta["previous_bar"]),
-            iterations=meta["iterations"],
-            converged=meta["converged"],
-            reason=meta["reason"],
-            solve_time_s=meta["solve_time_s"],
-            options=PlanOptions(**meta["options"]),
-            **arrays,
-        )
+    def load(
+        cls, path: str | os.PathLike, params: RobotParams | None = None, allow_robot_mismatch: bool = False
+    ) -> SwingPlan:
+        """Read a plan written by :meth:`save`, checked whole (ValueError naming the file and the problem).
+
+        With ``params``, a plan made for another robot is refused unless ``allow_robot_mismatch``.
+        """
+        return plan_io.load_plan(cls, PlanOptions, path, params, allow_robot_mismatch)
 
 
 @lru_cache(maxsize=64)
@@ -324,25 +291,6 @@ def _free_fall_time(
 ) -> float:
     """T_freefall, simulated once per (design, bars): a pure function of its frozen arguments."""
     return free_fall_time(params, spacing, height, previous_bar)
-
-
-def _plan_files(path: str | os.PathLike) -> tuple[Path, Path]:
-    """``<path>.npz`` and ``<path>.json`` (a given .npz/.json suffix is dropped; other dots are kept)."""
-    base = Path(path)
-    if base.suffix in (".npz", ".json"):
-        base = base.with_suffix("")
-    return base.parent / f"{base.name}.npz", base.parent / f"{base.name}.json"
-
-
-def _atomic_write(path: Path, write, binary: bool) -> None:
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=path.name, suffix=".tmp")
-    try:
-        with os.fdopen(fd, "wb" if binary else "w") as f:
-            write(f)
-        os.replace(tmp, path)
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
-        raise
 
 
 def swing_cost(params: RobotParams, dt_s: float, x_goal: np.ndarray, options: PlanOptions) -> QuadraticCost:
