@@ -43,3 +43,40 @@ def test_disturbance_rejection_script(tmp_path):
     assert out["config_plus_task"]["final_error_m"] <= 0.01
     assert out["config_plus_task"]["final_error_m"] < 0.5 * out["config_only"]["final_error_m"]
     assert (tmp_path / "hand_error.png").is_file() and (tmp_path / "joints.png").is_file()
+
+
+def _run_raw(script: str, *args: str) -> subprocess.CompletedProcess:
+    return subprocess.run(
+        [sys.executable, str(ROOT / "diagrams" / script), *args],
+        capture_output=True, text=True, timeout=600, cwd=ROOT, env={**os.environ, "MPLBACKEND": "Agg"},
+    )
+
+
+@pytest.mark.parametrize(
+    "args, message",
+    [
+        (["--torque-limit", "nan"], "argument --torque-limit: 'nan' is not finite"),
+        (["--torque-limit", "-1"], "argument --torque-limit: -1 is out of range"),
+        (["--duration", "inf"], "argument --duration: 'inf' is not finite"),
+        (["--duration", "1e12"], "argument --duration: 1e+12 is out of range"),
+        (["--spacing", "0.9"], "argument --spacing/--height: Reachable distances"),
+    ],
+)
+def test_plan_swing_script_rejects_bad_values_before_any_work(tmp_path, args, message):
+    r = _run_raw("plan_swing.py", *args, "--out", str(tmp_path / "never"))
+    assert r.returncode == 2 and message in r.stderr and "Traceback" not in r.stderr, r.stderr
+    assert not (tmp_path / "never").exists()
+
+
+def test_plan_swing_script_refuses_an_out_that_is_a_file(tmp_path):
+    f = tmp_path / "file"
+    f.write_text("keep")
+    r = _run_raw("plan_swing.py", "--out", str(f))
+    assert r.returncode == 2 and "argument --out" in r.stderr and f.read_text() == "keep"
+
+
+def test_plan_swing_script_reports_a_plan_that_misses_the_bar(tmp_path):
+    r = _run_raw("plan_swing.py", "--duration", "1e-3", "--out", str(tmp_path), "--json")
+    out = json.loads(r.stdout)
+    assert r.returncode == 1 and out["converged"] is False
+    assert out["final_hand_error_m"] > 0.5 and "beyond the capture radius" in out["reason"]

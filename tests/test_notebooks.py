@@ -113,9 +113,11 @@ def _load_script(name: str):
     ("argv", "message"),
     [
         (["--spacing", "0.7"], "Reachable distances are 0.06 m (gripper width) <= |P| < 0.6196 m"),
-        (["--spacing", "nan"], "Reachable distances are"),
+        (["--spacing", "nan"], "argument --spacing: 'nan' is not finite"),
         (["--robot", "disturbance", "--spacing", "2.5"], "< 2 m (2 x arm length)"),
-        (["--duration", "0"], "must be > 0 s"),
+        (["--duration", "0"], "argument --duration: 0 is out of range"),
+        (["--duration", "1e12"], "argument --duration: 1e+12 is out of range"),
+        (["--duration", "inf"], "argument --duration: 'inf' is not finite"),
     ],
 )
 def test_free_swing_script_rejects_bad_arguments(argv, message, capsys, tmp_path):
