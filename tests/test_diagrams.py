@@ -59,7 +59,7 @@ def _run_raw(script: str, *args: str) -> subprocess.CompletedProcess:
         (["--torque-limit", "-1"], "argument --torque-limit: -1 is out of range"),
         (["--duration", "inf"], "argument --duration: 'inf' is not finite"),
         (["--duration", "1e12"], "argument --duration: 1e+12 is out of range"),
-        (["--spacing", "0.9"], "argument --spacing/--height: Reachable distances"),
+        (["--spacing", "0.9"], "argument --spacing/--height: next bar at (x, z) = (0.9, 0) m"),
     ],
 )
 def test_plan_swing_script_rejects_bad_values_before_any_work(tmp_path, args, message):
