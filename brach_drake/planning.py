@@ -363,13 +363,15 @@ def plan_swing(
     height: float = 0.0,
     previous_bar: tuple[float, float] | None = None,
     callback=None,
+    u_init: np.ndarray | None = None,
     **options,
 ) -> SwingPlan:
     """Solve the paper's swing problem for a swing to the bar ``spacing`` m ahead and ``height`` m up.
 
     ``options`` are :class:`PlanOptions` fields (e.g. ``duration_s=0.66``, ``torque_limit_nm=1.2``).
     ``callback`` receives each iteration's :class:`brach_drake.ilqr.IterationInfo`. Raises ValueError for
-    a bar out of reach or an invalid option.
+    a bar out of reach or an invalid option. ``u_init`` (num_steps, 2), N m: the initial torque guess
+    (warm start); None starts from zero torque, as the paper does.
     """
     opts = PlanOptions.from_kwargs(**options)
     q0, qT = swing_configurations(params, spacing, height, previous_bar)
@@ -393,7 +395,13 @@ def plan_swing(
         batch_line_search=False,
     )
     x0 = np.concatenate([q0, np.zeros(3)])
-    result: IlqrResult = solve_ilqr(dynamics, cost, x0, np.zeros((N, 2)), ilqr_options, callback)
+    if u_init is not None and np.shape(u_init) != (N, 2):
+        raise ValueError(
+            f"plan_swing: u_init has shape {np.shape(u_init)}; must be (num_steps, 2) = ({N}, 2)"
+        )
+    result: IlqrResult = solve_ilqr(
+        dynamics, cost, x0, np.zeros((N, 2)) if u_init is None else u_init, ilqr_options, callback
+    )
     logger.info(
         "plan_swing: spacing %.3f m, height %.3f m, T %.3f s: J %.4g -> %.4g in %d iterations (%s), %.2f s",
         spacing,
