@@ -18,8 +18,8 @@ import matplotlib
 matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 
+from brach_drake import cli  # noqa: E402
 from brach_drake.control import (  # noqa: E402
-    CascadedPidParams,
     DisturbanceExperiment,
     IolParams,
     PidGains,
@@ -69,26 +69,29 @@ def plot_joints(results: dict, path: Path) -> None:
     plt.close(fig)
 
 
-def main(argv=None) -> dict:
-    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--alpha", type=float, default=1.0, help="weight of u_task (default 1.0)")
-    ap.add_argument("--iol-kp", type=float, default=400.0, help="IOL Kp (1/s^2)")
-    ap.add_argument("--iol-kd", type=float, default=40.0, help="IOL Kd (1/s)")
-    ap.add_argument("--pid-kp-pos", type=float, default=None, help="outer loop Kp (1/s); default 20")
+MAX_TORQUE_NM = 100.0
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--alpha", type=cli.real(0.0, 1.0), default=1.0, help="weight of u_task in [0, 1]")
+    ap.add_argument("--iol-kp", type=cli.real(0.0), default=400.0, help="IOL Kp (1/s^2), >= 0")
+    ap.add_argument("--iol-kd", type=cli.real(0.0), default=40.0, help="IOL Kd (1/s), >= 0")
+    ap.add_argument("--pid-kp-pos", type=cli.real(0.0), default=None, help="outer loop Kp (1/s); default 20")
     ap.add_argument(
         "--pid-kp-vel",
-        type=float,
+        type=cli.real(0.0),
         default=None,
         help="inner loop Kp (N m s/rad); default the GM6020 defaults scaled to this robot (x34.5)",
     )
     ap.add_argument(
         "--torque-limit",
-        type=float,
+        type=cli.real(0.0, MAX_TORQUE_NM),
         default=None,
-        help="torque limit (N m); default a GM6020 scaled x10.1 (12.1 N m); <= 0: none",
+        help=f"torque limit (N m) in [0, {MAX_TORQUE_NM:g}], 0: none; default a GM6020 scaled x10.1 (12.1)",
     )
     ap.add_argument(
-        "--out", type=Path, default=Path("out/disturbance_rejection"), help="folder for the plots"
+        "--out", type=cli.out_dir, default=Path("out/disturbance_rejection"), help="folder for the plots"
     )
     ap.add_argument("--json", action="store_true", help="print one JSON object")
     args = ap.parse_args(argv)
@@ -100,7 +103,6 @@ def main(argv=None) -> dict:
         pid = pid.replace(velocity=PidGains(args.pid_kp_vel))
     if args.torque_limit is not None:
         pid = pid.replace(torque_limit_nm=args.torque_limit if args.torque_limit > 0 else None)
-    assert isinstance(pid, CascadedPidParams)
     exp = DisturbanceExperiment(
         alpha=args.alpha, pid_params=pid, iol_params=IolParams(args.iol_kp, args.iol_kd)
     )
@@ -122,8 +124,8 @@ def main(argv=None) -> dict:
         for key, s in summary.items():
             print(f"{key:17s} " + "  ".join(f"{k} {v:+.4f}" for k, v in s.items()))
         print(f"plots in {args.out}/")
-    return summary
+    return 0
 
 
 if __name__ == "__main__":
-    main()
+    cli.run(main)

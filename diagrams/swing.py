@@ -1,5 +1,7 @@
-"""Plan and track one swing of the paper's robot (no disturbance); prints the final hand error and the
-peak torque.
+"""Plan and track one swing of the paper's robot (no disturbance); print the hand's final error, peak torque.
+
+The plan is made with the same torque limit the controller then tracks with; exit 1 if the hand ends
+farther from the bar than the capture radius.
 
     python diagrams/swing.py --spacing 0.4 [--alpha 1.0] [--torque-limit 1.2] [--json]
 """
@@ -9,22 +11,33 @@ from __future__ import annotations
 import argparse
 import json
 
+from brach_drake import cli
 from brach_drake.control import CascadedPidParams, simulate_tracked_swing
 from brach_drake.params import PAPER_ROBOT
 from brach_drake.planning import plan_swing
 
+MAX_TORQUE_NM = 100.0
 
-def main(argv=None) -> dict:
-    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--spacing", type=float, required=True, help="bar spacing (m), e.g. 0.4")
-    ap.add_argument("--height", type=float, default=0.0, help="height of the next bar (m)")
-    ap.add_argument("--alpha", type=float, default=1.0, help="weight of u_task (0: u_config alone)")
-    ap.add_argument("--torque-limit", type=float, default=1.2, help="motor torque limit (N m); <= 0: none")
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--spacing", type=cli.real(0.0, None, lo_open=True), required=True,
+                    help="bar spacing (m), e.g. 0.4")
+    ap.add_argument("--height", type=cli.real(), default=0.0, help="height of the next bar (m)")
+    ap.add_argument("--alpha", type=cli.real(0.0, 1.0), default=1.0,
+                    help="weight of u_task in [0, 1] (0: u_config alone)")
+    ap.add_argument("--torque-limit", type=cli.real(0.0, MAX_TORQUE_NM), default=1.2,
+                    help=f"motor torque limit (N m) in [0, {MAX_TORQUE_NM:g}], used by plan and controller; "
+                    "0: none")
     ap.add_argument("--json", action="store_true", help="print one JSON object")
     args = ap.parse_args(argv)
 
-    plan = plan_swing(PAPER_ROBOT, args.spacing, args.height)
-    pid = CascadedPidParams(torque_limit_nm=args.torque_limit if args.torque_limit > 0 else None)
+    limit = args.torque_limit if args.torque_limit > 0 else None
+    try:
+        plan = plan_swing(PAPER_ROBOT, args.spacing, args.height, torque_limit_nm=limit)
+    except ValueError as err:
+        ap.error(f"argument --spacing/--height: {err}")
+    pid = CascadedPidParams(torque_limit_nm=limit)
     r = simulate_tracked_swing(PAPER_ROBOT, plan, alpha=args.alpha, pid_params=pid)
     summary = {
         "spacing_m": args.spacing,
@@ -37,6 +50,7 @@ def main(argv=None) -> dict:
         "peak_torque_nm": r.peak_torque_nm,
         "plan_peak_torque_nm": float(abs(plan.u).max()),
         "capture_radius_m": PAPER_ROBOT.capture_radius_m,
+        "caught": r.final_bar_distance_m <= PAPER_ROBOT.capture_radius_m,
     }
     if args.json:
         print(json.dumps(summary, indent=2))
@@ -47,8 +61,8 @@ def main(argv=None) -> dict:
             f"{1000 * PAPER_ROBOT.capture_radius_m:.0f} mm); peak torque {r.peak_torque_nm:.3f} N m "
             f"(plan {summary['plan_peak_torque_nm']:.3f} N m)"
         )
-    return summary
+    return 0 if summary["caught"] else 1
 
 
 if __name__ == "__main__":
-    main()
+    cli.run(main)

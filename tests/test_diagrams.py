@@ -80,3 +80,24 @@ def test_plan_swing_script_reports_a_plan_that_misses_the_bar(tmp_path):
     out = json.loads(r.stdout)
     assert r.returncode == 1 and out["converged"] is False
     assert out["final_hand_error_m"] > 0.5 and "beyond the capture radius" in out["reason"]
+
+
+@pytest.mark.parametrize(
+    "script, args, message",
+    [
+        ("swing.py", ["--spacing", "0.3", "--torque-limit", "nan"], "--torque-limit: 'nan' is not finite"),
+        ("swing.py", ["--spacing", "0.3", "--torque-limit", "-1"], "--torque-limit: -1 is out of range"),
+        ("swing.py", ["--spacing", "5"], "argument --spacing/--height: next bar at"),
+        ("swing.py", ["--spacing", "0.3", "--alpha", "inf"], "argument --alpha: 'inf' is not finite"),
+        ("disturbance_rejection.py", ["--torque-limit", "nan"], "--torque-limit: 'nan' is not finite"),
+        ("disturbance_rejection.py", ["--iol-kp", "-5"], "argument --iol-kp: -5 is out of range"),
+    ],
+)
+def test_tracking_scripts_reject_bad_values(script, args, message):
+    r = _run_raw(script, *args)
+    assert r.returncode == 2 and message in r.stderr and "Traceback" not in r.stderr, r.stderr
+
+
+def test_swing_script_help_is_whole():
+    r = _run_raw("swing.py", "--help")
+    assert r.returncode == 0 and "same torque limit the controller then tracks with" in r.stdout
