@@ -1,4 +1,4 @@
-"""Design studies: sweeps of robot designs, each judged by the final iLQR cost of the paper's swing problem.
+"""The paper's design studies at one scale: designs, their evaluation, the sweep, curves and plots.
 
 The paper (Sec. VI-B, Fig. 4 and the arm-mass study) varies the body length and the distribution of mass
 between body and arms at fixed total mass and arm length, plans one swing per design with iLQR
@@ -10,10 +10,11 @@ midpoint. The cross sections are the paper robot's, from its table's axial ("Z")
 w = sqrt(6 I_z / m): arm 0.0607 m, body 0.187 m. Changing a link's length or mass at fixed cross
 section changes its density.
 
-Sweeps run on any :class:`concurrent.futures.Executor` (default: a local process pool over all cores; a
-Dask cluster through ``distributed.Client.get_executor()`` or Ray's executor work the same way). Results
-stream to a JSON-lines file, one flushed line per finished design; rerunning with the same file resumes
-and skips the designs already there (a partially written last line is discarded).
+Sweeps are :func:`brach_drake.sweep.run_tasks` (one task per design): any
+:class:`concurrent.futures.Executor` (default: a local process pool over all cores; a Dask cluster through
+``distributed.Client.get_executor()``), results streamed to a locked JSON-lines file, one flushed line per
+finished design; rerunning with the same file resumes and skips the designs already there (damaged lines
+are reported and their designs evaluated again).
 """
 
 from __future__ import annotations
@@ -21,15 +22,14 @@ from __future__ import annotations
 import json
 import math
 import os
-import traceback
 from collections.abc import Callable, Iterable, Sequence
-from concurrent.futures import Executor, Future, ProcessPoolExecutor, as_completed
-from dataclasses import asdict, dataclass, field
-from pathlib import Path
+from concurrent.futures import Executor
+from dataclasses import asdict, dataclass, field, fields
 
 import numpy as np
 
-from .params import PAPER_ROBOT, RobotParams, cuboid_link_inertia
+from ..params import PAPER_ROBOT, RobotParams, cuboid_link_inertia
+from ..sweep import describe_exception, run_tasks
 
 PAPER_ARM_WIDTH_M = math.sqrt(6.0 * PAPER_ROBOT.arm_inertia_axial_kgm2 / PAPER_ROBOT.arm_mass_kg)
 """Cross section of a study arm (0.0607 m): the paper robot's arm as a cuboid, I_z = m w^2 / 6."""
@@ -190,13 +190,27 @@ def arm_mass_designs(
     return designs
 
 
+_METRICS = ("final_cost", "initial_cost", "duration_s", "peak_torque_nm", "energy_j", "effort_n2m2s",
+            "solve_time_s", "final_hand_error_m")
+
+
+def _number_or_none(name: str, value) -> float | None:
+    if value is None:
+        return None
+    if isinstance(value, bool) or not isinstance(value, (int, float, np.floating, np.integer)):
+        raise ValueError(f"DesignResult.{name} = {value!r}: must be a finite number or None")
+    if not math.isfinite(value):
+        raise ValueError(f"DesignResult.{name} = {value!r}: must be finite (None where there is no plan)")
+    return float(value)
+
+
 @dataclass(frozen=True)
 class DesignResult:
     """The outcome of planning one design's swing.
 
     status: "converged"; "not_converged" (the plan ended at max_iterations or by regularization); "infeasible"
     (the bars are out of reach, ``message`` says why); "error" (any other exception, ``message`` has it).
-    Metrics (None unless a plan exists):
+    Metrics (None unless a plan exists; finite where given):
         final_cost, initial_cost: J of the last and of the first (zero-torque) iterate.
         peak_torque_nm: max |u_i| over both shoulders and all knots.
         energy_j: absolute mechanical work, sum_i |u_i . qdot_shoulders,i| dt (qdot at the start of each
@@ -204,6 +218,7 @@ class DesignResult:
         effort_n2m2s: integral of u^T u dt (the R-weighted term of the cost without R).
         final_hand_error_m: distance of the planned swing hand from the next bar at T (a converged plan
             far from the bar is a poor local minimum of iLQR, not a swing).
+    Every field is type-checked on construction, so a damaged record of a results file is refused.
     """
 
     design: Design
@@ -225,8 +240,25 @@ class DesignResult:
     extra: dict = field(default_factory=dict)
 
     def __post_init__(self) -> None:
+        if not isinstance(self.design, Design):
+            raise ValueError(f"DesignResult.design = {self.design!r}: must be a Design")
         if self.status not in STATUSES:
             raise ValueError(f"DesignResult.status = {self.status!r}: must be one of {STATUSES}")
+        object.__setattr__(self, "spacing_m", _finite_positive("DesignResult", "spacing_m", self.spacing_m))
+        height = _number_or_none("height_m", self.height_m)
+        if height is None:
+            raise ValueError("DesignResult.height_m = None: must be a finite number (m)")
+        object.__setattr__(self, "height_m", height)
+        for name, kind in (("options", dict), ("extra", dict), ("message", str), ("converged", bool)):
+            if not isinstance(getattr(self, name), kind):
+                raise ValueError(f"DesignResult.{name} = {getattr(self, name)!r}: must be a {kind.__name__}")
+        for name in _METRICS:
+            object.__setattr__(self, name, _number_or_none(name, getattr(self, name)))
+        it = self.iterations
+        if it is not None and (isinstance(it, bool) or not isinstance(it, (int, np.integer)) or it < 0):
+            raise ValueError(f"DesignResult.iterations = {it!r}: must be an integer >= 0 or None")
+        if self.status == "converged" and (self.final_cost is None or not self.converged):
+            raise ValueError("DesignResult: status 'converged' needs converged=True and a final_cost")
 
     @property
     def valid(self) -> bool:
@@ -244,10 +276,22 @@ class DesignResult:
 
     @classmethod
     def from_record(cls, record: dict) -> DesignResult:
+        """The result of a results-file record; ValueError (or TypeError, KeyError) if it is damaged: wrong
+        types, missing or unknown fields, non-finite metrics, or a ``key`` that does not match its content."""
+        if not isinstance(record, dict):
+            raise ValueError(f"a record must be a JSON object, not {type(record).__name__}")
         record = dict(record)
-        record.pop("key", None)
+        key = record.pop("key", None)
+        missing = sorted({f.name for f in fields(cls)} - set(record) - {"extra"})
+        if missing:
+            raise ValueError(f"record lacks {missing}")
+        if not isinstance(record["design"], dict):
+            raise ValueError(f"record design = {record['design']!r}: must be an object")
         record["design"] = Design(**record["design"])
-        return cls(**record)
+        result = cls(**record)
+        if key is not None and key != result.key:
+            raise ValueError("record key does not match its design, bars and options (edited by hand?)")
+        return result
 
 
 def sweep_key(design: Design, spacing_m: float, height_m: float, options: dict) -> str:
@@ -282,9 +326,10 @@ def plan_metrics(plan) -> dict:
 def evaluate_design(design: Design, spacing_m: float, height_m: float, options: dict) -> DesignResult:
     """Plan the paper's swing for ``design`` with :func:`brach_drake.planning.plan_swing` (``**options``).
 
-    Never raises for a bad design: out-of-reach bars give status "infeasible", other failures "error".
+    Never raises for a bad design: out-of-reach bars give status "infeasible", other failures "error"; a
+    plan with a non-finite metric is "not_converged" with that metric None.
     """
-    from .kinematics import swing_configurations
+    from ..kinematics import swing_configurations
 
     common = dict(design=design, spacing_m=float(spacing_m), height_m=float(height_m), options=dict(options))
     try:
@@ -292,85 +337,46 @@ def evaluate_design(design: Design, spacing_m: float, height_m: float, options: 
         swing_configurations(params, spacing_m, height_m)
     except ValueError as exc:
         return DesignResult(status="infeasible", message=str(exc), **common)
-    from .planning import plan_swing
+    from ..planning import plan_swing
 
     try:
         # Rejected line-search rollouts may overflow; the solver discards them, so stay quiet about it.
         with np.errstate(over="ignore", invalid="ignore"):
             plan = plan_swing(params, spacing_m, height_m, **options)
     except Exception as exc:  # noqa: BLE001 - recorded, so that one bad design does not end the sweep
-        return DesignResult(status="error", message=_describe(exc), **common)
+        return DesignResult(status="error", message=describe_exception(exc), **common)
     metrics = plan_metrics(plan)
-    status = "converged" if metrics["converged"] else "not_converged"
-    message = "" if metrics["converged"] else f"not converged after {metrics['iterations']} iterations"
+    bad = sorted(k for k in _METRICS if not math.isfinite(metrics[k]))
+    for k in bad:
+        metrics[k] = None
+    status = "converged" if metrics["converged"] and not bad else "not_converged"
+    message = "" if status == "converged" else f"not converged after {metrics['iterations']} iterations"
+    if bad:
+        metrics["converged"] = False
+        message += f"; non-finite {bad}"
     return DesignResult(status=status, message=message, **common, **metrics)
 
 
-def _describe(exc: BaseException) -> str:
-    frames = traceback.extract_tb(exc.__traceback__)
-    where = f" (at {frames[-1].filename}:{frames[-1].lineno})" if frames else ""
-    return f"{type(exc).__name__}: {exc}{where}"
+def _design_task(design: Design, spacing_m: float, height_m: float, options: dict) -> dict:
+    return {"design": asdict(design), "spacing_m": float(spacing_m), "height_m": float(height_m),
+            "options": options}
 
 
-class SerialExecutor(Executor):
-    """An Executor that runs each task at submit time, in this process (for debugging and comparisons)."""
-
-    def submit(self, fn, /, *args, **kwargs) -> Future:
-        future: Future = Future()
-        try:
-            future.set_result(fn(*args, **kwargs))
-        except BaseException as exc:  # noqa: BLE001 - delivered through the future, as other executors do
-            future.set_exception(exc)
-        return future
+def _task_key(task: dict) -> str:
+    return json.dumps(task, sort_keys=True)  # = sweep_key of the task's design, bars and options
 
 
-def read_results(path: str | os.PathLike, repair: bool = True) -> list[dict]:
-    """Records of a JSON-lines results file. Lines that are not complete JSON objects (a last line cut off
-    by an interrupted run, or a damaged line) are skipped; with ``repair`` the file is rewritten without them.
-    A missing file has no records.
-    """
-    path = Path(path)
-    if not path.exists():
-        return []
-    data = path.read_bytes()
-    lines = data.split(b"\n")
-    # Everything after the last newline is a partial line (empty if the file ends with a newline).
-    complete, tail = lines[:-1], lines[-1]
-    records, good, damaged = [], [], bool(tail.strip())
-    for line in complete:
-        if not line.strip():
-            continue
-        try:
-            record = json.loads(line)
-        except (json.JSONDecodeError, UnicodeDecodeError):
-            damaged = True
-            continue
-        if not isinstance(record, dict) or "key" not in record:
-            damaged = True
-            continue
-        records.append(record)
-        good.append(line)
-    if damaged and repair:
-        tmp = path.with_name(path.name + ".repair")
-        tmp.write_bytes(b"".join(line + b"\n" for line in good))
-        os.replace(tmp, path)
-    return records
+@dataclass(frozen=True)
+class DesignWorker:
+    """run_tasks worker: ``evaluate`` one design task, return its record (picklable if ``evaluate`` is)."""
 
+    evaluate: Callable[[Design, float, float, dict], DesignResult] = evaluate_design
 
-def _results_as_completed(executor, evaluate, todo, spacing_m, height_m, options):
-    """(key, result) pairs as the evaluations finish. A SerialExecutor is fed one design at a time, so that
-    each result is written before the next design starts."""
-    if isinstance(executor, SerialExecutor):
-        for k, d in todo:
-            yield k, executor.submit(evaluate, d, spacing_m, height_m, options).result()
-        return
-    futures = {executor.submit(evaluate, d, spacing_m, height_m, options): k for k, d in todo}
-    try:
-        for future in as_completed(futures):
-            yield futures[future], future.result()
-    finally:
-        for future in futures:
-            future.cancel()  # no-op for finished ones; leaves a shared executor free of our leftovers
+    def __call__(self, task: dict) -> dict:
+        result = self.evaluate(Design(**task["design"]), task["spacing_m"], task["height_m"], task["options"])
+        if not isinstance(result, DesignResult):
+            raise TypeError(f"evaluate returned {type(result).__name__}, not a DesignResult")
+        return result.to_record()
 
 
 def run_sweep(
@@ -384,15 +390,20 @@ def run_sweep(
     evaluate: Callable[[Design, float, float, dict], DesignResult] = evaluate_design,
     plan_options: dict | None = None,
     progress: bool = True,
+    fresh: bool = False,
+    wait: bool = False,
 ) -> list[DesignResult]:
     """Evaluate every design (``evaluate(design, spacing_m, height_m, plan_options)``) and return the
-    results in the order of ``designs``.
+    results in the order of ``designs``: :func:`brach_drake.sweep.run_tasks` with one task per design.
 
-    executor: any concurrent.futures.Executor (not shut down here); None makes a local ProcessPoolExecutor
+    executor: any concurrent.futures.Executor (not shut down here); None makes a local process pool
         with ``max_workers`` processes (default: all cores; ``max_workers=1`` runs serially in this process).
-    output: JSON-lines file; each result is appended as one flushed line as soon as it finishes. Designs
-        whose result is already in the file (same design, bars and options) are not evaluated again.
-    evaluate: a picklable top-level callable (default: the paper's planner, :func:`evaluate_design`).
+    output: JSON-lines file, locked for the run; each result is appended as one flushed line as soon as it
+        finishes. Designs whose result is already in the file (same design, bars and options) are not
+        evaluated again; a damaged line is reported and its design evaluated again.
+    evaluate: a picklable top-level callable (default: the paper's planner, :func:`evaluate_design`); an
+        exception it raises is recorded as status "error".
+    fresh, wait: see run_tasks (discard earlier results; wait for another run holding ``output``).
     """
     designs = list(designs)
     if not designs:
@@ -404,63 +415,24 @@ def run_sweep(
         raise ValueError(f"run_sweep: spacing_m = {spacing_m!r}: must be a finite distance > 0 (m)")
     if not (isinstance(height_m, (int, float)) and math.isfinite(height_m)):
         raise ValueError(f"run_sweep: height_m = {height_m!r}: must be a finite number (m)")
-    if max_workers is not None and (not isinstance(max_workers, int) or max_workers < 1):
-        raise ValueError(f"run_sweep: max_workers = {max_workers!r}: must be an integer >= 1 or None")
     options = dict(plan_options or {})
     json.dumps(options)  # options travel in the results file: they must be JSON values
-    keys = [sweep_key(d, spacing_m, height_m, options) for d in designs]
+    tasks = [_design_task(d, spacing_m, height_m, options) for d in designs]
+    keys = [_task_key(t) for t in tasks]
     if len(set(keys)) != len(keys):
         dup = sorted({d.name for d, k in zip(designs, keys, strict=True) if keys.count(k) > 1})
         raise ValueError(f"run_sweep: duplicate designs {dup}; every design of a sweep must be distinct")
-
-    done: dict[str, DesignResult] = {}
-    if output is not None:
-        wanted = set(keys)
-        for record in read_results(output):
-            if record["key"] in wanted:
-                try:
-                    done[record["key"]] = DesignResult.from_record(record)
-                except (TypeError, ValueError, KeyError):
-                    continue  # a record of an older format: evaluate the design again
-    todo = [(k, d) for k, d in zip(keys, designs, strict=True) if k not in done]
-
-    from tqdm import tqdm
-
-    bar = tqdm(total=len(designs), initial=len(designs) - len(todo), desc="designs", unit="design",
-               disable=not progress)
-    own_executor = None
-    if executor is None and todo:
-        workers = max_workers or os.cpu_count() or 1
-        if workers == 1:
-            executor = SerialExecutor()
+    records = run_tasks(tasks, DesignWorker(evaluate), output, executor=executor, key=_task_key,
+                        desc="designs", fresh=fresh, wait=wait, max_workers=max_workers,
+                        validate=DesignResult.from_record, progress=progress)
+    results = []
+    for d, t, record in zip(designs, tasks, records, strict=True):
+        if "error" in record:
+            results.append(DesignResult(design=d, spacing_m=t["spacing_m"], height_m=t["height_m"],
+                                        options=options, status="error", message=record["error"]))
         else:
-            import multiprocessing
-
-            own_executor = executor = ProcessPoolExecutor(
-                max_workers=min(workers, len(todo)), mp_context=multiprocessing.get_context("spawn")
-            )
-    sink = None
-    try:
-        if output is not None:
-            Path(output).parent.mkdir(parents=True, exist_ok=True)
-            sink = open(output, "a", encoding="utf-8")  # noqa: SIM115 - closed in finally
-        for k, result in _results_as_completed(executor, evaluate, todo, float(spacing_m), float(height_m),
-                                               options):
-            if not isinstance(result, DesignResult):
-                raise TypeError(f"run_sweep: evaluate returned {type(result).__name__}, not a DesignResult")
-            done[k] = result
-            if sink is not None:
-                sink.write(json.dumps(result.to_record(), sort_keys=True) + "\n")
-                sink.flush()
-                os.fsync(sink.fileno())
-            bar.update(1)
-    finally:
-        bar.close()
-        if sink is not None:
-            sink.close()
-        if own_executor is not None:
-            own_executor.shutdown(wait=True, cancel_futures=True)
-    return [done[k] for k in keys]
+            results.append(DesignResult.from_record(record))
+    return results
 
 
 # ----------------------------------------------------------------------------------------------------------
@@ -604,8 +576,9 @@ def plot_arm_mass_study(results: Iterable[DesignResult], ax=None, robot_fraction
 
 
 __all__ = [
-    "ANIMAL_ARM_FRACTIONS", "DEFAULT_SPACING_M", "Design", "DesignResult", "MIN_BODY_LENGTH_M", "MassCase",
-    "PAPER_ARM_WIDTH_M", "PAPER_BODY_WIDTH_M", "PAPER_MASS_CASES", "SerialExecutor", "StudyCurve",
-    "arm_mass_designs", "body_length_designs", "evaluate_design", "plan_metrics", "plot_arm_mass_study",
-    "plot_body_length_study", "read_results", "run_sweep", "study_curves", "study_summary", "sweep_key",
+    "ANIMAL_ARM_FRACTIONS", "DEFAULT_SPACING_M", "Design", "DesignResult", "DesignWorker",
+    "MIN_BODY_LENGTH_M", "MassCase", "PAPER_ARM_WIDTH_M", "PAPER_BODY_WIDTH_M", "PAPER_MASS_CASES",
+    "StudyCurve", "arm_mass_designs", "body_length_designs", "evaluate_design", "plan_metrics",
+    "plot_arm_mass_study", "plot_body_length_study", "run_sweep", "study_curves", "study_summary",
+    "sweep_key",
 ]
