@@ -56,11 +56,11 @@ def make_swing_plant(params: RobotParams) -> MultibodyPlant:
     plant = MultibodyPlant(time_step=0.0)
     add_swing_robot(plant, params)
     plant.Finalize()
-    _check_coordinates(plant)
+    check_swing_coordinates(plant)
     return plant
 
 
-def _check_coordinates(plant: MultibodyPlant) -> None:
+def check_swing_coordinates(plant: MultibodyPlant) -> None:
     order = [plant.GetJointByName(n).position_start() for n in ("wrist", "shoulder_left", "shoulder_right")]
     if order != [0, 1, 2] or not np.array_equal(plant.MakeActuationMatrix(), B_ACTUATION):
         raise RuntimeError(f"swing plant coordinates are not [q1, q2, q3] (got {order}); the model changed")
@@ -217,7 +217,7 @@ def build_swing_diagram(params: RobotParams, meshcat=None):
     plant, scene_graph = AddMultibodyPlantSceneGraph(builder, time_step=0.0)
     add_swing_robot(plant, params, with_bar=True)
     plant.Finalize()
-    _check_coordinates(plant)
+    check_swing_coordinates(plant)
     builder.ExportInput(plant.get_actuation_input_port(), "u")
     builder.ExportOutput(plant.get_state_output_port(), "state")
     if meshcat is not None:
@@ -257,6 +257,7 @@ def simulate_passive_swing(model: SwingModel, q0, duration_s: float, dt_s: float
 
 __all__ = [
     "B_ACTUATION", "SwingModel", "PassiveSwing", "add_swing_robot", "build_swing_diagram",
+    "check_swing_coordinates",
     "free_fall_time", "make_swing_plant", "simulate_passive_swing",
 ]
 

@@ -40,11 +40,16 @@ from pydrake.all import (
     ValueProducer,
 )
 
-from .control.iol import IolParams, TaskSpaceIol
 from .control.pid import CascadedPid, CascadedPidParams
-from .control.reference import ReferenceTrajectories
+from .control.reference import NO_SWING, ReferenceTrajectories
+from .control.wiring import (
+    CONTROLLERS,
+    DEFAULT_CONTROLLER,
+    SwingController,
+    SwingControllerOptions,
+    add_swing_controller,
+)
 from .gripper import GripperMode, GripperParams, Grippers, HoldSwitcher
-from .kinematics import hand_position
 from .ladder import (
     DEFAULT_TIME_STEP_S,
     NUM_STATES,
@@ -155,8 +160,8 @@ def plan_ladder(params: RobotParams, ladder: Ladder, planner=None, **plan_option
 _PHASE, _K, _HOLD, _T0, _QS, _QT, _TREL = 0, 1, 2, 3, slice(4, 7), slice(7, 10), 10
 _HEAD = 11
 # Layout of the references vector (cache entry): key -> slice.
-_REF_KEYS = ("q", "v", "u", "p", "pdot", "pddot", "gate", "hold", "cmd")
-_REF_SIZES = (3, 3, 2, 2, 2, 2, 1, 1, 2)
+_REF_KEYS = ("q", "v", "u", "clock", "active", "hold", "cmd")
+_REF_SIZES = (3, 3, 2, 2, 1, 1, 2)
 _REF_SLICES = {}
 _o = 0
 for _k, _n in zip(_REF_KEYS, _REF_SIZES, strict=True):
@@ -166,6 +171,7 @@ _NREF = _o
 _REF_SLICES["q2"] = slice(_REF_SLICES["q"].start + 1, _REF_SLICES["q"].stop)
 _REF_SLICES["v2"] = slice(_REF_SLICES["v"].start + 1, _REF_SLICES["v"].stop)
 _REF_SLICES["x"] = slice(0, 6)
+_EPS_S = 1e-9  # tolerance of time comparisons (s)
 _REC = 6  # per swing: status, t_release, t_catch (end of closing), hand error (m), hand speed (m/s), jaw work
 
 
@@ -191,8 +197,10 @@ class Supervisor(LeafSystem):
     Input ports: ``ladder_state`` (10), ``gripper_state`` (12, :class:`~brach_drake.gripper.Grippers`).
     Output ports (swing coordinates of the current role): ``gripper_command`` (2, left/right),
     ``swing_state`` (6, wrapped to the reference's branch), ``q_desired``, ``v_desired`` (2 each: q2, q3),
-    ``u_feedforward`` (2), ``p_desired``, ``pdot_desired``, ``pddot_desired`` (2 each, holding bar at the
-    origin), ``task_gate`` (1: 1 while swinging, else 0), ``holding_hand`` (1), ``x_desired`` (6),
+    ``u_feedforward`` (2) (the hold controller's references: the reposition move and hold torque while both
+    hands hold, the plan's during a swing), ``swing_clock`` (2: [swing index, time since its release], index
+    -1 outside swings), ``swing_active`` (1: selects the swing controller's torque), ``holding_hand`` (1),
+    ``x_desired`` (6),
     ``supervisor_state`` (the discrete state, for logs).
     """
 
@@ -237,11 +245,9 @@ class Supervisor(LeafSystem):
             ("q_desired", 2, "q2"),
             ("v_desired", 2, "v2"),
             ("u_feedforward", 2, "u"),
-            ("p_desired", 2, "p"),
-            ("pdot_desired", 2, "pdot"),
-            ("pddot_desired", 2, "pddot"),
             ("x_desired", 6, "x"),
-            ("task_gate", 1, "gate"),
+            ("swing_clock", 2, "clock"),
+            ("swing_active", 1, "active"),
             ("holding_hand", 1, "hold"),
             ("gripper_command", 2, "cmd"),
         ):
@@ -268,15 +274,17 @@ class Supervisor(LeafSystem):
         hold = int(xd[_HOLD])
         swing_hand = 1 - hold
         cmd = np.ones(2)
-        gate = 0.0
+        clock, active = np.array([NO_SWING, 0.0]), 0.0
         if phase == Phase.SWING:
             ref = self.refs[k]
             tau = t - xd[_TREL]
             r = ref.at(tau)
-            gate = 1.0 if tau <= ref.duration_s else 0.0
+            clock = np.array([float(k), tau])
+            # the swing controller's first sample after the release is one period later (it reads the
+            # swing clock before this system's update); until then the hold controller's torque applies
+            active = 1.0 if tau >= self.sp.period_s - _EPS_S else 0.0
             cmd[swing_hand] = 1.0 if tau >= ref.duration_s - self.sp.close_lead_s else 0.0
             q, v, u = r["q"], r["v"], r["u"]
-            p, pdot, pddot = r["p"], r["pdot"], r["pddot"]
         else:
             qs, qt = xd[_QS], xd[_QT]
             if phase in (Phase.PREPARE, Phase.DONE):
@@ -290,15 +298,12 @@ class Supervisor(LeafSystem):
             v = (qt - qs) * rate
             both_hold = phase != Phase.FAILED
             u = hold_torque(self._model, q) if both_hold and self._model is not None else np.zeros(2)
-            p, pdot, pddot = hand_position(self.robot, q), np.zeros(2), np.zeros(2)
         return {
             "q": q,
             "v": v,
             "u": u,
-            "p": p,
-            "pdot": pdot,
-            "pddot": pddot,
-            "gate": np.array([gate]),
+            "clock": clock,
+            "active": np.array([active]),
             "hold": np.array([float(hold)]),
             "cmd": cmd,
         }
@@ -413,36 +418,26 @@ class Supervisor(LeafSystem):
 
 
 class SwingTorqueMap(LeafSystem):
-    """Shoulder-motor torques from the controller's swing-coordinate [tau2, tau3] and the holding hand.
+    """Shoulder-motor torques from the active controller's swing-coordinate [tau2, tau3] and the holding hand.
 
-    Inputs ``u_swing`` (2), ``holding_hand`` (1); output ``u`` (2: left, right shoulder). Direct feedthrough.
+    Inputs ``u_swing`` (2: the swing controller's), ``u_hold`` (2: the hold controller's),
+    ``swing_active`` (1: > 0.5 selects ``u_swing``), ``holding_hand`` (1); output ``u`` (2: left, right
+    shoulder, :func:`~brach_drake.ladder.swing_torque_to_actuation`). Direct feedthrough.
     """
 
     def __init__(self):
         super().__init__()
-        self._u = self.DeclareVectorInputPort("u_swing", 2)
+        self._u_swing = self.DeclareVectorInputPort("u_swing", 2)
+        self._u_hold = self.DeclareVectorInputPort("u_hold", 2)
+        self._active = self.DeclareVectorInputPort("swing_active", 1)
         self._h = self.DeclareVectorInputPort("holding_hand", 1)
         self.DeclareVectorOutputPort("u", BasicVector(2), self._calc)
 
     def _calc(self, context, output) -> None:
+        source = self._u_swing if self._active.Eval(context)[0] > 0.5 else self._u_hold
         output.SetFromVector(
-            swing_torque_to_actuation(self._u.Eval(context), int(round(self._h.Eval(context)[0])))
+            swing_torque_to_actuation(source.Eval(context), int(round(self._h.Eval(context)[0])))
         )
-
-
-class TaskGate(LeafSystem):
-    """u_add = alpha * gate * u_task: the task-space term only while a swing is tracked (one hand holding)."""
-
-    def __init__(self, alpha: float):
-        super().__init__()
-        self.alpha = float(alpha)
-        self._u = self.DeclareVectorInputPort("u_task", 2)
-        self._gate = self.DeclareVectorInputPort("gate", 1)
-        self.DeclareVectorOutputPort("u_add", BasicVector(2), self._calc)
-
-    def _calc(self, context, output) -> None:
-        gate = float(self._gate.Eval(context)[0])
-        output.SetFromVector(self.alpha * gate * self._u.Eval(context) if gate != 0.0 else np.zeros(2))
 
 
 @dataclass(frozen=True)
@@ -450,17 +445,21 @@ class TraverseOptions:
     """Controller and simulation settings of a traverse.
 
     Attributes:
-        pid: cascaded-PID parameters (default: the firmware's, with the plan's u* fed forward).
-        alpha: weight of the task-space term (0: u_config only).
+        controller: the swing controller's name (:data:`~brach_drake.control.wiring.CONTROLLERS`).
+        controller_options: its parameters (default: the firmware's PID with the plan's u* fed forward).
+        hold_pid: the cascaded PID that moves and holds the shoulders while both hands hold (and after a
+            miss), with :func:`hold_torque` fed forward.
         zero_torque: apply no torque at all (the passive robot; for the miss test).
         time_step_s: the discrete plant's step.
         supervisor, gripper: sequencing and gripper parameters.
         log_period_s: sampling of the logs.
     """
 
-    pid: CascadedPidParams = field(default_factory=lambda: CascadedPidParams(feedforward=True))
-    alpha: float = 0.0
-    iol: IolParams | None = None
+    controller: str = DEFAULT_CONTROLLER
+    controller_options: SwingControllerOptions = field(
+        default_factory=lambda: SwingControllerOptions(pid=CascadedPidParams(feedforward=True))
+    )
+    hold_pid: CascadedPidParams = field(default_factory=lambda: CascadedPidParams(feedforward=True))
     zero_torque: bool = False
     time_step_s: float = DEFAULT_TIME_STEP_S
     supervisor: SupervisorParams = field(default_factory=SupervisorParams)
@@ -468,21 +467,42 @@ class TraverseOptions:
     log_period_s: float = 1e-3
 
     def __post_init__(self) -> None:
-        if not (isinstance(self.alpha, (int, float)) and math.isfinite(self.alpha) and self.alpha >= 0):
-            raise ValueError(f"TraverseOptions.alpha = {self.alpha!r}: must be a finite number >= 0")
-        if not isinstance(self.pid, CascadedPidParams):
-            raise ValueError(f"TraverseOptions.pid = {self.pid!r}: must be a CascadedPidParams")
+        if self.controller not in CONTROLLERS:
+            raise ValueError(
+                f"TraverseOptions.controller = {self.controller!r}: unknown controller; choose one of "
+                f"{', '.join(CONTROLLERS)}"
+            )
+        if not isinstance(self.controller_options, SwingControllerOptions):
+            raise ValueError(
+                f"TraverseOptions.controller_options = {self.controller_options!r}: must be a "
+                "SwingControllerOptions"
+            )
+        if not isinstance(self.hold_pid, CascadedPidParams) or not self.hold_pid.feedforward:
+            raise ValueError(
+                f"TraverseOptions.hold_pid = {self.hold_pid!r}: must be a CascadedPidParams with "
+                "feedforward=True (the hold torque is fed forward)"
+            )
+        if not isinstance(self.zero_torque, bool):
+            raise ValueError(f"TraverseOptions.zero_torque = {self.zero_torque!r}: must be True or False")
+        for name in ("time_step_s", "log_period_s"):
+            v = getattr(self, name)
+            if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v) or v <= 0:
+                raise ValueError(f"TraverseOptions.{name} = {v!r}: must be a finite number > 0 (s)")
+        if not isinstance(self.supervisor, SupervisorParams):
+            raise ValueError(f"TraverseOptions.supervisor = {self.supervisor!r}: must be a SupervisorParams")
+        if not isinstance(self.gripper, GripperParams):
+            raise ValueError(f"TraverseOptions.gripper = {self.gripper!r}: must be a GripperParams")
 
 
 @dataclass
 class TraverseParts:
-    """Named subsystems of the traverse diagram."""
+    """Named subsystems of the traverse diagram (``controller`` and ``hold_pid`` None with zero torque)."""
 
     ladder_plant: LadderPlant
     grippers: Grippers
     supervisor: Supervisor
-    pid: CascadedPid | None
-    iol: TaskSpaceIol | None
+    controller: SwingController | None
+    hold_pid: CascadedPid | None
     torque_map: SwingTorqueMap
     logs: dict
 
@@ -513,27 +533,30 @@ def build_traverse_diagram(
     builder.Connect(grippers.GetOutputPort("gripper_state"), sup.GetInputPort("gripper_state"))
     builder.Connect(sup.GetOutputPort("gripper_command"), grippers.GetInputPort("command"))
     builder.Connect(sup.GetOutputPort("holding_hand"), tmap.GetInputPort("holding_hand"))
-    pid = iol = None
+    controller = hold = None
     if opts.zero_torque:
         zero = builder.AddNamedSystem("zero_torque", ConstantVectorSource(np.zeros(2)))
-        builder.Connect(zero.get_output_port(), tmap.GetInputPort("u_swing"))
+        for port in ("u_swing", "u_hold"):
+            builder.Connect(zero.get_output_port(), tmap.GetInputPort(port))
     else:
-        pid = builder.AddNamedSystem("cascaded_pid", CascadedPid(opts.pid))
-        builder.Connect(sup.GetOutputPort("swing_state"), pid.GetInputPort("state"))
-        builder.Connect(sup.GetOutputPort("q_desired"), pid.GetInputPort("q_desired"))
-        builder.Connect(sup.GetOutputPort("v_desired"), pid.GetInputPort("v_desired"))
-        if opts.pid.feedforward:
-            builder.Connect(sup.GetOutputPort("u_feedforward"), pid.GetInputPort("u_feedforward"))
-        if opts.alpha > 0:
-            iol = builder.AddNamedSystem("task_space_iol", TaskSpaceIol(SwingModel(params), opts.iol))
-            gate = builder.AddNamedSystem("task_gate", TaskGate(opts.alpha))
-            builder.Connect(sup.GetOutputPort("swing_state"), iol.GetInputPort("state"))
-            for name in ("p_desired", "pdot_desired", "pddot_desired"):
-                builder.Connect(sup.GetOutputPort(name), iol.GetInputPort(name))
-            builder.Connect(iol.GetOutputPort("u_task"), gate.GetInputPort("u_task"))
-            builder.Connect(sup.GetOutputPort("task_gate"), gate.GetInputPort("gate"))
-            builder.Connect(gate.GetOutputPort("u_add"), pid.GetInputPort("u_add"))
-        builder.Connect(pid.GetOutputPort("torque"), tmap.GetInputPort("u_swing"))
+        controller = add_swing_controller(
+            builder,
+            opts.controller,
+            plans,
+            sup.GetOutputPort("swing_state"),
+            sup.GetOutputPort("swing_clock"),
+            SwingModel(params),
+            opts.controller_options,
+            name_prefix="swing_",
+        )
+        builder.Connect(controller.u, tmap.GetInputPort("u_swing"))
+        hold = builder.AddNamedSystem("hold_pid", CascadedPid(opts.hold_pid))
+        builder.Connect(sup.GetOutputPort("swing_state"), hold.GetInputPort("state"))
+        builder.Connect(sup.GetOutputPort("q_desired"), hold.GetInputPort("q_desired"))
+        builder.Connect(sup.GetOutputPort("v_desired"), hold.GetInputPort("v_desired"))
+        builder.Connect(sup.GetOutputPort("u_feedforward"), hold.GetInputPort("u_feedforward"))
+        builder.Connect(hold.GetOutputPort("torque"), tmap.GetInputPort("u_hold"))
+    builder.Connect(sup.GetOutputPort("swing_active"), tmap.GetInputPort("swing_active"))
     builder.Connect(tmap.GetOutputPort("u"), plant.get_actuation_input_port())
     dt = opts.log_period_s
     logs = {
@@ -549,7 +572,7 @@ def build_traverse_diagram(
 
         MeshcatVisualizer.AddToBuilder(builder, lp.scene_graph, meshcat)
     diagram = builder.Build()
-    return diagram, TraverseParts(lp, grippers, sup, pid, iol, tmap, logs)
+    return diagram, TraverseParts(lp, grippers, sup, controller, hold, tmap, logs)
 
 
 @dataclass(frozen=True)
@@ -747,7 +770,6 @@ __all__ = [
     "Supervisor",
     "SwingRecord",
     "SwingTorqueMap",
-    "TaskGate",
     "TraverseOptions",
     "TraverseParts",
     "TraverseResult",

@@ -1,7 +1,8 @@
 """Brachiation along a ladder: plan each distinct swing, simulate the whole traverse with grippers and roles.
 
     python diagrams/ladder.py [--spacings 0.3,0.3,0.4,0.35,0.3] [--heights ...] [--out DIR] [--json]
-                              [--terminal-velocity-weight W] [--alpha A] [--time-step DT] [--no-html]
+                              [--terminal-velocity-weight W] [--controller NAME] [--alpha A]
+                              [--time-step DT] [--no-html]
 
 Writes DIR/ladder.html (a standalone Meshcat animation), DIR/ladder.png (joint angles, torques, gripper
 modes, hand paths over the bars) and DIR/ladder.json, and prints one line per swing: caught or missed,
@@ -20,6 +21,7 @@ import argparse
 import json
 import sys
 import warnings
+from dataclasses import replace
 from pathlib import Path
 
 import matplotlib
@@ -28,6 +30,7 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
+from brach_drake.control.wiring import CONTROLLERS, DEFAULT_CONTROLLER  # noqa: E402
 from brach_drake.gripper import GripperMode  # noqa: E402
 from brach_drake.params import PAPER_ROBOT, Ladder  # noqa: E402
 from brach_drake.supervisor import TraverseOptions, TraverseResult, plan_ladder, simulate_traverse  # noqa: E402
@@ -100,7 +103,12 @@ def main(argv: list[str] | None = None) -> dict:
         default="explicit_euler",
         help="planner discretization (default: the paper's explicit Euler)",
     )
-    ap.add_argument("--alpha", type=float, default=0.0, help="weight of the task-space term u_task")
+    ap.add_argument(
+        "--controller", choices=CONTROLLERS, default=DEFAULT_CONTROLLER, help="the swing controller"
+    )
+    ap.add_argument(
+        "--alpha", type=float, default=None, help="weight of u_task for --controller pid_iol (default 1)"
+    )
     ap.add_argument(
         "--time-step",
         type=float,
@@ -111,7 +119,15 @@ def main(argv: list[str] | None = None) -> dict:
     args = ap.parse_args(argv)
     try:
         ladder = Ladder(args.spacings, args.heights)
-        options = TraverseOptions(alpha=args.alpha, time_step_s=args.time_step)
+        defaults = TraverseOptions()
+        ctrl = defaults.controller_options
+        if args.alpha is not None:
+            if args.controller != "pid_iol":
+                raise ValueError("--alpha is the weight of u_task: it needs --controller pid_iol")
+            ctrl = replace(ctrl, alpha=args.alpha)
+        options = TraverseOptions(
+            controller=args.controller, controller_options=ctrl, time_step_s=args.time_step
+        )
         if not (np.isfinite(args.time_step) and args.time_step > 0):
             raise ValueError(f"--time-step {args.time_step!r}: the plant step must be a number > 0 s")
     except ValueError as e:

@@ -3,7 +3,6 @@ tracked swing (exact landing, saturation, the paper's disturbance experiment) an
 
 from __future__ import annotations
 
-import inspect
 import re
 
 import numpy as np
@@ -13,6 +12,7 @@ from pydrake.systems.framework import DiagramBuilder
 from pydrake.systems.primitives import ConstantVectorSource, LogVectorOutput
 
 from brach_drake.control import (
+    DEFAULT_CONTROLLER,
     CascadedPid,
     CascadedPidParams,
     DisturbanceExperiment,
@@ -20,9 +20,11 @@ from brach_drake.control import (
     PidGains,
     PidLawState,
     ReferenceTrajectories,
+    SwingClock,
+    SwingControllerOptions,
     SwingReference,
     TaskSpaceIol,
-    add_tracking_controller,
+    add_swing_controller,
     cascaded_pid_law,
     damped_inverse,
     iol_law,
@@ -30,7 +32,7 @@ from brach_drake.control import (
     simulate_tracked_swing,
 )
 from brach_drake.kinematics import hand_position, swing_configurations
-from brach_drake.model import B_ACTUATION, SwingModel, make_swing_plant, simulate_passive_swing
+from brach_drake.model import SwingModel, make_swing_plant, simulate_passive_swing
 from brach_drake.params import DISTURBANCE_ROBOT, PAPER_ROBOT
 from brach_drake.planning import plan_swing
 
@@ -83,7 +85,8 @@ def test_defaults_equal_the_firmware_header(repo_root):
         "UFF_ENABLE": float(p.feedforward),
         "IOL_KP": iol.kp,
         "IOL_KD": iol.kd,
-        "IOL_ALPHA": inspect.signature(add_tracking_controller).parameters["alpha"].default,
+        # the firmware's default law is u_config alone: the default controller is 'pid' (alpha 0)
+        "IOL_ALPHA": 0.0 if DEFAULT_CONTROLLER == "pid" else SwingControllerOptions().alpha,
     }
     missing = sorted(set(expected) - set(defines))
     assert not missing, f"{HEADER} lacks #define BD_{missing}"
@@ -257,6 +260,7 @@ def test_iol_closed_loop_follows_the_linear_error_dynamics(paper_model):
     add_swing_robot(plant, PAPER_ROBOT)
     plant.Finalize()
     src = builder.AddSystem(SwingReference(ref))
+    builder.Connect(builder.AddSystem(SwingClock()).get_output_port(), src.GetInputPort("swing_clock"))
     iol = builder.AddSystem(TaskSpaceIol(paper_model, IolParams(w * w, 2 * w, singular_value_ratio=0.0)))
     builder.Connect(plant.get_state_output_port(), iol.GetInputPort("state"))
     for name in ("p_desired", "pdot_desired", "pddot_desired"):
@@ -356,31 +360,40 @@ def _builder_with_plant():
 
 def test_misconnected_or_invalid_controller_raises_at_build_time(paper_model, passive_reference):
     builder, plant = _builder_with_plant()
-    state, act = plant.get_state_output_port(), plant.get_actuation_input_port()
+    state = plant.get_state_output_port()
+    clock = builder.AddSystem(SwingClock()).get_output_port()
+    ref = passive_reference
+
+    def add(name="pid", x_hat=state, swing_clock=clock, model=paper_model, options=None):
+        return add_swing_controller(builder, name, [ref], x_hat, swing_clock, model, options)
+
     with pytest.raises(ValueError, match="size 3"):
-        wrong = builder.AddSystem(ConstantVectorSource(np.zeros(3)))
-        add_tracking_controller(builder, wrong.get_output_port(), act, paper_model, passive_reference)
-    with pytest.raises(ValueError, match="actuation_port must be a pydrake InputPort"):
-        add_tracking_controller(builder, state, plant.get_state_output_port(), paper_model, passive_reference)
-    with pytest.raises(ValueError, match="actuation_port.*size"):
-        add_tracking_controller(
-            builder, state, plant.get_applied_generalized_force_input_port(), paper_model, passive_reference
-        )
+        add(x_hat=builder.AddSystem(ConstantVectorSource(np.zeros(3))).get_output_port())
+    with pytest.raises(ValueError, match="swing_clock must be a pydrake OutputPort"):
+        add(swing_clock=plant.get_actuation_input_port())
+    with pytest.raises(ValueError, match="swing_clock.*size 6"):
+        add(swing_clock=state)
     with pytest.raises(ValueError, match="alpha"):
-        add_tracking_controller(builder, state, act, paper_model, passive_reference, alpha=-0.5)
+        SwingControllerOptions(alpha=-0.5)
     with pytest.raises(ValueError, match="controller_model"):
-        add_tracking_controller(builder, state, act, PAPER_ROBOT, passive_reference)
-    with pytest.raises(ValueError, match="pid_params"):
-        add_tracking_controller(builder, state, act, paper_model, passive_reference, pid_params=PidGains(1.0))
+        add(model=PAPER_ROBOT)
+    with pytest.raises(ValueError, match="options"):
+        add(options=CascadedPidParams())
+    with pytest.raises(ValueError, match="SwingControllerOptions.pid"):
+        SwingControllerOptions(pid=PidGains(1.0))
     other, other_plant = _builder_with_plant()
     with pytest.raises(ValueError, match="not in this builder"):
-        add_tracking_controller(
-            builder, other_plant.get_state_output_port(), act, paper_model, passive_reference
-        )
-    src = builder.AddSystem(ConstantVectorSource(np.zeros(2)))
-    builder.Connect(src.get_output_port(), act)
-    with pytest.raises(ValueError, match="already connected"):
-        add_tracking_controller(builder, state, act, paper_model, passive_reference)
+        add(x_hat=other_plant.get_state_output_port())
+    with pytest.raises(ValueError, match=r"unknown controller 'lqr'; choose one of pid, pid_iol, tvlqr, mpc"):
+        add(name="lqr")
+    for name in ("tvlqr", "mpc"):
+        with pytest.raises(ValueError, match=f"controller '{name}' is not available"):
+            add(name=name)
+    with pytest.raises(ValueError, match="SwingPlan or ReferenceTrajectories"):
+        add_swing_controller(builder, "pid", [object()], state, clock, paper_model)
+    # a valid call adds the reference, the PID (and the IOL for pid_iol) and exposes u
+    ctrl = add(name="pid_iol")
+    assert ctrl.u.size() == 2 and set(ctrl.systems) == {"reference", "pid", "iol", "alpha"}
 
 
 def test_controller_model_mismatch_is_used(passive_reference):
@@ -391,4 +404,3 @@ def test_controller_model_mismatch_is_used(passive_reference):
     heavy = PAPER_ROBOT.replace(body_mass_kg=PAPER_ROBOT.body_mass_kg * 1.2)
     b = iol_law(SwingModel(heavy), IolParams(), x, r["p"], r["pdot"], r["pddot"]).u_task
     assert np.linalg.norm(a - b) > 1e-3
-    np.testing.assert_allclose(B_ACTUATION.shape, (3, 2))

@@ -2,17 +2,22 @@
 
 from .iol import IolParams, IolTerms, TaskSpaceIol, damped_inverse, iol_law
 from .pid import CascadedPid, CascadedPidParams, PidGains, PidLawState, cascaded_pid_law
-from .reference import ReferenceTrajectories, SwingReference
+from .reference import ReferenceTrajectories, SwingClock, SwingReference
 from .tracking import (
     DisturbanceExperiment,
     TrackedSwingParts,
     TrackingResult,
-    TrackingSubsystems,
-    add_tracking_controller,
     build_tracked_swing_diagram,
     run_disturbance_experiment,
     scaled_pid_params,
     simulate_tracked_swing,
+)
+from .wiring import (
+    CONTROLLERS,
+    DEFAULT_CONTROLLER,
+    SwingController,
+    SwingControllerOptions,
+    add_swing_controller,
 )
 
 __all__ = [
@@ -30,8 +35,12 @@ __all__ = [
     "SwingReference",
     "TrackedSwingParts",
     "TrackingResult",
-    "TrackingSubsystems",
-    "add_tracking_controller",
+    "CONTROLLERS",
+    "DEFAULT_CONTROLLER",
+    "SwingClock",
+    "SwingController",
+    "SwingControllerOptions",
+    "add_swing_controller",
     "build_tracked_swing_diagram",
     "scaled_pid_params",
     "simulate_tracked_swing",

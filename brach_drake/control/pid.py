@@ -24,10 +24,11 @@ from dataclasses import dataclass, field, replace
 import numpy as np
 from pydrake.systems.framework import BasicVector, LeafSystem
 
-__all__ = ["PidGains", "CascadedPidParams", "CascadedPid", "PidLawState", "cascaded_pid_law"]
+__all__ = ["check_gain", "PidGains", "CascadedPidParams", "CascadedPid", "PidLawState", "cascaded_pid_law"]
 
 
-def _check_gain(owner: str, name: str, value: float) -> None:
+def check_gain(owner: str, name: str, value: float) -> None:
+    """Raise ValueError unless ``value`` is a finite real number >= 0 (``owner.name`` in the message)."""
     if (
         isinstance(value, bool)
         or not isinstance(value, (int, float))
@@ -51,7 +52,7 @@ class PidGains:
 
     def __post_init__(self) -> None:
         for name in ("kp", "ki", "kd"):
-            _check_gain("PidGains", name, getattr(self, name))
+            check_gain("PidGains", name, getattr(self, name))
 
     def scaled(self, factor: float) -> PidGains:
         """All three gains times ``factor`` (> 0)."""
@@ -203,6 +204,8 @@ class CascadedPid(LeafSystem):
         ``u_feedforward`` (2): the plan's u* (N m); declared only with ``params.feedforward``.
         ``u_add`` (2): torque added before saturation (the tracking controller connects alpha u_task);
             optional, zero when unconnected.
+        ``active`` (1): optional; while connected and < 0.5 the law is idle: memory reset (so the next
+            active sample is a first sample, with no derivative kick) and zero torque.
     Output ports:
         ``torque`` (2): the saturated command for the shoulder motors (N m), held between samples.
         ``u_config`` (2): the PID's own torque (plus u_ff), before saturation (N m); for plots.
@@ -221,6 +224,7 @@ class CascadedPid(LeafSystem):
         self._v_d = self.DeclareVectorInputPort("v_desired", 2)
         self._u_ff = self.DeclareVectorInputPort("u_feedforward", 2) if self.params.feedforward else None
         self._u_add = self.DeclareVectorInputPort("u_add", 2)
+        self._active = self.DeclareVectorInputPort("active", 1)
         self._xd = self.DeclareDiscreteState(_NX)
         self.DeclarePeriodicDiscreteUpdateEvent(self.params.period_s, 0.0, self._update)
         ticket = {self.xd_ticket()}
@@ -232,6 +236,9 @@ class CascadedPid(LeafSystem):
         )
 
     def _update(self, context, discrete_state) -> None:
+        if self._active.HasValue(context) and self._active.Eval(context)[0] < 0.5:
+            discrete_state.get_mutable_vector(self._xd).SetZero()
+            return
         xd = context.get_discrete_state(self._xd).get_value()
         x = self._state.Eval(context)
         if np.shape(x) != (6,):

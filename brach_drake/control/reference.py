@@ -16,8 +16,9 @@ from pydrake.systems.framework import BasicVector, LeafSystem
 from pydrake.trajectories import PiecewisePolynomial
 
 from ..model import SwingModel
+from ..planning import SwingPlan
 
-__all__ = ["ReferenceTrajectories", "SwingReference"]
+__all__ = ["NO_SWING", "ReferenceTrajectories", "as_references", "SwingClock", "SwingReference"]
 
 
 def _rows(name: str, traj: PiecewisePolynomial, rows: int) -> PiecewisePolynomial:
@@ -134,37 +135,106 @@ class ReferenceTrajectories:
         return {k: np.array([r[k] for r in rows]) for k in rows[0]}
 
 
-class SwingReference(LeafSystem):
-    """Source of a swing's references (clamped outside [0, T]; see the module docstring).
+NO_SWING = -1.0
+"""``swing_clock[0]`` while no swing is active."""
 
+
+def as_references(plans) -> list[ReferenceTrajectories]:
+    """A list of ReferenceTrajectories from one SwingPlan / ReferenceTrajectories or a sequence of them."""
+    if isinstance(plans, (ReferenceTrajectories, SwingPlan)):
+        plans = [plans]
+    refs = []
+    for i, p in enumerate(plans):
+        if isinstance(p, ReferenceTrajectories):
+            refs.append(p)
+        elif isinstance(p, SwingPlan):
+            refs.append(ReferenceTrajectories.from_plan(p))
+        else:
+            raise ValueError(f"plans[{i}] is a {type(p).__name__}: need a SwingPlan or ReferenceTrajectories")
+    if not refs:
+        raise ValueError("need at least one SwingPlan or ReferenceTrajectories")
+    return refs
+
+
+class SwingClock(LeafSystem):
+    """The swing clock of a single swing: output ``swing_clock`` (2) = [0, t - start_s] from ``start_s`` on,
+    [-1, 0] before (no swing active). The traverse's sequencer outputs the same signal for its swings."""
+
+    def __init__(self, start_s: float = 0.0):
+        super().__init__()
+        if not (isinstance(start_s, (int, float)) and np.isfinite(start_s) and start_s >= 0):
+            raise ValueError(f"SwingClock(start_s={start_s!r}): must be a finite time >= 0 (s)")
+        self.start_s = float(start_s)
+        self.DeclareVectorOutputPort(
+            "swing_clock", BasicVector(2), self._calc, prerequisites_of_calc={self.time_ticket()}
+        )
+
+    def _calc(self, context, output) -> None:
+        tau = context.get_time() - self.start_s
+        output.SetFromVector([0.0, tau] if tau >= 0 else [NO_SWING, 0.0])
+
+
+# Output ports of SwingReference: name -> (key of ReferenceTrajectories.at, rows taken).
+_OUTPUTS = {
+    "q_desired": ("q", slice(1, 3)),
+    "v_desired": ("v", slice(1, 3)),
+    "x_desired": ("x", slice(0, 6)),
+    "u_desired": ("u", slice(0, 2)),
+    "p_desired": ("p", slice(0, 2)),
+    "pdot_desired": ("pdot", slice(0, 2)),
+    "pddot_desired": ("pddot", slice(0, 2)),
+}
+
+
+class SwingReference(LeafSystem):
+    """The references of the active swing of a sequence (clamped outside [0, T]; see the module docstring).
+
+    Input port: ``swing_clock`` (2) = [swing_index, time since that swing started (s)], swing_index -1
+    when no swing is active (:class:`SwingClock` for a single swing, the traverse's sequencer for a ladder).
     Output ports: ``q_desired`` (2: q2, q3), ``v_desired`` (2), ``x_desired`` (6: all of [q, v]),
-    ``u_desired`` (2: u*), ``p_desired``, ``pdot_desired``, ``pddot_desired`` (2 each: hand x, z).
+    ``u_desired`` (2: u*), ``p_desired``, ``pdot_desired``, ``pddot_desired`` (2 each: hand x, z), and
+    ``active`` (1: 1 while a swing is active, else 0). While no swing is active the references are those
+    of swing 0 at its start, at rest (a consumer gated by ``active`` does not use them).
     """
 
-    def __init__(self, reference: ReferenceTrajectories):
+    def __init__(self, references):
         super().__init__()
-        if not isinstance(reference, ReferenceTrajectories):
-            reference = ReferenceTrajectories.from_plan(reference)
-        self.reference = reference
-        ticket = {self.time_ticket()}
-        for name, key, sl in (
-            ("q_desired", "q", slice(1, 3)),
-            ("v_desired", "v", slice(1, 3)),
-            ("x_desired", "x", None),
-            ("u_desired", "u", None),
-            ("p_desired", "p", None),
-            ("pdot_desired", "pdot", None),
-            ("pddot_desired", "pddot", None),
-        ):
-            n = 6 if key == "x" else (2 if sl is not None or key in ("u", "p", "pdot", "pddot") else 3)
+        self.references = as_references(references)
+        self._clock = self.DeclareVectorInputPort("swing_clock", 2)
+        ticket = {self._clock.ticket()}
+        for name, (key, rows) in _OUTPUTS.items():
+            n = rows.stop - rows.start
             self.DeclareVectorOutputPort(
-                name, BasicVector(n), self._make_calc(key, sl), prerequisites_of_calc=ticket
+                name, BasicVector(n), self._make_calc(key, rows), prerequisites_of_calc=ticket
             )
+        self.DeclareVectorOutputPort(
+            "active", BasicVector(1), self._calc_active, prerequisites_of_calc=ticket
+        )
 
-    def _make_calc(self, key, sl):
+    @property
+    def reference(self) -> ReferenceTrajectories:
+        """The first swing's references (the only ones of a single swing)."""
+        return self.references[0]
+
+    def _at(self, context) -> dict[str, np.ndarray]:
+        index, tau = self._clock.Eval(context)
+        k = int(round(index))
+        if k < 0:
+            r = self.references[0].at(-1.0)
+        elif k < len(self.references):
+            r = self.references[k].at(tau)
+        else:
+            raise ValueError(
+                f"SwingReference: swing_clock index {k} but only {len(self.references)} swings are planned"
+            )
+        r["x"] = np.concatenate([r["q"], r["v"]])
+        return r
+
+    def _make_calc(self, key, rows):
         def calc(context, output):
-            r = self.reference.at(context.get_time())
-            value = np.concatenate([r["q"], r["v"]]) if key == "x" else r[key]
-            output.SetFromVector(value if sl is None else value[sl])
+            output.SetFromVector(self._at(context)[key][rows])
 
         return calc
+
+    def _calc_active(self, context, output) -> None:
+        output.SetFromVector([1.0 if self._clock.Eval(context)[0] >= 0 else 0.0])

@@ -1,14 +1,10 @@
-"""The paper's tracking controller u = u_config + alpha u_task, and one tracked swing of a swing-model plant.
+"""One tracked swing of a swing-model plant, and the paper's disturbance experiment.
 
-:func:`add_tracking_controller` wires a :class:`SwingReference`, a :class:`CascadedPid` and (for alpha != 0)
-a :class:`TaskSpaceIol` into a builder between any state output (the plant's, or a sensor model's) and any
-actuation input (the plant's, or a delay's). alpha u_task enters the PID's ``u_add`` port, so the sum is
-saturated once and the PID's anti-windup sees the saturation of the total torque, exactly like the
-firmware's law (``embedded/firmware/controller_defaults.h``).
-
-:func:`simulate_tracked_swing` builds a continuous (or discrete) swing-model MultibodyPlant of the *plant's*
-parameters, a controller with its own model (model mismatch), optional pushes and sensor imperfections, and
-returns a :class:`TrackingResult`.
+:func:`build_tracked_swing_diagram` builds a continuous (or discrete) swing-model MultibodyPlant of the
+*plant's* parameters, optional pushes and sensor imperfections, and a swing controller chosen by name
+(:func:`brach_drake.control.wiring.add_swing_controller`: the paper's u_config, u_config + alpha u_task, ...)
+with its own model (model mismatch), driven by a :class:`~brach_drake.control.reference.SwingClock`.
+:func:`simulate_tracked_swing` runs it and returns a :class:`TrackingResult`.
 """
 
 from __future__ import annotations
@@ -19,20 +15,20 @@ from dataclasses import dataclass
 import numpy as np
 from pydrake.multibody.plant import AddMultibodyPlantSceneGraph, MultibodyPlant
 from pydrake.systems.analysis import Simulator
-from pydrake.systems.framework import Diagram, DiagramBuilder, InputPort, OutputPort, PortDataType
-from pydrake.systems.primitives import Gain, LogVectorOutput, VectorLogSink
+from pydrake.systems.framework import Diagram, DiagramBuilder
+from pydrake.systems.primitives import LogVectorOutput, VectorLogSink
 
 from ..disturbance import Push, SensorOptions, SpatialForceDisturbance, add_actuator_delay, add_sensor_chain
 from ..kinematics import hand_position
-from ..model import SwingModel, _check_coordinates, add_swing_robot
-from ..params import RobotParams
-from .iol import IolParams, TaskSpaceIol
-from .pid import CascadedPid, CascadedPidParams, _check_gain
-from .reference import ReferenceTrajectories, SwingReference
+from ..model import SwingModel, add_swing_robot, check_swing_coordinates
+from ..params import DISTURBANCE_ROBOT, DISTURBANCE_SPACING_M, PAPER_ROBOT, RobotParams
+from ..planning import plan_swing
+from .iol import IolParams
+from .pid import CascadedPidParams, check_gain
+from .reference import SwingClock, as_references
+from .wiring import SwingController, SwingControllerOptions, add_swing_controller
 
 __all__ = [
-    "TrackingSubsystems",
-    "add_tracking_controller",
     "TrackedSwingParts",
     "build_tracked_swing_diagram",
     "TrackingResult",
@@ -43,118 +39,21 @@ __all__ = [
 ]
 
 
-@dataclass(frozen=True)
-class TrackingSubsystems:
-    """The tracking controller's systems inside the caller's builder (``iol``/``alpha_gain`` None if
-    alpha = 0)."""
-
-    reference: SwingReference
-    pid: CascadedPid
-    iol: TaskSpaceIol | None
-    alpha_gain: Gain | None
-    alpha: float
-
-    @property
-    def torque_output_port(self) -> OutputPort:
-        return self.pid.GetOutputPort("torque")
-
-
-_LAYOUT = {6: "x = [q1, q2, q3, v1, v2, v3]", 2: "u = [tau2, tau3]"}
-
-
-def _describe(port) -> str:
-    return f"'{port.get_system().get_name()}.{port.get_name()}'"
-
-
-def _check_port(port, kind, size: int, what: str) -> None:
-    if not isinstance(port, kind):
-        raise ValueError(
-            f"add_tracking_controller: {what} must be a pydrake {kind.__name__}, got {type(port).__name__}"
-        )
-    if port.get_data_type() != PortDataType.kVectorValued or port.size() != size:
-        raise ValueError(
-            f"add_tracking_controller: {what} {_describe(port)} has size {port.size()}; expected a "
-            f"vector port of size {size} ({_LAYOUT[size]})"
-        )
-
-
-def _in_builder(builder: DiagramBuilder, port) -> bool:
-    system = port.get_system()
-    return any(s is system for s in builder.GetSystems())
-
-
-def add_tracking_controller(
-    builder: DiagramBuilder,
-    plant_state_port: OutputPort,
-    actuation_port: InputPort,
-    controller_model: SwingModel,
-    plan,
-    alpha: float = 0.0,
-    pid_params: CascadedPidParams | None = None,
-    iol_params: IolParams | None = None,
-    name_prefix: str = "",
-) -> TrackingSubsystems:
-    """Add u = u_config + alpha u_task (paper, Sec. V-A) tracking ``plan`` and connect it.
-
-    Args:
-        plant_state_port: output port of size 6 with x = [q, v] in swing coordinates.
-        actuation_port: an unconnected input port of size 2 for [tau2, tau3] (N m).
-        controller_model: the controller's own SwingModel (may differ from the simulated plant).
-        plan: a SwingPlan, or ReferenceTrajectories.
-        alpha: weight of the task-space term (>= 0; 0 leaves u_config alone, as the paper's baseline).
-    Raises ValueError at build time for wrong port types/sizes, a port already driven, foreign ports,
-    a wrong model type, or invalid gains or alpha.
-    """
-    if not isinstance(builder, DiagramBuilder):
-        raise ValueError(
-            f"add_tracking_controller: builder must be a DiagramBuilder, got {type(builder).__name__}"
-        )
-    _check_port(plant_state_port, OutputPort, 6, "plant_state_port")
-    _check_port(actuation_port, InputPort, 2, "actuation_port")
-    for port, what in ((plant_state_port, "plant_state_port"), (actuation_port, "actuation_port")):
-        if not _in_builder(builder, port):
-            raise ValueError(
-                f"add_tracking_controller: {what} {_describe(port)} belongs to a system "
-                "that is not in this builder"
-            )
-    if builder.IsConnectedOrExported(actuation_port):
-        raise ValueError(
-            f"add_tracking_controller: actuation_port {_describe(actuation_port)} is "
-            "already connected or exported; the controller must be its only driver"
-        )
-    if not isinstance(controller_model, SwingModel):
-        raise ValueError(
-            f"add_tracking_controller: controller_model must be a SwingModel, got "
-            f"{type(controller_model).__name__}"
-        )
-    _check_gain("add_tracking_controller", "alpha", alpha)
+def _controller_choice(controller, alpha, pid_params, iol_params) -> tuple[str, SwingControllerOptions]:
+    """The controller's name and options: ``controller`` None picks 'pid_iol' for alpha > 0, else 'pid'."""
+    check_gain("build_tracked_swing_diagram", "alpha", alpha)
     pid_params = pid_params or CascadedPidParams()
     if not isinstance(pid_params, CascadedPidParams):
         raise ValueError(
-            f"add_tracking_controller: pid_params must be a CascadedPidParams, got {pid_params!r}"
+            f"build_tracked_swing_diagram: pid_params must be a CascadedPidParams, got {pid_params!r}"
         )
-    reference = plan if isinstance(plan, ReferenceTrajectories) else ReferenceTrajectories.from_plan(plan)
-
-    ref = builder.AddNamedSystem(f"{name_prefix}reference", SwingReference(reference))
-    pid = builder.AddNamedSystem(f"{name_prefix}cascaded_pid", CascadedPid(pid_params))
-    builder.Connect(plant_state_port, pid.GetInputPort("state"))
-    builder.Connect(ref.GetOutputPort("q_desired"), pid.GetInputPort("q_desired"))
-    builder.Connect(ref.GetOutputPort("v_desired"), pid.GetInputPort("v_desired"))
-    if pid_params.feedforward:
-        builder.Connect(ref.GetOutputPort("u_desired"), pid.GetInputPort("u_feedforward"))
-    iol = gain = None
-    if alpha != 0.0:
-        iol = builder.AddNamedSystem(
-            f"{name_prefix}task_space_iol", TaskSpaceIol(controller_model, iol_params)
+    name = controller or ("pid_iol" if alpha > 0 else "pid")
+    if name == "pid_iol" and alpha == 0:
+        raise ValueError(
+            "build_tracked_swing_diagram: controller 'pid_iol' needs alpha > 0 (the weight of u_task)"
         )
-        builder.Connect(plant_state_port, iol.GetInputPort("state"))
-        for name in ("p_desired", "pdot_desired", "pddot_desired"):
-            builder.Connect(ref.GetOutputPort(name), iol.GetInputPort(name))
-        gain = builder.AddNamedSystem(f"{name_prefix}alpha", Gain(float(alpha), 2))
-        builder.Connect(iol.GetOutputPort("u_task"), gain.get_input_port())
-        builder.Connect(gain.get_output_port(), pid.GetInputPort("u_add"))
-    builder.Connect(pid.GetOutputPort("torque"), actuation_port)
-    return TrackingSubsystems(ref, pid, iol, gain, float(alpha))
+    options = SwingControllerOptions(pid_params, iol_params or IolParams(), alpha if alpha > 0 else 1.0)
+    return name, options
 
 
 def scaled_pid_params(
@@ -167,8 +66,6 @@ def scaled_pid_params(
     total mass x arm length. The outer loop (a velocity command) is kept. For the 9 kg disturbance robot:
     x34.5 gains, 12.1 N m (a GM6020 scaled x10.1).
     """
-    from ..params import PAPER_ROBOT
-
     base = base or CascadedPidParams()
     base_robot = base_robot or PAPER_ROBOT
 
@@ -184,14 +81,18 @@ def scaled_pid_params(
 
 @dataclass(frozen=True)
 class TrackedSwingParts:
-    """Named subsystems of :func:`build_tracked_swing_diagram`."""
+    """Named subsystems of :func:`build_tracked_swing_diagram` (``u_config_log`` None for a controller
+    without a PID, ``u_task_log`` None without the task-space term)."""
 
     plant: MultibodyPlant
-    controller: TrackingSubsystems
+    clock: SwingClock
+    controller: SwingController
+    plans: list
+    alpha: float
     disturbance: SpatialForceDisturbance | None
     state_log: VectorLogSink
     torque_log: VectorLogSink
-    u_config_log: VectorLogSink
+    u_config_log: VectorLogSink | None
     u_task_log: VectorLogSink | None
 
 
@@ -206,11 +107,14 @@ def build_tracked_swing_diagram(
     sensors: SensorOptions | None = None,
     time_step_s: float = 0.0,
     log_period_s: float = 1e-3,
+    controller: str | None = None,
 ) -> tuple[Diagram, TrackedSwingParts]:
-    """A swing-model plant of ``plant_params`` (holding hand pinned at the origin) under the tracking
-    controller, with pushes on the plant and sensor/actuator imperfections between plant and controller.
+    """A swing-model plant of ``plant_params`` (holding hand pinned at the origin) under a swing controller,
+    with pushes on the plant and sensor/actuator imperfections between plant and controller.
 
-    ``controller_model`` defaults to the exact model ``SwingModel(plant_params)``.
+    ``controller`` is a name in :data:`~brach_drake.control.wiring.CONTROLLERS`; None: 'pid_iol' for
+    ``alpha`` > 0, else 'pid' (the paper's u_config alone). ``controller_model`` defaults to the exact
+    model ``SwingModel(plant_params)``.
     """
     if not isinstance(plant_params, RobotParams):
         raise ValueError(
@@ -218,6 +122,7 @@ def build_tracked_swing_diagram(
         )
     if not (time_step_s == 0.0 or time_step_s > 0):
         raise ValueError(f"build_tracked_swing_diagram: time_step_s = {time_step_s!r}: 0 (continuous) or > 0")
+    name, options = _controller_choice(controller, alpha, pid_params, iol_params)
     if controller_model is None:
         controller_model = SwingModel(plant_params)
     elif isinstance(controller_model, RobotParams):
@@ -226,7 +131,7 @@ def build_tracked_swing_diagram(
     plant, _ = AddMultibodyPlantSceneGraph(builder, time_step=time_step_s)
     add_swing_robot(plant, plant_params)
     plant.Finalize()
-    _check_coordinates(plant)
+    check_swing_coordinates(plant)
     disturbance = None
     if pushes:
         disturbance = builder.AddNamedSystem("disturbance", SpatialForceDisturbance(plant, pushes))
@@ -234,18 +139,30 @@ def build_tracked_swing_diagram(
     sensors = sensors or SensorOptions()
     state_port = add_sensor_chain(builder, plant.get_state_output_port(), sensors)
     actuation = add_actuator_delay(builder, plant.get_actuation_input_port(), sensors)
-    ctrl = add_tracking_controller(
-        builder, state_port, actuation, controller_model, plan, alpha, pid_params, iol_params
+    clock = builder.AddNamedSystem("swing_clock", SwingClock())
+    ctrl = add_swing_controller(
+        builder, name, [plan], state_port, clock.GetOutputPort("swing_clock"), controller_model, options
     )
+    builder.Connect(ctrl.u, actuation)
     state_log = LogVectorOutput(plant.get_state_output_port(), builder, log_period_s)
-    torque_log = LogVectorOutput(ctrl.pid.GetOutputPort("torque"), builder, log_period_s)
-    u_config_log = LogVectorOutput(ctrl.pid.GetOutputPort("u_config"), builder, log_period_s)
-    u_task_log = (
-        None if ctrl.iol is None else LogVectorOutput(ctrl.iol.GetOutputPort("u_task"), builder, log_period_s)
+    torque_log = LogVectorOutput(ctrl.u, builder, log_period_s)
+    pid, iol = ctrl.systems.get("pid"), ctrl.systems.get("iol")
+    u_config_log = (
+        None if pid is None else LogVectorOutput(pid.GetOutputPort("u_config"), builder, log_period_s)
     )
+    u_task_log = None if iol is None else LogVectorOutput(iol.GetOutputPort("u_task"), builder, log_period_s)
     diagram = builder.Build()
     return diagram, TrackedSwingParts(
-        plant, ctrl, disturbance, state_log, torque_log, u_config_log, u_task_log
+        plant,
+        clock,
+        ctrl,
+        [plan],
+        options.alpha if name == "pid_iol" else 0.0,
+        disturbance,
+        state_log,
+        torque_log,
+        u_config_log,
+        u_task_log,
     )
 
 
@@ -255,7 +172,8 @@ class TrackingResult:
 
     Attributes:
         t (n,), x (n, 6): plant states; u (n, 2): the commanded (saturated) torque; u_config, u_task (n, 2):
-        the two terms (u_task zero when alpha = 0); x_desired (n, 6); hand, hand_desired (n, 2): the swing
+        the two terms (u_task zero when alpha = 0; u_config None for a controller without a PID);
+        controller: the controller's name; x_desired (n, 6); hand, hand_desired (n, 2): the swing
         hand's world (x, z); hand_error (n, 2) = hand_desired - hand (the paper's y); target_bar (2,);
         torque_limit_nm (inf without limit); wall_time_s.
     """
@@ -273,6 +191,7 @@ class TrackingResult:
     alpha: float
     torque_limit_nm: float
     wall_time_s: float
+    controller: str = "pid"
 
     @property
     def error_norm_m(self) -> np.ndarray:
@@ -330,6 +249,7 @@ def simulate_tracked_swing(
     x0=None,
     log_period_s: float = 1e-3,
     accuracy: float = 1e-6,
+    controller: str | None = None,
 ) -> TrackingResult:
     """Build (see :func:`build_tracked_swing_diagram`) and simulate one swing from ``x0`` (default: the
     plan's initial state, at rest on the previous bar) for ``duration_s`` (default the plan's T)."""
@@ -344,9 +264,10 @@ def simulate_tracked_swing(
         sensors,
         time_step_s,
         log_period_s,
+        controller,
     )
     ctrl = parts.controller
-    reference = ctrl.reference.reference
+    (reference,) = as_references(parts.plans)
     T = reference.duration_s if duration_s is None else float(duration_s)
     if not T > 0:
         raise ValueError(f"simulate_tracked_swing: duration_s = {duration_s!r} must be > 0")
@@ -362,31 +283,27 @@ def simulate_tracked_swing(
     simulator.AdvanceTo(T)
     wall = time.perf_counter() - start
 
-    def data(log):
-        return log.FindLog(context).data().T
-
-    logs = [parts.state_log, parts.torque_log, parts.u_config_log] + (
-        [] if parts.u_task_log is None else [parts.u_task_log]
-    )
+    pid, iol = ctrl.systems.get("pid"), ctrl.systems.get("iol")
+    # (log, the port it logs), the optional ones only when present
+    logged = [(parts.state_log, parts.plant.get_state_output_port()), (parts.torque_log, ctrl.u)]
+    if pid is not None:
+        logged.append((parts.u_config_log, pid.GetOutputPort("u_config")))
+    if iol is not None:
+        logged.append((parts.u_task_log, iol.GetOutputPort("u_task")))
     t = parts.state_log.FindLog(context).sample_times()
-    series = [data(log) for log in logs]
-    if t[-1] < T - 1e-9:  # the log period does not divide T: add the state at T
+    series = [log.FindLog(context).data().T for log, _ in logged]
+    if t[-1] < T - 1e-9:  # the log period does not divide T: add the values at T
         t = np.append(t, T)
-        sources = [
-            parts.plant.get_state_output_port(),
-            ctrl.pid.GetOutputPort("torque"),
-            ctrl.pid.GetOutputPort("u_config"),
-        ] + ([] if ctrl.iol is None else [ctrl.iol.GetOutputPort("u_task")])
         series = [
             np.vstack([s, port.Eval(port.get_system().GetMyContextFromRoot(context))])
-            for s, port in zip(series, sources, strict=True)
+            for s, (_, port) in zip(series, logged, strict=True)
         ]
-    x, u, u_config = series[:3]
-    u_task = np.zeros_like(u) if ctrl.iol is None else series[3]
+    x, u = series[:2]
+    u_config = series[2] if pid is not None else None
+    u_task = series[-1] if iol is not None else np.zeros_like(u)
     ref = reference.sample(t)
     hand = hand_position(plant_params, x[:, :3].T).T
     hand_d = ref["p"]
-    pid_params = parts.controller.pid.params
     return TrackingResult(
         t=t,
         x=x,
@@ -398,9 +315,10 @@ def simulate_tracked_swing(
         hand_desired=hand_d,
         hand_error=hand_d - hand,
         target_bar=reference.target_bar,
-        alpha=parts.controller.alpha,
-        torque_limit_nm=pid_params.tau_max,
+        alpha=parts.alpha,
+        torque_limit_nm=ctrl.torque_limit_nm,
         wall_time_s=wall,
+        controller=ctrl.name,
     )
 
 
@@ -425,8 +343,6 @@ class DisturbanceExperiment:
     time_step_s: float = 0.0
 
     def resolved(self) -> DisturbanceExperiment:
-        from ..params import DISTURBANCE_ROBOT, DISTURBANCE_SPACING_M
-
         robot = self.robot or DISTURBANCE_ROBOT
         return DisturbanceExperiment(
             robot,
@@ -453,8 +369,6 @@ def run_disturbance_experiment(experiment: DisturbanceExperiment | None = None, 
     """
     exp = (experiment or DisturbanceExperiment()).resolved()
     if plan is None:
-        from ..planning import plan_swing
-
         plan = plan_swing(exp.robot, exp.spacing_m)
     common = dict(
         pid_params=exp.pid_params, iol_params=exp.iol_params, pushes=exp.pushes, time_step_s=exp.time_step_s

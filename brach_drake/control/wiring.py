@@ -1,0 +1,239 @@
+"""One way to plug a swing controller into a diagram, chosen by name: single swings and traverses alike.
+
+The contract every swing controller meets (a LeafSystem, or a few wired together):
+
+* input ``x_hat`` (6): the state estimate in the swing coordinates of the current swing,
+  [q1, q2, q3, v1, v2, v3] (rad, rad/s), the holding hand at the origin;
+* input ``swing_clock`` (2): [swing_index, time since that swing started (s)], swing_index = -1
+  (:data:`~brach_drake.control.reference.NO_SWING`) while no swing is active. A single swing gets it from
+  :class:`~brach_drake.control.reference.SwingClock`, a traverse from its sequencer;
+* output ``u`` (2): the saturated shoulder torques [tau2, tau3] (N m) of the swing model;
+* optionally an output ``predicted_catch_time_s`` (1): when the controller expects the swing hand to be
+  nearest the target bar (s since the swing started), for a time-adaptive catch.
+
+:func:`add_swing_controller` adds the controller named ``name`` (one of :data:`CONTROLLERS`) to a builder,
+connects ``x_hat`` and ``swing_clock``, and returns a :class:`SwingController` whose ``u`` port the caller
+connects to the actuation (the swing model's, a delay's, or the traverse's torque map).
+
+* ``pid``: the paper's u_config, a :class:`~brach_drake.control.pid.CascadedPid` on the active swing's
+  references (:class:`~brach_drake.control.reference.SwingReference`), idle while no swing is active;
+* ``pid_iol``: u_config + alpha u_task (paper, Sec. V-A), the task-space term
+  (:class:`~brach_drake.control.iol.TaskSpaceIol`) added before the PID's saturation, so the sum is
+  saturated once and the PID's anti-windup sees the saturation of the total torque, exactly like the
+  firmware's law (``embedded/firmware/controller_defaults.h``);
+* ``tvlqr``, ``mpc``: the robust-catching controllers (``TvlqrTracker(plans, ...)``,
+  ``SwingMpc(plans, ...)``, same ports); their entries raise "not available" until those land.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Callable, Mapping, Sequence
+from dataclasses import dataclass, field
+
+from pydrake.systems.framework import DiagramBuilder, InputPort, OutputPort, PortDataType, System
+from pydrake.systems.primitives import Gain
+
+from ..model import SwingModel
+from ..planning import SwingPlan
+from .iol import IolParams, TaskSpaceIol
+from .pid import CascadedPid, CascadedPidParams
+from .reference import ReferenceTrajectories, SwingReference, as_references
+
+__all__ = [
+    "CONTROLLERS",
+    "DEFAULT_CONTROLLER",
+    "SwingController",
+    "SwingControllerOptions",
+    "add_swing_controller",
+    "check_actuation_port",
+    "check_port",
+]
+
+CONTROLLERS = ("pid", "pid_iol", "tvlqr", "mpc")
+"""The swing controllers, by name."""
+
+DEFAULT_CONTROLLER = "pid"
+"""The paper's baseline and the firmware's default (``BD_IOL_ALPHA`` 0: u_config alone)."""
+
+X_HAT_SIZE, SWING_CLOCK_SIZE, U_SIZE = 6, 2, 2
+_LAYOUT = {
+    X_HAT_SIZE: "x_hat = [q1, q2, q3, v1, v2, v3]",
+    SWING_CLOCK_SIZE: "swing_clock = [swing_index, time since the swing started]",
+}
+
+
+@dataclass(frozen=True)
+class SwingControllerOptions:
+    """Parameters of the swing controllers (each controller reads its own).
+
+    Attributes:
+        pid: the cascaded PID of ``pid`` and ``pid_iol`` (default: the firmware's).
+        iol: the task-space term's gains (``pid_iol``).
+        alpha: weight of u_task in ``pid_iol`` (> 0; the paper's disturbance experiment uses 1).
+    """
+
+    pid: CascadedPidParams = field(default_factory=CascadedPidParams)
+    iol: IolParams = field(default_factory=IolParams)
+    alpha: float = 1.0
+
+    def __post_init__(self) -> None:
+        if not isinstance(self.pid, CascadedPidParams):
+            raise ValueError(f"SwingControllerOptions.pid = {self.pid!r}: must be a CascadedPidParams")
+        if not isinstance(self.iol, IolParams):
+            raise ValueError(f"SwingControllerOptions.iol = {self.iol!r}: must be an IolParams")
+        a = self.alpha
+        if isinstance(a, bool) or not isinstance(a, (int, float)) or not math.isfinite(a) or a <= 0:
+            raise ValueError(
+                f"SwingControllerOptions.alpha = {a!r}: must be a finite number > 0 (the weight of u_task "
+                "in 'pid_iol'; choose controller 'pid' for u_config alone)"
+            )
+
+
+@dataclass(frozen=True)
+class SwingController:
+    """A swing controller inside the caller's builder.
+
+    Attributes:
+        name: its name in :data:`CONTROLLERS`.
+        systems: its subsystems by role (``reference``, ``pid``, ``iol``, ``alpha`` for the PID family).
+        u: the output port of the saturated swing torques [tau2, tau3] (N m).
+        torque_limit_nm: |u| <= this (inf: no limit).
+        predicted_catch_time_s: output port of the predicted catch time, or None.
+    """
+
+    name: str
+    systems: Mapping[str, System]
+    u: OutputPort
+    torque_limit_nm: float
+    predicted_catch_time_s: OutputPort | None = None
+
+
+def _describe(port) -> str:
+    return f"'{port.get_system().get_name()}.{port.get_name()}'"
+
+
+def check_port(builder: DiagramBuilder, port, kind, size: int, what: str, owner: str) -> None:
+    """Raise ValueError unless ``port`` is a vector ``kind`` port of ``size`` of a system in ``builder``."""
+    if not isinstance(port, kind):
+        raise ValueError(f"{owner}: {what} must be a pydrake {kind.__name__}, got {type(port).__name__}")
+    if port.get_data_type() != PortDataType.kVectorValued or port.size() != size:
+        layout = f" ({_LAYOUT[size]})" if size in _LAYOUT else ""
+        raise ValueError(
+            f"{owner}: {what} {_describe(port)} has size {port.size()}; expected a vector port of size "
+            f"{size}{layout}"
+        )
+    system = port.get_system()
+    if not any(s is system for s in builder.GetSystems()):
+        raise ValueError(f"{owner}: {what} {_describe(port)} belongs to a system that is not in this builder")
+
+
+# factory(builder, plans, x_hat, swing_clock, controller_model, options, name_prefix): plans as given
+# (SwingPlan or ReferenceTrajectories each), ports already checked.
+_Factory = Callable[
+    [DiagramBuilder, list, OutputPort, OutputPort, SwingModel, SwingControllerOptions, str],
+    SwingController,
+]
+
+
+def _add_pid_family(with_iol: bool) -> _Factory:
+    def add(builder, plans, x_hat, swing_clock, model, options, prefix) -> SwingController:
+        name = "pid_iol" if with_iol else "pid"
+        ref = builder.AddNamedSystem(f"{prefix}reference", SwingReference(plans))
+        pid = builder.AddNamedSystem(f"{prefix}cascaded_pid", CascadedPid(options.pid))
+        builder.Connect(swing_clock, ref.GetInputPort("swing_clock"))
+        builder.Connect(ref.GetOutputPort("active"), pid.GetInputPort("active"))
+        builder.Connect(x_hat, pid.GetInputPort("state"))
+        builder.Connect(ref.GetOutputPort("q_desired"), pid.GetInputPort("q_desired"))
+        builder.Connect(ref.GetOutputPort("v_desired"), pid.GetInputPort("v_desired"))
+        if options.pid.feedforward:
+            builder.Connect(ref.GetOutputPort("u_desired"), pid.GetInputPort("u_feedforward"))
+        systems: dict[str, System] = {"reference": ref, "pid": pid}
+        if with_iol:
+            iol = builder.AddNamedSystem(f"{prefix}task_space_iol", TaskSpaceIol(model, options.iol))
+            builder.Connect(x_hat, iol.GetInputPort("state"))
+            for port in ("p_desired", "pdot_desired", "pddot_desired"):
+                builder.Connect(ref.GetOutputPort(port), iol.GetInputPort(port))
+            gain = builder.AddNamedSystem(f"{prefix}alpha", Gain(float(options.alpha), U_SIZE))
+            builder.Connect(iol.GetOutputPort("u_task"), gain.get_input_port())
+            builder.Connect(gain.get_output_port(), pid.GetInputPort("u_add"))
+            systems.update(iol=iol, alpha=gain)
+        return SwingController(name, systems, pid.GetOutputPort("torque"), options.pid.tau_max)
+
+    return add
+
+
+def _not_available(name: str) -> _Factory:
+    def add(*_args, **_kwargs) -> SwingController:
+        raise ValueError(
+            f"controller {name!r} is not available yet (it comes with the robust-catching work); "
+            f"available now: {', '.join(n for n in CONTROLLERS if _FACTORIES[n] is not None)}"
+        )
+
+    return add
+
+
+# name -> factory; None marks a controller whose factory raises "not available".
+_FACTORIES: dict[str, _Factory | None] = {
+    "pid": _add_pid_family(with_iol=False),
+    "pid_iol": _add_pid_family(with_iol=True),
+    "tvlqr": None,
+    "mpc": None,
+}
+
+
+def add_swing_controller(
+    builder: DiagramBuilder,
+    name: str,
+    plans: Sequence | object,
+    x_hat: OutputPort,
+    swing_clock: OutputPort,
+    controller_model: SwingModel,
+    options: SwingControllerOptions | None = None,
+    name_prefix: str = "",
+) -> SwingController:
+    """Add the swing controller ``name`` (one of :data:`CONTROLLERS`) for ``plans`` and connect its inputs.
+
+    Args:
+        builder: the diagram under construction.
+        name: the controller's name.
+        plans: the swings' plans (SwingPlan or ReferenceTrajectories), indexed by ``swing_clock[0]``;
+            one plan for a single swing.
+        x_hat: output port (6) of the state estimate in swing coordinates (module docstring).
+        swing_clock: output port (2) of [swing_index, time since the swing started].
+        controller_model: the controller's own SwingModel (may differ from the simulated plant).
+        options: the controllers' parameters (default :class:`SwingControllerOptions`).
+        name_prefix: prefix of the added systems' names.
+
+    Returns the :class:`SwingController`; connect its ``u`` to the actuation. Raises ValueError at build
+    time for an unknown or unavailable name, wrong port types or sizes, foreign ports, a wrong model type
+    or wrong options.
+    """
+    owner = "add_swing_controller"
+    if not isinstance(builder, DiagramBuilder):
+        raise ValueError(f"{owner}: builder must be a DiagramBuilder, got {type(builder).__name__}")
+    if name not in _FACTORIES:
+        raise ValueError(f"{owner}: unknown controller {name!r}; choose one of {', '.join(CONTROLLERS)}")
+    check_port(builder, x_hat, OutputPort, X_HAT_SIZE, "x_hat", owner)
+    check_port(builder, swing_clock, OutputPort, SWING_CLOCK_SIZE, "swing_clock", owner)
+    if not isinstance(controller_model, SwingModel):
+        raise ValueError(
+            f"{owner}: controller_model must be a SwingModel, got {type(controller_model).__name__}"
+        )
+    options = SwingControllerOptions() if options is None else options
+    if not isinstance(options, SwingControllerOptions):
+        raise ValueError(f"{owner}: options must be a SwingControllerOptions, got {options!r}")
+    plans = [plans] if isinstance(plans, (SwingPlan, ReferenceTrajectories)) else list(plans)
+    as_references(plans)  # validates: each a SwingPlan or ReferenceTrajectories, at least one
+    factory = _FACTORIES[name] or _not_available(name)
+    return factory(builder, plans, x_hat, swing_clock, controller_model, options, name_prefix)
+
+
+def check_actuation_port(builder: DiagramBuilder, port, owner: str) -> None:
+    """Raise ValueError unless ``port`` is an unconnected 2-vector input port of a system in ``builder``."""
+    check_port(builder, port, InputPort, U_SIZE, "actuation_port", owner)
+    if builder.IsConnectedOrExported(port):
+        raise ValueError(
+            f"{owner}: actuation_port {_describe(port)} is already connected or exported; the controller "
+            "must be its only driver"
+        )
