@@ -15,15 +15,14 @@ robot at q0 (the plant is kept there); the swing starts at that tick in both run
 from __future__ import annotations
 
 import argparse
-import dataclasses
 import json
 import time
-from pathlib import Path
 
 import numpy as np
 from pydrake.systems.analysis import Simulator
 from pydrake.systems.framework import DiagramBuilder
 
+from brach_drake import cli
 from brach_drake.control.tracking import simulate_tracked_swing
 from brach_drake.hardware import protocol as p
 from brach_drake.hardware.bridge import SilFirmware, add_firmware_in_the_loop
@@ -31,18 +30,8 @@ from brach_drake.hardware.interface import Send
 from brach_drake.hardware.session import HardwareSession
 from brach_drake.kinematics import hand_position
 from brach_drake.model import build_swing_diagram
-from brach_drake.params import PAPER_ROBOT, RobotParams
+from brach_drake.params import PAPER_ROBOT
 from brach_drake.planning import SwingPlan, plan_swing
-
-
-def robot_mismatch(plan_params: RobotParams, params: RobotParams) -> str:
-    """'' if the plan's robot is ``params``, else a sentence naming the differing parameters."""
-    diff = [
-        f"{f.name} {getattr(plan_params, f.name)!r} (run: {getattr(params, f.name)!r})"
-        for f in dataclasses.fields(RobotParams)
-        if f.compare and getattr(plan_params, f.name) != getattr(params, f.name)
-    ]
-    return "" if not diff else "the plan was made for another robot: " + ", ".join(diff)
 
 
 def run_hil(
@@ -64,7 +53,11 @@ def run_hil(
         # The interface runs at the MCU's 1 kHz so the plant can be held still between the bars every tick
         # (at 5 ms the held plant jumps, which the IMU-based q1 estimate reads as accelerations).
         bridge, hw = add_firmware_in_the_loop(
-            builder, plant_sys.GetOutputPort("state"), plant_sys.GetInputPort("u"), sil, params,
+            builder,
+            plant_sys.GetOutputPort("state"),
+            plant_sys.GetInputPort("u"),
+            sil,
+            params,
             interface_period_s=1e-3,
         )
         diagram = builder.Build()
@@ -130,13 +123,30 @@ def run_hil(
 
 def main(argv=None) -> dict:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    ap.add_argument("--spacing", type=float, default=0.4, help="distance to the next bar [m]")
-    ap.add_argument("--duration", type=float, default=None, help="swing time T [s] (default 2 T_freefall)")
     ap.add_argument(
-        "--alpha", type=float, default=0.0, help="weight of the IOL task term on both controllers"
+        "--spacing", type=cli.real(0.0, None, lo_open=True), default=0.4, help="distance to the next bar [m]"
     )
-    ap.add_argument("--catch-lead", type=float, default=0.0, help="close the gripper this long before T [s]")
-    ap.add_argument("--plan", type=Path, default=None, help="a saved SwingPlan (.npz) instead of planning")
+    ap.add_argument(
+        "--duration",
+        type=cli.real(0.0, p.TRAJ_T_MAX_S, lo_open=True),
+        default=None,
+        help="swing time T [s] (default 2 T_freefall)",
+    )
+    ap.add_argument(
+        "--alpha",
+        type=cli.real(0.0, p.ALPHA_MAX),
+        default=0.0,
+        help="weight of the IOL task term on both controllers",
+    )
+    ap.add_argument(
+        "--catch-lead",
+        type=cli.real(0.0, p.CATCH_LEAD_MAX_S),
+        default=0.0,
+        help="close the gripper this long before T [s]",
+    )
+    ap.add_argument(
+        "--plan", type=cli.existing_file, default=None, help="a saved SwingPlan (.npz) instead of planning"
+    )
     ap.add_argument("--json", action="store_true", help="print one JSON object instead of the summary")
     ap.add_argument(
         "--allow-robot-mismatch",
@@ -146,16 +156,10 @@ def main(argv=None) -> dict:
     args = ap.parse_args(argv)
     params = PAPER_ROBOT
     if args.plan is not None:
-        try:
-            plan = SwingPlan.load(args.plan)
+        try:  # refuses a plan for another robot than the one run here, unless asked
+            plan = SwingPlan.load(args.plan, params, allow_robot_mismatch=args.allow_robot_mismatch)
         except ValueError as e:
-            ap.error(f"argument --plan: {e}")
-        why = robot_mismatch(plan.params, params)
-        if why and not args.allow_robot_mismatch:
-            ap.error(
-                f"argument --plan: {args.plan}: {why}. This run uses the paper robot; plan for it, or pass "
-                "--allow-robot-mismatch to run the plan anyway"
-            )
+            ap.error(f"argument --plan: {e} (--allow-robot-mismatch runs it anyway)")
     else:
         plan = plan_swing(params, args.spacing, duration_s=args.duration, torque_limit_nm=1.2)
     hil = run_hil(plan, args.alpha, args.catch_lead, params, allow_robot_mismatch=args.allow_robot_mismatch)
@@ -197,4 +201,4 @@ def main(argv=None) -> dict:
 
 
 if __name__ == "__main__":
-    main()
+    cli.run(main)

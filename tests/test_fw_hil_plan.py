@@ -1,16 +1,16 @@
 """diagrams/hil.py --plan refuses a plan made for another robot than the one it runs (exit 2, before any
-work), unless --allow-robot-mismatch."""
+work), unless --allow-robot-mismatch; its flags are checked before any work too."""
 
 from __future__ import annotations
 
 import importlib.util
 from dataclasses import replace
 from pathlib import Path
-from types import SimpleNamespace
 
 import pytest
 
 from brach_drake.params import PAPER_ROBOT
+from brach_drake.planning import plan_swing
 
 HIL = Path(__file__).resolve().parents[1] / "diagrams" / "hil.py"
 
@@ -22,54 +22,64 @@ def hil(monkeypatch):
     spec.loader.exec_module(mod)
     ran = []
 
-    def fake_run_hil(plan, *args, **kwargs):  # stands in for the minutes-long firmware run
-        ran.append(kwargs)
+    def fake_run_hil(plan, *args, **kwargs):  # stands in for the firmware run (test_hardware_interface.py)
+        ran.append((plan, kwargs))
         raise SystemExit(99)
 
     monkeypatch.setattr(mod, "run_hil", fake_run_hil)
     return mod, ran
 
 
-def _plan_for(params):
-    return SimpleNamespace(params=params)
-
-
-def test_a_plan_for_longer_arms_is_refused_with_exit_2(hil, monkeypatch, capsys):
-    mod, ran = hil
+@pytest.fixture(scope="module")
+def plans(tmp_path_factory):
+    d = tmp_path_factory.mktemp("plans")
     long_arms = replace(PAPER_ROBOT, arm_length_m=0.36)
-    monkeypatch.setattr(mod.SwingPlan, "load", staticmethod(lambda path: _plan_for(long_arms)))
+    out = {}
+    for name, robot in (("long_arms", long_arms), ("paper", PAPER_ROBOT)):
+        plan_swing(robot, 0.4).save(d / name)
+        out[name] = d / f"{name}.npz"
+    return out
+
+
+def test_a_plan_for_longer_arms_is_refused_with_exit_2(hil, plans, capsys):
+    mod, ran = hil
     with pytest.raises(SystemExit) as e:
-        mod.main(["--plan", "plan.npz"])
+        mod.main(["--plan", str(plans["long_arms"])])
     assert e.value.code == 2 and not ran
     err = capsys.readouterr().err
-    assert "argument --plan" in err and "arm_length_m 0.36 (run: 0.3098)" in err
+    assert "argument --plan" in err and "arm_length_m" in err and "0.36" in err
     assert "--allow-robot-mismatch" in err and "Traceback" not in err
 
 
-def test_allow_robot_mismatch_runs_it_tagged_as_the_run_robot(hil, monkeypatch):
-    mod, ran = hil
-    long_arms = replace(PAPER_ROBOT, arm_length_m=0.36)
-    monkeypatch.setattr(mod.SwingPlan, "load", staticmethod(lambda path: _plan_for(long_arms)))
-    with pytest.raises(SystemExit) as e:
-        mod.main(["--plan", "plan.npz", "--allow-robot-mismatch"])
-    assert e.value.code == 99 and ran == [{"allow_robot_mismatch": True}]
-
-
-def test_a_plan_for_the_run_robot_runs(hil, monkeypatch):
-    mod, ran = hil
-    monkeypatch.setattr(mod.SwingPlan, "load", staticmethod(lambda path: _plan_for(PAPER_ROBOT)))
-    with pytest.raises(SystemExit) as e:
-        mod.main(["--plan", "plan.npz"])
-    assert e.value.code == 99 and ran == [{"allow_robot_mismatch": False}]
-
-
-def test_an_unreadable_plan_is_a_usage_error(hil, tmp_path, capsys):
+def test_allow_robot_mismatch_runs_it_tagged_as_the_run_robot(hil, plans):
     mod, ran = hil
     with pytest.raises(SystemExit) as e:
-        mod.main(["--plan", str(tmp_path / "missing.npz")])
-    assert e.value.code == 2 and not ran and "argument --plan" in capsys.readouterr().err
+        mod.main(["--plan", str(plans["long_arms"]), "--allow-robot-mismatch"])
+    assert e.value.code == 99 and len(ran) == 1
+    plan, kwargs = ran[0]
+    assert plan.params.arm_length_m == 0.36 and kwargs == {"allow_robot_mismatch": True}
 
 
-def test_robot_mismatch_names_nothing_for_equal_robots(hil):
-    mod, _ = hil
-    assert mod.robot_mismatch(PAPER_ROBOT, replace(PAPER_ROBOT, name="another name")) == ""
+def test_a_plan_for_the_run_robot_runs(hil, plans):
+    mod, ran = hil
+    with pytest.raises(SystemExit) as e:
+        mod.main(["--plan", str(plans["paper"])])
+    assert e.value.code == 99 and ran[0][1] == {"allow_robot_mismatch": False}
+
+
+@pytest.mark.parametrize(
+    "argv, flag",
+    [
+        (["--plan", "no/such/plan.npz"], "--plan"),
+        (["--alpha", "1.5"], "--alpha"),
+        (["--catch-lead", "0.6"], "--catch-lead"),
+        (["--duration", "nan"], "--duration"),
+        (["--spacing", "-0.4"], "--spacing"),
+    ],
+)
+def test_bad_flags_are_usage_errors_before_any_work(hil, capsys, argv, flag):
+    mod, ran = hil
+    with pytest.raises(SystemExit) as e:
+        mod.main(argv)
+    err = capsys.readouterr().err
+    assert e.value.code == 2 and not ran and f"argument {flag}" in err and "Traceback" not in err
