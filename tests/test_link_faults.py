@@ -192,12 +192,12 @@ def test_the_mcu_refuses_a_plan_for_another_robot_and_uses_the_hello_robot():
                 sil.step([np.pi, np.pi - 2.0, 0.0, 0.0, 0.0, 0.0, 9.81, 30.0, 30.0])
 
         session.on_step = tick_firmware
-        with pytest.raises(p.NackError, match="RANGE"):  # a robot the MCU cannot be (g on the Moon)
+        with pytest.raises(p.NackError, match="RANGE.*robot value gravity_mps2"):  # g on the Moon
             session.request(Connect(robot=p.PAPER_MODEL[:6] + (1.62,)))
         session.connect(params=PAPER_ROBOT)
         t = np.linspace(0.0, 0.5, 11)
         plan = {"t": t, "q_d": np.zeros((11, 3)), "v_d": np.zeros((11, 3)), "params": long_arms}
-        with pytest.raises(p.NackError, match="ROBOT_MISMATCH.*detail = 0"):
+        with pytest.raises(p.NackError, match="ROBOT_MISMATCH.*detail = 0; robot value arm_length_m"):
             session.upload(plan)  # tagged with the plan's own params
         session.request(Upload(session.points, robot=p.robot_model(PAPER_ROBOT)))
         session.run_for(0.05)

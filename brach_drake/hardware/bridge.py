@@ -27,6 +27,7 @@ import numpy as np
 from pydrake.systems.framework import BasicVector, LeafSystem
 
 from ..params import GRAVITY_MPS2, PAPER_ROBOT, RobotParams
+from .interface import DEFAULT_PERIOD_S, HardwareInterface
 from .link import SerialLink
 from .protocol import Hand, LinkTimeoutError
 
@@ -313,8 +314,6 @@ def add_firmware_in_the_loop(
     """Wire a :class:`FirmwareBridge` between a swing plant's ``state_port`` (6) and ``actuation_port`` (2)
     inside ``builder``, and a :class:`~brach_drake.hardware.interface.HardwareInterface` on the firmware's
     pty. Returns (bridge, hardware_interface); the interface's ``command`` input is left for a session."""
-    from .interface import DEFAULT_PERIOD_S, HardwareInterface
-
     bridge = builder.AddSystem(FirmwareBridge(sil, params, holding_hand))
     hw = builder.AddSystem(HardwareInterface(sil.link, interface_period_s or DEFAULT_PERIOD_S))
     builder.Connect(state_port, bridge.GetInputPort("state"))

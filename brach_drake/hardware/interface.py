@@ -319,7 +319,17 @@ class HardwareInterface(LeafSystem):
                 )
             if msg.code == p.ErrorCode.NO_SESSION:
                 s = replace(s, session=False)
-            return self._finish(s, now, False, "NackError", str(msg.error()))
+            robot_value = msg.code == p.ErrorCode.ROBOT_MISMATCH or (
+                msg.code == p.ErrorCode.RANGE and pend.msg_type == p.MsgType.HELLO
+            )
+            extra = (
+                f"robot value {p.ROBOT_FIELD_NAMES[msg.detail]}"
+                if robot_value and msg.detail < p.ROBOT_FLOATS
+                else ""
+            )
+            return self._finish(
+                s, now, False, "NackError", str(p.NackError(msg.acked_type, msg.code, msg.detail, extra))
+            )
         return self._next_step(s, now, queue)
 
     @staticmethod
