@@ -136,6 +136,7 @@ def test_link_sustains_about_192_telemetry_frames_per_second(rig):
     rate = s.telemetry_rate_hz(since_s=start)
     assert 180 < rate < 193.5, rate  # 11520 bytes/s / 60 bytes per frame = 192
     assert s.status.mcu_tx_dropped > 700  # the rest is dropped (and counted) by the MCU
+    assert s.status.mcu_uart_dropped == 0  # ... before the UART: the SIL UART takes all it offers room for
 
 
 def test_wrong_protocol_version(rig):

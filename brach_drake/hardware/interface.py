@@ -123,6 +123,8 @@ class HwState:
     mcu_resets: int = 0
     mcu_tx_dropped: int = 0
     mcu_rx_errors: int = 0
+    mcu_uart_dropped: int = 0
+    """bytes the MCU's UART driver did not accept (telemetry ``uart_dropped``)"""
     hello: p.HelloReply | None = None
 
     @property
@@ -253,6 +255,7 @@ class HardwareInterface(LeafSystem):
                     telemetry=msg,
                     mcu_tx_dropped=msg.tx_dropped,
                     mcu_rx_errors=msg.rx_errors,
+                    mcu_uart_dropped=msg.uart_dropped,
                     telemetry_frames=s.telemetry_frames + 1,
                 )
             elif isinstance(msg, p.Event):
