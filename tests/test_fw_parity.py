@@ -100,3 +100,42 @@ def test_robot_model_order_is_the_firmware_struct_order():
         "body_inertia_kgm2",
         "gravity_mps2",
     )
+
+
+@pytest.mark.parametrize(
+    "message, field",
+    [
+        (p.Config(telemetry_period_ms=p.CONFIG_TELEMETRY_PERIOD_MAX_MS + 1), "telemetry_period_ms"),
+        (p.Config(link_timeout_ms=p.CONFIG_LINK_TIMEOUT_MIN_MS - 1), "link_timeout_ms"),
+        (p.Config(link_timeout_ms=p.CONFIG_LINK_TIMEOUT_MAX_MS + 1), "link_timeout_ms"),
+        (p.MoveToInitial(duration_s=0.099), "duration_s"),
+        (p.MoveToInitial(duration_s=10.01), "duration_s"),
+        (p.MoveToInitial(duration_s=float("nan")), "duration_s"),
+        (p.MoveToInitial(swing_hand=2), "swing_hand"),
+        (p.StartSwing(alpha=1.001), "alpha"),
+        (p.StartSwing(alpha=-0.001), "alpha"),
+        (p.StartSwing(catch_lead_s=0.51), "catch_lead_s"),
+        (p.StartSwing(catch_lead_s=float("inf")), "catch_lead_s"),
+        (p.Stop(immediate=2), "immediate"),
+        (p.Gripper(hand=3), "hand"),
+    ],
+)
+def test_host_refuses_a_command_the_mcu_would_refuse(message, field):
+    with pytest.raises(p.CommandError, match=rf"{field} = .* outside the allowed range \[") as e:
+        p.check_command(message)
+    assert isinstance(e.value, ValueError) and isinstance(e.value, p.ProtocolError)
+
+
+@pytest.mark.parametrize(
+    "message",
+    [
+        p.Config(0, p.CONFIG_LINK_TIMEOUT_MIN_MS),
+        p.Config(p.CONFIG_TELEMETRY_PERIOD_MAX_MS, p.CONFIG_LINK_TIMEOUT_MAX_MS),
+        p.MoveToInitial(p.HOMING_DURATION_MIN_S, 0),
+        p.MoveToInitial(p.HOMING_DURATION_MAX_S, 1),
+        p.StartSwing(p.ALPHA_MAX, p.CATCH_LEAD_MAX_S),
+        p.StartSwing(0.0, 0.0),
+    ],
+)
+def test_the_limits_themselves_are_allowed(message):
+    assert p.check_command(message) is message

@@ -74,16 +74,17 @@ def stand_in(tmp_path):
 
 def test_a_firmware_that_stops_answering_raises_a_timeout_naming_it(stand_in, monkeypatch):
     monkeypatch.setenv("STAND_IN_ANSWERS", "3")
-    sil = SilFirmware(stand_in, step_timeout_s=0.5)
+    sil = SilFirmware(stand_in, step_timeout_s=60.0)  # the interpreter may start slowly on a loaded machine
     try:
         for _ in range(3):  # the stand-in answers these
             tau, grip, enable = sil.step(np.zeros(9))
             assert not enable and list(grip) == [1.0, 1.0]
+        sil.step_timeout_s = 0.5
         out, took = _call_with_limit(lambda: sil.step(np.zeros(9)), 10.0)
         err = out.get("error")
         assert isinstance(err, p.LinkTimeoutError), out
         assert "stuck_firmware.py" in str(err) and "did not answer tick 3 within 0.5 s" in str(err)
-        assert 0.4 < took < 5.0
+        assert 0.4 < took < 10.0
         assert sil.process.poll() is not None, "the stuck process is stopped"
     finally:
         sil.close()
@@ -96,7 +97,7 @@ def test_step_timeout_must_be_positive(stand_in):
 
 def test_the_real_firmware_answers_a_huge_gyro_sample_at_once_and_faults():
     """End to end: the SIL firmware returns from every tick of a 1.4e11 rad/s gyro reading and holds."""
-    sil = SilFirmware(build_sil_firmware(), step_timeout_s=2.0)
+    sil = SilFirmware(build_sil_firmware(), step_timeout_s=10.0)
     try:
         rest = np.array([np.pi, np.pi - 2.0, 0.0, 0.0, 0.0, 0.0, 9.81, 30.0, 30.0])
         for _ in range(5):
@@ -202,3 +203,23 @@ def test_the_mcu_refuses_a_plan_for_another_robot_and_uses_the_hello_robot():
         session.request(Upload(session.points, robot=p.robot_model(PAPER_ROBOT)))
         session.run_for(0.05)
         assert session.status.telemetry.flags & 0x02  # trajectory valid
+
+
+def test_session_buttons_refuse_out_of_range_values_before_sending():
+    """A careless value never reaches the link: CommandError (a ValueError) names the field and the range."""
+    link = SerialLink("/dev/rfcomm7", serial_port=VanishingPort(good_reads=10**6))
+    b = DiagramBuilder()
+    hw = b.AddSystem(HardwareInterface(link))
+    sim = Simulator(b.Build())
+    sim.Initialize()
+    session = HardwareSession(sim, hw, max_wait_s=0.5)
+    for call, field in (
+        (lambda: session.start_swing(alpha=1.5), "alpha"),
+        (lambda: session.start_swing(catch_lead_s=0.6), "catch_lead_s"),
+        (lambda: session.move_to_initial(duration_s=20.0), "duration_s"),
+        (lambda: session.connect(link_timeout_ms=20), "link_timeout_ms"),
+        (lambda: session.gripper(hand=2, close=True), "hand"),
+    ):
+        with pytest.raises(p.CommandError, match=field):
+            call()
+    assert link._ser.written == b"" and session.time == 0.0

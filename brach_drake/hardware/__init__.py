@@ -7,6 +7,7 @@ This package knows nothing of the simulator except through ports.
 
 from brach_drake.hardware.protocol import (  # noqa: F401
     PROTOCOL_VERSION,
+    CommandError,
     CrcError,
     Fault,
     FramingError,

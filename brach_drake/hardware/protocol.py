@@ -121,6 +121,10 @@ class TrajectoryError(ProtocolError, ValueError):
     """A trajectory the MCU would refuse (NaN, too many points, values out of range, time not increasing)."""
 
 
+class CommandError(ProtocolError, ValueError):
+    """A command with a value the MCU would refuse (NACK RANGE): says which field and what is allowed."""
+
+
 class MsgType(IntEnum):
     HELLO = 0x01
     HEARTBEAT = 0x02
@@ -829,3 +833,39 @@ def chunk_messages(points_f32: np.ndarray, chunk_points: int = MAX_CHUNK_POINTS)
         block = points_f32[i : i + chunk_points]
         out.append(TrajChunk(i, tuple(tuple(float(x) for x in p) for p in block)))
     return out
+
+
+def _f32(x) -> float:
+    return float(np.float32(x))
+
+
+# (message class, field, low, high): the ranges the MCU checks (firmware.c dispatch), with the named limits
+_COMMAND_RANGES = (
+    ("Config", "telemetry_period_ms", 0, CONFIG_TELEMETRY_PERIOD_MAX_MS),
+    ("Config", "link_timeout_ms", CONFIG_LINK_TIMEOUT_MIN_MS, CONFIG_LINK_TIMEOUT_MAX_MS),
+    ("MoveToInitial", "duration_s", HOMING_DURATION_MIN_S, HOMING_DURATION_MAX_S),
+    ("MoveToInitial", "swing_hand", 0, 1),
+    ("StartSwing", "alpha", 0.0, ALPHA_MAX),
+    ("StartSwing", "catch_lead_s", 0.0, CATCH_LEAD_MAX_S),
+    ("Stop", "immediate", 0, 1),
+    ("Gripper", "hand", 0, 1),
+    ("Gripper", "close", 0, 1),
+)
+
+
+def check_command(message: Message) -> Message:
+    """``message`` if the MCU would accept its values, else :class:`CommandError` naming the field and its
+    allowed range (floats compared in binary32, as the MCU does). Other message types pass unchecked."""
+    for cls_name, name, lo, hi in _COMMAND_RANGES:
+        if type(message).__name__ != cls_name:
+            continue
+        value = getattr(message, name)
+        if isinstance(lo, float):
+            ok = np.isfinite(value) and _f32(lo) <= _f32(value) <= _f32(hi)
+        else:
+            ok = float(value).is_integer() and lo <= value <= hi
+        if not ok:
+            raise CommandError(
+                f"{message.TYPE.name}: {name} = {value!r} is outside the allowed range [{lo}, {hi}]"
+            )
+    return message

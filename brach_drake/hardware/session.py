@@ -108,6 +108,9 @@ def plan_to_points(plan, params: RobotParams = PAPER_ROBOT, use_uff: bool = True
 class HardwareSession:
     """Drive a :class:`HardwareInterface` whose ``command`` input is not connected in the diagram.
 
+    The button methods check their values against the MCU's limits first (:func:`protocol.check_command`:
+    a :class:`~brach_drake.hardware.protocol.CommandError`, a ValueError, before anything is sent).
+
     Args:
         simulator: the Drake Simulator of the diagram that contains ``hw``.
         hw: the HardwareInterface.
@@ -181,9 +184,8 @@ class HardwareSession:
         self, telemetry_period_ms: int = 10, link_timeout_ms: int = 500, params: RobotParams = PAPER_ROBOT
     ) -> p.HelloReply:
         """Handshake (protocol version, the robot ``params`` the MCU runs on) and link configuration."""
-        self.request(
-            Connect(config=p.Config(telemetry_period_ms, link_timeout_ms), robot=p.robot_model(params))
-        )
+        config = p.check_command(p.Config(telemetry_period_ms, link_timeout_ms))
+        self.request(Connect(config=config, robot=p.robot_model(params)))
         return self.status.hello
 
     def upload(self, plan, params: RobotParams | None = None, use_uff: bool = False):
@@ -202,21 +204,21 @@ class HardwareSession:
         return self.request(upload, timeout)
 
     def move_to_initial(self, duration_s: float = 1.0, swing_hand: int = p.Hand.RIGHT, wait: bool = True):
-        self.request(Send(p.MoveToInitial(duration_s, int(swing_hand))))
+        self.request(Send(p.check_command(p.MoveToInitial(duration_s, int(swing_hand)))))
         if wait:
             self.wait_for_mode(p.Mode.READY, duration_s + 2.0)
 
     def start_swing(self, alpha: float = 0.0, catch_lead_s: float = 0.0, wait: bool = False):
-        self.request(Send(p.StartSwing(alpha, catch_lead_s)))
+        self.request(Send(p.check_command(p.StartSwing(alpha, catch_lead_s))))
         if wait:
             duration = float(self.points[-1, 0]) if self.points is not None else 5.0
             self.wait_for_mode((p.Mode.HOLD, p.Mode.FAULT, p.Mode.IDLE), duration + 2.0)
 
     def stop(self, immediate: bool = False):
-        return self.request(Send(p.Stop(int(immediate))))
+        return self.request(Send(p.check_command(p.Stop(int(immediate)))))
 
     def gripper(self, hand: int, close: bool):
-        return self.request(Send(p.Gripper(int(hand), int(close))))
+        return self.request(Send(p.check_command(p.Gripper(int(hand), int(close)))))
 
     def clear_fault(self):
         return self.request(Send(p.ClearFault()))
