@@ -14,6 +14,7 @@ the joint torques and gripper commands it got back. Packet layouts: ``embedded/P
 
 from __future__ import annotations
 
+import fcntl
 import importlib.resources
 import os
 import select
@@ -60,15 +61,19 @@ def embedded_dir() -> Path:
 
 
 def build_sil_firmware(asan: bool = False) -> Path:
-    """``make -C embedded sil`` (incremental); returns the executable."""
+    """``make -C embedded sil`` (incremental); returns the executable. Concurrent callers (parallel test
+    workers) take turns on a lock file, so none runs a binary that another is still writing."""
     emb = embedded_dir()
     target = "sil-asan" if asan else "sil"
-    r = subprocess.run(
-        ["make", "-C", str(emb), "--no-print-directory", target],
-        capture_output=True,
-        text=True,
-        timeout=600,
-    )
+    (emb / "build").mkdir(exist_ok=True)
+    with open(emb / "build" / ".sil-build.lock", "w") as lock:
+        fcntl.flock(lock, fcntl.LOCK_EX)  # released when the file closes
+        r = subprocess.run(
+            ["make", "-C", str(emb), "--no-print-directory", target],
+            capture_output=True,
+            text=True,
+            timeout=600,
+        )
     if r.returncode != 0:
         raise RuntimeError(f"building the SIL firmware failed:\n{r.stdout}\n{r.stderr}")
     return emb / "build" / "host" / ("brach_fw_sil_asan" if asan else "brach_fw_sil")
