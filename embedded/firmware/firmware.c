@@ -285,7 +285,9 @@ static void handle_hello(bd_fw_t *fw, const bd_msg_t *m)
         return;
     }
     memcpy(fw->robot_wire, m->u.hello.robot, sizeof fw->robot_wire);
-    robot_from_wire(fw->robot_wire, &fw->robot); /* the IOL model is the session's robot from now on */
+    /* the IOL model is the session's robot from now on, except that a swing under way (a host reconnecting
+     * mid-swing) finishes with the model it started with, its plan's */
+    if (fw->mode != BD_MODE_SWING) robot_from_wire(fw->robot_wire, &fw->robot);
     fw->session = 1;
     fw->last_seq = m->seq;
     fw->last_rx_tick = fw->tick;
@@ -415,6 +417,7 @@ static void dispatch(bd_fw_t *fw, const bd_msg_t *m)
             err = BD_ERR_UNSAFE;
             detail = fw->holding_hand;
         } else {
+            robot_from_wire(fw->robot_wire, &fw->robot); /* = the plan's robot (checked above) */
             fw->alpha = al;
             fw->catch_lead = cl;
             fw->swing_T = bd_traj_duration(&fw->traj);

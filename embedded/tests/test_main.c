@@ -1044,6 +1044,17 @@ static void test_robot_model_and_status(void)
     host_send(&m);
     last_reply(&code, &detail);
     CHECK(code == BD_ERR_ROBOT_MISMATCH && g_fw.mode == BD_MODE_READY, "START_SWING on another robot's plan refused");
+    /* a HELLO mid-swing (a host reconnecting) does not change the model of the swing under way */
+    hello_robot(other);
+    host_send(&m);
+    last_reply(&code, NULL);
+    run(&pl, 50, 1);
+    CHECK(code == 0 && g_fw.mode == BD_MODE_SWING && g_fw.robot.L == 0.36f, "swinging on the plan's robot (%d)", code);
+    hello_robot(paper);
+    run(&pl, 10, 1);
+    CHECK(g_fw.mode == BD_MODE_SWING && g_fw.robot.L == 0.36f, "a HELLO mid-swing keeps the swing's model");
+    run(&pl, 700, 1);
+    CHECK(g_fw.mode == BD_MODE_HOLD && g_fw.robot.L == 0.36f, "after the swing: hold (%d)", g_fw.mode);
 
     /* an IOL term that cannot be computed is flagged in telemetry (a tiny robot: M is numerically singular) */
     float tiny[BD_ROBOT_FLOATS] = {0.01f, 0.01f, 0.01f, 0.01f, 1e-7f, 1e-7f, 9.81f};
