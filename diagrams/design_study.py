@@ -1,20 +1,19 @@
 """Design study (paper Sec. VI-B): final iLQR cost against body length (Fig. 4) and against arm mass.
 
-    python diagrams/design_study.py [--quick] [--out DIR] [--json] [--workers N]
+    python diagrams/design_study.py [--quick] [--out DIR] [--results FILE] [--json] [--workers N]
+                                    [--fresh] [--wait]
 
 Writes DIR/body_length.png, DIR/arm_mass.png, the resumable stream DIR/design_study.jsonl (rerun to resume
-an interrupted sweep; --fresh starts over) and the summary (default DIR/design_study.json).
+an interrupted sweep; --fresh starts over) and the summary (default DIR/design_study.json). The stream is
+locked while a run uses it: a second run on the same DIR refuses (or queues with --wait).
 """
 
 from __future__ import annotations
 
 import argparse
 import json
-import multiprocessing
-import os
 import sys
 import time
-from concurrent.futures import ProcessPoolExecutor
 from pathlib import Path
 
 import matplotlib
@@ -23,6 +22,7 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
+from brach_drake import cli  # noqa: E402
 from brach_drake.params import PAPER_ROBOT  # noqa: E402
 from brach_drake.study import (  # noqa: E402
     ANIMAL_ARM_FRACTIONS,
@@ -31,13 +31,13 @@ from brach_drake.study import (  # noqa: E402
     PAPER_ARM_WIDTH_M,
     PAPER_BODY_WIDTH_M,
     PAPER_MASS_CASES,
-    SerialExecutor,
     arm_mass_designs,
     body_length_designs,
     plot_arm_mass_study,
     plot_body_length_study,
     run_sweep,
     study_summary,
+    write_json_atomic,
 )
 
 FULL_LENGTHS_M = np.round(np.arange(0.0, 0.6 + 1e-9, 0.025), 4)
@@ -47,40 +47,48 @@ FULL_FRACTIONS = np.unique(np.round(np.r_[np.arange(0.02, 0.46 + 1e-9, 0.02), MA
 QUICK_FRACTIONS = np.array([0.05, 0.133, 0.3])
 
 
-def main(argv: list[str] | None = None) -> dict:
+def parse_args(argv: list[str] | None) -> argparse.Namespace:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--quick", action="store_true", help="coarse grid (4 body lengths, 3 arm fractions)")
-    ap.add_argument("--out", default="out/design_study", help="directory for the plots and the result stream")
-    ap.add_argument("--results", default=None, help="summary JSON file (default: OUT/design_study.json)")
+    ap.add_argument("--out", type=cli.out_dir, default=Path("out/design_study"),
+                    help="directory for the plots and the result stream")
+    ap.add_argument("--results", type=cli.out_file, default=None,
+                    help="summary JSON file (default: OUT/design_study.json)")
     ap.add_argument("--json", action="store_true", help="print the summary as one JSON object")
-    ap.add_argument("--workers", type=int, default=None, help="worker processes (default: all cores)")
-    ap.add_argument("--spacing", type=float, default=DEFAULT_SPACING_M, help="bar spacing (m)")
-    ap.add_argument("--arm-length", type=float, default=PAPER_ROBOT.arm_length_m, help="arm length (m)")
+    ap.add_argument("--workers", type=cli.integer(1, 1024), default=None,
+                    help="worker processes (default: all cores)")
+    ap.add_argument("--spacing", type=cli.real(0.0, 100.0, lo_open=True), default=DEFAULT_SPACING_M,
+                    help="bar spacing (m)")
+    ap.add_argument("--arm-length", type=cli.real(0.0, 100.0, lo_open=True), default=PAPER_ROBOT.arm_length_m,
+                    help="arm length (m)")
     ap.add_argument("--fresh", action="store_true", help="discard earlier results in OUT instead of resuming")
+    ap.add_argument("--wait", action="store_true",
+                    help="if another run is using OUT, wait for it to finish instead of refusing")
     ap.add_argument("--no-progress", action="store_true", help="no progress bar")
     args = ap.parse_args(argv)
-    if args.workers is not None and args.workers < 1:
-        ap.error(f"--workers {args.workers}: need at least 1 worker")
+    if args.results is None:
+        args.results = args.out / "design_study.json"
+        if args.results.is_dir():
+            ap.error(f"argument --out: {args.results} is a directory; the summary file cannot be written "
+                     "there (give --results FILE)")
+    return args
 
-    out = Path(args.out)
+
+def main(argv: list[str] | None = None) -> dict:
+    args = parse_args(argv)
+    out = args.out
     out.mkdir(parents=True, exist_ok=True)
-    stream = out / "design_study.jsonl"
-    if args.fresh and stream.exists():
-        stream.unlink()
     lengths = QUICK_LENGTHS_M if args.quick else FULL_LENGTHS_M
     fractions = QUICK_FRACTIONS if args.quick else FULL_FRACTIONS
     body_designs = body_length_designs(lengths, arm_length_m=args.arm_length)
     arm_designs = arm_mass_designs(fractions, arm_length_m=args.arm_length)
-    workers = args.workers or os.cpu_count() or 1
 
     start = time.perf_counter()
-    # One pool for both sweeps (worker start-up, i.e. importing Drake, is paid once).
-    executor = SerialExecutor() if workers == 1 else ProcessPoolExecutor(
-        workers, mp_context=multiprocessing.get_context("spawn"))
-    with executor:
-        common = dict(output=stream, executor=executor, progress=not args.no_progress)
-        body = run_sweep(body_designs, args.spacing, **common)
-        arm = run_sweep(arm_designs, args.spacing, **common)
+    # One sweep (one pool, one lock) for both studies: worker start-up, i.e. importing Drake, is paid once.
+    results = run_sweep(body_designs + arm_designs, args.spacing, output=out / "design_study.jsonl",
+                        max_workers=args.workers, progress=not args.no_progress, fresh=args.fresh,
+                        wait=args.wait)
+    body, arm = results[: len(body_designs)], results[len(body_designs):]
     wall = time.perf_counter() - start
 
     summary = study_summary(body, arm)
@@ -97,14 +105,11 @@ def main(argv: list[str] | None = None) -> dict:
         "duration": "T = 2 T_freefall of each design",
         "energy_j": "sum_i |u_i . qdot_shoulders,i| dt",
         "quick": args.quick,
-        "workers": workers,
+        "workers": args.workers,
     }
     summary["wall_time_s"] = wall
-    summary["num_designs"] = len(body) + len(arm)
-    results_path = Path(args.results) if args.results else out / "design_study.json"
-    results_path.parent.mkdir(parents=True, exist_ok=True)
-    with open(results_path, "w", encoding="utf-8") as f:
-        json.dump({**summary, "records": [r.to_record() for r in body + arm]}, f, indent=1)
+    summary["num_designs"] = len(results)
+    write_json_atomic(args.results, {**summary, "records": [r.to_record() for r in results]})
 
     fig, ax = plt.subplots(figsize=(6.4, 4.2))
     plot_body_length_study(body, ax)
@@ -121,8 +126,7 @@ def main(argv: list[str] | None = None) -> dict:
     if args.json:
         print(json.dumps(summary))
     else:
-        print(f"design study: {summary['num_designs']} designs in {wall:.1f} s on {workers} worker(s); "
-              f"results in {results_path}")
+        print(f"design study: {summary['num_designs']} designs in {wall:.1f} s; results in {args.results}")
         for case, c in summary["body_length"].items():
             costs = [v for v, ok in zip(c["final_cost"], c["converged"], strict=True) if ok] or [float("nan")]
             bad = c["converged"].count(False)
@@ -136,4 +140,4 @@ def main(argv: list[str] | None = None) -> dict:
 
 
 if __name__ == "__main__":
-    main(sys.argv[1:])
+    cli.run(lambda: main(sys.argv[1:]))
