@@ -1,11 +1,16 @@
-"""Design study (paper Sec. VI-B): final iLQR cost against body length (Fig. 4) and against arm mass.
+"""Design study (paper Sec. VI-B): final iLQR cost against body length (Fig. 4) and against arm mass,
+and (--scale) the body-length study across arm lengths.
 
     python diagrams/design_study.py [--quick] [--out DIR] [--results FILE] [--json] [--workers N]
                                     [--fresh] [--wait]
+    python diagrams/design_study.py --scale [--quick] [--scheduler ADDRESS] [--json] ...
 
 Writes DIR/body_length.png, DIR/arm_mass.png, the resumable stream DIR/design_study.jsonl (rerun to resume
-an interrupted sweep; --fresh starts over) and the summary (default DIR/design_study.json). The stream is
-locked while a run uses it: a second run on the same DIR refuses (or queues with --wait).
+an interrupted sweep; --fresh starts over) and the summary (default DIR/design_study.json). With --scale:
+DIR/scale_map.png, DIR/scale_fig4.png, the stream DIR/design_study_scale.jsonl and the summary (default
+DIR/design_study_scale.json). A stream is locked while a run uses it: a second run on the same DIR refuses
+(or queues with --wait). --scheduler ADDRESS runs the sweep on a Dask distributed cluster (e.g.
+tcp://10.0.0.5:8786) instead of local worker processes.
 """
 
 from __future__ import annotations
@@ -39,6 +44,7 @@ from brach_drake.study import (  # noqa: E402
     study_summary,
     write_json_atomic,
 )
+from brach_drake.study import scale as scale_study  # noqa: E402
 
 FULL_LENGTHS_M = np.round(np.arange(0.0, 0.6 + 1e-9, 0.025), 4)
 QUICK_LENGTHS_M = np.array([0.0, 0.2, 0.4, 0.6])
@@ -65,9 +71,45 @@ def parse_args(argv: list[str] | None) -> argparse.Namespace:
     ap.add_argument("--wait", action="store_true",
                     help="if another run is using OUT, wait for it to finish instead of refusing")
     ap.add_argument("--no-progress", action="store_true", help="no progress bar")
+    sc = ap.add_argument_group("scale study (--scale)")
+    sc.add_argument("--scale", action="store_true",
+                    help="sweep arm length x body length for the three mass cases (bars RATIO * L apart)")
+    sc.add_argument("--scheduler", default=None, metavar="ADDRESS",
+                    help="Dask scheduler address (e.g. tcp://host:8786): run the sweep on that cluster")
+    sc.add_argument("--arm-lengths", type=cli.real_list(0.05, 10.0), default=None,
+                    help="comma-separated arm lengths (m); default the full or --quick grid")
+    sc.add_argument("--body-lengths", type=cli.real_list(0.0, 5.0), default=None,
+                    help="comma-separated body lengths (m), 0 = no body (1 mm)")
+    sc.add_argument("--spacing-ratios", type=cli.real_list(0.1, 1.99), default=None,
+                    help="comma-separated bar spacings as multiples of the arm length (< 2: in reach)")
+    sc.add_argument("--cases", default=None,
+                    help="comma-separated mass cases (default all: case1,case2,case3)")
+    sc.add_argument("--random-starts", type=cli.integer(0, 100), default=scale_study.RANDOM_STARTS,
+                    help="seeded random initial torques per design")
+    sc.add_argument("--num-steps", type=cli.integer(10, 10_000), default=None,
+                    help="iLQR knots N (default the paper's 300; smaller only for smoke tests)")
+    sc.add_argument("--fig4-arm-length", type=cli.real(0.05, 10.0), default=None,
+                    help="arm length (m, in the grid) of scale_fig4.png; default the smallest at which "
+                         "every case has an interior optimum")
     args = ap.parse_args(argv)
+    if args.cases is not None:
+        known = {c.name: c for c in PAPER_MASS_CASES}
+        names = [n.strip() for n in args.cases.split(",")]
+        bad = [n for n in names if n not in known]
+        if bad or not names:
+            ap.error(f"argument --cases: {bad or args.cases!r} not allowed; choose from {sorted(known)}")
+        args.cases = [known[n] for n in names]
+    scale_only = ("scheduler", "arm_lengths", "body_lengths", "spacing_ratios", "cases", "num_steps",
+                  "fig4_arm_length")
+    if not args.scale:
+        given = [f"--{n.replace('_', '-')}" for n in scale_only if getattr(args, n) is not None]
+        if given:
+            ap.error(f"argument {given[0]}: only with --scale")
+    elif args.spacing != DEFAULT_SPACING_M or args.arm_length != PAPER_ROBOT.arm_length_m:
+        ap.error("argument --scale: the scale study sets arm lengths and spacings itself "
+                 "(use --arm-lengths and --spacing-ratios, not --arm-length/--spacing)")
     if args.results is None:
-        args.results = args.out / "design_study.json"
+        args.results = args.out / ("design_study_scale.json" if args.scale else "design_study.json")
         if args.results.is_dir():
             ap.error(f"argument --out: {args.results} is a directory; the summary file cannot be written "
                      "there (give --results FILE)")
@@ -76,6 +118,11 @@ def parse_args(argv: list[str] | None) -> argparse.Namespace:
 
 def main(argv: list[str] | None = None) -> dict:
     args = parse_args(argv)
+    return run_scale(args) if args.scale else run_paper(args)
+
+
+def run_paper(args: argparse.Namespace) -> dict:
+    """The paper's two studies at one scale."""
     out = args.out
     out.mkdir(parents=True, exist_ok=True)
     lengths = QUICK_LENGTHS_M if args.quick else FULL_LENGTHS_M
@@ -136,6 +183,100 @@ def main(argv: list[str] | None = None) -> dict:
         points = [f"{100 * f:.1f} % -> " + ("-" if j is None else f"{j:.4g}") + ("" if ok else " (not conv.)")
                   for f, j, ok in zip(a["arm_fraction"], a["final_cost"], a["converged"], strict=True)]
         print("  arm mass: " + ", ".join(points))
+    return summary
+
+
+def _executor(args: argparse.Namespace, stack):
+    """A Dask cluster's executor (--scheduler), else None (run_tasks' local process pool)."""
+    if args.scheduler is None:
+        return None
+    try:
+        from distributed import Client
+    except ImportError:
+        raise ValueError("--scheduler needs Dask distributed: pip install 'dask[distributed]'") from None
+    try:
+        client = stack.enter_context(Client(args.scheduler, timeout="20s"))
+    except (OSError, TimeoutError) as exc:
+        raise ValueError(f"--scheduler {args.scheduler}: cannot connect ({exc})") from None
+    return client.get_executor()
+
+
+def _fig4_arm_length(args: argparse.Namespace, scale: dict) -> float:
+    arms = next(iter(scale.values()))["arm_lengths_m"]
+    if args.fig4_arm_length is not None:
+        if args.fig4_arm_length not in arms:
+            raise ValueError(f"--fig4-arm-length {args.fig4_arm_length}: not in the grid {arms}")
+        return args.fig4_arm_length
+    for k, arm in enumerate(arms):
+        if all(c["interior"][k] for c in scale.values()):
+            return arm
+    return arms[-1]
+
+
+def run_scale(args: argparse.Namespace) -> dict:
+    """The body-length study across arm lengths (brach_drake.study.scale)."""
+    import contextlib
+
+    out = args.out
+    out.mkdir(parents=True, exist_ok=True)
+    s, q = scale_study, args.quick
+    grid = dict(
+        arm_lengths_m=args.arm_lengths or (s.QUICK_ARM_LENGTHS_M if q else s.SCALE_ARM_LENGTHS_M),
+        body_lengths_m=args.body_lengths or (s.QUICK_BODY_LENGTHS_M if q else s.SCALE_BODY_LENGTHS_M),
+        spacing_ratios=args.spacing_ratios or (s.QUICK_SPACING_RATIOS if q else s.SCALE_SPACING_RATIOS),
+    )
+    cases = args.cases or PAPER_MASS_CASES
+    options = {} if args.num_steps is None else {"num_steps": args.num_steps}
+    tasks = scale_study.column_tasks(**grid, cases=cases,
+                                     random_starts=args.random_starts, plan_options=options)
+    start = time.perf_counter()
+    with contextlib.ExitStack() as stack:
+        records = scale_study.run_scale_study(
+            tasks, out / "design_study_scale.jsonl", executor=_executor(args, stack),
+            max_workers=args.workers, fresh=args.fresh, wait=args.wait, progress=not args.no_progress)
+    wall = time.perf_counter() - start
+    scale = scale_study.scale_summary(tasks, records)
+    fig4_arm = _fig4_arm_length(args, scale)
+    summary = {
+        "scale": scale,
+        "scale_settings": {
+            **{k: list(v) for k, v in grid.items()},
+            "cases": {c.name: {"body_mass_kg": c.body_mass_kg, "arm_mass_kg_each": c.arm_mass_kg}
+                      for c in cases},
+            "spacing": "spacing_ratio * arm_length_m", "random_starts": args.random_starts,
+            "random_max_iterations": scale_study.RANDOM_MAX_ITERATIONS, "plan_options": options,
+            "worse_relative": scale_study.WORSE_RELATIVE, "quick": q, "workers": args.workers,
+            "scheduler": args.scheduler, "fig4_arm_length_m": fig4_arm,
+        },
+        "wall_time_s": wall,
+        "num_designs": sum(len(t["body_lengths_m"]) for t in tasks),
+        "num_errors": sum("error" in r for r in records),
+    }
+    write_json_atomic(args.results, {**summary, "records": records})
+
+    fig = scale_study.plot_scale_map(scale)
+    fig.savefig(out / "scale_map.png", dpi=100)
+    fig, ax = plt.subplots(figsize=(6.4, 4.2))
+    ratio = next(iter(scale.values()))["spacing_ratio"]
+    scale_study.plot_scale_fig4(scale, fig4_arm, ax=ax)
+    ax.set_title(f"Fig. 4 at arm length {fig4_arm:g} m (bars {ratio:g} L = {ratio * fig4_arm:.3g} m apart)")
+    fig.tight_layout()
+    fig.savefig(out / "scale_fig4.png", dpi=100)
+    plt.close("all")
+
+    if args.json:
+        print(json.dumps(summary))
+    else:
+        print(f"scale study: {summary['num_designs']} designs in {len(tasks)} columns, {wall:.1f} s; "
+              f"results in {args.results}")
+        for case, c in scale.items():
+            m = c["local_minima"]
+            optima = zip(c["arm_lengths_m"], c["optimum_m"], strict=True)
+            print(f"  {case} (bars {c['spacing_ratio']:g} L): optimum per arm length "
+                  + ", ".join(f"{a:g} m -> {o}" for a, o in optima)
+                  + f"; interior from L = {c['interior_from_arm_length_m']} m; zero start worse in "
+                  f"{m['zero_start_worse']} / not converged in {m['zero_start_not_converged']} of "
+                  f"{m['designs']} designs")
     return summary
 
 

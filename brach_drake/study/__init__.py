@@ -14,8 +14,10 @@ from ..sweep import (
 )
 from .designs import *  # noqa: F403
 from .designs import __all__ as _designs_all
+from .scale import *  # noqa: F403
+from .scale import __all__ as _scale_all
 
 __all__ = [
-    *_designs_all, "DamagedRecordWarning", "ResultsLock", "SerialExecutor", "SweepLockedError",
+    *_designs_all, *_scale_all, "DamagedRecordWarning", "ResultsLock", "SerialExecutor", "SweepLockedError",
     "process_pool", "read_results", "run_tasks", "write_json_atomic",
 ]
