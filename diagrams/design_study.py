@@ -17,6 +17,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import os
 import sys
 import time
 from pathlib import Path
@@ -130,6 +131,7 @@ def run_paper(args: argparse.Namespace) -> dict:
     body_designs = body_length_designs(lengths, arm_length_m=args.arm_length)
     arm_designs = arm_mass_designs(fractions, arm_length_m=args.arm_length)
 
+    load_before = os.getloadavg()[0]
     start = time.perf_counter()
     # One sweep (one pool, one lock) for both studies: worker start-up, i.e. importing Drake, is paid once.
     results = run_sweep(body_designs + arm_designs, args.spacing, output=out / "design_study.jsonl",
@@ -155,6 +157,7 @@ def run_paper(args: argparse.Namespace) -> dict:
         "workers": args.workers,
     }
     summary["wall_time_s"] = wall
+    summary["load_average_1min"] = [load_before, os.getloadavg()[0]]  # machine load around the sweep
     summary["num_designs"] = len(results)
     write_json_atomic(args.results, {**summary, "records": [r.to_record() for r in results]})
 
@@ -229,6 +232,7 @@ def run_scale(args: argparse.Namespace) -> dict:
     options = {} if args.num_steps is None else {"num_steps": args.num_steps}
     tasks = scale_study.column_tasks(**grid, cases=cases,
                                      random_starts=args.random_starts, plan_options=options)
+    load_before = os.getloadavg()[0]
     start = time.perf_counter()
     with contextlib.ExitStack() as stack:
         records = scale_study.run_scale_study(
@@ -249,6 +253,7 @@ def run_scale(args: argparse.Namespace) -> dict:
             "scheduler": args.scheduler, "fig4_arm_length_m": fig4_arm,
         },
         "wall_time_s": wall,
+        "load_average_1min": [load_before, os.getloadavg()[0]],
         "num_designs": sum(len(t["body_lengths_m"]) for t in tasks),
         "num_errors": sum("error" in r for r in records),
     }

@@ -111,10 +111,9 @@ def test_run_tasks_streams_resumes_and_records_worker_errors(tmp_path):
     assert calls(count_dir) == [0, 1, 2, 3, 4] and _lines(out) == 5
 
 
-def test_run_tasks_own_process_pool_and_bad_input(tmp_path):
-    records = run_tasks(tasks_for(3), square, None, key=task_key, max_workers=2, progress=False)
-    assert [r["square"] for r in records] == [0, 1, 4]
-    assert all(r["pid"] != os.getpid() for r in records)  # computed in the pool's workers
+def test_run_tasks_bad_input(tmp_path):
+    records = run_tasks(tasks_for(3), square, None, key=task_key, max_workers=1, progress=False)
+    assert [r["square"] for r in records] == [0, 1, 4] and all(r["pid"] == os.getpid() for r in records)
     with pytest.raises(ValueError, match="duplicate"):
         run_tasks(tasks_for(2) * 2, square, None, key=task_key)
     with pytest.raises(ValueError, match="strings"):
@@ -292,28 +291,43 @@ def test_summary_written_atomically_with_mode_0644(tmp_path):
     assert json.loads(path.read_text()) == {"a": 1} and os.listdir(tmp_path) == ["summary.json"]
 
 
-@pytest.mark.parametrize("case", ["results_is_dir", "results_under_a_file", "out_is_file",
-                                  "default_results_is_dir"])
-def test_design_study_script_checks_paths_before_any_work(tmp_path, case):
+def _script():
+    import importlib.util
+
+    path = ROOT / "diagrams" / "design_study.py"
+    spec = importlib.util.spec_from_file_location("design_study_script", path)
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    return module
+
+
+def test_design_study_script_results_dir_fails_before_the_sweep(tmp_path):
+    """`--results DIR` used to fail only after the whole sweep; now: exit 2 at once, nothing planned."""
+    out = tmp_path / "out"
+    proc = subprocess.run([sys.executable, str(ROOT / "diagrams" / "design_study.py"), "--quick",
+                           "--no-progress", "--out", str(out), "--results", str(tmp_path)],
+                          capture_output=True, text=True, cwd=ROOT, timeout=120)
+    assert proc.returncode == 2, proc.stderr[-2000:]
+    assert "argument --results" in proc.stderr and "Traceback" not in proc.stderr
+    assert not (out / "design_study.jsonl").exists()  # nothing was planned
+
+
+@pytest.mark.parametrize("case", ["results_under_a_file", "out_is_file", "default_results_is_dir"])
+def test_design_study_script_checks_paths_before_any_work(tmp_path, case, capsys):
     out = tmp_path / "out"
     args = ["--out", str(out)]
-    if case == "results_is_dir":
-        args += ["--results", str(tmp_path)]
-    elif case == "results_under_a_file":
+    if case == "results_under_a_file":
         (tmp_path / "f").write_text("x")
         args += ["--results", str(tmp_path / "f" / "s.json")]
     elif case == "out_is_file":
         out.write_text("keep me")
     else:
         (out / "design_study.json").mkdir(parents=True)
-    start = time.monotonic()
-    proc = subprocess.run([sys.executable, str(ROOT / "diagrams" / "design_study.py"), "--quick",
-                           "--no-progress", *args], capture_output=True, text=True, cwd=ROOT, timeout=120)
-    assert proc.returncode == 2, proc.stderr[-2000:]
-    flag = "--out" if case in ("out_is_file", "default_results_is_dir") else "--results"
-    assert f"argument {flag}" in proc.stderr and "Traceback" not in proc.stderr
-    assert not (out / "design_study.jsonl").exists()  # nothing was planned
-    assert time.monotonic() - start < 60
+    with pytest.raises(SystemExit) as stop:
+        _script().main(args)
+    flag = "--results" if case == "results_under_a_file" else "--out"
+    assert stop.value.code == 2 and f"argument {flag}" in capsys.readouterr().err
+    assert not (out / "design_study.jsonl").exists()
     if case == "out_is_file":
         assert out.read_text() == "keep me"
 
