@@ -45,13 +45,14 @@ accepted step), except when the solve ends because that was impossible (non-fini
 from __future__ import annotations
 
 import logging
-import operator
+import math
 import time
 from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Protocol, runtime_checkable
 
 import numpy as np
+from numba import njit
 
 logger = logging.getLogger("brach_drake.ilqr")
 
@@ -319,236 +320,339 @@ class IlqrResult:
 
 
 # ----------------------------------------------------------------------------------------------------------
-# Numerical kernels
+# Numerical kernels (numba, compiled once and cached next to this file: see docs/benchmarks.md)
 # ----------------------------------------------------------------------------------------------------------
 
 
-def _free_solve(H: np.ndarray, free: np.ndarray, b: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """(indices of ``free``, H_ff^{-1} b_f) for a vector or matrix b; scalar fast path for one free dim."""
-    idx = np.flatnonzero(free)
-    if idx.size == 1:
-        j = int(idx[0])
-        return idx, b[idx] / H[j, j]
-    return idx, np.linalg.solve(H[idx[:, None], idx], b[idx])
+@njit(cache=True)
+def _cholesky(H: np.ndarray, idx: np.ndarray, nf: int, L: np.ndarray) -> bool:
+    """Cholesky factor of H restricted to the rows/columns idx[:nf] into L[:nf, :nf]; False if that block
+    is not positive definite."""
+    for a in range(nf):
+        for b in range(a + 1):
+            s = H[idx[a], idx[b]]
+            for t in range(b):
+                s -= L[a, t] * L[b, t]
+            if a == b:
+                if not s > 0.0:
+                    return False
+                L[a, a] = math.sqrt(s)
+            else:
+                L[a, b] = s / L[b, b]
+    return True
 
 
+@njit(cache=True)
+def _cho_solve(L: np.ndarray, nf: int, y: np.ndarray) -> None:
+    """y[:nf] <- (L L^T)^-1 y[:nf], in place."""
+    for a in range(nf):
+        s = y[a]
+        for t in range(a):
+            s -= L[a, t] * y[t]
+        y[a] = s / L[a, a]
+    for a in range(nf - 1, -1, -1):
+        s = y[a]
+        for t in range(a + 1, nf):
+            s -= L[t, a] * y[t]
+        y[a] = s / L[a, a]
+
+
+@njit(cache=True)
+def _clamped(x: float, grad: float, lower: float, upper: float) -> bool:
+    return (x <= lower and grad > 0.0) or (x >= upper and grad < 0.0)
+
+
+@njit(cache=True)
 def _box_qp(H: np.ndarray, g: np.ndarray, lower: np.ndarray, upper: np.ndarray, x: np.ndarray,
-            max_iterations: int = 50) -> tuple[np.ndarray, np.ndarray]:
+            free: np.ndarray, max_iterations: int = 50) -> None:
     """Projected Newton for min 0.5 x^T H x + g^T x s.t. lower <= x <= upper (Tassa 2014, Alg. 1).
 
-    H must be positive definite and ``x`` feasible. Returns the solution and the mask of the free
-    (not clamped) dimensions there: clamped = at a bound with the gradient pointing out of the box.
-    """
-    grad = g + H.dot(x)
-    value = x.dot(0.5 * (grad + g))
+    H must be positive definite and ``x`` feasible; x is overwritten with the solution and ``free`` (bool)
+    with the mask of the free dimensions there (clamped = at a bound with the gradient pointing out)."""
+    m = g.size
+    L = np.empty((m, m))
+    idx = np.empty(m, dtype=np.int64)
+    grad = np.empty(m)
+    search = np.empty(m)
+    xc = np.empty(m)
+    gc = np.empty(m)
+    y = np.empty(m)
+    for a in range(m):
+        s = g[a]
+        for b in range(m):
+            s += H[a, b] * x[b]
+        grad[a] = s
+    value = 0.0
+    for a in range(m):
+        value += x[a] * 0.5 * (grad[a] + g[a])
     for _ in range(max_iterations):
-        free = ~(((x <= lower) & (grad > 0.0)) | ((x >= upper) & (grad < 0.0)))
-        if not free.any():
+        nf = 0
+        for a in range(m):
+            if not _clamped(x[a], grad[a], lower[a], upper[a]):
+                idx[nf] = a
+                nf += 1
+        if nf == 0:
             break
-        search = np.zeros_like(x)
-        idx, step_f = _free_solve(H, free, grad)
-        search[idx] = -step_f  # Newton step on the free dims, clamped dims fixed
-        sdotg = search.dot(grad)
+        _cholesky(H, idx, nf, L)  # H is positive definite
+        for a in range(nf):
+            y[a] = grad[idx[a]]
+        _cho_solve(L, nf, y)
+        search[:] = 0.0
+        for a in range(nf):
+            search[idx[a]] = -y[a]  # Newton step on the free dims, clamped dims fixed
+        sdotg = 0.0
+        for a in range(m):
+            sdotg += search[a] * grad[a]
         if sdotg > -1e-13 * abs(value):  # the Newton step is ~zero: optimal
             break
         step = 1.0
         while True:  # Armijo backtracking along the projected arc
-            xc = np.minimum(np.maximum(x + step * search, lower), upper)
-            gc = g + H.dot(xc)
-            vc = xc.dot(0.5 * (gc + g))
+            for a in range(m):
+                xc[a] = min(max(x[a] + step * search[a], lower[a]), upper[a])
+            for a in range(m):
+                s = g[a]
+                for b in range(m):
+                    s += H[a, b] * xc[b]
+                gc[a] = s
+            vc = 0.0
+            for a in range(m):
+                vc += xc[a] * 0.5 * (gc[a] + g[a])
             if vc - value <= 0.1 * step * sdotg:
                 break
             step *= 0.6
             if step < 1e-20:
-                xc, gc, vc = x, grad, value
+                xc[:] = x
+                gc[:] = grad
+                vc = value
                 break
         improvement = value - vc
-        x, grad, value = xc, gc, vc
+        x[:] = xc
+        grad[:] = gc
+        value = vc
         if improvement <= 1e-14 * abs(value):
             break
-    free = ~(((x <= lower) & (grad > 0.0)) | ((x >= upper) & (grad < 0.0)))
-    return x, free
+    for a in range(m):
+        free[a] = not _clamped(x[a], grad[a], lower[a], upper[a])
 
 
-def _box_qp2(a: float, b: float, c: float, g0: float, g1: float, l0: float, l1: float, u0: float, u1: float,
-             x0: float, x1: float, max_iterations: int = 50) -> tuple[float, float, bool, bool]:
-    """:func:`_box_qp` for m = 2 in Python floats (H = [[a, b], [b, c]] positive definite): the same
-    projected-Newton iteration without numpy call overhead. Returns (x0, x1, free0, free1)."""
-    r0 = g0 + a * x0 + b * x1
-    r1 = g1 + b * x0 + c * x1
-    value = 0.5 * (x0 * (r0 + g0) + x1 * (r1 + g1))
-    for _ in range(max_iterations):
-        f0 = not ((x0 <= l0 and r0 > 0.0) or (x0 >= u0 and r0 < 0.0))
-        f1 = not ((x1 <= l1 and r1 > 0.0) or (x1 >= u1 and r1 < 0.0))
-        if f0 and f1:
-            det = a * c - b * b
-            s0 = -(c * r0 - b * r1) / det
-            s1 = -(a * r1 - b * r0) / det
-        elif f0:
-            s0, s1 = -r0 / a, 0.0
-        elif f1:
-            s0, s1 = 0.0, -r1 / c
-        else:
-            break
-        sdotg = s0 * r0 + s1 * r1
-        if sdotg > -1e-13 * abs(value):
-            break
-        step = 1.0
-        while True:
-            y0 = min(max(x0 + step * s0, l0), u0)
-            y1 = min(max(x1 + step * s1, l1), u1)
-            q0 = g0 + a * y0 + b * y1
-            q1 = g1 + b * y0 + c * y1
-            v = 0.5 * (y0 * (q0 + g0) + y1 * (q1 + g1))
-            if v - value <= 0.1 * step * sdotg:
-                break
-            step *= 0.6
-            if step < 1e-20:
-                y0, y1, q0, q1, v = x0, x1, r0, r1, value
-                break
-        improvement = value - v
-        x0, x1, r0, r1, value = y0, y1, q0, q1, v
-        if improvement <= 1e-14 * abs(value):
-            break
-    f0 = not ((x0 <= l0 and r0 > 0.0) or (x0 >= u0 and r0 < 0.0))
-    f1 = not ((x1 <= l1 and r1 > 0.0) or (x1 >= u1 and r1 < 0.0))
-    return x0, x1, f0, f1
+@njit(cache=True)
+def _backward_pass(A, B, x, u, Q2, R2, Qf2, x_ref, x_goal, mu, box, lo, hi, k, K):
+    """Regularized (Tassa 2012, Sec. II-F), box-constrained (Tassa 2014) Riccati backward pass.
 
-
-def _linearize(dynamics, cost: QuadraticCost, x: np.ndarray, u: np.ndarray, Qs2: np.ndarray, Rs2: np.ndarray):
-    """Everything the backward pass needs at (x, u), in augmented form, or None if A or B is not finite.
-
-    With z = [dx, 1, du] (size p = n + 1 + m): F (N, n+1, p) maps z to [dx', 1]; L (N, p, p) holds the
-    cost derivatives [[lxx, lx, 0], [lx^T, 0, lu^T], [0, lu, luu]]; R (N, m, p) = [B^T A, 0, B^T B] is the
-    mu-regularization pattern; V (n+1, n+1) = [[Vxx, Vx], [Vx^T, 0]] is the terminal value.
+    A (N, n, n), B (N, n, m): the dynamics' Jacobians at x (N+1, n), u (N, m); Q2 = 2 scale Q, R2 = 2 scale
+    R, Qf2 = 2 Qf (the cost's Hessians); [lo, hi] the control box if ``box``. Fills k (N, m), K (N, m, n).
+    Returns (status, dV1, dV2): status 0 ok, 1 Quu~ not positive definite at some knot, 2 not finite.
     """
+    N, n, m = B.shape
+    Vx = np.empty(n)
+    Vxx = np.empty((n, n))
+    VA = np.empty((n, n))
+    VB = np.empty((n, m))
+    Qx = np.empty(n)
+    Qu = np.empty(m)
+    Qxx = np.empty((n, n))
+    Quu = np.empty((m, m))
+    Qux = np.empty((m, n))
+    Hr = np.empty((m, m))  # Quu~
+    Gr = np.empty((m, n))  # Qux~
+    L = np.empty((m, m))
+    idx = np.arange(m)
+    fidx = np.empty(m, dtype=np.int64)
+    free = np.empty(m, dtype=np.bool_)
+    y = np.empty(m)
+    kk = np.empty(m)
+    dlo = np.empty(m)
+    dhi = np.empty(m)
+    ex = np.empty(n)
+    KtQuu = np.empty((n, m))
+    for a in range(n):
+        ex[a] = x[N, a] - x_goal[a]
+    for a in range(n):
+        s = 0.0
+        for b in range(n):
+            s += Qf2[a, b] * ex[b]
+            Vxx[a, b] = Qf2[a, b]
+        Vx[a] = s
+    dV1 = 0.0
+    dV2 = 0.0
+    for i in range(N - 1, -1, -1):
+        Ai = A[i]
+        Bi = B[i]
+        for a in range(n):
+            ex[a] = x[i, a] - x_ref[a]
+        for a in range(n):
+            for b in range(n):
+                s = 0.0
+                for t in range(n):
+                    s += Vxx[a, t] * Ai[t, b]
+                VA[a, b] = s
+            for b in range(m):
+                s = 0.0
+                for t in range(n):
+                    s += Vxx[a, t] * Bi[t, b]
+                VB[a, b] = s
+        for a in range(n):  # Qx = lx + A^T Vx, Qxx = lxx + A^T Vxx A
+            s = 0.0
+            for t in range(n):
+                s += Q2[a, t] * ex[t] + Ai[t, a] * Vx[t]
+            Qx[a] = s
+            for b in range(n):
+                s = Q2[a, b]
+                for t in range(n):
+                    s += Ai[t, a] * VA[t, b]
+                Qxx[a, b] = s
+        for a in range(m):  # Qu = lu + B^T Vx, Quu = luu + B^T Vxx B, Qux = B^T Vxx A, and the mu-regularized
+            s = 0.0
+            for t in range(m):
+                s += R2[a, t] * u[i, t]
+            for t in range(n):
+                s += Bi[t, a] * Vx[t]
+            Qu[a] = s
+            for b in range(m):
+                s = R2[a, b]
+                r = 0.0
+                for t in range(n):
+                    s += Bi[t, a] * VB[t, b]
+                    r += Bi[t, a] * Bi[t, b]
+                Quu[a, b] = s
+                Hr[a, b] = s + mu * r
+            for b in range(n):
+                s = 0.0
+                r = 0.0
+                for t in range(n):
+                    s += Bi[t, a] * VA[t, b]
+                    r += Bi[t, a] * Ai[t, b]
+                Qux[a, b] = s
+                Gr[a, b] = s + mu * r
+        for a in range(m):  # symmetric by construction up to rounding: use the mean
+            for b in range(a):
+                h = 0.5 * (Hr[a, b] + Hr[b, a])
+                Hr[a, b] = h
+                Hr[b, a] = h
+        if not _cholesky(Hr, idx, m, L):
+            return 1, 0.0, 0.0
+        for a in range(m):
+            y[a] = Qu[a]
+        _cho_solve(L, m, y)
+        for a in range(m):
+            kk[a] = -y[a]
+        Ki = K[i]
+        for b in range(n):
+            for a in range(m):
+                y[a] = Gr[a, b]
+            _cho_solve(L, m, y)
+            for a in range(m):
+                Ki[a, b] = -y[a]
+        if box:
+            outside = False
+            for a in range(m):
+                dlo[a] = lo[a] - u[i, a]
+                dhi[a] = hi[a] - u[i, a]
+                if kk[a] < dlo[a] or kk[a] > dhi[a]:
+                    outside = True
+            if outside:
+                for a in range(m):
+                    kk[a] = min(max(kk[a], dlo[a]), dhi[a])
+                _box_qp(Hr, Qu, dlo, dhi, kk, free)
+                nf = 0
+                for a in range(m):
+                    if free[a]:
+                        fidx[nf] = a
+                        nf += 1
+                for a in range(m):
+                    for b in range(n):
+                        Ki[a, b] = 0.0  # rows of the clamped directions are zero
+                if nf > 0:  # free rows: -Quu~_ff^-1 Qux~_f
+                    _cholesky(Hr, fidx, nf, L)
+                    for b in range(n):
+                        for a in range(nf):
+                            y[a] = Gr[fidx[a], b]
+                        _cho_solve(L, nf, y)
+                        for a in range(nf):
+                            Ki[fidx[a], b] = -y[a]
+        for a in range(m):
+            k[i, a] = kk[a]
+        # Expected change (unregularized Quu): dV1 = sum k^T Qu, dV2 = sum k^T Quu k / 2.
+        for a in range(m):
+            s = 0.0
+            for b in range(m):
+                s += Quu[a, b] * kk[b]
+            dV1 += kk[a] * Qu[a]
+            dV2 += 0.5 * kk[a] * s
+        # Value update with the unregularized Q (Tassa 2012, eq. 11):
+        # Vx = Qx + K^T Quu k + K^T Qu + Qux^T k, Vxx = Qxx + K^T Quu K + K^T Qux + Qux^T K.
+        for a in range(n):
+            for b in range(m):
+                s = 0.0
+                for t in range(m):
+                    s += Ki[t, a] * Quu[t, b]
+                KtQuu[a, b] = s
+        for a in range(n):
+            s = Qx[a]
+            for t in range(m):
+                s += KtQuu[a, t] * kk[t] + Ki[t, a] * Qu[t] + Qux[t, a] * kk[t]
+            Vx[a] = s
+            for b in range(n):
+                s = Qxx[a, b]
+                for t in range(m):
+                    s += KtQuu[a, t] * Ki[t, b] + Ki[t, a] * Qux[t, b] + Qux[t, a] * Ki[t, b]
+                Vxx[a, b] = s
+        for a in range(n):
+            for b in range(a):
+                h = 0.5 * (Vxx[a, b] + Vxx[b, a])
+                Vxx[a, b] = h
+                Vxx[b, a] = h
+    s = dV1 + dV2
+    for a in range(n):
+        s += Vx[a]
+        for b in range(n):
+            s += Vxx[a, b]
+    if not math.isfinite(s):
+        return 2, dV1, dV2
+    for i in range(N):
+        for a in range(m):
+            s = k[i, a]
+            for b in range(n):
+                s += K[i, a, b]
+            if not math.isfinite(s):
+                return 2, dV1, dV2
+    return 0, dV1, dV2
+
+
+@njit(cache=True)
+def _cost(x, u, Q, R, Qf, x_ref, x_goal, scale):
+    """J of one trajectory x (N+1, n), u (N, m) (the formula of :class:`QuadraticCost`)."""
     N, m = u.shape
     n = x.shape[1]
-    A, B = dynamics.linearize(x[:-1], u)
-    A = np.asarray(A, dtype=float)
-    B = np.asarray(B, dtype=float)
-    if A.shape != (N, n, n) or B.shape != (N, n, m):
-        raise ValueError(f"dynamics.linearize must return A ({N}, {n}, {n}) and B ({N}, {n}, {m}), "
-                         f"got {A.shape} and {B.shape}")
-    if not (np.all(np.isfinite(A)) and np.all(np.isfinite(B))):
-        return None
-    r = n + 1
-    p = r + m
-    F = np.zeros((N, r, p))
-    F[:, :n, :n] = A
-    F[:, :n, r:] = B
-    F[:, n, n] = 1.0
-    Ft = np.ascontiguousarray(F.transpose(0, 2, 1))
-    Bt = B.transpose(0, 2, 1)
-    R = np.zeros((N, m, p))
-    R[:, :, :n] = Bt @ A
-    R[:, :, r:] = Bt @ B
-    lx = (x[:-1] - cost.x_ref) @ Qs2
-    lu = u @ Rs2
-    L = np.zeros((N, p, p))
-    L[:, :n, :n] = Qs2
-    L[:, r:, r:] = Rs2
-    L[:, :n, n] = lx
-    L[:, n, :n] = lx
-    L[:, r:, n] = lu
-    L[:, n, r:] = lu
-    V = np.zeros((r, r))
-    V[:n, :n] = 2.0 * cost.Qf
-    V[:n, n] = V[n, :n] = 2.0 * cost.Qf @ (x[-1] - cost.x_goal)
-    return F, Ft, R, L, V
+    e = np.empty(n)
+    running = 0.0
+    for i in range(N):
+        for a in range(n):
+            e[a] = x[i, a] - x_ref[a]
+        for a in range(n):
+            s = 0.0
+            for b in range(n):
+                s += Q[a, b] * e[b]
+            running += e[a] * s
+        for a in range(m):
+            s = 0.0
+            for b in range(m):
+                s += R[a, b] * u[i, b]
+            running += u[i, a] * s
+    for a in range(n):
+        e[a] = x[N, a] - x_goal[a]
+    terminal = 0.0
+    for a in range(n):
+        s = 0.0
+        for b in range(n):
+            s += Qf[a, b] * e[b]
+        terminal += e[a] * s
+    return terminal + scale * running
 
 
-def _backward_pass(lin, mu: float, du_lo: list | None, du_hi: list | None):
-    """Regularized (Tassa 2012, Sec. II-F), box-constrained (Tassa 2014) backward pass, augmented form.
-
-    ``du_lo``/``du_hi`` are per-knot lists of the bounds on du (u_min - u_i, u_max - u_i), or None (no
-    limits). Returns (k, K, dV1, dV2), or None if Quu~ is not positive definite at some knot or the result
-    is not finite.
-    """
-    F, Ft, Rg, L, V = lin
-    N, r, p = F.shape
-    n = r - 1
-    m = p - r
-    KK = np.empty((N, m, r))  # [K_i, k_i]
-    Hs = np.empty((N, m, p))  # unregularized [Qux, Qu, Quu] for dV
-    G = np.zeros((p, r))  # z = G [dx, 1]: G = [[I], [K_i, k_i]]
-    G[:r] = np.eye(r)
-    Gu = G[r:]
-    Gt = G.T
-    reg = mu * Rg if mu > 0.0 else None
-    box = du_lo is not None
-    for i in range(N - 1, -1, -1):
-        Q = Ft[i].dot(V.dot(F[i]))  # ndarray.dot: less call overhead than @ for tiny matrices
-        Q += L[i]
-        Hs[i] = Q[r:]
-        H = Q[r:] + reg[i] if reg is not None else Q[r:]  # [Qux~, Qu, Quu~]
-        sol = KK[i]
-        if m == 2:
-            (a, b), (b2, c) = H[:, r:].tolist()
-            b = 0.5 * (b + b2)
-            det = a * c - b * b
-            if not (a > 0.0 and det > 0.0):
-                return None
-            s = -1.0 / det
-            np.array(((c * s, -b * s), (-b * s, a * s))).dot(H[:, :r], out=sol)  # -Quu~^-1 [Qux~, Qu]
-        elif m == 1:
-            a = H[0, r]
-            if not a > 0.0:
-                return None
-            np.multiply(H[:, :r], -1.0 / a, out=sol)
-        else:
-            try:
-                np.linalg.cholesky(H[:, r:])
-            except np.linalg.LinAlgError:
-                return None
-            np.negative(np.linalg.solve(H[:, r:], H[:, :r]), out=sol)
-        if box:
-            lo = du_lo[i]
-            hi = du_hi[i]
-            kl = sol[:, n].tolist()
-            if any(map(operator.lt, kl, lo)) or any(map(operator.gt, kl, hi)):
-                if m == 1:  # the 1-D QP: clamp; the bound is active, so the feedback row is zero
-                    sol[0, n] = min(max(kl[0], lo[0]), hi[0])
-                    sol[0, :n] = 0.0
-                elif m == 2:
-                    k0, k1 = kl
-                    g0, g1 = H[:, n].tolist()
-                    k0, k1, f0, f1 = _box_qp2(a, b, c, g0, g1, lo[0], lo[1], hi[0], hi[1],
-                                              min(max(k0, lo[0]), hi[0]), min(max(k1, lo[1]), hi[1]))
-                    sol[0, n] = k0
-                    sol[1, n] = k1
-                    # Rows of clamped dims are zero; a lone free dim j gets -Qux~_j / Quu~_jj; with both free
-                    # the unconstrained K stays.
-                    if not f0:
-                        sol[0, :n] = 0.0
-                    elif not f1:
-                        sol[0, :n] = H[0, :n] * (-1.0 / a)
-                    if not f1:
-                        sol[1, :n] = 0.0
-                    elif not f0:
-                        sol[1, :n] = H[1, :n] * (-1.0 / c)
-                else:
-                    lo_a = np.array(lo)
-                    hi_a = np.array(hi)
-                    Huu = H[:, r:]
-                    start = np.minimum(np.maximum(sol[:, n], lo_a), hi_a)
-                    kc, free = _box_qp(Huu, H[:, n], lo_a, hi_a, start)
-                    sol[:, n] = kc
-                    sol[:, :n] = 0.0
-                    if free.any():
-                        idx, Kf = _free_solve(Huu, free, H[:, :n])
-                        sol[idx, :n] = -Kf
-        Gu[:] = sol
-        V = Gt.dot(Q.dot(G))
-        V += V.T
-        V *= 0.5
-    if not (np.all(np.isfinite(V)) and np.all(np.isfinite(KK))):
-        return None
-    k = np.ascontiguousarray(KK[:, :, n])
-    K = np.ascontiguousarray(KK[:, :, :n])
-    dV1 = float(np.sum(k * Hs[:, :, n]))
-    dV2 = 0.5 * float(np.einsum("ti,tij,tj->", k, Hs[:, :, r:], k))
-    return k, K, dV1, dV2
+# ----------------------------------------------------------------------------------------------------------
+# Rollouts and line search
+# ----------------------------------------------------------------------------------------------------------
 
 
 def _rollout_open_loop(dynamics, x0: np.ndarray, u: np.ndarray) -> np.ndarray:
@@ -567,7 +671,8 @@ def _rollout_open_loop(dynamics, x0: np.ndarray, u: np.ndarray) -> np.ndarray:
 
 
 def _rollout_closed_loop(dynamics, x0, x_nom, u_nom, k, K, alphas, lo, hi):
-    """Roll out u = clamp(u_nom + alpha k + K (x - x_nom)) for all alphas at once.
+    """Roll out u = clamp(u_nom + alpha k + K (x - x_nom)) for all alphas at once with ``dynamics.step``
+    (the path of dynamics without a compiled ``closed_loop_rollout``).
 
     Returns x (L, N+1, n), u (L, N, m) (views of (N+1, L, n) buffers)."""
     N, m = u_nom.shape
@@ -591,29 +696,43 @@ def _rollout_closed_loop(dynamics, x0, x_nom, u_nom, k, K, alphas, lo, hi):
     return xs.transpose(1, 0, 2), us.transpose(1, 0, 2)
 
 
-def _line_search(dynamics, cost, x0, x, u, J, k, K, dV1, dV2, alphas, c1, batch, lo, hi):
-    """Returns (index of the accepted alpha or -1, x_new, u_new, J_new, number of finite rollouts, number of
-    rollouts). With ``batch`` all alphas are rolled out at once, else one at a time, largest first."""
-    candidates = [alphas] if batch else [alphas[j:j + 1] for j in range(alphas.size)]
-    offset = 0
-    n_finite = 0
-    for a in candidates:
-        xs, us = _rollout_closed_loop(dynamics, x0, x, u, k, K, a, lo, hi)
+def _rollouts(dynamics, x0, x, u, k, K, alphas, batch, lo, hi):
+    """Yields (alpha, x_alpha or None if not finite, u_alpha), largest alpha first: one compiled rollout at a
+    time if the dynamics has ``closed_loop_rollout``, else ``dynamics.step`` batched over all alphas (or one
+    alpha at a time without ``batch``)."""
+    compiled = getattr(dynamics, "closed_loop_rollout", None)
+    if compiled is not None:
+        for a in alphas.tolist():
+            xa, ua, finite = compiled(x0, x, u, k, K, a, lo, hi)
+            yield a, (xa if finite else None), ua
+        return
+    for group in ([alphas] if batch else [alphas[j:j + 1] for j in range(alphas.size)]):
         with np.errstate(all="ignore"):
-            costs = np.asarray(cost.total(xs, us), dtype=float).reshape(a.size)
-            finite = (np.isfinite(costs) & np.all(np.isfinite(xs), axis=(1, 2))
-                      & np.all(np.isfinite(us), axis=(1, 2)))
-            expected = -(a * dV1 + a * a * dV2)
-            actual = J - costs
-            positive = expected > 0.0
-            ratio = np.where(positive, actual / np.where(positive, expected, 1.0), np.sign(actual))
-        n_finite += int(np.count_nonzero(finite))
-        ok = np.flatnonzero(finite & (ratio > c1))
-        offset += a.size
-        if ok.size:
-            j = int(ok[0])
-            return offset - a.size + j, np.array(xs[j]), np.array(us[j]), float(costs[j]), n_finite, offset
-    return -1, None, None, None, n_finite, offset
+            xs, us = _rollout_closed_loop(dynamics, x0, x, u, k, K, group, lo, hi)
+        for j, a in enumerate(group.tolist()):
+            finite = bool(np.all(np.isfinite(xs[j])) and np.all(np.isfinite(us[j])))
+            yield a, (np.array(xs[j]) if finite else None), np.array(us[j])
+
+
+def _line_search(dynamics, cost_terms, x0, x, u, J, k, K, dV1, dV2, alphas, c1, batch, lo, hi):
+    """Returns (index of the accepted alpha or -1, x_new, u_new, J_new, number of finite rollouts, number of
+    rollouts). Accepted: the largest alpha with a finite rollout and actual / expected reduction > c1."""
+    n_finite = 0
+    n_tried = 0
+    for a, xa, ua in _rollouts(dynamics, x0, x, u, k, K, alphas, batch, lo, hi):
+        n_tried += 1
+        if xa is None:
+            continue
+        Ja = _cost(xa, ua, *cost_terms)
+        if not math.isfinite(Ja):
+            continue
+        n_finite += 1
+        expected = -(a * dV1 + a * a * dV2)
+        actual = J - Ja
+        ratio = actual / expected if expected > 0.0 else float(np.sign(actual))
+        if ratio > c1:
+            return n_tried - 1, xa, ua, Ja, n_finite, n_tried
+    return -1, None, None, None, n_finite, n_tried
 
 
 # ----------------------------------------------------------------------------------------------------------
@@ -673,9 +792,22 @@ def solve_ilqr(dynamics: DiscreteDynamics, cost: QuadraticCost, x0: np.ndarray, 
             u = np.minimum(np.maximum(u, lo), hi)
 
     t0 = time.perf_counter()
+    compiled = getattr(dynamics, "closed_loop_rollout", None)
     with np.errstate(all="ignore"):
-        x = _rollout_open_loop(dynamics, x0, u)
-        J = float(cost.total(x, u))
+        if compiled is not None:
+            x, _, finite = compiled(x0, np.zeros((N + 1, n)), u, np.zeros((N, m)), np.zeros((N, m, n)), 0.0,
+                                    lo, hi)
+            if x.shape != (N + 1, n):
+                raise ValueError(f"dynamics.closed_loop_rollout must return x of shape ({N + 1}, {n}), "
+                                 f"got {x.shape}")
+        else:
+            x = _rollout_open_loop(dynamics, x0, u)
+    # Cost terms for the compiled kernels: Q, R, Qf as given and their Hessians (exact: J is quadratic).
+    cost_terms = (np.array(cost.Q), np.array(cost.R), np.array(cost.Qf), np.array(cost.x_ref),
+                  np.array(cost.x_goal), cost.running_scale)
+    s2 = 2.0 * cost.running_scale
+    Q2, R2, Qf2 = s2 * cost_terms[0], s2 * cost_terms[1], 2.0 * cost_terms[2]
+    J = _cost(x, u, *cost_terms) if np.all(np.isfinite(x)) else math.inf
     t_fwd_init = time.perf_counter() - t0
     if not (np.all(np.isfinite(x)) and np.isfinite(J)):
         bad = np.flatnonzero(~np.all(np.isfinite(x), axis=1))
@@ -683,14 +815,13 @@ def solve_ilqr(dynamics: DiscreteDynamics, cost: QuadraticCost, x0: np.ndarray, 
         raise ValueError(f"the initial rollout of u_init from x0 is not finite ({where}); "
                          "give an initial guess whose rollout stays finite")
 
-    # Cost derivatives (exact: the cost is quadratic).
-    s2 = 2.0 * cost.running_scale
-    Qs2 = s2 * cost.Q
-    Rs2 = s2 * cost.R
     alphas = np.array(options.line_search_alphas)
     tol = options.tolerance
     delta0 = options.mu_delta0
     mu, delta = options.mu_init, 1.0
+    box = lo is not None
+    lo_k = lo if box else np.zeros(m)
+    hi_k = hi if box else np.zeros(m)
 
     t_lin = t_bwd = 0.0
     t_fwd = t_fwd_init  # the initial rollout counts as forward time
@@ -705,13 +836,21 @@ def solve_ilqr(dynamics: DiscreteDynamics, cost: QuadraticCost, x0: np.ndarray, 
     pending: tuple[bool, str] | None = None  # decided outcome, waiting for the gains at the final iterate
 
     def linearize(x, u):
+        """(A, B) at (x, u), C-contiguous, or None if not finite."""
         nonlocal t_lin, t_lin_iter
         t0 = time.perf_counter()
-        lin = _linearize(dynamics, cost, x, u, Qs2, Rs2)
+        A, B = dynamics.linearize(x[:-1], u)
+        A = np.ascontiguousarray(A, dtype=float)
+        B = np.ascontiguousarray(B, dtype=float)
+        if A.shape != (N, n, n) or B.shape != (N, n, m):
+            raise ValueError(f"dynamics.linearize must return A ({N}, {n}, {n}) and B ({N}, {n}, {m}), "
+                             f"got {A.shape} and {B.shape}")
+        # One sum is the fast test; only a finite overflow of the sum needs the elementwise one.
+        finite = bool(np.isfinite(A.sum() + B.sum())) or bool(np.isfinite(A).all() and np.isfinite(B).all())
         dt = time.perf_counter() - t0
         t_lin += dt
         t_lin_iter += dt
-        return lin
+        return (A, B) if finite else None
 
     lin = linearize(x, u)
     if lin is None:
@@ -719,26 +858,36 @@ def solve_ilqr(dynamics: DiscreteDynamics, cost: QuadraticCost, x0: np.ndarray, 
     while lin is not None:
         # Backward pass, increasing mu until Quu~ is positive definite.
         t0 = time.perf_counter()
-        du_lo = None if lo is None else (lo - u).tolist()
-        du_hi = None if hi is None else (hi - u).tolist()
+        mu_raised = False
         while True:
-            out = _backward_pass(lin, mu, du_lo, du_hi)
-            if out is not None:
+            k_new = np.empty((N, m))
+            K_new = np.empty((N, m, n))
+            status, dV1, dV2 = _backward_pass(lin[0], lin[1], x, u, Q2, R2, Qf2, cost_terms[3], cost_terms[4],
+                                              mu, box, lo_k, hi_k, k_new, K_new)
+            if status == 0:
                 break
+            mu_raised = True
             delta = max(delta0, delta * delta0)
             mu = max(options.mu_min, mu * delta)
             if mu > options.mu_max:
                 break
         dt_bwd = time.perf_counter() - t0
         t_bwd += dt_bwd
-        if out is None:
+        if status != 0:
             converged, reason = pending if pending is not None else (
                 False, f"regularization mu exceeded mu_max ({options.mu_max:g}): Quu~ not positive definite "
                        "(or the backward pass not finite)")
             break
-        k, K, dV1, dV2 = out
+        k, K = k_new, K_new
         if pending is not None:
             converged, reason = pending
+            break
+        # Stationary: at a new iterate (mu not inflated) the full step is predicted to lower J by less than
+        # the tolerance, so no further iteration could pass the paper's rule by more.
+        if rejections == 0 and not mu_raised and -(dV1 + dV2) < tol * max(abs(J), _TINY):
+            converged = True
+            reason = (f"converged: expected reduction {-(dV1 + dV2):.3g} of the next step is below "
+                      f"tolerance * |J| = {tol * abs(J):.3g}")
             break
         if iteration >= options.max_iterations:
             reason = f"max_iterations ({options.max_iterations}) reached"
@@ -749,7 +898,7 @@ def solve_ilqr(dynamics: DiscreteDynamics, cost: QuadraticCost, x0: np.ndarray, 
         mu_used = mu
         t0 = time.perf_counter()
         j, x_new, u_new, J_new, n_finite, n_tried = _line_search(
-            dynamics, cost, x0, x, u, J, k, K, dV1, dV2, alphas, options.line_search_c1,
+            dynamics, cost_terms, x0, x, u, J, k, K, dV1, dV2, alphas, options.line_search_c1,
             options.batch_line_search, lo, hi)
         dt_fwd = time.perf_counter() - t0
         t_fwd += dt_fwd
@@ -792,9 +941,10 @@ def solve_ilqr(dynamics: DiscreteDynamics, cost: QuadraticCost, x0: np.ndarray, 
                              expected_reduction=expected, actual_reduction=actual, accepted=j >= 0,
                              wall_time_s=time.perf_counter() - t_start, time_linearize_s=t_lin_used,
                              time_backward_s=dt_bwd, time_forward_s=dt_fwd)
-        logger.info("iter %3d  cost %.6e  alpha %.3g  mu %.2e  expected %.3e  actual %.3e  %s  %.4f s",
-                    iteration, J, alpha, mu_used, expected, actual, "accepted" if j >= 0 else "rejected",
-                    info.wall_time_s)
+        if logger.isEnabledFor(logging.INFO):
+            logger.info("iter %3d  cost %.6e  alpha %.3g  mu %.2e  expected %.3e  actual %.3e  %s  %.4f s",
+                        iteration, J, alpha, mu_used, expected, actual, "accepted" if j >= 0 else "rejected",
+                        info.wall_time_s)
         if callback is not None and callback(info) and not reason and pending is None:
             pending = (False, "stopped by callback")
         if reason:

@@ -115,8 +115,12 @@ class EulerSwingDynamics:
     ``scheme="explicit"`` is the paper's x_{i+1} = x_i + f(x_i, u_i) dt (eq. 3); ``scheme="semi_implicit"``
     is the symplectic v_{i+1} = v_i + qdd(x_i, u_i) dt, q_{i+1} = q_i + v_{i+1} dt, which costs the same and
     follows the continuous dynamics an order of magnitude more closely (``docs/planning.md``).
-    ``derivatives`` chooses how the Jacobians are obtained from Drake: compiled symbolic derivatives
-    (fast) or AutoDiffXd (reference).
+
+    ``derivatives="symbolic"`` (default): step, linearization and the solver's closed-loop rollout
+    (``closed_loop_rollout``) run as compiled code generated from Drake's symbolic model
+    (:mod:`brach_drake.symbolic_dynamics`). ``derivatives="autodiff"`` is the reference path: each step
+    runs Drake's MultibodyPlant in double and the Jacobians come from AutoDiffXd, knot by knot, with no
+    compiled code (the solver then uses its generic rollout through ``step``).
     """
 
     n = 6
@@ -134,39 +138,56 @@ class EulerSwingDynamics:
             raise ValueError(
                 f"EulerSwingDynamics: scheme = {scheme!r}; allowed 'explicit' or 'semi_implicit'"
             )
+        if derivatives not in ("symbolic", "autodiff"):
+            raise ValueError(
+                f"EulerSwingDynamics: derivatives = {derivatives!r}; allowed 'symbolic' or 'autodiff'"
+            )
         self.dt = float(dt_s)
         self.derivatives = derivatives
         self.semi_implicit = scheme == "semi_implicit"
-        self.symbolic = compiled_swing_dynamics(params)
-        self.model = (model or SwingModel(params)) if derivatives == "autodiff" else None
+        if derivatives == "symbolic":
+            self.symbolic = compiled_swing_dynamics(params)
+            self._kernels = self.symbolic.kernels
+            self._c = self.symbolic.constants
+            self.closed_loop_rollout = self._closed_loop_rollout  # the solver's compiled line search
+            self.model = None
+        else:
+            self.symbolic = None
+            self.model = model or SwingModel(params)
 
     def step(self, x: np.ndarray, u: np.ndarray, i: int = 0) -> np.ndarray:
-        """One step for each row of x (B, 6), u (B, 2). A diverging trial rollout may overflow to inf/NaN
-        here without a warning: the solver rejects non-finite rollouts."""
-        out = np.empty_like(x, dtype=float)
-        acc = self.symbolic.accelerations
+        """One step for each row of x (B, 6), u (B, 2). A diverging trial row becomes inf/NaN (no error,
+        no warning): the solver rejects non-finite rollouts."""
+        x = np.ascontiguousarray(x, dtype=float)
+        u = np.ascontiguousarray(u, dtype=float)
+        out = np.empty_like(x)
+        if self.symbolic is not None:
+            self._kernels.step_batch(self._c, self.dt, self.semi_implicit, x, u, out)
+            return out
         dt = self.dt
-        for b in range(x.shape[0]):
-            xb = x[b].tolist()  # plain floats: the compiled code runs 2x faster than on numpy scalars
-            try:
-                a0, a1, a2 = acc(xb[:3], xb[3:], u[b].tolist())
-            except (ValueError, OverflowError, ZeroDivisionError):  # math.sin(inf) etc. on a diverged trial
-                a0 = a1 = a2 = np.nan
-            q0, q1, q2, v0, v1, v2 = xb
-            w0, w1, w2 = v0 + dt * a0, v1 + dt * a1, v2 + dt * a2
-            if self.semi_implicit:
-                out[b] = (q0 + dt * w0, q1 + dt * w1, q2 + dt * w2, w0, w1, w2)
-            else:
-                out[b] = (q0 + dt * v0, q1 + dt * v1, q2 + dt * v2, w0, w1, w2)
+        with np.errstate(all="ignore"):
+            for b in range(x.shape[0]):
+                try:
+                    a = self.model.accelerations(x[b, :3], x[b, 3:], u[b])
+                except (RuntimeError, ValueError, np.linalg.LinAlgError):  # a diverged trial state
+                    a = np.full(3, np.nan)
+                w = x[b, 3:] + dt * a
+                out[b, :3] = x[b, :3] + dt * (w if self.semi_implicit else x[b, 3:])
+                out[b, 3:] = w
         return out
 
     def linearize(self, x: np.ndarray, u: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        if self.derivatives == "symbolic":
-            _, fx, fu = self.symbolic.jacobians(x, u)
-        else:
-            pairs = [self.model.dynamics_jacobians(xi, ui) for xi, ui in zip(x, u, strict=True)]
-            fx = np.array([p[0] for p in pairs])
-            fu = np.array([p[1] for p in pairs])
+        """A (N, 6, 6) = d step/dx, B (N, 6, 2) = d step/du at x (N, 6), u (N, 2)."""
+        x = np.ascontiguousarray(x, dtype=float)
+        u = np.ascontiguousarray(u, dtype=float)
+        N = x.shape[0]
+        if self.symbolic is not None:
+            A, B = np.empty((N, 6, 6)), np.empty((N, 6, 2))
+            self._kernels.linearize(self._c, self.dt, self.semi_implicit, x, u, A, B)
+            return A, B
+        pairs = [self.model.dynamics_jacobians(xi, ui) for xi, ui in zip(x, u, strict=True)]
+        fx = np.array([p[0] for p in pairs]).reshape(N, 6, 6)
+        fu = np.array([p[1] for p in pairs]).reshape(N, 6, 2)
         dt = self.dt
         A, B = np.eye(6) + dt * fx, dt * fu
         if self.semi_implicit:  # q+ = q + dt v+: its rows are [I, dt I] + dt (rows of v+)
@@ -174,6 +195,24 @@ class EulerSwingDynamics:
             A[:, :3, :3] += np.eye(3)
             B[:, :3, :] = dt * B[:, 3:, :]
         return A, B
+
+    def _closed_loop_rollout(self, x0, x_nom, u_nom, k, K, alpha, u_min, u_max):
+        """The solver's rollout u_i = clamp(u_nom_i + alpha k_i + K_i (x_i - x_nom_i)), compiled:
+        (x (N+1, 6), u (N, 2), finite). ``u_min``/``u_max`` (2,) or None (no box)."""
+        N = u_nom.shape[0]
+        xs, us = np.empty((N + 1, 6)), np.empty((N, 2))
+        box = u_min is not None
+        lo = np.ascontiguousarray(u_min, dtype=float) if box else _NO_BOX
+        hi = np.ascontiguousarray(u_max, dtype=float) if box else _NO_BOX
+        finite = self._kernels.rollout(
+            self._c, self.dt, self.semi_implicit, np.ascontiguousarray(x0, dtype=float),
+            np.ascontiguousarray(x_nom, dtype=float), np.ascontiguousarray(u_nom, dtype=float),
+            np.ascontiguousarray(k, dtype=float), np.ascontiguousarray(K, dtype=float), float(alpha), box,
+            lo, hi, xs, us)
+        return xs, us, bool(finite)
+
+
+_NO_BOX = np.zeros(2)
 
 
 @dataclass(frozen=True, eq=False)

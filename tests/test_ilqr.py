@@ -23,7 +23,6 @@ from brach_drake.ilqr import (
     IterationInfo,
     QuadraticCost,
     _box_qp,
-    _box_qp2,
     _rollout_closed_loop,
     solve_ilqr,
 )
@@ -138,7 +137,8 @@ def test_lq_one_iteration_matches_riccati(m):
     info = []
     res = solve_ilqr(dyn, cost, x0, np.zeros((N, m)), IlqrOptions(max_iterations=1, mu_init=0.0),
                      callback=info.append)
-    assert res.iterations == 1 and not res.converged and "max_iterations" in res.reason
+    # One iteration reaches the optimum, and the backward pass there sees it: converged in one iteration.
+    assert res.iterations == 1 and res.converged and "expected reduction" in res.reason, res.reason
     assert info[0].accepted and info[0].alpha == 1.0
     scale = np.abs(u_lqr).max()
     np.testing.assert_allclose(res.u, u_lqr, rtol=0, atol=1e-8 * scale)
@@ -149,9 +149,9 @@ def test_lq_one_iteration_matches_riccati(m):
     # The expected reduction of the quadratic model is exact for an LQ problem.
     assert info[0].expected_reduction == pytest.approx(res.cost_history[0] - res.cost_history[1], rel=1e-8)
 
-    # Run to convergence: it stops on the next iteration with the same solution.
+    # Without an iteration limit it stops there too.
     res2 = solve_ilqr(dyn, cost, x0, np.zeros((N, m)), IlqrOptions(mu_init=0.0))
-    assert res2.converged and res2.iterations <= 2, res2.reason
+    assert res2.converged and res2.iterations == 1, res2.reason
     np.testing.assert_allclose(res2.u, u_lqr, rtol=0, atol=1e-8 * scale)
 
 
@@ -311,7 +311,7 @@ def test_batched_rollout_applies_own_deviation_and_clamps():
     assert np.any(us == lo) and np.any(us == hi)
 
 
-@pytest.mark.parametrize("m", [2, 3])
+@pytest.mark.parametrize("m", [1, 2, 3])
 def test_box_qp_matches_active_set_enumeration(m):
     rng = np.random.default_rng(20 + m)
     for _ in range(100):
@@ -332,11 +332,11 @@ def test_box_qp_matches_active_set_enumeration(m):
                     best, best_val = x, val
         start = np.clip(-np.linalg.solve(H, g), lower, upper)
         feasible = rng.uniform(lower, upper)
-        solutions = [_box_qp(H, g, lower, upper, start), _box_qp(H, g, lower, upper, feasible)]
-        if m == 2:  # the scalar m = 2 version used by the backward pass
-            for x_start in (start, feasible):
-                x0, x1, f0, f1 = _box_qp2(H[0, 0], H[0, 1], H[1, 1], *g, *lower, *upper, *x_start)
-                solutions.append((np.array([x0, x1]), np.array([f0, f1])))
+        solutions = []
+        for x_start in (start, feasible):  # the compiled QP works in place: x and the free mask
+            x, free = np.array(x_start), np.empty(m, dtype=bool)
+            _box_qp(H, g, lower, upper, x, free)
+            solutions.append((x, free))
         for x, free in solutions:
             np.testing.assert_allclose(x, best, rtol=0, atol=1e-7)
             grad = g + H @ x

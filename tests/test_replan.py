@@ -22,22 +22,24 @@ def replanner(plan) -> SwingReplanner:
 @pytest.mark.parametrize("i0", [0, 120, 250])
 def test_tail_of_the_optimal_plan_is_optimal(plan, replanner, i0):
     """Bellman: from the plan's own state at knot i0, warm-started by the plan, the re-plan is the plan's
-    tail (it stops after one iteration), with the tail's cost (terminal + dt * running from i0 on)."""
+    tail: the backward pass there predicts no improvement, so it stops after 0 iterations, with the tail's
+    cost (terminal + dt * running from i0 on)."""
     res = replanner.replan(plan.x[i0], plan.t[i0], warm=plan)
     assert isinstance(res, ReplanResult)
     M = plan.u.shape[0] - i0
     assert res.t.shape == (M + 1,) and res.x.shape == (M + 1, 6) and res.u.shape == (M, 2)
     assert res.K.shape == (M, 2, 6)
     np.testing.assert_allclose(res.t, plan.t[i0:], rtol=0, atol=1e-12)
-    assert res.converged and res.iterations == 1, res.reason
-    np.testing.assert_allclose(res.u, plan.u[i0:], rtol=0, atol=1e-4)
-    np.testing.assert_allclose(res.x, plan.x[i0:], rtol=0, atol=1e-4)  # the plan: converged to 1e-6 in J
+    assert res.converged and res.iterations == 0, res.reason
+    np.testing.assert_array_equal(res.u, plan.u[i0:])
+    np.testing.assert_allclose(res.x, plan.x[i0:], rtol=0, atol=1e-12)
+    # The gains are the plan's from knot i0 on (the same backward pass over the tail, up to its mu).
+    np.testing.assert_allclose(res.K, plan.K[i0:], rtol=0, atol=1e-4 * np.abs(plan.K).max())
     dt = plan.t[1]
     e = plan.x[-1] - np.r_[plan.qT, 0, 0, 0]
     tail = e @ np.diag([6400.0] * 3 + [1e-5] * 3) @ e + dt * sum(
         0.02 * v @ v + 0.3 * u @ u for v, u in zip(plan.x[i0:-1, 3:], plan.u[i0:], strict=True))
-    assert res.cost == pytest.approx(tail, rel=1e-8)
-    assert res.cost <= tail * (1 + 1e-12)
+    assert res.cost == pytest.approx(tail, rel=1e-12)
     for a in (res.t, res.x, res.u, res.K):
         assert not a.flags.writeable
 
