@@ -141,18 +141,18 @@ def test_lq_one_iteration_matches_riccati(m):
     assert res.iterations == 1 and res.converged and "expected reduction" in res.reason, res.reason
     assert info[0].accepted and info[0].alpha == 1.0
     scale = np.abs(u_lqr).max()
-    np.testing.assert_allclose(res.u, u_lqr, rtol=0, atol=1e-8 * scale)
-    np.testing.assert_allclose(res.x, np.array(x_lqr), rtol=0, atol=1e-8 * np.abs(x_lqr).max())
-    np.testing.assert_allclose(res.K, K_lqr, rtol=0, atol=1e-8 * np.abs(K_lqr).max())
-    assert np.abs(res.k).max() < 1e-8 * scale  # at the optimum the next feedforward step is zero
+    np.testing.assert_allclose(res.u, u_lqr, rtol=0, atol=1e-9 * scale)
+    np.testing.assert_allclose(res.x, np.array(x_lqr), rtol=0, atol=1e-9 * np.abs(x_lqr).max())
+    np.testing.assert_allclose(res.K, K_lqr, rtol=0, atol=1e-9 * np.abs(K_lqr).max())
+    assert np.abs(res.k).max() < 1e-9 * scale  # at the optimum the next feedforward step is zero
     assert res.cost_history[1] == pytest.approx(x0 @ P0 @ x0, rel=1e-9)
     # The expected reduction of the quadratic model is exact for an LQ problem.
-    assert info[0].expected_reduction == pytest.approx(res.cost_history[0] - res.cost_history[1], rel=1e-8)
+    assert info[0].expected_reduction == pytest.approx(res.cost_history[0] - res.cost_history[1], rel=1e-9)
 
     # Without an iteration limit it stops there too.
     res2 = solve_ilqr(dyn, cost, x0, np.zeros((N, m)), IlqrOptions(mu_init=0.0))
     assert res2.converged and res2.iterations == 1, res2.reason
-    np.testing.assert_allclose(res2.u, u_lqr, rtol=0, atol=1e-8 * scale)
+    np.testing.assert_allclose(res2.u, u_lqr, rtol=0, atol=1e-9 * scale)
 
 
 def test_lq_default_regularization_is_close_to_riccati():

@@ -198,3 +198,35 @@ def test_semi_implicit_plans_follow_the_continuous_dynamics_more_closely():
     miss_semi = np.linalg.norm(_continuous_end(semi) - [0.4, 0.0])
     assert miss_semi < 0.005 < miss_explicit
     assert abs(semi.final_cost - explicit.final_cost) < 0.5 * explicit.final_cost
+
+
+def test_compiled_and_reference_paths_give_the_same_iterates():
+    """The whole solve on the paper's problem: compiled step, rollout and linearization (symbolic) against the
+    reference path (Drake's MultibodyPlant in double for every step, AutoDiffXd Jacobians, the solver's
+    generic rollout): the same iterates, gains and costs to 1e-9."""
+    from brach_drake.ilqr import IlqrOptions, solve_ilqr
+    from brach_drake.kinematics import swing_configurations
+    from brach_drake.planning import PlanOptions, swing_cost
+
+    N, T = 300, PAPER_SWING_TIME_S
+    q0, qT = swing_configurations(PAPER_ROBOT, 0.4)
+    cost = swing_cost(PAPER_ROBOT, T / N, np.r_[qT, np.zeros(3)], PlanOptions())
+    x0 = np.r_[q0, np.zeros(3)]
+    runs = {}
+    for derivatives in ("symbolic", "autodiff"):
+        dyn = EulerSwingDynamics(PAPER_ROBOT, T / N, derivatives=derivatives)
+        assert hasattr(dyn, "closed_loop_rollout") == (derivatives == "symbolic")
+        info = []
+        res = solve_ilqr(dyn, cost, x0, np.zeros((N, 2)), IlqrOptions(tolerance=1e-6, batch_line_search=False),
+                         callback=info.append)
+        runs[derivatives] = (res, info)
+    (fast, fast_info), (ref, ref_info) = runs["symbolic"], runs["autodiff"]
+    assert fast.converged and fast.iterations >= 5, fast.reason
+    assert fast.iterations == ref.iterations
+    assert [i.alpha for i in fast_info] == [i.alpha for i in ref_info]
+    np.testing.assert_allclose(fast.cost_history, ref.cost_history, rtol=1e-9, atol=0)
+    np.testing.assert_allclose([i.expected_reduction for i in fast_info],
+                               [i.expected_reduction for i in ref_info], rtol=1e-9, atol=1e-12)
+    for name in ("x", "u", "k", "K"):
+        a, b = getattr(fast, name), getattr(ref, name)
+        np.testing.assert_allclose(a, b, rtol=0, atol=1e-9 * max(1.0, np.abs(b).max()), err_msg=name)
