@@ -80,7 +80,7 @@ def _float_array(name: str, value, shape: tuple[int, ...] | None = None,
         raise ValueError(f"{name} must be {ndim}-D, got shape {a.shape}")
     if shape is not None and a.shape != shape:
         raise ValueError(f"{name} must have shape {shape}, got {a.shape}")
-    if not np.all(np.isfinite(a)):
+    if not np.isfinite(a).all():
         raise ValueError(f"{name} must be finite (no NaN/inf)")
     return a
 
@@ -491,16 +491,17 @@ def _backward_pass(A, B, x, u, Q2, R2, Qf2, x_ref, x_goal, mu, box, lo, hi, k, K
                 for t in range(n):
                     s += Vxx[a, t] * Bi[t, b]
                 VB[a, b] = s
-        for a in range(n):  # Qx = lx + A^T Vx, Qxx = lxx + A^T Vxx A
+        for a in range(n):  # Qx = lx + A^T Vx, Qxx = lxx + A^T Vxx A (symmetric: upper triangle, mirrored)
             s = 0.0
             for t in range(n):
                 s += Q2[a, t] * ex[t] + Ai[t, a] * Vx[t]
             Qx[a] = s
-            for b in range(n):
+            for b in range(a, n):
                 s = Q2[a, b]
                 for t in range(n):
                     s += Ai[t, a] * VA[t, b]
                 Qxx[a, b] = s
+                Qxx[b, a] = s
         for a in range(m):  # Qu = lu + B^T Vx, Quu = luu + B^T Vxx B, Qux = B^T Vxx A, and the mu-regularized
             s = 0.0
             for t in range(m):
@@ -592,16 +593,12 @@ def _backward_pass(A, B, x, u, Q2, R2, Qf2, x_ref, x_goal, mu, box, lo, hi, k, K
             for t in range(m):
                 s += KtQuu[a, t] * kk[t] + Ki[t, a] * Qu[t] + Qux[t, a] * kk[t]
             Vx[a] = s
-            for b in range(n):
+            for b in range(a, n):  # symmetric: the upper triangle, mirrored
                 s = Qxx[a, b]
                 for t in range(m):
                     s += KtQuu[a, t] * Ki[t, b] + Ki[t, a] * Qux[t, b] + Qux[t, a] * Ki[t, b]
                 Vxx[a, b] = s
-        for a in range(n):
-            for b in range(a):
-                h = 0.5 * (Vxx[a, b] + Vxx[b, a])
-                Vxx[a, b] = h
-                Vxx[b, a] = h
+                Vxx[b, a] = s
     s = dV1 + dV2
     for a in range(n):
         s += Vx[a]
@@ -710,7 +707,7 @@ def _rollouts(dynamics, x0, x, u, k, K, alphas, batch, lo, hi):
         with np.errstate(all="ignore"):
             xs, us = _rollout_closed_loop(dynamics, x0, x, u, k, K, group, lo, hi)
         for j, a in enumerate(group.tolist()):
-            finite = bool(np.all(np.isfinite(xs[j])) and np.all(np.isfinite(us[j])))
+            finite = bool(np.isfinite(xs[j]).all() and np.isfinite(us[j]).all())
             yield a, (np.array(xs[j]) if finite else None), np.array(us[j])
 
 
@@ -793,24 +790,25 @@ def solve_ilqr(dynamics: DiscreteDynamics, cost: QuadraticCost, x0: np.ndarray, 
 
     t0 = time.perf_counter()
     compiled = getattr(dynamics, "closed_loop_rollout", None)
-    with np.errstate(all="ignore"):
-        if compiled is not None:
-            x, _, finite = compiled(x0, np.zeros((N + 1, n)), u, np.zeros((N, m)), np.zeros((N, m, n)), 0.0,
-                                    lo, hi)
-            if x.shape != (N + 1, n):
-                raise ValueError(f"dynamics.closed_loop_rollout must return x of shape ({N + 1}, {n}), "
-                                 f"got {x.shape}")
-        else:
+    if compiled is not None:
+        x, _, finite = compiled(x0, np.zeros((N + 1, n)), u, np.zeros((N, m)), np.zeros((N, m, n)), 0.0,
+                                lo, hi)
+        if x.shape != (N + 1, n):
+            raise ValueError(f"dynamics.closed_loop_rollout must return x of shape ({N + 1}, {n}), "
+                             f"got {x.shape}")
+    else:
+        with np.errstate(all="ignore"):
             x = _rollout_open_loop(dynamics, x0, u)
+        finite = bool(np.isfinite(x).all())
     # Cost terms for the compiled kernels: Q, R, Qf as given and their Hessians (exact: J is quadratic).
     cost_terms = (np.array(cost.Q), np.array(cost.R), np.array(cost.Qf), np.array(cost.x_ref),
                   np.array(cost.x_goal), cost.running_scale)
     s2 = 2.0 * cost.running_scale
     Q2, R2, Qf2 = s2 * cost_terms[0], s2 * cost_terms[1], 2.0 * cost_terms[2]
-    J = _cost(x, u, *cost_terms) if np.all(np.isfinite(x)) else math.inf
+    J = _cost(x, u, *cost_terms) if finite else math.inf
     t_fwd_init = time.perf_counter() - t0
-    if not (np.all(np.isfinite(x)) and np.isfinite(J)):
-        bad = np.flatnonzero(~np.all(np.isfinite(x), axis=1))
+    if not (finite and math.isfinite(J)):
+        bad = np.flatnonzero(~np.isfinite(x).all(axis=1))
         where = f"first non-finite state at knot {int(bad[0])}" if bad.size else f"cost = {J}"
         raise ValueError(f"the initial rollout of u_init from x0 is not finite ({where}); "
                          "give an initial guess whose rollout stays finite")

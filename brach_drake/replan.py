@@ -29,16 +29,11 @@ from .ilqr import IlqrOptions, solve_ilqr
 from .params import RobotParams
 from .planning import EulerSwingDynamics, SwingPlan, swing_cost
 
-DEFAULT_MAX_ITERATIONS = 10
-"""The re-plan's default iteration budget (a warm-started re-plan typically converges in 2 - 4)."""
+DEFAULT_MAX_ITERATIONS = 5
+"""The re-plan's default iteration budget: a warm-started re-plan usually converges in 0 - 2 iterations;
+after a push the budget bounds the update time (the next update continues from where this one stopped)."""
 
 _KNOT_ROUNDING = 1e-9  # fraction of a step: a time this close before a knot counts as that knot
-
-
-def _readonly(a: np.ndarray) -> np.ndarray:
-    a = np.array(a, dtype=float)
-    a.flags.writeable = False
-    return a
 
 
 @dataclass(frozen=True, eq=False)
@@ -73,10 +68,11 @@ def warm_start_torques(t_knots: np.ndarray, warm: ReplanResult | SwingPlan | Non
         raise ValueError(f"warm must be a ReplanResult, a SwingPlan or None, got {type(warm).__name__}")
     wt = np.asarray(warm.t, dtype=float)
     wu = np.asarray(warm.u, dtype=float)
-    steps = np.diff(wt)
-    tol = _KNOT_ROUNDING * float(steps.min()) if steps.size else 0.0
+    tol = _KNOT_ROUNDING * float(wt[1] - wt[0])  # knots are uniform (a plan's or a re-plan's grid)
     idx = np.searchsorted(wt, t_knots[:M] + tol, side="right") - 1
-    return np.array(wu[np.clip(idx, 0, wu.shape[0] - 1)])
+    np.minimum(idx, wu.shape[0] - 1, out=idx)
+    np.maximum(idx, 0, out=idx)
+    return wu[idx]
 
 
 class SwingReplanner:
@@ -166,7 +162,8 @@ class SwingReplanner:
         t = np.arange(i0, i_end + 1) * self.dt_s
         u_init = warm_start_torques(t, warm)
         result = solve_ilqr(self._dynamics, self._cost, x_hat, u_init, self._options)
-        return ReplanResult(t=_readonly(t), x=_readonly(result.x), u=_readonly(result.u),
-                            K=_readonly(result.K), iterations=result.iterations, converged=result.converged,
+        t.flags.writeable = False
+        return ReplanResult(t=t, x=result.x, u=result.u, K=result.K,  # the solver's, already read-only
+                            iterations=result.iterations, converged=result.converged,
                             reason=result.reason, cost=float(result.cost_history[-1]),
                             solve_time_s=time.perf_counter() - t_start)

@@ -208,34 +208,16 @@ def _load_module(text: str):
 class SymbolicSwingDynamics:
     """Continuous swing dynamics f(x, u), exact Jacobians and the compiled Euler kernels of one design.
 
-    ``kernels`` is the compiled module (shared by designs of the same structure), ``constants`` the design's
-    constant vector c; ``build_time_s`` the time to build the symbolic model and load (or compile) the
-    module, ``compile_time_s`` the part spent compiling/loading the kernels (first call of each).
+    ``kernels`` is the compiled module (shared by designs of the same structure; numba compiles, or loads
+    from its cache, each kernel at its first call), ``constants`` the design's constant vector c,
+    ``build_time_s`` the time to build the symbolic model and import the module.
     """
 
     def __init__(self, params: RobotParams):
         t0 = time.perf_counter()
-        self.source, constants = generate_source(params)
+        self.source, self.constants = generate_source(params)
         self.kernels = _load_module(self.source)
-        self.constants = constants
-        t1 = time.perf_counter()
-        self._warm_up()
-        self.compile_time_s = time.perf_counter() - t1
         self.build_time_s = time.perf_counter() - t0
-
-    def _warm_up(self) -> None:
-        """Compile (or load from the cache) every kernel for the argument types the library uses."""
-        x = np.zeros((2, 6))
-        x[:, :3] = 0.3
-        u = np.zeros((2, 2))
-        self.accelerations(x[0, :3], x[0, 3:], u[0])
-        self.jacobians(x, u)
-        for semi in (False, True):
-            self.kernels.step_batch(self.constants, 0.01, semi, x, u, np.empty((2, 6)))
-            self.kernels.linearize(self.constants, 0.01, semi, x[:1], u[:1], np.empty((1, 6, 6)),
-                                   np.empty((1, 6, 2)))
-            self.kernels.rollout(self.constants, 0.01, semi, x[0], x, u[:1], u[:1], np.zeros((1, 2, 6)), 1.0,
-                                 False, u[0], u[0], np.empty((2, 6)), np.empty((1, 2)))
 
     def accelerations(self, q, v, u) -> tuple[float, float, float]:
         """qdd = M^-1 (B u - h) for one state (Cholesky of the 3x3 SPD M)."""

@@ -217,8 +217,8 @@ def test_compiled_and_reference_paths_give_the_same_iterates():
         dyn = EulerSwingDynamics(PAPER_ROBOT, T / N, derivatives=derivatives)
         assert hasattr(dyn, "closed_loop_rollout") == (derivatives == "symbolic")
         info = []
-        res = solve_ilqr(dyn, cost, x0, np.zeros((N, 2)), IlqrOptions(tolerance=1e-6, batch_line_search=False),
-                         callback=info.append)
+        options = IlqrOptions(tolerance=1e-6, batch_line_search=False)
+        res = solve_ilqr(dyn, cost, x0, np.zeros((N, 2)), options, callback=info.append)
         runs[derivatives] = (res, info)
     (fast, fast_info), (ref, ref_info) = runs["symbolic"], runs["autodiff"]
     assert fast.converged and fast.iterations >= 5, fast.reason
