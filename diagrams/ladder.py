@@ -10,9 +10,8 @@ hand error at the end of closing, hand speed there, duration (release to catch) 
 the integral of |tau qdot| over both shoulders (``positive_work_j``: of max(tau qdot, 0)).
 Exits with status 1 if a swing was missed.
 
-The plant's step defaults to 0.25 ms, not the library's 1 ms: a right-hand hold is a ball constraint at the
-tip of the plant's kinematic chain, whose first-order SAP step dissipates energy in proportion to the step
-and made the right-hand swings miss the bar by up to 13 mm at 1 ms (``docs/ladder.md``).
+The plant's step is the library's default (1 ms): holds do not depend on it (the plant is rooted at the
+holding hand, ``docs/ladder.md``).
 """
 
 from __future__ import annotations
@@ -31,12 +30,17 @@ import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
 from brach_drake.control.wiring import CONTROLLERS, DEFAULT_CONTROLLER  # noqa: E402
-from brach_drake.gripper import GripperMode  # noqa: E402
 from brach_drake.params import PAPER_ROBOT, Ladder  # noqa: E402
-from brach_drake.supervisor import TraverseOptions, TraverseResult, plan_ladder, simulate_traverse  # noqa: E402
+from brach_drake.traverse import (  # noqa: E402
+    LADDER_STATE,
+    GripperMode,
+    TraverseOptions,
+    TraverseResult,
+    TraverseSimulator,
+    plan_ladder,
+)
+from brach_drake.traverse.plant import DEFAULT_TIME_STEP_S  # noqa: E402
 
-DEFAULT_TIME_STEP_S = 2.5e-4
-"""The demo's plant step (s); see the module docstring."""
 DEFAULT_SPACINGS_M = (0.3, 0.3, 0.4, 0.35, 0.3)
 """The demo ladder: six bars, four swings; each swing has its own (spacing, previous bar), so four plans."""
 
@@ -51,16 +55,17 @@ def _floats(text: str) -> tuple[float, ...]:
 def plot_traverse(result: TraverseResult, path: Path) -> None:
     t, x, u = result.t, result.x, result.u
     fig, ax = plt.subplots(4, 1, figsize=(10, 12), constrained_layout=True)
-    ax[0].plot(t, x[:, 2], label="q1 left wrist")
-    ax[0].plot(t, x[:, 3], label="left shoulder")
-    ax[0].plot(t, x[:, 4], label="right shoulder")
+    shoulders = LADDER_STATE.read(x, "shoulders")
+    ax[0].plot(t, LADDER_STATE.read(x, "q1_left"), label="q1 left wrist")
+    ax[0].plot(t, shoulders[:, 0], label="left shoulder")
+    ax[0].plot(t, shoulders[:, 1], label="right shoulder")
     ax[0].set_ylabel("angle (rad)")
     ax[0].legend(loc="upper left")
     ax[1].plot(t, u[:, 0], label="left shoulder")
     ax[1].plot(t, u[:, 1], label="right shoulder")
     ax[1].set_ylabel("torque (N m)")
     ax[1].legend(loc="upper left")
-    modes = result.gripper[:, [0, 6]]
+    modes = result.gripper_modes()
     ax[2].step(t, modes[:, 0], where="post", label="left gripper")
     ax[2].step(t, modes[:, 1] + 0.05, where="post", label="right gripper")
     ax[2].set_yticks([m.value for m in GripperMode], [m.name.lower() for m in GripperMode])
@@ -148,13 +153,13 @@ def main(argv: list[str] | None = None) -> dict:
         from pydrake.geometry import Meshcat
 
         meshcat = Meshcat()
-    result = simulate_traverse(PAPER_ROBOT, ladder, plans, options, meshcat=meshcat)
+    result = TraverseSimulator(PAPER_ROBOT, ladder, plans, options, meshcat=meshcat).run()
     if meshcat is not None:
         (out / "ladder.html").write_text(meshcat.StaticHtml())
     plot_traverse(result, out / "ladder.png")
     summary = result.to_dict()
     summary["distinct_plans"] = len({id(p) for p in plans})
-    summary["wall_per_sim_s"] = result.wall_per_sim_s
+    summary["time_step_s"] = options.time_step_s
     (out / "ladder.json").write_text(json.dumps(summary, indent=2))
     if args.json:
         print(json.dumps(summary))

@@ -8,17 +8,24 @@ import numpy as np
 import pytest
 
 from brach_drake.kinematics import swap_roles, swing_configurations
-from brach_drake.ladder import (
+from brach_drake.params import PAPER_ROBOT, Ladder
+from brach_drake.planning import plan_swing
+from brach_drake.traverse import (
+    LADDER_STATE,
+    Phase,
+    SequencerParams,
+    TraverseOptions,
     build_ladder_diagram,
     hand_positions,
     hand_velocities,
+    hold_torque,
     ladder_to_swing,
+    plan_ladder,
+    simulate_traverse,
+    swing_geometry,
     swing_to_ladder,
     swing_torque_to_actuation,
 )
-from brach_drake.params import PAPER_ROBOT, Ladder
-from brach_drake.planning import plan_swing
-from brach_drake.supervisor import Phase, TraverseOptions, plan_ladder, simulate_traverse, swing_geometry
 
 P = PAPER_ROBOT
 rng = np.random.default_rng(5)
@@ -32,7 +39,7 @@ def ladder_plant():
 def test_hand_kinematics_match_the_plant(ladder_plant):
     """Closed-form hand positions/velocities of a ladder state equal the plant's frames (either role)."""
     diagram, lp = ladder_plant
-    context = lp.plant.CreateDefaultContext()
+    context = lp.plant.CreateDefaultContext()  # the plant's own context: left-rooted labels
     for hand in (0, 1):
         for _ in range(5):
             x_sw = np.r_[rng.uniform(-3, 3, 3), rng.uniform(-2, 2, 3)]
@@ -76,7 +83,8 @@ def test_torque_map_preserves_power():
         x_sw = np.r_[rng.uniform(-3, 3, 3), rng.uniform(-2, 2, 3)]
         x = swing_to_ladder(P, x_sw, hand, [0.0, 0.0])
         u = rng.uniform(-1, 1, 2)
-        assert swing_torque_to_actuation(u, hand) @ x[8:10] == pytest.approx(u @ x_sw[4:6], abs=1e-12)
+        shoulder_rates = LADDER_STATE.read(x, "shoulder_velocities")
+        assert swing_torque_to_actuation(u, hand) @ shoulder_rates == pytest.approx(u @ x_sw[4:6], abs=1e-12)
     with pytest.raises(ValueError, match="hand"):
         swing_torque_to_actuation(np.zeros(2), 2)
 
@@ -108,9 +116,9 @@ def _assert_no_energy_created(result):
 
     The motors' work is sum u_k . (q_{k+1} - q_k): exact for the discrete plant (torque held over a step).
     """
-    dq = np.diff(result.x[:, 3:5], axis=0)
+    dq = np.diff(LADDER_STATE.read(result.x, "shoulders"), axis=0)
     work_steps = np.einsum("ij,ij->i", result.u[:-1], dq)
-    jaw = result.gripper[:, 5] + result.gripper[:, 11]
+    jaw = result.gripper_field("jaw_work_j").sum(axis=1)
     for s in result.swings:
         if not s.caught:
             continue
@@ -173,25 +181,23 @@ def test_plan_for_the_wrong_spacing_misses():
     assert r.swings[0].hand_error_m == pytest.approx(0.1, abs=0.02)
 
 
-def _held_chain(hand: int, q, time_step_s: float = 1e-3):
-    """A ladder plant hanging from bars 1 (``hand``) and 0 (the other hand) at rest in swing coordinates q."""
+def _held_chain(holds, x0, time_step_s: float = 1e-3, ladder=None):
+    """A ladder plant with the physical ``holds`` applied (rooted at the first holding hand), state x0."""
     from pydrake.all import Simulator
 
-    ladder = Ladder((0.3, 0.3))
-    diagram, lp = build_ladder_diagram(P, ladder, time_step_s)
+    diagram, lp = build_ladder_diagram(P, ladder or Ladder((0.3, 0.3)), time_step_s)
     simulator = Simulator(diagram)
     context = simulator.get_mutable_context()
-    pc = lp.plant.GetMyMutableContextFromRoot(context)
-    lp.set_holds(pc, (1, 0) if hand == 0 else (0, 1))
-    x0 = swing_to_ladder(P, np.r_[q, 0, 0, 0], hand, ladder.bar_positions[1])
-    lp.plant.SetPositionsAndVelocities(pc, x0)
-    return diagram, lp, simulator, context, pc
+    diagram.GetInputPort("jaw_forces").FixValue(context, np.zeros(4))
+    lp.set_root(context, 0 if holds[0] >= 0 else 1)
+    lp.set_ladder_state(context, x0)
+    lp.set_holds(context, holds)
+    return diagram, lp, simulator, context
 
 
 def test_hold_torque_keeps_the_closed_chain_still():
     """hold_torque (from G and the trailing hand's J) is a static balance of the ladder plant, either role."""
     from brach_drake.model import SwingModel
-    from brach_drake.supervisor import hold_torque
 
     model = SwingModel(P)
     q0, _ = swing_configurations(P, 0.3)
@@ -208,10 +214,12 @@ def test_hold_torque_keeps_the_closed_chain_still():
     for hand in (0, 1):
         drift = {}
         for label, u in (("balanced", swing_torque_to_actuation(tau, hand)), ("zero", np.zeros(2))):
-            diagram, lp, simulator, context, pc = _held_chain(hand, q0)
-            diagram.get_input_port(0).FixValue(context, u)
+            ladder = Ladder((0.3, 0.3))
+            x0 = swing_to_ladder(P, np.r_[q0, 0, 0, 0], hand, ladder.bar_positions[1])
+            diagram, lp, simulator, context = _held_chain((1, 0) if hand == 0 else (0, 1), x0)
+            diagram.GetInputPort("u").FixValue(context, u)
             simulator.AdvanceTo(0.3)
-            x_sw, _ = ladder_to_swing(P, lp.plant.GetPositionsAndVelocities(pc), hand, branch=q0)
+            x_sw, _ = ladder_to_swing(P, lp.ladder_state(context), hand, branch=q0)
             drift[label] = float(np.abs(x_sw[:3] - q0).max())
         assert drift["balanced"] < 1e-5 and drift["zero"] > 0.1, (hand, drift)
 
@@ -221,13 +229,11 @@ def test_traverse_releases_at_the_plans_q0():
 
     Without it the P-only position loop leaves the body ~10 mrad off (its spring balances gravity).
     """
-    from brach_drake.supervisor import SupervisorParams
-
     ladder = Ladder((0.3, 0.3))
     plans = _plans(ladder)
     offsets = {}
     for comp in (True, False):
-        opts = TraverseOptions(supervisor=SupervisorParams(hold_gravity_compensation=comp))
+        opts = TraverseOptions(sequencer=SequencerParams(hold_gravity_compensation=comp))
         r = simulate_traverse(P, ladder, plans, opts)
         assert r.all_caught
         i = int(np.searchsorted(r.t, r.swings[0].t_release_s - 1e-9))
@@ -237,28 +243,3 @@ def test_traverse_releases_at_the_plans_q0():
     assert offsets[True] < 1e-3 and offsets[False] > 5e-3, offsets
 
 
-def test_right_hand_hold_dissipates_at_first_order_in_the_time_step():
-    """Why right-hand swings miss by more: the plant's base is the left hand, so a left hold is a linear
-    constraint on the base coordinates (energy kept), while a right hold is a ball constraint at the tip of
-    the chain, linearized once per SAP step: a passive swing loses energy in proportion to dt."""
-    from pydrake.all import Simulator
-
-    q0, _ = swing_configurations(P, 0.4, 0.0, (-0.3, 0.0))
-    loss = {}
-    for hand in (0, 1):
-        for dt in (1e-3, 5e-4):
-            ladder = Ladder((0.3, 0.4))
-            diagram, lp = build_ladder_diagram(P, ladder, dt)
-            simulator = Simulator(diagram)
-            context = simulator.get_mutable_context()
-            pc = lp.plant.GetMyMutableContextFromRoot(context)
-            lp.set_holds(pc, (1, -1) if hand == 0 else (-1, 1))
-            lp.plant.SetPositionsAndVelocities(
-                pc, swing_to_ladder(P, np.r_[q0, 0, 0, 0], hand, ladder.bar_positions[1])
-            )
-            diagram.get_input_port(0).FixValue(context, np.zeros(2))
-            e0 = lp.plant.CalcPotentialEnergy(pc)
-            simulator.AdvanceTo(0.65)
-            loss[hand, dt] = e0 - lp.plant.CalcKineticEnergy(pc) - lp.plant.CalcPotentialEnergy(pc)
-    assert abs(loss[0, 1e-3]) < 0.02 and abs(loss[0, 5e-4]) < 0.01
-    assert loss[1, 1e-3] > 0.05 and loss[1, 1e-3] / loss[1, 5e-4] == pytest.approx(2.0, rel=0.2), loss

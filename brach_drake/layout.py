@@ -1,0 +1,90 @@
+"""Named layouts of structured vectors (a system's state or output): the one place where offsets live.
+
+A :class:`Layout` lists named fields and their sizes; it gives each field's slice, reads a field from a
+vector or from rows of logged vectors, writes fields, and views a vector with attribute access::
+
+    STATE = Layout("PidState", i_pos=2, i_vel=2, e_v_prev=2, started=1)
+    STATE.size                  # 7
+    STATE.read(x, "i_pos")      # x[0:2]
+    STATE.read(log, "started")  # log[:, 6] for a (n, 7) array of logged vectors
+    STATE.view(x).i_pos         # the same as STATE.read(x, "i_pos")
+
+Fields of size 1 read as scalars (columns of logs). Other modules use these names, never numbers.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+__all__ = ["Layout"]
+
+
+class Layout:
+    """Named fields of a flat vector, in order (see the module docstring)."""
+
+    def __init__(self, name: str, **sizes: int):
+        self.name = name
+        self._slices: dict[str, slice] = {}
+        offset = 0
+        for field, n in sizes.items():
+            if not (isinstance(n, int) and n >= 1):
+                raise ValueError(f"Layout {name}: field {field!r} has size {n!r}; need an int >= 1")
+            self._slices[field] = slice(offset, offset + n)
+            offset += n
+        self.size = offset
+
+    @property
+    def fields(self) -> tuple[str, ...]:
+        return tuple(self._slices)
+
+    def slice(self, field: str) -> slice:
+        try:
+            return self._slices[field]
+        except KeyError:
+            raise KeyError(f"{self.name} has no field {field!r}; fields: {', '.join(self._slices)}") from None
+
+    def index(self, field: str) -> int:
+        """The index of a size-1 field."""
+        s = self.slice(field)
+        if s.stop - s.start != 1:
+            raise KeyError(f"{self.name}.{field} has size {s.stop - s.start}; use slice()")
+        return s.start
+
+    def read(self, values, field: str):
+        """Field ``field`` of a vector (size-1 fields: a float), or of each row of a 2-D array of vectors."""
+        values = np.asarray(values)
+        s = self.slice(field)
+        if values.shape[-1] != self.size:
+            raise ValueError(f"{self.name}: expected vectors of size {self.size}, got shape {values.shape}")
+        part = values[..., s]
+        if s.stop - s.start == 1:
+            return float(part[0]) if values.ndim == 1 else part[..., 0]
+        return part
+
+    def write(self, values: np.ndarray, **fields) -> np.ndarray:
+        """Set fields of the vector ``values`` in place; returns it."""
+        for field, v in fields.items():
+            values[self.slice(field)] = v
+        return values
+
+    def zeros(self, **fields) -> np.ndarray:
+        """A vector of this layout, zero except the given fields."""
+        return self.write(np.zeros(self.size), **fields)
+
+    def view(self, values) -> _View:
+        """Attribute access to the fields of one vector (read-only)."""
+        return _View(self, np.asarray(values, float))
+
+    def __repr__(self) -> str:
+        parts = ", ".join(f"{f}={s.stop - s.start}" for f, s in self._slices.items())
+        return f"Layout({self.name!r}, {parts})"
+
+
+class _View:
+    __slots__ = ("_layout", "_values")
+
+    def __init__(self, layout: Layout, values: np.ndarray):
+        self._layout, self._values = layout, values
+
+    def __getattr__(self, field: str):
+        return self._layout.read(self._values, field)

@@ -1,0 +1,207 @@
+"""The traverse diagram: ladder plant, grippers, sequencer, swing and hold controllers, torque map, logs.
+
+Signal flow (physical quantities between the plant's interface and the rest; swing coordinates of the
+current role between the sequencer and the controllers)::
+
+    ladder plant --ladder_state--> grippers, sequencer --swing_state, swing_clock--> swing controller --+
+         ^                             |  \\--hold references--> hold PID ------------------------------+
+         |                             +--gripper_command--> grippers --jaw_forces--> ladder plant      |
+         +---- shoulder torques <-- torque map (swing_active selects, holding_hand maps) <-------------+
+
+Built by :func:`build_traverse_diagram`; simulated by
+:class:`~brach_drake.traverse.simulator.TraverseSimulator`.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+import numpy as np
+from pydrake.all import BasicVector, ConstantVectorSource, DiagramBuilder, LeafSystem, LogVectorOutput
+
+from ..control.pid import CascadedPid, CascadedPidParams
+from ..control.wiring import (
+    CONTROLLERS,
+    DEFAULT_CONTROLLER,
+    SwingController,
+    SwingControllerOptions,
+    add_swing_controller,
+)
+from ..model import SwingModel
+from ..params import Ladder, RobotParams
+from .animation import add_traverse_visualizer
+from .gripper import GripperParams, Grippers
+from .plans import initial_ladder_state
+from .plant import DEFAULT_TIME_STEP_S, LEFT, RIGHT, LadderPlant, add_ladder_plant, swing_torque_to_actuation
+from .sequencer import Sequencer, SequencerParams
+
+__all__ = ["SwingTorqueMap", "TraverseOptions", "TraverseParts", "build_traverse_diagram", "INITIAL_HOLDS"]
+
+INITIAL_HOLDS = (1, 0)
+"""The bars held at the start (left hand, right hand): swing 0's holding and trailing bars."""
+
+
+class SwingTorqueMap(LeafSystem):
+    """Physical shoulder torques from the active controller's swing-coordinate [tau2, tau3].
+
+    Inputs ``u_swing`` (2: the swing controller's), ``u_hold`` (2: the hold controller's),
+    ``swing_active`` (1: > 0.5 selects ``u_swing``), ``holding_hand`` (1); output ``u`` (2: left, right
+    shoulder, :func:`~brach_drake.traverse.plant.swing_torque_to_actuation`). Direct feedthrough.
+    """
+
+    def __init__(self):
+        super().__init__()
+        self._u_swing = self.DeclareVectorInputPort("u_swing", 2)
+        self._u_hold = self.DeclareVectorInputPort("u_hold", 2)
+        self._active = self.DeclareVectorInputPort("swing_active", 1)
+        self._h = self.DeclareVectorInputPort("holding_hand", 1)
+        self.DeclareVectorOutputPort("u", BasicVector(2), self._calc)
+
+    def _calc(self, context, output) -> None:
+        source = self._u_swing if self._active.Eval(context)[0] > 0.5 else self._u_hold
+        hand = LEFT if self._h.Eval(context)[0] < 0.5 else RIGHT
+        output.SetFromVector(swing_torque_to_actuation(source.Eval(context), hand))
+
+
+def _positive(owner: str, name: str, v) -> None:
+    if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v) or v <= 0:
+        raise ValueError(f"{owner}.{name} = {v!r}: must be a finite number > 0 (s)")
+
+
+@dataclass(frozen=True)
+class TraverseOptions:
+    """Controller and simulation settings of a traverse.
+
+    Attributes:
+        controller: the swing controller's name (:data:`~brach_drake.control.wiring.CONTROLLERS`).
+        controller_options: its parameters (default: the firmware's PID with the plan's u* fed forward).
+        hold_pid: the cascaded PID that moves and holds the shoulders while both hands hold (and after a
+            miss), with :func:`~brach_drake.traverse.sequencer.hold_torque` fed forward.
+        zero_torque: apply no torque at all (the passive robot; for the miss test).
+        time_step_s: the discrete plant's step (s).
+        sequencer, gripper: sequencing and gripper parameters.
+        log_period_s: sampling of the logs (s).
+    """
+
+    controller: str = DEFAULT_CONTROLLER
+    controller_options: SwingControllerOptions = field(
+        default_factory=lambda: SwingControllerOptions(pid=CascadedPidParams(feedforward=True))
+    )
+    hold_pid: CascadedPidParams = field(default_factory=lambda: CascadedPidParams(feedforward=True))
+    zero_torque: bool = False
+    time_step_s: float = DEFAULT_TIME_STEP_S
+    sequencer: SequencerParams = field(default_factory=SequencerParams)
+    gripper: GripperParams = field(default_factory=GripperParams)
+    log_period_s: float = 1e-3
+
+    def __post_init__(self) -> None:
+        owner = "TraverseOptions"
+        if self.controller not in CONTROLLERS:
+            raise ValueError(
+                f"{owner}.controller = {self.controller!r}: unknown controller; choose one of "
+                f"{', '.join(CONTROLLERS)}"
+            )
+        if not isinstance(self.controller_options, SwingControllerOptions):
+            raise ValueError(
+                f"{owner}.controller_options = {self.controller_options!r}: must be a SwingControllerOptions"
+            )
+        if not isinstance(self.hold_pid, CascadedPidParams) or not self.hold_pid.feedforward:
+            raise ValueError(
+                f"{owner}.hold_pid = {self.hold_pid!r}: must be a CascadedPidParams with feedforward=True "
+                "(the hold torque is fed forward)"
+            )
+        if not isinstance(self.zero_torque, bool):
+            raise ValueError(f"{owner}.zero_torque = {self.zero_torque!r}: must be True or False")
+        _positive(owner, "time_step_s", self.time_step_s)
+        _positive(owner, "log_period_s", self.log_period_s)
+        if not isinstance(self.sequencer, SequencerParams):
+            raise ValueError(f"{owner}.sequencer = {self.sequencer!r}: must be a SequencerParams")
+        if not isinstance(self.gripper, GripperParams):
+            raise ValueError(f"{owner}.gripper = {self.gripper!r}: must be a GripperParams")
+
+
+@dataclass
+class TraverseParts:
+    """Named subsystems of the traverse diagram (``controller`` and ``hold_pid`` None with zero torque).
+
+    ``logs``: name -> VectorLogSink of ``ladder_state``, ``torque`` (physical shoulder torques),
+    ``gripper_state``, ``sequencer_state``, ``x_desired`` and ``swing_state``.
+    """
+
+    ladder_plant: LadderPlant
+    grippers: Grippers
+    sequencer: Sequencer
+    controller: SwingController | None
+    hold_pid: CascadedPid | None
+    torque_map: SwingTorqueMap
+    logs: dict
+
+
+def build_traverse_diagram(
+    params: RobotParams,
+    ladder: Ladder,
+    plans,
+    options: TraverseOptions | None = None,
+    meshcat=None,
+):
+    """The ladder plant, grippers, sequencer and controllers of a traverse (module docstring).
+
+    The plant's default state is the robot at rest in swing 0's q0 on bars 1 (left hand) and 0 (right);
+    the grippers' initial holds are :data:`INITIAL_HOLDS`. With ``meshcat`` the robot is drawn there
+    (:func:`~brach_drake.traverse.animation.add_traverse_visualizer`). Returns (diagram, TraverseParts).
+    """
+    opts = options or TraverseOptions()
+    if not isinstance(opts, TraverseOptions):
+        raise ValueError(f"build_traverse_diagram: options = {opts!r}: must be a TraverseOptions")
+    builder = DiagramBuilder()
+    lp = add_ladder_plant(builder, params, ladder, opts.time_step_s)
+    sequencer = builder.AddNamedSystem("sequencer", Sequencer(params, ladder, plans, opts.sequencer))
+    x0 = initial_ladder_state(params, ladder, sequencer.plans[0])
+    lp.plant.SetDefaultPositions(x0[:5])
+    grippers = builder.AddNamedSystem("grippers", Grippers(lp, opts.gripper, INITIAL_HOLDS))
+    tmap = builder.AddNamedSystem("torque_map", SwingTorqueMap())
+    builder.Connect(lp.ladder_state_port, grippers.GetInputPort("ladder_state"))
+    builder.Connect(grippers.GetOutputPort("jaw_forces"), lp.jaw_forces_port)
+    builder.Connect(lp.ladder_state_port, sequencer.GetInputPort("ladder_state"))
+    builder.Connect(grippers.GetOutputPort("gripper_state"), sequencer.GetInputPort("gripper_state"))
+    builder.Connect(sequencer.GetOutputPort("gripper_command"), grippers.GetInputPort("command"))
+    builder.Connect(sequencer.GetOutputPort("holding_hand"), tmap.GetInputPort("holding_hand"))
+    builder.Connect(sequencer.GetOutputPort("swing_active"), tmap.GetInputPort("swing_active"))
+    controller = hold = None
+    if opts.zero_torque:
+        zero = builder.AddNamedSystem("zero_torque", ConstantVectorSource(np.zeros(2)))
+        for port in ("u_swing", "u_hold"):
+            builder.Connect(zero.get_output_port(), tmap.GetInputPort(port))
+    else:
+        controller = add_swing_controller(
+            builder,
+            opts.controller,
+            sequencer.plans,
+            sequencer.GetOutputPort("swing_state"),
+            sequencer.GetOutputPort("swing_clock"),
+            SwingModel(params),
+            opts.controller_options,
+            name_prefix="swing_",
+        )
+        builder.Connect(controller.u, tmap.GetInputPort("u_swing"))
+        hold = builder.AddNamedSystem("hold_pid", CascadedPid(opts.hold_pid))
+        builder.Connect(sequencer.GetOutputPort("swing_state"), hold.GetInputPort("state"))
+        for port in ("q_desired", "v_desired"):
+            builder.Connect(sequencer.GetOutputPort(port), hold.GetInputPort(port))
+        builder.Connect(sequencer.GetOutputPort("u_feedforward"), hold.GetInputPort("u_feedforward"))
+        builder.Connect(hold.GetOutputPort("torque"), tmap.GetInputPort("u_hold"))
+    builder.Connect(tmap.GetOutputPort("u"), lp.torque_port)
+    dt = opts.log_period_s
+    logs = {
+        "ladder_state": LogVectorOutput(lp.ladder_state_port, builder, dt),
+        "torque": LogVectorOutput(tmap.GetOutputPort("u"), builder, dt),
+        "gripper_state": LogVectorOutput(grippers.GetOutputPort("gripper_state"), builder, dt),
+        "sequencer_state": LogVectorOutput(sequencer.GetOutputPort("sequencer_state"), builder, dt),
+        "x_desired": LogVectorOutput(sequencer.GetOutputPort("x_desired"), builder, dt),
+        "swing_state": LogVectorOutput(sequencer.GetOutputPort("swing_state"), builder, dt),
+    }
+    if meshcat is not None:
+        add_traverse_visualizer(builder, lp, meshcat)
+    diagram = builder.Build()
+    return diagram, TraverseParts(lp, grippers, sequencer, controller, hold, tmap, logs)

@@ -1,0 +1,502 @@
+"""The ladder model: the free planar robot and a row of bars welded to the world, in one diagram.
+
+The robot is the SDF of :func:`brach_drake.sdf.robot_sdf`; root joints added in code (:data:`ROOT_JOINTS`: a
+prismatic joint along world X, one along world Z, and a revolute joint about world -Y, the axis of every
+joint of the robot, see ``docs/model.md``) hold its left gripper centre (frame ``hand_left``). The ladder
+plant's positions are therefore ``[x_L, z_L, q1_L, q_shoulder_left, q_shoulder_right]`` (m, m, rad, rad, rad)
+with the velocities in the same order (:data:`LADDER_STATE`). With the left hand holding, ``[q1_L, q_sl,
+q_sr]`` are the swing coordinates [q1, q2, q3] of :mod:`brach_drake.model`; with the right hand holding they
+follow from :func:`brach_drake.kinematics.swap_roles`.
+
+**Holds.** The root hand's hold *locks* the two prismatic root joints (``Joint.Lock``): the gripper centre
+stays exactly where it is (on the bar's axis) and the wrist stays free. It is exact at any step: the locked
+velocities are removed from the discrete problem. The other hand's (the tip's) hold is a SAP ball
+constraint, one per bar, that puts the gripper centre on the bar's axis and leaves the wrist free; it is
+linearized once per step, so it dissipates energy in proportion to the step, and it is the way a catch
+engages (an inelastic impact solved by SAP). The tip holds only while both hands hold.
+
+**Re-rooting.** So that a single hold is always the exact one, the plant is rooted at the holding hand:
+the robot is symmetric, and the plant's "left" arm stands for the physical right arm while the right hand
+holds (the *root*, state of :class:`LadderInterface`). :func:`reroot_state` maps a plant state between the
+two labellings (an exact involution). Everything outside the plant sees the *physical* ladder state
+``ladder_state`` (left-hand-based coordinates above) and commands physical shoulder torques and jaw forces.
+Drake makes every constraint active in a new context; the traverse simulator sets holds and root from the
+grippers (:mod:`brach_drake.traverse.simulator`, ``docs/ladder.md``).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+from pydrake.all import (
+    AbstractValue,
+    BasicVector,
+    DiagramBuilder,
+    DiscreteContactApproximation,
+    ExternallyAppliedSpatialForce,
+    LeafSystem,
+    MultibodyPlant,
+    Parser,
+    PrismaticJoint,
+    RevoluteJoint,
+    RigidTransform,
+    SceneGraph,
+    SpatialForce,
+    SpatialInertia,
+)
+from pydrake.multibody.plant import AddMultibodyPlantSceneGraph
+
+from ..kinematics import hand_position, swap_roles, wrap_to_branch
+from ..layout import Layout
+from ..params import GRAVITY_MPS2, Ladder, RobotParams
+from ..sdf import ROBOT_MODEL_NAME, bar_sdf, robot_sdf
+
+HANDS = ("left", "right")
+"""Hand indices used throughout: 0 = left, 1 = right."""
+
+LEFT, RIGHT = 0, 1
+ROOT_JOINTS = ("root_x", "root_z", "wrist_left")
+"""The root's joints (at the left gripper centre of the plant's labelling): world x, world z, wrist q1."""
+ROOT_HOLD_TOLERANCE_M = 1e-4
+"""A root hold locks the root where it is: it must be this close to the bar's axis (m)."""
+NUM_POSITIONS = 5
+NUM_STATES = 10
+DEFAULT_TIME_STEP_S = 1e-3
+"""The ladder plant's default step (s)."""
+DEFAULT_BAR_LENGTH_M = 0.4
+"""Length of the bars' visual cylinders (m); they have no collision geometry."""
+
+LADDER_STATE = Layout(
+    "LadderState",
+    hand_left=2,  # world (x, z) of the left gripper centre (m)
+    q1_left=1,  # the left wrist angle (rad)
+    shoulders=2,  # [left, right] shoulder angles (rad)
+    hand_left_velocity=2,  # (m/s)
+    v1_left=1,
+    shoulder_velocities=2,  # (rad/s)
+)
+"""Layout of the (physical) ladder state ``[x_L, z_L, q1_L, q_sl, q_sr, (velocities)]``."""
+JAW_FORCES = Layout("JawForces", left=2, right=2)
+"""Layout of the jaw forces input: world (x, z) force (N) at each gripper centre."""
+
+
+@dataclass
+class LadderPlant:
+    """Handles to the ladder model inside a diagram under construction (or built).
+
+    Attributes:
+        plant, scene_graph: the discrete MultibodyPlant (SAP) and its SceneGraph.
+        interface: the :class:`LadderInterface` between the plant's labels and the physical robot.
+        params, ladder: the robot and the bars.
+        bar_positions: (num_bars, 2) world (x, z) of each bar axis (m).
+        hold_constraints: hold_constraints[bar] is the ball constraint id putting the plant's tip
+            ("right") arm on that bar.
+        arm_bodies: the plant's two arm bodies ("left", "right").
+    """
+
+    plant: MultibodyPlant
+    scene_graph: SceneGraph
+    interface: LadderInterface
+    params: RobotParams
+    ladder: Ladder
+    bar_positions: np.ndarray
+    hold_constraints: list
+    arm_bodies: tuple
+
+    @property
+    def num_bars(self) -> int:
+        return len(self.bar_positions)
+
+    @property
+    def ladder_state_port(self):
+        """The physical ladder state output (:data:`LADDER_STATE`)."""
+        return self.interface.GetOutputPort("ladder_state")
+
+    @property
+    def torque_port(self):
+        """The physical shoulder torques input [left, right] (N m)."""
+        return self.interface.GetInputPort("u")
+
+    @property
+    def jaw_forces_port(self):
+        """The jaw forces input (:data:`JAW_FORCES`)."""
+        return self.interface.GetInputPort("jaw_forces")
+
+    def root(self, root_context) -> int:
+        """The physical hand at the plant's root (LEFT or RIGHT) in the diagram context ``root_context``."""
+        return self.interface.root(self.interface.GetMyContextFromRoot(root_context))
+
+    def ladder_state(self, root_context) -> np.ndarray:
+        """The physical ladder state in ``root_context``."""
+        return self.ladder_state_port.Eval(self.interface.GetMyContextFromRoot(root_context))
+
+    def set_ladder_state(self, root_context, x_ladder) -> None:
+        """Set the plant's state to the physical ladder state ``x_ladder`` (for the current root)."""
+        x = np.asarray(x_ladder, float)
+        if x.shape != (NUM_STATES,):
+            raise ValueError(f"ladder state must have shape ({NUM_STATES},), got {x.shape}")
+        pc = self.plant.GetMyMutableContextFromRoot(root_context)
+        self.plant.SetPositionsAndVelocities(
+            pc, x if self.root(root_context) == LEFT else reroot_state(self.params, x)
+        )
+
+    def gap_to_bar(self, root_context, hand: int, bar: int) -> float:
+        """Distance (m) of the physical ``hand``'s gripper centre from ``bar``'s axis."""
+        p = hand_positions(self.params, self.ladder_state(root_context))[_check_hand(hand)]
+        return float(np.hypot(*(p - self.bar_positions[bar])))
+
+    def _root_locked(self, plant_context) -> bool:
+        return all(self.plant.GetJointByName(n).is_locked(plant_context) for n in ROOT_JOINTS[:2])
+
+    def holds(self, root_context) -> tuple[int, int] | None:
+        """(bar held by the left hand, by the right hand), -1 = none, as applied in the plant's context:
+        the root hand holds the bar it is locked at, the tip the bar of its active constraint. None if the
+        tip has more than one active constraint (a new context: Drake activates all)."""
+        pc = self.plant.GetMyContextFromRoot(root_context)
+        tip = [
+            b for b, cid in enumerate(self.hold_constraints) if self.plant.GetConstraintActiveStatus(pc, cid)
+        ]
+        if len(tip) > 1:
+            return None
+        root_bar = -1
+        if self._root_locked(pc):
+            root_bar, _ = nearest_bar(self.bar_positions, self.plant.GetPositions(pc)[:2])
+        pair = (root_bar, tip[0] if tip else -1)
+        return pair if self.root(root_context) == LEFT else (pair[1], pair[0])
+
+    def set_holds(self, root_context, holds) -> None:
+        """Apply the physical holds ``holds`` = (bar of the left hand, of the right), -1 none: lock the root
+        at its bar (it must be there), put the tip's constraint on its bar."""
+        root = self.root(root_context)
+        root_bar, tip_bar = (int(holds[root]), int(holds[1 - root]))
+        pc = self.plant.GetMyMutableContextFromRoot(root_context)
+        for bar, cid in enumerate(self.hold_constraints):
+            self.plant.SetConstraintActiveStatus(pc, cid, bar == tip_bar)
+        if root_bar >= 0:
+            p = self.plant.GetPositions(pc)[:2]
+            gap = float(np.hypot(*(p - self.bar_positions[root_bar])))
+            if gap > ROOT_HOLD_TOLERANCE_M:
+                raise ValueError(
+                    f"the {HANDS[root]} hand is {gap:.3g} m from bar {root_bar}: a root hold must start on "
+                    f"the bar's axis (within {ROOT_HOLD_TOLERANCE_M:g} m)"
+                )
+        for name in ROOT_JOINTS[:2]:
+            joint = self.plant.GetJointByName(name)
+            if root_bar >= 0 and not joint.is_locked(pc):
+                joint.Lock(pc)
+            elif root_bar < 0 and joint.is_locked(pc):
+                joint.Unlock(pc)
+
+    def set_root(self, root_context, hand: int) -> None:
+        """Re-root the plant at the physical ``hand``: relabel its state and holds (nothing moves)."""
+        hand = _check_hand(hand)
+        if hand == self.root(root_context):
+            return
+        x, holds = self.ladder_state(root_context).copy(), self.holds(root_context)
+        self.interface.set_root(self.interface.GetMyMutableContextFromRoot(root_context), hand)
+        self.set_ladder_state(root_context, x)
+        if holds is not None:
+            self.set_holds(root_context, holds)
+
+
+class LadderInterface(LeafSystem):
+    """The physical robot's view of the ladder plant, which is rooted at the holding hand (module docstring).
+
+    State: the root hand (LEFT or RIGHT; a discrete state with no update, written by the traverse
+    simulator through :meth:`LadderPlant.set_root`).
+    Inputs: ``plant_state`` (10), ``u`` (2: physical shoulder torques [left, right], N m), ``jaw_forces``
+    (4, :data:`JAW_FORCES`). Outputs: ``ladder_state`` (10, :data:`LADDER_STATE`, physical), ``actuation``
+    (2: for the plant's actuation input), ``spatial_forces`` (the jaw forces on the plant's arm bodies).
+    """
+
+    def __init__(self, params: RobotParams, arm_body_indices):
+        super().__init__()
+        self.params = params
+        self._arms = list(arm_body_indices)
+        self._root = self.DeclareDiscreteState(1)
+        self._x = self.DeclareVectorInputPort("plant_state", NUM_STATES)
+        self._u = self.DeclareVectorInputPort("u", 2)
+        self._f = self.DeclareVectorInputPort("jaw_forces", JAW_FORCES.size)
+        root = {self.xd_ticket()}
+        self.DeclareVectorOutputPort(
+            "ladder_state",
+            BasicVector(NUM_STATES),
+            self._calc_state,
+            prerequisites_of_calc=root | {self._x.ticket()},
+        )
+        self.DeclareVectorOutputPort(
+            "actuation", BasicVector(2), self._calc_actuation, prerequisites_of_calc=root | {self._u.ticket()}
+        )
+        self.DeclareAbstractOutputPort(
+            "spatial_forces",
+            lambda: AbstractValue.Make([ExternallyAppliedSpatialForce()]),
+            self._calc_forces,
+            prerequisites_of_calc=root | {self._f.ticket()},
+        )
+
+    def root(self, context) -> int:
+        return int(context.get_discrete_state(self._root).GetAtIndex(0))
+
+    def set_root(self, context, hand: int) -> None:
+        context.get_mutable_discrete_state(self._root).SetAtIndex(0, float(_check_hand(hand)))
+
+    def _calc_state(self, context, output) -> None:
+        x = self._x.Eval(context)
+        output.SetFromVector(x if self.root(context) == LEFT else reroot_state(self.params, x))
+
+    def _calc_actuation(self, context, output) -> None:
+        u = self._u.Eval(context)
+        # root RIGHT: the plant's actuation is the right-holding swing model's [tau2, tau3] = [-u_R, -u_L]
+        output.SetFromVector(u if self.root(context) == LEFT else np.array([-u[1], -u[0]]))
+
+    def _calc_forces(self, context, output) -> None:
+        f = self._f.Eval(context)
+        if not f.any():
+            output.set_value([])
+            return
+        root = self.root(context)
+        forces = []
+        for hand, field in enumerate(JAW_FORCES.fields):
+            fh = JAW_FORCES.read(f, field)
+            if not fh.any():
+                continue
+            F = ExternallyAppliedSpatialForce()
+            F.body_index = self._arms[hand if root == LEFT else 1 - hand]
+            F.p_BoBq_B = np.array([0.0, 0.0, self.params.arm_length_m])  # the gripper centre (sdf.py)
+            F.F_Bq_W = SpatialForce(np.zeros(3), np.array([fh[0], 0.0, fh[1]]))
+            forces.append(F)
+        output.set_value(forces)
+
+
+def add_robot_and_bars(
+    plant: MultibodyPlant, params: RobotParams, ladder: Ladder, bar_length_m: float = DEFAULT_BAR_LENGTH_M
+) -> list:
+    """Add the robot, its root joints (at the left hand) and the welded bars to an unfinalized ``plant``.
+
+    The root is world --prismatic X--> slider --prismatic Z--> slider --revolute -Y (the wrist q1)-->
+    left gripper centre, with massless sliders, so that a hold at the root locks the two prismatic joints
+    and leaves the wrist free. Returns the bar bodies. Used by the ladder plant and the animation.
+    """
+    parser = Parser(plant)
+    (robot,) = parser.AddModelsFromString(robot_sdf(params), "sdf")
+    slider_x = plant.AddRigidBody("root_slider_x", robot, SpatialInertia.Zero())
+    slider_z = plant.AddRigidBody("root_slider_z", robot, SpatialInertia.Zero())
+    plant.AddJoint(
+        PrismaticJoint(ROOT_JOINTS[0], plant.world_frame(), slider_x.body_frame(), [1.0, 0.0, 0.0])
+    )
+    plant.AddJoint(
+        PrismaticJoint(ROOT_JOINTS[1], slider_x.body_frame(), slider_z.body_frame(), [0.0, 0.0, 1.0])
+    )
+    plant.AddJoint(
+        RevoluteJoint(
+            ROOT_JOINTS[2], slider_z.body_frame(), plant.GetFrameByName("hand_left"), [0.0, -1.0, 0.0]
+        )
+    )
+    parser.SetAutoRenaming(True)
+    bar_bodies = []
+    for i, (x, z) in enumerate(ladder.bar_positions):
+        (bar,) = parser.AddModelsFromString(
+            bar_sdf(params.bar_radius_m, bar_length_m, name=f"bar_{i}"), "sdf"
+        )
+        body = plant.GetBodyByName("bar", bar)
+        plant.WeldFrames(plant.world_frame(), body.body_frame(), RigidTransform([x, 0.0, z]))
+        bar_bodies.append(body)
+    plant.mutable_gravity_field().set_gravity_vector([0.0, 0.0, -GRAVITY_MPS2])
+    return bar_bodies
+
+
+def add_ladder_plant(
+    builder: DiagramBuilder,
+    params: RobotParams,
+    ladder: Ladder,
+    time_step_s: float = DEFAULT_TIME_STEP_S,
+    bar_length_m: float = DEFAULT_BAR_LENGTH_M,
+) -> LadderPlant:
+    """Add the free planar robot, the bars, the hold constraints and the :class:`LadderInterface` to
+    ``builder``; finalize the plant.
+
+    All constraints are active in a new context (Drake's default): set holds with ``LadderPlant.set_holds``
+    (the traverse simulator does).
+    """
+    if not (np.isfinite(time_step_s) and time_step_s > 0):
+        raise ValueError(
+            f"time_step_s = {time_step_s!r}: the ladder plant is discrete (SAP); need a step > 0 s"
+        )
+    plant, scene_graph = AddMultibodyPlantSceneGraph(builder, time_step=time_step_s)
+    plant.set_discrete_contact_approximation(DiscreteContactApproximation.kSap)
+    bar_bodies = add_robot_and_bars(plant, params, ladder, bar_length_m)
+    positions = ladder.bar_positions
+    arms = tuple(plant.GetBodyByName(f"arm_{side}") for side in HANDS)
+    p_hand = np.array([0.0, 0.0, params.arm_length_m])  # gripper centre in the arm frame (sdf.py)
+    # the tip's holds; the root's hold locks the root's prismatic joints
+    holds = [plant.AddBallConstraint(arms[RIGHT], p_hand, bar, np.zeros(3)) for bar in bar_bodies]
+    plant.Finalize()
+    _check_ladder_coordinates(plant)
+    interface = builder.AddNamedSystem("ladder_interface", LadderInterface(params, [a.index() for a in arms]))
+    builder.Connect(plant.get_state_output_port(), interface.GetInputPort("plant_state"))
+    builder.Connect(interface.GetOutputPort("actuation"), plant.get_actuation_input_port())
+    builder.Connect(interface.GetOutputPort("spatial_forces"), plant.get_applied_spatial_force_input_port())
+    return LadderPlant(plant, scene_graph, interface, params, ladder, positions, holds, arms)
+
+
+def _check_ladder_coordinates(plant: MultibodyPlant) -> None:
+    names = (*ROOT_JOINTS, "shoulder_left", "shoulder_right")
+    order = [plant.GetJointByName(n).position_start() for n in names]
+    vorder = [plant.GetJointByName(n).velocity_start() for n in names]
+    act = plant.MakeActuationMatrix()
+    expected_act = np.zeros((5, 2))
+    expected_act[3, 0] = expected_act[4, 1] = 1.0
+    if order != list(range(5)) or vorder != list(range(5)) or not np.array_equal(act, expected_act):
+        raise RuntimeError(
+            f"ladder plant coordinates are not [x, z, q1_L, q_sl, q_sr] (got {order}, {vorder}); "
+            "the model changed"
+        )
+    if plant.num_model_instances() < 2 or not plant.HasModelInstanceNamed(ROBOT_MODEL_NAME):
+        raise RuntimeError("ladder plant has no robot model instance")
+
+
+def build_ladder_diagram(
+    params: RobotParams,
+    ladder: Ladder,
+    time_step_s: float = DEFAULT_TIME_STEP_S,
+):
+    """A diagram of the ladder plant alone: inputs ``u`` (physical shoulder torques) and ``jaw_forces``,
+    output ``state`` (the physical ladder state). Returns (diagram, ladder_plant).
+
+    Every hold constraint is active in a new context (Drake's default): set them with
+    :meth:`LadderPlant.set_holds`.
+    """
+    builder = DiagramBuilder()
+    lp = add_ladder_plant(builder, params, ladder, time_step_s)
+    builder.ExportInput(lp.torque_port, "u")
+    builder.ExportInput(lp.jaw_forces_port, "jaw_forces")
+    builder.ExportOutput(lp.ladder_state_port, "state")
+    return builder.Build(), lp
+
+
+# ---------------------------------------------------------------------------------------------------------
+# Maps between ladder-plant states and swing coordinates.
+# ---------------------------------------------------------------------------------------------------------
+def _check_hand(hand: int) -> int:
+    if hand not in (0, 1):
+        raise ValueError(f"hand = {hand!r}: must be 0 (left) or 1 (right)")
+    return hand
+
+
+def _hand_velocity(params: RobotParams, q, v) -> np.ndarray:
+    """d/dt of kinematics.hand_position: J(q) v in closed form (hand = L u(q1) - L u(q1+q2+q3))."""
+    L = params.arm_length_m
+    du = lambda phi: np.array([np.cos(phi), np.sin(phi)])  # noqa: E731
+    s = q[0] + q[1] + q[2]
+    return L * du(q[0]) * v[0] - L * du(s) * (v[0] + v[1] + v[2])
+
+
+def nearest_bar(bar_positions, p) -> tuple[int, float]:
+    """(index, distance in m) of the bar axis nearest the point ``p`` (world x, z)."""
+    d = np.hypot(*(np.asarray(bar_positions, float) - np.asarray(p, float)).T)
+    i = int(np.argmin(d))
+    return i, float(d[i])
+
+
+def reroot_state(params: RobotParams, x_ladder) -> np.ndarray:
+    """The ladder state of the same robot with its arms' labels exchanged (based at the other hand).
+
+    [p_R, S q, v_R, S v] with S = :func:`~brach_drake.kinematics.swap_roles` on [q1_L, q_sl, q_sr] and
+    p_R, v_R the right hand's position and velocity: an exact involution (the robot is symmetric).
+    """
+    x = np.asarray(x_ladder, float)
+    hands, vels = hand_positions(params, x), hand_velocities(params, x)
+    q, v = swap_roles(np.concatenate([x[2:5], x[7:10]])).reshape(2, 3)
+    return np.concatenate([hands[RIGHT], q, vels[RIGHT], v])
+
+
+def hand_positions(params: RobotParams, x_ladder) -> np.ndarray:
+    """(2, 2) world (x, z) of the left (row 0) and right (row 1) gripper centres from a ladder state."""
+    x_ladder = np.asarray(x_ladder, float)
+    left = x_ladder[:2]
+    right = left + hand_position(params, x_ladder[2:5])
+    return np.vstack([left, right])
+
+
+def hand_velocities(params: RobotParams, x_ladder) -> np.ndarray:
+    """(2, 2) world velocities (m/s) of the left and right gripper centres."""
+    x_ladder = np.asarray(x_ladder, float)
+    left = x_ladder[5:7]
+    right = left + _hand_velocity(params, x_ladder[2:5], x_ladder[7:10])
+    return np.vstack([left, right])
+
+
+def ladder_to_swing(
+    params: RobotParams, x_ladder, holding_hand: int, branch=None
+) -> tuple[np.ndarray, np.ndarray]:
+    """Swing-coordinate state [q1, q2, q3, v1, v2, v3] for ``holding_hand`` and the holding hand's (x, z).
+
+    The swing coordinates put the holding hand at the origin (its bar, when it holds). With ``branch`` (a
+    reference q, e.g. a plan's q0) the angles are wrapped to within pi of it (:func:`wrap_to_branch`).
+    """
+    hand = _check_hand(holding_hand)
+    x_ladder = np.asarray(x_ladder, float)
+    if x_ladder.shape != (NUM_STATES,):
+        raise ValueError(f"ladder state must have shape ({NUM_STATES},), got {x_ladder.shape}")
+    x_left = np.concatenate([x_ladder[2:5], x_ladder[7:10]])
+    x_sw = x_left if hand == 0 else swap_roles(x_left)
+    if branch is not None:
+        x_sw = np.concatenate([wrap_to_branch(x_sw[:3], np.asarray(branch, float)), x_sw[3:]])
+    return x_sw, hand_positions(params, x_ladder)[hand]
+
+
+def swing_to_ladder(params: RobotParams, x_swing, holding_hand: int, holding_point) -> np.ndarray:
+    """Ladder state of the robot with swing state ``x_swing`` whose ``holding_hand`` is at ``holding_point``.
+
+    The holding hand's velocity is zero (it holds): the inverse of :func:`ladder_to_swing` up to 2 pi.
+    """
+    hand = _check_hand(holding_hand)
+    x_swing = np.asarray(x_swing, float)
+    if x_swing.shape != (6,):
+        raise ValueError(f"x_swing must have shape (6,) = [q, v], got {x_swing.shape}")
+    p = np.asarray(holding_point, float)
+    if hand == 0:
+        x_left, p_left, v_left = x_swing, p, np.zeros(2)
+    else:
+        x_left = swap_roles(x_swing)  # swap_roles is an involution
+        # the left hand is the swing hand of the right-holding robot
+        p_left = p + hand_position(params, x_swing[:3])
+        v_left = _hand_velocity(params, x_swing[:3], x_swing[3:])
+    return np.concatenate([p_left, x_left[:3], v_left, x_left[3:]])
+
+
+def swing_torque_to_actuation(u_swing, holding_hand: int) -> np.ndarray:
+    """Shoulder torques [tau_shoulder_left, tau_shoulder_right] (N m) from swing-model torques [tau2, tau3].
+
+    With the left hand holding they are the same. With the right hand holding, q = S q_left (swap_roles), so
+    generalized forces map by S^T: [0, tau2, tau3] -> [0, -tau3, -tau2] (the wrist stays passive).
+    """
+    hand = _check_hand(holding_hand)
+    u = np.asarray(u_swing, float)
+    return u.copy() if hand == 0 else np.array([-u[1], -u[0]])
+
+
+__all__ = [
+    "HANDS",
+    "LEFT",
+    "RIGHT",
+    "LADDER_STATE",
+    "JAW_FORCES",
+    "LadderInterface",
+    "LadderPlant",
+    "add_ladder_plant",
+    "add_robot_and_bars",
+    "reroot_state",
+    "nearest_bar",
+    "ROOT_JOINTS",
+    "build_ladder_diagram",
+    "hand_positions",
+    "hand_velocities",
+    "ladder_to_swing",
+    "swing_to_ladder",
+    "swing_torque_to_actuation",
+    "NUM_STATES",
+    "NUM_POSITIONS",
+    "DEFAULT_TIME_STEP_S",
+]

@@ -1,0 +1,430 @@
+"""Sequencing of the swings along a ladder: the :class:`Sequencer` system and the static hold torque.
+
+Swing k goes from bar k (trailing hand) over bar k + 1 (holding hand) to bar k + 2; the robot starts
+hanging from bars 0 and 1 in swing 0's initial configuration q0, the left hand holding bar 1. Each swing:
+
+1. PREPARE (both hands hold). The body is moved with the shoulders to the swing's q0 along a quintic joint
+   trajectory (``reposition_s``), then held (``hold_s``). After a catch the robot is at [-theta, 2 theta, 0]
+   in the new role while the plan starts at q0 = [-theta, 0, 2 theta - 2 pi]: the same hand positions (the
+   closed chain leaves only the body angle free), so the target keeps q2 + q3 (and q1) and sets q2 = q0[1].
+   The static torque that holds the closed chain still against gravity (:func:`hold_torque`) is fed
+   forward along the move, so the P-only position loop has no steady error and the robot is released at
+   q0 (without it the body sags by ~10 mrad). The *hold controller* (a cascaded PID) tracks this move.
+2. SWING. The trailing hand releases; the swing clock runs ([k, time since the release]) and the *swing
+   controller* (:func:`~brach_drake.control.wiring.add_swing_controller`, chosen by name) drives the
+   shoulders from its first sample after the release (``swing_active``). The swing hand's gripper starts
+   closing ``close_lead_s`` (the servo's 0.1 s) before the plan's end T, or before the controller's
+   ``predicted_catch_time_s`` if that input is connected, so that it finishes closing as the hand arrives
+   (paper Sec. VI-C).
+3. When the swing hand's gripper is CLOSED on bar k + 2 the roles swap (:func:`kinematics.swap_roles`) and
+   the next swing's PREPARE begins; if it closed on nothing (MISSED), on another bar, or did not close in
+   time, the traverse FAILS: the holding hand keeps holding and the shoulders hold still.
+
+The sequence starts in an initialization event (PREPARE of swing 0 from the state then).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from enum import IntEnum
+
+import numpy as np
+from pydrake.all import AbstractValue, BasicVector, LeafSystem, ValueProducer
+
+from ..control.reference import NO_SWING, as_references
+from ..layout import Layout
+from ..model import B_ACTUATION, SwingModel
+from ..params import Ladder, RobotParams
+from .gripper import GRIPPER_STATE, GripperMode, GripperReading
+from .plant import NUM_STATES, hand_positions, ladder_to_swing
+
+__all__ = [
+    "Phase",
+    "SwingStatus",
+    "SequencerParams",
+    "Sequencer",
+    "SwingRecord",
+    "sequencer_state_layout",
+    "SWING_RECORD",
+    "hold_torque",
+]
+
+_EPS_S = 1e-9  # tolerance of time comparisons (s)
+
+
+class Phase(IntEnum):
+    PREPARE = 0
+    SWING = 1
+    DONE = 2
+    FAILED = 3
+
+
+class SwingStatus(IntEnum):
+    PENDING = 0
+    CAUGHT = 1
+    MISSED = 2
+
+
+@dataclass(frozen=True)
+class SequencerParams:
+    """Timing of the sequence (s).
+
+    Attributes:
+        reposition_s: duration of the quintic joint move to the next swing's q0 (both hands holding).
+        hold_s: time held at q0 before releasing the trailing hand.
+        close_lead_s: the swing hand's gripper starts closing this long before the plan's end T.
+        catch_timeout_s: after T + this, a swing hand that is not holding a bar counts as missed.
+        period_s: sample period of the sequencing logic.
+        hold_gravity_compensation: feed forward :func:`hold_torque` while both hands hold (PREPARE, DONE).
+    """
+
+    reposition_s: float = 0.5
+    hold_s: float = 0.2
+    close_lead_s: float = 0.1
+    catch_timeout_s: float = 0.15
+    period_s: float = 1e-3
+    hold_gravity_compensation: bool = True
+
+    def __post_init__(self) -> None:
+        if not isinstance(self.hold_gravity_compensation, bool):
+            raise ValueError(
+                f"SequencerParams.hold_gravity_compensation = {self.hold_gravity_compensation!r}: "
+                "must be True or False"
+            )
+        for name in ("reposition_s", "hold_s", "close_lead_s", "catch_timeout_s", "period_s"):
+            v = getattr(self, name)
+            if isinstance(v, bool) or not (isinstance(v, (int, float)) and math.isfinite(v) and v > 0):
+                raise ValueError(f"SequencerParams.{name} = {v!r}: must be a finite number > 0 (s)")
+
+
+def hold_torque(model: SwingModel, q) -> np.ndarray:
+    """The minimum-norm shoulder torques [tau2, tau3] (N m) holding the closed chain at rest in ``q``.
+
+    Both hands hold: the trailing hand (the swing model's swing hand) is pinned to its bar, so at rest
+    G(q) = B tau + J^T lambda (eq. 1 with the trailing hand's constraint force lambda, J its 2x3 Jacobian).
+    Only the free direction n of the chain (J n = 0, the body angle) needs torque: n^T G = n^T B tau, and
+    the minimum-norm solution is tau = B^T n (n^T G) / |B^T n|^2.
+    """
+    q = np.asarray(q, float)
+    J = model.hand_jacobian(q)
+    n = np.cross(J[0], J[1])  # spans the null space of the 2x3 J (rank 2 away from singular poses)
+    b = B_ACTUATION.T @ n
+    bb = float(b @ b)
+    if bb < _SINGULAR_RATIO * float(n @ n):
+        return np.zeros(2)  # the shoulders cannot move the chain's free direction (singular pose)
+    return b * float(n @ model.gravity(q)) / bb
+
+
+_SINGULAR_RATIO = 1e-12  # |B^T n|^2 / |n|^2 below this: the shoulders cannot move the chain
+
+SWING_RECORD = Layout(
+    "SwingRecord",
+    status=1,  # SwingStatus
+    t_release_s=1,
+    t_catch_s=1,  # end of closing (s), 0 while pending
+    hand_error_m=1,  # swing hand to target bar at the end of closing (m)
+    hand_speed_mps=1,  # at the end of closing (m/s)
+    jaw_work_j=1,  # the swing hand's jaw work at the catch (J)
+)
+"""Layout of one swing's record in the sequencer's state."""
+
+
+def sequencer_state_layout(num_swings: int) -> Layout:
+    """The sequencer's discrete state: the sequence's head, then one :data:`SWING_RECORD` per swing."""
+    records = {f"swing_{k}": SWING_RECORD.size for k in range(num_swings)}
+    return Layout(
+        "SequencerState",
+        phase=1,  # Phase
+        swing=1,  # index k of the current (or next) swing
+        holding_hand=1,  # 0 left, 1 right
+        t_phase_s=1,  # time the phase began (s)
+        q_start=3,  # the hold move's start (swing coordinates of the holding hand)
+        q_target=3,  # and its end
+        t_release_s=1,  # time of the current swing's release
+        **records,
+    )
+
+
+_REFERENCE = Layout("SequencerReference", q=3, v=3, u=2, clock=2, active=1, hold=1, cmd=2)
+
+
+@dataclass(frozen=True)
+class SwingRecord:
+    """What happened in one swing (times in s from the start of the traverse)."""
+
+    index: int
+    status: SwingStatus
+    t_release_s: float
+    t_catch_s: float
+    hand_error_m: float
+    hand_speed_mps: float
+    jaw_work_j: float
+
+    @property
+    def caught(self) -> bool:
+        return self.status == SwingStatus.CAUGHT
+
+
+class Sequencer(LeafSystem):
+    """Sequencing of the swings along a ladder (see the module docstring).
+
+    Input ports: ``ladder_state`` (10, physical), ``gripper_state`` (:data:`~.gripper.GRIPPER_STATE`),
+    ``predicted_catch_time_s`` (1, optional: s after the release; unconnected: the plan's T).
+    Output ports (swing coordinates of the current role):
+        ``swing_state`` (6): the state estimate x_hat, wrapped to the reference's branch;
+        ``swing_clock`` (2): [swing index, time since its release (s)], index -1 outside swings;
+        ``swing_active`` (1): 1 from the swing controller's first sample after the release to the catch;
+        ``q_desired``, ``v_desired``, ``u_feedforward`` (2 each): the hold controller's references (the
+        reposition move and hold torque while both hands hold, the plan's during a swing);
+        ``x_desired`` (6): the reference [q, v]; ``holding_hand`` (1); ``gripper_command`` (2: left, right);
+        ``sequencer_state`` (the discrete state, :attr:`state_layout`, for logs).
+    """
+
+    def __init__(
+        self, params: RobotParams, ladder: Ladder, plans, sequencer_params: SequencerParams | None = None
+    ):
+        super().__init__()
+        self.robot, self.ladder = params, ladder
+        self.sp = sequencer_params or SequencerParams()
+        if not isinstance(self.sp, SequencerParams):
+            raise ValueError(f"Sequencer: sequencer_params = {self.sp!r}: must be a SequencerParams")
+        self._model = SwingModel(params) if self.sp.hold_gravity_compensation else None
+        n = ladder.num_bars - 2
+        if n < 1:
+            raise ValueError(f"Sequencer: a traverse needs at least 3 bars; the ladder has {ladder.num_bars}")
+        plans = list(plans)
+        if len(plans) != n:
+            raise ValueError(
+                f"Sequencer: {len(plans)} plans for {n} swings; need one per swing (plan_ladder)"
+            )
+        self.plans = plans
+        self.refs = as_references(plans)
+        self.num_swings = n
+        self.bars = ladder.bar_positions
+        self.state_layout = sequencer_state_layout(n)
+        self._x = self.DeclareVectorInputPort("ladder_state", NUM_STATES)
+        self._g = self.DeclareVectorInputPort("gripper_state", GRIPPER_STATE.size)
+        self._t_catch = self.DeclareVectorInputPort("predicted_catch_time_s", 1)
+        q0 = self.refs[0].x0[:3]
+        init = self.state_layout.zeros(phase=Phase.PREPARE, q_start=q0, q_target=q0)
+        self._xd = self.DeclareDiscreteState(init)
+        self.DeclareInitializationDiscreteUpdateEvent(self._initialize)
+        self.DeclarePeriodicDiscreteUpdateEvent(self.sp.period_s, 0.0, self._update)
+        # The references are computed once per context change (a cache entry) and shared by the ports.
+        self._ref_cache = self.DeclareCacheEntry(
+            "references",
+            ValueProducer(
+                allocate=lambda: AbstractValue.Make(np.zeros(_REFERENCE.size)), calc=self._calc_ref_cache
+            ),
+            {self.xd_ticket(), self.time_ticket(), self._t_catch.ticket()},
+        )
+        deps = {self._ref_cache.ticket()}
+        for name, size, key, rows in (
+            ("q_desired", 2, "q", slice(1, 3)),
+            ("v_desired", 2, "v", slice(1, 3)),
+            ("u_feedforward", 2, "u", slice(0, 2)),
+            ("swing_clock", 2, "clock", slice(0, 2)),
+            ("swing_active", 1, "active", slice(0, 1)),
+            ("holding_hand", 1, "hold", slice(0, 1)),
+            ("gripper_command", 2, "cmd", slice(0, 2)),
+        ):
+            self.DeclareVectorOutputPort(
+                name, BasicVector(size), self._make_calc(key, rows), prerequisites_of_calc=deps
+            )
+        self.DeclareVectorOutputPort(
+            "x_desired", BasicVector(6), self._calc_x_desired, prerequisites_of_calc=deps
+        )
+        self.DeclareVectorOutputPort(
+            "swing_state",
+            BasicVector(6),
+            self._calc_swing_state,
+            prerequisites_of_calc={self.xd_ticket(), self._ref_cache.ticket(), self._x.ticket()},
+        )
+        self.DeclareVectorOutputPort(
+            "sequencer_state",
+            BasicVector(self.state_layout.size),
+            self._calc_state,
+            prerequisites_of_calc={self.xd_ticket()},
+        )
+
+    # -- reference ---------------------------------------------------------------------------------
+    def _catch_time(self, context, k: int) -> float:
+        """When the swing hand should arrive (s after the release): the controller's prediction or T."""
+        if self._t_catch.HasValue(context):
+            t = float(self._t_catch.Eval(context)[0])
+            if math.isfinite(t):
+                return t
+        return self.refs[k].duration_s
+
+    def reference_at(self, xd, t: float, catch_time_s: float | None = None) -> dict[str, np.ndarray]:
+        """All desired signals at time ``t`` for discrete state ``xd`` (swing coordinates of the role)."""
+        s = self.state_layout.view(xd)
+        phase, k, hold = int(s.phase), min(int(s.swing), self.num_swings - 1), int(s.holding_hand)
+        swing_hand = 1 - hold
+        cmd = np.ones(2)
+        clock, active = np.array([NO_SWING, 0.0]), 0.0
+        if phase == Phase.SWING:
+            ref = self.refs[k]
+            tau = t - s.t_release_s
+            r = ref.at(tau)
+            clock = np.array([float(k), tau])
+            # the swing controller's first sample after the release is one period later (it reads the
+            # swing clock before this system's update); until then the hold controller's torque applies
+            active = 1.0 if tau >= self.sp.period_s - _EPS_S else 0.0
+            t_catch = ref.duration_s if catch_time_s is None else catch_time_s
+            cmd[swing_hand] = 1.0 if tau >= t_catch - self.sp.close_lead_s else 0.0
+            q, v, u = r["q"], r["v"], r["u"]
+        else:
+            qs, qt = s.q_start, s.q_target
+            if phase in (Phase.PREPARE, Phase.DONE):
+                x = min(max((t - s.t_phase_s) / self.sp.reposition_s, 0.0), 1.0)
+                blend = 10 * x**3 - 15 * x**4 + 6 * x**5  # quintic: rest to rest
+                rate = (30 * x**2 - 60 * x**3 + 30 * x**4) / self.sp.reposition_s
+            else:  # FAILED: hold the shoulders where they were
+                blend, rate = 1.0, 0.0
+                cmd[swing_hand] = 0.0
+            q = qs + (qt - qs) * blend
+            v = (qt - qs) * rate
+            both_hold = phase != Phase.FAILED
+            u = hold_torque(self._model, q) if both_hold and self._model is not None else np.zeros(2)
+        return {"q": q, "v": v, "u": u, "clock": clock, "active": active, "hold": float(hold), "cmd": cmd}
+
+    def _calc_ref_cache(self, context, value) -> None:
+        xd = context.get_discrete_state(self._xd).get_value()
+        k = min(int(self.state_layout.read(xd, "swing")), self.num_swings - 1)
+        r = self.reference_at(xd, context.get_time(), self._catch_time(context, k))
+        value.set_value(_REFERENCE.zeros(**r))
+
+    def _make_calc(self, key, rows):
+        def calc(context, output):
+            value = np.atleast_1d(_REFERENCE.read(self._ref_cache.Eval(context), key))
+            output.SetFromVector(value[rows])
+
+        return calc
+
+    def _calc_x_desired(self, context, output) -> None:
+        r = self._ref_cache.Eval(context)
+        output.SetFromVector(np.concatenate([_REFERENCE.read(r, "q"), _REFERENCE.read(r, "v")]))
+
+    def _calc_swing_state(self, context, output) -> None:
+        hold = int(self.state_layout.read(context.get_discrete_state(self._xd).get_value(), "holding_hand"))
+        q_ref = _REFERENCE.read(self._ref_cache.Eval(context), "q")
+        x_sw, _ = ladder_to_swing(self.robot, self._x.Eval(context), hold, branch=q_ref)
+        output.SetFromVector(x_sw)
+
+    def _calc_state(self, context, output) -> None:
+        output.SetFromVector(context.get_discrete_state(self._xd).get_value())
+
+    # -- sequencing --------------------------------------------------------------------------------
+    def _begin_prepare(self, xd, t: float, x_ladder, k: int, hold: int) -> None:
+        q0 = self.refs[k].x0[:3]
+        x_sw, _ = ladder_to_swing(self.robot, x_ladder, hold, branch=q0)
+        qs = x_sw[:3]
+        # Both hands hold: q1 and q1 + q2 + q3 are fixed by the bars; only the body angle moves.
+        qt = np.array([qs[0], q0[1], qs[1] + qs[2] - q0[1]])
+        self.state_layout.write(
+            xd, phase=Phase.PREPARE, swing=k, holding_hand=hold, t_phase_s=t, q_start=qs, q_target=qt
+        )
+
+    def _hold_still(self, xd, t: float, x_ladder, phase: Phase, hold: int, branch=None) -> None:
+        x_sw, _ = ladder_to_swing(self.robot, x_ladder, hold, branch=branch)
+        self.state_layout.write(
+            xd, phase=phase, t_phase_s=t, holding_hand=hold, q_start=x_sw[:3], q_target=x_sw[:3]
+        )
+
+    def _initialize(self, context, discrete_state) -> None:
+        xd = context.get_discrete_state(self._xd).get_value().copy()
+        hold = int(self.state_layout.read(xd, "holding_hand"))
+        self._begin_prepare(xd, context.get_time(), self._x.Eval(context), 0, hold)
+        discrete_state.get_mutable_vector(self._xd).SetFromVector(xd)
+
+    def _update(self, context, discrete_state) -> None:
+        t = context.get_time()
+        L = self.state_layout
+        xd = context.get_discrete_state(self._xd).get_value().copy()
+        s = L.view(xd.copy())
+        x = self._x.Eval(context)
+        phase, k, hold = int(s.phase), int(s.swing), int(s.holding_hand)
+        sp = self.sp
+        if phase == Phase.PREPARE:
+            if t - s.t_phase_s >= sp.reposition_s + sp.hold_s - _EPS_S:
+                L.write(xd, phase=Phase.SWING, t_release_s=t)
+                self._write_record(xd, k, t_release_s=t)
+        elif phase == Phase.SWING:
+            swing_hand = 1 - hold
+            reading = GripperReading.of(self._g.Eval(context), swing_hand)
+            target = k + 2
+            rec = SWING_RECORD.view(L.read(xd, f"swing_{k}"))
+            tau = t - s.t_release_s
+            t_catch = max(self._catch_time(context, k), self.refs[k].duration_s)
+            # Only what the gripper did after this swing's release counts (it still holds bar k at first).
+            fresh = reading.mode_start_s > s.t_release_s + _EPS_S
+            finished_closing = fresh and reading.mode in (
+                GripperMode.SEATING,
+                GripperMode.CLOSED,
+                GripperMode.MISSED,
+            )
+            if finished_closing and rec.t_catch_s == 0.0:
+                error = (
+                    reading.gap_at_close_m if reading.bar == target else self._distance(x, swing_hand, target)
+                )
+                self._write_record(
+                    xd,
+                    k,
+                    t_catch_s=reading.mode_start_s,
+                    hand_error_m=error,
+                    hand_speed_mps=reading.speed_at_close_mps,
+                )
+            if fresh and reading.mode == GripperMode.CLOSED and reading.bar == target:
+                self._write_record(xd, k, status=SwingStatus.CAUGHT, jaw_work_j=reading.jaw_work_j)
+                if k + 1 < self.num_swings:
+                    self._begin_prepare(xd, t, x, k + 1, swing_hand)
+                else:
+                    L.write(xd, swing=k + 1)
+                    self._hold_still(xd, t, x, Phase.DONE, swing_hand)
+            elif (
+                fresh
+                and (
+                    reading.mode == GripperMode.MISSED
+                    or (reading.mode == GripperMode.CLOSED and reading.bar != target)
+                )
+            ) or tau > t_catch + sp.catch_timeout_s:
+                self._write_record(xd, k, status=SwingStatus.MISSED)
+                if SWING_RECORD.read(L.read(xd, f"swing_{k}"), "t_catch_s") == 0.0:
+                    self._write_record(xd, k, t_catch_s=t, hand_error_m=self._distance(x, swing_hand, target))
+                branch = self.reference_at(context.get_discrete_state(self._xd).get_value(), t)["q"]
+                self._hold_still(xd, t, x, Phase.FAILED, hold, branch)
+        discrete_state.get_mutable_vector(self._xd).SetFromVector(xd)
+
+    def _distance(self, x_ladder, hand: int, bar: int) -> float:
+        return float(np.hypot(*(hand_positions(self.robot, x_ladder)[hand] - self.bars[bar])))
+
+    def _write_record(self, xd, k: int, **fields) -> None:
+        SWING_RECORD.write(xd[self.state_layout.slice(f"swing_{k}")], **fields)
+
+    # -- decoding ----------------------------------------------------------------------------------
+    def records(self, xd) -> list[SwingRecord]:
+        """The swings' records from a sequencer state."""
+        out = []
+        for k in range(self.num_swings):
+            r = SWING_RECORD.view(self.state_layout.read(xd, f"swing_{k}"))
+            out.append(
+                SwingRecord(
+                    k,
+                    SwingStatus(int(r.status)),
+                    r.t_release_s,
+                    r.t_catch_s,
+                    r.hand_error_m,
+                    r.hand_speed_mps,
+                    r.jaw_work_j,
+                )
+            )
+        return out
+
+    def phase_of(self, xd) -> Phase:
+        return Phase(int(self.state_layout.read(xd, "phase")))
+
+    def state(self, context) -> np.ndarray:
+        """The discrete state in ``context`` (this system's)."""
+        return context.get_discrete_state(self._xd).get_value().copy()
