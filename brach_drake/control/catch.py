@@ -1,0 +1,307 @@
+"""Time-adaptive catch and retry of one swing (single-swing model).
+
+:class:`CatchTimer` (the robot's logic; sees only x_hat and its own commands) predicts the swing hand's path
+a short way ahead, from x_hat with the nominal model under the torque being applied, and finds the time
+tau* and distance d* of its nearest approach to the bar. When tau* - t reaches the gripper's closing time
+(0.1 s), the close command is issued, so that closing ends at the nearest approach; if d* already exceeds
+``close_margin`` capture radii the swing is reported **missed** at once and the gripper stays open.
+Decisions are taken only in the second half of an attempt (t past the midpoint between the attempt's start
+and the controller's predicted catch time), so the early, far-off turns of a pushed swing are not
+mistaken for approaches.
+
+:class:`SwingGripper` is the physical gripper (it sees the plant's true state): closing takes
+``closing_time_s``; when it ends, the jaws have the bar if the gripper centre is within the capture radius
+of the bar's axis (CAUGHT), otherwise they closed on nothing (MISSED) and reopen when the command drops.
+
+After a miss (predicted, or reported by the gripper) the timer starts the next attempt, at most
+``max_attempts`` in all, by raising its ``attempt`` output; the MPC re-plans from the moving state to a new
+catch time (:class:`~brach_drake.control.mpc.SwingMpc`). Throughout, ``hold_command`` keeps the holding
+gripper closed: the holding hand is released only after a catch (by the traverse's sequencer), never
+during a swing or a retry.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from enum import IntEnum
+
+import numpy as np
+from pydrake.systems.framework import BasicVector, LeafSystem
+
+from ..kinematics import hand_position
+from ..params import RobotParams
+from ..symbolic_dynamics import compiled_swing_dynamics
+
+__all__ = ["CatchParams", "CatchPhase", "GripperState", "CatchTimer", "SwingGripper", "predict_approach"]
+
+
+class CatchPhase(IntEnum):
+    WAITING = 0  # gripper open, approach not yet due
+    CLOSING = 1  # close command issued
+    CAUGHT = 2
+    FAILED = 3  # last attempt missed
+
+
+class GripperState(IntEnum):
+    OPEN = 0
+    CLOSING = 1
+    CAUGHT = 2
+    MISSED = 3
+
+
+@dataclass(frozen=True)
+class CatchParams:
+    """Timing of the catch.
+
+    Attributes:
+        closing_time_s: the gripper servo's closing time (paper: 0.1 s).
+        max_attempts: attempts in all (1 + retries; the issue's at most 2 further attempts: 3).
+        close_margin: close only if the predicted nearest approach is within this many capture radii.
+        prediction_horizon_s: how far ahead the path is predicted (>= closing_time_s).
+        rate_hz: the logic's sample rate.
+    """
+
+    closing_time_s: float = 0.1
+    max_attempts: int = 3
+    close_margin: float = 1.5
+    prediction_horizon_s: float = 0.16
+    rate_hz: float = 1000.0
+
+    def __post_init__(self) -> None:
+        for name in ("closing_time_s", "close_margin", "prediction_horizon_s", "rate_hz"):
+            v = getattr(self, name)
+            if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v) or v <= 0:
+                raise ValueError(f"CatchParams: {name} = {v!r} must be a finite number > 0")
+        if self.prediction_horizon_s < self.closing_time_s:
+            raise ValueError(
+                f"CatchParams: prediction_horizon_s = {self.prediction_horizon_s!r} must be >= "
+                f"closing_time_s = {self.closing_time_s!r}"
+            )
+        m = self.max_attempts
+        if isinstance(m, bool) or not isinstance(m, (int, np.integer)) or not 1 <= m <= 10:
+            raise ValueError(f"CatchParams: max_attempts = {m!r} must be an integer in [1, 10]")
+
+    @property
+    def period_s(self) -> float:
+        return 1.0 / self.rate_hz
+
+
+def predict_approach(
+    params: RobotParams, bar, x, u, horizon_s: float, step_s: float = 1e-3
+) -> tuple[float, float, bool]:
+    """(tau, d, interior): time after now (s) and distance (m) of the swing hand's nearest approach to
+    ``bar`` over ``horizon_s``, predicted with the model of ``params`` from ``x`` under the held torque
+    ``u`` (semi-implicit Euler); ``interior`` is False when the distance still falls at the horizon."""
+    acc = compiled_swing_dynamics(params).accelerations
+    bar = np.asarray(bar, float)
+    x = np.array(x, float)
+    u = [float(c) for c in u]
+    d = [float(np.linalg.norm(hand_position(params, x[:3]) - bar))]
+    steps = int(round(horizon_s / step_s))
+    for _ in range(steps):
+        a = acc(x[:3].tolist(), x[3:].tolist(), u)
+        x[3:] += step_s * np.asarray(a)
+        x[:3] += step_s * x[3:]
+        d.append(float(np.linalg.norm(hand_position(params, x[:3]) - bar)))
+    d = np.asarray(d)
+    k = int(np.argmin(d))
+    if 0 < k < steps:  # refine the minimum by a parabola through three samples
+        den = d[k - 1] - 2 * d[k] + d[k + 1]
+        shift = 0.5 * (d[k - 1] - d[k + 1]) / den if den > 0 else 0.0
+        return (k + shift) * step_s, float(d[k] - 0.25 * (d[k - 1] - d[k + 1]) * shift), True
+    return k * step_s, float(d[k]), k < steps
+
+
+# Discrete state of CatchTimer.
+_PHASE, _ATTEMPT, _T_ATTEMPT, _T_CLOSE, _TAU, _D, _MISSES, _T_EARLY_MISS = range(8)
+_NTIMER = 8
+
+
+class CatchTimer(LeafSystem):
+    """The catch logic (see the module docstring) at ``params.rate_hz``.
+
+    Inputs: ``x_hat`` (6), ``u`` (2: the torque being applied), ``predicted_catch_time_s`` and
+    ``predicted_catch_gap_m`` (1 each, optional: the controller's predicted nearest approach, swing time s
+    and distance m; without them the timer predicts with the held torque), ``gripper`` (1: the swing
+    gripper's GripperState).
+    Outputs: ``close_command`` (1: 1 close, 0 open), ``hold_command`` (1: the holding gripper, 1 closed),
+    ``attempt`` (1: current attempt, from 1), ``phase`` (1: CatchPhase), ``catch_log`` (5: [last close time,
+    its predicted nearest-approach time, predicted distance, misses so far, time the first attempt was
+    reported missed without closing]; times in s, -1 if none).
+    """
+
+    def __init__(
+        self, model_params: RobotParams, target_bar, duration_s: float, params: CatchParams | None = None
+    ):
+        super().__init__()
+        if not isinstance(model_params, RobotParams):
+            raise ValueError(
+                f"CatchTimer: model_params must be RobotParams, got {type(model_params).__name__}"
+            )
+        self.model_params = model_params
+        self.params = params or CatchParams()
+        if not isinstance(self.params, CatchParams):
+            raise ValueError(f"CatchTimer: params must be a CatchParams, got {type(params).__name__}")
+        self.target_bar = np.asarray(target_bar, float).reshape(2)
+        if not (math.isfinite(duration_s) and duration_s > 0):
+            raise ValueError(f"CatchTimer: duration_s = {duration_s!r} must be > 0 (s)")
+        self.duration_s = float(duration_s)
+        self._x_hat = self.DeclareVectorInputPort("x_hat", 6)
+        self._u = self.DeclareVectorInputPort("u", 2)
+        self._catch_time = self.DeclareVectorInputPort("predicted_catch_time_s", 1)
+        self._catch_gap = self.DeclareVectorInputPort("predicted_catch_gap_m", 1)
+        self._gripper = self.DeclareVectorInputPort("gripper", 1)
+        init = np.zeros(_NTIMER)
+        init[_ATTEMPT] = 1.0
+        init[[_T_CLOSE, _TAU, _D, _T_EARLY_MISS]] = -1.0
+        self._s = self.DeclareDiscreteState(init)
+        self.DeclarePeriodicDiscreteUpdateEvent(self.params.period_s, 0.0, self._update)
+        ticket = {self.xd_ticket()}
+        for name, size, calc in (
+            (
+                "close_command",
+                1,
+                lambda s: [1.0 if s[_PHASE] in (CatchPhase.CLOSING, CatchPhase.CAUGHT) else 0.0],
+            ),
+            ("hold_command", 1, lambda s: [1.0]),
+            ("attempt", 1, lambda s: [s[_ATTEMPT]]),
+            ("phase", 1, lambda s: [s[_PHASE]]),
+            ("catch_log", 5, lambda s: [s[_T_CLOSE], s[_TAU], s[_D], s[_MISSES], s[_T_EARLY_MISS]]),
+        ):
+            self.DeclareVectorOutputPort(
+                name, BasicVector(size), self._make_calc(calc), prerequisites_of_calc=ticket
+            )
+
+    def _make_calc(self, f):
+        def calc(context, output):
+            output.SetFromVector(f(context.get_discrete_state(self._s).get_value()))
+
+        return calc
+
+    def _update(self, context, discrete_state) -> None:
+        p = self.params
+        s = np.array(context.get_discrete_state(self._s).get_value())
+        t = context.get_time()
+        phase = CatchPhase(int(s[_PHASE]))
+        gripper = GripperState(int(round(float(self._gripper.Eval(context)[0]))))
+        if phase == CatchPhase.CLOSING:
+            if gripper == GripperState.CAUGHT:
+                s[_PHASE] = CatchPhase.CAUGHT
+            elif gripper == GripperState.MISSED:
+                self._miss(s, t)
+        elif phase == CatchPhase.WAITING:
+            approach = self._approach(context, t)
+            if approach is not None:
+                tau, d = approach
+                if d <= p.close_margin * self.model_params.capture_radius_m:
+                    s[_PHASE], s[_T_CLOSE], s[_TAU], s[_D] = CatchPhase.CLOSING, t, t + tau, d
+                else:
+                    s[_TAU], s[_D] = t + tau, d
+                    if s[_ATTEMPT] == 1:
+                        s[_T_EARLY_MISS] = t
+                    self._miss(s, t)
+        discrete_state.get_mutable_vector(self._s).SetFromVector(s)
+
+    def _approach(self, context, t: float) -> tuple[float, float] | None:
+        """(tau, d) of the nearest approach if the close command is due now (else None).
+
+        With the controller's ``predicted_catch_time_s`` (and ``predicted_catch_gap_m``) connected, the
+        approach is the controller's plan's; otherwise (or for the distance) the held-torque prediction.
+        The gripper starts closing one tick after the command, so the command is due one tick early.
+        """
+        p = self.params
+        due = p.closing_time_s + 1.5 * p.period_s
+        s = context.get_discrete_state(self._s).get_value()
+        if self._catch_time.HasValue(context):
+            t_pred = float(self._catch_time.Eval(context)[0])
+            if not (t >= 0.5 * (s[_T_ATTEMPT] + t_pred) and t - 0.5 * p.period_s <= t_pred <= t + due):
+                return None
+            tau = max(t_pred - t, 0.0)
+            if self._catch_gap.HasValue(context):
+                return tau, float(self._catch_gap.Eval(context)[0])
+            x = self._x_hat.Eval(context)
+            _, d, _ = predict_approach(
+                self.model_params, self.target_bar, x, self._u.Eval(context), tau, p.period_s
+            )
+            return tau, d
+        if t < 0.5 * (s[_T_ATTEMPT] + self.duration_s):
+            return None
+        tau, d, interior = predict_approach(
+            self.model_params,
+            self.target_bar,
+            self._x_hat.Eval(context),
+            self._u.Eval(context),
+            p.prediction_horizon_s,
+            p.period_s,
+        )
+        return (tau, d) if interior and tau <= due else None
+
+    def _miss(self, s: np.ndarray, t: float) -> None:
+        s[_MISSES] += 1
+        if s[_ATTEMPT] >= self.params.max_attempts:
+            s[_PHASE] = CatchPhase.FAILED
+        else:
+            s[_ATTEMPT] += 1
+            s[_PHASE], s[_T_ATTEMPT] = CatchPhase.WAITING, t
+
+
+# Discrete state of SwingGripper.
+_G_MODE, _G_T, _G_GAP = range(3)
+
+
+class SwingGripper(LeafSystem):
+    """The swing hand's gripper on the true plant (see the module docstring).
+
+    Inputs: ``state`` (6: the plant's true x), ``close_command`` (1). Outputs: ``gripper`` (1:
+    GripperState), ``gap`` (1: distance of the gripper centre from the bar axis when closing ended, m;
+    -1 before). Discrete state (3): mode, time of the last change, gap.
+    """
+
+    def __init__(
+        self, plant_params: RobotParams, target_bar, closing_time_s: float = 0.1, rate_hz: float = 1000.0
+    ):
+        super().__init__()
+        if not isinstance(plant_params, RobotParams):
+            raise ValueError(
+                f"SwingGripper: plant_params must be RobotParams, got {type(plant_params).__name__}"
+            )
+        self.plant_params = plant_params
+        self.target_bar = np.asarray(target_bar, float).reshape(2)
+        self.closing_time_s = float(closing_time_s)
+        self.period_s = 1.0 / rate_hz
+        self._x = self.DeclareVectorInputPort("state", 6)
+        self._cmd = self.DeclareVectorInputPort("close_command", 1)
+        self._s = self.DeclareDiscreteState(np.array([0.0, 0.0, -1.0]))
+        self.DeclarePeriodicDiscreteUpdateEvent(self.period_s, 0.0, self._update)
+        ticket = {self.xd_ticket()}
+        self.DeclareVectorOutputPort(
+            "gripper",
+            BasicVector(1),
+            lambda c, o: o.SetFromVector([c.get_discrete_state(self._s).get_value()[_G_MODE]]),
+            prerequisites_of_calc=ticket,
+        )
+        self.DeclareVectorOutputPort(
+            "gap",
+            BasicVector(1),
+            lambda c, o: o.SetFromVector([c.get_discrete_state(self._s).get_value()[_G_GAP]]),
+            prerequisites_of_calc=ticket,
+        )
+
+    def gap_now(self, x) -> float:
+        return float(np.linalg.norm(hand_position(self.plant_params, np.asarray(x)[:3]) - self.target_bar))
+
+    def _update(self, context, discrete_state) -> None:
+        s = np.array(context.get_discrete_state(self._s).get_value())
+        t = context.get_time()
+        close = float(self._cmd.Eval(context)[0]) > 0.5
+        mode = GripperState(int(s[_G_MODE]))
+        if mode == GripperState.OPEN and close:
+            s[_G_MODE], s[_G_T] = GripperState.CLOSING, t
+        elif mode == GripperState.CLOSING and t - s[_G_T] >= self.closing_time_s - 0.5 * self.period_s:
+            gap = self.gap_now(self._x.Eval(context))
+            caught = gap <= self.plant_params.capture_radius_m
+            s[_G_MODE], s[_G_T], s[_G_GAP] = (GripperState.CAUGHT if caught else GripperState.MISSED), t, gap
+        elif mode == GripperState.MISSED and not close:
+            s[_G_MODE], s[_G_T] = GripperState.OPEN, t
+        discrete_state.get_mutable_vector(self._s).SetFromVector(s)

@@ -1,0 +1,203 @@
+"""The swing state estimate from what the MCU measures (mirrors ``embedded/firmware/estimator.c``).
+
+The MCU has the shoulders' encoder angles (q2, q3; the GM6020's 8192 counts/rev) and the body IMU. The IMU
+gives the body's absolute angle beta = q1 + q2: the accelerometer's tilt at rest initialises it, the gyro
+(d beta / dt) integrates it (trapezoidal rule). Then, as in the firmware,
+
+    q1 = beta - q2,     v1 = gyro - v2.
+
+The firmware's complementary filter also pulls beta toward the accelerometer's tilt with the weight
+dt / 2 s; during a swing that tilt is dominated by the swing's own accelerations (which this simulation
+does not model as an accelerometer reading), so here the accelerometer is read only at rest, for the
+initial angle, and beta is then the gyro's integral.
+
+The shoulder rates come from filtering the encoder angles with a critically damped second-order
+tracking filter of bandwidth w: qh' = vh + 2 w (z - qh), vh' = a + w^2 (z - qh), where a is the shoulders'
+acceleration the nominal model predicts under the torque being commanded (a = 0 without a model: then it
+follows a constant rate without lag and lags a constant acceleration by a / w^2 in angle).
+
+:class:`ImuEncoderSensors` makes the measurements from the plant's true state (quantization, gyro noise
+and bias, seeded); :class:`SwingStateEstimator` sees only them.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+from pydrake.systems.framework import BasicVector, LeafSystem
+
+from ..disturbance import GM6020_COUNTS_PER_REV
+from ..params import RobotParams
+from ..symbolic_dynamics import compiled_swing_dynamics
+
+__all__ = ["SensorModel", "ImuEncoderSensors", "SwingStateEstimator"]
+
+
+def _finite_nonneg(owner: str, name: str, value) -> float:
+    if (
+        isinstance(value, bool)
+        or not isinstance(value, (int, float))
+        or not math.isfinite(value)
+        or value < 0
+    ):
+        raise ValueError(f"{owner}: {name} = {value!r} must be a finite number >= 0")
+    return float(value)
+
+
+@dataclass(frozen=True)
+class SensorModel:
+    """What the MCU's sensors add to the truth.
+
+    Attributes:
+        counts_per_rev: shoulder encoder resolution (None: exact angles).
+        gyro_noise_std_radps: white noise per 1 kHz sample of the gyro (rad/s).
+        gyro_bias_radps: constant gyro bias (rad/s).
+        tilt_error_rad: error of the accelerometer's tilt at rest (initial body angle, rad).
+        seed: the noise seed; period_s: the sample period (s).
+    """
+
+    counts_per_rev: int | None = GM6020_COUNTS_PER_REV
+    gyro_noise_std_radps: float = 0.0
+    gyro_bias_radps: float = 0.0
+    tilt_error_rad: float = 0.0
+    seed: int = 0
+    period_s: float = 1e-3
+
+    def __post_init__(self) -> None:
+        c = self.counts_per_rev
+        if c is not None and (isinstance(c, bool) or not isinstance(c, (int, np.integer)) or c <= 0):
+            raise ValueError(f"SensorModel: counts_per_rev = {c!r} must be an integer > 0 or None")
+        _finite_nonneg("SensorModel", "gyro_noise_std_radps", self.gyro_noise_std_radps)
+        for name in ("gyro_bias_radps", "tilt_error_rad"):
+            if not math.isfinite(getattr(self, name)):
+                raise ValueError(f"SensorModel: {name} must be finite")
+        if not (math.isfinite(self.period_s) and self.period_s > 0):
+            raise ValueError(f"SensorModel: period_s = {self.period_s!r} must be > 0 (s)")
+
+
+class ImuEncoderSensors(LeafSystem):
+    """Input ``state`` (6, the plant's true x). Outputs ``encoder_angles`` (2: q2, q3 in whole counts),
+    ``gyro`` (1: d(q1 + q2)/dt + bias + noise, rad/s), ``tilt_at_rest`` (1: beta + tilt error, rad)."""
+
+    def __init__(self, model: SensorModel | None = None):
+        super().__init__()
+        self.model = model or SensorModel()
+        if not isinstance(self.model, SensorModel):
+            raise ValueError(f"ImuEncoderSensors: model must be a SensorModel, got {type(model).__name__}")
+        c = self.model.counts_per_rev
+        self.resolution_rad = None if c is None else 2.0 * math.pi / c
+        self._x = self.DeclareVectorInputPort("state", 6)
+        self.DeclareVectorOutputPort("encoder_angles", BasicVector(2), self._calc_encoders)
+        self.DeclareVectorOutputPort("gyro", BasicVector(1), self._calc_gyro)
+        self.DeclareVectorOutputPort("tilt_at_rest", BasicVector(1), self._calc_tilt)
+
+    def _calc_encoders(self, context, output) -> None:
+        q = np.array(self._x.Eval(context)[1:3], float)
+        if self.resolution_rad is not None:
+            q = self.resolution_rad * np.round(q / self.resolution_rad)
+        output.SetFromVector(q)
+
+    def _calc_gyro(self, context, output) -> None:
+        x = self._x.Eval(context)
+        m = self.model
+        noise = 0.0
+        if m.gyro_noise_std_radps > 0:
+            k = max(int(math.floor(context.get_time() / m.period_s + 1e-9)), 0)
+            noise = m.gyro_noise_std_radps * float(np.random.default_rng([m.seed, 7, k]).standard_normal())
+        output.SetFromVector([x[3] + x[4] + m.gyro_bias_radps + noise])
+
+    def _calc_tilt(self, context, output) -> None:
+        x = self._x.Eval(context)
+        output.SetFromVector([x[0] + x[1] + self.model.tilt_error_rad])
+
+
+# Discrete state layout of SwingStateEstimator.
+_BETA, _QH, _VH, _INIT, _GYRO = 0, slice(1, 3), slice(3, 5), 5, 6
+
+
+class SwingStateEstimator(LeafSystem):
+    """x_hat from encoders and IMU at ``rate_hz`` (see the module docstring).
+
+    Inputs: ``encoder_angles`` (2), ``gyro`` (1), ``tilt_at_rest`` (1), ``u`` (2, optional: the torque
+    command being applied; with ``model_params`` its nominal-model acceleration is fed forward in the rate
+    filter, which removes the filter's lag behind accelerations).
+    Output: ``x_hat`` (6) = [q1, q2, q3, v1, v2, v3], the estimate at the current sample (it includes that
+    sample's measurements); zero before the first sample.
+    Discrete state (7): beta, filtered q2, q3, filtered v2, v3, initialised flag, gyro (at the last sample).
+
+    Args:
+        velocity_bandwidth_hz: w / 2 pi of the rate filter (default 25 Hz; see ``docs/control.md``).
+        model_params: the controller's nominal model, for the acceleration feedforward (None: none).
+    """
+
+    def __init__(
+        self,
+        rate_hz: float = 1000.0,
+        velocity_bandwidth_hz: float = 25.0,
+        model_params: RobotParams | None = None,
+    ):
+        super().__init__()
+        for name, v in (("rate_hz", rate_hz), ("velocity_bandwidth_hz", velocity_bandwidth_hz)):
+            if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v) or v <= 0:
+                raise ValueError(f"SwingStateEstimator: {name} = {v!r} must be a finite rate > 0 (Hz)")
+        if model_params is not None and not isinstance(model_params, RobotParams):
+            raise ValueError(
+                f"SwingStateEstimator: model_params must be RobotParams or None, got {model_params!r}"
+            )
+        self.period_s = 1.0 / rate_hz
+        w = 2.0 * math.pi * velocity_bandwidth_hz
+        if w * self.period_s > 0.5:
+            raise ValueError(
+                f"SwingStateEstimator: velocity_bandwidth_hz = {velocity_bandwidth_hz!r} is too high for "
+                f"rate_hz = {rate_hz!r} (need 2 pi bandwidth / rate <= 0.5)"
+            )
+        self.omega = w
+        self._acc = None if model_params is None else compiled_swing_dynamics(model_params).accelerations
+        self._enc = self.DeclareVectorInputPort("encoder_angles", 2)
+        self._gyro = self.DeclareVectorInputPort("gyro", 1)
+        self._tilt = self.DeclareVectorInputPort("tilt_at_rest", 1)
+        self._u = self.DeclareVectorInputPort("u", 2)
+        self._s = self.DeclareDiscreteState(7)
+        self.DeclarePeriodicDiscreteUpdateEvent(self.period_s, 0.0, self._update)
+        self.DeclareVectorOutputPort("x_hat", BasicVector(6), self._calc)
+
+    def _corrected(self, context) -> np.ndarray:
+        """The state after this sample's measurements (the filter's step from the last sample)."""
+        s = np.array(context.get_discrete_state(self._s).get_value())
+        z = np.asarray(self._enc.Eval(context), float)
+        gyro = float(self._gyro.Eval(context)[0])
+        dt, w = self.period_s, self.omega
+        if s[_INIT] < 0.5:  # first sample: at rest on the bar
+            s[_BETA] = float(self._tilt.Eval(context)[0])
+            s[_QH], s[_VH], s[_INIT], s[_GYRO] = z, 0.0, 1.0, gyro
+            return s
+        s[_BETA] += 0.5 * (s[_GYRO] + gyro) * dt  # trapezoidal integral of the gyro
+        s[_GYRO] = gyro
+        a = np.zeros(2)
+        if self._acc is not None and self._u.HasValue(context):
+            x = self._estimate(s, z, gyro)
+            a = np.asarray(self._acc(x[:3].tolist(), x[3:].tolist(), list(self._u.Eval(context))))[1:]
+        # Semi-implicit step of qh' = vh + 2 w (z - qh), vh' = a + w^2 (z - qh) (stable for w dt <= 0.5).
+        e = z - (s[_QH] + dt * s[_VH])
+        s[_VH] = s[_VH] + dt * (a + w * w * e)
+        s[_QH] = s[_QH] + dt * s[_VH] + 2.0 * w * dt * e
+        return s
+
+    @staticmethod
+    def _estimate(s: np.ndarray, z: np.ndarray, gyro: float) -> np.ndarray:
+        # Angles as the MCU reads them (the encoders); rates from the filter; q1 = beta - q2, v1 = gyro - v2.
+        return np.array([s[_BETA] - z[0], z[0], z[1], gyro - s[_VH][0], s[_VH][0], s[_VH][1]])
+
+    def _update(self, context, discrete_state) -> None:
+        discrete_state.get_mutable_vector(self._s).SetFromVector(self._corrected(context))
+
+    def _calc(self, context, output) -> None:
+        if context.get_time() < 0:
+            output.SetFromVector(np.zeros(6))
+            return
+        s = self._corrected(context)
+        output.SetFromVector(
+            self._estimate(s, np.asarray(self._enc.Eval(context), float), float(self._gyro.Eval(context)[0]))
+        )

@@ -1,0 +1,318 @@
+"""Model-predictive swing control: re-plan with the iLQR from the latest estimate, track between re-plans.
+
+:class:`SwingMpc` re-solves the paper's swing problem (eq. 2-4, the plan's weights, goal and knot grid) at
+``rate_hz`` (default 50 Hz) with :class:`brach_drake.replan.SwingReplanner`, on the controller's own
+nominal model. Between re-plans it applies its latest plan with that plan's iLQR gains at 1 kHz,
+u = u*(t) + K(t) (x_hat - x*(t)) (:class:`~brach_drake.control.tvlqr.GainSchedule`).
+
+Horizon: **shrinking**, to a catch time fixed per attempt. The swing problem's cost is defined at the
+catch (Qf on the goal), so a receding horizon of fixed length would end off the bar; making the catch time
+a decision variable would multiply the solves per re-plan by the number of candidate times, while the
+hand's arrival time is set mostly by the pendulum dynamics the 1.2 N m motors can only nudge. The catch
+*instant* is instead adapted by the catch logic (:mod:`brach_drake.control.catch`): the gripper closes at
+the predicted nearest approach. Only a retry chooses a new catch time: from a few candidates after the
+miss, the earliest whose plan ends within a quarter of the capture radius (else the best one).
+
+Latency: a re-plan started at tick t_k from x_hat(t_k) starts at the first knot at/after t_k + L, from the
+state predicted there (the nominal model under the current plan's law), and takes effect only at t_k + L:
+``latency_s`` fixed (reproducible), or None for the measured wall time of the solve rounded up to whole
+1 kHz ticks. Until then the previous plan keeps acting.
+
+State in the context: the held torque (discrete) and an abstract :class:`MpcMemory` (active and pending
+plans, attempt, catch time, solve-time log).
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Sequence
+from dataclasses import dataclass, replace
+
+import numpy as np
+from pydrake.common.value import AbstractValue
+from pydrake.systems.framework import BasicVector, LeafSystem
+
+from ..kinematics import hand_position
+from ..params import RobotParams
+from ..planning import GM6020_CONTINUOUS_TORQUE_NM
+from ..replan import ReplanResult, SwingReplanner
+from ..symbolic_dynamics import compiled_swing_dynamics
+from .tvlqr import GainSchedule, check_limit, check_plans, check_rate, swing_clock
+
+__all__ = ["MpcOptions", "MpcMemory", "SwingMpc"]
+
+
+@dataclass(frozen=True)
+class MpcOptions:
+    """Rates, latency and solver budget of :class:`SwingMpc`.
+
+    Attributes:
+        rate_hz: re-plans per second (>= 1; default 50).
+        tracking_rate_hz: rate of the tracking law between re-plans (default 1 kHz); rate_hz must divide it.
+        latency_s: fixed delay (s, >= 0, whole tracking ticks) from a re-plan's measurement to its effect,
+            or None: the measured solve time, rounded up to whole ticks.
+        max_iterations: iLQR budget per re-plan (warm-started).
+        retry_iterations: iLQR budget of each candidate solve of a retry (cold-started).
+        retry_catch_delays: candidate catch times of a retry, after the miss, in units of the plan's T
+            (a missed hand returns to the bar about one pendulum period, ~2 T, later).
+        torque_limit_nm: the motors' box limit (N m).
+    """
+
+    rate_hz: float = 50.0
+    tracking_rate_hz: float = 1000.0
+    latency_s: float | None = 0.02
+    max_iterations: int = 5
+    retry_iterations: int = 30
+    retry_catch_delays: tuple[float, ...] = (1.6, 1.8, 2.0, 2.2)
+    torque_limit_nm: float = GM6020_CONTINUOUS_TORQUE_NM
+
+    def __post_init__(self) -> None:
+        check_rate("MpcOptions", "rate_hz", self.rate_hz)
+        check_rate("MpcOptions", "tracking_rate_hz", self.tracking_rate_hz)
+        ratio = self.tracking_rate_hz / self.rate_hz
+        if self.rate_hz < 1.0 or abs(ratio - round(ratio)) > 1e-9:
+            raise ValueError(
+                f"MpcOptions: rate_hz = {self.rate_hz!r} must be >= 1 Hz and divide tracking_rate_hz = "
+                f"{self.tracking_rate_hz!r} (whole tracking ticks per re-plan)"
+            )
+        if self.latency_s is not None:
+            lat = self.latency_s
+            ticks = lat * self.tracking_rate_hz if isinstance(lat, (int, float)) else math.nan
+            if (
+                isinstance(lat, bool)
+                or not math.isfinite(ticks)
+                or lat < 0
+                or abs(ticks - round(ticks)) > 1e-6
+            ):
+                raise ValueError(
+                    f"MpcOptions: latency_s = {lat!r} must be None (measured) or a whole number of "
+                    f"tracking ticks of {1.0 / self.tracking_rate_hz:g} s, >= 0"
+                )
+        for name in ("max_iterations", "retry_iterations"):
+            v = getattr(self, name)
+            if isinstance(v, bool) or not isinstance(v, (int, np.integer)) or v < 1:
+                raise ValueError(f"MpcOptions: {name} = {v!r} must be an integer >= 1")
+        d = tuple(self.retry_catch_delays)
+        if not d or not all(isinstance(v, (int, float)) and math.isfinite(v) and v > 0 for v in d):
+            raise ValueError(
+                f"MpcOptions: retry_catch_delays = {d!r} must be a non-empty tuple of numbers > 0"
+            )
+        check_limit("MpcOptions", self.torque_limit_nm)
+
+    @property
+    def ticks_per_replan(self) -> int:
+        return int(round(self.tracking_rate_hz / self.rate_hz))
+
+    @property
+    def tick_s(self) -> float:
+        return 1.0 / self.tracking_rate_hz
+
+
+@dataclass(frozen=True, eq=False)
+class MpcMemory:
+    """The MPC's state (immutable; each update makes a new one).
+
+    ``active``: the schedule applied now (the plan itself until the first re-plan lands); ``warm``: the
+    latest solve (warm start of the next); ``pending``: (result, effect time s) of a solve not yet in
+    effect; ``attempt``: the catch attempt being planned (1 first); ``catch_time_s``; ``swing_index``;
+    ``solve_times_s``, ``effect_times_s``: per re-plan, its solve time and the time it took effect.
+    """
+
+    active: GainSchedule
+    warm: object
+    pending: tuple[ReplanResult, float] | None
+    attempt: int
+    catch_time_s: float
+    swing_index: int
+    solve_times_s: tuple[float, ...] = ()
+    effect_times_s: tuple[float, ...] = ()
+
+
+class SwingMpc(LeafSystem):
+    """Shrinking-horizon iLQR MPC of the active swing (see the module docstring).
+
+    Input ports: ``x_hat`` (6), ``swing_clock`` (2: [swing_index, time since that swing started, s];
+    index -1: no swing active, zero torque), ``attempt`` (1, optional: the catch logic's attempt number;
+    unconnected means 1; an increase starts a retry).
+    Output ports: ``u`` (2, N m, saturated, held between ticks), ``predicted_catch_time_s`` (1: swing time
+    of the hand's nearest approach to the bar along the active plan), ``predicted_catch_gap_m`` (1: the
+    distance there, m).
+
+    Args:
+        plans: one SwingPlan per swing index (grid, cost and goal of its re-plans).
+        params: the controller's nominal model (default each plan's own).
+        options: :class:`MpcOptions`.
+    """
+
+    def __init__(self, plans: Sequence, params: RobotParams | None = None, options: MpcOptions | None = None):
+        super().__init__()
+        self.plans = check_plans("SwingMpc", plans)
+        if params is not None and not isinstance(params, RobotParams):
+            raise ValueError(f"SwingMpc: params must be RobotParams or None, got {type(params).__name__}")
+        self.options = options or MpcOptions()
+        if not isinstance(self.options, MpcOptions):
+            raise ValueError(f"SwingMpc: options must be an MpcOptions, got {type(options).__name__}")
+        o = self.options
+        self.replanners = tuple(
+            SwingReplanner(p, params, max_iterations=o.max_iterations, torque_limit_nm=o.torque_limit_nm)
+            for p in self.plans
+        )
+        self.retry_replanners = tuple(
+            SwingReplanner(p, params, max_iterations=o.retry_iterations, torque_limit_nm=o.torque_limit_nm)
+            for p in self.plans
+        )
+        self._dynamics = compiled_swing_dynamics(params or self.plans[0].params)
+        self._params = tuple(params or p.params for p in self.plans)
+        self._x_hat = self.DeclareVectorInputPort("x_hat", 6)
+        self._clock = self.DeclareVectorInputPort("swing_clock", 2)
+        self._attempt = self.DeclareVectorInputPort("attempt", 1)
+        self._u = self.DeclareDiscreteState(2)
+        self._memory = self.DeclareAbstractState(AbstractValue.Make(self._initial_memory(0)))
+        self.DeclarePeriodicUnrestrictedUpdateEvent(o.tick_s, 0.0, self._update)
+        self.DeclareVectorOutputPort(
+            "u", BasicVector(2), self._calc_u, prerequisites_of_calc={self.xd_ticket()}
+        )
+        memory_ticket = {self.abstract_state_ticket(self._memory)}
+        self.DeclareVectorOutputPort(
+            "predicted_catch_time_s", BasicVector(1), self._calc_catch, prerequisites_of_calc=memory_ticket
+        )
+        self.DeclareVectorOutputPort(
+            "predicted_catch_gap_m", BasicVector(1), self._calc_gap, prerequisites_of_calc=memory_ticket
+        )
+
+    # -- memory ----------------------------------------------------------------------------------
+    def _initial_memory(self, index: int) -> MpcMemory:
+        plan = self.plans[index]
+        return MpcMemory(GainSchedule.of(plan), plan, None, 1, plan.duration_s, index)
+
+    def memory(self, context) -> MpcMemory:
+        """The MpcMemory in this system's ``context``."""
+        return context.get_abstract_state(self._memory).get_value()
+
+    # -- the update ------------------------------------------------------------------------------
+    def _update(self, context, state) -> None:
+        o = self.options
+        mem: MpcMemory = self.memory(context)
+        index, t = swing_clock(self._clock.Eval(context), len(self.plans), "SwingMpc")
+        if index < 0:
+            state.get_mutable_discrete_state().get_mutable_vector(0).SetFromVector(np.zeros(2))
+            return
+        if index != mem.swing_index:
+            mem = self._initial_memory(index)
+        x_hat = np.asarray(self._x_hat.Eval(context), float)
+        attempt = int(round(float(self._attempt.Eval(context)[0]))) if self._attempt.HasValue(context) else 1
+        eps = 0.5 * o.tick_s
+        if mem.pending is not None and t >= mem.pending[1] - eps:
+            result, t_eff = mem.pending
+            mem = replace(
+                mem,
+                active=GainSchedule.of(result),
+                pending=None,
+                effect_times_s=mem.effect_times_s + (t_eff,),
+            )
+        tick = int(math.floor(t / o.tick_s + 0.5))
+        if attempt > mem.attempt:
+            mem = self._retry(mem, index, x_hat, t, attempt)
+        elif tick % o.ticks_per_replan == 0 and mem.pending is None:
+            mem = self._replan(mem, index, x_hat, t)
+        u = mem.active.torque(t, x_hat, o.torque_limit_nm)
+        state.get_mutable_discrete_state().get_mutable_vector(0).SetFromVector(u)
+        state.get_mutable_abstract_state(0).set_value(mem)
+
+    def _latency(self, solve_time_s: float) -> float:
+        o = self.options
+        if o.latency_s is not None:
+            return float(o.latency_s)
+        return math.ceil(solve_time_s / o.tick_s - 1e-9) * o.tick_s
+
+    def _predict(self, schedule: GainSchedule, x: np.ndarray, t0: float, t1: float) -> np.ndarray:
+        """The nominal model under ``schedule``'s law from (t0, x) to t1 (semi-implicit Euler, 1 tick)."""
+        o = self.options
+        x = np.array(x, float)
+        steps = max(0, int(round((t1 - t0) / o.tick_s)))
+        if steps == 0:
+            return x
+        h = (t1 - t0) / steps
+        acc = self._dynamics.accelerations
+        t = t0
+        for _ in range(steps):
+            u = schedule.torque(t, x, o.torque_limit_nm)
+            a = np.array(acc(x[:3].tolist(), x[3:].tolist(), u.tolist()))
+            x[3:] += h * a
+            x[:3] += h * x[3:]
+            t += h
+        return x
+
+    def _start(self, replanner: SwingReplanner, t_eff: float, catch: float) -> float | None:
+        """The first knot at/after ``t_eff``, or None if no step is left before ``catch``."""
+        try:
+            i0, _ = replanner.knots(t_eff, catch)
+        except ValueError:
+            return None
+        return i0 * replanner.dt_s
+
+    def _replan(self, mem: MpcMemory, index: int, x_hat: np.ndarray, t: float) -> MpcMemory:
+        replanner = self.replanners[index]
+        expected = self._latency(mem.solve_times_s[-1] if mem.solve_times_s else 0.0)
+        t_start = self._start(replanner, t + expected, mem.catch_time_s)
+        if t_start is None:  # the catch is too close for another re-plan: keep the last plan
+            return mem
+        x_start = self._predict(mem.active, x_hat, t, t_start)
+        if not np.all(np.isfinite(x_start)):
+            return mem
+        result = replanner.replan(x_start, t_start, warm=mem.warm, catch_time_s=mem.catch_time_s)
+        t_eff = t + self._latency(result.solve_time_s)
+        return replace(
+            mem,
+            warm=result,
+            pending=(result, t_eff),
+            solve_times_s=mem.solve_times_s + (result.solve_time_s,),
+        )
+
+    def _retry(self, mem: MpcMemory, index: int, x_hat: np.ndarray, t: float, attempt: int) -> MpcMemory:
+        """A new catch time after a miss: the earliest candidate whose plan ends within a quarter of the
+        capture radius of the bar, else the one ending nearest to it."""
+        o = self.options
+        plan = self.plans[index]
+        replanner = self.retry_replanners[index]
+        params = self._params[index]
+        T = plan.duration_s
+        t_start = self._start(replanner, t + (o.latency_s or 0.0), t + T * max(o.retry_catch_delays))
+        x_start = self._predict(mem.active, x_hat, t, t_start)
+        best, best_gap, total = None, math.inf, 0.0
+        for delay in o.retry_catch_delays:
+            result = replanner.replan(x_start, t_start, warm=None, catch_time_s=t + T * delay)
+            total += result.solve_time_s
+            gap = float(np.linalg.norm(hand_position(params, result.x[-1, :3]) - plan.target_bar))
+            if gap < best_gap:
+                best, best_gap = result, gap
+            if gap <= 0.25 * params.capture_radius_m:
+                break
+        t_eff = t + self._latency(total)
+        return replace(
+            mem,
+            warm=best,
+            pending=(best, t_eff),
+            attempt=attempt,
+            catch_time_s=float(best.t[-1]),
+            solve_times_s=mem.solve_times_s + (total,),
+        )
+
+    def _calc_u(self, context, output) -> None:
+        output.SetFromVector(context.get_discrete_state(self._u).get_value())
+
+    def nearest_approach(self, mem: MpcMemory) -> tuple[float, float]:
+        """(time s, distance m) of the active plan's nearest approach of the swing hand to the bar."""
+        plan = self.plans[mem.swing_index]
+        sched = mem.active
+        d = np.linalg.norm(
+            hand_position(self._params[mem.swing_index], sched.x[:, :3].T).T - plan.target_bar, axis=1
+        )
+        k = int(np.argmin(d))
+        return float(sched.t[k]), float(d[k])
+
+    def _calc_catch(self, context, output) -> None:
+        output.SetFromVector([self.nearest_approach(self.memory(context))[0]])
+
+    def _calc_gap(self, context, output) -> None:
+        output.SetFromVector([self.nearest_approach(self.memory(context))[1]])
