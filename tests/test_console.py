@@ -350,3 +350,57 @@ def test_script_rejects_bad_flags(capsys):
         with pytest.raises(SystemExit) as e:
             script.main(argv)
         assert e.value.code == 2 and f"argument {flag}" in capsys.readouterr().err
+
+
+def test_sil_session_catches_and_survives_a_dropped_link(tmp_path):
+    """The real firmware (host build) and the Drake plant behind the console: a caught swing judged alike
+    from telemetry and from the plant, then a Bluetooth-like drop: banner, MCU in FAULT, reconnect."""
+    from brach_drake.console.driver import SilDriver
+    from brach_drake.planning import plan_swing
+
+    plan = plan_swing(P, 0.4, torque_limit_nm=1.2)
+    driver = SilDriver(P, q0=plan.x[0, :3], realtime_rate=0.0)
+    log = SessionLog(tmp_path / "session.jsonl")
+    console = OperatorConsole(driver, log, lambda s: plan, params=P, known_plans={0.4: plan})
+
+    def until(cond, limit_s):
+        end = console.time_s + limit_s
+        while not cond():
+            assert console.time_s < end, f"not within {limit_s} s: {lines(log.path)[-3:]}"
+            driver.advance()
+            console.tick()
+
+    try:
+        for button, cond, limit in (
+            (lg.CONNECT, lambda: console.link_ok and console.mode is not None, 1.0),
+            (lg.UPLOAD, lambda: console.uploaded is not None and lg.MOVE in console.enabled(), 4.0),
+            (lg.MOVE, lambda: console.mode == p.Mode.READY, 2.0),
+            (lg.START, lambda: console.swing is not None and console.swing.outcome is not None, 2.0),
+        ):
+            assert console.press(button), lines(log.path)[-1]
+            until(cond, limit)
+        out = console.swing.outcome
+        assert out["caught"] and out["sil_plant_caught"] and out["mode_after"] == "HOLD"
+        # the firmware's estimate of q1 and the plant agree on where the hand is, to a few mm
+        assert abs(out["hand_error_m"] - out["sil_plant_hand_error_m"]) < 0.005
+        assert len(console.swing.t) > 55  # telemetry at 100 Hz through the 0.62 s swing
+
+        driver.drop_link()
+        until(lambda: not console.link_ok, 1.0)
+        assert console.banner().startswith("LINK DOWN") and console.enabled() == {lg.CONNECT, lg.STOP}
+        driver.advance(0.5)  # past the MCU's 500 ms link timeout
+        driver.drop_link(False)
+        assert console.press(lg.CONNECT)
+        until(lambda: console.link_ok, 1.0)
+        until(lambda: console.mode == p.Mode.FAULT, 0.1)
+        assert "LINK_LOST" in console.view()["faults"] and console.telemetry.gripper_states == (
+            p.GripperState.CLOSED, p.GripperState.CLOSED)
+        assert lg.CLEAR_FAULT in console.enabled() and console.press(lg.CLEAR_FAULT)
+        until(lambda: console.mode == p.Mode.IDLE, 1.0)
+        events = lines(log.path)
+        assert [e["to"] for e in events if e["event"] == "mode"][-2:] == ["FAULT", "IDLE"]
+        assert [e["state"] for e in events if e["event"] == "link"] == ["down"]
+    finally:
+        driver.close()
+        log.close()
+    assert driver.sil is None
