@@ -65,18 +65,22 @@ def main(argv=None) -> int:
     ap.add_argument("--plan", type=cli.existing_file, default=None, help="a saved SwingPlan (.npz)")
     ap.add_argument("--swing-hand", choices=("left", "right"), default="right",
                     help="the hand that swings (software in the loop: right only)")
+    ap.add_argument("--realtime-rate", type=cli.real(0.0, 10.0, lo_open=True), default=1.0,
+                    help="software in the loop: simulated seconds per wall-clock second (default 1)")
     ap.add_argument("--max-seconds", type=cli.real(0.0, None, lo_open=True), default=None,
                     help="end the session after this many seconds (wall clock)")
     args = ap.parse_args(argv)
     if args.sil and args.swing_hand != "right":
         ap.error("argument --swing-hand: software in the loop swings the right hand only")
+    if not args.sil and args.realtime_rate != 1.0:
+        ap.error("argument --realtime-rate: only with --sil (the robot runs at real time)")
     params = PAPER_ROBOT
     planner, saved = make_planner(params, args.plan)
     spacing = saved.spacing_m if saved is not None else args.spacing
     print(f"planning the {spacing} m swing ...", flush=True)
     first = planner(spacing)
     if args.sil:
-        driver = SilDriver(params, q0=first.x[0, :3])
+        driver = SilDriver(params, q0=first.x[0, :3], realtime_rate=args.realtime_rate)
     else:
         driver = SerialDriver(args.port, args.baud)
     log = SessionLog(args.out / "session.jsonl")

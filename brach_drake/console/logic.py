@@ -48,8 +48,9 @@ GRIPPERS = {
     "Open right gripper": (p.Hand.RIGHT, False),
     "Close right gripper": (p.Hand.RIGHT, True),
 }
-BUTTONS = (CONNECT, UPLOAD, MOVE, START, STOP, *GRIPPERS, CLEAR_FAULT)
-"""Every button, in the order the page shows them (``Clear fault`` leaves the MCU's FAULT mode)."""
+BUTTONS = (STOP, CONNECT, UPLOAD, MOVE, START, *GRIPPERS, CLEAR_FAULT)
+"""Every button, in the order the page shows them: ``Stop`` first, so it never moves; ``Clear fault`` leaves
+the MCU's FAULT mode."""
 
 MCU_CONTROLLERS = ("pid", "pid_iol")
 """The tracking controllers the firmware runs: u_config alone (alpha = 0) or u_config + alpha u_task."""

@@ -73,8 +73,8 @@ class ConsoleScene:
         for which in self._shown:
             meshcat.SetProperty(f"/console/{which}", "visible", False)
         # the bars and the hanging robot left of Meshcat's control panel
-        meshcat.Set2dRenderMode(RigidTransform([0.45, -1.0, -0.375]), xmin=-1.0, xmax=1.0, ymin=-0.825,
-                                ymax=0.825)
+        meshcat.Set2dRenderMode(xmin=-1.0, xmax=1.0, ymin=-0.825, ymax=0.825)
+        meshcat.SetCameraPose([0.45, -1.0, -0.375], [0.45, 0.0, -0.375])
 
     def set_bars(self, spacing_m: float) -> None:
         bars = (-spacing_m, 0.0, spacing_m)
@@ -101,7 +101,7 @@ class ConsoleScene:
         if self._shown[which] is None:
             self.meshcat.SetProperty(f"/console/{which}", "visible", True)
         self._shown[which] = q
-        y = -0.02 if which == "ghost" else 0.0  # the ghost a little behind the robot
+        y = 0.02 if which == "ghost" else 0.0  # the ghost a little behind the robot (the camera is at -y)
         for name, (c, phi, _) in link_frames(self.params, np.array(q)).items():
             # the box's axis is z; R_y(-phi) turns -z into u(phi) = (sin phi, -cos phi) in x-z
             X = RigidTransform(RotationMatrix.MakeYRotation(-phi), [c[0], y, c[1]])
