@@ -5,7 +5,7 @@ PY := $(VENV)/bin/python
 OUT ?= out
 STAMP := $(VENV)/.installed
 
-.PHONY: setup demo test lint firmware-test clean
+.PHONY: setup demo test lint firmware-test browser clean
 
 $(STAMP): pyproject.toml
 	$(PYTHON) -m venv $(VENV)
@@ -21,7 +21,11 @@ demo: setup
 firmware-test:
 	$(MAKE) -C embedded test
 
-test: setup
+# Debian's chromium for the console's browser test (tests/test_console_browser.py), like the toolchain.
+browser:
+	@test -x /usr/bin/chromium || { [ "$$(id -u)" = 0 ] || { echo "make browser: /usr/bin/chromium is missing; as root run: apt-get install -y chromium" >&2; exit 1; }; apt-get update -qq && apt-get install -y -qq chromium >/dev/null; }
+
+test: setup browser
 	$(MAKE) firmware-test
 	$(PY) -m ruff check brach_drake diagrams tests benchmarks
 	MPLBACKEND=Agg $(PY) -m pytest -n 2 --durations=15

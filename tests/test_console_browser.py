@@ -8,7 +8,7 @@ MCU ends in IDLE with the motors off. A second tab sees the same state. ``make t
 (``make browser``); without it the test is skipped outside CI and fails in CI.
 
 BD_CONSOLE_SCREENSHOT=path saves the screenshot taken during the first swing, and BD_CONSOLE_RATE=r runs
-the simulation at r times real time (docs/figures/console.png: BD_CONSOLE_RATE=0.05).
+the simulation at r times real time (docs/figures/console.png: BD_CONSOLE_RATE=0.2).
 """
 
 from __future__ import annotations
