@@ -14,36 +14,14 @@ Ctrl-C ends the session (the firmware process, if any, is closed).
 from __future__ import annotations
 
 import argparse
-import concurrent.futures
 import signal
 from pathlib import Path
 
 from brach_drake import cli
-from brach_drake.console.driver import SerialDriver, SilDriver
-from brach_drake.console.logic import OperatorConsole, SessionLog
-from brach_drake.console.web import ConsoleServer
+from brach_drake.console.app import ConsoleApp
+from brach_drake.console.web import SPACING_RANGE_M
 from brach_drake.hardware.link import DEFAULT_BAUD
-from brach_drake.params import PAPER_ROBOT
-from brach_drake.planning import plan_swing
-
-TORQUE_LIMIT_NM = 1.2  # the MCU's |u_ff| limit and the motors' torque
-
-
-def make_planner(params, plan_file: Path | None):
-    """spacing -> SwingPlan: the saved plan for its own spacing, iLQR (torque-limited) for any other."""
-    from brach_drake.planning import SwingPlan
-
-    saved = SwingPlan.load(plan_file) if plan_file is not None else None
-
-    def planner(spacing_m: float):
-        if saved is not None and abs(saved.spacing_m - spacing_m) < 1e-9:
-            return saved
-        plan = plan_swing(params, spacing_m, torque_limit_nm=TORQUE_LIMIT_NM)
-        if not plan.reaches_bar:
-            raise ValueError(f"the {spacing_m} m plan misses the bar ({plan.reason})")
-        return plan
-
-    return planner, saved
+from brach_drake.planning import SwingPlan
 
 
 def main(argv=None) -> int:
@@ -58,8 +36,9 @@ def main(argv=None) -> int:
     ap.add_argument("--host", default="127.0.0.1",
                     help="interface to listen on (default 127.0.0.1; another one prints a warning)")
     ap.add_argument("--out", type=cli.out_dir, default=Path("out/console"), help="directory of session.jsonl")
-    ap.add_argument("--spacing", type=cli.real(0.3, 0.5), default=0.4,
-                    help="initial bar spacing (m), 0.3..0.5")
+    lo, hi, _ = SPACING_RANGE_M
+    ap.add_argument("--spacing", type=cli.real(lo, hi), default=0.4,
+                    help=f"initial bar spacing (m), {lo}..{hi} (the page's slider changes it)")
     ap.add_argument("--alpha", type=cli.real(0.0, 1.0), default=0.0,
                     help="initial weight of u_task, 0..1 (0: the pid controller, > 0: pid_iol)")
     ap.add_argument("--plan", type=cli.existing_file, default=None, help="a saved SwingPlan (.npz)")
@@ -74,33 +53,20 @@ def main(argv=None) -> int:
         ap.error("argument --swing-hand: software in the loop swings the right hand only")
     if not args.sil and args.realtime_rate != 1.0:
         ap.error("argument --realtime-rate: only with --sil (the robot runs at real time)")
-    params = PAPER_ROBOT
-    planner, saved = make_planner(params, args.plan)
-    spacing = saved.spacing_m if saved is not None else args.spacing
+    plan = SwingPlan.load(args.plan) if args.plan is not None else None
+    spacing = plan.spacing_m if plan is not None else args.spacing
     print(f"planning the {spacing} m swing ...", flush=True)
-    first = planner(spacing)
+    common = dict(spacing_m=spacing, plan=plan, alpha=args.alpha, host=args.host, http_port=args.http_port,
+                  swing_hand=0 if args.swing_hand == "left" else 1)
     if args.sil:
-        driver = SilDriver(params, q0=first.x[0, :3], realtime_rate=args.realtime_rate)
+        app = ConsoleApp.sil(args.out, realtime_rate=args.realtime_rate, **common)
     else:
-        driver = SerialDriver(args.port, args.baud)
-    log = SessionLog(args.out / "session.jsonl")
-    executor = concurrent.futures.ThreadPoolExecutor(max_workers=1)
-    console = OperatorConsole(
-        driver, log, planner, executor, params, spacing_m=spacing, alpha=args.alpha,
-        swing_hand=0 if args.swing_hand == "left" else 1, known_plans={spacing: first},
-    )
-    log.write("start", 0.0, robot="sil" if args.sil else args.port, baud=args.baud, spacing_m=spacing)
-    server = ConsoleServer(console, params, host=args.host, http_port=args.http_port)
-    signal.signal(signal.SIGTERM, lambda *_: server.stop_event.set())
-    print(f"console: {server.url}  (Meshcat: port {server.meshcat.port()}; log: {log.path})", flush=True)
-    try:
-        server.run(driver.advance, max_wall_s=args.max_seconds)
-    finally:
-        server.close()
-        driver.close()
-        executor.shutdown(wait=False, cancel_futures=True)
-        log.write("end", console.time_s)
-        log.close()
+        app = ConsoleApp.serial(args.port, args.out, baudrate=args.baud, **common)
+    with app:
+        signal.signal(signal.SIGTERM, lambda *_: app.stop())
+        print(f"console: {app.url}  (Meshcat: port {app.server.meshcat.port()}; log: {app.log.path})",
+              flush=True)
+        app.run(max_wall_s=args.max_seconds)
     return 0
 
 

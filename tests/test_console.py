@@ -404,3 +404,22 @@ def test_sil_session_catches_and_survives_a_dropped_link(tmp_path):
         driver.close()
         log.close()
     assert driver.sil is None
+
+
+def test_meshcat_panel_shows_the_enabled_buttons_in_order_with_stop_first():
+    from pydrake.geometry import Meshcat, MeshcatParams
+
+    from brach_drake.console.web import ConsoleButtons
+
+    meshcat = Meshcat(MeshcatParams(host="127.0.0.1"))
+    assert meshcat.web_url().startswith("http://127.0.0.1:")
+    panel = ConsoleButtons(meshcat, 0.4, 0.0)
+    panel.show({lg.CONNECT, lg.STOP})
+    assert panel.shown == (lg.STOP, lg.CONNECT) and set(meshcat.GetButtonNames()) == {lg.STOP, lg.CONNECT}
+    panel.show(ALL_BUT_START | {lg.START})
+    assert panel.shown == tuple(b for b in lg.BUTTONS if b != lg.CLEAR_FAULT)
+    assert set(meshcat.GetButtonNames()) == set(panel.shown)
+    panel.show({lg.STOP})
+    assert set(meshcat.GetButtonNames()) == {lg.STOP} and panel.clicks() == []
+    with pytest.raises(ValueError, match="slider covers"):
+        ConsoleButtons(Meshcat(MeshcatParams(host="127.0.0.1")), 0.6, 0.0)

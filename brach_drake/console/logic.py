@@ -117,6 +117,10 @@ class SessionLog:
         self.recent.append(entry)
         return entry
 
+    @property
+    def closed(self) -> bool:
+        return self._file.closed
+
     def close(self) -> None:
         self._file.close()
 

@@ -29,6 +29,8 @@ from .logic import BUTTONS, OperatorConsole
 
 LOCAL_HOSTS = ("127.0.0.1", "localhost", "::1")
 SPACING_SLIDER = "Spacing (m)"
+SPACING_RANGE_M = (0.25, 0.55, 0.01)
+"""The spacing slider: lowest, highest, step (m); the paper's robot reaches up to 2 L = 0.62 m."""
 ALPHA_SLIDER = "alpha (u_task weight)"
 ROBOT_RGBA = {"arm1": Rgba(0.15, 0.35, 0.9, 1.0), "body": Rgba(0.3, 0.3, 0.3, 1.0),
               "arm2": Rgba(0.95, 0.5, 0.1, 1.0)}
@@ -111,9 +113,11 @@ class ConsoleScene:
 class ConsoleButtons:
     """The Meshcat panel: sliders first, then the enabled buttons in :data:`BUTTONS` order."""
 
-    def __init__(self, meshcat: Meshcat, spacing_m: float, alpha: float, spacing_range=(0.3, 0.5, 0.05)):
+    def __init__(self, meshcat: Meshcat, spacing_m: float, alpha: float):
         self.meshcat = meshcat
-        lo, hi, step = spacing_range
+        lo, hi, step = SPACING_RANGE_M
+        if not lo <= spacing_m <= hi:
+            raise ValueError(f"spacing {spacing_m} m: the console's slider covers {lo}..{hi} m")
         meshcat.AddSlider(SPACING_SLIDER, lo, hi, step, spacing_m)
         meshcat.AddSlider(ALPHA_SLIDER, 0.0, 1.0, 0.1, alpha)
         self.shown: tuple[str, ...] = ()

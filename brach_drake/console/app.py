@@ -1,0 +1,130 @@
+"""One console session: the planner, the robot driver, the logic, the session log and the servers, built
+together and closed together (``diagrams/console.py`` and the hardware notebook use it).
+
+    app = ConsoleApp.sil(Path("out/console"))       # or ConsoleApp.serial("/dev/rfcomm0", out_dir)
+    print(app.url)
+    app.run()                                       # until Ctrl-C / SIGTERM / app.stop()
+    app.close()
+
+:meth:`ConsoleApp.start` runs the loop in a background thread instead (a notebook keeps its kernel).
+"""
+
+from __future__ import annotations
+
+import concurrent.futures
+import os
+import threading
+from pathlib import Path
+
+from ..hardware.protocol import Hand
+from ..params import PAPER_ROBOT, RobotParams
+from ..planning import SwingPlan, plan_swing
+from .driver import SerialDriver, SessionDriver, SilDriver
+from .logic import OperatorConsole, SessionLog
+from .web import ConsoleServer
+
+TORQUE_LIMIT_NM = 1.2
+"""The motors' torque and the MCU's |u_ff| limit: plans are solved with it."""
+
+
+def make_planner(params: RobotParams, saved: SwingPlan | None = None):
+    """``planner(spacing_m) -> SwingPlan``: ``saved`` for its own spacing, else iLQR with the motors' torque
+    limit; a plan that misses the bar raises ValueError."""
+
+    def planner(spacing_m: float) -> SwingPlan:
+        if saved is not None and abs(saved.spacing_m - spacing_m) < 1e-9:
+            return saved
+        plan = plan_swing(params, spacing_m, torque_limit_nm=TORQUE_LIMIT_NM)
+        if not plan.reaches_bar:
+            raise ValueError(f"the {spacing_m} m plan misses the bar ({plan.reason})")
+        return plan
+
+    return planner
+
+
+class ConsoleApp:
+    """See the module docstring. Build with :meth:`sil` or :meth:`serial`."""
+
+    def __init__(
+        self,
+        driver: SessionDriver,
+        out_dir: str | os.PathLike,
+        first_plan: SwingPlan,
+        planner,
+        params: RobotParams = PAPER_ROBOT,
+        alpha: float = 0.0,
+        swing_hand: int = Hand.RIGHT,
+        host: str = "127.0.0.1",
+        http_port: int = 7080,
+        robot: str = "",
+    ):
+        self.driver = driver
+        self.log = SessionLog(Path(out_dir) / "session.jsonl")
+        self._executor = concurrent.futures.ThreadPoolExecutor(max_workers=1)
+        spacing = float(first_plan.spacing_m)
+        try:
+            self.console = OperatorConsole(
+                driver, self.log, planner, self._executor, params, spacing_m=spacing, alpha=alpha,
+                swing_hand=swing_hand, known_plans={spacing: first_plan},
+            )
+            self.log.write("start", 0.0, robot=robot, spacing_m=spacing)
+            self.server = ConsoleServer(self.console, params, host=host, http_port=http_port)
+        except BaseException:
+            self._executor.shutdown(wait=False)
+            self.log.close()
+            raise
+        self._thread: threading.Thread | None = None
+
+    @classmethod
+    def sil(cls, out_dir, spacing_m: float = 0.4, plan: SwingPlan | None = None, realtime_rate: float = 1.0,
+            params: RobotParams = PAPER_ROBOT, **kwargs) -> ConsoleApp:
+        """Software in the loop: the host-built firmware and the Drake plant, the robot hanging at the first
+        plan's initial configuration."""
+        planner = make_planner(params, plan)
+        first = plan if plan is not None else planner(spacing_m)
+        driver = SilDriver(params, q0=first.x[0, :3], realtime_rate=realtime_rate)
+        return cls(driver, out_dir, first, planner, params, robot="sil", **kwargs)
+
+    @classmethod
+    def serial(cls, port: str, out_dir, baudrate: int = 115200, spacing_m: float = 0.4,
+               plan: SwingPlan | None = None, params: RobotParams = PAPER_ROBOT, **kwargs) -> ConsoleApp:
+        """The MCU on a serial port (opened at the first Connect)."""
+        planner = make_planner(params, plan)
+        first = plan if plan is not None else planner(spacing_m)
+        return cls(SerialDriver(port, baudrate), out_dir, first, planner, params,
+                   robot=f"{port} at {baudrate} baud", **kwargs)
+
+    @property
+    def url(self) -> str:
+        return self.server.url
+
+    def run(self, max_wall_s: float | None = None) -> None:
+        """The console loop, until :meth:`stop` (or ``max_wall_s`` of wall-clock time)."""
+        self.server.run(self.driver.advance, max_wall_s)
+
+    def start(self, max_wall_s: float | None = None) -> threading.Thread:
+        """:meth:`run` in a daemon thread."""
+        self._thread = threading.Thread(target=self.run, args=(max_wall_s,), daemon=True)
+        self._thread.start()
+        return self._thread
+
+    def stop(self) -> None:
+        self.server.stop_event.set()
+
+    def close(self) -> None:
+        """Stop the loop, the servers and the robot link (the SIL firmware process ends), close the log."""
+        self.stop()
+        if self._thread is not None and self._thread is not threading.current_thread():
+            self._thread.join(timeout=10)
+        self.server.close()
+        self.driver.close()
+        self._executor.shutdown(wait=False, cancel_futures=True)
+        if not self.log.closed:
+            self.log.write("end", self.console.time_s)
+            self.log.close()
+
+    def __enter__(self):
+        return self
+
+    def __exit__(self, *exc):
+        self.close()
