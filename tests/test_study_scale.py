@@ -50,7 +50,7 @@ def test_grids_cover_the_issue_ranges():
     assert min(SCALE_BODY_LENGTHS_M) == 0.0 and max(SCALE_BODY_LENGTHS_M) == 0.6
     assert 1.29 in SCALE_SPACING_RATIOS and 1.6 in SCALE_SPACING_RATIOS
     tasks = column_tasks()
-    assert len(tasks) == 3 * 7 * 2 and all(t["body_lengths_m"] == list(SCALE_BODY_LENGTHS_M) for t in tasks)
+    assert len(tasks) == 3 * 11 * 2 and all(t["body_lengths_m"] == list(SCALE_BODY_LENGTHS_M) for t in tasks)
     with pytest.raises(ValueError, match="arm_lengths_m"):
         column_tasks(arm_lengths_m=[0.0])
     with pytest.raises(ValueError, match="random_starts"):

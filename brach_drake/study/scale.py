@@ -33,11 +33,11 @@ import numpy as np
 from ..sweep import describe_exception, run_tasks
 from .designs import MIN_BODY_LENGTH_M, PAPER_MASS_CASES, MassCase, body_length_designs, plan_metrics
 
-SCALE_ARM_LENGTHS_M = (0.3, 0.45, 0.6, 0.8, 1.0, 1.6, 2.5)
+SCALE_ARM_LENGTHS_M = (0.3, 0.45, 0.6, 0.8, 0.9, 1.0, 1.2, 1.4, 1.6, 2.0, 2.5)
 SCALE_BODY_LENGTHS_M = (0.0, 0.1, 0.2, 0.3, 0.4, 0.5, 0.6)
 SCALE_SPACING_RATIOS = (1.29, 1.6)
-"""The full grid: 7 arm lengths (denser where the optimum leaves the no-body end) x 7 body lengths x 2 spacing
-ratios x 3 cases = 294 designs, each planned from 5 starts."""
+"""The full grid: 11 arm lengths (denser where the optimum leaves the no-body end) x 7 body lengths x 2
+spacing ratios x 3 cases = 462 designs, each planned from up to 5 starts."""
 
 QUICK_ARM_LENGTHS_M = (0.3, 1.0, 2.5)
 QUICK_BODY_LENGTHS_M = (0.0, 0.3, 0.6)
