@@ -560,30 +560,38 @@ def mpc_swing(plan, true_params: RobotParams, update_knots: int, push: np.ndarra
             "final_state": x}
 
 
-def bench_mpc() -> dict:
+def bench_mpc(repeats: int) -> dict:
     """The MPC row: PAPER_ROBOT's plan (T = 0.66 s, N = 300), a robot with a 10 % heavier body, a push at
-    0.15 s; re-plans every 5 knots (the default iteration budget) against the plan's feedback alone."""
+    0.15 s; re-plans every 5 knots with the default iteration budget, against the plan's feedback alone.
+    The swing is run ``repeats`` times; the update times of all runs are pooled (wall and thread CPU time)."""
+    from brach_drake.replan import DEFAULT_MAX_ITERATIONS
+
     plan = plan_swing(PAPER_ROBOT, SPACING_M, duration_s=PAPER_SWING_TIME_S)
     true_params = replace(PAPER_ROBOT, body_mass_kg=1.1 * PAPER_ROBOT.body_mass_kg)
     mpc_swing(plan, true_params, MPC_UPDATE_KNOTS, MPC_PUSH, MPC_PUSH_TIME_S, True)  # untimed warm-up
-    with_mpc = mpc_swing(plan, true_params, MPC_UPDATE_KNOTS, MPC_PUSH, MPC_PUSH_TIME_S, True)
+    runs = [mpc_swing(plan, true_params, MPC_UPDATE_KNOTS, MPC_PUSH, MPC_PUSH_TIME_S, True)
+            for _ in range(repeats)]
     without = mpc_swing(plan, true_params, MPC_UPDATE_KNOTS, MPC_PUSH, MPC_PUSH_TIME_S, False)
-    t = np.array(with_mpc["update_times_s"])
+    t = 1e3 * np.concatenate([r["update_times_s"] for r in runs])
+    c = 1e3 * np.concatenate([r["update_cpu_times_s"] for r in runs])
+    first = runs[0]
     return {
         "setting": "PAPER_ROBOT plan T = 0.66 s, N = 300 (explicit Euler); true robot: body mass x 1.1; push "
                    f"{MPC_PUSH[3:].tolist()} rad/s at {MPC_PUSH_TIME_S} s; a re-plan every "
                    f"{MPC_UPDATE_KNOTS} knots from the true state, warm-started from the previous re-plan, "
-                   "default budget",
-        "updates": int(t.size), "median_ms": float(1e3 * np.median(t)),
-        "p95_ms": float(1e3 * np.percentile(t, 95)),
-        "max_ms": float(1e3 * t.max()), "median_iterations": float(np.median(with_mpc["iterations"])),
-        "max_iterations": int(max(with_mpc["iterations"])),
-        "converged_fraction": float(np.mean(with_mpc["converged"])),
-        "max_horizon_knots": int(max(with_mpc["horizon_knots"])),
-        "final_hand_error_m": with_mpc["final_hand_error_m"],
+                   f"default budget ({DEFAULT_MAX_ITERATIONS} iterations)",
+        "runs": repeats, "updates_per_run": len(first["update_times_s"]), "updates": int(t.size),
+        "median_ms": float(np.median(t)), "p95_ms": float(np.percentile(t, 95)), "max_ms": float(t.max()),
+        "cpu_median_ms": float(np.median(c)), "cpu_p95_ms": float(np.percentile(c, 95)),
+        "cpu_max_ms": float(c.max()),
+        "median_iterations": float(np.median(first["iterations"])),
+        "max_iterations": int(max(first["iterations"])),
+        "converged_fraction": float(np.mean(first["converged"])),
+        "max_horizon_knots": int(max(first["horizon_knots"])),
+        "final_hand_error_m": first["final_hand_error_m"],
         "final_hand_error_without_replanning_m": without["final_hand_error_m"],
-        "update_times_s": with_mpc["update_times_s"], "iterations": with_mpc["iterations"],
-        "horizon_knots": with_mpc["horizon_knots"],
+        "update_times_ms": t.tolist(), "update_cpu_times_ms": c.tolist(), "iterations": first["iterations"],
+        "horizon_knots": first["horizon_knots"],
     }
 
 
@@ -596,6 +604,8 @@ import json, time
 t0 = time.perf_counter()
 import numba  # noqa: F401
 t1 = time.perf_counter()
+import scipy.linalg  # noqa: F401  (numba imports it at its first compile or cache load)
+t1b = time.perf_counter()
 from brach_drake.params import PAPER_ROBOT
 from brach_drake.planning import plan_swing
 t2 = time.perf_counter()
@@ -603,7 +613,8 @@ first = plan_swing(PAPER_ROBOT, 0.4, duration_s=0.66)
 t3 = time.perf_counter()
 second = plan_swing(PAPER_ROBOT, 0.4, duration_s=0.66)
 t4 = time.perf_counter()
-print(json.dumps({"import_numba_s": t1 - t0, "import_library_s": t2 - t1, "first_plan_s": t3 - t2,
+print(json.dumps({"import_numba_s": t1 - t0, "import_scipy_linalg_s": t1b - t1, "import_library_s": t2 - t1b,
+                  "first_plan_s": t3 - t2,
                   "second_plan_s": t4 - t3, "setup_s": (t3 - t2) - (t4 - t3)}))
 """
 
@@ -611,7 +622,9 @@ print(json.dumps({"import_numba_s": t1 - t0, "import_library_s": t2 - t1, "first
 def bench_setup(processes: int = 3) -> dict:
     """First-call compile time and the set-up of later processes, in fresh subprocesses sharing one empty
     cache (BRACH_DRAKE_CACHE_DIR and NUMBA_CACHE_DIR in a temporary directory): process 1 compiles every
-    kernel, processes 2.. load them. Set-up = first plan_swing call - second call (the same solve)."""
+    kernel, processes 2.. load them. Set-up = first plan_swing call - second call (the same solve); the
+    imports (numba, and scipy.linalg, which numba imports at its first use when scipy is installed) are timed
+    separately."""
     runs = []
     with tempfile.TemporaryDirectory() as tmp:
         env = dict(os.environ, BRACH_DRAKE_CACHE_DIR=os.path.join(tmp, "generated"),
@@ -623,7 +636,9 @@ def bench_setup(processes: int = 3) -> dict:
     later = runs[1:]
     return {"processes": runs, "first_process_setup_s": runs[0]["setup_s"],
             "later_process_setup_median_s": _median([r["setup_s"] for r in later]),
-            "later_process_import_numba_median_s": _median([r["import_numba_s"] for r in later])}
+            "later_process_import_numba_median_s": _median([r["import_numba_s"] for r in later]),
+            "later_process_import_scipy_linalg_median_s": _median(
+                [r["import_scipy_linalg_s"] for r in later])}
 
 
 # ----------------------------------------------------------------------------------------------------------
@@ -703,7 +718,8 @@ def bench_codegen(repeats: int) -> dict:
             pc, px, pd = c.ctypes.data, x.ctypes.data, d_c.ctypes.data
             f(pc, px, 300, pd)
             out[f"{key} max_difference_to_numba"] = float(np.abs(d_c - d_numba).max())
-            impls[key] = lambda f=f, pc=pc, px=px, pd=pd: f(pc, px, 300, pd)
+            # keep=d_c: the output array stays alive as long as the call that writes into it
+            impls[key] = lambda f=f, pc=pc, px=px, pd=pd, keep=d_c: f(pc, px, 300, pd)
         shutil.rmtree(tmp, ignore_errors=True)
     times: dict[str, list[float]] = {k: [] for k in impls}
     for _ in range(repeats):
@@ -751,7 +767,8 @@ def run(quick: bool, out: Path, time_limit_s: float, transcription: bool) -> dic
     s = results["setup"]
     _progress(f"[setup] fresh processes, empty cache: first {s['first_process_setup_s']:.1f} s of compile; "
               f"later processes {s['later_process_setup_median_s']:.2f} s set-up "
-              f"(+ {s['later_process_import_numba_median_s']:.2f} s import numba)")
+              f"(+ imports: numba {s['later_process_import_numba_median_s']:.2f} s, scipy.linalg "
+              f"{s['later_process_import_scipy_linalg_median_s']:.2f} s)")
     results["codegen"] = bench_codegen(repeats)
     _progress(f"[codegen] {results['codegen']}")
 
@@ -822,10 +839,12 @@ def run(quick: bool, out: Path, time_limit_s: float, transcription: bool) -> dic
                                  Ns, [r["per_iteration_ms"] for r in sel])}
     results["scaling"] = scaling
 
-    results["mpc"] = bench_mpc()
+    results["mpc"] = bench_mpc(repeats)
     m = results["mpc"]
     _progress(f"[mpc] {m['updates']} re-plans (horizon <= {m['max_horizon_knots']} knots): median "
-              f"{m['median_ms']:.2f} ms, p95 {m['p95_ms']:.2f} ms, max {m['max_ms']:.2f} ms, iterations "
+              f"{m['median_ms']:.2f} ms, p95 {m['p95_ms']:.2f} ms, max {m['max_ms']:.2f} ms (CPU time: "
+              f"median "
+              f"{m['cpu_median_ms']:.2f}, p95 {m['cpu_p95_ms']:.2f} ms), iterations "
               f"median {m['median_iterations']:g} max {m['max_iterations']}; hand error at T "
               f"{1e3 * m['final_hand_error_m']:.1f} mm (without re-planning "
               f"{1e3 * m['final_hand_error_without_replanning_m']:.1f} mm)")

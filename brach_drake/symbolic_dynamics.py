@@ -18,7 +18,9 @@ numba's own fallback or ``NUMBA_CACHE_DIR``). Cache directory: ``$BRACH_DRAKE_CA
 from __future__ import annotations
 
 import hashlib
+import importlib.metadata
 import importlib.util
+import json
 import os
 import sys
 import tempfile
@@ -47,6 +49,7 @@ _UNARY = {
 _UPPER = [(0, 0), (0, 1), (0, 2), (1, 1), (1, 2), (2, 2)]
 _KERNELS = Path(__file__).with_name("swing_kernels.py")
 _ARGS = "c, q0, q1, q2, v0, v1, v2"
+_GENERATOR_INPUTS = ("symbolic_dynamics.py", "swing_kernels.py", "model.py", "sdf.py", "params.py")
 
 
 class _CodeWriter:
@@ -178,26 +181,60 @@ def cache_directory() -> Path:
                        "set BRACH_DRAKE_CACHE_DIR")
 
 
+def _cached_source(params: RobotParams) -> tuple[str, np.ndarray]:
+    """:func:`generate_source` of ``params``, remembered on disk: keyed by the design and by everything the
+    generated code depends on (Drake's version and this package's model, SDF, generator and kernel sources),
+    so a later process skips Drake's symbolic conversion."""
+    inputs = [json.dumps(params.to_dict(), sort_keys=True), importlib.metadata.version("drake")]
+    inputs += [Path(__file__).with_name(f).read_text() for f in _GENERATOR_INPUTS]
+    key = hashlib.sha256("\0".join(inputs).encode()).hexdigest()[:24]
+    directory = cache_directory()
+    entry = directory / f"design_{key}.json"
+    try:
+        meta = json.loads(entry.read_text())
+        text = (directory / meta["module"]).read_text()
+        if hashlib.sha256(text.encode()).hexdigest()[:20] == meta["digest"]:
+            return text, np.array(meta["constants"], dtype=float)
+    except (OSError, ValueError, KeyError, TypeError):
+        pass  # not cached (or damaged): generate
+    text, constants = generate_source(params)
+    digest = hashlib.sha256(text.encode()).hexdigest()[:20]
+    meta = {"module": f"brach_drake_swing_{digest}.py", "digest": digest, "constants": constants.tolist()}
+    _write_once(directory / meta["module"], text)
+    tmp = entry.with_suffix(f".{os.getpid()}.tmp")
+    try:
+        tmp.write_text(json.dumps(meta))
+        os.replace(tmp, entry)
+    except OSError:
+        tmp.unlink(missing_ok=True)
+    return text, constants
+
+
+def _write_once(path: Path, text: str) -> None:
+    """Write ``path`` atomically unless it exists (an existing file is kept so that numba's cache, keyed by
+    the file's time stamp, stays valid)."""
+    if path.is_file():
+        return
+    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=path.name, suffix=".tmp")
+    try:
+        with os.fdopen(fd, "w") as f:
+            f.write(text)
+        try:
+            os.link(tmp, path)  # atomic, and never replaces a file another process wrote first
+        except FileExistsError:
+            pass
+    finally:
+        Path(tmp).unlink(missing_ok=True)
+
+
 def _load_module(text: str):
-    """Import the generated module ``text`` (written once under its hash; an existing file is kept so that
-    numba's cache, keyed by the file's time stamp, stays valid)."""
+    """Import the generated module ``text`` (written once, under the hash of its text)."""
     digest = hashlib.sha256(text.encode()).hexdigest()[:20]
     name = f"brach_drake_swing_{digest}"
     if name in sys.modules:
         return sys.modules[name]
-    directory = cache_directory()
-    path = directory / f"{name}.py"
-    if not path.is_file():
-        fd, tmp = tempfile.mkstemp(dir=directory, prefix=name, suffix=".tmp")
-        try:
-            with os.fdopen(fd, "w") as f:
-                f.write(text)
-            try:
-                os.link(tmp, path)  # atomic, and never replaces a file another process wrote first
-            except FileExistsError:
-                pass
-        finally:
-            Path(tmp).unlink(missing_ok=True)
+    path = cache_directory() / f"{name}.py"
+    _write_once(path, text)
     spec = importlib.util.spec_from_file_location(name, path)
     module = importlib.util.module_from_spec(spec)
     spec.loader.exec_module(module)
@@ -215,7 +252,7 @@ class SymbolicSwingDynamics:
 
     def __init__(self, params: RobotParams):
         t0 = time.perf_counter()
-        self.source, self.constants = generate_source(params)
+        self.source, self.constants = _cached_source(params)
         self.kernels = _load_module(self.source)
         self.build_time_s = time.perf_counter() - t0
 
