@@ -208,19 +208,32 @@ def bench_plan_swing(duration_s: float | None, repeats: int) -> list[dict]:
     """plan_swing end to end for PAPER_ROBOT, warm and cold, round-robin (one run of each per round).
 
     Warm: after an untimed call, so the design's compiled dynamics (and T_freefall for ``duration_s=None``)
-    are cached. Cold: the first call for a new design (``new_design``), which compiles the dynamics and
-    simulates the free fall.
+    are cached. Cold: the first call for a new design (``new_design``), which builds its symbolic model and
+    simulates the free fall; the on-disk cache of symbolic models is pointed at an empty directory for these
+    calls, so that no earlier run has seen the design (the compiled machine code, shared by all designs of the
+    same structure, stays loaded).
     """
     plan_swing(PAPER_ROBOT, SPACING_M, duration_s=duration_s)  # fills the caches for the warm runs
     runs: dict[str, list] = {"warm": [], "cold": []}
     plans = {}
-    for _ in range(repeats):
-        for mode, params in (("warm", PAPER_ROBOT), ("cold", new_design(next(_DESIGN_IDS)))):
-            t0 = time.perf_counter()
-            plans[mode] = plan_swing(params, SPACING_M, duration_s=duration_s)
-            runs[mode].append((time.perf_counter() - t0, plans[mode].solve_time_s))
+    saved = os.environ.get("BRACH_DRAKE_CACHE_DIR")
+    with tempfile.TemporaryDirectory() as empty:
+        for _ in range(repeats):
+            for mode, params in (("warm", PAPER_ROBOT), ("cold", new_design(next(_DESIGN_IDS)))):
+                if mode == "cold":
+                    os.environ["BRACH_DRAKE_CACHE_DIR"] = empty
+                try:
+                    t0 = time.perf_counter()
+                    plans[mode] = plan_swing(params, SPACING_M, duration_s=duration_s)
+                    runs[mode].append((time.perf_counter() - t0, plans[mode].solve_time_s))
+                finally:
+                    if saved is None:
+                        os.environ.pop("BRACH_DRAKE_CACHE_DIR", None)
+                    else:
+                        os.environ["BRACH_DRAKE_CACHE_DIR"] = saved
     designs = {"warm": "PAPER_ROBOT, caches filled by an untimed call",
-               "cold": "PAPER_ROBOT with body mass + k ppb, a new k per run (misses every cache)"}
+               "cold": "PAPER_ROBOT with body mass + k ppb, a new k per run (misses every cache but the "
+                       "compiled machine code)"}
     rows = []
     for mode, mode_runs in runs.items():
         walls = [w for w, _ in mode_runs]
@@ -608,14 +621,15 @@ import scipy.linalg  # noqa: F401  (numba imports it at its first compile or cac
 t1b = time.perf_counter()
 from brach_drake.params import PAPER_ROBOT
 from brach_drake.planning import plan_swing
-t2 = time.perf_counter()
+t2, c2 = time.perf_counter(), time.process_time()
 first = plan_swing(PAPER_ROBOT, 0.4, duration_s=0.66)
-t3 = time.perf_counter()
+t3, c3 = time.perf_counter(), time.process_time()
 second = plan_swing(PAPER_ROBOT, 0.4, duration_s=0.66)
-t4 = time.perf_counter()
+t4, c4 = time.perf_counter(), time.process_time()
 print(json.dumps({"import_numba_s": t1 - t0, "import_scipy_linalg_s": t1b - t1, "import_library_s": t2 - t1b,
                   "first_plan_s": t3 - t2,
-                  "second_plan_s": t4 - t3, "setup_s": (t3 - t2) - (t4 - t3)}))
+                  "second_plan_s": t4 - t3, "setup_s": (t3 - t2) - (t4 - t3),
+                  "setup_cpu_s": (c3 - c2) - (c4 - c3)}))
 """
 
 
@@ -635,6 +649,8 @@ def bench_setup(processes: int = 3) -> dict:
             runs.append(json.loads(out.stdout.strip().splitlines()[-1]))
     later = runs[1:]
     return {"processes": runs, "first_process_setup_s": runs[0]["setup_s"],
+            "first_process_setup_cpu_s": runs[0]["setup_cpu_s"],
+            "later_process_setup_cpu_median_s": _median([r["setup_cpu_s"] for r in later]),
             "later_process_setup_median_s": _median([r["setup_s"] for r in later]),
             "later_process_import_numba_median_s": _median([r["import_numba_s"] for r in later]),
             "later_process_import_scipy_linalg_median_s": _median(
@@ -767,6 +783,7 @@ def run(quick: bool, out: Path, time_limit_s: float, transcription: bool) -> dic
     s = results["setup"]
     _progress(f"[setup] fresh processes, empty cache: first {s['first_process_setup_s']:.1f} s of compile; "
               f"later processes {s['later_process_setup_median_s']:.2f} s set-up "
+              f"({s['later_process_setup_cpu_median_s']:.2f} s CPU) "
               f"(+ imports: numba {s['later_process_import_numba_median_s']:.2f} s, scipy.linalg "
               f"{s['later_process_import_scipy_linalg_median_s']:.2f} s)")
     results["codegen"] = bench_codegen(repeats)

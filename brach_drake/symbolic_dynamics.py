@@ -25,6 +25,7 @@ import os
 import sys
 import tempfile
 import time
+from dataclasses import dataclass
 from functools import lru_cache
 from pathlib import Path
 
@@ -37,14 +38,9 @@ from .params import RobotParams
 _UNARY = {
     sym.ExpressionKind.Sin: "sin",
     sym.ExpressionKind.Cos: "cos",
-    sym.ExpressionKind.Tan: "tan",
     sym.ExpressionKind.Sqrt: "sqrt",
     sym.ExpressionKind.Exp: "exp",
     sym.ExpressionKind.Log: "log",
-    sym.ExpressionKind.Abs: "abs",
-    sym.ExpressionKind.Asin: "asin",
-    sym.ExpressionKind.Acos: "acos",
-    sym.ExpressionKind.Atan: "atan",
 }
 _UPPER = [(0, 0), (0, 1), (0, 2), (1, 1), (1, 2), (2, 2)]
 _KERNELS = Path(__file__).with_name("swing_kernels.py")
@@ -52,77 +48,218 @@ _ARGS = "c, q0, q1, q2, v0, v1, v2"
 _GENERATOR_INPUTS = ("symbolic_dynamics.py", "swing_kernels.py", "model.py", "sdf.py", "params.py")
 
 
+_STRUCTURAL = (0.0, 1.0, -1.0)  # constants written as literals (they are structure, not design numbers)
+
+
+@dataclass(frozen=True, eq=False)
+class _Node:
+    """A node of a Drake expression in canonical form: ``shape`` identifies its structure with the design's
+    constants left out, and the arguments of + and * are sorted by it, so that designs whose expressions
+    differ only in their constants give the same code."""
+
+    kind: str  # "const", "var", "add", "mul", "div", "pow" or a function name
+    value: float | str | None
+    args: tuple[_Node, ...]
+    shape: str
+    values: tuple[float, ...]  # the design's constants in the subtree, in canonical order
+
+
+def _node(e) -> _Node:
+    """The canonical tree of ``e`` (an Expression, a Variable or a float)."""
+    if isinstance(e, (float, int)):
+        return _constant_node(float(e))
+    if isinstance(e, sym.Variable):
+        return _Node("var", e.get_name(), (), f"v:{e.get_name()}", ())
+    kind = e.get_kind()
+    if kind == sym.ExpressionKind.Constant:
+        return _constant_node(float(e.Evaluate()))
+    if kind == sym.ExpressionKind.Var:
+        return _node(next(iter(e.GetVariables())))
+    _, args = e.Unapply()
+    nodes = [_node(a) for a in args]
+    if kind == sym.ExpressionKind.Add:
+        name = "add"
+    elif kind == sym.ExpressionKind.Mul:
+        name = "mul"
+    elif kind == sym.ExpressionKind.Div:
+        name = "div"
+    elif kind == sym.ExpressionKind.Pow:
+        name = "pow"
+        if nodes[1].kind == "const":  # the exponent is structure: a literal
+            value = nodes[1].value
+            nodes[1] = _Node("const", value, (), f"k:{value!r}", ())
+    elif kind in _UNARY:
+        name = _UNARY[kind]
+    else:
+        raise NotImplementedError(f"symbolic expression kind {kind} is not supported by the code writer")
+    if name in ("add", "mul"):
+        nodes.sort(key=lambda n: n.shape)  # stable: ties keep Drake's order
+    shape = hashlib.sha1(f"{name}({','.join(n.shape for n in nodes)})".encode()).hexdigest()[:16]
+    return _Node(name, None, tuple(nodes), shape, tuple(v for n in nodes for v in n.values))
+
+
+def _constant_node(value: float) -> _Node:
+    if value in _STRUCTURAL:
+        return _Node("const", value, (), f"k:{value!r}", ())
+    return _Node("const", value, (), "c", (value,))
+
+
 class _CodeWriter:
-    """Emits one assignment per distinct subexpression (common subexpression elimination).
+    """Straight-line code for expressions and their derivatives, one assignment per distinct subexpression
+    (common subexpressions: equal shape and equal constants).
 
-    Numeric constants other than 0 and +-1 become slots ``c[k]`` of the design's constant vector (one slot
-    per distinct value), so that the code depends only on the structure of the expressions."""
+    Numeric constants other than 0 and +-1 become slots ``c[k]`` of the design's constant vector, one per
+    position in a distinct subexpression (never merged by value: two constants that happen to be equal in one
+    design are not in another), so that the code depends only on the structure of the expressions.
+    Derivatives are forward mode over the canonical tree (product, quotient and chain rules), not Drake's
+    ``Differentiate``, whose output structure depends on the design's numbers."""
 
-    def __init__(self, names: dict[sym.Variable, str], constants: dict[float, int]):
-        self.names = {v.get_id(): n for v, n in names.items()}
+    def __init__(self, names: dict[str, str], inputs: list[str], slots: dict, constants: list[float]):
+        self.names = names  # Drake variable name -> code name
+        self.index = {name: k for k, name in enumerate(inputs)}  # code name -> input index
+        self.slots = slots  # (key of a node, argument position) -> constant slot name (shared by writers)
         self.constants = constants
         self.lines: list[str] = []
-        self.memo: dict[str, str] = {}  # code of a node (over its children's names) -> its name
+        self.memo: dict = {}  # key of a node -> its name
+        self.dmemo: dict = {}  # key of a node -> {input index: name of the derivative}
+        self.aux: dict[str, str] = {}  # code of a derivative line -> its name
 
-    def constant(self, value: float) -> str:
-        if value in (0.0, 1.0, -1.0):
-            return repr(float(value))
-        slot = self.constants.setdefault(float(value), len(self.constants))
-        return f"c[{slot}]"
+    def emit(self, e, position: int) -> str:
+        """The name (or literal) of the value of output ``position``, the Expression ``e``, emitting the lines
+        it needs."""
+        return self._output(_node(e), position)
 
-    def emit(self, e: sym.Expression) -> str:
-        kind = e.get_kind()
-        if kind == sym.ExpressionKind.Constant:
-            return self.constant(float(e.Evaluate()))
-        if kind == sym.ExpressionKind.Var:
-            return self.names[next(iter(e.GetVariables())).get_id()]
-        _, args = e.Unapply()
-        if kind == sym.ExpressionKind.Add:  # a constant term (dropped if 0) and the other terms
-            terms = [self._arg(a) for a in args if not _is_constant(a, 0.0)]
-            code = " + ".join(terms) if terms else "0.0"
-        elif kind == sym.ExpressionKind.Mul:  # a constant factor (dropped if 1, a sign if -1) and the others
-            sign = "-" if any(_is_constant(a, -1.0) for a in args) else ""
-            factors = [self._arg(a) for a in args if not (_is_constant(a, 1.0) or _is_constant(a, -1.0))]
-            code = f"{sign}({' * '.join(factors)})" if sign else " * ".join(factors)
-        elif kind == sym.ExpressionKind.Div:
-            code = f"{self._arg(args[0])} / {self._arg(args[1])}"
-        elif kind == sym.ExpressionKind.Pow:
-            base = self._arg(args[0])
-            exponent = _constant_value(args[1])
-            if exponent == 2.0:
-                code = f"{base} * {base}"
-            elif exponent is not None:
-                code = f"{base} ** {exponent!r}"  # the exponent is structure, not a design constant
-            else:
-                code = f"{base} ** {self._arg(args[1])}"
-        elif kind in _UNARY:
-            code = f"{_UNARY[kind]}({self._arg(args[0])})"
-        else:
-            raise NotImplementedError(f"symbolic expression kind {kind} is not supported by the code writer")
-        name = self.memo.get(code)
+    def emit_with_derivatives(self, e, position: int) -> tuple[str, dict[int, str]]:
+        """(name of e, {input index: name of d e / d input}); inputs without an entry have derivative 0."""
+        n = _node(e)
+        return self._output(n, position), self._derivatives(n)
+
+    def _output(self, n: _Node, position: int) -> str:
+        if n.kind == "const" and n.value not in _STRUCTURAL:  # a constant output (e.g. an inertia)
+            return self._arg(_Node("output", None, (n,), f"output{position}", n.values), 0)
+        return self._emit(n)
+
+    def _line(self, code: str, memo: dict) -> str:
+        name = memo.get(code)
         if name is None:
-            name = self.memo[code] = f"t{len(self.lines)}"
+            name = memo[code] = f"t{len(self.lines)}"
             self.lines.append(f"    {name} = {code}")
         return name
 
-    def _arg(self, a) -> str:
-        if isinstance(a, (float, int)):
-            return self.constant(float(a))
-        if isinstance(a, sym.Variable):
-            return self.names[a.get_id()]
-        return self.emit(a)
+    def _arg(self, n: _Node, i: int) -> str:
+        """The name of argument i of node n (a constant's slot is fixed by the node and the position)."""
+        a = n.args[i]
+        if a.kind != "const":
+            return self._emit(a)
+        if a.value in _STRUCTURAL:
+            return repr(float(a.value))
+        where = ((n.shape, n.values), i)
+        slot = self.slots.get(where)
+        if slot is None:
+            self.constants.append(float(a.value))
+            slot = self.slots[where] = f"c[{len(self.constants) - 1}]"
+        return slot
+
+    def _emit(self, n: _Node) -> str:
+        if n.kind == "const":  # structural (design constants are arguments: see _arg)
+            return repr(float(n.value))
+        if n.kind == "var":
+            return self.names[n.value]
+        key = (n.shape, n.values)
+        name = self.memo.get(key)
+        if name is not None:
+            return name
+        idx = range(len(n.args))
+        if n.kind == "add":  # drop a zero constant term
+            terms = [self._arg(n, i) for i in idx if not _is_constant(n.args[i], 0.0)]
+            code = " + ".join(terms) if terms else "0.0"
+        elif n.kind == "mul":  # drop a factor 1, a factor -1 is a sign
+            sign = "-" if any(_is_constant(a, -1.0) for a in n.args) else ""
+            factors = [self._arg(n, i) for i in idx if not _is_unit(n.args[i])]
+            code = f"{sign}({' * '.join(factors)})" if sign else " * ".join(factors)
+        elif n.kind == "div":
+            code = f"{self._arg(n, 0)} / {self._arg(n, 1)}"
+        elif n.kind == "pow":
+            base, exponent = self._arg(n, 0), n.args[1]
+            if exponent.kind != "const":
+                raise NotImplementedError("powers with a non-constant exponent are not supported")
+            code = f"{base} * {base}" if exponent.value == 2.0 else f"{base} ** {exponent.value!r}"
+        else:
+            code = f"{n.kind}({self._arg(n, 0)})"
+        name = self.memo[key] = f"t{len(self.lines)}"
+        self.lines.append(f"    {name} = {code}")
+        return name
+
+    def _derivatives(self, n: _Node) -> dict[int, str]:
+        """Forward-mode derivatives of node n with respect to the inputs (sparse)."""
+        if n.kind == "const":
+            return {}
+        if n.kind == "var":
+            return {self.index[self.names[n.value]]: "1.0"}
+        key = (n.shape, n.values)
+        if key in self.dmemo:
+            return self.dmemo[key]
+        t = self._emit(n)
+        line = self._aux_line
+        out: dict[int, str] = {}
+        if n.kind == "add":
+            parts: dict[int, list[str]] = {}
+            for a in n.args:
+                for k, d in self._derivatives(a).items():
+                    parts.setdefault(k, []).append(d)
+            out = {k: ds[0] if len(ds) == 1 else line(" + ".join(ds)) for k, ds in parts.items()}
+        elif n.kind == "mul":
+            sign = "-" if any(_is_constant(a, -1.0) for a in n.args) else ""
+            factors = [i for i in range(len(n.args)) if not _is_unit(n.args[i])]
+            parts = {}
+            for i in factors:
+                di = self._derivatives(n.args[i])
+                if not di:
+                    continue
+                others = [self._arg(n, j) for j in factors if j != i]
+                rest = line(" * ".join(others)) if len(others) > 1 else (others[0] if others else "")
+                for k, d in di.items():
+                    parts.setdefault(k, []).append(_times(d, rest))
+            out = {k: line(f"{sign}({' + '.join(ds)})" if sign else " + ".join(ds))
+                   for k, ds in parts.items()}
+        elif n.kind == "div":  # (a / b)' = (a' - t b') / b
+            b = self._arg(n, 1)
+            da, db = self._derivatives(n.args[0]), self._derivatives(n.args[1])
+            for k in sorted(set(da) | set(db)):
+                num = da.get(k, "0.0") if k not in db else f"{da.get(k, '0.0')} - {_times(db[k], t)}"
+                out[k] = line(f"({num}) / {b}")
+        elif n.kind == "pow":  # (a^e)' = e a^(e-1) a'
+            base, e = self._arg(n, 0), n.args[1].value
+            scale = line(f"2.0 * {base}") if e == 2.0 else line(f"{e!r} * {base} ** {e - 1.0!r}")
+            out = {k: line(_times(d, scale)) for k, d in self._derivatives(n.args[0]).items()}
+        else:
+            a = self._arg(n, 0)
+            inner = {"sin": f"cos({a})", "cos": f"-(sin({a}))", "exp": t, "sqrt": f"0.5 / {t}",
+                     "log": f"1.0 / {a}"}.get(n.kind)
+            if inner is None:
+                raise NotImplementedError(f"the derivative of {n.kind} is not supported by the code writer")
+            outer = line(inner) if inner != t else t
+            out = {k: line(_times(d, outer)) for k, d in self._derivatives(n.args[0]).items()}
+        self.dmemo[key] = out
+        return out
+
+    def _aux_line(self, code: str) -> str:
+        return self._line(code, self.aux)
 
 
-def _constant_value(a) -> float | None:
-    if isinstance(a, (float, int)):
-        return float(a)
-    if isinstance(a, sym.Expression) and a.get_kind() == sym.ExpressionKind.Constant:
-        return float(a.Evaluate())
-    return None
+def _is_constant(n: _Node, value: float) -> bool:
+    return n.kind == "const" and n.value == value
 
 
-def _is_constant(a, value: float) -> bool:
-    return _constant_value(a) == value
+def _is_unit(n: _Node) -> bool:
+    return _is_constant(n, 1.0) or _is_constant(n, -1.0)
+
+
+def _times(d: str, factor: str) -> str:
+    """``d * factor`` without a factor 1 (d is a name or the literal 1.0)."""
+    if not factor:
+        return d
+    return factor if d == "1.0" else f"{d} * {factor}"
 
 
 def generate_source(params: RobotParams) -> tuple[str, np.ndarray]:
@@ -137,30 +274,31 @@ def generate_source(params: RobotParams) -> tuple[str, np.ndarray]:
     M = plant.CalcMassMatrix(context)
     C, tau_g = plant.CalcBiasTerm(context), plant.CalcGravityGeneralizedForces(context)
     h = [C[i] - tau_g[i] for i in range(3)]  # C + G of eq. (1)
-    names = {**{q[i]: f"q{i}" for i in range(3)}, **{v[i]: f"v{i}" for i in range(3)}}
-    constants: dict[float, int] = {}
+    inputs = [f"q{i}" for i in range(3)] + [f"v{i}" for i in range(3)]
+    names = {**{q[i].get_name(): f"q{i}" for i in range(3)}, **{v[i].get_name(): f"v{i}" for i in range(3)}}
+    slots: dict = {}
+    constants: list[float] = []
+    exprs = [M[i, j] for i, j in _UPPER] + h
 
-    w = _CodeWriter(names, constants)
-    outs = [w.emit(M[i, j]) for i, j in _UPPER] + [w.emit(h[i]) for i in range(3)]
+    w = _CodeWriter(names, inputs, slots, constants)
+    outs = [w.emit(e, j) for j, e in enumerate(exprs)]
     mass_and_bias = (f"@njit(cache=True)\ndef mass_and_bias({_ARGS}):\n" + "\n".join(w.lines)
                      + f"\n    return ({', '.join(outs)})\n")
 
-    w = _CodeWriter(names, constants)
-    outs = [w.emit(M[i, j]) for i, j in _UPPER] + [w.emit(h[i]) for i in range(3)]
-    outs += [w.emit(M[i, j].Differentiate(q[k])) for k in range(3) for i, j in _UPPER]
-    outs += [w.emit(h[i].Differentiate(q[k])) for i in range(3) for k in range(3)]
-    outs += [w.emit(h[i].Differentiate(v[k])) for i in range(3) for k in range(3)]
+    w = _CodeWriter(names, inputs, slots, constants)
+    values, grads = zip(*(w.emit_with_derivatives(e, j) for j, e in enumerate(exprs)), strict=True)
+    outs = list(values)
+    outs += [grads[u].get(k, "0.0") for k in range(3) for u in range(6)]  # dM_ij/dq_k, (i, j) upper
+    outs += [grads[6 + i].get(k, "0.0") for i in range(3) for k in range(3)]  # dh_i/dq_k
+    outs += [grads[6 + i].get(3 + k, "0.0") for i in range(3) for k in range(3)]  # dh_i/dv_k
     derivatives = (f"@njit(cache=True)\ndef derivatives({_ARGS}, d):\n" + "\n".join(w.lines) + "\n"
                    + "\n".join(f"    d[{j}] = {o}" for j, o in enumerate(outs)) + "\n")
 
     header = ("# Generated by brach_drake.symbolic_dynamics from Drake's symbolic swing model; do not edit.\n"
-              "from math import acos, asin, atan, cos, exp, log, sin, sqrt, tan  # noqa: F401\n\n"
+              "from math import cos, exp, log, sin, sqrt  # noqa: F401\n\n"
               "from numba import njit\n\n\n")
     text = header + mass_and_bias + "\n\n" + derivatives + "\n\n" + _KERNELS.read_text()
-    c = np.zeros(max(len(constants), 1))
-    for value, slot in constants.items():
-        c[slot] = value
-    return text, c
+    return text, np.array(constants if constants else [0.0])
 
 
 def cache_directory() -> Path:

@@ -230,3 +230,52 @@ def test_compiled_and_reference_paths_give_the_same_iterates():
     for name in ("x", "u", "k", "K"):
         a, b = getattr(fast, name), getattr(ref, name)
         np.testing.assert_allclose(a, b, rtol=0, atol=1e-9 * max(1.0, np.abs(b).max()), err_msg=name)
+
+
+def test_designs_share_compiled_code_with_their_own_constants():
+    """The generated code holds no design numbers: a heavier, longer design runs the same compiled module
+    with its own constant vector, and its accelerations and Jacobians are its own (Drake's double and
+    AutoDiffXd)."""
+    from dataclasses import replace
+
+    from brach_drake.symbolic_dynamics import compiled_swing_dynamics
+
+    other = replace(PAPER_ROBOT, body_mass_kg=1.2 * PAPER_ROBOT.body_mass_kg, arm_length_m=0.37)
+    paper, mine = compiled_swing_dynamics(PAPER_ROBOT), compiled_swing_dynamics(other)
+    assert mine.kernels is paper.kernels
+    assert not np.array_equal(mine.constants, paper.constants)
+    model = SwingModel(other)
+    x, u = _random_states(5, seed=4)
+    for xi, ui in zip(x, u, strict=True):
+        np.testing.assert_allclose(mine.accelerations(xi[:3], xi[3:], ui),
+                                   model.accelerations(xi[:3], xi[3:], ui), rtol=1e-11, atol=1e-11)
+        _, fx, fu = mine.jacobians(xi[None], ui[None])
+        A, B = model.dynamics_jacobians(xi, ui)
+        np.testing.assert_allclose(fx[0], A, rtol=1e-10, atol=1e-10)
+        np.testing.assert_allclose(fu[0], B, rtol=1e-10, atol=1e-10)
+
+
+def test_symbolic_model_is_remembered_on_disk(tmp_path, monkeypatch):
+    """A later process skips Drake's symbolic conversion: the design's code and constants are read back from
+    the cache directory (BRACH_DRAKE_CACHE_DIR); a damaged entry is regenerated."""
+    from brach_drake import symbolic_dynamics as sd
+
+    loaded = sd.compiled_swing_dynamics(PAPER_ROBOT)  # the compiled module, already imported
+    monkeypatch.setenv("BRACH_DRAKE_CACHE_DIR", str(tmp_path))
+    assert sd.cache_directory() == tmp_path
+    first = sd.SymbolicSwingDynamics(PAPER_ROBOT)
+    (entry,) = tmp_path.glob("design_*.json")
+    assert len(list(tmp_path.glob("brach_drake_swing_*.py"))) == 1
+    assert first.kernels is loaded.kernels
+    generate = sd.generate_source
+    with monkeypatch.context() as m:
+        m.setattr(sd, "generate_source", lambda params: pytest.fail("a cached design was regenerated"))
+        second = sd.SymbolicSwingDynamics(PAPER_ROBOT)
+    np.testing.assert_array_equal(second.constants, first.constants)
+    assert second.source == first.source
+    entry.write_text("{ damaged")
+    calls = []
+    monkeypatch.setattr(sd, "generate_source", lambda params: calls.append(params) or generate(params))
+    third = sd.SymbolicSwingDynamics(PAPER_ROBOT)
+    assert calls == [PAPER_ROBOT]
+    np.testing.assert_array_equal(third.constants, first.constants)
