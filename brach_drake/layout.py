@@ -25,11 +25,13 @@ class Layout:
     def __init__(self, name: str, **sizes: int):
         self.name = name
         self._slices: dict[str, slice] = {}
+        self._index: dict[str, int | slice] = {}  # an int for size-1 fields (reads a scalar)
         offset = 0
         for field, n in sizes.items():
             if not (isinstance(n, int) and n >= 1):
                 raise ValueError(f"Layout {name}: field {field!r} has size {n!r}; need an int >= 1")
             self._slices[field] = slice(offset, offset + n)
+            self._index[field] = offset if n == 1 else slice(offset, offset + n)
             offset += n
         self.size = offset
 
@@ -52,19 +54,22 @@ class Layout:
 
     def read(self, values, field: str):
         """Field ``field`` of a vector (size-1 fields: a float), or of each row of a 2-D array of vectors."""
-        values = np.asarray(values)
-        s = self.slice(field)
+        if not isinstance(values, np.ndarray):
+            values = np.asarray(values)
         if values.shape[-1] != self.size:
             raise ValueError(f"{self.name}: expected vectors of size {self.size}, got shape {values.shape}")
-        part = values[..., s]
-        if s.stop - s.start == 1:
-            return float(part[0]) if values.ndim == 1 else part[..., 0]
-        return part
+        try:
+            i = self._index[field]
+        except KeyError:
+            raise KeyError(f"{self.name} has no field {field!r}; fields: {', '.join(self._slices)}") from None
+        if values.ndim == 1:
+            return float(values[i]) if isinstance(i, int) else values[i]
+        return values[..., i]
 
     def write(self, values: np.ndarray, **fields) -> np.ndarray:
         """Set fields of the vector ``values`` in place; returns it."""
         for field, v in fields.items():
-            values[self.slice(field)] = v
+            values[self._index[field] if field in self._index else self.slice(field)] = v
         return values
 
     def zeros(self, **fields) -> np.ndarray:

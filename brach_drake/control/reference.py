@@ -12,7 +12,8 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
-from pydrake.systems.framework import BasicVector, LeafSystem
+from pydrake.common.value import AbstractValue
+from pydrake.systems.framework import BasicVector, LeafSystem, ValueProducer
 from pydrake.trajectories import PiecewisePolynomial
 
 from ..model import SwingModel
@@ -201,7 +202,13 @@ class SwingReference(LeafSystem):
         super().__init__()
         self.references = as_references(references)
         self._clock = self.DeclareVectorInputPort("swing_clock", 2)
-        ticket = {self._clock.ticket()}
+        # all signals at once, computed once per swing-clock value and shared by the ports
+        self._signals = self.DeclareCacheEntry(
+            "signals",
+            ValueProducer(allocate=lambda: AbstractValue.Make(dict()), calc=self._calc_signals),
+            {self._clock.ticket()},
+        )
+        ticket = {self._signals.ticket()}
         for name, (key, rows) in _OUTPUTS.items():
             n = rows.stop - rows.start
             self.DeclareVectorOutputPort(
@@ -215,6 +222,9 @@ class SwingReference(LeafSystem):
     def reference(self) -> ReferenceTrajectories:
         """The first swing's references (the only ones of a single swing)."""
         return self.references[0]
+
+    def _calc_signals(self, context, value) -> None:
+        value.set_value(self._at(context))
 
     def _at(self, context) -> dict[str, np.ndarray]:
         index, tau = self._clock.Eval(context)
@@ -232,7 +242,7 @@ class SwingReference(LeafSystem):
 
     def _make_calc(self, key, rows):
         def calc(context, output):
-            output.SetFromVector(self._at(context)[key][rows])
+            output.SetFromVector(self._signals.Eval(context)[key][rows])
 
         return calc
 

@@ -126,7 +126,7 @@ class TraverseParts:
     """Named subsystems of the traverse diagram (``controller`` and ``hold_pid`` None with zero torque).
 
     ``logs``: name -> VectorLogSink of ``ladder_state``, ``torque`` (physical shoulder torques),
-    ``gripper_state``, ``sequencer_state``, ``x_desired`` and ``swing_state``.
+    ``gripper_state`` and ``sequencer_state``.
     """
 
     ladder_plant: LadderPlant
@@ -190,6 +190,7 @@ def build_traverse_diagram(
         for port in ("q_desired", "v_desired"):
             builder.Connect(sequencer.GetOutputPort(port), hold.GetInputPort(port))
         builder.Connect(sequencer.GetOutputPort("u_feedforward"), hold.GetInputPort("u_feedforward"))
+        builder.Connect(sequencer.GetOutputPort("hold_active"), hold.GetInputPort("active"))
         builder.Connect(hold.GetOutputPort("torque"), tmap.GetInputPort("u_hold"))
     builder.Connect(tmap.GetOutputPort("u"), lp.torque_port)
     dt = opts.log_period_s
@@ -198,8 +199,6 @@ def build_traverse_diagram(
         "torque": LogVectorOutput(tmap.GetOutputPort("u"), builder, dt),
         "gripper_state": LogVectorOutput(grippers.GetOutputPort("gripper_state"), builder, dt),
         "sequencer_state": LogVectorOutput(sequencer.GetOutputPort("sequencer_state"), builder, dt),
-        "x_desired": LogVectorOutput(sequencer.GetOutputPort("x_desired"), builder, dt),
-        "swing_state": LogVectorOutput(sequencer.GetOutputPort("swing_state"), builder, dt),
     }
     if meshcat is not None:
         add_traverse_visualizer(builder, lp, meshcat)

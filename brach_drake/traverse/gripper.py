@@ -235,15 +235,22 @@ class Grippers(LeafSystem):
 
     def _update(self, context, discrete_state):
         g = self.gripper_params
-        t = context.get_time()
-        xd = context.get_discrete_state(self._xd).get_value().copy()
-        x = self._x.Eval(context)
+        xd0 = context.get_discrete_state(self._xd).get_value()
         cmd = self._cmd.Eval(context) if self._cmd.HasValue(context) else np.zeros(2)
+        busy = [
+            not self._steady(xd0[GRIPPER_STATE.slice(hand)], cmd[h] > 0.5) for h, hand in enumerate(_HANDS)
+        ]
+        if not any(busy):
+            return EventStatus.Succeeded()  # nothing moves: no jaw force, no transition (the common case)
+        t = context.get_time()
+        xd = xd0.copy()
+        x = self._x.Eval(context)
         P, V = hand_positions(self.robot, x), hand_velocities(self.robot, x)
         holds_before = self._holds(xd)
         for h, hand in enumerate(_HANDS):
-            s = GRIPPER_STATE.slice(hand)
-            gh = xd[s]  # a view: writes go to xd
+            if not busy[h]:
+                continue
+            gh = xd[GRIPPER_STATE.slice(hand)]  # a view: writes go to xd
             mode, bar = int(round(GRIPPER.read(gh, "mode"))), int(round(GRIPPER.read(gh, "bar")))
             # the jaw force held over the last sample did work F . (p_now - p_then), exactly
             work = float(GRIPPER.read(gh, "jaw_force") @ (P[h] - GRIPPER.read(gh, "hand_at_sample")))
@@ -279,6 +286,16 @@ class Grippers(LeafSystem):
             # the plant's constraints must follow: the traverse simulator applies them and resumes
             return EventStatus.ReachedTermination(self, HOLDS_CHANGED)
         return EventStatus.Succeeded()
+
+    @staticmethod
+    def _steady(gripper, close: bool) -> bool:
+        """Nothing to do this sample: no jaw force acting and no transition possible."""
+        mode = GRIPPER.read(gripper, "mode")
+        if GRIPPER.read(gripper, "jaw_force").any():
+            return False
+        return (not close and mode == GripperMode.OPEN) or (
+            close and mode in (GripperMode.CLOSED, GripperMode.MISSED)
+        )
 
     # -- outputs ---------------------------------------------------------------------------------
     @staticmethod

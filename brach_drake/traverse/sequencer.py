@@ -146,7 +146,7 @@ def sequencer_state_layout(num_swings: int) -> Layout:
     )
 
 
-_REFERENCE = Layout("SequencerReference", q=3, v=3, u=2, clock=2, active=1, hold=1, cmd=2)
+_REFERENCE = Layout("SequencerReference", q=3, v=3, u=2, clock=2, active=1, hold_active=1, hold=1, cmd=2)
 
 
 @dataclass(frozen=True)
@@ -175,6 +175,9 @@ class Sequencer(LeafSystem):
         ``swing_state`` (6): the state estimate x_hat, wrapped to the reference's branch;
         ``swing_clock`` (2): [swing index, time since its release (s)], index -1 outside swings;
         ``swing_active`` (1): 1 from the swing controller's first sample after the release to the catch;
+        ``hold_active`` (1): 1 - swing_active, for the hold controller's ``active`` input (idle during a
+        swing; at the catch its first sample is one period later, so the shoulders get no torque for one
+        period, the hand already held);
         ``q_desired``, ``v_desired``, ``u_feedforward`` (2 each): the hold controller's references (the
         reposition move and hold torque while both hands hold, the plan's during a swing);
         ``x_desired`` (6): the reference [q, v]; ``holding_hand`` (1); ``gripper_command`` (2: left, right);
@@ -190,6 +193,7 @@ class Sequencer(LeafSystem):
         if not isinstance(self.sp, SequencerParams):
             raise ValueError(f"Sequencer: sequencer_params = {self.sp!r}: must be a SequencerParams")
         self._model = SwingModel(params) if self.sp.hold_gravity_compensation else None
+        self._hold_torque_memo: tuple[bytes | None, np.ndarray] = (None, np.zeros(2))  # not state: a cache
         n = ladder.num_bars - 2
         if n < 1:
             raise ValueError(f"Sequencer: a traverse needs at least 3 bars; the ladder has {ladder.num_bars}")
@@ -226,6 +230,7 @@ class Sequencer(LeafSystem):
             ("u_feedforward", 2, "u", slice(0, 2)),
             ("swing_clock", 2, "clock", slice(0, 2)),
             ("swing_active", 1, "active", slice(0, 1)),
+            ("hold_active", 1, "hold_active", slice(0, 1)),
             ("holding_hand", 1, "hold", slice(0, 1)),
             ("gripper_command", 2, "cmd", slice(0, 2)),
         ):
@@ -287,8 +292,24 @@ class Sequencer(LeafSystem):
             q = qs + (qt - qs) * blend
             v = (qt - qs) * rate
             both_hold = phase != Phase.FAILED
-            u = hold_torque(self._model, q) if both_hold and self._model is not None else np.zeros(2)
-        return {"q": q, "v": v, "u": u, "clock": clock, "active": active, "hold": float(hold), "cmd": cmd}
+            u = self._hold_torque(q) if both_hold and self._model is not None else np.zeros(2)
+        return {
+            "q": q,
+            "v": v,
+            "u": u,
+            "clock": clock,
+            "active": active,
+            "hold_active": 1.0 - active,
+            "hold": float(hold),
+            "cmd": cmd,
+        }
+
+    def _hold_torque(self, q) -> np.ndarray:
+        # a pure function of q; q stays constant for hold_s, so remember the last value
+        key = q.tobytes()
+        if self._hold_torque_memo[0] != key:
+            self._hold_torque_memo = (key, hold_torque(self._model, q))
+        return self._hold_torque_memo[1]
 
     def _calc_ref_cache(self, context, value) -> None:
         xd = context.get_discrete_state(self._xd).get_value()
@@ -342,7 +363,14 @@ class Sequencer(LeafSystem):
     def _update(self, context, discrete_state) -> None:
         t = context.get_time()
         L = self.state_layout
-        xd = context.get_discrete_state(self._xd).get_value().copy()
+        xd0 = context.get_discrete_state(self._xd).get_value()
+        phase = int(L.read(xd0, "phase"))
+        if phase in (Phase.DONE, Phase.FAILED) or (
+            phase == Phase.PREPARE
+            and t - L.read(xd0, "t_phase_s") < self.sp.reposition_s + self.sp.hold_s - _EPS_S
+        ):
+            return  # nothing to decide (the common case; the discrete state keeps its value)
+        xd = xd0.copy()
         s = L.view(xd.copy())
         x = self._x.Eval(context)
         phase, k, hold = int(s.phase), int(s.swing), int(s.holding_hand)
