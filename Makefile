@@ -27,7 +27,7 @@ firmware-test:
 coverage:
 	$(MAKE) -C embedded coverage
 
-# Debian's chromium for the console's browser test (tests/test_console_browser.py), like the toolchain.
+# Debian's chromium for the browser tests (tests/test_console_browser.py, tests/test_animation.py), like the toolchain.
 browser:
 	@test -x /usr/bin/chromium || { [ "$$(id -u)" = 0 ] || { echo "make browser: /usr/bin/chromium is missing; as root run: apt-get install -y chromium" >&2; exit 1; }; apt-get update -qq && apt-get install -y -qq chromium >/dev/null; }
 
