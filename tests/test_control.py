@@ -18,14 +18,12 @@ from brach_drake.control import (
     DisturbanceExperiment,
     IolParams,
     PidGains,
-    PidLawState,
     ReferenceTrajectories,
     SwingClock,
     SwingControllerOptions,
     SwingReference,
     TaskSpaceIol,
     add_swing_controller,
-    cascaded_pid_law,
     damped_inverse,
     iol_law,
     run_disturbance_experiment,
@@ -95,39 +93,45 @@ def test_defaults_equal_the_firmware_header(repo_root):
 
 
 # -- cascaded PID ----------------------------------------------------------------------------------------
-def test_pid_law_matches_hand_computation():
-    p = CascadedPidParams(PidGains(20.0, 3.0, 0.5), PidGains(1.5, 2.0, 0.01), torque_limit_nm=None)
-    mem = PidLawState(np.array([0.1, -0.2]), np.array([0.05, 0.3]), np.array([0.2, -0.1]), True)
-    q_d, v_d, q, v = (
-        np.array([0.3, -1.0]),
-        np.array([1.0, 0.5]),
-        np.array([0.35, -0.9]),
-        np.array([-0.5, 0.9]),
-    )
-    dt = 1e-3
-    e_q = q_d - q
-    e_v = 20 * e_q + 3 * mem.i_pos + 0.5 * (v_d - v) + v_d - v
-    expect = 1.5 * e_v + 2 * mem.i_vel + 0.01 * (e_v - mem.e_v_prev) / dt
-    tau, u_cfg, new = cascaded_pid_law(p, q_d, v_d, q, v, mem, u_add=np.array([0.1, 0.0]))
-    np.testing.assert_allclose(u_cfg, expect)
-    np.testing.assert_allclose(tau, expect + [0.1, 0.0])
-    np.testing.assert_allclose(new.i_pos, mem.i_pos + e_q * dt)
-    np.testing.assert_allclose(new.i_vel, mem.i_vel + e_v * dt)
-    np.testing.assert_allclose(new.e_v_prev, e_v)
-    # Saturated: an integrator holds exactly where its error has the sign of the unsaturated torque.
-    limit = 0.5 * np.abs(expect).min()
-    tau, _, new = cascaded_pid_law(p.replace(torque_limit_nm=limit), q_d, v_d, q, v, mem)
-    np.testing.assert_allclose(tau, np.sign(expect) * limit)
-    for i_old, i_new, e in ((mem.i_pos, new.i_pos, e_q), (mem.i_vel, new.i_vel, e_v)):
-        hold = np.sign(e) == np.sign(expect)
-        np.testing.assert_allclose(i_new, np.where(hold, i_old, i_old + e * dt))
-    assert not np.all(np.sign(e_q) == np.sign(expect))  # the case mixes holding and integrating
-    # First sample: no derivative kick (e_v_prev := e_v).
-    _, u0, _ = cascaded_pid_law(p, q_d, v_d, q, v, PidLawState.zeros())
-    _, u0_nokd, _ = cascaded_pid_law(
-        p.replace(velocity=PidGains(1.5, 2.0, 0.0)), q_d, v_d, q, v, PidLawState.zeros()
-    )
-    np.testing.assert_allclose(u0, u0_nokd)
+def test_pid_system_follows_the_closed_form_of_the_discrete_law():
+    """The sampled CascadedPid driven by a ramp error, against the closed form of the firmware's discrete
+    law (no step-by-step recursion): with e_q,k = a + b k dt and v = v_d = 0,
+
+        v_cmd,k = Kp_p e_q,k + Ki_p dt sum_{j<k} e_q,j,          e_v,k = v_cmd,k,
+        u_k = Kp_v e_v,k + Ki_v dt sum_{j<k} e_v,j + Kd_v (e_v,k - e_v,k-1) / dt  (0 at k = 0: no kick),
+
+    where the sums are arithmetic series: sum_{j<k} e_q,j = a k + b dt k (k - 1) / 2, and e_v is quadratic
+    in k (sums of k and k^2). The output is held between samples (read mid-period)."""
+    from pydrake.systems.primitives import TrajectorySource
+    from pydrake.trajectories import PiecewisePolynomial
+
+    kp_p, ki_p, kp_v, ki_v, kd_v = 20.0, 3.0, 1.5, 2.0, 0.01
+    p = CascadedPidParams(PidGains(kp_p, ki_p), PidGains(kp_v, ki_v, kd_v), torque_limit_nm=None)
+    dt = p.period_s
+    a, b = np.array([0.02, -0.03]), np.array([0.5, 0.2])  # rad, rad/s
+    builder = DiagramBuilder()
+    pid = builder.AddSystem(CascadedPid(p))
+    ramp = PiecewisePolynomial.FirstOrderHold([0.0, 1.0], np.column_stack([a, a + b]))
+    source = builder.AddSystem(TrajectorySource(ramp))
+    builder.Connect(source.get_output_port(), pid.GetInputPort("q_desired"))
+    for name, n in (("state", 6), ("v_desired", 2)):
+        src = builder.AddSystem(ConstantVectorSource(np.zeros(n)))
+        builder.Connect(src.get_output_port(), pid.GetInputPort(name))
+    sim = Simulator(builder.Build())
+    k = np.arange(25)[:, None]
+    sum_k, sum_k2 = k * (k - 1) / 2, (k - 1) * k * (2 * k - 1) / 6  # sum_{j<k} j, sum_{j<k} j^2
+    e_q = a + b * dt * k
+    e_v = kp_p * e_q + ki_p * dt * (a * k + b * dt * sum_k)
+    # sum_{j<k} e_v,j with e_v,j = kp_p (a + b dt j) + ki_p dt (a j + b dt j (j - 1) / 2)
+    sum_e_v = kp_p * (a * k + b * dt * sum_k) + ki_p * dt * (a * sum_k + b * dt * (sum_k2 - sum_k) / 2)
+    de_v = np.vstack([np.zeros((1, 2)), np.diff(e_v, axis=0)])
+    expected = kp_v * e_v + ki_v * dt * sum_e_v + kd_v * de_v / dt
+    got = []
+    for i in range(len(k)):
+        sim.AdvanceTo((i + 0.5) * dt)
+        got.append(pid.GetOutputPort("torque").Eval(pid.GetMyContextFromRoot(sim.get_context())).copy())
+    np.testing.assert_allclose(np.array(got), expected, rtol=1e-9, atol=1e-12)
+    assert np.abs(expected[1:] - expected[:-1]).max() > 1e-3  # the ramp makes every term matter
 
 
 def _run_pid(params: CascadedPidParams, q_d, duration=0.5):
