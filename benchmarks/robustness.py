@@ -1,10 +1,15 @@
-"""Robustness campaign (not a test): many seeded swings of the paper's robot under random pushes, +-10 %
-mass and inertia mismatch between the controller's model and the plant, GM6020 encoder quantization
-(8192 counts/rev) and a 1 ms actuator delay. Prints the share of swings whose hand ends within the
-gripper's capture radius of the bar, for u_config alone and for u_config + alpha u_task, and writes
-benchmarks/results/robustness.json.
+"""Robustness campaign (not a test): seeded swings of the paper's robot under one random push each, with
+mass/inertia mismatch between plant and controller model, GM6020 encoder quantization (8192 counts/rev),
+the IMU-based state estimate and an actuator delay, for every controller; the gripper closes at the
+predicted nearest approach, and the MPC retries after a miss.
 
-    python benchmarks/robustness.py [--num 100] [--alpha 1.0] [--spacing 0.4] [--out FILE]
+    python benchmarks/robustness.py [--controllers pid,pid_iol,tvlqr,mpc,oracle] [--seeds 0:200]
+        [--force 2 6] [--push-body arm_right] [--mismatch 0.1] [--delay-s 0.001] [--spacing 0.4]
+        [--workers 2] [--out benchmarks/results/robustness_runs.jsonl] [--plots DIR] [--json]
+
+``oracle`` is the MPC given the plant's true model and state, with no delay or compute latency. One JSON
+line per (controller, seed) is streamed to ``--out`` (a rerun resumes); the summary goes to
+``<out stem>.json`` next to it; ``--json`` prints it.
 """
 
 from __future__ import annotations
@@ -13,19 +18,22 @@ import argparse
 import json
 import platform
 import time
-from dataclasses import asdict
+from functools import lru_cache
 from pathlib import Path
 
 import numpy as np
-from tqdm import tqdm
 
-from brach_drake.control import CascadedPidParams, IolParams, simulate_tracked_swing
-from brach_drake.disturbance import GM6020_COUNTS_PER_REV, SensorOptions, random_pushes
-from brach_drake.model import SwingModel
+from brach_drake import cli
+from brach_drake.control.robust_swing import SWING_CONTROLLERS, RobustSwingOptions, simulate_robust_swing
+from brach_drake.disturbance import random_pushes
 from brach_drake.params import PAPER_ROBOT, RobotParams
-from brach_drake.planning import plan_swing
+from brach_drake.planning import GM6020_CONTINUOUS_TORQUE_NM, plan_swing
+from brach_drake.sweep import process_pool, run_tasks, write_json_atomic
 
+CAMPAIGN_CONTROLLERS = (*SWING_CONTROLLERS, "oracle")
 MASS_FIELDS = ("arm_mass_kg", "body_mass_kg", "arm_inertia_inplane_kgm2", "body_inertia_inplane_kgm2")
+PUSH_BODIES = ("arm_right", "arm_left", "body")
+RESULTS = Path(__file__).parent / "results"
 
 
 def perturbed_plant(seed: int, spread: float) -> RobotParams:
@@ -42,82 +50,260 @@ def perturbed_plant(seed: int, spread: float) -> RobotParams:
     return PAPER_ROBOT.replace(**changes)
 
 
-def main(argv=None) -> dict:
-    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--num", type=int, default=100, help="number of seeded swings")
-    ap.add_argument("--alpha", type=float, default=1.0)
-    ap.add_argument("--spacing", type=float, default=0.4)
-    ap.add_argument("--mismatch", type=float, default=0.10, help="relative mass/inertia spread")
-    ap.add_argument("--force", type=float, nargs=2, default=(2.0, 6.0), help="push magnitude range (N)")
-    ap.add_argument("--iol-kp", type=float, default=IolParams().kp, help="IOL Kp (1/s^2)")
-    ap.add_argument("--iol-kd", type=float, default=IolParams().kd, help="IOL Kd (1/s)")
-    ap.add_argument(
-        "--plan-torque-limit", type=float, default=None,
-        help="plan with |u| <= this (N m), leaving the motors' headroom to the feedback; default: the paper's"
-        " unlimited problem",
-    )
-    ap.add_argument("--out", type=Path, default=Path(__file__).parent / "results" / "robustness.json")
-    args = ap.parse_args(argv)
+@lru_cache(maxsize=4)
+def _plan(spacing: float):
+    """The swing all controllers track, planned within the motors' limit (one per worker process)."""
+    return plan_swing(PAPER_ROBOT, spacing, torque_limit_nm=GM6020_CONTINUOUS_TORQUE_NM)
 
-    plan = plan_swing(PAPER_ROBOT, args.spacing, torque_limit_nm=args.plan_torque_limit)
-    controller_model = SwingModel(PAPER_ROBOT)
-    pid, iol = CascadedPidParams(), IolParams(args.iol_kp, args.iol_kd)
-    T = plan.duration_s
-    radius = PAPER_ROBOT.capture_radius_m
-    runs = {"config_only": [], "config_plus_task": []}
+
+def swing_pushes(task: dict, duration_s: float):
+    body = task["push_body"]
+    return random_pushes(
+        task["seed"],
+        0.8 * duration_s,
+        1,
+        tuple(task["force_n"]),
+        body=body,
+        frame="hand_right" if body == "arm_right" else None,
+    )
+
+
+def run_one(task: dict) -> dict:
+    """Worker: one (controller, seed) swing -> its record."""
+    plan = _plan(task["spacing_m"])
+    plant = perturbed_plant(task["seed"], task["mismatch"])
+    pushes = swing_pushes(task, plan.duration_s)
+    name = task["controller"]
+    options = RobustSwingOptions(
+        controller="mpc" if name == "oracle" else name,
+        oracle=name == "oracle",
+        actuator_delay_s=task["delay_s"],
+    )
     start = time.perf_counter()
-    for seed in tqdm(range(args.num), desc="swings"):
-        plant = perturbed_plant(seed, args.mismatch)
-        pushes = random_pushes(seed, 0.8 * T, count=1, force_range_n=tuple(args.force))
-        sensors = SensorOptions(counts_per_rev=GM6020_COUNTS_PER_REV, actuator_delay_s=1e-3, seed=seed)
-        for key, alpha in (("config_only", 0.0), ("config_plus_task", args.alpha)):
-            r = simulate_tracked_swing(
-                plant,
-                plan,
-                controller_model,
-                alpha=alpha,
-                pid_params=pid,
-                iol_params=iol,
-                pushes=pushes,
-                sensors=sensors,
-            )
-            runs[key].append(r.final_bar_distance_m)
-    wall = time.perf_counter() - start
-    result = {
-        "robot": PAPER_ROBOT.name,
-        "spacing_m": args.spacing,
-        "plan_duration_s": T,
-        "num_swings": args.num,
-        "alpha": args.alpha,
-        "plan_torque_limit_nm": args.plan_torque_limit,
-        "mass_inertia_mismatch": args.mismatch,
-        "push_force_range_n": list(args.force),
-        "push_duration_range_s": [0.05, 0.1],
-        "encoder_counts_per_rev": GM6020_COUNTS_PER_REV,
-        "actuator_delay_s": 1e-3,
-        "capture_radius_m": radius,
-        "pid": asdict(pid),
-        "iol": asdict(iol),
-        "wall_time_s": wall,
-        "machine": platform.platform(),
+    r = simulate_robust_swing(plant, plan, pushes, options)
+    return {
+        "controller": name,
+        "seed": task["seed"],
+        "push_n": float(np.linalg.norm(pushes[0].force_n)),
+        "push_start_s": pushes[0].start_s,
+        "final_distance_m": r.final_distance_m,
+        "caught_first_attempt": r.caught_first_attempt,
+        "caught": r.caught,
+        "attempts": r.attempts,
+        "misses": r.misses,
+        "solve_times_s": list(r.solve_times_s),
+        "wall_time_s": time.perf_counter() - start,
     }
-    for key, d in runs.items():
-        d = np.array(d)
-        result[key] = {
-            "success_rate": float(np.mean(d <= radius)),
+
+
+def _seeds(text: str) -> range:
+    try:
+        a, b = (int(v) for v in text.split(":"))
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"{text!r}: expected A:B with integers 0 <= A < B") from None
+    if not 0 <= a < b:
+        raise argparse.ArgumentTypeError(f"{text!r}: expected A:B with integers 0 <= A < B")
+    return range(a, b)
+
+
+def _controllers(text: str) -> tuple[str, ...]:
+    names = tuple(n.strip() for n in text.split(",") if n.strip())
+    bad = [n for n in names if n not in CAMPAIGN_CONTROLLERS]
+    if not names or bad:
+        raise argparse.ArgumentTypeError(
+            f"unknown controller(s) {bad or text!r}; choose from {', '.join(CAMPAIGN_CONTROLLERS)}"
+        )
+    return names
+
+
+def summarize(records: list[dict], controllers, radius_m: float) -> dict:
+    """The campaign's summary (the ``--json`` object)."""
+    out, solve = {}, []
+    for name in controllers:
+        rs = [r for r in records if r.get("controller") == name and "error" not in r]
+        if not rs:
+            continue
+        d = np.array([r["final_distance_m"] for r in rs])
+        out[name] = {
+            "num_swings": len(rs),
+            "success_rate": float(np.mean([r["caught_first_attempt"] for r in rs])),
+            "success_rate_with_retries": float(np.mean([r["caught"] for r in rs])),
             "median_final_distance_m": float(np.median(d)),
             "p90_final_distance_m": float(np.percentile(d, 90)),
             "max_final_distance_m": float(d.max()),
+            "mean_attempts": float(np.mean([r["attempts"] for r in rs])),
         }
-        print(
-            f"{key:17s}: {100 * result[key]['success_rate']:5.1f} % within {1000 * radius:.0f} mm "
-            f"(median {1000 * np.median(d):.1f} mm, 90 % {1000 * np.percentile(d, 90):.1f} mm)"
+        if name == "mpc":
+            solve = [s for r in rs for s in r["solve_times_s"]]
+    errors = sum(1 for r in records if "error" in r)
+    result = {
+        "num_swings": int(max((v["num_swings"] for v in out.values()), default=0)),
+        "controllers": out,
+        "capture_radius_m": radius_m,
+        "worker_errors": errors,
+    }
+    if solve:
+        result["mpc_solve_time_s"] = {
+            "median": float(np.median(solve)),
+            "p95": float(np.percentile(solve, 95)),
+            "max": float(np.max(solve)),
+            "count": len(solve),
+        }
+    return result
+
+
+def plot(records: list[dict], controllers, radius_m: float, folder: Path) -> None:
+    """Success (first attempt and with retries) against push magnitude, and final-distance histograms."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    folder.mkdir(parents=True, exist_ok=True)
+    edges = np.arange(0.0, 10.01, 1.0)
+    fig, ax = plt.subplots(figsize=(7, 4))
+    for name in controllers:
+        rs = [r for r in records if r.get("controller") == name and "error" not in r]
+        f = np.array([r["push_n"] for r in rs])
+        ok = np.array([r["caught_first_attempt"] for r in rs], float)
+        centers, rates = [], []
+        for lo, hi in zip(edges[:-1], edges[1:], strict=True):
+            m = (f >= lo) & (f < hi)
+            if m.sum():
+                centers.append(0.5 * (lo + hi))
+                rates.append(100 * ok[m].mean())
+        ax.plot(centers, rates, "o-", label=name)
+    ax.set_xlim(0, 10)
+    ax.set_xlabel("push magnitude (N)")
+    ax.set_ylabel("caught on the first attempt (%)")
+    ax.legend()
+    fig.tight_layout()
+    fig.savefig(folder / "success_vs_push.png", dpi=120)
+    plt.close(fig)
+    fig, axes = plt.subplots(len(controllers), 1, sharex=True, figsize=(7, 1.6 * len(controllers) + 0.8))
+    axes = np.atleast_1d(axes)
+    bins = np.linspace(0, 100, 41)
+    for ax, name in zip(axes, controllers, strict=True):
+        d = [
+            1000 * r["final_distance_m"] for r in records if r.get("controller") == name and "error" not in r
+        ]
+        ax.hist(np.clip(d, 0, 100), bins=bins)
+        ax.axvline(1000 * radius_m, color="k", ls="--")
+        ax.set_ylabel(name)
+    axes[-1].set_xlabel("final distance from the bar, first attempt (mm; clipped at 100)")
+    fig.tight_layout()
+    fig.savefig(folder / "final_distance_hist.png", dpi=120)
+    plt.close(fig)
+
+
+def main(argv=None) -> dict:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument(
+        "--controllers",
+        type=_controllers,
+        default=CAMPAIGN_CONTROLLERS,
+        help=f"comma-separated, from {', '.join(CAMPAIGN_CONTROLLERS)} (default all)",
+    )
+    ap.add_argument("--seeds", type=_seeds, default=range(0, 200), help="seed range A:B (default 0:200)")
+    ap.add_argument(
+        "--force",
+        type=cli.real(0.0, 100.0),
+        nargs=2,
+        default=(2.0, 6.0),
+        metavar=("LO", "HI"),
+        help="push magnitude range (N, default 2 6)",
+    )
+    ap.add_argument(
+        "--push-body",
+        choices=PUSH_BODIES,
+        default="arm_right",
+        help="body pushed (arm_right: at the swing hand; others at the body origin)",
+    )
+    ap.add_argument(
+        "--mismatch",
+        type=cli.real(0.0, 0.5, hi_open=True),
+        default=0.10,
+        help="relative mass/inertia spread of the plant (default 0.1)",
+    )
+    ap.add_argument(
+        "--delay-s",
+        type=cli.real(0.0, 0.01),
+        default=1e-3,
+        help="actuator delay (s, whole ms, default 0.001)",
+    )
+    ap.add_argument("--spacing", type=cli.real(0.1, 0.6), default=0.4, help="bar spacing (m)")
+    ap.add_argument("--workers", type=cli.integer(1, 64), default=2, help="worker processes")
+    ap.add_argument(
+        "--out",
+        type=cli.out_file,
+        default=RESULTS / "robustness_runs.jsonl",
+        help="streamed JSON-lines results (resumable)",
+    )
+    ap.add_argument("--plots", type=cli.out_dir, default=None, help="folder for the plots")
+    ap.add_argument("--fresh", action="store_true", help="discard earlier results in --out")
+    ap.add_argument("--json", action="store_true", help="print the summary as one JSON object")
+    args = ap.parse_args(argv)
+    if args.force[0] > args.force[1]:
+        ap.error(f"argument --force: LO = {args.force[0]} must be <= HI = {args.force[1]}")
+    if abs(args.delay_s * 1000 - round(args.delay_s * 1000)) > 1e-9:
+        ap.error(f"argument --delay-s: {args.delay_s} must be a whole number of ms")
+
+    common = {
+        "force_n": list(args.force),
+        "push_body": args.push_body,
+        "mismatch": args.mismatch,
+        "delay_s": args.delay_s,
+        "spacing_m": args.spacing,
+    }
+    tasks = [dict(common, controller=c, seed=s) for s in args.seeds for c in args.controllers]
+
+    def key(t: dict) -> str:
+        return json.dumps({k: t[k] for k in sorted(t)}, sort_keys=True)
+
+    start = time.perf_counter()
+    executor = process_pool(args.workers) if args.workers > 1 else None
+    try:
+        records = run_tasks(
+            tasks,
+            run_one,
+            args.out,
+            executor=executor,
+            key=key,
+            desc="swings",
+            fresh=args.fresh,
+            max_workers=1 if executor is None else None,
         )
-    args.out.parent.mkdir(parents=True, exist_ok=True)
-    args.out.write_text(json.dumps(result, indent=2) + "\n")
-    print(f"wrote {args.out} ({wall:.0f} s)")
+    finally:
+        if executor is not None:
+            executor.shutdown()
+    result = summarize(records, args.controllers, PAPER_ROBOT.capture_radius_m)
+    result.update(
+        seeds=[args.seeds.start, args.seeds.stop],
+        push_force_range_n=list(args.force),
+        push_body=args.push_body,
+        mass_inertia_mismatch=args.mismatch,
+        actuator_delay_s=args.delay_s,
+        spacing_m=args.spacing,
+        encoder_counts_per_rev=8192,
+        wall_time_s=time.perf_counter() - start,
+        machine=platform.platform(),
+    )
+    summary_path = args.out.with_suffix(".json")
+    write_json_atomic(summary_path, result, indent=2)
+    if args.plots is not None:
+        plot(records, args.controllers, PAPER_ROBOT.capture_radius_m, args.plots)
+    if args.json:
+        print(json.dumps(result, indent=2))
+    else:
+        for name, s in result["controllers"].items():
+            print(
+                f"{name:8s} first attempt {100 * s['success_rate']:5.1f} %, with retries "
+                f"{100 * s['success_rate_with_retries']:5.1f} %, median {1000 * s['median_final_distance_m']:.1f} mm,"
+                f" p90 {1000 * s['p90_final_distance_m']:.1f} mm"
+            )
+        print(f"wrote {args.out} and {summary_path}")
     return result
 
 
 if __name__ == "__main__":
-    main()
+    cli.run(main)

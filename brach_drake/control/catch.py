@@ -215,7 +215,13 @@ class CatchTimer(LeafSystem):
         s = context.get_discrete_state(self._s).get_value()
         if self._catch_time.HasValue(context):
             t_pred = float(self._catch_time.Eval(context)[0])
-            if not (t >= 0.5 * (s[_T_ATTEMPT] + t_pred) and t - 0.5 * p.period_s <= t_pred <= t + due):
+            # An approach of this attempt (after its start by at least the closing time: right after a miss
+            # the controller's new plan may not be in effect yet), in its second half, and due now.
+            if not (
+                t_pred >= s[_T_ATTEMPT] + p.closing_time_s
+                and t >= 0.5 * (s[_T_ATTEMPT] + t_pred)
+                and t - 0.5 * p.period_s <= t_pred <= t + due
+            ):
                 return None
             tau = max(t_pred - t, 0.0)
             if self._catch_gap.HasValue(context):

@@ -34,7 +34,7 @@ from pydrake.systems.framework import BasicVector, LeafSystem
 
 from ..kinematics import hand_position
 from ..params import RobotParams
-from ..planning import GM6020_CONTINUOUS_TORQUE_NM
+from ..planning import GM6020_CONTINUOUS_TORQUE_NM, EulerSwingDynamics
 from ..replan import ReplanResult, SwingReplanner
 from ..symbolic_dynamics import compiled_swing_dynamics
 from .tvlqr import GainSchedule, check_limit, check_plans, check_rate, swing_clock
@@ -162,6 +162,14 @@ class SwingMpc(LeafSystem):
             for p in self.plans
         )
         self._dynamics = compiled_swing_dynamics(params or self.plans[0].params)
+        self._euler = tuple(
+            EulerSwingDynamics(
+                params or p.params,
+                r.dt_s,
+                scheme="semi_implicit" if p.options.discretization == "semi_implicit_euler" else "explicit",
+            )
+            for p, r in zip(self.plans, self.replanners, strict=True)
+        )
         self._params = tuple(params or p.params for p in self.plans)
         self._x_hat = self.DeclareVectorInputPort("x_hat", 6)
         self._clock = self.DeclareVectorInputPort("swing_clock", 2)
@@ -260,7 +268,8 @@ class SwingMpc(LeafSystem):
         x_start = self._predict(mem.active, x_hat, t, t_start)
         if not np.all(np.isfinite(x_start)):
             return mem
-        result = replanner.replan(x_start, t_start, warm=mem.warm, catch_time_s=mem.catch_time_s)
+        warm = self._closed_loop_warm(index, mem.active, x_start, t_start, mem.catch_time_s)
+        result = replanner.replan(x_start, t_start, warm=warm, catch_time_s=mem.catch_time_s)
         t_eff = t + self._latency(result.solve_time_s)
         return replace(
             mem,
@@ -268,6 +277,23 @@ class SwingMpc(LeafSystem):
             pending=(result, t_eff),
             solve_times_s=mem.solve_times_s + (result.solve_time_s,),
         )
+
+    def _closed_loop_warm(self, index: int, schedule: GainSchedule, x_start, t_start: float, catch: float):
+        """The warm start: ``schedule``'s law (its torques *and* gains) rolled out on the nominal Euler model
+        from ``x_start`` over the re-plan's knots. Shifting the open-loop torques alone would let an
+        unstable swing drift off in the solver's first rollout (costs 100x the optimum, measured)."""
+        replanner = self.replanners[index]
+        i0, i_end = replanner.knots(t_start, catch)
+        t = np.arange(i0, i_end + 1) * replanner.dt_s
+        dyn = self._euler[index]
+        x = np.array(x_start, float)[None, :]
+        u = np.empty((len(t) - 1, 2))
+        for j in range(len(t) - 1):
+            u[j] = schedule.torque(t[j], x[0], self.options.torque_limit_nm)
+            x = dyn.step(x, u[j : j + 1])
+            if not np.all(np.isfinite(x)):
+                return None
+        return ReplanResult(t, np.zeros((len(t), 6)), u, np.zeros((len(u), 2, 6)), 0, False, "warm", 0.0, 0.0)
 
     def _retry(self, mem: MpcMemory, index: int, x_hat: np.ndarray, t: float, attempt: int) -> MpcMemory:
         """A new catch time after a miss: the earliest candidate whose plan ends within a quarter of the
