@@ -298,7 +298,8 @@ def main(argv=None) -> dict:
         for name, s in result["controllers"].items():
             print(
                 f"{name:8s} first attempt {100 * s['success_rate']:5.1f} %, with retries "
-                f"{100 * s['success_rate_with_retries']:5.1f} %, median {1000 * s['median_final_distance_m']:.1f} mm,"
+                f"{100 * s['success_rate_with_retries']:5.1f} %, "
+                f"median {1000 * s['median_final_distance_m']:.1f} mm,"
                 f" p90 {1000 * s['p90_final_distance_m']:.1f} mm"
             )
         print(f"wrote {args.out} and {summary_path}")

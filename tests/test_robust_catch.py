@@ -1,0 +1,57 @@
+"""Time-adaptive catch: the close command lands at the predicted nearest approach; holding never opens."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from brach_drake.control.catch import CatchParams, predict_approach
+from brach_drake.control.robust_swing import RobustSwingOptions, simulate_robust_swing
+from brach_drake.kinematics import hand_position
+from brach_drake.params import PAPER_ROBOT
+from brach_drake.planning import plan_swing
+
+
+@pytest.fixture(scope="module")
+def plan():
+    return plan_swing(PAPER_ROBOT, 0.4, torque_limit_nm=1.2)
+
+
+def test_closing_ends_at_the_predicted_and_the_true_nearest_approach(plan):
+    r = simulate_robust_swing(
+        PAPER_ROBOT, plan, (), RobustSwingOptions(controller="pid", oracle=True, max_duration_s=1.0)
+    )
+    assert r.caught_first_attempt and len(r.close_times_s) == 1
+    closing_end = r.close_times_s[0] + 0.1 + 1e-3  # the gripper starts one tick after the command
+    assert abs(closing_end - r.predicted_approach_s) <= 1e-3
+    # the true hand path (logged until the catch) is nearest the bar within 1.5 ms of the closing's end
+    d = np.linalg.norm(hand_position(PAPER_ROBOT, r.x[:, :3].T).T - plan.target_bar, axis=1)
+    assert abs(r.t[int(np.argmin(d))] - closing_end) <= 1.5e-3
+    assert np.all(r.hold == 1.0)  # the holding gripper stays closed throughout
+
+
+def test_held_torque_prediction_finds_the_passive_swing_minimum():
+    """Independent check of predict_approach: zero torque from rest at q0 of a 0.4 m swing; the hand's
+    nearest approach to its own lowest point is at T_freefall (where it passes through it)."""
+    from brach_drake.kinematics import swing_configurations
+    from brach_drake.model import free_fall_time
+
+    q0, _ = swing_configurations(PAPER_ROBOT, 0.4)
+    T_ff = free_fall_time(PAPER_ROBOT, 0.4)
+    from brach_drake.model import SwingModel, simulate_passive_swing
+
+    swing = simulate_passive_swing(SwingModel(PAPER_ROBOT), q0, T_ff, 1e-3)
+    low = swing.hand[-1]
+    tau, d, interior = predict_approach(
+        PAPER_ROBOT, low, np.concatenate([q0, np.zeros(3)]), [0.0, 0.0], T_ff + 0.05, 1e-4
+    )
+    assert interior and abs(tau - T_ff) < 2e-3 and d < 2e-3
+
+
+def test_wrong_catch_parameters_fail_at_build_time():
+    with pytest.raises(ValueError, match="max_attempts"):
+        CatchParams(max_attempts=0)
+    with pytest.raises(ValueError, match="prediction_horizon_s"):
+        CatchParams(prediction_horizon_s=0.05)
+    with pytest.raises(ValueError, match="closing_time_s"):
+        CatchParams(closing_time_s=float("inf"))
