@@ -20,14 +20,14 @@ def plan():
     return plan_swing(PAPER_ROBOT, 0.4, torque_limit_nm=1.2)
 
 
-def _errors(plan, model_params, sensors=SensorModel()):
+def _errors(plan, model_params, sensors=None):
     b = DiagramBuilder()
     plant, _ = AddMultibodyPlantSceneGraph(b, 0.0)
     add_swing_robot(plant, PAPER_ROBOT)
     plant.Finalize()
     src = b.AddSystem(TrajectorySource(plan.u_desired()))
     b.Connect(src.get_output_port(), plant.get_actuation_input_port())
-    s = b.AddSystem(ImuEncoderSensors(sensors))
+    s = b.AddSystem(ImuEncoderSensors(sensors or SensorModel()))
     e = b.AddSystem(SwingStateEstimator(model_params=model_params))
     b.Connect(src.get_output_port(), e.GetInputPort("u"))
     b.Connect(plant.get_state_output_port(), s.get_input_port())
