@@ -423,3 +423,15 @@ def test_meshcat_panel_shows_the_enabled_buttons_in_order_with_stop_first():
     assert set(meshcat.GetButtonNames()) == {lg.STOP} and panel.clicks() == []
     with pytest.raises(ValueError, match="slider covers"):
         ConsoleButtons(Meshcat(MeshcatParams(host="127.0.0.1")), 0.6, 0.0)
+
+
+def test_serial_driver_reports_a_missing_port(tmp_path):
+    from brach_drake.console.driver import SerialDriver
+
+    log = SessionLog(tmp_path / "session.jsonl")
+    console = OperatorConsole(SerialDriver("/dev/bd-no-such-port"), log, LinePlan, params=P)
+    assert not console.press(lg.CONNECT)
+    last = lines(log.path)[-1]
+    assert last["ok"] is False and "/dev/bd-no-such-port" in last["message"]
+    assert console.enabled() == {lg.CONNECT, lg.STOP} and "LINK DOWN" in console.banner()
+    log.close()

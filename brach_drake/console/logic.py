@@ -451,7 +451,7 @@ class OperatorConsole:
         self.last_telemetry_s = self.time_s
         if prev is not None and prev.mode != t.mode:
             self.log.write("mode", self.time_s, **{"from": p.Mode(prev.mode).name, "to": p.Mode(t.mode).name})
-        if prev is not None and prev.fault_flags != t.fault_flags:
+        if (prev.fault_flags if prev is not None else 0) != t.fault_flags:
             self.log.write("faults", self.time_s, faults=[f.name for f in t.faults])
         if self.session_open and not t.flags & _FLAG_SESSION:
             self.session_open = False
