@@ -3,10 +3,13 @@ in lockstep with the Drake swing plant, driven through HardwareInterface over a 
 with the pure-Python tracking controller on the same plan.
 
     python diagrams/hil.py [--spacing 0.4] [--duration 0.62] [--alpha 0] [--plan out/plan.npz] [--json]
+                           [--allow-robot-mismatch]
 
 The session mirrors the paper's GUI: connect, upload the plan, move to the initial configuration, start
-the swing. Until the firmware opens the swing hand, the previous bar holds the robot at q0 (the plant is
-kept there); the swing starts at that tick in both runs.
+the swing. The MCU is told the robot it runs on (HELLO) and the robot the plan was made for (TRAJ_BEGIN), and
+refuses a plan for another robot; a --plan for another robot than the one run here is refused before any work
+(exit 2) unless --allow-robot-mismatch. Until the firmware opens the swing hand, the previous bar holds the
+robot at q0 (the plant is kept there); the swing starts at that tick in both runs.
 """
 
 from __future__ import annotations
@@ -14,12 +17,12 @@ from __future__ import annotations
 import argparse
 import json
 import time
-from pathlib import Path
 
 import numpy as np
 from pydrake.systems.analysis import Simulator
 from pydrake.systems.framework import DiagramBuilder
 
+from brach_drake import cli
 from brach_drake.control.tracking import simulate_tracked_swing
 from brach_drake.hardware import protocol as p
 from brach_drake.hardware.bridge import SilFirmware, add_firmware_in_the_loop
@@ -31,8 +34,18 @@ from brach_drake.params import PAPER_ROBOT
 from brach_drake.planning import SwingPlan, plan_swing
 
 
-def run_hil(plan, alpha: float = 0.0, catch_lead_s: float = 0.0, params=PAPER_ROBOT, settle_s: float = 0.3):
-    """The swing with the firmware in the loop; returns a dict of arrays and link statistics."""
+def run_hil(
+    plan,
+    alpha: float = 0.0,
+    catch_lead_s: float = 0.0,
+    params=PAPER_ROBOT,
+    settle_s: float = 0.3,
+    allow_robot_mismatch: bool = False,
+):
+    """The swing with the firmware in the loop; returns a dict of arrays and link statistics.
+
+    The MCU runs ``params``; the plan is uploaded as made for ``plan.params`` (so the MCU refuses it if those
+    differ), or for ``params`` with ``allow_robot_mismatch``."""
     with SilFirmware() as sil:
         builder = DiagramBuilder()
         plant_diagram, plant, _ = build_swing_diagram(params)
@@ -40,7 +53,11 @@ def run_hil(plan, alpha: float = 0.0, catch_lead_s: float = 0.0, params=PAPER_RO
         # The interface runs at the MCU's 1 kHz so the plant can be held still between the bars every tick
         # (at 5 ms the held plant jumps, which the IMU-based q1 estimate reads as accelerations).
         bridge, hw = add_firmware_in_the_loop(
-            builder, plant_sys.GetOutputPort("state"), plant_sys.GetInputPort("u"), sil, params,
+            builder,
+            plant_sys.GetOutputPort("state"),
+            plant_sys.GetInputPort("u"),
+            sil,
+            params,
             interface_period_s=1e-3,
         )
         diagram = builder.Build()
@@ -62,9 +79,9 @@ def run_hil(plan, alpha: float = 0.0, catch_lead_s: float = 0.0, params=PAPER_RO
 
         session = HardwareSession(sim, hw, on_step=hold)
         wall = time.perf_counter()
-        session.connect()
+        session.connect(params=params)
         t_up = session.time
-        session.upload(plan, params)
+        session.upload(plan, params if allow_robot_mismatch else plan.params)
         upload_s = session.time - t_up
         session.move_to_initial(0.2, p.Hand.RIGHT)
         rate_start = session.time
@@ -106,21 +123,46 @@ def run_hil(plan, alpha: float = 0.0, catch_lead_s: float = 0.0, params=PAPER_RO
 
 def main(argv=None) -> dict:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    ap.add_argument("--spacing", type=float, default=0.4, help="distance to the next bar [m]")
-    ap.add_argument("--duration", type=float, default=None, help="swing time T [s] (default 2 T_freefall)")
     ap.add_argument(
-        "--alpha", type=float, default=0.0, help="weight of the IOL task term on both controllers"
+        "--spacing", type=cli.real(0.0, None, lo_open=True), default=0.4, help="distance to the next bar [m]"
     )
-    ap.add_argument("--catch-lead", type=float, default=0.0, help="close the gripper this long before T [s]")
-    ap.add_argument("--plan", type=Path, default=None, help="a saved SwingPlan (.npz) instead of planning")
+    ap.add_argument(
+        "--duration",
+        type=cli.real(0.0, p.TRAJ_T_MAX_S, lo_open=True),
+        default=None,
+        help="swing time T [s] (default 2 T_freefall)",
+    )
+    ap.add_argument(
+        "--alpha",
+        type=cli.real(0.0, p.ALPHA_MAX),
+        default=0.0,
+        help="weight of the IOL task term on both controllers",
+    )
+    ap.add_argument(
+        "--catch-lead",
+        type=cli.real(0.0, p.CATCH_LEAD_MAX_S),
+        default=0.0,
+        help="close the gripper this long before T [s]",
+    )
+    ap.add_argument(
+        "--plan", type=cli.existing_file, default=None, help="a saved SwingPlan (.npz) instead of planning"
+    )
     ap.add_argument("--json", action="store_true", help="print one JSON object instead of the summary")
+    ap.add_argument(
+        "--allow-robot-mismatch",
+        action="store_true",
+        help="run a --plan made for another robot than the paper robot run here (it will miss the bar)",
+    )
     args = ap.parse_args(argv)
     params = PAPER_ROBOT
     if args.plan is not None:
-        plan = SwingPlan.load(args.plan)
+        try:  # refuses a plan for another robot than the one run here, unless asked
+            plan = SwingPlan.load(args.plan, params, allow_robot_mismatch=args.allow_robot_mismatch)
+        except ValueError as e:
+            ap.error(f"argument --plan: {e} (--allow-robot-mismatch runs it anyway)")
     else:
         plan = plan_swing(params, args.spacing, duration_s=args.duration, torque_limit_nm=1.2)
-    hil = run_hil(plan, args.alpha, args.catch_lead, params)
+    hil = run_hil(plan, args.alpha, args.catch_lead, params, allow_robot_mismatch=args.allow_robot_mismatch)
     ref = simulate_tracked_swing(params, plan, alpha=args.alpha, duration_s=plan.duration_s + 0.2)
     T = plan.duration_s
     inside = hil["t"] <= T + 1e-9
@@ -159,4 +201,4 @@ def main(argv=None) -> dict:
 
 
 if __name__ == "__main__":
-    main()
+    cli.run(main)
