@@ -91,7 +91,7 @@ class ConsoleApp:
         """The MCU on a serial port (opened at the first Connect)."""
         planner = make_planner(params, plan)
         first = plan if plan is not None else planner(spacing_m)
-        return cls(SerialDriver(port, baudrate), out_dir, first, planner, params,
+        return cls(SerialDriver(port, baudrate, params), out_dir, first, planner, params,
                    robot=f"{port} at {baudrate} baud", **kwargs)
 
     @property

@@ -32,9 +32,12 @@ DEFAULT_LINK_TIMEOUT_MS = 500
 
 class SessionDriver:
     """Common part: the session, its requests and its polling. Subclasses implement :meth:`_build`
-    returning ``(simulator, hardware_interface, on_step)`` and may override :meth:`_release`."""
+    returning ``(simulator, hardware_interface, on_step)`` and may override :meth:`_release`. ``params``:
+    the robot the MCU is told it drives (HELLO) and the plans are for (upload)."""
 
-    def __init__(self, realtime_rate: float = 1.0, step_s: float = 0.01):
+    def __init__(self, params: RobotParams = PAPER_ROBOT, realtime_rate: float = 1.0, step_s: float = 0.01):
+        self.params = params
+        self.robot_model = p.robot_model(params)
         self.realtime_rate = realtime_rate
         self.step_s = step_s
         self.session: HardwareSession | None = None
@@ -73,10 +76,10 @@ class SessionDriver:
 
     def connect(self) -> int:
         cfg = p.Config(DEFAULT_TELEMETRY_PERIOD_MS, DEFAULT_LINK_TIMEOUT_MS)
-        return self._submit(Connect(config=cfg))
+        return self._submit(Connect(config=cfg, robot=self.robot_model))
 
     def upload(self, points: np.ndarray, plan) -> int:
-        return self._submit(Upload(points))
+        return self._submit(Upload(points, robot=self.robot_model))
 
     def move_to_initial(self, duration_s: float, swing_hand: int) -> int:
         return self._submit(Send(p.MoveToInitial(duration_s, int(swing_hand))))
@@ -122,8 +125,9 @@ class SessionDriver:
 class SerialDriver(SessionDriver):
     """The MCU on ``port`` at ``baudrate``, the interface's simulator at real time."""
 
-    def __init__(self, port: str, baudrate: int = 115200, step_s: float = 0.01):
-        super().__init__(realtime_rate=1.0, step_s=step_s)
+    def __init__(self, port: str, baudrate: int = 115200, params: RobotParams = PAPER_ROBOT,
+                 step_s: float = 0.01):
+        super().__init__(params, realtime_rate=1.0, step_s=step_s)
         self.port, self.baudrate = port, baudrate
         self._link = None
 
@@ -217,8 +221,7 @@ class SilDriver(SessionDriver):
         realtime_rate: float = 1.0,
         step_s: float = 0.01,
     ):
-        super().__init__(realtime_rate=realtime_rate, step_s=step_s)
-        self.params = params
+        super().__init__(params, realtime_rate=realtime_rate, step_s=step_s)
         self.q0 = np.zeros(3) if q0 is None else np.asarray(q0, float)
         self.executable = executable
         self.sil = None
