@@ -435,3 +435,28 @@ def test_serial_driver_reports_a_missing_port(tmp_path):
     assert last["ok"] is False and "/dev/bd-no-such-port" in last["message"]
     assert console.enabled() == {lg.CONNECT, lg.STOP} and "LINK DOWN" in console.banner()
     log.close()
+
+
+def test_console_app_serves_its_page_and_closes_cleanly(tmp_path):
+    """ConsoleApp: the page and its state over HTTP, the loop, a clean close; a second console on the same
+    port is a clear error."""
+    import urllib.request
+
+    from brach_drake.console.app import ConsoleApp
+
+    plan = LinePlan(0.4)
+    app = ConsoleApp.sil(tmp_path, plan=plan, http_port=0)
+    try:
+        app.run(max_wall_s=0.3)
+        page = urllib.request.urlopen(app.url, timeout=5).read().decode()
+        assert f":{app.server.meshcat.port()}/" in page and "session log" in page
+        state = json.loads(urllib.request.urlopen(app.url + "state.json", timeout=5).read())
+        assert state["link"] == "down" and state["enabled"] == [lg.STOP, lg.CONNECT]
+        assert state["banner"].startswith("LINK DOWN") and state["selected"]["controller"] == "pid"
+        port = app.server.httpd.server_address[1]
+        with pytest.raises(ValueError, match="cannot listen"):
+            ConsoleApp.sil(tmp_path / "second", plan=plan, http_port=port)
+    finally:
+        app.close()
+    assert app.driver.sil is None
+    assert [e["event"] for e in lines(tmp_path / "session.jsonl")] == ["start", "end"]

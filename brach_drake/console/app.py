@@ -6,14 +6,14 @@ together and closed together (``diagrams/console.py`` and the hardware notebook 
     app.run()                                       # until Ctrl-C / SIGTERM / app.stop()
     app.close()
 
-:meth:`ConsoleApp.start` runs the loop in a background thread instead (a notebook keeps its kernel).
+Meshcat is called only from the thread that created it (Drake requires it), so the loop runs in the caller's
+thread; a notebook that wants its kernel back runs ``diagrams/console.py --sil`` as a subprocess.
 """
 
 from __future__ import annotations
 
 import concurrent.futures
 import os
-import threading
 from pathlib import Path
 
 from ..hardware.protocol import Hand
@@ -73,7 +73,6 @@ class ConsoleApp:
             self._executor.shutdown(wait=False)
             self.log.close()
             raise
-        self._thread: threading.Thread | None = None
 
     @classmethod
     def sil(cls, out_dir, spacing_m: float = 0.4, plan: SwingPlan | None = None, realtime_rate: float = 1.0,
@@ -102,20 +101,12 @@ class ConsoleApp:
         """The console loop, until :meth:`stop` (or ``max_wall_s`` of wall-clock time)."""
         self.server.run(self.driver.advance, max_wall_s)
 
-    def start(self, max_wall_s: float | None = None) -> threading.Thread:
-        """:meth:`run` in a daemon thread."""
-        self._thread = threading.Thread(target=self.run, args=(max_wall_s,), daemon=True)
-        self._thread.start()
-        return self._thread
-
     def stop(self) -> None:
         self.server.stop_event.set()
 
     def close(self) -> None:
         """Stop the loop, the servers and the robot link (the SIL firmware process ends), close the log."""
         self.stop()
-        if self._thread is not None and self._thread is not threading.current_thread():
-            self._thread.join(timeout=10)
         self.server.close()
         self.driver.close()
         self._executor.shutdown(wait=False, cancel_futures=True)

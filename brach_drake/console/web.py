@@ -197,12 +197,23 @@ class ConsoleServer:
         if warning:
             print(warning, file=sys.stderr)
         self.console = console
-        self.meshcat = Meshcat(MeshcatParams(host=host, port=http_port + 1 if http_port else None))
+        meshcat_port = http_port + 1 if http_port else None
+        try:
+            self.meshcat = Meshcat(MeshcatParams(host=host, port=meshcat_port))
+        except RuntimeError as e:
+            raise ValueError(
+                f"Meshcat cannot listen on {host}:{meshcat_port or '7000..7099'} ({e}): is another console "
+                "running? Choose another --http-port (Meshcat takes the next port)"
+            ) from e
         self.scene = ConsoleScene(self.meshcat, params)
         self.buttons = ConsoleButtons(self.meshcat, console.spacing_m, console.alpha)
         self._state = _State()
         page = PAGE.replace("__MESHCAT_PORT__", str(self.meshcat.port()))
-        self.httpd = ThreadingHTTPServer((host, http_port), _handler(page, self._state))
+        try:
+            self.httpd = ThreadingHTTPServer((host, http_port), _handler(page, self._state))
+        except OSError as e:
+            raise ValueError(f"the console page cannot listen on {host}:{http_port}: {e}; choose another "
+                             "--http-port or --host") from e
         self.httpd.daemon_threads = True
         self._thread = threading.Thread(target=self.httpd.serve_forever, daemon=True)
         self._thread.start()
