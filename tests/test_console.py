@@ -460,3 +460,30 @@ def test_console_app_serves_its_page_and_closes_cleanly(tmp_path):
         app.close()
     assert app.driver.sil is None
     assert [e["event"] for e in lines(tmp_path / "session.jsonl")] == ["start", "end"]
+
+
+def test_serial_driver_times_out_on_a_port_that_never_answers(tmp_path):
+    """A port that only echoes the host's bytes (pyserial's loop://): the HELLO gets no reply, the interface
+    retries 5 x 0.2 s at real time, the console logs TIMEOUT and keeps the link down."""
+    import time
+
+    import serial
+
+    from brach_drake.console.driver import SerialDriver
+
+    driver = SerialDriver("loop://", open_port=lambda: serial.serial_for_url("loop://", timeout=0))
+    log = SessionLog(tmp_path / "session.jsonl")
+    console = OperatorConsole(driver, log, LinePlan, params=P)
+    try:
+        wall = time.monotonic()
+        assert console.press(lg.CONNECT)
+        while console.pending and time.monotonic() - wall < 5.0:
+            driver.advance()
+            console.tick()
+        result = lines(log.path)[-1]
+        assert result["reply"] == "TIMEOUT" and "HELLO" in result["message"], result
+        assert 0.95 <= console.time_s <= 1.3 and time.monotonic() - wall >= 0.9  # 5 attempts, real time
+        assert console.enabled() == {lg.CONNECT, lg.STOP}
+    finally:
+        driver.close()
+        log.close()

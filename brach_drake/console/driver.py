@@ -123,18 +123,21 @@ class SessionDriver:
 
 
 class SerialDriver(SessionDriver):
-    """The MCU on ``port`` at ``baudrate``, the interface's simulator at real time."""
+    """The MCU on ``port`` at ``baudrate``, the interface's simulator at real time. ``open_port``: a
+    function returning an open pyserial-compatible port to use instead of opening ``port`` (tests)."""
 
     def __init__(self, port: str, baudrate: int = 115200, params: RobotParams = PAPER_ROBOT,
-                 step_s: float = 0.01):
+                 step_s: float = 0.01, open_port=None):
         super().__init__(params, realtime_rate=1.0, step_s=step_s)
         self.port, self.baudrate = port, baudrate
+        self._open_port = open_port
         self._link = None
 
     def _build(self):
         from ..hardware.link import SerialLink
 
-        self._link = SerialLink(self.port, self.baudrate)
+        port = self._open_port() if self._open_port is not None else None
+        self._link = SerialLink(self.port, self.baudrate, serial_port=port)
         builder = DiagramBuilder()
         hw = builder.AddSystem(HardwareInterface(self._link))
         sim = Simulator(builder.Build())
