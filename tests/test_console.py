@@ -487,3 +487,55 @@ def test_serial_driver_times_out_on_a_port_that_never_answers(tmp_path):
     finally:
         driver.close()
         log.close()
+
+
+class ManualExecutor(lg.Executor):
+    """Futures the test completes itself (a planner that takes its time)."""
+
+    def __init__(self):
+        self.jobs = []
+
+    def submit(self, fn, *args):
+        f = lg.Future()
+        self.jobs.append((f, fn, args))
+        return f
+
+    def finish_all(self):
+        for f, fn, args in self.jobs:
+            try:
+                f.set_result(fn(*args))
+            except ValueError as e:
+                f.set_exception(e)
+        self.jobs.clear()
+
+
+def test_plans_are_solved_at_upload_in_the_background(tmp_path):
+    mcu = ScriptedMcu()
+    log = SessionLog(tmp_path / "session.jsonl")
+    ex = ManualExecutor()
+
+    def planner(spacing):
+        if spacing > 0.5:
+            raise ValueError(f"the {spacing} m plan misses the bar")
+        return LinePlan(spacing)
+
+    console = OperatorConsole(mcu, log, planner, ex, params=P, known_plans={0.4: LinePlan(0.4)})
+    assert ex.jobs == []  # the initial plan was known
+    press_ok(mcu, console, lg.CONNECT)
+    for s in (0.41, 0.42, 0.35):  # a dragged slider plans nothing
+        console.select(spacing_m=s)
+    assert ex.jobs == []
+    assert console.press(lg.UPLOAD) and len(ex.jobs) == 1
+    run(mcu, console, 0.5)  # the link stays alive while the plan is solved
+    assert console.link_ok and console.view()["planning"] and lg.UPLOAD not in console.enabled()
+    ex.finish_all()
+    run(mcu, console, 0.05)
+    assert console.uploaded.spacing_m == 0.35 and not console.view()["planning"]
+    console.select(spacing_m=0.55)
+    assert console.press(lg.UPLOAD)
+    ex.finish_all()
+    run(mcu, console, 0.05)
+    failed = lines(log.path)[-1]
+    assert failed["reply"] == "PLAN_FAILED" and "misses the bar" in failed["message"]
+    assert console.uploaded.spacing_m == 0.35 and lg.UPLOAD in console.enabled()
+    log.close()

@@ -197,8 +197,8 @@ class OperatorConsole:
         self.homing_s = homing_s
         self.silence_s = silence_s
         self.time_s = 0.0
-        self.spacing_m = float(spacing_m)
-        self.alpha = float(alpha)
+        self.spacing_m = round(float(spacing_m), 4)
+        self.alpha = round(float(alpha), 3)
         self.session_open = False
         self.link_message = "not connected: press Connect"
         self.telemetry: p.Telemetry | None = None
@@ -230,14 +230,13 @@ class OperatorConsole:
     def select(self, spacing_m: float | None = None, alpha: float | None = None) -> None:
         """Choose the swing (distance to the next bar, m) and the controller's u_task weight (0..1)."""
         changes = {}
-        if spacing_m is not None and round(float(spacing_m), 6) != round(self.spacing_m, 6):
-            self.spacing_m = float(spacing_m)
-            self._plan(self.spacing_m)
+        if spacing_m is not None and round(float(spacing_m), 4) != round(self.spacing_m, 4):
+            self.spacing_m = round(float(spacing_m), 4)  # planned at Upload: a dragged slider queues nothing
             changes["spacing_m"] = self.spacing_m
-        if alpha is not None and float(alpha) != self.alpha:
+        if alpha is not None and round(float(alpha), 3) != self.alpha:
             if not (0.0 <= alpha <= 1.0):
                 raise ValueError(f"alpha = {alpha}: the MCU accepts 0 <= alpha <= 1")
-            self.alpha = float(alpha)
+            self.alpha = round(float(alpha), 3)
             changes.update(alpha=self.alpha, controller=self.controller)
         if changes:
             self.log.write("select", self.time_s, **changes)
@@ -387,6 +386,10 @@ class OperatorConsole:
             key, self.upload_waiting = self.upload_waiting, None
             if key == round(self.spacing_m, 6) and self.link_ok:
                 self._upload(self.plans[key])
+            else:
+                why = "link down" if not self.link_ok else f"{self.spacing_m} m selected meanwhile"
+                self.log.write("result", self.time_s, button=UPLOAD, ok=False, reply="NOT_SENT",
+                               message=f"the {key} m plan is ready but was not uploaded: {why}")
         if not self.driver.is_open:
             return
         up = self.driver.poll()
