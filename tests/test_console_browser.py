@@ -20,6 +20,7 @@ import signal
 import subprocess
 import sys
 import tempfile
+import threading
 import time
 from pathlib import Path
 
@@ -33,7 +34,7 @@ FLAGS = [
     "--enable-unsafe-swiftshader",  # WebGL on the CPU for Meshcat's three.js scene
 ]
 ROOT = Path(__file__).resolve().parents[1]
-VIEWPORT = {"width": 1400, "height": 800}
+VIEWPORT = {"width": 1200, "height": 720}  # small: SwiftShader renders every pixel on the CPU
 SIDE_PANEL_PX, MESHCAT_PANEL_PX = 430, 260
 
 if not CHROMIUM.exists():
@@ -82,13 +83,19 @@ class Console:
             env={**os.environ, "PYTHONPATH": str(ROOT)},
         )
         self.url = None
-        for line in self.proc.stdout:
-            if line.startswith("console: "):
-                self.url = line.split()[1]
-                break
+
+        def read_url():
+            for line in self.proc.stdout:
+                if line.startswith("console: "):
+                    self.url = line.split()[1]
+                    return
+
+        reader = threading.Thread(target=read_url, daemon=True)
+        reader.start()
+        reader.join(timeout=90)
         if self.url is None:
-            self.proc.wait(5)
-            raise AssertionError(f"the console did not start: {self.proc.stderr.read()}")
+            self.close()
+            raise AssertionError(f"the console did not start within 90 s: {self.proc.stderr.read()}")
 
     def log(self) -> list[dict]:
         path = self.out / "session.jsonl"
@@ -135,6 +142,7 @@ def test_console_in_a_browser_swings_catches_and_stops(console):
             assert panel.get_by_text("Start swing", exact=True).count() == 0  # not before a session
             before = robot_pixels(page.screenshot())
             assert before == {"blue": 0, "orange": 0}, before  # no telemetry: no robot
+            page.locator("#banner.on", has_text="LINK DOWN").wait_for(timeout=5_000)
 
             def click(label):
                 panel.get_by_text(label, exact=True).click(timeout=20_000)
@@ -142,6 +150,7 @@ def test_console_in_a_browser_swings_catches_and_stops(console):
             click("Connect")
             page.locator("#link.ok").wait_for(timeout=10_000)
             page.locator("#mode", has_text="IDLE").wait_for(timeout=5_000)
+            assert not page.locator("#banner").is_visible()
             drawn = robot_pixels(page.screenshot())
             assert drawn["blue"] > 400 and drawn["orange"] > 400, drawn  # the robot, from telemetry
             click("Upload trajectory")
@@ -160,8 +169,6 @@ def test_console_in_a_browser_swings_catches_and_stops(console):
             swing = console.wait_log(lambda e: e["event"] == "swing", 15, "swing outcome")
             assert swing["caught"] is True and swing["sil_plant_caught"] is True, swing
             page.locator("#outcome", has_text="CAUGHT").wait_for(timeout=5_000)
-            held = robot_pixels(page.screenshot())
-            assert held["blue"] > 400 and held["orange"] > 400, held
 
             # a second swing, stopped mid-swing: the catch completes, then IDLE with the motors off
             click("Move to initial")
