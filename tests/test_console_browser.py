@@ -31,8 +31,7 @@ CHROMIUM = Path("/usr/bin/chromium")
 FLAGS = [
     "--headless", "--no-sandbox", "--disable-gpu", "--disable-background-networking",
     "--disable-component-update", "--disable-sync", "--no-first-run",
-    "--enable-unsafe-swiftshader",  # WebGL on the CPU for Meshcat's three.js scene
-]
+]  # headless chromium renders Meshcat's WebGL scene on the CPU (SwiftShader) with these
 ROOT = Path(__file__).resolve().parents[1]
 VIEWPORT = {"width": 1200, "height": 720}  # small: SwiftShader renders every pixel on the CPU
 SIDE_PANEL_PX, MESHCAT_PANEL_PX = 430, 260

@@ -119,7 +119,7 @@ class ConsoleButtons:
         if not lo <= spacing_m <= hi:
             raise ValueError(f"spacing {spacing_m} m: the console's slider covers {lo}..{hi} m")
         meshcat.AddSlider(SPACING_SLIDER, lo, hi, step, spacing_m)
-        meshcat.AddSlider(ALPHA_SLIDER, 0.0, 1.0, 0.1, alpha)
+        meshcat.AddSlider(ALPHA_SLIDER, 0.0, 1.0, 0.05, alpha)
         self.shown: tuple[str, ...] = ()
         self._clicks: dict[str, int] = {}
 
