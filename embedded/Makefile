@@ -7,6 +7,9 @@
 #   make lib           build/host/libbdfw.so (firmware core for ctypes cross-checks in tests/test_firmware.py)
 #   make target        build/target/brach_fw.elf/.bin for the STM32F427 (arm-none-eabi-gcc)
 #   make size-check    target build fits the MCU's flash and RAM
+#   make pil           build/pil/brach_fw_pil.elf: the same core for QEMU's MPS2 AN386 (Cortex-M4F), processor in
+#                      the loop (brach_drake.hardware.pil, diagrams/pil.py); memory cut to the STM32F427's sizes
+#   make qemu          install qemu-system-arm with apt-get when missing (like `toolchain`)
 #   make bench         control-loop rate of the host build
 #   make toolchain     install gcc-arm-none-eabi with apt-get when missing (needs root or sudo; BD_NO_APT=1 forbids);
 #                      `make test` runs it first
@@ -39,7 +42,7 @@ ARM_LDFLAGS := -Ttarget/stm32f427.ld -nostartfiles --specs=nano.specs --specs=no
   -Wl,-Map=$(B)/target/brach_fw.map
 TARGET_SRC := $(CORE) firmware/main.c target/startup.c target/hal_stm32.c
 
-.PHONY: all test test-host sil sil-asan lib target size-check bench toolchain coverage clean
+.PHONY: all test test-host sil sil-asan lib target size-check bench toolchain qemu pil coverage clean
 
 all: sil lib
 
@@ -104,6 +107,15 @@ $(B)/target/brach_fw.bin: $(B)/target/brach_fw.elf
 
 target: $(B)/target/brach_fw.bin
 
+# processor in the loop: the core and main.c unchanged, the PIL board's HAL, start-up and linker script
+PIL_SRC := $(CORE) firmware/main.c pil/startup.c pil/hal_pil.c
+$(B)/pil:
+	@mkdir -p $@
+$(B)/pil/brach_fw_pil.elf: $(PIL_SRC) $(HDRS) pil/board.h pil/mps2_an386.ld | $(B)/pil
+	$(ARM_CC) $(ARM_CFLAGS) $(PIL_SRC) -Tpil/mps2_an386.ld -nostartfiles --specs=nano.specs --specs=nosys.specs \
+	  -Wl,--gc-sections -Wl,-Map=$(B)/pil/brach_fw_pil.map -lm -o $@
+pil: $(B)/pil/brach_fw_pil.elf
+
 # flash = .isr_vector + .text + .data initialisers; RAM = .data + .bss + reserved stack
 size-check: $(B)/target/brach_fw.elf
 	@$(ARM_SIZE) -A $< | awk -v fl=$(FLASH_LIMIT) -v rl=$(RAM_LIMIT) ' \
@@ -126,9 +138,22 @@ toolchain:
 	  echo "!!!!!!!! SKIPPING the cross-compiler install (needs root or sudo, and apt-get; or BD_NO_APT is set) !!!!!!!!"; \
 	fi
 
+# qemu-system-arm for the processor-in-the-loop tests (tests/test_pil.py), installed like the toolchain
+qemu:
+	@if command -v qemu-system-arm >/dev/null 2>&1; then \
+	  echo "emulator: $$(qemu-system-arm --version | head -n1)"; \
+	elif [ -z "$(BD_NO_APT)" ] && command -v apt-get >/dev/null 2>&1 && \
+	     { [ "$$(id -u)" = 0 ] && as=env || { command -v sudo >/dev/null 2>&1 && sudo -n true 2>/dev/null && as="sudo -n"; }; }; then \
+	  echo "installing qemu-system-arm with apt-get ($$as) ..."; \
+	  ($$as apt-get update -qq && $$as env DEBIAN_FRONTEND=noninteractive apt-get install -y -qq qemu-system-arm) \
+	    || echo "!!!!!!!! apt-get install of qemu-system-arm FAILED: the PIL tests will fail !!!!!!!!"; \
+	else \
+	  echo "!!!!!!!! qemu-system-arm is missing and cannot be installed (needs root or sudo, and apt-get; or BD_NO_APT is set): as root run apt-get install -y qemu-system-arm !!!!!!!!"; \
+	fi
+
 test: test-host toolchain
 	@if command -v $(ARM_CC) >/dev/null 2>&1; then \
-	  $(MAKE) --no-print-directory target size-check; \
+	  $(MAKE) --no-print-directory target size-check pil; \
 	elif [ -n "$(BD_REQUIRE_TARGET)" ]; then \
 	  echo "ERROR: $(ARM_CC) not found and BD_REQUIRE_TARGET is set"; exit 1; \
 	else \
