@@ -5,7 +5,7 @@ PY := $(VENV)/bin/python
 OUT ?= out
 STAMP := $(VENV)/.installed
 
-.PHONY: setup demo test lint firmware-test coverage browser clean
+.PHONY: setup demo test lint firmware-test coverage browser qemu clean
 
 $(STAMP): pyproject.toml
 	$(PYTHON) -m venv $(VENV)
@@ -31,7 +31,15 @@ coverage:
 browser:
 	@test -x /usr/bin/chromium || { [ "$$(id -u)" = 0 ] || { echo "make browser: /usr/bin/chromium is missing; as root run: apt-get install -y chromium" >&2; exit 1; }; apt-get update -qq && apt-get install -y -qq chromium >/dev/null; }
 
-test: setup browser
+# Debian's qemu-system-arm for the processor-in-the-loop tests (tests/test_pil*.py: the firmware's ARM build on an
+# emulated Cortex-M4F), installed like chromium: as root, or through sudo when it needs no password.
+qemu:
+	@command -v qemu-system-arm >/dev/null 2>&1 || { \
+	  if [ "$$(id -u)" = 0 ]; then as=""; elif command -v sudo >/dev/null 2>&1 && sudo -n true 2>/dev/null; then as="sudo -n"; \
+	  else echo "make qemu: qemu-system-arm is missing; as root run: apt-get install -y qemu-system-arm" >&2; exit 1; fi; \
+	  $$as apt-get update -qq && $$as env DEBIAN_FRONTEND=noninteractive apt-get install -y -qq qemu-system-arm >/dev/null; }
+
+test: setup browser qemu
 	$(MAKE) firmware-test
 	$(PY) -m ruff check brach_drake diagrams tests benchmarks
 	MPLBACKEND=Agg $(PY) -m pytest -n 2 --durations=15

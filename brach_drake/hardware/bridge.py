@@ -79,7 +79,70 @@ def build_sil_firmware(asan: bool = False) -> Path:
     return emb / "build" / "host" / ("brach_fw_sil_asan" if asan else "brach_fw_sil")
 
 
-class SilFirmware:
+class LockstepFirmware:
+    """What the plant side needs of a firmware run in lockstep (SIL process or PIL emulator): one sensor
+    packet out and one actuator packet back per 1 ms tick, and the host link (:attr:`link`).
+
+    Subclasses set ``link``, ``_act_size`` and implement :meth:`_exchange` and :meth:`close`."""
+
+    link: SerialLink
+    tick: int = 0
+    _reset_next: bool = False
+    _act_size: int = struct.calcsize(ACT_FMT)
+
+    def reset_mcu(self) -> None:
+        """Simulate an MCU reset at the next tick (RAM state, session and trajectory lost)."""
+        self._reset_next = True
+
+    def step(self, sensors: np.ndarray, status: int = 0) -> tuple[np.ndarray, np.ndarray, bool]:
+        """One 1 ms tick. ``sensors``: phi_L, phi_R, phidot_L, phidot_R, gyro, f_x, f_z, temp_L, temp_R.
+
+        Returns (motor torques [left, right] N m, gripper_close [left, right], motors enabled).
+        """
+        flags = 1 if self._reset_next else 0
+        self._reset_next = False
+        pkt = struct.pack(
+            SENSOR_FMT,
+            SENSOR_MAGIC,
+            self.tick & 0xFFFFFFFF,
+            flags,
+            self.link.tx_total & 0xFFFFFFFF,
+            *[float(s) for s in sensors],
+            int(status),
+        )
+        data = self._exchange(pkt)
+        head = data[: struct.calcsize(ACT_FMT)]
+        magic, tick, uart_total, tl, tr, gl, gr, enable, _ = struct.unpack(ACT_FMT, head)
+        if magic != ACT_MAGIC or tick != self.tick & 0xFFFFFFFF:
+            raise LinkTimeoutError(
+                f"{self._name()} out of step: magic 0x{magic:08x}, tick {tick} != {self.tick}"
+            )
+        self._on_actuators(data)
+        self.link.expect_rx_total(uart_total)
+        self.tick += 1
+        return np.array([tl, tr]), np.array([gl, gr], float), bool(enable)
+
+    def _exchange(self, sensor_packet: bytes) -> bytes:
+        """Send one sensor packet, return the tick's actuator packet (``_act_size`` bytes)."""
+        raise NotImplementedError
+
+    def _on_actuators(self, packet: bytes) -> None:
+        """Hook for the extra fields of a longer actuator packet (PIL measurements)."""
+
+    def _name(self) -> str:
+        raise NotImplementedError
+
+    def close(self) -> None:
+        raise NotImplementedError
+
+    def __enter__(self):
+        return self
+
+    def __exit__(self, *exc):
+        self.close()
+
+
+class SilFirmware(LockstepFirmware):
     """The firmware process, its lockstep pipes and its pty. Use as a context manager or call :meth:`close`.
 
     Args:
@@ -128,41 +191,13 @@ class SilFirmware:
         os.close(slave)
         self.tick = 0
         self._reset_next = False
-        self._act_size = struct.calcsize(ACT_FMT)
 
-    def reset_mcu(self) -> None:
-        """Simulate an MCU reset at the next tick (RAM state, session and trajectory lost)."""
-        self._reset_next = True
-
-    def step(self, sensors: np.ndarray, status: int = 0) -> tuple[np.ndarray, np.ndarray, bool]:
-        """One 1 ms tick. ``sensors``: phi_L, phi_R, phidot_L, phidot_R, gyro, f_x, f_z, temp_L, temp_R.
-
-        Returns (motor torques [left, right] N m, gripper_close [left, right], motors enabled).
-        """
-        flags = 1 if self._reset_next else 0
-        self._reset_next = False
-        pkt = struct.pack(
-            SENSOR_FMT,
-            SENSOR_MAGIC,
-            self.tick & 0xFFFFFFFF,
-            flags,
-            self.link.tx_total & 0xFFFFFFFF,
-            *[float(s) for s in sensors],
-            int(status),
-        )
+    def _exchange(self, sensor_packet: bytes) -> bytes:
         try:
-            os.write(self._sensor_w, pkt)
-            data = self._read_actuators()
+            os.write(self._sensor_w, sensor_packet)
+            return self._read_actuators()
         except BrokenPipeError as e:
             raise LinkTimeoutError(f"{self._name()} exited (code {self.process.poll()})") from e
-        magic, tick, uart_total, tl, tr, gl, gr, enable, _ = struct.unpack(ACT_FMT, data)
-        if magic != ACT_MAGIC or tick != self.tick & 0xFFFFFFFF:
-            raise LinkTimeoutError(
-                f"{self._name()} out of step: magic 0x{magic:08x}, tick {tick} != {self.tick}"
-            )
-        self.link.expect_rx_total(uart_total)
-        self.tick += 1
-        return np.array([tl, tr]), np.array([gl, gr], float), bool(enable)
 
     def _name(self) -> str:
         return f"the SIL firmware {self.executable} (pid {self.process.pid})"
@@ -209,12 +244,6 @@ class SilFirmware:
                 pass
         self.link.close()
 
-    def __enter__(self):
-        return self
-
-    def __exit__(self, *exc):
-        self.close()
-
 
 def _u(phi):
     return np.array([np.sin(phi), -np.cos(phi)])
@@ -246,7 +275,7 @@ class FirmwareBridge(LeafSystem):
 
     def __init__(
         self,
-        sil: SilFirmware,
+        sil: LockstepFirmware,
         params: RobotParams = PAPER_ROBOT,
         holding_hand: int = Hand.LEFT,
         motor_temp_c: float = 35.0,
@@ -311,7 +340,7 @@ def add_firmware_in_the_loop(
     builder,
     state_port,
     actuation_port,
-    sil: SilFirmware,
+    sil: LockstepFirmware,
     params: RobotParams = PAPER_ROBOT,
     holding_hand: int = Hand.LEFT,
     interface_period_s: float | None = None,

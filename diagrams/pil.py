@@ -1,0 +1,134 @@
+"""Processor in the loop: one swing of the paper's robot with the firmware cross-compiled for a Cortex-M4F and
+run by QEMU (MPS2 AN386, ``-icount``), in lockstep with the Drake swing plant through HardwareInterface,
+compared with the host-build HIL run of the same plan (diagrams/hil.py).
+
+    python diagrams/pil.py [--spacing 0.4] [--alpha 0] [--cpi 1.5] [--plot out/pil_ticks.png] [--json]
+
+Besides the swing, the emulated MCU measures per 1 kHz tick the instructions of everything its main loop
+does (received bytes parsed, the control step, bytes sent), and the high water of its painted 8 KB stack.
+The load at 180 MHz is an estimate: instructions x CPI / 180 MHz, with the CPI assumed (docs/hardware.md).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+from pathlib import Path
+
+import numpy as np
+
+from brach_drake import cli
+from brach_drake.hardware import protocol as p
+from brach_drake.hardware.bridge import SilFirmware
+from brach_drake.hardware.in_the_loop import compare_runs, run_swing_in_the_loop
+from brach_drake.hardware.pil import DEFAULT_CPI, STACK_RESERVED_BYTES, PilFirmware
+from brach_drake.params import PAPER_ROBOT
+from brach_drake.planning import plan_swing
+
+
+def run_pil_and_host(plan, alpha: float = 0.0, params=PAPER_ROBOT, settle_s: float = 0.1) -> dict:
+    """The swing on the emulated MCU and on the host build; returns both runs and the PIL measurements
+    (whole session and swing: from swing time 0 to T + 0.2 s)."""
+    with PilFirmware() as pil:
+        run = run_swing_in_the_loop(plan, pil, alpha, params=params, settle_s=settle_s)
+        session = pil.measurements()
+        swing = pil.measurements(since_tick=run["swing_start_tick"])
+    with SilFirmware() as sil:
+        host = run_swing_in_the_loop(plan, sil, alpha, params=params, settle_s=settle_s)
+    return {"pil": run, "host": host, "session": session, "swing": swing}
+
+
+def summarize(params, plan, res: dict, cpi: float) -> dict:
+    run, host, swing, session = res["pil"], res["host"], res["swing"], res["session"]
+    cmp = compare_runs(params, plan, run, host["t"], host["x"])
+    host_cmp = compare_runs(params, plan, host, host["t"], host["x"])
+    tx, rx = run["link_bytes"]
+    return {
+        "caught": cmp["caught"],
+        "final_hand_error_m": cmp["final_hand_error_m"],
+        "host_final_hand_error_m": host_cmp["final_hand_error_m"],
+        "max_joint_difference_rad": cmp["max_joint_difference_rad"],
+        "max_joint_difference_per_joint_rad": cmp["max_joint_difference_per_joint_rad"],
+        "control_step_instructions": {
+            "median": float(np.median(swing.tick_instructions)),
+            "max": float(swing.tick_instructions.max()),
+            "session_median": float(np.median(session.tick_instructions)),
+            "session_max": float(session.tick_instructions.max()),
+        },
+        "cpu_load_percent_at_180mhz": swing.cpu_load_percent(180e6, cpi),
+        "session_cpu_load_percent_at_180mhz": session.cpu_load_percent(180e6, cpi),
+        "cpi_assumed": cpi,
+        "stack_high_water_bytes": session.stack_high_water_bytes,
+        "stack_reserved_bytes": STACK_RESERVED_BYTES,
+        "link_bytes_per_s": (tx + rx) / run["sim_time_s"],
+        "link_bytes_per_s_host_to_mcu": tx / run["sim_time_s"],
+        "link_bytes_per_s_mcu_to_host": rx / run["sim_time_s"],
+        "counts_per_instruction": swing.counts_per_instruction,
+        "ticks": int(session.tick_instructions.size),
+        "upload_time_s": run["upload_s"],
+        "mcu_mode_after": run["mode"],
+        "faults": run["faults"],
+        "retries": int(run["retries"]),
+        "crc_errors": int(run["crc_errors"]),
+        "swing_T_s": plan.duration_s,
+        "spacing_m": plan.spacing_m,
+        "sim_time_s": run["sim_time_s"],
+        "pil_wall_time_s": run["wall_time_s"],
+        "host_wall_time_s": host["wall_time_s"],
+    }
+
+
+def plot_ticks(res: dict, path: Path, cpi: float) -> None:
+    import matplotlib.pyplot as plt
+
+    ins = res["session"].tick_instructions
+    start = res["pil"]["swing_start_tick"]
+    fig, ax = plt.subplots(figsize=(8, 3.5))
+    ax.plot(np.arange(ins.size) * 1e-3, ins, lw=0.6)
+    ax.axvline(start * 1e-3, color="k", ls="--", lw=0.8, label="swing start")
+    budget = 0.25 * 180e3 / cpi
+    ax.axhline(budget, color="r", lw=0.8, label=f"25 % of 1 ms at 180 MHz (CPI {cpi})")
+    ax.set_xlabel("MCU time [s]")
+    ax.set_ylabel("instructions per 1 ms tick")
+    ax.set_title("Emulated Cortex-M4F: work per tick (upload, homing, swing, hold)")
+    ax.legend(loc="upper right")
+    fig.tight_layout()
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(path, dpi=120)
+    plt.close(fig)
+
+
+def main(argv=None) -> dict:
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument(
+        "--spacing", type=cli.real(0.0, None, lo_open=True), default=0.4, help="distance to the next bar [m]"
+    )
+    ap.add_argument(
+        "--alpha", type=cli.real(0.0, p.ALPHA_MAX), default=0.0, help="weight of the IOL task term on the MCU"
+    )
+    ap.add_argument(
+        "--cpi",
+        type=cli.real(0.5, 10.0),
+        default=DEFAULT_CPI,
+        help="cycles per instruction assumed for the 180 MHz load estimate",
+    )
+    ap.add_argument("--plot", type=Path, default=None, help="save the instructions per tick as a PNG")
+    ap.add_argument("--json", action="store_true", help="print one JSON object instead of the summary")
+    args = ap.parse_args(argv)
+    params = PAPER_ROBOT
+    plan = plan_swing(params, args.spacing, torque_limit_nm=1.2)
+    res = run_pil_and_host(plan, args.alpha, params)
+    summary = summarize(params, plan, res, args.cpi)
+    summary["alpha"] = args.alpha
+    if args.plot is not None:
+        plot_ticks(res, args.plot, args.cpi)
+    if args.json:
+        print(json.dumps(summary))
+    else:
+        for k, v in summary.items():
+            print(f"{k:36s} {v}")
+    return summary
+
+
+if __name__ == "__main__":
+    cli.run(main)
