@@ -2,7 +2,10 @@
 run by QEMU (MPS2 AN386, ``-icount``), in lockstep with the Drake swing plant through HardwareInterface,
 compared with the host-build HIL run of the same plan (diagrams/hil.py).
 
-    python diagrams/pil.py [--spacing 0.4] [--alpha 0] [--cpi 1.5] [--plot out/pil_ticks.png] [--json]
+    python diagrams/pil.py [--spacing 0.4] [--alpha 0 | --tvlqr] [--cpi 1.5] [--plot PNG] [--json]
+
+--tvlqr uploads the plan's TVLQR schedule (Drake's finite-horizon LQR gains, TvlqrTracker's "lqr") as
+knots: the MCU then runs u = u* + K (x_hat - x*) instead of the PID (+ alpha IOL).
 
 Besides the swing, the emulated MCU measures per 1 kHz tick the instructions of everything its main loop
 does (received bytes parsed, the control step, bytes sent), and the high water of its painted 8 KB stack.
@@ -18,6 +21,7 @@ from pathlib import Path
 import numpy as np
 
 from brach_drake import cli
+from brach_drake.control.tvlqr import DEFAULT_TRACKING_WEIGHTS, lqr_gain_schedule
 from brach_drake.hardware import protocol as p
 from brach_drake.hardware.bridge import SilFirmware
 from brach_drake.hardware.in_the_loop import compare_runs, run_swing_in_the_loop
@@ -26,15 +30,18 @@ from brach_drake.params import PAPER_ROBOT
 from brach_drake.planning import plan_swing
 
 
-def run_pil_and_host(plan, alpha: float = 0.0, params=PAPER_ROBOT, settle_s: float = 0.1) -> dict:
+def run_pil_and_host(
+    plan, alpha: float = 0.0, params=PAPER_ROBOT, settle_s: float = 0.1, tvlqr_schedule=None
+) -> dict:
     """The swing on the emulated MCU and on the host build; returns both runs and the PIL measurements
     (whole session and swing: from swing time 0 to T + 0.2 s)."""
+    kw = {"params": params, "settle_s": settle_s, "tvlqr_schedule": tvlqr_schedule}
     with PilFirmware() as pil:
-        run = run_swing_in_the_loop(plan, pil, alpha, params=params, settle_s=settle_s)
+        run = run_swing_in_the_loop(plan, pil, alpha, **kw)
         session = pil.measurements()
         swing = pil.measurements(since_tick=run["swing_start_tick"])
     with SilFirmware() as sil:
-        host = run_swing_in_the_loop(plan, sil, alpha, params=params, settle_s=settle_s)
+        host = run_swing_in_the_loop(plan, sil, alpha, **kw)
     return {"pil": run, "host": host, "session": session, "swing": swing}
 
 
@@ -106,6 +113,7 @@ def main(argv=None) -> dict:
     ap.add_argument(
         "--alpha", type=cli.real(0.0, p.ALPHA_MAX), default=0.0, help="weight of the IOL task term on the MCU"
     )
+    ap.add_argument("--tvlqr", action="store_true", help="run the MCU's TVLQR mode (LQR gains) instead")
     ap.add_argument(
         "--cpi",
         type=cli.real(0.5, 10.0),
@@ -115,11 +123,15 @@ def main(argv=None) -> dict:
     ap.add_argument("--plot", type=Path, default=None, help="save the instructions per tick as a PNG")
     ap.add_argument("--json", action="store_true", help="print one JSON object instead of the summary")
     args = ap.parse_args(argv)
+    if args.tvlqr and args.alpha > 0:
+        ap.error("argument --alpha: the TVLQR mode has no IOL term (use --alpha 0 with --tvlqr)")
     params = PAPER_ROBOT
     plan = plan_swing(params, args.spacing, torque_limit_nm=1.2)
-    res = run_pil_and_host(plan, args.alpha, params)
+    schedule = lqr_gain_schedule(plan, DEFAULT_TRACKING_WEIGHTS) if args.tvlqr else None
+    res = run_pil_and_host(plan, args.alpha, params, tvlqr_schedule=schedule)
     summary = summarize(params, plan, res, args.cpi)
     summary["alpha"] = args.alpha
+    summary["controller"] = "tvlqr" if args.tvlqr else ("pid_iol" if args.alpha > 0 else "pid")
     if args.plot is not None:
         plot_ticks(res, args.plot, args.cpi)
     if args.json:

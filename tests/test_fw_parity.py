@@ -29,6 +29,10 @@ LIMITS = [
     "MAX_CHUNK_POINTS",
     "TRAJ_MAX_POINTS:MAX_TRAJ_POINTS",
     "POINT_FLOATS",
+    "KNOT_FLOATS",
+    "MAX_CHUNK_KNOTS",
+    "KNOT_U_MAX_NM",
+    "KNOT_K_MAX",
     "MAX_FRAME_DECODED",
     "TRAJ_T_MAX_S",
     "TRAJ_Q_MAX_RAD",
@@ -67,7 +71,7 @@ def test_named_limit_is_the_same_on_both_sides(pair):
 def test_every_protocol_limit_define_has_a_python_twin():
     """A new limit in protocol.h fails here until protocol.py mirrors it (and LIMITS lists it)."""
     listed = {pair.partition(":")[0] for pair in LIMITS}
-    skip = {"FW_MAJOR", "FW_MINOR", "POINT_SIZE", "MAX_FRAME_ENCODED", "MAX_PAYLOAD"}
+    skip = {"FW_MAJOR", "FW_MINOR", "POINT_SIZE", "KNOT_SIZE", "MAX_FRAME_ENCODED", "MAX_PAYLOAD"}
     assert set(_defines("protocol.h")) - listed - skip == set()
 
 
@@ -83,6 +87,11 @@ def test_fault_bits_and_telemetry_flags_are_the_same_on_both_sides():
     assert faults == {f.name: int(f) for f in p.Fault}
     flags = dict(re.findall(r"#define BD_TFLAG_(\w+) (0x[0-9A-Fa-f]+)u", text))
     assert int(flags["IOL_FAILED"], 16) == p.TFLAG_IOL_FAILED
+    assert int(flags["TVLQR"], 16) == p.TFLAG_TVLQR
+    header = (FW / "protocol.h").read_text()
+    found = re.findall(r"#define BD_TRAJ_FLAG_(\w+) (0x[0-9A-Fa-f]+)u", header)
+    traj_flags = {k: int(v, 16) for k, v in found}
+    assert traj_flags == {"UFF": p.TRAJ_FLAG_UFF, "TVLQR": p.TRAJ_FLAG_TVLQR}
 
 
 def test_robot_model_order_is_the_firmware_struct_order():

@@ -33,13 +33,17 @@ def run_swing_in_the_loop(
     params=PAPER_ROBOT,
     settle_s: float = 0.3,
     allow_robot_mismatch: bool = False,
+    tvlqr_schedule=None,
 ) -> dict:
     """The swing with ``firmware`` in the loop; returns a dict of arrays and link statistics.
 
     The MCU runs ``params``; the plan is uploaded as made for ``plan.params`` (so the MCU refuses it if those
-    differ), or for ``params`` with ``allow_robot_mismatch``. Keys: ``t`` (s, swing time), ``x`` (plant
-    states), ``swing_start_tick`` (the firmware tick of swing time 0), ``link_bytes`` (host->MCU, MCU->host
-    over the whole session), link statistics, the MCU's final mode and faults, sim and wall time."""
+    differ), or for ``params`` with ``allow_robot_mismatch``. With ``tvlqr_schedule`` (a
+    :class:`~brach_drake.control.tvlqr.GainSchedule` along ``plan``) the MCU gets TVLQR knots instead of the
+    plan's points and its swing runs u = u* + K (x_hat - x*) (``alpha`` is then unused). Keys: ``t`` (s,
+    swing time), ``x`` (plant states), ``swing_start_tick`` (the firmware tick of swing time 0),
+    ``link_bytes`` (host->MCU, MCU->host over the whole session), link statistics, the MCU's final mode and
+    faults, sim and wall time."""
     builder = DiagramBuilder()
     plant_diagram, plant, _ = build_swing_diagram(params)
     plant_sys = builder.AddSystem(plant_diagram)
@@ -74,7 +78,11 @@ def run_swing_in_the_loop(
     wall = time.perf_counter()
     session.connect(params=params)
     t_up = session.time
-    session.upload(plan, params if allow_robot_mismatch else plan.params)
+    robot = params if allow_robot_mismatch else plan.params
+    if tvlqr_schedule is not None:
+        session.upload_tvlqr(tvlqr_schedule, robot)
+    else:
+        session.upload(plan, robot)
     upload_s = session.time - t_up
     session.move_to_initial(0.2, p.Hand.RIGHT)
     rate_start = session.time

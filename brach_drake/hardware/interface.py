@@ -47,16 +47,27 @@ class Connect:
 
 @dataclass(frozen=True)
 class Upload:
-    """Upload (N, 15) float32 trajectory points (validated by :func:`protocol.validate_points`), planned
-    for ``robot`` (:func:`protocol.robot_model`); the MCU refuses a plan for a robot not the session's."""
+    """Upload (N, 15) float32 trajectory points (validated by :func:`protocol.validate_points`), or with
+    ``flags`` bit :data:`protocol.TRAJ_FLAG_TVLQR` (N, 21) TVLQR knots (:func:`protocol.validate_knots`),
+    planned for ``robot`` (:func:`protocol.robot_model`); the MCU refuses a plan for another robot than the
+    session's."""
 
     points: np.ndarray
     flags: int = 0
     robot: tuple = p.PAPER_MODEL
 
     def __post_init__(self):
-        object.__setattr__(self, "points", p.validate_points(self.points))
+        check = p.validate_knots if self.tvlqr else p.validate_points
+        object.__setattr__(self, "points", check(self.points))
         self.points.setflags(write=False)
+
+    @property
+    def tvlqr(self) -> bool:
+        return bool(self.flags & p.TRAJ_FLAG_TVLQR)
+
+    @property
+    def chunk_size(self) -> int:
+        return p.MAX_CHUNK_KNOTS if self.tvlqr else p.MAX_CHUNK_POINTS
 
 
 @dataclass(frozen=True)
@@ -302,14 +313,15 @@ class HardwareInterface(LeafSystem):
             return s  # a late reply to an earlier attempt or request
         if isinstance(msg, p.Nack):
             s = replace(s, nacks=s.nacks + 1)
+            req = self._request(queue, pend.serial)
             if (
                 msg.code == p.ErrorCode.CHUNK_ORDER
-                and pend.msg_type == p.MsgType.TRAJ_CHUNK
-                and isinstance(self._request(queue, pend.serial), Upload)
+                and pend.msg_type in (p.MsgType.TRAJ_CHUNK, p.MsgType.TRAJ_KNOTS)
+                and isinstance(req, Upload)
             ):
                 # resume where the MCU says (step 1 + chunk index)
                 return self._start_step(
-                    replace(s, pending=replace(pend, step=1 + msg.detail // p.MAX_CHUNK_POINTS)), now, queue
+                    replace(s, pending=replace(pend, step=1 + msg.detail // req.chunk_size)), now, queue
                 )
             if msg.code == p.ErrorCode.BAD_VERSION:
                 return self._finish(
@@ -348,9 +360,10 @@ class HardwareInterface(LeafSystem):
             return [p.Hello(req.version, 0, req.robot)] + ([req.config] if req.config is not None else [])
         if isinstance(req, Upload):
             pts = req.points
+            chunks = p.knot_messages(pts) if req.tvlqr else p.chunk_messages(pts)
             return (
                 [p.TrajBegin(len(pts), req.flags, req.robot)]
-                + p.chunk_messages(pts)
+                + chunks
                 + [p.TrajEnd(len(pts), p.trajectory_crc(pts))]
             )
         if isinstance(req, Send):

@@ -21,7 +21,7 @@ import numpy as np
 
 from ..params import GRAVITY_MPS2, PAPER_ROBOT, RobotParams
 
-PROTOCOL_VERSION = 2
+PROTOCOL_VERSION = 3
 MAX_FRAME_DECODED = 256
 """Largest decoded frame (type + seq + payload + CRC) either side accepts."""
 MAX_FRAME_ENCODED = MAX_FRAME_DECODED + MAX_FRAME_DECODED // 254 + 1
@@ -30,6 +30,16 @@ MAX_CHUNK_POINTS = 4
 MAX_TRAJ_POINTS = 2000
 POINT_FLOATS = 15
 POINT_SIZE = 4 * POINT_FLOATS
+KNOT_FLOATS = 21
+"""A TVLQR knot (TRAJ_KNOTS): t, x*[6], u*[2], K[2][6] row-major."""
+KNOT_SIZE = 4 * KNOT_FLOATS
+MAX_CHUNK_KNOTS = 2
+TRAJ_FLAG_UFF = 0x01
+"""TRAJ_BEGIN flags bit 0: add the plan's u_ff (tracking points)."""
+TRAJ_FLAG_TVLQR = 0x02
+"""TRAJ_BEGIN flags bit 1: the trajectory is TVLQR knots; a swing runs u = u* + K (x_hat - x*)."""
+KNOT_U_MAX_NM = 10.0
+KNOT_K_MAX = 10000.0
 
 # Limits the MCU enforces on an uploaded trajectory (mirrored in embedded/firmware/protocol.h).
 TRAJ_T_MAX_S = 10.0
@@ -132,6 +142,7 @@ class MsgType(IntEnum):
     TRAJ_BEGIN = 0x10
     TRAJ_CHUNK = 0x11
     TRAJ_END = 0x12
+    TRAJ_KNOTS = 0x13
     MOVE_TO_INITIAL = 0x20
     START_SWING = 0x21
     STOP = 0x22
@@ -168,6 +179,8 @@ class Hand(IntEnum):
 
 TFLAG_IOL_FAILED = 0x40
 """Telemetry ``flags`` bit: the IOL term u_task could not be computed at least once this swing."""
+TFLAG_TVLQR = 0x80
+"""Telemetry ``flags`` bit: the stored trajectory is TVLQR knots."""
 
 
 class Fault(IntEnum):
@@ -443,6 +456,38 @@ class TrajChunk(Message):
 
 
 @dataclass(frozen=True)
+class TrajKnots(Message):
+    """``knots``: 1..2 tuples of 21 floats, t, x*[6], u*[2], K[2][6] (row-major), of a TVLQR trajectory."""
+
+    TYPE = MsgType.TRAJ_KNOTS
+    first_index: int = 0
+    knots: tuple = ()
+
+    def pack_payload(self) -> bytes:
+        if not 1 <= len(self.knots) <= MAX_CHUNK_KNOTS:
+            raise MessageError(f"TRAJ_KNOTS: {len(self.knots)} knots, allowed 1..{MAX_CHUNK_KNOTS}")
+        body = b"".join(struct.pack(f"<{KNOT_FLOATS}f", *k) for k in self.knots)
+        return struct.pack("<HB", self.first_index, len(self.knots)) + body
+
+    @classmethod
+    def unpack_payload(cls, payload: bytes):
+        if len(payload) < 3:
+            raise MessageError(f"TRAJ_KNOTS: payload of {len(payload)} bytes, need at least 3 + {KNOT_SIZE}")
+        first, count = struct.unpack_from("<HB", payload)
+        if not 1 <= count <= MAX_CHUNK_KNOTS or len(payload) != 3 + count * KNOT_SIZE:
+            raise MessageError(
+                f"TRAJ_KNOTS: count {count} with {len(payload)} payload bytes; allowed 1..{MAX_CHUNK_KNOTS} "
+                f"knots of {KNOT_SIZE} bytes each"
+            )
+        fmt = f"<{KNOT_FLOATS}f"
+        knots = tuple(struct.unpack_from(fmt, payload, 3 + i * KNOT_SIZE) for i in range(count))
+        return cls(first, knots)
+
+    def fields_dict(self) -> dict:
+        return {"first_index": self.first_index, "knots": [list(k) for k in self.knots]}
+
+
+@dataclass(frozen=True)
 class TrajEnd(Message):
     TYPE = MsgType.TRAJ_END
     FMT = "<HH"
@@ -622,6 +667,7 @@ MESSAGE_CLASSES: dict[int, type[Message]] = {
         Config,
         TrajBegin,
         TrajChunk,
+        TrajKnots,
         TrajEnd,
         MoveToInitial,
         StartSwing,
@@ -821,8 +867,68 @@ _POINT_LIMITS = [
 ]
 
 
+KNOT_FIELD_NAMES = ["t", "q1", "q2", "q3", "v1", "v2", "v3", "u2", "u3"] + [
+    f"K{i}{j}" for i in (2, 3) for j in range(6)
+]
+_KNOT_LIMITS = [
+    (slice(1, 4), TRAJ_Q_MAX_RAD, "q*"),
+    (slice(4, 7), TRAJ_V_MAX_RADPS, "v*"),
+    (slice(7, 9), KNOT_U_MAX_NM, "u*"),
+    (slice(9, 21), KNOT_K_MAX, "K"),
+]
+
+
+def validate_knots(knots: np.ndarray) -> np.ndarray:
+    """Check an (N, 21) array of TVLQR knots against the MCU's limits; return it as float32, else
+    :class:`TrajectoryError` naming the knot, the value and what is allowed."""
+    k = np.asarray(knots, dtype=float)
+    if k.ndim != 2 or k.shape[1] != KNOT_FLOATS:
+        raise TrajectoryError(f"TVLQR knots must have shape (N, {KNOT_FLOATS}), got {k.shape}")
+    if not 2 <= k.shape[0] <= MAX_TRAJ_POINTS:
+        raise TrajectoryError(f"TVLQR trajectory has {k.shape[0]} knots; the MCU holds 2..{MAX_TRAJ_POINTS}")
+    bad = ~np.isfinite(k)
+    if bad.any():
+        i, j = np.argwhere(bad)[0]
+        raise TrajectoryError(f"TVLQR knot {i}: {KNOT_FIELD_NAMES[j]} is {k[i, j]} (must be finite)")
+    k32 = k.astype(np.float32)
+    t = k32[:, 0]
+    if t[0] != 0.0 or (np.diff(t) <= 0).any() or t[-1] > TRAJ_T_MAX_S:
+        raise TrajectoryError(
+            f"TVLQR knot times must start at 0 s, strictly increase (in binary32) and end by {TRAJ_T_MAX_S} s"
+        )
+    for cols, limit, what in _KNOT_LIMITS:
+        block = np.abs(k32[:, cols])
+        if (block > np.float32(limit)).any():
+            i, j = np.argwhere(block > np.float32(limit))[0]
+            raise TrajectoryError(
+                f"TVLQR knot {i}: {KNOT_FIELD_NAMES[cols.start + j]} = {k[i, cols.start + j]:.6g} "
+                f"outside the allowed |{what}| <= {limit}"
+            )
+    return k32
+
+
+def knots_of_schedule(t, x, u, K) -> np.ndarray:
+    """(M+1, 21) knots of a TVLQR schedule with knots t (M+1,), x (M+1, 6), u (M, 2), K (M, 2, 6): knot i
+    carries u_i, K_i of the interval it starts; the last knot repeats the last interval's (the MCU, like
+    :meth:`brach_drake.control.tvlqr.GainSchedule.reference`, uses them at and after the last knot)."""
+    t, x, u, K = (np.asarray(a, float) for a in (t, x, u, K))
+    M = u.shape[0]
+    uu = np.vstack([u, u[-1:]])
+    KK = np.concatenate([K, K[-1:]]).reshape(M + 1, 12)
+    return np.column_stack([t - t[0], x, uu, KK])
+
+
+def knot_messages(knots_f32: np.ndarray, chunk_knots: int = MAX_CHUNK_KNOTS) -> list[TrajKnots]:
+    """TRAJ_KNOTS messages covering all knots."""
+    return [
+        TrajKnots(i, tuple(tuple(float(v) for v in k) for k in knots_f32[i : i + chunk_knots]))
+        for i in range(0, len(knots_f32), chunk_knots)
+    ]
+
+
 def trajectory_crc(points_f32: np.ndarray) -> int:
-    """CRC-16/CCITT-FALSE over all points as they travel in TRAJ_CHUNK messages (TRAJ_END carries it)."""
+    """CRC-16/CCITT-FALSE over all points (or knots) as they travel in TRAJ_CHUNK (TRAJ_KNOTS) messages
+    (TRAJ_END carries it)."""
     return crc16_ccitt_false(np.ascontiguousarray(points_f32, dtype="<f4").tobytes())
 
 

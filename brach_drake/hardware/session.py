@@ -203,6 +203,17 @@ class HardwareSession:
         upload = Upload(self.points, flags=1 if use_uff else 0, robot=p.robot_model(params))
         return self.request(upload, timeout)
 
+    def upload_tvlqr(self, schedule, params: RobotParams = PAPER_ROBOT):
+        """Send a TVLQR schedule (any object with ``t`` (M+1,), ``x`` (M+1, 6), ``u`` (M, 2), ``K`` (M, 2, 6),
+        e.g. a :class:`~brach_drake.control.tvlqr.GainSchedule`) as knots: the MCU's swing then runs
+        u = u* + K (x_hat - x*). ``params``: the robot the schedule was made for (else ROBOT_MISMATCH)."""
+        knots = p.knots_of_schedule(schedule.t, schedule.x, schedule.u, schedule.K)
+        self.points = p.validate_knots(knots)
+        n_chunks = -(-len(self.points) // p.MAX_CHUNK_KNOTS)
+        timeout = max(self.max_wait_s, 0.05 * n_chunks + 2.0)
+        upload = Upload(self.points, flags=p.TRAJ_FLAG_TVLQR, robot=p.robot_model(params))
+        return self.request(upload, timeout)
+
     def move_to_initial(self, duration_s: float = 1.0, swing_hand: int = p.Hand.RIGHT, wait: bool = True):
         self.request(Send(p.check_command(p.MoveToInitial(duration_s, int(swing_hand)))))
         if wait:

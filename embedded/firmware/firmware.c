@@ -335,6 +335,7 @@ static void dispatch(bd_fw_t *fw, const bd_msg_t *m)
         break;
     case BD_MSG_TRAJ_BEGIN:
     case BD_MSG_TRAJ_CHUNK:
+    case BD_MSG_TRAJ_KNOTS:
     case BD_MSG_TRAJ_END:
         if (mode == BD_MODE_SWING || mode == BD_MODE_HOMING) {
             err = BD_ERR_BAD_MODE;
@@ -352,6 +353,9 @@ static void dispatch(bd_fw_t *fw, const bd_msg_t *m)
         } else if (m->type == BD_MSG_TRAJ_CHUNK) {
             err = bd_traj_chunk(&fw->traj, m->u.traj_chunk.first_index, m->u.traj_chunk.count,
                                 m->u.traj_chunk.points, &detail);
+        } else if (m->type == BD_MSG_TRAJ_KNOTS) {
+            err = bd_traj_knots(&fw->traj, m->u.traj_knots.first_index, m->u.traj_knots.count,
+                                m->u.traj_knots.knots, &detail);
         } else {
             err = bd_traj_end(&fw->traj, m->u.traj_end.n_points, m->u.traj_end.crc, &detail);
         }
@@ -384,8 +388,9 @@ static void dispatch(bd_fw_t *fw, const bd_msg_t *m)
             joints_from_last_sensors(fw);
             fw->homing_start[0] = fw->q[1];
             fw->homing_start[1] = fw->q[2];
-            fw->homing_goal[0] = fw->traj.pts[0].v[BD_P_Q + 1];
-            fw->homing_goal[1] = fw->traj.pts[0].v[BD_P_Q + 2];
+            const float *first = bd_traj_is_tvlqr(&fw->traj) ? &fw->traj.knots[0].v[BD_K_X] : &fw->traj.pts[0].v[BD_P_Q];
+            fw->homing_goal[0] = first[1];
+            fw->homing_goal[1] = first[2];
             fw->homing_T = T;
             fw->homing_k = 0;
             fw->ramp_active = 0;
@@ -501,7 +506,8 @@ static void handle_frame(bd_fw_t *fw, const uint8_t *frame, size_t len)
             return;
         }
         int want = bd_payload_len(m.type);
-        send_nack(fw, &m, BD_ERR_BAD_LENGTH, want >= 0 ? (uint32_t)want : 3u + BD_POINT_SIZE, 0);
+        uint32_t var = m.type == BD_MSG_TRAJ_KNOTS ? 3u + BD_KNOT_SIZE : 3u + BD_POINT_SIZE;
+        send_nack(fw, &m, BD_ERR_BAD_LENGTH, want >= 0 ? (uint32_t)want : var, 0);
         return;
     }
     if (m.type == BD_MSG_HELLO) {
@@ -565,7 +571,8 @@ static void telemetry(bd_fw_t *fw)
                               ? BD_TFLAG_MOTORS
                               : 0) |
                          ((fw->traj.flags & 1u) ? BD_TFLAG_UFF : 0) | (fw->fault_pending ? BD_TFLAG_FAULT_PENDING : 0) |
-                         (fw->iol_failed ? BD_TFLAG_IOL_FAILED : 0));
+                         (fw->iol_failed ? BD_TFLAG_IOL_FAILED : 0) |
+                         (bd_traj_is_tvlqr(&fw->traj) ? BD_TFLAG_TVLQR : 0));
     t->fault_flags = fw->faults;
     t->traj_index = fw->traj.cursor;
     t->swing_time_s = fw->mode == BD_MODE_SWING || fw->mode == BD_MODE_HOLD ? (float)fw->swing_k * fw->dt : 0.0f;
@@ -589,6 +596,49 @@ static void track(bd_fw_t *fw, const float qd[2], const float vd[2], const float
     for (int j = 0; j < 2; j++)
         tau[j] = bd_pid_step(&fw->pid, &fw->pid_state[j], qd[j], fw->q[j + 1], vd[j], fw->v[j + 1], extra[j], NULL);
     check_tracking(fw, qd[0] - fw->q[1], qd[1] - fw->q[2]);
+}
+
+/* the tracking controller of a swing: cascaded PID (+ u_ff) (+ alpha u_task) on the plan's points */
+static void iol_step(bd_fw_t *fw, float t, float tau[2], float q_end[2])
+{
+    bd_point_t r;
+    bd_traj_sample(&fw->traj, t, &r);
+    float extra[2] = {0.0f, 0.0f};
+    if (fw->traj.flags & BD_TRAJ_FLAG_UFF) {
+        extra[0] = r.v[BD_P_UFF];
+        extra[1] = r.v[BD_P_UFF + 1];
+    }
+    if (fw->alpha > 0.0f) {
+        float ut[2];
+        if (bd_iol_task(&fw->robot, &fw->iol, fw->q, fw->v, &r.v[BD_P_P], &r.v[BD_P_PD], &r.v[BD_P_PDD], ut) == 0) {
+            extra[0] += fw->alpha * ut[0];
+            extra[1] += fw->alpha * ut[1];
+        } else {
+            fw->iol_failed = 1; /* the PID (and u_ff) carry on alone; telemetry flags it */
+        }
+    }
+    fw->last_extra[0] = extra[0];
+    fw->last_extra[1] = extra[1];
+    track(fw, &r.v[BD_P_Q + 1], &r.v[BD_P_V + 1], extra, tau);
+    q_end[0] = r.v[BD_P_Q + 1];
+    q_end[1] = r.v[BD_P_Q + 2];
+}
+
+/* TVLQR: u = u*(t) + K(t) (x_hat - x*(t)), saturated (brach_drake.control.tvlqr.GainSchedule.torque) */
+static void tvlqr_step(bd_fw_t *fw, float t, float tau[2], float q_end[2])
+{
+    float xr[6], ur[2], K[2][6];
+    bd_traj_sample_tvlqr(&fw->traj, t, xr, ur, K);
+    const float xh[6] = {fw->q[0], fw->q[1], fw->q[2], fw->v[0], fw->v[1], fw->v[2]};
+    for (int i = 0; i < 2; i++) {
+        float u = ur[i];
+        for (int j = 0; j < 6; j++) u += K[i][j] * (xh[j] - xr[j]);
+        const float lim = fw->pid.tau_max;
+        tau[i] = u > lim ? lim : (u < -lim ? -lim : u); /* NaN passes: the caller's finiteness check faults */
+    }
+    check_tracking(fw, xr[1] - fw->q[1], xr[2] - fw->q[2]);
+    q_end[0] = xr[1];
+    q_end[1] = xr[2];
 }
 
 static int within(float x, float lo, float hi) { return x >= lo && x <= hi; } /* false for NaN */
@@ -670,25 +720,11 @@ void bd_fw_step(bd_fw_t *fw, const bd_sensors_t *s, bd_actuators_t *a)
         break;
     case BD_MODE_SWING: {
         float t = (float)fw->swing_k * fw->dt;
-        bd_point_t r;
-        bd_traj_sample(&fw->traj, t, &r);
-        float extra[2] = {0.0f, 0.0f};
-        if (fw->traj.flags & 1u) {
-            extra[0] = r.v[BD_P_UFF];
-            extra[1] = r.v[BD_P_UFF + 1];
-        }
-        if (fw->alpha > 0.0f) {
-            float ut[2];
-            if (bd_iol_task(&fw->robot, &fw->iol, fw->q, fw->v, &r.v[BD_P_P], &r.v[BD_P_PD], &r.v[BD_P_PDD], ut) == 0) {
-                extra[0] += fw->alpha * ut[0];
-                extra[1] += fw->alpha * ut[1];
-            } else {
-                fw->iol_failed = 1; /* the PID (and u_ff) carry on alone; telemetry flags it */
-            }
-        }
-        fw->last_extra[0] = extra[0];
-        fw->last_extra[1] = extra[1];
-        track(fw, &r.v[BD_P_Q + 1], &r.v[BD_P_V + 1], extra, tau);
+        float q_end[2]; /* the reference's q2, q3 now: the hold target when the swing ends */
+        if (bd_traj_is_tvlqr(&fw->traj))
+            tvlqr_step(fw, t, tau, q_end);
+        else
+            iol_step(fw, t, tau, q_end);
         if (fw->mode != BD_MODE_SWING) break; /* a critical fault stopped the swing */
         if (!fw->catch_sent && t >= fw->swing_T - fw->catch_lead - 0.5f * fw->dt) {
             gripper_command(fw, fw->swing_hand, 1);
@@ -696,8 +732,8 @@ void bd_fw_step(bd_fw_t *fw, const bd_sensors_t *s, bd_actuators_t *a)
             send_event(fw, BD_EVT_CATCH_COMMANDED, t);
         }
         if (t >= fw->swing_T - 0.5f * fw->dt) {
-            fw->hold_target[0] = r.v[BD_P_Q + 1];
-            fw->hold_target[1] = r.v[BD_P_Q + 2];
+            fw->hold_target[0] = q_end[0];
+            fw->hold_target[1] = q_end[1];
             fw->mode = BD_MODE_HOLD;
             send_event(fw, BD_EVT_SWING_DONE, t);
             fw->tau[0] = tau[0];

@@ -36,6 +36,7 @@ enum bd_gripper_state { BD_GRIP_OPEN = 0, BD_GRIP_CLOSED = 1, BD_GRIP_OPENING = 
 #define BD_TFLAG_UFF 0x10u
 #define BD_TFLAG_FAULT_PENDING 0x20u
 #define BD_TFLAG_IOL_FAILED 0x40u /* u_task could not be computed (and was left out) at least once this swing */
+#define BD_TFLAG_TVLQR 0x80u      /* the stored trajectory is TVLQR knots: a swing runs u = u* + K (x_hat - x*) */
 
 /* event codes (besides fault bit numbers 0..15) */
 #define BD_EVT_HOMING_DONE 32

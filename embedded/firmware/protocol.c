@@ -72,6 +72,7 @@ int bd_payload_len(uint8_t type)
     case BD_MSG_CONFIG: return 4;
     case BD_MSG_TRAJ_BEGIN: return 3 + 4 * BD_ROBOT_FLOATS;
     case BD_MSG_TRAJ_CHUNK: return -2;
+    case BD_MSG_TRAJ_KNOTS: return -2;
     case BD_MSG_TRAJ_END: return 4;
     case BD_MSG_MOVE_TO_INITIAL: return 5;
     case BD_MSG_START_SWING: return 8;
@@ -108,6 +109,13 @@ int bd_pack_payload(const bd_msg_t *m, uint8_t *out, size_t cap)
         w8(&w, m->u.traj_chunk.count);
         for (int i = 0; i < m->u.traj_chunk.count; i++)
             for (int j = 0; j < BD_POINT_FLOATS; j++) wf(&w, m->u.traj_chunk.points[i].v[j]);
+        break;
+    case BD_MSG_TRAJ_KNOTS:
+        if (m->u.traj_knots.count < 1 || m->u.traj_knots.count > BD_MAX_CHUNK_KNOTS) return -1;
+        w16(&w, m->u.traj_knots.first_index);
+        w8(&w, m->u.traj_knots.count);
+        for (int i = 0; i < m->u.traj_knots.count; i++)
+            for (int j = 0; j < BD_KNOT_FLOATS; j++) wf(&w, m->u.traj_knots.knots[i].v[j]);
         break;
     case BD_MSG_TRAJ_END: w16(&w, m->u.traj_end.n_points); w16(&w, m->u.traj_end.crc); break;
     case BD_MSG_MOVE_TO_INITIAL: wf(&w, m->u.move_to_initial.duration_s); w8(&w, m->u.move_to_initial.swing_hand); break;
@@ -179,6 +187,17 @@ int bd_unpack_payload(uint8_t type, const uint8_t *p, size_t n, bd_msg_t *m)
         m->u.traj_chunk.count = count;
         for (int i = 0; i < count; i++)
             for (int j = 0; j < BD_POINT_FLOATS; j++) m->u.traj_chunk.points[i].v[j] = rf(&r);
+        break;
+    }
+    case BD_MSG_TRAJ_KNOTS: {
+        if (n < 3) return BD_DEC_BAD_LENGTH;
+        m->u.traj_knots.first_index = r16(&r);
+        uint8_t count = r8(&r);
+        if (count < 1 || count > BD_MAX_CHUNK_KNOTS || n != 3u + (size_t)count * BD_KNOT_SIZE)
+            return BD_DEC_BAD_LENGTH;
+        m->u.traj_knots.count = count;
+        for (int i = 0; i < count; i++)
+            for (int j = 0; j < BD_KNOT_FLOATS; j++) m->u.traj_knots.knots[i].v[j] = rf(&r);
         break;
     }
     case BD_MSG_TRAJ_END: m->u.traj_end.n_points = r16(&r); m->u.traj_end.crc = r16(&r); break;

@@ -7,9 +7,9 @@
 #include <stddef.h>
 #include <stdint.h>
 
-#define BD_PROTOCOL_VERSION 2
+#define BD_PROTOCOL_VERSION 3
 #define BD_FW_MAJOR 0
-#define BD_FW_MINOR 2
+#define BD_FW_MINOR 3
 
 #define BD_MAX_FRAME_DECODED 256 /* type + seq + payload + crc */
 #define BD_MAX_FRAME_ENCODED (BD_MAX_FRAME_DECODED + BD_MAX_FRAME_DECODED / 254 + 1)
@@ -18,6 +18,13 @@
 #define BD_TRAJ_MAX_POINTS 2000
 #define BD_POINT_FLOATS 15
 #define BD_POINT_SIZE (4 * BD_POINT_FLOATS)
+/* TVLQR knot (TRAJ_KNOTS): t, x*[6], u*[2], K[2][6] row-major; u = u* + K (x_hat - x*) */
+#define BD_KNOT_FLOATS 21
+#define BD_KNOT_SIZE (4 * BD_KNOT_FLOATS)
+#define BD_MAX_CHUNK_KNOTS 2
+/* TRAJ_BEGIN flags */
+#define BD_TRAJ_FLAG_UFF 0x01u
+#define BD_TRAJ_FLAG_TVLQR 0x02u /* the trajectory is TVLQR knots (TRAJ_KNOTS), the swing runs the TVLQR law */
 
 /* trajectory limits (mirrored in brach_drake/hardware/protocol.py) */
 #define BD_TRAJ_T_MAX_S 10.0f
@@ -27,6 +34,8 @@
 #define BD_TRAJ_PDOT_MAX_MPS 20.0f
 #define BD_TRAJ_PDDOT_MAX_MPS2 500.0f
 #define BD_TRAJ_UFF_MAX_NM 1.2f
+#define BD_KNOT_U_MAX_NM 10.0f   /* |u*| of a TVLQR knot (the output is saturated at the torque limit) */
+#define BD_KNOT_K_MAX 10000.0f   /* |K| entries, N m/rad and N m s/rad */
 
 /* command limits (PROTOCOL.md; mirrored in brach_drake/hardware/protocol.py, compared by tests/test_fw_parity.py) */
 #define BD_CONFIG_TELEMETRY_PERIOD_MAX_MS 1000 /* 0 turns telemetry off */
@@ -55,6 +64,7 @@ enum bd_msg_type {
     BD_MSG_TRAJ_BEGIN = 0x10,
     BD_MSG_TRAJ_CHUNK = 0x11,
     BD_MSG_TRAJ_END = 0x12,
+    BD_MSG_TRAJ_KNOTS = 0x13,
     BD_MSG_MOVE_TO_INITIAL = 0x20,
     BD_MSG_START_SWING = 0x21,
     BD_MSG_STOP = 0x22,
@@ -90,6 +100,7 @@ enum bd_error {
 };
 
 typedef struct { float v[BD_POINT_FLOATS]; } bd_point_t; /* t q_d[3] v_d[3] p_d[2] pdot_d[2] pddot_d[2] u_ff[2] */
+typedef struct { float v[BD_KNOT_FLOATS]; } bd_knot_t;   /* t x*[6] u*[2] K[2][6] */
 
 typedef struct {
     uint32_t time_ms;
@@ -110,6 +121,7 @@ typedef struct {
         struct { uint16_t n_points; uint8_t flags; float robot[BD_ROBOT_FLOATS]; } traj_begin;
         struct { uint16_t first_index; uint8_t count; bd_point_t points[BD_MAX_CHUNK_POINTS]; } traj_chunk;
         struct { uint16_t n_points, crc; } traj_end;
+        struct { uint16_t first_index; uint8_t count; bd_knot_t knots[BD_MAX_CHUNK_KNOTS]; } traj_knots;
         struct { float duration_s; uint8_t swing_hand; } move_to_initial;
         struct { float alpha, catch_lead_s; } start_swing;
         struct { uint8_t immediate; } stop;
@@ -139,7 +151,7 @@ size_t bd_cobs_encode(const uint8_t *in, size_t n, uint8_t *out); /* out >= n + 
 /* returns decoded length or -1 on invalid COBS; out must hold at least n bytes */
 int bd_cobs_decode(const uint8_t *in, size_t n, uint8_t *out);
 
-/* expected payload length of a type, -1 for unknown types, -2 for variable (TRAJ_CHUNK) */
+/* expected payload length of a type, -1 for unknown types, -2 for variable (TRAJ_CHUNK, TRAJ_KNOTS) */
 int bd_payload_len(uint8_t type);
 /* encode message into out (capacity cap); writes COBS frame + 0x00; returns bytes written or 0 on error */
 size_t bd_encode(const bd_msg_t *m, uint8_t *out, size_t cap);

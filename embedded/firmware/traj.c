@@ -18,7 +18,7 @@ int bd_traj_begin(bd_traj_t *t, uint16_t n_points, uint8_t flags, uint32_t *deta
         *detail = BD_TRAJ_MAX_POINTS;
         return BD_ERR_TOO_MANY_POINTS;
     }
-    if (flags & ~1u) {
+    if (flags & ~(BD_TRAJ_FLAG_UFF | BD_TRAJ_FLAG_TVLQR)) {
         *detail = 1;
         return BD_ERR_RANGE;
     }
@@ -53,23 +53,46 @@ int bd_point_check(const bd_point_t *p, const bd_point_t *prev, uint32_t *field)
     return BD_ERR_OK;
 }
 
-static uint16_t crc_point(uint16_t crc, const bd_point_t *p)
+static uint16_t crc_floats(uint16_t crc, const float *v, int n)
 {
-    uint8_t b[BD_POINT_SIZE];
-    for (int j = 0; j < BD_POINT_FLOATS; j++) {
+    for (int j = 0; j < n; j++) {
         uint32_t u;
-        memcpy(&u, &p->v[j], 4);
-        b[4 * j] = (uint8_t)u;
-        b[4 * j + 1] = (uint8_t)(u >> 8);
-        b[4 * j + 2] = (uint8_t)(u >> 16);
-        b[4 * j + 3] = (uint8_t)(u >> 24);
+        memcpy(&u, &v[j], 4);
+        const uint8_t b[4] = {(uint8_t)u, (uint8_t)(u >> 8), (uint8_t)(u >> 16), (uint8_t)(u >> 24)};
+        crc = bd_crc16(b, 4, crc);
     }
-    return bd_crc16(b, sizeof b, crc);
+    return crc;
+}
+
+static uint16_t crc_point(uint16_t crc, const bd_point_t *p) { return crc_floats(crc, p->v, BD_POINT_FLOATS); }
+
+static const struct { int first, count; float limit; } k_knot_limits[] = {
+    {BD_K_X, 3, BD_TRAJ_Q_MAX_RAD}, {BD_K_X + 3, 3, BD_TRAJ_V_MAX_RADPS}, {BD_K_U, 2, BD_KNOT_U_MAX_NM},
+    {BD_K_K, 12, BD_KNOT_K_MAX},
+};
+
+int bd_knot_check(const bd_knot_t *k, const bd_knot_t *prev, uint32_t *field)
+{
+    for (int j = 0; j < BD_KNOT_FLOATS; j++)
+        if (!isfinite(k->v[j])) {
+            *field = (uint32_t)j;
+            return BD_ERR_NOT_FINITE;
+        }
+    *field = 0;
+    if (prev == NULL ? k->v[0] != 0.0f : !(k->v[0] > prev->v[0])) return BD_ERR_TIME_ORDER;
+    if (k->v[0] > BD_TRAJ_T_MAX_S) return BD_ERR_RANGE;
+    for (size_t i = 0; i < sizeof k_knot_limits / sizeof k_knot_limits[0]; i++)
+        for (int j = k_knot_limits[i].first; j < k_knot_limits[i].first + k_knot_limits[i].count; j++)
+            if (fabsf(k->v[j]) > k_knot_limits[i].limit) {
+                *field = (uint32_t)j;
+                return BD_ERR_RANGE;
+            }
+    return BD_ERR_OK;
 }
 
 int bd_traj_chunk(bd_traj_t *t, uint16_t first, uint8_t count, const bd_point_t *pts, uint32_t *detail)
 {
-    if (!t->uploading) {
+    if (!t->uploading || bd_traj_is_tvlqr(t)) { /* a TVLQR upload takes TRAJ_KNOTS */
         *detail = 0;
         return BD_ERR_NO_TRAJECTORY;
     }
@@ -107,6 +130,46 @@ int bd_traj_chunk(bd_traj_t *t, uint16_t first, uint8_t count, const bd_point_t 
     return BD_ERR_OK;
 }
 
+int bd_traj_knots(bd_traj_t *t, uint16_t first, uint8_t count, const bd_knot_t *knots, uint32_t *detail)
+{
+    if (!t->uploading || !bd_traj_is_tvlqr(t)) { /* TRAJ_KNOTS only after a TRAJ_BEGIN with the TVLQR flag */
+        *detail = 0;
+        return BD_ERR_NO_TRAJECTORY;
+    }
+    if (count < 1 || count > BD_MAX_CHUNK_KNOTS || (uint32_t)first + count > t->n_expected) {
+        *detail = t->n_expected;
+        return BD_ERR_RANGE;
+    }
+    if (first > t->n_received) {
+        *detail = t->n_received;
+        return BD_ERR_CHUNK_ORDER;
+    }
+    if ((uint32_t)first + count <= t->n_received) { /* a resend of stored knots: fine if identical */
+        if (memcmp(&t->knots[first], knots, (size_t)count * sizeof(bd_knot_t)) == 0) return BD_ERR_OK;
+        *detail = t->n_received;
+        return BD_ERR_CHUNK_ORDER;
+    }
+    if (first != t->n_received) {
+        *detail = t->n_received;
+        return BD_ERR_CHUNK_ORDER;
+    }
+    for (int i = 0; i < count; i++) {
+        uint32_t field;
+        const bd_knot_t *prev = (first + i == 0) ? NULL : (i == 0 ? &t->knots[first - 1] : &knots[i - 1]);
+        int err = bd_knot_check(&knots[i], prev, &field);
+        if (err != BD_ERR_OK) {
+            *detail = (uint32_t)(first + i);
+            return err;
+        }
+    }
+    for (int i = 0; i < count; i++) {
+        t->knots[first + i] = knots[i];
+        t->crc = crc_floats(t->crc, knots[i].v, BD_KNOT_FLOATS);
+    }
+    t->n_received = (uint16_t)(first + count);
+    return BD_ERR_OK;
+}
+
 int bd_traj_end(bd_traj_t *t, uint16_t n_points, uint16_t crc, uint32_t *detail)
 {
     if (!t->uploading) {
@@ -129,7 +192,27 @@ int bd_traj_end(bd_traj_t *t, uint16_t n_points, uint16_t crc, uint32_t *detail)
 
 float bd_traj_duration(const bd_traj_t *t)
 {
-    return t->n_expected ? t->pts[t->n_expected - 1].v[0] : 0.0f;
+    if (!t->n_expected) return 0.0f;
+    return bd_traj_is_tvlqr(t) ? t->knots[t->n_expected - 1].v[BD_K_T] : t->pts[t->n_expected - 1].v[BD_P_T];
+}
+
+void bd_traj_sample_tvlqr(bd_traj_t *t, float s, float x[6], float u[2], float K[2][6])
+{
+    uint16_t n = t->n_expected;
+    if (t->cursor >= n || (t->cursor > 0 && t->knots[t->cursor].v[BD_K_T] > s)) t->cursor = 0;
+    while (t->cursor + 1 < n && t->knots[t->cursor + 1].v[BD_K_T] <= s) t->cursor++;
+    const bd_knot_t *a = &t->knots[t->cursor];
+    float w = 0.0f;
+    const bd_knot_t *b = a;
+    if (t->cursor + 1 < n && s > a->v[BD_K_T]) {
+        b = &t->knots[t->cursor + 1];
+        w = (s - a->v[BD_K_T]) / (b->v[BD_K_T] - a->v[BD_K_T]);
+    }
+    for (int j = 0; j < 6; j++) x[j] = a->v[BD_K_X + j] + w * (b->v[BD_K_X + j] - a->v[BD_K_X + j]);
+    u[0] = a->v[BD_K_U];
+    u[1] = a->v[BD_K_U + 1];
+    for (int i = 0; i < 2; i++)
+        for (int j = 0; j < 6; j++) K[i][j] = a->v[BD_K_K + 6 * i + j];
 }
 
 void bd_traj_sample(bd_traj_t *t, float s, bd_point_t *out)

@@ -22,6 +22,10 @@ def _point(k: int) -> list[float]:
     return [0.25 * k, -0.5, 0.125, -4.75, 1.5, -2.0, 0.75, 0.375, -0.25, 1.0, -1.0, 3.5, -6.25, 0.5, -0.5]
 
 
+def _knot(k: int) -> list[float]:
+    return [0.125 * k, 0.5, -0.25, 1.75, -3.0, 2.5, -0.125, 0.625, -1.5] + [0.0625 * (j - 5) for j in range(12)]
+
+
 # a robot model of binary32-exact values (L, L_b, m_a, m_b, I_a, I_b, g)
 ROBOT = (0.3125, 0.078125, 0.375, 2.125, 0.001953125, 0.015625, 9.8125)
 
@@ -35,6 +39,9 @@ def messages() -> list[tuple[str, int, p.Message]]:
         ("traj_begin", 4, p.TrajBegin(n_points=301, flags=1, robot=ROBOT)),
         ("traj_chunk_1", 5, p.TrajChunk(0, (tuple(_point(0)),))),
         ("traj_chunk_4", 6, p.TrajChunk(4, tuple(tuple(_point(k)) for k in range(4, 8)))),
+        ("traj_begin_tvlqr", 4, p.TrajBegin(n_points=301, flags=p.TRAJ_FLAG_TVLQR, robot=ROBOT)),
+        ("traj_knots_1", 5, p.TrajKnots(0, (tuple(_knot(0)),))),
+        ("traj_knots_2", 6, p.TrajKnots(2, (tuple(_knot(2)), tuple(_knot(3))))),
         ("traj_end", 7, p.TrajEnd(n_points=301, crc=0xBEEF)),
         ("move_to_initial", 8, p.MoveToInitial(duration_s=1.5, swing_hand=1)),
         ("start_swing", 9, p.StartSwing(alpha=0.5, catch_lead_s=0.0625)),
@@ -47,7 +54,7 @@ def messages() -> list[tuple[str, int, p.Message]]:
             p.HelloReply(
                 version=p.PROTOCOL_VERSION,
                 fw_major=0,
-                fw_minor=2,
+                fw_minor=3,
                 reset_cause=3,
                 max_points=2000,
                 max_chunk_points=4,

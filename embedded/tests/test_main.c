@@ -93,6 +93,15 @@ static int msg_from_json(const jv_t *e, bd_msg_t *m)
             point_from_json(json_at(pts, i), &m->u.traj_chunk.points[i]);
         break;
     }
+    case BD_MSG_TRAJ_KNOTS: {
+        jv_t *ks = json_get(f, "knots");
+        m->u.traj_knots.first_index = (uint16_t)fnum(f, "first_index");
+        m->u.traj_knots.count = (uint8_t)json_len(ks);
+        for (size_t i = 0; i < json_len(ks) && i < BD_MAX_CHUNK_KNOTS; i++)
+            for (size_t j = 0; j < BD_KNOT_FLOATS && j < json_len(json_at(ks, i)); j++)
+                m->u.traj_knots.knots[i].v[j] = (float)json_at(json_at(ks, i), j)->num;
+        break;
+    }
     case BD_MSG_TRAJ_END: m->u.traj_end.n_points = (uint16_t)fnum(f, "n_points"); m->u.traj_end.crc = (uint16_t)fnum(f, "crc"); break;
     case BD_MSG_MOVE_TO_INITIAL:
         m->u.move_to_initial.duration_s = (float)fnum(f, "duration_s");
