@@ -55,6 +55,8 @@ def test_golden_messages_encode_and_decode(golden):
         fields = dict(entry["fields"])
         if cls is p.TrajChunk:
             msg = p.TrajChunk(fields["first_index"], tuple(tuple(pt) for pt in fields["points"]))
+        elif cls is p.TrajKnots:
+            msg = p.TrajKnots(fields["first_index"], tuple(tuple(k) for k in fields["knots"]))
         else:
             msg = cls(**fields)
         frame = bytes.fromhex(entry["frame"])

@@ -61,7 +61,13 @@ static void uart_put(uint32_t base, uint8_t b)
 
 static uint8_t uart_get(uint32_t base)
 {
-    while (!(UART_STATE(base) & UART_STATE_RXFULL)) __asm volatile("wfi");
+    for (;;) { /* the check and the sleep with interrupts masked: a byte arriving between them still wakes WFI */
+        __asm volatile("cpsid i" ::: "memory");
+        if (UART_STATE(base) & UART_STATE_RXFULL) break;
+        __asm volatile("wfi");
+        __asm volatile("cpsie i" ::: "memory"); /* the pending receive interrupt is taken (and cleared) here */
+    }
+    __asm volatile("cpsie i" ::: "memory");
     return (uint8_t)UART_DATA(base);
 }
 
