@@ -198,7 +198,7 @@ def _executor(args: argparse.Namespace, stack):
     except ImportError:
         raise ValueError("--scheduler needs Dask distributed: pip install 'dask[distributed]'") from None
     try:
-        client = stack.enter_context(Client(args.scheduler, timeout="20s"))
+        client = stack.enter_context(Client(args.scheduler, timeout="10s"))
     except (OSError, TimeoutError) as exc:
         raise ValueError(f"--scheduler {args.scheduler}: cannot connect ({exc})") from None
     return client.get_executor()
