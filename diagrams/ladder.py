@@ -18,7 +18,6 @@ from __future__ import annotations
 
 import argparse
 import json
-import sys
 import warnings
 from dataclasses import replace
 from pathlib import Path
@@ -29,6 +28,7 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
+from brach_drake import cli  # noqa: E402
 from brach_drake.control.wiring import CONTROLLERS, DEFAULT_CONTROLLER  # noqa: E402
 from brach_drake.params import PAPER_ROBOT, Ladder  # noqa: E402
 from brach_drake.traverse import (  # noqa: E402
@@ -41,15 +41,10 @@ from brach_drake.traverse import (  # noqa: E402
 )
 from brach_drake.traverse.plant import DEFAULT_TIME_STEP_S  # noqa: E402
 
+MAX_TIME_STEP_S = 0.01
+"""The largest plant step the script accepts (s): the controllers sample at 1 kHz."""
 DEFAULT_SPACINGS_M = (0.3, 0.3, 0.4, 0.35, 0.3)
 """The demo ladder: six bars, four swings; each swing has its own (spacing, previous bar), so four plans."""
-
-
-def _floats(text: str) -> tuple[float, ...]:
-    try:
-        return tuple(float(v) for v in text.split(",") if v.strip())
-    except ValueError as e:
-        raise argparse.ArgumentTypeError(f"{text!r}: expected comma-separated numbers in metres") from e
 
 
 def plot_traverse(result: TraverseResult, path: Path) -> None:
@@ -92,13 +87,21 @@ def plot_traverse(result: TraverseResult, path: Path) -> None:
 
 def main(argv: list[str] | None = None) -> dict:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    ap.add_argument("--spacings", type=_floats, default=DEFAULT_SPACINGS_M, help="gaps between bars (m)")
-    ap.add_argument("--heights", type=_floats, default=None, help="rise to each next bar (m), default all 0")
-    ap.add_argument("--out", default="out/ladder", help="directory for ladder.html, ladder.png, ladder.json")
+    ap.add_argument(
+        "--spacings", type=cli.real_list(0.0, None, lo_open=True), default=DEFAULT_SPACINGS_M,
+        help="gaps between bars (m)",
+    )
+    ap.add_argument(
+        "--heights", type=cli.real_list(), default=None, help="rise to each next bar (m), default 0"
+    )
+    ap.add_argument(
+        "--out", type=cli.out_dir, default=Path("out/ladder"),
+        help="directory for ladder.html, ladder.png, ladder.json",
+    )
     ap.add_argument("--json", action="store_true", help="print the summary as one JSON object")
     ap.add_argument(
         "--terminal-velocity-weight",
-        type=float,
+        type=cli.real(0.0, None),
         default=None,
         help="planner Qf weight on the final joint rates (default: the paper's 1e-5)",
     )
@@ -112,42 +115,32 @@ def main(argv: list[str] | None = None) -> dict:
         "--controller", choices=CONTROLLERS, default=DEFAULT_CONTROLLER, help="the swing controller"
     )
     ap.add_argument(
-        "--alpha", type=float, default=None, help="weight of u_task for --controller pid_iol (default 1)"
+        "--alpha", type=cli.real(0.0, None, lo_open=True), default=None,
+        help="weight of u_task for --controller pid_iol (default 1)",
     )
     ap.add_argument(
         "--time-step",
-        type=float,
+        type=cli.real(0.0, MAX_TIME_STEP_S, lo_open=True),
         default=DEFAULT_TIME_STEP_S,
         help=f"the discrete plant's step (s), default {DEFAULT_TIME_STEP_S:g}",
     )
     ap.add_argument("--no-html", action="store_true", help="skip the Meshcat animation")
     args = ap.parse_args(argv)
-    try:
-        ladder = Ladder(args.spacings, args.heights)
-        defaults = TraverseOptions()
-        ctrl = defaults.controller_options
-        if args.alpha is not None:
-            if args.controller != "pid_iol":
-                raise ValueError("--alpha is the weight of u_task: it needs --controller pid_iol")
-            ctrl = replace(ctrl, alpha=args.alpha)
-        options = TraverseOptions(
-            controller=args.controller, controller_options=ctrl, time_step_s=args.time_step
-        )
-        if not (np.isfinite(args.time_step) and args.time_step > 0):
-            raise ValueError(f"--time-step {args.time_step!r}: the plant step must be a number > 0 s")
-    except ValueError as e:
-        ap.error(str(e))
+    if args.alpha is not None and args.controller != "pid_iol":
+        ap.error("argument --alpha: the weight of u_task needs --controller pid_iol")
+    ladder = Ladder(args.spacings, args.heights)
+    ctrl = TraverseOptions().controller_options
+    if args.alpha is not None:
+        ctrl = replace(ctrl, alpha=args.alpha)
+    options = TraverseOptions(controller=args.controller, controller_options=ctrl, time_step_s=args.time_step)
     plan_options = {"discretization": args.discretization}
     if args.terminal_velocity_weight is not None:
         plan_options["terminal_velocity_weight"] = args.terminal_velocity_weight
-    out = Path(args.out)
+    out = args.out
     out.mkdir(parents=True, exist_ok=True)
     with warnings.catch_warnings():
         warnings.simplefilter("ignore", RuntimeWarning)  # the planner's line search may overflow a trial
-        try:
-            plans = plan_ladder(PAPER_ROBOT, ladder, **plan_options)
-        except ValueError as e:
-            ap.error(str(e))
+        plans = plan_ladder(PAPER_ROBOT, ladder, **plan_options)
     meshcat = None
     if not args.no_html:
         from pydrake.geometry import Meshcat
@@ -181,4 +174,4 @@ def main(argv: list[str] | None = None) -> dict:
 
 
 if __name__ == "__main__":
-    sys.exit(0 if main()["all_caught"] else 1)
+    cli.run(lambda: 0 if main()["all_caught"] else 1)
