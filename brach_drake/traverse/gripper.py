@@ -111,7 +111,7 @@ GRIPPER = Layout(
     bar=1,  # bar index, -1 none
     gap_at_close_m=1,  # gripper-centre-to-bar distance at the end of closing (m)
     speed_at_close_mps=1,  # hand speed at the end of closing (m/s)
-    jaw_work_j=1,  # work of the jaws on the robot so far (J)
+    jaw_work_j=1,  # work of the jaws on the robot in the current grasp, from its close command (J)
     jaw_force=2,  # world (x, z) jaw force held until the next sample (N)
     hand_at_sample=2,  # the hand's position at the last sample (m), for the work
 )
@@ -258,8 +258,8 @@ class Grippers(LeafSystem):
             if cmd[h] <= 0.5:
                 if mode != GripperMode.OPEN:
                     GRIPPER.write(gh, mode=GripperMode.OPEN, mode_start_s=t, bar=-1)
-            elif mode == GripperMode.OPEN:
-                GRIPPER.write(gh, mode=GripperMode.CLOSING, mode_start_s=t)
+            elif mode == GripperMode.OPEN:  # a new grasp: its jaw work starts from zero
+                GRIPPER.write(gh, mode=GripperMode.CLOSING, mode_start_s=t, jaw_work_j=0.0)
             elif (
                 mode == GripperMode.CLOSING
                 and t - GRIPPER.read(gh, "mode_start_s") >= g.closing_time_s - _EPS_S
