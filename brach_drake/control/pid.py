@@ -24,7 +24,17 @@ from dataclasses import dataclass, field, replace
 import numpy as np
 from pydrake.systems.framework import BasicVector, LeafSystem
 
-__all__ = ["check_gain", "PidGains", "CascadedPidParams", "CascadedPid", "PidLawState", "cascaded_pid_law"]
+from ..layout import Layout
+
+__all__ = [
+    "PID_STATE",
+    "check_gain",
+    "PidGains",
+    "CascadedPidParams",
+    "CascadedPid",
+    "PidLawState",
+    "cascaded_pid_law",
+]
 
 
 def check_gain(owner: str, name: str, value: float) -> None:
@@ -181,16 +191,8 @@ def cascaded_pid_law(
     return tau, u_config, new
 
 
-# Discrete state layout of CascadedPid.
-_I_POS, _I_VEL, _E_PREV, _STARTED, _TAU, _U_CFG = (
-    slice(0, 2),
-    slice(2, 4),
-    slice(4, 6),
-    6,
-    slice(7, 9),
-    slice(9, 11),
-)
-_NX = 11
+PID_STATE = Layout("PidState", i_pos=2, i_vel=2, e_v_prev=2, started=1, torque=2, u_config=2)
+"""Layout of :class:`CascadedPid`'s discrete state (per loop: [q2, q3] joints)."""
 
 
 class CascadedPid(LeafSystem):
@@ -210,7 +212,8 @@ class CascadedPid(LeafSystem):
         ``torque`` (2): the saturated command for the shoulder motors (N m), held between samples.
         ``u_config`` (2): the PID's own torque (plus u_ff), before saturation (N m); for plots.
 
-    Discrete state (11): I_pos (2), I_vel (2), e_v_prev (2), started flag, torque (2), u_config (2).
+    Discrete state (:data:`PID_STATE`): I_pos (2), I_vel (2), e_v_prev (2), started flag, torque (2),
+    u_config (2).
     The first sample is at t = 0.
     """
 
@@ -225,7 +228,7 @@ class CascadedPid(LeafSystem):
         self._u_ff = self.DeclareVectorInputPort("u_feedforward", 2) if self.params.feedforward else None
         self._u_add = self.DeclareVectorInputPort("u_add", 2)
         self._active = self.DeclareVectorInputPort("active", 1)
-        self._xd = self.DeclareDiscreteState(_NX)
+        self._xd = self.DeclareDiscreteState(PID_STATE.size)
         self.DeclarePeriodicDiscreteUpdateEvent(self.params.period_s, 0.0, self._update)
         ticket = {self.xd_ticket()}
         self.DeclareVectorOutputPort(
@@ -243,7 +246,8 @@ class CascadedPid(LeafSystem):
         x = self._state.Eval(context)
         if np.shape(x) != (6,):
             raise ValueError(f"CascadedPid: state input has size {np.size(x)}, expected 6")
-        memory = PidLawState(xd[_I_POS].copy(), xd[_I_VEL].copy(), xd[_E_PREV].copy(), bool(xd[_STARTED]))
+        r = PID_STATE.view(xd)
+        memory = PidLawState(r.i_pos.copy(), r.i_vel.copy(), r.e_v_prev.copy(), bool(r.started))
         u_add = np.zeros(2)
         if self._u_ff is not None:
             u_add = u_add + self._u_ff.Eval(context)
@@ -254,19 +258,24 @@ class CascadedPid(LeafSystem):
         )
         if self._u_ff is not None:
             u_config = u_config + self._u_ff.Eval(context)
-        out = np.empty(_NX)
-        out[_I_POS], out[_I_VEL], out[_E_PREV], out[_STARTED] = new.i_pos, new.i_vel, new.e_v_prev, 1.0
-        out[_TAU], out[_U_CFG] = tau, u_config
+        out = PID_STATE.zeros(
+            i_pos=new.i_pos,
+            i_vel=new.i_vel,
+            e_v_prev=new.e_v_prev,
+            started=1.0,
+            torque=tau,
+            u_config=u_config,
+        )
         discrete_state.get_mutable_vector(self._xd).SetFromVector(out)
 
     def _calc_torque(self, context, output) -> None:
-        output.SetFromVector(context.get_discrete_state(self._xd).get_value()[_TAU])
+        output.SetFromVector(PID_STATE.read(context.get_discrete_state(self._xd).get_value(), "torque"))
 
     def _calc_u_config(self, context, output) -> None:
-        output.SetFromVector(context.get_discrete_state(self._xd).get_value()[_U_CFG])
+        output.SetFromVector(PID_STATE.read(context.get_discrete_state(self._xd).get_value(), "u_config"))
 
     # -- convenience -----------------------------------------------------------------------------
     def integrators(self, context) -> tuple[np.ndarray, np.ndarray]:
         """(I_pos, I_vel) in ``context`` (this system's context)."""
         xd = context.get_discrete_state(self._xd).get_value()
-        return xd[_I_POS].copy(), xd[_I_VEL].copy()
+        return PID_STATE.read(xd, "i_pos").copy(), PID_STATE.read(xd, "i_vel").copy()
