@@ -171,3 +171,54 @@ def test_reroot_state_is_an_exact_involution():
         np.testing.assert_allclose(hand_velocities(P, y), hand_velocities(P, x)[::-1], atol=1e-12)
         np.testing.assert_allclose(reroot_state(P, y), x, atol=1e-12)
     assert LADDER_STATE.size == 10 and LADDER_STATE.slice("shoulder_velocities") == slice(8, 10)
+
+
+@pytest.mark.parametrize(
+    "bad, match",
+    [
+        (dict(controller="lqr"), "controller = 'lqr'.*pid, pid_iol, tvlqr, mpc"),
+        (dict(controller_options=1.0), "controller_options"),
+        (dict(hold_pid=None), "hold_pid"),
+        (dict(zero_torque=1), "zero_torque"),
+        (dict(time_step_s=0.0), "time_step_s"),
+        (dict(time_step_s=float("nan")), "time_step_s"),
+        (dict(log_period_s=-1e-3), "log_period_s"),
+        (dict(sequencer=None), "sequencer"),
+        (dict(gripper={}), "gripper"),
+    ],
+)
+def test_traverse_options_are_validated(bad, match):
+    with pytest.raises(ValueError, match=match):
+        TraverseOptions(**bad)
+
+
+def test_ladder_script_keeps_its_json_keys(tmp_path):
+    """diagrams/ladder.py --json keeps all_caught, swings (caught, hand_error_m), wall_per_sim_s; a bad flag
+    exits 2 naming it."""
+    import json
+    import os
+    import subprocess
+    import sys
+    from pathlib import Path
+
+    script = Path(__file__).resolve().parents[1] / "diagrams" / "ladder.py"
+    env = {**os.environ, "MPLBACKEND": "Agg"}
+    args = [
+        sys.executable,
+        str(script),
+        "--spacings",
+        "0.3,0.3",
+        "--no-html",
+        "--out",
+        str(tmp_path),
+        "--json",
+    ]
+    r = subprocess.run(args, capture_output=True, text=True, timeout=600, env=env)
+    assert r.returncode == 0, r.stderr[-2000:]
+    out = json.loads(r.stdout)
+    assert out["all_caught"] is True and out["wall_per_sim_s"] > 0 and out["time_step_s"] == 1e-3
+    assert [set(s) >= {"caught", "hand_error_m"} for s in out["swings"]] == [True]
+    bad = subprocess.run(
+        [*args[:2], "--time-step", "0"], capture_output=True, text=True, timeout=120, env=env
+    )
+    assert bad.returncode == 2 and "argument --time-step" in bad.stderr and "Traceback" not in bad.stderr
