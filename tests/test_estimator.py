@@ -52,7 +52,7 @@ def test_estimate_follows_the_true_state_along_a_swing(plan):
     assert np.all(rms[3:] < 0.08)  # rad/s
     # without the model's acceleration the filter lags the swing's accelerations: clearly worse
     rms_kinematic = np.sqrt((_errors(plan, None) ** 2).mean(axis=0))
-    assert np.all(rms_kinematic[4:] > 3 * rms[4:])
+    assert np.all(rms_kinematic[4:] > 2 * rms[4:])
 
 
 def test_gyro_bias_drifts_q1_by_bias_times_time(plan):

@@ -11,10 +11,11 @@ dt / 2 s; during a swing that tilt is dominated by the swing's own accelerations
 does not model as an accelerometer reading), so here the accelerometer is read only at rest, for the
 initial angle, and beta is then the gyro's integral.
 
-The shoulder rates come from filtering the encoder angles with a critically damped second-order
-tracking filter of bandwidth w: qh' = vh + 2 w (z - qh), vh' = a + w^2 (z - qh), where a is the shoulders'
-acceleration the nominal model predicts under the torque being commanded (a = 0 without a model: then it
-follows a constant rate without lag and lags a constant acceleration by a / w^2 in angle).
+The shoulder rates come from a third-order observer on the encoder angles (triple pole at -w):
+qh' = vh + 3 w e, vh' = a + dh + 3 w^2 e, dh' = w^3 e with e = z - qh, where a is the shoulders'
+acceleration the nominal model predicts under the torque being commanded (a = 0 without a model) and dh
+estimates the acceleration it misses (a push, model error), so neither a push nor the model's error
+leaves a lasting rate error.
 
 :class:`ImuEncoderSensors` makes the measurements from the plant's true state (quantization, gyro noise
 and bias, seeded); :class:`SwingStateEstimator` sees only them.
@@ -114,7 +115,7 @@ class ImuEncoderSensors(LeafSystem):
 
 
 # Discrete state layout of SwingStateEstimator.
-_BETA, _QH, _VH, _INIT, _GYRO = 0, slice(1, 3), slice(3, 5), 5, 6
+_BETA, _QH, _VH, _INIT, _GYRO, _DH = 0, slice(1, 3), slice(3, 5), 5, 6, slice(7, 9)
 
 
 class SwingStateEstimator(LeafSystem):
@@ -125,7 +126,8 @@ class SwingStateEstimator(LeafSystem):
     filter, which removes the filter's lag behind accelerations).
     Output: ``x_hat`` (6) = [q1, q2, q3, v1, v2, v3], the estimate at the current sample (it includes that
     sample's measurements); zero before the first sample.
-    Discrete state (7): beta, filtered q2, q3, filtered v2, v3, initialised flag, gyro (at the last sample).
+    Discrete state (9): beta, filtered q2, q3, filtered v2, v3, initialised flag, gyro, unmodelled
+    accelerations (2), at the last sample.
 
     Args:
         velocity_bandwidth_hz: w / 2 pi of the rate filter (default 25 Hz; see ``docs/control.md``).
@@ -148,10 +150,10 @@ class SwingStateEstimator(LeafSystem):
             )
         self.period_s = 1.0 / rate_hz
         w = 2.0 * math.pi * velocity_bandwidth_hz
-        if w * self.period_s > 0.5:
+        if w * self.period_s > 0.3:
             raise ValueError(
                 f"SwingStateEstimator: velocity_bandwidth_hz = {velocity_bandwidth_hz!r} is too high for "
-                f"rate_hz = {rate_hz!r} (need 2 pi bandwidth / rate <= 0.5)"
+                f"rate_hz = {rate_hz!r} (need 2 pi bandwidth / rate <= 0.3)"
             )
         self.omega = w
         self._acc = None if model_params is None else compiled_swing_dynamics(model_params).accelerations
@@ -159,7 +161,7 @@ class SwingStateEstimator(LeafSystem):
         self._gyro = self.DeclareVectorInputPort("gyro", 1)
         self._tilt = self.DeclareVectorInputPort("tilt_at_rest", 1)
         self._u = self.DeclareVectorInputPort("u", 2)
-        self._s = self.DeclareDiscreteState(7)
+        self._s = self.DeclareDiscreteState(9)
         self.DeclarePeriodicDiscreteUpdateEvent(self.period_s, 0.0, self._update)
         self.DeclareVectorOutputPort("x_hat", BasicVector(6), self._calc)
 
@@ -179,10 +181,13 @@ class SwingStateEstimator(LeafSystem):
         if self._acc is not None and self._u.HasValue(context):
             x = self._estimate(s, z, gyro)
             a = np.asarray(self._acc(x[:3].tolist(), x[3:].tolist(), list(self._u.Eval(context))))[1:]
-        # Semi-implicit step of qh' = vh + 2 w (z - qh), vh' = a + w^2 (z - qh) (stable for w dt <= 0.5).
+        # Semi-implicit step of the third-order observer (triple pole at -w):
+        #   qh' = vh + 3 w e,  vh' = a + dh + 3 w^2 e,  dh' = w^3 e,  e = z - qh
+        # dh estimates the acceleration the model misses (a push, model error).
         e = z - (s[_QH] + dt * s[_VH])
-        s[_VH] = s[_VH] + dt * (a + w * w * e)
-        s[_QH] = s[_QH] + dt * s[_VH] + 2.0 * w * dt * e
+        s[_DH] = s[_DH] + dt * w**3 * e
+        s[_VH] = s[_VH] + dt * (a + s[_DH] + 3.0 * w * w * e)
+        s[_QH] = s[_QH] + dt * s[_VH] + 3.0 * w * dt * e
         return s
 
     @staticmethod

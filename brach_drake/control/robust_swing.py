@@ -50,8 +50,10 @@ class RobustSwingOptions:
     Attributes:
         controller: one of SWING_CONTROLLERS.
         controller_params: the controller's nominal model (default the plan's robot).
-        sensors: the MCU's sensors (SensorModel); actuator_delay_s: transport delay of the torque (s).
+        sensors: the MCU's sensors (SensorModel); estimator_bandwidth_hz: the rate filter's bandwidth;
+            actuator_delay_s: transport delay of the torque (s).
         oracle: true model and state, no delay or latency (see the module docstring).
+        true_state: the controller and catch logic see the plant's true state (no estimator) only.
         pid, iol, alpha: the paper's controller (alpha only for pid_iol).
         tvlqr_gains, tvlqr_weights: TvlqrTracker's gain source and weights.
         mpc: MpcOptions; catch: CatchParams.
@@ -61,8 +63,10 @@ class RobustSwingOptions:
     controller: str = "mpc"
     controller_params: RobotParams | None = None
     sensors: SensorModel = field(default_factory=SensorModel)
+    estimator_bandwidth_hz: float = 25.0
     actuator_delay_s: float = 1e-3
     oracle: bool = False
+    true_state: bool = False
     pid: CascadedPidParams = field(default_factory=CascadedPidParams)
     iol: IolParams = field(default_factory=IolParams)
     alpha: float = 1.0
@@ -95,7 +99,7 @@ class SwingOutcome:
         close_times_s, gaps_m: per closing, the command time and the true gap when closing ended.
         predicted_approach_s: the nearest-approach time predicted at the first close command (-1 if none).
         misses: misses reported; solve_times_s: the MPC's solve time per re-plan; effect_times_s: when each
-        took effect; t, x, u: logs; wall_time_s.
+        took effect; t, x (true), x_hat (the controller's), u: logs; wall_time_s.
     """
 
     caught: bool
@@ -110,6 +114,7 @@ class SwingOutcome:
     effect_times_s: tuple[float, ...]
     t: np.ndarray
     x: np.ndarray
+    x_hat: np.ndarray
     u: np.ndarray
     hold: np.ndarray
     wall_time_s: float
@@ -149,11 +154,14 @@ def simulate_robust_swing(
     if pushes:
         dist = builder.AddNamedSystem("disturbance", SpatialForceDisturbance(plant, pushes))
         builder.Connect(dist.get_output_port(), plant.get_applied_spatial_force_input_port())
-    if o.oracle:
+    if o.oracle or o.true_state:
         x_hat = plant.get_state_output_port()
     else:
         sensors = builder.AddNamedSystem("sensors", ImuEncoderSensors(o.sensors))
-        estimator = builder.AddNamedSystem("estimator", SwingStateEstimator(model_params=nominal))
+        estimator = builder.AddNamedSystem(
+            "estimator",
+            SwingStateEstimator(velocity_bandwidth_hz=o.estimator_bandwidth_hz, model_params=nominal),
+        )
         builder.Connect(plant.get_state_output_port(), sensors.get_input_port())
         for name in ("encoder_angles", "gyro", "tilt_at_rest"):
             builder.Connect(sensors.GetOutputPort(name), estimator.GetInputPort(name))
@@ -186,7 +194,7 @@ def simulate_robust_swing(
         builder.Connect(clock.get_output_port(), system.GetInputPort("swing_clock"))
         u_port = system.GetOutputPort("u")
         builder.Connect(u_port, actuation)
-    if not o.oracle:
+    if not (o.oracle or o.true_state):
         builder.Connect(u_port, estimator.GetInputPort("u"))
 
     catch_params = o.catch if o.controller == "mpc" else replace(o.catch, max_attempts=1)
@@ -219,6 +227,7 @@ def simulate_robust_swing(
             timer.GetOutputPort("hold_command"),
             gripper.GetOutputPort("gripper"),
             gripper.GetOutputPort("gap"),
+            x_hat,
         )
     ]
     diagram = builder.Build()
@@ -242,7 +251,7 @@ def simulate_robust_swing(
 
     data = [log.FindLog(context) for log in logs]
     t = data[0].sample_times()
-    x, u, hold, grip, gap = (d.data().T for d in data)
+    x, u, hold, grip, gap, xh = (d.data().T for d in data)
     phase = CatchPhase(int(timer.GetOutputPort("phase").Eval(timer_context)[0]))
     attempt = int(timer.GetOutputPort("attempt").Eval(timer_context)[0])
     log = timer.GetOutputPort("catch_log").Eval(timer_context)
@@ -278,6 +287,7 @@ def simulate_robust_swing(
         effect_times_s=effect,
         t=t,
         x=x,
+        x_hat=xh,
         u=u,
         hold=hold[:, 0],
         wall_time_s=wall,
