@@ -14,6 +14,7 @@ the joint torques and gripper commands it got back. Packet layouts: ``embedded/P
 
 from __future__ import annotations
 
+import fcntl
 import importlib.resources
 import os
 import select
@@ -27,6 +28,7 @@ import numpy as np
 from pydrake.systems.framework import BasicVector, LeafSystem
 
 from ..params import GRAVITY_MPS2, PAPER_ROBOT, RobotParams
+from .interface import DEFAULT_PERIOD_S, HardwareInterface
 from .link import SerialLink
 from .protocol import Hand, LinkTimeoutError
 
@@ -59,15 +61,19 @@ def embedded_dir() -> Path:
 
 
 def build_sil_firmware(asan: bool = False) -> Path:
-    """``make -C embedded sil`` (incremental); returns the executable."""
+    """``make -C embedded sil`` (incremental); returns the executable. Concurrent callers (parallel test
+    workers) take turns on a lock file, so none runs a binary that another is still writing."""
     emb = embedded_dir()
     target = "sil-asan" if asan else "sil"
-    r = subprocess.run(
-        ["make", "-C", str(emb), "--no-print-directory", target],
-        capture_output=True,
-        text=True,
-        timeout=600,
-    )
+    (emb / "build").mkdir(exist_ok=True)
+    with open(emb / "build" / ".sil-build.lock", "w") as lock:
+        fcntl.flock(lock, fcntl.LOCK_EX)  # released when the file closes
+        r = subprocess.run(
+            ["make", "-C", str(emb), "--no-print-directory", target],
+            capture_output=True,
+            text=True,
+            timeout=600,
+        )
     if r.returncode != 0:
         raise RuntimeError(f"building the SIL firmware failed:\n{r.stdout}\n{r.stderr}")
     return emb / "build" / "host" / ("brach_fw_sil_asan" if asan else "brach_fw_sil")
@@ -313,8 +319,6 @@ def add_firmware_in_the_loop(
     """Wire a :class:`FirmwareBridge` between a swing plant's ``state_port`` (6) and ``actuation_port`` (2)
     inside ``builder``, and a :class:`~brach_drake.hardware.interface.HardwareInterface` on the firmware's
     pty. Returns (bridge, hardware_interface); the interface's ``command`` input is left for a session."""
-    from .interface import DEFAULT_PERIOD_S, HardwareInterface
-
     bridge = builder.AddSystem(FirmwareBridge(sil, params, holding_hand))
     hw = builder.AddSystem(HardwareInterface(sil.link, interface_period_s or DEFAULT_PERIOD_S))
     builder.Connect(state_port, bridge.GetInputPort("state"))
