@@ -254,6 +254,8 @@ def test_stop_always_works(rig):
     mcu.lose_port()
     run(mcu, console, 0.02)
     assert console.enabled() == {lg.CONNECT, lg.STOP}
+    down = [e for e in lines(path) if e["event"] == "link"]
+    assert len(down) == 1 and down[0]["message"].startswith("LinkLostError") and "LINK DOWN" in console.banner()
     assert not console.press(lg.STOP)  # nothing to send it on: logged, the MCU's own timeout stops it
     last = lines(path)[-1]
     assert last["button"] == lg.STOP and last["reply"] == "NO_LINK" and "link timeout" in last["message"]
@@ -355,6 +357,8 @@ def test_script_rejects_bad_flags(capsys):
 def test_sil_session_catches_and_survives_a_dropped_link(tmp_path):
     """The real firmware (host build) and the Drake plant behind the console: a caught swing judged alike
     from telemetry and from the plant, then a Bluetooth-like drop: banner, MCU in FAULT, reconnect."""
+    import time
+
     from brach_drake.console.driver import SilDriver
     from brach_drake.planning import plan_swing
 
@@ -364,9 +368,11 @@ def test_sil_session_catches_and_survives_a_dropped_link(tmp_path):
     console = OperatorConsole(driver, log, lambda s: plan, params=P, known_plans={0.4: plan})
 
     def until(cond, limit_s):
-        end = console.time_s + limit_s
+        end, wall_end = console.time_s + limit_s, time.monotonic() + 60.0
         while not cond():
-            assert console.time_s < end, f"not within {limit_s} s: {lines(log.path)[-3:]}"
+            assert console.time_s < end and time.monotonic() < wall_end, (
+                f"not within {limit_s} s: {console.link_message}; {lines(log.path)[-3:]}"
+            )
             driver.advance()
             console.tick()
 
@@ -400,6 +406,19 @@ def test_sil_session_catches_and_survives_a_dropped_link(tmp_path):
         events = lines(log.path)
         assert [e["to"] for e in events if e["event"] == "mode"][-2:] == ["FAULT", "IDLE"]
         assert [e["state"] for e in events if e["event"] == "link"] == ["down"]
+
+        # the firmware process dies: the driver closes, the console says why; Connect starts a new one
+        driver.sil.process.kill()
+        until(lambda: not driver.is_open and not console.session_open, 0.5)
+        # the pty closes with the process (LinkLostError) or the tick goes unanswered (LinkTimeoutError)
+        assert console.link_message.startswith(("LinkLostError", "LinkTimeoutError")), console.link_message
+        assert console.enabled() == {lg.CONNECT, lg.STOP}
+        t_dead = console.time_s
+        assert console.press(lg.CONNECT)
+        until(lambda: console.link_ok and console.telemetry.time_ms < 1000, 1.0)  # a fresh MCU
+        assert console.mode == p.Mode.IDLE and console.time_s >= t_dead  # the log's clock goes on
+        times = [e["time_s"] for e in lines(log.path)]
+        assert times == sorted(times)
     finally:
         driver.close()
         log.close()

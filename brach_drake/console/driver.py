@@ -43,6 +43,7 @@ class SessionDriver:
         self.session: HardwareSession | None = None
         self._error: str | None = None
         self._last_time_s = 0.0
+        self._offset_s = 0.0
         self._results_seen: set[int] = set()
         self.hello: p.HelloReply | None = None
 
@@ -60,6 +61,7 @@ class SessionDriver:
         self.close()
         sim, hw, on_step = self._build()
         sim.set_target_realtime_rate(self.realtime_rate)
+        self._offset_s = self._last_time_s  # a reopened link's clock continues the session's
         self.session = HardwareSession(sim, hw, on_step=on_step)
         self._results_seen.clear()
         self._error = None
@@ -111,7 +113,7 @@ class SessionDriver:
             err, self._error = self._error, None
             return DriverUpdate(time_s=self._last_time_s, error=err)
         s = self.session
-        self._last_time_s = s.time
+        self._last_time_s = self._offset_s + s.time
         status = s.status
         frames = tuple(s.log)
         s.clear_log()
@@ -119,7 +121,7 @@ class SessionDriver:
         self._results_seen.update(r.serial for r in results)
         if status.hello is not None:
             self.hello = status.hello
-        return DriverUpdate(time_s=s.time, telemetry=frames, results=results)
+        return DriverUpdate(time_s=self._last_time_s, telemetry=frames, results=results)
 
 
 class SerialDriver(SessionDriver):

@@ -391,6 +391,9 @@ class OperatorConsole:
                 self.log.write("result", self.time_s, button=UPLOAD, ok=False, reply="NOT_SENT",
                                message=f"the {key} m plan is ready but was not uploaded: {why}")
         if not self.driver.is_open:
+            up = self.driver.poll()  # the error that closed it, once
+            if up.error is not None:
+                self._link_down(up.error)
             return
         up = self.driver.poll()
         self.time_s = up.time_s
