@@ -1,0 +1,74 @@
+"""Continuous brachiation: consecutive swings planned as one problem, without stopping at the bars.
+
+Swing k holds bar k + 1 and carries the swing hand from bar k to bar k + 2. At the catch the plastic-impact
+reset map applies (:func:`.impact.catch_reset`: the catching hand stops, the trailing hand lets go at once,
+the roles swap) and the next swing starts with the momentum the robot has. The robot starts at rest in swing
+0's q0 with its left hand on bar 1 (the paper's start). All swings' torques and durations are decisions of
+one multi-phase problem (:mod:`.shooting`).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from ..kinematics import swing_configurations
+from ..params import Ladder, RobotParams
+from .shooting import HybridPlan, MultiPhaseProblem, PhaseSpec
+
+
+@dataclass(frozen=True)
+class ContinuousOptions:
+    """Options of the continuous problem (SI units).
+
+    Attributes:
+        torque_limit_nm: shoulder motor limit |u|.
+        max_catch_speed_mps: bound on each catching hand's speed.
+        catch_speed_weight: cost weight on each squared catch speed (s^2 N^2 m^2 / m^2 ... as the effort).
+        swing_time_bounds_s, swing_time_guess_s: range and first guess of each swing's duration.
+        swing_knots, swing_steps: torque knots and RK4 steps per swing.
+        max_iterations: SLSQP iterations.
+    """
+
+    torque_limit_nm: float = 1.2
+    max_catch_speed_mps: float = 2.0
+    catch_speed_weight: float = 0.1
+    swing_time_bounds_s: tuple[float, float] = (0.3, 1.0)
+    swing_time_guess_s: float = 0.6
+    swing_knots: int = 6
+    swing_steps: int = 80
+    max_iterations: int = 150
+
+
+def continuous_problem(params: RobotParams, ladder: Ladder, options: ContinuousOptions) -> MultiPhaseProblem:
+    """The problem of all ``ladder.num_bars - 2`` swings; coordinates relative to bar 1 (the origin)."""
+    if ladder.num_bars < 3:
+        raise ValueError(f"continuous brachiation needs at least 3 bars (one swing); got {ladder.num_bars}")
+    bars = ladder.bar_positions - ladder.bar_positions[1]
+    q0, _ = swing_configurations(params, ladder.spacings_m[1], ladder.heights_m[1],
+                                 (-ladder.spacings_m[0], -ladder.heights_m[0]))
+    for k in range(ladder.num_bars - 2):  # every bar must be within reach of the one before
+        swing_configurations(params, ladder.spacings_m[k + 1], ladder.heights_m[k + 1],
+                             (-ladder.spacings_m[k], -ladder.heights_m[k]))
+    n = ladder.num_bars - 2
+    phases = [
+        PhaseSpec(True, options.swing_time_bounds_s, options.swing_time_guess_s, options.swing_steps,
+                  options.swing_knots, event="catch" if k < n - 1 else None,
+                  catch_bar=tuple(float(c) for c in bars[k + 2]))
+        for k in range(n)
+    ]
+    x0 = np.concatenate([[0.0, 0.0], q0, np.zeros(5)])
+    return MultiPhaseProblem(params, phases, x0, options.torque_limit_nm, options.max_catch_speed_mps,
+                             options.catch_speed_weight)
+
+
+def plan_continuous(params: RobotParams, ladder: Ladder, options: ContinuousOptions | None = None,
+                    z0: np.ndarray | None = None, progress=None) -> HybridPlan:
+    """Plan every swing of ``ladder`` as one continuous motion (module docstring)."""
+    options = options or ContinuousOptions()
+    problem = continuous_problem(params, ladder, options)
+    return problem.solve(z0, options.max_iterations, progress=progress)
+
+
+__all__ = ["ContinuousOptions", "continuous_problem", "plan_continuous"]

@@ -1,0 +1,75 @@
+"""Ricochetal brachiation: swing, let go, fly, catch a bar beyond the arms' reach (> 2 L).
+
+The robot hangs at rest by its left hand from the holding bar (the origin) in the paper's q0 of a bar
+``previous_spacing_m`` behind (its right hand has just let go there). It swings (phase 1, pinned), releases
+the holding bar at the release time, flies with both shoulders still driven (phase 2, free: the centre of
+mass on a parabola, the angular momentum about it constant) and catches the bar ``spacing_m`` ahead with the
+right hand at the end of the flight. Release time and flight time are decisions of one two-phase problem
+(:mod:`.shooting`); the catch condition is the hand on the bar's axis with a bounded speed.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from ..kinematics import swing_configurations
+from ..params import RobotParams
+from .shooting import HybridPlan, MultiPhaseProblem, PhaseSpec
+
+
+@dataclass(frozen=True)
+class RicochetalOptions:
+    """Options of the ricochetal problem (SI units).
+
+    Attributes:
+        previous_spacing_m: distance behind the holding bar of the bar the robot starts from (its q0).
+        torque_limit_nm: shoulder motor limit |u| (the paper robot's GM6020: 1.2 N m).
+        max_catch_speed_mps: bound on the catching hand's speed relative to the bar.
+        swing_time_bounds_s, flight_time_bounds_s: ranges of the two phase durations (decisions).
+        swing_knots, flight_knots, swing_steps, flight_steps: torque knots and RK4 steps per phase.
+        max_iterations: SLSQP iterations.
+    """
+
+    previous_spacing_m: float = 0.4
+    torque_limit_nm: float = 1.2
+    max_catch_speed_mps: float = 2.0
+    catch_speed_weight: float = 0.1
+    swing_time_bounds_s: tuple[float, float] = (0.2, 1.2)
+    flight_time_bounds_s: tuple[float, float] = (0.03, 0.5)
+    swing_knots: int = 8
+    flight_knots: int = 4
+    swing_steps: int = 120
+    flight_steps: int = 40
+    max_iterations: int = 150
+
+
+def ricochetal_problem(
+    params: RobotParams, spacing_m: float, options: RicochetalOptions
+) -> MultiPhaseProblem:
+    """The two-phase problem of a leap to the bar ``spacing_m`` ahead of the holding bar."""
+    if not (np.isfinite(spacing_m) and spacing_m > 0):
+        raise ValueError(f"spacing = {spacing_m!r}: must be a finite distance > 0 (m)")
+    q0, _ = swing_configurations(params, options.previous_spacing_m)
+    x0 = np.concatenate([[0.0, 0.0], q0, np.zeros(5)])
+    swing_guess = float(np.clip(0.45, *options.swing_time_bounds_s))
+    flight_guess = float(np.clip(0.15, *options.flight_time_bounds_s))
+    swing = PhaseSpec(True, options.swing_time_bounds_s, swing_guess, options.swing_steps,
+                      options.swing_knots, event="release")
+    flight = PhaseSpec(False, options.flight_time_bounds_s, flight_guess, options.flight_steps,
+                       options.flight_knots, catch_bar=(float(spacing_m), 0.0))
+    return MultiPhaseProblem(params, [swing, flight], x0, options.torque_limit_nm,
+                             options.max_catch_speed_mps, options.catch_speed_weight)
+
+
+def plan_ricochetal(params: RobotParams, spacing_m: float, options: RicochetalOptions | None = None,
+                    z0: np.ndarray | None = None, progress=None) -> HybridPlan:
+    """Plan a leap to the bar ``spacing_m`` ahead; ``z0`` warm-starts (e.g. a neighbouring spacing's
+    ``plan.decisions``)."""
+    options = options or RicochetalOptions()
+    problem = ricochetal_problem(params, spacing_m, options)
+    return problem.solve(z0, options.max_iterations, progress=progress)
+
+
+__all__ = ["RicochetalOptions", "ricochetal_problem", "plan_ricochetal"]

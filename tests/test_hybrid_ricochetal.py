@@ -1,0 +1,87 @@
+"""Ricochetal brachiation: a leap beyond 2 L planned as one two-phase problem and caught in the Drake
+ladder plant; the simulated flight is a real flight (COM on the parabola, no hold engaged)."""
+
+from __future__ import annotations
+
+import importlib.util
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from brach_drake.hybrid import flight
+from brach_drake.hybrid.ricochetal import RicochetalOptions, plan_ricochetal
+from brach_drake.hybrid.simulate import simulate_hybrid
+from brach_drake.params import GRAVITY_MPS2, PAPER_ROBOT, Ladder
+from brach_drake.traverse.plant import hand_positions
+
+REPO = Path(__file__).resolve().parent.parent
+SPACING_M = 0.68  # beyond the arms' reach 2 L = 0.6196 m
+FAST = RicochetalOptions(swing_steps=60, flight_steps=20, max_iterations=40)
+
+
+@pytest.fixture(scope="module")
+def leap():
+    plan = plan_ricochetal(PAPER_ROBOT, SPACING_M, FAST)
+    ladder = Ladder((FAST.previous_spacing_m, SPACING_M))
+    return plan, ladder, simulate_hybrid(plan, ladder, 1, time_step_s=1e-3, hang_s=0.2)
+
+
+def test_plan_reaches_the_far_bar_within_the_motor_limit(leap):
+    plan, _, _ = leap
+    assert SPACING_M > 2 * PAPER_ROBOT.arm_length_m
+    assert plan.catch_errors_m[0] < 1e-4
+    assert plan.catch_speeds_mps[0] <= FAST.max_catch_speed_mps + 1e-6
+    assert plan.max_abs_torque_nm <= FAST.torque_limit_nm + 1e-12
+    release, fly = plan.durations_s
+    assert FAST.swing_time_bounds_s[0] <= release <= FAST.swing_time_bounds_s[1]
+    assert fly >= FAST.flight_time_bounds_s[0]
+    # the plan's flight conserves the angular momentum about the COM (RK4 of the free robot, 20 steps)
+    H = [flight.angular_momentum(PAPER_ROBOT, x) for x in plan.phases[1].x]
+    assert np.ptp(H) <= 1e-4 * np.abs(H).max()
+
+
+def test_leap_is_caught_in_the_ladder_plant(leap):
+    plan, ladder, sim = leap
+    (catch,) = sim.catches
+    assert catch.caught and catch.bar == 2 and catch.hand == 1
+    assert catch.gap_m <= PAPER_ROBOT.capture_radius_m
+    # after the catch the robot hangs from the far bar: the hand stays on its axis
+    final = hand_positions(PAPER_ROBOT, sim.x[-1])[1]
+    assert np.hypot(*(final - ladder.bar_positions[2])) < 1e-3
+    assert sim.max_abs_torque_nm <= 1.2 + 1e-12
+
+
+def test_simulated_flight_is_ballistic(leap):
+    """Between release and catch no hand holds: Drake's plant moves the COM on g t^2 / 2 (to the discrete
+    step's accuracy) and the released hand leaves its bar."""
+    plan, ladder, sim = leap
+    t_release, t_catch = plan.durations_s[0], plan.durations_s.sum()
+    inside = (sim.t > t_release + 2e-3) & (sim.t < t_catch - 2e-3)
+    t, x = sim.t[inside], sim.x[inside]
+    com = np.array([flight.center_of_mass(PAPER_ROBOT, xi[:5]) for xi in x])
+    # fit a parabola with the known curvature: the residual is discretization only
+    A = np.column_stack([np.ones_like(t), t])
+    for axis, accel in ((0, 0.0), (1, -GRAVITY_MPS2)):
+        y = com[:, axis] - 0.5 * accel * t**2
+        residual = y - A @ np.linalg.lstsq(A, y, rcond=None)[0]
+        assert np.abs(residual).max() < 2e-4
+    left = np.array([hand_positions(PAPER_ROBOT, xi)[0] for xi in x])
+    assert np.hypot(*(left[len(left) // 2] - ladder.bar_positions[1])) > 2 * PAPER_ROBOT.capture_radius_m
+    H = np.array([flight.angular_momentum(PAPER_ROBOT, xi) for xi in x])
+    assert np.ptp(H) < 0.02 * np.abs(H).max()  # discrete SAP plant at 1 ms: conserved to ~1 %
+
+
+@pytest.mark.parametrize("flag, value", [("--spacing", "-1"), ("--torque-limit", "nan"),
+                                         ("--previous-spacing", "0.7")])
+def test_script_rejects_bad_flags(monkeypatch, capsys, flag, value):
+    spec = importlib.util.spec_from_file_location("ricochetal_script", REPO / "diagrams" / "ricochetal.py")
+    script = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(script)
+    argv = ["ricochetal.py", "--spacing", "0.7"] + ([flag, value] if flag != "--spacing" else [flag, value])
+    monkeypatch.setattr(sys, "argv", argv)
+    with pytest.raises(SystemExit) as exit_info:
+        script.main()
+    assert exit_info.value.code == 2
+    assert f"argument {flag}" in capsys.readouterr().err
