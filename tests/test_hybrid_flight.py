@@ -150,3 +150,30 @@ def test_bad_shapes_are_rejected():
         plastic_impact(P, np.zeros(6))
     with pytest.raises(ValueError, match="shape"):
         catch_reset(P, np.zeros(10))
+
+
+def test_drakes_catch_in_the_ladder_plant_is_the_closed_form_impact():
+    """Second method: the ladder plant's hold constraint engaged on a flying hand exactly on the bar's axis
+    (SAP, one 0.1 ms step, no torque) leaves the velocities of :func:`plastic_impact` (plus gravity's dt)."""
+    from brach_drake.traverse.plant import build_ladder_diagram
+
+    ladder = Ladder((0.4, 0.7))
+    dt = 1e-4
+    diagram, lp = build_ladder_diagram(P, ladder, time_step_s=dt)
+    rng = np.random.default_rng(5)
+    for _ in range(3):
+        x = _arriving_state(rng)
+        x[:2] += ladder.bar_positions[2] - flight.hand_right(PRM, x[:5])  # the right hand on bar 2's axis
+        context = diagram.CreateDefaultContext()
+        diagram.GetInputPort("u").FixValue(context, np.zeros(2))
+        diagram.GetInputPort("jaw_forces").FixValue(context, np.zeros(4))
+        lp.set_ladder_state(context, x)
+        lp.set_holds(context, (-1, 2))
+        sim = Simulator(diagram, context)
+        sim.AdvanceTo(dt)
+        v_drake = lp.ladder_state(context)[5:]
+        v_free = plastic_impact(P, x)[5:]
+        v_both = plastic_impact(P, x, both_hands=True)[5:]
+        scale = np.abs(x[5:]).max()
+        assert np.abs(v_drake - v_free).max() < 0.02 * scale
+        assert np.abs(v_drake - v_both).max() > 0.1 * scale  # the test tells the two maps apart

@@ -32,6 +32,7 @@ from ..traverse.plant import (
     swing_to_ladder,
     swing_torque_to_actuation,
 )
+from .lqr import PINNED, tvlqr_gains
 from .shooting import HybridPlan
 
 _DT_LOG_S = 1e-3
@@ -65,16 +66,20 @@ def _reference(plan: HybridPlan, t: float):
 
 
 class HybridTracker(LeafSystem):
-    """u = u* + kp (q* - q) + kd (v* - v) on the shoulders, in the current phase's base-hand labelling,
-    limited to the motor torque; sampled every ``period_s``.
+    """The plan's torques with feedback, in the current phase's base-hand labelling, limited to the motor
+    torque; sampled every ``period_s``. With ``lqr_gains`` (:func:`.lqr.tvlqr_gains`) the feedback is the
+    time-varying LQR u = u* - K (x - x*); without, a shoulder PD loop u = u* + kp (q* - q) + kd (v* - v).
+    ``origin``: the world (x, z) of the plan's origin (its first holding bar).
 
     Input ``ladder_state`` (10, physical); output ``u`` (2, physical shoulder torques [left, right], N m).
     The output is the discrete state (held between samples).
     """
 
-    def __init__(self, plan: HybridPlan, gains: TrackingGains, period_s: float = 1e-3):
+    def __init__(self, plan: HybridPlan, gains: TrackingGains, lqr_gains=None, origin=(0.0, 0.0),
+                 period_s: float = 1e-3):
         super().__init__()
-        self._plan, self._gains = plan, gains
+        self._plan, self._gains, self._K = plan, gains, lqr_gains
+        self._origin = np.asarray(origin, float)
         self._x = self.DeclareVectorInputPort("ladder_state", 10)
         state = self.DeclareDiscreteState(2)
         self.DeclareStateOutputPort("u", state)
@@ -84,11 +89,19 @@ class HybridTracker(LeafSystem):
     def torque(self, t: float, x_ladder: np.ndarray) -> np.ndarray:
         """The physical shoulder torques (N m) for the physical ladder state at time t."""
         j, x_ref, u_ff = _reference(self._plan, t)
-        base = self._plan.phases[j].base_hand
-        x = np.asarray(x_ladder, float) if base == LEFT else reroot_state(self._plan.params, x_ladder)
-        q = wrap_to_branch(x[2:5], x_ref[2:5])
+        phase = self._plan.phases[j]
+        base = phase.base_hand
+        x = np.array(x_ladder, float) if base == LEFT else reroot_state(self._plan.params, x_ladder)
+        x[:2] -= self._origin
+        x[2:5] = wrap_to_branch(x[2:5], x_ref[2:5])
         g = self._gains
-        u = u_ff + g.kp_nm_per_rad * (x_ref[3:5] - q[1:]) + g.kd_nms_per_rad * (x_ref[8:10] - x[8:10])
+        if self._K is not None:
+            K = self._K[j]
+            i = int(np.clip((t - phase.t[0]) / (phase.t[-1] - phase.t[0]) * len(K), 0, len(K) - 1))
+            dims = PINNED if phase.spec.pinned else slice(None)
+            u = u_ff - K[i] @ (x - x_ref)[dims]
+        else:
+            u = u_ff + g.kp_nm_per_rad * (x_ref[3:5] - x[3:5]) + g.kd_nms_per_rad * (x_ref[8:10] - x[8:10])
         u = np.clip(u, -g.torque_limit_nm, g.torque_limit_nm)
         return swing_torque_to_actuation(u, base)
 
@@ -137,12 +150,12 @@ class HybridSimResult:
 
 
 def build_hybrid_diagram(params: RobotParams, ladder: Ladder, plan: HybridPlan, gains: TrackingGains,
-                         time_step_s: float, meshcat=None):
+                         time_step_s: float, lqr_gains=None, origin=(0.0, 0.0), meshcat=None):
     """The ladder plant driven by a :class:`HybridTracker` (drawn in ``meshcat`` if given).
     Returns (diagram, ladder_plant, tracker)."""
     builder = DiagramBuilder()
     lp = add_ladder_plant(builder, params, ladder, time_step_s)
-    tracker = builder.AddNamedSystem("hybrid_tracker", HybridTracker(plan, gains))
+    tracker = builder.AddNamedSystem("hybrid_tracker", HybridTracker(plan, gains, lqr_gains, origin))
     builder.Connect(lp.ladder_state_port, tracker.GetInputPort("ladder_state"))
     builder.Connect(tracker.GetOutputPort("u"), lp.torque_port)
     if meshcat is not None:
@@ -157,22 +170,28 @@ def simulate_hybrid(
     gains: TrackingGains | None = None,
     time_step_s: float = 2.5e-4,
     hang_s: float = 0.3,
+    feedback: str = "tvlqr",
     meshcat=None,
 ) -> HybridSimResult:
     """Simulate ``plan`` on ``ladder``, its holding bar (the plan's origin) being bar ``start_bar``.
 
     The robot starts at rest in the plan's first state, its base hand locked on ``start_bar``. The run
     ends ``hang_s`` after the last catch (or at the first miss: the robot then falls, which is reported).
+    ``feedback``: "tvlqr" (:func:`.lqr.tvlqr_gains` through every event) or "pd" (shoulders only).
     With ``meshcat`` the run is recorded there as an animation (``meshcat.StaticHtml()`` saves it).
     """
     if not (np.isfinite(time_step_s) and time_step_s > 0):
         raise ValueError(f"time_step_s = {time_step_s!r}: the plant step must be > 0 s")
     params = plan.params
     gains = gains or TrackingGains()
-    diagram, lp, tracker = build_hybrid_diagram(params, ladder, plan, gains, time_step_s, meshcat)
+    if feedback not in ("tvlqr", "pd"):
+        raise ValueError(f"feedback = {feedback!r}: allowed 'tvlqr' or 'pd'")
+    lqr_gains = tvlqr_gains(plan) if feedback == "tvlqr" else None
+    origin = ladder.bar_positions[start_bar]
+    diagram, lp, tracker = build_hybrid_diagram(params, ladder, plan, gains, time_step_s, lqr_gains, origin,
+                                                meshcat)
     context = diagram.CreateDefaultContext()
     lp.jaw_forces_port.FixValue(lp.interface.GetMyMutableContextFromRoot(context), np.zeros(4))
-    origin = ladder.bar_positions[start_bar]
     first = plan.phases[0]
     if first.base_hand != LEFT:
         raise ValueError("simulate_hybrid: the plan must start with the left hand holding")

@@ -1,0 +1,88 @@
+"""How far the paper robot leaps: the largest bar gap crossed by ricochetal brachiation, per motor limit.
+
+    nice -n 10 python benchmarks/ricochetal_reach.py [--limits 0.8,1.2,1.6,2.4] [--start 0.65] [--step 0.05]
+                                                     [--previous-spacing 0.4] [--out FILE]
+
+For each torque limit the spacing grows from ``--start`` by ``--step`` (each plan warm-started from the
+last) until the plan cannot put the hand on the bar (residual > 0.1 mm) or the Drake ladder-plant simulation
+(0.25 ms step, TVLQR through the release) misses. Every attempt is written to the results file as it
+finishes (partial results survive an interrupt).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import time
+from pathlib import Path
+
+from brach_drake import cli
+from brach_drake.hybrid.ricochetal import RicochetalOptions, plan_ricochetal
+from brach_drake.hybrid.simulate import TrackingGains, simulate_hybrid
+from brach_drake.params import PAPER_ROBOT, Ladder
+
+RESULTS = Path(__file__).resolve().parent / "results" / "ricochetal_reach.json"
+
+
+def main() -> int:
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--limits", type=cli.real_list(0.1, 20.0), default=(0.8, 1.2, 1.6, 2.4),
+                    help="motor torque limits (N m)")
+    ap.add_argument("--start", type=cli.real(0.3, 1.5), default=0.65, help="first spacing (m)")
+    ap.add_argument("--step", type=cli.real(0.005, 0.5), default=0.05, help="spacing increment (m)")
+    ap.add_argument("--max-spacing", type=cli.real(0.3, 2.0), default=1.2, help="stop here (m)")
+    ap.add_argument("--previous-spacing", type=cli.real(0.06, 0.6196, hi_open=True), default=0.4,
+                    help="gap to the bar the robot starts from (m)")
+    ap.add_argument("--max-iterations", type=cli.integer(1, 1000), default=60, help="SLSQP iterations")
+    ap.add_argument("--out", type=cli.out_file, default=RESULTS, help="results file (JSON)")
+    args = ap.parse_args()
+    record = {
+        "robot": PAPER_ROBOT.name,
+        "previous_spacing_m": args.previous_spacing,
+        "time_step_s": 2.5e-4,
+        "criterion": "plan hand residual < 0.1 mm and caught in the ladder plant (gap <= capture radius)",
+        "load_average_start": os.getloadavg()[0],
+        "runs": [],
+        "largest_crossed_m": {},
+    }
+    args.out.parent.mkdir(parents=True, exist_ok=True)
+    for limit in args.limits:
+        options = RicochetalOptions(previous_spacing_m=args.previous_spacing, torque_limit_nm=limit,
+                                    max_iterations=args.max_iterations)
+        z, best, spacing = None, None, args.start
+        while spacing <= args.max_spacing + 1e-9:
+            start = time.perf_counter()
+            plan = plan_ricochetal(PAPER_ROBOT, spacing, options, z0=z)
+            planned = bool(plan.catch_errors_m[0] < 1e-4)
+            run = {"torque_limit_nm": limit, "spacing_m": round(spacing, 4), "planned": planned,
+                   "plan_hand_error_m": float(plan.catch_errors_m[0]),
+                   "plan_catch_speed_mps": float(plan.catch_speeds_mps[0]),
+                   "release_time_s": float(plan.durations_s[0]), "flight_time_s": float(plan.durations_s[1]),
+                   "plan_solve_time_s": plan.solve_time_s}
+            if planned:
+                sim = simulate_hybrid(plan, Ladder((args.previous_spacing, spacing)), 1,
+                                      TrackingGains(torque_limit_nm=limit), 2.5e-4)
+                c = sim.catches[0]
+                run.update(caught=bool(c.caught), hand_error_m=c.gap_m, catch_speed_mps=c.speed_mps,
+                           max_abs_torque_nm=sim.max_abs_torque_nm, energy_j=sim.motor_work_j(c.time_s))
+            else:
+                run["caught"] = False
+            run["wall_time_s"] = time.perf_counter() - start
+            record["runs"].append(run)
+            print(json.dumps(run), flush=True)
+            if not run["caught"]:
+                break
+            best, z = spacing, plan.decisions
+            record["largest_crossed_m"][f"{limit:g}"] = round(best, 4)
+            args.out.write_text(json.dumps(record, indent=2))
+            spacing += args.step
+        record["largest_crossed_m"][f"{limit:g}"] = None if best is None else round(best, 4)
+        args.out.write_text(json.dumps(record, indent=2))
+    record["load_average_end"] = os.getloadavg()[0]
+    args.out.write_text(json.dumps(record, indent=2))
+    return 0
+
+
+if __name__ == "__main__":
+    cli.run(main)
