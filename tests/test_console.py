@@ -423,3 +423,119 @@ def test_meshcat_panel_shows_the_enabled_buttons_in_order_with_stop_first():
     assert set(meshcat.GetButtonNames()) == {lg.STOP} and panel.clicks() == []
     with pytest.raises(ValueError, match="slider covers"):
         ConsoleButtons(Meshcat(MeshcatParams(host="127.0.0.1")), 0.6, 0.0)
+
+
+def test_serial_driver_reports_a_missing_port(tmp_path):
+    from brach_drake.console.driver import SerialDriver
+
+    log = SessionLog(tmp_path / "session.jsonl")
+    console = OperatorConsole(SerialDriver("/dev/bd-no-such-port"), log, LinePlan, params=P)
+    assert not console.press(lg.CONNECT)
+    last = lines(log.path)[-1]
+    assert last["ok"] is False and "/dev/bd-no-such-port" in last["message"]
+    assert console.enabled() == {lg.CONNECT, lg.STOP} and "LINK DOWN" in console.banner()
+    log.close()
+
+
+def test_console_app_serves_its_page_and_closes_cleanly(tmp_path):
+    """ConsoleApp: the page and its state over HTTP, the loop, a clean close; a second console on the same
+    port is a clear error."""
+    import urllib.request
+
+    from brach_drake.console.app import ConsoleApp
+
+    plan = LinePlan(0.4)
+    app = ConsoleApp.sil(tmp_path, plan=plan, http_port=0)
+    try:
+        app.run(max_wall_s=0.3)
+        page = urllib.request.urlopen(app.url, timeout=5).read().decode()
+        assert f":{app.server.meshcat.port()}/" in page and "session log" in page
+        state = json.loads(urllib.request.urlopen(app.url + "state.json", timeout=5).read())
+        assert state["link"] == "down" and state["enabled"] == [lg.STOP, lg.CONNECT]
+        assert state["banner"].startswith("LINK DOWN") and state["selected"]["controller"] == "pid"
+        port = app.server.httpd.server_address[1]
+        with pytest.raises(ValueError, match="cannot listen"):
+            ConsoleApp.sil(tmp_path / "second", plan=plan, http_port=port)
+    finally:
+        app.close()
+    assert app.driver.sil is None
+    assert [e["event"] for e in lines(tmp_path / "session.jsonl")] == ["start", "end"]
+
+
+def test_serial_driver_times_out_on_a_port_that_never_answers(tmp_path):
+    """A port that only echoes the host's bytes (pyserial's loop://): the HELLO gets no reply, the interface
+    retries 5 x 0.2 s at real time, the console logs TIMEOUT and keeps the link down."""
+    import time
+
+    import serial
+
+    from brach_drake.console.driver import SerialDriver
+
+    driver = SerialDriver("loop://", open_port=lambda: serial.serial_for_url("loop://", timeout=0))
+    log = SessionLog(tmp_path / "session.jsonl")
+    console = OperatorConsole(driver, log, LinePlan, params=P)
+    try:
+        wall = time.monotonic()
+        assert console.press(lg.CONNECT)
+        while console.pending and time.monotonic() - wall < 5.0:
+            driver.advance()
+            console.tick()
+        result = lines(log.path)[-1]
+        assert result["reply"] == "TIMEOUT" and "HELLO" in result["message"], result
+        assert 0.95 <= console.time_s <= 1.3 and time.monotonic() - wall >= 0.9  # 5 attempts, real time
+        assert console.enabled() == {lg.CONNECT, lg.STOP}
+    finally:
+        driver.close()
+        log.close()
+
+
+class ManualExecutor(lg.Executor):
+    """Futures the test completes itself (a planner that takes its time)."""
+
+    def __init__(self):
+        self.jobs = []
+
+    def submit(self, fn, *args):
+        f = lg.Future()
+        self.jobs.append((f, fn, args))
+        return f
+
+    def finish_all(self):
+        for f, fn, args in self.jobs:
+            try:
+                f.set_result(fn(*args))
+            except ValueError as e:
+                f.set_exception(e)
+        self.jobs.clear()
+
+
+def test_plans_are_solved_at_upload_in_the_background(tmp_path):
+    mcu = ScriptedMcu()
+    log = SessionLog(tmp_path / "session.jsonl")
+    ex = ManualExecutor()
+
+    def planner(spacing):
+        if spacing > 0.5:
+            raise ValueError(f"the {spacing} m plan misses the bar")
+        return LinePlan(spacing)
+
+    console = OperatorConsole(mcu, log, planner, ex, params=P, known_plans={0.4: LinePlan(0.4)})
+    assert ex.jobs == []  # the initial plan was known
+    press_ok(mcu, console, lg.CONNECT)
+    for s in (0.41, 0.42, 0.35):  # a dragged slider plans nothing
+        console.select(spacing_m=s)
+    assert ex.jobs == []
+    assert console.press(lg.UPLOAD) and len(ex.jobs) == 1
+    run(mcu, console, 0.5)  # the link stays alive while the plan is solved
+    assert console.link_ok and console.view()["planning"] and lg.UPLOAD not in console.enabled()
+    ex.finish_all()
+    run(mcu, console, 0.05)
+    assert console.uploaded.spacing_m == 0.35 and not console.view()["planning"]
+    console.select(spacing_m=0.55)
+    assert console.press(lg.UPLOAD)
+    ex.finish_all()
+    run(mcu, console, 0.05)
+    failed = lines(log.path)[-1]
+    assert failed["reply"] == "PLAN_FAILED" and "misses the bar" in failed["message"]
+    assert console.uploaded.spacing_m == 0.35 and lg.UPLOAD in console.enabled()
+    log.close()
