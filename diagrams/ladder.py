@@ -1,7 +1,8 @@
 """Brachiation along a ladder: plan each distinct swing, simulate the whole traverse with grippers and roles.
 
     python diagrams/ladder.py [--spacings 0.3,0.3,0.4,0.35,0.3] [--heights ...] [--out DIR] [--json]
-                              [--terminal-velocity-weight W] [--alpha A] [--time-step DT] [--no-html]
+                              [--terminal-velocity-weight W] [--controller NAME] [--alpha A]
+                              [--time-step DT] [--no-html]
 
 Writes DIR/ladder.html (a standalone Meshcat animation), DIR/ladder.png (joint angles, torques, gripper
 modes, hand paths over the bars) and DIR/ladder.json, and prints one line per swing: caught or missed,
@@ -9,17 +10,16 @@ hand error at the end of closing, hand speed there, duration (release to catch) 
 the integral of |tau qdot| over both shoulders (``positive_work_j``: of max(tau qdot, 0)).
 Exits with status 1 if a swing was missed.
 
-The plant's step defaults to 0.25 ms, not the library's 1 ms: a right-hand hold is a ball constraint at the
-tip of the plant's kinematic chain, whose first-order SAP step dissipates energy in proportion to the step
-and made the right-hand swings miss the bar by up to 13 mm at 1 ms (``docs/ladder.md``).
+The plant's step is the library's default (1 ms): holds do not depend on it (the plant is rooted at the
+holding hand, ``docs/ladder.md``).
 """
 
 from __future__ import annotations
 
 import argparse
 import json
-import sys
 import warnings
+from dataclasses import replace
 from pathlib import Path
 
 import matplotlib
@@ -28,36 +28,39 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
-from brach_drake.gripper import GripperMode  # noqa: E402
+from brach_drake import cli  # noqa: E402
+from brach_drake.control.wiring import CONTROLLERS, DEFAULT_CONTROLLER  # noqa: E402
 from brach_drake.params import PAPER_ROBOT, Ladder  # noqa: E402
-from brach_drake.supervisor import TraverseOptions, TraverseResult, plan_ladder, simulate_traverse  # noqa: E402
+from brach_drake.traverse import (  # noqa: E402
+    LADDER_STATE,
+    GripperMode,
+    TraverseOptions,
+    TraverseResult,
+    TraverseSimulator,
+    plan_ladder,
+)
+from brach_drake.traverse.plant import DEFAULT_TIME_STEP_S  # noqa: E402
 
-DEFAULT_TIME_STEP_S = 2.5e-4
-"""The demo's plant step (s); see the module docstring."""
+MAX_TIME_STEP_S = 0.01
+"""The largest plant step the script accepts (s): the controllers sample at 1 kHz."""
 DEFAULT_SPACINGS_M = (0.3, 0.3, 0.4, 0.35, 0.3)
 """The demo ladder: six bars, four swings; each swing has its own (spacing, previous bar), so four plans."""
-
-
-def _floats(text: str) -> tuple[float, ...]:
-    try:
-        return tuple(float(v) for v in text.split(",") if v.strip())
-    except ValueError as e:
-        raise argparse.ArgumentTypeError(f"{text!r}: expected comma-separated numbers in metres") from e
 
 
 def plot_traverse(result: TraverseResult, path: Path) -> None:
     t, x, u = result.t, result.x, result.u
     fig, ax = plt.subplots(4, 1, figsize=(10, 12), constrained_layout=True)
-    ax[0].plot(t, x[:, 2], label="q1 left wrist")
-    ax[0].plot(t, x[:, 3], label="left shoulder")
-    ax[0].plot(t, x[:, 4], label="right shoulder")
+    shoulders = LADDER_STATE.read(x, "shoulders")
+    ax[0].plot(t, LADDER_STATE.read(x, "q1_left"), label="q1 left wrist")
+    ax[0].plot(t, shoulders[:, 0], label="left shoulder")
+    ax[0].plot(t, shoulders[:, 1], label="right shoulder")
     ax[0].set_ylabel("angle (rad)")
     ax[0].legend(loc="upper left")
     ax[1].plot(t, u[:, 0], label="left shoulder")
     ax[1].plot(t, u[:, 1], label="right shoulder")
     ax[1].set_ylabel("torque (N m)")
     ax[1].legend(loc="upper left")
-    modes = result.gripper[:, [0, 6]]
+    modes = result.gripper_modes()
     ax[2].step(t, modes[:, 0], where="post", label="left gripper")
     ax[2].step(t, modes[:, 1] + 0.05, where="post", label="right gripper")
     ax[2].set_yticks([m.value for m in GripperMode], [m.name.lower() for m in GripperMode])
@@ -84,13 +87,21 @@ def plot_traverse(result: TraverseResult, path: Path) -> None:
 
 def main(argv: list[str] | None = None) -> dict:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    ap.add_argument("--spacings", type=_floats, default=DEFAULT_SPACINGS_M, help="gaps between bars (m)")
-    ap.add_argument("--heights", type=_floats, default=None, help="rise to each next bar (m), default all 0")
-    ap.add_argument("--out", default="out/ladder", help="directory for ladder.html, ladder.png, ladder.json")
+    ap.add_argument(
+        "--spacings", type=cli.real_list(0.0, None, lo_open=True), default=DEFAULT_SPACINGS_M,
+        help="gaps between bars (m)",
+    )
+    ap.add_argument(
+        "--heights", type=cli.real_list(), default=None, help="rise to each next bar (m), default 0"
+    )
+    ap.add_argument(
+        "--out", type=cli.out_dir, default=Path("out/ladder"),
+        help="directory for ladder.html, ladder.png, ladder.json",
+    )
     ap.add_argument("--json", action="store_true", help="print the summary as one JSON object")
     ap.add_argument(
         "--terminal-velocity-weight",
-        type=float,
+        type=cli.real(0.0, None),
         default=None,
         help="planner Qf weight on the final joint rates (default: the paper's 1e-5)",
     )
@@ -100,45 +111,48 @@ def main(argv: list[str] | None = None) -> dict:
         default="explicit_euler",
         help="planner discretization (default: the paper's explicit Euler)",
     )
-    ap.add_argument("--alpha", type=float, default=0.0, help="weight of the task-space term u_task")
+    ap.add_argument(
+        "--controller", choices=CONTROLLERS, default=DEFAULT_CONTROLLER, help="the swing controller"
+    )
+    ap.add_argument(
+        "--alpha", type=cli.real(0.0, None, lo_open=True), default=None,
+        help="weight of u_task for --controller pid_iol (default 1)",
+    )
     ap.add_argument(
         "--time-step",
-        type=float,
+        type=cli.real(0.0, MAX_TIME_STEP_S, lo_open=True),
         default=DEFAULT_TIME_STEP_S,
         help=f"the discrete plant's step (s), default {DEFAULT_TIME_STEP_S:g}",
     )
     ap.add_argument("--no-html", action="store_true", help="skip the Meshcat animation")
     args = ap.parse_args(argv)
-    try:
-        ladder = Ladder(args.spacings, args.heights)
-        options = TraverseOptions(alpha=args.alpha, time_step_s=args.time_step)
-        if not (np.isfinite(args.time_step) and args.time_step > 0):
-            raise ValueError(f"--time-step {args.time_step!r}: the plant step must be a number > 0 s")
-    except ValueError as e:
-        ap.error(str(e))
+    if args.alpha is not None and args.controller != "pid_iol":
+        ap.error("argument --alpha: the weight of u_task needs --controller pid_iol")
+    ladder = Ladder(args.spacings, args.heights)
+    ctrl = TraverseOptions().controller_options
+    if args.alpha is not None:
+        ctrl = replace(ctrl, alpha=args.alpha)
+    options = TraverseOptions(controller=args.controller, controller_options=ctrl, time_step_s=args.time_step)
     plan_options = {"discretization": args.discretization}
     if args.terminal_velocity_weight is not None:
         plan_options["terminal_velocity_weight"] = args.terminal_velocity_weight
-    out = Path(args.out)
+    out = args.out
     out.mkdir(parents=True, exist_ok=True)
     with warnings.catch_warnings():
         warnings.simplefilter("ignore", RuntimeWarning)  # the planner's line search may overflow a trial
-        try:
-            plans = plan_ladder(PAPER_ROBOT, ladder, **plan_options)
-        except ValueError as e:
-            ap.error(str(e))
+        plans = plan_ladder(PAPER_ROBOT, ladder, **plan_options)
     meshcat = None
     if not args.no_html:
         from pydrake.geometry import Meshcat
 
         meshcat = Meshcat()
-    result = simulate_traverse(PAPER_ROBOT, ladder, plans, options, meshcat=meshcat)
+    result = TraverseSimulator(PAPER_ROBOT, ladder, plans, options, meshcat=meshcat).run()
     if meshcat is not None:
         (out / "ladder.html").write_text(meshcat.StaticHtml())
     plot_traverse(result, out / "ladder.png")
     summary = result.to_dict()
     summary["distinct_plans"] = len({id(p) for p in plans})
-    summary["wall_per_sim_s"] = result.wall_per_sim_s
+    summary["time_step_s"] = options.time_step_s
     (out / "ladder.json").write_text(json.dumps(summary, indent=2))
     if args.json:
         print(json.dumps(summary))
@@ -160,4 +174,4 @@ def main(argv: list[str] | None = None) -> dict:
 
 
 if __name__ == "__main__":
-    sys.exit(0 if main()["all_caught"] else 1)
+    cli.run(lambda: 0 if main()["all_caught"] else 1)

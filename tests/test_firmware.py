@@ -82,6 +82,16 @@ def test_host_unit_tests_and_fuzzer_under_sanitizers():
     assert r.returncode == 0, out[-4000:]
     assert re.search(r"\d+ checks, 0 failures", out), out[-2000:]
     assert out.count("fuzz: seed") == 3 and "runtime error" not in out and "AddressSanitizer" not in out
+    # the stateful fuzzer went through every mode, completed swings, and met its invariants every tick
+    runs = re.findall(
+        r"fuzz_session: seed \d+, \d+ ticks: IDLE (\d+) HOMING (\d+) READY (\d+) SWING (\d+) HOLD (\d+) "
+        r"FAULT (\d+); (\d+) swings completed.*: ok",
+        out,
+    )
+    assert len(runs) == 2, out[-2000:]
+    for run in runs:
+        visits = list(map(int, run))
+        assert min(visits[:6]) > 1000 and visits[6] >= 10, run
 
 
 def test_target_build_links_and_fits_the_stm32f427():
@@ -95,6 +105,12 @@ def test_target_build_links_and_fits_the_stm32f427():
     assert flash_max == 2048 * 1024 and ram_max == 192 * 1024
     assert 0 < flash < flash_max and 0 < ram < ram_max
     assert (EMB / "build" / "target" / "brach_fw.bin").stat().st_size > 1000
+    # the README quotes the measured figure (within 2 %: small firmware changes need not touch it)
+    readme = (ROOT / "README.md").read_text()
+    quoted = re.search(r"([0-9.]+) KiB flash \(([0-9 ]+) bytes\)", readme)
+    assert quoted, "README: firmware row must give 'N KiB flash (M bytes)'"
+    kib, nbytes = float(quoted.group(1)), int(quoted.group(2).replace(" ", ""))
+    assert abs(nbytes - flash) <= 0.02 * flash and abs(kib * 1024 - nbytes) < 52, (quoted.group(0), flash)
 
 
 def test_robot_header_is_the_papers_robot():

@@ -7,18 +7,19 @@ This package knows nothing of the simulator except through ports.
 
 from brach_drake.hardware.protocol import (  # noqa: F401
     PROTOCOL_VERSION,
+    CommandError,
     CrcError,
     Fault,
     FramingError,
     GripperState,
     Hand,
+    LinkLostError,
     LinkTimeoutError,
     McuResetError,
     MessageError,
     Mode,
     NackError,
     ProtocolError,
-    SequenceError,
     TrajectoryError,
     VersionMismatchError,
 )
