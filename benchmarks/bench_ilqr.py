@@ -468,7 +468,9 @@ _DISCRETIZATION = {"plan_swing explicit": "explicit_euler", "plan_swing semi-imp
 def head_to_head(problems: list[SwingProblem], repeats: int, croc_ok: bool) -> list[dict]:
     """``plan_swing`` end to end (both schemes, warm caches) and Crocoddyl's FDDP (1 thread), all from zero
     torque, on every problem, round-robin over all cases of all problems (one run of each per round), so that
-    a burst of load hits all alike. FDDP's time is its ``solve`` (the problem built beforehand)."""
+    a burst of load hits all alike. FDDP's time is its ``solve`` (the problem built beforehand). Wall time
+    and the calling thread's CPU time (``time.thread_time``; FDDP runs in it with 1 thread) are both
+    recorded: on a loaded machine the longer runs are preempted more often, which CPU time does not see."""
     import_croc = croc_ok
     solvers = {}
     if import_croc:
@@ -486,21 +488,22 @@ def head_to_head(problems: list[SwingProblem], repeats: int, croc_ok: bool) -> l
     for _ in range(repeats):
         for p, name in cases:
             if name in _DISCRETIZATION:
-                t0 = time.perf_counter()
+                t0, c0 = time.perf_counter(), time.thread_time()
                 plan = plan_swing(p.params, p.spacing_m, duration_s=p.duration_s, num_steps=p.num_steps,
                                   discretization=_DISCRETIZATION[name])
-                wall = time.perf_counter() - t0
-                runs[(p.name, name)].append({"wall_s": wall, "solve_s": plan.solve_time_s,
+                wall, cpu = time.perf_counter() - t0, time.thread_time() - c0
+                runs[(p.name, name)].append({"wall_s": wall, "cpu_s": cpu, "solve_s": plan.solve_time_s,
                                              "iterations": plan.iterations, "cost": plan.final_cost,
                                              "converged": plan.converged, "reason": plan.reason})
             else:
                 solver, shooting = solvers[p.name]
                 us0 = [np.zeros(2)] * p.num_steps
                 xs0 = shooting.rollout(us0)  # the zero-torque rollout, as our iLQR starts
-                t0 = time.perf_counter()
+                t0, c0 = time.perf_counter(), time.thread_time()
                 converged = solver.solve(xs0, us0, p.ilqr_options.max_iterations, False)
-                wall = time.perf_counter() - t0
-                runs[(p.name, name)].append({"wall_s": wall, "solve_s": wall, "iterations": int(solver.iter),
+                wall, cpu = time.perf_counter() - t0, time.thread_time() - c0
+                runs[(p.name, name)].append({"wall_s": wall, "cpu_s": cpu, "solve_s": wall,
+                                             "iterations": int(solver.iter),
                                              "cost": float(solver.cost), "converged": bool(converged),
                                              "stop": float(solver.stop)})
     rows = []
@@ -508,10 +511,12 @@ def head_to_head(problems: list[SwingProblem], repeats: int, croc_ok: bool) -> l
         r = runs[(p.name, name)]
         walls = [x["wall_s"] for x in r]
         row = dict(r[0], median_s=_median(walls), min_s=min(walls), max_s=max(walls), runs=len(r),
-                   wall_s_all=walls, solve_median_s=_median([x["solve_s"] for x in r]))
-        for key in ("wall_s", "solve_s"):
+                   wall_s_all=walls, solve_median_s=_median([x["solve_s"] for x in r]),
+                   cpu_median_s=_median([x["cpu_s"] for x in r]))
+        for key in ("wall_s", "solve_s", "cpu_s"):
             row.pop(key)
         row["per_iteration_ms"] = 1e3 * row["median_s"] / max(row["iterations"], 1)
+        row["cpu_per_iteration_ms"] = 1e3 * row["cpu_median_s"] / max(row["iterations"], 1)
         row.update(case=name, label=HEAD_TO_HEAD_LABELS[name], problem=p.name, num_steps=p.num_steps,
                    duration_s=p.duration_s,
                    discretization="explicit" if name == "plan_swing explicit" else "semi-implicit")
@@ -922,13 +927,17 @@ def summarize(results: dict) -> dict:
             s["cost_rel_diff_to_transcription"] = (row["cost"] - best["cost"]) / best["cost"]
         summary["problems"][name] = s
     by = {(r["problem"], r["case"]): r for r in results["head_to_head"]}
-    ratios, per_it, same = [], [], []
+    ratios, cpu_ratios, per_it, same = [], [], [], []
     for problem in dict.fromkeys(r["problem"] for r in results["head_to_head"]):
         fddp = by.get((problem, "fddp"))
         semi = by[(problem, "plan_swing semi-implicit")]
         if fddp is None:
             continue
         entry = {"time_ratio[plan_swing semi-implicit / fddp]": semi["median_s"] / fddp["median_s"],
+                 "cpu_time_ratio[plan_swing semi-implicit / fddp]": semi["cpu_median_s"]
+                 / fddp["cpu_median_s"],
+                 "cpu_time_ratio[plan_swing explicit / fddp]": by[(problem, "plan_swing explicit")][
+                     "cpu_median_s"] / fddp["cpu_median_s"],
                  "time_ratio[plan_swing explicit / fddp]": by[(problem, "plan_swing explicit")]["median_s"]
                  / fddp["median_s"],
                  "per_iteration_ratio[plan_swing semi-implicit / fddp]": semi["per_iteration_ms"]
@@ -936,11 +945,13 @@ def summarize(results: dict) -> dict:
                  "cost_rel_diff[semi-implicit vs fddp]": (semi["cost"] - fddp["cost"]) / fddp["cost"]}
         summary["head_to_head"][problem] = entry
         ratios.append(entry["time_ratio[plan_swing semi-implicit / fddp]"])
+        cpu_ratios.append(entry["cpu_time_ratio[plan_swing semi-implicit / fddp]"])
         per_it.append(entry["per_iteration_ratio[plan_swing semi-implicit / fddp]"])
         same.append(abs(entry["cost_rel_diff[semi-implicit vs fddp]"]) < 1e-6)
     if ratios:
         summary["targets"] = {
             "max_time_ratio_to_fddp": max(ratios), "target_time_ratio_le_1": max(ratios) <= 1.0,
+            "max_cpu_time_ratio_to_fddp": max(cpu_ratios),
             "goal_time_ratio_le_0.5": max(ratios) <= 0.5, "max_per_iteration_ratio_to_fddp": max(per_it),
             "target_per_iteration_le_fddp_at_every_N": max(per_it) <= 1.0,
             "same_optimum_1e-6_everywhere": all(same)}
@@ -959,15 +970,17 @@ def summarize(results: dict) -> dict:
 
 
 def print_table(results: dict) -> None:
-    lines = ["", "| problem | solver | iterations | final J | time (median) | per iteration | "
-             "ratio to FDDP |",
-             "| --- | --- | --- | --- | --- | --- | --- |"]
+    lines = ["", "| problem | solver | iterations | final J | time (median) | per iteration | CPU time | "
+             "ratio to FDDP (wall, CPU) |",
+             "| --- | --- | --- | --- | --- | --- | --- | --- |"]
     by = {(r["problem"], r["case"]): r for r in results["head_to_head"]}
     for r in results["head_to_head"]:
         fddp = by.get((r["problem"], "fddp"))
-        ratio = f"{r['median_s'] / fddp['median_s']:.2f}" if fddp else "-"
+        ratio = (f"{r['median_s'] / fddp['median_s']:.2f}, {r['cpu_median_s'] / fddp['cpu_median_s']:.2f}"
+                 if fddp else "-")
         lines.append(f"| {r['problem']} | {r['label']} | {r['iterations']} | {r['cost']:.9f} | "
-                     f"{1e3 * r['median_s']:.2f} ms | {r['per_iteration_ms']:.3f} ms | {ratio} |")
+                     f"{1e3 * r['median_s']:.2f} ms | {r['per_iteration_ms']:.3f} ms | "
+                     f"{1e3 * r['cpu_median_s']:.2f} ms | {ratio} |")
     if not results["crocoddyl"]["available"]:
         msg = results["crocoddyl"]["message"]
         lines.append(f"| - | Crocoddyl FDDP | - | - | unavailable: {msg} | - | - |")
