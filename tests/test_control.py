@@ -3,7 +3,6 @@ tracked swing (exact landing, saturation, the paper's disturbance experiment) an
 
 from __future__ import annotations
 
-import inspect
 import re
 
 import numpy as np
@@ -13,24 +12,25 @@ from pydrake.systems.framework import DiagramBuilder
 from pydrake.systems.primitives import ConstantVectorSource, LogVectorOutput
 
 from brach_drake.control import (
+    DEFAULT_CONTROLLER,
     CascadedPid,
     CascadedPidParams,
     DisturbanceExperiment,
     IolParams,
     PidGains,
-    PidLawState,
     ReferenceTrajectories,
+    SwingClock,
+    SwingControllerOptions,
     SwingReference,
     TaskSpaceIol,
-    add_tracking_controller,
-    cascaded_pid_law,
+    add_swing_controller,
     damped_inverse,
     iol_law,
     run_disturbance_experiment,
     simulate_tracked_swing,
 )
 from brach_drake.kinematics import hand_position, swing_configurations
-from brach_drake.model import B_ACTUATION, SwingModel, make_swing_plant, simulate_passive_swing
+from brach_drake.model import SwingModel, make_swing_plant, simulate_passive_swing
 from brach_drake.params import DISTURBANCE_ROBOT, PAPER_ROBOT
 from brach_drake.planning import plan_swing
 
@@ -83,7 +83,8 @@ def test_defaults_equal_the_firmware_header(repo_root):
         "UFF_ENABLE": float(p.feedforward),
         "IOL_KP": iol.kp,
         "IOL_KD": iol.kd,
-        "IOL_ALPHA": inspect.signature(add_tracking_controller).parameters["alpha"].default,
+        # the firmware's default law is u_config alone: the default controller is 'pid' (alpha 0)
+        "IOL_ALPHA": 0.0 if DEFAULT_CONTROLLER == "pid" else SwingControllerOptions().alpha,
     }
     missing = sorted(set(expected) - set(defines))
     assert not missing, f"{HEADER} lacks #define BD_{missing}"
@@ -92,39 +93,45 @@ def test_defaults_equal_the_firmware_header(repo_root):
 
 
 # -- cascaded PID ----------------------------------------------------------------------------------------
-def test_pid_law_matches_hand_computation():
-    p = CascadedPidParams(PidGains(20.0, 3.0, 0.5), PidGains(1.5, 2.0, 0.01), torque_limit_nm=None)
-    mem = PidLawState(np.array([0.1, -0.2]), np.array([0.05, 0.3]), np.array([0.2, -0.1]), True)
-    q_d, v_d, q, v = (
-        np.array([0.3, -1.0]),
-        np.array([1.0, 0.5]),
-        np.array([0.35, -0.9]),
-        np.array([-0.5, 0.9]),
-    )
-    dt = 1e-3
-    e_q = q_d - q
-    e_v = 20 * e_q + 3 * mem.i_pos + 0.5 * (v_d - v) + v_d - v
-    expect = 1.5 * e_v + 2 * mem.i_vel + 0.01 * (e_v - mem.e_v_prev) / dt
-    tau, u_cfg, new = cascaded_pid_law(p, q_d, v_d, q, v, mem, u_add=np.array([0.1, 0.0]))
-    np.testing.assert_allclose(u_cfg, expect)
-    np.testing.assert_allclose(tau, expect + [0.1, 0.0])
-    np.testing.assert_allclose(new.i_pos, mem.i_pos + e_q * dt)
-    np.testing.assert_allclose(new.i_vel, mem.i_vel + e_v * dt)
-    np.testing.assert_allclose(new.e_v_prev, e_v)
-    # Saturated: an integrator holds exactly where its error has the sign of the unsaturated torque.
-    limit = 0.5 * np.abs(expect).min()
-    tau, _, new = cascaded_pid_law(p.replace(torque_limit_nm=limit), q_d, v_d, q, v, mem)
-    np.testing.assert_allclose(tau, np.sign(expect) * limit)
-    for i_old, i_new, e in ((mem.i_pos, new.i_pos, e_q), (mem.i_vel, new.i_vel, e_v)):
-        hold = np.sign(e) == np.sign(expect)
-        np.testing.assert_allclose(i_new, np.where(hold, i_old, i_old + e * dt))
-    assert not np.all(np.sign(e_q) == np.sign(expect))  # the case mixes holding and integrating
-    # First sample: no derivative kick (e_v_prev := e_v).
-    _, u0, _ = cascaded_pid_law(p, q_d, v_d, q, v, PidLawState.zeros())
-    _, u0_nokd, _ = cascaded_pid_law(
-        p.replace(velocity=PidGains(1.5, 2.0, 0.0)), q_d, v_d, q, v, PidLawState.zeros()
-    )
-    np.testing.assert_allclose(u0, u0_nokd)
+def test_pid_system_follows_the_closed_form_of_the_discrete_law():
+    """The sampled CascadedPid driven by a ramp error, against the closed form of the firmware's discrete
+    law (no step-by-step recursion): with e_q,k = a + b k dt and v = v_d = 0,
+
+        v_cmd,k = Kp_p e_q,k + Ki_p dt sum_{j<k} e_q,j,          e_v,k = v_cmd,k,
+        u_k = Kp_v e_v,k + Ki_v dt sum_{j<k} e_v,j + Kd_v (e_v,k - e_v,k-1) / dt  (0 at k = 0: no kick),
+
+    where the sums are arithmetic series: sum_{j<k} e_q,j = a k + b dt k (k - 1) / 2, and e_v is quadratic
+    in k (sums of k and k^2). The output is held between samples (read mid-period)."""
+    from pydrake.systems.primitives import TrajectorySource
+    from pydrake.trajectories import PiecewisePolynomial
+
+    kp_p, ki_p, kp_v, ki_v, kd_v = 20.0, 3.0, 1.5, 2.0, 0.01
+    p = CascadedPidParams(PidGains(kp_p, ki_p), PidGains(kp_v, ki_v, kd_v), torque_limit_nm=None)
+    dt = p.period_s
+    a, b = np.array([0.02, -0.03]), np.array([0.5, 0.2])  # rad, rad/s
+    builder = DiagramBuilder()
+    pid = builder.AddSystem(CascadedPid(p))
+    ramp = PiecewisePolynomial.FirstOrderHold([0.0, 1.0], np.column_stack([a, a + b]))
+    source = builder.AddSystem(TrajectorySource(ramp))
+    builder.Connect(source.get_output_port(), pid.GetInputPort("q_desired"))
+    for name, n in (("state", 6), ("v_desired", 2)):
+        src = builder.AddSystem(ConstantVectorSource(np.zeros(n)))
+        builder.Connect(src.get_output_port(), pid.GetInputPort(name))
+    sim = Simulator(builder.Build())
+    k = np.arange(25)[:, None]
+    sum_k, sum_k2 = k * (k - 1) / 2, (k - 1) * k * (2 * k - 1) / 6  # sum_{j<k} j, sum_{j<k} j^2
+    e_q = a + b * dt * k
+    e_v = kp_p * e_q + ki_p * dt * (a * k + b * dt * sum_k)
+    # sum_{j<k} e_v,j with e_v,j = kp_p (a + b dt j) + ki_p dt (a j + b dt j (j - 1) / 2)
+    sum_e_v = kp_p * (a * k + b * dt * sum_k) + ki_p * dt * (a * sum_k + b * dt * (sum_k2 - sum_k) / 2)
+    de_v = np.vstack([np.zeros((1, 2)), np.diff(e_v, axis=0)])
+    expected = kp_v * e_v + ki_v * dt * sum_e_v + kd_v * de_v / dt
+    got = []
+    for i in range(len(k)):
+        sim.AdvanceTo((i + 0.5) * dt)
+        got.append(pid.GetOutputPort("torque").Eval(pid.GetMyContextFromRoot(sim.get_context())).copy())
+    np.testing.assert_allclose(np.array(got), expected, rtol=1e-9, atol=1e-12)
+    assert np.abs(expected[1:] - expected[:-1]).max() > 1e-3  # the ramp makes every term matter
 
 
 def _run_pid(params: CascadedPidParams, q_d, duration=0.5):
@@ -257,6 +264,7 @@ def test_iol_closed_loop_follows_the_linear_error_dynamics(paper_model):
     add_swing_robot(plant, PAPER_ROBOT)
     plant.Finalize()
     src = builder.AddSystem(SwingReference(ref))
+    builder.Connect(builder.AddSystem(SwingClock()).get_output_port(), src.GetInputPort("swing_clock"))
     iol = builder.AddSystem(TaskSpaceIol(paper_model, IolParams(w * w, 2 * w, singular_value_ratio=0.0)))
     builder.Connect(plant.get_state_output_port(), iol.GetInputPort("state"))
     for name in ("p_desired", "pdot_desired", "pddot_desired"):
@@ -356,31 +364,40 @@ def _builder_with_plant():
 
 def test_misconnected_or_invalid_controller_raises_at_build_time(paper_model, passive_reference):
     builder, plant = _builder_with_plant()
-    state, act = plant.get_state_output_port(), plant.get_actuation_input_port()
+    state = plant.get_state_output_port()
+    clock = builder.AddSystem(SwingClock()).get_output_port()
+    ref = passive_reference
+
+    def add(name="pid", x_hat=state, swing_clock=clock, model=paper_model, options=None):
+        return add_swing_controller(builder, name, [ref], x_hat, swing_clock, model, options)
+
     with pytest.raises(ValueError, match="size 3"):
-        wrong = builder.AddSystem(ConstantVectorSource(np.zeros(3)))
-        add_tracking_controller(builder, wrong.get_output_port(), act, paper_model, passive_reference)
-    with pytest.raises(ValueError, match="actuation_port must be a pydrake InputPort"):
-        add_tracking_controller(builder, state, plant.get_state_output_port(), paper_model, passive_reference)
-    with pytest.raises(ValueError, match="actuation_port.*size"):
-        add_tracking_controller(
-            builder, state, plant.get_applied_generalized_force_input_port(), paper_model, passive_reference
-        )
+        add(x_hat=builder.AddSystem(ConstantVectorSource(np.zeros(3))).get_output_port())
+    with pytest.raises(ValueError, match="swing_clock must be a pydrake OutputPort"):
+        add(swing_clock=plant.get_actuation_input_port())
+    with pytest.raises(ValueError, match="swing_clock.*size 6"):
+        add(swing_clock=state)
     with pytest.raises(ValueError, match="alpha"):
-        add_tracking_controller(builder, state, act, paper_model, passive_reference, alpha=-0.5)
+        SwingControllerOptions(alpha=-0.5)
     with pytest.raises(ValueError, match="controller_model"):
-        add_tracking_controller(builder, state, act, PAPER_ROBOT, passive_reference)
-    with pytest.raises(ValueError, match="pid_params"):
-        add_tracking_controller(builder, state, act, paper_model, passive_reference, pid_params=PidGains(1.0))
+        add(model=PAPER_ROBOT)
+    with pytest.raises(ValueError, match="options"):
+        add(options=CascadedPidParams())
+    with pytest.raises(ValueError, match="SwingControllerOptions.pid"):
+        SwingControllerOptions(pid=PidGains(1.0))
     other, other_plant = _builder_with_plant()
     with pytest.raises(ValueError, match="not in this builder"):
-        add_tracking_controller(
-            builder, other_plant.get_state_output_port(), act, paper_model, passive_reference
-        )
-    src = builder.AddSystem(ConstantVectorSource(np.zeros(2)))
-    builder.Connect(src.get_output_port(), act)
-    with pytest.raises(ValueError, match="already connected"):
-        add_tracking_controller(builder, state, act, paper_model, passive_reference)
+        add(x_hat=other_plant.get_state_output_port())
+    with pytest.raises(ValueError, match=r"unknown controller 'lqr'; choose one of pid, pid_iol, tvlqr, mpc"):
+        add(name="lqr")
+    for name in ("tvlqr", "mpc"):
+        with pytest.raises(ValueError, match=f"controller '{name}' is not available"):
+            add(name=name)
+    with pytest.raises(ValueError, match="SwingPlan or ReferenceTrajectories"):
+        add_swing_controller(builder, "pid", [object()], state, clock, paper_model)
+    # a valid call adds the reference, the PID (and the IOL for pid_iol) and exposes u
+    ctrl = add(name="pid_iol")
+    assert ctrl.u.size() == 2 and set(ctrl.systems) == {"reference", "pid", "iol", "alpha"}
 
 
 def test_controller_model_mismatch_is_used(passive_reference):
@@ -391,4 +408,3 @@ def test_controller_model_mismatch_is_used(passive_reference):
     heavy = PAPER_ROBOT.replace(body_mass_kg=PAPER_ROBOT.body_mass_kg * 1.2)
     b = iol_law(SwingModel(heavy), IolParams(), x, r["p"], r["pdot"], r["pddot"]).u_task
     assert np.linalg.norm(a - b) > 1e-3
-    np.testing.assert_allclose(B_ACTUATION.shape, (3, 2))
