@@ -205,9 +205,9 @@ class CascadedPid(LeafSystem):
         ``v_desired`` (2): their desired rates (rad/s).
         ``u_feedforward`` (2): the plan's u* (N m); declared only with ``params.feedforward``.
         ``u_add`` (2): torque added before saturation (the tracking controller connects alpha u_task);
-            optional, zero when unconnected.
-        ``active`` (1): optional; while connected and < 0.5 the law is idle: memory reset (so the next
-            active sample is a first sample, with no derivative kick) and zero torque.
+            declared only with ``u_add_input``.
+        ``active`` (1): declared only with ``gated``; while < 0.5 the law is idle: memory reset (so the
+            next active sample is a first sample, with no derivative kick) and zero torque.
     Output ports:
         ``torque`` (2): the saturated command for the shoulder motors (N m), held between samples.
         ``u_config`` (2): the PID's own torque (plus u_ff), before saturation (N m); for plots.
@@ -217,7 +217,9 @@ class CascadedPid(LeafSystem):
     The first sample is at t = 0.
     """
 
-    def __init__(self, params: CascadedPidParams | None = None):
+    def __init__(
+        self, params: CascadedPidParams | None = None, u_add_input: bool = False, gated: bool = False
+    ):
         super().__init__()
         self.params = params or CascadedPidParams()
         if not isinstance(self.params, CascadedPidParams):
@@ -226,8 +228,8 @@ class CascadedPid(LeafSystem):
         self._q_d = self.DeclareVectorInputPort("q_desired", 2)
         self._v_d = self.DeclareVectorInputPort("v_desired", 2)
         self._u_ff = self.DeclareVectorInputPort("u_feedforward", 2) if self.params.feedforward else None
-        self._u_add = self.DeclareVectorInputPort("u_add", 2)
-        self._active = self.DeclareVectorInputPort("active", 1)
+        self._u_add = self.DeclareVectorInputPort("u_add", 2) if u_add_input else None
+        self._active = self.DeclareVectorInputPort("active", 1) if gated else None
         self._xd = self.DeclareDiscreteState(PID_STATE.size)
         self.DeclarePeriodicDiscreteUpdateEvent(self.params.period_s, 0.0, self._update)
         ticket = {self.xd_ticket()}
@@ -239,7 +241,7 @@ class CascadedPid(LeafSystem):
         )
 
     def _update(self, context, discrete_state) -> None:
-        if self._active.HasValue(context) and self._active.Eval(context)[0] < 0.5:
+        if self._active is not None and self._active.Eval(context)[0] < 0.5:
             discrete_state.get_mutable_vector(self._xd).SetZero()
             return
         xd = context.get_discrete_state(self._xd).get_value()
@@ -251,7 +253,7 @@ class CascadedPid(LeafSystem):
         u_add = np.zeros(2)
         if self._u_ff is not None:
             u_add = u_add + self._u_ff.Eval(context)
-        if self._u_add.HasValue(context):
+        if self._u_add is not None:
             u_add = u_add + self._u_add.Eval(context)
         tau, u_config, new = cascaded_pid_law(
             self.params, self._q_d.Eval(context), self._v_d.Eval(context), x[1:3], x[4:6], memory, u_add

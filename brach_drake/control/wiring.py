@@ -140,7 +140,9 @@ def _add_pid_family(with_iol: bool) -> _Factory:
     def add(builder, plans, x_hat, swing_clock, model, options, prefix) -> SwingController:
         name = "pid_iol" if with_iol else "pid"
         ref = builder.AddNamedSystem(f"{prefix}reference", SwingReference(plans))
-        pid = builder.AddNamedSystem(f"{prefix}cascaded_pid", CascadedPid(options.pid))
+        pid = builder.AddNamedSystem(
+            f"{prefix}cascaded_pid", CascadedPid(options.pid, u_add_input=with_iol, gated=True)
+        )
         builder.Connect(swing_clock, ref.GetInputPort("swing_clock"))
         builder.Connect(ref.GetOutputPort("active"), pid.GetInputPort("active"))
         builder.Connect(x_hat, pid.GetInputPort("state"))

@@ -185,7 +185,7 @@ def build_traverse_diagram(
             name_prefix="swing_",
         )
         builder.Connect(controller.u, tmap.GetInputPort("u_swing"))
-        hold = builder.AddNamedSystem("hold_pid", CascadedPid(opts.hold_pid))
+        hold = builder.AddNamedSystem("hold_pid", CascadedPid(opts.hold_pid, gated=True))
         builder.Connect(sequencer.GetOutputPort("swing_state"), hold.GetInputPort("state"))
         for port in ("q_desired", "v_desired"):
             builder.Connect(sequencer.GetOutputPort(port), hold.GetInputPort(port))

@@ -152,7 +152,7 @@ class Grippers(LeafSystem):
     Parameter: the initial holds (bar per hand, -1 none), set into the state by an initialization event.
     Input ports:
         ``ladder_state`` (10): the physical ladder state (:data:`~brach_drake.traverse.plant.LADDER_STATE`).
-        ``command`` (2): per hand (left, right), > 0.5 to close, otherwise open; unconnected: open.
+        ``command`` (2): per hand (left, right), > 0.5 to close, otherwise open.
     Output ports:
         ``holds`` (2): the bar each hand holds (CLOSED), -1 for none: the plant's hold constraints follow it.
         ``modes`` (2): the :class:`GripperMode` of each hand.
@@ -236,7 +236,7 @@ class Grippers(LeafSystem):
     def _update(self, context, discrete_state):
         g = self.gripper_params
         xd0 = context.get_discrete_state(self._xd).get_value()
-        cmd = self._cmd.Eval(context) if self._cmd.HasValue(context) else np.zeros(2)
+        cmd = self._cmd.Eval(context)
         busy = [
             not self._steady(xd0[GRIPPER_STATE.slice(hand)], cmd[h] > 0.5) for h, hand in enumerate(_HANDS)
         ]

@@ -170,7 +170,8 @@ class Sequencer(LeafSystem):
     """Sequencing of the swings along a ladder (see the module docstring).
 
     Input ports: ``ladder_state`` (10, physical), ``gripper_state`` (:data:`~.gripper.GRIPPER_STATE`),
-    ``predicted_catch_time_s`` (1, optional: s after the release; unconnected: the plan's T).
+    ``predicted_catch_time_s`` (1, s after the release; declared only with ``predicted_catch_input``, else
+    the plan's T is used; a non-finite value also means T).
     Output ports (swing coordinates of the current role):
         ``swing_state`` (6): the state estimate x_hat, wrapped to the reference's branch;
         ``swing_clock`` (2): [swing index, time since its release (s)], index -1 outside swings;
@@ -179,13 +180,19 @@ class Sequencer(LeafSystem):
         swing; at the catch its first sample is one period later, so the shoulders get no torque for one
         period, the hand already held);
         ``q_desired``, ``v_desired``, ``u_feedforward`` (2 each): the hold controller's references (the
-        reposition move and hold torque while both hands hold, the plan's during a swing);
-        ``x_desired`` (6): the reference [q, v]; ``holding_hand`` (1); ``gripper_command`` (2: left, right);
+        reposition move and hold torque while both hands hold; during a swing, when the hold controller
+        idles, the plan's q with zero rate and torque);
+        ``holding_hand`` (1); ``gripper_command`` (2: left, right);
         ``sequencer_state`` (the discrete state, :attr:`state_layout`, for logs).
     """
 
     def __init__(
-        self, params: RobotParams, ladder: Ladder, plans, sequencer_params: SequencerParams | None = None
+        self,
+        params: RobotParams,
+        ladder: Ladder,
+        plans,
+        sequencer_params: SequencerParams | None = None,
+        predicted_catch_input: bool = False,
     ):
         super().__init__()
         self.robot, self.ladder = params, ladder
@@ -209,7 +216,9 @@ class Sequencer(LeafSystem):
         self.state_layout = sequencer_state_layout(n)
         self._x = self.DeclareVectorInputPort("ladder_state", NUM_STATES)
         self._g = self.DeclareVectorInputPort("gripper_state", GRIPPER_STATE.size)
-        self._t_catch = self.DeclareVectorInputPort("predicted_catch_time_s", 1)
+        self._t_catch = (
+            self.DeclareVectorInputPort("predicted_catch_time_s", 1) if predicted_catch_input else None
+        )
         q0 = self.refs[0].x0[:3]
         init = self.state_layout.zeros(phase=Phase.PREPARE, q_start=q0, q_target=q0)
         self._xd = self.DeclareDiscreteState(init)
@@ -221,7 +230,7 @@ class Sequencer(LeafSystem):
             ValueProducer(
                 allocate=lambda: AbstractValue.Make(np.zeros(_REFERENCE.size)), calc=self._calc_ref_cache
             ),
-            {self.xd_ticket(), self.time_ticket(), self._t_catch.ticket()},
+            {self.xd_ticket(), self.time_ticket()} | ({self._t_catch.ticket()} if self._t_catch else set()),
         )
         deps = {self._ref_cache.ticket()}
         for name, size, key, rows in (
@@ -238,9 +247,6 @@ class Sequencer(LeafSystem):
                 name, BasicVector(size), self._make_calc(key, rows), prerequisites_of_calc=deps
             )
         self.DeclareVectorOutputPort(
-            "x_desired", BasicVector(6), self._calc_x_desired, prerequisites_of_calc=deps
-        )
-        self.DeclareVectorOutputPort(
             "swing_state",
             BasicVector(6),
             self._calc_swing_state,
@@ -256,7 +262,7 @@ class Sequencer(LeafSystem):
     # -- reference ---------------------------------------------------------------------------------
     def _catch_time(self, context, k: int) -> float:
         """When the swing hand should arrive (s after the release): the controller's prediction or T."""
-        if self._t_catch.HasValue(context):
+        if self._t_catch is not None:
             t = float(self._t_catch.Eval(context)[0])
             if math.isfinite(t):
                 return t
@@ -272,14 +278,14 @@ class Sequencer(LeafSystem):
         if phase == Phase.SWING:
             ref = self.refs[k]
             tau = t - s.t_release_s
-            r = ref.at(tau)
             clock = np.array([float(k), tau])
             # the swing controller's first sample after the release is one period later (it reads the
             # swing clock before this system's update); until then the hold controller's torque applies
             active = 1.0 if tau >= self.sp.period_s - _EPS_S else 0.0
             t_catch = ref.duration_s if catch_time_s is None else catch_time_s
             cmd[swing_hand] = 1.0 if tau >= t_catch - self.sp.close_lead_s else 0.0
-            q, v, u = r["q"], r["v"], r["u"]
+            # the plan's q (the branch x_hat is wrapped to); the hold controller idles, so no v, u
+            q, v, u = ref.q.value(min(max(tau, 0.0), ref.duration_s)).ravel(), np.zeros(3), np.zeros(2)
         else:
             qs, qt = s.q_start, s.q_target
             if phase in (Phase.PREPARE, Phase.DONE):
@@ -323,10 +329,6 @@ class Sequencer(LeafSystem):
             output.SetFromVector(value[rows])
 
         return calc
-
-    def _calc_x_desired(self, context, output) -> None:
-        r = self._ref_cache.Eval(context)
-        output.SetFromVector(np.concatenate([_REFERENCE.read(r, "q"), _REFERENCE.read(r, "v")]))
 
     def _calc_swing_state(self, context, output) -> None:
         hold = int(self.state_layout.read(context.get_discrete_state(self._xd).get_value(), "holding_hand"))
