@@ -169,6 +169,7 @@ def build_traverse_diagram(
     builder.Connect(sequencer.GetOutputPort("holding_hand"), tmap.GetInputPort("holding_hand"))
     builder.Connect(sequencer.GetOutputPort("swing_active"), tmap.GetInputPort("swing_active"))
     controller = hold = None
+    prediction = None  # the swing controller's predicted catch time, if it has one
     if opts.zero_torque:
         zero = builder.AddNamedSystem("zero_torque", ConstantVectorSource(np.zeros(2)))
         for port in ("u_swing", "u_hold"):
@@ -185,6 +186,7 @@ def build_traverse_diagram(
             name_prefix="swing_",
         )
         builder.Connect(controller.u, tmap.GetInputPort("u_swing"))
+        prediction = controller.predicted_catch_time_s
         hold = builder.AddNamedSystem("hold_pid", CascadedPid(opts.hold_pid, gated=True))
         builder.Connect(sequencer.GetOutputPort("swing_state"), hold.GetInputPort("state"))
         for port in ("q_desired", "v_desired"):
@@ -192,6 +194,10 @@ def build_traverse_diagram(
         builder.Connect(sequencer.GetOutputPort("u_feedforward"), hold.GetInputPort("u_feedforward"))
         builder.Connect(sequencer.GetOutputPort("hold_active"), hold.GetInputPort("active"))
         builder.Connect(hold.GetOutputPort("torque"), tmap.GetInputPort("u_hold"))
+    if prediction is None:  # close at the plan's T
+        nan = builder.AddNamedSystem("plan_catch_time", ConstantVectorSource([np.nan]))
+        prediction = nan.get_output_port()
+    builder.Connect(prediction, sequencer.GetInputPort("predicted_catch_time_s"))
     builder.Connect(tmap.GetOutputPort("u"), lp.torque_port)
     dt = opts.log_period_s
     logs = {

@@ -170,8 +170,7 @@ class Sequencer(LeafSystem):
     """Sequencing of the swings along a ladder (see the module docstring).
 
     Input ports: ``ladder_state`` (10, physical), ``gripper_state`` (:data:`~.gripper.GRIPPER_STATE`),
-    ``predicted_catch_time_s`` (1, s after the release; declared only with ``predicted_catch_input``, else
-    the plan's T is used; a non-finite value also means T).
+    ``predicted_catch_time_s`` (1, s after the release: the swing controller's, or NaN for the plan's T).
     Output ports (swing coordinates of the current role):
         ``swing_state`` (6): the state estimate x_hat, wrapped to the reference's branch;
         ``swing_clock`` (2): [swing index, time since its release (s)], index -1 outside swings;
@@ -192,7 +191,6 @@ class Sequencer(LeafSystem):
         ladder: Ladder,
         plans,
         sequencer_params: SequencerParams | None = None,
-        predicted_catch_input: bool = False,
     ):
         super().__init__()
         self.robot, self.ladder = params, ladder
@@ -216,9 +214,7 @@ class Sequencer(LeafSystem):
         self.state_layout = sequencer_state_layout(n)
         self._x = self.DeclareVectorInputPort("ladder_state", NUM_STATES)
         self._g = self.DeclareVectorInputPort("gripper_state", GRIPPER_STATE.size)
-        self._t_catch = (
-            self.DeclareVectorInputPort("predicted_catch_time_s", 1) if predicted_catch_input else None
-        )
+        self._t_catch = self.DeclareVectorInputPort("predicted_catch_time_s", 1)
         q0 = self.refs[0].x0[:3]
         init = self.state_layout.zeros(phase=Phase.PREPARE, q_start=q0, q_target=q0)
         self._xd = self.DeclareDiscreteState(init)
@@ -230,7 +226,7 @@ class Sequencer(LeafSystem):
             ValueProducer(
                 allocate=lambda: AbstractValue.Make(np.zeros(_REFERENCE.size)), calc=self._calc_ref_cache
             ),
-            {self.xd_ticket(), self.time_ticket()} | ({self._t_catch.ticket()} if self._t_catch else set()),
+            {self.xd_ticket(), self.time_ticket(), self._t_catch.ticket()},
         )
         deps = {self._ref_cache.ticket()}
         for name, size, key, rows in (
@@ -262,11 +258,8 @@ class Sequencer(LeafSystem):
     # -- reference ---------------------------------------------------------------------------------
     def _catch_time(self, context, k: int) -> float:
         """When the swing hand should arrive (s after the release): the controller's prediction or T."""
-        if self._t_catch is not None:
-            t = float(self._t_catch.Eval(context)[0])
-            if math.isfinite(t):
-                return t
-        return self.refs[k].duration_s
+        t = float(self._t_catch.Eval(context)[0])
+        return t if math.isfinite(t) else self.refs[k].duration_s
 
     def reference_at(self, xd, t: float, catch_time_s: float | None = None) -> dict[str, np.ndarray]:
         """All desired signals at time ``t`` for discrete state ``xd`` (swing coordinates of the role)."""
