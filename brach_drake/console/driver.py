@@ -32,14 +32,18 @@ DEFAULT_LINK_TIMEOUT_MS = 500
 
 class SessionDriver:
     """Common part: the session, its requests and its polling. Subclasses implement :meth:`_build`
-    returning ``(simulator, hardware_interface, on_step)`` and may override :meth:`_release`."""
+    returning ``(simulator, hardware_interface, on_step)`` and may override :meth:`_release`. ``params``:
+    the robot the MCU is told it drives (HELLO) and the plans are for (upload)."""
 
-    def __init__(self, realtime_rate: float = 1.0, step_s: float = 0.01):
+    def __init__(self, params: RobotParams = PAPER_ROBOT, realtime_rate: float = 1.0, step_s: float = 0.01):
+        self.params = params
+        self.robot_model = p.robot_model(params)
         self.realtime_rate = realtime_rate
         self.step_s = step_s
         self.session: HardwareSession | None = None
         self._error: str | None = None
         self._last_time_s = 0.0
+        self._offset_s = 0.0
         self._results_seen: set[int] = set()
         self.hello: p.HelloReply | None = None
 
@@ -57,6 +61,7 @@ class SessionDriver:
         self.close()
         sim, hw, on_step = self._build()
         sim.set_target_realtime_rate(self.realtime_rate)
+        self._offset_s = self._last_time_s  # a reopened link's clock continues the session's
         self.session = HardwareSession(sim, hw, on_step=on_step)
         self._results_seen.clear()
         self._error = None
@@ -73,10 +78,10 @@ class SessionDriver:
 
     def connect(self) -> int:
         cfg = p.Config(DEFAULT_TELEMETRY_PERIOD_MS, DEFAULT_LINK_TIMEOUT_MS)
-        return self._submit(Connect(config=cfg))
+        return self._submit(Connect(config=cfg, robot=self.robot_model))
 
     def upload(self, points: np.ndarray, plan) -> int:
-        return self._submit(Upload(points))
+        return self._submit(Upload(points, robot=self.robot_model))
 
     def move_to_initial(self, duration_s: float, swing_hand: int) -> int:
         return self._submit(Send(p.MoveToInitial(duration_s, int(swing_hand))))
@@ -108,7 +113,7 @@ class SessionDriver:
             err, self._error = self._error, None
             return DriverUpdate(time_s=self._last_time_s, error=err)
         s = self.session
-        self._last_time_s = s.time
+        self._last_time_s = self._offset_s + s.time
         status = s.status
         frames = tuple(s.log)
         s.clear_log()
@@ -116,21 +121,25 @@ class SessionDriver:
         self._results_seen.update(r.serial for r in results)
         if status.hello is not None:
             self.hello = status.hello
-        return DriverUpdate(time_s=s.time, telemetry=frames, results=results)
+        return DriverUpdate(time_s=self._last_time_s, telemetry=frames, results=results)
 
 
 class SerialDriver(SessionDriver):
-    """The MCU on ``port`` at ``baudrate``, the interface's simulator at real time."""
+    """The MCU on ``port`` at ``baudrate``, the interface's simulator at real time. ``open_port``: a
+    function returning an open pyserial-compatible port to use instead of opening ``port`` (tests)."""
 
-    def __init__(self, port: str, baudrate: int = 115200, step_s: float = 0.01):
-        super().__init__(realtime_rate=1.0, step_s=step_s)
+    def __init__(self, port: str, baudrate: int = 115200, params: RobotParams = PAPER_ROBOT,
+                 step_s: float = 0.01, open_port=None):
+        super().__init__(params, realtime_rate=1.0, step_s=step_s)
         self.port, self.baudrate = port, baudrate
+        self._open_port = open_port
         self._link = None
 
     def _build(self):
         from ..hardware.link import SerialLink
 
-        self._link = SerialLink(self.port, self.baudrate)
+        port = self._open_port() if self._open_port is not None else None
+        self._link = SerialLink(self.port, self.baudrate, serial_port=port)
         builder = DiagramBuilder()
         hw = builder.AddSystem(HardwareInterface(self._link))
         sim = Simulator(builder.Build())
@@ -217,8 +226,7 @@ class SilDriver(SessionDriver):
         realtime_rate: float = 1.0,
         step_s: float = 0.01,
     ):
-        super().__init__(realtime_rate=realtime_rate, step_s=step_s)
-        self.params = params
+        super().__init__(params, realtime_rate=realtime_rate, step_s=step_s)
         self.q0 = np.zeros(3) if q0 is None else np.asarray(q0, float)
         self.executable = executable
         self.sil = None
