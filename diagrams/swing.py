@@ -1,9 +1,13 @@
 """Plan and track one swing of the paper's robot (no disturbance); print the hand's final error, peak torque.
 
 The plan is made with the same torque limit the controller then tracks with; exit 1 if the hand ends
-farther from the bar than the capture radius.
+farther from the bar than the capture radius. ``--controller`` chooses the tracker: the paper's PID + IOL
+(default, weight --alpha; alpha 0 or ``pid`` is u_config alone), or ``tvlqr`` / ``mpc``, which run with
+the MCU's state estimate and close the gripper at the predicted nearest approach (hand error = the gap
+when closing ended).
 
-    python diagrams/swing.py --spacing 0.4 [--alpha 1.0] [--torque-limit 1.2] [--json]
+    python diagrams/swing.py --spacing 0.4 [--controller pid|pid_iol|tvlqr|mpc] [--alpha 1.0]
+        [--torque-limit 1.2] [--json]
 """
 
 from __future__ import annotations
@@ -13,6 +17,8 @@ import json
 
 from brach_drake import cli
 from brach_drake.control import CascadedPidParams, simulate_tracked_swing
+from brach_drake.control.mpc import MpcOptions
+from brach_drake.control.robust_swing import SWING_CONTROLLERS, RobustSwingOptions, simulate_robust_swing
 from brach_drake.params import PAPER_ROBOT
 from brach_drake.planning import plan_swing
 
@@ -29,6 +35,8 @@ def main(argv=None) -> int:
     ap.add_argument("--torque-limit", type=cli.real(0.0, MAX_TORQUE_NM), default=1.2,
                     help=f"motor torque limit (N m) in [0, {MAX_TORQUE_NM:g}], used by plan and controller; "
                     "0: none")
+    ap.add_argument("--controller", choices=SWING_CONTROLLERS, default="pid_iol",
+                    help="tracking controller (default pid_iol: the paper's u_config + alpha u_task)")
     ap.add_argument("--json", action="store_true", help="print one JSON object")
     args = ap.parse_args(argv)
 
@@ -37,28 +45,43 @@ def main(argv=None) -> int:
         plan = plan_swing(PAPER_ROBOT, args.spacing, args.height, torque_limit_nm=limit)
     except ValueError as err:
         ap.error(f"argument --spacing/--height: {err}")
-    pid = CascadedPidParams(torque_limit_nm=limit)
-    r = simulate_tracked_swing(PAPER_ROBOT, plan, alpha=args.alpha, pid_params=pid)
     summary = {
         "spacing_m": args.spacing,
         "height_m": args.height,
         "duration_s": plan.duration_s,
-        "alpha": args.alpha,
-        "final_hand_error_m": r.final_bar_distance_m,
-        "final_tracking_error_m": r.final_error_m,
-        "max_tracking_error_m": r.max_error_m,
-        "peak_torque_nm": r.peak_torque_nm,
+        "controller": args.controller,
+        "alpha": args.alpha if args.controller == "pid_iol" else 0.0,
         "plan_peak_torque_nm": float(abs(plan.u).max()),
         "capture_radius_m": PAPER_ROBOT.capture_radius_m,
-        "caught": r.final_bar_distance_m <= PAPER_ROBOT.capture_radius_m,
     }
+    if args.controller in ("pid", "pid_iol"):
+        pid = CascadedPidParams(torque_limit_nm=limit)
+        r = simulate_tracked_swing(PAPER_ROBOT, plan, alpha=summary["alpha"], pid_params=pid)
+        summary.update(
+            final_hand_error_m=r.final_bar_distance_m,
+            final_tracking_error_m=r.final_error_m,
+            max_tracking_error_m=r.max_error_m,
+            peak_torque_nm=r.peak_torque_nm,
+        )
+    else:
+        if limit is None:
+            ap.error(f"argument --torque-limit: controller {args.controller} needs a motor limit > 0")
+        mpc = MpcOptions(torque_limit_nm=limit)
+        opts = RobustSwingOptions(controller=args.controller, mpc=mpc, actuator_delay_s=0.0)
+        r = simulate_robust_swing(PAPER_ROBOT, plan, (), opts)
+        summary.update(
+            final_hand_error_m=r.final_distance_m,
+            attempts=r.attempts,
+            peak_torque_nm=float(abs(r.u).max()),
+        )
+    summary["caught"] = summary["final_hand_error_m"] <= PAPER_ROBOT.capture_radius_m
     if args.json:
         print(json.dumps(summary, indent=2))
     else:
         print(
-            f"swing over {args.spacing} m in {plan.duration_s:.3f} s (alpha {args.alpha}): hand ends "
-            f"{1000 * r.final_bar_distance_m:.1f} mm from the bar (capture radius "
-            f"{1000 * PAPER_ROBOT.capture_radius_m:.0f} mm); peak torque {r.peak_torque_nm:.3f} N m "
+            f"swing over {args.spacing} m in {plan.duration_s:.3f} s ({args.controller}): hand ends "
+            f"{1000 * summary['final_hand_error_m']:.1f} mm from the bar (capture radius "
+            f"{1000 * PAPER_ROBOT.capture_radius_m:.0f} mm); peak torque {summary['peak_torque_nm']:.3f} N m "
             f"(plan {summary['plan_peak_torque_nm']:.3f} N m)"
         )
     return 0 if summary["caught"] else 1
