@@ -255,7 +255,8 @@ def test_stop_always_works(rig):
     run(mcu, console, 0.02)
     assert console.enabled() == {lg.CONNECT, lg.STOP}
     down = [e for e in lines(path) if e["event"] == "link"]
-    assert len(down) == 1 and down[0]["message"].startswith("LinkLostError") and "LINK DOWN" in console.banner()
+    assert len(down) == 1 and down[0]["message"].startswith("LinkLostError")
+    assert "LINK DOWN" in console.banner()
     assert not console.press(lg.STOP)  # nothing to send it on: logged, the MCU's own timeout stops it
     last = lines(path)[-1]
     assert last["button"] == lg.STOP and last["reply"] == "NO_LINK" and "link timeout" in last["message"]

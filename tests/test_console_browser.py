@@ -42,14 +42,9 @@ if not CHROMIUM.exists():
                     pytrace=False)
     pytest.skip(f"{CHROMIUM} is missing: `make browser` installs it", allow_module_level=True)
 playwright = pytest.importorskip("playwright.sync_api")
-START_THEN_STOP = """async () => {
+START_THEN_STOP = """() => {
   const find = t => [...document.querySelectorAll(".property-name")].find(e => e.textContent === t);
   find("Start swing").click();
-  const t0 = performance.now();
-  while (find("Start swing")) {
-    if (performance.now() - t0 > 5000) return "the console did not take the start";
-    await new Promise(r => setTimeout(r, 5));
-  }
   find("Stop").click();
   return "ok";
 }"""
@@ -77,7 +72,7 @@ class Console:
         self.proc = subprocess.Popen(
             [sys.executable, str(ROOT / "diagrams" / "console.py"), "--sil", "--http-port", "0",
              "--out", str(out), "--max-seconds", "170",
-             "--realtime-rate", os.environ.get("BD_CONSOLE_RATE", "1")],
+             "--realtime-rate", os.environ.get("BD_CONSOLE_RATE", "2")],
             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, cwd=ROOT,
             env={**os.environ, "PYTHONPATH": str(ROOT)},
         )
@@ -172,8 +167,9 @@ def test_console_in_a_browser_swings_catches_and_stops(console):
             # a second swing, stopped mid-swing: the catch completes, then IDLE with the motors off
             click("Move to initial")
             page.locator("#mode", has_text="READY").wait_for(timeout=10_000)
-            # Stop right after the console has taken the start (its button leaves the panel then): a real
-            # click each, in one script, so Stop lands inside the 0.62 s swing on a loaded machine too
+            # Start swing and, at once, Stop: a click each on Meshcat's buttons, in one script, so Stop lands
+            # inside the 0.62 s swing on a loaded machine too (the console acts on a Stop after any button
+            # clicked with it: START is sent, then STOP)
             frame = page.locator("#view").element_handle().content_frame()
             assert frame.evaluate(START_THEN_STOP) == "ok"
             stop = console.wait_log(lambda e: e["event"] == "result" and e["button"] == "Stop", 10,
@@ -183,9 +179,10 @@ def test_console_in_a_browser_swings_catches_and_stops(console):
             page.locator("#motors", has_text="off").wait_for(timeout=5_000)
             events = console.log()
             modes = [(e["time_s"], e["from"], e["to"]) for e in events if e["event"] == "mode"]
-            t_swing = max(t for t, _, to in modes if to == "SWING")
+            started = [e for e in events if e["event"] == "result" and e["button"] == "Start swing"][-1]
             t_end = max(t for t, fr, _ in modes if fr == "SWING")
-            assert t_swing <= stop["time_s"] <= t_end, (modes, stop)  # acknowledged during the swing
+            # acknowledged after the start and before the swing's end (the telemetry's SWING -> IDLE)
+            assert started["ok"] and started["time_s"] <= stop["time_s"] < t_end, (modes, started, stop)
             assert modes[-1][2] == "IDLE"
             second = [e for e in events if e["event"] == "swing"]
             assert len(second) == 2 and second[1]["caught"] is True and second[1]["mode_after"] == "IDLE"

@@ -15,6 +15,8 @@ error on the next :meth:`poll`; ``open`` builds everything anew (the console's `
 
 from __future__ import annotations
 
+import time
+
 import numpy as np
 from pydrake.systems.analysis import Simulator
 from pydrake.systems.framework import DiagramBuilder
@@ -215,7 +217,8 @@ class SilDriver(SessionDriver):
         params: the robot.
         q0: where the robot hangs at start (the first plan's initial configuration).
         executable: the SIL firmware (default: built on demand by ``make -C embedded sil``).
-        realtime_rate: 1.0 paces the simulation at real time (0: as fast as the machine goes).
+        realtime_rate: simulated seconds per wall-clock second at most, step by step (0: as fast as the
+            machine goes).
     """
 
     def __init__(
@@ -226,7 +229,8 @@ class SilDriver(SessionDriver):
         realtime_rate: float = 1.0,
         step_s: float = 0.01,
     ):
-        super().__init__(params, realtime_rate=realtime_rate, step_s=step_s)
+        super().__init__(params, realtime_rate=0.0, step_s=step_s)
+        self.pace_rate = realtime_rate
         self.q0 = np.zeros(3) if q0 is None else np.asarray(q0, float)
         self.executable = executable
         self.sil = None
@@ -264,6 +268,16 @@ class SilDriver(SessionDriver):
         if self.sil is not None:
             self.sil.close()
             self.sil = None
+
+    def advance(self, dt_s: float | None = None) -> None:
+        """Like :meth:`SessionDriver.advance`, paced step by step: a step takes at least ``dt_s /
+        realtime_rate`` of wall-clock time, and a simulation that fell behind does not race to catch up
+        (Drake's own pacing would, and a swing would flash past on the page)."""
+        dt = self.step_s if dt_s is None else dt_s
+        start = time.monotonic()
+        super().advance(dt)
+        if self.pace_rate > 0:
+            time.sleep(max(0.0, start + dt / self.pace_rate - time.monotonic()))
 
     def drop_link(self, dropped: bool = True) -> None:
         """Simulate a Bluetooth disconnect (bytes lost both ways) or its end."""

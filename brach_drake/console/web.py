@@ -124,9 +124,10 @@ class ConsoleButtons:
         self._clicks: dict[str, int] = {}
 
     def clicks(self) -> list[str]:
-        """The buttons clicked since the last call (once per click, in panel order)."""
+        """The buttons clicked since the last call, once per click: in panel order, but ``Stop`` last, so a
+        Stop clicked together with another button (Meshcat only counts clicks) is the last word."""
         out = []
-        for name in self.shown:
+        for name in self.shown[1:] + self.shown[:1]:
             n = self.meshcat.GetButtonClicks(name)
             out += [name] * (n - self._clicks[name])
             self._clicks[name] = n
