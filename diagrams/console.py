@@ -8,12 +8,14 @@ Open the printed address (the console page; Meshcat itself listens on the next p
 result is appended to DIR/session.jsonl. With --sil the host-built firmware and the Drake swing plant stand
 in for the robot; with --port the console talks to the MCU. It listens on 127.0.0.1 only unless --host names
 another interface (a warning is printed): for a remote laptop use an SSH tunnel (docs/console.md).
-Ctrl-C ends the session (the firmware process, if any, is closed).
+Ctrl-C or SIGTERM ends the session (the firmware process, if any, is closed) and prints its summary (swings,
+caught, missed, refusals, NACKs, link drops; --json: one JSON object).
 """
 
 from __future__ import annotations
 
 import argparse
+import json
 import signal
 from pathlib import Path
 
@@ -46,6 +48,7 @@ def main(argv=None) -> int:
                     help="the hand that swings (software in the loop: right only)")
     ap.add_argument("--realtime-rate", type=cli.real(0.0, 10.0, lo_open=True), default=1.0,
                     help="software in the loop: simulated seconds per wall-clock second (default 1)")
+    ap.add_argument("--json", action="store_true", help="at the end, print the session summary as JSON")
     ap.add_argument("--max-seconds", type=cli.real(0.0, None, lo_open=True), default=None,
                     help="end the session after this many seconds (wall clock)")
     args = ap.parse_args(argv)
@@ -66,7 +69,16 @@ def main(argv=None) -> int:
         signal.signal(signal.SIGTERM, lambda *_: app.stop())
         print(f"console: {app.url}  (Meshcat: port {app.server.meshcat.port()}; log: {app.log.path})",
               flush=True)
-        app.run(max_wall_s=args.max_seconds)
+        try:
+            app.run(max_wall_s=args.max_seconds)
+        except KeyboardInterrupt:  # Ctrl-C is how an operator ends the session
+            pass
+    summary = app.summary()
+    if args.json:
+        print(json.dumps(summary))
+    else:
+        for k, v in summary.items():
+            print(f"{k:12s} {v}")
     return 0
 
 

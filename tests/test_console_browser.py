@@ -71,7 +71,7 @@ class Console:
         self.out = out
         self.proc = subprocess.Popen(
             [sys.executable, str(ROOT / "diagrams" / "console.py"), "--sil", "--http-port", "0",
-             "--out", str(out), "--max-seconds", "170",
+             "--out", str(out), "--max-seconds", "170", "--json",
              "--realtime-rate", os.environ.get("BD_CONSOLE_RATE", "2")],
             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, cwd=ROOT,
             env={**os.environ, "PYTHONPATH": str(ROOT)},
@@ -198,3 +198,5 @@ def test_console_in_a_browser_swings_catches_and_stops(console):
             ctx.close()
     assert console.close() == 0
     assert console.log()[-1]["event"] == "end"
+    summary = json.loads(console.proc.stdout.read().strip().splitlines()[-1])
+    assert summary["swings"] == 2 and summary["caught"] == 2 and summary["missed"] == 0, summary

@@ -13,6 +13,7 @@ thread; a notebook that wants its kernel back runs ``diagrams/console.py --sil``
 from __future__ import annotations
 
 import concurrent.futures
+import json
 import os
 from pathlib import Path
 
@@ -25,6 +26,14 @@ from .web import ConsoleServer
 
 TORQUE_LIMIT_NM = 1.2
 """The motors' torque and the MCU's |u_ff| limit: plans are solved with it."""
+
+
+def _read_log(path: Path) -> list[dict]:
+    """This session's lines of a session log (a log appended to by earlier sessions starts after the last
+    ``start`` line)."""
+    lines = [json.loads(x) for x in Path(path).read_text().splitlines() if x.strip()]
+    starts = [i for i, e in enumerate(lines) if e.get("event") == "start"]
+    return lines[starts[-1]:] if starts else lines
 
 
 def make_planner(params: RobotParams, saved: SwingPlan | None = None):
@@ -100,6 +109,21 @@ class ConsoleApp:
     def run(self, max_wall_s: float | None = None) -> None:
         """The console loop, until :meth:`stop` (or ``max_wall_s`` of wall-clock time)."""
         self.server.run(self.driver.advance, max_wall_s)
+
+    def summary(self) -> dict:
+        """The session in numbers: swings started and their outcomes, refusals, NACKs, link drops."""
+        events = [e for e in _read_log(self.log.path) if e.get("time_s") is not None]
+        swings = [e for e in events if e["event"] == "swing"]
+        return {
+            "swings": len(swings),
+            "caught": sum(1 for e in swings if e["caught"]),
+            "missed": sum(1 for e in swings if not e["caught"]),
+            "presses": sum(1 for e in events if e["event"] == "press"),
+            "refused": sum(1 for e in events if e["event"] == "refused"),
+            "nacks": sum(1 for e in events if e["event"] == "result" and e.get("reply") == "NACK"),
+            "link_drops": sum(1 for e in events if e["event"] == "link" and e["state"] == "down"),
+            "log": str(self.log.path),
+        }
 
     def stop(self) -> None:
         self.server.stop_event.set()
