@@ -3,6 +3,10 @@ the Drake ladder plant without stopping."""
 
 from __future__ import annotations
 
+import importlib.util
+import sys
+from pathlib import Path
+
 import numpy as np
 import pytest
 
@@ -11,6 +15,7 @@ from brach_drake.hybrid.simulate import simulate_hybrid
 from brach_drake.params import PAPER_ROBOT, Ladder
 from brach_drake.traverse.plant import hand_positions
 
+REPO = Path(__file__).resolve().parent.parent
 LADDER = Ladder((0.3, 0.3, 0.3, 0.3))  # five bars, three swings
 FAST = ContinuousOptions(swing_steps=50, swing_knots=5, max_iterations=40)
 STEP_S = 1e-3
@@ -58,3 +63,17 @@ def test_bad_ladders_are_rejected():
         continuous_problem(PAPER_ROBOT, Ladder((0.3, 0.7, 0.3)), FAST)
     with pytest.raises(ValueError, match="at least 3 bars"):
         continuous_problem(PAPER_ROBOT, Ladder((0.3,)), FAST)
+
+
+@pytest.mark.parametrize("args, flag", [(["--spacings", "0.3,0.7"], "--spacings"),
+                                        (["--time-step", "0"], "--time-step"),
+                                        (["--max-iterations", "0"], "--max-iterations")])
+def test_script_rejects_bad_flags(monkeypatch, capsys, args, flag):
+    spec = importlib.util.spec_from_file_location("continuous_script", REPO / "diagrams" / "continuous.py")
+    script = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(script)
+    monkeypatch.setattr(sys, "argv", ["continuous.py", *args])
+    with pytest.raises(SystemExit) as exit_info:
+        script.main()
+    assert exit_info.value.code == 2
+    assert f"argument {flag}" in capsys.readouterr().err
