@@ -7,6 +7,10 @@ For each torque limit the spacing grows from ``--start`` by ``--step`` (each pla
 last) until the plan cannot put the hand on the bar (residual > 0.1 mm) or the Drake ladder-plant simulation
 (0.25 ms step, TVLQR through the release) misses. Every attempt is written to the results file as it
 finishes (partial results survive an interrupt).
+
+    python benchmarks/ricochetal_reach.py --plot docs/figures/ricochetal_reach.png --results A.json [B.json]
+
+plots finished results instead (attempted spacings per motor limit, caught or not, one panel per start).
 """
 
 from __future__ import annotations
@@ -25,8 +29,38 @@ from brach_drake.params import PAPER_ROBOT, Ladder
 RESULTS = Path(__file__).resolve().parent / "results" / "ricochetal_reach.json"
 
 
+def plot_results(paths: list[Path], figure: Path) -> None:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    records = [json.loads(Path(p).read_text()) for p in paths]
+    fig, axes = plt.subplots(1, len(records), figsize=(5 * len(records), 4), constrained_layout=True,
+                             squeeze=False)
+    for ax, rec in zip(axes[0], records, strict=True):
+        for run in rec["runs"]:
+            ok = run["caught"]
+            ax.plot(run["torque_limit_nm"], run["spacing_m"], "o" if ok else "x", color="g" if ok else "r")
+        ax.axhline(2 * PAPER_ROBOT.arm_length_m, color="0.5", ls=":", label="2 L (reach)")
+        ax.axhline(0.75, color="k", ls="--", lw=0.8, label="target 0.75 m")
+        ax.plot([], [], "go", label="caught in the ladder plant")
+        ax.plot([], [], "rx", label="not planned / missed")
+        ax.set_xlabel("motor torque limit (N m)")
+        ax.set_ylabel("bar gap (m)")
+        ax.set_title(f"start: q0 of a {rec['previous_spacing_m']:g} m gap")
+        ax.legend(fontsize=8, loc="lower right")
+    figure.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(figure, dpi=110)
+    plt.close(fig)
+
+
 def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--plot", type=cli.out_file, default=None,
+                    help="plot --results into this figure and stop")
+    ap.add_argument("--results", type=cli.existing_file, nargs="+", default=[RESULTS],
+                    help="results files to plot (with --plot)")
     ap.add_argument("--limits", type=cli.real_list(0.1, 20.0), default=(0.8, 1.2, 1.6, 2.4),
                     help="motor torque limits (N m)")
     ap.add_argument("--start", type=cli.real(0.3, 1.5), default=0.65, help="first spacing (m)")
@@ -37,6 +71,9 @@ def main() -> int:
     ap.add_argument("--max-iterations", type=cli.integer(1, 1000), default=60, help="SLSQP iterations")
     ap.add_argument("--out", type=cli.out_file, default=RESULTS, help="results file (JSON)")
     args = ap.parse_args()
+    if args.plot is not None:
+        plot_results(args.results, args.plot)
+        return 0
     record = {
         "robot": PAPER_ROBOT.name,
         "previous_spacing_m": args.previous_spacing,

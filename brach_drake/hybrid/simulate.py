@@ -67,8 +67,9 @@ def _reference(plan: HybridPlan, t: float):
 
 class HybridTracker(LeafSystem):
     """The plan's torques with feedback, in the current phase's base-hand labelling, limited to the motor
-    torque; sampled every ``period_s``. With ``lqr_gains`` (:func:`.lqr.tvlqr_gains`) the feedback is the
-    time-varying LQR u = u* - K (x - x*); without, a shoulder PD loop u = u* + kp (q* - q) + kd (v* - v).
+    torque (zero after the plan ends); sampled every ``period_s``. With ``lqr_gains``
+    (:func:`.lqr.tvlqr_gains`) the feedback is the time-varying LQR u = u* - K (x - x*); without, a
+    shoulder PD loop u = u* + kp (q* - q) + kd (v* - v).
     ``origin``: the world (x, z) of the plan's origin (its first holding bar).
 
     Input ``ladder_state`` (10, physical); output ``u`` (2, physical shoulder torques [left, right], N m).
@@ -87,7 +88,10 @@ class HybridTracker(LeafSystem):
         self.DeclareInitializationDiscreteUpdateEvent(self._update)
 
     def torque(self, t: float, x_ladder: np.ndarray) -> np.ndarray:
-        """The physical shoulder torques (N m) for the physical ladder state at time t."""
+        """The physical shoulder torques (N m) for the physical ladder state at time t; zero after the
+        plan's end (the robot hangs passively from the last bar)."""
+        if t > self._plan.phases[-1].t[-1]:
+            return np.zeros(2)
         j, x_ref, u_ff = _reference(self._plan, t)
         phase = self._plan.phases[j]
         base = phase.base_hand
