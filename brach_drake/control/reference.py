@@ -16,10 +16,18 @@ from pydrake.common.value import AbstractValue
 from pydrake.systems.framework import BasicVector, LeafSystem, ValueProducer
 from pydrake.trajectories import PiecewisePolynomial
 
+from ..layout import Layout
 from ..model import SwingModel
 from ..planning import SwingPlan
 
-__all__ = ["NO_SWING", "ReferenceTrajectories", "as_references", "SwingClock", "SwingReference"]
+__all__ = [
+    "NO_SWING",
+    "SWING_CLOCK",
+    "ReferenceTrajectories",
+    "as_references",
+    "SwingClock",
+    "SwingReference",
+]
 
 
 def _rows(name: str, traj: PiecewisePolynomial, rows: int) -> PiecewisePolynomial:
@@ -138,6 +146,8 @@ class ReferenceTrajectories:
 
 NO_SWING = -1.0
 """``swing_clock[0]`` while no swing is active."""
+SWING_CLOCK = Layout("SwingClock", swing_index=1, time_s=1)
+"""Layout of a ``swing_clock`` signal: [swing index (NO_SWING outside swings), time since it started (s)]."""
 
 
 def as_references(plans) -> list[ReferenceTrajectories]:
@@ -167,12 +177,19 @@ class SwingClock(LeafSystem):
             raise ValueError(f"SwingClock(start_s={start_s!r}): must be a finite time >= 0 (s)")
         self.start_s = float(start_s)
         self.DeclareVectorOutputPort(
-            "swing_clock", BasicVector(2), self._calc, prerequisites_of_calc={self.time_ticket()}
+            "swing_clock",
+            BasicVector(SWING_CLOCK.size),
+            self._calc,
+            prerequisites_of_calc={self.time_ticket()},
         )
 
     def _calc(self, context, output) -> None:
         tau = context.get_time() - self.start_s
-        output.SetFromVector([0.0, tau] if tau >= 0 else [NO_SWING, 0.0])
+        output.SetFromVector(
+            SWING_CLOCK.zeros(swing_index=0.0, time_s=tau)
+            if tau >= 0
+            else SWING_CLOCK.zeros(swing_index=NO_SWING)
+        )
 
 
 # Output ports of SwingReference: name -> (key of ReferenceTrajectories.at, rows taken).
@@ -201,7 +218,7 @@ class SwingReference(LeafSystem):
     def __init__(self, references):
         super().__init__()
         self.references = as_references(references)
-        self._clock = self.DeclareVectorInputPort("swing_clock", 2)
+        self._clock = self.DeclareVectorInputPort("swing_clock", SWING_CLOCK.size)
         # all signals at once, computed once per swing-clock value and shared by the ports
         self._signals = self.DeclareCacheEntry(
             "signals",
@@ -227,8 +244,8 @@ class SwingReference(LeafSystem):
         value.set_value(self._at(context))
 
     def _at(self, context) -> dict[str, np.ndarray]:
-        index, tau = self._clock.Eval(context)
-        k = int(round(index))
+        clock = SWING_CLOCK.view(self._clock.Eval(context))
+        k, tau = int(round(clock.swing_index)), clock.time_s
         if k < 0:
             r = self.references[0].at(-1.0)
         elif k < len(self.references):
@@ -247,4 +264,5 @@ class SwingReference(LeafSystem):
         return calc
 
     def _calc_active(self, context, output) -> None:
-        output.SetFromVector([1.0 if self._clock.Eval(context)[0] >= 0 else 0.0])
+        index = SWING_CLOCK.read(self._clock.Eval(context), "swing_index")
+        output.SetFromVector([1.0 if index >= 0 else 0.0])

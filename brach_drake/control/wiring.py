@@ -38,7 +38,7 @@ from ..model import SwingModel
 from ..planning import SwingPlan
 from .iol import IolParams, TaskSpaceIol
 from .pid import CascadedPid, CascadedPidParams
-from .reference import ReferenceTrajectories, SwingReference, as_references
+from .reference import SWING_CLOCK, ReferenceTrajectories, SwingReference, as_references
 
 __all__ = [
     "CONTROLLERS",
@@ -56,7 +56,7 @@ CONTROLLERS = ("pid", "pid_iol", "tvlqr", "mpc")
 DEFAULT_CONTROLLER = "pid"
 """The paper's baseline and the firmware's default (``BD_IOL_ALPHA`` 0: u_config alone)."""
 
-X_HAT_SIZE, SWING_CLOCK_SIZE, U_SIZE = 6, 2, 2
+X_HAT_SIZE, SWING_CLOCK_SIZE, U_SIZE = 6, SWING_CLOCK.size, 2
 _LAYOUT = {
     X_HAT_SIZE: "x_hat = [q1, q2, q3, v1, v2, v3]",
     SWING_CLOCK_SIZE: "swing_clock = [swing_index, time since the swing started]",

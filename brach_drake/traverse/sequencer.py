@@ -32,7 +32,7 @@ from enum import IntEnum
 import numpy as np
 from pydrake.all import AbstractValue, BasicVector, LeafSystem, ValueProducer
 
-from ..control.reference import NO_SWING, as_references
+from ..control.reference import NO_SWING, SWING_CLOCK, as_references
 from ..layout import Layout
 from ..model import B_ACTUATION, SwingModel
 from ..params import Ladder, RobotParams
@@ -233,7 +233,7 @@ class Sequencer(LeafSystem):
             ("q_desired", 2, "q", slice(1, 3)),
             ("v_desired", 2, "v", slice(1, 3)),
             ("u_feedforward", 2, "u", slice(0, 2)),
-            ("swing_clock", 2, "clock", slice(0, 2)),
+            ("swing_clock", SWING_CLOCK.size, "clock", slice(0, SWING_CLOCK.size)),
             ("swing_active", 1, "active", slice(0, 1)),
             ("hold_active", 1, "hold_active", slice(0, 1)),
             ("holding_hand", 1, "hold", slice(0, 1)),
@@ -267,11 +267,11 @@ class Sequencer(LeafSystem):
         phase, k, hold = int(s.phase), min(int(s.swing), self.num_swings - 1), int(s.holding_hand)
         swing_hand = 1 - hold
         cmd = np.ones(2)
-        clock, active = np.array([NO_SWING, 0.0]), 0.0
+        clock, active = SWING_CLOCK.zeros(swing_index=NO_SWING), 0.0
         if phase == Phase.SWING:
             ref = self.refs[k]
             tau = t - s.t_release_s
-            clock = np.array([float(k), tau])
+            clock = SWING_CLOCK.zeros(swing_index=float(k), time_s=tau)
             # the swing controller's first sample after the release is one period later (it reads the
             # swing clock before this system's update); until then the hold controller's torque applies
             active = 1.0 if tau >= self.sp.period_s - _EPS_S else 0.0
