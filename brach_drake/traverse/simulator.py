@@ -102,10 +102,11 @@ class LadderSimulator:
             status = self._simulator.AdvanceTo(t_s)
             if status.reason() == status.ReturnReason.kReachedBoundaryTime:
                 return
-            if not (HOLDS_CHANGED in status.FormatMessage() and self.sync_holds()):
+            if HOLDS_CHANGED not in status.FormatMessage():
                 raise RuntimeError(
                     f"simulation stopped at t = {status.return_time():.4f} s: {status.FormatMessage()}"
                 )
+            self.sync_holds()  # (nothing to do if the plant has them already)
 
     def reset(self) -> None:
         """Back to the diagram's default context (time 0, default state and holds); logs cleared."""
