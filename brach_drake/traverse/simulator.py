@@ -86,9 +86,13 @@ class LadderSimulator:
         return True
 
     def initialize(self) -> None:
-        """Run the diagram's initialization events (initial holds, sequence start) and apply the holds."""
-        self._simulator.Initialize()
+        """Run the diagram's initialization events (initial holds, sequence start), apply the holds, and
+        publish the start (logs, drawing): the grippers' initialization event stops ``Initialize`` before
+        the initialization publish events, so the publish is forced here."""
+        status = self._simulator.Initialize()
         self.sync_holds()
+        if status.reason() == status.ReturnReason.kReachedTerminationCondition:
+            self.diagram.ForcedPublish(self.context)
         self._initialized = True
 
     def advance_to(self, t_s: float) -> None:
