@@ -3,8 +3,12 @@
 The 9 kg robot (2 kg arms) swings over DISTURBANCE_SPACING_M in T = 2 T_freefall (1.195 s); a 20 N force
 along +z pushes the swing hand from 0.078 s to 0.178 s. Prints max_error_m, final_error_m, final_error_x_m,
 final_error_z_m for each controller (--json: one object keyed config_only and config_plus_task).
+``--controller tvlqr|mpc`` adds that controller on the same swing and push (true state, the same motor
+limit), keyed by its name; its final error is the gap when the gripper, closed at the predicted nearest
+approach, has closed. ``pid`` and ``pid_iol`` are the paper's pair, always run.
 
-    python diagrams/disturbance_rejection.py [--alpha 1.0] [--out out/disturbance] [--json]
+    python diagrams/disturbance_rejection.py [--controller tvlqr|mpc] [--alpha 1.0] [--out out/disturbance]
+        [--json]
 """
 
 from __future__ import annotations
@@ -14,6 +18,7 @@ import json
 from pathlib import Path
 
 import matplotlib
+import numpy as np
 
 matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
@@ -26,6 +31,12 @@ from brach_drake.control import (  # noqa: E402
     run_disturbance_experiment,
     scaled_pid_params,
 )
+from brach_drake.control.robust_swing import (  # noqa: E402
+    SWING_CONTROLLERS,
+    RobustSwingOptions,
+    simulate_robust_swing,
+)
+from brach_drake.model import SwingModel  # noqa: E402
 from brach_drake.params import DISTURBANCE_ROBOT  # noqa: E402
 
 KEYS = ("max_error_m", "final_error_m", "final_error_x_m", "final_error_z_m")
@@ -72,6 +83,33 @@ def plot_joints(results: dict, path: Path) -> None:
 MAX_TORQUE_NM = 100.0
 
 
+def robust_summary(results: dict, controller: str) -> dict:
+    """TVLQR or MPC on the experiment's swing and push (true state, no delay, the PID's motor limit)."""
+    exp, plan = results["experiment"], results["plan"]
+    limit = exp.pid_params.torque_limit_nm
+    if limit is None:
+        raise ValueError(f"--controller {controller} needs a motor limit: give --torque-limit > 0")
+    opts = RobustSwingOptions(
+        controller=controller, true_state=True, actuator_delay_s=0.0, torque_limit_nm=limit
+    )
+    r = simulate_robust_swing(exp.robot, plan, exp.pushes, opts)
+    model = SwingModel(exp.robot)
+    ref = [
+        np.array(model.hand_position(q)) for q in np.array([plan.q_desired().value(t).ravel() for t in r.t])
+    ]
+    hand = np.array([model.hand_position(x[:3]) for x in r.x])
+    err = np.array(ref) - hand
+    return {
+        "max_error_m": float(np.linalg.norm(err, axis=1).max()),
+        "final_error_m": r.final_distance_m,
+        "final_error_x_m": float(err[-1, 0]),
+        "final_error_z_m": float(err[-1, 1]),
+        "peak_torque_nm": float(np.abs(r.u).max()),
+        "caught": r.caught,
+        "attempts": r.attempts,
+    }
+
+
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--alpha", type=cli.real(0.0, 1.0), default=1.0, help="weight of u_task in [0, 1]")
@@ -93,6 +131,12 @@ def main(argv=None) -> int:
     ap.add_argument(
         "--out", type=cli.out_dir, default=Path("out/disturbance_rejection"), help="folder for the plots"
     )
+    ap.add_argument(
+        "--controller",
+        choices=SWING_CONTROLLERS,
+        default="pid_iol",
+        help="also run tvlqr or mpc on the same push (default: the paper's pair only)",
+    )
     ap.add_argument("--json", action="store_true", help="print one JSON object")
     args = ap.parse_args(argv)
 
@@ -112,6 +156,8 @@ def main(argv=None) -> int:
     plot_errors(results, args.out / "hand_error.png")
     plot_joints(results, args.out / "joints.png")
     summary = {key: {k: results[key].summary()[k] for k in KEYS + ("peak_torque_nm",)} for key in LABELS}
+    if args.controller in ("tvlqr", "mpc"):
+        summary[args.controller] = robust_summary(results, args.controller)
     if args.json:
         print(json.dumps(summary, indent=2))
     else:

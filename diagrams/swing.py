@@ -17,7 +17,6 @@ import json
 
 from brach_drake import cli
 from brach_drake.control import CascadedPidParams, simulate_tracked_swing
-from brach_drake.control.mpc import MpcOptions
 from brach_drake.control.robust_swing import SWING_CONTROLLERS, RobustSwingOptions, simulate_robust_swing
 from brach_drake.params import PAPER_ROBOT
 from brach_drake.planning import plan_swing
@@ -27,16 +26,25 @@ MAX_TORQUE_NM = 100.0
 
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    ap.add_argument("--spacing", type=cli.real(0.0, None, lo_open=True), required=True,
-                    help="bar spacing (m), e.g. 0.4")
+    ap.add_argument(
+        "--spacing", type=cli.real(0.0, None, lo_open=True), required=True, help="bar spacing (m), e.g. 0.4"
+    )
     ap.add_argument("--height", type=cli.real(), default=0.0, help="height of the next bar (m)")
-    ap.add_argument("--alpha", type=cli.real(0.0, 1.0), default=1.0,
-                    help="weight of u_task in [0, 1] (0: u_config alone)")
-    ap.add_argument("--torque-limit", type=cli.real(0.0, MAX_TORQUE_NM), default=1.2,
-                    help=f"motor torque limit (N m) in [0, {MAX_TORQUE_NM:g}], used by plan and controller; "
-                    "0: none")
-    ap.add_argument("--controller", choices=SWING_CONTROLLERS, default="pid_iol",
-                    help="tracking controller (default pid_iol: the paper's u_config + alpha u_task)")
+    ap.add_argument(
+        "--alpha", type=cli.real(0.0, 1.0), default=1.0, help="weight of u_task in [0, 1] (0: u_config alone)"
+    )
+    ap.add_argument(
+        "--torque-limit",
+        type=cli.real(0.0, MAX_TORQUE_NM),
+        default=1.2,
+        help=f"motor torque limit (N m) in [0, {MAX_TORQUE_NM:g}], used by plan and controller; 0: none",
+    )
+    ap.add_argument(
+        "--controller",
+        choices=SWING_CONTROLLERS,
+        default="pid_iol",
+        help="tracking controller (default pid_iol: the paper's u_config + alpha u_task)",
+    )
     ap.add_argument("--json", action="store_true", help="print one JSON object")
     args = ap.parse_args(argv)
 
@@ -66,8 +74,7 @@ def main(argv=None) -> int:
     else:
         if limit is None:
             ap.error(f"argument --torque-limit: controller {args.controller} needs a motor limit > 0")
-        mpc = MpcOptions(torque_limit_nm=limit)
-        opts = RobustSwingOptions(controller=args.controller, mpc=mpc, actuator_delay_s=0.0)
+        opts = RobustSwingOptions(controller=args.controller, torque_limit_nm=limit, actuator_delay_s=0.0)
         r = simulate_robust_swing(PAPER_ROBOT, plan, (), opts)
         summary.update(
             final_hand_error_m=r.final_distance_m,

@@ -28,7 +28,7 @@ from ..disturbance import Push, SensorOptions, SpatialForceDisturbance, add_actu
 from ..kinematics import hand_position
 from ..model import SwingModel, add_swing_robot, check_swing_coordinates
 from ..params import RobotParams
-from ..planning import SwingPlan
+from ..planning import GM6020_CONTINUOUS_TORQUE_NM, SwingPlan
 from .catch import CatchParams, CatchPhase, CatchTimer, SwingGripper
 from .estimator import ImuEncoderSensors, SensorModel, SwingStateEstimator
 from .iol import IolParams
@@ -56,7 +56,8 @@ class RobustSwingOptions:
         true_state: the controller and catch logic see the plant's true state (no estimator) only.
         pid, iol, alpha: the paper's controller (alpha only for pid_iol).
         tvlqr_gains, tvlqr_weights: TvlqrTracker's gain source and weights.
-        mpc: MpcOptions; catch: CatchParams.
+        mpc: MpcOptions; catch: CatchParams; torque_limit_nm: the motors' limit of TVLQR and MPC (replaces
+            ``mpc.torque_limit_nm``; the PIDs use ``pid.torque_limit_nm``).
         max_duration_s: the simulation stops at the latest here (s).
     """
 
@@ -73,6 +74,7 @@ class RobustSwingOptions:
     tvlqr_gains: str = "lqr"
     tvlqr_weights: TrackingWeights = DEFAULT_TRACKING_WEIGHTS
     mpc: MpcOptions = field(default_factory=MpcOptions)
+    torque_limit_nm: float = GM6020_CONTINUOUS_TORQUE_NM
     catch: CatchParams = field(default_factory=CatchParams)
     max_duration_s: float = 4.0
 
@@ -144,7 +146,9 @@ def simulate_robust_swing(
         raise ValueError("simulate_robust_swing: need plant_params RobotParams and plan SwingPlan")
     nominal = plant_params if o.oracle else (o.controller_params or plan.params)
     delay = 0.0 if o.oracle else o.actuator_delay_s
-    mpc_options = replace(o.mpc, latency_s=0.0) if o.oracle else o.mpc
+    mpc_options = replace(o.mpc, torque_limit_nm=o.torque_limit_nm)
+    if o.oracle:
+        mpc_options = replace(mpc_options, latency_s=0.0)
 
     builder = DiagramBuilder()
     plant, _ = AddMultibodyPlantSceneGraph(builder, time_step=0.0)
@@ -186,7 +190,13 @@ def simulate_robust_swing(
         builder.Connect(u_port, actuation)
     else:
         if o.controller == "tvlqr":
-            system = TvlqrTracker([plan], gains=o.tvlqr_gains, weights=o.tvlqr_weights, params=nominal)
+            system = TvlqrTracker(
+                [plan],
+                gains=o.tvlqr_gains,
+                weights=o.tvlqr_weights,
+                params=nominal,
+                torque_limit_nm=o.torque_limit_nm,
+            )
         else:
             system = mpc = SwingMpc([plan], nominal, mpc_options)
         builder.AddNamedSystem(o.controller, system)
