@@ -1,6 +1,10 @@
-"""Time-adaptive catch: the close command lands at the predicted nearest approach; holding never opens."""
+"""Time-adaptive catch and retry: the close command lands at the predicted nearest approach, a missed swing
+is retried on the holding hand, the MPC catches a swing the PID misses."""
 
 from __future__ import annotations
+
+import importlib.util
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -55,3 +59,41 @@ def test_wrong_catch_parameters_fail_at_build_time():
         CatchParams(prediction_horizon_s=0.05)
     with pytest.raises(ValueError, match="closing_time_s"):
         CatchParams(closing_time_s=float("inf"))
+
+
+def _campaign():
+    """The campaign module (benchmarks/robustness.py): its seeded plant and push."""
+    path = Path(__file__).resolve().parent.parent / "benchmarks" / "robustness.py"
+    spec = importlib.util.spec_from_file_location("robustness_campaign", path)
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    return module
+
+
+def _seeded_swing(seed: int, controller: str, plan):
+    c = _campaign()
+    task = {"seed": seed, "force_n": [2.0, 6.0], "push_body": "arm_right"}
+    plant = c.perturbed_plant(seed, 0.1)
+    r = simulate_robust_swing(
+        plant, plan, c.swing_pushes(task, plan.duration_s), RobustSwingOptions(controller=controller)
+    )
+    return r
+
+
+def test_a_seed_the_pid_misses_the_mpc_catches_with_a_margin(plan):
+    """Campaign seed 29 (3.1 N push, +-10 % mass/inertia, 8192-count encoders, 1 ms delay, MCU estimate)."""
+    pid = _seeded_swing(29, "pid", plan)
+    mpc = _seeded_swing(29, "mpc", plan)
+    assert not pid.caught and pid.final_distance_m > PAPER_ROBOT.capture_radius_m
+    assert mpc.caught_first_attempt and mpc.final_distance_m < 0.25 * PAPER_ROBOT.capture_radius_m
+
+
+def test_a_missed_swing_is_retried_and_caught_on_the_holding_hand(plan):
+    """Campaign seed 7: the MPC's first approach is reported missed; it swings back and catches the bar on
+    a later attempt, and the holding gripper's command never drops meanwhile."""
+    r = _seeded_swing(7, "mpc", plan)
+    assert r.misses >= 1 and not r.caught_first_attempt
+    assert r.caught and 2 <= r.attempts <= 3
+    assert r.gaps_m[-1] <= PAPER_ROBOT.capture_radius_m
+    assert np.all(r.hold == 1.0)
+    assert r.t[-1] > plan.duration_s + 0.3  # the retry took (most of) another swing
