@@ -78,6 +78,7 @@ def run_one(task: dict) -> dict:
         controller="mpc" if name == "oracle" else name,
         oracle=name == "oracle",
         actuator_delay_s=task["delay_s"],
+        tvlqr_gains=task.get("tvlqr_gains", "lqr"),
     )
     start = time.perf_counter()
     r = simulate_robust_swing(plant, plan, pushes, options)
@@ -232,6 +233,12 @@ def main(argv=None) -> dict:
         help="actuator delay (s, whole ms, default 0.001)",
     )
     ap.add_argument("--spacing", type=cli.real(0.1, 0.6), default=0.4, help="bar spacing (m)")
+    ap.add_argument(
+        "--tvlqr-gains",
+        choices=("lqr", "ilqr"),
+        default="lqr",
+        help="TVLQR gain source: Drake's FHLQR with tracking weights (default) or the plan's iLQR K",
+    )
     ap.add_argument("--workers", type=cli.integer(1, 64), default=2, help="worker processes")
     ap.add_argument(
         "--out",
@@ -255,6 +262,8 @@ def main(argv=None) -> dict:
         "delay_s": args.delay_s,
         "spacing_m": args.spacing,
     }
+    if args.tvlqr_gains != "lqr":  # (only then a key field, so earlier results files stay valid)
+        common["tvlqr_gains"] = args.tvlqr_gains
     tasks = [dict(common, controller=c, seed=s) for s in args.seeds for c in args.controllers]
 
     def key(t: dict) -> str:
