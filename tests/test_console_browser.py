@@ -170,6 +170,7 @@ def test_console_in_a_browser_swings_catches_and_stops(console):
             # Start swing and, at once, Stop: a click each on Meshcat's buttons, in one script, so Stop lands
             # inside the 0.62 s swing on a loaded machine too (the console acts on a Stop after any button
             # clicked with it: START is sent, then STOP)
+            panel.get_by_text("Start swing", exact=True).wait_for(timeout=10_000)
             frame = page.locator("#view").element_handle().content_frame()
             assert frame.evaluate(START_THEN_STOP) == "ok"
             stop = console.wait_log(lambda e: e["event"] == "result" and e["button"] == "Stop", 10,
