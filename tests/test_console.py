@@ -560,24 +560,3 @@ def test_plans_are_solved_at_upload_in_the_background(tmp_path):
     assert console.uploaded.spacing_m == 0.35 and lg.UPLOAD in console.enabled()
     log.close()
 
-
-def test_script_warns_when_listening_beyond_127_0_0_1(tmp_path):
-    """--host other than the default prints the warning (127.0.0.2: another loopback address, so nothing
-    leaves the machine) and both servers listen there; the session ends by itself with its summary."""
-    import os
-    import subprocess
-    import sys
-    from pathlib import Path
-
-    root = Path(__file__).parents[1]
-    r = subprocess.run(
-        [sys.executable, str(root / "diagrams" / "console.py"), "--sil", "--host", "127.0.0.2",
-         "--http-port", "0", "--out", str(tmp_path), "--max-seconds", "0.5", "--json"],
-        capture_output=True, text=True, timeout=120, cwd=root, env={**os.environ, "PYTHONPATH": str(root)},
-    )
-    assert r.returncode == 0, r.stderr
-    assert "WARNING: the console listens on '127.0.0.2'" in r.stderr and "SSH tunnel" in r.stderr
-    assert "console: http://127.0.0.2:" in r.stdout and "Meshcat listening for connections at " \
-        "http://127.0.0.2:" in r.stderr
-    summary = json.loads(r.stdout.strip().splitlines()[-1])
-    assert summary["swings"] == 0 and summary["presses"] == 0

@@ -35,6 +35,7 @@ FLAGS = [
 ROOT = Path(__file__).resolve().parents[1]
 VIEWPORT = {"width": 1200, "height": 720}  # small: SwiftShader renders every pixel on the CPU
 SIDE_PANEL_PX, MESHCAT_PANEL_PX = 430, 260
+HOST = "127.0.0.2"  # another loopback address (nothing leaves the machine): also checks the --host warning
 
 if not CHROMIUM.exists():
     if os.environ.get("CI"):
@@ -71,6 +72,7 @@ class Console:
         self.out = out
         self.proc = subprocess.Popen(
             [sys.executable, str(ROOT / "diagrams" / "console.py"), "--sil", "--http-port", "0",
+             "--host", HOST,
              "--out", str(out), "--max-seconds", "170", "--json",
              "--realtime-rate", os.environ.get("BD_CONSOLE_RATE", "2")],
             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, cwd=ROOT,
@@ -201,3 +203,7 @@ def test_console_in_a_browser_swings_catches_and_stops(console):
     assert console.log()[-1]["event"] == "end"
     summary = json.loads(console.proc.stdout.read().strip().splitlines()[-1])
     assert summary["swings"] == 2 and summary["caught"] == 2 and summary["missed"] == 0, summary
+    assert console.url.startswith(f"http://{HOST}:")
+    stderr = console.proc.stderr.read()
+    assert f"WARNING: the console listens on '{HOST}'" in stderr and "SSH tunnel" in stderr
+    assert f"Meshcat listening for connections at http://{HOST}:" in stderr
