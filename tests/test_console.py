@@ -560,3 +560,16 @@ def test_plans_are_solved_at_upload_in_the_background(tmp_path):
     assert console.uploaded.spacing_m == 0.35 and lg.UPLOAD in console.enabled()
     log.close()
 
+
+
+def test_the_console_offers_the_controllers_the_firmware_runs(rig):
+    from brach_drake.control.wiring import CONTROLLERS
+
+    _, console, path = rig
+    assert set(lg.MCU_CONTROLLERS) <= set(CONTROLLERS) and lg.MCU_CONTROLLERS[0] == "pid"
+    assert console.controller == "pid"
+    console.select(alpha=0.25)
+    assert console.controller == "pid_iol" and console.alpha == 0.25
+    assert lines(path)[-1] == {**lines(path)[-1], "event": "select", "alpha": 0.25, "controller": "pid_iol"}
+    with pytest.raises(ValueError, match="0 <= alpha <= 1"):
+        console.select(alpha=1.5)
