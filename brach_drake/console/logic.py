@@ -425,7 +425,13 @@ class OperatorConsole:
             entry["message"] = r.message
         if button == CONNECT and r.ok:
             self.session_open = True
-            self.link_message = "connected"
+            hello = getattr(self.driver, "hello", None)
+            self.link_message = "connected" if hello is None else (
+                f"connected: protocol {hello.version}, firmware {hello.fw_major}.{hello.fw_minor}, "
+                f"control {hello.control_rate_hz} Hz"
+            )
+            if hello is not None:
+                entry["mcu"] = self.link_message[len("connected: "):]
             self.last_telemetry_s = self.time_s
         if button == UPLOAD and r.ok:
             self.uploaded, self.uploaded_points = self._to_upload
