@@ -504,6 +504,8 @@ def test_serial_driver_times_out_on_a_port_that_never_answers(tmp_path):
         assert result["reply"] == "TIMEOUT" and "HELLO" in result["message"], result
         assert 0.95 <= console.time_s <= 1.3 and time.monotonic() - wall >= 0.9  # 5 attempts, real time
         assert console.enabled() == {lg.CONNECT, lg.STOP}
+        assert [e["message"] for e in lines(log.path) if e["event"] == "link"] == [
+            "no reply from the MCU: " + result["message"]]
     finally:
         driver.close()
         log.close()

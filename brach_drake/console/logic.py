@@ -442,6 +442,8 @@ class OperatorConsole:
             fresh = self.swing is None or self.swing.outcome is not None
             if r.ok and fresh and self.uploaded is not None and self.mode != p.Mode.SWING:
                 self._new_swing()  # before the first SWING telemetry frame
+        if r.error == "LinkTimeoutError":  # no reply after the interface's retries
+            self._link_down(f"no reply from the MCU: {r.message}")
         if r.error == "McuResetError":
             self.session_open = False
             self.uploaded = None
