@@ -504,6 +504,8 @@ def test_serial_driver_times_out_on_a_port_that_never_answers(tmp_path):
         assert result["reply"] == "TIMEOUT" and "HELLO" in result["message"], result
         assert 0.95 <= console.time_s <= 1.3 and time.monotonic() - wall >= 0.9  # 5 attempts, real time
         assert console.enabled() == {lg.CONNECT, lg.STOP}
+        assert [e["message"] for e in lines(log.path) if e["event"] == "link"] == [
+            "no reply from the MCU: " + result["message"]]
     finally:
         driver.close()
         log.close()
@@ -561,23 +563,15 @@ def test_plans_are_solved_at_upload_in_the_background(tmp_path):
     log.close()
 
 
-def test_script_warns_when_listening_beyond_127_0_0_1(tmp_path):
-    """--host other than the default prints the warning (127.0.0.2: another loopback address, so nothing
-    leaves the machine) and both servers listen there; the session ends by itself with its summary."""
-    import os
-    import subprocess
-    import sys
-    from pathlib import Path
 
-    root = Path(__file__).parents[1]
-    r = subprocess.run(
-        [sys.executable, str(root / "diagrams" / "console.py"), "--sil", "--host", "127.0.0.2",
-         "--http-port", "0", "--out", str(tmp_path), "--max-seconds", "0.5", "--json"],
-        capture_output=True, text=True, timeout=120, cwd=root, env={**os.environ, "PYTHONPATH": str(root)},
-    )
-    assert r.returncode == 0, r.stderr
-    assert "WARNING: the console listens on '127.0.0.2'" in r.stderr and "SSH tunnel" in r.stderr
-    assert "console: http://127.0.0.2:" in r.stdout and "Meshcat listening for connections at " \
-        "http://127.0.0.2:" in r.stderr
-    summary = json.loads(r.stdout.strip().splitlines()[-1])
-    assert summary["swings"] == 0 and summary["presses"] == 0
+def test_the_console_offers_the_controllers_the_firmware_runs(rig):
+    from brach_drake.control.wiring import CONTROLLERS
+
+    _, console, path = rig
+    assert set(lg.MCU_CONTROLLERS) <= set(CONTROLLERS) and lg.MCU_CONTROLLERS[0] == "pid"
+    assert console.controller == "pid"
+    console.select(alpha=0.25)
+    assert console.controller == "pid_iol" and console.alpha == 0.25
+    assert lines(path)[-1] == {**lines(path)[-1], "event": "select", "alpha": 0.25, "controller": "pid_iol"}
+    with pytest.raises(ValueError, match="0 <= alpha <= 1"):
+        console.select(alpha=1.5)

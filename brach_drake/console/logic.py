@@ -425,7 +425,13 @@ class OperatorConsole:
             entry["message"] = r.message
         if button == CONNECT and r.ok:
             self.session_open = True
-            self.link_message = "connected"
+            hello = getattr(self.driver, "hello", None)
+            self.link_message = "connected" if hello is None else (
+                f"connected: protocol {hello.version}, firmware {hello.fw_major}.{hello.fw_minor}, "
+                f"control {hello.control_rate_hz} Hz"
+            )
+            if hello is not None:
+                entry["mcu"] = self.link_message[len("connected: "):]
             self.last_telemetry_s = self.time_s
         if button == UPLOAD and r.ok:
             self.uploaded, self.uploaded_points = self._to_upload
@@ -436,6 +442,8 @@ class OperatorConsole:
             fresh = self.swing is None or self.swing.outcome is not None
             if r.ok and fresh and self.uploaded is not None and self.mode != p.Mode.SWING:
                 self._new_swing()  # before the first SWING telemetry frame
+        if r.error == "LinkTimeoutError":  # no reply after the interface's retries
+            self._link_down(f"no reply from the MCU: {r.message}")
         if r.error == "McuResetError":
             self.session_open = False
             self.uploaded = None
