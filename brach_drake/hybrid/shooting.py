@@ -188,7 +188,7 @@ class MultiPhaseProblem:
                 base = 1 - base
         return out
 
-    def _catch_terms(self, phases: list[PlannedPhase], bar_shift) -> tuple[list, list]:
+    def _catch_terms(self, phases: list[PlannedPhase]) -> tuple[list, list]:
         errs, speeds = [], []
         for p in phases:
             if p.spec.catch_bar is None:
@@ -209,7 +209,7 @@ class MultiPhaseProblem:
         for p in phases:
             w = np.sum(p.u**2, axis=1)
             cost += float(np.sum(0.5 * (w[1:] + w[:-1]) * np.diff(p.t)))
-        errs, speeds = self._catch_terms(phases, None)
+        errs, speeds = self._catch_terms(phases)
         cost += self.catch_speed_weight * sum(speeds)
         eq = np.concatenate(errs) if errs else np.zeros(0)
         ineq = self.max_catch_speed_mps**2 - np.array(speeds)
@@ -259,7 +259,7 @@ class MultiPhaseProblem:
         )
         elapsed = time.perf_counter() - start
         phases = self.simulate(res.x)
-        errs, speeds = self._catch_terms(phases, None)
+        errs, speeds = self._catch_terms(phases)
         errors = np.array([float(np.hypot(*e)) for e in errs])
         ok = bool(res.success) and bool(np.all(errors < 1e-4)) and bool(
             np.all(np.array(speeds) <= self.max_catch_speed_mps**2 + 1e-6)
