@@ -1,15 +1,14 @@
-"""Hybrid plans simulated in the Drake ladder plant: holds released for a flight, catches engaged as the
-plant's hold constraint (a plastic impact solved by SAP), the holding hand re-rooted after a catch.
+"""Hybrid plans simulated in the Drake ladder plant with the traverse's grippers: the holding hand's gripper
+opens for a flight, the catching hand's gripper closes (0.1 s) to finish at the planned catch, and the
+trailing hand's gripper opens at the catch.
 
-The plan's torques drive the robot with a shoulder PD loop around the plan (:class:`HybridTracker`, a
-sampled controller at 1 kHz), each phase in its base hand's labelling. Holds change between ``AdvanceTo``
-calls, as in :mod:`brach_drake.traverse.simulator` (a system may not write the plant's context):
-
-* at a ``"release"`` event both hands let go (the root's lock is removed);
-* at the end of a phase with a catch bar, the leading hand's gripper finishes closing: it catches if its
-  centre is within the capture radius of the bar's axis (the traverse's gripper rule), the hold constraint
-  engages and the trailing hand lets go in the same instant; as soon as the constraint has drawn the hand
-  onto the axis (< 0.1 mm) the plant is re-rooted there, so the new hold is the exact root lock.
+The plan's torques drive the robot with feedback around the plan (:class:`HybridTracker`, a sampled
+controller at 1 kHz), each phase in its base hand's labelling. The gripper commands are a function of time
+(:class:`GripperSchedule`); the traverse's :class:`~brach_drake.traverse.gripper.Grippers` decide catches
+(within the capture radius at the end of closing), seat the hand with the jaws and engage the plant's hold,
+and :class:`~brach_drake.traverse.simulator.LadderSimulator` applies the holds (and re-roots the plant)
+between ``AdvanceTo`` calls. A catch engages the hold constraint on a moving hand: the plastic impact,
+solved by SAP.
 """
 
 from __future__ import annotations
@@ -17,21 +16,21 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
-from pydrake.all import DiagramBuilder, LeafSystem, Simulator
+from pydrake.all import DiagramBuilder, LeafSystem
 
 from ..kinematics import wrap_to_branch
 from ..params import Ladder, RobotParams
 from ..traverse.animation import add_traverse_visualizer
+from ..traverse.gripper import GripperMode, GripperParams, GripperReading, Grippers
 from ..traverse.plant import (
     LEFT,
-    ROOT_HOLD_TOLERANCE_M,
     add_ladder_plant,
-    hand_velocities,
     nearest_bar,
     reroot_state,
     swing_to_ladder,
     swing_torque_to_actuation,
 )
+from ..traverse.simulator import LadderSimulator
 from .lqr import PINNED, tvlqr_gains
 from .shooting import HybridPlan
 
@@ -115,16 +114,51 @@ class HybridTracker(LeafSystem):
         )
 
 
+class GripperSchedule(LeafSystem):
+    """The gripper commands of a plan, a function of time: output ``command`` (2: left, right; 1 close,
+    0 open). The base hand holds through its phase and opens at a release or at the catch that ends it
+    (except the last, after which both hands hold); a catching hand starts closing ``closing_time_s``
+    before its catch."""
+
+    def __init__(self, plan: HybridPlan, closing_time_s: float):
+        super().__init__()
+        intervals: list[list[tuple[float, float]]] = [[], []]
+        start: list[float | None] = [None, None]
+        start[plan.phases[0].base_hand] = 0.0
+        for j, phase in enumerate(plan.phases):
+            t_end, base = float(phase.t[-1]), phase.base_hand
+            last = j == len(plan.phases) - 1
+            if phase.spec.catch_bar is not None:
+                start[1 - base] = t_end - closing_time_s
+            if phase.spec.event in ("release", "catch") and start[base] is not None:
+                intervals[base].append((start[base], t_end))
+                start[base] = None
+            if last:
+                for h in (0, 1):
+                    if start[h] is not None:
+                        intervals[h].append((start[h], np.inf))
+        self.intervals = intervals
+        self.DeclareVectorOutputPort("command", 2, self._calc)
+
+    def command(self, t: float) -> np.ndarray:
+        return np.array([float(any(a - 1e-9 <= t < b for a, b in iv)) for iv in self.intervals])
+
+    def _calc(self, context, output) -> None:
+        output.SetFromVector(self.command(context.get_time()))
+
+
 @dataclass(frozen=True)
 class CatchRecord:
-    """One catch in simulation: the hand (0 left, 1 right), the bar, the time (s), its gap to the bar's
-    axis (m) and speed (m/s) at the end of closing, and whether the gripper caught."""
+    """One catch in simulation: the hand (0 left, 1 right), the target bar, the planned catch time (s), the
+    gripper centre's gap to the bar's axis (m) and its speed (m/s) at the end of closing, the gripper's mode
+    afterwards and whether it caught the target bar."""
 
     hand: int
     bar: int
     time_s: float
     gap_m: float
     speed_mps: float
+    mode: GripperMode
     caught: bool
 
 
@@ -154,17 +188,28 @@ class HybridSimResult:
 
 
 def build_hybrid_diagram(params: RobotParams, ladder: Ladder, plan: HybridPlan, gains: TrackingGains,
-                         time_step_s: float, lqr_gains=None, origin=(0.0, 0.0), meshcat=None):
-    """The ladder plant driven by a :class:`HybridTracker` (drawn in ``meshcat`` if given).
-    Returns (diagram, ladder_plant, tracker)."""
+                         time_step_s: float, start_bar: int, lqr_gains=None, gripper_params=None,
+                         meshcat=None):
+    """The ladder plant with the grippers, driven by a :class:`HybridTracker` and a :class:`GripperSchedule`
+    (drawn in ``meshcat`` if given). Returns (diagram, ladder_plant, grippers, tracker)."""
+    gripper_params = gripper_params or GripperParams()
     builder = DiagramBuilder()
     lp = add_ladder_plant(builder, params, ladder, time_step_s)
+    initial = [-1, -1]
+    initial[plan.phases[0].base_hand] = start_bar
+    grippers = builder.AddNamedSystem("grippers", Grippers(lp, gripper_params, tuple(initial)))
+    origin = ladder.bar_positions[start_bar]
     tracker = builder.AddNamedSystem("hybrid_tracker", HybridTracker(plan, gains, lqr_gains, origin))
+    schedule = builder.AddNamedSystem("gripper_schedule",
+                                      GripperSchedule(plan, gripper_params.closing_time_s))
     builder.Connect(lp.ladder_state_port, tracker.GetInputPort("ladder_state"))
     builder.Connect(tracker.GetOutputPort("u"), lp.torque_port)
+    builder.Connect(lp.ladder_state_port, grippers.GetInputPort("ladder_state"))
+    builder.Connect(grippers.GetOutputPort("jaw_forces"), lp.jaw_forces_port)
+    builder.Connect(schedule.GetOutputPort("command"), grippers.GetInputPort("command"))
     if meshcat is not None:
         add_traverse_visualizer(builder, lp, meshcat)
-    return builder.Build(), lp, tracker
+    return builder.Build(), lp, grippers, tracker
 
 
 def simulate_hybrid(
@@ -175,86 +220,73 @@ def simulate_hybrid(
     time_step_s: float = 2.5e-4,
     hang_s: float = 0.3,
     feedback: str = "tvlqr",
+    gripper_params: GripperParams | None = None,
     meshcat=None,
 ) -> HybridSimResult:
     """Simulate ``plan`` on ``ladder``, its holding bar (the plan's origin) being bar ``start_bar``.
 
-    The robot starts at rest in the plan's first state, its base hand locked on ``start_bar``. The run
-    ends ``hang_s`` after the last catch (or at the first miss: the robot then falls, which is reported).
+    The robot starts at rest in the plan's first state, its base hand (the left) holding ``start_bar``.
+    The run ends ``hang_s`` after the plan (or after the first miss: the robot may then fall, as reported).
     ``feedback``: "tvlqr" (:func:`.lqr.tvlqr_gains` through every event) or "pd" (shoulders only).
     With ``meshcat`` the run is recorded there as an animation (``meshcat.StaticHtml()`` saves it).
     """
     if not (np.isfinite(time_step_s) and time_step_s > 0):
         raise ValueError(f"time_step_s = {time_step_s!r}: the plant step must be > 0 s")
-    params = plan.params
-    gains = gains or TrackingGains()
     if feedback not in ("tvlqr", "pd"):
         raise ValueError(f"feedback = {feedback!r}: allowed 'tvlqr' or 'pd'")
-    lqr_gains = tvlqr_gains(plan) if feedback == "tvlqr" else None
-    origin = ladder.bar_positions[start_bar]
-    diagram, lp, tracker = build_hybrid_diagram(params, ladder, plan, gains, time_step_s, lqr_gains, origin,
-                                                meshcat)
-    context = diagram.CreateDefaultContext()
-    lp.jaw_forces_port.FixValue(lp.interface.GetMyMutableContextFromRoot(context), np.zeros(4))
-    first = plan.phases[0]
-    if first.base_hand != LEFT:
+    if plan.phases[0].base_hand != LEFT:
         raise ValueError("simulate_hybrid: the plan must start with the left hand holding")
-    x0 = first.x[0].copy()
-    x0[:2] += origin
-    lp.set_ladder_state(context, swing_to_ladder(params, np.r_[x0[2:5], x0[7:10]], LEFT, x0[:2]))
-    lp.set_holds(context, (start_bar, -1))
-    simulator = Simulator(diagram, context)
+    params = plan.params
+    gains = gains or TrackingGains()
+    lqr_gains = tvlqr_gains(plan) if feedback == "tvlqr" else None
+    diagram, lp, grippers, tracker = build_hybrid_diagram(
+        params, ladder, plan, gains, time_step_s, start_bar, lqr_gains, gripper_params, meshcat
+    )
+    sim = LadderSimulator(diagram, lp, grippers)
+    context = sim.context
+    origin = ladder.bar_positions[start_bar]
+    x0 = plan.phases[0].x[0]
+    lp.set_ladder_state(context, swing_to_ladder(params, np.r_[x0[2:5], x0[7:10]], LEFT, x0[:2] + origin))
     if meshcat is not None:
         meshcat.StartRecording()
-    simulator.Initialize()
+    sim.initialize()
     tracker_context = tracker.GetMyContextFromRoot(context)
+    grippers_context = grippers.GetMyContextFromRoot(context)
     log_t, log_x, log_u = [], [], []
 
-    def advance(t_end: float) -> None:
-        t = context.get_time()
-        while t < t_end - 1e-12:
-            t = min(t + _DT_LOG_S, t_end)
-            simulator.AdvanceTo(t)
-            log_t.append(t)
-            log_x.append(lp.ladder_state(context).copy())
-            log_u.append(tracker.GetOutputPort("u").Eval(tracker_context).copy())
+    def log() -> None:
+        log_t.append(context.get_time())
+        log_x.append(lp.ladder_state(context).copy())
+        log_u.append(tracker.GetOutputPort("u").Eval(tracker_context).copy())
 
-    log_t.append(0.0)
-    log_x.append(lp.ladder_state(context).copy())
-    log_u.append(tracker.GetOutputPort("u").Eval(tracker_context).copy())
+    def advance(t_end: float) -> None:
+        while context.get_time() < t_end - 1e-12:
+            sim.advance_to(min(context.get_time() + _DT_LOG_S, t_end))
+            log()
+
+    log()
     catches: list[CatchRecord] = []
-    for spec_phase in plan.phases:
-        spec = spec_phase.spec
-        advance(spec_phase.t[-1])
-        if spec.event == "release":
-            lp.set_holds(context, (-1, -1))
+    for phase in plan.phases:
+        spec = phase.spec
         if spec.catch_bar is None:
+            advance(phase.t[-1])
             continue
-        hand = 1 - spec_phase.base_hand
+        hand = 1 - phase.base_hand
         bar, _ = nearest_bar(lp.bar_positions, np.asarray(spec.catch_bar) + origin)
-        gap = lp.gap_to_bar(context, hand, bar)
-        speed = float(np.hypot(*hand_velocities(params, lp.ladder_state(context))[hand]))
-        caught = gap <= params.capture_radius_m
-        catches.append(CatchRecord(hand, bar, float(context.get_time()), gap, speed, caught))
+        # the gripper finishes closing at its first sample at or after the catch
+        advance(phase.t[-1] + 2 * _DT_LOG_S)
+        g = GripperReading.of(grippers.GetOutputPort("gripper_state").Eval(grippers_context), hand)
+        caught = g.mode in (GripperMode.SEATING, GripperMode.CLOSED) and g.bar == bar
+        catches.append(CatchRecord(hand, bar, float(phase.t[-1]), float(g.gap_at_close_m),
+                                   float(g.speed_at_close_mps), g.mode, bool(caught)))
         if not caught:
-            lp.set_holds(context, (-1, -1))
-            advance(context.get_time() + hang_s)
             break
-        holds = [-1, -1]
-        holds[hand] = bar
-        lp.set_holds(context, tuple(holds))
-        t_seat = context.get_time() + 0.1
-        while lp.gap_to_bar(context, hand, bar) > ROOT_HOLD_TOLERANCE_M and context.get_time() < t_seat:
-            advance(context.get_time() + _DT_LOG_S)
-        if lp.gap_to_bar(context, hand, bar) <= ROOT_HOLD_TOLERANCE_M:
-            lp.set_root(context, hand)
-    else:
-        advance(context.get_time() + hang_s)
+    advance(context.get_time() + hang_s)
     if meshcat is not None:
         meshcat.StopRecording()
         meshcat.PublishRecording()
     return HybridSimResult(np.array(log_t), np.array(log_x), np.array(log_u), catches, ladder)
 
 
-__all__ = ["TrackingGains", "HybridTracker", "CatchRecord", "HybridSimResult", "build_hybrid_diagram",
-           "simulate_hybrid"]
+__all__ = ["TrackingGains", "HybridTracker", "GripperSchedule", "CatchRecord", "HybridSimResult",
+           "build_hybrid_diagram", "simulate_hybrid"]
