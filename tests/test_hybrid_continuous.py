@@ -77,3 +77,16 @@ def test_script_rejects_bad_flags(monkeypatch, capsys, args, flag):
         script.main()
     assert exit_info.value.code == 2
     assert f"argument {flag}" in capsys.readouterr().err
+
+
+def test_gripper_schedule_swaps_the_hands_at_each_catch(run):
+    from brach_drake.hybrid.simulate import GripperSchedule
+
+    plan, _ = run
+    t_catch = np.cumsum(plan.durations_s)
+    schedule = GripperSchedule(plan, closing_time_s=0.1)
+    np.testing.assert_array_equal(schedule.command(0.0), [1, 0])
+    np.testing.assert_array_equal(schedule.command(t_catch[0] - 0.05), [1, 1])  # right closing
+    np.testing.assert_array_equal(schedule.command(t_catch[0] + 1e-3), [0, 1])  # left let go
+    np.testing.assert_array_equal(schedule.command(t_catch[1] + 1e-3), [1, 0])
+    np.testing.assert_array_equal(schedule.command(t_catch[2] + 1.0), [1, 1])  # both hold at the end

@@ -85,3 +85,16 @@ def test_script_rejects_bad_flags(monkeypatch, capsys, flag, value):
         script.main()
     assert exit_info.value.code == 2
     assert f"argument {flag}" in capsys.readouterr().err
+
+
+def test_gripper_schedule_opens_at_release_and_closes_before_the_catch(leap):
+    from brach_drake.hybrid.simulate import GripperSchedule
+
+    plan, _, _ = leap
+    release, catch = plan.durations_s[0], plan.durations_s.sum()
+    schedule = GripperSchedule(plan, closing_time_s=0.1)
+    np.testing.assert_array_equal(schedule.command(0.0), [1, 0])
+    np.testing.assert_array_equal(schedule.command(release - 1e-3), [1, 0])
+    np.testing.assert_array_equal(schedule.command(release + 1e-3), [0, 0])
+    np.testing.assert_array_equal(schedule.command(catch - 0.1 + 1e-3), [0, 1])
+    np.testing.assert_array_equal(schedule.command(catch + 5.0), [0, 1])
