@@ -95,3 +95,35 @@ def test_wrong_rates_latencies_and_budgets_fail_at_build_time(plan):
         SwingMpc([])
     with pytest.raises(ValueError, match="options"):
         SwingMpc([plan], None, options={"rate_hz": 50})
+
+
+def test_wiring_factory_connects_the_contract_ports(plan):
+    """add_mpc_controller (the wiring registry's factory): x_hat and swing_clock in, u and the predicted
+    catch time out; with no swing active the torque is zero."""
+    from brach_drake.control.mpc import add_mpc_controller
+    from brach_drake.control.wiring import SwingControllerOptions
+    from brach_drake.model import SwingModel
+
+    builder = DiagramBuilder()
+    clock = builder.AddSystem(SwingClock(start_s=0.01))
+    src = builder.AddSystem(ConstantVectorSource(plan.x[0]))
+    ctrl = add_mpc_controller(
+        builder,
+        [plan],
+        src.get_output_port(),
+        clock.get_output_port(),
+        SwingModel(PAPER_ROBOT),
+        SwingControllerOptions(),
+    )
+    builder.ExportOutput(ctrl.u, "u")
+    builder.ExportOutput(ctrl.predicted_catch_time_s, "catch")
+    diagram = builder.Build()
+    sim = Simulator(diagram)
+    sim.AdvanceTo(0.005)
+    assert np.allclose(diagram.GetOutputPort("u").Eval(sim.get_context()), 0.0)  # before the swing
+    sim.AdvanceTo(0.0125)  # last tick at 0.012 s: swing time 0.002 s, the plan still acts (20 ms latency)
+    expected = GainSchedule.of(plan).torque(0.002, plan.x[0], 1.2)
+    assert np.allclose(diagram.GetOutputPort("u").Eval(sim.get_context()), expected, atol=1e-9)
+    assert diagram.GetOutputPort("catch").Eval(sim.get_context())[0] == pytest.approx(
+        plan.duration_s, abs=3e-3
+    )

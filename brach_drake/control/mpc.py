@@ -342,3 +342,22 @@ class SwingMpc(LeafSystem):
 
     def _calc_gap(self, context, output) -> None:
         output.SetFromVector([self.nearest_approach(self.memory(context))[1]])
+
+
+def add_mpc_controller(builder, plans, x_hat, swing_clock, model, options, name_prefix: str = ""):
+    """Factory of ``brach_drake.control.wiring`` for ``mpc``: a SwingMpc (default MpcOptions, the options' PID
+    motor limit) on ``model``'s robot; returns the wiring's SwingController with its predicted catch time."""
+    from .wiring import SwingController
+
+    limit = options.pid.tau_max
+    mpc_options = MpcOptions(torque_limit_nm=limit if math.isfinite(limit) else 1e3)
+    mpc = builder.AddNamedSystem(f"{name_prefix}mpc", SwingMpc(plans, model.params, mpc_options))
+    builder.Connect(x_hat, mpc.GetInputPort("x_hat"))
+    builder.Connect(swing_clock, mpc.GetInputPort("swing_clock"))
+    return SwingController(
+        "mpc",
+        {"mpc": mpc},
+        mpc.GetOutputPort("u"),
+        mpc_options.torque_limit_nm,
+        mpc.GetOutputPort("predicted_catch_time_s"),
+    )

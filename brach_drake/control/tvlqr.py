@@ -295,3 +295,18 @@ def swing_clock(clock, num_swings: int, owner: str) -> tuple[int, float]:
             f"{num_swings} swing(s))"
         )
     return index, float(clock[1])
+
+
+def add_tvlqr_controller(builder, plans, x_hat, swing_clock, model, options, name_prefix: str = ""):
+    """Factory of ``brach_drake.control.wiring`` for ``tvlqr``: a TvlqrTracker (FHLQR gains, default weights)
+    on ``model``'s robot, saturated at the options' PID motor limit; returns the wiring's SwingController."""
+    from .wiring import SwingController
+
+    limit = options.pid.tau_max
+    tracker = builder.AddNamedSystem(
+        f"{name_prefix}tvlqr",
+        TvlqrTracker(plans, params=model.params, torque_limit_nm=limit if math.isfinite(limit) else 1e3),
+    )
+    builder.Connect(x_hat, tracker.GetInputPort("x_hat"))
+    builder.Connect(swing_clock, tracker.GetInputPort("swing_clock"))
+    return SwingController("tvlqr", {"tvlqr": tracker}, tracker.GetOutputPort("u"), tracker.torque_limit_nm)
