@@ -176,7 +176,12 @@ class SwingMpc(LeafSystem):
         self._attempt = self.DeclareVectorInputPort("attempt", 1)
         self._u = self.DeclareDiscreteState(2)
         self._memory = self.DeclareAbstractState(AbstractValue.Make(self._initial_memory(0)))
+        # Drake handles a tick's unrestricted updates before its discrete ones: the plan memory is updated
+        # first, then the torque from the updated memory, as a discrete update, so that other discrete
+        # systems sampling ``u`` on the same tick (an actuator delay's hold) see the previous tick's torque,
+        # as they do for the other controllers.
         self.DeclarePeriodicUnrestrictedUpdateEvent(o.tick_s, 0.0, self._update)
+        self.DeclarePeriodicDiscreteUpdateEvent(o.tick_s, 0.0, self._update_u)
         self.DeclareVectorOutputPort(
             "u", BasicVector(2), self._calc_u, prerequisites_of_calc={self.xd_ticket()}
         )
@@ -203,7 +208,6 @@ class SwingMpc(LeafSystem):
         mem: MpcMemory = self.memory(context)
         index, t = swing_clock(self._clock.Eval(context), len(self.plans), "SwingMpc")
         if index < 0:
-            state.get_mutable_discrete_state().get_mutable_vector(0).SetFromVector(np.zeros(2))
             return
         if index != mem.swing_index:
             mem = self._initial_memory(index)
@@ -223,9 +227,15 @@ class SwingMpc(LeafSystem):
             mem = self._retry(mem, index, x_hat, t, attempt)
         elif tick % o.ticks_per_replan == 0 and mem.pending is None:
             mem = self._replan(mem, index, x_hat, t)
-        u = mem.active.torque(t, x_hat, o.torque_limit_nm)
-        state.get_mutable_discrete_state().get_mutable_vector(0).SetFromVector(u)
         state.get_mutable_abstract_state(0).set_value(mem)
+
+    def _update_u(self, context, discrete_state) -> None:
+        index, t = swing_clock(self._clock.Eval(context), len(self.plans), "SwingMpc")
+        u = np.zeros(2)
+        if index >= 0:
+            x_hat = np.asarray(self._x_hat.Eval(context), float)
+            u = self.memory(context).active.torque(t, x_hat, self.options.torque_limit_nm)
+        discrete_state.get_mutable_vector(self._u).SetFromVector(u)
 
     def _latency(self, solve_time_s: float) -> float:
         o = self.options
