@@ -42,7 +42,7 @@ def test_lqr_gains_match_a_discrete_riccati_recursion(plan):
     """Second method: the backward Riccati recursion of the linearization along the plan (held per knot
     interval, 10 Euler substeps per interval, running weights times the substep) converges to the
     gains of Drake's continuous FHLQR."""
-    s = lqr_gain_schedule(plan, DEFAULT_TRACKING_WEIGHTS)
+    s = lqr_gain_schedule(plan, DEFAULT_TRACKING_WEIGHTS, PAPER_ROBOT)  # the memo the tracker below reuses
     w = DEFAULT_TRACKING_WEIGHTS
     m = 10
     h = (plan.t[1] - plan.t[0]) / m
