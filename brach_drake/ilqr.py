@@ -1,9 +1,12 @@
-"""A generic iterative LQR (iLQR) solver for discrete dynamics and a quadratic cost, numpy only.
+"""A generic iterative LQR (iLQR) solver for discrete dynamics and a quadratic cost.
 
-It knows a :class:`DiscreteDynamics` (batched ``step`` and all-knot ``linearize``) and a
-:class:`QuadraticCost`, not robots. The update is the plain iLQR of Li & Todorov (2004), as described in
-the paper (Sec. IV-B): ``u_{j+1} = u_j + alpha k_j + K_j (x_{j+1} - x_j)``, plus the safeguards that
-make iLQR dependable:
+It knows a :class:`DiscreteDynamics` (batched ``step`` and all-knot ``linearize``, and optionally a compiled
+``closed_loop_rollout``) and a :class:`QuadraticCost`, not robots. The per-knot passes that do not call the
+dynamics (the Riccati backward pass with the box QP, the cost) are compiled with numba (``cache=True``:
+compiled once per machine, loaded by later processes); the solver loop is Python.
+
+The update is the plain iLQR of Li & Todorov (2004), as described in the paper (Sec. IV-B):
+``u_{j+1} = u_j + alpha k_j + K_j (x_{j+1} - x_j)``, plus the safeguards that make iLQR dependable:
 
 * W. Li, E. Todorov, "Iterative linear quadratic regulator design for nonlinear biological movement
   systems", ICINCO 2004.
@@ -21,14 +24,18 @@ Rules, in short:
   ``mu = max(mu_min, mu * delta)``; on an accepted step ``delta = min(1 / delta0, delta / delta0)``,
   ``mu = mu * delta`` if that is ``>= mu_min`` else 0. ``mu > mu_max`` ends the solve (not converged).
 * Line search: all candidate step sizes ``alpha`` are rolled out at once (one batched rollout; optionally
-  one at a time). Expected change ``dV(alpha) = alpha dV1 + alpha^2 dV2`` with ``dV1 = sum k^T Qu`` and
-  ``dV2 = sum k^T Quu k / 2``; the largest ``alpha`` with a finite rollout and
+  one at a time; one at a time through ``closed_loop_rollout`` when the dynamics has it). Expected change
+  ``dV(alpha) = alpha dV1 + alpha^2 dV2`` with ``dV1 = sum k^T Qu`` and ``dV2 = sum k^T Quu k / 2``; the
+  largest ``alpha`` with a finite rollout and
   ``(J - J_alpha) / (-dV(alpha)) > c1`` (``c1 = 1e-4``) is accepted. If the expected reduction is not
   positive, ``sign(J - J_alpha)`` replaces the ratio. Each rollout clamps its controls to the box after
   applying ``alpha k + K (x_alpha - x_nominal)``.
 * Convergence (the paper's rule): after an accepted step, ``|J_old - J_new| / max(|J_old|, tiny) <
   tolerance``. Also converged: no step is accepted and the full-step expected reduction ``-dV(1)`` is
-  below ``tolerance * max(|J|, tiny)`` (a stationary point; the paper's rule would see no change).
+  below ``tolerance * max(|J|, tiny)`` (a stationary point; the paper's rule would see no change), and:
+  the backward pass at a new iterate (mu not raised in it, no rejection since the last accepted step)
+  predicts a full-step reduction ``-dV(1) < tolerance * max(|J|, tiny)`` (no further step could pass the
+  paper's rule by more; an LQ problem then converges in one iteration, an optimal start in zero).
   Otherwise the solve ends at ``max_iterations`` (not converged).
 * Control limits (Tassa 2014): per knot, ``min_du Qu^T du + du^T Quu~ du / 2`` s.t. ``u_min <= u + du <=
   u_max`` is solved by a small projected-Newton QP (warm-started from the clamped unconstrained step);
@@ -171,7 +178,13 @@ class QuadraticCost:
 
 @runtime_checkable
 class DiscreteDynamics(Protocol):
-    """x_{i+1} = step(x_i, u_i, i). ``step`` must not modify its inputs."""
+    """x_{i+1} = step(x_i, u_i, i). ``step`` must not modify its inputs.
+
+    Optional: ``closed_loop_rollout(x0, x_nom, u_nom, k, K, alpha, u_min, u_max) -> (x (N+1, n), u (N, m),
+    finite)``, the line search's rollout u_i = clamp(u_nom_i + alpha k_i + K_i (x_i - x_nom_i)) in compiled
+    code (``u_min``/``u_max`` None without a box; ``finite`` False as soon as a state is not finite). The
+    solver uses it instead of its own rollout through ``step`` when the dynamics has it.
+    """
 
     n: int
     m: int
