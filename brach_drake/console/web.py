@@ -35,6 +35,8 @@ ALPHA_SLIDER = "alpha (u_task weight)"
 ROBOT_RGBA = {"arm1": Rgba(0.15, 0.35, 0.9, 1.0), "body": Rgba(0.3, 0.3, 0.3, 1.0),
               "arm2": Rgba(0.95, 0.5, 0.1, 1.0)}
 GHOST_ALPHA = 0.3
+DRAW_PERIOD_S = 0.04
+"""The scene and the page's state are refreshed at most 25 times a second (clicks are read every loop)."""
 LINK_WIDTH_M = 0.03
 
 
@@ -219,6 +221,7 @@ class ConsoleServer:
         self._thread = threading.Thread(target=self.httpd.serve_forever, daemon=True)
         self._thread.start()
         self.stop_event = threading.Event()
+        self._next_draw = 0.0
         self.sync()
 
     @property
@@ -226,14 +229,19 @@ class ConsoleServer:
         host, port = self.httpd.server_address[:2]
         return f"http://{host}:{port}/"
 
-    def sync(self) -> None:
-        """Clicks and sliders into the console; the console's state into the panel, scene and page."""
+    def sync(self, force: bool = True) -> None:
+        """Clicks and sliders into the console and its enabled buttons into the panel, every call; the
+        scene and the page's state at most every ``DRAW_PERIOD_S`` of wall-clock time unless ``force``."""
         c = self.console
         for name in self.buttons.clicks():
             c.press(name)
         spacing, alpha = self.buttons.sliders()
         c.select(spacing_m=spacing, alpha=alpha)
         self.buttons.show(c.enabled())
+        now = time.monotonic()
+        if not force and now < self._next_draw:
+            return
+        self._next_draw = now + DRAW_PERIOD_S
         shown = c.uploaded.spacing_m if c.uploaded is not None else c.spacing_m
         self.scene.set_bars(float(shown))
         t = c.telemetry
@@ -252,7 +260,7 @@ class ConsoleServer:
             else:
                 time.sleep(0.02)
             self.console.tick()
-            self.sync()
+            self.sync(force=False)
 
     def close(self) -> None:
         self.stop_event.set()
