@@ -42,7 +42,10 @@ if not CHROMIUM.exists():
         pytest.fail(f"{CHROMIUM} is missing: `make browser` installs it (apt-get install chromium)",
                     pytrace=False)
     pytest.skip(f"{CHROMIUM} is missing: `make browser` installs it", allow_module_level=True)
-playwright = pytest.importorskip("playwright.sync_api")
+if os.environ.get("CI"):
+    import playwright.sync_api as playwright  # in the test extra: missing in CI is an error, not a skip
+else:
+    playwright = pytest.importorskip("playwright.sync_api")
 START_THEN_STOP = """() => {
   const find = t => [...document.querySelectorAll(".property-name")].find(e => e.textContent === t);
   find("Start swing").click();
