@@ -255,7 +255,8 @@ def test_stop_always_works(rig):
     run(mcu, console, 0.02)
     assert console.enabled() == {lg.CONNECT, lg.STOP}
     down = [e for e in lines(path) if e["event"] == "link"]
-    assert len(down) == 1 and down[0]["message"].startswith("LinkLostError") and "LINK DOWN" in console.banner()
+    assert len(down) == 1 and down[0]["message"].startswith("LinkLostError")
+    assert "LINK DOWN" in console.banner()
     assert not console.press(lg.STOP)  # nothing to send it on: logged, the MCU's own timeout stops it
     last = lines(path)[-1]
     assert last["button"] == lg.STOP and last["reply"] == "NO_LINK" and "link timeout" in last["message"]
@@ -503,6 +504,8 @@ def test_serial_driver_times_out_on_a_port_that_never_answers(tmp_path):
         assert result["reply"] == "TIMEOUT" and "HELLO" in result["message"], result
         assert 0.95 <= console.time_s <= 1.3 and time.monotonic() - wall >= 0.9  # 5 attempts, real time
         assert console.enabled() == {lg.CONNECT, lg.STOP}
+        assert [e["message"] for e in lines(log.path) if e["event"] == "link"] == [
+            "no reply from the MCU: " + result["message"]]
     finally:
         driver.close()
         log.close()
@@ -558,3 +561,17 @@ def test_plans_are_solved_at_upload_in_the_background(tmp_path):
     assert failed["reply"] == "PLAN_FAILED" and "misses the bar" in failed["message"]
     assert console.uploaded.spacing_m == 0.35 and lg.UPLOAD in console.enabled()
     log.close()
+
+
+
+def test_the_console_offers_the_controllers_the_firmware_runs(rig):
+    from brach_drake.control.wiring import CONTROLLERS
+
+    _, console, path = rig
+    assert set(lg.MCU_CONTROLLERS) <= set(CONTROLLERS) and lg.MCU_CONTROLLERS[0] == "pid"
+    assert console.controller == "pid"
+    console.select(alpha=0.25)
+    assert console.controller == "pid_iol" and console.alpha == 0.25
+    assert lines(path)[-1] == {**lines(path)[-1], "event": "select", "alpha": 0.25, "controller": "pid_iol"}
+    with pytest.raises(ValueError, match="0 <= alpha <= 1"):
+        console.select(alpha=1.5)
