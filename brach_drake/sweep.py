@@ -259,6 +259,8 @@ def read_results(
     ``<path>.rejected``, but only if no sweep holds the file (never under a running sweep's feet).
     """
     path = Path(path)
+    if not path.exists():
+        return []
     if not repair:
         records, _, rejected = _scan(path, wanted, validate)
         _report_and_repair(path, [], rejected, False)
