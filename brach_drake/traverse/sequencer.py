@@ -32,7 +32,7 @@ from enum import IntEnum
 import numpy as np
 from pydrake.all import AbstractValue, BasicVector, LeafSystem, ValueProducer
 
-from ..control.reference import NO_SWING, as_references
+from ..control.reference import NO_SWING, SWING_CLOCK, as_references
 from ..layout import Layout
 from ..model import B_ACTUATION, SwingModel
 from ..params import Ladder, RobotParams
@@ -170,7 +170,7 @@ class Sequencer(LeafSystem):
     """Sequencing of the swings along a ladder (see the module docstring).
 
     Input ports: ``ladder_state`` (10, physical), ``gripper_state`` (:data:`~.gripper.GRIPPER_STATE`),
-    ``predicted_catch_time_s`` (1, optional: s after the release; unconnected: the plan's T).
+    ``predicted_catch_time_s`` (1, s after the release: the swing controller's, or NaN for the plan's T).
     Output ports (swing coordinates of the current role):
         ``swing_state`` (6): the state estimate x_hat, wrapped to the reference's branch;
         ``swing_clock`` (2): [swing index, time since its release (s)], index -1 outside swings;
@@ -179,13 +179,18 @@ class Sequencer(LeafSystem):
         swing; at the catch its first sample is one period later, so the shoulders get no torque for one
         period, the hand already held);
         ``q_desired``, ``v_desired``, ``u_feedforward`` (2 each): the hold controller's references (the
-        reposition move and hold torque while both hands hold, the plan's during a swing);
-        ``x_desired`` (6): the reference [q, v]; ``holding_hand`` (1); ``gripper_command`` (2: left, right);
+        reposition move and hold torque while both hands hold; during a swing, when the hold controller
+        idles, the plan's q with zero rate and torque);
+        ``holding_hand`` (1); ``gripper_command`` (2: left, right);
         ``sequencer_state`` (the discrete state, :attr:`state_layout`, for logs).
     """
 
     def __init__(
-        self, params: RobotParams, ladder: Ladder, plans, sequencer_params: SequencerParams | None = None
+        self,
+        params: RobotParams,
+        ladder: Ladder,
+        plans,
+        sequencer_params: SequencerParams | None = None,
     ):
         super().__init__()
         self.robot, self.ladder = params, ladder
@@ -228,7 +233,7 @@ class Sequencer(LeafSystem):
             ("q_desired", 2, "q", slice(1, 3)),
             ("v_desired", 2, "v", slice(1, 3)),
             ("u_feedforward", 2, "u", slice(0, 2)),
-            ("swing_clock", 2, "clock", slice(0, 2)),
+            ("swing_clock", SWING_CLOCK.size, "clock", slice(0, SWING_CLOCK.size)),
             ("swing_active", 1, "active", slice(0, 1)),
             ("hold_active", 1, "hold_active", slice(0, 1)),
             ("holding_hand", 1, "hold", slice(0, 1)),
@@ -237,9 +242,6 @@ class Sequencer(LeafSystem):
             self.DeclareVectorOutputPort(
                 name, BasicVector(size), self._make_calc(key, rows), prerequisites_of_calc=deps
             )
-        self.DeclareVectorOutputPort(
-            "x_desired", BasicVector(6), self._calc_x_desired, prerequisites_of_calc=deps
-        )
         self.DeclareVectorOutputPort(
             "swing_state",
             BasicVector(6),
@@ -256,11 +258,8 @@ class Sequencer(LeafSystem):
     # -- reference ---------------------------------------------------------------------------------
     def _catch_time(self, context, k: int) -> float:
         """When the swing hand should arrive (s after the release): the controller's prediction or T."""
-        if self._t_catch.HasValue(context):
-            t = float(self._t_catch.Eval(context)[0])
-            if math.isfinite(t):
-                return t
-        return self.refs[k].duration_s
+        t = float(self._t_catch.Eval(context)[0])
+        return t if math.isfinite(t) else self.refs[k].duration_s
 
     def reference_at(self, xd, t: float, catch_time_s: float | None = None) -> dict[str, np.ndarray]:
         """All desired signals at time ``t`` for discrete state ``xd`` (swing coordinates of the role)."""
@@ -268,18 +267,18 @@ class Sequencer(LeafSystem):
         phase, k, hold = int(s.phase), min(int(s.swing), self.num_swings - 1), int(s.holding_hand)
         swing_hand = 1 - hold
         cmd = np.ones(2)
-        clock, active = np.array([NO_SWING, 0.0]), 0.0
+        clock, active = SWING_CLOCK.zeros(swing_index=NO_SWING), 0.0
         if phase == Phase.SWING:
             ref = self.refs[k]
             tau = t - s.t_release_s
-            r = ref.at(tau)
-            clock = np.array([float(k), tau])
+            clock = SWING_CLOCK.zeros(swing_index=float(k), time_s=tau)
             # the swing controller's first sample after the release is one period later (it reads the
             # swing clock before this system's update); until then the hold controller's torque applies
             active = 1.0 if tau >= self.sp.period_s - _EPS_S else 0.0
             t_catch = ref.duration_s if catch_time_s is None else catch_time_s
             cmd[swing_hand] = 1.0 if tau >= t_catch - self.sp.close_lead_s else 0.0
-            q, v, u = r["q"], r["v"], r["u"]
+            # the plan's q (the branch x_hat is wrapped to); the hold controller idles, so no v, u
+            q, v, u = ref.q.value(min(max(tau, 0.0), ref.duration_s)).ravel(), np.zeros(3), np.zeros(2)
         else:
             qs, qt = s.q_start, s.q_target
             if phase in (Phase.PREPARE, Phase.DONE):
@@ -323,10 +322,6 @@ class Sequencer(LeafSystem):
             output.SetFromVector(value[rows])
 
         return calc
-
-    def _calc_x_desired(self, context, output) -> None:
-        r = self._ref_cache.Eval(context)
-        output.SetFromVector(np.concatenate([_REFERENCE.read(r, "q"), _REFERENCE.read(r, "v")]))
 
     def _calc_swing_state(self, context, output) -> None:
         hold = int(self.state_layout.read(context.get_discrete_state(self._xd).get_value(), "holding_hand"))
