@@ -25,7 +25,8 @@ class ContinuousOptions:
     Attributes:
         torque_limit_nm: shoulder motor limit |u|.
         max_catch_speed_mps: bound on each catching hand's speed.
-        catch_speed_weight: cost weight on each squared catch speed (s^2 N^2 m^2 / m^2 ... as the effort).
+        catch_speed_weight: cost weight on each squared catch speed (cost units per (m/s)^2; the effort
+            term is int |u|^2 dt in N^2 m^2 s).
         swing_time_bounds_s, swing_time_guess_s: range and first guess of each swing's duration.
         swing_knots, swing_steps: torque knots and RK4 steps per swing.
         max_iterations: SLSQP iterations.

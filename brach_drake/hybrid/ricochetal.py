@@ -27,6 +27,7 @@ class RicochetalOptions:
         previous_spacing_m: distance behind the holding bar of the bar the robot starts from (its q0).
         torque_limit_nm: shoulder motor limit |u| (the paper robot's GM6020: 1.2 N m).
         max_catch_speed_mps: bound on the catching hand's speed relative to the bar.
+        catch_speed_weight: cost weight on the squared catch speed (the effort is int |u|^2 dt, N^2 m^2 s).
         swing_time_bounds_s, flight_time_bounds_s: ranges of the two phase durations (decisions).
         swing_knots, flight_knots, swing_steps, flight_steps: torque knots and RK4 steps per phase.
         max_iterations: SLSQP iterations.

@@ -104,7 +104,15 @@ class PlannedPhase:
 
 @dataclass(frozen=True)
 class HybridPlan:
-    """A solved multi-phase plan and its figures of merit."""
+    """A solved multi-phase plan and its figures of merit.
+
+    Attributes:
+        phases: the rolled-out phases at the solution.
+        success: SLSQP converged, every catch residual is below 0.1 mm and every catch speed within its bound.
+        message, iterations, solve_time_s: the solver's report and wall time (s).
+        catch_errors_m, catch_speeds_mps: per catch, the hand's distance from the bar's axis and its speed.
+        decisions: the decision vector (torque knots and durations), to warm-start a neighbouring problem.
+    """
 
     params: RobotParams
     phases: list[PlannedPhase]
