@@ -171,28 +171,38 @@ def cascaded_pid_law(
     Returns:
         (tau, u_config, memory'): saturated command, the PID's own (unsaturated) torque, updated memory.
     """
+    # Per joint in Python floats: the same IEEE operations in the same order as the vector form, without
+    # the cost of ~20 small numpy calls per sample (this runs at 1 kHz in every simulation).
     p, g_pos, g_vel = params, params.position, params.velocity
-    dt = p.period_s
-    e_q = np.asarray(q_d, float) - np.asarray(q, float)
-    rate_err = np.asarray(v_d, float) - np.asarray(v, float)
-    v_cmd = g_pos.kp * e_q + g_pos.ki * memory.i_pos + g_pos.kd * rate_err
-    e_v = v_cmd + rate_err
-    e_v_prev = memory.e_v_prev if memory.started else e_v
-    u_config = g_vel.kp * e_v + g_vel.ki * memory.i_vel + g_vel.kd * (e_v - e_v_prev) / dt
-    tau_u = u_config + (0.0 if u_add is None else np.asarray(u_add, float))
-    tau = np.clip(tau_u, -p.tau_max, p.tau_max)
-    saturated = np.abs(tau_u) > p.tau_max
+    dt, tau_max, i_max = p.period_s, p.tau_max, p.integrator_limit
+    tau, u_config, i_pos, i_vel, e_v_new = ([0.0, 0.0] for _ in range(5))
 
-    def integrate(i, e):
-        hold = saturated & (np.sign(e) * np.sign(tau_u) > 0) if p.anti_windup else np.zeros(2, bool)
-        return np.clip(np.where(hold, i, i + e * dt), -p.integrator_limit, p.integrator_limit)
+    def integrate(i, e, tau_u, saturated):
+        hold = p.anti_windup and saturated and ((e > 0 and tau_u > 0) or (e < 0 and tau_u < 0))
+        return min(max(i if hold else i + e * dt, -i_max), i_max)
 
-    new = PidLawState(integrate(memory.i_pos, e_q), integrate(memory.i_vel, e_v), e_v, True)
-    return tau, u_config, new
+    for j in (0, 1):
+        e_q = float(q_d[j]) - float(q[j])
+        rate_err = float(v_d[j]) - float(v[j])
+        v_cmd = g_pos.kp * e_q + g_pos.ki * float(memory.i_pos[j]) + g_pos.kd * rate_err
+        e_v = v_cmd + rate_err
+        e_v_prev = float(memory.e_v_prev[j]) if memory.started else e_v
+        u_j = g_vel.kp * e_v + g_vel.ki * float(memory.i_vel[j]) + g_vel.kd * (e_v - e_v_prev) / dt
+        tau_u = u_j + (0.0 if u_add is None else float(u_add[j]))
+        saturated = abs(tau_u) > tau_max
+        tau[j], u_config[j], e_v_new[j] = min(max(tau_u, -tau_max), tau_max), u_j, e_v
+        i_pos[j] = integrate(float(memory.i_pos[j]), e_q, tau_u, saturated)
+        i_vel[j] = integrate(float(memory.i_vel[j]), e_v, tau_u, saturated)
+    new = PidLawState(np.array(i_pos), np.array(i_vel), np.array(e_v_new), True)
+    return np.array(tau), np.array(u_config), new
 
 
 PID_STATE = Layout("PidState", i_pos=2, i_vel=2, e_v_prev=2, started=1, torque=2, u_config=2)
 """Layout of :class:`CascadedPid`'s discrete state (per loop: [q2, q3] joints)."""
+_I_POS, _I_VEL, _E_V_PREV, _TORQUE, _U_CONFIG = (
+    PID_STATE.slice(f) for f in ("i_pos", "i_vel", "e_v_prev", "torque", "u_config")
+)
+_STARTED = PID_STATE.index("started")
 
 
 class CascadedPid(LeafSystem):
@@ -242,39 +252,34 @@ class CascadedPid(LeafSystem):
 
     def _update(self, context, discrete_state) -> None:
         if self._active is not None and self._active.Eval(context)[0] < 0.5:
-            discrete_state.get_mutable_vector(self._xd).SetZero()
+            xd = discrete_state.get_mutable_vector(self._xd)
+            if xd.get_value().any():  # idle: memory reset, zero torque (already so while it stays idle)
+                xd.SetZero()
             return
         xd = context.get_discrete_state(self._xd).get_value()
         x = self._state.Eval(context)
         if np.shape(x) != (6,):
             raise ValueError(f"CascadedPid: state input has size {np.size(x)}, expected 6")
-        r = PID_STATE.view(xd)
-        memory = PidLawState(r.i_pos.copy(), r.i_vel.copy(), r.e_v_prev.copy(), bool(r.started))
-        u_add = np.zeros(2)
-        if self._u_ff is not None:
-            u_add = u_add + self._u_ff.Eval(context)
+        memory = PidLawState(xd[_I_POS], xd[_I_VEL], xd[_E_V_PREV], bool(xd[_STARTED]))
+        u_ff = None if self._u_ff is None else self._u_ff.Eval(context)
+        u_add = u_ff
         if self._u_add is not None:
-            u_add = u_add + self._u_add.Eval(context)
+            u_add = self._u_add.Eval(context) if u_add is None else u_add + self._u_add.Eval(context)
         tau, u_config, new = cascaded_pid_law(
             self.params, self._q_d.Eval(context), self._v_d.Eval(context), x[1:3], x[4:6], memory, u_add
         )
-        if self._u_ff is not None:
-            u_config = u_config + self._u_ff.Eval(context)
-        out = PID_STATE.zeros(
-            i_pos=new.i_pos,
-            i_vel=new.i_vel,
-            e_v_prev=new.e_v_prev,
-            started=1.0,
-            torque=tau,
-            u_config=u_config,
-        )
+        if u_ff is not None:
+            u_config = u_config + u_ff
+        out = np.empty(PID_STATE.size)
+        out[_I_POS], out[_I_VEL], out[_E_V_PREV], out[_STARTED] = new.i_pos, new.i_vel, new.e_v_prev, 1.0
+        out[_TORQUE], out[_U_CONFIG] = tau, u_config
         discrete_state.get_mutable_vector(self._xd).SetFromVector(out)
 
     def _calc_torque(self, context, output) -> None:
-        output.SetFromVector(PID_STATE.read(context.get_discrete_state(self._xd).get_value(), "torque"))
+        output.SetFromVector(context.get_discrete_state(self._xd).get_value()[_TORQUE])
 
     def _calc_u_config(self, context, output) -> None:
-        output.SetFromVector(PID_STATE.read(context.get_discrete_state(self._xd).get_value(), "u_config"))
+        output.SetFromVector(context.get_discrete_state(self._xd).get_value()[_U_CONFIG])
 
     # -- convenience -----------------------------------------------------------------------------
     def integrators(self, context) -> tuple[np.ndarray, np.ndarray]:
