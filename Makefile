@@ -11,6 +11,8 @@ $(STAMP): pyproject.toml
 	$(PYTHON) -m venv $(VENV)
 	$(PY) -m pip install --quiet --upgrade pip
 	$(PY) -m pip install --quiet -e '.[test]'
+	@echo "compiling the planner's kernels once (numba, cached for later processes) ..."
+	$(PY) -c "from brach_drake.params import PAPER_ROBOT; from brach_drake.planning import plan_swing; [plan_swing(PAPER_ROBOT, 0.4, num_steps=20, discretization=d) for d in ('explicit_euler', 'semi_implicit_euler')]"
 	touch $(STAMP)
 
 setup: $(STAMP)
