@@ -416,7 +416,7 @@ def hand_positions(params: RobotParams, x_ladder) -> np.ndarray:
     x_ladder = np.asarray(x_ladder, float)
     left = x_ladder[:2]
     right = left + hand_position(params, x_ladder[2:5])
-    return np.vstack([left, right])
+    return np.array((left, right))
 
 
 def hand_velocities(params: RobotParams, x_ladder) -> np.ndarray:
@@ -424,7 +424,25 @@ def hand_velocities(params: RobotParams, x_ladder) -> np.ndarray:
     x_ladder = np.asarray(x_ladder, float)
     left = x_ladder[5:7]
     right = left + _hand_velocity(params, x_ladder[2:5], x_ladder[7:10])
-    return np.vstack([left, right])
+    return np.array((left, right))
+
+
+def swing_state(x_ladder, holding_hand: int, branch=None) -> np.ndarray:
+    """Swing-coordinate state [q1, q2, q3, v1, v2, v3] of the ladder state ``x_ladder`` for ``holding_hand``.
+
+    With ``branch`` (a reference q, e.g. a plan's q0) the angles are wrapped to within pi of it
+    (:func:`wrap_to_branch`). The first part of :func:`ladder_to_swing`, for callers that need no hand
+    position (the sequencer, at every sample).
+    """
+    hand = _check_hand(holding_hand)
+    x_ladder = np.asarray(x_ladder, float)
+    if x_ladder.shape != (NUM_STATES,):
+        raise ValueError(f"ladder state must have shape ({NUM_STATES},), got {x_ladder.shape}")
+    x_left = np.concatenate([x_ladder[2:5], x_ladder[7:10]])
+    x_sw = x_left if hand == 0 else swap_roles(x_left)
+    if branch is not None:
+        x_sw[:3] = wrap_to_branch(x_sw[:3], np.asarray(branch, float))
+    return x_sw
 
 
 def ladder_to_swing(
@@ -435,15 +453,8 @@ def ladder_to_swing(
     The swing coordinates put the holding hand at the origin (its bar, when it holds). With ``branch`` (a
     reference q, e.g. a plan's q0) the angles are wrapped to within pi of it (:func:`wrap_to_branch`).
     """
-    hand = _check_hand(holding_hand)
-    x_ladder = np.asarray(x_ladder, float)
-    if x_ladder.shape != (NUM_STATES,):
-        raise ValueError(f"ladder state must have shape ({NUM_STATES},), got {x_ladder.shape}")
-    x_left = np.concatenate([x_ladder[2:5], x_ladder[7:10]])
-    x_sw = x_left if hand == 0 else swap_roles(x_left)
-    if branch is not None:
-        x_sw = np.concatenate([wrap_to_branch(x_sw[:3], np.asarray(branch, float)), x_sw[3:]])
-    return x_sw, hand_positions(params, x_ladder)[hand]
+    x_sw = swing_state(x_ladder, holding_hand, branch)
+    return x_sw, hand_positions(params, x_ladder)[holding_hand]
 
 
 def swing_to_ladder(params: RobotParams, x_swing, holding_hand: int, holding_point) -> np.ndarray:
@@ -494,6 +505,7 @@ __all__ = [
     "hand_positions",
     "hand_velocities",
     "ladder_to_swing",
+    "swing_state",
     "swing_to_ladder",
     "swing_torque_to_actuation",
     "NUM_STATES",

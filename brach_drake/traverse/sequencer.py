@@ -36,8 +36,8 @@ from ..control.reference import NO_SWING, SWING_CLOCK, as_references
 from ..layout import Layout
 from ..model import B_ACTUATION, SwingModel
 from ..params import Ladder, RobotParams
-from .gripper import GRIPPER_STATE, GripperMode, GripperReading
-from .plant import NUM_STATES, hand_positions, ladder_to_swing
+from .gripper import GRIPPER, GRIPPER_STATE, GripperMode, GripperReading
+from .plant import NUM_STATES, hand_positions, swing_state
 
 __all__ = [
     "Phase",
@@ -147,6 +147,7 @@ def sequencer_state_layout(num_swings: int) -> Layout:
 
 
 _REFERENCE = Layout("SequencerReference", q=3, v=3, u=2, clock=2, active=1, hold_active=1, hold=1, cmd=2)
+_REF_Q = _REFERENCE.slice("q")
 
 
 @dataclass(frozen=True)
@@ -212,6 +213,12 @@ class Sequencer(LeafSystem):
         self.num_swings = n
         self.bars = ladder.bar_positions
         self.state_layout = sequencer_state_layout(n)
+        self._i_hold, self._i_swing, self._i_release = (
+            self.state_layout.index(f) for f in ("holding_hand", "swing", "t_release_s")
+        )
+        self._i_mode_start = [
+            GRIPPER_STATE.slice(hand).start + GRIPPER.index("mode_start_s") for hand in GRIPPER_STATE.fields
+        ]
         self._x = self.DeclareVectorInputPort("ladder_state", NUM_STATES)
         self._g = self.DeclareVectorInputPort("gripper_state", GRIPPER_STATE.size)
         self._t_catch = self.DeclareVectorInputPort("predicted_catch_time_s", 1)
@@ -317,17 +324,18 @@ class Sequencer(LeafSystem):
         value.set_value(_REFERENCE.zeros(**r))
 
     def _make_calc(self, key, rows):
+        field = _REFERENCE.slice(key)
+        sl = slice(field.start + rows.start, field.start + rows.stop)  # rows of the field, in the vector
+
         def calc(context, output):
-            value = np.atleast_1d(_REFERENCE.read(self._ref_cache.Eval(context), key))
-            output.SetFromVector(value[rows])
+            output.SetFromVector(self._ref_cache.Eval(context)[sl])
 
         return calc
 
     def _calc_swing_state(self, context, output) -> None:
-        hold = int(self.state_layout.read(context.get_discrete_state(self._xd).get_value(), "holding_hand"))
-        q_ref = _REFERENCE.read(self._ref_cache.Eval(context), "q")
-        x_sw, _ = ladder_to_swing(self.robot, self._x.Eval(context), hold, branch=q_ref)
-        output.SetFromVector(x_sw)
+        hold = int(context.get_discrete_state(self._xd).get_value()[self._i_hold])
+        q_ref = self._ref_cache.Eval(context)[_REF_Q]
+        output.SetFromVector(swing_state(self._x.Eval(context), hold, branch=q_ref))
 
     def _calc_state(self, context, output) -> None:
         output.SetFromVector(context.get_discrete_state(self._xd).get_value())
@@ -335,8 +343,7 @@ class Sequencer(LeafSystem):
     # -- sequencing --------------------------------------------------------------------------------
     def _begin_prepare(self, xd, t: float, x_ladder, k: int, hold: int) -> None:
         q0 = self.refs[k].x0[:3]
-        x_sw, _ = ladder_to_swing(self.robot, x_ladder, hold, branch=q0)
-        qs = x_sw[:3]
+        qs = swing_state(x_ladder, hold, branch=q0)[:3]
         # Both hands hold: q1 and q1 + q2 + q3 are fixed by the bars; only the body angle moves.
         qt = np.array([qs[0], q0[1], qs[1] + qs[2] - q0[1]])
         self.state_layout.write(
@@ -344,10 +351,8 @@ class Sequencer(LeafSystem):
         )
 
     def _hold_still(self, xd, t: float, x_ladder, phase: Phase, hold: int, branch=None) -> None:
-        x_sw, _ = ladder_to_swing(self.robot, x_ladder, hold, branch=branch)
-        self.state_layout.write(
-            xd, phase=phase, t_phase_s=t, holding_hand=hold, q_start=x_sw[:3], q_target=x_sw[:3]
-        )
+        q = swing_state(x_ladder, hold, branch=branch)[:3]
+        self.state_layout.write(xd, phase=phase, t_phase_s=t, holding_hand=hold, q_start=q, q_target=q)
 
     def _initialize(self, context, discrete_state) -> None:
         xd = context.get_discrete_state(self._xd).get_value().copy()
@@ -365,6 +370,8 @@ class Sequencer(LeafSystem):
             and t - L.read(xd0, "t_phase_s") < self.sp.reposition_s + self.sp.hold_s - _EPS_S
         ):
             return  # nothing to decide (the common case; the discrete state keeps its value)
+        if phase == Phase.SWING and not self._swing_may_end(context, xd0, t):
+            return  # the swing hand's gripper has done nothing since the release, and no timeout yet
         xd = xd0.copy()
         s = L.view(xd.copy())
         x = self._x.Eval(context)
@@ -419,6 +426,18 @@ class Sequencer(LeafSystem):
                 branch = self.reference_at(context.get_discrete_state(self._xd).get_value(), t)["q"]
                 self._hold_still(xd, t, x, Phase.FAILED, hold, branch)
         discrete_state.get_mutable_vector(self._xd).SetFromVector(xd)
+
+    def _swing_may_end(self, context, xd, t: float) -> bool:
+        """False only if the SWING update below would change nothing: the swing hand's gripper mode has not
+        changed since the release (so nothing is ``fresh``) and the catch has not timed out."""
+        k = int(xd[self._i_swing])
+        swing_hand = 1 - int(xd[self._i_hold])
+        t_release = xd[self._i_release]
+        mode_start = self._g.Eval(context)[self._i_mode_start[swing_hand]]
+        if mode_start > t_release + _EPS_S:
+            return True
+        t_catch = max(self._catch_time(context, k), self.refs[k].duration_s)
+        return t - t_release > t_catch + self.sp.catch_timeout_s
 
     def _distance(self, x_ladder, hand: int, bar: int) -> float:
         return float(np.hypot(*(hand_positions(self.robot, x_ladder)[hand] - self.bars[bar])))
