@@ -23,11 +23,18 @@ from ..planning import SwingPlan
 __all__ = [
     "NO_SWING",
     "SWING_CLOCK",
+    "SIGNALS",
     "ReferenceTrajectories",
     "as_references",
     "SwingClock",
     "SwingReference",
 ]
+
+
+SIGNALS = ("q", "v", "u", "p", "pdot", "pddot")
+"""The signals of :meth:`ReferenceTrajectories.at`."""
+_RATES = {"v", "pdot", "pddot"}  # zero outside [0, T]
+_JOINT_SIGNALS, _HAND_SIGNALS = ("q", "v", "u"), ("p", "pdot", "pddot")
 
 
 def _rows(name: str, traj: PiecewisePolynomial, rows: int) -> PiecewisePolynomial:
@@ -123,19 +130,14 @@ class ReferenceTrajectories:
             bar,
         )
 
-    def at(self, t: float) -> dict[str, np.ndarray]:
-        """All signals at time ``t`` with the clamping rule of the module docstring."""
+    def at(self, t: float, signals=SIGNALS) -> dict[str, np.ndarray]:
+        """The ``signals`` (default all, :data:`SIGNALS`) at time ``t``, clamped (module docstring)."""
         T = self.duration_s
         tc = min(max(float(t), 0.0), T)
-        inside = 0.0 <= t <= T
-        rate = 1.0 if inside else 0.0
+        rate = 1.0 if 0.0 <= t <= T else 0.0  # a clamped reference is at rest
         return {
-            "q": self.q.value(tc).ravel(),
-            "v": rate * self.v.value(tc).ravel(),
-            "u": self.u.value(tc).ravel(),
-            "p": self.p.value(tc).ravel(),
-            "pdot": rate * self.pdot.value(tc).ravel(),
-            "pddot": rate * self.pddot.value(tc).ravel(),
+            name: (rate * traj.value(tc).ravel() if is_rate else traj.value(tc).ravel())
+            for name, traj, is_rate in ((n, getattr(self, n), n in _RATES) for n in signals)
         }
 
     def sample(self, t) -> dict[str, np.ndarray]:
@@ -148,6 +150,7 @@ NO_SWING = -1.0
 """``swing_clock[0]`` while no swing is active."""
 SWING_CLOCK = Layout("SwingClock", swing_index=1, time_s=1)
 """Layout of a ``swing_clock`` signal: [swing index (NO_SWING outside swings), time since it started (s)]."""
+_CLOCK_INDEX, _CLOCK_TIME = SWING_CLOCK.index("swing_index"), SWING_CLOCK.index("time_s")
 
 
 def as_references(plans) -> list[ReferenceTrajectories]:
@@ -219,20 +222,26 @@ class SwingReference(LeafSystem):
         super().__init__()
         self.references = as_references(references)
         self._clock = self.DeclareVectorInputPort("swing_clock", SWING_CLOCK.size)
-        # all signals at once, computed once per swing-clock value and shared by the ports
-        self._signals = self.DeclareCacheEntry(
-            "signals",
-            ValueProducer(allocate=lambda: AbstractValue.Make(dict()), calc=self._calc_signals),
-            {self._clock.ticket()},
-        )
-        ticket = {self._signals.ticket()}
+        # the joint signals and the hand signals (read only by a task-space term), each computed once per
+        # swing-clock value and shared by their ports
+        self._signals = {
+            group: self.DeclareCacheEntry(
+                f"{group}_signals",
+                ValueProducer(
+                    allocate=lambda: AbstractValue.Make(dict()),
+                    calc=lambda context, value, names=names: value.set_value(self._at(context, names)),
+                ),
+                {self._clock.ticket()},
+            )
+            for group, names in (("joint", _JOINT_SIGNALS), ("hand", _HAND_SIGNALS))
+        }
         for name, (key, rows) in _OUTPUTS.items():
             n = rows.stop - rows.start
-            self.DeclareVectorOutputPort(
-                name, BasicVector(n), self._make_calc(key, rows), prerequisites_of_calc=ticket
-            )
+            entry = self._signals["hand" if key in _HAND_SIGNALS else "joint"]
+            calc = self._make_calc(entry, key, rows)
+            self.DeclareVectorOutputPort(name, BasicVector(n), calc, prerequisites_of_calc={entry.ticket()})
         self.DeclareVectorOutputPort(
-            "active", BasicVector(1), self._calc_active, prerequisites_of_calc=ticket
+            "active", BasicVector(1), self._calc_active, prerequisites_of_calc={self._clock.ticket()}
         )
 
     @property
@@ -240,29 +249,27 @@ class SwingReference(LeafSystem):
         """The first swing's references (the only ones of a single swing)."""
         return self.references[0]
 
-    def _calc_signals(self, context, value) -> None:
-        value.set_value(self._at(context))
-
-    def _at(self, context) -> dict[str, np.ndarray]:
-        clock = SWING_CLOCK.view(self._clock.Eval(context))
-        k, tau = int(round(clock.swing_index)), clock.time_s
+    def _at(self, context, signals) -> dict[str, np.ndarray]:
+        clock = self._clock.Eval(context)
+        k, tau = int(round(clock[_CLOCK_INDEX])), float(clock[_CLOCK_TIME])
         if k < 0:
-            r = self.references[0].at(-1.0)
+            r = self.references[0].at(-1.0, signals)
         elif k < len(self.references):
-            r = self.references[k].at(tau)
+            r = self.references[k].at(tau, signals)
         else:
             raise ValueError(
                 f"SwingReference: swing_clock index {k} but only {len(self.references)} swings are planned"
             )
-        r["x"] = np.concatenate([r["q"], r["v"]])
+        if "q" in r:
+            r["x"] = np.concatenate([r["q"], r["v"]])
         return r
 
-    def _make_calc(self, key, rows):
+    @staticmethod
+    def _make_calc(entry, key, rows):
         def calc(context, output):
-            output.SetFromVector(self._signals.Eval(context)[key][rows])
+            output.SetFromVector(entry.Eval(context)[key][rows])
 
         return calc
 
     def _calc_active(self, context, output) -> None:
-        index = SWING_CLOCK.read(self._clock.Eval(context), "swing_index")
-        output.SetFromVector([1.0 if index >= 0 else 0.0])
+        output.SetAtIndex(0, 1.0 if self._clock.Eval(context)[_CLOCK_INDEX] >= 0 else 0.0)
