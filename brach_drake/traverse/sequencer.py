@@ -108,7 +108,10 @@ def hold_torque(model: SwingModel, q) -> np.ndarray:
     """
     q = np.asarray(q, float)
     J = model.hand_jacobian(q)
-    n = np.cross(J[0], J[1])  # spans the null space of the 2x3 J (rank 2 away from singular poses)
+    j, k = J
+    # j x k spans the null space of the 2x3 J (rank 2 away from singular poses); written out: np.cross is
+    # slow for one pair of 3-vectors
+    n = np.array([j[1] * k[2] - j[2] * k[1], j[2] * k[0] - j[0] * k[2], j[0] * k[1] - j[1] * k[0]])
     b = B_ACTUATION.T @ n
     bb = float(b @ b)
     if bb < _SINGULAR_RATIO * float(n @ n):
@@ -210,11 +213,17 @@ class Sequencer(LeafSystem):
             )
         self.plans = plans
         self.refs = as_references(plans)
+        self._durations = [r.duration_s for r in self.refs]
         self.num_swings = n
         self.bars = ladder.bar_positions
         self.state_layout = sequencer_state_layout(n)
+        # where the fields read at every sample are (index of a scalar, slice of a vector)
+        self._i = {
+            f: self.state_layout.index(f) if f not in ("q_start", "q_target") else self.state_layout.slice(f)
+            for f in ("phase", "swing", "holding_hand", "t_phase_s", "q_start", "q_target", "t_release_s")
+        }
         self._i_hold, self._i_swing, self._i_release = (
-            self.state_layout.index(f) for f in ("holding_hand", "swing", "t_release_s")
+            self._i[f] for f in ("holding_hand", "swing", "t_release_s")
         )
         self._i_mode_start = [
             GRIPPER_STATE.slice(hand).start + GRIPPER.index("mode_start_s") for hand in GRIPPER_STATE.fields
@@ -266,30 +275,34 @@ class Sequencer(LeafSystem):
     def _catch_time(self, context, k: int) -> float:
         """When the swing hand should arrive (s after the release): the controller's prediction or T."""
         t = float(self._t_catch.Eval(context)[0])
-        return t if math.isfinite(t) else self.refs[k].duration_s
+        return t if math.isfinite(t) else self._durations[k]
 
     def reference_at(self, xd, t: float, catch_time_s: float | None = None) -> dict[str, np.ndarray]:
         """All desired signals at time ``t`` for discrete state ``xd`` (swing coordinates of the role)."""
-        s = self.state_layout.view(xd)
-        phase, k, hold = int(s.phase), min(int(s.swing), self.num_swings - 1), int(s.holding_hand)
+        i = self._i
+        phase, k, hold = (
+            int(xd[i["phase"]]),
+            min(int(xd[i["swing"]]), self.num_swings - 1),
+            int(xd[i["holding_hand"]]),
+        )
         swing_hand = 1 - hold
         cmd = np.ones(2)
         clock, active = SWING_CLOCK.zeros(swing_index=NO_SWING), 0.0
         if phase == Phase.SWING:
-            ref = self.refs[k]
-            tau = t - s.t_release_s
+            ref, duration = self.refs[k], self._durations[k]
+            tau = t - xd[i["t_release_s"]]
             clock = SWING_CLOCK.zeros(swing_index=float(k), time_s=tau)
             # the swing controller's first sample after the release is one period later (it reads the
             # swing clock before this system's update); until then the hold controller's torque applies
             active = 1.0 if tau >= self.sp.period_s - _EPS_S else 0.0
-            t_catch = ref.duration_s if catch_time_s is None else catch_time_s
+            t_catch = duration if catch_time_s is None else catch_time_s
             cmd[swing_hand] = 1.0 if tau >= t_catch - self.sp.close_lead_s else 0.0
             # the plan's q (the branch x_hat is wrapped to); the hold controller idles, so no v, u
-            q, v, u = ref.q.value(min(max(tau, 0.0), ref.duration_s)).ravel(), np.zeros(3), np.zeros(2)
+            q, v, u = ref.q.value(min(max(tau, 0.0), duration)).ravel(), np.zeros(3), np.zeros(2)
         else:
-            qs, qt = s.q_start, s.q_target
+            qs, qt = xd[i["q_start"]], xd[i["q_target"]]
             if phase in (Phase.PREPARE, Phase.DONE):
-                x = min(max((t - s.t_phase_s) / self.sp.reposition_s, 0.0), 1.0)
+                x = min(max((t - xd[i["t_phase_s"]]) / self.sp.reposition_s, 0.0), 1.0)
                 blend = 10 * x**3 - 15 * x**4 + 6 * x**5  # quintic: rest to rest
                 rate = (30 * x**2 - 60 * x**3 + 30 * x**4) / self.sp.reposition_s
             else:  # FAILED: hold the shoulders where they were
@@ -387,7 +400,7 @@ class Sequencer(LeafSystem):
             target = k + 2
             rec = SWING_RECORD.view(L.read(xd, f"swing_{k}"))
             tau = t - s.t_release_s
-            t_catch = max(self._catch_time(context, k), self.refs[k].duration_s)
+            t_catch = max(self._catch_time(context, k), self._durations[k])
             # Only what the gripper did after this swing's release counts (it still holds bar k at first).
             fresh = reading.mode_start_s > s.t_release_s + _EPS_S
             finished_closing = fresh and reading.mode in (
@@ -436,7 +449,7 @@ class Sequencer(LeafSystem):
         mode_start = self._g.Eval(context)[self._i_mode_start[swing_hand]]
         if mode_start > t_release + _EPS_S:
             return True
-        t_catch = max(self._catch_time(context, k), self.refs[k].duration_s)
+        t_catch = max(self._catch_time(context, k), self._durations[k])
         return t - t_release > t_catch + self.sp.catch_timeout_s
 
     def _distance(self, x_ladder, hand: int, bar: int) -> float:
