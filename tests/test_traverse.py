@@ -66,6 +66,35 @@ def test_one_advance_to_equals_50_ms_chunks(one_swing_plans):
     np.testing.assert_array_equal(a.u, b.u)
 
 
+def test_sequencer_signals_reach_their_consumers_unchanged(one_swing_plans):
+    """The diagram feeds the sequencer's signals through a C++ Demultiplexer of its ``signals`` port; each
+    consumer's input equals the sequencer's own named port, while holding and during the swing."""
+    traverse = TraverseSimulator(P, ONE_SWING, one_swing_plans)
+    d, seq = traverse.diagram, traverse.parts.sequencer
+    consumers = {
+        "q_desired": ("hold_pid", "q_desired"),
+        "v_desired": ("hold_pid", "v_desired"),
+        "u_feedforward": ("hold_pid", "u_feedforward"),
+        "hold_active": ("hold_pid", "active"),
+        "swing_active": ("torque_map", "swing_active"),
+        "holding_hand": ("torque_map", "holding_hand"),
+        "gripper_command": ("grippers", "command"),
+        "swing_clock": ("swing_reference", "swing_clock"),
+    }
+    phases = set()
+    for t in (0.3, 1.0, 1.3):  # reposition (hold torque fed forward), swing, swing with the gripper closing
+        traverse.advance_to(t)
+        phases.add(traverse.phase)
+        seq_ctx = seq.GetMyContextFromRoot(traverse.context)
+        for name, (system, port) in consumers.items():
+            sub = d.GetSubsystemByName(system)
+            got = sub.GetInputPort(port).Eval(sub.GetMyContextFromRoot(traverse.context))
+            np.testing.assert_array_equal(
+                got, seq.GetOutputPort(name).Eval(seq_ctx), err_msg=f"{name} at {t}"
+            )
+    assert phases == {Phase.PREPARE, Phase.SWING}
+
+
 def test_plain_simulator_stops_at_a_hold_change_with_the_reason(one_swing_plans):
     """The diagram alone under a plain Simulator stops at the first switch and says why (never silently
     goes on with stale holds)."""

@@ -34,7 +34,7 @@ from .animation import add_traverse_visualizer
 from .gripper import GripperParams, Grippers
 from .plans import initial_ladder_state
 from .plant import DEFAULT_TIME_STEP_S, LEFT, RIGHT, LadderPlant, add_ladder_plant, swing_torque_to_actuation
-from .sequencer import Sequencer, SequencerParams
+from .sequencer import Sequencer, SequencerParams, add_signal_demultiplexer
 
 __all__ = ["SwingTorqueMap", "TraverseOptions", "TraverseParts", "build_traverse_diagram", "INITIAL_HOLDS"]
 
@@ -161,13 +161,14 @@ def build_traverse_diagram(
     lp.plant.SetDefaultPositions(x0[:5])
     grippers = builder.AddNamedSystem("grippers", Grippers(lp, opts.gripper, INITIAL_HOLDS))
     tmap = builder.AddNamedSystem("torque_map", SwingTorqueMap())
+    signals = add_signal_demultiplexer(builder, sequencer)  # the sequencer's signal ports, split in C++
     builder.Connect(lp.ladder_state_port, grippers.GetInputPort("ladder_state"))
     builder.Connect(grippers.GetOutputPort("jaw_forces"), lp.jaw_forces_port)
     builder.Connect(lp.ladder_state_port, sequencer.GetInputPort("ladder_state"))
     builder.Connect(grippers.GetOutputPort("gripper_state"), sequencer.GetInputPort("gripper_state"))
-    builder.Connect(sequencer.GetOutputPort("gripper_command"), grippers.GetInputPort("command"))
-    builder.Connect(sequencer.GetOutputPort("holding_hand"), tmap.GetInputPort("holding_hand"))
-    builder.Connect(sequencer.GetOutputPort("swing_active"), tmap.GetInputPort("swing_active"))
+    builder.Connect(signals["gripper_command"], grippers.GetInputPort("command"))
+    builder.Connect(signals["holding_hand"], tmap.GetInputPort("holding_hand"))
+    builder.Connect(signals["swing_active"], tmap.GetInputPort("swing_active"))
     controller = hold = None
     prediction = None  # the swing controller's predicted catch time, if it has one
     if opts.zero_torque:
@@ -180,7 +181,7 @@ def build_traverse_diagram(
             opts.controller,
             sequencer.plans,
             sequencer.GetOutputPort("swing_state"),
-            sequencer.GetOutputPort("swing_clock"),
+            signals["swing_clock"],
             SwingModel(params),
             opts.controller_options,
             name_prefix="swing_",
@@ -190,9 +191,9 @@ def build_traverse_diagram(
         hold = builder.AddNamedSystem("hold_pid", CascadedPid(opts.hold_pid, gated=True))
         builder.Connect(sequencer.GetOutputPort("swing_state"), hold.GetInputPort("state"))
         for port in ("q_desired", "v_desired"):
-            builder.Connect(sequencer.GetOutputPort(port), hold.GetInputPort(port))
-        builder.Connect(sequencer.GetOutputPort("u_feedforward"), hold.GetInputPort("u_feedforward"))
-        builder.Connect(sequencer.GetOutputPort("hold_active"), hold.GetInputPort("active"))
+            builder.Connect(signals[port], hold.GetInputPort(port))
+        builder.Connect(signals["u_feedforward"], hold.GetInputPort("u_feedforward"))
+        builder.Connect(signals["hold_active"], hold.GetInputPort("active"))
         builder.Connect(hold.GetOutputPort("torque"), tmap.GetInputPort("u_hold"))
     if prediction is None:  # close at the plan's T
         nan = builder.AddNamedSystem("plan_catch_time", ConstantVectorSource([np.nan]))

@@ -30,7 +30,15 @@ from dataclasses import dataclass
 from enum import IntEnum
 
 import numpy as np
-from pydrake.all import AbstractValue, BasicVector, LeafSystem, ValueProducer
+from pydrake.all import (
+    AbstractValue,
+    BasicVector,
+    Demultiplexer,
+    DiagramBuilder,
+    LeafSystem,
+    OutputPort,
+    ValueProducer,
+)
 
 from ..control.reference import NO_SWING, SWING_CLOCK, as_references
 from ..layout import Layout
@@ -48,6 +56,8 @@ __all__ = [
     "sequencer_state_layout",
     "SWING_RECORD",
     "hold_torque",
+    "SIGNAL_PORTS",
+    "add_signal_demultiplexer",
 ]
 
 _EPS_S = 1e-9  # tolerance of time comparisons (s)
@@ -152,6 +162,22 @@ def sequencer_state_layout(num_swings: int) -> Layout:
 _REFERENCE = Layout("SequencerReference", q=3, v=3, u=2, clock=2, active=1, hold_active=1, hold=1, cmd=2)
 _REF_Q = _REFERENCE.slice("q")
 
+SIGNAL_PORTS = {
+    "q_desired": ("q", slice(1, 3)),
+    "v_desired": ("v", slice(1, 3)),
+    "u_feedforward": ("u", slice(0, 2)),
+    "swing_clock": ("clock", slice(0, SWING_CLOCK.size)),
+    "swing_active": ("active", slice(0, 1)),
+    "hold_active": ("hold_active", slice(0, 1)),
+    "holding_hand": ("hold", slice(0, 1)),
+    "gripper_command": ("cmd", slice(0, 2)),
+}
+"""The sequencer's signal ports: name -> (field of its ``signals`` vector, rows of that field)."""
+_SIGNAL_SLICES = {
+    name: slice(_REFERENCE.slice(key).start + rows.start, _REFERENCE.slice(key).start + rows.stop)
+    for name, (key, rows) in SIGNAL_PORTS.items()
+}
+
 
 @dataclass(frozen=True)
 class SwingRecord:
@@ -186,6 +212,8 @@ class Sequencer(LeafSystem):
         reposition move and hold torque while both hands hold; during a swing, when the hold controller
         idles, the plan's q with zero rate and torque);
         ``holding_hand`` (1); ``gripper_command`` (2: left, right);
+        ``signals``: all of these at once (layout ``_REFERENCE``; :func:`add_signal_demultiplexer` splits it
+        into the ports above with a C++ Demultiplexer, which is what the traverse diagram uses);
         ``sequencer_state`` (the discrete state, :attr:`state_layout`, for logs).
     """
 
@@ -245,19 +273,13 @@ class Sequencer(LeafSystem):
             {self.xd_ticket(), self.time_ticket(), self._t_catch.ticket()},
         )
         deps = {self._ref_cache.ticket()}
-        for name, size, key, rows in (
-            ("q_desired", 2, "q", slice(1, 3)),
-            ("v_desired", 2, "v", slice(1, 3)),
-            ("u_feedforward", 2, "u", slice(0, 2)),
-            ("swing_clock", SWING_CLOCK.size, "clock", slice(0, SWING_CLOCK.size)),
-            ("swing_active", 1, "active", slice(0, 1)),
-            ("hold_active", 1, "hold_active", slice(0, 1)),
-            ("holding_hand", 1, "hold", slice(0, 1)),
-            ("gripper_command", 2, "cmd", slice(0, 2)),
-        ):
+        for name, sl in _SIGNAL_SLICES.items():
             self.DeclareVectorOutputPort(
-                name, BasicVector(size), self._make_calc(key, rows), prerequisites_of_calc=deps
+                name, BasicVector(sl.stop - sl.start), self._make_calc(sl), prerequisites_of_calc=deps
             )
+        self.DeclareVectorOutputPort(
+            "signals", BasicVector(_REFERENCE.size), self._make_calc(slice(0, _REFERENCE.size)), deps
+        )
         self.DeclareVectorOutputPort(
             "swing_state",
             BasicVector(6),
@@ -336,10 +358,7 @@ class Sequencer(LeafSystem):
         r = self.reference_at(xd, context.get_time(), self._catch_time(context, k))
         value.set_value(_REFERENCE.zeros(**r))
 
-    def _make_calc(self, key, rows):
-        field = _REFERENCE.slice(key)
-        sl = slice(field.start + rows.start, field.start + rows.stop)  # rows of the field, in the vector
-
+    def _make_calc(self, sl: slice):
         def calc(context, output):
             output.SetFromVector(self._ref_cache.Eval(context)[sl])
 
@@ -483,3 +502,17 @@ class Sequencer(LeafSystem):
     def state(self, context) -> np.ndarray:
         """The discrete state in ``context`` (this system's)."""
         return context.get_discrete_state(self._xd).get_value().copy()
+
+
+def add_signal_demultiplexer(builder: DiagramBuilder, sequencer: Sequencer) -> dict[str, OutputPort]:
+    """The sequencer's signal ports (:data:`SIGNAL_PORTS`) as outputs of one Drake ``Demultiplexer`` of its
+    ``signals`` port: the same values, with one Python output computed per sample instead of eight.
+
+    Returns name -> output port (each equal to ``sequencer.GetOutputPort(name)``).
+    """
+    cuts = sorted({0, _REFERENCE.size} | {b for sl in _SIGNAL_SLICES.values() for b in (sl.start, sl.stop)})
+    demux = builder.AddNamedSystem(
+        f"{sequencer.get_name()}_signals", Demultiplexer([int(n) for n in np.diff(cuts)])
+    )
+    builder.Connect(sequencer.GetOutputPort("signals"), demux.get_input_port())
+    return {name: demux.get_output_port(cuts.index(sl.start)) for name, sl in _SIGNAL_SLICES.items()}
