@@ -30,7 +30,15 @@ from dataclasses import dataclass
 from enum import IntEnum
 
 import numpy as np
-from pydrake.all import AbstractValue, BasicVector, LeafSystem, ValueProducer
+from pydrake.all import (
+    AbstractValue,
+    BasicVector,
+    Demultiplexer,
+    DiagramBuilder,
+    LeafSystem,
+    OutputPort,
+    ValueProducer,
+)
 
 from ..control.reference import NO_SWING, SWING_CLOCK, as_references
 from ..layout import Layout
@@ -48,6 +56,8 @@ __all__ = [
     "sequencer_state_layout",
     "SWING_RECORD",
     "hold_torque",
+    "SIGNAL_PORTS",
+    "add_signal_demultiplexer",
 ]
 
 _EPS_S = 1e-9  # tolerance of time comparisons (s)
@@ -108,7 +118,10 @@ def hold_torque(model: SwingModel, q) -> np.ndarray:
     """
     q = np.asarray(q, float)
     J = model.hand_jacobian(q)
-    n = np.cross(J[0], J[1])  # spans the null space of the 2x3 J (rank 2 away from singular poses)
+    j, k = J
+    # j x k spans the null space of the 2x3 J (rank 2 away from singular poses); written out: np.cross is
+    # slow for one pair of 3-vectors
+    n = np.array([j[1] * k[2] - j[2] * k[1], j[2] * k[0] - j[0] * k[2], j[0] * k[1] - j[1] * k[0]])
     b = B_ACTUATION.T @ n
     bb = float(b @ b)
     if bb < _SINGULAR_RATIO * float(n @ n):
@@ -149,6 +162,22 @@ def sequencer_state_layout(num_swings: int) -> Layout:
 _REFERENCE = Layout("SequencerReference", q=3, v=3, u=2, clock=2, active=1, hold_active=1, hold=1, cmd=2)
 _REF_Q = _REFERENCE.slice("q")
 
+SIGNAL_PORTS = {
+    "q_desired": ("q", slice(1, 3)),
+    "v_desired": ("v", slice(1, 3)),
+    "u_feedforward": ("u", slice(0, 2)),
+    "swing_clock": ("clock", slice(0, SWING_CLOCK.size)),
+    "swing_active": ("active", slice(0, 1)),
+    "hold_active": ("hold_active", slice(0, 1)),
+    "holding_hand": ("hold", slice(0, 1)),
+    "gripper_command": ("cmd", slice(0, 2)),
+}
+"""The sequencer's signal ports: name -> (field of its ``signals`` vector, rows of that field)."""
+_SIGNAL_SLICES = {
+    name: slice(_REFERENCE.slice(key).start + rows.start, _REFERENCE.slice(key).start + rows.stop)
+    for name, (key, rows) in SIGNAL_PORTS.items()
+}
+
 
 @dataclass(frozen=True)
 class SwingRecord:
@@ -183,6 +212,8 @@ class Sequencer(LeafSystem):
         reposition move and hold torque while both hands hold; during a swing, when the hold controller
         idles, the plan's q with zero rate and torque);
         ``holding_hand`` (1); ``gripper_command`` (2: left, right);
+        ``signals``: all of these at once (layout ``_REFERENCE``; :func:`add_signal_demultiplexer` splits it
+        into the ports above with a C++ Demultiplexer, which is what the traverse diagram uses);
         ``sequencer_state`` (the discrete state, :attr:`state_layout`, for logs).
     """
 
@@ -210,11 +241,17 @@ class Sequencer(LeafSystem):
             )
         self.plans = plans
         self.refs = as_references(plans)
+        self._durations = [r.duration_s for r in self.refs]
         self.num_swings = n
         self.bars = ladder.bar_positions
         self.state_layout = sequencer_state_layout(n)
+        # where the fields read at every sample are (index of a scalar, slice of a vector)
+        self._i = {
+            f: self.state_layout.index(f) if f not in ("q_start", "q_target") else self.state_layout.slice(f)
+            for f in ("phase", "swing", "holding_hand", "t_phase_s", "q_start", "q_target", "t_release_s")
+        }
         self._i_hold, self._i_swing, self._i_release = (
-            self.state_layout.index(f) for f in ("holding_hand", "swing", "t_release_s")
+            self._i[f] for f in ("holding_hand", "swing", "t_release_s")
         )
         self._i_mode_start = [
             GRIPPER_STATE.slice(hand).start + GRIPPER.index("mode_start_s") for hand in GRIPPER_STATE.fields
@@ -236,19 +273,13 @@ class Sequencer(LeafSystem):
             {self.xd_ticket(), self.time_ticket(), self._t_catch.ticket()},
         )
         deps = {self._ref_cache.ticket()}
-        for name, size, key, rows in (
-            ("q_desired", 2, "q", slice(1, 3)),
-            ("v_desired", 2, "v", slice(1, 3)),
-            ("u_feedforward", 2, "u", slice(0, 2)),
-            ("swing_clock", SWING_CLOCK.size, "clock", slice(0, SWING_CLOCK.size)),
-            ("swing_active", 1, "active", slice(0, 1)),
-            ("hold_active", 1, "hold_active", slice(0, 1)),
-            ("holding_hand", 1, "hold", slice(0, 1)),
-            ("gripper_command", 2, "cmd", slice(0, 2)),
-        ):
+        for name, sl in _SIGNAL_SLICES.items():
             self.DeclareVectorOutputPort(
-                name, BasicVector(size), self._make_calc(key, rows), prerequisites_of_calc=deps
+                name, BasicVector(sl.stop - sl.start), self._make_calc(sl), prerequisites_of_calc=deps
             )
+        self.DeclareVectorOutputPort(
+            "signals", BasicVector(_REFERENCE.size), self._make_calc(slice(0, _REFERENCE.size)), deps
+        )
         self.DeclareVectorOutputPort(
             "swing_state",
             BasicVector(6),
@@ -266,30 +297,34 @@ class Sequencer(LeafSystem):
     def _catch_time(self, context, k: int) -> float:
         """When the swing hand should arrive (s after the release): the controller's prediction or T."""
         t = float(self._t_catch.Eval(context)[0])
-        return t if math.isfinite(t) else self.refs[k].duration_s
+        return t if math.isfinite(t) else self._durations[k]
 
     def reference_at(self, xd, t: float, catch_time_s: float | None = None) -> dict[str, np.ndarray]:
         """All desired signals at time ``t`` for discrete state ``xd`` (swing coordinates of the role)."""
-        s = self.state_layout.view(xd)
-        phase, k, hold = int(s.phase), min(int(s.swing), self.num_swings - 1), int(s.holding_hand)
+        i = self._i
+        phase, k, hold = (
+            int(xd[i["phase"]]),
+            min(int(xd[i["swing"]]), self.num_swings - 1),
+            int(xd[i["holding_hand"]]),
+        )
         swing_hand = 1 - hold
         cmd = np.ones(2)
         clock, active = SWING_CLOCK.zeros(swing_index=NO_SWING), 0.0
         if phase == Phase.SWING:
-            ref = self.refs[k]
-            tau = t - s.t_release_s
+            ref, duration = self.refs[k], self._durations[k]
+            tau = t - xd[i["t_release_s"]]
             clock = SWING_CLOCK.zeros(swing_index=float(k), time_s=tau)
             # the swing controller's first sample after the release is one period later (it reads the
             # swing clock before this system's update); until then the hold controller's torque applies
             active = 1.0 if tau >= self.sp.period_s - _EPS_S else 0.0
-            t_catch = ref.duration_s if catch_time_s is None else catch_time_s
+            t_catch = duration if catch_time_s is None else catch_time_s
             cmd[swing_hand] = 1.0 if tau >= t_catch - self.sp.close_lead_s else 0.0
             # the plan's q (the branch x_hat is wrapped to); the hold controller idles, so no v, u
-            q, v, u = ref.q.value(min(max(tau, 0.0), ref.duration_s)).ravel(), np.zeros(3), np.zeros(2)
+            q, v, u = ref.q.value(min(max(tau, 0.0), duration)).ravel(), np.zeros(3), np.zeros(2)
         else:
-            qs, qt = s.q_start, s.q_target
+            qs, qt = xd[i["q_start"]], xd[i["q_target"]]
             if phase in (Phase.PREPARE, Phase.DONE):
-                x = min(max((t - s.t_phase_s) / self.sp.reposition_s, 0.0), 1.0)
+                x = min(max((t - xd[i["t_phase_s"]]) / self.sp.reposition_s, 0.0), 1.0)
                 blend = 10 * x**3 - 15 * x**4 + 6 * x**5  # quintic: rest to rest
                 rate = (30 * x**2 - 60 * x**3 + 30 * x**4) / self.sp.reposition_s
             else:  # FAILED: hold the shoulders where they were
@@ -323,10 +358,7 @@ class Sequencer(LeafSystem):
         r = self.reference_at(xd, context.get_time(), self._catch_time(context, k))
         value.set_value(_REFERENCE.zeros(**r))
 
-    def _make_calc(self, key, rows):
-        field = _REFERENCE.slice(key)
-        sl = slice(field.start + rows.start, field.start + rows.stop)  # rows of the field, in the vector
-
+    def _make_calc(self, sl: slice):
         def calc(context, output):
             output.SetFromVector(self._ref_cache.Eval(context)[sl])
 
@@ -387,7 +419,7 @@ class Sequencer(LeafSystem):
             target = k + 2
             rec = SWING_RECORD.view(L.read(xd, f"swing_{k}"))
             tau = t - s.t_release_s
-            t_catch = max(self._catch_time(context, k), self.refs[k].duration_s)
+            t_catch = max(self._catch_time(context, k), self._durations[k])
             # Only what the gripper did after this swing's release counts (it still holds bar k at first).
             fresh = reading.mode_start_s > s.t_release_s + _EPS_S
             finished_closing = fresh and reading.mode in (
@@ -436,7 +468,7 @@ class Sequencer(LeafSystem):
         mode_start = self._g.Eval(context)[self._i_mode_start[swing_hand]]
         if mode_start > t_release + _EPS_S:
             return True
-        t_catch = max(self._catch_time(context, k), self.refs[k].duration_s)
+        t_catch = max(self._catch_time(context, k), self._durations[k])
         return t - t_release > t_catch + self.sp.catch_timeout_s
 
     def _distance(self, x_ladder, hand: int, bar: int) -> float:
@@ -470,3 +502,17 @@ class Sequencer(LeafSystem):
     def state(self, context) -> np.ndarray:
         """The discrete state in ``context`` (this system's)."""
         return context.get_discrete_state(self._xd).get_value().copy()
+
+
+def add_signal_demultiplexer(builder: DiagramBuilder, sequencer: Sequencer) -> dict[str, OutputPort]:
+    """The sequencer's signal ports (:data:`SIGNAL_PORTS`) as outputs of one Drake ``Demultiplexer`` of its
+    ``signals`` port: the same values, with one Python output computed per sample instead of eight.
+
+    Returns name -> output port (each equal to ``sequencer.GetOutputPort(name)``).
+    """
+    cuts = sorted({0, _REFERENCE.size} | {b for sl in _SIGNAL_SLICES.values() for b in (sl.start, sl.stop)})
+    demux = builder.AddNamedSystem(
+        f"{sequencer.get_name()}_signals", Demultiplexer([int(n) for n in np.diff(cuts)])
+    )
+    builder.Connect(sequencer.GetOutputPort("signals"), demux.get_input_port())
+    return {name: demux.get_output_port(cuts.index(sl.start)) for name, sl in _SIGNAL_SLICES.items()}
