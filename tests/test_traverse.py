@@ -66,6 +66,35 @@ def test_one_advance_to_equals_50_ms_chunks(one_swing_plans):
     np.testing.assert_array_equal(a.u, b.u)
 
 
+def test_sequencer_signals_reach_their_consumers_unchanged(one_swing_plans):
+    """The diagram feeds the sequencer's signals through a C++ Demultiplexer of its ``signals`` port; each
+    consumer's input equals the sequencer's own named port, while holding and during the swing."""
+    traverse = TraverseSimulator(P, ONE_SWING, one_swing_plans)
+    d, seq = traverse.diagram, traverse.parts.sequencer
+    consumers = {
+        "q_desired": ("hold_pid", "q_desired"),
+        "v_desired": ("hold_pid", "v_desired"),
+        "u_feedforward": ("hold_pid", "u_feedforward"),
+        "hold_active": ("hold_pid", "active"),
+        "swing_active": ("torque_map", "swing_active"),
+        "holding_hand": ("torque_map", "holding_hand"),
+        "gripper_command": ("grippers", "command"),
+        "swing_clock": ("swing_reference", "swing_clock"),
+    }
+    phases = set()
+    for t in (0.3, 1.0, 1.3):  # reposition (hold torque fed forward), swing, swing with the gripper closing
+        traverse.advance_to(t)
+        phases.add(traverse.phase)
+        seq_ctx = seq.GetMyContextFromRoot(traverse.context)
+        for name, (system, port) in consumers.items():
+            sub = d.GetSubsystemByName(system)
+            got = sub.GetInputPort(port).Eval(sub.GetMyContextFromRoot(traverse.context))
+            np.testing.assert_array_equal(
+                got, seq.GetOutputPort(name).Eval(seq_ctx), err_msg=f"{name} at {t}"
+            )
+    assert phases == {Phase.PREPARE, Phase.SWING}
+
+
 def test_plain_simulator_stops_at_a_hold_change_with_the_reason(one_swing_plans):
     """The diagram alone under a plain Simulator stops at the first switch and says why (never silently
     goes on with stale holds)."""
@@ -171,3 +200,54 @@ def test_reroot_state_is_an_exact_involution():
         np.testing.assert_allclose(hand_velocities(P, y), hand_velocities(P, x)[::-1], atol=1e-12)
         np.testing.assert_allclose(reroot_state(P, y), x, atol=1e-12)
     assert LADDER_STATE.size == 10 and LADDER_STATE.slice("shoulder_velocities") == slice(8, 10)
+
+
+@pytest.mark.parametrize(
+    "bad, match",
+    [
+        (dict(controller="lqr"), "controller = 'lqr'.*pid, pid_iol, tvlqr, mpc"),
+        (dict(controller_options=1.0), "controller_options"),
+        (dict(hold_pid=None), "hold_pid"),
+        (dict(zero_torque=1), "zero_torque"),
+        (dict(time_step_s=0.0), "time_step_s"),
+        (dict(time_step_s=float("nan")), "time_step_s"),
+        (dict(log_period_s=-1e-3), "log_period_s"),
+        (dict(sequencer=None), "sequencer"),
+        (dict(gripper={}), "gripper"),
+    ],
+)
+def test_traverse_options_are_validated(bad, match):
+    with pytest.raises(ValueError, match=match):
+        TraverseOptions(**bad)
+
+
+def test_ladder_script_keeps_its_json_keys(tmp_path):
+    """diagrams/ladder.py --json keeps all_caught, swings (caught, hand_error_m), wall_per_sim_s; a bad flag
+    exits 2 naming it."""
+    import json
+    import os
+    import subprocess
+    import sys
+    from pathlib import Path
+
+    script = Path(__file__).resolve().parents[1] / "diagrams" / "ladder.py"
+    env = {**os.environ, "MPLBACKEND": "Agg"}
+    args = [
+        sys.executable,
+        str(script),
+        "--spacings",
+        "0.3,0.3",
+        "--no-html",
+        "--out",
+        str(tmp_path),
+        "--json",
+    ]
+    r = subprocess.run(args, capture_output=True, text=True, timeout=600, env=env)
+    assert r.returncode == 0, r.stderr[-2000:]
+    out = json.loads(r.stdout)
+    assert out["all_caught"] is True and out["wall_per_sim_s"] > 0 and out["time_step_s"] == 1e-3
+    assert [set(s) >= {"caught", "hand_error_m"} for s in out["swings"]] == [True]
+    bad = subprocess.run(
+        [*args[:2], "--time-step", "0"], capture_output=True, text=True, timeout=120, env=env
+    )
+    assert bad.returncode == 2 and "argument --time-step" in bad.stderr and "Traceback" not in bad.stderr

@@ -15,6 +15,8 @@ error on the next :meth:`poll`; ``open`` builds everything anew (the console's `
 
 from __future__ import annotations
 
+import time
+
 import numpy as np
 from pydrake.systems.analysis import Simulator
 from pydrake.systems.framework import DiagramBuilder
@@ -43,6 +45,7 @@ class SessionDriver:
         self.session: HardwareSession | None = None
         self._error: str | None = None
         self._last_time_s = 0.0
+        self._offset_s = 0.0
         self._results_seen: set[int] = set()
         self.hello: p.HelloReply | None = None
 
@@ -60,6 +63,7 @@ class SessionDriver:
         self.close()
         sim, hw, on_step = self._build()
         sim.set_target_realtime_rate(self.realtime_rate)
+        self._offset_s = self._last_time_s  # a reopened link's clock continues the session's
         self.session = HardwareSession(sim, hw, on_step=on_step)
         self._results_seen.clear()
         self._error = None
@@ -111,7 +115,7 @@ class SessionDriver:
             err, self._error = self._error, None
             return DriverUpdate(time_s=self._last_time_s, error=err)
         s = self.session
-        self._last_time_s = s.time
+        self._last_time_s = self._offset_s + s.time
         status = s.status
         frames = tuple(s.log)
         s.clear_log()
@@ -119,7 +123,7 @@ class SessionDriver:
         self._results_seen.update(r.serial for r in results)
         if status.hello is not None:
             self.hello = status.hello
-        return DriverUpdate(time_s=s.time, telemetry=frames, results=results)
+        return DriverUpdate(time_s=self._last_time_s, telemetry=frames, results=results)
 
 
 class SerialDriver(SessionDriver):
@@ -213,7 +217,8 @@ class SilDriver(SessionDriver):
         params: the robot.
         q0: where the robot hangs at start (the first plan's initial configuration).
         executable: the SIL firmware (default: built on demand by ``make -C embedded sil``).
-        realtime_rate: 1.0 paces the simulation at real time (0: as fast as the machine goes).
+        realtime_rate: simulated seconds per wall-clock second at most, step by step (0: as fast as the
+            machine goes).
     """
 
     def __init__(
@@ -224,7 +229,8 @@ class SilDriver(SessionDriver):
         realtime_rate: float = 1.0,
         step_s: float = 0.01,
     ):
-        super().__init__(params, realtime_rate=realtime_rate, step_s=step_s)
+        super().__init__(params, realtime_rate=0.0, step_s=step_s)
+        self.pace_rate = realtime_rate
         self.q0 = np.zeros(3) if q0 is None else np.asarray(q0, float)
         self.executable = executable
         self.sil = None
@@ -262,6 +268,16 @@ class SilDriver(SessionDriver):
         if self.sil is not None:
             self.sil.close()
             self.sil = None
+
+    def advance(self, dt_s: float | None = None) -> None:
+        """Like :meth:`SessionDriver.advance`, paced step by step: a step takes at least ``dt_s /
+        realtime_rate`` of wall-clock time, and a simulation that fell behind does not race to catch up
+        (Drake's own pacing would, and a swing would flash past on the page)."""
+        dt = self.step_s if dt_s is None else dt_s
+        start = time.monotonic()
+        super().advance(dt)
+        if self.pace_rate > 0:
+            time.sleep(max(0.0, start + dt / self.pace_rate - time.monotonic()))
 
     def drop_link(self, dropped: bool = True) -> None:
         """Simulate a Bluetooth disconnect (bytes lost both ways) or its end."""

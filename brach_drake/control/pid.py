@@ -24,7 +24,17 @@ from dataclasses import dataclass, field, replace
 import numpy as np
 from pydrake.systems.framework import BasicVector, LeafSystem
 
-__all__ = ["check_gain", "PidGains", "CascadedPidParams", "CascadedPid", "PidLawState", "cascaded_pid_law"]
+from ..layout import Layout
+
+__all__ = [
+    "PID_STATE",
+    "check_gain",
+    "PidGains",
+    "CascadedPidParams",
+    "CascadedPid",
+    "PidLawState",
+    "cascaded_pid_law",
+]
 
 
 def check_gain(owner: str, name: str, value: float) -> None:
@@ -161,36 +171,38 @@ def cascaded_pid_law(
     Returns:
         (tau, u_config, memory'): saturated command, the PID's own (unsaturated) torque, updated memory.
     """
+    # Per joint in Python floats: the same IEEE operations in the same order as the vector form, without
+    # the cost of ~20 small numpy calls per sample (this runs at 1 kHz in every simulation).
     p, g_pos, g_vel = params, params.position, params.velocity
-    dt = p.period_s
-    e_q = np.asarray(q_d, float) - np.asarray(q, float)
-    rate_err = np.asarray(v_d, float) - np.asarray(v, float)
-    v_cmd = g_pos.kp * e_q + g_pos.ki * memory.i_pos + g_pos.kd * rate_err
-    e_v = v_cmd + rate_err
-    e_v_prev = memory.e_v_prev if memory.started else e_v
-    u_config = g_vel.kp * e_v + g_vel.ki * memory.i_vel + g_vel.kd * (e_v - e_v_prev) / dt
-    tau_u = u_config + (0.0 if u_add is None else np.asarray(u_add, float))
-    tau = np.clip(tau_u, -p.tau_max, p.tau_max)
-    saturated = np.abs(tau_u) > p.tau_max
+    dt, tau_max, i_max = p.period_s, p.tau_max, p.integrator_limit
+    tau, u_config, i_pos, i_vel, e_v_new = ([0.0, 0.0] for _ in range(5))
 
-    def integrate(i, e):
-        hold = saturated & (np.sign(e) * np.sign(tau_u) > 0) if p.anti_windup else np.zeros(2, bool)
-        return np.clip(np.where(hold, i, i + e * dt), -p.integrator_limit, p.integrator_limit)
+    def integrate(i, e, tau_u, saturated):
+        hold = p.anti_windup and saturated and ((e > 0 and tau_u > 0) or (e < 0 and tau_u < 0))
+        return min(max(i if hold else i + e * dt, -i_max), i_max)
 
-    new = PidLawState(integrate(memory.i_pos, e_q), integrate(memory.i_vel, e_v), e_v, True)
-    return tau, u_config, new
+    for j in (0, 1):
+        e_q = float(q_d[j]) - float(q[j])
+        rate_err = float(v_d[j]) - float(v[j])
+        v_cmd = g_pos.kp * e_q + g_pos.ki * float(memory.i_pos[j]) + g_pos.kd * rate_err
+        e_v = v_cmd + rate_err
+        e_v_prev = float(memory.e_v_prev[j]) if memory.started else e_v
+        u_j = g_vel.kp * e_v + g_vel.ki * float(memory.i_vel[j]) + g_vel.kd * (e_v - e_v_prev) / dt
+        tau_u = u_j + (0.0 if u_add is None else float(u_add[j]))
+        saturated = abs(tau_u) > tau_max
+        tau[j], u_config[j], e_v_new[j] = min(max(tau_u, -tau_max), tau_max), u_j, e_v
+        i_pos[j] = integrate(float(memory.i_pos[j]), e_q, tau_u, saturated)
+        i_vel[j] = integrate(float(memory.i_vel[j]), e_v, tau_u, saturated)
+    new = PidLawState(np.array(i_pos), np.array(i_vel), np.array(e_v_new), True)
+    return np.array(tau), np.array(u_config), new
 
 
-# Discrete state layout of CascadedPid.
-_I_POS, _I_VEL, _E_PREV, _STARTED, _TAU, _U_CFG = (
-    slice(0, 2),
-    slice(2, 4),
-    slice(4, 6),
-    6,
-    slice(7, 9),
-    slice(9, 11),
+PID_STATE = Layout("PidState", i_pos=2, i_vel=2, e_v_prev=2, started=1, torque=2, u_config=2)
+"""Layout of :class:`CascadedPid`'s discrete state (per loop: [q2, q3] joints)."""
+_I_POS, _I_VEL, _E_V_PREV, _TORQUE, _U_CONFIG = (
+    PID_STATE.slice(f) for f in ("i_pos", "i_vel", "e_v_prev", "torque", "u_config")
 )
-_NX = 11
+_STARTED = PID_STATE.index("started")
 
 
 class CascadedPid(LeafSystem):
@@ -203,18 +215,21 @@ class CascadedPid(LeafSystem):
         ``v_desired`` (2): their desired rates (rad/s).
         ``u_feedforward`` (2): the plan's u* (N m); declared only with ``params.feedforward``.
         ``u_add`` (2): torque added before saturation (the tracking controller connects alpha u_task);
-            optional, zero when unconnected.
-        ``active`` (1): optional; while connected and < 0.5 the law is idle: memory reset (so the next
-            active sample is a first sample, with no derivative kick) and zero torque.
+            declared only with ``u_add_input``.
+        ``active`` (1): declared only with ``gated``; while < 0.5 the law is idle: memory reset (so the
+            next active sample is a first sample, with no derivative kick) and zero torque.
     Output ports:
         ``torque`` (2): the saturated command for the shoulder motors (N m), held between samples.
         ``u_config`` (2): the PID's own torque (plus u_ff), before saturation (N m); for plots.
 
-    Discrete state (11): I_pos (2), I_vel (2), e_v_prev (2), started flag, torque (2), u_config (2).
+    Discrete state (:data:`PID_STATE`): I_pos (2), I_vel (2), e_v_prev (2), started flag, torque (2),
+    u_config (2).
     The first sample is at t = 0.
     """
 
-    def __init__(self, params: CascadedPidParams | None = None):
+    def __init__(
+        self, params: CascadedPidParams | None = None, u_add_input: bool = False, gated: bool = False
+    ):
         super().__init__()
         self.params = params or CascadedPidParams()
         if not isinstance(self.params, CascadedPidParams):
@@ -223,9 +238,9 @@ class CascadedPid(LeafSystem):
         self._q_d = self.DeclareVectorInputPort("q_desired", 2)
         self._v_d = self.DeclareVectorInputPort("v_desired", 2)
         self._u_ff = self.DeclareVectorInputPort("u_feedforward", 2) if self.params.feedforward else None
-        self._u_add = self.DeclareVectorInputPort("u_add", 2)
-        self._active = self.DeclareVectorInputPort("active", 1)
-        self._xd = self.DeclareDiscreteState(_NX)
+        self._u_add = self.DeclareVectorInputPort("u_add", 2) if u_add_input else None
+        self._active = self.DeclareVectorInputPort("active", 1) if gated else None
+        self._xd = self.DeclareDiscreteState(PID_STATE.size)
         self.DeclarePeriodicDiscreteUpdateEvent(self.params.period_s, 0.0, self._update)
         ticket = {self.xd_ticket()}
         self.DeclareVectorOutputPort(
@@ -236,37 +251,38 @@ class CascadedPid(LeafSystem):
         )
 
     def _update(self, context, discrete_state) -> None:
-        if self._active.HasValue(context) and self._active.Eval(context)[0] < 0.5:
-            discrete_state.get_mutable_vector(self._xd).SetZero()
+        if self._active is not None and self._active.Eval(context)[0] < 0.5:
+            xd = discrete_state.get_mutable_vector(self._xd)
+            if xd.get_value().any():  # idle: memory reset, zero torque (already so while it stays idle)
+                xd.SetZero()
             return
         xd = context.get_discrete_state(self._xd).get_value()
         x = self._state.Eval(context)
         if np.shape(x) != (6,):
             raise ValueError(f"CascadedPid: state input has size {np.size(x)}, expected 6")
-        memory = PidLawState(xd[_I_POS].copy(), xd[_I_VEL].copy(), xd[_E_PREV].copy(), bool(xd[_STARTED]))
-        u_add = np.zeros(2)
-        if self._u_ff is not None:
-            u_add = u_add + self._u_ff.Eval(context)
-        if self._u_add.HasValue(context):
-            u_add = u_add + self._u_add.Eval(context)
+        memory = PidLawState(xd[_I_POS], xd[_I_VEL], xd[_E_V_PREV], bool(xd[_STARTED]))
+        u_ff = None if self._u_ff is None else self._u_ff.Eval(context)
+        u_add = u_ff
+        if self._u_add is not None:
+            u_add = self._u_add.Eval(context) if u_add is None else u_add + self._u_add.Eval(context)
         tau, u_config, new = cascaded_pid_law(
             self.params, self._q_d.Eval(context), self._v_d.Eval(context), x[1:3], x[4:6], memory, u_add
         )
-        if self._u_ff is not None:
-            u_config = u_config + self._u_ff.Eval(context)
-        out = np.empty(_NX)
-        out[_I_POS], out[_I_VEL], out[_E_PREV], out[_STARTED] = new.i_pos, new.i_vel, new.e_v_prev, 1.0
-        out[_TAU], out[_U_CFG] = tau, u_config
+        if u_ff is not None:
+            u_config = u_config + u_ff
+        out = np.empty(PID_STATE.size)
+        out[_I_POS], out[_I_VEL], out[_E_V_PREV], out[_STARTED] = new.i_pos, new.i_vel, new.e_v_prev, 1.0
+        out[_TORQUE], out[_U_CONFIG] = tau, u_config
         discrete_state.get_mutable_vector(self._xd).SetFromVector(out)
 
     def _calc_torque(self, context, output) -> None:
-        output.SetFromVector(context.get_discrete_state(self._xd).get_value()[_TAU])
+        output.SetFromVector(context.get_discrete_state(self._xd).get_value()[_TORQUE])
 
     def _calc_u_config(self, context, output) -> None:
-        output.SetFromVector(context.get_discrete_state(self._xd).get_value()[_U_CFG])
+        output.SetFromVector(context.get_discrete_state(self._xd).get_value()[_U_CONFIG])
 
     # -- convenience -----------------------------------------------------------------------------
     def integrators(self, context) -> tuple[np.ndarray, np.ndarray]:
         """(I_pos, I_vel) in ``context`` (this system's context)."""
         xd = context.get_discrete_state(self._xd).get_value()
-        return xd[_I_POS].copy(), xd[_I_VEL].copy()
+        return PID_STATE.read(xd, "i_pos").copy(), PID_STATE.read(xd, "i_vel").copy()

@@ -28,7 +28,7 @@ from ..disturbance import Push, SensorOptions, SpatialForceDisturbance, add_actu
 from ..kinematics import hand_position
 from ..model import SwingModel, add_swing_robot, check_swing_coordinates
 from ..params import RobotParams
-from ..planning import SwingPlan
+from ..planning import GM6020_CONTINUOUS_TORQUE_NM, SwingPlan
 from .catch import CatchParams, CatchPhase, CatchTimer, SwingGripper
 from .estimator import ImuEncoderSensors, SensorModel, SwingStateEstimator
 from .iol import IolParams
@@ -50,25 +50,31 @@ class RobustSwingOptions:
     Attributes:
         controller: one of SWING_CONTROLLERS.
         controller_params: the controller's nominal model (default the plan's robot).
-        sensors: the MCU's sensors (SensorModel); actuator_delay_s: transport delay of the torque (s).
+        sensors: the MCU's sensors (SensorModel); estimator_bandwidth_hz: the rate filter's bandwidth;
+            actuator_delay_s: transport delay of the torque (s).
         oracle: true model and state, no delay or latency (see the module docstring).
+        true_state: the controller and catch logic see the plant's true state (no estimator) only.
         pid, iol, alpha: the paper's controller (alpha only for pid_iol).
         tvlqr_gains, tvlqr_weights: TvlqrTracker's gain source and weights.
-        mpc: MpcOptions; catch: CatchParams.
+        mpc: MpcOptions; catch: CatchParams; torque_limit_nm: the motors' limit of TVLQR and MPC (replaces
+            ``mpc.torque_limit_nm``; the PIDs use ``pid.torque_limit_nm``).
         max_duration_s: the simulation stops at the latest here (s).
     """
 
     controller: str = "mpc"
     controller_params: RobotParams | None = None
     sensors: SensorModel = field(default_factory=SensorModel)
+    estimator_bandwidth_hz: float = 15.0
     actuator_delay_s: float = 1e-3
     oracle: bool = False
+    true_state: bool = False
     pid: CascadedPidParams = field(default_factory=CascadedPidParams)
     iol: IolParams = field(default_factory=IolParams)
     alpha: float = 1.0
     tvlqr_gains: str = "lqr"
     tvlqr_weights: TrackingWeights = DEFAULT_TRACKING_WEIGHTS
     mpc: MpcOptions = field(default_factory=MpcOptions)
+    torque_limit_nm: float = GM6020_CONTINUOUS_TORQUE_NM
     catch: CatchParams = field(default_factory=CatchParams)
     max_duration_s: float = 4.0
 
@@ -95,7 +101,7 @@ class SwingOutcome:
         close_times_s, gaps_m: per closing, the command time and the true gap when closing ended.
         predicted_approach_s: the nearest-approach time predicted at the first close command (-1 if none).
         misses: misses reported; solve_times_s: the MPC's solve time per re-plan; effect_times_s: when each
-        took effect; t, x, u: logs; wall_time_s.
+        took effect; t, x (true), x_hat (the controller's), u: logs; wall_time_s.
     """
 
     caught: bool
@@ -110,6 +116,7 @@ class SwingOutcome:
     effect_times_s: tuple[float, ...]
     t: np.ndarray
     x: np.ndarray
+    x_hat: np.ndarray
     u: np.ndarray
     hold: np.ndarray
     wall_time_s: float
@@ -139,7 +146,9 @@ def simulate_robust_swing(
         raise ValueError("simulate_robust_swing: need plant_params RobotParams and plan SwingPlan")
     nominal = plant_params if o.oracle else (o.controller_params or plan.params)
     delay = 0.0 if o.oracle else o.actuator_delay_s
-    mpc_options = replace(o.mpc, latency_s=0.0) if o.oracle else o.mpc
+    mpc_options = replace(o.mpc, torque_limit_nm=o.torque_limit_nm)
+    if o.oracle:
+        mpc_options = replace(mpc_options, latency_s=0.0)
 
     builder = DiagramBuilder()
     plant, _ = AddMultibodyPlantSceneGraph(builder, time_step=0.0)
@@ -149,11 +158,14 @@ def simulate_robust_swing(
     if pushes:
         dist = builder.AddNamedSystem("disturbance", SpatialForceDisturbance(plant, pushes))
         builder.Connect(dist.get_output_port(), plant.get_applied_spatial_force_input_port())
-    if o.oracle:
+    if o.oracle or o.true_state:
         x_hat = plant.get_state_output_port()
     else:
         sensors = builder.AddNamedSystem("sensors", ImuEncoderSensors(o.sensors))
-        estimator = builder.AddNamedSystem("estimator", SwingStateEstimator(model_params=nominal))
+        estimator = builder.AddNamedSystem(
+            "estimator",
+            SwingStateEstimator(velocity_bandwidth_hz=o.estimator_bandwidth_hz, model_params=nominal),
+        )
         builder.Connect(plant.get_state_output_port(), sensors.get_input_port())
         for name in ("encoder_angles", "gyro", "tilt_at_rest"):
             builder.Connect(sensors.GetOutputPort(name), estimator.GetInputPort(name))
@@ -178,7 +190,13 @@ def simulate_robust_swing(
         builder.Connect(u_port, actuation)
     else:
         if o.controller == "tvlqr":
-            system = TvlqrTracker([plan], gains=o.tvlqr_gains, weights=o.tvlqr_weights, params=nominal)
+            system = TvlqrTracker(
+                [plan],
+                gains=o.tvlqr_gains,
+                weights=o.tvlqr_weights,
+                params=nominal,
+                torque_limit_nm=o.torque_limit_nm,
+            )
         else:
             system = mpc = SwingMpc([plan], nominal, mpc_options)
         builder.AddNamedSystem(o.controller, system)
@@ -186,7 +204,7 @@ def simulate_robust_swing(
         builder.Connect(clock.get_output_port(), system.GetInputPort("swing_clock"))
         u_port = system.GetOutputPort("u")
         builder.Connect(u_port, actuation)
-    if not o.oracle:
+    if not (o.oracle or o.true_state):
         builder.Connect(u_port, estimator.GetInputPort("u"))
 
     catch_params = o.catch if o.controller == "mpc" else replace(o.catch, max_attempts=1)
@@ -219,6 +237,7 @@ def simulate_robust_swing(
             timer.GetOutputPort("hold_command"),
             gripper.GetOutputPort("gripper"),
             gripper.GetOutputPort("gap"),
+            x_hat,
         )
     ]
     diagram = builder.Build()
@@ -242,7 +261,7 @@ def simulate_robust_swing(
 
     data = [log.FindLog(context) for log in logs]
     t = data[0].sample_times()
-    x, u, hold, grip, gap = (d.data().T for d in data)
+    x, u, hold, grip, gap, xh = (d.data().T for d in data)
     phase = CatchPhase(int(timer.GetOutputPort("phase").Eval(timer_context)[0]))
     attempt = int(timer.GetOutputPort("attempt").Eval(timer_context)[0])
     log = timer.GetOutputPort("catch_log").Eval(timer_context)
@@ -278,6 +297,7 @@ def simulate_robust_swing(
         effect_times_s=effect,
         t=t,
         x=x,
+        x_hat=xh,
         u=u,
         hold=hold[:, 0],
         wall_time_s=wall,

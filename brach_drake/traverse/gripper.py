@@ -111,7 +111,7 @@ GRIPPER = Layout(
     bar=1,  # bar index, -1 none
     gap_at_close_m=1,  # gripper-centre-to-bar distance at the end of closing (m)
     speed_at_close_mps=1,  # hand speed at the end of closing (m/s)
-    jaw_work_j=1,  # work of the jaws on the robot so far (J)
+    jaw_work_j=1,  # work of the jaws on the robot in the current grasp, from its close command (J)
     jaw_force=2,  # world (x, z) jaw force held until the next sample (N)
     hand_at_sample=2,  # the hand's position at the last sample (m), for the work
 )
@@ -119,6 +119,12 @@ GRIPPER = Layout(
 GRIPPER_STATE = Layout("GripperState", left=GRIPPER.size, right=GRIPPER.size)
 """Layout of the grippers' discrete state and ``gripper_state`` output: [left gripper, right gripper]."""
 _HANDS = GRIPPER_STATE.fields
+# absolute indices into GRIPPER_STATE, per hand, for the checks made at every sample
+_MODE = [GRIPPER_STATE.slice(hand).start + GRIPPER.index("mode") for hand in _HANDS]
+_BAR = [GRIPPER_STATE.slice(hand).start + GRIPPER.index("bar") for hand in _HANDS]
+_JAW_FORCE = [
+    slice(i, i + 2) for i in (GRIPPER_STATE.slice(h).start + GRIPPER.slice("jaw_force").start for h in _HANDS)
+]
 _EPS_S = 1e-9  # tolerance of time comparisons (s)
 
 
@@ -152,7 +158,7 @@ class Grippers(LeafSystem):
     Parameter: the initial holds (bar per hand, -1 none), set into the state by an initialization event.
     Input ports:
         ``ladder_state`` (10): the physical ladder state (:data:`~brach_drake.traverse.plant.LADDER_STATE`).
-        ``command`` (2): per hand (left, right), > 0.5 to close, otherwise open; unconnected: open.
+        ``command`` (2): per hand (left, right), > 0.5 to close, otherwise open.
     Output ports:
         ``holds`` (2): the bar each hand holds (CLOSED), -1 for none: the plant's hold constraints follow it.
         ``modes`` (2): the :class:`GripperMode` of each hand.
@@ -236,10 +242,8 @@ class Grippers(LeafSystem):
     def _update(self, context, discrete_state):
         g = self.gripper_params
         xd0 = context.get_discrete_state(self._xd).get_value()
-        cmd = self._cmd.Eval(context) if self._cmd.HasValue(context) else np.zeros(2)
-        busy = [
-            not self._steady(xd0[GRIPPER_STATE.slice(hand)], cmd[h] > 0.5) for h, hand in enumerate(_HANDS)
-        ]
+        cmd = self._cmd.Eval(context)
+        busy = [not self._steady(xd0, h, cmd[h] > 0.5) for h in (0, 1)]
         if not any(busy):
             return EventStatus.Succeeded()  # nothing moves: no jaw force, no transition (the common case)
         t = context.get_time()
@@ -258,8 +262,8 @@ class Grippers(LeafSystem):
             if cmd[h] <= 0.5:
                 if mode != GripperMode.OPEN:
                     GRIPPER.write(gh, mode=GripperMode.OPEN, mode_start_s=t, bar=-1)
-            elif mode == GripperMode.OPEN:
-                GRIPPER.write(gh, mode=GripperMode.CLOSING, mode_start_s=t)
+            elif mode == GripperMode.OPEN:  # a new grasp: its jaw work starts from zero
+                GRIPPER.write(gh, mode=GripperMode.CLOSING, mode_start_s=t, jaw_work_j=0.0)
             elif (
                 mode == GripperMode.CLOSING
                 and t - GRIPPER.read(gh, "mode_start_s") >= g.closing_time_s - _EPS_S
@@ -288,10 +292,11 @@ class Grippers(LeafSystem):
         return EventStatus.Succeeded()
 
     @staticmethod
-    def _steady(gripper, close: bool) -> bool:
-        """Nothing to do this sample: no jaw force acting and no transition possible."""
-        mode = GRIPPER.read(gripper, "mode")
-        if GRIPPER.read(gripper, "jaw_force").any():
+    def _steady(xd, hand: int, close: bool) -> bool:
+        """Nothing to do this sample for ``hand``: no jaw force acting and no transition possible."""
+        mode = xd[_MODE[hand]]
+        f = xd[_JAW_FORCE[hand]]
+        if f[0] != 0.0 or f[1] != 0.0:
             return False
         return (not close and mode == GripperMode.OPEN) or (
             close and mode in (GripperMode.CLOSED, GripperMode.MISSED)
@@ -300,10 +305,7 @@ class Grippers(LeafSystem):
     # -- outputs ---------------------------------------------------------------------------------
     @staticmethod
     def _holds(xd) -> tuple[int, int]:
-        out = []
-        for hand in _HANDS:
-            g = GRIPPER.view(GRIPPER_STATE.read(xd, hand))
-            out.append(int(round(g.bar)) if round(g.mode) == GripperMode.CLOSED else -1)
+        out = [int(round(xd[_BAR[h]])) if round(xd[_MODE[h]]) == GripperMode.CLOSED else -1 for h in (0, 1)]
         return out[0], out[1]
 
     def _calc_holds(self, context, output) -> None:
@@ -311,16 +313,14 @@ class Grippers(LeafSystem):
 
     def _calc_modes(self, context, output) -> None:
         xd = context.get_discrete_state(self._xd).get_value()
-        output.SetFromVector([GRIPPER.read(GRIPPER_STATE.read(xd, hand), "mode") for hand in _HANDS])
+        output.SetFromVector(xd[_MODE])
 
     def _calc_state(self, context, output) -> None:
         output.SetFromVector(context.get_discrete_state(self._xd).get_value())
 
     def _calc_forces(self, context, output) -> None:
         xd = context.get_discrete_state(self._xd).get_value()
-        output.SetFromVector(
-            np.concatenate([GRIPPER.read(GRIPPER_STATE.read(xd, hand), "jaw_force") for hand in _HANDS])
-        )
+        output.SetFromVector(np.concatenate([xd[_JAW_FORCE[0]], xd[_JAW_FORCE[1]]]))
 
 
 HOLDS_CHANGED = (

@@ -30,14 +30,22 @@ from dataclasses import dataclass
 from enum import IntEnum
 
 import numpy as np
-from pydrake.all import AbstractValue, BasicVector, LeafSystem, ValueProducer
+from pydrake.all import (
+    AbstractValue,
+    BasicVector,
+    Demultiplexer,
+    DiagramBuilder,
+    LeafSystem,
+    OutputPort,
+    ValueProducer,
+)
 
-from ..control.reference import NO_SWING, as_references
+from ..control.reference import NO_SWING, SWING_CLOCK, as_references
 from ..layout import Layout
 from ..model import B_ACTUATION, SwingModel
 from ..params import Ladder, RobotParams
-from .gripper import GRIPPER_STATE, GripperMode, GripperReading
-from .plant import NUM_STATES, hand_positions, ladder_to_swing
+from .gripper import GRIPPER, GRIPPER_STATE, GripperMode, GripperReading
+from .plant import NUM_STATES, hand_positions, swing_state
 
 __all__ = [
     "Phase",
@@ -48,6 +56,8 @@ __all__ = [
     "sequencer_state_layout",
     "SWING_RECORD",
     "hold_torque",
+    "SIGNAL_PORTS",
+    "add_signal_demultiplexer",
 ]
 
 _EPS_S = 1e-9  # tolerance of time comparisons (s)
@@ -108,7 +118,10 @@ def hold_torque(model: SwingModel, q) -> np.ndarray:
     """
     q = np.asarray(q, float)
     J = model.hand_jacobian(q)
-    n = np.cross(J[0], J[1])  # spans the null space of the 2x3 J (rank 2 away from singular poses)
+    j, k = J
+    # j x k spans the null space of the 2x3 J (rank 2 away from singular poses); written out: np.cross is
+    # slow for one pair of 3-vectors
+    n = np.array([j[1] * k[2] - j[2] * k[1], j[2] * k[0] - j[0] * k[2], j[0] * k[1] - j[1] * k[0]])
     b = B_ACTUATION.T @ n
     bb = float(b @ b)
     if bb < _SINGULAR_RATIO * float(n @ n):
@@ -147,6 +160,23 @@ def sequencer_state_layout(num_swings: int) -> Layout:
 
 
 _REFERENCE = Layout("SequencerReference", q=3, v=3, u=2, clock=2, active=1, hold_active=1, hold=1, cmd=2)
+_REF_Q = _REFERENCE.slice("q")
+
+SIGNAL_PORTS = {
+    "q_desired": ("q", slice(1, 3)),
+    "v_desired": ("v", slice(1, 3)),
+    "u_feedforward": ("u", slice(0, 2)),
+    "swing_clock": ("clock", slice(0, SWING_CLOCK.size)),
+    "swing_active": ("active", slice(0, 1)),
+    "hold_active": ("hold_active", slice(0, 1)),
+    "holding_hand": ("hold", slice(0, 1)),
+    "gripper_command": ("cmd", slice(0, 2)),
+}
+"""The sequencer's signal ports: name -> (field of its ``signals`` vector, rows of that field)."""
+_SIGNAL_SLICES = {
+    name: slice(_REFERENCE.slice(key).start + rows.start, _REFERENCE.slice(key).start + rows.stop)
+    for name, (key, rows) in SIGNAL_PORTS.items()
+}
 
 
 @dataclass(frozen=True)
@@ -170,7 +200,7 @@ class Sequencer(LeafSystem):
     """Sequencing of the swings along a ladder (see the module docstring).
 
     Input ports: ``ladder_state`` (10, physical), ``gripper_state`` (:data:`~.gripper.GRIPPER_STATE`),
-    ``predicted_catch_time_s`` (1, optional: s after the release; unconnected: the plan's T).
+    ``predicted_catch_time_s`` (1, s after the release: the swing controller's, or NaN for the plan's T).
     Output ports (swing coordinates of the current role):
         ``swing_state`` (6): the state estimate x_hat, wrapped to the reference's branch;
         ``swing_clock`` (2): [swing index, time since its release (s)], index -1 outside swings;
@@ -179,13 +209,20 @@ class Sequencer(LeafSystem):
         swing; at the catch its first sample is one period later, so the shoulders get no torque for one
         period, the hand already held);
         ``q_desired``, ``v_desired``, ``u_feedforward`` (2 each): the hold controller's references (the
-        reposition move and hold torque while both hands hold, the plan's during a swing);
-        ``x_desired`` (6): the reference [q, v]; ``holding_hand`` (1); ``gripper_command`` (2: left, right);
+        reposition move and hold torque while both hands hold; during a swing, when the hold controller
+        idles, the plan's q with zero rate and torque);
+        ``holding_hand`` (1); ``gripper_command`` (2: left, right);
+        ``signals``: all of these at once (layout ``_REFERENCE``; :func:`add_signal_demultiplexer` splits it
+        into the ports above with a C++ Demultiplexer, which is what the traverse diagram uses);
         ``sequencer_state`` (the discrete state, :attr:`state_layout`, for logs).
     """
 
     def __init__(
-        self, params: RobotParams, ladder: Ladder, plans, sequencer_params: SequencerParams | None = None
+        self,
+        params: RobotParams,
+        ladder: Ladder,
+        plans,
+        sequencer_params: SequencerParams | None = None,
     ):
         super().__init__()
         self.robot, self.ladder = params, ladder
@@ -204,9 +241,21 @@ class Sequencer(LeafSystem):
             )
         self.plans = plans
         self.refs = as_references(plans)
+        self._durations = [r.duration_s for r in self.refs]
         self.num_swings = n
         self.bars = ladder.bar_positions
         self.state_layout = sequencer_state_layout(n)
+        # where the fields read at every sample are (index of a scalar, slice of a vector)
+        self._i = {
+            f: self.state_layout.index(f) if f not in ("q_start", "q_target") else self.state_layout.slice(f)
+            for f in ("phase", "swing", "holding_hand", "t_phase_s", "q_start", "q_target", "t_release_s")
+        }
+        self._i_hold, self._i_swing, self._i_release = (
+            self._i[f] for f in ("holding_hand", "swing", "t_release_s")
+        )
+        self._i_mode_start = [
+            GRIPPER_STATE.slice(hand).start + GRIPPER.index("mode_start_s") for hand in GRIPPER_STATE.fields
+        ]
         self._x = self.DeclareVectorInputPort("ladder_state", NUM_STATES)
         self._g = self.DeclareVectorInputPort("gripper_state", GRIPPER_STATE.size)
         self._t_catch = self.DeclareVectorInputPort("predicted_catch_time_s", 1)
@@ -224,21 +273,12 @@ class Sequencer(LeafSystem):
             {self.xd_ticket(), self.time_ticket(), self._t_catch.ticket()},
         )
         deps = {self._ref_cache.ticket()}
-        for name, size, key, rows in (
-            ("q_desired", 2, "q", slice(1, 3)),
-            ("v_desired", 2, "v", slice(1, 3)),
-            ("u_feedforward", 2, "u", slice(0, 2)),
-            ("swing_clock", 2, "clock", slice(0, 2)),
-            ("swing_active", 1, "active", slice(0, 1)),
-            ("hold_active", 1, "hold_active", slice(0, 1)),
-            ("holding_hand", 1, "hold", slice(0, 1)),
-            ("gripper_command", 2, "cmd", slice(0, 2)),
-        ):
+        for name, sl in _SIGNAL_SLICES.items():
             self.DeclareVectorOutputPort(
-                name, BasicVector(size), self._make_calc(key, rows), prerequisites_of_calc=deps
+                name, BasicVector(sl.stop - sl.start), self._make_calc(sl), prerequisites_of_calc=deps
             )
         self.DeclareVectorOutputPort(
-            "x_desired", BasicVector(6), self._calc_x_desired, prerequisites_of_calc=deps
+            "signals", BasicVector(_REFERENCE.size), self._make_calc(slice(0, _REFERENCE.size)), deps
         )
         self.DeclareVectorOutputPort(
             "swing_state",
@@ -256,34 +296,35 @@ class Sequencer(LeafSystem):
     # -- reference ---------------------------------------------------------------------------------
     def _catch_time(self, context, k: int) -> float:
         """When the swing hand should arrive (s after the release): the controller's prediction or T."""
-        if self._t_catch.HasValue(context):
-            t = float(self._t_catch.Eval(context)[0])
-            if math.isfinite(t):
-                return t
-        return self.refs[k].duration_s
+        t = float(self._t_catch.Eval(context)[0])
+        return t if math.isfinite(t) else self._durations[k]
 
     def reference_at(self, xd, t: float, catch_time_s: float | None = None) -> dict[str, np.ndarray]:
         """All desired signals at time ``t`` for discrete state ``xd`` (swing coordinates of the role)."""
-        s = self.state_layout.view(xd)
-        phase, k, hold = int(s.phase), min(int(s.swing), self.num_swings - 1), int(s.holding_hand)
+        i = self._i
+        phase, k, hold = (
+            int(xd[i["phase"]]),
+            min(int(xd[i["swing"]]), self.num_swings - 1),
+            int(xd[i["holding_hand"]]),
+        )
         swing_hand = 1 - hold
         cmd = np.ones(2)
-        clock, active = np.array([NO_SWING, 0.0]), 0.0
+        clock, active = SWING_CLOCK.zeros(swing_index=NO_SWING), 0.0
         if phase == Phase.SWING:
-            ref = self.refs[k]
-            tau = t - s.t_release_s
-            r = ref.at(tau)
-            clock = np.array([float(k), tau])
+            ref, duration = self.refs[k], self._durations[k]
+            tau = t - xd[i["t_release_s"]]
+            clock = SWING_CLOCK.zeros(swing_index=float(k), time_s=tau)
             # the swing controller's first sample after the release is one period later (it reads the
             # swing clock before this system's update); until then the hold controller's torque applies
             active = 1.0 if tau >= self.sp.period_s - _EPS_S else 0.0
-            t_catch = ref.duration_s if catch_time_s is None else catch_time_s
+            t_catch = duration if catch_time_s is None else catch_time_s
             cmd[swing_hand] = 1.0 if tau >= t_catch - self.sp.close_lead_s else 0.0
-            q, v, u = r["q"], r["v"], r["u"]
+            # the plan's q (the branch x_hat is wrapped to); the hold controller idles, so no v, u
+            q, v, u = ref.q.value(min(max(tau, 0.0), duration)).ravel(), np.zeros(3), np.zeros(2)
         else:
-            qs, qt = s.q_start, s.q_target
+            qs, qt = xd[i["q_start"]], xd[i["q_target"]]
             if phase in (Phase.PREPARE, Phase.DONE):
-                x = min(max((t - s.t_phase_s) / self.sp.reposition_s, 0.0), 1.0)
+                x = min(max((t - xd[i["t_phase_s"]]) / self.sp.reposition_s, 0.0), 1.0)
                 blend = 10 * x**3 - 15 * x**4 + 6 * x**5  # quintic: rest to rest
                 rate = (30 * x**2 - 60 * x**3 + 30 * x**4) / self.sp.reposition_s
             else:  # FAILED: hold the shoulders where they were
@@ -317,22 +358,16 @@ class Sequencer(LeafSystem):
         r = self.reference_at(xd, context.get_time(), self._catch_time(context, k))
         value.set_value(_REFERENCE.zeros(**r))
 
-    def _make_calc(self, key, rows):
+    def _make_calc(self, sl: slice):
         def calc(context, output):
-            value = np.atleast_1d(_REFERENCE.read(self._ref_cache.Eval(context), key))
-            output.SetFromVector(value[rows])
+            output.SetFromVector(self._ref_cache.Eval(context)[sl])
 
         return calc
 
-    def _calc_x_desired(self, context, output) -> None:
-        r = self._ref_cache.Eval(context)
-        output.SetFromVector(np.concatenate([_REFERENCE.read(r, "q"), _REFERENCE.read(r, "v")]))
-
     def _calc_swing_state(self, context, output) -> None:
-        hold = int(self.state_layout.read(context.get_discrete_state(self._xd).get_value(), "holding_hand"))
-        q_ref = _REFERENCE.read(self._ref_cache.Eval(context), "q")
-        x_sw, _ = ladder_to_swing(self.robot, self._x.Eval(context), hold, branch=q_ref)
-        output.SetFromVector(x_sw)
+        hold = int(context.get_discrete_state(self._xd).get_value()[self._i_hold])
+        q_ref = self._ref_cache.Eval(context)[_REF_Q]
+        output.SetFromVector(swing_state(self._x.Eval(context), hold, branch=q_ref))
 
     def _calc_state(self, context, output) -> None:
         output.SetFromVector(context.get_discrete_state(self._xd).get_value())
@@ -340,8 +375,7 @@ class Sequencer(LeafSystem):
     # -- sequencing --------------------------------------------------------------------------------
     def _begin_prepare(self, xd, t: float, x_ladder, k: int, hold: int) -> None:
         q0 = self.refs[k].x0[:3]
-        x_sw, _ = ladder_to_swing(self.robot, x_ladder, hold, branch=q0)
-        qs = x_sw[:3]
+        qs = swing_state(x_ladder, hold, branch=q0)[:3]
         # Both hands hold: q1 and q1 + q2 + q3 are fixed by the bars; only the body angle moves.
         qt = np.array([qs[0], q0[1], qs[1] + qs[2] - q0[1]])
         self.state_layout.write(
@@ -349,10 +383,8 @@ class Sequencer(LeafSystem):
         )
 
     def _hold_still(self, xd, t: float, x_ladder, phase: Phase, hold: int, branch=None) -> None:
-        x_sw, _ = ladder_to_swing(self.robot, x_ladder, hold, branch=branch)
-        self.state_layout.write(
-            xd, phase=phase, t_phase_s=t, holding_hand=hold, q_start=x_sw[:3], q_target=x_sw[:3]
-        )
+        q = swing_state(x_ladder, hold, branch=branch)[:3]
+        self.state_layout.write(xd, phase=phase, t_phase_s=t, holding_hand=hold, q_start=q, q_target=q)
 
     def _initialize(self, context, discrete_state) -> None:
         xd = context.get_discrete_state(self._xd).get_value().copy()
@@ -370,6 +402,8 @@ class Sequencer(LeafSystem):
             and t - L.read(xd0, "t_phase_s") < self.sp.reposition_s + self.sp.hold_s - _EPS_S
         ):
             return  # nothing to decide (the common case; the discrete state keeps its value)
+        if phase == Phase.SWING and not self._swing_may_end(context, xd0, t):
+            return  # the swing hand's gripper has done nothing since the release, and no timeout yet
         xd = xd0.copy()
         s = L.view(xd.copy())
         x = self._x.Eval(context)
@@ -385,7 +419,7 @@ class Sequencer(LeafSystem):
             target = k + 2
             rec = SWING_RECORD.view(L.read(xd, f"swing_{k}"))
             tau = t - s.t_release_s
-            t_catch = max(self._catch_time(context, k), self.refs[k].duration_s)
+            t_catch = max(self._catch_time(context, k), self._durations[k])
             # Only what the gripper did after this swing's release counts (it still holds bar k at first).
             fresh = reading.mode_start_s > s.t_release_s + _EPS_S
             finished_closing = fresh and reading.mode in (
@@ -425,6 +459,18 @@ class Sequencer(LeafSystem):
                 self._hold_still(xd, t, x, Phase.FAILED, hold, branch)
         discrete_state.get_mutable_vector(self._xd).SetFromVector(xd)
 
+    def _swing_may_end(self, context, xd, t: float) -> bool:
+        """False only if the SWING update below would change nothing: the swing hand's gripper mode has not
+        changed since the release (so nothing is ``fresh``) and the catch has not timed out."""
+        k = int(xd[self._i_swing])
+        swing_hand = 1 - int(xd[self._i_hold])
+        t_release = xd[self._i_release]
+        mode_start = self._g.Eval(context)[self._i_mode_start[swing_hand]]
+        if mode_start > t_release + _EPS_S:
+            return True
+        t_catch = max(self._catch_time(context, k), self._durations[k])
+        return t - t_release > t_catch + self.sp.catch_timeout_s
+
     def _distance(self, x_ladder, hand: int, bar: int) -> float:
         return float(np.hypot(*(hand_positions(self.robot, x_ladder)[hand] - self.bars[bar])))
 
@@ -456,3 +502,17 @@ class Sequencer(LeafSystem):
     def state(self, context) -> np.ndarray:
         """The discrete state in ``context`` (this system's)."""
         return context.get_discrete_state(self._xd).get_value().copy()
+
+
+def add_signal_demultiplexer(builder: DiagramBuilder, sequencer: Sequencer) -> dict[str, OutputPort]:
+    """The sequencer's signal ports (:data:`SIGNAL_PORTS`) as outputs of one Drake ``Demultiplexer`` of its
+    ``signals`` port: the same values, with one Python output computed per sample instead of eight.
+
+    Returns name -> output port (each equal to ``sequencer.GetOutputPort(name)``).
+    """
+    cuts = sorted({0, _REFERENCE.size} | {b for sl in _SIGNAL_SLICES.values() for b in (sl.start, sl.stop)})
+    demux = builder.AddNamedSystem(
+        f"{sequencer.get_name()}_signals", Demultiplexer([int(n) for n in np.diff(cuts)])
+    )
+    builder.Connect(sequencer.GetOutputPort("signals"), demux.get_input_port())
+    return {name: demux.get_output_port(cuts.index(sl.start)) for name, sl in _SIGNAL_SLICES.items()}

@@ -86,9 +86,13 @@ class LadderSimulator:
         return True
 
     def initialize(self) -> None:
-        """Run the diagram's initialization events (initial holds, sequence start) and apply the holds."""
-        self._simulator.Initialize()
+        """Run the diagram's initialization events (initial holds, sequence start), apply the holds, and
+        publish the start (logs, drawing): the grippers' initialization event stops ``Initialize`` before
+        the initialization publish events, so the publish is forced here."""
+        status = self._simulator.Initialize()
         self.sync_holds()
+        if status.reason() == status.ReturnReason.kReachedTerminationCondition:
+            self.diagram.ForcedPublish(self.context)
         self._initialized = True
 
     def advance_to(self, t_s: float) -> None:
@@ -102,10 +106,11 @@ class LadderSimulator:
             status = self._simulator.AdvanceTo(t_s)
             if status.reason() == status.ReturnReason.kReachedBoundaryTime:
                 return
-            if not (HOLDS_CHANGED in status.FormatMessage() and self.sync_holds()):
+            if HOLDS_CHANGED not in status.FormatMessage():
                 raise RuntimeError(
                     f"simulation stopped at t = {status.return_time():.4f} s: {status.FormatMessage()}"
                 )
+            self.sync_holds()  # (nothing to do if the plant has them already)
 
     def reset(self) -> None:
         """Back to the diagram's default context (time 0, default state and holds); logs cleared."""
