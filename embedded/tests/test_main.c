@@ -448,6 +448,65 @@ static void test_traj(void)
     CHECK(NEAR(s.v[1], -0.65, 1e-5), "cursor rewinds");
 }
 
+/* TVLQR knots: upload rules (a point chunk is refused on a knot upload and vice versa), limits, the CRC over the
+ * knots' wire bytes, and the reference rule of GainSchedule.reference (x* linear, u* and K of the interval) */
+static void mkknot(bd_knot_t *k, float t)
+{
+    memset(k, 0, sizeof *k);
+    k->v[BD_K_T] = t;
+    for (int j = 0; j < 6; j++) k->v[BD_K_X + j] = 0.5f * (float)j + t;
+    k->v[BD_K_U] = 10.0f * t;
+    k->v[BD_K_U + 1] = -t;
+    for (int j = 0; j < 12; j++) k->v[BD_K_K + j] = (float)j + 100.0f * t;
+}
+
+static void test_tvlqr_knots(void)
+{
+    uint32_t d = 0;
+    bd_knot_t k[2];
+    bd_point_t pt;
+    CHECK(bd_traj_begin(&g_traj, 4, BD_TRAJ_FLAG_TVLQR | BD_TRAJ_FLAG_UFF | 4u, &d) == BD_ERR_RANGE, "unknown flag");
+    CHECK(bd_traj_begin(&g_traj, 4, BD_TRAJ_FLAG_TVLQR, &d) == BD_ERR_OK && bd_traj_is_tvlqr(&g_traj), "begin");
+    mkpoint(&pt, 0.0f);
+    CHECK(bd_traj_chunk(&g_traj, 0, 1, &pt, &d) == BD_ERR_NO_TRAJECTORY, "point chunk refused on a knot upload");
+    mkknot(&k[0], 0.0f);
+    mkknot(&k[1], 0.1f);
+    k[1].v[BD_K_K + 5] = 2.0f * BD_KNOT_K_MAX;
+    CHECK(bd_traj_knots(&g_traj, 0, 2, k, &d) == BD_ERR_RANGE && d == 1, "|K| limit at its knot");
+    k[1].v[BD_K_K + 5] = 5.0f + 10.0f;
+    k[1].v[BD_K_U] = 2.0f * BD_KNOT_U_MAX_NM;
+    CHECK(bd_traj_knots(&g_traj, 0, 2, k, &d) == BD_ERR_RANGE, "|u*| limit");
+    k[1].v[BD_K_U] = 1.0f;
+    CHECK(bd_traj_knots(&g_traj, 0, 3, k, &d) == BD_ERR_RANGE, "3 knots in a chunk");
+    CHECK(bd_traj_knots(&g_traj, 0, 2, k, &d) == BD_ERR_OK, "knots 0-1");
+    mkknot(&k[0], 0.2f);
+    mkknot(&k[1], 0.3f);
+    CHECK(bd_traj_knots(&g_traj, 2, 2, k, &d) == BD_ERR_OK, "knots 2-3");
+    /* the CRC is the one of the knots' bytes, as the host computes it over its float32 array */
+    uint16_t crc = 0xFFFF;
+    for (int i = 0; i < 4; i++)
+        for (int j = 0; j < BD_KNOT_FLOATS; j++) {
+            uint32_t u;
+            memcpy(&u, &g_traj.knots[i].v[j], 4);
+            const uint8_t b[4] = {(uint8_t)u, (uint8_t)(u >> 8), (uint8_t)(u >> 16), (uint8_t)(u >> 24)};
+            crc = bd_crc16(b, 4, crc);
+        }
+    CHECK(bd_traj_end(&g_traj, 4, crc, &d) == BD_ERR_OK && g_traj.valid, "end with the knots' CRC");
+    CHECK(NEAR(bd_traj_duration(&g_traj), 0.3, 1e-7), "duration of a knot trajectory");
+    float x[6], u[2], K[2][6];
+    bd_traj_sample_tvlqr(&g_traj, 0.15f, x, u, K);
+    CHECK(NEAR(x[2], 1.0 + 0.15, 1e-6) && NEAR(u[0], 1.0, 1e-6) && NEAR(K[1][5], 11.0 + 10.0, 1e-4),
+          "x* linear, u*, K of the interval's first knot: %g %g %g", x[2], u[0], K[1][5]);
+    bd_traj_sample_tvlqr(&g_traj, 0.3f, x, u, K);
+    CHECK(NEAR(x[0], 0.3, 1e-6) && NEAR(u[0], 3.0, 1e-6), "at the last knot: its values");
+    bd_traj_sample_tvlqr(&g_traj, 9.0f, x, u, K);
+    CHECK(NEAR(x[5], 2.8, 1e-6) && NEAR(K[0][0], 30.0, 1e-4), "after the last knot: its values");
+    bd_traj_sample_tvlqr(&g_traj, 0.0f, x, u, K);
+    CHECK(NEAR(x[1], 0.5, 1e-7) && u[0] == 0.0f, "cursor rewinds to the first knot");
+    CHECK(bd_traj_begin(&g_traj, 4, 0, &d) == BD_ERR_OK && bd_traj_knots(&g_traj, 0, 1, k, &d) == BD_ERR_NO_TRAJECTORY,
+          "knots refused on a point upload");
+}
+
 /* ------------------------------------------------------------------ firmware in a closed loop */
 
 static bd_fw_t g_fw;
@@ -1181,6 +1240,7 @@ int main(int argc, char **argv)
     test_dynamics();
     test_iol();
     test_traj();
+    test_tvlqr_knots();
     test_session();
     test_faults();
     test_sensor_glitches();
