@@ -1,5 +1,5 @@
 # brach-drake MCU firmware.
-#   make test          host unit tests + fuzzers under ASan/UBSan, then the STM32F427 build and its size check
+#   make test          host unit tests + fuzzers under ASan/UBSan, then the STM32F427 build, its size check and the PIL image
 #   make test-host     only the host tests (unit tests with the golden vectors, seeded byte fuzzer, stateful
 #                      session fuzzer tests/fuzz_session.c)
 #   make sil           the software-in-the-loop firmware (build/host/brach_fw_sil) used by brach_drake.hardware.bridge

@@ -1,5 +1,6 @@
 """Hardware interface of the brachiation robot: serial protocol codec, serial link, the
-``HardwareInterface`` LeafSystem, an operator session, and the software-in-the-loop bridge.
+``HardwareInterface`` LeafSystem, an operator session, the software-in-the-loop bridge and the
+processor-in-the-loop runner (``pil``: the ARM build on an emulated Cortex-M4F).
 
 The protocol is specified in ``embedded/PROTOCOL.md``; ``brach_drake.hardware.protocol`` is its codec.
 This package knows nothing of the simulator except through ports.
