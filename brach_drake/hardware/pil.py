@@ -18,6 +18,7 @@ known length timed at boot (``calib_counts``) converts them (:attr:`PilFirmware.
 
 from __future__ import annotations
 
+import fcntl
 import os
 import re
 import select
@@ -56,15 +57,18 @@ DEFAULT_CPI = 1.5
 
 
 def build_pil_firmware() -> Path:
-    """``make -C embedded pil`` (incremental); returns the ELF. Raises RuntimeError with make's output."""
+    """``make -C embedded pil`` (incremental); returns the ELF. Raises RuntimeError with make's output.
+    Concurrent callers (parallel test workers) take turns on a lock file, as for the SIL build."""
     emb = embedded_dir()
     if shutil.which("arm-none-eabi-gcc") is None:
         raise RuntimeError(
             "arm-none-eabi-gcc is missing: `make -C embedded toolchain` installs it (root or sudo)"
         )
-    r = subprocess.run(
-        ["make", "-C", str(emb), "--no-print-directory", "pil"], capture_output=True, text=True, timeout=600
-    )
+    (emb / "build").mkdir(exist_ok=True)
+    with open(emb / "build" / ".pil-build.lock", "w") as lock:
+        fcntl.flock(lock, fcntl.LOCK_EX)  # released when the file closes
+        cmd = ["make", "-C", str(emb), "--no-print-directory", "pil"]
+        r = subprocess.run(cmd, capture_output=True, text=True, timeout=600)
     if r.returncode != 0:
         raise RuntimeError(f"building the PIL firmware failed:\n{r.stdout}\n{r.stderr}")
     return emb / "build" / "pil" / "brach_fw_pil.elf"
