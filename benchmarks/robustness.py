@@ -24,6 +24,7 @@ from pathlib import Path
 import numpy as np
 
 from brach_drake import cli
+from brach_drake.control.mpc import MpcOptions
 from brach_drake.control.robust_swing import SWING_CONTROLLERS, RobustSwingOptions, simulate_robust_swing
 from brach_drake.disturbance import random_pushes
 from brach_drake.params import PAPER_ROBOT, RobotParams
@@ -79,6 +80,11 @@ def run_one(task: dict) -> dict:
         oracle=name == "oracle",
         actuator_delay_s=task["delay_s"],
         tvlqr_gains=task.get("tvlqr_gains", "lqr"),
+        mpc=MpcOptions(
+            rate_hz=task.get("mpc_rate_hz", 50.0),
+            latency_s=task.get("mpc_latency_s", 0.02),
+            max_iterations=task.get("mpc_iterations", 5),
+        ),
     )
     start = time.perf_counter()
     r = simulate_robust_swing(plant, plan, pushes, options)
@@ -239,6 +245,16 @@ def main(argv=None) -> dict:
         default="lqr",
         help="TVLQR gain source: Drake's FHLQR with tracking weights (default) or the plan's iLQR K",
     )
+    ap.add_argument("--mpc-rate", type=cli.real(1.0, 1000.0), default=50.0, help="MPC re-plan rate (Hz)")
+    ap.add_argument(
+        "--mpc-latency-s",
+        type=cli.real(0.0, 1.0),
+        default=0.02,
+        help="MPC fixed compute latency (s, whole ms)",
+    )
+    ap.add_argument(
+        "--mpc-iterations", type=cli.integer(1, 100), default=5, help="iLQR iterations per re-plan"
+    )
     ap.add_argument("--workers", type=cli.integer(1, 64), default=2, help="worker processes")
     ap.add_argument(
         "--out",
@@ -262,8 +278,16 @@ def main(argv=None) -> dict:
         "delay_s": args.delay_s,
         "spacing_m": args.spacing,
     }
-    if args.tvlqr_gains != "lqr":  # (only then a key field, so earlier results files stay valid)
-        common["tvlqr_gains"] = args.tvlqr_gains
+    # Non-default controller options become key fields (defaults do not, so earlier results stay valid).
+    for name, value, default in (
+        ("tvlqr_gains", args.tvlqr_gains, "lqr"),
+        ("mpc_rate_hz", args.mpc_rate, 50.0),
+        ("mpc_latency_s", args.mpc_latency_s, 0.02),
+        ("mpc_iterations", args.mpc_iterations, 5),
+    ):
+        if value != default:
+            common[name] = value
+    MpcOptions(rate_hz=args.mpc_rate, latency_s=args.mpc_latency_s, max_iterations=args.mpc_iterations)
     tasks = [dict(common, controller=c, seed=s) for s in args.seeds for c in args.controllers]
 
     def key(t: dict) -> str:
