@@ -11,6 +11,11 @@ finishes (partial results survive an interrupt).
     python benchmarks/ricochetal_reach.py --plot docs/figures/ricochetal_reach.png --results A.json [B.json]
 
 plots finished results instead (attempted spacings per motor limit, caught or not, one panel per start).
+
+    python benchmarks/ricochetal_reach.py --compare-snopt 0.7
+
+solves one leap with SNOPT (Drake's MathematicalProgram, default options) on the same shooting problem and
+derivatives as SLSQP, and prints both results (the planner's solver choice, ``docs/beyond.md``).
 """
 
 from __future__ import annotations
@@ -55,12 +60,59 @@ def plot_results(paths: list[Path], figure: Path) -> None:
     plt.close(fig)
 
 
+def compare_snopt(spacing: float, options: RicochetalOptions) -> dict:
+    """One two-phase shooting problem solved by SLSQP and by SNOPT (same finite-difference derivatives)."""
+    import numpy as np
+    from pydrake.all import AutoDiffXd, ExtractGradient, ExtractValue, MathematicalProgram, SnoptSolver
+
+    from brach_drake.hybrid.ricochetal import ricochetal_problem
+
+    problem = ricochetal_problem(PAPER_ROBOT, spacing, options)
+    lo, hi = np.array(problem.bounds()).T
+    prog = MathematicalProgram()
+    z = prog.NewContinuousVariables(len(lo), "z")
+    prog.AddBoundingBoxConstraint(lo, hi, z)
+
+    def term(which):
+        def f(zz):
+            if zz.dtype != object:
+                return np.atleast_1d(problem.evaluate(zz)[which])
+            zv, dz = ExtractValue(zz).ravel(), ExtractGradient(zz)
+            value = np.atleast_1d(problem.evaluate(zv)[which])
+            grad = problem._jacobian(zv, which) @ dz
+            return np.array([AutoDiffXd(value[i], grad[i]) for i in range(len(value))])
+        return f
+
+    prog.AddCost(lambda zz: term(0)(zz)[0], z)
+    prog.AddConstraint(term(1), np.zeros(2), np.zeros(2), z)
+    prog.AddConstraint(term(2), np.zeros(1), np.full(1, np.inf), z)
+    prog.SetInitialGuess(z, np.clip(problem.initial_guess(), lo, hi))
+    start = time.perf_counter()
+    result = SnoptSolver().Solve(prog)
+    snopt_s = time.perf_counter() - start
+    cost, eq, ineq = problem.evaluate(result.GetSolution(z))
+    plan = plan_ricochetal(PAPER_ROBOT, spacing, options)
+    return {
+        "spacing_m": spacing,
+        "load_average": os.getloadavg()[0],
+        "snopt": {"result": str(result.get_solution_result()), "wall_time_s": snopt_s, "cost": cost,
+                  "hand_residual_m": float(np.hypot(*eq)),
+                  "catch_speed_mps": float(np.sqrt(max(options.max_catch_speed_mps**2 - ineq[0], 0.0)))},
+        "slsqp": {"result": plan.message, "wall_time_s": plan.solve_time_s,
+                  "cost": problem.evaluate(plan.decisions)[0],
+                  "hand_residual_m": float(plan.catch_errors_m[0]),
+                  "catch_speed_mps": float(plan.catch_speeds_mps[0])},
+    }
+
+
 def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--plot", type=cli.out_file, default=None,
                     help="plot --results into this figure and stop")
     ap.add_argument("--results", type=cli.existing_file, nargs="+", default=[RESULTS],
                     help="results files to plot (with --plot)")
+    ap.add_argument("--compare-snopt", type=cli.real(0.3, 1.5), default=None, metavar="SPACING",
+                    help="solve one leap by SNOPT and SLSQP, print both and stop")
     ap.add_argument("--limits", type=cli.real_list(0.1, 20.0), default=(0.8, 1.2, 1.6, 2.4),
                     help="motor torque limits (N m)")
     ap.add_argument("--start", type=cli.real(0.3, 1.5), default=0.65, help="first spacing (m)")
@@ -73,6 +125,11 @@ def main() -> int:
     args = ap.parse_args()
     if args.plot is not None:
         plot_results(args.results, args.plot)
+        return 0
+    if args.compare_snopt is not None:
+        options = RicochetalOptions(previous_spacing_m=args.previous_spacing,
+                                    max_iterations=args.max_iterations)
+        print(json.dumps(compare_snopt(args.compare_snopt, options)))
         return 0
     record = {
         "robot": PAPER_ROBOT.name,
