@@ -188,9 +188,7 @@ class Grippers(LeafSystem):
         self.DeclareVectorOutputPort(
             "jaw_forces", BasicVector(JAW_FORCES.size), self._calc_forces, prerequisites_of_calc=ticket
         )
-        self.DeclareVectorOutputPort(
-            "gripper_state", BasicVector(GRIPPER_STATE.size), self._calc_state, prerequisites_of_calc=ticket
-        )
+        self.DeclareStateOutputPort("gripper_state", self._xd)  # a copy of the state, computed in C++
 
     # -- helpers ---------------------------------------------------------------------------------
     def _check_holds(self, holds) -> np.ndarray:
@@ -314,9 +312,6 @@ class Grippers(LeafSystem):
     def _calc_modes(self, context, output) -> None:
         xd = context.get_discrete_state(self._xd).get_value()
         output.SetFromVector(xd[_MODE])
-
-    def _calc_state(self, context, output) -> None:
-        output.SetFromVector(context.get_discrete_state(self._xd).get_value())
 
     def _calc_forces(self, context, output) -> None:
         xd = context.get_discrete_state(self._xd).get_value()

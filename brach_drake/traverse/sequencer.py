@@ -286,12 +286,7 @@ class Sequencer(LeafSystem):
             self._calc_swing_state,
             prerequisites_of_calc={self.xd_ticket(), self._ref_cache.ticket(), self._x.ticket()},
         )
-        self.DeclareVectorOutputPort(
-            "sequencer_state",
-            BasicVector(self.state_layout.size),
-            self._calc_state,
-            prerequisites_of_calc={self.xd_ticket()},
-        )
+        self.DeclareStateOutputPort("sequencer_state", self._xd)  # a copy of the state, computed in C++
 
     # -- reference ---------------------------------------------------------------------------------
     def _catch_time(self, context, k: int) -> float:
@@ -368,9 +363,6 @@ class Sequencer(LeafSystem):
         hold = int(context.get_discrete_state(self._xd).get_value()[self._i_hold])
         q_ref = self._ref_cache.Eval(context)[_REF_Q]
         output.SetFromVector(swing_state(self._x.Eval(context), hold, branch=q_ref))
-
-    def _calc_state(self, context, output) -> None:
-        output.SetFromVector(context.get_discrete_state(self._xd).get_value())
 
     # -- sequencing --------------------------------------------------------------------------------
     def _begin_prepare(self, xd, t: float, x_ladder, k: int, hold: int) -> None:
