@@ -34,13 +34,16 @@ def run_swing_in_the_loop(
     settle_s: float = 0.3,
     allow_robot_mismatch: bool = False,
     tvlqr_schedule=None,
+    disturb=None,
 ) -> dict:
     """The swing with ``firmware`` in the loop; returns a dict of arrays and link statistics.
 
     The MCU runs ``params``; the plan is uploaded as made for ``plan.params`` (so the MCU refuses it if those
     differ), or for ``params`` with ``allow_robot_mismatch``. With ``tvlqr_schedule`` (a
     :class:`~brach_drake.control.tvlqr.GainSchedule` along ``plan``) the MCU gets TVLQR knots instead of the
-    plan's points and its swing runs u = u* + K (x_hat - x*) (``alpha`` is then unused). Keys: ``t`` (s,
+    plan's points and its swing runs u = u* + K (x_hat - x*) (``alpha`` is then unused). ``disturb``:
+    optional ``callable(t_swing_s, x) -> new x or None``, called every tick of the swing (an impulsive push
+    sets the plant's state). Keys: ``t`` (s,
     swing time), ``x`` (plant states), ``swing_start_tick`` (the firmware tick of swing time 0),
     ``link_bytes`` (host->MCU, MCU->host over the whole session), link statistics, the MCU's final mode and
     faults, sim and wall time."""
@@ -99,8 +102,13 @@ def run_swing_in_the_loop(
     T = plan.duration_s
     ts, xs = [0.0], [x0]
     while session.time < t0 + T + 0.2 - 1e-9:
+        x = plant.GetPositionsAndVelocities(pc).copy()
+        new_x = disturb(session.time - t0, x) if disturb is not None else None
+        if new_x is not None:
+            plant.SetPositionsAndVelocities(pc, new_x)
+            x = np.asarray(new_x, float).copy()
         ts.append(session.time - t0)
-        xs.append(plant.GetPositionsAndVelocities(pc).copy())
+        xs.append(x)
         session.step(1e-3)
     session.wait(serial)  # START_SWING's acknowledgement arrived long ago: raises only on a refusal
     status = session.status
