@@ -390,9 +390,6 @@ def test_misconnected_or_invalid_controller_raises_at_build_time(paper_model, pa
         add(x_hat=other_plant.get_state_output_port())
     with pytest.raises(ValueError, match=r"unknown controller 'lqr'; choose one of pid, pid_iol, tvlqr, mpc"):
         add(name="lqr")
-    for name in ("tvlqr", "mpc"):
-        with pytest.raises(ValueError, match=f"controller '{name}' is not available"):
-            add(name=name)
     with pytest.raises(ValueError, match="SwingPlan or ReferenceTrajectories"):
         add_swing_controller(builder, "pid", [object()], state, clock, paper_model)
     # a valid call adds the reference, the PID (and the IOL for pid_iol) and exposes u

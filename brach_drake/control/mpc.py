@@ -37,6 +37,7 @@ from ..params import RobotParams
 from ..planning import GM6020_CONTINUOUS_TORQUE_NM, EulerSwingDynamics
 from ..replan import ReplanResult, SwingReplanner
 from ..symbolic_dynamics import compiled_swing_dynamics
+from .controller import SwingController
 from .tvlqr import GainSchedule, check_limit, check_plans, check_rate, swing_clock
 
 __all__ = ["MpcOptions", "MpcMemory", "SwingMpc"]
@@ -357,8 +358,6 @@ class SwingMpc(LeafSystem):
 def add_mpc_controller(builder, plans, x_hat, swing_clock, model, options, name_prefix: str = ""):
     """Factory of ``brach_drake.control.wiring`` for ``mpc``: a SwingMpc (default MpcOptions, the options' PID
     motor limit) on ``model``'s robot; returns the wiring's SwingController with its predicted catch time."""
-    from .wiring import SwingController
-
     limit = options.pid.tau_max
     mpc_options = MpcOptions(torque_limit_nm=limit if math.isfinite(limit) else 1e3)
     mpc = builder.AddNamedSystem(f"{name_prefix}mpc", SwingMpc(plans, model.params, mpc_options))

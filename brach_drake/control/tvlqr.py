@@ -37,6 +37,7 @@ from pydrake.trajectories import PiecewisePolynomial
 from ..model import SwingModel
 from ..params import RobotParams
 from ..planning import GM6020_CONTINUOUS_TORQUE_NM, SwingPlan
+from .controller import SwingController
 
 __all__ = [
     "GainSchedule",
@@ -300,8 +301,6 @@ def swing_clock(clock, num_swings: int, owner: str) -> tuple[int, float]:
 def add_tvlqr_controller(builder, plans, x_hat, swing_clock, model, options, name_prefix: str = ""):
     """Factory of ``brach_drake.control.wiring`` for ``tvlqr``: a TvlqrTracker (FHLQR gains, default weights)
     on ``model``'s robot, saturated at the options' PID motor limit; returns the wiring's SwingController."""
-    from .wiring import SwingController
-
     limit = options.pid.tau_max
     tracker = builder.AddNamedSystem(
         f"{name_prefix}tvlqr",

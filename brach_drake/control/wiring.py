@@ -21,14 +21,16 @@ connects to the actuation (the swing model's, a delay's, or the traverse's torqu
   (:class:`~brach_drake.control.iol.TaskSpaceIol`) added before the PID's saturation, so the sum is
   saturated once and the PID's anti-windup sees the saturation of the total torque, exactly like the
   firmware's law (``embedded/firmware/controller_defaults.h``);
-* ``tvlqr``, ``mpc``: the robust-catching controllers (``TvlqrTracker(plans, ...)``,
-  ``SwingMpc(plans, ...)``, same ports); their entries raise "not available" until those land.
+* ``tvlqr``: :class:`~brach_drake.control.tvlqr.TvlqrTracker`, u = u*(t) + K(t) (x_hat - x*(t)) with
+  finite-horizon LQR tracking gains;
+* ``mpc``: :class:`~brach_drake.control.mpc.SwingMpc`, shrinking-horizon iLQR re-plans from x_hat, which
+  also exports its predicted catch time for the time-adaptive close.
 """
 
 from __future__ import annotations
 
 import math
-from collections.abc import Callable, Mapping, Sequence
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 
 from pydrake.systems.framework import DiagramBuilder, InputPort, OutputPort, PortDataType, System
@@ -36,9 +38,12 @@ from pydrake.systems.primitives import Gain
 
 from ..model import SwingModel
 from ..planning import SwingPlan
+from .controller import SwingController
 from .iol import IolParams, TaskSpaceIol
+from .mpc import add_mpc_controller
 from .pid import CascadedPid, CascadedPidParams
 from .reference import SWING_CLOCK, ReferenceTrajectories, SwingReference, as_references
+from .tvlqr import add_tvlqr_controller
 
 __all__ = [
     "CONTROLLERS",
@@ -88,25 +93,6 @@ class SwingControllerOptions:
                 f"SwingControllerOptions.alpha = {a!r}: must be a finite number > 0 (the weight of u_task "
                 "in 'pid_iol'; choose controller 'pid' for u_config alone)"
             )
-
-
-@dataclass(frozen=True)
-class SwingController:
-    """A swing controller inside the caller's builder.
-
-    Attributes:
-        name: its name in :data:`CONTROLLERS`.
-        systems: its subsystems by role (``reference``, ``pid``, ``iol``, ``alpha`` for the PID family).
-        u: the output port of the saturated swing torques [tau2, tau3] (N m).
-        torque_limit_nm: |u| <= this (inf: no limit).
-        predicted_catch_time_s: output port of the predicted catch time, or None.
-    """
-
-    name: str
-    systems: Mapping[str, System]
-    u: OutputPort
-    torque_limit_nm: float
-    predicted_catch_time_s: OutputPort | None = None
 
 
 def _describe(port) -> str:
@@ -165,22 +151,12 @@ def _add_pid_family(with_iol: bool) -> _Factory:
     return add
 
 
-def _not_available(name: str) -> _Factory:
-    def add(*_args, **_kwargs) -> SwingController:
-        raise ValueError(
-            f"controller {name!r} is not available yet (it comes with the robust-catching work); "
-            f"available now: {', '.join(n for n in CONTROLLERS if _FACTORIES[n] is not None)}"
-        )
-
-    return add
-
-
-# name -> factory; None marks a controller whose factory raises "not available".
-_FACTORIES: dict[str, _Factory | None] = {
+# name -> factory (the same signature for every controller)
+_FACTORIES: dict[str, _Factory] = {
     "pid": _add_pid_family(with_iol=False),
     "pid_iol": _add_pid_family(with_iol=True),
-    "tvlqr": None,
-    "mpc": None,
+    "tvlqr": add_tvlqr_controller,
+    "mpc": add_mpc_controller,
 }
 
 
@@ -227,8 +203,7 @@ def add_swing_controller(
         raise ValueError(f"{owner}: options must be a SwingControllerOptions, got {options!r}")
     plans = [plans] if isinstance(plans, (SwingPlan, ReferenceTrajectories)) else list(plans)
     as_references(plans)  # validates: each a SwingPlan or ReferenceTrajectories, at least one
-    factory = _FACTORIES[name] or _not_available(name)
-    return factory(builder, plans, x_hat, swing_clock, controller_model, options, name_prefix)
+    return _FACTORIES[name](builder, plans, x_hat, swing_clock, controller_model, options, name_prefix)
 
 
 def check_actuation_port(builder: DiagramBuilder, port, owner: str) -> None:
