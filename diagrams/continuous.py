@@ -16,6 +16,7 @@ Writes DIR/continuous.{png,json,html}. Exits 1 if a catch was missed.
 
 from __future__ import annotations
 
+import argparse
 import json
 from pathlib import Path
 
@@ -29,6 +30,7 @@ from brach_drake import cli  # noqa: E402
 from brach_drake.hybrid.continuous import ContinuousOptions, plan_continuous  # noqa: E402
 from brach_drake.hybrid.simulate import HybridSimResult, simulate_hybrid  # noqa: E402
 from brach_drake.params import PAPER_ROBOT, Ladder  # noqa: E402
+from brach_drake.traverse import LADDER_STATE, simulate_traverse  # noqa: E402
 from brach_drake.traverse.plant import hand_positions  # noqa: E402
 
 DEFAULT_SPACINGS_M = (0.3, 0.3, 0.4, 0.35, 0.3)
@@ -36,14 +38,12 @@ DEFAULT_SPACINGS_M = (0.3, 0.3, 0.4, 0.35, 0.3)
 
 def _work(t, x, u, t0, t1) -> float:
     inside = (t >= t0) & (t <= t1)
-    power = np.abs(np.sum(u[inside] * x[inside, 8:10], axis=1))
+    power = np.abs(np.sum(u[inside] * x[inside][:, LADDER_STATE.slice("shoulder_velocities")], axis=1))
     return float(np.sum(power[:-1] * np.diff(t[inside])))
 
 
 def stop_and_go(ladder: Ladder) -> dict:
     """The traverse of ``diagrams/ladder.py`` (library defaults) on ``ladder``: time and energy."""
-    from brach_drake.traverse import simulate_traverse
-
     r = simulate_traverse(PAPER_ROBOT, ladder)
     t0, t1 = r.swings[0].t_release_s, r.swings[-1].t_catch_s
     distance = float(ladder.bar_positions[-1, 0] - ladder.bar_positions[1, 0])
@@ -82,9 +82,7 @@ def plot_run(result: HybridSimResult, path: Path) -> None:
     plt.close(fig)
 
 
-def main() -> int:
-    import argparse
-
+def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--spacings", type=cli.real_list(0.06, 0.6196), default=DEFAULT_SPACINGS_M,
                     help="gaps between bars (m), comma-separated")
@@ -95,7 +93,7 @@ def main() -> int:
     ap.add_argument("--out", type=cli.out_dir, default=Path("out/continuous"), help="output directory")
     ap.add_argument("--json", action="store_true", help="print the summary as one JSON object")
     ap.add_argument("--no-html", action="store_true", help="skip the Meshcat animation")
-    args = ap.parse_args()
+    args = ap.parse_args(argv)
     ladder = Ladder(args.spacings)
     plan = plan_continuous(PAPER_ROBOT, ladder, ContinuousOptions(max_iterations=args.max_iterations))
     meshcat = None

@@ -2,13 +2,18 @@
 
     python diagrams/ladder.py [--spacings 0.3,0.3,0.4,0.35,0.3] [--heights ...] [--out DIR] [--json]
                               [--terminal-velocity-weight W] [--controller NAME] [--alpha A]
-                              [--time-step DT] [--no-html]
+                              [--time-step DT] [--no-html] [--continuous]
 
 Writes DIR/ladder.html (a standalone Meshcat animation), DIR/ladder.png (joint angles, torques, gripper
 modes, hand paths over the bars) and DIR/ladder.json, and prints one line per swing: caught or missed,
 hand error at the end of closing, hand speed there, duration (release to catch) and the motors' energy,
 the integral of |tau qdot| over both shoulders (``positive_work_j``: of max(tau qdot, 0)).
 Exits with status 1 if a swing was missed.
+
+``--continuous`` brachiates without stopping at the bars: all swings are planned as one problem with the
+plastic-impact reset map at each catch (``brach_drake.hybrid``), the trailing hand lets go at the catch,
+and the plan is simulated in the same ladder plant with the same grippers (``diagrams/continuous.py``
+compares it with this stop-and-go traverse).
 
 The plant's step is the library's default (1 ms): holds do not depend on it (the plant is rooted at the
 holding hand, ``docs/ladder.md``).
@@ -18,6 +23,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import time
 import warnings
 from dataclasses import replace
 from pathlib import Path
@@ -30,6 +36,8 @@ import numpy as np  # noqa: E402
 
 from brach_drake import cli  # noqa: E402
 from brach_drake.control.wiring import CONTROLLERS, DEFAULT_CONTROLLER  # noqa: E402
+from brach_drake.hybrid.continuous import ContinuousOptions, plan_continuous  # noqa: E402
+from brach_drake.hybrid.simulate import simulate_hybrid  # noqa: E402
 from brach_drake.params import PAPER_ROBOT, Ladder  # noqa: E402
 from brach_drake.traverse import (  # noqa: E402
     LADDER_STATE,
@@ -85,6 +93,47 @@ def plot_traverse(result: TraverseResult, path: Path) -> None:
     plt.close(fig)
 
 
+def run_continuous(ladder: Ladder, time_step_s: float, out: Path, as_json: bool, no_html: bool) -> dict:
+    """Plan every swing as one problem, simulate it in the ladder plant; the summary has the traverse keys."""
+    plan = plan_continuous(PAPER_ROBOT, ladder, ContinuousOptions())
+    meshcat = None
+    if not no_html:
+        from pydrake.geometry import Meshcat
+
+        meshcat = Meshcat()
+    wall0 = time.perf_counter()
+    result = simulate_hybrid(plan, ladder, 1, time_step_s=time_step_s, meshcat=meshcat)
+    wall = time.perf_counter() - wall0
+    if meshcat is not None:
+        (out / "ladder.html").write_text(meshcat.StaticHtml())
+    n_swings = ladder.num_bars - 2
+    swings = [
+        {"index": k, "caught": bool(c.caught), "bar": int(c.bar), "hand_error_m": float(c.gap_m),
+         "hand_speed_mps": float(c.speed_mps), "duration_s": float(plan.durations_s[k])}
+        for k, c in enumerate(result.catches)
+    ]
+    summary = {
+        "mode": "continuous",
+        "all_caught": len(swings) == n_swings and all(s["caught"] for s in swings),
+        "swings": swings,
+        "sim_time_s": float(result.t[-1]),
+        "wall_per_sim_s": wall / float(result.t[-1]),
+        "energy_j": result.motor_work_j(),
+        "time_step_s": time_step_s,
+    }
+    (out / "ladder.json").write_text(json.dumps(summary, indent=2))
+    if as_json:
+        print(json.dumps(summary))
+    else:
+        for s in swings:
+            print(f"swing {s['index']}: {'caught' if s['caught'] else 'MISSED'} bar {s['bar']}: hand error "
+                  f"{1e3 * s['hand_error_m']:.1f} mm, speed {s['hand_speed_mps']:.2f} m/s, "
+                  f"duration {s['duration_s']:.3f} s")
+        print(f"{'all swings caught' if summary['all_caught'] else 'traverse failed'} (continuous); "
+              f"wrote {out}/ladder.json")
+    return summary
+
+
 def main(argv: list[str] | None = None) -> dict:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument(
@@ -125,7 +174,12 @@ def main(argv: list[str] | None = None) -> dict:
         help=f"the discrete plant's step (s), default {DEFAULT_TIME_STEP_S:g}",
     )
     ap.add_argument("--no-html", action="store_true", help="skip the Meshcat animation")
+    ap.add_argument("--continuous", action="store_true",
+                    help="continuous brachiation: no stop at the bars (one multi-phase plan)")
     args = ap.parse_args(argv)
+    if args.continuous and (args.alpha is not None or args.controller != DEFAULT_CONTROLLER):
+        ap.error("argument --continuous: the continuous plan is tracked by its own TVLQR; "
+                 "--controller/--alpha apply to the stop-and-go traverse")
     if args.alpha is not None and args.controller != "pid_iol":
         ap.error("argument --alpha: the weight of u_task needs --controller pid_iol")
     ladder = Ladder(args.spacings, args.heights)
@@ -138,6 +192,8 @@ def main(argv: list[str] | None = None) -> dict:
         plan_options["terminal_velocity_weight"] = args.terminal_velocity_weight
     out = args.out
     out.mkdir(parents=True, exist_ok=True)
+    if args.continuous:
+        return run_continuous(ladder, args.time_step, out, args.json, args.no_html)
     with warnings.catch_warnings():
         warnings.simplefilter("ignore", RuntimeWarning)  # the planner's line search may overflow a trial
         plans = plan_ladder(PAPER_ROBOT, ladder, **plan_options)

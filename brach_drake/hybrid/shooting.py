@@ -26,6 +26,7 @@ from numba import njit
 from scipy.optimize import minimize
 
 from ..params import RobotParams
+from ..traverse.plant import LADDER_STATE
 from .flight import hand_right, hand_right_jacobian, model_vector, rk4_step
 from .impact import plastic_impact, reroot
 
@@ -137,7 +138,7 @@ class HybridPlan:
         """int |tau . qdot_shoulders| dt over all phases (J): the motors' absolute mechanical work."""
         total = 0.0
         for p in self.phases:
-            power = np.abs(np.sum(p.u * p.x[:, 8:10], axis=1))
+            power = np.abs(np.sum(p.u * p.x[:, LADDER_STATE.slice("shoulder_velocities")], axis=1))
             total += float(np.sum(0.5 * (power[1:] + power[:-1]) * np.diff(p.t)))
         return total
 

@@ -23,6 +23,7 @@ from ..params import Ladder, RobotParams
 from ..traverse.animation import add_traverse_visualizer
 from ..traverse.gripper import GripperMode, GripperParams, GripperReading, Grippers
 from ..traverse.plant import (
+    LADDER_STATE,
     LEFT,
     add_ladder_plant,
     nearest_bar,
@@ -33,6 +34,9 @@ from ..traverse.plant import (
 from ..traverse.simulator import LadderSimulator
 from .lqr import PINNED, tvlqr_gains
 from .shooting import HybridPlan
+
+_SHOULDERS = LADDER_STATE.slice("shoulders")
+_SHOULDER_RATES = LADDER_STATE.slice("shoulder_velocities")
 
 _DT_LOG_S = 1e-3
 
@@ -104,7 +108,8 @@ class HybridTracker(LeafSystem):
             dims = PINNED if phase.spec.pinned else slice(None)
             u = u_ff - K[i] @ (x - x_ref)[dims]
         else:
-            u = u_ff + g.kp_nm_per_rad * (x_ref[3:5] - x[3:5]) + g.kd_nms_per_rad * (x_ref[8:10] - x[8:10])
+            e = x_ref - x
+            u = u_ff + g.kp_nm_per_rad * e[_SHOULDERS] + g.kd_nms_per_rad * e[_SHOULDER_RATES]
         u = np.clip(u, -g.torque_limit_nm, g.torque_limit_nm)
         return swing_torque_to_actuation(u, base)
 
@@ -183,7 +188,7 @@ class HybridSimResult:
     def motor_work_j(self, until_s: float | None = None) -> float:
         """int |tau . qdot| over both shoulders (J), up to ``until_s`` (default: all)."""
         n = len(self.t) if until_s is None else int(np.searchsorted(self.t, until_s, side="right"))
-        power = np.abs(np.sum(self.u[:n] * self.x[:n, 8:10], axis=1))
+        power = np.abs(np.sum(self.u[:n] * self.x[:n, _SHOULDER_RATES], axis=1))
         return float(np.sum(power[:-1] * np.diff(self.t[:n])))
 
 
