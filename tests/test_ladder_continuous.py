@@ -1,4 +1,4 @@
-"""`diagrams/ladder.py --continuous`: the ladder crossed without stopping, in the ladder plant, same JSON keys."""
+"""`diagrams/ladder.py --continuous`: the ladder crossed without stopping, in the ladder plant."""
 
 from __future__ import annotations
 
