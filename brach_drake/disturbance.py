@@ -112,6 +112,54 @@ def random_pushes(
     return tuple(pushes)
 
 
+def _resolve_push(plant: MultibodyPlant, push: Push) -> tuple:
+    """(body index, point in the body frame, world force) of ``push`` in ``plant``; ValueError naming what
+    exists for a wrong body or frame name."""
+    if not isinstance(push, Push):
+        raise ValueError(f"{push!r} is not a Push")
+    if not plant.HasBodyNamed(push.body):
+        robot = "brachiation_robot"
+        names = (
+            [plant.get_body(i).name() for i in plant.GetBodyIndices(plant.GetModelInstanceByName(robot))]
+            if plant.HasModelInstanceNamed(robot)
+            else []
+        )
+        raise ValueError(f"Push.body = {push.body!r}: no such body in the plant (bodies: {names})")
+    body = plant.GetBodyByName(push.body)
+    if push.point_m is not None:
+        p_BoBq_B = np.asarray(push.point_m)
+    elif push.frame is not None:
+        if not plant.HasFrameNamed(push.frame):
+            raise ValueError(f"Push.frame = {push.frame!r}: no such frame in the plant")
+        frame = plant.GetFrameByName(push.frame)
+        if frame.body().index() != body.index():
+            raise ValueError(
+                f"Push.frame = {push.frame!r} is on body {frame.body().name()!r}, "
+                f"not on Push.body = {push.body!r}"
+            )
+        p_BoBq_B = frame.GetFixedPoseInBodyFrame().translation()
+    else:
+        p_BoBq_B = np.zeros(3)
+    return body.index(), np.array(p_BoBq_B, float), np.array(push.force_n)
+
+
+def _active_forces(pushes, resolved, t: float) -> list:
+    out = []
+    for push, (index, p, f) in zip(pushes, resolved, strict=True):
+        if push.active(t):
+            force = ExternallyAppliedSpatialForce()
+            force.body_index = index
+            force.p_BoBq_B = p
+            force.F_Bq_W = SpatialForce(np.zeros(3), f)
+            out.append(force)
+    return out
+
+
+def _check_plant(owner: str, plant: MultibodyPlant) -> None:
+    if not plant.is_finalized():
+        raise ValueError(f"{owner}: finalize the plant first")
+
+
 class SpatialForceDisturbance(LeafSystem):
     """Output ``spatial_forces``: the list of ExternallyAppliedSpatialForce of the pushes active at t.
 
@@ -121,39 +169,12 @@ class SpatialForceDisturbance(LeafSystem):
 
     def __init__(self, plant: MultibodyPlant, pushes):
         super().__init__()
-        if not plant.is_finalized():
-            raise ValueError("SpatialForceDisturbance: finalize the plant first")
+        _check_plant("SpatialForceDisturbance", plant)
         self.pushes = tuple(pushes)
-        self._resolved = []
-        for push in self.pushes:
-            if not isinstance(push, Push):
-                raise ValueError(f"SpatialForceDisturbance: {push!r} is not a Push")
-            if not plant.HasBodyNamed(push.body):
-                names = (
-                    [
-                        plant.get_body(i).name()
-                        for i in plant.GetBodyIndices(plant.GetModelInstanceByName("brachiation_robot"))
-                    ]
-                    if plant.HasModelInstanceNamed("brachiation_robot")
-                    else []
-                )
-                raise ValueError(f"Push.body = {push.body!r}: no such body in the plant (bodies: {names})")
-            body = plant.GetBodyByName(push.body)
-            if push.point_m is not None:
-                p_BoBq_B = np.asarray(push.point_m)
-            elif push.frame is not None:
-                if not plant.HasFrameNamed(push.frame):
-                    raise ValueError(f"Push.frame = {push.frame!r}: no such frame in the plant")
-                frame = plant.GetFrameByName(push.frame)
-                if frame.body().index() != body.index():
-                    raise ValueError(
-                        f"Push.frame = {push.frame!r} is on body {frame.body().name()!r}, "
-                        f"not on Push.body = {push.body!r}"
-                    )
-                p_BoBq_B = frame.GetFixedPoseInBodyFrame().translation()
-            else:
-                p_BoBq_B = np.zeros(3)
-            self._resolved.append((body.index(), np.array(p_BoBq_B, float), np.array(push.force_n)))
+        try:
+            self._resolved = [_resolve_push(plant, push) for push in self.pushes]
+        except ValueError as err:
+            raise ValueError(f"SpatialForceDisturbance: {err}") from None
         self.DeclareAbstractOutputPort(
             "spatial_forces",
             lambda: Value[list[ExternallyAppliedSpatialForce]](),
@@ -162,18 +183,42 @@ class SpatialForceDisturbance(LeafSystem):
         )
 
     def forces_at(self, t: float) -> list:
-        out = []
-        for push, (index, p, f) in zip(self.pushes, self._resolved, strict=True):
-            if push.active(t):
-                force = ExternallyAppliedSpatialForce()
-                force.body_index = index
-                force.p_BoBq_B = p
-                force.F_Bq_W = SpatialForce(np.zeros(3), f)
-                out.append(force)
-        return out
+        return _active_forces(self.pushes, self._resolved, t)
 
     def _calc(self, context, output) -> None:
         output.set_value(self.forces_at(context.get_time()))
+
+
+class SwingPushes(LeafSystem):
+    """Pushes timed from each swing's release, for traverses whose swing start times are known only as
+    they happen.
+
+    Input ``swing_clock`` (2: [swing index, time since its release (s)], index -1 outside swings); output
+    ``spatial_forces``: the pushes of ``pushes_by_swing[k]`` active at that swing time while swing k runs
+    (a Push's ``start_s`` counts from the swing's release).
+    """
+
+    def __init__(self, plant: MultibodyPlant, pushes_by_swing):
+        super().__init__()
+        _check_plant("SwingPushes", plant)
+        self.pushes_by_swing = tuple(tuple(p) for p in pushes_by_swing)
+        try:
+            self._resolved = [[_resolve_push(plant, p) for p in pushes] for pushes in self.pushes_by_swing]
+        except ValueError as err:
+            raise ValueError(f"SwingPushes: {err}") from None
+        self._clock = self.DeclareVectorInputPort("swing_clock", 2)
+        self.DeclareAbstractOutputPort(
+            "spatial_forces", lambda: Value[list[ExternallyAppliedSpatialForce]](), self._calc
+        )
+
+    def forces_at(self, swing_index: int, t_swing_s: float) -> list:
+        if not 0 <= swing_index < len(self.pushes_by_swing):
+            return []
+        return _active_forces(self.pushes_by_swing[swing_index], self._resolved[swing_index], t_swing_s)
+
+    def _calc(self, context, output) -> None:
+        index, t_swing = self._clock.Eval(context)
+        output.set_value(self.forces_at(int(round(index)), float(t_swing)))
 
 
 class EncoderQuantizer(LeafSystem):

@@ -3,12 +3,17 @@
     python diagrams/ladder.py [--spacings 0.3,0.3,0.4,0.35,0.3] [--heights ...] [--out DIR] [--json]
                               [--terminal-velocity-weight W] [--controller NAME] [--alpha A]
                               [--time-step DT] [--no-html] [--continuous]
+                              [--pushes K [--seed S] [--push-force LO HI]]
 
 Writes DIR/ladder.html (a standalone Meshcat animation), DIR/ladder.png (joint angles, torques, gripper
 modes, hand paths over the bars) and DIR/ladder.json, and prints one line per swing: caught or missed,
 hand error at the end of closing, hand speed there, duration (release to catch) and the motors' energy,
 the integral of |tau qdot| over both shoulders (``positive_work_j``: of max(tau qdot, 0)).
 Exits with status 1 if a swing was missed.
+
+``--pushes K`` applies K random pushes (``--push-force`` N, 50-100 ms, random in-plane direction, reproducible
+from ``--seed``) on the swing hand during each swing, timed from that swing's release; the summary lists
+them per swing and says which swings were caught.
 
 ``--continuous`` brachiates without stopping at the bars: all swings are planned as one problem with the
 plastic-impact reset map at each catch (``brach_drake.hybrid``), the trailing hand lets go at the catch,
@@ -36,6 +41,7 @@ import numpy as np  # noqa: E402
 
 from brach_drake import cli  # noqa: E402
 from brach_drake.control.wiring import CONTROLLERS, DEFAULT_CONTROLLER  # noqa: E402
+from brach_drake.disturbance import random_pushes  # noqa: E402
 from brach_drake.hybrid.continuous import ContinuousOptions, plan_continuous  # noqa: E402
 from brach_drake.hybrid.simulate import simulate_hybrid  # noqa: E402
 from brach_drake.params import PAPER_ROBOT, Ladder  # noqa: E402
@@ -91,6 +97,17 @@ def plot_traverse(result: TraverseResult, path: Path) -> None:
     ax[3].legend(loc="lower right")
     fig.savefig(path, dpi=110)
     plt.close(fig)
+
+
+def swing_pushes(plans, count: int, seed: int, force_range_n: tuple[float, float]) -> tuple:
+    """``count`` random pushes on the swing hand per swing, within each swing's planned duration, timed from
+    its release; swing k's pushes come from the seed sequence (seed, k)."""
+    return tuple(
+        random_pushes(
+            int(np.random.SeedSequence([seed, k]).generate_state(1)[0]), plan.duration_s, count, force_range_n
+        )
+        for k, plan in enumerate(plans)
+    )
 
 
 def run_continuous(ladder: Ladder, time_step_s: float, out: Path, as_json: bool, no_html: bool) -> dict:
@@ -174,9 +191,18 @@ def main(argv: list[str] | None = None) -> dict:
         help=f"the discrete plant's step (s), default {DEFAULT_TIME_STEP_S:g}",
     )
     ap.add_argument("--no-html", action="store_true", help="skip the Meshcat animation")
+    ap.add_argument("--pushes", type=cli.integer(0, 10), default=0,
+                    help="random pushes on the swing hand during each swing (0-10, default 0)")
+    ap.add_argument("--seed", type=cli.integer(0, None), default=0, help="seed of the pushes (default 0)")
+    ap.add_argument("--push-force", type=cli.real(0.0, 50.0), nargs=2, default=(2.0, 6.0),
+                    metavar=("LO", "HI"), help="push magnitude range (N), default 2 6")
     ap.add_argument("--continuous", action="store_true",
                     help="continuous brachiation: no stop at the bars (one multi-phase plan)")
     args = ap.parse_args(argv)
+    if args.push_force[0] > args.push_force[1]:
+        ap.error(f"argument --push-force: LO {args.push_force[0]:g} > HI {args.push_force[1]:g}")
+    if args.continuous and args.pushes:
+        ap.error("argument --pushes: pushes apply to the stop-and-go traverse, not --continuous")
     if args.continuous and (args.alpha is not None or args.controller != DEFAULT_CONTROLLER):
         ap.error("argument --continuous: the continuous plan is tracked by its own TVLQR; "
                  "--controller/--alpha apply to the stop-and-go traverse")
@@ -197,6 +223,8 @@ def main(argv: list[str] | None = None) -> dict:
     with warnings.catch_warnings():
         warnings.simplefilter("ignore", RuntimeWarning)  # the planner's line search may overflow a trial
         plans = plan_ladder(PAPER_ROBOT, ladder, **plan_options)
+    if args.pushes:
+        options = replace(options, pushes=swing_pushes(plans, args.pushes, args.seed, tuple(args.push_force)))
     meshcat = None
     if not args.no_html:
         from pydrake.geometry import Meshcat
@@ -209,6 +237,13 @@ def main(argv: list[str] | None = None) -> dict:
     summary = result.to_dict()
     summary["distinct_plans"] = len({id(p) for p in plans})
     summary["time_step_s"] = options.time_step_s
+    if args.pushes:
+        summary["pushes"] = [
+            [{"start_s": p.start_s, "duration_s": p.duration_s, "force_n": [p.force_n[0], p.force_n[2]]}
+             for p in swing]
+            for swing in options.pushes
+        ]
+        summary["seed"] = args.seed
     (out / "ladder.json").write_text(json.dumps(summary, indent=2))
     if args.json:
         print(json.dumps(summary))

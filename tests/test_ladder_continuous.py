@@ -1,4 +1,4 @@
-"""`diagrams/ladder.py --continuous`: the ladder crossed without stopping, in the ladder plant."""
+"""`diagrams/ladder.py --continuous` and `--pushes`: the traverse without stops, and under pushes."""
 
 from __future__ import annotations
 
@@ -7,6 +7,8 @@ import os
 import subprocess
 import sys
 from pathlib import Path
+
+import numpy as np
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -35,3 +37,23 @@ def test_continuous_ladder_catches_every_bar_without_stopping(tmp_path):
 def test_continuous_refuses_the_traverse_controller_flags(tmp_path):
     r = _ladder("--continuous", "--controller", "mpc", "--out", str(tmp_path))
     assert r.returncode == 2 and "argument --continuous" in r.stderr and "Traceback" not in r.stderr
+
+
+def test_ladder_pushes_are_reported_per_swing_and_reproducible(tmp_path):
+    args = ("--spacings", "0.3,0.3", "--pushes", "2", "--seed", "5", "--no-html", "--json")
+    runs = [_ladder(*args, "--out", str(tmp_path / str(k))) for k in range(2)]
+    outs = [json.loads(r.stdout) for r in runs]
+    assert [r.returncode for r in runs] == [0 if o["all_caught"] else 1 for o in outs]
+    assert outs[0]["pushes"] == outs[1]["pushes"] and outs[0]["swings"] == outs[1]["swings"]
+    (pushes,) = outs[0]["pushes"]
+    assert len(pushes) == 2 and outs[0]["seed"] == 5
+    for p in pushes:
+        assert 2.0 <= np.hypot(*p["force_n"]) <= 6.0
+        assert 0.0 <= p["start_s"] <= outs[0]["swings"][0]["duration_s"]
+
+
+def test_ladder_push_flags_are_checked(tmp_path):
+    r = _ladder("--pushes", "1", "--push-force", "6", "2", "--out", str(tmp_path))
+    assert r.returncode == 2 and "argument --push-force: LO 6 > HI 2" in r.stderr
+    r = _ladder("--pushes", "-1", "--out", str(tmp_path))
+    assert r.returncode == 2 and "argument --pushes" in r.stderr

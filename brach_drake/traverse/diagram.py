@@ -28,6 +28,7 @@ from ..control.wiring import (
     SwingControllerOptions,
     add_swing_controller,
 )
+from ..disturbance import Push, SwingPushes
 from ..model import SwingModel
 from ..params import Ladder, RobotParams
 from .animation import add_traverse_visualizer
@@ -82,6 +83,9 @@ class TraverseOptions:
         time_step_s: the discrete plant's step (s).
         sequencer, gripper: sequencing and gripper parameters.
         log_period_s: sampling of the logs (s).
+        pushes: per swing, the pushes on the robot during that swing, each Push's ``start_s`` counted from
+            the swing's release (:class:`~brach_drake.disturbance.SwingPushes`; body ``arm_right`` /
+            frame ``hand_right`` is the swing hand, whichever physical hand swings).
     """
 
     controller: str = DEFAULT_CONTROLLER
@@ -94,9 +98,21 @@ class TraverseOptions:
     sequencer: SequencerParams = field(default_factory=SequencerParams)
     gripper: GripperParams = field(default_factory=GripperParams)
     log_period_s: float = 1e-3
+    pushes: tuple[tuple[Push, ...], ...] = ()
 
     def __post_init__(self) -> None:
         owner = "TraverseOptions"
+        try:
+            pushes = tuple(tuple(swing) for swing in self.pushes)
+        except TypeError:
+            raise ValueError(
+                f"{owner}.pushes = {self.pushes!r}: must be one sequence of Push per swing"
+            ) from None
+        for k, swing in enumerate(pushes):
+            for push in swing:
+                if not isinstance(push, Push):
+                    raise ValueError(f"{owner}.pushes[{k}]: {push!r} is not a Push")
+        object.__setattr__(self, "pushes", pushes)
         if self.controller not in CONTROLLERS:
             raise ValueError(
                 f"{owner}.controller = {self.controller!r}: unknown controller; choose one of "
@@ -155,7 +171,8 @@ def build_traverse_diagram(
     if not isinstance(opts, TraverseOptions):
         raise ValueError(f"build_traverse_diagram: options = {opts!r}: must be a TraverseOptions")
     builder = DiagramBuilder()
-    lp = add_ladder_plant(builder, params, ladder, opts.time_step_s)
+    pushed = any(opts.pushes)
+    lp = add_ladder_plant(builder, params, ladder, opts.time_step_s, external_forces=pushed)
     sequencer = builder.AddNamedSystem("sequencer", Sequencer(params, ladder, plans, opts.sequencer))
     x0 = initial_ladder_state(params, ladder, sequencer.plans[0])
     lp.plant.SetDefaultPositions(x0[:5])
@@ -164,6 +181,10 @@ def build_traverse_diagram(
     signals = add_signal_demultiplexer(builder, sequencer)  # the sequencer's signal ports, split in C++
     builder.Connect(lp.ladder_state_port, grippers.GetInputPort("ladder_state"))
     builder.Connect(grippers.GetOutputPort("jaw_forces"), lp.jaw_forces_port)
+    if pushed:
+        pushes = builder.AddNamedSystem("pushes", SwingPushes(lp.plant, opts.pushes))
+        builder.Connect(signals["swing_clock"], pushes.GetInputPort("swing_clock"))
+        builder.Connect(pushes.GetOutputPort("spatial_forces"), lp.external_forces_port)
     builder.Connect(lp.ladder_state_port, sequencer.GetInputPort("ladder_state"))
     builder.Connect(grippers.GetOutputPort("gripper_state"), sequencer.GetInputPort("gripper_state"))
     builder.Connect(signals["gripper_command"], grippers.GetInputPort("command"))

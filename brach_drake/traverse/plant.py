@@ -35,6 +35,7 @@ from pydrake.all import (
     DiagramBuilder,
     DiscreteContactApproximation,
     ExternallyAppliedSpatialForce,
+    InputPort,
     LeafSystem,
     MultibodyPlant,
     Parser,
@@ -45,7 +46,7 @@ from pydrake.all import (
     SpatialForce,
     SpatialInertia,
 )
-from pydrake.multibody.plant import AddMultibodyPlantSceneGraph
+from pydrake.multibody.plant import AddMultibodyPlantSceneGraph, ExternallyAppliedSpatialForceMultiplexer
 
 from ..kinematics import hand_position, swap_roles, wrap_to_branch
 from ..layout import Layout
@@ -103,6 +104,7 @@ class LadderPlant:
     bar_positions: np.ndarray
     hold_constraints: list
     arm_bodies: tuple
+    external_forces_port: InputPort | None = None
 
     @property
     def num_bars(self) -> int:
@@ -312,9 +314,14 @@ def add_ladder_plant(
     ladder: Ladder,
     time_step_s: float = DEFAULT_TIME_STEP_S,
     bar_length_m: float = DEFAULT_BAR_LENGTH_M,
+    external_forces: bool = False,
 ) -> LadderPlant:
     """Add the free planar robot, the bars, the hold constraints and the :class:`LadderInterface` to
     ``builder``; finalize the plant.
+
+    With ``external_forces``, ``LadderPlant.external_forces_port`` takes a list of further
+    ExternallyAppliedSpatialForce (pushes) applied beside the jaw forces; the plant's labels name the
+    swing (tip) arm ``arm_right`` whichever physical hand it is.
 
     All constraints are active in a new context (Drake's default): set holds with ``LadderPlant.set_holds``
     (the traverse simulator does).
@@ -336,8 +343,16 @@ def add_ladder_plant(
     interface = builder.AddNamedSystem("ladder_interface", LadderInterface(params, [a.index() for a in arms]))
     builder.Connect(plant.get_state_output_port(), interface.GetInputPort("plant_state"))
     builder.Connect(interface.GetOutputPort("actuation"), plant.get_actuation_input_port())
-    builder.Connect(interface.GetOutputPort("spatial_forces"), plant.get_applied_spatial_force_input_port())
-    return LadderPlant(plant, scene_graph, interface, params, ladder, positions, holds, arms)
+    jaw, applied = interface.GetOutputPort("spatial_forces"), plant.get_applied_spatial_force_input_port()
+    extra = None
+    if external_forces:
+        mux = builder.AddNamedSystem("spatial_forces_mux", ExternallyAppliedSpatialForceMultiplexer(2))
+        builder.Connect(jaw, mux.get_input_port(0))
+        builder.Connect(mux.get_output_port(), applied)
+        extra = mux.get_input_port(1)
+    else:
+        builder.Connect(jaw, applied)
+    return LadderPlant(plant, scene_graph, interface, params, ladder, positions, holds, arms, extra)
 
 
 def _check_ladder_coordinates(plant: MultibodyPlant) -> None:
