@@ -80,6 +80,7 @@ def run_one(task: dict) -> dict:
         oracle=name == "oracle",
         actuator_delay_s=task["delay_s"],
         tvlqr_gains=task.get("tvlqr_gains", "lqr"),
+        estimator_bandwidth_hz=task.get("estimator_bandwidth_hz", 15.0),
         mpc=MpcOptions(
             rate_hz=task.get("mpc_rate_hz", 50.0),
             latency_s=task.get("mpc_latency_s", 0.02),
@@ -245,6 +246,12 @@ def main(argv=None) -> dict:
         default="lqr",
         help="TVLQR gain source: Drake's FHLQR with tracking weights (default) or the plan's iLQR K",
     )
+    ap.add_argument(
+        "--estimator-bandwidth-hz",
+        type=cli.real(0.1, 47.0),
+        default=15.0,
+        help="bandwidth of the state estimate's rate observer (Hz, default 15)",
+    )
     ap.add_argument("--mpc-rate", type=cli.real(1.0, 1000.0), default=50.0, help="MPC re-plan rate (Hz)")
     ap.add_argument(
         "--mpc-latency-s",
@@ -253,7 +260,10 @@ def main(argv=None) -> dict:
         help="MPC fixed compute latency (s, whole ms)",
     )
     ap.add_argument(
-        "--mpc-iterations", type=cli.integer(1, 100), default=5, help="iLQR iterations per re-plan"
+        "--mpc-iterations",
+        type=cli.integer(1, 100),
+        default=10,
+        help="iLQR iterations per re-plan (default 10)",
     )
     ap.add_argument("--workers", type=cli.integer(1, 64), default=2, help="worker processes")
     ap.add_argument(
@@ -278,9 +288,12 @@ def main(argv=None) -> dict:
         "delay_s": args.delay_s,
         "spacing_m": args.spacing,
     }
-    # Non-default controller options become key fields (defaults do not, so earlier results stay valid).
+    # Non-default controller options become key fields (defaults do not, so earlier results stay valid);
+    # mpc_iterations is keyed unless 5, its default before the records of 2026-12-15 (records without it
+    # are 5-iteration runs).
     for name, value, default in (
         ("tvlqr_gains", args.tvlqr_gains, "lqr"),
+        ("estimator_bandwidth_hz", args.estimator_bandwidth_hz, 15.0),
         ("mpc_rate_hz", args.mpc_rate, 50.0),
         ("mpc_latency_s", args.mpc_latency_s, 0.02),
         ("mpc_iterations", args.mpc_iterations, 5),

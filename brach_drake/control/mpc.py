@@ -52,7 +52,7 @@ class MpcOptions:
         tracking_rate_hz: rate of the tracking law between re-plans (default 1 kHz); rate_hz must divide it.
         latency_s: fixed delay (s, >= 0, whole tracking ticks) from a re-plan's measurement to its effect,
             or None: the measured solve time, rounded up to whole ticks.
-        max_iterations: iLQR budget per re-plan (warm-started).
+        max_iterations: iLQR budget per re-plan (warm-started; default 10, see ``docs/control.md``).
         retry_iterations: iLQR budget of each candidate solve of a retry (cold-started).
         retry_catch_delays: candidate catch times of a retry, after the miss, in units of the plan's T
             (a missed hand returns to the bar about one pendulum period, ~2 T, later).
@@ -62,7 +62,7 @@ class MpcOptions:
     rate_hz: float = 50.0
     tracking_rate_hz: float = 1000.0
     latency_s: float | None = 0.02
-    max_iterations: int = 5
+    max_iterations: int = 10
     retry_iterations: int = 30
     retry_catch_delays: tuple[float, ...] = (1.6, 1.8, 2.0, 2.2)
     torque_limit_nm: float = GM6020_CONTINUOUS_TORQUE_NM
