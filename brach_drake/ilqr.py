@@ -376,6 +376,21 @@ def _clamped(x: float, grad: float, lower: float, upper: float) -> bool:
 
 
 @njit(cache=True)
+def _qp_gradient_value(H: np.ndarray, g: np.ndarray, x: np.ndarray, grad: np.ndarray) -> float:
+    """grad <- H x + g; returns 0.5 x^T H x + g^T x (= x . (grad + g) / 2)."""
+    m = g.size
+    for a in range(m):
+        s = g[a]
+        for b in range(m):
+            s += H[a, b] * x[b]
+        grad[a] = s
+    value = 0.0
+    for a in range(m):
+        value += x[a] * 0.5 * (grad[a] + g[a])
+    return value
+
+
+@njit(cache=True)
 def _box_qp(H: np.ndarray, g: np.ndarray, lower: np.ndarray, upper: np.ndarray, x: np.ndarray,
             free: np.ndarray, max_iterations: int = 50) -> None:
     """Projected Newton for min 0.5 x^T H x + g^T x s.t. lower <= x <= upper (Tassa 2014, Alg. 1).
@@ -390,14 +405,7 @@ def _box_qp(H: np.ndarray, g: np.ndarray, lower: np.ndarray, upper: np.ndarray, 
     xc = np.empty(m)
     gc = np.empty(m)
     y = np.empty(m)
-    for a in range(m):
-        s = g[a]
-        for b in range(m):
-            s += H[a, b] * x[b]
-        grad[a] = s
-    value = 0.0
-    for a in range(m):
-        value += x[a] * 0.5 * (grad[a] + g[a])
+    value = _qp_gradient_value(H, g, x, grad)
     for _ in range(max_iterations):
         nf = 0
         for a in range(m):
@@ -422,14 +430,7 @@ def _box_qp(H: np.ndarray, g: np.ndarray, lower: np.ndarray, upper: np.ndarray, 
         while True:  # Armijo backtracking along the projected arc
             for a in range(m):
                 xc[a] = min(max(x[a] + step * search[a], lower[a]), upper[a])
-            for a in range(m):
-                s = g[a]
-                for b in range(m):
-                    s += H[a, b] * xc[b]
-                gc[a] = s
-            vc = 0.0
-            for a in range(m):
-                vc += xc[a] * 0.5 * (gc[a] + g[a])
+            vc = _qp_gradient_value(H, g, xc, gc)
             if vc - value <= 0.1 * step * sdotg:
                 break
             step *= 0.6

@@ -25,6 +25,7 @@ import matplotlib
 matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
+from pydrake.geometry import Meshcat  # noqa: E402
 
 from brach_drake import cli  # noqa: E402
 from brach_drake.hybrid.continuous import ContinuousOptions, plan_continuous  # noqa: E402
@@ -96,11 +97,7 @@ def main(argv: list[str] | None = None) -> int:
     args = ap.parse_args(argv)
     ladder = Ladder(args.spacings)
     plan = plan_continuous(PAPER_ROBOT, ladder, ContinuousOptions(max_iterations=args.max_iterations))
-    meshcat = None
-    if not args.no_html:
-        from pydrake.geometry import Meshcat
-
-        meshcat = Meshcat()
+    meshcat = None if args.no_html else Meshcat()
     result = simulate_hybrid(plan, ladder, 1, time_step_s=args.time_step, meshcat=meshcat)
     swings = ladder.num_bars - 2
     caught = [c.caught for c in result.catches] + [False] * (swings - len(result.catches))

@@ -38,6 +38,7 @@ import matplotlib
 matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
+from pydrake.geometry import Meshcat  # noqa: E402
 
 from brach_drake import cli  # noqa: E402
 from brach_drake.control.wiring import CONTROLLERS, DEFAULT_CONTROLLER  # noqa: E402
@@ -113,11 +114,7 @@ def swing_pushes(plans, count: int, seed: int, force_range_n: tuple[float, float
 def run_continuous(ladder: Ladder, time_step_s: float, out: Path, as_json: bool, no_html: bool) -> dict:
     """Plan every swing as one problem, simulate it in the ladder plant; the summary has the traverse keys."""
     plan = plan_continuous(PAPER_ROBOT, ladder, ContinuousOptions())
-    meshcat = None
-    if not no_html:
-        from pydrake.geometry import Meshcat
-
-        meshcat = Meshcat()
+    meshcat = None if no_html else Meshcat()
     wall0 = time.perf_counter()
     result = simulate_hybrid(plan, ladder, 1, time_step_s=time_step_s, meshcat=meshcat)
     wall = time.perf_counter() - wall0
@@ -225,11 +222,7 @@ def main(argv: list[str] | None = None) -> dict:
         plans = plan_ladder(PAPER_ROBOT, ladder, **plan_options)
     if args.pushes:
         options = replace(options, pushes=swing_pushes(plans, args.pushes, args.seed, tuple(args.push_force)))
-    meshcat = None
-    if not args.no_html:
-        from pydrake.geometry import Meshcat
-
-        meshcat = Meshcat()
+    meshcat = None if args.no_html else Meshcat()
     result = TraverseSimulator(PAPER_ROBOT, ladder, plans, options, meshcat=meshcat).run()
     if meshcat is not None:
         (out / "ladder.html").write_text(meshcat.StaticHtml())

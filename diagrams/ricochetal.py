@@ -22,6 +22,7 @@ import matplotlib
 matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
+from pydrake.geometry import Meshcat  # noqa: E402
 
 from brach_drake import cli  # noqa: E402
 from brach_drake.hybrid.ricochetal import RicochetalOptions, plan_ricochetal  # noqa: E402
@@ -85,11 +86,7 @@ def main() -> int:
                                 max_catch_speed_mps=args.max_catch_speed)
     plan = plan_ricochetal(PAPER_ROBOT, args.spacing, options)
     ladder = Ladder((args.previous_spacing, args.spacing))
-    meshcat = None
-    if not args.no_html:
-        from pydrake.geometry import Meshcat
-
-        meshcat = Meshcat()
+    meshcat = None if args.no_html else Meshcat()
     gains = TrackingGains(torque_limit_nm=args.torque_limit)
     result = simulate_hybrid(plan, ladder, 1, gains, args.time_step, meshcat=meshcat)
     catch = result.catches[0]
