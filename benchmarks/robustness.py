@@ -29,6 +29,7 @@ from brach_drake.control.robust_swing import SWING_CONTROLLERS, RobustSwingOptio
 from brach_drake.disturbance import random_pushes
 from brach_drake.params import PAPER_ROBOT, RobotParams
 from brach_drake.planning import GM6020_CONTINUOUS_TORQUE_NM, plan_swing
+from brach_drake.replan import TERMINAL_COSTS
 from brach_drake.sweep import process_pool, run_tasks, write_json_atomic
 
 CAMPAIGN_CONTROLLERS = (*SWING_CONTROLLERS, "oracle")
@@ -79,12 +80,13 @@ def run_one(task: dict) -> dict:
         controller="mpc" if name == "oracle" else name,
         oracle=name == "oracle",
         actuator_delay_s=task["delay_s"],
-        tvlqr_gains=task.get("tvlqr_gains", "lqr"),
-        estimator_bandwidth_hz=task.get("estimator_bandwidth_hz", 15.0),
+        tvlqr_gains=task["tvlqr_gains"],
+        estimator_bandwidth_hz=task["estimator_bandwidth_hz"],
         mpc=MpcOptions(
-            rate_hz=task.get("mpc_rate_hz", 50.0),
-            latency_s=task.get("mpc_latency_s", 0.02),
-            max_iterations=task.get("mpc_iterations", 5),
+            rate_hz=task["mpc_rate_hz"],
+            latency_s=task["mpc_latency_s"],
+            max_iterations=task["mpc_iterations"],
+            terminal_cost=task["mpc_terminal_cost"],
         ),
     )
     start = time.perf_counter()
@@ -124,8 +126,9 @@ def _controllers(text: str) -> tuple[str, ...]:
     return names
 
 
-def summarize(records: list[dict], controllers, radius_m: float) -> dict:
-    """The campaign's summary (the ``--json`` object)."""
+def summarize(records: list[dict], controllers, radius_m: float, latency_s: float | None = None) -> dict:
+    """The campaign's summary (the ``--json`` object); with the MPC's fixed ``latency_s``, also the fraction
+    of its solves that took longer (the latency model is honest only if that is small)."""
     out, solve = {}, []
     for name in controllers:
         rs = [r for r in records if r.get("controller") == name and "error" not in r]
@@ -157,6 +160,8 @@ def summarize(records: list[dict], controllers, radius_m: float) -> dict:
             "max": float(np.max(solve)),
             "count": len(solve),
         }
+        if latency_s is not None:
+            result["mpc_solve_time_s"]["fraction_over_latency"] = float(np.mean(np.asarray(solve) > latency_s))
     return result
 
 
@@ -249,15 +254,21 @@ def main(argv=None) -> dict:
     ap.add_argument(
         "--estimator-bandwidth-hz",
         type=cli.real(0.1, 47.0),
-        default=15.0,
-        help="bandwidth of the state estimate's rate observer (Hz, default 15)",
+        default=30.0,
+        help="bandwidth of the state estimate's rate observer (Hz, default 30)",
     )
     ap.add_argument("--mpc-rate", type=cli.real(1.0, 1000.0), default=50.0, help="MPC re-plan rate (Hz)")
     ap.add_argument(
         "--mpc-latency-s",
         type=cli.real(0.0, 1.0),
-        default=0.02,
-        help="MPC fixed compute latency (s, whole ms)",
+        default=0.01,
+        help="MPC fixed compute latency (s, whole ms, default 0.01)",
+    )
+    ap.add_argument(
+        "--mpc-terminal-cost",
+        choices=TERMINAL_COSTS,
+        default="hand",
+        help="the re-plans' terminal cost: the hand's distance from the bar (default) or the paper's Qf",
     )
     ap.add_argument(
         "--mpc-iterations",
@@ -269,7 +280,7 @@ def main(argv=None) -> dict:
     ap.add_argument(
         "--out",
         type=cli.out_file,
-        default=RESULTS / "robustness_runs.jsonl",
+        default=RESULTS / "robustness.jsonl",
         help="streamed JSON-lines results (resumable)",
     )
     ap.add_argument("--plots", type=cli.out_dir, default=None, help="folder for the plots")
@@ -281,25 +292,20 @@ def main(argv=None) -> dict:
     if abs(args.delay_s * 1000 - round(args.delay_s * 1000)) > 1e-9:
         ap.error(f"argument --delay-s: {args.delay_s} must be a whole number of ms")
 
+    # Every option is a key field: a resumed run reuses only records of the same settings.
     common = {
         "force_n": list(args.force),
         "push_body": args.push_body,
         "mismatch": args.mismatch,
         "delay_s": args.delay_s,
         "spacing_m": args.spacing,
+        "tvlqr_gains": args.tvlqr_gains,
+        "estimator_bandwidth_hz": args.estimator_bandwidth_hz,
+        "mpc_rate_hz": args.mpc_rate,
+        "mpc_latency_s": args.mpc_latency_s,
+        "mpc_iterations": args.mpc_iterations,
+        "mpc_terminal_cost": args.mpc_terminal_cost,
     }
-    # Non-default controller options become key fields (defaults do not, so earlier results stay valid);
-    # mpc_iterations is keyed unless 5, its default before the records of 2026-12-15 (records without it
-    # are 5-iteration runs).
-    for name, value, default in (
-        ("tvlqr_gains", args.tvlqr_gains, "lqr"),
-        ("estimator_bandwidth_hz", args.estimator_bandwidth_hz, 15.0),
-        ("mpc_rate_hz", args.mpc_rate, 50.0),
-        ("mpc_latency_s", args.mpc_latency_s, 0.02),
-        ("mpc_iterations", args.mpc_iterations, 5),
-    ):
-        if value != default:
-            common[name] = value
     MpcOptions(rate_hz=args.mpc_rate, latency_s=args.mpc_latency_s, max_iterations=args.mpc_iterations)
     tasks = [dict(common, controller=c, seed=s) for s in args.seeds for c in args.controllers]
 
@@ -322,7 +328,7 @@ def main(argv=None) -> dict:
     finally:
         if executor is not None:
             executor.shutdown()
-    result = summarize(records, args.controllers, PAPER_ROBOT.capture_radius_m)
+    result = summarize(records, args.controllers, PAPER_ROBOT.capture_radius_m, args.mpc_latency_s)
     result.update(
         seeds=[args.seeds.start, args.seeds.stop],
         push_force_range_n=list(args.force),

@@ -30,6 +30,16 @@ def hand_position(params: RobotParams, q) -> np.ndarray:
     return shoulder_position(params, q) - params.arm_length_m * unit(q[0] + q[1] + q[2])
 
 
+def hand_jacobian(params: RobotParams, q) -> np.ndarray:
+    """d hand_position / dq (2 x 3, m/rad), closed form: with u'(phi) = (cos phi, sin phi) and
+    s = q1 + q2 + q3, J = L [u'(q1) - u'(s), -u'(s), -u'(s)]."""
+    L = params.arm_length_m
+    s = q[0] + q[1] + q[2]
+    du_s = np.array([np.cos(s), np.sin(s)])
+    du_1 = np.array([np.cos(q[0]), np.sin(q[0])])
+    return L * np.column_stack([du_1 - du_s, -du_s, -du_s])
+
+
 def _reach_text(params: RobotParams) -> str:
     lo, hi = params.gripper_width_m, 2.0 * params.arm_length_m
     return f"Reachable distances are {lo:.4g} m (gripper width) <= |P| < {hi:.4g} m (2 x arm length)"

@@ -9,7 +9,19 @@ state estimate ``x_hat`` at time ``t_s``, with a fixed iteration budget:
   so ``t_s = plan.t[i]`` starts at knot i), and ``x_hat`` is taken as the state at ``t[i0]``: a caller whose
   estimate is older than the next knot predicts it there first. It ends at the knot nearest to
   ``catch_time_s`` (default T); a later catch time adds knots of the same dt (a late catch or a retry).
-* **Cost.** The plan's: Qf on x - [q_T, 0] at the last knot, the running cost times dt on every other.
+* **Cost.** The plan's running cost times dt on every knot but the last. At the last knot, the terminal
+  cost ``terminal_cost``: ``"paper"``, the plan's Qf on x - [q_T, 0] (eq. 2); or ``"hand"`` (the MPC's
+  default), the catch's own measure: Qf's angle block replaced by
+
+      Qf_q = w_T (eps I + kappa J^T J / L^2),   J = d p_hand / dq at q_T   (kinematics.hand_jacobian)
+
+  so (q - q_T)^T Qf_q (q - q_T) ~ kappa w_T |p_hand - p_bar|^2 / L^2 + eps w_T |q - q_T|^2. The catch
+  succeeds when the *hand* is within the capture radius; the paper's equal weights on q1, q2, q3 also ask
+  the body angle (J's null space: q2 and q3 turned against each other) to reach its planned value, and
+  after a push the 1.2 N m motors cannot do both, so the re-plan trades hand error for body angle. With
+  kappa = 4, eps = 1e-3 (``HAND_TERMINAL_WEIGHT``, ``JOINT_TERMINAL_FRACTION``) the oracle MPC of the
+  robustness campaign catches 99 of 100 swings on the first attempt against 82 with the paper's Qf
+  (``docs/control.md``). Undisturbed, both ends are the plan's: q_T puts the hand on the bar.
 * **Warm start.** ``warm``'s torques (a previous :class:`ReplanResult` or the plan itself) re-sampled by
   absolute time: knot t_j takes the torque ``warm.u`` holds at t_j (zero-order hold), the first one before
   ``warm.t[0]`` and the last one after its end (so an extended horizon repeats the last torque). Without
@@ -25,9 +37,21 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .ilqr import IlqrOptions, solve_ilqr
+from .ilqr import IlqrOptions, QuadraticCost, solve_ilqr
+from .kinematics import hand_jacobian
 from .params import RobotParams
 from .planning import EulerSwingDynamics, SwingPlan, swing_cost
+
+TERMINAL_COSTS = ("paper", "hand")
+"""The re-plan's terminal costs (see the module docstring)."""
+
+HAND_TERMINAL_WEIGHT = 4.0
+"""kappa: the hand term of the ``"hand"`` terminal cost, in units of the plan's terminal angle weight per
+arm length squared."""
+
+JOINT_TERMINAL_FRACTION = 1e-3
+"""eps: what remains of the plan's terminal angle weight in the ``"hand"`` cost (keeps Qf positive
+definite, so the body angle, free for the catch, stays near its planned value)."""
 
 DEFAULT_MAX_ITERATIONS = 5
 """The re-plan's default iteration budget: a warm-started re-plan usually converges in 0 - 2 iterations;
@@ -57,6 +81,17 @@ class ReplanResult:
     solve_time_s: float
 
 
+def hand_terminal_cost(params: RobotParams, plan: SwingPlan, dt_s: float) -> QuadraticCost:
+    """The plan's cost (eq. 2) with the ``"hand"`` terminal angle block w_T (eps I + kappa J^T J / L^2)."""
+    cost = swing_cost(params, dt_s, np.concatenate([plan.qT, np.zeros(3)]), plan.options)
+    J = hand_jacobian(params, plan.qT)
+    w = plan.options.terminal_position_weight
+    Qf = np.array(cost.Qf, dtype=float)
+    Qf[:3, :3] = w * (JOINT_TERMINAL_FRACTION * np.eye(3)
+                      + HAND_TERMINAL_WEIGHT * (J.T @ J) / params.arm_length_m**2)
+    return QuadraticCost(Q=cost.Q, R=cost.R, Qf=Qf, x_goal=cost.x_goal, running_scale=cost.running_scale)
+
+
 def warm_start_torques(t_knots: np.ndarray, warm: ReplanResult | SwingPlan | None) -> np.ndarray:
     """Torques (M, 2) for the M intervals starting at the absolute times ``t_knots[:M]`` of ``t_knots``
     (M + 1 knots): ``warm``'s zero-order-hold torque at each time, clamped to its first/last interval; zeros
@@ -80,12 +115,13 @@ class SwingReplanner:
 
     ``params`` is the controller's nominal model (default ``plan.params``); ``max_iterations`` the fixed
     iLQR budget of each re-plan; ``torque_limit_nm`` the box on both torques (default the plan's
-    ``torque_limit_nm``; None = unlimited).
+    ``torque_limit_nm``; None = unlimited); ``terminal_cost`` one of :data:`TERMINAL_COSTS`.
     """
 
     def __init__(self, plan: SwingPlan, params: RobotParams | None = None, *,
                  max_iterations: int = DEFAULT_MAX_ITERATIONS,
-                 torque_limit_nm: float | None | str = "plan"):
+                 torque_limit_nm: float | None | str = "plan",
+                 terminal_cost: str = "paper"):
         if not isinstance(plan, SwingPlan):
             raise ValueError(f"plan must be a SwingPlan, got {type(plan).__name__}")
         if params is None:
@@ -109,15 +145,22 @@ class SwingReplanner:
             if not (math.isfinite(torque_limit_nm) and torque_limit_nm > 0.0):
                 raise ValueError(f"torque_limit_nm must be finite and > 0 N m, or None; "
                                  f"got {torque_limit_nm}")
+        if terminal_cost not in TERMINAL_COSTS:
+            raise ValueError(f"terminal_cost must be one of {', '.join(TERMINAL_COSTS)}, "
+                             f"got {terminal_cost!r}")
         self.plan = plan
         self.params = params
+        self.terminal_cost = terminal_cost
         self.max_iterations = int(max_iterations)
         self.torque_limit_nm = torque_limit_nm
         self.num_steps = plan.u.shape[0]
         self.dt_s = plan.duration_s / self.num_steps
         scheme = "semi_implicit" if plan.options.discretization == "semi_implicit_euler" else "explicit"
         self._dynamics = EulerSwingDynamics(params, self.dt_s, scheme=scheme)
-        self._cost = swing_cost(params, self.dt_s, np.concatenate([plan.qT, np.zeros(3)]), plan.options)
+        if terminal_cost == "hand":
+            self._cost = hand_terminal_cost(params, plan, self.dt_s)
+        else:
+            self._cost = swing_cost(params, self.dt_s, np.concatenate([plan.qT, np.zeros(3)]), plan.options)
         limit = None if torque_limit_nm is None else np.full(2, torque_limit_nm)
         self._options = IlqrOptions(max_iterations=self.max_iterations, tolerance=plan.options.tolerance,
                                     u_min=None if limit is None else -limit, u_max=limit,

@@ -8,6 +8,7 @@ import numpy as np
 import pytest
 
 from brach_drake.kinematics import (
+    hand_jacobian,
     hand_position,
     shoulder_position,
     swap_roles,
@@ -199,3 +200,16 @@ def test_wrap_to_branch():
     q = ref + np.array([2 * np.pi, -4 * np.pi, 0.3 + 2 * np.pi])
     np.testing.assert_allclose(wrap_to_branch(q, ref), ref + [0.0, 0.0, 0.3], atol=1e-12)
     assert np.all(np.abs(wrap_to_branch(q + 3.0, ref) - ref) <= np.pi)
+
+
+@pytest.mark.parametrize("seed", range(4))
+def test_hand_jacobian_is_the_derivative_of_the_hand_position(seed, paper_model):
+    """The closed-form J equals central differences of hand_position and Drake's Jacobian (SwingModel)."""
+    q = np.random.default_rng(seed).uniform(-3.0, 3.0, 3)
+    J = hand_jacobian(P, q)
+    h = 1e-6
+    fd = np.column_stack(
+        [(hand_position(P, q + h * e) - hand_position(P, q - h * e)) / (2 * h) for e in np.eye(3)]
+    )
+    np.testing.assert_allclose(J, fd, rtol=0, atol=1e-8)
+    np.testing.assert_allclose(J, paper_model.hand_jacobian(q), rtol=0, atol=1e-12)

@@ -121,7 +121,7 @@ def test_wiring_factory_connects_the_contract_ports(plan):
     sim = Simulator(diagram)
     sim.AdvanceTo(0.005)
     assert np.allclose(diagram.GetOutputPort("u").Eval(sim.get_context()), 0.0)  # before the swing
-    sim.AdvanceTo(0.0125)  # last tick at 0.012 s: swing time 0.002 s, the plan still acts (20 ms latency)
+    sim.AdvanceTo(0.0125)  # last tick at 0.012 s: swing time 0.002 s, the plan still acts (10 ms latency)
     expected = GainSchedule.of(plan).torque(0.002, plan.x[0], 1.2)
     assert np.allclose(diagram.GetOutputPort("u").Eval(sim.get_context()), expected, atol=1e-9)
     assert diagram.GetOutputPort("catch").Eval(sim.get_context())[0] == pytest.approx(

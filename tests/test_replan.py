@@ -6,7 +6,15 @@ import pytest
 
 from brach_drake.params import PAPER_ROBOT
 from brach_drake.planning import PAPER_SWING_TIME_S, SwingPlan, plan_swing
-from brach_drake.replan import ReplanResult, SwingReplanner, warm_start_torques
+from brach_drake.kinematics import hand_position
+from brach_drake.replan import (
+    HAND_TERMINAL_WEIGHT,
+    JOINT_TERMINAL_FRACTION,
+    ReplanResult,
+    SwingReplanner,
+    hand_terminal_cost,
+    warm_start_torques,
+)
 
 
 @pytest.fixture(scope="module")
@@ -152,6 +160,7 @@ def test_bad_input_is_rejected(plan, replanner, kwargs, match):
         ({"torque_limit_nm": -1.0}, "torque_limit_nm must be finite and > 0"),
         ({"torque_limit_nm": "max"}, "torque_limit_nm must be"),
         ({"params": "paper"}, "params must be a RobotParams"),
+        ({"terminal_cost": "task"}, "terminal_cost must be one of paper, hand"),
     ],
 )
 def test_bad_construction_is_rejected(plan, kwargs, match):
@@ -159,3 +168,39 @@ def test_bad_construction_is_rejected(plan, kwargs, match):
         SwingReplanner(plan, **kwargs)
     with pytest.raises(ValueError, match="plan must be a SwingPlan"):
         SwingReplanner(None)
+
+
+def test_hand_terminal_cost_measures_the_hand_distance(plan):
+    """Near q_T the "hand" terminal cost is kappa w_T |p_hand - p_bar|^2 / L^2 + eps w_T |dq|^2 (forward
+    kinematics, to second order); turning q2 and q3 against each other (J's null space: the hand stays
+    put) costs only the eps part."""
+    dt = plan.t[1] - plan.t[0]
+    cost = hand_terminal_cost(PAPER_ROBOT, plan, dt)
+    w, L = plan.options.terminal_position_weight, PAPER_ROBOT.arm_length_m
+    rng = np.random.default_rng(3)
+    bar = hand_position(PAPER_ROBOT, plan.qT)
+    for dq in [1e-3 * rng.standard_normal(3) for _ in range(5)] + [1e-3 * np.array([0.0, 1.0, -1.0])]:
+        dx = np.r_[dq, np.zeros(3)]
+        terminal = dx @ cost.Qf @ dx
+        dp = hand_position(PAPER_ROBOT, plan.qT + dq) - bar
+        expected = w * (HAND_TERMINAL_WEIGHT * dp @ dp / L**2 + JOINT_TERMINAL_FRACTION * dq @ dq)
+        assert terminal == pytest.approx(expected, rel=1e-2)
+    null = 1e-3 * np.array([0.0, 1.0, -1.0])
+    assert np.linalg.norm(hand_position(PAPER_ROBOT, plan.qT + null) - bar) < 1e-12
+    np.testing.assert_allclose(cost.Qf[3:, 3:], np.diag([plan.options.terminal_velocity_weight] * 3))
+
+
+@pytest.mark.parametrize(("i0", "dv3"), [(150, 3.0), (200, -5.0)])
+def test_hand_terminal_cost_catches_where_the_papers_misses(plan, i0, dv3):
+    """From a pushed state (the swing arm's rate dv3 rad/s off at knot i0) with the 1.2 N m motors, the
+    paper's Qf cannot bring all three angles to q_T and gives up hand distance for the body angle: its
+    re-plan ends outside the capture radius. The hand cost ends within a tenth of it."""
+    x = plan.x[i0] + np.r_[0, 0, 0, 0, 0, dv3]
+    bar = hand_position(PAPER_ROBOT, plan.qT)
+    gaps = {}
+    for name in ("paper", "hand"):
+        r = SwingReplanner(plan, max_iterations=50, torque_limit_nm=1.2, terminal_cost=name)
+        res = r.replan(x, plan.t[i0], warm=plan)
+        gaps[name] = float(np.linalg.norm(hand_position(PAPER_ROBOT, res.x[-1, :3]) - bar))
+    radius = PAPER_ROBOT.capture_radius_m
+    assert gaps["paper"] > radius and gaps["hand"] < 0.1 * radius, gaps

@@ -130,14 +130,14 @@ class SwingStateEstimator(LeafSystem):
     accelerations (2), at the last sample.
 
     Args:
-        velocity_bandwidth_hz: w / 2 pi of the observer (default 15 Hz; see ``docs/control.md``).
+        velocity_bandwidth_hz: w / 2 pi of the observer (default 30 Hz; see ``docs/control.md``).
         model_params: the controller's nominal model, for the acceleration feedforward (None: none).
     """
 
     def __init__(
         self,
         rate_hz: float = 1000.0,
-        velocity_bandwidth_hz: float = 15.0,
+        velocity_bandwidth_hz: float = 30.0,
         model_params: RobotParams | None = None,
     ):
         super().__init__()

@@ -1,8 +1,9 @@
 """Model-predictive swing control: re-plan with the iLQR from the latest estimate, track between re-plans.
 
-:class:`SwingMpc` re-solves the paper's swing problem (eq. 2-4, the plan's weights, goal and knot grid) at
-``rate_hz`` (default 50 Hz) with :class:`brach_drake.replan.SwingReplanner`, on the controller's own
-nominal model. Between re-plans it applies its latest plan with that plan's iLQR gains at 1 kHz,
+:class:`SwingMpc` re-solves the paper's swing problem (eq. 2-4: the plan's running cost, goal and knot grid)
+at ``rate_hz`` (default 50 Hz) with :class:`brach_drake.replan.SwingReplanner`, on the controller's own
+nominal model. Its terminal cost is by default the catch's own measure, the swing hand's distance from the
+bar (``MpcOptions.terminal_cost = "hand"``; the plan's joint-angle Qf with ``"paper"``). Between re-plans it applies its latest plan with that plan's iLQR gains at 1 kHz,
 u = u*(t) + K(t) (x_hat - x*(t)) (:class:`~brach_drake.control.tvlqr.GainSchedule`).
 
 Horizon: **shrinking**, to a catch time fixed per attempt. The swing problem's cost is defined at the
@@ -35,7 +36,7 @@ from pydrake.systems.framework import BasicVector, LeafSystem
 from ..kinematics import hand_position
 from ..params import RobotParams
 from ..planning import GM6020_CONTINUOUS_TORQUE_NM, EulerSwingDynamics
-from ..replan import ReplanResult, SwingReplanner
+from ..replan import TERMINAL_COSTS, ReplanResult, SwingReplanner
 from ..symbolic_dynamics import compiled_swing_dynamics
 from .controller import SwingController
 from .tvlqr import GainSchedule, check_limit, check_plans, check_rate, swing_clock
@@ -57,17 +58,24 @@ class MpcOptions:
         retry_catch_delays: candidate catch times of a retry, after the miss, in units of the plan's T
             (a missed hand returns to the bar about one pendulum period, ~2 T, later).
         torque_limit_nm: the motors' box limit (N m).
+        terminal_cost: the re-plans' terminal cost, ``"hand"`` (default: the swing hand's distance from
+            the bar, :func:`brach_drake.replan.hand_terminal_cost`) or ``"paper"`` (the plan's Qf, eq. 2).
     """
 
     rate_hz: float = 50.0
     tracking_rate_hz: float = 1000.0
-    latency_s: float | None = 0.02
+    latency_s: float | None = 0.01
     max_iterations: int = 10
     retry_iterations: int = 30
     retry_catch_delays: tuple[float, ...] = (1.6, 1.8, 2.0, 2.2)
     torque_limit_nm: float = GM6020_CONTINUOUS_TORQUE_NM
+    terminal_cost: str = "hand"
 
     def __post_init__(self) -> None:
+        if self.terminal_cost not in TERMINAL_COSTS:
+            raise ValueError(
+                f"MpcOptions: terminal_cost = {self.terminal_cost!r}; allowed {', '.join(TERMINAL_COSTS)}"
+            )
         check_rate("MpcOptions", "rate_hz", self.rate_hz)
         check_rate("MpcOptions", "tracking_rate_hz", self.tracking_rate_hz)
         ratio = self.tracking_rate_hz / self.rate_hz
@@ -154,13 +162,14 @@ class SwingMpc(LeafSystem):
         if not isinstance(self.options, MpcOptions):
             raise ValueError(f"SwingMpc: options must be an MpcOptions, got {type(options).__name__}")
         o = self.options
-        self.replanners = tuple(
-            SwingReplanner(p, params, max_iterations=o.max_iterations, torque_limit_nm=o.torque_limit_nm)
-            for p in self.plans
-        )
-        self.retry_replanners = tuple(
-            SwingReplanner(p, params, max_iterations=o.retry_iterations, torque_limit_nm=o.torque_limit_nm)
-            for p in self.plans
+        self.replanners, self.retry_replanners = (
+            tuple(
+                SwingReplanner(
+                    p, params, max_iterations=n, torque_limit_nm=o.torque_limit_nm, terminal_cost=o.terminal_cost
+                )
+                for p in self.plans
+            )
+            for n in (o.max_iterations, o.retry_iterations)
         )
         self._dynamics = compiled_swing_dynamics(params or self.plans[0].params)
         self._euler = tuple(

@@ -64,7 +64,7 @@ class RobustSwingOptions:
     controller: str = "mpc"
     controller_params: RobotParams | None = None
     sensors: SensorModel = field(default_factory=SensorModel)
-    estimator_bandwidth_hz: float = 15.0
+    estimator_bandwidth_hz: float = 30.0
     actuator_delay_s: float = 1e-3
     oracle: bool = False
     true_state: bool = False
