@@ -26,29 +26,19 @@ import numpy as np
 from brach_drake import cli
 from brach_drake.control.mpc import MpcOptions
 from brach_drake.control.robust_swing import SWING_CONTROLLERS, RobustSwingOptions, simulate_robust_swing
-from brach_drake.disturbance import random_pushes
+from brach_drake.disturbance import perturbed_robot, random_pushes
 from brach_drake.params import PAPER_ROBOT, RobotParams
 from brach_drake.planning import GM6020_CONTINUOUS_TORQUE_NM, plan_swing
 from brach_drake.sweep import process_pool, run_tasks, write_json_atomic
 
 CAMPAIGN_CONTROLLERS = (*SWING_CONTROLLERS, "oracle")
-MASS_FIELDS = ("arm_mass_kg", "body_mass_kg", "arm_inertia_inplane_kgm2", "body_inertia_inplane_kgm2")
 PUSH_BODIES = ("arm_right", "arm_left", "body")
 RESULTS = Path(__file__).parent / "results"
 
 
 def perturbed_plant(seed: int, spread: float) -> RobotParams:
     """The nominal robot with each link's mass and in-plane inertia scaled by U(1 - spread, 1 + spread)."""
-    rng = np.random.default_rng([seed, 1])
-    changes = {f: getattr(PAPER_ROBOT, f) * rng.uniform(1 - spread, 1 + spread) for f in MASS_FIELDS}
-    # keep the axial moments valid (axial <= 2 in-plane)
-    changes["arm_inertia_axial_kgm2"] = min(
-        PAPER_ROBOT.arm_inertia_axial_kgm2, 2 * changes["arm_inertia_inplane_kgm2"]
-    )
-    changes["body_inertia_axial_kgm2"] = min(
-        PAPER_ROBOT.body_inertia_axial_kgm2, 2 * changes["body_inertia_inplane_kgm2"]
-    )
-    return PAPER_ROBOT.replace(**changes)
+    return perturbed_robot(PAPER_ROBOT, seed, spread)
 
 
 @lru_cache(maxsize=4)

@@ -20,9 +20,14 @@ from pydrake.multibody.plant import ExternallyAppliedSpatialForce, MultibodyPlan
 from pydrake.systems.framework import BasicVector, DiagramBuilder, InputPort, LeafSystem, OutputPort
 from pydrake.systems.primitives import DiscreteTimeDelay, ZeroOrderHold
 
+from .params import RobotParams
+
 __all__ = [
     "Push",
     "random_pushes",
+    "random_swing_pushes",
+    "MASS_FIELDS",
+    "perturbed_robot",
     "SpatialForceDisturbance",
     "EncoderQuantizer",
     "SensorNoise",
@@ -110,6 +115,50 @@ def random_pushes(
         force = (magnitude * math.cos(angle), 0.0, magnitude * math.sin(angle))
         pushes.append(Push(start, duration, force, body, frame))
     return tuple(pushes)
+
+
+def random_swing_pushes(
+    seed: int,
+    durations_s,
+    count: int,
+    force_range_n: tuple[float, float],
+    horizon_fraction: float = 1.0,
+) -> tuple[tuple[Push, ...], ...]:
+    """Per swing k of a traverse (its duration ``durations_s[k]``), ``count`` :func:`random_pushes` on the
+    swing hand within the first ``horizon_fraction`` of the swing, timed from its release; swing k's
+    pushes come from the seed sequence (seed, k). For ``TraverseOptions.pushes``."""
+    if not 0.0 < horizon_fraction <= 1.0:
+        raise ValueError(f"random_swing_pushes: horizon_fraction = {horizon_fraction!r} must be in (0, 1]")
+    return tuple(
+        random_pushes(
+            int(np.random.SeedSequence([seed, k]).generate_state(1)[0]),
+            horizon_fraction * float(duration),
+            count,
+            force_range_n,
+        )
+        for k, duration in enumerate(durations_s)
+    )
+
+
+MASS_FIELDS = ("arm_mass_kg", "body_mass_kg", "arm_inertia_inplane_kgm2", "body_inertia_inplane_kgm2")
+"""The fields :func:`perturbed_robot` scales."""
+
+
+def perturbed_robot(params: RobotParams, seed: int, spread: float) -> RobotParams:
+    """Model mismatch: ``params`` with each link's mass and in-plane inertia scaled by U(1 - spread,
+    1 + spread), reproducible from ``seed`` (the robustness campaign's plant)."""
+    if not 0.0 <= spread < 1.0:
+        raise ValueError(f"perturbed_robot: spread = {spread!r} must be in [0, 1)")
+    rng = np.random.default_rng([seed, 1])
+    changes = {f: getattr(params, f) * rng.uniform(1 - spread, 1 + spread) for f in MASS_FIELDS}
+    # keep the axial moments valid (axial <= 2 in-plane)
+    changes["arm_inertia_axial_kgm2"] = min(
+        params.arm_inertia_axial_kgm2, 2 * changes["arm_inertia_inplane_kgm2"]
+    )
+    changes["body_inertia_axial_kgm2"] = min(
+        params.body_inertia_axial_kgm2, 2 * changes["body_inertia_inplane_kgm2"]
+    )
+    return params.replace(**changes)
 
 
 def _resolve_push(plant: MultibodyPlant, push: Push) -> tuple:

@@ -13,7 +13,9 @@ Exits with status 1 if a swing was missed.
 
 ``--pushes K`` applies K random pushes (``--push-force`` N, 50-100 ms, random in-plane direction, reproducible
 from ``--seed``) on the swing hand during each swing, timed from that swing's release; the summary lists
-them per swing and says which swings were caught.
+them per swing and says which swings were caught, and on which attempt: after a miss the MPC swings back
+and tries again (at most 3 attempts; the other controllers' miss ends the traverse). ``--json`` has per
+swing ``attempts`` and ``caught_on_attempt``, and ``max_attempts``.
 
 ``--continuous`` brachiates without stopping at the bars: all swings are planned as one problem with the
 plastic-impact reset map at each catch (``brach_drake.hybrid``), the trailing hand lets go at the catch,
@@ -42,7 +44,7 @@ from pydrake.geometry import Meshcat  # noqa: E402
 
 from brach_drake import cli  # noqa: E402
 from brach_drake.control.wiring import CONTROLLERS, DEFAULT_CONTROLLER  # noqa: E402
-from brach_drake.disturbance import random_pushes  # noqa: E402
+from brach_drake.disturbance import random_swing_pushes  # noqa: E402
 from brach_drake.hybrid.continuous import ContinuousOptions, plan_continuous  # noqa: E402
 from brach_drake.hybrid.simulate import simulate_hybrid  # noqa: E402
 from brach_drake.params import PAPER_ROBOT, Ladder  # noqa: E402
@@ -98,17 +100,6 @@ def plot_traverse(result: TraverseResult, path: Path) -> None:
     ax[3].legend(loc="lower right")
     fig.savefig(path, dpi=110)
     plt.close(fig)
-
-
-def swing_pushes(plans, count: int, seed: int, force_range_n: tuple[float, float]) -> tuple:
-    """``count`` random pushes on the swing hand per swing, within each swing's planned duration, timed from
-    its release; swing k's pushes come from the seed sequence (seed, k)."""
-    return tuple(
-        random_pushes(
-            int(np.random.SeedSequence([seed, k]).generate_state(1)[0]), plan.duration_s, count, force_range_n
-        )
-        for k, plan in enumerate(plans)
-    )
 
 
 def run_continuous(ladder: Ladder, time_step_s: float, out: Path, as_json: bool, no_html: bool) -> dict:
@@ -221,7 +212,9 @@ def main(argv: list[str] | None = None) -> dict:
         warnings.simplefilter("ignore", RuntimeWarning)  # the planner's line search may overflow a trial
         plans = plan_ladder(PAPER_ROBOT, ladder, **plan_options)
     if args.pushes:
-        options = replace(options, pushes=swing_pushes(plans, args.pushes, args.seed, tuple(args.push_force)))
+        durations = [p.duration_s for p in plans]
+        pushes = random_swing_pushes(args.seed, durations, args.pushes, tuple(args.push_force))
+        options = replace(options, pushes=pushes)
     meshcat = None if args.no_html else Meshcat()
     result = TraverseSimulator(PAPER_ROBOT, ladder, plans, options, meshcat=meshcat).run()
     if meshcat is not None:
@@ -242,13 +235,19 @@ def main(argv: list[str] | None = None) -> dict:
         print(json.dumps(summary))
     else:
         for s in result.swings:
+            tries = f"on attempt {s.attempts}" if s.caught else f"after {s.attempts} attempt(s)"
             print(
-                f"swing {s.index}: {'caught' if s.caught else 'MISSED'} bar {s.index + 2} "
+                f"swing {s.index}: {'caught' if s.caught else 'MISSED'} bar {s.index + 2} {tries} "
                 f"(spacing {s.spacing_m:.3f} m, height {s.height_m:+.3f} m): "
                 f"hand error {1e3 * s.hand_error_m:.1f} mm, "
                 f"speed {s.hand_speed_mps:.2f} m/s, duration {s.duration_s:.3f} s, energy {s.energy_j:.3f} J "
                 f"(positive work {s.positive_work_j:.3f} J)"
             )
+        caught = [f"{s.index} (attempt {s.attempts})" for s in result.swings if s.caught]
+        print(
+            f"caught swings: {', '.join(caught) or 'none'} of {len(result.ladder.bar_positions) - 2}; "
+            f"at most {result.max_attempts} attempt(s) per swing ({options.controller})"
+        )
         print(
             f"{'all swings caught' if result.all_caught else 'traverse failed'} ({result.phase_final.name}); "
             f"{summary['distinct_plans']} distinct plans; simulated {result.sim_time_s:.2f} s in "

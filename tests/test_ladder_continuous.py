@@ -50,6 +50,24 @@ def test_ladder_pushes_are_reported_per_swing_and_reproducible(tmp_path):
     for p in pushes:
         assert 2.0 <= np.hypot(*p["force_n"]) <= 6.0
         assert 0.0 <= p["start_s"] <= outs[0]["swings"][0]["duration_s"]
+    assert outs[0]["max_attempts"] == 1  # the paper's PID does not retry
+    for s in outs[0]["swings"]:
+        assert s["attempts"] == 1 and s["caught_on_attempt"] == (1 if s["caught"] else None)
+
+
+def test_ladder_with_the_mpc_says_which_swings_were_caught_on_which_attempt(tmp_path):
+    r = _ladder("--spacings", "0.4,0.4", "--controller", "mpc", "--pushes", "1", "--seed", "3", "--no-html",
+                "--out", str(tmp_path))
+    out = json.loads((tmp_path / "ladder.json").read_text())
+    assert r.returncode == (0 if out["all_caught"] else 1), r.stderr[-2000:]
+    assert out["max_attempts"] == 3
+    (s,) = out["swings"]
+    assert f"swing 0: {'caught' if s['caught'] else 'MISSED'} bar 2 " in r.stdout
+    if s["caught"]:
+        assert f"on attempt {s['attempts']}" in r.stdout
+        assert f"caught swings: 0 (attempt {s['attempts']}) of 1" in r.stdout
+    else:
+        assert "caught swings: none of 1" in r.stdout
 
 
 def test_ladder_push_flags_are_checked(tmp_path):

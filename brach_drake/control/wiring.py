@@ -9,7 +9,10 @@ The contract every swing controller meets (a LeafSystem, or a few wired together
   :class:`~brach_drake.control.reference.SwingClock`, a traverse from its sequencer;
 * output ``u`` (2): the saturated shoulder torques [tau2, tau3] (N m) of the swing model;
 * optionally an output ``predicted_catch_time_s`` (1): when the controller expects the swing hand to be
-  nearest the target bar (s since the swing started), for a time-adaptive catch.
+  nearest the target bar (s since the swing started), for a time-adaptive catch, and
+  ``predicted_catch_gap_m`` (1): the distance there (m), for an early miss report;
+* optionally an input ``attempt`` (1): the catch attempt (1 first); an increase makes the controller re-plan
+  to a later catch after a miss. Only these controllers (:data:`RETRYING_CONTROLLERS`) retry.
 
 :func:`add_swing_controller` adds the controller named ``name`` (one of :data:`CONTROLLERS`) to a builder,
 connects ``x_hat`` and ``swing_clock``, and returns a :class:`SwingController` whose ``u`` port the caller
@@ -24,14 +27,14 @@ connects to the actuation (the swing model's, a delay's, or the traverse's torqu
 * ``tvlqr``: :class:`~brach_drake.control.tvlqr.TvlqrTracker`, u = u*(t) + K(t) (x_hat - x*(t)) with
   finite-horizon LQR tracking gains;
 * ``mpc``: :class:`~brach_drake.control.mpc.SwingMpc`, shrinking-horizon iLQR re-plans from x_hat, which
-  also exports its predicted catch time for the time-adaptive close.
+  also exports its predicted catch time and gap for the time-adaptive close, and takes the ``attempt``.
 """
 
 from __future__ import annotations
 
 import math
 from collections.abc import Callable, Sequence
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 
 from pydrake.systems.framework import DiagramBuilder, InputPort, OutputPort, PortDataType, System
 from pydrake.systems.primitives import Gain
@@ -47,6 +50,7 @@ from .tvlqr import add_tvlqr_controller
 
 __all__ = [
     "CONTROLLERS",
+    "RETRYING_CONTROLLERS",
     "DEFAULT_CONTROLLER",
     "SwingController",
     "SwingControllerOptions",
@@ -57,6 +61,9 @@ __all__ = [
 
 CONTROLLERS = ("pid", "pid_iol", "tvlqr", "mpc")
 """The swing controllers, by name."""
+
+RETRYING_CONTROLLERS = ("mpc",)
+"""The controllers with an ``attempt`` input: they re-plan after a miss (the others' miss ends the swing)."""
 
 DEFAULT_CONTROLLER = "pid"
 """The paper's baseline and the firmware's default (``BD_IOL_ALPHA`` 0: u_config alone)."""
@@ -151,12 +158,24 @@ def _add_pid_family(with_iol: bool) -> _Factory:
     return add
 
 
+def _add_mpc(builder, plans, x_hat, swing_clock, model, options, prefix) -> SwingController:
+    """``add_mpc_controller``, with the SwingMpc's ``predicted_catch_gap_m`` output and ``attempt`` input
+    (left unconnected: the caller's catch logic drives it) in the SwingController."""
+    ctrl = add_mpc_controller(builder, plans, x_hat, swing_clock, model, options, prefix)
+    mpc = ctrl.systems["mpc"]
+    return replace(
+        ctrl,
+        predicted_catch_gap_m=mpc.GetOutputPort("predicted_catch_gap_m"),
+        attempt=mpc.GetInputPort("attempt"),
+    )
+
+
 # name -> factory (the same signature for every controller)
 _FACTORIES: dict[str, _Factory] = {
     "pid": _add_pid_family(with_iol=False),
     "pid_iol": _add_pid_family(with_iol=True),
     "tvlqr": add_tvlqr_controller,
-    "mpc": add_mpc_controller,
+    "mpc": _add_mpc,
 }
 
 

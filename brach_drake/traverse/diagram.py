@@ -4,9 +4,14 @@ Signal flow (physical quantities between the plant's interface and the rest; swi
 current role between the sequencer and the controllers)::
 
     ladder plant --ladder_state--> grippers, sequencer --swing_state, swing_clock--> swing controller --+
-         ^                             |  \\--hold references--> hold PID ------------------------------+
+         ^                             |  |  ^  \\--hold references--> hold PID -------------------------+
+         |                             |  |  +--predicted catch time, gap-- swing controller            |
+         |                             |  +--attempt (retrying controllers)--> swing controller         |
          |                             +--gripper_command--> grippers --jaw_forces--> ladder plant      |
          +---- shoulder torques <-- torque map (swing_active selects, holding_hand maps) <-------------+
+
+The swing controller sees the true swing state (no sensor or estimator model in the traverse) and may have
+its own nominal model (``TraverseOptions.controller_params``: model mismatch).
 
 Built by :func:`build_traverse_diagram`; simulated by
 :class:`~brach_drake.traverse.simulator.TraverseSimulator`.
@@ -15,7 +20,7 @@ Built by :func:`build_traverse_diagram`; simulated by
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 
 import numpy as np
 from pydrake.all import BasicVector, ConstantVectorSource, DiagramBuilder, LeafSystem, LogVectorOutput
@@ -24,6 +29,7 @@ from ..control.pid import CascadedPid, CascadedPidParams
 from ..control.wiring import (
     CONTROLLERS,
     DEFAULT_CONTROLLER,
+    RETRYING_CONTROLLERS,
     SwingController,
     SwingControllerOptions,
     add_swing_controller,
@@ -79,9 +85,13 @@ class TraverseOptions:
         controller_options: its parameters (default: the firmware's PID with the plan's u* fed forward).
         hold_pid: the cascaded PID that moves and holds the shoulders while both hands hold (and after a
             miss), with :func:`~brach_drake.traverse.sequencer.hold_torque` fed forward.
+        controller_params: the swing controller's (and the hold torque's) nominal model; None: the plant's
+            robot (no model mismatch).
         zero_torque: apply no torque at all (the passive robot; for the miss test).
         time_step_s: the discrete plant's step (s).
-        sequencer, gripper: sequencing and gripper parameters.
+        sequencer, gripper: sequencing and gripper parameters (``sequencer.max_attempts`` applies to the
+            controllers that retry, :data:`~brach_drake.control.wiring.RETRYING_CONTROLLERS`; 1 for the
+            others).
         log_period_s: sampling of the logs (s).
         pushes: per swing, the pushes on the robot during that swing, each Push's ``start_s`` counted from
             the swing's release (:class:`~brach_drake.disturbance.SwingPushes`; body ``arm_right`` /
@@ -93,6 +103,7 @@ class TraverseOptions:
         default_factory=lambda: SwingControllerOptions(pid=CascadedPidParams(feedforward=True))
     )
     hold_pid: CascadedPidParams = field(default_factory=lambda: CascadedPidParams(feedforward=True))
+    controller_params: RobotParams | None = None
     zero_torque: bool = False
     time_step_s: float = DEFAULT_TIME_STEP_S
     sequencer: SequencerParams = field(default_factory=SequencerParams)
@@ -126,6 +137,11 @@ class TraverseOptions:
             raise ValueError(
                 f"{owner}.hold_pid = {self.hold_pid!r}: must be a CascadedPidParams with feedforward=True "
                 "(the hold torque is fed forward)"
+            )
+        if self.controller_params is not None and not isinstance(self.controller_params, RobotParams):
+            raise ValueError(
+                f"{owner}.controller_params = {self.controller_params!r}: must be RobotParams or None "
+                "(the plant's robot)"
             )
         if not isinstance(self.zero_torque, bool):
             raise ValueError(f"{owner}.zero_torque = {self.zero_torque!r}: must be True or False")
@@ -173,7 +189,12 @@ def build_traverse_diagram(
     builder = DiagramBuilder()
     pushed = any(opts.pushes)
     lp = add_ladder_plant(builder, params, ladder, opts.time_step_s, external_forces=pushed)
-    sequencer = builder.AddNamedSystem("sequencer", Sequencer(params, ladder, plans, opts.sequencer))
+    retries = not opts.zero_torque and opts.controller in RETRYING_CONTROLLERS
+    seq_params = opts.sequencer if retries else replace(opts.sequencer, max_attempts=1)
+    nominal = opts.controller_params or params
+    sequencer = builder.AddNamedSystem(
+        "sequencer", Sequencer(params, ladder, plans, seq_params, model_params=nominal)
+    )
     x0 = initial_ladder_state(params, ladder, sequencer.plans[0])
     lp.plant.SetDefaultPositions(x0[:5])
     grippers = builder.AddNamedSystem("grippers", Grippers(lp, opts.gripper, INITIAL_HOLDS))
@@ -203,12 +224,21 @@ def build_traverse_diagram(
             sequencer.plans,
             sequencer.GetOutputPort("swing_state"),
             signals["swing_clock"],
-            SwingModel(params),
+            SwingModel(nominal),
             opts.controller_options,
             name_prefix="swing_",
         )
+        if retries != (controller.attempt is not None):
+            raise RuntimeError(  # the registry and the controllers' ports disagree: a programming error
+                f"build_traverse_diagram: controller {opts.controller!r} "
+                f"{'has no' if retries else 'has an'} 'attempt' input, against RETRYING_CONTROLLERS"
+            )
         builder.Connect(controller.u, tmap.GetInputPort("u_swing"))
         prediction = controller.predicted_catch_time_s
+        if controller.attempt is not None:
+            builder.Connect(signals["attempt"], controller.attempt)
+        if controller.predicted_catch_gap_m is not None:
+            builder.Connect(controller.predicted_catch_gap_m, sequencer.GetInputPort("predicted_catch_gap_m"))
         hold = builder.AddNamedSystem("hold_pid", CascadedPid(opts.hold_pid, gated=True))
         builder.Connect(sequencer.GetOutputPort("swing_state"), hold.GetInputPort("state"))
         for port in ("q_desired", "v_desired"):

@@ -19,7 +19,10 @@ __all__ = ["SwingSummary", "TraverseResult", "collect_result"]
 class SwingSummary:
     """One swing of a traverse (SI units). ``energy_j`` = integral of |tau qdot| over both shoulders from
     release to catch (the motors' absolute mechanical work: braking counts as spent, as in motors without
-    regeneration); ``positive_work_j`` = integral of max(tau qdot, 0); ``jaw_work_j``: the catching jaws'."""
+    regeneration); ``positive_work_j`` = integral of max(tau qdot, 0); ``jaw_work_j``: the catching jaws'.
+    ``attempts``: catch attempts begun (the swing was caught on the last one if ``caught``);
+    ``early_misses``: attempts reported missed before closing; the hand error, speed and ``t_catch_s`` are
+    those of the last closing."""
 
     index: int
     caught: bool
@@ -33,6 +36,13 @@ class SwingSummary:
     height_m: float
     t_release_s: float
     t_catch_s: float
+    attempts: int = 1
+    early_misses: int = 0
+
+    @property
+    def caught_on_attempt(self) -> int | None:
+        """The attempt that caught the bar (1 first), None if missed."""
+        return self.attempts if self.caught else None
 
     def to_dict(self) -> dict:
         return {
@@ -48,6 +58,9 @@ class SwingSummary:
             "height_m": self.height_m,
             "t_release_s": self.t_release_s,
             "t_catch_s": self.t_catch_s,
+            "attempts": self.attempts,
+            "caught_on_attempt": self.caught_on_attempt,
+            "early_misses": self.early_misses,
         }
 
 
@@ -59,7 +72,8 @@ class TraverseResult:
     shoulder torques (left, right), N m; ``gripper`` (n, m) gripper states (:data:`~.gripper.GRIPPER_STATE`);
     ``sequencer`` (n, m) sequencer states; ``hands`` (n, 2, 2) world (x, z) of the left and right hand;
     ``energy`` (n,) total mechanical energy (J); ``hold_switches``: (time, (bar left, bar right)) at
-    each change of the grippers' holds.
+    each change of the grippers' holds. ``max_attempts``: catch attempts allowed per swing (1: the
+    controller does not retry).
     """
 
     params: RobotParams
@@ -76,6 +90,7 @@ class TraverseResult:
     hold_switches: list
     wall_time_s: float
     sim_time_s: float
+    max_attempts: int = 1
 
     @property
     def all_caught(self) -> bool:
@@ -102,6 +117,7 @@ class TraverseResult:
             "all_caught": self.all_caught,
             "swings": [s.to_dict() for s in self.swings],
             "final_phase": self.phase_final.name,
+            "max_attempts": self.max_attempts,
             "wall_time_s": self.wall_time_s,
             "sim_time_s": self.sim_time_s,
             "wall_per_sim_s": self.wall_per_sim_s,
@@ -165,6 +181,8 @@ def collect_result(params, ladder, parts, context, wall_time_s: float, sim_time_
                 height,
                 rec.t_release_s,
                 rec.t_catch_s,
+                rec.attempts,
+                rec.early_misses,
             )
         )
     holds = _holds_log(g) if n else np.zeros((0, 2), int)
@@ -185,4 +203,5 @@ def collect_result(params, ladder, parts, context, wall_time_s: float, sim_time_
         switches,
         wall_time_s,
         sim_time_s,
+        seq.sp.max_attempts,
     )

@@ -14,11 +14,18 @@ hanging from bars 0 and 1 in swing 0's initial configuration q0, the left hand h
    controller* (:func:`~brach_drake.control.wiring.add_swing_controller`, chosen by name) drives the
    shoulders from its first sample after the release (``swing_active``). The swing hand's gripper starts
    closing ``close_lead_s`` (the servo's 0.1 s) before the plan's end T, or before the controller's
-   ``predicted_catch_time_s`` if that input is connected, so that it finishes closing as the hand arrives
-   (paper Sec. VI-C).
+   ``predicted_catch_time_s`` (its predicted nearest approach) if that is finite, so that it finishes
+   closing as the hand arrives (paper Sec. VI-C). The close command is latched for the attempt once issued.
+   With the controller's ``predicted_catch_gap_m`` connected, an approach predicted farther than
+   ``close_margin`` capture radii from the bar is reported missed at once and the gripper stays open.
 3. When the swing hand's gripper is CLOSED on bar k + 2 the roles swap (:func:`kinematics.swap_roles`) and
-   the next swing's PREPARE begins; if it closed on nothing (MISSED), on another bar, or did not close in
-   time, the traverse FAILS: the holding hand keeps holding and the shoulders hold still.
+   the next swing's PREPARE begins. A miss (closed on nothing, MISSED; reported early; or no close in time)
+   starts the next **attempt** of the same swing, as a gibbon swings back and tries again, up to
+   ``max_attempts`` in all: the holding hand keeps holding, the swing gripper reopens, the swing clock runs
+   on, the ``attempt`` output counts up (the MPC re-plans to a catch about one period later on its
+   ``attempt`` input) and the close is timed again from the controller's prediction. After the last
+   attempt, or a close on another bar, the traverse FAILS: the holding hand keeps holding and the shoulders
+   hold still. The holding hand's gripper is commanded closed throughout a swing and its retries.
 
 The sequence starts in an initialization event (PREPARE of swing 0 from the state then).
 """
@@ -76,6 +83,10 @@ class SwingStatus(IntEnum):
     MISSED = 2
 
 
+MAX_ATTEMPTS_LIMIT = 10
+"""The largest ``SequencerParams.max_attempts`` accepted."""
+
+
 @dataclass(frozen=True)
 class SequencerParams:
     """Timing of the sequence (s).
@@ -87,6 +98,13 @@ class SequencerParams:
         catch_timeout_s: after T + this, a swing hand that is not holding a bar counts as missed.
         period_s: sample period of the sequencing logic.
         hold_gravity_compensation: feed forward :func:`hold_torque` while both hands hold (PREPARE, DONE).
+        max_attempts: catch attempts per swing in all (1 + retries; issue 10's at most 2 further attempts:
+            3). Only a swing controller with an ``attempt`` input retries; the traverse diagram uses 1 for
+            the others.
+        close_margin: with the controller's ``predicted_catch_gap_m``, close only if the predicted nearest
+            approach is within this many capture radii of the bar; otherwise report the miss at once.
+        retry_timeout_s: an attempt after a miss that has not closed this long after it began counts as
+            missed.
     """
 
     reposition_s: float = 0.5
@@ -95,14 +113,29 @@ class SequencerParams:
     catch_timeout_s: float = 0.15
     period_s: float = 1e-3
     hold_gravity_compensation: bool = True
+    max_attempts: int = 3
+    close_margin: float = 1.5
+    retry_timeout_s: float = 2.0
 
     def __post_init__(self) -> None:
+        m = self.max_attempts
+        if isinstance(m, bool) or not isinstance(m, (int, np.integer)) or not 1 <= m <= MAX_ATTEMPTS_LIMIT:
+            raise ValueError(
+                f"SequencerParams.max_attempts = {m!r}: must be an integer in [1, {MAX_ATTEMPTS_LIMIT}] "
+                "(catch attempts per swing in all; 1: no retry)"
+            )
+        c = self.close_margin
+        if isinstance(c, bool) or not (isinstance(c, (int, float)) and math.isfinite(c) and c > 0):
+            raise ValueError(
+                f"SequencerParams.close_margin = {c!r}: must be a finite number > 0 (capture radii)"
+            )
         if not isinstance(self.hold_gravity_compensation, bool):
             raise ValueError(
                 f"SequencerParams.hold_gravity_compensation = {self.hold_gravity_compensation!r}: "
                 "must be True or False"
             )
-        for name in ("reposition_s", "hold_s", "close_lead_s", "catch_timeout_s", "period_s"):
+        times = ("reposition_s", "hold_s", "close_lead_s", "catch_timeout_s", "period_s", "retry_timeout_s")
+        for name in times:
             v = getattr(self, name)
             if isinstance(v, bool) or not (isinstance(v, (int, float)) and math.isfinite(v) and v > 0):
                 raise ValueError(f"SequencerParams.{name} = {v!r}: must be a finite number > 0 (s)")
@@ -135,10 +168,12 @@ SWING_RECORD = Layout(
     "SwingRecord",
     status=1,  # SwingStatus
     t_release_s=1,
-    t_catch_s=1,  # end of closing (s), 0 while pending
-    hand_error_m=1,  # swing hand to target bar at the end of closing (m)
-    hand_speed_mps=1,  # at the end of closing (m/s)
+    t_catch_s=1,  # end of the last closing (s), 0 while pending
+    hand_error_m=1,  # swing hand to target bar at the end of the last closing (m)
+    hand_speed_mps=1,  # at the end of the last closing (m/s)
     jaw_work_j=1,  # the swing hand's jaw work at the catch (J)
+    attempts=1,  # attempts begun (1 from the release)
+    early_misses=1,  # attempts reported missed before closing (predicted gap too large)
 )
 """Layout of one swing's record in the sequencer's state."""
 
@@ -155,11 +190,16 @@ def sequencer_state_layout(num_swings: int) -> Layout:
         q_start=3,  # the hold move's start (swing coordinates of the holding hand)
         q_target=3,  # and its end
         t_release_s=1,  # time of the current swing's release
+        attempt=1,  # the current swing's catch attempt (1 first)
+        t_attempt_s=1,  # time the current attempt began (the release, or the last miss)
+        t_close_s=1,  # time the current attempt's close command was issued, -1 not yet
         **records,
     )
 
 
-_REFERENCE = Layout("SequencerReference", q=3, v=3, u=2, clock=2, active=1, hold_active=1, hold=1, cmd=2)
+_REFERENCE = Layout(
+    "SequencerReference", q=3, v=3, u=2, clock=2, active=1, hold_active=1, hold=1, cmd=2, attempt=1
+)
 _REF_Q = _REFERENCE.slice("q")
 
 SIGNAL_PORTS = {
@@ -171,6 +211,7 @@ SIGNAL_PORTS = {
     "hold_active": ("hold_active", slice(0, 1)),
     "holding_hand": ("hold", slice(0, 1)),
     "gripper_command": ("cmd", slice(0, 2)),
+    "attempt": ("attempt", slice(0, 1)),
 }
 """The sequencer's signal ports: name -> (field of its ``signals`` vector, rows of that field)."""
 _SIGNAL_SLICES = {
@@ -190,6 +231,8 @@ class SwingRecord:
     hand_error_m: float
     hand_speed_mps: float
     jaw_work_j: float
+    attempts: int = 1
+    early_misses: int = 0
 
     @property
     def caught(self) -> bool:
@@ -200,7 +243,9 @@ class Sequencer(LeafSystem):
     """Sequencing of the swings along a ladder (see the module docstring).
 
     Input ports: ``ladder_state`` (10, physical), ``gripper_state`` (:data:`~.gripper.GRIPPER_STATE`),
-    ``predicted_catch_time_s`` (1, s after the release: the swing controller's, or NaN for the plan's T).
+    ``predicted_catch_time_s`` (1, s after the release: the swing controller's, or NaN for the plan's T),
+    ``predicted_catch_gap_m`` (1, optional: the controller's predicted distance of the nearest approach,
+    m; unconnected or NaN: no early miss report).
     Output ports (swing coordinates of the current role):
         ``swing_state`` (6): the state estimate x_hat, wrapped to the reference's branch;
         ``swing_clock`` (2): [swing index, time since its release (s)], index -1 outside swings;
@@ -211,7 +256,8 @@ class Sequencer(LeafSystem):
         ``q_desired``, ``v_desired``, ``u_feedforward`` (2 each): the hold controller's references (the
         reposition move and hold torque while both hands hold; during a swing, when the hold controller
         idles, the plan's q with zero rate and torque);
-        ``holding_hand`` (1); ``gripper_command`` (2: left, right);
+        ``holding_hand`` (1); ``gripper_command`` (2: left, right); ``attempt`` (1: the current swing's
+        catch attempt, from 1; for the swing controller's ``attempt`` input);
         ``signals``: all of these at once (layout ``_REFERENCE``; :func:`add_signal_demultiplexer` splits it
         into the ports above with a C++ Demultiplexer, which is what the traverse diagram uses);
         ``sequencer_state`` (the discrete state, :attr:`state_layout`, for logs).
@@ -223,13 +269,19 @@ class Sequencer(LeafSystem):
         ladder: Ladder,
         plans,
         sequencer_params: SequencerParams | None = None,
+        model_params: RobotParams | None = None,
     ):
+        """``params``: the robot (geometry, capture radius); ``model_params``: the controller's nominal model
+        for the hold torque (default ``params``)."""
         super().__init__()
         self.robot, self.ladder = params, ladder
         self.sp = sequencer_params or SequencerParams()
         if not isinstance(self.sp, SequencerParams):
             raise ValueError(f"Sequencer: sequencer_params = {self.sp!r}: must be a SequencerParams")
-        self._model = SwingModel(params) if self.sp.hold_gravity_compensation else None
+        if model_params is not None and not isinstance(model_params, RobotParams):
+            raise ValueError(f"Sequencer: model_params = {model_params!r}: must be RobotParams or None")
+        model = model_params or params
+        self._model = SwingModel(model) if self.sp.hold_gravity_compensation else None
         self._hold_torque_memo: tuple[bytes | None, np.ndarray] = (None, np.zeros(2))  # not state: a cache
         n = ladder.num_bars - 2
         if n < 1:
@@ -248,19 +300,27 @@ class Sequencer(LeafSystem):
         # where the fields read at every sample are (index of a scalar, slice of a vector)
         self._i = {
             f: self.state_layout.index(f) if f not in ("q_start", "q_target") else self.state_layout.slice(f)
-            for f in ("phase", "swing", "holding_hand", "t_phase_s", "q_start", "q_target", "t_release_s")
+            for f in (
+                "phase", "swing", "holding_hand", "t_phase_s", "q_start", "q_target", "t_release_s",
+                "attempt", "t_attempt_s", "t_close_s",
+            )
         }
         self._i_hold, self._i_swing, self._i_release = (
             self._i[f] for f in ("holding_hand", "swing", "t_release_s")
         )
+        self._capture_radius_m = params.capture_radius_m
         self._i_mode_start = [
             GRIPPER_STATE.slice(hand).start + GRIPPER.index("mode_start_s") for hand in GRIPPER_STATE.fields
+        ]
+        self._i_mode = [
+            GRIPPER_STATE.slice(hand).start + GRIPPER.index("mode") for hand in GRIPPER_STATE.fields
         ]
         self._x = self.DeclareVectorInputPort("ladder_state", NUM_STATES)
         self._g = self.DeclareVectorInputPort("gripper_state", GRIPPER_STATE.size)
         self._t_catch = self.DeclareVectorInputPort("predicted_catch_time_s", 1)
+        self._gap = self.DeclareVectorInputPort("predicted_catch_gap_m", 1)
         q0 = self.refs[0].x0[:3]
-        init = self.state_layout.zeros(phase=Phase.PREPARE, q_start=q0, q_target=q0)
+        init = self.state_layout.zeros(phase=Phase.PREPARE, q_start=q0, q_target=q0, attempt=1, t_close_s=-1)
         self._xd = self.DeclareDiscreteState(init)
         self.DeclareInitializationDiscreteUpdateEvent(self._initialize)
         self.DeclarePeriodicDiscreteUpdateEvent(self.sp.period_s, 0.0, self._update)
@@ -270,7 +330,7 @@ class Sequencer(LeafSystem):
             ValueProducer(
                 allocate=lambda: AbstractValue.Make(np.zeros(_REFERENCE.size)), calc=self._calc_ref_cache
             ),
-            {self.xd_ticket(), self.time_ticket(), self._t_catch.ticket()},
+            {self.xd_ticket(), self.time_ticket()},
         )
         deps = {self._ref_cache.ticket()}
         for name, sl in _SIGNAL_SLICES.items():
@@ -294,7 +354,25 @@ class Sequencer(LeafSystem):
         t = float(self._t_catch.Eval(context)[0])
         return t if math.isfinite(t) else self._durations[k]
 
-    def reference_at(self, xd, t: float, catch_time_s: float | None = None) -> dict[str, np.ndarray]:
+    def _predicted_gap(self, context) -> float:
+        """The controller's predicted nearest-approach distance (m), NaN if it has none."""
+        return float(self._gap.Eval(context)[0]) if self._gap.HasValue(context) else math.nan
+
+    def _close_due(self, xd, tau: float, t_catch: float) -> bool:
+        """The current attempt's close command is due at swing time ``tau`` for an approach at ``t_catch``:
+        closing (``close_lead_s``, starting on the gripper's next sample) then ends at the approach. Only an
+        approach of this attempt counts (at least ``close_lead_s`` after its start: right after a miss the
+        controller's new plan may not be in effect yet), and only in the attempt's second half (the early,
+        far-off turns of a pushed swing are no approaches)."""
+        sp, i = self.sp, self._i
+        tau_attempt = xd[i["t_attempt_s"]] - xd[i["t_release_s"]]
+        return (
+            t_catch >= tau_attempt + sp.close_lead_s - _EPS_S
+            and tau >= 0.5 * (tau_attempt + t_catch) - _EPS_S
+            and tau + sp.period_s >= t_catch - sp.close_lead_s - _EPS_S
+        )
+
+    def reference_at(self, xd, t: float) -> dict[str, np.ndarray]:
         """All desired signals at time ``t`` for discrete state ``xd`` (swing coordinates of the role)."""
         i = self._i
         phase, k, hold = (
@@ -312,8 +390,8 @@ class Sequencer(LeafSystem):
             # the swing controller's first sample after the release is one period later (it reads the
             # swing clock before this system's update); until then the hold controller's torque applies
             active = 1.0 if tau >= self.sp.period_s - _EPS_S else 0.0
-            t_catch = duration if catch_time_s is None else catch_time_s
-            cmd[swing_hand] = 1.0 if tau >= t_catch - self.sp.close_lead_s else 0.0
+            # the swing hand closes once its close command is latched for this attempt (:meth:`_update`)
+            cmd[swing_hand] = 1.0 if xd[i["t_close_s"]] >= 0.0 else 0.0
             # the plan's q (the branch x_hat is wrapped to); the hold controller idles, so no v, u
             q, v, u = ref.q.value(min(max(tau, 0.0), duration)).ravel(), np.zeros(3), np.zeros(2)
         else:
@@ -338,6 +416,7 @@ class Sequencer(LeafSystem):
             "hold_active": 1.0 - active,
             "hold": float(hold),
             "cmd": cmd,
+            "attempt": xd[i["attempt"]],
         }
 
     def _hold_torque(self, q) -> np.ndarray:
@@ -349,9 +428,7 @@ class Sequencer(LeafSystem):
 
     def _calc_ref_cache(self, context, value) -> None:
         xd = context.get_discrete_state(self._xd).get_value()
-        k = min(int(self.state_layout.read(xd, "swing")), self.num_swings - 1)
-        r = self.reference_at(xd, context.get_time(), self._catch_time(context, k))
-        value.set_value(_REFERENCE.zeros(**r))
+        value.set_value(_REFERENCE.zeros(**self.reference_at(xd, context.get_time())))
 
     def _make_calc(self, sl: slice):
         def calc(context, output):
@@ -371,7 +448,8 @@ class Sequencer(LeafSystem):
         # Both hands hold: q1 and q1 + q2 + q3 are fixed by the bars; only the body angle moves.
         qt = np.array([qs[0], q0[1], qs[1] + qs[2] - q0[1]])
         self.state_layout.write(
-            xd, phase=Phase.PREPARE, swing=k, holding_hand=hold, t_phase_s=t, q_start=qs, q_target=qt
+            xd, phase=Phase.PREPARE, swing=k, holding_hand=hold, t_phase_s=t, q_start=qs, q_target=qt,
+            attempt=1, t_close_s=-1.0,
         )
 
     def _hold_still(self, xd, t: float, x_ladder, phase: Phase, hold: int, branch=None) -> None:
@@ -394,8 +472,8 @@ class Sequencer(LeafSystem):
             and t - L.read(xd0, "t_phase_s") < self.sp.reposition_s + self.sp.hold_s - _EPS_S
         ):
             return  # nothing to decide (the common case; the discrete state keeps its value)
-        if phase == Phase.SWING and not self._swing_may_end(context, xd0, t):
-            return  # the swing hand's gripper has done nothing since the release, and no timeout yet
+        if phase == Phase.SWING and not self._swing_needs_update(context, xd0, t):
+            return  # no gripper result, no close due and no timeout in this attempt
         xd = xd0.copy()
         s = L.view(xd.copy())
         x = self._x.Eval(context)
@@ -403,23 +481,20 @@ class Sequencer(LeafSystem):
         sp = self.sp
         if phase == Phase.PREPARE:
             if t - s.t_phase_s >= sp.reposition_s + sp.hold_s - _EPS_S:
-                L.write(xd, phase=Phase.SWING, t_release_s=t)
-                self._write_record(xd, k, t_release_s=t)
+                L.write(xd, phase=Phase.SWING, t_release_s=t, attempt=1, t_attempt_s=t, t_close_s=-1.0)
+                self._write_record(xd, k, t_release_s=t, attempts=1)
         elif phase == Phase.SWING:
             swing_hand = 1 - hold
             reading = GripperReading.of(self._g.Eval(context), swing_hand)
             target = k + 2
             rec = SWING_RECORD.view(L.read(xd, f"swing_{k}"))
             tau = t - s.t_release_s
-            t_catch = max(self._catch_time(context, k), self._durations[k])
-            # Only what the gripper did after this swing's release counts (it still holds bar k at first).
-            fresh = reading.mode_start_s > s.t_release_s + _EPS_S
-            finished_closing = fresh and reading.mode in (
-                GripperMode.SEATING,
-                GripperMode.CLOSED,
-                GripperMode.MISSED,
+            # Only what the gripper did in this attempt counts (it still holds bar k at the release, and
+            # reports the last attempt's MISSED until it reopens).
+            result = reading.mode in (GripperMode.SEATING, GripperMode.CLOSED, GripperMode.MISSED) and (
+                reading.mode_start_s > s.t_attempt_s + _EPS_S
             )
-            if finished_closing and rec.t_catch_s == 0.0:
+            if result and rec.t_catch_s < s.t_attempt_s:  # this attempt's closing has just ended
                 error = (
                     reading.gap_at_close_m if reading.bar == target else self._distance(x, swing_hand, target)
                 )
@@ -430,38 +505,75 @@ class Sequencer(LeafSystem):
                     hand_error_m=error,
                     hand_speed_mps=reading.speed_at_close_mps,
                 )
-            if fresh and reading.mode == GripperMode.CLOSED and reading.bar == target:
+            if result and reading.mode == GripperMode.CLOSED and reading.bar == target:
                 self._write_record(xd, k, status=SwingStatus.CAUGHT, jaw_work_j=reading.jaw_work_j)
                 if k + 1 < self.num_swings:
                     self._begin_prepare(xd, t, x, k + 1, swing_hand)
                 else:
                     L.write(xd, swing=k + 1)
                     self._hold_still(xd, t, x, Phase.DONE, swing_hand)
-            elif (
-                fresh
-                and (
-                    reading.mode == GripperMode.MISSED
-                    or (reading.mode == GripperMode.CLOSED and reading.bar != target)
-                )
-            ) or tau > t_catch + sp.catch_timeout_s:
-                self._write_record(xd, k, status=SwingStatus.MISSED)
-                if SWING_RECORD.read(L.read(xd, f"swing_{k}"), "t_catch_s") == 0.0:
-                    self._write_record(xd, k, t_catch_s=t, hand_error_m=self._distance(x, swing_hand, target))
-                branch = self.reference_at(context.get_discrete_state(self._xd).get_value(), t)["q"]
-                self._hold_still(xd, t, x, Phase.FAILED, hold, branch)
+            elif result and reading.mode == GripperMode.CLOSED:  # on another bar: stop there
+                self._fail(context, xd, k, t, x, hold)
+            elif result and reading.mode == GripperMode.MISSED:
+                self._miss(context, xd, k, t, x, hold)
+            elif s.t_close_s < 0.0:  # no close command yet in this attempt
+                t_catch = self._catch_time(context, k)
+                if self._close_due(xd, tau, t_catch):
+                    gap = self._predicted_gap(context)
+                    if math.isfinite(gap) and gap > sp.close_margin * self._capture_radius_m:
+                        self._write_record(xd, k, early_misses=rec.early_misses + 1)
+                        self._miss(context, xd, k, t, x, hold)
+                    else:
+                        L.write(xd, t_close_s=t)
+                elif self._attempt_timed_out(xd, tau, t_catch, k):
+                    self._miss(context, xd, k, t, x, hold)
+            elif t - s.t_close_s > sp.close_lead_s + sp.catch_timeout_s:  # closed, but no result in time
+                self._miss(context, xd, k, t, x, hold)
         discrete_state.get_mutable_vector(self._xd).SetFromVector(xd)
 
-    def _swing_may_end(self, context, xd, t: float) -> bool:
-        """False only if the SWING update below would change nothing: the swing hand's gripper mode has not
-        changed since the release (so nothing is ``fresh``) and the catch has not timed out."""
+    def _attempt_timed_out(self, xd, tau: float, t_catch: float, k: int) -> bool:
+        """No close command in time: the first attempt by max(approach, T) + ``catch_timeout_s``, a retry
+        ``retry_timeout_s`` after it began."""
+        i, sp = self._i, self.sp
+        if xd[i["attempt"]] <= 1:
+            return tau > max(t_catch, self._durations[k]) + sp.catch_timeout_s
+        return xd[i["t_release_s"]] + tau - xd[i["t_attempt_s"]] > sp.retry_timeout_s
+
+    def _miss(self, context, xd, k: int, t: float, x, hold: int) -> None:
+        """The current attempt missed: begin the next one (holding hand closed, swing gripper reopened), or
+        after the last, fail."""
+        L = self.state_layout
+        attempt = int(L.read(xd, "attempt"))
+        if attempt < self.sp.max_attempts:
+            L.write(xd, attempt=attempt + 1, t_attempt_s=t, t_close_s=-1.0)
+            self._write_record(xd, k, attempts=attempt + 1)
+        else:
+            self._fail(context, xd, k, t, x, hold)
+
+    def _fail(self, context, xd, k: int, t: float, x, hold: int) -> None:
+        """The swing is missed for good: FAILED, the holding hand holds and the shoulders hold still."""
+        self._write_record(xd, k, status=SwingStatus.MISSED)
+        if SWING_RECORD.read(self.state_layout.read(xd, f"swing_{k}"), "t_catch_s") == 0.0:
+            self._write_record(xd, k, t_catch_s=t, hand_error_m=self._distance(x, 1 - hold, k + 2))
+        branch = self.reference_at(context.get_discrete_state(self._xd).get_value(), t)["q"]
+        self._hold_still(xd, t, x, Phase.FAILED, hold, branch)
+
+    def _swing_needs_update(self, context, xd, t: float) -> bool:
+        """False only if the SWING update below would change nothing: no closing of the swing hand's gripper
+        has ended in this attempt, and no close command or timeout is due."""
+        i = self._i
         k = int(xd[self._i_swing])
         swing_hand = 1 - int(xd[self._i_hold])
-        t_release = xd[self._i_release]
-        mode_start = self._g.Eval(context)[self._i_mode_start[swing_hand]]
-        if mode_start > t_release + _EPS_S:
-            return True
-        t_catch = max(self._catch_time(context, k), self._durations[k])
-        return t - t_release > t_catch + self.sp.catch_timeout_s
+        g = self._g.Eval(context)
+        mode = g[self._i_mode[swing_hand]]
+        if mode != GripperMode.OPEN and mode != GripperMode.CLOSING:
+            if g[self._i_mode_start[swing_hand]] > xd[i["t_attempt_s"]] + _EPS_S:
+                return True
+        tau = t - xd[self._i_release]
+        if xd[i["t_close_s"]] >= 0.0:
+            return t - xd[i["t_close_s"]] > self.sp.close_lead_s + self.sp.catch_timeout_s
+        t_catch = self._catch_time(context, k)
+        return self._close_due(xd, tau, t_catch) or self._attempt_timed_out(xd, tau, t_catch, k)
 
     def _distance(self, x_ladder, hand: int, bar: int) -> float:
         return float(np.hypot(*(hand_positions(self.robot, x_ladder)[hand] - self.bars[bar])))
@@ -484,6 +596,8 @@ class Sequencer(LeafSystem):
                     r.hand_error_m,
                     r.hand_speed_mps,
                     r.jaw_work_j,
+                    int(r.attempts),
+                    int(r.early_misses),
                 )
             )
         return out

@@ -168,9 +168,13 @@ class TraverseSimulator:
         return self.phase in (Phase.DONE, Phase.FAILED)
 
     def time_budget_s(self) -> float:
-        """An upper bound on the traverse's duration (s): every swing's prepare, plan and timeout."""
-        sp = self.options.sequencer
-        return sum(sp.reposition_s + sp.hold_s + p.duration_s + sp.catch_timeout_s for p in self.plans)
+        """An upper bound on the traverse's duration (s): every swing's prepare, plan and timeout, and each
+        retry's timeout and closing."""
+        sp = self.parts.sequencer.sp  # the effective ones (max_attempts 1 if the controller can't retry)
+        retry_s = (sp.max_attempts - 1) * (sp.retry_timeout_s + sp.close_lead_s + sp.catch_timeout_s)
+        return sum(
+            sp.reposition_s + sp.hold_s + p.duration_s + sp.catch_timeout_s + retry_s for p in self.plans
+        )
 
     # -- running -----------------------------------------------------------------------------------
     def advance_to(self, t_s: float) -> None:
