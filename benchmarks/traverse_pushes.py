@@ -1,0 +1,255 @@
+"""Traverse campaign (not a test): seeded 5-swing traverses of the paper's robot under one random push per
+swing, with mass/inertia mismatch between the plant and the controller's model; the MPC retries a missed
+swing (at most 3 attempts), the other controllers' miss ends the traverse.
+
+    python benchmarks/traverse_pushes.py [--controllers mpc,pid] [--seeds 0:40] [--force 2 6]
+        [--mismatch 0.1] [--swings 5] [--spacing 0.4] [--workers 1]
+        [--out benchmarks/results/traverse_pushes.jsonl] [--fresh] [--json]
+
+Ladder: ``--swings`` + 2 bars at ``--spacing`` (default 0.4 m, the single-swing campaign's), one plan limited
+to the GM6020's 1.2 N m (every swing of an equal-spacing ladder has the same geometry). Per swing k of seed
+s one push on the swing hand (``--force`` N, 50-100 ms, random in-plane direction, starting in the first
+80 % of the swing, timed from its release, drawn from the seed sequence (s, k)); the plant's link masses and
+in-plane inertias are the single-swing campaign's ``perturbed_robot(PAPER_ROBOT, s, --mismatch)``, the
+controllers keep the nominal robot. The traverse controller sees the true swing state (no encoder or
+estimator model, no actuator delay: those are in ``benchmarks/robustness.py`` only).
+
+One JSON line per (controller, seed) is streamed to ``--out`` (a rerun resumes); the summary goes to
+``<out stem>.json`` next to it; ``--json`` prints it.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import platform
+import time
+import warnings
+from collections import Counter
+from functools import lru_cache
+from pathlib import Path
+
+import numpy as np
+
+from brach_drake import cli
+from brach_drake.control.wiring import CONTROLLERS
+from brach_drake.disturbance import perturbed_robot, random_swing_pushes
+from brach_drake.params import PAPER_ROBOT, Ladder
+from brach_drake.planning import GM6020_CONTINUOUS_TORQUE_NM
+from brach_drake.sweep import process_pool, run_tasks, write_json_atomic
+from brach_drake.traverse import TraverseOptions, TraverseSimulator, plan_ladder
+
+RESULTS = Path(__file__).parent / "results"
+PUSH_WINDOW = 0.8
+"""Pushes start within this fraction of the swing's planned duration (as in ``benchmarks/robustness.py``)."""
+
+
+@lru_cache(maxsize=4)
+def _plans(spacing_m: float, swings: int) -> tuple:
+    """The traverse's plans (one per worker process and ladder), within the motors' limit."""
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", RuntimeWarning)  # the planner's line search may overflow a trial
+        return tuple(
+            plan_ladder(PAPER_ROBOT, _ladder(spacing_m, swings), torque_limit_nm=GM6020_CONTINUOUS_TORQUE_NM)
+        )
+
+
+def _ladder(spacing_m: float, swings: int) -> Ladder:
+    return Ladder((spacing_m,) * (swings + 1))
+
+
+def run_one(task: dict) -> dict:
+    """Worker: one (controller, seed) traverse -> its record."""
+    plans = _plans(task["spacing_m"], task["swings"])
+    plant = perturbed_robot(PAPER_ROBOT, task["seed"], task["mismatch"])
+    pushes = random_swing_pushes(
+        task["seed"], [p.duration_s for p in plans], 1, tuple(task["force_n"]), PUSH_WINDOW
+    )
+    options = TraverseOptions(controller=task["controller"], controller_params=PAPER_ROBOT, pushes=pushes)
+    start = time.perf_counter()
+    r = TraverseSimulator(plant, _ladder(task["spacing_m"], task["swings"]), list(plans), options).run()
+    swings = []
+    for s in r.swings:
+        (push,) = pushes[s.index]
+        swings.append(
+            {
+                "index": s.index,
+                "caught": s.caught,
+                "attempts": s.attempts,
+                "early_misses": s.early_misses,
+                "hand_error_m": s.hand_error_m,
+                "duration_s": s.duration_s,
+                "push_n": float(np.hypot(push.force_n[0], push.force_n[2])),
+                "push_start_s": push.start_s,
+            }
+        )
+    return {
+        "controller": task["controller"],
+        "seed": task["seed"],
+        "completed": r.all_caught and len(r.swings) == task["swings"],
+        "final_phase": r.phase_final.name,
+        "max_attempts": r.max_attempts,
+        "swings": swings,
+        "sim_time_s": r.sim_time_s,
+        "wall_time_s": time.perf_counter() - start,
+    }
+
+
+def _seeds(text: str) -> range:
+    try:
+        a, b = (int(v) for v in text.split(":"))
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"{text!r}: expected A:B with integers 0 <= A < B") from None
+    if not 0 <= a < b:
+        raise argparse.ArgumentTypeError(f"{text!r}: expected A:B with integers 0 <= A < B")
+    return range(a, b)
+
+
+def _controllers(text: str) -> tuple[str, ...]:
+    names = tuple(n.strip() for n in text.split(",") if n.strip())
+    bad = [n for n in names if n not in CONTROLLERS]
+    if not names or bad or len(set(names)) != len(names):
+        raise argparse.ArgumentTypeError(
+            f"controllers {text!r}: need distinct names from {', '.join(CONTROLLERS)}"
+            + (f" (unknown: {', '.join(bad)})" if bad else "")
+        )
+    return names
+
+
+def summarize(records: list[dict], controllers) -> dict:
+    """The campaign's summary (the ``--json`` object): per controller, traverses completed, swings caught
+    on the first attempt and with retries (of the swings begun), the attempts histogram of the caught
+    swings, and the failures (seed, swing, push)."""
+    out = {}
+    for name in controllers:
+        rs = [r for r in records if r.get("controller") == name and "error" not in r]
+        if not rs:
+            continue
+        swings = [s for r in rs for s in r["swings"]]
+        caught_on = Counter(str(s["attempts"]) for s in swings if s["caught"])
+        wall = np.array([r["wall_time_s"] for r in rs])
+        sim = np.array([r["sim_time_s"] for r in rs])
+        out[name] = {
+            "num_traverses": len(rs),
+            "completed_rate": float(np.mean([r["completed"] for r in rs])),
+            "num_swings_begun": len(swings),
+            "swings_caught_first_attempt": sum(1 for s in swings if s["caught"] and s["attempts"] == 1),
+            "swings_caught_with_retries": sum(1 for s in swings if s["caught"] and s["attempts"] > 1),
+            "swings_missed": sum(1 for s in swings if not s["caught"]),
+            "caught_on_attempt": dict(sorted(caught_on.items())),
+            "early_miss_reports": sum(s["early_misses"] for s in swings),
+            "failures": [
+                {
+                    "seed": r["seed"],
+                    "swing": s["index"],
+                    "attempts": s["attempts"],
+                    "hand_error_m": s["hand_error_m"],
+                    "push_n": s["push_n"],
+                    "push_start_s": s["push_start_s"],
+                }
+                for r in rs
+                for s in r["swings"]
+                if not s["caught"]
+            ],
+            "median_wall_time_s": float(np.median(wall)),
+            "total_wall_time_s": float(wall.sum()),
+            "wall_per_sim_s": float(wall.sum() / sim.sum()),
+        }
+    return {"controllers": out, "worker_errors": sum(1 for r in records if "error" in r)}
+
+
+def main(argv=None) -> dict:
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument(
+        "--controllers",
+        type=_controllers,
+        default=("mpc", "pid"),
+        help=f"comma-separated, from {', '.join(CONTROLLERS)} (default mpc,pid)",
+    )
+    ap.add_argument("--seeds", type=_seeds, default=range(0, 40), help="seed range A:B (default 0:40)")
+    ap.add_argument(
+        "--force",
+        type=cli.real(0.0, 100.0),
+        nargs=2,
+        default=(2.0, 6.0),
+        metavar=("LO", "HI"),
+        help="push magnitude range (N, default 2 6)",
+    )
+    ap.add_argument(
+        "--mismatch",
+        type=cli.real(0.0, 0.5, hi_open=True),
+        default=0.10,
+        help="relative mass/inertia spread of the plant (default 0.1)",
+    )
+    ap.add_argument("--swings", type=cli.integer(1, 20), default=5, help="swings per traverse (default 5)")
+    ap.add_argument("--spacing", type=cli.real(0.1, 0.6), default=0.4, help="bar spacing (m, default 0.4)")
+    ap.add_argument("--workers", type=cli.integer(1, 64), default=1, help="worker processes (default 1)")
+    ap.add_argument(
+        "--out",
+        type=cli.out_file,
+        default=RESULTS / "traverse_pushes.jsonl",
+        help="streamed JSON-lines results (resumable)",
+    )
+    ap.add_argument("--fresh", action="store_true", help="discard earlier results in --out")
+    ap.add_argument("--json", action="store_true", help="print the summary as one JSON object")
+    args = ap.parse_args(argv)
+    if args.force[0] > args.force[1]:
+        ap.error(f"argument --force: LO = {args.force[0]} must be <= HI = {args.force[1]}")
+
+    common = {
+        "force_n": list(args.force),
+        "mismatch": args.mismatch,
+        "swings": args.swings,
+        "spacing_m": args.spacing,
+    }
+    tasks = [dict(common, controller=c, seed=s) for c in args.controllers for s in args.seeds]
+
+    def key(t: dict) -> str:
+        return json.dumps({k: t[k] for k in sorted(t)}, sort_keys=True)
+
+    start = time.perf_counter()
+    executor = process_pool(args.workers) if args.workers > 1 else None
+    try:
+        records = run_tasks(
+            tasks,
+            run_one,
+            args.out,
+            executor=executor,
+            key=key,
+            desc="traverses",
+            fresh=args.fresh,
+            max_workers=1 if executor is None else None,
+        )
+    finally:
+        if executor is not None:
+            executor.shutdown()
+    result = summarize(records, args.controllers)
+    result.update(
+        seeds=[args.seeds.start, args.seeds.stop],
+        swings_per_traverse=args.swings,
+        spacing_m=args.spacing,
+        push_force_range_n=list(args.force),
+        push_window=PUSH_WINDOW,
+        mass_inertia_mismatch=args.mismatch,
+        controller_state="true swing state (no estimator, no actuator delay)",
+        wall_time_s=time.perf_counter() - start,
+        machine=platform.platform(),
+    )
+    summary_path = args.out.with_suffix(".json")
+    write_json_atomic(summary_path, result, indent=2)
+    if args.json:
+        print(json.dumps(result, indent=2))
+    else:
+        for name, s in result["controllers"].items():
+            print(
+                f"{name:8s} traverses completed {100 * s['completed_rate']:5.1f} % of {s['num_traverses']}; "
+                f"swings begun {s['num_swings_begun']}: first attempt {s['swings_caught_first_attempt']}, "
+                f"with retries {s['swings_caught_with_retries']}, missed {s['swings_missed']}; "
+                f"caught on attempt {s['caught_on_attempt']}"
+            )
+        print(f"wrote {args.out} and {summary_path}")
+    return result
+
+
+if __name__ == "__main__":
+    cli.run(main)
