@@ -95,7 +95,9 @@ class SequencerParams:
         reposition_s: duration of the quintic joint move to the next swing's q0 (both hands holding).
         hold_s: time held at q0 before releasing the trailing hand.
         close_lead_s: the swing hand's gripper starts closing this long before the plan's end T.
-        catch_timeout_s: after T + this, a swing hand that is not holding a bar counts as missed.
+        catch_timeout_s: a first attempt that has not closed by max(T, predicted approach) + this, or a
+            close command (any attempt) with no result from the gripper ``close_lead_s`` + this after it,
+            counts as missed.
         period_s: sample period of the sequencing logic.
         hold_gravity_compensation: feed forward :func:`hold_torque` while both hands hold (PREPARE, DONE).
         max_attempts: catch attempts per swing in all (1 + retries; issue 10's at most 2 further attempts:
