@@ -151,7 +151,8 @@ def summarize(records: list[dict], controllers, radius_m: float, latency_s: floa
             "count": len(solve),
         }
         if latency_s is not None:
-            result["mpc_solve_time_s"]["fraction_over_latency"] = float(np.mean(np.asarray(solve) > latency_s))
+            over = float(np.mean(np.asarray(solve) > latency_s))
+            result["mpc_solve_time_s"]["fraction_over_latency"] = over
     return result
 
 

@@ -4,9 +4,9 @@ warm start, horizon extension by the catch time, the torque box, warm vs cold, a
 import numpy as np
 import pytest
 
+from brach_drake.kinematics import hand_position
 from brach_drake.params import PAPER_ROBOT
 from brach_drake.planning import PAPER_SWING_TIME_S, SwingPlan, plan_swing
-from brach_drake.kinematics import hand_position
 from brach_drake.replan import (
     HAND_TERMINAL_WEIGHT,
     JOINT_TERMINAL_FRACTION,

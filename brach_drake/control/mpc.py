@@ -3,8 +3,9 @@
 :class:`SwingMpc` re-solves the paper's swing problem (eq. 2-4: the plan's running cost, goal and knot grid)
 at ``rate_hz`` (default 50 Hz) with :class:`brach_drake.replan.SwingReplanner`, on the controller's own
 nominal model. Its terminal cost is by default the catch's own measure, the swing hand's distance from the
-bar (``MpcOptions.terminal_cost = "hand"``; the plan's joint-angle Qf with ``"paper"``). Between re-plans it applies its latest plan with that plan's iLQR gains at 1 kHz,
-u = u*(t) + K(t) (x_hat - x*(t)) (:class:`~brach_drake.control.tvlqr.GainSchedule`).
+bar (``MpcOptions.terminal_cost = "hand"``; the plan's joint-angle Qf with ``"paper"``). Between re-plans
+it applies its latest plan with that plan's iLQR gains at 1 kHz, u = u*(t) + K(t) (x_hat - x*(t))
+(:class:`~brach_drake.control.tvlqr.GainSchedule`).
 
 Horizon: **shrinking**, to a catch time fixed per attempt. The swing problem's cost is defined at the
 catch (Qf on the goal), so a receding horizon of fixed length would end off the bar; making the catch time
@@ -165,7 +166,11 @@ class SwingMpc(LeafSystem):
         self.replanners, self.retry_replanners = (
             tuple(
                 SwingReplanner(
-                    p, params, max_iterations=n, torque_limit_nm=o.torque_limit_nm, terminal_cost=o.terminal_cost
+                    p,
+                    params,
+                    max_iterations=n,
+                    torque_limit_nm=o.torque_limit_nm,
+                    terminal_cost=o.terminal_cost,
                 )
                 for p in self.plans
             )
