@@ -24,9 +24,9 @@ from brach_drake.traverse.diagram import build_traverse_diagram
 from brach_drake.traverse.sequencer import sequencer_state_layout
 
 TWO_SWINGS = Ladder((0.4, 0.4, 0.4))
-# A 1 N s sideways push early in swing 0: the MPC cannot bring the hand back by the first catch time
-# (reported missed ~0.5 s after the release, 0.4 m from the bar), but it can one period later.
-MISSING_PUSH = ((Push(0.15, 0.1, (10.0, 0.0, 0.0)),), ())
+# A 1 N s sideways push in mid swing 0 (from 0.35 s): the MPC cannot bring the hand back by the first catch
+# time, but it can one period later.
+MISSING_PUSH = ((Push(0.35, 0.1, (10.0, 0.0, 0.0)),), ())
 
 
 @pytest.fixture(scope="module")
