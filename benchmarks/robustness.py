@@ -5,7 +5,7 @@ predicted nearest approach, and the MPC retries after a miss.
 
     python benchmarks/robustness.py [--controllers pid,pid_iol,tvlqr,mpc,oracle] [--seeds 0:200]
         [--force 2 6] [--push-body arm_right] [--mismatch 0.1] [--delay-s 0.001] [--spacing 0.4]
-        [--workers 2] [--out benchmarks/results/robustness_runs.jsonl] [--plots DIR] [--json]
+        [--workers 2] [--out benchmarks/results/robustness.jsonl] [--plots DIR] [--json]
 
 ``oracle`` is the MPC given the plant's true model and state, with no delay or compute latency. One JSON
 line per (controller, seed) is streamed to ``--out`` (a rerun resumes); the summary goes to
