@@ -57,6 +57,9 @@ def test_golden_messages_encode_and_decode(golden):
             msg = p.TrajChunk(fields["first_index"], tuple(tuple(pt) for pt in fields["points"]))
         elif cls is p.TrajKnots:
             msg = p.TrajKnots(fields["first_index"], tuple(tuple(k) for k in fields["knots"]))
+        elif cls is p.TrajPatch:
+            pts = tuple(tuple(q) for q in fields["points"])
+            msg = p.TrajPatch(fields["first_knot"], fields["stride"], pts)
         else:
             msg = cls(**fields)
         frame = bytes.fromhex(entry["frame"])
@@ -183,3 +186,38 @@ def test_fuzz_roundtrip_and_mutations(seq, value, junk, flip):
 def test_fuzz_cobs_roundtrip(data):
     enc = p.cobs_encode(data)
     assert 0 not in enc and p.cobs_decode(enc) == data
+
+
+def test_traj_patch_frame_fits_seven_points_and_not_eight():
+    pt = (0.5,) * p.PATCH_FLOATS
+    frame = p.encode_frame(p.TrajPatch(3, 5, (pt,) * p.MAX_PATCH_POINTS), 1)
+    assert len(p.cobs_decode(frame[:-1])) == 2 + 4 + 7 * p.PATCH_POINT_SIZE + 2 <= p.MAX_FRAME_DECODED
+    assert 2 + 4 + 8 * p.PATCH_POINT_SIZE + 2 > p.MAX_FRAME_DECODED
+    with pytest.raises(p.MessageError, match="allowed 1..7"):
+        p.encode_frame(p.TrajPatch(3, 5, (pt,) * 8), 1)
+
+
+@pytest.mark.parametrize(
+    "first, stride, count, value, match",
+    [
+        (10, 1, 1, 0.0, r"first_knot 10 outside the knots 0..9"),
+        (0, 0, 2, 0.0, r"stride 0 outside 1..255"),
+        (2, 3, 3, 0.0, r"reach knot 8"),  # fits: 2, 5, 8
+        (2, 4, 3, 0.0, r"reach knot 10, beyond the last knot 9"),
+        (0, 1, 2, float("nan"), r"point 1: q2 is nan \(must be finite\)"),
+        (0, 1, 2, 7.5, r"point 1: q2 = 7.5 outside the allowed \|q\*\| <= 7"),
+    ],
+)
+def test_check_patch_names_what_the_mcu_would_refuse(first, stride, count, value, match):
+    pts = [[0.0] * p.PATCH_FLOATS for _ in range(count)]
+    pts[-1][1] = value
+    msg = p.TrajPatch(first, stride, tuple(tuple(q) for q in pts))
+    if match == r"reach knot 8":
+        assert p.check_patch(msg, 10) is msg
+        return
+    with pytest.raises(p.TrajectoryError, match=match):
+        p.check_patch(msg, 10)
+    u = [[0.0] * p.PATCH_FLOATS]
+    u[0][7] = -10.5
+    with pytest.raises(p.TrajectoryError, match=r"u3 = -10.5 outside the allowed \|u\*\| <= 10"):
+        p.check_patch(p.TrajPatch(0, 1, (tuple(u[0]),)), 10)

@@ -21,7 +21,7 @@ import numpy as np
 
 from ..params import GRAVITY_MPS2, PAPER_ROBOT, RobotParams
 
-PROTOCOL_VERSION = 3
+PROTOCOL_VERSION = 4
 MAX_FRAME_DECODED = 256
 """Largest decoded frame (type + seq + payload + CRC) either side accepts."""
 MAX_FRAME_ENCODED = MAX_FRAME_DECODED + MAX_FRAME_DECODED // 254 + 1
@@ -34,6 +34,11 @@ KNOT_FLOATS = 21
 """A TVLQR knot (TRAJ_KNOTS): t, x*[6], u*[2], K[2][6] row-major."""
 KNOT_SIZE = 4 * KNOT_FLOATS
 MAX_CHUNK_KNOTS = 2
+PATCH_FLOATS = 8
+"""A TRAJ_PATCH point: x*[6], u*[2] of one knot of the uploaded TVLQR grid (its t and K stay as uploaded)."""
+PATCH_POINT_SIZE = 4 * PATCH_FLOATS
+MAX_PATCH_POINTS = 7
+"""Patch points per TRAJ_PATCH: type + seq + 4 + 7 x 32 + CRC = 232 of the 256 bytes of a frame."""
 TRAJ_FLAG_UFF = 0x01
 """TRAJ_BEGIN flags bit 0: add the plan's u_ff (tracking points)."""
 TRAJ_FLAG_TVLQR = 0x02
@@ -143,6 +148,7 @@ class MsgType(IntEnum):
     TRAJ_CHUNK = 0x11
     TRAJ_END = 0x12
     TRAJ_KNOTS = 0x13
+    TRAJ_PATCH = 0x14
     MOVE_TO_INITIAL = 0x20
     START_SWING = 0x21
     STOP = 0x22
@@ -215,6 +221,7 @@ class ErrorCode(IntEnum):
     FAULT_ACTIVE = 15
     TRAJ_CRC = 16
     ROBOT_MISMATCH = 17
+    PATCH_PAST = 18
 
 
 ERROR_TEXT = {
@@ -236,6 +243,8 @@ ERROR_TEXT = {
     ErrorCode.TRAJ_CRC: "trajectory CRC mismatch (detail = CRC the MCU computed)",
     ErrorCode.ROBOT_MISMATCH: "the trajectory was planned for another robot than the session's (HELLO) robot "
     "(detail = index of the first differing value in ROBOT_FIELD_NAMES)",
+    ErrorCode.PATCH_PAST: "TRAJ_PATCH starts at a knot the running swing has passed or is in; nothing was "
+    "changed (detail = the first knot still ahead)",
 }
 
 
@@ -488,6 +497,44 @@ class TrajKnots(Message):
 
 
 @dataclass(frozen=True)
+class TrajPatch(Message):
+    """New references for knots of the uploaded TVLQR trajectory (the laptop's MPC): ``points`` (1..7 tuples
+    of 8 floats, x*[6], u*[2]) go to knots ``first_knot + j * stride``; the MCU interpolates x*, u* of the
+    knots between two patch points linearly in time and keeps every knot's t and K."""
+
+    TYPE = MsgType.TRAJ_PATCH
+    first_knot: int = 0
+    stride: int = 1
+    points: tuple = ()
+
+    def pack_payload(self) -> bytes:
+        if not 1 <= len(self.points) <= MAX_PATCH_POINTS:
+            raise MessageError(f"TRAJ_PATCH: {len(self.points)} points, allowed 1..{MAX_PATCH_POINTS}")
+        body = b"".join(struct.pack(f"<{PATCH_FLOATS}f", *q) for q in self.points)
+        return struct.pack("<HBB", self.first_knot, self.stride, len(self.points)) + body
+
+    @classmethod
+    def unpack_payload(cls, payload: bytes):
+        if len(payload) < 4:
+            raise MessageError(
+                f"TRAJ_PATCH: payload of {len(payload)} bytes, need at least 4 + {PATCH_POINT_SIZE}"
+            )
+        first, stride, count = struct.unpack_from("<HBB", payload)
+        if not 1 <= count <= MAX_PATCH_POINTS or len(payload) != 4 + count * PATCH_POINT_SIZE:
+            raise MessageError(
+                f"TRAJ_PATCH: count {count} with {len(payload)} payload bytes; allowed 1..{MAX_PATCH_POINTS} "
+                f"points of {PATCH_POINT_SIZE} bytes each"
+            )
+        fmt = f"<{PATCH_FLOATS}f"
+        pts = tuple(struct.unpack_from(fmt, payload, 4 + i * PATCH_POINT_SIZE) for i in range(count))
+        return cls(first, stride, pts)
+
+    def fields_dict(self) -> dict:
+        pts = [list(q) for q in self.points]
+        return {"first_knot": self.first_knot, "stride": self.stride, "points": pts}
+
+
+@dataclass(frozen=True)
 class TrajEnd(Message):
     TYPE = MsgType.TRAJ_END
     FMT = "<HH"
@@ -668,6 +715,7 @@ MESSAGE_CLASSES: dict[int, type[Message]] = {
         TrajBegin,
         TrajChunk,
         TrajKnots,
+        TrajPatch,
         TrajEnd,
         MoveToInitial,
         StartSwing,
@@ -905,6 +953,46 @@ def validate_knots(knots: np.ndarray) -> np.ndarray:
                 f"outside the allowed |{what}| <= {limit}"
             )
     return k32
+
+
+PATCH_FIELD_NAMES = KNOT_FIELD_NAMES[1:9]
+
+
+def check_patch(message: TrajPatch, n_knots: int) -> TrajPatch:
+    """``message`` if the MCU would accept it on a TVLQR trajectory of ``n_knots`` knots (apart from the knots
+    a running swing has passed, which only the MCU knows), else :class:`TrajectoryError` saying what is wrong
+    and what is allowed: first_knot < n_knots, stride >= 1, the last patched knot first_knot + (count - 1)
+    stride < n_knots, 1..7 points, every value finite, |q*| <= 7 rad, |v*| <= 30 rad/s, |u*| <= 10 N m
+    (compared in binary32, as the MCU does)."""
+    count = len(message.points)
+    if not 0 <= message.first_knot < n_knots:
+        raise TrajectoryError(
+            f"TRAJ_PATCH: first_knot {message.first_knot} outside the knots 0..{n_knots - 1}"
+        )
+    if not 1 <= message.stride <= 255:
+        raise TrajectoryError(f"TRAJ_PATCH: stride {message.stride} outside 1..255 knots")
+    if not 1 <= count <= MAX_PATCH_POINTS:
+        raise TrajectoryError(f"TRAJ_PATCH: {count} points, allowed 1..{MAX_PATCH_POINTS}")
+    last = message.first_knot + (count - 1) * message.stride
+    if last >= n_knots:
+        raise TrajectoryError(
+            f"TRAJ_PATCH: {count} points {message.stride} knots apart from knot {message.first_knot} "
+            f"reach knot {last}, beyond the last knot {n_knots - 1}"
+        )
+    pts = np.asarray(message.points, dtype=float).reshape(count, PATCH_FLOATS)
+    bad = ~np.isfinite(pts)
+    if bad.any():
+        j, k = np.argwhere(bad)[0]
+        raise TrajectoryError(f"TRAJ_PATCH point {j}: {PATCH_FIELD_NAMES[k]} is {pts[j, k]} (must be finite)")
+    for cols, limit, what in _KNOT_LIMITS[:3]:
+        block = np.abs(pts[:, slice(cols.start - 1, cols.stop - 1)].astype(np.float32))
+        if (block > np.float32(limit)).any():
+            j, k = np.argwhere(block > np.float32(limit))[0]
+            raise TrajectoryError(
+                f"TRAJ_PATCH point {j}: {PATCH_FIELD_NAMES[cols.start - 1 + k]} = "
+                f"{pts[j, cols.start - 1 + k]:.6g} outside the allowed |{what}| <= {limit}"
+            )
+    return message
 
 
 def knots_of_schedule(t, x, u, K) -> np.ndarray:

@@ -360,6 +360,18 @@ static void dispatch(bd_fw_t *fw, const bd_msg_t *m)
             err = bd_traj_end(&fw->traj, m->u.traj_end.n_points, m->u.traj_end.crc, &detail);
         }
         break;
+    case BD_MSG_TRAJ_PATCH: /* the laptop's MPC: new x*, u* ahead of the swing on the uploaded knots and gains */
+        if (!fw->traj.valid || !bd_traj_is_tvlqr(&fw->traj)) {
+            err = BD_ERR_NO_TRAJECTORY;
+        } else if (mode != BD_MODE_READY && mode != BD_MODE_SWING) {
+            err = BD_ERR_BAD_MODE;
+            detail = mode;
+        } else { /* in a swing the knot of the running interval and those before it are passed */
+            uint16_t min_knot = mode == BD_MODE_SWING ? (uint16_t)(fw->traj.cursor + 1) : 0;
+            err = bd_traj_patch(&fw->traj, min_knot, m->u.traj_patch.first_knot, m->u.traj_patch.stride,
+                                m->u.traj_patch.count, m->u.traj_patch.points, &detail);
+        }
+        break;
     case BD_MSG_MOVE_TO_INITIAL: {
         float T = m->u.move_to_initial.duration_s;
         uint8_t sh = m->u.move_to_initial.swing_hand;
@@ -370,6 +382,9 @@ static void dispatch(bd_fw_t *fw, const bd_msg_t *m)
             detail = mode;
         } else if (!fw->traj.valid) {
             err = BD_ERR_NO_TRAJECTORY;
+        } else if (fw->traj.patched) { /* patched references serve the swing they were sent for: upload again */
+            err = BD_ERR_NO_TRAJECTORY;
+            detail = 1;
         } else if (diff >= 0) { /* a HELLO for another robot came after the upload */
             err = BD_ERR_ROBOT_MISMATCH;
             detail = (uint32_t)diff;
@@ -388,7 +403,7 @@ static void dispatch(bd_fw_t *fw, const bd_msg_t *m)
             joints_from_last_sensors(fw);
             fw->homing_start[0] = fw->q[1];
             fw->homing_start[1] = fw->q[2];
-            const float *first = bd_traj_is_tvlqr(&fw->traj) ? &fw->traj.knots[0].v[BD_K_X] : &fw->traj.pts[0].v[BD_P_Q];
+            const float *first = bd_traj_is_tvlqr(&fw->traj) ? &fw->traj.tv.ref[0].v[BD_K_X] : &fw->traj.pts[0].v[BD_P_Q];
             fw->homing_goal[0] = first[1];
             fw->homing_goal[1] = first[2];
             fw->homing_T = T;
@@ -506,7 +521,9 @@ static void handle_frame(bd_fw_t *fw, const uint8_t *frame, size_t len)
             return;
         }
         int want = bd_payload_len(m.type);
-        uint32_t var = m.type == BD_MSG_TRAJ_KNOTS ? 3u + BD_KNOT_SIZE : 3u + BD_POINT_SIZE;
+        uint32_t var = m.type == BD_MSG_TRAJ_KNOTS   ? 3u + BD_KNOT_SIZE
+                       : m.type == BD_MSG_TRAJ_PATCH ? 4u + BD_PATCH_POINT_SIZE
+                                                     : 3u + BD_POINT_SIZE;
         send_nack(fw, &m, BD_ERR_BAD_LENGTH, want >= 0 ? (uint32_t)want : var, 0);
         return;
     }

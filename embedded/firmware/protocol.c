@@ -73,6 +73,7 @@ int bd_payload_len(uint8_t type)
     case BD_MSG_TRAJ_BEGIN: return 3 + 4 * BD_ROBOT_FLOATS;
     case BD_MSG_TRAJ_CHUNK: return -2;
     case BD_MSG_TRAJ_KNOTS: return -2;
+    case BD_MSG_TRAJ_PATCH: return -2;
     case BD_MSG_TRAJ_END: return 4;
     case BD_MSG_MOVE_TO_INITIAL: return 5;
     case BD_MSG_START_SWING: return 8;
@@ -116,6 +117,14 @@ int bd_pack_payload(const bd_msg_t *m, uint8_t *out, size_t cap)
         w8(&w, m->u.traj_knots.count);
         for (int i = 0; i < m->u.traj_knots.count; i++)
             for (int j = 0; j < BD_KNOT_FLOATS; j++) wf(&w, m->u.traj_knots.knots[i].v[j]);
+        break;
+    case BD_MSG_TRAJ_PATCH:
+        if (m->u.traj_patch.count < 1 || m->u.traj_patch.count > BD_MAX_PATCH_POINTS) return -1;
+        w16(&w, m->u.traj_patch.first_knot);
+        w8(&w, m->u.traj_patch.stride);
+        w8(&w, m->u.traj_patch.count);
+        for (int i = 0; i < m->u.traj_patch.count; i++)
+            for (int j = 0; j < BD_PATCH_FLOATS; j++) wf(&w, m->u.traj_patch.points[i].v[j]);
         break;
     case BD_MSG_TRAJ_END: w16(&w, m->u.traj_end.n_points); w16(&w, m->u.traj_end.crc); break;
     case BD_MSG_MOVE_TO_INITIAL: wf(&w, m->u.move_to_initial.duration_s); w8(&w, m->u.move_to_initial.swing_hand); break;
@@ -198,6 +207,18 @@ int bd_unpack_payload(uint8_t type, const uint8_t *p, size_t n, bd_msg_t *m)
         m->u.traj_knots.count = count;
         for (int i = 0; i < count; i++)
             for (int j = 0; j < BD_KNOT_FLOATS; j++) m->u.traj_knots.knots[i].v[j] = rf(&r);
+        break;
+    }
+    case BD_MSG_TRAJ_PATCH: {
+        if (n < 4) return BD_DEC_BAD_LENGTH;
+        m->u.traj_patch.first_knot = r16(&r);
+        m->u.traj_patch.stride = r8(&r);
+        uint8_t count = r8(&r);
+        if (count < 1 || count > BD_MAX_PATCH_POINTS || n != 4u + (size_t)count * BD_PATCH_POINT_SIZE)
+            return BD_DEC_BAD_LENGTH;
+        m->u.traj_patch.count = count;
+        for (int i = 0; i < count; i++)
+            for (int j = 0; j < BD_PATCH_FLOATS; j++) m->u.traj_patch.points[i].v[j] = rf(&r);
         break;
     }
     case BD_MSG_TRAJ_END: m->u.traj_end.n_points = r16(&r); m->u.traj_end.crc = r16(&r); break;

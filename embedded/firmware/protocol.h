@@ -7,9 +7,9 @@
 #include <stddef.h>
 #include <stdint.h>
 
-#define BD_PROTOCOL_VERSION 3
+#define BD_PROTOCOL_VERSION 4
 #define BD_FW_MAJOR 0
-#define BD_FW_MINOR 3
+#define BD_FW_MINOR 4
 
 #define BD_MAX_FRAME_DECODED 256 /* type + seq + payload + crc */
 #define BD_MAX_FRAME_ENCODED (BD_MAX_FRAME_DECODED + BD_MAX_FRAME_DECODED / 254 + 1)
@@ -22,6 +22,10 @@
 #define BD_KNOT_FLOATS 21
 #define BD_KNOT_SIZE (4 * BD_KNOT_FLOATS)
 #define BD_MAX_CHUNK_KNOTS 2
+/* TRAJ_PATCH point: x*[6], u*[2] of one knot of the uploaded TVLQR grid (its t and K stay as uploaded) */
+#define BD_PATCH_FLOATS 8
+#define BD_PATCH_POINT_SIZE (4 * BD_PATCH_FLOATS)
+#define BD_MAX_PATCH_POINTS 7 /* type + seq + 4 + 7 x 32 + crc = 232 of the 256 bytes of a frame (8 would be 264) */
 /* TRAJ_BEGIN flags */
 #define BD_TRAJ_FLAG_UFF 0x01u
 #define BD_TRAJ_FLAG_TVLQR 0x02u /* the trajectory is TVLQR knots (TRAJ_KNOTS), the swing runs the TVLQR law */
@@ -65,6 +69,7 @@ enum bd_msg_type {
     BD_MSG_TRAJ_CHUNK = 0x11,
     BD_MSG_TRAJ_END = 0x12,
     BD_MSG_TRAJ_KNOTS = 0x13,
+    BD_MSG_TRAJ_PATCH = 0x14,
     BD_MSG_MOVE_TO_INITIAL = 0x20,
     BD_MSG_START_SWING = 0x21,
     BD_MSG_STOP = 0x22,
@@ -96,11 +101,13 @@ enum bd_error {
     BD_ERR_TIME_ORDER = 14,
     BD_ERR_FAULT_ACTIVE = 15,
     BD_ERR_TRAJ_CRC = 16,
-    BD_ERR_ROBOT_MISMATCH = 17
+    BD_ERR_ROBOT_MISMATCH = 17,
+    BD_ERR_PATCH_PAST = 18
 };
 
 typedef struct { float v[BD_POINT_FLOATS]; } bd_point_t; /* t q_d[3] v_d[3] p_d[2] pdot_d[2] pddot_d[2] u_ff[2] */
 typedef struct { float v[BD_KNOT_FLOATS]; } bd_knot_t;   /* t x*[6] u*[2] K[2][6] */
+typedef struct { float v[BD_PATCH_FLOATS]; } bd_patch_point_t; /* x*[6] u*[2] */
 
 typedef struct {
     uint32_t time_ms;
@@ -122,6 +129,7 @@ typedef struct {
         struct { uint16_t first_index; uint8_t count; bd_point_t points[BD_MAX_CHUNK_POINTS]; } traj_chunk;
         struct { uint16_t n_points, crc; } traj_end;
         struct { uint16_t first_index; uint8_t count; bd_knot_t knots[BD_MAX_CHUNK_KNOTS]; } traj_knots;
+        struct { uint16_t first_knot; uint8_t stride, count; bd_patch_point_t points[BD_MAX_PATCH_POINTS]; } traj_patch;
         struct { float duration_s; uint8_t swing_hand; } move_to_initial;
         struct { float alpha, catch_lead_s; } start_swing;
         struct { uint8_t immediate; } stop;
@@ -151,7 +159,7 @@ size_t bd_cobs_encode(const uint8_t *in, size_t n, uint8_t *out); /* out >= n + 
 /* returns decoded length or -1 on invalid COBS; out must hold at least n bytes */
 int bd_cobs_decode(const uint8_t *in, size_t n, uint8_t *out);
 
-/* expected payload length of a type, -1 for unknown types, -2 for variable (TRAJ_CHUNK, TRAJ_KNOTS) */
+/* expected payload length of a type, -1 for unknown types, -2 for variable (TRAJ_CHUNK, TRAJ_KNOTS, TRAJ_PATCH) */
 int bd_payload_len(uint8_t type);
 /* encode message into out (capacity cap); writes COBS frame + 0x00; returns bytes written or 0 on error */
 size_t bd_encode(const bd_msg_t *m, uint8_t *out, size_t cap);

@@ -9,6 +9,7 @@ void bd_traj_reset(bd_traj_t *t)
     t->crc = 0xFFFF;
     t->flags = 0;
     t->uploading = t->valid = 0;
+    t->patched = 0;
     t->cursor = 0;
 }
 
@@ -145,7 +146,11 @@ int bd_traj_knots(bd_traj_t *t, uint16_t first, uint8_t count, const bd_knot_t *
         return BD_ERR_CHUNK_ORDER;
     }
     if ((uint32_t)first + count <= t->n_received) { /* a resend of stored knots: fine if identical */
-        if (memcmp(&t->knots[first], knots, (size_t)count * sizeof(bd_knot_t)) == 0) return BD_ERR_OK;
+        int same = 1;
+        for (int i = 0; i < count; i++)
+            same = same && memcmp(t->tv.ref[first + i].v, knots[i].v, sizeof(bd_knot_ref_t)) == 0 &&
+                   memcmp(t->tv.gain[first + i].K, &knots[i].v[BD_K_K], sizeof(bd_knot_gain_t)) == 0;
+        if (same) return BD_ERR_OK;
         *detail = t->n_received;
         return BD_ERR_CHUNK_ORDER;
     }
@@ -155,15 +160,25 @@ int bd_traj_knots(bd_traj_t *t, uint16_t first, uint8_t count, const bd_knot_t *
     }
     for (int i = 0; i < count; i++) {
         uint32_t field;
-        const bd_knot_t *prev = (first + i == 0) ? NULL : (i == 0 ? &t->knots[first - 1] : &knots[i - 1]);
-        int err = bd_knot_check(&knots[i], prev, &field);
+        int err;
+        if (first + i == 0) {
+            err = bd_knot_check(&knots[i], NULL, &field);
+        } else if (i == 0) { /* the stored predecessor: only its time is compared */
+            bd_knot_t prev;
+            memset(&prev, 0, sizeof prev);
+            prev.v[BD_K_T] = t->tv.ref[first - 1].v[BD_K_T];
+            err = bd_knot_check(&knots[i], &prev, &field);
+        } else {
+            err = bd_knot_check(&knots[i], &knots[i - 1], &field);
+        }
         if (err != BD_ERR_OK) {
             *detail = (uint32_t)(first + i);
             return err;
         }
     }
     for (int i = 0; i < count; i++) {
-        t->knots[first + i] = knots[i];
+        memcpy(t->tv.ref[first + i].v, knots[i].v, sizeof(bd_knot_ref_t));
+        memcpy(t->tv.gain[first + i].K, &knots[i].v[BD_K_K], sizeof(bd_knot_gain_t));
         t->crc = crc_floats(t->crc, knots[i].v, BD_KNOT_FLOATS);
     }
     t->n_received = (uint16_t)(first + count);
@@ -190,29 +205,89 @@ int bd_traj_end(bd_traj_t *t, uint16_t n_points, uint16_t crc, uint32_t *detail)
     return BD_ERR_OK;
 }
 
+/* the references of a patch: pts[j] at knot first + j stride; the knots between two patch points get x*, u*
+ * linear in their times between the two (the knots' times are not changed). Only the reference array. */
+static int patch_refs(bd_knot_ref_t *ref, uint16_t n, uint16_t min_knot, uint16_t first, uint8_t stride,
+                      uint8_t count, const bd_patch_point_t *pts, uint32_t *detail)
+{
+    static const float lim[BD_PATCH_FLOATS] = {BD_TRAJ_Q_MAX_RAD,   BD_TRAJ_Q_MAX_RAD,   BD_TRAJ_Q_MAX_RAD,
+                                               BD_TRAJ_V_MAX_RADPS, BD_TRAJ_V_MAX_RADPS, BD_TRAJ_V_MAX_RADPS,
+                                               BD_KNOT_U_MAX_NM,    BD_KNOT_U_MAX_NM};
+    /* field indices of the NACK detail: 0 first_knot, 1 stride, 2 count, 3 + 8 j + k value k of point j */
+    if (first >= n) {
+        *detail = 0;
+        return BD_ERR_RANGE;
+    }
+    if (stride < 1) {
+        *detail = 1;
+        return BD_ERR_RANGE;
+    }
+    if (count < 1 || count > BD_MAX_PATCH_POINTS || (uint32_t)first + (uint32_t)(count - 1) * stride >= n) {
+        *detail = 2;
+        return BD_ERR_RANGE;
+    }
+    for (int j = 0; j < count; j++)
+        for (int k = 0; k < BD_PATCH_FLOATS; k++) {
+            float v = pts[j].v[k];
+            if (!isfinite(v) || fabsf(v) > lim[k]) {
+                *detail = (uint32_t)(3 + BD_PATCH_FLOATS * j + k);
+                return isfinite(v) ? BD_ERR_RANGE : BD_ERR_NOT_FINITE;
+            }
+        }
+    if (first < min_knot) { /* all or nothing: a knot the running swing has passed (or is in) is not changed */
+        *detail = min_knot;
+        return BD_ERR_PATCH_PAST;
+    }
+    for (int j = 0; j < count; j++) {
+        uint16_t a = (uint16_t)(first + j * stride);
+        memcpy(&ref[a].v[BD_K_X], pts[j].v, sizeof pts[j].v);
+        if (j == 0) continue;
+        uint16_t p = (uint16_t)(a - stride);
+        const float t0 = ref[p].v[BD_K_T], t1 = ref[a].v[BD_K_T];
+        for (uint16_t i = (uint16_t)(p + 1); i < a; i++) {
+            const float w = (ref[i].v[BD_K_T] - t0) / (t1 - t0);
+            for (int k = 0; k < BD_PATCH_FLOATS; k++)
+                ref[i].v[BD_K_X + k] = pts[j - 1].v[k] + w * (pts[j].v[k] - pts[j - 1].v[k]);
+        }
+    }
+    return BD_ERR_OK;
+}
+
+int bd_traj_patch(bd_traj_t *t, uint16_t min_knot, uint16_t first, uint8_t stride, uint8_t count,
+                  const bd_patch_point_t *pts, uint32_t *detail)
+{
+    if (!t->valid || !bd_traj_is_tvlqr(t)) { /* only the references of an uploaded TVLQR trajectory */
+        *detail = 0;
+        return BD_ERR_NO_TRAJECTORY;
+    }
+    int err = patch_refs(t->tv.ref, t->n_expected, min_knot, first, stride, count, pts, detail);
+    if (err == BD_ERR_OK) t->patched = 1;
+    return err;
+}
+
 float bd_traj_duration(const bd_traj_t *t)
 {
     if (!t->n_expected) return 0.0f;
-    return bd_traj_is_tvlqr(t) ? t->knots[t->n_expected - 1].v[BD_K_T] : t->pts[t->n_expected - 1].v[BD_P_T];
+    return bd_traj_is_tvlqr(t) ? t->tv.ref[t->n_expected - 1].v[BD_K_T] : t->pts[t->n_expected - 1].v[BD_P_T];
 }
 
 void bd_traj_sample_tvlqr(bd_traj_t *t, float s, float x[6], float u[2], float K[2][6])
 {
     uint16_t n = t->n_expected;
-    if (t->cursor >= n || (t->cursor > 0 && t->knots[t->cursor].v[BD_K_T] > s)) t->cursor = 0;
-    while (t->cursor + 1 < n && t->knots[t->cursor + 1].v[BD_K_T] <= s) t->cursor++;
-    const bd_knot_t *a = &t->knots[t->cursor];
+    const bd_knot_ref_t *ref = t->tv.ref;
+    if (t->cursor >= n || (t->cursor > 0 && ref[t->cursor].v[BD_K_T] > s)) t->cursor = 0;
+    while (t->cursor + 1 < n && ref[t->cursor + 1].v[BD_K_T] <= s) t->cursor++;
+    const bd_knot_ref_t *a = &ref[t->cursor];
     float w = 0.0f;
-    const bd_knot_t *b = a;
+    const bd_knot_ref_t *b = a;
     if (t->cursor + 1 < n && s > a->v[BD_K_T]) {
-        b = &t->knots[t->cursor + 1];
+        b = &ref[t->cursor + 1];
         w = (s - a->v[BD_K_T]) / (b->v[BD_K_T] - a->v[BD_K_T]);
     }
     for (int j = 0; j < 6; j++) x[j] = a->v[BD_K_X + j] + w * (b->v[BD_K_X + j] - a->v[BD_K_X + j]);
     u[0] = a->v[BD_K_U];
     u[1] = a->v[BD_K_U + 1];
-    for (int i = 0; i < 2; i++)
-        for (int j = 0; j < 6; j++) K[i][j] = a->v[BD_K_K + 6 * i + j];
+    memcpy(K, t->tv.gain[t->cursor].K, sizeof t->tv.gain[t->cursor].K);
 }
 
 void bd_traj_sample(bd_traj_t *t, float s, bd_point_t *out)

@@ -26,6 +26,10 @@ def _knot(k: int) -> list[float]:
     return [0.125 * k, 0.5, -0.25, 1.75, -3.0, 2.5, -0.125, 0.625, -1.5] + [0.0625 * (j - 5) for j in range(12)]
 
 
+def _patch_point(k: int) -> list[float]:
+    return [0.5 - 0.25 * k, -0.25, 1.75 + 0.125 * k, -3.0, 2.5 * k, -0.125, 0.625, -1.5 + 0.5 * k]
+
+
 # a robot model of binary32-exact values (L, L_b, m_a, m_b, I_a, I_b, g)
 ROBOT = (0.3125, 0.078125, 0.375, 2.125, 0.001953125, 0.015625, 9.8125)
 
@@ -42,6 +46,8 @@ def messages() -> list[tuple[str, int, p.Message]]:
         ("traj_begin_tvlqr", 4, p.TrajBegin(n_points=301, flags=p.TRAJ_FLAG_TVLQR, robot=ROBOT)),
         ("traj_knots_1", 5, p.TrajKnots(0, (tuple(_knot(0)),))),
         ("traj_knots_2", 6, p.TrajKnots(2, (tuple(_knot(2)), tuple(_knot(3))))),
+        ("traj_patch_1", 7, p.TrajPatch(0, 1, (tuple(_patch_point(0)),))),
+        ("traj_patch_7", 8, p.TrajPatch(290, 5, tuple(tuple(_patch_point(k)) for k in range(7)))),
         ("traj_end", 7, p.TrajEnd(n_points=301, crc=0xBEEF)),
         ("move_to_initial", 8, p.MoveToInitial(duration_s=1.5, swing_hand=1)),
         ("start_swing", 9, p.StartSwing(alpha=0.5, catch_lead_s=0.0625)),
@@ -142,6 +148,16 @@ def golden() -> dict:
             {"name": "bad_cobs", "frame": "0511223300", "error": "framing"},
             {"name": "unknown_type", "frame": _raw(bytes([0x55, 1, 9])), "error": "unknown_type"},
             {"name": "bad_length", "frame": _raw(bytes([0x02, 1, 1, 2])), "error": "bad_length"},
+            {
+                "name": "patch_count_mismatch",
+                "frame": _raw(bytes([0x14, 1, 0, 0, 1, 2]) + bytes(4 * p.PATCH_FLOATS)),
+                "error": "bad_length",
+            },
+            {
+                "name": "patch_no_points",
+                "frame": _raw(bytes([0x14, 1, 0, 0, 1, 0])),
+                "error": "bad_length",
+            },
         ],
     }
 

@@ -24,7 +24,7 @@ static bd_fw_t g_fw;
 static size_t valid_frame(uint8_t *out, size_t cap)
 {
     static const uint8_t types[] = {BD_MSG_HELLO, BD_MSG_HEARTBEAT, BD_MSG_CONFIG, BD_MSG_TRAJ_BEGIN, BD_MSG_TRAJ_CHUNK,
-                                    BD_MSG_TRAJ_END, BD_MSG_MOVE_TO_INITIAL, BD_MSG_START_SWING, BD_MSG_STOP,
+                                    BD_MSG_TRAJ_KNOTS, BD_MSG_TRAJ_PATCH, BD_MSG_TRAJ_END, BD_MSG_MOVE_TO_INITIAL, BD_MSG_START_SWING, BD_MSG_STOP,
                                     BD_MSG_GRIPPER, BD_MSG_CLEAR_FAULT};
     uint8_t body[BD_MAX_FRAME_DECODED];
     size_t n;
@@ -34,7 +34,12 @@ static size_t valid_frame(uint8_t *out, size_t cap)
     } else {
         body[0] = types[rnd() % sizeof types];
         int pl = bd_payload_len(body[0]);
-        if (pl == -2) pl = 3 + (int)(1 + rnd() % 4) * BD_POINT_SIZE;
+        if (pl == -2 && body[0] == BD_MSG_TRAJ_PATCH)
+            pl = 4 + (int)(1 + rnd() % BD_MAX_PATCH_POINTS) * BD_PATCH_POINT_SIZE;
+        else if (pl == -2 && body[0] == BD_MSG_TRAJ_KNOTS)
+            pl = 3 + (int)(1 + rnd() % BD_MAX_CHUNK_KNOTS) * BD_KNOT_SIZE;
+        else if (pl == -2)
+            pl = 3 + (int)(1 + rnd() % 4) * BD_POINT_SIZE;
         n = 2 + (size_t)pl;
     }
     body[1] = (uint8_t)rnd();
@@ -44,6 +49,12 @@ static size_t valid_frame(uint8_t *out, size_t cap)
         body[2] = (uint8_t)(rnd() % 8);
         body[3] = 0;
         body[4] = (uint8_t)((n - 5) / BD_POINT_SIZE);
+    }
+    if (body[0] == BD_MSG_TRAJ_PATCH && n >= 6 && rnd() % 2) { /* plausible patch: small index and stride, count match */
+        body[2] = (uint8_t)(rnd() % 64);
+        body[3] = 0;
+        body[4] = (uint8_t)(rnd() % 8);
+        body[5] = (uint8_t)((n - 6) / BD_PATCH_POINT_SIZE);
     }
     uint16_t crc = bd_crc16(body, n, 0xFFFF);
     body[n++] = (uint8_t)crc;

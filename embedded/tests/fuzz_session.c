@@ -192,6 +192,74 @@ static void upload(const float robot[BD_ROBOT_FLOATS], int corrupt)
     send(&m);
 }
 
+/* the same swing as TVLQR knots (x* the smoothstep, u* random, K a random joint PD), or at times an invalid knot */
+static void upload_knots(const float robot[BD_ROBOT_FLOATS], int corrupt)
+{
+    int n = 2 + (int)(rnd() % 120);
+    float T = frand(0.3f, 1.2f), th = frand(0.2f, 0.7f), kp = frand(0.0f, 20.0f), kd = frand(0.0f, 2.0f);
+    bd_msg_t m = {.type = BD_MSG_TRAJ_BEGIN};
+    m.u.traj_begin.n_points = (uint16_t)n;
+    m.u.traj_begin.flags = BD_TRAJ_FLAG_TVLQR;
+    memcpy(m.u.traj_begin.robot, robot, sizeof m.u.traj_begin.robot);
+    send(&m);
+    uint16_t crc = 0xFFFF;
+    for (int i = 0; i < n; i += 2) {
+        memset(&m, 0, sizeof m);
+        m.type = BD_MSG_TRAJ_KNOTS;
+        m.u.traj_knots.first_index = (uint16_t)i;
+        m.u.traj_knots.count = (uint8_t)(n - i < 2 ? n - i : 2);
+        for (int j = 0; j < m.u.traj_knots.count; j++) {
+            float t = T * (float)(i + j) / (float)(n - 1), x = t / T;
+            float sm = x * x * (3 - 2 * x), dsm = 6 * x * (1 - x) / T;
+            float *v = m.u.traj_knots.knots[j].v;
+            v[BD_K_T] = t;
+            v[BD_K_X] = -th + 2 * th * sm;
+            v[BD_K_X + 2] = (2 * th - 6.2831853f) + (6.2831853f - 4 * th) * sm;
+            v[BD_K_X + 3] = 2 * th * dsm;
+            v[BD_K_X + 5] = (6.2831853f - 4 * th) * dsm;
+            v[BD_K_U] = frand(-1.2f, 1.2f);
+            v[BD_K_U + 1] = frand(-1.2f, 1.2f);
+            v[BD_K_K + 1] = -kp;
+            v[BD_K_K + 4] = -kd;
+            v[BD_K_K + 8] = -kp;
+            v[BD_K_K + 11] = -kd;
+            if (corrupt && rnd() % 16 == 0) v[rnd() % BD_KNOT_FLOATS] = rnd() % 2 ? NAN : 1e6f;
+            uint8_t b[BD_KNOT_SIZE];
+            for (int k = 0; k < BD_KNOT_FLOATS; k++) memcpy(b + 4 * k, &v[k], 4);
+            crc = bd_crc16(b, sizeof b, crc);
+        }
+        send(&m);
+    }
+    memset(&m, 0, sizeof m);
+    m.type = BD_MSG_TRAJ_END;
+    m.u.traj_end.n_points = (uint16_t)n;
+    m.u.traj_end.crc = crc;
+    send(&m);
+}
+
+/* a TRAJ_PATCH as the laptop's MPC sends it (knots just ahead of the swing, near the stored x*) or a random one:
+ * any index and stride, values out of range or not finite */
+static void patch(void)
+{
+    bd_msg_t m = {.type = BD_MSG_TRAJ_PATCH};
+    uint16_t n = g_fw.traj.n_expected;
+    int sane = rnd() % 3 != 0;
+    uint8_t count = (uint8_t)(1 + rnd() % BD_MAX_PATCH_POINTS);
+    m.u.traj_patch.count = count;
+    m.u.traj_patch.stride = (uint8_t)(sane ? 1 + rnd() % 6 : rnd() % 256);
+    m.u.traj_patch.first_knot = (uint16_t)(sane ? g_fw.traj.cursor + rnd() % 4 : rnd() % (n + 10u));
+    for (int j = 0; j < count; j++) {
+        uint32_t k = m.u.traj_patch.first_knot + (uint32_t)j * m.u.traj_patch.stride;
+        for (int c = 0; c < BD_PATCH_FLOATS; c++) {
+            float base = k < n && k < BD_TRAJ_MAX_POINTS ? g_fw.traj.tv.ref[k].v[BD_K_X + c] : 0.0f;
+            float v = base + frand(-0.3f, 0.3f);
+            if (!sane && rnd() % 4 == 0) v = rnd() % 3 == 0 ? NAN : (rnd() % 2 ? INFINITY : frand(-100.0f, 100.0f));
+            m.u.traj_patch.points[j].v[c] = c >= 6 ? fmaxf(-1.2f, fminf(1.2f, v)) * (sane ? 1.0f : 10.0f) : v;
+        }
+    }
+    send(&m);
+}
+
 static void random_command(void)
 {
     bd_msg_t m;
@@ -278,6 +346,7 @@ int main(int argc, char **argv)
     bd_fw_init(&g_fw, BD_RESET_POWER_ON, 0);
     plant_t pl = {{-0.5f, 0.0f, -5.3f}, {0, 0, 0}};
     unsigned long long tick = 0, visits[6] = {0}, fault_entries = 0, glitches = 0, drops = 0, swings_done = 0;
+    unsigned long long tvlqr_swings = 0, patched_swings = 0;
     double max_us = 0.0, sum_us = 0.0;
     unsigned long long slow = 0; /* ticks above 100 us of CPU time */
     int link_down = 0, prev_mode = g_fw.mode;
@@ -294,12 +363,17 @@ int main(int argc, char **argv)
                 m.type = BD_MSG_CLEAR_FAULT;
             } else if (!g_fw.session) {
                 hello(g_robot);
-            } else if (!g_fw.traj.valid) {
-                upload(g_robot, 0);
+            } else if (!g_fw.traj.valid || (g_fw.traj.patched && g_fw.mode != BD_MODE_SWING)) {
+                if (rnd() % 2)
+                    upload(g_robot, 0);
+                else
+                    upload_knots(g_robot, 0);
             } else if (g_fw.mode == BD_MODE_IDLE || g_fw.mode == BD_MODE_HOLD) {
                 m.type = BD_MSG_MOVE_TO_INITIAL;
                 m.u.move_to_initial.duration_s = frand(0.1f, 0.4f);
                 m.u.move_to_initial.swing_hand = g_fw.mode == BD_MODE_HOLD ? g_fw.holding_hand : g_fw.swing_hand;
+            } else if (g_fw.mode == BD_MODE_SWING && bd_traj_is_tvlqr(&g_fw.traj)) {
+                patch(); /* the laptop's MPC re-planning the swing under way */
             } else if (g_fw.mode == BD_MODE_READY) {
                 m.type = BD_MSG_START_SWING;
                 m.u.start_swing.alpha = rnd() % 2 ? 0.0f : frand(0.0f, 1.0f);
@@ -308,8 +382,12 @@ int main(int argc, char **argv)
             if (m.type) send(&m);
         } else if (a < 48) {
             hello(rnd() % 10 ? g_robot : g_other);
-        } else if (a < 55) {
+        } else if (a < 52) {
             upload(rnd() % 6 ? g_robot : g_other, rnd() % 5 == 0);
+        } else if (a < 55) {
+            upload_knots(rnd() % 6 ? g_robot : g_other, rnd() % 5 == 0);
+        } else if (a < 62 && bd_traj_is_tvlqr(&g_fw.traj)) {
+            patch();
         } else if (a < 85) {
             random_command();
         } else if (a < 88) {
@@ -371,7 +449,11 @@ int main(int argc, char **argv)
             }
             visits[g_fw.mode]++;
             if (g_fw.mode == BD_MODE_FAULT && prev_mode != BD_MODE_FAULT) fault_entries++;
-            if (g_fw.mode == BD_MODE_HOLD && prev_mode == BD_MODE_SWING) swings_done++;
+            if (g_fw.mode == BD_MODE_HOLD && prev_mode == BD_MODE_SWING) {
+                swings_done++;
+                if (bd_traj_is_tvlqr(&g_fw.traj)) tvlqr_swings++;
+                if (g_fw.traj.patched) patched_swings++;
+            }
             prev_mode = g_fw.mode;
             prev_grip[0] = act.gripper_close[0];
             prev_grip[1] = act.gripper_close[1];
@@ -393,9 +475,9 @@ int main(int argc, char **argv)
         return 1;
     }
     printf("fuzz_session: seed %lu, %llu ticks: IDLE %llu HOMING %llu READY %llu SWING %llu HOLD %llu FAULT %llu; "
-           "%llu swings completed, %llu fault entries, %llu glitches, %llu link drops; step CPU time mean %.2f us, "
+           "%llu swings completed (%llu TVLQR, %llu of them patched), %llu fault entries, %llu glitches, %llu link drops; step CPU time mean %.2f us, "
            "max %.1f us, %llu ticks above %.0f us (budget %.0f us per tick): ok\n",
-           seed, total, visits[0], visits[1], visits[2], visits[3], visits[4], visits[5], swings_done, fault_entries,
+           seed, total, visits[0], visits[1], visits[2], visits[3], visits[4], visits[5], swings_done, tvlqr_swings, patched_swings, fault_entries,
            glitches, drops, sum_us / (double)(total ? total : 1), max_us, slow, BD_FUZZ_SLOW_TICK_US, budget_us);
     return 0;
 }

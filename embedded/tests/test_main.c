@@ -102,6 +102,16 @@ static int msg_from_json(const jv_t *e, bd_msg_t *m)
                 m->u.traj_knots.knots[i].v[j] = (float)json_at(json_at(ks, i), j)->num;
         break;
     }
+    case BD_MSG_TRAJ_PATCH: {
+        jv_t *pts = json_get(f, "points");
+        m->u.traj_patch.first_knot = (uint16_t)fnum(f, "first_knot");
+        m->u.traj_patch.stride = (uint8_t)fnum(f, "stride");
+        m->u.traj_patch.count = (uint8_t)json_len(pts);
+        for (size_t i = 0; i < json_len(pts) && i < BD_MAX_PATCH_POINTS; i++)
+            for (size_t j = 0; j < BD_PATCH_FLOATS && j < json_len(json_at(pts, i)); j++)
+                m->u.traj_patch.points[i].v[j] = (float)json_at(json_at(pts, i), j)->num;
+        break;
+    }
     case BD_MSG_TRAJ_END: m->u.traj_end.n_points = (uint16_t)fnum(f, "n_points"); m->u.traj_end.crc = (uint16_t)fnum(f, "crc"); break;
     case BD_MSG_MOVE_TO_INITIAL:
         m->u.move_to_initial.duration_s = (float)fnum(f, "duration_s");
@@ -212,6 +222,11 @@ static void test_golden(const char *path)
         size_t nr = bd_encode(&d, a, sizeof a);
         CHECK(nr == nf && memcmp(a, b, nf) == 0, "%s: decode/encode round trip", name);
         CHECK(d.type == m.type && d.seq == m.seq, "%s: type/seq", name);
+        if (m.type == BD_MSG_TRAJ_PATCH)
+            CHECK(d.u.traj_patch.first_knot == m.u.traj_patch.first_knot && d.u.traj_patch.stride == m.u.traj_patch.stride &&
+                      d.u.traj_patch.count == m.u.traj_patch.count &&
+                      memcmp(d.u.traj_patch.points, m.u.traj_patch.points, m.u.traj_patch.count * sizeof(bd_patch_point_t)) == 0,
+                  "%s: patch fields", name);
     }
 
     jv_t *bad = json_get(g, "bad_frames");
@@ -487,7 +502,8 @@ static void test_tvlqr_knots(void)
     for (int i = 0; i < 4; i++)
         for (int j = 0; j < BD_KNOT_FLOATS; j++) {
             uint32_t u;
-            memcpy(&u, &g_traj.knots[i].v[j], 4);
+            const float v = j < BD_K_K ? g_traj.tv.ref[i].v[j] : g_traj.tv.gain[i].K[(j - BD_K_K) / 6][(j - BD_K_K) % 6];
+            memcpy(&u, &v, 4);
             const uint8_t b[4] = {(uint8_t)u, (uint8_t)(u >> 8), (uint8_t)(u >> 16), (uint8_t)(u >> 24)};
             crc = bd_crc16(b, 4, crc);
         }
@@ -505,6 +521,96 @@ static void test_tvlqr_knots(void)
     CHECK(NEAR(x[1], 0.5, 1e-7) && u[0] == 0.0f, "cursor rewinds to the first knot");
     CHECK(bd_traj_begin(&g_traj, 4, 0, &d) == BD_ERR_OK && bd_traj_knots(&g_traj, 0, 1, k, &d) == BD_ERR_NO_TRAJECTORY,
           "knots refused on a point upload");
+}
+
+
+/* TRAJ_PATCH on the stored knots: the patch points land on their knots, the knots in between are linear in time
+ * between two patch points (checked in double precision), t and K of every knot stay bit for bit, and a bad
+ * patch (structure, values, passed knots) is refused whole with its documented NACK code and detail */
+static void test_traj_patch(void)
+{
+    uint32_t d = 0;
+    const int n = 12;
+    bd_knot_t k[2];
+    bd_patch_point_t pp[BD_MAX_PATCH_POINTS];
+    bd_patch_point_t one;
+    memset(&one, 0, sizeof one);
+    CHECK(bd_traj_begin(&g_traj, (uint16_t)n, BD_TRAJ_FLAG_TVLQR, &d) == BD_ERR_OK, "begin");
+    CHECK(bd_traj_patch(&g_traj, 0, 0, 1, 1, &one, &d) == BD_ERR_NO_TRAJECTORY, "no patch during an upload");
+    uint16_t crc = 0xFFFF;
+    for (int i = 0; i < n; i += 2) {
+        /* non-uniform knot times: the interpolation weights are the times', not the indices' */
+        mkknot(&k[0], 0.005f * (float)(i * i) + 0.02f * (float)i);
+        mkknot(&k[1], 0.005f * (float)((i + 1) * (i + 1)) + 0.02f * (float)(i + 1));
+        CHECK(bd_traj_knots(&g_traj, (uint16_t)i, 2, k, &d) == BD_ERR_OK, "knots %d", i);
+        for (int a = 0; a < 2; a++)
+            for (int j = 0; j < BD_KNOT_FLOATS; j++) {
+                uint32_t u;
+                memcpy(&u, &k[a].v[j], 4);
+                const uint8_t b[4] = {(uint8_t)u, (uint8_t)(u >> 8), (uint8_t)(u >> 16), (uint8_t)(u >> 24)};
+                crc = bd_crc16(b, 4, crc);
+            }
+    }
+    CHECK(bd_traj_end(&g_traj, (uint16_t)n, crc, &d) == BD_ERR_OK && !g_traj.patched, "end");
+    static bd_knot_ref_t ref0[12];
+    static bd_knot_gain_t gain0[12];
+    memcpy(ref0, g_traj.tv.ref, sizeof ref0);
+    memcpy(gain0, g_traj.tv.gain, sizeof gain0);
+    for (int j = 0; j < BD_MAX_PATCH_POINTS; j++)
+        for (int c = 0; c < BD_PATCH_FLOATS; c++) pp[j].v[c] = 0.25f * (float)(c + 1) - 0.5f * (float)j + 0.125f;
+    /* refusals: nothing changes */
+    CHECK(bd_traj_patch(&g_traj, 0, 12, 1, 1, pp, &d) == BD_ERR_RANGE && d == 0, "first_knot beyond the knots");
+    CHECK(bd_traj_patch(&g_traj, 0, 0, 0, 2, pp, &d) == BD_ERR_RANGE && d == 1, "stride 0");
+    CHECK(bd_traj_patch(&g_traj, 0, 2, 4, 4, pp, &d) == BD_ERR_RANGE && d == 2, "2 + 3 x 4 = 14 beyond knot 11");
+    CHECK(bd_traj_patch(&g_traj, 0, 0, 1, BD_MAX_PATCH_POINTS + 1, pp, &d) == BD_ERR_RANGE && d == 2, "8 points");
+    pp[2].v[4] = NAN;
+    CHECK(bd_traj_patch(&g_traj, 0, 1, 3, 3, pp, &d) == BD_ERR_NOT_FINITE && d == 3 + 8 * 2 + 4, "NaN v2* (%u)", d);
+    pp[2].v[4] = 31.0f;
+    CHECK(bd_traj_patch(&g_traj, 0, 1, 3, 3, pp, &d) == BD_ERR_RANGE && d == 3 + 8 * 2 + 4, "|v*| > 30 (%u)", d);
+    pp[2].v[4] = 0.5f;
+    pp[1].v[6] = -10.5f;
+    CHECK(bd_traj_patch(&g_traj, 0, 1, 3, 3, pp, &d) == BD_ERR_RANGE && d == 3 + 8 + 6, "|u*| > 10 (%u)", d);
+    pp[1].v[6] = 0.5f;
+    pp[0].v[2] = -7.5f;
+    CHECK(bd_traj_patch(&g_traj, 0, 1, 3, 3, pp, &d) == BD_ERR_RANGE && d == 3 + 2, "|q*| > 7 (%u)", d);
+    pp[0].v[2] = 0.5f;
+    CHECK(bd_traj_patch(&g_traj, 5, 4, 2, 3, pp, &d) == BD_ERR_PATCH_PAST && d == 5, "knot 4 passed: detail 5");
+    CHECK(memcmp(ref0, g_traj.tv.ref, sizeof ref0) == 0 && !g_traj.patched, "a refused patch changes nothing");
+    /* knots 3, 6, 9 := pp[0..2]; 4, 5, 7, 8 linear in time between them */
+    CHECK(bd_traj_patch(&g_traj, 3, 3, 3, 3, pp, &d) == BD_ERR_OK && g_traj.patched, "patch 3, 6, 9");
+    CHECK(memcmp(gain0, g_traj.tv.gain, sizeof gain0) == 0, "K of every knot unchanged");
+    int ok = 1;
+    for (int i = 0; i < n; i++) {
+        ok = ok && g_traj.tv.ref[i].v[BD_K_T] == ref0[i].v[BD_K_T];
+        for (int c = 0; c < BD_PATCH_FLOATS; c++) {
+            double want = ref0[i].v[BD_K_X + c];
+            if (i >= 3 && i <= 9) {
+                int j = (i - 3) / 3, a = 3 + 3 * j, b = a + 3;
+                if (i == a) {
+                    want = pp[j].v[c];
+                } else {
+                    double w = ((double)ref0[i].v[BD_K_T] - ref0[a].v[BD_K_T]) / ((double)ref0[b].v[BD_K_T] - ref0[a].v[BD_K_T]);
+                    want = pp[j].v[c] + w * ((double)pp[j + 1].v[c] - pp[j].v[c]);
+                }
+            }
+            if (!NEAR(g_traj.tv.ref[i].v[BD_K_X + c], want, 1e-6)) {
+                ok = 0;
+                fprintf(stderr, "knot %d value %d: %g, want %g\n", i, c, g_traj.tv.ref[i].v[BD_K_X + c], want);
+            }
+        }
+    }
+    CHECK(ok, "patched knots: the points, linear in time between them; t and the other knots unchanged");
+    float x[6], u[2], K[2][6];
+    bd_traj_sample_tvlqr(&g_traj, g_traj.tv.ref[6].v[BD_K_T], x, u, K);
+    CHECK(x[0] == pp[1].v[0] && u[1] == pp[1].v[7] && memcmp(K, gain0[6].K, sizeof K) == 0,
+          "the swing samples the patched x*, u* with the uploaded K");
+    CHECK(bd_traj_patch(&g_traj, 0, 11, 200, 1, pp, &d) == BD_ERR_OK, "a single point at the last knot");
+    bd_point_t pt;
+    mkpoint(&pt, 0.0f);
+    CHECK(bd_traj_begin(&g_traj, 4, 0, &d) == BD_ERR_OK && bd_traj_chunk(&g_traj, 0, 1, &pt, &d) == BD_ERR_OK, "points");
+    g_traj.valid = 1;
+    CHECK(bd_traj_patch(&g_traj, 0, 0, 1, 1, pp, &d) == BD_ERR_NO_TRAJECTORY, "no patch of tracking points");
+    bd_traj_reset(&g_traj);
 }
 
 /* ------------------------------------------------------------------ firmware in a closed loop */
@@ -848,6 +954,146 @@ static void start_swing(void)
 {
     bd_msg_t m = {.type = BD_MSG_START_SWING};
     host_send(&m);
+}
+
+
+/* a TVLQR swing of n knots over T s: the smoothstep of upload_swing as x*, u* = 0, a joint PD as K */
+static void upload_knots(float T, int n)
+{
+    bd_msg_t m;
+    memset(&m, 0, sizeof m);
+    m.type = BD_MSG_TRAJ_BEGIN;
+    m.u.traj_begin.n_points = (uint16_t)n;
+    m.u.traj_begin.flags = BD_TRAJ_FLAG_TVLQR;
+    default_robot_wire(m.u.traj_begin.robot);
+    host_send(&m);
+    float th = asinf(0.3f / (2 * 0.3098f));
+    uint16_t crc = 0xFFFF;
+    for (int i = 0; i < n; i += 2) {
+        memset(&m, 0, sizeof m);
+        m.type = BD_MSG_TRAJ_KNOTS;
+        m.u.traj_knots.first_index = (uint16_t)i;
+        m.u.traj_knots.count = (uint8_t)(n - i < 2 ? n - i : 2);
+        for (int j = 0; j < m.u.traj_knots.count; j++) {
+            float t = T * (float)(i + j) / (float)(n - 1), x = t / T;
+            float sm = x * x * (3 - 2 * x), dsm = 6 * x * (1 - x) / T;
+            float *v = m.u.traj_knots.knots[j].v;
+            v[BD_K_T] = t;
+            v[BD_K_X] = -th + 2 * th * sm;
+            v[BD_K_X + 2] = (2 * th - 6.2831853f) + (6.2831853f - 4 * th) * sm;
+            v[BD_K_X + 3] = 2 * th * dsm;
+            v[BD_K_X + 5] = (6.2831853f - 4 * th) * dsm;
+            v[BD_K_K + 1] = -3.0f; /* tau2 = -3 (q2 - q2*) - 0.3 (v2 - v2*) */
+            v[BD_K_K + 4] = -0.3f;
+            v[BD_K_K + 6 + 2] = -3.0f;
+            v[BD_K_K + 6 + 5] = -0.3f;
+            uint8_t b[BD_KNOT_SIZE];
+            for (int k = 0; k < BD_KNOT_FLOATS; k++) memcpy(b + 4 * k, &v[k], 4);
+            crc = bd_crc16(b, sizeof b, crc);
+        }
+        host_send(&m);
+    }
+    memset(&m, 0, sizeof m);
+    m.type = BD_MSG_TRAJ_END;
+    m.u.traj_end.n_points = (uint16_t)n;
+    m.u.traj_end.crc = crc;
+    host_send(&m);
+}
+
+static void send_patch(uint16_t first, uint8_t stride, uint8_t count, const bd_patch_point_t *pts)
+{
+    bd_msg_t m;
+    memset(&m, 0, sizeof m);
+    m.type = BD_MSG_TRAJ_PATCH;
+    m.u.traj_patch.first_knot = first;
+    m.u.traj_patch.stride = stride;
+    m.u.traj_patch.count = count;
+    memcpy(m.u.traj_patch.points, pts, count * sizeof *pts);
+    host_send(&m);
+}
+
+/* TRAJ_PATCH through the protocol: the modes it is accepted in, the knots a running swing has passed, the gains
+ * it never touches, the one swing a patched trajectory serves, and its BAD_LENGTH detail */
+static void test_patch_session(void)
+{
+    plant_t pl;
+    uint8_t code;
+    uint32_t detail = 0;
+    bd_patch_point_t pp[3];
+    static bd_knot_gain_t gain0[61];
+    fw_restart(&pl);
+    hello();
+    upload_swing(0.6f, 61);
+    memset(pp, 0, sizeof pp);
+    send_patch(1, 1, 1, pp);
+    last_reply(&code, NULL);
+    CHECK(code == BD_ERR_NO_TRAJECTORY, "no patch of tracking points: %d", code);
+    upload_knots(0.6f, 61);
+    last_reply(&code, NULL);
+    CHECK(code == 0 && g_fw.traj.valid && bd_traj_is_tvlqr(&g_fw.traj), "TVLQR upload (%d)", code);
+    memcpy(gain0, g_fw.traj.tv.gain, sizeof gain0);
+    send_patch(1, 1, 1, pp);
+    last_reply(&code, &detail);
+    CHECK(code == BD_ERR_BAD_MODE && detail == BD_MODE_IDLE, "no patch in IDLE: %d", code);
+    bd_msg_t m = {.type = BD_MSG_MOVE_TO_INITIAL};
+    m.u.move_to_initial.duration_s = 0.2f;
+    m.u.move_to_initial.swing_hand = 1;
+    host_send(&m);
+    run(&pl, 300, 1);
+    CHECK(g_fw.mode == BD_MODE_READY, "ready: %d", g_fw.mode);
+    for (int j = 0; j < 3; j++) memcpy(pp[j].v, &g_fw.traj.tv.ref[20 + 5 * j].v[BD_K_X], sizeof pp[j].v);
+    send_patch(20, 5, 3, pp);
+    last_reply(&code, NULL);
+    CHECK(code == 0 && g_fw.traj.patched, "a patch before the swing (READY): %d", code);
+    start_swing();
+    last_reply(&code, NULL);
+    CHECK(code == 0, "a patched trajectory swings once: %d", code);
+    run(&pl, 150, 1);
+    /* 150 ticks from t = 0: the last step ran t = 0.149 s, in the interval of knot 14 (10 ms apart) */
+    CHECK(g_fw.mode == BD_MODE_SWING && g_fw.traj.cursor == 14, "in the swing at knot %u", g_fw.traj.cursor);
+    static bd_knot_ref_t ref0[61];
+    memcpy(ref0, g_fw.traj.tv.ref, sizeof ref0);
+    send_patch(14, 2, 3, pp);
+    last_reply(&code, &detail);
+    CHECK(code == BD_ERR_PATCH_PAST && detail == 15, "the running knot is passed: %d, detail %u", code, detail);
+    CHECK(memcmp(ref0, g_fw.traj.tv.ref, sizeof ref0) == 0, "a refused patch changes nothing");
+    for (int j = 0; j < 3; j++) {
+        memcpy(pp[j].v, &ref0[15 + 2 * j].v[BD_K_X], sizeof pp[j].v);
+        pp[j].v[1] += 0.01f; /* q2* 10 mrad further */
+    }
+    send_patch(15, 2, 3, pp);
+    last_reply(&code, NULL);
+    CHECK(code == 0 && NEAR(g_fw.traj.tv.ref[16].v[BD_K_X + 1], ref0[16].v[BD_K_X + 1] + 0.01, 1e-6),
+          "the next knots patched during the swing (%d)", code);
+    CHECK(memcmp(gain0, g_fw.traj.tv.gain, sizeof gain0) == 0, "no gain changed by any patch");
+    run(&pl, 600, 1);
+    CHECK(g_fw.mode == BD_MODE_HOLD, "hold after the swing: %d", g_fw.mode);
+    send_patch(50, 1, 1, pp);
+    last_reply(&code, &detail);
+    CHECK(code == BD_ERR_BAD_MODE && detail == BD_MODE_HOLD, "no patch in HOLD: %d", code);
+    m.type = BD_MSG_MOVE_TO_INITIAL;
+    host_send(&m);
+    last_reply(&code, &detail);
+    CHECK(code == BD_ERR_NO_TRAJECTORY && detail == 1, "a patched trajectory is not homed again: %d", code);
+    upload_knots(0.6f, 61);
+    host_send(&m);
+    last_reply(&code, NULL);
+    CHECK(code == 0 && !g_fw.traj.patched, "after a new upload it is (%d)", code);
+    /* a patch of the wrong length: BAD_LENGTH with the length of a one-point patch */
+    uint8_t body[2 + 4 + 2 * BD_PATCH_POINT_SIZE + 2], enc[BD_MAX_FRAME_ENCODED + 2];
+    memset(body, 0, sizeof body);
+    body[0] = BD_MSG_TRAJ_PATCH;
+    body[1] = ++g_host_seq;
+    body[4] = 1;
+    body[5] = 3; /* three points announced, two sent */
+    uint16_t crc = bd_crc16(body, sizeof body - 2, 0xFFFF);
+    body[sizeof body - 2] = (uint8_t)crc;
+    body[sizeof body - 1] = (uint8_t)(crc >> 8);
+    size_t ne = bd_cobs_encode(body, sizeof body, enc);
+    enc[ne++] = 0;
+    bd_fw_rx(&g_fw, enc, ne);
+    last_reply(&code, &detail);
+    CHECK(code == BD_ERR_BAD_LENGTH && detail == 4 + BD_PATCH_POINT_SIZE, "bad patch length: %d %u", code, detail);
 }
 
 static void test_faults(void)
@@ -1241,7 +1487,9 @@ int main(int argc, char **argv)
     test_iol();
     test_traj();
     test_tvlqr_knots();
+    test_traj_patch();
     test_session();
+    test_patch_session();
     test_faults();
     test_sensor_glitches();
     test_robot_model_and_status();
