@@ -1,18 +1,27 @@
-"""TVLQR on the MCU against the Python TvlqrTracker under pushes: catch rates over seeded impulsive pushes.
+"""TVLQR on the MCU under pushes: catch rates over seeded impulsive pushes, against the Python TvlqrTracker
+and with the laptop-side MPC patching the MCU's knots over the 115200-baud link.
 
-    python benchmarks/hil_tvlqr_pushes.py [--seeds 20] [--out benchmarks/results/hil_tvlqr_pushes.json]
+    python benchmarks/hil_tvlqr_pushes.py [--seeds 20] [--variants tvlqr,tvlqr+mpc,python]
+        [--out benchmarks/results/hil_tvlqr_pushes.json] [--json]
 
 Each seed draws one impulsive push: at a swing time uniform in [0.1, 0.4] s the plant's joint velocities
-jump by a normal draw (std 0.5 rad/s per joint). The same push hits (a) the host-built firmware in TVLQR mode
-in the loop (its own state estimate, over the 115200-baud link) and (b) the Python TvlqrTracker on the exact
-state, both on Drake's LQR gains along the paper's 0.4 m swing. A swing is caught when the hand is within the
-capture radius of the bar at T (and, on the MCU, it ended in HOLD).
+jump by a normal draw (std 0.5 rad/s per joint). The same push hits, on Drake's LQR gains along the paper's
+0.4 m swing:
+
+* ``tvlqr``: the host-built firmware in TVLQR mode in the loop (its own state estimate, the 115200-baud link);
+* ``tvlqr+mpc``: the same, with :class:`~brach_drake.hardware.link_mpc.LinkMpc` re-planning at 20 Hz from the
+  telemetry and sending (x*, u*) on a 10 ms grid as TRAJ_PATCH (the MCU keeps the uploaded gains);
+* ``python``: the Python TvlqrTracker on the exact state.
+
+A swing is caught when the hand is within the capture radius of the bar at T (and, on the MCU, it ended in
+HOLD). ``--json`` prints only the summary (no per-seed lines).
 """
 
 from __future__ import annotations
 
 import argparse
 import json
+import os
 import time
 from pathlib import Path
 
@@ -26,15 +35,31 @@ from brach_drake import cli
 from brach_drake.control.tvlqr import DEFAULT_TRACKING_WEIGHTS, TvlqrTracker, lqr_gain_schedule
 from brach_drake.hardware.bridge import SilFirmware
 from brach_drake.hardware.in_the_loop import compare_runs, run_swing_in_the_loop
+from brach_drake.hardware.link_mpc import LinkMpc
 from brach_drake.kinematics import hand_position
 from brach_drake.model import build_swing_diagram
 from brach_drake.params import PAPER_ROBOT
 from brach_drake.planning import plan_swing
 
+VARIANTS = ("tvlqr", "tvlqr+mpc", "python")
+
 
 def draw_push(seed: int) -> tuple[float, np.ndarray]:
     rng = np.random.default_rng(seed)
     return float(rng.uniform(0.1, 0.4)), rng.normal(0.0, 0.5, 3)
+
+
+def push_disturbance(seed: int):
+    """``disturb(t_swing_s, x)`` for :func:`run_swing_in_the_loop`: seed's push on the 1 ms grid."""
+    t_push, dv = draw_push(seed)
+    t_k = round(t_push * 1000) / 1000
+
+    def disturb(t, x):
+        if abs(t - t_k) < 5e-4:
+            return np.concatenate([x[:3], x[3:] + dv])
+        return None
+
+    return disturb
 
 
 def python_run(plan, t_push: float, dv: np.ndarray) -> float:
@@ -61,47 +86,100 @@ def python_run(plan, t_push: float, dv: np.ndarray) -> float:
     return float(np.linalg.norm(hand_position(PAPER_ROBOT, q) - plan.target_bar))
 
 
+def mcu_run(plan, schedule, seed: int, with_mpc: bool) -> dict:
+    """One pushed swing of the firmware in the loop; the link MPC's summary with ``with_mpc``."""
+    mpc = LinkMpc(plan, schedule) if with_mpc else None
+    with SilFirmware() as sil:
+        run = run_swing_in_the_loop(
+            plan, sil, settle_s=0.05, tvlqr_schedule=schedule, disturb=push_disturbance(seed), link_mpc=mpc
+        )
+    c = compare_runs(PAPER_ROBOT, plan, run, run["t"], run["x"])
+    out = {
+        "caught": c["caught"],
+        "hand_error_m": c["final_hand_error_m"],
+        "faults": run["faults"],
+        "swing_tx_bytes_per_s": run["swing_tx_bytes_per_s"],
+    }
+    if mpc is not None:
+        out["link_mpc"] = run["link_mpc"]
+        out["solve_times_s"] = [r.solve_time_s for r in mpc.log]
+    return out
+
+
+def _variants(text: str) -> tuple[str, ...]:
+    names = tuple(v.strip() for v in text.split(",") if v.strip())
+    bad = [v for v in names if v not in VARIANTS]
+    if not names or bad:
+        raise argparse.ArgumentTypeError(f"{text!r}: a comma-separated subset of {', '.join(VARIANTS)}")
+    return names
+
+
 def main(argv=None) -> dict:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--seeds", type=cli.integer(1, 1000), default=20, help="number of seeded pushes")
-    ap.add_argument("--out", type=Path, default=Path("benchmarks/results/hil_tvlqr_pushes.json"))
+    ap.add_argument("--variants", type=_variants, default=VARIANTS, help=f"subset of {','.join(VARIANTS)}")
+    ap.add_argument("--out", type=cli.out_file, default=Path("benchmarks/results/hil_tvlqr_pushes.json"))
+    ap.add_argument("--json", action="store_true", help="print only the summary as JSON")
     args = ap.parse_args(argv)
     plan = plan_swing(PAPER_ROBOT, 0.4, torque_limit_nm=1.2)
     schedule = lqr_gain_schedule(plan, DEFAULT_TRACKING_WEIGHTS)
     rows = []
     wall = time.perf_counter()
+    load = os.getloadavg()
     for seed in range(args.seeds):
         t_push, dv = draw_push(seed)
-
-        def disturb(t, x, t_push=t_push, dv=dv):
-            if abs(t - round(t_push * 1000) / 1000) < 5e-4:
-                return np.concatenate([x[:3], x[3:] + dv])
-            return None
-
-        with SilFirmware() as sil:
-            run = run_swing_in_the_loop(plan, sil, settle_s=0.05, tvlqr_schedule=schedule, disturb=disturb)
-        mcu = compare_runs(PAPER_ROBOT, plan, run, run["t"], run["x"])
-        py_err = python_run(plan, t_push, dv)
-        row = {
-            "seed": seed,
-            "push_time_s": t_push,
-            "dv_radps": dv.tolist(),
-            "mcu_caught": mcu["caught"],
-            "mcu_hand_error_m": mcu["final_hand_error_m"],
-            "python_caught": py_err <= PAPER_ROBOT.capture_radius_m,
-            "python_hand_error_m": py_err,
-        }
+        row = {"seed": seed, "push_time_s": t_push, "dv_radps": dv.tolist()}
+        if "tvlqr" in args.variants:
+            r = mcu_run(plan, schedule, seed, with_mpc=False)
+            row |= {"mcu_caught": r["caught"], "mcu_hand_error_m": r["hand_error_m"]}
+        if "tvlqr+mpc" in args.variants:
+            r = mcu_run(plan, schedule, seed, with_mpc=True)
+            s = r["link_mpc"]
+            row |= {
+                "mpc_caught": r["caught"],
+                "mpc_hand_error_m": r["hand_error_m"],
+                "mpc_faults": r["faults"],
+                "mpc_swing_tx_bytes_per_s": r["swing_tx_bytes_per_s"],
+                "mpc_replans": s["replans"],
+                "mpc_nacks": s["nacks"],
+                "mpc_patch_latency_s": s["patch_latency_s"],
+                "mpc_solve_times_s": r["solve_times_s"],
+            }
+        if "python" in args.variants:
+            py_err = python_run(plan, t_push, dv)
+            row |= {"python_caught": py_err <= PAPER_ROBOT.capture_radius_m, "python_hand_error_m": py_err}
         rows.append(row)
-        print(json.dumps(row), flush=True)
-    summary = {
-        "seeds": args.seeds,
-        "mcu_catch_rate": float(np.mean([r["mcu_caught"] for r in rows])),
-        "python_catch_rate": float(np.mean([r["python_caught"] for r in rows])),
-        "agree": int(sum(r["mcu_caught"] == r["python_caught"] for r in rows)),
-        "capture_radius_m": PAPER_ROBOT.capture_radius_m,
-        "wall_time_s": time.perf_counter() - wall,
-        "runs": rows,
-    }
+        if not args.json:
+            print(json.dumps({k: v for k, v in row.items() if k != "mpc_solve_times_s"}), flush=True)
+    summary = {"seeds": args.seeds, "variants": list(args.variants)}
+    summary["capture_radius_m"] = PAPER_ROBOT.capture_radius_m
+    for key, name in (("mcu", "tvlqr"), ("mpc", "tvlqr+mpc"), ("python", "python")):
+        if name in args.variants:
+            summary[f"{key}_catch_rate"] = float(np.mean([r[f"{key}_caught"] for r in rows]))
+    if {"tvlqr", "python"} <= set(args.variants):
+        summary["agree"] = int(sum(r["mcu_caught"] == r["python_caught"] for r in rows))
+    if {"tvlqr", "tvlqr+mpc"} <= set(args.variants):
+        summary["mpc_caught_tvlqr_missed"] = [r["seed"] for r in rows if r["mpc_caught"] > r["mcu_caught"]]
+        summary["mpc_missed_tvlqr_caught"] = [r["seed"] for r in rows if r["mcu_caught"] > r["mpc_caught"]]
+    if "tvlqr+mpc" in args.variants:
+        solve = np.concatenate([r["mpc_solve_times_s"] for r in rows])
+        tx = np.array([r["mpc_swing_tx_bytes_per_s"] for r in rows])
+        lat = np.array([r["mpc_patch_latency_s"]["max"] for r in rows])
+        summary["mpc_link"] = {
+            "swing_tx_bytes_per_s_median": float(np.median(tx)),
+            "swing_tx_bytes_per_s_max": float(tx.max()),
+            "capacity_bytes_per_s": 11520.0,
+            "percent_of_115200_max": float(100 * tx.max() / 11520.0),
+            "replans_median": float(np.median([r["mpc_replans"] for r in rows])),
+            "nacks": int(sum(len(r["mpc_nacks"]) for r in rows)),
+            "patch_latency_s_max": float(lat.max()),
+            "solve_time_s_median": float(np.median(solve)),
+            "solve_time_s_p95": float(np.percentile(solve, 95)),
+            "solve_time_s_max": float(solve.max()),
+            "solves_over_20ms": int((solve > 0.02).sum()),
+            "solves": int(solve.size),
+        }
+    summary |= {"wall_time_s": time.perf_counter() - wall, "load_average_at_start": list(load), "runs": rows}
     args.out.parent.mkdir(parents=True, exist_ok=True)
     args.out.write_text(json.dumps(summary, indent=1) + "\n")
     print(json.dumps({k: v for k, v in summary.items() if k != "runs"}))

@@ -35,6 +35,7 @@ def run_swing_in_the_loop(
     allow_robot_mismatch: bool = False,
     tvlqr_schedule=None,
     disturb=None,
+    link_mpc=None,
 ) -> dict:
     """The swing with ``firmware`` in the loop; returns a dict of arrays and link statistics.
 
@@ -43,10 +44,15 @@ def run_swing_in_the_loop(
     :class:`~brach_drake.control.tvlqr.GainSchedule` along ``plan``) the MCU gets TVLQR knots instead of the
     plan's points and its swing runs u = u* + K (x_hat - x*) (``alpha`` is then unused). ``disturb``:
     optional ``callable(t_swing_s, x) -> new x or None``, called every tick of the swing (an impulsive push
-    sets the plant's state). Keys: ``t`` (s,
+    sets the plant's state). ``link_mpc``: optional :class:`~brach_drake.hardware.link_mpc.LinkMpc` of
+    ``tvlqr_schedule`` ("tvlqr+mpc"): the laptop re-plans during the swing and patches the MCU's knots over
+    the link (its summary under ``link_mpc``). ``swing_tx_bytes_per_s``: everything the host sent to the
+    MCU during the swing (0 .. T), per second. Keys: ``t`` (s,
     swing time), ``x`` (plant states), ``swing_start_tick`` (the firmware tick of swing time 0),
     ``link_bytes`` (host->MCU, MCU->host over the whole session), link statistics, the MCU's final mode and
     faults, sim and wall time."""
+    if link_mpc is not None and tvlqr_schedule is None:
+        raise ValueError("run_swing_in_the_loop: link_mpc patches TVLQR knots: pass its tvlqr_schedule too")
     builder = DiagramBuilder()
     plant_diagram, plant, _ = build_swing_diagram(params)
     plant_sys = builder.AddSystem(plant_diagram)
@@ -101,7 +107,12 @@ def run_swing_in_the_loop(
     start_tick = firmware.tick - 1
     T = plan.duration_s
     ts, xs = [0.0], [x0]
+    tx_start, tx_swing = firmware.link.tx_total, None
     while session.time < t0 + T + 0.2 - 1e-9:
+        if link_mpc is not None:
+            link_mpc.on_tick(session)
+        if tx_swing is None and session.time >= t0 + T - 1e-9:
+            tx_swing = firmware.link.tx_total - tx_start
         x = plant.GetPositionsAndVelocities(pc).copy()
         new_x = disturb(session.time - t0, x) if disturb is not None else None
         if new_x is not None:
@@ -112,7 +123,9 @@ def run_swing_in_the_loop(
         session.step(1e-3)
     session.wait(serial)  # START_SWING's acknowledgement arrived long ago: raises only on a refusal
     status = session.status
-    return {
+    extra = {} if link_mpc is None else {"link_mpc": link_mpc.summary(t0, T)}
+    return extra | {
+        "swing_tx_bytes_per_s": tx_swing / T,
         "t": np.array(ts),
         "x": np.array(xs),
         "swing_start_tick": start_tick,
