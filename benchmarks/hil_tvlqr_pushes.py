@@ -2,7 +2,8 @@
 and with the laptop-side MPC patching the MCU's knots over the 115200-baud link.
 
     python benchmarks/hil_tvlqr_pushes.py [--seeds 20] [--variants tvlqr,tvlqr+mpc,python]
-        [--out benchmarks/results/hil_tvlqr_pushes.json] [--json]
+        [--baud 115200] [--grid-s 0.01] [--latency-s 0.05] [--out benchmarks/results/hil_tvlqr_pushes.json]
+        [--json]
 
 Each seed draws one impulsive push: at a swing time uniform in [0.1, 0.4] s the plant's joint velocities
 jump by a normal draw (std 0.5 rad/s per joint). The same push hits, on Drake's LQR gains along the paper's
@@ -14,7 +15,8 @@ jump by a normal draw (std 0.5 rad/s per joint). The same push hits, on Drake's 
 * ``python``: the Python TvlqrTracker on the exact state.
 
 A swing is caught when the hand is within the capture radius of the bar at T (and, on the MCU, it ended in
-HOLD). ``--json`` prints only the summary (no per-seed lines).
+HOLD). ``--baud`` sets the simulated link's rate (both MCU variants), ``--grid-s`` and ``--latency-s`` the
+MPC's patch grid and latency (what a faster link buys). ``--json`` prints only the summary.
 """
 
 from __future__ import annotations
@@ -35,7 +37,7 @@ from brach_drake import cli
 from brach_drake.control.tvlqr import DEFAULT_TRACKING_WEIGHTS, TvlqrTracker, lqr_gain_schedule
 from brach_drake.hardware.bridge import SilFirmware
 from brach_drake.hardware.in_the_loop import compare_runs, run_swing_in_the_loop
-from brach_drake.hardware.link_mpc import LinkMpc
+from brach_drake.hardware.link_mpc import LinkMpc, LinkMpcOptions
 from brach_drake.kinematics import hand_position
 from brach_drake.model import build_swing_diagram
 from brach_drake.params import PAPER_ROBOT
@@ -86,10 +88,11 @@ def python_run(plan, t_push: float, dv: np.ndarray) -> float:
     return float(np.linalg.norm(hand_position(PAPER_ROBOT, q) - plan.target_bar))
 
 
-def mcu_run(plan, schedule, seed: int, with_mpc: bool) -> dict:
-    """One pushed swing of the firmware in the loop; the link MPC's summary with ``with_mpc``."""
-    mpc = LinkMpc(plan, schedule) if with_mpc else None
-    with SilFirmware() as sil:
+def mcu_run(plan, schedule, seed: int, baud: int, options: LinkMpcOptions | None = None) -> dict:
+    """One pushed swing of the firmware in the loop over a ``baud`` link; with ``options`` the link MPC
+    patches the MCU's knots (its summary under ``link_mpc``)."""
+    mpc = LinkMpc(plan, schedule, options=options) if options is not None else None
+    with SilFirmware(baudrate=baud) as sil:
         run = run_swing_in_the_loop(
             plan, sil, settle_s=0.05, tvlqr_schedule=schedule, disturb=push_disturbance(seed), link_mpc=mpc
         )
@@ -119,10 +122,16 @@ def main(argv=None) -> dict:
     ap.add_argument("--seeds", type=cli.integer(1, 1000), default=20, help="number of seeded pushes")
     ap.add_argument("--variants", type=_variants, default=VARIANTS, help=f"subset of {','.join(VARIANTS)}")
     ap.add_argument("--out", type=cli.out_file, default=Path("benchmarks/results/hil_tvlqr_pushes.json"))
+    ap.add_argument("--baud", type=cli.integer(9600, 4_000_000), default=115200, help="link rate (bit/s)")
+    grid = cli.real(0.0, 1.0, lo_open=True)
+    ap.add_argument("--grid-s", type=grid, default=0.01, help="MPC patch grid (s)")
+    ap.add_argument("--latency-s", type=cli.real(0.0, 1.0), default=0.05, help="MPC latency (s)")
     ap.add_argument("--json", action="store_true", help="print only the summary as JSON")
     args = ap.parse_args(argv)
+    options = LinkMpcOptions(grid_s=args.grid_s, latency_s=args.latency_s, baudrate=args.baud)
     plan = plan_swing(PAPER_ROBOT, 0.4, torque_limit_nm=1.2)
     schedule = lqr_gain_schedule(plan, DEFAULT_TRACKING_WEIGHTS)
+    budget = LinkMpc(plan, schedule, options=options).budget  # stops here if the link cannot carry it
     rows = []
     wall = time.perf_counter()
     load = os.getloadavg()
@@ -130,10 +139,10 @@ def main(argv=None) -> dict:
         t_push, dv = draw_push(seed)
         row = {"seed": seed, "push_time_s": t_push, "dv_radps": dv.tolist()}
         if "tvlqr" in args.variants:
-            r = mcu_run(plan, schedule, seed, with_mpc=False)
+            r = mcu_run(plan, schedule, seed, args.baud)
             row |= {"mcu_caught": r["caught"], "mcu_hand_error_m": r["hand_error_m"]}
         if "tvlqr+mpc" in args.variants:
-            r = mcu_run(plan, schedule, seed, with_mpc=True)
+            r = mcu_run(plan, schedule, seed, args.baud, options)
             s = r["link_mpc"]
             row |= {
                 "mpc_caught": r["caught"],
@@ -151,7 +160,15 @@ def main(argv=None) -> dict:
         rows.append(row)
         if not args.json:
             print(json.dumps({k: v for k, v in row.items() if k != "mpc_solve_times_s"}), flush=True)
-    summary = {"seeds": args.seeds, "variants": list(args.variants)}
+    summary = {"seeds": args.seeds, "variants": list(args.variants), "baud": args.baud}
+    summary["mpc_options"] = {
+        "rate_hz": options.rate_hz,
+        "grid_s": options.grid_s,
+        "latency_s": options.latency_s,
+        "stride": budget.stride,
+        "points_per_replan": budget.points,
+        "frames": budget.frames,
+    }
     summary["capture_radius_m"] = PAPER_ROBOT.capture_radius_m
     for key, name in (("mcu", "tvlqr"), ("mpc", "tvlqr+mpc"), ("python", "python")):
         if name in args.variants:
@@ -168,8 +185,8 @@ def main(argv=None) -> dict:
         summary["mpc_link"] = {
             "swing_tx_bytes_per_s_median": float(np.median(tx)),
             "swing_tx_bytes_per_s_max": float(tx.max()),
-            "capacity_bytes_per_s": 11520.0,
-            "percent_of_115200_max": float(100 * tx.max() / 11520.0),
+            "capacity_bytes_per_s": budget.capacity_bytes_per_s,
+            "percent_of_capacity_max": float(100 * tx.max() / budget.capacity_bytes_per_s),
             "replans_median": float(np.median([r["mpc_replans"] for r in rows])),
             "nacks": int(sum(len(r["mpc_nacks"]) for r in rows)),
             "patch_latency_s_max": float(lat.max()),

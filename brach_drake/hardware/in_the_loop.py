@@ -108,7 +108,9 @@ def run_swing_in_the_loop(
     T = plan.duration_s
     ts, xs = [0.0], [x0]
     tx_start, tx_swing = firmware.link.tx_total, None
+    started = None  # START_SWING's result, taken while the interface still keeps it (patches push it out)
     while session.time < t0 + T + 0.2 - 1e-9:
+        started = started or session.status.result(serial)
         if link_mpc is not None:
             link_mpc.on_tick(session)
         if tx_swing is None and session.time >= t0 + T - 1e-9:
@@ -121,7 +123,8 @@ def run_swing_in_the_loop(
         ts.append(session.time - t0)
         xs.append(x)
         session.step(1e-3)
-    session.wait(serial)  # START_SWING's acknowledgement arrived long ago: raises only on a refusal
+    if started is None or not started.ok:
+        session.wait(serial)  # raises the refusal (or the missing acknowledgement)
     status = session.status
     extra = {} if link_mpc is None else {"link_mpc": link_mpc.summary(t0, T)}
     return extra | {
