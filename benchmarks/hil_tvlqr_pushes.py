@@ -2,8 +2,8 @@
 and with the laptop-side MPC patching the MCU's knots over the 115200-baud link.
 
     python benchmarks/hil_tvlqr_pushes.py [--seeds 20] [--variants tvlqr,tvlqr+mpc,python]
-        [--baud 115200] [--grid-s 0.01] [--latency-s 0.05] [--out benchmarks/results/hil_tvlqr_pushes.json]
-        [--json]
+        [--baud 115200] [--grid-s 0.01] [--latency-s 0.05] [--terminal-cost hand|paper]
+        [--out benchmarks/results/hil_tvlqr_pushes.json] [--json]
 
 Each seed draws one impulsive push: at a swing time uniform in [0.1, 0.4] s the plant's joint velocities
 jump by a normal draw (std 0.5 rad/s per joint). The same push hits, on Drake's LQR gains along the paper's
@@ -16,7 +16,8 @@ jump by a normal draw (std 0.5 rad/s per joint). The same push hits, on Drake's 
 
 A swing is caught when the hand is within the capture radius of the bar at T (and, on the MCU, it ended in
 HOLD). ``--baud`` sets the simulated link's rate (both MCU variants), ``--grid-s`` and ``--latency-s`` the
-MPC's patch grid and latency (what a faster link buys). ``--json`` prints only the summary.
+MPC's patch grid and latency (what a faster link buys), ``--terminal-cost`` its re-plans' terminal cost.
+``--json`` prints only the summary.
 """
 
 from __future__ import annotations
@@ -42,6 +43,7 @@ from brach_drake.kinematics import hand_position
 from brach_drake.model import build_swing_diagram
 from brach_drake.params import PAPER_ROBOT
 from brach_drake.planning import plan_swing
+from brach_drake.replan import TERMINAL_COSTS
 
 VARIANTS = ("tvlqr", "tvlqr+mpc", "python")
 
@@ -126,9 +128,12 @@ def main(argv=None) -> dict:
     grid = cli.real(0.0, 1.0, lo_open=True)
     ap.add_argument("--grid-s", type=grid, default=0.01, help="MPC patch grid (s)")
     ap.add_argument("--latency-s", type=cli.real(0.0, 1.0), default=0.05, help="MPC latency (s)")
+    ap.add_argument("--terminal-cost", choices=TERMINAL_COSTS, default="hand", help="the MPC's terminal cost")
     ap.add_argument("--json", action="store_true", help="print only the summary as JSON")
     args = ap.parse_args(argv)
-    options = LinkMpcOptions(grid_s=args.grid_s, latency_s=args.latency_s, baudrate=args.baud)
+    options = LinkMpcOptions(
+        grid_s=args.grid_s, latency_s=args.latency_s, baudrate=args.baud, terminal_cost=args.terminal_cost
+    )
     plan = plan_swing(PAPER_ROBOT, 0.4, torque_limit_nm=1.2)
     schedule = lqr_gain_schedule(plan, DEFAULT_TRACKING_WEIGHTS)
     budget = LinkMpc(plan, schedule, options=options).budget  # stops here if the link cannot carry it
@@ -165,6 +170,7 @@ def main(argv=None) -> dict:
         "rate_hz": options.rate_hz,
         "grid_s": options.grid_s,
         "latency_s": options.latency_s,
+        "terminal_cost": options.terminal_cost,
         "stride": budget.stride,
         "points_per_replan": budget.points,
         "frames": budget.frames,

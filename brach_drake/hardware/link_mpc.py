@@ -4,7 +4,8 @@ The MCU runs the uploaded TVLQR law u = u* + K (x_hat - x*) at 1 kHz (``embedded
 swing :class:`LinkMpc`, driven by the operator session, re-plans at ``rate_hz`` (<= 20 Hz): from the latest
 telemetry state (the MCU's own estimate x_hat, at swing time t_m), it predicts the state at the first knot
 at/after t_m + ``latency_s`` on its nominal model under the law the MCU holds, re-solves the swing from there
-(:class:`~brach_drake.replan.SwingReplanner`, the paper's cost, eq. 2-4, to the catch at T), and sends
+(:class:`~brach_drake.replan.SwingReplanner`, the paper's running cost, eq. 2-4, to the catch at T, with the
+swing hand's distance from the bar as the terminal cost by default, like the simulated MPC), and sends
 (x*, u*) of the re-plan every ``stride`` knots, stride = round(grid_s / knot dt) (10 ms by default), over the
 next 1/f + latency. The MCU interpolates the knots in between and keeps the uploaded gains K.
 
@@ -41,7 +42,7 @@ import numpy as np
 from ..control.tvlqr import GainSchedule
 from ..params import RobotParams
 from ..planning import EulerSwingDynamics, SwingPlan
-from ..replan import ReplanResult, SwingReplanner
+from ..replan import TERMINAL_COSTS, ReplanResult, SwingReplanner
 from . import patch as pt
 from . import protocol as p
 from .interface import Send
@@ -62,6 +63,8 @@ class LinkMpcOptions:
             telemetry frame, ``compute_delay_s`` and the first patch frame on the wire.
         compute_delay_s: the solve's time as modelled in the loop (s, whole 1 ms ticks).
         max_iterations: iLQR budget per re-plan (warm-started).
+        terminal_cost: the re-plans' terminal cost, ``"hand"`` (the hand's distance from the bar,
+            :func:`brach_drake.replan.hand_terminal_cost`) or ``"paper"`` (the plan's Qf, eq. 2).
         torque_limit_nm: the re-plan's torque box (N m), the MCU's motor limit.
         baudrate: the link's rate (bits per second, 8N1).
         max_link_fraction: share of the host -> MCU capacity the patches may use (0 < f <= 1).
@@ -73,6 +76,7 @@ class LinkMpcOptions:
     latency_s: float = 0.05
     compute_delay_s: float = 0.02
     max_iterations: int = 10
+    terminal_cost: str = "hand"
     torque_limit_nm: float = 1.2
     baudrate: int = 115200
     max_link_fraction: float = 0.9
@@ -99,6 +103,11 @@ class LinkMpcOptions:
             raise ValueError(
                 f"LinkMpcOptions: compute_delay_s = {self.compute_delay_s!r} must be whole ticks of "
                 f"{TICK_S} s"
+            )
+        if self.terminal_cost not in TERMINAL_COSTS:
+            raise ValueError(
+                f"LinkMpcOptions: terminal_cost = {self.terminal_cost!r}; allowed "
+                f"{', '.join(TERMINAL_COSTS)}"
             )
         for name in ("max_iterations", "baudrate"):
             v = getattr(self, name)
@@ -170,8 +179,8 @@ class LinkMpc:
         params: the controller's nominal model (default ``plan.params``).
         options: :class:`LinkMpcOptions`.
         replanner: the re-planner (default a :class:`~brach_drake.replan.SwingReplanner` of ``plan`` on
-            ``params`` with the options' iterations and torque box); anything with its ``dt_s``, ``knots`` and
-            ``replan``.
+            ``params`` with the options' iterations, terminal cost and torque box); anything with its
+            ``dt_s``, ``knots`` and ``replan``.
 
     Call :meth:`on_tick` after every 1 ms step of the session during the swing.
     """
@@ -193,7 +202,11 @@ class LinkMpc:
         self.plan = plan
         self.params = params or plan.params
         self.replanner = replanner or SwingReplanner(
-            plan, self.params, max_iterations=o.max_iterations, torque_limit_nm=o.torque_limit_nm
+            plan,
+            self.params,
+            max_iterations=o.max_iterations,
+            torque_limit_nm=o.torque_limit_nm,
+            terminal_cost=o.terminal_cost,
         )
         self.dt_s = float(self.replanner.dt_s)
         knots = p.validate_knots(p.knots_of_schedule(schedule.t, schedule.x, schedule.u, schedule.K))
