@@ -263,3 +263,22 @@ def test_mpc_swing_undisturbed_and_after_a_push_tvlqr_misses(plan, schedule, pla
     _, c_push_mpc = _run(plan, schedule, link_mpc=LinkMpc(plan, schedule), disturb=disturb)
     assert not c_push["caught"] and c_push["final_hand_error_m"] > PAPER_ROBOT.capture_radius_m
     assert c_push_mpc["caught"], c_push_mpc
+
+
+def test_patch_frames_chain_through_shared_points_and_cover_the_window(knots):
+    idx = pt.patch_knots(3, len(knots), 5, 54)
+    assert idx == list(range(3, 59, 5)) and idx[-1] >= 3 + 54
+    frames = pt.split_into_frames(idx)
+    assert frames == [(3, 5, 7), (33, 5, 6)]  # frame 2 starts on frame 1's last point
+    # near the end of the swing the window is cut at the last knot, which is then a patch point
+    assert pt.patch_knots(292, len(knots), 5, 54) == [292, 297, 300]
+    assert pt.split_into_frames([292, 297, 300]) == [(292, 5, 2), (297, 3, 2)]
+    values = np.arange(8 * 59, dtype=float).reshape(59, 8) * 1e-3 + knots[:59, 1:9]
+    held = knots
+    for msg in pt.patch_messages(values[3:], 3, idx):
+        held = pt.apply_patch(held, msg)
+    np.testing.assert_allclose(held[idx, 1:9], values[idx], atol=1e-6)
+    # every knot between the first and last point lies on the line through its two neighbouring points
+    for c in range(8):
+        line = np.interp(knots[3:54, 0], knots[idx, 0], values[idx, c])
+        np.testing.assert_allclose(held[3:54, 1 + c], line, atol=2e-6)

@@ -68,7 +68,6 @@ class LinkMpcOptions:
         torque_limit_nm: the re-plan's torque box (N m), the MCU's motor limit.
         baudrate: the link's rate (bits per second, 8N1).
         max_link_fraction: share of the host -> MCU capacity the patches may use (0 < f <= 1).
-        telemetry_period_s: the MCU's telemetry period (s) the latency must allow for.
     """
 
     rate_hz: float = MAX_RATE_HZ
@@ -80,7 +79,6 @@ class LinkMpcOptions:
     torque_limit_nm: float = 1.2
     baudrate: int = 115200
     max_link_fraction: float = 0.9
-    telemetry_period_s: float = 0.01
 
     def __post_init__(self) -> None:
         def real(name, lo, hi, lo_open=True):
@@ -97,7 +95,6 @@ class LinkMpcOptions:
         real("compute_delay_s", 0.0, 1.0, lo_open=False)
         real("torque_limit_nm", 0.0, 10.0)
         real("max_link_fraction", 0.0, 1.0)
-        real("telemetry_period_s", 0.0, 1.0)
         ticks = self.compute_delay_s / TICK_S
         if abs(ticks - round(ticks)) > 1e-6:
             raise ValueError(
@@ -228,7 +225,7 @@ class LinkMpc:
         self._next_due_s = 0.0
         self._batch_seen = -1
         self._warm: ReplanResult | SwingPlan = plan
-        self._q1 = None  # (swing time s, integrated q1, v1, the MCU's q1_hat) at the latest telemetry
+        self._q1 = None  # (swing time s, integrated q1, v1) at the latest swing telemetry
 
     # -- the budget ------------------------------------------------------------------------------
     def _check_budget(self) -> None:
@@ -305,11 +302,11 @@ class LinkMpc:
         """q1 = the MCU's q1 at the swing's first telemetry + the trapezoidal integral of telemetry v1."""
         t = tel.swing_time_s - TICK_S
         if self._q1 is None:
-            self._q1 = (t, float(tel.q1), float(tel.v1), float(tel.q1))
+            self._q1 = (t, float(tel.q1), float(tel.v1))
             return
-        t0, q1, v1, _ = self._q1
+        t0, q1, v1 = self._q1
         if t > t0:
-            self._q1 = (t, q1 + 0.5 * (v1 + float(tel.v1)) * (t - t0), float(tel.v1), float(tel.q1))
+            self._q1 = (t, q1 + 0.5 * (v1 + float(tel.v1)) * (t - t0), float(tel.v1))
 
     def _collect(self, session) -> None:
         status = session.status
