@@ -2,10 +2,12 @@
 run by QEMU (MPS2 AN386, ``-icount``), in lockstep with the Drake swing plant through HardwareInterface,
 compared with the host-build HIL run of the same plan (diagrams/hil.py).
 
-    python diagrams/pil.py [--spacing 0.4] [--alpha 0 | --tvlqr] [--cpi 1.5] [--plot PNG] [--json]
+    python diagrams/pil.py [--spacing 0.4] [--alpha 0 | --tvlqr [--mpc]] [--cpi 1.5] [--plot PNG] [--json]
 
 --tvlqr uploads the plan's TVLQR schedule (Drake's finite-horizon LQR gains, TvlqrTracker's "lqr") as
-knots: the MCU then runs u = u* + K (x_hat - x*) instead of the PID (+ alpha IOL).
+knots: the MCU then runs u = u* + K (x_hat - x*) instead of the PID (+ alpha IOL). --mpc adds the laptop-side
+MPC (brach_drake.hardware.link_mpc: re-plans at 20 Hz patching the knots' x*, u* over the 115200-baud link)
+in both runs.
 
 Besides the swing, the emulated MCU measures per 1 kHz tick the instructions of everything its main loop
 does (received bytes parsed, the control step, bytes sent), and the high water of its painted 8 KB stack.
@@ -25,23 +27,34 @@ from brach_drake.control.tvlqr import DEFAULT_TRACKING_WEIGHTS, lqr_gain_schedul
 from brach_drake.hardware import protocol as p
 from brach_drake.hardware.bridge import SilFirmware
 from brach_drake.hardware.in_the_loop import compare_runs, run_swing_in_the_loop
+from brach_drake.hardware.link_mpc import LinkMpc
 from brach_drake.hardware.pil import DEFAULT_CPI, STACK_RESERVED_BYTES, PilFirmware
 from brach_drake.params import PAPER_ROBOT
 from brach_drake.planning import plan_swing
 
 
 def run_pil_and_host(
-    plan, alpha: float = 0.0, params=PAPER_ROBOT, settle_s: float = 0.1, tvlqr_schedule=None
+    plan,
+    alpha: float = 0.0,
+    params=PAPER_ROBOT,
+    settle_s: float = 0.1,
+    tvlqr_schedule=None,
+    mpc: bool = False,
 ) -> dict:
-    """The swing on the emulated MCU and on the host build; returns both runs and the PIL measurements
-    (whole session and swing: from swing time 0 to T + 0.2 s)."""
+    """The swing on the emulated MCU and on the host build (with ``mpc`` each with its own LinkMpc of
+    ``tvlqr_schedule``); returns both runs and the PIL measurements (whole session and swing: from swing
+    time 0 to T + 0.2 s)."""
     kw = {"params": params, "settle_s": settle_s, "tvlqr_schedule": tvlqr_schedule}
+
+    def link_mpc():
+        return LinkMpc(plan, tvlqr_schedule) if mpc else None
+
     with PilFirmware() as pil:
-        run = run_swing_in_the_loop(plan, pil, alpha, **kw)
+        run = run_swing_in_the_loop(plan, pil, alpha, link_mpc=link_mpc(), **kw)
         session = pil.measurements()
         swing = pil.measurements(since_tick=run["swing_start_tick"])
     with SilFirmware() as sil:
-        host = run_swing_in_the_loop(plan, sil, alpha, **kw)
+        host = run_swing_in_the_loop(plan, sil, alpha, link_mpc=link_mpc(), **kw)
     return {"pil": run, "host": host, "session": session, "swing": swing}
 
 
@@ -73,6 +86,7 @@ def summarize(params, plan, res: dict, cpi: float) -> dict:
         "counts_per_instruction": swing.counts_per_instruction,
         "ticks": int(session.tick_instructions.size),
         "upload_time_s": run["upload_s"],
+        **({"link_mpc": run["link_mpc"]} if "link_mpc" in run else {}),
         "mcu_mode_after": run["mode"],
         "faults": run["faults"],
         "retries": int(run["retries"]),
@@ -114,6 +128,7 @@ def main(argv=None) -> dict:
         "--alpha", type=cli.real(0.0, p.ALPHA_MAX), default=0.0, help="weight of the IOL task term on the MCU"
     )
     ap.add_argument("--tvlqr", action="store_true", help="run the MCU's TVLQR mode (LQR gains) instead")
+    ap.add_argument("--mpc", action="store_true", help="with --tvlqr: the laptop-side MPC patches the knots")
     ap.add_argument(
         "--cpi",
         type=cli.real(0.5, 10.0),
@@ -125,13 +140,17 @@ def main(argv=None) -> dict:
     args = ap.parse_args(argv)
     if args.tvlqr and args.alpha > 0:
         ap.error("argument --alpha: the TVLQR mode has no IOL term (use --alpha 0 with --tvlqr)")
+    if args.mpc and not args.tvlqr:
+        ap.error("argument --mpc: the link MPC patches TVLQR knots (use it with --tvlqr)")
     params = PAPER_ROBOT
     plan = plan_swing(params, args.spacing, torque_limit_nm=1.2)
     schedule = lqr_gain_schedule(plan, DEFAULT_TRACKING_WEIGHTS) if args.tvlqr else None
-    res = run_pil_and_host(plan, args.alpha, params, tvlqr_schedule=schedule)
+    res = run_pil_and_host(plan, args.alpha, params, tvlqr_schedule=schedule, mpc=args.mpc)
     summary = summarize(params, plan, res, args.cpi)
     summary["alpha"] = args.alpha
-    summary["controller"] = "tvlqr" if args.tvlqr else ("pid_iol" if args.alpha > 0 else "pid")
+    summary["controller"] = (
+        ("tvlqr+mpc" if args.mpc else "tvlqr") if args.tvlqr else ("pid_iol" if args.alpha > 0 else "pid")
+    )
     if args.plot is not None:
         plot_ticks(res, args.plot, args.cpi)
     if args.json:
