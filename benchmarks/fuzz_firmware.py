@@ -23,7 +23,8 @@ EMB = ROOT / "embedded"
 OUT = ROOT / "benchmarks" / "results" / "fuzz_firmware.json"
 RUN = re.compile(
     r"fuzz_session: seed (\d+), (\d+) ticks: IDLE (\d+) HOMING (\d+) READY (\d+) SWING (\d+) HOLD (\d+) "
-    r"FAULT (\d+); (\d+) swings completed, (\d+) fault entries, (\d+) glitches, (\d+) link drops; step CPU "
+    r"FAULT (\d+); (\d+) swings completed \((\d+) TVLQR, (\d+) of them patched\), (\d+) fault entries, "
+    r"(\d+) glitches, (\d+) link drops; step CPU "
     r"time mean ([0-9.]+) us, max ([0-9.]+) us, (\d+) ticks above ([0-9.]+) us"
 )
 MODES = ("IDLE", "HOMING", "READY", "SWING", "HOLD", "FAULT")
@@ -72,13 +73,15 @@ def main() -> int:
                 "ticks": int(g[1]),
                 "mode_ticks": dict(zip(MODES, map(int, g[2:8]), strict=True)),
                 "swings_completed": int(g[8]),
-                "fault_entries": int(g[9]),
-                "glitches": int(g[10]),
-                "link_drops": int(g[11]),
-                "step_cpu_mean_us": float(g[12]),
-                "step_cpu_max_us": float(g[13]),
-                "ticks_above_slow_threshold": int(g[14]),
-                "slow_threshold_us": float(g[15]),
+                "tvlqr_swings": int(g[9]),
+                "patched_swings": int(g[10]),
+                "fault_entries": int(g[11]),
+                "glitches": int(g[12]),
+                "link_drops": int(g[13]),
+                "step_cpu_mean_us": float(g[14]),
+                "step_cpu_max_us": float(g[15]),
+                "ticks_above_slow_threshold": int(g[16]),
+                "slow_threshold_us": float(g[17]),
                 "wall_s": round(wall, 1),
             }
         )
@@ -98,6 +101,8 @@ def main() -> int:
         "invariants_broken": 0,
         "mode_ticks": {k: sum(r["mode_ticks"][k] for r in runs) for k in MODES},
         "swings_completed": sum(r["swings_completed"] for r in runs),
+        "tvlqr_swings": sum(r["tvlqr_swings"] for r in runs),
+        "patched_swings": sum(r["patched_swings"] for r in runs),
         "fault_entries": sum(r["fault_entries"] for r in runs),
         "glitches": sum(r["glitches"] for r in runs),
         "link_drops": sum(r["link_drops"] for r in runs),

@@ -260,6 +260,8 @@ static void patch(void)
     send(&m);
 }
 
+static int g_open_cmd_hand = -1; /* the hand a GRIPPER open of the current host action names, or -1 */
+
 static void random_command(void)
 {
     bd_msg_t m;
@@ -285,6 +287,7 @@ static void random_command(void)
         m.type = BD_MSG_GRIPPER;
         m.u.gripper.hand = (uint8_t)(rnd() % 3);
         m.u.gripper.close = (uint8_t)(rnd() % 3);
+        if (m.u.gripper.close == 0) g_open_cmd_hand = m.u.gripper.hand;
         break;
     case 6:
     case 7:
@@ -356,6 +359,7 @@ int main(int argc, char **argv)
     while (tick < total) {
         /* ---- one host action */
         uint32_t a = rnd() % 100;
+        g_open_cmd_hand = -1;
         if (a < 45) { /* the next step of a session in this mode, so every mode is visited often */
             bd_msg_t m;
             memset(&m, 0, sizeof m);
@@ -434,12 +438,15 @@ int main(int argc, char **argv)
             if (!act.gripper_close[0] && !act.gripper_close[1]) broken = "both grippers commanded open";
             if (g_fw.mode == BD_MODE_FAULT) {
                 /* a fault mid-swing finds the holding hand closed; no gripper opens at or in FAULT, except the
-                 * swing hand that a START_SWING of this very tick released (READY before the tick) */
+                 * swing hand that a START_SWING of this very tick released (READY before the tick), or a hand
+                 * that a GRIPPER open accepted before the fault, in this very tick, released (not in FAULT) */
                 if (prev_mode == BD_MODE_SWING && !act.gripper_close[g_fw.holding_hand])
                     broken = "the holding gripper is open at a fault mid-swing";
                 for (int j = 0; j < 2; j++) {
                     int released_by_start = prev_mode == BD_MODE_READY && j == g_fw.swing_hand;
-                    if (prev_grip[j] && !act.gripper_close[j] && !released_by_start) broken = "a gripper opened in FAULT";
+                    int opened_by_command = k == 0 && prev_mode != BD_MODE_FAULT && j == g_open_cmd_hand;
+                    if (prev_grip[j] && !act.gripper_close[j] && !released_by_start && !opened_by_command)
+                        broken = "a gripper opened in FAULT";
                 }
             }
             if (broken) {
