@@ -42,7 +42,29 @@ from ..symbolic_dynamics import compiled_swing_dynamics
 from .controller import SwingController
 from .tvlqr import GainSchedule, check_limit, check_plans, check_rate, swing_clock
 
-__all__ = ["MpcOptions", "MpcMemory", "SwingMpc"]
+__all__ = ["MpcOptions", "MpcMemory", "SwingMpc", "closed_loop_warm_start"]
+
+
+def closed_loop_warm_start(
+    dynamics: EulerSwingDynamics,
+    schedule: GainSchedule,
+    x_start,
+    t_knots: np.ndarray,
+    limit_nm: float,
+    bias=0.0,
+) -> ReplanResult | None:
+    """The re-plan's warm start: ``schedule``'s law (torques and gains, acting on the state + ``bias``) rolled
+    out on the nominal Euler model from ``x_start`` over the knots ``t_knots`` (a shifted open-loop torque
+    would let an unstable swing drift off in the solver's first rollout); None if the rollout diverges."""
+    x = np.array(x_start, float)[None, :]
+    u = np.empty((len(t_knots) - 1, 2))
+    for j in range(len(t_knots) - 1):
+        u[j] = schedule.torque(t_knots[j], x[0] + bias, limit_nm)
+        x = dynamics.step(x, u[j : j + 1])
+        if not np.all(np.isfinite(x)):
+            return None
+    n = len(t_knots)
+    return ReplanResult(t_knots, np.zeros((n, 6)), u, np.zeros((n - 1, 2, 6)), 0, False, "warm", 0.0, 0.0)
 
 
 @dataclass(frozen=True)
@@ -304,21 +326,13 @@ class SwingMpc(LeafSystem):
         )
 
     def _closed_loop_warm(self, index: int, schedule: GainSchedule, x_start, t_start: float, catch: float):
-        """The warm start: ``schedule``'s law (its torques *and* gains) rolled out on the nominal Euler model
-        from ``x_start`` over the re-plan's knots. Shifting the open-loop torques alone would let an
-        unstable swing drift off in the solver's first rollout (costs 100x the optimum, measured)."""
+        """The warm start over the re-plan's knots: :func:`closed_loop_warm_start` on the nominal Euler model.
+        Shifting the open-loop torques alone would let an unstable swing drift off in the solver's first
+        rollout (costs 100x the optimum, measured)."""
         replanner = self.replanners[index]
         i0, i_end = replanner.knots(t_start, catch)
         t = np.arange(i0, i_end + 1) * replanner.dt_s
-        dyn = self._euler[index]
-        x = np.array(x_start, float)[None, :]
-        u = np.empty((len(t) - 1, 2))
-        for j in range(len(t) - 1):
-            u[j] = schedule.torque(t[j], x[0], self.options.torque_limit_nm)
-            x = dyn.step(x, u[j : j + 1])
-            if not np.all(np.isfinite(x)):
-                return None
-        return ReplanResult(t, np.zeros((len(t), 6)), u, np.zeros((len(u), 2, 6)), 0, False, "warm", 0.0, 0.0)
+        return closed_loop_warm_start(self._euler[index], schedule, x_start, t, self.options.torque_limit_nm)
 
     def _retry(self, mem: MpcMemory, index: int, x_hat: np.ndarray, t: float, attempt: int) -> MpcMemory:
         """A new catch time after a miss: the earliest candidate whose plan ends within a quarter of the

@@ -39,6 +39,7 @@ from dataclasses import dataclass, field, replace
 
 import numpy as np
 
+from ..control.mpc import closed_loop_warm_start
 from ..control.tvlqr import GainSchedule
 from ..params import RobotParams
 from ..planning import EulerSwingDynamics, SwingPlan
@@ -142,28 +143,6 @@ class _Pending:
     send_at_s: float
     serials: list = field(default_factory=list)
     acked: int = 0
-
-
-def closed_loop_warm_start(
-    dynamics: EulerSwingDynamics,
-    schedule: GainSchedule,
-    x_start,
-    t_knots: np.ndarray,
-    limit_nm: float,
-    bias=0.0,
-) -> ReplanResult | None:
-    """The re-plan's warm start: ``schedule``'s law (torques and gains, acting on the state + ``bias``) rolled
-    out on the nominal Euler model from ``x_start`` over the knots ``t_knots`` (a shifted open-loop torque
-    would let an unstable swing drift off in the solver's first rollout); None if the rollout diverges."""
-    x = np.array(x_start, float)[None, :]
-    u = np.empty((len(t_knots) - 1, 2))
-    for j in range(len(t_knots) - 1):
-        u[j] = schedule.torque(t_knots[j], x[0] + bias, limit_nm)
-        x = dynamics.step(x, u[j : j + 1])
-        if not np.all(np.isfinite(x)):
-            return None
-    n = len(t_knots)
-    return ReplanResult(t_knots, np.zeros((n, 6)), u, np.zeros((n - 1, 2, 6)), 0, False, "warm", 0.0, 0.0)
 
 
 class LinkMpc:
