@@ -30,7 +30,7 @@ from brach_drake.disturbance import perturbed_robot, random_pushes
 from brach_drake.params import PAPER_ROBOT, RobotParams
 from brach_drake.planning import GM6020_CONTINUOUS_TORQUE_NM, plan_swing
 from brach_drake.replan import TERMINAL_COSTS
-from brach_drake.sweep import process_pool, run_tasks, write_json_atomic
+from brach_drake.sweep import run_tasks, task_key, write_json_atomic
 
 CAMPAIGN_CONTROLLERS = (*SWING_CONTROLLERS, "oracle")
 PUSH_BODIES = ("arm_right", "arm_left", "body")
@@ -94,26 +94,6 @@ def run_one(task: dict) -> dict:
         "solve_times_s": list(r.solve_times_s),
         "wall_time_s": time.perf_counter() - start,
     }
-
-
-def _seeds(text: str) -> range:
-    try:
-        a, b = (int(v) for v in text.split(":"))
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"{text!r}: expected A:B with integers 0 <= A < B") from None
-    if not 0 <= a < b:
-        raise argparse.ArgumentTypeError(f"{text!r}: expected A:B with integers 0 <= A < B")
-    return range(a, b)
-
-
-def _controllers(text: str) -> tuple[str, ...]:
-    names = tuple(n.strip() for n in text.split(",") if n.strip())
-    bad = [n for n in names if n not in CAMPAIGN_CONTROLLERS]
-    if not names or bad:
-        raise argparse.ArgumentTypeError(
-            f"unknown controller(s) {bad or text!r}; choose from {', '.join(CAMPAIGN_CONTROLLERS)}"
-        )
-    return names
 
 
 def summarize(records: list[dict], controllers, radius_m: float, latency_s: float | None = None) -> dict:
@@ -204,11 +184,13 @@ def main(argv=None) -> dict:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument(
         "--controllers",
-        type=_controllers,
+        type=cli.names(CAMPAIGN_CONTROLLERS),
         default=CAMPAIGN_CONTROLLERS,
         help=f"comma-separated, from {', '.join(CAMPAIGN_CONTROLLERS)} (default all)",
     )
-    ap.add_argument("--seeds", type=_seeds, default=range(0, 200), help="seed range A:B (default 0:200)")
+    ap.add_argument(
+        "--seeds", type=cli.seed_range, default=range(0, 200), help="seed range A:B (default 0:200)"
+    )
     ap.add_argument(
         "--force",
         type=cli.real(0.0, 100.0),
@@ -300,25 +282,10 @@ def main(argv=None) -> dict:
     MpcOptions(rate_hz=args.mpc_rate, latency_s=args.mpc_latency_s, max_iterations=args.mpc_iterations)
     tasks = [dict(common, controller=c, seed=s) for s in args.seeds for c in args.controllers]
 
-    def key(t: dict) -> str:
-        return json.dumps({k: t[k] for k in sorted(t)}, sort_keys=True)
-
     start = time.perf_counter()
-    executor = process_pool(args.workers) if args.workers > 1 else None
-    try:
-        records = run_tasks(
-            tasks,
-            run_one,
-            args.out,
-            executor=executor,
-            key=key,
-            desc="swings",
-            fresh=args.fresh,
-            max_workers=1 if executor is None else None,
-        )
-    finally:
-        if executor is not None:
-            executor.shutdown()
+    records = run_tasks(
+        tasks, run_one, args.out, key=task_key, desc="swings", fresh=args.fresh, max_workers=args.workers
+    )
     result = summarize(records, args.controllers, PAPER_ROBOT.capture_radius_m, args.mpc_latency_s)
     result.update(
         seeds=[args.seeds.start, args.seeds.stop],

@@ -36,7 +36,7 @@ from brach_drake.control.wiring import CONTROLLERS
 from brach_drake.disturbance import perturbed_robot, random_swing_pushes
 from brach_drake.params import PAPER_ROBOT, Ladder
 from brach_drake.planning import GM6020_CONTINUOUS_TORQUE_NM
-from brach_drake.sweep import process_pool, run_tasks, write_json_atomic
+from brach_drake.sweep import run_tasks, task_key, write_json_atomic
 from brach_drake.traverse import TraverseOptions, TraverseSimulator, plan_ladder
 
 RESULTS = Path(__file__).parent / "results"
@@ -95,27 +95,6 @@ def run_one(task: dict) -> dict:
     }
 
 
-def _seeds(text: str) -> range:
-    try:
-        a, b = (int(v) for v in text.split(":"))
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"{text!r}: expected A:B with integers 0 <= A < B") from None
-    if not 0 <= a < b:
-        raise argparse.ArgumentTypeError(f"{text!r}: expected A:B with integers 0 <= A < B")
-    return range(a, b)
-
-
-def _controllers(text: str) -> tuple[str, ...]:
-    names = tuple(n.strip() for n in text.split(",") if n.strip())
-    bad = [n for n in names if n not in CONTROLLERS]
-    if not names or bad or len(set(names)) != len(names):
-        raise argparse.ArgumentTypeError(
-            f"controllers {text!r}: need distinct names from {', '.join(CONTROLLERS)}"
-            + (f" (unknown: {', '.join(bad)})" if bad else "")
-        )
-    return names
-
-
 def summarize(records: list[dict], controllers) -> dict:
     """The campaign's summary (the ``--json`` object): per controller, traverses completed, swings caught
     on the first attempt and with retries (of the swings begun), the attempts histogram of the caught
@@ -162,11 +141,13 @@ def main(argv=None) -> dict:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument(
         "--controllers",
-        type=_controllers,
+        type=cli.names(CONTROLLERS),
         default=("mpc", "pid"),
         help=f"comma-separated, from {', '.join(CONTROLLERS)} (default mpc,pid)",
     )
-    ap.add_argument("--seeds", type=_seeds, default=range(0, 40), help="seed range A:B (default 0:40)")
+    ap.add_argument(
+        "--seeds", type=cli.seed_range, default=range(0, 40), help="seed range A:B (default 0:40)"
+    )
     ap.add_argument(
         "--force",
         type=cli.real(0.0, 100.0),
@@ -204,25 +185,10 @@ def main(argv=None) -> dict:
     }
     tasks = [dict(common, controller=c, seed=s) for c in args.controllers for s in args.seeds]
 
-    def key(t: dict) -> str:
-        return json.dumps({k: t[k] for k in sorted(t)}, sort_keys=True)
-
     start = time.perf_counter()
-    executor = process_pool(args.workers) if args.workers > 1 else None
-    try:
-        records = run_tasks(
-            tasks,
-            run_one,
-            args.out,
-            executor=executor,
-            key=key,
-            desc="traverses",
-            fresh=args.fresh,
-            max_workers=1 if executor is None else None,
-        )
-    finally:
-        if executor is not None:
-            executor.shutdown()
+    records = run_tasks(
+        tasks, run_one, args.out, key=task_key, desc="traverses", fresh=args.fresh, max_workers=args.workers
+    )
     result = summarize(records, args.controllers)
     result.update(
         seeds=[args.seeds.start, args.seeds.stop],

@@ -18,7 +18,7 @@ import argparse
 import math
 import os
 import sys
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from pathlib import Path
 
 __all__ = ["real", "integer", "real_list", "out_dir", "out_file", "existing_file", "run", "EXIT_USAGE"]
@@ -99,6 +99,38 @@ def real_list(
         return tuple(values)
 
     parse.__name__ = "list"
+    return parse
+
+
+def seed_range(text: str) -> range:
+    """``type=`` for a seed range ``A:B`` (integers, 0 <= A < B): the seeds A .. B - 1."""
+    try:
+        a, b = (int(v, 10) for v in text.split(":"))
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"{text!r}: expected A:B with integers 0 <= A < B") from None
+    if not 0 <= a < b:
+        raise argparse.ArgumentTypeError(f"{text!r}: expected A:B with integers 0 <= A < B")
+    return range(a, b)
+
+
+seed_range.__name__ = "seed range"
+
+
+def names(allowed: Sequence[str]) -> Callable[[str], tuple[str, ...]]:
+    """``type=`` for a comma-separated list of distinct names, each one of ``allowed``."""
+    allowed = tuple(allowed)
+
+    def parse(text: str) -> tuple[str, ...]:
+        items = tuple(n.strip() for n in text.split(",") if n.strip())
+        bad = [n for n in items if n not in allowed]
+        if not items or bad or len(set(items)) != len(items):
+            raise argparse.ArgumentTypeError(
+                f"{text!r}: need distinct names from {', '.join(allowed)}"
+                + (f" (unknown: {', '.join(bad)})" if bad else "")
+            )
+        return items
+
+    parse.__name__ = "names"
     return parse
 
 

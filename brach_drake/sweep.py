@@ -325,6 +325,12 @@ def _line(record: dict, k: str, task: dict) -> str:
                           sort_keys=True)
 
 
+def task_key(task: dict) -> str:
+    """A task's key for :func:`run_tasks`: all its fields as sorted JSON, so a resumed run reuses only the
+    records of exactly the same settings."""
+    return json.dumps(task, sort_keys=True)
+
+
 def run_tasks(
     tasks: Sequence[dict],
     worker: Callable[[dict], dict],

@@ -18,6 +18,8 @@ def _parser():
     ap.add_argument("--n", type=cli.integer(1, 100))
     ap.add_argument("--spacings", type=cli.real_list(0.0, 2.0, lo_open=True))
     ap.add_argument("--out", type=cli.out_dir)
+    ap.add_argument("--seeds", type=cli.seed_range)
+    ap.add_argument("--controllers", type=cli.names(("pid", "mpc")))
     return ap
 
 
@@ -34,6 +36,12 @@ def _parser():
         (["--n", "2.5"], "'2.5' is not an integer"),
         (["--spacings", "0.3,,0.4"], "expected comma-separated numbers"),
         (["--spacings", "0.3,nan"], "item 'nan'"),
+        (["--seeds", "5:5"], "argument --seeds: '5:5': expected A:B with integers 0 <= A < B"),
+        (["--seeds=-1:3"], "expected A:B"),
+        (["--seeds", "0:2.5"], "expected A:B"),
+        (["--controllers", "pid,lqr"], "need distinct names from pid, mpc (unknown: lqr)"),
+        (["--controllers", "pid,pid"], "need distinct names from pid, mpc"),
+        (["--controllers", ","], "need distinct names"),
     ],
 )
 def test_bad_values_name_the_flag_and_the_range(argv, fragment, capsys):
@@ -78,3 +86,8 @@ def test_run_exit_codes_follow_main():
     assert _run_script("return {'converged': True}").returncode == 0
     r = _run_script("raise KeyboardInterrupt")
     assert (r.returncode, "Traceback" in r.stderr) == (130, False)
+
+
+def test_seed_ranges_and_name_lists_parse():
+    args = _parser().parse_args(["--seeds", "3:7", "--controllers", "mpc, pid"])
+    assert args.seeds == range(3, 7) and args.controllers == ("mpc", "pid")
