@@ -34,6 +34,29 @@ def test_closing_ends_at_the_predicted_and_the_true_nearest_approach(plan):
     assert np.all(r.hold == 1.0)  # the holding gripper stays closed throughout
 
 
+def test_tvlqr_closes_at_its_own_predicted_approach_not_the_plans(plan):
+    """A sideways push delays the TVLQR's arrival by ~28 ms. The tracker predicts the approach under its own
+    law, so closing ends there (within 1.5 ms of the true path's minimum, a parabola through its last
+    samples); at the plan's arrival time the hand was still ~30 mm off: closing then would have missed."""
+    from brach_drake.control.tvlqr import plan_approach
+    from brach_drake.disturbance import Push
+
+    push = (Push(0.3, 0.08, (-3.0, 0.0, 0.0), "arm_right", "hand_right"),)
+    options = RobustSwingOptions(
+        controller="tvlqr", true_state=True, actuator_delay_s=0.0, max_duration_s=1.0
+    )
+    r = simulate_robust_swing(PAPER_ROBOT, plan, push, options)
+    assert r.caught_first_attempt and len(r.close_times_s) == 1
+    closing_end = r.close_times_s[0] + 0.1 + 1e-3
+    assert abs(closing_end - r.predicted_approach_s) <= 1e-3
+    d = np.linalg.norm(hand_position(PAPER_ROBOT, r.x[:, :3].T).T - plan.target_bar, axis=1)
+    c = np.polyfit(r.t[-10:], d[-10:], 2)  # the log ends at the catch
+    assert c[0] > 0 and abs(-c[1] / (2 * c[0]) - closing_end) <= 1.5e-3
+    t_plan = plan_approach(plan)[0]
+    assert closing_end - t_plan > 0.02
+    assert d[int(np.argmin(np.abs(r.t - t_plan)))] > PAPER_ROBOT.capture_radius_m
+
+
 def test_held_torque_prediction_finds_the_passive_swing_minimum():
     """Independent check of predict_approach: zero torque from rest at q0 of a 0.4 m swing; the hand's
     nearest approach to its own lowest point is at T_freefall (where it passes through it)."""

@@ -81,6 +81,10 @@ def test_wrong_arguments_fail_at_build_time(plan):
         TvlqrTracker([plan], gains="ilqr", torque_limit_nm=-1.0)
     with pytest.raises(ValueError, match="plans"):
         TvlqrTracker([])
+    with pytest.raises(ValueError, match=r"prediction_period_s = 0.0 must be a finite time > 0 \(s\)"):
+        TvlqrTracker([plan], gains="ilqr", prediction_period_s=0.0)
+    with pytest.raises(ValueError, match="prediction_horizon_s = nan"):
+        TvlqrTracker([plan], gains="ilqr", prediction_horizon_s=float("nan"))
     with pytest.raises(ValueError, match="positive definite"):
         TrackingWeights(R=[1.0, 0.0])
     with pytest.raises(ValueError, match="6x6"):
@@ -98,3 +102,26 @@ def test_ports_and_zero_torque_without_a_swing(plan):
         tracker.GetInputPort("swing_clock").FixValue(ctx, [index, 0.0])
         sim.AdvanceTo(1e-4)  # the sample at t = 0
         assert np.allclose(tracker.GetOutputPort("u").Eval(ctx), expected)
+
+
+def test_predicted_approach_on_the_plan_is_the_plans(plan):
+    """From the plan's own state at mid-swing, the law's predicted approach is the plan's: time within 2 ms,
+    distance within 2 mm (the prediction's 2 ms Euler steps against the plan's grid: 1.0 ms and 1.1 mm
+    measured); before mid-swing the output is the plan's approach itself."""
+    from brach_drake.control.tvlqr import plan_approach
+
+    t_plan, d_plan = plan_approach(plan)
+    for t, expect_plan in ((0.1, True), (0.4, False)):
+        tracker = TvlqrTracker([plan], gains="ilqr")
+        sim = Simulator(tracker)
+        ctx = sim.get_mutable_context()
+        x = plan.x[int(np.argmin(np.abs(plan.t - t)))]
+        tracker.GetInputPort("x_hat").FixValue(ctx, x)
+        tracker.GetInputPort("swing_clock").FixValue(ctx, [0.0, t])
+        sim.AdvanceTo(1e-4)
+        t_pred = tracker.GetOutputPort("predicted_catch_time_s").Eval(ctx)[0]
+        d_pred = tracker.GetOutputPort("predicted_catch_gap_m").Eval(ctx)[0]
+        if expect_plan:
+            assert (t_pred, d_pred) == (t_plan, d_plan)
+        else:
+            assert abs(t_pred - t_plan) < 2e-3 and abs(d_pred - d_plan) < 2e-3

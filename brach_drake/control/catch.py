@@ -91,16 +91,19 @@ def predict_approach(
     params: RobotParams, bar, x, u, horizon_s: float, step_s: float = 1e-3
 ) -> tuple[float, float, bool]:
     """(tau, d, interior): time after now (s) and distance (m) of the swing hand's nearest approach to
-    ``bar`` over ``horizon_s``, predicted with the model of ``params`` from ``x`` under the held torque
-    ``u`` (semi-implicit Euler); ``interior`` is False when the distance still falls at the horizon."""
+    ``bar`` over ``horizon_s``, predicted with the model of ``params`` from ``x`` (semi-implicit Euler of
+    ``step_s``) under the torque ``u``: a held torque (2,), or a law ``u(tau, x) -> (2,)`` of the time
+    after now and the predicted state (a tracker's feedback); ``interior`` is False when the distance
+    still falls at the horizon."""
     acc = compiled_swing_dynamics(params).accelerations
     bar = np.asarray(bar, float)
     x = np.array(x, float)
-    u = [float(c) for c in u]
+    law = u if callable(u) else (lambda _tau, _x, held=[float(c) for c in u]: held)
     d = [float(np.linalg.norm(hand_position(params, x[:3]) - bar))]
     steps = int(round(horizon_s / step_s))
-    for _ in range(steps):
-        a = acc(x[:3].tolist(), x[3:].tolist(), u)
+    for k in range(steps):
+        torque = [float(c) for c in law(k * step_s, x)]
+        a = acc(x[:3].tolist(), x[3:].tolist(), torque)
         x[3:] += step_s * np.asarray(a)
         x[:3] += step_s * x[3:]
         d.append(float(np.linalg.norm(hand_position(params, x[:3]) - bar)))

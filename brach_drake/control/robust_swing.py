@@ -8,8 +8,8 @@ Controllers by name (:data:`SWING_CONTROLLERS`): ``pid`` (the paper's u_config),
 u_task), ``tvlqr`` (:class:`TvlqrTracker`), ``mpc`` (:class:`SwingMpc`). ``oracle=True`` gives the
 controller and the catch logic the plant's true model and true state, without actuator delay or compute
 latency (the campaign's oracle). Only the MPC re-plans after a miss; with the other controllers a miss
-ends the swing. The catch timer takes the approach time from the MPC's latest plan, and for the
-time-indexed trackers (PID, TVLQR) from their plan; the distance there from the MPC's plan, or else from a
+ends the swing. The catch timer takes the approach (time and distance) from the MPC's latest plan or from
+the TVLQR's prediction under its own law; for the PIDs the time from their plan and the distance from a
 held-torque prediction.
 """
 
@@ -35,7 +35,7 @@ from .iol import IolParams
 from .mpc import MpcOptions, SwingMpc
 from .pid import CascadedPidParams
 from .reference import SwingClock
-from .tvlqr import DEFAULT_TRACKING_WEIGHTS, TrackingWeights, TvlqrTracker
+from .tvlqr import DEFAULT_TRACKING_WEIGHTS, TrackingWeights, TvlqrTracker, plan_approach
 from .wiring import CONTROLLERS, SwingControllerOptions, add_swing_controller
 
 __all__ = ["SWING_CONTROLLERS", "RobustSwingOptions", "SwingOutcome", "simulate_robust_swing"]
@@ -219,15 +219,13 @@ def simulate_robust_swing(
     builder.Connect(gripper.GetOutputPort("gripper"), timer.GetInputPort("gripper"))
     builder.Connect(plant.get_state_output_port(), gripper.GetInputPort("state"))
     builder.Connect(timer.GetOutputPort("close_command"), gripper.GetInputPort("close_command"))
-    if mpc is not None:
+    if o.controller in ("tvlqr", "mpc"):  # they predict their own approach
         for name in ("predicted_catch_time_s", "predicted_catch_gap_m"):
-            builder.Connect(mpc.GetOutputPort(name), timer.GetInputPort(name))
-        builder.Connect(timer.GetOutputPort("attempt"), mpc.GetInputPort("attempt"))
-    else:  # time-indexed trackers arrive when their plan does: its nearest approach
-        d = np.linalg.norm(plan.hand_path - plan.target_bar, axis=1)
-        arrival = builder.AddNamedSystem(
-            "plan_arrival", ConstantVectorSource([float(plan.t[int(np.argmin(d))])])
-        )
+            builder.Connect(system.GetOutputPort(name), timer.GetInputPort(name))
+        if mpc is not None:
+            builder.Connect(timer.GetOutputPort("attempt"), mpc.GetInputPort("attempt"))
+    else:  # the PIDs arrive when their plan does: its nearest approach
+        arrival = builder.AddNamedSystem("plan_arrival", ConstantVectorSource([plan_approach(plan)[0]]))
         builder.Connect(arrival.get_output_port(), timer.GetInputPort("predicted_catch_time_s"))
     logs = [
         LogVectorOutput(port, builder, log_period_s)

@@ -16,6 +16,11 @@ Two sources of K:
 The paper's weights are a poor tracking cost: Q is zero on the angles and 0.02 on the rates, R = 0.3,
 so the iLQR gains are close to zero for most of the swing and grow only near the end, where
 Qf = 6400 acts (see ``docs/control.md`` for the measured comparison).
+
+For the time-adaptive catch the tracker also predicts where its own law takes the hand: from mid-swing on,
+every ``prediction_period_s`` it rolls the law out on its nominal model from x_hat over
+``prediction_horizon_s`` and outputs the nearest approach to the bar (time and distance). A pushed swing
+arrives early or late: closing at the plan's arrival time would close on the wrong instant.
 """
 
 from __future__ import annotations
@@ -37,6 +42,7 @@ from pydrake.trajectories import PiecewisePolynomial
 from ..model import SwingModel
 from ..params import RobotParams
 from ..planning import GM6020_CONTINUOUS_TORQUE_NM, SwingPlan
+from .catch import predict_approach
 from .controller import SwingController
 
 __all__ = [
@@ -220,15 +226,20 @@ class TvlqrTracker(LeafSystem):
 
     Input ports: ``x_hat`` (6): the state estimate [q1 q2 q3 v1 v2 v3]; ``swing_clock`` (2): [swing_index,
     time since that swing started (s)], swing_index -1: no swing active (zero torque).
-    Output port: ``u`` (2): the saturated shoulder torques (N m), held between samples.
-    Discrete state: the held torque (2). The first sample is at t = 0.
+    Output ports: ``u`` (2): the saturated shoulder torques (N m), held between samples;
+    ``predicted_catch_time_s``, ``predicted_catch_gap_m`` (1 each): the swing time (s) and distance (m) of
+    the hand's nearest approach to the bar under this law (the plan's own until mid-swing).
+    Discrete state: the held torque (2); the predicted approach (2). The first sample is at t = 0.
 
     Args:
         plans: one SwingPlan per swing index.
         gains: ``"ilqr"`` (the plans' own K) or ``"lqr"`` (Drake's finite-horizon LQR with ``weights``).
         weights: TrackingWeights of the LQR source (ignored for ``"ilqr"``).
-        params: the controller's nominal model for the LQR's linearization (default each plan's).
+        params: the controller's nominal model for the LQR's linearization and the prediction (default
+            each plan's).
         torque_limit_nm, rate_hz: saturation and sample rate.
+        prediction_period_s, prediction_horizon_s: how often and how far ahead the approach is predicted
+            (s; semi-implicit Euler steps of 2 ms).
     """
 
     def __init__(
@@ -240,9 +251,17 @@ class TvlqrTracker(LeafSystem):
         params: RobotParams | None = None,
         torque_limit_nm: float = GM6020_CONTINUOUS_TORQUE_NM,
         rate_hz: float = 1000.0,
+        prediction_period_s: float = 0.005,
+        prediction_horizon_s: float = 0.25,
     ):
         super().__init__()
         plans = check_plans("TvlqrTracker", plans)
+        for name, v in (
+            ("prediction_period_s", prediction_period_s),
+            ("prediction_horizon_s", prediction_horizon_s),
+        ):
+            if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v) or v <= 0:
+                raise ValueError(f"TvlqrTracker: {name} = {v!r} must be a finite time > 0 (s)")
         if gains not in GAIN_SOURCES:
             raise ValueError(f"TvlqrTracker: gains = {gains!r}; allowed {GAIN_SOURCES}")
         if weights is not None and not isinstance(weights, TrackingWeights):
@@ -256,13 +275,26 @@ class TvlqrTracker(LeafSystem):
         self.schedules = tuple(
             GainSchedule.of(p) if gains == "ilqr" else lqr_gain_schedule(p, weights, params) for p in plans
         )
+        self.plans = plans
+        self.prediction_horizon_s = float(prediction_horizon_s)
+        self._params = tuple(params or p.params for p in plans)
+        self._plan_approach = tuple(plan_approach(p) for p in plans)
         self._x_hat = self.DeclareVectorInputPort("x_hat", 6)
         self._clock = self.DeclareVectorInputPort("swing_clock", 2)
         self._u = self.DeclareDiscreteState(2)
+        self._approach = self.DeclareDiscreteState(np.array(self._plan_approach[0]))
         self.DeclarePeriodicDiscreteUpdateEvent(1.0 / self.rate_hz, 0.0, self._update)
+        self.DeclarePeriodicDiscreteUpdateEvent(prediction_period_s, 0.0, self._update_approach)
         self.DeclareVectorOutputPort(
             "u", BasicVector(2), self._calc_u, prerequisites_of_calc={self.xd_ticket()}
         )
+        for i, name in enumerate(("predicted_catch_time_s", "predicted_catch_gap_m")):
+            self.DeclareVectorOutputPort(
+                name,
+                BasicVector(1),
+                lambda c, o, i=i: o.SetFromVector([c.get_discrete_state(self._approach).get_value()[i]]),
+                prerequisites_of_calc={self.xd_ticket()},
+            )
 
     def _update(self, context, discrete_state) -> None:
         index, t = swing_clock(self._clock.Eval(context), len(self.schedules), "TvlqrTracker")
@@ -273,8 +305,34 @@ class TvlqrTracker(LeafSystem):
         )
         discrete_state.get_mutable_vector(self._u).SetFromVector(u)
 
+    def _update_approach(self, context, discrete_state) -> None:
+        index, t = swing_clock(self._clock.Eval(context), len(self.schedules), "TvlqrTracker")
+        if index < 0:
+            return
+        plan = self.plans[index]
+        approach = self._plan_approach[index]
+        if t >= 0.5 * plan.duration_s:
+            schedule, limit = self.schedules[index], self.torque_limit_nm
+            tau, d, _ = predict_approach(
+                self._params[index],
+                plan.target_bar,
+                self._x_hat.Eval(context),
+                lambda tau, x: schedule.torque(t + tau, x, limit),
+                self.prediction_horizon_s,
+                step_s=2e-3,
+            )
+            approach = (t + tau, d)
+        discrete_state.get_mutable_vector(self._approach).SetFromVector(approach)
+
     def _calc_u(self, context, output) -> None:
         output.SetFromVector(context.get_discrete_state(self._u).get_value())
+
+
+def plan_approach(plan: SwingPlan) -> tuple[float, float]:
+    """(time s, distance m) of the planned swing hand's nearest approach to the bar (on the knots)."""
+    d = np.linalg.norm(plan.hand_path - plan.target_bar, axis=1)
+    k = int(np.argmin(d))
+    return float(plan.t[k]), float(d[k])
 
 
 def check_plans(owner: str, plans) -> tuple[SwingPlan, ...]:
@@ -308,4 +366,11 @@ def add_tvlqr_controller(builder, plans, x_hat, swing_clock, model, options, nam
     )
     builder.Connect(x_hat, tracker.GetInputPort("x_hat"))
     builder.Connect(swing_clock, tracker.GetInputPort("swing_clock"))
-    return SwingController("tvlqr", {"tvlqr": tracker}, tracker.GetOutputPort("u"), tracker.torque_limit_nm)
+    return SwingController(
+        "tvlqr",
+        {"tvlqr": tracker},
+        tracker.GetOutputPort("u"),
+        tracker.torque_limit_nm,
+        tracker.GetOutputPort("predicted_catch_time_s"),
+        tracker.GetOutputPort("predicted_catch_gap_m"),
+    )
