@@ -112,9 +112,9 @@ def test_a_seed_the_pid_misses_the_mpc_catches_with_a_margin(plan):
 
 
 def test_a_missed_swing_is_retried_and_caught_on_the_holding_hand(plan):
-    """Campaign seed 12 (2.7 N): the MPC's first approach is reported missed; it swings back and catches the
+    """Campaign seed 49 (4.5 N): the MPC's first approach is reported missed; it swings back and catches the
     bar on a later attempt, and the holding gripper's command never drops meanwhile."""
-    r = _seeded_swing(12, "mpc", plan)
+    r = _seeded_swing(49, "mpc", plan)
     assert r.misses >= 1 and not r.caught_first_attempt
     assert r.caught and 2 <= r.attempts <= 3
     assert r.gaps_m[-1] <= PAPER_ROBOT.capture_radius_m

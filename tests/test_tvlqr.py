@@ -105,9 +105,10 @@ def test_ports_and_zero_torque_without_a_swing(plan):
 
 
 def test_predicted_approach_on_the_plan_is_the_plans(plan):
-    """From the plan's own state at mid-swing, the law's predicted approach is the plan's: time within 2 ms,
+    """From the plan's own state near the bar, the law's predicted approach is the plan's: time within 2 ms,
     distance within 2 mm (the prediction's 2 ms Euler steps against the plan's grid: 1.0 ms and 1.1 mm
-    measured); before mid-swing the output is the plan's approach itself."""
+    measured); while the plan's approach is more than the prediction horizon ahead, the output is the
+    plan's approach itself."""
     from brach_drake.control.tvlqr import plan_approach
 
     t_plan, d_plan = plan_approach(plan)

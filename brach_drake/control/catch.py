@@ -33,7 +33,15 @@ from ..kinematics import hand_position
 from ..params import RobotParams
 from ..symbolic_dynamics import compiled_swing_dynamics
 
-__all__ = ["CatchParams", "CatchPhase", "GripperState", "CatchTimer", "SwingGripper", "predict_approach"]
+__all__ = [
+    "CatchParams",
+    "CatchPhase",
+    "GripperState",
+    "CatchTimer",
+    "SwingGripper",
+    "law_approach",
+    "predict_approach",
+]
 
 
 class CatchPhase(IntEnum):
@@ -114,6 +122,32 @@ def predict_approach(
         shift = 0.5 * (d[k - 1] - d[k + 1]) / den if den > 0 else 0.0
         return (k + shift) * step_s, float(d[k] - 0.25 * (d[k - 1] - d[k + 1]) * shift), True
     return k * step_s, float(d[k]), k < steps
+
+
+def law_approach(
+    params: RobotParams,
+    bar,
+    schedule,
+    x_hat,
+    t_s: float,
+    limit_nm: float,
+    planned: tuple[float, float],
+    horizon_s: float,
+) -> tuple[float, float]:
+    """(swing time s, distance m) of the approach a tracking controller reports to the catch logic.
+
+    ``planned`` (the nearest approach along the controller's plan) while it lies more than ``horizon_s``
+    ahead of ``t_s``; from then on the nearest approach predicted under the controller's own law
+    u = ``schedule.torque(t, x, limit_nm)`` from ``x_hat`` over ``horizon_s`` (2 ms steps, the model of
+    ``params``). Near the bar the plan is stale: a pushed hand arrives early or late, and the law's
+    prediction from the latest estimate says when.
+    """
+    if planned[0] - t_s > horizon_s:
+        return planned
+    tau, d, _ = predict_approach(
+        params, bar, x_hat, lambda tau, x: schedule.torque(t_s + tau, x, limit_nm), horizon_s, step_s=2e-3
+    )
+    return t_s + tau, d
 
 
 # Discrete state of CatchTimer.

@@ -20,8 +20,13 @@ state predicted there (the nominal model under the current plan's law), and take
 ``latency_s`` fixed (reproducible), or None for the measured wall time of the solve rounded up to whole
 1 kHz ticks. Until then the previous plan keeps acting.
 
-State in the context: the held torque (discrete) and an abstract :class:`MpcMemory` (active and pending
-plans, attempt, catch time, solve-time log).
+Catch prediction: near the bar the active plan is up to a re-plan period plus the latency old; the approach
+reported to the catch logic is then predicted every 5 ms under the active plan's law from the latest
+estimate (:func:`~brach_drake.control.catch.law_approach`). In the campaign this alone raised the first-
+attempt catches from 91 to 97 of 100 (``docs/control.md``).
+
+State in the context: the held torque and the reported approach (discrete) and an abstract
+:class:`MpcMemory` (active and pending plans, attempt, catch time, solve-time log).
 """
 
 from __future__ import annotations
@@ -39,8 +44,9 @@ from ..params import RobotParams
 from ..planning import GM6020_CONTINUOUS_TORQUE_NM, EulerSwingDynamics
 from ..replan import TERMINAL_COSTS, ReplanResult, SwingReplanner
 from ..symbolic_dynamics import compiled_swing_dynamics
+from .catch import law_approach
 from .controller import SwingController
-from .tvlqr import GainSchedule, check_limit, check_plans, check_rate, swing_clock
+from .tvlqr import GainSchedule, check_limit, check_plans, check_rate, plan_approach, swing_clock
 
 __all__ = ["MpcOptions", "MpcMemory", "SwingMpc", "closed_loop_warm_start"]
 
@@ -81,6 +87,9 @@ class MpcOptions:
         retry_catch_delays: candidate catch times of a retry, after the miss, in units of the plan's T
             (a missed hand returns to the bar about one pendulum period, ~2 T, later).
         torque_limit_nm: the motors' box limit (N m).
+        prediction_period_s, prediction_horizon_s: once the active plan's approach is less than the horizon
+            ahead, every period the approach reported to the catch logic is predicted under the active
+            plan's law from the latest x_hat (:func:`~brach_drake.control.catch.law_approach`; s).
         terminal_cost: the re-plans' terminal cost, ``"hand"`` (default: the swing hand's distance from
             the bar, :func:`brach_drake.replan.hand_terminal_cost`) or ``"paper"`` (the plan's Qf, eq. 2).
     """
@@ -92,9 +101,15 @@ class MpcOptions:
     retry_iterations: int = 30
     retry_catch_delays: tuple[float, ...] = (1.6, 1.8, 2.0, 2.2)
     torque_limit_nm: float = GM6020_CONTINUOUS_TORQUE_NM
+    prediction_period_s: float = 0.005
+    prediction_horizon_s: float = 0.25
     terminal_cost: str = "hand"
 
     def __post_init__(self) -> None:
+        for name in ("prediction_period_s", "prediction_horizon_s"):
+            v = getattr(self, name)
+            if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v) or v <= 0:
+                raise ValueError(f"MpcOptions: {name} = {v!r} must be a finite time > 0 (s)")
         if self.terminal_cost not in TERMINAL_COSTS:
             raise ValueError(
                 f"MpcOptions: terminal_cost = {self.terminal_cost!r}; allowed {', '.join(TERMINAL_COSTS)}"
@@ -167,8 +182,9 @@ class SwingMpc(LeafSystem):
     index -1: no swing active, zero torque), ``attempt`` (1, optional: the catch logic's attempt number;
     unconnected means 1; an increase starts a retry).
     Output ports: ``u`` (2, N m, saturated, held between ticks), ``predicted_catch_time_s`` (1: swing time
-    of the hand's nearest approach to the bar along the active plan), ``predicted_catch_gap_m`` (1: the
-    distance there, m).
+    of the hand's nearest approach to the bar: along the active plan, or, once that is less than
+    ``prediction_horizon_s`` ahead, under the active plan's law from the latest x_hat),
+    ``predicted_catch_gap_m`` (1: the distance there, m).
 
     Args:
         plans: one SwingPlan per swing index (grid, cost and goal of its re-plans).
@@ -222,13 +238,16 @@ class SwingMpc(LeafSystem):
         self.DeclareVectorOutputPort(
             "u", BasicVector(2), self._calc_u, prerequisites_of_calc={self.xd_ticket()}
         )
-        memory_ticket = {self.abstract_state_ticket(self._memory)}
-        self.DeclareVectorOutputPort(
-            "predicted_catch_time_s", BasicVector(1), self._calc_catch, prerequisites_of_calc=memory_ticket
-        )
-        self.DeclareVectorOutputPort(
-            "predicted_catch_gap_m", BasicVector(1), self._calc_gap, prerequisites_of_calc=memory_ticket
-        )
+        # The approach reported to the catch logic: [swing time s, distance m] (see law_approach).
+        self._approach = self.DeclareDiscreteState(np.array(plan_approach(self.plans[0])))
+        self.DeclarePeriodicDiscreteUpdateEvent(o.prediction_period_s, 0.0, self._update_approach)
+        for i, name in enumerate(("predicted_catch_time_s", "predicted_catch_gap_m")):
+            self.DeclareVectorOutputPort(
+                name,
+                BasicVector(1),
+                lambda c, out, i=i: out.SetFromVector([c.get_discrete_state(self._approach).get_value()[i]]),
+                prerequisites_of_calc={self.xd_ticket()},
+            )
 
     # -- memory ----------------------------------------------------------------------------------
     def _initial_memory(self, index: int) -> MpcMemory:
@@ -376,11 +395,24 @@ class SwingMpc(LeafSystem):
         k = int(np.argmin(d))
         return float(sched.t[k]), float(d[k])
 
-    def _calc_catch(self, context, output) -> None:
-        output.SetFromVector([self.nearest_approach(self.memory(context))[0]])
-
-    def _calc_gap(self, context, output) -> None:
-        output.SetFromVector([self.nearest_approach(self.memory(context))[1]])
+    def _update_approach(self, context, discrete_state) -> None:
+        index, t = swing_clock(self._clock.Eval(context), len(self.plans), "SwingMpc")
+        if index < 0:
+            return
+        mem = self.memory(context)
+        approach = self.nearest_approach(mem)
+        if index == mem.swing_index:  # (a new swing's memory is made by the same tick's plan update)
+            approach = law_approach(
+                self._params[index],
+                self.plans[index].target_bar,
+                mem.active,
+                self._x_hat.Eval(context),
+                t,
+                self.options.torque_limit_nm,
+                approach,
+                self.options.prediction_horizon_s,
+            )
+        discrete_state.get_mutable_vector(self._approach).SetFromVector(approach)
 
 
 def add_mpc_controller(builder, plans, x_hat, swing_clock, model, options, name_prefix: str = ""):

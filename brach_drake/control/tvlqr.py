@@ -17,10 +17,11 @@ The paper's weights are a poor tracking cost: Q is zero on the angles and 0.02 o
 so the iLQR gains are close to zero for most of the swing and grow only near the end, where
 Qf = 6400 acts (see ``docs/control.md`` for the measured comparison).
 
-For the time-adaptive catch the tracker also predicts where its own law takes the hand: from mid-swing on,
-every ``prediction_period_s`` it rolls the law out on its nominal model from x_hat over
-``prediction_horizon_s`` and outputs the nearest approach to the bar (time and distance). A pushed swing
-arrives early or late: closing at the plan's arrival time would close on the wrong instant.
+For the time-adaptive catch the tracker also predicts where its own law takes the hand: once the plan's
+approach is less than ``prediction_horizon_s`` ahead, every ``prediction_period_s`` it rolls the law out on
+its nominal model from x_hat and outputs the nearest approach to the bar (time and distance;
+:func:`~brach_drake.control.catch.law_approach`). A pushed swing arrives early or late: closing at the
+plan's arrival time would close on the wrong instant.
 """
 
 from __future__ import annotations
@@ -42,7 +43,7 @@ from pydrake.trajectories import PiecewisePolynomial
 from ..model import SwingModel
 from ..params import RobotParams
 from ..planning import GM6020_CONTINUOUS_TORQUE_NM, SwingPlan
-from .catch import predict_approach
+from .catch import law_approach
 from .controller import SwingController
 
 __all__ = [
@@ -228,7 +229,7 @@ class TvlqrTracker(LeafSystem):
     time since that swing started (s)], swing_index -1: no swing active (zero torque).
     Output ports: ``u`` (2): the saturated shoulder torques (N m), held between samples;
     ``predicted_catch_time_s``, ``predicted_catch_gap_m`` (1 each): the swing time (s) and distance (m) of
-    the hand's nearest approach to the bar under this law (the plan's own until mid-swing).
+    the hand's nearest approach to the bar under this law (the plan's own until it is near).
     Discrete state: the held torque (2); the predicted approach (2). The first sample is at t = 0.
 
     Args:
@@ -310,18 +311,16 @@ class TvlqrTracker(LeafSystem):
         if index < 0:
             return
         plan = self.plans[index]
-        approach = self._plan_approach[index]
-        if t >= 0.5 * plan.duration_s:
-            schedule, limit = self.schedules[index], self.torque_limit_nm
-            tau, d, _ = predict_approach(
-                self._params[index],
-                plan.target_bar,
-                self._x_hat.Eval(context),
-                lambda tau, x: schedule.torque(t + tau, x, limit),
-                self.prediction_horizon_s,
-                step_s=2e-3,
-            )
-            approach = (t + tau, d)
+        approach = law_approach(
+            self._params[index],
+            plan.target_bar,
+            self.schedules[index],
+            self._x_hat.Eval(context),
+            t,
+            self.torque_limit_nm,
+            self._plan_approach[index],
+            self.prediction_horizon_s,
+        )
         discrete_state.get_mutable_vector(self._approach).SetFromVector(approach)
 
     def _calc_u(self, context, output) -> None:
