@@ -99,11 +99,12 @@ def robust_summary(results: dict, controller: str) -> dict:
     ]
     hand = np.array([model.hand_position(x[:3]) for x in r.x])
     err = np.array(ref) - hand
+    final = np.asarray(plan.target_bar) - hand[-1]  # at the catch (the log ends there), like final_error_m
     return {
         "max_error_m": float(np.linalg.norm(err, axis=1).max()),
         "final_error_m": r.final_distance_m,
-        "final_error_x_m": float(err[-1, 0]),
-        "final_error_z_m": float(err[-1, 1]),
+        "final_error_x_m": float(final[0]),
+        "final_error_z_m": float(final[1]),
         "peak_torque_nm": float(np.abs(r.u).max()),
         "caught": r.caught,
         "attempts": r.attempts,
