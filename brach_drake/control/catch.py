@@ -39,6 +39,7 @@ __all__ = [
     "GripperState",
     "CatchTimer",
     "SwingGripper",
+    "declare_approach_ports",
     "law_approach",
     "predict_approach",
 ]
@@ -148,6 +149,21 @@ def law_approach(
         params, bar, x_hat, lambda tau, x: schedule.torque(t_s + tau, x, limit_nm), horizon_s, step_s=2e-3
     )
     return t_s + tau, d
+
+
+def declare_approach_ports(system: LeafSystem, initial: tuple[float, float]) -> int:
+    """Declare on ``system`` the discrete state [swing time s, distance m] of the approach it reports to the
+    catch logic, starting at ``initial``, and the output ports ``predicted_catch_time_s`` and
+    ``predicted_catch_gap_m`` that read it; return the state's index."""
+    index = system.DeclareDiscreteState(np.array(initial, float))
+    for i, name in enumerate(("predicted_catch_time_s", "predicted_catch_gap_m")):
+        system.DeclareVectorOutputPort(
+            name,
+            BasicVector(1),
+            lambda c, out, i=i: out.SetFromVector([c.get_discrete_state(index).get_value()[i]]),
+            prerequisites_of_calc={system.xd_ticket()},
+        )
+    return index
 
 
 # Discrete state of CatchTimer.

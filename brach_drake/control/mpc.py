@@ -44,9 +44,17 @@ from ..params import RobotParams
 from ..planning import GM6020_CONTINUOUS_TORQUE_NM, EulerSwingDynamics
 from ..replan import TERMINAL_COSTS, ReplanResult, SwingReplanner
 from ..symbolic_dynamics import compiled_swing_dynamics
-from .catch import law_approach
+from .catch import declare_approach_ports, law_approach
 from .controller import SwingController
-from .tvlqr import GainSchedule, check_limit, check_plans, check_rate, plan_approach, swing_clock
+from .tvlqr import (
+    GainSchedule,
+    check_limit,
+    check_plans,
+    check_positive,
+    check_rate,
+    plan_approach,
+    swing_clock,
+)
 
 __all__ = ["MpcOptions", "MpcMemory", "SwingMpc", "closed_loop_warm_start"]
 
@@ -107,9 +115,7 @@ class MpcOptions:
 
     def __post_init__(self) -> None:
         for name in ("prediction_period_s", "prediction_horizon_s"):
-            v = getattr(self, name)
-            if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v) or v <= 0:
-                raise ValueError(f"MpcOptions: {name} = {v!r} must be a finite time > 0 (s)")
+            check_positive("MpcOptions", name, getattr(self, name), "time", "s")
         if self.terminal_cost not in TERMINAL_COSTS:
             raise ValueError(
                 f"MpcOptions: terminal_cost = {self.terminal_cost!r}; allowed {', '.join(TERMINAL_COSTS)}"
@@ -239,15 +245,8 @@ class SwingMpc(LeafSystem):
             "u", BasicVector(2), self._calc_u, prerequisites_of_calc={self.xd_ticket()}
         )
         # The approach reported to the catch logic: [swing time s, distance m] (see law_approach).
-        self._approach = self.DeclareDiscreteState(np.array(plan_approach(self.plans[0])))
+        self._approach = declare_approach_ports(self, plan_approach(self.plans[0]))
         self.DeclarePeriodicDiscreteUpdateEvent(o.prediction_period_s, 0.0, self._update_approach)
-        for i, name in enumerate(("predicted_catch_time_s", "predicted_catch_gap_m")):
-            self.DeclareVectorOutputPort(
-                name,
-                BasicVector(1),
-                lambda c, out, i=i: out.SetFromVector([c.get_discrete_state(self._approach).get_value()[i]]),
-                prerequisites_of_calc={self.xd_ticket()},
-            )
 
     # -- memory ----------------------------------------------------------------------------------
     def _initial_memory(self, index: int) -> MpcMemory:
@@ -417,7 +416,8 @@ class SwingMpc(LeafSystem):
 
 def add_mpc_controller(builder, plans, x_hat, swing_clock, model, options, name_prefix: str = ""):
     """Factory of ``brach_drake.control.wiring`` for ``mpc``: a SwingMpc (default MpcOptions, the options' PID
-    motor limit) on ``model``'s robot; returns the wiring's SwingController with its predicted catch time."""
+    motor limit) on ``model``'s robot; returns the wiring's SwingController with its predicted approach
+    (time and distance) and its ``attempt`` input."""
     limit = options.pid.tau_max
     mpc_options = MpcOptions(torque_limit_nm=limit if math.isfinite(limit) else 1e3)
     mpc = builder.AddNamedSystem(f"{name_prefix}mpc", SwingMpc(plans, model.params, mpc_options))
@@ -429,4 +429,6 @@ def add_mpc_controller(builder, plans, x_hat, swing_clock, model, options, name_
         mpc.GetOutputPort("u"),
         mpc_options.torque_limit_nm,
         mpc.GetOutputPort("predicted_catch_time_s"),
+        mpc.GetOutputPort("predicted_catch_gap_m"),
+        mpc.GetInputPort("attempt"),  # left unconnected: the caller's catch logic drives it
     )

@@ -43,7 +43,7 @@ from pydrake.trajectories import PiecewisePolynomial
 from ..model import SwingModel
 from ..params import RobotParams
 from ..planning import GM6020_CONTINUOUS_TORQUE_NM, SwingPlan
-from .catch import law_approach
+from .catch import declare_approach_ports, law_approach
 from .controller import SwingController
 
 __all__ = [
@@ -60,28 +60,27 @@ __all__ = [
 GAIN_SOURCES = ("ilqr", "lqr")
 
 
-def check_rate(owner: str, name: str, value) -> float:
-    """A finite rate > 0 (Hz), else ValueError naming ``owner.name``."""
+def check_positive(owner: str, name: str, value, quantity: str, unit: str) -> float:
+    """A finite number > 0, else ValueError: "``owner``: ``name`` = value must be a finite ``quantity`` > 0
+    (``unit``)"."""
     if (
         isinstance(value, bool)
         or not isinstance(value, (int, float))
         or not math.isfinite(value)
         or value <= 0
     ):
-        raise ValueError(f"{owner}: {name} = {value!r} must be a finite rate > 0 (Hz)")
+        raise ValueError(f"{owner}: {name} = {value!r} must be a finite {quantity} > 0 ({unit})")
     return float(value)
+
+
+def check_rate(owner: str, name: str, value) -> float:
+    """A finite rate > 0 (Hz), else ValueError naming ``owner.name``."""
+    return check_positive(owner, name, value, "rate", "Hz")
 
 
 def check_limit(owner: str, value) -> float:
     """A finite torque limit > 0 (N m), else ValueError."""
-    if (
-        isinstance(value, bool)
-        or not isinstance(value, (int, float))
-        or not math.isfinite(value)
-        or value <= 0
-    ):
-        raise ValueError(f"{owner}: torque_limit_nm = {value!r} must be a finite torque > 0 (N m)")
-    return float(value)
+    return check_positive(owner, "torque_limit_nm", value, "torque", "N m")
 
 
 @dataclass(frozen=True, eq=False)
@@ -257,12 +256,8 @@ class TvlqrTracker(LeafSystem):
     ):
         super().__init__()
         plans = check_plans("TvlqrTracker", plans)
-        for name, v in (
-            ("prediction_period_s", prediction_period_s),
-            ("prediction_horizon_s", prediction_horizon_s),
-        ):
-            if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v) or v <= 0:
-                raise ValueError(f"TvlqrTracker: {name} = {v!r} must be a finite time > 0 (s)")
+        check_positive("TvlqrTracker", "prediction_period_s", prediction_period_s, "time", "s")
+        check_positive("TvlqrTracker", "prediction_horizon_s", prediction_horizon_s, "time", "s")
         if gains not in GAIN_SOURCES:
             raise ValueError(f"TvlqrTracker: gains = {gains!r}; allowed {GAIN_SOURCES}")
         if weights is not None and not isinstance(weights, TrackingWeights):
@@ -283,19 +278,12 @@ class TvlqrTracker(LeafSystem):
         self._x_hat = self.DeclareVectorInputPort("x_hat", 6)
         self._clock = self.DeclareVectorInputPort("swing_clock", 2)
         self._u = self.DeclareDiscreteState(2)
-        self._approach = self.DeclareDiscreteState(np.array(self._plan_approach[0]))
         self.DeclarePeriodicDiscreteUpdateEvent(1.0 / self.rate_hz, 0.0, self._update)
         self.DeclarePeriodicDiscreteUpdateEvent(prediction_period_s, 0.0, self._update_approach)
         self.DeclareVectorOutputPort(
             "u", BasicVector(2), self._calc_u, prerequisites_of_calc={self.xd_ticket()}
         )
-        for i, name in enumerate(("predicted_catch_time_s", "predicted_catch_gap_m")):
-            self.DeclareVectorOutputPort(
-                name,
-                BasicVector(1),
-                lambda c, o, i=i: o.SetFromVector([c.get_discrete_state(self._approach).get_value()[i]]),
-                prerequisites_of_calc={self.xd_ticket()},
-            )
+        self._approach = declare_approach_ports(self, self._plan_approach[0])
 
     def _update(self, context, discrete_state) -> None:
         index, t = swing_clock(self._clock.Eval(context), len(self.schedules), "TvlqrTracker")

@@ -34,7 +34,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Callable, Sequence
-from dataclasses import dataclass, field, replace
+from dataclasses import dataclass, field
 
 from pydrake.systems.framework import DiagramBuilder, InputPort, OutputPort, PortDataType, System
 from pydrake.systems.primitives import Gain
@@ -158,24 +158,12 @@ def _add_pid_family(with_iol: bool) -> _Factory:
     return add
 
 
-def _add_mpc(builder, plans, x_hat, swing_clock, model, options, prefix) -> SwingController:
-    """``add_mpc_controller``, with the SwingMpc's ``predicted_catch_gap_m`` output and ``attempt`` input
-    (left unconnected: the caller's catch logic drives it) in the SwingController."""
-    ctrl = add_mpc_controller(builder, plans, x_hat, swing_clock, model, options, prefix)
-    mpc = ctrl.systems["mpc"]
-    return replace(
-        ctrl,
-        predicted_catch_gap_m=mpc.GetOutputPort("predicted_catch_gap_m"),
-        attempt=mpc.GetInputPort("attempt"),
-    )
-
-
 # name -> factory (the same signature for every controller)
 _FACTORIES: dict[str, _Factory] = {
     "pid": _add_pid_family(with_iol=False),
     "pid_iol": _add_pid_family(with_iol=True),
     "tvlqr": add_tvlqr_controller,
-    "mpc": _add_mpc,
+    "mpc": add_mpc_controller,
 }
 
 
