@@ -16,13 +16,13 @@ from __future__ import annotations
 
 import numpy as np
 
-__all__ = ["Layout"]
+__all__ = ["Layout", "SWING_STATE", "SWING_INPUT"]
 
 
 class Layout:
     """Named fields of a flat vector, in order (see the module docstring)."""
 
-    def __init__(self, name: str, **sizes: int):
+    def __init__(self, name: str, groups: dict[str, tuple[str, str]] | None = None, **sizes: int):
         self.name = name
         self._slices: dict[str, slice] = {}
         self._index: dict[str, int | slice] = {}  # an int for size-1 fields (reads a scalar)
@@ -34,10 +34,21 @@ class Layout:
             self._index[field] = offset if n == 1 else slice(offset, offset + n)
             offset += n
         self.size = offset
+        self._fields = tuple(self._slices)
+        # groups: a name for the contiguous run of fields first..last (e.g. q = q1..q3), read as a slice
+        for group, (first, last) in (groups or {}).items():
+            if group in self._slices:
+                raise ValueError(f"Layout {name}: group {group!r} has the name of a field")
+            lo, hi = self.slice(first).start, self.slice(last).stop
+            if hi <= lo:
+                raise ValueError(f"Layout {name}: group {group!r} runs from {first!r} back to {last!r}")
+            self._slices[group] = slice(lo, hi)
+            self._index[group] = slice(lo, hi)
 
     @property
     def fields(self) -> tuple[str, ...]:
-        return tuple(self._slices)
+        """The fields, in order (groups are not fields)."""
+        return self._fields
 
     def slice(self, field: str) -> slice:
         try:
@@ -81,7 +92,7 @@ class Layout:
         return _View(self, np.asarray(values, float))
 
     def __repr__(self) -> str:
-        parts = ", ".join(f"{f}={s.stop - s.start}" for f, s in self._slices.items())
+        parts = ", ".join(f"{f}={self._slices[f].stop - self._slices[f].start}" for f in self._fields)
         return f"Layout({self.name!r}, {parts})"
 
 
@@ -93,3 +104,15 @@ class _View:
 
     def __getattr__(self, field: str):
         return self._layout.read(self._values, field)
+
+
+SWING_STATE = Layout(
+    "SwingState", q1=1, q2=1, q3=1, v1=1, v2=1, v3=1,
+    groups={"q": ("q1", "q3"), "v": ("v1", "v3"), "q_actuated": ("q2", "q3"), "v_actuated": ("v2", "v3")},
+)
+"""The swing state x = [q1, q2, q3, v1, v2, v3] (rad, rad/s; ``docs/model.md``): q1 the holding arm (passive),
+q2 the offset angle, q3 body to swing arm. Groups: ``q``, ``v`` (all three), ``q_actuated``, ``v_actuated``
+(the shoulders q2, q3). ``SWING_STATE.slice("v")`` is the slice of the velocities."""
+
+SWING_INPUT = Layout("SwingInput", u2=1, u3=1)
+"""The swing input u = [u2, u3] (N m): the two shoulder torques, on q2 and q3."""

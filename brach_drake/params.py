@@ -20,12 +20,53 @@ import numpy as np
 
 GRAVITY_MPS2 = 9.81
 
+_RPM_TO_RAD_PER_S = 2.0 * math.pi / 60.0
 
-def _check_positive(name: str, value: float) -> None:
+
+def _check_positive(name: str, value: float, owner: str = "RobotParams") -> None:
     # numbers.Real admits numpy scalars; bool is an int but never a length or a mass.
     is_real = isinstance(value, numbers.Real) and not isinstance(value, bool)
     if not is_real or not math.isfinite(value) or value <= 0.0:
-        raise ValueError(f"RobotParams.{name} = {value!r}: must be a finite number > 0")
+        raise ValueError(f"{owner}.{name} = {value!r}: must be a finite number > 0")
+
+
+@dataclass(frozen=True)
+class MotorParams:
+    """A shoulder motor: the one source of the torque and speed limits (planner, controllers, firmware).
+
+    The torque-speed line is a DC motor's: the torque available at joint speed ``w`` falls linearly from
+    ``stall_torque_nm`` at rest to zero at ``no_load_speed_rad_s``, and never exceeds the continuous torque:
+    ``tau_max(w) = min(continuous_torque_nm, stall_torque_nm * (1 - |w| / no_load_speed_rad_s))``.
+
+    Attributes:
+        continuous_torque_nm: torque the motor holds indefinitely, |tau| <= this (N m).
+        no_load_speed_rad_s: speed at which the available torque reaches zero (rad/s).
+        stall_torque_nm: the line's torque at rest (N m); >= the continuous torque.
+        name: the motor's model (a label, not physics).
+    """
+
+    continuous_torque_nm: float = 1.2
+    no_load_speed_rad_s: float = 200.0 * _RPM_TO_RAD_PER_S
+    stall_torque_nm: float = 1.2
+    name: str = field(default="GM6020", compare=False)
+
+    def __post_init__(self) -> None:
+        for f in ("continuous_torque_nm", "no_load_speed_rad_s", "stall_torque_nm"):
+            _check_positive(f, getattr(self, f), owner="MotorParams")
+        if self.stall_torque_nm < self.continuous_torque_nm:
+            raise ValueError(
+                f"MotorParams.stall_torque_nm = {self.stall_torque_nm!r} is below continuous_torque_nm = "
+                f"{self.continuous_torque_nm!r}: the torque-speed line must start at or above the continuous torque"
+            )
+
+    def torque_limit_nm(self, speed_rad_s):
+        """The largest |tau| (N m) available at joint speed ``speed_rad_s`` (scalar or array), >= 0."""
+        line = self.stall_torque_nm * (1.0 - np.abs(speed_rad_s) / self.no_load_speed_rad_s)
+        return np.clip(line, 0.0, self.continuous_torque_nm)
+
+
+GM6020 = MotorParams()
+"""DJI RoboMaster GM6020, the paper robot's shoulder motor: 1.2 N m continuous, 200 rpm (20.9 rad/s)."""
 
 
 @dataclass(frozen=True)
@@ -43,6 +84,7 @@ class RobotParams:
         capture_radius_m: largest distance between gripper centre and bar axis at which a closing gripper
             still catches the bar (set by the jaw opening of the four-bar gripper).
         gripper_width_m: extent of a gripper along the ladder; two hands cannot hold bars closer than this.
+        motor: the two shoulder motors (identical), :class:`MotorParams`; the paper's GM6020 by default.
     """
 
     arm_length_m: float
@@ -56,9 +98,14 @@ class RobotParams:
     bar_radius_m: float = 0.0125
     capture_radius_m: float = 0.02
     gripper_width_m: float = 0.06
+    motor: MotorParams = GM6020
     name: str = field(default="robot", compare=False)
 
     def __post_init__(self) -> None:
+        if isinstance(self.motor, dict):  # from to_dict() / a parameter file
+            object.__setattr__(self, "motor", MotorParams(**self.motor))
+        if not isinstance(self.motor, MotorParams):
+            raise ValueError(f"RobotParams.motor = {self.motor!r}: must be a MotorParams (or its dict)")
         for f in (
             "arm_length_m", "arm_mass_kg", "arm_inertia_inplane_kgm2", "arm_inertia_axial_kgm2",
             "body_length_m", "body_mass_kg", "body_inertia_inplane_kgm2", "body_inertia_axial_kgm2",

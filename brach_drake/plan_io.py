@@ -18,7 +18,7 @@ import math
 import os
 import tempfile
 from collections.abc import Callable
-from dataclasses import asdict, fields
+from dataclasses import asdict, fields, is_dataclass
 from pathlib import Path
 from typing import TYPE_CHECKING
 
@@ -179,13 +179,19 @@ def _read(npz: Path, js: Path) -> tuple[dict, dict[str, np.ndarray]]:
 def robot_mismatch(a: RobotParams, b: RobotParams) -> list[str]:
     """The physical fields in which two robots differ, as ``name: a vs b`` strings (empty if all agree to a
     relative 1e-12; the ``name`` label is not physics and is not compared)."""
+    return _field_mismatch(a, b, "")
+
+
+def _field_mismatch(a, b, prefix: str) -> list[str]:
     out = []
-    for f in fields(RobotParams):
+    for f in fields(a):
         x, y = getattr(a, f.name), getattr(b, f.name)
         if isinstance(x, str):
             continue
-        if not math.isclose(x, y, rel_tol=1e-12, abs_tol=1e-15):
-            out.append(f"{f.name}: {x!r} vs {y!r}")
+        if is_dataclass(x):  # RobotParams.motor
+            out += _field_mismatch(x, y, f"{prefix}{f.name}.")
+        elif not math.isclose(x, y, rel_tol=1e-12, abs_tol=1e-15):
+            out.append(f"{prefix}{f.name}: {x!r} vs {y!r}")
     return out
 
 

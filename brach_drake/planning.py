@@ -28,7 +28,7 @@ from . import plan_io
 from .ilqr import IlqrOptions, IlqrResult, QuadraticCost, solve_ilqr
 from .kinematics import hand_position, swing_configurations
 from .model import SwingModel, free_fall_time
-from .params import RobotParams
+from .params import GM6020, RobotParams
 from .symbolic_dynamics import compiled_swing_dynamics
 
 logger = logging.getLogger(__name__)
@@ -36,8 +36,8 @@ logger = logging.getLogger(__name__)
 PAPER_SWING_TIME_S = 0.66
 """The swing time the paper reports for its robot (Sec. VI-B)."""
 
-GM6020_CONTINUOUS_TORQUE_NM = 1.2
-"""The shoulder motors' continuous torque (DJI RoboMaster GM6020)."""
+GM6020_CONTINUOUS_TORQUE_NM = GM6020.continuous_torque_nm
+"""The shoulder motors' continuous torque (DJI RoboMaster GM6020; ``params.GM6020``)."""
 
 
 @dataclass(frozen=True)

@@ -150,3 +150,37 @@ def test_ladder_bar_positions_and_validation():
             Ladder((0.3, bad))
     with pytest.raises(ValueError, match=r"heights_m\[0\].*finite"):
         Ladder((0.3,), (math.nan,))
+
+
+def test_motor_torque_speed_line_closed_form():
+    """The GM6020's line: 1.2 N m up to the knee, zero at 200 rpm, linear between (DC motor model)."""
+    from brach_drake.params import GM6020, MotorParams
+
+    w0 = 200.0 * 2.0 * np.pi / 60.0
+    assert PAPER_ROBOT.motor == GM6020
+    assert GM6020.no_load_speed_rad_s == pytest.approx(w0)
+    steep = MotorParams(continuous_torque_nm=1.0, stall_torque_nm=2.0, no_load_speed_rad_s=10.0)
+    w = np.array([-12.0, -5.0, 0.0, 2.0, 5.0, 7.5, 10.0])
+    expected = np.minimum(1.0, np.maximum(0.0, 2.0 * (1.0 - np.abs(w) / 10.0)))
+    np.testing.assert_allclose(steep.torque_limit_nm(w), expected)
+    assert steep.torque_limit_nm(5.0) == pytest.approx(1.0)  # the knee: the line meets the continuous torque
+    assert steep.torque_limit_nm(7.5) == pytest.approx(0.5)
+
+
+@pytest.mark.parametrize("bad", [
+    {"continuous_torque_nm": -1.0}, {"no_load_speed_rad_s": 0.0}, {"stall_torque_nm": float("nan")},
+    {"continuous_torque_nm": 2.0, "stall_torque_nm": 1.0},
+])
+def test_motor_rejects_unphysical(bad):
+    from brach_drake.params import MotorParams
+
+    with pytest.raises(ValueError, match="MotorParams"):
+        MotorParams(**bad)
+
+
+def test_robot_motor_round_trips_and_is_validated():
+    d = PAPER_ROBOT.to_dict()
+    assert isinstance(d["motor"], dict)
+    assert RobotParams(**d).motor == PAPER_ROBOT.motor
+    with pytest.raises(ValueError, match="RobotParams.motor"):
+        PAPER_ROBOT.replace(motor=1.2)
