@@ -56,7 +56,8 @@ class MotorParams:
         if self.stall_torque_nm < self.continuous_torque_nm:
             raise ValueError(
                 f"MotorParams.stall_torque_nm = {self.stall_torque_nm!r} is below continuous_torque_nm = "
-                f"{self.continuous_torque_nm!r}: the torque-speed line must start at or above the continuous torque"
+                f"{self.continuous_torque_nm!r}: the torque-speed line must start at or above the continuous "
+                "torque"
             )
 
     def torque_limit_nm(self, speed_rad_s):
