@@ -5,12 +5,15 @@ PY := $(VENV)/bin/python
 OUT ?= out
 STAMP := $(VENV)/.installed
 
-.PHONY: setup demo test lint firmware-test coverage browser qemu clean
+.PHONY: setup demo test test-latest lock lint firmware-test coverage browser qemu clean
 
-$(STAMP): pyproject.toml
+# setup installs the pinned versions of requirements.lock (every package with its hashes), then the project
+# itself without dependencies; `make lock` regenerates the lock from pyproject.toml's ranges.
+$(STAMP): pyproject.toml requirements.lock
 	$(PYTHON) -m venv $(VENV)
 	$(PY) -m pip install --quiet --upgrade pip
-	$(PY) -m pip install --quiet -e '.[test]'
+	$(PY) -m pip install --quiet --require-hashes -r requirements.lock
+	$(PY) -m pip install --quiet --no-deps -e .
 	@echo "compiling the planner's kernels once (numba, cached for later processes) ..."
 	$(PY) -c "from brach_drake.params import PAPER_ROBOT; from brach_drake.planning import plan_swing; [plan_swing(PAPER_ROBOT, 0.4, num_steps=20, discretization=d) for d in ('explicit_euler', 'semi_implicit_euler')]"
 	touch $(STAMP)
@@ -45,6 +48,26 @@ test: setup browser qemu
 	$(MAKE) firmware-test
 	$(PY) -m ruff check brach_drake diagrams tests benchmarks
 	MPLBACKEND=Agg $(PY) -m pytest -n 2 --durations=15
+
+# the lock: every dependency (and the test extra) pinned with hashes, for Python 3.11, by pip-tools in a
+# throw-away venv; commit requirements.lock with the change that needs it
+LOCK_VENV := $(OUT)/lock-venv
+lock:
+	$(PYTHON) -m venv $(LOCK_VENV)
+	$(LOCK_VENV)/bin/python -m pip install --quiet pip-tools
+	$(LOCK_VENV)/bin/pip-compile --quiet --generate-hashes --allow-unsafe --strip-extras --extra test \
+	  --no-emit-index-url --no-emit-find-links --output-file requirements.lock pyproject.toml
+
+# the suite against the newest versions pyproject.toml's ranges allow (not the lock), in its own venv: run it
+# before `make lock`, and whenever a new Drake is out
+LATEST_VENV := $(OUT)/latest-venv
+test-latest: browser qemu
+	$(PYTHON) -m venv $(LATEST_VENV)
+	$(LATEST_VENV)/bin/python -m pip install --quiet --upgrade pip
+	$(LATEST_VENV)/bin/python -m pip install --quiet --upgrade --upgrade-strategy eager -e '.[test]'
+	$(LATEST_VENV)/bin/python -m pip list --format=freeze | grep -iE '^(drake|numpy|scipy|numba)=='
+	$(MAKE) firmware-test
+	MPLBACKEND=Agg $(LATEST_VENV)/bin/python -m pytest -n 2
 
 lint: setup
 	$(PY) -m ruff check brach_drake diagrams tests benchmarks
