@@ -29,6 +29,7 @@ from .ilqr import IlqrOptions, IlqrResult, QuadraticCost, solve_ilqr
 from .kinematics import hand_position, swing_configurations
 from .model import SwingModel, free_fall_time
 from .params import GM6020, RobotParams
+from .plan_checks import check_plan_physics
 from .symbolic_dynamics import compiled_swing_dynamics
 
 logger = logging.getLogger(__name__)
@@ -319,9 +320,19 @@ class SwingPlan:
     ) -> SwingPlan:
         """Read a plan written by :meth:`save`, checked whole (ValueError naming the file and the problem).
 
-        With ``params``, a plan made for another robot is refused unless ``allow_robot_mismatch``.
+        With ``params``, a plan made for another robot is refused unless ``allow_robot_mismatch``. The plan
+        is then checked against the physics of its own robot and bars (:mod:`brach_drake.plan_checks`:
+        duration, knots, states, torques, gains, start and end); outside them, a ValueError names the field
+        and the allowed range.
         """
-        return plan_io.load_plan(cls, PlanOptions, path, params, allow_robot_mismatch)
+        plan = plan_io.load_plan(cls, PlanOptions, path, params, allow_robot_mismatch)
+        try:
+            check_plan_physics(plan, _free_fall_time)
+        except ValueError as exc:
+            raise ValueError(
+                f"SwingPlan.load: {plan_io.plan_files(path)[0].with_suffix('')} is not a physical plan: {exc}"
+            ) from None
+        return plan
 
 
 @lru_cache(maxsize=64)
