@@ -3,7 +3,8 @@
 The contract of :func:`load_plan`: a plan comes back whole and checked, or a ``ValueError`` names the file
 and the problem. Checked are the format, the metadata's types, every array's shape and finiteness, the time
 grid, and that the two files belong together (the JSON holds a SHA-256 of the arrays). With ``params``, a
-plan made for another robot is refused unless ``allow_robot_mismatch``.
+plan made for another robot is refused unless ``allow_robot_mismatch``. Whether the plan makes physical sense
+is :mod:`brach_drake.plan_checks`' job, which :meth:`~brach_drake.planning.SwingPlan.load` runs next.
 
 Each file is replaced atomically (temporary file + ``os.replace``) with the mode a plain ``open`` would give
 (0666 less the umask), so a crash mid-save leaves the previous plan intact.

@@ -18,6 +18,8 @@ from __future__ import annotations
 
 import argparse
 import json
+import shutil
+import sys
 from pathlib import Path
 
 import numpy as np
@@ -28,7 +30,7 @@ from brach_drake.hardware import protocol as p
 from brach_drake.hardware.bridge import SilFirmware
 from brach_drake.hardware.in_the_loop import compare_runs, run_swing_in_the_loop
 from brach_drake.hardware.link_mpc import LinkMpc
-from brach_drake.hardware.pil import DEFAULT_CPI, STACK_RESERVED_BYTES, PilFirmware
+from brach_drake.hardware.pil import DEFAULT_CPI, QEMU, STACK_RESERVED_BYTES, PilFirmware
 from brach_drake.params import PAPER_ROBOT
 from brach_drake.planning import plan_swing
 
@@ -119,7 +121,19 @@ def plot_ticks(res: dict, path: Path, cpi: float) -> None:
     plt.close(fig)
 
 
-def main(argv=None) -> dict:
+PIL_TOOLS = ((QEMU, "qemu"), ("arm-none-eabi-gcc", "toolchain"))
+"""What a PIL run needs on PATH, each with the embedded/Makefile target that installs it."""
+
+
+def missing_tool() -> str | None:
+    """The first tool of :data:`PIL_TOOLS` not on PATH, said with how to install it; None if all are there."""
+    for tool, target in PIL_TOOLS:
+        if shutil.which(tool) is None:
+            return f"{tool} is not on PATH: `make -C embedded {target}` installs it (root or sudo)"
+    return None
+
+
+def main(argv=None) -> dict | int:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument(
         "--spacing", type=cli.real(0.0, None, lo_open=True), default=0.4, help="distance to the next bar [m]"
@@ -142,6 +156,10 @@ def main(argv=None) -> dict:
         ap.error("argument --alpha: the TVLQR mode has no IOL term (use --alpha 0 with --tvlqr)")
     if args.mpc and not args.tvlqr:
         ap.error("argument --mpc: the link MPC patches TVLQR knots (use it with --tvlqr)")
+    missing = missing_tool()
+    if missing is not None:  # one line and exit 2, before any work, as for a bad flag
+        print(f"{ap.prog}: error: {missing}", file=sys.stderr)
+        return cli.EXIT_USAGE
     params = PAPER_ROBOT
     plan = plan_swing(params, args.spacing, torque_limit_nm=1.2)
     schedule = lqr_gain_schedule(plan, DEFAULT_TRACKING_WEIGHTS) if args.tvlqr else None
