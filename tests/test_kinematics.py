@@ -54,22 +54,30 @@ def test_q0_and_qt_put_the_hands_on_their_bars(spacing, height, paper_model):
         np.testing.assert_allclose(np.linalg.norm(shoulder - bar), L, rtol=1e-12)
 
 
+def _isosceles_apex(bar: np.ndarray) -> np.ndarray:
+    """The shoulder by construction: the apex, below the chord, of the triangle with two sides L over the
+    chord from the holding bar (origin) to ``bar``: the chord's midpoint + sqrt(L^2 - |P|^2 / 4) n."""
+    d = np.linalg.norm(bar)
+    below = np.sign(bar[0]) * np.array([bar[1], -bar[0]]) / d  # the chord's normal on the side away from +z
+    return bar / 2 + below * math.sqrt(L**2 - d**2 / 4)
+
+
 @pytest.mark.parametrize(("spacing", "height"), GRID)
-def test_q1_follows_the_papers_formula(spacing, height):
-    # Paper, Sec. III: q1 = asin(|P| / 2L) + atan(pz / px).
-    _, qT = swing_configurations(P, spacing, height)
-    assert qT[0] == pytest.approx(
-        math.asin(math.hypot(spacing, height) / (2 * L)) + math.atan(height / spacing)
-    )
+def test_q1_puts_the_shoulder_at_the_isosceles_apex(spacing, height):
+    # A construction of the triangle bar - shoulder - bar, not the paper's q1 = asin(|P| / 2L) + atan(pz / px)
+    q0, qT = swing_configurations(P, spacing, height)
+    np.testing.assert_allclose(shoulder_position(P, qT), _isosceles_apex(np.array([spacing, height])),
+                               atol=1e-12)
+    np.testing.assert_allclose(shoulder_position(P, q0), _isosceles_apex(np.array([-spacing, -height])),
+                               atol=1e-12)
 
 
 @pytest.mark.parametrize("previous_bar", [(-0.25, 0.1), (-0.3, -0.05), (-0.4, 0.0), (-0.1, 0.3)])
-def test_q0_is_the_mirrored_formula(previous_bar):
-    # q0 = [-asin(|P|/2L) + atan(pz/px), 0, 2 asin(|P|/2L) - 2 pi] for the previous bar P (docs/model.md).
+def test_q0_for_an_uneven_previous_bar_puts_the_shoulder_at_its_apex(previous_bar, paper_model):
     q0, _ = swing_configurations(P, 0.3, previous_bar=previous_bar)
-    theta = math.asin(math.hypot(*previous_bar) / (2 * L))
-    expected = [-theta + math.atan(previous_bar[1] / previous_bar[0]), 0.0, 2 * theta - 2 * math.pi]
-    np.testing.assert_allclose(q0, expected, rtol=1e-14, atol=1e-14)
+    np.testing.assert_allclose(shoulder_position(P, q0), _isosceles_apex(np.array(previous_bar)), atol=1e-12)
+    np.testing.assert_allclose(paper_model.hand_position(q0), previous_bar, atol=1e-12)  # Drake's FK
+    assert q0[1] == 0.0
 
 
 def test_uneven_previous_bar(paper_model):

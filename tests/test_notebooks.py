@@ -45,9 +45,7 @@ def test_notebook_executes(path):
         extra_arguments=[],
         allow_errors=False,
     )
-    client.execute()
-    errors = [o for c in nb.cells if c.cell_type == "code" for o in c.outputs if o.output_type == "error"]
-    assert not errors
+    client.execute()  # raises CellExecutionError, naming the cell, at the first cell that fails
 
 
 def _data_url_payloads(html: str) -> list[bytes]:

@@ -4,7 +4,14 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-from pydrake.all import MultibodyPlant, Parser, RevoluteJoint
+from pydrake.all import (
+    AddMultibodyPlantSceneGraph,
+    Cylinder,
+    DiagramBuilder,
+    MultibodyPlant,
+    Parser,
+    RevoluteJoint,
+)
 
 from brach_drake.params import DISTURBANCE_ROBOT, PAPER_ROBOT, RobotParams
 from brach_drake.sdf import ROBOT_MODEL_NAME, SDF_DIR, bar_sdf, robot_sdf, write_checked_in_models
@@ -17,17 +24,32 @@ VARIANTS = [
 ]
 
 
-def test_checked_in_robot_is_the_generated_paper_robot():
-    assert (SDF_DIR / "brachiation_robot.sdf").read_text() == robot_sdf(PAPER_ROBOT)
+def test_checked_in_robot_is_the_paper_robot(tmp_path):
+    """The file on disk, parsed by Drake, has the paper's parameter table; and it is not stale."""
+    plant = MultibodyPlant(time_step=0.0)
+    (instance,) = Parser(plant).AddModels(str(SDF_DIR / "brachiation_robot.sdf"))
+    assert plant.GetModelInstanceName(instance) == ROBOT_MODEL_NAME
+    plant.Finalize()
+    _check_mass_properties(plant, PAPER_ROBOT)
+    written = {p.name: p.read_text() for p in write_checked_in_models(tmp_path)}  # python -m brach_drake.sdf
+    assert (SDF_DIR / "brachiation_robot.sdf").read_text() == written["brachiation_robot.sdf"]
 
 
-def test_checked_in_bar_is_the_generated_bar():
-    assert (SDF_DIR / "bar.sdf").read_text() == bar_sdf()
-
-
-def test_writer_reproduces_the_checked_in_files(tmp_path):
-    for path in write_checked_in_models(tmp_path):
-        assert path.read_text() == (SDF_DIR / path.name).read_text()
+def test_checked_in_bar_is_a_bar_of_the_papers_radius(tmp_path):
+    """The file on disk, parsed by Drake with a SceneGraph: a cylinder of the paper's bar radius along the
+    world y axis; and it is not stale."""
+    builder = DiagramBuilder()
+    plant, scene_graph = AddMultibodyPlantSceneGraph(builder, time_step=0.0)
+    Parser(plant).AddModels(str(SDF_DIR / "bar.sdf"))
+    plant.Finalize()
+    (geometry,) = plant.GetVisualGeometriesForBody(plant.GetBodyByName("bar"))
+    inspector = scene_graph.model_inspector()
+    shape = inspector.GetShape(geometry)
+    assert isinstance(shape, Cylinder) and shape.radius() == PAPER_ROBOT.bar_radius_m
+    axis = inspector.GetPoseInFrame(geometry).rotation().matrix() @ [0.0, 0.0, 1.0]  # the cylinder's own z
+    np.testing.assert_allclose(np.abs(axis), [0.0, 1.0, 0.0], atol=1e-12)
+    written = {p.name: p.read_text() for p in write_checked_in_models(tmp_path)}
+    assert (SDF_DIR / "bar.sdf").read_text() == written["bar.sdf"]
 
 
 def _parse(params: RobotParams) -> MultibodyPlant:
@@ -40,7 +62,11 @@ def _parse(params: RobotParams) -> MultibodyPlant:
 
 @pytest.mark.parametrize("params", VARIANTS, ids=lambda p: p.name)
 def test_drake_parses_variants_with_the_intended_mass_properties(params):
-    plant = _parse(params)
+    _check_mass_properties(_parse(params), params)
+
+
+def _check_mass_properties(plant: MultibodyPlant, params: RobotParams) -> None:
+    """Joints, masses, centres of mass, inertias and hand frames of a parsed robot against ``params``."""
     L, Lb = params.arm_length_m, params.body_length_m
     # Free base: the robot floats, with two revolute shoulders about -Y and both actuated.
     assert plant.num_velocities() == 6 + 2 and plant.num_actuators() == 2

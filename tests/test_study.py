@@ -144,8 +144,32 @@ def test_plan_metrics_closed_form():
     assert m["energy_j"] == pytest.approx(abs(1 * 3 - 2 * 1) * T)
     assert m["effort_n2m2s"] == pytest.approx(5.0 * T)
     assert m["peak_torque_nm"] == 2.0 and m["duration_s"] == pytest.approx(T)
-    assert (m["final_cost"], m["initial_cost"]) == (1.0, 5.0)
     assert m["final_hand_error_m"] == pytest.approx(0.03)
+
+
+def test_plan_metrics_costs_are_the_papers_cost_of_the_plan(paper_model):
+    """final_cost is eq. 2 of the plan's own x, u; initial_cost eq. 2 of the zero-torque rollout (Euler steps
+    of Drake's plant, not the planner's compiled kernels)."""
+    from brach_drake.planning import plan_swing
+
+    plan = plan_swing(PAPER_ROBOT, 0.4, num_steps=60)
+    N, T = len(plan.u), plan.duration_s
+    dt = T / N
+    Q, R = np.diag([0, 0, 0, 0.02, 0.02, 0.02]), np.diag([0.3, 0.3])  # the paper's weights (Sec. IV)
+    Qf = np.diag([6400.0] * 3 + [1e-5] * 3)
+    goal = np.concatenate([plan.qT, np.zeros(3)])
+
+    def J(x, u):  # eq. 2, the running cost scaled by dt
+        e = x[-1] - goal
+        return e @ Qf @ e + dt * sum(xi @ Q @ xi + ui @ R @ ui for xi, ui in zip(x[:-1], u, strict=True))
+
+    rollout = [np.concatenate([plan.q0, np.zeros(3)])]
+    for _ in range(N):
+        rollout.append(rollout[-1] + dt * paper_model.dynamics(rollout[-1], np.zeros(2)))
+    m = plan_metrics(plan)
+    assert m["final_cost"] == pytest.approx(J(plan.x, plan.u), rel=1e-9)
+    assert m["initial_cost"] == pytest.approx(J(np.array(rollout), np.zeros((N, 2))), rel=1e-6)
+    assert m["final_cost"] < 1e-2 * m["initial_cost"]  # the solver did its work: not the zero-torque swing
 
 
 # --- executors ---------------------------------------------------------------------------------------------
@@ -293,7 +317,10 @@ def test_non_converged_design_is_marked_and_not_plotted():
                        progress=False)
     assert [r.status for r in good] == ["converged", "converged"]
     assert bad.status == "not_converged" and not bad.converged and bad.final_cost is not None
+    # Give the failed design the lowest cost of all: counted as a design point, it would be the optimum.
+    bad = replace(bad, final_cost=0.5 * min(r.final_cost for r in good))
     results = [good[0], bad, good[1]]
+    best_good = min(good, key=lambda r: r.final_cost).design.body_length_m
 
     curve = study_curves(results)["case1"]
     assert curve.converged.tolist() == [True, False, True]
@@ -306,10 +333,9 @@ def test_non_converged_design_is_marked_and_not_plotted():
     assert lines["curve:case1"].get_xdata().tolist() == curve.valid_x.tolist()
     assert bad.final_cost not in lines["curve:case1"].get_ydata().tolist()
     assert lines["not_converged"].get_xdata().tolist() == [designs[1].body_length_m]
-    assert lines["optimum:case1"].get_xdata().tolist() == [curve.optimum]
-    # Had the failure been counted as a design point, it would be the optimum: its cost is the lowest.
-    if bad.final_cost < min(curve.valid_cost):
-        assert curve.optimum != designs[1].body_length_m
+    # the optimum is the best converged design, plotted there, and not the failure of lower cost
+    assert curve.optimum == best_good != designs[1].body_length_m
+    assert lines["optimum:case1"].get_xdata().tolist() == [best_good]
     plt.close("all")
 
 

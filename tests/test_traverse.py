@@ -7,7 +7,7 @@ import warnings
 
 import numpy as np
 import pytest
-from pydrake.all import Simulator
+from pydrake.all import MultibodyPlant, Simulator
 
 from brach_drake.params import PAPER_ROBOT, Ladder
 from brach_drake.traverse import (
@@ -24,6 +24,7 @@ from brach_drake.traverse import (
     swing_to_ladder,
 )
 from brach_drake.traverse.gripper import build_ladder_with_grippers
+from brach_drake.traverse.plant import ROOT_JOINTS, add_robot_and_bars
 
 P = PAPER_ROBOT
 ONE_SWING = Ladder((0.3, 0.3))
@@ -199,7 +200,31 @@ def test_reroot_state_is_an_exact_involution():
         np.testing.assert_allclose(hand_positions(P, y), hand_positions(P, x)[::-1], atol=1e-12)
         np.testing.assert_allclose(hand_velocities(P, y), hand_velocities(P, x)[::-1], atol=1e-12)
         np.testing.assert_allclose(reroot_state(P, y), x, atol=1e-12)
-    assert LADDER_STATE.size == 10 and LADDER_STATE.slice("shoulder_velocities") == slice(8, 10)
+
+
+def test_ladder_state_layout_is_the_plants_state_order():
+    """LADDER_STATE names the plant's own state [q, v]: each field is where Drake puts that joint."""
+    plant = MultibodyPlant(time_step=0.0)
+    add_robot_and_bars(plant, P, ONE_SWING)
+    plant.Finalize()
+    nq = plant.num_positions()
+    assert plant.num_multibody_states() == LADDER_STATE.size
+
+    def indices(field: str) -> list[int]:
+        return list(range(LADDER_STATE.size)[LADDER_STATE.slice(field)])
+
+    def joints(*names: str, velocity: bool) -> list[int]:
+        j = [plant.GetJointByName(n) for n in names]
+        return [nq + x.velocity_start() if velocity else x.position_start() for x in j]
+
+    x_joint, z_joint, wrist = ROOT_JOINTS
+    for velocity, (hand, q1, shoulders) in (
+        (False, ("hand_left", "q1_left", "shoulders")),
+        (True, ("hand_left_velocity", "v1_left", "shoulder_velocities")),
+    ):
+        assert indices(hand) == joints(x_joint, z_joint, velocity=velocity)
+        assert indices(q1) == joints(wrist, velocity=velocity)
+        assert indices(shoulders) == joints("shoulder_left", "shoulder_right", velocity=velocity)
 
 
 @pytest.mark.parametrize(
