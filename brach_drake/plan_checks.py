@@ -198,12 +198,12 @@ def check_plan_physics(plan: SwingPlan, free_fall_time: Callable[..., float]) ->
 
     # velocities: by energy for every link, by the motors' no-load speed for a plan made for the motors
     E = _energy_bound_j(params, t, x, u)
-    v1 = v[:, 0]
+    v1, v2, v3 = (SWING_STATE.read(x, f) for f in ("v1", "v2", "v3"))
     rates = (
         ("v1 (holding arm about the bar)", v1,
          params.arm_inertia_inplane_kgm2 + params.arm_mass_kg * (0.5 * params.arm_length_m) ** 2),
-        ("v1 + v2 (body's angular rate)", v1 + v[:, 1], params.body_inertia_inplane_kgm2),
-        ("v1 + v2 + v3 (swing arm's angular rate)", v.sum(axis=1), params.arm_inertia_inplane_kgm2),
+        ("v1 + v2 (body's angular rate)", v1 + v2, params.body_inertia_inplane_kgm2),
+        ("v1 + v2 + v3 (swing arm's angular rate)", v1 + v2 + v3, params.arm_inertia_inplane_kgm2),
     )
     for label, rate, inertia in rates:
         w_max = math.sqrt(2.0 * E / inertia)
