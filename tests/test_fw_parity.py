@@ -71,7 +71,7 @@ def test_named_limit_is_the_same_on_both_sides(pair):
 
 
 def test_every_protocol_limit_define_has_a_python_twin():
-    """A new limit in protocol.h fails here until protocol.py mirrors it (and LIMITS lists it)."""
+    """A new limit in protocol.h fails here until protocol/limits.py mirrors it (and LIMITS lists it)."""
     listed = {pair.partition(":")[0] for pair in LIMITS}
     skip = {"FW_MAJOR", "FW_MINOR", "POINT_SIZE", "KNOT_SIZE", "PATCH_POINT_SIZE", "MAX_FRAME_ENCODED"}
     skip.add("MAX_PAYLOAD")

@@ -30,7 +30,7 @@
 #define BD_TRAJ_FLAG_UFF 0x01u
 #define BD_TRAJ_FLAG_TVLQR 0x02u /* the trajectory is TVLQR knots (TRAJ_KNOTS), the swing runs the TVLQR law */
 
-/* trajectory limits (mirrored in brach_drake/hardware/protocol.py) */
+/* trajectory limits (mirrored in brach_drake/hardware/protocol/limits.py) */
 #define BD_TRAJ_T_MAX_S 10.0f
 #define BD_TRAJ_Q_MAX_RAD 7.0f
 #define BD_TRAJ_V_MAX_RADPS 30.0f
@@ -41,7 +41,7 @@
 #define BD_KNOT_U_MAX_NM 10.0f   /* |u*| of a TVLQR knot (the output is saturated at the torque limit) */
 #define BD_KNOT_K_MAX 10000.0f   /* |K| entries, N m/rad and N m s/rad */
 
-/* command limits (PROTOCOL.md; mirrored in brach_drake/hardware/protocol.py, compared by tests/test_fw_parity.py) */
+/* command limits (PROTOCOL.md; mirrored in brach_drake/hardware/protocol/limits.py, compared by tests/test_fw_parity.py) */
 #define BD_CONFIG_TELEMETRY_PERIOD_MAX_MS 1000 /* 0 turns telemetry off */
 #define BD_CONFIG_LINK_TIMEOUT_MIN_MS 50
 #define BD_CONFIG_LINK_TIMEOUT_MAX_MS 10000

@@ -1,0 +1,77 @@
+"""The protocol's enumerations: message types, MCU modes, gripper states, hands, telemetry flags, fault bits
+and event codes (``embedded/PROTOCOL.md``)."""
+
+from __future__ import annotations
+
+from enum import IntEnum
+
+
+class MsgType(IntEnum):
+    HELLO = 0x01
+    HEARTBEAT = 0x02
+    CONFIG = 0x03
+    TRAJ_BEGIN = 0x10
+    TRAJ_CHUNK = 0x11
+    TRAJ_END = 0x12
+    TRAJ_KNOTS = 0x13
+    TRAJ_PATCH = 0x14
+    MOVE_TO_INITIAL = 0x20
+    START_SWING = 0x21
+    STOP = 0x22
+    GRIPPER = 0x23
+    CLEAR_FAULT = 0x24
+    HELLO_REPLY = 0x81
+    ACK = 0x82
+    NACK = 0x83
+    TELEMETRY = 0x84
+    EVENT = 0x85
+    BOOT = 0x86
+
+
+class Mode(IntEnum):
+    IDLE = 0
+    HOMING = 1
+    READY = 2
+    SWING = 3
+    HOLD = 4
+    FAULT = 5
+
+
+class GripperState(IntEnum):
+    OPEN = 0
+    CLOSED = 1
+    OPENING = 2
+    CLOSING = 3
+
+
+class Hand(IntEnum):
+    LEFT = 0
+    RIGHT = 1
+
+
+TFLAG_IOL_FAILED = 0x40
+"""Telemetry ``flags`` bit: the IOL term u_task could not be computed at least once this swing."""
+TFLAG_TVLQR = 0x80
+"""Telemetry ``flags`` bit: the stored trajectory is TVLQR knots."""
+
+
+class Fault(IntEnum):
+    """Bit numbers of the telemetry's ``fault_flags`` (latched until CLEAR_FAULT)."""
+
+    LINK_LOST = 0
+    SENSOR = 1
+    MOTOR_FEEDBACK = 2
+    OVER_TEMP = 3
+    STATE_RANGE = 4
+    TRACKING = 5
+    RESET = 6
+    CONTROL_NAN = 7
+
+
+class EventCode(IntEnum):
+    HOMING_DONE = 32
+    SWING_STARTED = 33
+    CATCH_COMMANDED = 34
+    SWING_DONE = 35
+    STOPPED = 36
+    FAULT_CLEARED = 37
