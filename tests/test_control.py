@@ -79,7 +79,6 @@ def test_defaults_equal_the_firmware_header(repo_root):
         "PID_VEL_KI": p.velocity.ki,
         "PID_VEL_KD": p.velocity.kd,
         "PID_I_MAX": p.integrator_limit,
-        "TAU_MAX": p.torque_limit_nm,
         "UFF_ENABLE": float(p.feedforward),
         "IOL_KP": iol.kp,
         "IOL_KD": iol.kd,

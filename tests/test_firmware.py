@@ -8,14 +8,16 @@ import os
 import re
 import shutil
 import subprocess
+from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
 import pytest
 
 from brach_drake.control.pid import CascadedPidParams, PidGains, PidLawState, cascaded_pid_law
+from brach_drake.hardware import robot_header
 from brach_drake.model import SwingModel
-from brach_drake.params import PAPER_ROBOT
+from brach_drake.params import GRAVITY_MPS2, PAPER_ROBOT, MotorParams
 
 ROOT = Path(__file__).resolve().parents[1]
 EMB = ROOT / "embedded"
@@ -114,8 +116,8 @@ def test_target_build_links_and_fits_the_stm32f427():
 
 
 def test_robot_header_is_the_papers_robot():
-    text = (EMB / "firmware" / "robot_params.h").read_text()
-    d = {k: float(v) for k, v in re.findall(r"#define BD_ROBOT_(\w+) ([-0-9.eE]+)", text)}
+    """The generated header against RobotParams' fields, named here (not through the generator's mapping)."""
+    d = robot_header.parse((EMB / robot_header.HEADER_PATH).read_text())
     P = PAPER_ROBOT
     assert d == pytest.approx(
         {
@@ -125,9 +127,45 @@ def test_robot_header_is_the_papers_robot():
             "BODY_LENGTH": P.body_length_m,
             "BODY_MASS": P.body_mass_kg,
             "BODY_INERTIA": P.body_inertia_inplane_kgm2,
-            "GRAVITY": 9.81,
-        }
+            "GRAVITY": GRAVITY_MPS2,
+            "MOTOR_CONTINUOUS_TORQUE_NM": P.motor.continuous_torque_nm,
+        },
+        rel=0,
+        abs=0,
     )
+
+
+def test_robot_header_is_what_its_generator_writes():
+    text = (EMB / robot_header.HEADER_PATH).read_text()
+    assert text == robot_header.render(), (
+        "robot_params.h is stale: run `python -m brach_drake.hardware.robot_header`"
+    )
+    assert robot_header.mismatches(text) == []
+
+
+def test_the_header_check_can_fail():
+    """Another motor, or an edited header, is caught and named."""
+    text = (EMB / robot_header.HEADER_PATH).read_text()
+    faster = replace(PAPER_ROBOT, motor=MotorParams(continuous_torque_nm=1.5, stall_torque_nm=1.5))
+    assert robot_header.render(faster) != text
+    assert robot_header.mismatches(text, faster) == [
+        "BD_ROBOT_MOTOR_CONTINUOUS_TORQUE_NM = 1.2, the robot's is 1.5"
+    ]
+    edited = text.replace("#define BD_ROBOT_ARM_MASS 0.384", "#define BD_ROBOT_ARM_MASS 0.385")
+    assert robot_header.mismatches(edited) == ["BD_ROBOT_ARM_MASS = 0.385, the robot's is 0.384"]
+    gone = text.replace("#define BD_ROBOT_GRAVITY", "#define BD_ROBOT_GRAVITY_X")
+    assert len(robot_header.mismatches(gone)) == 2
+
+
+def test_the_firmware_clamps_at_the_motors_continuous_torque(lib):
+    """The compiled law saturates at RobotParams.motor.continuous_torque_nm (through BD_TAU_MAX)."""
+    params = PidParams()
+    lib.bd_pid_default_params(ctypes.byref(params))
+    assert params.tau_max == pytest.approx(np.float32(PAPER_ROBOT.motor.continuous_torque_nm), rel=0, abs=0)
+    state = PidState()
+    lib.bd_pid_reset(ctypes.byref(state))
+    tau = lib.bd_pid_step(ctypes.byref(params), ctypes.byref(state), 1.0, 0.0, 0.0, 0.0, 0.0, None)
+    assert tau == pytest.approx(np.float32(PAPER_ROBOT.motor.continuous_torque_nm), rel=0, abs=0)
 
 
 def test_firmware_pid_equals_the_python_law_sample_by_sample(lib):

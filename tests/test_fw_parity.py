@@ -3,19 +3,36 @@
 from __future__ import annotations
 
 import re
+from dataclasses import replace
 from pathlib import Path
 
+import numpy as np
 import pytest
 
+from brach_drake.control import CascadedPidParams, IolParams
 from brach_drake.hardware import protocol as p
+from brach_drake.hardware import robot_header
+from brach_drake.params import PAPER_ROBOT
 
 FW = Path(__file__).resolve().parents[1] / "embedded" / "firmware"
 NUMBER = r"\(?(-?[0-9][0-9.eE+-]*)f?\)?"
 
 
-def _defines(header: str) -> dict[str, float]:
-    text = (FW / header).read_text()
+def _numeric(text: str) -> dict[str, float]:
     return {k: float(v) for k, v in re.findall(rf"^#define BD_(\w+) {NUMBER}(?:\s|$)", text, re.M)}
+
+
+def _defines(header: str) -> dict[str, float]:
+    """The numeric BD_* defines of a firmware header, and those that name another header's BD_* define
+    (``#define BD_TAU_MAX BD_ROBOT_...``, optionally cast to float) with that define's value."""
+    every = {}
+    for h in sorted(FW.glob("*.h")):
+        every.update(_numeric(h.read_text()))
+    text = (FW / header).read_text()
+    out = _numeric(text)
+    for name, ref in re.findall(r"^#define BD_(\w+) \(*(?:\(float\))?BD_(\w+)\)*(?:\s|$)", text, re.M):
+        out[name] = every[ref]
+    return out
 
 
 def _enum(header: str, name: str) -> dict[str, int]:
@@ -97,21 +114,93 @@ def test_fault_bits_and_telemetry_flags_are_the_same_on_both_sides():
     assert traj_flags == {"UFF": p.TRAJ_FLAG_UFF, "TVLQR": p.TRAJ_FLAG_TVLQR}
 
 
+def _wire_order_mismatches(model: tuple[float, ...], params) -> list[str]:
+    """Where ``model`` (the 7 values HELLO carries) is not the firmware's order: robot_from_wire (firmware.c)
+    puts w[i] into a bd_robot_t field, bd_robot_default (control.c) fills that field from a BD_ROBOT_* define
+    of robot_params.h, and robot_header names the RobotParams value of each define."""
+    wire = re.search(r"static void robot_from_wire\(.*?\{(.*?)\}", (FW / "firmware.c").read_text(), re.S)
+    field_of_index = {int(i): name for name, i in re.findall(r"r->(\w+) = w\[(\d)\]", wire.group(1))}
+    default = re.search(r"void bd_robot_default\(.*?\{(.*?)\}", (FW / "control.c").read_text(), re.S)
+    define_of_field = dict(re.findall(r"r->(\w+) = \(float\)BD_ROBOT_(\w+);", default.group(1)))
+    values = robot_header.header_values(params)
+    assert sorted(field_of_index) == list(range(p.ROBOT_FLOATS)) == list(range(len(model)))
+    out = []
+    for i in range(p.ROBOT_FLOATS):
+        define = define_of_field[field_of_index[i]]
+        if model[i] != float(np.float32(values[define])):
+            where = f"w[{i}] -> r->{field_of_index[i]} (BD_ROBOT_{define})"
+            out.append(f"{where}: {model[i]} != {values[define]}")
+        if not p.ROBOT_FIELD_NAMES[i].upper().startswith(define):
+            out.append(f"ROBOT_FIELD_NAMES[{i}] = {p.ROBOT_FIELD_NAMES[i]!r} does not name BD_ROBOT_{define}")
+    return out
+
+
+# a robot whose seven values all differ, so a swap of any two shows
+DISTINCT = replace(
+    PAPER_ROBOT,
+    arm_length_m=0.31,
+    body_length_m=0.09,
+    arm_mass_kg=0.41,
+    body_mass_kg=2.2,
+    arm_inertia_inplane_kgm2=0.0021,
+    body_inertia_inplane_kgm2=0.018,
+)
+
+
 def test_robot_model_order_is_the_firmware_struct_order():
-    """HELLO's 7 values are bd_robot_t's fields, in order (firmware.c robot_from_wire)."""
-    text = (FW / "firmware.c").read_text()
-    body = re.search(r"static void robot_from_wire\(.*?\{(.*?)\}", text, re.S).group(1)
-    order = [name for name, _ in sorted(re.findall(r"r->(\w+) = w\[(\d)\]", body), key=lambda x: int(x[1]))]
-    assert order == ["L", "Lb", "ma", "mb", "Ia", "Ib", "g"]
-    assert p.ROBOT_FIELD_NAMES == (
-        "arm_length_m",
-        "body_length_m",
-        "arm_mass_kg",
-        "body_mass_kg",
-        "arm_inertia_kgm2",
-        "body_inertia_kgm2",
-        "gravity_mps2",
-    )
+    """protocol.robot_model(params) sends each RobotParams value where the firmware reads it (HELLO's 7
+    values, firmware.c robot_from_wire -> bd_robot_t -> the BD_ROBOT_* define of the same quantity)."""
+    assert len(set(p.robot_model(DISTINCT))) == p.ROBOT_FLOATS
+    assert _wire_order_mismatches(p.robot_model(DISTINCT), DISTINCT) == []
+    assert _wire_order_mismatches(p.robot_model(PAPER_ROBOT), PAPER_ROBOT) == []
+
+
+def test_the_wire_order_check_can_fail():
+    model = list(p.robot_model(DISTINCT))
+    model[2], model[3] = model[3], model[2]  # arm and body masses swapped
+    assert len(_wire_order_mismatches(tuple(model), DISTINCT)) == 2
+    assert _wire_order_mismatches(p.robot_model(PAPER_ROBOT), DISTINCT)
+
+
+# every #define of controller_defaults.h and its Python twin
+def _controller_twins() -> dict[str, float]:
+    pid, iol = CascadedPidParams(), IolParams()
+    return {
+        "CTRL_RATE_HZ": pid.rate_hz,
+        "PID_POS_KP": pid.position.kp,
+        "PID_POS_KI": pid.position.ki,
+        "PID_POS_KD": pid.position.kd,
+        "PID_VEL_KP": pid.velocity.kp,
+        "PID_VEL_KI": pid.velocity.ki,
+        "PID_VEL_KD": pid.velocity.kd,
+        "PID_I_MAX": pid.integrator_limit,
+        "TAU_MAX": p.TAU_MAX_NM,
+        "UFF_ENABLE": float(pid.feedforward),
+        "IOL_ALPHA": p.StartSwing().alpha,  # the MCU's boot alpha is the host's default START_SWING alpha
+        "IOL_KP": iol.kp,
+        "IOL_KD": iol.kd,
+        "IOL_SV_RATIO": iol.singular_value_ratio,
+    }
+
+
+def test_every_controller_default_equals_its_python_twin():
+    """controller_defaults.h against the library's defaults; a new define fails here until it has a twin."""
+    c, py = _defines("controller_defaults.h"), _controller_twins()
+    assert set(c) == set(py)
+    assert {k: c[k] for k in py} == pytest.approx(py, rel=1e-7)
+
+
+def test_the_torque_limit_is_the_motors_on_both_sides():
+    """BD_TAU_MAX and BD_TRAJ_UFF_MAX_NM reach the generated robot header; its value is the firmware robot's
+    motor, as are the host's limits and the Python PID's default clamp."""
+    motor = p.FIRMWARE_ROBOT.motor.continuous_torque_nm
+    assert p.FIRMWARE_ROBOT is PAPER_ROBOT
+    assert _defines("controller_defaults.h")["TAU_MAX"] == motor
+    assert _defines("protocol.h")["TRAJ_UFF_MAX_NM"] == motor
+    assert p.TAU_MAX_NM == p.TRAJ_UFF_MAX_NM == CascadedPidParams().torque_limit_nm == motor
+    for header, name in (("controller_defaults.h", "TAU_MAX"), ("protocol.h", "TRAJ_UFF_MAX_NM")):
+        line = re.search(rf"^#define BD_{name} (.*)$", (FW / header).read_text(), re.M).group(1)
+        assert "BD_ROBOT_MOTOR_CONTINUOUS_TORQUE_NM" in line, f"BD_{name} restates a number: {line}"
 
 
 @pytest.mark.parametrize(

@@ -66,7 +66,8 @@ class LinkMpcOptions:
         max_iterations: iLQR budget per re-plan (warm-started).
         terminal_cost: the re-plans' terminal cost, ``"hand"`` (the hand's distance from the bar,
             :func:`brach_drake.replan.hand_terminal_cost`) or ``"paper"`` (the plan's Qf, eq. 2).
-        torque_limit_nm: the re-plan's torque box (N m), the MCU's motor limit.
+        torque_limit_nm: the re-plan's torque box (N m); default the MCU's clamp, its motors' continuous
+            torque (:data:`~brach_drake.hardware.protocol.TAU_MAX_NM`, from ``RobotParams.motor``).
         baudrate: the link's rate (bits per second, 8N1).
         max_link_fraction: share of the host -> MCU capacity the patches may use (0 < f <= 1).
     """
@@ -77,7 +78,7 @@ class LinkMpcOptions:
     compute_delay_s: float = 0.02
     max_iterations: int = 10
     terminal_cost: str = "hand"
-    torque_limit_nm: float = 1.2
+    torque_limit_nm: float = p.TAU_MAX_NM
     baudrate: int = 115200
     max_link_fraction: float = 0.9
 

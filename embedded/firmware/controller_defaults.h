@@ -1,6 +1,7 @@
 /* Controller laws' parameters: the ONE place for their defaults, shared with the Python LeafSystems.
- * tests/test_firmware.py parses every "#define BD_<NAME> <number>" line of this file and compares it with
- * the Python side, so keep one plain numeric literal per define (no expressions, no suffix other than f).
+ * tests/test_fw_parity.py parses every "#define BD_<NAME> <value>" line of this file and compares it with
+ * the Python side (and tests/test_control.py the PID's and IOL's), so keep one plain numeric literal per
+ * define (no expressions, no suffix other than f), or the name of one robot_params.h define (generated).
  *
  * Laws (per actuated joint i in {2,3}, dt = 1 / BD_CTRL_RATE_HZ):
  *   e_q    = q_d - q
@@ -14,6 +15,8 @@
 #ifndef BD_CONTROLLER_DEFAULTS_H
 #define BD_CONTROLLER_DEFAULTS_H
 
+#include "robot_params.h"
+
 #define BD_CTRL_RATE_HZ 1000
 
 /* outer (position) loop: output is a velocity command in rad/s */
@@ -26,8 +29,8 @@
 #define BD_PID_VEL_KD 0.0
 /* integrator clamp |I| <= I_MAX for both loops */
 #define BD_PID_I_MAX 1.0
-/* torque saturation (GM6020 continuous torque) */
-#define BD_TAU_MAX 1.2
+/* torque saturation: the shoulder motor's continuous torque (robot_params.h, generated from RobotParams.motor) */
+#define BD_TAU_MAX BD_ROBOT_MOTOR_CONTINUOUS_TORQUE_NM
 /* 0: the plan's u_ff is not added (START_SWING/TRAJ_BEGIN flag bit 0 turns it on) */
 #define BD_UFF_ENABLE 0
 

@@ -7,6 +7,8 @@
 #include <stddef.h>
 #include <stdint.h>
 
+#include "robot_params.h"
+
 #define BD_PROTOCOL_VERSION 4
 #define BD_FW_MAJOR 0
 #define BD_FW_MINOR 4
@@ -37,7 +39,7 @@
 #define BD_TRAJ_P_MAX_M 2.0f
 #define BD_TRAJ_PDOT_MAX_MPS 20.0f
 #define BD_TRAJ_PDDOT_MAX_MPS2 500.0f
-#define BD_TRAJ_UFF_MAX_NM 1.2f
+#define BD_TRAJ_UFF_MAX_NM ((float)BD_ROBOT_MOTOR_CONTINUOUS_TORQUE_NM) /* robot_params.h (generated) */
 #define BD_KNOT_U_MAX_NM 10.0f   /* |u*| of a TVLQR knot (the output is saturated at the torque limit) */
 #define BD_KNOT_K_MAX 10000.0f   /* |K| entries, N m/rad and N m s/rad */
 

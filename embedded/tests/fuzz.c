@@ -8,6 +8,7 @@
 #include <string.h>
 #include <time.h>
 
+#include "../firmware/controller_defaults.h"
 #include "../firmware/firmware.h"
 
 static uint64_t g_s;
@@ -113,7 +114,7 @@ int main(int argc, char **argv)
             if (rnd() % 1000 == 0) s.gyro = NAN;
             bd_fw_step(&g_fw, &s, &a);
             for (int j = 0; j < 2; j++)
-                if (!isfinite(a.motor_torque[j]) || fabsf(a.motor_torque[j]) > 1.2f + 1e-6f) bad = 1;
+                if (!isfinite(a.motor_torque[j]) || fabsf(a.motor_torque[j]) > (float)BD_TAU_MAX + 1e-6f) bad = 1;
             if (!a.gripper_close[0] && !a.gripper_close[1]) bad = 2;
         }
         while (bd_fw_tx_pop(&g_fw, sink, sizeof sink) > 0) {

@@ -258,7 +258,7 @@ static void test_pid(void)
     /* saturation */
     float un;
     tau = bd_pid_step(&p, &s, 1.0f, 0.0f, 0.0f, 0.0f, 0.0f, &un);
-    CHECK(NEAR(tau, 1.2, 1e-6) && NEAR(un, 20.0, 1e-5), "saturation %g %g", tau, un);
+    CHECK(NEAR(tau, BD_TAU_MAX, 1e-6) && NEAR(un, 20.0, 1e-5), "saturation %g %g", tau, un);
     /* integrators, clamp and conditional integration */
     p.ki_pos = 0.0f;
     p.ki_vel = 10.0f;

@@ -8,6 +8,10 @@ import numpy as np
 
 from ...params import GRAVITY_MPS2, PAPER_ROBOT, RobotParams
 
+FIRMWARE_ROBOT = PAPER_ROBOT
+"""The robot the firmware is built for: ``embedded/firmware/robot_params.h`` is generated from it
+(:mod:`brach_drake.hardware.robot_header`), with its motors' torque limit."""
+
 PROTOCOL_VERSION = 4
 MAX_FRAME_DECODED = 256
 """Largest decoded frame (type + seq + payload + CRC) either side accepts."""
@@ -40,7 +44,11 @@ TRAJ_V_MAX_RADPS = 30.0
 TRAJ_P_MAX_M = 2.0
 TRAJ_PDOT_MAX_MPS = 20.0
 TRAJ_PDDOT_MAX_MPS2 = 500.0
-TRAJ_UFF_MAX_NM = 1.2
+TRAJ_UFF_MAX_NM = FIRMWARE_ROBOT.motor.continuous_torque_nm
+"""|u_ff| of a tracking point: the shoulder motors' continuous torque (``BD_TRAJ_UFF_MAX_NM``)."""
+TAU_MAX_NM = FIRMWARE_ROBOT.motor.continuous_torque_nm
+"""The MCU's torque clamp |tau| <= this (``BD_TAU_MAX``; ``robot_params.h`` is generated from the same
+motor)."""
 
 # Command limits the MCU enforces (named as BD_* in embedded/firmware/protocol.h; a test compares them).
 CONFIG_TELEMETRY_PERIOD_MAX_MS = 1000
