@@ -176,8 +176,8 @@ static void upload(const float robot[BD_ROBOT_FLOATS], int corrupt)
             v[6] = (6.2831853f - 4 * th) * dsm;
             v[7] = 0.4f * sm;
             v[9] = 0.4f * dsm;
-            v[13] = frand(-1.2f, 1.2f);
-            v[14] = frand(-1.2f, 1.2f);
+            v[13] = frand(-BD_TRAJ_UFF_MAX_NM, BD_TRAJ_UFF_MAX_NM);
+            v[14] = frand(-BD_TRAJ_UFF_MAX_NM, BD_TRAJ_UFF_MAX_NM);
             uint8_t b[BD_POINT_SIZE];
             for (int k = 0; k < BD_POINT_FLOATS; k++) memcpy(b + 4 * k, &v[k], 4);
             crc = bd_crc16(b, sizeof b, crc);
@@ -217,8 +217,8 @@ static void upload_knots(const float robot[BD_ROBOT_FLOATS], int corrupt)
             v[BD_K_X + 2] = (2 * th - 6.2831853f) + (6.2831853f - 4 * th) * sm;
             v[BD_K_X + 3] = 2 * th * dsm;
             v[BD_K_X + 5] = (6.2831853f - 4 * th) * dsm;
-            v[BD_K_U] = frand(-1.2f, 1.2f);
-            v[BD_K_U + 1] = frand(-1.2f, 1.2f);
+            v[BD_K_U] = frand(-(float)BD_TAU_MAX, (float)BD_TAU_MAX);
+            v[BD_K_U + 1] = frand(-(float)BD_TAU_MAX, (float)BD_TAU_MAX);
             v[BD_K_K + 1] = -kp;
             v[BD_K_K + 4] = -kd;
             v[BD_K_K + 8] = -kp;
@@ -254,7 +254,7 @@ static void patch(void)
             float base = k < n && k < BD_TRAJ_MAX_POINTS ? g_fw.traj.tv.ref[k].v[BD_K_X + c] : 0.0f;
             float v = base + frand(-0.3f, 0.3f);
             if (!sane && rnd() % 4 == 0) v = rnd() % 3 == 0 ? NAN : (rnd() % 2 ? INFINITY : frand(-100.0f, 100.0f));
-            m.u.traj_patch.points[j].v[c] = c >= 6 ? fmaxf(-1.2f, fminf(1.2f, v)) * (sane ? 1.0f : 10.0f) : v;
+            m.u.traj_patch.points[j].v[c] = c >= 6 ? fmaxf(-(float)BD_TAU_MAX, fminf((float)BD_TAU_MAX, v)) * (sane ? 1.0f : 10.0f) : v;
         }
     }
     send(&m);
