@@ -221,3 +221,23 @@ def test_check_patch_names_what_the_mcu_would_refuse(first, stride, count, value
     u[0][7] = -10.5
     with pytest.raises(p.TrajectoryError, match=r"u3 = -10.5 outside the allowed \|u\*\| <= 10"):
         p.check_patch(p.TrajPatch(0, 1, (tuple(u[0]),)), 10)
+
+
+def test_knot_layout_reads_back_a_schedules_knots():
+    """knots_of_schedule writes the wire order (PROTOCOL.md: t, x*[6], u*[2], K[2][6] row-major); the named
+    layout reads each part back, and a TRAJ_PATCH point is exactly a knot's reference (x*, u*)."""
+    rng = np.random.default_rng(3)
+    M = 4
+    t = np.linspace(0.5, 0.9, M + 1)
+    x, u, K = rng.normal(size=(M + 1, 6)), rng.normal(size=(M, 2)), rng.normal(size=(M, 2, 6))
+    knots = p.knots_of_schedule(t, x, u, K)
+    L = p.KNOT_LAYOUT
+    assert L.size == p.KNOT_FLOATS == knots.shape[1]
+    np.testing.assert_array_equal(L.read(knots, "t"), t - t[0])
+    np.testing.assert_array_equal(L.read(knots, "x"), x)
+    np.testing.assert_array_equal(L.read(knots, "u")[:M], u)
+    np.testing.assert_array_equal(L.read(knots, "K")[:M].reshape(M, 2, 6), K)
+    np.testing.assert_array_equal(L.read(knots, "u")[M], u[-1])
+    ref = L.slice("reference")
+    assert ref.stop - ref.start == p.PATCH_FLOATS
+    assert p.PATCH_FIELD_NAMES == p.KNOT_FIELD_NAMES[ref]

@@ -27,6 +27,7 @@ from pathlib import Path
 import numpy as np
 from pydrake.systems.framework import BasicVector, LeafSystem
 
+from ..layout import SWING_STATE
 from ..params import GRAVITY_MPS2, PAPER_ROBOT, RobotParams
 from .interface import DEFAULT_PERIOD_S, HardwareInterface
 from .link import SerialLink
@@ -285,7 +286,7 @@ class FirmwareBridge(LeafSystem):
         self.params = params
         self.h = int(holding_hand)
         self.temp = motor_temp_c
-        self._x = self.DeclareVectorInputPort("state", 6)
+        self._x = self.DeclareVectorInputPort("state", SWING_STATE.size)
         self._status = self.DeclareVectorInputPort("sensor_status", 1)
         init = np.zeros(9)
         init[2:4] = 1.0
@@ -307,7 +308,8 @@ class FirmwareBridge(LeafSystem):
 
     def sensors(self, x, v_imu_prev, valid) -> tuple[np.ndarray, np.ndarray]:
         """(sensor vector for SilFirmware.step, IMU point velocity) at state ``x``."""
-        q1, q2, q3, v1, v2, v3 = x
+        s = SWING_STATE.view(x)
+        q1, q2, q3, v1, v2, v3 = s.q1, s.q2, s.q3, s.v1, s.v2, s.v3
         L, Lb = self.params.arm_length_m, self.params.body_length_m
         phi, phid = np.zeros(2), np.zeros(2)
         phi[self.h], phi[1 - self.h] = np.pi - q2, q3 + np.pi

@@ -26,6 +26,7 @@ import numpy as np
 from pydrake.common.value import AbstractValue
 from pydrake.systems.framework import BasicVector, LeafSystem
 
+from ..layout import SWING_INPUT, SWING_STATE
 from . import protocol as p
 
 DEFAULT_PERIOD_S = 0.005
@@ -184,8 +185,8 @@ class HardwareInterface(LeafSystem):
         self._state_index = self.DeclareAbstractState(AbstractValue.Make(HwState()))
         self.DeclarePeriodicUnrestrictedUpdateEvent(period_s, 0.0, self._update)
         ticket = {self.abstract_state_ticket(self._state_index)}
-        self.DeclareVectorOutputPort("state", BasicVector(6), self._calc_state, ticket)
-        self.DeclareVectorOutputPort("torque", BasicVector(2), self._calc_torque, ticket)
+        self.DeclareVectorOutputPort("state", BasicVector(SWING_STATE.size), self._calc_state, ticket)
+        self.DeclareVectorOutputPort("torque", BasicVector(SWING_INPUT.size), self._calc_torque, ticket)
         self.DeclareVectorOutputPort("mode", BasicVector(1), self._calc_mode, ticket)
         self.DeclareVectorOutputPort("gripper_states", BasicVector(2), self._calc_grippers, ticket)
         self.DeclareAbstractOutputPort(
@@ -201,7 +202,7 @@ class HardwareInterface(LeafSystem):
 
     def _calc_state(self, context, out):
         t = self.hw_state(context).telemetry
-        out.SetFromVector(np.zeros(6) if t is None else np.concatenate([t.q, t.v]))
+        out.SetFromVector(SWING_STATE.zeros() if t is None else SWING_STATE.zeros(q=t.q, v=t.v))
 
     def _calc_torque(self, context, out):
         t = self.hw_state(context).telemetry

@@ -41,6 +41,7 @@ import numpy as np
 
 from ..control.mpc import closed_loop_warm_start
 from ..control.tvlqr import GainSchedule
+from ..layout import SWING_INPUT, SWING_STATE
 from ..params import RobotParams
 from ..planning import EulerSwingDynamics, SwingPlan
 from ..replan import TERMINAL_COSTS, ReplanResult, SwingReplanner
@@ -250,7 +251,9 @@ class LinkMpc:
                 k = pt.apply_patch(k, m)
         k = k.astype(float)
         M = len(k) - 1
-        return GainSchedule(k[:, 0], k[:, 1:7], k[:M, 7:9], k[:M, 9:].reshape(M, 2, 6))
+        K = p.KNOT_LAYOUT
+        gains = K.read(k, "K")[:M].reshape(M, SWING_INPUT.size, SWING_STATE.size)
+        return GainSchedule(K.read(k, "t"), K.read(k, "x"), K.read(k, "u")[:M], gains)
 
     def on_tick(self, session) -> None:
         """Advance: collect the link's answers, hand due patches to it, re-plan when one is due."""
@@ -274,8 +277,8 @@ class LinkMpc:
             return
         while self._next_due_s <= t_meas + 1e-9:
             self._next_due_s += 1.0 / self.options.rate_hz
-        x = np.concatenate([tel.q, tel.v])
-        x[0] = self._q1[1]
+        x = SWING_STATE.zeros(q=tel.q, v=tel.v)
+        SWING_STATE.write(x, q1=self._q1[1])
         self._replan(x, float(tel.q1 - self._q1[1]), t_meas, now)
 
     def _integrate_q1(self, tel: p.Telemetry) -> None:
@@ -327,7 +330,7 @@ class LinkMpc:
 
     def _replan(self, x_meas: np.ndarray, delta_q1: float, t_meas: float, now: float) -> None:
         o = self.options
-        bias = np.array([delta_q1, 0.0, 0.0, 0.0, 0.0, 0.0])
+        bias = SWING_STATE.zeros(q1=delta_q1)
         n = len(self.knots)
         try:
             i0, i_end = self.replanner.knots(t_meas + o.latency_s)

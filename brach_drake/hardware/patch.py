@@ -84,16 +84,17 @@ def apply_patch(knots: np.ndarray, message: p.TrajPatch) -> np.ndarray:
     out = np.array(knots, dtype=np.float32)
     f32 = np.float32
     pts = np.asarray(message.points, dtype=np.float32)
+    ref, t = p.KNOT_LAYOUT.slice("reference"), p.KNOT_LAYOUT.index("t")
     for j, row in enumerate(pts):
         a = message.first_knot + j * message.stride
-        out[a, 1:9] = row
+        out[a, ref] = row
         if j == 0:
             continue
         prev = a - message.stride
-        t0, t1 = out[prev, 0], out[a, 0]
+        t0, t1 = out[prev, t], out[a, t]
         for i in range(prev + 1, a):
-            w = f32((out[i, 0] - t0) / (t1 - t0))
-            out[i, 1:9] = pts[j - 1] + w * (row - pts[j - 1])
+            w = f32((out[i, t] - t0) / (t1 - t0))
+            out[i, ref] = pts[j - 1] + w * (row - pts[j - 1])
     return out
 
 

@@ -14,6 +14,7 @@ import math
 import numpy as np
 
 from ..kinematics import hand_position
+from ..layout import SWING_STATE
 from ..params import PAPER_ROBOT, RobotParams
 from . import protocol as p
 from .interface import CommandQueue, Connect, HardwareInterface, Send, Upload
@@ -62,7 +63,7 @@ def plan_to_points(plan, params: RobotParams = PAPER_ROBOT, use_uff: bool = True
     x = _get(plan, "x")
     if q_d is None and x is not None:
         x = np.asarray(x, float)
-        q_d, v_d = x[:, :3], x[:, 3:]
+        q_d, v_d = SWING_STATE.read(x, "q"), SWING_STATE.read(x, "v")
     if q_d is None or v_d is None:
         raise p.TrajectoryError("plan needs q_d and v_d (N, 3) arrays, or a state array x (N, 6)")
     q_d, v_d = np.asarray(q_d, float), np.asarray(v_d, float)
@@ -78,8 +79,9 @@ def plan_to_points(plan, params: RobotParams = PAPER_ROBOT, use_uff: bool = True
         p_d = np.array([hand_position(params, q) for q in q_d])
     if pdot_d is None:
         L = params.arm_length_m
-        phi1, phi3 = q_d[:, 0], q_d.sum(axis=1)
-        w1, w3 = v_d[:, 0], v_d.sum(axis=1)
+        x_d = np.column_stack([q_d, v_d])
+        phi1, phi3 = SWING_STATE.read(x_d, "q1"), q_d.sum(axis=1)
+        w1, w3 = SWING_STATE.read(x_d, "v1"), v_d.sum(axis=1)
         pdot_d = np.column_stack(
             [L * (np.cos(phi1) * w1 - np.cos(phi3) * w3), L * (np.sin(phi1) * w1 - np.sin(phi3) * w3)]
         )

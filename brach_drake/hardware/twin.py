@@ -16,6 +16,7 @@ import math
 import numpy as np
 from pydrake.systems.framework import BasicVector, LeafSystem
 
+from ..layout import SWING_STATE
 from ..params import PAPER_ROBOT, RobotParams
 from .bridge import TICK_S, FirmwareBridge
 from .protocol import Hand
@@ -42,10 +43,10 @@ class FirmwareEstimateTwin(LeafSystem):
         self.initial_offset_rad = float(initial_offset_rad)
         self._sensors = FirmwareBridge.sensors.__get__(_SensorGeometry(params, holding_hand))
         self._hand = int(holding_hand)
-        self._x = self.DeclareVectorInputPort("state", 6)
+        self._x = self.DeclareVectorInputPort("state", SWING_STATE.size)
         self._xd = self.DeclareDiscreteState(4)
         self.DeclarePeriodicDiscreteUpdateEvent(TICK_S, 0.0, self._update)
-        self.DeclareVectorOutputPort("x_hat", BasicVector(6), self._calc)
+        self.DeclareVectorOutputPort("x_hat", BasicVector(SWING_STATE.size), self._calc)
 
     def _step(self, context) -> tuple[np.ndarray, np.ndarray]:
         """(new discrete state, x_hat) for this tick."""
@@ -67,7 +68,7 @@ class FirmwareEstimateTwin(LeafSystem):
         h, sw = self._hand, 1 - self._hand
         q2, q3 = f32(_PI32 - phi[h]), f32(phi[sw] - _PI32)
         v2, v3 = f32(-phid[h]), f32(phid[sw])
-        x_hat = np.array([f32(beta - q2), q2, q3, f32(gyro - v2), v2, v3], dtype=float)
+        x_hat = SWING_STATE.zeros(q1=f32(beta - q2), q2=q2, q3=q3, v1=f32(gyro - v2), v2=v2, v3=v3)
         return np.array([float(beta), v_imu[0], v_imu[1], 1.0]), x_hat
 
     def _update(self, context, discrete_state):

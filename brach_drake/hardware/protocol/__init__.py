@@ -126,6 +126,7 @@ from .patch import (
 )
 from .trajectory import (
     KNOT_FIELD_NAMES,
+    KNOT_LAYOUT,
     POINT_FIELD_NAMES,
     chunk_messages,
     knot_messages,
@@ -165,6 +166,7 @@ __all__ = [
     "Hello",
     "HelloReply",
     "KNOT_FIELD_NAMES",
+    "KNOT_LAYOUT",
     "KNOT_FLOATS",
     "KNOT_K_MAX",
     "KNOT_SIZE",

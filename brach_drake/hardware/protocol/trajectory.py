@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from ...layout import SWING_INPUT, SWING_STATE, Layout
 from .errors import TrajectoryError
 from .framing import crc16_ccitt_false
 from .limits import (
@@ -92,6 +93,17 @@ _POINT_LIMITS = [
 ]
 
 
+KNOT_LAYOUT = Layout(
+    "TvlqrKnot",
+    t=1,
+    x=SWING_STATE.size,
+    u=SWING_INPUT.size,
+    K=SWING_INPUT.size * SWING_STATE.size,
+    groups={"reference": ("x", "u")},
+)
+"""A TVLQR knot's 21 values: t, x* (the swing state, ``layout.SWING_STATE``), u* (``SWING_INPUT``), K (2 x 6,
+row-major); ``reference`` = x*, u* (what a TRAJ_PATCH point replaces)."""
+
 KNOT_FIELD_NAMES = ["t", "q1", "q2", "q3", "v1", "v2", "v3", "u2", "u3"] + [
     f"K{i}{j}" for i in (2, 3) for j in range(6)
 ]
@@ -141,7 +153,7 @@ def knots_of_schedule(t, x, u, K) -> np.ndarray:
     M = u.shape[0]
     uu = np.vstack([u, u[-1:]])
     KK = np.concatenate([K, K[-1:]]).reshape(M + 1, 12)
-    return np.column_stack([t - t[0], x, uu, KK])
+    return np.column_stack([t - t[0], x, uu, KK])  # KNOT_LAYOUT's order
 
 
 def knot_messages(knots_f32: np.ndarray, chunk_knots: int = MAX_CHUNK_KNOTS) -> list[TrajKnots]:
