@@ -105,9 +105,8 @@ def test_fault_bits_and_telemetry_flags_are_the_same_on_both_sides():
     text = (FW / "firmware.h").read_text()
     faults = {k: int(v) for k, v in re.findall(r"#define BD_FAULT_(\w+) \(1u << (\d+)\)", text)}
     assert faults == {f.name: int(f) for f in p.Fault}
-    flags = dict(re.findall(r"#define BD_TFLAG_(\w+) (0x[0-9A-Fa-f]+)u", text))
-    assert int(flags["IOL_FAILED"], 16) == p.TFLAG_IOL_FAILED
-    assert int(flags["TVLQR"], 16) == p.TFLAG_TVLQR
+    flags = {k: int(v, 16) for k, v in re.findall(r"#define BD_TFLAG_(\w+) (0x[0-9A-Fa-f]+)u", text)}
+    assert len(flags) == 8 and flags == {f.name: int(f) for f in p.TelemetryFlag}
     header = (FW / "protocol.h").read_text()
     found = re.findall(r"#define BD_TRAJ_FLAG_(\w+) (0x[0-9A-Fa-f]+)u", header)
     traj_flags = {k: int(v, 16) for k, v in found}

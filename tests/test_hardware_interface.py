@@ -189,7 +189,7 @@ def test_retry_after_a_short_link_drop_during_upload(rig):
     rig.sil.link.connected = True
     s.wait(serial, 10.0)
     s.run_for(0.03)
-    assert s.status.retries >= 1 and s.status.telemetry.flags & 2  # trajectory valid
+    assert s.status.retries >= 1 and s.status.telemetry.flags & p.TelemetryFlag.TRAJ_VALID
 
 
 def test_link_drop_mid_swing_completes_the_catch_then_faults(rig):
@@ -203,7 +203,7 @@ def test_link_drop_mid_swing_completes_the_catch_then_faults(rig):
     t = s.status.telemetry
     assert t.mode == p.Mode.FAULT and p.Fault.LINK_LOST in t.faults
     assert t.gripper_states == (p.GripperState.CLOSED, p.GripperState.CLOSED)  # caught, nothing opened
-    assert np.all(t.tau == 0.0) and not t.flags & 8  # torques ramped to zero, motors off
+    assert np.all(t.tau == 0.0) and not t.flags & p.TelemetryFlag.MOTORS  # torques ramped to zero
     done = [e for _, e in s.status.events if e.code == p.EventCode.SWING_DONE]
     assert not done  # the link was down when the swing finished: only telemetry tells (fault flags)
     with pytest.raises(p.NackError, match="UNSAFE"):
@@ -249,10 +249,10 @@ def test_mcu_reset_is_detected_and_recovered(rig):
     s.connect()
     s.run_for(0.02)
     t = s.status.telemetry
-    assert t.flags & 2 == 0 and t.mode == p.Mode.IDLE  # the trajectory is gone after a reset
+    assert not t.flags & p.TelemetryFlag.TRAJ_VALID and t.mode == p.Mode.IDLE  # gone after a reset
     s.upload(rig.plan())  # (the motors are off after the reset: the unpinned arm of the swing model falls)
     s.run_for(0.02)
-    assert s.status.telemetry.flags & 2 and s.status.mcu_resets == 1
+    assert s.status.telemetry.flags & p.TelemetryFlag.TRAJ_VALID and s.status.mcu_resets == 1
 
 
 def test_garbage_on_the_link_is_counted_and_harmless(rig):

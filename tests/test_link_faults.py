@@ -202,7 +202,7 @@ def test_the_mcu_refuses_a_plan_for_another_robot_and_uses_the_hello_robot():
             session.upload(plan)  # tagged with the plan's own params
         session.request(Upload(session.points, robot=p.robot_model(PAPER_ROBOT)))
         session.run_for(0.05)
-        assert session.status.telemetry.flags & 0x02  # trajectory valid
+        assert session.status.telemetry.flags & p.TelemetryFlag.TRAJ_VALID
 
 
 def test_session_buttons_refuse_out_of_range_values_before_sending():

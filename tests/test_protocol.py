@@ -241,3 +241,13 @@ def test_knot_layout_reads_back_a_schedules_knots():
     ref = L.slice("reference")
     assert ref.stop - ref.start == p.PATCH_FLOATS
     assert p.PATCH_FIELD_NAMES == p.KNOT_FIELD_NAMES[ref]
+
+
+def test_telemetry_flags_by_name(golden):
+    """The golden telemetry's flags 0x4B (PROTOCOL.md: bits 0, 1, 3, 6) read as named bits."""
+    entry = next(m for m in golden["messages"] if m["name"] == "telemetry")
+    tel = p.decode_frame(bytes.fromhex(entry["frame"])).message
+    F = p.TelemetryFlag
+    assert tel.flags == 0x4B and tel.flag_set == F.SESSION | F.TRAJ_VALID | F.MOTORS | F.IOL_FAILED
+    assert tel.iol_failed and not tel.flags & F.TVLQR and not tel.flags & F.RAMP
+    assert [int(f) for f in F] == [1 << b for b in range(8)]

@@ -56,7 +56,6 @@ MCU_CONTROLLERS = ("pid", "pid_iol")
 """The tracking controllers the firmware runs: u_config alone (alpha = 0) or u_config + alpha u_task."""
 
 _REPLY = {"": "ACK", "NackError": "NACK", "LinkTimeoutError": "TIMEOUT"}
-_FLAG_SESSION, _FLAG_TRAJECTORY, _FLAG_MOTORS = 1, 2, 8
 _PLOT_POINTS = 400
 
 
@@ -261,7 +260,7 @@ class OperatorConsole:
     def _trajectory_on_mcu(self) -> bool:
         return (
             self.telemetry is not None
-            and bool(self.telemetry.flags & _FLAG_TRAJECTORY)
+            and bool(self.telemetry.flags & p.TelemetryFlag.TRAJ_VALID)
             and self.uploaded is not None
         )
 
@@ -467,7 +466,7 @@ class OperatorConsole:
             self.log.write("mode", self.time_s, **{"from": p.Mode(prev.mode).name, "to": p.Mode(t.mode).name})
         if (prev.fault_flags if prev is not None else 0) != t.fault_flags:
             self.log.write("faults", self.time_s, faults=[f.name for f in t.faults])
-        if self.session_open and not t.flags & _FLAG_SESSION:
+        if self.session_open and not t.flags & p.TelemetryFlag.SESSION:
             self.session_open = False
             self.uploaded = None
             self.link_message = "the MCU has no session (it was reset): connect and upload again"
@@ -543,7 +542,7 @@ class OperatorConsole:
             "mode": None if t is None else p.Mode(t.mode).name,
             "faults": [] if t is None else [f.name for f in t.faults],
             "grippers": [] if t is None else [g.name for g in t.gripper_states],
-            "motors_on": None if t is None else bool(t.flags & _FLAG_MOTORS),
+            "motors_on": None if t is None else bool(t.flags & p.TelemetryFlag.MOTORS),
             "q": None if t is None else [round(float(x), 4) for x in t.q],
             "enabled": [b for b in BUTTONS if b in self.enabled()],
             "selected": {"spacing_m": self.spacing_m, "alpha": self.alpha, "controller": self.controller},

@@ -86,7 +86,8 @@ def messages() -> list[tuple[str, int, p.Message]]:
                 mode=p.Mode.SWING,
                 grippers=0b0100 | 1,
                 holding_hand=0,
-                flags=0x4B,
+                flags=p.TelemetryFlag.SESSION | p.TelemetryFlag.TRAJ_VALID | p.TelemetryFlag.MOTORS
+                | p.TelemetryFlag.IOL_FAILED,
                 fault_flags=0x0001,
                 traj_index=17,
                 swing_time_s=0.25,

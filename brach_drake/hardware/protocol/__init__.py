@@ -14,14 +14,13 @@ Python (no Drake) so the firmware tests, the SIL bridge and the notebook share i
 """
 
 from .codes import (
-    TFLAG_IOL_FAILED,
-    TFLAG_TVLQR,
     EventCode,
     Fault,
     GripperState,
     Hand,
     Mode,
     MsgType,
+    TelemetryFlag,
 )
 from .errors import (
     ERROR_TEXT,
@@ -210,8 +209,6 @@ __all__ = [
     "StartSwing",
     "Stop",
     "StreamResult",
-    "TFLAG_IOL_FAILED",
-    "TFLAG_TVLQR",
     "TAU_MAX_NM",
     "TRAJ_FLAG_TVLQR",
     "TRAJ_FLAG_UFF",
@@ -223,6 +220,7 @@ __all__ = [
     "TRAJ_UFF_MAX_NM",
     "TRAJ_V_MAX_RADPS",
     "Telemetry",
+    "TelemetryFlag",
     "TrajBegin",
     "TrajChunk",
     "TrajEnd",

@@ -3,7 +3,7 @@ and event codes (``embedded/PROTOCOL.md``)."""
 
 from __future__ import annotations
 
-from enum import IntEnum
+from enum import IntEnum, IntFlag
 
 
 class MsgType(IntEnum):
@@ -49,10 +49,25 @@ class Hand(IntEnum):
     RIGHT = 1
 
 
-TFLAG_IOL_FAILED = 0x40
-"""Telemetry ``flags`` bit: the IOL term u_task could not be computed at least once this swing."""
-TFLAG_TVLQR = 0x80
-"""Telemetry ``flags`` bit: the stored trajectory is TVLQR knots."""
+class TelemetryFlag(IntFlag):
+    """Bits of the telemetry's ``flags`` (``BD_TFLAG_*`` in ``embedded/firmware/firmware.h``)."""
+
+    SESSION = 0x01
+    """a session is open (HELLO accepted)"""
+    TRAJ_VALID = 0x02
+    """a complete trajectory is stored"""
+    RAMP = 0x04
+    """the torques are ramping to zero (STOP or a fault)"""
+    MOTORS = 0x08
+    """the motors are enabled"""
+    UFF = 0x10
+    """the plan's feed-forward u_ff is added"""
+    FAULT_PENDING = 0x20
+    """a fault raised during the swing is deferred until its catch"""
+    IOL_FAILED = 0x40
+    """the IOL term u_task could not be computed (and was left out) at least once since START_SWING"""
+    TVLQR = 0x80
+    """the stored trajectory is TVLQR knots: a swing runs u = u* + K (x_hat - x*)"""
 
 
 class Fault(IntEnum):

@@ -8,7 +8,7 @@ from dataclasses import dataclass, fields
 
 import numpy as np
 
-from .codes import TFLAG_IOL_FAILED, Fault, GripperState, Hand, Mode, MsgType
+from .codes import Fault, GripperState, Hand, Mode, MsgType, TelemetryFlag
 from .errors import CommandError, MessageError, NackError
 from .limits import (
     ALPHA_MAX,
@@ -335,8 +335,10 @@ class Telemetry(Message):
     """bits 0-1: left GripperState, bits 2-3: right GripperState."""
     holding_hand: int = Hand.LEFT
     flags: int = 0
-    """bit 0: handshake done, 1: trajectory valid, 2: torque ramp active, 3: motors enabled, 4: u_ff on,
-    5: deferred fault pending, 6: the IOL term failed (and was left out) at least once this swing."""
+    """:class:`TelemetryFlag` bits: 0 SESSION (handshake done), 1 TRAJ_VALID (trajectory valid), 2 RAMP
+    (torque ramp active), 3 MOTORS (motors enabled), 4 UFF (u_ff on), 5 FAULT_PENDING (deferred fault
+    pending), 6 IOL_FAILED (the IOL term failed, and was left out, at least once this swing), 7 TVLQR (the
+    stored trajectory is TVLQR knots)."""
     fault_flags: int = 0
     traj_index: int = 0
     swing_time_s: float = 0.0
@@ -347,7 +349,12 @@ class Telemetry(Message):
 
     @property
     def iol_failed(self) -> bool:
-        return bool(self.flags & TFLAG_IOL_FAILED)
+        return bool(self.flags & TelemetryFlag.IOL_FAILED)
+
+    @property
+    def flag_set(self) -> TelemetryFlag:
+        """``flags`` as :class:`TelemetryFlag` bits."""
+        return TelemetryFlag(self.flags)
 
     @property
     def q(self) -> np.ndarray:
