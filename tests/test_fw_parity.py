@@ -101,6 +101,10 @@ def test_error_codes_are_the_same_on_both_sides():
     assert set(p.ERROR_TEXT) == set(p.ErrorCode) - {p.ErrorCode.OK}
 
 
+def test_gripper_states_are_the_same_on_both_sides():
+    assert _enum("firmware.h", "bd_gripper_state") == {s.name: int(s) for s in p.GripperState}
+
+
 def test_fault_bits_and_telemetry_flags_are_the_same_on_both_sides():
     text = (FW / "firmware.h").read_text()
     faults = {k: int(v) for k, v in re.findall(r"#define BD_FAULT_(\w+) \(1u << (\d+)\)", text)}

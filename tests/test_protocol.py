@@ -12,6 +12,7 @@ import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
+from brach_drake.gripper_mode import GripperMode
 from brach_drake.hardware import protocol as p
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -251,3 +252,28 @@ def test_telemetry_flags_by_name(golden):
     assert tel.flags == 0x4B and tel.flag_set == F.SESSION | F.TRAJ_VALID | F.MOTORS | F.IOL_FAILED
     assert tel.iol_failed and not tel.flags & F.TVLQR and not tel.flags & F.RAMP
     assert [int(f) for f in F] == [1 << b for b in range(8)]
+
+
+def test_gripper_states_map_both_ways():
+    """The wire's servo states (PROTOCOL.md: 0 open, 1 closed, 2 opening, 3 closing) and the simulator's
+    GripperMode: every value maps; the round trips keep each state both sides share, and lose only what one
+    side cannot tell (the MCU: a bar in the jaws or none, seating; the simulator: opening)."""
+    W, M = p.GripperState, GripperMode
+    assert [(s.name, int(s)) for s in W] == [("OPEN", 0), ("CLOSED", 1), ("OPENING", 2), ("CLOSING", 3)]
+    for s in W:  # wire -> simulator -> wire
+        assert p.wire_gripper_state(p.gripper_mode_of_wire(s)) == (W.OPEN if s == W.OPENING else s)
+    for m in M:  # simulator -> wire -> simulator
+        expect = M.CLOSED if m in (M.SEATING, M.MISSED) else m
+        assert p.gripper_mode_of_wire(p.wire_gripper_state(m)) == expect
+    assert {p.wire_gripper_state(m) for m in M} == {W.OPEN, W.CLOSING, W.CLOSED}
+    assert p.gripper_mode_of_wire(int(W.CLOSING)) == M.CLOSING and p.wire_gripper_state(3) == W.CLOSED
+    with pytest.raises(ValueError):
+        p.gripper_mode_of_wire(4)
+
+
+def test_the_catch_and_the_traverse_share_one_gripper_mode():
+    from brach_drake.control import catch
+    from brach_drake.traverse import gripper
+
+    assert catch.GripperMode is gripper.GripperMode is GripperMode
+    assert not hasattr(catch, "GripperState")

@@ -11,7 +11,7 @@ mistaken for approaches.
 
 :class:`SwingGripper` is the physical gripper (it sees the plant's true state): closing takes
 ``closing_time_s``; when it ends, the jaws have the bar if the gripper centre is within the capture radius
-of the bar's axis (CAUGHT), otherwise they closed on nothing (MISSED) and reopen when the command drops.
+of the bar's axis (CLOSED), otherwise they closed on nothing (MISSED) and reopen when the command drops.
 
 After a miss (predicted, or reported by the gripper) the timer starts the next attempt, at most
 ``max_attempts`` in all, by raising its ``attempt`` output; the MPC re-plans from the moving state to a new
@@ -29,6 +29,7 @@ from enum import IntEnum
 import numpy as np
 from pydrake.systems.framework import BasicVector, LeafSystem
 
+from ..gripper_mode import GripperMode
 from ..kinematics import hand_position
 from ..params import RobotParams
 from ..symbolic_dynamics import compiled_swing_dynamics
@@ -36,7 +37,7 @@ from ..symbolic_dynamics import compiled_swing_dynamics
 __all__ = [
     "CatchParams",
     "CatchPhase",
-    "GripperState",
+    "GripperMode",
     "CatchTimer",
     "SwingGripper",
     "declare_approach_ports",
@@ -50,13 +51,6 @@ class CatchPhase(IntEnum):
     CLOSING = 1  # close command issued
     CAUGHT = 2
     FAILED = 3  # last attempt missed
-
-
-class GripperState(IntEnum):
-    OPEN = 0
-    CLOSING = 1
-    CAUGHT = 2
-    MISSED = 3
 
 
 @dataclass(frozen=True)
@@ -177,7 +171,7 @@ class CatchTimer(LeafSystem):
     Inputs: ``x_hat`` (6), ``u`` (2: the torque being applied), ``predicted_catch_time_s`` and
     ``predicted_catch_gap_m`` (1 each, optional: the controller's predicted nearest approach, swing time s
     and distance m; without them the timer predicts with the held torque), ``gripper`` (1: the swing
-    gripper's GripperState).
+    gripper's GripperMode).
     Outputs: ``close_command`` (1: 1 close, 0 open), ``hold_command`` (1: the holding gripper, 1 closed),
     ``attempt`` (1: current attempt, from 1), ``phase`` (1: CatchPhase), ``catch_log`` (5: [last close time,
     its predicted nearest-approach time, predicted distance, misses so far, time the first attempt was
@@ -237,11 +231,11 @@ class CatchTimer(LeafSystem):
         s = np.array(context.get_discrete_state(self._s).get_value())
         t = context.get_time()
         phase = CatchPhase(int(s[_PHASE]))
-        gripper = GripperState(int(round(float(self._gripper.Eval(context)[0]))))
+        gripper = GripperMode(int(round(float(self._gripper.Eval(context)[0]))))
         if phase == CatchPhase.CLOSING:
-            if gripper == GripperState.CAUGHT:
+            if gripper == GripperMode.CLOSED:
                 s[_PHASE] = CatchPhase.CAUGHT
-            elif gripper == GripperState.MISSED:
+            elif gripper == GripperMode.MISSED:
                 self._miss(s, t)
         elif phase == CatchPhase.WAITING:
             approach = self._approach(context, t)
@@ -313,7 +307,7 @@ class SwingGripper(LeafSystem):
     """The swing hand's gripper on the true plant (see the module docstring).
 
     Inputs: ``state`` (6: the plant's true x), ``close_command`` (1). Outputs: ``gripper`` (1:
-    GripperState), ``gap`` (1: distance of the gripper centre from the bar axis when closing ended, m;
+    GripperMode), ``gap`` (1: distance of the gripper centre from the bar axis when closing ended, m;
     -1 before). Discrete state (3): mode, time of the last change, gap.
     """
 
@@ -354,13 +348,13 @@ class SwingGripper(LeafSystem):
         s = np.array(context.get_discrete_state(self._s).get_value())
         t = context.get_time()
         close = float(self._cmd.Eval(context)[0]) > 0.5
-        mode = GripperState(int(s[_G_MODE]))
-        if mode == GripperState.OPEN and close:
-            s[_G_MODE], s[_G_T] = GripperState.CLOSING, t
-        elif mode == GripperState.CLOSING and t - s[_G_T] >= self.closing_time_s - 0.5 * self.period_s:
+        mode = GripperMode(int(s[_G_MODE]))
+        if mode == GripperMode.OPEN and close:
+            s[_G_MODE], s[_G_T] = GripperMode.CLOSING, t
+        elif mode == GripperMode.CLOSING and t - s[_G_T] >= self.closing_time_s - 0.5 * self.period_s:
             gap = self.gap_now(self._x.Eval(context))
             caught = gap <= self.plant_params.capture_radius_m
-            s[_G_MODE], s[_G_T], s[_G_GAP] = (GripperState.CAUGHT if caught else GripperState.MISSED), t, gap
-        elif mode == GripperState.MISSED and not close:
-            s[_G_MODE], s[_G_T] = GripperState.OPEN, t
+            s[_G_MODE], s[_G_T], s[_G_GAP] = (GripperMode.CLOSED if caught else GripperMode.MISSED), t, gap
+        elif mode == GripperMode.MISSED and not close:
+            s[_G_MODE], s[_G_T] = GripperMode.OPEN, t
         discrete_state.get_mutable_vector(self._s).SetFromVector(s)

@@ -32,11 +32,11 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
-from enum import IntEnum
 
 import numpy as np
 from pydrake.all import BasicVector, DiagramBuilder, EventStatus, LeafSystem
 
+from ..gripper_mode import GripperMode
 from ..layout import Layout
 from ..params import RobotParams
 from .plant import (
@@ -48,14 +48,6 @@ from .plant import (
     hand_positions,
     hand_velocities,
 )
-
-
-class GripperMode(IntEnum):
-    OPEN = 0
-    CLOSING = 1
-    SEATING = 2
-    CLOSED = 3
-    MISSED = 4
 
 
 @dataclass(frozen=True)

@@ -21,6 +21,8 @@ from .codes import (
     Mode,
     MsgType,
     TelemetryFlag,
+    gripper_mode_of_wire,
+    wire_gripper_state,
 )
 from .errors import (
     ERROR_TEXT,
@@ -237,10 +239,12 @@ __all__ = [
     "decode_frame",
     "encode_frame",
     "feed",
+    "gripper_mode_of_wire",
     "knot_messages",
     "knots_of_schedule",
     "robot_model",
     "trajectory_crc",
     "validate_knots",
     "validate_points",
+    "wire_gripper_state",
 ]

@@ -5,6 +5,8 @@ from __future__ import annotations
 
 from enum import IntEnum, IntFlag
 
+from ...gripper_mode import GripperMode
+
 
 class MsgType(IntEnum):
     HELLO = 0x01
@@ -38,10 +40,39 @@ class Mode(IntEnum):
 
 
 class GripperState(IntEnum):
+    """A gripper servo's state as the MCU reports it (telemetry ``grippers``, ``bd_gripper_state``); the
+    simulator's :class:`~brach_drake.gripper_mode.GripperMode` maps to it and back (below)."""
+
     OPEN = 0
     CLOSED = 1
     OPENING = 2
     CLOSING = 3
+
+
+_WIRE_OF_MODE = {
+    GripperMode.OPEN: GripperState.OPEN,
+    GripperMode.CLOSING: GripperState.CLOSING,
+    GripperMode.SEATING: GripperState.CLOSED,  # the servo has closed; the jaws' last travel is the bar's
+    GripperMode.CLOSED: GripperState.CLOSED,
+    GripperMode.MISSED: GripperState.CLOSED,  # closed on nothing: the servo cannot tell
+}
+_MODE_OF_WIRE = {
+    GripperState.OPEN: GripperMode.OPEN,
+    GripperState.OPENING: GripperMode.OPEN,  # the simulator opens at once
+    GripperState.CLOSING: GripperMode.CLOSING,
+    GripperState.CLOSED: GripperMode.CLOSED,  # the MCU takes a closed gripper as holding its bar
+}
+
+
+def wire_gripper_state(mode: GripperMode | int) -> GripperState:
+    """The state the MCU would report for a simulated gripper in ``mode``: SEATING and MISSED read CLOSED."""
+    return _WIRE_OF_MODE[GripperMode(mode)]
+
+
+def gripper_mode_of_wire(state: GripperState | int) -> GripperMode:
+    """The simulator's mode for a reported servo ``state``: OPENING reads OPEN, CLOSED reads CLOSED
+    (holding)."""
+    return _MODE_OF_WIRE[GripperState(state)]
 
 
 class Hand(IntEnum):
