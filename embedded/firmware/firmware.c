@@ -312,192 +312,271 @@ static int gripper_settled_closed(const bd_fw_t *fw, int hand)
     return bd_fw_gripper_state(fw, hand) == BD_GRIP_CLOSED;
 }
 
+/* Host commands after the session and sequence checks (handle_frame): one handler per message type, indexed
+ * by type in COMMANDS. A handler acts or refuses; it returns BD_ERR_OK or the NACK code, with *detail the
+ * NACK's detail, and dispatch() answers ACK/NACK (HEARTBEAT has no reply: telemetry shows the MCU is alive).
+ * Each handler sees the mode as it was when the command arrived. */
+typedef int (*bd_command_fn)(bd_fw_t *fw, const bd_msg_t *m, uint32_t *detail);
+
+static int on_heartbeat(bd_fw_t *fw, const bd_msg_t *m, uint32_t *detail)
+{
+    (void)fw;
+    (void)m;
+    (void)detail;
+    return BD_ERR_OK;
+}
+
+static int on_config(bd_fw_t *fw, const bd_msg_t *m, uint32_t *detail)
+{
+    if (m->u.config.telemetry_period_ms > BD_CONFIG_TELEMETRY_PERIOD_MAX_MS) {
+        *detail = 0;
+        return BD_ERR_RANGE;
+    }
+    if (m->u.config.link_timeout_ms < BD_CONFIG_LINK_TIMEOUT_MIN_MS ||
+        m->u.config.link_timeout_ms > BD_CONFIG_LINK_TIMEOUT_MAX_MS) {
+        *detail = 1;
+        return BD_ERR_RANGE;
+    }
+    fw->telemetry_period_ms = m->u.config.telemetry_period_ms;
+    fw->link_timeout_ms = m->u.config.link_timeout_ms;
+    return BD_ERR_OK;
+}
+
+/* an upload (TRAJ_BEGIN, _CHUNK, _KNOTS, _END) is refused while the arms move on the stored trajectory */
+static int upload_refused(const bd_fw_t *fw, uint32_t *detail)
+{
+    if (fw->mode == BD_MODE_SWING || fw->mode == BD_MODE_HOMING) {
+        *detail = fw->mode;
+        return BD_ERR_BAD_MODE;
+    }
+    return BD_ERR_OK;
+}
+
+static int on_traj_begin(bd_fw_t *fw, const bd_msg_t *m, uint32_t *detail)
+{
+    uint8_t mode = fw->mode;
+    int err = upload_refused(fw, detail);
+    if (err != BD_ERR_OK) return err;
+    int diff = robot_diff(m->u.traj_begin.robot, fw->robot_wire);
+    if (diff >= 0) { /* a plan for another robot: refused, the stored trajectory stays as it was */
+        *detail = (uint32_t)diff;
+        return BD_ERR_ROBOT_MISMATCH;
+    }
+    err = bd_traj_begin(&fw->traj, m->u.traj_begin.n_points, m->u.traj_begin.flags, detail);
+    if (err == BD_ERR_OK) memcpy(fw->traj_robot, m->u.traj_begin.robot, sizeof fw->traj_robot);
+    if (err == BD_ERR_OK && mode == BD_MODE_READY) fw->mode = BD_MODE_HOLD; /* keeps its hold target */
+    return err;
+}
+
+static int on_traj_chunk(bd_fw_t *fw, const bd_msg_t *m, uint32_t *detail)
+{
+    int err = upload_refused(fw, detail);
+    if (err != BD_ERR_OK) return err;
+    return bd_traj_chunk(&fw->traj, m->u.traj_chunk.first_index, m->u.traj_chunk.count, m->u.traj_chunk.points,
+                         detail);
+}
+
+static int on_traj_knots(bd_fw_t *fw, const bd_msg_t *m, uint32_t *detail)
+{
+    int err = upload_refused(fw, detail);
+    if (err != BD_ERR_OK) return err;
+    return bd_traj_knots(&fw->traj, m->u.traj_knots.first_index, m->u.traj_knots.count, m->u.traj_knots.knots,
+                         detail);
+}
+
+static int on_traj_end(bd_fw_t *fw, const bd_msg_t *m, uint32_t *detail)
+{
+    int err = upload_refused(fw, detail);
+    if (err != BD_ERR_OK) return err;
+    return bd_traj_end(&fw->traj, m->u.traj_end.n_points, m->u.traj_end.crc, detail);
+}
+
+/* the laptop's MPC: new x*, u* ahead of the swing on the uploaded knots and gains */
+static int on_traj_patch(bd_fw_t *fw, const bd_msg_t *m, uint32_t *detail)
+{
+    uint8_t mode = fw->mode;
+    if (!fw->traj.valid || !bd_traj_is_tvlqr(&fw->traj)) return BD_ERR_NO_TRAJECTORY;
+    if (mode != BD_MODE_READY && mode != BD_MODE_SWING) {
+        *detail = mode;
+        return BD_ERR_BAD_MODE;
+    }
+    /* in a swing the knot of the running interval and those before it are passed */
+    uint16_t min_knot = mode == BD_MODE_SWING ? (uint16_t)(fw->traj.cursor + 1) : 0;
+    return bd_traj_patch(&fw->traj, min_knot, m->u.traj_patch.first_knot, m->u.traj_patch.stride,
+                         m->u.traj_patch.count, m->u.traj_patch.points, detail);
+}
+
+static int on_move_to_initial(bd_fw_t *fw, const bd_msg_t *m, uint32_t *detail)
+{
+    uint8_t mode = fw->mode;
+    float T = m->u.move_to_initial.duration_s;
+    uint8_t sh = m->u.move_to_initial.swing_hand;
+    int diff = robot_diff(fw->traj_robot, fw->robot_wire);
+    /* not in HOMING: a second homing would restart from a moving arm, possibly with the hands swapped */
+    if (!(mode == BD_MODE_IDLE || mode == BD_MODE_READY || mode == BD_MODE_HOLD)) {
+        *detail = mode;
+        return BD_ERR_BAD_MODE;
+    }
+    if (!fw->traj.valid) return BD_ERR_NO_TRAJECTORY;
+    if (fw->traj.patched) { /* patched references serve the swing they were sent for: upload again */
+        *detail = 1;
+        return BD_ERR_NO_TRAJECTORY;
+    }
+    if (diff >= 0) { /* a HELLO for another robot came after the upload */
+        *detail = (uint32_t)diff;
+        return BD_ERR_ROBOT_MISMATCH;
+    }
+    if (!(T >= BD_HOMING_DURATION_MIN_S && T <= BD_HOMING_DURATION_MAX_S)) {
+        *detail = 0;
+        return BD_ERR_RANGE;
+    }
+    if (sh > 1) {
+        *detail = 1;
+        return BD_ERR_RANGE;
+    }
+    if (!gripper_settled_closed(fw, 1 - sh)) {
+        *detail = 1u - sh;
+        return BD_ERR_UNSAFE;
+    }
+    fw->swing_hand = sh;
+    fw->holding_hand = (uint8_t)(1 - sh);
+    joints_from_last_sensors(fw);
+    fw->homing_start[0] = fw->q[1];
+    fw->homing_start[1] = fw->q[2];
+    const float *first = bd_traj_is_tvlqr(&fw->traj) ? &fw->traj.tv.ref[0].v[BD_K_X] : &fw->traj.pts[0].v[BD_P_Q];
+    fw->homing_goal[0] = first[1];
+    fw->homing_goal[1] = first[2];
+    fw->homing_T = T;
+    fw->homing_k = 0;
+    fw->ramp_active = 0;
+    fw->tracking_bad_ms = 0;
+    bd_pid_reset(&fw->pid_state[0]);
+    bd_pid_reset(&fw->pid_state[1]);
+    fw->mode = BD_MODE_HOMING;
+    return BD_ERR_OK;
+}
+
+static int on_start_swing(bd_fw_t *fw, const bd_msg_t *m, uint32_t *detail)
+{
+    uint8_t mode = fw->mode;
+    float al = m->u.start_swing.alpha, cl = m->u.start_swing.catch_lead_s;
+    int diff = robot_diff(fw->traj_robot, fw->robot_wire);
+    if (mode != BD_MODE_READY) {
+        *detail = mode;
+        return BD_ERR_BAD_MODE;
+    }
+    if (!fw->traj.valid) return BD_ERR_NO_TRAJECTORY;
+    if (diff >= 0) {
+        *detail = (uint32_t)diff;
+        return BD_ERR_ROBOT_MISMATCH;
+    }
+    if (!(al >= 0.0f && al <= BD_ALPHA_MAX)) {
+        *detail = 0;
+        return BD_ERR_RANGE;
+    }
+    if (!(cl >= 0.0f && cl <= BD_CATCH_LEAD_MAX_S)) {
+        *detail = 1;
+        return BD_ERR_RANGE;
+    }
+    if (!gripper_settled_closed(fw, fw->holding_hand)) {
+        *detail = fw->holding_hand;
+        return BD_ERR_UNSAFE;
+    }
+    robot_from_wire(fw->robot_wire, &fw->robot); /* = the plan's robot (checked above) */
+    fw->alpha = al;
+    fw->catch_lead = cl;
+    fw->swing_T = bd_traj_duration(&fw->traj);
+    fw->swing_k = 0;
+    fw->catch_sent = 0;
+    fw->iol_failed = 0;
+    fw->traj.cursor = 0;
+    fw->tracking_bad_ms = 0;
+    bd_pid_reset(&fw->pid_state[0]);
+    bd_pid_reset(&fw->pid_state[1]);
+    gripper_command(fw, fw->swing_hand, 0); /* release the swing hand */
+    fw->mode = BD_MODE_SWING;
+    send_event(fw, BD_EVT_SWING_STARTED, fw->swing_T);
+    return BD_ERR_OK;
+}
+
+static int on_stop(bd_fw_t *fw, const bd_msg_t *m, uint32_t *detail)
+{
+    (void)detail;
+    if (m->u.stop.immediate > 1) return BD_ERR_RANGE;
+    if (fw->mode == BD_MODE_SWING && !m->u.stop.immediate)
+        fw->stop_after_swing = 1;
+    else
+        enter_idle(fw);
+    return BD_ERR_OK;
+}
+
+static int on_gripper(bd_fw_t *fw, const bd_msg_t *m, uint32_t *detail)
+{
+    uint8_t mode = fw->mode;
+    uint8_t h = m->u.gripper.hand, c = m->u.gripper.close;
+    if (h > 1 || c > 1) {
+        *detail = h > 1 ? 0u : 1u;
+        return BD_ERR_RANGE;
+    }
+    if (mode == BD_MODE_SWING) { /* the MCU owns the grippers during a swing */
+        *detail = h;
+        return BD_ERR_UNSAFE;
+    }
+    if (!c && (mode == BD_MODE_FAULT || mode == BD_MODE_HOMING || !gripper_settled_closed(fw, 1 - h))) {
+        *detail = h; /* never let go of the only bar */
+        return BD_ERR_UNSAFE;
+    }
+    gripper_command(fw, h, c);
+    return BD_ERR_OK;
+}
+
+static int on_clear_fault(bd_fw_t *fw, const bd_msg_t *m, uint32_t *detail)
+{
+    (void)m;
+    uint16_t act = active_conditions(fw);
+    if (act) {
+        *detail = act;
+        return BD_ERR_FAULT_ACTIVE;
+    }
+    if (fw->mode == BD_MODE_FAULT || fw->faults) {
+        fw->faults = 0;
+        fw->fault_pending = 0;
+        bd_est_init(&fw->est, fw->dt); /* a fault may have left a damaged estimate: start again */
+        if (fw->mode == BD_MODE_FAULT) fw->mode = BD_MODE_IDLE;
+        send_event(fw, BD_EVT_FAULT_CLEARED, 0.0f);
+    }
+    return BD_ERR_OK;
+}
+
+/* HELLO is handled before the session check (handle_frame, handle_hello); types without a handler are
+ * unknown (NACK UNKNOWN_TYPE) */
+static const struct {
+    bd_command_fn fn;
+    uint8_t replies; /* 0: no ACK/NACK */
+} COMMANDS[BD_MSG_CLEAR_FAULT + 1] = {
+    [BD_MSG_HEARTBEAT] = {on_heartbeat, 0},
+    [BD_MSG_CONFIG] = {on_config, 1},
+    [BD_MSG_TRAJ_BEGIN] = {on_traj_begin, 1},
+    [BD_MSG_TRAJ_CHUNK] = {on_traj_chunk, 1},
+    [BD_MSG_TRAJ_END] = {on_traj_end, 1},
+    [BD_MSG_TRAJ_KNOTS] = {on_traj_knots, 1},
+    [BD_MSG_TRAJ_PATCH] = {on_traj_patch, 1},
+    [BD_MSG_MOVE_TO_INITIAL] = {on_move_to_initial, 1},
+    [BD_MSG_START_SWING] = {on_start_swing, 1},
+    [BD_MSG_STOP] = {on_stop, 1},
+    [BD_MSG_GRIPPER] = {on_gripper, 1},
+    [BD_MSG_CLEAR_FAULT] = {on_clear_fault, 1},
+};
+
 static void dispatch(bd_fw_t *fw, const bd_msg_t *m)
 {
     uint32_t detail = 0;
-    int err = BD_ERR_OK;
-    uint8_t mode = fw->mode;
-    switch (m->type) {
-    case BD_MSG_HEARTBEAT:
-        return; /* no reply: telemetry shows the MCU is alive */
-    case BD_MSG_CONFIG:
-        if (m->u.config.telemetry_period_ms > BD_CONFIG_TELEMETRY_PERIOD_MAX_MS) {
-            err = BD_ERR_RANGE;
-            detail = 0;
-        } else if (m->u.config.link_timeout_ms < BD_CONFIG_LINK_TIMEOUT_MIN_MS ||
-                   m->u.config.link_timeout_ms > BD_CONFIG_LINK_TIMEOUT_MAX_MS) {
-            err = BD_ERR_RANGE;
-            detail = 1;
-        } else {
-            fw->telemetry_period_ms = m->u.config.telemetry_period_ms;
-            fw->link_timeout_ms = m->u.config.link_timeout_ms;
-        }
-        break;
-    case BD_MSG_TRAJ_BEGIN:
-    case BD_MSG_TRAJ_CHUNK:
-    case BD_MSG_TRAJ_KNOTS:
-    case BD_MSG_TRAJ_END:
-        if (mode == BD_MODE_SWING || mode == BD_MODE_HOMING) {
-            err = BD_ERR_BAD_MODE;
-            detail = mode;
-        } else if (m->type == BD_MSG_TRAJ_BEGIN) {
-            int diff = robot_diff(m->u.traj_begin.robot, fw->robot_wire);
-            if (diff >= 0) { /* a plan for another robot: refused, the stored trajectory stays as it was */
-                err = BD_ERR_ROBOT_MISMATCH;
-                detail = (uint32_t)diff;
-                break;
-            }
-            err = bd_traj_begin(&fw->traj, m->u.traj_begin.n_points, m->u.traj_begin.flags, &detail);
-            if (err == BD_ERR_OK) memcpy(fw->traj_robot, m->u.traj_begin.robot, sizeof fw->traj_robot);
-            if (err == BD_ERR_OK && mode == BD_MODE_READY) fw->mode = BD_MODE_HOLD; /* keeps its hold target */
-        } else if (m->type == BD_MSG_TRAJ_CHUNK) {
-            err = bd_traj_chunk(&fw->traj, m->u.traj_chunk.first_index, m->u.traj_chunk.count,
-                                m->u.traj_chunk.points, &detail);
-        } else if (m->type == BD_MSG_TRAJ_KNOTS) {
-            err = bd_traj_knots(&fw->traj, m->u.traj_knots.first_index, m->u.traj_knots.count,
-                                m->u.traj_knots.knots, &detail);
-        } else {
-            err = bd_traj_end(&fw->traj, m->u.traj_end.n_points, m->u.traj_end.crc, &detail);
-        }
-        break;
-    case BD_MSG_TRAJ_PATCH: /* the laptop's MPC: new x*, u* ahead of the swing on the uploaded knots and gains */
-        if (!fw->traj.valid || !bd_traj_is_tvlqr(&fw->traj)) {
-            err = BD_ERR_NO_TRAJECTORY;
-        } else if (mode != BD_MODE_READY && mode != BD_MODE_SWING) {
-            err = BD_ERR_BAD_MODE;
-            detail = mode;
-        } else { /* in a swing the knot of the running interval and those before it are passed */
-            uint16_t min_knot = mode == BD_MODE_SWING ? (uint16_t)(fw->traj.cursor + 1) : 0;
-            err = bd_traj_patch(&fw->traj, min_knot, m->u.traj_patch.first_knot, m->u.traj_patch.stride,
-                                m->u.traj_patch.count, m->u.traj_patch.points, &detail);
-        }
-        break;
-    case BD_MSG_MOVE_TO_INITIAL: {
-        float T = m->u.move_to_initial.duration_s;
-        uint8_t sh = m->u.move_to_initial.swing_hand;
-        int diff = robot_diff(fw->traj_robot, fw->robot_wire);
-        /* not in HOMING: a second homing would restart from a moving arm, possibly with the hands swapped */
-        if (!(mode == BD_MODE_IDLE || mode == BD_MODE_READY || mode == BD_MODE_HOLD)) {
-            err = BD_ERR_BAD_MODE;
-            detail = mode;
-        } else if (!fw->traj.valid) {
-            err = BD_ERR_NO_TRAJECTORY;
-        } else if (fw->traj.patched) { /* patched references serve the swing they were sent for: upload again */
-            err = BD_ERR_NO_TRAJECTORY;
-            detail = 1;
-        } else if (diff >= 0) { /* a HELLO for another robot came after the upload */
-            err = BD_ERR_ROBOT_MISMATCH;
-            detail = (uint32_t)diff;
-        } else if (!(T >= BD_HOMING_DURATION_MIN_S && T <= BD_HOMING_DURATION_MAX_S)) {
-            err = BD_ERR_RANGE;
-            detail = 0;
-        } else if (sh > 1) {
-            err = BD_ERR_RANGE;
-            detail = 1;
-        } else if (!gripper_settled_closed(fw, 1 - sh)) {
-            err = BD_ERR_UNSAFE;
-            detail = 1u - sh;
-        } else {
-            fw->swing_hand = sh;
-            fw->holding_hand = (uint8_t)(1 - sh);
-            joints_from_last_sensors(fw);
-            fw->homing_start[0] = fw->q[1];
-            fw->homing_start[1] = fw->q[2];
-            const float *first = bd_traj_is_tvlqr(&fw->traj) ? &fw->traj.tv.ref[0].v[BD_K_X] : &fw->traj.pts[0].v[BD_P_Q];
-            fw->homing_goal[0] = first[1];
-            fw->homing_goal[1] = first[2];
-            fw->homing_T = T;
-            fw->homing_k = 0;
-            fw->ramp_active = 0;
-            fw->tracking_bad_ms = 0;
-            bd_pid_reset(&fw->pid_state[0]);
-            bd_pid_reset(&fw->pid_state[1]);
-            fw->mode = BD_MODE_HOMING;
-        }
-        break;
+    if (m->type >= sizeof COMMANDS / sizeof COMMANDS[0] || !COMMANDS[m->type].fn) {
+        reply(fw, m, BD_ERR_UNKNOWN_TYPE, detail);
+        return;
     }
-    case BD_MSG_START_SWING: {
-        float al = m->u.start_swing.alpha, cl = m->u.start_swing.catch_lead_s;
-        int diff = robot_diff(fw->traj_robot, fw->robot_wire);
-        if (mode != BD_MODE_READY) {
-            err = BD_ERR_BAD_MODE;
-            detail = mode;
-        } else if (!fw->traj.valid) {
-            err = BD_ERR_NO_TRAJECTORY;
-        } else if (diff >= 0) {
-            err = BD_ERR_ROBOT_MISMATCH;
-            detail = (uint32_t)diff;
-        } else if (!(al >= 0.0f && al <= BD_ALPHA_MAX)) {
-            err = BD_ERR_RANGE;
-            detail = 0;
-        } else if (!(cl >= 0.0f && cl <= BD_CATCH_LEAD_MAX_S)) {
-            err = BD_ERR_RANGE;
-            detail = 1;
-        } else if (!gripper_settled_closed(fw, fw->holding_hand)) {
-            err = BD_ERR_UNSAFE;
-            detail = fw->holding_hand;
-        } else {
-            robot_from_wire(fw->robot_wire, &fw->robot); /* = the plan's robot (checked above) */
-            fw->alpha = al;
-            fw->catch_lead = cl;
-            fw->swing_T = bd_traj_duration(&fw->traj);
-            fw->swing_k = 0;
-            fw->catch_sent = 0;
-            fw->iol_failed = 0;
-            fw->traj.cursor = 0;
-            fw->tracking_bad_ms = 0;
-            bd_pid_reset(&fw->pid_state[0]);
-            bd_pid_reset(&fw->pid_state[1]);
-            gripper_command(fw, fw->swing_hand, 0); /* release the swing hand */
-            fw->mode = BD_MODE_SWING;
-            send_event(fw, BD_EVT_SWING_STARTED, fw->swing_T);
-        }
-        break;
-    }
-    case BD_MSG_STOP:
-        if (m->u.stop.immediate > 1) {
-            err = BD_ERR_RANGE;
-        } else if (mode == BD_MODE_SWING && !m->u.stop.immediate) {
-            fw->stop_after_swing = 1;
-        } else {
-            enter_idle(fw);
-        }
-        break;
-    case BD_MSG_GRIPPER: {
-        uint8_t h = m->u.gripper.hand, c = m->u.gripper.close;
-        if (h > 1 || c > 1) {
-            err = BD_ERR_RANGE;
-            detail = h > 1 ? 0u : 1u;
-        } else if (mode == BD_MODE_SWING) {
-            err = BD_ERR_UNSAFE; /* the MCU owns the grippers during a swing */
-            detail = h;
-        } else if (!c && (mode == BD_MODE_FAULT || mode == BD_MODE_HOMING || !gripper_settled_closed(fw, 1 - h))) {
-            err = BD_ERR_UNSAFE; /* never let go of the only bar */
-            detail = h;
-        } else {
-            gripper_command(fw, h, c);
-        }
-        break;
-    }
-    case BD_MSG_CLEAR_FAULT: {
-        uint16_t act = active_conditions(fw);
-        if (act) {
-            err = BD_ERR_FAULT_ACTIVE;
-            detail = act;
-        } else if (mode == BD_MODE_FAULT || fw->faults) {
-            fw->faults = 0;
-            fw->fault_pending = 0;
-            bd_est_init(&fw->est, fw->dt); /* a fault may have left a damaged estimate: start again */
-            if (fw->mode == BD_MODE_FAULT) fw->mode = BD_MODE_IDLE;
-            send_event(fw, BD_EVT_FAULT_CLEARED, 0.0f);
-        }
-        break;
-    }
-    default:
-        err = BD_ERR_UNKNOWN_TYPE;
-        break;
-    }
-    reply(fw, m, err, detail);
+    int err = COMMANDS[m->type].fn(fw, m, &detail);
+    if (COMMANDS[m->type].replies) reply(fw, m, err, detail);
 }
 
 static void handle_frame(bd_fw_t *fw, const uint8_t *frame, size_t len)
