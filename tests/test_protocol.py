@@ -4,7 +4,6 @@ from __future__ import annotations
 
 import json
 import math
-import sys
 from pathlib import Path
 
 import numpy as np
@@ -14,6 +13,7 @@ from hypothesis import strategies as st
 
 from brach_drake.gripper_mode import GripperMode
 from brach_drake.hardware import protocol as p
+from brach_drake.hardware.protocol import golden as golden_vectors
 
 ROOT = Path(__file__).resolve().parents[1]
 GOLDEN = ROOT / "embedded" / "test_vectors" / "golden.json"
@@ -25,12 +25,8 @@ def golden():
 
 
 def test_golden_file_is_what_the_generator_writes():
-    sys.path.insert(0, str(GOLDEN.parent))
-    try:
-        import make_golden
-    finally:
-        sys.path.pop(0)
-    assert make_golden.render() == GOLDEN.read_text(), "golden.json is stale: run make_golden.py on purpose"
+    stale = "golden.json is stale: run embedded/test_vectors/make_golden.py on purpose"
+    assert golden_vectors.render() == GOLDEN.read_text(), stale
 
 
 def test_crc_check_value(golden):

@@ -7,7 +7,8 @@ per job:
 * :mod:`.messages`: one dataclass per message, and the command range check;
 * :mod:`.framing`: CRC-16/CCITT-FALSE, COBS, frames and the streaming decoder;
 * :mod:`.trajectory`: tracking points and TVLQR knots, their validation, upload messages and CRC;
-* :mod:`.patch`: the host-side check of a TRAJ_PATCH.
+* :mod:`.patch`: the host-side check of a TRAJ_PATCH;
+* :mod:`.golden`: the golden test vectors (``embedded/test_vectors/golden.json``; not re-exported).
 
 Every public name is re-exported here: ``from brach_drake.hardware.protocol import X``. The package is pure
 Python (no Drake) so the firmware tests, the SIL bridge and the notebook share it.
