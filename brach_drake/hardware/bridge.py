@@ -27,7 +27,7 @@ from pathlib import Path
 import numpy as np
 from pydrake.systems.framework import BasicVector, LeafSystem
 
-from ..layout import SWING_STATE
+from ..layout import SWING_STATE, Layout
 from ..params import GRAVITY_MPS2, PAPER_ROBOT, RobotParams
 from .interface import DEFAULT_PERIOD_S, HardwareInterface
 from .link import SerialLink
@@ -45,6 +45,13 @@ GYRO_FULL_SCALE_RADPS = 2000.0 * np.pi / 180.0
 """The MPU6500's gyro range as the firmware sets it (+-2000 deg/s); the simulated IMU saturates there."""
 ACCEL_FULL_SCALE_MPS2 = 8.0 * GRAVITY_MPS2
 """The MPU6500's accelerometer range as configured (+-8 g)."""
+SIL_SENSORS = Layout("SilSensors", motor_angle=2, motor_speed=2, gyro=1, f_x=1, f_z=1, motor_temp=2)
+"""One tick's sensor readings, the SIL sensor packet's floats in order (``embedded/PROTOCOL.md``): shoulder
+motor angles and speeds [left, right] (rad, rad/s), the IMU's body rate (rad/s) and specific force along and
+across the body (m/s^2), motor temperatures [left, right] (C)."""
+_BRIDGE_STATE = Layout(
+    "FirmwareBridgeState", torque=2, gripper_close=2, motor_enable=1, v_imu=2, v_imu_valid=1
+)
 
 
 def embedded_dir() -> Path:
@@ -96,7 +103,8 @@ class LockstepFirmware:
         self._reset_next = True
 
     def step(self, sensors: np.ndarray, status: int = 0) -> tuple[np.ndarray, np.ndarray, bool]:
-        """One 1 ms tick. ``sensors``: phi_L, phi_R, phidot_L, phidot_R, gyro, f_x, f_z, temp_L, temp_R.
+        """One 1 ms tick. ``sensors``: :data:`SIL_SENSORS` (phi_L, phi_R, phidot_L, phidot_R, gyro, f_x, f_z,
+        temp_L, temp_R).
 
         Returns (motor torques [left, right] N m, gripper_close [left, right], motors enabled).
         """
@@ -271,7 +279,7 @@ class FirmwareBridge(LeafSystem):
     as the change of the IMU point's velocity over the last tick; both saturate at the MPU6500's full scale
     as the real sensor does.
 
-    Discrete state (9): torque (2), grippers (2), enable, IMU point velocity (2), valid flag, unused.
+    Discrete state (8): torque (2), grippers (2), enable, IMU point velocity (2), its valid flag.
     """
 
     def __init__(
@@ -288,20 +296,14 @@ class FirmwareBridge(LeafSystem):
         self.temp = motor_temp_c
         self._x = self.DeclareVectorInputPort("state", SWING_STATE.size)
         self._status = self.DeclareVectorInputPort("sensor_status", 1)
-        init = np.zeros(9)
-        init[2:4] = 1.0
-        self._xd = self.DeclareDiscreteState(init)
+        self._xd = self.DeclareDiscreteState(_BRIDGE_STATE.zeros(gripper_close=1.0))
         self.DeclarePeriodicDiscreteUpdateEvent(TICK_S, 0.0, self._update)
         ticket = {self.xd_ticket()}
-        self.DeclareVectorOutputPort(
-            "torque", BasicVector(2), lambda c, o: o.SetFromVector(self._d(c)[0:2]), ticket
-        )
-        self.DeclareVectorOutputPort(
-            "gripper_close", BasicVector(2), lambda c, o: o.SetFromVector(self._d(c)[2:4]), ticket
-        )
-        self.DeclareVectorOutputPort(
-            "motor_enable", BasicVector(1), lambda c, o: o.SetFromVector(self._d(c)[4:5]), ticket
-        )
+        for name in ("torque", "gripper_close", "motor_enable"):
+            s = _BRIDGE_STATE.slice(name)
+            self.DeclareVectorOutputPort(
+                name, BasicVector(s.stop - s.start), lambda c, o, s=s: o.SetFromVector(self._d(c)[s]), ticket
+            )
 
     def _d(self, context):
         return context.get_discrete_state(self._xd).get_value()
@@ -324,17 +326,21 @@ class FirmwareBridge(LeafSystem):
             ACCEL_FULL_SCALE_MPS2,
         )
         gyro = float(np.clip(wb, -GYRO_FULL_SCALE_RADPS, GYRO_FULL_SCALE_RADPS))
-        return np.array([phi[0], phi[1], phid[0], phid[1], gyro, fx, fz, self.temp, self.temp]), v_imu
+        readings = SIL_SENSORS.zeros(
+            motor_angle=phi, motor_speed=phid, gyro=gyro, f_x=fx, f_z=fz, motor_temp=self.temp
+        )
+        return readings, v_imu
 
     def _update(self, context, discrete_state):
         x = self._x.Eval(context)
         d = self._d(context)
         status = int(self._status.Eval(context)[0]) if self._status.HasValue(context) else 0
-        sensors, v_imu = self.sensors(x, d[5:7], d[7] > 0.5)
+        B = _BRIDGE_STATE
+        sensors, v_imu = self.sensors(x, B.read(d, "v_imu"), B.read(d, "v_imu_valid") > 0.5)
         motor_tau, grip, enable = self.sil.step(sensors, status)
         tau = np.array([-motor_tau[self.h], motor_tau[1 - self.h]]) if enable else np.zeros(2)
         discrete_state.get_mutable_vector(self._xd).SetFromVector(
-            np.concatenate([tau, grip, [float(enable)], v_imu, [1.0, 0.0]])
+            B.zeros(torque=tau, gripper_close=grip, motor_enable=float(enable), v_imu=v_imu, v_imu_valid=1.0)
         )
 
 

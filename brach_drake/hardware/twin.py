@@ -18,7 +18,7 @@ from pydrake.systems.framework import BasicVector, LeafSystem
 
 from ..layout import SWING_STATE
 from ..params import PAPER_ROBOT, RobotParams
-from .bridge import TICK_S, FirmwareBridge
+from .bridge import SIL_SENSORS, TICK_S, FirmwareBridge
 from .protocol import Hand
 
 EST_TAU_S = 2.0
@@ -55,7 +55,9 @@ class FirmwareEstimateTwin(LeafSystem):
         beta, vx, vz, valid = context.get_discrete_state(self._xd).get_value()
         beta = f32(beta)
         s, v_imu = self._sensors(x, np.array([vx, vz]), valid > 0.5)
-        phi, phid, gyro, fx, fz = s[0:2].astype(f32), s[2:4].astype(f32), f32(s[4]), f32(s[5]), f32(s[6])
+        S = SIL_SENSORS
+        phi, phid = S.read(s, "motor_angle").astype(f32), S.read(s, "motor_speed").astype(f32)
+        gyro, fx, fz = f32(S.read(s, "gyro")), f32(S.read(s, "f_x")), f32(S.read(s, "f_z"))
         tilt = np.arctan2(fx, fz)  # binary32 in, binary32 out
         dt = f32(1.0) / f32(round(1.0 / TICK_S))
         if valid > 0.5:
