@@ -4,7 +4,6 @@ from __future__ import annotations
 
 import json
 import math
-import sys
 from pathlib import Path
 
 import numpy as np
@@ -12,7 +11,9 @@ import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
+from brach_drake.gripper_mode import GripperMode
 from brach_drake.hardware import protocol as p
+from brach_drake.hardware.protocol import golden as golden_vectors
 
 ROOT = Path(__file__).resolve().parents[1]
 GOLDEN = ROOT / "embedded" / "test_vectors" / "golden.json"
@@ -24,12 +25,8 @@ def golden():
 
 
 def test_golden_file_is_what_the_generator_writes():
-    sys.path.insert(0, str(GOLDEN.parent))
-    try:
-        import make_golden
-    finally:
-        sys.path.pop(0)
-    assert make_golden.render() == GOLDEN.read_text(), "golden.json is stale: run make_golden.py on purpose"
+    stale = "golden.json is stale: run embedded/test_vectors/make_golden.py on purpose"
+    assert golden_vectors.render() == GOLDEN.read_text(), stale
 
 
 def test_crc_check_value(golden):
@@ -221,3 +218,58 @@ def test_check_patch_names_what_the_mcu_would_refuse(first, stride, count, value
     u[0][7] = -10.5
     with pytest.raises(p.TrajectoryError, match=r"u3 = -10.5 outside the allowed \|u\*\| <= 10"):
         p.check_patch(p.TrajPatch(0, 1, (tuple(u[0]),)), 10)
+
+
+def test_knot_layout_reads_back_a_schedules_knots():
+    """knots_of_schedule writes the wire order (PROTOCOL.md: t, x*[6], u*[2], K[2][6] row-major); the named
+    layout reads each part back, and a TRAJ_PATCH point is exactly a knot's reference (x*, u*)."""
+    rng = np.random.default_rng(3)
+    M = 4
+    t = np.linspace(0.5, 0.9, M + 1)
+    x, u, K = rng.normal(size=(M + 1, 6)), rng.normal(size=(M, 2)), rng.normal(size=(M, 2, 6))
+    knots = p.knots_of_schedule(t, x, u, K)
+    L = p.KNOT_LAYOUT
+    assert L.size == p.KNOT_FLOATS == knots.shape[1]
+    np.testing.assert_array_equal(L.read(knots, "t"), t - t[0])
+    np.testing.assert_array_equal(L.read(knots, "x"), x)
+    np.testing.assert_array_equal(L.read(knots, "u")[:M], u)
+    np.testing.assert_array_equal(L.read(knots, "K")[:M].reshape(M, 2, 6), K)
+    np.testing.assert_array_equal(L.read(knots, "u")[M], u[-1])
+    ref = L.slice("reference")
+    assert ref.stop - ref.start == p.PATCH_FLOATS
+    assert p.PATCH_FIELD_NAMES == p.KNOT_FIELD_NAMES[ref]
+
+
+def test_telemetry_flags_by_name(golden):
+    """The golden telemetry's flags 0x4B (PROTOCOL.md: bits 0, 1, 3, 6) read as named bits."""
+    entry = next(m for m in golden["messages"] if m["name"] == "telemetry")
+    tel = p.decode_frame(bytes.fromhex(entry["frame"])).message
+    F = p.TelemetryFlag
+    assert tel.flags == 0x4B and tel.flag_set == F.SESSION | F.TRAJ_VALID | F.MOTORS | F.IOL_FAILED
+    assert tel.iol_failed and not tel.flags & F.TVLQR and not tel.flags & F.RAMP
+    assert [int(f) for f in F] == [1 << b for b in range(8)]
+
+
+def test_gripper_states_map_both_ways():
+    """The wire's servo states (PROTOCOL.md: 0 open, 1 closed, 2 opening, 3 closing) and the simulator's
+    GripperMode: every value maps; the round trips keep each state both sides share, and lose only what one
+    side cannot tell (the MCU: a bar in the jaws or none, seating; the simulator: opening)."""
+    W, M = p.GripperState, GripperMode
+    assert [(s.name, int(s)) for s in W] == [("OPEN", 0), ("CLOSED", 1), ("OPENING", 2), ("CLOSING", 3)]
+    for s in W:  # wire -> simulator -> wire
+        assert p.wire_gripper_state(p.gripper_mode_of_wire(s)) == (W.OPEN if s == W.OPENING else s)
+    for m in M:  # simulator -> wire -> simulator
+        expect = M.CLOSED if m in (M.SEATING, M.MISSED) else m
+        assert p.gripper_mode_of_wire(p.wire_gripper_state(m)) == expect
+    assert {p.wire_gripper_state(m) for m in M} == {W.OPEN, W.CLOSING, W.CLOSED}
+    assert p.gripper_mode_of_wire(int(W.CLOSING)) == M.CLOSING and p.wire_gripper_state(3) == W.CLOSED
+    with pytest.raises(ValueError):
+        p.gripper_mode_of_wire(4)
+
+
+def test_the_catch_and_the_traverse_share_one_gripper_mode():
+    from brach_drake.control import catch
+    from brach_drake.traverse import gripper
+
+    assert catch.GripperMode is gripper.GripperMode is GripperMode
+    assert not hasattr(catch, "GripperState")
