@@ -23,7 +23,8 @@ ARM_SIZE ?= arm-none-eabi-size
 ARM_OBJCOPY ?= arm-none-eabi-objcopy
 B := build
 
-CORE := firmware/protocol.c firmware/control.c firmware/estimator.c firmware/traj.c firmware/firmware.c
+CORE := firmware/protocol.c firmware/control.c firmware/estimator.c firmware/traj.c firmware/firmware.c \
+  firmware/swing_model_gen.c firmware/ekf.c
 HDRS := $(wildcard firmware/*.h) $(wildcard target/*.h) tests/json_mini.h
 WARN := -Wall -Wextra -Wshadow
 HOST_CFLAGS := -std=c11 $(WARN) -Werror -Ifirmware
