@@ -2,10 +2,10 @@
 
 :mod:`brach_drake.symbolic_dynamics` converts the MultibodyPlant to ``symbolic.Expression`` and its code
 writer turns M(q), h(q, v) = C + G (eq. 1) and their derivatives into straight-line code for numba. This
-module runs that same writer on the same expressions and prints the lines as C (float32: ``sinf``, ``1.0f``), with
-the design's constants as a ``static const float`` table, and adds the expressions the onboard estimator
-needs: the body IMU's reading (gyro and the accelerometer's specific force in the IMU frame) as a function
-of q, v and vdot, and its derivatives.
+module runs that same writer on the same expressions and prints the lines as C (float32: ``sinf``,
+``1.0f``), with the design's constants as a ``static const float`` table, and adds the expressions the
+onboard estimator needs: the body IMU's reading (gyro and the accelerometer's specific force in the IMU
+frame) as a function of q, v and vdot, and its derivatives.
 
 The C file ``embedded/firmware/swing_model_gen.{h,c}`` provides
 
