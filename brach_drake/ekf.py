@@ -42,7 +42,7 @@ class EkfParams:
         init_q1_std, init_v_std, init_bias_std: the initial standard deviations (rad, rad/s, rad/s).
     """
 
-    accel_process_std: float = 30.0
+    accel_process_std: float = 3.0
     gyro_std: float = 0.0016
     accel_std: float = 0.3
     encoder_std: float = 0.00025

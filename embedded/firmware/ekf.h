@@ -26,7 +26,7 @@
 
 /* Defaults (one source: tests/test_ekf.py parses these "#define BD_EKF_<NAME> <number>" lines and compares
  * them with brach_drake.ekf.EkfParams). */
-#define BD_EKF_ACCEL_PROCESS_STD 30.0    /* rad/s^2, white acceleration noise on v1, v2, v3 (per sqrt(s) * sqrt(dt)) */
+#define BD_EKF_ACCEL_PROCESS_STD 3.0     /* rad/s^2/sqrt(Hz): white acceleration noise on v1, v2, v3 */
 #define BD_EKF_GYRO_STD 0.0016           /* rad/s per sample */
 #define BD_EKF_ACCEL_STD 0.3             /* m/s^2 per sample: sensor noise and the model's error */
 #define BD_EKF_ENCODER_STD 0.00025       /* rad: 8192-count quantization, 2 pi / 8192 / sqrt(12) */

@@ -1,0 +1,192 @@
+"""The onboard EKF (embedded/firmware/ekf.c): its Python twin, its defaults, and the estimator bound on swings
+simulated with Drake (undisturbed and pushed), with the ICM-20602 model and 8192-count encoders.
+
+Target (issue 20): q1 error <= 5 mrad RMS and <= 15 mrad max over the swing. The firmware's complementary
+filter (estimator.c) on the same data must miss it (the test can fail)."""
+
+from __future__ import annotations
+
+import ctypes
+from dataclasses import dataclass, fields
+
+import numpy as np
+import pytest
+from pydrake.multibody.plant import AddMultibodyPlantSceneGraph
+from pydrake.multibody.tree import JacobianWrtVariable
+from pydrake.systems.analysis import Simulator
+from pydrake.systems.framework import DiagramBuilder
+from pydrake.systems.primitives import LogVectorOutput, TrajectorySource, ZeroOrderHold
+
+from brach_drake.codegen import IMU_BODY, imu_point_in_body_m
+from brach_drake.disturbance import EncoderQuantizer, Push, SpatialForceDisturbance
+from brach_drake.ekf import EkfParams, FirmwareEkf, OnboardEkf, firmware_library, header_defaults
+from brach_drake.hardware.bridge import embedded_dir
+from brach_drake.imu import ImuModel
+from brach_drake.layout import SWING_STATE
+from brach_drake.model import add_swing_robot, make_swing_plant
+from brach_drake.params import GRAVITY_MPS2, PAPER_ROBOT
+from brach_drake.planning import plan_swing
+
+DT = 1e-3
+HELD_S = 0.5  # hanging from both bars before the release
+RMS_BOUND_RAD, MAX_BOUND_RAD = 5e-3, 15e-3
+Q1, Q2, Q3 = (SWING_STATE.index(n) for n in ("q1", "q2", "q3"))
+
+
+@dataclass(frozen=True)
+class SwingData:
+    """True states (N, 6), held flags (N,), torques applied since the previous sample (N, 2) and the
+    measurements z = [q2, q3, gyro, f_x, f_z] (N, 5) at 1 kHz."""
+
+    x: np.ndarray
+    held: np.ndarray
+    u_prev: np.ndarray
+    z: np.ndarray
+
+
+@pytest.fixture(scope="module")
+def lib():
+    so = firmware_library()
+    so.bd_est_init.argtypes = [ctypes.c_void_p, ctypes.c_float]
+    so.bd_est_update.argtypes = [ctypes.c_void_p] + [ctypes.c_float] * 4
+    so.bd_est_update.restype = ctypes.c_float
+    return so
+
+
+@pytest.fixture(scope="module")
+def plan():
+    return plan_swing(PAPER_ROBOT, 0.4)
+
+
+def _imu_truth(plant, context, x, vdot) -> np.ndarray:
+    """[gyro, f_x, f_z] of the body IMU from Drake's kinematics (numeric) at one state and acceleration."""
+    plant.SetPositionsAndVelocities(context, x)
+    body, world = plant.GetFrameByName(IMU_BODY), plant.world_frame()
+    p = imu_point_in_body_m(PAPER_ROBOT)
+    J = plant.CalcJacobianTranslationalVelocity(context, JacobianWrtVariable.kV, body, p, world, world)
+    a = J @ vdot + plant.CalcBiasTranslationalAcceleration(
+        context, JacobianWrtVariable.kV, body, p, world, world)[:, 0]
+    R = plant.CalcRelativeTransform(context, world, body).rotation().matrix()
+    f = R.T @ (a + np.array([0.0, 0.0, GRAVITY_MPS2]))
+    w = plant.CalcJacobianAngularVelocity(context, JacobianWrtVariable.kV, body, world, world) @ x[3:]
+    return np.array([-w[1], f[0], f[2]])
+
+
+def simulate(plan, pushes=(), imu_seed: int = 0, imu: ImuModel | None = None) -> SwingData:
+    """The plan's torques replayed open loop (held at 1 kHz) on the Drake swing plant with ``pushes``,
+    after HELD_S s at rest on both bars; measurements from the IMU model and the encoder quantizer."""
+    b = DiagramBuilder()
+    plant, _ = AddMultibodyPlantSceneGraph(b, 0.0)
+    add_swing_robot(plant, PAPER_ROBOT)
+    plant.Finalize()
+    src = b.AddSystem(TrajectorySource(plan.u_desired()))
+    zoh = b.AddSystem(ZeroOrderHold(DT, 2))
+    b.Connect(src.get_output_port(), zoh.get_input_port())
+    b.Connect(zoh.get_output_port(), plant.get_actuation_input_port())
+    push = b.AddSystem(SpatialForceDisturbance(plant, pushes))
+    b.Connect(push.get_output_port(), plant.get_applied_spatial_force_input_port())
+    enc = b.AddSystem(EncoderQuantizer(joints=(Q2, Q3)))
+    b.Connect(plant.get_state_output_port(), enc.get_input_port())
+    logs = [LogVectorOutput(port, b, DT) for port in (
+        plant.get_state_output_port(), plant.get_generalized_acceleration_output_port(),
+        zoh.get_output_port(), enc.get_output_port())]
+    diagram = b.Build()
+    sim = Simulator(diagram)
+    ctx = sim.get_mutable_context()
+    plant.SetPositionsAndVelocities(plant.GetMyMutableContextFromRoot(ctx), plan.x[0])
+    sim.AdvanceTo(float(plan.t[-1]))
+    x, vdot, u, xq = (log.FindLog(ctx).data().T for log in logs)
+    n_held = int(round(HELD_S / DT))
+    rest = np.concatenate([plan.x[0][:3], np.zeros(3)])
+    x = np.vstack([np.tile(rest, (n_held, 1)), x])
+    vdot = np.vstack([np.zeros((n_held, 3)), vdot])
+    xq = np.vstack([np.tile(xq[0], (n_held, 1)), xq])
+    # u[k] is the ZOH output logged at t_k: the torque applied over [t_k - dt, t_k)
+    u = np.vstack([np.zeros((n_held, 2)), u])
+    held = np.arange(len(x)) < n_held
+    truth_plant = make_swing_plant(PAPER_ROBOT)
+    tc = truth_plant.CreateDefaultContext()
+    y = np.array([_imu_truth(truth_plant, tc, xi, ai) for xi, ai in zip(x, vdot, strict=True)])
+    s = (imu or ImuModel(seed=imu_seed)).sample(y[:, 0], y[:, 1:])
+    z = np.column_stack([xq[:, Q2], xq[:, Q3], s.gyro_radps, s.force_mps2])
+    return SwingData(x, held, u, z)
+
+
+def run(estimator, data: SwingData) -> np.ndarray:
+    """The estimates x_hat (N, 6) of ``estimator`` (OnboardEkf or FirmwareEkf) over ``data``."""
+    out = np.zeros((len(data.x), 6))
+    for k in range(len(data.x)):
+        estimator.step(data.u_prev[k], data.z[k], bool(data.held[k]))
+        out[k] = estimator.state()
+    return out
+
+
+class _Est(ctypes.Structure):
+    _fields_ = [("beta", ctypes.c_float), ("initialised", ctypes.c_int), ("k_acc", ctypes.c_float)]
+
+
+def run_complementary(lib, data: SwingData) -> np.ndarray:
+    """q1 of the firmware's complementary filter (bd_est_update) over ``data``: beta - q2."""
+    e = _Est()
+    lib.bd_est_init(ctypes.byref(e), DT)
+    return np.array([lib.bd_est_update(ctypes.byref(e), *map(float, z[2:5]), DT) - z[0] for z in data.z])
+
+
+def q1_errors(data: SwingData, q1_hat: np.ndarray) -> tuple[float, float]:
+    """(RMS, max) of the q1 error over the swing (after the release)."""
+    e = (q1_hat - data.x[:, Q1])[~data.held]
+    return float(np.sqrt(np.mean(e**2))), float(np.max(np.abs(e)))
+
+
+PUSHES = {
+    "undisturbed": (),
+    "pushed 6 N backward": (Push(0.15, 0.08, (-6.0, 0.0, 0.0)),),
+    "pushed 5 N down": (Push(0.3, 0.1, (0.0, 0.0, -5.0)),),
+}
+
+
+@pytest.fixture(scope="module")
+def swings(plan):
+    return {name: simulate(plan, pushes, imu_seed=k) for k, (name, pushes) in enumerate(PUSHES.items())}
+
+
+def test_defaults_are_the_firmware_header(lib):
+    header = header_defaults(embedded_dir() / "firmware" / "ekf.h")
+    python = {f.name: getattr(EkfParams(), f.name) for f in fields(EkfParams)}
+    assert header == python
+    fw = FirmwareEkf.default_params(lib)
+    assert np.allclose([getattr(fw, n) for n in python], list(python.values()), rtol=1e-6)
+
+
+def test_python_twin_equals_the_firmware(lib, swings):
+    """Both get the same float32 readings. Float32 tolerance: the angles to a few ulp (2.4e-7 rad at 2 rad);
+    the rates to the angles' ulp times the encoder-to-rate gain P_vq / P_qq (~2000 /s for v3), the bias to
+    1e-6 rad/s; P to 1e-3 of its largest entry."""
+    data = swings["pushed 6 N backward"]
+    c, py = FirmwareEkf(lib), OnboardEkf(PAPER_ROBOT)
+    tol = np.array([5e-6] * 3 + [2e-3] * 3 + [1e-6])
+    worst = np.zeros(7)
+    for k in range(len(data.x)):
+        u, z = np.float32(data.u_prev[k]).astype(float), np.float32(data.z[k]).astype(float)
+        assert c.step(u, z, bool(data.held[k])) and py.step(u, z, bool(data.held[k]))
+        worst = np.maximum(worst, np.abs(c.x - py.x))
+        assert np.all(np.abs(c.x - py.x) <= tol), (k, c.x - py.x)
+        assert np.allclose(c.P, py.P, rtol=0.0, atol=1e-3 * np.abs(py.P).max()), k
+    print(f"twin vs firmware, largest difference: angles {worst[:3].max():.1e} rad, "
+          f"rates {worst[3:6].max():.1e} rad/s, bias {worst[6]:.1e} rad/s")
+    # the check can fail: a twin with another gyro noise differs by far more
+    other = OnboardEkf(PAPER_ROBOT, EkfParams(gyro_std=0.01))
+    for k in range(len(data.x)):
+        other.step(data.u_prev[k], data.z[k], bool(data.held[k]))
+    assert np.any(np.abs(other.x - c.x) > tol)
+
+
+@pytest.mark.parametrize("name", list(PUSHES))
+def test_q1_estimate_meets_the_bound_and_the_complementary_filter_does_not(lib, swings, name):
+    data = swings[name]
+    rms, worst = q1_errors(data, run(FirmwareEkf(lib), data)[:, Q1])
+    print(f"{name}: EKF q1 error RMS {1e3 * rms:.2f} mrad, max {1e3 * worst:.2f} mrad")
+    assert rms <= RMS_BOUND_RAD and worst <= MAX_BOUND_RAD, (rms, worst)
+    cf_rms, cf_worst = q1_errors(data, run_complementary(lib, data))
+    print(f"{name}: complementary q1 error RMS {1e3 * cf_rms:.2f} mrad, max {1e3 * cf_worst:.2f} mrad")
+    assert cf_rms > RMS_BOUND_RAD or cf_worst > MAX_BOUND_RAD
