@@ -49,7 +49,8 @@ def test_bias_random_walk_grows_as_sqrt_time():
     drift_g, drift_a = np.array(drift_g), np.array(drift_a)
     for k, steps in ((0, 499), (1, 1999)):  # std = walk sqrt(t), t = steps / rate
         assert np.std(drift_g[:, k]) == pytest.approx(0.5 * DEG * math.sqrt(steps / rate), rel=0.1)
-    assert np.std(drift_a, axis=0) == pytest.approx([2e-3 * GRAVITY_MPS2 * math.sqrt(1999 / rate)] * 2, rel=0.1)
+    walk_a = 2e-3 * GRAVITY_MPS2 * math.sqrt(1999 / rate)
+    assert np.std(drift_a, axis=0) == pytest.approx([walk_a] * 2, rel=0.1)
 
 
 def test_turn_on_offsets_are_uniform_within_the_datasheet_tolerance():
@@ -74,7 +75,8 @@ def test_readings_are_whole_lsbs_within_full_scale_and_seeded():
     assert np.abs(s.force_mps2).max() == pytest.approx(8.0 * GRAVITY_MPS2)
     assert np.allclose(s.force_mps2 / lsb_a, np.round(s.force_mps2 / lsb_a), atol=1e-6)
     again, other = ImuModel(seed=5).sample(truth_g, truth_f), ImuModel(seed=6).sample(truth_g, truth_f)
-    assert np.array_equal(again.gyro_radps, s.gyro_radps) and not np.array_equal(other.gyro_radps, s.gyro_radps)
+    assert np.array_equal(again.gyro_radps, s.gyro_radps)
+    assert not np.array_equal(other.gyro_radps, s.gyro_radps)
 
 
 def test_wrong_parameters_fail_clearly():
