@@ -159,7 +159,8 @@ class OnboardEkf:
             R = p.gyro_std**2 if j == 0 else p.accel_std**2
             if not self._update(Himu[j], r, R, 0.0 if j == 0 else p.accel_gate) and j > 0:
                 self.accel_rejected += 1
-        good = bool(np.all(np.isfinite(self.x)) and np.all(np.isfinite(np.diag(self.P))))
+        big = float(np.finfo(np.float32).max)  # the firmware's floats overflow beyond it
+        good = bool(np.all(np.abs(self.x) < big) and np.all(np.abs(np.diag(self.P)) < big))
         if not good:
             self.initialised = False
         return good

@@ -190,3 +190,29 @@ def test_q1_estimate_meets_the_bound_and_the_complementary_filter_does_not(lib, 
     cf_rms, cf_worst = q1_errors(data, run_complementary(lib, data))
     print(f"{name}: complementary q1 error RMS {1e3 * cf_rms:.2f} mrad, max {1e3 * cf_worst:.2f} mrad")
     assert cf_rms > RMS_BOUND_RAD or cf_worst > MAX_BOUND_RAD
+
+
+def test_bad_readings_are_skipped_and_a_damaged_state_restarts(lib, swings):
+    data = swings["undisturbed"]
+    for est in (FirmwareEkf(lib), OnboardEkf(PAPER_ROBOT)):
+        assert not est.step([0.0, 0.0], [np.nan] * 5)  # nothing to start from
+        for k in range(600):
+            z = data.z[k].copy()
+            if k % 7 == 0:
+                z[2 + k % 3] = np.nan  # a lost gyro or accelerometer sample
+            assert est.step(data.u_prev[k], z, bool(data.held[k]))
+        assert np.all(np.isfinite(est.x)) and abs(est.x[Q1] - data.x[599, Q1]) < MAX_BOUND_RAD
+        # an infinite torque command is read as zero; a state driven non-finite restarts at the next step
+        assert est.step([np.inf, 0.0], data.z[600], False)
+        assert not est.step([1e30, 1e30], data.z[601], False)
+        assert est.step([0.0, 0.0], data.z[0], True)  # restarted (here at rest) from the accelerometer's tilt
+        assert abs(est.x[Q1] - data.x[0, Q1]) < 0.01 and np.all(est.x[3:] == 0.0)
+
+
+def test_wrong_parameters_fail_clearly():
+    with pytest.raises(ValueError, match="gyro_std"):
+        EkfParams(gyro_std=0.0)
+    with pytest.raises(ValueError, match="dt_s"):
+        OnboardEkf(PAPER_ROBOT, dt_s=-1.0)
+    with pytest.raises(ValueError, match="params"):
+        OnboardEkf("paper")

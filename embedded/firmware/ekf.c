@@ -77,10 +77,10 @@ static int update(bd_ekf_t *e, const float H[N], float r, float R, float gate)
 {
     float PH[N];
     float S = R;
-    for (int i = 0; i < N; i++) {
-        float s = 0.0f;
-        for (int k = 0; k < N; k++) s += e->P[N * i + k] * H[k];
-        PH[i] = s;
+    for (int i = 0; i < N; i++) PH[i] = 0.0f;
+    for (int k = 0; k < N; k++) { /* P H, over the non-zero entries of H (the encoders' and gyro's are sparse) */
+        if (H[k] == 0.0f) continue;
+        for (int i = 0; i < N; i++) PH[i] += e->P[N * i + k] * H[k];
     }
     for (int i = 0; i < N; i++) S += H[i] * PH[i];
     if (!(S > 0.0f)) return 0;
