@@ -45,7 +45,7 @@ class EkfParams:
     accel_process_std: float = 3.0
     gyro_std: float = 0.0016
     accel_std: float = 0.3
-    encoder_std: float = 0.00025
+    encoder_std: float = 0.0002216
     bias_rw_std: float = 0.0003
     accel_gate: float = 4.0
     init_q1_std: float = 0.03

@@ -18,7 +18,7 @@ from pydrake.systems.framework import DiagramBuilder
 from pydrake.systems.primitives import LogVectorOutput, TrajectorySource, ZeroOrderHold
 
 from brach_drake.codegen import IMU_BODY, imu_point_in_body_m
-from brach_drake.disturbance import EncoderQuantizer, Push, SpatialForceDisturbance
+from brach_drake.disturbance import GM6020_COUNTS_PER_REV, EncoderQuantizer, Push, SpatialForceDisturbance
 from brach_drake.ekf import EkfParams, FirmwareEkf, OnboardEkf, firmware_library, header_defaults
 from brach_drake.hardware.bridge import embedded_dir
 from brach_drake.imu import ImuModel
@@ -216,3 +216,15 @@ def test_wrong_parameters_fail_clearly():
         OnboardEkf(PAPER_ROBOT, dt_s=-1.0)
     with pytest.raises(ValueError, match="params"):
         OnboardEkf("paper")
+
+
+def test_noise_defaults_are_those_of_the_sensor_models():
+    """The filter's measurement noise is the sensors': the encoders' quantization (GM6020, 8192 counts) and
+    the ICM-20602's gyro noise at 1 kHz with its LSB (to 10 %)."""
+    p = EkfParams()
+    quantization = 2.0 * np.pi / GM6020_COUNTS_PER_REV / np.sqrt(12.0)
+    assert p.encoder_std == pytest.approx(quantization, rel=1e-3)
+    imu = ImuModel(rate_hz=1.0 / DT)
+    lsb = np.pi / 180.0 / imu.spec.gyro_lsb_per_dps
+    assert p.gyro_std == pytest.approx(np.hypot(imu.gyro_noise_std_radps, lsb / np.sqrt(12.0)), rel=0.1)
+    assert p.accel_std > 10 * imu.accel_noise_std_mps2  # dominated by the model's error (docs/hardware.md)

@@ -29,7 +29,7 @@
 #define BD_EKF_ACCEL_PROCESS_STD 3.0     /* rad/s^2/sqrt(Hz): white acceleration noise on v1, v2, v3 */
 #define BD_EKF_GYRO_STD 0.0016           /* rad/s per sample */
 #define BD_EKF_ACCEL_STD 0.3             /* m/s^2 per sample: sensor noise and the model's error */
-#define BD_EKF_ENCODER_STD 0.00025       /* rad: 8192-count quantization, 2 pi / 8192 / sqrt(12) */
+#define BD_EKF_ENCODER_STD 0.0002216      /* rad: 8192-count quantization, 2 pi / 8192 / sqrt(12) */
 #define BD_EKF_BIAS_RW_STD 0.0003        /* rad/s per sqrt(s): random walk of the gyro bias */
 #define BD_EKF_ACCEL_GATE 4.0            /* innovations beyond this many standard deviations are rejected */
 #define BD_EKF_INIT_Q1_STD 0.03          /* rad */
