@@ -93,6 +93,16 @@ def _to_c(line: str) -> str:
     return f"    const float {name} = {expr};" if name.startswith("t") else f"    {name} = {expr};"
 
 
+def _hoist_trig(lines: list[str]) -> list[str]:
+    """Each sinf/cosf of an input evaluated once, at the top of the function (the writer's value and
+    derivative lines call it separately, and C compilers keep both calls: they may set errno)."""
+    calls = sorted(set(re.findall(r"\b(?:sinf|cosf)\([qva]\d\)", "\n".join(lines))))
+    name = {c: c.replace("f(", "_").rstrip(")") for c in calls}  # sinf(q0) -> sin_q0
+    pattern = re.compile("|".join(re.escape(c) for c in calls)) if calls else None
+    body = [pattern.sub(lambda m: name[m.group(0)], ln) for ln in lines] if pattern else lines
+    return [f"    const float {name[c]} = {c};" for c in calls] + body
+
+
 def _float(x: float) -> str:
     """The float32 nearest x as a C literal (shortest round-trip digits)."""
     s = str(np.float32(x))
@@ -112,7 +122,7 @@ def generate_c(params: RobotParams = PAPER_ROBOT) -> tuple[str, str]:
     outs = [w.emit(e, j) for j, e in enumerate(dynamics)]
     mass_bias = [_to_c(s) for s in w.lines]
     mass_bias += [_to_c(f"    m[{j}] = {o}") for j, o in enumerate(outs[:6])]
-    mass_bias += [_to_c(f"    h[{j}] = {o}") for j, o in enumerate(outs[6:])]
+    mass_bias = _hoist_trig(mass_bias + [_to_c(f"    h[{j}] = {o}") for j, o in enumerate(outs[6:])])
 
     w = _CodeWriter(names, inputs, slots, constants)
     values, grads = zip(*(w.emit_with_derivatives(e, j) for j, e in enumerate(dynamics)), strict=True)
@@ -121,16 +131,19 @@ def generate_c(params: RobotParams = PAPER_ROBOT) -> tuple[str, str]:
     outs += [grads[6 + i].get(k, "0.0") for i in range(3) for k in range(3)]  # dh_i/dq_k
     outs += [grads[6 + i].get(3 + k, "0.0") for i in range(3) for k in range(3)]  # dh_i/dv_k
     derivs = [_to_c(s) for s in w.lines] + [_to_c(f"    d[{j}] = {o}") for j, o in enumerate(outs)]
+    derivs = _hoist_trig(derivs)
 
     w = _CodeWriter(names, inputs, slots, constants)
     outs = [w.emit(e, 100 + j) for j, e in enumerate(imu)]
     imu_predict = [_to_c(s) for s in w.lines] + [_to_c(f"    y[{j}] = {o}") for j, o in enumerate(outs)]
+    imu_predict = _hoist_trig(imu_predict)
 
     w = _CodeWriter(names, inputs, slots, constants)
     values, grads = zip(*(w.emit_with_derivatives(e, 100 + j) for j, e in enumerate(imu)), strict=True)
     imu_jac = [_to_c(s) for s in w.lines]
     imu_jac += [_to_c(f"    y[{j}] = {o}") for j, o in enumerate(values)]
     imu_jac += [_to_c(f"    H[{9 * j + k}] = {grads[j].get(k, '0.0')}") for j in range(3) for k in range(9)]
+    imu_jac = _hoist_trig(imu_jac)
 
     table = ",\n".join("    " + ", ".join(_float(c) for c in constants[i:i + 6])
                        for i in range(0, len(constants), 6))

@@ -49,6 +49,10 @@ static void start(bd_ekf_t *e, const float z[BD_EKF_NZ])
     e->initialised = 1;
 }
 
+/* first column of dF's row i that may be non-zero: the rows of q have entries in the columns of v only
+ * (q+ = q + dt v) */
+static int first_column(int i) { return i < 3 ? 3 : 0; }
+
 /* P = F P F^T + Q, with F = I + dF (dF's rows 0..5, columns 0..5; row-major 6x6) */
 static void propagate(bd_ekf_t *e, const float dF[36], const float Q[N * N])
 {
@@ -57,14 +61,14 @@ static void propagate(bd_ekf_t *e, const float dF[36], const float Q[N * N])
         for (int j = 0; j < N; j++) {
             float s = e->P[N * i + j];
             if (i < 6)
-                for (int k = 0; k < 6; k++) s += dF[6 * i + k] * e->P[N * k + j];
+                for (int k = first_column(i); k < 6; k++) s += dF[6 * i + k] * e->P[N * k + j];
             FP[N * i + j] = s;
         }
     for (int i = 0; i < N; i++)
         for (int j = i; j < N; j++) {
             float s = FP[N * i + j];
             if (j < 6)
-                for (int k = 0; k < 6; k++) s += FP[N * i + k] * dF[6 * j + k];
+                for (int k = first_column(j); k < 6; k++) s += FP[N * i + k] * dF[6 * j + k];
             s += Q[N * i + j];
             e->P[N * i + j] = s;
             e->P[N * j + i] = s;
@@ -85,10 +89,15 @@ static int update(bd_ekf_t *e, const float H[N], float r, float R, float gate)
     for (int i = 0; i < N; i++) S += H[i] * PH[i];
     if (!(S > 0.0f)) return 0;
     if (gate > 0.0f && r * r > gate * gate * S) return 0;
-    for (int i = 0; i < N; i++) e->x[i] += PH[i] / S * r;
-    for (int i = 0; i < N; i++)
+    const float inv_s = 1.0f / S; /* one division (14 cycles on the M4F), then products */
+    float K[N];
+    for (int i = 0; i < N; i++) {
+        K[i] = PH[i] * inv_s;
+        e->x[i] += K[i] * r;
+    }
+    for (int i = 0; i < N; i++) /* the upper triangle, mirrored: P stays symmetric */
         for (int j = i; j < N; j++) {
-            const float s = e->P[N * i + j] - PH[i] * PH[j] / S;
+            const float s = e->P[N * i + j] - PH[i] * K[j];
             e->P[N * i + j] = s;
             e->P[N * j + i] = s;
         }
