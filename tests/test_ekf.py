@@ -7,6 +7,9 @@ filter (estimator.c) on the same data must miss it (the test can fail)."""
 from __future__ import annotations
 
 import ctypes
+import shutil
+import subprocess
+import time
 from dataclasses import dataclass, fields
 
 import numpy as np
@@ -21,6 +24,7 @@ from brach_drake.codegen import IMU_BODY, imu_point_in_body_m
 from brach_drake.disturbance import GM6020_COUNTS_PER_REV, EncoderQuantizer, Push, SpatialForceDisturbance
 from brach_drake.ekf import EkfParams, FirmwareEkf, OnboardEkf, firmware_library, header_defaults
 from brach_drake.hardware.bridge import embedded_dir
+from brach_drake.hardware.pil import CALIB_INSTRUCTIONS, DEFAULT_CPI, ICOUNT_SHIFT, QEMU, QEMU_MACHINE
 from brach_drake.imu import ImuModel
 from brach_drake.layout import SWING_STATE
 from brach_drake.model import add_swing_robot, make_swing_plant
@@ -228,3 +232,65 @@ def test_noise_defaults_are_those_of_the_sensor_models():
     lsb = np.pi / 180.0 / imu.spec.gyro_lsb_per_dps
     assert p.gyro_std == pytest.approx(np.hypot(imu.gyro_noise_std_radps, lsb / np.sqrt(12.0)), rel=0.1)
     assert p.accel_std > 10 * imu.accel_noise_std_mps2  # dominated by the model's error (docs/hardware.md)
+
+
+def _make_variable(name: str) -> str:
+    """A variable of embedded/Makefile (e.g. the firmware's ARM_CFLAGS), as make expands it."""
+    r = subprocess.run(["make", "-s", "-C", str(embedded_dir()), "-f", "Makefile", "-f", "-",
+                        f"print-{name}"], input="print-%:\n\t@echo $($*)\n", capture_output=True, text=True, timeout=60)
+    assert r.returncode == 0, r.stderr
+    return r.stdout.strip()
+
+
+def test_the_arm_build_equals_the_host_build_and_fits_the_tick(lib, swings, tmp_path):
+    """The filter cross-compiled with the firmware's flags, run bare metal by QEMU (-icount: instruction
+    counts) over the pushed swing: its q1 equals the host build's, and a step fits 15 % of the 1 ms tick at
+    180 MHz (CPI 1.5, as the PIL budget)."""
+    data = swings["pushed 6 N backward"]
+    q1_host = run(FirmwareEkf(lib), data)[:, Q1]
+    n = len(data.x)
+
+    def rows(a):
+        return ",\n".join("{" + ", ".join(f"{v:.9e}f" for v in r) + "}" for r in np.atleast_2d(a))
+
+    (tmp_path / "pil_ekf_data.h").write_text(
+        f"#define PIL_EKF_STEPS {n}\n"
+        f"static const float PIL_EKF_Z[{n}][5] = {{\n{rows(data.z)}}};\n"
+        f"static const float PIL_EKF_U[{n}][2] = {{\n{rows(data.u_prev)}}};\n"
+        f"static const int PIL_EKF_HELD[{n}] = {{{', '.join(str(int(h)) for h in data.held)}}};\n"
+        f"static const float PIL_EKF_Q1_HOST[{n}] = {rows(q1_host)};\n"
+    )
+    emb, elf = embedded_dir(), tmp_path / "pil_ekf.elf"
+    sources = ["tests/pil_ekf.c", "firmware/ekf.c", "firmware/swing_model_gen.c", "pil/startup.c"]
+    r = subprocess.run(
+        ["arm-none-eabi-gcc", *_make_variable("ARM_CFLAGS").split(), "-Ipil", f"-I{tmp_path}", *sources,
+         "-Tpil/mps2_an386.ld", "-nostartfiles", "--specs=nano.specs", "--specs=nosys.specs",
+         "-Wl,--gc-sections", "-lm", "-o", str(elf)],
+        cwd=emb, capture_output=True, text=True, timeout=300)
+    assert r.returncode == 0, r.stdout + r.stderr
+    if shutil.which(QEMU) is None:
+        pytest.fail(f"{QEMU} is missing: make -C embedded qemu installs it")
+    with subprocess.Popen(
+        [QEMU, "-machine", QEMU_MACHINE, "-cpu", "cortex-m4", "-display", "none", "-monitor", "none",
+         "-serial", "stdio", "-icount", f"shift={ICOUNT_SHIFT}", "-kernel", str(elf)],
+        stdin=subprocess.DEVNULL, stdout=subprocess.PIPE, stderr=subprocess.DEVNULL, text=True,
+    ) as qemu:
+        try:
+            line = ""
+            deadline = time.monotonic() + 120.0
+            while "dq1_max_nrad" not in line and time.monotonic() < deadline and qemu.poll() is None:
+                line = qemu.stdout.readline()
+        finally:
+            qemu.kill()
+    words = line.split()
+    assert words and words[0] == "calib", f"no answer from the emulated board: {line!r}"
+    out = {k: int(v) for k, v in zip(words[::2], words[1::2], strict=True)}
+    per_instruction = out["calib"] / CALIB_INSTRUCTIONS
+    swing_max = out["swing_max"] / per_instruction
+    swing_mean = out["swing_sum"] / per_instruction / np.count_nonzero(~data.held)
+    load = 100.0 * swing_max * DEFAULT_CPI / 180e6 / 1e-3
+    print(f"EKF on the Cortex-M4F: {swing_mean:.0f} instructions per swing step (max {swing_max:.0f}), "
+          f"{out['held_max'] / per_instruction:.0f} while held; {load:.1f} % of the tick at 180 MHz; "
+          f"|q1 ARM - q1 host| <= {out['dq1_max_nrad'] * 1e-9:.1e} rad")
+    assert out["steps"] == n and out["dq1_max_nrad"] <= 10_000  # 1e-5 rad
+    assert load <= 15.0
