@@ -236,8 +236,8 @@ def test_noise_defaults_are_those_of_the_sensor_models():
 
 def _make_variable(name: str) -> str:
     """A variable of embedded/Makefile (e.g. the firmware's ARM_CFLAGS), as make expands it."""
-    r = subprocess.run(["make", "-s", "-C", str(embedded_dir()), "-f", "Makefile", "-f", "-",
-                        f"print-{name}"], input="print-%:\n\t@echo $($*)\n", capture_output=True, text=True, timeout=60)
+    command = ["make", "-s", "-C", str(embedded_dir()), "-f", "Makefile", "-f", "-", f"print-{name}"]
+    r = subprocess.run(command, input="print-%:\n\t@echo $($*)\n", capture_output=True, text=True, timeout=60)
     assert r.returncode == 0, r.stderr
     return r.stdout.strip()
 
