@@ -1,5 +1,6 @@
-"""The onboard EKF (embedded/firmware/ekf.c): its Python twin, its defaults, and the estimator bound on swings
-simulated with Drake (undisturbed and pushed), with the ICM-20602 model and 8192-count encoders.
+"""The onboard EKF (embedded/firmware/ekf.c): its Python twin, its defaults, its ARM build, and the estimator
+bound on swings simulated with Drake (undisturbed, pushed, with model error), with the ICM-20602 model and
+8192-count encoders.
 
 Target (issue 20): q1 error <= 5 mrad RMS and <= 15 mrad max over the swing. The firmware's complementary
 filter (estimator.c) on the same data must miss it (the test can fail)."""
@@ -21,14 +22,20 @@ from pydrake.systems.framework import DiagramBuilder
 from pydrake.systems.primitives import LogVectorOutput, TrajectorySource, ZeroOrderHold
 
 from brach_drake.codegen import IMU_BODY, imu_point_in_body_m
-from brach_drake.disturbance import GM6020_COUNTS_PER_REV, EncoderQuantizer, Push, SpatialForceDisturbance
+from brach_drake.disturbance import (
+    GM6020_COUNTS_PER_REV,
+    EncoderQuantizer,
+    Push,
+    SpatialForceDisturbance,
+    perturbed_robot,
+)
 from brach_drake.ekf import EkfParams, FirmwareEkf, OnboardEkf, firmware_library, header_defaults
 from brach_drake.hardware.bridge import embedded_dir
 from brach_drake.hardware.pil import CALIB_INSTRUCTIONS, DEFAULT_CPI, ICOUNT_SHIFT, QEMU, QEMU_MACHINE
 from brach_drake.imu import ImuModel
 from brach_drake.layout import SWING_STATE
 from brach_drake.model import add_swing_robot, make_swing_plant
-from brach_drake.params import GRAVITY_MPS2, PAPER_ROBOT
+from brach_drake.params import GRAVITY_MPS2, PAPER_ROBOT, RobotParams
 from brach_drake.planning import plan_swing
 
 DT = 1e-3
@@ -62,11 +69,11 @@ def plan():
     return plan_swing(PAPER_ROBOT, 0.4)
 
 
-def _imu_truth(plant, context, x, vdot) -> np.ndarray:
+def _imu_truth(plant, context, x, vdot, robot: RobotParams) -> np.ndarray:
     """[gyro, f_x, f_z] of the body IMU from Drake's kinematics (numeric) at one state and acceleration."""
     plant.SetPositionsAndVelocities(context, x)
     body, world = plant.GetFrameByName(IMU_BODY), plant.world_frame()
-    p = imu_point_in_body_m(PAPER_ROBOT)
+    p = imu_point_in_body_m(robot)
     J = plant.CalcJacobianTranslationalVelocity(context, JacobianWrtVariable.kV, body, p, world, world)
     a = J @ vdot + plant.CalcBiasTranslationalAcceleration(
         context, JacobianWrtVariable.kV, body, p, world, world)[:, 0]
@@ -76,12 +83,14 @@ def _imu_truth(plant, context, x, vdot) -> np.ndarray:
     return np.array([-w[1], f[0], f[2]])
 
 
-def simulate(plan, pushes=(), imu_seed: int = 0, imu: ImuModel | None = None) -> SwingData:
-    """The plan's torques replayed open loop (held at 1 kHz) on the Drake swing plant with ``pushes``,
-    after HELD_S s at rest on both bars; measurements from the IMU model and the encoder quantizer."""
+def simulate(plan, pushes=(), imu_seed: int = 0, imu: ImuModel | None = None,
+             robot: RobotParams = PAPER_ROBOT) -> SwingData:
+    """The plan's torques replayed open loop (held at 1 kHz) on the Drake swing plant of ``robot`` with
+    ``pushes``, after HELD_S s at rest on both bars; measurements from the IMU model and the encoder
+    quantizer."""
     b = DiagramBuilder()
     plant, _ = AddMultibodyPlantSceneGraph(b, 0.0)
-    add_swing_robot(plant, PAPER_ROBOT)
+    add_swing_robot(plant, robot)
     plant.Finalize()
     src = b.AddSystem(TrajectorySource(plan.u_desired()))
     zoh = b.AddSystem(ZeroOrderHold(DT, 2))
@@ -108,9 +117,9 @@ def simulate(plan, pushes=(), imu_seed: int = 0, imu: ImuModel | None = None) ->
     # u[k] is the ZOH output logged at t_k: the torque applied over [t_k - dt, t_k)
     u = np.vstack([np.zeros((n_held, 2)), u])
     held = np.arange(len(x)) < n_held
-    truth_plant = make_swing_plant(PAPER_ROBOT)
+    truth_plant = make_swing_plant(robot)
     tc = truth_plant.CreateDefaultContext()
-    y = np.array([_imu_truth(truth_plant, tc, xi, ai) for xi, ai in zip(x, vdot, strict=True)])
+    y = np.array([_imu_truth(truth_plant, tc, xi, ai, robot) for xi, ai in zip(x, vdot, strict=True)])
     s = (imu or ImuModel(seed=imu_seed)).sample(y[:, 0], y[:, 1:])
     z = np.column_stack([xq[:, Q2], xq[:, Q3], s.gyro_radps, s.force_mps2])
     return SwingData(x, held, u, z)
@@ -142,16 +151,19 @@ def q1_errors(data: SwingData, q1_hat: np.ndarray) -> tuple[float, float]:
     return float(np.sqrt(np.mean(e**2))), float(np.max(np.abs(e)))
 
 
-PUSHES = {
-    "undisturbed": (),
-    "pushed 6 N backward": (Push(0.15, 0.08, (-6.0, 0.0, 0.0)),),
-    "pushed 5 N down": (Push(0.3, 0.1, (0.0, 0.0, -5.0)),),
+CASES = {  # name: (pushes, the plant's robot; the filter's model is always PAPER_ROBOT)
+    "undisturbed": ((), PAPER_ROBOT),
+    "pushed 6 N backward": ((Push(0.15, 0.08, (-6.0, 0.0, 0.0)),), PAPER_ROBOT),
+    "pushed 5 N down": ((Push(0.3, 0.1, (0.0, 0.0, -5.0)),), PAPER_ROBOT),
+    "pushed 4 N up, masses and inertias +-10 %": (
+        (Push(0.2, 0.1, (0.0, 0.0, 4.0)),), perturbed_robot(PAPER_ROBOT, seed=3, spread=0.1)),
 }
 
 
 @pytest.fixture(scope="module")
 def swings(plan):
-    return {name: simulate(plan, pushes, imu_seed=k) for k, (name, pushes) in enumerate(PUSHES.items())}
+    return {name: simulate(plan, pushes, imu_seed=k, robot=robot)
+            for k, (name, (pushes, robot)) in enumerate(CASES.items())}
 
 
 def test_defaults_are_the_firmware_header(lib):
@@ -185,7 +197,7 @@ def test_python_twin_equals_the_firmware(lib, swings):
     assert np.any(np.abs(other.x - c.x) > tol)
 
 
-@pytest.mark.parametrize("name", list(PUSHES))
+@pytest.mark.parametrize("name", list(CASES))
 def test_q1_estimate_meets_the_bound_and_the_complementary_filter_does_not(lib, swings, name):
     data = swings[name]
     rms, worst = q1_errors(data, run(FirmwareEkf(lib), data)[:, Q1])
