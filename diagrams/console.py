@@ -4,8 +4,9 @@ configuration, start the swing, stop, grippers; desired against actual joints) o
     python diagrams/console.py --sil [--http-port 7080] [--out out/console]
     python diagrams/console.py --port /dev/rfcomm0 [--baud 115200] [--http-port 7080] [--out DIR]
 
-Open the printed address (the console page; Meshcat itself listens on the next port). Every action and its
-result is appended to DIR/session.jsonl. With --sil the host-built firmware and the Drake swing plant stand
+Open the printed address (the console's page, with this session's token: only its holder drives the robot;
+the 3D view is Meshcat behind the console's server). Every action and its result is appended to
+DIR/session.jsonl. With --sil the host-built firmware and the Drake swing plant stand
 in for the robot; with --port the console talks to the MCU. It listens on 127.0.0.1 only unless --host names
 another interface (a warning is printed): for a remote laptop use an SSH tunnel (docs/console.md).
 Ctrl-C or SIGTERM ends the session (the firmware process, if any, is closed) and prints its summary (swings,
@@ -21,6 +22,7 @@ from pathlib import Path
 
 from brach_drake import cli
 from brach_drake.console.app import ConsoleApp
+from brach_drake.console.logic import ALPHA_RANGE
 from brach_drake.console.web import SPACING_RANGE_M
 from brach_drake.hardware.link import DEFAULT_BAUD
 from brach_drake.planning import SwingPlan
@@ -34,15 +36,16 @@ def main(argv=None) -> int:
     ap.add_argument("--baud", type=cli.integer(1200, 4_000_000), default=DEFAULT_BAUD,
                     help=f"serial rate (default {DEFAULT_BAUD})")
     ap.add_argument("--http-port", type=cli.integer(0, 65534), default=7080,
-                    help="port of the console page (Meshcat uses the next one); 0: any free port")
+                    help="port of the console's page; 0: any free port")
     ap.add_argument("--host", default="127.0.0.1",
                     help="interface to listen on (default 127.0.0.1; another one prints a warning)")
     ap.add_argument("--out", type=cli.out_dir, default=Path("out/console"), help="directory of session.jsonl")
     lo, hi, _ = SPACING_RANGE_M
     ap.add_argument("--spacing", type=cli.real(lo, hi), default=0.4,
                     help=f"initial bar spacing (m), {lo}..{hi} (the page's slider changes it)")
-    ap.add_argument("--alpha", type=cli.real(0.0, 1.0), default=0.0,
-                    help="initial weight of u_task, 0..1 (0: the pid controller, > 0: pid_iol)")
+    alo, ahi, _ = ALPHA_RANGE
+    ap.add_argument("--alpha", type=cli.real(alo, ahi), default=alo,
+                    help=f"initial weight of u_task, {alo}..{ahi} (0: the pid controller, > 0: pid_iol)")
     ap.add_argument("--plan", type=cli.existing_file, default=None, help="a saved SwingPlan (.npz)")
     ap.add_argument("--swing-hand", choices=("left", "right"), default="right",
                     help="the hand that swings (software in the loop: right only)")
@@ -67,8 +70,7 @@ def main(argv=None) -> int:
         app = ConsoleApp.serial(args.port, args.out, baudrate=args.baud, **common)
     with app:
         signal.signal(signal.SIGTERM, lambda *_: app.stop())
-        print(f"console: {app.url}  (Meshcat: port {app.server.meshcat.port()}; log: {app.log.path})",
-              flush=True)
+        print(f"console: {app.url}  (log: {app.log.path})", flush=True)
         try:
             app.run(max_wall_s=args.max_seconds)
         except KeyboardInterrupt:  # Ctrl-C is how an operator ends the session

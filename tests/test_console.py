@@ -11,7 +11,8 @@ import pytest
 
 from brach_drake.console import logic as lg
 from brach_drake.console.logic import DriverUpdate, OperatorConsole, SessionLog
-from brach_drake.console.web import bind_warning, link_frames
+from brach_drake.console.view import link_frames
+from brach_drake.console.web import bind_warning
 from brach_drake.hardware import protocol as p
 from brach_drake.hardware.interface import Result
 from brach_drake.kinematics import hand_position, swing_configurations

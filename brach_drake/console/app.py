@@ -6,8 +6,9 @@ together and closed together (``diagrams/console.py`` and the hardware notebook 
     app.run()                                       # until Ctrl-C / SIGTERM / app.stop()
     app.close()
 
-Meshcat is called only from the thread that created it (Drake requires it), so the loop runs in the caller's
-thread; a notebook that wants its kernel back runs ``diagrams/console.py --sil`` as a subprocess.
+The loop runs in the caller's thread (Meshcat lives in a process of its own, the console's server in a
+thread of its own); a notebook that wants its kernel back runs ``diagrams/console.py --sil`` as a
+subprocess, or :meth:`ConsoleApp.run` in a thread.
 """
 
 from __future__ import annotations
@@ -66,6 +67,8 @@ class ConsoleApp:
         host: str = "127.0.0.1",
         http_port: int = 7080,
         robot: str = "",
+        token: str | None = None,
+        view: bool = True,
     ):
         self.driver = driver
         self.log = SessionLog(Path(out_dir) / "session.jsonl")
@@ -77,7 +80,8 @@ class ConsoleApp:
                 swing_hand=swing_hand, known_plans={spacing: first_plan},
             )
             self.log.write("start", 0.0, robot=robot, spacing_m=spacing)
-            self.server = ConsoleServer(self.console, params, host=host, http_port=http_port)
+            self.server = ConsoleServer(self.console, params, host=host, http_port=http_port, token=token,
+                                        view=view)
         except BaseException:
             self._executor.shutdown(wait=False)
             self.log.close()
@@ -104,6 +108,7 @@ class ConsoleApp:
 
     @property
     def url(self) -> str:
+        """The page to open, with the session's token (only its holder drives the robot)."""
         return self.server.url
 
     def run(self, max_wall_s: float | None = None) -> None:

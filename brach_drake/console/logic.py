@@ -23,6 +23,7 @@ import datetime as _dt
 import json
 import math
 import os
+import threading
 from collections import deque
 from collections.abc import Callable
 from concurrent.futures import Executor, Future
@@ -51,6 +52,9 @@ GRIPPERS = {
 BUTTONS = (STOP, CONNECT, UPLOAD, MOVE, START, *GRIPPERS, CLEAR_FAULT)
 """Every button, in the order the page shows them: ``Stop`` first, so it never moves; ``Clear fault`` leaves
 the MCU's FAULT mode."""
+
+ALPHA_RANGE = (0.0, 1.0, 0.05)
+"""The u_task weight alpha: lowest and highest the MCU accepts, and the page's slider step."""
 
 MCU_CONTROLLERS = ("pid", "pid_iol")
 """The tracking controllers the firmware runs: u_config alone (alpha = 0) or u_config + alpha u_task."""
@@ -96,14 +100,42 @@ class DriverUpdate:
     error: str | None = None
 
 
+def strict_json(obj) -> str:
+    """``obj`` as RFC 8259 JSON: a NaN or infinite float becomes its name as a string ("nan", "inf"), never
+    a bare ``NaN`` that ``JSON.parse`` rejects."""
+
+    def clean(x):
+        if isinstance(x, float) and not math.isfinite(x):
+            return repr(float(x))
+        if isinstance(x, dict):
+            return {str(k): clean(v) for k, v in x.items()}
+        if isinstance(x, (list, tuple)):
+            return [clean(v) for v in x]
+        return x
+
+    return json.dumps(clean(obj), allow_nan=False)
+
+
+def check_alpha(alpha) -> float:
+    """``alpha`` as a float if the MCU accepts it (``ALPHA_RANGE``), else ValueError naming it."""
+    lo, hi, _ = ALPHA_RANGE
+    if isinstance(alpha, bool) or not isinstance(alpha, (int, float)) or not lo <= alpha <= hi:
+        raise ValueError(f"alpha = {alpha!r}: the MCU accepts {lo} <= alpha <= {hi}")
+    return float(alpha)
+
+
 class SessionLog:
-    """``session.jsonl``: one JSON object a line, appended and flushed at once; the last lines in memory."""
+    """``session.jsonl``: one strict-JSON object a line, appended and flushed at once; the last lines in
+    memory. Safe to write from several threads (the console's loop and its HTTP server)."""
 
     def __init__(self, path: str | os.PathLike, keep: int = 200):
         self.path = Path(path)
         self.path.parent.mkdir(parents=True, exist_ok=True)
         self._file = open(self.path, "a", encoding="utf-8")  # noqa: SIM115 - kept open for the session
         self.recent: deque[dict] = deque(maxlen=keep)
+        self.count = 0
+        """lines written by this session"""
+        self._lock = threading.Lock()
 
     def write(self, event: str, time_s: float, **fields) -> dict:
         entry = {
@@ -112,10 +144,19 @@ class SessionLog:
             "event": event,
             **fields,
         }
-        self._file.write(json.dumps(entry) + "\n")
-        self._file.flush()
-        self.recent.append(entry)
+        line = strict_json(entry)
+        entry = json.loads(line)
+        with self._lock:
+            self._file.write(line + "\n")
+            self._file.flush()
+            self.recent.append(entry)
+            self.count += 1
         return entry
+
+    def tail(self, n: int) -> list[dict]:
+        """The last ``n`` lines (at most the ``keep`` in memory)."""
+        with self._lock:
+            return list(self.recent)[-n:] if n > 0 else []
 
     @property
     def closed(self) -> bool:
@@ -182,8 +223,7 @@ class OperatorConsole:
         silence_s: float = 0.5,
         known_plans: dict | None = None,
     ):
-        if not (0.0 <= alpha <= 1.0):
-            raise ValueError(f"alpha = {alpha}: the MCU accepts 0 <= alpha <= 1")
+        check_alpha(alpha)
         if not (0.1 <= homing_s <= 10.0):
             raise ValueError(f"homing_s = {homing_s}: the MCU accepts 0.1..10 s")
         if not silence_s > 0:
@@ -228,14 +268,19 @@ class OperatorConsole:
         return self.plans[key]
 
     def select(self, spacing_m: float | None = None, alpha: float | None = None) -> None:
-        """Choose the swing (distance to the next bar, m) and the controller's u_task weight (0..1)."""
+        """Choose the swing (distance to the next bar, m) and the controller's u_task weight
+        (``ALPHA_RANGE``); a value that is not a finite number in range raises ValueError and changes
+        nothing (the web layer checks the panel's ranges before it calls this)."""
+        if spacing_m is not None and (isinstance(spacing_m, bool) or not isinstance(spacing_m, (int, float))
+                                      or not math.isfinite(spacing_m) or spacing_m <= 0):
+            raise ValueError(f"spacing_m = {spacing_m!r}: a finite distance > 0 m is required")
+        if alpha is not None:
+            check_alpha(alpha)
         changes = {}
         if spacing_m is not None and round(float(spacing_m), 4) != round(self.spacing_m, 4):
             self.spacing_m = round(float(spacing_m), 4)  # planned at Upload: a dragged slider queues nothing
             changes["spacing_m"] = self.spacing_m
         if alpha is not None and round(float(alpha), 3) != self.alpha:
-            if not (0.0 <= alpha <= 1.0):
-                raise ValueError(f"alpha = {alpha}: the MCU accepts 0 <= alpha <= 1")
             self.alpha = round(float(alpha), 3)
             changes.update(alpha=self.alpha, controller=self.controller)
         if changes:
@@ -552,7 +597,7 @@ class OperatorConsole:
             if self.uploaded is None
             else {"spacing_m": self.uploaded.spacing_m, "duration_s": float(self.uploaded_points[-1, 0])},
             "swing": None,
-            "log": list(self.log.recent)[-14:],
+            "log": self.log.tail(14),
         }
         s = self.swing
         if s is not None:

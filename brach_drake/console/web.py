@@ -1,43 +1,59 @@
-"""The console in the browser: Meshcat's buttons, sliders and 3D view, and a small page beside it.
+"""The console in the browser: the console's own page and server, and Meshcat behind it as the view only.
 
-* **Meshcat** (its own port) carries the controls and the live robot: the robot drawn from telemetry, a
-  translucent ghost at the desired configuration, and the bars. Meshcat has no disabled state for a
-  button, so the panel shows only the buttons that act now (``Stop`` always); any tab's click on a button
-  goes to the one :class:`~brach_drake.console.logic.OperatorConsole`, and every tab sees the same scene.
-* **The console page** (``http://HOST:PORT/``) holds Meshcat in a frame and, beside it, what Meshcat cannot
-  show: the link banner, mode, faults, grippers, the session log and the live plots of desired against
-  actual q and v of the current swing, drawn on canvases from ``/state.json`` (polled 7 times a second).
-  2D plots in the 3D scene would turn with the camera and carry no axis labels or text; a page of its own
-  reads like the paper's GUI and costs no dependency.
+* **The console's server** (``http://HOST:PORT/?token=...``, tornado in a thread of its own) serves the page
+  with every control (the buttons that act now, ``Stop`` first and always there, the ``Spacing`` and
+  ``alpha`` sliders), ``/state.json`` (the link banner, mode, faults, grippers, the session log and the
+  live plots of the current swing, polled 7 times a second) and ``POST /command``, the one way to act on
+  the robot. Every request and websocket is checked (:class:`Guard`): ``Host`` must name this server
+  (127.0.0.1, localhost or ``--host``, and its port: no DNS rebinding), ``Origin``, when a browser sends
+  one, must be the console's own, and everything but the static page and scripts must carry the session's
+  token (``secrets.token_urlsafe``, compared with ``hmac.compare_digest``). A refused request gets 403,
+  a ``refused`` line in the session log, and does nothing.
+* **Meshcat** (:mod:`~brach_drake.console.view`, a process of its own on 127.0.0.1) draws the robot from
+  telemetry, its ghost and the bars. The page shows it in a frame from ``/meshcat/``, whose websocket the
+  console proxies after the same checks; the proxy relays the scene to the browser and drops every
+  message from it (the view needs none), so no frame reaches Meshcat's parser through the console.
+* Values are checked where they enter (:func:`check_field`): a slider value outside the range the page
+  offers, not a number, NaN or infinite is refused with a message on the page and in the log.
 """
 
 from __future__ import annotations
 
+import asyncio
+import hmac
 import json
+import math
+import queue
+import secrets
+import socket
 import sys
 import threading
 import time
-from http.server import BaseHTTPRequestHandler, ThreadingHTTPServer
+from concurrent.futures import Future
 
-import numpy as np
-from pydrake.geometry import Box, Cylinder, Meshcat, MeshcatParams, Rgba
-from pydrake.math import RigidTransform, RotationMatrix
+import tornado.httpserver
+import tornado.ioloop
+import tornado.netutil
+import tornado.web
+import tornado.websocket
 
-from ..kinematics import shoulder_position, unit
 from ..params import RobotParams
-from .logic import BUTTONS, OperatorConsole
+from .logic import ALPHA_RANGE, BUTTONS, STOP, OperatorConsole, strict_json
+from .view import VIEW_HOST, MeshcatView
 
 LOCAL_HOSTS = ("127.0.0.1", "localhost", "::1")
-SPACING_SLIDER = "Spacing (m)"
+WILDCARD_HOSTS = ("0.0.0.0", "::", "")
 SPACING_RANGE_M = (0.25, 0.55, 0.01)
 """The spacing slider: lowest, highest, step (m); the paper's robot reaches up to 2 L = 0.62 m."""
-ALPHA_SLIDER = "alpha (u_task weight)"
-ROBOT_RGBA = {"arm1": Rgba(0.15, 0.35, 0.9, 1.0), "body": Rgba(0.3, 0.3, 0.3, 1.0),
-              "arm2": Rgba(0.95, 0.5, 0.1, 1.0)}
-GHOST_ALPHA = 0.3
+FIELDS = {"spacing_m": SPACING_RANGE_M, "alpha": ALPHA_RANGE}
+"""The page's sliders: field -> (lowest, highest, step); the only values a command may select."""
 DRAW_PERIOD_S = 0.04
-"""The scene and the page's state are refreshed at most 25 times a second (clicks are read every loop)."""
-LINK_WIDTH_M = 0.03
+"""The scene and the page's state are refreshed at most 25 times a second (commands are read every loop)."""
+COMMAND_TIMEOUT_S = 5.0
+MAX_BODY_BYTES = 4096
+MAX_VIEW_MESSAGE_BYTES = 64 * 1024
+"""The largest message the view's websocket reads from a browser (then drops); a larger one closes it."""
+TOKEN_HEADER = "X-Console-Token"
 
 
 def bind_warning(host: str) -> str | None:
@@ -45,211 +61,377 @@ def bind_warning(host: str) -> str | None:
     if host in LOCAL_HOSTS:
         return None
     return (
-        f"WARNING: the console listens on {host!r}: anyone who reaches this address can drive the robot. "
-        "Prefer the default 127.0.0.1 with an SSH tunnel (docs/console.md)."
+        f"WARNING: the console listens on {host!r}: anyone who reaches this address and holds the printed "
+        "URL (its token travels in clear over plain HTTP) can drive the robot. Prefer the default 127.0.0.1 "
+        "with an SSH tunnel (docs/console.md)."
     )
 
 
-def link_frames(params: RobotParams, q) -> dict[str, tuple[np.ndarray, float, float]]:
-    """Each link's (centre (x, z) m, direction angle phi of u(phi) along it, length m) at ``q``."""
-    L, Lb = params.arm_length_m, params.body_length_m
-    s = shoulder_position(params, q)
-    phi1, beta, phi3 = q[0], q[0] + q[1], q[0] + q[1] + q[2] + np.pi
-    return {
-        "arm1": (0.5 * s, phi1, L),
-        "body": (s + 0.5 * Lb * unit(beta), beta, Lb),
-        "arm2": (s + 0.5 * L * unit(phi3), phi3, L),
-    }
+def _clip(text: str, limit: int = 80) -> str:
+    return text if len(text) <= limit else text[: limit - 3] + "..."
 
 
-class ConsoleScene:
-    """The robot, its ghost and the bars in Meshcat (paths under ``/console``)."""
+def _shown(value, limit: int = 40) -> str:
+    """A value from the network as it may appear in a message: its repr, clipped."""
+    return _clip(repr(value), limit)
 
-    def __init__(self, meshcat: Meshcat, params: RobotParams):
-        self.meshcat, self.params = meshcat, params
-        for name, (_, _, length) in link_frames(params, np.zeros(3)).items():
-            box = Box(LINK_WIDTH_M, LINK_WIDTH_M, length)
-            c = ROBOT_RGBA[name]
-            meshcat.SetObject(f"/console/robot/{name}", box, c)
-            meshcat.SetObject(f"/console/ghost/{name}", box, Rgba(c.r(), c.g(), c.b(), GHOST_ALPHA))
-        self._shown = {"robot": None, "ghost": None}
-        self._bars: tuple | None = None
-        for which in self._shown:
-            meshcat.SetProperty(f"/console/{which}", "visible", False)
-        # the bars and the hanging robot left of Meshcat's control panel
-        meshcat.Set2dRenderMode(xmin=-1.0, xmax=1.0, ymin=-0.825, ymax=0.825)
-        meshcat.SetCameraPose([0.45, -1.0, -0.375], [0.45, 0.0, -0.375])
 
-    def set_bars(self, spacing_m: float) -> None:
-        bars = (-spacing_m, 0.0, spacing_m)
-        if bars == self._bars:
+def check_field(name, value) -> float:
+    """A slider's value as it enters: ``name`` one of :data:`FIELDS`, ``value`` a finite number within the
+    range the page offers; else ValueError naming the field, the value and the range."""
+    if not isinstance(name, str) or name not in FIELDS:
+        raise ValueError(f"unknown field {_shown(name)}; the fields are {', '.join(FIELDS)}")
+    lo, hi, _ = FIELDS[name]
+    if isinstance(value, bool) or not isinstance(value, (int, float)):
+        raise ValueError(f"{name} = {_shown(value)}: a number {lo}..{hi} is required")
+    if not (math.isfinite(value) and lo <= value <= hi):
+        raise ValueError(f"{name} = {_shown(value)}: the page offers {lo}..{hi}")
+    return float(value)
+
+
+def parse_command(body: bytes) -> dict:
+    """``{"button": name}`` or ``{"field": name, "value": number}``, checked (ValueError says why)."""
+    try:
+        cmd = json.loads(body)
+    except (ValueError, UnicodeDecodeError) as e:
+        raise ValueError(f"the command is not JSON ({e})") from None
+    if not isinstance(cmd, dict):
+        raise ValueError('a command is {"button": name} or {"field": name, "value": number}')
+    if "button" in cmd:
+        b = cmd["button"]
+        if not isinstance(b, str) or b not in BUTTONS:
+            raise ValueError(f"unknown button {_shown(b)}; the buttons are {', '.join(BUTTONS)}")
+        return {"button": b}
+    if "field" in cmd:
+        return {"field": cmd["field"], "value": check_field(cmd["field"], cmd.get("value"))}
+    raise ValueError('a command is {"button": name} or {"field": name, "value": number}')
+
+
+def _split_host(header: str) -> tuple[str, int | None]:
+    """``Host``/netloc ``name[:port]`` (IPv6 in brackets) -> (lower-case name, port or None)."""
+    header = header.strip().lower()
+    if header.startswith("["):
+        name, _, rest = header[1:].partition("]")
+        port = rest[1:] if rest.startswith(":") else ""
+    else:
+        name, _, port = header.rpartition(":") if ":" in header else (header, "", "")
+    try:
+        return name, int(port) if port else None
+    except ValueError:
+        return name, -1
+
+
+class Guard:
+    """Who may talk to the console: the checks on every request (see the module docstring).
+
+    Args:
+        host: the interface given (``--host``); a wildcard (0.0.0.0, ::) also admits this machine's name
+            and its addresses, as the operator's browser names them.
+        port: the console's port.
+        token: the session's secret (default: a fresh ``secrets.token_urlsafe(32)``).
+    """
+
+    def __init__(self, host: str, port: int, token: str | None = None):
+        self.port = port
+        self.token = token or secrets.token_urlsafe(32)
+        names = {*LOCAL_HOSTS, host.lower()}
+        if host in WILDCARD_HOSTS:
+            names |= _machine_names()
+        names.discard("")
+        self.hosts = frozenset(names)
+        self.origins = frozenset(
+            f"http://{f'[{h}]' if ':' in h else h}:{port}" for h in self.hosts
+        )
+
+    def check(self, headers, query_token: str | None, need_token: bool) -> str | None:
+        """None if the request may go on, else the reason it may not."""
+        name, port = _split_host(headers.get("Host", ""))
+        if name not in self.hosts or port != self.port:
+            return f"foreign Host {_shown(headers.get('Host', ''))}"
+        origin = headers.get("Origin")
+        if origin is not None and origin.lower() not in self.origins:
+            return f"foreign Origin {_shown(origin)}"
+        if need_token:
+            given = headers.get(TOKEN_HEADER) or query_token or ""
+            if not hmac.compare_digest(given.encode("utf-8", "replace"), self.token.encode()):
+                return "missing token" if not given else "wrong token"
+        return None
+
+
+def _machine_names() -> set[str]:
+    names = {socket.gethostname().lower(), socket.getfqdn().lower()}
+    try:
+        names |= {info[4][0].lower() for info in socket.getaddrinfo(socket.gethostname(), None)}
+    except OSError:
+        pass
+    return names
+
+
+class _Checked(tornado.web.RequestHandler):
+    """A handler whose every request passes the :class:`Guard` first (403 and a log line if not)."""
+
+    NEEDS_TOKEN = True
+
+    def initialize(self, server: ConsoleServer, body: bytes = b"", kind: str = "") -> None:
+        self.server, self.body, self.kind = server, body, kind
+
+    def set_default_headers(self) -> None:
+        self.set_header("Cache-Control", "no-store")
+        self.set_header("X-Content-Type-Options", "nosniff")
+        self.set_header("Referrer-Policy", "no-referrer")  # the token in the address stays here
+        self.set_header("X-Frame-Options", "SAMEORIGIN")
+
+    def prepare(self) -> None:
+        why = self.server.guard.check(self.request.headers, self.get_query_argument("token", None),
+                                      self.NEEDS_TOKEN)
+        if why is not None:
+            self.server.refuse(self.request, why)
+            self.set_status(403)
+            self.set_header("Content-Type", "text/plain; charset=utf-8")
+            self.finish(f"forbidden: {why}\n")
+
+    def reply(self, obj, status: int = 200) -> None:
+        self.set_status(status)
+        self.set_header("Content-Type", "application/json")
+        self.finish(strict_json(obj))
+
+
+class _Static(_Checked):
+    """The page and Meshcat's page and script: no secret in them, Host and Origin checked."""
+
+    NEEDS_TOKEN = False
+
+    def get(self) -> None:
+        self.set_header("Content-Type", self.kind)
+        self.finish(self.body)
+
+
+class _State(_Checked):
+    def get(self) -> None:
+        self.set_header("Content-Type", "application/json")
+        self.finish(self.server.state_json)
+
+
+class _Command(_Checked):
+    async def post(self) -> None:
+        c = self.server.console
+        try:
+            cmd = parse_command(self.request.body)
+        except ValueError as e:
+            c.log.write("refused", c.time_s, source="page", reason=str(e))
+            self.reply({"ok": False, "message": str(e)}, 400)
             return
-        self._bars = bars
-        r = self.params.bar_radius_m
-        for i, x in enumerate(bars):
-            path = f"/console/bars/{i}"
-            self.meshcat.SetObject(path, Cylinder(r, 0.2), Rgba(0.55, 0.55, 0.6, 1.0))
-            X = RigidTransform(RotationMatrix.MakeXRotation(np.pi / 2), [x, 0.0, 0.0])
-            self.meshcat.SetTransform(path, X)
-
-    def draw(self, which: str, q) -> None:
-        """Pose ``which`` ("robot" or "ghost") at ``q`` (hidden for None)."""
-        if q is None:
-            if self._shown[which] is not None:
-                self.meshcat.SetProperty(f"/console/{which}", "visible", False)
-                self._shown[which] = None
+        future = self.server.submit(cmd)
+        try:
+            result = await asyncio.wait_for(asyncio.wrap_future(future), COMMAND_TIMEOUT_S)
+        except asyncio.TimeoutError:
+            why = f"the console's loop did not answer in {COMMAND_TIMEOUT_S} s"
+            self.reply({"ok": False, "message": why}, 503)
             return
-        q = tuple(round(float(x), 5) for x in q)
-        if q == self._shown[which]:
+        self.reply(result)
+
+    def options(self) -> None:  # a preflight: never the console's own page (same origin)
+        self.set_status(405)
+
+
+class _ViewSocket(_Checked, tornado.websocket.WebSocketHandler):
+    """``/meshcat/``: the view's websocket, proxied to Meshcat (see the module docstring)."""
+
+    def check_origin(self, origin: str) -> bool:
+        return True  # checked in prepare(), with Host and the token, and logged when refused
+
+    async def open(self) -> None:
+        self.upstream = None
+        self.dropped = 0
+        view = self.server.view
+        if view is None or view.down is not None or view.port is None:
+            self.close(1011, "the 3D view is not running")
             return
-        if self._shown[which] is None:
-            self.meshcat.SetProperty(f"/console/{which}", "visible", True)
-        self._shown[which] = q
-        y = 0.02 if which == "ghost" else 0.0  # the ghost a little behind the robot (the camera is at -y)
-        for name, (c, phi, _) in link_frames(self.params, np.array(q)).items():
-            # the box's axis is z; R_y(-phi) turns -z into u(phi) = (sin phi, -cos phi) in x-z
-            X = RigidTransform(RotationMatrix.MakeYRotation(-phi), [c[0], y, c[1]])
-            self.meshcat.SetTransform(f"/console/{which}/{name}", X)
-
-
-class ConsoleButtons:
-    """The Meshcat panel: sliders first, then the enabled buttons in :data:`BUTTONS` order."""
-
-    def __init__(self, meshcat: Meshcat, spacing_m: float, alpha: float):
-        self.meshcat = meshcat
-        lo, hi, step = SPACING_RANGE_M
-        if not lo <= spacing_m <= hi:
-            raise ValueError(f"spacing {spacing_m} m: the console's slider covers {lo}..{hi} m")
-        meshcat.AddSlider(SPACING_SLIDER, lo, hi, step, spacing_m)
-        meshcat.AddSlider(ALPHA_SLIDER, 0.0, 1.0, 0.05, alpha)
-        self.shown: tuple[str, ...] = ()
-        self._clicks: dict[str, int] = {}
-
-    def clicks(self) -> list[str]:
-        """The buttons clicked since the last call, once per click: in panel order, but ``Stop`` last, so a
-        Stop clicked together with another button (Meshcat only counts clicks) is the last word."""
-        out = []
-        for name in self.shown[1:] + self.shown[:1]:
-            n = self.meshcat.GetButtonClicks(name)
-            out += [name] * (n - self._clicks[name])
-            self._clicks[name] = n
-        return out
-
-    def sliders(self) -> tuple[float, float]:
-        return self.meshcat.GetSliderValue(SPACING_SLIDER), self.meshcat.GetSliderValue(ALPHA_SLIDER)
-
-    def show(self, enabled) -> None:
-        want = tuple(b for b in BUTTONS if b in enabled)
-        if want == self.shown:
+        try:
+            self.upstream = await tornado.websocket.websocket_connect(f"ws://{VIEW_HOST}:{view.port}/")
+        except Exception:  # noqa: BLE001 - any failure to reach the view closes this socket, nothing else
+            self.close(1011, "the 3D view is not reachable")
             return
-        keep = 0  # Meshcat appends a new button at the end: keep the common prefix, redo the rest
-        while keep < min(len(want), len(self.shown)) and want[keep] == self.shown[keep]:
-            keep += 1
-        for name in self.shown[keep:]:
-            self.meshcat.DeleteButton(name)
-        for name in want[keep:]:
-            self.meshcat.AddButton(name)
-            self._clicks[name] = 0
-        self.shown = want
+        self.server.sockets.add(self)
+        tornado.ioloop.IOLoop.current().spawn_callback(self._relay)
 
+    async def _relay(self) -> None:
+        while True:
+            msg = await self.upstream.read_message()
+            if msg is None:
+                break
+            try:
+                await self.write_message(msg, binary=isinstance(msg, bytes))
+            except tornado.websocket.WebSocketClosedError:
+                break
+        self.close()
 
-class _State:
-    """The latest view as JSON text, handed from the console loop to the HTTP threads."""
+    def on_message(self, message) -> None:
+        self.dropped += 1  # the view sends nothing the console needs: nothing goes on to Meshcat
 
-    def __init__(self):
-        self.json = "{}"
-
-
-def _handler(page: str, state: _State):
-    class Handler(BaseHTTPRequestHandler):
-        def do_GET(self):  # noqa: N802 - http.server's name
-            if self.path in ("/", "/index.html"):
-                body, kind = page.encode(), "text/html; charset=utf-8"
-            elif self.path.startswith("/state.json"):
-                body, kind = state.json.encode(), "application/json"
-            else:
-                self.send_error(404)
-                return
-            self.send_response(200)
-            self.send_header("Content-Type", kind)
-            self.send_header("Cache-Control", "no-store")
-            self.send_header("Content-Length", str(len(body)))
-            self.end_headers()
-            self.wfile.write(body)
-
-        def log_message(self, *args):
-            pass
-
-    return Handler
+    def on_close(self) -> None:
+        self.server.sockets.discard(self)
+        if self.upstream is not None:
+            self.upstream.close()
+        if self.dropped:
+            c = self.server.console
+            c.log.write("view", c.time_s, state="socket closed",
+                        message=f"{self.dropped} message(s) from the browser dropped (the view takes none)")
 
 
 class ConsoleServer:
-    """Meshcat plus the console page, and the loop that runs the console.
+    """The console's server and the Meshcat view, and the loop that runs the console.
 
     Args:
         console: the logic.
         params: the robot (drawing).
-        host: interface to listen on (both servers); not the loopback prints :func:`bind_warning`.
-        http_port: the console page's port (0: any free port); Meshcat listens on ``http_port + 1`` (0: the
-            first free port from 7000).
+        host: interface the console's server listens on; not the loopback prints :func:`bind_warning`.
+            Meshcat listens on 127.0.0.1 whatever it is.
+        http_port: the console's port (0: any free port).
+        token: the session's secret (default: a fresh random one; tests pass their own).
+        view: start the Meshcat view (False: the page without the 3D scene).
     """
 
     def __init__(self, console: OperatorConsole, params: RobotParams, host: str = "127.0.0.1",
-                 http_port: int = 7080):
+                 http_port: int = 7080, token: str | None = None, view: bool = True):
         warning = bind_warning(host)
         if warning:
             print(warning, file=sys.stderr)
         self.console = console
-        meshcat_port = http_port + 1 if http_port else None
         try:
-            self.meshcat = Meshcat(MeshcatParams(host=host, port=meshcat_port))
-        except RuntimeError as e:
-            raise ValueError(
-                f"Meshcat cannot listen on {host}:{meshcat_port or '7000..7099'} ({e}): is another console "
-                "running? Choose another --http-port (Meshcat takes the next port)"
-            ) from e
-        self.scene = ConsoleScene(self.meshcat, params)
-        self.buttons = ConsoleButtons(self.meshcat, console.spacing_m, console.alpha)
-        self._state = _State()
-        page = PAGE.replace("__MESHCAT_PORT__", str(self.meshcat.port()))
-        try:
-            self.httpd = ThreadingHTTPServer((host, http_port), _handler(page, self._state))
+            socks = tornado.netutil.bind_sockets(http_port, address=host or None)
         except OSError as e:
-            raise ValueError(f"the console page cannot listen on {host}:{http_port}: {e}; choose another "
+            raise ValueError(f"the console cannot listen on {host}:{http_port}: {e}; choose another "
                              "--http-port or --host") from e
-        self.httpd.daemon_threads = True
-        self._thread = threading.Thread(target=self.httpd.serve_forever, daemon=True)
-        self._thread.start()
+        self.host, self.port = host, socks[0].getsockname()[1]
+        self.guard = Guard(host, self.port, token)
+        self.view = MeshcatView(params) if view else None
+        self._view_reported = False
+        self.sockets: set = set()
+        self.state_json = "{}"
+        self._commands: queue.SimpleQueue = queue.SimpleQueue()
         self.stop_event = threading.Event()
         self._next_draw = 0.0
+        self._loop = asyncio.new_event_loop()
+        ready = threading.Event()
+        self._thread = threading.Thread(target=self._serve, args=(socks, ready), daemon=True,
+                                        name="console-http")
+        self._thread.start()
+        ready.wait()
         self.sync()
+
+    def _routes(self) -> list:
+        from pydrake.common import FindResourceOrThrow
+
+        def static(path: str, body: bytes, kind: str):
+            return (path, _Static, {"server": self, "body": body, "kind": kind})
+
+        meshcat = {name: open(FindResourceOrThrow(f"drake/geometry/{name}"), "rb").read()  # noqa: SIM115
+                   for name in ("meshcat.html", "meshcat.js")}
+        page = (PAGE.replace("__BUTTONS__", json.dumps(list(BUTTONS)))
+                .replace("__FIELDS__", json.dumps({k: [FIELD_LABELS[k], *v] for k, v in FIELDS.items()})))
+        return [
+            static(r"/", page.encode(), "text/html; charset=utf-8"),
+            static(r"/meshcat/index.html", meshcat["meshcat.html"], "text/html; charset=utf-8"),
+            static(r"/meshcat/meshcat.js", meshcat["meshcat.js"], "text/javascript"),
+            (r"/state\.json", _State, {"server": self}),
+            (r"/command", _Command, {"server": self}),
+            (r"/meshcat/", _ViewSocket, {"server": self}),
+            (r".*", _Static, {"server": self, "body": b"not found", "kind": "text/plain"}),
+        ]
+
+    def _serve(self, socks, ready: threading.Event) -> None:
+        asyncio.set_event_loop(self._loop)
+        app = tornado.web.Application(self._routes(), websocket_max_message_size=MAX_VIEW_MESSAGE_BYTES,
+                                      log_function=lambda handler: None)  # refusals go to the session log
+        httpd = tornado.httpserver.HTTPServer(app, max_body_size=MAX_BODY_BYTES)
+        httpd.add_sockets(socks)
+        ready.set()
+        try:
+            self._loop.run_forever()
+        finally:
+            httpd.stop()
+            for ws in list(self.sockets):
+                ws.close()
+            self._loop.run_until_complete(asyncio.sleep(0.05))
+            self._loop.close()
 
     @property
     def url(self) -> str:
-        host, port = self.httpd.server_address[:2]
-        return f"http://{host}:{port}/"
+        """The address to open: the page, with the session's token."""
+        host = f"[{self.host}]" if ":" in self.host else self.host
+        return f"http://{host}:{self.port}/?token={self.guard.token}"
+
+    def refuse(self, request, why: str) -> None:
+        """Log a request the guard refused (from the HTTP thread)."""
+        upgrade = request.headers.get("Upgrade", "").lower() == "websocket"
+        fields = {"source": "websocket" if upgrade else "http",
+                  "method": request.method, "path": _clip(request.path),
+                  "origin": _clip(request.headers.get("Origin", "")), "reason": why}
+        try:
+            body = json.loads(request.body) if request.body else None
+            if isinstance(body, dict) and isinstance(body.get("button"), str):
+                fields["button"] = _clip(body["button"])
+        except (ValueError, UnicodeDecodeError):
+            pass
+        self.console.log.write("refused", self.console.time_s, **fields)
+
+    def submit(self, cmd: dict) -> Future:
+        """Hand a checked command to the console's loop (from the HTTP thread); its reply comes back in the
+        future."""
+        future: Future = Future()
+        self._commands.put((cmd, future))
+        return future
+
+    def _act(self, cmd: dict) -> dict:
+        c = self.console
+        mark = c.log.count
+        if "button" in cmd:
+            ok = c.press(cmd["button"])
+        else:
+            c.select(**{cmd["field"]: cmd["value"]})
+            ok = True
+        return {"ok": ok, "log": c.log.tail(c.log.count - mark)}
 
     def sync(self, force: bool = True) -> None:
-        """Clicks and sliders into the console and its enabled buttons into the panel, every call; the
-        scene and the page's state at most every ``DRAW_PERIOD_S`` of wall-clock time unless ``force``."""
+        """The commands received into the console, every call: in their order, but a ``Stop`` after the
+        others that arrived with it, so it is the last word; the scene and the page's state at most every
+        ``DRAW_PERIOD_S`` of wall-clock time unless ``force``."""
         c = self.console
-        for name in self.buttons.clicks():
-            c.press(name)
-        spacing, alpha = self.buttons.sliders()
-        c.select(spacing_m=spacing, alpha=alpha)
-        self.buttons.show(c.enabled())
+        batch = []
+        while True:
+            try:
+                batch.append(self._commands.get_nowait())
+            except queue.Empty:
+                break
+        batch.sort(key=lambda item: item[0].get("button") == STOP)
+        for cmd, future in batch:
+            if not future.set_running_or_notify_cancel():
+                continue
+            try:
+                future.set_result(self._act(cmd))
+            except Exception as e:  # noqa: BLE001 - a command never ends the loop
+                c.log.write("error", c.time_s, command=cmd, message=f"{type(e).__name__}: {e}")
+                future.set_result({"ok": False, "message": f"{type(e).__name__}: {e}"})
         now = time.monotonic()
         if not force and now < self._next_draw:
             return
         self._next_draw = now + DRAW_PERIOD_S
-        shown = c.uploaded.spacing_m if c.uploaded is not None else c.spacing_m
-        self.scene.set_bars(float(shown))
-        t = c.telemetry
-        self.scene.draw("robot", None if t is None else t.q)
-        self.scene.draw("ghost", c.desired_configuration() if c.link_ok else None)
-        view = c.view()
-        view["meshcat_port"] = self.meshcat.port()
-        self._state.json = json.dumps(view)
+        view_up = self.view is not None and self.view.alive()
+        if self.view is not None and not view_up and not self._view_reported:
+            self._view_reported = True
+            c.log.write("view", c.time_s, state="down",
+                        message=f"{self.view.down}: the console and its commands go on")
+        if view_up:
+            shown = c.uploaded.spacing_m if c.uploaded is not None else c.spacing_m
+            self.view.set_bars(float(shown))
+            t = c.telemetry
+            self.view.draw("robot", None if t is None else t.q)
+            self.view.draw("ghost", c.desired_configuration() if c.link_ok else None)
+        state = c.view()
+        state["view"] = {"up": view_up, "message": None if view_up or self.view is None else
+                         f"{self.view.down}: the console and its commands go on (Stop works)"}
+        self.state_json = strict_json(state)
 
     def run(self, advance, max_wall_s: float | None = None) -> None:
         """Until :attr:`stop_event` (or ``max_wall_s``): ``advance()`` the robot, tick the console, sync."""
@@ -264,8 +446,14 @@ class ConsoleServer:
 
     def close(self) -> None:
         self.stop_event.set()
-        self.httpd.shutdown()
-        self.httpd.server_close()
+        if self._thread.is_alive():
+            self._loop.call_soon_threadsafe(self._loop.stop)
+            self._thread.join(timeout=5)
+        if self.view is not None:
+            self.view.close()
+
+
+FIELD_LABELS = {"spacing_m": "Spacing (m)", "alpha": "alpha (u_task weight)"}
 
 
 PAGE = """<!doctype html>
@@ -274,8 +462,13 @@ PAGE = """<!doctype html>
 body{margin:0;font:13px system-ui,sans-serif;display:flex;height:100vh;background:#f4f4f4}
 #view{flex:1 1 60%;border:0;height:100vh}
 #side{flex:0 0 430px;overflow:auto;padding:8px 10px;box-sizing:border-box}
-#banner{display:none;background:#c62828;color:#fff;padding:8px;font-weight:bold;margin-bottom:6px}
-#banner.on{display:block}
+#banner,#viewdown{display:none;color:#fff;padding:8px;font-weight:bold;margin-bottom:6px}
+#banner{background:#c62828}#viewdown{background:#8d6e00}
+#banner.on,#viewdown.on{display:block}
+#buttons button{margin:0 4px 4px 0;padding:5px 9px;font:13px system-ui,sans-serif}
+#buttons button.stop{background:#c62828;color:#fff;font-weight:bold;padding:5px 18px}
+.field{display:flex;align-items:center;gap:6px;margin:2px 0}.field input{flex:1}
+#message{min-height:1.3em;margin:3px 0 6px}
 table{border-collapse:collapse}td{padding:1px 6px 1px 0;vertical-align:top}
 canvas{background:#fff;border:1px solid #ccc;margin-top:4px}
 #log{font:11px monospace;white-space:pre-wrap;background:#fff;border:1px solid #ccc;padding:4px;
@@ -284,7 +477,10 @@ max-height:230px;overflow:auto}
 </style></head><body>
 <iframe id="view" title="Meshcat"></iframe>
 <div id="side">
-<div id="banner"></div>
+<div id="banner"></div><div id="viewdown"></div>
+<div id="buttons"></div>
+<div id="fields"></div>
+<div id="message"></div>
 <table>
 <tr><td>link</td><td id="link"></td></tr>
 <tr><td>mode</td><td id="mode"></td></tr>
@@ -302,11 +498,42 @@ max-height:230px;overflow:auto}
 <div>session log</div><div id="log"></div>
 </div>
 <script>
-const MESHCAT = location.protocol + "//" + location.hostname + ":__MESHCAT_PORT__/";
-document.getElementById("view").src = MESHCAT;
+const TOKEN = new URLSearchParams(location.search).get("token") || "";
+const BUTTONS = __BUTTONS__, FIELDS = __FIELDS__;
 const COLORS = ["#1f77b4", "#ff7f0e", "#2ca02c"];
+document.getElementById("view").src = "meshcat/index.html?token=" + encodeURIComponent(TOKEN);
 function set(id, text, cls) { const e = document.getElementById(id); e.textContent = text;
   e.className = cls || ""; }
+async function command(body) {
+  let reply;
+  try {
+    const r = await fetch("command", {method: "POST", cache: "no-store", body: JSON.stringify(body),
+      headers: {"Content-Type": "application/json", "X-Console-Token": TOKEN}});
+    const text = await r.text();
+    try { reply = JSON.parse(text); } catch (e) { reply = {ok: false, message: r.status + " " + text}; }
+  } catch (err) { reply = {ok: false, message: "the console is not reachable: " + err}; }
+  const last = (reply.log || []).filter(e => e.event == "refused" || e.event == "result").pop();
+  const what = body.button || (body.field + " = " + body.value);
+  set("message", reply.ok ? what + ": sent" : what + ": " + (reply.message ||
+      (last ? (last.reason || last.message || last.reply) : "refused")), reply.ok ? "ok" : "bad");
+}
+for (const name of BUTTONS) {
+  const b = document.createElement("button");
+  b.textContent = name; b.dataset.button = name; b.className = name == "Stop" ? "stop" : "";
+  b.hidden = name != "Stop";
+  b.onclick = () => command({button: name});
+  document.getElementById("buttons").appendChild(b);
+}
+for (const [field, [label, lo, hi, step]] of Object.entries(FIELDS)) {
+  const d = document.createElement("div"); d.className = "field";
+  d.innerHTML = "<label></label><input type=range><span></span>";
+  d.querySelector("label").textContent = label;
+  const input = d.querySelector("input"), shown = d.querySelector("span");
+  Object.assign(input, {id: field, min: lo, max: hi, step: step});
+  input.oninput = () => { shown.textContent = input.value; };
+  input.onchange = () => command({field: field, value: parseFloat(input.value)});
+  document.getElementById("fields").appendChild(d);
+}
 function plot(id, td, yd, t, y) {
   const c = document.getElementById(id), g = c.getContext("2d"), W = c.width, H = c.height, m = 30;
   g.clearRect(0, 0, W, H);
@@ -332,16 +559,29 @@ function plot(id, td, yd, t, y) {
 }
 async function refresh() {
   try {
-    const s = await (await fetch("state.json", {cache: "no-store"})).json();
+    const r = await fetch("state.json", {cache: "no-store", headers: {"X-Console-Token": TOKEN}});
+    if (!r.ok) throw (r.status + " " + (await r.text()) +
+                      (TOKEN ? "" : " (open the address the console printed)"));
+    const s = await r.json();
     const b = document.getElementById("banner");
     b.textContent = s.banner || ""; b.className = s.banner ? "on" : "";
+    const v = document.getElementById("viewdown");
+    v.textContent = s.view.message || ""; v.className = s.view.message ? "on" : "";
+    for (const e of document.querySelectorAll("#buttons button"))
+      e.hidden = !s.enabled.includes(e.dataset.button);
+    for (const field of Object.keys(FIELDS)) {
+      const input = document.getElementById(field);
+      if (document.activeElement !== input) {
+        input.value = s.selected[field]; input.nextElementSibling.textContent = s.selected[field];
+      }
+    }
     set("link", s.link + (s.link_message ? " (" + s.link_message + ")" : ""), s.link == "up" ? "ok" : "bad");
     set("mode", s.mode || "-", s.mode == "FAULT" ? "bad" : "");
     set("faults", s.faults.length ? s.faults.join(", ") : "none", s.faults.length ? "bad" : "");
     set("grippers", s.grippers.length ? "left " + s.grippers[0] + ", right " + s.grippers[1] : "-");
     set("motors", s.motors_on === null ? "-" : (s.motors_on ? "on" : "off"));
     set("selected", s.selected.spacing_m.toFixed(2) + " m, " + s.selected.controller +
-        " (alpha " + s.selected.alpha.toFixed(1) + ")" + (s.planning ? ", planning..." : ""));
+        " (alpha " + s.selected.alpha.toFixed(2) + ")" + (s.planning ? ", planning..." : ""));
     set("uploaded", s.uploaded ? s.uploaded.spacing_m.toFixed(2) + " m swing, T " +
         s.uploaded.duration_s.toFixed(3) + " s" : "no trajectory");
     const o = s.swing && s.swing.outcome;
