@@ -427,23 +427,19 @@ def test_sil_session_catches_and_survives_a_dropped_link(tmp_path):
     assert driver.sil is None
 
 
-def test_meshcat_panel_shows_the_enabled_buttons_in_order_with_stop_first():
+def test_meshcat_is_the_view_only():
+    """The scene registers no button and no slider: nothing reaching Meshcat's websocket acts on the robot."""
     from pydrake.geometry import Meshcat, MeshcatParams
 
-    from brach_drake.console.web import ConsoleButtons
+    from brach_drake.console.view import ConsoleScene
 
     meshcat = Meshcat(MeshcatParams(host="127.0.0.1"))
-    assert meshcat.web_url().startswith("http://127.0.0.1:")
-    panel = ConsoleButtons(meshcat, 0.4, 0.0)
-    panel.show({lg.CONNECT, lg.STOP})
-    assert panel.shown == (lg.STOP, lg.CONNECT) and set(meshcat.GetButtonNames()) == {lg.STOP, lg.CONNECT}
-    panel.show(ALL_BUT_START | {lg.START})
-    assert panel.shown == tuple(b for b in lg.BUTTONS if b != lg.CLEAR_FAULT)
-    assert set(meshcat.GetButtonNames()) == set(panel.shown)
-    panel.show({lg.STOP})
-    assert set(meshcat.GetButtonNames()) == {lg.STOP} and panel.clicks() == []
-    with pytest.raises(ValueError, match="slider covers"):
-        ConsoleButtons(Meshcat(MeshcatParams(host="127.0.0.1")), 0.6, 0.0)
+    scene = ConsoleScene(meshcat, P)
+    scene.set_bars(0.4)
+    scene.draw("robot", np.zeros(3))
+    assert meshcat.GetButtonNames() == [] and meshcat.GetSliderNames() == []
+    meshcat.AddButton("probe")  # the check can fail
+    assert meshcat.GetButtonNames() == ["probe"]
 
 
 def test_serial_driver_reports_a_missing_port(tmp_path):
@@ -470,11 +466,12 @@ def test_console_app_serves_its_page_and_closes_cleanly(tmp_path):
     try:
         app.run(max_wall_s=0.3)
         page = urllib.request.urlopen(app.url, timeout=5).read().decode()
-        assert f":{app.server.meshcat.port()}/" in page and "session log" in page
-        state = json.loads(urllib.request.urlopen(app.url + "state.json", timeout=5).read())
+        assert "meshcat/index.html" in page and "session log" in page
+        assert all(json.dumps(b) in page for b in lg.BUTTONS)  # every control is on the console's page
+        state = json.loads(urllib.request.urlopen(app.url.replace("/?", "/state.json?"), timeout=5).read())
         assert state["link"] == "down" and state["enabled"] == [lg.STOP, lg.CONNECT]
         assert state["banner"].startswith("LINK DOWN") and state["selected"]["controller"] == "pid"
-        port = app.server.httpd.server_address[1]
+        port = app.server.port
         with pytest.raises(ValueError, match="cannot listen"):
             ConsoleApp.sil(tmp_path / "second", plan=plan, http_port=port)
     finally:
