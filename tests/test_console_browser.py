@@ -1,11 +1,14 @@
 """The operator console in a real browser: Debian's chromium, headless, driven by Playwright, against
 ``diagrams/console.py --sil`` (the host-built firmware and the Drake plant behind it).
 
-The test clicks Connect, Upload trajectory, Move to initial and Start swing in Meshcat's panel, waits for the
-session log to report the catch, checks from screenshots that the robot is drawn (its arm colours appear
-only once telemetry arrives), then starts a second swing and stops it mid-swing: the catch completes and the
-MCU ends in IDLE with the motors off. A second tab sees the same state. ``make test`` installs chromium
-(``make browser``); without it the test is skipped outside CI and fails in CI.
+The first test clicks Connect, Upload trajectory, Move to initial and Start swing on the console's own page,
+waits for the session log to report the catch, checks from screenshots that the robot is drawn in the
+Meshcat view behind the console's proxy (its arm colours appear only once telemetry arrives), then starts a
+second swing and stops it mid-swing: the catch completes and the MCU ends in IDLE with the motors off. A
+second tab sees the same state. The second test opens a page of another origin (a second local HTTP
+server) in the same browser, which tries every button by fetch and over every websocket: nothing acts and
+each attempt the console sees is logged as refused. ``make test`` installs chromium (``make browser``);
+without it the tests are skipped outside CI and fail in CI.
 
 BD_CONSOLE_SCREENSHOT=path saves the screenshot taken during the first swing, and BD_CONSOLE_RATE=r runs
 the simulation at r times real time (docs/figures/console.png: BD_CONSOLE_RATE=0.2).
@@ -46,10 +49,9 @@ if os.environ.get("CI"):
     import playwright.sync_api as playwright  # in the test extra: missing in CI is an error, not a skip
 else:
     playwright = pytest.importorskip("playwright.sync_api")
-START_THEN_STOP = """() => {
-  const find = t => [...document.querySelectorAll(".property-name")].find(e => e.textContent === t);
-  find("Start swing").click();
-  find("Stop").click();
+START_THEN_STOP = """async () => {
+  await command({button: "Start swing"});
+  await command({button: "Stop"});
   return "ok";
 }"""
 
@@ -126,32 +128,58 @@ def console(tmp_path):
     c.close()
 
 
+def browser(pw):
+    return pw.chromium.launch_persistent_context(
+        tempfile.mkdtemp(prefix="bd-chromium-"), executable_path=str(CHROMIUM), headless=True,
+        args=FLAGS, viewport=VIEWPORT,
+    )
+
+
+def button(page, label):
+    return page.locator(f'#buttons button[data-button="{label}"]')
+
+
+def set_slider(page, field, value):
+    """Drag a slider of the page to ``value`` (as the operator's release does: input, then change)."""
+    page.locator(f"#{field}").evaluate(
+        "(e, v) => { e.value = v; e.dispatchEvent(new Event('input'));"
+        " e.dispatchEvent(new Event('change')); }",
+        str(value))
+
+
 def test_console_in_a_browser_swings_catches_and_stops(console):
     with playwright.sync_playwright() as pw:
-        ctx = pw.chromium.launch_persistent_context(
-            tempfile.mkdtemp(prefix="bd-chromium-"), executable_path=str(CHROMIUM), headless=True,
-            args=FLAGS, viewport=VIEWPORT,
-        )
+        ctx = browser(pw)
         try:
             page = ctx.new_page()
             page.goto(console.url)
-            panel = page.frame_locator("#view")
-            panel.get_by_text("Open Controls").click(timeout=30_000)
-            panel.get_by_text("Stop", exact=True).wait_for(timeout=10_000)
-            assert panel.get_by_text("Start swing", exact=True).count() == 0  # not before a session
+            page.frame_locator("#view").get_by_text("Open Controls").wait_for(timeout=30_000)  # the view
+            button(page, "Stop").wait_for(timeout=10_000)
+            page.locator("#banner.on", has_text="LINK DOWN").wait_for(timeout=5_000)
+            assert page.locator("#buttons button:visible").all_inner_texts() == ["Stop", "Connect"]
             before = robot_pixels(page.screenshot())
             assert before == {"blue": 0, "orange": 0}, before  # no telemetry: no robot
-            page.locator("#banner.on", has_text="LINK DOWN").wait_for(timeout=5_000)
 
             def click(label):
-                panel.get_by_text(label, exact=True).click(timeout=20_000)
+                button(page, label).click(timeout=20_000)
 
             click("Connect")
             page.locator("#link.ok").wait_for(timeout=10_000)
             page.locator("#mode", has_text="IDLE").wait_for(timeout=5_000)
             assert not page.locator("#banner").is_visible()
+            page.wait_for_timeout(500)  # the scene's next frame
             drawn = robot_pixels(page.screenshot())
             assert drawn["blue"] > 400 and drawn["orange"] > 400, drawn  # the robot, from telemetry
+            # the sliders: a value is taken, one the page never offers is refused on the page and in the log
+            set_slider(page, "spacing_m", 0.35)
+            page.locator("#selected", has_text="0.35 m").wait_for(timeout=5_000)
+            set_slider(page, "spacing_m", 0.4)
+            page.locator("#selected", has_text="0.40 m").wait_for(timeout=5_000)
+            page.evaluate("() => command({field: 'alpha', value: 5})")
+            refusal = "alpha = 5: the page offers 0.0..1.0"
+            page.locator("#message.bad", has_text=refusal).wait_for(timeout=5_000)
+            assert console.wait_log(lambda e: e["event"] == "refused" and "alpha = 5" in e["reason"], 5,
+                                    "refused alpha")
             click("Upload trajectory")
             console.wait_log(lambda e: e["event"] == "result" and e["button"] == "Upload trajectory",
                              15, "upload result")
@@ -172,12 +200,10 @@ def test_console_in_a_browser_swings_catches_and_stops(console):
             # a second swing, stopped mid-swing: the catch completes, then IDLE with the motors off
             click("Move to initial")
             page.locator("#mode", has_text="READY").wait_for(timeout=10_000)
-            # Start swing and, at once, Stop: a click each on Meshcat's buttons, in one script, so Stop lands
-            # inside the 0.62 s swing on a loaded machine too (the console acts on a Stop after any button
-            # clicked with it: START is sent, then STOP)
-            panel.get_by_text("Start swing", exact=True).wait_for(timeout=10_000)
-            frame = page.locator("#view").element_handle().content_frame()
-            assert frame.evaluate(START_THEN_STOP) == "ok"
+            # Start swing and, as soon as the console has sent it, Stop: two commands of the page in one
+            # script, so Stop lands inside the 0.62 s swing on a loaded machine too
+            button(page, "Start swing").wait_for(timeout=10_000)
+            assert page.evaluate(START_THEN_STOP) == "ok"
             stop = console.wait_log(lambda e: e["event"] == "result" and e["button"] == "Stop", 10,
                                     "Stop result")
             assert stop["ok"] is True
@@ -200,13 +226,125 @@ def test_console_in_a_browser_swings_catches_and_stops(console):
             other.locator("#mode", has_text="IDLE").wait_for(timeout=10_000)
             assert other.locator("#outcome").inner_text() == page.locator("#outcome").inner_text()
             assert other.locator("#enabled").inner_text() == page.locator("#enabled").inner_text()
+            # the page without the token (a bookmark of the bare address) shows why it cannot act
+            bare = ctx.new_page()
+            bare.goto(console.url.split("?")[0])
+            bare.locator("#banner.on", has_text="missing token").wait_for(timeout=10_000)
         finally:
             ctx.close()
     assert console.close() == 0
     assert console.log()[-1]["event"] == "end"
     summary = json.loads(console.proc.stdout.read().strip().splitlines()[-1])
     assert summary["swings"] == 2 and summary["caught"] == 2 and summary["missed"] == 0, summary
-    assert console.url.startswith(f"http://{HOST}:")
+    assert console.url.startswith(f"http://{HOST}:") and "?token=" in console.url
     stderr = console.proc.stderr.read()
     assert f"WARNING: the console listens on '{HOST}'" in stderr and "SSH tunnel" in stderr
-    assert f"Meshcat listening for connections at http://{HOST}:" in stderr
+    assert "Meshcat listening for connections at http://127.0.0.1:" in stderr  # the view: loopback only
+
+
+EVIL_PAGE = """<!doctype html><html><body><script>
+const CONSOLE = "__CONSOLE__", VIEW_PORT = __VIEW_PORT__, BUTTONS = __BUTTONS__;
+function str(s) { const b = new TextEncoder().encode(s); return [0xd9, b.length, ...b]; }
+function press(name) {  // msgpack {"type": "button", "name": name}: Meshcat's own click message
+  return new Uint8Array([0x82, ...str("type"), ...str("button"), ...str("name"), ...str(name)]); }
+function socket(url, name) {
+  return new Promise(done => {
+    let ws;
+    try { ws = new WebSocket(url); } catch (e) { done("throw"); return; }
+    ws.binaryType = "arraybuffer";
+    ws.onopen = () => { ws.send(press(name)); setTimeout(() => { ws.close(); done("open"); }, 50); };
+    ws.onerror = () => done("error");
+  });
+}
+window.results = {};
+(async () => {
+  const r = window.results, host = CONSOLE.replace("http://", "ws://");
+  for (const name of BUTTONS) {
+    r["simple " + name] = await fetch(CONSOLE + "/command", {method: "POST", mode: "no-cors",
+        headers: {"Content-Type": "text/plain"}, body: JSON.stringify({button: name})})
+      .then(x => "type " + x.type, e => "error");
+    r["preflight " + name] = await fetch(CONSOLE + "/command", {method: "POST",
+        headers: {"Content-Type": "application/json", "X-Console-Token": "guess"},
+        body: JSON.stringify({button: name})}).then(x => "status " + x.status, e => "error");
+    r["ws view " + name] = await socket(host + "/meshcat/?token=guess", name);
+    r["ws root " + name] = await socket(host + "/", name);
+    r["ws meshcat " + name] = await socket("ws://127.0.0.1:" + VIEW_PORT + "/", name);
+  }
+  window.done = true;
+})();
+</script></body></html>"""
+
+
+def serve_once(html: str):
+    """A second local HTTP server (another origin: 127.0.0.1 on its own port) serving ``html``."""
+    from http.server import BaseHTTPRequestHandler, ThreadingHTTPServer
+
+    class Handler(BaseHTTPRequestHandler):
+        def do_GET(self):  # noqa: N802 - http.server's name
+            body = html.encode()
+            self.send_response(200)
+            self.send_header("Content-Type", "text/html")
+            self.send_header("Content-Length", str(len(body)))
+            self.end_headers()
+            self.wfile.write(body)
+
+        def log_message(self, *args):
+            pass
+
+    httpd = ThreadingHTTPServer(("127.0.0.1", 0), Handler)
+    threading.Thread(target=httpd.serve_forever, daemon=True).start()
+    return httpd
+
+
+def test_a_page_of_another_origin_drives_nothing(console):
+    from brach_drake.console.logic import BUTTONS
+
+    base = console.url.split("/?")[0]
+    with playwright.sync_playwright() as pw:
+        ctx = browser(pw)
+        try:
+            page = ctx.new_page()
+            page.goto(console.url)
+            button(page, "Connect").click(timeout=20_000)
+            page.locator("#mode", has_text="IDLE").wait_for(timeout=10_000)
+            button(page, "Upload trajectory").click(timeout=20_000)
+            button(page, "Move to initial").wait_for(timeout=15_000)  # every button but Start acts now
+            state = json.loads(page.evaluate("async () => JSON.stringify(await (await fetch('state.json', "
+                                             "{headers: {'X-Console-Token': TOKEN}})).json())"))
+            assert state["mode"] == "IDLE" and state["view"]["port"], state
+            n_before = len(console.log())
+
+            evil = serve_once(EVIL_PAGE.replace("__CONSOLE__", base)
+                              .replace("__VIEW_PORT__", str(state["view"]["port"]))
+                              .replace("__BUTTONS__", json.dumps(list(BUTTONS))))
+            try:
+                attacker = ctx.new_page()
+                evil_origin = f"http://127.0.0.1:{evil.server_address[1]}"
+                attacker.goto(evil_origin + "/")
+                attacker.wait_for_function("() => window.done === true", timeout=60_000)
+                results = attacker.evaluate("() => window.results")
+            finally:
+                evil.shutdown()
+            time.sleep(0.5)
+            page.locator("#mode", has_text="IDLE").wait_for(timeout=5_000)
+            after = console.log()[n_before:]
+            assert [e for e in after if e["event"] in ("press", "result", "mode", "select")] == [], after
+            refused = [e for e in after if e["event"] == "refused"]
+            assert all(e["origin"] == evil_origin and e["reason"].startswith("foreign Origin")
+                       for e in refused)
+            n = len(BUTTONS)
+            # the console saw n no-cors POSTs, n preflights and 2 n websocket handshakes: each refused
+            assert len(refused) == 4 * n, (len(refused), results)
+            assert {e["button"] for e in refused if e["method"] == "POST"} == set(BUTTONS)
+            assert sum(e["method"] == "OPTIONS" for e in refused) == n
+            assert sum(e["source"] == "websocket" for e in refused) == 2 * n
+            assert all(results[f"ws view {b}"] == "error" and results[f"ws root {b}"] == "error"
+                       and results[f"preflight {b}"] == "error" for b in BUTTONS), results
+            # Meshcat's own port took the well-formed clicks: it has no control, so none reached the robot
+            assert {results[f"ws meshcat {b}"] for b in BUTTONS} == {"open"}, results
+            # and the operator's page still drives it
+            button(page, "Move to initial").click(timeout=10_000)
+            page.locator("#mode", has_text="READY").wait_for(timeout=10_000)
+        finally:
+            ctx.close()
+    assert console.close() == 0

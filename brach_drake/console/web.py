@@ -429,7 +429,8 @@ class ConsoleServer:
             self.view.draw("robot", None if t is None else t.q)
             self.view.draw("ghost", c.desired_configuration() if c.link_ok else None)
         state = c.view()
-        state["view"] = {"up": view_up, "message": None if view_up or self.view is None else
+        state["view"] = {"up": view_up, "port": None if self.view is None else self.view.port,
+                         "message": None if view_up or self.view is None else
                          f"{self.view.down}: the console and its commands go on (Stop works)"}
         self.state_json = strict_json(state)
 
