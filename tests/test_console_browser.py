@@ -304,11 +304,11 @@ def test_a_page_of_another_origin_drives_nothing(console):
         ctx = browser(pw)
         try:
             page = ctx.new_page()
+            page.route("**/meshcat/index.html*", lambda route: route.abort())  # no 3D view needed: faster
             page.goto(console.url)
             button(page, "Connect").click(timeout=20_000)
             page.locator("#mode", has_text="IDLE").wait_for(timeout=10_000)
-            button(page, "Upload trajectory").click(timeout=20_000)
-            button(page, "Move to initial").wait_for(timeout=15_000)  # every button but Start acts now
+            button(page, "Upload trajectory").wait_for(timeout=5_000)  # a session: the buttons act now
             state = json.loads(page.evaluate("async () => JSON.stringify(await (await fetch('state.json', "
                                              "{headers: {'X-Console-Token': TOKEN}})).json())"))
             assert state["mode"] == "IDLE" and state["view"]["port"], state
@@ -328,6 +328,7 @@ def test_a_page_of_another_origin_drives_nothing(console):
             time.sleep(0.5)
             page.locator("#mode", has_text="IDLE").wait_for(timeout=5_000)
             after = console.log()[n_before:]
+            # no command reached the console's logic (it logs a "press" even for a button it refuses)
             assert [e for e in after if e["event"] in ("press", "result", "mode", "select")] == [], after
             refused = [e for e in after if e["event"] == "refused"]
             assert all(e["origin"] == evil_origin and e["reason"].startswith("foreign Origin")
@@ -343,8 +344,9 @@ def test_a_page_of_another_origin_drives_nothing(console):
             # Meshcat's own port took the well-formed clicks: it has no control, so none reached the robot
             assert {results[f"ws meshcat {b}"] for b in BUTTONS} == {"open"}, results
             # and the operator's page still drives it
-            button(page, "Move to initial").click(timeout=10_000)
-            page.locator("#mode", has_text="READY").wait_for(timeout=10_000)
+            button(page, "Stop").click(timeout=10_000)
+            stop = console.wait_log(lambda e: e["event"] == "result" and e["button"] == "Stop", 10, "Stop")
+            assert stop["ok"] is True and stop["reply"] == "ACK"
         finally:
             ctx.close()
     assert console.close() == 0
