@@ -158,7 +158,7 @@ def test_host_origin_and_token_are_checked_on_every_request(tmp_path):
         # the console's own page, with the token: acts
         status, reply = command(server, {"button": lg.CONNECT})
         assert status == 200 and reply["ok"] is True
-        assert wait_state(server, lambda s: s["link"] == "up")["mode"] == "IDLE"
+        wait_state(server, lambda s: s["link"] == "up" and s["mode"] == "IDLE")
 
 
 def test_the_printed_url_carries_a_fresh_token_per_session(tmp_path):
@@ -314,8 +314,8 @@ def test_slider_values_are_checked_where_they_enter(tmp_path):
         # the session goes on: a valid value is taken, and the log and the state stay strict JSON
         assert command(server, {"field": "spacing_m", "value": 0.35})[1]["ok"] is True
         assert command(server, {"field": "alpha", "value": 0.5})[1]["ok"] is True
-        s = wait_state(server, lambda s: s["selected"]["spacing_m"] == 0.35)
-        assert s["selected"] == {"spacing_m": 0.35, "alpha": 0.5, "controller": "pid_iol"}
+        want = {"spacing_m": 0.35, "alpha": 0.5, "controller": "pid_iol"}
+        assert wait_state(server, lambda s: s["selected"] == want)["selected"] == want
         time.sleep(0.2)
         events = lines(path)  # strict: a bare NaN anywhere fails here
         refused = [e for e in events if e["event"] == "refused"]
@@ -349,3 +349,24 @@ def test_the_logic_refuses_what_the_page_would_never_send(tmp_path):
     log.write("probe", 0.0, value=float("nan"), values=[float("inf")])
     assert lines(log.path)[-1]["value"] == "nan" and lines(log.path)[-1]["values"] == ["inf"]
     log.close()
+
+
+def test_a_wildcard_bind_still_checks_host_and_requires_the_token():
+    import socket
+
+    from brach_drake.console.web import Guard, bind_warning
+
+    guard = Guard("0.0.0.0", 7080, token=TOKEN)
+    me = socket.gethostname().lower()
+    ok = {"Host": f"{me}:7080", "Origin": f"http://{me}:7080"}
+    assert guard.check(ok, None, need_token=True) == "missing token"
+    assert guard.check(ok, TOKEN, need_token=True) is None
+    assert guard.check({**ok, "X-Console-Token": TOKEN}, None, need_token=True) is None
+    assert guard.check({**ok, "Host": "evil.example:7080"}, TOKEN, need_token=True).startswith("foreign Host")
+    assert guard.check({**ok, "Origin": "http://evil.example"}, TOKEN, True).startswith("foreign Origin")
+    assert "evil.example" not in guard.hosts and "127.0.0.1" in guard.hosts
+    warning = bind_warning("0.0.0.0")
+    assert "anyone who reaches" in warning and "token" in warning and "SSH tunnel" in warning
+    loopback = Guard("127.0.0.1", 7080, token=TOKEN)
+    assert loopback.check({"Host": f"{me}:7080"}, TOKEN, True) == f"foreign Host '{me}:7080'" or me in (
+        "localhost",)
