@@ -222,12 +222,14 @@ def test_console_in_a_browser_swings_catches_and_stops(console):
 
             # a second tab sees the same state, and the same buttons
             other = ctx.new_page()
+            other.route("**/meshcat/index.html*", lambda route: route.abort())  # the state, not the scene
             other.goto(console.url)
             other.locator("#mode", has_text="IDLE").wait_for(timeout=10_000)
             assert other.locator("#outcome").inner_text() == page.locator("#outcome").inner_text()
             assert other.locator("#enabled").inner_text() == page.locator("#enabled").inner_text()
             # the page without the token (a bookmark of the bare address) shows why it cannot act
             bare = ctx.new_page()
+            bare.route("**/meshcat/index.html*", lambda route: route.abort())
             bare.goto(console.url.split("?")[0])
             bare.locator("#banner.on", has_text="missing token").wait_for(timeout=10_000)
         finally:
