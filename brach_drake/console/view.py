@@ -18,6 +18,8 @@ from multiprocessing.connection import Connection
 from pathlib import Path
 
 import numpy as np
+from pydrake.geometry import Box, Cylinder, Meshcat, MeshcatParams, Rgba
+from pydrake.math import RigidTransform, RotationMatrix
 
 from ..kinematics import shoulder_position, unit
 from ..params import RobotParams
@@ -45,8 +47,6 @@ class ConsoleScene:
     """The robot, its ghost and the bars in Meshcat (paths under ``/console``)."""
 
     def __init__(self, meshcat, params: RobotParams):
-        from pydrake.geometry import Box, Rgba
-
         self.meshcat, self.params = meshcat, params
         for name, (_, _, length) in link_frames(params, np.zeros(3)).items():
             box = Box(LINK_WIDTH_M, LINK_WIDTH_M, length)
@@ -62,9 +62,6 @@ class ConsoleScene:
         meshcat.SetCameraPose([0.45, -1.0, -0.375], [0.45, 0.0, -0.375])
 
     def set_bars(self, spacing_m: float) -> None:
-        from pydrake.geometry import Cylinder, Rgba
-        from pydrake.math import RigidTransform, RotationMatrix
-
         bars = (-spacing_m, 0.0, spacing_m)
         if bars == self._bars:
             return
@@ -78,8 +75,6 @@ class ConsoleScene:
 
     def draw(self, which: str, q) -> None:
         """Pose ``which`` ("robot" or "ghost") at ``q`` (hidden for None)."""
-        from pydrake.math import RigidTransform, RotationMatrix
-
         if q is None:
             if self._shown[which] is not None:
                 self.meshcat.SetProperty(f"/console/{which}", "visible", False)
@@ -100,8 +95,6 @@ class ConsoleScene:
 
 def _serve(rx: Connection, tx: Connection) -> None:
     """The child: Meshcat and the scene, drawing what the console sends until the pipe closes."""
-    from pydrake.geometry import Meshcat, MeshcatParams
-
     signal.signal(signal.SIGINT, signal.SIG_IGN)  # Ctrl-C ends the console, which then closes the pipe
     params = rx.recv()
     meshcat = Meshcat(MeshcatParams(host=VIEW_HOST))
