@@ -370,3 +370,50 @@ def test_a_wildcard_bind_still_checks_host_and_requires_the_token():
     loopback = Guard("127.0.0.1", 7080, token=TOKEN)
     assert loopback.check({"Host": f"{me}:7080"}, TOKEN, True) == f"foreign Host '{me}:7080'" or me in (
         "localhost",)
+
+
+def test_half_open_connections_do_not_delay_stop(tmp_path):
+    """Hundreds of connections that never finish their request (as the probes opened 600) leave the
+    console's channel and Stop as fast as before."""
+    import socket
+
+    with running_console(tmp_path, view=False) as (server, path):
+        assert command(server, {"button": lg.CONNECT})[1]["ok"] is True
+        wait_state(server, lambda s: s["link"] == "up" and s["mode"] == "IDLE")
+        hanging = []
+        try:
+            for _ in range(300):
+                s = socket.create_connection(("127.0.0.1", server.port), timeout=5)
+                s.sendall(b"POST /command HTTP/1.1\r\nHost: 127.0.0.1:%d\r\nContent-Length: 99\r\n\r\n{"
+                          % server.port)
+                hanging.append(s)
+            t0 = time.monotonic()
+            status, reply = command(server, {"button": lg.STOP})
+            took_s = time.monotonic() - t0
+        finally:
+            for s in hanging:
+                s.close()
+        assert status == 200 and reply["ok"] is True and took_s < 1.0, (reply, took_s)
+        stop = lines(path)
+        assert [e["button"] for e in stop if e["event"] == "press"] == [lg.CONNECT, lg.STOP]
+
+
+def test_a_stop_that_arrives_with_other_commands_acts_last(tmp_path):
+    mcu = ScriptedMcu()
+    log = SessionLog(tmp_path / "session.jsonl")
+    console = OperatorConsole(mcu, log, LinePlan, params=P, homing_s=0.2)
+    server = ConsoleServer(console, P, http_port=0, token=TOKEN, view=False)
+    try:
+        for button in (lg.CONNECT, lg.UPLOAD, lg.MOVE):
+            assert console.press(button)
+            for _ in range(30):
+                mcu.advance(0.01)
+                console.tick()
+        assert console.mode.name == "READY"
+        replies = [server.submit({"button": b}) for b in (lg.STOP, lg.START)]  # one loop's worth
+        server.sync()
+        assert [f.result()["ok"] for f in replies] == [True, True]
+        assert mcu.sent[-2:] == ["START_SWING", "STOP"]  # the swing is stopped after its catch
+    finally:
+        server.close()
+        log.close()
