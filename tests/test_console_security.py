@@ -263,10 +263,14 @@ def test_junk_frames_to_every_websocket_leave_stop_working(tmp_path):
         assert stops and stops[-1]["ok"] is True and stop_s < 2.0
         presses = [e["button"] for e in events if e["event"] == "press"]
         assert presses == [lg.CONNECT, lg.UPLOAD, lg.MOVE, lg.STOP]  # no frame pressed anything
-        if not view.alive():  # the view died of a direct frame: the console says so, and went on
+        if not view.alive():  # the view died of a direct frame: the console said so, went on, restarts it
             assert "Meshcat process ended" in s["view"]["message"] and s["view"]["up"] is False
+            assert "restarts in" in s["view"]["message"]
             assert [e for e in events if e["event"] == "view" and e["state"] == "down"]
-            assert status_of(server, f"/meshcat/?token={TOKEN}", origin=origin) == 101
+            wait_state(server, lambda s: s["view"]["up"] and s["view"]["port"], timeout_s=60)
+            assert server.view is not view and [e for e in lines(path) if e.get("state") == "restarted"]
+            scene = [msgpack.unpackb(m) for m in asyncio.run(_read_some(proxy, origin, 3))]
+            assert all(m["type"].startswith(("set_", "delete")) for m in scene), scene  # the new view
         print(f"direct frames: {direct}; view alive after them: {view.alive()}; Stop in {stop_s:.3f} s")
 
 
@@ -417,3 +421,28 @@ def test_a_stop_that_arrives_with_other_commands_acts_last(tmp_path):
     finally:
         server.close()
         log.close()
+
+
+def test_a_dead_view_is_reported_and_restarted_while_stop_works(tmp_path):
+    """However Meshcat's process ends (here: killed), the console says so, Stop acts, and the view comes
+    back behind the same proxy address."""
+    with running_console(tmp_path, view=True) as (server, path):
+        first = wait_state(server, lambda s: s["view"]["port"], timeout_s=60)["view"]["port"]
+        assert command(server, {"button": lg.CONNECT})[1]["ok"] is True
+        wait_state(server, lambda s: s["link"] == "up" and s["mode"] == "IDLE")
+        old = server.view
+        old.process.kill()
+        s = wait_state(server, lambda s: not s["view"]["up"])
+        assert "Meshcat process ended" in s["view"]["message"] and "Stop works" in s["view"]["message"]
+        status, reply = command(server, {"button": lg.STOP})
+        assert status == 200 and reply["ok"] is True
+        wait_state(server, lambda s: s["view"]["up"] and s["view"]["port"], timeout_s=60)
+        assert server.view is not old and old.process.poll() is not None
+        views = [e for e in lines(path) if e["event"] == "view"]
+        assert [e["state"] for e in views] == ["down", "restarted"]
+        assert "restarts in 2 s" in views[0]["message"]
+        origin = f"http://127.0.0.1:{server.port}"
+        scene = asyncio.run(_read_some(f"ws://127.0.0.1:{server.port}/meshcat/?token={TOKEN}", origin, 3))
+        assert all(msgpack.unpackb(m)["type"].startswith(("set_", "delete")) for m in scene)
+        assert [e["reply"] for e in lines(path) if e["event"] == "result"] == ["ACK", "ACK"]
+        print(f"view port {first} -> {server.view.port}")

@@ -50,6 +50,8 @@ FIELDS = {"spacing_m": SPACING_RANGE_M, "alpha": ALPHA_RANGE}
 DRAW_PERIOD_S = 0.04
 """The scene and the page's state are refreshed at most 25 times a second (commands are read every loop)."""
 COMMAND_TIMEOUT_S = 5.0
+VIEW_RESTART_S, VIEW_RESTART_MAX_S = 2.0, 60.0
+"""A dead view is restarted after 2 s, then 4 s, 8 s, ... up to a minute after each further death."""
 MAX_BODY_BYTES = 4096
 MAX_VIEW_MESSAGE_BYTES = 64 * 1024
 """The largest message the view's websocket reads from a browser (then drops); a larger one closes it."""
@@ -305,8 +307,10 @@ class ConsoleServer:
                              "--http-port or --host") from e
         self.host, self.port = host, socks[0].getsockname()[1]
         self.guard = Guard(host, self.port, token)
+        self.params = params
         self.view = MeshcatView(params) if view else None
-        self._view_reported = False
+        self._view_restart_at: float | None = None
+        self._view_backoff_s = VIEW_RESTART_S
         self.sockets: set = set()
         self.state_json = "{}"
         self._commands: queue.SimpleQueue = queue.SimpleQueue()
@@ -417,11 +421,7 @@ class ConsoleServer:
         if not force and now < self._next_draw:
             return
         self._next_draw = now + DRAW_PERIOD_S
-        view_up = self.view is not None and self.view.alive()
-        if self.view is not None and not view_up and not self._view_reported:
-            self._view_reported = True
-            c.log.write("view", c.time_s, state="down",
-                        message=f"{self.view.down}: the console and its commands go on")
+        view_up = self._keep_view(now)
         if view_up:
             shown = c.uploaded.spacing_m if c.uploaded is not None else c.spacing_m
             self.view.set_bars(float(shown))
@@ -431,8 +431,30 @@ class ConsoleServer:
         state = c.view()
         state["view"] = {"up": view_up, "port": None if self.view is None else self.view.port,
                          "message": None if view_up or self.view is None else
-                         f"{self.view.down}: the console and its commands go on (Stop works)"}
+                         f"{self.view.down}: the console and its commands go on (Stop works); the view "
+                         f"restarts in {max(0.0, (self._view_restart_at or now) - now):.0f} s"}
         self.state_json = strict_json(state)
+
+    def _keep_view(self, now: float) -> bool:
+        """Whether the view runs; a dead one is reported once and restarted after a delay that doubles
+        with each death (up to a minute), so a page that keeps killing it cannot keep the CPU busy."""
+        if self.view is None:
+            return False
+        if self.view.alive():
+            return True
+        c = self.console
+        if self._view_restart_at is None:
+            self._view_restart_at = now + self._view_backoff_s
+            c.log.write("view", c.time_s, state="down", message=f"{self.view.down}: the console and its "
+                        f"commands go on; the view restarts in {self._view_backoff_s:.0f} s")
+        elif now >= self._view_restart_at:
+            self.view.close()
+            self.view = MeshcatView(self.params)
+            self._view_restart_at = None
+            self._view_backoff_s = min(2 * self._view_backoff_s, VIEW_RESTART_MAX_S)
+            c.log.write("view", c.time_s, state="restarted")
+            return self.view.alive()
+        return False
 
     def run(self, advance, max_wall_s: float | None = None) -> None:
         """Until :attr:`stop_event` (or ``max_wall_s``): ``advance()`` the robot, tick the console, sync."""
