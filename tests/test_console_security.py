@@ -124,6 +124,8 @@ def test_host_origin_and_token_are_checked_on_every_request(tmp_path):
         for host in (f"evil.example:{port}", "127.0.0.1", f"127.0.0.1:{port + 1}", "", f"127.0.0.1:{port}x"):
             status, text = request(server, "GET", "/", host=host)
             assert status == 403 and "foreign Host" in text, (host, status, text)
+        assert request(server, "GET", "/../../etc/passwd")[0] == 404  # nothing is served from disk
+        assert request(server, "GET", "/meshcat/../../session.jsonl")[0] == 404
         # the state and the commands need the token, in the header or the query
         wrong = TOKEN[:-1] + ("0" if TOKEN[-1] != "0" else "1")
         assert request(server, "GET", "/state.json")[0] == 403

@@ -208,6 +208,14 @@ class _Static(_Checked):
         self.finish(self.body)
 
 
+class _NotFound(_Checked):
+    NEEDS_TOKEN = False
+
+    def get(self) -> None:
+        self.set_status(404)
+        self.finish("not found\n")
+
+
 class _State(_Checked):
     def get(self) -> None:
         self.set_header("Content-Type", "application/json")
@@ -341,7 +349,7 @@ class ConsoleServer:
             (r"/state\.json", _State, {"server": self}),
             (r"/command", _Command, {"server": self}),
             (r"/meshcat/", _ViewSocket, {"server": self}),
-            (r".*", _Static, {"server": self, "body": b"not found", "kind": "text/plain"}),
+            (r".*", _NotFound, {"server": self}),
         ]
 
     def _serve(self, socks, ready: threading.Event) -> None:
