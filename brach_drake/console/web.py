@@ -258,10 +258,14 @@ class _ViewSocket(_Checked, tornado.websocket.WebSocketHandler):
             self.close(1011, "the 3D view is not running")
             return
         try:
-            self.upstream = await tornado.websocket.websocket_connect(f"ws://{VIEW_HOST}:{view.port}/")
+            upstream = await tornado.websocket.websocket_connect(f"ws://{VIEW_HOST}:{view.port}/")
         except Exception:  # noqa: BLE001 - any failure to reach the view closes this socket, nothing else
             self.close(1011, "the 3D view is not reachable")
             return
+        if self.close_code is not None or self.ws_connection is None:  # the browser left meanwhile
+            upstream.close()
+            return
+        self.upstream = upstream
         self.server.sockets.add(self)
         tornado.ioloop.IOLoop.current().spawn_callback(self._relay)
 
@@ -281,9 +285,9 @@ class _ViewSocket(_Checked, tornado.websocket.WebSocketHandler):
 
     def on_close(self) -> None:
         self.server.sockets.discard(self)
-        if self.upstream is not None:
+        if getattr(self, "upstream", None) is not None:
             self.upstream.close()
-        if self.dropped:
+        if getattr(self, "dropped", 0):
             c = self.server.console
             c.log.write("view", c.time_s, state="socket closed",
                         message=f"{self.dropped} message(s) from the browser dropped (the view takes none)")
