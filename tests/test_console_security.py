@@ -200,7 +200,7 @@ async def _send_junk(url: str, origin: str, still_ours=lambda: True) -> list[str
     what happened to each."""
     out = []
     for frame in junk_frames():
-        if not still_ours() or (out and out[-1].startswith("connect")):
+        if not still_ours() or any(o.startswith("connect") for o in out):
             out.append("not sent: the port is no longer the view's")  # it may be another process's now
             continue
         req = tornado.httpclient.HTTPRequest(url, headers={"Origin": origin})
