@@ -194,15 +194,11 @@ def junk_frames() -> list:
     ]
 
 
-async def _send_junk(url: str, origin: str, still_ours=lambda: True) -> list[str]:
-    """Each frame on a connection of its own (a frame that closes the socket does not hide the next), while
-    ``still_ours()`` and the port still listens (once it stopped, another process may take it); returns
-    what happened to each."""
+async def _send_junk(url: str, origin: str) -> list[str]:
+    """Each frame on a connection of its own (a frame that closes the socket does not hide the next);
+    returns what happened to each."""
     out = []
     for frame in junk_frames():
-        if not still_ours() or any(o.startswith("connect") for o in out):
-            out.append("not sent: the port is no longer the view's")  # it may be another process's now
-            continue
         req = tornado.httpclient.HTTPRequest(url, headers={"Origin": origin})
         try:
             ws = await asyncio.wait_for(tornado.websocket.websocket_connect(req), 5)
@@ -215,6 +211,24 @@ async def _send_junk(url: str, origin: str, still_ours=lambda: True) -> list[str
             out.append("sent")
         except Exception as e:  # noqa: BLE001
             out.append(f"send: {type(e).__name__}")
+        ws.close()
+    return out
+
+
+async def _send_junk_on_one_socket(url: str, origin: str) -> list[str]:
+    """The frames one after the other on one connection, until it breaks (no new connection: once Meshcat
+    stopped listening its port may be another process's)."""
+    ws = await asyncio.wait_for(tornado.websocket.websocket_connect(
+        tornado.httpclient.HTTPRequest(url, headers={"Origin": origin})), 5)
+    out = []
+    try:
+        for frame in junk_frames():
+            await ws.write_message(frame, binary=isinstance(frame, bytes))
+            await asyncio.sleep(0.05)
+            out.append("sent")
+    except tornado.websocket.WebSocketClosedError:
+        out.append("closed")
+    finally:
         ws.close()
     return out
 
@@ -250,8 +264,7 @@ def test_junk_frames_to_every_websocket_leave_stop_working(tmp_path):
         time.sleep(0.3)
         assert view.alive(), f"a frame through the console's proxy reached Meshcat: {view.down}"
         # straight to Meshcat's own port on 127.0.0.1 (a local page can guess it): only the view may die
-        direct = asyncio.run(_send_junk(f"ws://127.0.0.1:{view.port}/", "http://evil.example",
-                                        still_ours=lambda: view.process.poll() is None))
+        direct = asyncio.run(_send_junk_on_one_socket(f"ws://127.0.0.1:{view.port}/", "http://evil.example"))
         assert "sent" in direct, direct
 
         # the console lives, its channel works, and Stop acts
