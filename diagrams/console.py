@@ -25,6 +25,7 @@ from brach_drake.console.app import ConsoleApp
 from brach_drake.console.logic import ALPHA_RANGE
 from brach_drake.console.web import SPACING_RANGE_M
 from brach_drake.hardware.link import DEFAULT_BAUD
+from brach_drake.hardware.protocol import FIRMWARE_ROBOT
 from brach_drake.planning import SwingPlan
 
 
@@ -59,7 +60,8 @@ def main(argv=None) -> int:
         ap.error("argument --swing-hand: software in the loop swings the right hand only")
     if not args.sil and args.realtime_rate != 1.0:
         ap.error("argument --realtime-rate: only with --sil (the robot runs at real time)")
-    plan = SwingPlan.load(args.plan) if args.plan is not None else None
+    # the plan must be for the robot the firmware models (its HELLO): another robot's plan is refused
+    plan = SwingPlan.load(args.plan, params=FIRMWARE_ROBOT) if args.plan is not None else None
     spacing = plan.spacing_m if plan is not None else args.spacing
     print(f"planning the {spacing} m swing ...", flush=True)
     common = dict(spacing_m=spacing, plan=plan, alpha=args.alpha, host=args.host, http_port=args.http_port,

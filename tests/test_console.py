@@ -250,7 +250,7 @@ def test_stop_always_works(rig):
     press_ok(mcu, console, lg.START, 0.2)
     assert console.mode == p.Mode.SWING
     press_ok(mcu, console, lg.STOP, 0.6)  # mid-swing: the catch completes, then IDLE
-    assert console.mode == p.Mode.IDLE and not console.telemetry.flags & 8
+    assert console.mode == p.Mode.IDLE and not console.telemetry.flags & p.TelemetryFlag.MOTORS
     assert [e["caught"] for e in lines(path) if e["event"] == "swing"] == [True]
     mcu.lose_port()
     run(mcu, console, 0.02)

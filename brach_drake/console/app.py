@@ -25,9 +25,6 @@ from .driver import SerialDriver, SessionDriver, SilDriver
 from .logic import OperatorConsole, SessionLog
 from .web import ConsoleServer
 
-TORQUE_LIMIT_NM = 1.2
-"""The motors' torque and the MCU's |u_ff| limit: plans are solved with it."""
-
 
 def _read_log(path: Path) -> list[dict]:
     """This session's lines of a session log (a log appended to by earlier sessions starts after the last
@@ -44,7 +41,7 @@ def make_planner(params: RobotParams, saved: SwingPlan | None = None):
     def planner(spacing_m: float) -> SwingPlan:
         if saved is not None and abs(saved.spacing_m - spacing_m) < 1e-9:
             return saved
-        plan = plan_swing(params, spacing_m, torque_limit_nm=TORQUE_LIMIT_NM)
+        plan = plan_swing(params, spacing_m, torque_limit_nm=params.motor.continuous_torque_nm)
         if not plan.reaches_bar:
             raise ValueError(f"the {spacing_m} m plan misses the bar ({plan.reason})")
         return plan
