@@ -56,7 +56,7 @@ import math
 import time
 from collections.abc import Callable
 from dataclasses import dataclass
-from typing import Protocol, runtime_checkable
+from typing import NamedTuple, Protocol, runtime_checkable
 
 import numpy as np
 from numba import njit
@@ -449,15 +449,108 @@ def _box_qp(H: np.ndarray, g: np.ndarray, lower: np.ndarray, upper: np.ndarray, 
         free[a] = not _clamped(x[a], grad[a], lower[a], upper[a])
 
 
+class _RiccatiCost(NamedTuple):
+    """The cost's terms the backward pass reads, fixed for a solve: Q2 = 2 scale Q, R2 = 2 scale R, Qf2 = 2 Qf
+    (the Hessians), the references, and the control box [lo, hi] (``box`` False: no box; lo, hi unused).
+
+    A NamedTuple rather than a dataclass: the compiled kernels take it as one typed argument."""
+
+    Q2: np.ndarray
+    R2: np.ndarray
+    Qf2: np.ndarray
+    x_ref: np.ndarray
+    x_goal: np.ndarray
+    box: bool
+    lo: np.ndarray
+    hi: np.ndarray
+
+
+def _riccati_cost(cost: QuadraticCost, lo: np.ndarray | None, hi: np.ndarray | None) -> _RiccatiCost:
+    s2 = 2.0 * cost.running_scale
+    box = lo is not None
+    m = cost.m
+    return _RiccatiCost(Q2=s2 * np.array(cost.Q), R2=s2 * np.array(cost.R), Qf2=2.0 * np.array(cost.Qf),
+                        x_ref=np.array(cost.x_ref), x_goal=np.array(cost.x_goal), box=box,
+                        lo=lo if box else np.zeros(m), hi=hi if box else np.zeros(m))
+
+
 @njit(cache=True)
-def _backward_pass(A, B, x, u, Q2, R2, Qf2, x_ref, x_goal, mu, box, lo, hi, k, K):
+def _terminal_value(xN, x_goal, Qf2, ex, Vx, Vxx) -> None:
+    """The value at the last knot: Vx = Qf2 (x_N - x_goal), Vxx = Qf2."""
+    n = xN.size
+    for a in range(n):
+        ex[a] = xN[a] - x_goal[a]
+    for a in range(n):
+        s = 0.0
+        for b in range(n):
+            s += Qf2[a, b] * ex[b]
+            Vxx[a, b] = Qf2[a, b]
+        Vx[a] = s
+
+
+@njit(cache=True)
+def _box_gains(Hr, Gr, Qu, dlo, dhi, kk, Ki, L, y, fidx, free) -> None:
+    """Tassa 2014, at a knot whose unconstrained step kk leaves the box [dlo, dhi] = [lo - u_i, hi - u_i]:
+    kk <- the box QP's step; the rows of Ki of the directions clamped there zero, the free rows
+    -Quu~_ff^-1 Qux~_f (Hr = Quu~, Gr = Qux~). L, y, fidx, free are scratch."""
+    m, n = Ki.shape
+    for a in range(m):
+        kk[a] = min(max(kk[a], dlo[a]), dhi[a])
+    _box_qp(Hr, Qu, dlo, dhi, kk, free)
+    nf = 0
+    for a in range(m):
+        if free[a]:
+            fidx[nf] = a
+            nf += 1
+    for a in range(m):
+        for b in range(n):
+            Ki[a, b] = 0.0  # rows of the clamped directions are zero
+    if nf > 0:  # free rows: -Quu~_ff^-1 Qux~_f
+        _cholesky(Hr, fidx, nf, L)
+        for b in range(n):
+            for a in range(nf):
+                y[a] = Gr[fidx[a], b]
+            _cho_solve(L, nf, y)
+            for a in range(nf):
+                Ki[fidx[a], b] = -y[a]
+
+
+@njit(cache=True)
+def _pass_finite(dV1, dV2, Vx, Vxx, k, K) -> bool:
+    """The expected change, the value at the first knot and every gain are finite."""
+    n = Vx.size
+    N, m = k.shape
+    s = dV1 + dV2
+    for a in range(n):
+        s += Vx[a]
+        for b in range(n):
+            s += Vxx[a, b]
+    if not math.isfinite(s):
+        return False
+    for i in range(N):
+        for a in range(m):
+            s = k[i, a]
+            for b in range(n):
+                s += K[i, a, b]
+            if not math.isfinite(s):
+                return False
+    return True
+
+
+@njit(cache=True)
+def _backward_pass(A, B, x, u, mu, c, k, K):
     """Regularized (Tassa 2012, Sec. II-F), box-constrained (Tassa 2014) Riccati backward pass.
 
-    A (N, n, n), B (N, n, m): the dynamics' Jacobians at x (N+1, n), u (N, m); Q2 = 2 scale Q, R2 = 2 scale
-    R, Qf2 = 2 Qf (the cost's Hessians); [lo, hi] the control box if ``box``. Fills k (N, m), K (N, m, n).
-    Returns (status, dV1, dV2): status 0 ok, 1 Quu~ not positive definite at some knot, 2 not finite.
+    A (N, n, n), B (N, n, m): the dynamics' Jacobians at x (N+1, n), u (N, m); ``c`` the cost's terms and
+    the box (:class:`_RiccatiCost`). Fills k (N, m), K (N, m, n). Returns (status, dV1, dV2): status 0 ok,
+    1 Quu~ not positive definite at some knot, 2 not finite.
+
+    One tight loop over the knots with its one-knot scratch allocated once per pass: split into compiled
+    helpers called at every knot it ran 15-25 % slower (each call counts references of every array argument;
+    an allocation-free workspace passed in was slower too). Only the rare clamped knots call a helper.
     """
     N, n, m = B.shape
+    Q2, R2, x_ref, box, lo, hi = c.Q2, c.R2, c.x_ref, c.box, c.lo, c.hi
     Vx = np.empty(n)
     Vxx = np.empty((n, n))
     VA = np.empty((n, n))
@@ -479,14 +572,7 @@ def _backward_pass(A, B, x, u, Q2, R2, Qf2, x_ref, x_goal, mu, box, lo, hi, k, K
     dhi = np.empty(m)
     ex = np.empty(n)
     KtQuu = np.empty((n, m))
-    for a in range(n):
-        ex[a] = x[N, a] - x_goal[a]
-    for a in range(n):
-        s = 0.0
-        for b in range(n):
-            s += Qf2[a, b] * ex[b]
-            Vxx[a, b] = Qf2[a, b]
-        Vx[a] = s
+    _terminal_value(x[N], c.x_goal, c.Qf2, ex, Vx, Vxx)
     dV1 = 0.0
     dV2 = 0.0
     for i in range(N - 1, -1, -1):
@@ -566,25 +652,7 @@ def _backward_pass(A, B, x, u, Q2, R2, Qf2, x_ref, x_goal, mu, box, lo, hi, k, K
                 if kk[a] < dlo[a] or kk[a] > dhi[a]:
                     outside = True
             if outside:
-                for a in range(m):
-                    kk[a] = min(max(kk[a], dlo[a]), dhi[a])
-                _box_qp(Hr, Qu, dlo, dhi, kk, free)
-                nf = 0
-                for a in range(m):
-                    if free[a]:
-                        fidx[nf] = a
-                        nf += 1
-                for a in range(m):
-                    for b in range(n):
-                        Ki[a, b] = 0.0  # rows of the clamped directions are zero
-                if nf > 0:  # free rows: -Quu~_ff^-1 Qux~_f
-                    _cholesky(Hr, fidx, nf, L)
-                    for b in range(n):
-                        for a in range(nf):
-                            y[a] = Gr[fidx[a], b]
-                        _cho_solve(L, nf, y)
-                        for a in range(nf):
-                            Ki[fidx[a], b] = -y[a]
+                _box_gains(Hr, Gr, Qu, dlo, dhi, kk, Ki, L, y, fidx, free)
         for a in range(m):
             k[i, a] = kk[a]
         # Expected change (unregularized Quu): dV1 = sum k^T Qu, dV2 = sum k^T Quu k / 2.
@@ -613,20 +681,8 @@ def _backward_pass(A, B, x, u, Q2, R2, Qf2, x_ref, x_goal, mu, box, lo, hi, k, K
                     s += KtQuu[a, t] * Ki[t, b] + Ki[t, a] * Qux[t, b] + Qux[t, a] * Ki[t, b]
                 Vxx[a, b] = s
                 Vxx[b, a] = s
-    s = dV1 + dV2
-    for a in range(n):
-        s += Vx[a]
-        for b in range(n):
-            s += Vxx[a, b]
-    if not math.isfinite(s):
+    if not _pass_finite(dV1, dV2, Vx, Vxx, k, K):
         return 2, dV1, dV2
-    for i in range(N):
-        for a in range(m):
-            s = k[i, a]
-            for b in range(n):
-                s += K[i, a, b]
-            if not math.isfinite(s):
-                return 2, dV1, dV2
     return 0, dV1, dV2
 
 
@@ -758,18 +814,8 @@ def _check_dimension(dynamics, name: str) -> int:
     return int(value)
 
 
-def solve_ilqr(dynamics: DiscreteDynamics, cost: QuadraticCost, x0: np.ndarray, u_init: np.ndarray,
-               options: IlqrOptions = IlqrOptions(),  # noqa: B008  (frozen, immutable)
-               callback: Callable[[IterationInfo], bool | None] | None = None) -> IlqrResult:
-    """Minimize ``cost`` over u (N, m) for x_{i+1} = dynamics.step(x_i, u_i, i) from ``x0``, starting at
-    ``u_init`` (clamped to the control box if there is one).
-
-    ``callback(IterationInfo)`` is called after every iteration; returning a true value stops the solve
-    (reason "stopped by callback"). Each iteration is also logged at INFO on ``brach_drake.ilqr``.
-    Raises ValueError for invalid inputs and for a non-finite initial rollout; any later failure ends
-    with ``converged=False`` and a reason.
-    """
-    t_start = time.perf_counter()
+def _checked_inputs(dynamics, cost, x0, u_init, options, callback):
+    """(x0, u, lo, hi): validated copies, u clamped to the box; lo = hi = None without a finite box."""
     for method in ("step", "linearize"):
         if not callable(getattr(dynamics, method, None)):
             raise ValueError(f"dynamics must have a callable {method}() (see DiscreteDynamics)")
@@ -788,21 +834,23 @@ def solve_ilqr(dynamics: DiscreteDynamics, cost: QuadraticCost, x0: np.ndarray, 
     u = _float_array("u_init", u_init, ndim=2)
     if u.shape[0] < 1 or u.shape[1] != m:
         raise ValueError(f"u_init must have shape (N, {m}) with N >= 1, got {u.shape}")
-    N = u.shape[0]
-    lo = hi = None
-    if options.u_min is not None or options.u_max is not None:
-        for name in ("u_min", "u_max"):
-            value = getattr(options, name)
-            if value is not None and value.shape != (m,):
-                raise ValueError(f"options.{name} must have shape ({m},) (dynamics.m), got {value.shape}")
-        lo = np.full(m, -np.inf) if options.u_min is None else np.array(options.u_min)
-        hi = np.full(m, np.inf) if options.u_max is None else np.array(options.u_max)
-        if not (np.any(np.isfinite(lo)) or np.any(np.isfinite(hi))):
-            lo = hi = None
-        else:
-            u = np.minimum(np.maximum(u, lo), hi)
+    if options.u_min is None and options.u_max is None:
+        return x0, u, None, None
+    for name in ("u_min", "u_max"):
+        value = getattr(options, name)
+        if value is not None and value.shape != (m,):
+            raise ValueError(f"options.{name} must have shape ({m},) (dynamics.m), got {value.shape}")
+    lo = np.full(m, -np.inf) if options.u_min is None else np.array(options.u_min)
+    hi = np.full(m, np.inf) if options.u_max is None else np.array(options.u_max)
+    if not (np.any(np.isfinite(lo)) or np.any(np.isfinite(hi))):
+        return x0, u, None, None
+    return x0, np.minimum(np.maximum(u, lo), hi), lo, hi
 
-    t0 = time.perf_counter()
+
+def _initial_rollout(dynamics, x0, u, lo, hi, cost_terms) -> tuple[np.ndarray, float]:
+    """(x, J) of u from x0; ValueError if the rollout is not finite."""
+    N, m = u.shape
+    n = x0.size
     compiled = getattr(dynamics, "closed_loop_rollout", None)
     if compiled is not None:
         x, _, finite = compiled(x0, np.zeros((N + 1, n)), u, np.zeros((N, m)), np.zeros((N, m, n)), 0.0,
@@ -814,44 +862,48 @@ def solve_ilqr(dynamics: DiscreteDynamics, cost: QuadraticCost, x0: np.ndarray, 
         with np.errstate(all="ignore"):
             x = _rollout_open_loop(dynamics, x0, u)
         finite = bool(np.isfinite(x).all())
-    # Cost terms for the compiled kernels: Q, R, Qf as given and their Hessians (exact: J is quadratic).
-    cost_terms = (np.array(cost.Q), np.array(cost.R), np.array(cost.Qf), np.array(cost.x_ref),
-                  np.array(cost.x_goal), cost.running_scale)
-    s2 = 2.0 * cost.running_scale
-    Q2, R2, Qf2 = s2 * cost_terms[0], s2 * cost_terms[1], 2.0 * cost_terms[2]
     J = _cost(x, u, *cost_terms) if finite else math.inf
-    t_fwd_init = time.perf_counter() - t0
     if not (finite and math.isfinite(J)):
         bad = np.flatnonzero(~np.isfinite(x).all(axis=1))
         where = f"first non-finite state at knot {int(bad[0])}" if bad.size else f"cost = {J}"
         raise ValueError(f"the initial rollout of u_init from x0 is not finite ({where}); "
                          "give an initial guess whose rollout stays finite")
+    return x, J
 
-    alphas = np.array(options.line_search_alphas)
-    tol = options.tolerance
-    delta0 = options.mu_delta0
-    mu, delta = options.mu_init, 1.0
-    box = lo is not None
-    lo_k = lo if box else np.zeros(m)
-    hi_k = hi if box else np.zeros(m)
 
-    t_lin = t_bwd = 0.0
-    t_fwd = t_fwd_init  # the initial rollout counts as forward time
-    t_lin_iter = 0.0
-    history = [J]
-    k = np.zeros((N, m))
-    K = np.zeros((N, m, n))
-    iteration = 0
-    rejections = 0  # consecutive rejected line searches
-    converged = False
-    reason = ""
-    pending: tuple[bool, str] | None = None  # decided outcome, waiting for the gains at the final iterate
+class _Regularization:
+    """The schedule of mu (Tassa 2012, Sec. II-F; the module docstring): :meth:`increase` on a non-PD Quu~ or
+    a rejected line search, :meth:`decrease` on an accepted step; :attr:`exceeded` once mu > mu_max."""
 
-    def linearize(x, u):
+    def __init__(self, options: IlqrOptions):
+        self.mu, self.delta = options.mu_init, 1.0
+        self._delta0, self._mu_min, self.mu_max = options.mu_delta0, options.mu_min, options.mu_max
+
+    def increase(self) -> None:
+        self.delta = max(self._delta0, self.delta * self._delta0)
+        self.mu = max(self._mu_min, self.mu * self.delta)
+
+    def decrease(self) -> None:
+        self.delta = min(1.0 / self._delta0, self.delta / self._delta0)
+        self.mu = self.mu * self.delta if self.mu * self.delta >= self._mu_min else 0.0
+
+    @property
+    def exceeded(self) -> bool:
+        return self.mu > self.mu_max
+
+
+class _Linearizer:
+    """dynamics.linearize at a trajectory, checked, with its time (total and since the last :meth:`lap`)."""
+
+    def __init__(self, dynamics, N: int, n: int, m: int):
+        self._dynamics, self._shape = dynamics, (N, n, m)
+        self.total_s = self._since_lap_s = 0.0
+
+    def __call__(self, x: np.ndarray, u: np.ndarray) -> tuple[np.ndarray, np.ndarray] | None:
         """(A, B) at (x, u), C-contiguous, or None if not finite."""
-        nonlocal t_lin, t_lin_iter
+        N, n, m = self._shape
         t0 = time.perf_counter()
-        A, B = dynamics.linearize(x[:-1], u)
+        A, B = self._dynamics.linearize(x[:-1], u)
         A = np.ascontiguousarray(A, dtype=float)
         B = np.ascontiguousarray(B, dtype=float)
         if A.shape != (N, n, n) or B.shape != (N, n, m):
@@ -860,29 +912,85 @@ def solve_ilqr(dynamics: DiscreteDynamics, cost: QuadraticCost, x0: np.ndarray, 
         # One sum is the fast test; only a finite overflow of the sum needs the elementwise one.
         finite = bool(np.isfinite(A.sum() + B.sum())) or bool(np.isfinite(A).all() and np.isfinite(B).all())
         dt = time.perf_counter() - t0
-        t_lin += dt
-        t_lin_iter += dt
+        self.total_s += dt
+        self._since_lap_s += dt
         return (A, B) if finite else None
+
+    def lap(self) -> float:
+        """The linearization time since the last lap."""
+        t, self._since_lap_s = self._since_lap_s, 0.0
+        return t
+
+
+def _regularized_backward_pass(lin, x, u, reg: _Regularization, c: _RiccatiCost):
+    """The backward pass, raising mu until Quu~ is positive definite or mu > mu_max.
+
+    Returns (status, dV1, dV2, mu_raised, k, K): status of :func:`_backward_pass`, gains valid if 0."""
+    (N, m), n = u.shape, x.shape[1]
+    k, K = np.empty((N, m)), np.empty((N, m, n))
+    mu_raised = False
+    while True:
+        status, dV1, dV2 = _backward_pass(lin[0], lin[1], x, u, reg.mu, c, k, K)
+        if status == 0:
+            return status, dV1, dV2, mu_raised, k, K
+        mu_raised = True
+        reg.increase()
+        if reg.exceeded:
+            return status, dV1, dV2, mu_raised, k, K
+
+
+def _rejected(reg: _Regularization, rejections: int, n_finite: int, n_tried: int, expected: float, J: float,
+              tol: float) -> tuple[bool, str]:
+    """After the rejected line search number ``rejections`` in a row: mu raised, and (converged, reason), the
+    reason empty if the solve goes on."""
+    reg.increase()
+    # Stationary: right after an accepted step (mu not yet inflated by rejections) the model predicts less
+    # than the tolerance and no finite rollout improves.
+    if rejections == 1 and n_finite == n_tried and expected <= tol * max(abs(J), _TINY):
+        return True, (f"converged: no line-search step lowered the cost and the expected reduction "
+                      f"{expected:.3g} is below tolerance * |J|")
+    if reg.exceeded:
+        cause = ("every line-search rollout was non-finite" if n_finite == 0
+                 else "no line-search step decreased the cost enough")
+        return False, f"regularization mu exceeded mu_max ({reg.mu_max:g}): {cause}"
+    return False, ""
+
+
+def solve_ilqr(dynamics: DiscreteDynamics, cost: QuadraticCost, x0: np.ndarray, u_init: np.ndarray,
+               options: IlqrOptions = IlqrOptions(),  # noqa: B008  (frozen, immutable)
+               callback: Callable[[IterationInfo], bool | None] | None = None) -> IlqrResult:
+    """Minimize ``cost`` over u (N, m) for x_{i+1} = dynamics.step(x_i, u_i, i) from ``x0``, starting at
+    ``u_init`` (clamped to the control box if there is one).
+
+    ``callback(IterationInfo)`` is called after every iteration; returning a true value stops the solve
+    (reason "stopped by callback"). Each iteration is also logged at INFO on ``brach_drake.ilqr``.
+    Raises ValueError for invalid inputs and for a non-finite initial rollout; any later failure ends
+    with ``converged=False`` and a reason.
+    """
+    t_start = time.perf_counter()
+    x0, u, lo, hi = _checked_inputs(dynamics, cost, x0, u_init, options, callback)
+    (N, m), n = u.shape, x0.size
+    cost_terms = (np.array(cost.Q), np.array(cost.R), np.array(cost.Qf), np.array(cost.x_ref),
+                  np.array(cost.x_goal), cost.running_scale)
+    x, J = _initial_rollout(dynamics, x0, u, lo, hi, cost_terms)
+    t_fwd = time.perf_counter() - t_start  # the initial rollout counts as forward time
+    riccati = _riccati_cost(cost, lo, hi)
+    linearize = _Linearizer(dynamics, N, n, m)
+    reg = _Regularization(options)
+    alphas, tol = np.array(options.line_search_alphas), options.tolerance
+    t_bwd = 0.0
+    history = [J]
+    k, K = np.zeros((N, m)), np.zeros((N, m, n))
+    iteration = rejections = 0  # rejections: consecutive rejected line searches
+    converged, reason = False, ""
+    pending: tuple[bool, str] | None = None  # decided outcome, waiting for the gains at the final iterate
 
     lin = linearize(x, u)
     if lin is None:
         reason = "non-finite derivatives (A or B) from dynamics.linearize at the initial trajectory"
     while lin is not None:
-        # Backward pass, increasing mu until Quu~ is positive definite.
         t0 = time.perf_counter()
-        mu_raised = False
-        while True:
-            k_new = np.empty((N, m))
-            K_new = np.empty((N, m, n))
-            status, dV1, dV2 = _backward_pass(lin[0], lin[1], x, u, Q2, R2, Qf2, cost_terms[3], cost_terms[4],
-                                              mu, box, lo_k, hi_k, k_new, K_new)
-            if status == 0:
-                break
-            mu_raised = True
-            delta = max(delta0, delta * delta0)
-            mu = max(options.mu_min, mu * delta)
-            if mu > options.mu_max:
-                break
+        status, dV1, dV2, mu_raised, k_pass, K_pass = _regularized_backward_pass(lin, x, u, reg, riccati)
         dt_bwd = time.perf_counter() - t0
         t_bwd += dt_bwd
         if status != 0:
@@ -890,7 +998,7 @@ def solve_ilqr(dynamics: DiscreteDynamics, cost: QuadraticCost, x0: np.ndarray, 
                 False, f"regularization mu exceeded mu_max ({options.mu_max:g}): Quu~ not positive definite "
                        "(or the backward pass not finite)")
             break
-        k, K = k_new, K_new
+        k, K = k_pass, K_pass
         if pending is not None:
             converged, reason = pending
             break
@@ -905,16 +1013,15 @@ def solve_ilqr(dynamics: DiscreteDynamics, cost: QuadraticCost, x0: np.ndarray, 
             reason = f"max_iterations ({options.max_iterations}) reached"
             break
 
-        # Line search (all alphas in one batched rollout by default).
         iteration += 1
-        mu_used = mu
+        mu_used = reg.mu
         t0 = time.perf_counter()
         j, x_new, u_new, J_new, n_finite, n_tried = _line_search(
             dynamics, cost_terms, x0, x, u, J, k, K, dV1, dV2, alphas, options.line_search_c1,
             options.batch_line_search, lo, hi)
         dt_fwd = time.perf_counter() - t0
         t_fwd += dt_fwd
-        t_lin_used, t_lin_iter = t_lin_iter, 0.0
+        t_lin_used = linearize.lap()
         if j >= 0:
             alpha = float(alphas[j])
             expected = -(alpha * dV1 + alpha * alpha * dV2)
@@ -923,31 +1030,17 @@ def solve_ilqr(dynamics: DiscreteDynamics, cost: QuadraticCost, x0: np.ndarray, 
             x, u, J = x_new, u_new, J_new
             history.append(J)
             rejections = 0
-            delta = min(1.0 / delta0, delta / delta0)
-            mu = mu * delta if mu * delta >= options.mu_min else 0.0
+            reg.decrease()
             if rel < tol:
                 pending = (True, f"converged: relative cost change {rel:.3g} < tolerance {tol:g}")
             lin = linearize(x, u)
             if lin is None:
-                converged = False
                 reason = (f"non-finite derivatives (A or B) from dynamics.linearize at the iterate "
                           f"accepted in iteration {iteration}")
         else:
-            alpha, actual = 0.0, 0.0
-            expected = -(dV1 + dV2)
-            delta = max(delta0, delta * delta0)
-            mu = max(options.mu_min, mu * delta)
+            alpha, actual, expected = 0.0, 0.0, -(dV1 + dV2)
             rejections += 1
-            # Stationary: right after an accepted step (mu not yet inflated by rejections) the model
-            # predicts less than the tolerance and no finite rollout improves.
-            if rejections == 1 and n_finite == n_tried and expected <= tol * max(abs(J), _TINY):
-                converged = True
-                reason = (f"converged: no line-search step lowered the cost and the expected reduction "
-                          f"{expected:.3g} is below tolerance * |J|")
-            elif mu > options.mu_max:
-                cause = ("every line-search rollout was non-finite" if n_finite == 0
-                         else "no line-search step decreased the cost enough")
-                reason = f"regularization mu exceeded mu_max ({options.mu_max:g}): {cause}"
+            converged, reason = _rejected(reg, rejections, n_finite, n_tried, expected, J, tol)
 
         info = IterationInfo(iteration=iteration, cost=J, alpha=alpha, mu=mu_used,
                              expected_reduction=expected, actual_reduction=actual, accepted=j >= 0,
@@ -966,4 +1059,4 @@ def solve_ilqr(dynamics: DiscreteDynamics, cost: QuadraticCost, x0: np.ndarray, 
     logger.info("iLQR finished after %d iterations: %s (cost %.6e, %.3f s)", iteration, reason, J, wall)
     return IlqrResult(x=_readonly(x), u=_readonly(u), k=_readonly(k), K=_readonly(K), cost_history=history,
                       iterations=iteration, converged=converged, reason=reason, wall_time_s=wall,
-                      time_linearize_s=t_lin, time_backward_s=t_bwd, time_forward_s=t_fwd)
+                      time_linearize_s=linearize.total_s, time_backward_s=t_bwd, time_forward_s=t_fwd)
