@@ -28,7 +28,7 @@ from brach_drake.control.mpc import MpcOptions
 from brach_drake.control.robust_swing import SWING_CONTROLLERS, RobustSwingOptions, simulate_robust_swing
 from brach_drake.disturbance import perturbed_robot, random_pushes
 from brach_drake.params import PAPER_ROBOT, RobotParams
-from brach_drake.planning import GM6020_CONTINUOUS_TORQUE_NM, plan_swing
+from brach_drake.planning import plan_swing
 from brach_drake.replan import TERMINAL_COSTS
 from brach_drake.sweep import run_tasks, task_key, write_json_atomic
 
@@ -45,7 +45,7 @@ def perturbed_plant(seed: int, spread: float) -> RobotParams:
 @lru_cache(maxsize=4)
 def _plan(spacing: float):
     """The swing all controllers track, planned within the motors' limit (one per worker process)."""
-    return plan_swing(PAPER_ROBOT, spacing, torque_limit_nm=GM6020_CONTINUOUS_TORQUE_NM)
+    return plan_swing(PAPER_ROBOT, spacing, torque_limit_nm=PAPER_ROBOT.motor.continuous_torque_nm)
 
 
 def swing_pushes(task: dict, duration_s: float):

@@ -12,6 +12,7 @@ import math
 
 import numpy as np
 
+from .layout import SWING_STATE
 from .params import RobotParams
 
 
@@ -113,7 +114,8 @@ def swap_roles(x: np.ndarray) -> np.ndarray:
     S = np.array([[1.0, 1.0, 1.0], [0.0, 0.0, -1.0], [0.0, -1.0, 0.0]])
     if n == 3:
         return x @ S.T
-    return np.concatenate([x[..., :3] @ S.T, x[..., 3:] @ S.T], axis=-1)
+    q, v = SWING_STATE.slice("q"), SWING_STATE.slice("v")
+    return np.concatenate([x[..., q] @ S.T, x[..., v] @ S.T], axis=-1)
 
 
 def wrap_to_branch(q: np.ndarray, reference: np.ndarray) -> np.ndarray:

@@ -27,8 +27,9 @@ from pydrake.trajectories import PiecewisePolynomial
 from . import plan_io
 from .ilqr import IlqrOptions, IlqrResult, QuadraticCost, solve_ilqr
 from .kinematics import hand_position, swing_configurations
+from .layout import SWING_STATE
 from .model import SwingModel, free_fall_time
-from .params import GM6020, RobotParams
+from .params import RobotParams
 from .symbolic_dynamics import compiled_swing_dynamics
 
 logger = logging.getLogger(__name__)
@@ -36,8 +37,7 @@ logger = logging.getLogger(__name__)
 PAPER_SWING_TIME_S = 0.66
 """The swing time the paper reports for its robot (Sec. VI-B)."""
 
-GM6020_CONTINUOUS_TORQUE_NM = GM6020.continuous_torque_nm
-"""The shoulder motors' continuous torque (DJI RoboMaster GM6020; ``params.GM6020``)."""
+_Q, _V = SWING_STATE.slice("q"), SWING_STATE.slice("v")  # the angles and rates of the swing state x
 
 
 @dataclass(frozen=True)
@@ -52,7 +52,8 @@ class PlanOptions:
         terminal_position_weight: Qf on the angles.
         terminal_velocity_weight: Qf on the rates (the paper's 1e-5; raise it for gentler catches).
         torque_limit_nm: box limit |u| <= limit in the plan, or None for unlimited (the paper's problem).
-            Plans for the hardware use ``GM6020_CONTINUOUS_TORQUE_NM``: the MCU refuses feedforward above it.
+            Plans for the hardware use ``params.motor.continuous_torque_nm``: the MCU refuses feedforward
+            above it.
         max_iterations, tolerance: iLQR stopping rules (relative change of J below ``tolerance``).
         derivatives: "symbolic" (Drake's symbolic derivatives compiled to code, all knots at once) or
             "autodiff" (Drake AutoDiffXd through the plant, knot by knot). Both exact; tested equal.
@@ -168,12 +169,12 @@ class EulerSwingDynamics:
         with np.errstate(all="ignore"):
             for b in range(x.shape[0]):
                 try:
-                    a = self.model.accelerations(x[b, :3], x[b, 3:], u[b])
+                    a = self.model.accelerations(x[b, _Q], x[b, _V], u[b])
                 except (RuntimeError, ValueError, np.linalg.LinAlgError):  # a diverged trial state
                     a = np.full(3, np.nan)
-                w = x[b, 3:] + dt * a
-                out[b, :3] = x[b, :3] + dt * (w if self.semi_implicit else x[b, 3:])
-                out[b, 3:] = w
+                w = x[b, _V] + dt * a
+                out[b, _Q] = x[b, _Q] + dt * (w if self.semi_implicit else x[b, _V])
+                out[b, _V] = w
         return out
 
     def linearize(self, x: np.ndarray, u: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -191,9 +192,9 @@ class EulerSwingDynamics:
         dt = self.dt
         A, B = np.eye(6) + dt * fx, dt * fu
         if self.semi_implicit:  # q+ = q + dt v+: its rows are [I, dt I] + dt (rows of v+)
-            A[:, :3, :] = dt * A[:, 3:, :]
-            A[:, :3, :3] += np.eye(3)
-            B[:, :3, :] = dt * B[:, 3:, :]
+            A[:, _Q, :] = dt * A[:, _V, :]
+            A[:, _Q, _Q] += np.eye(3)
+            B[:, _Q, :] = dt * B[:, _V, :]
         return A, B
 
     def _closed_loop_rollout(self, x0, x_nom, u_nom, k, K, alpha, u_min, u_max):
@@ -267,16 +268,16 @@ class SwingPlan:
         """qdd at every knot (N+1, 3) along the plan (the last knot repeats the last torque)."""
         dyn = compiled_swing_dynamics(self.params)
         u_ext = np.vstack([self.u, self.u[-1:]])
-        return np.array([dyn.accelerations(x[:3], x[3:], u) for x, u in zip(self.x, u_ext, strict=True)])
+        return np.array([dyn.accelerations(x[_Q], x[_V], u) for x, u in zip(self.x, u_ext, strict=True)])
 
     # -- references for the controllers (the forward pass of u* through the model) -------------
     def q_desired(self) -> PiecewisePolynomial:
         """q_d(t), 3 rows, cubic Hermite through the planned angles with the planned rates as slopes."""
-        return PiecewisePolynomial.CubicHermite(self.t, self.x[:, :3].T, self.x[:, 3:].T)
+        return PiecewisePolynomial.CubicHermite(self.t, self.x[:, _Q].T, self.x[:, _V].T)
 
     def v_desired(self) -> PiecewisePolynomial:
         """v_d(t), 3 rows, cubic Hermite through the planned rates with the model's accelerations."""
-        return PiecewisePolynomial.CubicHermite(self.t, self.x[:, 3:].T, self.accelerations().T)
+        return PiecewisePolynomial.CubicHermite(self.t, self.x[:, _V].T, self.accelerations().T)
 
     def u_desired(self) -> PiecewisePolynomial:
         """u*(t), 2 rows, zero-order hold (the plan's feedforward torque)."""
@@ -289,11 +290,11 @@ class SwingPlan:
         """
         model = SwingModel(self.params)
         qdd = self.accelerations()
-        p = np.array([model.hand_position(x[:3]) for x in self.x])
-        J = np.array([model.hand_jacobian(x[:3]) for x in self.x])
-        pdot = np.einsum("nij,nj->ni", J, self.x[:, 3:])
+        p = np.array([model.hand_position(x[_Q]) for x in self.x])
+        J = np.array([model.hand_jacobian(x[_Q]) for x in self.x])
+        pdot = np.einsum("nij,nj->ni", J, self.x[:, _V])
         pddot = np.einsum("nij,nj->ni", J, qdd) + np.array(
-            [model.hand_jacobian_dot_times_v(x[:3], x[3:]) for x in self.x]
+            [model.hand_jacobian_dot_times_v(x[_Q], x[_V]) for x in self.x]
         )
         return (
             PiecewisePolynomial.CubicHermite(self.t, p.T, pdot.T),
@@ -336,9 +337,9 @@ def swing_cost(params: RobotParams, dt_s: float, x_goal: np.ndarray, options: Pl
     """The paper's cost (eq. 2) with the running cost scaled by dt."""
     o = options
     return QuadraticCost(
-        Q=np.diag([0.0, 0.0, 0.0] + [o.velocity_weight] * 3),
+        Q=np.diag(SWING_STATE.zeros(v=o.velocity_weight)),
         R=np.diag([o.torque_weight] * 2),
-        Qf=np.diag([o.terminal_position_weight] * 3 + [o.terminal_velocity_weight] * 3),
+        Qf=np.diag(SWING_STATE.zeros(q=o.terminal_position_weight, v=o.terminal_velocity_weight)),
         x_goal=x_goal,
         running_scale=dt_s,
     )
@@ -355,7 +356,8 @@ def plan_swing(
 ) -> SwingPlan:
     """Solve the paper's swing problem for a swing to the bar ``spacing`` m ahead and ``height`` m up.
 
-    ``options`` are :class:`PlanOptions` fields (e.g. ``duration_s=0.66``, ``torque_limit_nm=1.2``).
+    ``options`` are :class:`PlanOptions` fields (e.g. ``duration_s=0.66``,
+    ``torque_limit_nm=params.motor.continuous_torque_nm``).
     ``callback`` receives each iteration's :class:`brach_drake.ilqr.IterationInfo`. Raises ValueError for
     a bar out of reach or an invalid option. ``u_init`` (num_steps, 2), N m: the initial torque guess
     (warm start); None starts from zero torque, as the paper does.
@@ -372,7 +374,7 @@ def plan_swing(
     dt = T / N
     scheme = "semi_implicit" if opts.discretization == "semi_implicit_euler" else "explicit"
     dynamics = EulerSwingDynamics(params, dt, opts.derivatives, scheme=scheme)
-    cost = swing_cost(params, dt, np.concatenate([qT, np.zeros(3)]), opts)
+    cost = swing_cost(params, dt, SWING_STATE.zeros(q=qT), opts)
     limit = opts.torque_limit_nm
     ilqr_options = IlqrOptions(
         max_iterations=opts.max_iterations,
@@ -381,7 +383,7 @@ def plan_swing(
         u_max=None if limit is None else np.full(2, limit),
         batch_line_search=False,
     )
-    x0 = np.concatenate([q0, np.zeros(3)])
+    x0 = SWING_STATE.zeros(q=q0)
     if u_init is not None and np.shape(u_init) != (N, 2):
         raise ValueError(
             f"plan_swing: u_init has shape {np.shape(u_init)}; must be (num_steps, 2) = ({N}, 2)"
@@ -400,7 +402,7 @@ def plan_swing(
         result.reason,
         result.wall_time_s,
     )
-    hand = hand_position(params, result.x[:, :3].T).T
+    hand = hand_position(params, result.x[:, _Q].T).T
     return SwingPlan(
         params=params,
         spacing_m=float(spacing),

@@ -18,10 +18,11 @@ state estimate ``x_hat`` at time ``t_s``, with a fixed iteration budget:
   so (q - q_T)^T Qf_q (q - q_T) ~ kappa w_T |p_hand - p_bar|^2 / L^2 + eps w_T |q - q_T|^2. The catch
   succeeds when the *hand* is within the capture radius; the paper's equal weights on q1, q2, q3 also ask
   the body angle (J's null space: q2 and q3 turned against each other) to reach its planned value, and
-  after a push the 1.2 N m motors cannot do both, so the re-plan trades hand error for body angle. With
-  kappa = 4, eps = 1e-3 (``HAND_TERMINAL_WEIGHT``, ``JOINT_TERMINAL_FRACTION``) the oracle MPC of the
-  robustness campaign catches 99 of 100 swings on the first attempt against 82 with the paper's Qf
-  (``docs/control.md``). Undisturbed, both ends are the plan's: q_T puts the hand on the bar.
+  after a push the motors (``params.motor.continuous_torque_nm``) cannot do both, so the re-plan trades
+  hand error for body angle. With kappa = 4, eps = 1e-3 (``HAND_TERMINAL_WEIGHT``,
+  ``JOINT_TERMINAL_FRACTION``) the oracle MPC of the robustness campaign catches 99 of 100 swings on the
+  first attempt against 82 with the paper's Qf (``docs/control.md``). Undisturbed, both ends are the plan's:
+  q_T puts the hand on the bar.
 * **Warm start.** ``warm``'s torques (a previous :class:`ReplanResult` or the plan itself) re-sampled by
   absolute time: knot t_j takes the torque ``warm.u`` holds at t_j (zero-order hold), the first one before
   ``warm.t[0]`` and the last one after its end (so an extended horizon repeats the last torque). Without
@@ -39,6 +40,7 @@ import numpy as np
 
 from .ilqr import IlqrOptions, QuadraticCost, solve_ilqr
 from .kinematics import hand_jacobian
+from .layout import SWING_STATE
 from .params import RobotParams
 from .planning import EulerSwingDynamics, SwingPlan, swing_cost
 
@@ -56,6 +58,8 @@ definite, so the body angle, free for the catch, stays near its planned value)."
 DEFAULT_MAX_ITERATIONS = 5
 """The re-plan's default iteration budget: a warm-started re-plan usually converges in 0 - 2 iterations;
 after a push the budget bounds the update time (the next update continues from where this one stopped)."""
+
+_Q = SWING_STATE.slice("q")
 
 _KNOT_ROUNDING = 1e-9  # fraction of a step: a time this close before a knot counts as that knot
 
@@ -83,11 +87,11 @@ class ReplanResult:
 
 def hand_terminal_cost(params: RobotParams, plan: SwingPlan, dt_s: float) -> QuadraticCost:
     """The plan's cost (eq. 2) with the ``"hand"`` terminal angle block w_T (eps I + kappa J^T J / L^2)."""
-    cost = swing_cost(params, dt_s, np.concatenate([plan.qT, np.zeros(3)]), plan.options)
+    cost = swing_cost(params, dt_s, SWING_STATE.zeros(q=plan.qT), plan.options)
     J = hand_jacobian(params, plan.qT)
     w = plan.options.terminal_position_weight
     Qf = np.array(cost.Qf, dtype=float)
-    Qf[:3, :3] = w * (JOINT_TERMINAL_FRACTION * np.eye(3)
+    Qf[_Q, _Q] = w * (JOINT_TERMINAL_FRACTION * np.eye(3)
                       + HAND_TERMINAL_WEIGHT * (J.T @ J) / params.arm_length_m**2)
     return QuadraticCost(Q=cost.Q, R=cost.R, Qf=Qf, x_goal=cost.x_goal, running_scale=cost.running_scale)
 
@@ -160,7 +164,7 @@ class SwingReplanner:
         if terminal_cost == "hand":
             self._cost = hand_terminal_cost(params, plan, self.dt_s)
         else:
-            self._cost = swing_cost(params, self.dt_s, np.concatenate([plan.qT, np.zeros(3)]), plan.options)
+            self._cost = swing_cost(params, self.dt_s, SWING_STATE.zeros(q=plan.qT), plan.options)
         limit = None if torque_limit_nm is None else np.full(2, torque_limit_nm)
         self._options = IlqrOptions(max_iterations=self.max_iterations, tolerance=plan.options.tolerance,
                                     u_min=None if limit is None else -limit, u_max=limit,

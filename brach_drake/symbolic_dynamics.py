@@ -32,6 +32,7 @@ from pathlib import Path
 import numpy as np
 import pydrake.symbolic as sym
 
+from .layout import SWING_STATE
 from .model import make_swing_plant
 from .params import RobotParams
 
@@ -402,7 +403,8 @@ class SymbolicSwingDynamics:
 
     def dynamics(self, x, u) -> np.ndarray:
         """xdot = f(x, u) for one state x = [q, v] (6,) and torques u (2,)."""
-        return np.array([x[3], x[4], x[5], *self.accelerations(x[:3], x[3:], u)])
+        q, v = SWING_STATE.read(x, "q"), SWING_STATE.read(x, "v")
+        return np.concatenate([v, self.accelerations(q, v, u)])
 
     def jacobians(self, x: np.ndarray, u: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """For states x (N, 6) and torques u (N, 2): f (N, 6), df/dx (N, 6, 6), df/du (N, 6, 2).

@@ -1,6 +1,6 @@
 """Ricochetal brachiation: swing, let go, fly and catch a bar beyond the arms' reach (2 L = 0.62 m).
 
-    python diagrams/ricochetal.py --spacing 0.75 [--previous-spacing 0.4] [--torque-limit 1.2]
+    python diagrams/ricochetal.py --spacing 0.75 [--previous-spacing 0.4] [--torque-limit N_M]
                                   [--max-catch-speed 2] [--time-step 2.5e-4] [--out DIR] [--json] [--no-html]
 
 Plans the swing and the flight as one problem (release time and flight time are decisions,
@@ -72,8 +72,9 @@ def main() -> int:
                     help="gap from the holding bar to the far bar (m)")
     ap.add_argument("--previous-spacing", type=cli.real(0.06, 0.6196, hi_open=True), default=0.4,
                     help="gap to the bar the robot starts from, behind the holding bar (m), default 0.4")
-    ap.add_argument("--torque-limit", type=cli.real(0.1, 20.0), default=1.2,
-                    help="shoulder motor limit (N m), default 1.2 (GM6020)")
+    ap.add_argument("--torque-limit", type=cli.real(0.1, 20.0),
+                    default=PAPER_ROBOT.motor.continuous_torque_nm,
+                    help="shoulder motor limit (N m), default the robot's motor (%(default)s, GM6020)")
     ap.add_argument("--max-catch-speed", type=cli.real(0.05, 10.0), default=2.0,
                     help="bound on the hand's speed at the catch (m/s), default 2")
     ap.add_argument("--time-step", type=cli.real(1e-5, 2e-3), default=2.5e-4,

@@ -33,7 +33,7 @@ def test_plan_reaches_the_far_bar_within_the_motor_limit(leap):
     assert SPACING_M > 2 * PAPER_ROBOT.arm_length_m
     assert plan.catch_errors_m[0] < 1e-4
     assert plan.catch_speeds_mps[0] <= FAST.max_catch_speed_mps + 1e-6
-    assert plan.max_abs_torque_nm <= FAST.torque_limit_nm + 1e-12
+    assert plan.max_abs_torque_nm <= PAPER_ROBOT.motor.continuous_torque_nm + 1e-12  # the default limit
     release, fly = plan.durations_s
     assert FAST.swing_time_bounds_s[0] <= release <= FAST.swing_time_bounds_s[1]
     assert fly >= FAST.flight_time_bounds_s[0]
@@ -50,7 +50,7 @@ def test_leap_is_caught_in_the_ladder_plant(leap):
     # after the catch the robot hangs from the far bar: the hand stays on its axis
     final = hand_positions(PAPER_ROBOT, sim.x[-1])[1]
     assert np.hypot(*(final - ladder.bar_positions[2])) < 1e-3
-    assert sim.max_abs_torque_nm <= 1.2 + 1e-12
+    assert sim.max_abs_torque_nm <= PAPER_ROBOT.motor.continuous_torque_nm + 1e-12
 
 
 def test_simulated_flight_is_ballistic(leap):
@@ -98,3 +98,21 @@ def test_gripper_schedule_opens_at_release_and_closes_before_the_catch(leap):
     np.testing.assert_array_equal(schedule.command(release + 1e-3), [0, 0])
     np.testing.assert_array_equal(schedule.command(catch - 0.1 + 1e-3), [0, 1])
     np.testing.assert_array_equal(schedule.command(catch + 5.0), [0, 1])
+
+
+def test_default_torque_limit_is_the_robots_motor():
+    """Without a limit the problem's torque box and the tracker's clip are the robot's continuous torque: a
+    robot with a weaker motor gets the weaker box; an explicit limit wins."""
+    from brach_drake.hybrid.ricochetal import ricochetal_problem
+    from brach_drake.hybrid.simulate import TrackingGains
+    from brach_drake.params import MotorParams
+
+    weak = PAPER_ROBOT.replace(motor=MotorParams(continuous_torque_nm=0.7, stall_torque_nm=0.9))
+    bounds = np.array(ricochetal_problem(weak, 0.7, FAST).bounds())
+    torque_bounds = bounds[: 2 * FAST.swing_knots]
+    np.testing.assert_array_equal(torque_bounds, np.tile([-0.7, 0.7], (2 * FAST.swing_knots, 1)))
+    explicit = np.array(ricochetal_problem(weak, 0.7, RicochetalOptions(torque_limit_nm=0.5)).bounds())
+    assert explicit[0].tolist() == [-0.5, 0.5]
+    assert TrackingGains().torque_limit_nm is None
+    with pytest.raises(ValueError, match="torque_limit_nm"):
+        TrackingGains(torque_limit_nm=-1.0)

@@ -40,8 +40,8 @@ from pydrake.common.value import AbstractValue
 from pydrake.systems.framework import BasicVector, LeafSystem
 
 from ..kinematics import hand_position
-from ..params import RobotParams
-from ..planning import GM6020_CONTINUOUS_TORQUE_NM, EulerSwingDynamics
+from ..params import GM6020, RobotParams
+from ..planning import EulerSwingDynamics
 from ..replan import TERMINAL_COSTS, ReplanResult, SwingReplanner
 from ..symbolic_dynamics import compiled_swing_dynamics
 from .catch import declare_approach_ports, law_approach
@@ -108,7 +108,7 @@ class MpcOptions:
     max_iterations: int = 10
     retry_iterations: int = 30
     retry_catch_delays: tuple[float, ...] = (1.6, 1.8, 2.0, 2.2)
-    torque_limit_nm: float = GM6020_CONTINUOUS_TORQUE_NM
+    torque_limit_nm: float = GM6020.continuous_torque_nm
     prediction_period_s: float = 0.005
     prediction_horizon_s: float = 0.25
     terminal_cost: str = "hand"

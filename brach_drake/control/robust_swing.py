@@ -27,8 +27,8 @@ from pydrake.systems.primitives import ConstantVectorSource, LogVectorOutput
 from ..disturbance import Push, SensorOptions, SpatialForceDisturbance, add_actuator_delay
 from ..kinematics import hand_position
 from ..model import SwingModel, add_swing_robot, check_swing_coordinates
-from ..params import RobotParams
-from ..planning import GM6020_CONTINUOUS_TORQUE_NM, SwingPlan
+from ..params import GM6020, RobotParams
+from ..planning import SwingPlan
 from .catch import CatchParams, CatchPhase, CatchTimer, SwingGripper
 from .estimator import ImuEncoderSensors, SensorModel, SwingStateEstimator
 from .iol import IolParams
@@ -74,7 +74,7 @@ class RobustSwingOptions:
     tvlqr_gains: str = "lqr"
     tvlqr_weights: TrackingWeights = DEFAULT_TRACKING_WEIGHTS
     mpc: MpcOptions = field(default_factory=MpcOptions)
-    torque_limit_nm: float = GM6020_CONTINUOUS_TORQUE_NM
+    torque_limit_nm: float = GM6020.continuous_torque_nm
     catch: CatchParams = field(default_factory=CatchParams)
     max_duration_s: float = 4.0
 

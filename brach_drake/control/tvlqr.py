@@ -41,8 +41,8 @@ from pydrake.systems.framework import BasicVector, LeafSystem
 from pydrake.trajectories import PiecewisePolynomial
 
 from ..model import SwingModel
-from ..params import RobotParams
-from ..planning import GM6020_CONTINUOUS_TORQUE_NM, SwingPlan
+from ..params import GM6020, RobotParams
+from ..planning import SwingPlan
 from .catch import declare_approach_ports, law_approach
 from .controller import SwingController
 
@@ -249,7 +249,7 @@ class TvlqrTracker(LeafSystem):
         gains: str = "lqr",
         weights: TrackingWeights | None = None,
         params: RobotParams | None = None,
-        torque_limit_nm: float = GM6020_CONTINUOUS_TORQUE_NM,
+        torque_limit_nm: float = GM6020.continuous_torque_nm,
         rate_hz: float = 1000.0,
         prediction_period_s: float = 0.005,
         prediction_horizon_s: float = 0.25,

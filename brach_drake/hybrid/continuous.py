@@ -23,7 +23,8 @@ class ContinuousOptions:
     """Options of the continuous problem (SI units).
 
     Attributes:
-        torque_limit_nm: shoulder motor limit |u|.
+        torque_limit_nm: shoulder motor limit |u| (N m); None (default): the robot's motor,
+            ``params.motor.continuous_torque_nm``.
         max_catch_speed_mps: bound on each catching hand's speed.
         catch_speed_weight: cost weight on each squared catch speed (cost units per (m/s)^2; the effort
             term is int |u|^2 dt in N^2 m^2 s).
@@ -32,7 +33,7 @@ class ContinuousOptions:
         max_iterations: SLSQP iterations.
     """
 
-    torque_limit_nm: float = 1.2
+    torque_limit_nm: float | None = None
     max_catch_speed_mps: float = 2.0
     catch_speed_weight: float = 0.1
     swing_time_bounds_s: tuple[float, float] = (0.3, 1.0)

@@ -18,6 +18,7 @@ from __future__ import annotations
 import numpy as np
 
 from ..kinematics import swap_roles
+from ..layout import SWING_STATE
 from ..params import RobotParams
 from .flight import hand_right, hand_right_jacobian, model_vector, terms
 
@@ -62,8 +63,8 @@ def reroot(params: RobotParams, x) -> np.ndarray:
     q, v = x[:5], x[5:]
     p_r = hand_right(prm, q)
     v_r = hand_right_jacobian(prm, q) @ v
-    ang = swap_roles(np.concatenate([q[2:], v[2:]]))
-    return np.concatenate([p_r, ang[:3], v_r, ang[3:]])
+    ang = swap_roles(np.concatenate([q[2:], v[2:]]))  # the swing state of the left-based robot, swapped
+    return np.concatenate([p_r, SWING_STATE.read(ang, "q"), v_r, SWING_STATE.read(ang, "v")])
 
 
 def catch_reset(params: RobotParams, x_swing, holding_point=(0.0, 0.0)) -> tuple[np.ndarray, np.ndarray]:
@@ -77,7 +78,7 @@ def catch_reset(params: RobotParams, x_swing, holding_point=(0.0, 0.0)) -> tuple
     if xs.shape != (6,):
         raise ValueError(f"catch_reset: x_swing must have shape (6,), got {xs.shape}")
     p = np.asarray(holding_point, float)
-    free = np.concatenate([p, xs[:3], np.zeros(2), xs[3:]])
+    free = np.concatenate([p, SWING_STATE.read(xs, "q"), np.zeros(2), SWING_STATE.read(xs, "v")])
     after = reroot(params, plastic_impact(params, free))
     return np.concatenate([after[2:5], after[7:10]]), after[:2]
 

@@ -25,7 +25,8 @@ class RicochetalOptions:
 
     Attributes:
         previous_spacing_m: distance behind the holding bar of the bar the robot starts from (its q0).
-        torque_limit_nm: shoulder motor limit |u| (the paper robot's GM6020: 1.2 N m).
+        torque_limit_nm: shoulder motor limit |u| (N m); None (default): the robot's motor,
+            ``params.motor.continuous_torque_nm``.
         max_catch_speed_mps: bound on the catching hand's speed relative to the bar.
         catch_speed_weight: cost weight on the squared catch speed (the effort is int |u|^2 dt, N^2 m^2 s).
         swing_time_bounds_s, flight_time_bounds_s: ranges of the two phase durations (decisions).
@@ -34,7 +35,7 @@ class RicochetalOptions:
     """
 
     previous_spacing_m: float = 0.4
-    torque_limit_nm: float = 1.2
+    torque_limit_nm: float | None = None
     max_catch_speed_mps: float = 2.0
     catch_speed_weight: float = 0.1
     swing_time_bounds_s: tuple[float, float] = (0.2, 1.2)

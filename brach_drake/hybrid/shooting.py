@@ -150,12 +150,14 @@ class MultiPhaseProblem:
     params: RobotParams
     phases: list[PhaseSpec]
     x0: np.ndarray
-    torque_limit_nm: float = 1.2
+    torque_limit_nm: float | None = None  # None: the robot's motor, params.motor.continuous_torque_nm
     max_catch_speed_mps: float = 2.0
     catch_speed_weight: float = 0.1
     base_hand: int = 0
 
     def __post_init__(self) -> None:
+        if self.torque_limit_nm is None:
+            self.torque_limit_nm = self.params.motor.continuous_torque_nm
         if not (np.isfinite(self.torque_limit_nm) and self.torque_limit_nm > 0):
             raise ValueError(f"torque_limit_nm = {self.torque_limit_nm!r}: must be > 0 N m")
         if not (np.isfinite(self.max_catch_speed_mps) and self.max_catch_speed_mps > 0):

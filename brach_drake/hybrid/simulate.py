@@ -28,6 +28,7 @@ from ..traverse.plant import (
     add_ladder_plant,
     nearest_bar,
     reroot_state,
+    swing_state,
     swing_to_ladder,
     swing_torque_to_actuation,
 )
@@ -43,18 +44,21 @@ _DT_LOG_S = 1e-3
 
 @dataclass(frozen=True)
 class TrackingGains:
-    """Shoulder PD gains around the plan (per shoulder): kp (N m/rad), kd (N m s/rad); torque limit (N m)."""
+    """Shoulder PD gains around the plan (per shoulder): kp (N m/rad), kd (N m s/rad); torque limit (N m),
+    None (default) for the plan's robot's motor (``params.motor.continuous_torque_nm``)."""
 
     kp_nm_per_rad: float = 20.0
     kd_nms_per_rad: float = 0.5
-    torque_limit_nm: float = 1.2
+    torque_limit_nm: float | None = None
 
     def __post_init__(self) -> None:
         for name in ("kp_nm_per_rad", "kd_nms_per_rad"):
             if not (np.isfinite(getattr(self, name)) and getattr(self, name) >= 0):
                 raise ValueError(f"TrackingGains.{name} = {getattr(self, name)!r}: must be finite and >= 0")
-        if not (np.isfinite(self.torque_limit_nm) and self.torque_limit_nm > 0):
-            raise ValueError(f"TrackingGains.torque_limit_nm = {self.torque_limit_nm!r}: must be > 0 N m")
+        if self.torque_limit_nm is not None and not (np.isfinite(self.torque_limit_nm)
+                                                     and self.torque_limit_nm > 0):
+            raise ValueError(f"TrackingGains.torque_limit_nm = {self.torque_limit_nm!r}: must be > 0 N m, "
+                             "or None")
 
 
 def _reference(plan: HybridPlan, t: float):
@@ -83,6 +87,8 @@ class HybridTracker(LeafSystem):
                  period_s: float = 1e-3):
         super().__init__()
         self._plan, self._gains, self._K = plan, gains, lqr_gains
+        self._torque_limit_nm = (plan.params.motor.continuous_torque_nm if gains.torque_limit_nm is None
+                                 else gains.torque_limit_nm)
         self._origin = np.asarray(origin, float)
         self._x = self.DeclareVectorInputPort("ladder_state", 10)
         state = self.DeclareDiscreteState(2)
@@ -110,7 +116,7 @@ class HybridTracker(LeafSystem):
         else:
             e = x_ref - x
             u = u_ff + g.kp_nm_per_rad * e[_SHOULDERS] + g.kd_nms_per_rad * e[_SHOULDER_RATES]
-        u = np.clip(u, -g.torque_limit_nm, g.torque_limit_nm)
+        u = np.clip(u, -self._torque_limit_nm, self._torque_limit_nm)
         return swing_torque_to_actuation(u, base)
 
     def _update(self, context, discrete_state) -> None:
@@ -251,7 +257,7 @@ def simulate_hybrid(
     context = sim.context
     origin = ladder.bar_positions[start_bar]
     x0 = plan.phases[0].x[0]
-    lp.set_ladder_state(context, swing_to_ladder(params, np.r_[x0[2:5], x0[7:10]], LEFT, x0[:2] + origin))
+    lp.set_ladder_state(context, swing_to_ladder(params, swing_state(x0, LEFT), LEFT, x0[:2] + origin))
     if meshcat is not None:
         meshcat.StartRecording()
     sim.initialize()
