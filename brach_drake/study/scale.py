@@ -31,7 +31,8 @@ from pathlib import Path
 import numpy as np
 
 from ..sweep import describe_exception, run_tasks
-from .designs import MIN_BODY_LENGTH_M, PAPER_MASS_CASES, MassCase, body_length_designs, plan_metrics
+from .designs import MIN_BODY_LENGTH_M, PAPER_MASS_CASES, MassCase, body_length_designs
+from .evaluation import plan_metrics
 
 SCALE_ARM_LENGTHS_M = (0.3, 0.45, 0.6, 0.8, 0.9, 1.0, 1.2, 1.4, 1.6, 2.0, 2.5)
 SCALE_BODY_LENGTHS_M = (0.0, 0.1, 0.2, 0.3, 0.4, 0.5, 0.6)
