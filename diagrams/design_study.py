@@ -225,9 +225,12 @@ def run_scale(args: argparse.Namespace) -> dict:
     s, q = scale_study, args.quick
     grid = dict(
         arm_lengths_m=args.arm_lengths or (s.QUICK_ARM_LENGTHS_M if q else s.SCALE_ARM_LENGTHS_M),
-        body_lengths_m=args.body_lengths or (s.QUICK_BODY_LENGTHS_M if q else s.SCALE_BODY_LENGTHS_M),
         spacing_ratios=args.spacing_ratios or (s.QUICK_SPACING_RATIOS if q else s.SCALE_SPACING_RATIOS),
     )
+    if args.body_lengths or not q:  # --quick: body lengths scaled to each column's arm length
+        grid["body_lengths_m"] = args.body_lengths or s.SCALE_BODY_LENGTHS_M
+    else:
+        grid["body_length_fractions"] = s.QUICK_BODY_FRACTIONS
     cases = args.cases or PAPER_MASS_CASES
     options = {} if args.num_steps is None else {"num_steps": args.num_steps}
     tasks = scale_study.column_tasks(**grid, cases=cases,
@@ -279,7 +282,11 @@ def run_scale(args: argparse.Namespace) -> dict:
             optima = zip(c["arm_lengths_m"], c["optimum_m"], strict=True)
             print(f"  {case} (bars {c['spacing_ratio']:g} L): optimum per arm length "
                   + ", ".join(f"{a:g} m -> {o}" for a, o in optima)
-                  + f"; interior from L = {c['interior_from_arm_length_m']} m; zero start worse in "
+                  + f"; interior from L = {c['interior_from_arm_length_m']} m"
+                  + "".join(f"; at the grid's edge at L = {a:g} m (the grid does not bracket it)"
+                            for a, where in zip(c["arm_lengths_m"], c["optimum_location"], strict=True)
+                            if where == "grid_edge")
+                  + "; zero start worse in "
                   f"{m['zero_start_worse']} / not converged in {m['zero_start_not_converged']} of "
                   f"{m['designs']} designs")
     return summary

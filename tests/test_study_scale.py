@@ -20,11 +20,14 @@ from brach_drake.study import (
     MIN_BODY_LENGTH_M,
     PAPER_MASS_CASES,
     QUICK_ARM_LENGTHS_M,
+    QUICK_BODY_FRACTIONS,
     SCALE_ARM_LENGTHS_M,
     SCALE_BODY_LENGTHS_M,
     SCALE_SPACING_RATIOS,
     SerialExecutor,
     column_tasks,
+    optimum_location,
+    plan_column,
     run_scale_study,
     scale_summary,
     validate_column,
@@ -99,6 +102,8 @@ def test_summary_optimum_interior_boundary_and_local_minima():
     assert case["body_lengths_m"] == [MIN_BODY_LENGTH_M, 0.2, 0.4]
     assert case["optimum_m"] == [0.2, MIN_BODY_LENGTH_M, 0.4, 0.2, None]
     assert case["interior"] == [True, False, False, False, False]
+    # An optimum at the longest body is flagged as the grid's edge, distinct from interior / shortest body.
+    assert case["optimum_location"] == ["interior", "shortest_body", "grid_edge", "interior", None]
     assert case["cost_ratio"][:3] == pytest.approx([0.8, 1.0, 0.7]) and case["cost_ratio"][3:] == [None, None]
     assert case["interior_from_arm_length_m"] is None  # the largest arm has no interior optimum
     assert case["local_minima"]["designs"] == 11 and case["local_minima"]["zero_start_worse"] == 1
@@ -172,3 +177,45 @@ def test_scale_flags_are_checked(args, flag, capsys):
     with pytest.raises(SystemExit) as stop:
         script.parse_args(args)
     assert stop.value.code == 2 and f"argument {flag}" in capsys.readouterr().err
+
+
+def test_optimum_location_names_the_three_places():
+    assert [optimum_location(i, 4) for i in range(4)] == [
+        "shortest_body", "interior", "interior", "grid_edge"]
+    assert optimum_location(0, 1) == "shortest_body"
+    with pytest.raises(ValueError, match="index 3"):
+        optimum_location(3, 3)
+
+
+def test_fractions_scale_each_columns_body_lengths_with_its_arm():
+    tasks = column_tasks(arm_lengths_m=[0.5, 2.0], spacing_ratios=[1.29], cases=PAPER_MASS_CASES[:1],
+                         body_length_fractions=(0.0, 0.1, 0.3))
+    assert [t["body_lengths_m"] for t in tasks] == [pytest.approx([0.0, 0.05, 0.15]),
+                                                    pytest.approx([0.0, 0.2, 0.6])]
+    records = [_record([1.0, 0.8, 0.9]), _record([1.0, 0.9, 0.7])]
+    (case,) = scale_summary(tasks, records).values()
+    assert case["body_lengths_m"] is None  # the columns' grids differ
+    assert case["body_lengths_by_arm_m"] == [[MIN_BODY_LENGTH_M, 0.05, 0.15], [MIN_BODY_LENGTH_M, 0.2, 0.6]]
+    assert case["optimum_m"] == [0.05, 0.6] and case["optimum_location"] == ["interior", "grid_edge"]
+    with pytest.raises(ValueError, match="not both"):
+        column_tasks(body_lengths_m=[0.0, 0.3], body_length_fractions=(0.0, 0.1))
+    with pytest.raises(ValueError, match="body_length_fractions"):
+        column_tasks(body_length_fractions=(-0.1, 0.2))
+
+
+def test_quick_grid_brackets_case2_optimum_at_long_arms():
+    """Issue 23 item 6: at 2.5 m arms (bars 1.29 L) the full grid's optimum of case 2 is 0.4 m
+    (``docs/design_study.md``). The fixed quick grid 0, 0.3, 0.6 m misses it and lands on its edge (flagged
+    so); the scaled quick grid (fractions of L) has its best design strictly inside, at 0.4 m (zero and warm
+    starts, the study's 300 knots)."""
+    case2 = [c for c in PAPER_MASS_CASES if c.name == "case2"]
+    common = dict(arm_lengths_m=[2.5], spacing_ratios=[1.29], cases=case2, random_starts=0)
+    out = {}
+    for name, grid in (("fixed", dict(body_lengths_m=(0.0, 0.3, 0.6))),
+                       ("scaled", dict(body_length_fractions=QUICK_BODY_FRACTIONS))):
+        tasks = column_tasks(**common, **grid)
+        out[name] = scale_summary(tasks, [plan_column(t) for t in tasks])["case2"]
+    assert out["fixed"]["optimum_location"] == ["grid_edge"] and out["fixed"]["optimum_m"] == [0.6]
+    assert out["fixed"]["interior"] == [False]
+    assert out["scaled"]["optimum_location"] == ["interior"] and out["scaled"]["interior"] == [True]
+    assert out["scaled"]["optimum_m"] == [pytest.approx(0.4)]

@@ -41,9 +41,18 @@ SCALE_SPACING_RATIOS = (1.29, 1.6)
 spacing ratios x 3 cases = 462 designs, each planned from up to 5 starts."""
 
 QUICK_ARM_LENGTHS_M = (0.3, 1.0, 2.5)
-QUICK_BODY_LENGTHS_M = (0.0, 0.3, 0.6)
+QUICK_BODY_FRACTIONS = (0.0, 0.16, 0.32)
 QUICK_SPACING_RATIOS = (1.29,)
-"""The --quick grid (still the smallest and the largest arm length): 27 designs."""
+"""The --quick grid (still the smallest and the largest arm length): 27 designs. Its body lengths scale with
+each column's arm length (``QUICK_BODY_FRACTIONS`` x L): where the full grid finds an interior optimum it is
+0.12 - 0.3 L (``docs/design_study.md``), so the middle point sits among them and the top one beyond them. A
+fixed 0, 0.3, 0.6 m grid put case 2's optimum at 2.5 m arms (0.4 m) between its points and reported the grid's
+edge, 0.6 m."""
+
+OPTIMUM_LOCATIONS = ("shortest_body", "interior", "grid_edge")
+"""Where a column's best body length lies on its grid: at the shortest body (the no-body end), strictly
+inside, or at the longest body (the grid's edge: the optimum may lie beyond the grid, which then does not
+bracket it)."""
 
 RANDOM_STARTS = 2
 """Seeded random initial torques per design (besides the zero start and the two warm starts)."""
@@ -58,18 +67,31 @@ WORSE_RELATIVE = 1e-3
 
 def column_tasks(
     arm_lengths_m: Iterable[float] = SCALE_ARM_LENGTHS_M,
-    body_lengths_m: Iterable[float] = SCALE_BODY_LENGTHS_M,
+    body_lengths_m: Iterable[float] | None = None,
     spacing_ratios: Iterable[float] = SCALE_SPACING_RATIOS,
     cases: Sequence[MassCase] = PAPER_MASS_CASES,
     *,
+    body_length_fractions: Iterable[float] | None = None,
     random_starts: int = RANDOM_STARTS,
     random_max_iterations: int = RANDOM_MAX_ITERATIONS,
     seed: int = 0,
     plan_options: dict | None = None,
 ) -> list[dict]:
-    """The tasks of a scale sweep, one per (case, arm length, spacing ratio); JSON values only."""
+    """The tasks of a scale sweep, one per (case, arm length, spacing ratio); JSON values only.
+
+    Body lengths: ``body_lengths_m`` (m, the same in every column; default :data:`SCALE_BODY_LENGTHS_M`) or
+    ``body_length_fractions`` (of each column's arm length, e.g. :data:`QUICK_BODY_FRACTIONS`), not both."""
     arms = _checked("arm_lengths_m", arm_lengths_m, lo=0.0)
-    bodies = sorted(set(_checked("body_lengths_m", body_lengths_m, lo=0.0, allow_zero=True)))
+    if body_length_fractions is not None:
+        if body_lengths_m is not None:
+            raise ValueError("column_tasks: give body_lengths_m or body_length_fractions, not both")
+        fractions = sorted(set(_checked("body_length_fractions", body_length_fractions, lo=0.0,
+                                        allow_zero=True)))
+        bodies_of = {arm: [f * arm for f in fractions] for arm in arms}
+    else:
+        bodies = sorted(set(_checked("body_lengths_m", SCALE_BODY_LENGTHS_M if body_lengths_m is None
+                                     else body_lengths_m, lo=0.0, allow_zero=True)))
+        bodies_of = {arm: bodies for arm in arms}
     ratios = _checked("spacing_ratios", spacing_ratios, lo=0.0)
     if isinstance(random_starts, bool) or not isinstance(random_starts, int) or random_starts < 0:
         raise ValueError(f"column_tasks: random_starts = {random_starts!r}: must be an integer >= 0")
@@ -77,7 +99,7 @@ def column_tasks(
     json.dumps(options)
     return [
         {"case": c.name, "body_mass_kg": c.body_mass_kg, "arm_mass_kg": c.arm_mass_kg, "arm_length_m": arm,
-         "spacing_ratio": ratio, "body_lengths_m": bodies, "random_starts": random_starts,
+         "spacing_ratio": ratio, "body_lengths_m": bodies_of[arm], "random_starts": random_starts,
          "random_max_iterations": int(random_max_iterations), "seed": int(seed),
          "plan_options": options}
         for c in cases for ratio in ratios for arm in arms
@@ -234,16 +256,27 @@ def run_scale_study(
 # ----------------------------------------------------------------------------------------------------------
 
 
+def optimum_location(index: int, num_body_lengths: int) -> str:
+    """Where the best of ``num_body_lengths`` body lengths (sorted, at ``index``) lies: one of
+    :data:`OPTIMUM_LOCATIONS`."""
+    if not 0 <= index < num_body_lengths:
+        raise ValueError(f"optimum_location: index {index} is not in [0, {num_body_lengths})")
+    if index == 0:
+        return "shortest_body"
+    return "grid_edge" if index == num_body_lengths - 1 else "interior"
+
+
 def _row_summary(row: list[dict | None], body_lengths: list[float]) -> dict:
-    """Optimum, interior flag and J(best)/J(no body) of one (case, ratio, arm length) row of designs."""
+    """Optimum, its location, interior flag and J(best)/J(no body) of one (case, ratio, arm length) row."""
     costs = [None if e is None else e["final_cost"] for e in row]
     valid = [(j, i) for i, j in enumerate(costs) if j is not None]
     if not valid:
-        return {"costs": costs, "optimum": None, "interior": False, "ratio": None}
+        return {"costs": costs, "optimum": None, "location": None, "interior": False, "ratio": None}
     j_best, i_best = min(valid)
     no_body = costs[0]
-    interior = bool(0 < i_best < len(body_lengths) - 1 and no_body is not None and j_best < no_body)
-    return {"costs": costs, "optimum": body_lengths[i_best], "interior": interior,
+    location = optimum_location(i_best, len(body_lengths))
+    interior = bool(location == "interior" and no_body is not None and j_best < no_body)
+    return {"costs": costs, "optimum": body_lengths[i_best], "location": location, "interior": interior,
             "ratio": None if no_body is None else j_best / no_body}
 
 
@@ -251,11 +284,14 @@ def scale_summary(tasks: Sequence[dict], records: Sequence[dict], primary_ratio:
     """The ``scale`` part of the --json summary, keyed by case.
 
     Per case at the primary spacing ratio (default: the first of the tasks): ``arm_lengths_m``,
-    ``body_lengths_m`` (0 stands for the 1 mm body), ``optimum_m`` (per arm length, None where no design
-    converged), ``interior`` (per arm length: the optimum lies strictly inside 0 < L_b < the largest body
-    length and below the no-body cost), ``cost_ratio`` (J(best body) / J(no body)), ``final_cost`` (per
-    arm length, per body length), ``interior_from_arm_length_m`` (the smallest arm length from which every
-    larger one has an interior optimum, None if the largest has none); the same for every ratio under
+    ``body_lengths_m`` (0 stands for the 1 mm body; None if the columns' grids differ, as the scaled
+    --quick grid's do), ``body_lengths_by_arm_m`` (per arm length), ``optimum_m`` (per arm length, None
+    where no design converged), ``optimum_location`` (per arm length, one of :data:`OPTIMUM_LOCATIONS`;
+    None where no design converged), ``interior`` (per arm length: the optimum lies strictly inside
+    0 < L_b < the largest body length and below the no-body cost), ``cost_ratio`` (J(best body) /
+    J(no body)), ``final_cost`` (per arm length, per body length), ``interior_from_arm_length_m`` (the
+    smallest arm length from which every larger one has an interior optimum, None if the largest has
+    none); the same for every ratio under
     ``by_spacing_ratio``; and ``local_minima``: designs, how often the zero start converged to a worse
     minimum or not at all, and which start was best.
     """
@@ -273,8 +309,10 @@ def scale_summary(tasks: Sequence[dict], records: Sequence[dict], primary_ratio:
             cols.sort(key=lambda tr: tr[0]["arm_length_m"])
             if not cols:
                 continue
-            bodies = [max(b, MIN_BODY_LENGTH_M) for b in cols[0][0]["body_lengths_m"]]
-            rows = [_row_summary(r.get("designs") or [None] * len(bodies), bodies) for _, r in cols]
+            bodies_by_arm = [[max(b, MIN_BODY_LENGTH_M) for b in t["body_lengths_m"]] for t, _ in cols]
+            rows = [_row_summary(r.get("designs") or [None] * len(bodies), bodies)
+                    for (_, r), bodies in zip(cols, bodies_by_arm, strict=True)]
+            shared = all(b == bodies_by_arm[0] for b in bodies_by_arm)
             arms = [t["arm_length_m"] for t, _ in cols]
             interior = [row["interior"] for row in rows]
             start_from = None
@@ -283,8 +321,11 @@ def scale_summary(tasks: Sequence[dict], records: Sequence[dict], primary_ratio:
                     break
                 start_from = arms[k]
             by_ratio[f"{ratio:g}"] = {
-                "spacing_ratio": ratio, "arm_lengths_m": arms, "body_lengths_m": bodies,
+                "spacing_ratio": ratio, "arm_lengths_m": arms,
+                "body_lengths_m": bodies_by_arm[0] if shared else None,
+                "body_lengths_by_arm_m": bodies_by_arm,
                 "optimum_m": [row["optimum"] for row in rows], "interior": interior,
+                "optimum_location": [row["location"] for row in rows],
                 "cost_ratio": [row["ratio"] for row in rows], "final_cost": [row["costs"] for row in rows],
                 "interior_from_arm_length_m": start_from,
                 "errors": [r["error"] for _, r in cols if "error" in r],
@@ -363,7 +404,7 @@ def plot_scale_fig4(scale: dict, arm_length_m: float, spacing_ratio: float | Non
             raise ValueError(f"plot_scale_fig4: arm length {arm_length_m} m is not in the grid "
                              f"{row['arm_lengths_m']}")
         k = row["arm_lengths_m"].index(arm_length_m)
-        x = np.array(row["body_lengths_m"])
+        x = np.array(row["body_lengths_by_arm_m"][k])
         j = np.array([np.nan if v is None else v for v in row["final_cost"][k]])
         (line,) = ax.plot(x, j, "o-", label=case, gid=f"curve:{case}")
         if row["optimum_m"][k] is not None:
@@ -377,7 +418,8 @@ def plot_scale_fig4(scale: dict, arm_length_m: float, spacing_ratio: float | Non
 
 
 __all__ = [
-    "QUICK_ARM_LENGTHS_M", "QUICK_BODY_LENGTHS_M", "QUICK_SPACING_RATIOS", "RANDOM_MAX_ITERATIONS",
+    "OPTIMUM_LOCATIONS", "QUICK_ARM_LENGTHS_M", "QUICK_BODY_FRACTIONS", "QUICK_SPACING_RATIOS",
+    "RANDOM_MAX_ITERATIONS", "optimum_location",
     "RANDOM_STARTS", "SCALE_ARM_LENGTHS_M", "SCALE_BODY_LENGTHS_M", "SCALE_SPACING_RATIOS", "WORSE_RELATIVE",
     "column_key", "column_tasks", "plan_column", "plot_scale_fig4", "plot_scale_map", "run_scale_study",
     "scale_summary", "validate_column",
