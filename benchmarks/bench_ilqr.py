@@ -43,81 +43,33 @@ import subprocess
 import sys
 import tempfile
 import time
-from dataclasses import dataclass, replace
+from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
+from peers import (  # benchmarks/peers: the problem and the peer solvers (this script's directory)
+    SPACING_M,
+    SwingProblem,
+    build_transcription,
+    check_crocoddyl,
+    crocoddyl_problem,
+    crocoddyl_status,
+    fit_exponent,
+    new_design,
+    paper_problem,
+    rollout,
+    solve_ours,
+    solve_transcription,
+)
 
-from brach_drake.ilqr import IlqrOptions, IlqrResult, QuadraticCost, solve_ilqr
-from brach_drake.kinematics import swing_configurations
-from brach_drake.model import free_fall_time, make_swing_plant
-from brach_drake.params import GRAVITY_MPS2, PAPER_ROBOT, RobotParams
-from brach_drake.planning import PAPER_SWING_TIME_S, EulerSwingDynamics, PlanOptions, plan_swing, swing_cost
-from brach_drake.symbolic_dynamics import SymbolicSwingDynamics, compiled_swing_dynamics
+from brach_drake.ilqr import IlqrResult
+from brach_drake.params import PAPER_ROBOT, RobotParams
+from brach_drake.planning import PAPER_SWING_TIME_S, EulerSwingDynamics, plan_swing
+from brach_drake.symbolic_dynamics import compiled_swing_dynamics
 
 REPO_ROOT = Path(__file__).resolve().parent.parent
 DEFAULT_OUT = REPO_ROOT / "benchmarks" / "results" / "ilqr.json"
-SPACING_M = 0.4
 SCALING_STEPS = (150, 300, 600, 1200)
-
-
-# ----------------------------------------------------------------------------------------------------------
-# The problem, built as plan_swing builds it
-# ----------------------------------------------------------------------------------------------------------
-
-
-@dataclass(frozen=True, eq=False)
-class SwingProblem:
-    """One instance of the paper's swing problem (eq. 2-4) with everything a solver needs."""
-
-    name: str
-    params: RobotParams
-    spacing_m: float
-    duration_s: float
-    num_steps: int
-    x0: np.ndarray
-    x_goal: np.ndarray
-    cost: QuadraticCost
-    ilqr_options: IlqrOptions
-
-    @property
-    def dt_s(self) -> float:
-        return self.duration_s / self.num_steps
-
-
-def paper_problem(duration_s: float | None, num_steps: int = 300, params: RobotParams = PAPER_ROBOT,
-                  spacing_m: float = SPACING_M, name: str = "") -> SwingProblem:
-    """The problem ``plan_swing(params, spacing_m, duration_s=duration_s, num_steps=num_steps)`` solves.
-
-    ``duration_s=None`` is the paper's T = 2 T_freefall.
-    """
-    opts = PlanOptions(duration_s=duration_s, num_steps=num_steps)
-    q0, qT = swing_configurations(params, spacing_m)
-    T = opts.duration_s if opts.duration_s is not None else 2.0 * free_fall_time(
-        params, spacing_m, 0.0, (-spacing_m, 0.0))
-    dt = T / num_steps
-    cost = swing_cost(params, dt, np.concatenate([qT, np.zeros(3)]), opts)
-    ilqr_options = IlqrOptions(max_iterations=opts.max_iterations, tolerance=opts.tolerance,
-                               batch_line_search=False)
-    return SwingProblem(name=name or (f"T={T:.3f}s" if duration_s is None else f"T={duration_s:g}s"),
-                        params=params, spacing_m=spacing_m, duration_s=float(T), num_steps=int(num_steps),
-                        x0=np.concatenate([q0, np.zeros(3)]), x_goal=cost.x_goal, cost=cost,
-                        ilqr_options=ilqr_options)
-
-
-def rollout(dynamics, x0: np.ndarray, u: np.ndarray) -> np.ndarray:
-    """x (N+1, n) of the open-loop controls u (N, m) from x0."""
-    x = np.empty((u.shape[0] + 1, x0.size))
-    x[0] = x0
-    for i in range(u.shape[0]):
-        x[i + 1] = dynamics.step(x[i:i + 1], u[i:i + 1], i)[0]
-    return x
-
-
-def fit_exponent(n: list[float], t: list[float]) -> float:
-    """p of the least-squares fit t = c n^p (in log-log)."""
-    p, _ = np.polyfit(np.log(np.asarray(n, float)), np.log(np.asarray(t, float)), 1)
-    return float(p)
 
 
 def _median(values: list[float]) -> float:
@@ -160,11 +112,6 @@ def _summarize(runs: list[dict]) -> dict:
     return out
 
 
-def solve_ours(problem: SwingProblem, dynamics) -> IlqrResult:
-    N = problem.num_steps
-    return solve_ilqr(dynamics, problem.cost, problem.x0, np.zeros((N, 2)), problem.ilqr_options)
-
-
 def bench_ilqr(cases: list[tuple[SwingProblem, str]], repeats: int) -> list[tuple[dict, IlqrResult]]:
     """Time solve_ilqr on each (problem, derivatives) case, round-robin (one run of each case per round),
     so that a burst of load from other work hits all cases alike. Returns (row, last result) per case."""
@@ -190,18 +137,6 @@ def bench_ilqr(cases: list[tuple[SwingProblem, str]], repeats: int) -> list[tupl
 
 
 _DESIGN_IDS = itertools.count(1)
-
-
-def new_design(k: int) -> RobotParams:
-    """PAPER_ROBOT with the body mass changed by k parts per billion (k >= 1): a design of its own.
-
-    ``plan_swing`` caches the compiled dynamics and T_freefall per (frozen, hashed by value) ``RobotParams``;
-    a design not planned before misses both caches, which is the cost of a first call. The problem is the
-    paper's to about k 1e-9.
-    """
-    if k < 1:
-        raise ValueError(f"k must be >= 1 (k = 0 is PAPER_ROBOT itself), got {k}")
-    return replace(PAPER_ROBOT, body_mass_kg=PAPER_ROBOT.body_mass_kg * (1.0 + 1e-9 * k))
 
 
 def bench_plan_swing(duration_s: float | None, repeats: int) -> list[dict]:
@@ -248,213 +183,8 @@ def bench_plan_swing(duration_s: float | None, repeats: int) -> list[dict]:
 
 
 # ----------------------------------------------------------------------------------------------------------
-# Peer 1: Drake's DirectTranscription
+# Head to head: our iLQR against the peers (benchmarks/peers)
 # ----------------------------------------------------------------------------------------------------------
-
-
-@dataclass(eq=False)
-class Transcription:
-    """Drake's DirectTranscription of a problem; decision-variable indices of x (N+1, 6) and u (N, 2)."""
-
-    trajopt: object
-    prog: object
-    x_index: np.ndarray
-    u_index: np.ndarray
-    build_s: float
-
-    def guess(self, x: np.ndarray, u: np.ndarray) -> np.ndarray:
-        """The full decision vector for states x and inputs u (the unused last input is 0)."""
-        z = np.zeros(self.prog.num_vars())
-        z[self.x_index] = x
-        z[self.u_index] = u
-        return z
-
-    def total_cost(self, z: np.ndarray) -> float:
-        return float(sum(self.prog.EvalBinding(b, z)[0] for b in self.prog.GetAllCosts()))
-
-    def defects(self, z: np.ndarray) -> np.ndarray:
-        """The dynamics constraints' values (N, 6), knot by knot (zero on a feasible trajectory)."""
-        return np.array([self.prog.EvalBinding(b, z) for b in self.prog.generic_constraints()])
-
-
-def build_transcription(problem: SwingProblem) -> Transcription:
-    """DirectTranscription with a fixed time step of the continuous plant: Drake's constraint is then
-    x_{i+1} = x_i + dt f(x_i, u_i) (explicit Euler, eq. 3); cost eq. 2 with the running cost times dt."""
-    from pydrake.planning import DirectTranscription
-
-    t0 = time.perf_counter()
-    N, dt, c = problem.num_steps, problem.dt_s, problem.cost
-    plant = make_swing_plant(problem.params)
-    context = plant.CreateDefaultContext()
-    trajopt = DirectTranscription(plant, context, N + 1, DirectTranscription.TimeStep(dt),
-                                  plant.get_actuation_input_port().get_index())
-    prog = trajopt.prog()
-    prog.AddBoundingBoxConstraint(problem.x0, problem.x0, trajopt.initial_state())
-    prog.AddBoundingBoxConstraint(np.zeros(2), np.zeros(2), trajopt.input(N))  # acts on nothing: pin it
-    for i in range(N):
-        # Drake's QuadraticErrorCost is (x - x_d)^T W (x - x_d), no factor 1/2: the same form as ours.
-        prog.AddQuadraticErrorCost(c.running_scale * c.Q, c.x_ref, trajopt.state(i))
-        prog.AddQuadraticErrorCost(c.running_scale * c.R, np.zeros(2), trajopt.input(i))
-    prog.AddQuadraticErrorCost(c.Qf, c.x_goal, trajopt.state(N))
-    x_index = np.array([prog.FindDecisionVariableIndices(trajopt.state(i)) for i in range(N + 1)])
-    u_index = np.array([prog.FindDecisionVariableIndices(trajopt.input(i)) for i in range(N)])
-    return Transcription(trajopt, prog, x_index, u_index, time.perf_counter() - t0)
-
-
-def _iterations_from_log(text: str) -> int | None:
-    for pattern in (r"No\. of major iterations\s+(\d+)", r"Number of Iterations\.+:\s*(\d+)"):
-        found = re.findall(pattern, text)
-        if found:
-            return int(found[-1])
-    return None
-
-
-def solve_transcription(tr: Transcription, problem: SwingProblem, solver_name: str, x_init: np.ndarray,
-                        u_init: np.ndarray, time_limit_s: float | None = None) -> dict:
-    """One solve (these take seconds to minutes; timing noise is small against that)."""
-    from pydrake.solvers import CommonSolverOption, IpoptSolver, SnoptSolver, SolverOptions
-
-    solver = {"snopt": SnoptSolver, "ipopt": IpoptSolver}[solver_name]()
-    if not solver.available() or not solver.enabled():
-        return {"solver": solver_name, "available": False}
-    options = SolverOptions()
-    with tempfile.TemporaryDirectory() as tmp:
-        log = os.path.join(tmp, f"{solver_name}.log")
-        options.SetOption(CommonSolverOption.kPrintFileName, log)
-        if time_limit_s is not None and solver_name == "ipopt":
-            options.SetOption(solver.solver_id(), "max_wall_time", float(time_limit_s))
-        t0 = time.perf_counter()
-        result = solver.Solve(tr.prog, tr.guess(x_init, u_init), options)
-        wall = time.perf_counter() - t0
-        text = Path(log).read_text(errors="replace") if os.path.exists(log) else ""
-    z = result.GetSolution()
-    x, u = z[tr.x_index], z[tr.u_index]
-    details = result.get_solver_details()
-    if solver_name == "snopt":
-        status, status_text = int(details.info), f"SNOPT info {int(details.info)}"
-    else:
-        status, status_text = int(details.status), details.ConvertStatusToString()
-    x_euler = rollout(EulerSwingDynamics(problem.params, problem.dt_s), problem.x0, u)
-    return {
-        "solver": solver_name, "available": True, "success": bool(result.is_success()),
-        "result": str(result.get_solution_result()).split(".")[-1], "status": status,
-        "status_text": status_text,
-        "wall_s": wall, "iterations": _iterations_from_log(text), "cost": float(result.get_optimal_cost()),
-        "cost_ours_on_its_x_u": float(problem.cost.total(x, u)),
-        "max_defect": float(np.abs(x_euler - x).max()), "u": u,
-    }
-
-
-# ----------------------------------------------------------------------------------------------------------
-# Peer 2: Crocoddyl FDDP (optional)
-# ----------------------------------------------------------------------------------------------------------
-
-CROCODDYL_VERSIONS = {"crocoddyl": "3.2.1", "pin": "4.0.0"}
-
-
-def crocoddyl_status() -> tuple[bool, str]:
-    """(importable, message): Crocoddyl and Pinocchio at the versions of the ``bench`` extra."""
-    try:
-        import crocoddyl  # noqa: F401
-        import pinocchio  # noqa: F401
-    except ImportError as exc:
-        return False, f"not installed ({exc}); pip install '.[bench]'"
-    versions = {name: importlib.metadata.version(name) for name in CROCODDYL_VERSIONS}
-    if versions != CROCODDYL_VERSIONS:
-        return True, f"versions {versions} differ from the pinned {CROCODDYL_VERSIONS} (checked below)"
-    return True, f"crocoddyl {versions['crocoddyl']}, pin {versions['pin']}"
-
-
-def pinocchio_swing_model(params: RobotParams):
-    """The swing chain in Pinocchio, by hand: three revolute joints about -Y (docs/model.md).
-
-    The wrist is named ``root_joint``, so that Crocoddyl's ActuationModelFloatingBase leaves exactly it
-    unactuated: tau = [0, u2, u3] = B u (the paper's B). Frames as in brach_drake.sdf: joint 1 at the
-    holding hand (world origin), the shoulder L below it at q = 0; inertias from RobotParams (in-plane about
-    the two axes normal to the link, axial about it).
-    """
-    import pinocchio as pin
-
-    model = pin.Model()
-    L, Lb = params.arm_length_m, params.body_length_m
-    axis = np.array([0.0, -1.0, 0.0])
-
-    def inertia(mass, com_z, inplane, axial):
-        return pin.Inertia(mass, np.array([0.0, 0.0, com_z]), np.diag([inplane, inplane, axial]))
-
-    wrist = model.addJoint(0, pin.JointModelRevoluteUnaligned(axis), pin.SE3.Identity(), "root_joint")
-    model.appendBodyToJoint(wrist, inertia(params.arm_mass_kg, -L / 2, params.arm_inertia_inplane_kgm2,
-                                           params.arm_inertia_axial_kgm2), pin.SE3.Identity())
-    left = model.addJoint(wrist, pin.JointModelRevoluteUnaligned(axis),
-                          pin.SE3(np.eye(3), np.array([0.0, 0.0, -L])), "shoulder_left")
-    model.appendBodyToJoint(left, inertia(params.body_mass_kg, -Lb / 2, params.body_inertia_inplane_kgm2,
-                                          params.body_inertia_axial_kgm2), pin.SE3.Identity())
-    right = model.addJoint(left, pin.JointModelRevoluteUnaligned(axis), pin.SE3.Identity(), "shoulder_right")
-    model.appendBodyToJoint(right, inertia(params.arm_mass_kg, L / 2, params.arm_inertia_inplane_kgm2,
-                                           params.arm_inertia_axial_kgm2), pin.SE3.Identity())
-    model.gravity = pin.Motion(np.array([0.0, 0.0, -GRAVITY_MPS2]), np.zeros(3))
-    return model
-
-
-def crocoddyl_problem(problem: SwingProblem, nthreads: int = 1):
-    """ShootingProblem with our cost: Crocoddyl's quadratic costs are (1/2) r^T W r and its running
-    costs are multiplied by dt (its terminal model has dt = 0, unscaled), so W = 2 Q, 2 R, 2 Qf."""
-    import crocoddyl
-
-    c = problem.cost
-    state = crocoddyl.StateMultibody(pinocchio_swing_model(problem.params))
-    actuation = crocoddyl.ActuationModelFloatingBase(state)
-    nu = actuation.nu
-
-    def weighted(residual, weights):
-        return crocoddyl.CostModelResidual(state, crocoddyl.ActivationModelWeightedQuad(weights), residual)
-
-    running = crocoddyl.CostModelSum(state, nu)
-    running.addCost("x", weighted(crocoddyl.ResidualModelState(state, c.x_ref, nu), 2.0 * np.diag(c.Q)), 1.0)
-    running.addCost("u", weighted(crocoddyl.ResidualModelControl(state, nu), 2.0 * np.diag(c.R)), 1.0)
-    terminal = crocoddyl.CostModelSum(state, nu)
-    terminal.addCost("x", weighted(crocoddyl.ResidualModelState(state, c.x_goal, nu), 2.0 * np.diag(c.Qf)),
-                     1.0)
-    run_model = crocoddyl.IntegratedActionModelEuler(
-        crocoddyl.DifferentialActionModelFreeFwdDynamics(state, actuation, running), problem.dt_s)
-    term_model = crocoddyl.IntegratedActionModelEuler(
-        crocoddyl.DifferentialActionModelFreeFwdDynamics(state, actuation, terminal), 0.0)
-    shooting = crocoddyl.ShootingProblem(problem.x0, [run_model] * problem.num_steps, term_model)
-    shooting.nthreads = nthreads
-    return shooting, nu
-
-
-def check_crocoddyl(problem: SwingProblem, u: np.ndarray, symbolic: SymbolicSwingDynamics) -> dict:
-    """Crocoddyl's model against ours: ABA accelerations at random states, its rollout of our u against our
-    semi-implicit rollout, its cost against our cost of the same trajectory."""
-    import pinocchio as pin
-
-    model = pinocchio_swing_model(problem.params)
-    data = model.createData()
-    B = np.array([[0.0, 0.0], [1.0, 0.0], [0.0, 1.0]])
-    rng = np.random.default_rng(3)
-    acc_err = 0.0
-    for _ in range(200):
-        q, v, tau = rng.uniform(-np.pi, np.pi, 3), rng.uniform(-6, 6, 3), rng.uniform(-2, 2, 2)
-        a = pin.aba(model, data, q, v, B @ tau)
-        acc_err = max(acc_err, float(np.abs(a - np.array(symbolic.accelerations(q, v, tau))).max()))
-    shooting, nu = crocoddyl_problem(problem)
-    if nu != 2:
-        return {"ok": False, "reason": f"actuation has nu = {nu}, expected 2"}
-    xs = np.array(shooting.rollout(list(u)))
-    semi = EulerSwingDynamics(problem.params, problem.dt_s, scheme="semi_implicit")
-    x_semi = rollout(semi, problem.x0, u)
-    x_explicit = rollout(EulerSwingDynamics(problem.params, problem.dt_s), problem.x0, u)
-    cost_croc = float(shooting.calc(list(xs), list(u)))
-    cost_ours = float(problem.cost.total(x_semi, u))
-    rollout_err = float(np.abs(xs - x_semi).max())
-    cost_rel = abs(cost_croc - cost_ours) / abs(cost_ours)
-    ok = acc_err < 1e-9 and rollout_err < 1e-9 and cost_rel < 1e-9
-    return {"ok": bool(ok), "max_acceleration_error": acc_err,
-            "max_rollout_error_vs_semi_implicit": rollout_err,
-            "max_rollout_difference_vs_explicit": float(np.abs(xs - x_explicit).max()),
-            "cost_crocoddyl": cost_croc, "cost_ours_same_trajectory": cost_ours,
-            "cost_relative_error": cost_rel}
 
 
 HEAD_TO_HEAD_LABELS = {

@@ -1,4 +1,4 @@
-"""The iLQR benchmark's peer models against ours (benchmarks/bench_ilqr.py).
+"""The iLQR benchmark's peer models against ours (``benchmarks/peers``, run by benchmarks/bench_ilqr.py).
 
 Drake's DirectTranscription (fixed time step, continuous plant) must impose exactly our explicit Euler step
 (eq. 3) and have exactly our cost (eq. 2, running cost times dt); the library's semi-implicit Euler, on
@@ -8,10 +8,6 @@ both schemes must turn a diverging row into NaN, not an error. (Crocoddyl itself
 script checks it against these.)
 """
 
-import importlib.util
-import sys
-from pathlib import Path
-
 import numpy as np
 import pytest
 
@@ -20,16 +16,12 @@ from brach_drake.params import PAPER_ROBOT
 from brach_drake.planning import EulerSwingDynamics, plan_swing
 from brach_drake.symbolic_dynamics import compiled_swing_dynamics
 
-BENCH_PATH = Path(__file__).resolve().parent.parent / "benchmarks" / "bench_ilqr.py"
-
 
 @pytest.fixture(scope="module")
 def bench():
-    spec = importlib.util.spec_from_file_location("bench_ilqr", BENCH_PATH)
-    module = importlib.util.module_from_spec(spec)
-    sys.modules["bench_ilqr"] = module  # dataclasses resolve their module by name
-    spec.loader.exec_module(module)
-    return module
+    import benchmarks.peers
+
+    return benchmarks.peers
 
 
 @pytest.fixture(scope="module")
