@@ -16,7 +16,6 @@ Writes DIR/continuous.{png,json,html}. Exits 1 if a catch was missed.
 
 from __future__ import annotations
 
-import argparse
 import json
 from pathlib import Path
 
@@ -31,10 +30,9 @@ from brach_drake import cli  # noqa: E402
 from brach_drake.hybrid.continuous import ContinuousOptions, plan_continuous  # noqa: E402
 from brach_drake.hybrid.simulate import HybridSimResult, simulate_hybrid  # noqa: E402
 from brach_drake.params import PAPER_ROBOT, Ladder  # noqa: E402
+from brach_drake.scripts import continuous_args  # noqa: E402
 from brach_drake.traverse import LADDER_STATE, simulate_traverse  # noqa: E402
 from brach_drake.traverse.plant import hand_positions  # noqa: E402
-
-DEFAULT_SPACINGS_M = (0.3, 0.3, 0.4, 0.35, 0.3)
 
 
 def _work(t, x, u, t0, t1) -> float:
@@ -84,17 +82,7 @@ def plot_run(result: HybridSimResult, path: Path) -> None:
 
 
 def main(argv: list[str] | None = None) -> int:
-    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    ap.add_argument("--spacings", type=cli.real_list(0.06, 0.6196), default=DEFAULT_SPACINGS_M,
-                    help="gaps between bars (m), comma-separated")
-    ap.add_argument("--time-step", type=cli.real(1e-5, 2e-3), default=2.5e-4,
-                    help="the ladder plant's step (s), default 2.5e-4")
-    ap.add_argument("--max-iterations", type=cli.integer(1, 1000), default=100, help="SLSQP iterations")
-    ap.add_argument("--no-compare", action="store_true", help="skip the stop-and-go traverse")
-    ap.add_argument("--out", type=cli.out_dir, default=Path("out/continuous"), help="output directory")
-    ap.add_argument("--json", action="store_true", help="print the summary as one JSON object")
-    ap.add_argument("--no-html", action="store_true", help="skip the Meshcat animation")
-    args = ap.parse_args(argv)
+    args = continuous_args(argv, __doc__)
     ladder = Ladder(args.spacings)
     plan = plan_continuous(PAPER_ROBOT, ladder, ContinuousOptions(max_iterations=args.max_iterations))
     meshcat = None if args.no_html else Meshcat()

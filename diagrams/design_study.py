@@ -20,7 +20,6 @@ import json
 import os
 import sys
 import time
-from pathlib import Path
 
 import matplotlib
 
@@ -30,9 +29,9 @@ import numpy as np  # noqa: E402
 
 from brach_drake import cli  # noqa: E402
 from brach_drake.params import PAPER_ROBOT  # noqa: E402
+from brach_drake.scripts import design_study_args  # noqa: E402
 from brach_drake.study import (  # noqa: E402
     ANIMAL_ARM_FRACTIONS,
-    DEFAULT_SPACING_M,
     MIN_BODY_LENGTH_M,
     PAPER_ARM_WIDTH_M,
     PAPER_BODY_WIDTH_M,
@@ -54,71 +53,8 @@ FULL_FRACTIONS = np.unique(np.round(np.r_[np.arange(0.02, 0.46 + 1e-9, 0.02), MA
 QUICK_FRACTIONS = np.array([0.05, 0.133, 0.3])
 
 
-def parse_args(argv: list[str] | None) -> argparse.Namespace:
-    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    ap.add_argument("--quick", action="store_true", help="coarse grid (4 body lengths, 3 arm fractions)")
-    ap.add_argument("--out", type=cli.out_dir, default=Path("out/design_study"),
-                    help="directory for the plots and the result stream")
-    ap.add_argument("--results", type=cli.out_file, default=None,
-                    help="summary JSON file (default: OUT/design_study.json)")
-    ap.add_argument("--json", action="store_true", help="print the summary as one JSON object")
-    ap.add_argument("--workers", type=cli.integer(1, 1024), default=None,
-                    help="worker processes (default: all cores)")
-    ap.add_argument("--spacing", type=cli.real(0.0, 100.0, lo_open=True), default=DEFAULT_SPACING_M,
-                    help="bar spacing (m)")
-    ap.add_argument("--arm-length", type=cli.real(0.0, 100.0, lo_open=True), default=PAPER_ROBOT.arm_length_m,
-                    help="arm length (m)")
-    ap.add_argument("--fresh", action="store_true", help="discard earlier results in OUT instead of resuming")
-    ap.add_argument("--wait", action="store_true",
-                    help="if another run is using OUT, wait for it to finish instead of refusing")
-    ap.add_argument("--no-progress", action="store_true", help="no progress bar")
-    sc = ap.add_argument_group("scale study (--scale)")
-    sc.add_argument("--scale", action="store_true",
-                    help="sweep arm length x body length for the three mass cases (bars RATIO * L apart)")
-    sc.add_argument("--scheduler", default=None, metavar="ADDRESS",
-                    help="Dask scheduler address (e.g. tcp://host:8786): run the sweep on that cluster")
-    sc.add_argument("--arm-lengths", type=cli.real_list(0.05, 10.0), default=None,
-                    help="comma-separated arm lengths (m); default the full or --quick grid")
-    sc.add_argument("--body-lengths", type=cli.real_list(0.0, 5.0), default=None,
-                    help="comma-separated body lengths (m), 0 = no body (1 mm)")
-    sc.add_argument("--spacing-ratios", type=cli.real_list(0.1, 1.99), default=None,
-                    help="comma-separated bar spacings as multiples of the arm length (< 2: in reach)")
-    sc.add_argument("--cases", default=None,
-                    help="comma-separated mass cases (default all: case1,case2,case3)")
-    sc.add_argument("--random-starts", type=cli.integer(0, 100), default=scale_study.RANDOM_STARTS,
-                    help="seeded random initial torques per design")
-    sc.add_argument("--num-steps", type=cli.integer(10, 10_000), default=None,
-                    help="iLQR knots N (default the paper's 300; smaller only for smoke tests)")
-    sc.add_argument("--fig4-arm-length", type=cli.real(0.05, 10.0), default=None,
-                    help="arm length (m, in the grid) of scale_fig4.png; default the smallest at which "
-                         "every case has an interior optimum")
-    args = ap.parse_args(argv)
-    if args.cases is not None:
-        known = {c.name: c for c in PAPER_MASS_CASES}
-        names = [n.strip() for n in args.cases.split(",")]
-        bad = [n for n in names if n not in known]
-        if bad or not names:
-            ap.error(f"argument --cases: {bad or args.cases!r} not allowed; choose from {sorted(known)}")
-        args.cases = [known[n] for n in names]
-    scale_only = ("scheduler", "arm_lengths", "body_lengths", "spacing_ratios", "cases", "num_steps",
-                  "fig4_arm_length")
-    if not args.scale:
-        given = [f"--{n.replace('_', '-')}" for n in scale_only if getattr(args, n) is not None]
-        if given:
-            ap.error(f"argument {given[0]}: only with --scale")
-    elif args.spacing != DEFAULT_SPACING_M or args.arm_length != PAPER_ROBOT.arm_length_m:
-        ap.error("argument --scale: the scale study sets arm lengths and spacings itself "
-                 "(use --arm-lengths and --spacing-ratios, not --arm-length/--spacing)")
-    if args.results is None:
-        args.results = args.out / ("design_study_scale.json" if args.scale else "design_study.json")
-        if args.results.is_dir():
-            ap.error(f"argument --out: {args.results} is a directory; the summary file cannot be written "
-                     "there (give --results FILE)")
-    return args
-
-
 def main(argv: list[str] | None = None) -> dict:
-    args = parse_args(argv)
+    args = design_study_args(argv, __doc__)
     return run_scale(args) if args.scale else run_paper(args)
 
 

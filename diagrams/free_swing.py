@@ -14,7 +14,6 @@ simulation and the lowest hand height; with --json, exactly one JSON object on s
 
 from __future__ import annotations
 
-import argparse
 import json
 from pathlib import Path
 
@@ -28,38 +27,12 @@ from pydrake.all import Meshcat, Simulator  # noqa: E402
 from brach_drake import cli  # noqa: E402
 from brach_drake.kinematics import swing_configurations  # noqa: E402
 from brach_drake.model import SwingModel, build_swing_diagram, free_fall_time  # noqa: E402
-from brach_drake.params import DISTURBANCE_ROBOT, DISTURBANCE_SPACING_M, PAPER_ROBOT  # noqa: E402
-
-ROBOTS = {"paper": PAPER_ROBOT, "disturbance": DISTURBANCE_ROBOT}
-MAX_DURATION_S = 60.0  # the recording holds one sample per 2 ms; a minute of swinging is plenty
-
-
-def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
-    parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    parser.add_argument("--robot", choices=sorted(ROBOTS), default="paper", help="robot (default paper)")
-    parser.add_argument(
-        "--spacing", type=cli.real(0.0, None, lo_open=True), default=None,
-        help=f"bar spacing in m (default 0.4, or {DISTURBANCE_SPACING_M} for the disturbance robot)",
-    )
-    parser.add_argument(
-        "--duration", type=cli.real(0.0, MAX_DURATION_S, lo_open=True), default=None,
-        help=f"simulated s in (0, {MAX_DURATION_S:g}] (default 2 T_freefall)",
-    )
-    parser.add_argument("--out", type=cli.out_dir, default=Path("out"), help="output directory (default out)")
-    parser.add_argument("--json", action="store_true", help="print one JSON object instead of text")
-    args = parser.parse_args(argv)
-    if args.spacing is None:
-        args.spacing = 0.4 if args.robot == "paper" else DISTURBANCE_SPACING_M
-    try:
-        swing_configurations(ROBOTS[args.robot], args.spacing)
-    except ValueError as err:
-        parser.error(f"argument --spacing: {err}")
-    return args
+from brach_drake.scripts import FREE_SWING_ROBOTS, free_swing_args  # noqa: E402
 
 
 def main(argv: list[str] | None = None) -> int:
-    args = parse_args(argv)
-    params = ROBOTS[args.robot]
+    args = free_swing_args(argv, __doc__.split("\n\n")[0])
+    params = FREE_SWING_ROBOTS[args.robot]
     model = SwingModel(params)
     q0, _ = swing_configurations(params, args.spacing)
     t_freefall = free_fall_time(params, args.spacing, model=model)

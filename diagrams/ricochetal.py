@@ -28,6 +28,7 @@ from brach_drake import cli  # noqa: E402
 from brach_drake.hybrid.ricochetal import RicochetalOptions, plan_ricochetal  # noqa: E402
 from brach_drake.hybrid.simulate import HybridSimResult, TrackingGains, simulate_hybrid  # noqa: E402
 from brach_drake.params import PAPER_ROBOT, Ladder  # noqa: E402
+from brach_drake.scripts import ricochetal_args  # noqa: E402
 from brach_drake.traverse.plant import hand_positions  # noqa: E402
 
 
@@ -64,25 +65,8 @@ def plot_leap(result: HybridSimResult, plan, release_s: float, path: Path) -> No
     plt.close(fig)
 
 
-def main() -> int:
-    import argparse
-
-    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    ap.add_argument("--spacing", type=cli.real(0.3, 1.5), required=True,
-                    help="gap from the holding bar to the far bar (m)")
-    ap.add_argument("--previous-spacing", type=cli.real(0.06, 0.6196, hi_open=True), default=0.4,
-                    help="gap to the bar the robot starts from, behind the holding bar (m), default 0.4")
-    ap.add_argument("--torque-limit", type=cli.real(0.1, 20.0),
-                    default=PAPER_ROBOT.motor.continuous_torque_nm,
-                    help="shoulder motor limit (N m), default the robot's motor (%(default)s, GM6020)")
-    ap.add_argument("--max-catch-speed", type=cli.real(0.05, 10.0), default=2.0,
-                    help="bound on the hand's speed at the catch (m/s), default 2")
-    ap.add_argument("--time-step", type=cli.real(1e-5, 2e-3), default=2.5e-4,
-                    help="the ladder plant's step (s), default 2.5e-4")
-    ap.add_argument("--out", type=cli.out_dir, default=Path("out/ricochetal"), help="output directory")
-    ap.add_argument("--json", action="store_true", help="print the summary as one JSON object")
-    ap.add_argument("--no-html", action="store_true", help="skip the Meshcat animation")
-    args = ap.parse_args()
+def main(argv: list[str] | None = None) -> int:
+    args = ricochetal_args(argv, __doc__)
     options = RicochetalOptions(previous_spacing_m=args.previous_spacing, torque_limit_nm=args.torque_limit,
                                 max_catch_speed_mps=args.max_catch_speed)
     plan = plan_ricochetal(PAPER_ROBOT, args.spacing, options)

@@ -3,8 +3,6 @@ the Drake ladder plant without stopping."""
 
 from __future__ import annotations
 
-import importlib.util
-import sys
 from pathlib import Path
 
 import numpy as np
@@ -68,13 +66,11 @@ def test_bad_ladders_are_rejected():
 @pytest.mark.parametrize("args, flag", [(["--spacings", "0.3,0.7"], "--spacings"),
                                         (["--time-step", "0"], "--time-step"),
                                         (["--max-iterations", "0"], "--max-iterations")])
-def test_script_rejects_bad_flags(monkeypatch, capsys, args, flag):
-    spec = importlib.util.spec_from_file_location("continuous_script", REPO / "diagrams" / "continuous.py")
-    script = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(script)
-    monkeypatch.setattr(sys, "argv", ["continuous.py", *args])
+def test_script_rejects_bad_flags(capsys, args, flag):
+    from brach_drake.scripts import continuous_args  # the command line of diagrams/continuous.py
+
     with pytest.raises(SystemExit) as exit_info:
-        script.main()
+        continuous_args(args)
     assert exit_info.value.code == 2
     assert f"argument {flag}" in capsys.readouterr().err
 

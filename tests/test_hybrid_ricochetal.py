@@ -3,8 +3,6 @@ ladder plant; the simulated flight is a real flight (COM on the parabola, no hol
 
 from __future__ import annotations
 
-import importlib.util
-import sys
 from pathlib import Path
 
 import numpy as np
@@ -75,14 +73,12 @@ def test_simulated_flight_is_ballistic(leap):
 
 @pytest.mark.parametrize("flag, value", [("--spacing", "-1"), ("--torque-limit", "nan"),
                                          ("--previous-spacing", "0.7")])
-def test_script_rejects_bad_flags(monkeypatch, capsys, flag, value):
-    spec = importlib.util.spec_from_file_location("ricochetal_script", REPO / "diagrams" / "ricochetal.py")
-    script = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(script)
-    argv = ["ricochetal.py", "--spacing", "0.7"] + ([flag, value] if flag != "--spacing" else [flag, value])
-    monkeypatch.setattr(sys, "argv", argv)
+def test_script_rejects_bad_flags(capsys, flag, value):
+    from brach_drake.scripts import ricochetal_args  # the command line of diagrams/ricochetal.py
+
+    argv = ["--spacing", "0.7"] + ([flag, value] if flag != "--spacing" else [flag, value])
     with pytest.raises(SystemExit) as exit_info:
-        script.main()
+        ricochetal_args(argv)
     assert exit_info.value.code == 2
     assert f"argument {flag}" in capsys.readouterr().err
 

@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import base64
-import importlib.util
 import json
 import re
 import subprocess
@@ -102,13 +101,6 @@ def test_free_swing_script(tmp_path):
     assert summary["t_min_hand_height_s"] == pytest.approx(summary["t_freefall_s"], abs=3e-3)
 
 
-def _load_script(name: str):
-    spec = importlib.util.spec_from_file_location(name, REPO / "diagrams" / f"{name}.py")
-    module = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(module)
-    return module
-
-
 @pytest.mark.parametrize(
     ("argv", "message"),
     [
@@ -121,9 +113,10 @@ def _load_script(name: str):
     ],
 )
 def test_free_swing_script_rejects_bad_arguments(argv, message, capsys, tmp_path):
-    script = _load_script("free_swing")
+    from brach_drake.scripts import free_swing_args  # the script's command line (diagrams/free_swing.py)
+
     with pytest.raises(SystemExit) as err:
-        script.main([*argv, "--out", str(tmp_path / "never")])
+        free_swing_args([*argv, "--out", str(tmp_path / "never")])
     assert err.value.code == 2
     assert message in capsys.readouterr().err
     assert not (tmp_path / "never").exists()

@@ -3,7 +3,6 @@ and the same numbers serially and on a Dask LocalCluster (through the script's -
 
 from __future__ import annotations
 
-import importlib.util
 import json
 import math
 import subprocess
@@ -16,6 +15,7 @@ import pytest
 
 from brach_drake.params import PAPER_ROBOT
 from brach_drake.planning import plan_swing
+from brach_drake.scripts import design_study_args
 from brach_drake.study import (
     MIN_BODY_LENGTH_M,
     PAPER_MASS_CASES,
@@ -170,12 +170,8 @@ def test_scale_sweep_same_numbers_serially_and_on_a_dask_local_cluster(tmp_path)
     (["--scale", "--arm-length", "1.0"], "--scale"),
 ])
 def test_scale_flags_are_checked(args, flag, capsys):
-    path = ROOT / "diagrams" / "design_study.py"
-    spec = importlib.util.spec_from_file_location("design_study_script", path)
-    script = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(script)
     with pytest.raises(SystemExit) as stop:
-        script.parse_args(args)
+        design_study_args(args)  # the command line of diagrams/design_study.py
     assert stop.value.code == 2 and f"argument {flag}" in capsys.readouterr().err
 
 

@@ -291,16 +291,6 @@ def test_summary_written_atomically_with_mode_0644(tmp_path):
     assert json.loads(path.read_text()) == {"a": 1} and os.listdir(tmp_path) == ["summary.json"]
 
 
-def _script():
-    import importlib.util
-
-    path = ROOT / "diagrams" / "design_study.py"
-    spec = importlib.util.spec_from_file_location("design_study_script", path)
-    module = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(module)
-    return module
-
-
 def test_design_study_script_results_dir_fails_before_the_sweep(tmp_path):
     """`--results DIR` used to fail only after the whole sweep; now: exit 2 at once, nothing planned."""
     out = tmp_path / "out"
@@ -323,8 +313,10 @@ def test_design_study_script_checks_paths_before_any_work(tmp_path, case, capsys
         out.write_text("keep me")
     else:
         (out / "design_study.json").mkdir(parents=True)
+    from brach_drake.scripts import design_study_args  # the script's first step (diagrams/design_study.py)
+
     with pytest.raises(SystemExit) as stop:
-        _script().main(args)
+        design_study_args(args)
     flag = "--results" if case == "results_under_a_file" else "--out"
     assert stop.value.code == 2 and f"argument {flag}" in capsys.readouterr().err
     assert not (out / "design_study.jsonl").exists()
