@@ -15,8 +15,10 @@ from __future__ import annotations
 from pathlib import Path
 
 from .params import PAPER_ROBOT, RobotParams
+from .resources import source_dir
 
-SDF_DIR = Path(__file__).resolve().parent.parent / "sdf"
+SDF_DIR = source_dir("sdf")
+"""The robot and bar models: the checkout's ``sdf/``, or the installed wheel's copy (``brach_drake/_sdf``)."""
 ROBOT_MODEL_NAME = "brachiation_robot"
 
 def _num(x: float) -> str:

@@ -15,7 +15,6 @@ the joint torques and gripper commands it got back. Packet layouts: ``embedded/P
 from __future__ import annotations
 
 import fcntl
-import importlib.resources
 import os
 import select
 import struct
@@ -55,17 +54,22 @@ _BRIDGE_STATE = Layout(
 
 
 def embedded_dir() -> Path:
-    """The firmware sources (``embedded/``): ``$BD_EMBEDDED_DIR``, else next to the package in a source
-    checkout. Raises FileNotFoundError saying how to point at them."""
+    """The firmware sources (``embedded/``), in a directory their build may write to: ``$BD_EMBEDDED_DIR``,
+    else an installed wheel's copy mirrored into a user cache directory
+    (:func:`brach_drake.resources.writable_embedded`: ``$BD_BUILD_DIR`` or
+    ``$XDG_CACHE_HOME/brach_drake/embedded-<version>``), else the checkout's ``embedded/`` next to the package
+    (source tree or editable install). Raises FileNotFoundError saying how to point at them."""
+    from .. import resources  # the package's one locator of its non-Python sources
+
     env = os.environ.get(EMBEDDED_DIR_ENV)
-    path = Path(env) if env else Path(str(importlib.resources.files("brach_drake"))).parent / "embedded"
+    path = Path(env) if env else resources.source_dir("embedded")
     if not (path / "Makefile").is_file() or not (path / "firmware").is_dir():
-        source = f"${EMBEDDED_DIR_ENV} = {env!r}" if env else "the source checkout next to the package"
+        source = f"${EMBEDDED_DIR_ENV} = {env!r}" if env else "the package's data or the source checkout"
         raise FileNotFoundError(
             f"no firmware sources at {path} ({source}): set {EMBEDDED_DIR_ENV} to the embedded/ directory "
             "of a brach-drake source checkout"
         )
-    return path
+    return path if env else resources.writable_embedded()
 
 
 def build_sil_firmware(asan: bool = False) -> Path:
