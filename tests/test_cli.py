@@ -91,3 +91,70 @@ def test_run_exit_codes_follow_main():
 def test_seed_ranges_and_name_lists_parse():
     args = _parser().parse_args(["--seeds", "3:7", "--controllers", "mpc, pid"])
     assert args.seeds == range(3, 7) and args.controllers == ("mpc", "pid")
+
+
+# ``brach-drake <command>`` (brach_drake/commands): the dispatcher and the scripts that wrap its commands
+
+
+def _dispatch(argv, capsys):
+    from brach_drake.commands import main
+
+    with pytest.raises(SystemExit) as e:
+        main(argv)
+    out = capsys.readouterr()
+    return e.value.code, out.out, out.err
+
+
+def test_brach_drake_help_lists_every_command(capsys):
+    from brach_drake.commands import COMMANDS
+
+    code, out, _ = _dispatch(["--help"], capsys)
+    assert code == 0 and "usage: brach-drake" in out
+    listed = [line.split()[0] for line in out.split("commands:\n")[1].splitlines() if line.startswith("  ")]
+    assert listed == list(COMMANDS)
+    issue_24 = {"plan", "swing", "ladder", "study", "campaign", "hil", "pil", "console", "identify"}
+    assert issue_24 <= set(listed)
+    code, _, err = _dispatch([], capsys)
+    assert code == 2 and "usage: brach-drake" in err
+
+
+def test_a_command_shows_its_scripts_flags_and_names_a_bad_one(capsys):
+    code, out, _ = _dispatch(["plan", "--help"], capsys)
+    assert code == 0 and out.startswith("usage: brach-drake plan")
+    assert "--spacing" in out and "--torque-limit" in out and "--json" in out
+    code, _, err = _dispatch(["hil", "--alpha", "1.5"], capsys)
+    assert code == 2 and "brach-drake hil: error: argument --alpha" in err and "Traceback" not in err
+    code, _, err = _dispatch(["study", "--no-such-flag"], capsys)
+    assert code == 2 and "unrecognized arguments: --no-such-flag" in err
+    assert sys.argv[0] != "brach-drake study"  # the command's prog does not outlive it
+
+
+def test_an_unknown_command_and_a_checkout_only_command_are_usage_errors(capsys):
+    from brach_drake.commands import COMMANDS
+
+    code, _, err = _dispatch(["bogus"], capsys)
+    assert code == 2 and "invalid choice: 'bogus'" in err
+    for name, command in COMMANDS.items():
+        if command.module is None:
+            code, _, err = _dispatch([name, "--json"], capsys)
+            assert code == 2 and f"run {command.script} from a checkout" in err, name
+
+
+def test_each_moved_script_is_a_wrapper_of_its_command():
+    """The diagrams/ script runs the command's own main (same flags), and exists for every command."""
+    import importlib
+    from importlib import util
+    from pathlib import Path
+
+    from brach_drake.commands import COMMANDS
+
+    root = Path(__file__).resolve().parents[1]
+    for name, command in COMMANDS.items():
+        path = root / command.script
+        assert path.is_file() or name == "identify", path
+        if command.module is None:
+            continue
+        spec = util.spec_from_file_location(f"wrapper_{command.module}", path)
+        script = util.module_from_spec(spec)
+        spec.loader.exec_module(script)
+        assert script.main is importlib.import_module(f"brach_drake.commands.{command.module}").main, name

@@ -9,6 +9,7 @@ from pathlib import Path
 
 import pytest
 
+from brach_drake.commands import hil as hil_command
 from brach_drake.params import PAPER_ROBOT
 from brach_drake.planning import plan_swing
 
@@ -26,7 +27,7 @@ def hil(monkeypatch):
         ran.append((plan, kwargs))
         raise SystemExit(99)
 
-    monkeypatch.setattr(mod, "run_hil", fake_run_hil)
+    monkeypatch.setattr(hil_command, "run_hil", fake_run_hil)  # the script's main is the command's
     return mod, ran
 
 

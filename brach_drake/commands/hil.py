@@ -1,0 +1,113 @@
+"""Hardware in the loop: one swing of the paper's robot with the MCU firmware (host build, its own process)
+in lockstep with the Drake swing plant, driven through HardwareInterface over a 115200-baud pty, compared
+with the pure-Python tracking controller on the same plan.
+
+    brach-drake hil [--spacing 0.4] [--duration 0.62] [--alpha 0] [--plan out/plan.npz] [--json]
+                    [--allow-robot-mismatch]
+
+The session mirrors the paper's GUI: connect, upload the plan, move to the initial configuration, start
+the swing. The MCU is told the robot it runs on (HELLO) and the robot the plan was made for (TRAJ_BEGIN), and
+refuses a plan for another robot; a --plan for another robot than the one run here is refused before any work
+(exit 2) unless --allow-robot-mismatch. Until the firmware opens the swing hand, the previous bar holds the
+robot at q0 (the plant is kept there); the swing starts at that tick in both runs.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+
+import numpy as np
+
+from brach_drake import cli
+from brach_drake.control.tracking import simulate_tracked_swing
+from brach_drake.hardware import protocol as p
+from brach_drake.hardware.bridge import SilFirmware
+from brach_drake.hardware.in_the_loop import compare_runs, run_swing_in_the_loop
+from brach_drake.kinematics import hand_position
+from brach_drake.params import PAPER_ROBOT
+from brach_drake.planning import SwingPlan, plan_swing
+
+
+def run_hil(
+    plan,
+    alpha: float = 0.0,
+    catch_lead_s: float = 0.0,
+    params=PAPER_ROBOT,
+    settle_s: float = 0.3,
+    allow_robot_mismatch: bool = False,
+):
+    """The swing with the host-built firmware in the loop (:func:`run_swing_in_the_loop`)."""
+    with SilFirmware() as sil:
+        return run_swing_in_the_loop(plan, sil, alpha, catch_lead_s, params, settle_s, allow_robot_mismatch)
+
+
+def main(argv=None) -> dict:
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument(
+        "--spacing", type=cli.real(0.0, None, lo_open=True), default=0.4, help="distance to the next bar [m]"
+    )
+    ap.add_argument(
+        "--duration",
+        type=cli.real(0.0, p.TRAJ_T_MAX_S, lo_open=True),
+        default=None,
+        help="swing time T [s] (default 2 T_freefall)",
+    )
+    ap.add_argument(
+        "--alpha",
+        type=cli.real(0.0, p.ALPHA_MAX),
+        default=0.0,
+        help="weight of the IOL task term on both controllers",
+    )
+    ap.add_argument(
+        "--catch-lead",
+        type=cli.real(0.0, p.CATCH_LEAD_MAX_S),
+        default=0.0,
+        help="close the gripper this long before T [s]",
+    )
+    ap.add_argument(
+        "--plan", type=cli.existing_file, default=None, help="a saved SwingPlan (.npz) instead of planning"
+    )
+    ap.add_argument("--json", action="store_true", help="print one JSON object instead of the summary")
+    ap.add_argument(
+        "--allow-robot-mismatch",
+        action="store_true",
+        help="run a --plan made for another robot than the paper robot run here (it will miss the bar)",
+    )
+    args = ap.parse_args(argv)
+    params = PAPER_ROBOT
+    if args.plan is not None:
+        try:  # refuses a plan for another robot than the one run here, unless asked
+            plan = SwingPlan.load(args.plan, params, allow_robot_mismatch=args.allow_robot_mismatch)
+        except ValueError as e:
+            ap.error(f"argument --plan: {e} (--allow-robot-mismatch runs it anyway)")
+    else:
+        plan = plan_swing(params, args.spacing, duration_s=args.duration, torque_limit_nm=1.2)
+    hil = run_hil(plan, args.alpha, args.catch_lead, params, allow_robot_mismatch=args.allow_robot_mismatch)
+    ref = simulate_tracked_swing(params, plan, alpha=args.alpha, duration_s=plan.duration_s + 0.2)
+    T = plan.duration_s
+    bar = plan.target_bar
+    py_T = int(np.argmin(np.abs(ref.t - T)))
+    summary = {
+        **compare_runs(params, plan, hil, ref.t, ref.x),
+        "python_final_hand_error_m": float(np.linalg.norm(hand_position(params, ref.x[py_T, :3]) - bar)),
+        "telemetry_rate_hz": hil["telemetry_rate_hz"],
+        "frames_dropped": int(hil["frames_dropped"]),
+        "crc_errors": int(hil["crc_errors"]),
+        "retries": int(hil["retries"]),
+        "upload_time_s": hil["upload_s"],
+        "mcu_mode_after": hil["mode"],
+        "faults": hil["faults"],
+        "swing_T_s": T,
+        "spacing_m": plan.spacing_m,
+        "alpha": args.alpha,
+        "sim_time_s": hil["sim_time_s"],
+        "wall_time_s": hil["wall_time_s"],
+    }
+    if args.json:
+        print(json.dumps(summary))
+    else:
+        for k, v in summary.items():
+            print(f"{k:36s} {v}")
+    return summary
+
