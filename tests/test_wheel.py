@@ -8,6 +8,7 @@ directory's own ``.pth`` files (so the shared venv's editable install of the che
 
 from __future__ import annotations
 
+import fcntl
 import json
 import os
 import shutil
@@ -38,14 +39,9 @@ def _clean_copy(dest: Path) -> Path:
     return dest
 
 
-@pytest.fixture(scope="module")
-def venv(tmp_path_factory) -> dict:
-    """Build the wheel, install it into a fresh venv outside the repo; the venv's python, its environment and
-    a working directory outside the repo."""
-    base = tmp_path_factory.mktemp("wheel")
-    assert not base.resolve().is_relative_to(ROOT)
-    source, wheels, venv_dir, cwd = base / "src", base / "wheels", base / "venv", base / "cwd"
-    cwd.mkdir()
+def _install(base: Path) -> None:
+    """Build the wheel from a clean copy of the checkout, install it into a fresh venv; all under ``base``."""
+    source, wheels, venv_dir = base / "src", base / "wheels", base / "venv"
     _clean_copy(source)
     build = subprocess.run([sys.executable, "-m", "pip", "wheel", "-v", "--no-deps", "-w", str(wheels), "."],
                            cwd=source, capture_output=True, text=True, timeout=600)
@@ -55,20 +51,45 @@ def venv(tmp_path_factory) -> dict:
     assert "deprecat" not in log.lower(), [line for line in log.splitlines() if "eprecat" in line]
     (wheel,) = wheels.glob("brach_drake-*.whl")
 
-    env = {k: v for k, v in os.environ.items() if k not in CHECKOUT_ONLY_ENV}
-    env.update(XDG_CACHE_HOME=str(base / "cache"), MPLBACKEND="Agg")
     subprocess.run([sys.executable, "-m", "venv", "--without-pip", str(venv_dir)], check=True, timeout=120,
-                   env=env)
-    python = venv_dir / "bin" / "python"
-    install = subprocess.run([sys.executable, "-m", "pip", "--python", str(python), "install", "--no-deps",
-                              "--no-index", str(wheel)], capture_output=True, text=True, timeout=300, env=env)
+                   env=_environment(base))
+    install = subprocess.run([sys.executable, "-m", "pip", "--python", str(venv_dir / "bin" / "python"),
+                              "install", "--no-deps", "--no-index", str(wheel)],
+                             capture_output=True, text=True, timeout=300, env=_environment(base))
     assert install.returncode == 0 and "Successfully installed brach-drake" in install.stdout, install.stdout
     purelib = venv_dir / "lib" / f"python{sys.version_info.major}.{sys.version_info.minor}" / "site-packages"
     assert purelib.is_dir()
     shared = Path(sysconfig.get_paths()["purelib"]).resolve()  # this interpreter's: Drake, numpy, numba, ...
     (purelib / "_shared_dependencies.pth").write_text(f"{shared}\n")
-    return {"python": python, "bin": venv_dir / "bin", "env": env, "cwd": cwd, "venv": venv_dir,
-            "cache": base / "cache"}
+    (base / "cwd").mkdir()
+
+
+def _environment(base: Path) -> dict:
+    env = {k: v for k, v in os.environ.items() if k not in CHECKOUT_ONLY_ENV}
+    env.update(XDG_CACHE_HOME=str(base / "cache"), MPLBACKEND="Agg")
+    return env
+
+
+@pytest.fixture(scope="module")
+def venv(tmp_path_factory) -> dict:
+    """The wheel installed into a fresh venv outside the repo: the venv's python, its environment and a
+    working directory outside the repo. Parallel test workers (pytest-xdist) share one install: the first
+    builds it under a lock in the session's temporary directory, the others wait for it."""
+    session = tmp_path_factory.getbasetemp()
+    if os.environ.get("PYTEST_XDIST_WORKER"):
+        session = session.parent  # the session's directory, shared by its workers
+    base = session / "wheel-install"
+    assert not base.resolve().is_relative_to(ROOT)
+    with open(session / "wheel-install.lock", "w") as lock:
+        fcntl.flock(lock, fcntl.LOCK_EX)  # released when the file closes
+        if not (base / "ready").is_file():
+            shutil.rmtree(base, ignore_errors=True)  # a failed attempt's remains
+            base.mkdir()
+            _install(base)
+            (base / "ready").touch()
+    venv_dir = base / "venv"
+    return {"python": venv_dir / "bin" / "python", "bin": venv_dir / "bin", "env": _environment(base),
+            "cwd": base / "cwd", "venv": venv_dir, "cache": base / "cache"}
 
 
 def _run(venv: dict, *argv: str, timeout: float = 600) -> subprocess.CompletedProcess:
@@ -91,7 +112,9 @@ def test_the_installed_package_is_the_wheel_with_its_data(venv):
     assert not (embedded / "build").exists()
 
 
-def test_brach_drake_plan_from_outside_the_repo(venv):
+def test_brach_drake_plan_then_hil_from_outside_the_repo(venv):
+    """One test, as a user would run them: the second command reuses the planner's compiled kernels (numba's
+    cache in the installed package) instead of compiling them in parallel with the first."""
     r = _run(venv, venv["bin"] / "brach-drake", "plan", "--spacing", "0.4", "--json", "--out", "plans")
     assert r.returncode == 0, r.stderr[-3000:]
     out = json.loads(r.stdout)
@@ -99,8 +122,6 @@ def test_brach_drake_plan_from_outside_the_repo(venv):
     assert out["final_cost"] < 0.01 * out["initial_cost"]
     assert (venv["cwd"] / out["plan"]).is_file() and Path(out["plan"]).parent == Path("plans")
 
-
-def test_brach_drake_hil_builds_the_firmware_in_the_user_cache(venv):
     r = _run(venv, venv["bin"] / "brach-drake", "hil", "--json")
     assert r.returncode == 0, r.stderr[-3000:]
     out = json.loads(r.stdout.strip().splitlines()[-1])
