@@ -158,3 +158,23 @@ def test_each_moved_script_is_a_wrapper_of_its_command():
         script = util.module_from_spec(spec)
         spec.loader.exec_module(script)
         assert script.main is importlib.import_module(f"brach_drake.commands.{command.module}").main, name
+
+
+@pytest.mark.parametrize("missing", ["make", "gcc"])
+def test_hil_without_a_build_tool_exits_2_naming_it(tmp_path, missing):
+    """From an installed package the SIL firmware is built on first use: a missing tool is one line, exit 2,
+    before any planning."""
+    import os
+
+    tools = tmp_path / "bin"
+    tools.mkdir()
+    for name in {"make", "gcc"} - {missing}:  # stand-ins, only looked up
+        (tools / name).write_text("#!/bin/sh\nexit 1\n")
+        (tools / name).chmod(0o755)
+    env = {k: v for k, v in os.environ.items() if k not in ("BD_SIL_FIRMWARE", "CC")}
+    r = subprocess.run([sys.executable, "-m", "brach_drake.commands", "hil", "--json"], capture_output=True,
+                       text=True, timeout=120, env={**env, "PATH": str(tools)})
+    assert r.returncode == 2 and r.stdout == ""
+    assert r.stderr.strip().splitlines() == [
+        f"brach-drake hil: error: {missing} is not on PATH: the software-in-the-loop firmware is built "
+        "with it (e.g. apt-get install make gcc)"], r.stderr

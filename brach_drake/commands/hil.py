@@ -16,6 +16,8 @@ from __future__ import annotations
 
 import argparse
 import json
+import os
+import shutil
 
 import numpy as np
 
@@ -27,6 +29,21 @@ from brach_drake.hardware.in_the_loop import compare_runs, run_swing_in_the_loop
 from brach_drake.kinematics import hand_position
 from brach_drake.params import PAPER_ROBOT
 from brach_drake.planning import SwingPlan, plan_swing
+
+SIL_BUILD_TOOLS = ("make", "gcc")
+"""What ``make -C embedded sil`` needs on PATH (embedded/Makefile: ``CC ?= gcc``, overridden by ``$CC``)."""
+
+
+def require_sil_build_tools() -> None:
+    """A missing build tool of the SIL firmware is a user error naming it (exit 2 through ``cli.run``), before
+    any work; nothing is needed when ``$BD_SIL_FIRMWARE`` names a prebuilt firmware."""
+    if os.environ.get("BD_SIL_FIRMWARE"):
+        return
+    make, cc = SIL_BUILD_TOOLS
+    for tool in (make, os.environ.get("CC") or cc):
+        if shutil.which(tool) is None:
+            raise ValueError(f"{tool} is not on PATH: the software-in-the-loop firmware is built "
+                             "with it (e.g. apt-get install make gcc)")
 
 
 def run_hil(
@@ -75,6 +92,7 @@ def main(argv=None) -> dict:
         help="run a --plan made for another robot than the paper robot run here (it will miss the bar)",
     )
     args = ap.parse_args(argv)
+    require_sil_build_tools()
     params = PAPER_ROBOT
     if args.plan is not None:
         try:  # refuses a plan for another robot than the one run here, unless asked
