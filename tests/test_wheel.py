@@ -133,6 +133,19 @@ def test_brach_drake_plan_then_hil_from_outside_the_repo(venv):
     assert not list(venv["venv"].rglob("brach_fw_sil"))
 
 
+def test_the_installed_firmware_sources_are_mirrored_where_bd_build_dir_says(venv, tmp_path):
+    """$BD_BUILD_DIR, when set, is the installed package's writable copy of its firmware sources."""
+    build_dir = tmp_path / "fw"
+    env = {**venv["env"], resources.BUILD_DIR_ENV: str(build_dir)}
+    r = subprocess.run([str(venv["python"]), "-c", "from brach_drake.hardware.bridge import embedded_dir;"
+                        "print(embedded_dir())"], cwd=venv["cwd"], env=env, capture_output=True, text=True,
+                       timeout=120)
+    assert r.returncode == 0, r.stderr[-2000:]
+    assert Path(r.stdout.strip()) == build_dir
+    assert (build_dir / "Makefile").read_text() == (ROOT / "embedded" / "Makefile").read_text()
+    assert sorted(p.name for p in build_dir.iterdir()) == sorted(resources.PACKAGED_SOURCES["embedded"])
+
+
 def test_the_brach_drake_script_names_a_bad_flag(venv):
     r = _run(venv, venv["bin"] / "brach-drake", "hil", "--alpha", "nan")
     assert r.returncode == 2 and "brach-drake hil: error: argument --alpha" in r.stderr
