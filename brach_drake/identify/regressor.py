@@ -46,8 +46,11 @@ THETA = Layout(
     **{f"{p}_{link}": 1 for link in LINKS for p in INERTIAL},
     **{f"b_{m}": 1 for m in MOTORS},
     **{f"fc_{m}": 1 for m in MOTORS},
-    groups={"inertial": (f"m_{LINKS[0]}", f"I_{LINKS[-1]}"), "viscous": (f"b_{MOTORS[0]}", f"b_{MOTORS[-1]}"),
-            "coulomb": (f"fc_{MOTORS[0]}", f"fc_{MOTORS[-1]}")},
+    groups={
+        "inertial": (f"m_{LINKS[0]}", f"I_{LINKS[-1]}"),
+        "viscous": (f"b_{MOTORS[0]}", f"b_{MOTORS[-1]}"),
+        "coulomb": (f"fc_{MOTORS[0]}", f"fc_{MOTORS[-1]}"),
+    },
 )
 """The regressor's parameters theta: 4 inertial parameters per link (:data:`INERTIAL`), then the viscous
 friction b (N m s/rad) and Coulomb friction fc (N m) per motor."""
@@ -154,7 +157,8 @@ class Regressor:
         q, v, vdot = (np.atleast_2d(x) for x in (q, v, vdot))
         if not (q.shape == v.shape == vdot.shape and q.shape[1] == 3):
             raise ValueError(
-                f"regressor: q, v, vdot must be (N, 3) alike, got {q.shape}, {v.shape}, {vdot.shape}")
+                f"regressor: q, v, vdot must be (N, 3) alike, got {q.shape}, {v.shape}, {vdot.shape}"
+            )
         n = q.shape[0]
         Y = np.zeros((n, 3, THETA.size))
         self._inertial(*q.T, *v.T, *vdot.T, Y)
@@ -227,7 +231,8 @@ def base_parameters(
         raise RuntimeError("base_parameters: the dependent columns are not combinations of the independent")
     names = []
     for r, j in enumerate(ind):
-        terms = [THETA.fields[j]] + [f"{beta[r, c]:+.6g} {THETA.fields[d]}" for c, d in enumerate(dep)
-                                      if beta[r, c] != 0.0]
+        terms = [THETA.fields[j]] + [
+            f"{beta[r, c]:+.6g} {THETA.fields[d]}" for c, d in enumerate(dep) if beta[r, c] != 0.0
+        ]
         names.append(" ".join(terms))
     return BaseParameters(tuple(int(i) for i in ind), tuple(int(d) for d in dep), beta, tuple(names))

@@ -1,0 +1,281 @@
+"""The physically consistent fit of theta from a log: zero-phase filtering, least squares as a small SDP.
+
+Velocities and accelerations come from the logged angles by a zero-phase Butterworth low-pass
+(``scipy.signal.filtfilt``, 4th order, ``cutoff_hz``) followed by central differences
+(``numpy.gradient``), twice; the commanded torques pass through the same filter, so that both sides of
+eq. (1) see the same (phase-free) attenuation. Edges are trimmed (filter transients).
+
+Each joint's rows are weighted by the inverse standard deviation of its residual in a first, unweighted
+least-squares fit (two-step weighted least squares). The estimate minimizes
+
+    ||W [theta; s3] - b||^2 + ``prior_weight`` ||b||^2 ||N (theta - theta_prior)||^2 / max|theta_prior|^2,
+
+N spanning the non-base directions (the prior fixes only what the data cannot see), subject to, per link,
+m >= ``min_mass_kg`` and the planar pseudo-inertia condition [[I, mx, mz], [mx, m, 0], [mz, 0, m]] >= 0
+(PSD; by the Schur complement, the inertia about the centre of mass I - (mx^2 + mz^2) / m >= 0),
+friction >= 0 and s3 > 0;
+an SDP in Drake's ``MathematicalProgram``, solved by Clarabel. The torque scale of shoulder_left is held at
+the prior's (it sets the unit of every other parameter: eq. (1) is homogeneous in (theta, s)); that of
+shoulder_right is fitted relative to it.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, replace
+
+import numpy as np
+from pydrake.solvers import ClarabelSolver, MathematicalProgram
+from scipy.signal import butter, filtfilt
+
+from ..layout import SWING_INPUT
+from ..model import B_ACTUATION
+from ..params import RobotParams
+from .excitation import typical_base
+from .regressor import (
+    INERTIAL,
+    LINKS,
+    MOTORS,
+    THETA,
+    base_parameters,
+    link_theta,
+    nominal_theta,
+    swing_regressor,
+)
+
+
+class IdentificationError(ValueError):
+    """The log cannot identify the parameters (too short, too poorly excited, or bad data)."""
+
+
+@dataclass(frozen=True)
+class FilterOptions:
+    """Zero-phase Butterworth low-pass of order ``order`` at ``cutoff_hz``; every ``decimate``-th sample kept
+    after trimming ``trim_s`` at both ends."""
+
+    cutoff_hz: float = 4.0
+    order: int = 4
+    decimate: int = 5
+    trim_s: float = 0.3
+
+
+DEFAULT_FILTER = FilterOptions()
+
+
+@dataclass(frozen=True)
+class FitResult:
+    """The fit's estimate.
+
+    Attributes:
+        theta: full parameters (``THETA``), physically consistent.
+        torque_scale: (shoulder_left held, shoulder_right fitted).
+        base: the base parameters of theta; base_std: their standard deviations (unconstrained LS:
+            sigma^2 (W_b^T W_b)^-1 with sigma^2 = ||r||^2 / (rows - columns)).
+        base_names: the combinations (``BaseParameters.names``).
+        residual_rms_nm: RMS of the SDP estimate's residual over all rows.
+        rows: rows used; condition_number: of the column-normalized base regressor.
+        robot: ``RobotParams`` nearest to theta (see :func:`robot_from_base`).
+    """
+
+    theta: np.ndarray
+    torque_scale: tuple[float, float]
+    base: np.ndarray
+    base_std: np.ndarray
+    base_names: tuple[str, ...]
+    residual_rms_nm: float
+    rows: int
+    condition_number: float
+    robot: RobotParams
+
+
+def differentiate(t: np.ndarray, q: np.ndarray, u: np.ndarray, options: FilterOptions):
+    """(t, q, v, vdot, u) filtered without phase lag and trimmed (see the module docstring)."""
+    dt = float(np.median(np.diff(t)))
+    nyquist = 0.5 / dt
+    if not 0.0 < options.cutoff_hz < nyquist:
+        raise IdentificationError(
+            f"FilterOptions.cutoff_hz = {options.cutoff_hz}: must be in (0, {nyquist:g}) Hz for the log's "
+            f"{dt * 1e3:g} ms sample period"
+        )
+    b, a = butter(options.order, options.cutoff_hz / nyquist)
+    qf, uf = filtfilt(b, a, q, axis=0), filtfilt(b, a, u, axis=0)
+    v = np.gradient(qf, dt, axis=0)
+    vdot = np.gradient(v, dt, axis=0)
+    keep = np.arange(len(t))
+    keep = keep[(t >= t[0] + options.trim_s) & (t <= t[-1] - options.trim_s)][:: options.decimate]
+    return t[keep], qf[keep], v[keep], vdot[keep], uf[keep]
+
+
+def _schur_block(theta_vars, link: str) -> np.ndarray:
+    m, mx, mz, inertia = (theta_vars[THETA.index(f"{p}_{link}")] for p in INERTIAL)
+    return np.array([[inertia, mx, mz], [mx, m, 0.0 * m], [mz, 0.0 * m, m]])
+
+
+def fit(
+    params: RobotParams,
+    t: np.ndarray,
+    q: np.ndarray,
+    u: np.ndarray,
+    filter_options: FilterOptions = DEFAULT_FILTER,
+    prior_weight: float = 1e-7,
+    min_mass_kg: float = 1e-3,
+    max_condition_number: float = 1e3,
+    max_relative_std: float = 0.1,
+) -> FitResult:
+    """theta of the robot that logged (t, q, u), with ``params`` (geometry: arm length; prior: the rest).
+
+    Raises :class:`IdentificationError` for a log too short or too poorly excited (a column-normalized
+    condition number above ``max_condition_number``, or a base parameter's standard deviation above
+    ``max_relative_std`` of its typical size, :func:`~brach_drake.identify.excitation.typical_base`), naming
+    the parameters.
+    """
+    t, q, u = (np.asarray(a, float) for a in (t, q, u))
+    if t.ndim != 1 or q.shape != (len(t), 3) or u.shape != (len(t), SWING_INPUT.size):
+        raise IdentificationError(
+            f"fit: need t (N,), q (N, 3), u (N, 2); got {t.shape}, {q.shape}, {u.shape}"
+        )
+    if not (np.all(np.isfinite(q)) and np.all(np.isfinite(u)) and np.all(np.diff(t) > 0)):
+        raise IdentificationError("fit: the log has non-finite values or times that do not increase")
+    base = base_parameters(params)
+    needed_s = 2.0 * filter_options.trim_s + 1.0
+    if len(t) < 2 or t[-1] - t[0] < needed_s:
+        raise IdentificationError(
+            f"fit: the log lasts {t[-1] - t[0] if len(t) > 1 else 0.0:.3g} s; need >= {needed_s:g} s "
+            f"(1 s after trimming {filter_options.trim_s} s of filter transient at each end)"
+        )
+    tk, qk, vk, ak, uk = differentiate(t, q, u, filter_options)
+    Y = swing_regressor(params)(qk, vk, ak)  # (N, 3, P)
+    s_left = params.motor.torque_scale[0]
+    applied = uk @ B_ACTUATION.T  # (N, 3): B u
+    # unknowns [theta; s3]: Y theta - B_3 u3 s3 = B_2 u2 s2
+    col_s3 = -applied * np.array([0.0, 0.0, 1.0])
+    rhs = (applied * np.array([0.0, 1.0, 0.0]) * s_left).reshape(-1)
+    rows = Y.shape[0] * 3
+    Wb = np.concatenate([base.columns(Y), col_s3[..., None]], axis=2).reshape(rows, -1)
+    names = [*base.names, f"torque_scale_{MOTORS[1]} (relative to {MOTORS[0]})"]
+    if rows < 10 * Wb.shape[1]:
+        raise IdentificationError(f"fit: {rows} rows for {Wb.shape[1]} unknowns; need >= {10 * Wb.shape[1]}")
+    norms = np.linalg.norm(Wb, axis=0)
+    unexcited = norms <= 1e-9 * norms.max()
+    if np.any(unexcited):
+        unseen = [names[i] for i in np.flatnonzero(unexcited)]
+        raise IdentificationError(f"fit: the log does not excite {', '.join(unseen)} (zero columns)")
+    _, sv, Vt = np.linalg.svd(Wb / norms, full_matrices=False)
+    cond = float(sv[0] / sv[-1])
+    if cond > max_condition_number:
+        weak = Vt[sv < sv[0] / max_condition_number]
+        worst = np.argsort(-np.abs(weak).max(axis=0))[: max(1, len(weak))]
+        raise IdentificationError(
+            f"fit: the log is too poorly excited (condition number {cond:.3g} > {max_condition_number:g}); "
+            f"not identifiable: {', '.join(names[i] for i in worst)}"
+        )
+    # the unconstrained estimate of the base parameters; then each joint's rows weighted by the inverse of
+    # its residual's standard deviation (two-step weighted least squares) and the covariance
+    xb, *_ = np.linalg.lstsq(Wb, rhs, rcond=None)
+    joint_std = np.sqrt(np.mean((Wb @ xb - rhs).reshape(-1, 3) ** 2, axis=0))
+    weight = np.tile(1.0 / np.maximum(joint_std, 1e-9 * max(joint_std.max(), 1e-300)), len(tk))
+    Wb, rhs = Wb * weight[:, None], rhs * weight
+    xb, *_ = np.linalg.lstsq(Wb, rhs, rcond=None)
+    r = Wb @ xb - rhs
+    sigma2 = float(r @ r) / (rows - Wb.shape[1])
+    std = np.sqrt(np.diag(sigma2 * np.linalg.inv(Wb.T @ Wb)))
+    relative = std / np.concatenate([typical_base(params, base), [1.0]])
+    if np.any(relative > max_relative_std):
+        weak = np.flatnonzero(relative > max_relative_std)
+        raise IdentificationError(
+            "fit: the log is too poorly excited to identify "
+            + ", ".join(f"{names[i]} (std {100 * relative[i]:.3g} % of its typical size)" for i in weak)
+            + f"; allowed: {100 * max_relative_std:g} %. Excite longer or harder (docs/identification.md)")
+
+    # the physically consistent estimate: the SDP
+    prior = nominal_theta(params)
+    W = np.concatenate([Y, col_s3[..., None]], axis=2).reshape(rows, -1) * weight[:, None]
+    scale = np.linalg.norm(W, axis=0)
+    scale[scale == 0.0] = 1.0
+    prog = MathematicalProgram()
+    z = prog.NewContinuousVariables(W.shape[1], "z")  # theta and s3, scaled: x = z / scale
+    x = np.array([zi * (1.0 / si) for zi, si in zip(z, scale, strict=True)], dtype=object)
+    prog.Add2NormSquaredCost(W / scale, rhs, z)
+    # the prior acts only on what the data cannot see: the null space of the base-parameter map
+    _, _, Vk = np.linalg.svd(base.projection)
+    null = Vk[base.size :]  # (THETA.size - base.size, THETA.size), orthonormal rows
+    prior_scale = np.abs(prior).max()
+    reg = prior_weight * float(rhs @ rhs)
+    prog.Add2NormSquaredCost(
+        np.sqrt(reg) * (null / prior_scale) / scale[: len(prior)],
+        np.sqrt(reg) * null @ prior / prior_scale,
+        z[: len(prior)],
+    )
+    for link in LINKS:
+        prog.AddPositiveSemidefiniteConstraint(_schur_block(x, link))
+        prog.AddLinearConstraint(x[THETA.index(f"m_{link}")] >= min_mass_kg)
+    for i in range(THETA.slice("viscous").start, THETA.slice("coulomb").stop):
+        prog.AddLinearConstraint(x[i] >= 0.0)
+    prog.AddLinearConstraint(x[-1] >= 1e-3)
+    result = ClarabelSolver().Solve(prog)
+    if not result.is_success():
+        raise IdentificationError(f"fit: the SDP failed ({result.get_solution_result()})")
+    est = result.GetSolution(z) / scale
+    theta, s_right = est[:-1], float(est[-1])
+    residual = (W @ est - rhs) / weight
+    base_values = np.concatenate([base.of(theta), [s_right]])
+    robot = robot_from_theta(params, theta, (s_left, s_right))
+    return FitResult(
+        theta,
+        (s_left, s_right),
+        base_values,
+        std,
+        tuple(names),
+        float(np.sqrt(np.mean(residual**2))),
+        rows,
+        cond,
+        robot,
+    )
+
+
+def robot_from_theta(
+    params: RobotParams, theta: np.ndarray, torque_scale: tuple[float, float]
+) -> RobotParams:
+    """The ``RobotParams`` (COMs at the link midpoints, identical arms) whose base parameters are nearest to
+    theta's: the arm and body masses and in-plane inertias by non-negative least squares on the base
+    parameters (relative errors, with ``params``' geometry); the motors' friction and torque scale from theta.
+    Axial inertias keep their ratio to the in-plane ones (the planar swing never sees them)."""
+    from scipy.optimize import nnls
+
+    base = base_parameters(params)
+    L, Lb = params.arm_length_m, params.body_length_m
+    zero, friction = np.zeros(len(INERTIAL)), np.zeros(THETA.size - THETA.slice("inertial").stop)
+    arm_m, arm_i = link_theta(1.0, L / 2.0, 0.0), link_theta(0.0, L / 2.0, 1.0)
+    body_m, body_i = link_theta(1.0, -Lb / 2.0, 0.0), link_theta(0.0, -Lb / 2.0, 1.0)
+    columns = np.column_stack(
+        [
+            np.concatenate([arm_m, zero, arm_m, friction]),  # nominal_theta is linear in
+            np.concatenate([arm_i, zero, arm_i, friction]),  # these four fields
+            np.concatenate([zero, body_m, zero, friction]),
+            np.concatenate([zero, body_i, zero, friction]),
+        ]
+    )
+    inertial_only = theta.copy()
+    inertial_only[THETA.slice("inertial").stop :] = 0.0
+    target = base.of(inertial_only)
+    A = base.projection @ columns
+    weights = 1.0 / np.maximum(np.abs(target), np.abs(target).max() * 1e-2)
+    values, _ = nnls(A * weights[:, None], target * weights)
+    arm_mass, arm_inplane, body_mass, body_inplane = (float(max(v, 1e-9)) for v in values)
+    motor = replace(
+        params.motor,
+        viscous_friction_nms=tuple(float(x) for x in theta[THETA.slice("viscous")]),
+        coulomb_friction_nm=tuple(float(x) for x in theta[THETA.slice("coulomb")]),
+        torque_scale=tuple(float(x) for x in torque_scale),
+    )
+    return params.replace(
+        arm_mass_kg=arm_mass,
+        arm_inertia_inplane_kgm2=arm_inplane,
+        body_mass_kg=body_mass,
+        body_inertia_inplane_kgm2=body_inplane,
+        arm_inertia_axial_kgm2=params.arm_inertia_axial_kgm2 * arm_inplane / params.arm_inertia_inplane_kgm2,
+        body_inertia_axial_kgm2=params.body_inertia_axial_kgm2
+        * body_inplane
+        / params.body_inertia_inplane_kgm2,
+        motor=motor,
+        name=f"{params.name}_identified",
+    )

@@ -1,0 +1,127 @@
+"""The excitation run on a (true, hidden) robot in a Drake simulation, logged like the robot's telemetry.
+
+The diagram: the swing-model plant of the true robot (continuous), its motors (:class:`SwingMotors`: torque
+scale and friction, the identification's model), encoder quantization (``brach_drake.disturbance``), and a
+1 kHz tracker of the excitation's shoulder trajectory (PD plus the nominal model's feed-forward, clipped to
+the motors' torque-speed line). The log holds what the robot reports: time, measured angles, commanded
+torques.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+from pydrake.systems.analysis import Simulator
+from pydrake.systems.framework import BasicVector, DiagramBuilder, LeafSystem
+from pydrake.systems.primitives import LogVectorOutput
+
+from ..disturbance import GM6020_COUNTS_PER_REV, SensorOptions, add_sensor_chain
+from ..layout import SWING_INPUT, SWING_STATE
+from ..model import B_ACTUATION, add_swing_robot
+from ..params import RobotParams
+from .excitation import ExcitationResponse, hanging_wrist_angle
+from .regressor import COULOMB_SMOOTHING_RAD_S
+
+TELEMETRY_PERIOD_S = 1e-3
+"""The controller's and the telemetry's period (the firmware's 1 kHz law)."""
+
+
+class SwingMotors(LeafSystem):
+    """The shoulder motors of a robot: generalized force B (s * u) - F(v) from the command u (N m).
+
+    F = [0, b v + f_c tanh(v / v_s)] per shoulder, s the torque scale (``RobotParams.motor``), ports
+    ``command`` (``SWING_INPUT``), ``state`` (``SWING_STATE``) and ``generalized_force`` (3).
+    """
+
+    def __init__(self, params: RobotParams):
+        super().__init__()
+        m = params.motor
+        self._scale = np.asarray(m.torque_scale)
+        self._b, self._fc = np.asarray(m.viscous_friction_nms), np.asarray(m.coulomb_friction_nm)
+        self._u = self.DeclareVectorInputPort("command", SWING_INPUT.size)
+        self._x = self.DeclareVectorInputPort("state", SWING_STATE.size)
+        self.DeclareVectorOutputPort("generalized_force", BasicVector(3), self._calc)
+
+    def _calc(self, context, output) -> None:
+        u = np.asarray(self._u.Eval(context))
+        v = SWING_STATE.read(np.asarray(self._x.Eval(context)), "v_actuated")
+        friction = self._b * v + self._fc * np.tanh(v / COULOMB_SMOOTHING_RAD_S)
+        output.SetFromVector(B_ACTUATION @ (self._scale * u - friction))
+
+
+class ExcitationTracker(LeafSystem):
+    """PD tracking of the excitation's shoulder angles with the nominal feed-forward, sampled at 1 kHz and
+    clipped to ``params.motor``'s torque-speed line. Ports ``state`` (measured) and ``command``."""
+
+    def __init__(self, params: RobotParams, plan: ExcitationResponse, kp: float = 30.0, kd: float = 1.0):
+        super().__init__()
+        self._params, self._plan, self._kp, self._kd = params, plan, kp, kd
+        self._x = self.DeclareVectorInputPort("state", SWING_STATE.size)
+        self._s = self.DeclareDiscreteState(SWING_INPUT.size)
+        self.DeclarePeriodicDiscreteUpdateEvent(TELEMETRY_PERIOD_S, 0.0, self._update)
+        self.DeclareStateOutputPort("command", self._s)
+
+    def _update(self, context, discrete_state) -> None:
+        t = context.get_time()
+        x = np.asarray(self._x.Eval(context))
+        plan = self._plan
+        qd = [np.interp(t, plan.t, plan.x[:, SWING_STATE.index(f)]) for f in ("q2", "q3")]
+        vd = [np.interp(t, plan.t, plan.x[:, SWING_STATE.index(f)]) for f in ("v2", "v3")]
+        uff = [np.interp(t, plan.t, plan.u[:, j]) for j in range(SWING_INPUT.size)]
+        v = SWING_STATE.read(x, "v_actuated")
+        u = (
+            np.asarray(uff)
+            + self._kp * (np.asarray(qd) - SWING_STATE.read(x, "q_actuated"))
+            + self._kd * (np.asarray(vd) - v)
+        )
+        limit = self._params.motor.torque_limit_nm(v)
+        discrete_state.set_value(np.clip(u, -limit, limit))
+
+
+@dataclass(frozen=True)
+class ExcitationLog:
+    """What the robot logs during an excitation: t (N,) s, q (N, 3) measured rad, u (N, 2) commanded N m."""
+
+    t: np.ndarray
+    q: np.ndarray
+    u: np.ndarray
+
+
+def simulate_excitation(
+    true_robot: RobotParams,
+    nominal: RobotParams,
+    plan: ExcitationResponse,
+    counts_per_rev: int | None = GM6020_COUNTS_PER_REV,
+) -> ExcitationLog:
+    """Run ``plan`` (designed on ``nominal``) on ``true_robot``; the log the robot would write."""
+    from pydrake.multibody.plant import MultibodyPlant
+
+    builder = DiagramBuilder()
+    plant = builder.AddNamedSystem("plant", MultibodyPlant(time_step=0.0))
+    add_swing_robot(plant, true_robot)
+    plant.Finalize()
+    motors = builder.AddNamedSystem("motors", SwingMotors(true_robot))
+    tracker = builder.AddNamedSystem("tracker", ExcitationTracker(nominal, plan))
+    measured = add_sensor_chain(
+        builder, plant.get_state_output_port(), SensorOptions(counts_per_rev=counts_per_rev)
+    )
+    builder.Connect(measured, tracker.get_input_port())
+    builder.Connect(tracker.get_output_port(), motors.get_input_port(0))
+    builder.Connect(plant.get_state_output_port(), motors.get_input_port(1))
+    builder.Connect(motors.get_output_port(), plant.get_applied_generalized_force_input_port())
+    state_log = LogVectorOutput(measured, builder, TELEMETRY_PERIOD_S)
+    command_log = LogVectorOutput(tracker.get_output_port(), builder, TELEMETRY_PERIOD_S)
+    diagram = builder.Build()
+    simulator = Simulator(diagram)
+    context = simulator.get_mutable_context()
+    plant_context = plant.GetMyMutableContextFromRoot(context)
+    plant.get_actuation_input_port().FixValue(plant_context, np.zeros(SWING_INPUT.size))
+    q2, q3 = SWING_STATE.read(plan.x[0], "q_actuated")
+    x0 = SWING_STATE.zeros(q1=hanging_wrist_angle(true_robot, q2, q3), q2=q2, q3=q3)
+    plant.SetPositionsAndVelocities(plant_context, x0)
+    simulator.get_mutable_integrator().set_target_accuracy(1e-6)
+    simulator.AdvanceTo(float(plan.t[-1]))
+    xs, us = state_log.FindLog(context), command_log.FindLog(context)
+    n = min(xs.num_samples(), us.num_samples())
+    return ExcitationLog(xs.sample_times()[:n], xs.data().T[:n, SWING_STATE.slice("q")], us.data().T[:n])

@@ -1,0 +1,173 @@
+"""Excitation, the physically consistent fit, robot files and logs; a hidden robot recovered in simulation."""
+
+import json
+import sys
+from dataclasses import replace
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from brach_drake.identify import IdentificationError, fit, load_robot, save_robot
+from brach_drake.identify.estimate import FilterOptions
+from brach_drake.identify.excitation import check, design_excitation, response
+from brach_drake.identify.hidden import (
+    DEFAULT_SPACING_M,
+    hidden_robot,
+    identify_hidden,
+    load_excitation,
+    true_base,
+)
+from brach_drake.identify.regressor import INERTIAL, LINKS, THETA, nominal_theta, swing_regressor
+from brach_drake.identify.simulate import ExcitationLog
+from brach_drake.identify.telemetry import read_session_log, write_session_log
+from brach_drake.layout import SWING_STATE
+from brach_drake.model import SwingModel
+from brach_drake.params import PAPER_ROBOT, MotorParams
+
+sys.path.insert(0, str(Path(__file__).resolve().parent.parent / "diagrams"))
+import identify as identify_script  # noqa: E402
+
+CONDITION_BOUND = 50.0  # the stored excitation's column-normalized base regressor (docs/identification.md)
+INERTIAL_TOLERANCE = 0.03  # the issue's targets: base inertial parameters within 3 %, friction within 10 %
+FRICTION_TOLERANCE = 0.10
+
+
+@pytest.fixture(scope="module")
+def stored():
+    exc = load_excitation()
+    return exc, response(PAPER_ROBOT, exc)
+
+
+def test_stored_excitation_meets_the_design_criteria(stored):
+    exc, resp = stored
+    ch = check(PAPER_ROBOT, resp, DEFAULT_SPACING_M)
+    assert ch.condition_number < CONDITION_BOUND
+    assert ch.torque_ratio <= 1.0 and ch.speed_ratio <= 1.0
+    assert ch.clearance_m >= PAPER_ROBOT.gripper_width_m
+    # the response's torques are Drake's inverse dynamics (independent of the regressor), wrist torque zero
+    model = SwingModel(PAPER_ROBOT)
+    for k in range(0, len(resp.t), 97):
+        q, v = resp.x[k, SWING_STATE.slice("q")], resp.x[k, SWING_STATE.slice("v")]
+        tau = model.mass_matrix(q) @ resp.vdot[k] + model.bias(q, v) + model.gravity(q)
+        assert abs(tau[0]) < 1e-9
+        np.testing.assert_allclose(tau[1:], resp.u[k], atol=1e-9)
+    # the shoulders start at rest and the series is periodic
+    q0, v0, a0 = exc.shoulders([0.0, exc.period_s])
+    np.testing.assert_allclose(v0, 0.0, atol=1e-12)
+    np.testing.assert_allclose(a0, 0.0, atol=1e-12)
+    np.testing.assert_allclose(q0[0], q0[1], atol=1e-12)
+
+
+def test_design_reduces_the_criterion_within_the_limits():
+    exc, ch = design_excitation(PAPER_ROBOT, DEFAULT_SPACING_M, max_evaluations=25, seed=3)
+    start, ch0 = design_excitation(PAPER_ROBOT, DEFAULT_SPACING_M, max_evaluations=1, seed=3)
+    assert ch.relative_std <= ch0.relative_std
+    assert ch.torque_ratio <= 0.8 and ch.speed_ratio <= 0.5 and ch.clearance_m >= PAPER_ROBOT.gripper_width_m
+
+
+def _physical(theta: np.ndarray) -> dict:
+    out = {}
+    for link in LINKS:
+        m, mx, mz, inertia = (theta[THETA.index(f"{p}_{link}")] for p in INERTIAL)
+        out[link] = (m, inertia - (mx**2 + mz**2) / m if m > 0 else -np.inf)
+    return out
+
+
+def test_the_sdp_keeps_physical_consistency_on_noisy_data(stored):
+    _, resp = stored
+    rng = np.random.default_rng(5)
+    counts = 512  # coarse encoders and torque noise: a poor log
+    q = resp.x[:, SWING_STATE.slice("q")]
+    q = np.round(q / (2 * np.pi / counts)) * (2 * np.pi / counts)
+    u = resp.u + rng.normal(0.0, 0.02, resp.u.shape)
+    result = fit(PAPER_ROBOT, resp.t, q, u, max_relative_std=np.inf)  # a poor log on purpose
+    for link, (m, inertia_com) in _physical(result.theta).items():
+        assert m > 0, link
+        assert inertia_com >= -1e-9, link
+    assert np.all(result.theta[THETA.slice("viscous")] >= -1e-9)
+    assert np.all(result.theta[THETA.slice("coulomb")] >= -1e-9)
+    # guard: without the constraints the same data give an unphysical theta (the min-norm least squares)
+    from brach_drake.identify.estimate import differentiate
+    from brach_drake.model import B_ACTUATION
+
+    _, qk, vk, ak, uk = differentiate(resp.t, q, u, FilterOptions())
+    W = swing_regressor(PAPER_ROBOT)(qk, vk, ak).reshape(-1, THETA.size)
+    free, *_ = np.linalg.lstsq(W, (uk @ B_ACTUATION.T).reshape(-1), rcond=None)
+    assert any(m <= 0 or ic < 0 for m, ic in _physical(free).values())
+
+
+def test_a_short_or_poorly_excited_log_is_refused(stored):
+    _, resp = stored
+    q, u = resp.x[:, SWING_STATE.slice("q")], resp.u
+    short = resp.t < 1.0
+    with pytest.raises(IdentificationError, match=r"the log lasts 0.995 s; need >= 1.6 s"):
+        fit(PAPER_ROBOT, resp.t[short], q[short], u[short])
+    still = q.copy()
+    still[:, SWING_STATE.index("q2")] = still[0, SWING_STATE.index("q2")]  # the left shoulder never moves
+    with pytest.raises(IdentificationError, match=r"does not excite .*b_shoulder_left.*fc_shoulder_left"):
+        fit(PAPER_ROBOT, resp.t, still, u)
+    slow = replace(
+        load_excitation(), sine=0.02 * load_excitation().sine, cosine=0.02 * load_excitation().cosine
+    )
+    r = response(PAPER_ROBOT, slow)
+    step = 2 * np.pi / 8192  # the GM6020's encoder
+    coarse = np.round(r.x[:, SWING_STATE.slice("q")] / step) * step
+    with pytest.raises(IdentificationError, match=r"too poorly excited to identify .*b_shoulder_left \(std "):
+        fit(PAPER_ROBOT, r.t, coarse, r.u)
+
+
+def test_robot_file_round_trip_and_errors(tmp_path):
+    robot = PAPER_ROBOT.replace(
+        motor=MotorParams(viscous_friction_nms=(0.03, 0.04), torque_scale=(1.0, 0.97))
+    )
+    path = save_robot(tmp_path / "robot.json", robot)
+    assert load_robot(path) == robot
+    doc = json.loads(path.read_text())
+    doc["robot"]["arm_mass_kg"] = -0.1
+    (tmp_path / "bad.json").write_text(json.dumps(doc))
+    with pytest.raises(
+        ValueError,
+        match=r"bad.json: robot: RobotParams.arm_mass_kg = -0.1: must be a finite "
+        r"number > 0",
+    ):
+        load_robot(tmp_path / "bad.json")
+    doc["robot"]["arm_mass_kg"] = 0.3
+    doc["robot"]["arm_mas_kg"] = 0.3
+    (tmp_path / "typo.json").write_text(json.dumps(doc))
+    with pytest.raises(ValueError, match=r"unknown field\(s\) arm_mas_kg; allowed: "):
+        load_robot(tmp_path / "typo.json")
+    (tmp_path / "text.json").write_text("{")
+    with pytest.raises(ValueError, match="text.json: not JSON"):
+        load_robot(tmp_path / "text.json")
+
+
+def test_session_log_round_trip(tmp_path):
+    t = np.arange(0, 0.01, 1e-3)
+    log = ExcitationLog(t, np.column_stack([np.sin(t), t, -t]), np.column_stack([t, 2 * t]))
+    back = read_session_log(write_session_log(tmp_path / "session.jsonl", log))
+    np.testing.assert_allclose(back.t, log.t, atol=1e-4)
+    np.testing.assert_allclose(back.q, log.q)
+    np.testing.assert_allclose(back.u, log.u)
+
+
+def test_a_hidden_robot_is_recovered_in_simulation(tmp_path):
+    true_robot = hidden_robot(PAPER_ROBOT, seed=0)
+    summary, log, result = identify_hidden(true_robot, PAPER_ROBOT, load_excitation())
+    errors = summary["relative_error"]
+    inertial = {k: e for k, e in errors.items() if not k.startswith(("b_", "fc_", "torque_scale"))}
+    friction = {k: e for k, e in errors.items() if k.startswith(("b_", "fc_"))}
+    assert max(inertial.values()) < INERTIAL_TOLERANCE, inertial
+    assert max(friction.values()) < FRICTION_TOLERANCE, friction
+    assert max(summary["absolute_error"].values()) < 1e-3  # first moments across the links (zero in truth)
+    # the same log through the session file and the script gives the same robot
+    write_session_log(tmp_path / "session.jsonl", log)
+    identify_script.main(
+        ["--log", str(tmp_path / "session.jsonl"), "--out", str(tmp_path / "robot.json"), "--json"]
+    )
+    robot = load_robot(tmp_path / "robot.json")
+    np.testing.assert_allclose(robot.arm_mass_kg, result.robot.arm_mass_kg, rtol=1e-3)
+    np.testing.assert_allclose(
+        true_base(PAPER_ROBOT, robot)[:-1], true_base(PAPER_ROBOT, result.robot)[:-1], rtol=1e-3, atol=1e-6
+    )
+    assert nominal_theta(robot).shape == (THETA.size,)
