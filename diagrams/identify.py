@@ -1,6 +1,7 @@
 """Identify the swing model from an excitation log, or hold identification to a hidden robot in simulation.
 
-python diagrams/identify.py --log DIR/session.jsonl --out robot.json [--nominal FILE] [--cutoff HZ] [--json]
+python diagrams/identify.py --log DIR/session.jsonl --out robot.json [--nominal FILE] [--cutoff HZ]
+    [--actuator-delay S] [--json]
 python diagrams/identify.py --true-robot FILE | --seed S  [--cycles N] [--write-log FILE] [--out FILE] --json
 python diagrams/identify.py --design [--excitation FILE]   (re-design the stored excitation)
 
@@ -31,6 +32,7 @@ from brach_drake.identify.telemetry import read_session_log, write_session_log
 from brach_drake.params import PAPER_ROBOT
 
 MAX_CYCLES = 100
+MAX_DELAY_S = 0.1
 
 
 def parse_args(argv=None) -> argparse.Namespace:
@@ -58,6 +60,12 @@ def parse_args(argv=None) -> argparse.Namespace:
         type=cli.real(0.0, None, lo_open=True),
         default=FilterOptions().cutoff_hz,
         help=f"zero-phase low-pass cutoff [Hz] (default {FilterOptions().cutoff_hz:g})",
+    )
+    ap.add_argument(
+        "--actuator-delay",
+        type=cli.real(0.0, MAX_DELAY_S),
+        default=0.0,
+        help=f"with --log: the torque command's transport delay [s] in [0, {MAX_DELAY_S:g}] (default 0)",
     )
     ap.add_argument(
         "--write-log", type=cli.out_file, default=None, help="also write the simulated session.jsonl"
@@ -94,7 +102,7 @@ def main(argv=None) -> int:
         return 0
     if args.log is not None:
         log = read_session_log(args.log)
-        result = fit(nominal, log.t, log.q, log.u, options)
+        result = fit(nominal, log.t, log.q, log.u, options, actuator_delay_s=args.actuator_delay)
         save_robot(args.out, result.robot, result)
         if args.json:
             print(

@@ -19,7 +19,7 @@ from brach_drake.identify.hidden import (
     true_base,
 )
 from brach_drake.identify.regressor import INERTIAL, LINKS, THETA, nominal_theta, swing_regressor
-from brach_drake.identify.simulate import ExcitationLog
+from brach_drake.identify.simulate import ACTUATOR_DELAY_S, ExcitationLog
 from brach_drake.identify.telemetry import read_session_log, write_session_log
 from brach_drake.layout import SWING_STATE
 from brach_drake.model import SwingModel
@@ -31,7 +31,7 @@ import identify as identify_script  # noqa: E402
 CONDITION_BOUND = 15.0  # the stored excitation's column-normalized base regressor (docs/identification.md)
 INERTIAL_TOLERANCE = 0.03  # the targets: base inertial parameters within 3 %, friction within 10 %
 FRICTION_TOLERANCE = 0.10
-HOLDING_ARM_TOLERANCE = 0.20  # I_arm_left - L mz_arm_left misses the target: up to 19 % over seeds 0-4 (docs)
+HOLDING_ARM_TOLERANCE = 0.25  # I_arm_left - L mz_arm_left misses the target: up to 20 % over seeds 0-4 (docs)
 
 
 @pytest.fixture(scope="module")
@@ -165,9 +165,8 @@ def test_a_hidden_robot_is_recovered_in_simulation(tmp_path):
     assert max(summary["absolute_error"].values()) < 1e-3  # first moments across the links (zero in truth)
     # the same log through the session file and the script gives the same robot
     write_session_log(tmp_path / "session.jsonl", log)
-    identify_script.main(
-        ["--log", str(tmp_path / "session.jsonl"), "--out", str(tmp_path / "robot.json"), "--json"]
-    )
+    identify_script.main(["--log", str(tmp_path / "session.jsonl"), "--out", str(tmp_path / "robot.json"),
+                          "--actuator-delay", str(ACTUATOR_DELAY_S), "--json"])
     robot = load_robot(tmp_path / "robot.json")
     np.testing.assert_allclose(robot.arm_mass_kg, result.robot.arm_mass_kg, rtol=1e-3)
     np.testing.assert_allclose(

@@ -21,6 +21,7 @@ shoulder_right is fitted relative to it.
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, replace
 
 import numpy as np
@@ -120,6 +121,7 @@ def fit(
     min_mass_kg: float = 1e-3,
     max_condition_number: float = 1e3,
     max_relative_std: float = 0.1,
+    actuator_delay_s: float = 0.0,
 ) -> FitResult:
     """theta of the robot that logged (t, q, u), with ``params`` (geometry: arm length; prior: the rest).
 
@@ -142,6 +144,10 @@ def fit(
             f"fit: the log lasts {t[-1] - t[0] if len(t) > 1 else 0.0:.3g} s; need >= {needed_s:g} s "
             f"(1 s after trimming {filter_options.trim_s} s of filter transient at each end)"
         )
+    if not (math.isfinite(actuator_delay_s) and actuator_delay_s >= 0.0):
+        raise IdentificationError(f"fit: actuator_delay_s = {actuator_delay_s!r}: must be >= 0 (s)")
+    if actuator_delay_s > 0.0:  # the torque acting at t was commanded at t - delay
+        u = np.column_stack([np.interp(t - actuator_delay_s, t, u[:, j]) for j in range(u.shape[1])])
     tk, qk, vk, ak, uk = differentiate(t, q, u, filter_options)
     Y = swing_regressor(params)(qk, vk, ak)  # (N, 3, P)
     s_left = params.motor.torque_scale[0]

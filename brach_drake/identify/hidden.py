@@ -9,12 +9,12 @@ from pathlib import Path
 import numpy as np
 
 from ..disturbance import GM6020_COUNTS_PER_REV
-from ..params import MotorParams, RobotParams
+from ..params import RobotParams
 from .estimate import DEFAULT_FILTER, FilterOptions, FitResult, fit
 from .excitation import FourierExcitation, check, response
 from .regressor import base_parameters, nominal_theta
 from .robot_file import robot_document
-from .simulate import ExcitationLog, simulate_excitation
+from .simulate import ACTUATOR_DELAY_S, ExcitationLog, simulate_excitation
 
 DEFAULT_EXCITATION = Path(__file__).with_name("excitation.json")
 """The paper robot's excitation, designed once by ``diagrams/identify.py --design`` (:func:`design_excitation`
@@ -102,8 +102,8 @@ def identify_hidden(
     (``identified``: the robot file's content, ``relative_error`` per base parameter, the comparison, the
     excitation's check), the log and the fit."""
     plan = response(nominal, excitation)
-    log = simulate_excitation(true_robot, nominal, plan, counts_per_rev)
-    result = fit(nominal, log.t, log.q, log.u, filter_options)
+    log = simulate_excitation(true_robot, nominal, plan, counts_per_rev, ACTUATOR_DELAY_S)
+    result = fit(nominal, log.t, log.q, log.u, filter_options, actuator_delay_s=ACTUATOR_DELAY_S)
     rows = compare(result, true_base(nominal, true_robot))
     summary = {
         "true_robot": true_robot.to_dict(),
@@ -116,6 +116,7 @@ def identify_hidden(
             "samples": int(len(log.t)),
             "duration_s": float(log.t[-1] - log.t[0]),
             "encoder_counts_per_rev": counts_per_rev,
+            "actuator_delay_s": ACTUATOR_DELAY_S,
         },
         "fit": {
             "rows": result.rows,
@@ -129,7 +130,6 @@ def identify_hidden(
 
 __all__ = [
     "DEFAULT_EXCITATION",
-    "MotorParams",
     "compare",
     "hidden_robot",
     "identify_hidden",

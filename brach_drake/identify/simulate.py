@@ -16,12 +16,16 @@ from pydrake.systems.analysis import Simulator
 from pydrake.systems.framework import BasicVector, DiagramBuilder, LeafSystem
 from pydrake.systems.primitives import LogVectorOutput
 
-from ..disturbance import GM6020_COUNTS_PER_REV, SensorOptions, add_sensor_chain
+from ..control.robust_swing import RobustSwingOptions
+from ..disturbance import GM6020_COUNTS_PER_REV, SensorOptions, add_actuator_delay, add_sensor_chain
 from ..layout import SWING_INPUT, SWING_STATE
 from ..model import B_ACTUATION, add_swing_robot
 from ..params import RobotParams
 from .excitation import ExcitationResponse, hanging_wrist_angle
 from .regressor import COULOMB_SMOOTHING_RAD_S
+
+ACTUATOR_DELAY_S = RobustSwingOptions.actuator_delay_s
+"""The torque command's transport delay, the campaigns' (``RobustSwingOptions``)."""
 
 TELEMETRY_PERIOD_S = 1e-3
 """The controller's and the telemetry's period (the firmware's 1 kHz law)."""
@@ -93,8 +97,10 @@ def simulate_excitation(
     nominal: RobotParams,
     plan: ExcitationResponse,
     counts_per_rev: int | None = GM6020_COUNTS_PER_REV,
+    actuator_delay_s: float = ACTUATOR_DELAY_S,
 ) -> ExcitationLog:
-    """Run ``plan`` (designed on ``nominal``) on ``true_robot``; the log the robot would write."""
+    """Run ``plan`` (designed on ``nominal``) on ``true_robot``; the log the robot would write. The motors
+    apply the command ``actuator_delay_s`` late (whole 1 ms periods)."""
     from pydrake.multibody.plant import MultibodyPlant
 
     builder = DiagramBuilder()
@@ -107,7 +113,10 @@ def simulate_excitation(
         builder, plant.get_state_output_port(), SensorOptions(counts_per_rev=counts_per_rev)
     )
     builder.Connect(measured, tracker.get_input_port())
-    builder.Connect(tracker.get_output_port(), motors.get_input_port(0))
+    command_port = add_actuator_delay(
+        builder, motors.get_input_port(0), SensorOptions(actuator_delay_s=actuator_delay_s), SWING_INPUT.size
+    )
+    builder.Connect(tracker.get_output_port(), command_port)
     builder.Connect(plant.get_state_output_port(), motors.get_input_port(1))
     builder.Connect(motors.get_output_port(), plant.get_applied_generalized_force_input_port())
     state_log = LogVectorOutput(measured, builder, TELEMETRY_PERIOD_S)
