@@ -42,51 +42,64 @@ class MotorParams:
         continuous_torque_nm: torque the motor holds indefinitely, |tau| <= this (N m).
         no_load_speed_rad_s: speed at which the available torque reaches zero (rad/s).
         stall_torque_nm: the line's torque at rest (N m); >= the continuous torque.
-        viscous_friction_nms: viscous joint friction of the (shoulder_left, shoulder_right) motors,
-            tau_f = b v (N m s/rad, >= 0); zero for the ideal motor, set by identification.
-        coulomb_friction_nm: Coulomb joint friction of the two motors, tau_f = f_c tanh(v / v_s)
+        viscous_friction_left_nms, viscous_friction_right_nms: viscous joint friction of the shoulder_left
+            (q2) and shoulder_right (q3) motors, tau_f = b v (N m s/rad, >= 0); zero for the ideal motor, set
+            by identification.
+        coulomb_friction_left_nm, coulomb_friction_right_nm: Coulomb joint friction, tau_f = f_c tanh(v / v_s)
             (N m, >= 0; ``v_s`` is ``brach_drake.identify.COULOMB_SMOOTHING_RAD_S``); zero for the ideal
             motor.
-        torque_scale: applied torque per commanded torque of the two motors (torque-constant error,
+        torque_scale_left, torque_scale_right: applied torque per commanded torque (torque-constant error,
             > 0); 1 for the ideal motor.
         name: the motor's model (a label, not physics).
 
     The two shoulders share the limits; friction and torque scale are per motor (shoulder_left drives q2,
-    shoulder_right q3).
+    shoulder_right q3), read as pairs (left, right) by ``viscous_friction_nms``, ``coulomb_friction_nm``,
+    ``torque_scale``.
     """
 
     continuous_torque_nm: float = 1.2
     no_load_speed_rad_s: float = 200.0 * _RPM_TO_RAD_PER_S
     stall_torque_nm: float = 1.2
-    viscous_friction_nms: tuple[float, float] = (0.0, 0.0)
-    coulomb_friction_nm: tuple[float, float] = (0.0, 0.0)
-    torque_scale: tuple[float, float] = (1.0, 1.0)
+    viscous_friction_left_nms: float = 0.0
+    viscous_friction_right_nms: float = 0.0
+    coulomb_friction_left_nm: float = 0.0
+    coulomb_friction_right_nm: float = 0.0
+    torque_scale_left: float = 1.0
+    torque_scale_right: float = 1.0
     name: str = field(default="GM6020", compare=False)
 
     def __post_init__(self) -> None:
         for f in ("continuous_torque_nm", "no_load_speed_rad_s", "stall_torque_nm"):
             _check_positive(f, getattr(self, f), owner="MotorParams")
-        for f, lowest, allowed in (
-            ("viscous_friction_nms", 0.0, ">= 0"),
-            ("coulomb_friction_nm", 0.0, ">= 0"),
-            ("torque_scale", None, "> 0"),
-        ):
-            value = getattr(self, f)
-            pair = tuple(value) if isinstance(value, (tuple, list, np.ndarray)) else None
-            if pair is None or len(pair) != 2:
-                raise ValueError(
-                    f"MotorParams.{f} = {value!r}: must be a pair (shoulder_left, shoulder_right)")
-            for i, x in enumerate(pair):
-                ok = isinstance(x, numbers.Real) and not isinstance(x, bool) and math.isfinite(x)
-                if not ok or (x < lowest if lowest is not None else x <= 0.0):
-                    raise ValueError(f"MotorParams.{f}[{i}] = {x!r}: must be a finite number {allowed}")
-            object.__setattr__(self, f, tuple(float(x) for x in pair))  # hashable, also from a JSON list
+        for f in ("torque_scale_left", "torque_scale_right"):
+            _check_positive(f, getattr(self, f), owner="MotorParams")
+        for f in ("viscous_friction_left_nms", "viscous_friction_right_nms", "coulomb_friction_left_nm",
+                  "coulomb_friction_right_nm"):
+            x = getattr(self, f)
+            real = isinstance(x, numbers.Real) and not isinstance(x, bool)
+            if not (real and math.isfinite(x) and x >= 0.0):
+                raise ValueError(f"MotorParams.{f} = {x!r}: must be a finite number >= 0")
         if self.stall_torque_nm < self.continuous_torque_nm:
             raise ValueError(
                 f"MotorParams.stall_torque_nm = {self.stall_torque_nm!r} is below continuous_torque_nm = "
                 f"{self.continuous_torque_nm!r}: the torque-speed line must start at or above the continuous "
                 "torque"
             )
+
+    @property
+    def viscous_friction_nms(self) -> tuple[float, float]:
+        """(shoulder_left, shoulder_right) viscous friction (N m s/rad)."""
+        return (self.viscous_friction_left_nms, self.viscous_friction_right_nms)
+
+    @property
+    def coulomb_friction_nm(self) -> tuple[float, float]:
+        """(shoulder_left, shoulder_right) Coulomb friction (N m)."""
+        return (self.coulomb_friction_left_nm, self.coulomb_friction_right_nm)
+
+    @property
+    def torque_scale(self) -> tuple[float, float]:
+        """(shoulder_left, shoulder_right) torque scale."""
+        return (self.torque_scale_left, self.torque_scale_right)
 
     def torque_limit_nm(self, speed_rad_s):
         """The largest |tau| (N m) available at joint speed ``speed_rad_s`` (scalar or array), >= 0."""

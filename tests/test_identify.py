@@ -51,7 +51,8 @@ def test_the_regressor_check_can_fail():
 
 
 def test_friction_columns_are_the_motor_model():
-    motor = MotorParams(viscous_friction_nms=(0.03, 0.04), coulomb_friction_nm=(0.01, 0.02))
+    motor = MotorParams(viscous_friction_left_nms=0.03, viscous_friction_right_nms=0.04,
+                        coulomb_friction_left_nm=0.01, coulomb_friction_right_nm=0.02)
     params = PAPER_ROBOT.replace(motor=motor)
     q, v, vdot = _random_states(20, seed=3)
     Y = swing_regressor(params)(q, v, vdot)
@@ -84,11 +85,12 @@ def test_motor_terms_default_to_the_ideal_motor_and_validate():
     m = MotorParams()
     assert m.viscous_friction_nms == (0.0, 0.0) and m.coulomb_friction_nm == (0.0, 0.0)
     assert m.torque_scale == (1.0, 1.0)
-    assert MotorParams(viscous_friction_nms=[0.02, 0.03]).viscous_friction_nms == (0.02, 0.03)  # from JSON
-    hash(PAPER_ROBOT.replace(motor=MotorParams(viscous_friction_nms=[0.02, 0.03])))  # still a cache key
-    with pytest.raises(ValueError, match=r"viscous_friction_nms\[1\] = -0.01: must be a finite number >= 0"):
-        MotorParams(viscous_friction_nms=(0.0, -0.01))
-    with pytest.raises(ValueError, match=r"torque_scale\[0\] = 0.0: must be a finite number > 0"):
-        MotorParams(torque_scale=(0.0, 1.0))
-    with pytest.raises(ValueError, match="coulomb_friction_nm = 0.1: must be a pair"):
-        MotorParams(coulomb_friction_nm=0.1)
+    m = MotorParams(viscous_friction_left_nms=0.02, viscous_friction_right_nms=0.03, torque_scale_right=0.9)
+    assert m.viscous_friction_nms == (0.02, 0.03) and m.torque_scale == (1.0, 0.9)
+    hash(PAPER_ROBOT.replace(motor=m))  # still a cache key
+    with pytest.raises(ValueError, match=r"viscous_friction_right_nms = -0.01: must be a finite number >= 0"):
+        MotorParams(viscous_friction_right_nms=-0.01)
+    with pytest.raises(ValueError, match=r"coulomb_friction_left_nm = nan: must be a finite number >= 0"):
+        MotorParams(coulomb_friction_left_nm=float("nan"))
+    with pytest.raises(ValueError, match=r"torque_scale_left = 0.0: must be a finite number > 0"):
+        MotorParams(torque_scale_left=0.0)

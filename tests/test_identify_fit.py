@@ -120,7 +120,8 @@ def test_a_short_or_poorly_excited_log_is_refused(stored):
 
 def test_robot_file_round_trip_and_errors(tmp_path):
     robot = PAPER_ROBOT.replace(
-        motor=MotorParams(viscous_friction_nms=(0.03, 0.04), torque_scale=(1.0, 0.97))
+        motor=MotorParams(viscous_friction_left_nms=0.03, viscous_friction_right_nms=0.04,
+                          torque_scale_right=0.97)
     )
     path = save_robot(tmp_path / "robot.json", robot)
     assert load_robot(path) == robot

@@ -30,7 +30,7 @@ from scipy.signal import butter, filtfilt
 
 from ..layout import SWING_INPUT
 from ..model import B_ACTUATION
-from ..params import RobotParams
+from ..params import MotorParams, RobotParams
 from .excitation import typical_base
 from .regressor import (
     INERTIAL,
@@ -190,7 +190,8 @@ def fit(
         raise IdentificationError(
             "fit: the log is too poorly excited to identify "
             + ", ".join(f"{names[i]} (std {100 * relative[i]:.3g} % of its typical size)" for i in weak)
-            + f"; allowed: {100 * max_relative_std:g} %. Excite longer or harder (docs/identification.md)")
+            + f"; allowed: {100 * max_relative_std:g} %. Excite longer or harder (docs/identification.md)"
+        )
 
     # the physically consistent estimate: the SDP
     prior = nominal_theta(params)
@@ -238,6 +239,20 @@ def fit(
     )
 
 
+def with_motor_terms(motor: MotorParams, viscous_nms, coulomb_nm, torque_scale) -> MotorParams:
+    """``motor`` with the (shoulder_left, shoulder_right) pairs of friction and torque scale set."""
+    (bl, br), (cl, cr), (sl, sr) = ((float(a), float(b)) for a, b in (viscous_nms, coulomb_nm, torque_scale))
+    return replace(
+        motor,
+        viscous_friction_left_nms=bl,
+        viscous_friction_right_nms=br,
+        coulomb_friction_left_nm=cl,
+        coulomb_friction_right_nm=cr,
+        torque_scale_left=sl,
+        torque_scale_right=sr,
+    )
+
+
 def robot_from_theta(
     params: RobotParams, theta: np.ndarray, torque_scale: tuple[float, float]
 ) -> RobotParams:
@@ -267,11 +282,8 @@ def robot_from_theta(
     weights = 1.0 / np.maximum(np.abs(target), np.abs(target).max() * 1e-2)
     values, _ = nnls(A * weights[:, None], target * weights)
     arm_mass, arm_inplane, body_mass, body_inplane = (float(max(v, 1e-9)) for v in values)
-    motor = replace(
-        params.motor,
-        viscous_friction_nms=tuple(float(x) for x in theta[THETA.slice("viscous")]),
-        coulomb_friction_nm=tuple(float(x) for x in theta[THETA.slice("coulomb")]),
-        torque_scale=tuple(float(x) for x in torque_scale),
+    motor = with_motor_terms(
+        params.motor, theta[THETA.slice("viscous")], theta[THETA.slice("coulomb")], torque_scale
     )
     return params.replace(
         arm_mass_kg=arm_mass,

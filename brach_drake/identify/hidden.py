@@ -3,14 +3,13 @@
 from __future__ import annotations
 
 import json
-from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
 
 from ..disturbance import GM6020_COUNTS_PER_REV
 from ..params import RobotParams
-from .estimate import DEFAULT_FILTER, FilterOptions, FitResult, fit
+from .estimate import DEFAULT_FILTER, FilterOptions, FitResult, fit, with_motor_terms
 from .excitation import FourierExcitation, check, response
 from .regressor import base_parameters, nominal_theta
 from .robot_file import robot_document
@@ -48,14 +47,11 @@ def hidden_robot(
     U(1 -+ torque_scale_spread) (shoulder_left's is the unit: see ``estimate``)."""
     rng = np.random.default_rng(seed)
     f = rng.uniform(1.0 - spread, 1.0 + spread, 4)
-    motor = replace(
+    motor = with_motor_terms(
         nominal.motor,
-        viscous_friction_nms=tuple(rng.uniform(*viscous_nms, 2)),
-        coulomb_friction_nm=tuple(rng.uniform(*coulomb_nm, 2)),
-        torque_scale=(
-            nominal.motor.torque_scale[0],
-            float(rng.uniform(1 - torque_scale_spread, 1 + torque_scale_spread)),
-        ),
+        rng.uniform(*viscous_nms, 2),
+        rng.uniform(*coulomb_nm, 2),
+        (nominal.motor.torque_scale_left, rng.uniform(1 - torque_scale_spread, 1 + torque_scale_spread)),
     )
     return nominal.replace(
         arm_mass_kg=nominal.arm_mass_kg * f[0],
