@@ -14,11 +14,10 @@ from brach_drake.identify.excitation import check, design_excitation, response
 from brach_drake.identify.hidden import (
     DEFAULT_SPACING_M,
     hidden_robot,
-    identify_hidden,
     load_excitation,
     true_base,
 )
-from brach_drake.identify.regressor import INERTIAL, LINKS, THETA, nominal_theta, swing_regressor
+from brach_drake.identify.regressor import INERTIAL, LINKS, THETA, swing_regressor
 from brach_drake.identify.simulate import ACTUATOR_DELAY_S, ExcitationLog
 from brach_drake.identify.telemetry import read_session_log, write_session_log
 from brach_drake.layout import SWING_STATE
@@ -153,24 +152,32 @@ def test_session_log_round_trip(tmp_path):
     np.testing.assert_allclose(back.u, log.u)
 
 
-def test_a_hidden_robot_is_recovered_in_simulation(tmp_path):
+def test_a_hidden_robot_is_recovered_in_simulation(tmp_path, capsys):
+    # diagrams/identify.py --true-robot FILE: simulate the stored excitation (one 4 s period) and fit
     true_robot = hidden_robot(PAPER_ROBOT, seed=0)
-    summary, log, result = identify_hidden(true_robot, PAPER_ROBOT, load_excitation())
-    errors = summary["relative_error"]
+    save_robot(tmp_path / "true.json", true_robot)
+    capsys.readouterr()
+    identify_script.main(["--true-robot", str(tmp_path / "true.json"), "--cycles", "1", "--write-log",
+                          str(tmp_path / "session.jsonl"), "--out", str(tmp_path / "sim.json"), "--json"])
+    summary = json.loads(capsys.readouterr().out)
+    assert summary["identified"]["robot"] == load_robot(tmp_path / "sim.json").to_dict()
+    errors = dict(summary["relative_error"])
     holding_arm = errors.pop(next(k for k in errors if k.startswith("I_arm_left")))
     assert holding_arm < HOLDING_ARM_TOLERANCE
-    inertial = {k: e for k, e in errors.items() if not k.startswith(("b_", "fc_"))}
+    inertial = {k: e for k, e in errors.items() if not k.startswith(("b_", "fc_", "torque_scale"))}
     friction = {k: e for k, e in errors.items() if k.startswith(("b_", "fc_"))}
+    assert len(inertial) == 5 and len(friction) == 4
     assert max(inertial.values()) < INERTIAL_TOLERANCE, inertial
     assert max(friction.values()) < FRICTION_TOLERANCE, friction
+    assert errors[next(k for k in errors if k.startswith("torque_scale"))] < 0.01
     assert max(summary["absolute_error"].values()) < 1e-3  # first moments across the links (zero in truth)
-    # the same log through the session file and the script gives the same robot
-    write_session_log(tmp_path / "session.jsonl", log)
+    # the errors are against the truth, recomputed here from the hidden robot
+    truth = true_base(PAPER_ROBOT, true_robot)
+    for (name, row), t in zip(summary["parameters"].items(), truth, strict=True):
+        assert row["true"] == pytest.approx(t), name
+    # the log it wrote, read back through the session file (--log), gives the same robot
     identify_script.main(["--log", str(tmp_path / "session.jsonl"), "--out", str(tmp_path / "robot.json"),
                           "--actuator-delay", str(ACTUATOR_DELAY_S), "--json"])
-    robot = load_robot(tmp_path / "robot.json")
-    np.testing.assert_allclose(robot.arm_mass_kg, result.robot.arm_mass_kg, rtol=1e-3)
-    np.testing.assert_allclose(
-        true_base(PAPER_ROBOT, robot)[:-1], true_base(PAPER_ROBOT, result.robot)[:-1], rtol=1e-3, atol=1e-6
-    )
-    assert nominal_theta(robot).shape == (THETA.size,)
+    robot, simulated = load_robot(tmp_path / "robot.json"), load_robot(tmp_path / "sim.json")
+    np.testing.assert_allclose(true_base(PAPER_ROBOT, robot), true_base(PAPER_ROBOT, simulated), rtol=2e-3,
+                               atol=1e-6)
