@@ -27,7 +27,7 @@ from ..symbolic_dynamics import compiled_swing_dynamics
 from .regressor import LINKS, THETA, BaseParameters, base_parameters, nominal_theta, swing_regressor
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, eq=False)
 class FourierExcitation:
     """Shoulder trajectories q2(t), q3(t) (rad) of period ``period_s``.
 
@@ -102,7 +102,7 @@ def _from_free(free: np.ndarray, harmonics: int, period_s: float, cycles: int) -
     return FourierExcitation(period_s, (float(offsets[0]), float(offsets[1])), a, b, cycles)
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, eq=False)
 class ExcitationResponse:
     """The swing model's motion and torques along an excitation (nominal robot).
 

@@ -24,6 +24,7 @@ DEFAULT_SPACING_M = 0.4
 
 
 def load_excitation(path: str | Path = DEFAULT_EXCITATION) -> FourierExcitation:
+    """The excitation stored at ``path`` (``FourierExcitation.to_dict()`` as JSON)."""
     d = json.loads(Path(path).read_text())
     return FourierExcitation(
         float(d["period_s"]),

@@ -122,7 +122,9 @@ def _inertial_source(params: RobotParams) -> str:
             context,
             SpatialInertia_[sym.Expression](m, np.array([mx * m_inv, 0.0 * m, mz * m_inv]), unit, True),
         )
-    assert {plant.get_body(BodyIndex(i)).name() for i in range(1, plant.num_bodies())} == set(LINKS)
+    bodies = {plant.get_body(BodyIndex(i)).name() for i in range(1, plant.num_bodies())}
+    if bodies != set(LINKS):
+        raise RuntimeError(f"the swing plant's bodies are {sorted(bodies)}, not {list(LINKS)}: the model changed")
     forces = MultibodyForces_[sym.Expression](plant)
     plant.CalcForceElementsContribution(context, forces)  # gravity
     tau = plant.CalcInverseDynamics(context, np.array([sym.Expression(x) for x in a]), forces)

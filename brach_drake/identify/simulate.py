@@ -83,7 +83,7 @@ class ExcitationTracker(LeafSystem):
         discrete_state.set_value(np.clip(u, -limit, limit))
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, eq=False)
 class ExcitationLog:
     """What the robot logs during an excitation: t (N,) s, q (N, 3) measured rad, u (N, 2) commanded N m."""
 
