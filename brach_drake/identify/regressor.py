@@ -124,7 +124,7 @@ def _inertial_source(params: RobotParams) -> str:
         )
     bodies = {plant.get_body(BodyIndex(i)).name() for i in range(1, plant.num_bodies())}
     if bodies != set(LINKS):
-        raise RuntimeError(f"the swing plant's bodies are {sorted(bodies)}, not {list(LINKS)}: the model changed")
+        raise RuntimeError(f"the swing plant's bodies are {sorted(bodies)}, not {list(LINKS)}: model changed")
     forces = MultibodyForces_[sym.Expression](plant)
     plant.CalcForceElementsContribution(context, forces)  # gravity
     tau = plant.CalcInverseDynamics(context, np.array([sym.Expression(x) for x in a]), forces)
