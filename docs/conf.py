@@ -16,6 +16,7 @@ extensions = [
     "sphinx.ext.napoleon",
     "myst_parser",
     "ports",
+    "pending",
 ]
 source_suffix = {".md": "markdown", ".rst": "restructuredtext"}
 root_doc = "index"
@@ -43,6 +44,9 @@ _EXTERNAL = [
     "threading", "socket", "io", "argparse", "types", "ctypes", "asyncio", "http", "json",
 ]
 nitpick_ignore_regex = [(r"py:.*", rf"({'|'.join(_EXTERNAL)})\..*")]
+# pathlib.Path, unqualified where autodoc cannot evaluate a signature's string annotations (a name imported
+# only under TYPE_CHECKING in the same signature, as plan_io's SwingPlan)
+nitpick_ignore = [("py:class", "Path")]
 
 myst_heading_anchors = 3
 html_theme = "alabaster"

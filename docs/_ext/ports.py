@@ -12,7 +12,7 @@ Each of these is a warning (so a failure of the ``-W`` build):
 - a meaning stated both in the docstring and in the table;
 - a stated meaning for a port the system does not have (a stale docstring or table entry);
 - a LeafSystem subclass of ``brach_drake`` with no factory, or whose factory fails;
-- a LeafSystem subclass that no page documents (checked when the build ends).
+- a LeafSystem subclass or a module of the package that no page documents (checked when the build ends).
 """
 
 from __future__ import annotations
@@ -45,12 +45,17 @@ def full_name(cls: type) -> str:
     return f"{cls.__module__}.{cls.__qualname__}"
 
 
+def modules() -> list[str]:
+    """Every module of the package (its packages included)."""
+    package = importlib.import_module(PACKAGE)
+    return [PACKAGE] + [info.name for info in pkgutil.walk_packages(package.__path__, PACKAGE + ".")]
+
+
 def leaf_systems() -> dict[str, type]:
     """Every LeafSystem subclass defined in the package, by full name."""
-    package = importlib.import_module(PACKAGE)
     found: dict[str, type] = {}
-    for info in pkgutil.walk_packages(package.__path__, PACKAGE + "."):
-        module = importlib.import_module(info.name)
+    for name in modules():
+        module = importlib.import_module(name)
         for obj in vars(module).values():
             if (
                 inspect.isclass(obj)
@@ -187,6 +192,10 @@ def process_docstring(app, what, name, obj, options, lines) -> None:
 
 
 def check_coverage(app, env) -> None:
+    documented = set(env.get_domain("py").modules)
+    for module in sorted(set(modules()) - documented):
+        logger.warning("%s is a module that no page of the API reference documents (an automodule in "
+                       "docs/api/)", module, type="ports", subtype="coverage")
     for key in sorted(set(leaf_systems()) - _state.documented):
         logger.warning("%s is a LeafSystem that no page of the API reference documents", key,
                        type="ports", subtype="coverage")
