@@ -46,8 +46,15 @@ qemu:
 
 test: setup browser qemu
 	$(MAKE) firmware-test
+	$(MAKE) docs
 	$(PY) -m ruff check brach_drake diagrams tests benchmarks
 	MPLBACKEND=Agg $(PY) -m pytest -n 2 --durations=15
+
+# the API reference (Sphinx: the docstrings and docs/*.md) in out/docs/html; fails on any warning and on a
+# broken cross-reference (-W -n); each LeafSystem's ports are read from a built instance (docs/_ext/ports.py)
+.PHONY: docs
+docs: setup
+	MPLBACKEND=Agg $(PY) -m sphinx -b html -E -q -W --keep-going -n docs $(OUT)/docs/html
 
 # the lock: every dependency (and the test extra) pinned with hashes, for Python 3.11, by pip-tools in a
 # throw-away venv; commit requirements.lock with the change that needs it

@@ -27,7 +27,8 @@ exclude_patterns = ["_build", "_ext"]
 # the ports extension reads the meanings from them.
 napoleon_google_docstring = True
 napoleon_numpy_docstring = False
-napoleon_custom_sections = [(h, "params_style") for h in ("Ports", "Input ports", "Output ports", "Input port", "Output port")]
+_PORT_SECTIONS = ("Ports", "Input ports", "Output ports", "Input port", "Output port")
+napoleon_custom_sections = [(heading, "params_style") for heading in _PORT_SECTIONS]
 autodoc_member_order = "bysource"
 autodoc_default_options = {"members": True, "show-inheritance": True}
 autodoc_typehints = "signature"

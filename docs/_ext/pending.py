@@ -98,14 +98,14 @@ def check_counts(app, exception) -> None:
                            type="pending", subtype="clean")
         elif seen > listed:
             logger.warning("%s has %d docstring warnings, more than the %d listed in docs/_ext/pending.py: "
-                           "fix the new ones (build with PENDING_DOCS=show to see them)", module, seen, listed,
-                           type="pending", subtype="new")
+                           "fix the new ones (build with PENDING_DOCS=show to see them)",
+                           module, seen, listed, type="pending", subtype="new")
         elif seen < listed:
             logger.info("%s: %d docstring warnings, fewer than the %d listed: lower the number in "
                         "docs/_ext/pending.py", module, seen, listed)
     total = sum(_counter.counts.values())
-    logger.info("pending: %d docstring warnings in %d listed modules did not fail the build (docs/_ext/pending.py)",
-                total, len(PENDING_MODULES))
+    logger.info("pending: %d docstring warnings in %d listed modules did not fail the build "
+                "(docs/_ext/pending.py)", total, len(PENDING_MODULES))
 
 
 class PendingModules(Directive):

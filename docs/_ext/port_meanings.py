@@ -2,9 +2,9 @@
 
 A stop-gap: each entry belongs in its class's docstring, in a port section (``Ports:``, ``Input ports:``,
 ``Output ports:``; one entry ``name`` (size): meaning per port, as ``CascadedPid`` has), which
-:mod:`ports` reads first; move them there and delete them here (the build warns while both say it). The sizes are not
-written here: the reference reads them from the built systems. The wording is taken from the classes'
-docstrings.
+:mod:`ports` reads first; move them there and delete them here (the build warns while both say it).
+The sizes are not written here: the reference reads them from the built systems. The wording is taken
+from the classes' docstrings.
 """
 
 from __future__ import annotations

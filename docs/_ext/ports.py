@@ -192,6 +192,8 @@ def process_docstring(app, what, name, obj, options, lines) -> None:
 
 
 def check_coverage(app, env) -> None:
+    if not app.config.ports_check_coverage:
+        return
     documented = set(env.get_domain("py").modules)
     for module in sorted(set(modules()) - documented):
         logger.warning("%s is a module that no page of the API reference documents (an automodule in "
@@ -208,6 +210,7 @@ def check_coverage(app, env) -> None:
 
 
 def setup(app):
+    app.add_config_value("ports_check_coverage", True, "env")  # off only in the tests' one-page builds
     app.connect("autodoc-process-docstring", process_docstring)
     app.connect("env-check-consistency", check_coverage)
     return {"version": "1", "parallel_read_safe": False, "parallel_write_safe": True}
