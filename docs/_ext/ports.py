@@ -149,6 +149,17 @@ class _State:
 _state = _State()
 
 
+def plain_port_names(app, what, name, obj, options, lines) -> None:
+    """Before napoleon: in a port section, an entry whose name is in double backquotes loses them, so
+    napoleon renders the name as it renders an argument's (not as literal backquotes)."""
+    in_section = False
+    for i, line in enumerate(lines):
+        if line.strip() and not line.startswith((" ", "\t")):
+            in_section = line.strip() in _SECTIONS
+        elif in_section and _PORT_ENTRY.match(line) and len(line) - len(line.lstrip()) <= 4:
+            lines[i] = line.replace("``", "", 2)
+
+
 def process_docstring(app, what, name, obj, options, lines) -> None:
     if what != "class" or not inspect.isclass(obj) or not issubclass(obj, _leaf_system()):
         return
@@ -211,6 +222,7 @@ def check_coverage(app, env) -> None:
 
 def setup(app):
     app.add_config_value("ports_check_coverage", True, "env")  # off only in the tests' one-page builds
+    app.connect("autodoc-process-docstring", plain_port_names, priority=400)  # napoleon's is 500
     app.connect("autodoc-process-docstring", process_docstring)
     app.connect("env-check-consistency", check_coverage)
     return {"version": "1", "parallel_read_safe": False, "parallel_write_safe": True}
