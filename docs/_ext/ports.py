@@ -99,7 +99,14 @@ def _port_size(system, port, direction: str) -> str:
     if port.get_data_type() == PortDataType.kVectorValued:
         return str(port.size())
     value = port.Allocate() if direction == "output" else system.AllocateInputAbstract(port)
-    return f"abstract ({type(value.get_value()).__name__})"
+    # a C++ value type by its binding's name (Value𝓣list𝓣ExternallyAppliedSpatialForce𝓤𝓤: list[...]);
+    # a Python object (Value[object]) by its default's class, unless that is None
+    cpp = type(value).__name__.replace("𝓣", "[").replace("𝓤", "]").replace(",", ", ")
+    inner = cpp[len("Value[") : -1] if cpp.startswith("Value[") else cpp
+    if inner != "object":
+        return f"abstract ({inner})"
+    default = value.get_value()
+    return "abstract (a Python object)" if default is None else f"abstract ({type(default).__name__})"
 
 
 def read_ports(system) -> list[tuple[str, str, str]]:
