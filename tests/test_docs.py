@@ -101,3 +101,15 @@ def test_a_port_without_meaning_or_a_stale_entry_fails_the_build(tmp_path, patch
     result = sphinx_build(one_page_project(tmp_path, SWING_CLOCK_PAGE, patch), tmp_path / "out")
     assert result.returncode != 0
     assert message in result.stderr
+
+
+def test_plain_text_bars_are_escaped_but_tables_and_literals_are_not():
+    sys.path.insert(0, str(DOCS / "_ext"))
+    try:
+        from plaintext import escape_bars
+    finally:
+        sys.path.remove(str(DOCS / "_ext"))
+    assert escape_bars("|u| <= tau_max") == r"\|u\| <= tau_max"
+    assert escape_bars("|v1 + v2| and |q|") == r"\|v1 + v2\| and \|q\|"
+    for unchanged in ("``|x|``", "| cell | cell |", "+---+---+", "a | b", "|sub|_"):
+        assert escape_bars(unchanged) == unchanged
