@@ -46,11 +46,11 @@ qemu:
 
 test: setup browser qemu
 	$(MAKE) firmware-test
-	$(MAKE) docs
 	$(PY) -m ruff check brach_drake diagrams tests benchmarks
 	MPLBACKEND=Agg $(PY) -m pytest -n 2 --durations=15
 
-# the API reference (Sphinx: the docstrings and docs/*.md) in out/docs/html; fails on any warning and on a
+# the API reference (Sphinx: the docstrings and docs/*.md) in out/docs/html (make test builds it in
+# tests/test_docs.py); fails on any warning and on a
 # broken cross-reference (-W -n); each LeafSystem's ports are read from a built instance (docs/_ext/ports.py)
 .PHONY: docs
 docs: setup
