@@ -74,7 +74,7 @@ class FitResult:
         base_names: the combinations (``BaseParameters.names``).
         residual_rms_nm: RMS of the SDP estimate's residual over all rows.
         rows: rows used; condition_number: of the column-normalized base regressor.
-        robot: ``RobotParams`` nearest to theta (see :func:`robot_from_base`).
+        robot: ``RobotParams`` nearest to theta (see :func:`robot_from_theta`).
     """
 
     theta: np.ndarray

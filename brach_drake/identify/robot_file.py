@@ -28,7 +28,7 @@ VERSION = 1
 
 
 def robot_document(params: RobotParams, fit=None) -> dict:
-    """The file's content for ``params`` (and a :class:`~brach_drake.identify.fit.FitResult`, if any)."""
+    """The file's content for ``params`` (and a :class:`~brach_drake.identify.estimate.FitResult`, if any)."""
     doc = {"format": FORMAT, "version": VERSION, "robot": params.to_dict()}
     if fit is not None:
         doc["identification"] = {

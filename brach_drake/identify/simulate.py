@@ -34,8 +34,14 @@ TELEMETRY_PERIOD_S = 1e-3
 class SwingMotors(LeafSystem):
     """The shoulder motors of a robot: generalized force B (s * u) - F(v) from the command u (N m).
 
-    F = [0, b v + f_c tanh(v / v_s)] per shoulder, s the torque scale (``RobotParams.motor``), ports
-    ``command`` (``SWING_INPUT``), ``state`` (``SWING_STATE``) and ``generalized_force`` (3).
+    F = [0, b v + f_c tanh(v / v_s)] per shoulder, s the torque scale (``RobotParams.motor``).
+
+    Input ports:
+        ``command`` (2): the shoulder torques u = [u2, u3] commanded (N m; ``SWING_INPUT``).
+        ``state`` (6): the plant's x = [q1, q2, q3, v1, v2, v3] (``SWING_STATE``).
+
+    Output ports:
+        ``generalized_force`` (3): the motors' torque less their friction, on [q1, q2, q3] (N m).
     """
 
     def __init__(self, params: RobotParams):
@@ -56,7 +62,14 @@ class SwingMotors(LeafSystem):
 
 class ExcitationTracker(LeafSystem):
     """PD tracking of the excitation's shoulder angles with the nominal feed-forward, sampled at 1 kHz and
-    clipped to ``params.motor``'s torque-speed line. Ports ``state`` (measured) and ``command``."""
+    clipped to ``params.motor``'s torque-speed line.
+
+    Input ports:
+        ``state`` (6): the measured x = [q1, q2, q3, v1, v2, v3].
+
+    Output ports:
+        ``command`` (2): the shoulder torques [u2, u3] (N m), held between 1 kHz samples.
+    """
 
     def __init__(self, params: RobotParams, plan: ExcitationResponse, kp: float = 30.0, kd: float = 1.0):
         super().__init__()

@@ -216,6 +216,20 @@ def _sequencer(f: Fixtures):
     return Sequencer(f.robot, f.ladder, plan_ladder(f.robot, f.ladder, num_steps=NUM_STEPS))
 
 
+def _swing_motors(f: Fixtures):
+    from brach_drake.identify.simulate import SwingMotors
+
+    return SwingMotors(f.robot)
+
+
+def _excitation_tracker(f: Fixtures):
+    from brach_drake.identify.excitation import response
+    from brach_drake.identify.hidden import load_excitation
+    from brach_drake.identify.simulate import ExcitationTracker
+
+    return ExcitationTracker(f.robot, response(f.robot, load_excitation()))
+
+
 FACTORIES: dict[str, Callable[[Fixtures], object]] = {
     "brach_drake.control.catch.CatchTimer": _catch_timer,
     "brach_drake.control.catch.SwingGripper": _swing_gripper,
@@ -240,4 +254,6 @@ FACTORIES: dict[str, Callable[[Fixtures], object]] = {
     "brach_drake.traverse.gripper.Grippers": _grippers,
     "brach_drake.traverse.plant.LadderInterface": _ladder_interface,
     "brach_drake.traverse.sequencer.Sequencer": _sequencer,
+    "brach_drake.identify.simulate.SwingMotors": _swing_motors,
+    "brach_drake.identify.simulate.ExcitationTracker": _excitation_tracker,
 }
