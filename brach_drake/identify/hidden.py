@@ -16,8 +16,9 @@ from .robot_file import robot_document
 from .simulate import ACTUATOR_DELAY_S, ExcitationLog, simulate_excitation
 
 DEFAULT_EXCITATION = Path(__file__).with_name("excitation.json")
-"""The paper robot's excitation, designed once by ``diagrams/identify.py --design`` (:func:`~brach_drake.identify.excitation.design_excitation`
-with its defaults); ``tests/test_identify_fit.py`` checks that it meets the design's criteria."""
+"""The paper robot's excitation, designed once by ``diagrams/identify.py --design``
+(:func:`~brach_drake.identify.excitation.design_excitation` with its defaults); ``tests/test_identify_fit.py``
+checks that it meets the design's criteria."""
 
 DEFAULT_SPACING_M = 0.4
 """Bars either side of the holding bar (the paper's 0.4 m) that the excitation keeps clear of."""
