@@ -172,7 +172,8 @@ def test_hil_without_a_build_tool_exits_2_naming_it(tmp_path, missing):
         (tools / name).write_text("#!/bin/sh\nexit 1\n")
         (tools / name).chmod(0o755)
     env = {k: v for k, v in os.environ.items() if k not in ("BD_SIL_FIRMWARE", "CC")}
-    r = subprocess.run([sys.executable, "-m", "brach_drake.commands", "hil", "--json"], capture_output=True,
+    entry_point = "from brach_drake.commands import main; main()"  # what the brach-drake script runs
+    r = subprocess.run([sys.executable, "-c", entry_point, "hil", "--json"], capture_output=True,
                        text=True, timeout=120, env={**env, "PATH": str(tools)})
     assert r.returncode == 2 and r.stdout == ""
     assert r.stderr.strip().splitlines() == [

@@ -7,7 +7,6 @@ A command's module is imported only when it runs, so ``brach-drake --help`` star
     brach-drake --help
     brach-drake plan --spacing 0.4 --json
     brach-drake hil --help
-    python -m brach_drake.commands plan --help   (the same, without the entry point's script)
 """
 
 from __future__ import annotations

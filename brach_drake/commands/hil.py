@@ -54,7 +54,8 @@ def run_hil(
     settle_s: float = 0.3,
     allow_robot_mismatch: bool = False,
 ):
-    """The swing with the host-built firmware in the loop (:func:`run_swing_in_the_loop`)."""
+    """The swing with the host-built firmware in the loop
+    (:func:`~brach_drake.hardware.in_the_loop.run_swing_in_the_loop`)."""
     with SilFirmware() as sil:
         return run_swing_in_the_loop(plan, sil, alpha, catch_lead_s, params, settle_s, allow_robot_mismatch)
 

@@ -1,8 +1,7 @@
 """Design study (paper Sec. VI-B): final iLQR cost against body length (Fig. 4) and against arm mass,
 and (--scale) the body-length study across arm lengths.
 
-    brach-drake study [--quick] [--out DIR] [--results FILE] [--json] [--workers N]
-                      [--fresh] [--wait]
+    brach-drake study [--quick] [--out DIR] [--results FILE] [--json] [--workers N] [--fresh] [--wait]
     brach-drake study --scale [--quick] [--scheduler ADDRESS] [--json] ...
 
 Writes DIR/body_length.png, DIR/arm_mass.png, the resumable stream DIR/design_study.jsonl (rerun to resume
