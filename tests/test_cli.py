@@ -151,7 +151,7 @@ def test_each_moved_script_is_a_wrapper_of_its_command():
     root = Path(__file__).resolve().parents[1]
     for name, command in COMMANDS.items():
         path = root / command.script
-        assert path.is_file() or name == "identify", path
+        assert path.is_file(), path
         if command.module is None:
             continue
         spec = util.spec_from_file_location(f"wrapper_{command.module}", path)

@@ -110,6 +110,10 @@ def test_the_installed_package_is_the_wheel_with_its_data(venv):
     for entry in resources.PACKAGED_SOURCES["embedded"]:
         assert (embedded / entry).exists(), entry
     assert not (embedded / "build").exists()
+    tracked = subprocess.run(["git", "ls-files", "brach_drake"], cwd=ROOT, capture_output=True, text=True,
+                             check=True).stdout.split()
+    data = [Path(f).relative_to("brach_drake") for f in tracked if not f.endswith(".py")]
+    assert data and [f for f in data if not (package.parent / f).is_file()] == []  # identify's excitation
 
 
 def test_brach_drake_plan_then_hil_from_outside_the_repo(venv):
