@@ -70,6 +70,16 @@ def robot_pixels(png: bytes) -> dict[str, int]:
     }
 
 
+WAIT_SCALE = 4.0
+"""Every wait below is an upper bound (a pass returns as soon as the page or the log shows the event): they
+are stretched by this factor, because on a loaded machine the simulated robot runs well below real time."""
+
+
+def slow(timeout_ms: int) -> float:
+    """A Playwright timeout (ms) stretched by :data:`WAIT_SCALE`."""
+    return WAIT_SCALE * timeout_ms
+
+
 class Console:
     """``diagrams/console.py --sil`` as a subprocess."""
 
@@ -78,7 +88,7 @@ class Console:
         self.proc = subprocess.Popen(
             [sys.executable, str(ROOT / "diagrams" / "console.py"), "--sil", "--http-port", "0",
              "--host", HOST,
-             "--out", str(out), "--max-seconds", "170", "--json",
+             "--out", str(out), "--max-seconds", str(170 * WAIT_SCALE), "--json",
              "--realtime-rate", os.environ.get("BD_CONSOLE_RATE", "2")],
             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, cwd=ROOT,
             env={**os.environ, "PYTHONPATH": str(ROOT)},
@@ -93,7 +103,7 @@ class Console:
 
         reader = threading.Thread(target=read_url, daemon=True)
         reader.start()
-        reader.join(timeout=90)
+        reader.join(timeout=WAIT_SCALE * 90)
         if self.url is None:
             self.close()
             raise AssertionError(f"the console did not start within 90 s: {self.proc.stderr.read()}")
@@ -103,13 +113,14 @@ class Console:
         return [json.loads(x) for x in path.read_text().splitlines()] if path.exists() else []
 
     def wait_log(self, pred, timeout_s: float, what: str) -> dict:
-        end = time.monotonic() + timeout_s
+        end = time.monotonic() + WAIT_SCALE * timeout_s
         while time.monotonic() < end:
             hits = [e for e in self.log() if pred(e)]
             if hits:
                 return hits[-1]
             time.sleep(0.1)
-        raise AssertionError(f"no {what} in the session log within {timeout_s} s: {self.log()[-6:]}")
+        raise AssertionError(f"no {what} in the session log within {WAIT_SCALE * timeout_s} s: "
+                             f"{self.log()[-6:]}")
 
     def close(self) -> int:
         if self.proc.poll() is None:
@@ -139,6 +150,16 @@ def button(page, label):
     return page.locator(f'#buttons button[data-button="{label}"]')
 
 
+def wait_mode(page, console, mode: str, timeout_ms: int) -> None:
+    """Wait until the page shows ``mode``; on a timeout, fail with the session log's last lines."""
+    try:
+        page.locator("#mode", has_text=mode).wait_for(timeout=slow(timeout_ms))
+    except playwright.TimeoutError:
+        shown = page.locator("#mode").inner_text()
+        raise AssertionError(f"the page shows mode {shown!r}, not {mode} after {slow(timeout_ms)} ms; "
+                             f"session log: {console.log()[-12:]}") from None
+
+
 def set_slider(page, field, value):
     """Drag a slider of the page to ``value`` (as the operator's release does: input, then change)."""
     page.locator(f"#{field}").evaluate(
@@ -153,41 +174,42 @@ def test_console_in_a_browser_swings_catches_and_stops(console):
         try:
             page = ctx.new_page()
             page.goto(console.url)
-            page.frame_locator("#view").get_by_text("Open Controls").wait_for(timeout=30_000)  # the view
-            button(page, "Stop").wait_for(timeout=10_000)
-            page.locator("#banner.on", has_text="LINK DOWN").wait_for(timeout=5_000)
+            # the view
+            page.frame_locator("#view").get_by_text("Open Controls").wait_for(timeout=slow(30_000))
+            button(page, "Stop").wait_for(timeout=slow(10_000))
+            page.locator("#banner.on", has_text="LINK DOWN").wait_for(timeout=slow(5_000))
             assert page.locator("#buttons button:visible").all_inner_texts() == ["Stop", "Connect"]
             before = robot_pixels(page.screenshot())
             assert before == {"blue": 0, "orange": 0}, before  # no telemetry: no robot
 
             def click(label):
-                button(page, label).click(timeout=20_000)
+                button(page, label).click(timeout=slow(20_000))
 
             click("Connect")
-            page.locator("#link.ok").wait_for(timeout=10_000)
-            page.locator("#mode", has_text="IDLE").wait_for(timeout=5_000)
+            page.locator("#link.ok").wait_for(timeout=slow(10_000))
+            page.locator("#mode", has_text="IDLE").wait_for(timeout=slow(5_000))
             assert not page.locator("#banner").is_visible()
             page.wait_for_timeout(500)  # the scene's next frame
             drawn = robot_pixels(page.screenshot())
             assert drawn["blue"] > 400 and drawn["orange"] > 400, drawn  # the robot, from telemetry
             # the sliders: a value is taken, one the page never offers is refused on the page and in the log
             set_slider(page, "spacing_m", 0.35)
-            page.locator("#selected", has_text="0.35 m").wait_for(timeout=5_000)
+            page.locator("#selected", has_text="0.35 m").wait_for(timeout=slow(5_000))
             set_slider(page, "spacing_m", 0.4)
-            page.locator("#selected", has_text="0.40 m").wait_for(timeout=5_000)
+            page.locator("#selected", has_text="0.40 m").wait_for(timeout=slow(5_000))
             page.evaluate("() => command({field: 'alpha', value: 5})")
             refusal = "alpha = 5: the page offers 0.0..1.0"
-            page.locator("#message.bad", has_text=refusal).wait_for(timeout=5_000)
+            page.locator("#message.bad", has_text=refusal).wait_for(timeout=slow(5_000))
             assert console.wait_log(lambda e: e["event"] == "refused" and "alpha = 5" in e["reason"], 5,
                                     "refused alpha")
             click("Upload trajectory")
             console.wait_log(lambda e: e["event"] == "result" and e["button"] == "Upload trajectory",
                              15, "upload result")
             click("Move to initial")
-            page.locator("#mode", has_text="READY").wait_for(timeout=10_000)
+            wait_mode(page, console, "READY", 10_000)
             click("Start swing")
             try:
-                page.locator("#mode", has_text="SWING").wait_for(timeout=3_000)
+                page.locator("#mode", has_text="SWING").wait_for(timeout=slow(3_000))
                 during = page.screenshot()
                 if os.environ.get("BD_CONSOLE_SCREENSHOT"):
                     Path(os.environ["BD_CONSOLE_SCREENSHOT"]).write_bytes(during)
@@ -195,20 +217,20 @@ def test_console_in_a_browser_swings_catches_and_stops(console):
                 pass  # the swing (0.62 s) can be over before the page's next poll
             swing = console.wait_log(lambda e: e["event"] == "swing", 15, "swing outcome")
             assert swing["caught"] is True and swing["sil_plant_caught"] is True, swing
-            page.locator("#outcome", has_text="CAUGHT").wait_for(timeout=5_000)
+            page.locator("#outcome", has_text="CAUGHT").wait_for(timeout=slow(5_000))
 
             # a second swing, stopped mid-swing: the catch completes, then IDLE with the motors off
             click("Move to initial")
-            page.locator("#mode", has_text="READY").wait_for(timeout=10_000)
+            wait_mode(page, console, "READY", 10_000)
             # Start swing and, as soon as the console has sent it, Stop: two commands of the page in one
             # script, so Stop lands inside the 0.62 s swing on a loaded machine too
-            button(page, "Start swing").wait_for(timeout=10_000)
+            button(page, "Start swing").wait_for(timeout=slow(10_000))
             assert page.evaluate(START_THEN_STOP) == "ok"
             stop = console.wait_log(lambda e: e["event"] == "result" and e["button"] == "Stop", 10,
                                     "Stop result")
             assert stop["ok"] is True
-            page.locator("#mode", has_text="IDLE").wait_for(timeout=10_000)
-            page.locator("#motors", has_text="off").wait_for(timeout=5_000)
+            page.locator("#mode", has_text="IDLE").wait_for(timeout=slow(10_000))
+            page.locator("#motors", has_text="off").wait_for(timeout=slow(5_000))
             events = console.log()
             modes = [(e["time_s"], e["from"], e["to"]) for e in events if e["event"] == "mode"]
             started = [e for e in events if e["event"] == "result" and e["button"] == "Start swing"][-1]
@@ -224,14 +246,14 @@ def test_console_in_a_browser_swings_catches_and_stops(console):
             other = ctx.new_page()
             other.route("**/meshcat/index.html*", lambda route: route.abort())  # the state, not the scene
             other.goto(console.url)
-            other.locator("#mode", has_text="IDLE").wait_for(timeout=10_000)
+            other.locator("#mode", has_text="IDLE").wait_for(timeout=slow(10_000))
             assert other.locator("#outcome").inner_text() == page.locator("#outcome").inner_text()
             assert other.locator("#enabled").inner_text() == page.locator("#enabled").inner_text()
             # the page without the token (a bookmark of the bare address) shows why it cannot act
             bare = ctx.new_page()
             bare.route("**/meshcat/index.html*", lambda route: route.abort())
             bare.goto(console.url.split("?")[0])
-            bare.locator("#banner.on", has_text="missing token").wait_for(timeout=10_000)
+            bare.locator("#banner.on", has_text="missing token").wait_for(timeout=slow(10_000))
         finally:
             ctx.close()
     assert console.close() == 0
@@ -308,9 +330,9 @@ def test_a_page_of_another_origin_drives_nothing(console):
             page = ctx.new_page()
             page.route("**/meshcat/index.html*", lambda route: route.abort())  # no 3D view needed: faster
             page.goto(console.url)
-            button(page, "Connect").click(timeout=20_000)
-            page.locator("#mode", has_text="IDLE").wait_for(timeout=10_000)
-            button(page, "Upload trajectory").wait_for(timeout=5_000)  # a session: the buttons act now
+            button(page, "Connect").click(timeout=slow(20_000))
+            page.locator("#mode", has_text="IDLE").wait_for(timeout=slow(10_000))
+            button(page, "Upload trajectory").wait_for(timeout=slow(5_000))  # a session: the buttons act now
             state = json.loads(page.evaluate("async () => JSON.stringify(await (await fetch('state.json', "
                                              "{headers: {'X-Console-Token': TOKEN}})).json())"))
             assert state["mode"] == "IDLE" and state["view"]["port"], state
@@ -323,12 +345,12 @@ def test_a_page_of_another_origin_drives_nothing(console):
                 attacker = ctx.new_page()
                 evil_origin = f"http://127.0.0.1:{evil.server_address[1]}"
                 attacker.goto(evil_origin + "/")
-                attacker.wait_for_function("() => window.done === true", timeout=60_000)
+                attacker.wait_for_function("() => window.done === true", timeout=slow(60_000))
                 results = attacker.evaluate("() => window.results")
             finally:
                 evil.shutdown()
             time.sleep(0.5)
-            page.locator("#mode", has_text="IDLE").wait_for(timeout=5_000)
+            page.locator("#mode", has_text="IDLE").wait_for(timeout=slow(5_000))
             after = console.log()[n_before:]
             # no command reached the console's logic (it logs a "press" even for a button it refuses)
             assert [e for e in after if e["event"] in ("press", "result", "mode", "select")] == [], after
@@ -346,7 +368,7 @@ def test_a_page_of_another_origin_drives_nothing(console):
             # Meshcat's own port took the well-formed clicks: it has no control, so none reached the robot
             assert {results[f"ws meshcat {b}"] for b in BUTTONS} == {"open"}, results
             # and the operator's page still drives it
-            button(page, "Stop").click(timeout=10_000)
+            button(page, "Stop").click(timeout=slow(10_000))
             stop = console.wait_log(lambda e: e["event"] == "result" and e["button"] == "Stop", 10, "Stop")
             assert stop["ok"] is True and stop["reply"] == "ACK"
         finally:
