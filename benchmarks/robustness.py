@@ -24,11 +24,13 @@ from pathlib import Path
 import numpy as np
 
 from brach_drake import cli
+from brach_drake.control.chain import SensingOptions
 from brach_drake.control.mpc import MpcOptions
 from brach_drake.control.robust_swing import SWING_CONTROLLERS, RobustSwingOptions, simulate_robust_swing
+from brach_drake.control.wiring import SwingControllerOptions
 from brach_drake.disturbance import perturbed_robot, random_pushes
 from brach_drake.params import PAPER_ROBOT, RobotParams
-from brach_drake.planning import GM6020_CONTINUOUS_TORQUE_NM, plan_swing
+from brach_drake.planning import plan_swing
 from brach_drake.replan import TERMINAL_COSTS
 from brach_drake.sweep import run_tasks, task_key, write_json_atomic
 
@@ -45,7 +47,7 @@ def perturbed_plant(seed: int, spread: float) -> RobotParams:
 @lru_cache(maxsize=4)
 def _plan(spacing: float):
     """The swing all controllers track, planned within the motors' limit (one per worker process)."""
-    return plan_swing(PAPER_ROBOT, spacing, torque_limit_nm=GM6020_CONTINUOUS_TORQUE_NM)
+    return plan_swing(PAPER_ROBOT, spacing, torque_limit_nm=PAPER_ROBOT.motor.continuous_torque_nm)
 
 
 def swing_pushes(task: dict, duration_s: float):
@@ -66,18 +68,22 @@ def run_one(task: dict) -> dict:
     plant = perturbed_plant(task["seed"], task["mismatch"])
     pushes = swing_pushes(task, plan.duration_s)
     name = task["controller"]
-    options = RobustSwingOptions(
-        controller="mpc" if name == "oracle" else name,
-        oracle=name == "oracle",
-        actuator_delay_s=task["delay_s"],
+    controller_options = SwingControllerOptions(
         tvlqr_gains=task["tvlqr_gains"],
-        estimator_bandwidth_hz=task["estimator_bandwidth_hz"],
         mpc=MpcOptions(
             rate_hz=task["mpc_rate_hz"],
             latency_s=task["mpc_latency_s"],
             max_iterations=task["mpc_iterations"],
             terminal_cost=task["mpc_terminal_cost"],
         ),
+    )
+    options = RobustSwingOptions(
+        controller="mpc" if name == "oracle" else name,
+        controller_options=controller_options,
+        sensing=SensingOptions(
+            actuator_delay_s=task["delay_s"], estimator_bandwidth_hz=task["estimator_bandwidth_hz"]
+        ),
+        oracle=name == "oracle",
     )
     start = time.perf_counter()
     r = simulate_robust_swing(plant, plan, pushes, options)
@@ -294,7 +300,7 @@ def main(argv=None) -> dict:
         mass_inertia_mismatch=args.mismatch,
         actuator_delay_s=args.delay_s,
         spacing_m=args.spacing,
-        encoder_counts_per_rev=8192,
+        encoder_counts_per_rev=SensingOptions().sensors.counts_per_rev,
         wall_time_s=time.perf_counter() - start,
         machine=platform.platform(),
     )

@@ -35,7 +35,6 @@ from brach_drake import cli
 from brach_drake.control.wiring import CONTROLLERS
 from brach_drake.disturbance import perturbed_robot, random_swing_pushes
 from brach_drake.params import PAPER_ROBOT, Ladder
-from brach_drake.planning import GM6020_CONTINUOUS_TORQUE_NM
 from brach_drake.sweep import run_tasks, task_key, write_json_atomic
 from brach_drake.traverse import TraverseOptions, TraverseSimulator, plan_ladder
 
@@ -50,7 +49,11 @@ def _plans(spacing_m: float, swings: int) -> tuple:
     with warnings.catch_warnings():
         warnings.simplefilter("ignore", RuntimeWarning)  # the planner's line search may overflow a trial
         return tuple(
-            plan_ladder(PAPER_ROBOT, _ladder(spacing_m, swings), torque_limit_nm=GM6020_CONTINUOUS_TORQUE_NM)
+            plan_ladder(
+                PAPER_ROBOT,
+                _ladder(spacing_m, swings),
+                torque_limit_nm=PAPER_ROBOT.motor.continuous_torque_nm,
+            )
         )
 
 

@@ -21,26 +21,18 @@ import sys
 from collections.abc import Callable, Sequence
 from pathlib import Path
 
+from .params import in_interval, interval
+
 __all__ = ["real", "integer", "real_list", "out_dir", "out_file", "existing_file", "run", "EXIT_USAGE"]
 
 EXIT_USAGE = 2  # argparse's exit code for a user error
 EXIT_INTERRUPTED = 130  # 128 + SIGINT, the shell's convention
 
 
-def _interval(lo, hi, lo_open: bool, hi_open: bool) -> str:
-    left = "(" if lo_open or lo is None else "["
-    right = ")" if hi_open or hi is None else "]"
-    return f"{left}{'-inf' if lo is None else f'{lo:g}'}, {'inf' if hi is None else f'{hi:g}'}{right}"
-
-
 def _check_range(x: float, lo, hi, lo_open: bool, hi_open: bool, kind: str) -> None:
-    ok = (
-        (lo is None or (x > lo if lo_open else x >= lo))
-        and (hi is None or (x < hi if hi_open else x <= hi))
-    )
-    if not ok:
+    if not in_interval(x, lo, hi, lo_open, hi_open):
         raise argparse.ArgumentTypeError(
-            f"{x:g} is out of range: must be a finite {kind} in {_interval(lo, hi, lo_open, hi_open)}"
+            f"{x:g} is out of range: must be a finite {kind} in {interval(lo, hi, lo_open, hi_open)}"
         )
 
 
@@ -56,7 +48,7 @@ def real(
             raise argparse.ArgumentTypeError(f"{text!r} is not a number") from None
         if not math.isfinite(x):
             raise argparse.ArgumentTypeError(
-                f"{text!r} is not finite: must be a finite number in {_interval(lo, hi, lo_open, hi_open)}"
+                f"{text!r} is not finite: must be a finite number in {interval(lo, hi, lo_open, hi_open)}"
             )
         _check_range(x, lo, hi, lo_open, hi_open, "number")
         return x

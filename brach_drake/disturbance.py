@@ -3,9 +3,9 @@
 * :class:`SpatialForceDisturbance` pushes a body of a MultibodyPlant at a point with world forces during
   time windows (connect to ``plant.get_applied_spatial_force_input_port()``); by default the swing hand
   (body ``arm_right`` at the origin of frame ``hand_right``). :func:`random_pushes` draws a seeded schedule.
-* :class:`EncoderQuantizer`, :class:`SensorNoise` sit between the plant's state and the controller;
-  :func:`add_sensor_chain` inserts them, :func:`add_actuator_delay` puts a sampled delay between the
-  controller and the actuation input.
+* :func:`add_actuator_delay` puts a sampled delay between the controller and the actuation input. The
+  sensors the controller reads are the MCU's (:class:`brach_drake.control.estimator.SensorModel`), placed
+  with the estimator by :func:`brach_drake.control.chain.add_controller_chain`.
 """
 
 from __future__ import annotations
@@ -17,10 +17,10 @@ import numpy as np
 from pydrake.common.value import Value
 from pydrake.multibody.math import SpatialForce
 from pydrake.multibody.plant import ExternallyAppliedSpatialForce, MultibodyPlant
-from pydrake.systems.framework import BasicVector, DiagramBuilder, InputPort, LeafSystem, OutputPort
+from pydrake.systems.framework import DiagramBuilder, InputPort, LeafSystem
 from pydrake.systems.primitives import DiscreteTimeDelay, ZeroOrderHold
 
-from .params import RobotParams
+from .params import RobotParams, check_positive, check_real
 
 __all__ = [
     "Push",
@@ -29,10 +29,6 @@ __all__ = [
     "MASS_FIELDS",
     "perturbed_robot",
     "SpatialForceDisturbance",
-    "EncoderQuantizer",
-    "SensorNoise",
-    "SensorOptions",
-    "add_sensor_chain",
     "add_actuator_delay",
     "GM6020_COUNTS_PER_REV",
 ]
@@ -60,11 +56,8 @@ class Push:
     point_m: tuple[float, float, float] | None = None
 
     def __post_init__(self) -> None:
-        if not (math.isfinite(self.start_s) and math.isfinite(self.duration_s) and self.duration_s > 0):
-            raise ValueError(
-                f"Push(start_s={self.start_s!r}, duration_s={self.duration_s!r}): need a finite "
-                "start and a finite duration > 0 (s)"
-            )
+        check_real("Push", "start_s", self.start_s, unit="s")
+        check_positive("Push", "duration_s", self.duration_s, "s")
         f = np.asarray(self.force_n, float)
         if f.shape != (3,) or not np.all(np.isfinite(f)):
             raise ValueError(
@@ -270,134 +263,35 @@ class SwingPushes(LeafSystem):
         output.set_value(self.forces_at(int(round(index)), float(t_swing)))
 
 
-class EncoderQuantizer(LeafSystem):
-    """Rounds the joint angles of a state [q, v] to whole encoder counts (velocities pass through).
-
-    ``counts_per_rev`` (default the GM6020's 8192) and which angles are quantized (default all three; on
-    the robot the passive wrist angle is estimated, not read from an encoder, so exclude it if wanted).
-    """
-
-    def __init__(
-        self,
-        counts_per_rev: int = GM6020_COUNTS_PER_REV,
-        num_positions: int = 3,
-        joints: tuple[int, ...] | None = None,
-    ):
-        super().__init__()
-        if not (isinstance(counts_per_rev, (int, np.integer)) and counts_per_rev > 0):
-            raise ValueError(f"EncoderQuantizer(counts_per_rev={counts_per_rev!r}): must be an integer > 0")
-        joints = tuple(range(num_positions)) if joints is None else tuple(joints)
-        if any(not 0 <= j < num_positions for j in joints):
-            raise ValueError(f"EncoderQuantizer(joints={joints}): indices must be in [0, {num_positions})")
-        self.resolution_rad = 2.0 * math.pi / counts_per_rev
-        self._joints = list(joints)
-        n = 2 * num_positions
-        self._in = self.DeclareVectorInputPort("state", n)
-        self.DeclareVectorOutputPort("state_measured", BasicVector(n), self._calc)
-
-    def _calc(self, context, output) -> None:
-        x = np.array(self._in.Eval(context), float)
-        x[self._joints] = self.resolution_rad * np.round(x[self._joints] / self.resolution_rad)
-        output.SetFromVector(x)
-
-
-class SensorNoise(LeafSystem):
-    """Adds zero-mean Gaussian noise to a vector, redrawn every ``period_s`` (held in between).
-
-    Sample k's noise is a pure function of (seed, k), so runs are reproducible and no generator state is
-    kept outside the context.
-    """
-
-    def __init__(self, std, seed: int, period_s: float = 1e-3):
-        super().__init__()
-        self.std = np.asarray(std, float).ravel()
-        if self.std.size == 0 or not np.all(np.isfinite(self.std)) or np.any(self.std < 0):
-            raise ValueError(f"SensorNoise(std={std!r}): need a vector of finite standard deviations >= 0")
-        if not period_s > 0:
-            raise ValueError(f"SensorNoise(period_s={period_s!r}): must be > 0 (s)")
-        self.seed, self.period_s = int(seed), float(period_s)
-        n = self.std.size
-        self._in = self.DeclareVectorInputPort("in", n)
-        self.DeclareVectorOutputPort("out", BasicVector(n), self._calc)
-
-    def noise(self, t: float) -> np.ndarray:
-        k = int(math.floor(t / self.period_s + 1e-9))
-        return self.std * np.random.default_rng([self.seed, max(k, 0)]).standard_normal(self.std.size)
-
-    def _calc(self, context, output) -> None:
-        output.SetFromVector(self._in.Eval(context) + self.noise(context.get_time()))
-
-
-@dataclass(frozen=True)
-class SensorOptions:
-    """Imperfections of the controller's inputs and outputs, as on the real robot.
-
-    Attributes:
-        counts_per_rev: encoder quantization of the joint angles (None: exact angles).
-        quantized_joints: which of q1, q2, q3 are quantized.
-        noise_std_rad, noise_std_radps: Gaussian noise on angles and rates (0: none), seeded by ``seed``.
-        actuator_delay_s: transport delay of the torque command (0: none), a whole number of ``period_s``.
-        period_s: sample period of noise and delay (the controller's).
-    """
-
-    counts_per_rev: int | None = None
-    quantized_joints: tuple[int, ...] = (0, 1, 2)
-    noise_std_rad: float = 0.0
-    noise_std_radps: float = 0.0
-    actuator_delay_s: float = 0.0
-    seed: int = 0
-    period_s: float = 1e-3
-
-    def __post_init__(self) -> None:
-        if self.actuator_delay_s < 0 or not math.isfinite(self.actuator_delay_s):
-            raise ValueError(f"SensorOptions.actuator_delay_s = {self.actuator_delay_s!r}: must be >= 0 (s)")
-        steps = self.actuator_delay_s / self.period_s
-        if abs(steps - round(steps)) > 1e-6:
-            raise ValueError(
-                f"SensorOptions.actuator_delay_s = {self.actuator_delay_s!r}: must be a whole "
-                f"number of periods of {self.period_s} s"
-            )
-        if self.noise_std_rad < 0 or self.noise_std_radps < 0:
-            raise ValueError("SensorOptions: noise standard deviations must be >= 0")
-
-    @property
-    def delay_steps(self) -> int:
-        return int(round(self.actuator_delay_s / self.period_s))
-
-
-def add_sensor_chain(builder: DiagramBuilder, state_port: OutputPort, options: SensorOptions) -> OutputPort:
-    """Insert quantization and noise after ``state_port`` (size 6); returns the port the controller reads."""
-    port = state_port
-    if options.counts_per_rev is not None:
-        q = builder.AddNamedSystem(
-            "encoder_quantizer", EncoderQuantizer(options.counts_per_rev, 3, options.quantized_joints)
-        )
-        builder.Connect(port, q.get_input_port())
-        port = q.get_output_port()
-    if options.noise_std_rad > 0 or options.noise_std_radps > 0:
-        std = [options.noise_std_rad] * 3 + [options.noise_std_radps] * 3
-        n = builder.AddNamedSystem("sensor_noise", SensorNoise(std, options.seed, options.period_s))
-        builder.Connect(port, n.get_input_port())
-        port = n.get_output_port()
-    return port
-
-
 def add_actuator_delay(
-    builder: DiagramBuilder, actuation_port: InputPort, options: SensorOptions, size: int = 2
+    builder: DiagramBuilder,
+    actuation_port: InputPort,
+    delay_s: float,
+    period_s: float = 1e-3,
+    size: int = 2,
+    name: str = "actuator_delay",
 ) -> InputPort:
-    """Put a transport delay of ``options.actuator_delay_s`` before ``actuation_port``; returns the port the
-    controller should drive (``actuation_port`` itself without delay).
+    """Put a transport delay of ``delay_s`` (a whole number of ``period_s``, >= 0) before
+    ``actuation_port``; returns the port the controller should drive (``actuation_port`` itself without
+    delay).
 
-    The delay is counted relative to a controller sampled every ``options.period_s`` at the same instants
-    (the cascaded PID): a discrete system reading it at a shared sample sees the value from the previous
-    sample, so one period of delay is a sample-and-hold and n periods a hold plus n - 1 delay steps.
+    The delay is counted relative to a controller sampled every ``period_s`` at the same instants (the
+    cascaded PID): a discrete system reading it at a shared sample sees the value from the previous sample,
+    so one period of delay is a sample-and-hold and n periods a hold plus n - 1 delay steps.
     """
-    steps = options.delay_steps
+    check_real("add_actuator_delay", "delay_s", delay_s, 0.0, unit="s")
+    check_positive("add_actuator_delay", "period_s", period_s, "s")
+    steps = delay_s / period_s
+    if abs(steps - round(steps)) > 1e-6:
+        raise ValueError(
+            f"add_actuator_delay: delay_s = {delay_s!r}: must be a whole number of periods of {period_s} s"
+        )
+    steps = int(round(steps))
     if steps == 0:
         return actuation_port
     if steps == 1:
-        delay = builder.AddNamedSystem("actuator_delay", ZeroOrderHold(options.period_s, size))
+        delay = builder.AddNamedSystem(name, ZeroOrderHold(period_s, size))
     else:
-        delay = builder.AddNamedSystem("actuator_delay", DiscreteTimeDelay(options.period_s, steps - 1, size))
+        delay = builder.AddNamedSystem(name, DiscreteTimeDelay(period_s, steps - 1, size))
     builder.Connect(delay.get_output_port(), actuation_port)
     return delay.get_input_port()

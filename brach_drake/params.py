@@ -23,11 +23,55 @@ GRAVITY_MPS2 = 9.81
 _RPM_TO_RAD_PER_S = 2.0 * math.pi / 60.0
 
 
-def _check_positive(name: str, value: float, owner: str = "RobotParams") -> None:
-    # numbers.Real admits numpy scalars; bool is an int but never a length or a mass.
+def interval(lo=None, hi=None, lo_open: bool = False, hi_open: bool = False) -> str:
+    """The range [lo, hi] as text, ``(`` / ``)`` for open or missing ends (e.g. ``(0, inf)``)."""
+    left = "(" if lo_open or lo is None else "["
+    right = ")" if hi_open or hi is None else "]"
+    return f"{left}{'-inf' if lo is None else f'{lo:g}'}, {'inf' if hi is None else f'{hi:g}'}{right}"
+
+
+def in_interval(x: float, lo=None, hi=None, lo_open: bool = False, hi_open: bool = False) -> bool:
+    """Whether ``x`` lies in the range of :func:`interval`."""
+    above = lo is None or (x > lo if lo_open else x >= lo)
+    return above and (hi is None or (x < hi if hi_open else x <= hi))
+
+
+def check_real(
+    owner: str,
+    name: str,
+    value,
+    lo: float | None = None,
+    hi: float | None = None,
+    *,
+    lo_open: bool = False,
+    hi_open: bool = False,
+    unit: str = "",
+) -> float:
+    """``value`` as a float if it is a finite real number in the range (:func:`interval`), else ValueError
+    naming ``owner.name``, the value and the range. The one number check of the library (``cli`` checks
+    its flags with the same range). A bool is never a number here; numpy scalars are."""
     is_real = isinstance(value, numbers.Real) and not isinstance(value, bool)
-    if not is_real or not math.isfinite(value) or value <= 0.0:
-        raise ValueError(f"{owner}.{name} = {value!r}: must be a finite number > 0")
+    if not is_real or not math.isfinite(value) or not in_interval(value, lo, hi, lo_open, hi_open):
+        where = f"{owner}.{name}" if owner else name
+        units = f" ({unit})" if unit else ""
+        bounds = _bounds(lo, hi, lo_open, hi_open)
+        raise ValueError(f"{where} = {value!r}: must be a finite number{bounds}{units}")
+    return float(value)
+
+
+def _bounds(lo, hi, lo_open: bool, hi_open: bool) -> str:
+    if lo is None and hi is None:
+        return ""
+    if hi is None:
+        return f" {'>' if lo_open else '>='} {lo:g}"
+    if lo is None:
+        return f" {'<' if hi_open else '<='} {hi:g}"
+    return f" in {interval(lo, hi, lo_open, hi_open)}"
+
+
+def check_positive(owner: str, name: str, value, unit: str = "") -> float:
+    """:func:`check_real` for a finite number > 0."""
+    return check_real(owner, name, value, 0.0, lo_open=True, unit=unit)
 
 
 @dataclass(frozen=True)
@@ -52,7 +96,7 @@ class MotorParams:
 
     def __post_init__(self) -> None:
         for f in ("continuous_torque_nm", "no_load_speed_rad_s", "stall_torque_nm"):
-            _check_positive(f, getattr(self, f), owner="MotorParams")
+            check_positive("MotorParams", f, getattr(self, f))
         if self.stall_torque_nm < self.continuous_torque_nm:
             raise ValueError(
                 f"MotorParams.stall_torque_nm = {self.stall_torque_nm!r} is below continuous_torque_nm = "
@@ -112,7 +156,7 @@ class RobotParams:
             "body_length_m", "body_mass_kg", "body_inertia_inplane_kgm2", "body_inertia_axial_kgm2",
             "bar_radius_m", "capture_radius_m", "gripper_width_m",
         ):
-            _check_positive(f, getattr(self, f))
+            check_positive("RobotParams", f, getattr(self, f))
         # A rigid body's principal moments obey the triangle inequality I_a + I_b >= I_c. With the third
         # moment equal to the in-plane one, that leaves: axial <= 2 * in-plane.
         for link in ("arm", "body"):
@@ -228,11 +272,9 @@ class Ladder:
                 "one height per gap"
             )
         for i, s in enumerate(spacings):
-            if not math.isfinite(s) or s <= 0:
-                raise ValueError(f"Ladder.spacings_m[{i}] = {s!r}: must be a finite number > 0")
+            check_positive("Ladder", f"spacings_m[{i}]", s, "m")
         for i, h in enumerate(heights):
-            if not math.isfinite(h):
-                raise ValueError(f"Ladder.heights_m[{i}] = {h!r}: must be finite")
+            check_real("Ladder", f"heights_m[{i}]", h, unit="m")
         object.__setattr__(self, "spacings_m", spacings)
         object.__setattr__(self, "heights_m", heights)
 

@@ -28,9 +28,11 @@ from brach_drake.control import (  # noqa: E402
     DisturbanceExperiment,
     IolParams,
     PidGains,
+    SwingControllerOptions,
     run_disturbance_experiment,
     scaled_pid_params,
 )
+from brach_drake.control.chain import TRUE_STATE  # noqa: E402
 from brach_drake.control.robust_swing import (  # noqa: E402
     SWING_CONTROLLERS,
     RobustSwingOptions,
@@ -90,7 +92,7 @@ def robust_summary(results: dict, controller: str) -> dict:
     if limit is None:
         raise ValueError(f"--controller {controller} needs a motor limit: give --torque-limit > 0")
     opts = RobustSwingOptions(
-        controller=controller, true_state=True, actuator_delay_s=0.0, torque_limit_nm=limit
+        controller=controller, controller_options=SwingControllerOptions(exp.pid_params), sensing=TRUE_STATE
     )
     r = simulate_robust_swing(exp.robot, plan, exp.pushes, opts)
     model = SwingModel(exp.robot)

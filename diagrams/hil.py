@@ -20,7 +20,8 @@ import json
 import numpy as np
 
 from brach_drake import cli
-from brach_drake.control.tracking import simulate_tracked_swing
+from brach_drake.control.tracking import TrackedSwingOptions, simulate_tracked_swing
+from brach_drake.control.wiring import SwingControllerOptions
 from brach_drake.hardware import protocol as p
 from brach_drake.hardware.bridge import SilFirmware
 from brach_drake.hardware.in_the_loop import compare_runs, run_swing_in_the_loop
@@ -84,7 +85,13 @@ def main(argv=None) -> dict:
     else:
         plan = plan_swing(params, args.spacing, duration_s=args.duration, torque_limit_nm=1.2)
     hil = run_hil(plan, args.alpha, args.catch_lead, params, allow_robot_mismatch=args.allow_robot_mismatch)
-    ref = simulate_tracked_swing(params, plan, alpha=args.alpha, duration_s=plan.duration_s + 0.2)
+    # the MCU's law: u_config + alpha u_task, alpha 0 being u_config alone ('pid')
+    law = TrackedSwingOptions(
+        "pid_iol" if args.alpha > 0 else "pid",
+        SwingControllerOptions(alpha=args.alpha if args.alpha > 0 else None),
+        duration_s=plan.duration_s + 0.2,
+    )
+    ref = simulate_tracked_swing(params, plan, law)
     T = plan.duration_s
     bar = plan.target_bar
     py_T = int(np.argmin(np.abs(ref.t - T)))

@@ -14,10 +14,13 @@ from __future__ import annotations
 
 import argparse
 import json
+from dataclasses import replace
 
 from brach_drake import cli
-from brach_drake.control import CascadedPidParams, simulate_tracked_swing
+from brach_drake.control import CascadedPidParams, SwingControllerOptions, simulate_tracked_swing
+from brach_drake.control.chain import MCU_SENSING
 from brach_drake.control.robust_swing import SWING_CONTROLLERS, RobustSwingOptions, simulate_robust_swing
+from brach_drake.control.tracking import TrackedSwingOptions
 from brach_drake.params import PAPER_ROBOT
 from brach_drake.planning import plan_swing
 
@@ -64,7 +67,9 @@ def main(argv=None) -> int:
     }
     if args.controller in ("pid", "pid_iol"):
         pid = CascadedPidParams(torque_limit_nm=limit)
-        r = simulate_tracked_swing(PAPER_ROBOT, plan, alpha=summary["alpha"], pid_params=pid)
+        alpha = args.alpha if args.controller == "pid_iol" else None
+        options = TrackedSwingOptions(args.controller, SwingControllerOptions(pid, alpha=alpha))
+        r = simulate_tracked_swing(PAPER_ROBOT, plan, options)
         summary.update(
             final_hand_error_m=r.final_bar_distance_m,
             final_tracking_error_m=r.final_error_m,
@@ -74,7 +79,11 @@ def main(argv=None) -> int:
     else:
         if limit is None:
             ap.error(f"argument --torque-limit: controller {args.controller} needs a motor limit > 0")
-        opts = RobustSwingOptions(controller=args.controller, torque_limit_nm=limit, actuator_delay_s=0.0)
+        opts = RobustSwingOptions(
+            controller=args.controller,
+            controller_options=SwingControllerOptions(CascadedPidParams(torque_limit_nm=limit)),
+            sensing=replace(MCU_SENSING, actuator_delay_s=0.0),
+        )
         r = simulate_robust_swing(PAPER_ROBOT, plan, (), opts)
         summary.update(
             final_hand_error_m=r.final_distance_m,

@@ -12,6 +12,7 @@ from pydrake.systems.framework import DiagramBuilder
 from pydrake.systems.primitives import ConstantVectorSource, LogVectorOutput
 
 from brach_drake.control import (
+    DEFAULT_ALPHA,
     DEFAULT_CONTROLLER,
     CascadedPid,
     CascadedPidParams,
@@ -23,6 +24,7 @@ from brach_drake.control import (
     SwingControllerOptions,
     SwingReference,
     TaskSpaceIol,
+    TrackedSwingOptions,
     add_swing_controller,
     damped_inverse,
     iol_law,
@@ -84,7 +86,7 @@ def test_defaults_equal_the_firmware_header(repo_root):
         "IOL_KP": iol.kp,
         "IOL_KD": iol.kd,
         # the firmware's default law is u_config alone: the default controller is 'pid' (alpha 0)
-        "IOL_ALPHA": 0.0 if DEFAULT_CONTROLLER == "pid" else SwingControllerOptions().alpha,
+        "IOL_ALPHA": 0.0 if DEFAULT_CONTROLLER == "pid" else DEFAULT_ALPHA,
     }
     missing = sorted(set(expected) - set(defines))
     assert not missing, f"{HEADER} lacks #define BD_{missing}"
@@ -317,7 +319,9 @@ def test_reference_matches_plan_and_clamps(paper_plan, paper_model):
 # -- tracked swings --------------------------------------------------------------------------------------
 def test_tracked_swing_lands_on_the_bar(paper_plan):
     """No disturbance: the paper's robot under u_config + u_task ends within 1 cm of the next bar."""
-    r = simulate_tracked_swing(PAPER_ROBOT, paper_plan, alpha=1.0)
+    r = simulate_tracked_swing(
+        PAPER_ROBOT, paper_plan, TrackedSwingOptions("pid_iol", SwingControllerOptions(alpha=1.0))
+    )
     assert r.t[-1] == pytest.approx(paper_plan.duration_s, abs=1e-9)
     assert r.final_bar_distance_m < 0.01
     assert np.abs(r.u).max() <= CascadedPidParams().torque_limit_nm + 1e-12
@@ -339,12 +343,11 @@ def test_disturbance_experiment_u_task_reduces_the_error(disturbance_results):
     for r in (cfg, task):
         assert np.abs(r.u).max() <= limit + 1e-12
     # Without the push the same controller lands on the plan.
+    exp = disturbance_results["experiment"]
     clean = simulate_tracked_swing(
         DISTURBANCE_ROBOT,
         disturbance_results["plan"],
-        alpha=1.0,
-        pid_params=disturbance_results["experiment"].pid_params,
-        iol_params=disturbance_results["experiment"].iol_params,
+        TrackedSwingOptions("pid_iol", SwingControllerOptions(exp.pid_params, exp.iol_params, alpha=1.0)),
     )
     assert clean.max_error_m < 0.02
 
@@ -379,6 +382,12 @@ def test_misconnected_or_invalid_controller_raises_at_build_time(paper_model, pa
         add(swing_clock=state)
     with pytest.raises(ValueError, match="alpha"):
         SwingControllerOptions(alpha=-0.5)
+    # an alpha is the weight of u_task: only 'pid_iol' takes one, the others refuse it by name
+    for name in ("pid", "tvlqr", "mpc"):
+        with pytest.raises(ValueError, match=f"alpha = 0.5 is the weight of u_task.*controller '{name}'"):
+            add(name=name, options=SwingControllerOptions(alpha=0.5))
+        with pytest.raises(ValueError, match=f"controller '{name}' does not use it"):
+            TrackedSwingOptions(name, SwingControllerOptions(alpha=0.5))
     with pytest.raises(ValueError, match="controller_model"):
         add(model=PAPER_ROBOT)
     with pytest.raises(ValueError, match="options"):

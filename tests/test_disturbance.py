@@ -1,4 +1,4 @@
-"""Pushes, random push schedules, encoder quantization, sensor noise and actuator delay."""
+"""Pushes, random push schedules, the sensors' quantization and noise, and the actuator delay."""
 
 from __future__ import annotations
 
@@ -9,17 +9,17 @@ from pydrake.systems.analysis import Simulator
 from pydrake.systems.framework import DiagramBuilder
 from pydrake.systems.primitives import ConstantVectorSource, LogVectorOutput, Sine
 
+from brach_drake.control.chain import SensingOptions
+from brach_drake.control.estimator import ImuEncoderSensors, SensorModel
 from brach_drake.disturbance import (
     GM6020_COUNTS_PER_REV,
-    EncoderQuantizer,
     Push,
-    SensorNoise,
-    SensorOptions,
     SpatialForceDisturbance,
     add_actuator_delay,
     random_pushes,
 )
 from brach_drake.kinematics import hand_position
+from brach_drake.layout import SWING_STATE
 from brach_drake.model import add_swing_robot
 from brach_drake.params import PAPER_ROBOT
 
@@ -120,28 +120,34 @@ def test_bad_pushes_raise():
 
 
 def test_encoder_quantization_rounds_to_counts():
-    qz = EncoderQuantizer(GM6020_COUNTS_PER_REV)
-    ctx = qz.CreateDefaultContext()
+    """The one sensor model: the shoulder encoders read q2, q3 in whole counts of the GM6020."""
+    sensors = ImuEncoderSensors(SensorModel(GM6020_COUNTS_PER_REV))
+    ctx = sensors.CreateDefaultContext()
     x = np.array([0.1234567, -2.5, 4.0001, 1.0, -2.0, 3.0])
-    qz.get_input_port().FixValue(ctx, x)
-    y = qz.get_output_port().Eval(ctx)
+    sensors.get_input_port().FixValue(ctx, x)
+    y = sensors.GetOutputPort("encoder_angles").Eval(ctx)
     res = 2 * np.pi / 8192
-    counts = y[:3] / res
+    counts = y / res
     np.testing.assert_allclose(counts, np.round(counts), atol=1e-9)
-    assert np.all(np.abs(y[:3] - x[:3]) <= res / 2 + 1e-15)
-    np.testing.assert_array_equal(y[3:], x[3:])
+    assert np.all(np.abs(y - SWING_STATE.read(x, "q_actuated")) <= res / 2 + 1e-15)
     with pytest.raises(ValueError, match="counts_per_rev"):
-        EncoderQuantizer(0)
+        SensorModel(counts_per_rev=0)
 
 
-def test_sensor_noise_is_reproducible_and_has_its_std():
-    n = SensorNoise([0.01, 0.5], seed=7, period_s=1e-3)
-    samples = np.array([n.noise(k * 1e-3) for k in range(4000)])
-    np.testing.assert_allclose(samples.std(axis=0), [0.01, 0.5], rtol=0.05)
-    assert abs(samples.mean(axis=0)[1]) < 0.05
-    np.testing.assert_array_equal(n.noise(0.0123), SensorNoise([0.01, 0.5], seed=7).noise(0.0123))
-    np.testing.assert_array_equal(n.noise(0.0123), n.noise(0.0127))  # held within a period
-    assert not np.array_equal(n.noise(0.0123), SensorNoise([0.01, 0.5], seed=8).noise(0.0123))
+def test_gyro_noise_is_reproducible_and_has_its_std():
+    """The gyro reads d(q1 + q2)/dt plus white noise of its std, a pure function of (seed, sample)."""
+
+    def gyro(seed: int, t: float) -> float:
+        sensors = ImuEncoderSensors(SensorModel(gyro_noise_std_radps=0.5, seed=seed))
+        ctx = sensors.CreateDefaultContext()
+        ctx.SetTime(t)
+        sensors.get_input_port().FixValue(ctx, SWING_STATE.zeros(v1=0.25, v2=0.5))
+        return float(sensors.GetOutputPort("gyro").Eval(ctx)[0]) - 0.75
+
+    samples = np.array([gyro(7, k * 1e-3) for k in range(2000)])
+    assert abs(samples.std() - 0.5) < 0.05 * 0.5 and abs(samples.mean()) < 0.05
+    assert gyro(7, 0.0123) == gyro(7, 0.0127)  # held within a period
+    assert gyro(7, 0.0123) != gyro(8, 0.0123)
 
 
 @pytest.mark.parametrize("steps", [1, 3])
@@ -154,7 +160,7 @@ def test_actuator_delay_shifts_a_sampled_command_by_whole_samples(steps):
     zoh = builder.AddSystem(ZeroOrderHold(1e-3, 2))
     builder.Connect(src.get_output_port(0), zoh.get_input_port())
     out = builder.AddSystem(PassThrough(2))
-    port = add_actuator_delay(builder, out.get_input_port(), SensorOptions(actuator_delay_s=steps * 1e-3))
+    port = add_actuator_delay(builder, out.get_input_port(), steps * 1e-3)
     builder.Connect(zoh.get_output_port(), port)
     direct = LogVectorOutput(zoh.get_output_port(), builder, 1e-3)
     delayed = LogVectorOutput(out.get_output_port(), builder, 1e-3)
@@ -171,6 +177,10 @@ def test_delay_options():
     from pydrake.systems.primitives import PassThrough
 
     out = builder.AddSystem(PassThrough(2))
-    assert add_actuator_delay(builder, out.get_input_port(), SensorOptions()) is out.get_input_port()
+    assert add_actuator_delay(builder, out.get_input_port(), 0.0) is out.get_input_port()
     with pytest.raises(ValueError, match="whole number"):
-        SensorOptions(actuator_delay_s=1.5e-3)
+        add_actuator_delay(builder, out.get_input_port(), 1.5e-3)
+    with pytest.raises(ValueError, match=r"delay_s = -0.001: must be a finite number >= 0 \(s\)"):
+        add_actuator_delay(builder, out.get_input_port(), -1e-3)
+    with pytest.raises(ValueError, match="whole number of sample periods"):
+        SensingOptions(actuator_delay_s=1.5e-3)

@@ -91,7 +91,7 @@ def test_wrong_rates_latencies_and_budgets_fail_at_build_time(plan):
         MpcOptions(max_iterations=0)
     with pytest.raises(ValueError, match="torque_limit_nm"):
         MpcOptions(torque_limit_nm=0.0)
-    with pytest.raises(ValueError, match=r"prediction_period_s = -0.005 must be a finite time > 0 \(s\)"):
+    with pytest.raises(ValueError, match=r"prediction_period_s = -0.005: must be a finite number > 0 \(s\)"):
         MpcOptions(prediction_period_s=-0.005)
     with pytest.raises(ValueError, match="prediction_horizon_s = inf"):
         MpcOptions(prediction_horizon_s=float("inf"))

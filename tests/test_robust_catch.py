@@ -10,6 +10,7 @@ import numpy as np
 import pytest
 
 from brach_drake.control.catch import CatchParams, predict_approach
+from brach_drake.control.chain import TRUE_STATE
 from brach_drake.control.robust_swing import RobustSwingOptions, simulate_robust_swing
 from brach_drake.kinematics import hand_position
 from brach_drake.params import PAPER_ROBOT
@@ -42,9 +43,7 @@ def test_tvlqr_closes_at_its_own_predicted_approach_not_the_plans(plan):
     from brach_drake.disturbance import Push
 
     push = (Push(0.3, 0.08, (-3.0, 0.0, 0.0), "arm_right", "hand_right"),)
-    options = RobustSwingOptions(
-        controller="tvlqr", true_state=True, actuator_delay_s=0.0, max_duration_s=1.0
-    )
+    options = RobustSwingOptions(controller="tvlqr", sensing=TRUE_STATE, max_duration_s=1.0)
     r = simulate_robust_swing(PAPER_ROBOT, plan, push, options)
     assert r.caught_first_attempt and len(r.close_times_s) == 1
     closing_end = r.close_times_s[0] + 0.1 + 1e-3

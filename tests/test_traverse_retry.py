@@ -11,7 +11,6 @@ import pytest
 
 from brach_drake.disturbance import Push
 from brach_drake.params import PAPER_ROBOT, Ladder
-from brach_drake.planning import GM6020_CONTINUOUS_TORQUE_NM
 from brach_drake.traverse import (
     GripperMode,
     Phase,
@@ -33,7 +32,7 @@ MISSING_PUSH = ((Push(0.35, 0.1, (10.0, 0.0, 0.0)),), ())
 def plans():
     with warnings.catch_warnings():
         warnings.simplefilter("ignore", RuntimeWarning)
-        return plan_ladder(PAPER_ROBOT, TWO_SWINGS, torque_limit_nm=GM6020_CONTINUOUS_TORQUE_NM)
+        return plan_ladder(PAPER_ROBOT, TWO_SWINGS, torque_limit_nm=PAPER_ROBOT.motor.continuous_torque_nm)
 
 
 def _run(plans, **options):

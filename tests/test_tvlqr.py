@@ -14,6 +14,7 @@ from brach_drake.control.tvlqr import (
     TvlqrTracker,
     lqr_gain_schedule,
 )
+from brach_drake.control.wiring import SwingControllerOptions
 from brach_drake.kinematics import hand_position
 from brach_drake.params import PAPER_ROBOT
 from brach_drake.planning import EulerSwingDynamics, plan_swing
@@ -64,7 +65,9 @@ def test_exact_model_no_disturbance_reproduces_the_plan(plan, gains):
     """True state and model, no push: the hand passes within 2 mm of the bar (as the plan's does) and the
     gripper, closing at 1 kHz ticks while the hand moves at ~1.5 m/s, ends within 2.5 mm of it."""
     r = simulate_robust_swing(
-        PAPER_ROBOT, plan, (), RobustSwingOptions(controller="tvlqr", oracle=True, tvlqr_gains=gains)
+        PAPER_ROBOT, plan, (), RobustSwingOptions(
+            controller="tvlqr", controller_options=SwingControllerOptions(tvlqr_gains=gains), oracle=True
+        )
     )
     assert r.caught_first_attempt
     d = np.linalg.norm(hand_position(PAPER_ROBOT, r.x[:, :3].T).T - plan.target_bar, axis=1)
@@ -81,7 +84,7 @@ def test_wrong_arguments_fail_at_build_time(plan):
         TvlqrTracker([plan], gains="ilqr", torque_limit_nm=-1.0)
     with pytest.raises(ValueError, match="plans"):
         TvlqrTracker([])
-    with pytest.raises(ValueError, match=r"prediction_period_s = 0.0 must be a finite time > 0 \(s\)"):
+    with pytest.raises(ValueError, match=r"prediction_period_s = 0.0: must be a finite number > 0 \(s\)"):
         TvlqrTracker([plan], gains="ilqr", prediction_period_s=0.0)
     with pytest.raises(ValueError, match="prediction_horizon_s = nan"):
         TvlqrTracker([plan], gains="ilqr", prediction_horizon_s=float("nan"))

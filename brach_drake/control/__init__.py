@@ -5,6 +5,7 @@ from .pid import CascadedPid, CascadedPidParams, PidGains, PidLawState, cascaded
 from .reference import ReferenceTrajectories, SwingClock, SwingReference
 from .tracking import (
     DisturbanceExperiment,
+    TrackedSwingOptions,
     TrackedSwingParts,
     TrackingResult,
     build_tracked_swing_diagram,
@@ -14,6 +15,7 @@ from .tracking import (
 )
 from .wiring import (
     CONTROLLERS,
+    DEFAULT_ALPHA,
     DEFAULT_CONTROLLER,
     SwingController,
     SwingControllerOptions,
@@ -33,9 +35,11 @@ __all__ = [
     "iol_law",
     "ReferenceTrajectories",
     "SwingReference",
+    "TrackedSwingOptions",
     "TrackedSwingParts",
     "TrackingResult",
     "CONTROLLERS",
+    "DEFAULT_ALPHA",
     "DEFAULT_CONTROLLER",
     "SwingClock",
     "SwingController",

@@ -30,7 +30,7 @@ import numpy as np
 from pydrake.systems.framework import BasicVector, LeafSystem
 
 from ..kinematics import hand_position
-from ..params import RobotParams
+from ..params import RobotParams, check_positive
 from ..symbolic_dynamics import compiled_swing_dynamics
 
 __all__ = [
@@ -79,9 +79,7 @@ class CatchParams:
 
     def __post_init__(self) -> None:
         for name in ("closing_time_s", "close_margin", "prediction_horizon_s", "rate_hz"):
-            v = getattr(self, name)
-            if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v) or v <= 0:
-                raise ValueError(f"CatchParams: {name} = {v!r} must be a finite number > 0")
+            check_positive("CatchParams", name, getattr(self, name))
         if self.prediction_horizon_s < self.closing_time_s:
             raise ValueError(
                 f"CatchParams: prediction_horizon_s = {self.prediction_horizon_s!r} must be >= "

@@ -30,21 +30,10 @@ import numpy as np
 from pydrake.systems.framework import BasicVector, LeafSystem
 
 from ..disturbance import GM6020_COUNTS_PER_REV
-from ..params import RobotParams
+from ..params import RobotParams, check_positive, check_real
 from ..symbolic_dynamics import compiled_swing_dynamics
 
 __all__ = ["SensorModel", "ImuEncoderSensors", "SwingStateEstimator"]
-
-
-def _finite_nonneg(owner: str, name: str, value) -> float:
-    if (
-        isinstance(value, bool)
-        or not isinstance(value, (int, float))
-        or not math.isfinite(value)
-        or value < 0
-    ):
-        raise ValueError(f"{owner}: {name} = {value!r} must be a finite number >= 0")
-    return float(value)
 
 
 @dataclass(frozen=True)
@@ -70,12 +59,10 @@ class SensorModel:
         c = self.counts_per_rev
         if c is not None and (isinstance(c, bool) or not isinstance(c, (int, np.integer)) or c <= 0):
             raise ValueError(f"SensorModel: counts_per_rev = {c!r} must be an integer > 0 or None")
-        _finite_nonneg("SensorModel", "gyro_noise_std_radps", self.gyro_noise_std_radps)
-        for name in ("gyro_bias_radps", "tilt_error_rad"):
-            if not math.isfinite(getattr(self, name)):
-                raise ValueError(f"SensorModel: {name} must be finite")
-        if not (math.isfinite(self.period_s) and self.period_s > 0):
-            raise ValueError(f"SensorModel: period_s = {self.period_s!r} must be > 0 (s)")
+        check_real("SensorModel", "gyro_noise_std_radps", self.gyro_noise_std_radps, 0.0, unit="rad/s")
+        check_real("SensorModel", "gyro_bias_radps", self.gyro_bias_radps, unit="rad/s")
+        check_real("SensorModel", "tilt_error_rad", self.tilt_error_rad, unit="rad")
+        check_positive("SensorModel", "period_s", self.period_s, "s")
 
 
 class ImuEncoderSensors(LeafSystem):
@@ -115,7 +102,7 @@ class ImuEncoderSensors(LeafSystem):
 
 
 # Discrete state layout of SwingStateEstimator.
-_BETA, _QH, _VH, _INIT, _GYRO, _DH = 0, slice(1, 3), slice(3, 5), 5, 6, slice(7, 9)
+_BETA, _QH, _VH, _INIT, _GYRO, _DH, _ROLE = 0, slice(1, 3), slice(3, 5), 5, 6, slice(7, 9), 9
 
 
 class SwingStateEstimator(LeafSystem):
@@ -123,11 +110,13 @@ class SwingStateEstimator(LeafSystem):
 
     Inputs: ``encoder_angles`` (2), ``gyro`` (1), ``tilt_at_rest`` (1), ``u`` (2, optional: the torque
     command being applied; with ``model_params`` its nominal-model acceleration is fed forward in the rate
-    filter, which removes the filter's lag behind accelerations).
+    filter, which removes the filter's lag behind accelerations), ``role`` (1, optional: the holding hand
+    of a traverse; a change means new swing coordinates, and the estimate starts afresh from that sample's
+    measurements, as at the first).
     Output: ``x_hat`` (6) = [q1, q2, q3, v1, v2, v3], the estimate at the current sample (it includes that
     sample's measurements); zero before the first sample.
-    Discrete state (9): beta, filtered q2, q3, filtered v2, v3, initialised flag, gyro, unmodelled
-    accelerations (2), at the last sample.
+    Discrete state (10): beta, filtered q2, q3, filtered v2, v3, initialised flag, gyro, unmodelled
+    accelerations (2), role, at the last sample.
 
     Args:
         velocity_bandwidth_hz: w / 2 pi of the observer (default 30 Hz; see ``docs/control.md``).
@@ -142,8 +131,7 @@ class SwingStateEstimator(LeafSystem):
     ):
         super().__init__()
         for name, v in (("rate_hz", rate_hz), ("velocity_bandwidth_hz", velocity_bandwidth_hz)):
-            if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v) or v <= 0:
-                raise ValueError(f"SwingStateEstimator: {name} = {v!r} must be a finite rate > 0 (Hz)")
+            check_positive("SwingStateEstimator", name, v, "Hz")
         if model_params is not None and not isinstance(model_params, RobotParams):
             raise ValueError(
                 f"SwingStateEstimator: model_params must be RobotParams or None, got {model_params!r}"
@@ -161,7 +149,8 @@ class SwingStateEstimator(LeafSystem):
         self._gyro = self.DeclareVectorInputPort("gyro", 1)
         self._tilt = self.DeclareVectorInputPort("tilt_at_rest", 1)
         self._u = self.DeclareVectorInputPort("u", 2)
-        self._s = self.DeclareDiscreteState(9)
+        self._role = self.DeclareVectorInputPort("role", 1)
+        self._s = self.DeclareDiscreteState(10)
         self.DeclarePeriodicDiscreteUpdateEvent(self.period_s, 0.0, self._update)
         self.DeclareVectorOutputPort("x_hat", BasicVector(6), self._calc)
 
@@ -171,9 +160,10 @@ class SwingStateEstimator(LeafSystem):
         z = np.asarray(self._enc.Eval(context), float)
         gyro = float(self._gyro.Eval(context)[0])
         dt, w = self.period_s, self.omega
-        if s[_INIT] < 0.5:  # first sample: at rest on the bar
+        role = float(self._role.Eval(context)[0]) if self._role.HasValue(context) else 0.0
+        if s[_INIT] < 0.5 or role != s[_ROLE]:  # first sample (at rest on the bar), or new coordinates
             s[_BETA] = float(self._tilt.Eval(context)[0])
-            s[_QH], s[_VH], s[_INIT], s[_GYRO] = z, 0.0, 1.0, gyro
+            s[_QH], s[_VH], s[_DH], s[_INIT], s[_GYRO], s[_ROLE] = z, 0.0, 0.0, 1.0, gyro, role
             return s
         s[_BETA] += 0.5 * (s[_GYRO] + gyro) * dt  # trapezoidal integral of the gyro
         s[_GYRO] = gyro

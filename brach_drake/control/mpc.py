@@ -40,8 +40,8 @@ from pydrake.common.value import AbstractValue
 from pydrake.systems.framework import BasicVector, LeafSystem
 
 from ..kinematics import hand_position
-from ..params import RobotParams
-from ..planning import GM6020_CONTINUOUS_TORQUE_NM, EulerSwingDynamics
+from ..params import GM6020, RobotParams, check_positive
+from ..planning import EulerSwingDynamics
 from ..replan import TERMINAL_COSTS, ReplanResult, SwingReplanner
 from ..symbolic_dynamics import compiled_swing_dynamics
 from .catch import declare_approach_ports, law_approach
@@ -50,7 +50,6 @@ from .tvlqr import (
     GainSchedule,
     check_limit,
     check_plans,
-    check_positive,
     check_rate,
     plan_approach,
     swing_clock,
@@ -108,14 +107,14 @@ class MpcOptions:
     max_iterations: int = 10
     retry_iterations: int = 30
     retry_catch_delays: tuple[float, ...] = (1.6, 1.8, 2.0, 2.2)
-    torque_limit_nm: float = GM6020_CONTINUOUS_TORQUE_NM
+    torque_limit_nm: float = GM6020.continuous_torque_nm
     prediction_period_s: float = 0.005
     prediction_horizon_s: float = 0.25
     terminal_cost: str = "hand"
 
     def __post_init__(self) -> None:
         for name in ("prediction_period_s", "prediction_horizon_s"):
-            check_positive("MpcOptions", name, getattr(self, name), "time", "s")
+            check_positive("MpcOptions", name, getattr(self, name), "s")
         if self.terminal_cost not in TERMINAL_COSTS:
             raise ValueError(
                 f"MpcOptions: terminal_cost = {self.terminal_cost!r}; allowed {', '.join(TERMINAL_COSTS)}"
@@ -415,11 +414,11 @@ class SwingMpc(LeafSystem):
 
 
 def add_mpc_controller(builder, plans, x_hat, swing_clock, model, options, name_prefix: str = ""):
-    """Factory of ``brach_drake.control.wiring`` for ``mpc``: a SwingMpc (default MpcOptions, the options' PID
-    motor limit) on ``model``'s robot; returns the wiring's SwingController with its predicted approach
+    """Factory of ``brach_drake.control.wiring`` for ``mpc``: a SwingMpc (the options' MpcOptions with
+    their motor limit) on ``model``'s robot; returns the wiring's SwingController with its predicted approach
     (time and distance) and its ``attempt`` input."""
-    limit = options.pid.tau_max
-    mpc_options = MpcOptions(torque_limit_nm=limit if math.isfinite(limit) else 1e3)
+    limit = options.torque_limit_nm
+    mpc_options = replace(options.mpc, torque_limit_nm=limit if math.isfinite(limit) else 1e3)
     mpc = builder.AddNamedSystem(f"{name_prefix}mpc", SwingMpc(plans, model.params, mpc_options))
     builder.Connect(x_hat, mpc.GetInputPort("x_hat"))
     builder.Connect(swing_clock, mpc.GetInputPort("swing_clock"))

@@ -25,6 +25,7 @@ import numpy as np
 from pydrake.systems.framework import BasicVector, LeafSystem
 
 from ..layout import Layout
+from ..params import GM6020, check_positive, check_real
 
 __all__ = [
     "PID_STATE",
@@ -39,13 +40,7 @@ __all__ = [
 
 def check_gain(owner: str, name: str, value: float) -> None:
     """Raise ValueError unless ``value`` is a finite real number >= 0 (``owner.name`` in the message)."""
-    if (
-        isinstance(value, bool)
-        or not isinstance(value, (int, float))
-        or not math.isfinite(value)
-        or value < 0
-    ):
-        raise ValueError(f"{owner}.{name} = {value!r}: must be a finite number >= 0")
+    check_real(owner, name, value, 0.0)
 
 
 @dataclass(frozen=True)
@@ -66,8 +61,7 @@ class PidGains:
 
     def scaled(self, factor: float) -> PidGains:
         """All three gains times ``factor`` (> 0)."""
-        if not (math.isfinite(factor) and factor > 0):
-            raise ValueError(f"PidGains.scaled(factor={factor!r}): factor must be a finite number > 0")
+        check_positive("PidGains.scaled", "factor", factor)
         return PidGains(self.kp * factor, self.ki * factor, self.kd * factor)
 
 
@@ -80,7 +74,8 @@ class CascadedPidParams:
         velocity: inner loop gains (``BD_PID_VEL_*``).
         rate_hz: sample rate of the law (``BD_CTRL_RATE_HZ``; the MCU's 1 kHz loop).
         integrator_limit: |I| <= I_max for both loops' integrators (``BD_PID_I_MAX``; rad s and rad).
-        torque_limit_nm: |tau| <= tau_max (``BD_TAU_MAX``, the GM6020's continuous torque); None: no limit.
+        torque_limit_nm: |tau| <= tau_max (``BD_TAU_MAX``; default the robot's motor,
+            ``params.GM6020.continuous_torque_nm``); None: no limit.
         feedforward: add the plan's u* (input port ``u_feedforward``) before saturation (``BD_UFF_ENABLE``).
         anti_windup: conditional integration while saturated (switch off only to study wind-up).
     """
@@ -89,7 +84,7 @@ class CascadedPidParams:
     velocity: PidGains = field(default_factory=lambda: PidGains(1.0, 0.0, 0.0))
     rate_hz: float = 1000.0
     integrator_limit: float = 1.0
-    torque_limit_nm: float | None = 1.2
+    torque_limit_nm: float | None = GM6020.continuous_torque_nm
     feedforward: bool = False
     anti_windup: bool = True
 
@@ -97,8 +92,7 @@ class CascadedPidParams:
         for name in ("position", "velocity"):
             if not isinstance(getattr(self, name), PidGains):
                 raise ValueError(f"CascadedPidParams.{name} = {getattr(self, name)!r}: must be a PidGains")
-        if not (isinstance(self.rate_hz, (int, float)) and math.isfinite(self.rate_hz) and self.rate_hz > 0):
-            raise ValueError(f"CascadedPidParams.rate_hz = {self.rate_hz!r}: must be a finite rate > 0 (Hz)")
+        check_positive("CascadedPidParams", "rate_hz", self.rate_hz, "Hz")
         if not (
             isinstance(self.integrator_limit, (int, float))
             and self.integrator_limit >= 0
@@ -108,15 +102,8 @@ class CascadedPidParams:
                 f"CascadedPidParams.integrator_limit = {self.integrator_limit!r}: "
                 "must be >= 0 (inf: no clamp)"
             )
-        if self.torque_limit_nm is not None and not (
-            isinstance(self.torque_limit_nm, (int, float))
-            and self.torque_limit_nm > 0
-            and not math.isnan(self.torque_limit_nm)
-        ):
-            raise ValueError(
-                f"CascadedPidParams.torque_limit_nm = {self.torque_limit_nm!r}: "
-                "must be > 0 (N m) or None (no limit)"
-            )
+        if self.torque_limit_nm is not None:
+            check_positive("CascadedPidParams", "torque_limit_nm", self.torque_limit_nm, "N m, or None")
 
     @property
     def period_s(self) -> float:

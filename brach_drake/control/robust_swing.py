@@ -1,8 +1,12 @@
 """One swing of the swing-model plant under any controller, with the MCU's state estimate, a time-adaptive
 catch and retries (:mod:`brach_drake.control.catch`).
 
-    plant --state--> ImuEncoderSensors --> SwingStateEstimator --x_hat--> controller --u--> delay --> plant
-                                                            \\--> CatchTimer <--gripper-- SwingGripper
+    plant --state--> [controller chain: sensors -> estimator -x_hat-> controller -u-> delay] --> plant
+                                          \\--x_hat, u--> CatchTimer <--gripper-- SwingGripper
+
+The chain is :func:`brach_drake.control.chain.add_controller_chain`. :func:`simulate_robust_swing` builds
+the diagram (``_build``), runs it until the catch logic is done (``_run``) and reads the outcome from the
+logs (``_outcome``).
 
 Controllers by name (:data:`SWING_CONTROLLERS`): ``pid`` (the paper's u_config), ``pid_iol`` (u_config +
 u_task), ``tvlqr`` (:class:`TvlqrTracker`), ``mpc`` (:class:`SwingMpc`). ``oracle=True`` gives the
@@ -19,24 +23,22 @@ import time
 from dataclasses import dataclass, field, replace
 
 import numpy as np
-from pydrake.multibody.plant import AddMultibodyPlantSceneGraph
+from pydrake.multibody.plant import AddMultibodyPlantSceneGraph, MultibodyPlant
 from pydrake.systems.analysis import Simulator
-from pydrake.systems.framework import DiagramBuilder, EventStatus
-from pydrake.systems.primitives import ConstantVectorSource, LogVectorOutput
+from pydrake.systems.framework import Diagram, DiagramBuilder, EventStatus
+from pydrake.systems.primitives import ConstantVectorSource, LogVectorOutput, VectorLogSink
 
-from ..disturbance import Push, SensorOptions, SpatialForceDisturbance, add_actuator_delay
+from ..disturbance import Push, SpatialForceDisturbance
 from ..kinematics import hand_position
+from ..layout import SWING_STATE
 from ..model import SwingModel, add_swing_robot, check_swing_coordinates
-from ..params import RobotParams
-from ..planning import GM6020_CONTINUOUS_TORQUE_NM, SwingPlan
+from ..params import RobotParams, check_positive
+from ..planning import SwingPlan
 from .catch import CatchParams, CatchPhase, CatchTimer, SwingGripper
-from .estimator import ImuEncoderSensors, SensorModel, SwingStateEstimator
-from .iol import IolParams
-from .mpc import MpcOptions, SwingMpc
-from .pid import CascadedPidParams
+from .chain import MCU_SENSING, TRUE_STATE, ControllerChain, SensingOptions, add_controller_chain
 from .reference import SwingClock
-from .tvlqr import DEFAULT_TRACKING_WEIGHTS, TrackingWeights, TvlqrTracker, plan_approach
-from .wiring import CONTROLLERS, SwingControllerOptions, add_swing_controller
+from .tvlqr import plan_approach
+from .wiring import CONTROLLERS, RETRYING_CONTROLLERS, SwingControllerOptions, check_alpha
 
 __all__ = ["SWING_CONTROLLERS", "RobustSwingOptions", "SwingOutcome", "simulate_robust_swing"]
 
@@ -49,44 +51,44 @@ class RobustSwingOptions:
 
     Attributes:
         controller: one of SWING_CONTROLLERS.
+        controller_options: the controllers' parameters (the PID, ``alpha`` of ``pid_iol``, TVLQR's gains,
+            the MPC's options; ``controller_options.pid.tau_max``, by default the robot's motor, saturates
+            every controller).
         controller_params: the controller's nominal model (default the plan's robot).
-        sensors: the MCU's sensors (SensorModel); estimator_bandwidth_hz: the rate filter's bandwidth;
-            actuator_delay_s: transport delay of the torque (s).
-        oracle: true model and state, no delay or latency (see the module docstring).
-        true_state: the controller and catch logic see the plant's true state (no estimator) only.
-        pid, iol, alpha: the paper's controller (alpha only for pid_iol).
-        tvlqr_gains, tvlqr_weights: TvlqrTracker's gain source and weights.
-        mpc: MpcOptions; catch: CatchParams; torque_limit_nm: the motors' limit of TVLQR and MPC (replaces
-            ``mpc.torque_limit_nm``; the PIDs use ``pid.torque_limit_nm``).
-        max_duration_s: the simulation stops at the latest here (s).
+        sensing: sensors, estimator and actuator delay (default the MCU's,
+            :data:`~brach_drake.control.chain.MCU_SENSING`).
+        oracle: the controller and the catch logic get the plant's true model and true state, without
+            actuator delay or compute latency (``sensing`` is then ignored).
+        catch: CatchParams; max_duration_s: the simulation stops at the latest here (s); log_period_s: the
+            logs' sampling (s).
     """
 
     controller: str = "mpc"
+    controller_options: SwingControllerOptions = field(default_factory=SwingControllerOptions)
     controller_params: RobotParams | None = None
-    sensors: SensorModel = field(default_factory=SensorModel)
-    estimator_bandwidth_hz: float = 30.0
-    actuator_delay_s: float = 1e-3
+    sensing: SensingOptions = MCU_SENSING
     oracle: bool = False
-    true_state: bool = False
-    pid: CascadedPidParams = field(default_factory=CascadedPidParams)
-    iol: IolParams = field(default_factory=IolParams)
-    alpha: float = 1.0
-    tvlqr_gains: str = "lqr"
-    tvlqr_weights: TrackingWeights = DEFAULT_TRACKING_WEIGHTS
-    mpc: MpcOptions = field(default_factory=MpcOptions)
-    torque_limit_nm: float = GM6020_CONTINUOUS_TORQUE_NM
     catch: CatchParams = field(default_factory=CatchParams)
     max_duration_s: float = 4.0
+    log_period_s: float = 1e-3
 
     def __post_init__(self) -> None:
+        owner = "RobustSwingOptions"
         if self.controller not in SWING_CONTROLLERS:
             raise ValueError(
-                f"RobustSwingOptions: controller = {self.controller!r}; "
-                f"allowed {', '.join(SWING_CONTROLLERS)}"
+                f"{owner}: controller = {self.controller!r}; allowed {', '.join(SWING_CONTROLLERS)}"
             )
-        SensorOptions(actuator_delay_s=self.actuator_delay_s)  # validates: whole 1 ms periods, >= 0
-        if not self.max_duration_s > 0:
-            raise ValueError(f"RobustSwingOptions: max_duration_s = {self.max_duration_s!r} must be > 0 (s)")
+        if not isinstance(self.controller_options, SwingControllerOptions):
+            raise ValueError(
+                f"{owner}.controller_options = {self.controller_options!r}: must be a SwingControllerOptions"
+            )
+        check_alpha(self.controller, self.controller_options.alpha, owner)
+        if not isinstance(self.sensing, SensingOptions):
+            raise ValueError(f"{owner}.sensing = {self.sensing!r}: must be a SensingOptions")
+        if not isinstance(self.catch, CatchParams):
+            raise ValueError(f"{owner}.catch = {self.catch!r}: must be a CatchParams")
+        check_positive(owner, "max_duration_s", self.max_duration_s, "s")
+        check_positive(owner, "log_period_s", self.log_period_s, "s")
 
 
 @dataclass(frozen=True)
@@ -131,25 +133,25 @@ class SwingOutcome:
         }
 
 
-def simulate_robust_swing(
-    plant_params: RobotParams,
-    plan: SwingPlan,
-    pushes: tuple[Push, ...] = (),
-    options: RobustSwingOptions | None = None,
-    log_period_s: float = 1e-3,
-) -> SwingOutcome:
-    """Simulate one swing from the plan's initial state until caught, failed or ``max_duration_s``."""
-    o = options or RobustSwingOptions()
-    if not isinstance(o, RobustSwingOptions):
-        raise ValueError(f"simulate_robust_swing: options must be RobustSwingOptions, got {type(o).__name__}")
-    if not isinstance(plant_params, RobotParams) or not isinstance(plan, SwingPlan):
-        raise ValueError("simulate_robust_swing: need plant_params RobotParams and plan SwingPlan")
-    nominal = plant_params if o.oracle else (o.controller_params or plan.params)
-    delay = 0.0 if o.oracle else o.actuator_delay_s
-    mpc_options = replace(o.mpc, torque_limit_nm=o.torque_limit_nm)
-    if o.oracle:
-        mpc_options = replace(mpc_options, latency_s=0.0)
+@dataclass(frozen=True)
+class _RobustSwingParts:
+    """The robust swing's diagram and what the run and the outcome read from it."""
 
+    diagram: Diagram
+    plant: MultibodyPlant
+    chain: ControllerChain
+    timer: CatchTimer
+    catch: CatchParams
+    logs: dict[str, VectorLogSink]
+
+
+def _build(plant_params: RobotParams, plan: SwingPlan, pushes, o: RobustSwingOptions) -> _RobustSwingParts:
+    """Plant, pushes, the controller chain and the catch logic (module docstring)."""
+    nominal = plant_params if o.oracle else (o.controller_params or plan.params)
+    sensing = TRUE_STATE if o.oracle else o.sensing
+    options = o.controller_options
+    if o.oracle:
+        options = replace(options, mpc=replace(options.mpc, latency_s=0.0))
     builder = DiagramBuilder()
     plant, _ = AddMultibodyPlantSceneGraph(builder, time_step=0.0)
     add_swing_robot(plant, plant_params)
@@ -158,133 +160,107 @@ def simulate_robust_swing(
     if pushes:
         dist = builder.AddNamedSystem("disturbance", SpatialForceDisturbance(plant, pushes))
         builder.Connect(dist.get_output_port(), plant.get_applied_spatial_force_input_port())
-    if o.oracle or o.true_state:
-        x_hat = plant.get_state_output_port()
-    else:
-        sensors = builder.AddNamedSystem("sensors", ImuEncoderSensors(o.sensors))
-        estimator = builder.AddNamedSystem(
-            "estimator",
-            SwingStateEstimator(velocity_bandwidth_hz=o.estimator_bandwidth_hz, model_params=nominal),
-        )
-        builder.Connect(plant.get_state_output_port(), sensors.get_input_port())
-        for name in ("encoder_angles", "gyro", "tilt_at_rest"):
-            builder.Connect(sensors.GetOutputPort(name), estimator.GetInputPort(name))
-        x_hat = estimator.GetOutputPort("x_hat")
-    actuation = add_actuator_delay(
-        builder, plant.get_actuation_input_port(), SensorOptions(actuator_delay_s=delay)
-    )
-
-    mpc = None
     clock = builder.AddNamedSystem("swing_clock", SwingClock())
-    if o.controller in ("pid", "pid_iol"):
-        ctrl = add_swing_controller(
-            builder,
-            o.controller,
-            [plan],
-            x_hat,
-            clock.get_output_port(),
-            SwingModel(nominal),
-            SwingControllerOptions(o.pid, o.iol, o.alpha),
-        )
-        u_port = ctrl.u
-        builder.Connect(u_port, actuation)
-    else:
-        if o.controller == "tvlqr":
-            system = TvlqrTracker(
-                [plan],
-                gains=o.tvlqr_gains,
-                weights=o.tvlqr_weights,
-                params=nominal,
-                torque_limit_nm=o.torque_limit_nm,
-            )
-        else:
-            system = mpc = SwingMpc([plan], nominal, mpc_options)
-        builder.AddNamedSystem(o.controller, system)
-        builder.Connect(x_hat, system.GetInputPort("x_hat"))
-        builder.Connect(clock.get_output_port(), system.GetInputPort("swing_clock"))
-        u_port = system.GetOutputPort("u")
-        builder.Connect(u_port, actuation)
-    if not (o.oracle or o.true_state):
-        builder.Connect(u_port, estimator.GetInputPort("u"))
-
-    catch_params = o.catch if o.controller == "mpc" else replace(o.catch, max_attempts=1)
+    chain = add_controller_chain(
+        builder,
+        o.controller,
+        [plan],
+        plant.get_state_output_port(),
+        plant.get_actuation_input_port(),
+        clock.get_output_port(),
+        SwingModel(nominal),
+        options,
+        sensing,
+    )
+    ctrl = chain.controller
+    catch = o.catch if o.controller in RETRYING_CONTROLLERS else replace(o.catch, max_attempts=1)
     timer = builder.AddNamedSystem(
-        "catch_timer", CatchTimer(nominal, plan.target_bar, plan.duration_s, catch_params)
+        "catch_timer", CatchTimer(nominal, plan.target_bar, plan.duration_s, catch)
     )
     gripper = builder.AddNamedSystem(
-        "swing_gripper", SwingGripper(plant_params, plan.target_bar, catch_params.closing_time_s)
+        "swing_gripper", SwingGripper(plant_params, plan.target_bar, catch.closing_time_s)
     )
-    builder.Connect(x_hat, timer.GetInputPort("x_hat"))
-    builder.Connect(u_port, timer.GetInputPort("u"))
+    builder.Connect(chain.x_hat, timer.GetInputPort("x_hat"))
+    builder.Connect(ctrl.u, timer.GetInputPort("u"))
     builder.Connect(gripper.GetOutputPort("gripper"), timer.GetInputPort("gripper"))
     builder.Connect(plant.get_state_output_port(), gripper.GetInputPort("state"))
     builder.Connect(timer.GetOutputPort("close_command"), gripper.GetInputPort("close_command"))
-    if o.controller in ("tvlqr", "mpc"):  # they predict their own approach
-        for name in ("predicted_catch_time_s", "predicted_catch_gap_m"):
-            builder.Connect(system.GetOutputPort(name), timer.GetInputPort(name))
-        if mpc is not None:
-            builder.Connect(timer.GetOutputPort("attempt"), mpc.GetInputPort("attempt"))
+    if ctrl.predicted_catch_time_s is not None:  # TVLQR and MPC predict their own approach
+        builder.Connect(ctrl.predicted_catch_time_s, timer.GetInputPort("predicted_catch_time_s"))
     else:  # the PIDs arrive when their plan does: its nearest approach
         arrival = builder.AddNamedSystem("plan_arrival", ConstantVectorSource([plan_approach(plan)[0]]))
         builder.Connect(arrival.get_output_port(), timer.GetInputPort("predicted_catch_time_s"))
-    logs = [
-        LogVectorOutput(port, builder, log_period_s)
-        for port in (
-            plant.get_state_output_port(),
-            u_port,
-            timer.GetOutputPort("hold_command"),
-            gripper.GetOutputPort("gripper"),
-            gripper.GetOutputPort("gap"),
-            x_hat,
-        )
-    ]
-    diagram = builder.Build()
+    if ctrl.predicted_catch_gap_m is not None:
+        builder.Connect(ctrl.predicted_catch_gap_m, timer.GetInputPort("predicted_catch_gap_m"))
+    if ctrl.attempt is not None:
+        builder.Connect(timer.GetOutputPort("attempt"), ctrl.attempt)
+    ports = {
+        "x": plant.get_state_output_port(),
+        "u": ctrl.u,
+        "hold": timer.GetOutputPort("hold_command"),
+        "gripper": gripper.GetOutputPort("gripper"),
+        "gap": gripper.GetOutputPort("gap"),
+        "x_hat": chain.x_hat,
+    }
+    logs = {name: LogVectorOutput(port, builder, o.log_period_s) for name, port in ports.items()}
+    return _RobustSwingParts(builder.Build(), plant, chain, timer, catch, logs)
 
-    simulator = Simulator(diagram)
+
+def _run(parts: _RobustSwingParts, x0: np.ndarray, max_duration_s: float) -> tuple[Simulator, float]:
+    """Simulate from ``x0`` until the catch logic reports CAUGHT or FAILED, or ``max_duration_s``; returns
+    the simulator and the wall time (s)."""
+    simulator = Simulator(parts.diagram)
     context = simulator.get_mutable_context()
-    plant.SetPositionsAndVelocities(plant.GetMyMutableContextFromRoot(context), plan.x[0])
+    parts.plant.SetPositionsAndVelocities(parts.plant.GetMyMutableContextFromRoot(context), x0)
     simulator.get_mutable_integrator().set_target_accuracy(1e-6)
-    timer_context = timer.GetMyContextFromRoot(context)
+    timer, phase_port = parts.timer, parts.timer.GetOutputPort("phase")
 
     def monitor(root):
-        phase = timer.GetOutputPort("phase").Eval(timer.GetMyContextFromRoot(root))[0]
+        phase = phase_port.Eval(timer.GetMyContextFromRoot(root))[0]
         if phase in (CatchPhase.CAUGHT, CatchPhase.FAILED):
             return EventStatus.ReachedTermination(timer, "swing over")
         return EventStatus.DidNothing()
 
     simulator.set_monitor(monitor)
     start = time.perf_counter()
-    simulator.AdvanceTo(o.max_duration_s)
-    wall = time.perf_counter() - start
+    simulator.AdvanceTo(max_duration_s)
+    return simulator, time.perf_counter() - start
 
-    data = [log.FindLog(context) for log in logs]
-    t = data[0].sample_times()
-    x, u, hold, grip, gap, xh = (d.data().T for d in data)
-    phase = CatchPhase(int(timer.GetOutputPort("phase").Eval(timer_context)[0]))
-    attempt = int(timer.GetOutputPort("attempt").Eval(timer_context)[0])
-    log = timer.GetOutputPort("catch_log").Eval(timer_context)
+
+def _outcome(
+    parts: _RobustSwingParts, context, plant_params: RobotParams, plan: SwingPlan, wall_s: float
+) -> SwingOutcome:
+    """The swing's outcome from the logs and the catch timer's final state."""
+    catch = parts.catch
+    logs = {name: log.FindLog(context) for name, log in parts.logs.items()}
+    t = logs["x"].sample_times()
+    x, u, hold, grip, gap, xh = (logs[k].data().T for k in ("x", "u", "hold", "gripper", "gap", "x_hat"))
+    timer_context = parts.timer.GetMyContextFromRoot(context)
+    phase = CatchPhase(int(parts.timer.GetOutputPort("phase").Eval(timer_context)[0]))
+    attempt = int(parts.timer.GetOutputPort("attempt").Eval(timer_context)[0])
+    log = parts.timer.GetOutputPort("catch_log").Eval(timer_context)
     # Closings: the times the gripper left CLOSING; their gaps.
     ends = np.flatnonzero((grip[1:, 0] >= 2) & (grip[:-1, 0] == 1)) + 1
     gaps = tuple(float(gap[i, 0]) for i in ends)
-    closes = tuple(float(t[i]) - catch_params.closing_time_s - 1e-3 for i in ends)
+    closes = tuple(float(t[i]) - catch.closing_time_s - 1e-3 for i in ends)
     caught = phase == CatchPhase.CAUGHT
-    dist = np.linalg.norm(hand_position(plant_params, x[:, :3].T).T - plan.target_bar, axis=1)
+    dist = np.linalg.norm(hand_position(plant_params, SWING_STATE.read(x, "q").T).T - plan.target_bar, axis=1)
     misses = int(log[3])
-    first_caught = caught and misses == 0
     early_miss = float(log[4])
     if early_miss >= 0:  # the first attempt was reported missed before closing: its true nearest approach
-        final = float(dist[t <= early_miss + catch_params.closing_time_s].min())
+        final = float(dist[t <= early_miss + catch.closing_time_s].min())
     elif gaps:
         final = gaps[0]
     else:  # never closed (ran out of time)
         final = float(dist.min())
     solve, effect = ((), ())
+    mpc = parts.chain.controller.systems.get("mpc")
     if mpc is not None:
         mem = mpc.memory(mpc.GetMyContextFromRoot(context))
         solve, effect = mem.solve_times_s, mem.effect_times_s
     return SwingOutcome(
         caught=caught,
-        caught_first_attempt=first_caught,
+        caught_first_attempt=caught and misses == 0,
         attempts=attempt,
         final_distance_m=final,
         close_times_s=closes,
@@ -298,5 +274,22 @@ def simulate_robust_swing(
         x_hat=xh,
         u=u,
         hold=hold[:, 0],
-        wall_time_s=wall,
+        wall_time_s=wall_s,
     )
+
+
+def simulate_robust_swing(
+    plant_params: RobotParams,
+    plan: SwingPlan,
+    pushes: tuple[Push, ...] = (),
+    options: RobustSwingOptions | None = None,
+) -> SwingOutcome:
+    """Simulate one swing from the plan's initial state until caught, failed or ``max_duration_s``."""
+    o = options or RobustSwingOptions()
+    if not isinstance(o, RobustSwingOptions):
+        raise ValueError(f"simulate_robust_swing: options must be RobustSwingOptions, got {type(o).__name__}")
+    if not isinstance(plant_params, RobotParams) or not isinstance(plan, SwingPlan):
+        raise ValueError("simulate_robust_swing: need plant_params RobotParams and plan SwingPlan")
+    parts = _build(plant_params, plan, pushes, o)
+    simulator, wall = _run(parts, plan.x[0], o.max_duration_s)
+    return _outcome(parts, simulator.get_context(), plant_params, plan, wall)

@@ -1,16 +1,17 @@
 """One tracked swing of a swing-model plant, and the paper's disturbance experiment.
 
 :func:`build_tracked_swing_diagram` builds a continuous (or discrete) swing-model MultibodyPlant of the
-*plant's* parameters, optional pushes and sensor imperfections, and a swing controller chosen by name
-(:func:`brach_drake.control.wiring.add_swing_controller`: the paper's u_config, u_config + alpha u_task, ...)
-with its own model (model mismatch), driven by a :class:`~brach_drake.control.reference.SwingClock`.
-:func:`simulate_tracked_swing` runs it and returns a :class:`TrackingResult`.
+*plant's* parameters, optional pushes, and the controller chain
+(:func:`brach_drake.control.chain.add_controller_chain`: sensors, estimator, a swing controller chosen by
+name, the actuator delay) with its own model (model mismatch), driven by a
+:class:`~brach_drake.control.reference.SwingClock`. :func:`simulate_tracked_swing` runs it with
+:class:`TrackedSwingOptions` and returns a :class:`TrackingResult`.
 """
 
 from __future__ import annotations
 
 import time
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 from pydrake.multibody.plant import AddMultibodyPlantSceneGraph, MultibodyPlant
@@ -18,17 +19,26 @@ from pydrake.systems.analysis import Simulator
 from pydrake.systems.framework import Diagram, DiagramBuilder
 from pydrake.systems.primitives import LogVectorOutput, VectorLogSink
 
-from ..disturbance import Push, SensorOptions, SpatialForceDisturbance, add_actuator_delay, add_sensor_chain
+from ..disturbance import Push, SpatialForceDisturbance
 from ..kinematics import hand_position
+from ..layout import SWING_STATE
 from ..model import SwingModel, add_swing_robot, check_swing_coordinates
-from ..params import DISTURBANCE_ROBOT, DISTURBANCE_SPACING_M, PAPER_ROBOT, RobotParams
+from ..params import DISTURBANCE_ROBOT, DISTURBANCE_SPACING_M, PAPER_ROBOT, RobotParams, check_positive
 from ..planning import plan_swing
+from .chain import TRUE_STATE, ControllerChain, SensingOptions, add_controller_chain
 from .iol import IolParams
-from .pid import CascadedPidParams, check_gain
+from .pid import CascadedPidParams
 from .reference import SwingClock, as_references
-from .wiring import SwingController, SwingControllerOptions, add_swing_controller
+from .wiring import (
+    CONTROLLERS,
+    DEFAULT_CONTROLLER,
+    SwingController,
+    SwingControllerOptions,
+    check_alpha,
+)
 
 __all__ = [
+    "TrackedSwingOptions",
     "TrackedSwingParts",
     "build_tracked_swing_diagram",
     "TrackingResult",
@@ -37,23 +47,6 @@ __all__ = [
     "DisturbanceExperiment",
     "run_disturbance_experiment",
 ]
-
-
-def _controller_choice(controller, alpha, pid_params, iol_params) -> tuple[str, SwingControllerOptions]:
-    """The controller's name and options: ``controller`` None picks 'pid_iol' for alpha > 0, else 'pid'."""
-    check_gain("build_tracked_swing_diagram", "alpha", alpha)
-    pid_params = pid_params or CascadedPidParams()
-    if not isinstance(pid_params, CascadedPidParams):
-        raise ValueError(
-            f"build_tracked_swing_diagram: pid_params must be a CascadedPidParams, got {pid_params!r}"
-        )
-    name = controller or ("pid_iol" if alpha > 0 else "pid")
-    if name == "pid_iol" and alpha == 0:
-        raise ValueError(
-            "build_tracked_swing_diagram: controller 'pid_iol' needs alpha > 0 (the weight of u_task)"
-        )
-    options = SwingControllerOptions(pid_params, iol_params or IolParams(), alpha if alpha > 0 else 1.0)
-    return name, options
 
 
 def scaled_pid_params(
@@ -80,89 +73,134 @@ def scaled_pid_params(
 
 
 @dataclass(frozen=True)
+class TrackedSwingOptions:
+    """Everything of one tracked swing but the plant's robot and the plan.
+
+    Attributes:
+        controller: the controller's name (:data:`~brach_drake.control.wiring.CONTROLLERS`).
+        controller_options: its parameters (the PID, the IOL gains and ``alpha`` of ``pid_iol``, ...).
+        controller_model: the controller's own model (SwingModel or RobotParams; None: the plant's, exact).
+        pushes: pushes on the plant (:class:`~brach_drake.disturbance.Push`).
+        sensing: what stands between plant and controller (default :data:`TRUE_STATE`: the true state, no
+            delay; :data:`~brach_drake.control.chain.MCU_SENSING` for the robot's sensors and estimator).
+        time_step_s: the plant's step (0: continuous); accuracy: the integrator's (continuous plant).
+        duration_s: how long to simulate (None: the plan's T); x0: the initial state (None: the plan's).
+        log_period_s: sampling of the logs (s).
+    """
+
+    controller: str = DEFAULT_CONTROLLER
+    controller_options: SwingControllerOptions = field(default_factory=SwingControllerOptions)
+    controller_model: SwingModel | RobotParams | None = None
+    pushes: tuple[Push, ...] = ()
+    sensing: SensingOptions = TRUE_STATE
+    time_step_s: float = 0.0
+    duration_s: float | None = None
+    x0: tuple[float, ...] | None = None
+    log_period_s: float = 1e-3
+    accuracy: float = 1e-6
+
+    def __post_init__(self) -> None:
+        owner = "TrackedSwingOptions"
+        if self.controller not in CONTROLLERS:
+            raise ValueError(
+                f"{owner}.controller = {self.controller!r}: unknown; choose one of {', '.join(CONTROLLERS)}"
+            )
+        if not isinstance(self.controller_options, SwingControllerOptions):
+            raise ValueError(f"{owner}.controller_options = {self.controller_options!r}: must be a "
+                             "SwingControllerOptions")
+        check_alpha(self.controller, self.controller_options.alpha, owner)
+        model = self.controller_model
+        if model is not None and not isinstance(model, (SwingModel, RobotParams)):
+            raise ValueError(f"{owner}.controller_model = {self.controller_model!r}: must be a SwingModel, "
+                             "RobotParams or None")
+        if not isinstance(self.sensing, SensingOptions):
+            raise ValueError(f"{owner}.sensing = {self.sensing!r}: must be a SensingOptions")
+        object.__setattr__(self, "pushes", tuple(self.pushes))
+        if self.time_step_s != 0.0:
+            check_positive(owner, "time_step_s", self.time_step_s, "s; 0: continuous")
+        if self.duration_s is not None:
+            check_positive(owner, "duration_s", self.duration_s, "s")
+        if self.x0 is not None:
+            x0 = np.asarray(self.x0, float)
+            if x0.shape != (SWING_STATE.size,) or not np.all(np.isfinite(x0)):
+                raise ValueError(f"{owner}.x0 = {self.x0!r}: must be a finite swing state of size "
+                                 f"{SWING_STATE.size} (q1, q2, q3, v1, v2, v3)")
+            object.__setattr__(self, "x0", tuple(float(v) for v in x0))
+        check_positive(owner, "log_period_s", self.log_period_s, "s")
+        check_positive(owner, "accuracy", self.accuracy)
+
+    @property
+    def alpha(self) -> float:
+        """The weight of u_task (0 for a controller without it)."""
+        return self.controller_options.iol_alpha if self.controller == "pid_iol" else 0.0
+
+
+@dataclass(frozen=True)
 class TrackedSwingParts:
     """Named subsystems of :func:`build_tracked_swing_diagram` (``u_config_log`` None for a controller
     without a PID, ``u_task_log`` None without the task-space term)."""
 
     plant: MultibodyPlant
     clock: SwingClock
-    controller: SwingController
+    chain: ControllerChain
     plans: list
-    alpha: float
     disturbance: SpatialForceDisturbance | None
     state_log: VectorLogSink
     torque_log: VectorLogSink
     u_config_log: VectorLogSink | None
     u_task_log: VectorLogSink | None
 
+    @property
+    def controller(self) -> SwingController:
+        return self.chain.controller
+
 
 def build_tracked_swing_diagram(
-    plant_params: RobotParams,
-    plan,
-    controller_model: SwingModel | RobotParams | None = None,
-    alpha: float = 0.0,
-    pid_params: CascadedPidParams | None = None,
-    iol_params: IolParams | None = None,
-    pushes: tuple[Push, ...] = (),
-    sensors: SensorOptions | None = None,
-    time_step_s: float = 0.0,
-    log_period_s: float = 1e-3,
-    controller: str | None = None,
+    plant_params: RobotParams, plan, options: TrackedSwingOptions | None = None
 ) -> tuple[Diagram, TrackedSwingParts]:
-    """A swing-model plant of ``plant_params`` (holding hand pinned at the origin) under a swing controller,
-    with pushes on the plant and sensor/actuator imperfections between plant and controller.
-
-    ``controller`` is a name in :data:`~brach_drake.control.wiring.CONTROLLERS`; None: 'pid_iol' for
-    ``alpha`` > 0, else 'pid' (the paper's u_config alone). ``controller_model`` defaults to the exact
-    model ``SwingModel(plant_params)``.
-    """
+    """A swing-model plant of ``plant_params`` (holding hand pinned at the origin) under the controller
+    chain of ``options`` (:func:`~brach_drake.control.chain.add_controller_chain`), with pushes on the
+    plant."""
     if not isinstance(plant_params, RobotParams):
         raise ValueError(
             f"build_tracked_swing_diagram: plant_params must be RobotParams, got {plant_params!r}"
         )
-    if not (time_step_s == 0.0 or time_step_s > 0):
-        raise ValueError(f"build_tracked_swing_diagram: time_step_s = {time_step_s!r}: 0 (continuous) or > 0")
-    name, options = _controller_choice(controller, alpha, pid_params, iol_params)
-    if controller_model is None:
-        controller_model = SwingModel(plant_params)
-    elif isinstance(controller_model, RobotParams):
-        controller_model = SwingModel(controller_model)
+    o = TrackedSwingOptions() if options is None else options
+    if not isinstance(o, TrackedSwingOptions):
+        raise ValueError(f"build_tracked_swing_diagram: options must be a TrackedSwingOptions, got {o!r}")
+    model = o.controller_model if o.controller_model is not None else plant_params
+    model = model if isinstance(model, SwingModel) else SwingModel(model)
     builder = DiagramBuilder()
-    plant, _ = AddMultibodyPlantSceneGraph(builder, time_step=time_step_s)
+    plant, _ = AddMultibodyPlantSceneGraph(builder, time_step=o.time_step_s)
     add_swing_robot(plant, plant_params)
     plant.Finalize()
     check_swing_coordinates(plant)
     disturbance = None
-    if pushes:
-        disturbance = builder.AddNamedSystem("disturbance", SpatialForceDisturbance(plant, pushes))
+    if o.pushes:
+        disturbance = builder.AddNamedSystem("disturbance", SpatialForceDisturbance(plant, o.pushes))
         builder.Connect(disturbance.get_output_port(), plant.get_applied_spatial_force_input_port())
-    sensors = sensors or SensorOptions()
-    state_port = add_sensor_chain(builder, plant.get_state_output_port(), sensors)
-    actuation = add_actuator_delay(builder, plant.get_actuation_input_port(), sensors)
     clock = builder.AddNamedSystem("swing_clock", SwingClock())
-    ctrl = add_swing_controller(
-        builder, name, [plan], state_port, clock.GetOutputPort("swing_clock"), controller_model, options
+    chain = add_controller_chain(
+        builder,
+        o.controller,
+        [plan],
+        plant.get_state_output_port(),
+        plant.get_actuation_input_port(),
+        clock.GetOutputPort("swing_clock"),
+        model,
+        o.controller_options,
+        o.sensing,
     )
-    builder.Connect(ctrl.u, actuation)
-    state_log = LogVectorOutput(plant.get_state_output_port(), builder, log_period_s)
-    torque_log = LogVectorOutput(ctrl.u, builder, log_period_s)
+    ctrl = chain.controller
+    dt = o.log_period_s
+    state_log = LogVectorOutput(plant.get_state_output_port(), builder, dt)
+    torque_log = LogVectorOutput(ctrl.u, builder, dt)
     pid, iol = ctrl.systems.get("pid"), ctrl.systems.get("iol")
-    u_config_log = (
-        None if pid is None else LogVectorOutput(pid.GetOutputPort("u_config"), builder, log_period_s)
-    )
-    u_task_log = None if iol is None else LogVectorOutput(iol.GetOutputPort("u_task"), builder, log_period_s)
+    u_config_log = None if pid is None else LogVectorOutput(pid.GetOutputPort("u_config"), builder, dt)
+    u_task_log = None if iol is None else LogVectorOutput(iol.GetOutputPort("u_task"), builder, dt)
     diagram = builder.Build()
     return diagram, TrackedSwingParts(
-        plant,
-        clock,
-        ctrl,
-        [plan],
-        options.alpha if name == "pid_iol" else 0.0,
-        disturbance,
-        state_log,
-        torque_log,
-        u_config_log,
-        u_task_log,
+        plant, clock, chain, [plan], disturbance, state_log, torque_log, u_config_log, u_task_log
     )
 
 
@@ -236,49 +274,22 @@ class TrackingResult:
 
 
 def simulate_tracked_swing(
-    plant_params: RobotParams,
-    plan,
-    controller_model: SwingModel | RobotParams | None = None,
-    alpha: float = 0.0,
-    pid_params: CascadedPidParams | None = None,
-    iol_params: IolParams | None = None,
-    pushes: tuple[Push, ...] = (),
-    sensors: SensorOptions | None = None,
-    time_step_s: float = 0.0,
-    duration_s: float | None = None,
-    x0=None,
-    log_period_s: float = 1e-3,
-    accuracy: float = 1e-6,
-    controller: str | None = None,
+    plant_params: RobotParams, plan, options: TrackedSwingOptions | None = None
 ) -> TrackingResult:
-    """Build (see :func:`build_tracked_swing_diagram`) and simulate one swing from ``x0`` (default: the
-    plan's initial state, at rest on the previous bar) for ``duration_s`` (default the plan's T)."""
-    diagram, parts = build_tracked_swing_diagram(
-        plant_params,
-        plan,
-        controller_model,
-        alpha,
-        pid_params,
-        iol_params,
-        pushes,
-        sensors,
-        time_step_s,
-        log_period_s,
-        controller,
-    )
+    """Build (see :func:`build_tracked_swing_diagram`) and simulate one swing from ``options.x0`` (default:
+    the plan's initial state, at rest on the previous bar) for ``options.duration_s`` (default the plan's
+    T)."""
+    o = TrackedSwingOptions() if options is None else options
+    diagram, parts = build_tracked_swing_diagram(plant_params, plan, o)
     ctrl = parts.controller
     (reference,) = as_references(parts.plans)
-    T = reference.duration_s if duration_s is None else float(duration_s)
-    if not T > 0:
-        raise ValueError(f"simulate_tracked_swing: duration_s = {duration_s!r} must be > 0")
-    x0 = reference.x0 if x0 is None else np.asarray(x0, float)
-    if x0.shape != (6,):
-        raise ValueError(f"simulate_tracked_swing: x0 must have shape (6,), got {x0.shape}")
+    T = reference.duration_s if o.duration_s is None else o.duration_s
+    x0 = reference.x0 if o.x0 is None else np.asarray(o.x0, float)
     simulator = Simulator(diagram)
     context = simulator.get_mutable_context()
     parts.plant.SetPositionsAndVelocities(parts.plant.GetMyMutableContextFromRoot(context), x0)
-    if time_step_s == 0.0:
-        simulator.get_mutable_integrator().set_target_accuracy(accuracy)
+    if o.time_step_s == 0.0:
+        simulator.get_mutable_integrator().set_target_accuracy(o.accuracy)
     start = time.perf_counter()
     simulator.AdvanceTo(T)
     wall = time.perf_counter() - start
@@ -302,7 +313,7 @@ def simulate_tracked_swing(
     u_config = series[2] if pid is not None else None
     u_task = series[-1] if iol is not None else np.zeros_like(u)
     ref = reference.sample(t)
-    hand = hand_position(plant_params, x[:, :3].T).T
+    hand = hand_position(plant_params, SWING_STATE.read(x, "q").T).T
     hand_d = ref["p"]
     return TrackingResult(
         t=t,
@@ -315,7 +326,7 @@ def simulate_tracked_swing(
         hand_desired=hand_d,
         hand_error=hand_d - hand,
         target_bar=reference.target_bar,
-        alpha=parts.alpha,
+        alpha=o.alpha,
         torque_limit_nm=ctrl.torque_limit_nm,
         wall_time_s=wall,
         controller=ctrl.name,
@@ -370,12 +381,17 @@ def run_disturbance_experiment(experiment: DisturbanceExperiment | None = None, 
     exp = (experiment or DisturbanceExperiment()).resolved()
     if plan is None:
         plan = plan_swing(exp.robot, exp.spacing_m)
-    common = dict(
-        pid_params=exp.pid_params, iol_params=exp.iol_params, pushes=exp.pushes, time_step_s=exp.time_step_s
-    )
+    def run(controller: str, alpha: float | None) -> TrackingResult:
+        options = SwingControllerOptions(pid=exp.pid_params, iol=exp.iol_params, alpha=alpha)
+        return simulate_tracked_swing(
+            exp.robot,
+            plan,
+            TrackedSwingOptions(controller, options, pushes=exp.pushes, time_step_s=exp.time_step_s),
+        )
+
     return {
-        "config_only": simulate_tracked_swing(exp.robot, plan, alpha=0.0, **common),
-        "config_plus_task": simulate_tracked_swing(exp.robot, plan, alpha=exp.alpha, **common),
+        "config_only": run("pid", None),
+        "config_plus_task": run("pid_iol", exp.alpha),
         "plan": plan,
         "experiment": exp,
     }

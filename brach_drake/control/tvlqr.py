@@ -41,8 +41,8 @@ from pydrake.systems.framework import BasicVector, LeafSystem
 from pydrake.trajectories import PiecewisePolynomial
 
 from ..model import SwingModel
-from ..params import RobotParams
-from ..planning import GM6020_CONTINUOUS_TORQUE_NM, SwingPlan
+from ..params import GM6020, RobotParams, check_positive
+from ..planning import SwingPlan
 from .catch import declare_approach_ports, law_approach
 from .controller import SwingController
 
@@ -60,27 +60,14 @@ __all__ = [
 GAIN_SOURCES = ("ilqr", "lqr")
 
 
-def check_positive(owner: str, name: str, value, quantity: str, unit: str) -> float:
-    """A finite number > 0, else ValueError: "``owner``: ``name`` = value must be a finite ``quantity`` > 0
-    (``unit``)"."""
-    if (
-        isinstance(value, bool)
-        or not isinstance(value, (int, float))
-        or not math.isfinite(value)
-        or value <= 0
-    ):
-        raise ValueError(f"{owner}: {name} = {value!r} must be a finite {quantity} > 0 ({unit})")
-    return float(value)
-
-
 def check_rate(owner: str, name: str, value) -> float:
     """A finite rate > 0 (Hz), else ValueError naming ``owner.name``."""
-    return check_positive(owner, name, value, "rate", "Hz")
+    return check_positive(owner, name, value, "Hz")
 
 
 def check_limit(owner: str, value) -> float:
     """A finite torque limit > 0 (N m), else ValueError."""
-    return check_positive(owner, "torque_limit_nm", value, "torque", "N m")
+    return check_positive(owner, "torque_limit_nm", value, "N m")
 
 
 @dataclass(frozen=True, eq=False)
@@ -249,15 +236,15 @@ class TvlqrTracker(LeafSystem):
         gains: str = "lqr",
         weights: TrackingWeights | None = None,
         params: RobotParams | None = None,
-        torque_limit_nm: float = GM6020_CONTINUOUS_TORQUE_NM,
+        torque_limit_nm: float = GM6020.continuous_torque_nm,
         rate_hz: float = 1000.0,
         prediction_period_s: float = 0.005,
         prediction_horizon_s: float = 0.25,
     ):
         super().__init__()
         plans = check_plans("TvlqrTracker", plans)
-        check_positive("TvlqrTracker", "prediction_period_s", prediction_period_s, "time", "s")
-        check_positive("TvlqrTracker", "prediction_horizon_s", prediction_horizon_s, "time", "s")
+        check_positive("TvlqrTracker", "prediction_period_s", prediction_period_s, "s")
+        check_positive("TvlqrTracker", "prediction_horizon_s", prediction_horizon_s, "s")
         if gains not in GAIN_SOURCES:
             raise ValueError(f"TvlqrTracker: gains = {gains!r}; allowed {GAIN_SOURCES}")
         if weights is not None and not isinstance(weights, TrackingWeights):
@@ -344,12 +331,19 @@ def swing_clock(clock, num_swings: int, owner: str) -> tuple[int, float]:
 
 
 def add_tvlqr_controller(builder, plans, x_hat, swing_clock, model, options, name_prefix: str = ""):
-    """Factory of ``brach_drake.control.wiring`` for ``tvlqr``: a TvlqrTracker (FHLQR gains, default weights)
-    on ``model``'s robot, saturated at the options' PID motor limit; returns the wiring's SwingController."""
-    limit = options.pid.tau_max
+    """Factory of ``brach_drake.control.wiring`` for ``tvlqr``: a TvlqrTracker (the options' gain source and
+    weights) on ``model``'s robot, saturated at the options' motor limit; returns the wiring's
+    SwingController."""
+    limit = options.torque_limit_nm
     tracker = builder.AddNamedSystem(
         f"{name_prefix}tvlqr",
-        TvlqrTracker(plans, params=model.params, torque_limit_nm=limit if math.isfinite(limit) else 1e3),
+        TvlqrTracker(
+            plans,
+            gains=options.tvlqr_gains,
+            weights=options.tvlqr_weights,
+            params=model.params,
+            torque_limit_nm=limit if math.isfinite(limit) else 1e3,
+        ),
     )
     builder.Connect(x_hat, tracker.GetInputPort("x_hat"))
     builder.Connect(swing_clock, tracker.GetInputPort("swing_clock"))

@@ -32,7 +32,6 @@ connects to the actuation (the swing model's, a delay's, or the traverse's torqu
 
 from __future__ import annotations
 
-import math
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 
@@ -40,22 +39,25 @@ from pydrake.systems.framework import DiagramBuilder, InputPort, OutputPort, Por
 from pydrake.systems.primitives import Gain
 
 from ..model import SwingModel
+from ..params import check_positive
 from ..planning import SwingPlan
 from .controller import SwingController
 from .iol import IolParams, TaskSpaceIol
-from .mpc import add_mpc_controller
+from .mpc import MpcOptions, add_mpc_controller
 from .pid import CascadedPid, CascadedPidParams
 from .reference import SWING_CLOCK, ReferenceTrajectories, SwingReference, as_references
-from .tvlqr import add_tvlqr_controller
+from .tvlqr import DEFAULT_TRACKING_WEIGHTS, GAIN_SOURCES, TrackingWeights, add_tvlqr_controller
 
 __all__ = [
     "CONTROLLERS",
     "RETRYING_CONTROLLERS",
     "DEFAULT_CONTROLLER",
+    "DEFAULT_ALPHA",
     "SwingController",
     "SwingControllerOptions",
     "add_swing_controller",
     "check_actuation_port",
+    "check_alpha",
     "check_port",
 ]
 
@@ -75,31 +77,53 @@ _LAYOUT = {
 }
 
 
+DEFAULT_ALPHA = 1.0
+"""The weight of u_task in ``pid_iol`` when none is given (the paper's disturbance experiment)."""
+
+
 @dataclass(frozen=True)
 class SwingControllerOptions:
     """Parameters of the swing controllers (each controller reads its own).
 
     Attributes:
-        pid: the cascaded PID of ``pid`` and ``pid_iol`` (default: the firmware's).
+        pid: the cascaded PID of ``pid`` and ``pid_iol`` (default: the firmware's); its torque limit
+            (``pid.tau_max``, by default the robot's motor) saturates every controller.
         iol: the task-space term's gains (``pid_iol``).
-        alpha: weight of u_task in ``pid_iol`` (> 0; the paper's disturbance experiment uses 1).
+        alpha: weight of u_task in ``pid_iol`` (> 0); None: :data:`DEFAULT_ALPHA`. Only ``pid_iol`` has a
+            u_task term: :func:`add_swing_controller` refuses an alpha for any other controller.
+        tvlqr_gains, tvlqr_weights: ``tvlqr``'s gain source (``lqr`` or ``ilqr``) and LQR weights.
+        mpc: ``mpc``'s options (its torque limit is replaced by ``pid.tau_max``).
     """
 
     pid: CascadedPidParams = field(default_factory=CascadedPidParams)
     iol: IolParams = field(default_factory=IolParams)
-    alpha: float = 1.0
+    alpha: float | None = None
+    tvlqr_gains: str = "lqr"
+    tvlqr_weights: TrackingWeights = DEFAULT_TRACKING_WEIGHTS
+    mpc: MpcOptions = field(default_factory=MpcOptions)
 
     def __post_init__(self) -> None:
-        if not isinstance(self.pid, CascadedPidParams):
-            raise ValueError(f"SwingControllerOptions.pid = {self.pid!r}: must be a CascadedPidParams")
-        if not isinstance(self.iol, IolParams):
-            raise ValueError(f"SwingControllerOptions.iol = {self.iol!r}: must be an IolParams")
-        a = self.alpha
-        if isinstance(a, bool) or not isinstance(a, (int, float)) or not math.isfinite(a) or a <= 0:
+        owner = "SwingControllerOptions"
+        for name, kind in (("pid", CascadedPidParams), ("iol", IolParams), ("tvlqr_weights", TrackingWeights),
+                           ("mpc", MpcOptions)):
+            if not isinstance(getattr(self, name), kind):
+                raise ValueError(f"{owner}.{name} = {getattr(self, name)!r}: must be a {kind.__name__}")
+        if self.alpha is not None:
+            check_positive(owner, "alpha", self.alpha, "the weight of u_task in 'pid_iol'")
+        if self.tvlqr_gains not in GAIN_SOURCES:
             raise ValueError(
-                f"SwingControllerOptions.alpha = {a!r}: must be a finite number > 0 (the weight of u_task "
-                "in 'pid_iol'; choose controller 'pid' for u_config alone)"
+                f"{owner}.tvlqr_gains = {self.tvlqr_gains!r}: choose one of {', '.join(GAIN_SOURCES)}"
             )
+
+    @property
+    def iol_alpha(self) -> float:
+        """The weight of u_task of ``pid_iol``."""
+        return DEFAULT_ALPHA if self.alpha is None else float(self.alpha)
+
+    @property
+    def torque_limit_nm(self) -> float:
+        """|u| <= this for every controller (inf: no limit)."""
+        return self.pid.tau_max
 
 
 def _describe(port) -> str:
@@ -149,7 +173,7 @@ def _add_pid_family(with_iol: bool) -> _Factory:
             builder.Connect(x_hat, iol.GetInputPort("state"))
             for port in ("p_desired", "pdot_desired", "pddot_desired"):
                 builder.Connect(ref.GetOutputPort(port), iol.GetInputPort(port))
-            gain = builder.AddNamedSystem(f"{prefix}alpha", Gain(float(options.alpha), U_SIZE))
+            gain = builder.AddNamedSystem(f"{prefix}alpha", Gain(options.iol_alpha, U_SIZE))
             builder.Connect(iol.GetOutputPort("u_task"), gain.get_input_port())
             builder.Connect(gain.get_output_port(), pid.GetInputPort("u_add"))
             systems.update(iol=iol, alpha=gain)
@@ -208,9 +232,19 @@ def add_swing_controller(
     options = SwingControllerOptions() if options is None else options
     if not isinstance(options, SwingControllerOptions):
         raise ValueError(f"{owner}: options must be a SwingControllerOptions, got {options!r}")
+    check_alpha(name, options.alpha, owner)
     plans = [plans] if isinstance(plans, (SwingPlan, ReferenceTrajectories)) else list(plans)
     as_references(plans)  # validates: each a SwingPlan or ReferenceTrajectories, at least one
     return _FACTORIES[name](builder, plans, x_hat, swing_clock, controller_model, options, name_prefix)
+
+
+def check_alpha(name: str, alpha, owner: str) -> None:
+    """Raise ValueError if ``alpha`` (not None) is given for a controller other than ``pid_iol``."""
+    if alpha is not None and name != "pid_iol":
+        raise ValueError(
+            f"{owner}: alpha = {alpha!r} is the weight of u_task, which only controller 'pid_iol' has; "
+            f"controller {name!r} does not use it (leave alpha unset, or choose 'pid_iol')"
+        )
 
 
 def check_actuation_port(builder: DiagramBuilder, port, owner: str) -> None:

@@ -10,8 +10,13 @@ current role between the sequencer and the controllers)::
          |                             +--gripper_command--> grippers --jaw_forces--> ladder plant      |
          +---- shoulder torques <-- torque map (swing_active selects, holding_hand maps) <-------------+
 
-The swing controller sees the true swing state (no sensor or estimator model in the traverse) and may have
-its own nominal model (``TraverseOptions.controller_params``: model mismatch).
+The swing controller sits in the one controller chain
+(:func:`~brach_drake.control.chain.add_controller_chain`): with ``TraverseOptions.sensing`` the MCU's
+sensors (:data:`~brach_drake.control.chain.MCU_SENSING`) it and the hold PID read the estimate x_hat of the
+swing state (the estimator starts afresh at every role swap, when the swing coordinates change) and the
+swing torque reaches the plant through the actuator delay (the hold PID's, while both hands hold, without);
+the default :data:`~brach_drake.control.chain.TRUE_STATE` gives them the true swing state. The controller
+may have its own nominal model (``TraverseOptions.controller_params``: model mismatch).
 
 Built by :func:`build_traverse_diagram`; simulated by
 :class:`~brach_drake.traverse.simulator.TraverseSimulator`.
@@ -19,12 +24,12 @@ Built by :func:`build_traverse_diagram`; simulated by
 
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass, field, replace
 
 import numpy as np
 from pydrake.all import BasicVector, ConstantVectorSource, DiagramBuilder, LeafSystem, LogVectorOutput
 
+from ..control.chain import TRUE_STATE, ControllerChain, SensingOptions, add_controller_chain
 from ..control.pid import CascadedPid, CascadedPidParams
 from ..control.wiring import (
     CONTROLLERS,
@@ -32,11 +37,11 @@ from ..control.wiring import (
     RETRYING_CONTROLLERS,
     SwingController,
     SwingControllerOptions,
-    add_swing_controller,
+    check_alpha,
 )
 from ..disturbance import Push, SwingPushes
 from ..model import SwingModel
-from ..params import Ladder, RobotParams
+from ..params import Ladder, RobotParams, check_positive
 from .animation import add_traverse_visualizer
 from .gripper import GripperParams, Grippers
 from .plans import initial_ladder_state
@@ -71,11 +76,6 @@ class SwingTorqueMap(LeafSystem):
         output.SetFromVector(swing_torque_to_actuation(source.Eval(context), hand))
 
 
-def _positive(owner: str, name: str, v) -> None:
-    if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v) or v <= 0:
-        raise ValueError(f"{owner}.{name} = {v!r}: must be a finite number > 0 (s)")
-
-
 @dataclass(frozen=True)
 class TraverseOptions:
     """Controller and simulation settings of a traverse.
@@ -93,6 +93,7 @@ class TraverseOptions:
             controllers that retry, :data:`~brach_drake.control.wiring.RETRYING_CONTROLLERS`; 1 for the
             others).
         log_period_s: sampling of the logs (s).
+        sensing: what stands between the swing state and the controllers (sensors, estimator, delay).
         pushes: per swing, the pushes on the robot during that swing, each Push's ``start_s`` counted from
             the swing's release (:class:`~brach_drake.disturbance.SwingPushes`; body ``arm_right`` /
             frame ``hand_right`` is the swing hand, whichever physical hand swings).
@@ -110,9 +111,12 @@ class TraverseOptions:
     gripper: GripperParams = field(default_factory=GripperParams)
     log_period_s: float = 1e-3
     pushes: tuple[tuple[Push, ...], ...] = ()
+    sensing: SensingOptions = TRUE_STATE
 
     def __post_init__(self) -> None:
         owner = "TraverseOptions"
+        if not isinstance(self.sensing, SensingOptions):
+            raise ValueError(f"{owner}.sensing = {self.sensing!r}: must be a SensingOptions")
         try:
             pushes = tuple(tuple(swing) for swing in self.pushes)
         except TypeError:
@@ -133,6 +137,7 @@ class TraverseOptions:
             raise ValueError(
                 f"{owner}.controller_options = {self.controller_options!r}: must be a SwingControllerOptions"
             )
+        check_alpha(self.controller, self.controller_options.alpha, owner)
         if not isinstance(self.hold_pid, CascadedPidParams) or not self.hold_pid.feedforward:
             raise ValueError(
                 f"{owner}.hold_pid = {self.hold_pid!r}: must be a CascadedPidParams with feedforward=True "
@@ -145,8 +150,8 @@ class TraverseOptions:
             )
         if not isinstance(self.zero_torque, bool):
             raise ValueError(f"{owner}.zero_torque = {self.zero_torque!r}: must be True or False")
-        _positive(owner, "time_step_s", self.time_step_s)
-        _positive(owner, "log_period_s", self.log_period_s)
+        check_positive(owner, "time_step_s", self.time_step_s, "s")
+        check_positive(owner, "log_period_s", self.log_period_s, "s")
         if not isinstance(self.sequencer, SequencerParams):
             raise ValueError(f"{owner}.sequencer = {self.sequencer!r}: must be a SequencerParams")
         if not isinstance(self.gripper, GripperParams):
@@ -155,7 +160,8 @@ class TraverseOptions:
 
 @dataclass
 class TraverseParts:
-    """Named subsystems of the traverse diagram (``controller`` and ``hold_pid`` None with zero torque).
+    """Named subsystems of the traverse diagram (``controller``, ``hold_pid`` and ``chain`` None with zero
+    torque).
 
     ``logs``: name -> VectorLogSink of ``ladder_state``, ``torque`` (physical shoulder torques),
     ``gripper_state`` and ``sequencer_state``.
@@ -168,6 +174,7 @@ class TraverseParts:
     hold_pid: CascadedPid | None
     torque_map: SwingTorqueMap
     logs: dict
+    chain: ControllerChain | None = None
 
 
 def build_traverse_diagram(
@@ -211,36 +218,39 @@ def build_traverse_diagram(
     builder.Connect(signals["gripper_command"], grippers.GetInputPort("command"))
     builder.Connect(signals["holding_hand"], tmap.GetInputPort("holding_hand"))
     builder.Connect(signals["swing_active"], tmap.GetInputPort("swing_active"))
-    controller = hold = None
+    controller = hold = chain = None
     prediction = None  # the swing controller's predicted catch time, if it has one
     if opts.zero_torque:
         zero = builder.AddNamedSystem("zero_torque", ConstantVectorSource(np.zeros(2)))
         for port in ("u_swing", "u_hold"):
             builder.Connect(zero.get_output_port(), tmap.GetInputPort(port))
     else:
-        controller = add_swing_controller(
+        chain = add_controller_chain(
             builder,
             opts.controller,
             sequencer.plans,
             sequencer.GetOutputPort("swing_state"),
+            tmap.GetInputPort("u_swing"),
             signals["swing_clock"],
             SwingModel(nominal),
             opts.controller_options,
+            opts.sensing,
+            role=signals["holding_hand"],
             name_prefix="swing_",
         )
+        controller = chain.controller
         if retries != (controller.attempt is not None):
             raise RuntimeError(  # the registry and the controllers' ports disagree: a programming error
                 f"build_traverse_diagram: controller {opts.controller!r} "
                 f"{'has no' if retries else 'has an'} 'attempt' input, against RETRYING_CONTROLLERS"
             )
-        builder.Connect(controller.u, tmap.GetInputPort("u_swing"))
         prediction = controller.predicted_catch_time_s
         if controller.attempt is not None:
             builder.Connect(signals["attempt"], controller.attempt)
         if controller.predicted_catch_gap_m is not None:
             builder.Connect(controller.predicted_catch_gap_m, sequencer.GetInputPort("predicted_catch_gap_m"))
         hold = builder.AddNamedSystem("hold_pid", CascadedPid(opts.hold_pid, gated=True))
-        builder.Connect(sequencer.GetOutputPort("swing_state"), hold.GetInputPort("state"))
+        builder.Connect(chain.x_hat, hold.GetInputPort("state"))
         for port in ("q_desired", "v_desired"):
             builder.Connect(signals[port], hold.GetInputPort(port))
         builder.Connect(signals["u_feedforward"], hold.GetInputPort("u_feedforward"))
@@ -261,4 +271,4 @@ def build_traverse_diagram(
     if meshcat is not None:
         add_traverse_visualizer(builder, lp, meshcat)
     diagram = builder.Build()
-    return diagram, TraverseParts(lp, grippers, sequencer, controller, hold, tmap, logs)
+    return diagram, TraverseParts(lp, grippers, sequencer, controller, hold, tmap, logs, chain)

@@ -38,7 +38,7 @@ import numpy as np
 from pydrake.all import BasicVector, DiagramBuilder, EventStatus, LeafSystem
 
 from ..layout import Layout
-from ..params import RobotParams
+from ..params import RobotParams, check_positive
 from .plant import (
     DEFAULT_TIME_STEP_S,
     JAW_FORCES,
@@ -91,9 +91,7 @@ class GripperParams:
             "jaw_force_limit_n",
             "period_s",
         ):
-            v = getattr(self, name)
-            if not (isinstance(v, (int, float)) and math.isfinite(v) and v > 0):
-                raise ValueError(f"GripperParams.{name} = {v!r}: must be a finite number > 0")
+            check_positive("GripperParams", name, getattr(self, name))
         r = self.capture_radius_m
         if r is not None and not (isinstance(r, (int, float)) and math.isfinite(r) and r > 0):
             raise ValueError(

@@ -50,7 +50,7 @@ from pydrake.all import (
 from ..control.reference import NO_SWING, SWING_CLOCK, as_references
 from ..layout import Layout
 from ..model import B_ACTUATION, SwingModel
-from ..params import Ladder, RobotParams
+from ..params import Ladder, RobotParams, check_positive
 from .gripper import GRIPPER, GRIPPER_STATE, GripperMode, GripperReading
 from .plant import NUM_STATES, hand_positions, swing_state
 
@@ -126,11 +126,7 @@ class SequencerParams:
                 f"SequencerParams.max_attempts = {m!r}: must be an integer in [1, {MAX_ATTEMPTS_LIMIT}] "
                 "(catch attempts per swing in all; 1: no retry)"
             )
-        c = self.close_margin
-        if isinstance(c, bool) or not (isinstance(c, (int, float)) and math.isfinite(c) and c > 0):
-            raise ValueError(
-                f"SequencerParams.close_margin = {c!r}: must be a finite number > 0 (capture radii)"
-            )
+        check_positive("SequencerParams", "close_margin", self.close_margin, "capture radii")
         if not isinstance(self.hold_gravity_compensation, bool):
             raise ValueError(
                 f"SequencerParams.hold_gravity_compensation = {self.hold_gravity_compensation!r}: "
@@ -138,9 +134,7 @@ class SequencerParams:
             )
         times = ("reposition_s", "hold_s", "close_lead_s", "catch_timeout_s", "period_s", "retry_timeout_s")
         for name in times:
-            v = getattr(self, name)
-            if isinstance(v, bool) or not (isinstance(v, (int, float)) and math.isfinite(v) and v > 0):
-                raise ValueError(f"SequencerParams.{name} = {v!r}: must be a finite number > 0 (s)")
+            check_positive("SequencerParams", name, getattr(self, name), "s")
 
 
 def hold_torque(model: SwingModel, q) -> np.ndarray:
