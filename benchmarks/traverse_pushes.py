@@ -4,15 +4,17 @@ swing (at most 3 attempts), the other controllers' miss ends the traverse.
 
     python benchmarks/traverse_pushes.py [--controllers mpc,pid] [--seeds 0:40] [--force 2 6]
         [--mismatch 0.1] [--swings 5] [--spacing 0.4] [--workers 1]
-        [--out benchmarks/results/traverse_pushes.jsonl] [--fresh] [--json]
+        [--true-state] [--out benchmarks/results/traverse_pushes.jsonl] [--fresh] [--json]
 
 Ladder: ``--swings`` + 2 bars at ``--spacing`` (default 0.4 m, the single-swing campaign's), one plan limited
 to the GM6020's 1.2 N m (every swing of an equal-spacing ladder has the same geometry). Per swing k of seed
 s one push on the swing hand (``--force`` N, 50-100 ms, random in-plane direction, starting in the first
 80 % of the swing, timed from its release, drawn from the seed sequence (s, k)); the plant's link masses and
 in-plane inertias are the single-swing campaign's ``perturbed_robot(PAPER_ROBOT, s, --mismatch)``, the
-controllers keep the nominal robot. The traverse controller sees the true swing state (no encoder or
-estimator model, no actuator delay: those are in ``benchmarks/robustness.py`` only).
+controllers keep the nominal robot. The controllers read the MCU's state estimate (the one controller chain,
+:data:`~brach_drake.control.chain.MCU_SENSING`: shoulder encoders in whole GM6020 counts, the IMU's gyro and
+tilt, the 30 Hz observer, re-initialised at every role swap) and the swing torque reaches the plant 1 ms late,
+as in ``benchmarks/robustness.py``; ``--true-state`` gives them the true swing state without delay instead.
 
 One JSON line per (controller, seed) is streamed to ``--out`` (a rerun resumes); the summary goes to
 ``<out stem>.json`` next to it; ``--json`` prints it.
@@ -32,6 +34,7 @@ from pathlib import Path
 import numpy as np
 
 from brach_drake import cli
+from brach_drake.control.chain import MCU_SENSING, TRUE_STATE
 from brach_drake.control.wiring import CONTROLLERS
 from brach_drake.disturbance import perturbed_robot, random_swing_pushes
 from brach_drake.params import PAPER_ROBOT, Ladder
@@ -39,6 +42,8 @@ from brach_drake.sweep import run_tasks, task_key, write_json_atomic
 from brach_drake.traverse import TraverseOptions, TraverseSimulator, plan_ladder
 
 RESULTS = Path(__file__).parent / "results"
+SENSING = {"mcu": MCU_SENSING, "true_state": TRUE_STATE}
+"""What the controllers read (a task's ``sensing``)."""
 PUSH_WINDOW = 0.8
 """Pushes start within this fraction of the swing's planned duration (as in ``benchmarks/robustness.py``)."""
 
@@ -68,7 +73,12 @@ def run_one(task: dict) -> dict:
     pushes = random_swing_pushes(
         task["seed"], [p.duration_s for p in plans], 1, tuple(task["force_n"]), PUSH_WINDOW
     )
-    options = TraverseOptions(controller=task["controller"], controller_params=PAPER_ROBOT, pushes=pushes)
+    options = TraverseOptions(
+        controller=task["controller"],
+        controller_params=PAPER_ROBOT,
+        pushes=pushes,
+        sensing=SENSING[task["sensing"]],
+    )
     start = time.perf_counter()
     r = TraverseSimulator(plant, _ladder(task["spacing_m"], task["swings"]), list(plans), options).run()
     swings = []
@@ -174,6 +184,11 @@ def main(argv=None) -> dict:
         default=RESULTS / "traverse_pushes.jsonl",
         help="streamed JSON-lines results (resumable)",
     )
+    ap.add_argument(
+        "--true-state",
+        action="store_true",
+        help="the controllers read the true swing state, no delay (default: the MCU's sensors and estimate)",
+    )
     ap.add_argument("--fresh", action="store_true", help="discard earlier results in --out")
     ap.add_argument("--json", action="store_true", help="print the summary as one JSON object")
     args = ap.parse_args(argv)
@@ -185,6 +200,7 @@ def main(argv=None) -> dict:
         "mismatch": args.mismatch,
         "swings": args.swings,
         "spacing_m": args.spacing,
+        "sensing": "true_state" if args.true_state else "mcu",
     }
     tasks = [dict(common, controller=c, seed=s) for c in args.controllers for s in args.seeds]
 
@@ -200,7 +216,11 @@ def main(argv=None) -> dict:
         push_force_range_n=list(args.force),
         push_window=PUSH_WINDOW,
         mass_inertia_mismatch=args.mismatch,
-        controller_state="true swing state (no estimator, no actuator delay)",
+        controller_state=(
+            "true swing state (no estimator, no actuator delay)"
+            if args.true_state
+            else "the MCU's estimate (encoders, IMU, 30 Hz observer) and 1 ms actuator delay"
+        ),
         wall_time_s=time.perf_counter() - start,
         machine=platform.platform(),
     )

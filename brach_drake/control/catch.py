@@ -30,6 +30,7 @@ import numpy as np
 from pydrake.systems.framework import BasicVector, LeafSystem
 
 from ..kinematics import hand_position
+from ..layout import SWING_STATE
 from ..params import RobotParams, check_positive
 from ..symbolic_dynamics import compiled_swing_dynamics
 
@@ -43,6 +44,8 @@ __all__ = [
     "law_approach",
     "predict_approach",
 ]
+
+_Q, _V = SWING_STATE.slice("q"), SWING_STATE.slice("v")
 
 
 class CatchPhase(IntEnum):
@@ -106,14 +109,14 @@ def predict_approach(
     bar = np.asarray(bar, float)
     x = np.array(x, float)
     law = u if callable(u) else (lambda _tau, _x, held=[float(c) for c in u]: held)
-    d = [float(np.linalg.norm(hand_position(params, x[:3]) - bar))]
+    d = [float(np.linalg.norm(hand_position(params, x[_Q]) - bar))]
     steps = int(round(horizon_s / step_s))
     for k in range(steps):
         torque = [float(c) for c in law(k * step_s, x)]
-        a = acc(x[:3].tolist(), x[3:].tolist(), torque)
-        x[3:] += step_s * np.asarray(a)
-        x[:3] += step_s * x[3:]
-        d.append(float(np.linalg.norm(hand_position(params, x[:3]) - bar)))
+        a = acc(x[_Q].tolist(), x[_V].tolist(), torque)
+        x[_V] += step_s * np.asarray(a)
+        x[_Q] += step_s * x[_V]
+        d.append(float(np.linalg.norm(hand_position(params, x[_Q]) - bar)))
     d = np.asarray(d)
     k = int(np.argmin(d))
     if 0 < k < steps:  # refine the minimum by a parabola through three samples
@@ -346,7 +349,7 @@ class SwingGripper(LeafSystem):
         )
 
     def gap_now(self, x) -> float:
-        return float(np.linalg.norm(hand_position(self.plant_params, np.asarray(x)[:3]) - self.target_bar))
+        return float(np.linalg.norm(hand_position(self.plant_params, np.asarray(x)[_Q]) - self.target_bar))
 
     def _update(self, context, discrete_state) -> None:
         s = np.array(context.get_discrete_state(self._s).get_value())

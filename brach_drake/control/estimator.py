@@ -30,10 +30,14 @@ import numpy as np
 from pydrake.systems.framework import BasicVector, LeafSystem
 
 from ..disturbance import GM6020_COUNTS_PER_REV
+from ..layout import SWING_STATE
 from ..params import RobotParams, check_positive, check_real
 from ..symbolic_dynamics import compiled_swing_dynamics
 
 __all__ = ["SensorModel", "ImuEncoderSensors", "SwingStateEstimator"]
+
+_Q, _V, _QA = SWING_STATE.slice("q"), SWING_STATE.slice("v"), SWING_STATE.slice("q_actuated")
+_Q1, _Q2, _V1, _V2 = (SWING_STATE.index(f) for f in ("q1", "q2", "v1", "v2"))
 
 
 @dataclass(frozen=True)
@@ -82,7 +86,7 @@ class ImuEncoderSensors(LeafSystem):
         self.DeclareVectorOutputPort("tilt_at_rest", BasicVector(1), self._calc_tilt)
 
     def _calc_encoders(self, context, output) -> None:
-        q = np.array(self._x.Eval(context)[1:3], float)
+        q = np.array(self._x.Eval(context)[_QA], float)
         if self.resolution_rad is not None:
             q = self.resolution_rad * np.round(q / self.resolution_rad)
         output.SetFromVector(q)
@@ -94,11 +98,11 @@ class ImuEncoderSensors(LeafSystem):
         if m.gyro_noise_std_radps > 0:
             k = max(int(math.floor(context.get_time() / m.period_s + 1e-9)), 0)
             noise = m.gyro_noise_std_radps * float(np.random.default_rng([m.seed, 7, k]).standard_normal())
-        output.SetFromVector([x[3] + x[4] + m.gyro_bias_radps + noise])
+        output.SetFromVector([x[_V1] + x[_V2] + m.gyro_bias_radps + noise])  # the body's rate
 
     def _calc_tilt(self, context, output) -> None:
         x = self._x.Eval(context)
-        output.SetFromVector([x[0] + x[1] + self.model.tilt_error_rad])
+        output.SetFromVector([x[_Q1] + x[_Q2] + self.model.tilt_error_rad])  # the body's angle
 
 
 # Discrete state layout of SwingStateEstimator.
@@ -170,7 +174,7 @@ class SwingStateEstimator(LeafSystem):
         a = np.zeros(2)
         if self._acc is not None and self._u.HasValue(context):
             x = self._estimate(s, z, gyro)
-            a = np.asarray(self._acc(x[:3].tolist(), x[3:].tolist(), list(self._u.Eval(context))))[1:]
+            a = np.asarray(self._acc(x[_Q].tolist(), x[_V].tolist(), list(self._u.Eval(context))))[_QA]
         # Semi-implicit step of the third-order observer (triple pole at -w):
         #   qh' = vh + 3 w e,  vh' = a + dh + 3 w^2 e,  dh' = w^3 e,  e = z - qh
         # dh estimates the acceleration the model misses (a push, model error).
@@ -182,7 +186,8 @@ class SwingStateEstimator(LeafSystem):
 
     @staticmethod
     def _estimate(s: np.ndarray, z: np.ndarray, gyro: float) -> np.ndarray:
-        # Angles as the MCU reads them (the encoders); rates from the filter; q1 = beta - q2, v1 = gyro - v2.
+        # Angles as the MCU reads them (the encoders); rates from the filter; q1 = beta - q2, v1 = gyro - v2
+        # (in SWING_STATE's order).
         return np.array([s[_BETA] - z[0], z[0], z[1], gyro - s[_VH][0], s[_VH][0], s[_VH][1]])
 
     def _update(self, context, discrete_state) -> None:

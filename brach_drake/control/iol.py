@@ -36,9 +36,12 @@ from dataclasses import dataclass
 import numpy as np
 from pydrake.systems.framework import BasicVector, LeafSystem
 
+from ..layout import SWING_STATE
 from ..model import B_ACTUATION, SwingModel
 
 __all__ = ["IolParams", "TaskSpaceIol", "IolTerms", "iol_law", "damped_inverse"]
+
+_Q, _V = SWING_STATE.slice("q"), SWING_STATE.slice("v")
 
 
 def _as_gain(name: str, value) -> np.ndarray:
@@ -103,7 +106,7 @@ class IolTerms:
 def iol_law(model: SwingModel, params: IolParams, x, p_d, pdot_d, pddot_d) -> IolTerms:
     """u_task at state ``x`` for the hand references (paper, Sec. V-A; see the module docstring)."""
     x = np.asarray(x, float)
-    q, qd = x[:3], x[3:]
+    q, qd = x[_Q], x[_V]
     M = model.mass_matrix(q)
     J = model.hand_jacobian(q)
     Jdv = model.hand_jacobian_dot_times_v(q, qd)
@@ -153,4 +156,4 @@ class TaskSpaceIol(LeafSystem):
 
     def _calc_y(self, context, output) -> None:
         x, p = self._ports[0].Eval(context), self._ports[1].Eval(context)
-        output.SetFromVector(np.asarray(p) - self.model.hand_position(np.asarray(x)[:3]))
+        output.SetFromVector(np.asarray(p) - self.model.hand_position(np.asarray(x)[_Q]))

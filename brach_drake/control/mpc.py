@@ -40,6 +40,7 @@ from pydrake.common.value import AbstractValue
 from pydrake.systems.framework import BasicVector, LeafSystem
 
 from ..kinematics import hand_position
+from ..layout import SWING_STATE
 from ..params import GM6020, RobotParams, check_positive
 from ..planning import EulerSwingDynamics
 from ..replan import TERMINAL_COSTS, ReplanResult, SwingReplanner
@@ -56,6 +57,8 @@ from .tvlqr import (
 )
 
 __all__ = ["MpcOptions", "MpcMemory", "SwingMpc", "closed_loop_warm_start"]
+
+_Q, _V = SWING_STATE.slice("q"), SWING_STATE.slice("v")
 
 
 def closed_loop_warm_start(
@@ -309,9 +312,9 @@ class SwingMpc(LeafSystem):
         t = t0
         for _ in range(steps):
             u = schedule.torque(t, x, o.torque_limit_nm)
-            a = np.array(acc(x[:3].tolist(), x[3:].tolist(), u.tolist()))
-            x[3:] += h * a
-            x[:3] += h * x[3:]
+            a = np.array(acc(x[_Q].tolist(), x[_V].tolist(), u.tolist()))
+            x[_V] += h * a
+            x[_Q] += h * x[_V]
             t += h
         return x
 
@@ -365,7 +368,7 @@ class SwingMpc(LeafSystem):
         for delay in o.retry_catch_delays:
             result = replanner.replan(x_start, t_start, warm=None, catch_time_s=t + T * delay)
             total += result.solve_time_s
-            gap = float(np.linalg.norm(hand_position(params, result.x[-1, :3]) - plan.target_bar))
+            gap = float(np.linalg.norm(hand_position(params, result.x[-1, _Q]) - plan.target_bar))
             if gap < best_gap:
                 best, best_gap = result, gap
             if gap <= 0.25 * params.capture_radius_m:
@@ -388,7 +391,7 @@ class SwingMpc(LeafSystem):
         plan = self.plans[mem.swing_index]
         sched = mem.active
         d = np.linalg.norm(
-            hand_position(self._params[mem.swing_index], sched.x[:, :3].T).T - plan.target_bar, axis=1
+            hand_position(self._params[mem.swing_index], sched.x[:, _Q].T).T - plan.target_bar, axis=1
         )
         k = int(np.argmin(d))
         return float(sched.t[k]), float(d[k])

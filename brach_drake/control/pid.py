@@ -24,7 +24,7 @@ from dataclasses import dataclass, field, replace
 import numpy as np
 from pydrake.systems.framework import BasicVector, LeafSystem
 
-from ..layout import Layout
+from ..layout import SWING_STATE, Layout
 from ..params import GM6020, check_positive, check_real
 
 __all__ = [
@@ -36,6 +36,8 @@ __all__ = [
     "PidLawState",
     "cascaded_pid_law",
 ]
+
+_QA, _VA = SWING_STATE.slice("q_actuated"), SWING_STATE.slice("v_actuated")
 
 
 def check_gain(owner: str, name: str, value: float) -> None:
@@ -253,7 +255,7 @@ class CascadedPid(LeafSystem):
         if self._u_add is not None:
             u_add = self._u_add.Eval(context) if u_add is None else u_add + self._u_add.Eval(context)
         tau, u_config, new = cascaded_pid_law(
-            self.params, self._q_d.Eval(context), self._v_d.Eval(context), x[1:3], x[4:6], memory, u_add
+            self.params, self._q_d.Eval(context), self._v_d.Eval(context), x[_QA], x[_VA], memory, u_add
         )
         if u_ff is not None:
             u_config = u_config + u_ff

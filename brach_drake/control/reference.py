@@ -16,7 +16,7 @@ from pydrake.common.value import AbstractValue
 from pydrake.systems.framework import BasicVector, LeafSystem, ValueProducer
 from pydrake.trajectories import PiecewisePolynomial
 
-from ..layout import Layout
+from ..layout import SWING_STATE, Layout
 from ..model import SwingModel
 from ..planning import SwingPlan
 
@@ -29,6 +29,8 @@ __all__ = [
     "SwingClock",
     "SwingReference",
 ]
+
+_Q, _V = SWING_STATE.slice("q"), SWING_STATE.slice("v")
 
 
 SIGNALS = ("q", "v", "u", "p", "pdot", "pddot")
@@ -112,17 +114,17 @@ class ReferenceTrajectories:
             u = np.vstack([u, u[-1:]])
         if u.shape != (x.shape[0], 2):
             raise ValueError(f"from_states: u must be (N, 2) or (N+1, 2), got {u.shape}")
-        qdd = np.array([model.accelerations(xi[:3], xi[3:], ui) for xi, ui in zip(x, u, strict=True)])
-        p = np.array([model.hand_position(xi[:3]) for xi in x])
-        J = np.array([model.hand_jacobian(xi[:3]) for xi in x])
-        pdot = np.einsum("nij,nj->ni", J, x[:, 3:])
+        qdd = np.array([model.accelerations(xi[_Q], xi[_V], ui) for xi, ui in zip(x, u, strict=True)])
+        p = np.array([model.hand_position(xi[_Q]) for xi in x])
+        J = np.array([model.hand_jacobian(xi[_Q]) for xi in x])
+        pdot = np.einsum("nij,nj->ni", J, x[:, _V])
         pddot = np.einsum("nij,nj->ni", J, qdd) + np.array(
-            [model.hand_jacobian_dot_times_v(xi[:3], xi[3:]) for xi in x]
+            [model.hand_jacobian_dot_times_v(xi[_Q], xi[_V]) for xi in x]
         )
         bar = p[-1] if target_bar is None else target_bar
         return cls(
-            PiecewisePolynomial.CubicHermite(t, x[:, :3].T, x[:, 3:].T),
-            PiecewisePolynomial.CubicHermite(t, x[:, 3:].T, qdd.T),
+            PiecewisePolynomial.CubicHermite(t, x[:, _Q].T, x[:, _V].T),
+            PiecewisePolynomial.CubicHermite(t, x[:, _V].T, qdd.T),
             PiecewisePolynomial.ZeroOrderHold(t, u.T),
             PiecewisePolynomial.CubicHermite(t, p.T, pdot.T),
             PiecewisePolynomial.CubicHermite(t, pdot.T, pddot.T),

@@ -40,6 +40,7 @@ from pydrake.systems.controllers import (
 from pydrake.systems.framework import BasicVector, LeafSystem
 from pydrake.trajectories import PiecewisePolynomial
 
+from ..layout import SWING_STATE
 from ..model import SwingModel
 from ..params import GM6020, RobotParams, check_positive
 from ..planning import SwingPlan
@@ -131,7 +132,8 @@ class GainSchedule:
 
     def hand_distance_at_end(self, model: SwingModel, bar) -> float:
         """Distance (m) of the planned swing hand from ``bar`` at the last knot."""
-        return float(np.linalg.norm(model.hand_position(self.x[-1, :3]) - np.asarray(bar, float)))
+        q_end = SWING_STATE.read(self.x[-1], "q")
+        return float(np.linalg.norm(model.hand_position(q_end) - np.asarray(bar, float)))
 
 
 def _psd(name: str, value, size: int, definite: bool) -> np.ndarray:

@@ -17,6 +17,7 @@ from pydrake.systems.analysis import Simulator
 from pydrake.systems.framework import DiagramBuilder
 
 from ..kinematics import hand_position
+from ..layout import SWING_STATE
 from ..model import build_swing_diagram
 from ..params import PAPER_ROBOT
 from . import protocol as p
@@ -70,7 +71,7 @@ def run_swing_in_the_loop(
     sim = Simulator(diagram)
     root = sim.get_mutable_context()
     pc = plant.GetMyMutableContextFromRoot(root)
-    x0 = np.concatenate([plan.x[0, :3], np.zeros(3)])
+    x0 = SWING_STATE.zeros(q=SWING_STATE.read(plan.x[0], "q"))  # at rest in the plan's q0
     plant.SetPositionsAndVelocities(pc, x0)
     sim.Initialize()
     bctx = bridge.GetMyContextFromRoot(root)
@@ -151,10 +152,10 @@ def compare_runs(params, plan, run: dict, ref_t: np.ndarray, ref_x: np.ndarray) 
     difference (rad) to a reference run (times ``ref_t``, states ``ref_x``, interpolated) up to T."""
     T = plan.duration_s
     inside = run["t"] <= T + 1e-9
-    q_ref = np.array([np.interp(run["t"][inside], ref_t, ref_x[:, j]) for j in range(3)]).T
-    diff = np.abs(run["x"][inside, :3] - q_ref)
+    q_ref = np.array([np.interp(run["t"][inside], ref_t, q) for q in SWING_STATE.read(ref_x, "q").T]).T
+    diff = np.abs(SWING_STATE.read(run["x"][inside], "q") - q_ref)
     k_T = int(np.argmin(np.abs(run["t"] - T)))
-    err = float(np.linalg.norm(hand_position(params, run["x"][k_T, :3]) - plan.target_bar))
+    err = float(np.linalg.norm(hand_position(params, SWING_STATE.read(run["x"][k_T], "q")) - plan.target_bar))
     return {
         "caught": bool(err <= params.capture_radius_m and run["mode"] == "HOLD"),
         "final_hand_error_m": err,

@@ -45,7 +45,15 @@ from ..params import Ladder, RobotParams, check_positive
 from .animation import add_traverse_visualizer
 from .gripper import GripperParams, Grippers
 from .plans import initial_ladder_state
-from .plant import DEFAULT_TIME_STEP_S, LEFT, RIGHT, LadderPlant, add_ladder_plant, swing_torque_to_actuation
+from .plant import (
+    DEFAULT_TIME_STEP_S,
+    LADDER_STATE,
+    LEFT,
+    RIGHT,
+    LadderPlant,
+    add_ladder_plant,
+    swing_torque_to_actuation,
+)
 from .sequencer import Sequencer, SequencerParams, add_signal_demultiplexer
 
 __all__ = ["SwingTorqueMap", "TraverseOptions", "TraverseParts", "build_traverse_diagram", "INITIAL_HOLDS"]
@@ -203,7 +211,7 @@ def build_traverse_diagram(
         "sequencer", Sequencer(params, ladder, plans, seq_params, model_params=nominal)
     )
     x0 = initial_ladder_state(params, ladder, sequencer.plans[0])
-    lp.plant.SetDefaultPositions(x0[:5])
+    lp.plant.SetDefaultPositions(x0[: LADDER_STATE.slice("q_swing").stop])  # the positions: hand, q_swing
     grippers = builder.AddNamedSystem("grippers", Grippers(lp, opts.gripper, INITIAL_HOLDS))
     tmap = builder.AddNamedSystem("torque_map", SwingTorqueMap())
     signals = add_signal_demultiplexer(builder, sequencer)  # the sequencer's signal ports, split in C++

@@ -49,7 +49,7 @@ from pydrake.all import (
 from pydrake.multibody.plant import AddMultibodyPlantSceneGraph, ExternallyAppliedSpatialForceMultiplexer
 
 from ..kinematics import hand_position, swap_roles, wrap_to_branch
-from ..layout import Layout
+from ..layout import SWING_STATE, Layout
 from ..params import GRAVITY_MPS2, Ladder, RobotParams
 from ..sdf import ROBOT_MODEL_NAME, bar_sdf, robot_sdf
 
@@ -76,8 +76,13 @@ LADDER_STATE = Layout(
     hand_left_velocity=2,  # (m/s)
     v1_left=1,
     shoulder_velocities=2,  # (rad/s)
+    groups={"q_swing": ("q1_left", "shoulders"), "v_swing": ("v1_left", "shoulder_velocities")},
 )
-"""Layout of the (physical) ladder state ``[x_L, z_L, q1_L, q_sl, q_sr, (velocities)]``."""
+"""Layout of the (physical) ladder state ``[x_L, z_L, q1_L, q_sl, q_sr, (velocities)]``. Groups ``q_swing``,
+``v_swing``: [q1_L, q_sl, q_sr] and their rates, the swing coordinates of the left-holding robot."""
+_QS, _VS = LADDER_STATE.slice("q_swing"), LADDER_STATE.slice("v_swing")
+_HAND, _HAND_V = LADDER_STATE.slice("hand_left"), LADDER_STATE.slice("hand_left_velocity")
+_Q, _V = SWING_STATE.slice("q"), SWING_STATE.slice("v")
 JAW_FORCES = Layout("JawForces", left=2, right=2)
 """Layout of the jaw forces input: world (x, z) force (N) at each gripper centre."""
 
@@ -163,7 +168,7 @@ class LadderPlant:
             return None
         root_bar = -1
         if self._root_locked(pc):
-            root_bar, _ = nearest_bar(self.bar_positions, self.plant.GetPositions(pc)[:2])
+            root_bar, _ = nearest_bar(self.bar_positions, self.plant.GetPositions(pc)[_HAND])
         pair = (root_bar, tip[0] if tip else -1)
         return pair if self.root(root_context) == LEFT else (pair[1], pair[0])
 
@@ -176,7 +181,7 @@ class LadderPlant:
         for bar, cid in enumerate(self.hold_constraints):
             self.plant.SetConstraintActiveStatus(pc, cid, bar == tip_bar)
         if root_bar >= 0:
-            p = self.plant.GetPositions(pc)[:2]
+            p = self.plant.GetPositions(pc)[_HAND]
             gap = float(np.hypot(*(p - self.bar_positions[root_bar])))
             if gap > ROOT_HOLD_TOLERANCE_M:
                 raise ValueError(
@@ -422,23 +427,23 @@ def reroot_state(params: RobotParams, x_ladder) -> np.ndarray:
     """
     x = np.asarray(x_ladder, float)
     hands, vels = hand_positions(params, x), hand_velocities(params, x)
-    q, v = swap_roles(np.concatenate([x[2:5], x[7:10]])).reshape(2, 3)
+    q, v = swap_roles(np.concatenate([x[_QS], x[_VS]])).reshape(2, 3)
     return np.concatenate([hands[RIGHT], q, vels[RIGHT], v])
 
 
 def hand_positions(params: RobotParams, x_ladder) -> np.ndarray:
     """(2, 2) world (x, z) of the left (row 0) and right (row 1) gripper centres from a ladder state."""
     x_ladder = np.asarray(x_ladder, float)
-    left = x_ladder[:2]
-    right = left + hand_position(params, x_ladder[2:5])
+    left = x_ladder[_HAND]
+    right = left + hand_position(params, x_ladder[_QS])
     return np.array((left, right))
 
 
 def hand_velocities(params: RobotParams, x_ladder) -> np.ndarray:
     """(2, 2) world velocities (m/s) of the left and right gripper centres."""
     x_ladder = np.asarray(x_ladder, float)
-    left = x_ladder[5:7]
-    right = left + _hand_velocity(params, x_ladder[2:5], x_ladder[7:10])
+    left = x_ladder[_HAND_V]
+    right = left + _hand_velocity(params, x_ladder[_QS], x_ladder[_VS])
     return np.array((left, right))
 
 
@@ -453,10 +458,10 @@ def swing_state(x_ladder, holding_hand: int, branch=None) -> np.ndarray:
     x_ladder = np.asarray(x_ladder, float)
     if x_ladder.shape != (NUM_STATES,):
         raise ValueError(f"ladder state must have shape ({NUM_STATES},), got {x_ladder.shape}")
-    x_left = np.concatenate([x_ladder[2:5], x_ladder[7:10]])
+    x_left = np.concatenate([x_ladder[_QS], x_ladder[_VS]])
     x_sw = x_left if hand == 0 else swap_roles(x_left)
     if branch is not None:
-        x_sw[:3] = wrap_to_branch(x_sw[:3], np.asarray(branch, float))
+        x_sw[_Q] = wrap_to_branch(x_sw[_Q], np.asarray(branch, float))
     return x_sw
 
 
@@ -487,9 +492,11 @@ def swing_to_ladder(params: RobotParams, x_swing, holding_hand: int, holding_poi
     else:
         x_left = swap_roles(x_swing)  # swap_roles is an involution
         # the left hand is the swing hand of the right-holding robot
-        p_left = p + hand_position(params, x_swing[:3])
-        v_left = _hand_velocity(params, x_swing[:3], x_swing[3:])
-    return np.concatenate([p_left, x_left[:3], v_left, x_left[3:]])
+        p_left = p + hand_position(params, x_swing[_Q])
+        v_left = _hand_velocity(params, x_swing[_Q], x_swing[_V])
+    return LADDER_STATE.zeros(
+        hand_left=p_left, q_swing=x_left[_Q], hand_left_velocity=v_left, v_swing=x_left[_V]
+    )
 
 
 def swing_torque_to_actuation(u_swing, holding_hand: int) -> np.ndarray:

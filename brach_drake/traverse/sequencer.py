@@ -48,7 +48,7 @@ from pydrake.all import (
 )
 
 from ..control.reference import NO_SWING, SWING_CLOCK, as_references
-from ..layout import Layout
+from ..layout import SWING_STATE, Layout
 from ..model import B_ACTUATION, SwingModel
 from ..params import Ladder, RobotParams, check_positive
 from .gripper import GRIPPER, GRIPPER_STATE, GripperMode, GripperReading
@@ -66,6 +66,8 @@ __all__ = [
     "SIGNAL_PORTS",
     "add_signal_demultiplexer",
 ]
+
+_Q = SWING_STATE.slice("q")
 
 _EPS_S = 1e-9  # tolerance of time comparisons (s)
 
@@ -315,7 +317,7 @@ class Sequencer(LeafSystem):
         self._g = self.DeclareVectorInputPort("gripper_state", GRIPPER_STATE.size)
         self._t_catch = self.DeclareVectorInputPort("predicted_catch_time_s", 1)
         self._gap = self.DeclareVectorInputPort("predicted_catch_gap_m", 1)
-        q0 = self.refs[0].x0[:3]
+        q0 = self.refs[0].x0[_Q]
         init = self.state_layout.zeros(phase=Phase.PREPARE, q_start=q0, q_target=q0, attempt=1, t_close_s=-1)
         self._xd = self.DeclareDiscreteState(init)
         self.DeclareInitializationDiscreteUpdateEvent(self._initialize)
@@ -439,8 +441,8 @@ class Sequencer(LeafSystem):
 
     # -- sequencing --------------------------------------------------------------------------------
     def _begin_prepare(self, xd, t: float, x_ladder, k: int, hold: int) -> None:
-        q0 = self.refs[k].x0[:3]
-        qs = swing_state(x_ladder, hold, branch=q0)[:3]
+        q0 = self.refs[k].x0[_Q]
+        qs = swing_state(x_ladder, hold, branch=q0)[_Q]
         # Both hands hold: q1 and q1 + q2 + q3 are fixed by the bars; only the body angle moves.
         qt = np.array([qs[0], q0[1], qs[1] + qs[2] - q0[1]])
         self.state_layout.write(
@@ -449,7 +451,7 @@ class Sequencer(LeafSystem):
         )
 
     def _hold_still(self, xd, t: float, x_ladder, phase: Phase, hold: int, branch=None) -> None:
-        q = swing_state(x_ladder, hold, branch=branch)[:3]
+        q = swing_state(x_ladder, hold, branch=branch)[_Q]
         self.state_layout.write(xd, phase=phase, t_phase_s=t, holding_hand=hold, q_start=q, q_target=q)
 
     def _initialize(self, context, discrete_state) -> None:
