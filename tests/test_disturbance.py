@@ -10,7 +10,7 @@ from pydrake.systems.framework import DiagramBuilder
 from pydrake.systems.primitives import ConstantVectorSource, LogVectorOutput, Sine
 
 from brach_drake.control.chain import SensingOptions
-from brach_drake.control.estimator import ImuEncoderSensors, SensorModel
+from brach_drake.control.estimator import MEASUREMENTS, ImuEncoderSensors, SensorModel
 from brach_drake.disturbance import (
     GM6020_COUNTS_PER_REV,
     Push,
@@ -125,7 +125,7 @@ def test_encoder_quantization_rounds_to_counts():
     ctx = sensors.CreateDefaultContext()
     x = np.array([0.1234567, -2.5, 4.0001, 1.0, -2.0, 3.0])
     sensors.get_input_port().FixValue(ctx, x)
-    y = sensors.GetOutputPort("encoder_angles").Eval(ctx)
+    y = MEASUREMENTS.read(sensors.GetOutputPort("measurements").Eval(ctx), "encoder_angles")
     res = 2 * np.pi / 8192
     counts = y / res
     np.testing.assert_allclose(counts, np.round(counts), atol=1e-9)
@@ -142,7 +142,7 @@ def test_gyro_noise_is_reproducible_and_has_its_std():
         ctx = sensors.CreateDefaultContext()
         ctx.SetTime(t)
         sensors.get_input_port().FixValue(ctx, SWING_STATE.zeros(v1=0.25, v2=0.5))
-        return float(sensors.GetOutputPort("gyro").Eval(ctx)[0]) - 0.75
+        return MEASUREMENTS.read(sensors.GetOutputPort("measurements").Eval(ctx), "gyro") - 0.75
 
     samples = np.array([gyro(7, k * 1e-3) for k in range(2000)])
     assert abs(samples.std() - 0.5) < 0.05 * 0.5 and abs(samples.mean()) < 0.05

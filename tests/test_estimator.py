@@ -31,8 +31,7 @@ def _errors(plan, model_params, sensors=None):
     e = b.AddSystem(SwingStateEstimator(model_params=model_params))
     b.Connect(src.get_output_port(), e.GetInputPort("u"))
     b.Connect(plant.get_state_output_port(), s.get_input_port())
-    for n in ("encoder_angles", "gyro", "tilt_at_rest"):
-        b.Connect(s.GetOutputPort(n), e.GetInputPort(n))
+    b.Connect(s.GetOutputPort("measurements"), e.GetInputPort("measurements"))
     lx = LogVectorOutput(plant.get_state_output_port(), b, 1e-3)
     lh = LogVectorOutput(e.get_output_port(), b, 1e-3)
     d = b.Build()

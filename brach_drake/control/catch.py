@@ -227,6 +227,10 @@ class CatchTimer(LeafSystem):
                 name, BasicVector(size), self._make_calc(calc), prerequisites_of_calc=ticket
             )
 
+    def phase(self, context) -> float:
+        """The :class:`CatchPhase` (as a float) in this system's ``context`` (what ``phase`` outputs)."""
+        return float(context.get_discrete_state(self._s).GetAtIndex(_PHASE))
+
     def _make_calc(self, f):
         def calc(context, output):
             output.SetFromVector(f(context.get_discrete_state(self._s).get_value()))

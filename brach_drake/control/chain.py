@@ -153,8 +153,7 @@ def add_controller_chain(
             ),
         )
         builder.Connect(state, sensors.get_input_port())
-        for port in ("encoder_angles", "gyro", "tilt_at_rest"):
-            builder.Connect(sensors.GetOutputPort(port), estimator.GetInputPort(port))
+        builder.Connect(sensors.GetOutputPort("measurements"), estimator.GetInputPort("measurements"))
         if role is not None:
             builder.Connect(role, estimator.GetInputPort("role"))
         x_hat = estimator.GetOutputPort("x_hat")

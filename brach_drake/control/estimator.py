@@ -27,14 +27,15 @@ import math
 from dataclasses import dataclass
 
 import numpy as np
-from pydrake.systems.framework import BasicVector, LeafSystem
+from pydrake.common.value import AbstractValue
+from pydrake.systems.framework import BasicVector, LeafSystem, ValueProducer
 
 from ..disturbance import GM6020_COUNTS_PER_REV
-from ..layout import SWING_STATE
+from ..layout import SWING_STATE, Layout
 from ..params import RobotParams, check_positive, check_real
 from ..symbolic_dynamics import compiled_swing_dynamics
 
-__all__ = ["SensorModel", "ImuEncoderSensors", "SwingStateEstimator"]
+__all__ = ["SensorModel", "MEASUREMENTS", "ImuEncoderSensors", "SwingStateEstimator"]
 
 _Q, _V, _QA = SWING_STATE.slice("q"), SWING_STATE.slice("v"), SWING_STATE.slice("q_actuated")
 _Q1, _Q2, _V1, _V2 = (SWING_STATE.index(f) for f in ("q1", "q2", "v1", "v2"))
@@ -69,9 +70,15 @@ class SensorModel:
         check_positive("SensorModel", "period_s", self.period_s, "s")
 
 
+MEASUREMENTS = Layout("Measurements", encoder_angles=2, gyro=1, tilt_at_rest=1)
+"""What the MCU measures: ``encoder_angles`` (q2, q3 in whole counts), ``gyro`` (d(q1 + q2)/dt + bias +
+noise, rad/s), ``tilt_at_rest`` (beta + tilt error, rad: the accelerometer's tilt, read at rest)."""
+_ENC = MEASUREMENTS.slice("encoder_angles")
+_GYRO_M, _TILT = MEASUREMENTS.index("gyro"), MEASUREMENTS.index("tilt_at_rest")
+
+
 class ImuEncoderSensors(LeafSystem):
-    """Input ``state`` (6, the plant's true x). Outputs ``encoder_angles`` (2: q2, q3 in whole counts),
-    ``gyro`` (1: d(q1 + q2)/dt + bias + noise, rad/s), ``tilt_at_rest`` (1: beta + tilt error, rad)."""
+    """Input ``state`` (6, the plant's true x). Output ``measurements`` (:data:`MEASUREMENTS`, 4)."""
 
     def __init__(self, model: SensorModel | None = None):
         super().__init__()
@@ -81,28 +88,22 @@ class ImuEncoderSensors(LeafSystem):
         c = self.model.counts_per_rev
         self.resolution_rad = None if c is None else 2.0 * math.pi / c
         self._x = self.DeclareVectorInputPort("state", 6)
-        self.DeclareVectorOutputPort("encoder_angles", BasicVector(2), self._calc_encoders)
-        self.DeclareVectorOutputPort("gyro", BasicVector(1), self._calc_gyro)
-        self.DeclareVectorOutputPort("tilt_at_rest", BasicVector(1), self._calc_tilt)
+        # one port for all (one Python call per sample instead of three)
+        self.DeclareVectorOutputPort("measurements", BasicVector(MEASUREMENTS.size), self._calc)
 
-    def _calc_encoders(self, context, output) -> None:
-        q = np.array(self._x.Eval(context)[_QA], float)
-        if self.resolution_rad is not None:
-            q = self.resolution_rad * np.round(q / self.resolution_rad)
-        output.SetFromVector(q)
-
-    def _calc_gyro(self, context, output) -> None:
+    def _calc(self, context, output) -> None:
         x = self._x.Eval(context)
         m = self.model
+        q = np.array(x[_QA], float)
+        if self.resolution_rad is not None:
+            q = self.resolution_rad * np.round(q / self.resolution_rad)
         noise = 0.0
         if m.gyro_noise_std_radps > 0:
             k = max(int(math.floor(context.get_time() / m.period_s + 1e-9)), 0)
             noise = m.gyro_noise_std_radps * float(np.random.default_rng([m.seed, 7, k]).standard_normal())
-        output.SetFromVector([x[_V1] + x[_V2] + m.gyro_bias_radps + noise])  # the body's rate
-
-    def _calc_tilt(self, context, output) -> None:
-        x = self._x.Eval(context)
-        output.SetFromVector([x[_Q1] + x[_Q2] + self.model.tilt_error_rad])  # the body's angle
+        gyro = x[_V1] + x[_V2] + m.gyro_bias_radps + noise  # the body's rate
+        tilt = x[_Q1] + x[_Q2] + m.tilt_error_rad  # the body's angle
+        output.SetFromVector([q[0], q[1], gyro, tilt])  # MEASUREMENTS
 
 
 # Discrete state layout of SwingStateEstimator.
@@ -112,7 +113,7 @@ _BETA, _QH, _VH, _INIT, _GYRO, _DH, _ROLE = 0, slice(1, 3), slice(3, 5), 5, 6, s
 class SwingStateEstimator(LeafSystem):
     """x_hat from encoders and IMU at ``rate_hz`` (see the module docstring).
 
-    Inputs: ``encoder_angles`` (2), ``gyro`` (1), ``tilt_at_rest`` (1), ``u`` (2, optional: the torque
+    Inputs: ``measurements`` (:data:`MEASUREMENTS`, 4), ``u`` (2, optional: the torque
     command being applied; with ``model_params`` its nominal-model acceleration is fed forward in the rate
     filter, which removes the filter's lag behind accelerations), ``role`` (1, optional: the holding hand
     of a traverse; a change means new swing coordinates, and the estimate starts afresh from that sample's
@@ -149,24 +150,32 @@ class SwingStateEstimator(LeafSystem):
             )
         self.omega = w
         self._acc = None if model_params is None else compiled_swing_dynamics(model_params).accelerations
-        self._enc = self.DeclareVectorInputPort("encoder_angles", 2)
-        self._gyro = self.DeclareVectorInputPort("gyro", 1)
-        self._tilt = self.DeclareVectorInputPort("tilt_at_rest", 1)
+        self._meas = self.DeclareVectorInputPort("measurements", MEASUREMENTS.size)
         self._u = self.DeclareVectorInputPort("u", 2)
         self._role = self.DeclareVectorInputPort("role", 1)
         self._s = self.DeclareDiscreteState(10)
+        # The filter's step at this sample is read twice per sample (by the controller through x_hat, and by
+        # this update), from the same context: computed once, as a cache entry of everything it reads.
+        self._step = self.DeclareCacheEntry(
+            "corrected_state",
+            ValueProducer(
+                allocate=lambda: AbstractValue.Make(np.zeros(10)),
+                calc=lambda context, value: value.set_value(self._corrected(context)),
+            ),
+            {self.all_sources_ticket()},
+        )
         self.DeclarePeriodicDiscreteUpdateEvent(self.period_s, 0.0, self._update)
         self.DeclareVectorOutputPort("x_hat", BasicVector(6), self._calc)
 
     def _corrected(self, context) -> np.ndarray:
         """The state after this sample's measurements (the filter's step from the last sample)."""
         s = np.array(context.get_discrete_state(self._s).get_value())
-        z = np.asarray(self._enc.Eval(context), float)
-        gyro = float(self._gyro.Eval(context)[0])
+        m = self._meas.Eval(context)
+        z, gyro = np.asarray(m[_ENC], float), float(m[_GYRO_M])
         dt, w = self.period_s, self.omega
         role = float(self._role.Eval(context)[0]) if self._role.HasValue(context) else 0.0
         if s[_INIT] < 0.5 or role != s[_ROLE]:  # first sample (at rest on the bar), or new coordinates
-            s[_BETA] = float(self._tilt.Eval(context)[0])
+            s[_BETA] = float(m[_TILT])
             s[_QH], s[_VH], s[_DH], s[_INIT], s[_GYRO], s[_ROLE] = z, 0.0, 0.0, 1.0, gyro, role
             return s
         s[_BETA] += 0.5 * (s[_GYRO] + gyro) * dt  # trapezoidal integral of the gyro
@@ -191,13 +200,11 @@ class SwingStateEstimator(LeafSystem):
         return np.array([s[_BETA] - z[0], z[0], z[1], gyro - s[_VH][0], s[_VH][0], s[_VH][1]])
 
     def _update(self, context, discrete_state) -> None:
-        discrete_state.get_mutable_vector(self._s).SetFromVector(self._corrected(context))
+        discrete_state.get_mutable_vector(self._s).SetFromVector(self._step.Eval(context))
 
     def _calc(self, context, output) -> None:
         if context.get_time() < 0:
             output.SetFromVector(np.zeros(6))
             return
-        s = self._corrected(context)
-        output.SetFromVector(
-            self._estimate(s, np.asarray(self._enc.Eval(context), float), float(self._gyro.Eval(context)[0]))
-        )
+        s, m = self._step.Eval(context), self._meas.Eval(context)
+        output.SetFromVector(self._estimate(s, np.asarray(m[_ENC], float), float(m[_GYRO_M])))

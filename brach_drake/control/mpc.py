@@ -182,6 +182,11 @@ class MpcMemory:
     solve_times_s: tuple[float, ...] = ()
     effect_times_s: tuple[float, ...] = ()
 
+    def __deepcopy__(self, memo) -> MpcMemory:
+        # Immutable (every update makes a new one): Drake copies the abstract state at every unrestricted
+        # update (1 kHz); sharing the object instead of deep-copying its schedules is exact and cheap.
+        return self
+
 
 class SwingMpc(LeafSystem):
     """Shrinking-horizon iLQR MPC of the active swing (see the module docstring).

@@ -213,11 +213,12 @@ def _run(parts: _RobustSwingParts, x0: np.ndarray, max_duration_s: float) -> tup
     context = simulator.get_mutable_context()
     parts.plant.SetPositionsAndVelocities(parts.plant.GetMyMutableContextFromRoot(context), x0)
     simulator.get_mutable_integrator().set_target_accuracy(1e-6)
-    timer, phase_port = parts.timer, parts.timer.GetOutputPort("phase")
+    timer = parts.timer
+    timer_context = timer.GetMyContextFromRoot(context)  # the simulator keeps this context throughout
+    over = (float(CatchPhase.CAUGHT), float(CatchPhase.FAILED))
 
     def monitor(root):
-        phase = phase_port.Eval(timer.GetMyContextFromRoot(root))[0]
-        if phase in (CatchPhase.CAUGHT, CatchPhase.FAILED):
+        if timer.phase(timer_context) in over:
             return EventStatus.ReachedTermination(timer, "swing over")
         return EventStatus.DidNothing()
 

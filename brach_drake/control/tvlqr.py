@@ -128,7 +128,8 @@ class GainSchedule:
     def torque(self, t: float, x_hat, limit_nm: float) -> np.ndarray:
         """u = u*(t) + K(t) (x_hat - x*(t)), clipped to +-limit_nm."""
         x_ref, u_ref, K = self.reference(t)
-        return np.clip(u_ref + K @ (np.asarray(x_hat, float) - x_ref), -limit_nm, limit_nm)
+        # min(max(.)) is np.clip's arithmetic without its dispatch overhead (this runs at 1 kHz)
+        return np.minimum(np.maximum(u_ref + K @ (np.asarray(x_hat, float) - x_ref), -limit_nm), limit_nm)
 
     def hand_distance_at_end(self, model: SwingModel, bar) -> float:
         """Distance (m) of the planned swing hand from ``bar`` at the last knot."""

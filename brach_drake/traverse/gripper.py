@@ -119,6 +119,9 @@ GRIPPER_STATE = Layout("GripperState", left=GRIPPER.size, right=GRIPPER.size)
 _HANDS = GRIPPER_STATE.fields
 # absolute indices into GRIPPER_STATE, per hand, for the checks made at every sample
 _MODE = [GRIPPER_STATE.slice(hand).start + GRIPPER.index("mode") for hand in _HANDS]
+# the modes as plain numbers for the per-sample check (an enum's attribute lookup costs more than the check)
+_OPEN_MODE = int(GripperMode.OPEN)
+_HELD_MODES = (int(GripperMode.CLOSED), int(GripperMode.MISSED))
 _BAR = [GRIPPER_STATE.slice(hand).start + GRIPPER.index("bar") for hand in _HANDS]
 _JAW_FORCE = [
     slice(i, i + 2) for i in (GRIPPER_STATE.slice(h).start + GRIPPER.slice("jaw_force").start for h in _HANDS)
@@ -294,9 +297,7 @@ class Grippers(LeafSystem):
         f = xd[_JAW_FORCE[hand]]
         if f[0] != 0.0 or f[1] != 0.0:
             return False
-        return (not close and mode == GripperMode.OPEN) or (
-            close and mode in (GripperMode.CLOSED, GripperMode.MISSED)
-        )
+        return (not close and mode == _OPEN_MODE) or (close and mode in _HELD_MODES)
 
     # -- outputs ---------------------------------------------------------------------------------
     @staticmethod

@@ -68,6 +68,7 @@ __all__ = [
 ]
 
 _Q = SWING_STATE.slice("q")
+_OPEN_MODE, _CLOSING_MODE = int(GripperMode.OPEN), int(GripperMode.CLOSING)  # plain numbers per sample
 
 _EPS_S = 1e-9  # tolerance of time comparisons (s)
 
@@ -564,7 +565,7 @@ class Sequencer(LeafSystem):
         swing_hand = 1 - int(xd[self._i_hold])
         g = self._g.Eval(context)
         mode = g[self._i_mode[swing_hand]]
-        if mode != GripperMode.OPEN and mode != GripperMode.CLOSING:
+        if mode != _OPEN_MODE and mode != _CLOSING_MODE:
             if g[self._i_mode_start[swing_hand]] > xd[i["t_attempt_s"]] + _EPS_S:
                 return True
         tau = t - xd[self._i_release]
