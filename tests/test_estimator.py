@@ -71,3 +71,27 @@ def test_wrong_parameters_fail_clearly():
         SensorModel(counts_per_rev=0)
     with pytest.raises(ValueError, match="model_params"):
         SwingStateEstimator(model_params="paper")
+
+
+def test_a_whole_turn_jump_of_an_encoder_angle_is_a_branch_change_not_a_motion():
+    """A traverse wraps its swing coordinates to the reference's branch, so an angle can jump by 2 pi between
+    samples. The estimate follows the jump (its angle is the new reading) and its rate does not see it: v3
+    stays at the true 0.5 rad/s. Without the branch rule the 2 pi step drives the rate observer far off."""
+    from pydrake.trajectories import PiecewisePolynomial
+
+    t = np.arange(0.0, 0.3, 1e-3)
+    q3 = 0.5 * t + np.where(t >= 0.1, 2 * np.pi, 0.0)
+    meas = np.vstack([np.zeros_like(t), q3, np.zeros_like(t), np.zeros_like(t)])  # MEASUREMENTS rows
+    b = DiagramBuilder()
+    src = b.AddSystem(TrajectorySource(PiecewisePolynomial.ZeroOrderHold(t, meas)))
+    e = b.AddSystem(SwingStateEstimator())
+    b.Connect(src.get_output_port(), e.GetInputPort("measurements"))
+    log = LogVectorOutput(e.get_output_port(), b, 1e-3)
+    sim = Simulator(b.Build())
+    sim.AdvanceTo(0.25)
+    data = log.FindLog(sim.get_context())
+    ts, xh = data.sample_times(), data.data().T
+    settled = ts > 0.08  # the observer starts from rest at t = 0
+    np.testing.assert_allclose(xh[settled, 5], 0.5, atol=0.02)
+    after = ts >= 0.1 + 1e-9
+    np.testing.assert_allclose(xh[after, 2], 0.5 * ts[after] + 2 * np.pi, atol=1e-12)  # the reading itself

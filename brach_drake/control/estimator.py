@@ -178,6 +178,13 @@ class SwingStateEstimator(LeafSystem):
             s[_BETA] = float(m[_TILT])
             s[_QH], s[_VH], s[_DH], s[_INIT], s[_GYRO], s[_ROLE] = z, 0.0, 0.0, 1.0, gyro, role
             return s
+        # A traverse's swing coordinates are wrapped to its reference's branch: an encoder angle that jumps by
+        # a whole turn between samples changed branch (a real encoder never does); the filter follows it,
+        # and the body angle with the offset angle q2 (q1 = beta - q2 keeps its branch).
+        turns = np.round((z - s[_QH]) / (2.0 * math.pi))
+        if turns.any():
+            s[_QH] = s[_QH] + 2.0 * math.pi * turns
+            s[_BETA] += 2.0 * math.pi * turns[0]
         s[_BETA] += 0.5 * (s[_GYRO] + gyro) * dt  # trapezoidal integral of the gyro
         s[_GYRO] = gyro
         a = np.zeros(2)
