@@ -18,6 +18,7 @@ from pydrake.trajectories import PiecewisePolynomial
 
 from ..layout import SWING_STATE, Layout
 from ..model import SwingModel
+from ..params import check_real
 from ..planning import SwingPlan
 
 __all__ = [
@@ -178,9 +179,7 @@ class SwingClock(LeafSystem):
 
     def __init__(self, start_s: float = 0.0):
         super().__init__()
-        if not (isinstance(start_s, (int, float)) and np.isfinite(start_s) and start_s >= 0):
-            raise ValueError(f"SwingClock(start_s={start_s!r}): must be a finite time >= 0 (s)")
-        self.start_s = float(start_s)
+        self.start_s = check_real("SwingClock", "start_s", start_s, 0.0, unit="s")
         self.DeclareVectorOutputPort(
             "swing_clock",
             BasicVector(SWING_CLOCK.size),

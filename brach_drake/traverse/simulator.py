@@ -23,7 +23,7 @@ import time
 import numpy as np
 from pydrake.all import Simulator
 
-from ..params import Ladder, RobotParams
+from ..params import Ladder, RobotParams, check_positive, check_real
 from .diagram import TraverseOptions, build_traverse_diagram
 from .gripper import HOLDS_CHANGED, Grippers
 from .plans import plan_ladder
@@ -188,9 +188,8 @@ class TraverseSimulator:
 
         The phase is checked every ``check_every_s`` of simulated time (the result does not depend on it).
         """
-        for name, v in (("extra_time_s", extra_time_s), ("check_every_s", check_every_s)):
-            if not (np.isfinite(v) and v >= 0) or (name == "check_every_s" and v == 0):
-                raise ValueError(f"TraverseSimulator.run: {name} = {v!r} must be a finite time > 0 s")
+        check_real("TraverseSimulator.run", "extra_time_s", extra_time_s, 0.0, unit="s")
+        check_positive("TraverseSimulator.run", "check_every_s", check_every_s, "s")
         budget = self.time_budget_s()
         if self.meshcat is not None:
             self.meshcat.StartRecording()
