@@ -13,7 +13,10 @@ from brach_drake.control.chain import SensingOptions
 from brach_drake.control.estimator import MEASUREMENTS, ImuEncoderSensors, SensorModel
 from brach_drake.disturbance import (
     GM6020_COUNTS_PER_REV,
+    EncoderQuantizer,
     Push,
+    SensorNoise,
+    SensorOptions,
     SpatialForceDisturbance,
     add_actuator_delay,
     random_pushes,
@@ -150,6 +153,31 @@ def test_gyro_noise_is_reproducible_and_has_its_std():
     assert gyro(7, 0.0123) != gyro(8, 0.0123)
 
 
+def test_state_encoder_quantizer_rounds_to_counts():
+    qz = EncoderQuantizer(GM6020_COUNTS_PER_REV)
+    ctx = qz.CreateDefaultContext()
+    x = np.array([0.1234567, -2.5, 4.0001, 1.0, -2.0, 3.0])
+    qz.get_input_port().FixValue(ctx, x)
+    y = qz.get_output_port().Eval(ctx)
+    res = 2 * np.pi / 8192
+    counts = y[:3] / res
+    np.testing.assert_allclose(counts, np.round(counts), atol=1e-9)
+    assert np.all(np.abs(y[:3] - x[:3]) <= res / 2 + 1e-15)
+    np.testing.assert_array_equal(y[3:], x[3:])
+    with pytest.raises(ValueError, match="counts_per_rev"):
+        EncoderQuantizer(0)
+
+
+def test_sensor_noise_is_reproducible_and_has_its_std():
+    n = SensorNoise([0.01, 0.5], seed=7, period_s=1e-3)
+    samples = np.array([n.noise(k * 1e-3) for k in range(4000)])
+    np.testing.assert_allclose(samples.std(axis=0), [0.01, 0.5], rtol=0.05)
+    assert abs(samples.mean(axis=0)[1]) < 0.05
+    np.testing.assert_array_equal(n.noise(0.0123), SensorNoise([0.01, 0.5], seed=7).noise(0.0123))
+    np.testing.assert_array_equal(n.noise(0.0123), n.noise(0.0127))  # held within a period
+    assert not np.array_equal(n.noise(0.0123), SensorNoise([0.01, 0.5], seed=8).noise(0.0123))
+
+
 @pytest.mark.parametrize("steps", [1, 3])
 def test_actuator_delay_shifts_a_sampled_command_by_whole_samples(steps):
     """Behind a 1 kHz sampled source (as the PID), the delayed command is the source's, ``steps`` ms late."""
@@ -178,6 +206,7 @@ def test_delay_options():
 
     out = builder.AddSystem(PassThrough(2))
     assert add_actuator_delay(builder, out.get_input_port(), 0.0) is out.get_input_port()
+    assert add_actuator_delay(builder, out.get_input_port(), SensorOptions()) is out.get_input_port()
     with pytest.raises(ValueError, match="whole number"):
         add_actuator_delay(builder, out.get_input_port(), 1.5e-3)
     with pytest.raises(ValueError, match=r"delay_s = -0.001: must be a finite number >= 0 \(s\)"):

@@ -6,8 +6,9 @@ together and closed together (``diagrams/console.py`` and the hardware notebook 
     app.run()                                       # until Ctrl-C / SIGTERM / app.stop()
     app.close()
 
-Meshcat is called only from the thread that created it (Drake requires it), so the loop runs in the caller's
-thread; a notebook that wants its kernel back runs ``diagrams/console.py --sil`` as a subprocess.
+The loop runs in the caller's thread (Meshcat lives in a process of its own, the console's server in a
+thread of its own); a notebook that wants its kernel back runs ``diagrams/console.py --sil`` as a
+subprocess, or :meth:`ConsoleApp.run` in a thread.
 """
 
 from __future__ import annotations
@@ -23,9 +24,6 @@ from ..planning import SwingPlan, plan_swing
 from .driver import SerialDriver, SessionDriver, SilDriver
 from .logic import OperatorConsole, SessionLog
 from .web import ConsoleServer
-
-TORQUE_LIMIT_NM = 1.2
-"""The motors' torque and the MCU's |u_ff| limit: plans are solved with it."""
 
 
 def _read_log(path: Path) -> list[dict]:
@@ -43,7 +41,7 @@ def make_planner(params: RobotParams, saved: SwingPlan | None = None):
     def planner(spacing_m: float) -> SwingPlan:
         if saved is not None and abs(saved.spacing_m - spacing_m) < 1e-9:
             return saved
-        plan = plan_swing(params, spacing_m, torque_limit_nm=TORQUE_LIMIT_NM)
+        plan = plan_swing(params, spacing_m, torque_limit_nm=params.motor.continuous_torque_nm)
         if not plan.reaches_bar:
             raise ValueError(f"the {spacing_m} m plan misses the bar ({plan.reason})")
         return plan
@@ -66,6 +64,8 @@ class ConsoleApp:
         host: str = "127.0.0.1",
         http_port: int = 7080,
         robot: str = "",
+        token: str | None = None,
+        view: bool = True,
     ):
         self.driver = driver
         self.log = SessionLog(Path(out_dir) / "session.jsonl")
@@ -77,7 +77,8 @@ class ConsoleApp:
                 swing_hand=swing_hand, known_plans={spacing: first_plan},
             )
             self.log.write("start", 0.0, robot=robot, spacing_m=spacing)
-            self.server = ConsoleServer(self.console, params, host=host, http_port=http_port)
+            self.server = ConsoleServer(self.console, params, host=host, http_port=http_port, token=token,
+                                        view=view)
         except BaseException:
             self._executor.shutdown(wait=False)
             self.log.close()
@@ -104,6 +105,7 @@ class ConsoleApp:
 
     @property
     def url(self) -> str:
+        """The page to open, with the session's token (only its holder drives the robot)."""
         return self.server.url
 
     def run(self, max_wall_s: float | None = None) -> None:

@@ -163,7 +163,11 @@ def add_controller_chain(
     if estimator is not None:
         builder.Connect(controller.u, estimator.GetInputPort("u"))
     drive = add_actuator_delay(
-        builder, actuation, sensing.actuator_delay_s, sensing.period_s, name=f"{name_prefix}actuator_delay"
+        builder,
+        actuation,
+        sensing.actuator_delay_s,
+        period_s=sensing.period_s,
+        name=f"{name_prefix}actuator_delay",
     )
     builder.Connect(controller.u, drive)
     delay = None if drive is actuation else drive.get_system()

@@ -16,8 +16,9 @@ import math
 import numpy as np
 from pydrake.systems.framework import BasicVector, LeafSystem
 
+from ..layout import SWING_STATE
 from ..params import PAPER_ROBOT, RobotParams
-from .bridge import TICK_S, FirmwareBridge
+from .bridge import SIL_SENSORS, TICK_S, FirmwareBridge
 from .protocol import Hand
 
 EST_TAU_S = 2.0
@@ -42,10 +43,10 @@ class FirmwareEstimateTwin(LeafSystem):
         self.initial_offset_rad = float(initial_offset_rad)
         self._sensors = FirmwareBridge.sensors.__get__(_SensorGeometry(params, holding_hand))
         self._hand = int(holding_hand)
-        self._x = self.DeclareVectorInputPort("state", 6)
+        self._x = self.DeclareVectorInputPort("state", SWING_STATE.size)
         self._xd = self.DeclareDiscreteState(4)
         self.DeclarePeriodicDiscreteUpdateEvent(TICK_S, 0.0, self._update)
-        self.DeclareVectorOutputPort("x_hat", BasicVector(6), self._calc)
+        self.DeclareVectorOutputPort("x_hat", BasicVector(SWING_STATE.size), self._calc)
 
     def _step(self, context) -> tuple[np.ndarray, np.ndarray]:
         """(new discrete state, x_hat) for this tick."""
@@ -54,7 +55,9 @@ class FirmwareEstimateTwin(LeafSystem):
         beta, vx, vz, valid = context.get_discrete_state(self._xd).get_value()
         beta = f32(beta)
         s, v_imu = self._sensors(x, np.array([vx, vz]), valid > 0.5)
-        phi, phid, gyro, fx, fz = s[0:2].astype(f32), s[2:4].astype(f32), f32(s[4]), f32(s[5]), f32(s[6])
+        S = SIL_SENSORS
+        phi, phid = S.read(s, "motor_angle").astype(f32), S.read(s, "motor_speed").astype(f32)
+        gyro, fx, fz = f32(S.read(s, "gyro")), f32(S.read(s, "f_x")), f32(S.read(s, "f_z"))
         tilt = np.arctan2(fx, fz)  # binary32 in, binary32 out
         dt = f32(1.0) / f32(round(1.0 / TICK_S))
         if valid > 0.5:
@@ -67,7 +70,7 @@ class FirmwareEstimateTwin(LeafSystem):
         h, sw = self._hand, 1 - self._hand
         q2, q3 = f32(_PI32 - phi[h]), f32(phi[sw] - _PI32)
         v2, v3 = f32(-phid[h]), f32(phid[sw])
-        x_hat = np.array([f32(beta - q2), q2, q3, f32(gyro - v2), v2, v3], dtype=float)
+        x_hat = SWING_STATE.zeros(q1=f32(beta - q2), q2=q2, q3=q3, v1=f32(gyro - v2), v2=v2, v3=v3)
         return np.array([float(beta), v_imu[0], v_imu[1], 1.0]), x_hat
 
     def _update(self, context, discrete_state):
