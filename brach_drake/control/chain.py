@@ -1,4 +1,4 @@
-"""The one controller chain between a plant and its actuation: sensors -> estimator -> controller -> delay.
+"""The one controller chain between a plant and its actuation: sensors, estimator, controller, delay::
 
     true swing state --> ImuEncoderSensors --> SwingStateEstimator --x_hat--> swing controller --u--+
                                                      ^ u (the command being applied) --------------+
@@ -39,8 +39,10 @@ class SensingOptions:
     """What stands between the plant and the controller.
 
     Attributes:
-        sensors: the MCU's sensors (:class:`SensorModel`; its ``period_s`` is the chain's sample period).
-        estimator_bandwidth_hz: the rate observer's bandwidth (:class:`SwingStateEstimator`).
+        sensors: the MCU's sensors (:class:`~brach_drake.control.estimator.SensorModel`; its ``period_s`` is
+            the chain's sample period).
+        estimator_bandwidth_hz: the rate observer's bandwidth
+            (:class:`~brach_drake.control.estimator.SwingStateEstimator`).
         actuator_delay_s: transport delay of the torque (s; a whole number of sample periods, >= 0).
         true_state: the controller reads the plant's true state (no sensors, no estimator); the delay still
             applies.
@@ -87,7 +89,8 @@ class ControllerChain:
     """The chain's parts inside the caller's builder.
 
     Attributes:
-        controller: the :class:`SwingController` (its ``u``, predictions and ``attempt``).
+        controller: the :class:`~brach_drake.control.controller.SwingController` (its ``u``, predictions
+            and ``attempt``).
         x_hat: the output port the controller reads (the estimate, or the true state).
         sensors, estimator: the sensor and estimator systems (None with ``true_state``).
         delay: the actuator delay's system (None without delay).

@@ -81,7 +81,8 @@ class TrackedSwingOptions:
         controller_options: its parameters (the PID, the IOL gains and ``alpha`` of ``pid_iol``, ...).
         controller_model: the controller's own model (SwingModel or RobotParams; None: the plant's, exact).
         pushes: pushes on the plant (:class:`~brach_drake.disturbance.Push`).
-        sensing: what stands between plant and controller (default :data:`TRUE_STATE`: the true state, no
+        sensing: what stands between plant and controller (default
+            :data:`~brach_drake.control.chain.TRUE_STATE`: the true state, no
             delay; :data:`~brach_drake.control.chain.MCU_SENSING` for the robot's sensors and estimator).
         time_step_s: the plant's step (0: continuous); accuracy: the integrator's (continuous plant).
         duration_s: how long to simulate (None: the plan's T); x0: the initial state (None: the plan's).

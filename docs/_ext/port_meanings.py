@@ -32,14 +32,12 @@ MEANINGS: dict[str, dict[str, str]] = {
     },
     "brach_drake.control.estimator.ImuEncoderSensors": {
         "state": "the plant's true x",
-        "encoder_angles": "q2, q3 in whole encoder counts",
-        "gyro": "d(q1 + q2)/dt + bias + noise (rad/s)",
-        "tilt_at_rest": "beta + tilt error (rad)",
+        "measurements": "MEASUREMENTS: q2, q3 in whole encoder counts, d(q1 + q2)/dt + bias + noise (rad/s), "
+        "beta + tilt error (rad)",
     },
     "brach_drake.control.estimator.SwingStateEstimator": {
-        "encoder_angles": "q2, q3 from the encoders",
-        "gyro": "the IMU's body rate (rad/s)",
-        "tilt_at_rest": "the IMU's tilt at rest (rad)",
+        "measurements": "MEASUREMENTS: the encoders' q2, q3, the IMU's body rate (rad/s) and tilt at rest (rad)",
+        "role": "optional: a traverse's holding hand; a change restarts the estimate (new swing coordinates)",
         "u": "optional: the torque command being applied, for the model's acceleration feedforward (N m)",
         "x_hat": "the estimate [q1, q2, q3, v1, v2, v3] at the current sample; zero before the first",
     },
