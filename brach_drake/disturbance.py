@@ -3,9 +3,11 @@
 * :class:`SpatialForceDisturbance` pushes a body of a MultibodyPlant at a point with world forces during
   time windows (connect to ``plant.get_applied_spatial_force_input_port()``); by default the swing hand
   (body ``arm_right`` at the origin of frame ``hand_right``). :func:`random_pushes` draws a seeded schedule.
-* :class:`EncoderQuantizer`, :class:`SensorNoise` sit between the plant's state and the controller;
-  :func:`add_sensor_chain` inserts them, :func:`add_actuator_delay` puts a sampled delay between the
-  controller and the actuation input.
+* :func:`add_actuator_delay` puts a sampled delay between the controller and the actuation input. The
+  sensors the swing controllers read are the MCU's (:class:`brach_drake.control.estimator.SensorModel`),
+  placed with the estimator by :func:`brach_drake.control.chain.add_controller_chain`.
+* :class:`EncoderQuantizer`, :class:`SensorNoise` (:func:`add_sensor_chain`, :class:`SensorOptions`) act on
+  a whole state vector, for the identification's simulated measurements (``identify/simulate.py``).
 """
 
 from __future__ import annotations
@@ -20,7 +22,7 @@ from pydrake.multibody.plant import ExternallyAppliedSpatialForce, MultibodyPlan
 from pydrake.systems.framework import BasicVector, DiagramBuilder, InputPort, LeafSystem, OutputPort
 from pydrake.systems.primitives import DiscreteTimeDelay, ZeroOrderHold
 
-from .params import RobotParams
+from .params import RobotParams, check_positive, check_real
 
 __all__ = [
     "Push",
@@ -60,11 +62,8 @@ class Push:
     point_m: tuple[float, float, float] | None = None
 
     def __post_init__(self) -> None:
-        if not (math.isfinite(self.start_s) and math.isfinite(self.duration_s) and self.duration_s > 0):
-            raise ValueError(
-                f"Push(start_s={self.start_s!r}, duration_s={self.duration_s!r}): need a finite "
-                "start and a finite duration > 0 (s)"
-            )
+        check_real("Push", "start_s", self.start_s, unit="s")
+        check_positive("Push", "duration_s", self.duration_s, "s")
         f = np.asarray(self.force_n, float)
         if f.shape != (3,) or not np.all(np.isfinite(f)):
             raise ValueError(
@@ -383,21 +382,39 @@ def add_sensor_chain(builder: DiagramBuilder, state_port: OutputPort, options: S
 
 
 def add_actuator_delay(
-    builder: DiagramBuilder, actuation_port: InputPort, options: SensorOptions, size: int = 2
+    builder: DiagramBuilder,
+    actuation_port: InputPort,
+    delay,
+    size: int = 2,
+    *,
+    period_s: float = 1e-3,
+    name: str = "actuator_delay",
 ) -> InputPort:
-    """Put a transport delay of ``options.actuator_delay_s`` before ``actuation_port``; returns the port the
-    controller should drive (``actuation_port`` itself without delay).
+    """Put a transport delay before ``actuation_port``; returns the port the controller should drive
+    (``actuation_port`` itself without delay). ``delay``: the delay in s (a whole number of ``period_s``,
+    >= 0), or a :class:`SensorOptions` (its ``actuator_delay_s`` and ``period_s``).
 
-    The delay is counted relative to a controller sampled every ``options.period_s`` at the same instants
-    (the cascaded PID): a discrete system reading it at a shared sample sees the value from the previous
-    sample, so one period of delay is a sample-and-hold and n periods a hold plus n - 1 delay steps.
+    The delay is counted relative to a controller sampled every ``period_s`` at the same instants (the
+    cascaded PID): a discrete system reading it at a shared sample sees the value from the previous sample,
+    so one period of delay is a sample-and-hold and n periods a hold plus n - 1 delay steps.
     """
-    steps = options.delay_steps
+    if isinstance(delay, SensorOptions):
+        delay_s, period_s = delay.actuator_delay_s, delay.period_s
+    else:
+        delay_s = delay
+    check_real("add_actuator_delay", "delay_s", delay_s, 0.0, unit="s")
+    check_positive("add_actuator_delay", "period_s", period_s, "s")
+    steps = delay_s / period_s
+    if abs(steps - round(steps)) > 1e-6:
+        raise ValueError(
+            f"add_actuator_delay: delay_s = {delay_s!r}: must be a whole number of periods of {period_s} s"
+        )
+    steps = int(round(steps))
     if steps == 0:
         return actuation_port
     if steps == 1:
-        delay = builder.AddNamedSystem("actuator_delay", ZeroOrderHold(options.period_s, size))
+        delay = builder.AddNamedSystem(name, ZeroOrderHold(period_s, size))
     else:
-        delay = builder.AddNamedSystem("actuator_delay", DiscreteTimeDelay(options.period_s, steps - 1, size))
+        delay = builder.AddNamedSystem(name, DiscreteTimeDelay(period_s, steps - 1, size))
     builder.Connect(delay.get_output_port(), actuation_port)
     return delay.get_input_port()

@@ -31,7 +31,8 @@ from pydrake.systems.framework import BasicVector, LeafSystem
 
 from ..gripper_mode import GripperMode
 from ..kinematics import hand_position
-from ..params import RobotParams
+from ..layout import SWING_STATE
+from ..params import RobotParams, check_positive
 from ..symbolic_dynamics import compiled_swing_dynamics
 
 __all__ = [
@@ -44,6 +45,8 @@ __all__ = [
     "law_approach",
     "predict_approach",
 ]
+
+_Q, _V = SWING_STATE.slice("q"), SWING_STATE.slice("v")
 
 
 class CatchPhase(IntEnum):
@@ -73,9 +76,7 @@ class CatchParams:
 
     def __post_init__(self) -> None:
         for name in ("closing_time_s", "close_margin", "prediction_horizon_s", "rate_hz"):
-            v = getattr(self, name)
-            if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v) or v <= 0:
-                raise ValueError(f"CatchParams: {name} = {v!r} must be a finite number > 0")
+            check_positive("CatchParams", name, getattr(self, name))
         if self.prediction_horizon_s < self.closing_time_s:
             raise ValueError(
                 f"CatchParams: prediction_horizon_s = {self.prediction_horizon_s!r} must be >= "
@@ -102,14 +103,14 @@ def predict_approach(
     bar = np.asarray(bar, float)
     x = np.array(x, float)
     law = u if callable(u) else (lambda _tau, _x, held=[float(c) for c in u]: held)
-    d = [float(np.linalg.norm(hand_position(params, x[:3]) - bar))]
+    d = [float(np.linalg.norm(hand_position(params, x[_Q]) - bar))]
     steps = int(round(horizon_s / step_s))
     for k in range(steps):
         torque = [float(c) for c in law(k * step_s, x)]
-        a = acc(x[:3].tolist(), x[3:].tolist(), torque)
-        x[3:] += step_s * np.asarray(a)
-        x[:3] += step_s * x[3:]
-        d.append(float(np.linalg.norm(hand_position(params, x[:3]) - bar)))
+        a = acc(x[_Q].tolist(), x[_V].tolist(), torque)
+        x[_V] += step_s * np.asarray(a)
+        x[_Q] += step_s * x[_V]
+        d.append(float(np.linalg.norm(hand_position(params, x[_Q]) - bar)))
     d = np.asarray(d)
     k = int(np.argmin(d))
     if 0 < k < steps:  # refine the minimum by a parabola through three samples
@@ -219,6 +220,10 @@ class CatchTimer(LeafSystem):
             self.DeclareVectorOutputPort(
                 name, BasicVector(size), self._make_calc(calc), prerequisites_of_calc=ticket
             )
+
+    def phase(self, context) -> float:
+        """The :class:`CatchPhase` (as a float) in this system's ``context`` (what ``phase`` outputs)."""
+        return float(context.get_discrete_state(self._s).GetAtIndex(_PHASE))
 
     def _make_calc(self, f):
         def calc(context, output):
@@ -342,7 +347,7 @@ class SwingGripper(LeafSystem):
         )
 
     def gap_now(self, x) -> float:
-        return float(np.linalg.norm(hand_position(self.plant_params, np.asarray(x)[:3]) - self.target_bar))
+        return float(np.linalg.norm(hand_position(self.plant_params, np.asarray(x)[_Q]) - self.target_bar))
 
     def _update(self, context, discrete_state) -> None:
         s = np.array(context.get_discrete_state(self._s).get_value())

@@ -27,24 +27,18 @@ import math
 from dataclasses import dataclass
 
 import numpy as np
-from pydrake.systems.framework import BasicVector, LeafSystem
+from pydrake.common.value import AbstractValue
+from pydrake.systems.framework import BasicVector, LeafSystem, ValueProducer
 
 from ..disturbance import GM6020_COUNTS_PER_REV
-from ..params import RobotParams
+from ..layout import SWING_STATE, Layout
+from ..params import RobotParams, check_positive, check_real
 from ..symbolic_dynamics import compiled_swing_dynamics
 
-__all__ = ["SensorModel", "ImuEncoderSensors", "SwingStateEstimator"]
+__all__ = ["SensorModel", "MEASUREMENTS", "ImuEncoderSensors", "SwingStateEstimator"]
 
-
-def _finite_nonneg(owner: str, name: str, value) -> float:
-    if (
-        isinstance(value, bool)
-        or not isinstance(value, (int, float))
-        or not math.isfinite(value)
-        or value < 0
-    ):
-        raise ValueError(f"{owner}: {name} = {value!r} must be a finite number >= 0")
-    return float(value)
+_Q, _V, _QA = SWING_STATE.slice("q"), SWING_STATE.slice("v"), SWING_STATE.slice("q_actuated")
+_Q1, _Q2, _V1, _V2 = (SWING_STATE.index(f) for f in ("q1", "q2", "v1", "v2"))
 
 
 @dataclass(frozen=True)
@@ -70,17 +64,21 @@ class SensorModel:
         c = self.counts_per_rev
         if c is not None and (isinstance(c, bool) or not isinstance(c, (int, np.integer)) or c <= 0):
             raise ValueError(f"SensorModel: counts_per_rev = {c!r} must be an integer > 0 or None")
-        _finite_nonneg("SensorModel", "gyro_noise_std_radps", self.gyro_noise_std_radps)
-        for name in ("gyro_bias_radps", "tilt_error_rad"):
-            if not math.isfinite(getattr(self, name)):
-                raise ValueError(f"SensorModel: {name} must be finite")
-        if not (math.isfinite(self.period_s) and self.period_s > 0):
-            raise ValueError(f"SensorModel: period_s = {self.period_s!r} must be > 0 (s)")
+        check_real("SensorModel", "gyro_noise_std_radps", self.gyro_noise_std_radps, 0.0, unit="rad/s")
+        check_real("SensorModel", "gyro_bias_radps", self.gyro_bias_radps, unit="rad/s")
+        check_real("SensorModel", "tilt_error_rad", self.tilt_error_rad, unit="rad")
+        check_positive("SensorModel", "period_s", self.period_s, "s")
+
+
+MEASUREMENTS = Layout("Measurements", encoder_angles=2, gyro=1, tilt_at_rest=1)
+"""What the MCU measures: ``encoder_angles`` (q2, q3 in whole counts), ``gyro`` (d(q1 + q2)/dt + bias +
+noise, rad/s), ``tilt_at_rest`` (beta + tilt error, rad: the accelerometer's tilt, read at rest)."""
+_ENC = MEASUREMENTS.slice("encoder_angles")
+_GYRO_M, _TILT = MEASUREMENTS.index("gyro"), MEASUREMENTS.index("tilt_at_rest")
 
 
 class ImuEncoderSensors(LeafSystem):
-    """Input ``state`` (6, the plant's true x). Outputs ``encoder_angles`` (2: q2, q3 in whole counts),
-    ``gyro`` (1: d(q1 + q2)/dt + bias + noise, rad/s), ``tilt_at_rest`` (1: beta + tilt error, rad)."""
+    """Input ``state`` (6, the plant's true x). Output ``measurements`` (:data:`MEASUREMENTS`, 4)."""
 
     def __init__(self, model: SensorModel | None = None):
         super().__init__()
@@ -90,44 +88,40 @@ class ImuEncoderSensors(LeafSystem):
         c = self.model.counts_per_rev
         self.resolution_rad = None if c is None else 2.0 * math.pi / c
         self._x = self.DeclareVectorInputPort("state", 6)
-        self.DeclareVectorOutputPort("encoder_angles", BasicVector(2), self._calc_encoders)
-        self.DeclareVectorOutputPort("gyro", BasicVector(1), self._calc_gyro)
-        self.DeclareVectorOutputPort("tilt_at_rest", BasicVector(1), self._calc_tilt)
+        # one port for all (one Python call per sample instead of three)
+        self.DeclareVectorOutputPort("measurements", BasicVector(MEASUREMENTS.size), self._calc)
 
-    def _calc_encoders(self, context, output) -> None:
-        q = np.array(self._x.Eval(context)[1:3], float)
-        if self.resolution_rad is not None:
-            q = self.resolution_rad * np.round(q / self.resolution_rad)
-        output.SetFromVector(q)
-
-    def _calc_gyro(self, context, output) -> None:
+    def _calc(self, context, output) -> None:
         x = self._x.Eval(context)
         m = self.model
+        q = np.array(x[_QA], float)
+        if self.resolution_rad is not None:
+            q = self.resolution_rad * np.round(q / self.resolution_rad)
         noise = 0.0
         if m.gyro_noise_std_radps > 0:
             k = max(int(math.floor(context.get_time() / m.period_s + 1e-9)), 0)
             noise = m.gyro_noise_std_radps * float(np.random.default_rng([m.seed, 7, k]).standard_normal())
-        output.SetFromVector([x[3] + x[4] + m.gyro_bias_radps + noise])
-
-    def _calc_tilt(self, context, output) -> None:
-        x = self._x.Eval(context)
-        output.SetFromVector([x[0] + x[1] + self.model.tilt_error_rad])
+        gyro = x[_V1] + x[_V2] + m.gyro_bias_radps + noise  # the body's rate
+        tilt = x[_Q1] + x[_Q2] + m.tilt_error_rad  # the body's angle
+        output.SetFromVector([q[0], q[1], gyro, tilt])  # MEASUREMENTS
 
 
 # Discrete state layout of SwingStateEstimator.
-_BETA, _QH, _VH, _INIT, _GYRO, _DH = 0, slice(1, 3), slice(3, 5), 5, 6, slice(7, 9)
+_BETA, _QH, _VH, _INIT, _GYRO, _DH, _ROLE = 0, slice(1, 3), slice(3, 5), 5, 6, slice(7, 9), 9
 
 
 class SwingStateEstimator(LeafSystem):
     """x_hat from encoders and IMU at ``rate_hz`` (see the module docstring).
 
-    Inputs: ``encoder_angles`` (2), ``gyro`` (1), ``tilt_at_rest`` (1), ``u`` (2, optional: the torque
+    Inputs: ``measurements`` (:data:`MEASUREMENTS`, 4), ``u`` (2, optional: the torque
     command being applied; with ``model_params`` its nominal-model acceleration is fed forward in the rate
-    filter, which removes the filter's lag behind accelerations).
+    filter, which removes the filter's lag behind accelerations), ``role`` (1, optional: the holding hand
+    of a traverse; a change means new swing coordinates, and the estimate starts afresh from that sample's
+    measurements, as at the first).
     Output: ``x_hat`` (6) = [q1, q2, q3, v1, v2, v3], the estimate at the current sample (it includes that
     sample's measurements); zero before the first sample.
-    Discrete state (9): beta, filtered q2, q3, filtered v2, v3, initialised flag, gyro, unmodelled
-    accelerations (2), at the last sample.
+    Discrete state (10): beta, filtered q2, q3, filtered v2, v3, initialised flag, gyro, unmodelled
+    accelerations (2), role, at the last sample.
 
     Args:
         velocity_bandwidth_hz: w / 2 pi of the observer (default 30 Hz; see ``docs/control.md``).
@@ -142,8 +136,7 @@ class SwingStateEstimator(LeafSystem):
     ):
         super().__init__()
         for name, v in (("rate_hz", rate_hz), ("velocity_bandwidth_hz", velocity_bandwidth_hz)):
-            if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v) or v <= 0:
-                raise ValueError(f"SwingStateEstimator: {name} = {v!r} must be a finite rate > 0 (Hz)")
+            check_positive("SwingStateEstimator", name, v, "Hz")
         if model_params is not None and not isinstance(model_params, RobotParams):
             raise ValueError(
                 f"SwingStateEstimator: model_params must be RobotParams or None, got {model_params!r}"
@@ -157,30 +150,47 @@ class SwingStateEstimator(LeafSystem):
             )
         self.omega = w
         self._acc = None if model_params is None else compiled_swing_dynamics(model_params).accelerations
-        self._enc = self.DeclareVectorInputPort("encoder_angles", 2)
-        self._gyro = self.DeclareVectorInputPort("gyro", 1)
-        self._tilt = self.DeclareVectorInputPort("tilt_at_rest", 1)
+        self._meas = self.DeclareVectorInputPort("measurements", MEASUREMENTS.size)
         self._u = self.DeclareVectorInputPort("u", 2)
-        self._s = self.DeclareDiscreteState(9)
+        self._role = self.DeclareVectorInputPort("role", 1)
+        self._s = self.DeclareDiscreteState(10)
+        # The filter's step at this sample is read twice per sample (by the controller through x_hat, and by
+        # this update), from the same context: computed once, as a cache entry of everything it reads.
+        self._step = self.DeclareCacheEntry(
+            "corrected_state",
+            ValueProducer(
+                allocate=lambda: AbstractValue.Make(np.zeros(10)),
+                calc=lambda context, value: value.set_value(self._corrected(context)),
+            ),
+            {self.all_sources_ticket()},
+        )
         self.DeclarePeriodicDiscreteUpdateEvent(self.period_s, 0.0, self._update)
         self.DeclareVectorOutputPort("x_hat", BasicVector(6), self._calc)
 
     def _corrected(self, context) -> np.ndarray:
         """The state after this sample's measurements (the filter's step from the last sample)."""
         s = np.array(context.get_discrete_state(self._s).get_value())
-        z = np.asarray(self._enc.Eval(context), float)
-        gyro = float(self._gyro.Eval(context)[0])
+        m = self._meas.Eval(context)
+        z, gyro = np.asarray(m[_ENC], float), float(m[_GYRO_M])
         dt, w = self.period_s, self.omega
-        if s[_INIT] < 0.5:  # first sample: at rest on the bar
-            s[_BETA] = float(self._tilt.Eval(context)[0])
-            s[_QH], s[_VH], s[_INIT], s[_GYRO] = z, 0.0, 1.0, gyro
+        role = float(self._role.Eval(context)[0]) if self._role.HasValue(context) else 0.0
+        if s[_INIT] < 0.5 or role != s[_ROLE]:  # first sample (at rest on the bar), or new coordinates
+            s[_BETA] = float(m[_TILT])
+            s[_QH], s[_VH], s[_DH], s[_INIT], s[_GYRO], s[_ROLE] = z, 0.0, 0.0, 1.0, gyro, role
             return s
+        # A traverse's swing coordinates are wrapped to its reference's branch: an encoder angle that jumps by
+        # a whole turn between samples changed branch (a real encoder never does); the filter follows it,
+        # and the body angle with the offset angle q2 (q1 = beta - q2 keeps its branch).
+        turns = np.round((z - s[_QH]) / (2.0 * math.pi))
+        if turns.any():
+            s[_QH] = s[_QH] + 2.0 * math.pi * turns
+            s[_BETA] += 2.0 * math.pi * turns[0]
         s[_BETA] += 0.5 * (s[_GYRO] + gyro) * dt  # trapezoidal integral of the gyro
         s[_GYRO] = gyro
         a = np.zeros(2)
         if self._acc is not None and self._u.HasValue(context):
             x = self._estimate(s, z, gyro)
-            a = np.asarray(self._acc(x[:3].tolist(), x[3:].tolist(), list(self._u.Eval(context))))[1:]
+            a = np.asarray(self._acc(x[_Q].tolist(), x[_V].tolist(), list(self._u.Eval(context))))[_QA]
         # Semi-implicit step of the third-order observer (triple pole at -w):
         #   qh' = vh + 3 w e,  vh' = a + dh + 3 w^2 e,  dh' = w^3 e,  e = z - qh
         # dh estimates the acceleration the model misses (a push, model error).
@@ -192,17 +202,16 @@ class SwingStateEstimator(LeafSystem):
 
     @staticmethod
     def _estimate(s: np.ndarray, z: np.ndarray, gyro: float) -> np.ndarray:
-        # Angles as the MCU reads them (the encoders); rates from the filter; q1 = beta - q2, v1 = gyro - v2.
+        # Angles as the MCU reads them (the encoders); rates from the filter; q1 = beta - q2, v1 = gyro - v2
+        # (in SWING_STATE's order).
         return np.array([s[_BETA] - z[0], z[0], z[1], gyro - s[_VH][0], s[_VH][0], s[_VH][1]])
 
     def _update(self, context, discrete_state) -> None:
-        discrete_state.get_mutable_vector(self._s).SetFromVector(self._corrected(context))
+        discrete_state.get_mutable_vector(self._s).SetFromVector(self._step.Eval(context))
 
     def _calc(self, context, output) -> None:
         if context.get_time() < 0:
             output.SetFromVector(np.zeros(6))
             return
-        s = self._corrected(context)
-        output.SetFromVector(
-            self._estimate(s, np.asarray(self._enc.Eval(context), float), float(self._gyro.Eval(context)[0]))
-        )
+        s, m = self._step.Eval(context), self._meas.Eval(context)
+        output.SetFromVector(self._estimate(s, np.asarray(m[_ENC], float), float(m[_GYRO_M])))

@@ -40,7 +40,8 @@ from pydrake.common.value import AbstractValue
 from pydrake.systems.framework import BasicVector, LeafSystem
 
 from ..kinematics import hand_position
-from ..params import GM6020, RobotParams
+from ..layout import SWING_STATE
+from ..params import GM6020, RobotParams, check_positive
 from ..planning import EulerSwingDynamics
 from ..replan import TERMINAL_COSTS, ReplanResult, SwingReplanner
 from ..symbolic_dynamics import compiled_swing_dynamics
@@ -50,13 +51,14 @@ from .tvlqr import (
     GainSchedule,
     check_limit,
     check_plans,
-    check_positive,
     check_rate,
     plan_approach,
     swing_clock,
 )
 
 __all__ = ["MpcOptions", "MpcMemory", "SwingMpc", "closed_loop_warm_start"]
+
+_Q, _V = SWING_STATE.slice("q"), SWING_STATE.slice("v")
 
 
 def closed_loop_warm_start(
@@ -115,7 +117,7 @@ class MpcOptions:
 
     def __post_init__(self) -> None:
         for name in ("prediction_period_s", "prediction_horizon_s"):
-            check_positive("MpcOptions", name, getattr(self, name), "time", "s")
+            check_positive("MpcOptions", name, getattr(self, name), "s")
         if self.terminal_cost not in TERMINAL_COSTS:
             raise ValueError(
                 f"MpcOptions: terminal_cost = {self.terminal_cost!r}; allowed {', '.join(TERMINAL_COSTS)}"
@@ -179,6 +181,11 @@ class MpcMemory:
     swing_index: int
     solve_times_s: tuple[float, ...] = ()
     effect_times_s: tuple[float, ...] = ()
+
+    def __deepcopy__(self, memo) -> MpcMemory:
+        # Immutable (every update makes a new one): Drake copies the abstract state at every unrestricted
+        # update (1 kHz); sharing the object instead of deep-copying its schedules is exact and cheap.
+        return self
 
 
 class SwingMpc(LeafSystem):
@@ -310,9 +317,9 @@ class SwingMpc(LeafSystem):
         t = t0
         for _ in range(steps):
             u = schedule.torque(t, x, o.torque_limit_nm)
-            a = np.array(acc(x[:3].tolist(), x[3:].tolist(), u.tolist()))
-            x[3:] += h * a
-            x[:3] += h * x[3:]
+            a = np.array(acc(x[_Q].tolist(), x[_V].tolist(), u.tolist()))
+            x[_V] += h * a
+            x[_Q] += h * x[_V]
             t += h
         return x
 
@@ -366,7 +373,7 @@ class SwingMpc(LeafSystem):
         for delay in o.retry_catch_delays:
             result = replanner.replan(x_start, t_start, warm=None, catch_time_s=t + T * delay)
             total += result.solve_time_s
-            gap = float(np.linalg.norm(hand_position(params, result.x[-1, :3]) - plan.target_bar))
+            gap = float(np.linalg.norm(hand_position(params, result.x[-1, _Q]) - plan.target_bar))
             if gap < best_gap:
                 best, best_gap = result, gap
             if gap <= 0.25 * params.capture_radius_m:
@@ -389,7 +396,7 @@ class SwingMpc(LeafSystem):
         plan = self.plans[mem.swing_index]
         sched = mem.active
         d = np.linalg.norm(
-            hand_position(self._params[mem.swing_index], sched.x[:, :3].T).T - plan.target_bar, axis=1
+            hand_position(self._params[mem.swing_index], sched.x[:, _Q].T).T - plan.target_bar, axis=1
         )
         k = int(np.argmin(d))
         return float(sched.t[k]), float(d[k])
@@ -415,11 +422,11 @@ class SwingMpc(LeafSystem):
 
 
 def add_mpc_controller(builder, plans, x_hat, swing_clock, model, options, name_prefix: str = ""):
-    """Factory of ``brach_drake.control.wiring`` for ``mpc``: a SwingMpc (default MpcOptions, the options' PID
-    motor limit) on ``model``'s robot; returns the wiring's SwingController with its predicted approach
+    """Factory of ``brach_drake.control.wiring`` for ``mpc``: a SwingMpc (the options' MpcOptions with
+    their motor limit) on ``model``'s robot; returns the wiring's SwingController with its predicted approach
     (time and distance) and its ``attempt`` input."""
-    limit = options.pid.tau_max
-    mpc_options = MpcOptions(torque_limit_nm=limit if math.isfinite(limit) else 1e3)
+    limit = options.torque_limit_nm
+    mpc_options = replace(options.mpc, torque_limit_nm=limit if math.isfinite(limit) else 1e3)
     mpc = builder.AddNamedSystem(f"{name_prefix}mpc", SwingMpc(plans, model.params, mpc_options))
     builder.Connect(x_hat, mpc.GetInputPort("x_hat"))
     builder.Connect(swing_clock, mpc.GetInputPort("swing_clock"))

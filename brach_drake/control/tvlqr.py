@@ -40,8 +40,9 @@ from pydrake.systems.controllers import (
 from pydrake.systems.framework import BasicVector, LeafSystem
 from pydrake.trajectories import PiecewisePolynomial
 
+from ..layout import SWING_STATE
 from ..model import SwingModel
-from ..params import GM6020, RobotParams
+from ..params import GM6020, RobotParams, check_positive
 from ..planning import SwingPlan
 from .catch import declare_approach_ports, law_approach
 from .controller import SwingController
@@ -60,27 +61,14 @@ __all__ = [
 GAIN_SOURCES = ("ilqr", "lqr")
 
 
-def check_positive(owner: str, name: str, value, quantity: str, unit: str) -> float:
-    """A finite number > 0, else ValueError: "``owner``: ``name`` = value must be a finite ``quantity`` > 0
-    (``unit``)"."""
-    if (
-        isinstance(value, bool)
-        or not isinstance(value, (int, float))
-        or not math.isfinite(value)
-        or value <= 0
-    ):
-        raise ValueError(f"{owner}: {name} = {value!r} must be a finite {quantity} > 0 ({unit})")
-    return float(value)
-
-
 def check_rate(owner: str, name: str, value) -> float:
     """A finite rate > 0 (Hz), else ValueError naming ``owner.name``."""
-    return check_positive(owner, name, value, "rate", "Hz")
+    return check_positive(owner, name, value, "Hz")
 
 
 def check_limit(owner: str, value) -> float:
     """A finite torque limit > 0 (N m), else ValueError."""
-    return check_positive(owner, "torque_limit_nm", value, "torque", "N m")
+    return check_positive(owner, "torque_limit_nm", value, "N m")
 
 
 @dataclass(frozen=True, eq=False)
@@ -140,11 +128,13 @@ class GainSchedule:
     def torque(self, t: float, x_hat, limit_nm: float) -> np.ndarray:
         """u = u*(t) + K(t) (x_hat - x*(t)), clipped to +-limit_nm."""
         x_ref, u_ref, K = self.reference(t)
-        return np.clip(u_ref + K @ (np.asarray(x_hat, float) - x_ref), -limit_nm, limit_nm)
+        # min(max(.)) is np.clip's arithmetic without its dispatch overhead (this runs at 1 kHz)
+        return np.minimum(np.maximum(u_ref + K @ (np.asarray(x_hat, float) - x_ref), -limit_nm), limit_nm)
 
     def hand_distance_at_end(self, model: SwingModel, bar) -> float:
         """Distance (m) of the planned swing hand from ``bar`` at the last knot."""
-        return float(np.linalg.norm(model.hand_position(self.x[-1, :3]) - np.asarray(bar, float)))
+        q_end = SWING_STATE.read(self.x[-1], "q")
+        return float(np.linalg.norm(model.hand_position(q_end) - np.asarray(bar, float)))
 
 
 def _psd(name: str, value, size: int, definite: bool) -> np.ndarray:
@@ -256,8 +246,8 @@ class TvlqrTracker(LeafSystem):
     ):
         super().__init__()
         plans = check_plans("TvlqrTracker", plans)
-        check_positive("TvlqrTracker", "prediction_period_s", prediction_period_s, "time", "s")
-        check_positive("TvlqrTracker", "prediction_horizon_s", prediction_horizon_s, "time", "s")
+        check_positive("TvlqrTracker", "prediction_period_s", prediction_period_s, "s")
+        check_positive("TvlqrTracker", "prediction_horizon_s", prediction_horizon_s, "s")
         if gains not in GAIN_SOURCES:
             raise ValueError(f"TvlqrTracker: gains = {gains!r}; allowed {GAIN_SOURCES}")
         if weights is not None and not isinstance(weights, TrackingWeights):
@@ -344,12 +334,19 @@ def swing_clock(clock, num_swings: int, owner: str) -> tuple[int, float]:
 
 
 def add_tvlqr_controller(builder, plans, x_hat, swing_clock, model, options, name_prefix: str = ""):
-    """Factory of ``brach_drake.control.wiring`` for ``tvlqr``: a TvlqrTracker (FHLQR gains, default weights)
-    on ``model``'s robot, saturated at the options' PID motor limit; returns the wiring's SwingController."""
-    limit = options.pid.tau_max
+    """Factory of ``brach_drake.control.wiring`` for ``tvlqr``: a TvlqrTracker (the options' gain source and
+    weights) on ``model``'s robot, saturated at the options' motor limit; returns the wiring's
+    SwingController."""
+    limit = options.torque_limit_nm
     tracker = builder.AddNamedSystem(
         f"{name_prefix}tvlqr",
-        TvlqrTracker(plans, params=model.params, torque_limit_nm=limit if math.isfinite(limit) else 1e3),
+        TvlqrTracker(
+            plans,
+            gains=options.tvlqr_gains,
+            weights=options.tvlqr_weights,
+            params=model.params,
+            torque_limit_nm=limit if math.isfinite(limit) else 1e3,
+        ),
     )
     builder.Connect(x_hat, tracker.GetInputPort("x_hat"))
     builder.Connect(swing_clock, tracker.GetInputPort("swing_clock"))

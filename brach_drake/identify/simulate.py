@@ -16,7 +16,7 @@ from pydrake.systems.analysis import Simulator
 from pydrake.systems.framework import BasicVector, DiagramBuilder, LeafSystem
 from pydrake.systems.primitives import LogVectorOutput
 
-from ..control.robust_swing import RobustSwingOptions
+from ..control.chain import MCU_SENSING
 from ..disturbance import GM6020_COUNTS_PER_REV, SensorOptions, add_actuator_delay, add_sensor_chain
 from ..layout import SWING_INPUT, SWING_STATE
 from ..model import B_ACTUATION, add_swing_robot
@@ -24,8 +24,8 @@ from ..params import RobotParams
 from .excitation import ExcitationResponse, hanging_wrist_angle
 from .regressor import COULOMB_SMOOTHING_RAD_S
 
-ACTUATOR_DELAY_S = RobustSwingOptions.actuator_delay_s
-"""The torque command's transport delay, the campaigns' (``RobustSwingOptions``)."""
+ACTUATOR_DELAY_S = MCU_SENSING.actuator_delay_s
+"""The torque command's transport delay, the campaigns' (``control.chain.MCU_SENSING``)."""
 
 TELEMETRY_PERIOD_S = 1e-3
 """The controller's and the telemetry's period (the firmware's 1 kHz law)."""

@@ -38,7 +38,7 @@ from pydrake.all import BasicVector, DiagramBuilder, EventStatus, LeafSystem
 
 from ..gripper_mode import GripperMode
 from ..layout import Layout
-from ..params import RobotParams
+from ..params import RobotParams, check_positive
 from .plant import (
     DEFAULT_TIME_STEP_S,
     JAW_FORCES,
@@ -83,9 +83,7 @@ class GripperParams:
             "jaw_force_limit_n",
             "period_s",
         ):
-            v = getattr(self, name)
-            if not (isinstance(v, (int, float)) and math.isfinite(v) and v > 0):
-                raise ValueError(f"GripperParams.{name} = {v!r}: must be a finite number > 0")
+            check_positive("GripperParams", name, getattr(self, name))
         r = self.capture_radius_m
         if r is not None and not (isinstance(r, (int, float)) and math.isfinite(r) and r > 0):
             raise ValueError(
@@ -113,6 +111,9 @@ GRIPPER_STATE = Layout("GripperState", left=GRIPPER.size, right=GRIPPER.size)
 _HANDS = GRIPPER_STATE.fields
 # absolute indices into GRIPPER_STATE, per hand, for the checks made at every sample
 _MODE = [GRIPPER_STATE.slice(hand).start + GRIPPER.index("mode") for hand in _HANDS]
+# the modes as plain numbers for the per-sample check (an enum's attribute lookup costs more than the check)
+_OPEN_MODE = int(GripperMode.OPEN)
+_HELD_MODES = (int(GripperMode.CLOSED), int(GripperMode.MISSED))
 _BAR = [GRIPPER_STATE.slice(hand).start + GRIPPER.index("bar") for hand in _HANDS]
 _JAW_FORCE = [
     slice(i, i + 2) for i in (GRIPPER_STATE.slice(h).start + GRIPPER.slice("jaw_force").start for h in _HANDS)
@@ -288,9 +289,7 @@ class Grippers(LeafSystem):
         f = xd[_JAW_FORCE[hand]]
         if f[0] != 0.0 or f[1] != 0.0:
             return False
-        return (not close and mode == GripperMode.OPEN) or (
-            close and mode in (GripperMode.CLOSED, GripperMode.MISSED)
-        )
+        return (not close and mode == _OPEN_MODE) or (close and mode in _HELD_MODES)
 
     # -- outputs ---------------------------------------------------------------------------------
     @staticmethod

@@ -48,9 +48,9 @@ from pydrake.all import (
 )
 
 from ..control.reference import NO_SWING, SWING_CLOCK, as_references
-from ..layout import Layout
+from ..layout import SWING_STATE, Layout
 from ..model import B_ACTUATION, SwingModel
-from ..params import Ladder, RobotParams
+from ..params import Ladder, RobotParams, check_positive
 from .gripper import GRIPPER, GRIPPER_STATE, GripperMode, GripperReading
 from .plant import NUM_STATES, hand_positions, swing_state
 
@@ -66,6 +66,9 @@ __all__ = [
     "SIGNAL_PORTS",
     "add_signal_demultiplexer",
 ]
+
+_Q = SWING_STATE.slice("q")
+_OPEN_MODE, _CLOSING_MODE = int(GripperMode.OPEN), int(GripperMode.CLOSING)  # plain numbers per sample
 
 _EPS_S = 1e-9  # tolerance of time comparisons (s)
 
@@ -126,11 +129,7 @@ class SequencerParams:
                 f"SequencerParams.max_attempts = {m!r}: must be an integer in [1, {MAX_ATTEMPTS_LIMIT}] "
                 "(catch attempts per swing in all; 1: no retry)"
             )
-        c = self.close_margin
-        if isinstance(c, bool) or not (isinstance(c, (int, float)) and math.isfinite(c) and c > 0):
-            raise ValueError(
-                f"SequencerParams.close_margin = {c!r}: must be a finite number > 0 (capture radii)"
-            )
+        check_positive("SequencerParams", "close_margin", self.close_margin, "capture radii")
         if not isinstance(self.hold_gravity_compensation, bool):
             raise ValueError(
                 f"SequencerParams.hold_gravity_compensation = {self.hold_gravity_compensation!r}: "
@@ -138,9 +137,7 @@ class SequencerParams:
             )
         times = ("reposition_s", "hold_s", "close_lead_s", "catch_timeout_s", "period_s", "retry_timeout_s")
         for name in times:
-            v = getattr(self, name)
-            if isinstance(v, bool) or not (isinstance(v, (int, float)) and math.isfinite(v) and v > 0):
-                raise ValueError(f"SequencerParams.{name} = {v!r}: must be a finite number > 0 (s)")
+            check_positive("SequencerParams", name, getattr(self, name), "s")
 
 
 def hold_torque(model: SwingModel, q) -> np.ndarray:
@@ -321,7 +318,7 @@ class Sequencer(LeafSystem):
         self._g = self.DeclareVectorInputPort("gripper_state", GRIPPER_STATE.size)
         self._t_catch = self.DeclareVectorInputPort("predicted_catch_time_s", 1)
         self._gap = self.DeclareVectorInputPort("predicted_catch_gap_m", 1)
-        q0 = self.refs[0].x0[:3]
+        q0 = self.refs[0].x0[_Q]
         init = self.state_layout.zeros(phase=Phase.PREPARE, q_start=q0, q_target=q0, attempt=1, t_close_s=-1)
         self._xd = self.DeclareDiscreteState(init)
         self.DeclareInitializationDiscreteUpdateEvent(self._initialize)
@@ -445,8 +442,8 @@ class Sequencer(LeafSystem):
 
     # -- sequencing --------------------------------------------------------------------------------
     def _begin_prepare(self, xd, t: float, x_ladder, k: int, hold: int) -> None:
-        q0 = self.refs[k].x0[:3]
-        qs = swing_state(x_ladder, hold, branch=q0)[:3]
+        q0 = self.refs[k].x0[_Q]
+        qs = swing_state(x_ladder, hold, branch=q0)[_Q]
         # Both hands hold: q1 and q1 + q2 + q3 are fixed by the bars; only the body angle moves.
         qt = np.array([qs[0], q0[1], qs[1] + qs[2] - q0[1]])
         self.state_layout.write(
@@ -455,7 +452,7 @@ class Sequencer(LeafSystem):
         )
 
     def _hold_still(self, xd, t: float, x_ladder, phase: Phase, hold: int, branch=None) -> None:
-        q = swing_state(x_ladder, hold, branch=branch)[:3]
+        q = swing_state(x_ladder, hold, branch=branch)[_Q]
         self.state_layout.write(xd, phase=phase, t_phase_s=t, holding_hand=hold, q_start=q, q_target=q)
 
     def _initialize(self, context, discrete_state) -> None:
@@ -568,7 +565,7 @@ class Sequencer(LeafSystem):
         swing_hand = 1 - int(xd[self._i_hold])
         g = self._g.Eval(context)
         mode = g[self._i_mode[swing_hand]]
-        if mode != GripperMode.OPEN and mode != GripperMode.CLOSING:
+        if mode != _OPEN_MODE and mode != _CLOSING_MODE:
             if g[self._i_mode_start[swing_hand]] > xd[i["t_attempt_s"]] + _EPS_S:
                 return True
         tau = t - xd[self._i_release]
