@@ -210,11 +210,20 @@ class TrackingResult:
     """One tracked swing, sampled every log period (SI units).
 
     Attributes:
-        t (n,), x (n, 6): plant states; u (n, 2): the commanded (saturated) torque; u_config, u_task (n, 2):
-        the two terms (u_task zero when alpha = 0; u_config None for a controller without a PID);
-        controller: the controller's name; x_desired (n, 6); hand, hand_desired (n, 2): the swing
-        hand's world (x, z); hand_error (n, 2) = hand_desired - hand (the paper's y); target_bar (2,);
-        torque_limit_nm (inf without limit); wall_time_s.
+        t: sample times, shape (n,) (s).
+        x: plant states [q1, q2, q3, v1, v2, v3], shape (n, 6).
+        u: the commanded (saturated) torque, shape (n, 2) (N m).
+        u_config: the PID's term, shape (n, 2) (N m); None for a controller without a PID.
+        u_task: the task-space term, shape (n, 2) (N m); zero when alpha = 0.
+        x_desired: the plan's states, shape (n, 6).
+        hand: the swing hand's world position (x, z), shape (n, 2) (m).
+        hand_desired: the plan's hand position, shape (n, 2) (m).
+        hand_error: hand_desired - hand, the paper's y, shape (n, 2) (m).
+        target_bar: the bar's position (x, z), shape (2,) (m).
+        alpha: the weight of u_task.
+        torque_limit_nm: the torque limit (inf without a limit).
+        wall_time_s: the simulation's wall time (s).
+        controller: the controller's name.
     """
 
     t: np.ndarray

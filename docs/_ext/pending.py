@@ -139,7 +139,6 @@ PENDING_MODULES: dict[str, int] = {
     "brach_drake.control.pid": 3,
     "brach_drake.control.reference": 4,
     "brach_drake.control.robust_swing": 6,
-    "brach_drake.control.tracking": 12,
     "brach_drake.control.tvlqr": 1,
     "brach_drake.hardware.bridge": 5,
     "brach_drake.hardware.interface": 5,
