@@ -9,11 +9,12 @@ one multi-phase problem (:mod:`.shooting`).
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 
 from ..kinematics import swing_configurations
+from ..multiphase import MultiPhaseOptions
 from ..params import Ladder, RobotParams
 from .shooting import HybridPlan, MultiPhaseProblem, PhaseSpec
 
@@ -29,8 +30,8 @@ class ContinuousOptions:
         catch_speed_weight: cost weight on each squared catch speed (cost units per (m/s)^2; the effort
             term is int |u|^2 dt in N^2 m^2 s).
         swing_time_bounds_s, swing_time_guess_s: range and first guess of each swing's duration.
-        swing_knots, swing_steps: torque knots and RK4 steps per swing.
-        max_iterations: SLSQP iterations.
+        swing_steps: RK4 steps per swing (the torque is held over each).
+        solver: the multi-phase AL-iLQR's options (:class:`brach_drake.multiphase.MultiPhaseOptions`).
     """
 
     torque_limit_nm: float | None = None
@@ -38,9 +39,8 @@ class ContinuousOptions:
     catch_speed_weight: float = 0.1
     swing_time_bounds_s: tuple[float, float] = (0.3, 1.0)
     swing_time_guess_s: float = 0.6
-    swing_knots: int = 6
     swing_steps: int = 80
-    max_iterations: int = 150
+    solver: MultiPhaseOptions = field(default_factory=MultiPhaseOptions)
 
 
 def continuous_problem(params: RobotParams, ladder: Ladder, options: ContinuousOptions) -> MultiPhaseProblem:
@@ -56,7 +56,7 @@ def continuous_problem(params: RobotParams, ladder: Ladder, options: ContinuousO
     n = ladder.num_bars - 2
     phases = [
         PhaseSpec(True, options.swing_time_bounds_s, options.swing_time_guess_s, options.swing_steps,
-                  options.swing_knots, event="catch" if k < n - 1 else None,
+                  event="catch" if k < n - 1 else None,
                   catch_bar=tuple(float(c) for c in bars[k + 2]))
         for k in range(n)
     ]
@@ -66,11 +66,11 @@ def continuous_problem(params: RobotParams, ladder: Ladder, options: ContinuousO
 
 
 def plan_continuous(params: RobotParams, ladder: Ladder, options: ContinuousOptions | None = None,
-                    z0: np.ndarray | None = None, progress=None) -> HybridPlan:
+                    z0: np.ndarray | None = None) -> HybridPlan:
     """Plan every swing of ``ladder`` as one continuous motion (module docstring)."""
     options = options or ContinuousOptions()
     problem = continuous_problem(params, ladder, options)
-    return problem.solve(z0, options.max_iterations, progress=progress)
+    return problem.solve(z0, options.solver)
 
 
 __all__ = ["ContinuousOptions", "continuous_problem", "plan_continuous"]

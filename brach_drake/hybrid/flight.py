@@ -62,10 +62,10 @@ def terms(prm, q, v):
             for i in range(3):
                 D[k, l] += m[i] * c[i, k] * c[i, l]
     mt = m.sum()
-    Ms = np.zeros((5, 5))
+    Ms = np.zeros((5, 5), dtype=q.dtype)  # q.dtype: float, or complex for complex-step derivatives
     Ms[0, 0] = mt
     Ms[1, 1] = mt
-    hs = np.zeros(5)
+    hs = np.zeros(5, dtype=q.dtype)
     for k in range(3):
         Ms[0, 2 + k] = Ms[2 + k, 0] = a[k] * np.cos(phi[k])
         Ms[1, 2 + k] = Ms[2 + k, 1] = a[k] * np.sin(phi[k])
@@ -77,7 +77,7 @@ def terms(prm, q, v):
         hs[1] += a[k] * np.cos(phi[k]) * w[k] ** 2
         hs[2 + k] += g * a[k] * np.sin(phi[k])
     hs[1] += mt * g
-    T = np.eye(5)
+    T = np.eye(5, dtype=q.dtype)
     T[3, 2] = 1.0
     T[4, 2] = 1.0
     T[4, 3] = 1.0
@@ -91,7 +91,7 @@ def acceleration(prm, q, v, u, pinned):
     rhs = -h
     rhs[3] += u[0]
     rhs[4] += u[1]
-    qdd = np.zeros(5)
+    qdd = np.zeros(5, dtype=rhs.dtype)
     if pinned:
         qdd[2:] = np.linalg.solve(M[2:, 2:], rhs[2:])
     else:
@@ -101,7 +101,7 @@ def acceleration(prm, q, v, u, pinned):
 
 @njit(cache=True)
 def state_derivative(prm, x, u, pinned):
-    out = np.empty(10)
+    out = np.empty(10, dtype=x.dtype)
     out[:5] = x[5:]
     out[5:] = acceleration(prm, x[:5], x[5:], u, pinned)
     if pinned:
@@ -133,7 +133,7 @@ def hand_right_jacobian(prm, q):
     """d hand_right / d q (2x5)."""
     L = prm[0]
     p1, p3 = q[2], q[2] + q[3] + q[4]
-    J = np.zeros((2, 5))
+    J = np.zeros((2, 5), dtype=q.dtype)
     J[0, 0] = 1.0
     J[1, 1] = 1.0
     J[0, 2] = L * (np.cos(p1) - np.cos(p3))

@@ -16,11 +16,67 @@ those of :func:`brach_drake.kinematics.swap_roles`.
 from __future__ import annotations
 
 import numpy as np
+from numba import njit
 
 from ..kinematics import swap_roles
 from ..layout import SWING_STATE
 from ..params import RobotParams
 from .flight import hand_right, hand_right_jacobian, model_vector, terms
+
+SWAP = np.ascontiguousarray(swap_roles(np.eye(3)).T)
+"""The role-swap matrix S of :func:`brach_drake.kinematics.swap_roles` (q' = S q), for the kernels."""
+
+
+@njit(cache=True)
+def impact_kernel(prm, x):
+    """:func:`plastic_impact` (the left hand free) of the free state x (10), any dtype (float, or complex for
+    complex-step derivatives)."""
+    q, v = x[:5], x[5:]
+    M, _ = terms(prm, q, v)
+    J = hand_right_jacobian(prm, q)
+    MinvJt = np.linalg.solve(M, np.ascontiguousarray(J.T))
+    impulse = np.linalg.solve(J @ MinvJt, J @ v)
+    out = x.copy()
+    out[5:] = v - MinvJt @ impulse
+    return out
+
+
+@njit(cache=True)
+def reroot_kernel(prm, x, S):
+    """:func:`reroot` of the free state x (10), any dtype; S = :data:`SWAP`."""
+    q, v = x[:5], x[5:]
+    J = hand_right_jacobian(prm, q)
+    out = np.empty(10, dtype=x.dtype)
+    out[:2] = hand_right(prm, q)
+    out[5:7] = J @ v
+    out[2:5] = S.astype(x.dtype) @ q[2:]
+    out[7:] = S.astype(x.dtype) @ v[2:]
+    return out
+
+
+@njit(cache=True)
+def catch_kernel(prm, x, S):
+    """The catch reset of the free state (10): impact, re-root at the catching hand, its velocity set to
+    exactly zero (it is zero to round-off)."""
+    out = reroot_kernel(prm, impact_kernel(prm, x), S)
+    out[5] = 0.0
+    out[6] = 0.0
+    return out
+
+
+@njit(cache=True)
+def catch_jacobian(prm, x, S):
+    """(catch_kernel(x), its Jacobian (10, 10)) by complex-step differentiation: exact to round-off (no
+    difference is taken, so no truncation or cancellation error)."""
+    step = 1e-30
+    y = catch_kernel(prm, x, S)
+    D = np.empty((10, 10))
+    xc = x.astype(np.complex128)
+    for i in range(10):
+        xc[i] += 1j * step
+        D[:, i] = catch_kernel(prm, xc, S).imag / step
+        xc[i] = x[i]
+    return y, D
 
 
 def plastic_impact(params: RobotParams, x, both_hands: bool = False) -> np.ndarray:
@@ -33,11 +89,11 @@ def plastic_impact(params: RobotParams, x, both_hands: bool = False) -> np.ndarr
     if x.shape != (10,):
         raise ValueError(f"plastic_impact: x must be the free state of shape (10,), got {x.shape}")
     prm = model_vector(params)
+    if not both_hands:
+        return impact_kernel(prm, x)
     q, v = x[:5], x[5:]
     M, _ = terms(prm, q, v)
-    J = hand_right_jacobian(prm, q)
-    if both_hands:
-        J = np.vstack([np.eye(5)[:2], J])
+    J = np.vstack([np.eye(5)[:2], hand_right_jacobian(prm, q)])
     MinvJt = np.linalg.solve(M, J.T)
     impulse = np.linalg.solve(J @ MinvJt, J @ v)
     return np.concatenate([q, v - MinvJt @ impulse])
@@ -59,12 +115,9 @@ def reroot(params: RobotParams, x) -> np.ndarray:
     An involution; with the right hand at rest the result is a swing state of the right-holding robot.
     """
     x = np.asarray(x, float)
-    prm = model_vector(params)
-    q, v = x[:5], x[5:]
-    p_r = hand_right(prm, q)
-    v_r = hand_right_jacobian(prm, q) @ v
-    ang = swap_roles(np.concatenate([q[2:], v[2:]]))  # the swing state of the left-based robot, swapped
-    return np.concatenate([p_r, SWING_STATE.read(ang, "q"), v_r, SWING_STATE.read(ang, "v")])
+    if x.shape != (10,):
+        raise ValueError(f"reroot: x must be the free state of shape (10,), got {x.shape}")
+    return reroot_kernel(model_vector(params), x, SWAP)
 
 
 def catch_reset(params: RobotParams, x_swing, holding_point=(0.0, 0.0)) -> tuple[np.ndarray, np.ndarray]:
@@ -83,4 +136,5 @@ def catch_reset(params: RobotParams, x_swing, holding_point=(0.0, 0.0)) -> tuple
     return np.concatenate([after[2:5], after[7:10]]), after[:2]
 
 
-__all__ = ["plastic_impact", "impact_energy_loss", "reroot", "catch_reset"]
+__all__ = ["SWAP", "impact_kernel", "reroot_kernel", "catch_kernel", "catch_jacobian", "plastic_impact",
+            "impact_energy_loss", "reroot", "catch_reset"]

@@ -10,11 +10,12 @@ right hand at the end of the flight. Release time and flight time are decisions 
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 
 from ..kinematics import swing_configurations
+from ..multiphase import MultiPhaseOptions
 from ..params import RobotParams
 from .shooting import HybridPlan, MultiPhaseProblem, PhaseSpec
 
@@ -30,8 +31,8 @@ class RicochetalOptions:
         max_catch_speed_mps: bound on the catching hand's speed relative to the bar.
         catch_speed_weight: cost weight on the squared catch speed (the effort is int |u|^2 dt, N^2 m^2 s).
         swing_time_bounds_s, flight_time_bounds_s: ranges of the two phase durations (decisions).
-        swing_knots, flight_knots, swing_steps, flight_steps: torque knots and RK4 steps per phase.
-        max_iterations: SLSQP iterations.
+        swing_steps, flight_steps: RK4 steps per phase (the torque is held over each).
+        solver: the multi-phase AL-iLQR's options (:class:`brach_drake.multiphase.MultiPhaseOptions`).
     """
 
     previous_spacing_m: float = 0.4
@@ -40,11 +41,9 @@ class RicochetalOptions:
     catch_speed_weight: float = 0.1
     swing_time_bounds_s: tuple[float, float] = (0.2, 1.2)
     flight_time_bounds_s: tuple[float, float] = (0.03, 0.5)
-    swing_knots: int = 8
-    flight_knots: int = 4
     swing_steps: int = 120
     flight_steps: int = 40
-    max_iterations: int = 150
+    solver: MultiPhaseOptions = field(default_factory=MultiPhaseOptions)
 
 
 def ricochetal_problem(
@@ -58,20 +57,20 @@ def ricochetal_problem(
     swing_guess = float(np.clip(0.45, *options.swing_time_bounds_s))
     flight_guess = float(np.clip(0.15, *options.flight_time_bounds_s))
     swing = PhaseSpec(True, options.swing_time_bounds_s, swing_guess, options.swing_steps,
-                      options.swing_knots, event="release")
+                      event="release")
     flight = PhaseSpec(False, options.flight_time_bounds_s, flight_guess, options.flight_steps,
-                       options.flight_knots, catch_bar=(float(spacing_m), 0.0))
+                       catch_bar=(float(spacing_m), 0.0))
     return MultiPhaseProblem(params, [swing, flight], x0, options.torque_limit_nm,
                              options.max_catch_speed_mps, options.catch_speed_weight)
 
 
 def plan_ricochetal(params: RobotParams, spacing_m: float, options: RicochetalOptions | None = None,
-                    z0: np.ndarray | None = None, progress=None) -> HybridPlan:
+                    z0: np.ndarray | None = None) -> HybridPlan:
     """Plan a leap to the bar ``spacing_m`` ahead; ``z0`` warm-starts (e.g. a neighbouring spacing's
     ``plan.decisions``)."""
     options = options or RicochetalOptions()
     problem = ricochetal_problem(params, spacing_m, options)
-    return problem.solve(z0, options.max_iterations, progress=progress)
+    return problem.solve(z0, options.solver)
 
 
 __all__ = ["RicochetalOptions", "ricochetal_problem", "plan_ricochetal"]

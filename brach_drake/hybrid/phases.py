@@ -1,0 +1,135 @@
+"""The phases of the robot's hybrid plans as :class:`brach_drake.multiphase.Phase` models.
+
+A phase is the closed-form model of :mod:`.flight`, pinned at the base hand (a swing) or free (a flight),
+integrated by RK4 with the torque held over each step (zero-order hold, the way a sampled controller applies
+it). Its derivatives df/dx, df/du, df/dh are by complex-step differentiation of the compiled step (exact to
+round-off: Im f(x + i e) / e with e = 1e-30 takes no difference). Its terminal terms, if it ends at a bar:
+the catching (right) hand on the bar's axis (two equalities), its squared speed |J v|^2 in the cost and
+bounded (an inequality). Its reset: ``"catch"``, the plastic impact and the role swap
+(:func:`.impact.catch_kernel`, Jacobian :func:`.impact.catch_jacobian`); ``"release"``, the identity (the
+holding hand lets go, the state is unchanged); None for the last phase.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+from numba import njit
+
+from ..multiphase import TerminalTerms
+from .flight import hand_right, hand_right_jacobian, rk4_step
+from .impact import SWAP, catch_jacobian
+
+_COMPLEX_STEP = 1e-30
+CLAMP = False
+
+
+@njit(cache=True)
+def phase_rollout(prm, pinned, x0, h, x_nom, u_nom, k, K, Kh, h_nom, lo, hi, clamp):
+    """Closed-loop RK4 rollout (the :class:`~brach_drake.multiphase.Phase` protocol's ``rollout``)."""
+    N = u_nom.shape[0]
+    xs = np.empty((N + 1, 10))
+    us = np.empty((N, 2))
+    xs[0] = x0
+    for i in range(N):
+        u = u_nom[i] + k[i] + K[i] @ (xs[i] - x_nom[i]) + Kh[i] * (h - h_nom)
+        if clamp:
+            for a in range(2):
+                u[a] = min(max(u[a], lo[a]), hi[a])
+        us[i] = u
+        xs[i + 1] = rk4_step(prm, xs[i], u, u, h, pinned)
+        if not np.all(np.isfinite(xs[i + 1])):
+            return xs, us, False
+    return xs, us, True
+
+
+@njit(cache=True)
+def phase_linearize(prm, pinned, xs, us, h):
+    """df/dx (N, 10, 10), df/du (N, 10, 2), df/dh (N, 10) of the RK4 step by complex step."""
+    N = us.shape[0]
+    A = np.empty((N, 10, 10))
+    B = np.empty((N, 10, 2))
+    Fh = np.empty((N, 10))
+    e = _COMPLEX_STEP
+    hc = h + 0j
+    for i in range(N):
+        xc = xs[i].astype(np.complex128)
+        uc = us[i].astype(np.complex128)
+        for j in range(10):
+            xc[j] += 1j * e
+            A[i, :, j] = rk4_step(prm, xc, uc, uc, hc, pinned).imag / e
+            xc[j] = xs[i, j]
+        for j in range(2):
+            uc[j] += 1j * e
+            B[i, :, j] = rk4_step(prm, xc, uc, uc, hc, pinned).imag / e
+            uc[j] = us[i, j]
+        Fh[i] = rk4_step(prm, xc, uc, uc, hc + 1j * e, pinned).imag / e
+    return A, B, Fh
+
+
+@njit(cache=True)
+def hand_velocity(prm, x):
+    """The catching (right) hand's velocity J(q) v (2) and its Jacobian d(J v)/dx (2, 10) (complex step)."""
+    vel = hand_right_jacobian(prm, x[:5]) @ x[5:]
+    D = np.empty((2, 10))
+    xc = x.astype(np.complex128)
+    for j in range(10):
+        xc[j] += 1j * _COMPLEX_STEP
+        D[:, j] = (hand_right_jacobian(prm, xc[:5]) @ xc[5:]).imag / _COMPLEX_STEP
+        xc[j] = x[j]
+    return vel, D
+
+
+@dataclass(eq=False)
+class RobotPhase:
+    """A swing (``pinned``) or a flight of the robot (module docstring); ``prm`` is
+    :func:`.flight.model_vector`. ``catch_bar`` (x, z) adds the catch terms; ``event`` is the reset."""
+
+    prm: np.ndarray
+    pinned: bool
+    num_steps: int
+    torque_limit_nm: float
+    duration_bounds_s: tuple[float, float]
+    event: str | None = None
+    catch_bar: tuple[float, float] | None = None
+    catch_speed_weight: float = 0.1
+    max_catch_speed_mps: float = 2.0
+    effort_weight: float = 1.0
+    state_size: int = 10
+    input_size: int = 2
+
+    def __post_init__(self) -> None:
+        self.input_upper = np.full(2, float(self.torque_limit_nm))
+        self.input_lower = -self.input_upper
+
+    def rollout(self, x0, h, x_nom, u_nom, k, K, Kh, h_nom):
+        try:
+            return phase_rollout(self.prm, self.pinned, x0, float(h), x_nom, u_nom, k, K, Kh, float(h_nom),
+                                 self.input_lower, self.input_upper, CLAMP)
+        except np.linalg.LinAlgError:  # a diverging step reached a non-finite mass matrix inside RK4
+            return None, None, False
+
+    def linearize(self, xs, us, h):
+        return phase_linearize(self.prm, self.pinned, xs, us, float(h))
+
+    def terminal(self, x) -> TerminalTerms:
+        if self.catch_bar is None:
+            z1, z2 = np.zeros(0), np.zeros((0, 10))
+            return TerminalTerms(0.0, np.zeros(10), np.zeros((10, 10)), z1, z2, z1, z2)
+        pos = hand_right(self.prm, x[:5]) - np.asarray(self.catch_bar)
+        Jp = np.zeros((2, 10))
+        Jp[:, :5] = hand_right_jacobian(self.prm, x[:5])
+        vel, Jv = hand_velocity(self.prm, x)
+        w = self.catch_speed_weight
+        speed2 = float(vel @ vel)
+        return TerminalTerms(w * speed2, 2 * w * Jv.T @ vel, 2 * w * Jv.T @ Jv, pos, Jp,
+                             np.array([speed2 - self.max_catch_speed_mps**2]), (2 * Jv.T @ vel)[None, :])
+
+    def reset(self, x):
+        if self.event == "catch":
+            return catch_jacobian(self.prm, np.ascontiguousarray(x), SWAP)
+        return np.array(x, float), np.eye(10)
+
+
+__all__ = ["RobotPhase", "phase_rollout", "phase_linearize", "hand_velocity"]
