@@ -9,7 +9,7 @@ one multi-phase problem (:mod:`.shooting`).
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 
 import numpy as np
 
@@ -31,7 +31,7 @@ class ContinuousOptions:
             term is int |u|^2 dt in N^2 m^2 s).
         swing_time_bounds_s, swing_time_guess_s: range and first guess of each swing's duration.
         swing_steps: RK4 steps per swing (the torque is held over each).
-        solver: the multi-phase AL-iLQR's options (:class:`brach_drake.multiphase.MultiPhaseOptions`).
+        max_iterations: iLQR iterations of the multi-phase AL-iLQR (over all its multiplier updates).
     """
 
     torque_limit_nm: float | None = None
@@ -40,7 +40,7 @@ class ContinuousOptions:
     swing_time_bounds_s: tuple[float, float] = (0.3, 1.0)
     swing_time_guess_s: float = 0.6
     swing_steps: int = 80
-    solver: MultiPhaseOptions = field(default_factory=MultiPhaseOptions)
+    max_iterations: int = 400
 
 
 def continuous_problem(params: RobotParams, ladder: Ladder, options: ContinuousOptions) -> MultiPhaseProblem:
@@ -70,7 +70,7 @@ def plan_continuous(params: RobotParams, ladder: Ladder, options: ContinuousOpti
     """Plan every swing of ``ladder`` as one continuous motion (module docstring)."""
     options = options or ContinuousOptions()
     problem = continuous_problem(params, ladder, options)
-    return problem.solve(z0, options.solver)
+    return problem.solve(z0, MultiPhaseOptions(max_iterations=options.max_iterations))
 
 
 __all__ = ["ContinuousOptions", "continuous_problem", "plan_continuous"]

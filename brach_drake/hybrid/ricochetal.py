@@ -10,7 +10,7 @@ right hand at the end of the flight. Release time and flight time are decisions 
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 
 import numpy as np
 
@@ -32,7 +32,7 @@ class RicochetalOptions:
         catch_speed_weight: cost weight on the squared catch speed (the effort is int |u|^2 dt, N^2 m^2 s).
         swing_time_bounds_s, flight_time_bounds_s: ranges of the two phase durations (decisions).
         swing_steps, flight_steps: RK4 steps per phase (the torque is held over each).
-        solver: the multi-phase AL-iLQR's options (:class:`brach_drake.multiphase.MultiPhaseOptions`).
+        max_iterations: iLQR iterations of the multi-phase AL-iLQR (over all its multiplier updates).
     """
 
     previous_spacing_m: float = 0.4
@@ -43,7 +43,7 @@ class RicochetalOptions:
     flight_time_bounds_s: tuple[float, float] = (0.03, 0.5)
     swing_steps: int = 120
     flight_steps: int = 40
-    solver: MultiPhaseOptions = field(default_factory=MultiPhaseOptions)
+    max_iterations: int = 400
 
 
 def ricochetal_problem(
@@ -70,7 +70,7 @@ def plan_ricochetal(params: RobotParams, spacing_m: float, options: RicochetalOp
     ``plan.decisions``)."""
     options = options or RicochetalOptions()
     problem = ricochetal_problem(params, spacing_m, options)
-    return problem.solve(z0, options.solver)
+    return problem.solve(z0, MultiPhaseOptions(max_iterations=options.max_iterations))
 
 
 __all__ = ["RicochetalOptions", "ricochetal_problem", "plan_ricochetal"]
