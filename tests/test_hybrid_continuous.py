@@ -15,7 +15,7 @@ from brach_drake.traverse.plant import hand_positions
 
 REPO = Path(__file__).resolve().parent.parent
 LADDER = Ladder((0.3, 0.3, 0.3, 0.3))  # five bars, three swings
-FAST = ContinuousOptions(swing_steps=50, swing_knots=5, max_iterations=40)
+FAST = ContinuousOptions(swing_steps=50)
 STEP_S = 1e-3
 
 

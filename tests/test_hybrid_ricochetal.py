@@ -16,7 +16,7 @@ from brach_drake.traverse.plant import hand_positions
 
 REPO = Path(__file__).resolve().parent.parent
 SPACING_M = 0.68  # beyond the arms' reach 2 L = 0.6196 m
-FAST = RicochetalOptions(swing_steps=60, flight_steps=20, max_iterations=40)
+FAST = RicochetalOptions(swing_steps=60, flight_steps=20)
 
 
 @pytest.fixture(scope="module")
@@ -104,11 +104,10 @@ def test_default_torque_limit_is_the_robots_motor():
     from brach_drake.params import MotorParams
 
     weak = PAPER_ROBOT.replace(motor=MotorParams(continuous_torque_nm=0.7, stall_torque_nm=0.9))
-    bounds = np.array(ricochetal_problem(weak, 0.7, FAST).bounds())
-    torque_bounds = bounds[: 2 * FAST.swing_knots]
-    np.testing.assert_array_equal(torque_bounds, np.tile([-0.7, 0.7], (2 * FAST.swing_knots, 1)))
-    explicit = np.array(ricochetal_problem(weak, 0.7, RicochetalOptions(torque_limit_nm=0.5)).bounds())
-    assert explicit[0].tolist() == [-0.5, 0.5]
+    for phase in ricochetal_problem(weak, 0.7, FAST).models():
+        np.testing.assert_array_equal([phase.input_lower, phase.input_upper], [[-0.7, -0.7], [0.7, 0.7]])
+    explicit = ricochetal_problem(weak, 0.7, RicochetalOptions(torque_limit_nm=0.5)).models()[0]
+    assert explicit.input_upper.tolist() == [0.5, 0.5]
     assert TrackingGains().torque_limit_nm is None
     with pytest.raises(ValueError, match="torque_limit_nm"):
         TrackingGains(torque_limit_nm=-1.0)

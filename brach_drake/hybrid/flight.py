@@ -77,11 +77,39 @@ def terms(prm, q, v):
         hs[1] += a[k] * np.cos(phi[k]) * w[k] ** 2
         hs[2 + k] += g * a[k] * np.sin(phi[k])
     hs[1] += mt * g
-    T = np.eye(5, dtype=q.dtype)
-    T[3, 2] = 1.0
-    T[4, 2] = 1.0
-    T[4, 3] = 1.0
-    return T.T @ Ms @ T, T.T @ hs
+    # M = T^T M_s T, h = T^T h_s with T = blkdiag(I2, A): suffix sums of the angle columns, then rows
+    for r in range(5):
+        Ms[r, 3] += Ms[r, 4]
+        Ms[r, 2] += Ms[r, 3]
+    for c in range(5):
+        Ms[3, c] += Ms[4, c]
+        Ms[2, c] += Ms[3, c]
+    hs[3] += hs[4]
+    hs[2] += hs[3]
+    return Ms, hs
+
+
+@njit(cache=True)
+def _solve_spd(M, b, start):
+    """x[start:] = M[start:, start:]^-1 b[start:] (M symmetric positive definite: Gaussian elimination
+    without pivoting), zeros before ``start``; any dtype."""
+    n = M.shape[0]
+    A = M.copy()
+    x = b.copy()
+    for i in range(start):
+        x[i] = 0.0
+    for k in range(start, n):
+        for r in range(k + 1, n):
+            f = A[r, k] / A[k, k]
+            for c in range(k, n):
+                A[r, c] -= f * A[k, c]
+            x[r] -= f * x[k]
+    for k in range(n - 1, start - 1, -1):
+        s = x[k]
+        for c in range(k + 1, n):
+            s -= A[k, c] * x[c]
+        x[k] = s / A[k, k]
+    return x
 
 
 @njit(cache=True)
@@ -91,12 +119,7 @@ def acceleration(prm, q, v, u, pinned):
     rhs = -h
     rhs[3] += u[0]
     rhs[4] += u[1]
-    qdd = np.zeros(5, dtype=rhs.dtype)
-    if pinned:
-        qdd[2:] = np.linalg.solve(M[2:, 2:], rhs[2:])
-    else:
-        qdd[:] = np.linalg.solve(M, rhs)
-    return qdd
+    return _solve_spd(M, rhs, 2 if pinned else 0)
 
 
 @njit(cache=True)
