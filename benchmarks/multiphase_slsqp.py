@@ -112,9 +112,13 @@ class KnotShooting:
             J[:, i] = (np.atleast_1d(self.evaluate(zi)[which]) - f0) / step
         return J
 
+    def initial_guess(self) -> np.ndarray:
+        """Zero torques and the guessed durations."""
+        return np.concatenate([np.r_[np.zeros(2 * self.num_knots), p.duration_guess_s]
+                               for p in self.problem.phases])
+
     def solve(self, max_iterations: int = 200, tolerance: float = 1e-9) -> SlsqpResult:
-        z0 = np.concatenate([np.r_[np.zeros(2 * self.num_knots), p.duration_guess_s]
-                             for p in self.problem.phases])
+        z0 = self.initial_guess()
         lo, hi = np.array(self.bounds()).T
         start = time.perf_counter()
         res = minimize(

@@ -61,13 +61,16 @@ def plot_results(paths: list[Path], figure: Path) -> None:
 
 
 def compare_snopt(spacing: float, options: RicochetalOptions) -> dict:
-    """One two-phase shooting problem solved by SLSQP and by SNOPT (same finite-difference derivatives)."""
+    """One two-phase knot-shooting problem (``multiphase_slsqp.KnotShooting``) solved by SLSQP and by SNOPT
+    (same finite-difference derivatives), beside the planner (the multi-phase AL-iLQR)."""
     import numpy as np
+    from multiphase_slsqp import KnotShooting
     from pydrake.all import AutoDiffXd, ExtractGradient, ExtractValue, MathematicalProgram, SnoptSolver
 
     from brach_drake.hybrid.ricochetal import ricochetal_problem
 
-    problem = ricochetal_problem(PAPER_ROBOT, spacing, options)
+    mp_problem = ricochetal_problem(PAPER_ROBOT, spacing, options)
+    problem = KnotShooting(mp_problem)
     lo, hi = np.array(problem.bounds()).T
     prog = MathematicalProgram()
     z = prog.NewContinuousVariables(len(lo), "z")
@@ -90,7 +93,8 @@ def compare_snopt(spacing: float, options: RicochetalOptions) -> dict:
     start = time.perf_counter()
     result = SnoptSolver().Solve(prog)
     snopt_s = time.perf_counter() - start
-    cost, eq, ineq = problem.evaluate(result.GetSolution(z))
+    cost, eq, ineq, _ = problem.evaluate(result.GetSolution(z))
+    slsqp = problem.solve()
     plan = plan_ricochetal(PAPER_ROBOT, spacing, options)
     return {
         "spacing_m": spacing,
@@ -98,10 +102,14 @@ def compare_snopt(spacing: float, options: RicochetalOptions) -> dict:
         "snopt": {"result": str(result.get_solution_result()), "wall_time_s": snopt_s, "cost": cost,
                   "hand_residual_m": float(np.hypot(*eq)),
                   "catch_speed_mps": float(np.sqrt(max(options.max_catch_speed_mps**2 - ineq[0], 0.0)))},
-        "slsqp": {"result": plan.message, "wall_time_s": plan.solve_time_s,
-                  "cost": problem.evaluate(plan.decisions)[0],
-                  "hand_residual_m": float(plan.catch_errors_m[0]),
-                  "catch_speed_mps": float(plan.catch_speeds_mps[0])},
+        "slsqp": {"result": slsqp.message, "wall_time_s": slsqp.solve_time_s, "cost": slsqp.cost,
+                  "hand_residual_m": float(slsqp.catch_errors_m[0]),
+                  "catch_speed_mps": float(slsqp.catch_speeds_mps[0])},
+        "al_ilqr": {"result": plan.message, "wall_time_s": plan.solve_time_s,
+                    "cost": mp_problem.cost(plan.phases, plan.catch_speeds_mps,
+                                            mp_problem.catch_speed_weight),
+                    "hand_residual_m": float(plan.catch_errors_m[0]),
+                    "catch_speed_mps": float(plan.catch_speeds_mps[0])},
     }
 
 
@@ -120,7 +128,8 @@ def main() -> int:
     ap.add_argument("--max-spacing", type=cli.real(0.3, 2.0), default=1.2, help="stop here (m)")
     ap.add_argument("--previous-spacing", type=cli.real(0.06, 0.6196, hi_open=True), default=0.4,
                     help="gap to the bar the robot starts from (m)")
-    ap.add_argument("--max-iterations", type=cli.integer(1, 1000), default=60, help="SLSQP iterations")
+    ap.add_argument("--max-iterations", type=cli.integer(1, 1000), default=400,
+                    help="AL-iLQR iterations per continuation solve")
     ap.add_argument("--out", type=cli.out_file, default=RESULTS, help="results file (JSON)")
     args = ap.parse_args()
     if args.plot is not None:

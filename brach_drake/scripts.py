@@ -63,7 +63,8 @@ def continuous_args(argv: list[str] | None = None, description: str | None = Non
                     help="gaps between bars (m), comma-separated")
     ap.add_argument("--time-step", type=cli.real(1e-5, 2e-3), default=2.5e-4,
                     help="the ladder plant's step (s), default 2.5e-4")
-    ap.add_argument("--max-iterations", type=cli.integer(1, 1000), default=100, help="SLSQP iterations")
+    ap.add_argument("--max-iterations", type=cli.integer(1, 1000), default=400,
+                    help="iLQR iterations of the multi-phase AL-iLQR, default 400")
     ap.add_argument("--no-compare", action="store_true", help="skip the stop-and-go traverse")
     ap.add_argument("--out", type=cli.out_dir, default=Path("out/continuous"), help="output directory")
     ap.add_argument("--json", action="store_true", help="print the summary as one JSON object")

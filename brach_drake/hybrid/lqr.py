@@ -19,7 +19,7 @@ import numpy as np
 from numba import njit
 
 from .flight import hand_right_jacobian, model_vector, rk4_step
-from .impact import plastic_impact, reroot
+from .impact import SWAP, catch_jacobian
 from .shooting import HybridPlan
 
 PINNED = np.array([2, 3, 4, 7, 8, 9])
@@ -56,21 +56,11 @@ def _step_jacobians(prm, x, u0, u1, h, pinned, eps):
     return A, B
 
 
-def _reset(params, x, event):
+def _reset_jacobian(params, x, event):
+    """The reset map's Jacobian: the catch's exact one (:func:`.impact.catch_jacobian`), else identity."""
     if event == "catch":
-        y = reroot(params, plastic_impact(params, x))
-        y[5:7] = 0.0
-        return y
-    return x.copy()
-
-
-def _reset_jacobian(params, x, event, eps=1e-6):
-    J = np.zeros((10, 10))
-    for i in range(10):
-        dx = np.zeros(10)
-        dx[i] = eps
-        J[:, i] = (_reset(params, x + dx, event) - _reset(params, x - dx, event)) / (2 * eps)
-    return J
+        return catch_jacobian(model_vector(params), np.ascontiguousarray(x, dtype=float), SWAP)[1]
+    return np.eye(10)
 
 
 def _catch_cost(prm, x, dims, w: LqrWeights):
