@@ -129,7 +129,7 @@ def main() -> int:
     ap.add_argument("--previous-spacing", type=cli.real(0.06, 0.6196, hi_open=True), default=0.4,
                     help="gap to the bar the robot starts from (m)")
     ap.add_argument("--max-iterations", type=cli.integer(1, 1000), default=400,
-                    help="AL-iLQR iterations per continuation solve")
+                    help="AL-iLQR iterations")
     ap.add_argument("--out", type=cli.out_file, default=RESULTS, help="results file (JSON)")
     args = ap.parse_args()
     if args.plot is not None:

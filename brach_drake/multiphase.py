@@ -9,9 +9,13 @@ with h (constant along a phase, h_{i+1} = h_i), and the first knot of each phase
 delta that sets it (h_eff = h_in + delta), so the duration N_p h_p is optimized with the torques in one
 Riccati sweep (time scaling per phase). The reset carries h into the next phase, whose own delta re-sets it.
 
-Constraints (equalities c = 0 at the phases' ends, inequalities g <= 0: the torque box at every knot, the
-terminal inequalities, the duration bounds) enter by the augmented Lagrangian (ALTRO, Howell et al. 2019):
-per constraint a multiplier lambda and one penalty rho, the inner problem is
+The torque box is kept at every knot as in control-limited DDP (Tassa et al. 2014): the rollout clamps u to
+the box and the backward pass solves the box QP where the step leaves it
+(:func:`brach_drake.ilqr._box_gains`).
+(As augmented-Lagrangian terms, the many active box constraints of a leap's bang-bang swing stalled the
+solve a few cm short of the bar.) The other constraints (equalities c = 0 at the phases' ends, inequalities
+g <= 0: the terminal inequalities, the duration bounds) enter by the augmented Lagrangian (ALTRO,
+Jackson, Howell et al. 2019): per constraint a multiplier lambda and one penalty rho, the inner problem is
 
     J_A = J + sum_eq (lambda c + rho/2 c^2) + sum_in (max(0, lambda + rho g)^2 - lambda^2) / (2 rho),
 
@@ -35,7 +39,7 @@ from typing import Protocol, runtime_checkable
 import numpy as np
 from numba import njit
 
-from .ilqr import IlqrOptions, _cho_solve, _cholesky, _Regularization
+from .ilqr import IlqrOptions, _box_gains, _cho_solve, _cholesky, _Regularization
 
 _DELTA_REGULARIZATION = 1e-9
 """Cost weight on the step-setting control delta (s^-2 in cost units): keeps Quu positive definite at knots
@@ -141,15 +145,18 @@ class MultiPhaseResult:
 
 
 @njit(cache=True)
-def _phase_backward(A, B, lx, lu, lxx, luu, lux, Vx, Vxx, mu, k, K):
+def _phase_backward(A, B, lx, lu, lxx, luu, lux, Vx, Vxx, mu, dlo, dhi, k, K):
     """Riccati sweep of one phase from the value (Vx, Vxx) at its end; Tassa's regularization
-    Quu~ = luu + B^T (Vxx + mu I) B. Returns (ok, Vx_0, Vxx_0, dV1, dV2); k, K are written in place."""
+    Quu~ = luu + B^T (Vxx + mu I) B and, where the step leaves the box [dlo, dhi] (N, m), Tassa's box QP
+    (:func:`brach_drake.ilqr._box_gains`). Returns (ok, Vx_0, Vxx_0, dV1, dV2); k, K are written in place."""
     N, n, m = B.shape
     dV1 = 0.0
     dV2 = 0.0
     L = np.zeros((m, m))
     idx = np.arange(m)
     y = np.empty(m)
+    fidx = np.empty(m, dtype=np.int64)
+    free = np.empty(m, dtype=np.bool_)
     for i in range(N - 1, -1, -1):
         At, Bt = A[i].T, B[i].T
         Qx = lx[i] + At @ Vx
@@ -172,6 +179,12 @@ def _phase_backward(A, B, lx, lu, lxx, luu, lux, Vx, Vxx, mu, k, K):
                 y[a] = -Qux_r[a, c]
             _cho_solve(L, m, y)
             K[i, :, c] = y
+        outside = False
+        for a in range(m):
+            if k[i, a] < dlo[i, a] or k[i, a] > dhi[i, a]:
+                outside = True
+        if outside:
+            _box_gains(Quu_r, Qux_r, Qu, dlo[i], dhi[i], k[i], K[i], L, y, fidx, free)
         ki, Ki = k[i], K[i]
         dV1 += ki @ Qu
         dV2 += 0.5 * ki @ Quu @ ki
@@ -193,7 +206,6 @@ class _Problem:
     def __init__(self, phases: list[Phase], x0: np.ndarray, h0: float):
         self.phases, self.x0, self.h0 = phases, x0, h0
         self.nx, self.nu = phases[0].state_size, phases[0].input_size
-        self.lam_box = [np.zeros((p.num_steps, 2 * p.input_size)) for p in phases]
         self.lam_eq: list[np.ndarray | None] = [None] * len(phases)
         self.lam_in: list[np.ndarray | None] = [None] * len(phases)
         self.lam_dur = [np.zeros(2) for _ in phases]
@@ -216,7 +228,6 @@ class _Problem:
             terms.append(t)
             J += effort + t.cost
             JA += effort + t.cost
-            JA += _al_inequality(self._box(p, us[j]), self.lam_box[j], self.rho)[0]
             JA += _al_inequality(self._duration(p, hs[j]), self.lam_dur[j], self.rho)[0]
             if self.lam_eq[j] is None:
                 self.lam_eq[j] = np.zeros(t.equality.size)
@@ -295,22 +306,24 @@ class _Problem:
             Bt[0, :nx, nu] = Fh[0]
             Bt[0, nx, nu] = 1.0
             usq = np.sum(u**2, axis=1)
-            mu_box = np.maximum(0.0, self.lam_box[j] + rho * self._box(p, u))
             lx = np.zeros((N, n))
             lx[:, nx] = w * usq
             lu = np.zeros((N, m))
-            lu[:, :nu] = 2 * w * h * u + mu_box[:, :nu] - mu_box[:, nu:]
+            lu[:, :nu] = 2 * w * h * u
             lu[0, nu] = w * usq[0]
             luu = np.zeros((N, m, m))
-            diag = 2 * w * h + rho * ((mu_box[:, :nu] > 0) | (mu_box[:, nu:] > 0))
-            luu[:, np.arange(nu), np.arange(nu)] = diag
+            luu[:, np.arange(nu), np.arange(nu)] = 2 * w * h
             luu[:, nu, nu] = _DELTA_REGULARIZATION
             luu[0, :nu, nu] = luu[0, nu, :nu] = 2 * w * u[0]
             lux = np.zeros((N, m, n))
             lux[:, :nu, nx] = 2 * w * u
             lxx = np.zeros((N, n, n))
+            dlo = np.full((N, m), -np.inf)
+            dhi = np.full((N, m), np.inf)
+            dlo[:, :nu] = p.input_lower - u
+            dhi[:, :nu] = p.input_upper - u
             k, K = np.zeros((N, m)), np.zeros((N, m, n))
-            ok, Vx, Vxx, d1, d2 = _phase_backward(At, Bt, lx, lu, lxx, luu, lux, Vx, Vxx, mu, k, K)
+            ok, Vx, Vxx, d1, d2 = _phase_backward(At, Bt, lx, lu, lxx, luu, lux, Vx, Vxx, mu, dlo, dhi, k, K)
             if not ok:
                 return False, 0.0, 0.0
             gains[j] = (k, K)
@@ -331,7 +344,6 @@ class _Problem:
     def update_multipliers(self, us, hs, terms) -> None:
         rho = self.rho
         for j, p in enumerate(self.phases):
-            self.lam_box[j] = np.maximum(0.0, self.lam_box[j] + rho * self._box(p, us[j]))
             self.lam_dur[j] = np.maximum(0.0, self.lam_dur[j] + rho * self._duration(p, hs[j]))
             self.lam_eq[j] = self.lam_eq[j] + rho * terms[j].equality
             self.lam_in[j] = np.maximum(0.0, self.lam_in[j] + rho * terms[j].inequality)

@@ -87,7 +87,7 @@ def test_simulated_flight_keeps_com_parabola_and_momentum_about_com(free_plant, 
     N = 200
     xs, _, ok = phase_rollout(PRM, False, x0, 0.4 / N, np.zeros((N + 1, 10)), np.tile(u, (N, 1)),
                               np.zeros((N, 2)), np.zeros((N, 2, 10)), np.zeros((N, 2)), 0.4 / N,
-                              -np.ones(2), np.ones(2), False)
+                              np.full(2, -np.inf), np.full(2, np.inf))
     assert ok
     np.testing.assert_allclose(xs[-1], plant.GetPositionsAndVelocities(context), rtol=1e-6, atol=1e-6)
     assert flight.angular_momentum(P, xs[-1]) == pytest.approx(H0, rel=1e-8)

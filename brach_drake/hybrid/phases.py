@@ -22,21 +22,20 @@ from .flight import hand_right, hand_right_jacobian, rk4_step
 from .impact import SWAP, catch_jacobian
 
 _COMPLEX_STEP = 1e-30
-CLAMP = False
 
 
 @njit(cache=True)
-def phase_rollout(prm, pinned, x0, h, x_nom, u_nom, k, K, Kh, h_nom, lo, hi, clamp):
-    """Closed-loop RK4 rollout (the :class:`~brach_drake.multiphase.Phase` protocol's ``rollout``)."""
+def phase_rollout(prm, pinned, x0, h, x_nom, u_nom, k, K, Kh, h_nom, lo, hi):
+    """Closed-loop RK4 rollout, u clamped to [lo, hi] (the :class:`~brach_drake.multiphase.Phase` protocol's
+    ``rollout``)."""
     N = u_nom.shape[0]
     xs = np.empty((N + 1, 10))
     us = np.empty((N, 2))
     xs[0] = x0
     for i in range(N):
         u = u_nom[i] + k[i] + K[i] @ (xs[i] - x_nom[i]) + Kh[i] * (h - h_nom)
-        if clamp:
-            for a in range(2):
-                u[a] = min(max(u[a], lo[a]), hi[a])
+        for a in range(2):
+            u[a] = min(max(u[a], lo[a]), hi[a])
         us[i] = u
         xs[i + 1] = rk4_step(prm, xs[i], u, u, h, pinned)
         if not np.all(np.isfinite(xs[i + 1])):
@@ -106,7 +105,7 @@ class RobotPhase:
     def rollout(self, x0, h, x_nom, u_nom, k, K, Kh, h_nom):
         try:
             return phase_rollout(self.prm, self.pinned, x0, float(h), x_nom, u_nom, k, K, Kh, float(h_nom),
-                                 self.input_lower, self.input_upper, CLAMP)
+                                 self.input_lower, self.input_upper)
         except np.linalg.LinAlgError:  # a diverging step reached a non-finite mass matrix inside RK4
             return None, None, False
 

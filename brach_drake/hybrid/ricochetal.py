@@ -10,8 +10,7 @@ right hand at the end of the flight. Release time and flight time are decisions 
 
 from __future__ import annotations
 
-import time
-from dataclasses import dataclass, replace
+from dataclasses import dataclass
 
 import numpy as np
 
@@ -33,11 +32,7 @@ class RicochetalOptions:
         catch_speed_weight: cost weight on the squared catch speed (the effort is int |u|^2 dt, N^2 m^2 s).
         swing_time_bounds_s, flight_time_bounds_s: ranges of the two phase durations (decisions).
         swing_steps, flight_steps: RK4 steps per phase (the torque is held over each).
-        max_iterations: iLQR iterations of the multi-phase AL-iLQR (over all its multiplier updates), per
-            solve of the continuation.
-        continuation_step_m: without a warm start, the leap is reached by a continuation: the leap to
-            ``previous_spacing_m + continuation_step_m`` from zero torques, then each further spacing (this
-            far apart) warm-started from the last (a leap straight from zero torques stalls a few cm short).
+        max_iterations: iLQR iterations of the multi-phase AL-iLQR (over all its multiplier updates).
     """
 
     previous_spacing_m: float = 0.4
@@ -49,7 +44,6 @@ class RicochetalOptions:
     swing_steps: int = 120
     flight_steps: int = 40
     max_iterations: int = 400
-    continuation_step_m: float = 0.1
 
 
 def ricochetal_problem(
@@ -75,18 +69,8 @@ def plan_ricochetal(params: RobotParams, spacing_m: float, options: RicochetalOp
     """Plan a leap to the bar ``spacing_m`` ahead; ``z0`` warm-starts (e.g. a neighbouring spacing's
     ``plan.decisions``)."""
     options = options or RicochetalOptions()
-    if not (np.isfinite(options.continuation_step_m) and options.continuation_step_m > 0):
-        raise ValueError(f"continuation_step_m = {options.continuation_step_m!r}: must be > 0 (m)")
-    solver = MultiPhaseOptions(max_iterations=options.max_iterations)
-    spacings = [float(spacing_m)]
-    if z0 is None:
-        first = options.previous_spacing_m + options.continuation_step_m
-        spacings = list(np.arange(first, spacing_m, options.continuation_step_m)) + spacings
-    start, iterations = time.perf_counter(), 0
-    for s in spacings:
-        plan = ricochetal_problem(params, s, options).solve(z0, solver)
-        z0, iterations = plan.decisions, iterations + plan.iterations
-    return replace(plan, iterations=iterations, solve_time_s=time.perf_counter() - start)
+    problem = ricochetal_problem(params, spacing_m, options)
+    return problem.solve(z0, MultiPhaseOptions(max_iterations=options.max_iterations))
 
 
 __all__ = ["RicochetalOptions", "ricochetal_problem", "plan_ricochetal"]
