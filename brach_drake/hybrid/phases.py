@@ -22,6 +22,8 @@ from .flight import hand_right, hand_right_jacobian, rk4_step
 from .impact import SWAP, catch_jacobian
 
 _COMPLEX_STEP = 1e-30
+_DIVERGED = 1e8
+"""A rollout whose state leaves |x_i| < this (m, rad, m/s, rad/s) has diverged: rejected as not finite."""
 
 
 @njit(cache=True)
@@ -38,7 +40,7 @@ def phase_rollout(prm, pinned, x0, h, x_nom, u_nom, k, K, Kh, h_nom, lo, hi):
             u[a] = min(max(u[a], lo[a]), hi[a])
         us[i] = u
         xs[i + 1] = rk4_step(prm, xs[i], u, u, h, pinned)
-        if not np.all(np.isfinite(xs[i + 1])):
+        if not np.all(np.abs(xs[i + 1]) < _DIVERGED):  # also False for NaN
             return xs, us, False
     return xs, us, True
 
