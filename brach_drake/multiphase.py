@@ -14,8 +14,9 @@ the box and the backward pass solves the box QP where the step leaves it
 (:func:`brach_drake.ilqr._box_gains`).
 (As augmented-Lagrangian terms, the many active box constraints of a leap's bang-bang swing stalled the
 solve a few cm short of the bar.) The other constraints (equalities c = 0 at the phases' ends, inequalities
-g <= 0: the terminal inequalities, the duration bounds) enter by the augmented Lagrangian (ALTRO,
-Jackson, Howell et al. 2019): per constraint a multiplier lambda and one penalty rho, the inner problem is
+g <= 0: the terminal inequalities, the duration bounds, a phase's ``path_inequality`` at every knot) enter by
+the augmented Lagrangian (ALTRO, Jackson, Howell et al. 2019): per constraint a multiplier lambda and one
+penalty rho, the inner problem is
 
     J_A = J + sum_eq (lambda c + rho/2 c^2) + sum_in (max(0, lambda + rho g)^2 - lambda^2) / (2 rho),
 
@@ -84,6 +85,10 @@ class Phase(Protocol):
 
     def reset(self, x) -> tuple[np.ndarray, np.ndarray]:
         """(x+, dx+/dx-) into the next phase (the last phase's is never called)."""
+
+    def path_inequality(self, xs, us) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Inequalities g(x_i, u_i) <= 0 at every knot i < N: g (N, ng), dg/dx (N, ng, nx), dg/du (N, ng, nu)
+        (ng = 0 for none)."""
 
 
 @dataclass(frozen=True)
@@ -209,6 +214,11 @@ class _Problem:
         self.lam_eq: list[np.ndarray | None] = [None] * len(phases)
         self.lam_in: list[np.ndarray | None] = [None] * len(phases)
         self.lam_dur = [np.zeros(2) for _ in phases]
+        self.lam_path = []
+        for p in phases:
+            g = p.path_inequality(np.zeros((p.num_steps + 1, p.state_size)),
+                                  np.zeros((p.num_steps, p.input_size)))
+            self.lam_path.append(np.zeros(g[0].shape))
         self.rho = 1.0
 
     # -- evaluation -------------------------------------------------------------------------------
@@ -229,6 +239,7 @@ class _Problem:
             J += effort + t.cost
             JA += effort + t.cost
             JA += _al_inequality(self._duration(p, hs[j]), self.lam_dur[j], self.rho)[0]
+            JA += _al_inequality(p.path_inequality(xs[j], us[j])[0], self.lam_path[j], self.rho)[0]
             if self.lam_eq[j] is None:
                 self.lam_eq[j] = np.zeros(t.equality.size)
                 self.lam_in[j] = np.zeros(t.inequality.size)
@@ -318,6 +329,16 @@ class _Problem:
             lux = np.zeros((N, m, n))
             lux[:, :nu, nx] = 2 * w * u
             lxx = np.zeros((N, n, n))
+            g, gx, gu = p.path_inequality(xs[j], u)
+            if g.shape[1]:
+                mu_p = np.maximum(0.0, self.lam_path[j] + rho * g)
+                lx[:, :nx] += np.einsum("ig,igx->ix", mu_p, gx)
+                lu[:, :nu] += np.einsum("ig,igu->iu", mu_p, gu)
+                act = (mu_p > 0)[:, :, None]
+                gxa, gua = gx * act, gu * act
+                lxx[:, :nx, :nx] += rho * np.einsum("igx,igy->ixy", gxa, gxa)
+                luu[:, :nu, :nu] += rho * np.einsum("igu,igv->iuv", gua, gua)
+                lux[:, :nu, :nx] += rho * np.einsum("igu,igx->iux", gua, gxa)
             dlo = np.full((N, m), -np.inf)
             dhi = np.full((N, m), np.inf)
             dlo[:, :nu] = p.input_lower - u
@@ -332,18 +353,22 @@ class _Problem:
         return True, dV1, dV2
 
     # -- multipliers -------------------------------------------------------------------------------
-    def violations(self, us, hs, terms) -> tuple[float, float]:
+    def violations(self, xs, us, hs, terms) -> tuple[float, float]:
         eq = max((float(np.max(np.abs(t.equality))) for t in terms if t.equality.size), default=0.0)
         ineq = 0.0
         for j, p in enumerate(self.phases):
             ineq = max(ineq, float(np.max(self._box(p, us[j]))), float(np.max(self._duration(p, hs[j]))))
+            g = p.path_inequality(xs[j], us[j])[0]
+            if g.size:
+                ineq = max(ineq, float(np.max(g)))
             if terms[j].inequality.size:
                 ineq = max(ineq, float(np.max(terms[j].inequality)))
         return eq, max(ineq, 0.0)
 
-    def update_multipliers(self, us, hs, terms) -> None:
+    def update_multipliers(self, xs, us, hs, terms) -> None:
         rho = self.rho
         for j, p in enumerate(self.phases):
+            self.lam_path[j] = np.maximum(0.0, self.lam_path[j] + rho * p.path_inequality(xs[j], us[j])[0])
             self.lam_dur[j] = np.maximum(0.0, self.lam_dur[j] + rho * self._duration(p, hs[j]))
             self.lam_eq[j] = self.lam_eq[j] + rho * terms[j].equality
             self.lam_in[j] = np.maximum(0.0, self.lam_in[j] + rho * terms[j].inequality)
@@ -422,18 +447,18 @@ def solve_multiphase(phases: list[Phase], x0, u_init: list[np.ndarray], duration
             message = "regularization exceeded mu_max"
             break
         outer += 1
-        eq, ineq = prob.violations(u, hs, terms)
+        eq, ineq = prob.violations(x, u, hs, terms)
         if eq < options.constraint_tolerance and ineq < options.constraint_tolerance and inner_done:
             converged, message = True, "converged"
             break
         if outer >= options.max_outer_iterations:
             message = "max_outer_iterations"
             break
-        prob.update_multipliers(u, hs, terms)
+        prob.update_multipliers(x, u, hs, terms)
         prob.rho = min(prob.rho * options.penalty_scale, options.penalty_max)
         reg = _Regularization(IlqrOptions())
         JA, J, terms = prob.evaluate(x, u, hs)
-    eq, ineq = prob.violations(u, hs, terms)
+    eq, ineq = prob.violations(x, u, hs, terms)
     return MultiPhaseResult(x, u, np.asarray(hs), J, eq, ineq, iterations, outer, converged, message,
                             time.perf_counter() - start, history)
 

@@ -131,3 +131,34 @@ def test_solver_rejects_bad_input():
         solve_multiphase(models, problem.x0, [np.zeros((30, 2))], [-0.6])
     with pytest.raises(ValueError, match="penalty_scale"):
         MultiPhaseOptions(penalty_scale=1.0)
+
+
+def test_the_motors_torque_speed_line_binds_in_the_plan():
+    """A slow motor (no-load speed 10 rad/s, stall torque 1.2 N m): without the line the plan's shoulders pass
+    10 rad/s (11.9) and its torque exceeds what the motor gives at the plan's speed; with ``speed_limit``
+    |u| <= tau_max(w) holds at every knot (to the constraint tolerance), so |w| <= 10 rad/s, and the hand
+    still reaches the bar."""
+    from brach_drake.params import MotorParams
+
+    slow = PAPER_ROBOT.replace(motor=MotorParams(no_load_speed_rad_s=10.0))
+    free = continuous_problem(slow, Ladder((0.3, 0.3)), ContinuousOptions(swing_steps=30))
+
+    def excess(plan):
+        out = 0.0
+        for p in plan.phases:
+            w = p.x[:-1, 8:10]  # shoulder rates of the free state (flight.py's layout)
+            out = max(out, float(np.max(np.abs(p.u[:-1]) - slow.motor.torque_limit_nm(w))))
+        return out
+
+    plan_free = free.solve()
+    def top_speed(plan):
+        return max(float(np.abs(p.x[:, 8:10]).max()) for p in plan.phases)
+
+    assert excess(plan_free) > 0.005  # 0.0105 N m over the line
+    assert top_speed(plan_free) > 11.0
+    limited = ContinuousOptions(swing_steps=30, speed_limit=True)
+    plan = continuous_problem(slow, Ladder((0.3, 0.3)), limited).solve()
+    assert plan.success
+    assert excess(plan) <= 1e-5
+    assert top_speed(plan) <= 10.0 + 1e-4
+    assert plan.catch_errors_m[0] < 1e-5

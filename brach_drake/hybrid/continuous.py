@@ -32,6 +32,7 @@ class ContinuousOptions:
         swing_time_bounds_s, swing_time_guess_s: range and first guess of each swing's duration.
         swing_steps: RK4 steps per swing (the torque is held over each).
         max_iterations: iLQR iterations of the multi-phase AL-iLQR (over all its multiplier updates).
+        speed_limit: also keep the motor's torque-speed line (``params.motor``) at every knot.
     """
 
     torque_limit_nm: float | None = None
@@ -41,6 +42,7 @@ class ContinuousOptions:
     swing_time_guess_s: float = 0.6
     swing_steps: int = 80
     max_iterations: int = 400
+    speed_limit: bool = False
 
 
 def continuous_problem(params: RobotParams, ladder: Ladder, options: ContinuousOptions) -> MultiPhaseProblem:
@@ -62,7 +64,7 @@ def continuous_problem(params: RobotParams, ladder: Ladder, options: ContinuousO
     ]
     x0 = np.concatenate([[0.0, 0.0], q0, np.zeros(5)])
     return MultiPhaseProblem(params, phases, x0, options.torque_limit_nm, options.max_catch_speed_mps,
-                             options.catch_speed_weight)
+                             options.catch_speed_weight, speed_limit=options.speed_limit)
 
 
 def plan_continuous(params: RobotParams, ladder: Ladder, options: ContinuousOptions | None = None,

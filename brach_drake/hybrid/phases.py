@@ -18,10 +18,12 @@ import numpy as np
 from numba import njit
 
 from ..multiphase import TerminalTerms
+from ..traverse.plant import LADDER_STATE
 from .flight import hand_right, hand_right_jacobian, rk4_step
 from .impact import SWAP, catch_jacobian
 
 _COMPLEX_STEP = 1e-30
+_SHOULDER_RATES = LADDER_STATE.slice("shoulder_velocities")
 _DIVERGED = 1e8
 """A rollout whose state leaves |x_i| < this (m, rad, m/s, rad/s) has diverged: rejected as not finite."""
 
@@ -97,12 +99,31 @@ class RobotPhase:
     catch_speed_weight: float = 0.1
     max_catch_speed_mps: float = 2.0
     effort_weight: float = 1.0
+    speed_line: tuple[float, float] | None = None
     state_size: int = 10
     input_size: int = 2
 
     def __post_init__(self) -> None:
         self.input_upper = np.full(2, float(self.torque_limit_nm))
         self.input_lower = -self.input_upper
+        # the torque-speed line |u_a| <= stall (1 - |w_a| / w0) (MotorParams) as its four faces per shoulder
+        faces = [(su, sw) for su in (1.0, -1.0) for sw in (1.0, -1.0)]
+        self._gu = np.zeros((8, 2))
+        self._gx = np.zeros((8, 10))
+        if self.speed_line is not None:
+            stall, w0 = self.speed_line
+            for a, iv in enumerate(np.arange(10)[_SHOULDER_RATES]):
+                for f, (su, sw) in enumerate(faces):
+                    self._gu[4 * a + f, a] = su
+                    self._gx[4 * a + f, iv] = sw * stall / w0
+            self._stall = stall
+
+    def path_inequality(self, xs, us):
+        N = us.shape[0]
+        if self.speed_line is None:
+            return np.zeros((N, 0)), np.zeros((N, 0, 10)), np.zeros((N, 0, 2))
+        g = us @ self._gu.T + xs[:-1] @ self._gx.T - self._stall
+        return g, np.broadcast_to(self._gx, (N, 8, 10)), np.broadcast_to(self._gu, (N, 8, 2))
 
     def rollout(self, x0, h, x_nom, u_nom, k, K, Kh, h_nom):
         try:

@@ -33,6 +33,7 @@ class RicochetalOptions:
         swing_time_bounds_s, flight_time_bounds_s: ranges of the two phase durations (decisions).
         swing_steps, flight_steps: RK4 steps per phase (the torque is held over each).
         max_iterations: iLQR iterations of the multi-phase AL-iLQR (over all its multiplier updates).
+        speed_limit: also keep the motor's torque-speed line (``params.motor``) at every knot.
     """
 
     previous_spacing_m: float = 0.4
@@ -44,6 +45,7 @@ class RicochetalOptions:
     swing_steps: int = 120
     flight_steps: int = 40
     max_iterations: int = 400
+    speed_limit: bool = False
 
 
 def ricochetal_problem(
@@ -61,7 +63,8 @@ def ricochetal_problem(
     flight = PhaseSpec(False, options.flight_time_bounds_s, flight_guess, options.flight_steps,
                        catch_bar=(float(spacing_m), 0.0))
     return MultiPhaseProblem(params, [swing, flight], x0, options.torque_limit_nm,
-                             options.max_catch_speed_mps, options.catch_speed_weight)
+                             options.max_catch_speed_mps, options.catch_speed_weight,
+                             speed_limit=options.speed_limit)
 
 
 def plan_ricochetal(params: RobotParams, spacing_m: float, options: RicochetalOptions | None = None,

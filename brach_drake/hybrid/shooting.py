@@ -131,6 +131,7 @@ class MultiPhaseProblem:
     max_catch_speed_mps: float = 2.0
     catch_speed_weight: float = 0.1
     base_hand: int = 0
+    speed_limit: bool = False  # True: the motor's torque-speed line (params.motor) at every knot
 
     def __post_init__(self) -> None:
         if self.torque_limit_nm is None:
@@ -141,11 +142,14 @@ class MultiPhaseProblem:
             raise ValueError(f"max_catch_speed_mps = {self.max_catch_speed_mps!r}: must be > 0 m/s")
         self.x0 = np.asarray(self.x0, float)
         self._prm = model_vector(self.params)
+        m = self.params.motor
+        self._speed_line = (m.stall_torque_nm, m.no_load_speed_rad_s) if self.speed_limit else None
 
     def models(self) -> list[RobotPhase]:
         """The phases as :class:`.phases.RobotPhase` models of the solver."""
         return [RobotPhase(self._prm, p.pinned, p.num_steps, float(self.torque_limit_nm), p.duration_bounds_s,
-                           p.event, p.catch_bar, self.catch_speed_weight, self.max_catch_speed_mps)
+                           p.event, p.catch_bar, self.catch_speed_weight, self.max_catch_speed_mps,
+                           speed_line=self._speed_line)
                 for p in self.phases]
 
     def split(self, z: np.ndarray) -> list[tuple[np.ndarray, float]]:
