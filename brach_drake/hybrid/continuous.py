@@ -14,6 +14,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from ..kinematics import swing_configurations
+from ..multiphase import MultiPhaseOptions
 from ..params import Ladder, RobotParams
 from .shooting import HybridPlan, MultiPhaseProblem, PhaseSpec
 
@@ -29,8 +30,9 @@ class ContinuousOptions:
         catch_speed_weight: cost weight on each squared catch speed (cost units per (m/s)^2; the effort
             term is int |u|^2 dt in N^2 m^2 s).
         swing_time_bounds_s, swing_time_guess_s: range and first guess of each swing's duration.
-        swing_knots, swing_steps: torque knots and RK4 steps per swing.
-        max_iterations: SLSQP iterations.
+        swing_steps: RK4 steps per swing (the torque is held over each).
+        max_iterations: iLQR iterations of the multi-phase AL-iLQR (over all its multiplier updates).
+        speed_limit: also keep the motor's torque-speed line (``params.motor``) at every knot.
     """
 
     torque_limit_nm: float | None = None
@@ -38,9 +40,9 @@ class ContinuousOptions:
     catch_speed_weight: float = 0.1
     swing_time_bounds_s: tuple[float, float] = (0.3, 1.0)
     swing_time_guess_s: float = 0.6
-    swing_knots: int = 6
     swing_steps: int = 80
-    max_iterations: int = 150
+    max_iterations: int = 400
+    speed_limit: bool = False
 
 
 def continuous_problem(params: RobotParams, ladder: Ladder, options: ContinuousOptions) -> MultiPhaseProblem:
@@ -56,21 +58,21 @@ def continuous_problem(params: RobotParams, ladder: Ladder, options: ContinuousO
     n = ladder.num_bars - 2
     phases = [
         PhaseSpec(True, options.swing_time_bounds_s, options.swing_time_guess_s, options.swing_steps,
-                  options.swing_knots, event="catch" if k < n - 1 else None,
+                  event="catch" if k < n - 1 else None,
                   catch_bar=tuple(float(c) for c in bars[k + 2]))
         for k in range(n)
     ]
     x0 = np.concatenate([[0.0, 0.0], q0, np.zeros(5)])
     return MultiPhaseProblem(params, phases, x0, options.torque_limit_nm, options.max_catch_speed_mps,
-                             options.catch_speed_weight)
+                             options.catch_speed_weight, speed_limit=options.speed_limit)
 
 
 def plan_continuous(params: RobotParams, ladder: Ladder, options: ContinuousOptions | None = None,
-                    z0: np.ndarray | None = None, progress=None) -> HybridPlan:
+                    z0: np.ndarray | None = None) -> HybridPlan:
     """Plan every swing of ``ladder`` as one continuous motion (module docstring)."""
     options = options or ContinuousOptions()
     problem = continuous_problem(params, ladder, options)
-    return problem.solve(z0, options.max_iterations, progress=progress)
+    return problem.solve(z0, MultiPhaseOptions(max_iterations=options.max_iterations))
 
 
 __all__ = ["ContinuousOptions", "continuous_problem", "plan_continuous"]

@@ -62,10 +62,10 @@ def terms(prm, q, v):
             for i in range(3):
                 D[k, l] += m[i] * c[i, k] * c[i, l]
     mt = m.sum()
-    Ms = np.zeros((5, 5))
+    Ms = np.zeros((5, 5), dtype=q.dtype)  # q.dtype: float, or complex for complex-step derivatives
     Ms[0, 0] = mt
     Ms[1, 1] = mt
-    hs = np.zeros(5)
+    hs = np.zeros(5, dtype=q.dtype)
     for k in range(3):
         Ms[0, 2 + k] = Ms[2 + k, 0] = a[k] * np.cos(phi[k])
         Ms[1, 2 + k] = Ms[2 + k, 1] = a[k] * np.sin(phi[k])
@@ -77,11 +77,39 @@ def terms(prm, q, v):
         hs[1] += a[k] * np.cos(phi[k]) * w[k] ** 2
         hs[2 + k] += g * a[k] * np.sin(phi[k])
     hs[1] += mt * g
-    T = np.eye(5)
-    T[3, 2] = 1.0
-    T[4, 2] = 1.0
-    T[4, 3] = 1.0
-    return T.T @ Ms @ T, T.T @ hs
+    # M = T^T M_s T, h = T^T h_s with T = blkdiag(I2, A): suffix sums of the angle columns, then rows
+    for r in range(5):
+        Ms[r, 3] += Ms[r, 4]
+        Ms[r, 2] += Ms[r, 3]
+    for c in range(5):
+        Ms[3, c] += Ms[4, c]
+        Ms[2, c] += Ms[3, c]
+    hs[3] += hs[4]
+    hs[2] += hs[3]
+    return Ms, hs
+
+
+@njit(cache=True)
+def _solve_spd(M, b, start):
+    """x[start:] = M[start:, start:]^-1 b[start:] (M symmetric positive definite: Gaussian elimination
+    without pivoting), zeros before ``start``; any dtype."""
+    n = M.shape[0]
+    A = M.copy()
+    x = b.copy()
+    for i in range(start):
+        x[i] = 0.0
+    for k in range(start, n):
+        for r in range(k + 1, n):
+            f = A[r, k] / A[k, k]
+            for c in range(k, n):
+                A[r, c] -= f * A[k, c]
+            x[r] -= f * x[k]
+    for k in range(n - 1, start - 1, -1):
+        s = x[k]
+        for c in range(k + 1, n):
+            s -= A[k, c] * x[c]
+        x[k] = s / A[k, k]
+    return x
 
 
 @njit(cache=True)
@@ -91,17 +119,12 @@ def acceleration(prm, q, v, u, pinned):
     rhs = -h
     rhs[3] += u[0]
     rhs[4] += u[1]
-    qdd = np.zeros(5)
-    if pinned:
-        qdd[2:] = np.linalg.solve(M[2:, 2:], rhs[2:])
-    else:
-        qdd[:] = np.linalg.solve(M, rhs)
-    return qdd
+    return _solve_spd(M, rhs, 2 if pinned else 0)
 
 
 @njit(cache=True)
 def state_derivative(prm, x, u, pinned):
-    out = np.empty(10)
+    out = np.empty(10, dtype=x.dtype)
     out[:5] = x[5:]
     out[5:] = acceleration(prm, x[:5], x[5:], u, pinned)
     if pinned:
@@ -133,7 +156,7 @@ def hand_right_jacobian(prm, q):
     """d hand_right / d q (2x5)."""
     L = prm[0]
     p1, p3 = q[2], q[2] + q[3] + q[4]
-    J = np.zeros((2, 5))
+    J = np.zeros((2, 5), dtype=q.dtype)
     J[0, 0] = 1.0
     J[1, 1] = 1.0
     J[0, 2] = L * (np.cos(p1) - np.cos(p3))
