@@ -11,7 +11,7 @@ Riccati sweep (time scaling per phase). The reset carries h into the next phase,
 
 The torque box is kept at every knot as in control-limited DDP (Tassa et al. 2014): the rollout clamps u to
 the box and the backward pass solves the box QP where the step leaves it
-(:func:`brach_drake.ilqr._box_gains`).
+(``ilqr._box_gains``).
 (As augmented-Lagrangian terms, the many active box constraints of a leap's bang-bang swing stalled the
 solve a few cm short of the bar.) The other constraints (equalities c = 0 at the phases' ends, inequalities
 g <= 0: the terminal inequalities, the duration bounds, a phase's ``path_inequality`` at every knot) enter by
@@ -153,7 +153,7 @@ class MultiPhaseResult:
 def _phase_backward(A, B, lx, lu, lxx, luu, lux, Vx, Vxx, mu, dlo, dhi, k, K):
     """Riccati sweep of one phase from the value (Vx, Vxx) at its end; Tassa's regularization
     Quu~ = luu + B^T (Vxx + mu I) B and, where the step leaves the box [dlo, dhi] (N, m), Tassa's box QP
-    (:func:`brach_drake.ilqr._box_gains`). Returns (ok, Vx_0, Vxx_0, dV1, dV2); k, K are written in place."""
+    (``ilqr._box_gains``). Returns (ok, Vx_0, Vxx_0, dV1, dV2); k, K are written in place."""
     N, n, m = B.shape
     dV1 = 0.0
     dV2 = 0.0

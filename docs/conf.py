@@ -49,6 +49,9 @@ nitpick_ignore_regex = [(r"py:.*", rf"({'|'.join(_EXTERNAL)})\..*")]
 # pathlib.Path, unqualified where autodoc cannot evaluate a signature's string annotations (a name imported
 # only under TYPE_CHECKING in the same signature, as plan_io's SwingPlan)
 nitpick_ignore = [("py:class", "Path")]
+# napoleon splits a parametrized annotation of an attribute at its comma (``tuple[float, float]`` gives the
+# target ``tuple[float``); the fragments are not names to resolve
+nitpick_ignore_regex.append((r"py:class", r"tuple\[.*"))
 
 myst_heading_anchors = 3
 html_theme = "alabaster"
