@@ -147,6 +147,25 @@ class ImuModel:
         )
         return gyro, accel
 
+    def errors(self, n: int) -> tuple[np.ndarray, np.ndarray]:
+        """(gyro error (n,) rad/s, specific-force error (n, 2) m/s^2) of the first n samples: the biases plus
+        the white noise, before quantization (what :meth:`sample` adds to the truth)."""
+        bg, ba = self.biases(n)
+        rng = np.random.default_rng([self.seed, 2])
+        return (bg + self.gyro_noise_std_radps * rng.standard_normal(n),
+                ba + self.accel_noise_std_mps2 * rng.standard_normal((n, 2)))
+
+    def quantized(self, gyro_radps, force_mps2) -> tuple[np.ndarray, np.ndarray]:
+        """Readings rounded to the ADC's LSB and clipped at full scale (unchanged without ``quantize``)."""
+        gyro, force = np.asarray(gyro_radps, float), np.asarray(force_mps2, float)
+        if not self.quantize:
+            return gyro, force
+        s = self.spec
+        lsb_g, fs_g = DEG / s.gyro_lsb_per_dps, s.gyro_full_scale_dps * DEG
+        lsb_a, fs_a = GRAVITY_MPS2 / s.accel_lsb_per_g, s.accel_full_scale_g * GRAVITY_MPS2
+        return (np.clip(lsb_g * np.round(gyro / lsb_g), -fs_g, fs_g),
+                np.clip(lsb_a * np.round(force / lsb_a), -fs_a, fs_a))
+
     def sample(self, gyro_true_radps, force_true_mps2) -> ImuSamples:
         """The readings of the true body rate (N,) and specific force (N, 2), one per sample."""
         gyro_true = np.asarray(gyro_true_radps, float).ravel()
@@ -155,15 +174,6 @@ class ImuModel:
         if force_true.shape[0] != n:
             raise ValueError(f"ImuModel.sample: {n} gyro samples but {force_true.shape[0]} force samples")
         bg, ba = self.biases(n)
-        rng = np.random.default_rng([self.seed, 2])
-        gyro = gyro_true + bg + self.gyro_noise_std_radps * rng.standard_normal(n)
-        force = force_true + ba + self.accel_noise_std_mps2 * rng.standard_normal((n, 2))
-        if self.quantize:
-            s = self.spec
-            lsb_g = DEG / s.gyro_lsb_per_dps
-            fs_g = s.gyro_full_scale_dps * DEG
-            gyro = np.clip(lsb_g * np.round(gyro / lsb_g), -fs_g, fs_g)
-            lsb_a = GRAVITY_MPS2 / s.accel_lsb_per_g
-            fs_a = s.accel_full_scale_g * GRAVITY_MPS2
-            force = np.clip(lsb_a * np.round(force / lsb_a), -fs_a, fs_a)
+        eg, ea = self.errors(n)
+        gyro, force = self.quantized(gyro_true + eg, force_true + ea)
         return ImuSamples(gyro, force, bg, ba)

@@ -24,7 +24,7 @@ ARM_OBJCOPY ?= arm-none-eabi-objcopy
 B := build
 
 CORE := firmware/protocol.c firmware/control.c firmware/estimator.c firmware/traj.c firmware/firmware.c \
-  firmware/swing_model_gen.c firmware/ekf.c
+  firmware/swing_model_gen.c firmware/ekf.c firmware/onboard_mpc.c
 HDRS := $(wildcard firmware/*.h) $(wildcard target/*.h) tests/json_mini.h
 WARN := -Wall -Wextra -Wshadow
 HOST_CFLAGS := -std=c11 $(WARN) -Werror -Ifirmware

@@ -3,11 +3,12 @@ bound on swings simulated with Drake (undisturbed, pushed, with model error), wi
 8192-count encoders.
 
 Target (issue 20): q1 error <= 5 mrad RMS and <= 15 mrad max over the swing. The firmware's complementary
-filter (estimator.c) on the same data must miss it (the test can fail)."""
+filter (the firmware's estimator before the EKF, written out in this file) on the same data must miss it (the
+test can fail)."""
 
 from __future__ import annotations
 
-import ctypes
+import math
 import shutil
 import subprocess
 import time
@@ -57,11 +58,7 @@ class SwingData:
 
 @pytest.fixture(scope="module")
 def lib():
-    so = firmware_library()
-    so.bd_est_init.argtypes = [ctypes.c_void_p, ctypes.c_float]
-    so.bd_est_update.argtypes = [ctypes.c_void_p] + [ctypes.c_float] * 4
-    so.bd_est_update.restype = ctypes.c_float
-    return so
+    return firmware_library()
 
 
 @pytest.fixture(scope="module")
@@ -134,15 +131,22 @@ def run(estimator, data: SwingData) -> np.ndarray:
     return out
 
 
-class _Est(ctypes.Structure):
-    _fields_ = [("beta", ctypes.c_float), ("initialised", ctypes.c_int), ("k_acc", ctypes.c_float)]
+COMPLEMENTARY_TAU_S = 2.0  # the time constant of the complementary filter the firmware ran before the EKF
 
 
-def run_complementary(lib, data: SwingData) -> np.ndarray:
-    """q1 of the firmware's complementary filter (bd_est_update) over ``data``: beta - q2."""
-    e = _Est()
-    lib.bd_est_init(ctypes.byref(e), DT)
-    return np.array([lib.bd_est_update(ctypes.byref(e), *map(float, z[2:5]), DT) - z[0] for z in data.z])
+def run_complementary(data: SwingData) -> np.ndarray:
+    """q1 of a complementary filter over ``data`` (the firmware's estimator before the EKF, written out here
+    as the comparison): beta += gyro dt, beta += (dt / tau) wrap(atan2(f_x, f_z) - beta); q1 = beta - q2."""
+    beta, out = None, np.zeros(len(data.z))
+    for k, z in enumerate(data.z):
+        tilt = math.atan2(z[3], z[4])
+        if beta is None:
+            beta = tilt
+        else:
+            beta += z[2] * DT
+            beta += DT / COMPLEMENTARY_TAU_S * math.remainder(tilt - beta, 2.0 * math.pi)
+        out[k] = beta - z[0]
+    return out
 
 
 def q1_errors(data: SwingData, q1_hat: np.ndarray) -> tuple[float, float]:
@@ -203,7 +207,7 @@ def test_q1_estimate_meets_the_bound_and_the_complementary_filter_does_not(lib, 
     rms, worst = q1_errors(data, run(FirmwareEkf(lib), data)[:, Q1])
     print(f"{name}: EKF q1 error RMS {1e3 * rms:.2f} mrad, max {1e3 * worst:.2f} mrad")
     assert rms <= RMS_BOUND_RAD and worst <= MAX_BOUND_RAD, (rms, worst)
-    cf_rms, cf_worst = q1_errors(data, run_complementary(lib, data))
+    cf_rms, cf_worst = q1_errors(data, run_complementary(data))
     print(f"{name}: complementary q1 error RMS {1e3 * cf_rms:.2f} mrad, max {1e3 * cf_worst:.2f} mrad")
     assert cf_rms > RMS_BOUND_RAD or cf_worst > MAX_BOUND_RAD
 

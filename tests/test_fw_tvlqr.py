@@ -30,10 +30,10 @@ def plan():
     return plan_swing(PAPER_ROBOT, 0.4, torque_limit_nm=1.2, num_steps=100)
 
 
-def python_tvlqr_run(plan, tracker: TvlqrTracker, duration_s: float, mcu_estimate: bool, offset_rad=0.0):
+def python_tvlqr_run(plan, tracker: TvlqrTracker, duration_s: float, mcu_estimate: bool, start_tick: int = 0):
     """(t, x) of the swing plant under the Python TvlqrTracker from the plan's q0 at rest; x_hat is the MCU's
-    estimate (its complementary filter on the bridge's IMU readings, starting ``offset_rad`` off) or,
-    without ``mcu_estimate``, exact."""
+    estimate (its EKF's twin on the bridge's IMU readings, the swing starting at firmware tick
+    ``start_tick`` after a hold on both bars) or, without ``mcu_estimate``, exact."""
     builder = DiagramBuilder()
     plant_diagram, plant, _ = build_swing_diagram(PAPER_ROBOT)
     plant_sys = builder.AddSystem(plant_diagram)
@@ -42,9 +42,10 @@ def python_tvlqr_run(plan, tracker: TvlqrTracker, duration_s: float, mcu_estimat
         TrajectorySource(PiecewisePolynomial.FirstOrderHold([0, duration_s], [[0.0, 0.0], [0.0, duration_s]]))
     )
     if mcu_estimate:
-        est = builder.AddSystem(FirmwareEstimateTwin(PAPER_ROBOT, initial_offset_rad=offset_rad))
+        est = builder.AddSystem(FirmwareEstimateTwin(PAPER_ROBOT, start_tick=start_tick))
         builder.Connect(plant_sys.GetOutputPort("state"), est.GetInputPort("state"))
         builder.Connect(est.GetOutputPort("x_hat"), ctl.GetInputPort("x_hat"))
+        builder.Connect(ctl.GetOutputPort("u"), est.GetInputPort("u"))
     else:
         builder.Connect(plant_sys.GetOutputPort("state"), ctl.GetInputPort("x_hat"))
     builder.Connect(clock.get_output_port(), ctl.GetInputPort("swing_clock"))
@@ -77,25 +78,19 @@ def test_hil_tvlqr_equals_the_python_tracker_sample_for_sample(plan):
 
     with SilFirmware() as sil:
         run = run_swing_in_the_loop(plan, sil, settle_s=0.05, tvlqr_schedule=schedule)
-    # The MCU's body-angle estimate when the swing starts is off by ~1e-3 rad (the rig's hold between the bars
-    # is seen by the gyro); the twin starts from that offset, read from the first swing telemetry (tick k,
-    # reported at k + 1 ms) through the filter's decay (1 - dt / 2 s) per tick.
-    tel = run["telemetry"]
-    k = int(round(tel["t"][0] * 1000)) - 1
-    twin = FirmwareEstimateTwin(PAPER_ROBOT)
-    ctx = twin.CreateDefaultContext()
-    for i in range(k + 1):
-        twin.get_input_port().FixValue(ctx, run["x"][i])
-        new, xh = twin._step(ctx)
-        ctx.get_mutable_discrete_state(0).SetFromVector(new)
-    offset = (tel["q"][0][0] - xh[0]) / (1.0 - 1e-3 / 2.0) ** k
-    assert 0 < abs(offset) < 5e-3
-    t_py, x_py = python_tvlqr_run(plan, tracker(), plan.duration_s, mcu_estimate=True, offset_rad=offset)
+    # the twin's EKF runs the MCU's hold on both bars before the swing, then the swing from its start tick
+    t_py, x_py = python_tvlqr_run(plan, tracker(), plan.duration_s, mcu_estimate=True,
+                                  start_tick=run["swing_start_tick"])
     cmp = compare_runs(PAPER_ROBOT, plan, run, t_py, x_py)
     assert cmp["caught"] and not run["faults"]
-    assert cmp["max_joint_difference_rad"] <= 1e-4
-    # against the tracker on the exact state the difference is the estimator's (its q1 drifts toward the
-    # accelerometer's tilt, which the swing's own accelerations bend): far above the law's 1e-4
+    # The law is the same to float32; the estimates differ a little: the rig (in_the_loop) puts
+    # the plant back at q0 after every 1 ms of the hold, but the bridge reads it before that (1 ms of free
+    # motion), which the twin's hold on the plant's q0 at rest does not see. That leaves ~1e-5 rad between the two
+    # EKFs' q1 at the release, which the LQR gains carry to ~2e-4 rad of joint angle over the swing: an order
+    # of magnitude below the estimator's own effect (the exact-state run below, > 1e-3 rad).
+    assert cmp["max_joint_difference_rad"] <= 5e-4
+    # against the tracker on the exact state the difference is the estimator's (the IMU's noise and bias seen
+    # through the EKF): far above the law's 1e-4
     t_ex, x_ex = python_tvlqr_run(plan, tracker(), plan.duration_s, mcu_estimate=False)
     assert compare_runs(PAPER_ROBOT, plan, run, t_ex, x_ex)["max_joint_difference_rad"] > 1e-3
     # the MCU reported the TVLQR trajectory (telemetry flag) and saturated like the Python law

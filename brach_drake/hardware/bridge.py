@@ -15,6 +15,7 @@ the joint torques and gripper commands it got back. Packet layouts: ``embedded/P
 from __future__ import annotations
 
 import fcntl
+import functools
 import importlib.resources
 import os
 import select
@@ -27,6 +28,7 @@ from pathlib import Path
 import numpy as np
 from pydrake.systems.framework import BasicVector, LeafSystem
 
+from ..imu import ImuModel
 from ..layout import SWING_STATE, Layout
 from ..params import GRAVITY_MPS2, PAPER_ROBOT, RobotParams
 from .interface import DEFAULT_PERIOD_S, HardwareInterface
@@ -45,6 +47,10 @@ GYRO_FULL_SCALE_RADPS = 2000.0 * np.pi / 180.0
 """The MPU6500's gyro range as the firmware sets it (+-2000 deg/s); the simulated IMU saturates there."""
 ACCEL_FULL_SCALE_MPS2 = 8.0 * GRAVITY_MPS2
 """The MPU6500's accelerometer range as configured (+-8 g)."""
+DEFAULT_IMU = ImuModel()
+"""The bridges' IMU unless told otherwise: the ICM-20602 model of :mod:`brach_drake.imu`, seed 0."""
+IMU_HORIZON_S = 600.0
+"""How far the bridge's table of IMU errors reaches (s of simulated time from t = 0)."""
 SIL_SENSORS = Layout("SilSensors", motor_angle=2, motor_speed=2, gyro=1, f_x=1, f_z=1, motor_temp=2)
 """One tick's sensor readings, the SIL sensor packet's floats in order (``embedded/PROTOCOL.md``): shoulder
 motor angles and speeds [left, right] (rad, rad/s), the IMU's body rate (rad/s) and specific force along and
@@ -276,8 +282,9 @@ class FirmwareBridge(LeafSystem):
 
     Sensors: shoulder angles phi_h = pi - q2, phi_s = q3 + pi and their rates (estimator.h); the IMU at
     the body's midpoint measures the body rate v1 + v2 and the specific force, its acceleration taken
-    as the change of the IMU point's velocity over the last tick; both saturate at the MPU6500's full scale
-    as the real sensor does.
+    as the change of the IMU point's velocity over the last tick; ``imu`` (default :data:`DEFAULT_IMU`, the
+    ICM-20602's noise, turn-on bias and bias walk, seeded; None: ideal) adds its errors, the error of tick k
+    at t = k ms, then quantizes; both saturate at full scale as the real sensor does.
 
     Discrete state (8): torque (2), grippers (2), enable, IMU point velocity (2), its valid flag.
     """
@@ -288,12 +295,15 @@ class FirmwareBridge(LeafSystem):
         params: RobotParams = PAPER_ROBOT,
         holding_hand: int = Hand.LEFT,
         motor_temp_c: float = 35.0,
+        imu: ImuModel | None = DEFAULT_IMU,
     ):
         super().__init__()
         self.sil = sil
         self.params = params
         self.h = int(holding_hand)
         self.temp = motor_temp_c
+        self.imu = imu
+        self._imu_errors = imu_error_table(imu)
         self._x = self.DeclareVectorInputPort("state", SWING_STATE.size)
         self._status = self.DeclareVectorInputPort("sensor_status", 1)
         self._xd = self.DeclareDiscreteState(_BRIDGE_STATE.zeros(gripper_close=1.0))
@@ -308,8 +318,8 @@ class FirmwareBridge(LeafSystem):
     def _d(self, context):
         return context.get_discrete_state(self._xd).get_value()
 
-    def sensors(self, x, v_imu_prev, valid) -> tuple[np.ndarray, np.ndarray]:
-        """(sensor vector for SilFirmware.step, IMU point velocity) at state ``x``."""
+    def sensors(self, x, v_imu_prev, valid, tick: int = 0) -> tuple[np.ndarray, np.ndarray]:
+        """(sensor vector for SilFirmware.step, IMU point velocity) at state ``x`` and 1 ms tick ``tick``."""
         s = SWING_STATE.view(x)
         q1, q2, q3, v1, v2, v3 = s.q1, s.q2, s.q3, s.v1, s.v2, s.v3
         L, Lb = self.params.arm_length_m, self.params.body_length_m
@@ -320,11 +330,15 @@ class FirmwareBridge(LeafSystem):
         v_imu = L * _n(q1) * v1 + 0.5 * Lb * _n(beta) * wb
         a = (v_imu - v_imu_prev) / TICK_S if valid else np.zeros(2)
         f = a + np.array([0.0, GRAVITY_MPS2])
-        fx, fz = np.clip(
-            [f @ np.array([np.cos(beta), np.sin(beta)]), f @ np.array([-np.sin(beta), np.cos(beta)])],
-            -ACCEL_FULL_SCALE_MPS2,
-            ACCEL_FULL_SCALE_MPS2,
-        )
+        e_x, e_z = np.array([np.cos(beta), np.sin(beta)]), np.array([-np.sin(beta), np.cos(beta)])
+        force = np.array([f @ e_x, f @ e_z])
+        if self.imu is not None:
+            eg, ef = self._imu_errors
+            if not 0 <= tick < eg.size:
+                raise ValueError(f"FirmwareBridge: tick {tick} is beyond the IMU error table's "
+                                 f"{IMU_HORIZON_S} s (IMU_HORIZON_S)")
+            wb, force = self.imu.quantized(wb + eg[tick], force + ef[tick])
+        fx, fz = np.clip(force, -ACCEL_FULL_SCALE_MPS2, ACCEL_FULL_SCALE_MPS2)
         gyro = float(np.clip(wb, -GYRO_FULL_SCALE_RADPS, GYRO_FULL_SCALE_RADPS))
         readings = SIL_SENSORS.zeros(
             motor_angle=phi, motor_speed=phid, gyro=gyro, f_x=fx, f_z=fz, motor_temp=self.temp
@@ -336,12 +350,26 @@ class FirmwareBridge(LeafSystem):
         d = self._d(context)
         status = int(self._status.Eval(context)[0]) if self._status.HasValue(context) else 0
         B = _BRIDGE_STATE
-        sensors, v_imu = self.sensors(x, B.read(d, "v_imu"), B.read(d, "v_imu_valid") > 0.5)
+        tick = int(round(context.get_time() / TICK_S))
+        sensors, v_imu = self.sensors(x, B.read(d, "v_imu"), B.read(d, "v_imu_valid") > 0.5, tick)
         motor_tau, grip, enable = self.sil.step(sensors, status)
         tau = np.array([-motor_tau[self.h], motor_tau[1 - self.h]]) if enable else np.zeros(2)
         discrete_state.get_mutable_vector(self._xd).SetFromVector(
             B.zeros(torque=tau, gripper_close=grip, motor_enable=float(enable), v_imu=v_imu, v_imu_valid=1.0)
         )
+
+
+@functools.lru_cache(maxsize=4)
+def imu_error_table(imu: ImuModel | None) -> tuple[np.ndarray, np.ndarray] | None:
+    """The errors (gyro (n,), specific force (n, 2)) of ``imu`` at the 1 ms ticks of :data:`IMU_HORIZON_S`
+    (read-only; computed once per model)."""
+    if imu is None:
+        return None
+    if imu.rate_hz != 1.0 / TICK_S:
+        raise ValueError(f"FirmwareBridge: imu.rate_hz = {imu.rate_hz!r}: must be the firmware's 1000 Hz")
+    eg, ef = imu.errors(int(round(IMU_HORIZON_S / TICK_S)))
+    eg.flags.writeable = ef.flags.writeable = False
+    return eg, ef
 
 
 def add_firmware_in_the_loop(

@@ -10,6 +10,7 @@ the simulator: every wait is in the context's time.
 from __future__ import annotations
 
 import math
+from dataclasses import dataclass
 
 import numpy as np
 
@@ -106,6 +107,32 @@ def plan_to_points(plan, params: RobotParams = PAPER_ROBOT, use_uff: bool = True
     )
     return p.validate_points(pts)
 
+
+
+@dataclass(frozen=True)
+class OnboardMpc:
+    """A TVLQR schedule the MCU re-plans along by itself: :meth:`HardwareSession.upload_tvlqr` (and so
+    :func:`~brach_drake.hardware.in_the_loop.run_swing_in_the_loop`'s ``tvlqr_schedule``) uploads it with the
+    onboard MPC on. ``t``, ``x``, ``u``, ``K`` are the schedule's."""
+
+    schedule: object
+    onboard_mpc: bool = True
+
+    @property
+    def t(self):
+        return self.schedule.t
+
+    @property
+    def x(self):
+        return self.schedule.x
+
+    @property
+    def u(self):
+        return self.schedule.u
+
+    @property
+    def K(self):
+        return self.schedule.K
 
 class HardwareSession:
     """Drive a :class:`HardwareInterface` whose ``command`` input is not connected in the diagram.
@@ -205,15 +232,20 @@ class HardwareSession:
         upload = Upload(self.points, flags=1 if use_uff else 0, robot=p.robot_model(params))
         return self.request(upload, timeout)
 
-    def upload_tvlqr(self, schedule, params: RobotParams = PAPER_ROBOT):
+    def upload_tvlqr(self, schedule, params: RobotParams = PAPER_ROBOT, onboard_mpc: bool | None = None):
         """Send a TVLQR schedule (any object with ``t`` (M+1,), ``x`` (M+1, 6), ``u`` (M, 2), ``K`` (M, 2, 6),
         e.g. a :class:`~brach_drake.control.tvlqr.GainSchedule`) as knots: the MCU's swing then runs
-        u = u* + K (x_hat - x*). ``params``: the robot the schedule was made for (else ROBOT_MISMATCH)."""
+        u = u* + K (x_hat - x*). ``params``: the robot the schedule was made for (else ROBOT_MISMATCH).
+        ``onboard_mpc`` (default: the schedule's own ``onboard_mpc`` attribute, see :class:`OnboardMpc`): the
+        MCU re-plans the swing itself (TRAJ_BEGIN flag ``TRAJ_FLAG_MPC``, ``embedded/PROTOCOL.md``)."""
+        if onboard_mpc is None:
+            onboard_mpc = bool(getattr(schedule, "onboard_mpc", False))
         knots = p.knots_of_schedule(schedule.t, schedule.x, schedule.u, schedule.K)
         self.points = p.validate_knots(knots)
         n_chunks = -(-len(self.points) // p.MAX_CHUNK_KNOTS)
         timeout = max(self.max_wait_s, 0.05 * n_chunks + 2.0)
-        upload = Upload(self.points, flags=p.TRAJ_FLAG_TVLQR, robot=p.robot_model(params))
+        flags = p.TRAJ_FLAG_TVLQR | (p.TRAJ_FLAG_MPC if onboard_mpc else 0)
+        upload = Upload(self.points, flags=flags, robot=p.robot_model(params))
         return self.request(upload, timeout)
 
     def move_to_initial(self, duration_s: float = 1.0, swing_hand: int = p.Hand.RIGHT, wait: bool = True):

@@ -1,14 +1,8 @@
-/* State estimation: q2, q3 from the shoulder encoders; q1 from the IMU on the body.
- *
- * The IMU (gyro + accelerometer, at the body's midpoint) measures the body's absolute angle
- * beta = q1 + q2 (angle of the body axis from straight down, positive counter-clockwise in the x-z view):
- *   gyro           = d beta / dt
- *   accel (f_x, f_z) = specific force in the IMU frame, e_z along the body towards the shoulder,
- *                      e_x = e_z turned by -90 deg; at rest f = g (sin beta, cos beta)
- * A complementary filter fuses them: beta += gyro dt; beta += k_acc * wrap(atan2(f_x, f_z) - beta), with
- * k_acc = dt / tau (tau = BD_EST_TAU_S), so the gyro dominates during a swing (when the accelerometer also
- * sees the swing's own accelerations) and the accelerometer removes gyro drift over seconds.
- * Then q1 = beta - q2 and v1 = gyro - v2.
+/* The joint map between the shoulder motors and the swing coordinates. (The body angle q1 is estimated by the
+ * EKF, ekf.h: from the IMU on the body, at its midpoint, which measures the body's absolute angle
+ * beta = q1 + q2 (from straight down, counter-clockwise positive in the x-z view): gyro = d beta / dt, and
+ * the specific force (f_x, f_z) in the IMU frame, e_z along the body towards the shoulder, e_x = e_z turned
+ * by -90 deg; at rest f = g (sin beta, cos beta).)
  *
  * Motor angles: phi_k (k = left/right) = direction of arm k (shoulder -> hand) minus the direction of the
  * body axis (shoulder -> body end), counter-clockwise positive, continuous (unwrapped) in rad. With holding
@@ -16,18 +10,6 @@
  */
 #ifndef BD_ESTIMATOR_H
 #define BD_ESTIMATOR_H
-
-#define BD_EST_TAU_S 2.0f
-
-typedef struct {
-    float beta;
-    int initialised;
-    float k_acc;
-} bd_est_t;
-
-void bd_est_init(bd_est_t *e, float dt);
-/* returns the fused body angle */
-float bd_est_update(bd_est_t *e, float gyro, float f_x, float f_z, float dt);
 
 /* joint map between motor angles/speeds/torques and the swing coordinates for holding hand `h` (0/1) */
 void bd_motors_to_joints(int h, const float phi[2], const float phidot[2], float *q2, float *q3, float *v2,

@@ -191,6 +191,118 @@ static uint16_t active_conditions(const bd_fw_t *fw)
     return f;
 }
 
+/* ---------------------------------------------------------------- the onboard MPC's schedule */
+
+#define MPC_PERIOD_K ((uint32_t)(BD_MPC_PERIOD_MS * BD_CTRL_RATE_HZ / 1000))
+#define MPC_DEADLINE_K ((uint32_t)(BD_MPC_DEADLINE_MS * BD_CTRL_RATE_HZ / 1000))
+
+static void mpc_reset(bd_fw_t *fw)
+{
+    memset(&fw->mpc, 0, sizeof fw->mpc);
+    fw->mpc.t_near = NAN;
+    fw->mpc.d_near = INFINITY;
+    fw->mpc_law.n = 0;
+}
+
+/* In the 1 kHz step of a swing: at a request's deadline take its law if the background solved it (else the
+ * uploaded TVLQR runs: late or failed), then every MPC_PERIOD_K steps request the next re-plan from x_hat. */
+static void mpc_schedule(bd_fw_t *fw, float t, const float x_hat[6])
+{
+    if (fw->mpc.pending && fw->swing_k >= fw->mpc.due_k) {
+        fw->mpc.pending = 0;
+        if (fw->mpc.done_id == fw->mpc.request_id && fw->mpc.done_ok) {
+            fw->mpc_law = fw->mpc_work.sol;
+            if (fw->mpc.solves < 0xFFFF) fw->mpc.solves++;
+            bd_mpc_nearest_approach(&fw->mpc_law, &fw->robot, fw->mpc_work.bar, t, &fw->mpc.t_near,
+                                    &fw->mpc.d_near);
+        } else {
+            const int late = fw->mpc.done_id != fw->mpc.request_id;
+            fw->mpc_law.n = 0; /* the uploaded TVLQR until a re-plan succeeds */
+            fw->mpc.t_near = NAN;
+            if (late && fw->mpc.late < 0xFFFF) fw->mpc.late++;
+            if (!late && fw->mpc.failed < 0xFFFF) fw->mpc.failed++;
+            send_event(fw, late ? BD_EVT_MPC_LATE : BD_EVT_MPC_FAILED, t);
+        }
+    }
+    if (!fw->mpc.pending && fw->swing_k % MPC_PERIOD_K == 0) {
+        float h;
+        if (bd_mpc_grid(t, fw->swing_T, &h) == 0) return; /* too little swing left: the last law runs out */
+        memcpy(fw->mpc.x0, x_hat, sizeof fw->mpc.x0);
+        fw->mpc.t0 = t;
+        fw->mpc.request_id++;
+        fw->mpc.due_k = fw->swing_k + MPC_DEADLINE_K;
+        fw->mpc.pending = 1;
+        fw->mpc.tick_seen = fw->tick;
+    }
+}
+
+int bd_fw_background(bd_fw_t *fw)
+{
+    const uint32_t id = fw->mpc.request_id;
+    if (!fw->mpc.pending || fw->mpc.done_id == id) return 0;
+    if ((uint32_t)(fw->tick - fw->mpc.tick_seen) < fw->mpc.test_stall_ticks) return 0; /* injected overrun */
+    bd_mpc_work_t *w = &fw->mpc_work;
+    int r = 0;
+    if (fw->mpc.started_id != id) { /* this call's slice: the new grid's reference and warm start */
+        fw->mpc.started_id = id;
+        const float t0 = fw->mpc.t0;
+        float h;
+        const int n = bd_mpc_grid(t0, fw->swing_T, &h);
+        for (int j = 0; j <= n && n > 0; j++) { /* the plan's reference and the law in force, on the grid */
+            const float tj = t0 + (float)j * h;
+            float K[2][6], u[2];
+            bd_traj_sample_tvlqr_at(&fw->traj, tj, w->xr[j], u, K);
+            if (j == n) break;
+            w->ur[j][0] = u[0];
+            w->ur[j][1] = u[1];
+            const bd_mpc_law_t *l = &fw->mpc_law;
+            if (l->n > 0 && tj >= l->t0 && tj <= l->t0 + (float)l->n * l->h) { /* the previous re-plan */
+                int i = (int)floorf((tj - l->t0) / l->h);
+                if (i > l->n - 1) i = l->n - 1;
+                const float a = fminf(1.0f, fmaxf(0.0f, (tj - l->t0) / l->h - (float)i));
+                for (int k = 0; k < 6; k++) w->warm.x[j][k] = l->x[i][k] + a * (l->x[i + 1][k] - l->x[i][k]);
+                memcpy(w->warm.u[j], l->u[i], sizeof w->warm.u[j]);
+                memcpy(w->warm.K[j], l->K[i], sizeof w->warm.K[j]);
+            } else { /* the uploaded TVLQR */
+                memcpy(w->warm.x[j], w->xr[j], sizeof w->warm.x[j]);
+                memcpy(w->warm.u[j], u, sizeof w->warm.u[j]);
+                memcpy(w->warm.K[j], K, sizeof w->warm.K[j]);
+            }
+        }
+        w->warm.n = n;
+        w->warm.t0 = t0;
+        w->warm.h = h;
+        const bd_mpc_params_t p = {fw->robot, fw->pid.tau_max};
+        bd_mpc_begin(w, &p, fw->mpc.x0, t0, n, h);
+        if (n == 0) r = -1;
+    } else {
+        r = bd_mpc_run(w, BD_MPC_SLICE_KNOTS);
+    }
+    if (r == 0) return 0;
+    fw->mpc.done_ok = (uint8_t)(r > 0);
+    fw->mpc.done_id = id; /* published last: the step takes the law only once this says it is done */
+    return 1;
+}
+
+/* ---------------------------------------------------------------- estimation */
+
+static void ekf_restart(bd_fw_t *fw)
+{
+    bd_ekf_params_t p;
+    bd_ekf_default_params(&p);
+    bd_ekf_init(&fw->ekf, &p, fw->dt);
+}
+
+/* the robot hangs from both bars (the EKF's held model q+ = q, v+ = 0): both grippers settled closed,
+ * outside a swing. Taken at the end of a step for the tick that follows it (fw->held, with the gyro's check
+ * BD_HELD_GYRO_MAX_RADPS): the EKF's prediction at a tick covers the interval before it, so the release tick
+ * still predicts the held interval. */
+static int held_by_both(const bd_fw_t *fw)
+{
+    return fw->mode != BD_MODE_SWING && bd_fw_gripper_state(fw, 0) == BD_GRIP_CLOSED &&
+           bd_fw_gripper_state(fw, 1) == BD_GRIP_CLOSED;
+}
+
 /* ---------------------------------------------------------------- init */
 
 void bd_fw_init(bd_fw_t *fw, uint8_t reset_cause, uint32_t boot_count)
@@ -207,7 +319,8 @@ void bd_fw_init(bd_fw_t *fw, uint8_t reset_cause, uint32_t boot_count)
     fw->holding_hand = 0;
     fw->swing_hand = 1;
     fw->grip_cmd[0] = fw->grip_cmd[1] = 1; /* a reset never opens a gripper */
-    bd_est_init(&fw->est, fw->dt);
+    ekf_restart(fw);
+    fw->held = 1; /* boots with both grippers closed */
     bd_pid_default_params(&fw->pid);
     bd_pid_reset(&fw->pid_state[0]);
     bd_pid_reset(&fw->pid_state[1]);
@@ -234,11 +347,14 @@ void bd_fw_init(bd_fw_t *fw, uint8_t reset_cause, uint32_t boot_count)
 
 /* ---------------------------------------------------------------- commands */
 
+/* q2, q3, v2, v3 from the shoulder encoders and motor speeds (they measure them); q1, v1 from the EKF */
 static void joints_from_last_sensors(bd_fw_t *fw)
 {
     bd_motors_to_joints(fw->holding_hand, fw->phi, fw->phidot, &fw->q[1], &fw->q[2], &fw->v[1], &fw->v[2]);
-    fw->q[0] = fw->beta - fw->q[1];
-    fw->v[0] = fw->gyro - fw->v[1];
+    float x[6];
+    bd_ekf_state(&fw->ekf, x);
+    fw->q[0] = x[0];
+    fw->v[0] = x[3];
 }
 
 int bd_robot_check(const float robot[BD_ROBOT_FLOATS])
@@ -489,6 +605,8 @@ static int on_start_swing(bd_fw_t *fw, const bd_msg_t *m, uint32_t *detail)
     fw->swing_k = 0;
     fw->catch_sent = 0;
     fw->iol_failed = 0;
+    mpc_reset(fw);
+    fw->mpc.enabled = (fw->traj.flags & BD_TRAJ_FLAG_MPC) != 0;
     fw->traj.cursor = 0;
     fw->tracking_bad_ms = 0;
     bd_pid_reset(&fw->pid_state[0]);
@@ -539,9 +657,11 @@ static int on_clear_fault(bd_fw_t *fw, const bd_msg_t *m, uint32_t *detail)
         return BD_ERR_FAULT_ACTIVE;
     }
     if (fw->mode == BD_MODE_FAULT || fw->faults) {
+        /* a sensor, state-range or NaN fault may have left a damaged estimate: start again (the others,
+         * e.g. the informational RESET bit a session clears first, leave it) */
+        if (fw->faults & (BD_FAULT_SENSOR | BD_FAULT_STATE_RANGE | BD_FAULT_CONTROL_NAN)) ekf_restart(fw);
         fw->faults = 0;
         fw->fault_pending = 0;
-        bd_est_init(&fw->est, fw->dt); /* a fault may have left a damaged estimate: start again */
         if (fw->mode == BD_MODE_FAULT) fw->mode = BD_MODE_IDLE;
         send_event(fw, BD_EVT_FAULT_CLEARED, 0.0f);
     }
@@ -726,7 +846,10 @@ static void tvlqr_step(bd_fw_t *fw, float t, float tau[2], float q_end[2])
     float xr[6], ur[2], K[2][6];
     bd_traj_sample_tvlqr(&fw->traj, t, xr, ur, K);
     const float xh[6] = {fw->q[0], fw->q[1], fw->q[2], fw->v[0], fw->v[1], fw->v[2]};
-    for (int i = 0; i < 2; i++) {
+    if (fw->mpc.enabled) mpc_schedule(fw, t, xh);
+    if (fw->mpc.enabled && bd_mpc_law_torque(&fw->mpc_law, t, xh, fw->pid.tau_max, tau)) {
+        /* the newest onboard re-plan's law */
+    } else for (int i = 0; i < 2; i++) {
         float u = ur[i];
         for (int j = 0; j < 6; j++) u += K[i][j] * (xh[j] - xr[j]);
         const float lim = fw->pid.tau_max;
@@ -738,6 +861,7 @@ static void tvlqr_step(bd_fw_t *fw, float t, float tau[2], float q_end[2])
 }
 
 static int within(float x, float lo, float hi) { return x >= lo && x <= hi; } /* false for NaN */
+
 
 /* index of the first non-physical reading (NaN, infinite or beyond the sensor's physical limit), or -1:
  * 0/1 motor angle, 2/3 motor speed, 4 gyro, 5/6 accelerometer, 7/8 motor temperature */
@@ -755,6 +879,29 @@ static int implausible_reading(const bd_sensors_t *s)
     return -1;
 }
 
+/* one EKF step on this tick's readings, every tick: u = the joint torques applied since the last tick,
+ * z = [q2, q3, gyro, f_x, f_z], an implausible reading's entry NaN (the filter skips it and its prediction
+ * carries on: a glitch never freezes the estimate while the robot moves) */
+static void estimate(bd_fw_t *fw, const bd_sensors_t *s)
+{
+    const int h = fw->holding_hand;
+    const float phi[2] = {within(s->motor_angle[0], -BD_SENSOR_MOTOR_ANGLE_MAX_RAD, BD_SENSOR_MOTOR_ANGLE_MAX_RAD)
+                              ? s->motor_angle[0]
+                              : NAN,
+                          within(s->motor_angle[1], -BD_SENSOR_MOTOR_ANGLE_MAX_RAD, BD_SENSOR_MOTOR_ANGLE_MAX_RAD)
+                              ? s->motor_angle[1]
+                              : NAN};
+    const float zero[2] = {0.0f, 0.0f};
+    float q2, q3, v2, v3;
+    bd_motors_to_joints(h, phi, zero, &q2, &q3, &v2, &v3);
+    const int accel_ok = within(s->accel[0], -BD_SENSOR_ACCEL_MAX_MPS2, BD_SENSOR_ACCEL_MAX_MPS2) &&
+                         within(s->accel[1], -BD_SENSOR_ACCEL_MAX_MPS2, BD_SENSOR_ACCEL_MAX_MPS2);
+    const float z[BD_EKF_NZ] = {q2, q3,
+                                within(s->gyro, -BD_SENSOR_GYRO_MAX_RADPS, BD_SENSOR_GYRO_MAX_RADPS) ? s->gyro : NAN,
+                                accel_ok ? s->accel[0] : NAN, accel_ok ? s->accel[1] : NAN};
+    bd_ekf_step(&fw->ekf, fw->tau, z, fw->held);
+}
+
 void bd_fw_step(bd_fw_t *fw, const bd_sensors_t *s, bd_actuators_t *a)
 {
     fw->tick = s->tick;
@@ -768,8 +915,8 @@ void bd_fw_step(bd_fw_t *fw, const bd_sensors_t *s, bd_actuators_t *a)
             fw->phidot[k] = s->motor_speed[k];
         }
         fw->gyro = s->gyro;
-        fw->beta = bd_est_update(&fw->est, s->gyro, s->accel[0], s->accel[1], fw->dt);
     }
+    estimate(fw, s);
     joints_from_last_sensors(fw);
 
     /* ---- fault detection */
@@ -822,7 +969,12 @@ void bd_fw_step(bd_fw_t *fw, const bd_sensors_t *s, bd_actuators_t *a)
         else
             iol_step(fw, t, tau, q_end);
         if (fw->mode != BD_MODE_SWING) break; /* a critical fault stopped the swing */
-        if (!fw->catch_sent && t >= fw->swing_T - fw->catch_lead - 0.5f * fw->dt) {
+        /* the catch: closing ends at the onboard MPC's predicted nearest approach of the hand to the bar (in the
+         * swing's second half, while a re-plan's law runs), else catch_lead before T */
+        float close_at = fw->swing_T - fw->catch_lead;
+        if (fw->mpc.enabled && fw->mpc_law.n > 0 && isfinite(fw->mpc.t_near) && t >= 0.5f * fw->swing_T)
+            close_at = fw->mpc.t_near - (float)BD_GRIPPER_MOVE_MS * fw->dt;
+        if (!fw->catch_sent && t >= close_at - 0.5f * fw->dt) {
             gripper_command(fw, fw->swing_hand, 1);
             fw->catch_sent = 1;
             send_event(fw, BD_EVT_CATCH_COMMANDED, t);
@@ -863,6 +1015,8 @@ void bd_fw_step(bd_fw_t *fw, const bd_sensors_t *s, bd_actuators_t *a)
     }
     fw->tau[0] = tau[0];
     fw->tau[1] = tau[1];
+
+    fw->held = (uint8_t)(held_by_both(fw) && fabsf(fw->gyro) < BD_HELD_GYRO_MAX_RADPS);
 
     /* ---- outputs */
     bd_joints_to_motor_torque(fw->holding_hand, tau[0], tau[1], a->motor_torque);

@@ -7,8 +7,10 @@
 #include <stdint.h>
 
 #include "control.h"
+#include "ekf.h"
 #include "estimator.h"
 #include "hal.h"
+#include "onboard_mpc.h"
 #include "protocol.h"
 #include "traj.h"
 
@@ -45,6 +47,8 @@ enum bd_gripper_state { BD_GRIP_OPEN = 0, BD_GRIP_CLOSED = 1, BD_GRIP_OPENING = 
 #define BD_EVT_SWING_DONE 35
 #define BD_EVT_STOPPED 36
 #define BD_EVT_FAULT_CLEARED 37
+#define BD_EVT_MPC_LATE 38   /* an onboard re-plan missed its deadline: the uploaded TVLQR runs (value: swing time) */
+#define BD_EVT_MPC_FAILED 39 /* an onboard re-plan failed (non-finite): the uploaded TVLQR runs (value: swing time) */
 
 #define BD_TX_RING 2048
 #define BD_TELEMETRY_PERIOD_MS_DEFAULT 10
@@ -56,6 +60,9 @@ enum bd_gripper_state { BD_GRIP_OPEN = 0, BD_GRIP_CLOSED = 1, BD_GRIP_OPENING = 
 #define BD_STATE_Q_LIMIT_RAD 12.6f
 #define BD_STATE_V_LIMIT_RADPS 50.0f
 #define BD_TEMP_LIMIT_C 80.0f
+/* the EKF's held model (both hands on their bars) only while the gyro agrees the body is still: a gripper
+ * closed on nothing (a missed catch) or a test rig that lets the robot swing then gets the swing model */
+#define BD_HELD_GYRO_MAX_RADPS 0.2f
 /* physical limits of the sensors: a reading beyond one cannot come from a working sensor, so it is a latched
  * SENSOR fault (the reading is not used; the estimator starts again at CLEAR_FAULT) */
 #define BD_SENSOR_GYRO_MAX_RADPS 35.0f        /* MPU6500 full scale +-2000 deg/s = 34.9 rad/s */
@@ -103,9 +110,10 @@ typedef struct {
     uint8_t grip_cmd[2];
     uint16_t grip_timer[2];
     /* estimation and control */
-    bd_est_t est;
+    bd_ekf_t ekf;  /* q1, v1 (and the gyro's bias) on the swing model: ekf.h */
+    uint8_t held;  /* the robot hangs from both bars over the coming tick (the EKF's held model) */
     float q[3], v[3];
-    float phi[2], phidot[2], beta, gyro; /* last sensor values */
+    float phi[2], phidot[2], gyro; /* the last plausible encoder and gyro readings */
     uint32_t sensor_status;
     uint8_t sensor_bad; /* the last reading had a non-physical value (BD_SENSOR_*_MAX) */
     float last_extra[2];
@@ -118,12 +126,33 @@ typedef struct {
     uint8_t iol_failed;
     bd_iol_params_t iol;
     bd_traj_t traj;
+    /* the onboard MPC (onboard_mpc.h): the 1 kHz step requests a re-plan and, at its deadline, takes its law;
+     * bd_fw_background solves it outside the step */
+    struct {
+        uint8_t enabled;          /* this swing re-plans (TRAJ_BEGIN flag BD_TRAJ_FLAG_MPC) */
+        uint32_t request_id;      /* the last request (0: none yet) */
+        uint32_t started_id;      /* the request whose solve the background has begun */
+        uint32_t done_id;         /* the last request the background finished */
+        uint8_t done_ok;          /* ... successfully */
+        uint8_t pending;          /* a request awaits its deadline */
+        uint32_t due_k;           /* the swing step (swing_k) of its deadline */
+        float x0[6], t0;          /* the request: the estimate and its swing time */
+        uint16_t solves, late, failed;
+        float t_near, d_near;     /* the law's predicted nearest approach of the hand to the bar */
+        uint32_t test_stall_ticks; /* test hook: the background starts a solve this many ticks late */
+        uint32_t tick_seen;       /* the tick the background last saw */
+    } mpc;
+    bd_mpc_law_t mpc_law;  /* the law the 1 kHz step runs (n = 0: the uploaded TVLQR) */
+    bd_mpc_work_t mpc_work; /* the background's workspace */
 } bd_fw_t;
 
 void bd_fw_init(bd_fw_t *fw, uint8_t reset_cause, uint32_t boot_count);
 void bd_fw_rx(bd_fw_t *fw, const uint8_t *data, size_t n);
 void bd_fw_step(bd_fw_t *fw, const bd_sensors_t *s, bd_actuators_t *a);
 size_t bd_fw_tx_pop(bd_fw_t *fw, uint8_t *out, size_t max);
+/* the background loop's work (main.c, after the 1 kHz step's outputs, once per tick): one slice of the onboard
+ * MPC's pending re-plan (BD_MPC_SLICE_KNOTS knot-steps), if any. Returns 1 when it finished one. */
+int bd_fw_background(bd_fw_t *fw);
 /* hand up to `room` queued bytes to `write` (the HAL's UART: returns the bytes it accepted); bytes it does not
  * accept are lost and counted in uart_dropped (telemetry). Returns the bytes accepted. */
 size_t bd_fw_uart_transmit(bd_fw_t *fw, size_t room, size_t (*write)(const uint8_t *buf, size_t n));

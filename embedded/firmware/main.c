@@ -25,5 +25,8 @@ int main(int argc, char **argv)
         bd_fw_uart_transmit(&g_fw, hal_uart_tx_room(), hal_uart_write);
         hal_write_actuators(&a);
         hal_watchdog_kick();
+        /* the background: one bounded slice of the onboard MPC's re-plan, after the tick's outputs are out, so
+         * the next tick never waits for a whole solve */
+        bd_fw_background(&g_fw);
     }
 }

@@ -9,15 +9,15 @@
 
 #include "robot_params.h"
 
-#define BD_PROTOCOL_VERSION 4
+#define BD_PROTOCOL_VERSION 5
 #define BD_FW_MAJOR 0
-#define BD_FW_MINOR 4
+#define BD_FW_MINOR 5
 
 #define BD_MAX_FRAME_DECODED 256 /* type + seq + payload + crc */
 #define BD_MAX_FRAME_ENCODED (BD_MAX_FRAME_DECODED + BD_MAX_FRAME_DECODED / 254 + 1)
 #define BD_MAX_PAYLOAD (BD_MAX_FRAME_DECODED - 4)
 #define BD_MAX_CHUNK_POINTS 4
-#define BD_TRAJ_MAX_POINTS 2000
+#define BD_TRAJ_MAX_POINTS 1500
 #define BD_POINT_FLOATS 15
 #define BD_POINT_SIZE (4 * BD_POINT_FLOATS)
 /* TVLQR knot (TRAJ_KNOTS): t, x*[6], u*[2], K[2][6] row-major; u = u* + K (x_hat - x*) */
@@ -31,6 +31,7 @@
 /* TRAJ_BEGIN flags */
 #define BD_TRAJ_FLAG_UFF 0x01u
 #define BD_TRAJ_FLAG_TVLQR 0x02u /* the trajectory is TVLQR knots (TRAJ_KNOTS), the swing runs the TVLQR law */
+#define BD_TRAJ_FLAG_MPC 0x04u   /* with TVLQR: the swing re-plans on the MCU (onboard_mpc.h), protocol 5 */
 
 /* trajectory limits (mirrored in brach_drake/hardware/protocol/limits.py) */
 #define BD_TRAJ_T_MAX_S 10.0f

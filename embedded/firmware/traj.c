@@ -19,7 +19,8 @@ int bd_traj_begin(bd_traj_t *t, uint16_t n_points, uint8_t flags, uint32_t *deta
         *detail = BD_TRAJ_MAX_POINTS;
         return BD_ERR_TOO_MANY_POINTS;
     }
-    if (flags & ~(BD_TRAJ_FLAG_UFF | BD_TRAJ_FLAG_TVLQR)) {
+    if ((flags & ~(BD_TRAJ_FLAG_UFF | BD_TRAJ_FLAG_TVLQR | BD_TRAJ_FLAG_MPC)) ||
+        ((flags & BD_TRAJ_FLAG_MPC) && !(flags & BD_TRAJ_FLAG_TVLQR))) { /* the MPC re-plans TVLQR knots */
         *detail = 1;
         return BD_ERR_RANGE;
     }
@@ -288,6 +289,30 @@ void bd_traj_sample_tvlqr(bd_traj_t *t, float s, float x[6], float u[2], float K
     u[0] = a->v[BD_K_U];
     u[1] = a->v[BD_K_U + 1];
     memcpy(K, t->tv.gain[t->cursor].K, sizeof t->tv.gain[t->cursor].K);
+}
+
+void bd_traj_sample_tvlqr_at(const bd_traj_t *t, float s, float x[6], float u[2], float K[2][6])
+{
+    const uint16_t n = t->n_expected;
+    const bd_knot_ref_t *ref = t->tv.ref;
+    uint16_t lo = 0, hi = n > 0 ? (uint16_t)(n - 1) : 0; /* the last knot with t_i <= s (or 0) */
+    while (lo < hi) {
+        const uint16_t mid = (uint16_t)((lo + hi + 1) / 2);
+        if (ref[mid].v[BD_K_T] <= s)
+            lo = mid;
+        else
+            hi = (uint16_t)(mid - 1);
+    }
+    const bd_knot_ref_t *a = &ref[lo], *b = a;
+    float w = 0.0f;
+    if (lo + 1 < n && s > a->v[BD_K_T]) {
+        b = &ref[lo + 1];
+        w = (s - a->v[BD_K_T]) / (b->v[BD_K_T] - a->v[BD_K_T]);
+    }
+    for (int j = 0; j < 6; j++) x[j] = a->v[BD_K_X + j] + w * (b->v[BD_K_X + j] - a->v[BD_K_X + j]);
+    u[0] = a->v[BD_K_U];
+    u[1] = a->v[BD_K_U + 1];
+    memcpy(K, t->tv.gain[lo].K, sizeof t->tv.gain[lo].K);
 }
 
 void bd_traj_sample(bd_traj_t *t, float s, bd_point_t *out)

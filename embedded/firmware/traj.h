@@ -56,5 +56,7 @@ void bd_traj_sample(bd_traj_t *t, float s, bd_point_t *out);
 /* TVLQR reference at time s (the rule of brach_drake.control.tvlqr.GainSchedule.reference): x* linear between
  * knots, u* and K those of the knot that starts the interval; at and after the last knot, its values */
 void bd_traj_sample_tvlqr(bd_traj_t *t, float s, float x[6], float u[2], float K[2][6]);
+/* the same, by binary search, without the cursor (for the background's re-plan: the step owns the cursor) */
+void bd_traj_sample_tvlqr_at(const bd_traj_t *t, float s, float x[6], float u[2], float K[2][6]);
 
 #endif

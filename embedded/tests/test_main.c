@@ -8,6 +8,7 @@
 
 #include "../firmware/controller_defaults.h"
 #include "../firmware/firmware.h"
+#include "../firmware/swing_model_gen.h"
 #include "json_mini.h"
 
 static int g_fail, g_checks;
@@ -480,7 +481,8 @@ static void test_tvlqr_knots(void)
     uint32_t d = 0;
     bd_knot_t k[2];
     bd_point_t pt;
-    CHECK(bd_traj_begin(&g_traj, 4, BD_TRAJ_FLAG_TVLQR | BD_TRAJ_FLAG_UFF | 4u, &d) == BD_ERR_RANGE, "unknown flag");
+    CHECK(bd_traj_begin(&g_traj, 4, BD_TRAJ_FLAG_TVLQR | BD_TRAJ_FLAG_UFF | 8u, &d) == BD_ERR_RANGE, "unknown flag");
+    CHECK(bd_traj_begin(&g_traj, 4, BD_TRAJ_FLAG_MPC, &d) == BD_ERR_RANGE && d == 1, "the MPC flag needs TVLQR knots");
     CHECK(bd_traj_begin(&g_traj, 4, BD_TRAJ_FLAG_TVLQR, &d) == BD_ERR_OK && bd_traj_is_tvlqr(&g_traj), "begin");
     mkpoint(&pt, 0.0f);
     CHECK(bd_traj_chunk(&g_traj, 0, 1, &pt, &d) == BD_ERR_NO_TRAJECTORY, "point chunk refused on a knot upload");
@@ -677,16 +679,18 @@ static int count_type(uint8_t type)
 }
 
 static uint32_t g_tick;
+static float g_qdd[3]; /* the plant's accelerations over the last tick (what the accelerometer feels) */
 
 static void plant_sensors(const plant_t *pl, int holding, bd_sensors_t *s)
 {
     memset(s, 0, sizeof *s);
     s->tick = g_tick;
     bd_joints_to_motors(holding, pl->q[1], pl->q[2], pl->v[1], pl->v[2], s->motor_angle, s->motor_speed);
-    float beta = pl->q[0] + pl->q[1];
-    s->gyro = pl->v[0] + pl->v[1];
-    s->accel[0] = 9.81f * sinf(beta);
-    s->accel[1] = 9.81f * cosf(beta);
+    float y[3]; /* the body IMU: rate and specific force, the swing's own accelerations included */
+    bd_imu_predict(pl->q, pl->v, g_qdd, y);
+    s->gyro = y[0];
+    s->accel[0] = y[1];
+    s->accel[1] = y[2];
     s->motor_temp[0] = s->motor_temp[1] = 30.0f;
 }
 
@@ -722,6 +726,12 @@ static void tick(plant_t *pl)
         u[0] = -g_act.motor_torque[g_fw.holding_hand];
         u[1] = g_act.motor_torque[1 - g_fw.holding_hand];
     }
+    if (g_act.gripper_close[0] && g_act.gripper_close[1] && g_fw.mode != BD_MODE_SWING) {
+        /* both hands on their bars (the rig before a release, or after a catch): the robot hangs still */
+        for (int i = 0; i < 3; i++) pl->v[i] = g_qdd[i] = 0.0f;
+        g_tick++;
+        return;
+    }
     for (int sub = 0; sub < 4; sub++) {
         accel(&r, pl->q, pl->v, u, qdd);
         for (int i = 0; i < 3; i++) {
@@ -729,6 +739,7 @@ static void tick(plant_t *pl)
             pl->q[i] += 0.25e-3f * pl->v[i];
         }
     }
+    for (int i = 0; i < 3; i++) g_qdd[i] = qdd[i];
     g_tick++;
 }
 
@@ -920,7 +931,7 @@ static void test_session(void)
     last_reply(&code, NULL);
     CHECK(code == 0, "start swing: %d", code);
     run(&pl, 10, 1);
-    CHECK(g_fw.mode == BD_MODE_SWING && bd_fw_gripper_state(&g_fw, 1) == BD_GRIP_OPENING, "swing, hand released");
+    CHECK(g_fw.mode == BD_MODE_SWING && bd_fw_gripper_state(&g_fw, 1) == BD_GRIP_OPENING, "swing, hand released (mode %d, faults 0x%x, q1 %g v1 %g)", g_fw.mode, g_fw.faults, (double)g_fw.q[0], (double)g_fw.v[0]);
     m.type = BD_MSG_GRIPPER;
     m.u.gripper.hand = 0;
     m.u.gripper.close = 0;
@@ -1222,8 +1233,8 @@ static void sensor_glitch_case(int index, float value, int swing, const char *wh
     CHECK(g_fw.mode == BD_MODE_FAULT && (g_fw.faults & BD_FAULT_SENSOR), "%s: sensor fault latched (mode %d, faults 0x%x)",
           what, g_fw.mode, g_fw.faults);
     CHECK(g_act.gripper_close[holding], "%s: the holding gripper stays closed", what);
-    CHECK(isfinite(g_fw.beta) && fabsf(g_fw.beta) < 7.0f, "%s: the estimate keeps the last good reading: %g", what,
-          (double)g_fw.beta);
+    CHECK(isfinite(g_fw.q[0]) && fabsf(g_fw.q[0]) < 7.0f, "%s: the estimate keeps the last good reading: %g", what,
+          (double)g_fw.q[0]);
     bd_msg_t m = {.type = BD_MSG_CLEAR_FAULT};
     host_send(&m);
     last_reply(&code, &detail);
@@ -1234,13 +1245,15 @@ static void sensor_glitch_case(int index, float value, int swing, const char *wh
     g_glitch_on = 0;
     run(&pl, 1, 1);
     host_send(&m);
-    last_reply(&code, NULL);
-    CHECK(code == 0 && g_fw.mode == BD_MODE_IDLE && g_fw.faults == 0, "%s: cleared after the glitch (%d)", what, code);
-    CHECK(!g_fw.est.initialised, "%s: CLEAR_FAULT re-initialises the estimator", what);
-    float beta = pl.q[0] + pl.q[1]; /* what the sensors read at the next tick */
+    last_reply(&code, &detail);
+    CHECK(code == 0 && g_fw.mode == BD_MODE_IDLE && g_fw.faults == 0, "%s: cleared after the glitch (%d, detail 0x%x, q %g %g %g v %g %g %g)", what, code, detail, (double)g_fw.q[0], (double)g_fw.q[1], (double)g_fw.q[2], (double)g_fw.v[0], (double)g_fw.v[1], (double)g_fw.v[2]);
+    CHECK(!g_fw.ekf.initialised, "%s: CLEAR_FAULT re-initialises the estimator", what);
+    bd_sensors_t next; /* the EKF starts from the accelerometer's tilt minus the encoder's q2 of the next tick */
+    plant_sensors(&pl, g_fw.holding_hand, &next);
+    float q1 = atan2f(next.accel[0], next.accel[1]) - pl.q[1];
     run(&pl, 1, 1);
-    CHECK(g_fw.est.initialised && NEAR(g_fw.beta, beta, 1e-3), "%s: estimate back from the accelerometer: %g vs %g",
-          what, (double)g_fw.beta, (double)beta);
+    CHECK(g_fw.ekf.initialised && NEAR(g_fw.q[0], q1, 1e-3), "%s: estimate back from the accelerometer: %g vs %g",
+          what, (double)g_fw.q[0], (double)q1);
 }
 
 static void test_sensor_glitches(void)
@@ -1256,16 +1269,24 @@ static void test_sensor_glitches(void)
     sensor_glitch_case(3, INFINITY, 1, "right motor speed inf");
     sensor_glitch_case(6, NAN, 0, "accelerometer NaN");
     sensor_glitch_case(7, NAN, 0, "motor temperature NaN");
-    /* the estimator alone: a huge finite rate returns at once and leaves a wrapped, finite correction */
-    bd_est_t e;
-    bd_est_init(&e, 1e-3f);
-    bd_est_update(&e, 0.0f, 0.0f, 9.81f, 1e-3f);
-    float b = bd_est_update(&e, 1.4e11f, 0.0f, 9.81f, 1e-3f);
-    CHECK(isfinite(b), "estimator survives a huge rate: %g", (double)b);
-    b = bd_est_update(&e, 3e38f, 0.0f, 9.81f, 1e-3f); /* 3e38 * 1e-3 overflows nothing, beta += 3e35 */
-    b = bd_est_update(&e, 3e38f, 0.0f, 9.81f, 1e3f);  /* beta overflows to inf: starts again from the accelerometer */
-    CHECK(isfinite(b) && NEAR(b, 0.0, 1e-6), "estimator restarts from the accelerometer after an overflow: %g",
-          (double)b);
+    /* the EKF alone: a huge finite rate leaves a finite estimate or restarts the filter, never a NaN state */
+    bd_ekf_t e;
+    bd_ekf_params_t ep;
+    bd_ekf_default_params(&ep);
+    bd_ekf_init(&e, &ep, 1e-3f);
+    const float u0[2] = {0.0f, 0.0f};
+    const float rest[BD_EKF_NZ] = {0.5f, -1.0f, 0.0f, 0.0f, 9.81f};
+    bd_ekf_step(&e, u0, rest, 0);
+    float huge[BD_EKF_NZ] = {0.5f, -1.0f, 3e38f, 0.0f, 9.81f};
+    int ok = bd_ekf_step(&e, u0, huge, 0);
+    float x[6];
+    bd_ekf_state(&e, x);
+    CHECK(ok ? isfinite(x[0]) && isfinite(x[3]) : !e.initialised, "EKF survives a huge rate: ok %d, q1 %g", ok,
+          (double)x[0]);
+    bd_ekf_step(&e, u0, rest, 0);
+    bd_ekf_step(&e, u0, rest, 0);
+    bd_ekf_state(&e, x);
+    CHECK(e.initialised && isfinite(x[0]), "EKF running again after the glitch: q1 %g", (double)x[0]);
 }
 
 static size_t g_uart_accept; /* a UART that takes at most this many bytes per call */

@@ -121,3 +121,5 @@ class EventCode(IntEnum):
     SWING_DONE = 35
     STOPPED = 36
     FAULT_CLEARED = 37
+    MPC_LATE = 38
+    MPC_FAILED = 39

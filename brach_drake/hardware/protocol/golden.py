@@ -13,8 +13,10 @@ from __future__ import annotations
 import json
 
 from . import (
+    MAX_TRAJ_POINTS,
     PATCH_FLOATS,
     PROTOCOL_VERSION,
+    TRAJ_FLAG_MPC,
     TRAJ_FLAG_TVLQR,
     Ack,
     Boot,
@@ -22,6 +24,7 @@ from . import (
     Config,
     ErrorCode,
     Event,
+    EventCode,
     Fault,
     Gripper,
     Heartbeat,
@@ -73,6 +76,7 @@ def messages() -> list[tuple[str, int, Message]]:
         ("traj_chunk_1", 5, TrajChunk(0, (tuple(_point(0)),))),
         ("traj_chunk_4", 6, TrajChunk(4, tuple(tuple(_point(k)) for k in range(4, 8)))),
         ("traj_begin_tvlqr", 4, TrajBegin(n_points=301, flags=TRAJ_FLAG_TVLQR, robot=ROBOT)),
+        ("traj_begin_mpc", 4, TrajBegin(n_points=301, flags=TRAJ_FLAG_TVLQR | TRAJ_FLAG_MPC, robot=ROBOT)),
         ("traj_knots_1", 5, TrajKnots(0, (tuple(_knot(0)),))),
         ("traj_knots_2", 6, TrajKnots(2, (tuple(_knot(2)), tuple(_knot(3))))),
         ("traj_patch_1", 7, TrajPatch(0, 1, (tuple(_patch_point(0)),))),
@@ -91,7 +95,7 @@ def messages() -> list[tuple[str, int, Message]]:
                 fw_major=0,
                 fw_minor=3,
                 reset_cause=3,
-                max_points=2000,
+                max_points=MAX_TRAJ_POINTS,
                 max_chunk_points=4,
                 control_rate_hz=1000,
                 uptime_ms=98765,
@@ -130,6 +134,8 @@ def messages() -> list[tuple[str, int, Message]]:
             3,
             Event(code=Fault.LINK_LOST, mode=Mode.SWING, fault_flags=1, time_ms=5000, value=512.0),
         ),
+        ("event_mpc_late", 4, Event(code=EventCode.MPC_LATE, mode=Mode.SWING, fault_flags=0, time_ms=5100,
+                                    value=0.25)),
         ("boot", 0, Boot(version=PROTOCOL_VERSION, reset_cause=4, boot_count=2)),
     ]
 

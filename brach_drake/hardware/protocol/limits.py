@@ -12,13 +12,14 @@ FIRMWARE_ROBOT = PAPER_ROBOT
 """The robot the firmware is built for: ``embedded/firmware/robot_params.h`` is generated from it
 (:mod:`brach_drake.hardware.robot_header`), with its motors' torque limit."""
 
-PROTOCOL_VERSION = 4
+PROTOCOL_VERSION = 5
 MAX_FRAME_DECODED = 256
 """Largest decoded frame (type + seq + payload + CRC) either side accepts."""
 MAX_FRAME_ENCODED = MAX_FRAME_DECODED + MAX_FRAME_DECODED // 254 + 1
 """Largest COBS-encoded frame, without its 0x00 delimiter."""
 MAX_CHUNK_POINTS = 4
-MAX_TRAJ_POINTS = 2000
+MAX_TRAJ_POINTS = 1500
+"""Trajectory points (or TVLQR knots) the MCU holds (protocol 5; 2000 before the onboard MPC's buffers)."""
 POINT_FLOATS = 15
 POINT_SIZE = 4 * POINT_FLOATS
 KNOT_FLOATS = 21
@@ -34,6 +35,9 @@ TRAJ_FLAG_UFF = 0x01
 """TRAJ_BEGIN flags bit 0: add the plan's u_ff (tracking points)."""
 TRAJ_FLAG_TVLQR = 0x02
 """TRAJ_BEGIN flags bit 1: the trajectory is TVLQR knots; a swing runs u = u* + K (x_hat - x*)."""
+TRAJ_FLAG_MPC = 0x04
+"""TRAJ_BEGIN flags bit 2 (protocol 5; with bit 1 only): the swing re-plans on the MCU (the onboard MPC) along
+the uploaded knots and runs the newest re-plan's law, the uploaded TVLQR when a re-plan is late or fails."""
 KNOT_U_MAX_NM = 10.0
 KNOT_K_MAX = 10000.0
 
