@@ -1,8 +1,9 @@
 """TVLQR on the MCU under pushes: catch rates over seeded impulsive pushes, against the Python TvlqrTracker
 and with the laptop-side MPC patching the MCU's knots over the 115200-baud link.
 
-    python benchmarks/hil_tvlqr_pushes.py [--seeds 20] [--variants tvlqr,tvlqr+mpc,python]
-        [--baud 115200] [--grid-s 0.01] [--latency-s 0.05] [--terminal-cost hand|paper]
+    python benchmarks/hil_tvlqr_pushes.py [--seeds 20 | --seeds A:B]
+        [--variants tvlqr,onboard,tvlqr+mpc,python] [--baud 115200] [--grid-s 0.01] [--latency-s 0.05]
+        [--terminal-cost hand|paper]
         [--out benchmarks/results/hil_tvlqr_pushes.json] [--json]
 
 Each seed draws one impulsive push: at a swing time uniform in [0.1, 0.4] s the plant's joint velocities
@@ -10,8 +11,10 @@ jump by a normal draw (std 0.5 rad/s per joint). The same push hits, on Drake's 
 0.4 m swing:
 
 * ``tvlqr``: the host-built firmware in TVLQR mode in the loop (its own state estimate, the 115200-baud link);
-* ``tvlqr+mpc``: the same, with :class:`~brach_drake.hardware.link_mpc.LinkMpc` re-planning at 20 Hz from the
-  telemetry and sending (x*, u*) on a 10 ms grid as TRAJ_PATCH (the MCU keeps the uploaded gains);
+* ``onboard``: the MCU alone with its onboard estimator and MPC (EKF + the onboard re-plan along the uploaded
+  knots, TRAJ_FLAG_MPC; no laptop patches: the link carries heartbeats and telemetry only);
+* ``tvlqr+mpc``: the TVLQR firmware, with :class:`~brach_drake.hardware.link_mpc.LinkMpc` re-planning at 20 Hz
+  from the telemetry and sending (x*, u*) on a 10 ms grid as TRAJ_PATCH (the MCU keeps the uploaded gains);
 * ``python``: the Python TvlqrTracker on the exact state.
 
 A swing is caught when the hand is within the capture radius of the bar at T (and, on the MCU, it ended in
@@ -39,13 +42,22 @@ from brach_drake.control.tvlqr import DEFAULT_TRACKING_WEIGHTS, TvlqrTracker, lq
 from brach_drake.hardware.bridge import SilFirmware
 from brach_drake.hardware.in_the_loop import compare_runs, run_swing_in_the_loop
 from brach_drake.hardware.link_mpc import LinkMpc, LinkMpcOptions
+from brach_drake.hardware.session import OnboardMpc
 from brach_drake.kinematics import hand_position
 from brach_drake.model import build_swing_diagram
 from brach_drake.params import PAPER_ROBOT
 from brach_drake.planning import plan_swing
 from brach_drake.replan import TERMINAL_COSTS
 
-VARIANTS = ("tvlqr", "tvlqr+mpc", "python")
+VARIANTS = ("tvlqr", "onboard", "tvlqr+mpc", "python")
+
+
+def seeds_arg(text: str) -> range:
+    """``--seeds``: a count N (the seeds 0 .. N - 1) or a range A:B (the seeds A .. B - 1, as in the
+    campaign)."""
+    if ":" in text:
+        return cli.seed_range(text)
+    return range(cli.integer(1, 100000)(text))
 
 
 def draw_push(seed: int) -> tuple[float, np.ndarray]:
@@ -90,13 +102,15 @@ def python_run(plan, t_push: float, dv: np.ndarray) -> float:
     return float(np.linalg.norm(hand_position(PAPER_ROBOT, q) - plan.target_bar))
 
 
-def mcu_run(plan, schedule, seed: int, baud: int, options: LinkMpcOptions | None = None) -> dict:
+def mcu_run(plan, schedule, seed: int, baud: int, options: LinkMpcOptions | None = None,
+            onboard: bool = False) -> dict:
     """One pushed swing of the firmware in the loop over a ``baud`` link; with ``options`` the link MPC
-    patches the MCU's knots (its summary under ``link_mpc``)."""
+    patches the MCU's knots (its summary under ``link_mpc``); with ``onboard`` the MCU re-plans by itself."""
     mpc = LinkMpc(plan, schedule, options=options) if options is not None else None
     with SilFirmware(baudrate=baud) as sil:
         run = run_swing_in_the_loop(
-            plan, sil, settle_s=0.05, tvlqr_schedule=schedule, disturb=push_disturbance(seed), link_mpc=mpc
+            plan, sil, settle_s=0.05, tvlqr_schedule=OnboardMpc(schedule) if onboard else schedule,
+            disturb=push_disturbance(seed), link_mpc=mpc
         )
     c = compare_runs(PAPER_ROBOT, plan, run, run["t"], run["x"])
     out = {
@@ -121,7 +135,7 @@ def _variants(text: str) -> tuple[str, ...]:
 
 def main(argv=None) -> dict:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    ap.add_argument("--seeds", type=cli.integer(1, 1000), default=20, help="number of seeded pushes")
+    ap.add_argument("--seeds", type=seeds_arg, default=range(20), help="seeds: a count N or a range A:B")
     ap.add_argument("--variants", type=_variants, default=VARIANTS, help=f"subset of {','.join(VARIANTS)}")
     ap.add_argument("--out", type=cli.out_file, default=Path("benchmarks/results/hil_tvlqr_pushes.json"))
     ap.add_argument("--baud", type=cli.integer(9600, 4_000_000), default=115200, help="link rate (bit/s)")
@@ -140,12 +154,16 @@ def main(argv=None) -> dict:
     rows = []
     wall = time.perf_counter()
     load = os.getloadavg()
-    for seed in range(args.seeds):
+    for seed in args.seeds:
         t_push, dv = draw_push(seed)
         row = {"seed": seed, "push_time_s": t_push, "dv_radps": dv.tolist()}
         if "tvlqr" in args.variants:
             r = mcu_run(plan, schedule, seed, args.baud)
             row |= {"mcu_caught": r["caught"], "mcu_hand_error_m": r["hand_error_m"]}
+        if "onboard" in args.variants:
+            r = mcu_run(plan, schedule, seed, args.baud, onboard=True)
+            row |= {"onboard_caught": r["caught"], "onboard_hand_error_m": r["hand_error_m"],
+                    "onboard_faults": r["faults"], "onboard_swing_tx_bytes_per_s": r["swing_tx_bytes_per_s"]}
         if "tvlqr+mpc" in args.variants:
             r = mcu_run(plan, schedule, seed, args.baud, options)
             s = r["link_mpc"]
@@ -165,7 +183,8 @@ def main(argv=None) -> dict:
         rows.append(row)
         if not args.json:
             print(json.dumps({k: v for k, v in row.items() if k != "mpc_solve_times_s"}), flush=True)
-    summary = {"seeds": args.seeds, "variants": list(args.variants), "baud": args.baud}
+    seeds = f"{args.seeds.start}:{args.seeds.stop}"
+    summary = {"seeds": seeds, "variants": list(args.variants), "baud": args.baud}
     summary["mpc_options"] = {
         "rate_hz": options.rate_hz,
         "grid_s": options.grid_s,
@@ -176,9 +195,10 @@ def main(argv=None) -> dict:
         "frames": budget.frames,
     }
     summary["capture_radius_m"] = PAPER_ROBOT.capture_radius_m
-    for key, name in (("mcu", "tvlqr"), ("mpc", "tvlqr+mpc"), ("python", "python")):
+    for key, name in (("mcu", "tvlqr"), ("onboard", "onboard"), ("mpc", "tvlqr+mpc"), ("python", "python")):
         if name in args.variants:
             summary[f"{key}_catch_rate"] = float(np.mean([r[f"{key}_caught"] for r in rows]))
+            summary[f"{key}_caught"] = int(sum(r[f"{key}_caught"] for r in rows))
     if {"tvlqr", "python"} <= set(args.variants):
         summary["agree"] = int(sum(r["mcu_caught"] == r["python_caught"] for r in rows))
     if {"tvlqr", "tvlqr+mpc"} <= set(args.variants):

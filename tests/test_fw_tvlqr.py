@@ -83,11 +83,11 @@ def test_hil_tvlqr_equals_the_python_tracker_sample_for_sample(plan):
                                   start_tick=run["swing_start_tick"])
     cmp = compare_runs(PAPER_ROBOT, plan, run, t_py, x_py)
     assert cmp["caught"] and not run["faults"]
-    # The law is the same to float32; the estimates differ a little: the rig (in_the_loop) puts
-    # the plant back at q0 after every 1 ms of the hold, but the bridge reads it before that (1 ms of free
-    # motion), which the twin's hold on the plant's q0 at rest does not see. That leaves ~1e-5 rad between the two
-    # EKFs' q1 at the release, which the LQR gains carry to ~2e-4 rad of joint angle over the swing: an order
-    # of magnitude below the estimator's own effect (the exact-state run below, > 1e-3 rad).
+    # The law is the same to float32; the estimates differ a little: the rig (in_the_loop) puts the plant
+    # back at q0 after every 1 ms of the hold, but the bridge reads it before that (1 ms of free motion),
+    # which the twin's hold on the plant's q0 at rest does not see. That leaves ~1e-5 rad between the two
+    # EKFs' q1 at the release, which the LQR gains carry to ~2e-4 rad of joint angle over the swing: an
+    # order of magnitude below the estimator's own effect (the exact-state run below, > 1e-3 rad).
     assert cmp["max_joint_difference_rad"] <= 5e-4
     # against the tracker on the exact state the difference is the estimator's (the IMU's noise and bias seen
     # through the EKF): far above the law's 1e-4

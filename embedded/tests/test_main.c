@@ -721,6 +721,7 @@ static void tick(plant_t *pl)
     s.status = g_sensor_status;
     apply_glitch(&s);
     bd_fw_step(&g_fw, &s, &g_act);
+    bd_fw_background(&g_fw); /* as main.c: the background's slice after the step */
     float u[2] = {0, 0}, qdd[3];
     if (g_act.motor_enable) { /* motor torques back to joint torques: tau_h = -tau2, tau_s = tau3 */
         u[0] = -g_act.motor_torque[g_fw.holding_hand];
@@ -969,13 +970,15 @@ static void start_swing(void)
 
 
 /* a TVLQR swing of n knots over T s: the smoothstep of upload_swing as x*, u* = 0, a joint PD as K */
-static void upload_knots(float T, int n)
+static void upload_knots_flags(float T, int n, uint8_t flags);
+static void upload_knots(float T, int n) { upload_knots_flags(T, n, BD_TRAJ_FLAG_TVLQR); }
+static void upload_knots_flags(float T, int n, uint8_t flags)
 {
     bd_msg_t m;
     memset(&m, 0, sizeof m);
     m.type = BD_MSG_TRAJ_BEGIN;
     m.u.traj_begin.n_points = (uint16_t)n;
-    m.u.traj_begin.flags = BD_TRAJ_FLAG_TVLQR;
+    m.u.traj_begin.flags = flags;
     default_robot_wire(m.u.traj_begin.robot);
     host_send(&m);
     float th = asinf(0.3f / (2 * 0.3098f));
@@ -1105,6 +1108,75 @@ static void test_patch_session(void)
     bd_fw_rx(&g_fw, enc, ne);
     last_reply(&code, &detail);
     CHECK(code == BD_ERR_BAD_LENGTH && detail == 4 + BD_PATCH_POINT_SIZE, "bad patch length: %d %u", code, detail);
+}
+
+/* the TVLQR law of the uploaded knots at the last step's swing time and estimate (firmware.c's tvlqr_step) */
+static void uploaded_law(float tau[2])
+{
+    float xr[6], ur[2], K[2][6];
+    const float t = (float)(g_fw.swing_k - 1) * g_fw.dt;
+    bd_traj_sample_tvlqr_at(&g_fw.traj, t, xr, ur, K);
+    const float xh[6] = {g_fw.q[0], g_fw.q[1], g_fw.q[2], g_fw.v[0], g_fw.v[1], g_fw.v[2]};
+    for (int i = 0; i < 2; i++) {
+        float u = ur[i];
+        for (int j = 0; j < 6; j++) u += K[i][j] * (xh[j] - xr[j]);
+        tau[i] = fmaxf(-g_fw.pid.tau_max, fminf(g_fw.pid.tau_max, u));
+    }
+}
+
+/* a swing with the onboard MPC (TRAJ_FLAG_MPC), the background solve stalled by `stall` ticks (the test hook) */
+static void mpc_swing(plant_t *pl, uint32_t stall, int ms)
+{
+    uint8_t code;
+    fw_restart(pl);
+    hello();
+    upload_knots_flags(0.6f, 61, BD_TRAJ_FLAG_TVLQR | BD_TRAJ_FLAG_MPC);
+    last_reply(&code, NULL);
+    CHECK(code == 0 && (g_fw.traj.flags & BD_TRAJ_FLAG_MPC), "MPC upload (%d)", code);
+    bd_msg_t m = {.type = BD_MSG_MOVE_TO_INITIAL};
+    m.u.move_to_initial.duration_s = 0.2f;
+    m.u.move_to_initial.swing_hand = 1;
+    host_send(&m);
+    run(pl, 300, 1);
+    start_swing();
+    g_fw.mpc.test_stall_ticks = stall;
+    g_nrx = 0;
+    run(pl, ms, 1);
+}
+
+/* The onboard MPC's schedule: a re-plan every 50 ms, its law due 40 ms later; solved in the background (in
+ * slices after each step) its law runs; stalled past the deadline (the injected overrun) the step runs the
+ * uploaded TVLQR, torque for torque, and reports MPC_LATE. */
+static void test_onboard_mpc_schedule(void)
+{
+    plant_t pl;
+    float tv[2];
+    mpc_swing(&pl, 0, 300);
+    CHECK(g_fw.mode == BD_MODE_SWING && g_fw.mpc.enabled, "an MPC swing (mode %d)", g_fw.mode);
+    CHECK(g_fw.mpc.solves >= 5 && g_fw.mpc.late == 0 && g_fw.mpc.failed == 0 && g_fw.mpc_law.n > 0,
+          "re-plans in time: %u solved, %u late, %u failed", g_fw.mpc.solves, g_fw.mpc.late, g_fw.mpc.failed);
+    uploaded_law(tv);
+    CHECK(fabsf(tv[0] - g_fw.tau[0]) + fabsf(tv[1] - g_fw.tau[1]) > 1e-4f,
+          "the re-plan's law runs, not the uploaded one: %g %g vs %g %g", (double)g_fw.tau[0], (double)g_fw.tau[1],
+          (double)tv[0], (double)tv[1]);
+    run(&pl, 400, 1);
+    CHECK(g_fw.mode == BD_MODE_HOLD && count_type(BD_MSG_EVENT) >= 3, "the MPC swing ends in HOLD (%d)", g_fw.mode);
+
+    mpc_swing(&pl, 1000, 300); /* every solve stalled beyond its deadline */
+    CHECK(g_fw.mpc.solves == 0 && g_fw.mpc.late >= 5 && g_fw.mpc_law.n == 0, "all late: %u solved, %u late",
+          g_fw.mpc.solves, g_fw.mpc.late);
+    uploaded_law(tv);
+    CHECK(tv[0] == g_fw.tau[0] && tv[1] == g_fw.tau[1], "late: the uploaded TVLQR runs: %g %g vs %g %g",
+          (double)g_fw.tau[0], (double)g_fw.tau[1], (double)tv[0], (double)tv[1]);
+    int late_events = 0;
+    for (int i = 0; i < g_nrx; i++)
+        late_events += g_rxm[i].type == BD_MSG_EVENT && g_rxm[i].u.event.code == BD_EVT_MPC_LATE;
+    CHECK(late_events == g_fw.mpc.late, "each late re-plan is an MPC_LATE event: %d of %u", late_events,
+          g_fw.mpc.late);
+
+    mpc_swing(&pl, 5, 300); /* stalled, but the solve (about 30 slices at the start) still meets its deadline */
+    CHECK(g_fw.mpc.solves >= 5 && g_fw.mpc.late == 0, "a stall inside the deadline: %u solved, %u late",
+          g_fw.mpc.solves, g_fw.mpc.late);
 }
 
 static void test_faults(void)
@@ -1512,6 +1584,7 @@ int main(int argc, char **argv)
     test_session();
     test_patch_session();
     test_faults();
+    test_onboard_mpc_schedule();
     test_sensor_glitches();
     test_robot_model_and_status();
     test_telemetry_rate();
