@@ -233,7 +233,8 @@ def _set(arr, values) -> None:
 
 class FirmwareMpc:
     """``bd_mpc_solve`` of the firmware's host build (``libbdfw.so``,
-    :func:`brach_drake.ekf.firmware_library`) through ctypes, with the interface of :meth:`OnboardMpc.solve`."""
+    :func:`brach_drake.ekf.firmware_library`) through ctypes, with the interface of
+    :meth:`OnboardMpc.solve`."""
 
     def __init__(self, lib: ctypes.CDLL, params: RobotParams = PAPER_ROBOT, tau_max_nm: float | None = None):
         self.lib = lib
@@ -273,7 +274,8 @@ class FirmwareMpc:
         self.iterations = int(self.w.iterations)
         return self._law() if ok else None
 
-    def solve_in_slices(self, x0, t0: float, h: float, xr, ur, warm: MpcLaw, knots: int) -> tuple[MpcLaw, int]:
+    def solve_in_slices(self, x0, t0: float, h: float, xr, ur, warm: MpcLaw,
+                        knots: int) -> tuple[MpcLaw | None, int]:
         """The same in slices of ``knots`` knot-steps (the background loop's): (law, number of slices)."""
         n = self._load(h, xr, ur, warm)
         x = (_f * 6)(*np.asarray(x0, np.float32))

@@ -55,7 +55,8 @@ def test_header_defaults_are_the_twins():
     assert c == pytest.approx(py) and set(c) == set(py)
 
 
-@pytest.mark.parametrize("t0, dv", [(0.1, (0.4, -0.3, 0.6)), (0.3, (-0.6, 0.2, -0.3)), (0.45, (0.0, 0.5, 0.0))])
+@pytest.mark.parametrize("t0, dv", [(0.1, (0.4, -0.3, 0.6)), (0.3, (-0.6, 0.2, -0.3)),
+                                    (0.45, (0.0, 0.5, 0.0))])
 def test_twin_equals_the_firmware(lib, schedule, t0, dv):
     _, s = schedule
     x0, h, xr, ur, warm = problem(s, t0, np.array(dv))
@@ -63,7 +64,8 @@ def test_twin_equals_the_firmware(lib, schedule, t0, dv):
     a, b = fw.solve(x0, t0, h, xr, ur, warm), py.solve(x0, t0, h, xr, ur, warm)
     assert a is not None and b is not None and fw.iterations == py.iterations >= 1
     print(f"t0 {t0}: n {a.n}, {fw.iterations} iterations, |dx| {np.abs(a.x - b.x).max():.1e} rad, "
-          f"|du| {np.abs(a.u - b.u).max():.1e} N m, |dK|/|K| {np.abs(a.K - b.K).max() / np.abs(b.K).max():.1e}")
+          f"|du| {np.abs(a.u - b.u).max():.1e} N m, "
+          f"|dK|/|K| {np.abs(a.K - b.K).max() / np.abs(b.K).max():.1e}")
     np.testing.assert_allclose(a.x, b.x, atol=1e-4)
     np.testing.assert_allclose(a.u, b.u, atol=1e-3)
     np.testing.assert_allclose(a.K, b.K, atol=1e-3 * np.abs(b.K).max())
