@@ -2,12 +2,16 @@
 run by QEMU (MPS2 AN386, ``-icount``), in lockstep with the Drake swing plant through HardwareInterface,
 compared with the host-build HIL run of the same plan (diagrams/hil.py).
 
-    python diagrams/pil.py [--spacing 0.4] [--alpha 0 | --tvlqr [--mpc]] [--cpi 1.5] [--plot PNG] [--json]
+    python diagrams/pil.py [--spacing 0.4] [--alpha 0 | --tvlqr [--mpc] | --onboard] [--cpi 1.5] [--plot PNG]
+        [--json]
 
 --tvlqr uploads the plan's TVLQR schedule (Drake's finite-horizon LQR gains, TvlqrTracker's "lqr") as
 knots: the MCU then runs u = u* + K (x_hat - x*) instead of the PID (+ alpha IOL). --mpc adds the laptop-side
 MPC (brach_drake.hardware.link_mpc: re-plans at 20 Hz patching the knots' x*, u* over the 115200-baud link)
-in both runs.
+in both runs. --onboard uploads the same knots with the onboard MPC on (TRAJ_FLAG_MPC): the MCU re-plans by
+itself at 20 Hz in its background loop (embedded/firmware/onboard_mpc.h), and the summary adds the re-plans'
+instructions (per solve and per background slice), the main loop's worst iteration (a tick and the slice
+after it) and the STM32F427 image's RAM.
 
 Besides the swing, the emulated MCU measures per 1 kHz tick the instructions of everything its main loop
 does (received bytes parsed, the control step, bytes sent), and the high water of its painted 8 KB stack.
@@ -30,7 +34,8 @@ from brach_drake.hardware import protocol as p
 from brach_drake.hardware.bridge import SilFirmware
 from brach_drake.hardware.in_the_loop import compare_runs, run_swing_in_the_loop
 from brach_drake.hardware.link_mpc import LinkMpc
-from brach_drake.hardware.pil import DEFAULT_CPI, QEMU, STACK_RESERVED_BYTES, PilFirmware
+from brach_drake.hardware.pil import DEFAULT_CPI, QEMU, STACK_RESERVED_BYTES, PilFirmware, target_memory
+from brach_drake.hardware.session import OnboardMpc
 from brach_drake.params import PAPER_ROBOT
 from brach_drake.planning import plan_swing
 
@@ -101,6 +106,25 @@ def summarize(params, plan, res: dict, cpi: float) -> dict:
     }
 
 
+def onboard_budget(res: dict, cpi: float) -> dict:
+    """The onboard MPC's share of the emulated MCU over the swing: instructions per re-plan (its slices
+    summed) and per slice, the worst main-loop iteration (a tick and the slice after it), RAM of the image."""
+    swing = res["swing"]
+    solves = swing.solves()
+    if not solves:
+        raise RuntimeError("the onboard MPC did not run on the emulated MCU (no background work in the "
+                           "swing)")
+    slices, total = (np.array(v, float) for v in zip(*solves, strict=True))
+    return {
+        "replan_instructions": {"median": float(np.median(total)), "max": float(total.max())},
+        "replan_slices": {"median": float(np.median(slices)), "max": int(slices.max())},
+        "replan_slice_instructions_max": float(swing.background_instructions.max()),
+        "replans": len(solves),
+        "loop_load_percent_at_180mhz": swing.loop_load_percent(180e6, cpi),
+        **target_memory(),
+    }
+
+
 def plot_ticks(res: dict, path: Path, cpi: float) -> None:
     import matplotlib.pyplot as plt
 
@@ -143,6 +167,7 @@ def main(argv=None) -> dict | int:
     )
     ap.add_argument("--tvlqr", action="store_true", help="run the MCU's TVLQR mode (LQR gains) instead")
     ap.add_argument("--mpc", action="store_true", help="with --tvlqr: the laptop-side MPC patches the knots")
+    ap.add_argument("--onboard", action="store_true", help="TVLQR knots with the MCU's own re-planning (MPC)")
     ap.add_argument(
         "--cpi",
         type=cli.real(0.5, 10.0),
@@ -156,17 +181,23 @@ def main(argv=None) -> dict | int:
         ap.error("argument --alpha: the TVLQR mode has no IOL term (use --alpha 0 with --tvlqr)")
     if args.mpc and not args.tvlqr:
         ap.error("argument --mpc: the link MPC patches TVLQR knots (use it with --tvlqr)")
+    if args.onboard and (args.mpc or args.alpha > 0):
+        ap.error("argument --onboard: the MCU re-plans by itself (not with --mpc or --alpha)")
     missing = missing_tool()
     if missing is not None:  # one line and exit 2, before any work, as for a bad flag
         print(f"{ap.prog}: error: {missing}", file=sys.stderr)
         return cli.EXIT_USAGE
     params = PAPER_ROBOT
     plan = plan_swing(params, args.spacing, torque_limit_nm=1.2)
-    schedule = lqr_gain_schedule(plan, DEFAULT_TRACKING_WEIGHTS) if args.tvlqr else None
+    schedule = lqr_gain_schedule(plan, DEFAULT_TRACKING_WEIGHTS) if args.tvlqr or args.onboard else None
+    if args.onboard:
+        schedule = OnboardMpc(schedule)
     res = run_pil_and_host(plan, args.alpha, params, tvlqr_schedule=schedule, mpc=args.mpc)
     summary = summarize(params, plan, res, args.cpi)
+    if args.onboard:
+        summary |= onboard_budget(res, args.cpi)
     summary["alpha"] = args.alpha
-    summary["controller"] = (
+    summary["controller"] = "onboard" if args.onboard else (
         ("tvlqr+mpc" if args.mpc else "tvlqr") if args.tvlqr else ("pid_iol" if args.alpha > 0 else "pid")
     )
     if args.plot is not None:

@@ -1,8 +1,8 @@
 """The MCU catches by itself: a pushed TVLQR swing with the onboard EKF and MPC (TRAJ_FLAG_MPC), the
 firmware's host build in the loop, with the link cut at the release for 2.5 s (a Bluetooth dropout longer
-than the MCU's link timeout). The swing completes and the hand reaches the bar; LINK_LOST is latched and deferred, and
-after the catch the MCU holds safely (FAULT: both grippers closed, torques ramped to zero). The same push
-without the onboard MPC misses (the test can fail)."""
+than the MCU's link timeout). The swing completes and the hand reaches the bar; LINK_LOST is latched and
+deferred, and after the catch the MCU holds safely (FAULT: both grippers closed, torques ramped to zero).
+The same push without the onboard MPC misses (the test can fail)."""
 
 from __future__ import annotations
 

@@ -46,7 +46,7 @@ SYSCLK_HZ = 25_000_000
 CALIB_INSTRUCTIONS = 2 * 50_000 + 1
 """Instructions between the two SysTick reads of the HAL's boot calibration loop (embedded/pil/hal_pil.c)."""
 PIL_BAUD = 115200
-PIL_ACT_FMT = "<3I2f4B3I"
+PIL_ACT_FMT = "<3I2f4B4I"
 STACK_RESERVED_BYTES = 8192
 """The stack the PIL linker script reserves (and the STM32F427's, target/stm32f427.ld)."""
 PIL_STEP_TIMEOUT_S = 30.0
@@ -80,12 +80,31 @@ class PilMeasurements:
 
     tick_instructions: np.ndarray
     """per tick: guest instructions from the sensor packet's arrival to the actuator packet (main.c's work)"""
+    background_instructions: np.ndarray
+    """per tick: guest instructions of the background loop after it (the onboard MPC's slice)"""
     stack_high_water_bytes: int
     counts_per_instruction: float
 
     def cpu_load_percent(self, clock_hz: float = 180e6, cpi: float = DEFAULT_CPI) -> float:
         """The largest tick's share (%) of the 1 ms period at ``clock_hz`` with ``cpi`` cycles/instruction."""
         return float(100.0 * self.tick_instructions.max() * cpi / clock_hz / 1e-3)
+
+    def loop_load_percent(self, clock_hz: float = 180e6, cpi: float = DEFAULT_CPI) -> float:
+        """The largest main-loop iteration's share (%) of 1 ms: a tick and the background slice after it."""
+        both = self.tick_instructions[:-1] + self.background_instructions[1:]
+        return float(100.0 * both.max() * cpi / clock_hz / 1e-3) if both.size else 0.0
+
+    def solves(self, idle_instructions: float = 1000.0) -> list[tuple[int, float]]:
+        """The background's solves: runs of consecutive ticks whose background did more than
+        ``idle_instructions``, as (slices, instructions)."""
+        out, run, total = [], 0, 0.0
+        for b in self.background_instructions:
+            if b > idle_instructions:
+                run, total = run + 1, total + b
+            elif run:
+                out.append((run, total))
+                run, total = 0, 0.0
+        return out
 
 
 class PilFirmware(LockstepFirmware):
@@ -118,6 +137,7 @@ class PilFirmware(LockstepFirmware):
         self._reset_next = False
         self._act_size = struct.calcsize(PIL_ACT_FMT)
         self._counts: list[int] = []
+        self._background: list[int] = []
         self._stack_hw = 0
         self._calib = 0
         self._dir = tempfile.mkdtemp(prefix="bd-pil-")
@@ -212,8 +232,9 @@ class PilFirmware(LockstepFirmware):
         return data
 
     def _on_actuators(self, packet: bytes) -> None:
-        *_, counts, stack_hw, calib = struct.unpack(PIL_ACT_FMT, packet)
+        *_, counts, stack_hw, calib, background = struct.unpack(PIL_ACT_FMT, packet)
         self._counts.append(counts)
+        self._background.append(background)
         self._stack_hw = max(self._stack_hw, stack_hw)
         self._calib = calib
 
@@ -227,8 +248,10 @@ class PilFirmware(LockstepFirmware):
     def measurements(self, since_tick: int = 0) -> PilMeasurements:
         """Instructions per tick from ``since_tick`` on, the stack high water since boot."""
         cpi = self.counts_per_instruction
+        # a tick's packet carries the background of the tick before it: shifted back by one
+        background = np.asarray(self._background[since_tick + 1:] + [0], float) / cpi
         return PilMeasurements(
-            np.asarray(self._counts[since_tick:], float) / cpi, int(self._stack_hw), float(cpi)
+            np.asarray(self._counts[since_tick:], float) / cpi, background, int(self._stack_hw), float(cpi)
         )
 
     def _stop(self) -> None:
@@ -244,3 +267,16 @@ class PilFirmware(LockstepFirmware):
             if obj is not None:
                 obj.close()
         self._stop()
+
+
+def target_memory() -> dict[str, int]:
+    """The STM32F427 image's RAM and flash (``make -C embedded size-check``): {ram_bytes, ram_limit_bytes,
+    flash_bytes, flash_limit_bytes}. Raises RuntimeError with make's output if it does not build or fit."""
+    r = subprocess.run(["make", "-C", str(embedded_dir()), "--no-print-directory", "size-check"],
+                       capture_output=True, text=True, timeout=600)
+    m = re.search(r"flash (\d+) / (\d+) bytes .* RAM (\d+) / (\d+) bytes", r.stdout)
+    if r.returncode != 0 or m is None:
+        raise RuntimeError(f"make size-check failed:\n{r.stdout}\n{r.stderr}")
+    flash, flash_max, ram, ram_max = map(int, m.groups())
+    return {"ram_bytes": ram, "ram_limit_bytes": ram_max, "flash_bytes": flash,
+            "flash_limit_bytes": flash_max}

@@ -2,7 +2,7 @@
  * lockstep with the Drake plant. The same lockstep as the SIL build (host/hal_sil.c), over two emulated UARTs:
  *
  *   UART0 (PIL_UART_LINK)  the host link: QEMU connects it to a pty that HardwareInterface opens;
- *   UART1 (PIL_UART_IO)    the plant's sensors and actuators: one 56-byte sensor packet in and one 36-byte
+ *   UART1 (PIL_UART_IO)    the plant's sensors and actuators: one 56-byte sensor packet in and one 40-byte
  *                          actuator packet out per 1 ms tick (PROTOCOL.md, "Processor in the loop").
  *
  * The receive loops sleep (WFI) until the UART's receive interrupt: under -icount QEMU delivers the next byte
@@ -19,7 +19,9 @@
  *                 QEMU's -icount the virtual clock advances a fixed time per instruction, so the counts are an
  *                 instruction count; calib_counts converts them (below).
  *   stack_hw      stack high water (bytes) of the 8 KB stack the reset handler painted.
- *   calib_counts  SysTick counts of a loop of exactly PIL_CALIB_INSNS instructions, measured at boot. */
+ *   calib_counts  SysTick counts of a loop of exactly PIL_CALIB_INSNS instructions, measured at boot.
+ *   bg_counts     SysTick counts from the previous actuator packet to this tick's start: the background loop
+ *                 main.c ran after the previous tick (the onboard MPC's slice; bd_fw_background). */
 #include <stdint.h>
 #include <string.h>
 
@@ -29,7 +31,7 @@
 #define SENSOR_MAGIC 0x4E534442u /* "BDSN" */
 #define ACT_MAGIC 0x43414442u    /* "BDAC" */
 #define SENSOR_SIZE 56
-#define ACT_SIZE 36
+#define ACT_SIZE 40
 #define RX_FIFO 4096
 #define PIL_CALIB_LOOPS 50000u
 #define PIL_CALIB_INSNS (2u * PIL_CALIB_LOOPS + 2u) /* mov + (subs, bne) x n + the second SysTick read */
@@ -44,6 +46,7 @@ static uint32_t g_rx_head, g_rx_tail, g_rx_count;
 static uint32_t g_rx_total, g_tx_total, g_tick;
 static uint32_t g_rx_release, g_tx_room;
 static uint32_t g_work_start, g_calib_counts;
+static uint32_t g_bg_start, g_bg_counts, g_bg_started; /* the background loop after the last tick (main.c) */
 static uint32_t *g_stack_low; /* lowest stack word found written so far */
 
 static void uart_init(uint32_t base)
@@ -135,6 +138,7 @@ static uint32_t stack_high_water(void)
 
 int hal_wait_tick(bd_sensors_t *s, int *reset)
 {
+    g_bg_counts = g_bg_started ? systick_elapsed(g_bg_start, systick()) : 0u; /* after the last tick's outputs */
     uint8_t pk[SENSOR_SIZE];
     for (;;) { /* resynchronise on the magic: a packet starts with "BDSN" */
         for (int i = 0; i < 4; i++) pk[i] = uart_get(PIL_UART_IO);
@@ -213,7 +217,10 @@ void hal_write_actuators(const bd_actuators_t *a)
     wr32(pk + 24, work);
     wr32(pk + 28, stack_high_water());
     wr32(pk + 32, g_calib_counts);
+    wr32(pk + 36, g_bg_counts);
     for (int i = 0; i < ACT_SIZE; i++) uart_put(PIL_UART_IO, pk[i]);
+    g_bg_start = systick();
+    g_bg_started = 1;
 }
 
 void hal_watchdog_kick(void) {}
