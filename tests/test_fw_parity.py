@@ -114,7 +114,7 @@ def test_fault_bits_and_telemetry_flags_are_the_same_on_both_sides():
     header = (FW / "protocol.h").read_text()
     found = re.findall(r"#define BD_TRAJ_FLAG_(\w+) (0x[0-9A-Fa-f]+)u", header)
     traj_flags = {k: int(v, 16) for k, v in found}
-    assert traj_flags == {"UFF": p.TRAJ_FLAG_UFF, "TVLQR": p.TRAJ_FLAG_TVLQR}
+    assert traj_flags == {"UFF": p.TRAJ_FLAG_UFF, "TVLQR": p.TRAJ_FLAG_TVLQR, "MPC": p.TRAJ_FLAG_MPC}
 
 
 def _wire_order_mismatches(model: tuple[float, ...], params) -> list[str]:
@@ -243,3 +243,9 @@ def test_host_refuses_a_command_the_mcu_would_refuse(message, field):
 )
 def test_the_limits_themselves_are_allowed(message):
     assert p.check_command(message) is message
+
+
+def test_event_codes_are_the_same_on_both_sides():
+    text = (FW / "firmware.h").read_text()
+    codes = {k: int(v) for k, v in re.findall(r"#define BD_EVT_(\w+) (\d+)", text)}
+    assert codes == {e.name: int(e) for e in p.EventCode}

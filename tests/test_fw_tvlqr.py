@@ -115,7 +115,7 @@ def test_knots_carry_the_interval_law_and_are_checked(plan):
 
 
 @pytest.mark.skipif(shutil.which("arm-none-eabi-gcc") is None, reason="no ARM cross compiler: make toolchain")
-def test_2000_tvlqr_knots_fit_the_stm32f427_ram():
+def test_the_most_tvlqr_knots_and_the_onboard_mpc_fit_85_percent_of_the_stm32f427_ram():
     emb = embedded_dir()
     r = subprocess.run(
         ["make", "-C", str(emb), "--no-print-directory", "size-check"],
@@ -125,5 +125,5 @@ def test_2000_tvlqr_knots_fit_the_stm32f427_ram():
     )
     assert r.returncode == 0, r.stdout + r.stderr
     ram, limit = map(int, re.search(r"RAM (\d+) / (\d+) bytes", r.stdout).groups())
-    knots_bytes = p.MAX_TRAJ_POINTS * p.KNOT_SIZE  # 168 kB, the union with the 120 kB of tracking points
-    assert knots_bytes <= ram <= limit
+    knots_bytes = p.MAX_TRAJ_POINTS * p.KNOT_SIZE  # 126 kB, the union with the 90 kB of tracking points
+    assert knots_bytes <= ram <= 0.85 * limit  # issue 20: <= 85 % with the onboard MPC's buffers

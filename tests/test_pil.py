@@ -72,3 +72,29 @@ def test_pil_swing_is_caught_and_equals_the_host_build(short_plan):
     assert swing.tick_instructions.size >= 1000 * short_plan.duration_s
     assert 0 < swing.cpu_load_percent(180e6, 1.5) <= 25.0
     assert 0 < 2 * swing.stack_high_water_bytes <= STACK_RESERVED_BYTES
+
+
+def test_pil_onboard_mpc_equals_the_host_build_within_its_budgets():
+    """The onboard MPC on the emulated Cortex-M4F: the swing equals the host build's to 1e-4 rad; re-plans run
+    in the background loop, each inside its 40 ms deadline; the 1 kHz step stays within 30 % of 1 ms at
+    180 MHz (CPI 1.5) and a step with the slice after it within the 1 ms."""
+    from brach_drake.control.tvlqr import DEFAULT_TRACKING_WEIGHTS, lqr_gain_schedule
+    from brach_drake.hardware.session import OnboardMpc
+    from brach_drake.onboard_mpc import MpcParams
+
+    plan = plan_swing(PAPER_ROBOT, 0.4, torque_limit_nm=1.2)
+    schedule = OnboardMpc(lqr_gain_schedule(plan, DEFAULT_TRACKING_WEIGHTS))
+    with PilFirmware() as pil:
+        run = run_swing_in_the_loop(plan, pil, settle_s=0.05, tvlqr_schedule=schedule)
+        swing = pil.measurements(since_tick=run["swing_start_tick"])
+    with SilFirmware() as sil:
+        host = run_swing_in_the_loop(plan, sil, settle_s=0.05, tvlqr_schedule=schedule)
+    cmp = compare_runs(PAPER_ROBOT, plan, run, host["t"], host["x"])
+    assert cmp["caught"] and run["mode"] == "HOLD" and not run["faults"]
+    assert cmp["max_joint_difference_rad"] <= 1e-4
+    solves = swing.solves()
+    period = MpcParams().period_ms * 1e-3
+    assert len(solves) >= int(plan.duration_s / period) - 2  # a re-plan every 50 ms but the last ones
+    assert max(n for n, _ in solves) <= MpcParams().deadline_ms  # each done by its deadline (one slice a tick)
+    assert 0 < swing.cpu_load_percent(180e6, 1.5) <= 30.0
+    assert swing.loop_load_percent(180e6, 1.5) < 100.0

@@ -128,8 +128,8 @@ def test_trajectory_validation_messages():
     bad[2, 5] = math.nan
     with pytest.raises(p.TrajectoryError, match="point 2: v2_d is nan"):
         p.validate_points(bad)
-    with pytest.raises(p.TrajectoryError, match="2..2000"):
-        p.validate_points(_points(2001))
+    with pytest.raises(p.TrajectoryError, match="2..1500"):  # protocol 5: room for the onboard MPC
+        p.validate_points(_points(1501))
     bad = _points()
     bad[3, 3] = 9.0
     with pytest.raises(p.TrajectoryError, match=r"point 3: q3_d = 9 outside the allowed \|q_d\| <= 7"):

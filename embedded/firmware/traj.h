@@ -1,7 +1,7 @@
 /* Trajectory buffer: chunked upload with validation, then linear interpolation in time. It holds either
  * tracking points (TRAJ_CHUNK; PID + IOL) or TVLQR knots (TRAJ_KNOTS, TRAJ_BEGIN flag BD_TRAJ_FLAG_TVLQR) in the
- * same memory: 2000 knots of 84 bytes (168 kB) are the largest part of the MCU's 192 kB RAM. A knot is kept in
- * two arrays, its reference (t, x*, u*) and its gains K: TRAJ_PATCH (bd_traj_patch) rewrites references of
+ * same memory: 1500 knots of 84 bytes (126 kB; 2000 before the onboard MPC's buffers) are the largest part of
+ * the MCU's 192 kB RAM. A knot is kept in two arrays, its reference (t, x*, u*) and its gains K: TRAJ_PATCH (bd_traj_patch) rewrites references of
  * knots ahead of a running swing and is handed the reference array alone, so it cannot touch a gain. */
 #ifndef BD_TRAJ_H
 #define BD_TRAJ_H
