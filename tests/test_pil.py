@@ -95,6 +95,6 @@ def test_pil_onboard_mpc_equals_the_host_build_within_its_budgets():
     solves = swing.solves()
     period = MpcParams().period_ms * 1e-3
     assert len(solves) >= int(plan.duration_s / period) - 2  # a re-plan every 50 ms but the last ones
-    assert max(n for n, _ in solves) <= MpcParams().deadline_ms  # each done by its deadline (one slice a tick)
+    assert max(n for n, _ in solves) <= MpcParams().deadline_ms  # done by its deadline (a slice a tick)
     assert 0 < swing.cpu_load_percent(180e6, 1.5) <= 30.0
     assert swing.loop_load_percent(180e6, 1.5) < 100.0
