@@ -9,11 +9,11 @@ swing hand's distance from the bar as the terminal cost by default, like the sim
 (x*, u*) of the re-plan every ``stride`` knots, stride = round(grid_s / knot dt) (10 ms by default), over the
 next 1/f + latency. The MCU interpolates the knots in between and keeps the uploaded gains K.
 
-State: the telemetry's q2, q3, v2, v3 (encoders) and v1 (gyro - v2) are the MCU's sensors' values, but its
-q1 (complementary filter of gyro and accelerometer tilt) bends under the swing's own accelerations, by up
-to 0.06 rad in an undisturbed swing of the paper's robot in the loop. The host therefore takes q1 as the
-MCU's q1 at the swing's first telemetry (the robot at rest) plus the trapezoidal integral of the telemetry's
-v1 since, and re-plans from that. The MCU's law acts on its own estimate, u = u* + K (x_hat - x*): the
+State: the telemetry's q2, q3, v2, v3 (encoders) are the MCU's sensors' values and q1, v1 its EKF's
+(protocol 5; before it, a complementary filter whose q1 bent under the swing's own accelerations by up to
+0.06 rad). The host takes q1 as the MCU's q1 at the swing's first telemetry (the robot at rest) plus the
+trapezoidal integral of the telemetry's v1 since, and re-plans from that (with the EKF the two agree to a
+few mrad; the integral is kept as the estimate that needs no model). The MCU's law acts on its own estimate, u = u* + K (x_hat - x*): the
 patch's q1* is sent shifted by the latest difference delta = q1_hat - q1 (slow: the filter's 2 s time
 constant), so the MCU's feedback sees the error to the re-plan and not its estimate's bias; the prediction
 and the warm start run the MCU's law on x + delta e_1 likewise.
