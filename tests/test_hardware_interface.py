@@ -52,7 +52,19 @@ class Rig:
         self.plant_context = self.plant.GetMyMutableContextFromRoot(ctx)
         self.plant.SetPositions(self.plant_context, self.q0)
         self.sim.Initialize()
-        self.session = HardwareSession(self.sim, self.hw)
+        self.session = HardwareSession(self.sim, self.hw, on_step=self._hang_after_the_catch)
+        self._pinned = None
+
+    def _hang_after_the_catch(self, session):
+        """After a swing (HOLD) both hands hold their bars: the plant hangs still where the swing ended (the
+        MCU's estimator models that; a plant left swinging with both grippers closed is not a robot)."""
+        t = session.status.telemetry
+        if t is None or t.mode != p.Mode.HOLD:
+            self._pinned = None
+            return
+        if self._pinned is None:
+            self._pinned = self.plant.GetPositions(self.plant_context).copy()
+        self.plant.SetPositionsAndVelocities(self.plant_context, np.concatenate([self._pinned, np.zeros(3)]))
 
     def set_sensor_status(self, bits: int):
         ctx = self.status_source.GetMyMutableContextFromRoot(self.sim.get_mutable_context())
@@ -162,8 +174,8 @@ def test_bad_trajectories_are_refused_on_both_sides(rig):
     plan["q_d"][7, 2] = math.nan
     with pytest.raises(p.TrajectoryError, match="point 7: q3_d is nan"):
         s.upload(plan)
-    with pytest.raises(p.TrajectoryError, match="2..2000"):
-        Upload(np.zeros((2001, 15)))
+    with pytest.raises(p.TrajectoryError, match="2..1500"):  # protocol 5
+        Upload(np.zeros((1501, 15)))
     # the MCU checks again: bypass the host's validation
     with pytest.raises(p.NackError, match="TOO_MANY_POINTS.*detail = 2000"):
         s.request(Send(p.TrajBegin(5000)))

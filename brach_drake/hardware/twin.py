@@ -22,6 +22,8 @@ from .bridge import DEFAULT_IMU, SIL_SENSORS, TICK_S, FirmwareBridge, imu_error_
 from .protocol import Hand
 
 _PI32 = np.float32(3.14159265358979)  # the firmware's BD_PI
+HELD_STILL_TICKS = 100
+"""The firmware's ``BD_HELD_STILL_MS``: the held model once the gyro has been still this long (1 ms ticks)."""
 _TWIN_STATE = Layout("EstimateTwinState", x=N_STATE, P=N_STATE * N_STATE, initialised=1,
                      u_prev=SWING_INPUT.size, v_imu=2, valid=1)
 
@@ -76,12 +78,13 @@ class FirmwareEstimateTwin(LeafSystem):
         v_imu_prev = T.read(d, "v_imu")
         if not valid:  # the hold before the swing, as the MCU saw it
             rest = np.concatenate([x[:3], np.zeros(3)])
-            for j in range(self.start_tick):
+            for j in range(self.start_tick):  # at rest the gyro reads its bias: still from tick 0
                 s, _ = self._sensors(rest, np.zeros(2), False, j)
-                ekf.step(np.zeros(2), self._z(s)[0], held=True)
+                ekf.step(np.zeros(2), self._z(s)[0], held=j >= HELD_STILL_TICKS)
         s, v_imu = self._sensors(x, v_imu_prev, valid, self.start_tick + k)
         z, (q2, q3, v2, v3) = self._z(s)
-        ekf.step(T.read(d, "u_prev"), z, held=not valid)  # the release tick predicts the held interval
+        # the release tick predicts the held interval
+        ekf.step(T.read(d, "u_prev"), z, held=not valid and self.start_tick >= HELD_STILL_TICKS)
         x_hat = SWING_STATE.zeros(q1=ekf.x[0], q2=q2, q3=q3, v1=ekf.x[3], v2=v2, v3=v3)
         new = T.zeros(x=ekf.x, P=ekf.P.ravel(), initialised=float(ekf.initialised), u_prev=np.zeros(2),
                       v_imu=v_imu, valid=1.0)

@@ -320,7 +320,7 @@ void bd_fw_init(bd_fw_t *fw, uint8_t reset_cause, uint32_t boot_count)
     fw->swing_hand = 1;
     fw->grip_cmd[0] = fw->grip_cmd[1] = 1; /* a reset never opens a gripper */
     ekf_restart(fw);
-    fw->held = 1; /* boots with both grippers closed */
+    fw->held = 0; /* held once the gyro has been still for BD_HELD_STILL_MS */
     bd_pid_default_params(&fw->pid);
     bd_pid_reset(&fw->pid_state[0]);
     bd_pid_reset(&fw->pid_state[1]);
@@ -1016,7 +1016,12 @@ void bd_fw_step(bd_fw_t *fw, const bd_sensors_t *s, bd_actuators_t *a)
     fw->tau[0] = tau[0];
     fw->tau[1] = tau[1];
 
-    fw->held = (uint8_t)(held_by_both(fw) && fabsf(fw->gyro) < BD_HELD_GYRO_MAX_RADPS);
+    if (fabsf(fw->gyro) < BD_HELD_GYRO_MAX_RADPS) {
+        if (fw->still_ms < 0xFFFF) fw->still_ms++;
+    } else {
+        fw->still_ms = 0;
+    }
+    fw->held = (uint8_t)(held_by_both(fw) && fw->still_ms >= BD_HELD_STILL_MS);
 
     /* ---- outputs */
     bd_joints_to_motor_torque(fw->holding_hand, tau[0], tau[1], a->motor_torque);

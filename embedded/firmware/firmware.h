@@ -63,6 +63,7 @@ enum bd_gripper_state { BD_GRIP_OPEN = 0, BD_GRIP_CLOSED = 1, BD_GRIP_OPENING = 
 /* the EKF's held model (both hands on their bars) only while the gyro agrees the body is still: a gripper
  * closed on nothing (a missed catch) or a test rig that lets the robot swing then gets the swing model */
 #define BD_HELD_GYRO_MAX_RADPS 0.2f
+#define BD_HELD_STILL_MS 100 /* ... for this long without a break (a swinging body's turning point is shorter) */
 /* physical limits of the sensors: a reading beyond one cannot come from a working sensor, so it is a latched
  * SENSOR fault (the reading is not used; the estimator starts again at CLEAR_FAULT) */
 #define BD_SENSOR_GYRO_MAX_RADPS 35.0f        /* MPU6500 full scale +-2000 deg/s = 34.9 rad/s */
@@ -112,6 +113,7 @@ typedef struct {
     /* estimation and control */
     bd_ekf_t ekf;  /* q1, v1 (and the gyro's bias) on the swing model: ekf.h */
     uint8_t held;  /* the robot hangs from both bars over the coming tick (the EKF's held model) */
+    uint16_t still_ms; /* ticks in a row with |gyro| < BD_HELD_GYRO_MAX_RADPS (saturating) */
     float q[3], v[3];
     float phi[2], phidot[2], gyro; /* the last plausible encoder and gyro readings */
     uint32_t sensor_status;
