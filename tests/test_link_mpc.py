@@ -257,8 +257,8 @@ def test_mpc_swing_undisturbed_and_after_a_push_tvlqr_misses(plan, schedule, pla
     inside = plain["t"] <= plan.duration_s
     n = int(inside.sum())
     assert np.abs(run["x"][:n, :3] - plain["x"][:n, :3]).max() < 0.08
-    # not worse than the plain run by more than 2 mm (with the IMU model's noise and bias in the bridge, protocol
-    # 5, the plain run ends 2.3 mm off and the re-planned one 0.3 mm)
+    # not worse than the plain run by more than 2 mm (with the IMU model's noise and bias in the bridge,
+    # protocol 5, the plain run ends 2.3 mm off and the re-planned one 0.3 mm)
     assert c["final_hand_error_m"] < c_plain["final_hand_error_m"] + 2e-3
     disturb = pushes.push_disturbance(MISSED_SEED)
     _, c_push = _run(plan, schedule, disturb=disturb)

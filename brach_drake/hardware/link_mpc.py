@@ -13,10 +13,10 @@ State: the telemetry's q2, q3, v2, v3 (encoders) are the MCU's sensors' values a
 (protocol 5; before it, a complementary filter whose q1 bent under the swing's own accelerations by up to
 0.06 rad). The host takes q1 as the MCU's q1 at the swing's first telemetry (the robot at rest) plus the
 trapezoidal integral of the telemetry's v1 since, and re-plans from that (with the EKF the two agree to a
-few mrad; the integral is kept as the estimate that needs no model). The MCU's law acts on its own estimate, u = u* + K (x_hat - x*): the
-patch's q1* is sent shifted by the latest difference delta = q1_hat - q1 (slow: the filter's 2 s time
-constant), so the MCU's feedback sees the error to the re-plan and not its estimate's bias; the prediction
-and the warm start run the MCU's law on x + delta e_1 likewise.
+few mrad; the integral is kept as the estimate that needs no model). The MCU's law acts on its own
+estimate, u = u* + K (x_hat - x*): the patch's q1* is sent shifted by the latest difference
+delta = q1_hat - q1, so the MCU's feedback sees the error to the re-plan and not its estimate's bias; the
+prediction and the warm start run the MCU's law on x + delta e_1 likewise.
 
 Timing (all in the session's time, so a run in the loop is reproducible): the solve runs when the telemetry
 arrives; its patch is handed to the link ``compute_delay_s`` later (a modelled solve time; the measured
