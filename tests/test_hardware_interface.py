@@ -177,7 +177,7 @@ def test_bad_trajectories_are_refused_on_both_sides(rig):
     with pytest.raises(p.TrajectoryError, match="2..1500"):  # protocol 5
         Upload(np.zeros((1501, 15)))
     # the MCU checks again: bypass the host's validation
-    with pytest.raises(p.NackError, match="TOO_MANY_POINTS.*detail = 2000"):
+    with pytest.raises(p.NackError, match=f"TOO_MANY_POINTS.*detail = {p.MAX_TRAJ_POINTS}"):
         s.request(Send(p.TrajBegin(5000)))
     s.request(Send(p.TrajBegin(8)))
     bad = [(0.0,) + (0.0,) * 14, (0.1, math.nan) + (0.0,) * 13]
