@@ -1,7 +1,7 @@
 /* Trajectory buffer: chunked upload with validation, then linear interpolation in time. It holds either
  * tracking points (TRAJ_CHUNK; PID + IOL) or TVLQR knots (TRAJ_KNOTS, TRAJ_BEGIN flag BD_TRAJ_FLAG_TVLQR) in the
- * same memory: 2000 knots of 84 bytes (168 kB) are the largest part of the MCU's 192 kB RAM. A knot is kept in
- * two arrays, its reference (t, x*, u*) and its gains K: TRAJ_PATCH (bd_traj_patch) rewrites references of
+ * same memory: 1500 knots of 84 bytes (126 kB; 2000 before the onboard MPC's buffers) are the largest part of
+ * the MCU's 192 kB RAM. A knot is kept in two arrays, its reference (t, x*, u*) and its gains K: TRAJ_PATCH (bd_traj_patch) rewrites references of
  * knots ahead of a running swing and is handed the reference array alone, so it cannot touch a gain. */
 #ifndef BD_TRAJ_H
 #define BD_TRAJ_H
@@ -56,5 +56,7 @@ void bd_traj_sample(bd_traj_t *t, float s, bd_point_t *out);
 /* TVLQR reference at time s (the rule of brach_drake.control.tvlqr.GainSchedule.reference): x* linear between
  * knots, u* and K those of the knot that starts the interval; at and after the last knot, its values */
 void bd_traj_sample_tvlqr(bd_traj_t *t, float s, float x[6], float u[2], float K[2][6]);
+/* the same, by binary search, without the cursor (for the background's re-plan: the step owns the cursor) */
+void bd_traj_sample_tvlqr_at(const bd_traj_t *t, float s, float x[6], float u[2], float K[2][6]);
 
 #endif
