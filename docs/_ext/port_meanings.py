@@ -108,6 +108,7 @@ MEANINGS: dict[str, dict[str, str]] = {
     },
     "brach_drake.hardware.twin.FirmwareEstimateTwin": {
         "state": "the plant's x",
+        "u": "the shoulder torques the MCU applied at this tick (N m): the EKF's prediction input",
         "x_hat": "the MCU's estimate at this tick (direct feedthrough)",
     },
     "brach_drake.hybrid.simulate.HybridTracker": {
