@@ -65,6 +65,7 @@ from peers import (  # benchmarks/peers: the problem and the peer solvers (this 
 from brach_drake.ilqr import IlqrResult
 from brach_drake.params import PAPER_ROBOT, RobotParams
 from brach_drake.planning import PAPER_SWING_TIME_S, EulerSwingDynamics, plan_swing
+from brach_drake.provenance import with_provenance
 from brach_drake.symbolic_dynamics import compiled_swing_dynamics
 
 REPO_ROOT = Path(__file__).resolve().parent.parent
@@ -628,7 +629,7 @@ def run(quick: bool, out: Path, time_limit_s: float, transcription: bool) -> dic
     results["machine"]["load_average_end"] = list(os.getloadavg())
     results["wall_time_s"] = time.perf_counter() - t_start
     out.parent.mkdir(parents=True, exist_ok=True)
-    out.write_text(json.dumps(results, indent=2, default=_json_default) + "\n")
+    out.write_text(json.dumps(with_provenance(results), indent=2, default=_json_default) + "\n")
     return results
 
 

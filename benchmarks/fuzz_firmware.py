@@ -18,6 +18,8 @@ import sys
 import time
 from pathlib import Path
 
+from brach_drake.provenance import with_provenance
+
 ROOT = Path(__file__).resolve().parents[1]
 EMB = ROOT / "embedded"
 OUT = ROOT / "benchmarks" / "results" / "fuzz_firmware.json"
@@ -115,7 +117,7 @@ def main() -> int:
         "runs": runs,
     }
     OUT.parent.mkdir(parents=True, exist_ok=True)
-    OUT.write_text(json.dumps(result, indent=1) + "\n")
+    OUT.write_text(json.dumps(with_provenance(result), indent=1) + "\n")
     print(json.dumps({k: v for k, v in result.items() if k != "runs"}, indent=1))
     print(f"wrote {OUT}")
     return 0

@@ -47,6 +47,7 @@ from brach_drake.kinematics import hand_position
 from brach_drake.model import build_swing_diagram
 from brach_drake.params import PAPER_ROBOT
 from brach_drake.planning import plan_swing
+from brach_drake.provenance import with_provenance
 from brach_drake.replan import TERMINAL_COSTS
 
 VARIANTS = ("tvlqr", "onboard", "tvlqr+mpc", "python")
@@ -224,7 +225,7 @@ def main(argv=None) -> dict:
         }
     summary |= {"wall_time_s": time.perf_counter() - wall, "load_average_at_start": list(load), "runs": rows}
     args.out.parent.mkdir(parents=True, exist_ok=True)
-    args.out.write_text(json.dumps(summary, indent=1) + "\n")
+    args.out.write_text(json.dumps(with_provenance(summary), indent=1) + "\n")
     print(json.dumps({k: v for k, v in summary.items() if k != "runs"}))
     return summary
 

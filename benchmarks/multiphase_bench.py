@@ -18,6 +18,7 @@ from brach_drake import cli
 from brach_drake.hybrid.continuous import plan_continuous
 from brach_drake.hybrid.ricochetal import plan_ricochetal
 from brach_drake.params import PAPER_ROBOT, Ladder
+from brach_drake.provenance import with_provenance
 from brach_drake.scripts import CONTINUOUS_SPACINGS_M
 
 RESULTS = Path(__file__).resolve().parent / "results" / "multiphase.json"
@@ -54,7 +55,7 @@ def main() -> int:
         print(name, json.dumps(record[name]), flush=True)
     record["load_average_end"] = os.getloadavg()[0]
     args.out.parent.mkdir(parents=True, exist_ok=True)
-    args.out.write_text(json.dumps(record, indent=1) + "\n")
+    args.out.write_text(json.dumps(with_provenance(record), indent=1) + "\n")
     return 0
 
 

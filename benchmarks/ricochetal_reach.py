@@ -30,6 +30,7 @@ from brach_drake import cli
 from brach_drake.hybrid.ricochetal import RicochetalOptions, plan_ricochetal
 from brach_drake.hybrid.simulate import TrackingGains, simulate_hybrid
 from brach_drake.params import PAPER_ROBOT, Ladder
+from brach_drake.provenance import with_provenance
 
 RESULTS = Path(__file__).resolve().parent / "results" / "ricochetal_reach.json"
 
@@ -178,12 +179,12 @@ def main() -> int:
                 break
             best, z = spacing, plan.decisions
             record["largest_crossed_m"][f"{limit:g}"] = round(best, 4)
-            args.out.write_text(json.dumps(record, indent=2))
+            args.out.write_text(json.dumps(with_provenance(record), indent=2))
             spacing += args.step
         record["largest_crossed_m"][f"{limit:g}"] = None if best is None else round(best, 4)
-        args.out.write_text(json.dumps(record, indent=2))
+        args.out.write_text(json.dumps(with_provenance(record), indent=2))
     record["load_average_end"] = os.getloadavg()[0]
-    args.out.write_text(json.dumps(record, indent=2))
+    args.out.write_text(json.dumps(with_provenance(record), indent=2))
     return 0
 
 

@@ -32,6 +32,7 @@ from brach_drake.disturbance import perturbed_robot, random_pushes
 from brach_drake.params import PAPER_ROBOT, RobotParams
 from brach_drake.planning import plan_swing
 from brach_drake.replan import TERMINAL_COSTS
+from brach_drake.provenance import with_provenance
 from brach_drake.sweep import run_tasks, task_key, write_json_atomic
 
 CAMPAIGN_CONTROLLERS = (*SWING_CONTROLLERS, "oracle")
@@ -305,7 +306,7 @@ def main(argv=None) -> dict:
         machine=platform.platform(),
     )
     summary_path = args.out.with_suffix(".json")
-    write_json_atomic(summary_path, result, indent=2)
+    write_json_atomic(summary_path, with_provenance(result), indent=2)
     if args.plots is not None:
         plot(records, args.controllers, PAPER_ROBOT.capture_radius_m, args.plots)
     if args.json:

@@ -21,6 +21,7 @@ from pathlib import Path
 
 from brach_drake import cli
 from brach_drake.params import PAPER_ROBOT, Ladder
+from brach_drake.provenance import with_provenance
 from brach_drake.traverse import TraverseOptions, TraverseSimulator, plan_ladder
 
 DEMO_SPACINGS_M = (0.3, 0.3, 0.4, 0.35, 0.3)
@@ -74,7 +75,7 @@ def main() -> dict:
         else 0.0,
     }
     args.out.parent.mkdir(parents=True, exist_ok=True)
-    args.out.write_text(json.dumps(summary, indent=2) + "\n")
+    args.out.write_text(json.dumps(with_provenance(summary), indent=2) + "\n")
     print(json.dumps({k: v for k, v in summary.items() if k != "runs"}))
     return summary
 

@@ -38,6 +38,7 @@ from brach_drake.control.chain import MCU_SENSING, TRUE_STATE
 from brach_drake.control.wiring import CONTROLLERS
 from brach_drake.disturbance import perturbed_robot, random_swing_pushes
 from brach_drake.params import PAPER_ROBOT, Ladder
+from brach_drake.provenance import with_provenance
 from brach_drake.sweep import run_tasks, task_key, write_json_atomic
 from brach_drake.traverse import TraverseOptions, TraverseSimulator, plan_ladder
 
@@ -225,7 +226,7 @@ def main(argv=None) -> dict:
         machine=platform.platform(),
     )
     summary_path = args.out.with_suffix(".json")
-    write_json_atomic(summary_path, result, indent=2)
+    write_json_atomic(summary_path, with_provenance(result), indent=2)
     if args.json:
         print(json.dumps(result, indent=2))
     else:

@@ -48,6 +48,7 @@ from brach_drake.disturbance import random_swing_pushes  # noqa: E402
 from brach_drake.hybrid.continuous import ContinuousOptions, plan_continuous  # noqa: E402
 from brach_drake.hybrid.simulate import simulate_hybrid  # noqa: E402
 from brach_drake.params import PAPER_ROBOT, Ladder  # noqa: E402
+from brach_drake.provenance import with_provenance
 from brach_drake.traverse import (  # noqa: E402
     LADDER_STATE,
     GripperMode,
@@ -126,7 +127,7 @@ def run_continuous(ladder: Ladder, time_step_s: float, out: Path, as_json: bool,
         "energy_j": result.motor_work_j(),
         "time_step_s": time_step_s,
     }
-    (out / "ladder.json").write_text(json.dumps(summary, indent=2))
+    (out / "ladder.json").write_text(json.dumps(with_provenance(summary), indent=2))
     if as_json:
         print(json.dumps(summary))
     else:
@@ -230,7 +231,7 @@ def main(argv: list[str] | None = None) -> dict:
             for swing in options.pushes
         ]
         summary["seed"] = args.seed
-    (out / "ladder.json").write_text(json.dumps(summary, indent=2))
+    (out / "ladder.json").write_text(json.dumps(with_provenance(summary), indent=2))
     if args.json:
         print(json.dumps(summary))
     else:

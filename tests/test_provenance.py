@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import re
 import subprocess
 from pathlib import Path
 
@@ -34,3 +35,42 @@ def test_with_provenance_keeps_the_result():
     assert out["success_rate"] == 0.97 and "provenance" in out and "provenance" not in r
     with pytest.raises(TypeError, match="dict of results"):
         with_provenance([1, 2])
+
+
+# files that are not results: an excitation design read back as an input
+_NOT_RESULTS = {"diagrams/identify.py"}
+_WRITE = re.compile(r"(?:write_text\(json\.dumps|write_json_atomic)\((?P<args>[^\n]*)")
+
+
+def _unstamped_writes(text: str) -> list[str]:
+    """The results writes of a script's source whose object is not wrapped in ``with_provenance``."""
+    out = []
+    for m in _WRITE.finditer(text):
+        args = m.group("args")
+        if "write_json_atomic" in m.group(0):  # write_json_atomic(path, obj, ...)
+            args = args.split(",", 1)[1] if "," in args else args
+        if "with_provenance(" not in args:
+            out.append(m.group(0).strip())
+    return out
+
+
+def test_every_results_file_records_its_provenance():
+    scripts = [*ROOT.glob("benchmarks/*.py"), *ROOT.glob("diagrams/*.py"),
+               *ROOT.glob("brach_drake/commands/*.py")]
+    missing = {}
+    for path in scripts:
+        rel = path.relative_to(ROOT).as_posix()
+        if rel in _NOT_RESULTS:
+            continue
+        bad = _unstamped_writes(path.read_text())
+        if bad:
+            missing[rel] = bad
+    assert not missing, f"results written without provenance: {missing}"
+
+
+def test_the_scan_can_fail():
+    assert _unstamped_writes('out.write_text(json.dumps(summary, indent=2))') == [
+        "write_text(json.dumps(summary, indent=2))"]
+    assert _unstamped_writes("write_json_atomic(path, result, indent=2)") == [
+        "write_json_atomic(path, result, indent=2)"]
+    assert _unstamped_writes("write_json_atomic(path, with_provenance(result), indent=2)") == []

@@ -33,6 +33,8 @@ from brach_drake.scripts import continuous_args  # noqa: E402
 from brach_drake.traverse import LADDER_STATE, simulate_traverse  # noqa: E402
 from brach_drake.traverse.plant import hand_positions  # noqa: E402
 
+from ..provenance import with_provenance
+
 
 def _work(t, x, u, t0, t1) -> float:
     inside = (t >= t0) & (t <= t1)
@@ -114,7 +116,7 @@ def main(argv: list[str] | None = None) -> int:
         summary["energy_ratio"] = summary["energy_per_m_j"] / ref["energy_per_m_j"]
     out = args.out
     out.mkdir(parents=True, exist_ok=True)
-    (out / "continuous.json").write_text(json.dumps(summary, indent=2))
+    (out / "continuous.json").write_text(json.dumps(with_provenance(summary), indent=2))
     plot_run(result, out / "continuous.png")
     if meshcat is not None:
         (out / "continuous.html").write_text(meshcat.StaticHtml())

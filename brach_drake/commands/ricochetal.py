@@ -30,6 +30,8 @@ from brach_drake.params import PAPER_ROBOT, Ladder  # noqa: E402
 from brach_drake.scripts import ricochetal_args  # noqa: E402
 from brach_drake.traverse.plant import hand_positions  # noqa: E402
 
+from ..provenance import with_provenance
+
 
 def plot_leap(result: HybridSimResult, plan, release_s: float, path: Path) -> None:
     params = plan.params
@@ -94,7 +96,7 @@ def main(argv: list[str] | None = None) -> int:
     }
     out = args.out
     out.mkdir(parents=True, exist_ok=True)
-    (out / "ricochetal.json").write_text(json.dumps(summary, indent=2))
+    (out / "ricochetal.json").write_text(json.dumps(with_provenance(summary), indent=2))
     plot_leap(result, plan, release_s, out / "ricochetal.png")
     if meshcat is not None:
         (out / "ricochetal.html").write_text(meshcat.StaticHtml())

@@ -43,6 +43,8 @@ from brach_drake.study import (  # noqa: E402
 )
 from brach_drake.study import scale as scale_study  # noqa: E402
 
+from ..provenance import with_provenance
+
 FULL_LENGTHS_M = np.round(np.arange(0.0, 0.6 + 1e-9, 0.025), 4)
 QUICK_LENGTHS_M = np.array([0.0, 0.2, 0.4, 0.6])
 MARKED_FRACTIONS = [*ANIMAL_ARM_FRACTIONS.values(), PAPER_ROBOT.arm_mass_fraction]
@@ -92,7 +94,7 @@ def run_paper(args: argparse.Namespace) -> dict:
     summary["wall_time_s"] = wall
     summary["load_average_1min"] = [load_before, os.getloadavg()[0]]  # machine load around the sweep
     summary["num_designs"] = len(results)
-    write_json_atomic(args.results, {**summary, "records": [r.to_record() for r in results]})
+    write_json_atomic(args.results, with_provenance({**summary, "records": [r.to_record() for r in results]}))
 
     fig, ax = plt.subplots(figsize=(6.4, 4.2))
     plot_body_length_study(body, ax)
@@ -193,7 +195,7 @@ def run_scale(args: argparse.Namespace) -> dict:
         "num_designs": sum(len(t["body_lengths_m"]) for t in tasks),
         "num_errors": sum("error" in r for r in records),
     }
-    write_json_atomic(args.results, {**summary, "records": records})
+    write_json_atomic(args.results, with_provenance({**summary, "records": records}))
 
     fig = scale_study.plot_scale_map(scale)
     fig.savefig(out / "scale_map.png", dpi=100)
