@@ -31,8 +31,8 @@ from brach_drake.control.wiring import SwingControllerOptions
 from brach_drake.disturbance import perturbed_robot, random_pushes
 from brach_drake.params import PAPER_ROBOT, RobotParams
 from brach_drake.planning import plan_swing
-from brach_drake.replan import TERMINAL_COSTS
 from brach_drake.provenance import with_provenance
+from brach_drake.replan import TERMINAL_COSTS
 from brach_drake.sweep import run_tasks, task_key, write_json_atomic
 
 CAMPAIGN_CONTROLLERS = (*SWING_CONTROLLERS, "oracle")
