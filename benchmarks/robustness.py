@@ -3,11 +3,17 @@ mass/inertia mismatch between plant and controller model, GM6020 encoder quantiz
 the IMU-based state estimate and an actuator delay, for every controller; the gripper closes at the
 predicted nearest approach, and the MPC retries after a miss.
 
-    python benchmarks/robustness.py [--controllers pid,pid_iol,tvlqr,mpc,oracle] [--seeds 0:200]
+    python benchmarks/robustness.py [--controllers pid,pid_iol,tvlqr,mpc,oracle,mcu] [--seeds 0:200]
         [--force 2 6] [--push-body arm_right] [--mismatch 0.1] [--delay-s 0.001] [--spacing 0.4]
         [--workers 2] [--out benchmarks/results/robustness.jsonl] [--plots DIR] [--json]
 
-``oracle`` is the MPC given the plant's true model and state, with no delay or compute latency. One JSON
+``oracle`` is the MPC given the plant's true model and state, with no delay or compute latency. ``mcu`` is
+the host-built firmware in lockstep with the Drake plant (:func:`~brach_drake.hardware.in_the_loop.
+run_swing_in_the_loop`): its onboard EKF and iLQR MPC along the uploaded TVLQR knots (Drake's LQR gains),
+the same perturbed plant, push, encoder counts and actuator delay, its IMU the bridge's ICM-20602 model
+seeded per seed; the firmware closes the gripper itself, and the swing counts as caught as in the
+simulation (the gripper centre within the capture radius when the closing ends). The MCU does not retry
+after a miss yet: its ``success_rate_with_retries`` is its first-attempt rate. One JSON
 line per (controller, seed) is streamed to ``--out`` (a rerun resumes); the summary goes to
 ``<out stem>.json`` next to it; ``--json`` prints it.
 """
@@ -24,17 +30,22 @@ from pathlib import Path
 import numpy as np
 
 from brach_drake import cli
+from brach_drake.control.catch import CatchParams
 from brach_drake.control.chain import SensingOptions
 from brach_drake.control.mpc import MpcOptions
 from brach_drake.control.robust_swing import SWING_CONTROLLERS, RobustSwingOptions, simulate_robust_swing
+from brach_drake.control.tvlqr import lqr_gain_schedule
 from brach_drake.control.wiring import SwingControllerOptions
 from brach_drake.disturbance import perturbed_robot, random_pushes
+from brach_drake.imu import ImuModel
 from brach_drake.params import PAPER_ROBOT, RobotParams
 from brach_drake.planning import plan_swing
 from brach_drake.replan import TERMINAL_COSTS
 from brach_drake.sweep import run_tasks, task_key, write_json_atomic
 
-CAMPAIGN_CONTROLLERS = (*SWING_CONTROLLERS, "oracle")
+CAMPAIGN_CONTROLLERS = (*SWING_CONTROLLERS, "oracle", "mcu")
+MCU_TAIL_S = 0.4
+"""How long the in-the-loop run goes on after T (s): past a close commanded at T plus the closing time."""
 PUSH_BODIES = ("arm_right", "arm_left", "body")
 RESULTS = Path(__file__).parent / "results"
 
@@ -62,12 +73,61 @@ def swing_pushes(task: dict, duration_s: float):
     )
 
 
+@lru_cache(maxsize=4)
+def _schedule(spacing: float):
+    """The TVLQR knots uploaded to the MCU: Drake's LQR gains along the plan with the campaign's weights."""
+    return lqr_gain_schedule(_plan(spacing), SwingControllerOptions().tvlqr_weights)
+
+
+def run_mcu(task: dict, plant: RobotParams, pushes) -> dict:
+    """One swing of the host-built firmware (onboard EKF + MPC) in the loop with the perturbed, pushed plant;
+    the outcome as the simulated controllers' (the first close, judged when the jaws have closed)."""
+    from brach_drake.hardware.bridge import SilFirmware
+    from brach_drake.hardware.in_the_loop import gripper_catch, run_swing_in_the_loop
+    from brach_drake.hardware.session import OnboardMpc
+
+    plan = _plan(task["spacing_m"])
+    start = time.perf_counter()
+    with SilFirmware() as sil:
+        run = run_swing_in_the_loop(
+            plan,
+            sil,
+            settle_s=0.05,
+            tvlqr_schedule=OnboardMpc(_schedule(task["spacing_m"])),
+            plant_params=plant,
+            pushes=pushes,
+            counts_per_rev=SensingOptions().sensors.counts_per_rev,
+            actuator_delay_s=task["delay_s"],
+            tail_s=MCU_TAIL_S,
+            imu=ImuModel(seed=task["seed"]),
+        )
+    c = gripper_catch(plant, plan.target_bar, run, CatchParams().closing_time_s)
+    caught = bool(c["caught"])
+    return {
+        "controller": "mcu",
+        "seed": task["seed"],
+        "push_n": float(np.linalg.norm(pushes[0].force_n)),
+        "push_start_s": pushes[0].start_s,
+        "final_distance_m": c["final_distance_m"],
+        "caught_first_attempt": caught,
+        "caught": caught,  # no swing-back retry on the MCU yet
+        "attempts": 1,
+        "misses": 0 if caught else 1,
+        "close_command_s": c["close_command_s"],
+        "faults": run["faults"],
+        "solve_times_s": [],
+        "wall_time_s": time.perf_counter() - start,
+    }
+
+
 def run_one(task: dict) -> dict:
     """Worker: one (controller, seed) swing -> its record."""
     plan = _plan(task["spacing_m"])
     plant = perturbed_plant(task["seed"], task["mismatch"])
     pushes = swing_pushes(task, plan.duration_s)
     name = task["controller"]
+    if name == "mcu":
+        return run_mcu(task, plant, pushes)
     controller_options = SwingControllerOptions(
         tvlqr_gains=task["tvlqr_gains"],
         mpc=MpcOptions(
@@ -270,6 +330,8 @@ def main(argv=None) -> dict:
         ap.error(f"argument --force: LO = {args.force[0]} must be <= HI = {args.force[1]}")
     if abs(args.delay_s * 1000 - round(args.delay_s * 1000)) > 1e-9:
         ap.error(f"argument --delay-s: {args.delay_s} must be a whole number of ms")
+    if "mcu" in args.controllers and args.tvlqr_gains != "lqr":
+        ap.error(f"argument --tvlqr-gains: {args.tvlqr_gains!r}: the mcu controller takes only lqr gains")
 
     # Every option is a key field: a resumed run reuses only records of the same settings.
     common = {

@@ -6,6 +6,12 @@ swing plant and a lockstep firmware (:class:`~brach_drake.hardware.bridge.SilFir
 :class:`~brach_drake.hardware.interface.HardwareInterface` on its link, then connects, uploads the plan,
 moves to the initial configuration and starts the swing. Until the firmware opens the swing hand, the
 previous bar holds the robot at q0 (the plant is kept there); swing time 0 is the tick that opened it.
+
+The plant may be another robot than the MCU's (a mass/inertia mismatch), be pushed by
+:class:`~brach_drake.disturbance.Push` forces timed from the release (on its applied spatial force input,
+as in the simulated campaign), read its shoulder encoders in whole counts and get the torque with a
+transport delay (:func:`~brach_drake.disturbance.add_actuator_delay`: the bridge itself applies each tick's
+torque from that tick's sensors, with no delay).
 """
 
 from __future__ import annotations
@@ -13,17 +19,63 @@ from __future__ import annotations
 import time
 
 import numpy as np
+from pydrake.multibody.plant import AddMultibodyPlantSceneGraph
 from pydrake.systems.analysis import Simulator
-from pydrake.systems.framework import DiagramBuilder
+from pydrake.systems.framework import BasicVector, DiagramBuilder, LeafSystem
 
+from ..control.reference import NO_SWING, SWING_CLOCK
+from ..disturbance import SwingPushes, add_actuator_delay
 from ..kinematics import hand_position
 from ..layout import SWING_STATE
-from ..model import build_swing_diagram
+from ..model import add_swing_robot, check_swing_coordinates
 from ..params import PAPER_ROBOT
 from . import protocol as p
-from .bridge import LockstepFirmware, add_firmware_in_the_loop
-from .interface import Send
+from .bridge import DEFAULT_IMU, SIL_SENSORS, TICK_S, FirmwareBridge, LockstepFirmware
+from .interface import HardwareInterface, Send
 from .session import HardwareSession
+
+
+class EncoderBridge(FirmwareBridge):
+    """A :class:`~brach_drake.hardware.bridge.FirmwareBridge` whose shoulder encoder angles come in whole
+    counts of ``counts_per_rev`` (None: exact), as the GM6020 reports them."""
+
+    def __init__(self, sil: LockstepFirmware, params, counts_per_rev: int | None = None, **kw):
+        super().__init__(sil, params, **kw)
+        self.counts_per_rev = counts_per_rev
+
+    def sensors(self, x, v_imu_prev, valid, tick: int = 0):
+        readings, v_imu = super().sensors(x, v_imu_prev, valid, tick)
+        if self.counts_per_rev is not None:
+            count = 2.0 * np.pi / self.counts_per_rev
+            s = SIL_SENSORS.slice("motor_angle")
+            readings[s] = np.round(readings[s] / count) * count
+        return readings, v_imu
+
+
+class ReleaseClock(LeafSystem):
+    """Output ``swing_clock`` (2): [0, t - release_s] from the release on, [NO_SWING, 0] before; the release
+    time is the numeric parameter ``release_s`` (inf until :meth:`set_release` sets it)."""
+
+    def __init__(self):
+        super().__init__()
+        self._release = self.DeclareNumericParameter(BasicVector([np.inf]))
+        self.DeclareVectorOutputPort(
+            "swing_clock",
+            BasicVector(SWING_CLOCK.size),
+            self._calc,
+            prerequisites_of_calc={self.time_ticket(), self.all_parameters_ticket()},
+        )
+
+    def set_release(self, context, release_s: float) -> None:
+        context.get_mutable_numeric_parameter(self._release).SetAtIndex(0, release_s)
+
+    def _calc(self, context, output) -> None:
+        tau = context.get_time() - context.get_numeric_parameter(self._release).GetAtIndex(0)
+        output.SetFromVector(
+            SWING_CLOCK.zeros(swing_index=0.0, time_s=tau)
+            if tau >= 0
+            else SWING_CLOCK.zeros(swing_index=NO_SWING)
+        )
 
 
 def run_swing_in_the_loop(
@@ -37,6 +89,12 @@ def run_swing_in_the_loop(
     tvlqr_schedule=None,
     disturb=None,
     link_mpc=None,
+    plant_params=None,
+    pushes=(),
+    counts_per_rev: int | None = None,
+    actuator_delay_s: float = 0.0,
+    tail_s: float = 0.2,
+    imu=DEFAULT_IMU,
 ) -> dict:
     """The swing with ``firmware`` in the loop; returns a dict of arrays and link statistics.
 
@@ -47,26 +105,39 @@ def run_swing_in_the_loop(
     optional ``callable(t_swing_s, x) -> new x or None``, called every tick of the swing (an impulsive push
     sets the plant's state). ``link_mpc``: optional :class:`~brach_drake.hardware.link_mpc.LinkMpc` of
     ``tvlqr_schedule`` ("tvlqr+mpc"): the laptop re-plans during the swing and patches the MCU's knots over
-    the link (its summary under ``link_mpc``). ``swing_tx_bytes_per_s``: everything the host sent to the
+    the link (its summary under ``link_mpc``). ``plant_params``: the plant's robot (default ``params``, the
+    MCU's); ``pushes``: :class:`~brach_drake.disturbance.Push` forces on the plant, their ``start_s`` counted
+    from the release; ``counts_per_rev``: the shoulder encoders' resolution (None: exact angles);
+    ``actuator_delay_s``: the torque's transport delay (whole ms); ``tail_s``: how long the run goes on
+    after T (s); ``imu``: the bridge's IMU model. ``swing_tx_bytes_per_s``: everything the host sent to the
     MCU during the swing (0 .. T), per second. Keys: ``t`` (s,
-    swing time), ``x`` (plant states), ``swing_start_tick`` (the firmware tick of swing time 0),
+    swing time), ``x`` (plant states), ``gripper_close`` (the swing hand's command, per row of ``x``),
+    ``swing_start_tick`` (the firmware tick of swing time 0),
     ``link_bytes`` (host->MCU, MCU->host over the whole session), link statistics, the MCU's final mode and
     faults, sim and wall time."""
     if link_mpc is not None and tvlqr_schedule is None:
         raise ValueError("run_swing_in_the_loop: link_mpc patches TVLQR knots: pass its tvlqr_schedule too")
+    if not tail_s > 0:
+        raise ValueError(f"run_swing_in_the_loop: tail_s = {tail_s!r}: must be > 0 s")
+    plant_params = params if plant_params is None else plant_params
     builder = DiagramBuilder()
-    plant_diagram, plant, _ = build_swing_diagram(params)
-    plant_sys = builder.AddSystem(plant_diagram)
+    plant, _ = AddMultibodyPlantSceneGraph(builder, time_step=0.0)
+    add_swing_robot(plant, plant_params, with_bar=True)
+    plant.Finalize()
+    check_swing_coordinates(plant)
+    clock = None
+    if pushes:
+        clock = builder.AddNamedSystem("release_clock", ReleaseClock())
+        forces = builder.AddNamedSystem("pushes", SwingPushes(plant, [pushes]))
+        builder.Connect(clock.get_output_port(), forces.GetInputPort("swing_clock"))
+        builder.Connect(forces.get_output_port(), plant.get_applied_spatial_force_input_port())
+    bridge = builder.AddSystem(EncoderBridge(firmware, plant_params, counts_per_rev, imu=imu))
     # The interface runs at the MCU's 1 kHz so the plant can be held still between the bars every tick
     # (at 5 ms the held plant jumps, which the IMU-based q1 estimate reads as accelerations).
-    bridge, hw = add_firmware_in_the_loop(
-        builder,
-        plant_sys.GetOutputPort("state"),
-        plant_sys.GetInputPort("u"),
-        firmware,
-        params,
-        interface_period_s=1e-3,
-    )
+    hw = builder.AddSystem(HardwareInterface(firmware.link, TICK_S))
+    builder.Connect(plant.get_state_output_port(), bridge.GetInputPort("state"))
+    u_in = add_actuator_delay(builder, plant.get_actuation_input_port(), actuator_delay_s, period_s=TICK_S)
+    builder.Connect(bridge.GetOutputPort("torque"), u_in)
     diagram = builder.Build()
     sim = Simulator(diagram)
     root = sim.get_mutable_context()
@@ -81,6 +152,8 @@ def run_swing_in_the_loop(
         if not released[0]:
             if bridge.GetOutputPort("gripper_close").Eval(bctx)[p.Hand.RIGHT] < 0.5:
                 released[0] = True  # opened in the step just simulated: the plant moved freely in it
+                if clock is not None:
+                    clock.set_release(clock.GetMyMutableContextFromRoot(root), _session.time - TICK_S)
             else:
                 plant.SetPositionsAndVelocities(pc, x0)
 
@@ -107,10 +180,10 @@ def run_swing_in_the_loop(
     t0 = session.time - 1e-3  # the firmware's swing time 0 is the tick that opened the gripper
     start_tick = firmware.tick - 1
     T = plan.duration_s
-    ts, xs = [0.0], [x0]
+    ts, xs, grips = [0.0], [x0], [0.0]
     tx_start, tx_swing = firmware.link.tx_total, None
     started = None  # START_SWING's result, taken while the interface still keeps it (patches push it out)
-    while session.time < t0 + T + 0.2 - 1e-9:
+    while session.time < t0 + T + tail_s - 1e-9:
         started = started or session.status.result(serial)
         if link_mpc is not None:
             link_mpc.on_tick(session)
@@ -123,6 +196,7 @@ def run_swing_in_the_loop(
             x = np.asarray(new_x, float).copy()
         ts.append(session.time - t0)
         xs.append(x)
+        grips.append(float(bridge.GetOutputPort("gripper_close").Eval(bctx)[p.Hand.RIGHT]))
         session.step(1e-3)
     if started is None or not started.ok:
         session.wait(serial)  # raises the refusal (or the missing acknowledgement)
@@ -132,6 +206,7 @@ def run_swing_in_the_loop(
         "swing_tx_bytes_per_s": tx_swing / T,
         "t": np.array(ts),
         "x": np.array(xs),
+        "gripper_close": np.array(grips),
         "swing_start_tick": start_tick,
         "telemetry": session.swing_log(),
         "telemetry_rate_hz": session.telemetry_rate_hz(since_s=rate_start),
@@ -161,4 +236,33 @@ def compare_runs(params, plan, run: dict, ref_t: np.ndarray, ref_x: np.ndarray) 
         "final_hand_error_m": err,
         "max_joint_difference_rad": float(diff.max()),
         "max_joint_difference_per_joint_rad": diff.max(axis=0).tolist(),
+    }
+
+
+def gripper_catch(plant_params, target_bar, run: dict, closing_time_s: float) -> dict:
+    """The catch of ``run`` (from :func:`run_swing_in_the_loop`) judged as the simulated campaign's
+    :class:`~brach_drake.control.catch.SwingGripper` does: the jaws close ``closing_time_s`` after the
+    firmware's first close command of the swing hand, and have the bar if the gripper centre is then within
+    the capture radius of the bar's axis. Returns ``caught``, ``final_distance_m`` (that gap; the nearest
+    approach if the firmware never commanded the close or the run ended before the jaws closed) and
+    ``close_command_s`` (swing time, -1 if none)."""
+    t, x = run["t"], run["x"]
+    dist = np.linalg.norm(
+        hand_position(plant_params, SWING_STATE.read(x, "q").T).T - np.asarray(target_bar), axis=1
+    )
+    commanded = np.flatnonzero(run["gripper_close"] >= 0.5)
+    if commanded.size:
+        t_close = float(t[commanded[0]])
+        ended = np.flatnonzero(t >= t_close + closing_time_s - 0.5 * TICK_S)
+        if ended.size:
+            gap = float(dist[ended[0]])
+            return {
+                "caught": gap <= plant_params.capture_radius_m,
+                "final_distance_m": gap,
+                "close_command_s": t_close,
+            }
+    return {
+        "caught": False,
+        "final_distance_m": float(dist.min()),
+        "close_command_s": float(t[commanded[0]]) if commanded.size else -1.0,
     }
