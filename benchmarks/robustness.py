@@ -79,15 +79,15 @@ def _schedule(spacing: float):
     return lqr_gain_schedule(_plan(spacing), SwingControllerOptions().tvlqr_weights)
 
 
-def run_mcu(task: dict, plant: RobotParams, pushes) -> dict:
-    """One swing of the host-built firmware (onboard EKF + MPC) in the loop with the perturbed, pushed plant;
-    the outcome as the simulated controllers' (the first close, judged when the jaws have closed)."""
+def mcu_swing(task: dict, plant: RobotParams, pushes) -> tuple[dict, dict]:
+    """One swing of the host-built firmware (onboard EKF + MPC) in the loop with the ``plant`` robot under
+    ``pushes``: (the run of :func:`~brach_drake.hardware.in_the_loop.run_swing_in_the_loop`, its catch as the
+    simulated controllers' are judged, :func:`~brach_drake.hardware.in_the_loop.gripper_catch`)."""
     from brach_drake.hardware.bridge import SilFirmware
     from brach_drake.hardware.in_the_loop import gripper_catch, run_swing_in_the_loop
     from brach_drake.hardware.session import OnboardMpc
 
     plan = _plan(task["spacing_m"])
-    start = time.perf_counter()
     with SilFirmware() as sil:
         run = run_swing_in_the_loop(
             plan,
@@ -101,7 +101,13 @@ def run_mcu(task: dict, plant: RobotParams, pushes) -> dict:
             tail_s=MCU_TAIL_S,
             imu=ImuModel(seed=task["seed"]),
         )
-    c = gripper_catch(plant, plan.target_bar, run, CatchParams().closing_time_s)
+    return run, gripper_catch(plant, plan.target_bar, run, CatchParams().closing_time_s)
+
+
+def run_mcu(task: dict, plant: RobotParams, pushes) -> dict:
+    """Worker for ``mcu``: :func:`mcu_swing` -> its record."""
+    start = time.perf_counter()
+    run, c = mcu_swing(task, plant, pushes)
     caught = bool(c["caught"])
     return {
         "controller": "mcu",
