@@ -4,6 +4,7 @@ the campaign's perturbed plant and push (``benchmarks/robustness.py``)."""
 import numpy as np
 
 from benchmarks import robustness
+from brach_drake.hardware.in_the_loop import gripper_catch
 from brach_drake.kinematics import hand_position
 from brach_drake.layout import SWING_STATE
 from brach_drake.params import PAPER_ROBOT
@@ -37,3 +38,28 @@ def test_mcu_catches_a_pushed_mismatched_swing_and_the_plant_gets_both():
     # by more than 5 mm within its window, so it reached the plant at its start time counted from the release.
     assert 1e-4 < before < 1e-3
     assert during > 5e-3
+
+
+def test_gripper_catch_judges_the_gap_when_the_closing_ends():
+    """On the plan's own swing (the hand reaches the bar at T, 0.8 m away at 0): a close commanded one closing
+    time before T catches at the plan's final gap; one commanded earlier closes far from the bar; none, or a
+    run that ends before the jaws have closed, is a miss."""
+    plan = robustness._plan(TASK["spacing_m"])
+    closing_s = 0.1
+    t = np.arange(0.0, plan.duration_s + 0.05, 1e-3)
+    x = np.array([np.interp(np.minimum(t, plan.duration_s), plan.t, c) for c in plan.x.T]).T
+    final_gap = np.linalg.norm(hand_position(PAPER_ROBOT, plan.x[-1, :3]) - plan.target_bar)
+
+    def judged(t_close):
+        grip = (t >= t_close).astype(float) if t_close is not None else np.zeros_like(t)
+        return gripper_catch(PAPER_ROBOT, plan.target_bar, {"t": t, "x": x, "gripper_close": grip}, closing_s)
+
+    on_time = judged(plan.duration_s - closing_s)
+    assert on_time["caught"] and on_time["final_distance_m"] < 1e-3
+    assert abs(on_time["final_distance_m"] - final_gap) < 1e-3
+    early = judged(plan.duration_s - 0.3)
+    assert not early["caught"] and early["final_distance_m"] > PAPER_ROBOT.capture_radius_m
+    never, late = judged(None), judged(plan.duration_s)
+    assert not never["caught"] and never["close_command_s"] == -1.0
+    assert not late["caught"]  # the run ends 50 ms after the command, before the 100 ms closing does
+    assert never["final_distance_m"] == late["final_distance_m"] < 1e-3  # both report the nearest approach
