@@ -37,7 +37,17 @@ from .session import HardwareSession
 
 class EncoderBridge(FirmwareBridge):
     """A :class:`~brach_drake.hardware.bridge.FirmwareBridge` whose shoulder encoder angles come in whole
-    counts of ``counts_per_rev`` (None: exact), as the GM6020 reports them."""
+    counts of ``counts_per_rev`` (None: exact), as the GM6020 reports them.
+
+    Input ports:
+        ``state`` (6): the swing plant's x = [q1, q2, q3, v1, v2, v3].
+        ``sensor_status`` (1, optional): HAL status bits to inject; 0 when unconnected.
+
+    Output ports:
+        ``torque`` (2): [tau2, tau3] joint torques (N m) the firmware commands.
+        ``gripper_close`` (2): left, right (1 closed, 0 open).
+        ``motor_enable`` (1): 1 while the firmware enables the motors.
+    """
 
     def __init__(self, sil: LockstepFirmware, params, counts_per_rev: int | None = None, **kw):
         super().__init__(sil, params, **kw)
@@ -53,8 +63,12 @@ class EncoderBridge(FirmwareBridge):
 
 
 class ReleaseClock(LeafSystem):
-    """Output ``swing_clock`` (2): [0, t - release_s] from the release on, [NO_SWING, 0] before; the release
-    time is the numeric parameter ``release_s`` (inf until :meth:`set_release` sets it)."""
+    """The swing clock of an in-the-loop run: the release time is the numeric parameter ``release_s`` (inf
+    until ``set_release`` sets it).
+
+    Output ports:
+        ``swing_clock`` (2): [0, t - release_s] from the release on, [NO_SWING, 0] before.
+    """
 
     def __init__(self):
         super().__init__()

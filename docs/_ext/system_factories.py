@@ -168,6 +168,19 @@ def _firmware_bridge(f: Fixtures):
     return FirmwareBridge(_NoFirmware(), f.robot)
 
 
+def _encoder_bridge(f: Fixtures):
+    from brach_drake.disturbance import GM6020_COUNTS_PER_REV
+    from brach_drake.hardware.in_the_loop import EncoderBridge
+
+    return EncoderBridge(_NoFirmware(), f.robot, GM6020_COUNTS_PER_REV)
+
+
+def _release_clock(f: Fixtures):
+    from brach_drake.hardware.in_the_loop import ReleaseClock
+
+    return ReleaseClock()
+
+
 def _hardware_interface(f: Fixtures):
     from brach_drake.hardware.interface import HardwareInterface
 
@@ -246,6 +259,8 @@ FACTORIES: dict[str, Callable[[Fixtures], object]] = {
     "brach_drake.disturbance.EncoderQuantizer": _encoder_quantizer,
     "brach_drake.disturbance.SensorNoise": _sensor_noise,
     "brach_drake.hardware.bridge.FirmwareBridge": _firmware_bridge,
+    "brach_drake.hardware.in_the_loop.EncoderBridge": _encoder_bridge,
+    "brach_drake.hardware.in_the_loop.ReleaseClock": _release_clock,
     "brach_drake.hardware.interface.HardwareInterface": _hardware_interface,
     "brach_drake.hardware.twin.FirmwareEstimateTwin": _firmware_estimate_twin,
     "brach_drake.hybrid.simulate.HybridTracker": _hybrid_tracker,
