@@ -36,9 +36,8 @@ import numpy as np
 import pydrake.symbolic as sym
 from pydrake.multibody.tree import JacobianWrtVariable
 
-from .model import make_swing_plant
 from .params import GRAVITY_MPS2, PAPER_ROBOT, RobotParams
-from .symbolic_dynamics import _UPPER, _CodeWriter
+from .symbolic_dynamics import _UPPER, _CodeWriter, symbolic_swing_model
 
 __all__ = ["IMU_BODY", "imu_point_in_body_m", "generate_c", "write_c", "default_output_dir",
            "imu_jacobian_function"]
@@ -57,16 +56,9 @@ def imu_point_in_body_m(params: RobotParams) -> np.ndarray:
 
 def _symbolic_terms(params: RobotParams):
     """(q, v, a variables, [M upper..., h...], [gyro, f_x, f_z]) of the swing model of ``params``."""
-    plant = make_swing_plant(params).ToSymbolic()
-    context = plant.CreateDefaultContext()
-    q = sym.MakeVectorVariable(3, "q")
-    v = sym.MakeVectorVariable(3, "v")
+    plant, context, q, v, M, h = symbolic_swing_model(params)
     a = sym.MakeVectorVariable(3, "a")
-    plant.SetPositions(context, q)
-    plant.SetVelocities(context, v)
-    M = plant.CalcMassMatrix(context)
-    C, tau_g = plant.CalcBiasTerm(context), plant.CalcGravityGeneralizedForces(context)
-    dynamics = [M[i, j] for i, j in _UPPER] + [C[i] - tau_g[i] for i in range(3)]  # M, C + G of eq. (1)
+    dynamics = [M[i, j] for i, j in _UPPER] + h  # M, C + G of eq. (1)
 
     world, body = plant.world_frame(), plant.GetFrameByName(IMU_BODY)
     p_BP = imu_point_in_body_m(params).reshape(3, 1)

@@ -263,9 +263,10 @@ def _times(d: str, factor: str) -> str:
     return factor if d == "1.0" else f"{d} * {factor}"
 
 
-def generate_source(params: RobotParams) -> tuple[str, np.ndarray]:
-    """(module text, constants c): the generated ``mass_and_bias``/``derivatives`` code of the swing model
-    of ``params`` followed by the kernels of ``swing_kernels.py``."""
+def symbolic_swing_model(params: RobotParams):
+    """(plant, context, q, v, M, h) of the swing model of ``params`` in Drake's symbolic scalar: the one
+    source of the planner's kernels and of the firmware's generated C (``brach_drake.codegen``). ``q``, ``v``
+    are the variables set in ``context``; M the mass matrix, h = C + G of eq. (1)."""
     plant = make_swing_plant(params).ToSymbolic()
     context = plant.CreateDefaultContext()
     q = sym.MakeVectorVariable(3, "q")
@@ -274,7 +275,13 @@ def generate_source(params: RobotParams) -> tuple[str, np.ndarray]:
     plant.SetVelocities(context, v)
     M = plant.CalcMassMatrix(context)
     C, tau_g = plant.CalcBiasTerm(context), plant.CalcGravityGeneralizedForces(context)
-    h = [C[i] - tau_g[i] for i in range(3)]  # C + G of eq. (1)
+    return plant, context, q, v, M, [C[i] - tau_g[i] for i in range(3)]
+
+
+def generate_source(params: RobotParams) -> tuple[str, np.ndarray]:
+    """(module text, constants c): the generated ``mass_and_bias``/``derivatives`` code of the swing model
+    of ``params`` followed by the kernels of ``swing_kernels.py``."""
+    _, _, q, v, M, h = symbolic_swing_model(params)
     inputs = [f"q{i}" for i in range(3)] + [f"v{i}" for i in range(3)]
     names = {**{q[i].get_name(): f"q{i}" for i in range(3)}, **{v[i].get_name(): f"v{i}" for i in range(3)}}
     slots: dict = {}
