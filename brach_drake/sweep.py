@@ -16,6 +16,10 @@ Safety of the results file (``<out>``):
   ``<out>.rejected`` (nothing saved is thrown away) and their tasks computed again.
 * **Worker failures** become records with an ``error`` field (the exception and where it was raised); they
   do not end the sweep, and they are retried by the next run.
+* **On a cluster.** ``scheduler=ADDRESS`` (``--scheduler`` of every campaign, :func:`add_sweep_arguments`)
+  runs the tasks on a Dask distributed cluster (:func:`dask_executor`); the records are still written here,
+  by this process, one line per finished task: a worker that dies loses only its tasks in flight (Dask
+  gives them to another worker, or they become error records that the next run computes again).
 * **Workers die with their parent.** :func:`process_pool` workers get ``PR_SET_PDEATHSIG = SIGKILL`` on
   Linux and a parent-pid watchdog everywhere, so a SIGKILLed sweep leaves no orphans holding memory or the
   caller's pipes.
@@ -23,6 +27,7 @@ Safety of the results file (``<out>``):
 
 from __future__ import annotations
 
+import argparse
 import contextlib
 import ctypes
 import fcntl
@@ -39,6 +44,8 @@ import warnings
 from collections.abc import Callable, Iterator, Sequence
 from concurrent.futures import Executor, Future, ProcessPoolExecutor, as_completed
 from pathlib import Path
+
+from . import cli
 
 PR_SET_PDEATHSIG = 1
 """prctl option (linux/prctl.h): the signal a process receives when its parent thread exits."""
@@ -337,6 +344,7 @@ def run_tasks(
     out: str | os.PathLike | None,
     *,
     executor: Executor | None = None,
+    scheduler: str | None = None,
     key: Callable[[dict], str],
     desc: str = "",
     fresh: bool = False,
@@ -353,6 +361,8 @@ def run_tasks(
     out: JSON-lines results file, locked for the whole run (see the module docstring), or None for no file.
     executor: any concurrent.futures.Executor (not shut down here), e.g. a Dask ``Client.get_executor()``;
         None makes a :func:`process_pool` of ``max_workers`` (default: all cores; 1: serially, in-process).
+    scheduler: a Dask scheduler's address (e.g. ``tcp://10.0.0.5:8786``): run on that cluster
+        (:func:`dask_executor`) instead; not with ``executor``.
     fresh: discard the earlier results in ``out`` (under the lock) instead of resuming.
     wait: if another run holds ``out``, wait for it instead of raising :class:`SweepLockedError`.
     validate: called on each resumed record of a wanted key; raising TypeError/ValueError/KeyError marks
@@ -370,11 +380,15 @@ def run_tasks(
     if max_workers is not None and (isinstance(max_workers, bool) or not isinstance(max_workers, int)
                                     or max_workers < 1):
         raise ValueError(f"run_tasks: max_workers = {max_workers!r}: must be an integer >= 1 or None")
+    if scheduler is not None and executor is not None:
+        raise ValueError("run_tasks: give an executor or a scheduler address, not both")
     out = None if out is None else Path(out)
     if out is not None and out.exists() and not out.is_file():
         raise ValueError(f"run_tasks: results file {out} exists and is not a regular file")
 
-    with ResultsLock(out, wait) if out is not None else contextlib.nullcontext():
+    with contextlib.ExitStack() as stack:
+        if out is not None:
+            stack.enter_context(ResultsLock(out, wait))  # before connecting: a locked file needs no cluster
         done: dict[str, dict] = {}
         if out is not None:
             if fresh and out.exists():
@@ -386,6 +400,8 @@ def run_tasks(
                 if record["key"] in wanted and "error" not in record:
                     done[record["key"]] = record
         todo = [(k, t) for k, t in zip(keys, tasks, strict=True) if k not in done]
+        if scheduler is not None and todo:
+            executor = stack.enter_context(dask_executor(scheduler))
         _run(todo, worker, out, executor, max_workers, done, desc, progress, len(tasks))
     return [done[k] for k in keys]
 
@@ -420,8 +436,55 @@ def _run(todo, worker, out, executor, max_workers, done, desc, progress, total) 
             own_executor.shutdown(wait=True, cancel_futures=True)
 
 
+# ----------------------------------------------------------------------------------------------------------
+# Dask, and the campaigns' command line
+# ----------------------------------------------------------------------------------------------------------
+
+CONNECT_TIMEOUT_S = 10.0
+"""How long :func:`dask_executor` tries to reach a scheduler before it gives up."""
+
+
+@contextlib.contextmanager
+def dask_executor(address: str) -> Iterator[Executor]:
+    """A ``concurrent.futures`` executor on the Dask cluster whose scheduler is at ``address``
+    (``tcp://host:port``); the connection closes on exit. The workers must import this package (install it
+    on every machine, the same version). Errors are ValueErrors naming the address."""
+    try:
+        from distributed import Client
+    except ImportError:
+        raise ValueError("--scheduler needs Dask distributed: pip install 'brach-drake[dask]'") from None
+    try:
+        client = Client(address, timeout=f"{CONNECT_TIMEOUT_S}s")
+    except (OSError, TimeoutError, ValueError, TypeError) as exc:
+        raise ValueError(f"--scheduler {address}: cannot connect ({type(exc).__name__}: {exc})") from None
+    with client:
+        yield client.get_executor()
+
+
+def add_sweep_arguments(ap: argparse.ArgumentParser, *, workers: int | None = None) -> None:
+    """The flags of a resumable sweep: ``--workers N`` (local processes, default ``workers``; None: all
+    cores) or ``--scheduler ADDRESS`` (a Dask cluster), ``--fresh`` and ``--wait``. Pass the parsed
+    namespace to :func:`sweep_options`."""
+    where = ap.add_mutually_exclusive_group()
+    where.add_argument("--workers", type=cli.integer(1, 1024), default=workers,
+                       help=f"local worker processes (default {workers or 'all cores'})")
+    where.add_argument("--scheduler", default=None, metavar="ADDRESS",
+                       help="Dask scheduler address (e.g. tcp://10.0.0.5:8786): run on that cluster")
+    ap.add_argument("--fresh", action="store_true", help="discard earlier results instead of resuming")
+    ap.add_argument("--wait", action="store_true",
+                    help="if another run is using the results file, wait for it instead of refusing")
+
+
+def sweep_options(args: argparse.Namespace, out: str | os.PathLike | None = None) -> dict:
+    """:func:`run_tasks`' keywords from the flags of :func:`add_sweep_arguments` (the results file ``out``,
+    default ``args.out``)."""
+    return {"out": args.out if out is None else out, "max_workers": args.workers,
+            "scheduler": args.scheduler, "fresh": args.fresh, "wait": args.wait}
+
+
 __all__ = [
-    "DamagedRecordWarning", "ResultsLock", "SerialExecutor", "SweepLockedError", "call_worker",
-    "describe_exception", "die_with_parent", "lock_path", "process_pool", "read_results", "run_tasks",
+    "CONNECT_TIMEOUT_S", "DamagedRecordWarning", "ResultsLock", "SerialExecutor", "SweepLockedError",
+    "add_sweep_arguments", "call_worker", "dask_executor", "describe_exception", "die_with_parent",
+    "lock_path", "process_pool", "read_results", "run_tasks", "sweep_options", "task_key",
     "write_json_atomic",
 ]

@@ -3,12 +3,10 @@ is retried on the holding hand, the MPC catches a swing the PID misses."""
 
 from __future__ import annotations
 
-import importlib.util
-from pathlib import Path
-
 import numpy as np
 import pytest
 
+from brach_drake.campaign import robustness
 from brach_drake.control.catch import CatchParams, predict_approach
 from brach_drake.control.chain import TRUE_STATE
 from brach_drake.control.robust_swing import RobustSwingOptions, simulate_robust_swing
@@ -83,21 +81,12 @@ def test_wrong_catch_parameters_fail_at_build_time():
         CatchParams(closing_time_s=float("inf"))
 
 
-def _campaign():
-    """The campaign module (benchmarks/robustness.py): its seeded plant and push."""
-    path = Path(__file__).resolve().parent.parent / "benchmarks" / "robustness.py"
-    spec = importlib.util.spec_from_file_location("robustness_campaign", path)
-    module = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(module)
-    return module
-
-
 def _seeded_swing(seed: int, controller: str, plan):
-    c = _campaign()
+    """The robustness campaign's seeded plant and push (brach_drake.campaign.robustness)."""
     task = {"seed": seed, "force_n": [2.0, 6.0], "push_body": "arm_right"}
-    plant = c.perturbed_plant(seed, 0.1)
+    plant = robustness.perturbed_plant(seed, 0.1)
     r = simulate_robust_swing(
-        plant, plan, c.swing_pushes(task, plan.duration_s), RobustSwingOptions(controller=controller)
+        plant, plan, robustness.swing_pushes(task, plan.duration_s), RobustSwingOptions(controller=controller)
     )
     return r
 

@@ -1,9 +1,9 @@
 """The robustness campaign's ``mcu`` controller: the host-built firmware (onboard EKF + MPC) in the loop with
-the campaign's perturbed plant and push (``benchmarks/robustness.py``)."""
+the campaign's perturbed plant and push (``brach_drake.campaign.robustness``)."""
 
 import numpy as np
 
-from benchmarks import robustness
+from brach_drake.campaign import robustness
 from brach_drake.hardware.in_the_loop import gripper_catch
 from brach_drake.kinematics import hand_position
 from brach_drake.layout import SWING_STATE
@@ -18,7 +18,7 @@ def _hand(run, params):
 
 
 def test_mcu_catches_a_pushed_mismatched_swing_and_the_plant_gets_both():
-    plan = robustness._plan(TASK["spacing_m"])
+    plan = robustness.campaign_plan(TASK["spacing_m"])
     pushes = robustness.swing_pushes(TASK, plan.duration_s)
     plant = robustness.perturbed_plant(SEED, 0.1)
     assert plant != PAPER_ROBOT
@@ -44,7 +44,7 @@ def test_gripper_catch_judges_the_gap_when_the_closing_ends():
     """On the plan's own swing (the hand reaches the bar at T, 0.8 m away at 0): a close commanded one closing
     time before T catches at the plan's final gap; one commanded earlier closes far from the bar; none, or a
     run that ends before the jaws have closed, is a miss."""
-    plan = robustness._plan(TASK["spacing_m"])
+    plan = robustness.campaign_plan(TASK["spacing_m"])
     closing_s = 0.1
     t = np.arange(0.0, plan.duration_s + 0.05, 1e-3)
     x = np.array([np.interp(np.minimum(t, plan.duration_s), plan.t, c) for c in plan.x.T]).T

@@ -1,24 +1,10 @@
-"""benchmarks/traverse_pushes.py: its summary counts and its flag checks (the campaign is a benchmark)."""
+"""The traverse campaign (brach_drake.campaign.traverse): its summary counts and its flag checks."""
 
 from __future__ import annotations
 
-import importlib.util
-import os
-import subprocess
-import sys
-from pathlib import Path
-
 import pytest
 
-ROOT = Path(__file__).resolve().parents[1]
-SCRIPT = ROOT / "benchmarks" / "traverse_pushes.py"
-
-
-def _campaign():
-    spec = importlib.util.spec_from_file_location("traverse_pushes_campaign", SCRIPT)
-    module = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(module)
-    return module
+from brach_drake.campaign import traverse
 
 
 def _swing(index, caught, attempts, early=0):
@@ -34,7 +20,7 @@ def test_summary_counts_traverses_swings_and_attempts():
          "swings": [_swing(0, True, 1), _swing(1, False, 3, 1)]},
         {"controller": "pid", "seed": 0, "key": "k", "error": "boom"},
     ]
-    s = _campaign().summarize(records, ("mpc", "pid"))
+    s = traverse.summarize(records, ("mpc", "pid"))
     mpc = s["controllers"]["mpc"]
     assert "pid" not in s["controllers"] and s["worker_errors"] == 1
     assert mpc["num_traverses"] == 2 and mpc["completed_rate"] == 0.5
@@ -53,12 +39,33 @@ def test_summary_counts_traverses_swings_and_attempts():
         (["--controllers", "mpc,nope"], "unknown: nope"),
         (["--force", "6", "2"], "argument --force: LO = 6.0 must be <= HI = 2.0"),
         (["--swings", "0"], "argument --swings"),
+        (["--workers", "2", "--scheduler", "tcp://127.0.0.1:1"], "not allowed with argument"),
+        (["--robot", "no/such.json"], "argument --robot: no/such.json: cannot read the robot file"),
     ],
 )
-def test_bad_flags_exit_2_naming_the_flag(tmp_path, args, message):
-    r = subprocess.run(
-        [sys.executable, str(SCRIPT), *args, "--out", str(tmp_path / "r.jsonl")],
-        capture_output=True, text=True, timeout=300, cwd=ROOT, env={**os.environ, "MPLBACKEND": "Agg"},
-    )
-    assert r.returncode == 2 and message in r.stderr and "Traceback" not in r.stderr, r.stderr
+def test_bad_flags_exit_2_naming_the_flag(tmp_path, capsys, args, message):
+    with pytest.raises(SystemExit) as e:
+        traverse.main([*args, "--out", str(tmp_path / "r.jsonl")])
+    err = capsys.readouterr().err
+    assert e.value.code == 2 and message in err, err
     assert not (tmp_path / "r.jsonl").exists()
+
+
+def test_tasks_carry_the_robots_only_when_given(tmp_path):
+    """A default run's task keys are those of the runs before --robot existed (they resume); a robot file
+    becomes the controllers' model and, without --plant, the plant's nominal robot too."""
+    from brach_drake.campaign.robots import controller_robot, plant_robot
+    from brach_drake.identify import save_robot
+    from brach_drake.params import PAPER_ROBOT
+
+    default = traverse.campaign_tasks(traverse.campaign_args(["--seeds", "0:1", "--controllers", "pid"]))
+    assert sorted(default[0]) == ["controller", "force_n", "mismatch", "seed", "sensing", "spacing_m",
+                                  "swings"]
+    heavy = PAPER_ROBOT.replace(body_mass_kg=1.5 * PAPER_ROBOT.body_mass_kg)
+    path = save_robot(tmp_path / "heavy.json", heavy)
+    (task,) = traverse.campaign_tasks(traverse.campaign_args(["--seeds", "0:1", "--controllers", "pid",
+                                                              "--robot", str(path)]))
+    assert controller_robot(task) == heavy == plant_robot(task) != PAPER_ROBOT
+    (task,) = traverse.campaign_tasks(traverse.campaign_args(["--seeds", "0:1", "--controllers", "pid",
+                                                              "--plant", str(path)]))
+    assert controller_robot(task) == PAPER_ROBOT and plant_robot(task) == heavy

@@ -35,7 +35,7 @@ COMMANDS: dict[str, Command] = {
     "swing": Command(None, "diagrams/swing.py", "simulate one tracked swing"),
     "ladder": Command(None, "diagrams/ladder.py", "traverse a ladder of bars"),
     "study": Command("study", "diagrams/design_study.py", "the design study (paper Sec. VI-B), --scale"),
-    "campaign": Command(None, "benchmarks/robustness.py", "the robustness campaign over seeds"),
+    "campaign": Command("campaign", "benchmarks/robustness.py", "the robustness campaign over seeds"),
     "hil": Command("hil", "diagrams/hil.py", "one swing with the host-built firmware in the loop"),
     "pil": Command(None, "diagrams/pil.py", "one swing with the firmware on an emulated Cortex-M4F"),
     "console": Command("console", "diagrams/console.py", "the operator console in the browser"),
