@@ -7,13 +7,12 @@ from __future__ import annotations
 
 import ctypes
 import fcntl
-import importlib.util
 import subprocess
-from pathlib import Path
 
 import numpy as np
 import pytest
 
+from brach_drake.campaign import hil_pushes as pushes
 from brach_drake.control.tvlqr import DEFAULT_TRACKING_WEIGHTS, lqr_gain_schedule
 from brach_drake.hardware import patch as pt
 from brach_drake.hardware import protocol as p
@@ -24,13 +23,9 @@ from brach_drake.hardware.link_mpc import LinkMpc, LinkMpcOptions
 from brach_drake.params import PAPER_ROBOT
 from brach_drake.planning import plan_swing
 
-_BENCH = Path(__file__).resolve().parents[1] / "benchmarks" / "hil_tvlqr_pushes.py"
-_spec = importlib.util.spec_from_file_location("hil_tvlqr_pushes", _BENCH)
-pushes = importlib.util.module_from_spec(_spec)
-_spec.loader.exec_module(pushes)
-
 MISSED_SEED = 1
-"""A push of benchmarks/hil_tvlqr_pushes.py that the MCU's TVLQR alone misses (23.5 mm from the bar at T)."""
+"""A push of the in-the-loop push campaign (brach_drake.campaign.hil_pushes) that the MCU's TVLQR alone
+misses (23.5 mm from the bar at T)."""
 
 
 @pytest.fixture(scope="module")

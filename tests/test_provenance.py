@@ -56,7 +56,7 @@ def _unstamped_writes(text: str) -> list[str]:
 
 def test_every_results_file_records_its_provenance():
     scripts = [*ROOT.glob("benchmarks/*.py"), *ROOT.glob("diagrams/*.py"),
-               *ROOT.glob("brach_drake/commands/*.py")]
+               *ROOT.glob("brach_drake/commands/*.py"), *ROOT.glob("brach_drake/campaign/*.py")]
     missing = {}
     for path in scripts:
         rel = path.relative_to(ROOT).as_posix()
