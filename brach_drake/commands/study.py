@@ -44,6 +44,7 @@ from brach_drake.study import (  # noqa: E402
 from brach_drake.study import scale as scale_study  # noqa: E402
 
 from ..provenance import with_provenance
+from ..sweep import dask_executor
 
 FULL_LENGTHS_M = np.round(np.arange(0.0, 0.6 + 1e-9, 0.025), 4)
 QUICK_LENGTHS_M = np.array([0.0, 0.2, 0.4, 0.6])
@@ -126,17 +127,7 @@ def run_paper(args: argparse.Namespace) -> dict:
 
 def _executor(args: argparse.Namespace, stack):
     """A Dask cluster's executor (--scheduler), else None (run_tasks' local process pool)."""
-    if args.scheduler is None:
-        return None
-    try:
-        from distributed import Client
-    except ImportError:
-        raise ValueError("--scheduler needs Dask distributed: pip install 'dask[distributed]'") from None
-    try:
-        client = stack.enter_context(Client(args.scheduler, timeout="10s"))
-    except (OSError, TimeoutError) as exc:
-        raise ValueError(f"--scheduler {args.scheduler}: cannot connect ({exc})") from None
-    return client.get_executor()
+    return None if args.scheduler is None else stack.enter_context(dask_executor(args.scheduler))
 
 
 def _fig4_arm_length(args: argparse.Namespace, scale: dict) -> float:
