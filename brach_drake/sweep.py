@@ -443,12 +443,28 @@ def _run(todo, worker, out, executor, max_workers, done, desc, progress, total) 
 CONNECT_TIMEOUT_S = 10.0
 """How long :func:`dask_executor` tries to reach a scheduler before it gives up."""
 
+PROFILER_OFF = "DASK_DISTRIBUTED__WORKER__PROFILE__ENABLED=False"
+"""The environment that starts a Dask worker without its statistical profiler (see :func:`dask_executor`)."""
+
+
+class DaskProfilerWarning(UserWarning):
+    """A Dask worker samples its threads' stacks every 10 ms: a campaign's swings there run at about half
+    speed (``docs/benchmarks.md``)."""
+
+
+def _profiler_enabled() -> bool:
+    import dask
+
+    return bool(dask.config.get("distributed.worker.profile.enabled"))
+
 
 @contextlib.contextmanager
 def dask_executor(address: str) -> Iterator[Executor]:
     """A ``concurrent.futures`` executor on the Dask cluster whose scheduler is at ``address``
     (``tcp://host:port``); the connection closes on exit. The workers must import this package (install it
-    on every machine, the same version). Errors are ValueErrors naming the address."""
+    on every machine, the same version). Errors are ValueErrors naming the address. Workers that run
+    Dask's statistical profiler (its default) are named in a :class:`DaskProfilerWarning`: it halves the
+    throughput of the campaigns' swings (Python systems called at 1 kHz, each needing the GIL)."""
     try:
         from distributed import Client
     except ImportError:
@@ -458,6 +474,13 @@ def dask_executor(address: str) -> Iterator[Executor]:
     except (OSError, TimeoutError, ValueError, TypeError) as exc:
         raise ValueError(f"--scheduler {address}: cannot connect ({type(exc).__name__}: {exc})") from None
     with client:
+        profiling = sorted(w for w, on in client.run(_profiler_enabled).items() if on)
+        if profiling:
+            warnings.warn(
+                f"--scheduler {address}: {len(profiling)} Dask worker(s) run the statistical profiler (e.g. "
+                f"{profiling[0]}), which samples every 10 ms and holds the GIL: a swing there takes about "
+                f"twice as long. Start the workers with {PROFILER_OFF} dask worker ...",
+                DaskProfilerWarning, stacklevel=3)
         yield client.get_executor()
 
 
@@ -483,7 +506,8 @@ def sweep_options(args: argparse.Namespace, out: str | os.PathLike | None = None
 
 
 __all__ = [
-    "CONNECT_TIMEOUT_S", "DamagedRecordWarning", "ResultsLock", "SerialExecutor", "SweepLockedError",
+    "CONNECT_TIMEOUT_S", "PROFILER_OFF", "DamagedRecordWarning", "DaskProfilerWarning", "ResultsLock",
+    "SerialExecutor", "SweepLockedError",
     "add_sweep_arguments", "call_worker", "dask_executor", "describe_exception", "die_with_parent",
     "lock_path", "process_pool", "read_results", "run_tasks", "sweep_options", "task_key",
     "write_json_atomic",

@@ -12,16 +12,18 @@ import subprocess
 import sys
 import threading
 import time
+import warnings
 from contextlib import contextmanager
 from pathlib import Path
 
+import dask
 import distributed
 import pytest
 
 from brach_drake import sweep
 from brach_drake.campaign import robustness
 from brach_drake.commands import main as brach_drake
-from brach_drake.sweep import SerialExecutor, run_tasks, task_key
+from brach_drake.sweep import DaskProfilerWarning, SerialExecutor, run_tasks, task_key
 
 ROOT = Path(__file__).resolve().parents[1]
 FLAGS = ["--controllers", "pid", "--seeds", "0:4"]
@@ -30,6 +32,7 @@ VARYING = ("wall_time_s",)
 """Record fields that depend on the machine, not on the swing."""
 START_TIMEOUT_S = 120.0
 RUN_TIMEOUT_S = 600.0
+PROFILER = "distributed.worker.profile.enabled"
 
 
 def _swing(record: dict) -> dict:
@@ -55,9 +58,10 @@ def local_records() -> dict[str, dict]:
 def test_campaign_command_on_a_local_cluster_equals_the_local_run(tmp_path, local_records, capsys):
     """``brach-drake campaign --scheduler``: workers are threads of this process, reached over TCP."""
     out = tmp_path / "r.jsonl"
-    with distributed.LocalCluster(n_workers=1, threads_per_worker=2, processes=False, protocol="tcp",
-                                  dashboard_address=None) as cluster:
-        with pytest.raises(SystemExit) as e:
+    with dask.config.set({PROFILER: False}), warnings.catch_warnings():
+        warnings.simplefilter("error", DaskProfilerWarning)
+        with distributed.LocalCluster(n_workers=1, threads_per_worker=2, processes=False, protocol="tcp",
+                                      dashboard_address=None) as cluster, pytest.raises(SystemExit) as e:
             brach_drake(["campaign", *FLAGS, "--scheduler", cluster.scheduler_address, "--out", str(out),
                          "--json"])
     assert e.value.code == 0
@@ -65,6 +69,15 @@ def test_campaign_command_on_a_local_cluster_equals_the_local_run(tmp_path, loca
     assert summary["executor"] == cluster.scheduler_address and summary["worker_errors"] == 0
     assert {k: _swing(r) for k, r in _by_key(out).items()} == local_records
     assert summary["controllers"]["pid"]["num_swings"] == 4
+
+
+def test_workers_that_run_the_profiler_are_warned_of():
+    """Dask's default worker samples its threads every 10 ms; a campaign's swings run at half speed."""
+    with dask.config.set({PROFILER: True}), distributed.LocalCluster(
+            n_workers=1, threads_per_worker=1, processes=False, dashboard_address=None) as cluster:
+        with pytest.warns(DaskProfilerWarning, match=f"1 Dask worker.*{sweep.PROFILER_OFF}"), \
+                sweep.dask_executor(cluster.scheduler_address) as executor:
+            assert executor.submit(dict, a=1).result() == {"a": 1}
 
 
 def test_an_unreachable_scheduler_is_a_usage_error_naming_it(tmp_path, capsys, monkeypatch):
@@ -110,7 +123,8 @@ def test_a_killed_worker_loses_no_finished_record_and_the_rerun_completes_the_re
     its tasks in flight end as error records. The rerun computes exactly those, on the surviving worker, and
     appends them: the file's earlier lines are untouched, and the records equal the local run's."""
     env = {**os.environ, "PYTHONPATH": os.pathsep.join([str(ROOT), os.environ.get("PYTHONPATH", "")]),
-           "MPLBACKEND": "Agg", "DASK_DISTRIBUTED__SCHEDULER__ALLOWED_FAILURES": "0"}
+           "MPLBACKEND": "Agg", "DASK_DISTRIBUTED__SCHEDULER__ALLOWED_FAILURES": "0",
+           **dict([sweep.PROFILER_OFF.split("=")])}
     scheduler_file = tmp_path / "scheduler.json"
     out = tmp_path / "r.jsonl"
     with _processes(tmp_path, env) as start:
@@ -160,3 +174,10 @@ def test_a_killed_worker_loses_no_finished_record_and_the_rerun_completes_the_re
     appended = [json.loads(line) for line in final[len(after_first):].splitlines()]
     assert {r["key"] for r in appended} == failed  # the rerun computed exactly the unfinished tasks
     assert {k: _swing(r) for k, r in _by_key(out).items()} == local_records
+
+
+def test_an_executor_and_a_scheduler_together_are_refused(tmp_path):
+    with pytest.raises(ValueError, match="an executor or a scheduler address, not both"):
+        run_tasks([{"i": 0}], dict, tmp_path / "r.jsonl", executor=SerialExecutor(), scheduler="tcp://x:1",
+                  key=task_key)
+    assert not (tmp_path / "r.jsonl").exists()
