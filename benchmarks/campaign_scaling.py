@@ -9,8 +9,9 @@ Throughput is measured warm: each executor first runs one swing per worker (impo
 the swing, once per worker process), then the timed ``--seeds`` swings; the cold start is reported apart.
 The overhead is the wall time per task of ``--tasks`` tasks that do nothing (the worker is ``dict``), through
 :func:`brach_drake.sweep.run_tasks` with the results file written, serially, on a process pool and on Dask.
-The machine's load average is recorded around every measurement: on shared cores the numbers say what the
-executors cost, not what the campaign would reach on an idle machine.
+``--dask-profiler on`` keeps the Dask workers' statistical profiler (Dask's default), which halves the
+swings' speed. The machine's load average is recorded around every measurement: on shared cores the numbers
+say what the executors cost, not what the campaign would reach on an idle machine.
 """
 
 from __future__ import annotations
@@ -66,9 +67,12 @@ def main(argv: list[str] | None = None) -> dict:
     ap.add_argument("--workers", type=cli.names(("1", "2", "4", "8")), default=("1", "2", "4"),
                     help="worker counts (default 1,2,4)")
     ap.add_argument("--tasks", type=cli.integer(10, 100_000), default=200, help="no-op tasks (overhead)")
+    ap.add_argument("--dask-profiler", choices=("off", "on"), default="off",
+                    help="the Dask workers' statistical profiler (default off, as docs/benchmarks.md says)")
     ap.add_argument("--out", type=cli.out_file, default=RESULTS / "campaign_scaling.json")
     args = ap.parse_args(argv)
 
+    import dask
     import distributed
 
     flags = ["--controllers", args.controller, "--seeds", f"0:{args.seeds}"]
@@ -77,7 +81,8 @@ def main(argv: list[str] | None = None) -> dict:
                                                                "--seeds", "1000:1008"]))
     counts = [int(w) for w in args.workers]
     result: dict = {"controller": args.controller, "seeds": args.seeds, "cpu_count": os.cpu_count(),
-                    "process_pool": [], "dask_local_cluster": []}
+                    "dask_worker_profiler": args.dask_profiler, "process_pool": [], "dask_local_cluster": []}
+    profiler = {"distributed.worker.profile.enabled": args.dask_profiler == "on"}  # the nanny passes it on
     with tempfile.TemporaryDirectory() as tmp:
         folder = Path(tmp)
         for k in counts:
@@ -85,8 +90,8 @@ def main(argv: list[str] | None = None) -> dict:
                 result["process_pool"].append(_campaign(pool, k, tasks, warm, folder))
                 if k == counts[0]:
                     result["overhead_process_pool"] = _overhead(pool, args.tasks, folder)
-            with distributed.LocalCluster(n_workers=k, threads_per_worker=1, processes=True,
-                                          dashboard_address=None) as cluster, \
+            with dask.config.set(profiler), distributed.LocalCluster(
+                    n_workers=k, threads_per_worker=1, processes=True, dashboard_address=None) as cluster, \
                     distributed.Client(cluster) as client:
                 executor = client.get_executor()
                 result["dask_local_cluster"].append(_campaign(executor, k, tasks, warm, folder))

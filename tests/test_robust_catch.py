@@ -108,3 +108,28 @@ def test_a_missed_swing_is_retried_and_caught_on_the_holding_hand(plan):
     assert r.gaps_m[-1] <= PAPER_ROBOT.capture_radius_m
     assert np.all(r.hold == 1.0)
     assert r.t[-1] > plan.duration_s + 0.3  # the retry took (most of) another swing
+
+
+def test_the_robot_file_is_the_controllers_model(plan, tmp_path):
+    """``--robot FILE``: a file holding the paper's robot gives the default campaign's record; a heavier
+    robot's file is what the swing is planned on (the controllers' model) and, without ``--plant``, the
+    plant's nominal robot."""
+    from brach_drake.campaign.robots import controller_robot, plant_robot
+    from brach_drake.identify import save_robot
+
+    flags = ["--controllers", "pid", "--seeds", "29:30"]
+    (default,) = robustness.campaign_tasks(robustness.campaign_args(flags))
+    paper = save_robot(tmp_path / "paper.json", PAPER_ROBOT)
+    (from_file,) = robustness.campaign_tasks(robustness.campaign_args([*flags, "--robot", str(paper)]))
+    assert "robot" not in default and from_file["robot"] == PAPER_ROBOT.to_dict()
+    a, b = ({k: v for k, v in robustness.run_one(t).items() if k != "wall_time_s"}
+            for t in (default, from_file))
+    assert a == b
+    assert not a["caught"]  # seed 29: the PID's miss (test_a_seed_the_pid_misses_...)
+
+    heavy = PAPER_ROBOT.replace(body_mass_kg=1.2 * PAPER_ROBOT.body_mass_kg)
+    path = save_robot(tmp_path / "heavy.json", heavy)
+    (task,) = robustness.campaign_tasks(robustness.campaign_args([*flags, "--robot", str(path)]))
+    assert controller_robot(task) == heavy == plant_robot(task)
+    heavy_plan = robustness.campaign_plan(task["spacing_m"], controller_robot(task))
+    assert heavy_plan.params == heavy and not np.allclose(heavy_plan.u, plan.u)
