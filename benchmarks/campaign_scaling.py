@@ -9,9 +9,9 @@ Throughput is measured warm: each executor first runs one swing per worker (impo
 the swing, once per worker process), then the timed ``--seeds`` swings; the cold start is reported apart.
 The overhead is the wall time per task of ``--tasks`` tasks that do nothing (the worker is ``dict``), through
 :func:`brach_drake.sweep.run_tasks` with the results file written, serially, on a process pool and on Dask.
-``--dask-profiler on`` keeps the Dask workers' statistical profiler (Dask's default), which halves the
-swings' speed. The machine's load average is recorded around every measurement: on shared cores the numbers
-say what the executors cost, not what the campaign would reach on an idle machine.
+``--dask-profiler on`` keeps the Dask workers' statistical profiler (Dask's default). The machine's load
+average is recorded around every measurement: on shared cores the numbers say what the executors cost, not
+what the campaign would reach on an idle machine.
 """
 
 from __future__ import annotations
@@ -23,6 +23,8 @@ import tempfile
 import time
 from pathlib import Path
 
+import numpy as np
+
 from brach_drake import cli
 from brach_drake.campaign import robustness
 from brach_drake.provenance import with_provenance
@@ -31,29 +33,30 @@ from brach_drake.sweep import SerialExecutor, process_pool, run_tasks, task_key,
 RESULTS = Path(__file__).parent / "results"
 
 
-def _timed(tasks, worker, executor, out) -> float:
+def _timed(tasks, worker, executor, out) -> tuple[float, list[dict]]:
     start = time.perf_counter()
     records = run_tasks(tasks, worker, out, executor=executor, key=task_key, progress=False, fresh=True)
     wall = time.perf_counter() - start
     errors = [r["error"] for r in records if "error" in r]
     if errors:
         raise RuntimeError(f"{len(errors)} tasks failed: {errors[0]}")
-    return wall
+    return wall, records
 
 
 def _campaign(executor, workers: int, tasks: list[dict], warm: list[dict], folder: Path) -> dict:
     load = os.getloadavg()[0]
-    cold = _timed(warm[:workers], robustness.run_one, executor, folder / "warm.jsonl")
-    wall = _timed(tasks, robustness.run_one, executor, folder / "timed.jsonl")
+    cold, _ = _timed(warm[:workers], robustness.run_one, executor, folder / "warm.jsonl")
+    wall, records = _timed(tasks, robustness.run_one, executor, folder / "timed.jsonl")
+    swing = [r["wall_time_s"] for r in records]  # timed inside the worker: the simulation alone
     return {"workers": workers, "cold_start_s": cold, "wall_s": wall, "seeds_per_s": len(tasks) / wall,
-            "load_average_1min": [load, os.getloadavg()[0]]}
+            "median_swing_s": float(np.median(swing)), "load_average_1min": [load, os.getloadavg()[0]]}
 
 
 def _overhead(executor, n: int, folder: Path) -> dict:
     tasks = [{"i": i} for i in range(n)]
     _timed(tasks[:4], dict, executor, folder / "noop_warm.jsonl")  # workers up
     load = os.getloadavg()[0]
-    wall = _timed(tasks, dict, executor, folder / "noop.jsonl")
+    wall, _ = _timed(tasks, dict, executor, folder / "noop.jsonl")
     return {"tasks": n, "wall_s": wall, "per_task_ms": 1000 * wall / n,
             "load_average_1min": [load, os.getloadavg()[0]]}
 

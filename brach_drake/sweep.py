@@ -448,8 +448,8 @@ PROFILER_OFF = "DASK_DISTRIBUTED__WORKER__PROFILE__ENABLED=False"
 
 
 class DaskProfilerWarning(UserWarning):
-    """A Dask worker samples its threads' stacks every 10 ms: a campaign's swings there run at about half
-    speed (``docs/benchmarks.md``)."""
+    """A Dask worker samples its threads' stacks every 10 ms under the GIL: a campaign's swings there ran
+    up to twice as long on a loaded machine (``docs/benchmarks.md``)."""
 
 
 def _profiler_enabled() -> bool:
@@ -463,8 +463,8 @@ def dask_executor(address: str) -> Iterator[Executor]:
     """A ``concurrent.futures`` executor on the Dask cluster whose scheduler is at ``address``
     (``tcp://host:port``); the connection closes on exit. The workers must import this package (install it
     on every machine, the same version). Errors are ValueErrors naming the address. Workers that run
-    Dask's statistical profiler (its default) are named in a :class:`DaskProfilerWarning`: it halves the
-    throughput of the campaigns' swings (Python systems called at 1 kHz, each needing the GIL)."""
+    Dask's statistical profiler (its default) are named in a :class:`DaskProfilerWarning`: it slowed the
+    campaigns' swings (Python systems called at 1 kHz, each needing the GIL) up to twice."""
     try:
         from distributed import Client
     except ImportError:
@@ -478,8 +478,8 @@ def dask_executor(address: str) -> Iterator[Executor]:
         if profiling:
             warnings.warn(
                 f"--scheduler {address}: {len(profiling)} Dask worker(s) run the statistical profiler (e.g. "
-                f"{profiling[0]}), which samples every 10 ms and holds the GIL: a swing there takes about "
-                f"twice as long. Start the workers with {PROFILER_OFF} dask worker ...",
+                f"{profiling[0]}), which samples every 10 ms under the GIL: swings there ran up to twice as "
+                f"long. Start the workers with {PROFILER_OFF} dask worker ...",
                 DaskProfilerWarning, stacklevel=3)
         yield client.get_executor()
 

@@ -72,7 +72,7 @@ def test_campaign_command_on_a_local_cluster_equals_the_local_run(tmp_path, loca
 
 
 def test_workers_that_run_the_profiler_are_warned_of():
-    """Dask's default worker samples its threads every 10 ms; a campaign's swings run at half speed."""
+    """Dask's default worker samples its threads every 10 ms; a campaign's swings ran up to 2x slower."""
     with dask.config.set({PROFILER: True}), distributed.LocalCluster(
             n_workers=1, threads_per_worker=1, processes=False, dashboard_address=None) as cluster:
         with pytest.warns(DaskProfilerWarning, match=f"1 Dask worker.*{sweep.PROFILER_OFF}"), \
