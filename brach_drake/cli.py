@@ -1,9 +1,9 @@
-"""One validation helper for every script in ``diagrams/`` and ``benchmarks/``.
+"""The command-line checks every script in ``diagrams/`` and ``benchmarks/`` shares: flag validators, errors.
 
 Flags are checked by argparse ``type=`` callables, so a bad value ends in argparse's own
 ``error: argument --flag: ...`` (exit 2) that names the flag and the allowed range, before any work starts.
 :func:`run` turns a library ``ValueError`` raised later (a bar out of reach, a plan for another robot) into
-the same kind of message, never a traceback.
+the same kind of message, never a traceback::
 
     ap.add_argument("--duration", type=cli.real(0.05, 10.0), help="swing time T [s]")
     ap.add_argument("--out", type=cli.out_dir, default=Path("out"))

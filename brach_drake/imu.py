@@ -10,7 +10,7 @@ The numbers are those of the TDK InvenSense ICM-20602 (datasheet DS-000176, revi
   initial zero-g tolerance +-25 mg (x, y); full scale +-8 g (ACCEL_FS_SEL = 2, 4096 LSB/g).
 
 The datasheet gives no bias instability or bias random walk; the random walks below are this model's
-assumption (:attr:`ImuSpec.gyro_bias_walk_dps_per_sqrt_s`, :attr:`ImuSpec.accel_bias_walk_mg_per_sqrt_s`),
+assumption (``ImuSpec.gyro_bias_walk_dps_per_sqrt_s``, ``ImuSpec.accel_bias_walk_mg_per_sqrt_s``),
 chosen so that the bias wanders by a small fraction of its turn-on value over a swing. The accelerometer's
 zero-g offset of +-25 mg would tilt the body angle read at rest by up to 25 mrad; a six-position
 calibration on the robot leaves :attr:`ImuModel.accel_offset_mg` (default 2 mg, an assumption; None: the

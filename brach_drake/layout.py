@@ -16,7 +16,7 @@ from __future__ import annotations
 
 import numpy as np
 
-__all__ = ["Layout", "SWING_STATE", "SWING_INPUT"]
+__all__ = ["Layout", "LayoutView", "SWING_STATE", "SWING_INPUT"]
 
 
 class Layout:
@@ -87,16 +87,18 @@ class Layout:
         """A vector of this layout, zero except the given fields."""
         return self.write(np.zeros(self.size), **fields)
 
-    def view(self, values) -> _View:
+    def view(self, values) -> LayoutView:
         """Attribute access to the fields of one vector (read-only)."""
-        return _View(self, np.asarray(values, float))
+        return LayoutView(self, np.asarray(values, float))
 
     def __repr__(self) -> str:
         parts = ", ".join(f"{f}={self._slices[f].stop - self._slices[f].start}" for f in self._fields)
         return f"Layout({self.name!r}, {parts})"
 
 
-class _View:
+class LayoutView:
+    """One vector seen through its :class:`Layout`: ``view.q1`` is ``layout.read(values, "q1")``."""
+
     __slots__ = ("_layout", "_values")
 
     def __init__(self, layout: Layout, values: np.ndarray):

@@ -1,4 +1,4 @@
-"""SDFormat models of the robot and of a bar, generated from :class:`RobotParams`.
+"""SDFormat models of the robot and of a bar, generated from :class:`~brach_drake.params.RobotParams`.
 
 ``sdf/brachiation_robot.sdf`` is exactly ``robot_sdf(PAPER_ROBOT)`` (a test checks it); every other
 design is generated from the same template, never hand-copied. Regenerate the checked-in files with

@@ -109,7 +109,7 @@ class ConsoleApp:
         return self.server.url
 
     def run(self, max_wall_s: float | None = None) -> None:
-        """The console loop, until :meth:`stop` (or ``max_wall_s`` of wall-clock time)."""
+        """The console loop, until ``stop()`` (or ``max_wall_s`` of wall-clock time)."""
         self.server.run(self.driver.advance, max_wall_s)
 
     def summary(self) -> dict:

@@ -1,5 +1,5 @@
-"""The robot behind the console, driven without blocking: a :class:`~brach_drake.hardware.session.
-HardwareSession` whose requests are submitted and whose results are read on the next poll.
+"""The robot behind the console, driven without blocking: a :class:`~.HardwareSession` whose
+requests are submitted and whose results are read on the next poll.
 
 * :class:`SerialDriver`: the MCU on a serial port (``/dev/rfcomm0``); the simulator that holds the
   :class:`~brach_drake.hardware.interface.HardwareInterface` runs at real time.
@@ -10,7 +10,7 @@ HardwareSession` whose requests are submitted and whose results are read on the 
   the plan's first configuration while the firmware homes its shoulders.
 
 Both close the link when it fails (a serial port error, a firmware that stopped answering) and report the
-error on the next :meth:`poll`; ``open`` builds everything anew (the console's ``Connect``).
+error on the next ``poll()``; ``open`` builds everything anew (the console's ``Connect``).
 """
 
 from __future__ import annotations
@@ -33,8 +33,8 @@ DEFAULT_LINK_TIMEOUT_MS = 500
 
 
 class SessionDriver:
-    """Common part: the session, its requests and its polling. Subclasses implement :meth:`_build`
-    returning ``(simulator, hardware_interface, on_step)`` and may override :meth:`_release`. ``params``:
+    """Common part: the session, its requests and its polling. Subclasses implement ``_build()``
+    returning ``(simulator, hardware_interface, on_step)`` and may override ``_release()``. ``params``:
     the robot the MCU is told it drives (HELLO) and the plans are for (upload)."""
 
     def __init__(self, params: RobotParams = PAPER_ROBOT, realtime_rate: float = 1.0, step_s: float = 0.01):
@@ -166,7 +166,7 @@ class SilRig:
     The swing model pins the left hand (the holding hand); the right hand swings. While both grippers are
     closed the bars hold the robot still. When the right gripper opens the plant moves freely; when it
     closes again within the capture radius of the target bar the robot is caught and held there, otherwise
-    it swings on from the left hand. :meth:`carry_to` moves the held robot along a smooth path to a new
+    it swings on from the left hand. ``carry_to()`` moves the held robot along a smooth path to a new
     configuration (q and v consistent, so the simulated IMU feels only the path's own accelerations).
     """
 

@@ -65,7 +65,7 @@ _PLOT_POINTS = 400
 
 class Driver(Protocol):
     """The robot behind the console; every request returns at once with a serial (its result comes later
-    from :meth:`poll`)."""
+    from ``poll()``)."""
 
     is_open: bool
 
@@ -184,6 +184,7 @@ class InlineExecutor(Executor):
     """Runs each submitted call at once (tests, and planners that are instant)."""
 
     def submit(self, fn, /, *args, **kwargs):
+        """Call ``fn(*args, **kwargs)`` now; a Future holding its result or its exception."""
         f: Future = Future()
         try:
             f.set_result(fn(*args, **kwargs))

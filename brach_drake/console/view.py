@@ -112,8 +112,9 @@ def _serve(rx: Connection, tx: Connection) -> None:
 
 
 class MeshcatView:
-    """The parent's handle on the view process (``python -m brach_drake.console.view``): :meth:`draw` and
-    :meth:`set_bars` send, never block on a dead child, and record why it died (:attr:`down`)."""
+    """The parent's handle on the view process (``python -m brach_drake.console.view``):
+    ``draw()`` and ``set_bars()`` send,
+    never block on a dead child, and record why it died (:attr:`down`)."""
 
     def __init__(self, params: RobotParams):
         to_child, from_parent = os.pipe()

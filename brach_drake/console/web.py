@@ -469,7 +469,7 @@ class ConsoleServer:
         return False
 
     def run(self, advance, max_wall_s: float | None = None) -> None:
-        """Until :attr:`stop_event` (or ``max_wall_s``): ``advance()`` the robot, tick the console, sync."""
+        """Until ``stop_event`` is set (or for ``max_wall_s``): ``advance()`` the robot, tick, sync."""
         end = None if max_wall_s is None else time.monotonic() + max_wall_s
         while not self.stop_event.is_set() and (end is None or time.monotonic() < end):
             if self.console.driver.is_open:

@@ -68,7 +68,7 @@ class LinkMpcOptions:
         terminal_cost: the re-plans' terminal cost, ``"hand"`` (the hand's distance from the bar,
             :func:`brach_drake.replan.hand_terminal_cost`) or ``"paper"`` (the plan's Qf, eq. 2).
         torque_limit_nm: the re-plan's torque box (N m); default the MCU's clamp, its motors' continuous
-            torque (:data:`~brach_drake.hardware.protocol.TAU_MAX_NM`, from ``RobotParams.motor``).
+            torque (``TAU_MAX_NM``, from ``RobotParams.motor``).
         baudrate: the link's rate (bits per second, 8N1).
         max_link_fraction: share of the host -> MCU capacity the patches may use (0 < f <= 1).
     """

@@ -3,7 +3,7 @@ them, and what they cost on the serial link (``embedded/PROTOCOL.md``, TRAJ_PATC
 
 A patch sends (x*, u*) of a re-plan at every ``stride``-th knot of the uploaded TVLQR grid; the MCU sets those
 knots and interpolates the knots in between linearly in time, keeping every knot's t and K. One frame holds
-at most :data:`~brach_drake.hardware.protocol.MAX_PATCH_POINTS` points; a longer run of points is split into
+at most ``MAX_PATCH_POINTS`` points; a longer run of points is split into
 frames that share their boundary point, so every knot between two points is interpolated by one frame.
 """
 

@@ -7,7 +7,7 @@ u_ff (``BD_TRAJ_UFF_MAX_NM``). Regenerate it after a change to the robot or its 
     python -m brach_drake.hardware.robot_header
 
 ``tests/test_firmware.py`` fails while the file differs from what this module writes, and while its values
-differ from :data:`FIRMWARE_ROBOT`'s.
+differ from ``FIRMWARE_ROBOT``'s.
 """
 
 from __future__ import annotations

@@ -60,14 +60,14 @@ def run_sweep(
     """Evaluate every design (``evaluate(design, spacing_m, height_m, plan_options)``) and return the
     results in the order of ``designs``: :func:`brach_drake.sweep.run_tasks` with one task per design.
 
-    executor: any concurrent.futures.Executor (not shut down here); None makes a local process pool
-        with ``max_workers`` processes (default: all cores; ``max_workers=1`` runs serially in this process).
-    output: JSON-lines file, locked for the run; each result is appended as one flushed line as soon as it
-        finishes. Designs whose result is already in the file (same design, bars and options) are not
-        evaluated again; a damaged line is reported and its design evaluated again.
-    evaluate: a picklable top-level callable (default: the paper's planner, :func:`evaluate_design`); an
-        exception it raises is recorded as status "error".
-    fresh, wait: see run_tasks (discard earlier results; wait for another run holding ``output``).
+    - ``executor``: any concurrent.futures.Executor (not shut down here); None makes a local process pool
+      with ``max_workers`` processes (default: all cores; ``max_workers=1`` runs serially in this process).
+    - ``output``: JSON-lines file, locked for the run; each result is appended as one flushed line as soon as
+      it finishes. Designs whose result is already in the file (same design, bars and options) are not
+      evaluated again; a damaged line is reported and its design evaluated again.
+    - ``evaluate``: a picklable top-level callable (default: the paper's planner, :func:`~.evaluate_design`);
+      an exception it raises is recorded as status "error".
+    - ``fresh``, ``wait``: see run_tasks (discard earlier results; wait for another run holding ``output``).
     """
     designs = list(designs)
     if not designs:

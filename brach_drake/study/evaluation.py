@@ -33,13 +33,15 @@ class DesignResult:
     status: "converged"; "not_converged" (the plan ended at max_iterations or by regularization); "infeasible"
     (the bars are out of reach, ``message`` says why); "error" (any other exception, ``message`` has it).
     Metrics (None unless a plan exists; finite where given):
-        final_cost, initial_cost: J of the last and of the first (zero-torque) iterate.
-        peak_torque_nm: max |u_i| over both shoulders and all knots.
-        energy_j: absolute mechanical work, sum_i |u_i . qdot_shoulders,i| dt (qdot at the start of each
-            zero-order-hold interval, as in the explicit-Euler rollout).
-        effort_n2m2s: integral of u^T u dt (the R-weighted term of the cost without R).
-        final_hand_error_m: distance of the planned swing hand from the next bar at T (a converged plan
-            far from the bar is a poor local minimum of iLQR, not a swing).
+
+    - ``final_cost``, ``initial_cost``: J of the last and of the first (zero-torque) iterate.
+    - ``peak_torque_nm``: max abs(u_i) over both shoulders and all knots.
+    - ``energy_j``: absolute mechanical work, sum_i abs(u_i . qdot_shoulders,i) dt (qdot at the start of each
+      zero-order-hold interval, as in the explicit-Euler rollout).
+    - ``effort_n2m2s``: integral of u^T u dt (the R-weighted term of the cost without R).
+    - ``final_hand_error_m``: distance of the planned swing hand from the next bar at T (a converged plan
+      far from the bar is a poor local minimum of iLQR, not a swing).
+
     Every field is type-checked on construction, so a damaged record of a results file is refused.
     """
 

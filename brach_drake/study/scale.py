@@ -79,8 +79,8 @@ def column_tasks(
 ) -> list[dict]:
     """The tasks of a scale sweep, one per (case, arm length, spacing ratio); JSON values only.
 
-    Body lengths: ``body_lengths_m`` (m, the same in every column; default :data:`SCALE_BODY_LENGTHS_M`) or
-    ``body_length_fractions`` (of each column's arm length, e.g. :data:`QUICK_BODY_FRACTIONS`), not both."""
+    Body lengths: ``body_lengths_m`` (m, the same in every column; default ``SCALE_BODY_LENGTHS_M``) or
+    ``body_length_fractions`` (of each column's arm length, e.g. ``QUICK_BODY_FRACTIONS``), not both."""
     arms = _checked("arm_lengths_m", arm_lengths_m, lo=0.0)
     if body_length_fractions is not None:
         if body_lengths_m is not None:

@@ -55,7 +55,7 @@ def cobs_encode(data: bytes) -> bytes:
 
 
 def cobs_decode(data: bytes) -> bytes:
-    """Inverse of :func:`cobs_encode`; raises :class:`FramingError` for invalid input."""
+    """Inverse of :func:`cobs_encode`; raises :class:`~.errors.FramingError` for invalid input."""
     out = bytearray()
     i, n = 0, len(data)
     while i < n:
@@ -95,7 +95,9 @@ def encode_frame(message: Message, seq: int) -> bytes:
 
 
 def decode_frame(encoded: bytes) -> Frame:
-    """Decode one frame (with or without its trailing 0x00). Raises a :class:`ProtocolError` subclass."""
+    """Decode one frame (with or without its trailing 0x00).
+
+    Raises a :class:`~.errors.ProtocolError` subclass."""
     if encoded.endswith(b"\x00"):
         encoded = encoded[:-1]
     if not encoded:

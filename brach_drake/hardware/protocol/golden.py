@@ -2,7 +2,7 @@
 encoded frame per message type and malformed frames, all made by this codec.
 
 The C tests (``embedded/tests/test_main.c``) and the Python tests (``tests/test_protocol.py``) both check
-their codec against the one file; ``tests/test_protocol.py`` also checks that the file is what :func:`render`
+their codec against the one file; ``tests/test_protocol.py`` also checks that the file is what ``render()``
 writes. Regenerate it (only when the protocol changes on purpose) with
 ``python embedded/test_vectors/make_golden.py``. All float values are exactly representable in binary32 so
 both sides agree to the bit.

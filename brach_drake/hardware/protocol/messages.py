@@ -57,8 +57,8 @@ class Message:
         return {f.name: getattr(self, f.name) for f in fields(self)}
 
 
-class _WithRobot(Message):
-    """A message whose last field ``robot`` is the 7-value robot model (:data:`ROBOT_FIELD_NAMES`)."""
+class RobotMessage(Message):
+    """A message whose last field ``robot`` is the 7-value robot model (``ROBOT_FIELD_NAMES``)."""
 
     HEAD = "<"
 
@@ -89,8 +89,9 @@ class _WithRobot(Message):
 
 
 @dataclass(frozen=True)
-class Hello(_WithRobot):
-    """Opens the session and tells the MCU the robot it runs on (its IOL model; :func:`robot_model`)."""
+class Hello(RobotMessage):
+    """Opens the session and tells the MCU the robot it runs on (its IOL model,
+    :func:`~.limits.robot_model`)."""
 
     TYPE = MsgType.HELLO
     HEAD = "<BB"
@@ -117,7 +118,7 @@ class Config(Message):
 
 
 @dataclass(frozen=True)
-class TrajBegin(_WithRobot):
+class TrajBegin(RobotMessage):
     """flags bit 0: add the plan's feed-forward torque u_ff to the controller output. ``robot``: the model
     the plan was made for; the MCU refuses (ROBOT_MISMATCH) a plan for another robot than the session's."""
 
@@ -335,8 +336,8 @@ class Telemetry(Message):
     """bits 0-1: left GripperState, bits 2-3: right GripperState."""
     holding_hand: int = Hand.LEFT
     flags: int = 0
-    """:class:`TelemetryFlag` bits: 0 SESSION (handshake done), 1 TRAJ_VALID (trajectory valid), 2 RAMP
-    (torque ramp active), 3 MOTORS (motors enabled), 4 UFF (u_ff on), 5 FAULT_PENDING (deferred fault
+    """:class:`~.codes.TelemetryFlag` bits: 0 SESSION (handshake done), 1 TRAJ_VALID (trajectory valid),
+    2 RAMP (torque ramp active), 3 MOTORS (motors enabled), 4 UFF (u_ff on), 5 FAULT_PENDING (deferred fault
     pending), 6 IOL_FAILED (the IOL term failed, and was left out, at least once this swing), 7 TVLQR (the
     stored trajectory is TVLQR knots)."""
     fault_flags: int = 0
@@ -353,7 +354,7 @@ class Telemetry(Message):
 
     @property
     def flag_set(self) -> TelemetryFlag:
-        """``flags`` as :class:`TelemetryFlag` bits."""
+        """``flags`` as :class:`~.codes.TelemetryFlag` bits."""
         return TelemetryFlag(self.flags)
 
     @property
@@ -445,8 +446,9 @@ _COMMAND_RANGES = (
 
 
 def check_command(message: Message) -> Message:
-    """``message`` if the MCU would accept its values, else :class:`CommandError` naming the field and its
-    allowed range (floats compared in binary32, as the MCU does). Other message types pass unchecked."""
+    """``message`` if the MCU would accept its values, else :class:`~.errors.CommandError` naming the field
+    and its allowed range (floats compared in binary32, as the MCU does). Other message types pass
+    unchecked."""
     for cls_name, name, lo, hi in _COMMAND_RANGES:
         if type(message).__name__ != cls_name:
             continue

@@ -15,10 +15,10 @@ PATCH_FIELD_NAMES = KNOT_FIELD_NAMES[1:9]
 
 def check_patch(message: TrajPatch, n_knots: int) -> TrajPatch:
     """``message`` if the MCU would accept it on a TVLQR trajectory of ``n_knots`` knots (apart from the knots
-    a running swing has passed, which only the MCU knows), else :class:`TrajectoryError` saying what is wrong
-    and what is allowed: first_knot < n_knots, stride >= 1, the last patched knot first_knot + (count - 1)
-    stride < n_knots, 1..7 points, every value finite, |q*| <= 7 rad, |v*| <= 30 rad/s, |u*| <= 10 N m
-    (compared in binary32, as the MCU does)."""
+    a running swing has passed, which only the MCU knows), else :class:`~.errors.TrajectoryError` saying what
+    is wrong and what is allowed: first_knot < n_knots, stride >= 1, the last patched knot
+    first_knot + (count - 1) stride < n_knots, 1..7 points, every value finite, |q*| <= 7 rad,
+    |v*| <= 30 rad/s, |u*| <= 10 N m (compared in binary32, as the MCU does)."""
     count = len(message.points)
     if not 0 <= message.first_knot < n_knots:
         raise TrajectoryError(

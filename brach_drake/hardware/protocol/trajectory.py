@@ -30,7 +30,7 @@ from .messages import TrajChunk, TrajKnots
 def validate_points(points: np.ndarray) -> np.ndarray:
     """Check an (N, 15) array of trajectory points against the MCU's limits; return it as float32.
 
-    Raises :class:`TrajectoryError` saying which point and value is wrong and what is allowed.
+    Raises :class:`~.errors.TrajectoryError` saying which point and value is wrong and what is allowed.
     """
     pts = np.asarray(points, dtype=float)
     if pts.ndim != 2 or pts.shape[1] != POINT_FLOATS:
@@ -117,7 +117,7 @@ _KNOT_LIMITS = [
 
 def validate_knots(knots: np.ndarray) -> np.ndarray:
     """Check an (N, 21) array of TVLQR knots against the MCU's limits; return it as float32, else
-    :class:`TrajectoryError` naming the knot, the value and what is allowed."""
+    :class:`~.errors.TrajectoryError` naming the knot, the value and what is allowed."""
     k = np.asarray(knots, dtype=float)
     if k.ndim != 2 or k.shape[1] != KNOT_FLOATS:
         raise TrajectoryError(f"TVLQR knots must have shape (N, {KNOT_FLOATS}), got {k.shape}")
