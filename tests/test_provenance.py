@@ -38,7 +38,7 @@ def test_with_provenance_keeps_the_result():
 
 
 # files that are not results: an excitation design read back as an input
-_NOT_RESULTS = {"diagrams/identify.py"}
+_NOT_RESULTS = {"brach_drake/commands/identify.py"}
 _WRITE = re.compile(r"(?:write_text\(json\.dumps|write_json_atomic)\((?P<args>[^\n]*)")
 
 

@@ -39,7 +39,7 @@ COMMANDS: dict[str, Command] = {
     "hil": Command("hil", "diagrams/hil.py", "one swing with the host-built firmware in the loop"),
     "pil": Command(None, "diagrams/pil.py", "one swing with the firmware on an emulated Cortex-M4F"),
     "console": Command("console", "diagrams/console.py", "the operator console in the browser"),
-    "identify": Command(None, "diagrams/identify.py", "identify the swing model from an excitation log"),
+    "identify": Command("identify", "diagrams/identify.py", "identify the swing model from a log"),
     "free-swing": Command("free_swing", "diagrams/free_swing.py", "the passive swing, with an animation"),
     "continuous": Command("continuous", "diagrams/continuous.py", "continuous brachiation along a ladder"),
     "ricochetal": Command("ricochetal", "diagrams/ricochetal.py", "a ricochetal swing with flight"),

@@ -1,0 +1,138 @@
+"""Identify the swing model from an excitation log, or hold identification to a hidden robot in simulation.
+
+brach-drake identify --log DIR/session.jsonl --out robot.json [--nominal FILE] [--cutoff HZ]
+    [--actuator-delay S] [--json]
+brach-drake identify --true-robot FILE | --seed S  [--cycles N] [--write-log FILE] [--out FILE] --json
+brach-drake identify --design [--excitation FILE]   (re-design the stored excitation)
+
+The first fits theta from the log's telemetry (angles, commanded torques), writes the identified robot file
+and prints nominal vs identified. The second runs the stored excitation on the robot in FILE (or on a hidden
+robot drawn from seed S: masses and inertias +-20 %, friction 0.02-0.05 N m s/rad) in a Drake simulation with
+encoder quantization, fits, and prints the summary (``identified``, ``relative_error`` per base parameter).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+from dataclasses import replace
+from pathlib import Path
+
+from brach_drake import cli
+from brach_drake.identify import FilterOptions, design_excitation, fit, load_robot, save_robot
+from brach_drake.identify.hidden import (
+    DEFAULT_EXCITATION,
+    DEFAULT_SPACING_M,
+    hidden_robot,
+    identify_hidden,
+    load_excitation,
+)
+from brach_drake.identify.regressor import base_parameters, nominal_theta
+from brach_drake.identify.telemetry import read_session_log, write_session_log
+from brach_drake.params import PAPER_ROBOT
+
+MAX_CYCLES = 100
+MAX_DELAY_S = 0.1
+
+
+def parse_args(argv=None) -> argparse.Namespace:
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    mode = ap.add_mutually_exclusive_group(required=True)
+    mode.add_argument("--log", type=cli.existing_file, help="session.jsonl with the excitation's telemetry")
+    mode.add_argument("--true-robot", type=cli.existing_file, help="robot file of the robot to simulate")
+    mode.add_argument("--seed", type=cli.integer(0), help="simulate a hidden robot drawn from this seed")
+    mode.add_argument("--design", action="store_true", help="re-design the excitation and store it")
+    ap.add_argument(
+        "--nominal",
+        type=cli.existing_file,
+        default=None,
+        help="robot file of the prior / geometry (default: the paper's robot)",
+    )
+    ap.add_argument("--excitation", type=Path, default=DEFAULT_EXCITATION, help="excitation file")
+    ap.add_argument(
+        "--cycles",
+        type=cli.integer(1, MAX_CYCLES),
+        default=3,
+        help=f"periods of the excitation to run in simulation, 1..{MAX_CYCLES} (default 3)",
+    )
+    ap.add_argument(
+        "--cutoff",
+        type=cli.real(0.0, None, lo_open=True),
+        default=FilterOptions().cutoff_hz,
+        help=f"zero-phase low-pass cutoff [Hz] (default {FilterOptions().cutoff_hz:g})",
+    )
+    ap.add_argument(
+        "--actuator-delay",
+        type=cli.real(0.0, MAX_DELAY_S),
+        default=0.0,
+        help=f"with --log: the torque command's transport delay [s] in [0, {MAX_DELAY_S:g}] (default 0)",
+    )
+    ap.add_argument(
+        "--write-log", type=cli.out_file, default=None, help="also write the simulated session.jsonl"
+    )
+    ap.add_argument("--out", type=cli.out_file, default=None, help="write the identified robot file here")
+    ap.add_argument("--json", action="store_true", help="print one JSON object")
+    args = ap.parse_args(argv)
+    if args.log is not None and args.out is None:
+        ap.error("argument --out: required with --log (where to write the identified robot)")
+    return args
+
+
+def _table(nominal, result) -> str:
+    base = base_parameters(nominal)
+    nominal_values = list(base.of(nominal_theta(nominal))) + [nominal.motor.torque_scale[1]]
+    lines = [f"{'nominal':>12} {'identified':>12} {'std':>10}  base parameter"]
+    for name, n, x, s in zip(result.base_names, nominal_values, result.base, result.base_std, strict=True):
+        lines.append(f"{n:12.5g} {x:12.5g} {s:10.2g}  {name}")
+    lines.append(
+        f"residual RMS {result.residual_rms_nm:.3g} N m over {result.rows} rows; "
+        f"condition number {result.condition_number:.3g}"
+    )
+    return "\n".join(lines)
+
+
+def main(argv=None) -> int:
+    args = parse_args(argv)
+    nominal = load_robot(args.nominal) if args.nominal else PAPER_ROBOT
+    options = FilterOptions(cutoff_hz=args.cutoff)
+    if args.design:
+        exc, check = design_excitation(nominal, DEFAULT_SPACING_M)
+        args.excitation.write_text(json.dumps(exc.to_dict(), indent=2) + "\n")
+        print(json.dumps({"excitation": str(args.excitation), **check.__dict__}))
+        return 0
+    if args.log is not None:
+        log = read_session_log(args.log)
+        result = fit(nominal, log.t, log.q, log.u, options, actuator_delay_s=args.actuator_delay)
+        save_robot(args.out, result.robot, result)
+        if args.json:
+            print(
+                json.dumps(
+                    {
+                        "out": str(args.out),
+                        "residual_rms_nm": result.residual_rms_nm,
+                        "condition_number": result.condition_number,
+                        "rows": result.rows,
+                    }
+                )
+            )
+        else:
+            print(_table(nominal, result))
+            print(f"identified robot written to {args.out}")
+        return 0
+    true_robot = load_robot(args.true_robot) if args.true_robot else hidden_robot(nominal, args.seed)
+    excitation = replace(load_excitation(args.excitation), cycles=args.cycles)
+    summary, log, result = identify_hidden(true_robot, nominal, excitation, filter_options=options)
+    if args.write_log:
+        write_session_log(args.write_log, log)
+        summary["session_log"] = str(args.write_log)
+    if args.out:
+        save_robot(args.out, result.robot, result)
+        summary["out"] = str(args.out)
+    if args.json:
+        print(json.dumps(summary))
+    else:
+        print(_table(nominal, result))
+        for name, e in summary["relative_error"].items():
+            print(f"{100 * e:7.2f} %  {name}")
+    return 0
+
