@@ -12,7 +12,7 @@ from pathlib import Path
 
 from . import cli
 from .kinematics import swing_configurations
-from .params import DISTURBANCE_ROBOT, DISTURBANCE_SPACING_M, PAPER_ROBOT
+from .params import DISTURBANCE_ROBOT, DISTURBANCE_SPACING_M, PAPER_ROBOT, RobotParams
 from .study.designs import DEFAULT_SPACING_M, PAPER_MASS_CASES
 from .study.scale import RANDOM_STARTS
 
@@ -29,6 +29,30 @@ CONTINUOUS_SPACINGS_M = (0.3, 0.3, 0.4, 0.35, 0.3)
 def _parser(description: str | None) -> argparse.ArgumentParser:
     return argparse.ArgumentParser(description=description,
                                    formatter_class=argparse.RawDescriptionHelpFormatter)
+
+
+def robot_file(text: str) -> RobotParams:
+    """``type=`` for ``--robot FILE``: the robot of a parameter file (an identified robot,
+    :mod:`brach_drake.identify.robot_file`), read and validated at the parse; a bad file is argparse's error
+    naming the file, the field, the value and what is allowed."""
+    from .identify.robot_file import load_robot  # only when the flag is given: --help stays fast
+
+    path = cli.existing_file(text)
+    try:
+        return load_robot(path)
+    except ValueError as err:
+        raise argparse.ArgumentTypeError(str(err)) from None
+
+
+robot_file.__name__ = "robot file"
+
+
+def add_robot_argument(ap: argparse.ArgumentParser) -> None:
+    """The shared ``--robot FILE`` flag: ``args.robot`` is that file's :class:`RobotParams` (default the
+    paper's robot), the robot of the plant and of the controllers' model."""
+    ap.add_argument("--robot", type=robot_file, default=PAPER_ROBOT, metavar="FILE",
+                    help="robot parameter file, e.g. an identified robot from `brach-drake identify --out` "
+                         "(default: the paper's robot)")
 
 
 def free_swing_args(argv: list[str] | None = None, description: str | None = None) -> argparse.Namespace:
@@ -160,6 +184,6 @@ def design_study_args(argv: list[str] | None = None, description: str | None = N
 
 
 __all__ = [
-    "CONTINUOUS_SPACINGS_M", "FREE_SWING_MAX_DURATION_S", "FREE_SWING_ROBOTS", "continuous_args",
-    "design_study_args", "free_swing_args", "ricochetal_args",
+    "CONTINUOUS_SPACINGS_M", "FREE_SWING_MAX_DURATION_S", "FREE_SWING_ROBOTS", "add_robot_argument",
+    "continuous_args", "design_study_args", "free_swing_args", "ricochetal_args", "robot_file",
 ]

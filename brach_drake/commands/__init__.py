@@ -32,7 +32,7 @@ class Command:
 
 COMMANDS: dict[str, Command] = {
     "plan": Command("plan", "diagrams/plan_swing.py", "plan one swing with iLQR, save and plot it"),
-    "swing": Command(None, "diagrams/swing.py", "simulate one tracked swing"),
+    "swing": Command("swing", "diagrams/swing.py", "simulate one tracked swing"),
     "ladder": Command(None, "diagrams/ladder.py", "traverse a ladder of bars"),
     "study": Command("study", "diagrams/design_study.py", "the design study (paper Sec. VI-B), --scale"),
     "campaign": Command(None, "benchmarks/robustness.py", "the robustness campaign over seeds"),
