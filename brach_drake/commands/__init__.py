@@ -33,7 +33,7 @@ class Command:
 COMMANDS: dict[str, Command] = {
     "plan": Command("plan", "diagrams/plan_swing.py", "plan one swing with iLQR, save and plot it"),
     "swing": Command("swing", "diagrams/swing.py", "simulate one tracked swing"),
-    "ladder": Command(None, "diagrams/ladder.py", "traverse a ladder of bars"),
+    "ladder": Command("ladder", "diagrams/ladder.py", "traverse a ladder of bars"),
     "study": Command("study", "diagrams/design_study.py", "the design study (paper Sec. VI-B), --scale"),
     "campaign": Command(None, "benchmarks/robustness.py", "the robustness campaign over seeds"),
     "hil": Command("hil", "diagrams/hil.py", "one swing with the host-built firmware in the loop"),

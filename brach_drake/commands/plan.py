@@ -1,6 +1,7 @@
-"""Plan one swing of the paper's robot with iLQR and plot it.
+"""Plan one swing with iLQR and plot it: of the paper's robot, or of the robot in ``--robot FILE`` (an
+identified robot's parameter file); the saved plan records the robot it was made for.
 
-brach-drake plan --spacing 0.4 [--height 0] [--duration 0.66] [--torque-limit 1.2] [--json]
+brach-drake plan --spacing 0.4 [--height 0] [--duration 0.66] [--torque-limit 1.2] [--robot FILE] [--json]
 """
 
 from __future__ import annotations
@@ -15,9 +16,9 @@ import numpy as np
 from brach_drake import cli
 from brach_drake.kinematics import swing_configurations
 from brach_drake.model import SwingModel
-from brach_drake.params import PAPER_ROBOT
 from brach_drake.planning import plan_swing
 from brach_drake.plotting import plot_plan
+from brach_drake.scripts import add_robot_argument
 
 MAX_SWING_TIME_S = 10.0  # far beyond any swing (T = 2 T_freefall is 0.6 s for the paper's robot)
 MAX_TORQUE_NM = 100.0
@@ -35,11 +36,12 @@ def parse_args(argv=None) -> argparse.Namespace:
                     help=f"shoulder torque limit [N m] in (0, {MAX_TORQUE_NM:g}] (default: none)")
     ap.add_argument("--terminal-velocity-weight", type=cli.real(0.0), default=1e-5,
                     help="Qf on the joint rates (default the paper's 1e-5)")
+    add_robot_argument(ap)
     ap.add_argument("--out", type=cli.out_dir, default=Path("out"), help="output directory (default out/)")
     ap.add_argument("--json", action="store_true", help="print one JSON object instead of the summary")
     args = ap.parse_args(argv)
     try:
-        swing_configurations(PAPER_ROBOT, args.spacing, args.height)
+        swing_configurations(args.robot, args.spacing, args.height)
     except ValueError as err:
         ap.error(f"argument --spacing/--height: {err}")
     return args
@@ -50,8 +52,9 @@ def main(argv=None) -> int:
     args = parse_args(argv)
     if not args.json:
         logging.basicConfig(level=logging.INFO, format="%(message)s")
+    robot = args.robot
     plan = plan_swing(
-        PAPER_ROBOT,
+        robot,
         args.spacing,
         args.height,
         duration_s=args.duration,
@@ -62,13 +65,14 @@ def main(argv=None) -> int:
     stem = f"plan_{args.spacing:g}_{args.height:g}"
     plan.save(args.out / stem)
     plot_plan(plan).savefig(args.out / f"{stem}.png", dpi=110)
-    model = SwingModel(PAPER_ROBOT)
+    model = SwingModel(robot)
     converged, reason = plan.converged, plan.reason
     if not plan.reaches_bar:
         converged = False
         reason = (f"the planned hand ends {1e3 * plan.final_hand_error_m:.1f} mm from the bar, beyond the "
-                  f"capture radius {1e3 * PAPER_ROBOT.capture_radius_m:.0f} mm ({plan.reason})")
+                  f"capture radius {1e3 * robot.capture_radius_m:.0f} mm ({plan.reason})")
     summary = {
+        "robot": robot.name,
         "initial_cost": plan.initial_cost,
         "final_cost": plan.final_cost,
         "iterations": plan.iterations,
