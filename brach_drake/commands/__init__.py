@@ -37,7 +37,7 @@ COMMANDS: dict[str, Command] = {
     "study": Command("study", "diagrams/design_study.py", "the design study (paper Sec. VI-B), --scale"),
     "campaign": Command(None, "benchmarks/robustness.py", "the robustness campaign over seeds"),
     "hil": Command("hil", "diagrams/hil.py", "one swing with the host-built firmware in the loop"),
-    "pil": Command(None, "diagrams/pil.py", "one swing with the firmware on an emulated Cortex-M4F"),
+    "pil": Command("pil", "diagrams/pil.py", "one swing with the firmware on an emulated Cortex-M4F"),
     "console": Command("console", "diagrams/console.py", "the operator console in the browser"),
     "identify": Command("identify", "diagrams/identify.py", "identify the swing model from a log"),
     "free-swing": Command("free_swing", "diagrams/free_swing.py", "the passive swing, with an animation"),
