@@ -1,8 +1,8 @@
 """Operator console in the browser: the paper's GUI (connect, upload the swing, move to the initial
 configuration, start the swing, stop, grippers; desired against actual joints) on Drake's Meshcat.
 
-    brach-drake console --sil [--http-port 7080] [--out out/console]
-    brach-drake console --port /dev/rfcomm0 [--baud 115200] [--http-port 7080] [--out DIR]
+    brach-drake console --sil [--http-port 7080] [--out out/console] [--robot FILE]
+    brach-drake console --port /dev/rfcomm0 [--baud 115200] [--http-port 7080] [--out DIR] [--robot FILE]
 
 Open the printed address (the console's page, with this session's token: only its holder drives the robot;
 the 3D view is Meshcat behind the console's server). Every action and its result is appended to
@@ -11,6 +11,9 @@ in for the robot; with --port the console talks to the MCU. It listens on 127.0.
 another interface (a warning is printed): for a remote laptop use an SSH tunnel (docs/console.md).
 Ctrl-C or SIGTERM ends the session (the firmware process, if any, is closed) and prints its summary (swings,
 caught, missed, refusals, NACKs, link drops; --json: one JSON object).
+
+``--robot FILE`` (an identified robot's parameter file) is the robot the swings are planned for, the one
+HELLO gives the MCU and, with --sil, the simulated plant's; a --plan must be made for it.
 """
 
 from __future__ import annotations
@@ -25,8 +28,8 @@ from brach_drake.console.app import ConsoleApp
 from brach_drake.console.logic import ALPHA_RANGE
 from brach_drake.console.web import SPACING_RANGE_M
 from brach_drake.hardware.link import DEFAULT_BAUD
-from brach_drake.hardware.protocol import FIRMWARE_ROBOT
 from brach_drake.planning import SwingPlan
+from brach_drake.scripts import add_robot_argument
 
 
 def main(argv=None) -> int:
@@ -47,7 +50,9 @@ def main(argv=None) -> int:
     alo, ahi, _ = ALPHA_RANGE
     ap.add_argument("--alpha", type=cli.real(alo, ahi), default=alo,
                     help=f"initial weight of u_task, {alo}..{ahi} (0: the pid controller, > 0: pid_iol)")
-    ap.add_argument("--plan", type=cli.existing_file, default=None, help="a saved SwingPlan (.npz)")
+    ap.add_argument("--plan", type=cli.existing_file, default=None,
+                    help="a saved SwingPlan (.npz), made for the robot (--robot)")
+    add_robot_argument(ap)
     ap.add_argument("--swing-hand", choices=("left", "right"), default="right",
                     help="the hand that swings (software in the loop: right only)")
     ap.add_argument("--realtime-rate", type=cli.real(0.0, 10.0, lo_open=True), default=1.0,
@@ -60,12 +65,18 @@ def main(argv=None) -> int:
         ap.error("argument --swing-hand: software in the loop swings the right hand only")
     if not args.sil and args.realtime_rate != 1.0:
         ap.error("argument --realtime-rate: only with --sil (the robot runs at real time)")
-    # the plan must be for the robot the firmware models (its HELLO): another robot's plan is refused
-    plan = SwingPlan.load(args.plan, params=FIRMWARE_ROBOT) if args.plan is not None else None
+    # the plan must be for the robot the session runs (its HELLO): another robot's plan is refused
+    if args.plan is not None:
+        try:
+            plan = SwingPlan.load(args.plan, params=args.robot)
+        except ValueError as e:
+            ap.error(f"argument --plan: {e}")
+    else:
+        plan = None
     spacing = plan.spacing_m if plan is not None else args.spacing
     print(f"planning the {spacing} m swing ...", flush=True)
     common = dict(spacing_m=spacing, plan=plan, alpha=args.alpha, host=args.host, http_port=args.http_port,
-                  swing_hand=0 if args.swing_hand == "left" else 1)
+                  swing_hand=0 if args.swing_hand == "left" else 1, params=args.robot)
     if args.sil:
         app = ConsoleApp.sil(args.out, realtime_rate=args.realtime_rate, **common)
     else:

@@ -2,14 +2,15 @@
 in lockstep with the Drake swing plant, driven through HardwareInterface over a 115200-baud pty, compared
 with the pure-Python tracking controller on the same plan.
 
-    brach-drake hil [--spacing 0.4] [--duration 0.62] [--alpha 0] [--plan out/plan.npz] [--json]
-                    [--allow-robot-mismatch]
+    brach-drake hil [--spacing 0.4] [--duration 0.62] [--alpha 0] [--plan out/plan.npz] [--robot FILE]
+                    [--json] [--allow-robot-mismatch]
 
 The session mirrors the paper's GUI: connect, upload the plan, move to the initial configuration, start
 the swing. The MCU is told the robot it runs on (HELLO) and the robot the plan was made for (TRAJ_BEGIN), and
 refuses a plan for another robot; a --plan for another robot than the one run here is refused before any work
 (exit 2) unless --allow-robot-mismatch. Until the firmware opens the swing hand, the previous bar holds the
-robot at q0 (the plant is kept there); the swing starts at that tick in both runs.
+robot at q0 (the plant is kept there); the swing starts at that tick in both runs. The robot (``--robot``) is
+the plant's, the Python controller's and the one HELLO gives the MCU.
 """
 
 from __future__ import annotations
@@ -30,6 +31,7 @@ from brach_drake.hardware.in_the_loop import compare_runs, run_swing_in_the_loop
 from brach_drake.kinematics import hand_position
 from brach_drake.params import PAPER_ROBOT
 from brach_drake.planning import SwingPlan, plan_swing
+from brach_drake.scripts import add_robot_argument
 
 SIL_BUILD_TOOLS = ("make", "gcc")
 """What ``make -C embedded sil`` needs on PATH (embedded/Makefile: ``CC ?= gcc``, overridden by ``$CC``)."""
@@ -87,15 +89,16 @@ def main(argv=None) -> dict:
     ap.add_argument(
         "--plan", type=cli.existing_file, default=None, help="a saved SwingPlan (.npz) instead of planning"
     )
+    add_robot_argument(ap)
     ap.add_argument("--json", action="store_true", help="print one JSON object instead of the summary")
     ap.add_argument(
         "--allow-robot-mismatch",
         action="store_true",
-        help="run a --plan made for another robot than the paper robot run here (it will miss the bar)",
+        help="run a --plan made for another robot than the one run here (--robot; it will miss the bar)",
     )
     args = ap.parse_args(argv)
     require_sil_build_tools()
-    params = PAPER_ROBOT
+    params = args.robot
     if args.plan is not None:
         try:  # refuses a plan for another robot than the one run here, unless asked
             plan = SwingPlan.load(args.plan, params, allow_robot_mismatch=args.allow_robot_mismatch)
@@ -125,6 +128,7 @@ def main(argv=None) -> dict:
         "upload_time_s": hil["upload_s"],
         "mcu_mode_after": hil["mode"],
         "faults": hil["faults"],
+        "robot": params.name,
         "swing_T_s": T,
         "spacing_m": plan.spacing_m,
         "alpha": args.alpha,
