@@ -179,3 +179,124 @@ def test_hil_without_a_build_tool_exits_2_naming_it(tmp_path, missing):
     assert r.stderr.strip().splitlines() == [
         f"brach-drake hil: error: {missing} is not on PATH: the software-in-the-loop firmware is built "
         "with it (e.g. apt-get install make gcc)"], r.stderr
+
+
+# --robot FILE (brach_drake.scripts.add_robot_argument): an identified robot's parameter file
+
+
+def _reweighed_robot(tmp_path):
+    """The paper's robot with arms 20 % heavier and a body 20 % lighter (inertias scaled with the masses),
+    written as a robot file; returns (robot, path)."""
+    from dataclasses import replace
+
+    from brach_drake.identify.robot_file import load_robot, save_robot
+    from brach_drake.params import PAPER_ROBOT as P
+
+    robot = replace(P, name="reweighed", arm_mass_kg=1.2 * P.arm_mass_kg,
+                    arm_inertia_inplane_kgm2=1.2 * P.arm_inertia_inplane_kgm2,
+                    arm_inertia_axial_kgm2=1.2 * P.arm_inertia_axial_kgm2, body_mass_kg=0.8 * P.body_mass_kg,
+                    body_inertia_inplane_kgm2=0.8 * P.body_inertia_inplane_kgm2,
+                    body_inertia_axial_kgm2=0.8 * P.body_inertia_axial_kgm2)
+    path = save_robot(tmp_path / "robot.json", robot)
+    assert load_robot(path) == robot and load_robot(path).name == "reweighed"
+    return robot, path
+
+
+def test_plan_with_a_robot_file_plans_for_that_robot(tmp_path, capsys):
+    """The saved plan is made for the file's robot: it records that robot, its knots obey that robot's
+    dynamics (Drake's MultibodyPlant, not the planner's kernels) and not the paper robot's, and the hand
+    reaches the bar on that robot."""
+    import json
+
+    import numpy as np
+
+    from brach_drake.model import SwingModel
+    from brach_drake.params import PAPER_ROBOT
+    from brach_drake.planning import SwingPlan
+
+    robot, path = _reweighed_robot(tmp_path)
+    code, out, err = _dispatch(["plan", "--spacing", "0.4", "--robot", str(path), "--out", str(tmp_path),
+                                "--json"], capsys)
+    assert code == 0, err
+    summary = json.loads(out)
+    assert summary["robot"] == "reweighed" and summary["converged"]
+    plan = SwingPlan.load(summary["plan"], params=robot)
+    assert plan.params == robot
+    with pytest.raises(ValueError):  # a plan for another robot than the paper's
+        SwingPlan.load(summary["plan"], params=PAPER_ROBOT)
+    dt = np.diff(plan.t)
+
+    def euler_residual(params) -> float:  # the plan's explicit Euler step (paper eq. 3) on that robot
+        model = SwingModel(params)
+        steps = [plan.x[k] + dt[k] * model.dynamics(plan.x[k], plan.u[k]) for k in range(0, len(plan.u), 10)]
+        return float(np.abs(np.array(steps) - plan.x[1::10][: len(steps)]).max())
+
+    assert euler_residual(robot) < 1e-8 < 1e-4 < euler_residual(PAPER_ROBOT)
+    hand = SwingModel(robot).hand_position(plan.x[-1, :3])
+    assert np.linalg.norm(hand - [0.4, 0.0]) < robot.capture_radius_m
+    assert summary["final_hand_error_m"] == pytest.approx(float(np.linalg.norm(hand - [0.4, 0.0])), abs=1e-9)
+
+
+def test_swing_with_a_robot_file_plans_simulates_and_controls_that_robot(tmp_path, capsys, monkeypatch):
+    """swing --robot: the plan, the plant and the controllers' model are the file's robot, and it catches."""
+    import json
+
+    from brach_drake.commands import swing
+    from brach_drake.model import free_fall_time
+    from brach_drake.params import PAPER_ROBOT
+
+    robot, path = _reweighed_robot(tmp_path)
+    seen = []
+
+    def spy(params, plan, options):
+        seen.append((params, plan.params))
+        return simulate(params, plan, options)
+
+    simulate = swing.simulate_tracked_swing
+    monkeypatch.setattr(swing, "simulate_tracked_swing", spy)
+    code, out, err = _dispatch(["swing", "--spacing", "0.3", "--robot", str(path), "--json"], capsys)
+    assert code == 0, err
+    summary = json.loads(out)
+    assert seen == [(robot, robot)] and summary["robot"] == "reweighed" and summary["caught"]
+    assert summary["final_hand_error_m"] <= robot.capture_radius_m
+    assert summary["peak_torque_nm"] <= robot.motor.continuous_torque_nm + 1e-9  # the robot's motor limit
+    assert summary["duration_s"] == pytest.approx(2 * free_fall_time(robot, 0.3), rel=1e-6)
+    assert abs(summary["duration_s"] - 2 * free_fall_time(PAPER_ROBOT, 0.3)) > 1e-3  # another robot's T
+
+
+def _bad_robot_files(tmp_path):
+    """(file, fragment of the error) for robot files that must be refused at the parse."""
+    import json
+
+    from brach_drake.identify.robot_file import robot_document
+    from brach_drake.params import PAPER_ROBOT
+
+    doc = robot_document(PAPER_ROBOT)
+    negative, unknown = json.loads(json.dumps(doc)), json.loads(json.dumps(doc))
+    negative["robot"]["arm_mass_kg"] = -0.1
+    unknown["robot"]["arm_mass"] = 0.3
+    files = {"negative.json": json.dumps(negative), "unknown.json": json.dumps(unknown), "text.json": "{",
+             "version.json": json.dumps({**doc, "version": 99})}
+    for name, text in files.items():
+        (tmp_path / name).write_text(text)
+    return [
+        (tmp_path / "missing.json", "missing.json' does not exist or is not a file"),
+        (tmp_path / "negative.json", "robot: RobotParams.arm_mass_kg = -0.1: must be a finite number > 0"),
+        (tmp_path / "unknown.json", "unknown field(s) arm_mass; allowed:"),
+        (tmp_path / "text.json", "text.json: not JSON"),
+        (tmp_path / "version.json", "version 99; this reader reads 'brach_drake.robot' version 1"),
+    ]
+
+
+@pytest.mark.parametrize("command, argv", [
+    ("plan", []), ("swing", ["--spacing", "0.3"]), ("ladder", ["--no-html"]), ("console", ["--sil"]),
+    ("hil", []), ("pil", []),
+])
+def test_a_bad_robot_file_is_refused_at_the_parse_naming_the_file_and_field(tmp_path, capsys, command, argv):
+    for path, fragment in _bad_robot_files(tmp_path):
+        out = tmp_path / "never"
+        to_out = ["--out", str(out)] if command in ("plan", "ladder", "console") else []
+        code, stdout, err = _dispatch([command, *argv, *to_out, "--robot", str(path), "--json"], capsys)
+        assert code == 2 and stdout == "" and "Traceback" not in err, (path, err)
+        assert f"brach-drake {command}: error: argument --robot: " in err and fragment in err, (path, err)
+        assert not out.exists()
