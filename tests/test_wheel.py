@@ -1,6 +1,7 @@
 """The package as a new user gets it: the wheel built from a clean copy of the checkout (no setuptools
-deprecation warning), installed into a fresh venv outside the repo, and ``brach-drake plan`` / ``brach-drake
-hil`` run from a directory outside the repo, with the models and the firmware sources the wheel carries.
+deprecation warning), installed into a fresh venv outside the repo, and ``brach-drake plan``, ``swing``,
+``hil`` and ``pil`` run from a directory outside the repo, with the models and the firmware sources the wheel
+carries.
 
 The venv holds only the wheel; the heavy dependencies (Drake, numpy, numba, ...) come from the shared venv's
 site-packages through a ``.pth`` path entry, which adds the directory to ``sys.path`` without running that
@@ -20,6 +21,7 @@ from pathlib import Path
 import pytest
 
 from brach_drake import resources
+from brach_drake.params import PAPER_ROBOT
 
 ROOT = Path(__file__).resolve().parents[1]
 CHECKOUT_ONLY_ENV = ("PYTHONPATH", "BD_EMBEDDED_DIR", "BD_SIL_FIRMWARE", resources.BUILD_DIR_ENV)
@@ -116,8 +118,8 @@ def test_the_installed_package_is_the_wheel_with_its_data(venv):
     assert data and [f for f in data if not (package.parent / f).is_file()] == []  # identify's excitation
 
 
-def test_brach_drake_plan_then_hil_from_outside_the_repo(venv):
-    """One test, as a user would run them: the second command reuses the planner's compiled kernels (numba's
+def test_brach_drake_plan_swing_then_hil_from_outside_the_repo(venv):
+    """One test, as a user would run them: the later commands reuse the planner's compiled kernels (numba's
     cache in the installed package) instead of compiling them in parallel with the first."""
     r = _run(venv, venv["bin"] / "brach-drake", "plan", "--spacing", "0.4", "--json", "--out", "plans")
     assert r.returncode == 0, r.stderr[-3000:]
@@ -125,6 +127,13 @@ def test_brach_drake_plan_then_hil_from_outside_the_repo(venv):
     assert out["converged"] and out["final_hand_error_m"] < 0.01
     assert out["final_cost"] < 0.01 * out["initial_cost"]
     assert (venv["cwd"] / out["plan"]).is_file() and Path(out["plan"]).parent == Path("plans")
+
+    r = _run(venv, venv["bin"] / "brach-drake", "swing", "--spacing", "0.3", "--json")
+    assert r.returncode == 0, r.stderr[-3000:]
+    out = json.loads(r.stdout)
+    assert out["caught"] and out["robot"] == PAPER_ROBOT.name and out["controller"] == "pid_iol"
+    assert out["final_hand_error_m"] < 0.01
+    assert 0 < out["peak_torque_nm"] <= PAPER_ROBOT.motor.continuous_torque_nm + 1e-9
 
     r = _run(venv, venv["bin"] / "brach-drake", "hil", "--json")
     assert r.returncode == 0, r.stderr[-3000:]
@@ -148,6 +157,23 @@ def test_the_installed_firmware_sources_are_mirrored_where_bd_build_dir_says(ven
     assert Path(r.stdout.strip()) == build_dir
     assert (build_dir / "Makefile").read_text() == (ROOT / "embedded" / "Makefile").read_text()
     assert sorted(p.name for p in build_dir.iterdir()) == sorted(resources.PACKAGED_SOURCES["embedded"])
+
+
+@pytest.mark.parametrize("present, missing, target", [
+    ("arm-none-eabi-gcc", "qemu-system-arm", "qemu"), ("qemu-system-arm", "arm-none-eabi-gcc", "toolchain")])
+def test_brach_drake_pil_without_a_tool_says_how_to_install_it(venv, tmp_path, present, missing, target):
+    """The installed pil needs QEMU and the ARM toolchain besides the firmware sources the wheel carries: a
+    missing one is one line naming it and its install target, exit 2, before any work."""
+    tools = tmp_path / "bin"
+    tools.mkdir()
+    (tools / present).write_text("#!/bin/sh\nexit 1\n")  # a stand-in, only looked up
+    (tools / present).chmod(0o755)
+    r = subprocess.run([str(venv["bin"] / "brach-drake"), "pil", "--json"], cwd=venv["cwd"],
+                       env={**venv["env"], "PATH": str(tools)}, capture_output=True, text=True, timeout=120)
+    assert r.returncode == 2 and r.stdout == "", r.stderr[-2000:]
+    assert r.stderr.strip().splitlines() == [
+        f"brach-drake pil: error: {missing} is not on PATH: `make -C embedded {target}` installs it "
+        "(root or sudo)"]
 
 
 def test_the_brach_drake_script_names_a_bad_flag(venv):
