@@ -17,7 +17,7 @@ from .study.designs import DEFAULT_SPACING_M, PAPER_MASS_CASES
 from .study.scale import RANDOM_STARTS
 
 FREE_SWING_ROBOTS = {"paper": PAPER_ROBOT, "disturbance": DISTURBANCE_ROBOT}
-"""The robots of ``diagrams/free_swing.py --robot``."""
+"""The robots ``diagrams/free_swing.py --robot`` knows by name (besides a robot file)."""
 
 FREE_SWING_MAX_DURATION_S = 60.0
 """The free swing's longest simulation: the recording holds one sample per 2 ms; a minute is plenty."""
@@ -55,11 +55,28 @@ def add_robot_argument(ap: argparse.ArgumentParser) -> None:
                          "(default: the paper's robot)")
 
 
+def free_swing_robot(text: str) -> RobotParams:
+    """``type=`` for free-swing's ``--robot``: a robot of :data:`FREE_SWING_ROBOTS` by name, or a robot
+    file."""
+    if text in FREE_SWING_ROBOTS:
+        return FREE_SWING_ROBOTS[text]
+    try:
+        return robot_file(text)
+    except argparse.ArgumentTypeError as err:
+        names = ", ".join(sorted(FREE_SWING_ROBOTS))
+        raise argparse.ArgumentTypeError(f"{err} (or a robot by name: {names})") from None
+
+
+free_swing_robot.__name__ = "robot"
+
+
 def free_swing_args(argv: list[str] | None = None, description: str | None = None) -> argparse.Namespace:
-    """``diagrams/free_swing.py``: robot, spacing (must be in reach), duration, output."""
+    """``diagrams/free_swing.py``: robot (``args.robot``: its RobotParams), spacing (must be in reach),
+    duration, output."""
     parser = _parser(description)
-    parser.add_argument("--robot", choices=sorted(FREE_SWING_ROBOTS), default="paper",
-                        help="robot (default paper)")
+    parser.add_argument("--robot", type=free_swing_robot, default="paper", metavar="NAME|FILE",
+                        help=f"robot: {' or '.join(sorted(FREE_SWING_ROBOTS))}, or a robot parameter file "
+                             "(default paper)")
     parser.add_argument(
         "--spacing", type=cli.real(0.0, None, lo_open=True), default=None,
         help=f"bar spacing in m (default 0.4, or {DISTURBANCE_SPACING_M} for the disturbance robot)",
@@ -72,9 +89,9 @@ def free_swing_args(argv: list[str] | None = None, description: str | None = Non
     parser.add_argument("--json", action="store_true", help="print one JSON object instead of text")
     args = parser.parse_args(argv)
     if args.spacing is None:
-        args.spacing = 0.4 if args.robot == "paper" else DISTURBANCE_SPACING_M
+        args.spacing = DISTURBANCE_SPACING_M if args.robot is DISTURBANCE_ROBOT else 0.4
     try:
-        swing_configurations(FREE_SWING_ROBOTS[args.robot], args.spacing)
+        swing_configurations(args.robot, args.spacing)
     except ValueError as err:
         parser.error(f"argument --spacing: {err}")
     return args

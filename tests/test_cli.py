@@ -290,13 +290,30 @@ def _bad_robot_files(tmp_path):
 
 @pytest.mark.parametrize("command, argv", [
     ("plan", []), ("swing", ["--spacing", "0.3"]), ("ladder", ["--no-html"]), ("console", ["--sil"]),
-    ("hil", []), ("pil", []),
+    ("hil", []), ("pil", []), ("free-swing", []),
 ])
 def test_a_bad_robot_file_is_refused_at_the_parse_naming_the_file_and_field(tmp_path, capsys, command, argv):
     for path, fragment in _bad_robot_files(tmp_path):
         out = tmp_path / "never"
-        to_out = ["--out", str(out)] if command in ("plan", "ladder", "console") else []
+        to_out = ["--out", str(out)] if command in ("plan", "ladder", "console", "free-swing") else []
         code, stdout, err = _dispatch([command, *argv, *to_out, "--robot", str(path), "--json"], capsys)
         assert code == 2 and stdout == "" and "Traceback" not in err, (path, err)
         assert f"brach-drake {command}: error: argument --robot: " in err and fragment in err, (path, err)
         assert not out.exists()
+
+
+def test_free_swing_takes_a_robot_by_name_or_a_robot_file(tmp_path, capsys):
+    from brach_drake.params import DISTURBANCE_ROBOT, DISTURBANCE_SPACING_M, PAPER_ROBOT
+    from brach_drake.scripts import free_swing_args
+
+    robot, path = _reweighed_robot(tmp_path)
+    args = free_swing_args(["--robot", str(path)])
+    assert args.robot == robot and args.robot.name == "reweighed" and args.spacing == 0.4
+    assert free_swing_args([]).robot is PAPER_ROBOT
+    args = free_swing_args(["--robot", "disturbance"])
+    assert args.robot is DISTURBANCE_ROBOT and args.spacing == DISTURBANCE_SPACING_M
+    with pytest.raises(SystemExit):
+        free_swing_args(["--robot", "papr"])
+    err = capsys.readouterr().err
+    assert "argument --robot: 'papr' does not exist or is not a file" in err
+    assert "(or a robot by name: disturbance, paper)" in err

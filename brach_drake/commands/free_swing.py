@@ -26,12 +26,12 @@ from pydrake.all import Meshcat, Simulator  # noqa: E402
 
 from brach_drake.kinematics import swing_configurations  # noqa: E402
 from brach_drake.model import SwingModel, build_swing_diagram, free_fall_time  # noqa: E402
-from brach_drake.scripts import FREE_SWING_ROBOTS, free_swing_args  # noqa: E402
+from brach_drake.scripts import free_swing_args  # noqa: E402
 
 
 def main(argv: list[str] | None = None) -> int:
     args = free_swing_args(argv, __doc__.split("\n\n")[0])
-    params = FREE_SWING_ROBOTS[args.robot]
+    params = args.robot
     model = SwingModel(params)
     q0, _ = swing_configurations(params, args.spacing)
     t_freefall = free_fall_time(params, args.spacing, model=model)
