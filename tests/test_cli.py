@@ -317,3 +317,41 @@ def test_free_swing_takes_a_robot_by_name_or_a_robot_file(tmp_path, capsys):
     err = capsys.readouterr().err
     assert "argument --robot: 'papr' does not exist or is not a file" in err
     assert "(or a robot by name: disturbance, paper)" in err
+
+
+@pytest.fixture(scope="module")
+def robot_plans(tmp_path_factory):
+    """The reweighed robot's file, and saved 0.4 m plans for it and for the paper's robot."""
+    from brach_drake.params import PAPER_ROBOT
+    from brach_drake.planning import plan_swing
+
+    d = tmp_path_factory.mktemp("robot_plans")
+    robot, path = _reweighed_robot(d)
+    limit = PAPER_ROBOT.motor.continuous_torque_nm
+    plan_swing(robot, 0.4, torque_limit_nm=limit).save(d / "reweighed")
+    plan_swing(PAPER_ROBOT, 0.4, torque_limit_nm=limit).save(d / "paper")
+    return {"robot": robot, "file": path, "reweighed": d / "reweighed.npz", "paper": d / "paper.npz"}
+
+
+def test_hil_and_console_refuse_a_plan_for_another_robot_than_the_robot_file(robot_plans, tmp_path, capsys):
+    for command in (["hil"], ["console", "--sil", "--out", str(tmp_path / "never")]):
+        code, out, err = _dispatch([*command, "--plan", str(robot_plans["paper"]), "--robot",
+                                    str(robot_plans["file"]), "--json"], capsys)
+        assert code == 2 and out == "" and "Traceback" not in err, err
+        assert "argument --plan: " in err and "another robot" in err and "arm_mass_kg" in err, err
+    assert not (tmp_path / "never").exists()
+
+
+def test_hil_runs_the_robot_file_on_the_firmware(robot_plans, capsys):
+    """hil --robot with a plan for that robot: the MCU is told the robot (HELLO) and accepts the plan for it
+    (it refuses a plan for another robot than HELLO's), the plant and the Python controller run it, and the
+    firmware's run matches the Python one on that robot."""
+    import json
+
+    code, out, err = _dispatch(["hil", "--plan", str(robot_plans["reweighed"]), "--robot",
+                                str(robot_plans["file"]), "--json"], capsys)
+    assert code == 0, err
+    summary = json.loads(out.strip().splitlines()[-1])
+    assert summary["robot"] == "reweighed" and summary["caught"] and summary["faults"] == [], summary
+    assert summary["max_joint_difference_rad"] < 1e-3  # the firmware (float32) against the Python controller
+    assert summary["final_hand_error_m"] < robot_plans["robot"].capture_radius_m
