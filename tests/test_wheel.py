@@ -157,6 +157,11 @@ def test_the_installed_firmware_sources_are_mirrored_where_bd_build_dir_says(ven
     assert Path(r.stdout.strip()) == build_dir
     assert (build_dir / "Makefile").read_text() == (ROOT / "embedded" / "Makefile").read_text()
     assert sorted(p.name for p in build_dir.iterdir()) == sorted(resources.PACKAGED_SOURCES["embedded"])
+    # every source and header of the SIL and PIL builds is there (make stops at a missing prerequisite)
+    for target, output in (("sil", "-o build/host/brach_fw_sil"), ("pil", "-o build/pil/brach_fw_pil.elf")):
+        dry = subprocess.run(["make", "-C", str(build_dir), "-n", "--no-print-directory", target],
+                             capture_output=True, text=True, timeout=60)
+        assert dry.returncode == 0 and output in dry.stdout, dry.stderr[-2000:]
 
 
 @pytest.mark.parametrize("present, missing, target", [
