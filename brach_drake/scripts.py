@@ -48,8 +48,9 @@ robot_file.__name__ = "robot file"
 
 
 def add_robot_argument(ap: argparse.ArgumentParser) -> None:
-    """The shared ``--robot FILE`` flag: ``args.robot`` is that file's :class:`RobotParams` (default the
-    paper's robot), the robot of the plant and of the controllers' model."""
+    """The shared ``--robot FILE`` flag: ``args.robot`` is that file's
+    :class:`~brach_drake.params.RobotParams` (default the paper's robot), the robot of the plant and of the
+    controllers' model."""
     ap.add_argument("--robot", type=robot_file, default=PAPER_ROBOT, metavar="FILE",
                     help="robot parameter file, e.g. an identified robot from `brach-drake identify --out` "
                          "(default: the paper's robot)")

@@ -1,9 +1,11 @@
 """Identify the swing model from an excitation log, or hold identification to a hidden robot in simulation.
 
-brach-drake identify --log DIR/session.jsonl --out robot.json [--nominal FILE] [--cutoff HZ]
-    [--actuator-delay S] [--json]
-brach-drake identify --true-robot FILE | --seed S  [--cycles N] [--write-log FILE] [--out FILE] --json
-brach-drake identify --design [--excitation FILE]   (re-design the stored excitation)
+    brach-drake identify --log DIR/session.jsonl --out robot.json [--nominal FILE] [--cutoff HZ]
+        [--actuator-delay S] [--json]
+
+    brach-drake identify --true-robot FILE | --seed S  [--cycles N] [--write-log FILE] [--out FILE] --json
+
+    brach-drake identify --design [--excitation FILE]   (re-design the stored excitation)
 
 The first fits theta from the log's telemetry (angles, commanded torques), writes the identified robot file
 and prints nominal vs identified. The second runs the stored excitation on the robot in FILE (or on a hidden
