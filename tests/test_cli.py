@@ -355,3 +355,41 @@ def test_hil_runs_the_robot_file_on_the_firmware(robot_plans, capsys):
     assert summary["robot"] == "reweighed" and summary["caught"] and summary["faults"] == [], summary
     assert summary["max_joint_difference_rad"] < 1e-3  # the firmware (float32) against the Python controller
     assert summary["final_hand_error_m"] < robot_plans["robot"].capture_radius_m
+
+
+class _Reached(Exception):
+    """Raised by a stand-in for a command's first heavy call, once it has recorded its robot."""
+
+
+@pytest.mark.parametrize("command, argv, module, replaced", [
+    ("ladder", ["--no-html"], "ladder", ("plan_ladder",)),
+    ("ladder", ["--no-html", "--continuous"], "ladder", ("plan_continuous",)),
+    ("pil", [], "pil", ("plan_swing",)),
+    ("console", ["--sil"], "console", ("ConsoleApp.sil",)),
+    ("console", ["--port", "/dev/null"], "console", ("ConsoleApp.serial",)),
+])
+def test_the_robot_file_reaches_the_library(tmp_path, monkeypatch, command, argv, module, replaced):
+    """--robot's RobotParams is what the command hands the planner / the console (wiring only: the heavy
+    call is replaced by a stand-in that records the robot and stops)."""
+    import importlib
+
+    robot, path = _reweighed_robot(tmp_path)
+    mod = importlib.import_module(f"brach_drake.commands.{module}")
+    seen = []
+
+    def stand_in(*args, **kwargs):
+        seen.append(kwargs["params"] if "params" in kwargs else args[0])
+        raise _Reached
+
+    (name,) = replaced
+    if "." in name:  # a class's constructor: a stand-in class with that one method
+        cls, method = name.split(".")
+        monkeypatch.setattr(mod, cls, type(cls, (), {method: staticmethod(stand_in)}))
+    else:
+        monkeypatch.setattr(mod, name, stand_in)
+    if command == "pil":
+        monkeypatch.setattr(mod, "missing_tool", lambda: None)  # QEMU and the toolchain need not be here
+    out = ["--out", str(tmp_path / "out")] if command in ("ladder", "console") else []
+    with pytest.raises(_Reached):
+        mod.main([*argv, *out, "--robot", str(path)])
+    assert seen == [robot] and seen[0].name == "reweighed"
