@@ -32,14 +32,14 @@ class Command:
 
 COMMANDS: dict[str, Command] = {
     "plan": Command("plan", "diagrams/plan_swing.py", "plan one swing with iLQR, save and plot it"),
-    "swing": Command(None, "diagrams/swing.py", "simulate one tracked swing"),
-    "ladder": Command(None, "diagrams/ladder.py", "traverse a ladder of bars"),
+    "swing": Command("swing", "diagrams/swing.py", "simulate one tracked swing"),
+    "ladder": Command("ladder", "diagrams/ladder.py", "traverse a ladder of bars"),
     "study": Command("study", "diagrams/design_study.py", "the design study (paper Sec. VI-B), --scale"),
     "campaign": Command(None, "benchmarks/robustness.py", "the robustness campaign over seeds"),
     "hil": Command("hil", "diagrams/hil.py", "one swing with the host-built firmware in the loop"),
-    "pil": Command(None, "diagrams/pil.py", "one swing with the firmware on an emulated Cortex-M4F"),
+    "pil": Command("pil", "diagrams/pil.py", "one swing with the firmware on an emulated Cortex-M4F"),
     "console": Command("console", "diagrams/console.py", "the operator console in the browser"),
-    "identify": Command(None, "diagrams/identify.py", "identify the swing model from an excitation log"),
+    "identify": Command("identify", "diagrams/identify.py", "identify the swing model from a log"),
     "free-swing": Command("free_swing", "diagrams/free_swing.py", "the passive swing, with an animation"),
     "continuous": Command("continuous", "diagrams/continuous.py", "continuous brachiation along a ladder"),
     "ricochetal": Command("ricochetal", "diagrams/ricochetal.py", "a ricochetal swing with flight"),
