@@ -17,7 +17,10 @@
 #                      (COVERAGE_UNIT_TESTS=0: the fuzzer alone)
 # Environment: FUZZ_SECONDS (per seed, default 0.7), FUZZ_SESSION_TICKS (stateful fuzzer, per seed, 200000), BD_REQUIRE_TARGET=1 makes a missing cross compiler an error.
 
-CC ?= gcc
+# make's built-in CC (cc) would win over `CC ?= gcc`: gcc unless the caller chose a compiler
+ifeq ($(origin CC),default)
+CC = gcc
+endif
 ARM_CC ?= arm-none-eabi-gcc
 ARM_SIZE ?= arm-none-eabi-size
 ARM_OBJCOPY ?= arm-none-eabi-objcopy
