@@ -31,10 +31,11 @@ from pathlib import Path
 
 import numpy as np
 import pydrake.symbolic as sym
+from pydrake.multibody.plant import MultibodyPlant
 
 from .layout import SWING_STATE
 from .model import make_swing_plant
-from .params import RobotParams
+from .params import Ladder, RobotParams
 
 _UNARY = {
     sym.ExpressionKind.Sin: "sin",
@@ -45,8 +46,11 @@ _UNARY = {
 }
 _UPPER = [(0, 0), (0, 1), (0, 2), (1, 1), (1, 2), (2, 2)]
 _KERNELS = Path(__file__).with_name("swing_kernels.py")
-_ARGS = "c, q0, q1, q2, v0, v1, v2"
-_GENERATOR_INPUTS = ("symbolic_dynamics.py", "swing_kernels.py", "model.py", "sdf.py", "params.py")
+_FREE_KERNELS = Path(__file__).with_name("free_kernels.py")
+_GENERATOR_INPUTS = {
+    "swing": ("symbolic_dynamics.py", "swing_kernels.py", "model.py", "sdf.py", "params.py"),
+    "free": ("symbolic_dynamics.py", "free_kernels.py", "traverse/plant.py", "sdf.py", "params.py"),
+}
 
 
 _STRUCTURAL = (0.0, 1.0, -1.0)  # constants written as literals (they are structure, not design numbers)
@@ -278,35 +282,75 @@ def symbolic_swing_model(params: RobotParams):
     return plant, context, q, v, M, [C[i] - tau_g[i] for i in range(3)]
 
 
-def generate_source(params: RobotParams) -> tuple[str, np.ndarray]:
-    """(module text, constants c): the generated ``mass_and_bias``/``derivatives`` code of the swing model
-    of ``params`` followed by the kernels of ``swing_kernels.py``."""
-    _, _, q, v, M, h = symbolic_swing_model(params)
-    inputs = [f"q{i}" for i in range(3)] + [f"v{i}" for i in range(3)]
-    names = {**{q[i].get_name(): f"q{i}" for i in range(3)}, **{v[i].get_name(): f"v{i}" for i in range(3)}}
+def symbolic_free_model(params: RobotParams):
+    """(plant, context, q, v, M, h) of the free robot of ``params`` in Drake's symbolic scalar, coordinates
+    [x, z, q1, q2, q3] of the ladder plant (``brach_drake.traverse.plant.add_robot_and_bars``): the source of
+    the multi-phase planner's flight and pinned-swing kernels (``free_kernels.py``)."""
+    from .traverse.plant import add_robot_and_bars  # the ladder plant's robot and root joints
+
+    plant = MultibodyPlant(time_step=0.0)
+    add_robot_and_bars(plant, params, Ladder((params.arm_length_m,)))  # welded bars add no coordinates
+    plant.Finalize()
+    plant = plant.ToSymbolic()
+    context = plant.CreateDefaultContext()
+    q = sym.MakeVectorVariable(5, "q")
+    v = sym.MakeVectorVariable(5, "v")
+    plant.SetPositions(context, q)
+    plant.SetVelocities(context, v)
+    M = plant.CalcMassMatrix(context)
+    C, tau_g = plant.CalcBiasTerm(context), plant.CalcGravityGeneralizedForces(context)
+    return plant, context, q, v, M, [C[i] - tau_g[i] for i in range(5)]
+
+
+def _model_code(q, v, M, h) -> tuple[str, np.ndarray]:
+    """(text of ``mass_and_bias`` and ``derivatives``, constants c) of a model with n = len(q) coordinates:
+    ``mass_and_bias(c, q0.., v0..)`` returns M's upper triangle row by row, then h; ``derivatives(c, q0..,
+    v0.., d)`` writes those, dM_upper/dq_k for each k, dh_i/dq_k (row-major), dh_i/dv_k (row-major)."""
+    n = len(q)
+    upper = [(i, j) for i in range(n) for j in range(i, n)]
+    inputs = [f"q{i}" for i in range(n)] + [f"v{i}" for i in range(n)]
+    args = "c, " + ", ".join(inputs)
+    names = {**{q[i].get_name(): f"q{i}" for i in range(n)}, **{v[i].get_name(): f"v{i}" for i in range(n)}}
     slots: dict = {}
     constants: list[float] = []
-    exprs = [M[i, j] for i, j in _UPPER] + h
+    exprs = [M[i, j] for i, j in upper] + list(h)
+    nm = len(upper)
 
     w = _CodeWriter(names, inputs, slots, constants)
     outs = [w.emit(e, j) for j, e in enumerate(exprs)]
-    mass_and_bias = (f"@njit(cache=True)\ndef mass_and_bias({_ARGS}):\n" + "\n".join(w.lines)
+    mass_and_bias = (f"@njit(cache=True)\ndef mass_and_bias({args}):\n" + "\n".join(w.lines)
                      + f"\n    return ({', '.join(outs)})\n")
 
     w = _CodeWriter(names, inputs, slots, constants)
     values, grads = zip(*(w.emit_with_derivatives(e, j) for j, e in enumerate(exprs)), strict=True)
     outs = list(values)
-    outs += [grads[u].get(k, "0.0") for k in range(3) for u in range(6)]  # dM_ij/dq_k, (i, j) upper
-    outs += [grads[6 + i].get(k, "0.0") for i in range(3) for k in range(3)]  # dh_i/dq_k
-    outs += [grads[6 + i].get(3 + k, "0.0") for i in range(3) for k in range(3)]  # dh_i/dv_k
-    derivatives = (f"@njit(cache=True)\ndef derivatives({_ARGS}, d):\n" + "\n".join(w.lines) + "\n"
+    outs += [grads[u].get(k, "0.0") for k in range(n) for u in range(nm)]  # dM_ij/dq_k, (i, j) upper
+    outs += [grads[nm + i].get(k, "0.0") for i in range(n) for k in range(n)]  # dh_i/dq_k
+    outs += [grads[nm + i].get(n + k, "0.0") for i in range(n) for k in range(n)]  # dh_i/dv_k
+    derivatives = (f"@njit(cache=True)\ndef derivatives({args}, d):\n" + "\n".join(w.lines) + "\n"
                    + "\n".join(f"    d[{j}] = {o}" for j, o in enumerate(outs)) + "\n")
+    return mass_and_bias + "\n\n" + derivatives, np.array(constants if constants else [0.0])
 
-    header = ("# Generated by brach_drake.symbolic_dynamics from Drake's symbolic swing model; do not edit.\n"
-              "from math import cos, exp, log, sin, sqrt  # noqa: F401\n\n"
-              "from numba import njit\n\n\n")
-    text = header + mass_and_bias + "\n\n" + derivatives + "\n\n" + _KERNELS.read_text()
-    return text, np.array(constants if constants else [0.0])
+
+_HEADER = ("# Generated by brach_drake.symbolic_dynamics from Drake's symbolic {model}; do not edit.\n"
+           "from math import cos, exp, log, sin, sqrt  # noqa: F401\n\n"
+           "from numba import njit\n\n\n")
+
+
+def generate_source(params: RobotParams) -> tuple[str, np.ndarray]:
+    """(module text, constants c): the generated ``mass_and_bias``/``derivatives`` code of the swing model
+    of ``params`` followed by the kernels of ``swing_kernels.py``."""
+    _, _, q, v, M, h = symbolic_swing_model(params)
+    code, constants = _model_code(q, v, M, h)
+    return _HEADER.format(model="swing model") + code + "\n\n" + _KERNELS.read_text(), constants
+
+
+def generate_free_source(params: RobotParams) -> tuple[str, np.ndarray]:
+    """(module text, constants c): the generated code of the free robot of ``params``
+    (:func:`symbolic_free_model`) followed by the kernels of ``free_kernels.py``."""
+    _, _, q, v, M, h = symbolic_free_model(params)
+    code, constants = _model_code(q, v, M, h)
+    return _HEADER.format(model="free robot") + code + "\n\n" + _FREE_KERNELS.read_text(), constants
 
 
 def cache_directory() -> Path:
@@ -327,12 +371,13 @@ def cache_directory() -> Path:
                        "set BRACH_DRAKE_CACHE_DIR")
 
 
-def _cached_source(params: RobotParams) -> tuple[str, np.ndarray]:
-    """:func:`generate_source` of ``params``, remembered on disk: keyed by the design and by everything the
-    generated code depends on (Drake's version and this package's model, SDF, generator and kernel sources),
-    so a later process skips Drake's symbolic conversion."""
-    inputs = [json.dumps(params.to_dict(), sort_keys=True), importlib.metadata.version("drake")]
-    inputs += [Path(__file__).with_name(f).read_text() for f in _GENERATOR_INPUTS]
+def _cached_source(params: RobotParams, model: str = "swing") -> tuple[str, np.ndarray]:
+    """:func:`generate_source` (``model`` "swing") or :func:`generate_free_source` ("free") of ``params``,
+    remembered on disk: keyed by the design and by everything the generated code depends on (Drake's version
+    and this package's model, SDF, generator and kernel sources), so a later process skips Drake's symbolic
+    conversion."""
+    inputs = [model, json.dumps(params.to_dict(), sort_keys=True), importlib.metadata.version("drake")]
+    inputs += [(Path(__file__).parent / f).read_text() for f in _GENERATOR_INPUTS[model]]
     key = hashlib.sha256("\0".join(inputs).encode()).hexdigest()[:24]
     directory = cache_directory()
     entry = directory / f"design_{key}.json"
@@ -343,9 +388,9 @@ def _cached_source(params: RobotParams) -> tuple[str, np.ndarray]:
             return text, np.array(meta["constants"], dtype=float)
     except (OSError, ValueError, KeyError, TypeError):
         pass  # not cached (or damaged): generate
-    text, constants = generate_source(params)
+    text, constants = (generate_source if model == "swing" else generate_free_source)(params)
     digest = hashlib.sha256(text.encode()).hexdigest()[:20]
-    meta = {"module": f"brach_drake_swing_{digest}.py", "digest": digest, "constants": constants.tolist()}
+    meta = {"module": f"brach_drake_{model}_{digest}.py", "digest": digest, "constants": constants.tolist()}
     _write_once(directory / meta["module"], text)
     tmp = entry.with_suffix(f".{os.getpid()}.tmp")
     try:
@@ -373,10 +418,10 @@ def _write_once(path: Path, text: str) -> None:
         Path(tmp).unlink(missing_ok=True)
 
 
-def _load_module(text: str):
+def _load_module(text: str, model: str = "swing"):
     """Import the generated module ``text`` (written once, under the hash of its text)."""
     digest = hashlib.sha256(text.encode()).hexdigest()[:20]
-    name = f"brach_drake_swing_{digest}"
+    name = f"brach_drake_{model}_{digest}"
     if name in sys.modules:
         return sys.modules[name]
     path = cache_directory() / f"{name}.py"
@@ -431,3 +476,21 @@ class SymbolicSwingDynamics:
 def compiled_swing_dynamics(params: RobotParams) -> SymbolicSwingDynamics:
     """The compiled dynamics of ``params``, built once per design (a pure function of the frozen params)."""
     return SymbolicSwingDynamics(params)
+
+
+class FreeRobotDynamics:
+    """The compiled kernels of the free robot of one design (``free_kernels.py`` after the code generated from
+    :func:`symbolic_free_model`): ``kernels`` the module (shared by designs of the same structure),
+    ``constants`` the design's constant vector c, ``build_time_s`` the time to build and import it."""
+
+    def __init__(self, params: RobotParams):
+        t0 = time.perf_counter()
+        self.source, self.constants = _cached_source(params, "free")
+        self.kernels = _load_module(self.source, "free")
+        self.build_time_s = time.perf_counter() - t0
+
+
+@lru_cache(maxsize=32)
+def compiled_free_dynamics(params: RobotParams) -> FreeRobotDynamics:
+    """The compiled free-robot kernels of ``params``, built once per design."""
+    return FreeRobotDynamics(params)

@@ -9,10 +9,11 @@ from pydrake.all import MultibodyPlant, Simulator
 
 from brach_drake.hybrid import flight
 from brach_drake.hybrid.impact import catch_reset, impact_energy_loss, plastic_impact, reroot
-from brach_drake.hybrid.phases import phase_rollout
+from brach_drake.hybrid.phases import RobotPhase
 from brach_drake.kinematics import hand_position, swing_configurations
 from brach_drake.params import GRAVITY_MPS2, PAPER_ROBOT, Ladder
 from brach_drake.sdf import ROBOT_MODEL_NAME
+from brach_drake.symbolic_dynamics import compiled_free_dynamics
 from brach_drake.traverse.plant import add_robot_and_bars, reroot_state
 
 P = PAPER_ROBOT
@@ -85,9 +86,9 @@ def test_simulated_flight_keeps_com_parabola_and_momentum_about_com(free_plant, 
     assert shape_moved > 0.2  # the shape really changed: the test is not of a rigid body
     # the planner's RK4 rollout is a second method: it ends where Drake does
     N = 200
-    xs, _, ok = phase_rollout(PRM, False, x0, 0.4 / N, np.zeros((N + 1, 10)), np.tile(u, (N, 1)),
-                              np.zeros((N, 2)), np.zeros((N, 2, 10)), np.zeros((N, 2)), 0.4 / N,
-                              np.full(2, -np.inf), np.full(2, np.inf))
+    phase = RobotPhase(PRM, False, N, np.inf, (0.1, 1.0), dynamics=compiled_free_dynamics(P))
+    xs, _, ok = phase.rollout(x0, 0.4 / N, np.zeros((N + 1, 10)), np.tile(u, (N, 1)), np.zeros((N, 2)),
+                              np.zeros((N, 2, 10)), np.zeros((N, 2)), 0.4 / N)
     assert ok
     np.testing.assert_allclose(xs[-1], plant.GetPositionsAndVelocities(context), rtol=1e-6, atol=1e-6)
     assert flight.angular_momentum(P, xs[-1]) == pytest.approx(H0, rel=1e-8)

@@ -13,9 +13,10 @@ import pytest
 from brach_drake.hybrid.continuous import ContinuousOptions, continuous_problem
 from brach_drake.hybrid.flight import hand_right, model_vector, rk4_step
 from brach_drake.hybrid.impact import SWAP, catch_jacobian, catch_kernel, impact_kernel
-from brach_drake.hybrid.phases import hand_velocity, phase_linearize
+from brach_drake.hybrid.phases import RobotPhase, hand_velocity
 from brach_drake.multiphase import MultiPhaseOptions, solve_multiphase
 from brach_drake.params import PAPER_ROBOT, Ladder
+from brach_drake.symbolic_dynamics import compiled_free_dynamics
 
 sys.path.insert(0, str(Path(__file__).resolve().parent.parent / "benchmarks"))
 from multiphase_slsqp import KnotShooting  # noqa: E402
@@ -80,6 +81,55 @@ def test_catch_conserves_angular_momentum_about_the_new_pivot():
         np.testing.assert_allclose(v2[::-1], v, atol=1e-6)
 
 
+def _phase(params, pinned, num_steps=1):
+    return RobotPhase(model_vector(params), pinned, num_steps, 1e3, (1e-3, 1e3),
+                      dynamics=compiled_free_dynamics(params))
+
+
+def _complex_step_rk4(prm, x, u, h, pinned):
+    """d x+/dx, d x+/du, d x+/dh of the closed-form model's RK4 step (:func:`.flight.rk4_step`) by complex
+    step: a second method, exact to round-off, on an independent model (the closed-form Lagrangian)."""
+    e = 1e-30
+    xc, uc = x.astype(complex), u.astype(complex)
+    A = np.array([rk4_step(prm, xc + 1j * e * d, uc, uc, h + 0j, pinned).imag / e for d in np.eye(10)]).T
+    B = np.array([rk4_step(prm, xc, uc + 1j * e * d, uc + 1j * e * d, h + 0j, pinned).imag / e
+                  for d in np.eye(2)]).T
+    Fh = rk4_step(prm, xc, uc, uc, h + 1j * e, pinned).imag / e
+    return A, B, Fh
+
+
+def test_generated_free_robot_kernels_are_the_closed_form_model():
+    """The planner's compiled step and its exact Jacobians, generated from Drake's symbolic free robot,
+    against the closed-form Lagrangian of :mod:`brach_drake.hybrid.flight`: the step to round-off, the
+    Jacobians against the closed form's complex-step derivatives (to 1e-10), pinned and free, along a
+    rollout; and the comparison can fail: the kernels of a robot with a 10 % heavier body differ."""
+    rng = np.random.default_rng(7)
+    N, h = 12, 0.01
+    heavier = PAPER_ROBOT.replace(body_mass_kg=1.1 * PAPER_ROBOT.body_mass_kg)
+    for pinned in (True, False):
+        phase = _phase(PAPER_ROBOT, pinned, N)
+        x0 = _arriving(rng)
+        if pinned:
+            x0[5:7] = 0.0
+        us = rng.normal(scale=0.5, size=(N, 2))
+        zero = np.zeros((N, 2))
+        xs, us_out, ok = phase.rollout(x0, h, np.zeros((N + 1, 10)), us, zero, np.zeros((N, 2, 10)), zero, h)
+        assert ok
+        np.testing.assert_array_equal(us_out, us)
+        ref = [x0]
+        for i in range(N):
+            ref.append(rk4_step(PRM, ref[-1], us[i], us[i], h, pinned))
+        np.testing.assert_allclose(xs, np.array(ref), rtol=1e-12, atol=1e-12)
+        A, B, Fh = phase.linearize(xs, us, h)
+        for i in range(0, N, 5):
+            Ac, Bc, Fc = _complex_step_rk4(PRM, xs[i], us[i], h, pinned)
+            np.testing.assert_allclose(A[i], Ac, rtol=1e-10, atol=1e-12)
+            np.testing.assert_allclose(B[i], Bc, rtol=1e-10, atol=1e-12)
+            np.testing.assert_allclose(Fh[i], Fc, rtol=1e-10, atol=1e-12)
+        A2, B2, _ = _phase(heavier, pinned, N).linearize(xs, us, h)
+        assert np.abs(A2 - A).max() > 1e-5 and np.abs(B2 - B).max() > 1e-5
+
+
 def test_reset_and_step_jacobians_match_finite_differences():
     rng = np.random.default_rng(4)
     x = _arriving(rng)
@@ -91,7 +141,7 @@ def test_reset_and_step_jacobians_match_finite_differences():
     np.testing.assert_array_equal(y, catch_kernel(PRM, x, SWAP))
     for pinned in (True, False):
         u, h = np.array([0.3, -0.2]), 0.01
-        A, B, Fh = phase_linearize(PRM, pinned, x[None], u[None], h)
+        A, B, Fh = _phase(PAPER_ROBOT, pinned).linearize(x[None], u[None], h)
         Af = np.array([(rk4_step(PRM, x + d, u, u, h, pinned) - rk4_step(PRM, x - d, u, u, h, pinned))
                        / (2 * eps) for d in np.eye(10) * eps]).T
         Bf = np.array([(rk4_step(PRM, x, u + d, u + d, h, pinned) - rk4_step(PRM, x, u - d, u - d, h, pinned))

@@ -1,11 +1,12 @@
 """The phases of the robot's hybrid plans as :class:`brach_drake.multiphase.Phase` models.
 
-A phase is the closed-form model of :mod:`.flight`, pinned at the base hand (a swing) or free (a flight),
-integrated by RK4 with the torque held over each step (zero-order hold, the way a sampled controller applies
-it). Its derivatives df/dx, df/du, df/dh are by complex-step differentiation of the compiled step (exact to
-round-off: Im f(x + i e) / e with e = 1e-30 takes no difference). Its terminal terms, if it ends at a bar:
-the catching (right) hand on the bar's axis (two equalities), its squared speed |J v|^2 in the cost and
-bounded (an inequality). Its reset: ``"catch"``, the plastic impact and the role swap
+A phase is the free robot, pinned at the base hand (a swing) or free (a flight), integrated by RK4 with the
+torque held over each step (zero-order hold, the way a sampled controller applies it). Its step and the step's
+exact Jacobians df/dx, df/du, df/dh are the compiled kernels generated from Drake's symbolic free robot
+(:func:`brach_drake.symbolic_dynamics.compiled_free_dynamics`, ``free_kernels.py``); the tests check them
+against the closed-form model of :mod:`.flight` (complex step and finite differences). Its terminal terms, if
+it ends at a bar: the catching (right) hand on the bar's axis (two equalities), its squared speed |J v|^2 in
+the cost and bounded (an inequality). Its reset: ``"catch"``, the plastic impact and the role swap
 (:func:`.impact.catch_kernel`, Jacobian :func:`.impact.catch_jacobian`); ``"release"``, the identity (the
 holding hand lets go, the state is unchanged); None for the last phase.
 """
@@ -18,57 +19,13 @@ import numpy as np
 from numba import njit
 
 from ..multiphase import TerminalTerms
+from ..symbolic_dynamics import FreeRobotDynamics
 from ..traverse.plant import LADDER_STATE
-from .flight import hand_right, hand_right_jacobian, rk4_step
+from .flight import hand_right, hand_right_jacobian
 from .impact import SWAP, catch_jacobian
 
 _COMPLEX_STEP = 1e-30
 _SHOULDER_RATES = LADDER_STATE.slice("shoulder_velocities")
-_DIVERGED = 1e8
-"""A rollout whose state leaves |x_i| < this (m, rad, m/s, rad/s) has diverged: rejected as not finite."""
-
-
-@njit(cache=True)
-def phase_rollout(prm, pinned, x0, h, x_nom, u_nom, k, K, Kh, h_nom, lo, hi):
-    """Closed-loop RK4 rollout, u clamped to [lo, hi] (the :class:`~brach_drake.multiphase.Phase` protocol's
-    ``rollout``)."""
-    N = u_nom.shape[0]
-    xs = np.empty((N + 1, 10))
-    us = np.empty((N, 2))
-    xs[0] = x0
-    for i in range(N):
-        u = u_nom[i] + k[i] + K[i] @ (xs[i] - x_nom[i]) + Kh[i] * (h - h_nom)
-        for a in range(2):
-            u[a] = min(max(u[a], lo[a]), hi[a])
-        us[i] = u
-        xs[i + 1] = rk4_step(prm, xs[i], u, u, h, pinned)
-        if not np.all(np.abs(xs[i + 1]) < _DIVERGED):  # also False for NaN
-            return xs, us, False
-    return xs, us, True
-
-
-@njit(cache=True)
-def phase_linearize(prm, pinned, xs, us, h):
-    """df/dx (N, 10, 10), df/du (N, 10, 2), df/dh (N, 10) of the RK4 step by complex step."""
-    N = us.shape[0]
-    A = np.empty((N, 10, 10))
-    B = np.empty((N, 10, 2))
-    Fh = np.empty((N, 10))
-    e = _COMPLEX_STEP
-    hc = h + 0j
-    for i in range(N):
-        xc = xs[i].astype(np.complex128)
-        uc = us[i].astype(np.complex128)
-        for j in range(10):
-            xc[j] += 1j * e
-            A[i, :, j] = rk4_step(prm, xc, uc, uc, hc, pinned).imag / e
-            xc[j] = xs[i, j]
-        for j in range(2):
-            uc[j] += 1j * e
-            B[i, :, j] = rk4_step(prm, xc, uc, uc, hc, pinned).imag / e
-            uc[j] = us[i, j]
-        Fh[i] = rk4_step(prm, xc, uc, uc, hc + 1j * e, pinned).imag / e
-    return A, B, Fh
 
 
 @njit(cache=True)
@@ -87,7 +44,9 @@ def hand_velocity(prm, x):
 @dataclass(eq=False)
 class RobotPhase:
     """A swing (``pinned``) or a flight of the robot (module docstring); ``prm`` is
-    :func:`.flight.model_vector`. ``catch_bar`` (x, z) adds the catch terms; ``event`` is the reset."""
+    :func:`.flight.model_vector`, ``dynamics`` the same design's compiled kernels
+    (:func:`brach_drake.symbolic_dynamics.compiled_free_dynamics`, required). ``catch_bar`` (x, z) adds the
+    catch terms; ``event`` is the reset."""
 
     prm: np.ndarray
     pinned: bool
@@ -102,8 +61,13 @@ class RobotPhase:
     speed_line: tuple[float, float] | None = None
     state_size: int = 10
     input_size: int = 2
+    dynamics: FreeRobotDynamics | None = None
 
     def __post_init__(self) -> None:
+        if not isinstance(self.dynamics, FreeRobotDynamics):
+            raise ValueError(f"RobotPhase.dynamics = {self.dynamics!r}: need the design's compiled kernels, "
+                             "brach_drake.symbolic_dynamics.compiled_free_dynamics(params)")
+        self._kernels, self._c = self.dynamics.kernels, self.dynamics.constants
         self.input_upper = np.full(2, float(self.torque_limit_nm))
         self.input_lower = -self.input_upper
         # the torque-speed line |u_a| <= stall (1 - |w_a| / w0) (MotorParams) as its four faces per shoulder
@@ -126,14 +90,18 @@ class RobotPhase:
         return g, np.broadcast_to(self._gx, (N, 8, 10)), np.broadcast_to(self._gu, (N, 8, 2))
 
     def rollout(self, x0, h, x_nom, u_nom, k, K, Kh, h_nom):
-        try:
-            return phase_rollout(self.prm, self.pinned, x0, float(h), x_nom, u_nom, k, K, Kh, float(h_nom),
-                                 self.input_lower, self.input_upper)
-        except np.linalg.LinAlgError:  # a diverging step reached a non-finite mass matrix inside RK4
-            return None, None, False
+        N = self.num_steps
+        xs, us = np.empty((N + 1, 10)), np.empty((N, 2))
+        ok = self._kernels.rollout(self._c, self.pinned, np.asarray(x0, float), float(h), x_nom, u_nom, k, K,
+                                   Kh, float(h_nom), self.input_lower, self.input_upper, xs, us)
+        return xs, us, ok
 
     def linearize(self, xs, us, h):
-        return phase_linearize(self.prm, self.pinned, xs, us, float(h))
+        N = us.shape[0]
+        A, B, Fh = np.empty((N, 10, 10)), np.empty((N, 10, 2)), np.empty((N, 10))
+        if not self._kernels.linearize(self._c, self.pinned, xs, us, float(h), A, B, Fh):
+            A[:] = np.nan  # a knot's M is not positive definite: the backward pass rejects the step
+        return A, B, Fh
 
     def terminal(self, x) -> TerminalTerms:
         if self.catch_bar is None:
@@ -154,4 +122,4 @@ class RobotPhase:
         return np.array(x, float), np.eye(10)
 
 
-__all__ = ["RobotPhase", "phase_rollout", "phase_linearize", "hand_velocity"]
+__all__ = ["RobotPhase", "hand_velocity"]

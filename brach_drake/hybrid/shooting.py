@@ -10,11 +10,11 @@ passes through an event:
   the state is re-rooted at the catching hand (:func:`.impact.catch_kernel`), whose swing follows.
 
 A phase that ends at a bar (``catch_bar``) must bring the leading hand onto the bar's axis (two equality
-constraints) no faster than ``max_catch_speed_mps`` (an inequality). The cost is the torque effort
-sum_j int |u|^2 dt plus ``catch_speed_weight`` times each squared catch speed. Solved by the multi-phase
-augmented-Lagrangian iLQR of :mod:`brach_drake.multiphase` (exact complex-step derivatives of the compiled
-step and of the reset map, durations by time scaling); ``benchmarks/multiphase_slsqp.py`` keeps the former
-SLSQP single-shooting planner as a cross-check.
+constraints) no faster than ``max_catch_speed_mps`` (an inequality). The cost is the torque effort sum_j int
+|u|^2 dt plus ``catch_speed_weight`` times each squared catch speed. Solved by the multi-phase
+augmented-Lagrangian iLQR of :mod:`brach_drake.multiphase` (exact derivatives: the step's compiled from
+Drake's symbolic free robot, the reset map's by complex step; durations by time scaling);
+``benchmarks/multiphase_slsqp.py`` keeps the former SLSQP single-shooting planner as a cross-check.
 """
 
 from __future__ import annotations
@@ -26,6 +26,7 @@ import numpy as np
 
 from ..multiphase import MultiPhaseOptions, solve_multiphase
 from ..params import RobotParams
+from ..symbolic_dynamics import compiled_free_dynamics
 from ..traverse.plant import LADDER_STATE
 from .flight import hand_right, hand_right_jacobian, model_vector
 from .phases import RobotPhase
@@ -142,6 +143,7 @@ class MultiPhaseProblem:
             raise ValueError(f"max_catch_speed_mps = {self.max_catch_speed_mps!r}: must be > 0 m/s")
         self.x0 = np.asarray(self.x0, float)
         self._prm = model_vector(self.params)
+        self._dynamics = compiled_free_dynamics(self.params)
         m = self.params.motor
         self._speed_line = (m.stall_torque_nm, m.no_load_speed_rad_s) if self.speed_limit else None
 
@@ -149,7 +151,7 @@ class MultiPhaseProblem:
         """The phases as :class:`.phases.RobotPhase` models of the solver."""
         return [RobotPhase(self._prm, p.pinned, p.num_steps, float(self.torque_limit_nm), p.duration_bounds_s,
                            p.event, p.catch_bar, self.catch_speed_weight, self.max_catch_speed_mps,
-                           speed_line=self._speed_line)
+                           speed_line=self._speed_line, dynamics=self._dynamics)
                 for p in self.phases]
 
     def split(self, z: np.ndarray) -> list[tuple[np.ndarray, float]]:
