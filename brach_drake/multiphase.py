@@ -153,7 +153,8 @@ class MultiPhaseResult:
 def _phase_backward(A, B, lx, lu, lxx, luu, lux, Vx, Vxx, mu, dlo, dhi, k, K):
     """Riccati sweep of one phase from the value (Vx, Vxx) at its end; Tassa's regularization
     Quu~ = luu + B^T (Vxx + mu I) B and, where the step leaves the box [dlo, dhi] (N, m), Tassa's box QP
-    (``ilqr._box_gains``). Returns (ok, Vx_0, Vxx_0, dV1, dV2); k, K are written in place."""
+    (``ilqr._box_gains``). Returns (ok, Vx_0, Vxx_0, dV1, dV2); k, K are written in place. Loops over the
+    small matrices into preallocated scratch (no allocation per knot)."""
     N, n, m = B.shape
     dV1 = 0.0
     dV2 = 0.0
@@ -162,28 +163,72 @@ def _phase_backward(A, B, lx, lu, lxx, luu, lux, Vx, Vxx, mu, dlo, dhi, k, K):
     y = np.empty(m)
     fidx = np.empty(m, dtype=np.int64)
     free = np.empty(m, dtype=np.bool_)
+    vx, vxx = Vx.copy(), Vxx.copy()
+    Qx, Qu = np.empty(n), np.empty(m)
+    VA, VB = np.empty((n, n)), np.empty((n, m))
+    Qxx, Quu, Qux = np.empty((n, n)), np.empty((m, m)), np.empty((m, n))
+    Quu_r, Qux_r = np.empty((m, m)), np.empty((m, n))
+    KQ = np.empty((m, n))  # Quu K + Qux
     for i in range(N - 1, -1, -1):
-        At, Bt = A[i].T, B[i].T
-        Qx = lx[i] + At @ Vx
-        Qu = lu[i] + Bt @ Vx
-        VA = Vxx @ A[i]
-        VB = Vxx @ B[i]
-        Qxx = lxx[i] + At @ VA
-        Quu = luu[i] + Bt @ VB
-        Qux = lux[i] + Bt @ VA
-        Quu_r = Quu + mu * (Bt @ B[i])
-        Qux_r = Qux + mu * (Bt @ A[i])
+        Ai, Bi = A[i], B[i]
+        for r in range(n):
+            for c in range(n):
+                acc = 0.0
+                for t in range(n):
+                    acc += vxx[r, t] * Ai[t, c]
+                VA[r, c] = acc
+            for c in range(m):
+                acc = 0.0
+                for t in range(n):
+                    acc += vxx[r, t] * Bi[t, c]
+                VB[r, c] = acc
+        for r in range(n):
+            acc = lx[i, r]
+            for t in range(n):
+                acc += Ai[t, r] * vx[t]
+            Qx[r] = acc
+            for c in range(r, n):
+                acc = lxx[i, r, c]
+                for t in range(n):
+                    acc += Ai[t, r] * VA[t, c]
+                Qxx[r, c] = acc
+        for r in range(n):
+            for c in range(r):
+                Qxx[r, c] = Qxx[c, r]
+        for a in range(m):
+            acc = lu[i, a]
+            for t in range(n):
+                acc += Bi[t, a] * vx[t]
+            Qu[a] = acc
+            for b in range(m):
+                acc = luu[i, a, b]
+                reg = 0.0
+                for t in range(n):
+                    acc += Bi[t, a] * VB[t, b]
+                    reg += Bi[t, a] * Bi[t, b]
+                Quu[a, b] = acc
+                Quu_r[a, b] = acc + mu * reg
+            for c in range(n):
+                acc = lux[i, a, c]
+                reg = 0.0
+                for t in range(n):
+                    acc += Bi[t, a] * VA[t, c]
+                    reg += Bi[t, a] * Ai[t, c]
+                Qux[a, c] = acc
+                Qux_r[a, c] = acc + mu * reg
         if not _cholesky(Quu_r, idx, m, L):
-            return False, Vx, Vxx, 0.0, 0.0
+            return False, vx, vxx, 0.0, 0.0
         for a in range(m):
             y[a] = -Qu[a]
         _cho_solve(L, m, y)
-        k[i] = y
+        for a in range(m):
+            k[i, a] = y[a]
         for c in range(n):
             for a in range(m):
                 y[a] = -Qux_r[a, c]
             _cho_solve(L, m, y)
-            K[i, :, c] = y
+            for a in range(m):
+                K[i, a, c] = y[a]
         outside = False
         for a in range(m):
             if k[i, a] < dlo[i, a] or k[i, a] > dhi[i, a]:
@@ -191,12 +236,33 @@ def _phase_backward(A, B, lx, lu, lxx, luu, lux, Vx, Vxx, mu, dlo, dhi, k, K):
         if outside:
             _box_gains(Quu_r, Qux_r, Qu, dlo[i], dhi[i], k[i], K[i], L, y, fidx, free)
         ki, Ki = k[i], K[i]
-        dV1 += ki @ Qu
-        dV2 += 0.5 * ki @ Quu @ ki
-        Vx = Qx + Ki.T @ (Quu @ ki) + Ki.T @ Qu + Qux.T @ ki
-        Vxx = Qxx + Ki.T @ Quu @ Ki + Ki.T @ Qux + Qux.T @ Ki
-        Vxx = 0.5 * (Vxx + Vxx.T)
-    return True, Vx, Vxx, dV1, dV2
+        # V_x = Q_x + K^T (Quu k + Qu) + Qux^T k;  V_xx = Q_xx + K^T Quu K + K^T Qux + Qux^T K
+        for a in range(m):
+            acc = 0.0
+            for b in range(m):
+                acc += Quu[a, b] * ki[b]
+            dV1 += ki[a] * Qu[a]
+            dV2 += 0.5 * ki[a] * acc
+            y[a] = acc + Qu[a]
+            for c in range(n):
+                acc = Qux[a, c]
+                for b in range(m):
+                    acc += Quu[a, b] * Ki[b, c]
+                KQ[a, c] = acc
+        for r in range(n):
+            acc = Qx[r]
+            for a in range(m):
+                acc += Ki[a, r] * y[a] + Qux[a, r] * ki[a]
+            vx[r] = acc
+            for c in range(r, n):
+                acc = Qxx[r, c]
+                for a in range(m):
+                    acc += Ki[a, r] * KQ[a, c] + Qux[a, r] * Ki[a, c]
+                vxx[r, c] = acc
+        for r in range(n):
+            for c in range(r):
+                vxx[r, c] = vxx[c, r]
+    return True, vx, vxx, dV1, dV2
 
 
 def _al_inequality(g, lam, rho):

@@ -9,7 +9,8 @@ one multi-phase problem (:mod:`.shooting`).
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+import time
+from dataclasses import dataclass, replace
 
 import numpy as np
 
@@ -32,6 +33,9 @@ class ContinuousOptions:
         swing_time_bounds_s, swing_time_guess_s: range and first guess of each swing's duration.
         swing_steps: RK4 steps per swing (the torque is held over each).
         max_iterations: iLQR iterations of the multi-phase AL-iLQR (over all its multiplier updates).
+        solver_tolerance: the AL-iLQR's inner tolerance (relative change of the augmented cost between
+            multiplier updates; ``MultiPhaseOptions.tolerance``): 1e-3 gives the plan's cost to 0.2 % of the
+            1e-5 solve's in half the iterations.
         speed_limit: also keep the motor's torque-speed line (``params.motor``) at every knot.
     """
 
@@ -42,6 +46,7 @@ class ContinuousOptions:
     swing_time_guess_s: float = 0.6
     swing_steps: int = 80
     max_iterations: int = 400
+    solver_tolerance: float = 1e-3
     speed_limit: bool = False
 
 
@@ -67,12 +72,35 @@ def continuous_problem(params: RobotParams, ladder: Ladder, options: ContinuousO
                              options.catch_speed_weight, speed_limit=options.speed_limit)
 
 
+def sequential_guess(problem: MultiPhaseProblem, options: MultiPhaseOptions) -> np.ndarray:
+    """A warm start of the continuous problem: each swing planned alone, in order, from the state the catch
+    before left (its torques and duration decisions, the catch's plastic impact between them). Every catch of
+    the guess is on its bar, so the whole problem starts feasible and its solve only trades the swings'
+    costs against each other (the greedy guess ignores the swings to come)."""
+    x, torques, durations = problem.x0, [], []
+    for spec in problem.phases:
+        single = MultiPhaseProblem(problem.params, [replace(spec, event=None)], x, problem.torque_limit_nm,
+                                   problem.max_catch_speed_mps, problem.catch_speed_weight,
+                                   speed_limit=problem.speed_limit)
+        plan = single.solve(options=options)
+        (u, T), = single.split(plan.decisions)
+        torques.append(u)
+        durations.append(T)
+        x = problem.models()[0].reset(plan.phases[0].x[-1])[0] if spec.event == "catch" else x
+    return problem.join(torques, durations)
+
+
 def plan_continuous(params: RobotParams, ladder: Ladder, options: ContinuousOptions | None = None,
                     z0: np.ndarray | None = None) -> HybridPlan:
-    """Plan every swing of ``ladder`` as one continuous motion (module docstring)."""
+    """Plan every swing of ``ladder`` as one continuous motion (module docstring), from ``z0`` or else from
+    :func:`sequential_guess`; ``solve_time_s`` covers both."""
     options = options or ContinuousOptions()
     problem = continuous_problem(params, ladder, options)
-    return problem.solve(z0, MultiPhaseOptions(max_iterations=options.max_iterations))
+    solver = MultiPhaseOptions(max_iterations=options.max_iterations, tolerance=options.solver_tolerance)
+    start = time.perf_counter()
+    z0 = sequential_guess(problem, solver) if z0 is None else z0
+    plan = problem.solve(z0, solver)
+    return replace(plan, solve_time_s=time.perf_counter() - start)
 
 
-__all__ = ["ContinuousOptions", "continuous_problem", "plan_continuous"]
+__all__ = ["ContinuousOptions", "continuous_problem", "sequential_guess", "plan_continuous"]
