@@ -86,6 +86,9 @@ class Phase(Protocol):
     def reset(self, x) -> tuple[np.ndarray, np.ndarray]:
         """(x+, dx+/dx-) into the next phase (the last phase's is never called)."""
 
+    def reset_state(self, x) -> np.ndarray:
+        """x+ of :meth:`reset` alone (the forward passes need no Jacobian)."""
+
     def path_inequality(self, xs, us) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """Inequalities g(x_i, u_i) <= 0 at every knot i < N: g (N, ng), dg/dx (N, ng, nx), dg/du (N, ng, nu)
         (ng = 0 for none)."""
@@ -337,7 +340,7 @@ class _Problem:
             us.append(uj)
             hs.append(h)
             if j < len(self.phases) - 1:
-                x = p.reset(xj[-1])[0]
+                x = p.reset_state(xj[-1])
                 h_in, h_in_nom = h, hs_n[j]
         return xs, us, np.array(hs)
 

@@ -86,7 +86,7 @@ def sequential_guess(problem: MultiPhaseProblem, options: MultiPhaseOptions) -> 
         (u, T), = single.split(plan.decisions)
         torques.append(u)
         durations.append(T)
-        x = problem.models()[0].reset(plan.phases[0].x[-1])[0] if spec.event == "catch" else x
+        x = problem.models()[0].reset_state(plan.phases[0].x[-1]) if spec.event == "catch" else x
     return problem.join(torques, durations)
 
 

@@ -22,7 +22,7 @@ from ..multiphase import TerminalTerms
 from ..symbolic_dynamics import FreeRobotDynamics
 from ..traverse.plant import LADDER_STATE
 from .flight import hand_right, hand_right_jacobian
-from .impact import SWAP, catch_jacobian
+from .impact import SWAP, catch_jacobian, catch_kernel
 
 _COMPLEX_STEP = 1e-30
 _SHOULDER_RATES = LADDER_STATE.slice("shoulder_velocities")
@@ -120,6 +120,11 @@ class RobotPhase:
         if self.event == "catch":
             return catch_jacobian(self.prm, np.ascontiguousarray(x), SWAP)
         return np.array(x, float), np.eye(10)
+
+    def reset_state(self, x):
+        if self.event == "catch":
+            return catch_kernel(self.prm, np.ascontiguousarray(x), SWAP)
+        return np.array(x, float)
 
 
 __all__ = ["RobotPhase", "hand_velocity"]
