@@ -144,13 +144,13 @@ def rollout(c, pinned, x0, h, x_nom, u_nom, kff, K, Kh, h_nom, lo, hi, xs, us):
 
 
 @njit(cache=True)
-def _derivative_jacobian(c, x, u0, u1, pinned, d, M, L, f, F, G):
-    """f (10), F = df/dx (10, 10), G = df/du (10, 2) at one state (scratch d (145,), M, L); False if M is not
-    positive definite."""
+def _derivative_jacobian(c, x, u0, u1, pinned, d, M, L, qdd, col, f, F, G):
+    """f (10), F = df/dx (10, 10), G = df/du (10, 2) at one state (scratch d (145,), M, L (5, 5), qdd, col
+    (5,)); False if M is not positive definite. Only F's acceleration rows are written: its position rows are
+    the identity on the moving coordinates' velocities (:func:`linearize` uses them so)."""
     derivatives(c, x[0], x[1], x[2], x[3], x[4], x[5], x[6], x[7], x[8], x[9], d)
     s = 2 if pinned else 0
     _fill_mass(d, M)
-    qdd = np.empty(_N)
     for i in range(_N):
         qdd[i] = -d[15 + i]
     qdd[3] += u0
@@ -160,14 +160,11 @@ def _derivative_jacobian(c, x, u0, u1, pinned, d, M, L, f, F, G):
     _solve(L, s, qdd)
     for i in range(s):
         qdd[i] = 0.0
-    F[:] = 0.0
-    G[:] = 0.0
+    F[_N:] = 0.0
+    G[_N:] = 0.0
     for i in range(_N):
         f[i] = x[_N + i] if i >= s else 0.0
         f[_N + i] = qdd[i]
-        if i >= s:
-            F[i, _N + i] = 1.0
-    col = np.empty(_N)
     for kq in range(_N):
         o = 20 + 15 * kq
         for i in range(_N):
@@ -198,9 +195,11 @@ def linearize(c, pinned, xs, us, h, A, B, Fh):
     """A (N, 10, 10) = d x+/dx, B (N, 10, 2) = d x+/du, Fh (N, 10) = d x+/dh of the RK4 step at every knot
     (chain rule through the stages, module docstring); False if a stage's M is not positive definite."""
     N = us.shape[0]
+    s = 2 if pinned else 0
     d = np.empty(145)
     M = np.empty((_N, _N))
     L = np.zeros((_N, _N))
+    qdd, col = np.empty(_N), np.empty(_N)
     f = np.empty(_NX)
     F = np.empty((_NX, _NX))
     G = np.empty((_NX, 2))
@@ -217,33 +216,38 @@ def linearize(c, pinned, xs, us, h, A, B, Fh):
         for r in range(_NX):
             T[r, r] = 1.0
         for stage in range(4):
-            if not _derivative_jacobian(c, xst, u0, u1, pinned, d, M, L, f, F, G):
+            if not _derivative_jacobian(c, xst, u0, u1, pinned, d, M, L, qdd, col, f, F, G):
                 return False
             ks[stage] = f
-            for r in range(_NX):
+            dks = dk[stage]
+            for r in range(_N):  # d qdot = d v (moving coordinates), zero for the pinned ones
+                for j in range(_NT):
+                    dks[r, j] = T[_N + r, j] if r >= s else 0.0
+            for r in range(_N, _NX):
                 for j in range(_NT):
                     acc = 0.0
-                    for m in range(_NX):
-                        acc += F[r, m] * T[m, j]
-                    dk[stage, r, j] = acc
-                dk[stage, r, 10] += G[r, 0]
-                dk[stage, r, 11] += G[r, 1]
+                    if r - _N >= s:
+                        for m in range(_NX):
+                            acc += F[r, m] * T[m, j]
+                    dks[r, j] = acc
+                dks[r, 10] += G[r, 0]
+                dks[r, 11] += G[r, 1]
             if stage < 3:
                 frac = 1.0 if stage == 2 else 0.5
                 for r in range(_NX):
                     xst[r] = x[r] + frac * h * f[r]
                     for j in range(_NT):
-                        T[r, j] = frac * h * dk[stage, r, j]
+                        T[r, j] = frac * h * dks[r, j]
                     T[r, r] += 1.0
                     T[r, 12] += frac * f[r]
         for r in range(_NX):
             S = ks[0, r] + 2.0 * ks[1, r] + 2.0 * ks[2, r] + ks[3, r]
-            for j in range(_NX):
-                A[i, r, j] = h / 6.0 * (dk[0, r, j] + 2.0 * dk[1, r, j] + 2.0 * dk[2, r, j] + dk[3, r, j])
-            A[i, r, r] += 1.0
-            for a in range(2):
-                j = 10 + a
-                B[i, r, a] = h / 6.0 * (dk[0, r, j] + 2.0 * dk[1, r, j] + 2.0 * dk[2, r, j] + dk[3, r, j])
-            Fh[i, r] = S / 6.0 + h / 6.0 * (dk[0, r, 12] + 2.0 * dk[1, r, 12] + 2.0 * dk[2, r, 12]
-                                            + dk[3, r, 12])
+            for j in range(_NT):
+                D = h / 6.0 * (dk[0, r, j] + 2.0 * dk[1, r, j] + 2.0 * dk[2, r, j] + dk[3, r, j])
+                if j < _NX:
+                    A[i, r, j] = D + (1.0 if j == r else 0.0)
+                elif j < 12:
+                    B[i, r, j - _NX] = D
+                else:
+                    Fh[i, r] = S / 6.0 + D
     return True
