@@ -1,10 +1,15 @@
-"""The swing model's dynamics and their exact Jacobians, compiled from Drake's symbolic engine.
+"""The swing model's and the free robot's dynamics and their exact Jacobians, compiled from Drake's symbolic
+engine.
 
 The MultibodyPlant is converted to ``symbolic.Expression``; M(q), h(q, v) = C(q, v) + G(q) and their partial
 derivatives (dM/dq, dh/dq, dh/dv) are turned into straight-line code with common subexpressions shared, and
 compiled by numba together with the per-knot kernels of :mod:`brach_drake.swing_kernels` (Euler step,
 closed-loop rollout, linearization). Nothing is approximated: the derivatives are Drake's symbolic
-derivatives of Drake's own dynamics, checked against the AutoDiffXd path in the tests.
+derivatives of Drake's own dynamics, checked against the AutoDiffXd path in the tests. The free robot
+(:func:`symbolic_free_model`, the ladder plant's coordinates [x, z, q1, q2, q3]) is generated the same way,
+followed by the kernels of :mod:`brach_drake.free_kernels` (the multi-phase planner's RK4 step pinned or in
+flight, its rollout and its exact Jacobians), checked against the closed-form Lagrangian of
+:mod:`brach_drake.hybrid.flight` in the tests.
 
 Compilation is cached across processes. The design's numeric constants are not written into the code: they
 are the vector ``c`` passed to every kernel, so all designs whose expressions have the same structure (all

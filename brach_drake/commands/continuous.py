@@ -10,7 +10,8 @@ in the Drake ladder plant (TVLQR through the catches); each catch engages if the
 radius. Unless ``--no-compare``, the stop-and-go traverse of ``diagrams/ladder.py`` (catch, reposition with
 both hands, release from rest) runs on the same ladder for comparison. Prints per swing the catch error and
 speed, then the progression speed (m/s: distance from the first holding bar to the last bar over the time
-from the first release to the last catch) and the motors' energy per metre (int |tau qdot|) of both.
+from the first release to the last catch) and the motors' energy per metre (int |tau qdot|) of both, and
+with ``--json`` their cost of transport E / (m g d).
 Writes DIR/continuous.{png,json,html}. Exits 1 if a catch was missed.
 """
 
@@ -28,7 +29,7 @@ from pydrake.geometry import Meshcat  # noqa: E402
 
 from brach_drake.hybrid.continuous import ContinuousOptions, plan_continuous  # noqa: E402
 from brach_drake.hybrid.simulate import HybridSimResult, simulate_hybrid  # noqa: E402
-from brach_drake.params import PAPER_ROBOT, Ladder  # noqa: E402
+from brach_drake.params import GRAVITY_MPS2, PAPER_ROBOT, Ladder  # noqa: E402
 from brach_drake.scripts import continuous_args  # noqa: E402
 from brach_drake.traverse import LADDER_STATE, simulate_traverse  # noqa: E402
 from brach_drake.traverse.plant import hand_positions  # noqa: E402
@@ -56,6 +57,7 @@ def stop_and_go(ladder: Ladder) -> dict:
         "energy_j": energy,
         "swing_energy_j": float(sum(s.energy_j for s in r.swings)),
         "energy_per_m_j": energy / distance,
+        "cost_of_transport": energy / (PAPER_ROBOT.total_mass_kg * GRAVITY_MPS2 * distance),
     }
 
 
@@ -107,6 +109,7 @@ def main(argv: list[str] | None = None) -> int:
         "max_abs_torque_nm": result.max_abs_torque_nm,
         "energy_j": energy,
         "energy_per_m_j": energy / distance,
+        "cost_of_transport": energy / (PAPER_ROBOT.total_mass_kg * GRAVITY_MPS2 * distance),
         "time_step_s": args.time_step,
     }
     if not args.no_compare:

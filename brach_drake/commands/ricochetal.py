@@ -8,7 +8,8 @@ Plans the swing and the flight as one problem (release time and flight time are 
 released at the planned release time and the catching hand's hold constraint engages at the planned catch
 if the hand is within the capture radius. Prints (or with ``--json`` prints as JSON) ``caught``,
 ``release_time_s``, ``flight_time_s``, ``hand_error_m`` and ``catch_speed_mps`` (simulated, at the catch),
-``max_abs_torque_nm`` and ``energy_j`` (the motors' int |tau qdot| from the start to the catch). Writes
+``max_abs_torque_nm``, ``energy_j`` (the motors' int |tau qdot| from the start to the catch) and
+``cost_of_transport`` (energy_j / (m g spacing)). Writes
 DIR/ricochetal.{png,json,html}. Exits 1 if the bar was missed.
 """
 
@@ -26,7 +27,7 @@ from pydrake.geometry import Meshcat  # noqa: E402
 
 from brach_drake.hybrid.ricochetal import RicochetalOptions, plan_ricochetal  # noqa: E402
 from brach_drake.hybrid.simulate import HybridSimResult, TrackingGains, simulate_hybrid  # noqa: E402
-from brach_drake.params import PAPER_ROBOT, Ladder  # noqa: E402
+from brach_drake.params import GRAVITY_MPS2, PAPER_ROBOT, Ladder  # noqa: E402
 from brach_drake.scripts import ricochetal_args  # noqa: E402
 from brach_drake.traverse.plant import hand_positions  # noqa: E402
 
@@ -85,6 +86,8 @@ def main(argv: list[str] | None = None) -> int:
         "catch_speed_mps": catch.speed_mps,
         "max_abs_torque_nm": result.max_abs_torque_nm,
         "energy_j": result.motor_work_j(catch.time_s),
+        "cost_of_transport": result.motor_work_j(catch.time_s) / (
+            PAPER_ROBOT.total_mass_kg * GRAVITY_MPS2 * args.spacing),
         "spacing_m": args.spacing,
         "previous_spacing_m": args.previous_spacing,
         "torque_limit_nm": args.torque_limit,
