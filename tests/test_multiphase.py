@@ -212,3 +212,31 @@ def test_the_motors_torque_speed_line_binds_in_the_plan():
     assert excess(plan) <= 1e-5
     assert top_speed(plan) <= 10.0 + 1e-4
     assert plan.catch_errors_m[0] < 1e-5
+
+
+def test_sequential_guess_starts_the_continuous_problem_on_every_bar():
+    """The warm start of the continuous problem (its swings planned one by one): rolled out open loop
+    through the catches' resets, every swing's hand ends on its bar (to 0.1 mm) within the catch-speed bound,
+    and the whole problem solved from it converges no costlier than from zero torques (to 1 %)."""
+    from brach_drake.hybrid.continuous import sequential_guess
+
+    problem = continuous_problem(PAPER_ROBOT, Ladder((0.3, 0.3, 0.3)), ContinuousOptions(swing_steps=30))
+    options = MultiPhaseOptions(tolerance=1e-3)
+    z0 = sequential_guess(problem, options)
+    x = problem.x0
+    for model, (u, T) in zip(problem.models(), problem.split(z0), strict=True):
+        h, N = T / model.num_steps, model.num_steps
+        zero = np.zeros((N, 2))
+        xs, _, ok = model.rollout(x, h, np.zeros((N + 1, 10)), u, zero, np.zeros((N, 2, 10)), zero, h)
+        assert ok
+        terms = model.terminal(xs[-1])
+        assert np.linalg.norm(terms.equality) < 1e-4
+        assert terms.inequality[0] <= 1e-6
+        if model.event == "catch":
+            x = model.reset_state(xs[-1])
+    warm = problem.solve(z0, options)
+    cold = problem.solve(None, options)
+    assert warm.success and cold.success
+    cost = problem.cost(warm.phases, warm.catch_speeds_mps, problem.catch_speed_weight)
+    assert cost <= 1.01 * problem.cost(cold.phases, cold.catch_speeds_mps, problem.catch_speed_weight)
+    assert warm.iterations < cold.iterations  # 6 against 18
