@@ -2,12 +2,14 @@
 4-swing continuous plan of the demo ladder (``diagrams/continuous.py``'s default spacings, warm-started from
 its swings planned one by one) and the 0.7 m leap from the 0.4 m start (default options, from zero torques).
 Each is solved ``--repeats`` times after one warm-up solve (the numba kernels load from the cache then); the
-medians are the figures, the load average is recorded beside them (the machine is shared).
+medians are the figures, the load average is recorded beside them (the machine is shared), and so is each
+solve's process CPU time (about what an unshared core would take).
 
-Then a search over the continuous plan's first guesses and costs (``--search``): every swing-duration guess
-of ``SWING_GUESSES_S`` with every catch-speed weight of ``CATCH_SPEED_WEIGHTS``. For each: the plan's cost,
-its motor energy int |tau qdot| dt per metre, its cost of transport E / (m g d) beside RicMonk's published
-0.276, its catch speeds and the kinetic energy the plastic impacts take (``impact_energy_loss``).
+Then (unless ``--no-search``) a search over the continuous plan's first guesses and costs: every
+swing-duration guess of ``SWING_GUESSES_S`` with every catch-speed weight of ``CATCH_SPEED_WEIGHTS``. For
+each: the plan's cost, its motor energy int |tau qdot| dt per metre, its cost of transport E / (m g d) beside
+RicMonk's published 0.276, its catch speeds and the kinetic energy the plastic impacts take
+(``impact_energy_loss``).
 
     python benchmarks/multiphase_bench.py [--repeats 5] [--no-search] [--out FILE.json]
 """
@@ -38,8 +40,9 @@ RICMONK_COST_OF_TRANSPORT = 0.276
 """RicMonk's published cost of transport (E / (m g d), its ricochetal brachiation)."""
 
 
-def _record(plan, walls: list[float], solve_times: list[float]) -> dict:
+def _record(plan, walls: list[float], solve_times: list[float], cpus: list[float]) -> dict:
     return {"wall_time_s": walls, "median_wall_time_s": float(np.median(walls)),
+            "cpu_time_s": cpus, "median_cpu_time_s": float(np.median(cpus)),
             "plan_solve_time_s": solve_times, "median_plan_solve_time_s": float(np.median(solve_times)),
             "success": plan.success, "message": plan.message, "iterations": plan.iterations,
             "catch_residuals_m": [float(e) for e in plan.catch_errors_m],
@@ -90,13 +93,14 @@ def main() -> int:
               "load_average_start": os.getloadavg()[0], "cpu_count": os.cpu_count()}
     for name, solve in problems.items():
         solve()  # warm-up: loads the compiled kernels
-        walls, solves = [], []
+        walls, solves, cpus = [], [], []
         for _ in range(args.repeats):
-            start = time.perf_counter()
+            start, cpu = time.perf_counter(), time.process_time()
             plan = solve()
             walls.append(time.perf_counter() - start)
+            cpus.append(time.process_time() - cpu)
             solves.append(plan.solve_time_s)
-        record[name] = _record(plan, walls, solves)
+        record[name] = _record(plan, walls, solves, cpus)
         print(name, json.dumps(record[name]), flush=True)
     distance = float(ladder.bar_positions[-1, 0] - ladder.bar_positions[1, 0])
     record["continuous_4_swings"].update(energy_figures(plan_continuous(PAPER_ROBOT, ladder), distance))
