@@ -24,20 +24,25 @@ from ..traverse.plant import LADDER_STATE
 from .flight import hand_right, hand_right_jacobian
 from .impact import SWAP, catch_jacobian, catch_kernel
 
-_COMPLEX_STEP = 1e-30
 _SHOULDER_RATES = LADDER_STATE.slice("shoulder_velocities")
 
 
 @njit(cache=True)
 def hand_velocity(prm, x):
-    """The catching (right) hand's velocity J(q) v (2) and its Jacobian d(J v)/dx (2, 10) (complex step)."""
-    vel = hand_right_jacobian(prm, x[:5]) @ x[5:]
-    D = np.empty((2, 10))
-    xc = x.astype(np.complex128)
-    for j in range(10):
-        xc[j] += 1j * _COMPLEX_STEP
-        D[:, j] = (hand_right_jacobian(prm, xc[:5]) @ xc[5:]).imag / _COMPLEX_STEP
-        xc[j] = x[j]
+    """The catching (right) hand's velocity J(q) v (2) and its Jacobian d(J v)/dx (2, 10) in closed form:
+    J v = (vx + L (cos phi1 w1 - cos phi3 w3), vz + L (sin phi1 w1 - sin phi3 w3)) with phi1 = q1,
+    phi3 = q1 + q2 + q3 and their rates w1, w3; d(J v)/dv = J."""
+    L = prm[0]
+    J = hand_right_jacobian(prm, x[:5])
+    vel = J @ x[5:]
+    p1, p3 = x[2], x[2] + x[3] + x[4]
+    w1, w3 = x[7], x[7] + x[8] + x[9]
+    D = np.zeros((2, 10))
+    D[:, 5:] = J
+    D[0, 2] = -L * np.sin(p1) * w1 + L * np.sin(p3) * w3
+    D[1, 2] = L * np.cos(p1) * w1 - L * np.cos(p3) * w3
+    D[0, 3] = D[0, 4] = L * np.sin(p3) * w3
+    D[1, 3] = D[1, 4] = -L * np.cos(p3) * w3
     return vel, D
 
 
