@@ -61,6 +61,8 @@ def test_bad_ladders_are_rejected():
         continuous_problem(PAPER_ROBOT, Ladder((0.3, 0.7, 0.3)), FAST)
     with pytest.raises(ValueError, match="at least 3 bars"):
         continuous_problem(PAPER_ROBOT, Ladder((0.3,)), FAST)
+    with pytest.raises(ValueError, match=r"solver_tolerance = 0.0: must be in \(0, 1\)"):
+        ContinuousOptions(solver_tolerance=0.0)
 
 
 @pytest.mark.parametrize("args, flag", [(["--spacings", "0.3,0.7"], "--spacings"),

@@ -49,6 +49,11 @@ class ContinuousOptions:
     solver_tolerance: float = 1e-3
     speed_limit: bool = False
 
+    def __post_init__(self) -> None:
+        if not (np.isfinite(self.solver_tolerance) and 0 < self.solver_tolerance < 1):
+            raise ValueError(f"ContinuousOptions.solver_tolerance = {self.solver_tolerance!r}: must be in "
+                             "(0, 1) (a relative change of the augmented cost)")
+
 
 def continuous_problem(params: RobotParams, ladder: Ladder, options: ContinuousOptions) -> MultiPhaseProblem:
     """The problem of all ``ladder.num_bars - 2`` swings; coordinates relative to bar 1 (the origin)."""
@@ -76,7 +81,8 @@ def sequential_guess(problem: MultiPhaseProblem, options: MultiPhaseOptions) -> 
     """A warm start of the continuous problem: each swing planned alone, in order, from the state the catch
     before left (its torques and duration decisions, the catch's plastic impact between them). Every catch of
     the guess is on its bar, so the whole problem starts feasible and its solve only trades the swings'
-    costs against each other (the greedy guess ignores the swings to come)."""
+    costs against each other (the greedy guess ignores the swings to come). A swing whose own solve does not
+    converge contributes its last iterate."""
     x, torques, durations = problem.x0, [], []
     for spec in problem.phases:
         single = MultiPhaseProblem(problem.params, [replace(spec, event=None)], x, problem.torque_limit_nm,
