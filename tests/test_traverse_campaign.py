@@ -40,7 +40,7 @@ def test_summary_counts_traverses_swings_and_attempts():
         (["--force", "6", "2"], "argument --force: LO = 6.0 must be <= HI = 2.0"),
         (["--swings", "0"], "argument --swings"),
         (["--workers", "2", "--scheduler", "tcp://127.0.0.1:1"], "not allowed with argument"),
-        (["--robot", "no/such.json"], "argument --robot: no/such.json: cannot read the robot file"),
+        (["--robot", "no/such.json"], "argument --robot: 'no/such.json' does not exist"),
     ],
 )
 def test_bad_flags_exit_2_naming_the_flag(tmp_path, capsys, args, message):

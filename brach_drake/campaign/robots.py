@@ -9,23 +9,14 @@ from __future__ import annotations
 
 import argparse
 
-from ..identify.robot_file import load_robot, robot_from_dict
+from ..identify.robot_file import robot_from_dict
 from ..params import PAPER_ROBOT, RobotParams
-
-
-def robot_file(text: str) -> RobotParams:
-    """``type=`` for a robot file (:func:`~brach_drake.identify.robot_file.load_robot`)."""
-    try:
-        return load_robot(text)
-    except ValueError as err:
-        raise argparse.ArgumentTypeError(str(err)) from None
-
-
-robot_file.__name__ = "robot file"
+from ..scripts import robot_file
 
 
 def add_robot_arguments(ap: argparse.ArgumentParser) -> None:
-    """``--robot FILE`` and ``--plant FILE``."""
+    """``--robot FILE`` and ``--plant FILE`` (the commands' shared :func:`~brach_drake.scripts.robot_file`
+    type); None when not given."""
     ap.add_argument("--robot", type=robot_file, default=None, metavar="FILE",
                     help="robot file: the controllers' model (default the paper's robot)")
     ap.add_argument("--plant", type=robot_file, default=None, metavar="FILE",
@@ -50,4 +41,4 @@ def plant_robot(task: dict) -> RobotParams:
     return robot_from_dict(task["plant"], "task plant") if "plant" in task else controller_robot(task)
 
 
-__all__ = ["add_robot_arguments", "controller_robot", "plant_robot", "robot_fields", "robot_file"]
+__all__ = ["add_robot_arguments", "controller_robot", "plant_robot", "robot_fields"]
