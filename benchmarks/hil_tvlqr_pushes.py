@@ -8,8 +8,12 @@
 
 from __future__ import annotations
 
+from pathlib import Path
+
 from brach_drake import cli
 from brach_drake.campaign.hil_pushes import main
 
+RESULTS = Path(__file__).parent / "results"
+
 if __name__ == "__main__":
-    cli.run(main)
+    cli.run(lambda: main(default_out=RESULTS / "hil_tvlqr_pushes.json"))

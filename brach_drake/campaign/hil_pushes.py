@@ -4,7 +4,7 @@ and with the laptop-side MPC patching the MCU's knots over the 115200-baud link.
     python benchmarks/hil_tvlqr_pushes.py [--seeds 20 | --seeds A:B]
         [--variants tvlqr,onboard,tvlqr+mpc,python] [--baud 115200] [--grid-s 0.01] [--latency-s 0.05]
         [--terminal-cost hand|paper] [--workers 1 | --scheduler ADDRESS] [--fresh] [--wait]
-        [--out benchmarks/results/hil_tvlqr_pushes.json] [--json]
+        [--out FILE.json] [--json]
 
 Each seed draws one impulsive push: at a swing time uniform in [0.1, 0.4] s the plant's joint velocities
 jump by a normal draw (std 0.5 rad/s per joint). The same push hits, on Drake's LQR gains along the paper's
@@ -46,7 +46,8 @@ from ..sweep import add_sweep_arguments, run_tasks, sweep_options, task_key, wri
 VARIANTS = ("tvlqr", "onboard", "tvlqr+mpc", "python")
 SPACING_M = 0.4
 """The pushed swing's bar spacing (the paper's)."""
-DEFAULT_OUT = Path("benchmarks/results/hil_tvlqr_pushes.json")
+DEFAULT_OUT = Path("out/campaign/hil_tvlqr_pushes.json")
+"""The summary's default path (relative to the working directory; the benchmarks script's is its results)."""
 
 
 def seeds_arg(text: str) -> range:
