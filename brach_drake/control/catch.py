@@ -111,7 +111,11 @@ def predict_approach(
         x[_V] += step_s * np.asarray(a)
         x[_Q] += step_s * x[_V]
         d.append(float(np.linalg.norm(hand_position(params, x[_Q]) - bar)))
-    d = np.asarray(d)
+    return _nearest(np.asarray(d), steps, step_s)
+
+
+def _nearest(d: np.ndarray, steps: int, step_s: float) -> tuple[float, float, bool]:
+    """(tau, d, interior) of the smallest of the distances ``d`` (steps + 1, ``step_s`` apart)."""
     k = int(np.argmin(d))
     if 0 < k < steps:  # refine the minimum by a parabola through three samples
         den = d[k - 1] - 2 * d[k] + d[k + 1]
@@ -134,16 +138,39 @@ def law_approach(
 
     ``planned`` (the nearest approach along the controller's plan) while it lies more than ``horizon_s``
     ahead of ``t_s``; from then on the nearest approach predicted under the controller's own law
-    u = ``schedule.torque(t, x, limit_nm)`` from ``x_hat`` over ``horizon_s`` (2 ms steps, the model of
-    ``params``). Near the bar the plan is stale: a pushed hand arrives early or late, and the law's
+    u = ``schedule.torque(t, x, limit_nm)`` (a :class:`~brach_drake.control.tvlqr.GainSchedule`) from
+    ``x_hat`` over ``horizon_s`` (2 ms steps, the model of ``params``; compiled, ``swing_kernels.
+    law_distances``). Near the bar the plan is stale: a pushed hand arrives early or late, and the law's
     prediction from the latest estimate says when.
     """
     if planned[0] - t_s > horizon_s:
         return planned
-    tau, d, _ = predict_approach(
-        params, bar, x_hat, lambda tau, x: schedule.torque(t_s + tau, x, limit_nm), horizon_s, step_s=2e-3
+    step_s = _LAW_STEP_S
+    steps = int(round(horizon_s / step_s))
+    dynamics = compiled_swing_dynamics(params)
+    d = np.empty(steps + 1)
+    # predict_approach under the law u(tau, x) = schedule.torque(t_s + tau, x, limit_nm), compiled (it runs
+    # every few ms of every swing; tests/test_robust_catch.py compares it with predict_approach)
+    dynamics.kernels.law_distances(
+        dynamics.constants,
+        params.arm_length_m,
+        np.asarray(bar, float),
+        np.array(x_hat, float),
+        float(t_s),
+        step_s,
+        schedule.t,
+        schedule.x,
+        schedule.u,
+        schedule.K,
+        float(limit_nm),
+        d,
     )
-    return t_s + tau, d
+    tau, dist, _ = _nearest(d, steps, step_s)
+    return t_s + tau, dist
+
+
+_LAW_STEP_S = 2e-3
+"""The step of :func:`law_approach`'s prediction (s)."""
 
 
 def declare_approach_ports(system: LeafSystem, initial: tuple[float, float]) -> int:
