@@ -22,6 +22,7 @@ import math
 from dataclasses import dataclass, field, replace
 
 import numpy as np
+from numba import njit
 from pydrake.systems.framework import BasicVector, LeafSystem
 
 from ..layout import SWING_STATE, Layout
@@ -147,6 +148,19 @@ class PidLawState:
         return cls(np.zeros(2), np.zeros(2), np.zeros(2), False)
 
 
+PID_STATE = Layout("PidState", i_pos=2, i_vel=2, e_v_prev=2, started=1, torque=2, u_config=2)
+"""Layout of :class:`CascadedPid`'s discrete state (per loop: [q2, q3] joints)."""
+_I_POS, _I_VEL, _E_V_PREV, _TORQUE, _U_CONFIG = (
+    PID_STATE.slice(f) for f in ("i_pos", "i_vel", "e_v_prev", "torque", "u_config")
+)
+_STARTED = PID_STATE.index("started")
+# the same, as first indices (numba reads them as compile-time constants)
+_K_I_POS, _K_I_VEL, _K_E_V_PREV, _K_TORQUE, _K_U_CONFIG = (
+    sl.start for sl in (_I_POS, _I_VEL, _E_V_PREV, _TORQUE, _U_CONFIG)
+)
+_ZERO2 = np.zeros(2)
+
+
 def cascaded_pid_law(
     params: CascadedPidParams, q_d, v_d, q, v, memory: PidLawState, u_add=None
 ) -> tuple[np.ndarray, np.ndarray, PidLawState]:
@@ -160,38 +174,53 @@ def cascaded_pid_law(
     Returns:
         (tau, u_config, memory'): saturated command, the PID's own (unsaturated) torque, updated memory.
     """
-    # Per joint in Python floats: the same IEEE operations in the same order as the vector form, without
-    # the cost of ~20 small numpy calls per sample (this runs at 1 kHz in every simulation).
-    p, g_pos, g_vel = params, params.position, params.velocity
-    dt, tau_max, i_max = p.period_s, p.tau_max, p.integrator_limit
-    tau, u_config, i_pos, i_vel, e_v_new = ([0.0, 0.0] for _ in range(5))
+    state = np.zeros(PID_STATE.size)
+    state[_I_POS], state[_I_VEL], state[_E_V_PREV] = memory.i_pos, memory.i_vel, memory.e_v_prev
+    state[_STARTED] = 1.0 if memory.started else 0.0
+    out = np.empty(PID_STATE.size)
+    _law(params, q_d, v_d, q, v, np.zeros(2) if u_add is None else u_add, state, out)
+    new = PidLawState(out[_I_POS].copy(), out[_I_VEL].copy(), out[_E_V_PREV].copy(), True)
+    return out[_TORQUE].copy(), out[_U_CONFIG].copy(), new
 
-    def integrate(i, e, tau_u, saturated):
-        hold = p.anti_windup and saturated and ((e > 0 and tau_u > 0) or (e < 0 and tau_u < 0))
-        return min(max(i if hold else i + e * dt, -i_max), i_max)
 
-    for j in (0, 1):
-        e_q = float(q_d[j]) - float(q[j])
-        rate_err = float(v_d[j]) - float(v[j])
-        v_cmd = g_pos.kp * e_q + g_pos.ki * float(memory.i_pos[j]) + g_pos.kd * rate_err
+def _law(params: CascadedPidParams, q_d, v_d, q, v, u_add, state: np.ndarray, out: np.ndarray) -> None:
+    """The law on :data:`PID_STATE` vectors: ``state`` before the sample -> ``out`` after it."""
+    g_pos, g_vel = params.position, params.velocity
+    _pid_kernel(
+        g_pos.kp, g_pos.ki, g_pos.kd, g_vel.kp, g_vel.ki, g_vel.kd, params.period_s, params.tau_max,
+        float(params.integrator_limit), params.anti_windup,
+        np.asarray(q_d, float), np.asarray(v_d, float), np.asarray(q, float), np.asarray(v, float),
+        np.asarray(u_add, float), state, out,
+    )  # fmt: skip
+
+
+@njit(cache=True)
+def _pid_kernel(kp_p, ki_p, kd_p, kp_v, ki_v, kd_v, dt, tau_max, i_max, anti_windup, q_d, v_d, q, v, u_add,
+                state, out):  # fmt: skip
+    # Per joint in scalars: the law of the module docstring, in the firmware's order of operations; the
+    # same IEEE operations as a Python loop (no fast-math, no vector reductions). It runs at 1 kHz in every
+    # simulation. Layout of state and out: PID_STATE.
+    for j in range(2):
+        i_pos, i_vel, e_v_prev = state[_K_I_POS + j], state[_K_I_VEL + j], state[_K_E_V_PREV + j]
+        e_q = q_d[j] - q[j]
+        rate_err = v_d[j] - v[j]
+        v_cmd = kp_p * e_q + ki_p * i_pos + kd_p * rate_err
         e_v = v_cmd + rate_err
-        e_v_prev = float(memory.e_v_prev[j]) if memory.started else e_v
-        u_j = g_vel.kp * e_v + g_vel.ki * float(memory.i_vel[j]) + g_vel.kd * (e_v - e_v_prev) / dt
-        tau_u = u_j + (0.0 if u_add is None else float(u_add[j]))
+        if state[_STARTED] == 0.0:
+            e_v_prev = e_v  # the first sample: no derivative kick
+        u_j = kp_v * e_v + ki_v * i_vel + kd_v * (e_v - e_v_prev) / dt
+        tau_u = u_j + u_add[j]
         saturated = abs(tau_u) > tau_max
-        tau[j], u_config[j], e_v_new[j] = min(max(tau_u, -tau_max), tau_max), u_j, e_v
-        i_pos[j] = integrate(float(memory.i_pos[j]), e_q, tau_u, saturated)
-        i_vel[j] = integrate(float(memory.i_vel[j]), e_v, tau_u, saturated)
-    new = PidLawState(np.array(i_pos), np.array(i_vel), np.array(e_v_new), True)
-    return np.array(tau), np.array(u_config), new
+        hold_pos = anti_windup and saturated and ((e_q > 0 and tau_u > 0) or (e_q < 0 and tau_u < 0))
+        hold_vel = anti_windup and saturated and ((e_v > 0 and tau_u > 0) or (e_v < 0 and tau_u < 0))
+        out[_K_I_POS + j] = min(max(i_pos if hold_pos else i_pos + e_q * dt, -i_max), i_max)
+        out[_K_I_VEL + j] = min(max(i_vel if hold_vel else i_vel + e_v * dt, -i_max), i_max)
+        out[_K_E_V_PREV + j] = e_v
+        out[_K_TORQUE + j] = min(max(tau_u, -tau_max), tau_max)
+        out[_K_U_CONFIG + j] = u_j
+    out[_STARTED] = 1.0
 
 
-PID_STATE = Layout("PidState", i_pos=2, i_vel=2, e_v_prev=2, started=1, torque=2, u_config=2)
-"""Layout of :class:`CascadedPid`'s discrete state (per loop: [q2, q3] joints)."""
-_I_POS, _I_VEL, _E_V_PREV, _TORQUE, _U_CONFIG = (
-    PID_STATE.slice(f) for f in ("i_pos", "i_vel", "e_v_prev", "torque", "u_config")
-)
-_STARTED = PID_STATE.index("started")
 
 
 class CascadedPid(LeafSystem):
@@ -249,19 +278,14 @@ class CascadedPid(LeafSystem):
         x = self._state.Eval(context)
         if np.shape(x) != (6,):
             raise ValueError(f"CascadedPid: state input has size {np.size(x)}, expected 6")
-        memory = PidLawState(xd[_I_POS], xd[_I_VEL], xd[_E_V_PREV], bool(xd[_STARTED]))
         u_ff = None if self._u_ff is None else self._u_ff.Eval(context)
-        u_add = u_ff
+        u_add = _ZERO2 if u_ff is None else u_ff
         if self._u_add is not None:
-            u_add = self._u_add.Eval(context) if u_add is None else u_add + self._u_add.Eval(context)
-        tau, u_config, new = cascaded_pid_law(
-            self.params, self._q_d.Eval(context), self._v_d.Eval(context), x[_QA], x[_VA], memory, u_add
-        )
-        if u_ff is not None:
-            u_config = u_config + u_ff
+            u_add = self._u_add.Eval(context) if u_ff is None else u_ff + self._u_add.Eval(context)
         out = np.empty(PID_STATE.size)
-        out[_I_POS], out[_I_VEL], out[_E_V_PREV], out[_STARTED] = new.i_pos, new.i_vel, new.e_v_prev, 1.0
-        out[_TORQUE], out[_U_CONFIG] = tau, u_config
+        _law(self.params, self._q_d.Eval(context), self._v_d.Eval(context), x[_QA], x[_VA], u_add, xd, out)
+        if u_ff is not None:
+            out[_U_CONFIG] += u_ff
         discrete_state.get_mutable_vector(self._xd).SetFromVector(out)
 
     def _calc_torque(self, context, output) -> None:
