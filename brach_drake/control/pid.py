@@ -185,12 +185,19 @@ def cascaded_pid_law(
 
 def _law(params: CascadedPidParams, q_d, v_d, q, v, u_add, state: np.ndarray, out: np.ndarray) -> None:
     """The law on :data:`PID_STATE` vectors: ``state`` before the sample -> ``out`` after it."""
+    _pid_kernel(*_constants(params), _f(q_d), _f(v_d), _f(q), _f(v), _f(u_add), state, out)
+
+
+def _f(a) -> np.ndarray:
+    return a if isinstance(a, np.ndarray) and a.dtype == np.float64 else np.asarray(a, float)
+
+
+def _constants(params: CascadedPidParams) -> tuple:
+    """The law's scalar parameters in :func:`_pid_kernel`'s order."""
     g_pos, g_vel = params.position, params.velocity
-    _pid_kernel(
+    return (
         g_pos.kp, g_pos.ki, g_pos.kd, g_vel.kp, g_vel.ki, g_vel.kd, params.period_s, params.tau_max,
         float(params.integrator_limit), params.anti_windup,
-        np.asarray(q_d, float), np.asarray(v_d, float), np.asarray(q, float), np.asarray(v, float),
-        np.asarray(u_add, float), state, out,
     )  # fmt: skip
 
 
@@ -259,6 +266,7 @@ class CascadedPid(LeafSystem):
         self._u_add = self.DeclareVectorInputPort("u_add", 2) if u_add_input else None
         self._active = self.DeclareVectorInputPort("active", 1) if gated else None
         self._xd = self.DeclareDiscreteState(PID_STATE.size)
+        self._constants = _constants(self.params)
         self.DeclarePeriodicDiscreteUpdateEvent(self.params.period_s, 0.0, self._update)
         ticket = {self.xd_ticket()}
         self.DeclareVectorOutputPort(
@@ -283,7 +291,8 @@ class CascadedPid(LeafSystem):
         if self._u_add is not None:
             u_add = self._u_add.Eval(context) if u_ff is None else u_ff + self._u_add.Eval(context)
         out = np.empty(PID_STATE.size)
-        _law(self.params, self._q_d.Eval(context), self._v_d.Eval(context), x[_QA], x[_VA], u_add, xd, out)
+        q_d, v_d = self._q_d.Eval(context), self._v_d.Eval(context)
+        _pid_kernel(*self._constants, _f(q_d), _f(v_d), x[_QA], x[_VA], _f(u_add), xd, out)
         if u_ff is not None:
             out[_U_CONFIG] += u_ff
         discrete_state.get_mutable_vector(self._xd).SetFromVector(out)
