@@ -27,6 +27,7 @@ plan's arrival time would close on the wrong instant.
 from __future__ import annotations
 
 import math
+from bisect import bisect_right
 from collections.abc import Sequence
 from dataclasses import dataclass, field
 from functools import lru_cache
@@ -104,6 +105,7 @@ class GainSchedule:
             raise ValueError("GainSchedule: knot times t must increase")
         for name, a in (("t", t), ("x", x), ("u", u), ("K", K)):
             object.__setattr__(self, name, a)
+        object.__setattr__(self, "_t_list", t.tolist())
 
     @classmethod
     def of(cls, trajectory) -> GainSchedule:
@@ -118,7 +120,7 @@ class GainSchedule:
     def reference(self, t: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """(x*(t), u*(t), K(t)) by the rules of the module docstring."""
         M = self.u.shape[0]
-        i = int(np.searchsorted(self.t, t, side="right")) - 1
+        i = bisect_right(self._t_list, t) - 1  # np.searchsorted(self.t, t, "right") - 1, without its dispatch
         if i >= M:
             return self.x[-1], self.u[-1], self.K[-1]
         i = max(i, 0)

@@ -178,9 +178,10 @@ class Grippers(LeafSystem):
         ticket = {self.xd_ticket()}
         self.DeclareVectorOutputPort("holds", BasicVector(2), self._calc_holds, prerequisites_of_calc=ticket)
         self.DeclareVectorOutputPort("modes", BasicVector(2), self._calc_modes, prerequisites_of_calc=ticket)
-        self.DeclareVectorOutputPort(
-            "jaw_forces", BasicVector(JAW_FORCES.size), self._calc_forces, prerequisites_of_calc=ticket
-        )
+        # the jaw forces again, as a state of their own so that the port is a copy computed in C++ (the plant
+        # reads it at every step); _update keeps it equal to the gripper states' jaw_force fields
+        self._forces = self.DeclareDiscreteState(JAW_FORCES.size)
+        self.DeclareStateOutputPort("jaw_forces", self._forces)
         self.DeclareStateOutputPort("gripper_state", self._xd)  # a copy of the state, computed in C++
 
     # -- helpers ---------------------------------------------------------------------------------
@@ -209,6 +210,7 @@ class Grippers(LeafSystem):
         """Set the initial holds (parameter) in ``context`` (this system's) and the state to match."""
         context.get_mutable_numeric_parameter(self._initial).SetFromVector(self._check_holds(holds))
         context.get_mutable_discrete_state(self._xd).SetFromVector(self.initial_state(holds))
+        context.get_mutable_discrete_state(self._forces).SetZero()
 
     def nearest_bar(self, p) -> tuple[int, float]:
         d = np.hypot(*(self.bars - np.asarray(p, float)).T)
@@ -227,6 +229,7 @@ class Grippers(LeafSystem):
     def _initialize(self, context, discrete_state):
         holds = context.get_numeric_parameter(self._initial).get_value()
         discrete_state.get_mutable_vector(self._xd).SetFromVector(self.initial_state(holds))
+        discrete_state.get_mutable_vector(self._forces).SetZero()  # the initial state's jaw forces
         # a new plant context has every hold constraint active: the initial holds must be applied
         return EventStatus.ReachedTermination(self, HOLDS_CHANGED)
 
@@ -277,6 +280,7 @@ class Grippers(LeafSystem):
             # the force held over the coming sample, from the state now
             GRIPPER.write(gh, jaw_force=self._jaw_force(mode, bar, P[h], V[h]))
         discrete_state.get_mutable_vector(self._xd).SetFromVector(xd)
+        discrete_state.get_mutable_vector(self._forces).SetFromVector(self._jaw_forces(xd))
         if self._holds(xd) != holds_before:
             # the plant's constraints must follow: the traverse simulator applies them and resumes
             return EventStatus.ReachedTermination(self, HOLDS_CHANGED)
@@ -304,9 +308,10 @@ class Grippers(LeafSystem):
         xd = context.get_discrete_state(self._xd).get_value()
         output.SetFromVector(xd[_MODE])
 
-    def _calc_forces(self, context, output) -> None:
-        xd = context.get_discrete_state(self._xd).get_value()
-        output.SetFromVector(np.concatenate([xd[_JAW_FORCE[0]], xd[_JAW_FORCE[1]]]))
+    @staticmethod
+    def _jaw_forces(xd) -> np.ndarray:
+        """The ``jaw_forces`` vector (:data:`~brach_drake.traverse.plant.JAW_FORCES`) of a gripper state."""
+        return np.concatenate([xd[_JAW_FORCE[0]], xd[_JAW_FORCE[1]]])
 
 
 HOLDS_CHANGED = (

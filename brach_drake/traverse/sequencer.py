@@ -199,7 +199,14 @@ def sequencer_state_layout(num_swings: int) -> Layout:
 _REFERENCE = Layout(
     "SequencerReference", q=3, v=3, u=2, clock=2, active=1, hold_active=1, hold=1, cmd=2, attempt=1
 )
-_REF_Q = _REFERENCE.slice("q")
+_REF_SLICES = {f: _REFERENCE.slice(f) for f in _REFERENCE.fields}
+_REF_VECTORS = ("q", "v", "u", "clock", "cmd")  # the fields reference_at returns as arrays
+_REF_Q, _R_V, _R_U, _R_CMD = (_REF_SLICES[f] for f in ("q", "v", "u", "cmd"))
+_R_CLOCK_INDEX = _REF_SLICES["clock"].start + SWING_CLOCK.index("swing_index")
+_R_CLOCK_TIME = _REF_SLICES["clock"].start + SWING_CLOCK.index("time_s")
+_R_ACTIVE, _R_HOLD_ACTIVE, _R_HOLD, _R_ATTEMPT = (
+    _REFERENCE.index(f) for f in ("active", "hold_active", "hold", "attempt")
+)
 
 SIGNAL_PORTS = {
     "q_desired": ("q", slice(1, 3)),
@@ -373,6 +380,13 @@ class Sequencer(LeafSystem):
 
     def reference_at(self, xd, t: float) -> dict[str, np.ndarray]:
         """All desired signals at time ``t`` for discrete state ``xd`` (swing coordinates of the role)."""
+        ref = self._reference(xd, t)
+        return {
+            f: ref[sl] if f in _REF_VECTORS else float(ref[sl.start]) for f, sl in _REF_SLICES.items()
+        }
+
+    def _reference(self, xd, t: float) -> np.ndarray:
+        """:meth:`reference_at` as one vector of layout ``_REFERENCE`` (what the ports read, every sample)."""
         i = self._i
         phase, k, hold = (
             int(xd[i["phase"]]),
@@ -380,19 +394,21 @@ class Sequencer(LeafSystem):
             int(xd[i["holding_hand"]]),
         )
         swing_hand = 1 - hold
-        cmd = np.ones(2)
-        clock, active = SWING_CLOCK.zeros(swing_index=NO_SWING), 0.0
+        out = np.zeros(_REFERENCE.size)  # v, u zero unless set below
+        out[_R_CMD] = 1.0
+        out[_R_CLOCK_INDEX] = NO_SWING
+        active = 0.0
         if phase == Phase.SWING:
             ref, duration = self.refs[k], self._durations[k]
             tau = t - xd[i["t_release_s"]]
-            clock = SWING_CLOCK.zeros(swing_index=float(k), time_s=tau)
+            out[_R_CLOCK_INDEX], out[_R_CLOCK_TIME] = float(k), tau
             # the swing controller's first sample after the release is one period later (it reads the
             # swing clock before this system's update); until then the hold controller's torque applies
             active = 1.0 if tau >= self.sp.period_s - _EPS_S else 0.0
             # the swing hand closes once its close command is latched for this attempt (:meth:`_update`)
-            cmd[swing_hand] = 1.0 if xd[i["t_close_s"]] >= 0.0 else 0.0
+            out[_R_CMD.start + swing_hand] = 1.0 if xd[i["t_close_s"]] >= 0.0 else 0.0
             # the plan's q (the branch x_hat is wrapped to); the hold controller idles, so no v, u
-            q, v, u = ref.q.value(min(max(tau, 0.0), duration)).ravel(), np.zeros(3), np.zeros(2)
+            out[_REF_Q] = ref.q.value(min(max(tau, 0.0), duration)).ravel()
         else:
             qs, qt = xd[i["q_start"]], xd[i["q_target"]]
             if phase in (Phase.PREPARE, Phase.DONE):
@@ -401,22 +417,17 @@ class Sequencer(LeafSystem):
                 rate = (30 * x**2 - 60 * x**3 + 30 * x**4) / self.sp.reposition_s
             else:  # FAILED: hold the shoulders where they were
                 blend, rate = 1.0, 0.0
-                cmd[swing_hand] = 0.0
+                out[_R_CMD.start + swing_hand] = 0.0
             q = qs + (qt - qs) * blend
-            v = (qt - qs) * rate
+            out[_REF_Q] = q
+            out[_R_V] = (qt - qs) * rate
             both_hold = phase != Phase.FAILED
-            u = self._hold_torque(q) if both_hold and self._model is not None else np.zeros(2)
-        return {
-            "q": q,
-            "v": v,
-            "u": u,
-            "clock": clock,
-            "active": active,
-            "hold_active": 1.0 - active,
-            "hold": float(hold),
-            "cmd": cmd,
-            "attempt": xd[i["attempt"]],
-        }
+            if both_hold and self._model is not None:
+                out[_R_U] = self._hold_torque(q)
+        out[_R_ACTIVE], out[_R_HOLD_ACTIVE] = active, 1.0 - active
+        out[_R_HOLD] = float(hold)
+        out[_R_ATTEMPT] = xd[i["attempt"]]
+        return out
 
     def _hold_torque(self, q) -> np.ndarray:
         # a pure function of q; q stays constant for hold_s, so remember the last value
@@ -426,8 +437,7 @@ class Sequencer(LeafSystem):
         return self._hold_torque_memo[1]
 
     def _calc_ref_cache(self, context, value) -> None:
-        xd = context.get_discrete_state(self._xd).get_value()
-        value.set_value(_REFERENCE.zeros(**self.reference_at(xd, context.get_time())))
+        value.set_value(self._reference(context.get_discrete_state(self._xd).get_value(), context.get_time()))
 
     def _make_calc(self, sl: slice):
         def calc(context, output):
