@@ -181,23 +181,32 @@ class SwingStateEstimator(LeafSystem):
         # A traverse's swing coordinates are wrapped to its reference's branch: an encoder angle that jumps by
         # a whole turn between samples changed branch (a real encoder never does); the filter follows it,
         # and the body angle with the offset angle q2 (q1 = beta - q2 keeps its branch).
-        turns = np.round((z - s[_QH]) / (2.0 * math.pi))
-        if turns.any():
-            s[_QH] = s[_QH] + 2.0 * math.pi * turns
-            s[_BETA] += 2.0 * math.pi * turns[0]
+        # Per joint in Python floats: numpy's elementwise operations in the same order, without the cost of
+        # ~20 small numpy calls per sample (round() is numpy's round half to even).
+        two_pi = 2.0 * math.pi
+        qh, vh, dh = s[_QH].tolist(), s[_VH].tolist(), s[_DH].tolist()
+        zl = z.tolist()
+        turns = [float(round((zl[j] - qh[j]) / two_pi)) for j in (0, 1)]
+        if turns[0] != 0.0 or turns[1] != 0.0:
+            qh = [qh[j] + two_pi * turns[j] for j in (0, 1)]
+            s[_BETA] += two_pi * turns[0]
         s[_BETA] += 0.5 * (s[_GYRO] + gyro) * dt  # trapezoidal integral of the gyro
         s[_GYRO] = gyro
-        a = np.zeros(2)
+        a = (0.0, 0.0)
         if self._acc is not None and self._u.HasValue(context):
+            s[_QH], s[_VH] = qh, vh
             x = self._estimate(s, z, gyro)
-            a = np.asarray(self._acc(x[_Q].tolist(), x[_V].tolist(), list(self._u.Eval(context))))[_QA]
+            a = self._acc(x[_Q].tolist(), x[_V].tolist(), list(self._u.Eval(context)))[_QA]
         # Semi-implicit step of the third-order observer (triple pole at -w):
         #   qh' = vh + 3 w e,  vh' = a + dh + 3 w^2 e,  dh' = w^3 e,  e = z - qh
         # dh estimates the acceleration the model misses (a push, model error).
-        e = z - (s[_QH] + dt * s[_VH])
-        s[_DH] = s[_DH] + dt * w**3 * e
-        s[_VH] = s[_VH] + dt * (a + s[_DH] + 3.0 * w * w * e)
-        s[_QH] = s[_QH] + dt * s[_VH] + 3.0 * w * dt * e
+        k_d, k_v, k_q = dt * w**3, 3.0 * w * w, 3.0 * w * dt
+        for j in (0, 1):
+            e = zl[j] - (qh[j] + dt * vh[j])
+            dh[j] = dh[j] + k_d * e
+            vh[j] = vh[j] + dt * (a[j] + dh[j] + k_v * e)
+            qh[j] = qh[j] + dt * vh[j] + k_q * e
+        s[_QH], s[_VH], s[_DH] = qh, vh, dh
         return s
 
     @staticmethod
