@@ -94,9 +94,10 @@ class ImuEncoderSensors(LeafSystem):
     def _calc(self, context, output) -> None:
         x = self._x.Eval(context)
         m = self.model
-        q = np.array(x[_QA], float)
-        if self.resolution_rad is not None:
-            q = self.resolution_rad * np.round(q / self.resolution_rad)
+        q = x[_QA].tolist()
+        r = self.resolution_rad
+        if r is not None:  # round() is numpy's round half to even
+            q = [r * float(round(qj / r)) for qj in q]
         noise = 0.0
         if m.gyro_noise_std_radps > 0:
             k = max(int(math.floor(context.get_time() / m.period_s + 1e-9)), 0)
