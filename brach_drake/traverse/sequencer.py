@@ -38,13 +38,11 @@ from enum import IntEnum
 
 import numpy as np
 from pydrake.all import (
-    AbstractValue,
     BasicVector,
     Demultiplexer,
     DiagramBuilder,
     LeafSystem,
     OutputPort,
-    ValueProducer,
 )
 
 from ..control.reference import NO_SWING, SWING_CLOCK, as_references
@@ -330,27 +328,24 @@ class Sequencer(LeafSystem):
         self._xd = self.DeclareDiscreteState(init)
         self.DeclareInitializationDiscreteUpdateEvent(self._initialize)
         self.DeclarePeriodicDiscreteUpdateEvent(self.sp.period_s, 0.0, self._update)
-        # The references are computed once per context change (a cache entry) and shared by the ports.
-        self._ref_cache = self.DeclareCacheEntry(
-            "references",
-            ValueProducer(
-                allocate=lambda: AbstractValue.Make(np.zeros(_REFERENCE.size)), calc=self._calc_ref_cache
-            ),
-            {self.xd_ticket(), self.time_ticket()},
+        # The references are computed once per context change, as the ``signals`` port (Drake caches an output
+        # port's value), which the other ports read.
+        self._signals = self.DeclareVectorOutputPort(
+            "signals",
+            BasicVector(_REFERENCE.size),
+            self._calc_signals,
+            prerequisites_of_calc={self.xd_ticket(), self.time_ticket()},
         )
-        deps = {self._ref_cache.ticket()}
+        deps = {self._signals.cache_entry().ticket()}
         for name, sl in _SIGNAL_SLICES.items():
             self.DeclareVectorOutputPort(
                 name, BasicVector(sl.stop - sl.start), self._make_calc(sl), prerequisites_of_calc=deps
             )
         self.DeclareVectorOutputPort(
-            "signals", BasicVector(_REFERENCE.size), self._make_calc(slice(0, _REFERENCE.size)), deps
-        )
-        self.DeclareVectorOutputPort(
             "swing_state",
             BasicVector(6),
             self._calc_swing_state,
-            prerequisites_of_calc={self.xd_ticket(), self._ref_cache.ticket(), self._x.ticket()},
+            prerequisites_of_calc={self.xd_ticket(), self._signals.cache_entry().ticket(), self._x.ticket()},
         )
         self.DeclareStateOutputPort("sequencer_state", self._xd)  # a copy of the state, computed in C++
 
@@ -436,18 +431,19 @@ class Sequencer(LeafSystem):
             self._hold_torque_memo = (key, hold_torque(self._model, q))
         return self._hold_torque_memo[1]
 
-    def _calc_ref_cache(self, context, value) -> None:
-        value.set_value(self._reference(context.get_discrete_state(self._xd).get_value(), context.get_time()))
+    def _calc_signals(self, context, output) -> None:
+        xd = context.get_discrete_state(self._xd).get_value()
+        output.SetFromVector(self._reference(xd, context.get_time()))
 
     def _make_calc(self, sl: slice):
         def calc(context, output):
-            output.SetFromVector(self._ref_cache.Eval(context)[sl])
+            output.SetFromVector(self._signals.Eval(context)[sl])
 
         return calc
 
     def _calc_swing_state(self, context, output) -> None:
         hold = int(context.get_discrete_state(self._xd).get_value()[self._i_hold])
-        q_ref = self._ref_cache.Eval(context)[_REF_Q]
+        q_ref = self._signals.Eval(context)[_REF_Q]
         output.SetFromVector(swing_state(self._x.Eval(context), hold, branch=q_ref))
 
     # -- sequencing --------------------------------------------------------------------------------
