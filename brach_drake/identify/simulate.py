@@ -20,7 +20,7 @@ from ..control.chain import MCU_SENSING
 from ..disturbance import GM6020_COUNTS_PER_REV, SensorOptions, add_actuator_delay, add_sensor_chain
 from ..layout import SWING_INPUT, SWING_STATE
 from ..model import B_ACTUATION, add_swing_robot
-from ..params import RobotParams
+from ..params import MotorParams, RobotParams
 from .excitation import ExcitationResponse, hanging_wrist_angle
 from .regressor import COULOMB_SMOOTHING_RAD_S
 
@@ -29,6 +29,13 @@ ACTUATOR_DELAY_S = MCU_SENSING.actuator_delay_s
 
 TELEMETRY_PERIOD_S = 1e-3
 """The controller's and the telemetry's period (the firmware's 1 kHz law)."""
+
+
+def motor_friction_nm(motor: MotorParams, v_actuated) -> np.ndarray:
+    """The shoulders' friction torques b v + f_c tanh(v / v_s) (N m) at rates ``v_actuated`` = (v2, v3)."""
+    v = np.asarray(v_actuated, float)
+    b, fc = np.asarray(motor.viscous_friction_nms), np.asarray(motor.coulomb_friction_nm)
+    return b * v + fc * np.tanh(v / COULOMB_SMOOTHING_RAD_S)
 
 
 class SwingMotors(LeafSystem):
@@ -46,9 +53,8 @@ class SwingMotors(LeafSystem):
 
     def __init__(self, params: RobotParams):
         super().__init__()
-        m = params.motor
-        self._scale = np.asarray(m.torque_scale)
-        self._b, self._fc = np.asarray(m.viscous_friction_nms), np.asarray(m.coulomb_friction_nm)
+        self._motor = params.motor
+        self._scale = np.asarray(params.motor.torque_scale)
         self._u = self.DeclareVectorInputPort("command", SWING_INPUT.size)
         self._x = self.DeclareVectorInputPort("state", SWING_STATE.size)
         self.DeclareVectorOutputPort("generalized_force", BasicVector(3), self._calc)
@@ -56,7 +62,7 @@ class SwingMotors(LeafSystem):
     def _calc(self, context, output) -> None:
         u = np.asarray(self._u.Eval(context))
         v = SWING_STATE.read(np.asarray(self._x.Eval(context)), "v_actuated")
-        friction = self._b * v + self._fc * np.tanh(v / COULOMB_SMOOTHING_RAD_S)
+        friction = motor_friction_nm(self._motor, v)
         output.SetFromVector(B_ACTUATION @ (self._scale * u - friction))
 
 
