@@ -2,13 +2,17 @@
 
 python diagrams/identify.py --log DIR/session.jsonl --out robot.json [--nominal FILE] [--cutoff HZ]
     [--actuator-delay S] [--json]
-python diagrams/identify.py --true-robot FILE | --seed S  [--cycles N] [--write-log FILE] [--out FILE] --json
+python diagrams/identify.py --true-robot FILE | --seed S  [--cycles N] [--spacing M] [--write-log FILE]
+    [--out FILE] --json
 python diagrams/identify.py --design [--excitation FILE]   (re-design the stored excitation)
 
 The first fits theta from the log's telemetry (angles, commanded torques), writes the identified robot file
 and prints nominal vs identified. The second runs the stored excitation on the robot in FILE (or on a hidden
 robot drawn from seed S: masses and inertias +-20 %, friction 0.02-0.05 N m s/rad) in a Drake simulation with
 encoder quantization, fits, and prints the summary (``identified``, ``relative_error`` per base parameter).
+Then a swing over ``--spacing`` planned on the identified robot and one planned on the nominal robot are each
+tracked on the true robot by PID + IOL with the robot's sensing (``catch_identified``, ``catch_nominal``:
+the hand's distance from the bar at T, caught or not; ``improvement``: their ratio).
 """
 
 from __future__ import annotations
@@ -20,6 +24,8 @@ from pathlib import Path
 
 from brach_drake import cli
 from brach_drake.identify import FilterOptions, design_excitation, fit, load_robot, save_robot
+from brach_drake.identify.catch import DEFAULT_SPACING_M as CATCH_SPACING_M
+from brach_drake.identify.catch import catch_comparison
 from brach_drake.identify.hidden import (
     DEFAULT_EXCITATION,
     DEFAULT_SPACING_M,
@@ -66,6 +72,12 @@ def parse_args(argv=None) -> argparse.Namespace:
         type=cli.real(0.0, MAX_DELAY_S),
         default=0.0,
         help=f"with --log: the torque command's transport delay [s] in [0, {MAX_DELAY_S:g}] (default 0)",
+    )
+    ap.add_argument(
+        "--spacing",
+        type=cli.real(0.0, None, lo_open=True),
+        default=CATCH_SPACING_M,
+        help=f"with --true-robot/--seed: catch comparison bar spacing [m] (default {CATCH_SPACING_M:g})",
     )
     ap.add_argument(
         "--write-log", type=cli.out_file, default=None, help="also write the simulated session.jsonl"
@@ -122,6 +134,10 @@ def main(argv=None) -> int:
     true_robot = load_robot(args.true_robot) if args.true_robot else hidden_robot(nominal, args.seed)
     excitation = replace(load_excitation(args.excitation), cycles=args.cycles)
     summary, log, result = identify_hidden(true_robot, nominal, excitation, filter_options=options)
+    try:
+        summary.update(catch_comparison(true_robot, result.robot, nominal, args.spacing))
+    except ValueError as err:  # a bar out of reach
+        raise ValueError(f"argument --spacing: {err}") from None
     if args.write_log:
         write_session_log(args.write_log, log)
         summary["session_log"] = str(args.write_log)
@@ -134,6 +150,9 @@ def main(argv=None) -> int:
         print(_table(nominal, result))
         for name, e in summary["relative_error"].items():
             print(f"{100 * e:7.2f} %  {name}")
+        for key in ("catch_identified", "catch_nominal"):
+            c = summary[key]
+            print(f"{key}: hand {1e3 * c['hand_error_m']:.2f} mm from the bar at T, caught: {c['caught']}")
     return 0
 
 

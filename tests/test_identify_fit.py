@@ -30,6 +30,7 @@ import identify as identify_script  # noqa: E402
 CONDITION_BOUND = 15.0  # the stored excitation's column-normalized base regressor (docs/identification.md)
 INERTIAL_TOLERANCE = 0.03  # the targets: base inertial parameters within 3 %, friction within 10 %
 FRICTION_TOLERANCE = 0.10
+CATCH_IMPROVEMENT = 3.0  # the target: hand error at T at least 3x smaller on the identified plan
 HOLDING_ARM_TOLERANCE = 0.25  # I_arm_left - L mz_arm_left misses the target: up to 20 % over seeds 0-4 (docs)
 
 
@@ -171,6 +172,12 @@ def test_a_hidden_robot_is_recovered_in_simulation(tmp_path, capsys):
     assert max(friction.values()) < FRICTION_TOLERANCE, friction
     assert errors[next(k for k in errors if k.startswith("torque_scale"))] < 0.01
     assert max(summary["absolute_error"].values()) < 1e-3  # first moments across the links (zero in truth)
+    # the swing planned on the identified robot, tracked on the true one, ends 3x nearer the bar than the
+    # nominal plan does (docs/identification.md: 3.9-18.8x over seeds 0-4), and is caught
+    ident, nominal = summary["catch_identified"], summary["catch_nominal"]
+    assert ident["caught"] and ident["hand_error_m"] <= true_robot.capture_radius_m
+    assert nominal["hand_error_m"] >= CATCH_IMPROVEMENT * ident["hand_error_m"], (ident, nominal)
+    assert summary["improvement"] == pytest.approx(nominal["hand_error_m"] / ident["hand_error_m"])
     # the errors are against the truth, recomputed here from the hidden robot
     truth = true_base(PAPER_ROBOT, true_robot)
     for (name, row), t in zip(summary["parameters"].items(), truth, strict=True):
@@ -181,3 +188,39 @@ def test_a_hidden_robot_is_recovered_in_simulation(tmp_path, capsys):
     robot, simulated = load_robot(tmp_path / "robot.json"), load_robot(tmp_path / "sim.json")
     np.testing.assert_allclose(true_base(PAPER_ROBOT, robot), true_base(PAPER_ROBOT, simulated), rtol=2e-3,
                                atol=1e-6)
+
+
+def test_motor_compensation_inverts_the_motors():
+    # the compensation's command through the true motors applies the controller's torque (same motor model)
+    from brach_drake.identify.catch import MotorCompensation
+    from brach_drake.identify.simulate import SwingMotors
+    from brach_drake.model import B_ACTUATION
+
+    robot = hidden_robot(PAPER_ROBOT, seed=4)
+    period = 1e-3
+    comp, motors = MotorCompensation(robot, period), SwingMotors(robot)
+    mc = motors.CreateDefaultContext()
+    rng = np.random.default_rng(2)
+    for _ in range(5):
+        x = SWING_STATE.zeros(q=rng.normal(size=3), v=rng.normal(0.0, 3.0, 3))
+        u = rng.uniform(-0.5, 0.5, 2)
+        u_motor = comp.motor_command(u, x)
+        motors.GetInputPort("command").FixValue(mc, u_motor)
+        motors.GetInputPort("state").FixValue(mc, x)
+        applied = motors.get_output_port().Eval(mc)
+        # friction written out here: b v + fc tanh(v / 0.01), shoulder_left on q2, shoulder_right on q3
+        v = SWING_STATE.read(x, "v_actuated")
+        friction = np.array(robot.motor.viscous_friction_nms) * v + np.array(
+            robot.motor.coulomb_friction_nm
+        ) * np.tanh(v / 0.01)
+        np.testing.assert_allclose(applied, B_ACTUATION @ (np.array(robot.motor.torque_scale) * u_motor
+                                                           - friction), atol=1e-12)
+        if np.all(np.abs(u_motor) < robot.motor.torque_limit_nm(v) - 1e-9):  # not clipped
+            np.testing.assert_allclose(applied, B_ACTUATION @ u, atol=1e-12)
+    # guard: the ideal motor's compensation is the identity, and does not invert the hidden robot's motors
+    x = SWING_STATE.zeros(v=[0.0, 2.0, -2.0])
+    ideal = MotorCompensation(PAPER_ROBOT, period)
+    np.testing.assert_allclose(ideal.motor_command([0.3, -0.2], x), [0.3, -0.2])
+    motors.GetInputPort("command").FixValue(mc, [0.3, -0.2])
+    motors.GetInputPort("state").FixValue(mc, x)
+    assert np.abs(motors.get_output_port().Eval(mc)[1:] - [0.3, -0.2]).max() > 0.05

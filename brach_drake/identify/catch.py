@@ -78,11 +78,15 @@ class MotorCompensation(LeafSystem):
         self.DeclarePeriodicDiscreteUpdateEvent(period_s, 0.0, self._update)
         self.DeclareStateOutputPort("motor_command", state)
 
-    def _update(self, context, discrete_state) -> None:
-        v = SWING_STATE.read(np.asarray(self._x.Eval(context)), "v_actuated")
-        u = (np.asarray(self._u.Eval(context)) + motor_friction_nm(self._motor, v)) / self._scale
+    def motor_command(self, u, x_hat) -> np.ndarray:
+        """The motors' command for the controller's torque ``u`` (2) at the estimate ``x_hat`` (6)."""
+        v = SWING_STATE.read(np.asarray(x_hat, float), "v_actuated")
+        command = (np.asarray(u, float) + motor_friction_nm(self._motor, v)) / self._scale
         limit = self._motor.torque_limit_nm(v)
-        discrete_state.set_value(np.clip(u, -limit, limit))
+        return np.clip(command, -limit, limit)
+
+    def _update(self, context, discrete_state) -> None:
+        discrete_state.set_value(self.motor_command(self._u.Eval(context), self._x.Eval(context)))
 
 
 def track_on_true_robot(
