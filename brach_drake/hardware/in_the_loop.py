@@ -109,6 +109,7 @@ def run_swing_in_the_loop(
     actuator_delay_s: float = 0.0,
     tail_s: float = 0.2,
     imu=DEFAULT_IMU,
+    plant_motors=None,
 ) -> dict:
     """The swing with ``firmware`` in the loop; returns a dict of arrays and link statistics.
 
@@ -123,10 +124,12 @@ def run_swing_in_the_loop(
     MCU's); ``pushes``: :class:`~brach_drake.disturbance.Push` forces on the plant, their ``start_s`` counted
     from the release; ``counts_per_rev``: the shoulder encoders' resolution (None: exact angles);
     ``actuator_delay_s``: the torque's transport delay (whole ms); ``tail_s``: how long the run goes on
-    after T (s); ``imu``: the bridge's IMU model. ``swing_tx_bytes_per_s``: everything the host sent to the
-    MCU during the swing (0 .. T), per second. Keys: ``t`` (s,
-    swing time), ``x`` (plant states), ``gripper_close`` (the swing hand's command, per row of ``x``),
-    ``swing_start_tick`` (the firmware tick of swing time 0),
+    after T (s); ``imu``: the bridge's IMU model; ``plant_motors``: optional
+    ``callable(builder, plant) -> InputPort``, the port the firmware's (delayed) torque drives instead of the
+    plant's actuation input (a motor model, e.g. :func:`brach_drake.identify.firmware.add_true_motors`).
+    ``swing_tx_bytes_per_s``: everything the host sent to the MCU during the swing (0 .. T), per second.
+    Keys: ``t`` (s, swing time), ``x`` (plant states), ``gripper_close`` (the swing hand's command, per row
+    of ``x``), ``swing_start_tick`` (the firmware tick of swing time 0),
     ``link_bytes`` (host->MCU, MCU->host over the whole session), link statistics, the MCU's final mode and
     faults, sim and wall time."""
     if link_mpc is not None and tvlqr_schedule is None:
@@ -150,7 +153,8 @@ def run_swing_in_the_loop(
     # (at 5 ms the held plant jumps, which the IMU-based q1 estimate reads as accelerations).
     hw = builder.AddSystem(HardwareInterface(firmware.link, TICK_S))
     builder.Connect(plant.get_state_output_port(), bridge.GetInputPort("state"))
-    u_in = add_actuator_delay(builder, plant.get_actuation_input_port(), actuator_delay_s, period_s=TICK_S)
+    drive = plant.get_actuation_input_port() if plant_motors is None else plant_motors(builder, plant)
+    u_in = add_actuator_delay(builder, drive, actuator_delay_s, period_s=TICK_S)
     builder.Connect(bridge.GetOutputPort("torque"), u_in)
     diagram = builder.Build()
     sim = Simulator(diagram)
