@@ -27,13 +27,12 @@ from ..layout import SWING_INPUT, SWING_STATE
 from ..model import SwingModel, add_swing_robot
 from ..params import RobotParams, check_positive
 from ..planning import SwingPlan, plan_swing
+from .hidden import DEFAULT_SPACING_M
 from .simulate import SwingMotors, motor_friction_nm
 
 CATCH_CONTROLLER = "pid_iol"
 """The tracker of the comparison: the paper's u_config + u_task (alpha 1)."""
 
-DEFAULT_SPACING_M = 0.4
-"""The paper's bar spacing."""
 
 PLAN_DISCRETIZATION = "semi_implicit_euler"
 """The plans' (``PlanOptions.discretization``): its torques drive the continuous robot to within a few mm of
