@@ -24,7 +24,6 @@ from pathlib import Path
 
 from brach_drake import cli
 from brach_drake.identify import FilterOptions, design_excitation, fit, load_robot, save_robot
-from brach_drake.identify.catch import DEFAULT_SPACING_M as CATCH_SPACING_M
 from brach_drake.identify.catch import catch_comparison
 from brach_drake.identify.hidden import (
     DEFAULT_EXCITATION,
@@ -76,8 +75,8 @@ def parse_args(argv=None) -> argparse.Namespace:
     ap.add_argument(
         "--spacing",
         type=cli.real(0.0, None, lo_open=True),
-        default=CATCH_SPACING_M,
-        help=f"with --true-robot/--seed: catch comparison bar spacing [m] (default {CATCH_SPACING_M:g})",
+        default=DEFAULT_SPACING_M,
+        help=f"with --true-robot/--seed: catch comparison bar spacing [m] (default {DEFAULT_SPACING_M:g})",
     )
     ap.add_argument(
         "--write-log", type=cli.out_file, default=None, help="also write the simulated session.jsonl"
