@@ -225,7 +225,7 @@ def fit(
     theta, s_right = est[:-1], float(est[-1])
     residual = (W @ est - rhs) / weight
     base_values = np.concatenate([base.of(theta), [s_right]])
-    robot = robot_from_theta(params, theta, (s_left, s_right))
+    robot = robot_from_theta(params, theta, (s_left, s_right), std[: base.size])
     return FitResult(
         theta,
         (s_left, s_right),
@@ -254,12 +254,18 @@ def with_motor_terms(motor: MotorParams, viscous_nms, coulomb_nm, torque_scale) 
 
 
 def robot_from_theta(
-    params: RobotParams, theta: np.ndarray, torque_scale: tuple[float, float]
+    params: RobotParams,
+    theta: np.ndarray,
+    torque_scale: tuple[float, float],
+    base_std: np.ndarray | None = None,
 ) -> RobotParams:
     """The ``RobotParams`` (COMs at the link midpoints, identical arms) whose base parameters are nearest to
     theta's: the arm and body masses and in-plane inertias by non-negative least squares on the base
-    parameters (relative errors, with ``params``' geometry); the motors' friction and torque scale from theta.
-    Axial inertias keep their ratio to the in-plane ones (the planar swing never sees them)."""
+    parameters (with ``params``' geometry), each weighted by the inverse of its standard deviation
+    ``base_std`` (the fit's; None: of 1 % of its size, relative errors), so that the arm's shared inertia
+    follows the swing arm's well-seen combination more than the holding arm's; the motors' friction and
+    torque scale from theta. Axial inertias keep their ratio to the in-plane ones (the planar swing never
+    sees them)."""
     from scipy.optimize import nnls
 
     base = base_parameters(params)
@@ -279,7 +285,9 @@ def robot_from_theta(
     inertial_only[THETA.slice("inertial").stop :] = 0.0
     target = base.of(inertial_only)
     A = base.projection @ columns
-    weights = 1.0 / np.maximum(np.abs(target), np.abs(target).max() * 1e-2)
+    size = np.maximum(np.abs(target), np.abs(target).max() * 1e-2)
+    std = 1e-2 * size if base_std is None else np.maximum(np.asarray(base_std, float), 1e-6 * size)
+    weights = 1.0 / std
     values, _ = nnls(A * weights[:, None], target * weights)
     arm_mass, arm_inplane, body_mass, body_inplane = (float(max(v, 1e-9)) for v in values)
     motor = with_motor_terms(
