@@ -34,6 +34,7 @@ from brach_drake.identify.hidden import (
 )
 from brach_drake.identify.regressor import base_parameters, nominal_theta
 from brach_drake.identify.telemetry import read_session_log, write_session_log
+from brach_drake.kinematics import swing_configurations
 from brach_drake.params import PAPER_ROBOT
 
 MAX_CYCLES = 100
@@ -131,12 +132,13 @@ def main(argv=None) -> int:
             print(f"identified robot written to {args.out}")
         return 0
     true_robot = load_robot(args.true_robot) if args.true_robot else hidden_robot(nominal, args.seed)
+    try:  # a bar out of reach, before any work
+        swing_configurations(nominal, args.spacing)
+    except ValueError as err:
+        raise ValueError(f"argument --spacing: {err}") from None
     excitation = replace(load_excitation(args.excitation), cycles=args.cycles)
     summary, log, result = identify_hidden(true_robot, nominal, excitation, filter_options=options)
-    try:
-        summary.update(catch_comparison(true_robot, result.robot, nominal, args.spacing))
-    except ValueError as err:  # a bar out of reach
-        raise ValueError(f"argument --spacing: {err}") from None
+    summary.update(catch_comparison(true_robot, result.robot, nominal, args.spacing))
     if args.write_log:
         write_session_log(args.write_log, log)
         summary["session_log"] = str(args.write_log)

@@ -224,3 +224,8 @@ def test_motor_compensation_inverts_the_motors():
     motors.GetInputPort("command").FixValue(mc, [0.3, -0.2])
     motors.GetInputPort("state").FixValue(mc, x)
     assert np.abs(motors.get_output_port().Eval(mc)[1:] - [0.3, -0.2]).max() > 0.05
+
+
+def test_a_catch_bar_out_of_reach_is_refused_before_any_work():
+    with pytest.raises(ValueError, match=r"argument --spacing: .* out of reach"):
+        identify_script.main(["--seed", "1", "--spacing", "5", "--json"])
