@@ -173,7 +173,7 @@ def test_a_hidden_robot_is_recovered_in_simulation(tmp_path, capsys):
     assert errors[next(k for k in errors if k.startswith("torque_scale"))] < 0.01
     assert max(summary["absolute_error"].values()) < 1e-3  # first moments across the links (zero in truth)
     # the swing planned on the identified robot, tracked on the true one, ends 3x nearer the bar than the
-    # nominal plan does (docs/identification.md: 3.9-18.8x over seeds 0-4), and is caught
+    # nominal plan does (docs/identification.md: 3.6-7.2x over seeds 0-4, 4 s logs), and is caught
     ident, nominal = summary["catch_identified"], summary["catch_nominal"]
     assert ident["caught"] and ident["hand_error_m"] <= true_robot.capture_radius_m
     assert nominal["hand_error_m"] >= CATCH_IMPROVEMENT * ident["hand_error_m"], (ident, nominal)
