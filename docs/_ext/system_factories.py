@@ -243,6 +243,13 @@ def _excitation_tracker(f: Fixtures):
     return ExcitationTracker(f.robot, response(f.robot, load_excitation()))
 
 
+def _motor_compensation(f: Fixtures):
+    from brach_drake.control.chain import MCU_SENSING
+    from brach_drake.identify.catch import MotorCompensation
+
+    return MotorCompensation(f.robot, MCU_SENSING.period_s)
+
+
 FACTORIES: dict[str, Callable[[Fixtures], object]] = {
     "brach_drake.control.catch.CatchTimer": _catch_timer,
     "brach_drake.control.catch.SwingGripper": _swing_gripper,
@@ -271,4 +278,5 @@ FACTORIES: dict[str, Callable[[Fixtures], object]] = {
     "brach_drake.traverse.sequencer.Sequencer": _sequencer,
     "brach_drake.identify.simulate.SwingMotors": _swing_motors,
     "brach_drake.identify.simulate.ExcitationTracker": _excitation_tracker,
+    "brach_drake.identify.catch.MotorCompensation": _motor_compensation,
 }
