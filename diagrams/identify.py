@@ -1,7 +1,7 @@
 """Identify the swing model from an excitation log, or hold identification to a hidden robot in simulation.
 
 python diagrams/identify.py --log DIR/session.jsonl --out robot.json [--nominal FILE] [--cutoff HZ]
-    [--actuator-delay S] [--json]
+    [--decimate N] [--actuator-delay S] [--json]
 python diagrams/identify.py --true-robot FILE | --seed S  [--cycles N] [--spacing M] [--write-log FILE]
     [--out FILE] --json
 python diagrams/identify.py --design [--excitation FILE]   (re-design the stored excitation)
@@ -39,6 +39,7 @@ from brach_drake.params import PAPER_ROBOT
 
 MAX_CYCLES = 100
 MAX_DELAY_S = 0.1
+MAX_DECIMATE = 100
 
 
 def parse_args(argv=None) -> argparse.Namespace:
@@ -66,6 +67,13 @@ def parse_args(argv=None) -> argparse.Namespace:
         type=cli.real(0.0, None, lo_open=True),
         default=FilterOptions().cutoff_hz,
         help=f"zero-phase low-pass cutoff [Hz] (default {FilterOptions().cutoff_hz:g})",
+    )
+    ap.add_argument(
+        "--decimate",
+        type=cli.integer(1, MAX_DECIMATE),
+        default=FilterOptions().decimate,
+        help=f"keep every N-th filtered sample, 1..{MAX_DECIMATE} (default {FilterOptions().decimate}, for "
+        "1 kHz logs; 1 for the firmware's 100 Hz telemetry)",
     )
     ap.add_argument(
         "--actuator-delay",
@@ -106,7 +114,7 @@ def _table(nominal, result) -> str:
 def main(argv=None) -> int:
     args = parse_args(argv)
     nominal = load_robot(args.nominal) if args.nominal else PAPER_ROBOT
-    options = FilterOptions(cutoff_hz=args.cutoff)
+    options = FilterOptions(cutoff_hz=args.cutoff, decimate=args.decimate)
     if args.design:
         exc, check = design_excitation(nominal, DEFAULT_SPACING_M)
         args.excitation.write_text(json.dumps(exc.to_dict(), indent=2) + "\n")
