@@ -1,6 +1,8 @@
 """The excitation through the host-built firmware, like any swing; the fit reads that session's log."""
 
+import sys
 from dataclasses import replace
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -13,6 +15,9 @@ from brach_drake.identify.simulate import ACTUATOR_DELAY_S
 from brach_drake.identify.telemetry import read_session_log
 from brach_drake.layout import SWING_STATE
 from brach_drake.params import PAPER_ROBOT
+
+sys.path.insert(0, str(Path(__file__).resolve().parent.parent / "diagrams"))
+import identify as identify_script  # noqa: E402
 
 RUN_S = 2.0  # the excitation's first 2 s (the fit needs >= 1.6 s)
 ENCODER_STEP_RAD = 2 * np.pi / 8192  # the GM6020's 13-bit encoder
@@ -41,7 +46,8 @@ def test_the_excitation_runs_through_the_firmware_and_the_fit_reads_its_log(tmp_
     assert np.abs(log.q[:, shoulders] - planned).max() < 0.1  # the PID tracked the excitation
     # the fit reads the session's log: 2 s is too poorly excited, and the refusal names the parameters
     with pytest.raises(IdentificationError, match=r"too poorly excited to identify .*\(std "):
-        fit(PAPER_ROBOT, log.t, log.q, log.u, FilterOptions(decimate=1), actuator_delay_s=ACTUATOR_DELAY_S)
+        identify_script.main(["--log", str(path), "--out", str(tmp_path / "robot.json"), "--decimate", "1",
+                              "--actuator-delay", str(ACTUATOR_DELAY_S)])
     # forced through, the best-seen combination (the whole robot's first moment) and the relative torque
     # scale still come out near the truth (independent: the hidden robot's own parameters)
     result = fit(PAPER_ROBOT, log.t, log.q, log.u, FilterOptions(decimate=1),
