@@ -20,6 +20,11 @@ from .resources import source_dir
 SDF_DIR = source_dir("sdf")
 """The robot and bar models: the checkout's ``sdf/``, or the installed wheel's copy (``brach_drake/_sdf``)."""
 ROBOT_MODEL_NAME = "brachiation_robot"
+ARM_WIDTH_M = 0.03
+"""Side of an arm link's square cross section (m): its box in the SDF, its capsule in
+:mod:`brach_drake.hybrid.clearance`."""
+BODY_WIDTH_M = 0.08
+"""Side of the body link's square cross section (m)."""
 
 def _num(x: float) -> str:
     """Compact decimal text of ``x`` that reads back as exactly the same float (6 significant digits when
@@ -74,7 +79,7 @@ def robot_sdf(params: RobotParams, effort_limit_nm: float = 1000.0) -> str:
     motors belong to the controllers (see ``brach_drake.control``).
     """
     L, Lb = params.arm_length_m, params.body_length_m
-    arm_w, body_w = 0.03, 0.08
+    arm_w, body_w = ARM_WIDTH_M, BODY_WIDTH_M
     links = []
     for side, y in (("left", 0.05), ("right", -0.05)):
         extra = _HAND_VISUAL.format(

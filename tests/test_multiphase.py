@@ -141,7 +141,7 @@ def test_the_motors_torque_speed_line_binds_in_the_plan():
     from brach_drake.params import MotorParams
 
     slow = PAPER_ROBOT.replace(motor=MotorParams(no_load_speed_rad_s=10.0))
-    free = continuous_problem(slow, Ladder((0.3, 0.3)), ContinuousOptions(swing_steps=30))
+    free = continuous_problem(slow, Ladder((0.3, 0.3)), ContinuousOptions(swing_steps=30, speed_limit=False))
 
     def excess(plan):
         out = 0.0
@@ -156,7 +156,7 @@ def test_the_motors_torque_speed_line_binds_in_the_plan():
 
     assert excess(plan_free) > 0.005  # 0.0105 N m over the line
     assert top_speed(plan_free) > 11.0
-    limited = ContinuousOptions(swing_steps=30, speed_limit=True)
+    limited = ContinuousOptions(swing_steps=30)  # the line is on by default
     plan = continuous_problem(slow, Ladder((0.3, 0.3)), limited).solve()
     assert plan.success
     assert excess(plan) <= 1e-5

@@ -16,6 +16,7 @@ import numpy as np
 from ..kinematics import swing_configurations
 from ..multiphase import MultiPhaseOptions
 from ..params import Ladder, RobotParams
+from .clearance import DEFAULT_BAR_CLEARANCE_M
 from .shooting import HybridPlan, MultiPhaseProblem, PhaseSpec
 
 
@@ -32,7 +33,10 @@ class ContinuousOptions:
         swing_time_bounds_s, swing_time_guess_s: range and first guess of each swing's duration.
         swing_steps: RK4 steps per swing (the torque is held over each).
         max_iterations: iLQR iterations of the multi-phase AL-iLQR (over all its multiplier updates).
-        speed_limit: also keep the motor's torque-speed line (``params.motor``) at every knot.
+        speed_limit: keep the motor's torque-speed line (``params.motor``) at every knot (default); False:
+            the torque box alone.
+        bar_clearance_m: gap (m) every link keeps from every bar it does not hold, catch or let go of
+            (:mod:`.clearance`, beyond the bar's radius and the link's half-width); None: no bar clearance.
     """
 
     torque_limit_nm: float | None = None
@@ -42,7 +46,8 @@ class ContinuousOptions:
     swing_time_guess_s: float = 0.6
     swing_steps: int = 80
     max_iterations: int = 400
-    speed_limit: bool = False
+    speed_limit: bool = True
+    bar_clearance_m: float | None = DEFAULT_BAR_CLEARANCE_M
 
 
 def continuous_problem(params: RobotParams, ladder: Ladder, options: ContinuousOptions) -> MultiPhaseProblem:
@@ -63,8 +68,11 @@ def continuous_problem(params: RobotParams, ladder: Ladder, options: ContinuousO
         for k in range(n)
     ]
     x0 = np.concatenate([[0.0, 0.0], q0, np.zeros(5)])
+    clear = options.bar_clearance_m is not None
     return MultiPhaseProblem(params, phases, x0, options.torque_limit_nm, options.max_catch_speed_mps,
-                             options.catch_speed_weight, speed_limit=options.speed_limit)
+                             options.catch_speed_weight, speed_limit=options.speed_limit,
+                             bars=bars if clear else None,
+                             bar_clearance_m=options.bar_clearance_m if clear else DEFAULT_BAR_CLEARANCE_M)
 
 
 def plan_continuous(params: RobotParams, ladder: Ladder, options: ContinuousOptions | None = None,

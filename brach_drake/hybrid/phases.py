@@ -19,6 +19,7 @@ from numba import njit
 
 from ..multiphase import TerminalTerms
 from ..traverse.plant import LADDER_STATE
+from .clearance import trajectory_gaps
 from .flight import hand_right, hand_right_jacobian, rk4_step
 from .impact import SWAP, catch_jacobian
 
@@ -100,6 +101,7 @@ class RobotPhase:
     max_catch_speed_mps: float = 2.0
     effort_weight: float = 1.0
     speed_line: tuple[float, float] | None = None
+    bar_clearance: tuple[np.ndarray, np.ndarray, np.ndarray, float] | None = None
     state_size: int = 10
     input_size: int = 2
 
@@ -119,11 +121,26 @@ class RobotPhase:
             self._stall = stall
 
     def path_inequality(self, xs, us):
+        """The torque-speed line's faces (``speed_line``) and the bar clearance (``bar_clearance`` = (geometry
+        vector, bars (n, 2), checked pairs (m, 2), clearance in m): clearance - gap <= 0 per pair,
+        :mod:`.clearance`) at every knot i < N."""
         N = us.shape[0]
-        if self.speed_line is None:
-            return np.zeros((N, 0)), np.zeros((N, 0, 10)), np.zeros((N, 0, 2))
-        g = us @ self._gu.T + xs[:-1] @ self._gx.T - self._stall
-        return g, np.broadcast_to(self._gx, (N, 8, 10)), np.broadcast_to(self._gu, (N, 8, 2))
+        g, gx, gu = [np.zeros((N, 0))], [np.zeros((N, 0, 10))], [np.zeros((N, 0, 2))]
+        if self.speed_line is not None:
+            g.append(us @ self._gu.T + xs[:-1] @ self._gx.T - self._stall)
+            gx.append(np.broadcast_to(self._gx, (N, 8, 10)))
+            gu.append(np.broadcast_to(self._gu, (N, 8, 2)))
+        if self.bar_clearance is not None and len(self.bar_clearance[2]):
+            geo, bars, pairs, clearance = self.bar_clearance
+            gaps, grads = trajectory_gaps(geo, np.ascontiguousarray(xs[:-1]), bars, pairs)
+            g.append(clearance - gaps)
+            dx = np.zeros((N, len(pairs), 10))
+            dx[:, :, :5] = -grads
+            gx.append(dx)
+            gu.append(np.zeros((N, len(pairs), 2)))
+        if len(g) == 2:
+            return g[1], gx[1], gu[1]
+        return np.concatenate(g, axis=1), np.concatenate(gx, axis=1), np.concatenate(gu, axis=1)
 
     def rollout(self, x0, h, x_nom, u_nom, k, K, Kh, h_nom):
         try:

@@ -17,6 +17,7 @@ import numpy as np
 from ..kinematics import swing_configurations
 from ..multiphase import MultiPhaseOptions
 from ..params import RobotParams
+from .clearance import DEFAULT_BAR_CLEARANCE_M
 from .shooting import HybridPlan, MultiPhaseProblem, PhaseSpec
 
 
@@ -33,7 +34,10 @@ class RicochetalOptions:
         swing_time_bounds_s, flight_time_bounds_s: ranges of the two phase durations (decisions).
         swing_steps, flight_steps: RK4 steps per phase (the torque is held over each).
         max_iterations: iLQR iterations of the multi-phase AL-iLQR (over all its multiplier updates).
-        speed_limit: also keep the motor's torque-speed line (``params.motor``) at every knot.
+        speed_limit: keep the motor's torque-speed line (``params.motor``) at every knot (default); False:
+            the torque box alone.
+        bar_clearance_m: gap (m) every link keeps from every bar it does not hold, catch or let go of
+            (:mod:`.clearance`, beyond the bar's radius and the link's half-width); None: no bar clearance.
     """
 
     previous_spacing_m: float = 0.4
@@ -45,13 +49,16 @@ class RicochetalOptions:
     swing_steps: int = 120
     flight_steps: int = 40
     max_iterations: int = 400
-    speed_limit: bool = False
+    speed_limit: bool = True
+    bar_clearance_m: float | None = DEFAULT_BAR_CLEARANCE_M
 
 
 def ricochetal_problem(
-    params: RobotParams, spacing_m: float, options: RicochetalOptions
+    params: RobotParams, spacing_m: float, options: RicochetalOptions, bars=None
 ) -> MultiPhaseProblem:
-    """The two-phase problem of a leap to the bar ``spacing_m`` ahead of the holding bar."""
+    """The two-phase problem of a leap to the bar ``spacing_m`` ahead of the holding bar. ``bars`` (n, 2):
+    the bar axes relative to the holding bar that the links must clear (default the leap's ladder: the bar
+    behind, the holding bar, the bar ahead)."""
     if not (np.isfinite(spacing_m) and spacing_m > 0):
         raise ValueError(f"spacing = {spacing_m!r}: must be a finite distance > 0 (m)")
     q0, _ = swing_configurations(params, options.previous_spacing_m)
@@ -62,17 +69,21 @@ def ricochetal_problem(
                       event="release")
     flight = PhaseSpec(False, options.flight_time_bounds_s, flight_guess, options.flight_steps,
                        catch_bar=(float(spacing_m), 0.0))
+    if bars is None:
+        bars = [(-options.previous_spacing_m, 0.0), (0.0, 0.0), (float(spacing_m), 0.0)]
+    clear = options.bar_clearance_m is not None
     return MultiPhaseProblem(params, [swing, flight], x0, options.torque_limit_nm,
                              options.max_catch_speed_mps, options.catch_speed_weight,
-                             speed_limit=options.speed_limit)
+                             speed_limit=options.speed_limit, bars=np.asarray(bars, float) if clear else None,
+                             bar_clearance_m=options.bar_clearance_m if clear else DEFAULT_BAR_CLEARANCE_M)
 
 
 def plan_ricochetal(params: RobotParams, spacing_m: float, options: RicochetalOptions | None = None,
-                    z0: np.ndarray | None = None) -> HybridPlan:
+                    z0: np.ndarray | None = None, bars=None) -> HybridPlan:
     """Plan a leap to the bar ``spacing_m`` ahead; ``z0`` warm-starts (e.g. a neighbouring spacing's
-    ``plan.decisions``)."""
+    ``plan.decisions``); ``bars`` as in :func:`ricochetal_problem`."""
     options = options or RicochetalOptions()
-    problem = ricochetal_problem(params, spacing_m, options)
+    problem = ricochetal_problem(params, spacing_m, options, bars)
     return problem.solve(z0, MultiPhaseOptions(max_iterations=options.max_iterations))
 
 

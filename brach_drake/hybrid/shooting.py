@@ -27,8 +27,13 @@ import numpy as np
 from ..multiphase import MultiPhaseOptions, solve_multiphase
 from ..params import RobotParams
 from ..traverse.plant import LADDER_STATE
+from . import clearance as _clearance
 from .flight import hand_right, hand_right_jacobian, model_vector
 from .phases import RobotPhase
+
+_CATCH_TOLERANCE_M = 1e-4
+"""A plan succeeds with every catch residual below this and every bar clearance no more than this below its
+bound (m)."""
 
 
 @dataclass(frozen=True)
@@ -83,13 +88,16 @@ class HybridPlan:
 
     Attributes:
         phases: the rolled-out phases at the solution.
-        success: the solver converged, every catch residual is below 0.1 mm and every catch speed within its
-            bound.
+        success: the solver converged, every catch residual is below 0.1 mm, every catch speed within its
+            bound and every link at least the bar clearance (less 0.1 mm) from every bar it must clear: a plan
+            through a bar is refused.
         message, iterations, solve_time_s: the solver's report (iterations: iLQR iterations) and wall time
             (s).
         catch_errors_m, catch_speeds_mps: per catch, the hand's distance from the bar's axis and its speed.
         decisions: the decision vector (per phase its torques, then its duration), to warm-start a
             neighbouring problem with the same phases.
+        min_bar_clearance_m: the smallest surface gap (m) of a link and a bar it must clear
+            (:mod:`.clearance`) over every knot; inf without bars. Negative: the plan passes through a bar.
     """
 
     params: RobotParams
@@ -101,6 +109,7 @@ class HybridPlan:
     catch_errors_m: np.ndarray = field(default_factory=lambda: np.zeros(0))
     catch_speeds_mps: np.ndarray = field(default_factory=lambda: np.zeros(0))
     decisions: np.ndarray = field(default_factory=lambda: np.zeros(0))
+    min_bar_clearance_m: float = np.inf
 
     @property
     def durations_s(self) -> np.ndarray:
@@ -131,7 +140,9 @@ class MultiPhaseProblem:
     max_catch_speed_mps: float = 2.0
     catch_speed_weight: float = 0.1
     base_hand: int = 0
-    speed_limit: bool = False  # True: the motor's torque-speed line (params.motor) at every knot
+    speed_limit: bool = True  # the motor's torque-speed line (params.motor) at every knot; False: box only
+    bars: np.ndarray | None = None  # (n, 2) bar axes in the plan's coordinates, to be cleared; None: no bars
+    bar_clearance_m: float = _clearance.DEFAULT_BAR_CLEARANCE_M  # gap kept from every bar not held (m)
 
     def __post_init__(self) -> None:
         if self.torque_limit_nm is None:
@@ -144,13 +155,37 @@ class MultiPhaseProblem:
         self._prm = model_vector(self.params)
         m = self.params.motor
         self._speed_line = (m.stall_torque_nm, m.no_load_speed_rad_s) if self.speed_limit else None
+        if not (np.isfinite(self.bar_clearance_m) and self.bar_clearance_m >= 0):
+            raise ValueError(f"bar_clearance_m = {self.bar_clearance_m!r}: must be a finite gap >= 0 m")
+        self._pairs = None
+        if self.bars is not None:
+            self.bars = np.asarray(self.bars, float).reshape(-1, 2)
+            self._geo = _clearance.geometry_vector(self.params)
+            self._pairs = _clearance.phase_pairs(self.params, self.bars, self.x0,
+                                                 [p.event for p in self.phases],
+                                                 [p.catch_bar for p in self.phases])
 
     def models(self) -> list[RobotPhase]:
         """The phases as :class:`.phases.RobotPhase` models of the solver."""
         return [RobotPhase(self._prm, p.pinned, p.num_steps, float(self.torque_limit_nm), p.duration_bounds_s,
                            p.event, p.catch_bar, self.catch_speed_weight, self.max_catch_speed_mps,
-                           speed_line=self._speed_line)
-                for p in self.phases]
+                           speed_line=self._speed_line, bar_clearance=self._bar_clearance(j))
+                for j, p in enumerate(self.phases)]
+
+    def _bar_clearance(self, j: int):
+        if self._pairs is None:
+            return None
+        return self._geo, self.bars, self._pairs[j].pairs, float(self.bar_clearance_m)
+
+    def min_bar_clearance(self, phases: list[PlannedPhase]) -> float:
+        """The smallest surface gap (m) of a checked link-bar pair over every knot of ``phases``; inf
+        without bars."""
+        if self._pairs is None:
+            return np.inf
+        gaps = [_clearance.trajectory_gaps(self._geo, np.ascontiguousarray(p.x), self.bars,
+                                           self._pairs[j].pairs)[0]
+                for j, p in enumerate(phases) if len(self._pairs[j].pairs)]
+        return float(min((g.min() for g in gaps), default=np.inf))
 
     def split(self, z: np.ndarray) -> list[tuple[np.ndarray, float]]:
         """Per phase (torques (N, 2), duration) of a decision vector."""
@@ -208,10 +243,12 @@ class MultiPhaseProblem:
                                   options)
         phases = self.plan_from(result.xs, result.us, result.durations_s)
         errors, speeds = self.catch_terms(phases)
-        ok = result.converged and bool(np.all(errors < 1e-4)) and bool(
-            np.all(speeds <= self.max_catch_speed_mps + 1e-6))
+        gap = self.min_bar_clearance(phases)
+        ok = result.converged and bool(np.all(errors < _CATCH_TOLERANCE_M)) and bool(
+            np.all(speeds <= self.max_catch_speed_mps + 1e-6)) and (
+            gap >= self.bar_clearance_m - _CATCH_TOLERANCE_M)
         return HybridPlan(self.params, phases, ok, result.message, result.iterations, result.solve_time_s,
-                          errors, speeds, self.join(result.us, list(result.durations_s)))
+                          errors, speeds, self.join(result.us, list(result.durations_s)), gap)
 
 
 __all__ = ["PhaseSpec", "PlannedPhase", "HybridPlan", "MultiPhaseProblem"]

@@ -9,6 +9,11 @@ controller at 1 kHz), each phase in its base hand's labelling. The gripper comma
 and :class:`~brach_drake.traverse.simulator.LadderSimulator` applies the holds (and re-roots the plant)
 between ``AdvanceTo`` calls. A catch engages the hold constraint on a moving hand: the plastic impact,
 solved by SAP.
+
+The motors (:class:`.motors.ShoulderMotors`) apply the tracker's command within the torque-speed line of
+``params.motor``. Every logged sample (1 ms) checks the links against the bars in closed form
+(:mod:`.clearance`: every link-bar pair except a hand at the bar it holds, catches or lets go of); a contact
+(surface gap <= 0) ends the run and fails the phase's catch (not caught): a real robot would strike the bar.
 """
 
 from __future__ import annotations
@@ -33,7 +38,9 @@ from ..traverse.plant import (
     swing_torque_to_actuation,
 )
 from ..traverse.simulator import LadderSimulator
+from .clearance import geometry_vector, pair_gaps, phase_pairs, physical_pairs
 from .lqr import PINNED, tvlqr_gains
+from .motors import ShoulderMotors
 from .shooting import HybridPlan
 
 _SHOULDERS = LADDER_STATE.slice("shoulders")
@@ -174,18 +181,36 @@ class CatchRecord:
 
 
 @dataclass(frozen=True)
+class BarContact:
+    """A link touching a bar it must clear: the time (s), the physical link ("left_arm", "body",
+    "right_arm"), the bar's index and the surface gap (m, <= 0: the depth of penetration)."""
+
+    time_s: float
+    link: str
+    bar: int
+    gap_m: float
+
+
+PHYSICAL_LINKS = ("left_arm", "body", "right_arm")
+
+
+@dataclass(frozen=True)
 class HybridSimResult:
-    """A simulated hybrid plan: times (s), physical ladder states (N, 10), torques (N, 2), the catches."""
+    """A simulated hybrid plan: times (s), physical ladder states (N, 10), applied torques (N, 2), the
+    catches, the first link-bar contact (None if none) and the smallest surface gap of a link and a bar it
+    must clear over the run (m)."""
 
     t: np.ndarray
     x: np.ndarray
     u: np.ndarray
     catches: list[CatchRecord]
     ladder: Ladder
+    contact: BarContact | None = None
+    min_bar_clearance_m: float = np.inf
 
     @property
     def caught_all(self) -> bool:
-        return bool(self.catches) and all(c.caught for c in self.catches)
+        return bool(self.catches) and all(c.caught for c in self.catches) and self.contact is None
 
     @property
     def max_abs_torque_nm(self) -> float:
@@ -201,8 +226,9 @@ class HybridSimResult:
 def build_hybrid_diagram(params: RobotParams, ladder: Ladder, plan: HybridPlan, gains: TrackingGains,
                          time_step_s: float, start_bar: int, lqr_gains=None, gripper_params=None,
                          meshcat=None):
-    """The ladder plant with the grippers, driven by a :class:`HybridTracker` and a :class:`GripperSchedule`
-    (drawn in ``meshcat`` if given). Returns (diagram, ladder_plant, grippers, tracker)."""
+    """The ladder plant with the grippers, driven by a :class:`HybridTracker` through the
+    :class:`.motors.ShoulderMotors` and a :class:`GripperSchedule` (drawn in ``meshcat`` if given). Returns
+    (diagram, ladder_plant, grippers, tracker, motors)."""
     gripper_params = gripper_params or GripperParams()
     builder = DiagramBuilder()
     lp = add_ladder_plant(builder, params, ladder, time_step_s)
@@ -213,14 +239,17 @@ def build_hybrid_diagram(params: RobotParams, ladder: Ladder, plan: HybridPlan, 
     tracker = builder.AddNamedSystem("hybrid_tracker", HybridTracker(plan, gains, lqr_gains, origin))
     schedule = builder.AddNamedSystem("gripper_schedule",
                                       GripperSchedule(plan, gripper_params.closing_time_s))
+    motors = builder.AddNamedSystem("shoulder_motors", ShoulderMotors(params))
     builder.Connect(lp.ladder_state_port, tracker.GetInputPort("ladder_state"))
-    builder.Connect(tracker.GetOutputPort("u"), lp.torque_port)
+    builder.Connect(tracker.GetOutputPort("u"), motors.GetInputPort("command"))
+    builder.Connect(lp.ladder_state_port, motors.GetInputPort("ladder_state"))
+    builder.Connect(motors.GetOutputPort("torque"), lp.torque_port)
     builder.Connect(lp.ladder_state_port, grippers.GetInputPort("ladder_state"))
     builder.Connect(grippers.GetOutputPort("jaw_forces"), lp.jaw_forces_port)
     builder.Connect(schedule.GetOutputPort("command"), grippers.GetInputPort("command"))
     if meshcat is not None:
         add_traverse_visualizer(builder, lp, meshcat)
-    return builder.Build(), lp, grippers, tracker
+    return builder.Build(), lp, grippers, tracker, motors
 
 
 def simulate_hybrid(
@@ -250,7 +279,7 @@ def simulate_hybrid(
     params = plan.params
     gains = gains or TrackingGains()
     lqr_gains = tvlqr_gains(plan) if feedback == "tvlqr" else None
-    diagram, lp, grippers, tracker = build_hybrid_diagram(
+    diagram, lp, grippers, tracker, motors = build_hybrid_diagram(
         params, ladder, plan, gains, time_step_s, start_bar, lqr_gains, gripper_params, meshcat
     )
     sim = LadderSimulator(diagram, lp, grippers)
@@ -261,43 +290,67 @@ def simulate_hybrid(
     if meshcat is not None:
         meshcat.StartRecording()
     sim.initialize()
-    tracker_context = tracker.GetMyContextFromRoot(context)
+    motors_context = motors.GetMyContextFromRoot(context)
     grippers_context = grippers.GetMyContextFromRoot(context)
     log_t, log_x, log_u = [], [], []
+    geo, bars = geometry_vector(params), lp.bar_positions
+    pairs = [physical_pairs(pb.pairs, phase.base_hand) for pb, phase in zip(
+        phase_pairs(params, bars - origin, x0, [p.spec.event for p in plan.phases],
+                    [p.spec.catch_bar for p in plan.phases]), plan.phases, strict=True)]
+    clearance = {"min": np.inf, "contact": None}
 
-    def log() -> None:
+    def log(j: int) -> bool:
+        """Log a sample and check phase j's link-bar pairs; False at a contact."""
+        x = lp.ladder_state(context).copy()
         log_t.append(context.get_time())
-        log_x.append(lp.ladder_state(context).copy())
-        log_u.append(tracker.GetOutputPort("u").Eval(tracker_context).copy())
+        log_x.append(x)
+        log_u.append(motors.GetOutputPort("torque").Eval(motors_context).copy())
+        if not len(pairs[j]):
+            return True
+        gaps, _ = pair_gaps(geo, x[:5], bars, pairs[j])
+        k = int(np.argmin(gaps))
+        clearance["min"] = min(clearance["min"], float(gaps[k]))
+        if gaps[k] <= 0.0 and clearance["contact"] is None:
+            link, bar = pairs[j][k]
+            clearance["contact"] = BarContact(context.get_time(), PHYSICAL_LINKS[link], int(bar),
+                                              float(gaps[k]))
+        return clearance["contact"] is None
 
-    def advance(t_end: float) -> None:
+    def advance(t_end: float, j: int) -> bool:
         while context.get_time() < t_end - 1e-12:
             sim.advance_to(min(context.get_time() + _DT_LOG_S, t_end))
-            log()
+            if not log(j):
+                return False
+        return True
 
-    log()
+    log(0)
     catches: list[CatchRecord] = []
-    for phase in plan.phases:
+    clear = True
+    for j, phase in enumerate(plan.phases):
         spec = phase.spec
         if spec.catch_bar is None:
-            advance(phase.t[-1])
+            clear = advance(phase.t[-1], j)
+            if not clear:
+                break
             continue
         hand = 1 - phase.base_hand
         bar, _ = nearest_bar(lp.bar_positions, np.asarray(spec.catch_bar) + origin)
         # the gripper finishes closing at its first sample at or after the catch
-        advance(phase.t[-1] + 2 * _DT_LOG_S)
+        clear = advance(phase.t[-1] + 2 * _DT_LOG_S, j)
         g = GripperReading.of(grippers.GetOutputPort("gripper_state").Eval(grippers_context), hand)
-        caught = g.mode in (GripperMode.SEATING, GripperMode.CLOSED) and g.bar == bar
+        caught = clear and g.mode in (GripperMode.SEATING, GripperMode.CLOSED) and g.bar == bar
         catches.append(CatchRecord(hand, bar, float(phase.t[-1]), float(g.gap_at_close_m),
                                    float(g.speed_at_close_mps), g.mode, bool(caught)))
         if not caught:
             break
-    advance(context.get_time() + hang_s)
+    if clear:
+        advance(context.get_time() + hang_s, len(plan.phases) - 1)
     if meshcat is not None:
         meshcat.StopRecording()
         meshcat.PublishRecording()
-    return HybridSimResult(np.array(log_t), np.array(log_x), np.array(log_u), catches, ladder)
+    return HybridSimResult(np.array(log_t), np.array(log_x), np.array(log_u), catches, ladder,
+                           clearance["contact"], clearance["min"])
 
 
-__all__ = ["TrackingGains", "HybridTracker", "GripperSchedule", "CatchRecord", "HybridSimResult",
-           "build_hybrid_diagram", "simulate_hybrid"]
+__all__ = ["TrackingGains", "HybridTracker", "GripperSchedule", "CatchRecord", "BarContact",
+           "HybridSimResult", "PHYSICAL_LINKS", "build_hybrid_diagram", "simulate_hybrid"]

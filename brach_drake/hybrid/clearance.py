@@ -1,0 +1,204 @@
+"""Collision geometry of the links and the bars, in closed form in the plane, and which link-bar pairs count.
+
+The robot moves in the X-Z plane and every bar is a cylinder along Y, so each link is a **capsule** in the
+plane: a segment with a radius (half its square cross section, :data:`brach_drake.sdf.ARM_WIDTH_M`,
+:data:`~brach_drake.sdf.BODY_WIDTH_M`), and each bar a **circle** of ``params.bar_radius_m`` about its axis.
+The surface gap of a link and a bar is the point-to-segment distance less both radii,
+
+    gap = |p - c(t*)| - r_link - r_bar,  c(t) = a + t (b - a),  t* = clamp((p - a).(b - a) / |b - a|^2, 0, 1)
+
+(contact: gap <= 0), and its gradient is exact and continuous (d gap / d a = (1 - t*) n, d gap / d b = t* n
+with n = (c - p) / |c - p|, the t* term vanishing because n is normal to the segment where t* is inside).
+Chosen over Drake's SceneGraph signed-distance queries because the planner needs it at every knot with its
+Jacobian inside the compiled AL-iLQR (a query object per evaluation and no derivative through
+``ComputeSignedDistancePairwiseClosestPoints`` in double), and because collision geometry in the SAP ladder
+plant would add contact forces to every simulation, where only the detection is wanted. The capsule covers
+the SDF's box link except at the box's four corners (within (sqrt 2 - 1) w / 2: 6 mm on an arm) and reaches
+w / 2 beyond its ends.
+
+Links are numbered in a phase's base-hand labelling (:mod:`.flight`'s coordinates): :data:`BASE_ARM` (from
+the base hand to the shoulder), :data:`BODY` (from the shoulder to its lower end, length L_b along phi2) and
+:data:`SWING_ARM` (from the shoulder to the other hand). A hand touches a bar by design where it holds it,
+catches it or lets go of it, so those pairs are *exempt* (:func:`phase_pairs`): per phase, the base arm and
+the bar its hand is at when the phase starts (held in a swing, just released in a flight), the swing arm and
+the bar its hand starts at (a swing's first phase from q0, or the bar the trailing hand let go of at a catch)
+and the swing arm and the bar it catches. Every other link-bar pair is checked: the body against every bar,
+each arm against every bar it is not exempt from.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+from numba import njit
+
+from ..params import RobotParams
+from ..sdf import ARM_WIDTH_M, BODY_WIDTH_M
+
+LINKS = ("base_arm", "body", "swing_arm")
+BASE_ARM, BODY, SWING_ARM = 0, 1, 2
+DEFAULT_BAR_CLEARANCE_M = 0.01
+"""The planner's default gap between a link's surface and a bar's surface (m), beyond the bar's radius and
+the link's half-width: a margin for tracking errors (the demos' catches are within 3 mm of their plans)."""
+_AT_BAR_M = 1e-6
+"""A hand whose gripper centre is this close to a bar's axis (m) is at that bar (the plan's start state)."""
+
+
+def geometry_vector(params: RobotParams) -> np.ndarray:
+    """What the kernels take: [L, L_b, r_arm, r_body, r_bar] (m)."""
+    return np.array([params.arm_length_m, params.body_length_m, ARM_WIDTH_M / 2, BODY_WIDTH_M / 2,
+                     params.bar_radius_m])
+
+
+@njit(cache=True)
+def link_segments(geo, q):
+    """Endpoints (3, 2, 2) of the links [base arm, body, swing arm] (each [a, b], world x, z) and their
+    Jacobians (3, 2, 2, 5) with respect to q = [x, z, q1, q2, q3]."""
+    L, Lb = geo[0], geo[1]
+    p1, p2, p3 = q[2], q[2] + q[3], q[2] + q[3] + q[4]
+    u1 = np.array([np.sin(p1), -np.cos(p1)])
+    u2 = np.array([np.sin(p2), -np.cos(p2)])
+    u3 = np.array([np.sin(p3), -np.cos(p3)])
+    d1 = np.array([np.cos(p1), np.sin(p1)])
+    d2 = np.array([np.cos(p2), np.sin(p2)])
+    d3 = np.array([np.cos(p3), np.sin(p3)])
+    hand = np.array([q[0], q[1]])
+    shoulder = hand + L * u1
+    seg = np.empty((3, 2, 2))
+    seg[0, 0], seg[0, 1] = hand, shoulder
+    seg[1, 0], seg[1, 1] = shoulder, shoulder + Lb * u2
+    seg[2, 0], seg[2, 1] = shoulder, shoulder - L * u3
+    J = np.zeros((3, 2, 2, 5))
+    Jhand = np.zeros((2, 5))
+    Jhand[0, 0] = Jhand[1, 1] = 1.0
+    Jsh = Jhand.copy()
+    Jsh[:, 2] += L * d1  # d phi1 / d q1 = 1
+    Jend = Jsh.copy()
+    for c in (2, 3):  # phi2 = q1 + q2
+        Jend[:, c] += Lb * d2
+    Jhr = Jsh.copy()
+    for c in (2, 3, 4):  # phi3 = q1 + q2 + q3
+        Jhr[:, c] -= L * d3
+    J[0, 0], J[0, 1] = Jhand, Jsh
+    J[1, 0], J[1, 1] = Jsh, Jend
+    J[2, 0], J[2, 1] = Jsh, Jhr
+    return seg, J
+
+
+@njit(cache=True)
+def segment_point_distance(a, b, p):
+    """(distance, t*, unit normal n from p towards the closest point) of the point p to the segment [a, b]."""
+    ab = b - a
+    den = ab @ ab
+    t = 0.0 if den <= 0.0 else min(max((p - a) @ ab / den, 0.0), 1.0)
+    c = a + t * ab
+    r = c - p
+    d = np.sqrt(r @ r)
+    n = r / d if d > 1e-12 else np.zeros(2)
+    return d, t, n
+
+
+@njit(cache=True)
+def pair_gaps(geo, q, bars, pairs):
+    """Surface gaps (m, n_pairs) of the link-bar ``pairs`` ((n_pairs, 2) int: link, bar index into ``bars``
+    (n_bars, 2)) at q, and d gap / d q (n_pairs, 5)."""
+    seg, J = link_segments(geo, q)
+    radius = np.array([geo[2], geo[3], geo[2]])
+    n = pairs.shape[0]
+    gap = np.empty(n)
+    grad = np.zeros((n, 5))
+    for k in range(n):
+        link, bar = pairs[k, 0], pairs[k, 1]
+        d, t, nrm = segment_point_distance(seg[link, 0], seg[link, 1], bars[bar])
+        gap[k] = d - radius[link] - geo[4]
+        grad[k] = nrm @ ((1.0 - t) * J[link, 0] + t * J[link, 1])
+    return gap, grad
+
+
+@njit(cache=True)
+def trajectory_gaps(geo, qs, bars, pairs):
+    """:func:`pair_gaps` at every row of ``qs`` (N, >= 5): gaps (N, n_pairs), gradients (N, n_pairs, 5)."""
+    N = qs.shape[0]
+    n = pairs.shape[0]
+    gaps = np.empty((N, n))
+    grads = np.empty((N, n, 5))
+    for i in range(N):
+        g, G = pair_gaps(geo, qs[i, :5], bars, pairs)
+        gaps[i] = g
+        grads[i] = G
+    return gaps, grads
+
+
+def checked_pairs(num_bars: int, exempt) -> np.ndarray:
+    """Every (link, bar) pair of 3 links and ``num_bars`` bars except those in ``exempt``, as (n, 2) int."""
+    skip = {(int(a), int(b)) for a, b in exempt}
+    return np.array([(link, bar) for link in range(len(LINKS)) for bar in range(num_bars)
+                     if (link, bar) not in skip], dtype=np.int64).reshape(-1, 2)
+
+
+def _bar_at(bars: np.ndarray, p, tolerance_m: float) -> int | None:
+    d = np.hypot(*(bars - np.asarray(p, float)).T)
+    i = int(np.argmin(d))
+    return i if d[i] <= tolerance_m else None
+
+
+@dataclass(frozen=True)
+class PhaseBars:
+    """Which bars a phase's links must clear: ``pairs`` (n, 2) int of (link, bar) in the phase's base-hand
+    labelling (module docstring), and the exempt pairs (for the record)."""
+
+    pairs: np.ndarray
+    exempt: tuple[tuple[int, int], ...]
+
+
+def phase_pairs(params: RobotParams, bars, x0, events, catch_bars) -> list[PhaseBars]:
+    """The checked link-bar pairs of each phase of a plan (module docstring).
+
+    ``bars`` (n, 2): bar axes in the plan's coordinates; ``x0``: the plan's start state (the free state of
+    :mod:`.flight`, base hand = the labelling's left); ``events`` per phase ("release", "catch" or None);
+    ``catch_bars`` per phase: the (x, z) the swing hand catches at the phase's end, or None (it must be one of
+    ``bars``)."""
+    from .flight import hand_right, model_vector
+
+    bars = np.asarray(bars, float).reshape(-1, 2)
+    x0 = np.asarray(x0, float)
+    base_bar = _bar_at(bars, x0[:2], _AT_BAR_M)
+    swing_bar = _bar_at(bars, hand_right(model_vector(params), x0[:5]), _AT_BAR_M)
+    out = []
+    for j, (event, catch) in enumerate(zip(events, catch_bars, strict=True)):
+        exempt = []
+        if base_bar is not None:
+            exempt.append((BASE_ARM, base_bar))
+        if swing_bar is not None:
+            exempt.append((SWING_ARM, swing_bar))
+        catch_bar = None
+        if catch is not None:
+            catch_bar = _bar_at(bars, catch, _AT_BAR_M)
+            if catch_bar is None:
+                raise ValueError(f"phase {j}: catch bar {tuple(catch)} is not one of the bars "
+                                 f"{bars.tolist()}")
+            exempt.append((SWING_ARM, catch_bar))
+        out.append(PhaseBars(checked_pairs(len(bars), exempt), tuple(exempt)))
+        if event == "catch":  # the catching hand becomes the base, the trailing hand lets go of its bar
+            base_bar, swing_bar = catch_bar, base_bar
+        elif event == "release":  # the base hand lets go: its bar stays exempt for the flight
+            swing_bar = None
+    return out
+
+
+def physical_pairs(pairs: np.ndarray, base_hand: int) -> np.ndarray:
+    """``pairs`` of a phase's labelling as links of the physical labelling (link 0 the left arm, 2 the right):
+    the arms swap when the base hand is the right (1)."""
+    out = np.array(pairs, dtype=np.int64).reshape(-1, 2)
+    if base_hand == 1:
+        arms = out[:, 0] != BODY
+        out[arms, 0] = 2 - out[arms, 0]
+    return out
+
+
+__all__ = [
+    "LINKS", "BASE_ARM", "BODY", "SWING_ARM", "DEFAULT_BAR_CLEARANCE_M", "geometry_vector", "link_segments",
+    "segment_point_distance", "pair_gaps", "trajectory_gaps", "checked_pairs", "PhaseBars", "phase_pairs",
+    "physical_pairs",
+]

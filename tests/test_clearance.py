@@ -1,0 +1,89 @@
+"""Link-bar collision geometry (brach_drake.hybrid.clearance): the closed-form gaps against a brute-force
+distance over points sampled along links derived here, their gradients against central differences, and
+which pairs are exempt in the leap's and the continuous plan's phases."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from brach_drake.hybrid.clearance import (
+    BASE_ARM,
+    BODY,
+    SWING_ARM,
+    checked_pairs,
+    geometry_vector,
+    pair_gaps,
+    phase_pairs,
+    physical_pairs,
+)
+from brach_drake.params import PAPER_ROBOT
+from brach_drake.sdf import ARM_WIDTH_M, BODY_WIDTH_M
+
+GEO = geometry_vector(PAPER_ROBOT)
+
+
+def _brute_gaps(q, bars):
+    """Surface gaps (3 links x bars) from 20001 points along each link: the left arm from the hand along
+    phi1 = q1, the body from the shoulder along phi2 = q1 + q2 (length L_b), the right arm from the shoulder
+    back along phi3 = q1 + q2 + q3, u(phi) = (sin phi, -cos phi); radii half the SDF's link widths."""
+    L, Lb, r_bar = PAPER_ROBOT.arm_length_m, PAPER_ROBOT.body_length_m, PAPER_ROBOT.bar_radius_m
+    phi = np.cumsum(q[2:5])
+    u = np.array([[np.sin(a), -np.cos(a)] for a in phi])
+    s = np.linspace(0.0, 1.0, 20001)[:, None]
+    hand = q[:2]
+    shoulder = hand + L * u[0]
+    links = [hand + s * L * u[0], shoulder + s * Lb * u[1], shoulder - s * L * u[2]]
+    radii = [ARM_WIDTH_M / 2, BODY_WIDTH_M / 2, ARM_WIDTH_M / 2]
+    return np.array([[np.min(np.hypot(*(pts - b).T)) - r - r_bar for b in bars]
+                     for pts, r in zip(links, radii, strict=True)])
+
+
+def test_gaps_match_a_brute_force_distance_and_their_gradients_central_differences():
+    rng = np.random.default_rng(3)
+    bars = np.array([[-0.4, 0.0], [0.0, 0.0], [0.35, -0.05], [0.1, -0.35]])
+    pairs = checked_pairs(len(bars), [])
+    for _ in range(20):
+        q = np.r_[rng.normal(scale=0.05, size=2), rng.uniform(-np.pi, np.pi, size=3)]
+        gap, grad = pair_gaps(GEO, q, bars, pairs)
+        brute = _brute_gaps(q, bars)
+        assert np.allclose(gap, brute[pairs[:, 0], pairs[:, 1]], atol=1e-6)
+        eps = 1e-7
+        for c in range(5):
+            d = np.zeros(5)
+            d[c] = eps
+            fd = (pair_gaps(GEO, q + d, bars, pairs)[0] - pair_gaps(GEO, q - d, bars, pairs)[0]) / (2 * eps)
+            assert np.allclose(grad[:, c], fd, atol=1e-6)
+    # a bar on a link's centre line: the gap is minus both radii; the comparison can fail
+    q = np.zeros(5)  # the left arm hangs from (0, 0) to (0, -L)
+    gap, _ = pair_gaps(GEO, q, np.array([[0.0, -0.1]]), np.array([[BASE_ARM, 0]]))
+    assert gap[0] == pytest.approx(-ARM_WIDTH_M / 2 - PAPER_ROBOT.bar_radius_m)
+    assert not np.allclose(gap, _brute_gaps(q, np.array([[0.05, -0.1]]))[0, 0], atol=1e-3)
+
+
+def test_the_hands_bars_are_exempt_and_the_body_never():
+    """A leap from q0 (left hand on bar 1, right hand on bar 0): the swing exempts the left arm on bar 1 and
+    the right arm on bar 0; the flight exempts the released left arm on bar 1 and the catching right arm on
+    bar 2. A continuous plan's second swing (after the catch at bar 2, labels swapped) exempts its base arm
+    on bar 2, its swing arm on bar 1 (just let go) and on bar 3 (to catch)."""
+    from brach_drake.hybrid.ricochetal import RicochetalOptions, ricochetal_problem
+
+    leap = ricochetal_problem(PAPER_ROBOT, 0.7, RicochetalOptions(swing_steps=10, flight_steps=5))
+    swing, fly = phase_pairs(PAPER_ROBOT, leap.bars, leap.x0, ["release", None], [None, (0.7, 0.0)])
+    assert set(swing.exempt) == {(BASE_ARM, 1), (SWING_ARM, 0)}
+    assert set(fly.exempt) == {(BASE_ARM, 1), (SWING_ARM, 2)}
+    assert len(swing.pairs) == 3 * 3 - 2 and all((BODY, b) in map(tuple, swing.pairs) for b in range(3))
+    bars = np.array([[-0.3, 0.0], [0.0, 0.0], [0.3, 0.0], [0.6, 0.0]])
+    from brach_drake.hybrid.continuous import ContinuousOptions, continuous_problem
+    from brach_drake.params import Ladder
+
+    cont = continuous_problem(PAPER_ROBOT, Ladder((0.3, 0.3, 0.3)), ContinuousOptions(swing_steps=10))
+    assert np.allclose(cont.bars, bars)
+    first, second = phase_pairs(PAPER_ROBOT, bars, cont.x0, ["catch", None], [(0.3, 0.0), (0.6, 0.0)])
+    assert set(first.exempt) == {(BASE_ARM, 1), (SWING_ARM, 0), (SWING_ARM, 2)}
+    assert set(second.exempt) == {(BASE_ARM, 2), (SWING_ARM, 1), (SWING_ARM, 3)}
+    # in the physical labelling the right hand is the base of the second swing: the arms swap
+    phys = {tuple(p) for p in physical_pairs(second.pairs, 1)}
+    assert (2, 2) not in phys and (0, 1) not in phys and (0, 3) not in phys and (2, 1) in phys
+    with pytest.raises(ValueError, match="catch bar"):
+        phase_pairs(PAPER_ROBOT, bars, cont.x0, [None], [(0.45, 0.0)])
