@@ -3,10 +3,13 @@
     nice -n 10 python benchmarks/ricochetal_reach.py [--limits 0.8,1.2,1.6,2.4] [--start 0.65] [--step 0.05]
                                                      [--previous-spacing 0.4] [--out FILE]
 
-For each torque limit the spacing grows from ``--start`` by ``--step`` (each plan warm-started from the
-last) until the plan cannot put the hand on the bar (residual > 0.1 mm) or the Drake ladder-plant simulation
-(0.25 ms step, TVLQR through the release) misses. Every attempt is written to the results file as it
-finishes (partial results survive an interrupt).
+For each torque limit the spacing grows from ``--start`` by ``--step`` until the plan cannot put the hand on
+the bar (residual > 0.1 mm, or a link within the bar clearance of a bar) or the Drake ladder-plant simulation
+(0.25 ms step, TVLQR through the release, the motors' torque-speed line) misses or touches a bar. Each
+spacing is tried warm-started from the last plan, then from zero torques with each swing-duration guess of
+``--swing-guesses``, until one is caught. The planner keeps the motors' torque-speed line
+(``--no-speed-limit``: the torque box alone) and the default bar clearance. Every attempt is written to
+the results file as it finishes (partial results survive an interrupt).
 
     python benchmarks/ricochetal_reach.py --plot docs/figures/ricochetal_reach.png --results A.json [B.json]
 
@@ -114,6 +117,34 @@ def compare_snopt(spacing: float, options: RicochetalOptions) -> dict:
     }
 
 
+def attempt(options: RicochetalOptions, spacing: float, previous_spacing: float, z0) -> tuple[dict, object]:
+    """Plan one leap (from ``z0`` or zero torques) and simulate it if planned: the record of the attempt and
+    the plan's decisions."""
+    start = time.perf_counter()
+    plan = plan_ricochetal(PAPER_ROBOT, spacing, options, z0=z0)
+    planned = bool(plan.success)
+    run = {"spacing_m": round(spacing, 4), "planned": planned, "plan_message": plan.message,
+           "plan_iterations": plan.iterations,
+           "plan_hand_error_m": float(plan.catch_errors_m[0]),
+           "plan_catch_speed_mps": float(plan.catch_speeds_mps[0]),
+           "plan_min_bar_clearance_m": plan.min_bar_clearance_m,
+           "plan_max_shoulder_speed_rad_s": max(float(abs(p.x[:, 8:10]).max()) for p in plan.phases),
+           "release_time_s": float(plan.durations_s[0]), "flight_time_s": float(plan.durations_s[1]),
+           "plan_solve_time_s": plan.solve_time_s}
+    if planned:
+        sim = simulate_hybrid(plan, Ladder((previous_spacing, spacing)), 1,
+                              TrackingGains(torque_limit_nm=options.torque_limit_nm), 2.5e-4)
+        c = sim.catches[0]
+        run.update(caught=bool(sim.caught_all), hand_error_m=c.gap_m, catch_speed_mps=c.speed_mps,
+                   max_abs_torque_nm=sim.max_abs_torque_nm, energy_j=sim.motor_work_j(c.time_s),
+                   min_bar_clearance_m=sim.min_bar_clearance_m,
+                   bar_contact=None if sim.contact is None else vars(sim.contact))
+    else:
+        run["caught"] = False
+    run["wall_time_s"] = time.perf_counter() - start
+    return run, plan.decisions
+
+
 def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--plot", type=cli.out_file, default=None,
@@ -131,6 +162,10 @@ def main() -> int:
                     help="gap to the bar the robot starts from (m)")
     ap.add_argument("--max-iterations", type=cli.integer(1, 1000), default=400,
                     help="AL-iLQR iterations")
+    ap.add_argument("--swing-guesses", type=cli.real_list(0.2, 1.2), default=(0.45, 0.9),
+                    help="swing durations (s) of the fresh starts tried after the warm start")
+    ap.add_argument("--no-speed-limit", action="store_true",
+                    help="plan with the torque box alone (the simulated motors keep the line)")
     ap.add_argument("--out", type=cli.out_file, default=RESULTS, help="results file (JSON)")
     args = ap.parse_args()
     if args.plot is not None:
@@ -145,39 +180,34 @@ def main() -> int:
         "robot": PAPER_ROBOT.name,
         "previous_spacing_m": args.previous_spacing,
         "time_step_s": 2.5e-4,
-        "criterion": "plan hand residual < 0.1 mm and caught in the ladder plant (gap <= capture radius)",
+        "criterion": "plan hand residual < 0.1 mm, bar clearance kept, and caught in the ladder plant "
+                     "(gap <= capture radius, no link-bar contact)",
+        "speed_limit": not args.no_speed_limit,
+        "swing_guesses_s": list(args.swing_guesses),
         "load_average_start": os.getloadavg()[0],
         "runs": [],
         "largest_crossed_m": {},
     }
     args.out.parent.mkdir(parents=True, exist_ok=True)
     for limit in args.limits:
-        options = RicochetalOptions(previous_spacing_m=args.previous_spacing, torque_limit_nm=limit,
-                                    max_iterations=args.max_iterations)
         z, best, spacing = None, None, args.start
         while spacing <= args.max_spacing + 1e-9:
-            start = time.perf_counter()
-            plan = plan_ricochetal(PAPER_ROBOT, spacing, options, z0=z)
-            planned = bool(plan.catch_errors_m[0] < 1e-4)
-            run = {"torque_limit_nm": limit, "spacing_m": round(spacing, 4), "planned": planned,
-                   "plan_hand_error_m": float(plan.catch_errors_m[0]),
-                   "plan_catch_speed_mps": float(plan.catch_speeds_mps[0]),
-                   "release_time_s": float(plan.durations_s[0]), "flight_time_s": float(plan.durations_s[1]),
-                   "plan_solve_time_s": plan.solve_time_s}
-            if planned:
-                sim = simulate_hybrid(plan, Ladder((args.previous_spacing, spacing)), 1,
-                                      TrackingGains(torque_limit_nm=limit), 2.5e-4)
-                c = sim.catches[0]
-                run.update(caught=bool(c.caught), hand_error_m=c.gap_m, catch_speed_mps=c.speed_mps,
-                           max_abs_torque_nm=sim.max_abs_torque_nm, energy_j=sim.motor_work_j(c.time_s))
-            else:
-                run["caught"] = False
-            run["wall_time_s"] = time.perf_counter() - start
-            record["runs"].append(run)
-            print(json.dumps(run), flush=True)
+            starts = ([("warm", None)] if z is not None else []) + [("zero", g) for g in args.swing_guesses]
+            for start_kind, guess in starts:
+                options = RicochetalOptions(previous_spacing_m=args.previous_spacing, torque_limit_nm=limit,
+                                            max_iterations=args.max_iterations,
+                                            speed_limit=not args.no_speed_limit,
+                                            swing_time_guess_s=0.45 if guess is None else guess)
+                z0 = z if guess is None else None
+                run, decisions = attempt(options, spacing, args.previous_spacing, z0)
+                run.update(torque_limit_nm=limit, start=start_kind, swing_guess_s=guess)
+                record["runs"].append(run)
+                print(json.dumps(run), flush=True)
+                if run["caught"]:
+                    break
             if not run["caught"]:
                 break
-            best, z = spacing, plan.decisions
+            best, z = spacing, decisions
             record["largest_crossed_m"][f"{limit:g}"] = round(best, 4)
             args.out.write_text(json.dumps(with_provenance(record), indent=2))
             spacing += args.step

@@ -87,3 +87,63 @@ def test_the_hands_bars_are_exempt_and_the_body_never():
     assert (2, 2) not in phys and (0, 1) not in phys and (0, 3) not in phys and (2, 1) in phys
     with pytest.raises(ValueError, match="catch bar"):
         phase_pairs(PAPER_ROBOT, bars, cont.x0, [None], [(0.45, 0.0)])
+
+
+OBSTACLE = (0.12, -0.60)
+"""A bar on the path of the free swing's hand at its lowest ((0.116, -0.598) m from bar 1, half-way)."""
+
+
+@pytest.fixture(scope="module")
+def obstacle_course():
+    """One swing of the ladder (0.3, 0.3) (bar 1 held, bar 0 to bar 2) planned without bar clearance, and the
+    same problem with a further bar placed on that plan's path (ladder (0.3, 0.12, 0.18), heights (0, -0.6,
+    0.6): the bar to catch is now bar 3)."""
+    import dataclasses
+
+    from brach_drake.hybrid.continuous import ContinuousOptions, continuous_problem
+    from brach_drake.params import Ladder
+
+    free_problem = continuous_problem(PAPER_ROBOT, Ladder((0.3, 0.3)),
+                                      ContinuousOptions(swing_steps=30, bar_clearance_m=None))
+    free = free_problem.solve()
+    ladder = Ladder((0.3, OBSTACLE[0], 0.3 - OBSTACLE[0]), (0.0, OBSTACLE[1], -OBSTACLE[1]))
+    problem = dataclasses.replace(free_problem, bars=ladder.bar_positions - ladder.bar_positions[1])
+    return free, problem, ladder
+
+
+def test_a_plan_through_a_bar_violates_the_clearance_constraint_and_is_refused(obstacle_course):
+    """The free plan's swing hand passes through the further bar: between the knots (the dense check) and in
+    the planner's swept path inequality at the knots before and after. The planner with that bar never
+    returns a plan marked successful that comes closer than the clearance (here, with 60 iterations, it does
+    not clear the bar at the hand's fastest point and refuses its result)."""
+    from brach_drake.multiphase import MultiPhaseOptions
+
+    free, problem, _ = obstacle_course
+    assert free.success and np.isinf(free.min_bar_clearance_m)  # a plan that knows no bars
+    assert problem.min_bar_clearance(free.phases) < 0.0  # through the bar
+    phase = problem.models()[0]
+    g, gx, gu = phase.path_inequality(free.phases[0].x, free.phases[0].u[:-1])
+    speed_faces = 8
+    assert g.shape[1] == speed_faces + len(problem._pairs[0].pairs)
+    assert np.max(g[:, speed_faces:]) > problem.bar_clearance_m  # violated at the knots by more than the gap
+    plan = problem.solve(options=MultiPhaseOptions(max_iterations=60))
+    assert plan.min_bar_clearance_m == pytest.approx(problem.min_bar_clearance(plan.phases))
+    clear = plan.min_bar_clearance_m >= problem.bar_clearance_m - 1e-4
+    assert not plan.success or (clear and plan.catch_errors_m[0] < 1e-4)
+    assert not clear and not plan.success
+
+
+def test_a_simulated_contact_fails_the_swing(obstacle_course):
+    from brach_drake.hybrid.simulate import simulate_hybrid
+    from brach_drake.params import Ladder
+
+    free, _, ladder = obstacle_course
+    # the free plan drives the swing hand into the bar: a contact, and the catch counts as failed
+    hit = simulate_hybrid(free, ladder, 1, time_step_s=1e-3, hang_s=0.05)
+    assert hit.contact is not None and hit.contact.bar == 2 and hit.contact.link == "right_arm"
+    assert hit.contact.gap_m <= 0.0 and hit.min_bar_clearance_m <= 0.0
+    assert not hit.caught_all and not hit.catches[0].caught
+    assert hit.t[-1] == pytest.approx(hit.contact.time_s)  # the run stops at the contact
+    # the same plan on the ladder without that bar: no contact, caught
+    plain = simulate_hybrid(free, Ladder((0.3, 0.3)), 1, time_step_s=1e-3, hang_s=0.05)
+    assert plain.contact is None and plain.caught_all and plain.min_bar_clearance_m > 0.0

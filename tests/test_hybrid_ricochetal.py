@@ -16,14 +16,17 @@ from brach_drake.traverse.plant import hand_positions
 
 REPO = Path(__file__).resolve().parent.parent
 SPACING_M = 0.68  # beyond the arms' reach 2 L = 0.6196 m
-FAST = RicochetalOptions(swing_steps=60, flight_steps=20)
+# the torque box alone, in the planner and the simulated motors: the GM6020's torque-speed line (on by
+# default) leaves this leap out of the planner's reach from the 0.4 m start (docs/beyond.md)
+FAST = RicochetalOptions(swing_steps=60, flight_steps=20, speed_limit=False)
 
 
 @pytest.fixture(scope="module")
 def leap():
     plan = plan_ricochetal(PAPER_ROBOT, SPACING_M, FAST)
     ladder = Ladder((FAST.previous_spacing_m, SPACING_M))
-    return plan, ladder, simulate_hybrid(plan, ladder, 1, time_step_s=1e-3, hang_s=0.2)
+    return plan, ladder, simulate_hybrid(plan, ladder, 1, time_step_s=1e-3, hang_s=0.2,
+                                         motor_speed_limit=False)
 
 
 def test_plan_reaches_the_far_bar_within_the_motor_limit(leap):

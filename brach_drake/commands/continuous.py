@@ -11,7 +11,10 @@ radius. Unless ``--no-compare``, the stop-and-go traverse of ``diagrams/ladder.p
 both hands, release from rest) runs on the same ladder for comparison. Prints per swing the catch error and
 speed, then the progression speed (m/s: distance from the first holding bar to the last bar over the time
 from the first release to the last catch) and the motors' energy per metre (int |tau qdot|) of both.
-Writes DIR/continuous.{png,json,html}. Exits 1 if a catch was missed.
+With ``--json``, also ``plan_solve_time_s`` (the planner alone, wall) and ``min_bar_clearance_m`` (the
+smallest gap of a link and a bar it must clear, simulated; ``plan_min_bar_clearance_m`` over the plan's
+knots; a contact fails the traverse, ``bar_contact``). Writes DIR/continuous.{png,json,html}. Exits 1 if a
+catch was missed or a link touched a bar.
 """
 
 from __future__ import annotations
@@ -102,6 +105,9 @@ def main(argv: list[str] | None = None) -> int:
         "swing_durations_s": [float(d) for d in plan.durations_s],
         "plan_hand_errors_m": [float(e) for e in plan.catch_errors_m],
         "plan_solve_time_s": plan.solve_time_s,
+        "plan_min_bar_clearance_m": plan.min_bar_clearance_m,
+        "min_bar_clearance_m": result.min_bar_clearance_m,
+        "bar_contact": None if result.contact is None else vars(result.contact),
         "total_time_s": t_end,
         "progression_speed_mps": distance / t_end,
         "max_abs_torque_nm": result.max_abs_torque_nm,
@@ -134,5 +140,5 @@ def main(argv: list[str] | None = None) -> int:
             print(f"stop-and-go: {ref['progression_speed_mps']:.3f} m/s, {ref['energy_per_m_j']:.2f} J/m; "
                   f"continuous is {summary['speedup']:.2f}x as fast with {summary['energy_ratio']:.2f}x "
                   "the energy per metre")
-    return 0 if all(caught) else 1
+    return 0 if all(caught) and result.contact is None else 1
 

@@ -8,7 +8,10 @@ Plans the swing and the flight as one problem (release time and flight time are 
 released at the planned release time and the catching hand's hold constraint engages at the planned catch
 if the hand is within the capture radius. Prints (or with ``--json`` prints as JSON) ``caught``,
 ``release_time_s``, ``flight_time_s``, ``hand_error_m`` and ``catch_speed_mps`` (simulated, at the catch),
-``max_abs_torque_nm`` and ``energy_j`` (the motors' int |tau qdot| from the start to the catch). Writes
+``max_abs_torque_nm`` and ``energy_j`` (the motors' int |tau qdot| from the start to the catch),
+``plan_solve_time_s`` (the planner alone, wall) and ``min_bar_clearance_m`` (the smallest gap of a link and a
+bar it must clear, simulated; ``plan_min_bar_clearance_m`` over the plan's knots; a contact fails the leap,
+``bar_contact``). The planner keeps the motors' torque-speed line and a 1 cm bar clearance. Writes
 DIR/ricochetal.{png,json,html}. Exits 1 if the bar was missed.
 """
 
@@ -92,6 +95,9 @@ def main(argv: list[str] | None = None) -> int:
         "plan_hand_error_m": float(plan.catch_errors_m[0]),
         "plan_catch_speed_mps": float(plan.catch_speeds_mps[0]),
         "plan_solve_time_s": plan.solve_time_s,
+        "plan_min_bar_clearance_m": plan.min_bar_clearance_m,
+        "min_bar_clearance_m": result.min_bar_clearance_m,
+        "bar_contact": None if result.contact is None else vars(result.contact),
         "time_step_s": args.time_step,
     }
     out = args.out
@@ -111,5 +117,5 @@ def main(argv: list[str] | None = None) -> int:
             f"{plan.solve_time_s:.1f} s); wrote {out}/ricochetal."
             f"{{png,json{'' if args.no_html else ',html'}}}"
         )
-    return 0 if catch.caught else 1
+    return 0 if result.caught_all else 1
 

@@ -130,6 +130,49 @@ def trajectory_gaps(geo, qs, bars, pairs):
     return gaps, grads
 
 
+@njit(cache=True)
+def _closest_point_speed(geo, x, bar, link):
+    """|d c / dt| (m/s) of the point c(t*) of ``link`` closest to ``bar`` (t* held) at the free state x."""
+    seg, J = link_segments(geo, x[:5])
+    _, t, _ = segment_point_distance(seg[link, 0], seg[link, 1], bar)
+    vc = ((1.0 - t) * J[link, 0] + t * J[link, 1]) @ x[5:10]
+    return np.sqrt(vc @ vc + 1e-12)
+
+
+@njit(cache=True)
+def swept_gaps(geo, xs, step_s, bars, pairs):
+    """Gaps kept between knots: gap_i - (h / 2) |v_c,i| at every row of ``xs`` (N, 10), with v_c the velocity
+    of the link's point closest to the bar and h = ``step_s`` the knot spacing (s), and their gradients
+    (N, n_pairs, 10).
+
+    Every instant of a step lies within h / 2 of a knot, and in h / 2 the gap cannot fall by more than the
+    closest point travels (to first order in h), so a plan that keeps this value above the clearance at every
+    knot keeps the gap above it in between, where the knots alone would let a hand tunnel through a bar
+    (a hand at 3 m/s moves 3 cm in a 10 ms step, more than a bar's diameter). The gap's gradient is the
+    closed form of :func:`pair_gaps`; the speed term's by central differences (relative error ~1e-9)."""
+    N = xs.shape[0]
+    n = pairs.shape[0]
+    out = np.empty((N, n))
+    grads = np.zeros((N, n, 10))
+    eps = 1e-6
+    for i in range(N):
+        x = xs[i].copy()
+        g, G = pair_gaps(geo, x[:5], bars, pairs)
+        for k in range(n):
+            link, bar = pairs[k, 0], pairs[k, 1]
+            out[i, k] = g[k] - 0.5 * step_s * _closest_point_speed(geo, x, bars[bar], link)
+            grads[i, k, :5] = G[k]
+            for c in range(10):
+                x0 = x[c]
+                x[c] = x0 + eps
+                up = _closest_point_speed(geo, x, bars[bar], link)
+                x[c] = x0 - eps
+                down = _closest_point_speed(geo, x, bars[bar], link)
+                x[c] = x0
+                grads[i, k, c] -= 0.5 * step_s * (up - down) / (2 * eps)
+    return out, grads
+
+
 def checked_pairs(num_bars: int, exempt) -> np.ndarray:
     """Every (link, bar) pair of 3 links and ``num_bars`` bars except those in ``exempt``, as (n, 2) int."""
     skip = {(int(a), int(b)) for a, b in exempt}
@@ -199,6 +242,6 @@ def physical_pairs(pairs: np.ndarray, base_hand: int) -> np.ndarray:
 
 __all__ = [
     "LINKS", "BASE_ARM", "BODY", "SWING_ARM", "DEFAULT_BAR_CLEARANCE_M", "geometry_vector", "link_segments",
-    "segment_point_distance", "pair_gaps", "trajectory_gaps", "checked_pairs", "PhaseBars", "phase_pairs",
-    "physical_pairs",
+    "segment_point_distance", "pair_gaps", "trajectory_gaps", "swept_gaps", "checked_pairs", "PhaseBars",
+    "phase_pairs", "physical_pairs",
 ]

@@ -14,7 +14,8 @@ _SHOULDER_RATES = LADDER_STATE.slice("shoulder_velocities")
 
 
 class ShoulderMotors(LeafSystem):
-    """Applied shoulder torques = the command clipped to +-tau_max(w) of each shoulder's speed w.
+    """Applied shoulder torques = the command clipped to +-tau_max(w) of each shoulder's speed w (with
+    ``speed_limit`` False, to the continuous torque alone: an ideal motor, for comparisons).
 
     Input ports:
         ``command`` (2): physical shoulder torques [left, right] commanded (N m).
@@ -24,16 +25,18 @@ class ShoulderMotors(LeafSystem):
         ``torque`` (2): the torques the motors apply (N m), direct feedthrough of both inputs.
     """
 
-    def __init__(self, params: RobotParams):
+    def __init__(self, params: RobotParams, speed_limit: bool = True):
         super().__init__()
         self._motor = params.motor
+        self._speed_limit = bool(speed_limit)
         self._u = self.DeclareVectorInputPort("command", 2)
         self._x = self.DeclareVectorInputPort("ladder_state", LADDER_STATE.size)
         self.DeclareVectorOutputPort("torque", BasicVector(2), self._calc)
 
     def torque(self, command, x_ladder) -> np.ndarray:
         """The applied torques (N m) for ``command`` at the physical ladder state ``x_ladder``."""
-        limit = self._motor.torque_limit_nm(np.asarray(x_ladder, float)[_SHOULDER_RATES])
+        w = np.asarray(x_ladder, float)[_SHOULDER_RATES]
+        limit = self._motor.torque_limit_nm(w if self._speed_limit else np.zeros_like(w))
         return np.clip(np.asarray(command, float), -limit, limit)
 
     def _calc(self, context, output) -> None:

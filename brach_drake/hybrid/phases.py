@@ -7,7 +7,9 @@ round-off: Im f(x + i e) / e with e = 1e-30 takes no difference). Its terminal t
 the catching (right) hand on the bar's axis (two equalities), its squared speed |J v|^2 in the cost and
 bounded (an inequality). Its reset: ``"catch"``, the plastic impact and the role swap
 (:func:`.impact.catch_kernel`, Jacobian :func:`.impact.catch_jacobian`); ``"release"``, the identity (the
-holding hand lets go, the state is unchanged); None for the last phase.
+holding hand lets go, the state is unchanged); None for the last phase. Its path inequalities at every knot:
+the motor's torque-speed line (``speed_line``) and the clearance from every bar its links must clear
+(``bar_clearance``, :mod:`.clearance`, with a margin for the motion between knots).
 """
 
 from __future__ import annotations
@@ -19,7 +21,7 @@ from numba import njit
 
 from ..multiphase import TerminalTerms
 from ..traverse.plant import LADDER_STATE
-from .clearance import trajectory_gaps
+from .clearance import swept_gaps
 from .flight import hand_right, hand_right_jacobian, rk4_step
 from .impact import SWAP, catch_jacobian
 
@@ -122,8 +124,8 @@ class RobotPhase:
 
     def path_inequality(self, xs, us):
         """The torque-speed line's faces (``speed_line``) and the bar clearance (``bar_clearance`` = (geometry
-        vector, bars (n, 2), checked pairs (m, 2), clearance in m): clearance - gap <= 0 per pair,
-        :mod:`.clearance`) at every knot i < N."""
+        vector, bars (n, 2), checked pairs (m, 2), clearance in m): clearance - swept gap <= 0 per pair,
+        :func:`.clearance.swept_gaps` with the phase's largest step) at every knot i < N."""
         N = us.shape[0]
         g, gx, gu = [np.zeros((N, 0))], [np.zeros((N, 0, 10))], [np.zeros((N, 0, 2))]
         if self.speed_line is not None:
@@ -132,11 +134,11 @@ class RobotPhase:
             gu.append(np.broadcast_to(self._gu, (N, 8, 2)))
         if self.bar_clearance is not None and len(self.bar_clearance[2]):
             geo, bars, pairs, clearance = self.bar_clearance
-            gaps, grads = trajectory_gaps(geo, np.ascontiguousarray(xs[:-1]), bars, pairs)
+            # the largest step the phase's duration bounds allow: the swept margin holds for any shorter one
+            step = self.duration_bounds_s[1] / self.num_steps
+            gaps, grads = swept_gaps(geo, np.ascontiguousarray(xs[:-1]), step, bars, pairs)
             g.append(clearance - gaps)
-            dx = np.zeros((N, len(pairs), 10))
-            dx[:, :, :5] = -grads
-            gx.append(dx)
+            gx.append(-grads)
             gu.append(np.zeros((N, len(pairs), 2)))
         if len(g) == 2:
             return g[1], gx[1], gu[1]

@@ -32,6 +32,7 @@ class RicochetalOptions:
         max_catch_speed_mps: bound on the catching hand's speed relative to the bar.
         catch_speed_weight: cost weight on the squared catch speed (the effort is int |u|^2 dt, N^2 m^2 s).
         swing_time_bounds_s, flight_time_bounds_s: ranges of the two phase durations (decisions).
+        swing_time_guess_s, flight_time_guess_s: their first guesses (clipped to the ranges).
         swing_steps, flight_steps: RK4 steps per phase (the torque is held over each).
         max_iterations: iLQR iterations of the multi-phase AL-iLQR (over all its multiplier updates).
         speed_limit: keep the motor's torque-speed line (``params.motor``) at every knot (default); False:
@@ -46,6 +47,8 @@ class RicochetalOptions:
     catch_speed_weight: float = 0.1
     swing_time_bounds_s: tuple[float, float] = (0.2, 1.2)
     flight_time_bounds_s: tuple[float, float] = (0.03, 0.5)
+    swing_time_guess_s: float = 0.45
+    flight_time_guess_s: float = 0.15
     swing_steps: int = 120
     flight_steps: int = 40
     max_iterations: int = 400
@@ -63,8 +66,8 @@ def ricochetal_problem(
         raise ValueError(f"spacing = {spacing_m!r}: must be a finite distance > 0 (m)")
     q0, _ = swing_configurations(params, options.previous_spacing_m)
     x0 = np.concatenate([[0.0, 0.0], q0, np.zeros(5)])
-    swing_guess = float(np.clip(0.45, *options.swing_time_bounds_s))
-    flight_guess = float(np.clip(0.15, *options.flight_time_bounds_s))
+    swing_guess = float(np.clip(options.swing_time_guess_s, *options.swing_time_bounds_s))
+    flight_guess = float(np.clip(options.flight_time_guess_s, *options.flight_time_bounds_s))
     swing = PhaseSpec(True, options.swing_time_bounds_s, swing_guess, options.swing_steps,
                       event="release")
     flight = PhaseSpec(False, options.flight_time_bounds_s, flight_guess, options.flight_steps,

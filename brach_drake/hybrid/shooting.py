@@ -28,7 +28,7 @@ from ..multiphase import MultiPhaseOptions, solve_multiphase
 from ..params import RobotParams
 from ..traverse.plant import LADDER_STATE
 from . import clearance as _clearance
-from .flight import hand_right, hand_right_jacobian, model_vector
+from .flight import hand_right, hand_right_jacobian, model_vector, rk4_step
 from .phases import RobotPhase
 
 _CATCH_TOLERANCE_M = 1e-4
@@ -177,15 +177,26 @@ class MultiPhaseProblem:
             return None
         return self._geo, self.bars, self._pairs[j].pairs, float(self.bar_clearance_m)
 
-    def min_bar_clearance(self, phases: list[PlannedPhase]) -> float:
-        """The smallest surface gap (m) of a checked link-bar pair over every knot of ``phases``; inf
-        without bars."""
+    def min_bar_clearance(self, phases: list[PlannedPhase], substeps: int = 8) -> float:
+        """The smallest surface gap (m) of a checked link-bar pair along ``phases``, between the knots too:
+        each step re-integrated from its knot in ``substeps`` RK4 steps under its held torque; inf without
+        bars."""
         if self._pairs is None:
             return np.inf
-        gaps = [_clearance.trajectory_gaps(self._geo, np.ascontiguousarray(p.x), self.bars,
-                                           self._pairs[j].pairs)[0]
-                for j, p in enumerate(phases) if len(self._pairs[j].pairs)]
-        return float(min((g.min() for g in gaps), default=np.inf))
+        out = np.inf
+        for j, p in enumerate(phases):
+            pairs = self._pairs[j].pairs
+            if not len(pairs):
+                continue
+            dense = [p.x[-1]]
+            for i in range(len(p.t) - 1):
+                x, h = p.x[i], (p.t[i + 1] - p.t[i]) / substeps
+                for _ in range(substeps):
+                    dense.append(x)
+                    x = rk4_step(self._prm, x, p.u[i], p.u[i], h, p.spec.pinned)
+            gaps = _clearance.trajectory_gaps(self._geo, np.ascontiguousarray(dense), self.bars, pairs)[0]
+            out = min(out, float(gaps.min()))
+        return out
 
     def split(self, z: np.ndarray) -> list[tuple[np.ndarray, float]]:
         """Per phase (torques (N, 2), duration) of a decision vector."""

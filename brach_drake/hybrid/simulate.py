@@ -31,6 +31,7 @@ from ..traverse.plant import (
     LADDER_STATE,
     LEFT,
     add_ladder_plant,
+    hand_velocities,
     nearest_bar,
     reroot_state,
     swing_state,
@@ -225,7 +226,7 @@ class HybridSimResult:
 
 def build_hybrid_diagram(params: RobotParams, ladder: Ladder, plan: HybridPlan, gains: TrackingGains,
                          time_step_s: float, start_bar: int, lqr_gains=None, gripper_params=None,
-                         meshcat=None):
+                         meshcat=None, motor_speed_limit: bool = True):
     """The ladder plant with the grippers, driven by a :class:`HybridTracker` through the
     :class:`.motors.ShoulderMotors` and a :class:`GripperSchedule` (drawn in ``meshcat`` if given). Returns
     (diagram, ladder_plant, grippers, tracker, motors)."""
@@ -239,7 +240,7 @@ def build_hybrid_diagram(params: RobotParams, ladder: Ladder, plan: HybridPlan, 
     tracker = builder.AddNamedSystem("hybrid_tracker", HybridTracker(plan, gains, lqr_gains, origin))
     schedule = builder.AddNamedSystem("gripper_schedule",
                                       GripperSchedule(plan, gripper_params.closing_time_s))
-    motors = builder.AddNamedSystem("shoulder_motors", ShoulderMotors(params))
+    motors = builder.AddNamedSystem("shoulder_motors", ShoulderMotors(params, motor_speed_limit))
     builder.Connect(lp.ladder_state_port, tracker.GetInputPort("ladder_state"))
     builder.Connect(tracker.GetOutputPort("u"), motors.GetInputPort("command"))
     builder.Connect(lp.ladder_state_port, motors.GetInputPort("ladder_state"))
@@ -262,6 +263,7 @@ def simulate_hybrid(
     feedback: str = "tvlqr",
     gripper_params: GripperParams | None = None,
     meshcat=None,
+    motor_speed_limit: bool = True,
 ) -> HybridSimResult:
     """Simulate ``plan`` on ``ladder``, its holding bar (the plan's origin) being bar ``start_bar``.
 
@@ -269,6 +271,7 @@ def simulate_hybrid(
     The run ends ``hang_s`` after the plan (or after the first miss: the robot may then fall, as reported).
     ``feedback``: "tvlqr" (:func:`.lqr.tvlqr_gains` through every event) or "pd" (shoulders only).
     With ``meshcat`` the run is recorded there as an animation (``meshcat.StaticHtml()`` saves it).
+    ``motor_speed_limit`` False: motors without the torque-speed line (the continuous torque alone).
     """
     if not (np.isfinite(time_step_s) and time_step_s > 0):
         raise ValueError(f"time_step_s = {time_step_s!r}: the plant step must be > 0 s")
@@ -280,7 +283,8 @@ def simulate_hybrid(
     gains = gains or TrackingGains()
     lqr_gains = tvlqr_gains(plan) if feedback == "tvlqr" else None
     diagram, lp, grippers, tracker, motors = build_hybrid_diagram(
-        params, ladder, plan, gains, time_step_s, start_bar, lqr_gains, gripper_params, meshcat
+        params, ladder, plan, gains, time_step_s, start_bar, lqr_gains, gripper_params, meshcat,
+        motor_speed_limit,
     )
     sim = LadderSimulator(diagram, lp, grippers)
     context = sim.context
@@ -330,9 +334,18 @@ def simulate_hybrid(
         spec = phase.spec
         if spec.catch_bar is None:
             clear = advance(phase.t[-1], j)
-            if not clear:
-                break
-            continue
+            if clear:
+                continue
+            # a contact before the flight's catch fails that catch
+            catching = next((p for p in plan.phases[j:] if p.spec.catch_bar is not None), None)
+            if catching is not None:
+                hand = 1 - catching.base_hand
+                bar, _ = nearest_bar(lp.bar_positions, np.asarray(catching.spec.catch_bar) + origin)
+                g = GripperReading.of(grippers.GetOutputPort("gripper_state").Eval(grippers_context), hand)
+                speed = float(np.linalg.norm(hand_velocities(params, log_x[-1])[hand]))
+                gap = lp.gap_to_bar(context, hand, bar)
+                catches.append(CatchRecord(hand, bar, float(catching.t[-1]), gap, speed, g.mode, False))
+            break
         hand = 1 - phase.base_hand
         bar, _ = nearest_bar(lp.bar_positions, np.asarray(spec.catch_bar) + origin)
         # the gripper finishes closing at its first sample at or after the catch
