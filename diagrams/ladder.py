@@ -120,8 +120,11 @@ def run_continuous(ladder: Ladder, time_step_s: float, out: Path, as_json: bool,
     ]
     summary = {
         "mode": "continuous",
-        "all_caught": len(swings) == n_swings and all(s["caught"] for s in swings),
+        "all_caught": len(swings) == n_swings and all(s["caught"] for s in swings) and result.contact is None,
         "swings": swings,
+        "plan_solve_time_s": plan.solve_time_s,
+        "min_bar_clearance_m": result.min_bar_clearance_m,
+        "bar_contact": None if result.contact is None else vars(result.contact),
         "sim_time_s": float(result.t[-1]),
         "wall_per_sim_s": wall / float(result.t[-1]),
         "energy_j": result.motor_work_j(),
