@@ -16,9 +16,9 @@ plant would add contact forces to every simulation, where only the detection is 
 the SDF's box link except at the box's four corners (within (sqrt 2 - 1) w / 2: 6 mm on an arm) and reaches
 w / 2 beyond its ends.
 
-Links are numbered in a phase's base-hand labelling (:mod:`.flight`'s coordinates): :data:`BASE_ARM` (from
-the base hand to the shoulder), :data:`BODY` (from the shoulder to its lower end, length L_b along phi2) and
-:data:`SWING_ARM` (from the shoulder to the other hand). A hand touches a bar by design where it holds it,
+Links are numbered in a phase's base-hand labelling (:mod:`.flight`'s coordinates): ``BASE_ARM`` = 0 (from
+the base hand to the shoulder), ``BODY`` = 1 (from the shoulder to its lower end, length L_b along phi2) and
+``SWING_ARM`` = 2 (from the shoulder to the other hand). A hand touches a bar by design where it holds it,
 catches it or lets go of it, so those pairs are *exempt* (:func:`phase_pairs`): per phase, the base arm and
 the bar its hand is at when the phase starts (held in a swing, just released in a flight), the swing arm and
 the bar its hand starts at (a swing's first phase from q0, or the bar the trailing hand let go of at a catch)

@@ -206,6 +206,12 @@ def _gripper_schedule(f: Fixtures):
     return GripperSchedule(f.hybrid_plan, GripperParams().closing_time_s)
 
 
+def _shoulder_motors(f: Fixtures):
+    from brach_drake.hybrid.motors import ShoulderMotors
+
+    return ShoulderMotors(f.robot)
+
+
 def _swing_torque_map(f: Fixtures):
     from brach_drake.traverse.diagram import SwingTorqueMap
 
@@ -265,6 +271,7 @@ FACTORIES: dict[str, Callable[[Fixtures], object]] = {
     "brach_drake.hardware.twin.FirmwareEstimateTwin": _firmware_estimate_twin,
     "brach_drake.hybrid.simulate.HybridTracker": _hybrid_tracker,
     "brach_drake.hybrid.simulate.GripperSchedule": _gripper_schedule,
+    "brach_drake.hybrid.motors.ShoulderMotors": _shoulder_motors,
     "brach_drake.traverse.diagram.SwingTorqueMap": _swing_torque_map,
     "brach_drake.traverse.gripper.Grippers": _grippers,
     "brach_drake.traverse.plant.LadderInterface": _ladder_interface,
