@@ -124,7 +124,7 @@ def test_a_plan_through_a_bar_violates_the_clearance_constraint_and_is_refused(o
     phase = problem.models()[0]
     g, gx, gu = phase.path_inequality(free.phases[0].x, free.phases[0].u[:-1])
     speed_faces = 8
-    assert g.shape[1] == speed_faces + len(problem._pairs[0].pairs)
+    assert g.shape[1] == speed_faces + len(problem.phase_bars[0].pairs)
     assert np.max(g[:, speed_faces:]) > problem.bar_clearance_m  # violated at the knots by more than the gap
     plan = problem.solve(options=MultiPhaseOptions(max_iterations=60))
     assert plan.min_bar_clearance_m == pytest.approx(problem.min_bar_clearance(plan.phases))

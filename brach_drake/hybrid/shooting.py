@@ -97,7 +97,8 @@ class HybridPlan:
         decisions: the decision vector (per phase its torques, then its duration), to warm-start a
             neighbouring problem with the same phases.
         min_bar_clearance_m: the smallest surface gap (m) of a link and a bar it must clear
-            (:mod:`.clearance`) over every knot; inf without bars. Negative: the plan passes through a bar.
+            (:mod:`.clearance`) along the plan, between its knots too
+            (:meth:`MultiPhaseProblem.min_bar_clearance`); inf without bars. Negative: through a bar.
     """
 
     params: RobotParams
@@ -171,6 +172,12 @@ class MultiPhaseProblem:
                            p.event, p.catch_bar, self.catch_speed_weight, self.max_catch_speed_mps,
                            speed_line=self._speed_line, bar_clearance=self._bar_clearance(j))
                 for j, p in enumerate(self.phases)]
+
+    @property
+    def phase_bars(self) -> list[_clearance.PhaseBars] | None:
+        """Per phase, the link-bar pairs its links must clear (:func:`.clearance.phase_pairs`); None
+        without bars."""
+        return self._pairs
 
     def _bar_clearance(self, j: int):
         if self._pairs is None:
