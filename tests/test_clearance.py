@@ -61,6 +61,39 @@ def test_gaps_match_a_brute_force_distance_and_their_gradients_central_differenc
     assert not np.allclose(gap, _brute_gaps(q, np.array([[0.05, -0.1]]))[0, 0], atol=1e-3)
 
 
+def test_swept_gaps_are_the_gap_less_half_a_step_of_the_closest_points_travel():
+    """gap - (h/2) |v_c|: against the brute-force gap and the closest point's velocity by differentiating its
+    position along the motion (central differences in time, t* held), and the gradient against central
+    differences in the whole state."""
+    from brach_drake.hybrid.clearance import link_segments, segment_point_distance, swept_gaps
+
+    rng = np.random.default_rng(5)
+    bars = np.array([[-0.4, 0.0], [0.3, -0.2]])
+    pairs = checked_pairs(len(bars), [])
+    xs = np.column_stack([rng.normal(scale=0.05, size=(6, 2)), rng.uniform(-np.pi, np.pi, size=(6, 3)),
+                          rng.normal(scale=2.0, size=(6, 5))])
+    h = 0.01
+    value, grad = swept_gaps(GEO, xs, h, bars, pairs)
+    for i, x in enumerate(xs):
+        brute = _brute_gaps(x[:5], bars)[pairs[:, 0], pairs[:, 1]]
+        for k, (link, bar) in enumerate(pairs):
+            seg, _ = link_segments(GEO, x[:5])
+            _, t, _ = segment_point_distance(seg[link, 0], seg[link, 1], bars[bar])
+
+            def point(dt, link=link, t=t, x=x):
+                s = link_segments(GEO, x[:5] + dt * x[5:])[0][link]
+                return s[0] + t * (s[1] - s[0])
+
+            speed = np.linalg.norm((point(1e-6) - point(-1e-6)) / 2e-6)
+            assert value[i, k] == pytest.approx(brute[k] - h / 2 * speed, abs=1e-6)
+        for c in range(10):
+            d = np.zeros(10)
+            d[c] = 1e-7
+            fd = (swept_gaps(GEO, (x + d)[None], h, bars, pairs)[0][0]
+                  - swept_gaps(GEO, (x - d)[None], h, bars, pairs)[0][0]) / 2e-7
+            assert np.allclose(grad[i, :, c], fd, atol=1e-5)
+
+
 def test_the_hands_bars_are_exempt_and_the_body_never():
     """A leap from q0 (left hand on bar 1, right hand on bar 0): the swing exempts the left arm on bar 1 and
     the right arm on bar 0; the flight exempts the released left arm on bar 1 and the catching right arm on

@@ -131,12 +131,13 @@ def trajectory_gaps(geo, qs, bars, pairs):
 
 
 @njit(cache=True)
-def _closest_point_speed(geo, x, bar, link):
-    """|d c / dt| (m/s) of the point c(t*) of ``link`` closest to ``bar`` (t* held) at the free state x."""
+def _closest_point_velocity(geo, x, bar, link):
+    """(velocity (2) of the point c(t*) of ``link`` closest to ``bar``, its Jacobian d c / d q (2, 5) with t*
+    held) at the free state x."""
     seg, J = link_segments(geo, x[:5])
     _, t, _ = segment_point_distance(seg[link, 0], seg[link, 1], bar)
-    vc = ((1.0 - t) * J[link, 0] + t * J[link, 1]) @ x[5:10]
-    return np.sqrt(vc @ vc + 1e-12)
+    Jc = (1.0 - t) * J[link, 0] + t * J[link, 1]
+    return Jc @ x[5:10], Jc
 
 
 @njit(cache=True)
@@ -149,27 +150,32 @@ def swept_gaps(geo, xs, step_s, bars, pairs):
     closest point travels (to first order in h), so a plan that keeps this value above the clearance at every
     knot keeps the gap above it in between, where the knots alone would let a hand tunnel through a bar
     (a hand at 3 m/s moves 3 cm in a 10 ms step, more than a bar's diameter). The gap's gradient is the
-    closed form of :func:`pair_gaps`; the speed term's by central differences (relative error ~1e-9)."""
+    closed form of :func:`pair_gaps`, the speed term's in the velocities too (v_c = J_c v, t* does not
+    depend on v); its configuration part by central differences (relative error ~1e-9)."""
     N = xs.shape[0]
     n = pairs.shape[0]
     out = np.empty((N, n))
     grads = np.zeros((N, n, 10))
     eps = 1e-6
+    half = 0.5 * step_s
     for i in range(N):
         x = xs[i].copy()
         g, G = pair_gaps(geo, x[:5], bars, pairs)
         for k in range(n):
             link, bar = pairs[k, 0], pairs[k, 1]
-            out[i, k] = g[k] - 0.5 * step_s * _closest_point_speed(geo, x, bars[bar], link)
+            vc, Jc = _closest_point_velocity(geo, x, bars[bar], link)
+            speed = np.sqrt(vc @ vc + 1e-12)
+            out[i, k] = g[k] - half * speed
             grads[i, k, :5] = G[k]
-            for c in range(10):
+            grads[i, k, 5:] = -half * (vc / speed) @ Jc
+            for c in range(5):
                 x0 = x[c]
                 x[c] = x0 + eps
-                up = _closest_point_speed(geo, x, bars[bar], link)
+                up, _ = _closest_point_velocity(geo, x, bars[bar], link)
                 x[c] = x0 - eps
-                down = _closest_point_speed(geo, x, bars[bar], link)
+                down, _ = _closest_point_velocity(geo, x, bars[bar], link)
                 x[c] = x0
-                grads[i, k, c] -= 0.5 * step_s * (up - down) / (2 * eps)
+                grads[i, k, c] -= half * (np.sqrt(up @ up + 1e-12) - np.sqrt(down @ down + 1e-12)) / (2 * eps)
     return out, grads
 
 

@@ -108,6 +108,7 @@ class RobotPhase:
     input_size: int = 2
 
     def __post_init__(self) -> None:
+        self._swept = None  # the last swept-gap evaluation (a cache of the solver's repeated calls)
         self.input_upper = np.full(2, float(self.torque_limit_nm))
         self.input_lower = -self.input_upper
         # the torque-speed line |u_a| <= stall (1 - |w_a| / w0) (MotorParams) as its four faces per shoulder
@@ -134,9 +135,13 @@ class RobotPhase:
             gu.append(np.broadcast_to(self._gu, (N, 8, 2)))
         if self.bar_clearance is not None and len(self.bar_clearance[2]):
             geo, bars, pairs, clearance = self.bar_clearance
-            # the largest step the phase's duration bounds allow: the swept margin holds for any shorter one
-            step = self.duration_bounds_s[1] / self.num_steps
-            gaps, grads = swept_gaps(geo, np.ascontiguousarray(xs[:-1]), step, bars, pairs)
+            knots = np.ascontiguousarray(xs[:-1])
+            key = hash(knots.tobytes())  # the solver asks again at the same states (line search, then pass)
+            if self._swept is None or self._swept[0] != key:
+                # the largest step the phase's duration bounds allow: the margin holds for any shorter one
+                step = self.duration_bounds_s[1] / self.num_steps
+                self._swept = (key, *swept_gaps(geo, knots, step, bars, pairs))
+            _, gaps, grads = self._swept
             g.append(clearance - gaps)
             gx.append(-grads)
             gu.append(np.zeros((N, len(pairs), 2)))
