@@ -10,9 +10,11 @@ in the Drake ladder plant (TVLQR through the catches); each catch engages if the
 radius. Unless ``--no-compare``, the stop-and-go traverse of ``diagrams/ladder.py`` (catch, reposition with
 both hands, release from rest) runs on the same ladder for comparison. Prints per swing the catch error and
 speed, then the progression speed (m/s: distance from the first holding bar to the last bar over the time
-from the first release to the last catch) and the motors' energy per metre (int |tau qdot|) of both, and
-with ``--json`` their cost of transport E / (m g d).
-Writes DIR/continuous.{png,json,html}. Exits 1 if a catch was missed.
+from the first release to the last catch) and the motors' energy per metre (int |tau qdot|) of both.
+With ``--json``, also their cost of transport E / (m g d), ``plan_solve_time_s`` (the planner alone, wall)
+and ``min_bar_clearance_m`` (the smallest gap of a link and a bar it must clear, simulated;
+``plan_min_bar_clearance_m`` over the plan's knots; a contact fails the traverse, ``bar_contact``). Writes
+DIR/continuous.{png,json,html}. Exits 1 if a catch was missed or a link touched a bar.
 """
 
 from __future__ import annotations
@@ -104,6 +106,9 @@ def main(argv: list[str] | None = None) -> int:
         "swing_durations_s": [float(d) for d in plan.durations_s],
         "plan_hand_errors_m": [float(e) for e in plan.catch_errors_m],
         "plan_solve_time_s": plan.solve_time_s,
+        "plan_min_bar_clearance_m": plan.min_bar_clearance_m,
+        "min_bar_clearance_m": result.min_bar_clearance_m,
+        "bar_contact": None if result.contact is None else vars(result.contact),
         "total_time_s": t_end,
         "progression_speed_mps": distance / t_end,
         "max_abs_torque_nm": result.max_abs_torque_nm,
@@ -137,5 +142,5 @@ def main(argv: list[str] | None = None) -> int:
             print(f"stop-and-go: {ref['progression_speed_mps']:.3f} m/s, {ref['energy_per_m_j']:.2f} J/m; "
                   f"continuous is {summary['speedup']:.2f}x as fast with {summary['energy_ratio']:.2f}x "
                   "the energy per metre")
-    return 0 if all(caught) else 1
+    return 0 if all(caught) and result.contact is None else 1
 

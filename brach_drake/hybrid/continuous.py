@@ -17,6 +17,7 @@ import numpy as np
 from ..kinematics import swing_configurations
 from ..multiphase import MultiPhaseOptions
 from ..params import Ladder, RobotParams
+from .clearance import DEFAULT_BAR_CLEARANCE_M
 from .shooting import HybridPlan, MultiPhaseProblem, PhaseSpec
 
 
@@ -36,7 +37,10 @@ class ContinuousOptions:
         solver_tolerance: the AL-iLQR's inner tolerance (relative change of the augmented cost between
             multiplier updates; ``MultiPhaseOptions.tolerance``): 1e-3 gives the plan's cost to 0.2 % of the
             1e-5 solve's in half the iterations.
-        speed_limit: also keep the motor's torque-speed line (``params.motor``) at every knot.
+        speed_limit: keep the motor's torque-speed line (``params.motor``) at every knot (default); False:
+            the torque box alone.
+        bar_clearance_m: gap (m) every link keeps from every bar it does not hold, catch or let go of
+            (:mod:`.clearance`, beyond the bar's radius and the link's half-width); None: no bar clearance.
     """
 
     torque_limit_nm: float | None = None
@@ -47,7 +51,8 @@ class ContinuousOptions:
     swing_steps: int = 80
     max_iterations: int = 400
     solver_tolerance: float = 1e-3
-    speed_limit: bool = False
+    speed_limit: bool = True
+    bar_clearance_m: float | None = DEFAULT_BAR_CLEARANCE_M
 
     def __post_init__(self) -> None:
         if not (np.isfinite(self.solver_tolerance) and 0 < self.solver_tolerance < 1):
@@ -73,8 +78,11 @@ def continuous_problem(params: RobotParams, ladder: Ladder, options: ContinuousO
         for k in range(n)
     ]
     x0 = np.concatenate([[0.0, 0.0], q0, np.zeros(5)])
+    clear = options.bar_clearance_m is not None
     return MultiPhaseProblem(params, phases, x0, options.torque_limit_nm, options.max_catch_speed_mps,
-                             options.catch_speed_weight, speed_limit=options.speed_limit)
+                             options.catch_speed_weight, speed_limit=options.speed_limit,
+                             bars=bars if clear else None,
+                             bar_clearance_m=options.bar_clearance_m if clear else DEFAULT_BAR_CLEARANCE_M)
 
 
 def sequential_guess(problem: MultiPhaseProblem, options: MultiPhaseOptions) -> np.ndarray:
@@ -87,7 +95,8 @@ def sequential_guess(problem: MultiPhaseProblem, options: MultiPhaseOptions) -> 
     for spec in problem.phases:
         single = MultiPhaseProblem(problem.params, [replace(spec, event=None)], x, problem.torque_limit_nm,
                                    problem.max_catch_speed_mps, problem.catch_speed_weight,
-                                   speed_limit=problem.speed_limit)
+                                   speed_limit=problem.speed_limit, bars=problem.bars,
+                                   bar_clearance_m=problem.bar_clearance_m)
         plan = single.solve(options=options)
         (u, T), = single.split(plan.decisions)
         torques.append(u)

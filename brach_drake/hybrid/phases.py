@@ -8,7 +8,9 @@ against the closed-form model of :mod:`.flight` (complex step and finite differe
 it ends at a bar: the catching (right) hand on the bar's axis (two equalities), its squared speed |J v|^2 in
 the cost and bounded (an inequality). Its reset: ``"catch"``, the plastic impact and the role swap
 (:func:`.impact.catch_kernel`, Jacobian :func:`.impact.catch_jacobian`); ``"release"``, the identity (the
-holding hand lets go, the state is unchanged); None for the last phase.
+holding hand lets go, the state is unchanged); None for the last phase. Its path inequalities at every knot:
+the motor's torque-speed line (``speed_line``) and the clearance from every bar its links must clear
+(``bar_clearance``, :mod:`.clearance`, with a margin for the motion between knots).
 """
 
 from __future__ import annotations
@@ -21,6 +23,7 @@ from numba import njit
 from ..multiphase import TerminalTerms
 from ..symbolic_dynamics import FreeRobotDynamics
 from ..traverse.plant import LADDER_STATE
+from .clearance import swept_gaps
 from .flight import hand_right, hand_right_jacobian
 from .impact import SWAP, catch_jacobian, catch_kernel
 
@@ -64,6 +67,7 @@ class RobotPhase:
     max_catch_speed_mps: float = 2.0
     effort_weight: float = 1.0
     speed_line: tuple[float, float] | None = None
+    bar_clearance: tuple[np.ndarray, np.ndarray, np.ndarray, float] | None = None
     state_size: int = 10
     input_size: int = 2
     dynamics: FreeRobotDynamics | None = None
@@ -73,6 +77,7 @@ class RobotPhase:
             raise ValueError(f"RobotPhase.dynamics = {self.dynamics!r}: need the design's compiled kernels, "
                              "brach_drake.symbolic_dynamics.compiled_free_dynamics(params)")
         self._kernels, self._c = self.dynamics.kernels, self.dynamics.constants
+        self._swept = None  # the last swept-gap evaluation (a cache of the solver's repeated calls)
         self.input_upper = np.full(2, float(self.torque_limit_nm))
         self.input_lower = -self.input_upper
         # the torque-speed line |u_a| <= stall (1 - |w_a| / w0) (MotorParams) as its four faces per shoulder
@@ -88,11 +93,30 @@ class RobotPhase:
             self._stall = stall
 
     def path_inequality(self, xs, us):
+        """The torque-speed line's faces (``speed_line``) and the bar clearance (``bar_clearance`` = (geometry
+        vector, bars (n, 2), checked pairs (m, 2), clearance in m): clearance - swept gap <= 0 per pair,
+        :func:`.clearance.swept_gaps` with the phase's largest step) at every knot i < N."""
         N = us.shape[0]
-        if self.speed_line is None:
-            return np.zeros((N, 0)), np.zeros((N, 0, 10)), np.zeros((N, 0, 2))
-        g = us @ self._gu.T + xs[:-1] @ self._gx.T - self._stall
-        return g, np.broadcast_to(self._gx, (N, 8, 10)), np.broadcast_to(self._gu, (N, 8, 2))
+        g, gx, gu = [np.zeros((N, 0))], [np.zeros((N, 0, 10))], [np.zeros((N, 0, 2))]
+        if self.speed_line is not None:
+            g.append(us @ self._gu.T + xs[:-1] @ self._gx.T - self._stall)
+            gx.append(np.broadcast_to(self._gx, (N, 8, 10)))
+            gu.append(np.broadcast_to(self._gu, (N, 8, 2)))
+        if self.bar_clearance is not None and len(self.bar_clearance[2]):
+            geo, bars, pairs, clearance = self.bar_clearance
+            knots = np.ascontiguousarray(xs[:-1])
+            key = hash(knots.tobytes())  # the solver asks again at the same states (line search, then pass)
+            if self._swept is None or self._swept[0] != key:
+                # the largest step the phase's duration bounds allow: the margin holds for any shorter one
+                step = self.duration_bounds_s[1] / self.num_steps
+                self._swept = (key, *swept_gaps(geo, knots, step, bars, pairs))
+            _, gaps, grads = self._swept
+            g.append(clearance - gaps)
+            gx.append(-grads)
+            gu.append(np.zeros((N, len(pairs), 2)))
+        if len(g) == 2:
+            return g[1], gx[1], gu[1]
+        return np.concatenate(g, axis=1), np.concatenate(gx, axis=1), np.concatenate(gu, axis=1)
 
     def rollout(self, x0, h, x_nom, u_nom, k, K, Kh, h_nom):
         N = self.num_steps
