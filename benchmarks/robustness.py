@@ -11,9 +11,9 @@ predicted nearest approach, and the MPC retries after a miss.
 the host-built firmware in lockstep with the Drake plant (:func:`~brach_drake.hardware.in_the_loop.
 run_swing_in_the_loop`): its onboard EKF and iLQR MPC along the uploaded TVLQR knots (Drake's LQR gains),
 the same perturbed plant, push, encoder counts and actuator delay, its IMU the bridge's ICM-20602 model
-seeded per seed; the firmware closes the gripper itself, and the swing counts as caught as in the
-simulation (the gripper centre within the capture radius when the closing ends). The MCU does not retry
-after a miss yet: its ``success_rate_with_retries`` is its first-attempt rate. One JSON
+seeded per seed; the firmware closes the gripper itself at its predicted nearest approach, and swings back
+and retries after a miss; each closing counts as a catch as in the simulation (the gripper centre within the
+capture radius when the closing ends). One JSON
 line per (controller, seed) is streamed to ``--out`` (a rerun resumes); the summary goes to
 ``<out stem>.json`` next to it; ``--json`` prints it.
 """
@@ -45,8 +45,9 @@ from brach_drake.replan import TERMINAL_COSTS
 from brach_drake.sweep import run_tasks, task_key, write_json_atomic
 
 CAMPAIGN_CONTROLLERS = (*SWING_CONTROLLERS, "oracle", "mcu")
-MCU_TAIL_S = 0.4
-"""How long the in-the-loop run goes on after T (s): past a close commanded at T plus the closing time."""
+MCU_TAIL_S = 3.0
+"""How long the in-the-loop run may go on after T (s): past the firmware's last retry (2 retries of 1.6 T
+and their closings); a run stops 0.05 s after the firmware's swing ended."""
 PUSH_BODIES = ("arm_right", "arm_left", "body")
 RESULTS = Path(__file__).parent / "results"
 
@@ -101,6 +102,7 @@ def mcu_swing(task: dict, plant: RobotParams, pushes) -> tuple[dict, dict]:
             actuator_delay_s=task["delay_s"],
             tail_s=MCU_TAIL_S,
             imu=ImuModel(seed=task["seed"]),
+            after_swing_s=0.05,
         )
     return run, gripper_catch(plant, plan.target_bar, run, CatchParams().closing_time_s)
 
@@ -109,18 +111,19 @@ def run_mcu(task: dict, plant: RobotParams, pushes) -> dict:
     """Worker for ``mcu``: :func:`mcu_swing` -> its record."""
     start = time.perf_counter()
     run, c = mcu_swing(task, plant, pushes)
-    caught = bool(c["caught"])
     return {
         "controller": "mcu",
         "seed": task["seed"],
         "push_n": float(np.linalg.norm(pushes[0].force_n)),
         "push_start_s": pushes[0].start_s,
         "final_distance_m": c["final_distance_m"],
-        "caught_first_attempt": caught,
-        "caught": caught,  # no swing-back retry on the MCU yet
-        "attempts": 1,
-        "misses": 0 if caught else 1,
+        "caught_first_attempt": bool(c["caught_first_attempt"]),
+        "caught": bool(c["caught"]),  # on some attempt: the firmware's own swing-back retries
+        "attempts": c["attempts"],
+        "misses": c["attempts"] - 1 if c["caught"] else c["attempts"],
         "close_command_s": c["close_command_s"],
+        "close_commands_s": c["close_commands_s"],
+        "gaps_m": c["gaps_m"],
         "faults": run["faults"],
         "solve_times_s": [],
         "wall_time_s": time.perf_counter() - start,

@@ -109,6 +109,7 @@ def run_swing_in_the_loop(
     actuator_delay_s: float = 0.0,
     tail_s: float = 0.2,
     imu=DEFAULT_IMU,
+    after_swing_s: float | None = None,
 ) -> dict:
     """The swing with ``firmware`` in the loop; returns a dict of arrays and link statistics.
 
@@ -123,10 +124,13 @@ def run_swing_in_the_loop(
     MCU's); ``pushes``: :class:`~brach_drake.disturbance.Push` forces on the plant, their ``start_s`` counted
     from the release; ``counts_per_rev``: the shoulder encoders' resolution (None: exact angles);
     ``actuator_delay_s``: the torque's transport delay (whole ms); ``tail_s``: how long the run goes on
-    after T (s); ``imu``: the bridge's IMU model. ``swing_tx_bytes_per_s``: everything the host sent to the
+    after T (s), or, with ``after_swing_s``, this long after the firmware's swing ended (a catch, or its
+    last attempt missed: an onboard-MPC swing retries past T), ``tail_s`` after T at the latest; ``imu``: the
+    bridge's IMU model. ``swing_tx_bytes_per_s``: everything the host sent to the
     MCU during the swing (0 .. T), per second. Keys: ``t`` (s,
     swing time), ``x`` (plant states), ``gripper_close`` (the swing hand's command, per row of ``x``),
-    ``swing_start_tick`` (the firmware tick of swing time 0),
+    ``swing_start_tick`` (the firmware tick of swing time 0), ``events`` (the MCU's EVENTs of the swing:
+    (swing time s, :class:`~brach_drake.hardware.protocol.EventCode` or fault number, value)),
     ``link_bytes`` (host->MCU, MCU->host over the whole session), link statistics, the MCU's final mode and
     faults, sim and wall time."""
     if link_mpc is not None and tvlqr_schedule is None:
@@ -197,7 +201,17 @@ def run_swing_in_the_loop(
     ts, xs, grips = [0.0], [x0], [0.0]
     tx_start, tx_swing = firmware.link.tx_total, None
     started = None  # START_SWING's result, taken while the interface still keeps it (patches push it out)
+    ended = None  # the session time the firmware's swing ended (its mode left SWING)
+    events = {}  # the swing's EVENTs, kept as they come (the interface keeps only the latest few)
     while session.time < t0 + T + tail_s - 1e-9:
+        if after_swing_s is not None:
+            for t_rx, msg in session.status.events:
+                if t_rx >= t0:
+                    events[(msg.time_ms, msg.code)] = msg
+            if ended is None and session.status.telemetry.mode != p.Mode.SWING and session.time > t0 + 0.05:
+                ended = session.time
+            if ended is not None and session.time >= ended + after_swing_s - 1e-9:
+                break
         started = started or session.status.result(serial)
         if link_mpc is not None:
             link_mpc.on_tick(session)
@@ -216,8 +230,16 @@ def run_swing_in_the_loop(
         session.wait(serial)  # raises the refusal (or the missing acknowledgement)
     status = session.status
     extra = {} if link_mpc is None else {"link_mpc": link_mpc.summary(t0, T)}
+    for t_rx, msg in status.events:
+        if t_rx >= t0:
+            events[(msg.time_ms, msg.code)] = msg
+    swing_events = [
+        ((msg.time_ms - start_tick) * TICK_S, int(msg.code), float(msg.value))
+        for _, msg in sorted(events.items())
+    ]
     return extra | {
-        "swing_tx_bytes_per_s": tx_swing / T,
+        "events": swing_events,
+        "swing_tx_bytes_per_s": (tx_swing if tx_swing is not None else firmware.link.tx_total - tx_start) / T,
         "t": np.array(ts),
         "x": np.array(xs),
         "gripper_close": np.array(grips),
@@ -255,28 +277,53 @@ def compare_runs(params, plan, run: dict, ref_t: np.ndarray, ref_x: np.ndarray) 
 
 def gripper_catch(plant_params, target_bar, run: dict, closing_time_s: float) -> dict:
     """The catch of ``run`` (from :func:`run_swing_in_the_loop`) judged as the simulated campaign's
-    :class:`~brach_drake.control.catch.SwingGripper` does: the jaws close ``closing_time_s`` after the
-    firmware's first close command of the swing hand, and have the bar if the gripper centre is then within
-    the capture radius of the bar's axis. Returns ``caught``, ``final_distance_m`` (that gap; the nearest
-    approach if the firmware never commanded the close or the run ended before the jaws closed) and
-    ``close_command_s`` (swing time, -1 if none)."""
+    :class:`~brach_drake.control.catch.SwingGripper` does: each close command of the swing hand (a rising
+    edge) closes the jaws ``closing_time_s`` later, and they have the bar if the gripper centre is then within
+    the capture radius of the bar's axis. The attempts are the firmware's: an attempt ends at a closing or at
+    a ``CATCH_MISSED`` event (a miss predicted without closing) in ``run["events"]`` (if any).
+
+    Returns ``caught`` (some closing had the bar), ``caught_first_attempt``, ``attempts`` (up to the catch,
+    or all the firmware made), ``final_distance_m`` (the first attempt's gap when its closing ended; its
+    nearest approach if it was missed without closing, never closed, or the run ended before the jaws
+    closed), ``gaps_m`` (per closing that ended), ``close_command_s`` (the first close command, swing time;
+    -1 if none) and ``close_commands_s``."""
+    from .protocol import EventCode
+
     t, x = run["t"], run["x"]
     dist = np.linalg.norm(
         hand_position(plant_params, SWING_STATE.read(x, "q").T).T - np.asarray(target_bar), axis=1
     )
-    commanded = np.flatnonzero(run["gripper_close"] >= 0.5)
-    if commanded.size:
-        t_close = float(t[commanded[0]])
-        ended = np.flatnonzero(t >= t_close + closing_time_s - 0.5 * TICK_S)
-        if ended.size:
-            gap = float(dist[ended[0]])
-            return {
-                "caught": gap <= plant_params.capture_radius_m,
-                "final_distance_m": gap,
-                "close_command_s": t_close,
-            }
+    close = np.asarray(run["gripper_close"]) >= 0.5
+    rising = np.flatnonzero(close & ~np.concatenate([[False], close[:-1]]))
+    closings = []  # (command time, gap when the jaws closed or None if the run ended first)
+    for k in rising:
+        ended = np.flatnonzero(t >= t[k] + closing_time_s - 0.5 * TICK_S)
+        closings.append((float(t[k]), float(dist[ended[0]]) if ended.size else None))
+    missed = [ts for ts, code, _ in run.get("events", ()) if code == EventCode.CATCH_MISSED]
+    predicted = [
+        ts for ts in missed if not any(abs(ts - (c + closing_time_s)) <= 2 * TICK_S for c, _ in closings)
+    ]
+    # the attempts in time order: ("close", time, gap) or ("predicted", time, None)
+    attempts = sorted(
+        [("close", c, g) for c, g in closings] + [("predicted", ts, None) for ts in predicted],
+        key=lambda a: a[1],
+    )
+    radius = plant_params.capture_radius_m
+    caught_at = next((i for i, (kind, _, g) in enumerate(attempts)
+                      if kind == "close" and g is not None and g <= radius), None)
+    first = attempts[0] if attempts else None
+    if first is not None and first[0] == "close" and first[2] is not None:
+        final = first[2]
+    elif first is not None and first[0] == "predicted":
+        final = float(dist[t <= first[1] + closing_time_s].min())
+    else:
+        final = float(dist.min())
     return {
-        "caught": False,
-        "final_distance_m": float(dist.min()),
-        "close_command_s": float(t[commanded[0]]) if commanded.size else -1.0,
+        "caught": caught_at is not None,
+        "caught_first_attempt": caught_at == 0,
+        "attempts": caught_at + 1 if caught_at is not None else max(len(attempts), 1),
+        "final_distance_m": final,
+        "gaps_m": [g for _, g in closings if g is not None],
+        "close_command_s": closings[0][0] if closings else -1.0,
+        "close_commands_s": [c for c, _ in closings],
     }

@@ -35,6 +35,8 @@ _DEFINES = (
     ("GRAVITY", "gravity g (m/s^2)", lambda r: GRAVITY_MPS2),
     ("MOTOR_CONTINUOUS_TORQUE_NM", "shoulder motor's continuous torque (N m)",
      lambda r: r.motor.continuous_torque_nm),
+    ("CAPTURE_RADIUS_M", "gripper's capture radius: a closing gripper holds a bar this near (m)",
+     lambda r: r.capture_radius_m),
 )
 PREFIX = "BD_ROBOT_"
 

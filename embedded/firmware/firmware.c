@@ -199,9 +199,29 @@ static uint16_t active_conditions(const bd_fw_t *fw)
 static void mpc_reset(bd_fw_t *fw)
 {
     memset(&fw->mpc, 0, sizeof fw->mpc);
-    fw->mpc.t_near = NAN;
-    fw->mpc.d_near = INFINITY;
     fw->mpc_law.n = 0;
+}
+
+/* the catch's state at START_SWING: attempt 1, its catch time the plan's end T, the bar where the plan ends */
+static void catch_reset(bd_fw_t *fw)
+{
+    memset(&fw->catch_, 0, sizeof fw->catch_);
+    fw->catch_.phase = BD_CATCH_WAITING;
+    fw->catch_.attempt = 1;
+    fw->catch_.T = fw->swing_T;
+    fw->catch_.t_close = -1.0f;
+    fw->catch_.gap = NAN;
+    if (bd_traj_is_tvlqr(&fw->traj)) {
+        float x[6], u[2], K[2][6];
+        bd_traj_sample_tvlqr_at(&fw->traj, fw->swing_T, x, u, K);
+        bd_fk(&fw->robot, x, fw->catch_.bar); /* the plan ends with the hand on the bar */
+    }
+}
+
+/* the re-plan's grid steps at most: a retry's horizon is long, its grid coarser (BD_MPC_RETRY_MAX_STEPS) */
+static int mpc_max_steps(const bd_fw_t *fw)
+{
+    return fw->catch_.attempt > 1 ? BD_MPC_RETRY_MAX_STEPS : BD_MPC_MAX_STEPS;
 }
 
 /* In the 1 kHz step of a swing: at a request's deadline take its law if the background solved it (else the
@@ -213,20 +233,18 @@ static void mpc_schedule(bd_fw_t *fw, float t, const float x_hat[6])
         if (fw->mpc.done_id == fw->mpc.request_id && fw->mpc.done_ok) {
             fw->mpc_law = fw->mpc_work.sol;
             if (fw->mpc.solves < 0xFFFF) fw->mpc.solves++;
-            bd_mpc_nearest_approach(&fw->mpc_law, &fw->robot, fw->mpc_work.bar, t, &fw->mpc.t_near,
-                                    &fw->mpc.d_near);
         } else {
             const int late = fw->mpc.done_id != fw->mpc.request_id;
-            fw->mpc_law.n = 0; /* the uploaded TVLQR until a re-plan succeeds */
-            fw->mpc.t_near = NAN;
+            fw->mpc_law.n = 0; /* the uploaded TVLQR (in a retry: zero torque) until a re-plan succeeds */
             if (late && fw->mpc.late < 0xFFFF) fw->mpc.late++;
             if (!late && fw->mpc.failed < 0xFFFF) fw->mpc.failed++;
             send_event(fw, late ? BD_EVT_MPC_LATE : BD_EVT_MPC_FAILED, t);
         }
     }
-    if (!fw->mpc.pending && fw->swing_k % MPC_PERIOD_K == 0) {
+    if (!fw->mpc.pending && (fw->swing_k % MPC_PERIOD_K == 0 || fw->catch_.replan_now)) {
         float h;
-        if (bd_mpc_grid(t, fw->swing_T, &h) == 0) return; /* too little swing left: the last law runs out */
+        fw->catch_.replan_now = 0;
+        if (bd_mpc_grid(t, fw->catch_.T, mpc_max_steps(fw), &h) == 0) return; /* too little swing left */
         memcpy(fw->mpc.x0, x_hat, sizeof fw->mpc.x0);
         fw->mpc.t0 = t;
         fw->mpc.request_id++;
@@ -236,8 +254,28 @@ static void mpc_schedule(bd_fw_t *fw, float t, const float x_hat[6])
     }
 }
 
+/* the catch's prediction request, if any: one slice (BD_CATCH_SLICE_STEPS steps) under the law in force */
+static void catch_background(bd_fw_t *fw)
+{
+    if (!fw->catch_.pred_pending) return;
+    const bd_mpc_law_t *law = fw->mpc_law.n > 0 ? &fw->mpc_law : NULL; /* NULL: the torque applied, held */
+    if (!fw->catch_.pred_started) {
+        bd_catch_begin(&fw->catch_pred, &fw->robot, fw->catch_.bar, fw->catch_.pred_x0, fw->catch_.pred_t0,
+                       fw->catch_.pred_u);
+        fw->catch_.pred_started = 1;
+    }
+    if (!bd_catch_run(&fw->catch_pred, &fw->robot, law, fw->pid.tau_max, BD_CATCH_SLICE_STEPS)) return;
+    fw->catch_.pred_pending = fw->catch_.pred_started = 0;
+    if (fw->catch_pred.failed) return;
+    fw->catch_.t_near = fw->catch_pred.t_near;
+    fw->catch_.d_near = fw->catch_pred.d_near;
+    fw->catch_.near_interior = (uint8_t)fw->catch_pred.interior;
+    fw->catch_.near_attempt = fw->catch_.pred_attempt; /* published last */
+}
+
 int bd_fw_background(bd_fw_t *fw)
 {
+    catch_background(fw);
     const uint32_t id = fw->mpc.request_id;
     if (!fw->mpc.pending || fw->mpc.done_id == id) return 0;
     if ((uint32_t)(fw->tick - fw->mpc.tick_seen) < fw->mpc.test_stall_ticks) return 0; /* injected overrun */
@@ -246,15 +284,16 @@ int bd_fw_background(bd_fw_t *fw)
     if (fw->mpc.started_id != id) { /* this call's slice: the new grid's reference and warm start */
         fw->mpc.started_id = id;
         const float t0 = fw->mpc.t0;
+        const int retry = fw->catch_.attempt > 1;
         float h;
-        const int n = bd_mpc_grid(t0, fw->swing_T, &h);
+        const int n = bd_mpc_grid(t0, fw->catch_.T, mpc_max_steps(fw), &h);
         for (int j = 0; j <= n && n > 0; j++) { /* the plan's reference and the law in force, on the grid */
             const float tj = t0 + (float)j * h;
             float K[2][6], u[2];
-            bd_traj_sample_tvlqr_at(&fw->traj, tj, w->xr[j], u, K);
+            bd_traj_sample_tvlqr_at(&fw->traj, tj, w->xr[j], u, K); /* past T: the plan's final knot */
             if (j == n) break;
-            w->ur[j][0] = u[0];
-            w->ur[j][1] = u[1];
+            w->ur[j][0] = retry ? 0.0f : u[0];
+            w->ur[j][1] = retry ? 0.0f : u[1];
             const bd_mpc_law_t *l = &fw->mpc_law;
             if (l->n > 0 && tj >= l->t0 && tj <= l->t0 + (float)l->n * l->h) { /* the previous re-plan */
                 int i = (int)floorf((tj - l->t0) / l->h);
@@ -263,6 +302,10 @@ int bd_fw_background(bd_fw_t *fw)
                 for (int k = 0; k < 6; k++) w->warm.x[j][k] = l->x[i][k] + a * (l->x[i + 1][k] - l->x[i][k]);
                 memcpy(w->warm.u[j], l->u[i], sizeof w->warm.u[j]);
                 memcpy(w->warm.K[j], l->K[i], sizeof w->warm.K[j]);
+            } else if (retry) { /* a retry's first re-plan: from the free swing (u = 0) */
+                memcpy(w->warm.x[j], w->xr[j], sizeof w->warm.x[j]);
+                memset(w->warm.u[j], 0, sizeof w->warm.u[j]);
+                memset(w->warm.K[j], 0, sizeof w->warm.K[j]);
             } else { /* the uploaded TVLQR */
                 memcpy(w->warm.x[j], w->xr[j], sizeof w->warm.x[j]);
                 memcpy(w->warm.u[j], u, sizeof w->warm.u[j]);
@@ -272,7 +315,8 @@ int bd_fw_background(bd_fw_t *fw)
         w->warm.n = n;
         w->warm.t0 = t0;
         w->warm.h = h;
-        const bd_mpc_params_t p = {fw->robot, fw->pid.tau_max};
+        /* in a retry there is no plan to track: the running cost is R |u|^2, the terminal one the catch's */
+        const bd_mpc_params_t p = {fw->robot, fw->pid.tau_max, retry ? 0.0f : 1.0f};
         bd_mpc_begin(w, &p, fw->mpc.x0, t0, n, h);
         if (n == 0) r = -1;
     } else {
@@ -607,6 +651,7 @@ static int on_start_swing(bd_fw_t *fw, const bd_msg_t *m, uint32_t *detail)
     fw->iol_failed = 0;
     mpc_reset(fw);
     fw->mpc.enabled = (fw->traj.flags & BD_TRAJ_FLAG_MPC) != 0;
+    catch_reset(fw);
     fw->traj.cursor = 0;
     fw->tracking_bad_ms = 0;
     bd_pid_reset(&fw->pid_state[0]);
@@ -847,15 +892,18 @@ static void tvlqr_step(bd_fw_t *fw, float t, float tau[2], float q_end[2])
     bd_traj_sample_tvlqr(&fw->traj, t, xr, ur, K);
     const float xh[6] = {fw->q[0], fw->q[1], fw->q[2], fw->v[0], fw->v[1], fw->v[2]};
     if (fw->mpc.enabled) mpc_schedule(fw, t, xh);
+    const int retry = fw->mpc.enabled && fw->catch_.attempt > 1;
     if (fw->mpc.enabled && bd_mpc_law_torque(&fw->mpc_law, t, xh, fw->pid.tau_max, tau)) {
         /* the newest onboard re-plan's law */
+    } else if (retry) {
+        tau[0] = tau[1] = 0.0f; /* a retry before its first re-plan (or after a failed one): the free swing */
     } else for (int i = 0; i < 2; i++) {
         float u = ur[i];
         for (int j = 0; j < 6; j++) u += K[i][j] * (xh[j] - xr[j]);
         const float lim = fw->pid.tau_max;
         tau[i] = u > lim ? lim : (u < -lim ? -lim : u); /* NaN passes: the caller's finiteness check faults */
     }
-    check_tracking(fw, xr[1] - fw->q[1], xr[2] - fw->q[2]);
+    if (!retry) check_tracking(fw, xr[1] - fw->q[1], xr[2] - fw->q[2]); /* a retry has left the plan */
     q_end[0] = xr[1];
     q_end[1] = xr[2];
 }
@@ -900,6 +948,97 @@ static void estimate(bd_fw_t *fw, const bd_sensors_t *s)
                                 within(s->gyro, -BD_SENSOR_GYRO_MAX_RADPS, BD_SENSOR_GYRO_MAX_RADPS) ? s->gyro : NAN,
                                 accel_ok ? s->accel[0] : NAN, accel_ok ? s->accel[1] : NAN};
     bd_ekf_step(&fw->ekf, fw->tau, z, fw->held);
+}
+
+/* the swing ends (caught, or its catch failed): HOLD the arms at q_hold; then a deferred fault or STOP acts */
+static void end_swing(bd_fw_t *fw, float t, const float q_hold[2], const float tau[2])
+{
+    fw->hold_target[0] = q_hold[0];
+    fw->hold_target[1] = q_hold[1];
+    fw->mode = BD_MODE_HOLD;
+    send_event(fw, BD_EVT_SWING_DONE, t);
+    fw->tau[0] = tau[0];
+    fw->tau[1] = tau[1];
+    if (fw->fault_pending)
+        enter_fault(fw);
+    else if (fw->stop_after_swing)
+        enter_idle(fw);
+}
+
+/* a miss at swing time t (the gap, m: predicted, or estimated when the jaws closed on nothing): the next attempt
+ * (catch time BD_CATCH_RETRY_DELAY plan durations later, re-planned at once, from the free swing) or, after
+ * BD_CATCH_MAX_ATTEMPTS, FAILED */
+static void catch_missed(bd_fw_t *fw, float t, float gap)
+{
+    send_event(fw, BD_EVT_CATCH_MISSED, gap);
+    gripper_command(fw, fw->swing_hand, 0); /* open again: the jaws closed on nothing, or never closed */
+    if (fw->catch_.attempt >= BD_CATCH_MAX_ATTEMPTS) {
+        fw->catch_.phase = BD_CATCH_FAILED;
+        return;
+    }
+    fw->catch_.attempt++;
+    fw->catch_.phase = BD_CATCH_WAITING;
+    fw->catch_.t_attempt = t;
+    fw->catch_.T = t + (float)BD_CATCH_RETRY_DELAY * fw->swing_T;
+    fw->catch_.pred_pending = fw->catch_.pred_started = 0;
+    fw->mpc.pending = 0; /* the old attempt's re-plan is dropped */
+    fw->mpc_law.n = 0;
+    fw->catch_.replan_now = 1;
+    send_event(fw, BD_EVT_RETRY_STARTED, fw->catch_.T);
+}
+
+static float hand_gap_now(const bd_fw_t *fw, const float x_hat[6])
+{
+    float ph[2];
+    bd_fk(&fw->robot, x_hat, ph);
+    return hypotf(ph[0] - fw->catch_.bar[0], ph[1] - fw->catch_.bar[1]);
+}
+
+/* The catch of an onboard-MPC swing, each step at swing time t (brach_drake.control.catch.CatchTimer on the
+ * MCU): in the attempt's second half and within BD_CATCH_HORIZON_S of its catch time the step requests a
+ * prediction of the hand's nearest approach from x_hat under the law in force (bd_fw_background makes it);
+ * when the latest one's approach is one closing time away, the close is commanded if its gap is within
+ * BD_CATCH_CLOSE_MARGIN capture radii, else the attempt is missed without closing. When the closing ends the
+ * estimate judges it: the hand within the capture radius, CAUGHT; else missed (reopen, retry). An attempt
+ * still open BD_CATCH_OVERDUE_S after its catch time is missed. Returns the phase. */
+static int catch_step(bd_fw_t *fw, float t, const float x_hat[6], const float tau[2])
+{
+    const float closing = (float)BD_GRIPPER_MOVE_MS * fw->dt;
+    const float radius = (float)BD_ROBOT_CAPTURE_RADIUS_M;
+    if (fw->catch_.phase == BD_CATCH_CLOSING) {
+        if (bd_fw_gripper_state(fw, fw->swing_hand) != BD_GRIP_CLOSED) return BD_CATCH_CLOSING;
+        fw->catch_.gap = hand_gap_now(fw, x_hat);
+        if (fw->catch_.gap <= radius)
+            fw->catch_.phase = BD_CATCH_CAUGHT;
+        else
+            catch_missed(fw, t, fw->catch_.gap);
+        return fw->catch_.phase;
+    }
+    if (fw->catch_.phase != BD_CATCH_WAITING) return fw->catch_.phase;
+    const float T = fw->catch_.T;
+    if (!fw->catch_.pred_pending && t >= 0.5f * (fw->catch_.t_attempt + T) && T - t <= (float)BD_CATCH_HORIZON_S) {
+        memcpy(fw->catch_.pred_x0, x_hat, sizeof fw->catch_.pred_x0);
+        fw->catch_.pred_t0 = t;
+        fw->catch_.pred_u[0] = tau[0];
+        fw->catch_.pred_u[1] = tau[1];
+        fw->catch_.pred_attempt = fw->catch_.attempt;
+        fw->catch_.pred_pending = 1;
+    }
+    if (fw->catch_.near_attempt == fw->catch_.attempt && fw->catch_.near_interior &&
+        t >= fw->catch_.t_near - closing - 1.5f * fw->dt) { /* the jaws move from the next tick on */
+        fw->catch_.near_attempt = 0; /* decided on */
+        if (fw->catch_.d_near <= (float)BD_CATCH_CLOSE_MARGIN * radius) {
+            gripper_command(fw, fw->swing_hand, 1);
+            fw->catch_.phase = BD_CATCH_CLOSING;
+            fw->catch_.t_close = t;
+            send_event(fw, BD_EVT_CATCH_COMMANDED, t);
+        } else {
+            catch_missed(fw, t, fw->catch_.d_near);
+        }
+    } else if (t >= T + (float)BD_CATCH_OVERDUE_S) {
+        catch_missed(fw, t, INFINITY);
+    }
+    return fw->catch_.phase;
 }
 
 void bd_fw_step(bd_fw_t *fw, const bd_sensors_t *s, bd_actuators_t *a)
@@ -969,30 +1108,30 @@ void bd_fw_step(bd_fw_t *fw, const bd_sensors_t *s, bd_actuators_t *a)
         else
             iol_step(fw, t, tau, q_end);
         if (fw->mode != BD_MODE_SWING) break; /* a critical fault stopped the swing */
-        /* the catch: closing ends at the onboard MPC's predicted nearest approach of the hand to the bar (in the
-         * swing's second half, while a re-plan's law runs), else catch_lead before T */
+        if (fw->mpc.enabled) { /* the time-adaptive catch and the retry, decided here */
+            const float x_hat[6] = {fw->q[0], fw->q[1], fw->q[2], fw->v[0], fw->v[1], fw->v[2]};
+            const int c = catch_step(fw, t, x_hat, tau);
+            if (c != BD_CATCH_WAITING && c != BD_CATCH_CLOSING) {
+                /* caught: hold the plan's final arms on attempt 1, the arms as they are after a retry */
+                const float q_hold[2] = {fw->catch_.attempt > 1 || c == BD_CATCH_FAILED ? fw->q[1] : q_end[0],
+                                         fw->catch_.attempt > 1 || c == BD_CATCH_FAILED ? fw->q[2] : q_end[1]};
+                end_swing(fw, t, q_hold, tau);
+            } else {
+                fw->swing_k++;
+            }
+            break;
+        }
+        /* the catch: closing ends catch_lead before T */
         float close_at = fw->swing_T - fw->catch_lead;
-        if (fw->mpc.enabled && fw->mpc_law.n > 0 && isfinite(fw->mpc.t_near) && t >= 0.5f * fw->swing_T)
-            close_at = fw->mpc.t_near - (float)BD_GRIPPER_MOVE_MS * fw->dt;
         if (!fw->catch_sent && t >= close_at - 0.5f * fw->dt) {
             gripper_command(fw, fw->swing_hand, 1);
             fw->catch_sent = 1;
             send_event(fw, BD_EVT_CATCH_COMMANDED, t);
         }
-        if (t >= fw->swing_T - 0.5f * fw->dt) {
-            fw->hold_target[0] = q_end[0];
-            fw->hold_target[1] = q_end[1];
-            fw->mode = BD_MODE_HOLD;
-            send_event(fw, BD_EVT_SWING_DONE, t);
-            fw->tau[0] = tau[0];
-            fw->tau[1] = tau[1];
-            if (fw->fault_pending)
-                enter_fault(fw);
-            else if (fw->stop_after_swing)
-                enter_idle(fw);
-        } else {
+        if (t >= fw->swing_T - 0.5f * fw->dt)
+            end_swing(fw, t, q_end, tau);
+        else
             fw->swing_k++;
-        }
         break;
     }
     default:

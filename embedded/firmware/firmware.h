@@ -49,6 +49,11 @@ enum bd_gripper_state { BD_GRIP_OPEN = 0, BD_GRIP_CLOSED = 1, BD_GRIP_OPENING = 
 #define BD_EVT_FAULT_CLEARED 37
 #define BD_EVT_MPC_LATE 38   /* an onboard re-plan missed its deadline: the uploaded TVLQR runs (value: swing time) */
 #define BD_EVT_MPC_FAILED 39 /* an onboard re-plan failed (non-finite): the uploaded TVLQR runs (value: swing time) */
+#define BD_EVT_CATCH_MISSED 40  /* an onboard-MPC swing's catch attempt missed (value: the gap, m) */
+#define BD_EVT_RETRY_STARTED 41 /* ... and the swing-back retry began (value: its catch time, swing time s) */
+
+/* the catch of an onboard-MPC swing (fw->catch_.phase; brach_drake.control.catch.CatchPhase) */
+enum bd_catch_phase { BD_CATCH_WAITING = 0, BD_CATCH_CLOSING = 1, BD_CATCH_CAUGHT = 2, BD_CATCH_FAILED = 3 };
 
 #define BD_TX_RING 2048
 #define BD_TELEMETRY_PERIOD_MS_DEFAULT 10
@@ -140,11 +145,29 @@ typedef struct {
         uint32_t due_k;           /* the swing step (swing_k) of its deadline */
         float x0[6], t0;          /* the request: the estimate and its swing time */
         uint16_t solves, late, failed;
-        float t_near, d_near;     /* the law's predicted nearest approach of the hand to the bar */
         uint32_t test_stall_ticks; /* test hook: the background starts a solve this many ticks late */
         uint32_t tick_seen;       /* the tick the background last saw */
     } mpc;
-    bd_mpc_law_t mpc_law;  /* the law the 1 kHz step runs (n = 0: the uploaded TVLQR) */
+    /* the time-adaptive catch and the swing-back retry of an onboard-MPC swing (firmware.c, catch_step): the
+     * step requests predictions of the hand's nearest approach from x_hat, bd_fw_background makes them */
+    struct {
+        uint8_t phase;          /* enum bd_catch_phase */
+        uint8_t attempt;        /* 1 first, up to BD_CATCH_MAX_ATTEMPTS */
+        float t_attempt, T;     /* the attempt's start and its catch time (swing time, s) */
+        float bar[2];           /* the bar: the plan's final hand position */
+        uint8_t replan_now;     /* a retry began: request its first re-plan at the next step */
+        uint8_t pred_pending;   /* a prediction request awaits the background */
+        uint8_t pred_started;   /* ... whose prediction the background has begun */
+        uint8_t pred_attempt;   /* the attempt of the request */
+        float pred_x0[6], pred_t0, pred_u[2];
+        uint8_t near_attempt;   /* the attempt of the last finished prediction (0: none) */
+        uint8_t near_interior;
+        float t_near, d_near;   /* its nearest approach: swing time (s), distance (m) */
+        float t_close;          /* the last close command (swing time s, -1: none) */
+        float gap;              /* the estimated gap when the last closing ended (m) */
+    } catch_;
+    bd_catch_pred_t catch_pred; /* the background's prediction workspace */
+    bd_mpc_law_t mpc_law;  /* the law the 1 kHz step runs (n = 0: the uploaded TVLQR; in a retry: zero torque) */
     bd_mpc_work_t mpc_work; /* the background's workspace */
 } bd_fw_t;
 
@@ -152,8 +175,9 @@ void bd_fw_init(bd_fw_t *fw, uint8_t reset_cause, uint32_t boot_count);
 void bd_fw_rx(bd_fw_t *fw, const uint8_t *data, size_t n);
 void bd_fw_step(bd_fw_t *fw, const bd_sensors_t *s, bd_actuators_t *a);
 size_t bd_fw_tx_pop(bd_fw_t *fw, uint8_t *out, size_t max);
-/* the background loop's work (main.c, after the 1 kHz step's outputs, once per tick): one slice of the onboard
- * MPC's pending re-plan (BD_MPC_SLICE_KNOTS knot-steps), if any. Returns 1 when it finished one. */
+/* the background loop's work (main.c, after the 1 kHz step's outputs, once per tick): one slice of the catch's
+ * pending prediction (BD_CATCH_SLICE_STEPS steps), if any, then one slice of the onboard MPC's pending re-plan
+ * (BD_MPC_SLICE_KNOTS knot-steps), if any. Returns 1 when it finished a re-plan. */
 int bd_fw_background(bd_fw_t *fw);
 /* hand up to `room` queued bytes to `write` (the HAL's UART: returns the bytes it accepted); bytes it does not
  * accept are lost and counted in uart_dropped (telemetry). Returns the bytes accepted. */

@@ -10,12 +10,13 @@
 
 static float clampf(float x, float m) { return x > m ? m : (x < -m ? -m : x); }
 
-int bd_mpc_grid(float t0, float T, float *h)
+int bd_mpc_grid(float t0, float T, int max_steps, float *h)
 {
     const float span = T - t0;
     if (!(span > 0.0f)) return 0;
     int n = (int)ceilf(span / (float)BD_MPC_DT_S - 1e-3f);
-    if (n > BD_MPC_MAX_STEPS) n = BD_MPC_MAX_STEPS;
+    if (max_steps > BD_MPC_MAX_STEPS) max_steps = BD_MPC_MAX_STEPS;
+    if (n > max_steps) n = max_steps;
     if (n < BD_MPC_MIN_STEPS) return 0;
     *h = span / (float)n;
     return n;
@@ -53,12 +54,14 @@ static int linearize(const float x[NX], const float u[NU], float h, float A[36],
     return 1;
 }
 
-static float running_cost(const float x[NX], const float u[NU], const float xr[NX], const float ur[NU], float h)
+static float running_cost(const float x[NX], const float u[NU], const float xr[NX], const float ur[NU], float h,
+                          float track)
 {
     float c = 0.0f;
+    const float qa = track * (float)BD_MPC_Q_ANGLE, qr = track * (float)BD_MPC_Q_RATE;
     for (int i = 0; i < 3; i++) {
         const float dq = x[i] - xr[i], dv = x[3 + i] - xr[3 + i];
-        c += (float)BD_MPC_Q_ANGLE * dq * dq + (float)BD_MPC_Q_RATE * dv * dv;
+        c += qa * dq * dq + qr * dv * dv;
     }
     for (int i = 0; i < NU; i++) {
         const float du = u[i] - ur[i];
@@ -113,9 +116,10 @@ static int back_knot(bd_mpc_work_t *w, int j)
     float *Vx = w->Vx, *Vxx = w->Vxx;
     float Qx[NX], Qu[NU], Qxx[36], Quu[4], Qux[12], VA[36], VB[12];
     /* l_x = 2 h Q (x - x*), l_u = 2 h R (u - u*) */
+    const float qa = w->p.track * (float)BD_MPC_Q_ANGLE, qr = w->p.track * (float)BD_MPC_Q_RATE;
     for (int i = 0; i < 3; i++) {
-        Qx[i] = 2.0f * h * (float)BD_MPC_Q_ANGLE * (x[i] - w->xr[j][i]);
-        Qx[3 + i] = 2.0f * h * (float)BD_MPC_Q_RATE * (x[3 + i] - w->xr[j][3 + i]);
+        Qx[i] = 2.0f * h * qa * (x[i] - w->xr[j][i]);
+        Qx[3 + i] = 2.0f * h * qr * (x[3 + i] - w->xr[j][3 + i]);
     }
     for (int i = 0; i < NU; i++) Qu[i] = 2.0f * h * (float)BD_MPC_R * (u[i] - w->ur[j][i]);
     for (int i = 0; i < NX; i++) { /* VA = Vxx A, VB = Vxx B */
@@ -139,8 +143,8 @@ static int back_knot(bd_mpc_work_t *w, int j)
         }
     }
     for (int i = 0; i < 3; i++) {
-        Qxx[NX * i + i] += 2.0f * h * (float)BD_MPC_Q_ANGLE;
-        Qxx[NX * (3 + i) + 3 + i] += 2.0f * h * (float)BD_MPC_Q_RATE;
+        Qxx[NX * i + i] += 2.0f * h * qa;
+        Qxx[NX * (3 + i) + 3 + i] += 2.0f * h * qr;
     }
     for (int i = 0; i < NU; i++) {
         for (int m = 0; m < NX; m++) Qu[i] += B[NU * m + i] * Vx[m];
@@ -218,7 +222,7 @@ static int forward_knot(bd_mpc_work_t *w, int j, const float *xb, const float *u
         for (int m = 0; m < NX; m++) u += K[i][m] * (xo[j][m] - xb[m]);
         uo[j][i] = clampf(u, w->p.tau_max);
     }
-    w->acc += running_cost(xo[j], uo[j], w->xr[j], w->ur[j], w->h);
+    w->acc += running_cost(xo[j], uo[j], w->xr[j], w->ur[j], w->h, w->p.track);
     return step(xo[j], uo[j], w->h, xo[j + 1]);
 }
 
@@ -318,13 +322,13 @@ int bd_mpc_solve(bd_mpc_work_t *w, const bd_mpc_params_t *p, const float x0[6], 
 
 int bd_mpc_law_torque(const bd_mpc_law_t *l, float t, const float x_hat[6], float tau_max, float u[2])
 {
-    if (l->n <= 0 || !(t >= l->t0 && t <= l->t0 + (float)l->n * l->h)) return 0;
+    if (l->n <= 0 || !(t >= l->t0)) return 0;
     float s = (t - l->t0) / l->h;
     int j = (int)floorf(s);
     if (j > l->n - 1) j = l->n - 1;
     if (j < 0) j = 0;
     float a = s - (float)j;
-    a = a < 0.0f ? 0.0f : (a > 1.0f ? 1.0f : a);
+    a = a < 0.0f ? 0.0f : (a > 1.0f ? 1.0f : a); /* past the end: about the final knot */
     for (int i = 0; i < NU; i++) {
         float v = l->u[j][i];
         for (int k = 0; k < NX; k++) {
@@ -336,20 +340,74 @@ int bd_mpc_law_torque(const bd_mpc_law_t *l, float t, const float x_hat[6], floa
     return 1;
 }
 
-void bd_mpc_nearest_approach(const bd_mpc_law_t *l, const bd_robot_t *r, const float bar[2], float t,
-                             float *t_near, float *d_near)
+#define CATCH_STEPS ((int)(BD_CATCH_HORIZON_S / BD_CATCH_STEP_S + 0.5))
+
+static float hand_gap(const bd_robot_t *r, const float x[NX], const float bar[2])
 {
-    *t_near = NAN;
-    *d_near = INFINITY;
-    for (int j = 0; j <= l->n; j++) {
-        const float tj = l->t0 + (float)j * l->h;
-        if (tj < t) continue;
-        float ph[2];
-        bd_fk(r, l->x[j], ph);
-        const float d = sqrtf((ph[0] - bar[0]) * (ph[0] - bar[0]) + (ph[1] - bar[1]) * (ph[1] - bar[1]));
-        if (d < *d_near) {
-            *d_near = d;
-            *t_near = tj;
+    float ph[2];
+    bd_fk(r, x, ph);
+    return sqrtf((ph[0] - bar[0]) * (ph[0] - bar[0]) + (ph[1] - bar[1]) * (ph[1] - bar[1]));
+}
+
+void bd_catch_begin(bd_catch_pred_t *c, const bd_robot_t *r, const float bar[2], const float x0[6], float t0,
+                    const float u_held[2])
+{
+    memcpy(c->x, x0, sizeof c->x);
+    c->t0 = t0;
+    c->u_held[0] = u_held[0];
+    c->u_held[1] = u_held[1];
+    c->bar[0] = bar[0];
+    c->bar[1] = bar[1];
+    c->k = 0;
+    c->failed = 0;
+    c->d_best = c->d_prev = hand_gap(r, x0, bar);
+    c->d_left = c->d_right = NAN;
+    c->k_best = 0;
+    c->t_near = NAN;
+    c->d_near = INFINITY;
+    c->interior = 0;
+}
+
+int bd_catch_run(bd_catch_pred_t *c, const bd_robot_t *r, const bd_mpc_law_t *law, float tau_max, int steps)
+{
+    const float h = (float)BD_CATCH_STEP_S;
+    for (; steps > 0 && c->k < CATCH_STEPS && !c->failed; steps--) {
+        float u[2] = {c->u_held[0], c->u_held[1]}, xp[NX];
+        if (law) bd_mpc_law_torque(law, c->t0 + (float)c->k * h, c->x, tau_max, u);
+        if (!step(c->x, u, h, xp) || !isfinite(xp[0]) || !isfinite(xp[1]) || !isfinite(xp[2])) {
+            c->failed = 1;
+            break;
         }
+        memcpy(c->x, xp, sizeof c->x);
+        c->k++;
+        const float d = hand_gap(r, c->x, c->bar);
+        if (c->k_best == c->k - 1) c->d_right = d; /* the sample after the minimum so far */
+        if (d < c->d_best) {
+            c->d_best = d;
+            c->k_best = c->k;
+            c->d_left = c->d_prev;
+        }
+        c->d_prev = d;
+    }
+    if (c->failed) return 1;
+    if (c->k < CATCH_STEPS) return 0;
+    const int kb = c->k_best;
+    float shift = 0.0f, d = c->d_best;
+    c->interior = kb < CATCH_STEPS; /* at 0: the hand already moves away (the approach is now) */
+    if (kb > 0 && c->interior) { /* a parabola through the minimum and its neighbours */
+        const float den = c->d_left - 2.0f * c->d_best + c->d_right;
+        shift = den > 0.0f ? 0.5f * (c->d_left - c->d_right) / den : 0.0f;
+        d = c->d_best - 0.25f * (c->d_left - c->d_right) * shift;
+    }
+    c->t_near = c->t0 + ((float)kb + shift) * h;
+    c->d_near = d;
+    return 1;
+}
+
+void bd_catch_predict(bd_catch_pred_t *c, const bd_robot_t *r, const bd_mpc_law_t *law, float tau_max,
+                      const float bar[2], const float x0[6], float t0, const float u_held[2])
+{
+    bd_catch_begin(c, r, bar, x0, t0, u_held);
+    while (!bd_catch_run(c, r, law, tau_max, CATCH_STEPS)) {
     }
 }

@@ -41,6 +41,18 @@
 #define BD_MPC_PERIOD_MS 50           /* a re-plan every 50 ms of swing (20 Hz) */
 #define BD_MPC_DEADLINE_MS 40         /* its law is due 40 ms after the estimate it started from */
 #define BD_MPC_SLICE_KNOTS 8          /* knot-steps of the solve per background call (one per 1 ms tick) */
+#define BD_MPC_RETRY_MAX_STEPS 24     /* a retry's grid steps at most (its 1 s horizon: 41 ms steps), so that its
+                                       * solve (10 knot-steps a step, 2 more per short step) meets the deadline */
+
+/* The time-adaptive catch and the swing-back retry (firmware.c; the rules of brach_drake.control.catch and of
+ * SwingMpc's retry; tests/test_onboard_mpc.py compares these with CatchParams and MpcOptions). */
+#define BD_CATCH_HORIZON_S 0.25       /* s: the nearest approach is predicted this far ahead of x_hat */
+#define BD_CATCH_STEP_S 0.002         /* s: ... in semi-implicit Euler steps of the model under the law */
+#define BD_CATCH_SLICE_STEPS 25       /* prediction steps per background call */
+#define BD_CATCH_CLOSE_MARGIN 1.5     /* close only if the predicted gap is within this many capture radii */
+#define BD_CATCH_MAX_ATTEMPTS 3       /* attempts in all (1 + retries) */
+#define BD_CATCH_RETRY_DELAY 1.6      /* a retry's catch: this many plan durations after the miss */
+#define BD_CATCH_OVERDUE_S 0.25       /* an attempt with no close this long after its catch time is missed */
 
 #define BD_MPC_N BD_MPC_MAX_STEPS
 
@@ -49,6 +61,8 @@
 typedef struct {
     bd_robot_t robot; /* the hand's kinematics (bd_fk, bd_jacobian: its arm length) */
     float tau_max;    /* the torque box */
+    float track;      /* the running cost's state weights Q times this: 1 along the plan, 0 in a retry (past the
+                       * plan there is no x* to track: the retry's running cost is R |u - u*|^2 alone, u* = 0) */
 } bd_mpc_params_t;
 
 typedef struct {
@@ -77,8 +91,9 @@ typedef struct {
     float Vx[6], Vxx[36];
 } bd_mpc_work_t;
 
-/* the grid from t0 to T: returns n (0 if fewer than BD_MPC_MIN_STEPS steps fit), *h the step */
-int bd_mpc_grid(float t0, float T, float *h);
+/* the grid from t0 to T of at most max_steps steps: returns n (0 if fewer than BD_MPC_MIN_STEPS steps fit), *h
+ * the step */
+int bd_mpc_grid(float t0, float T, int max_steps, float *h);
 /* The solve in slices (the background loop's budget per tick): bd_mpc_begin from x0 at t0 on the grid (n, h)
  * the caller filled w->xr, ur, warm for; then bd_mpc_run(w, knots) does at most `knots` knot-steps (one knot
  * of a rollout, a linearization or the backward pass each) and returns 0 while unfinished, 1 with w->sol the
@@ -88,10 +103,30 @@ int bd_mpc_run(bd_mpc_work_t *w, int knots);
 /* begin and run to the end: returns 1 with w->sol the new law, 0 if it failed */
 int bd_mpc_solve(bd_mpc_work_t *w, const bd_mpc_params_t *p, const float x0[6], float t0, int n, float h);
 /* the law at time t: u = clamp(u_j + K_j (x_hat - x(t)), tau_max), x(t) linear between grid knots, u_j, K_j
- * of the step that holds t; returns 0 (u untouched) if t is outside [t0, t0 + n h] or there is no law */
+ * of the step that holds t; past the grid's end the last step's u, K about its final knot (the law runs on
+ * until the catch, which may come late); returns 0 (u untouched) if t is before t0 or there is no law */
 int bd_mpc_law_torque(const bd_mpc_law_t *l, float t, const float x_hat[6], float tau_max, float u[2]);
-/* the hand's nearest approach to the bar along the law's knots at or after t: its time and distance */
-void bd_mpc_nearest_approach(const bd_mpc_law_t *l, const bd_robot_t *r, const float bar[2], float t,
-                             float *t_near, float *d_near);
+
+/* The catch's prediction (brach_drake.control.catch.predict_approach on the MCU): the swing hand's nearest
+ * approach to the bar over BD_CATCH_HORIZON_S from x0 at swing time t0, semi-implicit Euler steps of
+ * BD_CATCH_STEP_S of the generated model under the law (NULL: the torque u_held throughout), the minimum
+ * refined by a parabola through three samples. Resumable like the solve: bd_catch_run does at most `steps`
+ * steps and returns 1 when the prediction is done (t_near, d_near, interior set), 0 while unfinished. */
+typedef struct {
+    float x[6], t0, u_held[2], bar[2];
+    int k;                      /* steps done */
+    float d_prev, d_best, d_left, d_right; /* the last distance, the least so far and its neighbours */
+    int k_best;
+    float t_near, d_near; /* the result: swing time (s) and distance (m) of the nearest approach */
+    int interior;         /* 0: the distance still falls at the horizon (the approach lies beyond it) */
+    int failed;           /* the model failed (non-finite): no prediction */
+} bd_catch_pred_t;
+
+void bd_catch_begin(bd_catch_pred_t *c, const bd_robot_t *r, const float bar[2], const float x0[6], float t0,
+                    const float u_held[2]);
+int bd_catch_run(bd_catch_pred_t *c, const bd_robot_t *r, const bd_mpc_law_t *law, float tau_max, int steps);
+/* begin and run to the end */
+void bd_catch_predict(bd_catch_pred_t *c, const bd_robot_t *r, const bd_mpc_law_t *law, float tau_max,
+                      const float bar[2], const float x0[6], float t0, const float u_held[2]);
 
 #endif

@@ -22,5 +22,7 @@
 #define BD_ROBOT_GRAVITY 9.81
 /* shoulder motor's continuous torque (N m) */
 #define BD_ROBOT_MOTOR_CONTINUOUS_TORQUE_NM 1.2
+/* gripper's capture radius: a closing gripper holds a bar this near (m) */
+#define BD_ROBOT_CAPTURE_RADIUS_M 0.02
 
 #endif

@@ -123,3 +123,5 @@ class EventCode(IntEnum):
     FAULT_CLEARED = 37
     MPC_LATE = 38
     MPC_FAILED = 39
+    CATCH_MISSED = 40
+    RETRY_STARTED = 41
