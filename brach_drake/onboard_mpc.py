@@ -215,7 +215,7 @@ class _Robot(ctypes.Structure):
 
 
 class _Params(ctypes.Structure):
-    _fields_ = [("robot", _Robot), ("tau_max", _f), ("track", _f)]
+    _fields_ = [("robot", _Robot), ("tau_max", _f), ("track_q1", _f), ("track_arms", _f)]
 
 
 class _Work(ctypes.Structure):
@@ -247,7 +247,7 @@ class FirmwareMpc:
         from .hardware.protocol import robot_model  # the HELLO's robot values, in the firmware's order
 
         tau = params.motor.continuous_torque_nm if tau_max_nm is None else tau_max_nm
-        self._p = _Params(_Robot(*robot_model(params)), tau, 1.0)
+        self._p = _Params(_Robot(*robot_model(params)), tau, 1.0, 1.0)
         self.w = _Work()
         self.iterations = 0
 

@@ -218,6 +218,21 @@ static void catch_reset(bd_fw_t *fw)
     }
 }
 
+/* the law that holds a retry's arms at catch_.q_hold (the HOLD mode's cascaded PID, its integrators off: u =
+ * kp_vel (kp_pos (q_hold - q) - v)) as u + K (x - xb): xb the state x with the held arms at rest */
+static void hold_law(const bd_fw_t *fw, const float x[6], float xb[6], float u[2], float K[2][6])
+{
+    memcpy(xb, x, 6 * sizeof(float));
+    memset(K, 0, 12 * sizeof(float));
+    for (int i = 0; i < 2; i++) {
+        xb[1 + i] = fw->catch_.q_hold[i];
+        xb[4 + i] = 0.0f;
+        u[i] = 0.0f;
+        K[i][1 + i] = -fw->pid.kp_vel * fw->pid.kp_pos;
+        K[i][4 + i] = -fw->pid.kp_vel;
+    }
+}
+
 /* the re-plan's grid steps at most: a retry's horizon is long, its grid coarser (BD_MPC_RETRY_MAX_STEPS) */
 static int mpc_max_steps(const bd_fw_t *fw)
 {
@@ -254,18 +269,46 @@ static void mpc_schedule(bd_fw_t *fw, float t, const float x_hat[6])
     }
 }
 
-/* the catch's prediction request, if any: one slice (BD_CATCH_SLICE_STEPS steps) under the law in force */
+static void hold_law(const bd_fw_t *fw, const float x[6], float xb[6], float u[2], float K[2][6]);
+
+/* the hold law of a retry as a bd_law_fn (ctx: the firmware) */
+static void hold_law_torque(const void *ctx, float t, const float x[6], float u[2])
+{
+    (void)t;
+    const bd_fw_t *fw = (const bd_fw_t *)ctx;
+    float xb[6], K[2][6];
+    hold_law(fw, x, xb, u, K);
+    for (int i = 0; i < 2; i++) {
+        for (int j = 0; j < 6; j++) u[i] += K[i][j] * (x[j] - xb[j]);
+        u[i] = u[i] > fw->pid.tau_max ? fw->pid.tau_max : (u[i] < -fw->pid.tau_max ? -fw->pid.tau_max : u[i]);
+    }
+}
+
+/* the catch's prediction request, if any: one slice (BD_CATCH_SLICE_STEPS steps) under the law in force (the
+ * approach), or under the arms-held law (a retry's return) */
 static void catch_background(bd_fw_t *fw)
 {
     if (!fw->catch_.pred_pending) return;
-    const bd_mpc_law_t *law = fw->mpc_law.n > 0 ? &fw->mpc_law : NULL; /* NULL: the torque applied, held */
+    const bd_law_ctx_t ctx = {fw->mpc_law.n > 0 ? &fw->mpc_law : NULL, fw->pid.tau_max,
+                              {fw->catch_.pred_u[0], fw->catch_.pred_u[1]}};
+    const int ret = fw->catch_.pred_return;
     if (!fw->catch_.pred_started) {
-        bd_catch_begin(&fw->catch_pred, &fw->robot, fw->catch_.bar, fw->catch_.pred_x0, fw->catch_.pred_t0,
-                       fw->catch_.pred_u);
+        const float h = ret ? (float)BD_CATCH_RETRY_STEP_S : (float)BD_CATCH_STEP_S;
+        const float span = ret ? (float)BD_CATCH_RETRY_TO * fw->swing_T : (float)BD_CATCH_HORIZON_S;
+        const int k_from = ret ? (int)((float)BD_CATCH_RETRY_FROM * fw->swing_T / h) : 0;
+        bd_catch_begin(&fw->catch_pred, &fw->robot, fw->catch_.bar, fw->catch_.pred_x0, fw->catch_.pred_t0, h,
+                       (int)(span / h + 0.5f), k_from);
         fw->catch_.pred_started = 1;
     }
-    if (!bd_catch_run(&fw->catch_pred, &fw->robot, law, fw->pid.tau_max, BD_CATCH_SLICE_STEPS)) return;
+    if (!bd_catch_run(&fw->catch_pred, &fw->robot, ret ? hold_law_torque : bd_law_ctx_torque,
+                      ret ? (const void *)fw : (const void *)&ctx, BD_CATCH_SLICE_STEPS))
+        return;
     fw->catch_.pred_pending = fw->catch_.pred_started = 0;
+    if (ret) { /* the retry's catch time: the return (or, if the model failed, the window's end) */
+        if (!fw->catch_pred.failed) fw->catch_.T = fw->catch_pred.t_near;
+        fw->catch_.retry_found = 1; /* published last */
+        return;
+    }
     if (fw->catch_pred.failed) return;
     fw->catch_.t_near = fw->catch_pred.t_near;
     fw->catch_.d_near = fw->catch_pred.d_near;
@@ -292,6 +335,11 @@ int bd_fw_background(bd_fw_t *fw)
             float K[2][6], u[2];
             bd_traj_sample_tvlqr_at(&fw->traj, tj, w->xr[j], u, K); /* past T: the plan's final knot */
             if (j == n) break;
+            if (retry) { /* the arms held at their pose at the miss (the terminal x* stays the plan's end) */
+                w->xr[j][1] = fw->catch_.q_hold[0];
+                w->xr[j][2] = fw->catch_.q_hold[1];
+                w->xr[j][4] = w->xr[j][5] = 0.0f;
+            }
             w->ur[j][0] = retry ? 0.0f : u[0];
             w->ur[j][1] = retry ? 0.0f : u[1];
             const bd_mpc_law_t *l = &fw->mpc_law;
@@ -302,10 +350,8 @@ int bd_fw_background(bd_fw_t *fw)
                 for (int k = 0; k < 6; k++) w->warm.x[j][k] = l->x[i][k] + a * (l->x[i + 1][k] - l->x[i][k]);
                 memcpy(w->warm.u[j], l->u[i], sizeof w->warm.u[j]);
                 memcpy(w->warm.K[j], l->K[i], sizeof w->warm.K[j]);
-            } else if (retry) { /* a retry's first re-plan: from the free swing (u = 0) */
-                memcpy(w->warm.x[j], w->xr[j], sizeof w->warm.x[j]);
-                memset(w->warm.u[j], 0, sizeof w->warm.u[j]);
-                memset(w->warm.K[j], 0, sizeof w->warm.K[j]);
+            } else if (retry) { /* a retry's first re-plan: from the swing back with the arms held */
+                hold_law(fw, w->xr[j], w->warm.x[j], w->warm.u[j], w->warm.K[j]);
             } else { /* the uploaded TVLQR */
                 memcpy(w->warm.x[j], w->xr[j], sizeof w->warm.x[j]);
                 memcpy(w->warm.u[j], u, sizeof w->warm.u[j]);
@@ -315,8 +361,9 @@ int bd_fw_background(bd_fw_t *fw)
         w->warm.n = n;
         w->warm.t0 = t0;
         w->warm.h = h;
-        /* in a retry there is no plan to track: the running cost is R |u|^2, the terminal one the catch's */
-        const bd_mpc_params_t p = {fw->robot, fw->pid.tau_max, retry ? 0.0f : 1.0f};
+        /* in a retry there is no plan to track: the holding arm swings back freely, the arms stay near their
+         * pose at the miss, and the terminal cost is the catch's */
+        const bd_mpc_params_t p = {fw->robot, fw->pid.tau_max, retry ? 0.0f : 1.0f, 1.0f};
         bd_mpc_begin(w, &p, fw->mpc.x0, t0, n, h);
         if (n == 0) r = -1;
     } else {
@@ -895,8 +942,14 @@ static void tvlqr_step(bd_fw_t *fw, float t, float tau[2], float q_end[2])
     const int retry = fw->mpc.enabled && fw->catch_.attempt > 1;
     if (fw->mpc.enabled && bd_mpc_law_torque(&fw->mpc_law, t, xh, fw->pid.tau_max, tau)) {
         /* the newest onboard re-plan's law */
-    } else if (retry) {
-        tau[0] = tau[1] = 0.0f; /* a retry before its first re-plan (or after a failed one): the free swing */
+    } else if (retry) { /* a retry before its first re-plan (or after a late or failed one): the arms held */
+        float xb[6], u[2], Kh[2][6];
+        hold_law(fw, xh, xb, u, Kh);
+        for (int i = 0; i < 2; i++) {
+            float v = u[i];
+            for (int j = 0; j < 6; j++) v += Kh[i][j] * (xh[j] - xb[j]);
+            tau[i] = v > fw->pid.tau_max ? fw->pid.tau_max : (v < -fw->pid.tau_max ? -fw->pid.tau_max : v);
+        }
     } else for (int i = 0; i < 2; i++) {
         float u = ur[i];
         for (int j = 0; j < 6; j++) u += K[i][j] * (xh[j] - xr[j]);
@@ -968,7 +1021,7 @@ static void end_swing(bd_fw_t *fw, float t, const float q_hold[2], const float t
 /* a miss at swing time t (the gap, m: predicted, or estimated when the jaws closed on nothing): the next attempt
  * (catch time BD_CATCH_RETRY_DELAY plan durations later, re-planned at once, from the free swing) or, after
  * BD_CATCH_MAX_ATTEMPTS, FAILED */
-static void catch_missed(bd_fw_t *fw, float t, float gap)
+static void catch_missed(bd_fw_t *fw, float t, float gap, const float x_hat[6])
 {
     send_event(fw, BD_EVT_CATCH_MISSED, gap);
     gripper_command(fw, fw->swing_hand, 0); /* open again: the jaws closed on nothing, or never closed */
@@ -978,13 +1031,19 @@ static void catch_missed(bd_fw_t *fw, float t, float gap)
     }
     fw->catch_.attempt++;
     fw->catch_.phase = BD_CATCH_WAITING;
+    fw->catch_.q_hold[0] = fw->q[1];
+    fw->catch_.q_hold[1] = fw->q[2];
     fw->catch_.t_attempt = t;
-    fw->catch_.T = t + (float)BD_CATCH_RETRY_DELAY * fw->swing_T;
-    fw->catch_.pred_pending = fw->catch_.pred_started = 0;
-    fw->mpc.pending = 0; /* the old attempt's re-plan is dropped */
+    fw->catch_.T = t + (float)BD_CATCH_RETRY_TO * fw->swing_T; /* until the background finds the return */
+    fw->mpc.pending = 0; /* the old attempt's re-plan is dropped; the arms are held until the retry's lands */
     fw->mpc_law.n = 0;
-    fw->catch_.replan_now = 1;
-    send_event(fw, BD_EVT_RETRY_STARTED, fw->catch_.T);
+    memcpy(fw->catch_.pred_x0, x_hat, sizeof fw->catch_.pred_x0);
+    fw->catch_.pred_t0 = t;
+    fw->catch_.pred_attempt = fw->catch_.attempt;
+    fw->catch_.pred_return = 1;
+    fw->catch_.retry_found = 0;
+    fw->catch_.pred_started = 0;
+    fw->catch_.pred_pending = 1;
 }
 
 static float hand_gap_now(const bd_fw_t *fw, const float x_hat[6])
@@ -1011,10 +1070,16 @@ static int catch_step(bd_fw_t *fw, float t, const float x_hat[6], const float ta
         if (fw->catch_.gap <= radius)
             fw->catch_.phase = BD_CATCH_CAUGHT;
         else
-            catch_missed(fw, t, fw->catch_.gap);
+            catch_missed(fw, t, fw->catch_.gap, x_hat);
         return fw->catch_.phase;
     }
     if (fw->catch_.phase != BD_CATCH_WAITING) return fw->catch_.phase;
+    if (fw->catch_.pred_return) { /* a retry waits for its return's time, then re-plans to it */
+        if (!fw->catch_.retry_found) return fw->catch_.phase;
+        fw->catch_.pred_return = 0;
+        fw->catch_.replan_now = 1;
+        send_event(fw, BD_EVT_RETRY_STARTED, fw->catch_.T);
+    }
     const float T = fw->catch_.T;
     if (!fw->catch_.pred_pending && t >= 0.5f * (fw->catch_.t_attempt + T) && T - t <= (float)BD_CATCH_HORIZON_S) {
         memcpy(fw->catch_.pred_x0, x_hat, sizeof fw->catch_.pred_x0);
@@ -1033,10 +1098,10 @@ static int catch_step(bd_fw_t *fw, float t, const float x_hat[6], const float ta
             fw->catch_.t_close = t;
             send_event(fw, BD_EVT_CATCH_COMMANDED, t);
         } else {
-            catch_missed(fw, t, fw->catch_.d_near);
+            catch_missed(fw, t, fw->catch_.d_near, x_hat);
         }
     } else if (t >= T + (float)BD_CATCH_OVERDUE_S) {
-        catch_missed(fw, t, INFINITY);
+        catch_missed(fw, t, INFINITY, x_hat);
     }
     return fw->catch_.phase;
 }

@@ -155,10 +155,13 @@ typedef struct {
         uint8_t attempt;        /* 1 first, up to BD_CATCH_MAX_ATTEMPTS */
         float t_attempt, T;     /* the attempt's start and its catch time (swing time, s) */
         float bar[2];           /* the bar: the plan's final hand position */
+        float q_hold[2];        /* a retry's arms (q2, q3 at the miss): held until its first re-plan lands */
         uint8_t replan_now;     /* a retry began: request its first re-plan at the next step */
         uint8_t pred_pending;   /* a prediction request awaits the background */
         uint8_t pred_started;   /* ... whose prediction the background has begun */
         uint8_t pred_attempt;   /* the attempt of the request */
+        uint8_t pred_return;    /* the request is a retry's: the hand's return to the bar with the arms held */
+        uint8_t retry_found;    /* the background found the retry's return: catch_.T is its time */
         float pred_x0[6], pred_t0, pred_u[2];
         uint8_t near_attempt;   /* the attempt of the last finished prediction (0: none) */
         uint8_t near_interior;
@@ -167,7 +170,7 @@ typedef struct {
         float gap;              /* the estimated gap when the last closing ended (m) */
     } catch_;
     bd_catch_pred_t catch_pred; /* the background's prediction workspace */
-    bd_mpc_law_t mpc_law;  /* the law the 1 kHz step runs (n = 0: the uploaded TVLQR; in a retry: zero torque) */
+    bd_mpc_law_t mpc_law;  /* the law the 1 kHz step runs (n = 0: the uploaded TVLQR; in a retry: the arms held) */
     bd_mpc_work_t mpc_work; /* the background's workspace */
 } bd_fw_t;
 

@@ -54,14 +54,23 @@ static int linearize(const float x[NX], const float u[NU], float h, float A[36],
     return 1;
 }
 
-static float running_cost(const float x[NX], const float u[NU], const float xr[NX], const float ur[NU], float h,
-                          float track)
+/* the running cost's weight on joint i's angle and rate (the params' track_q1, track_arms) */
+static float weight_q(const bd_mpc_params_t *p, int i)
+{
+    return (i == 0 ? p->track_q1 : p->track_arms) * (float)BD_MPC_Q_ANGLE;
+}
+static float weight_v(const bd_mpc_params_t *p, int i)
+{
+    return (i == 0 ? p->track_q1 : p->track_arms) * (float)BD_MPC_Q_RATE;
+}
+
+static float running_cost(const bd_mpc_params_t *p, const float x[NX], const float u[NU], const float xr[NX],
+                          const float ur[NU], float h)
 {
     float c = 0.0f;
-    const float qa = track * (float)BD_MPC_Q_ANGLE, qr = track * (float)BD_MPC_Q_RATE;
     for (int i = 0; i < 3; i++) {
         const float dq = x[i] - xr[i], dv = x[3 + i] - xr[3 + i];
-        c += qa * dq * dq + qr * dv * dv;
+        c += weight_q(p, i) * dq * dq + weight_v(p, i) * dv * dv;
     }
     for (int i = 0; i < NU; i++) {
         const float du = u[i] - ur[i];
@@ -116,10 +125,9 @@ static int back_knot(bd_mpc_work_t *w, int j)
     float *Vx = w->Vx, *Vxx = w->Vxx;
     float Qx[NX], Qu[NU], Qxx[36], Quu[4], Qux[12], VA[36], VB[12];
     /* l_x = 2 h Q (x - x*), l_u = 2 h R (u - u*) */
-    const float qa = w->p.track * (float)BD_MPC_Q_ANGLE, qr = w->p.track * (float)BD_MPC_Q_RATE;
     for (int i = 0; i < 3; i++) {
-        Qx[i] = 2.0f * h * qa * (x[i] - w->xr[j][i]);
-        Qx[3 + i] = 2.0f * h * qr * (x[3 + i] - w->xr[j][3 + i]);
+        Qx[i] = 2.0f * h * weight_q(&w->p, i) * (x[i] - w->xr[j][i]);
+        Qx[3 + i] = 2.0f * h * weight_v(&w->p, i) * (x[3 + i] - w->xr[j][3 + i]);
     }
     for (int i = 0; i < NU; i++) Qu[i] = 2.0f * h * (float)BD_MPC_R * (u[i] - w->ur[j][i]);
     for (int i = 0; i < NX; i++) { /* VA = Vxx A, VB = Vxx B */
@@ -143,8 +151,8 @@ static int back_knot(bd_mpc_work_t *w, int j)
         }
     }
     for (int i = 0; i < 3; i++) {
-        Qxx[NX * i + i] += 2.0f * h * qa;
-        Qxx[NX * (3 + i) + 3 + i] += 2.0f * h * qr;
+        Qxx[NX * i + i] += 2.0f * h * weight_q(&w->p, i);
+        Qxx[NX * (3 + i) + 3 + i] += 2.0f * h * weight_v(&w->p, i);
     }
     for (int i = 0; i < NU; i++) {
         for (int m = 0; m < NX; m++) Qu[i] += B[NU * m + i] * Vx[m];
@@ -222,7 +230,7 @@ static int forward_knot(bd_mpc_work_t *w, int j, const float *xb, const float *u
         for (int m = 0; m < NX; m++) u += K[i][m] * (xo[j][m] - xb[m]);
         uo[j][i] = clampf(u, w->p.tau_max);
     }
-    w->acc += running_cost(xo[j], uo[j], w->xr[j], w->ur[j], w->h, w->p.track);
+    w->acc += running_cost(&w->p, xo[j], uo[j], w->xr[j], w->ur[j], w->h);
     return step(xo[j], uo[j], w->h, xo[j + 1]);
 }
 
@@ -340,7 +348,14 @@ int bd_mpc_law_torque(const bd_mpc_law_t *l, float t, const float x_hat[6], floa
     return 1;
 }
 
-#define CATCH_STEPS ((int)(BD_CATCH_HORIZON_S / BD_CATCH_STEP_S + 0.5))
+void bd_law_ctx_torque(const void *ctx, float t, const float x[6], float u[2])
+{
+    const bd_law_ctx_t *c = (const bd_law_ctx_t *)ctx;
+    if (!c->law || !bd_mpc_law_torque(c->law, t, x, c->tau_max, u)) {
+        u[0] = c->u_held[0];
+        u[1] = c->u_held[1];
+    }
+}
 
 static float hand_gap(const bd_robot_t *r, const float x[NX], const float bar[2])
 {
@@ -350,64 +365,69 @@ static float hand_gap(const bd_robot_t *r, const float x[NX], const float bar[2]
 }
 
 void bd_catch_begin(bd_catch_pred_t *c, const bd_robot_t *r, const float bar[2], const float x0[6], float t0,
-                    const float u_held[2])
+                    float h, int steps, int k_from)
 {
     memcpy(c->x, x0, sizeof c->x);
     c->t0 = t0;
-    c->u_held[0] = u_held[0];
-    c->u_held[1] = u_held[1];
+    c->h = h;
+    c->steps = steps;
+    c->k_from = k_from;
     c->bar[0] = bar[0];
     c->bar[1] = bar[1];
     c->k = 0;
     c->failed = 0;
-    c->d_best = c->d_prev = hand_gap(r, x0, bar);
+    c->d_prev = hand_gap(r, x0, bar);
+    c->d_best = k_from == 0 ? c->d_prev : INFINITY;
     c->d_left = c->d_right = NAN;
-    c->k_best = 0;
+    c->k_best = k_from;
     c->t_near = NAN;
     c->d_near = INFINITY;
     c->interior = 0;
 }
 
-int bd_catch_run(bd_catch_pred_t *c, const bd_robot_t *r, const bd_mpc_law_t *law, float tau_max, int steps)
+int bd_catch_run(bd_catch_pred_t *c, const bd_robot_t *r, bd_law_fn law, const void *ctx, int slice)
 {
-    const float h = (float)BD_CATCH_STEP_S;
-    for (; steps > 0 && c->k < CATCH_STEPS && !c->failed; steps--) {
-        float u[2] = {c->u_held[0], c->u_held[1]}, xp[NX];
-        if (law) bd_mpc_law_torque(law, c->t0 + (float)c->k * h, c->x, tau_max, u);
-        if (!step(c->x, u, h, xp) || !isfinite(xp[0]) || !isfinite(xp[1]) || !isfinite(xp[2])) {
+    for (; slice > 0 && c->k < c->steps && !c->failed; slice--) {
+        float u[2], xp[NX];
+        law(ctx, c->t0 + (float)c->k * c->h, c->x, u);
+        if (!step(c->x, u, c->h, xp) || !isfinite(xp[0]) || !isfinite(xp[1]) || !isfinite(xp[2])) {
             c->failed = 1;
             break;
         }
         memcpy(c->x, xp, sizeof c->x);
         c->k++;
         const float d = hand_gap(r, c->x, c->bar);
-        if (c->k_best == c->k - 1) c->d_right = d; /* the sample after the minimum so far */
-        if (d < c->d_best) {
-            c->d_best = d;
-            c->k_best = c->k;
-            c->d_left = c->d_prev;
+        if (c->k >= c->k_from) {
+            if (c->k_best == c->k - 1) c->d_right = d; /* the sample after the minimum so far */
+            if (d < c->d_best) {
+                c->d_best = d;
+                c->k_best = c->k;
+                c->d_left = c->d_prev;
+            }
         }
         c->d_prev = d;
     }
     if (c->failed) return 1;
-    if (c->k < CATCH_STEPS) return 0;
+    if (c->k < c->steps) return 0;
     const int kb = c->k_best;
     float shift = 0.0f, d = c->d_best;
-    c->interior = kb < CATCH_STEPS; /* at 0: the hand already moves away (the approach is now) */
-    if (kb > 0 && c->interior) { /* a parabola through the minimum and its neighbours */
+    c->interior = kb < c->steps; /* at k_from: the hand already moves away (the approach is then) */
+    if (kb > c->k_from && c->interior) { /* a parabola through the minimum and its neighbours */
         const float den = c->d_left - 2.0f * c->d_best + c->d_right;
         shift = den > 0.0f ? 0.5f * (c->d_left - c->d_right) / den : 0.0f;
         d = c->d_best - 0.25f * (c->d_left - c->d_right) * shift;
     }
-    c->t_near = c->t0 + ((float)kb + shift) * h;
+    c->t_near = c->t0 + ((float)kb + shift) * c->h;
     c->d_near = d;
     return 1;
 }
 
-void bd_catch_predict(bd_catch_pred_t *c, const bd_robot_t *r, const bd_mpc_law_t *law, float tau_max,
+void bd_catch_predict(bd_catch_pred_t *c, const bd_robot_t *r, const bd_mpc_law_t *l, float tau_max,
                       const float bar[2], const float x0[6], float t0, const float u_held[2])
 {
-    bd_catch_begin(c, r, bar, x0, t0, u_held);
-    while (!bd_catch_run(c, r, law, tau_max, CATCH_STEPS)) {
+    const bd_law_ctx_t ctx = {l, tau_max, {u_held[0], u_held[1]}};
+    const int steps = (int)(BD_CATCH_HORIZON_S / BD_CATCH_STEP_S + 0.5);
+    bd_catch_begin(c, r, bar, x0, t0, (float)BD_CATCH_STEP_S, steps, 0);
+    while (!bd_catch_run(c, r, bd_law_ctx_torque, &ctx, steps)) {
     }
 }

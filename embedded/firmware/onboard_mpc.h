@@ -51,7 +51,9 @@
 #define BD_CATCH_SLICE_STEPS 25       /* prediction steps per background call */
 #define BD_CATCH_CLOSE_MARGIN 1.5     /* close only if the predicted gap is within this many capture radii */
 #define BD_CATCH_MAX_ATTEMPTS 3       /* attempts in all (1 + retries) */
-#define BD_CATCH_RETRY_DELAY 1.6      /* a retry's catch: this many plan durations after the miss */
+#define BD_CATCH_RETRY_FROM 1.2       /* a retry's catch: the hand's return to the bar, swinging back with the */
+#define BD_CATCH_RETRY_TO 2.6         /* arms held, between these many plan durations after the miss, */
+#define BD_CATCH_RETRY_STEP_S 0.005   /* predicted in steps of this (s) */
 #define BD_CATCH_OVERDUE_S 0.25       /* an attempt with no close this long after its catch time is missed */
 
 #define BD_MPC_N BD_MPC_MAX_STEPS
@@ -61,8 +63,9 @@
 typedef struct {
     bd_robot_t robot; /* the hand's kinematics (bd_fk, bd_jacobian: its arm length) */
     float tau_max;    /* the torque box */
-    float track;      /* the running cost's state weights Q times this: 1 along the plan, 0 in a retry (past the
-                       * plan there is no x* to track: the retry's running cost is R |u - u*|^2 alone, u* = 0) */
+    float track_q1;   /* the running cost's weights on (q1, v1) times this, and on the arms' (q2, q3, v2, v3)  */
+    float track_arms; /* times this: 1, 1 along the plan; 0, 1 in a retry (the holding arm swings back freely,
+                       * the arms stay near their pose at the miss, x*, u* = (q_hold, 0), 0) */
 } bd_mpc_params_t;
 
 typedef struct {
@@ -107,14 +110,24 @@ int bd_mpc_solve(bd_mpc_work_t *w, const bd_mpc_params_t *p, const float x0[6], 
  * until the catch, which may come late); returns 0 (u untouched) if t is before t0 or there is no law */
 int bd_mpc_law_torque(const bd_mpc_law_t *l, float t, const float x_hat[6], float tau_max, float u[2]);
 
-/* The catch's prediction (brach_drake.control.catch.predict_approach on the MCU): the swing hand's nearest
- * approach to the bar over BD_CATCH_HORIZON_S from x0 at swing time t0, semi-implicit Euler steps of
- * BD_CATCH_STEP_S of the generated model under the law (NULL: the torque u_held throughout), the minimum
- * refined by a parabola through three samples. Resumable like the solve: bd_catch_run does at most `steps`
- * steps and returns 1 when the prediction is done (t_near, d_near, interior set), 0 while unfinished. */
+/* A law for a prediction: u(t, x) into u; ctx its data */
+typedef void (*bd_law_fn)(const void *ctx, float t, const float x[6], float u[2]);
+/* the law of bd_mpc_law_torque (bd_law_ctx_t: the law, its torque box, and the torque held if it has none) */
 typedef struct {
-    float x[6], t0, u_held[2], bar[2];
-    int k;                      /* steps done */
+    const bd_mpc_law_t *law;
+    float tau_max, u_held[2];
+} bd_law_ctx_t;
+void bd_law_ctx_torque(const void *ctx, float t, const float x[6], float u[2]);
+
+/* The catch's prediction (brach_drake.control.catch.predict_approach on the MCU): the swing hand's nearest
+ * approach to the bar over `steps` semi-implicit Euler steps of h (s) of the generated model under a law, from
+ * x0 at swing time t0, the first k_from steps left out of the search (a retry looks for the hand's return, not
+ * its start near the bar), the minimum refined by a parabola through three samples. Resumable like the solve:
+ * bd_catch_run does at most `slice` steps and returns 1 when the prediction is done (t_near, d_near, interior
+ * set), 0 while unfinished. */
+typedef struct {
+    float x[6], t0, h, bar[2];
+    int k, steps, k_from;                  /* steps done, of; the first step searched */
     float d_prev, d_best, d_left, d_right; /* the last distance, the least so far and its neighbours */
     int k_best;
     float t_near, d_near; /* the result: swing time (s) and distance (m) of the nearest approach */
@@ -123,10 +136,11 @@ typedef struct {
 } bd_catch_pred_t;
 
 void bd_catch_begin(bd_catch_pred_t *c, const bd_robot_t *r, const float bar[2], const float x0[6], float t0,
-                    const float u_held[2]);
-int bd_catch_run(bd_catch_pred_t *c, const bd_robot_t *r, const bd_mpc_law_t *law, float tau_max, int steps);
-/* begin and run to the end */
-void bd_catch_predict(bd_catch_pred_t *c, const bd_robot_t *r, const bd_mpc_law_t *law, float tau_max,
+                    float h, int steps, int k_from);
+int bd_catch_run(bd_catch_pred_t *c, const bd_robot_t *r, bd_law_fn law, const void *ctx, int slice);
+/* begin and run to the end: the catch's own prediction (BD_CATCH_HORIZON_S in steps of BD_CATCH_STEP_S) under
+ * the law l (n = 0: the torque u_held) */
+void bd_catch_predict(bd_catch_pred_t *c, const bd_robot_t *r, const bd_mpc_law_t *l, float tau_max,
                       const float bar[2], const float x0[6], float t0, const float u_held[2]);
 
 #endif
