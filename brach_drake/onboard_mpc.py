@@ -23,7 +23,10 @@ from .kinematics import hand_jacobian, hand_position
 from .params import PAPER_ROBOT, RobotParams
 from .symbolic_dynamics import compiled_swing_dynamics
 
-__all__ = ["MpcParams", "MpcLaw", "OnboardMpc", "FirmwareMpc", "header_defaults", "grid"]
+__all__ = [
+    "MpcParams", "MpcLaw", "OnboardMpc", "FirmwareMpc", "CatchRules", "FirmwareCatch", "header_defaults",
+    "grid",
+]
 
 
 @dataclass(frozen=True)
@@ -45,12 +48,32 @@ class MpcParams:
     period_ms: int = 50
     deadline_ms: int = 40
     slice_knots: int = 8
+    retry_max_steps: int = 24
 
 
-def header_defaults(header: Path) -> dict[str, float]:
-    """The ``#define BD_MPC_<NAME> <number>`` lines of ``onboard_mpc.h``, as {name in lower case: value}."""
+@dataclass(frozen=True)
+class CatchRules:
+    """The firmware's time-adaptive catch and retry (``BD_CATCH_*`` of ``onboard_mpc.h``; the test parses the
+    header and compares these with :class:`~brach_drake.control.catch.CatchParams` and
+    :class:`~brach_drake.control.mpc.MpcOptions`, the simulated catch's)."""
+
+    horizon_s: float = 0.25
+    step_s: float = 0.002
+    slice_steps: int = 25
+    close_margin: float = 1.5
+    max_attempts: int = 3
+    retry_from: float = 1.2
+    retry_to: float = 2.6
+    retry_step_s: float = 0.005
+    overdue_s: float = 0.25
+
+
+def header_defaults(header: Path, prefix: str = "MPC") -> dict[str, float]:
+    """The ``#define BD_<prefix>_<NAME> <number>`` lines of ``onboard_mpc.h``, as {name in lower case:
+    value}."""
     out = {}
-    for m in re.finditer(r"^#define BD_MPC_([A-Z0-9_]+)\s+([-+0-9.eE]+)f?\b", header.read_text(), re.M):
+    pattern = rf"^#define BD_{prefix}_([A-Z0-9_]+)\s+([-+0-9.eE]+)f?\b"
+    for m in re.finditer(pattern, header.read_text(), re.M):
         out[m.group(1).lower()] = float(m.group(2))
     return out
 
@@ -69,13 +92,23 @@ class MpcLaw:
     def n(self) -> int:
         return self.u.shape[0]
 
+    def torque(self, t: float, x_hat, tau_max: float) -> np.ndarray:
+        """``bd_mpc_law_torque``: u_j + K_j (x_hat - x(t)), x(t) linear between knots, clamped to +-tau_max;
+        past the grid's end the last step's u, K about the final knot."""
+        j = min(max(int(math.floor((t - self.t0) / self.h)), 0), self.n - 1)
+        a = min(max((t - self.t0) / self.h - j, 0.0), 1.0)
+        xb = self.x[j] + a * (self.x[j + 1] - self.x[j])
+        return np.clip(self.u[j] + self.K[j] @ (np.asarray(x_hat, float) - xb), -tau_max, tau_max)
 
-def grid(t0: float, T: float, p: MpcParams = MpcParams()) -> tuple[int, float]:
-    """(n, h) of ``bd_mpc_grid``: n = 0 if fewer than ``min_steps`` steps fit."""
+
+def grid(t0: float, T: float, p: MpcParams = MpcParams(), max_steps: int | None = None) -> tuple[int, float]:
+    """(n, h) of ``bd_mpc_grid`` (at most ``max_steps``, default ``p.max_steps``, steps): n = 0 if fewer than
+    ``min_steps`` steps fit."""
     span = T - t0
     if not span > 0:
         return 0, 0.0
-    n = min(math.ceil(span / p.dt_s - 1e-3), p.max_steps)
+    cap = p.max_steps if max_steps is None else min(max_steps, p.max_steps)
+    n = min(math.ceil(span / p.dt_s - 1e-3), cap)
     return (n, span / n) if n >= p.min_steps else (0, 0.0)
 
 
@@ -94,6 +127,7 @@ class OnboardMpc:
         self._dyn = compiled_swing_dynamics(params)
         self.iterations = 0
         self.cost_start = self.cost = math.nan
+        self.track = (1.0, 1.0)
 
     def _step(self, x, u, h):
         f, _, _ = self._dyn.jacobians(x, u)
@@ -115,10 +149,16 @@ class OnboardMpc:
         B[:3, :] = h * bu
         return A, B
 
+    def _weights(self):
+        """The running cost's diagonal Q: the angle and rate weights, q1's times track_q1, the arms' times
+        track_arms (``weight_q``, ``weight_v`` of onboard_mpc.c)."""
+        p, (t1, ta) = self.p, self.track
+        return np.array([t1 * p.q_angle, ta * p.q_angle, ta * p.q_angle, t1 * p.q_rate, ta * p.q_rate,
+                         ta * p.q_rate])
+
     def _running(self, x, u, xr, ur, h):
-        p = self.p
-        dq, dv, du = x[:3] - xr[:3], x[3:] - xr[3:], u - ur
-        return h * (p.q_angle * dq @ dq + p.q_rate * dv @ dv + p.r * du @ du)
+        dx, du = x - xr, u - ur
+        return h * (self._weights() @ (dx * dx) + self.p.r * du @ du)
 
     def _terminal(self, x, xr, bar, derivatives=False):
         p = self.p
@@ -149,7 +189,7 @@ class OnboardMpc:
         p = self.p
         _, Vx, Vxx = self._terminal(x[n], xr[n], bar, derivatives=True)
         kff, K = np.zeros((n, 2)), np.zeros((n, 2, 6))
-        Qw = np.diag([p.q_angle] * 3 + [p.q_rate] * 3)
+        Qw = np.diag(self._weights())
         for j in range(n - 1, -1, -1):
             A, B = self._linearize(x[j], u[j], h)
             Qx = 2 * h * Qw @ (x[j] - xr[j]) + A.T @ Vx
@@ -166,9 +206,12 @@ class OnboardMpc:
             Vxx = 0.5 * (Vxx + Vxx.T)
         return kff, K
 
-    def solve(self, x0, t0: float, h: float, xr, ur, warm: MpcLaw) -> MpcLaw | None:
+    def solve(self, x0, t0: float, h: float, xr, ur, warm: MpcLaw,
+              track: tuple[float, float] = (1.0, 1.0)) -> MpcLaw | None:
         """From x0 at t0 on the grid of ``len(ur)`` steps of ``h``: the plan's reference xr (n + 1, 6), ur
-        (n, 2) and the law in force sampled there (``warm``). Returns the new law, or None if it failed."""
+        (n, 2) and the law in force sampled there (``warm``); ``track``: the running cost's (track_q1,
+        track_arms), (0, 1) in a retry. Returns the new law, or None if it failed."""
+        self.track = (float(track[0]), float(track[1]))
         xr, ur = np.asarray(xr, float), np.asarray(ur, float)
         n = ur.shape[0]
         if not (self.p.min_steps <= n <= self.p.max_steps) or not h > 0:
@@ -267,7 +310,9 @@ class FirmwareMpc:
         return MpcLaw(float(s.t0), float(s.h), np.array(s.x[:], float).reshape(N + 1, 6)[: n + 1],
                       np.array(s.u[:], float).reshape(N, 2)[:n], np.array(s.K[:], float).reshape(N, 2, 6)[:n])
 
-    def solve(self, x0, t0: float, h: float, xr, ur, warm: MpcLaw) -> MpcLaw | None:
+    def solve(self, x0, t0: float, h: float, xr, ur, warm: MpcLaw,
+              track: tuple[float, float] = (1.0, 1.0)) -> MpcLaw | None:
+        self._p.track_q1, self._p.track_arms = track
         n = self._load(h, xr, ur, warm)
         x = (_f * 6)(*np.asarray(x0, np.float32))
         ok = self.lib.bd_mpc_solve(ctypes.byref(self.w), ctypes.byref(self._p), x, t0, n, h)
@@ -286,3 +331,40 @@ class FirmwareMpc:
         self.iterations = int(self.w.iterations)
         return (self._law() if r > 0 else None), slices
 
+
+
+class _CatchPred(ctypes.Structure):
+    _fields_ = [("x", _f * 6), ("t0", _f), ("h", _f), ("bar", _f * 2), ("k", ctypes.c_int),
+                ("steps", ctypes.c_int), ("k_from", ctypes.c_int), ("d_prev", _f), ("d_best", _f),
+                ("d_left", _f), ("d_right", _f), ("k_best", ctypes.c_int), ("t_near", _f), ("d_near", _f),
+                ("interior", ctypes.c_int), ("failed", ctypes.c_int)]
+
+
+class FirmwareCatch:
+    """``bd_catch_predict`` of the firmware's host build through ctypes: the catch's prediction of the swing
+    hand's nearest approach to the bar under an onboard law (the firmware's time-adaptive close)."""
+
+    def __init__(self, lib: ctypes.CDLL, params: RobotParams = PAPER_ROBOT, tau_max_nm: float | None = None):
+        from .hardware.protocol import robot_model
+
+        self.lib = lib
+        lib.bd_catch_predict.restype = None
+        lib.bd_catch_predict.argtypes = [ctypes.POINTER(_CatchPred), ctypes.POINTER(_Robot),
+                                         ctypes.POINTER(_Law), _f, ctypes.POINTER(_f), ctypes.POINTER(_f), _f,
+                                         ctypes.POINTER(_f)]
+        self._robot = _Robot(*robot_model(params))
+        self.tau_max = params.motor.continuous_torque_nm if tau_max_nm is None else tau_max_nm
+
+    def predict(self, law: MpcLaw | None, bar, x0, t0: float, u_held=(0.0, 0.0)) -> tuple[float, float, bool]:
+        """(t_near swing time s, d_near m, interior) from x0 at t0 under ``law`` (None: ``u_held``)."""
+        c, lw = _CatchPred(), _Law()
+        if law is not None:
+            n = law.n
+            lw.n, lw.t0, lw.h = n, law.t0, law.h
+            _set(lw.x, np.vstack([law.x, np.zeros((N - n, 6))]))
+            _set(lw.u, np.vstack([law.u, np.zeros((N - n, 2))]))
+            _set(lw.K, np.concatenate([law.K, np.zeros((N - n, 2, 6))]))
+        self.lib.bd_catch_predict(ctypes.byref(c), ctypes.byref(self._robot), ctypes.byref(lw), self.tau_max,
+                                  (_f * 2)(*bar), (_f * 6)(*np.asarray(x0, np.float32)), t0,
+                                  (_f * 2)(*u_held))
+        return float(c.t_near), float(c.d_near), bool(c.interior)

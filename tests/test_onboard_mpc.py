@@ -110,3 +110,51 @@ def test_grid_and_bad_input():
     assert om.grid(0.6, 0.62) == (0, 0.0)  # fewer than two steps left
     with pytest.raises(ValueError, match="tau_max_nm"):
         om.OnboardMpc(tau_max_nm=-1.0)
+
+
+def test_catch_rules_are_the_headers_and_the_simulated_catch_s():
+    from brach_drake.control.catch import CatchParams
+    from brach_drake.control.mpc import MpcOptions
+
+    c = om.header_defaults(embedded_dir() / "firmware" / "onboard_mpc.h", "CATCH")
+    py = {f.name: getattr(om.CatchRules(), f.name) for f in fields(om.CatchRules)}
+    assert c == pytest.approx(py) and set(c) == set(py)
+    rules, sim = om.CatchRules(), CatchParams()
+    assert (rules.close_margin, rules.max_attempts) == (sim.close_margin, sim.max_attempts)
+    assert rules.horizon_s == MpcOptions().prediction_horizon_s
+
+
+def test_the_firmware_s_approach_is_the_python_catch_logic_s_and_moves_the_close(lib, schedule):
+    """The firmware's prediction of the nearest approach (bd_catch_predict, float32) from x_hat under an onboard
+    law against brach_drake.control.catch.predict_approach (float64) on the same law: the same time to 0.5 ms and
+    gap to 0.5 mm. The law is re-planned from the plan's state at 0.45 s; at 0.5 s x_hat is on the law's path,
+    or off it by -1 / +1 rad/s on v1 (a push after the re-plan): the hand comes early or late. The close (one
+    closing time before the approach) is never at T - 100 ms: on the law's path the 2 ms prediction of the
+    model finds the approach 4 ms before the coarse grid's T, and the pushes move it by 2-3 ms either way (at
+    2.5 m/s of the hand near the bar, 1 ms is 2.5 mm)."""
+    from brach_drake.control.catch import CatchParams, predict_approach
+
+    _, s = schedule
+    T, tau_max, rules = float(s.t[-1]), PAPER_ROBOT.motor.continuous_torque_nm, om.CatchRules()
+    x0, h, xr, ur, warm = problem(s, 0.45, np.zeros(3))
+    law = om.OnboardMpc().solve(x0, 0.45, h, xr, ur, warm)
+    bar = hand_position(PAPER_ROBOT, xr[-1, :3])
+    t = 0.5
+    on_path = np.array([np.interp(t, law.t0 + law.h * np.arange(law.n + 1), c) for c in law.x.T])
+    approach = {}
+    for when, dv1 in (("early", -1.0), ("on the law's path", 0.0), ("late", 1.0)):
+        x_hat = on_path.copy()
+        x_hat[3] += dv1
+        t_fw, d_fw, interior = om.FirmwareCatch(lib).predict(law, bar, x_hat, t)
+        tau, d_py, interior_py = predict_approach(
+            PAPER_ROBOT, bar, x_hat, lambda k_s, x: law.torque(t + k_s, x, tau_max), rules.horizon_s,
+            rules.step_s,
+        )
+        close_s = t_fw - CatchParams().closing_time_s
+        print(f"{when}: approach at {t_fw:.4f} s (Python {t + tau:.4f} s, T {T:.4f} s), gap {1e3 * d_fw:.2f} "
+              f"mm (Python {1e3 * d_py:.2f} mm): the close at {close_s:.4f} s, T - 100 ms = {T - 0.1:.4f} s")
+        assert interior and interior_py
+        assert abs(t_fw - (t + tau)) < 5e-4 and abs(d_fw - d_py) < 5e-4
+        assert abs(close_s - (T - 0.1)) > 2e-3
+        approach[when] = t_fw
+    assert approach["early"] + 1e-3 < approach["on the law's path"] < approach["late"] - 1e-3
