@@ -125,13 +125,13 @@ def test_catch_rules_are_the_headers_and_the_simulated_catch_s():
 
 
 def test_the_firmware_s_approach_is_the_python_catch_logic_s_and_moves_the_close(lib, schedule):
-    """The firmware's prediction of the nearest approach (bd_catch_predict, float32) from x_hat under an onboard
-    law against brach_drake.control.catch.predict_approach (float64) on the same law: the same time to 0.5 ms and
-    gap to 0.5 mm. The law is re-planned from the plan's state at 0.45 s; at 0.5 s x_hat is on the law's path,
-    or off it by -1 / +1 rad/s on v1 (a push after the re-plan): the hand comes early or late. The close (one
-    closing time before the approach) is never at T - 100 ms: on the law's path the 2 ms prediction of the
-    model finds the approach 4 ms before the coarse grid's T, and the pushes move it by 2-3 ms either way (at
-    2.5 m/s of the hand near the bar, 1 ms is 2.5 mm)."""
+    """The firmware's prediction of the nearest approach (bd_catch_predict, float32) from x_hat under an
+    onboard law against brach_drake.control.catch.predict_approach (float64) on the same law: the same time
+    to 0.5 ms and gap to 0.5 mm. The law is re-planned from the plan's state at 0.45 s; at 0.5 s x_hat is
+    on the law's path, or off it by -1 / +1 rad/s on v1 (a push after the re-plan): the hand comes early or
+    late. The close (one closing time before the approach) is never at T - 100 ms: on the law's path the
+    2 ms prediction of the model finds the approach 4 ms before the coarse grid's T, and the pushes move it
+    by 2-3 ms either way (at 2.5 m/s of the hand near the bar, 1 ms is 2.5 mm)."""
     from brach_drake.control.catch import CatchParams, predict_approach
 
     _, s = schedule

@@ -136,6 +136,10 @@ def messages() -> list[tuple[str, int, Message]]:
         ),
         ("event_mpc_late", 4, Event(code=EventCode.MPC_LATE, mode=Mode.SWING, fault_flags=0, time_ms=5100,
                                     value=0.25)),
+        ("event_catch_missed", 5, Event(code=EventCode.CATCH_MISSED, mode=Mode.SWING, fault_flags=0,
+                                        time_ms=5612, value=0.02734375)),
+        ("event_retry_started", 6, Event(code=EventCode.RETRY_STARTED, mode=Mode.SWING, fault_flags=0,
+                                         time_ms=5625, value=1.875)),
         ("boot", 0, Boot(version=PROTOCOL_VERSION, reset_cause=4, boot_count=2)),
     ]
 
