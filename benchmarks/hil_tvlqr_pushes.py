@@ -40,7 +40,7 @@ from pydrake.trajectories import PiecewisePolynomial
 from brach_drake import cli
 from brach_drake.control.tvlqr import DEFAULT_TRACKING_WEIGHTS, TvlqrTracker, lqr_gain_schedule
 from brach_drake.hardware.bridge import SilFirmware
-from brach_drake.hardware.in_the_loop import compare_runs, run_swing_in_the_loop
+from brach_drake.hardware.in_the_loop import compare_runs, draw_push, push_disturbance, run_swing_in_the_loop
 from brach_drake.hardware.link_mpc import LinkMpc, LinkMpcOptions
 from brach_drake.hardware.session import OnboardMpc
 from brach_drake.kinematics import hand_position
@@ -59,24 +59,6 @@ def seeds_arg(text: str) -> range:
     if ":" in text:
         return cli.seed_range(text)
     return range(cli.integer(1, 100000)(text))
-
-
-def draw_push(seed: int) -> tuple[float, np.ndarray]:
-    rng = np.random.default_rng(seed)
-    return float(rng.uniform(0.1, 0.4)), rng.normal(0.0, 0.5, 3)
-
-
-def push_disturbance(seed: int):
-    """``disturb(t_swing_s, x)`` for :func:`run_swing_in_the_loop`: seed's push on the 1 ms grid."""
-    t_push, dv = draw_push(seed)
-    t_k = round(t_push * 1000) / 1000
-
-    def disturb(t, x):
-        if abs(t - t_k) < 5e-4:
-            return np.concatenate([x[:3], x[3:] + dv])
-        return None
-
-    return disturb
 
 
 def python_run(plan, t_push: float, dv: np.ndarray) -> float:

@@ -7,9 +7,7 @@ from __future__ import annotations
 
 import ctypes
 import fcntl
-import importlib.util
 import subprocess
-from pathlib import Path
 
 import numpy as np
 import pytest
@@ -18,19 +16,15 @@ from brach_drake.control.tvlqr import DEFAULT_TRACKING_WEIGHTS, lqr_gain_schedul
 from brach_drake.hardware import patch as pt
 from brach_drake.hardware import protocol as p
 from brach_drake.hardware.bridge import SilFirmware, embedded_dir
-from brach_drake.hardware.in_the_loop import compare_runs, run_swing_in_the_loop
+from brach_drake.hardware.in_the_loop import compare_runs, push_disturbance, run_swing_in_the_loop
 from brach_drake.hardware.interface import Send
 from brach_drake.hardware.link_mpc import LinkMpc, LinkMpcOptions
 from brach_drake.params import PAPER_ROBOT
 from brach_drake.planning import plan_swing
 
-_BENCH = Path(__file__).resolve().parents[1] / "benchmarks" / "hil_tvlqr_pushes.py"
-_spec = importlib.util.spec_from_file_location("hil_tvlqr_pushes", _BENCH)
-pushes = importlib.util.module_from_spec(_spec)
-_spec.loader.exec_module(pushes)
-
 MISSED_SEED = 1
-"""A push of benchmarks/hil_tvlqr_pushes.py that the MCU's TVLQR alone misses (23.5 mm from the bar at T)."""
+"""A push (in_the_loop.draw_push, as in benchmarks/hil_tvlqr_pushes.py) that the MCU's TVLQR alone misses
+(23.5 mm from the bar at T)."""
 
 
 @pytest.fixture(scope="module")
@@ -260,7 +254,7 @@ def test_mpc_swing_undisturbed_and_after_a_push_tvlqr_misses(plan, schedule, pla
     # not worse than the plain run by more than 2 mm (with the IMU model's noise and bias in the bridge,
     # protocol 5, the plain run ends 2.3 mm off and the re-planned one 0.3 mm)
     assert c["final_hand_error_m"] < c_plain["final_hand_error_m"] + 2e-3
-    disturb = pushes.push_disturbance(MISSED_SEED)
+    disturb = push_disturbance(MISSED_SEED)
     _, c_push = _run(plan, schedule, disturb=disturb)
     _, c_push_mpc = _run(plan, schedule, link_mpc=LinkMpc(plan, schedule), disturb=disturb)
     assert not c_push["caught"] and c_push["final_hand_error_m"] > PAPER_ROBOT.capture_radius_m

@@ -63,3 +63,28 @@ def test_gripper_catch_judges_the_gap_when_the_closing_ends():
     assert not never["caught"] and never["close_command_s"] == -1.0
     assert not late["caught"]  # the run ends 50 ms after the command, before the 100 ms closing does
     assert never["final_distance_m"] == late["final_distance_m"] < 1e-3  # both report the nearest approach
+
+
+def test_the_firmware_retries_a_missed_catch_and_catches():
+    """Seed 50 of the campaign (a 5.9 N push on the hand at 0.34 s of the 0.62 s swing): the first closing
+    ends 28 mm from the bar, outside the 20 mm capture radius. The firmware sees it (its estimate puts the
+    hand outside the radius when the jaws close), reports CATCH_MISSED, opens the gripper, swings back with
+    the arms held, predicts the hand's return to the bar and re-plans to it (RETRY_STARTED, a catch time
+    more than one T later), and its second closing has the bar (the plant's true gap within the radius)."""
+    from brach_drake.hardware.protocol import EventCode
+
+    task = dict(TASK, seed=50)
+    plan = robustness._plan(task["spacing_m"])
+    plant = robustness.perturbed_plant(50, 0.1)
+    run, catch = robustness.mcu_swing(task, plant, robustness.swing_pushes(task, plan.duration_s))
+    radius, T = PAPER_ROBOT.capture_radius_m, plan.duration_s
+    print(f"seed 50: closings at {catch['close_commands_s']} s, true gaps {catch['gaps_m']} m; "
+          f"events {run['events']}")
+    assert not catch["caught_first_attempt"] and catch["gaps_m"][0] > radius
+    missed = [e for e in run["events"] if e[1] == EventCode.CATCH_MISSED]
+    retry = [e for e in run["events"] if e[1] == EventCode.RETRY_STARTED]
+    assert len(missed) == 1 and len(retry) == 1 and missed[0][0] <= retry[0][0]
+    assert retry[0][2] > missed[0][0] + T  # the retry's catch: the hand's return, after the swing back
+    assert catch["caught"] and catch["attempts"] == 2 and len(catch["gaps_m"]) == 2
+    assert catch["gaps_m"][1] <= radius and catch["close_commands_s"][1] > retry[0][0]
+    assert run["mode"] == "HOLD" and run["faults"] == []

@@ -258,6 +258,30 @@ def run_swing_in_the_loop(
     }
 
 
+def draw_push(seed: int) -> tuple[float, np.ndarray]:
+    """The impulsive push of ``benchmarks/hil_tvlqr_pushes.py`` for ``seed``: (swing time s, uniform in
+    [0.1, 0.4]; the joint velocities' jump dv, rad/s, normal with std 0.5 per joint)."""
+    rng = np.random.default_rng(seed)
+    return float(rng.uniform(0.1, 0.4)), rng.normal(0.0, 0.5, 3)
+
+
+def push_disturbance(seed: int):
+    """``disturb(t_swing_s, x)`` for :func:`run_swing_in_the_loop`: :func:`draw_push`'s push of ``seed`` on
+    the 1 ms grid (the plant's velocities jump by dv at the tick nearest its time)."""
+    t_push, dv = draw_push(seed)
+    t_k = round(t_push / TICK_S) * TICK_S
+    v = SWING_STATE.slice("v")
+
+    def disturb(t, x):
+        if abs(t - t_k) < 0.5 * TICK_S:
+            x = np.array(x, float)
+            x[v] += dv
+            return x
+        return None
+
+    return disturb
+
+
 def compare_runs(params, plan, run: dict, ref_t: np.ndarray, ref_x: np.ndarray) -> dict:
     """Catch, final hand error (m) of ``run`` (from :func:`run_swing_in_the_loop`) and its largest joint
     difference (rad) to a reference run (times ``ref_t``, states ``ref_x``, interpolated) up to T."""
