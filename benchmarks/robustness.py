@@ -37,7 +37,6 @@ from brach_drake.control.robust_swing import SWING_CONTROLLERS, RobustSwingOptio
 from brach_drake.control.tvlqr import lqr_gain_schedule
 from brach_drake.control.wiring import SwingControllerOptions
 from brach_drake.disturbance import perturbed_robot, random_pushes
-from brach_drake.imu import ImuModel
 from brach_drake.params import PAPER_ROBOT, RobotParams
 from brach_drake.planning import plan_swing
 from brach_drake.provenance import with_provenance
@@ -82,29 +81,21 @@ def _schedule(spacing: float):
 
 
 def mcu_swing(task: dict, plant: RobotParams, pushes) -> tuple[dict, dict]:
-    """One swing of the host-built firmware (onboard EKF + MPC) in the loop with the ``plant`` robot under
-    ``pushes``: (the run of :func:`~brach_drake.hardware.in_the_loop.run_swing_in_the_loop`, its catch as the
-    simulated controllers' are judged, :func:`~brach_drake.hardware.in_the_loop.gripper_catch`)."""
-    from brach_drake.hardware.bridge import SilFirmware
-    from brach_drake.hardware.in_the_loop import gripper_catch, run_swing_in_the_loop
-    from brach_drake.hardware.session import OnboardMpc
+    """One swing of the MCU alone (:func:`~brach_drake.hardware.in_the_loop.onboard_catch_swing`) with the
+    campaign's plan, TVLQR knots, sensing and delay: (its run, its catch)."""
+    from brach_drake.hardware.in_the_loop import onboard_catch_swing
 
-    plan = _plan(task["spacing_m"])
-    with SilFirmware() as sil:
-        run = run_swing_in_the_loop(
-            plan,
-            sil,
-            settle_s=0.05,
-            tvlqr_schedule=OnboardMpc(_schedule(task["spacing_m"])),
-            plant_params=plant,
-            pushes=pushes,
-            counts_per_rev=SensingOptions().sensors.counts_per_rev,
-            actuator_delay_s=task["delay_s"],
-            tail_s=MCU_TAIL_S,
-            imu=ImuModel(seed=task["seed"]),
-            after_swing_s=0.05,
-        )
-    return run, gripper_catch(plant, plan.target_bar, run, CatchParams().closing_time_s)
+    return onboard_catch_swing(
+        _plan(task["spacing_m"]),
+        _schedule(task["spacing_m"]),
+        plant,
+        pushes,
+        seed=task["seed"],
+        counts_per_rev=SensingOptions().sensors.counts_per_rev,
+        actuator_delay_s=task["delay_s"],
+        closing_time_s=CatchParams().closing_time_s,
+        tail_s=MCU_TAIL_S,
+    )
 
 
 def run_mcu(task: dict, plant: RobotParams, pushes) -> dict:

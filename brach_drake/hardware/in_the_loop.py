@@ -351,3 +351,41 @@ def gripper_catch(plant_params, target_bar, run: dict, closing_time_s: float) ->
         "close_command_s": closings[0][0] if closings else -1.0,
         "close_commands_s": [c for c, _ in closings],
     }
+
+
+def onboard_catch_swing(
+    plan,
+    schedule,
+    plant_params,
+    pushes=(),
+    seed: int = 0,
+    counts_per_rev: int | None = None,
+    actuator_delay_s: float = 0.0,
+    closing_time_s: float = 0.1,
+    tail_s: float = 3.0,
+) -> tuple[dict, dict]:
+    """One swing of the MCU alone (the robustness campaign's ``mcu``): the host-built firmware with its
+    onboard EKF, MPC, time-adaptive catch and swing-back retry along ``schedule`` (TVLQR knots of ``plan``,
+    uploaded with the onboard MPC on) in the loop with the ``plant_params`` robot under ``pushes``, encoder
+    counts and the actuator delay, its IMU the ICM-20602 model seeded by ``seed``. The run goes on until
+    0.05 s after the firmware's swing ended (``tail_s`` after T at the latest). Returns (the run of
+    :func:`run_swing_in_the_loop`, its catch judged by :func:`gripper_catch`)."""
+    from ..imu import ImuModel
+    from .bridge import SilFirmware
+    from .session import OnboardMpc
+
+    with SilFirmware() as sil:
+        run = run_swing_in_the_loop(
+            plan,
+            sil,
+            settle_s=0.05,
+            tvlqr_schedule=OnboardMpc(schedule),
+            plant_params=plant_params,
+            pushes=pushes,
+            counts_per_rev=counts_per_rev,
+            actuator_delay_s=actuator_delay_s,
+            tail_s=tail_s,
+            imu=ImuModel(seed=seed),
+            after_swing_s=0.05,
+        )
+    return run, gripper_catch(plant_params, plan.target_bar, run, closing_time_s)
