@@ -130,7 +130,7 @@ def run_swing_in_the_loop(
     MCU during the swing (0 .. T), per second. Keys: ``t`` (s,
     swing time), ``x`` (plant states), ``gripper_close`` (the swing hand's command, per row of ``x``),
     ``swing_start_tick`` (the firmware tick of swing time 0), ``events`` (the MCU's EVENTs of the swing:
-    (swing time s, :class:`~brach_drake.hardware.protocol.EventCode` or fault number, value)),
+    (swing time s, :class:`~brach_drake.hardware.protocol.codes.EventCode` or fault number, value)),
     ``link_bytes`` (host->MCU, MCU->host over the whole session), link statistics, the MCU's final mode and
     faults, sim and wall time."""
     if link_mpc is not None and tvlqr_schedule is None:
