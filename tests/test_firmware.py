@@ -129,6 +129,7 @@ def test_robot_header_is_the_papers_robot():
             "BODY_INERTIA": P.body_inertia_inplane_kgm2,
             "GRAVITY": GRAVITY_MPS2,
             "MOTOR_CONTINUOUS_TORQUE_NM": P.motor.continuous_torque_nm,
+            "CAPTURE_RADIUS_M": P.capture_radius_m,
         },
         rel=0,
         abs=0,
