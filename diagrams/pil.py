@@ -36,6 +36,7 @@ from brach_drake.hardware.in_the_loop import compare_runs, run_swing_in_the_loop
 from brach_drake.hardware.link_mpc import LinkMpc
 from brach_drake.hardware.pil import DEFAULT_CPI, QEMU, STACK_RESERVED_BYTES, PilFirmware, target_memory
 from brach_drake.hardware.session import OnboardMpc
+from brach_drake.onboard_mpc import CatchRules
 from brach_drake.params import PAPER_ROBOT
 from brach_drake.planning import plan_swing
 
@@ -106,11 +107,12 @@ def summarize(params, plan, res: dict, cpi: float) -> dict:
     }
 
 
-def onboard_budget(res: dict, cpi: float) -> dict:
+def onboard_budget(res: dict, cpi: float, duration_s: float) -> dict:
     """The onboard MPC's share of the emulated MCU over the swing: instructions per re-plan (its slices
     summed) and per slice, the worst main-loop iteration (a tick and the slice after it), RAM of the image."""
     swing = res["swing"]
-    solves = swing.solves()
+    # the re-plans before the catch's predictions begin (BD_CATCH_HORIZON_S before T)
+    solves = swing.solves(ticks=int((duration_s - CatchRules().horizon_s) / 1e-3))
     if not solves:
         raise RuntimeError("the onboard MPC did not run on the emulated MCU (no background work in the "
                            "swing)")
@@ -195,7 +197,7 @@ def main(argv=None) -> dict | int:
     res = run_pil_and_host(plan, args.alpha, params, tvlqr_schedule=schedule, mpc=args.mpc)
     summary = summarize(params, plan, res, args.cpi)
     if args.onboard:
-        summary |= onboard_budget(res, args.cpi)
+        summary |= onboard_budget(res, args.cpi, plan.duration_s)
     summary["alpha"] = args.alpha
     summary["controller"] = "onboard" if args.onboard else (
         ("tvlqr+mpc" if args.mpc else "tvlqr") if args.tvlqr else ("pid_iol" if args.alpha > 0 else "pid")

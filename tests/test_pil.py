@@ -80,7 +80,7 @@ def test_pil_onboard_mpc_equals_the_host_build_within_its_budgets():
     180 MHz (CPI 1.5) and a step with the slice after it within the 1 ms."""
     from brach_drake.control.tvlqr import DEFAULT_TRACKING_WEIGHTS, lqr_gain_schedule
     from brach_drake.hardware.session import OnboardMpc
-    from brach_drake.onboard_mpc import MpcParams
+    from brach_drake.onboard_mpc import CatchRules, MpcParams
 
     plan = plan_swing(PAPER_ROBOT, 0.4, torque_limit_nm=1.2)
     schedule = OnboardMpc(lqr_gain_schedule(plan, DEFAULT_TRACKING_WEIGHTS))
@@ -92,9 +92,11 @@ def test_pil_onboard_mpc_equals_the_host_build_within_its_budgets():
     cmp = compare_runs(PAPER_ROBOT, plan, run, host["t"], host["x"])
     assert cmp["caught"] and run["mode"] == "HOLD" and not run["faults"]
     assert cmp["max_joint_difference_rad"] <= 1e-4
-    solves = swing.solves()
+    # the re-plans before the catch's predictions begin (they run back to back in the swing's last 0.25 s)
+    before = plan.duration_s - CatchRules().horizon_s
+    solves = swing.solves(ticks=int(before / 1e-3))
     period = MpcParams().period_ms * 1e-3
-    assert len(solves) >= int(plan.duration_s / period) - 2  # a re-plan every 50 ms but the last ones
+    assert len(solves) >= int(before / period) - 1  # a re-plan every 50 ms
     assert max(n for n, _ in solves) <= MpcParams().deadline_ms  # done by its deadline (a slice a tick)
     assert 0 < swing.cpu_load_percent(180e6, 1.5) <= 30.0
     assert swing.loop_load_percent(180e6, 1.5) < 100.0

@@ -94,11 +94,12 @@ class PilMeasurements:
         both = self.tick_instructions[:-1] + self.background_instructions[1:]
         return float(100.0 * both.max() * cpi / clock_hz / 1e-3) if both.size else 0.0
 
-    def solves(self, idle_instructions: float = 1000.0) -> list[tuple[int, float]]:
+    def solves(self, idle_instructions: float = 1000.0, ticks: int | None = None) -> list[tuple[int, float]]:
         """The background's solves: runs of consecutive ticks whose background did more than
-        ``idle_instructions``, as (slices, instructions)."""
+        ``idle_instructions``, as (slices, instructions), over the first ``ticks`` ticks (default all: past
+        the start of the catch's predictions, which run back to back, the runs are no longer solves)."""
         out, run, total = [], 0, 0.0
-        for b in self.background_instructions:
+        for b in self.background_instructions[:ticks]:
             if b > idle_instructions:
                 run, total = run + 1, total + b
             elif run:
