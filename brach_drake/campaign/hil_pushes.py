@@ -37,6 +37,7 @@ from pathlib import Path
 import numpy as np
 
 from .. import cli
+from ..hardware.in_the_loop import draw_push, push_disturbance
 from ..layout import SWING_STATE
 from ..params import PAPER_ROBOT
 from ..provenance import with_provenance
@@ -56,28 +57,6 @@ def seeds_arg(text: str) -> range:
     if ":" in text:
         return cli.seed_range(text)
     return range(cli.integer(1, 100000)(text))
-
-
-def draw_push(seed: int) -> tuple[float, np.ndarray]:
-    """(swing time of the push (s), the joint velocities' jump (rad/s)) of ``seed``."""
-    rng = np.random.default_rng(seed)
-    return float(rng.uniform(0.1, 0.4)), rng.normal(0.0, 0.5, 3)
-
-
-def push_disturbance(seed: int):
-    """``disturb(t_swing_s, x)`` for :func:`run_swing_in_the_loop`: seed's push on the 1 ms grid."""
-    t_push, dv = draw_push(seed)
-    t_k = round(t_push * 1000) / 1000
-    v = SWING_STATE.slice("v")
-
-    def disturb(t, x):
-        if abs(t - t_k) < 5e-4:
-            x = np.array(x, dtype=float)
-            x[v] += dv
-            return x
-        return None
-
-    return disturb
 
 
 @lru_cache(maxsize=1)
@@ -291,6 +270,6 @@ def main(argv: list[str] | None = None, default_out: Path = DEFAULT_OUT) -> dict
 
 
 __all__ = [
-    "DEFAULT_OUT", "SPACING_M", "VARIANTS", "campaign_args", "draw_push", "link_mpc_options", "main",
-    "mcu_run", "push_disturbance", "pushed_plan", "python_run", "run_one", "seeds_arg", "summarize",
+    "DEFAULT_OUT", "SPACING_M", "VARIANTS", "campaign_args", "link_mpc_options", "main",
+    "mcu_run", "pushed_plan", "python_run", "run_one", "seeds_arg", "summarize",
 ]

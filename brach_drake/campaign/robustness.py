@@ -14,9 +14,9 @@ and the MPC retries after a miss.
 the host-built firmware in lockstep with the Drake plant (:func:`~brach_drake.hardware.in_the_loop.
 run_swing_in_the_loop`): its onboard EKF and iLQR MPC along the uploaded TVLQR knots (Drake's LQR gains),
 the same perturbed plant, push, encoder counts and actuator delay, its IMU the bridge's ICM-20602 model
-seeded per seed; the firmware closes the gripper itself, and the swing counts as caught as in the
-simulation (the gripper centre within the capture radius when the closing ends). The MCU does not retry
-after a miss yet: its ``success_rate_with_retries`` is its first-attempt rate.
+seeded per seed; the firmware closes the gripper itself at its predicted nearest approach, and swings back
+and retries after a miss; each closing counts as a catch as in the simulation (the gripper centre within the
+capture radius when the closing ends).
 
 ``--robot FILE`` (a robot file, :mod:`brach_drake.identify.robot_file`) is the controllers' model: the swing
 is planned on it, the controllers' gains and MPC use it, and the MCU gets it in its HELLO. The plant is
@@ -47,7 +47,6 @@ from ..control.robust_swing import SWING_CONTROLLERS, RobustSwingOptions, simula
 from ..control.tvlqr import lqr_gain_schedule
 from ..control.wiring import SwingControllerOptions
 from ..disturbance import perturbed_robot, random_pushes
-from ..imu import ImuModel
 from ..params import PAPER_ROBOT, RobotParams
 from ..planning import SwingPlan, plan_swing
 from ..provenance import with_provenance
@@ -56,8 +55,9 @@ from ..sweep import add_sweep_arguments, run_tasks, sweep_options, task_key, wri
 from .robots import add_robot_arguments, controller_robot, plant_robot, robot_fields
 
 CAMPAIGN_CONTROLLERS = (*SWING_CONTROLLERS, "oracle", "mcu")
-MCU_TAIL_S = 0.4
-"""How long the in-the-loop run goes on after T (s): past a close commanded at T plus the closing time."""
+MCU_TAIL_S = 3.0
+"""How long the in-the-loop run may go on after T (s): past the firmware's last retry (2 retries of 1.6 T
+and their closings); a run stops 0.05 s after the firmware's swing ended."""
 PUSH_BODIES = ("arm_right", "arm_left", "body")
 PUSH_WINDOW = 0.8
 """Pushes start within this fraction of the swing's planned duration."""
@@ -97,48 +97,43 @@ def _schedule(spacing: float, robot: RobotParams):
 
 
 def mcu_swing(task: dict, plant: RobotParams, pushes) -> tuple[dict, dict]:
-    """One swing of the host-built firmware (onboard EKF + MPC) in the loop with the ``plant`` robot under
-    ``pushes``: (the run of :func:`~brach_drake.hardware.in_the_loop.run_swing_in_the_loop`, its catch as the
-    simulated controllers' are judged, :func:`~brach_drake.hardware.in_the_loop.gripper_catch`)."""
-    from ..hardware.bridge import SilFirmware
-    from ..hardware.in_the_loop import gripper_catch, run_swing_in_the_loop
-    from ..hardware.session import OnboardMpc
+    """One swing of the MCU alone (:func:`~brach_drake.hardware.in_the_loop.onboard_catch_swing`) with the
+    campaign's plan, TVLQR knots, sensing and delay, planned on the controllers' robot: (its run, its
+    catch)."""
+    from ..hardware.in_the_loop import onboard_catch_swing
 
     robot = controller_robot(task)
-    plan = campaign_plan(task["spacing_m"], robot)
-    with SilFirmware() as sil:
-        run = run_swing_in_the_loop(
-            plan,
-            sil,
-            params=robot,
-            settle_s=0.05,
-            tvlqr_schedule=OnboardMpc(_schedule(task["spacing_m"], robot)),
-            plant_params=plant,
-            pushes=pushes,
-            counts_per_rev=SensingOptions().sensors.counts_per_rev,
-            actuator_delay_s=task["delay_s"],
-            tail_s=MCU_TAIL_S,
-            imu=ImuModel(seed=task["seed"]),
-        )
-    return run, gripper_catch(plant, plan.target_bar, run, CatchParams().closing_time_s)
+    return onboard_catch_swing(
+        campaign_plan(task["spacing_m"], robot),
+        _schedule(task["spacing_m"], robot),
+        plant,
+        pushes,
+        seed=task["seed"],
+        counts_per_rev=SensingOptions().sensors.counts_per_rev,
+        actuator_delay_s=task["delay_s"],
+        closing_time_s=CatchParams().closing_time_s,
+        tail_s=MCU_TAIL_S,
+        params=robot,
+    )
 
 
 def run_mcu(task: dict, plant: RobotParams, pushes) -> dict:
     """Worker for ``mcu``: :func:`mcu_swing` -> its record."""
     start = time.perf_counter()
     run, c = mcu_swing(task, plant, pushes)
-    caught = bool(c["caught"])
     return {
         "controller": "mcu",
         "seed": task["seed"],
         "push_n": float(np.linalg.norm(pushes[0].force_n)),
         "push_start_s": pushes[0].start_s,
         "final_distance_m": c["final_distance_m"],
-        "caught_first_attempt": caught,
-        "caught": caught,  # no swing-back retry on the MCU yet
-        "attempts": 1,
-        "misses": 0 if caught else 1,
+        "caught_first_attempt": bool(c["caught_first_attempt"]),
+        "caught": bool(c["caught"]),  # on some attempt: the firmware's own swing-back retries
+        "attempts": c["attempts"],
+        "misses": c["attempts"] - 1 if c["caught"] else c["attempts"],
         "close_command_s": c["close_command_s"],
+        "close_commands_s": c["close_commands_s"],
+        "gaps_m": c["gaps_m"],
         "faults": run["faults"],
         "solve_times_s": [],
         "wall_time_s": time.perf_counter() - start,
