@@ -34,7 +34,7 @@ from ..traverse.plant import (
 )
 from ..traverse.simulator import LadderSimulator
 from .lqr import PINNED, tvlqr_gains
-from .shooting import HybridPlan
+from .shooting import HybridPlan, PlannedPhase
 
 _SHOULDERS = LADDER_STATE.slice("shoulders")
 _SHOULDER_RATES = LADDER_STATE.slice("shoulder_velocities")
@@ -61,15 +61,39 @@ class TrackingGains:
                              "or None")
 
 
-def _reference(plan: HybridPlan, t: float):
-    """(phase index, reference free state, feedforward torque) of ``plan`` at time t (clamped to the end)."""
+def plan_reference(plan: HybridPlan, t: float, j: int | None = None):
+    """(phase index, reference free state, feedforward torque) of ``plan`` at time t (clamped to the end);
+    ``j``: in that phase (clamped to its span), instead of the phase the time falls in."""
     phases = plan.phases
-    j = next((i for i, p in enumerate(phases) if t < p.t[-1]), len(phases) - 1)
+    if j is None:
+        j = next((i for i, p in enumerate(phases) if t < p.t[-1]), len(phases) - 1)
     p = phases[j]
     tc = min(max(t, p.t[0]), p.t[-1])
     x = np.array([np.interp(tc, p.t, p.x[:, i]) for i in range(10)])
     u = np.array([np.interp(tc, p.t, p.u[:, i]) for i in range(2)]) if t <= p.t[-1] else np.zeros(2)
     return j, x, u
+
+
+def phase_coordinates(params: RobotParams, x_ladder, base_hand: int, origin, x_ref) -> np.ndarray:
+    """The physical ladder state as a plan's free state: labelled from ``base_hand``, relative to the plan's
+    ``origin`` (world x, z), its angles on the branch of ``x_ref``."""
+    x = np.array(x_ladder, float) if base_hand == LEFT else reroot_state(params, x_ladder)
+    x[:2] -= np.asarray(origin, float)
+    x[2:5] = wrap_to_branch(x[2:5], x_ref[2:5])
+    return x
+
+
+def phase_torque(phase: PlannedPhase, t: float, x, x_ref, u_ff, K=None, gains: TrackingGains | None = None):
+    """The torque (phase labelling, not clamped) in ``phase`` at time t for its free state x, around the
+    reference (x_ref, u_ff): the TVLQR law u* - K_i (x - x*) with the phase's gains ``K`` (N, 2, n), else
+    the shoulder PD of ``gains``."""
+    if K is not None:
+        i = int(np.clip((t - phase.t[0]) / (phase.t[-1] - phase.t[0]) * len(K), 0, len(K) - 1))
+        dims = PINNED if phase.spec.pinned else slice(None)
+        return u_ff - K[i] @ (x - x_ref)[dims]
+    g = gains or TrackingGains()
+    e = x_ref - x
+    return u_ff + g.kp_nm_per_rad * e[_SHOULDERS] + g.kd_nms_per_rad * e[_SHOULDER_RATES]
 
 
 class HybridTracker(LeafSystem):
@@ -101,22 +125,13 @@ class HybridTracker(LeafSystem):
         plan's end (the robot hangs passively from the last bar)."""
         if t > self._plan.phases[-1].t[-1]:
             return np.zeros(2)
-        j, x_ref, u_ff = _reference(self._plan, t)
+        j, x_ref, u_ff = plan_reference(self._plan, t)
         phase = self._plan.phases[j]
         base = phase.base_hand
-        x = np.array(x_ladder, float) if base == LEFT else reroot_state(self._plan.params, x_ladder)
-        x[:2] -= self._origin
-        x[2:5] = wrap_to_branch(x[2:5], x_ref[2:5])
-        g = self._gains
-        if self._K is not None:
-            K = self._K[j]
-            i = int(np.clip((t - phase.t[0]) / (phase.t[-1] - phase.t[0]) * len(K), 0, len(K) - 1))
-            dims = PINNED if phase.spec.pinned else slice(None)
-            u = u_ff - K[i] @ (x - x_ref)[dims]
-        else:
-            e = x_ref - x
-            u = u_ff + g.kp_nm_per_rad * e[_SHOULDERS] + g.kd_nms_per_rad * e[_SHOULDER_RATES]
-        u = np.clip(u, -self._torque_limit_nm, self._torque_limit_nm)
+        x = phase_coordinates(self._plan.params, x_ladder, base, self._origin, x_ref)
+        K = None if self._K is None else self._K[j]
+        u = np.clip(phase_torque(phase, t, x, x_ref, u_ff, K, self._gains), -self._torque_limit_nm,
+                    self._torque_limit_nm)
         return swing_torque_to_actuation(u, base)
 
     def _update(self, context, discrete_state) -> None:
@@ -299,5 +314,5 @@ def simulate_hybrid(
     return HybridSimResult(np.array(log_t), np.array(log_x), np.array(log_u), catches, ladder)
 
 
-__all__ = ["TrackingGains", "HybridTracker", "GripperSchedule", "CatchRecord", "HybridSimResult",
-           "build_hybrid_diagram", "simulate_hybrid"]
+__all__ = ["TrackingGains", "plan_reference", "phase_coordinates", "phase_torque", "HybridTracker",
+           "GripperSchedule", "CatchRecord", "HybridSimResult", "build_hybrid_diagram", "simulate_hybrid"]
