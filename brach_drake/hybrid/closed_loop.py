@@ -10,8 +10,9 @@
 * **Re-plan** (``rate_hz``, default 20 Hz): the multi-phase AL-iLQR (:mod:`brach_drake.multiphase`) of the
   rest of the current phase (its remaining duration a decision, within what is left of its bounds) and the
   phases after it, from the measured state, warm-started from the latest plan with few iterations
-  (``max_iterations``). A re-plan whose first catch misses the bar by more than ``accept_catch_error_m``
-  is discarded (the law keeps the previous plan).
+  (``max_iterations``). A re-plan whose first catch misses the bar by more than ``accept_catch_error_m``,
+  and by more than the latest plan's law is predicted to from the same state, is discarded (the law keeps
+  the previous plan).
 * **Catch** (the time-adaptive close of :mod:`brach_drake.control.catch`): near the catch the hand's path is
   predicted ``catch.prediction_horizon_s`` ahead from the measured state under the law (the controller's
   nominal model, RK4, through a planned release); the gripper is commanded closed when the predicted nearest
@@ -82,7 +83,8 @@ class HybridMpcOptions:
         horizon_catches: a re-plan's phases reach this many catches ahead (None: all remaining phases);
             the phases beyond follow the latest plan.
         min_horizon_s: no re-plan of a phase with less than this left.
-        accept_catch_error_m: a re-plan whose first catch misses the bar's axis by more is discarded.
+        accept_catch_error_m: a re-plan whose first catch misses the bar's axis by more is discarded, unless
+            it misses by less than the latest plan's law is predicted to from the same state.
         replan, adaptive_catch, fallback: switch the three parts on (off: the plan's TVLQR, the planned
             close time, a miss ends the run).
         catch: the close timing (:class:`~brach_drake.control.catch.CatchParams`: closing time, margin,
@@ -259,6 +261,10 @@ class _Mode:
     rejected: int = 0
     fallbacks: int = 0
 
+    def __deepcopy__(self, memo) -> _Mode:
+        # immutable (its plans' arrays are never written): Drake's copies of the state may share it
+        return self
+
 
 class HybridMpc(LeafSystem):
     """MPC through the phases of ``plan`` with the adaptive catch and the fallback (module docstring).
@@ -324,6 +330,12 @@ class HybridMpc(LeafSystem):
         """A (re-)plan is used if it reaches its first bar within ``accept_catch_error_m``."""
         return bool(plan.catch_errors_m.size) and plan.catch_errors_m[0] <= self.options.accept_catch_error_m
 
+    def _predicted_gap(self, m: _Mode, t: float, x) -> float:
+        """The catching hand's nearest approach to its bar (m) under the latest plan's law from x at t."""
+        c = _catch_index(m.plan)
+        horizon = float(m.plan.phases[c].t[-1]) - t + self.options.catch.prediction_horizon_s
+        return predict_catch_approach(self._prm, m.plan, m.gains, t, x, self._limit, max(horizon, 0.01))[1]
+
     def _record(self, m: _Mode, hand: int, bar: int, t: float, g: GripperReading, caught: bool) -> _Mode:
         rec = CatchRecord(hand, bar, t, float(g.gap_at_close_m), float(g.speed_at_close_mps), g.mode, caught)
         return replace(m, catches=m.catches + (rec,))
@@ -378,9 +390,10 @@ class HybridMpc(LeafSystem):
                 self.problem, m.plan, t, x, t - m.phase_start_s, o.max_iterations, o.min_horizon_s,
                 o.horizon_catches), m.gains)
             m = replace(m, last_replan_s=t)
-            if plan is not None and self._acceptable(plan):
+            if plan is not None and (self._acceptable(plan) or plan.catch_errors_m[0] < self._predicted_gap(
+                    m, t, x)):
                 m = replace(m, pending=(t + o.latency_s, plan, gains), replans=m.replans + 1)
-            else:
+            elif plan is not None:
                 m = replace(m, rejected=m.rejected + 1)
         # the close
         c = _catch_index(m.plan)

@@ -1,0 +1,223 @@
+"""Hybrid push campaign (not a test): continuous traverses and ricochetal leaps of the paper's robot in closed
+loop (:mod:`brach_drake.hybrid.closed_loop`: MPC through the phases, the adaptive catch, the stop-and-go
+fallback) under one random push per swing, with mass/inertia mismatch between the plant and the controller.
+
+    python benchmarks/hybrid_pushes.py --mode continuous|ricochetal [--seeds 0:50] [--force 2 6]
+        [--mismatch 0.1] [--bars 5] [--spacing 0.3] [--leap 0.7] [--open-loop] [--workers 2]
+        [--out benchmarks/results/hybrid_pushes_<mode>.jsonl] [--fresh] [--json]
+
+The robustness campaign's disturbance models (``benchmarks/robustness.py``): per swing k of seed s one push
+on the swing hand (``--force`` N, 50-100 ms, random in-plane direction, starting within the first 80 % of
+the swing's planned duration, drawn from the seed sequence (s, k) by
+:func:`~brach_drake.disturbance.random_swing_pushes`), and the plant's link masses and in-plane inertias
+scaled by U(1 -+ ``--mismatch``) (:func:`~brach_drake.disturbance.perturbed_robot`); the controller keeps
+the nominal robot. A "swing" is the motion from one bar to the next: a continuous swing, or the leap's
+swing and flight. The controller reads the shoulder encoders in whole GM6020 counts and drives the plant
+1 ms late (the campaign's :class:`~brach_drake.control.chain.SensingOptions`).
+
+``continuous``: ``--bars`` bars ``--spacing`` apart, one continuous plan from bar 1. ``ricochetal``: the
+leap from the 0.4 m start to the bar ``--leap`` ahead. ``--open-loop``: the plan's TVLQR with the
+gripper closing at the planned time and no re-plan or fallback (the baseline). ``success_rate``: the
+fraction of runs with every catch of the traverse or the leap (a continuous traverse may recover a miss
+by its stop-and-go fallback; ``success_rate_without_fallback`` counts only runs with none).
+
+One JSON line per seed is streamed to ``--out`` (a rerun resumes; every option is a key field); the summary
+goes to ``<out stem>.json`` next to it (with provenance); ``--json`` prints it.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import platform
+import time
+from dataclasses import replace
+from functools import lru_cache
+from pathlib import Path
+
+import numpy as np
+
+from brach_drake import cli
+from brach_drake.control.chain import SensingOptions
+from brach_drake.disturbance import perturbed_robot, random_swing_pushes
+from brach_drake.hybrid.closed_loop import HybridMpcOptions, simulate_closed_loop
+from brach_drake.hybrid.continuous import ContinuousOptions, continuous_problem
+from brach_drake.hybrid.ricochetal import RicochetalOptions, ricochetal_problem
+from brach_drake.multiphase import MultiPhaseOptions
+from brach_drake.params import PAPER_ROBOT, Ladder
+from brach_drake.provenance import with_provenance
+from brach_drake.sweep import run_tasks, task_key, write_json_atomic
+
+MODES = ("continuous", "ricochetal")
+RESULTS = Path(__file__).parent / "results"
+PUSH_WINDOW = 0.8
+"""Pushes start within this fraction of the swing's planned duration (as in ``benchmarks/robustness.py``)."""
+CONTINUOUS = ContinuousOptions(swing_steps=50)
+RICOCHETAL = RicochetalOptions(swing_steps=60, flight_steps=20)
+
+
+def ladder_of(task: dict) -> tuple[Ladder, int]:
+    """The task's ladder and the bar the plan starts from."""
+    if task["mode"] == "continuous":
+        return Ladder((task["spacing_m"],) * (task["bars"] - 1)), 1
+    return Ladder((RICOCHETAL.previous_spacing_m, task["leap_m"])), 1
+
+
+@lru_cache(maxsize=4)
+def _plan(mode: str, bars: int, spacing_m: float, leap_m: float):
+    """(problem, plan) of the task's motion, planned for the nominal robot (one per worker process)."""
+    if mode == "continuous":
+        problem = continuous_problem(PAPER_ROBOT, Ladder((spacing_m,) * (bars - 1)), CONTINUOUS)
+        iterations = CONTINUOUS.max_iterations
+    else:
+        problem = ricochetal_problem(PAPER_ROBOT, leap_m, RICOCHETAL)
+        iterations = RICOCHETAL.max_iterations
+    plan = problem.solve(None, MultiPhaseOptions(max_iterations=iterations))
+    if not plan.success:
+        raise RuntimeError(f"hybrid_pushes: the {mode} plan did not converge ({plan.message})")
+    return problem, plan
+
+
+def segments(plan) -> tuple[np.ndarray, np.ndarray]:
+    """(start times, durations) (s) of the plan's swings: from the start or a catch to the next catch."""
+    ends = [float(p.t[-1]) for p in plan.phases if p.spec.catch_bar is not None]
+    starts = [0.0, *ends[:-1]]
+    return np.array(starts), np.array(ends) - np.array(starts)
+
+
+def task_pushes(task: dict, plan) -> tuple:
+    """One push per swing, timed from the swing's planned start (world time)."""
+    starts, durations = segments(plan)
+    per_swing = random_swing_pushes(task["seed"], durations, 1, tuple(task["force_n"]), PUSH_WINDOW)
+    return tuple(replace(p, start_s=p.start_s + s0) for ps, s0 in zip(per_swing, starts, strict=True)
+                 for p in ps)
+
+
+def run_one(task: dict) -> dict:
+    """Worker: one seed's traverse or leap -> its record."""
+    problem, plan = _plan(task["mode"], task["bars"], task["spacing_m"], task["leap_m"])
+    ladder, start_bar = ladder_of(task)
+    plant = perturbed_robot(PAPER_ROBOT, task["seed"], task["mismatch"])
+    pushes = task_pushes(task, plan)
+    closed = not task["open_loop"]
+    options = HybridMpcOptions(rate_hz=task["mpc_rate_hz"], latency_s=task["mpc_latency_s"],
+                               max_iterations=task["mpc_iterations"], replan=closed, adaptive_catch=closed,
+                               fallback=closed)
+    start = time.perf_counter()
+    r = simulate_closed_loop(problem, plan, ladder, start_bar, options, plant_params=plant, pushes=pushes,
+                             sensing=SensingOptions(actuator_delay_s=task["delay_s"]))
+    return {
+        "mode": task["mode"],
+        "seed": task["seed"],
+        "push_n": [float(np.linalg.norm(p.force_n)) for p in pushes],
+        "push_start_s": [p.start_s for p in pushes],
+        "completed": r.completed,
+        "completed_without_fallback": r.completed_without_fallback,
+        "stage": r.stage,
+        "fallbacks": r.fallbacks,
+        "catches": [{"bar": c.bar, "hand": c.hand, "time_s": c.time_s, "caught": c.caught,
+                     "gap_m": None if not np.isfinite(c.gap_m) else c.gap_m} for c in r.catches],
+        "replans": r.replans,
+        "rejected_replans": r.rejected,
+        "solve_times_s": r.solve_times_s,
+        "wall_time_s": time.perf_counter() - start,
+    }
+
+
+def summarize(records: list[dict], latency_s: float) -> dict:
+    rs = [r for r in records if "error" not in r]
+    out = {"num_runs": len(rs), "worker_errors": len(records) - len(rs)}
+    if not rs:
+        return out
+    gaps = [c["gap_m"] for r in rs for c in r["catches"] if c["caught"] and c["gap_m"] is not None]
+    out.update(
+        success_rate=float(np.mean([r["completed"] for r in rs])),
+        success_rate_without_fallback=float(np.mean([r["completed_without_fallback"] for r in rs])),
+        mean_fallbacks=float(np.mean([r["fallbacks"] for r in rs])),
+        failed_seeds=[r["seed"] for r in rs if not r["completed"]],
+        median_catch_gap_m=float(np.median(gaps)) if gaps else None,
+        replans_accepted=int(sum(r["replans"] for r in rs)),
+        replans_rejected=int(sum(r["rejected_replans"] for r in rs)),
+    )
+    solve = np.array([s for r in rs for s in r["solve_times_s"]])
+    if solve.size:
+        out["solve_time_s"] = {"median": float(np.median(solve)), "p95": float(np.percentile(solve, 95)),
+                               "max": float(solve.max()), "count": int(solve.size),
+                               "fraction_over_latency": float(np.mean(solve > latency_s))}
+    return out
+
+
+def main(argv=None) -> dict:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--mode", choices=MODES, required=True, help="continuous traverse or ricochetal leap")
+    ap.add_argument("--seeds", type=cli.seed_range, default=range(0, 50),
+                    help="seed range A:B (default 0:50)")
+    ap.add_argument("--force", type=cli.real(0.0, 100.0), nargs=2, default=(2.0, 6.0), metavar=("LO", "HI"),
+                    help="push magnitude range (N, default 2 6)")
+    ap.add_argument("--mismatch", type=cli.real(0.0, 0.5, hi_open=True), default=0.10,
+                    help="relative mass/inertia spread of the plant (default 0.1)")
+    ap.add_argument("--delay-s", type=cli.real(0.0, 0.01), default=1e-3,
+                    help="actuator delay (s, whole ms, default 0.001)")
+    ap.add_argument("--bars", type=cli.integer(3, 12), default=5, help="continuous: bars (default 5)")
+    ap.add_argument("--spacing", type=cli.real(0.1, 0.6), default=0.3, help="continuous: bar spacing (m)")
+    ap.add_argument("--leap", type=cli.real(0.3, 1.0), default=0.7, help="ricochetal: leap distance (m)")
+    ap.add_argument("--open-loop", action="store_true",
+                    help="the plan's TVLQR and planned close time, no re-plan or fallback (baseline)")
+    ap.add_argument("--mpc-rate", type=cli.real(1.0, 1000.0), default=HybridMpcOptions().rate_hz,
+                    help="re-plan rate (Hz)")
+    ap.add_argument("--mpc-latency-s", type=cli.real(0.0, 1.0), default=HybridMpcOptions().latency_s,
+                    help="a re-plan drives from its state's time plus this (s)")
+    ap.add_argument("--mpc-iterations", type=cli.integer(1, 100), default=HybridMpcOptions().max_iterations,
+                    help="iLQR iterations per re-plan")
+    ap.add_argument("--workers", type=cli.integer(1, 64), default=2, help="worker processes")
+    ap.add_argument("--out", type=cli.out_file, default=None,
+                    help="streamed JSON-lines results (resumable; default "
+                    "results/hybrid_pushes_<mode>.jsonl)")
+    ap.add_argument("--fresh", action="store_true", help="discard earlier results in --out")
+    ap.add_argument("--json", action="store_true", help="print the summary as one JSON object")
+    args = ap.parse_args(argv)
+    if args.force[0] > args.force[1]:
+        ap.error(f"argument --force: LO = {args.force[0]} must be <= HI = {args.force[1]}")
+    try:
+        HybridMpcOptions(rate_hz=args.mpc_rate, latency_s=args.mpc_latency_s,
+                         max_iterations=args.mpc_iterations)
+        SensingOptions(actuator_delay_s=args.delay_s)
+    except ValueError as err:
+        ap.error(str(err))
+    out = args.out or RESULTS / f"hybrid_pushes_{args.mode}.jsonl"
+    common = {
+        "mode": args.mode,
+        "force_n": list(args.force),
+        "mismatch": args.mismatch,
+        "delay_s": args.delay_s,
+        "bars": args.bars if args.mode == "continuous" else 0,
+        "spacing_m": args.spacing if args.mode == "continuous" else 0.0,
+        "leap_m": args.leap if args.mode == "ricochetal" else 0.0,
+        "open_loop": args.open_loop,
+        "mpc_rate_hz": args.mpc_rate,
+        "mpc_latency_s": args.mpc_latency_s,
+        "mpc_iterations": args.mpc_iterations,
+    }
+    tasks = [dict(common, seed=s) for s in args.seeds]
+    start = time.perf_counter()
+    records = run_tasks(tasks, run_one, out, key=task_key, desc=args.mode, fresh=args.fresh,
+                        max_workers=args.workers)
+    result = summarize(records, args.mpc_latency_s)
+    result.update(
+        common,
+        seeds=[args.seeds.start, args.seeds.stop],
+        wall_time_s=time.perf_counter() - start,
+        machine=platform.platform(),
+    )
+    summary_path = out.with_suffix(".json")
+    write_json_atomic(summary_path, with_provenance(result), indent=2)
+    if args.json:
+        print(json.dumps(result, indent=2))
+    else:
+        print(f"{args.mode}: {100 * result.get('success_rate', float('nan')):.1f} % complete "
+              f"({result['num_runs']} runs); wrote {out} and {summary_path}")
+    return result
+
+
+if __name__ == "__main__":
+    cli.run(main)
