@@ -10,9 +10,9 @@
 * **Re-plan** (``rate_hz``, default 20 Hz): the multi-phase AL-iLQR (:mod:`brach_drake.multiphase`) of the
   rest of the current phase (its remaining duration a decision, within what is left of its bounds) and the
   phases after it, from the measured state, warm-started from the latest plan with few iterations
-  (``max_iterations``). A re-plan whose first catch misses the bar by more than ``accept_catch_error_m``,
-  and by more than the latest plan's law is predicted to from the same state, is discarded (the law keeps
-  the previous plan).
+  (``max_iterations``). A re-plan whose first catch misses the bar by more than ``accept_catch_error_m``
+  or comes faster than the latest plan's by more than ``max_catch_speed_increase_mps`` is discarded (the
+  law keeps the previous plan).
 * **Catch** (the time-adaptive close of :mod:`brach_drake.control.catch`): near the catch the hand's path is
   predicted ``catch.prediction_horizon_s`` ahead from the measured state under the law (the controller's
   nominal model, RK4, through a planned release); the gripper is commanded closed when the predicted nearest
@@ -83,8 +83,9 @@ class HybridMpcOptions:
         horizon_catches: a re-plan's phases reach this many catches ahead (None: all remaining phases);
             the phases beyond follow the latest plan.
         min_horizon_s: no re-plan of a phase with less than this left.
-        accept_catch_error_m: a re-plan whose first catch misses the bar's axis by more is discarded, unless
-            it misses by less than the latest plan's law is predicted to from the same state.
+        accept_catch_error_m, max_catch_speed_increase_mps: a re-plan whose first catch misses the bar's
+            axis by more, or is faster by more than the latest plan's (a fast catch is fragile: at 2 m/s a
+            1 ms timing error is 2 mm), is discarded.
         replan, adaptive_catch, fallback: switch the three parts on (off: the plan's TVLQR, the planned
             close time, a miss ends the run).
         catch: the close timing (:class:`~brach_drake.control.catch.CatchParams`: closing time, margin,
@@ -103,6 +104,7 @@ class HybridMpcOptions:
     horizon_catches: int | None = 1
     min_horizon_s: float = 0.06
     accept_catch_error_m: float = 0.005
+    max_catch_speed_increase_mps: float = 0.25
     replan: bool = True
     adaptive_catch: bool = True
     fallback: bool = True
@@ -119,7 +121,8 @@ class HybridMpcOptions:
         owner = "HybridMpcOptions"
         check_real(owner, "rate_hz", self.rate_hz, 0.0, self.law_rate_hz, lo_open=True, unit="Hz")
         check_real(owner, "latency_s", self.latency_s, 0.0, 1.0 / self.rate_hz, hi_open=True, unit="s")
-        for name in ("min_horizon_s", "accept_catch_error_m", "settle_s", "law_rate_hz"):
+        for name in ("min_horizon_s", "accept_catch_error_m", "max_catch_speed_increase_mps", "settle_s",
+                     "law_rate_hz"):
             check_positive(owner, name, getattr(self, name))
         for name, lo in (("max_iterations", 1), ("fallback_swing_steps", 2), ("fallback_iterations", 1),
                          ("max_fallbacks", 0)):
@@ -326,15 +329,16 @@ class HybridMpc(LeafSystem):
                 plan.phases) else new
         return plan, gains, replace(m, solve_times_s=m.solve_times_s + (time.perf_counter() - start,))
 
-    def _acceptable(self, plan: HybridPlan) -> bool:
-        """A (re-)plan is used if it reaches its first bar within ``accept_catch_error_m``."""
-        return bool(plan.catch_errors_m.size) and plan.catch_errors_m[0] <= self.options.accept_catch_error_m
-
-    def _predicted_gap(self, m: _Mode, t: float, x) -> float:
-        """The catching hand's nearest approach to its bar (m) under the latest plan's law from x at t."""
-        c = _catch_index(m.plan)
-        horizon = float(m.plan.phases[c].t[-1]) - t + self.options.catch.prediction_horizon_s
-        return predict_catch_approach(self._prm, m.plan, m.gains, t, x, self._limit, max(horizon, 0.01))[1]
+    def _acceptable(self, plan: HybridPlan, latest: HybridPlan | None = None) -> bool:
+        """A (re-)plan is used if it reaches its first bar within ``accept_catch_error_m`` and (a re-plan)
+        no more than ``max_catch_speed_increase_mps`` faster than the ``latest`` plan."""
+        o = self.options
+        if not (plan.catch_errors_m.size and plan.catch_errors_m[0] <= o.accept_catch_error_m):
+            return False
+        if latest is None:
+            return True
+        speeds = [self.problem.catch_terms(p.phases)[1] for p in (plan, latest)]
+        return bool(speeds[0][0] <= speeds[1][0] + o.max_catch_speed_increase_mps)
 
     def _record(self, m: _Mode, hand: int, bar: int, t: float, g: GripperReading, caught: bool) -> _Mode:
         rec = CatchRecord(hand, bar, t, float(g.gap_at_close_m), float(g.speed_at_close_mps), g.mode, caught)
@@ -390,8 +394,7 @@ class HybridMpc(LeafSystem):
                 self.problem, m.plan, t, x, t - m.phase_start_s, o.max_iterations, o.min_horizon_s,
                 o.horizon_catches), m.gains)
             m = replace(m, last_replan_s=t)
-            if plan is not None and (self._acceptable(plan) or plan.catch_errors_m[0] < self._predicted_gap(
-                    m, t, x)):
+            if plan is not None and self._acceptable(plan, m.plan):
                 m = replace(m, pending=(t + o.latency_s, plan, gains), replans=m.replans + 1)
             elif plan is not None:
                 m = replace(m, rejected=m.rejected + 1)
