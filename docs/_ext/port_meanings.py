@@ -115,6 +115,12 @@ MEANINGS: dict[str, dict[str, str]] = {
         "ladder_state": "the physical ladder state",
         "u": "physical shoulder torques [left, right] (N m), held between samples",
     },
+    "brach_drake.hybrid.closed_loop.HybridMpc": {
+        "ladder_state": "the measured physical ladder state (shoulders in whole encoder counts)",
+        "gripper_state": "both grippers' states (GRIPPER_STATE): the catch is switched on their report",
+        "u": "physical shoulder torques [left, right] (N m), held between samples",
+        "command": "left, right gripper commands: 1 close, 0 open",
+    },
     "brach_drake.hybrid.simulate.GripperSchedule": {
         "command": "left, right gripper commands: 1 close, 0 open",
     },

@@ -199,6 +199,16 @@ def _hybrid_tracker(f: Fixtures):
     return HybridTracker(f.hybrid_plan, TrackingGains())
 
 
+def _hybrid_mpc(f: Fixtures):
+    from brach_drake.hybrid.closed_loop import HybridMpc
+    from brach_drake.hybrid.ricochetal import RicochetalOptions, ricochetal_problem
+    from brach_drake.params import Ladder
+
+    options = RicochetalOptions(swing_steps=20, flight_steps=10, max_iterations=1)
+    problem = ricochetal_problem(f.robot, SPACING_M, options)
+    return HybridMpc(problem, f.hybrid_plan, Ladder((options.previous_spacing_m, SPACING_M)), (0.0, 0.0))
+
+
 def _gripper_schedule(f: Fixtures):
     from brach_drake.hybrid.simulate import GripperSchedule
     from brach_drake.traverse.gripper import GripperParams
@@ -264,6 +274,7 @@ FACTORIES: dict[str, Callable[[Fixtures], object]] = {
     "brach_drake.hardware.interface.HardwareInterface": _hardware_interface,
     "brach_drake.hardware.twin.FirmwareEstimateTwin": _firmware_estimate_twin,
     "brach_drake.hybrid.simulate.HybridTracker": _hybrid_tracker,
+    "brach_drake.hybrid.closed_loop.HybridMpc": _hybrid_mpc,
     "brach_drake.hybrid.simulate.GripperSchedule": _gripper_schedule,
     "brach_drake.traverse.diagram.SwingTorqueMap": _swing_torque_map,
     "brach_drake.traverse.gripper.Grippers": _grippers,

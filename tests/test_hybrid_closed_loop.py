@@ -1,0 +1,126 @@
+"""The hybrid plans in closed loop: the adaptive close follows the hand's actual approach, a pushed continuous
+traverse that the plan's open-loop schedule misses is completed, and a missed catch falls back to a
+stop-and-go swing."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from brach_drake.disturbance import Push
+from brach_drake.hybrid.closed_loop import HybridMpc, HybridMpcOptions, simulate_closed_loop
+from brach_drake.hybrid.continuous import ContinuousOptions, continuous_problem
+from brach_drake.hybrid.flight import hand_right, model_vector, rk4_step
+from brach_drake.params import PAPER_ROBOT, Ladder
+from brach_drake.traverse.gripper import GRIPPER_STATE
+
+LADDER = Ladder((0.3, 0.3, 0.3))  # four bars, two continuous swings from bar 1
+OPEN_LOOP = HybridMpcOptions(replan=False, adaptive_catch=False, fallback=False)
+PUSH = (Push(0.3, 0.1, (8.0, 0.0, 0.0)),)  # on the swing hand, mid-way through the first swing
+
+
+@pytest.fixture(scope="module")
+def planned():
+    problem = continuous_problem(PAPER_ROBOT, LADDER, ContinuousOptions(swing_steps=40))
+    plan = problem.solve()
+    assert plan.success
+    return problem, plan
+
+
+@pytest.fixture(scope="module")
+def pushed(planned):
+    problem, plan = planned
+    return (simulate_closed_loop(problem, plan, LADDER, 1, OPEN_LOOP, pushes=PUSH),
+            simulate_closed_loop(problem, plan, LADDER, 1, pushes=PUSH))
+
+
+def _run_to_catch(mpc: HybridMpc, plan, t0: float, velocity_scale: float):
+    """Tick the controller's logic at 1 kHz along the robot's path (the nominal model under the controller's
+    own torques, RK4 at 1 ms with the torque held) from the plan's state at t0 with its velocities scaled:
+    (the close command's time or None, the times and the hand's distances to the bar)."""
+    prm = model_vector(PAPER_ROBOT)
+    p0 = plan.phases[0]
+    bar = np.asarray(p0.spec.catch_bar)
+    x = np.array([np.interp(t0, p0.t, p0.x[:, i]) for i in range(10)])
+    x[5:] *= velocity_scale
+    origin = LADDER.bar_positions[1]
+    m, t, t_close = mpc.initial_mode, t0, None
+    ts, ds = [], []
+    gripper = np.zeros(GRIPPER_STATE.size)  # both grippers OPEN: no catch is reported
+    while t < p0.t[-1] + 0.15:
+        x_ladder = x.copy()
+        x_ladder[:2] += origin
+        m = mpc.step(m, t, x_ladder, gripper)
+        assert m.stage == "run"
+        if m.closing and t_close is None:
+            t_close = t
+        u = mpc.torque(m, t, x_ladder)  # the left hand holds: physical torques are the swing's
+        ts.append(t)
+        ds.append(float(np.hypot(*(hand_right(prm, x[:5]) - bar))))
+        x = rk4_step(prm, x, u, u, 1e-3, True)
+        t = round(t + 1e-3, 9)
+    return t_close, np.array(ts), np.array(ds)
+
+
+def test_adaptive_close_moves_with_the_approach(planned):
+    problem, plan = planned
+    closing = HybridMpcOptions().catch.closing_time_s
+    t_catch = float(plan.phases[0].t[-1])
+    t0 = round(t_catch - 0.2, 3)
+    closes = {}
+    for scale in (1.0, 1.1):  # as planned, and 10 % faster 0.2 s before the catch
+        mpc = HybridMpc(problem, plan, LADDER, LADDER.bar_positions[1],
+                        HybridMpcOptions(replan=False, fallback=False))
+        t_close, ts, ds = _run_to_catch(mpc, plan, t0, scale)
+        k = int(np.argmin(ds))
+        assert 0 < k < len(ts) - 1 and ds[k] < PAPER_ROBOT.capture_radius_m
+        # the jaws finish closing at the path's nearest approach (to the 1 ms sample and the 2 ms prediction)
+        assert t_close is not None and abs(t_close + closing - ts[k]) <= 2e-3
+        closes[scale] = t_close
+    # the faster hand arrives earlier and the close comes earlier with it
+    assert closes[1.0] - closes[1.1] > 0.01
+    # the open-loop schedule closes at the planned time, whatever the approach
+    mpc = HybridMpc(problem, plan, LADDER, LADDER.bar_positions[1], OPEN_LOOP)
+    t_close, _, _ = _run_to_catch(mpc, plan, t0, 1.1)
+    assert t_close == pytest.approx(t_catch - closing, abs=1e-3)
+
+
+def test_pushed_traverse_missed_in_open_loop_is_completed_in_closed_loop(pushed):
+    open_loop, closed = pushed
+    assert [c.bar for c in open_loop.catches] == [2] and not open_loop.catches[0].caught
+    assert open_loop.stage == "failed" and not open_loop.completed
+    assert closed.completed and closed.stage == "done"
+    assert [c.bar for c in closed.catches if c.caught] == [2, 3]
+    for c in closed.catches:
+        if c.caught:
+            assert c.gap_m <= PAPER_ROBOT.capture_radius_m
+    assert closed.replans > 0 and closed.solve_times_s
+
+
+def test_missed_catch_falls_back_to_stop_and_go_and_completes(pushed):
+    _, closed = pushed
+    first = closed.catches[0]
+    assert first.bar == 2 and not first.caught
+    assert closed.fallbacks == 1 and not closed.completed_without_fallback
+    # after the stop-and-go catch of bar 2 the robot hangs on both bars before it goes on: find the stop
+    i2 = next(i for i, c in enumerate(closed.catches) if c.caught and c.bar == 2)
+    t_stop = closed.catches[i2].time_s
+    t_next = closed.catches[i2 + 1].time_s
+    settle = HybridMpcOptions().settle_s
+    during = (closed.t > t_stop + 0.1) & (closed.t < t_stop + settle - 0.01)
+    assert np.abs(closed.x[during][:, 7:10]).max() < 0.5  # at rest on two bars (rad/s)
+    assert np.all(closed.u[during] == 0.0)
+    assert t_next > t_stop + settle
+
+
+def test_bad_options_are_rejected():
+    with pytest.raises(ValueError, match="rate_hz"):
+        HybridMpcOptions(rate_hz=0.0)
+    with pytest.raises(ValueError, match="latency_s"):
+        HybridMpcOptions(rate_hz=20.0, latency_s=0.05)
+    with pytest.raises(ValueError, match="max_iterations"):
+        HybridMpcOptions(max_iterations=0)
+    with pytest.raises(ValueError, match="horizon_catches"):
+        HybridMpcOptions(horizon_catches=0)
+    with pytest.raises(ValueError, match="fallback_swing_bounds_s"):
+        HybridMpcOptions(fallback_swing_bounds_s=(1.0, 0.5))
