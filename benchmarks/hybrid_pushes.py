@@ -46,7 +46,7 @@ from brach_drake.hybrid.ricochetal import RicochetalOptions, ricochetal_problem
 from brach_drake.multiphase import MultiPhaseOptions
 from brach_drake.params import PAPER_ROBOT, Ladder
 from brach_drake.provenance import with_provenance
-from brach_drake.sweep import run_tasks, task_key, write_json_atomic
+from brach_drake.sweep import read_results, run_tasks, task_key, write_json_atomic
 
 MODES = ("continuous", "ricochetal")
 RESULTS = Path(__file__).parent / "results"
@@ -175,6 +175,9 @@ def main(argv=None) -> dict:
                     "results/hybrid_pushes_<mode>.jsonl)")
     ap.add_argument("--fresh", action="store_true", help="discard earlier results in --out")
     ap.add_argument("--json", action="store_true", help="print the summary as one JSON object")
+    ap.add_argument("--summary-only", action="store_true",
+                    help="summarize the records of these tasks already in --out (e.g. of a sweep still "
+                    "running) without running any; the summary says how many of the seeds it has")
     args = ap.parse_args(argv)
     if args.force[0] > args.force[1]:
         ap.error(f"argument --force: LO = {args.force[0]} must be <= HI = {args.force[1]}")
@@ -200,16 +203,22 @@ def main(argv=None) -> dict:
     }
     tasks = [dict(common, seed=s) for s in args.seeds]
     start = time.perf_counter()
-    records = run_tasks(tasks, run_one, out, key=task_key, desc=args.mode, fresh=args.fresh,
-                        max_workers=args.workers)
+    if args.summary_only:
+        wanted = {task_key(t) for t in tasks}
+        records = [r for r in read_results(out, repair=False) if r.get("key") in wanted]
+        summary_path = out.with_name(out.stem + "_partial.json")
+    else:
+        records = run_tasks(tasks, run_one, out, key=task_key, desc=args.mode, fresh=args.fresh,
+                            max_workers=args.workers)
+        summary_path = out.with_suffix(".json")
     result = summarize(records, args.mpc_latency_s)
     result.update(
         common,
         seeds=[args.seeds.start, args.seeds.stop],
+        seeds_run=len(records),
         wall_time_s=time.perf_counter() - start,
         machine=platform.platform(),
     )
-    summary_path = out.with_suffix(".json")
     write_json_atomic(summary_path, with_provenance(result), indent=2)
     if args.json:
         print(json.dumps(result, indent=2))
