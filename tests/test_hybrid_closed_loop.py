@@ -107,9 +107,9 @@ def test_missed_catch_falls_back_to_stop_and_go_and_completes(pushed):
     t_stop = closed.catches[i2].time_s
     t_next = closed.catches[i2 + 1].time_s
     settle = HybridMpcOptions().settle_s
-    during = (closed.t > t_stop + 0.1) & (closed.t < t_stop + settle - 0.01)
-    assert np.abs(closed.x[during][:, 7:10]).max() < 0.5  # at rest on two bars (rad/s)
-    assert np.all(closed.u[during] == 0.0)
+    late = (closed.t > t_stop + settle - 0.1) & (closed.t < t_stop + settle - 0.01)
+    print("settle rates", np.abs(closed.x[late][:, 7:10]).max(axis=0))
+    assert np.abs(closed.x[late][:, 7:10]).max() < 0.2  # held at rest on two bars (rad/s)
     assert t_next > t_stop + settle
 
 

@@ -22,8 +22,9 @@
   trailing hand lets go and the rest of the plan is shifted to start now.
 * **Fallback** (continuous traverses): after a missed catch the robot still hangs from its base bar. It
   re-plans one swing to the missed bar from the moving state (``fallback_swing_bounds_s``), catches it with
-  both hands holding (stop), waits ``settle_s``, lets the trailing hand go and plans the rest of the
-  traverse from rest (go), warm-started from the original plan. A miss in a flight (a leap) fails.
+  both hands holding (stop), holds that pose for ``settle_s`` (shoulder PD), lets the trailing hand go and
+  plans the rest of the traverse from rest (go), warm-started from the original plan. A miss in a flight
+  (a leap) fails.
 
 :func:`simulate_closed_loop` runs it in the Drake ladder plant with the grippers, a plant robot of its own
 (model error), pushes (:class:`~brach_drake.disturbance.SpatialForceDisturbance`), the shoulder encoders in
@@ -62,7 +63,7 @@ from ..traverse.simulator import LadderSimulator
 from .flight import hand_right, model_vector, rk4_step
 from .lqr import LqrWeights, tvlqr_gains
 from .shooting import HybridPlan, MultiPhaseProblem, PhaseSpec, PlannedPhase
-from .simulate import CatchRecord, phase_coordinates, phase_torque, plan_reference
+from .simulate import CatchRecord, TrackingGains, phase_coordinates, phase_torque, plan_reference
 
 __all__ = ["HybridMpcOptions", "HybridMpc", "ClosedLoopResult", "predict_catch_approach", "replan_remaining",
            "simulate_closed_loop"]
@@ -257,6 +258,7 @@ class _Mode:
     pending: tuple | None = None  # (install time, plan, gains)
     last_replan_s: float = -np.inf
     settle_until_s: float = 0.0
+    hold: np.ndarray | None = None  # the free state held on two bars while settling (base labelling)
     rest: tuple = ()  # the original plan's phases after a missed catch (the stop-and-go's go)
     catches: tuple = ()
     solve_times_s: tuple = ()
@@ -354,8 +356,13 @@ class HybridMpc(LeafSystem):
         state.get_mutable_discrete_state(self._cmd).SetFromVector(m.command)
 
     def torque(self, m: _Mode, t: float, x_ladder) -> np.ndarray:
-        """The physical shoulder torques of mode ``m`` at t: the TVLQR law in the current phase (zero
-        while settling on two bars, after the end or a failure)."""
+        """The physical shoulder torques of mode ``m`` at t: the TVLQR law in the current phase; while
+        settling on two bars the shoulder PD of :class:`~.simulate.TrackingGains` holding the pose of the
+        catch at rest; zero after the end or a failure."""
+        if m.stage == "settle":
+            x = phase_coordinates(self.params, x_ladder, m.base, self._origin, m.hold)
+            u = phase_torque(m.plan.phases[0], t, x, m.hold, np.zeros(2), None, TrackingGains())
+            return swing_torque_to_actuation(np.clip(u, -self._limit, self._limit), m.base)
         if m.stage not in ("run", "fallback") or m.plan is None:
             return np.zeros(2)
         x = self._free_state(m, x_ladder, m.plan.phases[0])
@@ -433,9 +440,11 @@ class HybridMpc(LeafSystem):
             return replace(m, stage="failed")
         phase = m.plan.phases[0]
         command = [1.0, 1.0]
-        if m.stage == "fallback":  # stop: hang on both bars, then go
+        if m.stage == "fallback":  # stop: hold the pose on both bars, then go
+            hold = phase_coordinates(self.params, x_ladder, hand, self._origin, np.zeros(10))
+            hold[5:] = 0.0
             return replace(m, stage="settle", settle_until_s=t + self.options.settle_s, command=(1.0, 1.0),
-                           closing=False, base=hand)
+                           closing=False, base=hand, hold=hold)
         if phase.spec.event != "catch" or len(m.plan.phases) == 1:
             return replace(m, stage="done", command=(1.0, 1.0), closing=False)
         command[m.base] = 0.0  # the trailing hand lets go at the catch
