@@ -38,7 +38,7 @@ def test_with_provenance_keeps_the_result():
 
 
 # files that are not results: an excitation design read back as an input
-_NOT_RESULTS = {"diagrams/identify.py"}
+_NOT_RESULTS = {"brach_drake/commands/identify.py"}
 _WRITE = re.compile(r"(?:write_text\(json\.dumps|write_json_atomic)\((?P<args>[^\n]*)")
 
 
@@ -56,7 +56,7 @@ def _unstamped_writes(text: str) -> list[str]:
 
 def test_every_results_file_records_its_provenance():
     scripts = [*ROOT.glob("benchmarks/*.py"), *ROOT.glob("diagrams/*.py"),
-               *ROOT.glob("brach_drake/commands/*.py")]
+               *ROOT.glob("brach_drake/commands/*.py"), *ROOT.glob("brach_drake/campaign/*.py")]
     missing = {}
     for path in scripts:
         rel = path.relative_to(ROOT).as_posix()

@@ -3,12 +3,10 @@ is retried on the holding hand, the MPC catches a swing the PID misses."""
 
 from __future__ import annotations
 
-import importlib.util
-from pathlib import Path
-
 import numpy as np
 import pytest
 
+from brach_drake.campaign import robustness
 from brach_drake.control.catch import CatchParams, predict_approach
 from brach_drake.control.chain import TRUE_STATE
 from brach_drake.control.robust_swing import RobustSwingOptions, simulate_robust_swing
@@ -83,21 +81,12 @@ def test_wrong_catch_parameters_fail_at_build_time():
         CatchParams(closing_time_s=float("inf"))
 
 
-def _campaign():
-    """The campaign module (benchmarks/robustness.py): its seeded plant and push."""
-    path = Path(__file__).resolve().parent.parent / "benchmarks" / "robustness.py"
-    spec = importlib.util.spec_from_file_location("robustness_campaign", path)
-    module = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(module)
-    return module
-
-
 def _seeded_swing(seed: int, controller: str, plan):
-    c = _campaign()
+    """The robustness campaign's seeded plant and push (brach_drake.campaign.robustness)."""
     task = {"seed": seed, "force_n": [2.0, 6.0], "push_body": "arm_right"}
-    plant = c.perturbed_plant(seed, 0.1)
+    plant = robustness.perturbed_plant(seed, 0.1)
     r = simulate_robust_swing(
-        plant, plan, c.swing_pushes(task, plan.duration_s), RobustSwingOptions(controller=controller)
+        plant, plan, robustness.swing_pushes(task, plan.duration_s), RobustSwingOptions(controller=controller)
     )
     return r
 
@@ -119,3 +108,28 @@ def test_a_missed_swing_is_retried_and_caught_on_the_holding_hand(plan):
     assert r.gaps_m[-1] <= PAPER_ROBOT.capture_radius_m
     assert np.all(r.hold == 1.0)
     assert r.t[-1] > plan.duration_s + 0.3  # the retry took (most of) another swing
+
+
+def test_the_robot_file_is_the_controllers_model(plan, tmp_path):
+    """``--robot FILE``: a file holding the paper's robot gives the default campaign's record; a heavier
+    robot's file is what the swing is planned on (the controllers' model) and, without ``--plant``, the
+    plant's nominal robot."""
+    from brach_drake.campaign.robots import controller_robot, plant_robot
+    from brach_drake.identify import save_robot
+
+    flags = ["--controllers", "pid", "--seeds", "29:30"]
+    (default,) = robustness.campaign_tasks(robustness.campaign_args(flags))
+    paper = save_robot(tmp_path / "paper.json", PAPER_ROBOT)
+    (from_file,) = robustness.campaign_tasks(robustness.campaign_args([*flags, "--robot", str(paper)]))
+    assert "robot" not in default and from_file["robot"] == PAPER_ROBOT.to_dict()
+    a, b = ({k: v for k, v in robustness.run_one(t).items() if k != "wall_time_s"}
+            for t in (default, from_file))
+    assert a == b
+    assert not a["caught"]  # seed 29: the PID's miss (test_a_seed_the_pid_misses_...)
+
+    heavy = PAPER_ROBOT.replace(body_mass_kg=1.2 * PAPER_ROBOT.body_mass_kg)
+    path = save_robot(tmp_path / "heavy.json", heavy)
+    (task,) = robustness.campaign_tasks(robustness.campaign_args([*flags, "--robot", str(path)]))
+    assert controller_robot(task) == heavy == plant_robot(task)
+    heavy_plan = robustness.campaign_plan(task["spacing_m"], controller_robot(task))
+    assert heavy_plan.params == heavy and not np.allclose(heavy_plan.u, plan.u)
