@@ -202,10 +202,6 @@ def replan_remaining(problem: MultiPhaseProblem, plan: HybridPlan, t: float, x, 
     return _plan_with(new, phases + list(tail)), head
 
 
-def _tvlqr(plan: HybridPlan, weights: LqrWeights) -> list[np.ndarray]:
-    return tvlqr_gains(plan, weights)
-
-
 def _law(plan: HybridPlan, j: int, K, t: float, x, limit_nm: float) -> np.ndarray:
     """The TVLQR law's torque (clamped to the limit) in ``plan``'s phase j (its labelling)."""
     _, x_ref, u_ff = plan_reference(plan, t, j)
@@ -294,7 +290,7 @@ class HybridMpc(LeafSystem):
         self._bars = np.asarray(ladder.bar_positions, float)
         self._radius = (gripper_params or GripperParams()).radius(self.params)
         o = self.options
-        gains = tuple(_tvlqr(plan, o.lqr))
+        gains = tuple(tvlqr_gains(plan, o.lqr))
         command = [0.0, 0.0]
         command[plan.phases[0].base_hand] = 1.0
         self.initial_mode = _Mode(plan, gains, plan.phases[0].base_hand, "run", 0.0, 0.0, tuple(command))
@@ -326,7 +322,7 @@ class HybridMpc(LeafSystem):
         plan = gains = None
         if out is not None:
             plan, head = out
-            new = tuple(_tvlqr(_plan_with(plan, plan.phases[:head]), self.options.lqr))
+            new = tuple(tvlqr_gains(_plan_with(plan, plan.phases[:head]), self.options.lqr))
             gains = new + tuple(old_gains[len(old_gains) - (len(plan.phases) - head):]) if head < len(
                 plan.phases) else new
         return plan, gains, replace(m, solve_times_s=m.solve_times_s + (time.perf_counter() - start,))
