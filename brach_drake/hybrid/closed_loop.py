@@ -65,8 +65,8 @@ from .lqr import LqrWeights, tvlqr_gains
 from .shooting import HybridPlan, MultiPhaseProblem, PhaseSpec, PlannedPhase
 from .simulate import CatchRecord, TrackingGains, phase_coordinates, phase_torque, plan_reference
 
-__all__ = ["HybridMpcOptions", "HybridMpc", "ClosedLoopResult", "predict_catch_approach", "replan_remaining",
-           "simulate_closed_loop"]
+__all__ = ["HybridMpcOptions", "HybridMpcMode", "HybridMpc", "ClosedLoopResult", "predict_catch_approach",
+           "replan_remaining", "simulate_closed_loop"]
 
 _SHOULDERS = LADDER_STATE.slice("shoulders")
 _MIN_STEPS = 8
@@ -240,8 +240,10 @@ def predict_catch_approach(prm: np.ndarray, plan: HybridPlan, gains, t: float, x
 
 
 @dataclass(frozen=True)
-class _Mode:
-    """The controller's abstract state (replaced, never mutated)."""
+class HybridMpcMode:
+    """:class:`HybridMpc`'s abstract state (replaced, never mutated): the latest plan (its first phase the
+    current one) and TVLQR gains, the physical holding hand, the stage ("run", "fallback", "settle", "done",
+    "failed"), the gripper commands and the records (catches, solve times, re-plan and fallback counts)."""
 
     plan: HybridPlan | None  # phases[0] is the current phase
     gains: tuple
@@ -262,7 +264,7 @@ class _Mode:
     rejected: int = 0
     fallbacks: int = 0
 
-    def __deepcopy__(self, memo) -> _Mode:
+    def __deepcopy__(self, memo) -> HybridMpcMode:
         # immutable (its plans' arrays are never written): Drake's copies of the state may share it
         return self
 
@@ -293,7 +295,8 @@ class HybridMpc(LeafSystem):
         gains = tuple(tvlqr_gains(plan, o.lqr))
         command = [0.0, 0.0]
         command[plan.phases[0].base_hand] = 1.0
-        self.initial_mode = _Mode(plan, gains, plan.phases[0].base_hand, "run", 0.0, 0.0, tuple(command))
+        self.initial_mode = HybridMpcMode(plan, gains, plan.phases[0].base_hand, "run", 0.0, 0.0,
+                                          tuple(command))
         self._x = self.DeclareVectorInputPort("ladder_state", LADDER_STATE.size)
         self._g = self.DeclareVectorInputPort("gripper_state", GRIPPER_STATE.size)
         self._mode = self.DeclareAbstractState(AbstractValue.Make(self.initial_mode))
@@ -305,16 +308,16 @@ class HybridMpc(LeafSystem):
         self.DeclareInitializationUnrestrictedUpdateEvent(self._update)
 
     # -- helpers ---------------------------------------------------------------------------------
-    def mode(self, context) -> _Mode:
+    def mode(self, context) -> HybridMpcMode:
         return context.get_abstract_state(self._mode).get_value()
 
     def _bar_index(self, catch_bar) -> int:
         return nearest_bar(self._bars, np.asarray(catch_bar) + self._origin)[0]
 
-    def _free_state(self, m: _Mode, x_ladder, phase: PlannedPhase) -> np.ndarray:
+    def _free_state(self, m: HybridMpcMode, x_ladder, phase: PlannedPhase) -> np.ndarray:
         return phase_coordinates(self.params, x_ladder, m.base, self._origin, phase.x[0])
 
-    def _timed(self, m: _Mode, solve, old_gains=()):
+    def _timed(self, m: HybridMpcMode, solve, old_gains=()):
         """Run ``solve`` (-> None, or (plan, head): its first ``head`` phases new, the rest those of
         ``old_gains``'s plan) and the TVLQR of the new phases, timed together."""
         start = time.perf_counter()
@@ -338,7 +341,8 @@ class HybridMpc(LeafSystem):
         speeds = [self.problem.catch_terms(p.phases)[1] for p in (plan, latest)]
         return bool(speeds[0][0] <= speeds[1][0] + o.max_catch_speed_increase_mps)
 
-    def _record(self, m: _Mode, hand: int, bar: int, t: float, g: GripperReading, caught: bool) -> _Mode:
+    def _record(self, m: HybridMpcMode, hand: int, bar: int, t: float, g: GripperReading,
+                caught: bool) -> HybridMpcMode:
         rec = CatchRecord(hand, bar, t, float(g.gap_at_close_m), float(g.speed_at_close_mps), g.mode, caught)
         return replace(m, catches=m.catches + (rec,))
 
@@ -351,7 +355,7 @@ class HybridMpc(LeafSystem):
         state.get_mutable_discrete_state(self._u).SetFromVector(u)
         state.get_mutable_discrete_state(self._cmd).SetFromVector(m.command)
 
-    def torque(self, m: _Mode, t: float, x_ladder) -> np.ndarray:
+    def torque(self, m: HybridMpcMode, t: float, x_ladder) -> np.ndarray:
         """The physical shoulder torques of mode ``m`` at t: the TVLQR law in the current phase; while
         settling on two bars the shoulder PD of :class:`~.simulate.TrackingGains` holding the pose of the
         catch at rest; zero after the end or a failure."""
@@ -364,7 +368,7 @@ class HybridMpc(LeafSystem):
         x = self._free_state(m, x_ladder, m.plan.phases[0])
         return swing_torque_to_actuation(_law(m.plan, 0, m.gains[0], t, x, self._limit), m.base)
 
-    def step(self, m: _Mode, t: float, x_ladder, gripper_state) -> _Mode:
+    def step(self, m: HybridMpcMode, t: float, x_ladder, gripper_state) -> HybridMpcMode:
         """The logic of one sample (module docstring): install, catch/miss, release, re-plan, close."""
         o = self.options
         if m.pending is not None and t >= m.pending[0] - 1e-9:
@@ -407,7 +411,7 @@ class HybridMpc(LeafSystem):
             m = self._maybe_close(m, t, x, x_ladder, c)
         return m
 
-    def _maybe_close(self, m: _Mode, t: float, x, x_ladder, c: int) -> _Mode:
+    def _maybe_close(self, m: HybridMpcMode, t: float, x, x_ladder, c: int) -> HybridMpcMode:
         o, cp = self.options, self.options.catch
         hand = 1 - m.base
         t_planned = float(m.plan.phases[c].t[-1])
@@ -430,7 +434,7 @@ class HybridMpc(LeafSystem):
         command[hand] = 1.0
         return replace(m, command=tuple(command), closing=True)
 
-    def _caught(self, m: _Mode, t: float, x_ladder, on_target: bool) -> _Mode:
+    def _caught(self, m: HybridMpcMode, t: float, x_ladder, on_target: bool) -> HybridMpcMode:
         hand = 1 - m.base
         if not on_target:
             return replace(m, stage="failed")
@@ -450,7 +454,7 @@ class HybridMpc(LeafSystem):
                        segment_start_s=t, command=tuple(command), closing=False, last_replan_s=-np.inf,
                        pending=None)
 
-    def _missed(self, m: _Mode, t: float, x_ladder) -> _Mode:
+    def _missed(self, m: HybridMpcMode, t: float, x_ladder) -> HybridMpcMode:
         o = self.options
         command = list(m.command)
         command[1 - m.base] = 0.0
@@ -479,7 +483,7 @@ class HybridMpc(LeafSystem):
         return replace(m, stage="fallback", rest=rest, fallbacks=m.fallbacks + 1, segment_start_s=t,
                        phase_start_s=t, plan=plan, gains=gains, last_replan_s=t)
 
-    def _after_settle(self, m: _Mode, t: float, x_ladder) -> _Mode:
+    def _after_settle(self, m: HybridMpcMode, t: float, x_ladder) -> HybridMpcMode:
         """The go after a stop: the rest of the traverse from rest, or done."""
         if not m.rest:
             return replace(m, stage="done")
