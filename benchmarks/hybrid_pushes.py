@@ -15,7 +15,8 @@ the nominal robot. A "swing" is the motion from one bar to the next: a continuou
 swing and flight. The controller reads the shoulder encoders in whole GM6020 counts and drives the plant
 1 ms late (the campaign's :class:`~brach_drake.control.chain.SensingOptions`).
 
-``continuous``: ``--bars`` bars ``--spacing`` apart, one continuous plan from bar 1. ``ricochetal``: the
+``continuous``: ``--bars`` bars ``--spacing`` apart, one continuous plan from bar 1 (both plans without the
+motors' speed line and the bar clearance: :data:`CONTINUOUS`, :data:`RICOCHETAL`). ``ricochetal``: the
 leap from the 0.4 m start to the bar ``--leap`` ahead. ``--open-loop``: the plan's TVLQR with the
 gripper closing at the planned time and no re-plan or fallback (the baseline). ``success_rate``: the
 fraction of runs with every catch of the traverse or the leap (a continuous traverse may recover a miss
@@ -52,8 +53,10 @@ MODES = ("continuous", "ricochetal")
 RESULTS = Path(__file__).parent / "results"
 PUSH_WINDOW = 0.8
 """Pushes start within this fraction of the swing's planned duration (as in ``benchmarks/robustness.py``)."""
-CONTINUOUS = ContinuousOptions(swing_steps=50)
-RICOCHETAL = RicochetalOptions(swing_steps=60, flight_steps=20)
+CONTINUOUS = ContinuousOptions(swing_steps=50, speed_limit=False, bar_clearance_m=None)
+RICOCHETAL = RicochetalOptions(swing_steps=60, flight_steps=20, speed_limit=False, bar_clearance_m=None)
+"""The campaigns' plans: without the motors' speed line and the bar clearance (the planners' defaults when
+the recorded results were run; with them on, the 0.7 m leap does not plan, ``docs/beyond.md``)."""
 
 
 def ladder_of(task: dict) -> tuple[Ladder, int]:
