@@ -31,7 +31,7 @@ CONDITION_BOUND = 15.0  # the stored excitation's column-normalized base regress
 INERTIAL_TOLERANCE = 0.03  # the issue's targets: base inertial parameters within 3 %, friction within 10 %
 FRICTION_TOLERANCE = 0.10
 CATCH_IMPROVEMENT = 3.0  # the issue's target: hand error at T at least 3x smaller on the identified plan
-HOLDING_ARM_TOLERANCE = 0.25  # I_arm_left - L mz_arm_left misses the target: up to 20 % over seeds 0-4 (docs)
+HOLDING_ARM_TOLERANCE = 0.10  # I_arm_left - L mz_arm_left misses the target: up to 8.6 % on seeds 0-4 (docs)
 
 
 @pytest.fixture(scope="module")
@@ -92,7 +92,7 @@ def test_the_sdp_keeps_physical_consistency_on_noisy_data(stored):
     from brach_drake.identify.estimate import differentiate
     from brach_drake.model import B_ACTUATION
 
-    _, qk, vk, ak, uk = differentiate(resp.t, q, u, FilterOptions())
+    _, qk, vk, ak, uk, _ = differentiate(resp.t, q, u, FilterOptions())
     W = swing_regressor(PAPER_ROBOT)(qk, vk, ak).reshape(-1, THETA.size)
     free, *_ = np.linalg.lstsq(W, (uk @ B_ACTUATION.T).reshape(-1), rcond=None)
     assert any(m <= 0 or ic < 0 for m, ic in _physical(free).values())
@@ -151,6 +151,40 @@ def test_session_log_round_trip(tmp_path):
     np.testing.assert_allclose(back.t, log.t, atol=1e-4)
     np.testing.assert_allclose(back.q, log.q)
     np.testing.assert_allclose(back.u, log.u)
+    assert back.gyro is None
+    with_gyro = replace(log, gyro=np.cos(t))
+    back = read_session_log(write_session_log(tmp_path / "gyro.jsonl", with_gyro))
+    np.testing.assert_allclose(back.gyro, with_gyro.gyro)
+    # a gyro in some frames only is refused, naming the line
+    lines = (tmp_path / "gyro.jsonl").read_text().splitlines()
+    entry = json.loads(lines[3])
+    del entry["gyro"]
+    (tmp_path / "mixed.jsonl").write_text("\n".join([*lines[:3], json.dumps(entry), *lines[4:]]) + "\n")
+    with pytest.raises(ValueError, match=r"mixed.jsonl:4: gyro \(rad/s\) must be in every telemetry event"):
+        read_session_log(tmp_path / "mixed.jsonl")
+
+
+def test_the_wrist_rate_from_the_gyro_and_its_bias(stored):
+    # a gyro reading the exact body rate d(q1 + q2)/dt plus a constant bias: the bias is recovered to a
+    # small fraction and the wrist's rate is the encoders' (both measurements agree), rates from exact angles
+    from brach_drake.identify.estimate import differentiate
+
+    _, resp = stored
+    q, u = resp.x[:, SWING_STATE.slice("q")], resp.u
+    body_rate = resp.x[:, SWING_STATE.index("v1")] + resp.x[:, SWING_STATE.index("v2")]
+    bias = 0.0175  # rad/s: the ICM-20602's turn-on tolerance, 1 dps
+    _, _, v_enc, a_enc, _, none = differentiate(resp.t, q, u, FilterOptions())
+    _, _, v, a, _, b = differentiate(resp.t, q, u, FilterOptions(), body_rate + bias)
+    assert none is None
+    assert b == pytest.approx(bias, rel=1e-3)
+    w = SWING_STATE.index("q1")  # the wrist's column of v and vdot
+    np.testing.assert_allclose(v, v_enc, atol=0.05 * np.abs(v_enc[:, w]).max())  # the plan's v1 + v2 vs the
+    np.testing.assert_allclose(a, a_enc, atol=0.1 * np.abs(a_enc[:, w]).max())  # derivative of its angles
+    # guard: a gyro that reads another body rate changes the wrist's rate (the gyro is used)
+    _, _, v_off, _, _, _ = differentiate(resp.t, q, u, FilterOptions(), 1.5 * body_rate + bias)
+    assert np.abs(v_off - v_enc)[:, w].max() > 0.2 * np.abs(v_enc[:, w]).max()
+    with pytest.raises(IdentificationError, match=r"gyro must be \(N,\)"):
+        fit(PAPER_ROBOT, resp.t, q, u, gyro=body_rate[:-1])
 
 
 def test_a_hidden_robot_is_recovered_in_simulation(tmp_path, capsys):
@@ -162,6 +196,9 @@ def test_a_hidden_robot_is_recovered_in_simulation(tmp_path, capsys):
                           str(tmp_path / "session.jsonl"), "--out", str(tmp_path / "sim.json"), "--json"])
     summary = json.loads(capsys.readouterr().out)
     assert summary["identified"]["robot"] == load_robot(tmp_path / "sim.json").to_dict()
+    assert summary["fit"]["wrist_rate_source"] == "encoder+gyro"  # the simulated log has the body gyro
+    fit_summary = summary["fit"]
+    assert fit_summary["gyro_bias_radps"] == pytest.approx(fit_summary["gyro_bias_true_radps"], rel=0.02)
     errors = dict(summary["relative_error"])
     holding_arm = errors.pop(next(k for k in errors if k.startswith("I_arm_left")))
     assert holding_arm < HOLDING_ARM_TOLERANCE
@@ -185,9 +222,21 @@ def test_a_hidden_robot_is_recovered_in_simulation(tmp_path, capsys):
     # the log it wrote, read back through the session file (--log), gives the same robot
     identify_script.main(["--log", str(tmp_path / "session.jsonl"), "--out", str(tmp_path / "robot.json"),
                           "--actuator-delay", str(ACTUATOR_DELAY_S), "--json"])
+    assert json.loads(capsys.readouterr().out)["wrist_rate_source"] == "encoder+gyro"
     robot, simulated = load_robot(tmp_path / "robot.json"), load_robot(tmp_path / "sim.json")
     np.testing.assert_allclose(true_base(PAPER_ROBOT, robot), true_base(PAPER_ROBOT, simulated), rtol=2e-3,
                                atol=1e-6)
+    # a log without the gyro (a robot that does not log it) keeps the wrist angle's derivative, and says so
+    lines = [json.loads(line) for line in (tmp_path / "session.jsonl").read_text().splitlines()]
+    for entry in lines:
+        entry.pop("gyro", None)
+    (tmp_path / "no_gyro.jsonl").write_text("".join(json.dumps(e) + "\n" for e in lines))
+    identify_script.main(["--log", str(tmp_path / "no_gyro.jsonl"), "--out", str(tmp_path / "enc.json"),
+                          "--actuator-delay", str(ACTUATOR_DELAY_S), "--json"])
+    out = json.loads(capsys.readouterr().out)
+    assert out["wrist_rate_source"] == "encoder" and out["gyro_bias_radps"] is None
+    assert not np.allclose(true_base(PAPER_ROBOT, load_robot(tmp_path / "enc.json")),
+                           true_base(PAPER_ROBOT, robot), rtol=1e-3)
 
 
 def test_motor_compensation_inverts_the_motors():

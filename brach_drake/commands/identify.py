@@ -124,7 +124,9 @@ def main(argv=None) -> int:
         return 0
     if args.log is not None:
         log = read_session_log(args.log)
-        result = fit(nominal, log.t, log.q, log.u, options, actuator_delay_s=args.actuator_delay)
+        result = fit(
+            nominal, log.t, log.q, log.u, options, actuator_delay_s=args.actuator_delay, gyro=log.gyro
+        )
         save_robot(args.out, result.robot, result)
         if args.json:
             print(
@@ -134,6 +136,8 @@ def main(argv=None) -> int:
                         "residual_rms_nm": result.residual_rms_nm,
                         "condition_number": result.condition_number,
                         "rows": result.rows,
+                        "wrist_rate_source": result.wrist_rate_source,
+                        "gyro_bias_radps": result.gyro_bias_radps,
                     }
                 )
             )

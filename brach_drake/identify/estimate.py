@@ -5,6 +5,18 @@ Velocities and accelerations come from the logged angles by a zero-phase Butterw
 (``numpy.gradient``), twice; the commanded torques pass through the same filter, so that both sides of
 eq. (1) see the same (phase-free) attenuation. Edges are trimmed (filter transients).
 
+With a gyro in the log (the body IMU's rate, d(q1 + q2)/dt plus noise and bias), the wrist's rate is the
+mean of two measurements of it (``FitResult.wrist_rate_source`` "encoder+gyro"; without a gyro, "encoder":
+the wrist angle's derivative alone): the wrist angle's derivative as above, and the gyro through the same
+zero-phase filter, less its constant bias, less the shoulder's v2 (the filtered encoder's central
+difference). vdot1 is one central difference of that v1. (The gyro's estimate alone, v1 = gyro - v2, moves
+the error of the holding arm's combination from the wrist angle's quantization to the shoulder angle's and
+does not reduce it; the mean does: docs/identification.md.) The bias is estimated from the log itself as a
+constant: the mean, over the trimmed window, of the filtered gyro less the encoders' body rate
+d(q1 + q2)/dt (the encoders have no bias; the mean of their rate is their net angle over the window's
+length, so the estimate's error is about a count over the log's length). This needs the logged q1 to be a
+measurement independent of the gyro (an encoder); a q1 integrated from the same gyro carries its bias.
+
 Each joint's rows are weighted by the inverse standard deviation of its residual in a first, unweighted
 least-squares fit (two-step weighted least squares). The estimate minimizes
 
@@ -28,7 +40,7 @@ import numpy as np
 from pydrake.solvers import ClarabelSolver, MathematicalProgram
 from scipy.signal import butter, filtfilt
 
-from ..layout import SWING_INPUT
+from ..layout import SWING_INPUT, SWING_STATE
 from ..model import B_ACTUATION
 from ..params import MotorParams, RobotParams
 from .excitation import typical_base
@@ -42,6 +54,11 @@ from .regressor import (
     nominal_theta,
     swing_regressor,
 )
+
+_Q1, _Q2 = SWING_STATE.index("q1"), SWING_STATE.index("q2")  # columns of the logged q (and of v, vdot)
+WRIST_RATE_SOURCES = ("encoder", "encoder+gyro")
+"""Where the fit's wrist rate v1 comes from: the wrist angle's derivative, or its mean with the body gyro
+less v2."""
 
 
 class IdentificationError(ValueError):
@@ -75,6 +92,8 @@ class FitResult:
         residual_rms_nm: RMS of the SDP estimate's residual over all rows.
         rows: rows used; condition_number: of the column-normalized base regressor.
         robot: ``RobotParams`` nearest to theta (see :func:`robot_from_theta`).
+        wrist_rate_source: ``WRIST_RATE_SOURCES``: "encoder+gyro" when the log had a gyro, else "encoder".
+        gyro_bias_radps: the gyro's estimated constant bias (rad/s); None without a gyro.
     """
 
     theta: np.ndarray
@@ -86,10 +105,15 @@ class FitResult:
     rows: int
     condition_number: float
     robot: RobotParams
+    wrist_rate_source: str = WRIST_RATE_SOURCES[0]
+    gyro_bias_radps: float | None = None
 
 
-def differentiate(t: np.ndarray, q: np.ndarray, u: np.ndarray, options: FilterOptions):
-    """(t, q, v, vdot, u) filtered without phase lag and trimmed (see the module docstring)."""
+def differentiate(
+    t: np.ndarray, q: np.ndarray, u: np.ndarray, options: FilterOptions, gyro: np.ndarray | None = None
+):
+    """(t, q, v, vdot, u, gyro bias) filtered without phase lag and trimmed (see the module docstring); the
+    bias is None without ``gyro``."""
     dt = float(np.median(np.diff(t)))
     nyquist = 0.5 / dt
     if not 0.0 < options.cutoff_hz < nyquist:
@@ -100,10 +124,15 @@ def differentiate(t: np.ndarray, q: np.ndarray, u: np.ndarray, options: FilterOp
     b, a = butter(options.order, options.cutoff_hz / nyquist)
     qf, uf = filtfilt(b, a, q, axis=0), filtfilt(b, a, u, axis=0)
     v = np.gradient(qf, dt, axis=0)
+    inner = (t >= t[0] + options.trim_s) & (t <= t[-1] - options.trim_s)
+    bias = None
+    if gyro is not None:
+        body_rate = filtfilt(b, a, gyro)
+        bias = float(np.mean((body_rate - v[:, _Q1] - v[:, _Q2])[inner]))
+        v[:, _Q1] = 0.5 * (v[:, _Q1] + body_rate - bias - v[:, _Q2])
     vdot = np.gradient(v, dt, axis=0)
-    keep = np.arange(len(t))
-    keep = keep[(t >= t[0] + options.trim_s) & (t <= t[-1] - options.trim_s)][:: options.decimate]
-    return t[keep], qf[keep], v[keep], vdot[keep], uf[keep]
+    keep = np.flatnonzero(inner)[:: options.decimate]
+    return t[keep], qf[keep], v[keep], vdot[keep], uf[keep], bias
 
 
 def _schur_block(theta_vars, link: str) -> np.ndarray:
@@ -122,8 +151,10 @@ def fit(
     max_condition_number: float = 1e3,
     max_relative_std: float = 0.1,
     actuator_delay_s: float = 0.0,
+    gyro: np.ndarray | None = None,
 ) -> FitResult:
-    """theta of the robot that logged (t, q, u), with ``params`` (geometry: arm length; prior: the rest).
+    """theta of the robot that logged (t, q, u) and, if logged, the body gyro (N,) rad/s, with ``params``
+    (geometry: arm length; prior: the rest).
 
     Raises :class:`IdentificationError` for a log too short or too poorly excited (a column-normalized
     condition number above ``max_condition_number``, or a base parameter's standard deviation above
@@ -137,6 +168,13 @@ def fit(
         )
     if not (np.all(np.isfinite(q)) and np.all(np.isfinite(u)) and np.all(np.diff(t) > 0)):
         raise IdentificationError("fit: the log has non-finite values or times that do not increase")
+    if gyro is not None:
+        gyro = np.asarray(gyro, float)
+        if gyro.shape != t.shape or not np.all(np.isfinite(gyro)):
+            raise IdentificationError(
+                f"fit: gyro must be (N,) = {t.shape} finite rates (rad/s), one per sample; got shape "
+                f"{gyro.shape}" + ("" if gyro.shape != t.shape else " with non-finite values")
+            )
     base = base_parameters(params)
     needed_s = 2.0 * filter_options.trim_s + 1.0
     if len(t) < 2 or t[-1] - t[0] < needed_s:
@@ -148,7 +186,7 @@ def fit(
         raise IdentificationError(f"fit: actuator_delay_s = {actuator_delay_s!r}: must be >= 0 (s)")
     if actuator_delay_s > 0.0:  # the torque acting at t was commanded at t - delay
         u = np.column_stack([np.interp(t - actuator_delay_s, t, u[:, j]) for j in range(u.shape[1])])
-    tk, qk, vk, ak, uk = differentiate(t, q, u, filter_options)
+    tk, qk, vk, ak, uk, gyro_bias = differentiate(t, q, u, filter_options, gyro)
     Y = swing_regressor(params)(qk, vk, ak)  # (N, 3, P)
     s_left = params.motor.torque_scale[0]
     applied = uk @ B_ACTUATION.T  # (N, 3): B u
@@ -236,6 +274,8 @@ def fit(
         rows,
         cond,
         robot,
+        WRIST_RATE_SOURCES[gyro is not None],
+        gyro_bias,
     )
 
 

@@ -8,12 +8,13 @@ from pathlib import Path
 import numpy as np
 
 from ..disturbance import GM6020_COUNTS_PER_REV
+from ..imu import ImuModel
 from ..params import RobotParams
 from .estimate import DEFAULT_FILTER, FilterOptions, FitResult, fit, with_motor_terms
 from .excitation import FourierExcitation, check, response
 from .regressor import base_parameters, nominal_theta
 from .robot_file import robot_document
-from .simulate import ACTUATOR_DELAY_S, ExcitationLog, simulate_excitation
+from .simulate import ACTUATOR_DELAY_S, BODY_IMU, ExcitationLog, simulate_excitation
 
 DEFAULT_EXCITATION = Path(__file__).with_name("excitation.json")
 """The paper robot's excitation, designed once by ``diagrams/identify.py --design``
@@ -95,13 +96,17 @@ def identify_hidden(
     counts_per_rev: int | None = GM6020_COUNTS_PER_REV,
     filter_options: FilterOptions = DEFAULT_FILTER,
     spacing_m: float = DEFAULT_SPACING_M,
+    imu: ImuModel | None = BODY_IMU,
 ) -> tuple[dict, ExcitationLog, FitResult]:
     """Run ``excitation`` on ``true_robot`` in simulation, fit with ``nominal`` as prior; the summary
     (``identified``: the robot file's content, ``relative_error`` per base parameter, the comparison, the
-    excitation's check), the log and the fit."""
+    excitation's check), the log and the fit. ``imu``: the body gyro logged (None: none, and the fit takes
+    the wrist's rate from its angle)."""
     plan = response(nominal, excitation)
-    log = simulate_excitation(true_robot, nominal, plan, counts_per_rev, ACTUATOR_DELAY_S)
-    result = fit(nominal, log.t, log.q, log.u, filter_options, actuator_delay_s=ACTUATOR_DELAY_S)
+    log = simulate_excitation(true_robot, nominal, plan, counts_per_rev, ACTUATOR_DELAY_S, imu)
+    result = fit(
+        nominal, log.t, log.q, log.u, filter_options, actuator_delay_s=ACTUATOR_DELAY_S, gyro=log.gyro
+    )
     rows = compare(result, true_base(nominal, true_robot))
     summary = {
         "true_robot": true_robot.to_dict(),
@@ -115,12 +120,16 @@ def identify_hidden(
             "duration_s": float(log.t[-1] - log.t[0]),
             "encoder_counts_per_rev": counts_per_rev,
             "actuator_delay_s": ACTUATOR_DELAY_S,
+            "gyro": None if imu is None else imu.spec.name,
         },
         "fit": {
             "rows": result.rows,
             "condition_number": result.condition_number,
             "residual_rms_nm": result.residual_rms_nm,
             "cutoff_hz": filter_options.cutoff_hz,
+            "wrist_rate_source": result.wrist_rate_source,
+            "gyro_bias_radps": result.gyro_bias_radps,
+            "gyro_bias_true_radps": None if imu is None else float(np.mean(imu.biases(len(log.t))[0])),
         },
     }
     return summary, log, result

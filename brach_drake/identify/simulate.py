@@ -4,7 +4,9 @@ The diagram: the swing-model plant of the true robot (continuous), its motors (:
 scale and friction, the identification's model), encoder quantization (``brach_drake.disturbance``), and a
 1 kHz tracker of the excitation's shoulder trajectory (PD plus the nominal model's feed-forward, clipped to
 the motors' torque-speed line). The log holds what the robot reports: time, measured angles, commanded
-torques.
+torques, and the body IMU's gyro: the body's rate v1 + v2 with the IMU model's noise, turn-on bias, bias
+random walk and ADC quantization (:class:`brach_drake.imu.ImuModel`, the ICM-20602, as in
+``hardware.bridge``).
 """
 
 from __future__ import annotations
@@ -18,6 +20,7 @@ from pydrake.systems.primitives import LogVectorOutput
 
 from ..control.chain import MCU_SENSING
 from ..disturbance import GM6020_COUNTS_PER_REV, SensorOptions, add_actuator_delay, add_sensor_chain
+from ..imu import ImuModel
 from ..layout import SWING_INPUT, SWING_STATE
 from ..model import B_ACTUATION, add_swing_robot
 from ..params import MotorParams, RobotParams
@@ -29,6 +32,10 @@ ACTUATOR_DELAY_S = MCU_SENSING.actuator_delay_s
 
 TELEMETRY_PERIOD_S = 1e-3
 """The controller's and the telemetry's period (the firmware's 1 kHz law)."""
+
+BODY_IMU = ImuModel()
+"""The body's IMU in the excitation's simulation: the ICM-20602 at 1 kHz, its datasheet's (uncalibrated)
+turn-on gyro bias, seed 0."""
 
 
 def motor_friction_nm(motor: MotorParams, v_actuated) -> np.ndarray:
@@ -104,11 +111,13 @@ class ExcitationTracker(LeafSystem):
 
 @dataclass(frozen=True, eq=False)
 class ExcitationLog:
-    """What the robot logs during an excitation: t (N,) s, q (N, 3) measured rad, u (N, 2) commanded N m."""
+    """What the robot logs during an excitation: t (N,) s, q (N, 3) measured rad, u (N, 2) commanded N m;
+    gyro (N,) rad/s the body IMU's rate reading (d(q1 + q2)/dt plus its errors), None if not logged."""
 
     t: np.ndarray
     q: np.ndarray
     u: np.ndarray
+    gyro: np.ndarray | None = None
 
 
 def simulate_excitation(
@@ -117,9 +126,16 @@ def simulate_excitation(
     plan: ExcitationResponse,
     counts_per_rev: int | None = GM6020_COUNTS_PER_REV,
     actuator_delay_s: float = ACTUATOR_DELAY_S,
+    imu: ImuModel | None = BODY_IMU,
 ) -> ExcitationLog:
     """Run ``plan`` (designed on ``nominal``) on ``true_robot``; the log the robot would write. The motors
-    apply the command ``actuator_delay_s`` late (whole 1 ms periods)."""
+    apply the command ``actuator_delay_s`` late (whole 1 ms periods). ``imu`` reads the body's true rate at
+    each telemetry sample (None: no gyro in the log)."""
+    if imu is not None and abs(imu.rate_hz * TELEMETRY_PERIOD_S - 1.0) > 1e-9:
+        raise ValueError(
+            f"simulate_excitation: imu.rate_hz = {imu.rate_hz!r}: must be the telemetry's "
+            f"{1.0 / TELEMETRY_PERIOD_S:g} Hz"
+        )
     from pydrake.multibody.plant import MultibodyPlant
 
     builder = DiagramBuilder()
@@ -140,6 +156,7 @@ def simulate_excitation(
     builder.Connect(motors.get_output_port(), plant.get_applied_generalized_force_input_port())
     state_log = LogVectorOutput(measured, builder, TELEMETRY_PERIOD_S)
     command_log = LogVectorOutput(tracker.get_output_port(), builder, TELEMETRY_PERIOD_S)
+    true_log = LogVectorOutput(plant.get_state_output_port(), builder, TELEMETRY_PERIOD_S)
     diagram = builder.Build()
     simulator = Simulator(diagram)
     context = simulator.get_mutable_context()
@@ -150,6 +167,13 @@ def simulate_excitation(
     plant.SetPositionsAndVelocities(plant_context, x0)
     simulator.get_mutable_integrator().set_target_accuracy(1e-6)
     simulator.AdvanceTo(float(plan.t[-1]))
-    xs, us = state_log.FindLog(context), command_log.FindLog(context)
-    n = min(xs.num_samples(), us.num_samples())
-    return ExcitationLog(xs.sample_times()[:n], xs.data().T[:n, SWING_STATE.slice("q")], us.data().T[:n])
+    xs, us, xt = state_log.FindLog(context), command_log.FindLog(context), true_log.FindLog(context)
+    n = min(xs.num_samples(), us.num_samples(), xt.num_samples())
+    gyro = None
+    if imu is not None:
+        x_true = xt.data().T[:n]
+        body_rate = SWING_STATE.read(x_true, "v1") + SWING_STATE.read(x_true, "v2")
+        gyro = imu.sample(body_rate, np.zeros((n, 2))).gyro_radps  # the accelerometer is not used
+    return ExcitationLog(
+        xs.sample_times()[:n], xs.data().T[:n, SWING_STATE.slice("q")], us.data().T[:n], gyro
+    )
