@@ -110,6 +110,8 @@ def _table(nominal, result) -> str:
         f"residual RMS {result.residual_rms_nm:.3g} N m over {result.rows} rows; "
         f"condition number {result.condition_number:.3g}"
     )
+    bias = "" if result.gyro_bias_radps is None else f" (gyro bias {result.gyro_bias_radps:.4g} rad/s)"
+    lines.append(f"wrist rate from: {result.wrist_rate_source}{bias}")
     return "\n".join(lines)
 
 
