@@ -110,6 +110,8 @@ def _table(nominal, result) -> str:
         f"residual RMS {result.residual_rms_nm:.3g} N m over {result.rows} rows; "
         f"condition number {result.condition_number:.3g}"
     )
+    bias = "" if result.gyro_bias_radps is None else f" (gyro bias {result.gyro_bias_radps:.4g} rad/s)"
+    lines.append(f"wrist rate from: {result.wrist_rate_source}{bias}")
     return "\n".join(lines)
 
 
@@ -124,7 +126,9 @@ def main(argv=None) -> int:
         return 0
     if args.log is not None:
         log = read_session_log(args.log)
-        result = fit(nominal, log.t, log.q, log.u, options, actuator_delay_s=args.actuator_delay)
+        result = fit(
+            nominal, log.t, log.q, log.u, options, actuator_delay_s=args.actuator_delay, gyro=log.gyro
+        )
         save_robot(args.out, result.robot, result)
         if args.json:
             print(
@@ -134,6 +138,8 @@ def main(argv=None) -> int:
                         "residual_rms_nm": result.residual_rms_nm,
                         "condition_number": result.condition_number,
                         "rows": result.rows,
+                        "wrist_rate_source": result.wrist_rate_source,
+                        "gyro_bias_radps": result.gyro_bias_radps,
                     }
                 )
             )
