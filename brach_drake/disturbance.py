@@ -213,6 +213,9 @@ class SpatialForceDisturbance(LeafSystem):
 
     Resolves body and point names against ``plant`` (finalized) at construction, so a wrong name fails
     early with the names that exist.
+
+    Output ports:
+        ``spatial_forces``: the ExternallyAppliedSpatialForce of the pushes active at t
     """
 
     def __init__(self, plant: MultibodyPlant, pushes):
@@ -244,6 +247,12 @@ class SwingPushes(LeafSystem):
     Input ``swing_clock`` (2: [swing index, time since its release (s)], index -1 outside swings); output
     ``spatial_forces``: the pushes of ``pushes_by_swing[k]`` active at that swing time while swing k runs
     (a Push's ``start_s`` counts from the swing's release).
+
+    Input ports:
+        ``swing_clock``: [swing index, time since its release (s)]; index -1 outside swings
+
+    Output ports:
+        ``spatial_forces``: the pushes of the running swing active at that swing time
     """
 
     def __init__(self, plant: MultibodyPlant, pushes_by_swing):
@@ -274,6 +283,12 @@ class EncoderQuantizer(LeafSystem):
 
     ``counts_per_rev`` (default the GM6020's 8192) and which angles are quantized (default all three; on
     the robot the passive wrist angle is estimated, not read from an encoder, so exclude it if wanted).
+
+    Input ports:
+        ``state``: a state [q, v]
+
+    Output ports:
+        ``state_measured``: the same with the chosen angles rounded to whole encoder counts
     """
 
     def __init__(
@@ -305,6 +320,12 @@ class SensorNoise(LeafSystem):
 
     Sample k's noise is a pure function of (seed, k), so runs are reproducible and no generator state is
     kept outside the context.
+
+    Input ports:
+        ``in``: the vector to disturb
+
+    Output ports:
+        ``out``: it plus zero-mean Gaussian noise, redrawn every period_s
     """
 
     def __init__(self, std, seed: int, period_s: float = 1e-3):

@@ -66,6 +66,7 @@ class SerialExecutor(Executor):
     """An Executor that runs each task at submit time, in this process (for debugging and comparisons)."""
 
     def submit(self, fn, /, *args, **kwargs) -> Future:
+        """Call ``fn(*args, **kwargs)`` now; a Future holding its result or its exception."""
         future: Future = Future()
         try:
             future.set_result(fn(*args, **kwargs))
@@ -355,19 +356,21 @@ def run_tasks(
 ) -> list[dict]:
     """Run ``worker(task)`` for every task not already done in ``out``; return the records in task order.
 
-    tasks: dicts, each named by ``key(task)`` (a string, unique in the sweep); the record written is
-        ``worker(task)`` plus ``"key"``. A worker that raises gives ``{"key", "error"}`` (retried next run).
-    worker: a picklable top-level callable for process pools and clusters.
-    out: JSON-lines results file, locked for the whole run (see the module docstring), or None for no file.
-    executor: any concurrent.futures.Executor (not shut down here), e.g. a Dask ``Client.get_executor()``;
-        None makes a :func:`process_pool` of ``max_workers`` (default: all cores; 1: serially, in-process).
-    scheduler: a Dask scheduler's address (e.g. ``tcp://10.0.0.5:8786``): run on that cluster
-        (:func:`dask_executor`) instead; not with ``executor``.
-    fresh: discard the earlier results in ``out`` (under the lock) instead of resuming.
-    wait: if another run holds ``out``, wait for it instead of raising :class:`SweepLockedError`.
-    validate: called on each resumed record of a wanted key; raising TypeError/ValueError/KeyError marks
-        the line damaged (warned with its line number, set aside, computed again).
-    progress: a tqdm bar (labelled ``desc``) counting tasks, the finished ones included.
+    - ``tasks``: dicts, each named by ``key(task)`` (a string, unique in the sweep); the record written is
+      ``worker(task)`` plus ``"key"``. A worker that raises gives ``{"key", "error"}`` (retried next run).
+    - ``worker``: a picklable top-level callable for process pools and clusters.
+    - ``out``: JSON-lines results file, locked for the whole run (see the module docstring), or None for no
+      file.
+    - ``executor``: any concurrent.futures.Executor (not shut down here), e.g. a Dask
+      ``Client.get_executor()``; None makes a :func:`process_pool` of ``max_workers`` (default: all cores; 1:
+      serially, in-process).
+    - ``scheduler``: a Dask scheduler's address (e.g. ``tcp://10.0.0.5:8786``): run on that cluster
+      (:func:`dask_executor`) instead; not with ``executor``.
+    - ``fresh``: discard the earlier results in ``out`` (under the lock) instead of resuming.
+    - ``wait``: if another run holds ``out``, wait for it instead of raising :class:`SweepLockedError`.
+    - ``validate``: called on each resumed record of a wanted key; raising TypeError/ValueError/KeyError
+      marks the line damaged (warned with its line number, set aside, computed again).
+    - ``progress``: a tqdm bar (labelled ``desc``) counting tasks, the finished ones included.
     """
     tasks = list(tasks)
     keys = [key(t) for t in tasks]

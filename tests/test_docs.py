@@ -25,7 +25,6 @@ SWING_CLOCK_PAGE = """
 
     .. autoclass:: brach_drake.control.reference.SwingClock
 """
-CLOCK = "brach_drake.control.reference.SwingClock"
 
 
 def sphinx_build(src: Path, out: Path, *extra: str) -> subprocess.CompletedProcess:
@@ -91,9 +90,12 @@ def test_a_leaf_systems_page_lists_its_ports(tmp_path):
 @pytest.mark.parametrize(
     "patch, message",
     [
-        (f"import port_meanings\nport_meanings.MEANINGS.pop({CLOCK!r})\n", "has no stated meaning"),
-        (f"import port_meanings\nport_meanings.MEANINGS[{CLOCK!r}]['no_such_port'] = 'x'\n",
-         "names a port 'no_such_port' the system does not have"),
+        # the class docstring is the one source of a port's meaning: without its port section, none
+        ("from brach_drake.control.reference import SwingClock as C\n"
+         "C.__doc__ = C.__doc__.split('Output ports:')[0]\n", "has no stated meaning"),
+        ("from brach_drake.control.reference import SwingClock as C\n"
+         "C.__doc__ += '\\n    Input ports:\\n        ``no_such_port``: x\\n'\n",
+         "name a port 'no_such_port' the system does not have"),
     ],
     ids=["missing-meaning", "stale-meaning"],
 )

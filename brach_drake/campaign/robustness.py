@@ -11,8 +11,9 @@ and the MPC retries after a miss.
 (``python benchmarks/robustness.py`` is the same command, its results under ``benchmarks/results/``.)
 
 ``oracle`` is the MPC given the plant's true model and state, with no delay or compute latency. ``mcu`` is
-the host-built firmware in lockstep with the Drake plant (:func:`~brach_drake.hardware.in_the_loop.
-run_swing_in_the_loop`): its onboard EKF and iLQR MPC along the uploaded TVLQR knots (Drake's LQR gains),
+the host-built firmware in lockstep with the Drake plant
+(:func:`~brach_drake.hardware.in_the_loop.run_swing_in_the_loop`): its onboard EKF and iLQR MPC along the
+uploaded TVLQR knots (Drake's LQR gains),
 the same perturbed plant, push, encoder counts and actuator delay, its IMU the bridge's ICM-20602 model
 seeded per seed; the firmware closes the gripper itself at its predicted nearest approach, and swings back
 and retries after a miss; each closing counts as a catch as in the simulation (the gripper centre within the

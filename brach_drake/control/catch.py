@@ -204,6 +204,22 @@ class CatchTimer(LeafSystem):
     ``attempt`` (1: current attempt, from 1), ``phase`` (1: CatchPhase), ``catch_log`` (5: [last close time,
     its predicted nearest-approach time, predicted distance, misses so far, time the first attempt was
     reported missed without closing]; times in s, -1 if none).
+
+    Input ports:
+        ``x_hat``: the state estimate [q1, q2, q3, v1, v2, v3]
+        ``u``: the shoulder torque being applied (N m)
+        ``predicted_catch_time_s``: optional: the controller's predicted swing time of the nearest approach
+            (s); unconnected: the timer predicts with the held torque
+        ``predicted_catch_gap_m``: optional: the controller's predicted distance there (m)
+        ``gripper``: the swing gripper's GripperMode
+
+    Output ports:
+        ``close_command``: the swing gripper's command: 1 close, 0 open
+        ``hold_command``: the holding gripper's command: 1 closed
+        ``attempt``: the current catch attempt, from 1
+        ``phase``: the catch logic's CatchPhase
+        ``catch_log``: [last close time, its predicted nearest-approach time, predicted distance, misses so
+            far, time the first attempt was reported missed without closing]; s, -1 if none
     """
 
     def __init__(
@@ -341,6 +357,14 @@ class SwingGripper(LeafSystem):
     Inputs: ``state`` (6: the plant's true x), ``close_command`` (1). Outputs: ``gripper`` (1:
     GripperMode), ``gap`` (1: distance of the gripper centre from the bar axis when closing ended, m;
     -1 before). Discrete state (3): mode, time of the last change, gap.
+
+    Input ports:
+        ``state``: the plant's true x
+        ``close_command``: 1 close, 0 open
+
+    Output ports:
+        ``gripper``: the swing gripper's GripperMode
+        ``gap``: distance of the gripper centre from the bar axis when closing ended (m); -1 before
     """
 
     def __init__(

@@ -78,7 +78,15 @@ _GYRO_M, _TILT = MEASUREMENTS.index("gyro"), MEASUREMENTS.index("tilt_at_rest")
 
 
 class ImuEncoderSensors(LeafSystem):
-    """Input ``state`` (6, the plant's true x). Output ``measurements`` (:data:`MEASUREMENTS`, 4)."""
+    """Input ``state`` (6, the plant's true x). Output ``measurements`` (:data:`MEASUREMENTS`, 4).
+
+    Input ports:
+        ``state``: the plant's true x
+
+    Output ports:
+        ``measurements``: MEASUREMENTS: q2, q3 in whole encoder counts, d(q1 + q2)/dt + bias + noise (rad/s),
+            beta + tilt error (rad)
+    """
 
     def __init__(self, model: SensorModel | None = None):
         super().__init__()
@@ -127,6 +135,15 @@ class SwingStateEstimator(LeafSystem):
     Args:
         velocity_bandwidth_hz: w / 2 pi of the observer (default 30 Hz; see ``docs/control.md``).
         model_params: the controller's nominal model, for the acceleration feedforward (None: none).
+
+    Input ports:
+        ``measurements``: MEASUREMENTS: the encoders' q2, q3, the IMU's body rate (rad/s) and tilt at rest
+            (rad)
+        ``u``: optional: the torque command being applied, for the model's acceleration feedforward (N m)
+        ``role``: optional: a traverse's holding hand; a change restarts the estimate (new swing coordinates)
+
+    Output ports:
+        ``x_hat``: the estimate [q1, q2, q3, v1, v2, v3] at the current sample; zero before the first
     """
 
     def __init__(

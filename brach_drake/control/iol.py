@@ -127,6 +127,16 @@ class TaskSpaceIol(LeafSystem):
     Input ports: ``state`` (6), ``p_desired`` (2), ``pdot_desired`` (2), ``pddot_desired`` (2): the swing
     hand's desired world (x, z) position, velocity and acceleration.
     Output ports: ``u_task`` (2, N m), ``hand_error`` (2, y = p_d - FK(q), m). Direct feedthrough.
+
+    Input ports:
+        ``state``: the swing state x
+        ``p_desired``: the swing hand's desired world (x, z) position (m)
+        ``pdot_desired``: its desired velocity (m/s)
+        ``pddot_desired``: its desired acceleration (m/s^2)
+
+    Output ports:
+        ``u_task``: the task-space torque u_task (N m)
+        ``hand_error``: y = p_d - FK(q) (m)
     """
 
     def __init__(self, model: SwingModel, params: IolParams | None = None):

@@ -203,6 +203,16 @@ class SwingMpc(LeafSystem):
         plans: one SwingPlan per swing index (grid, cost and goal of its re-plans).
         params: the controller's nominal model (default each plan's own).
         options: :class:`MpcOptions`.
+
+    Input ports:
+        ``x_hat``: the state estimate
+        ``swing_clock``: [swing_index, time since that swing started (s)]; index -1: no swing, zero torque
+        ``attempt``: optional: the catch logic's attempt number (unconnected: 1); an increase starts a retry
+
+    Output ports:
+        ``u``: the saturated shoulder torques (N m), held between ticks
+        ``predicted_catch_time_s``: swing time of the hand's nearest approach to the bar (s)
+        ``predicted_catch_gap_m``: the distance there (m)
     """
 
     def __init__(self, plans: Sequence, params: RobotParams | None = None, options: MpcOptions | None = None):

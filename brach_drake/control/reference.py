@@ -175,7 +175,11 @@ def as_references(plans) -> list[ReferenceTrajectories]:
 
 class SwingClock(LeafSystem):
     """The swing clock of a single swing: output ``swing_clock`` (2) = [0, t - start_s] from ``start_s`` on,
-    [-1, 0] before (no swing active). The traverse's sequencer outputs the same signal for its swings."""
+    [-1, 0] before (no swing active). The traverse's sequencer outputs the same signal for its swings.
+
+    Output ports:
+        ``swing_clock``: [0, t - start_s] from start_s on, [-1, 0] before (no swing active)
+    """
 
     def __init__(self, start_s: float = 0.0):
         super().__init__()
@@ -217,6 +221,19 @@ class SwingReference(LeafSystem):
     ``u_desired`` (2: u*), ``p_desired``, ``pdot_desired``, ``pddot_desired`` (2 each: hand x, z), and
     ``active`` (1: 1 while a swing is active, else 0). While no swing is active the references are those
     of swing 0 at its start, at rest (a consumer gated by ``active`` does not use them).
+
+    Input ports:
+        ``swing_clock``: [swing_index, time since that swing started (s)]; index -1: no swing active
+
+    Output ports:
+        ``q_desired``: the active plan's q2, q3 (rad)
+        ``v_desired``: their rates (rad/s)
+        ``x_desired``: the plan's whole state [q, v]
+        ``u_desired``: the plan's u* (N m)
+        ``p_desired``: the swing hand's desired (x, z) (m)
+        ``pdot_desired``: its desired velocity (m/s)
+        ``pddot_desired``: its desired acceleration (m/s^2)
+        ``active``: 1 while a swing is active, else 0
     """
 
     def __init__(self, references):

@@ -232,6 +232,15 @@ class TvlqrTracker(LeafSystem):
         torque_limit_nm, rate_hz: saturation and sample rate.
         prediction_period_s, prediction_horizon_s: how often and how far ahead the approach is predicted
             (s; semi-implicit Euler steps of 2 ms).
+
+    Input ports:
+        ``x_hat``: the state estimate [q1 q2 q3 v1 v2 v3]
+        ``swing_clock``: [swing_index, time since that swing started (s)]; index -1: no swing, zero torque
+
+    Output ports:
+        ``u``: the saturated shoulder torques (N m), held between samples
+        ``predicted_catch_time_s``: swing time of the hand's nearest approach to the bar under this law (s)
+        ``predicted_catch_gap_m``: the distance there (m)
     """
 
     def __init__(

@@ -291,6 +291,9 @@ class FirmwareBridge(LeafSystem):
     at t = k ms, then quantizes; both saturate at full scale as the real sensor does.
 
     Discrete state (8): torque (2), grippers (2), enable, IMU point velocity (2), its valid flag.
+
+    Output ports:
+        ``motor_enable``: 1 while the firmware enables the motors
     """
 
     def __init__(

@@ -159,7 +159,19 @@ _KEEP = 64
 
 
 class HardwareInterface(LeafSystem):
-    """See the module docstring. ``link`` needs ``write(bytes)`` and ``read_available() -> bytes``."""
+    """See the module docstring. ``link`` needs ``write(bytes)`` and ``read_available() -> bytes``.
+
+    Input ports:
+        ``command``: optional: a CommandQueue, the tuple of requests so far; each is sent once, in order
+
+    Output ports:
+        ``state``: latest telemetry [q1, q2, q3, v1, v2, v3] (zeros before the first telemetry)
+        ``torque``: latest applied shoulder torques [tau2, tau3] (N m)
+        ``mode``: the MCU's Mode, -1 before telemetry
+        ``gripper_states``: left, right GripperState
+        ``telemetry``: the latest Telemetry or None
+        ``status``: the whole HwState (link statistics, results of requests, events)
+    """
 
     def __init__(
         self,

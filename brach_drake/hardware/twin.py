@@ -36,7 +36,15 @@ class FirmwareEstimateTwin(LeafSystem):
 
     The swing starts at t = 0 at firmware tick ``start_tick``: the MCU's EKF ran held (both hands on their
     bars, the robot at rest) on ticks 0 .. start_tick - 1, and so does the twin, on the readings of the
-    plant's initial state with the IMU errors of those ticks (``imu``, the bridge's model)."""
+    plant's initial state with the IMU errors of those ticks (``imu``, the bridge's model).
+
+    Input ports:
+        ``state``: the plant's x
+        ``u``: the shoulder torques the MCU applied at this tick (N m): the EKF's prediction input
+
+    Output ports:
+        ``x_hat``: the MCU's estimate at this tick (direct feedthrough)
+    """
 
     def __init__(self, params: RobotParams = PAPER_ROBOT, holding_hand: int = Hand.LEFT, start_tick: int = 0,
                  imu: ImuModel | None = DEFAULT_IMU):

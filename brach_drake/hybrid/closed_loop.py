@@ -277,6 +277,14 @@ class HybridMpc(LeafSystem):
     the bars are. Input ``ladder_state`` (10, measured, physical), ``gripper_state``
     (:data:`~brach_drake.traverse.gripper.GRIPPER_STATE`); outputs ``u`` (2, physical shoulder torques) and
     ``command`` (2, gripper close commands), held between samples.
+
+    Input ports:
+        ``ladder_state``: the measured physical ladder state (shoulders in whole encoder counts)
+        ``gripper_state``: both grippers' states (GRIPPER_STATE): the catch is switched on their report
+
+    Output ports:
+        ``u``: physical shoulder torques [left, right] (N m), held between samples
+        ``command``: left, right gripper commands: 1 close, 0 open
     """
 
     def __init__(self, problem: MultiPhaseProblem, plan: HybridPlan, ladder: Ladder, origin,

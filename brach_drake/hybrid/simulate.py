@@ -113,6 +113,12 @@ class HybridTracker(LeafSystem):
 
     Input ``ladder_state`` (10, physical); output ``u`` (2, physical shoulder torques [left, right], N m).
     The output is the discrete state (held between samples).
+
+    Input ports:
+        ``ladder_state``: the physical ladder state
+
+    Output ports:
+        ``u``: physical shoulder torques [left, right] (N m), held between samples
     """
 
     def __init__(self, plan: HybridPlan, gains: TrackingGains, lqr_gains=None, origin=(0.0, 0.0),
@@ -152,7 +158,11 @@ class GripperSchedule(LeafSystem):
     """The gripper commands of a plan, a function of time: output ``command`` (2: left, right; 1 close,
     0 open). The base hand holds through its phase and opens at a release or at the catch that ends it
     (except the last, after which both hands hold); a catching hand starts closing ``closing_time_s``
-    before its catch."""
+    before its catch.
+
+    Output ports:
+        ``command``: left, right gripper commands: 1 close, 0 open
+    """
 
     def __init__(self, plan: HybridPlan, closing_time_s: float):
         super().__init__()

@@ -68,6 +68,15 @@ class SwingTorqueMap(LeafSystem):
     Inputs ``u_swing`` (2: the swing controller's), ``u_hold`` (2: the hold controller's),
     ``swing_active`` (1: > 0.5 selects ``u_swing``), ``holding_hand`` (1); output ``u`` (2: left, right
     shoulder, :func:`~brach_drake.traverse.plant.swing_torque_to_actuation`). Direct feedthrough.
+
+    Input ports:
+        ``u_swing``: the swing controller's [tau2, tau3] (N m)
+        ``u_hold``: the hold controller's [tau2, tau3] (N m)
+        ``swing_active``: > 0.5 selects u_swing
+        ``holding_hand``: the holding hand (LEFT or RIGHT)
+
+    Output ports:
+        ``u``: left, right shoulder torques (N m)
     """
 
     def __init__(self):

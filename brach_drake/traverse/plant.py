@@ -215,6 +215,16 @@ class LadderInterface(LeafSystem):
     Inputs: ``plant_state`` (10), ``u`` (2: physical shoulder torques [left, right], N m), ``jaw_forces``
     (4, :data:`JAW_FORCES`). Outputs: ``ladder_state`` (10, :data:`LADDER_STATE`, physical), ``actuation``
     (2: for the plant's actuation input), ``spatial_forces`` (the jaw forces on the plant's arm bodies).
+
+    Input ports:
+        ``plant_state``: the ladder plant's state, rooted at the holding hand
+        ``u``: physical shoulder torques [left, right] (N m)
+        ``jaw_forces``: the grippers' jaw forces (JAW_FORCES)
+
+    Output ports:
+        ``ladder_state``: the physical ladder state (LADDER_STATE)
+        ``actuation``: for the plant's actuation input
+        ``spatial_forces``: the jaw forces on the plant's arm bodies
     """
 
     def __init__(self, params: RobotParams, arm_body_indices):

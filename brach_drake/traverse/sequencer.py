@@ -265,6 +265,27 @@ class Sequencer(LeafSystem):
         ``signals``: all of these at once (layout ``_REFERENCE``; :func:`add_signal_demultiplexer` splits it
         into the ports above with a C++ Demultiplexer, which is what the traverse diagram uses);
         ``sequencer_state`` (the discrete state, :attr:`state_layout`, for logs).
+
+    Input ports:
+        ``ladder_state``: the physical ladder state
+        ``gripper_state``: the grippers' state (GRIPPER_STATE)
+        ``predicted_catch_time_s``: s after the release: the swing controller's, or NaN for the plan's T
+        ``predicted_catch_gap_m``: optional: the controller's predicted distance of the nearest approach (m);
+            unconnected or NaN: no early miss report
+
+    Output ports:
+        ``signals``: all of these at once (split by add_signal_demultiplexer)
+        ``q_desired``: the hold controller's reference angles (rad)
+        ``v_desired``: its reference rates (rad/s)
+        ``u_feedforward``: its feedforward torque (N m)
+        ``swing_clock``: [swing index, time since its release (s)]; index -1 outside swings
+        ``swing_active``: 1 from the swing controller's first sample after the release to the catch
+        ``hold_active``: 1 - swing_active, for the hold controller's active input
+        ``holding_hand``: the holding hand (LEFT or RIGHT)
+        ``gripper_command``: left, right gripper commands
+        ``attempt``: the current swing's catch attempt, from 1
+        ``swing_state``: the state estimate x_hat in swing coordinates, wrapped to the reference's branch
+        ``sequencer_state``: the discrete state (state_layout), for logs
     """
 
     def __init__(

@@ -140,7 +140,6 @@ PENDING_MODULES: dict[str, int] = {
     "brach_drake.hardware.link_mpc": 1,
     "brach_drake.hardware.pil": 1,
     "brach_drake.hardware.session": 4,
-    "brach_drake.sweep": 7,
     "brach_drake.traverse": 2,
     "brach_drake.traverse.animation": 1,
     "brach_drake.traverse.gripper": 3,

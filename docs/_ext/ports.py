@@ -4,13 +4,12 @@ For each LeafSystem subclass of ``brach_drake`` that autodoc documents, the exte
 (:mod:`system_factories`), reads its input and output ports through pydrake (``num_input_ports``,
 ``get_input_port(i).get_name()``, ``.size()``, the abstract value's type) and appends a table of name,
 size and meaning to the class's docstring. The meaning comes from the class docstring's port sections
-(``Ports:``, ``Input ports:``, ``Output ports:``; one entry ``name`` (size): meaning per port)
-or, until every class has those sections, from :data:`port_meanings.MEANINGS`.
+(``Ports:``, ``Input ports:``, ``Output ports:``; one entry ``name`` (size): meaning per port), the one
+source of a port's meaning.
 
 Each of these is a warning (so a failure of the ``-W`` build):
 - a port with no stated meaning, or a docstring size that differs from the built port's;
-- a meaning stated both in the docstring and in the table;
-- a stated meaning for a port the system does not have (a stale docstring or table entry);
+- a stated meaning for a port the system does not have (a stale docstring entry);
 - a LeafSystem subclass of ``brach_drake`` with no factory, or whose factory fails;
 - a LeafSystem subclass or a module of the package that no page documents (checked when the build ends).
 """
@@ -22,7 +21,6 @@ import inspect
 import pkgutil
 import re
 
-from port_meanings import MEANINGS
 from sphinx.util import logging
 from system_factories import FACTORIES, Fixtures
 
@@ -189,7 +187,6 @@ def process_docstring(app, what, name, obj, options, lines) -> None:
     ports = read_ports(system)
     stated = docstring_ports(obj.__doc__)
     from_docstring = {port: meaning for port, (_, meaning) in stated.items()}
-    from_table = MEANINGS.get(key, {})
     names = {p for _, p, _ in ports}
     sizes = {p: size for _, p, size in ports}
     for port, (size, _) in stated.items():
@@ -198,15 +195,10 @@ def process_docstring(app, what, name, obj, options, lines) -> None:
         if m and port in sizes and m[1] != sizes[port]:
             logger.warning("%s: the class docstring says port %r has size %s, the built system %s", key,
                            port, m[1], sizes[port], type="ports", subtype="size")
-    for port in sorted(set(from_docstring) & set(from_table)):
-        logger.warning("%s: port %r has a meaning in the class docstring and in port_meanings.MEANINGS; "
-                       "delete the table's", key, port, type="ports", subtype="duplicate")
-    for source, given in (("the class docstring's 'Ports:'", from_docstring),
-                          ("port_meanings.MEANINGS", from_table)):
-        for port in sorted(set(given) - names):
-            logger.warning("%s: %s names a port %r the system does not have (ports: %s)", key, source,
-                           port, ", ".join(sorted(names)), type="ports", subtype="stale")
-    lines.extend(ports_table(key, ports, {**from_table, **from_docstring}))
+    for port in sorted(set(from_docstring) - names):
+        logger.warning("%s: the class docstring's port sections name a port %r the system does not have "
+                       "(ports: %s)", key, port, ", ".join(sorted(names)), type="ports", subtype="stale")
+    lines.extend(ports_table(key, ports, from_docstring))
 
 
 def check_coverage(app, env) -> None:
@@ -222,9 +214,6 @@ def check_coverage(app, env) -> None:
     for key in sorted(set(FACTORIES) - set(leaf_systems())):
         logger.warning("docs/_ext/system_factories.py has a factory for %s, which is not a LeafSystem of %s",
                        key, PACKAGE, type="ports", subtype="factory")
-    for key in sorted(set(MEANINGS) - set(leaf_systems())):
-        logger.warning("port_meanings.MEANINGS names %s, which is not a LeafSystem of %s", key, PACKAGE,
-                       type="ports", subtype="stale")
 
 
 def setup(app):
