@@ -88,3 +88,18 @@ def test_the_firmware_retries_a_missed_catch_and_catches():
     assert catch["caught"] and catch["attempts"] == 2 and len(catch["gaps_m"]) == 2
     assert catch["gaps_m"][1] <= radius and catch["close_commands_s"][1] > retry[0][0]
     assert run["mode"] == "HOLD" and run["faults"] == []
+
+
+def test_the_arm_build_in_qemu_catches_the_campaign_swing_as_the_host_build_does():
+    """``--board pil``: the same seed's campaign swing with the ARM build on the emulated Cortex-M4F (float32
+    on the FPU) ends where the host build's does, to a fraction of the capture radius."""
+    args = robustness.campaign_args(
+        ["--controllers", "mcu", "--board", "pil", "--seeds", "2:3", "--workers", "1"]
+    )
+    (task,) = robustness.campaign_tasks(args)
+    assert task["board"] == "pil"
+    pil = robustness.run_one(task)
+    sil = robustness.run_one({k: v for k, v in task.items() if k != "board"})
+    assert pil["caught"] and sil["caught"]
+    assert abs(pil["final_distance_m"] - sil["final_distance_m"]) < 0.5e-3
+    assert abs(pil["close_command_s"] - sil["close_command_s"]) <= 2e-3  # the same close, to 2 ticks

@@ -5,7 +5,8 @@ and the MPC retries after a miss.
 
     brach-drake campaign [--controllers pid,pid_iol,tvlqr,mpc,oracle,mcu] [--seeds 0:200]
         [--force 2 6] [--push-body arm_right] [--mismatch 0.1] [--delay-s 0.001] [--spacing 0.4]
-        [--robot FILE] [--plant FILE] [--workers 2 | --scheduler ADDRESS] [--out FILE.jsonl]
+        [--robot FILE] [--plant FILE] [--board sil|pil] [--workers 2 | --scheduler ADDRESS]
+        [--out FILE.jsonl]
         [--plots DIR] [--fresh] [--wait] [--json]
 
 (``python benchmarks/robustness.py`` is the same command, its results under ``benchmarks/results/``.)
@@ -17,7 +18,9 @@ uploaded TVLQR knots (Drake's LQR gains),
 the same perturbed plant, push, encoder counts and actuator delay, its IMU the bridge's ICM-20602 model
 seeded per seed; the firmware closes the gripper itself at its predicted nearest approach, and swings back
 and retries after a miss; each closing counts as a catch as in the simulation (the gripper centre within the
-capture radius when the closing ends).
+capture radius when the closing ends). ``--board pil`` runs the mcu's ARM build on an emulated Cortex-M4F
+(QEMU, :class:`~brach_drake.hardware.pil.PilFirmware`) instead of the host build: minutes per seed, for a
+few seeds.
 
 ``--robot FILE`` (a robot file, :mod:`brach_drake.identify.robot_file`) is the controllers' model: the swing
 is planned on it, the controllers' gains and MPC use it, and the MCU gets it in its HELLO. The plant is
@@ -56,6 +59,8 @@ from ..sweep import add_sweep_arguments, run_tasks, sweep_options, task_key, wri
 from .robots import add_robot_arguments, controller_robot, plant_robot, robot_fields
 
 CAMPAIGN_CONTROLLERS = (*SWING_CONTROLLERS, "oracle", "mcu")
+BOARDS = ("sil", "pil")
+"""The ``mcu`` controller's firmware builds: the host build, or the ARM build in QEMU."""
 MCU_TAIL_S = 3.0
 """How long the in-the-loop run may go on after T (s): past the firmware's last retry (2 retries of 1.6 T
 and their closings); a run stops 0.05 s after the firmware's swing ended."""
@@ -115,6 +120,7 @@ def mcu_swing(task: dict, plant: RobotParams, pushes) -> tuple[dict, dict]:
         closing_time_s=CatchParams().closing_time_s,
         tail_s=MCU_TAIL_S,
         params=robot,
+        board=task.get("board", "sil"),
     )
 
 
@@ -337,6 +343,13 @@ def campaign_args(argv: list[str] | None = None, default_out: Path = DEFAULT_OUT
         default=10,
         help="iLQR iterations per re-plan (default 10)",
     )
+    ap.add_argument(
+        "--board",
+        choices=BOARDS,
+        default="sil",
+        help="the mcu controller's firmware: the host build (sil, default) or the ARM build on an emulated "
+        "Cortex-M4F in QEMU (pil: minutes per seed, for a few seeds)",
+    )
     add_robot_arguments(ap)
     add_sweep_arguments(ap, workers=2)
     ap.add_argument(
@@ -378,7 +391,10 @@ def campaign_tasks(args: argparse.Namespace) -> list[dict]:
         "mpc_terminal_cost": args.mpc_terminal_cost,
         **robot_fields(args),
     }
-    return [dict(common, controller=c, seed=s) for s in args.seeds for c in args.controllers]
+    # the board only when not the default, so the default's keys stay those of earlier runs
+    board = {"board": args.board} if args.board != "sil" else {}
+    return [dict(common, controller=c, seed=s, **(board if c == "mcu" else {}))
+            for s in args.seeds for c in args.controllers]
 
 
 def main(argv: list[str] | None = None, default_out: Path = DEFAULT_OUT) -> dict:
@@ -400,6 +416,7 @@ def main(argv: list[str] | None = None, default_out: Path = DEFAULT_OUT) -> dict
         wall_time_s=time.perf_counter() - start,
         machine=platform.platform(),
         **robot_fields(args, summary=True),
+        mcu_board=args.board,
         executor=args.scheduler or f"{args.workers} local worker processes",
     )
     summary_path = args.out.with_suffix(".json")
@@ -421,7 +438,7 @@ def main(argv: list[str] | None = None, default_out: Path = DEFAULT_OUT) -> dict
 
 
 __all__ = [
-    "CAMPAIGN_CONTROLLERS", "DEFAULT_OUT", "MCU_TAIL_S", "PUSH_BODIES", "PUSH_WINDOW", "campaign_args",
-    "campaign_plan", "campaign_tasks", "main", "mcu_swing", "perturbed_plant", "plot", "run_mcu", "run_one",
-    "summarize", "swing_pushes",
+    "BOARDS", "CAMPAIGN_CONTROLLERS", "DEFAULT_OUT", "MCU_TAIL_S", "PUSH_BODIES", "PUSH_WINDOW",
+    "campaign_args", "campaign_plan", "campaign_tasks", "main", "mcu_swing", "perturbed_plant", "plot",
+    "run_mcu", "run_one", "summarize", "swing_pushes",
 ]

@@ -369,19 +369,26 @@ def onboard_catch_swing(
     closing_time_s: float = 0.1,
     tail_s: float = 3.0,
     params=PAPER_ROBOT,
+    board: str = "sil",
 ) -> tuple[dict, dict]:
     """One swing of the MCU alone (the robustness campaign's ``mcu``): the host-built firmware with its
     onboard EKF, MPC, time-adaptive catch and swing-back retry along ``schedule`` (TVLQR knots of ``plan``,
     uploaded with the onboard MPC on) in the loop with the ``plant_params`` robot under ``pushes``, encoder
     counts and the actuator delay, its IMU the ICM-20602 model seeded by ``seed``; ``params``: the
-    controllers' robot (the plan's, and HELLO's). The run goes on until
+    controllers' robot (the plan's, and HELLO's); ``board``: ``"sil"`` the host build
+    (:class:`~.bridge.SilFirmware`), ``"pil"`` the ARM build on the emulated Cortex-M4F
+    (:class:`~.pil.PilFirmware`, QEMU). The run goes on until
     0.05 s after the firmware's swing ended (``tail_s`` after T at the latest). Returns (the run of
     :func:`run_swing_in_the_loop`, its catch judged by :func:`gripper_catch`)."""
     from ..imu import ImuModel
     from .bridge import SilFirmware
+    from .pil import PilFirmware
     from .session import OnboardMpc
 
-    with SilFirmware() as sil:
+    boards = {"sil": SilFirmware, "pil": PilFirmware}
+    if board not in boards:
+        raise ValueError(f"onboard_catch_swing: board = {board!r}; choose one of {sorted(boards)}")
+    with boards[board]() as sil:
         run = run_swing_in_the_loop(
             plan,
             sil,
