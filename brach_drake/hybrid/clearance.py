@@ -131,13 +131,28 @@ def trajectory_gaps(geo, qs, bars, pairs):
 
 
 @njit(cache=True)
-def _closest_point_velocity(geo, x, bar, link):
-    """(velocity (2) of the point c(t*) of ``link`` closest to ``bar``, its Jacobian d c / d q (2, 5) with t*
-    held) at the free state x."""
-    seg, J = link_segments(geo, x[:5])
-    _, t, _ = segment_point_distance(seg[link, 0], seg[link, 1], bar)
-    Jc = (1.0 - t) * J[link, 0] + t * J[link, 1]
-    return Jc @ x[5:10], Jc
+def _endpoint_velocities(J, v, out):
+    """The links' endpoint velocities J v into ``out`` (3, 2, 2) (no allocation)."""
+    for link in range(3):
+        for end in range(2):
+            for r in range(2):
+                acc = 0.0
+                for c in range(5):
+                    acc += J[link, end, r, c] * v[c]
+                out[link, end, r] = acc
+
+
+@njit(cache=True)
+def _closest_speed(seg, vel, bar, link):
+    """(t*, |v_c|) of the point c(t*) of ``link`` closest to ``bar``: v_c = (1 - t*) v_a + t* v_b, from the
+    links' segments and endpoint velocities (scalars only)."""
+    ax, az = seg[link, 0, 0], seg[link, 0, 1]
+    abx, abz = seg[link, 1, 0] - ax, seg[link, 1, 1] - az
+    den = abx * abx + abz * abz
+    t = 0.0 if den <= 0.0 else min(max(((bar[0] - ax) * abx + (bar[1] - az) * abz) / den, 0.0), 1.0)
+    vx = (1.0 - t) * vel[link, 0, 0] + t * vel[link, 1, 0]
+    vz = (1.0 - t) * vel[link, 0, 1] + t * vel[link, 1, 1]
+    return t, np.sqrt(vx * vx + vz * vz + 1e-12)
 
 
 @njit(cache=True)
@@ -151,31 +166,45 @@ def swept_gaps(geo, xs, step_s, bars, pairs):
     knot keeps the gap above it in between, where the knots alone would let a hand tunnel through a bar
     (a hand at 3 m/s moves 3 cm in a 10 ms step, more than a bar's diameter). The gap's gradient is the
     closed form of :func:`pair_gaps`, the speed term's in the velocities too (v_c = J_c v, t* does not
-    depend on v); its configuration part by central differences (relative error ~1e-9)."""
+    depend on v); its configuration part by central differences (relative error ~1e-9). The links'
+    segments are computed once per knot and perturbation, shared by every pair."""
     N = xs.shape[0]
     n = pairs.shape[0]
     out = np.empty((N, n))
     grads = np.zeros((N, n, 10))
     eps = 1e-6
     half = 0.5 * step_s
+    vel = np.empty((3, 2, 2))
+    seg_pm = np.empty((2, 5, 3, 2, 2))  # the segments at q + eps e_c (0) and q - eps e_c (1)
+    vel_pm = np.empty((2, 5, 3, 2, 2))  # their endpoint velocities J(q +- eps e_c) v
     for i in range(N):
         x = xs[i].copy()
+        v = x[5:10]
         g, G = pair_gaps(geo, x[:5], bars, pairs)
+        seg, J = link_segments(geo, x[:5])
+        _endpoint_velocities(J, v, vel)
+        for c in range(5):
+            x0 = x[c]
+            for side in range(2):
+                x[c] = x0 + eps if side == 0 else x0 - eps
+                sg, Jp = link_segments(geo, x[:5])
+                seg_pm[side, c] = sg
+                _endpoint_velocities(Jp, v, vel_pm[side, c])
+            x[c] = x0
         for k in range(n):
             link, bar = pairs[k, 0], pairs[k, 1]
-            vc, Jc = _closest_point_velocity(geo, x, bars[bar], link)
-            speed = np.sqrt(vc @ vc + 1e-12)
+            t, speed = _closest_speed(seg, vel, bars[bar], link)
+            vx = (1.0 - t) * vel[link, 0, 0] + t * vel[link, 1, 0]
+            vz = (1.0 - t) * vel[link, 0, 1] + t * vel[link, 1, 1]
             out[i, k] = g[k] - half * speed
             grads[i, k, :5] = G[k]
-            grads[i, k, 5:] = -half * (vc / speed) @ Jc
-            for c in range(5):
-                x0 = x[c]
-                x[c] = x0 + eps
-                up, _ = _closest_point_velocity(geo, x, bars[bar], link)
-                x[c] = x0 - eps
-                down, _ = _closest_point_velocity(geo, x, bars[bar], link)
-                x[c] = x0
-                grads[i, k, c] -= half * (np.sqrt(up @ up + 1e-12) - np.sqrt(down @ down + 1e-12)) / (2 * eps)
+            for c in range(5):  # d |v_c| / d v = (v_c / |v_c|) J_c, J_c = (1 - t*) J_a + t* J_b
+                jx = (1.0 - t) * J[link, 0, 0, c] + t * J[link, 1, 0, c]
+                jz = (1.0 - t) * J[link, 0, 1, c] + t * J[link, 1, 1, c]
+                grads[i, k, 5 + c] = -half * (vx * jx + vz * jz) / speed
+                _, up = _closest_speed(seg_pm[0, c], vel_pm[0, c], bars[bar], link)
+                _, down = _closest_speed(seg_pm[1, c], vel_pm[1, c], bars[bar], link)
+                grads[i, k, c] -= half * (up - down) / (2 * eps)
     return out, grads
 
 
