@@ -105,7 +105,11 @@ def test_the_hands_bars_are_exempt_and_the_body_never():
     swing, fly = phase_pairs(PAPER_ROBOT, leap.bars, leap.x0, ["release", None], [None, (0.7, 0.0)])
     assert set(swing.exempt) == {(BASE_ARM, 1), (SWING_ARM, 0)}
     assert set(fly.exempt) == {(BASE_ARM, 1), (SWING_ARM, 2)}
-    assert len(swing.pairs) == 3 * 3 - 2 and all((BODY, b) in map(tuple, swing.pairs) for b in range(3))
+    # bar 2, 0.7 m from the held bar 1, is beyond the links' reach while the swing holds bar 1: not checked
+    assert {tuple(p) for p in swing.pairs} == {(BASE_ARM, 0), (BODY, 0), (BODY, 1), (SWING_ARM, 1)}
+    rng = np.random.default_rng(3)
+    for q in rng.uniform(-np.pi, np.pi, size=(2000, 3)):  # any pose about bar 1: bar 2 stays out of reach
+        assert _brute_gaps(np.concatenate([leap.bars[1], q]), leap.bars)[:, 2].min() > 0.0
     bars = np.array([[-0.3, 0.0], [0.0, 0.0], [0.3, 0.0], [0.6, 0.0]])
     from brach_drake.hybrid.continuous import ContinuousOptions, continuous_problem
     from brach_drake.params import Ladder

@@ -230,13 +230,23 @@ class PhaseBars:
     exempt: tuple[tuple[int, int], ...]
 
 
-def phase_pairs(params: RobotParams, bars, x0, events, catch_bars) -> list[PhaseBars]:
+def _reach_m(params: RobotParams) -> float:
+    """How far from a held bar's axis any point of a link's surface can be (m): the farther of the swing
+    hand (2 L) and the body's end (L + L_b), plus the thickest link's half-width."""
+    return (max(2 * params.arm_length_m, params.arm_length_m + params.body_length_m)
+            + max(ARM_WIDTH_M, BODY_WIDTH_M) / 2)
+
+
+def phase_pairs(params: RobotParams, bars, x0, events, catch_bars, clearance_m: float = 0.0
+                ) -> list[PhaseBars]:
     """The checked link-bar pairs of each phase of a plan (module docstring).
 
     ``bars`` (n, 2): bar axes in the plan's coordinates; ``x0``: the plan's start state (the free state of
     :mod:`.flight`, base hand = the labelling's left); ``events`` per phase ("release", "catch" or None);
     ``catch_bars`` per phase: the (x, z) the swing hand catches at the phase's end, or None (it must be one of
-    ``bars``)."""
+    ``bars``). In a phase whose base hand holds a bar (every phase but a flight), a bar farther from the held
+    one than the links reach (:func:`_reach_m`) plus its radius and ``clearance_m`` cannot come within the
+    clearance, so its pairs are not checked."""
     from .flight import hand_right, model_vector
 
     bars = np.asarray(bars, float).reshape(-1, 2)
@@ -244,6 +254,8 @@ def phase_pairs(params: RobotParams, bars, x0, events, catch_bars) -> list[Phase
     base_bar = _bar_at(bars, x0[:2], _AT_BAR_M)
     swing_bar = _bar_at(bars, hand_right(model_vector(params), x0[:5]), _AT_BAR_M)
     out = []
+    holding = base_bar is not None  # the base hand holds base_bar (until a release)
+    far_m = _reach_m(params) + params.bar_radius_m + float(clearance_m)
     for j, (event, catch) in enumerate(zip(events, catch_bars, strict=True)):
         exempt = []
         if base_bar is not None:
@@ -257,11 +269,15 @@ def phase_pairs(params: RobotParams, bars, x0, events, catch_bars) -> list[Phase
                 raise ValueError(f"phase {j}: catch bar {tuple(catch)} is not one of the bars "
                                  f"{bars.tolist()}")
             exempt.append((SWING_ARM, catch_bar))
-        out.append(PhaseBars(checked_pairs(len(bars), exempt), tuple(exempt)))
+        pairs = checked_pairs(len(bars), exempt)
+        if holding:
+            reachable = np.hypot(*(bars - bars[base_bar]).T) <= far_m
+            pairs = pairs[reachable[pairs[:, 1]]]
+        out.append(PhaseBars(pairs, tuple(exempt)))
         if event == "catch":  # the catching hand becomes the base, the trailing hand lets go of its bar
-            base_bar, swing_bar = catch_bar, base_bar
+            base_bar, swing_bar, holding = catch_bar, base_bar, True
         elif event == "release":  # the base hand lets go: its bar stays exempt for the flight
-            swing_bar = None
+            swing_bar, holding = None, False
     return out
 
 

@@ -166,7 +166,8 @@ class MultiPhaseProblem:
             self._geo = _clearance.geometry_vector(self.params)
             self._pairs = _clearance.phase_pairs(self.params, self.bars, self.x0,
                                                  [p.event for p in self.phases],
-                                                 [p.catch_bar for p in self.phases])
+                                                 [p.catch_bar for p in self.phases],
+                                                 clearance_m=self.bar_clearance_m)
 
     def models(self) -> list[RobotPhase]:
         """The phases as :class:`.phases.RobotPhase` models of the solver."""
