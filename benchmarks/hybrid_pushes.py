@@ -3,8 +3,9 @@ loop (:mod:`brach_drake.hybrid.closed_loop`: MPC through the phases, the adaptiv
 fallback) under one random push per swing, with mass/inertia mismatch between the plant and the controller.
 
     python benchmarks/hybrid_pushes.py --mode continuous|ricochetal [--seeds 0:50] [--force 2 6]
-        [--mismatch 0.1] [--bars 5] [--spacing 0.3] [--leap 0.7] [--open-loop] [--workers 2]
-        [--out benchmarks/results/hybrid_pushes_<mode>.jsonl] [--fresh] [--json]
+        [--mismatch 0.1] [--bars 5] [--spacing 0.3] [--leap 0.7] [--open-loop]
+        [--workers 2 | --scheduler ADDRESS] [--out benchmarks/results/hybrid_pushes_<mode>.jsonl] [--fresh]
+        [--wait] [--json]
 
 The robustness campaign's disturbance models (``benchmarks/robustness.py``): per swing k of seed s one push
 on the swing hand (``--force`` N, 50-100 ms, random in-plane direction, starting within the first 80 % of
@@ -47,7 +48,14 @@ from brach_drake.hybrid.ricochetal import RicochetalOptions, ricochetal_problem
 from brach_drake.multiphase import MultiPhaseOptions
 from brach_drake.params import PAPER_ROBOT, Ladder
 from brach_drake.provenance import with_provenance
-from brach_drake.sweep import read_results, run_tasks, task_key, write_json_atomic
+from brach_drake.sweep import (
+    add_sweep_arguments,
+    read_results,
+    run_tasks,
+    sweep_options,
+    task_key,
+    write_json_atomic,
+)
 
 MODES = ("continuous", "ricochetal")
 RESULTS = Path(__file__).parent / "results"
@@ -172,11 +180,10 @@ def main(argv=None) -> dict:
                     help="a re-plan drives from its state's time plus this (s)")
     ap.add_argument("--mpc-iterations", type=cli.integer(1, 100), default=HybridMpcOptions().max_iterations,
                     help="iLQR iterations per re-plan")
-    ap.add_argument("--workers", type=cli.integer(1, 64), default=2, help="worker processes")
+    add_sweep_arguments(ap, workers=2)
     ap.add_argument("--out", type=cli.out_file, default=None,
                     help="streamed JSON-lines results (resumable; default "
                     "results/hybrid_pushes_<mode>.jsonl)")
-    ap.add_argument("--fresh", action="store_true", help="discard earlier results in --out")
     ap.add_argument("--json", action="store_true", help="print the summary as one JSON object")
     ap.add_argument("--summary-only", action="store_true",
                     help="summarize the records of these tasks already in --out (e.g. of a sweep still "
@@ -211,8 +218,7 @@ def main(argv=None) -> dict:
         records = [r for r in read_results(out, repair=False) if r.get("key") in wanted]
         summary_path = out.with_name(out.stem + "_partial.json")
     else:
-        records = run_tasks(tasks, run_one, out, key=task_key, desc=args.mode, fresh=args.fresh,
-                            max_workers=args.workers)
+        records = run_tasks(tasks, run_one, key=task_key, desc=args.mode, **sweep_options(args, out))
         summary_path = out.with_suffix(".json")
     result = summarize(records, args.mpc_latency_s)
     result.update(
