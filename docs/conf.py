@@ -17,7 +17,6 @@ extensions = [
     "myst_parser",
     "plaintext",
     "ports",
-    "pending",
 ]
 source_suffix = {".md": "markdown", ".rst": "restructuredtext"}
 root_doc = "index"

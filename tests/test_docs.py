@@ -29,7 +29,6 @@ SWING_CLOCK_PAGE = """
 
 def sphinx_build(src: Path, out: Path, *extra: str) -> subprocess.CompletedProcess:
     env = {**os.environ, "MPLBACKEND": "Agg", "PYTHONPATH": str(REPO)}
-    env.pop("PENDING_DOCS", None)
     return subprocess.run(
         [sys.executable, "-m", "sphinx", *SPHINX_FLAGS, *extra, str(src), str(out)],
         capture_output=True, text=True, env=env, timeout=300,
@@ -38,13 +37,12 @@ def sphinx_build(src: Path, out: Path, *extra: str) -> subprocess.CompletedProce
 
 def one_page_project(tmp_path: Path, page: str, conf_extra: str = "") -> Path:
     """A project with the reference's own conf.py (extensions, nitpicky settings) and one page; without
-    the whole-package checks (coverage of every module, the pending modules' counts)."""
+    the whole-package check (coverage of every module)."""
     src = tmp_path / "src"
     src.mkdir(parents=True)
     (src / "conf.py").write_text(
         f"__file__ = {str(DOCS / 'conf.py')!r}\n"
         "exec(compile(open(__file__).read(), __file__, 'exec'))\n"
-        "extensions = [e for e in extensions if e != 'pending']\n"
         "ports_check_coverage = False\n" + textwrap.dedent(conf_extra)
     )
     (src / "index.rst").write_text(textwrap.dedent(page))

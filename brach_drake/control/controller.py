@@ -13,7 +13,7 @@ class SwingController:
     """A swing controller inside the caller's builder.
 
     Attributes:
-        name: its name in :data:`CONTROLLERS`.
+        name: its name in ``CONTROLLERS``.
         systems: its subsystems by role (``reference``, ``pid``, ``iol``, ``alpha`` for the PID family).
         u: the output port of the saturated swing torques [tau2, tau3] (N m).
         torque_limit_nm: |u| <= this (inf: no limit).

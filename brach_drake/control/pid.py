@@ -172,7 +172,8 @@ def cascaded_pid_law(
         u_add: torque added before saturation (feedforward u_ff and/or alpha u_task), default 0.
 
     Returns:
-        (tau, u_config, memory'): saturated command, the PID's own (unsaturated) torque, updated memory.
+        tuple: ``(tau, u_config, memory')``: the saturated command, the PID's own (unsaturated) torque and
+        the updated memory.
     """
     state = np.zeros(PID_STATE.size)
     state[_I_POS], state[_I_VEL], state[_E_V_PREV] = memory.i_pos, memory.i_vel, memory.e_v_prev

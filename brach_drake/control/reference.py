@@ -55,8 +55,8 @@ class ReferenceTrajectories:
     """The desired signals of one swing (SI units; hand coordinates world (x, z), holding bar at origin).
 
     Attributes:
-        q (3 rows), v (3 rows): desired joint angles and rates; u (2 rows): the plan's u*;
-        p, pdot, pddot (2 rows each): the swing hand's desired position, velocity, acceleration.
+        q: desired joint angles (3 rows); v: their rates (3 rows); u: the plan's u* (2 rows).
+        p: the swing hand's desired position (2 rows); pdot, pddot: its velocity and acceleration.
         target_bar: (2,) the bar the swing hand should catch at the end.
     """
 

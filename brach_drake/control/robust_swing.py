@@ -8,8 +8,8 @@ The chain is :func:`brach_drake.control.chain.add_controller_chain`. :func:`simu
 the diagram (``_build``), runs it until the catch logic is done (``_run``) and reads the outcome from the
 logs (``_outcome``).
 
-Controllers by name (:data:`SWING_CONTROLLERS`): ``pid`` (the paper's u_config), ``pid_iol`` (u_config +
-u_task), ``tvlqr`` (:class:`TvlqrTracker`), ``mpc`` (:class:`SwingMpc`). ``oracle=True`` gives the
+Controllers by name (``SWING_CONTROLLERS``): ``pid`` (the paper's u_config), ``pid_iol`` (u_config +
+u_task), ``tvlqr`` (``TvlqrTracker``), ``mpc`` (``SwingMpc``). ``oracle=True`` gives the
 controller and the catch logic the plant's true model and true state, without actuator delay or compute
 latency (the campaign's oracle). Only the MPC re-plans after a miss; with the other controllers a miss
 ends the swing. The catch timer takes the approach (time and distance) from the MPC's latest plan or from
@@ -103,7 +103,8 @@ class SwingOutcome:
         close_times_s, gaps_m: per closing, the command time and the true gap when closing ended.
         predicted_approach_s: the nearest-approach time predicted at the first close command (-1 if none).
         misses: misses reported; solve_times_s: the MPC's solve time per re-plan; effect_times_s: when each
-        took effect; t, x (true), x_hat (the controller's), u: logs; wall_time_s.
+            took effect.
+        t, x, x_hat, u: logs (x the true state, x_hat the controller's estimate); wall_time_s.
     """
 
     caught: bool

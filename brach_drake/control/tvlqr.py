@@ -77,7 +77,7 @@ class GainSchedule:
     """A trajectory with its feedback gains on a knot grid (SI units; see the module docstring).
 
     Any object with ``t, x, u, K`` of these shapes (a SwingPlan, a replan.ReplanResult) converts with
-    :meth:`of`.
+    ``GainSchedule.of()``.
     """
 
     t: np.ndarray

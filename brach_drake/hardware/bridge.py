@@ -99,9 +99,9 @@ def build_sil_firmware(asan: bool = False) -> Path:
 
 class LockstepFirmware:
     """What the plant side needs of a firmware run in lockstep (SIL process or PIL emulator): one sensor
-    packet out and one actuator packet back per 1 ms tick, and the host link (:attr:`link`).
+    packet out and one actuator packet back per 1 ms tick, and the host link (``link``).
 
-    Subclasses set ``link``, ``_act_size`` and implement :meth:`_exchange` and :meth:`close`."""
+    Subclasses set ``link``, ``_act_size`` and implement ``_exchange()`` and ``close()``."""
 
     link: SerialLink
     tick: int = 0
@@ -162,14 +162,14 @@ class LockstepFirmware:
 
 
 class SilFirmware(LockstepFirmware):
-    """The firmware process, its lockstep pipes and its pty. Use as a context manager or call :meth:`close`.
+    """The firmware process, its lockstep pipes and its pty. Use as a context manager or call ``close()``.
 
     Args:
         executable: the SIL binary (default: build ``embedded/build/host/brach_fw_sil`` if needed; the
             environment variable BD_SIL_FIRMWARE overrides it, e.g. with the ASan build).
         baudrate: simulated UART rate.
         step_timeout_s: longest wall-clock wait for the firmware's answer to one tick; a firmware that
-            does not answer in time is killed and :meth:`step` raises LinkTimeoutError.
+            does not answer in time is killed and ``step()`` raises LinkTimeoutError.
     """
 
     def __init__(

@@ -39,7 +39,7 @@ DEFAULT_ATTEMPTS = 5
 @dataclass(frozen=True)
 class Connect:
     """HELLO handshake (then CONFIG if given). ``robot``: the robot model the MCU is to use
-    (:func:`protocol.robot_model`), the paper's robot by default."""
+    (``protocol.robot_model()``), the paper's robot by default."""
 
     version: int = p.PROTOCOL_VERSION
     config: p.Config | None = None
@@ -48,9 +48,9 @@ class Connect:
 
 @dataclass(frozen=True)
 class Upload:
-    """Upload (N, 15) float32 trajectory points (validated by :func:`protocol.validate_points`), or with
-    ``flags`` bit :data:`protocol.TRAJ_FLAG_TVLQR` (N, 21) TVLQR knots (:func:`protocol.validate_knots`),
-    planned for ``robot`` (:func:`protocol.robot_model`); the MCU refuses a plan for another robot than the
+    """Upload (N, 15) float32 trajectory points (validated by ``protocol.validate_points()``), or with
+    ``flags`` bit ``protocol.TRAJ_FLAG_TVLQR`` (N, 21) TVLQR knots (``protocol.validate_knots()``),
+    planned for ``robot`` (``protocol.robot_model()``); the MCU refuses a plan for another robot than the
     session's."""
 
     points: np.ndarray

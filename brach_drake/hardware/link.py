@@ -5,7 +5,7 @@ The link is the only stateful object of the hardware layer outside a Drake conte
 
 For software in the loop the link keeps byte counts so the lockstep bridge can make every run
 reproducible: the bridge tells the firmware how many bytes the host has written (``tx_total``) and tells
-the link how many bytes the firmware has written (:meth:`expect_rx_total`); :meth:`read_available` then
+the link how many bytes the firmware has written (``expect_rx_total()``); ``read_available()`` then
 waits until those bytes have arrived instead of racing the pseudo-terminal.
 """
 
@@ -28,7 +28,7 @@ class SerialLink:
         port: device path (``/dev/rfcomm0``, ``/dev/ttyUSB0``, a pty slave such as ``/dev/pts/3``).
         baudrate: bits per second (default 115200, the Bluetooth SPP module's rate).
         serial_port: an already open pyserial-compatible object to use instead of opening ``port``.
-        lockstep_timeout_s: longest wait for bytes announced with :meth:`expect_rx_total`.
+        lockstep_timeout_s: longest wait for bytes announced with ``expect_rx_total()``.
     """
 
     def __init__(
@@ -91,7 +91,7 @@ class SerialLink:
     def read_available(self) -> bytes:
         """Every byte received so far (non-blocking, except for bytes announced by the lockstep bridge).
 
-        Raises :class:`LinkLostError` (naming the port) when the port fails, :class:`LinkTimeoutError` when
+        Raises ``LinkLostError`` (naming the port) when the port fails, ``LinkTimeoutError`` when
         announced bytes do not arrive within ``lockstep_timeout_s``."""
         try:
             return self._read_available()

@@ -20,7 +20,7 @@ prediction and the warm start run the MCU's law on x + delta e_1 likewise.
 
 Timing (all in the session's time, so a run in the loop is reproducible): the solve runs when the telemetry
 arrives; its patch is handed to the link ``compute_delay_s`` later (a modelled solve time; the measured
-wall times are logged, :attr:`LinkMpc.log`); the frames go stop and wait, each after the previous one's ACK.
+wall times are logged, ``LinkMpc.log``); the frames go stop and wait, each after the previous one's ACK.
 A re-plan is due every 1/f of swing time; it is solved while the previous re-plan's frames are on the link
 (their frames queue behind those), but waits while a solve is pending or two re-plans are on the link. The
 MCU refuses a patch that starts at a knot it has passed (NACK PATCH_PAST): it is counted, nothing changes on

@@ -115,7 +115,7 @@ class PilFirmware(LockstepFirmware):
         elf: the PIL image (default: build it).
         baudrate: must be 115200 (the PIL HAL's fixed simulated rate).
         step_timeout_s: longest wall-clock wait for one tick's actuator packet; QEMU is then stopped and
-            :meth:`step` raises LinkTimeoutError.
+            ``step()`` raises LinkTimeoutError.
     """
 
     def __init__(

@@ -52,10 +52,10 @@ def plan_to_points(plan, params: RobotParams = PAPER_ROBOT, use_uff: bool = True
     """(N, 15) trajectory points ``t, q_d[3], v_d[3], p_d[2], pdot_d[2], pddot_d[2], u_ff[2]`` from a plan.
 
     ``plan`` is a mapping or an object with arrays ``t`` (N,), ``q_d`` (N, 3), ``v_d`` (N, 3) and optionally
-    ``p_d``, ``pdot_d``, ``pddot_d`` (N, 2) and ``u_ff`` (N or N-1, 2); or a :class:`~brach_drake.planning.
-    SwingPlan`-like object with ``t``, ``x`` (N, 6), ``u`` (N-1, 2) and ``hand_references()``. Missing hand
-    references come from the closed-form kinematics of ``params`` (p_d = FK(q_d), pdot_d = J v_d,
-    pddot_d by differentiating pdot_d); a missing u_ff is zero.
+    ``p_d``, ``pdot_d``, ``pddot_d`` (N, 2) and ``u_ff`` (N or N-1, 2); or a
+    :class:`~brach_drake.planning.SwingPlan`-like object with ``t``, ``x`` (N, 6), ``u`` (N-1, 2) and
+    ``hand_references()``. Missing hand references come from the closed-form kinematics of ``params``
+    (p_d = FK(q_d), pdot_d = J v_d, pddot_d by differentiating pdot_d); a missing u_ff is zero.
     """
     t = np.asarray(_get(plan, "t"), float) if _get(plan, "t") is not None else None
     if t is None or t.ndim != 1:
@@ -135,9 +135,9 @@ class OnboardMpc:
         return self.schedule.K
 
 class HardwareSession:
-    """Drive a :class:`HardwareInterface` whose ``command`` input is not connected in the diagram.
+    """Drive a ``HardwareInterface`` whose ``command`` input is not connected in the diagram.
 
-    The button methods check their values against the MCU's limits first (:func:`protocol.check_command`:
+    The button methods check their values against the MCU's limits first (``protocol.check_command()``:
     a :class:`~brach_drake.hardware.protocol.CommandError`, a ValueError, before anything is sent).
 
     Args:
@@ -313,7 +313,7 @@ class HardwareSession:
 
 class LivePlot:
     """Desired (the uploaded points) against actual (telemetry) joint angles and rates, redrawn on
-    :meth:`update` (the paper's GUI plot). Works with any matplotlib backend."""
+    ``update()`` (the paper's GUI plot). Works with any matplotlib backend."""
 
     def __init__(self, points: np.ndarray, ax=None):
         import matplotlib.pyplot as plt

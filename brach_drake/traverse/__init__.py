@@ -1,5 +1,5 @@
 """Brachiation along a ladder: the ladder plant, grippers, sequencing, the traverse diagram, its simulator
-and results (``docs/ladder.md``). Users need :class:`TraverseSimulator` (or :func:`simulate_traverse`)."""
+and results (``docs/ladder.md``). Users need ``TraverseSimulator`` (or ``simulate_traverse()``)."""
 
 from .diagram import INITIAL_HOLDS, SwingTorqueMap, TraverseOptions, TraverseParts, build_traverse_diagram
 from .gripper import (

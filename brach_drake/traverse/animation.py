@@ -48,7 +48,7 @@ def side_view_bounds(params: RobotParams, ladder: Ladder) -> tuple[float, float,
 
 def set_side_view(meshcat, params: RobotParams, ladder: Ladder) -> None:
     """Look at the x-z plane square-on from the -Y side (world x to the right, z up), far enough to frame
-    :func:`side_view_bounds` in a window of aspect >= :data:`MIN_ASPECT`; hide the floor grid and the axes
+    :func:`side_view_bounds` in a window of aspect >= ``MIN_ASPECT``; hide the floor grid and the axes
     (the robot hangs below z = 0, so a grid would cut through it and the bars)."""
     x0, x1, z0, z1 = side_view_bounds(params, ladder)
     xc, zc = 0.5 * (x0 + x1), 0.5 * (z0 + z1)

@@ -149,6 +149,7 @@ class Grippers(LeafSystem):
     """The two grippers' logic and jaw forces (see the module docstring).
 
     Parameter: the initial holds (bar per hand, -1 none), set into the state by an initialization event.
+
     Input ports:
         ``ladder_state`` (10): the physical ladder state (:data:`~brach_drake.traverse.plant.LADDER_STATE`).
         ``command`` (2): per hand (left, right), > 0.5 to close, otherwise open.
@@ -156,7 +157,7 @@ class Grippers(LeafSystem):
         ``holds`` (2): the bar each hand holds (CLOSED), -1 for none: the plant's hold constraints follow it.
         ``modes`` (2): the :class:`GripperMode` of each hand.
         ``jaw_forces`` (4, :data:`~brach_drake.traverse.plant.JAW_FORCES`): non-zero only while SEATING.
-        ``gripper_state`` (:data:`GRIPPER_STATE`): the whole state, for logs (:meth:`GripperReading.of`).
+        ``gripper_state`` (:data:`GRIPPER_STATE`): the whole state, for logs (``GripperReading.of()``).
     """
 
     def __init__(

@@ -461,7 +461,7 @@ def swing_state(x_ladder, holding_hand: int, branch=None) -> np.ndarray:
     """Swing-coordinate state [q1, q2, q3, v1, v2, v3] of the ladder state ``x_ladder`` for ``holding_hand``.
 
     With ``branch`` (a reference q, e.g. a plan's q0) the angles are wrapped to within pi of it
-    (:func:`wrap_to_branch`). The first part of :func:`ladder_to_swing`, for callers that need no hand
+    (``wrap_to_branch()``). The first part of :func:`ladder_to_swing`, for callers that need no hand
     position (the sequencer, at every sample).
     """
     hand = _check_hand(holding_hand)
@@ -481,7 +481,7 @@ def ladder_to_swing(
     """Swing-coordinate state [q1, q2, q3, v1, v2, v3] for ``holding_hand`` and the holding hand's (x, z).
 
     The swing coordinates put the holding hand at the origin (its bar, when it holds). With ``branch`` (a
-    reference q, e.g. a plan's q0) the angles are wrapped to within pi of it (:func:`wrap_to_branch`).
+    reference q, e.g. a plan's q0) the angles are wrapped to within pi of it (``wrap_to_branch()``).
     """
     x_sw = swing_state(x_ladder, holding_hand, branch)
     return x_sw, hand_positions(params, x_ladder)[holding_hand]

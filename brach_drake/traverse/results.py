@@ -101,7 +101,7 @@ class TraverseResult:
         return self.wall_time_s / self.sim_time_s if self.sim_time_s > 0 else float("nan")
 
     def gripper_modes(self) -> np.ndarray:
-        """(n, 2) the :class:`GripperMode` of the left and right gripper at each sample."""
+        """(n, 2) the ``GripperMode`` of the left and right gripper at each sample."""
         return np.column_stack(
             [GRIPPER.read(GRIPPER_STATE.read(self.gripper, hand), "mode") for hand in GRIPPER_STATE.fields]
         )

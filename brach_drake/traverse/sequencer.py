@@ -18,7 +18,7 @@ hanging from bars 0 and 1 in swing 0's initial configuration q0, the left hand h
    closing as the hand arrives (paper Sec. VI-C). The close command is latched for the attempt once issued.
    With the controller's ``predicted_catch_gap_m`` connected, an approach predicted farther than
    ``close_margin`` capture radii from the bar is reported missed at once and the gripper stays open.
-3. When the swing hand's gripper is CLOSED on bar k + 2 the roles swap (:func:`kinematics.swap_roles`) and
+3. When the swing hand's gripper is CLOSED on bar k + 2 the roles swap (``kinematics.swap_roles()``) and
    the next swing's PREPARE begins. A miss (closed on nothing, MISSED; reported early; or no close in time)
    starts the next **attempt** of the same swing, as a gibbon swings back and tries again, up to
    ``max_attempts`` in all: the holding hand keeps holding, the swing gripper reopens, the swing clock runs
@@ -250,6 +250,7 @@ class Sequencer(LeafSystem):
     ``predicted_catch_time_s`` (1, s after the release: the swing controller's, or NaN for the plan's T),
     ``predicted_catch_gap_m`` (1, optional: the controller's predicted distance of the nearest approach,
     m; unconnected or NaN: no early miss report).
+
     Output ports (swing coordinates of the current role):
         ``swing_state`` (6): the state estimate x_hat, wrapped to the reference's branch;
         ``swing_clock`` (2): [swing index, time since its release (s)], index -1 outside swings;
@@ -264,7 +265,7 @@ class Sequencer(LeafSystem):
         catch attempt, from 1; for the swing controller's ``attempt`` input);
         ``signals``: all of these at once (layout ``_REFERENCE``; :func:`add_signal_demultiplexer` splits it
         into the ports above with a C++ Demultiplexer, which is what the traverse diagram uses);
-        ``sequencer_state`` (the discrete state, :attr:`state_layout`, for logs).
+        ``sequencer_state`` (the discrete state, ``state_layout``, for logs).
 
     Input ports:
         ``ladder_state``: the physical ladder state

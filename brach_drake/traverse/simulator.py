@@ -6,9 +6,9 @@ system's context (Drake issue 20571). So the grippers' update that changes their
 ``ReachedTermination``, and :meth:`LadderSimulator.advance_to` - a loop a caller cannot get wrong - applies
 the holds read from the grippers' context to the plant's context and resumes, until the requested time:
 
-* the plant is re-rooted at the holding hand (:meth:`LadderPlant.set_root`) when only one hand holds (at
-  a release: the hand that still holds, at rest on its bar; see :func:`_root_for`);
-* the constraints are set to the holds (:meth:`LadderPlant.set_holds`).
+* the plant is re-rooted at the holding hand (``LadderPlant.set_root()``) when only one hand holds (at
+  a release: the hand that still holds, at rest on its bar; see ``_root_for()``);
+* the constraints are set to the holds (``LadderPlant.set_holds()``).
 
 Nothing is kept in Python between calls: the applied holds and the root are read from the context each
 time, so a reset or copied context stays correct. A plain ``Simulator.AdvanceTo`` on the diagram stops at
@@ -120,7 +120,7 @@ class LadderSimulator:
 
 
 class TraverseSimulator:
-    """A traverse of ``ladder`` with ``plans`` (default: planned by :func:`plan_ladder`): the diagram, the
+    """A traverse of ``ladder`` with ``plans`` (default: planned by ``plan_ladder()``): the diagram, the
     Drake Simulator and the hold switching in one object. Users call :meth:`advance_to`, :meth:`run`,
     :meth:`reset` and :meth:`result`; nothing else is needed.
 
