@@ -52,67 +52,88 @@ def geometry_vector(params: RobotParams) -> np.ndarray:
 
 
 @njit(cache=True)
+def _segments_into(geo, q, seg, J):
+    """The links' endpoints into ``seg`` (3, 2, 2) and their Jacobians into ``J`` (3, 2, 2, 5) (the values
+    of :func:`link_segments`, scalars only, no allocation)."""
+    L, Lb = geo[0], geo[1]
+    p1, p2, p3 = q[2], q[2] + q[3], q[2] + q[3] + q[4]
+    s1, c1, s2, c2, s3, c3 = np.sin(p1), np.cos(p1), np.sin(p2), np.cos(p2), np.sin(p3), np.cos(p3)
+    hx, hz = q[0], q[1]
+    sx, sz = hx + L * s1, hz - L * c1  # shoulder = hand + L u1, u = (sin phi, -cos phi)
+    seg[0, 0, 0], seg[0, 0, 1], seg[0, 1, 0], seg[0, 1, 1] = hx, hz, sx, sz
+    seg[1, 0, 0], seg[1, 0, 1], seg[1, 1, 0], seg[1, 1, 1] = sx, sz, sx + Lb * s2, sz - Lb * c2
+    seg[2, 0, 0], seg[2, 0, 1], seg[2, 1, 0], seg[2, 1, 1] = sx, sz, sx - L * s3, sz + L * c3
+    J[:] = 0.0
+    for link in range(3):
+        for end in range(2):
+            J[link, end, 0, 0] = 1.0
+            J[link, end, 1, 1] = 1.0
+    # d shoulder / d q1 = L d1, d = (cos phi, sin phi); the hand's is zero there
+    for link, end in ((0, 1), (1, 0), (1, 1), (2, 0), (2, 1)):
+        J[link, end, 0, 2] += L * c1
+        J[link, end, 1, 2] += L * s1
+    for c in (2, 3):  # the body's end: + L_b d2 along phi2 = q1 + q2
+        J[1, 1, 0, c] += Lb * c2
+        J[1, 1, 1, c] += Lb * s2
+    for c in (2, 3, 4):  # the swing hand: - L d3 along phi3 = q1 + q2 + q3
+        J[2, 1, 0, c] -= L * c3
+        J[2, 1, 1, c] -= L * s3
+
+
+@njit(cache=True)
 def link_segments(geo, q):
     """Endpoints (3, 2, 2) of the links [base arm, body, swing arm] (each [a, b], world x, z) and their
     Jacobians (3, 2, 2, 5) with respect to q = [x, z, q1, q2, q3]."""
-    L, Lb = geo[0], geo[1]
-    p1, p2, p3 = q[2], q[2] + q[3], q[2] + q[3] + q[4]
-    u1 = np.array([np.sin(p1), -np.cos(p1)])
-    u2 = np.array([np.sin(p2), -np.cos(p2)])
-    u3 = np.array([np.sin(p3), -np.cos(p3)])
-    d1 = np.array([np.cos(p1), np.sin(p1)])
-    d2 = np.array([np.cos(p2), np.sin(p2)])
-    d3 = np.array([np.cos(p3), np.sin(p3)])
-    hand = np.array([q[0], q[1]])
-    shoulder = hand + L * u1
     seg = np.empty((3, 2, 2))
-    seg[0, 0], seg[0, 1] = hand, shoulder
-    seg[1, 0], seg[1, 1] = shoulder, shoulder + Lb * u2
-    seg[2, 0], seg[2, 1] = shoulder, shoulder - L * u3
-    J = np.zeros((3, 2, 2, 5))
-    Jhand = np.zeros((2, 5))
-    Jhand[0, 0] = Jhand[1, 1] = 1.0
-    Jsh = Jhand.copy()
-    Jsh[:, 2] += L * d1  # d phi1 / d q1 = 1
-    Jend = Jsh.copy()
-    for c in (2, 3):  # phi2 = q1 + q2
-        Jend[:, c] += Lb * d2
-    Jhr = Jsh.copy()
-    for c in (2, 3, 4):  # phi3 = q1 + q2 + q3
-        Jhr[:, c] -= L * d3
-    J[0, 0], J[0, 1] = Jhand, Jsh
-    J[1, 0], J[1, 1] = Jsh, Jend
-    J[2, 0], J[2, 1] = Jsh, Jhr
+    J = np.empty((3, 2, 2, 5))
+    _segments_into(geo, q, seg, J)
     return seg, J
 
 
 @njit(cache=True)
 def segment_point_distance(a, b, p):
     """(distance, t*, unit normal n from p towards the closest point) of the point p to the segment [a, b]."""
-    ab = b - a
-    den = ab @ ab
-    t = 0.0 if den <= 0.0 else min(max((p - a) @ ab / den, 0.0), 1.0)
-    c = a + t * ab
-    r = c - p
-    d = np.sqrt(r @ r)
-    n = r / d if d > 1e-12 else np.zeros(2)
-    return d, t, n
+    d, t, nx, nz = _segment_point(a[0], a[1], b[0], b[1], p[0], p[1])
+    return d, t, np.array([nx, nz])
+
+
+@njit(cache=True)
+def _segment_point(ax, az, bx, bz, px, pz):
+    """(distance, t*, n_x, n_z) of :func:`segment_point_distance` in scalars."""
+    abx, abz = bx - ax, bz - az
+    den = abx * abx + abz * abz
+    t = 0.0 if den <= 0.0 else min(max(((px - ax) * abx + (pz - az) * abz) / den, 0.0), 1.0)
+    rx, rz = ax + t * abx - px, az + t * abz - pz
+    d = np.sqrt(rx * rx + rz * rz)
+    if d > 1e-12:
+        return d, t, rx / d, rz / d
+    return d, t, 0.0, 0.0
+
+
+@njit(cache=True)
+def _pair_gaps_into(geo, seg, J, bars, pairs, gap, grad):
+    """:func:`pair_gaps` from the links' segments and Jacobians into ``gap`` (n,) and ``grad`` (n, 5)."""
+    for k in range(pairs.shape[0]):
+        link, bar = pairs[k, 0], pairs[k, 1]
+        d, t, nx, nz = _segment_point(seg[link, 0, 0], seg[link, 0, 1], seg[link, 1, 0], seg[link, 1, 1],
+                                      bars[bar, 0], bars[bar, 1])
+        gap[k] = d - (geo[3] if link == 1 else geo[2]) - geo[4]
+        for c in range(5):
+            grad[k, c] = (nx * ((1.0 - t) * J[link, 0, 0, c] + t * J[link, 1, 0, c])
+                          + nz * ((1.0 - t) * J[link, 0, 1, c] + t * J[link, 1, 1, c]))
 
 
 @njit(cache=True)
 def pair_gaps(geo, q, bars, pairs):
     """Surface gaps (m, n_pairs) of the link-bar ``pairs`` ((n_pairs, 2) int: link, bar index into ``bars``
     (n_bars, 2)) at q, and d gap / d q (n_pairs, 5)."""
-    seg, J = link_segments(geo, q)
-    radius = np.array([geo[2], geo[3], geo[2]])
+    seg = np.empty((3, 2, 2))
+    J = np.empty((3, 2, 2, 5))
+    _segments_into(geo, q, seg, J)
     n = pairs.shape[0]
     gap = np.empty(n)
-    grad = np.zeros((n, 5))
-    for k in range(n):
-        link, bar = pairs[k, 0], pairs[k, 1]
-        d, t, nrm = segment_point_distance(seg[link, 0], seg[link, 1], bars[bar])
-        gap[k] = d - radius[link] - geo[4]
-        grad[k] = nrm @ ((1.0 - t) * J[link, 0] + t * J[link, 1])
+    grad = np.empty((n, 5))
+    _pair_gaps_into(geo, seg, J, bars, pairs, gap, grad)
     return gap, grad
 
 
@@ -123,10 +144,11 @@ def trajectory_gaps(geo, qs, bars, pairs):
     n = pairs.shape[0]
     gaps = np.empty((N, n))
     grads = np.empty((N, n, 5))
+    seg = np.empty((3, 2, 2))
+    J = np.empty((3, 2, 2, 5))
     for i in range(N):
-        g, G = pair_gaps(geo, qs[i, :5], bars, pairs)
-        gaps[i] = g
-        grads[i] = G
+        _segments_into(geo, qs[i], seg, J)
+        _pair_gaps_into(geo, seg, J, bars, pairs, gaps[i], grads[i])
     return gaps, grads
 
 
@@ -167,44 +189,50 @@ def swept_gaps(geo, xs, step_s, bars, pairs):
     (a hand at 3 m/s moves 3 cm in a 10 ms step, more than a bar's diameter). The gap's gradient is the
     closed form of :func:`pair_gaps`, the speed term's in the velocities too (v_c = J_c v, t* does not
     depend on v); its configuration part by central differences (relative error ~1e-9). The links'
-    segments are computed once per knot and perturbation, shared by every pair."""
+    segments are computed once per knot and perturbation, shared by every pair, into scratch allocated
+    once per call."""
     N = xs.shape[0]
     n = pairs.shape[0]
     out = np.empty((N, n))
     grads = np.zeros((N, n, 10))
     eps = 1e-6
     half = 0.5 * step_s
+    q = np.empty(5)
+    seg = np.empty((3, 2, 2))
+    J = np.empty((3, 2, 2, 5))
+    Jp = np.empty((3, 2, 2, 5))
     vel = np.empty((3, 2, 2))
+    g = np.empty(n)
+    G = np.empty((n, 5))
     seg_pm = np.empty((2, 5, 3, 2, 2))  # the segments at q + eps e_c (0) and q - eps e_c (1)
     vel_pm = np.empty((2, 5, 3, 2, 2))  # their endpoint velocities J(q +- eps e_c) v
     for i in range(N):
-        x = xs[i].copy()
-        v = x[5:10]
-        g, G = pair_gaps(geo, x[:5], bars, pairs)
-        seg, J = link_segments(geo, x[:5])
+        v = xs[i, 5:10]
+        for c in range(5):
+            q[c] = xs[i, c]
+        _segments_into(geo, q, seg, J)
+        _pair_gaps_into(geo, seg, J, bars, pairs, g, G)
         _endpoint_velocities(J, v, vel)
         for c in range(5):
-            x0 = x[c]
+            x0 = q[c]
             for side in range(2):
-                x[c] = x0 + eps if side == 0 else x0 - eps
-                sg, Jp = link_segments(geo, x[:5])
-                seg_pm[side, c] = sg
+                q[c] = x0 + eps if side == 0 else x0 - eps
+                _segments_into(geo, q, seg_pm[side, c], Jp)
                 _endpoint_velocities(Jp, v, vel_pm[side, c])
-            x[c] = x0
+            q[c] = x0
         for k in range(n):
             link, bar = pairs[k, 0], pairs[k, 1]
             t, speed = _closest_speed(seg, vel, bars[bar], link)
             vx = (1.0 - t) * vel[link, 0, 0] + t * vel[link, 1, 0]
             vz = (1.0 - t) * vel[link, 0, 1] + t * vel[link, 1, 1]
             out[i, k] = g[k] - half * speed
-            grads[i, k, :5] = G[k]
             for c in range(5):  # d |v_c| / d v = (v_c / |v_c|) J_c, J_c = (1 - t*) J_a + t* J_b
                 jx = (1.0 - t) * J[link, 0, 0, c] + t * J[link, 1, 0, c]
                 jz = (1.0 - t) * J[link, 0, 1, c] + t * J[link, 1, 1, c]
                 grads[i, k, 5 + c] = -half * (vx * jx + vz * jz) / speed
                 _, up = _closest_speed(seg_pm[0, c], vel_pm[0, c], bars[bar], link)
                 _, down = _closest_speed(seg_pm[1, c], vel_pm[1, c], bars[bar], link)
-                grads[i, k, c] -= half * (up - down) / (2 * eps)
+                grads[i, k, c] = G[k, c] - half * (up - down) / (2 * eps)
     return out, grads
 
 
