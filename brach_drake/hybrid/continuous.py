@@ -87,16 +87,20 @@ def continuous_problem(params: RobotParams, ladder: Ladder, options: ContinuousO
 
 def sequential_guess(problem: MultiPhaseProblem, options: MultiPhaseOptions) -> np.ndarray:
     """A warm start of the continuous problem: each swing planned alone, in order, from the state the catch
-    before left (its torques and duration decisions, the catch's plastic impact between them). Every catch of
-    the guess is on its bar, so the whole problem starts feasible and its solve only trades the swings'
-    costs against each other (the greedy guess ignores the swings to come). A swing whose own solve does not
-    converge contributes its last iterate."""
+    before left (its torques and duration decisions, the catch's plastic impact between them), under the
+    torque box alone. Every catch of the guess is on its bar, so the whole problem starts with its catches
+    met and its solve trades the swings' costs against each other (the greedy guess ignores the swings to
+    come) and brings in the torque-speed line and the bar clearance. Those two are left out of the single
+    swings because a greedy swing under them may have no solution: on the demo ladder (0.3, 0.3, 0.4, 0.35,
+    0.3 m) swing 1 alone, from the state swing 0's catch leaves, ends 74 mm from its bar after 400
+    iterations with the line violated by 0.026 N m, and the swings after it start that far off their bar (the
+    4-swing solve from that guess took 208 iterations and stalled; from this one, 32 and converged). A swing
+    whose own solve does not converge contributes its last iterate."""
     x, torques, durations = problem.x0, [], []
     for spec in problem.phases:
         single = MultiPhaseProblem(problem.params, [replace(spec, event=None)], x, problem.torque_limit_nm,
                                    problem.max_catch_speed_mps, problem.catch_speed_weight,
-                                   speed_limit=problem.speed_limit, bars=problem.bars,
-                                   bar_clearance_m=problem.bar_clearance_m)
+                                   speed_limit=False, bars=None)
         plan = single.solve(options=options)
         (u, T), = single.split(plan.decisions)
         torques.append(u)
