@@ -240,3 +240,21 @@ def test_sequential_guess_starts_the_continuous_problem_on_every_bar():
     cost = problem.cost(warm.phases, warm.catch_speeds_mps, problem.catch_speed_weight)
     assert cost <= 1.01 * problem.cost(cold.phases, cold.catch_speeds_mps, problem.catch_speed_weight)
     assert warm.iterations < cold.iterations  # 6 against 18
+
+
+def test_demo_ladder_plan_converges_under_the_speed_line_and_the_bar_clearance():
+    """The demo ladder's 4 swings with both constraints on (the defaults): the solve converges (with the
+    constraints in the single swings of the warm start too it stalled after 208 iterations, ``success``
+    False), every catch within 0.1 mm, every knot on or under the torque-speed line, every link at least the
+    clearance from every bar it must clear."""
+    from brach_drake.hybrid.continuous import plan_continuous
+
+    options = ContinuousOptions()
+    plan = plan_continuous(PAPER_ROBOT, Ladder((0.3, 0.3, 0.4, 0.35, 0.3)), options)
+    assert plan.success, plan.message
+    assert plan.iterations < 100
+    assert np.all(plan.catch_errors_m < 1e-4)
+    assert plan.min_bar_clearance_m >= options.bar_clearance_m
+    for p in plan.phases:
+        w = p.x[:-1, 8:10]  # shoulder rates of the free state (flight.py's layout)
+        assert np.all(np.abs(p.u[:-1]) <= PAPER_ROBOT.motor.torque_limit_nm(w) + 1e-5)

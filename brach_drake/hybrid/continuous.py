@@ -93,7 +93,7 @@ def sequential_guess(problem: MultiPhaseProblem, options: MultiPhaseOptions) -> 
     come) and brings in the torque-speed line and the bar clearance. Those two are left out of the single
     swings because a greedy swing under them may have no solution: on the demo ladder (0.3, 0.3, 0.4, 0.35,
     0.3 m) swing 1 alone, from the state swing 0's catch leaves, ends 74 mm from its bar after 400
-    iterations with the line violated by 0.026 N m, and the swings after it start that far off their bar (the
+    iterations, still violating its inequalities, and the swings after it start that far off their bar (the
     4-swing solve from that guess took 208 iterations and stalled; from this one, 32 and converged). A swing
     whose own solve does not converge contributes its last iterate."""
     x, torques, durations = problem.x0, [], []
