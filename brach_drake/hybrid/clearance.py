@@ -273,7 +273,7 @@ def phase_pairs(params: RobotParams, bars, x0, events, catch_bars, clearance_m: 
     :mod:`.flight`, base hand = the labelling's left); ``events`` per phase ("release", "catch" or None);
     ``catch_bars`` per phase: the (x, z) the swing hand catches at the phase's end, or None (it must be one of
     ``bars``). In a phase whose base hand holds a bar (every phase but a flight), a bar farther from the held
-    one than the links reach (:func:`_reach_m`) plus its radius and ``clearance_m`` cannot come within the
+    one than the links reach (``_reach_m``) plus its radius and ``clearance_m`` cannot come within the
     clearance, so its pairs are not checked."""
     from .flight import hand_right, model_vector
 
