@@ -93,6 +93,10 @@ class Phase(Protocol):
         """Inequalities g(x_i, u_i) <= 0 at every knot i < N: g (N, ng), dg/dx (N, ng, nx), dg/du (N, ng, nu)
         (ng = 0 for none)."""
 
+    def path_inequality_value(self, xs, us) -> np.ndarray:
+        """g of :meth:`path_inequality` alone (N, ng): what the line search and the multiplier updates
+        need, cheaper where the Jacobians are costly."""
+
 
 @dataclass(frozen=True)
 class MultiPhaseOptions:
@@ -285,9 +289,9 @@ class _Problem:
         self.lam_dur = [np.zeros(2) for _ in phases]
         self.lam_path = []
         for p in phases:
-            g = p.path_inequality(np.zeros((p.num_steps + 1, p.state_size)),
-                                  np.zeros((p.num_steps, p.input_size)))
-            self.lam_path.append(np.zeros(g[0].shape))
+            g = p.path_inequality_value(np.zeros((p.num_steps + 1, p.state_size)),
+                                        np.zeros((p.num_steps, p.input_size)))
+            self.lam_path.append(np.zeros(g.shape))
         self.rho = 1.0
 
     # -- evaluation -------------------------------------------------------------------------------
@@ -308,7 +312,7 @@ class _Problem:
             J += effort + t.cost
             JA += effort + t.cost
             JA += _al_inequality(self._duration(p, hs[j]), self.lam_dur[j], self.rho)[0]
-            JA += _al_inequality(p.path_inequality(xs[j], us[j])[0], self.lam_path[j], self.rho)[0]
+            JA += _al_inequality(p.path_inequality_value(xs[j], us[j]), self.lam_path[j], self.rho)[0]
             if self.lam_eq[j] is None:
                 self.lam_eq[j] = np.zeros(t.equality.size)
                 self.lam_in[j] = np.zeros(t.inequality.size)
@@ -427,7 +431,7 @@ class _Problem:
         ineq = 0.0
         for j, p in enumerate(self.phases):
             ineq = max(ineq, float(np.max(self._box(p, us[j]))), float(np.max(self._duration(p, hs[j]))))
-            g = p.path_inequality(xs[j], us[j])[0]
+            g = p.path_inequality_value(xs[j], us[j])
             if g.size:
                 ineq = max(ineq, float(np.max(g)))
             if terms[j].inequality.size:
@@ -437,7 +441,7 @@ class _Problem:
     def update_multipliers(self, xs, us, hs, terms) -> None:
         rho = self.rho
         for j, p in enumerate(self.phases):
-            self.lam_path[j] = np.maximum(0.0, self.lam_path[j] + rho * p.path_inequality(xs[j], us[j])[0])
+            self.lam_path[j] = np.maximum(0.0, self.lam_path[j] + rho * p.path_inequality_value(xs[j], us[j]))
             self.lam_dur[j] = np.maximum(0.0, self.lam_dur[j] + rho * self._duration(p, hs[j]))
             self.lam_eq[j] = self.lam_eq[j] + rho * terms[j].equality
             self.lam_in[j] = np.maximum(0.0, self.lam_in[j] + rho * terms[j].inequality)

@@ -92,6 +92,9 @@ def test_swept_gaps_are_the_gap_less_half_a_step_of_the_closest_points_travel():
             fd = (swept_gaps(GEO, (x + d)[None], h, bars, pairs)[0][0]
                   - swept_gaps(GEO, (x - d)[None], h, bars, pairs)[0][0]) / 2e-7
             assert np.allclose(grad[i, :, c], fd, atol=1e-5)
+    from brach_drake.hybrid.clearance import swept_gap_values
+
+    assert np.array_equal(swept_gap_values(GEO, xs, h, bars, pairs), value)  # the line search's, alone
 
 
 def test_the_hands_bars_are_exempt_and_the_body_never():
@@ -163,6 +166,8 @@ def test_a_plan_through_a_bar_violates_the_clearance_constraint_and_is_refused(o
     speed_faces = 8
     assert g.shape[1] == speed_faces + len(problem.phase_bars[0].pairs)
     assert np.max(g[:, speed_faces:]) > problem.bar_clearance_m  # violated at the knots by more than the gap
+    fresh = problem.models()[0]  # no cached swept gaps: the values alone, computed without the gradients
+    assert np.array_equal(fresh.path_inequality_value(free.phases[0].x, free.phases[0].u[:-1]), g)
     plan = problem.solve(options=MultiPhaseOptions(max_iterations=60))
     assert plan.min_bar_clearance_m == pytest.approx(problem.min_bar_clearance(plan.phases))
     clear = plan.min_bar_clearance_m >= problem.bar_clearance_m - 1e-4

@@ -178,23 +178,13 @@ def _closest_speed(seg, vel, bar, link):
 
 
 @njit(cache=True)
-def swept_gaps(geo, xs, step_s, bars, pairs):
-    """Gaps kept between knots: gap_i - (h / 2) |v_c,i| at every row of ``xs`` (N, 10), with v_c the velocity
-    of the link's point closest to the bar and h = ``step_s`` the knot spacing (s), and their gradients
-    (N, n_pairs, 10).
-
-    Every instant of a step lies within h / 2 of a knot, and in h / 2 the gap cannot fall by more than the
-    closest point travels (to first order in h), so a plan that keeps this value above the clearance at every
-    knot keeps the gap above it in between, where the knots alone would let a hand tunnel through a bar
-    (a hand at 3 m/s moves 3 cm in a 10 ms step, more than a bar's diameter). The gap's gradient is the
-    closed form of :func:`pair_gaps`, the speed term's in the velocities too (v_c = J_c v, t* does not
-    depend on v); its configuration part by central differences (relative error ~1e-9). The links'
-    segments are computed once per knot and perturbation, shared by every pair, into scratch allocated
-    once per call."""
+def _swept(geo, xs, step_s, bars, pairs, gradients):
+    """:func:`swept_gaps`' values (N, n_pairs) and, if ``gradients``, their gradients (N, n_pairs, 10)
+    (else an empty (0, n_pairs, 10))."""
     N = xs.shape[0]
     n = pairs.shape[0]
     out = np.empty((N, n))
-    grads = np.zeros((N, n, 10))
+    grads = np.zeros((N if gradients else 0, n, 10))
     eps = 1e-6
     half = 0.5 * step_s
     q = np.empty(5)
@@ -213,7 +203,7 @@ def swept_gaps(geo, xs, step_s, bars, pairs):
         _segments_into(geo, q, seg, J)
         _pair_gaps_into(geo, seg, J, bars, pairs, g, G)
         _endpoint_velocities(J, v, vel)
-        for c in range(5):
+        for c in range(5 if gradients else 0):
             x0 = q[c]
             for side in range(2):
                 q[c] = x0 + eps if side == 0 else x0 - eps
@@ -226,7 +216,8 @@ def swept_gaps(geo, xs, step_s, bars, pairs):
             vx = (1.0 - t) * vel[link, 0, 0] + t * vel[link, 1, 0]
             vz = (1.0 - t) * vel[link, 0, 1] + t * vel[link, 1, 1]
             out[i, k] = g[k] - half * speed
-            for c in range(5):  # d |v_c| / d v = (v_c / |v_c|) J_c, J_c = (1 - t*) J_a + t* J_b
+            # d |v_c| / d v = (v_c / |v_c|) J_c, J_c = (1 - t*) J_a + t* J_b
+            for c in range(5 if gradients else 0):
                 jx = (1.0 - t) * J[link, 0, 0, c] + t * J[link, 1, 0, c]
                 jz = (1.0 - t) * J[link, 0, 1, c] + t * J[link, 1, 1, c]
                 grads[i, k, 5 + c] = -half * (vx * jx + vz * jz) / speed
@@ -234,6 +225,29 @@ def swept_gaps(geo, xs, step_s, bars, pairs):
                 _, down = _closest_speed(seg_pm[1, c], vel_pm[1, c], bars[bar], link)
                 grads[i, k, c] = G[k, c] - half * (up - down) / (2 * eps)
     return out, grads
+
+
+@njit(cache=True)
+def swept_gaps(geo, xs, step_s, bars, pairs):
+    """Gaps kept between knots: gap_i - (h / 2) |v_c,i| at every row of ``xs`` (N, 10), with v_c the velocity
+    of the link's point closest to the bar and h = ``step_s`` the knot spacing (s), and their gradients
+    (N, n_pairs, 10).
+
+    Every instant of a step lies within h / 2 of a knot, and in h / 2 the gap cannot fall by more than the
+    closest point travels (to first order in h), so a plan that keeps this value above the clearance at every
+    knot keeps the gap above it in between, where the knots alone would let a hand tunnel through a bar
+    (a hand at 3 m/s moves 3 cm in a 10 ms step, more than a bar's diameter). The gap's gradient is the
+    closed form of :func:`pair_gaps`, the speed term's in the velocities too (v_c = J_c v, t* does not
+    depend on v); its configuration part by central differences (relative error ~1e-9). The links'
+    segments are computed once per knot and perturbation, shared by every pair, into scratch allocated
+    once per call."""
+    return _swept(geo, xs, step_s, bars, pairs, True)
+
+
+@njit(cache=True)
+def swept_gap_values(geo, xs, step_s, bars, pairs):
+    """The values (N, n_pairs) of :func:`swept_gaps` alone (no gradients: a line search's)."""
+    return _swept(geo, xs, step_s, bars, pairs, False)[0]
 
 
 def checked_pairs(num_bars: int, exempt) -> np.ndarray:
@@ -321,6 +335,6 @@ def physical_pairs(pairs: np.ndarray, base_hand: int) -> np.ndarray:
 
 __all__ = [
     "LINKS", "BASE_ARM", "BODY", "SWING_ARM", "DEFAULT_BAR_CLEARANCE_M", "geometry_vector", "link_segments",
-    "segment_point_distance", "pair_gaps", "trajectory_gaps", "swept_gaps", "checked_pairs", "PhaseBars",
-    "phase_pairs", "physical_pairs",
+    "segment_point_distance", "pair_gaps", "trajectory_gaps", "swept_gaps", "swept_gap_values",
+    "checked_pairs", "PhaseBars", "phase_pairs", "physical_pairs",
 ]

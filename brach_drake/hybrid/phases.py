@@ -23,7 +23,7 @@ from numba import njit
 from ..multiphase import TerminalTerms
 from ..symbolic_dynamics import FreeRobotDynamics
 from ..traverse.plant import LADDER_STATE
-from .clearance import swept_gaps
+from .clearance import swept_gap_values, swept_gaps
 from .flight import hand_right, hand_right_jacobian
 from .impact import SWAP, catch_jacobian, catch_kernel
 
@@ -107,9 +107,7 @@ class RobotPhase:
             knots = np.ascontiguousarray(xs[:-1])
             key = hash(knots.tobytes())  # the solver asks again at the same states (line search, then pass)
             if self._swept is None or self._swept[0] != key:
-                # the largest step the phase's duration bounds allow: the margin holds for any shorter one
-                step = self.duration_bounds_s[1] / self.num_steps
-                self._swept = (key, *swept_gaps(geo, knots, step, bars, pairs))
+                self._swept = (key, *swept_gaps(geo, knots, self._swept_step_s, bars, pairs))
             _, gaps, grads = self._swept
             g.append(clearance - gaps)
             gx.append(-grads)
@@ -117,6 +115,29 @@ class RobotPhase:
         if len(g) == 2:
             return g[1], gx[1], gu[1]
         return np.concatenate(g, axis=1), np.concatenate(gx, axis=1), np.concatenate(gu, axis=1)
+
+    @property
+    def _swept_step_s(self) -> float:
+        """The swept margin's step (s): the largest the phase's duration bounds allow (the margin holds for
+        any shorter one)."""
+        return self.duration_bounds_s[1] / self.num_steps
+
+    def path_inequality_value(self, xs, us):
+        """g of :meth:`path_inequality` alone (N, ng): the swept gaps without their gradients, or the cached
+        ones at the same knots."""
+        N = us.shape[0]
+        g = [np.zeros((N, 0))]
+        if self.speed_line is not None:
+            g.append(us @ self._gu.T + xs[:-1] @ self._gx.T - self._stall)
+        if self.bar_clearance is not None and len(self.bar_clearance[2]):
+            geo, bars, pairs, clearance = self.bar_clearance
+            knots = np.ascontiguousarray(xs[:-1])
+            if self._swept is not None and self._swept[0] == hash(knots.tobytes()):
+                gaps = self._swept[1]
+            else:
+                gaps = swept_gap_values(geo, knots, self._swept_step_s, bars, pairs)
+            g.append(clearance - gaps)
+        return g[1] if len(g) == 2 else np.concatenate(g, axis=1)
 
     def rollout(self, x0, h, x_nom, u_nom, k, K, Kh, h_nom):
         N = self.num_steps
