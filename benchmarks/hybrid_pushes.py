@@ -48,6 +48,7 @@ from brach_drake.hybrid.ricochetal import RicochetalOptions, ricochetal_problem
 from brach_drake.multiphase import MultiPhaseOptions
 from brach_drake.params import PAPER_ROBOT, Ladder
 from brach_drake.provenance import with_provenance
+from brach_drake.scripts import add_push_arguments
 from brach_drake.sweep import (
     add_sweep_arguments,
     read_results,
@@ -163,10 +164,7 @@ def main(argv=None) -> dict:
     ap.add_argument("--mode", choices=MODES, required=True, help="continuous traverse or ricochetal leap")
     ap.add_argument("--seeds", type=cli.seed_range, default=range(0, 50),
                     help="seed range A:B (default 0:50)")
-    ap.add_argument("--force", type=cli.real(0.0, 100.0), nargs=2, default=(2.0, 6.0), metavar=("LO", "HI"),
-                    help="push magnitude range (N, default 2 6)")
-    ap.add_argument("--mismatch", type=cli.real(0.0, 0.5, hi_open=True), default=0.10,
-                    help="relative mass/inertia spread of the plant (default 0.1)")
+    add_push_arguments(ap)
     ap.add_argument("--delay-s", type=cli.real(0.0, 0.01), default=1e-3,
                     help="actuator delay (s, whole ms, default 0.001)")
     ap.add_argument("--bars", type=cli.integer(3, 12), default=5, help="continuous: bars (default 5)")
@@ -189,8 +187,6 @@ def main(argv=None) -> dict:
                     help="summarize the records of these tasks already in --out (e.g. of a sweep still "
                     "running) without running any; the summary says how many of the seeds it has")
     args = ap.parse_args(argv)
-    if args.force[0] > args.force[1]:
-        ap.error(f"argument --force: LO = {args.force[0]} must be <= HI = {args.force[1]}")
     try:
         HybridMpcOptions(rate_hz=args.mpc_rate, latency_s=args.mpc_latency_s,
                          max_iterations=args.mpc_iterations)

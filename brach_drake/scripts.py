@@ -56,6 +56,25 @@ def add_robot_argument(ap: argparse.ArgumentParser) -> None:
                          "(default: the paper's robot)")
 
 
+class _OrderedRange(argparse.Action):
+    """Stores ``nargs=2`` values (LO, HI), refusing LO > HI as argparse's own error names the flag."""
+
+    def __call__(self, parser, namespace, values, option_string=None):
+        lo, hi = values
+        if lo > hi:
+            raise argparse.ArgumentError(self, f"LO = {lo} must be <= HI = {hi}")
+        setattr(namespace, self.dest, tuple(values))
+
+
+def add_push_arguments(ap: argparse.ArgumentParser) -> None:
+    """The campaigns' disturbance flags: ``--force LO HI`` (each push's magnitude range, N, default 2 6) and
+    ``--mismatch`` (the plant's relative mass/inertia spread, default 0.1)."""
+    ap.add_argument("--force", type=cli.real(0.0, 100.0), nargs=2, default=(2.0, 6.0), metavar=("LO", "HI"),
+                    action=_OrderedRange, help="push magnitude range (N, default 2 6)")
+    ap.add_argument("--mismatch", type=cli.real(0.0, 0.5, hi_open=True), default=0.10,
+                    help="relative mass/inertia spread of the plant (default 0.1)")
+
+
 def free_swing_robot(text: str) -> RobotParams:
     """``type=`` for free-swing's ``--robot``: a robot of :data:`FREE_SWING_ROBOTS` by name, or a robot
     file."""
@@ -202,6 +221,7 @@ def design_study_args(argv: list[str] | None = None, description: str | None = N
 
 
 __all__ = [
-    "CONTINUOUS_SPACINGS_M", "FREE_SWING_MAX_DURATION_S", "FREE_SWING_ROBOTS", "add_robot_argument",
+    "CONTINUOUS_SPACINGS_M", "FREE_SWING_MAX_DURATION_S", "FREE_SWING_ROBOTS", "add_push_arguments",
+    "add_robot_argument",
     "continuous_args", "design_study_args", "free_swing_args", "ricochetal_args", "robot_file",
 ]

@@ -55,6 +55,7 @@ from ..params import PAPER_ROBOT, RobotParams
 from ..planning import SwingPlan, plan_swing
 from ..provenance import with_provenance
 from ..replan import TERMINAL_COSTS
+from ..scripts import add_push_arguments
 from ..sweep import add_sweep_arguments, run_tasks, sweep_options, task_key, write_json_atomic
 from .robots import add_robot_arguments, controller_robot, plant_robot, robot_fields
 
@@ -285,25 +286,12 @@ def campaign_args(argv: list[str] | None = None, default_out: Path = DEFAULT_OUT
     ap.add_argument(
         "--seeds", type=cli.seed_range, default=range(0, 200), help="seed range A:B (default 0:200)"
     )
-    ap.add_argument(
-        "--force",
-        type=cli.real(0.0, 100.0),
-        nargs=2,
-        default=(2.0, 6.0),
-        metavar=("LO", "HI"),
-        help="push magnitude range (N, default 2 6)",
-    )
+    add_push_arguments(ap)
     ap.add_argument(
         "--push-body",
         choices=PUSH_BODIES,
         default="arm_right",
         help="body pushed (arm_right: at the swing hand; others at the body origin)",
-    )
-    ap.add_argument(
-        "--mismatch",
-        type=cli.real(0.0, 0.5, hi_open=True),
-        default=0.10,
-        help="relative mass/inertia spread of the plant (default 0.1)",
     )
     ap.add_argument(
         "--delay-s",
@@ -361,8 +349,6 @@ def campaign_args(argv: list[str] | None = None, default_out: Path = DEFAULT_OUT
     ap.add_argument("--plots", type=cli.out_dir, default=None, help="folder for the plots")
     ap.add_argument("--json", action="store_true", help="print the summary as one JSON object")
     args = ap.parse_args(argv)
-    if args.force[0] > args.force[1]:
-        ap.error(f"argument --force: LO = {args.force[0]} must be <= HI = {args.force[1]}")
     if abs(args.delay_s * 1000 - round(args.delay_s * 1000)) > 1e-9:
         ap.error(f"argument --delay-s: {args.delay_s} must be a whole number of ms")
     if "mcu" in args.controllers and args.tvlqr_gains != "lqr":

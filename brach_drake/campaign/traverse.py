@@ -42,6 +42,7 @@ from ..control.wiring import CONTROLLERS
 from ..disturbance import perturbed_robot, random_swing_pushes
 from ..params import PAPER_ROBOT, Ladder, RobotParams
 from ..provenance import with_provenance
+from ..scripts import add_push_arguments
 from ..sweep import add_sweep_arguments, run_tasks, sweep_options, task_key, write_json_atomic
 from ..traverse import TraverseOptions, TraverseSimulator, plan_ladder
 from .robots import add_robot_arguments, controller_robot, plant_robot, robot_fields
@@ -167,20 +168,7 @@ def campaign_args(argv: list[str] | None = None, default_out: Path = DEFAULT_OUT
     ap.add_argument(
         "--seeds", type=cli.seed_range, default=range(0, 40), help="seed range A:B (default 0:40)"
     )
-    ap.add_argument(
-        "--force",
-        type=cli.real(0.0, 100.0),
-        nargs=2,
-        default=(2.0, 6.0),
-        metavar=("LO", "HI"),
-        help="push magnitude range (N, default 2 6)",
-    )
-    ap.add_argument(
-        "--mismatch",
-        type=cli.real(0.0, 0.5, hi_open=True),
-        default=0.10,
-        help="relative mass/inertia spread of the plant (default 0.1)",
-    )
+    add_push_arguments(ap)
     ap.add_argument("--swings", type=cli.integer(1, 20), default=5, help="swings per traverse (default 5)")
     ap.add_argument("--spacing", type=cli.real(0.1, 0.6), default=0.4, help="bar spacing (m, default 0.4)")
     add_robot_arguments(ap)
@@ -198,8 +186,6 @@ def campaign_args(argv: list[str] | None = None, default_out: Path = DEFAULT_OUT
     )
     ap.add_argument("--json", action="store_true", help="print the summary as one JSON object")
     args = ap.parse_args(argv)
-    if args.force[0] > args.force[1]:
-        ap.error(f"argument --force: LO = {args.force[0]} must be <= HI = {args.force[1]}")
     return args
 
 
