@@ -141,23 +141,46 @@ def test_an_unknown_command_and_a_checkout_only_command_are_usage_errors(capsys)
 
 
 def test_each_moved_script_is_a_wrapper_of_its_command():
-    """The diagrams/ script runs the command's own main (same flags), and exists for every command."""
-    import importlib
-    from importlib import util
+    """The diagrams/ script runs the command's own main (same flags), and exists for every command: read
+    from its syntax tree (the script is not imported): it imports ``main`` from its command's module, calls
+    it through ``cli.run`` under ``__main__`` (the campaign's script with its own results file), and does
+    nothing else."""
+    import ast
     from pathlib import Path
 
     from brach_drake.commands import COMMANDS
 
+    allowed = {("__future__", "annotations"), ("pathlib", "Path"), ("brach_drake", "cli")}
     root = Path(__file__).resolve().parents[1]
     for name, command in COMMANDS.items():
         path = root / command.script
         assert path.is_file(), path
         if command.module is None:
             continue
-        spec = util.spec_from_file_location(f"wrapper_{command.module}", path)
-        script = util.module_from_spec(spec)
-        spec.loader.exec_module(script)
-        assert script.main is importlib.import_module(f"brach_drake.commands.{command.module}").main, name
+        body = [n for n in ast.parse(path.read_text()).body if not isinstance(n, ast.Expr)]  # no docstring
+        imported = {(n.module, a.name) for n in body if isinstance(n, ast.ImportFrom) for a in n.names}
+        own = (f"brach_drake.commands.{command.module}", "main")
+        assert own in imported and imported - {own} <= allowed, (name, imported)
+        (guard,) = [n for n in body if isinstance(n, ast.If)]
+        assert ast.unparse(guard.test) == "__name__ == '__main__'", name
+        (run,) = guard.body
+        call = ast.unparse(run)
+        assert call.startswith("cli.run(") and "main" in call, (name, call)
+        others = [n for n in body if not isinstance(n, ast.ImportFrom | ast.If | ast.Assign)]
+        assert not others, (name, [ast.unparse(n) for n in others])
+
+
+def test_a_wrapper_script_runs_as_its_command():
+    """One wrapper run as users run it (``python diagrams/plan_swing.py``): the command's usage and its
+    flag check."""
+    import subprocess
+    import sys
+    from pathlib import Path
+
+    script = Path(__file__).resolve().parents[1] / "diagrams" / "plan_swing.py"
+    argv = [sys.executable, str(script), "--spacing", "-1"]
+    r = subprocess.run(argv, capture_output=True, text=True, timeout=120)
+    assert r.returncode == 2 and "argument --spacing" in r.stderr and "Traceback" not in r.stderr, r.stderr
 
 
 @pytest.mark.parametrize("missing", ["make", "gcc"])

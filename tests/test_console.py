@@ -341,13 +341,9 @@ def test_binding_beyond_loopback_warns():
 
 
 def test_script_rejects_bad_flags(capsys):
-    from importlib import util
-    from pathlib import Path
+    # diagrams/console.py is this command (tests/test_cli.py reads every wrapper's syntax tree)
+    from brach_drake.commands import console as script
 
-    path = Path(__file__).parents[1] / "diagrams" / "console.py"
-    spec = util.spec_from_file_location("console_script", path)
-    script = util.module_from_spec(spec)
-    spec.loader.exec_module(script)
     cases = ((["--sil", "--spacing", "0.9"], "--spacing"), (["--sil", "--port", "/dev/x"], "--port"),
              (["--sil", "--http-port", "70000"], "--http-port"))
     for argv, flag in cases:

@@ -1,11 +1,9 @@
-"""diagrams/hil.py --plan refuses a plan made for another robot than the one it runs (exit 2, before any
-work), unless --allow-robot-mismatch; its flags are checked before any work too."""
+"""``brach-drake hil`` (diagrams/hil.py) --plan refuses a plan made for another robot than the one it
+runs (exit 2, before any work), unless --allow-robot-mismatch; its flags are checked before any work too."""
 
 from __future__ import annotations
 
-import importlib.util
 from dataclasses import replace
-from pathlib import Path
 
 import pytest
 
@@ -13,14 +11,10 @@ from brach_drake.commands import hil as hil_command
 from brach_drake.params import PAPER_ROBOT
 from brach_drake.planning import plan_swing
 
-HIL = Path(__file__).resolve().parents[1] / "diagrams" / "hil.py"
-
 
 @pytest.fixture
 def hil(monkeypatch):
-    spec = importlib.util.spec_from_file_location("hil_script", HIL)
-    mod = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(mod)
+    mod = hil_command  # diagrams/hil.py is this command (tests/test_cli.py reads every wrapper's syntax tree)
     ran = []
 
     def fake_run_hil(plan, *args, **kwargs):  # stands in for the firmware run (test_hardware_interface.py)
