@@ -20,14 +20,32 @@ from pathlib import Path
 import numpy as np
 
 from .codegen import imu_jacobian_function
+from .layout import SWING_STATE, Layout
 from .params import PAPER_ROBOT, RobotParams
 from .symbolic_dynamics import compiled_swing_dynamics
 
-__all__ = ["N_STATE", "N_MEASUREMENT", "EkfParams", "OnboardEkf", "FirmwareEkf", "firmware_library",
-           "header_defaults"]
+__all__ = ["N_STATE", "N_MEASUREMENT", "EKF_STATE", "EKF_MEASUREMENT", "EkfParams", "OnboardEkf",
+           "FirmwareEkf", "firmware_library", "header_defaults"]
 
-N_STATE, N_MEASUREMENT = 7, 5
-"""x = [q1, q2, q3, v1, v2, v3, gyro bias]; z = [q2, q3, gyro, f_x, f_z]."""
+EKF_STATE = Layout(
+    "EkfState", q1=1, q2=1, q3=1, v1=1, v2=1, v3=1, gyro_bias=1,
+    groups={"swing": ("q1", "v3"), "q": ("q1", "q3"), "v": ("v1", "v3"), "q_actuated": ("q2", "q3")},
+)
+"""The filter's state x = [q1, q2, q3, v1, v2, v3, gyro bias] (``bd_ekf_t.x``): the swing state
+(:data:`~brach_drake.layout.SWING_STATE`, group ``swing``) and the gyro's bias (rad/s)."""
+EKF_MEASUREMENT = Layout(
+    "EkfMeasurement", q2=1, q3=1, gyro=1, f_x=1, f_z=1,
+    groups={"encoders": ("q2", "q3"), "imu": ("gyro", "f_z")},
+)
+"""One tick's z = [q2, q3, gyro, f_x, f_z]: the shoulder encoders (rad), the IMU's rate (rad/s) and specific
+force along and across the body (m/s^2)."""
+N_STATE, N_MEASUREMENT = EKF_STATE.size, EKF_MEASUREMENT.size
+
+_SW, _Q, _V, _QA = (EKF_STATE.slice(g) for g in ("swing", "q", "v", "q_actuated"))
+_Q1, _V1, _BIAS = (EKF_STATE.index(f) for f in ("q1", "v1", "gyro_bias"))
+_ENC, _IMU = EKF_MEASUREMENT.slice("encoders"), EKF_MEASUREMENT.slice("imu")  # Himu's rows: the IMU's
+_FX, _FZ = EKF_MEASUREMENT.index("f_x"), EKF_MEASUREMENT.index("f_z")
+_VS = SWING_STATE.slice("v")  # the velocities in the model's f and df/dx
 
 
 @dataclass(frozen=True)
@@ -89,13 +107,13 @@ class OnboardEkf:
 
     def state(self) -> np.ndarray:
         """[q1, q2, q3, v1, v2, v3]."""
-        return self.x[:6].copy()
+        return self.x[_SW].copy()
 
     def _start(self, z) -> None:
         p = self.p
         self.x = np.zeros(N_STATE)
-        self.x[1], self.x[2] = z[0], z[1]
-        self.x[0] = math.atan2(z[3], z[4]) - z[0]  # at rest f = g (sin beta, cos beta)
+        self.x[_QA] = z[_ENC]
+        self.x[_Q1] = math.atan2(z[_FX], z[_FZ]) - z[_ENC][0]  # at rest f = g (sin beta, cos beta)
         std = [p.init_q1_std, p.encoder_std, p.encoder_std, *[p.init_v_std] * 3, p.init_bias_std]
         self.P = np.diag(np.square(std))
         self.initialised = True
@@ -114,48 +132,49 @@ class OnboardEkf:
         z = np.asarray(z, float)
         ok = np.isfinite(z)
         if not self.initialised:
-            if not (ok[0] and ok[1] and ok[3] and ok[4]):
+            if not (ok[_ENC].all() and ok[_FX] and ok[_FZ]):
                 return False
             self._start(z)
             return True
         u = np.where(np.isfinite(u), u, 0.0)
         F, Q = np.eye(N_STATE), np.zeros((N_STATE, N_STATE))
-        Q[6, 6] = p.bias_rw_std**2 * dt
+        Q[_BIAS, _BIAS] = p.bias_rw_std**2 * dt
         if held:  # q+ = q, v+ = 0
-            F[3:6, 3:6] = 0.0
-            self.x[3:6] = 0.0
+            F[_V, _V] = 0.0
+            self.x[_V] = 0.0
         else:
-            f, fx, _ = self._dyn.jacobians(self.x[:6], u)
-            F[:6, :6] += dt * fx[0]
-            self.x[:6] += dt * f[0]
+            f, fx, _ = self._dyn.jacobians(self.x[_SW], u)
+            F[_SW, _SW] += dt * fx[0]
+            self.x[_SW] += dt * f[0]
             qa = p.accel_process_std**2
             for i in range(3):
-                Q[i, i] = qa * dt**3 / 3.0
-                Q[i, 3 + i] = Q[3 + i, i] = qa * dt**2 / 2.0
-                Q[3 + i, 3 + i] = qa * dt
+                qi, vi = _Q1 + i, _V1 + i
+                Q[qi, qi] = qa * dt**3 / 3.0
+                Q[qi, vi] = Q[vi, qi] = qa * dt**2 / 2.0
+                Q[vi, vi] = qa * dt
         self.P = F @ self.P @ F.T + Q
 
         xp = self.x.copy()
         vdot, dvdot = np.zeros(3), np.zeros((3, 6))
         if not held:
-            f, fx, _ = self._dyn.jacobians(xp[:6], u)
-            vdot, dvdot = f[0, 3:], fx[0, 3:, :]
-        y, Hm = self._imu(xp[:3], xp[3:6], vdot)
+            f, fx, _ = self._dyn.jacobians(xp[_SW], u)
+            vdot, dvdot = f[0, _VS], fx[0, _VS, :]
+        y, Hm = self._imu(xp[_Q], xp[_V], vdot)  # Hm: d(gyro, f_x, f_z) / d(q, v, vdot)
         Himu = np.zeros((3, N_STATE))
-        Himu[:, :6] = Hm[:, :6] + Hm[:, 6:] @ dvdot
-        Himu[0, 6] = 1.0  # the gyro reads v1 + v2 + b_g
-        y[0] += xp[6]
+        Himu[:, _SW] = Hm[:, :SWING_STATE.size] + Hm[:, SWING_STATE.size:] @ dvdot
+        Himu[0, _BIAS] = 1.0  # the gyro reads v1 + v2 + b_g
+        y[0] += xp[_BIAS]
 
         for j in range(2):
-            if ok[j]:
+            if ok[_ENC][j]:
                 H = np.zeros(N_STATE)
-                H[1 + j] = 1.0
-                self._update(H, z[j] - self.x[1 + j], p.encoder_std**2, 0.0)
+                H[_QA][j] = 1.0
+                self._update(H, z[_ENC][j] - self.x[_QA][j], p.encoder_std**2, 0.0)
         self.accel_rejected = 0
         for j in range(3):
-            if not ok[2 + j]:
+            if not ok[_IMU][j]:
                 continue
-            r = z[2 + j] - y[j] - Himu[j] @ (self.x - xp)
+            r = z[_IMU][j] - y[j] - Himu[j] @ (self.x - xp)
             R = p.gyro_std**2 if j == 0 else p.accel_std**2
             if not self._update(Himu[j], r, R, 0.0 if j == 0 else p.accel_gate) and j > 0:
                 self.accel_rejected += 1
@@ -242,7 +261,7 @@ class FirmwareEkf:
         return int(self._e.accel_rejected)
 
     def state(self) -> np.ndarray:
-        return self.x[:6]
+        return self.x[_SW]
 
     def step(self, u, z, held: bool = False) -> bool:
         return bool(self.lib.bd_ekf_step(ctypes.byref(self._e), _f32(u), _f32(z), int(bool(held))))

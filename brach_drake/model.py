@@ -27,8 +27,11 @@ from pydrake.all import (
 )
 from pydrake.multibody.plant import AddMultibodyPlantSceneGraph
 
+from .layout import SWING_STATE
 from .params import GRAVITY_MPS2, RobotParams
 from .sdf import bar_sdf, robot_sdf
+
+_Q, _V = SWING_STATE.slice("q"), SWING_STATE.slice("v")
 
 B_ACTUATION = np.array([[0.0, 0.0], [1.0, 0.0], [0.0, 1.0]])
 """The paper's B: torques act on the shoulders q2, q3; the wrist q1 is passive."""
@@ -168,7 +171,8 @@ class SwingModel:
             raise ValueError(
                 f"dynamics: x must have shape (6,) and u shape (2,), got {x.shape} and {u.shape}"
             )
-        return np.concatenate([x[3:], self.accelerations(x[:3], x[3:], u)])
+        q, v = x[_Q], x[_V]
+        return np.concatenate([v, self.accelerations(q, v, u)])
 
     def dynamics_jacobians(self, x, u) -> tuple[np.ndarray, np.ndarray]:
         """(df/dx 6x6, df/du 6x2) at (x, u), exact, from Drake's AutoDiffXd."""
@@ -179,7 +183,7 @@ class SwingModel:
 
     def energy(self, x) -> float:
         """Kinetic plus potential energy (J), potential zero at the holding bar's height."""
-        plant, context = self._set(np.asarray(x)[:3], np.asarray(x)[3:])
+        plant, context = self._set(np.asarray(x)[_Q], np.asarray(x)[_V])
         return plant.CalcKineticEnergy(context) + plant.CalcPotentialEnergy(context)
 
 
@@ -251,7 +255,7 @@ def simulate_passive_swing(model: SwingModel, q0, duration_s: float, dt_s: float
     for i, t in enumerate(ts):
         simulator.AdvanceTo(t)
         xs[i] = plant.GetPositionsAndVelocities(context)
-    hand = np.array([model.hand_position(x[:3]) for x in xs])
+    hand = np.array([model.hand_position(x[_Q]) for x in xs])
     return PassiveSwing(ts, xs, hand)
 
 
@@ -290,7 +294,7 @@ def free_fall_time(
         t += dt
         simulator.AdvanceTo(t)
         x = plant.GetPositionsAndVelocities(context)
-        zdot = (model.hand_jacobian(x[:3]) @ x[3:])[1]
+        zdot = (model.hand_jacobian(x[_Q]) @ x[_V])[1]
         if zdot_prev < 0.0 <= zdot:
             # Linear interpolation of the zero crossing of the hand's vertical velocity.
             return float(t - dt + dt * (-zdot_prev) / (zdot - zdot_prev))

@@ -20,8 +20,11 @@ from pathlib import Path
 import numpy as np
 
 from .kinematics import hand_jacobian, hand_position
+from .layout import SWING_STATE
 from .params import PAPER_ROBOT, RobotParams
 from .symbolic_dynamics import compiled_swing_dynamics
+
+_Q, _V = SWING_STATE.slice("q"), SWING_STATE.slice("v")
 
 __all__ = [
     "MpcParams", "MpcLaw", "OnboardMpc", "FirmwareMpc", "CatchRules", "FirmwareCatch", "header_defaults",
@@ -132,21 +135,21 @@ class OnboardMpc:
     def _step(self, x, u, h):
         f, _, _ = self._dyn.jacobians(x, u)
         xp = np.empty(6)
-        xp[3:] = x[3:] + h * f[0, 3:]
-        xp[:3] = x[:3] + h * xp[3:]
+        xp[_V] = x[_V] + h * f[0, _V]
+        xp[_Q] = x[_Q] + h * xp[_V]
         return xp
 
     def _linearize(self, x, u, h):
         _, fx, fu = self._dyn.jacobians(x, u)
-        av, bu = h * fx[0, 3:, :], h * fu[0, 3:, :]
+        av, bu = h * fx[0, _V, :], h * fu[0, _V, :]
         A = np.zeros((6, 6))
-        A[3:, :] = av
-        A[3:, 3:] += np.eye(3)
-        A[:3, :] = h * A[3:, :]
-        A[:3, :3] += np.eye(3)
+        A[_V, :] = av
+        A[_V, _V] += np.eye(3)
+        A[_Q, :] = h * A[_V, :]
+        A[_Q, _Q] += np.eye(3)
         B = np.zeros((6, 2))
-        B[3:, :] = bu
-        B[:3, :] = h * bu
+        B[_V, :] = bu
+        B[_Q, :] = h * bu
         return A, B
 
     def _weights(self):
@@ -162,16 +165,16 @@ class OnboardMpc:
 
     def _terminal(self, x, xr, bar, derivatives=False):
         p = self.p
-        e = hand_position(self.params, x[:3]) - bar
-        dq, dv = x[:3] - xr[:3], x[3:] - xr[3:]
+        e = hand_position(self.params, x[_Q]) - bar
+        dq, dv = x[_Q] - xr[_Q], x[_V] - xr[_V]
         c = p.w_hand * e @ e + p.w_q * dq @ dq + p.w_v * dv @ dv
         if not derivatives:
             return c
-        J = hand_jacobian(self.params, x[:3])
+        J = hand_jacobian(self.params, x[_Q])
         g = np.concatenate([2 * p.w_hand * J.T @ e + 2 * p.w_q * dq, 2 * p.w_v * dv])
         H = np.zeros((6, 6))
-        H[:3, :3] = 2 * p.w_hand * J.T @ J + 2 * p.w_q * np.eye(3)
-        H[3:, 3:] = 2 * p.w_v * np.eye(3)
+        H[_Q, _Q] = 2 * p.w_hand * J.T @ J + 2 * p.w_q * np.eye(3)
+        H[_V, _V] = 2 * p.w_v * np.eye(3)
         return c, g, H
 
     def _rollout(self, x0, n, h, xb, ub, kff, K, alpha, xr, ur, bar):
@@ -216,7 +219,7 @@ class OnboardMpc:
         n = ur.shape[0]
         if not (self.p.min_steps <= n <= self.p.max_steps) or not h > 0:
             return None
-        bar = hand_position(self.params, xr[n, :3])  # the plan ends with the hand on the bar
+        bar = hand_position(self.params, xr[n, _Q])  # the plan ends with the hand on the bar
         try:
             c, x, u = self._rollout(x0, n, h, warm.x, warm.u, None, warm.K, 0.0, xr, ur, bar)
             self.cost_start, self.iterations = c, 0

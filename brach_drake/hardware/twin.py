@@ -14,7 +14,7 @@ from __future__ import annotations
 import numpy as np
 from pydrake.systems.framework import BasicVector, LeafSystem
 
-from ..ekf import N_STATE, OnboardEkf
+from ..ekf import EKF_STATE, N_STATE, OnboardEkf
 from ..imu import ImuModel
 from ..layout import SWING_INPUT, SWING_STATE, Layout
 from ..params import PAPER_ROBOT, RobotParams
@@ -85,7 +85,7 @@ class FirmwareEstimateTwin(LeafSystem):
         valid = T.read(d, "valid") > 0.5
         v_imu_prev = T.read(d, "v_imu")
         if not valid:  # the hold before the swing, as the MCU saw it
-            rest = np.concatenate([x[:3], np.zeros(3)])
+            rest = SWING_STATE.zeros(q=SWING_STATE.read(x, "q"))
             for j in range(self.start_tick):  # at rest the gyro reads its bias: still from tick 0
                 s, _ = self._sensors(rest, np.zeros(2), False, j)
                 ekf.step(np.zeros(2), self._z(s)[0], held=j >= HELD_STILL_TICKS)
@@ -93,7 +93,8 @@ class FirmwareEstimateTwin(LeafSystem):
         z, (q2, q3, v2, v3) = self._z(s)
         # the release tick predicts the held interval
         ekf.step(T.read(d, "u_prev"), z, held=not valid and self.start_tick >= HELD_STILL_TICKS)
-        x_hat = SWING_STATE.zeros(q1=ekf.x[0], q2=q2, q3=q3, v1=ekf.x[3], v2=v2, v3=v3)
+        e = EKF_STATE.view(ekf.x)
+        x_hat = SWING_STATE.zeros(q1=e.q1, q2=q2, q3=q3, v1=e.v1, v2=v2, v3=v3)
         new = T.zeros(x=ekf.x, P=ekf.P.ravel(), initialised=float(ekf.initialised), u_prev=np.zeros(2),
                       v_imu=v_imu, valid=1.0)
         return new, x_hat
