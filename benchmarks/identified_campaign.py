@@ -5,10 +5,12 @@ simulation (``identify.hidden.identify_hidden``); then the campaign's per-seed s
 (:func:`brach_drake.campaign.robustness.run_one`) runs on the same seeds twice with the hidden robot as the
 plant: once with the paper's robot as the controllers' model (the plan, the gains, the MPC's model), once
 with the identified robot (the task's ``robot`` field, as ``--robot FILE`` sets it). ``--mismatch`` is the
-campaign's per-seed spread on top of the hidden robot (default 0: the plant is the hidden robot).
+campaign's per-seed spread on top of the hidden robot (default 0: the plant is the hidden robot). The swings
+run as a resumable sweep (``brach_drake.sweep.run_tasks``: ``--workers N`` local processes, records streamed
+to the results file's ``.jsonl`` beside it).
 
     python benchmarks/identified_campaign.py [--hidden-seed 0] [--cycles 3] [--seeds 0:20]
-        [--controllers mpc] [--mismatch 0] [--out benchmarks/results/identified_campaign.json]
+        [--controllers mpc] [--mismatch 0] [--workers 1] [--out benchmarks/results/identified_campaign.json]
 """
 
 from __future__ import annotations
@@ -23,8 +25,10 @@ from brach_drake import cli
 from brach_drake.identify.hidden import hidden_robot, identify_hidden, load_excitation
 from brach_drake.params import PAPER_ROBOT
 from brach_drake.provenance import with_provenance
+from brach_drake.sweep import add_sweep_arguments, run_tasks, sweep_options, task_key
 
 RESULTS = Path(__file__).parent / "results"
+MODELS = ("nominal", "identified")
 
 
 def parse_args(argv=None) -> argparse.Namespace:
@@ -36,8 +40,9 @@ def parse_args(argv=None) -> argparse.Namespace:
     ap.add_argument("--controllers", default="mpc",
                     help="comma-separated, as the campaign's --controllers (default mpc)")
     ap.add_argument("--mismatch", default="0", help="the campaign's per-seed spread on the plant (default 0)")
+    add_sweep_arguments(ap, workers=1)
     ap.add_argument("--out", type=cli.out_file, default=RESULTS / "identified_campaign.json",
-                    help="results file (JSON)")
+                    help="results file (JSON; the swings stream to the same name with .jsonl)")
     return ap.parse_args(argv)
 
 
@@ -45,11 +50,15 @@ def _rates(records: list[dict], controllers) -> dict:
     out = {}
     for c in controllers:
         rows = [r for r in records if r["controller"] == c]
+        distances = sorted(r["final_distance_m"] for r in rows)
         out[c] = {
             "runs": len(rows),
             "first_attempt": sum(bool(r["caught_first_attempt"]) for r in rows) / len(rows),
             "caught": sum(bool(r["caught"]) for r in rows) / len(rows),
-            "mean_final_distance_m": sum(r["final_distance_m"] for r in rows) / len(rows),
+            "mean_final_distance_m": sum(distances) / len(rows),
+            "p90_final_distance_m": distances[min(len(rows) - 1, int(0.9 * len(rows)))],
+            "max_final_distance_m": distances[-1],
+            "missed_first_attempt_seeds": [r["seed"] for r in rows if not r["caught_first_attempt"]],
         }
     return out
 
@@ -66,26 +75,34 @@ def main(argv=None) -> dict:
     start = time.perf_counter()
     summary, _, fit = identify_hidden(hidden, PAPER_ROBOT, replace(load_excitation(), cycles=args.cycles))
     identified = fit.robot
-    tasks = campaign_tasks(campaign)  # the paper's robot as the model: no "robot" field
-    records = {}
-    for key, model in (("nominal", None), ("identified", identified)):
+    base_tasks = campaign_tasks(campaign)  # the paper's robot as the model: no "robot" field
+    tasks = []
+    for key, model in zip(MODELS, (None, identified), strict=True):
         extra = {"plant": hidden.to_dict()} | ({} if model is None else {"robot": model.to_dict()})
-        records[key] = [run_one(dict(task, **extra)) for task in tasks]
-        print(key, json.dumps(_rates(records[key], campaign.controllers)), flush=True)
+        tasks += [dict(task, **extra, model=key) for task in base_tasks]
+    done = run_tasks(tasks, run_one, key=task_key, desc="swings",
+                     **sweep_options(args, args.out.with_suffix(".jsonl")))
+    failed = [r for r in done if "error" in r]
+    if failed:
+        raise RuntimeError(f"{len(failed)} swings failed, e.g. {failed[0]['error']}")
+    records = {key: [r for r, t in zip(done, tasks, strict=True) if t["model"] == key] for key in MODELS}
     result = {
         "hidden_seed": args.hidden_seed,
         "hidden_robot": hidden.to_dict(),
         "identified_robot": identified.to_dict(),
         "identification_relative_error": summary["relative_error"],
+        "wrist_rate_source": fit.wrist_rate_source,
         "cycles": args.cycles,
         "seeds": [campaign.seeds.start, campaign.seeds.stop],
         "mismatch": campaign.mismatch,
         "controllers": list(campaign.controllers),
-        "nominal": _rates(records["nominal"], campaign.controllers),
-        "identified": _rates(records["identified"], campaign.controllers),
+        **{key: _rates(records[key], campaign.controllers) for key in MODELS},
         "records": records,
+        "workers": args.workers,
         "wall_time_s": time.perf_counter() - start,
     }
+    for key in MODELS:
+        print(key, json.dumps(result[key]), flush=True)
     args.out.write_text(json.dumps(with_provenance(result), indent=2) + "\n")
     return result
 
