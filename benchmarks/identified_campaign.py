@@ -21,6 +21,8 @@ import time
 from dataclasses import replace
 from pathlib import Path
 
+import numpy as np
+
 from brach_drake import cli
 from brach_drake.identify.hidden import hidden_robot, identify_hidden, load_excitation
 from brach_drake.params import PAPER_ROBOT
@@ -50,14 +52,14 @@ def _rates(records: list[dict], controllers) -> dict:
     out = {}
     for c in controllers:
         rows = [r for r in records if r["controller"] == c]
-        distances = sorted(r["final_distance_m"] for r in rows)
+        distances = np.array([r["final_distance_m"] for r in rows])
         out[c] = {
             "runs": len(rows),
             "first_attempt": sum(bool(r["caught_first_attempt"]) for r in rows) / len(rows),
             "caught": sum(bool(r["caught"]) for r in rows) / len(rows),
-            "mean_final_distance_m": sum(distances) / len(rows),
-            "p90_final_distance_m": distances[min(len(rows) - 1, int(0.9 * len(rows)))],
-            "max_final_distance_m": distances[-1],
+            "mean_final_distance_m": float(np.mean(distances)),
+            "p90_final_distance_m": float(np.percentile(distances, 90)),
+            "max_final_distance_m": float(np.max(distances)),
             "missed_first_attempt_seeds": [r["seed"] for r in rows if not r["caught_first_attempt"]],
         }
     return out
