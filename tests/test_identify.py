@@ -94,3 +94,37 @@ def test_motor_terms_default_to_the_ideal_motor_and_validate():
         MotorParams(coulomb_friction_left_nm=float("nan"))
     with pytest.raises(ValueError, match=r"torque_scale_left = 0.0: must be a finite number > 0"):
         MotorParams(torque_scale_left=0.0)
+
+
+def test_shoulder_encoder_offsets_are_turns_of_the_first_moments_and_the_wrists_is_not():
+    # measured = true + offset. The plant's torques at the true angles (Drake, independent of the regressor)
+    # are the regressor at the measured angles with the first moments turned by the offset: q3's turns the
+    # swing arm's, q2's the body's and the swing arm's; nothing absorbs q1's (docs/identification.md)
+    from brach_drake.identify.offsets import offset_from_first_moment, rotate_first_moment
+
+    q, v, vdot = _random_states(40, seed=7)
+    truth = _plant_inverse_dynamics(SwingModel(OTHER), q, v, vdot)
+    Y = swing_regressor(OTHER)
+    theta = nominal_theta(OTHER)
+    offset = 0.03
+    q3 = rotate_first_moment(theta, "arm_right", offset)
+    np.testing.assert_allclose(Y(q + [0.0, 0.0, offset], v, vdot) @ q3, truth, atol=1e-9)
+    q2 = rotate_first_moment(rotate_first_moment(theta, "body", offset), "arm_right", offset)
+    np.testing.assert_allclose(Y(q + [0.0, offset, 0.0], v, vdot) @ q2, truth, atol=1e-9)
+    # the convention that names them: the turn of a first moment from its link's axis
+    assert offset_from_first_moment(q3[THETA.index("mx_arm_right")], q3[THETA.index("mz_arm_right")]) \
+        == pytest.approx(offset)
+    assert offset_from_first_moment(q2[THETA.index("mx_body")], q2[THETA.index("mz_body")]) \
+        == pytest.approx(offset)
+    # guard: the turn is needed (the unturned theta misses), and q1's offset leaves a residual that no base
+    # parameters remove (it is identifiable), while q2's and q3's leave none
+    assert np.abs(Y(q + [0.0, 0.0, offset], v, vdot) @ theta - truth).max() > 1e-3
+    base = base_parameters(OTHER)
+
+    def best_residual(offsets):
+        W = base.columns(Y(q + np.asarray(offsets), v, vdot)).reshape(-1, base.size)
+        x, *_ = np.linalg.lstsq(W, truth.reshape(-1), rcond=None)
+        return np.linalg.norm(W @ x - truth.reshape(-1)) / np.linalg.norm(truth)
+
+    assert best_residual([0.0, offset, 0.0]) < 1e-12 and best_residual([0.0, 0.0, offset]) < 1e-12
+    assert best_residual([offset, 0.0, 0.0]) > 1e-4

@@ -32,6 +32,10 @@ INERTIAL_TOLERANCE = 0.03  # the issue's targets: base inertial parameters withi
 FRICTION_TOLERANCE = 0.10
 CATCH_IMPROVEMENT = 3.0  # the issue's target: hand error at T at least 3x smaller on the identified plan
 HOLDING_ARM_TOLERANCE = 0.10  # I_arm_left - L mz_arm_left misses the target: up to 8.6 % on seeds 0-4 (docs)
+# encoder offsets from a 4 s log: the fit's standard deviations are 0.2-0.4 mrad (q1) and 0.4-0.7 mrad (q2,
+# q3); the errors seen over ten hidden robots, 0.4 and 1.5 mrad at most (docs): about 3 standard deviations
+WRIST_OFFSET_TOLERANCE_RAD = 1e-3
+SHOULDER_OFFSET_TOLERANCE_RAD = 2e-3
 
 
 @pytest.fixture(scope="module")
@@ -278,3 +282,58 @@ def test_motor_compensation_inverts_the_motors():
 def test_a_catch_bar_out_of_reach_is_refused_before_any_work():
     with pytest.raises(ValueError, match=r"argument --spacing: .* out of reach"):
         identify_script.main(["--seed", "1", "--spacing", "5", "--json"])
+
+
+def test_encoder_offsets_are_recovered_and_the_fits_targets_still_hold(tmp_path):
+    # hidden robot 0 whose encoders read 0.02 rad off on every joint, one 4 s period
+    from brach_drake.identify.hidden import compare, identify_hidden
+    from brach_drake.identify.offsets import NO_OFFSETS, EncoderOffsets
+    from brach_drake.identify.robot_file import load_encoder_offsets
+
+    true_robot = hidden_robot(PAPER_ROBOT, seed=0)
+    offsets = EncoderOffsets(0.02, -0.02, 0.02)
+    summary, log, result = identify_hidden(
+        true_robot, PAPER_ROBOT, replace(load_excitation(), cycles=1), encoder_offsets=offsets
+    )
+    error = np.abs(result.encoder_offsets.vector - offsets.vector)
+    tolerance = np.array([WRIST_OFFSET_TOLERANCE_RAD, *2 * [SHOULDER_OFFSET_TOLERANCE_RAD]])
+    assert np.all(error < tolerance), (result.encoder_offsets, result.encoder_offsets_std_rad)
+    assert np.all(np.asarray(result.encoder_offsets_std_rad) < tolerance / 2)  # the tolerance is >= 2 std
+    assert summary["encoder_offsets"]["true_rad"] == offsets.to_dict()
+    errors = dict(summary["relative_error"])
+    assert errors.pop(next(k for k in errors if k.startswith("I_arm_left"))) < HOLDING_ARM_TOLERANCE
+    inertial = {k: e for k, e in errors.items() if not k.startswith(("b_", "fc_", "torque_scale"))}
+    friction = {k: e for k, e in errors.items() if k.startswith(("b_", "fc_"))}
+    assert max(inertial.values()) < INERTIAL_TOLERANCE, inertial
+    assert max(friction.values()) < FRICTION_TOLERANCE, friction
+    assert max(summary["absolute_error"].values()) < 1e-3  # the first moments, back on the links' axes
+    # guard: the same log fitted as if the encoders were calibrated misses the targets by far
+    blind = fit(PAPER_ROBOT, log.t, log.q, log.u, actuator_delay_s=ACTUATOR_DELAY_S, gyro=log.gyro,
+                encoder_offsets=NO_OFFSETS)
+    assert blind.encoder_offsets == NO_OFFSETS and blind.encoder_offsets_std_rad is None
+    rows = compare(blind, true_base(PAPER_ROBOT, true_robot)).values()
+    blind_errors = [row["relative_error"] for row in rows if "relative_error" in row]
+    assert max(blind_errors) > 3 * INERTIAL_TOLERANCE
+    # the robot file carries them; a file without them reads as zero offsets; bad ones name the field
+    path = save_robot(tmp_path / "robot.json", result.robot, result)
+    assert load_encoder_offsets(path) == result.encoder_offsets
+    assert load_robot(path) == result.robot
+    assert load_encoder_offsets(save_robot(tmp_path / "plain.json", PAPER_ROBOT)) == NO_OFFSETS
+    doc = json.loads(path.read_text())
+    doc["encoder_offsets_rad"]["q2_rad"] = 0.5
+    (tmp_path / "bad.json").write_text(json.dumps(doc))
+    with pytest.raises(ValueError, match=r"bad.json: encoder_offsets_rad: EncoderOffsets.q2_rad = 0.5: must "
+                                         r"be within \+-0.2 rad"):
+        load_encoder_offsets(tmp_path / "bad.json")
+
+
+def test_encoder_offsets_flag_is_checked_at_the_parse(capsys):
+    for argv, message in (
+        (["--seed", "0", "--encoder-offsets", "0.3,0,0"], "EncoderOffsets.q1_rad = 0.3: must be within"),
+        (["--seed", "0", "--encoder-offsets", "0,0"], "expected three angles Q1,Q2,Q3 in rad"),
+        (["--log", __file__, "--out", "x.json", "--encoder-offsets", "0,0,0"], "only with --true-robot or"),
+    ):
+        with pytest.raises(SystemExit) as exit_info:
+            identify_script.main(argv)
+        assert exit_info.value.code == 2
+        assert message in capsys.readouterr().err

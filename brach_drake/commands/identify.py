@@ -4,14 +4,16 @@
         [--decimate N] [--actuator-delay S] [--json]
 
     brach-drake identify --true-robot FILE | --seed S  [--cycles N] [--spacing M] [--write-log FILE]
-        [--out FILE] --json
+        [--encoder-offsets Q1,Q2,Q3] [--out FILE] --json
 
     brach-drake identify --design [--excitation FILE]   (re-design the stored excitation)
 
 The first fits theta from the log's telemetry (angles, commanded torques), writes the identified robot file
 and prints nominal vs identified. The second runs the stored excitation on the robot in FILE (or on a hidden
 robot drawn from seed S: masses and inertias +-20 %, friction 0.02-0.05 N m s/rad) in a Drake simulation with
-encoder quantization, fits, and prints the summary (``identified``, ``relative_error`` per base parameter).
+encoder quantization (and the true robot's encoder offsets: the file's or ``--encoder-offsets``), fits
+(the offsets estimated: ``identify.offsets``), and prints the summary (``identified``, ``relative_error``
+per base parameter).
 Then a swing over ``--spacing`` planned on the identified robot and one planned on the nominal robot are each
 tracked on the true robot by PID + IOL with the robot's sensing (``catch_identified``, ``catch_nominal``:
 the hand's distance from the bar at T, caught or not; ``improvement``: their ratio).
@@ -34,7 +36,9 @@ from brach_drake.identify.hidden import (
     identify_hidden,
     load_excitation,
 )
+from brach_drake.identify.offsets import MAX_ENCODER_OFFSET_RAD, NO_OFFSETS, EncoderOffsets
 from brach_drake.identify.regressor import base_parameters, nominal_theta
+from brach_drake.identify.robot_file import load_encoder_offsets
 from brach_drake.identify.telemetry import read_session_log, write_session_log
 from brach_drake.kinematics import swing_configurations
 from brach_drake.params import PAPER_ROBOT
@@ -42,6 +46,17 @@ from brach_drake.params import PAPER_ROBOT
 MAX_CYCLES = 100
 MAX_DELAY_S = 0.1
 MAX_DECIMATE = 100
+
+
+def _offsets(text: str) -> EncoderOffsets:
+    """``type=`` for --encoder-offsets: three comma-separated angles (rad)."""
+    parts = text.split(",")
+    if len(parts) != 3:
+        raise argparse.ArgumentTypeError(f"{text!r}: expected three angles Q1,Q2,Q3 in rad")
+    try:
+        return EncoderOffsets(*(float(p) for p in parts))
+    except ValueError as e:
+        raise argparse.ArgumentTypeError(f"{text!r}: {e}") from None
 
 
 def parse_args(argv=None) -> argparse.Namespace:
@@ -90,6 +105,14 @@ def parse_args(argv=None) -> argparse.Namespace:
         help=f"with --true-robot/--seed: catch comparison bar spacing [m] (default {DEFAULT_SPACING_M:g})",
     )
     ap.add_argument(
+        "--encoder-offsets",
+        type=_offsets,
+        default=None,
+        metavar="Q1,Q2,Q3",
+        help="with --true-robot/--seed: the true robot's encoder offsets [rad] (measured = true + offset; "
+        f"each within +-{MAX_ENCODER_OFFSET_RAD:g}); default: the --true-robot file's, else 0",
+    )
+    ap.add_argument(
         "--write-log", type=cli.out_file, default=None, help="also write the simulated session.jsonl"
     )
     ap.add_argument("--out", type=cli.out_file, default=None, help="write the identified robot file here")
@@ -97,6 +120,8 @@ def parse_args(argv=None) -> argparse.Namespace:
     args = ap.parse_args(argv)
     if args.log is not None and args.out is None:
         ap.error("argument --out: required with --log (where to write the identified robot)")
+    if args.encoder_offsets is not None and args.true_robot is None and args.seed is None:
+        ap.error("argument --encoder-offsets: only with --true-robot or --seed (a log's are estimated)")
     return args
 
 
@@ -112,6 +137,9 @@ def _table(nominal, result) -> str:
     )
     bias = "" if result.gyro_bias_radps is None else f" (gyro bias {result.gyro_bias_radps:.4g} rad/s)"
     lines.append(f"wrist rate from: {result.wrist_rate_source}{bias}")
+    offsets = ", ".join(f"{k} {v:+.4f}" for k, v in result.encoder_offsets.to_dict().items())
+    how = "given" if result.encoder_offsets_std_rad is None else "estimated"
+    lines.append(f"encoder offsets ({how}, rad): {offsets}")
     return "\n".join(lines)
 
 
@@ -140,6 +168,7 @@ def main(argv=None) -> int:
                         "rows": result.rows,
                         "wrist_rate_source": result.wrist_rate_source,
                         "gyro_bias_radps": result.gyro_bias_radps,
+                        "encoder_offsets_rad": result.encoder_offsets.to_dict(),
                     }
                 )
             )
@@ -148,12 +177,18 @@ def main(argv=None) -> int:
             print(f"identified robot written to {args.out}")
         return 0
     true_robot = load_robot(args.true_robot) if args.true_robot else hidden_robot(nominal, args.seed)
+    if args.encoder_offsets is not None:
+        offsets = args.encoder_offsets
+    else:
+        offsets = load_encoder_offsets(args.true_robot) if args.true_robot else NO_OFFSETS
     try:  # a bar out of reach, before any work
         swing_configurations(nominal, args.spacing)
     except ValueError as err:
         raise ValueError(f"argument --spacing: {err}") from None
     excitation = replace(load_excitation(args.excitation), cycles=args.cycles)
-    summary, log, result = identify_hidden(true_robot, nominal, excitation, filter_options=options)
+    summary, log, result = identify_hidden(
+        true_robot, nominal, excitation, filter_options=options, encoder_offsets=offsets
+    )
     summary.update(catch_comparison(true_robot, result.robot, nominal, args.spacing))
     if args.write_log:
         write_session_log(args.write_log, log)

@@ -44,6 +44,7 @@ from ..layout import SWING_INPUT, SWING_STATE
 from ..model import B_ACTUATION
 from ..params import MotorParams, RobotParams
 from .excitation import typical_base
+from .offsets import MAX_ENCODER_OFFSET_RAD, NO_OFFSETS, EncoderOffsets, offset_from_first_moment
 from .regressor import (
     INERTIAL,
     LINKS,
@@ -94,6 +95,10 @@ class FitResult:
         robot: ``RobotParams`` nearest to theta (see :func:`robot_from_theta`).
         wrist_rate_source: ``WRIST_RATE_SOURCES``: "encoder+gyro" when the log had a gyro, else "encoder".
         gyro_bias_radps: the gyro's estimated constant bias (rad/s); None without a gyro.
+        encoder_offsets: the logged angles' offsets (measured = true + offset; ``identify.offsets``): q1's
+            by variable projection, q2's and q3's by the centre-of-mass-on-the-axis convention; zero when
+            not estimated. The other fields are at the angles corrected by them.
+        encoder_offsets_std_rad: their standard deviations (linearized); None when not estimated.
     """
 
     theta: np.ndarray
@@ -107,6 +112,8 @@ class FitResult:
     robot: RobotParams
     wrist_rate_source: str = WRIST_RATE_SOURCES[0]
     gyro_bias_radps: float | None = None
+    encoder_offsets: EncoderOffsets = NO_OFFSETS
+    encoder_offsets_std_rad: tuple[float, float, float] | None = None
 
 
 def differentiate(
@@ -140,6 +147,84 @@ def _schur_block(theta_vars, link: str) -> np.ndarray:
     return np.array([[inertia, mx, mz], [mx, m, 0.0 * m], [mz, 0.0 * m, m]])
 
 
+def _unit(index: int, value: float) -> np.ndarray:
+    e = np.zeros(3)
+    e[index] = value
+    return e
+
+
+def _joint_weights(Wb: np.ndarray, rhs: np.ndarray) -> np.ndarray:
+    """Per row, the inverse standard deviation of its joint's residual in an unweighted least squares."""
+    xb, *_ = np.linalg.lstsq(Wb, rhs, rcond=None)
+    joint_std = np.sqrt(np.mean((Wb @ xb - rhs).reshape(-1, 3) ** 2, axis=0))
+    return np.tile(1.0 / np.maximum(joint_std, 1e-9 * max(joint_std.max(), 1e-300)), len(rhs) // 3)
+
+
+def _pure_base(base, field: str) -> int:
+    """The index in the base parameters of ``field``, which must be a base parameter on its own."""
+    r = base.independent.index(THETA.index(field))
+    if np.any(base.beta[r] != 0.0):
+        raise RuntimeError(f"{field} is not a base parameter on its own ({base.names[r]}): model changed")
+    return r
+
+
+def _moment_angles(base, x: np.ndarray) -> tuple[float, float]:
+    """The turns of the body's and the swing arm's first moments from their axes in base estimate ``x``."""
+    body, arm = (
+        offset_from_first_moment(x[_pure_base(base, f"mx_{link}")], x[_pure_base(base, f"mz_{link}")])
+        for link in LINKS[1:]
+    )
+    return body, arm
+
+
+def _estimate_offsets(base_rows, base, weight: np.ndarray, rhs: np.ndarray) -> EncoderOffsets:
+    """q1's offset by variable projection: the weighted least squares of the base parameters inside, a
+    bounded Brent (golden-section) search on the offset outside; then q2's and q3's from the turns of the
+    body's and the swing arm's first moments (``identify.offsets``)."""
+    from scipy.optimize import minimize_scalar
+
+    target = rhs * weight
+
+    def projected(offsets_rad: np.ndarray) -> tuple[float, np.ndarray]:
+        W = base_rows(offsets_rad)[1] * weight[:, None]
+        x, *_ = np.linalg.lstsq(W, target, rcond=None)
+        r = W @ x - target
+        return float(r @ r), x
+
+    bound = MAX_ENCODER_OFFSET_RAD
+    search = minimize_scalar(
+        lambda d: projected(_unit(_Q1, d))[0], bounds=(-bound, bound), method="bounded",
+        options={"xatol": 1e-6},
+    )
+    q1 = float(search.x)
+    if abs(q1) > 0.99 * bound:
+        raise IdentificationError(
+            f"fit: the wrist's (q1) encoder offset comes out at {q1:+.3g} rad, at the search's bound "
+            f"+-{bound} rad: re-home the encoders (or give them: fit(..., encoder_offsets=...))"
+        )
+    body, arm = _moment_angles(base, projected(_unit(_Q1, q1))[1])
+    return EncoderOffsets(q1, body, arm - body)
+
+
+def _offset_std(base, xb: np.ndarray, covariance: np.ndarray) -> tuple[float, float, float]:
+    """Standard deviations of (q1, q2, q3) offsets: q1's from the augmented covariance's last entry, q2's
+    and q3's by the first-order (delta) method through the first moments' angles."""
+    size = covariance.shape[0]
+    gradients = []
+    for link in LINKS[1:]:
+        i, j = _pure_base(base, f"mx_{link}"), _pure_base(base, f"mz_{link}")
+        g = np.zeros(size)
+        norm2 = xb[i] ** 2 + xb[j] ** 2
+        g[i], g[j] = xb[j] / norm2, -xb[i] / norm2  # d atan(mx / mz)
+        gradients.append(g)
+    q2, q3 = gradients[0], gradients[1] - gradients[0]
+    return (
+        float(np.sqrt(covariance[-1, -1])),
+        float(np.sqrt(q2 @ covariance @ q2)),
+        float(np.sqrt(q3 @ covariance @ q3)),
+    )
+
+
 def fit(
     params: RobotParams,
     t: np.ndarray,
@@ -152,6 +237,7 @@ def fit(
     max_relative_std: float = 0.1,
     actuator_delay_s: float = 0.0,
     gyro: np.ndarray | None = None,
+    encoder_offsets: EncoderOffsets | None = None,
 ) -> FitResult:
     """theta of the robot that logged (t, q, u) and, if logged, the body gyro (N,) rad/s, with ``params``
     (geometry: arm length; prior: the rest).
@@ -187,14 +273,21 @@ def fit(
     if actuator_delay_s > 0.0:  # the torque acting at t was commanded at t - delay
         u = np.column_stack([np.interp(t - actuator_delay_s, t, u[:, j]) for j in range(u.shape[1])])
     tk, qk, vk, ak, uk, gyro_bias = differentiate(t, q, u, filter_options, gyro)
-    Y = swing_regressor(params)(qk, vk, ak)  # (N, 3, P)
+    regressor = swing_regressor(params)
     s_left = params.motor.torque_scale[0]
     applied = uk @ B_ACTUATION.T  # (N, 3): B u
     # unknowns [theta; s3]: Y theta - B_3 u3 s3 = B_2 u2 s2
     col_s3 = -applied * np.array([0.0, 0.0, 1.0])
     rhs = (applied * np.array([0.0, 1.0, 0.0]) * s_left).reshape(-1)
-    rows = Y.shape[0] * 3
-    Wb = np.concatenate([base.columns(Y), col_s3[..., None]], axis=2).reshape(rows, -1)
+    rows = len(tk) * 3
+
+    def base_rows(offsets_rad: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """(Y (N, 3, P), the base rows [Y_base, s3's column] (rows, base.size + 1)) at the angles less
+        ``offsets_rad`` (measured = true + offset)."""
+        Y = regressor(qk - offsets_rad, vk, ak)
+        return Y, np.concatenate([base.columns(Y), col_s3[..., None]], axis=2).reshape(rows, -1)
+
+    Y, Wb = base_rows(np.zeros(3))
     names = [*base.names, f"torque_scale_{MOTORS[1]} (relative to {MOTORS[0]})"]
     if rows < 10 * Wb.shape[1]:
         raise IdentificationError(f"fit: {rows} rows for {Wb.shape[1]} unknowns; need >= {10 * Wb.shape[1]}")
@@ -214,14 +307,11 @@ def fit(
         )
     # the unconstrained estimate of the base parameters; then each joint's rows weighted by the inverse of
     # its residual's standard deviation (two-step weighted least squares) and the covariance
-    xb, *_ = np.linalg.lstsq(Wb, rhs, rcond=None)
-    joint_std = np.sqrt(np.mean((Wb @ xb - rhs).reshape(-1, 3) ** 2, axis=0))
-    weight = np.tile(1.0 / np.maximum(joint_std, 1e-9 * max(joint_std.max(), 1e-300)), len(tk))
-    Wb, rhs = Wb * weight[:, None], rhs * weight
-    xb, *_ = np.linalg.lstsq(Wb, rhs, rcond=None)
-    r = Wb @ xb - rhs
+    weight = _joint_weights(Wb, rhs)
+    xb, *_ = np.linalg.lstsq(Wb * weight[:, None], rhs * weight, rcond=None)
+    r = (Wb @ xb - rhs) * weight
     sigma2 = float(r @ r) / (rows - Wb.shape[1])
-    std = np.sqrt(np.diag(sigma2 * np.linalg.inv(Wb.T @ Wb)))
+    std = np.sqrt(np.diag(sigma2 * np.linalg.inv((Wb * weight[:, None]).T @ (Wb * weight[:, None]))))
     relative = std / np.concatenate([typical_base(params, base), [1.0]])
     if np.any(relative > max_relative_std):
         weak = np.flatnonzero(relative > max_relative_std)
@@ -230,6 +320,28 @@ def fit(
             + ", ".join(f"{names[i]} (std {100 * relative[i]:.3g} % of its typical size)" for i in weak)
             + f"; allowed: {100 * max_relative_std:g} %. Excite longer or harder (docs/identification.md)"
         )
+    estimate_offsets = encoder_offsets is None
+    offsets, offsets_std = encoder_offsets, None
+    if estimate_offsets:
+        offsets = _estimate_offsets(base_rows, base, weight, rhs)
+    if offsets != NO_OFFSETS:
+        Y, Wb = base_rows(offsets.vector)
+        weight = _joint_weights(Wb, rhs)  # re-weighted at the corrected angles
+    Wb, rhs = Wb * weight[:, None], rhs * weight
+    xb, *_ = np.linalg.lstsq(Wb, rhs, rcond=None)
+    if estimate_offsets:  # the offset's column beside the base rows (Gauss-Newton at the optimum)
+        step = 1e-4
+        plus, minus = (base_rows(offsets.vector + _unit(_Q1, h))[1] for h in (step, -step))
+        jacobian = (plus - minus) @ xb * weight / (2.0 * step)
+        augmented = np.column_stack([Wb, jacobian])
+    else:
+        augmented = Wb
+    r = Wb @ xb - rhs
+    sigma2 = float(r @ r) / (rows - augmented.shape[1])
+    covariance = sigma2 * np.linalg.inv(augmented.T @ augmented)
+    std = np.sqrt(np.diag(covariance))[: Wb.shape[1]]
+    if estimate_offsets:
+        offsets_std = _offset_std(base, xb, covariance)
 
     # the physically consistent estimate: the SDP
     prior = nominal_theta(params)
@@ -276,6 +388,8 @@ def fit(
         robot,
         WRIST_RATE_SOURCES[gyro is not None],
         gyro_bias,
+        offsets,
+        offsets_std,
     )
 
 

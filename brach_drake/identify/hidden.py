@@ -12,6 +12,7 @@ from ..imu import ImuModel
 from ..params import RobotParams
 from .estimate import DEFAULT_FILTER, FilterOptions, FitResult, fit, with_motor_terms
 from .excitation import FourierExcitation, check, response
+from .offsets import NO_OFFSETS, EncoderOffsets
 from .regressor import base_parameters, nominal_theta
 from .robot_file import robot_document
 from .simulate import ACTUATOR_DELAY_S, BODY_IMU, ExcitationLog, simulate_excitation
@@ -23,6 +24,13 @@ checks that it meets the design's criteria."""
 
 DEFAULT_SPACING_M = 0.4
 """Bars either side of the holding bar (the paper's 0.4 m) that the excitation keeps clear of."""
+
+
+DEFAULT_OFFSET_SPREAD_RAD = 0.02
+"""Hidden robots' encoder offsets (:func:`hidden_encoder_offsets`): up to 0.02 rad (1.1 degrees) per joint."""
+
+OFFSET_STREAM = 1
+"""The offsets' random stream beside the robot's (``numpy.random.default_rng([seed, OFFSET_STREAM])``)."""
 
 
 def load_excitation(path: str | Path = DEFAULT_EXCITATION) -> FourierExcitation:
@@ -68,6 +76,12 @@ def hidden_robot(
     )
 
 
+def hidden_encoder_offsets(seed: int, spread_rad: float = DEFAULT_OFFSET_SPREAD_RAD) -> EncoderOffsets:
+    """Encoder offsets of hidden robot ``seed``: each joint's U(-spread_rad, spread_rad), from a random
+    stream of its own (``hidden_robot(seed)`` draws the same robot with or without them)."""
+    return EncoderOffsets(*np.random.default_rng([seed, OFFSET_STREAM]).uniform(-spread_rad, spread_rad, 3))
+
+
 def true_base(nominal: RobotParams, true_robot: RobotParams) -> np.ndarray:
     """The true robot's base parameters in the fit's order (base parameters, then shoulder_right's scale)."""
     return np.concatenate(
@@ -97,13 +111,17 @@ def identify_hidden(
     filter_options: FilterOptions = DEFAULT_FILTER,
     spacing_m: float = DEFAULT_SPACING_M,
     imu: ImuModel | None = BODY_IMU,
+    encoder_offsets: EncoderOffsets = NO_OFFSETS,
 ) -> tuple[dict, ExcitationLog, FitResult]:
     """Run ``excitation`` on ``true_robot`` in simulation, fit with ``nominal`` as prior; the summary
     (``identified``: the robot file's content, ``relative_error`` per base parameter, the comparison, the
     excitation's check), the log and the fit. ``imu``: the body gyro logged (None: none, and the fit takes
-    the wrist's rate from its angle)."""
+    the wrist's rate from its angle). ``encoder_offsets``: the true robot's (measured = true + offset); the
+    summary's ``encoder_offsets`` compares the fit's with them."""
     plan = response(nominal, excitation)
-    log = simulate_excitation(true_robot, nominal, plan, counts_per_rev, ACTUATOR_DELAY_S, imu)
+    log = simulate_excitation(
+        true_robot, nominal, plan, counts_per_rev, ACTUATOR_DELAY_S, imu, encoder_offsets
+    )
     result = fit(
         nominal, log.t, log.q, log.u, filter_options, actuator_delay_s=ACTUATOR_DELAY_S, gyro=log.gyro
     )
@@ -114,6 +132,13 @@ def identify_hidden(
         "relative_error": {k: v["relative_error"] for k, v in rows.items() if "relative_error" in v},
         "absolute_error": {k: v["absolute_error"] for k, v in rows.items() if "absolute_error" in v},
         "parameters": rows,
+        "encoder_offsets": {
+            "true_rad": encoder_offsets.to_dict(),
+            "identified_rad": result.encoder_offsets.to_dict(),
+            "std_rad": None
+            if result.encoder_offsets_std_rad is None
+            else dict(zip(encoder_offsets.to_dict(), result.encoder_offsets_std_rad, strict=True)),
+        },
         "excitation": {**excitation.to_dict(), **check(nominal, plan, spacing_m).__dict__},
         "log": {
             "samples": int(len(log.t)),
@@ -138,6 +163,7 @@ def identify_hidden(
 __all__ = [
     "DEFAULT_EXCITATION",
     "compare",
+    "hidden_encoder_offsets",
     "hidden_robot",
     "identify_hidden",
     "load_excitation",

@@ -16,7 +16,7 @@ from dataclasses import dataclass
 import numpy as np
 from pydrake.systems.analysis import Simulator
 from pydrake.systems.framework import BasicVector, DiagramBuilder, LeafSystem
-from pydrake.systems.primitives import LogVectorOutput
+from pydrake.systems.primitives import Adder, ConstantVectorSource, LogVectorOutput
 
 from ..control.chain import MCU_SENSING
 from ..disturbance import GM6020_COUNTS_PER_REV, SensorOptions, add_actuator_delay, add_sensor_chain
@@ -25,6 +25,7 @@ from ..layout import SWING_INPUT, SWING_STATE
 from ..model import B_ACTUATION, add_swing_robot
 from ..params import MotorParams, RobotParams
 from .excitation import ExcitationResponse, hanging_wrist_angle
+from .offsets import NO_OFFSETS, EncoderOffsets
 from .regressor import COULOMB_SMOOTHING_RAD_S
 
 ACTUATOR_DELAY_S = MCU_SENSING.actuator_delay_s
@@ -127,10 +128,12 @@ def simulate_excitation(
     counts_per_rev: int | None = GM6020_COUNTS_PER_REV,
     actuator_delay_s: float = ACTUATOR_DELAY_S,
     imu: ImuModel | None = BODY_IMU,
+    encoder_offsets: EncoderOffsets = NO_OFFSETS,
 ) -> ExcitationLog:
     """Run ``plan`` (designed on ``nominal``) on ``true_robot``; the log the robot would write. The motors
     apply the command ``actuator_delay_s`` late (whole 1 ms periods). ``imu`` reads the body's true rate at
-    each telemetry sample (None: no gyro in the log)."""
+    each telemetry sample (None: no gyro in the log). The encoders read the true angles plus
+    ``encoder_offsets`` before their quantization (the tracker and the log see the offset angles)."""
     if imu is not None and abs(imu.rate_hz * TELEMETRY_PERIOD_S - 1.0) > 1e-9:
         raise ValueError(
             f"simulate_excitation: imu.rate_hz = {imu.rate_hz!r}: must be the telemetry's "
@@ -144,9 +147,17 @@ def simulate_excitation(
     plant.Finalize()
     motors = builder.AddNamedSystem("motors", SwingMotors(true_robot))
     tracker = builder.AddNamedSystem("tracker", ExcitationTracker(nominal, plan))
-    measured = add_sensor_chain(
-        builder, plant.get_state_output_port(), SensorOptions(counts_per_rev=counts_per_rev)
-    )
+    read = plant.get_state_output_port()
+    if encoder_offsets != NO_OFFSETS:  # measured = true + offset, on the angles only
+        offset = builder.AddNamedSystem(
+            "encoder_offsets",
+            ConstantVectorSource(SWING_STATE.zeros(q=encoder_offsets.vector)),
+        )
+        adder = builder.AddNamedSystem("encoder_offset_adder", Adder(2, SWING_STATE.size))
+        builder.Connect(read, adder.get_input_port(0))
+        builder.Connect(offset.get_output_port(), adder.get_input_port(1))
+        read = adder.get_output_port()
+    measured = add_sensor_chain(builder, read, SensorOptions(counts_per_rev=counts_per_rev))
     builder.Connect(measured, tracker.get_input_port())
     command_port = add_actuator_delay(
         builder, motors.get_input_port(0), SensorOptions(actuator_delay_s=actuator_delay_s), SWING_INPUT.size
@@ -162,7 +173,8 @@ def simulate_excitation(
     context = simulator.get_mutable_context()
     plant_context = plant.GetMyMutableContextFromRoot(context)
     plant.get_actuation_input_port().FixValue(plant_context, np.zeros(SWING_INPUT.size))
-    q2, q3 = SWING_STATE.read(plan.x[0], "q_actuated")
+    # the robot starts at rest where its encoders read the plan's start (no step for the tracker)
+    q2, q3 = SWING_STATE.read(plan.x[0], "q_actuated") - encoder_offsets.vector[1:]
     x0 = SWING_STATE.zeros(q1=hanging_wrist_angle(true_robot, q2, q3), q2=q2, q3=q3)
     plant.SetPositionsAndVelocities(plant_context, x0)
     simulator.get_mutable_integrator().set_target_accuracy(1e-6)
