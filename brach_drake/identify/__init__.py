@@ -3,6 +3,7 @@ fit and identified-robot files (``docs/identification.md``)."""
 
 from .estimate import FilterOptions, FitResult, IdentificationError, fit
 from .excitation import FourierExcitation, design_excitation
+from .offsets import EncoderOffsets
 from .regressor import (
     COULOMB_SMOOTHING_RAD_S,
     LINKS,
@@ -14,7 +15,7 @@ from .regressor import (
     nominal_theta,
     swing_regressor,
 )
-from .robot_file import load_robot, save_robot
+from .robot_file import load_encoder_offsets, load_robot, save_robot
 
 __all__ = [
     "COULOMB_SMOOTHING_RAD_S",
@@ -22,6 +23,7 @@ __all__ = [
     "MOTORS",
     "THETA",
     "BaseParameters",
+    "EncoderOffsets",
     "FilterOptions",
     "FitResult",
     "FourierExcitation",
@@ -30,6 +32,7 @@ __all__ = [
     "base_parameters",
     "design_excitation",
     "fit",
+    "load_encoder_offsets",
     "load_robot",
     "nominal_theta",
     "save_robot",

@@ -17,6 +17,12 @@ d(q1 + q2)/dt (the encoders have no bias; the mean of their rate is their net an
 length, so the estimate's error is about a count over the log's length). This needs the logged q1 to be a
 measurement independent of the gyro (an encoder); a q1 integrated from the same gyro carries its bias.
 
+The logged angles' encoder offsets (measured = true + offset, ``identify.offsets``) are estimated unless
+given: q1's by variable projection (the base least squares inside, a bounded Brent search on the offset
+outside), q2's and q3's, which the dynamics cannot tell from turns of the body's and the swing arm's first
+moments, by the convention that the links' centres of mass are on their axes; the rest of the fit runs on
+the angles less them.
+
 Each joint's rows are weighted by the inverse standard deviation of its residual in a first, unweighted
 least-squares fit (two-step weighted least squares). The estimate minimizes
 
