@@ -105,6 +105,12 @@ def parse_args(argv=None) -> argparse.Namespace:
         help=f"with --true-robot/--seed: catch comparison bar spacing [m] (default {DEFAULT_SPACING_M:g})",
     )
     ap.add_argument(
+        "--wrist-output-error",
+        action="store_true",
+        help="refine the holding arm's combination by output error on the wrist's angle (for logs of "
+        "three periods or more: docs/identification.md)",
+    )
+    ap.add_argument(
         "--encoder-offsets",
         type=_offsets,
         default=None,
@@ -155,7 +161,8 @@ def main(argv=None) -> int:
     if args.log is not None:
         log = read_session_log(args.log)
         result = fit(
-            nominal, log.t, log.q, log.u, options, actuator_delay_s=args.actuator_delay, gyro=log.gyro
+            nominal, log.t, log.q, log.u, options, actuator_delay_s=args.actuator_delay, gyro=log.gyro,
+            wrist_output_error=args.wrist_output_error,
         )
         save_robot(args.out, result.robot, result)
         if args.json:
@@ -187,7 +194,8 @@ def main(argv=None) -> int:
         raise ValueError(f"argument --spacing: {err}") from None
     excitation = replace(load_excitation(args.excitation), cycles=args.cycles)
     summary, log, result = identify_hidden(
-        true_robot, nominal, excitation, filter_options=options, encoder_offsets=offsets
+        true_robot, nominal, excitation, filter_options=options, encoder_offsets=offsets,
+        wrist_output_error=args.wrist_output_error,
     )
     summary.update(catch_comparison(true_robot, result.robot, nominal, args.spacing))
     if args.write_log:

@@ -61,6 +61,7 @@ from .regressor import (
     nominal_theta,
     swing_regressor,
 )
+from .wrist import WristRefinement, refine_holding_arm
 
 _Q1, _Q2 = SWING_STATE.index("q1"), SWING_STATE.index("q2")  # columns of the logged q (and of v, vdot)
 WRIST_RATE_SOURCES = ("encoder", "encoder+gyro")
@@ -105,6 +106,10 @@ class FitResult:
             by variable projection, q2's and q3's by the centre-of-mass-on-the-axis convention; zero when
             not estimated. The other fields are at the angles corrected by them.
         encoder_offsets_std_rad: their standard deviations (linearized); None when not estimated.
+        wrist_refinement: with ``fit(..., wrist_output_error=True)``, the output-error estimate of the
+            holding arm's combination (:mod:`~brach_drake.identify.wrist`), to which theta is constrained;
+            ``base_std`` keeps the least squares' standard deviation for it (the refinement's own, from its
+            residual, is far smaller than its error: docs/identification.md). None otherwise.
     """
 
     theta: np.ndarray
@@ -120,6 +125,7 @@ class FitResult:
     gyro_bias_radps: float | None = None
     encoder_offsets: EncoderOffsets = NO_OFFSETS
     encoder_offsets_std_rad: tuple[float, float, float] | None = None
+    wrist_refinement: WristRefinement | None = None
 
 
 def differentiate(
@@ -183,6 +189,14 @@ def _moment_angles(base, x: np.ndarray) -> tuple[float, float]:
     return body, arm
 
 
+def _holding_arm_index(base) -> int:
+    """The index of the holding arm's combination I_arm_left - L mz_arm_left in the base parameters."""
+    r = base.independent.index(THETA.index("I_arm_left"))
+    if set(np.flatnonzero(base.beta[r])) != {base.dependent.index(THETA.index("mz_arm_left"))}:
+        raise RuntimeError(f"the holding arm's combination is {base.names[r]}: model changed")
+    return r
+
+
 def _estimate_offsets(base_rows, base, weight: np.ndarray, rhs: np.ndarray) -> EncoderOffsets:
     """q1's offset by variable projection: the weighted least squares of the base parameters inside, a
     bounded Brent (golden-section) search on the offset outside; then q2's and q3's from the turns of the
@@ -244,6 +258,7 @@ def fit(
     actuator_delay_s: float = 0.0,
     gyro: np.ndarray | None = None,
     encoder_offsets: EncoderOffsets | None = None,
+    wrist_output_error: bool = False,
 ) -> FitResult:
     """theta of the robot that logged (t, q, u) and, if logged, the body gyro (N,) rad/s, with ``params``
     (geometry: arm length; prior: the rest).
@@ -349,6 +364,14 @@ def fit(
     if estimate_offsets:
         offsets_std = _offset_std(base, xb, covariance)
 
+    refinement = None
+    if wrist_output_error:  # the holding arm's combination by output error on the wrist's angle
+        holding_arm = _holding_arm_index(base)
+        refinement = refine_holding_arm(
+            lambda qs, vs, accs: base.columns(regressor(qs, vs, accs))[:, 0, :],
+            xb[: base.size], holding_arm, t, q - offsets.vector,
+        )
+
     # the physically consistent estimate: the SDP
     prior = nominal_theta(params)
     W = np.concatenate([Y, col_s3[..., None]], axis=2).reshape(rows, -1) * weight[:, None]
@@ -374,6 +397,8 @@ def fit(
     for i in range(THETA.slice("viscous").start, THETA.slice("coulomb").stop):
         prog.AddLinearConstraint(x[i] >= 0.0)
     prog.AddLinearConstraint(x[-1] >= 1e-3)
+    if refinement is not None:
+        prog.AddLinearEqualityConstraint(base.projection[holding_arm] @ x[: THETA.size] == refinement.value)
     result = ClarabelSolver().Solve(prog)
     if not result.is_success():
         raise IdentificationError(f"fit: the SDP failed ({result.get_solution_result()})")
@@ -396,6 +421,7 @@ def fit(
         gyro_bias,
         offsets,
         offsets_std,
+        refinement,
     )
 
 

@@ -112,18 +112,21 @@ def identify_hidden(
     spacing_m: float = DEFAULT_SPACING_M,
     imu: ImuModel | None = BODY_IMU,
     encoder_offsets: EncoderOffsets = NO_OFFSETS,
+    wrist_output_error: bool = False,
 ) -> tuple[dict, ExcitationLog, FitResult]:
     """Run ``excitation`` on ``true_robot`` in simulation, fit with ``nominal`` as prior; the summary
     (``identified``: the robot file's content, ``relative_error`` per base parameter, the comparison, the
     excitation's check), the log and the fit. ``imu``: the body gyro logged (None: none, and the fit takes
     the wrist's rate from its angle). ``encoder_offsets``: the true robot's (measured = true + offset); the
-    summary's ``encoder_offsets`` compares the fit's with them."""
+    summary's ``encoder_offsets`` compares the fit's with them. ``wrist_output_error``: the fit's
+    (:func:`~brach_drake.identify.estimate.fit`)."""
     plan = response(nominal, excitation)
     log = simulate_excitation(
         true_robot, nominal, plan, counts_per_rev, ACTUATOR_DELAY_S, imu, encoder_offsets
     )
     result = fit(
-        nominal, log.t, log.q, log.u, filter_options, actuator_delay_s=ACTUATOR_DELAY_S, gyro=log.gyro
+        nominal, log.t, log.q, log.u, filter_options, actuator_delay_s=ACTUATOR_DELAY_S, gyro=log.gyro,
+        wrist_output_error=wrist_output_error,
     )
     rows = compare(result, true_base(nominal, true_robot))
     summary = {
@@ -153,6 +156,9 @@ def identify_hidden(
             "residual_rms_nm": result.residual_rms_nm,
             "cutoff_hz": filter_options.cutoff_hz,
             "wrist_rate_source": result.wrist_rate_source,
+            "wrist_output_error": None
+            if result.wrist_refinement is None
+            else result.wrist_refinement.__dict__,
             "gyro_bias_radps": result.gyro_bias_radps,
             "gyro_bias_true_radps": None if imu is None else float(np.mean(imu.biases(len(log.t))[0])),
         },
