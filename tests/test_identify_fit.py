@@ -337,3 +337,39 @@ def test_encoder_offsets_flag_is_checked_at_the_parse(capsys):
             identify_script.main(argv)
         assert exit_info.value.code == 2
         assert message in capsys.readouterr().err
+
+
+def test_the_wrist_simulated_from_the_shoulders_and_the_output_error_refinement():
+    # the nominal response (the planner's compiled kernels, RK4, the shoulders exact) is the truth
+    from brach_drake.identify.estimate import _holding_arm_index
+    from brach_drake.identify.regressor import base_parameters, nominal_theta
+    from brach_drake.identify.wrist import refine_holding_arm, simulate_wrist, wrist_row_coefficients
+
+    dt = 0.002
+    resp = response(PAPER_ROBOT, load_excitation(), dt_s=dt)
+    base, Y = base_parameters(PAPER_ROBOT), swing_regressor(PAPER_ROBOT)
+
+    def rows(q, v, a):
+        return base.columns(Y(q, v, a))[:, 0, :]
+
+    x = base.of(nominal_theta(PAPER_ROBOT))
+    q, v = resp.x[:, SWING_STATE.slice("q")], resp.x[:, SWING_STATE.slice("v")]
+    m, alpha, beta, gamma, delta, epsilon = wrist_row_coefficients(rows, x, q, v, resp.vdot)
+    # the six-term form is the regressor's wrist row at any other wrist state
+    rng = np.random.default_rng(2)
+    q1, v1, a1 = rng.uniform(-2, 2, (3, len(q)))
+    probe_q, probe_v, probe_a = q.copy(), v.copy(), resp.vdot.copy()
+    probe_q[:, 0], probe_v[:, 0], probe_a[:, 0] = q1, v1, a1
+    form = m * a1 + alpha * v1 + beta + gamma * np.sin(q1) + delta * np.cos(q1) + epsilon * v1**2
+    np.testing.assert_allclose(form, rows(probe_q, probe_v, probe_a) @ x, atol=1e-12)
+    # the wrist simulated from the shoulders is the response's wrist
+    coefficients = np.array([m, alpha, beta, gamma, delta, epsilon])
+    wrist = simulate_wrist(coefficients, dt, q[0, 0], 0.0)
+    assert np.abs(wrist - q[:, 0]).max() < 1e-4  # rad; linear coefficients between samples
+    # the holding arm's combination 10 % off is recovered from the angles alone
+    holding = _holding_arm_index(base)
+    start = x.copy()
+    start[holding] *= 1.1
+    refined = refine_holding_arm(rows, start, holding, resp.t, q)
+    assert refined.value == pytest.approx(x[holding], rel=0.01)
+    assert refined.initial_residual_rms_rad > 20 * refined.residual_rms_rad  # guard: the start was visible
