@@ -31,7 +31,7 @@ CONDITION_BOUND = 15.0  # the stored excitation's column-normalized base regress
 INERTIAL_TOLERANCE = 0.03  # the targets: base inertial parameters within 3 %, friction within 10 %
 FRICTION_TOLERANCE = 0.10
 CATCH_IMPROVEMENT = 3.0  # the target: hand error at T at least 3x smaller on the identified plan
-HOLDING_ARM_TOLERANCE = 0.10  # I_arm_left - L mz_arm_left misses the target: 2.4 % on seed 0, 10.7 % worst (docs)
+HOLDING_ARM_TOLERANCE = 0.10  # I_arm_left - L mz_arm_left misses the 3 % target: seed 0 2.4 %, worst 10.7 %
 # encoder offsets from a 4 s log: the fit's standard deviations are 0.2-0.4 mrad (q1) and 0.4-0.7 mrad (q2,
 # q3); the errors seen over ten hidden robots, 0.4 and 1.5 mrad at most (docs): about 3 standard deviations
 WRIST_OFFSET_TOLERANCE_RAD = 1e-3
