@@ -31,7 +31,11 @@ CONDITION_BOUND = 15.0  # the stored excitation's column-normalized base regress
 INERTIAL_TOLERANCE = 0.03  # the issue's targets: base inertial parameters within 3 %, friction within 10 %
 FRICTION_TOLERANCE = 0.10
 CATCH_IMPROVEMENT = 3.0  # the issue's target: hand error at T at least 3x smaller on the identified plan
-HOLDING_ARM_TOLERANCE = 0.10  # I_arm_left - L mz_arm_left misses the target: up to 8.6 % on seeds 0-4 (docs)
+HOLDING_ARM_TOLERANCE = 0.10  # I_arm_left - L mz_arm_left misses the 3 % target: seed 0 2.4 %, worst 10.7 %
+# encoder offsets from a 4 s log: the fit's standard deviations are 0.2-0.4 mrad (q1) and 0.4-0.7 mrad (q2,
+# q3); the errors seen over ten hidden robots, 0.4 and 1.5 mrad at most (docs): about 3 standard deviations
+WRIST_OFFSET_TOLERANCE_RAD = 1e-3
+SHOULDER_OFFSET_TOLERANCE_RAD = 2e-3
 
 
 @pytest.fixture(scope="module")
@@ -278,3 +282,94 @@ def test_motor_compensation_inverts_the_motors():
 def test_a_catch_bar_out_of_reach_is_refused_before_any_work():
     with pytest.raises(ValueError, match=r"argument --spacing: .* out of reach"):
         identify_script.main(["--seed", "1", "--spacing", "5", "--json"])
+
+
+def test_encoder_offsets_are_recovered_and_the_fits_targets_still_hold(tmp_path):
+    # hidden robot 0 whose encoders read 0.02 rad off on every joint, one 4 s period
+    from brach_drake.identify.hidden import compare, identify_hidden
+    from brach_drake.identify.offsets import NO_OFFSETS, EncoderOffsets
+    from brach_drake.identify.robot_file import load_encoder_offsets
+
+    true_robot = hidden_robot(PAPER_ROBOT, seed=0)
+    offsets = EncoderOffsets(0.02, -0.02, 0.02)
+    summary, log, result = identify_hidden(
+        true_robot, PAPER_ROBOT, replace(load_excitation(), cycles=1), encoder_offsets=offsets
+    )
+    error = np.abs(result.encoder_offsets.vector - offsets.vector)
+    tolerance = np.array([WRIST_OFFSET_TOLERANCE_RAD, *2 * [SHOULDER_OFFSET_TOLERANCE_RAD]])
+    assert np.all(error < tolerance), (result.encoder_offsets, result.encoder_offsets_std_rad)
+    assert np.all(np.asarray(result.encoder_offsets_std_rad) < tolerance / 2)  # the tolerance is >= 2 std
+    assert summary["encoder_offsets"]["true_rad"] == offsets.to_dict()
+    errors = dict(summary["relative_error"])
+    assert errors.pop(next(k for k in errors if k.startswith("I_arm_left"))) < HOLDING_ARM_TOLERANCE
+    inertial = {k: e for k, e in errors.items() if not k.startswith(("b_", "fc_", "torque_scale"))}
+    friction = {k: e for k, e in errors.items() if k.startswith(("b_", "fc_"))}
+    assert max(inertial.values()) < INERTIAL_TOLERANCE, inertial
+    assert max(friction.values()) < FRICTION_TOLERANCE, friction
+    assert max(summary["absolute_error"].values()) < 1e-3  # the first moments, back on the links' axes
+    # guard: the same log fitted as if the encoders were calibrated misses the targets by far
+    blind = fit(PAPER_ROBOT, log.t, log.q, log.u, actuator_delay_s=ACTUATOR_DELAY_S, gyro=log.gyro,
+                encoder_offsets=NO_OFFSETS)
+    assert blind.encoder_offsets == NO_OFFSETS and blind.encoder_offsets_std_rad is None
+    rows = compare(blind, true_base(PAPER_ROBOT, true_robot)).values()
+    blind_errors = [row["relative_error"] for row in rows if "relative_error" in row]
+    assert max(blind_errors) > 3 * INERTIAL_TOLERANCE
+    # the robot file carries them; a file without them reads as zero offsets; bad ones name the field
+    path = save_robot(tmp_path / "robot.json", result.robot, result)
+    assert load_encoder_offsets(path) == result.encoder_offsets
+    assert load_robot(path) == result.robot
+    assert load_encoder_offsets(save_robot(tmp_path / "plain.json", PAPER_ROBOT)) == NO_OFFSETS
+    doc = json.loads(path.read_text())
+    doc["encoder_offsets_rad"]["q2_rad"] = 0.5
+    (tmp_path / "bad.json").write_text(json.dumps(doc))
+    with pytest.raises(ValueError, match=r"bad.json: encoder_offsets_rad: EncoderOffsets.q2_rad = 0.5: must "
+                                         r"be within \+-0.2 rad"):
+        load_encoder_offsets(tmp_path / "bad.json")
+
+
+def test_encoder_offsets_flag_is_checked_at_the_parse(capsys):
+    for argv, message in (
+        (["--seed", "0", "--encoder-offsets", "0.3,0,0"], "EncoderOffsets.q1_rad = 0.3: must be within"),
+        (["--seed", "0", "--encoder-offsets", "0,0"], "expected three angles Q1,Q2,Q3 in rad"),
+        (["--log", __file__, "--out", "x.json", "--encoder-offsets", "0,0,0"], "only with --true-robot or"),
+    ):
+        with pytest.raises(SystemExit) as exit_info:
+            identify_script.main(argv)
+        assert exit_info.value.code == 2
+        assert message in capsys.readouterr().err
+
+
+def test_the_wrist_simulated_from_the_shoulders_and_the_output_error_refinement():
+    # the nominal response (the planner's compiled kernels, RK4, the shoulders exact) is the truth
+    from brach_drake.identify.estimate import _holding_arm_index
+    from brach_drake.identify.regressor import base_parameters, nominal_theta
+    from brach_drake.identify.wrist import refine_holding_arm, simulate_wrist, wrist_row_coefficients
+
+    dt = 0.002
+    resp = response(PAPER_ROBOT, load_excitation(), dt_s=dt)
+    base, Y = base_parameters(PAPER_ROBOT), swing_regressor(PAPER_ROBOT)
+
+    def rows(q, v, a):
+        return base.columns(Y(q, v, a))[:, 0, :]
+
+    x = base.of(nominal_theta(PAPER_ROBOT))
+    q, v = resp.x[:, SWING_STATE.slice("q")], resp.x[:, SWING_STATE.slice("v")]
+    m, alpha, beta, gamma, delta, epsilon = wrist_row_coefficients(rows, x, q, v, resp.vdot)
+    # the six-term form is the regressor's wrist row at any other wrist state
+    rng = np.random.default_rng(2)
+    q1, v1, a1 = rng.uniform(-2, 2, (3, len(q)))
+    probe_q, probe_v, probe_a = q.copy(), v.copy(), resp.vdot.copy()
+    probe_q[:, 0], probe_v[:, 0], probe_a[:, 0] = q1, v1, a1
+    form = m * a1 + alpha * v1 + beta + gamma * np.sin(q1) + delta * np.cos(q1) + epsilon * v1**2
+    np.testing.assert_allclose(form, rows(probe_q, probe_v, probe_a) @ x, atol=1e-12)
+    # the wrist simulated from the shoulders is the response's wrist
+    coefficients = np.array([m, alpha, beta, gamma, delta, epsilon])
+    wrist = simulate_wrist(coefficients, dt, q[0, 0], 0.0)
+    assert np.abs(wrist - q[:, 0]).max() < 1e-4  # rad; linear coefficients between samples
+    # the holding arm's combination 10 % off is recovered from the angles alone
+    holding = _holding_arm_index(base)
+    start = x.copy()
+    start[holding] *= 1.1
+    refined = refine_holding_arm(rows, start, holding, resp.t, q)
+    assert refined.value == pytest.approx(x[holding], rel=0.01)
+    assert refined.initial_residual_rms_rad > 20 * refined.residual_rms_rad  # guard: the start was visible
