@@ -1,12 +1,11 @@
 """The excitation through the host-built firmware, like any swing; the fit reads that session's log."""
 
-import sys
 from dataclasses import replace
-from pathlib import Path
 
 import numpy as np
 import pytest
 
+from brach_drake.commands import identify as identify_script  # diagrams/identify.py runs this command
 from brach_drake.identify import IdentificationError, fit
 from brach_drake.identify.estimate import FilterOptions
 from brach_drake.identify.firmware import excitation_plan, excite_through_firmware
@@ -15,9 +14,6 @@ from brach_drake.identify.simulate import ACTUATOR_DELAY_S
 from brach_drake.identify.telemetry import read_session_log
 from brach_drake.layout import SWING_STATE
 from brach_drake.params import PAPER_ROBOT
-
-sys.path.insert(0, str(Path(__file__).resolve().parent.parent / "diagrams"))
-import identify as identify_script  # noqa: E402
 
 RUN_S = 2.0  # the excitation's first 2 s (the fit needs >= 1.6 s)
 ENCODER_STEP_RAD = 2 * np.pi / 8192  # the GM6020's 13-bit encoder

@@ -1,13 +1,12 @@
 """Excitation, the physically consistent fit, robot files and logs; a hidden robot recovered in simulation."""
 
 import json
-import sys
 from dataclasses import replace
-from pathlib import Path
 
 import numpy as np
 import pytest
 
+from brach_drake.commands import identify as identify_script  # diagrams/identify.py runs this command
 from brach_drake.identify import IdentificationError, fit, load_robot, save_robot
 from brach_drake.identify.estimate import FilterOptions
 from brach_drake.identify.excitation import check, design_excitation, response
@@ -23,9 +22,6 @@ from brach_drake.identify.telemetry import read_session_log, write_session_log
 from brach_drake.layout import SWING_STATE
 from brach_drake.model import SwingModel
 from brach_drake.params import PAPER_ROBOT, MotorParams
-
-sys.path.insert(0, str(Path(__file__).resolve().parent.parent / "diagrams"))
-import identify as identify_script  # noqa: E402
 
 CONDITION_BOUND = 15.0  # the stored excitation's column-normalized base regressor (docs/identification.md)
 INERTIAL_TOLERANCE = 0.03  # the issue's targets: base inertial parameters within 3 %, friction within 10 %
