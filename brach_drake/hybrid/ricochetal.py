@@ -6,11 +6,17 @@ the holding bar at the release time, flies with both shoulders still driven (pha
 mass on a parabola, the angular momentum about it constant) and catches the bar ``spacing_m`` ahead with the
 right hand at the end of the flight. Release time and flight time are decisions of one two-phase problem
 (:mod:`.shooting`); the catch condition is the hand on the bar's axis with a bounded speed.
+
+Under the motors' torque-speed line a long leap needs more energy than one forward swing lets the motors put
+in (each <= tau_s w0 / 4 = 6.3 W), so the planner starts by default from the pumping guess of
+:mod:`.pumping` (the swing pumped over several half-periods, released where its flight passes nearest the
+bar; the swing may last up to 3 s); ``first_guess="zero"`` starts from zero torques and the guessed
+durations instead.
 """
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 
@@ -18,7 +24,15 @@ from ..kinematics import swing_configurations
 from ..multiphase import MultiPhaseOptions
 from ..params import RobotParams
 from .clearance import DEFAULT_BAR_CLEARANCE_M
+from .pumping import PumpingLaw, pumping_guess
 from .shooting import HybridPlan, MultiPhaseProblem, PhaseSpec
+
+DEFAULT_PUMPING_LAWS = (
+    PumpingLaw(body_amplitude_rad=1.0, swing_amplitude_rad=1.5, rate_scale_rad_s=0.3, fold_angle_rad=-np.pi,
+               stiffness_nm_per_rad=20.0),
+)
+"""The pumping laws the leap's first guess tries (:mod:`.pumping`): found by a grid over the law's gains
+from the 0.4 m start (the largest energy pumped by 1.8 s within the line, 6.4 J)."""
 
 
 @dataclass(frozen=True)
@@ -39,21 +53,37 @@ class RicochetalOptions:
             the torque box alone.
         bar_clearance_m: gap (m) every link keeps from every bar it does not hold, catch or let go of
             (:mod:`.clearance`, beyond the bar's radius and the link's half-width); None: no bar clearance.
+        first_guess: "pumping" (default): the warm start of :func:`.pumping.pumping_guess`, from each of
+            ``pumping_laws`` the one whose flight passes nearest the bar (its durations replace the guesses
+            above); "zero": zero torques and the guessed durations.
+        pumping_laws: the pumping laws tried by the "pumping" guess.
+        earliest_release_s: the pumping guess releases no earlier than this (s).
     """
 
     previous_spacing_m: float = 0.4
     torque_limit_nm: float | None = None
     max_catch_speed_mps: float = 2.0
     catch_speed_weight: float = 0.1
-    swing_time_bounds_s: tuple[float, float] = (0.2, 1.2)
+    swing_time_bounds_s: tuple[float, float] = (0.2, 3.0)
     flight_time_bounds_s: tuple[float, float] = (0.03, 0.5)
     swing_time_guess_s: float = 0.45
     flight_time_guess_s: float = 0.15
-    swing_steps: int = 120
+    swing_steps: int = 200
     flight_steps: int = 40
     max_iterations: int = 400
     speed_limit: bool = True
     bar_clearance_m: float | None = DEFAULT_BAR_CLEARANCE_M
+    first_guess: str = "pumping"
+    pumping_laws: tuple[PumpingLaw, ...] = field(default_factory=lambda: DEFAULT_PUMPING_LAWS)
+    earliest_release_s: float = 0.3
+
+    def __post_init__(self) -> None:
+        if self.first_guess not in ("pumping", "zero"):
+            raise ValueError(f"RicochetalOptions.first_guess = {self.first_guess!r}: allowed 'pumping' or "
+                             "'zero'")
+        if self.first_guess == "pumping" and not self.pumping_laws:
+            raise ValueError("RicochetalOptions.pumping_laws is empty: the 'pumping' guess needs at least "
+                             "one law")
 
 
 def ricochetal_problem(
@@ -87,7 +117,25 @@ def plan_ricochetal(params: RobotParams, spacing_m: float, options: RicochetalOp
     ``plan.decisions``); ``bars`` as in :func:`ricochetal_problem`."""
     options = options or RicochetalOptions()
     problem = ricochetal_problem(params, spacing_m, options, bars)
+    if z0 is None and options.first_guess == "pumping":
+        z0 = first_guess(problem, options).decisions
     return problem.solve(z0, MultiPhaseOptions(max_iterations=options.max_iterations))
 
 
-__all__ = ["RicochetalOptions", "ricochetal_problem", "plan_ricochetal"]
+def first_guess(problem: MultiPhaseProblem, options: RicochetalOptions):
+    """The pumping guess (:func:`.pumping.pumping_guess`) of ``options.pumping_laws`` whose flight passes
+    nearest the bar."""
+    guesses = []
+    for law in options.pumping_laws:
+        try:
+            guesses.append(pumping_guess(problem, law, earliest_release_s=options.earliest_release_s))
+        except ValueError:
+            continue  # this law's swing touches a bar before the earliest release
+    if not guesses:
+        raise ValueError("RicochetalOptions.pumping_laws: every law's pumped swing comes within the bar "
+                         "clearance of a bar before the earliest release; use first_guess='zero'")
+    return min(guesses, key=lambda g: g.miss_m)
+
+
+__all__ = ["DEFAULT_PUMPING_LAWS", "RicochetalOptions", "ricochetal_problem", "plan_ricochetal",
+           "first_guess"]
