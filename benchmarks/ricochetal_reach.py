@@ -6,10 +6,11 @@
 For each torque limit the spacing grows from ``--start`` by ``--step`` until the plan cannot put the hand on
 the bar (residual > 0.1 mm, or a link within the bar clearance of a bar) or the Drake ladder-plant simulation
 (0.25 ms step, TVLQR through the release, the motors' torque-speed line) misses or touches a bar. Each
-spacing is tried warm-started from the last plan, then from zero torques with each swing-duration guess of
-``--swing-guesses``, until one is caught. The planner keeps the motors' torque-speed line
-(``--no-speed-limit``: the torque box alone) and the default bar clearance. Every attempt is written to
-the results file as it finishes (partial results survive an interrupt).
+spacing is tried warm-started from the last plan, then from the pumping guess (``hybrid/pumping.py``), then
+from zero torques with each swing-duration guess of ``--swing-guesses``, until one is caught. The planner
+keeps the motors' torque-speed line (``--no-speed-limit``: the torque box alone) and the default bar
+clearance. Every attempt is written to the results file as it finishes (partial results survive an
+interrupt).
 
     python benchmarks/ricochetal_reach.py --plot docs/figures/ricochetal_reach.png --results A.json [B.json]
 
@@ -30,11 +31,14 @@ import time
 from pathlib import Path
 
 from brach_drake import cli
+from brach_drake.hybrid.pumping import energy_audit
 from brach_drake.hybrid.ricochetal import RicochetalOptions, plan_ricochetal
 from brach_drake.hybrid.simulate import TrackingGains, simulate_hybrid
 from brach_drake.params import PAPER_ROBOT, Ladder
 from brach_drake.provenance import with_provenance
+from brach_drake.traverse.plant import LADDER_STATE
 
+_RATES = LADDER_STATE.slice("shoulder_velocities")
 RESULTS = Path(__file__).resolve().parent / "results" / "ricochetal_reach.json"
 
 
@@ -120,17 +124,20 @@ def compare_snopt(spacing: float, options: RicochetalOptions) -> dict:
 def attempt(options: RicochetalOptions, spacing: float, previous_spacing: float, z0) -> tuple[dict, object]:
     """Plan one leap (from ``z0`` or zero torques) and simulate it if planned: the record of the attempt and
     the plan's decisions."""
-    start = time.perf_counter()
+    start, cpu = time.perf_counter(), time.process_time()
     plan = plan_ricochetal(PAPER_ROBOT, spacing, options, z0=z0)
+    plan_cpu_s = time.process_time() - cpu
     planned = bool(plan.success)
+    motor_work, energy_change = energy_audit(PAPER_ROBOT, plan.phases)
     run = {"spacing_m": round(spacing, 4), "planned": planned, "plan_message": plan.message,
            "plan_iterations": plan.iterations,
            "plan_hand_error_m": float(plan.catch_errors_m[0]),
            "plan_catch_speed_mps": float(plan.catch_speeds_mps[0]),
            "plan_min_bar_clearance_m": plan.min_bar_clearance_m,
-           "plan_max_shoulder_speed_rad_s": max(float(abs(p.x[:, 8:10]).max()) for p in plan.phases),
+           "plan_max_shoulder_speed_rad_s": max(float(abs(p.x[:, _RATES]).max()) for p in plan.phases),
            "release_time_s": float(plan.durations_s[0]), "flight_time_s": float(plan.durations_s[1]),
-           "plan_solve_time_s": plan.solve_time_s}
+           "plan_solve_time_s": plan.solve_time_s, "plan_cpu_time_s": plan_cpu_s,
+           "plan_motor_work_j": motor_work, "plan_energy_change_j": energy_change}
     if planned:
         sim = simulate_hybrid(plan, Ladder((previous_spacing, spacing)), 1,
                               TrackingGains(torque_limit_nm=options.torque_limit_nm), 2.5e-4)
@@ -162,8 +169,9 @@ def main() -> int:
                     help="gap to the bar the robot starts from (m)")
     ap.add_argument("--max-iterations", type=cli.integer(1, 1000), default=400,
                     help="AL-iLQR iterations")
-    ap.add_argument("--swing-guesses", type=cli.real_list(0.2, 1.2), default=(0.45, 0.9),
-                    help="swing durations (s) of the fresh starts tried after the warm start")
+    ap.add_argument("--swing-guesses", type=cli.real_list(0.2, 3.0), default=(),
+                    help="swing durations (s) of the zero-torque starts tried after the warm start and the "
+                         "pumping guess (default none)")
     ap.add_argument("--no-speed-limit", action="store_true",
                     help="plan with the torque box alone (the simulated motors keep the line)")
     ap.add_argument("--out", type=cli.out_file, default=RESULTS, help="results file (JSON)")
@@ -184,6 +192,10 @@ def main() -> int:
                      "(gap <= capture radius, no link-bar contact)",
         "speed_limit": not args.no_speed_limit,
         "swing_guesses_s": list(args.swing_guesses),
+        "first_guesses": "warm start from the last caught plan, then the pumping guess (hybrid/pumping.py, "
+                         "RicochetalOptions.pumping_laws), then zero torques per swing guess",
+        "pumping_laws": [vars(law) for law in RicochetalOptions().pumping_laws],
+        "steps": [RicochetalOptions().swing_steps, RicochetalOptions().flight_steps],
         "load_average_start": os.getloadavg()[0],
         "runs": [],
         "largest_crossed_m": {},
@@ -192,13 +204,15 @@ def main() -> int:
     for limit in args.limits:
         z, best, spacing = None, None, args.start
         while spacing <= args.max_spacing + 1e-9:
-            starts = ([("warm", None)] if z is not None else []) + [("zero", g) for g in args.swing_guesses]
+            starts = ([("warm", None)] if z is not None else []) + [("pumping", None)] + [
+                ("zero", g) for g in args.swing_guesses]
             for start_kind, guess in starts:
                 options = RicochetalOptions(previous_spacing_m=args.previous_spacing, torque_limit_nm=limit,
                                             max_iterations=args.max_iterations,
                                             speed_limit=not args.no_speed_limit,
-                                            swing_time_guess_s=0.45 if guess is None else guess)
-                z0 = z if guess is None else None
+                                            first_guess="zero" if start_kind == "zero" else "pumping",
+                                            **({} if guess is None else {"swing_time_guess_s": guess}))
+                z0 = z if start_kind == "warm" else None
                 run, decisions = attempt(options, spacing, args.previous_spacing, z0)
                 run.update(torque_limit_nm=limit, start=start_kind, swing_guess_s=guess)
                 record["runs"].append(run)

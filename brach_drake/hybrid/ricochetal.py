@@ -16,7 +16,8 @@ durations instead.
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+import time
+from dataclasses import dataclass, field, replace
 
 import numpy as np
 
@@ -114,12 +115,17 @@ def ricochetal_problem(
 def plan_ricochetal(params: RobotParams, spacing_m: float, options: RicochetalOptions | None = None,
                     z0: np.ndarray | None = None, bars=None) -> HybridPlan:
     """Plan a leap to the bar ``spacing_m`` ahead; ``z0`` warm-starts (e.g. a neighbouring spacing's
-    ``plan.decisions``); ``bars`` as in :func:`ricochetal_problem`."""
+    ``plan.decisions``), else ``options.first_guess``; ``bars`` as in :func:`ricochetal_problem`. The plan's
+    ``solve_time_s`` includes the first guess's (wall)."""
     options = options or RicochetalOptions()
     problem = ricochetal_problem(params, spacing_m, options, bars)
+    guess_s = 0.0
     if z0 is None and options.first_guess == "pumping":
+        start = time.perf_counter()
         z0 = first_guess(problem, options).decisions
-    return problem.solve(z0, MultiPhaseOptions(max_iterations=options.max_iterations))
+        guess_s = time.perf_counter() - start
+    plan = problem.solve(z0, MultiPhaseOptions(max_iterations=options.max_iterations))
+    return replace(plan, solve_time_s=plan.solve_time_s + guess_s)  # the planner's time includes its guess
 
 
 def first_guess(problem: MultiPhaseProblem, options: RicochetalOptions):
