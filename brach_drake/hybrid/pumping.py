@@ -141,6 +141,21 @@ def _reach_miss(prm, xs, bar):
     return out
 
 
+@njit(cache=True)
+def _search_releases(prm, releases, bar, law, line, lo, hi, N):
+    """:func:`release_miss` of every release state (rows of ``releases``): misses (m) and flight times (s)."""
+    h = hi / N
+    xs, us = np.empty((N + 1, 10)), np.empty((N, 2))
+    misses, flights = np.full(releases.shape[0], np.inf), np.zeros(releases.shape[0])
+    for r in range(releases.shape[0]):
+        _fly_held(prm, releases[r], law, line, h, N, xs, us)
+        miss = _reach_miss(prm, xs, bar)
+        for i in range(N + 1):
+            if h * i >= lo and miss[i] < misses[r]:
+                misses[r], flights[r] = miss[i], h * i
+    return misses, flights
+
+
 def _line(params: RobotParams) -> np.ndarray:
     m = params.motor
     return np.array([m.stall_torque_nm, m.no_load_speed_rad_s, m.continuous_torque_nm])
@@ -219,14 +234,12 @@ def pumping_guess(problem, law: PumpingLaw | None = None, miss_tolerance_m: floa
     if not len(candidates):
         raise ValueError(f"pumping_guess: the pumped swing leaves no release time in [{start:g}, {hi:g}] s "
                          f"that keeps the bar clearance; try another PumpingLaw")
-    best = (np.inf, None, None)
-    for i in candidates[::5]:  # every 10 ms
-        miss, t_fly, _, _ = release_miss(params, xs[i], fly.catch_bar, law, fly.duration_bounds_s, 100)
-        if miss < best[0]:
-            best = (miss, t[i], t_fly)
-        if miss <= miss_tolerance_m:
-            break
-    miss, t_swing, t_fly = best
+    candidates = candidates[::5]  # every 10 ms
+    misses, flights = _search_releases(model_vector(params), xs[candidates], np.asarray(fly.catch_bar, float),
+                                       law.vector(), _line(params), *fly.duration_bounds_s, 100)
+    within = np.flatnonzero(misses <= miss_tolerance_m)
+    k = int(within[0]) if len(within) else int(np.argmin(misses))
+    miss, t_swing, t_fly = misses[k], t[candidates[k]], flights[k]
     swing_x, swing_u = pumped_swing(params, problem.x0, law, t_swing, swing.num_steps)
     _, _, fly_x, fly_u = release_miss(params, swing_x[-1], fly.catch_bar, law, (t_fly, t_fly), fly.num_steps)
     z = problem.join([swing_u, fly_u], [t_swing, t_fly])

@@ -25,15 +25,22 @@ from ..kinematics import swing_configurations
 from ..multiphase import MultiPhaseOptions
 from ..params import RobotParams
 from .clearance import DEFAULT_BAR_CLEARANCE_M
-from .pumping import PumpingLaw, pumping_guess
+from .pumping import PumpingGuess, PumpingLaw, pumping_guess
 from .shooting import HybridPlan, MultiPhaseProblem, PhaseSpec
 
-DEFAULT_PUMPING_LAWS = (
-    PumpingLaw(body_amplitude_rad=1.0, swing_amplitude_rad=1.5, rate_scale_rad_s=0.3, fold_angle_rad=-np.pi,
-               stiffness_nm_per_rad=20.0),
+DEFAULT_PUMPING_LAWS = tuple(
+    PumpingLaw(body_amplitude_rad=a, swing_amplitude_rad=b, rate_scale_rad_s=0.3, fold_angle_rad=-np.pi,
+               stiffness_nm_per_rad=k)
+    for a, b, k in ((2.0, -1.5, 20.0), (1.0, 1.5, 20.0), (2.0, 0.0, 8.0), (1.5, 0.75, 20.0),
+                    (2.0, -0.75, 8.0))
 )
-"""The pumping laws the leap's first guess tries (:mod:`.pumping`): found by a grid over the law's gains
-from the 0.4 m start (the largest energy pumped by 1.8 s within the line, 6.4 J)."""
+"""The pumping laws of the leap's first guesses (:mod:`.pumping`), tried in this order: from a grid over the
+law's gains (body and swing-arm kicks 0.5 - 2 rad, stiffness 8 - 20 N m/rad), the laws whose held flights
+passed within 5 mm of the bars 0.6 - 0.8 m ahead from the 0.4 m start, pumping 4.2 - 6.6 J by 1.8 s."""
+
+
+_GUESS_MISS_M = 0.01
+"""A pumping guess whose held flight passes within this of the bar (m) is tried before the others."""
 
 
 @dataclass(frozen=True)
@@ -54,10 +61,11 @@ class RicochetalOptions:
             the torque box alone.
         bar_clearance_m: gap (m) every link keeps from every bar it does not hold, catch or let go of
             (:mod:`.clearance`, beyond the bar's radius and the link's half-width); None: no bar clearance.
-        first_guess: "pumping" (default): the warm start of :func:`.pumping.pumping_guess`, from each of
-            ``pumping_laws`` the one whose flight passes nearest the bar (its durations replace the guesses
-            above); "zero": zero torques and the guessed durations.
-        pumping_laws: the pumping laws tried by the "pumping" guess.
+        first_guess: "pumping" (default): warm starts from :func:`.pumping.pumping_guess` (their durations
+            replace the guesses above), one per law of ``pumping_laws``, those whose flight passes within
+            1 cm of the bar first, each solved until one plan succeeds; "zero": zero torques and the
+            guessed durations.
+        pumping_laws: the pumping laws of the "pumping" guesses, in the order they are tried.
         earliest_release_s: the pumping guess releases no earlier than this (s).
     """
 
@@ -119,29 +127,38 @@ def plan_ricochetal(params: RobotParams, spacing_m: float, options: RicochetalOp
     ``solve_time_s`` includes the first guess's (wall)."""
     options = options or RicochetalOptions()
     problem = ricochetal_problem(params, spacing_m, options, bars)
-    guess_s = 0.0
-    if z0 is None and options.first_guess == "pumping":
-        start = time.perf_counter()
-        z0 = first_guess(problem, options).decisions
-        guess_s = time.perf_counter() - start
-    plan = problem.solve(z0, MultiPhaseOptions(max_iterations=options.max_iterations))
-    return replace(plan, solve_time_s=plan.solve_time_s + guess_s)  # the planner's time includes its guess
+    solve = MultiPhaseOptions(max_iterations=options.max_iterations)
+    if z0 is not None or options.first_guess == "zero":
+        return problem.solve(z0, solve)
+    start = time.perf_counter()
+    plans = []
+    for guess in first_guesses(problem, options):
+        plans.append(problem.solve(guess.decisions, solve))
+        if plans[-1].success:
+            break
+    best = plans[-1] if plans[-1].success else min(plans, key=lambda p: float(p.catch_errors_m[0]))
+    # the planner's time: every first guess and every solve
+    return replace(best, solve_time_s=time.perf_counter() - start,
+                   iterations=sum(p.iterations for p in plans))
 
 
-def first_guess(problem: MultiPhaseProblem, options: RicochetalOptions):
-    """The pumping guess (:func:`.pumping.pumping_guess`) of ``options.pumping_laws`` whose flight passes
-    nearest the bar."""
+def first_guesses(problem: MultiPhaseProblem, options: RicochetalOptions) -> list[PumpingGuess]:
+    """The pumping guesses (:func:`.pumping.pumping_guess`) of ``options.pumping_laws`` in the order they are
+    tried: those whose held flight passes within 1 cm of the bar, in the laws' order, then the others by
+    their miss. A law whose pumped swing comes within the bar clearance of a bar before the earliest
+    release gives none."""
     guesses = []
     for law in options.pumping_laws:
         try:
             guesses.append(pumping_guess(problem, law, earliest_release_s=options.earliest_release_s))
         except ValueError:
-            continue  # this law's swing touches a bar before the earliest release
+            continue
     if not guesses:
         raise ValueError("RicochetalOptions.pumping_laws: every law's pumped swing comes within the bar "
                          "clearance of a bar before the earliest release; use first_guess='zero'")
-    return min(guesses, key=lambda g: g.miss_m)
+    near = [g for g in guesses if g.miss_m <= _GUESS_MISS_M]
+    return near + sorted((g for g in guesses if g.miss_m > _GUESS_MISS_M), key=lambda g: g.miss_m)
 
 
 __all__ = ["DEFAULT_PUMPING_LAWS", "RicochetalOptions", "ricochetal_problem", "plan_ricochetal",
-           "first_guess"]
+           "first_guesses"]
