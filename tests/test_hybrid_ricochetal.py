@@ -16,9 +16,11 @@ from brach_drake.traverse.plant import hand_positions
 
 REPO = Path(__file__).resolve().parent.parent
 SPACING_M = 0.68  # beyond the arms' reach 2 L = 0.6196 m
-# the torque box alone, in the planner and the simulated motors: the GM6020's torque-speed line (on by
-# default) leaves this leap out of the planner's reach from the 0.4 m start (docs/beyond.md)
-FAST = RicochetalOptions(swing_steps=60, flight_steps=20, speed_limit=False)
+# the torque box alone, in the planner and the simulated motors, from zero torques and one forward swing:
+# under the GM6020's torque-speed line (on by default) the leaps plan from the pumping guess, over longer
+# swings (tests/test_ricochetal_pumping.py)
+FAST = RicochetalOptions(swing_steps=60, flight_steps=20, speed_limit=False, first_guess="zero",
+                         swing_time_bounds_s=(0.2, 1.2))
 
 
 @pytest.fixture(scope="module")
