@@ -31,6 +31,7 @@ import time
 from pathlib import Path
 
 from brach_drake import cli
+from brach_drake.hybrid.leap_library import LibraryLeap, problem_key, save_library
 from brach_drake.hybrid.pumping import energy_audit
 from brach_drake.hybrid.ricochetal import RicochetalOptions, plan_ricochetal
 from brach_drake.hybrid.simulate import TrackingGains, simulate_hybrid
@@ -122,8 +123,8 @@ def compare_snopt(spacing: float, options: RicochetalOptions) -> dict:
 
 
 def attempt(options: RicochetalOptions, spacing: float, previous_spacing: float, z0) -> tuple[dict, object]:
-    """Plan one leap (from ``z0`` or zero torques) and simulate it if planned: the record of the attempt and
-    the plan's decisions."""
+    """Plan one leap (from ``z0``, else ``options.first_guess``) and simulate it if planned: the record of the
+    attempt and the plan."""
     start, cpu = time.perf_counter(), time.process_time()
     plan = plan_ricochetal(PAPER_ROBOT, spacing, options, z0=z0)
     plan_cpu_s = time.process_time() - cpu
@@ -149,7 +150,7 @@ def attempt(options: RicochetalOptions, spacing: float, previous_spacing: float,
     else:
         run["caught"] = False
     run["wall_time_s"] = time.perf_counter() - start
-    return run, plan.decisions
+    return run, plan
 
 
 def main() -> int:
@@ -174,8 +175,17 @@ def main() -> int:
                          "pumping guess (default none)")
     ap.add_argument("--no-speed-limit", action="store_true",
                     help="plan with the torque box alone (the simulated motors keep the line)")
+    ap.add_argument("--warm", action="store_true",
+                    help="try each spacing first from the last caught plan's decisions")
+    ap.add_argument("--keep-going", action="store_true",
+                    help="go on past a spacing that is not caught, up to --max-spacing")
+    ap.add_argument("--library", type=cli.out_file, default=None,
+                    help="write the caught leaps (decisions and multipliers) to this leap library (.npz, "
+                         "brach_drake/hybrid/leaps.npz is the package's)")
     ap.add_argument("--out", type=cli.out_file, default=RESULTS, help="results file (JSON)")
     args = ap.parse_args()
+    if args.library is not None and len(args.limits) != 1:
+        ap.error(f"--library: one library holds one problem; give one --limits value, got {args.limits}")
     if args.plot is not None:
         plot_results(args.results, args.plot)
         return 0
@@ -199,30 +209,43 @@ def main() -> int:
         "load_average_start": os.getloadavg()[0],
         "runs": [],
         "largest_crossed_m": {},
+        "largest_crossed_note": "the largest spacing caught with every smaller one of the sweep caught; "
+                                "caught_m: every spacing caught (with --keep-going also past a failure)",
     }
     args.out.parent.mkdir(parents=True, exist_ok=True)
+    caught = record["caught_m"] = {f"{limit:g}": [] for limit in args.limits}
+    library = []
     for limit in args.limits:
-        z, best, spacing = None, None, args.start
+        z, best, spacing, failed = None, None, args.start, False
         while spacing <= args.max_spacing + 1e-9:
-            starts = ([("warm", None)] if z is not None else []) + [("pumping", None)] + [
+            starts = ([("warm", None)] if z is not None and args.warm else []) + [("pumping", None)] + [
                 ("zero", g) for g in args.swing_guesses]
             for start_kind, guess in starts:
                 options = RicochetalOptions(previous_spacing_m=args.previous_spacing, torque_limit_nm=limit,
                                             max_iterations=args.max_iterations,
                                             speed_limit=not args.no_speed_limit,
                                             first_guess="zero" if start_kind == "zero" else "pumping",
+                                            library=False,  # planned from the guesses, never looked up
                                             **({} if guess is None else {"swing_time_guess_s": guess}))
                 z0 = z if start_kind == "warm" else None
-                run, decisions = attempt(options, spacing, args.previous_spacing, z0)
+                run, plan = attempt(options, spacing, args.previous_spacing, z0)
                 run.update(torque_limit_nm=limit, start=start_kind, swing_guess_s=guess)
                 record["runs"].append(run)
                 print(json.dumps(run), flush=True)
                 if run["caught"]:
                     break
-            if not run["caught"]:
+            if run["caught"]:
+                caught[f"{limit:g}"].append(round(spacing, 4))
+                if args.library is not None:
+                    library.append(LibraryLeap(round(spacing, 4), plan.decisions, plan.multipliers))
+                    save_library(args.library, problem_key(PAPER_ROBOT, options), library)
+            elif not args.keep_going:
                 break
-            best, z = spacing, decisions
-            record["largest_crossed_m"][f"{limit:g}"] = round(best, 4)
+            if run["caught"] and (best is None or not failed):
+                best = spacing
+            failed = failed or not run["caught"]
+            z = plan.decisions if run["caught"] else z
+            record["largest_crossed_m"][f"{limit:g}"] = None if best is None else round(best, 4)
             args.out.write_text(json.dumps(with_provenance(record), indent=2))
             spacing += args.step
         record["largest_crossed_m"][f"{limit:g}"] = None if best is None else round(best, 4)

@@ -134,6 +134,19 @@ class MultiPhaseOptions:
 
 
 @dataclass(frozen=True)
+class Multipliers:
+    """The augmented Lagrangian's state at a solution, to warm-start a neighbouring problem with the same
+    phases (primal and dual): per phase the multipliers of its terminal equalities and inequalities, its
+    duration bounds and its path inequalities (N, ng), and the penalty rho."""
+
+    equality: list[np.ndarray]
+    inequality: list[np.ndarray]
+    duration: list[np.ndarray]
+    path: list[np.ndarray]
+    penalty: float
+
+
+@dataclass(frozen=True)
 class MultiPhaseResult:
     """The solution: per phase states (N+1, nx), inputs (N, nu) and step h (s); the cost J (without the
     augmented-Lagrangian terms), the largest violations, the counts and the wall time (s)."""
@@ -150,6 +163,7 @@ class MultiPhaseResult:
     message: str
     solve_time_s: float
     history: list[float] = field(default_factory=list)
+    multipliers: Multipliers | None = None
 
     @property
     def durations_s(self) -> np.ndarray:
@@ -448,9 +462,12 @@ class _Problem:
 
 
 def solve_multiphase(phases: list[Phase], x0, u_init: list[np.ndarray], durations_s,
-                     options: MultiPhaseOptions | None = None) -> MultiPhaseResult:
+                     options: MultiPhaseOptions | None = None,
+                     multipliers: Multipliers | None = None) -> MultiPhaseResult:
     """Solve the multi-phase problem from ``x0`` with initial inputs ``u_init`` (per phase (N, nu)) and
-    durations (s, per phase); see the module docstring."""
+    durations (s, per phase); see the module docstring. ``multipliers`` (a neighbouring solution's
+    ``result.multipliers``) start the augmented Lagrangian from its multipliers and penalty instead of zero
+    and ``penalty_initial``."""
     options = options or MultiPhaseOptions()
     if not phases:
         raise ValueError("solve_multiphase: phases is empty; need at least one phase")
@@ -465,6 +482,16 @@ def solve_multiphase(phases: list[Phase], x0, u_init: list[np.ndarray], duration
     hs = durations_s / np.array([p.num_steps for p in phases])
     prob = _Problem(phases, np.asarray(x0, float), float(hs[0]))
     prob.rho = options.penalty_initial
+    if multipliers is not None:
+        shapes = [m.shape for m in multipliers.path]
+        if len(multipliers.path) != len(phases) or shapes != [m.shape for m in prob.lam_path]:
+            raise ValueError(f"solve_multiphase: multipliers.path shapes {shapes} do not fit the phases "
+                             f"{[m.shape for m in prob.lam_path]}")
+        prob.lam_eq = [np.array(m, float) for m in multipliers.equality]
+        prob.lam_in = [np.array(m, float) for m in multipliers.inequality]
+        prob.lam_dur = [np.array(m, float) for m in multipliers.duration]
+        prob.lam_path = [np.array(m, float) for m in multipliers.path]
+        prob.rho = float(multipliers.penalty)
     zero = [(np.zeros((p.num_steps, prob.nu + 1)), np.zeros((p.num_steps, prob.nu + 1, prob.nx + 1)))
             for p in phases]
     # open-loop initial rollout: the nominal is the initial guess itself
@@ -532,8 +559,11 @@ def solve_multiphase(phases: list[Phase], x0, u_init: list[np.ndarray], duration
         reg = _Regularization(IlqrOptions())
         JA, J, terms = prob.evaluate(x, u, hs)
     eq, ineq = prob.violations(x, u, hs, terms)
+    duals = Multipliers([m.copy() for m in prob.lam_eq], [m.copy() for m in prob.lam_in],
+                        [m.copy() for m in prob.lam_dur], [m.copy() for m in prob.lam_path], prob.rho)
     return MultiPhaseResult(x, u, np.asarray(hs), J, eq, ineq, iterations, outer, converged, message,
-                            time.perf_counter() - start, history)
+                            time.perf_counter() - start, history, duals)
 
 
-__all__ = ["Phase", "TerminalTerms", "MultiPhaseOptions", "MultiPhaseResult", "solve_multiphase"]
+__all__ = ["Phase", "TerminalTerms", "MultiPhaseOptions", "Multipliers", "MultiPhaseResult",
+           "solve_multiphase"]

@@ -25,6 +25,7 @@ from ..kinematics import swing_configurations
 from ..multiphase import MultiPhaseOptions
 from ..params import RobotParams
 from .clearance import DEFAULT_BAR_CLEARANCE_M
+from .leap_library import stored_leap
 from .pumping import PumpingGuess, PumpingLaw, pumping_guess
 from .shooting import HybridPlan, MultiPhaseProblem, PhaseSpec
 
@@ -67,6 +68,8 @@ class RicochetalOptions:
             guessed durations.
         pumping_laws: the pumping laws of the "pumping" guesses, in the order they are tried.
         earliest_release_s: the pumping guess releases no earlier than this (s).
+        library: with the "pumping" guess, start from the library's stored solution of this very problem
+            if it has one (:mod:`.leap_library`; a primal-dual warm start that the solver re-checks).
     """
 
     previous_spacing_m: float = 0.4
@@ -85,6 +88,7 @@ class RicochetalOptions:
     first_guess: str = "pumping"
     pumping_laws: tuple[PumpingLaw, ...] = field(default_factory=lambda: DEFAULT_PUMPING_LAWS)
     earliest_release_s: float = 0.3
+    library: bool = True
 
     def __post_init__(self) -> None:
         if self.first_guess not in ("pumping", "zero"):
@@ -123,8 +127,11 @@ def ricochetal_problem(
 def plan_ricochetal(params: RobotParams, spacing_m: float, options: RicochetalOptions | None = None,
                     z0: np.ndarray | None = None, bars=None) -> HybridPlan:
     """Plan a leap to the bar ``spacing_m`` ahead; ``z0`` warm-starts (e.g. a neighbouring spacing's
-    ``plan.decisions``), else ``options.first_guess``; ``bars`` as in :func:`ricochetal_problem`. The plan's
-    ``solve_time_s`` includes the first guess's (wall)."""
+    ``plan.decisions``), else ``options.first_guess``: with "pumping", first the library's solution of this
+    very problem if it has one (:mod:`.leap_library`, ``options.library``), then the pumping guesses until a
+    plan succeeds; ``bars`` as in :func:`ricochetal_problem` (no library with them). The plan's
+    ``solve_time_s`` is the planner's wall time, every guess and solve included; ``iterations``, all of
+    their iterations."""
     options = options or RicochetalOptions()
     problem = ricochetal_problem(params, spacing_m, options, bars)
     solve = MultiPhaseOptions(max_iterations=options.max_iterations)
@@ -132,6 +139,11 @@ def plan_ricochetal(params: RobotParams, spacing_m: float, options: RicochetalOp
         return problem.solve(z0, solve)
     start = time.perf_counter()
     plans = []
+    stored = stored_leap(params, spacing_m, options) if options.library and bars is None else None
+    if stored is not None:  # the library's solution of this very problem, re-solved (checked) first
+        plans.append(problem.solve(stored.decisions, solve, stored.multipliers))
+        if plans[-1].success:
+            return replace(plans[-1], solve_time_s=time.perf_counter() - start)
     for guess in first_guesses(problem, options):
         plans.append(problem.solve(guess.decisions, solve))
         if plans[-1].success:

@@ -24,7 +24,7 @@ from typing import Literal
 
 import numpy as np
 
-from ..multiphase import MultiPhaseOptions, solve_multiphase
+from ..multiphase import MultiPhaseOptions, Multipliers, solve_multiphase
 from ..params import RobotParams
 from ..symbolic_dynamics import compiled_free_dynamics
 from ..traverse.plant import LADDER_STATE
@@ -100,6 +100,8 @@ class HybridPlan:
         min_bar_clearance_m: the smallest surface gap (m) of a link and a bar it must clear
             (:mod:`.clearance`) along the plan, between its knots too
             (:meth:`MultiPhaseProblem.min_bar_clearance`); inf without bars. Negative: through a bar.
+        multipliers: the solver's multipliers and penalty at the end (with ``decisions``, a primal-dual warm
+            start of a neighbouring problem, :meth:`MultiPhaseProblem.solve`).
     """
 
     params: RobotParams
@@ -112,6 +114,7 @@ class HybridPlan:
     catch_speeds_mps: np.ndarray = field(default_factory=lambda: np.zeros(0))
     decisions: np.ndarray = field(default_factory=lambda: np.zeros(0))
     min_bar_clearance_m: float = np.inf
+    multipliers: Multipliers | None = None
 
     @property
     def durations_s(self) -> np.ndarray:
@@ -257,12 +260,14 @@ class MultiPhaseProblem:
         effort = sum(float(np.sum(p.u[:-1] ** 2 * np.diff(p.t)[:, None])) for p in phases)
         return effort + catch_speed_weight * float(np.sum(catch_speeds_mps**2))
 
-    def solve(self, z0: np.ndarray | None = None, options: MultiPhaseOptions | None = None) -> HybridPlan:
-        """The multi-phase AL-iLQR from ``z0`` (default :meth:`initial_guess`)."""
+    def solve(self, z0: np.ndarray | None = None, options: MultiPhaseOptions | None = None,
+              multipliers: Multipliers | None = None) -> HybridPlan:
+        """The multi-phase AL-iLQR from ``z0`` (default :meth:`initial_guess`) and, to warm-start from a
+        neighbouring plan's solution, its ``plan.multipliers``."""
         z0 = self.initial_guess() if z0 is None else np.asarray(z0, float)
         parts = self.split(z0)
         result = solve_multiphase(self.models(), self.x0, [u for u, _ in parts], [T for _, T in parts],
-                                  options)
+                                  options, multipliers)
         phases = self.plan_from(result.xs, result.us, result.durations_s)
         errors, speeds = self.catch_terms(phases)
         gap = self.min_bar_clearance(phases)
@@ -270,7 +275,8 @@ class MultiPhaseProblem:
             np.all(speeds <= self.max_catch_speed_mps + 1e-6)) and (
             gap >= self.bar_clearance_m - _CATCH_TOLERANCE_M)
         return HybridPlan(self.params, phases, ok, result.message, result.iterations, result.solve_time_s,
-                          errors, speeds, self.join(result.us, list(result.durations_s)), gap)
+                          errors, speeds, self.join(result.us, list(result.durations_s)), gap,
+                          result.multipliers)
 
 
 __all__ = ["PhaseSpec", "PlannedPhase", "HybridPlan", "MultiPhaseProblem"]
