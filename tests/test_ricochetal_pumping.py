@@ -143,3 +143,32 @@ def test_pumped_swing_rejects_bad_durations():
         pumped_swing(PAPER_ROBOT, _x0(), law, -1.0, 10)
     with pytest.raises(ValueError, match="num_steps = 0"):
         pumped_swing(PAPER_ROBOT, _x0(), law, 1.0, 0)
+
+
+def test_leap_library_serves_only_its_own_problem_and_is_resolved_in_a_few_iterations(leap, tmp_path):
+    from brach_drake.hybrid.leap_library import LibraryLeap, problem_key, save_library, stored_leap
+    from brach_drake.multiphase import MultiPhaseOptions
+
+    plan, _ = leap
+    path = tmp_path / "leaps.npz"
+    entry = LibraryLeap(LEAP_M, plan.decisions, plan.multipliers)
+    save_library(path, problem_key(PAPER_ROBOT, COARSE), [entry])
+    stored = stored_leap(PAPER_ROBOT, LEAP_M, COARSE, path)
+    np.testing.assert_array_equal(stored.decisions, plan.decisions)
+    assert stored.multipliers.penalty == plan.multipliers.penalty
+    for a, b in zip(stored.multipliers.path, plan.multipliers.path, strict=True):
+        np.testing.assert_array_equal(a, b)
+    # another spacing, robot or problem option is not served
+    assert stored_leap(PAPER_ROBOT, LEAP_M + 0.05, COARSE, path) is None
+    heavier = PAPER_ROBOT.replace(body_mass_kg=1.1 * PAPER_ROBOT.body_mass_kg)
+    assert stored_leap(heavier, LEAP_M, COARSE, path) is None
+    assert stored_leap(PAPER_ROBOT, LEAP_M, RicochetalOptions(swing_steps=100, flight_steps=20,
+                                                              bar_clearance_m=0.02), path) is None
+    # the first-guess options do not define the problem: the same leap is served
+    assert stored_leap(PAPER_ROBOT, LEAP_M, RicochetalOptions(swing_steps=100, flight_steps=20,
+                                                              max_iterations=50), path) is not None
+    # re-solved from its decisions and multipliers, the solver confirms the plan in a few iterations
+    problem = ricochetal_problem(PAPER_ROBOT, LEAP_M, COARSE)
+    again = problem.solve(stored.decisions, MultiPhaseOptions(max_iterations=50), stored.multipliers)
+    assert again.success and again.iterations <= 10
+    assert np.abs(again.decisions - plan.decisions).max() < 1e-3
