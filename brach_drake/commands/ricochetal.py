@@ -12,8 +12,11 @@ if the hand is within the capture radius. Prints (or with ``--json`` prints as J
 ``cost_of_transport`` (energy_j / (m g spacing)), ``plan_solve_time_s`` (the planner alone, wall) and
 ``min_bar_clearance_m`` (the smallest gap of a link and a bar it must clear, simulated;
 ``plan_min_bar_clearance_m`` over the plan's knots; a contact fails the leap, ``bar_contact``). The planner
-keeps the motors' torque-speed line and a 1 cm bar clearance. Writes
-DIR/ricochetal.{png,json,html}. Exits 1 if the bar was missed.
+keeps the motors' torque-speed line and a 1 cm bar clearance; it starts from the leap library's solution of
+this very problem if there is one (``plan_from_library``, ``brach_drake.hybrid.leap_library``), else from
+the pumping guesses (``brach_drake.hybrid.pumping``). ``plan_motor_work_j`` and ``plan_energy_change_j``
+audit the plan's energy (the motors' work and the change of mechanical energy, equal to the integration's
+accuracy). Writes DIR/ricochetal.{png,json,html}. Exits 1 if the bar was missed.
 """
 
 from __future__ import annotations
@@ -28,6 +31,8 @@ import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 from pydrake.geometry import Meshcat  # noqa: E402
 
+from brach_drake.hybrid.leap_library import stored_leap  # noqa: E402
+from brach_drake.hybrid.pumping import energy_audit  # noqa: E402
 from brach_drake.hybrid.ricochetal import RicochetalOptions, plan_ricochetal  # noqa: E402
 from brach_drake.hybrid.simulate import HybridSimResult, TrackingGains, simulate_hybrid  # noqa: E402
 from brach_drake.params import GRAVITY_MPS2, PAPER_ROBOT, Ladder  # noqa: E402
@@ -74,7 +79,9 @@ def main(argv: list[str] | None = None) -> int:
     args = ricochetal_args(argv, __doc__)
     options = RicochetalOptions(previous_spacing_m=args.previous_spacing, torque_limit_nm=args.torque_limit,
                                 max_catch_speed_mps=args.max_catch_speed)
+    from_library = stored_leap(PAPER_ROBOT, args.spacing, options) is not None
     plan = plan_ricochetal(PAPER_ROBOT, args.spacing, options)
+    motor_work_j, energy_change_j = energy_audit(PAPER_ROBOT, plan.phases)
     ladder = Ladder((args.previous_spacing, args.spacing))
     meshcat = None if args.no_html else Meshcat()
     gains = TrackingGains(torque_limit_nm=args.torque_limit)
@@ -98,6 +105,10 @@ def main(argv: list[str] | None = None) -> int:
         "plan_hand_error_m": float(plan.catch_errors_m[0]),
         "plan_catch_speed_mps": float(plan.catch_speeds_mps[0]),
         "plan_solve_time_s": plan.solve_time_s,
+        "plan_iterations": plan.iterations,
+        "plan_from_library": from_library,
+        "plan_motor_work_j": motor_work_j,
+        "plan_energy_change_j": energy_change_j,
         "plan_min_bar_clearance_m": plan.min_bar_clearance_m,
         "min_bar_clearance_m": result.min_bar_clearance_m,
         "bar_contact": None if result.contact is None else vars(result.contact),
