@@ -33,11 +33,13 @@ DEFAULT_PUMPING_LAWS = tuple(
     PumpingLaw(body_amplitude_rad=a, swing_amplitude_rad=b, rate_scale_rad_s=0.3, fold_angle_rad=-np.pi,
                stiffness_nm_per_rad=k)
     for a, b, k in ((2.0, -1.5, 20.0), (1.0, 1.5, 20.0), (2.0, 0.0, 8.0), (1.5, 0.75, 20.0),
-                    (2.0, -0.75, 8.0))
+                    (2.0, -0.75, 8.0), (1.5, 0.75, 8.0), (2.0, 0.75, 8.0), (2.0, 0.0, 20.0), (2.0, -1.5, 8.0),
+                    (2.0, 0.75, 20.0), (1.0, 1.5, 8.0))
 )
 """The pumping laws of the leap's first guesses (:mod:`.pumping`), tried in this order: from a grid over the
 law's gains (body and swing-arm kicks 0.5 - 2 rad, stiffness 8 - 20 N m/rad), the laws whose held flights
-passed within 5 mm of the bars 0.6 - 0.8 m ahead from the 0.4 m start, pumping 4.2 - 6.6 J by 1.8 s."""
+passed within 5 mm of a bar 0.6 - 0.8 m ahead from the 0.4 m start, pumping 4.2 - 6.6 J by 1.8 s. Several,
+because the AL-iLQR converges from some guesses and not from others (docs/beyond.md)."""
 
 
 _GUESS_MISS_M = 0.01
@@ -57,7 +59,11 @@ class RicochetalOptions:
         swing_time_bounds_s, flight_time_bounds_s: ranges of the two phase durations (decisions).
         swing_time_guess_s, flight_time_guess_s: their first guesses (clipped to the ranges).
         swing_steps, flight_steps: RK4 steps per phase (the torque is held over each).
-        max_iterations: iLQR iterations of the multi-phase AL-iLQR (over all its multiplier updates).
+        max_iterations: iLQR iterations of the multi-phase AL-iLQR (over all its multiplier updates), per
+            first guess.
+        constraint_tolerance, inner_tolerance: the AL-iLQR's largest allowed violation (m, N m, m^2/s^2;
+            1e-5: a tenth of the plan's 0.1 mm catch criterion) and its inner convergence (relative change
+            of J_A); ``brach_drake.multiphase.MultiPhaseOptions``.
         speed_limit: keep the motor's torque-speed line (``params.motor``) at every knot (default); False:
             the torque box alone.
         bar_clearance_m: gap (m) every link keeps from every bar it does not hold, catch or let go of
@@ -83,6 +89,8 @@ class RicochetalOptions:
     swing_steps: int = 200
     flight_steps: int = 40
     max_iterations: int = 400
+    constraint_tolerance: float = 1e-5
+    inner_tolerance: float = 1e-4
     speed_limit: bool = True
     bar_clearance_m: float | None = DEFAULT_BAR_CLEARANCE_M
     first_guess: str = "pumping"
@@ -134,7 +142,9 @@ def plan_ricochetal(params: RobotParams, spacing_m: float, options: RicochetalOp
     their iterations."""
     options = options or RicochetalOptions()
     problem = ricochetal_problem(params, spacing_m, options, bars)
-    solve = MultiPhaseOptions(max_iterations=options.max_iterations)
+    solve = MultiPhaseOptions(max_iterations=options.max_iterations,
+                              constraint_tolerance=options.constraint_tolerance,
+                              tolerance=options.inner_tolerance)
     if z0 is not None or options.first_guess == "zero":
         return problem.solve(z0, solve)
     start = time.perf_counter()
