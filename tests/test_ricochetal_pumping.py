@@ -147,7 +147,7 @@ def test_pumped_swing_rejects_bad_durations():
 
 def test_leap_library_serves_only_its_own_problem_and_is_resolved_in_a_few_iterations(leap, tmp_path):
     from brach_drake.hybrid.leap_library import LibraryLeap, problem_key, save_library, stored_leap
-    from brach_drake.multiphase import MultiPhaseOptions
+    from brach_drake.hybrid.ricochetal import solver_options
 
     plan, _ = leap
     path = tmp_path / "leaps.npz"
@@ -169,6 +169,6 @@ def test_leap_library_serves_only_its_own_problem_and_is_resolved_in_a_few_itera
                                                               max_iterations=50), path) is not None
     # re-solved from its decisions and multipliers, the solver confirms the plan in a few iterations
     problem = ricochetal_problem(PAPER_ROBOT, LEAP_M, COARSE)
-    again = problem.solve(stored.decisions, MultiPhaseOptions(max_iterations=50), stored.multipliers)
+    again = problem.solve(stored.decisions, solver_options(COARSE), stored.multipliers)
     assert again.success and again.iterations <= 10
     assert np.abs(again.decisions - plan.decisions).max() < 1e-3

@@ -132,6 +132,13 @@ def ricochetal_problem(
                              bar_clearance_m=options.bar_clearance_m if clear else DEFAULT_BAR_CLEARANCE_M)
 
 
+def solver_options(options: RicochetalOptions) -> MultiPhaseOptions:
+    """The AL-iLQR's options of a leap (``max_iterations`` per first guess, the tolerances)."""
+    return MultiPhaseOptions(max_iterations=options.max_iterations,
+                             constraint_tolerance=options.constraint_tolerance,
+                             tolerance=options.inner_tolerance)
+
+
 def plan_ricochetal(params: RobotParams, spacing_m: float, options: RicochetalOptions | None = None,
                     z0: np.ndarray | None = None, bars=None) -> HybridPlan:
     """Plan a leap to the bar ``spacing_m`` ahead; ``z0`` warm-starts (e.g. a neighbouring spacing's
@@ -142,9 +149,7 @@ def plan_ricochetal(params: RobotParams, spacing_m: float, options: RicochetalOp
     their iterations."""
     options = options or RicochetalOptions()
     problem = ricochetal_problem(params, spacing_m, options, bars)
-    solve = MultiPhaseOptions(max_iterations=options.max_iterations,
-                              constraint_tolerance=options.constraint_tolerance,
-                              tolerance=options.inner_tolerance)
+    solve = solver_options(options)
     if z0 is not None or options.first_guess == "zero":
         return problem.solve(z0, solve)
     start = time.perf_counter()
@@ -182,5 +187,5 @@ def first_guesses(problem: MultiPhaseProblem, options: RicochetalOptions) -> lis
     return near + sorted((g for g in guesses if g.miss_m > _GUESS_MISS_M), key=lambda g: g.miss_m)
 
 
-__all__ = ["DEFAULT_PUMPING_LAWS", "RicochetalOptions", "ricochetal_problem", "plan_ricochetal",
-           "first_guesses"]
+__all__ = ["DEFAULT_PUMPING_LAWS", "RicochetalOptions", "ricochetal_problem", "solver_options",
+           "plan_ricochetal", "first_guesses"]
