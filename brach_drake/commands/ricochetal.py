@@ -9,7 +9,8 @@ released at the planned release time and the catching hand's hold constraint eng
 if the hand is within the capture radius. Prints (or with ``--json`` prints as JSON) ``caught``,
 ``release_time_s``, ``flight_time_s``, ``hand_error_m`` and ``catch_speed_mps`` (simulated, at the catch),
 ``max_abs_torque_nm``, ``energy_j`` (the motors' int |tau qdot| from the start to the catch),
-``cost_of_transport`` (energy_j / (m g spacing)), ``plan_solve_time_s`` (the planner alone, wall) and
+``cost_of_transport`` (energy_j / (m g spacing)), ``plan_solve_time_s`` (the planner alone, wall;
+``plan_cpu_time_s`` the process's CPU time over the planner call) and
 ``min_bar_clearance_m`` (the smallest gap of a link and a bar it must clear, simulated;
 ``plan_min_bar_clearance_m`` over the plan's knots; a contact fails the leap, ``bar_contact``). The planner
 keeps the motors' torque-speed line and a 1 cm bar clearance; it starts from the leap library's solution of
@@ -22,6 +23,7 @@ accuracy). Writes DIR/ricochetal.{png,json,html}. Exits 1 if the bar was missed.
 from __future__ import annotations
 
 import json
+import time
 from pathlib import Path
 
 import matplotlib
@@ -80,7 +82,9 @@ def main(argv: list[str] | None = None) -> int:
     options = RicochetalOptions(previous_spacing_m=args.previous_spacing, torque_limit_nm=args.torque_limit,
                                 max_catch_speed_mps=args.max_catch_speed)
     from_library = stored_leap(PAPER_ROBOT, args.spacing, options) is not None
+    cpu_start = time.process_time()
     plan = plan_ricochetal(PAPER_ROBOT, args.spacing, options)
+    plan_cpu_s = time.process_time() - cpu_start
     motor_work_j, energy_change_j = energy_audit(PAPER_ROBOT, plan.phases)
     ladder = Ladder((args.previous_spacing, args.spacing))
     meshcat = None if args.no_html else Meshcat()
@@ -105,6 +109,7 @@ def main(argv: list[str] | None = None) -> int:
         "plan_hand_error_m": float(plan.catch_errors_m[0]),
         "plan_catch_speed_mps": float(plan.catch_speeds_mps[0]),
         "plan_solve_time_s": plan.solve_time_s,
+        "plan_cpu_time_s": plan_cpu_s,
         "plan_iterations": plan.iterations,
         "plan_from_library": from_library,
         "plan_motor_work_j": motor_work_j,
