@@ -42,6 +42,10 @@ passed within 5 mm of a bar 0.6 - 0.8 m ahead from the 0.4 m start, pumping 4.2 
 because the AL-iLQR converges from some guesses and not from others (docs/beyond.md)."""
 
 
+_LIBRARY_LINE_SEARCH_STEPS = 2
+"""Step sizes (1, 1/2) of the re-solve from a stored leap: from a solution the steps are tiny, and a longer
+line search only spends rollouts on rejected steps (the six stored leaps re-solve in 10 - 15 iterations and
+0.14 - 0.3 s wall in a warm process at load 15, against 8 - 168 iterations and 0.27 - 7 s with 12 steps)."""
 _GUESS_MISS_M = 0.01
 """A pumping guess whose held flight passes within this of the bar (m) is tried before the others."""
 
@@ -156,7 +160,8 @@ def plan_ricochetal(params: RobotParams, spacing_m: float, options: RicochetalOp
     plans = []
     stored = stored_leap(params, spacing_m, options) if options.library and bars is None else None
     if stored is not None:  # the library's solution of this very problem, re-solved (checked) first
-        plans.append(problem.solve(stored.decisions, solve, stored.multipliers))
+        polish = replace(solve, line_search_steps=_LIBRARY_LINE_SEARCH_STEPS)
+        plans.append(problem.solve(stored.decisions, polish, stored.multipliers))
         if plans[-1].success:
             return replace(plans[-1], solve_time_s=time.perf_counter() - start)
     for guess in first_guesses(problem, options):
