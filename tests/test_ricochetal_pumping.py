@@ -172,3 +172,19 @@ def test_leap_library_serves_only_its_own_problem_and_is_resolved_in_a_few_itera
     again = problem.solve(stored.decisions, solver_options(COARSE), stored.multipliers)
     assert again.success and again.iterations <= 10
     assert np.abs(again.decisions - plan.decisions).max() < 1e-3
+
+
+def test_package_library_serves_the_demo_leap_and_the_solver_rechecks_it():
+    """The 0.7 m demo leap (default options) is in the package's library: planned in a few iterations, and
+    the plan is the solver's (its line and catch checked here again), not the stored decisions."""
+    from brach_drake.hybrid.leap_library import stored_leap
+
+    options = RicochetalOptions()
+    assert stored_leap(PAPER_ROBOT, 0.7, options) is not None
+    plan = plan_ricochetal(PAPER_ROBOT, 0.7, options)
+    assert plan.success and plan.iterations <= 20
+    assert plan.catch_errors_m[0] < 1e-4
+    w = np.concatenate([p.x[:-1, RATES] for p in plan.phases])
+    u = np.concatenate([p.u[:-1] for p in plan.phases])
+    assert np.all(np.abs(u) <= MOTOR.torque_limit_nm(w) + 1e-5)
+    assert plan.min_bar_clearance_m >= options.bar_clearance_m - 1e-4
