@@ -43,7 +43,7 @@ _RATES = LADDER_STATE.slice("shoulder_velocities")
 RESULTS = Path(__file__).resolve().parent / "results" / "ricochetal_reach.json"
 
 
-def plot_results(paths: list[Path], figure: Path) -> None:
+def plot_results(paths: list[Path], figure: Path, target_m: float = 0.75) -> None:
     import matplotlib
 
     matplotlib.use("Agg")
@@ -57,7 +57,7 @@ def plot_results(paths: list[Path], figure: Path) -> None:
             ok = run["caught"]
             ax.plot(run["torque_limit_nm"], run["spacing_m"], "o" if ok else "x", color="g" if ok else "r")
         ax.axhline(2 * PAPER_ROBOT.arm_length_m, color="0.5", ls=":", label="2 L (reach)")
-        ax.axhline(0.75, color="k", ls="--", lw=0.8, label="target 0.75 m")
+        ax.axhline(target_m, color="k", ls="--", lw=0.8, label=f"target {target_m:g} m")
         ax.plot([], [], "go", label="caught in the ladder plant")
         ax.plot([], [], "rx", label="not planned / missed")
         ax.set_xlabel("motor torque limit (N m)")
@@ -159,6 +159,8 @@ def main() -> int:
                     help="plot --results into this figure and stop")
     ap.add_argument("--results", type=cli.existing_file, nargs="+", default=[RESULTS],
                     help="results files to plot (with --plot)")
+    ap.add_argument("--target", type=cli.real(0.3, 2.0), default=0.75,
+                    help="the target gap drawn by --plot (m), default 0.75 (0.8 under the speed line)")
     ap.add_argument("--compare-snopt", type=cli.real(0.3, 1.5), default=None, metavar="SPACING",
                     help="solve one leap by SNOPT and SLSQP, print both and stop")
     ap.add_argument("--limits", type=cli.real_list(0.1, 20.0), default=(0.8, 1.2, 1.6, 2.4),
@@ -187,7 +189,7 @@ def main() -> int:
     if args.library is not None and len(args.limits) != 1:
         ap.error(f"--library: one library holds one problem; give one --limits value, got {args.limits}")
     if args.plot is not None:
-        plot_results(args.results, args.plot)
+        plot_results(args.results, args.plot, args.target)
         return 0
     if args.compare_snopt is not None:
         options = RicochetalOptions(previous_spacing_m=args.previous_spacing,
