@@ -37,8 +37,11 @@ from ..traverse.plant import LADDER_STATE
 from . import clearance as _clearance
 from .flight import energy, model_vector, rk4_step
 
-_SHOULDERS = LADDER_STATE.slice("shoulders")
 _SHOULDER_RATES = LADDER_STATE.slice("shoulder_velocities")
+# the layout's indices as integers, constants of the compiled kernels below
+_Q_SHOULDER = LADDER_STATE.slice("shoulders").start  # [q_sl, q_sr] at _Q_SHOULDER, _Q_SHOULDER + 1
+_W_SHOULDER = _SHOULDER_RATES.start
+_HAND_X, _HAND_Z = LADDER_STATE.slice("hand_left").start, LADDER_STATE.slice("hand_left").start + 1
 _Q1 = LADDER_STATE.index("q1_left")
 _V1 = LADDER_STATE.index("v1_left")
 _FINE_STEP_S = 2e-3
@@ -93,9 +96,9 @@ def _law_torque(x, law, line, targets, u):
     """The law's torques at x into u (2): PD to ``targets`` (2), clipped to the line, braking above
     ``law[5]`` w0."""
     for a in range(2):
-        w = x[8 + a]
+        w = x[_W_SHOULDER + a]
         lim = _line_limit(w, line)
-        ua = law[3] * (targets[a] - x[3 + a]) - law[4] * w
+        ua = law[3] * (targets[a] - x[_Q_SHOULDER + a]) - law[4] * w
         if abs(w) > law[5] * line[1]:
             ua = -lim if w > 0 else lim
         u[a] = min(max(ua, -lim), lim)
@@ -109,7 +112,7 @@ def _pump(prm, x0, law, line, h, N, xs, us):
     u = np.empty(2)
     for i in range(N):
         x = xs[i]
-        kick = np.tanh(x[7] / law[1])
+        kick = np.tanh(x[_V1] / law[1])
         targets[0] = law[0] * kick
         targets[1] = law[2] + law[6] * kick
         _law_torque(x, law, line, targets, u)
@@ -121,7 +124,7 @@ def _pump(prm, x0, law, line, h, N, xs, us):
 def _fly_held(prm, x0, law, line, h, N, xs, us):
     """The flight from x0 with the shoulders held at their release angles (the same PD and line)."""
     xs[0] = x0
-    targets = x0[3:5].copy()
+    targets = x0[_Q_SHOULDER:_Q_SHOULDER + 2].copy()
     u = np.empty(2)
     for i in range(N):
         _law_torque(xs[i], law, line, targets, u)
@@ -135,8 +138,8 @@ def _reach_miss(prm, xs, bar):
     L = prm[0]
     out = np.empty(xs.shape[0])
     for i in range(xs.shape[0]):
-        sx = xs[i, 0] + L * np.sin(xs[i, 2])
-        sz = xs[i, 1] - L * np.cos(xs[i, 2])
+        sx = xs[i, _HAND_X] + L * np.sin(xs[i, _Q1])
+        sz = xs[i, _HAND_Z] - L * np.cos(xs[i, _Q1])
         out[i] = abs(np.hypot(bar[0] - sx, bar[1] - sz) - L)
     return out
 
@@ -180,16 +183,13 @@ def release_miss(params: RobotParams, x_release, bar, law: PumpingLaw, flight_ti
     """The flight from ``x_release`` with the shoulders held stiff (``law``'s PD, the line) over the longest
     flight time, sampled in ``num_steps`` steps: (smallest | |bar - shoulder| - L | (m) within
     ``flight_time_bounds_s``, the flight time at it (s), the flight's states, its torques)."""
+    prm, x_release = model_vector(params), np.asarray(x_release, float)
     lo, hi = flight_time_bounds_s
-    h = hi / num_steps
+    misses, flights = _search_releases(prm, x_release[None, :], np.asarray(bar, float), law.vector(),
+                                       _line(params), float(lo), float(hi), int(num_steps))
     xs, us = np.empty((num_steps + 1, 10)), np.empty((num_steps, 2))
-    _fly_held(model_vector(params), np.asarray(x_release, float), law.vector(), _line(params), h,
-              int(num_steps), xs, us)
-    miss = _reach_miss(model_vector(params), xs, np.asarray(bar, float))
-    t = h * np.arange(num_steps + 1)
-    miss[(t < lo) | ~np.all(np.isfinite(xs), axis=1)] = np.inf
-    i = int(np.argmin(miss))
-    return float(miss[i]), float(t[i]), xs, us
+    _fly_held(prm, x_release, law.vector(), _line(params), hi / num_steps, int(num_steps), xs, us)
+    return float(misses[0]), float(flights[0]), xs, us
 
 
 @dataclass(frozen=True)
