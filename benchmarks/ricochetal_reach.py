@@ -170,8 +170,8 @@ def main() -> int:
     ap.add_argument("--max-spacing", type=cli.real(0.3, 2.0), default=1.2, help="stop here (m)")
     ap.add_argument("--previous-spacing", type=cli.real(0.06, 0.6196, hi_open=True), default=0.4,
                     help="gap to the bar the robot starts from (m)")
-    ap.add_argument("--max-iterations", type=cli.integer(1, 1000), default=400,
-                    help="AL-iLQR iterations")
+    ap.add_argument("--max-iterations", type=cli.integer(1, 5000), default=400,
+                    help="AL-iLQR iterations per first guess")
     ap.add_argument("--swing-guesses", type=cli.real_list(0.2, 3.0), default=(),
                     help="swing durations (s) of the zero-torque starts tried after the warm start and the "
                          "pumping guess (default none)")
