@@ -6,10 +6,11 @@
 For each torque limit the spacing grows from ``--start`` by ``--step`` until the plan cannot put the hand on
 the bar (residual > 0.1 mm, or a link within the bar clearance of a bar) or the Drake ladder-plant simulation
 (0.25 ms step, TVLQR through the release, the motors' torque-speed line) misses or touches a bar. Each
-spacing is tried warm-started from the last plan, then from zero torques with each swing-duration guess of
-``--swing-guesses``, until one is caught. The planner keeps the motors' torque-speed line
-(``--no-speed-limit``: the torque box alone) and the default bar clearance. Every attempt is written to
-the results file as it finishes (partial results survive an interrupt).
+spacing is tried warm-started from the last plan, then from the pumping guess (``hybrid/pumping.py``), then
+from zero torques with each swing-duration guess of ``--swing-guesses``, until one is caught. The planner
+keeps the motors' torque-speed line (``--no-speed-limit``: the torque box alone) and the default bar
+clearance. Every attempt is written to the results file as it finishes (partial results survive an
+interrupt).
 
     python benchmarks/ricochetal_reach.py --plot docs/figures/ricochetal_reach.png --results A.json [B.json]
 
@@ -30,15 +31,19 @@ import time
 from pathlib import Path
 
 from brach_drake import cli
+from brach_drake.hybrid.leap_library import LibraryLeap, problem_key, save_library
+from brach_drake.hybrid.pumping import energy_audit
 from brach_drake.hybrid.ricochetal import RicochetalOptions, plan_ricochetal
 from brach_drake.hybrid.simulate import TrackingGains, simulate_hybrid
 from brach_drake.params import PAPER_ROBOT, Ladder
 from brach_drake.provenance import with_provenance
+from brach_drake.traverse.plant import LADDER_STATE
 
+_RATES = LADDER_STATE.slice("shoulder_velocities")
 RESULTS = Path(__file__).resolve().parent / "results" / "ricochetal_reach.json"
 
 
-def plot_results(paths: list[Path], figure: Path) -> None:
+def plot_results(paths: list[Path], figure: Path, target_m: float = 0.75) -> None:
     import matplotlib
 
     matplotlib.use("Agg")
@@ -52,7 +57,7 @@ def plot_results(paths: list[Path], figure: Path) -> None:
             ok = run["caught"]
             ax.plot(run["torque_limit_nm"], run["spacing_m"], "o" if ok else "x", color="g" if ok else "r")
         ax.axhline(2 * PAPER_ROBOT.arm_length_m, color="0.5", ls=":", label="2 L (reach)")
-        ax.axhline(0.75, color="k", ls="--", lw=0.8, label="target 0.75 m")
+        ax.axhline(target_m, color="k", ls="--", lw=0.8, label=f"target {target_m:g} m")
         ax.plot([], [], "go", label="caught in the ladder plant")
         ax.plot([], [], "rx", label="not planned / missed")
         ax.set_xlabel("motor torque limit (N m)")
@@ -118,19 +123,22 @@ def compare_snopt(spacing: float, options: RicochetalOptions) -> dict:
 
 
 def attempt(options: RicochetalOptions, spacing: float, previous_spacing: float, z0) -> tuple[dict, object]:
-    """Plan one leap (from ``z0`` or zero torques) and simulate it if planned: the record of the attempt and
-    the plan's decisions."""
-    start = time.perf_counter()
+    """Plan one leap (from ``z0``, else ``options.first_guess``) and simulate it if planned: the record of the
+    attempt and the plan."""
+    start, cpu = time.perf_counter(), time.process_time()
     plan = plan_ricochetal(PAPER_ROBOT, spacing, options, z0=z0)
+    plan_cpu_s = time.process_time() - cpu
     planned = bool(plan.success)
+    motor_work, energy_change = energy_audit(PAPER_ROBOT, plan.phases)
     run = {"spacing_m": round(spacing, 4), "planned": planned, "plan_message": plan.message,
            "plan_iterations": plan.iterations,
            "plan_hand_error_m": float(plan.catch_errors_m[0]),
            "plan_catch_speed_mps": float(plan.catch_speeds_mps[0]),
            "plan_min_bar_clearance_m": plan.min_bar_clearance_m,
-           "plan_max_shoulder_speed_rad_s": max(float(abs(p.x[:, 8:10]).max()) for p in plan.phases),
+           "plan_max_shoulder_speed_rad_s": max(float(abs(p.x[:, _RATES]).max()) for p in plan.phases),
            "release_time_s": float(plan.durations_s[0]), "flight_time_s": float(plan.durations_s[1]),
-           "plan_solve_time_s": plan.solve_time_s}
+           "plan_solve_time_s": plan.solve_time_s, "plan_cpu_time_s": plan_cpu_s,
+           "plan_motor_work_j": motor_work, "plan_energy_change_j": energy_change}
     if planned:
         sim = simulate_hybrid(plan, Ladder((previous_spacing, spacing)), 1,
                               TrackingGains(torque_limit_nm=options.torque_limit_nm), 2.5e-4)
@@ -142,7 +150,7 @@ def attempt(options: RicochetalOptions, spacing: float, previous_spacing: float,
     else:
         run["caught"] = False
     run["wall_time_s"] = time.perf_counter() - start
-    return run, plan.decisions
+    return run, plan
 
 
 def main() -> int:
@@ -151,6 +159,8 @@ def main() -> int:
                     help="plot --results into this figure and stop")
     ap.add_argument("--results", type=cli.existing_file, nargs="+", default=[RESULTS],
                     help="results files to plot (with --plot)")
+    ap.add_argument("--target", type=cli.real(0.3, 2.0), default=0.75,
+                    help="the target gap drawn by --plot (m), default 0.75 (0.8 under the speed line)")
     ap.add_argument("--compare-snopt", type=cli.real(0.3, 1.5), default=None, metavar="SPACING",
                     help="solve one leap by SNOPT and SLSQP, print both and stop")
     ap.add_argument("--limits", type=cli.real_list(0.1, 20.0), default=(0.8, 1.2, 1.6, 2.4),
@@ -160,16 +170,26 @@ def main() -> int:
     ap.add_argument("--max-spacing", type=cli.real(0.3, 2.0), default=1.2, help="stop here (m)")
     ap.add_argument("--previous-spacing", type=cli.real(0.06, 0.6196, hi_open=True), default=0.4,
                     help="gap to the bar the robot starts from (m)")
-    ap.add_argument("--max-iterations", type=cli.integer(1, 1000), default=400,
-                    help="AL-iLQR iterations")
-    ap.add_argument("--swing-guesses", type=cli.real_list(0.2, 1.2), default=(0.45, 0.9),
-                    help="swing durations (s) of the fresh starts tried after the warm start")
+    ap.add_argument("--max-iterations", type=cli.integer(1, 5000), default=400,
+                    help="AL-iLQR iterations per first guess")
+    ap.add_argument("--swing-guesses", type=cli.real_list(0.2, 3.0), default=(),
+                    help="swing durations (s) of the zero-torque starts tried after the warm start and the "
+                         "pumping guess (default none)")
     ap.add_argument("--no-speed-limit", action="store_true",
                     help="plan with the torque box alone (the simulated motors keep the line)")
+    ap.add_argument("--warm", action="store_true",
+                    help="try each spacing first from the last caught plan's decisions")
+    ap.add_argument("--keep-going", action="store_true",
+                    help="go on past a spacing that is not caught, up to --max-spacing")
+    ap.add_argument("--library", type=cli.out_file, default=None,
+                    help="write the caught leaps (decisions and multipliers) to this leap library (.npz, "
+                         "brach_drake/hybrid/leaps.npz is the package's)")
     ap.add_argument("--out", type=cli.out_file, default=RESULTS, help="results file (JSON)")
     args = ap.parse_args()
+    if args.library is not None and len(args.limits) != 1:
+        ap.error(f"--library: one library holds one problem; give one --limits value, got {args.limits}")
     if args.plot is not None:
-        plot_results(args.results, args.plot)
+        plot_results(args.results, args.plot, args.target)
         return 0
     if args.compare_snopt is not None:
         options = RicochetalOptions(previous_spacing_m=args.previous_spacing,
@@ -184,31 +204,50 @@ def main() -> int:
                      "(gap <= capture radius, no link-bar contact)",
         "speed_limit": not args.no_speed_limit,
         "swing_guesses_s": list(args.swing_guesses),
+        "first_guesses": "warm start from the last caught plan, then the pumping guess (hybrid/pumping.py, "
+                         "RicochetalOptions.pumping_laws), then zero torques per swing guess",
+        "pumping_laws": [vars(law) for law in RicochetalOptions().pumping_laws],
+        "steps": [RicochetalOptions().swing_steps, RicochetalOptions().flight_steps],
         "load_average_start": os.getloadavg()[0],
         "runs": [],
         "largest_crossed_m": {},
+        "largest_crossed_note": "the largest spacing caught with every smaller one of the sweep caught; "
+                                "caught_m: every spacing caught (with --keep-going also past a failure)",
     }
     args.out.parent.mkdir(parents=True, exist_ok=True)
+    caught = record["caught_m"] = {f"{limit:g}": [] for limit in args.limits}
+    library = []
     for limit in args.limits:
-        z, best, spacing = None, None, args.start
+        z, best, spacing, failed = None, None, args.start, False
         while spacing <= args.max_spacing + 1e-9:
-            starts = ([("warm", None)] if z is not None else []) + [("zero", g) for g in args.swing_guesses]
+            starts = ([("warm", None)] if z is not None and args.warm else []) + [("pumping", None)] + [
+                ("zero", g) for g in args.swing_guesses]
             for start_kind, guess in starts:
                 options = RicochetalOptions(previous_spacing_m=args.previous_spacing, torque_limit_nm=limit,
                                             max_iterations=args.max_iterations,
                                             speed_limit=not args.no_speed_limit,
-                                            swing_time_guess_s=0.45 if guess is None else guess)
-                z0 = z if guess is None else None
-                run, decisions = attempt(options, spacing, args.previous_spacing, z0)
+                                            first_guess="zero" if start_kind == "zero" else "pumping",
+                                            library=False,  # planned from the guesses, never looked up
+                                            **({} if guess is None else {"swing_time_guess_s": guess}))
+                z0 = z if start_kind == "warm" else None
+                run, plan = attempt(options, spacing, args.previous_spacing, z0)
                 run.update(torque_limit_nm=limit, start=start_kind, swing_guess_s=guess)
                 record["runs"].append(run)
                 print(json.dumps(run), flush=True)
                 if run["caught"]:
                     break
-            if not run["caught"]:
+            if run["caught"]:
+                caught[f"{limit:g}"].append(round(spacing, 4))
+                if args.library is not None:
+                    library.append(LibraryLeap(round(spacing, 4), plan.decisions, plan.multipliers))
+                    save_library(args.library, problem_key(PAPER_ROBOT, options), library)
+            elif not args.keep_going:
                 break
-            best, z = spacing, decisions
-            record["largest_crossed_m"][f"{limit:g}"] = round(best, 4)
+            if run["caught"] and (best is None or not failed):
+                best = spacing
+            failed = failed or not run["caught"]
+            z = plan.decisions if run["caught"] else z
+            record["largest_crossed_m"][f"{limit:g}"] = None if best is None else round(best, 4)
             args.out.write_text(json.dumps(with_provenance(record), indent=2))
             spacing += args.step
         record["largest_crossed_m"][f"{limit:g}"] = None if best is None else round(best, 4)
