@@ -53,7 +53,7 @@ class Fixtures:
         # a real (unconverged) leap: the ports do not depend on the solution
         from brach_drake.hybrid.ricochetal import RicochetalOptions, plan_ricochetal
 
-        options = RicochetalOptions(swing_steps=20, flight_steps=10, max_iterations=1)
+        options = RicochetalOptions(swing_steps=20, flight_steps=10, max_iterations=1, first_guess="zero")
         return plan_ricochetal(self.robot, SPACING_M, options)
 
 
