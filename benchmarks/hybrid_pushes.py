@@ -16,12 +16,20 @@ the nominal robot. A "swing" is the motion from one bar to the next: a continuou
 swing and flight. The controller reads the shoulder encoders in whole GM6020 counts and drives the plant
 1 ms late (the campaign's :class:`~brach_drake.control.chain.SensingOptions`).
 
-``continuous``: ``--bars`` bars ``--spacing`` apart, one continuous plan from bar 1 (both plans without the
-motors' speed line and the bar clearance: :data:`CONTINUOUS`, :data:`RICOCHETAL`). ``ricochetal``: the
-leap from the 0.4 m start to the bar ``--leap`` ahead. ``--open-loop``: the plan's TVLQR with the
-gripper closing at the planned time and no re-plan or fallback (the baseline). ``success_rate``: the
-fraction of runs with every catch of the traverse or the leap (a continuous traverse may recover a miss
-by its stop-and-go fallback; ``success_rate_without_fallback`` counts only runs with none).
+``continuous``: ``--bars`` bars ``--spacing`` apart, one continuous plan from bar 1 (:data:`CONTINUOUS`).
+``ricochetal``: the leap from the 0.4 m start to the bar ``--leap`` ahead (:data:`RICOCHETAL`). The limits
+(all in the JSON's ``limits``): the plans keep the library's 1 cm bar clearance
+(:data:`~brach_drake.hybrid.clearance.DEFAULT_BAR_CLEARANCE_M`) and, with ``--planner-speed-line on`` (the
+continuous default), the motors' torque-speed line; the 0.7 m leap from the 0.4 m start does not plan
+under the line (``docs/beyond.md``), so the ricochetal default is ``off`` (the torque box alone in the
+planner). The simulated motors (:class:`~brach_drake.hybrid.motors.ShoulderMotors`) always apply the
+plant robot's torque-speed line, and every plan, re-plan and run is checked for link-bar contact (a
+contact fails the run; ``contacts`` counts them). ``--release planned``: the leap releases at the plan's
+time instead of the adaptive release (``HybridMpcOptions.adaptive_release``). ``--open-loop``: the plan's
+TVLQR with the gripper closing and the hand letting go at the planned times and no re-plan or fallback
+(the baseline). ``success_rate``: the fraction of runs with every catch of the traverse or the leap and no
+contact (a continuous traverse may recover a miss by its stop-and-go fallback;
+``success_rate_without_fallback`` counts only runs with none).
 
 One JSON line per seed is streamed to ``--out`` (a rerun resumes; every option is a key field); the summary
 goes to ``<out stem>.json`` next to it (with provenance); ``--json`` prints it.
@@ -42,8 +50,9 @@ import numpy as np
 from brach_drake import cli
 from brach_drake.control.chain import SensingOptions
 from brach_drake.disturbance import perturbed_robot, random_swing_pushes
+from brach_drake.hybrid.clearance import DEFAULT_BAR_CLEARANCE_M
 from brach_drake.hybrid.closed_loop import HybridMpcOptions, simulate_closed_loop
-from brach_drake.hybrid.continuous import ContinuousOptions, continuous_problem
+from brach_drake.hybrid.continuous import ContinuousOptions, continuous_problem, plan_continuous
 from brach_drake.hybrid.ricochetal import RicochetalOptions, ricochetal_problem
 from brach_drake.multiphase import MultiPhaseOptions
 from brach_drake.params import PAPER_ROBOT, Ladder
@@ -62,10 +71,12 @@ MODES = ("continuous", "ricochetal")
 RESULTS = Path(__file__).parent / "results"
 PUSH_WINDOW = 0.8
 """Pushes start within this fraction of the swing's planned duration (as in ``benchmarks/robustness.py``)."""
-CONTINUOUS = ContinuousOptions(swing_steps=50, speed_limit=False, bar_clearance_m=None)
-RICOCHETAL = RicochetalOptions(swing_steps=60, flight_steps=20, speed_limit=False, bar_clearance_m=None)
-"""The campaigns' plans: without the motors' speed line and the bar clearance (the planners' defaults when
-the recorded results were run; with them on, the 0.7 m leap does not plan, ``docs/beyond.md``)."""
+CONTINUOUS = ContinuousOptions(swing_steps=50)
+RICOCHETAL = RicochetalOptions(swing_steps=60, flight_steps=20)
+"""The campaigns' plans: the library's limits (the speed line and the bar clearance), coarser grids; the
+speed line is switched by ``--planner-speed-line`` (:func:`_plan`)."""
+PLANNER_SPEED_LINE = {"continuous": True, "ricochetal": False}
+"""``--planner-speed-line``'s default per mode (the 0.7 m leap does not plan under the line)."""
 
 
 def ladder_of(task: dict) -> tuple[Ladder, int]:
@@ -76,17 +87,20 @@ def ladder_of(task: dict) -> tuple[Ladder, int]:
 
 
 @lru_cache(maxsize=4)
-def _plan(mode: str, bars: int, spacing_m: float, leap_m: float):
-    """(problem, plan) of the task's motion, planned for the nominal robot (one per worker process)."""
+def _plan(mode: str, bars: int, spacing_m: float, leap_m: float, speed_line: bool):
+    """(problem, plan) of the task's motion, planned for the nominal robot (one per worker process); a plan
+    that does not converge or passes through a bar is refused."""
     if mode == "continuous":
-        problem = continuous_problem(PAPER_ROBOT, Ladder((spacing_m,) * (bars - 1)), CONTINUOUS)
-        iterations = CONTINUOUS.max_iterations
+        ladder, options = Ladder((spacing_m,) * (bars - 1)), replace(CONTINUOUS, speed_limit=speed_line)
+        problem = continuous_problem(PAPER_ROBOT, ladder, options)
+        plan = plan_continuous(PAPER_ROBOT, ladder, options)
     else:
-        problem = ricochetal_problem(PAPER_ROBOT, leap_m, RICOCHETAL)
-        iterations = RICOCHETAL.max_iterations
-    plan = problem.solve(None, MultiPhaseOptions(max_iterations=iterations))
-    if not plan.success:
-        raise RuntimeError(f"hybrid_pushes: the {mode} plan did not converge ({plan.message})")
+        options = replace(RICOCHETAL, speed_limit=speed_line)
+        problem = ricochetal_problem(PAPER_ROBOT, leap_m, options)
+        plan = problem.solve(None, MultiPhaseOptions(max_iterations=options.max_iterations))
+    if not plan.success or not plan.min_bar_clearance_m > 0:
+        raise RuntimeError(f"hybrid_pushes: the {mode} plan did not converge ({plan.message}; "
+                           f"bar clearance {plan.min_bar_clearance_m:.4f} m)")
     return problem, plan
 
 
@@ -107,14 +121,15 @@ def task_pushes(task: dict, plan) -> tuple:
 
 def run_one(task: dict) -> dict:
     """Worker: one seed's traverse or leap -> its record."""
-    problem, plan = _plan(task["mode"], task["bars"], task["spacing_m"], task["leap_m"])
+    problem, plan = _plan(task["mode"], task["bars"], task["spacing_m"], task["leap_m"],
+                          task["planner_speed_line"])
     ladder, start_bar = ladder_of(task)
     plant = perturbed_robot(PAPER_ROBOT, task["seed"], task["mismatch"])
     pushes = task_pushes(task, plan)
     closed = not task["open_loop"]
     options = HybridMpcOptions(rate_hz=task["mpc_rate_hz"], latency_s=task["mpc_latency_s"],
                                max_iterations=task["mpc_iterations"], replan=closed, adaptive_catch=closed,
-                               fallback=closed)
+                               fallback=closed, adaptive_release=closed and task["release"] == "adaptive")
     start = time.perf_counter()
     r = simulate_closed_loop(problem, plan, ladder, start_bar, options, plant_params=plant, pushes=pushes,
                              sensing=SensingOptions(actuator_delay_s=task["delay_s"]))
@@ -131,6 +146,12 @@ def run_one(task: dict) -> dict:
                      "gap_m": None if not np.isfinite(c.gap_m) else c.gap_m} for c in r.catches],
         "replans": r.replans,
         "rejected_replans": r.rejected,
+        "contact": None if r.contact is None else {"time_s": r.contact.time_s, "link": r.contact.link,
+                                                   "bar": r.contact.bar, "gap_m": r.contact.gap_m},
+        "min_bar_clearance_m": r.min_bar_clearance_m,
+        "plan_min_bar_clearance_m": plan.min_bar_clearance_m,
+        "release_s": r.release_s,
+        "planned_release_s": next((float(p.t[-1]) for p in plan.phases if p.spec.event == "release"), None),
         "solve_times_s": r.solve_times_s,
         "wall_time_s": time.perf_counter() - start,
     }
@@ -150,7 +171,16 @@ def summarize(records: list[dict], latency_s: float) -> dict:
         median_catch_gap_m=float(np.median(gaps)) if gaps else None,
         replans_accepted=int(sum(r["replans"] for r in rs)),
         replans_rejected=int(sum(r["rejected_replans"] for r in rs)),
+        contacts=int(sum(r["contact"] is not None for r in rs)),
+        contact_seeds=[r["seed"] for r in rs if r["contact"] is not None],
+        min_bar_clearance_m=float(min(r["min_bar_clearance_m"] for r in rs)),
+        plan_min_bar_clearance_m=float(min(r["plan_min_bar_clearance_m"] for r in rs)),
     )
+    shifts = [r["release_s"] - r["planned_release_s"] for r in rs
+              if r.get("release_s") is not None and r.get("planned_release_s") is not None]
+    if shifts:
+        out["release_shift_s"] = {"median": float(np.median(shifts)), "min": float(np.min(shifts)),
+                                  "max": float(np.max(shifts))}
     solve = np.array([s for r in rs for s in r["solve_times_s"]])
     if solve.size:
         out["solve_time_s"] = {"median": float(np.median(solve)), "p95": float(np.percentile(solve, 95)),
@@ -172,6 +202,11 @@ def main(argv=None) -> dict:
     ap.add_argument("--leap", type=cli.real(0.3, 1.0), default=0.7, help="ricochetal: leap distance (m)")
     ap.add_argument("--open-loop", action="store_true",
                     help="the plan's TVLQR and planned close time, no re-plan or fallback (baseline)")
+    ap.add_argument("--planner-speed-line", choices=("on", "off"), default=None,
+                    help="the motors' torque-speed line in the plans (default: on for continuous, off for "
+                    "ricochetal, where the 0.7 m leap does not plan under it)")
+    ap.add_argument("--release", choices=("adaptive", "planned"), default="adaptive",
+                    help="ricochetal: release at the predicted best time (default) or the planned time")
     ap.add_argument("--mpc-rate", type=cli.real(1.0, 1000.0), default=HybridMpcOptions().rate_hz,
                     help="re-plan rate (Hz)")
     ap.add_argument("--mpc-latency-s", type=cli.real(0.0, 1.0), default=HybridMpcOptions().latency_s,
@@ -203,6 +238,9 @@ def main(argv=None) -> dict:
         "spacing_m": args.spacing if args.mode == "continuous" else 0.0,
         "leap_m": args.leap if args.mode == "ricochetal" else 0.0,
         "open_loop": args.open_loop,
+        "planner_speed_line": (PLANNER_SPEED_LINE[args.mode] if args.planner_speed_line is None
+                               else args.planner_speed_line == "on"),
+        "release": args.release if args.mode == "ricochetal" else "none",
         "mpc_rate_hz": args.mpc_rate,
         "mpc_latency_s": args.mpc_latency_s,
         "mpc_iterations": args.mpc_iterations,
@@ -219,6 +257,9 @@ def main(argv=None) -> dict:
     result = summarize(records, args.mpc_latency_s)
     result.update(
         common,
+        limits={"planner_speed_line": common["planner_speed_line"],
+                "planner_bar_clearance_m": DEFAULT_BAR_CLEARANCE_M, "motor_speed_line": True,
+                "contact_check": "every plan, re-plan and simulated sample"},
         seeds=[args.seeds.start, args.seeds.stop],
         seeds_run=len(records),
         wall_time_s=time.perf_counter() - start,

@@ -16,7 +16,7 @@ from brach_drake.traverse.gripper import GRIPPER_STATE
 
 LADDER = Ladder((0.3, 0.3, 0.3))  # four bars, two continuous swings from bar 1
 OPEN_LOOP = HybridMpcOptions(replan=False, adaptive_catch=False, fallback=False)
-PUSH = (Push(0.3, 0.1, (8.0, 0.0, 0.0)),)  # on the swing hand, mid-way through the first swing
+PUSH = (Push(0.3, 0.1, (-8.0, 0.0, 0.0)),)  # on the swing hand, mid-way through the first swing, backwards
 
 
 @pytest.fixture(scope="module")

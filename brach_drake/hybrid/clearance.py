@@ -279,8 +279,19 @@ def _reach_m(params: RobotParams) -> float:
             + max(ARM_WIDTH_M, BODY_WIDTH_M) / 2)
 
 
-def phase_pairs(params: RobotParams, bars, x0, events, catch_bars, clearance_m: float = 0.0
-                ) -> list[PhaseBars]:
+def start_bars(params: RobotParams, bars, x0) -> tuple[int | None, int | None]:
+    """(base, swing): the indices into ``bars`` of the bars the base hand and the swing hand are at in the
+    free state ``x0`` (gripper centre within 1 um of the axis), None where a hand is at no bar."""
+    from .flight import hand_right, model_vector
+
+    bars = np.asarray(bars, float).reshape(-1, 2)
+    x0 = np.asarray(x0, float)
+    swing_hand = hand_right(model_vector(params), x0[:5])
+    return _bar_at(bars, x0[:2], _AT_BAR_M), _bar_at(bars, swing_hand, _AT_BAR_M)
+
+
+def phase_pairs(params: RobotParams, bars, x0, events, catch_bars, clearance_m: float = 0.0,
+                at_bars: tuple[int | None, int | None, bool] | None = None) -> list[PhaseBars]:
     """The checked link-bar pairs of each phase of a plan (module docstring).
 
     ``bars`` (n, 2): bar axes in the plan's coordinates; ``x0``: the plan's start state (the free state of
@@ -288,15 +299,22 @@ def phase_pairs(params: RobotParams, bars, x0, events, catch_bars, clearance_m: 
     ``catch_bars`` per phase: the (x, z) the swing hand catches at the phase's end, or None (it must be one of
     ``bars``). In a phase whose base hand holds a bar (every phase but a flight), a bar farther from the held
     one than the links reach (``_reach_m()``) plus its radius and ``clearance_m`` cannot come within the
-    clearance, so its pairs are not checked."""
-    from .flight import hand_right, model_vector
-
+    clearance, so its pairs are not checked. ``at_bars`` (base, swing, holding): the bars (indices, or None)
+    the base hand and the swing hand were last at when the first phase starts and whether the base hand
+    still holds its bar, for a plan from mid-phase (a re-plan, the hands away from those bars), instead of
+    :func:`start_bars` of ``x0``."""
     bars = np.asarray(bars, float).reshape(-1, 2)
-    x0 = np.asarray(x0, float)
-    base_bar = _bar_at(bars, x0[:2], _AT_BAR_M)
-    swing_bar = _bar_at(bars, hand_right(model_vector(params), x0[:5]), _AT_BAR_M)
+    if at_bars is None:
+        base_bar, swing_bar = start_bars(params, bars, x0)
+        holding = base_bar is not None  # the base hand holds base_bar (until a release)
+    else:
+        base_bar, swing_bar, holding = at_bars
+        for name, b in (("base", base_bar), ("swing", swing_bar)):
+            if b is not None and not (isinstance(b, (int, np.integer)) and 0 <= b < len(bars)):
+                raise ValueError(f"at_bars: the {name} bar = {b!r}: must be None or an index "
+                                 f"0..{len(bars) - 1}")
+        holding = bool(holding) and base_bar is not None
     out = []
-    holding = base_bar is not None  # the base hand holds base_bar (until a release)
     far_m = _reach_m(params) + params.bar_radius_m + float(clearance_m)
     for j, (event, catch) in enumerate(zip(events, catch_bars, strict=True)):
         exempt = []
@@ -336,5 +354,5 @@ def physical_pairs(pairs: np.ndarray, base_hand: int) -> np.ndarray:
 __all__ = [
     "LINKS", "BASE_ARM", "BODY", "SWING_ARM", "DEFAULT_BAR_CLEARANCE_M", "geometry_vector", "link_segments",
     "segment_point_distance", "pair_gaps", "trajectory_gaps", "swept_gaps", "swept_gap_values",
-    "checked_pairs", "PhaseBars", "phase_pairs", "physical_pairs",
+    "checked_pairs", "PhaseBars", "start_bars", "phase_pairs", "physical_pairs",
 ]

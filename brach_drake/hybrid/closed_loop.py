@@ -60,13 +60,23 @@ from ..traverse.plant import (
     swing_torque_to_actuation,
 )
 from ..traverse.simulator import LadderSimulator
+from .clearance import geometry_vector, link_segments, pair_gaps, start_bars
 from .flight import hand_right, model_vector, rk4_step
 from .lqr import LqrWeights, tvlqr_gains
+from .motors import ShoulderMotors
 from .shooting import HybridPlan, MultiPhaseProblem, PhaseSpec, PlannedPhase
-from .simulate import CatchRecord, TrackingGains, phase_coordinates, phase_torque, plan_reference
+from .simulate import (
+    PHYSICAL_LINKS,
+    BarContact,
+    CatchRecord,
+    TrackingGains,
+    phase_coordinates,
+    phase_torque,
+    plan_reference,
+)
 
 __all__ = ["HybridMpcOptions", "HybridMpcMode", "HybridMpc", "ClosedLoopResult", "predict_catch_approach",
-           "replan_remaining", "simulate_closed_loop"]
+           "replan_remaining", "ContactMonitor", "simulate_closed_loop"]
 
 _SHOULDERS = LADDER_STATE.slice("shoulders")
 _MIN_STEPS = 8
@@ -87,8 +97,13 @@ class HybridMpcOptions:
         accept_catch_error_m, max_catch_speed_increase_mps: a re-plan whose first catch misses the bar's
             axis by more, or is faster by more than the latest plan's (a fast catch is fragile: at 2 m/s a
             1 ms timing error is 2 mm), is discarded.
+        accept_bar_clearance_m: a re-plan whose links pass closer than this (surface gap, m) to a bar they
+            must clear (:mod:`.clearance`, between the knots too) is discarded; 0: only one through a bar.
         replan, adaptive_catch, fallback: switch the three parts on (off: the plan's TVLQR, the planned
             close time, a miss ends the run).
+        adaptive_release: release (a leap) when the flight predicted from the measured state passes
+            nearest the target bar (:func:`predict_catch_approach` with ``release_s``), within
+            ``release_window_s`` of the latest plan's release time; off: at the planned time.
         catch: the close timing (:class:`~brach_drake.control.catch.CatchParams`: closing time, margin,
             prediction horizon).
         fallback_swing_bounds_s, fallback_swing_steps, fallback_iterations: the stop-and-go swing after a
@@ -106,9 +121,12 @@ class HybridMpcOptions:
     min_horizon_s: float = 0.06
     accept_catch_error_m: float = 0.005
     max_catch_speed_increase_mps: float = 0.25
+    accept_bar_clearance_m: float = 0.0
     replan: bool = True
     adaptive_catch: bool = True
     fallback: bool = True
+    adaptive_release: bool = True
+    release_window_s: float = 0.05
     catch: CatchParams = field(default_factory=CatchParams)
     fallback_swing_bounds_s: tuple[float, float] = (0.4, 2.0)
     fallback_swing_steps: int = 100
@@ -123,8 +141,9 @@ class HybridMpcOptions:
         check_real(owner, "rate_hz", self.rate_hz, 0.0, self.law_rate_hz, lo_open=True, unit="Hz")
         check_real(owner, "latency_s", self.latency_s, 0.0, 1.0 / self.rate_hz, hi_open=True, unit="s")
         for name in ("min_horizon_s", "accept_catch_error_m", "max_catch_speed_increase_mps", "settle_s",
-                     "law_rate_hz"):
+                     "law_rate_hz", "release_window_s"):
             check_positive(owner, name, getattr(self, name))
+        check_real(owner, "accept_bar_clearance_m", self.accept_bar_clearance_m, 0.0, unit="m")
         for name, lo in (("max_iterations", 1), ("fallback_swing_steps", 2), ("fallback_iterations", 1),
                          ("max_fallbacks", 0)):
             v = getattr(self, name)
@@ -155,12 +174,16 @@ def _plan_with(plan: HybridPlan, phases) -> HybridPlan:
 
 def replan_remaining(problem: MultiPhaseProblem, plan: HybridPlan, t: float, x, elapsed_s: float,
                      max_iterations: int, min_horizon_s: float = 0.06,
-                     horizon_catches: int | None = None) -> tuple[HybridPlan, int] | None:
+                     horizon_catches: int | None = None,
+                     at_bars: tuple[int | None, int | None] | None = None) -> tuple[HybridPlan, int] | None:
     """The remaining phases of ``plan`` re-planned from the free state ``x`` (the current phase's
     labelling) at time t, ``elapsed_s`` into its current phase ``plan.phases[0]``: that phase's rest (its
     duration a decision within what is left of its bounds, about as many steps as left) and the phases
     after it up to the ``horizon_catches``-th catch (None: all), warm-started from ``plan``
     (``max_iterations`` iLQR iterations); the phases beyond the horizon follow unchanged (shifted in time).
+    ``at_bars`` (base, swing): the indices into ``problem.bars`` of the bars the hands were last at (the
+    held or just released one, the one the swing hand let go of), exempt from the bar clearance as in the
+    plan (:func:`.clearance.phase_pairs`); None: found from ``x``.
     Returns (the plan, its times from t, and how many of its phases were re-planned); None when less than
     ``min_horizon_s`` is left, or the solve fails."""
     p0 = plan.phases[0]
@@ -188,7 +211,8 @@ def replan_remaining(problem: MultiPhaseProblem, plan: HybridPlan, t: float, x, 
     x0 = np.array(x, float)
     if spec0.pinned:  # the base hand is on its bar, at rest
         x0[:2], x0[5:7] = p0.x[0, :2], 0.0
-    sub = replace(problem, phases=specs, x0=x0, base_hand=p0.base_hand)
+    sub = replace(problem, phases=specs, x0=x0, base_hand=p0.base_hand,
+                  at_bars=None if at_bars is None else (*at_bars, spec0.pinned))
     try:
         new = sub.solve(sub.join(torques, durations), MultiPhaseOptions(max_iterations=max_iterations))
     except ValueError:  # the warm start's rollout diverged
@@ -215,22 +239,43 @@ def _catch_index(plan: HybridPlan) -> int | None:
 
 
 def predict_catch_approach(prm: np.ndarray, plan: HybridPlan, gains, t: float, x, limit_nm: float,
-                           horizon_s: float, step_s: float = 2e-3) -> tuple[float, float]:
+                           horizon_s: float, step_s: float = 2e-3,
+                           release_s: float | None = None) -> tuple[float, float]:
     """(time s, distance m) of the catching hand's nearest approach to its bar (the first catch of
     ``plan``) over ``horizon_s`` from the free state x at t (phase 0's labelling), predicted under the
     TVLQR law of ``plan`` with the model ``prm`` (:func:`.flight.model_vector`), pinned or free as the plan's
-    phase at each time (through a planned release)."""
+    phase at each time (through a planned release).
+
+    ``release_s``: the release (phase 0, a release phase) at this time instead of the planned one, the
+    phases after it shifted in time with it (their law from the release on); the approach is then sought
+    in the flight only (``horizon_s`` counted from the release)."""
     c = _catch_index(plan)
     bar = np.asarray(plan.phases[c].spec.catch_bar, float)
     x = np.array(x, float)
-    best_t, best_d = t, float(np.hypot(*(hand_right(prm, x[:5]) - bar)))
+    ends = np.array([float(p.t[-1]) for p in plan.phases])
+    shift = 0.0
+    if release_s is not None:
+        if plan.phases[0].spec.event != "release" or c == 0:
+            raise ValueError("predict_catch_approach: release_s needs a plan whose phase 0 is a release")
+        shift = float(release_s) - ends[0]
+        ends[1:] += shift
+        ends[0] = float(release_s)
+        horizon_s += max(float(release_s) - t, 0.0)
+    searching = release_s is None  # with a release time: only past it
+    best_t, best_d = t, float(np.hypot(*(hand_right(prm, x[:5]) - bar))) if searching else np.inf
     j, tau = 0, t
     for _ in range(int(round(horizon_s / step_s))):
-        while j < c and tau >= plan.phases[j].t[-1]:
+        while j < c and tau >= ends[j] - 1e-12:
             j += 1
-        u = _law(plan, j, gains[j], tau, x, limit_nm)
-        x = rk4_step(prm, x, u, u, step_s, plan.phases[j].spec.pinned)
-        tau += step_s
+        u = _law(plan, j, gains[j], tau - (shift if j > 0 else 0.0), x, limit_nm)
+        h = step_s
+        if release_s is not None and j == 0 and tau + step_s > ends[0]:
+            h = max(ends[0] - tau, 1e-9)  # to the release exactly
+        x = rk4_step(prm, x, u, u, h, plan.phases[j].spec.pinned)
+        tau += h
+        searching = searching or j > 0
+        if not searching:
+            continue
         d = float(np.hypot(*(hand_right(prm, x[:5]) - bar)))
         if d < best_d:
             best_t, best_d = tau, d
@@ -243,7 +288,8 @@ def predict_catch_approach(prm: np.ndarray, plan: HybridPlan, gains, t: float, x
 class HybridMpcMode:
     """:class:`HybridMpc`'s abstract state (replaced, never mutated): the latest plan (its first phase the
     current one) and TVLQR gains, the physical holding hand, the stage ("run", "fallback", "settle", "done",
-    "failed"), the gripper commands and the records (catches, solve times, re-plan and fallback counts)."""
+    "failed"), the gripper commands, the bars the hands were last at (the re-plans' clearance exemptions),
+    the release time and the records (catches, solve times, re-plan and fallback counts)."""
 
     plan: HybridPlan | None  # phases[0] is the current phase
     gains: tuple
@@ -263,6 +309,9 @@ class HybridMpcMode:
     replans: int = 0
     rejected: int = 0
     fallbacks: int = 0
+    # (base, swing): the problem's bars the base hand holds (or let go of) and the swing hand let go of
+    at_bars: tuple = (None, None)
+    released_s: float | None = None  # when the base hand let go (a leap), None before
 
     def __deepcopy__(self, memo) -> HybridMpcMode:
         # immutable (its plans' arrays are never written): Drake's copies of the state may share it
@@ -303,8 +352,9 @@ class HybridMpc(LeafSystem):
         gains = tuple(tvlqr_gains(plan, o.lqr))
         command = [0.0, 0.0]
         command[plan.phases[0].base_hand] = 1.0
+        at = (None, None) if problem.bars is None else start_bars(self.params, problem.bars, problem.x0)
         self.initial_mode = HybridMpcMode(plan, gains, plan.phases[0].base_hand, "run", 0.0, 0.0,
-                                          tuple(command))
+                                          tuple(command), at_bars=at)
         self._x = self.DeclareVectorInputPort("ladder_state", LADDER_STATE.size)
         self._g = self.DeclareVectorInputPort("gripper_state", GRIPPER_STATE.size)
         self._mode = self.DeclareAbstractState(AbstractValue.Make(self.initial_mode))
@@ -321,6 +371,18 @@ class HybridMpc(LeafSystem):
 
     def _bar_index(self, catch_bar) -> int:
         return nearest_bar(self._bars, np.asarray(catch_bar) + self._origin)[0]
+
+    def _problem_bar(self, catch_bar) -> int | None:
+        """The index into ``problem.bars`` of a catch bar (plan coordinates); None without bars."""
+        if self.problem.bars is None:
+            return None
+        return nearest_bar(self.problem.bars, np.asarray(catch_bar, float))[0]
+
+    def _sub_problem(self, m: HybridMpcMode, specs, x0, base: int, holding: bool) -> MultiPhaseProblem:
+        """The problem of ``specs`` from the free state x0 (base hand ``base``), its clearance exemptions
+        from the bars the hands were last at (``m.at_bars``)."""
+        at = None if self.problem.bars is None else (*m.at_bars, holding)
+        return replace(self.problem, phases=list(specs), x0=x0, base_hand=base, at_bars=at)
 
     def _free_state(self, m: HybridMpcMode, x_ladder, phase: PlannedPhase) -> np.ndarray:
         return phase_coordinates(self.params, x_ladder, m.base, self._origin, phase.x[0])
@@ -339,10 +401,13 @@ class HybridMpc(LeafSystem):
         return plan, gains, replace(m, solve_times_s=m.solve_times_s + (time.perf_counter() - start,))
 
     def _acceptable(self, plan: HybridPlan, latest: HybridPlan | None = None) -> bool:
-        """A (re-)plan is used if it reaches its first bar within ``accept_catch_error_m`` and (a re-plan)
-        no more than ``max_catch_speed_increase_mps`` faster than the ``latest`` plan."""
+        """A (re-)plan is used if it reaches its first bar within ``accept_catch_error_m``, keeps
+        ``accept_bar_clearance_m`` from the bars it must clear and (a re-plan) is no more than
+        ``max_catch_speed_increase_mps`` faster than the ``latest`` plan."""
         o = self.options
         if not (plan.catch_errors_m.size and plan.catch_errors_m[0] <= o.accept_catch_error_m):
+            return False
+        if plan.min_bar_clearance_m < o.accept_bar_clearance_m:  # the contact check of every plan
             return False
         if latest is None:
             return True
@@ -395,19 +460,21 @@ class HybridMpc(LeafSystem):
                 return self._caught(self._record(m, hand, bar, t, g, g.bar == bar), t, x_ladder, g.bar == bar)
             if g.mode == GripperMode.MISSED:
                 return self._missed(self._record(m, hand, bar, t, g, False), t, x_ladder)
-        # a release: at the latest plan's time
-        if phase.spec.event == "release" and t >= phase.t[-1] - 1e-9:
+        # a release: adaptive, or at the latest plan's time
+        if phase.spec.event == "release" and self._release_due(m, t, x_ladder):
             command = list(m.command)
             command[m.base] = 0.0
-            m = replace(m, plan=_plan_with(m.plan, m.plan.phases[1:]), gains=m.gains[1:], phase_start_s=t,
-                        command=tuple(command), last_replan_s=-np.inf)
+            rest = _shifted(m.plan.phases[1:], t - float(phase.t[-1]))  # the flight starts now
+            m = replace(m, plan=_plan_with(m.plan, rest), gains=m.gains[1:], phase_start_s=t,
+                        command=tuple(command), last_replan_s=-np.inf, pending=None, released_s=t)
             phase = m.plan.phases[0]
         x = self._free_state(m, x_ladder, phase)
         # the re-plan (its result drives from t + latency)
         if o.replan and t - m.last_replan_s >= 1.0 / o.rate_hz - 1e-9 and not m.closing:
+            at = None if self.problem.bars is None else m.at_bars
             plan, gains, m = self._timed(m, lambda: replan_remaining(
                 self.problem, m.plan, t, x, t - m.phase_start_s, o.max_iterations, o.min_horizon_s,
-                o.horizon_catches), m.gains)
+                o.horizon_catches, at), m.gains)
             m = replace(m, last_replan_s=t)
             if plan is not None and self._acceptable(plan, m.plan):
                 m = replace(m, pending=(t + o.latency_s, plan, gains), replans=m.replans + 1)
@@ -419,6 +486,26 @@ class HybridMpc(LeafSystem):
             m = self._maybe_close(m, t, x, x_ladder, c)
         return m
 
+    def _release_due(self, m: HybridMpcMode, t: float, x_ladder) -> bool:
+        """Whether the base hand lets go now (phase 0 a release). Adaptive (``adaptive_release``): within
+        ``release_window_s`` of the latest plan's release, the flight is predicted from the measured state
+        for a release now and one law period later (:func:`predict_catch_approach`); the hand lets go when
+        now is no farther from the bar than later (the predicted approach stops improving with the release
+        time), and at the window's end at the latest. Otherwise at the planned time."""
+        o = self.options
+        t_plan = float(m.plan.phases[0].t[-1])
+        if not o.adaptive_release:
+            return t >= t_plan - 1e-9
+        if t < t_plan - o.release_window_s - 1e-9:
+            return False
+        if t >= t_plan + o.release_window_s - 1e-9:
+            return True
+        x = self._free_state(m, x_ladder, m.plan.phases[0])
+        horizon = float(m.plan.phases[_catch_index(m.plan)].t[-1] - t_plan) + o.catch.prediction_horizon_s
+        now, later = (predict_catch_approach(self._prm, m.plan, m.gains, t, x, self._limit, horizon,
+                                             release_s=r)[1] for r in (t, t + o.period_s))
+        return now <= later
+
     def _maybe_close(self, m: HybridMpcMode, t: float, x, x_ladder, c: int) -> HybridMpcMode:
         o, cp = self.options, self.options.catch
         hand = 1 - m.base
@@ -428,6 +515,8 @@ class HybridMpc(LeafSystem):
         else:
             if t < 0.5 * (m.segment_start_s + t_planned) or t_planned - t > cp.prediction_horizon_s:
                 return m
+            if o.adaptive_release and m.plan.phases[0].spec.event == "release":
+                return m  # closes in the flight, after the release has set it
             t_star, d_star = predict_catch_approach(self._prm, m.plan, m.gains, t, x, self._limit,
                                                     cp.prediction_horizon_s)
             due = t_star - t <= cp.closing_time_s + 0.5 * o.period_s
@@ -448,11 +537,12 @@ class HybridMpc(LeafSystem):
             return replace(m, stage="failed")
         phase = m.plan.phases[0]
         command = [1.0, 1.0]
+        at = (self._problem_bar(phase.spec.catch_bar), m.at_bars[0])  # the caught bar, the one let go of
         if m.stage == "fallback":  # stop: hold the pose on both bars, then go
             hold = phase_coordinates(self.params, x_ladder, hand, self._origin, np.zeros(10))
             hold[5:] = 0.0
             return replace(m, stage="settle", settle_until_s=t + self.options.settle_s, command=(1.0, 1.0),
-                           closing=False, base=hand, hold=hold)
+                           closing=False, base=hand, hold=hold, at_bars=at)
         if phase.spec.event != "catch" or len(m.plan.phases) == 1:
             return replace(m, stage="done", command=(1.0, 1.0), closing=False)
         command[m.base] = 0.0  # the trailing hand lets go at the catch
@@ -460,7 +550,7 @@ class HybridMpc(LeafSystem):
         rest = _shifted(rest, t - rest[0].t[0])
         return replace(m, plan=_plan_with(m.plan, rest), gains=m.gains[1:], base=hand, phase_start_s=t,
                        segment_start_s=t, command=tuple(command), closing=False, last_replan_s=-np.inf,
-                       pending=None)
+                       pending=None, at_bars=at)
 
     def _missed(self, m: HybridMpcMode, t: float, x_ladder) -> HybridMpcMode:
         o = self.options
@@ -475,7 +565,7 @@ class HybridMpc(LeafSystem):
                          phase.spec.catch_bar)
         x = self._free_state(m, x_ladder, phase)
         x[:2], x[5:7] = phase.x[0, :2], 0.0
-        sub = replace(self.problem, phases=[spec], x0=x, base_hand=m.base)
+        sub = self._sub_problem(m, [spec], x, m.base, True)
 
         def solve():
             try:
@@ -501,7 +591,7 @@ class HybridMpc(LeafSystem):
         x = phase_coordinates(self.params, x_ladder, m.base, self._origin, first.x[0])
         x[:2], x[5:7] = first.x[0, :2], 0.0
         specs = [p.spec for p in m.rest]
-        sub = replace(self.problem, phases=specs, x0=x, base_hand=m.base)
+        sub = self._sub_problem(m, specs, x, m.base, True)
         z0 = sub.join([p.u[:-1] for p in m.rest], [float(p.t[-1] - p.t[0]) for p in m.rest])
 
         def solve():
@@ -518,11 +608,73 @@ class HybridMpc(LeafSystem):
                        command=tuple(command), last_replan_s=t)
 
 
+class ContactMonitor:
+    """The run's link-bar contact check (the simulation's, not the controller's): every sample, the surface
+    gap (:func:`.clearance.pair_gaps`, physical labelling: the left arm, the body, the right arm) of every
+    link and bar except a hand's arm and the bar it holds or last held, and the catching hand's arm and the
+    next target bar (the plan's exemptions, :func:`.clearance.phase_pairs`, read from the grippers instead
+    of the plan, so a fallback or a shifted release is covered too). The first gap <= 0 is the contact.
+
+    ``bars`` (n, 2): the world bar axes; ``targets``: the bars to catch, in order; ``holds``: the bar each
+    hand holds at the start (-1 none). A hand that holds no bar at the start last held the bar its gripper
+    centre is at (within ``capture_radius_m``), if any."""
+
+    def __init__(self, params: RobotParams, bars, targets, holds, x_ladder, capture_radius_m: float):
+        self._geo = geometry_vector(params)
+        self._bars = np.ascontiguousarray(bars, dtype=float)
+        self._targets = list(targets)
+        self._next = 0
+        self._last = list(holds)
+        self._base = next(h for h in (0, 1) if holds[h] >= 0)
+        seg, _ = link_segments(self._geo, np.asarray(x_ladder, float)[:5])
+        for h, hand in enumerate((seg[0, 0], seg[2, 1])):  # the left hand, the right hand
+            if self._last[h] < 0:
+                b, d = nearest_bar(self._bars, hand)
+                self._last[h] = b if d <= capture_radius_m else -1
+        self._pairs: dict[tuple, np.ndarray] = {}
+        self.min_gap_m = np.inf
+        self.contact: BarContact | None = None
+
+    def _checked(self, key: tuple) -> np.ndarray:
+        """The checked (link, bar) pairs for (last bar left, last bar right, target, catching hand)."""
+        if key not in self._pairs:
+            exempt = {(0 if h == LEFT else 2, b) for h, b in enumerate(key[:2]) if b >= 0}
+            if key[2] >= 0:
+                exempt.add((0 if key[3] == LEFT else 2, key[2]))
+            self._pairs[key] = np.array([(k, b) for k in range(3) for b in range(len(self._bars))
+                                         if (k, b) not in exempt], dtype=np.int64).reshape(-1, 2)
+        return self._pairs[key]
+
+    def update(self, t: float, x_ladder, gripper_state) -> BarContact | None:
+        """Check one sample; returns the first contact so far (None: none)."""
+        holds = []
+        for h in (0, 1):
+            g = GripperReading.of(gripper_state, h)
+            holds.append(g.bar if g.mode in _CAUGHT and g.bar >= 0 else -1)
+            if holds[h] >= 0:
+                self._last[h] = holds[h]
+                if self._next < len(self._targets) and holds[h] == self._targets[self._next]:
+                    self._next += 1
+        if sum(b >= 0 for b in holds) == 1:
+            self._base = 0 if holds[0] >= 0 else 1
+        catching = -1 if all(b >= 0 for b in holds) else 1 - self._base
+        target = self._targets[self._next] if catching >= 0 and self._next < len(self._targets) else -1
+        pairs = self._checked((self._last[0], self._last[1], target, catching))
+        gaps, _ = pair_gaps(self._geo, np.asarray(x_ladder, float)[:5], self._bars, pairs)
+        k = int(np.argmin(gaps))
+        self.min_gap_m = min(self.min_gap_m, float(gaps[k]))
+        if gaps[k] <= 0.0 and self.contact is None:
+            self.contact = BarContact(t, PHYSICAL_LINKS[pairs[k, 0]], int(pairs[k, 1]), float(gaps[k]))
+        return self.contact
+
+
 @dataclass(frozen=True)
 class ClosedLoopResult:
-    """A closed-loop run: times (s), physical ladder states (N, 10), torques (N, 2), the catch attempts (in
-    order), the bars the traverse had to reach, the controller's final stage, its solve times (s), counts
-    of accepted and discarded re-plans and of stop-and-go fallbacks."""
+    """A closed-loop run: times (s), physical ladder states (N, 10), torques applied by the motors (N, 2),
+    the catch attempts (in order), the bars the traverse had to reach, the controller's final stage, its
+    solve times (s), counts of accepted and discarded re-plans and of stop-and-go fallbacks, the first
+    link-bar contact (:class:`ContactMonitor`; None: none; a contact ends the run and fails it) and the
+    smallest surface gap of a link and a bar it must clear (m), and the release time (s, a leap's)."""
 
     t: np.ndarray
     x: np.ndarray
@@ -534,11 +686,16 @@ class ClosedLoopResult:
     replans: int
     rejected: int
     fallbacks: int
+    contact: BarContact | None = None
+    min_bar_clearance_m: float = np.inf
+    release_s: float | None = None  # when the base hand let go (a leap); None: no release
 
     @property
     def completed(self) -> bool:
-        """Every bar of the traverse (or the leap's) caught, in order (after fallbacks, if any)."""
-        return self.stage == "done" and [c.bar for c in self.catches if c.caught] == self.target_bars
+        """Every bar of the traverse (or the leap's) caught, in order (after fallbacks, if any), and no link
+        touched a bar."""
+        return (self.stage == "done" and self.contact is None
+                and [c.bar for c in self.catches if c.caught] == self.target_bars)
 
     @property
     def completed_without_fallback(self) -> bool:
@@ -557,13 +714,17 @@ def simulate_closed_loop(
     time_step_s: float = 1e-3,
     hang_s: float = 0.2,
     extra_time_s: float = 3.0,
+    motor_speed_limit: bool = True,
 ) -> ClosedLoopResult:
     """Run :class:`HybridMpc` on ``plan`` (made by ``problem``) in the ladder plant of ``plant_params``
     (default the plan's robot) under ``pushes`` (world-timed :class:`~brach_drake.disturbance.Push`), the
     robot starting at rest in the plan's first state with its base hand on ``start_bar`` (the plan's
     origin). ``sensing``: its encoder counts on the shoulders and its actuator delay (default
-    :class:`~brach_drake.control.chain.SensingOptions`; ``true_state``: no quantization). Runs until the
-    controller is done or failed (then ``hang_s`` more), at most ``extra_time_s`` past the plan's end."""
+    :class:`~brach_drake.control.chain.SensingOptions`; ``true_state``: no quantization). The commanded
+    torques reach the plant through :class:`.motors.ShoulderMotors` (the plant robot's torque-speed line;
+    ``motor_speed_limit`` False: its continuous torque alone). Runs until the controller is done or failed
+    (then ``hang_s`` more), at most ``extra_time_s`` past the plan's end, or until a link touches a bar
+    (:class:`ContactMonitor`: the run fails)."""
     options = options or HybridMpcOptions()
     sensing = SensingOptions() if sensing is None else sensing
     check_positive("simulate_closed_loop", "time_step_s", time_step_s, "s")
@@ -589,7 +750,11 @@ def simulate_closed_loop(
         measured = enc.get_output_port()
     builder.Connect(measured, mpc.GetInputPort("ladder_state"))
     builder.Connect(grippers.GetOutputPort("gripper_state"), mpc.GetInputPort("gripper_state"))
-    drive = add_actuator_delay(builder, lp.torque_port, sensing.actuator_delay_s, period_s=sensing.period_s)
+    motors = builder.AddNamedSystem("shoulder_motors", ShoulderMotors(plant_params, motor_speed_limit))
+    builder.Connect(lp.ladder_state_port, motors.GetInputPort("ladder_state"))
+    builder.Connect(motors.GetOutputPort("torque"), lp.torque_port)
+    drive = add_actuator_delay(builder, motors.GetInputPort("command"), sensing.actuator_delay_s,
+                               period_s=sensing.period_s)
     builder.Connect(mpc.GetOutputPort("u"), drive)
     builder.Connect(lp.ladder_state_port, grippers.GetInputPort("ladder_state"))
     builder.Connect(grippers.GetOutputPort("jaw_forces"), lp.jaw_forces_port)
@@ -601,21 +766,30 @@ def simulate_closed_loop(
     lp.set_ladder_state(context, swing_to_ladder(plant_params, swing_state(x0, LEFT), LEFT, x0[:2] + origin))
     sim.initialize()
     mpc_context = mpc.GetMyContextFromRoot(context)
+    motors_context = motors.GetMyContextFromRoot(context)
+    grippers_context = grippers.GetMyContextFromRoot(context)
+    targets = [nearest_bar(lp.bar_positions, np.asarray(p.spec.catch_bar) + origin)[0]
+               for p in plan.phases if p.spec.catch_bar is not None]
+    monitor = ContactMonitor(plant_params, lp.bar_positions, targets, initial, lp.ladder_state(context),
+                             gripper_params.radius(plant_params))
     log_t, log_x, log_u = [], [], []
     t_end = float(plan.phases[-1].t[-1]) + extra_time_s
     end_at = None
     while context.get_time() < t_end - 1e-12:
         sim.advance_to(min(context.get_time() + options.period_s, t_end))
+        x = lp.ladder_state(context).copy()
         log_t.append(context.get_time())
-        log_x.append(lp.ladder_state(context).copy())
-        log_u.append(mpc.GetOutputPort("u").Eval(mpc_context).copy())
+        log_x.append(x)
+        log_u.append(motors.GetOutputPort("torque").Eval(motors_context).copy())
+        gripper_state = grippers.GetOutputPort("gripper_state").Eval(grippers_context)
+        if monitor.update(context.get_time(), x, gripper_state) is not None:
+            break  # a link struck a bar: the run fails
         stage = mpc.mode(mpc_context).stage
         if stage in ("done", "failed") and end_at is None:
             end_at = context.get_time() + hang_s
             t_end = min(t_end, end_at)
     m = mpc.mode(mpc_context)
-    targets = [nearest_bar(lp.bar_positions, np.asarray(p.spec.catch_bar) + origin)[0]
-               for p in plan.phases if p.spec.catch_bar is not None]
     return ClosedLoopResult(np.array(log_t), np.array(log_x), np.array(log_u), list(m.catches), targets,
-                            m.stage, list(m.solve_times_s), m.replans, m.rejected, m.fallbacks)
+                            m.stage, list(m.solve_times_s), m.replans, m.rejected, m.fallbacks,
+                            monitor.contact, monitor.min_gap_m, m.released_s)
 

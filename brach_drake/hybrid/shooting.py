@@ -145,6 +145,9 @@ class MultiPhaseProblem:
     speed_limit: bool = True  # the motor's torque-speed line (params.motor) at every knot; False: box only
     bars: np.ndarray | None = None  # (n, 2) bar axes in the plan's coordinates, to be cleared; None: no bars
     bar_clearance_m: float = _clearance.DEFAULT_BAR_CLEARANCE_M  # gap kept from every bar not held (m)
+    # (base, swing, holding) bars the hands were last at when phase 0 starts (a re-plan from mid-phase);
+    # None: found from x0 (:func:`.clearance.phase_pairs`)
+    at_bars: tuple | None = None
 
     def __post_init__(self) -> None:
         if self.torque_limit_nm is None:
@@ -167,7 +170,7 @@ class MultiPhaseProblem:
             self._pairs = _clearance.phase_pairs(self.params, self.bars, self.x0,
                                                  [p.event for p in self.phases],
                                                  [p.catch_bar for p in self.phases],
-                                                 clearance_m=self.bar_clearance_m)
+                                                 clearance_m=self.bar_clearance_m, at_bars=self.at_bars)
 
     def models(self) -> list[RobotPhase]:
         """The phases as :class:`.phases.RobotPhase` models of the solver."""
