@@ -120,3 +120,50 @@ def test_bad_options_are_rejected():
         HybridMpcOptions(horizon_catches=0)
     with pytest.raises(ValueError, match="fallback_swing_bounds_s"):
         HybridMpcOptions(fallback_swing_bounds_s=(1.0, 0.5))
+
+
+def _arm_gap(params, x_ladder, bar) -> float:
+    """Surface gap (m) of the right arm and a bar, by sampling the arm's axis (an independent check of the
+    closed-form capsule distance): the shoulder at the left hand + L (sin q1, -cos q1), the right hand back
+    up the arm along phi3 = q1 + q2 + q3."""
+    from brach_drake.sdf import ARM_WIDTH_M
+
+    x, z, q1, q2, q3 = x_ladder[:5]
+    L = params.arm_length_m
+    shoulder = np.array([x + L * np.sin(q1), z - L * np.cos(q1)])
+    p3 = q1 + q2 + q3
+    hand = shoulder + L * np.array([-np.sin(p3), np.cos(p3)])
+    s = np.linspace(0.0, 1.0, 2001)[:, None]
+    d = np.min(np.hypot(*(shoulder + s * (hand - shoulder) - bar).T))
+    return float(d - ARM_WIDTH_M / 2 - params.bar_radius_m)
+
+
+def test_a_link_through_a_bar_fails_the_run(planned):
+    """A bar put where the planned swing arm passes mid-way through the first swing: the run stops at the
+    first sample the arm touches it, reported as a contact and failed, before the catch."""
+    problem, plan = planned
+    p0 = plan.phases[0]
+    x_mid = p0.x[len(p0.t) // 2]
+    origin = LADDER.bar_positions[1]
+    p3 = x_mid[2] + x_mid[3] + x_mid[4]
+    L = PAPER_ROBOT.arm_length_m
+    shoulder = x_mid[:2] + origin + L * np.array([np.sin(x_mid[2]), -np.cos(x_mid[2])])
+    obstacle = shoulder + 0.5 * L * np.array([-np.sin(p3), np.cos(p3)])  # the arm's middle
+    bars = np.vstack([LADDER.bar_positions, obstacle])
+    bars = bars[np.argsort(bars[:, 0])]
+    k = int(np.flatnonzero(np.all(bars == obstacle, axis=1))[0])
+    assert k not in (0, len(bars) - 1)  # between the bars, so the ladder can hold it
+    blocked = Ladder(tuple(np.diff(bars[:, 0])), tuple(np.diff(bars[:, 1])))
+    start = int(np.flatnonzero(np.all(np.isclose(bars, origin), axis=1))[0])
+    r = simulate_closed_loop(problem, plan, blocked, start, OPEN_LOOP)
+    assert r.contact is not None and r.contact.bar == k and r.contact.link == "right_arm"
+    assert not r.completed and r.t[-1] == pytest.approx(r.contact.time_s)
+    assert r.contact.time_s < p0.t[-1] and not any(c.caught for c in r.catches)
+    # the gap by the sampled arm: touching at the contact, clear a sample before
+    assert r.contact.gap_m <= 0
+    assert _arm_gap(PAPER_ROBOT, r.x[-1], obstacle) == pytest.approx(r.contact.gap_m, abs=1e-5)
+    assert _arm_gap(PAPER_ROBOT, r.x[-2], obstacle) > 0
+    assert r.min_bar_clearance_m == pytest.approx(r.contact.gap_m)
+    # the guard: the same plan on the ladder without it is caught with every link clear of every bar
+    clean = simulate_closed_loop(problem, plan, LADDER, 1, OPEN_LOOP)
+    assert clean.completed and clean.contact is None and clean.min_bar_clearance_m > 0.1
