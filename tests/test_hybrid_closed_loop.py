@@ -11,6 +11,8 @@ from brach_drake.disturbance import Push
 from brach_drake.hybrid.closed_loop import HybridMpc, HybridMpcOptions, simulate_closed_loop
 from brach_drake.hybrid.continuous import ContinuousOptions, continuous_problem
 from brach_drake.hybrid.flight import hand_right, model_vector, rk4_step
+from brach_drake.hybrid.ricochetal import RicochetalOptions, ricochetal_problem
+from brach_drake.multiphase import MultiPhaseOptions
 from brach_drake.params import PAPER_ROBOT, Ladder
 from brach_drake.traverse.gripper import GRIPPER_STATE
 
@@ -25,6 +27,16 @@ def planned():
     plan = problem.solve()
     assert plan.success
     return problem, plan
+
+
+@pytest.fixture(scope="module")
+def leap():
+    """The 0.5 m leap from the 0.4 m start under the speed line and the bar clearance (the campaign's)."""
+    options = RicochetalOptions(swing_steps=60, flight_steps=20)
+    problem = ricochetal_problem(PAPER_ROBOT, 0.5, options)
+    plan = problem.solve(None, MultiPhaseOptions(max_iterations=options.max_iterations))
+    assert plan.success
+    return problem, plan, Ladder((options.previous_spacing_m, 0.5))
 
 
 @pytest.fixture(scope="module")
@@ -167,3 +179,44 @@ def test_a_link_through_a_bar_fails_the_run(planned):
     # the guard: the same plan on the ladder without it is caught with every link clear of every bar
     clean = simulate_closed_loop(problem, plan, LADDER, 1, OPEN_LOOP)
     assert clean.completed and clean.contact is None and clean.min_bar_clearance_m > 0.1
+
+
+def _leap_from(leap, adaptive: bool, velocity_scale: float, lead_s: float = 0.06):
+    """Tick the controller's logic at 1 kHz along the robot's path (the nominal model under the controller's
+    torques, RK4 at 1 ms, pinned until it lets go) from the plan's state ``lead_s`` before the planned
+    release with its velocities scaled: (the release time, the hand's nearest approach to the bar in the
+    flight (m))."""
+    problem, plan, ladder = leap
+    prm = model_vector(PAPER_ROBOT)
+    options = HybridMpcOptions(replan=False, fallback=False, adaptive_catch=False, adaptive_release=adaptive)
+    mpc = HybridMpc(problem, plan, ladder, ladder.bar_positions[1], options)
+    p0, bar = plan.phases[0], np.asarray(plan.phases[1].spec.catch_bar)
+    t = round(float(p0.t[-1]) - lead_s, 3)
+    x = np.array([np.interp(t, p0.t, p0.x[:, i]) for i in range(10)])
+    x[5:] *= velocity_scale
+    m, gripper, nearest = mpc.initial_mode, np.zeros(GRIPPER_STATE.size), np.inf
+    while t < plan.phases[1].t[-1] + 0.1:
+        x_ladder = x.copy()
+        x_ladder[:2] += ladder.bar_positions[1]
+        m = mpc.step(m, t, x_ladder, gripper)
+        u = mpc.torque(m, t, x_ladder)  # the left hand holds or let go: physical torques are the plan's
+        x = rk4_step(prm, x, u, u, 1e-3, m.released_s is None)
+        t = round(t + 1e-3, 9)
+        if m.released_s is not None:
+            nearest = min(nearest, float(np.hypot(*(hand_right(prm, x[:5]) - bar))))
+    return m.released_s, nearest
+
+
+def test_adaptive_release_moves_with_the_swing(leap):
+    _, plan, _ = leap
+    t_release = float(plan.phases[0].t[-1])
+    # on the plan, it lets go at the planned time (to the 1 ms tick and the 2 ms prediction)
+    released, _ = _leap_from(leap, True, 1.0)
+    assert released == pytest.approx(t_release, abs=3e-3)
+    for scale, sign in ((0.97, 1.0), (1.03, -1.0)):  # 3 % slower, 3 % faster 0.06 s before the release
+        adaptive, near = _leap_from(leap, True, scale)
+        planned, near_planned = _leap_from(leap, False, scale)
+        assert planned == pytest.approx(t_release, abs=1e-3)
+        # a slower swing lets go later, a faster one earlier, and its flight passes nearer the bar
+        assert sign * (adaptive - t_release) > 0.01
+        assert near < near_planned

@@ -39,6 +39,7 @@ import time
 from dataclasses import dataclass, field, replace
 
 import numpy as np
+from numba import njit
 from pydrake.common.value import AbstractValue
 from pydrake.systems.framework import DiagramBuilder, LeafSystem
 
@@ -62,7 +63,7 @@ from ..traverse.plant import (
 from ..traverse.simulator import LadderSimulator
 from .clearance import geometry_vector, link_segments, pair_gaps, start_bars
 from .flight import hand_right, model_vector, rk4_step
-from .lqr import LqrWeights, tvlqr_gains
+from .lqr import PINNED, LqrWeights, tvlqr_gains
 from .motors import ShoulderMotors
 from .shooting import HybridPlan, MultiPhaseProblem, PhaseSpec, PlannedPhase
 from .simulate import (
@@ -238,50 +239,113 @@ def _catch_index(plan: HybridPlan) -> int | None:
     return next((j for j, p in enumerate(plan.phases) if p.spec.catch_bar is not None), None)
 
 
+@njit(cache=True)
+def _law_rollout_nearest(prm, t, x, tt, xx, uu, KK, offsets, k_offsets, pinned, ends, shifts, c, bar,
+                         limit_nm, step_s, num_steps, search_from):
+    """The nearest approach (time, distance) of the right hand to ``bar`` from (t, x) under the TVLQR law of
+    phases 0..c (:func:`_packed`), RK4 with the law's torque held over each step; a phase switches at its
+    ``ends`` entry (the step shortened to reach it), its law evaluated at the time less its ``shifts``
+    entry. The approach is sought from phase ``search_from`` on."""
+    x = x.copy()
+    best_t, best_d = t, np.inf
+    if search_from == 0:
+        h0 = hand_right(prm, x[:5])
+        best_d = np.hypot(h0[0] - bar[0], h0[1] - bar[1])
+    j, tau = 0, t
+    dx = np.empty(10)
+    for _ in range(num_steps):
+        while j < c and tau >= ends[j] - 1e-12:
+            j += 1
+        a, b = offsets[j], offsets[j + 1]  # the phase's knots tt[a:b]
+        tl = tau - shifts[j]
+        tc = min(max(tl, tt[a]), tt[b - 1])
+        i = min(max(np.searchsorted(tt[a:b], tc, side="right") - 1, 0), b - a - 2)
+        f = (tc - tt[a + i]) / (tt[a + i + 1] - tt[a + i])
+        nk = k_offsets[j + 1] - k_offsets[j]
+        ik = int(min(max((tl - tt[a]) / (tt[b - 1] - tt[a]) * nk, 0.0), nk - 1.0))
+        K = KK[k_offsets[j] + ik]
+        for r in range(10):
+            ref = xx[a + i, r] + f * (xx[a + i + 1, r] - xx[a + i, r])
+            d = x[r] - ref
+            if 2 <= r <= 4:
+                d -= 2.0 * np.pi * np.round(d / (2.0 * np.pi))
+            dx[r] = d
+        u = np.empty(2)
+        for r in range(2):
+            ff = uu[a + i, r] + f * (uu[a + i + 1, r] - uu[a + i, r]) if tl <= tt[b - 1] else 0.0
+            acc = ff
+            for cc in range(10):
+                acc -= K[r, cc] * dx[cc]
+            u[r] = min(max(acc, -limit_nm), limit_nm)
+        h = step_s
+        if j < c and tau + step_s > ends[j]:
+            h = max(ends[j] - tau, 1e-9)  # to the switch exactly
+        x = rk4_step(prm, x, u, u, h, pinned[j])
+        tau += h
+        if j < search_from:
+            continue
+        hp = hand_right(prm, x[:5])
+        d = np.hypot(hp[0] - bar[0], hp[1] - bar[1])
+        if d < best_d:
+            best_t, best_d = tau, d
+        elif d > best_d + 0.02:  # well past the nearest approach
+            break
+    return best_t, best_d
+
+
+_PACKED: list = [None, None, None]
+"""The latest (plan, gains, packed arrays) of :func:`_packed` (a re-plan replaces both)."""
+
+
+def _packed(plan: HybridPlan, gains, c: int):
+    """Phases 0..c of ``plan`` and their gains as flat arrays for :func:`_law_rollout_nearest`: knot times,
+    states, torques, gains padded to the 10 free coordinates (a pinned phase's six of
+    :data:`.lqr.PINNED`), and the offsets of each phase."""
+    if _PACKED[0] is plan and _PACKED[1] is gains and _PACKED[2][0] == c:
+        return _PACKED[2][1]
+    phases = plan.phases[:c + 1]
+    Ks = []
+    for p, K in zip(phases, gains, strict=False):
+        full = np.zeros((len(K), 2, 10))
+        full[:, :, PINNED if p.spec.pinned else slice(None)] = K
+        Ks.append(full)
+    out = (np.concatenate([p.t for p in phases]), np.ascontiguousarray(np.vstack([p.x for p in phases])),
+           np.ascontiguousarray(np.vstack([p.u for p in phases])), np.ascontiguousarray(np.vstack(Ks)),
+           np.cumsum([0] + [len(p.t) for p in phases]), np.cumsum([0] + [len(K) for K in Ks]),
+           np.array([p.spec.pinned for p in phases]))
+    _PACKED[:] = [plan, gains, (c, out)]
+    return out
+
+
 def predict_catch_approach(prm: np.ndarray, plan: HybridPlan, gains, t: float, x, limit_nm: float,
                            horizon_s: float, step_s: float = 2e-3,
                            release_s: float | None = None) -> tuple[float, float]:
     """(time s, distance m) of the catching hand's nearest approach to its bar (the first catch of
     ``plan``) over ``horizon_s`` from the free state x at t (phase 0's labelling), predicted under the
     TVLQR law of ``plan`` with the model ``prm`` (:func:`.flight.model_vector`), pinned or free as the plan's
-    phase at each time (through a planned release).
+    phase at each time (through a planned release); compiled (:func:`_law_rollout_nearest`).
 
     ``release_s``: the release (phase 0, a release phase) at this time instead of the planned one, the
     phases after it shifted in time with it (their law from the release on); the approach is then sought
     in the flight only (``horizon_s`` counted from the release)."""
     c = _catch_index(plan)
     bar = np.asarray(plan.phases[c].spec.catch_bar, float)
-    x = np.array(x, float)
-    ends = np.array([float(p.t[-1]) for p in plan.phases])
-    shift = 0.0
+    ends = np.array([float(p.t[-1]) for p in plan.phases[:c + 1]])
+    shifts = np.zeros(c + 1)
+    search_from = 0
     if release_s is not None:
         if plan.phases[0].spec.event != "release" or c == 0:
             raise ValueError("predict_catch_approach: release_s needs a plan whose phase 0 is a release")
-        shift = float(release_s) - ends[0]
-        ends[1:] += shift
+        shifts[1:] = float(release_s) - ends[0]
+        ends[1:] += shifts[1:]
         ends[0] = float(release_s)
         horizon_s += max(float(release_s) - t, 0.0)
-    searching = release_s is None  # with a release time: only past it
-    best_t, best_d = t, float(np.hypot(*(hand_right(prm, x[:5]) - bar))) if searching else np.inf
-    j, tau = 0, t
-    for _ in range(int(round(horizon_s / step_s))):
-        while j < c and tau >= ends[j] - 1e-12:
-            j += 1
-        u = _law(plan, j, gains[j], tau - (shift if j > 0 else 0.0), x, limit_nm)
-        h = step_s
-        if release_s is not None and j == 0 and tau + step_s > ends[0]:
-            h = max(ends[0] - tau, 1e-9)  # to the release exactly
-        x = rk4_step(prm, x, u, u, h, plan.phases[j].spec.pinned)
-        tau += h
-        searching = searching or j > 0
-        if not searching:
-            continue
-        d = float(np.hypot(*(hand_right(prm, x[:5]) - bar)))
-        if d < best_d:
-            best_t, best_d = tau, d
-        elif d > best_d + 0.02:  # well past the nearest approach
-            break
-    return best_t, best_d
+        search_from = 1
+    tt, xx, uu, KK, offsets, k_offsets, pinned = _packed(plan, gains, c)
+    best_t, best_d = _law_rollout_nearest(prm, float(t), np.asarray(x, float), tt, xx, uu, KK, offsets,
+                                          k_offsets, pinned, ends, shifts, c, bar, float(limit_nm),
+                                          float(step_s), int(round(horizon_s / step_s)), search_from)
+    return float(best_t), float(best_d)
 
 
 @dataclass(frozen=True)
