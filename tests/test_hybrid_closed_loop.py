@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 
 from brach_drake.disturbance import Push
-from brach_drake.hybrid.closed_loop import HybridMpc, HybridMpcOptions, simulate_closed_loop
+from brach_drake.hybrid.closed_loop import HybridMpc, HybridMpcOptions, replan_remaining, simulate_closed_loop
 from brach_drake.hybrid.continuous import ContinuousOptions, continuous_problem
 from brach_drake.hybrid.flight import hand_right, model_vector, rk4_step
 from brach_drake.hybrid.ricochetal import RicochetalOptions, ricochetal_problem
@@ -220,3 +220,20 @@ def test_adaptive_release_moves_with_the_swing(leap):
         # a slower swing lets go later, a faster one earlier, and its flight passes nearer the bar
         assert sign * (adaptive - t_release) > 0.01
         assert near < near_planned
+
+
+def test_replans_keep_the_phase_bounds_from_its_start(planned):
+    """Re-plans in a row: each bounds the rest of the phase by its bounds from the phase's start less the
+    whole elapsed time (a re-plan's phase keeps the phase's own bounds, so the next one does not subtract
+    the elapsed time twice and squeeze the phase short)."""
+    problem, plan = planned
+    p0 = plan.phases[0]
+    bounds = p0.spec.duration_bounds_s
+    latest = plan
+    for t in (0.1, 0.2, 0.3):
+        x = np.array([np.interp(t, p0.t, p0.x[:, i]) for i in range(10)])
+        latest, _ = replan_remaining(problem, latest, t, x, t, 5, at_bars=(1, 0))
+        assert latest.phases[0].spec.duration_bounds_s == bounds
+        # on the plan's own path, the re-planned catch stays at the planned time
+        assert latest.phases[0].t[-1] == pytest.approx(p0.t[-1], abs=0.01)
+        assert latest.catch_errors_m[0] < 1e-3

@@ -185,8 +185,9 @@ def replan_remaining(problem: MultiPhaseProblem, plan: HybridPlan, t: float, x, 
     ``at_bars`` (base, swing): the indices into ``problem.bars`` of the bars the hands were last at (the
     held or just released one, the one the swing hand let go of), exempt from the bar clearance as in the
     plan (:func:`.clearance.phase_pairs`); None: found from ``x``.
-    Returns (the plan, its times from t, and how many of its phases were re-planned); None when less than
-    ``min_horizon_s`` is left, or the solve fails."""
+    Returns (the plan, its times from t, and how many of its phases were re-planned; its first phase's spec
+    keeps the phase's bounds from the phase's start); None when less than ``min_horizon_s`` is left, or the
+    solve fails."""
     p0 = plan.phases[0]
     spec0 = p0.spec
     lo, hi = spec0.duration_bounds_s
@@ -221,6 +222,10 @@ def replan_remaining(problem: MultiPhaseProblem, plan: HybridPlan, t: float, x, 
     if not all(np.all(np.isfinite(p.x)) for p in new.phases):
         return None
     phases = _shifted(new.phases, t)
+    # the current phase keeps its bounds from its start (the next re-plan subtracts its whole elapsed time)
+    whole = float(np.clip(elapsed_s + phases[0].t[-1] - t, lo, hi))
+    phases[0] = replace(phases[0], spec=replace(phases[0].spec, duration_bounds_s=(lo, hi),
+                                                duration_guess_s=whole))
     tail = plan.phases[head:]
     if tail:
         tail = _shifted(tail, phases[-1].t[-1] - tail[0].t[0])
