@@ -237,3 +237,24 @@ def test_replans_keep_the_phase_bounds_from_its_start(planned):
         # on the plan's own path, the re-planned catch stays at the planned time
         assert latest.phases[0].t[-1] == pytest.approx(p0.t[-1], abs=0.01)
         assert latest.catch_errors_m[0] < 1e-3
+
+
+def test_replan_exemptions_follow_the_bars_the_hands_left(planned):
+    """Mid-swing the hands are off their bars: found from the state alone, the swing arm would have to clear
+    the bar it just let go of (and the re-plan start inside the clearance); with ``at_bars`` the re-plan keeps
+    the plan's exemptions, and a wrong index is refused by name."""
+    from brach_drake.hybrid.clearance import BASE_ARM, SWING_ARM, phase_pairs
+
+    problem, plan = planned
+    p0 = plan.phases[0]
+    x = p0.x[len(p0.t) // 8]  # early in the first swing: the swing hand near bar 0
+    events, catches = [p.spec.event for p in plan.phases], [p.spec.catch_bar for p in plan.phases]
+    planned_pairs = problem.phase_bars[0].exempt
+    assert (BASE_ARM, 1) in planned_pairs and (SWING_ARM, 0) in planned_pairs
+    found = phase_pairs(PAPER_ROBOT, problem.bars, x, events, catches)[0]
+    assert (SWING_ARM, 0) not in found.exempt
+    kept = phase_pairs(PAPER_ROBOT, problem.bars, x, events, catches, at_bars=(1, 0, True))[0]
+    assert set(kept.exempt) == set(planned_pairs)
+    assert np.array_equal(kept.pairs, problem.phase_bars[0].pairs)
+    with pytest.raises(ValueError, match="swing bar = 7"):
+        phase_pairs(PAPER_ROBOT, problem.bars, x, events, catches, at_bars=(1, 7, True))
