@@ -104,7 +104,8 @@ class HybridMpcOptions:
             close time, a miss ends the run).
         adaptive_release: release (a leap) when the flight predicted from the measured state passes
             nearest the target bar (:func:`predict_catch_approach` with ``release_s``), within
-            ``release_window_s`` of the latest plan's release time; off: at the planned time.
+            ``release_window_s`` of the latest plan's release time, later releases predicted every
+            ``release_search_step_s``; off: at the planned time.
         catch: the close timing (:class:`~brach_drake.control.catch.CatchParams`: closing time, margin,
             prediction horizon).
         fallback_swing_bounds_s, fallback_swing_steps, fallback_iterations: the stop-and-go swing after a
@@ -128,6 +129,7 @@ class HybridMpcOptions:
     fallback: bool = True
     adaptive_release: bool = True
     release_window_s: float = 0.05
+    release_search_step_s: float = 0.005
     catch: CatchParams = field(default_factory=CatchParams)
     fallback_swing_bounds_s: tuple[float, float] = (0.4, 2.0)
     fallback_swing_steps: int = 100
@@ -142,7 +144,7 @@ class HybridMpcOptions:
         check_real(owner, "rate_hz", self.rate_hz, 0.0, self.law_rate_hz, lo_open=True, unit="Hz")
         check_real(owner, "latency_s", self.latency_s, 0.0, 1.0 / self.rate_hz, hi_open=True, unit="s")
         for name in ("min_horizon_s", "accept_catch_error_m", "max_catch_speed_increase_mps", "settle_s",
-                     "law_rate_hz", "release_window_s"):
+                     "law_rate_hz", "release_window_s", "release_search_step_s"):
             check_positive(owner, name, getattr(self, name))
         check_real(owner, "accept_bar_clearance_m", self.accept_bar_clearance_m, 0.0, unit="m")
         for name, lo in (("max_iterations", 1), ("fallback_swing_steps", 2), ("fallback_iterations", 1),
@@ -558,9 +560,10 @@ class HybridMpc(LeafSystem):
     def _release_due(self, m: HybridMpcMode, t: float, x_ladder) -> bool:
         """Whether the base hand lets go now (phase 0 a release). Adaptive (``adaptive_release``): within
         ``release_window_s`` of the latest plan's release, the flight is predicted from the measured state
-        for a release now and one law period later (:func:`predict_catch_approach`); the hand lets go when
-        now is no farther from the bar than later (the predicted approach stops improving with the release
-        time), and at the window's end at the latest. Otherwise at the planned time."""
+        (:func:`predict_catch_approach`) for a release now, one law period later and every
+        ``release_search_step_s`` after that to the window's end; the hand lets go when no later release is
+        predicted to pass nearer the bar (the predicted approach cannot be improved by waiting), and at the
+        window's end at the latest. Otherwise at the planned time."""
         o = self.options
         t_plan = float(m.plan.phases[0].t[-1])
         if not o.adaptive_release:
@@ -571,9 +574,15 @@ class HybridMpc(LeafSystem):
             return True
         x = self._free_state(m, x_ladder, m.plan.phases[0])
         horizon = float(m.plan.phases[_catch_index(m.plan)].t[-1] - t_plan) + o.catch.prediction_horizon_s
-        now, later = (predict_catch_approach(self._prm, m.plan, m.gains, t, x, self._limit, horizon,
-                                             release_s=r)[1] for r in (t, t + o.period_s))
-        return now <= later
+
+        def nearest(release_s: float) -> float:
+            return predict_catch_approach(self._prm, m.plan, m.gains, t, x, self._limit, horizon,
+                                          release_s=release_s)[1]
+
+        now = nearest(t)
+        later = np.r_[t + o.period_s, np.arange(t + o.release_search_step_s, t_plan + o.release_window_s,
+                                                o.release_search_step_s)]
+        return all(nearest(float(r)) >= now for r in later)
 
     def _maybe_close(self, m: HybridMpcMode, t: float, x, x_ladder, c: int) -> HybridMpcMode:
         o, cp = self.options, self.options.catch
