@@ -22,8 +22,9 @@ swing and flight. The controller reads the shoulder encoders in whole GM6020 cou
 (:data:`~brach_drake.hybrid.clearance.DEFAULT_BAR_CLEARANCE_M`) and, with ``--planner-speed-line on`` (the
 continuous default), the motors' torque-speed line; the 0.7 m leap from the 0.4 m start does not plan
 under the line (``docs/beyond.md``), so the ricochetal default is ``off`` (the torque box alone in the
-planner). The simulated motors (:class:`~brach_drake.hybrid.motors.ShoulderMotors`) always apply the
-plant robot's torque-speed line, and every plan, re-plan and run is checked for link-bar contact (a
+planner). The simulated motors (:class:`~brach_drake.hybrid.motors.ShoulderMotors`) apply the plant
+robot's torque-speed line (``--motor-speed-line off``: the continuous torque alone, for comparison with the
+runs before the line), and every plan, re-plan and run is checked for link-bar contact (a
 contact fails the run; ``contacts`` counts them). ``--release planned``: the leap releases at the plan's
 time instead of the adaptive release (``HybridMpcOptions.adaptive_release``). ``--open-loop``: the plan's
 TVLQR with the gripper closing and the hand letting go at the planned times and no re-plan or fallback
@@ -132,7 +133,8 @@ def run_one(task: dict) -> dict:
                                fallback=closed, adaptive_release=closed and task["release"] == "adaptive")
     start = time.perf_counter()
     r = simulate_closed_loop(problem, plan, ladder, start_bar, options, plant_params=plant, pushes=pushes,
-                             sensing=SensingOptions(actuator_delay_s=task["delay_s"]))
+                             sensing=SensingOptions(actuator_delay_s=task["delay_s"]),
+                             motor_speed_limit=task["motor_speed_line"])
     return {
         "mode": task["mode"],
         "seed": task["seed"],
@@ -205,6 +207,9 @@ def main(argv=None) -> dict:
     ap.add_argument("--planner-speed-line", choices=("on", "off"), default=None,
                     help="the motors' torque-speed line in the plans (default: on for continuous, off for "
                     "ricochetal, where the 0.7 m leap does not plan under it)")
+    ap.add_argument("--motor-speed-line", choices=("on", "off"), default="on",
+                    help="the simulated motors' torque-speed line (default on; off: the continuous torque "
+                    "alone, an ideal motor, for comparison with runs before the line)")
     ap.add_argument("--release", choices=("adaptive", "planned"), default="adaptive",
                     help="ricochetal: release at the predicted best time (default) or the planned time")
     ap.add_argument("--mpc-rate", type=cli.real(1.0, 1000.0), default=HybridMpcOptions().rate_hz,
@@ -241,6 +246,7 @@ def main(argv=None) -> dict:
         "planner_speed_line": (PLANNER_SPEED_LINE[args.mode] if args.planner_speed_line is None
                                else args.planner_speed_line == "on"),
         "release": args.release if args.mode == "ricochetal" else "none",
+        "motor_speed_line": args.motor_speed_line == "on",
         "mpc_rate_hz": args.mpc_rate,
         "mpc_latency_s": args.mpc_latency_s,
         "mpc_iterations": args.mpc_iterations,
@@ -258,7 +264,8 @@ def main(argv=None) -> dict:
     result.update(
         common,
         limits={"planner_speed_line": common["planner_speed_line"],
-                "planner_bar_clearance_m": DEFAULT_BAR_CLEARANCE_M, "motor_speed_line": True,
+                "planner_bar_clearance_m": DEFAULT_BAR_CLEARANCE_M,
+                "motor_speed_line": common["motor_speed_line"],
                 "contact_check": "every plan, re-plan and simulated sample"},
         seeds=[args.seeds.start, args.seeds.stop],
         seeds_run=len(records),
