@@ -20,6 +20,10 @@
   approach farther than ``catch.close_margin`` capture radii is a miss at once (the gripper stays open).
   The phase switches on the gripper's report (SEATING or CLOSED on the bar), not on the clock: then the
   trailing hand lets go and the rest of the plan is shifted to start now.
+* **Release** (a leap, ``adaptive_release``): within ``release_window_s`` of the latest plan's release the
+  flight is predicted from the measured state for a release now and for later ones (every
+  ``release_search_step_s``); the base hand lets go when no later release is predicted to pass nearer the
+  target bar (the catch's approach rule applied to the release), at the window's end at the latest.
 * **Fallback** (continuous traverses): after a missed catch the robot still hangs from its base bar. It
   re-plans one swing to the missed bar from the moving state (``fallback_swing_bounds_s``), catches it with
   both hands holding (stop), holds that pose for ``settle_s`` (shoulder PD), lets the trailing hand go and
@@ -28,7 +32,9 @@
 
 :func:`simulate_closed_loop` runs it in the Drake ladder plant with the grippers, a plant robot of its own
 (model error), pushes (:class:`~brach_drake.disturbance.SpatialForceDisturbance`), the shoulder encoders in
-whole counts and the actuator delay of a :class:`~brach_drake.control.chain.SensingOptions`. (The swing
+whole counts, the actuator delay of a :class:`~brach_drake.control.chain.SensingOptions` and the motors'
+torque-speed line (:class:`.motors.ShoulderMotors`), and checks every sample for link-bar contact
+(:class:`ContactMonitor`: a contact ends the run and fails it). (The swing
 estimator of :mod:`brach_drake.control.chain` estimates the pinned swing's six states only; the flight's
 base position and rates are read from the plant here.)
 """
