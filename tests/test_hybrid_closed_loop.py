@@ -1,7 +1,7 @@
-"""The hybrid plans in closed loop: the adaptive close follows the hand's actual approach, the adaptive release
-moves with the swing, a pushed continuous traverse that the plan's open-loop schedule misses is completed, a
-missed catch falls back to a stop-and-go swing, a link through a bar fails the run, and re-plans keep the
-phase's bounds and the plan's clearance exemptions."""
+"""The hybrid plans in closed loop: the adaptive close follows the hand's actual approach, the adaptive
+release moves with the swing, a pushed continuous traverse that the plan's open-loop schedule misses is
+completed, a missed catch falls back to a stop-and-go swing, a link through a bar fails the run, and
+re-plans keep the phase's bounds and the plan's clearance exemptions."""
 
 from __future__ import annotations
 
