@@ -54,7 +54,7 @@ from brach_drake.disturbance import perturbed_robot, random_swing_pushes
 from brach_drake.hybrid.clearance import DEFAULT_BAR_CLEARANCE_M
 from brach_drake.hybrid.closed_loop import HybridMpcOptions, simulate_closed_loop
 from brach_drake.hybrid.continuous import ContinuousOptions, continuous_problem, plan_continuous
-from brach_drake.hybrid.ricochetal import RicochetalOptions, ricochetal_problem
+from brach_drake.hybrid.ricochetal import RicochetalOptions, plan_ricochetal, ricochetal_problem
 from brach_drake.multiphase import MultiPhaseOptions
 from brach_drake.params import PAPER_ROBOT, Ladder
 from brach_drake.provenance import with_provenance
@@ -90,13 +90,20 @@ def ladder_of(task: dict) -> tuple[Ladder, int]:
 
 
 @lru_cache(maxsize=4)
-def _plan(mode: str, bars: int, spacing_m: float, leap_m: float, speed_line: bool):
+def _plan(mode: str, bars: int, spacing_m: float, leap_m: float, speed_line: bool,
+          leap_plan: str = "one-swing"):
     """(problem, plan) of the task's motion, planned for the nominal robot (one per worker process); a plan
-    that does not converge or passes through a bar is refused."""
+    that does not converge or passes through a bar is refused. ``leap_plan`` "pumping": the library's leap
+    (:func:`~brach_drake.hybrid.ricochetal.plan_ricochetal` with its default options: pumping first
+    guesses, the swing up to 3 s)."""
     if mode == "continuous":
         ladder, options = Ladder((spacing_m,) * (bars - 1)), replace(CONTINUOUS, speed_limit=speed_line)
         problem = continuous_problem(PAPER_ROBOT, ladder, options)
         plan = plan_continuous(PAPER_ROBOT, ladder, options)
+    elif leap_plan == "pumping":
+        options = RicochetalOptions(speed_limit=speed_line)
+        problem = ricochetal_problem(PAPER_ROBOT, leap_m, options)
+        plan = plan_ricochetal(PAPER_ROBOT, leap_m, options)
     else:
         options = replace(RICOCHETAL, speed_limit=speed_line)
         problem = ricochetal_problem(PAPER_ROBOT, leap_m, options)
@@ -125,7 +132,7 @@ def task_pushes(task: dict, plan) -> tuple:
 def run_one(task: dict) -> dict:
     """Worker: one seed's traverse or leap -> its record."""
     problem, plan = _plan(task["mode"], task["bars"], task["spacing_m"], task["leap_m"],
-                          task["planner_speed_line"])
+                          task["planner_speed_line"], task.get("leap_plan", "one-swing"))
     ladder, start_bar = ladder_of(task)
     plant = perturbed_robot(PAPER_ROBOT, task["seed"], task["mismatch"])
     pushes = task_pushes(task, plan)
@@ -212,6 +219,9 @@ def main(argv=None) -> dict:
     ap.add_argument("--motor-speed-line", choices=("on", "off"), default="on",
                     help="the simulated motors' torque-speed line (default on; off: the continuous torque "
                     "alone, an ideal motor, for comparison with runs before the line)")
+    ap.add_argument("--leap-plan", choices=("one-swing", "pumping"), default="one-swing",
+                    help="ricochetal: the one-swing leap from zero torques (default; swing <= 1.2 s) or the "
+                    "library's pumping leap (plan_ricochetal's defaults; with --planner-speed-line on)")
     ap.add_argument("--release", choices=("adaptive", "planned"), default="adaptive",
                     help="ricochetal: release at the predicted best time (default) or the planned time")
     ap.add_argument("--mpc-rate", type=cli.real(1.0, 1000.0), default=HybridMpcOptions().rate_hz,
@@ -248,6 +258,7 @@ def main(argv=None) -> dict:
         "planner_speed_line": (PLANNER_SPEED_LINE[args.mode] if args.planner_speed_line is None
                                else args.planner_speed_line == "on"),
         "release": args.release if args.mode == "ricochetal" else "none",
+        **({"leap_plan": args.leap_plan} if args.leap_plan != "one-swing" else {}),  # old records' keys kept
         "motor_speed_line": args.motor_speed_line == "on",
         "mpc_rate_hz": args.mpc_rate,
         "mpc_latency_s": args.mpc_latency_s,
