@@ -145,48 +145,20 @@ class GripperReading:
         )
 
 
-class Grippers(LeafSystem):
-    """The two grippers' logic and jaw forces (see the module docstring).
+class GripperLogic:
+    """The two grippers' logic on plain values (module docstring): :class:`Grippers` is it as a Drake
+    system; the traverse's fused 1 kHz core (:class:`~brach_drake.traverse.core.TraverseCore`) runs it in
+    its one update."""
 
-    Parameter: the initial holds (bar per hand, -1 none), set into the state by an initialization event.
-
-    Input ports:
-        ``ladder_state`` (10): the physical ladder state (:data:`~brach_drake.traverse.plant.LADDER_STATE`).
-        ``command`` (2): per hand (left, right), > 0.5 to close, otherwise open.
-    Output ports:
-        ``holds`` (2): the bar each hand holds (CLOSED), -1 for none: the plant's hold constraints follow it.
-        ``modes`` (2): the :class:`GripperMode` of each hand.
-        ``jaw_forces`` (4, :data:`~brach_drake.traverse.plant.JAW_FORCES`): non-zero only while SEATING.
-        ``gripper_state`` (:data:`GRIPPER_STATE`): the whole state, for logs (``GripperReading.of()``).
-    """
-
-    def __init__(
-        self, ladder_plant: LadderPlant, params: GripperParams | None = None, initial_holds=(-1, -1)
-    ):
-        super().__init__()
-        self.gripper_params = params or GripperParams()
+    def __init__(self, params: RobotParams, bar_positions, gripper_params: GripperParams | None = None):
+        self.gripper_params = gripper_params or GripperParams()
         if not isinstance(self.gripper_params, GripperParams):
-            raise ValueError(f"Grippers(params={params!r}): params must be a GripperParams")
-        self.robot = ladder_plant.params
-        self.bars = np.array(ladder_plant.bar_positions, float)
+            raise ValueError(f"Grippers(params={gripper_params!r}): params must be a GripperParams")
+        self.robot = params
+        self.bars = np.array(bar_positions, float)
         self._radius = self.gripper_params.radius(self.robot)
-        self._x = self.DeclareVectorInputPort("ladder_state", NUM_STATES)
-        self._cmd = self.DeclareVectorInputPort("command", 2)
-        self._initial = self.DeclareNumericParameter(BasicVector(self._check_holds(initial_holds)))
-        self._xd = self.DeclareDiscreteState(self.initial_state(initial_holds))
-        self.DeclareInitializationDiscreteUpdateEvent(self._initialize)
-        self.DeclarePeriodicDiscreteUpdateEvent(self.gripper_params.period_s, 0.0, self._update)
-        ticket = {self.xd_ticket()}
-        self.DeclareVectorOutputPort("holds", BasicVector(2), self._calc_holds, prerequisites_of_calc=ticket)
-        self.DeclareVectorOutputPort("modes", BasicVector(2), self._calc_modes, prerequisites_of_calc=ticket)
-        # the jaw forces again, as a state of their own so that the port is a copy computed in C++ (the plant
-        # reads it at every step); _update keeps it equal to the gripper states' jaw_force fields
-        self._forces = self.DeclareDiscreteState(JAW_FORCES.size)
-        self.DeclareStateOutputPort("jaw_forces", self._forces)
-        self.DeclareStateOutputPort("gripper_state", self._xd)  # a copy of the state, computed in C++
 
-    # -- helpers ---------------------------------------------------------------------------------
-    def _check_holds(self, holds) -> np.ndarray:
+    def check_holds(self, holds) -> np.ndarray:
         holds = np.asarray(holds, float)
         if holds.shape != (2,):
             raise ValueError(f"holds = {holds!r}: need (bar of the left hand, bar of the right hand)")
@@ -199,19 +171,13 @@ class Grippers(LeafSystem):
 
     def initial_state(self, holds) -> np.ndarray:
         """The state with each hand CLOSED on ``holds[h]`` (bar index) or OPEN (-1)."""
-        holds = self._check_holds(holds)
+        holds = self.check_holds(holds)
         return np.concatenate(
             [
                 GRIPPER.zeros(mode=GripperMode.CLOSED if bar >= 0 else GripperMode.OPEN, bar=bar)
                 for bar in holds
             ]
         )
-
-    def set_initial_holds(self, context, holds) -> None:
-        """Set the initial holds (parameter) in ``context`` (this system's) and the state to match."""
-        context.get_mutable_numeric_parameter(self._initial).SetFromVector(self._check_holds(holds))
-        context.get_mutable_discrete_state(self._xd).SetFromVector(self.initial_state(holds))
-        context.get_mutable_discrete_state(self._forces).SetZero()
 
     def nearest_bar(self, p) -> tuple[int, float]:
         d = np.hypot(*(self.bars - np.asarray(p, float)).T)
@@ -226,26 +192,17 @@ class Grippers(LeafSystem):
         n = float(np.hypot(*f))
         return f if n <= g.jaw_force_limit_n else f * (g.jaw_force_limit_n / n)
 
-    # -- events ----------------------------------------------------------------------------------
-    def _initialize(self, context, discrete_state):
-        holds = context.get_numeric_parameter(self._initial).get_value()
-        discrete_state.get_mutable_vector(self._xd).SetFromVector(self.initial_state(holds))
-        discrete_state.get_mutable_vector(self._forces).SetZero()  # the initial state's jaw forces
-        # a new plant context has every hold constraint active: the initial holds must be applied
-        return EventStatus.ReachedTermination(self, HOLDS_CHANGED)
-
-    def _update(self, context, discrete_state):
-        g = self.gripper_params
-        xd0 = context.get_discrete_state(self._xd).get_value()
-        cmd = self._cmd.Eval(context)
-        busy = [not self._steady(xd0, h, cmd[h] > 0.5) for h in (0, 1)]
+    def step(self, xd0, cmd, t: float, ladder_state) -> np.ndarray | None:
+        """One sample at ``t`` from the state ``xd0`` under the commands ``cmd`` (2): the new state, or None
+        if nothing moves (no jaw force, no transition; the common case). ``ladder_state()`` returns the
+        physical ladder state (called only if needed)."""
+        busy = [not self.steady(xd0, h, cmd[h] > 0.5) for h in (0, 1)]
         if not any(busy):
-            return EventStatus.Succeeded()  # nothing moves: no jaw force, no transition (the common case)
-        t = context.get_time()
-        xd = xd0.copy()
-        x = self._x.Eval(context)
+            return None
+        g = self.gripper_params
+        xd = np.array(xd0, float)
+        x = ladder_state()
         P, V = hand_positions(self.robot, x), hand_velocities(self.robot, x)
-        holds_before = self._holds(xd)
         for h, hand in enumerate(_HANDS):
             if not busy[h]:
                 continue
@@ -280,15 +237,10 @@ class Grippers(LeafSystem):
             mode, bar = int(round(GRIPPER.read(gh, "mode"))), int(round(GRIPPER.read(gh, "bar")))
             # the force held over the coming sample, from the state now
             GRIPPER.write(gh, jaw_force=self._jaw_force(mode, bar, P[h], V[h]))
-        discrete_state.get_mutable_vector(self._xd).SetFromVector(xd)
-        discrete_state.get_mutable_vector(self._forces).SetFromVector(self._jaw_forces(xd))
-        if self._holds(xd) != holds_before:
-            # the plant's constraints must follow: the traverse simulator applies them and resumes
-            return EventStatus.ReachedTermination(self, HOLDS_CHANGED)
-        return EventStatus.Succeeded()
+        return xd
 
     @staticmethod
-    def _steady(xd, hand: int, close: bool) -> bool:
+    def steady(xd, hand: int, close: bool) -> bool:
         """Nothing to do this sample for ``hand``: no jaw force acting and no transition possible."""
         mode = xd[_MODE[hand]]
         f = xd[_JAW_FORCE[hand]]
@@ -296,23 +248,107 @@ class Grippers(LeafSystem):
             return False
         return (not close and mode == _OPEN_MODE) or (close and mode in _HELD_MODES)
 
-    # -- outputs ---------------------------------------------------------------------------------
     @staticmethod
-    def _holds(xd) -> tuple[int, int]:
+    def holds(xd) -> tuple[int, int]:
+        """The bar each hand holds (CLOSED), -1 for none."""
         out = [int(round(xd[_BAR[h]])) if round(xd[_MODE[h]]) == GripperMode.CLOSED else -1 for h in (0, 1)]
         return out[0], out[1]
 
-    def _calc_holds(self, context, output) -> None:
-        output.SetFromVector(self._holds(context.get_discrete_state(self._xd).get_value()))
-
-    def _calc_modes(self, context, output) -> None:
-        xd = context.get_discrete_state(self._xd).get_value()
-        output.SetFromVector(xd[_MODE])
+    @staticmethod
+    def modes(xd) -> np.ndarray:
+        return xd[_MODE]
 
     @staticmethod
-    def _jaw_forces(xd) -> np.ndarray:
+    def jaw_forces(xd) -> np.ndarray:
         """The ``jaw_forces`` vector (:data:`~brach_drake.traverse.plant.JAW_FORCES`) of a gripper state."""
         return np.concatenate([xd[_JAW_FORCE[0]], xd[_JAW_FORCE[1]]])
+
+
+class Grippers(LeafSystem):
+    """The two grippers' logic and jaw forces (see the module docstring).
+
+    Parameter: the initial holds (bar per hand, -1 none), set into the state by an initialization event.
+
+    Input ports:
+        ``ladder_state`` (10): the physical ladder state (:data:`~brach_drake.traverse.plant.LADDER_STATE`).
+        ``command`` (2): per hand (left, right), > 0.5 to close, otherwise open.
+    Output ports:
+        ``holds`` (2): the bar each hand holds (CLOSED), -1 for none: the plant's hold constraints follow it.
+        ``modes`` (2): the :class:`GripperMode` of each hand.
+        ``jaw_forces`` (4, :data:`~brach_drake.traverse.plant.JAW_FORCES`): non-zero only while SEATING.
+        ``gripper_state`` (:data:`GRIPPER_STATE`): the whole state, for logs (``GripperReading.of()``).
+    """
+
+    def __init__(
+        self, ladder_plant: LadderPlant, params: GripperParams | None = None, initial_holds=(-1, -1)
+    ):
+        super().__init__()
+        self.logic = GripperLogic(ladder_plant.params, ladder_plant.bar_positions, params)
+        logic = self.logic
+        self.gripper_params, self.robot, self.bars = logic.gripper_params, logic.robot, logic.bars
+        self._x = self.DeclareVectorInputPort("ladder_state", NUM_STATES)
+        self._cmd = self.DeclareVectorInputPort("command", 2)
+        self._initial = self.DeclareNumericParameter(BasicVector(self._check_holds(initial_holds)))
+        self._xd = self.DeclareDiscreteState(self.initial_state(initial_holds))
+        self.DeclareInitializationDiscreteUpdateEvent(self._initialize)
+        self.DeclarePeriodicDiscreteUpdateEvent(self.gripper_params.period_s, 0.0, self._update)
+        ticket = {self.xd_ticket()}
+        self.DeclareVectorOutputPort("holds", BasicVector(2), self._calc_holds, prerequisites_of_calc=ticket)
+        self.DeclareVectorOutputPort("modes", BasicVector(2), self._calc_modes, prerequisites_of_calc=ticket)
+        # the jaw forces again, as a state of their own so that the port is a copy computed in C++ (the plant
+        # reads it at every step); _update keeps it equal to the gripper states' jaw_force fields
+        self._forces = self.DeclareDiscreteState(JAW_FORCES.size)
+        self.DeclareStateOutputPort("jaw_forces", self._forces)
+        self.DeclareStateOutputPort("gripper_state", self._xd)  # a copy of the state, computed in C++
+
+    # -- helpers ---------------------------------------------------------------------------------
+    def _check_holds(self, holds) -> np.ndarray:
+        return self.logic.check_holds(holds)
+
+    def initial_state(self, holds) -> np.ndarray:
+        """The state with each hand CLOSED on ``holds[h]`` (bar index) or OPEN (-1)."""
+        return self.logic.initial_state(holds)
+
+    def set_initial_holds(self, context, holds) -> None:
+        """Set the initial holds (parameter) in ``context`` (this system's) and the state to match."""
+        context.get_mutable_numeric_parameter(self._initial).SetFromVector(self._check_holds(holds))
+        context.get_mutable_discrete_state(self._xd).SetFromVector(self.initial_state(holds))
+        context.get_mutable_discrete_state(self._forces).SetZero()
+
+    def nearest_bar(self, p) -> tuple[int, float]:
+        return self.logic.nearest_bar(p)
+
+    # -- events ----------------------------------------------------------------------------------
+    def _initialize(self, context, discrete_state):
+        holds = context.get_numeric_parameter(self._initial).get_value()
+        discrete_state.get_mutable_vector(self._xd).SetFromVector(self.initial_state(holds))
+        discrete_state.get_mutable_vector(self._forces).SetZero()  # the initial state's jaw forces
+        # a new plant context has every hold constraint active: the initial holds must be applied
+        return EventStatus.ReachedTermination(self, HOLDS_CHANGED)
+
+    def _update(self, context, discrete_state):
+        xd = self.logic.step(
+            context.get_discrete_state(self._xd).get_value(),
+            self._cmd.Eval(context),
+            context.get_time(),
+            lambda: self._x.Eval(context),
+        )
+        if xd is None:
+            return EventStatus.Succeeded()  # nothing moves: no jaw force, no transition (the common case)
+        holds_before = self.logic.holds(context.get_discrete_state(self._xd).get_value())
+        discrete_state.get_mutable_vector(self._xd).SetFromVector(xd)
+        discrete_state.get_mutable_vector(self._forces).SetFromVector(self.logic.jaw_forces(xd))
+        if self.logic.holds(xd) != holds_before:
+            # the plant's constraints must follow: the traverse simulator applies them and resumes
+            return EventStatus.ReachedTermination(self, HOLDS_CHANGED)
+        return EventStatus.Succeeded()
+
+    # -- outputs ---------------------------------------------------------------------------------
+    def _calc_holds(self, context, output) -> None:
+        output.SetFromVector(self.logic.holds(context.get_discrete_state(self._xd).get_value()))
+
+    def _calc_modes(self, context, output) -> None:
+        output.SetFromVector(self.logic.modes(context.get_discrete_state(self._xd).get_value()))
 
 
 HOLDS_CHANGED = (
@@ -354,5 +390,6 @@ __all__ = [
     "HOLDS_CHANGED",
     "GripperReading",
     "Grippers",
+    "GripperLogic",
     "build_ladder_with_grippers",
 ]

@@ -35,6 +35,7 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 from enum import IntEnum
+from typing import Protocol
 
 import numpy as np
 from pydrake.all import (
@@ -57,6 +58,8 @@ __all__ = [
     "SwingStatus",
     "SequencerParams",
     "Sequencer",
+    "SequenceLogic",
+    "SequencerInputs",
     "SwingRecord",
     "sequencer_state_layout",
     "SWING_RECORD",
@@ -243,6 +246,352 @@ class SwingRecord:
         return self.status == SwingStatus.CAUGHT
 
 
+class SequencerInputs(Protocol):
+    """What the sequencing logic reads at a sample (evaluated only when it needs it)."""
+
+    def ladder_state(self) -> np.ndarray: ...  # the physical ladder state (10)
+
+    def gripper_state(self) -> np.ndarray: ...  # GRIPPER_STATE
+
+    def catch_time_s(self) -> float: ...  # the controller's predicted approach (s after the release), NaN: T
+
+    def catch_gap_m(self) -> float: ...  # its predicted nearest distance (m), NaN: none
+
+
+class SequenceLogic:
+    """The sequencer's logic on plain values (module docstring): the references of a discrete state at a
+    time, and the discrete update. :class:`Sequencer` is it as a Drake system; the traverse's fused 1 kHz
+    core (:class:`~brach_drake.traverse.core.TraverseCore`) runs the same logic inside its one update.
+    """
+
+    def __init__(
+        self,
+        params: RobotParams,
+        ladder: Ladder,
+        plans,
+        sequencer_params: SequencerParams | None = None,
+        model_params: RobotParams | None = None,
+    ):
+        """``params``: the robot (geometry, capture radius); ``model_params``: the controller's nominal model
+        for the hold torque (default ``params``)."""
+        self.robot, self.ladder = params, ladder
+        self.sp = sequencer_params or SequencerParams()
+        if not isinstance(self.sp, SequencerParams):
+            raise ValueError(f"Sequencer: sequencer_params = {self.sp!r}: must be a SequencerParams")
+        if model_params is not None and not isinstance(model_params, RobotParams):
+            raise ValueError(f"Sequencer: model_params = {model_params!r}: must be RobotParams or None")
+        model = model_params or params
+        self._model = SwingModel(model) if self.sp.hold_gravity_compensation else None
+        self._hold_torque_memo: tuple[bytes | None, np.ndarray] = (None, np.zeros(2))  # not state: a cache
+        n = ladder.num_bars - 2
+        if n < 1:
+            raise ValueError(f"Sequencer: a traverse needs at least 3 bars; the ladder has {ladder.num_bars}")
+        plans = list(plans)
+        if len(plans) != n:
+            raise ValueError(
+                f"Sequencer: {len(plans)} plans for {n} swings; need one per swing (plan_ladder)"
+            )
+        self.plans = plans
+        self.refs = as_references(plans)
+        self._durations = [r.duration_s for r in self.refs]
+        self.num_swings = n
+        self.bars = ladder.bar_positions
+        self.state_layout = sequencer_state_layout(n)
+        # where the fields read at every sample are (index of a scalar, slice of a vector)
+        self._i = {
+            f: self.state_layout.index(f) if f not in ("q_start", "q_target") else self.state_layout.slice(f)
+            for f in (
+                "phase", "swing", "holding_hand", "t_phase_s", "q_start", "q_target", "t_release_s",
+                "attempt", "t_attempt_s", "t_close_s",
+            )
+        }
+        self._i_hold, self._i_swing, self._i_release = (
+            self._i[f] for f in ("holding_hand", "swing", "t_release_s")
+        )
+        self._capture_radius_m = params.capture_radius_m
+        self._i_mode_start = [
+            GRIPPER_STATE.slice(hand).start + GRIPPER.index("mode_start_s") for hand in GRIPPER_STATE.fields
+        ]
+        self._i_mode = [
+            GRIPPER_STATE.slice(hand).start + GRIPPER.index("mode") for hand in GRIPPER_STATE.fields
+        ]
+
+    def default_state(self) -> np.ndarray:
+        """The discrete state before the initialization (PREPARE of swing 0 at its q0)."""
+        q0 = self.refs[0].x0[_Q]
+        return self.state_layout.zeros(phase=Phase.PREPARE, q_start=q0, q_target=q0, attempt=1, t_close_s=-1)
+
+    # -- reference ---------------------------------------------------------------------------------
+    def _catch_time(self, inputs: SequencerInputs, k: int) -> float:
+        """When the swing hand should arrive (s after the release): the controller's prediction or T."""
+        t = inputs.catch_time_s()
+        return t if math.isfinite(t) else self._durations[k]
+
+    def _close_due(self, xd, tau: float, t_catch: float) -> bool:
+        """The current attempt's close command is due at swing time ``tau`` for an approach at ``t_catch``:
+        closing (``close_lead_s``, starting on the gripper's next sample) then ends at the approach. Only an
+        approach of this attempt counts (at least ``close_lead_s`` after its start: right after a miss the
+        controller's new plan may not be in effect yet), and only in the attempt's second half (the early,
+        far-off turns of a pushed swing are no approaches)."""
+        sp, i = self.sp, self._i
+        tau_attempt = xd[i["t_attempt_s"]] - xd[i["t_release_s"]]
+        return (
+            t_catch >= tau_attempt + sp.close_lead_s - _EPS_S
+            and tau >= 0.5 * (tau_attempt + t_catch) - _EPS_S
+            and tau + sp.period_s >= t_catch - sp.close_lead_s - _EPS_S
+        )
+
+    def reference_at(self, xd, t: float) -> dict[str, np.ndarray]:
+        """All desired signals at time ``t`` for discrete state ``xd`` (swing coordinates of the role)."""
+        ref = self.reference(xd, t)
+        return {
+            f: ref[sl] if f in _REF_VECTORS else float(ref[sl.start]) for f, sl in _REF_SLICES.items()
+        }
+
+    def reference(self, xd, t: float) -> np.ndarray:
+        """:meth:`reference_at` as one vector of layout ``_REFERENCE`` (what the ports read, every sample)."""
+        i = self._i
+        phase, k, hold = (
+            int(xd[i["phase"]]),
+            min(int(xd[i["swing"]]), self.num_swings - 1),
+            int(xd[i["holding_hand"]]),
+        )
+        swing_hand = 1 - hold
+        out = np.zeros(_REFERENCE.size)  # v, u zero unless set below
+        out[_R_CMD] = 1.0
+        out[_R_CLOCK_INDEX] = NO_SWING
+        active = 0.0
+        if phase == Phase.SWING:
+            ref, duration = self.refs[k], self._durations[k]
+            tau = t - xd[i["t_release_s"]]
+            out[_R_CLOCK_INDEX], out[_R_CLOCK_TIME] = float(k), tau
+            # the swing controller's first sample after the release is one period later (it reads the
+            # swing clock before this system's update); until then the hold controller's torque applies
+            active = 1.0 if tau >= self.sp.period_s - _EPS_S else 0.0
+            # the swing hand closes once its close command is latched for this attempt (:meth:`_update`)
+            out[_R_CMD.start + swing_hand] = 1.0 if xd[i["t_close_s"]] >= 0.0 else 0.0
+            # the plan's q (the branch x_hat is wrapped to); the hold controller idles, so no v, u
+            out[_REF_Q] = ref.q.value(min(max(tau, 0.0), duration)).ravel()
+        else:
+            qs, qt = xd[i["q_start"]], xd[i["q_target"]]
+            if phase in (Phase.PREPARE, Phase.DONE):
+                x = min(max((t - xd[i["t_phase_s"]]) / self.sp.reposition_s, 0.0), 1.0)
+                blend = 10 * x**3 - 15 * x**4 + 6 * x**5  # quintic: rest to rest
+                rate = (30 * x**2 - 60 * x**3 + 30 * x**4) / self.sp.reposition_s
+            else:  # FAILED: hold the shoulders where they were
+                blend, rate = 1.0, 0.0
+                out[_R_CMD.start + swing_hand] = 0.0
+            q = qs + (qt - qs) * blend
+            out[_REF_Q] = q
+            out[_R_V] = (qt - qs) * rate
+            both_hold = phase != Phase.FAILED
+            if both_hold and self._model is not None:
+                out[_R_U] = self._hold_torque(q)
+        out[_R_ACTIVE], out[_R_HOLD_ACTIVE] = active, 1.0 - active
+        out[_R_HOLD] = float(hold)
+        out[_R_ATTEMPT] = xd[i["attempt"]]
+        return out
+
+    def _hold_torque(self, q) -> np.ndarray:
+        # a pure function of q; q stays constant for hold_s, so remember the last value
+        key = q.tobytes()
+        if self._hold_torque_memo[0] != key:
+            self._hold_torque_memo = (key, hold_torque(self._model, q))
+        return self._hold_torque_memo[1]
+
+    def swing_state(self, xd, x_ladder, q_ref) -> np.ndarray:
+        """The swing state of ``x_ladder`` in the holding hand's coordinates of ``xd``, wrapped to the
+        reference angles ``q_ref`` (what the controllers read)."""
+        return swing_state(x_ladder, int(xd[self._i_hold]), branch=q_ref)
+
+    # -- sequencing --------------------------------------------------------------------------------
+    def _begin_prepare(self, xd, t: float, x_ladder, k: int, hold: int) -> None:
+        q0 = self.refs[k].x0[_Q]
+        qs = swing_state(x_ladder, hold, branch=q0)[_Q]
+        # Both hands hold: q1 and q1 + q2 + q3 are fixed by the bars; only the body angle moves.
+        qt = np.array([qs[0], q0[1], qs[1] + qs[2] - q0[1]])
+        self.state_layout.write(
+            xd, phase=Phase.PREPARE, swing=k, holding_hand=hold, t_phase_s=t, q_start=qs, q_target=qt,
+            attempt=1, t_close_s=-1.0,
+        )
+
+    def _hold_still(self, xd, t: float, x_ladder, phase: Phase, hold: int, branch=None) -> None:
+        q = swing_state(x_ladder, hold, branch=branch)[_Q]
+        self.state_layout.write(xd, phase=phase, t_phase_s=t, holding_hand=hold, q_start=q, q_target=q)
+
+    def initialized(self, xd0, t: float, x_ladder) -> np.ndarray:
+        """The state after the initialization event: PREPARE of swing 0 from ``x_ladder``."""
+        xd = np.array(xd0, float)
+        hold = int(self.state_layout.read(xd, "holding_hand"))
+        self._begin_prepare(xd, t, x_ladder, 0, hold)
+        return xd
+
+    def update(self, xd0, t: float, inputs: SequencerInputs) -> np.ndarray | None:
+        """The periodic update at ``t`` from the state ``xd0``: the new state, or None if it keeps its value
+        (the common case)."""
+        L = self.state_layout
+        phase = int(xd0[self._i["phase"]])
+        if phase in (Phase.DONE, Phase.FAILED) or (
+            phase == Phase.PREPARE
+            and t - xd0[self._i["t_phase_s"]] < self.sp.reposition_s + self.sp.hold_s - _EPS_S
+        ):
+            return None  # nothing to decide
+        if phase == Phase.SWING and not self._swing_needs_update(inputs, xd0, t):
+            return None  # no gripper result, no close due and no timeout in this attempt
+        xd = np.array(xd0, float)
+        s = L.view(xd.copy())
+        x = inputs.ladder_state()
+        phase, k, hold = int(s.phase), int(s.swing), int(s.holding_hand)
+        sp = self.sp
+        if phase == Phase.PREPARE:
+            if t - s.t_phase_s >= sp.reposition_s + sp.hold_s - _EPS_S:
+                L.write(xd, phase=Phase.SWING, t_release_s=t, attempt=1, t_attempt_s=t, t_close_s=-1.0)
+                self._write_record(xd, k, t_release_s=t, attempts=1)
+        elif phase == Phase.SWING:
+            swing_hand = 1 - hold
+            reading = GripperReading.of(inputs.gripper_state(), swing_hand)
+            target = k + 2
+            rec = SWING_RECORD.view(L.read(xd, f"swing_{k}"))
+            tau = t - s.t_release_s
+            # Only what the gripper did in this attempt counts (it still holds bar k at the release, and
+            # reports the last attempt's MISSED until it reopens).
+            result = reading.mode in (GripperMode.SEATING, GripperMode.CLOSED, GripperMode.MISSED) and (
+                reading.mode_start_s > s.t_attempt_s + _EPS_S
+            )
+            if result and rec.t_catch_s < s.t_attempt_s:  # this attempt's closing has just ended
+                error = (
+                    reading.gap_at_close_m if reading.bar == target else self._distance(x, swing_hand, target)
+                )
+                self._write_record(
+                    xd,
+                    k,
+                    t_catch_s=reading.mode_start_s,
+                    hand_error_m=error,
+                    hand_speed_mps=reading.speed_at_close_mps,
+                )
+            if result and reading.mode == GripperMode.CLOSED and reading.bar == target:
+                self._write_record(xd, k, status=SwingStatus.CAUGHT, jaw_work_j=reading.jaw_work_j)
+                if k + 1 < self.num_swings:
+                    self._begin_prepare(xd, t, x, k + 1, swing_hand)
+                else:
+                    L.write(xd, swing=k + 1)
+                    self._hold_still(xd, t, x, Phase.DONE, swing_hand)
+            elif result and reading.mode == GripperMode.CLOSED:  # on another bar: stop there
+                self._fail(xd0, xd, k, t, x, hold)
+            elif result and reading.mode == GripperMode.MISSED:
+                self._miss(xd0, xd, k, t, x, hold)
+            elif s.t_close_s < 0.0:  # no close command yet in this attempt
+                t_catch = self._catch_time(inputs, k)
+                if self._close_due(xd, tau, t_catch):
+                    gap = inputs.catch_gap_m()
+                    if math.isfinite(gap) and gap > sp.close_margin * self._capture_radius_m:
+                        self._write_record(xd, k, early_misses=rec.early_misses + 1)
+                        self._miss(xd0, xd, k, t, x, hold)
+                    else:
+                        L.write(xd, t_close_s=t)
+                elif self._attempt_timed_out(xd, tau, t_catch, k):
+                    self._miss(xd0, xd, k, t, x, hold)
+            elif t - s.t_close_s > sp.close_lead_s + sp.catch_timeout_s:  # closed, but no result in time
+                self._miss(xd0, xd, k, t, x, hold)
+        return xd
+
+    def _attempt_timed_out(self, xd, tau: float, t_catch: float, k: int) -> bool:
+        """No close command in time: the first attempt by max(approach, T) + ``catch_timeout_s``, a retry
+        ``retry_timeout_s`` after it began."""
+        i, sp = self._i, self.sp
+        if xd[i["attempt"]] <= 1:
+            return tau > max(t_catch, self._durations[k]) + sp.catch_timeout_s
+        return xd[i["t_release_s"]] + tau - xd[i["t_attempt_s"]] > sp.retry_timeout_s
+
+    def _miss(self, xd0, xd, k: int, t: float, x, hold: int) -> None:
+        """The current attempt missed: begin the next one (holding hand closed, swing gripper reopened), or
+        after the last, fail (``xd0``: the state before this update)."""
+        L = self.state_layout
+        attempt = int(L.read(xd, "attempt"))
+        if attempt < self.sp.max_attempts:
+            L.write(xd, attempt=attempt + 1, t_attempt_s=t, t_close_s=-1.0)
+            self._write_record(xd, k, attempts=attempt + 1)
+        else:
+            self._fail(xd0, xd, k, t, x, hold)
+
+    def _fail(self, xd0, xd, k: int, t: float, x, hold: int) -> None:
+        """The swing is missed for good: FAILED, the holding hand holds and the shoulders hold still."""
+        self._write_record(xd, k, status=SwingStatus.MISSED)
+        if SWING_RECORD.read(self.state_layout.read(xd, f"swing_{k}"), "t_catch_s") == 0.0:
+            self._write_record(xd, k, t_catch_s=t, hand_error_m=self._distance(x, 1 - hold, k + 2))
+        branch = self.reference_at(xd0, t)["q"]
+        self._hold_still(xd, t, x, Phase.FAILED, hold, branch)
+
+    def _swing_needs_update(self, inputs: SequencerInputs, xd, t: float) -> bool:
+        """False only if the SWING update below would change nothing: no closing of the swing hand's gripper
+        has ended in this attempt, and no close command or timeout is due."""
+        i = self._i
+        k = int(xd[self._i_swing])
+        swing_hand = 1 - int(xd[self._i_hold])
+        g = inputs.gripper_state()
+        mode = g[self._i_mode[swing_hand]]
+        if mode != _OPEN_MODE and mode != _CLOSING_MODE:
+            if g[self._i_mode_start[swing_hand]] > xd[i["t_attempt_s"]] + _EPS_S:
+                return True
+        tau = t - xd[self._i_release]
+        if xd[i["t_close_s"]] >= 0.0:
+            return t - xd[i["t_close_s"]] > self.sp.close_lead_s + self.sp.catch_timeout_s
+        t_catch = self._catch_time(inputs, k)
+        return self._close_due(xd, tau, t_catch) or self._attempt_timed_out(xd, tau, t_catch, k)
+
+    def _distance(self, x_ladder, hand: int, bar: int) -> float:
+        return float(np.hypot(*(hand_positions(self.robot, x_ladder)[hand] - self.bars[bar])))
+
+    def _write_record(self, xd, k: int, **fields) -> None:
+        SWING_RECORD.write(xd[self.state_layout.slice(f"swing_{k}")], **fields)
+
+    # -- decoding ----------------------------------------------------------------------------------
+    def records(self, xd) -> list[SwingRecord]:
+        """The swings' records from a sequencer state."""
+        out = []
+        for k in range(self.num_swings):
+            r = SWING_RECORD.view(self.state_layout.read(xd, f"swing_{k}"))
+            out.append(
+                SwingRecord(
+                    k,
+                    SwingStatus(int(r.status)),
+                    r.t_release_s,
+                    r.t_catch_s,
+                    r.hand_error_m,
+                    r.hand_speed_mps,
+                    r.jaw_work_j,
+                    int(r.attempts),
+                    int(r.early_misses),
+                )
+            )
+        return out
+
+    def phase_of(self, xd) -> Phase:
+        return Phase(int(self.state_layout.read(xd, "phase")))
+
+
+class _PortInputs:
+    """:class:`SequencerInputs` from a :class:`Sequencer`'s input ports in a context."""
+
+    __slots__ = ("_system", "_context")
+
+    def __init__(self, system: Sequencer, context):
+        self._system, self._context = system, context
+
+    def ladder_state(self) -> np.ndarray:
+        return self._system._x.Eval(self._context)
+
+    def gripper_state(self) -> np.ndarray:
+        return self._system._g.Eval(self._context)
+
+    def catch_time_s(self) -> float:
+        return float(self._system._t_catch.Eval(self._context)[0])
+
+    def catch_gap_m(self) -> float:
+        gap = self._system._gap
+        return float(gap.Eval(self._context)[0]) if gap.HasValue(self._context) else math.nan
+
+
 class Sequencer(LeafSystem):
     """Sequencing of the swings along a ladder (see the module docstring).
 
@@ -300,54 +649,13 @@ class Sequencer(LeafSystem):
         """``params``: the robot (geometry, capture radius); ``model_params``: the controller's nominal model
         for the hold torque (default ``params``)."""
         super().__init__()
-        self.robot, self.ladder = params, ladder
-        self.sp = sequencer_params or SequencerParams()
-        if not isinstance(self.sp, SequencerParams):
-            raise ValueError(f"Sequencer: sequencer_params = {self.sp!r}: must be a SequencerParams")
-        if model_params is not None and not isinstance(model_params, RobotParams):
-            raise ValueError(f"Sequencer: model_params = {model_params!r}: must be RobotParams or None")
-        model = model_params or params
-        self._model = SwingModel(model) if self.sp.hold_gravity_compensation else None
-        self._hold_torque_memo: tuple[bytes | None, np.ndarray] = (None, np.zeros(2))  # not state: a cache
-        n = ladder.num_bars - 2
-        if n < 1:
-            raise ValueError(f"Sequencer: a traverse needs at least 3 bars; the ladder has {ladder.num_bars}")
-        plans = list(plans)
-        if len(plans) != n:
-            raise ValueError(
-                f"Sequencer: {len(plans)} plans for {n} swings; need one per swing (plan_ladder)"
-            )
-        self.plans = plans
-        self.refs = as_references(plans)
-        self._durations = [r.duration_s for r in self.refs]
-        self.num_swings = n
-        self.bars = ladder.bar_positions
-        self.state_layout = sequencer_state_layout(n)
-        # where the fields read at every sample are (index of a scalar, slice of a vector)
-        self._i = {
-            f: self.state_layout.index(f) if f not in ("q_start", "q_target") else self.state_layout.slice(f)
-            for f in (
-                "phase", "swing", "holding_hand", "t_phase_s", "q_start", "q_target", "t_release_s",
-                "attempt", "t_attempt_s", "t_close_s",
-            )
-        }
-        self._i_hold, self._i_swing, self._i_release = (
-            self._i[f] for f in ("holding_hand", "swing", "t_release_s")
-        )
-        self._capture_radius_m = params.capture_radius_m
-        self._i_mode_start = [
-            GRIPPER_STATE.slice(hand).start + GRIPPER.index("mode_start_s") for hand in GRIPPER_STATE.fields
-        ]
-        self._i_mode = [
-            GRIPPER_STATE.slice(hand).start + GRIPPER.index("mode") for hand in GRIPPER_STATE.fields
-        ]
+        self.logic = SequenceLogic(params, ladder, plans, sequencer_params, model_params)
+        self._i_hold = self.logic.state_layout.index("holding_hand")
         self._x = self.DeclareVectorInputPort("ladder_state", NUM_STATES)
         self._g = self.DeclareVectorInputPort("gripper_state", GRIPPER_STATE.size)
         self._t_catch = self.DeclareVectorInputPort("predicted_catch_time_s", 1)
         self._gap = self.DeclareVectorInputPort("predicted_catch_gap_m", 1)
-        q0 = self.refs[0].x0[_Q]
-        init = self.state_layout.zeros(phase=Phase.PREPARE, q_start=q0, q_target=q0, attempt=1, t_close_s=-1)
-        self._xd = self.DeclareDiscreteState(init)
+        self._xd = self.DeclareDiscreteState(self.logic.default_state())
         self.DeclareInitializationDiscreteUpdateEvent(self._initialize)
         self.DeclarePeriodicDiscreteUpdateEvent(self.sp.period_s, 0.0, self._update)
         # The references are computed once per context change, as the ``signals`` port (Drake caches an output
@@ -371,91 +679,40 @@ class Sequencer(LeafSystem):
         )
         self.DeclareStateOutputPort("sequencer_state", self._xd)  # a copy of the state, computed in C++
 
-    # -- reference ---------------------------------------------------------------------------------
-    def _catch_time(self, context, k: int) -> float:
-        """When the swing hand should arrive (s after the release): the controller's prediction or T."""
-        t = float(self._t_catch.Eval(context)[0])
-        return t if math.isfinite(t) else self._durations[k]
+    # -- the logic's facts, for the simulator and the results --------------------------------------
+    @property
+    def sp(self) -> SequencerParams:
+        return self.logic.sp
 
-    def _predicted_gap(self, context) -> float:
-        """The controller's predicted nearest-approach distance (m), NaN if it has none."""
-        return float(self._gap.Eval(context)[0]) if self._gap.HasValue(context) else math.nan
+    @property
+    def plans(self) -> list:
+        return self.logic.plans
 
-    def _close_due(self, xd, tau: float, t_catch: float) -> bool:
-        """The current attempt's close command is due at swing time ``tau`` for an approach at ``t_catch``:
-        closing (``close_lead_s``, starting on the gripper's next sample) then ends at the approach. Only an
-        approach of this attempt counts (at least ``close_lead_s`` after its start: right after a miss the
-        controller's new plan may not be in effect yet), and only in the attempt's second half (the early,
-        far-off turns of a pushed swing are no approaches)."""
-        sp, i = self.sp, self._i
-        tau_attempt = xd[i["t_attempt_s"]] - xd[i["t_release_s"]]
-        return (
-            t_catch >= tau_attempt + sp.close_lead_s - _EPS_S
-            and tau >= 0.5 * (tau_attempt + t_catch) - _EPS_S
-            and tau + sp.period_s >= t_catch - sp.close_lead_s - _EPS_S
-        )
+    @property
+    def state_layout(self) -> Layout:
+        return self.logic.state_layout
+
+    @property
+    def num_swings(self) -> int:
+        return self.logic.num_swings
 
     def reference_at(self, xd, t: float) -> dict[str, np.ndarray]:
-        """All desired signals at time ``t`` for discrete state ``xd`` (swing coordinates of the role)."""
-        ref = self._reference(xd, t)
-        return {
-            f: ref[sl] if f in _REF_VECTORS else float(ref[sl.start]) for f, sl in _REF_SLICES.items()
-        }
+        return self.logic.reference_at(xd, t)
 
-    def _reference(self, xd, t: float) -> np.ndarray:
-        """:meth:`reference_at` as one vector of layout ``_REFERENCE`` (what the ports read, every sample)."""
-        i = self._i
-        phase, k, hold = (
-            int(xd[i["phase"]]),
-            min(int(xd[i["swing"]]), self.num_swings - 1),
-            int(xd[i["holding_hand"]]),
-        )
-        swing_hand = 1 - hold
-        out = np.zeros(_REFERENCE.size)  # v, u zero unless set below
-        out[_R_CMD] = 1.0
-        out[_R_CLOCK_INDEX] = NO_SWING
-        active = 0.0
-        if phase == Phase.SWING:
-            ref, duration = self.refs[k], self._durations[k]
-            tau = t - xd[i["t_release_s"]]
-            out[_R_CLOCK_INDEX], out[_R_CLOCK_TIME] = float(k), tau
-            # the swing controller's first sample after the release is one period later (it reads the
-            # swing clock before this system's update); until then the hold controller's torque applies
-            active = 1.0 if tau >= self.sp.period_s - _EPS_S else 0.0
-            # the swing hand closes once its close command is latched for this attempt (:meth:`_update`)
-            out[_R_CMD.start + swing_hand] = 1.0 if xd[i["t_close_s"]] >= 0.0 else 0.0
-            # the plan's q (the branch x_hat is wrapped to); the hold controller idles, so no v, u
-            out[_REF_Q] = ref.q.value(min(max(tau, 0.0), duration)).ravel()
-        else:
-            qs, qt = xd[i["q_start"]], xd[i["q_target"]]
-            if phase in (Phase.PREPARE, Phase.DONE):
-                x = min(max((t - xd[i["t_phase_s"]]) / self.sp.reposition_s, 0.0), 1.0)
-                blend = 10 * x**3 - 15 * x**4 + 6 * x**5  # quintic: rest to rest
-                rate = (30 * x**2 - 60 * x**3 + 30 * x**4) / self.sp.reposition_s
-            else:  # FAILED: hold the shoulders where they were
-                blend, rate = 1.0, 0.0
-                out[_R_CMD.start + swing_hand] = 0.0
-            q = qs + (qt - qs) * blend
-            out[_REF_Q] = q
-            out[_R_V] = (qt - qs) * rate
-            both_hold = phase != Phase.FAILED
-            if both_hold and self._model is not None:
-                out[_R_U] = self._hold_torque(q)
-        out[_R_ACTIVE], out[_R_HOLD_ACTIVE] = active, 1.0 - active
-        out[_R_HOLD] = float(hold)
-        out[_R_ATTEMPT] = xd[i["attempt"]]
-        return out
+    def records(self, xd) -> list[SwingRecord]:
+        return self.logic.records(xd)
 
-    def _hold_torque(self, q) -> np.ndarray:
-        # a pure function of q; q stays constant for hold_s, so remember the last value
-        key = q.tobytes()
-        if self._hold_torque_memo[0] != key:
-            self._hold_torque_memo = (key, hold_torque(self._model, q))
-        return self._hold_torque_memo[1]
+    def phase_of(self, xd) -> Phase:
+        return self.logic.phase_of(xd)
 
+    def state(self, context) -> np.ndarray:
+        """The discrete state in ``context`` (this system's)."""
+        return context.get_discrete_state(self._xd).get_value().copy()
+
+    # -- ports and events --------------------------------------------------------------------------
     def _calc_signals(self, context, output) -> None:
         xd = context.get_discrete_state(self._xd).get_value()
-        output.SetFromVector(self._reference(xd, context.get_time()))
+        output.SetFromVector(self.logic.reference(xd, context.get_time()))
 
     def _make_calc(self, sl: slice):
         def calc(context, output):
@@ -464,177 +721,22 @@ class Sequencer(LeafSystem):
         return calc
 
     def _calc_swing_state(self, context, output) -> None:
-        hold = int(context.get_discrete_state(self._xd).get_value()[self._i_hold])
+        xd = context.get_discrete_state(self._xd).get_value()
         q_ref = self._signals.Eval(context)[_REF_Q]
-        output.SetFromVector(swing_state(self._x.Eval(context), hold, branch=q_ref))
-
-    # -- sequencing --------------------------------------------------------------------------------
-    def _begin_prepare(self, xd, t: float, x_ladder, k: int, hold: int) -> None:
-        q0 = self.refs[k].x0[_Q]
-        qs = swing_state(x_ladder, hold, branch=q0)[_Q]
-        # Both hands hold: q1 and q1 + q2 + q3 are fixed by the bars; only the body angle moves.
-        qt = np.array([qs[0], q0[1], qs[1] + qs[2] - q0[1]])
-        self.state_layout.write(
-            xd, phase=Phase.PREPARE, swing=k, holding_hand=hold, t_phase_s=t, q_start=qs, q_target=qt,
-            attempt=1, t_close_s=-1.0,
-        )
-
-    def _hold_still(self, xd, t: float, x_ladder, phase: Phase, hold: int, branch=None) -> None:
-        q = swing_state(x_ladder, hold, branch=branch)[_Q]
-        self.state_layout.write(xd, phase=phase, t_phase_s=t, holding_hand=hold, q_start=q, q_target=q)
+        output.SetFromVector(self.logic.swing_state(xd, self._x.Eval(context), q_ref))
 
     def _initialize(self, context, discrete_state) -> None:
-        xd = context.get_discrete_state(self._xd).get_value().copy()
-        hold = int(self.state_layout.read(xd, "holding_hand"))
-        self._begin_prepare(xd, context.get_time(), self._x.Eval(context), 0, hold)
+        xd = self.logic.initialized(
+            context.get_discrete_state(self._xd).get_value(), context.get_time(), self._x.Eval(context)
+        )
         discrete_state.get_mutable_vector(self._xd).SetFromVector(xd)
 
     def _update(self, context, discrete_state) -> None:
-        t = context.get_time()
-        L = self.state_layout
-        xd0 = context.get_discrete_state(self._xd).get_value()
-        phase = int(L.read(xd0, "phase"))
-        if phase in (Phase.DONE, Phase.FAILED) or (
-            phase == Phase.PREPARE
-            and t - L.read(xd0, "t_phase_s") < self.sp.reposition_s + self.sp.hold_s - _EPS_S
-        ):
-            return  # nothing to decide (the common case; the discrete state keeps its value)
-        if phase == Phase.SWING and not self._swing_needs_update(context, xd0, t):
-            return  # no gripper result, no close due and no timeout in this attempt
-        xd = xd0.copy()
-        s = L.view(xd.copy())
-        x = self._x.Eval(context)
-        phase, k, hold = int(s.phase), int(s.swing), int(s.holding_hand)
-        sp = self.sp
-        if phase == Phase.PREPARE:
-            if t - s.t_phase_s >= sp.reposition_s + sp.hold_s - _EPS_S:
-                L.write(xd, phase=Phase.SWING, t_release_s=t, attempt=1, t_attempt_s=t, t_close_s=-1.0)
-                self._write_record(xd, k, t_release_s=t, attempts=1)
-        elif phase == Phase.SWING:
-            swing_hand = 1 - hold
-            reading = GripperReading.of(self._g.Eval(context), swing_hand)
-            target = k + 2
-            rec = SWING_RECORD.view(L.read(xd, f"swing_{k}"))
-            tau = t - s.t_release_s
-            # Only what the gripper did in this attempt counts (it still holds bar k at the release, and
-            # reports the last attempt's MISSED until it reopens).
-            result = reading.mode in (GripperMode.SEATING, GripperMode.CLOSED, GripperMode.MISSED) and (
-                reading.mode_start_s > s.t_attempt_s + _EPS_S
-            )
-            if result and rec.t_catch_s < s.t_attempt_s:  # this attempt's closing has just ended
-                error = (
-                    reading.gap_at_close_m if reading.bar == target else self._distance(x, swing_hand, target)
-                )
-                self._write_record(
-                    xd,
-                    k,
-                    t_catch_s=reading.mode_start_s,
-                    hand_error_m=error,
-                    hand_speed_mps=reading.speed_at_close_mps,
-                )
-            if result and reading.mode == GripperMode.CLOSED and reading.bar == target:
-                self._write_record(xd, k, status=SwingStatus.CAUGHT, jaw_work_j=reading.jaw_work_j)
-                if k + 1 < self.num_swings:
-                    self._begin_prepare(xd, t, x, k + 1, swing_hand)
-                else:
-                    L.write(xd, swing=k + 1)
-                    self._hold_still(xd, t, x, Phase.DONE, swing_hand)
-            elif result and reading.mode == GripperMode.CLOSED:  # on another bar: stop there
-                self._fail(context, xd, k, t, x, hold)
-            elif result and reading.mode == GripperMode.MISSED:
-                self._miss(context, xd, k, t, x, hold)
-            elif s.t_close_s < 0.0:  # no close command yet in this attempt
-                t_catch = self._catch_time(context, k)
-                if self._close_due(xd, tau, t_catch):
-                    gap = self._predicted_gap(context)
-                    if math.isfinite(gap) and gap > sp.close_margin * self._capture_radius_m:
-                        self._write_record(xd, k, early_misses=rec.early_misses + 1)
-                        self._miss(context, xd, k, t, x, hold)
-                    else:
-                        L.write(xd, t_close_s=t)
-                elif self._attempt_timed_out(xd, tau, t_catch, k):
-                    self._miss(context, xd, k, t, x, hold)
-            elif t - s.t_close_s > sp.close_lead_s + sp.catch_timeout_s:  # closed, but no result in time
-                self._miss(context, xd, k, t, x, hold)
-        discrete_state.get_mutable_vector(self._xd).SetFromVector(xd)
-
-    def _attempt_timed_out(self, xd, tau: float, t_catch: float, k: int) -> bool:
-        """No close command in time: the first attempt by max(approach, T) + ``catch_timeout_s``, a retry
-        ``retry_timeout_s`` after it began."""
-        i, sp = self._i, self.sp
-        if xd[i["attempt"]] <= 1:
-            return tau > max(t_catch, self._durations[k]) + sp.catch_timeout_s
-        return xd[i["t_release_s"]] + tau - xd[i["t_attempt_s"]] > sp.retry_timeout_s
-
-    def _miss(self, context, xd, k: int, t: float, x, hold: int) -> None:
-        """The current attempt missed: begin the next one (holding hand closed, swing gripper reopened), or
-        after the last, fail."""
-        L = self.state_layout
-        attempt = int(L.read(xd, "attempt"))
-        if attempt < self.sp.max_attempts:
-            L.write(xd, attempt=attempt + 1, t_attempt_s=t, t_close_s=-1.0)
-            self._write_record(xd, k, attempts=attempt + 1)
-        else:
-            self._fail(context, xd, k, t, x, hold)
-
-    def _fail(self, context, xd, k: int, t: float, x, hold: int) -> None:
-        """The swing is missed for good: FAILED, the holding hand holds and the shoulders hold still."""
-        self._write_record(xd, k, status=SwingStatus.MISSED)
-        if SWING_RECORD.read(self.state_layout.read(xd, f"swing_{k}"), "t_catch_s") == 0.0:
-            self._write_record(xd, k, t_catch_s=t, hand_error_m=self._distance(x, 1 - hold, k + 2))
-        branch = self.reference_at(context.get_discrete_state(self._xd).get_value(), t)["q"]
-        self._hold_still(xd, t, x, Phase.FAILED, hold, branch)
-
-    def _swing_needs_update(self, context, xd, t: float) -> bool:
-        """False only if the SWING update below would change nothing: no closing of the swing hand's gripper
-        has ended in this attempt, and no close command or timeout is due."""
-        i = self._i
-        k = int(xd[self._i_swing])
-        swing_hand = 1 - int(xd[self._i_hold])
-        g = self._g.Eval(context)
-        mode = g[self._i_mode[swing_hand]]
-        if mode != _OPEN_MODE and mode != _CLOSING_MODE:
-            if g[self._i_mode_start[swing_hand]] > xd[i["t_attempt_s"]] + _EPS_S:
-                return True
-        tau = t - xd[self._i_release]
-        if xd[i["t_close_s"]] >= 0.0:
-            return t - xd[i["t_close_s"]] > self.sp.close_lead_s + self.sp.catch_timeout_s
-        t_catch = self._catch_time(context, k)
-        return self._close_due(xd, tau, t_catch) or self._attempt_timed_out(xd, tau, t_catch, k)
-
-    def _distance(self, x_ladder, hand: int, bar: int) -> float:
-        return float(np.hypot(*(hand_positions(self.robot, x_ladder)[hand] - self.bars[bar])))
-
-    def _write_record(self, xd, k: int, **fields) -> None:
-        SWING_RECORD.write(xd[self.state_layout.slice(f"swing_{k}")], **fields)
-
-    # -- decoding ----------------------------------------------------------------------------------
-    def records(self, xd) -> list[SwingRecord]:
-        """The swings' records from a sequencer state."""
-        out = []
-        for k in range(self.num_swings):
-            r = SWING_RECORD.view(self.state_layout.read(xd, f"swing_{k}"))
-            out.append(
-                SwingRecord(
-                    k,
-                    SwingStatus(int(r.status)),
-                    r.t_release_s,
-                    r.t_catch_s,
-                    r.hand_error_m,
-                    r.hand_speed_mps,
-                    r.jaw_work_j,
-                    int(r.attempts),
-                    int(r.early_misses),
-                )
-            )
-        return out
-
-    def phase_of(self, xd) -> Phase:
-        return Phase(int(self.state_layout.read(xd, "phase")))
-
-    def state(self, context) -> np.ndarray:
-        """The discrete state in ``context`` (this system's)."""
-        return context.get_discrete_state(self._xd).get_value().copy()
+        xd = self.logic.update(
+            context.get_discrete_state(self._xd).get_value(), context.get_time(), _PortInputs(self, context)
+        )
+        if xd is not None:
+            discrete_state.get_mutable_vector(self._xd).SetFromVector(xd)
 
 
 def add_signal_demultiplexer(builder: DiagramBuilder, sequencer: Sequencer) -> dict[str, OutputPort]:
