@@ -256,3 +256,24 @@ def law_distances(c, arm_length, bar, x0, t0, step_s, t_knots, x_knots, u_knots,
         x[0] += step_s * x[3]
         x[1] += step_s * x[4]
         x[2] += step_s * x[5]
+
+
+@njit(cache=True)
+def hold_torque(c, arm_length, singular_ratio, q0, q1, q2):
+    """The minimum-norm shoulder torques (tau2, tau3) holding the closed chain at rest in q (both hands
+    hold; :func:`brach_drake.traverse.sequencer.hold_torque`, the Drake-plant reference): at rest
+    G(q) = B tau + J^T lambda (eq. 1), so tau = B^T n (n^T G) / |B^T n|^2 with n = j x k the free direction
+    of the trailing hand's 2x3 Jacobian J = [j; k] (closed form, ``kinematics.hand_jacobian``) and
+    G = h(q, 0). (0, 0) where |B^T n|^2 < ``singular_ratio`` |n|^2 (the shoulders cannot move the chain).
+    """
+    h0, h1, h2 = mass_and_bias(c, q0, q1, q2, 0.0, 0.0, 0.0)[6:]
+    s = q0 + q1 + q2
+    cs, ss, c1, s1 = math.cos(s), math.sin(s), math.cos(q0), math.sin(q0)
+    j0, j1, j2 = arm_length * (c1 - cs), -arm_length * cs, -arm_length * cs  # d hand_x / dq
+    k0, k1, k2 = arm_length * (s1 - ss), -arm_length * ss, -arm_length * ss  # d hand_z / dq
+    n0, n1, n2 = j1 * k2 - j2 * k1, j2 * k0 - j0 * k2, j0 * k1 - j1 * k0
+    bb = n1 * n1 + n2 * n2  # B^T n = (n1, n2)
+    if bb < singular_ratio * (n0 * n0 + n1 * n1 + n2 * n2):
+        return 0.0, 0.0
+    g = n0 * h0 + n1 * h1 + n2 * h2
+    return n1 * g / bb, n2 * g / bb

@@ -50,6 +50,7 @@ from ..control.reference import NO_SWING, SWING_CLOCK, as_references
 from ..layout import SWING_STATE, Layout
 from ..model import B_ACTUATION, SwingModel
 from ..params import Ladder, RobotParams, check_positive
+from ..symbolic_dynamics import compiled_swing_dynamics
 from .gripper import GRIPPER, GRIPPER_STATE, GripperMode, GripperReading
 from .plant import NUM_STATES, hand_positions, swing_state
 
@@ -281,7 +282,9 @@ class SequenceLogic:
         if model_params is not None and not isinstance(model_params, RobotParams):
             raise ValueError(f"Sequencer: model_params = {model_params!r}: must be RobotParams or None")
         model = model_params or params
-        self._model = SwingModel(model) if self.sp.hold_gravity_compensation else None
+        # the hold torque of the controller's model, compiled (:func:`hold_torque` is its Drake reference)
+        self._hold = compiled_swing_dynamics(model) if self.sp.hold_gravity_compensation else None
+        self._arm_length_m = model.arm_length_m
         self._hold_torque_memo: tuple[bytes | None, np.ndarray] = (None, np.zeros(2))  # not state: a cache
         n = ladder.num_bars - 2
         if n < 1:
@@ -385,7 +388,7 @@ class SequenceLogic:
             out[_REF_Q] = q
             out[_R_V] = (qt - qs) * rate
             both_hold = phase != Phase.FAILED
-            if both_hold and self._model is not None:
+            if both_hold and self._hold is not None:
                 out[_R_U] = self._hold_torque(q)
         out[_R_ACTIVE], out[_R_HOLD_ACTIVE] = active, 1.0 - active
         out[_R_HOLD] = float(hold)
@@ -396,7 +399,11 @@ class SequenceLogic:
         # a pure function of q; q stays constant for hold_s, so remember the last value
         key = q.tobytes()
         if self._hold_torque_memo[0] != key:
-            self._hold_torque_memo = (key, hold_torque(self._model, q))
+            q0, q1, q2 = (float(a) for a in q)
+            tau = self._hold.kernels.hold_torque(
+                self._hold.constants, self._arm_length_m, _SINGULAR_RATIO, q0, q1, q2
+            )
+            self._hold_torque_memo = (key, np.array(tau))
         return self._hold_torque_memo[1]
 
     def swing_state(self, xd, x_ladder, q_ref) -> np.ndarray:
