@@ -36,6 +36,8 @@ __all__ = [
     "CascadedPid",
     "PidLawState",
     "cascaded_pid_law",
+    "law_constants",
+    "law_sample",
 ]
 
 _QA, _VA = SWING_STATE.slice("q_actuated"), SWING_STATE.slice("v_actuated")
@@ -202,6 +204,22 @@ def _constants(params: CascadedPidParams) -> tuple:
     )  # fmt: skip
 
 
+def law_constants(params: CascadedPidParams) -> tuple:
+    """The law's scalar parameters, for :func:`law_sample`."""
+    return _constants(params)
+
+
+def law_sample(constants: tuple, q_d, v_d, x, u_ff, u_add, state: np.ndarray, out: np.ndarray) -> None:
+    """One active sample of :class:`CascadedPid` on :data:`PID_STATE` vectors (``state`` before -> ``out``
+    after): the law on the actuated joints of the swing state ``x`` (6) with ``u_add`` (2, the feedforward
+    plus any added torque, float arrays) added before saturation; ``u_config`` includes ``u_ff`` (None:
+    no feedforward). ``constants``: :func:`law_constants`. For systems that run the law inside their own
+    update (the traverse's fused core)."""
+    _pid_kernel(*constants, q_d, v_d, x[_QA], x[_VA], u_add, state, out)
+    if u_ff is not None:
+        out[_U_CONFIG] += u_ff
+
+
 @njit(cache=True)
 def _pid_kernel(kp_p, ki_p, kd_p, kp_v, ki_v, kd_v, dt, tau_max, i_max, anti_windup, q_d, v_d, q, v, u_add,
                 state, out):  # fmt: skip
@@ -293,9 +311,7 @@ class CascadedPid(LeafSystem):
             u_add = self._u_add.Eval(context) if u_ff is None else u_ff + self._u_add.Eval(context)
         out = np.empty(PID_STATE.size)
         q_d, v_d = self._q_d.Eval(context), self._v_d.Eval(context)
-        _pid_kernel(*self._constants, _f(q_d), _f(v_d), x[_QA], x[_VA], _f(u_add), xd, out)
-        if u_ff is not None:
-            out[_U_CONFIG] += u_ff
+        law_sample(self._constants, _f(q_d), _f(v_d), x, u_ff, _f(u_add), xd, out)
         discrete_state.get_mutable_vector(self._xd).SetFromVector(out)
 
     def _calc_torque(self, context, output) -> None:

@@ -43,6 +43,7 @@ from ..disturbance import Push, SwingPushes
 from ..model import SwingModel
 from ..params import Ladder, RobotParams, check_positive
 from .animation import add_traverse_visualizer
+from .core import TraverseCore
 from .gripper import GripperParams, Grippers
 from .plans import initial_ladder_state
 from .plant import (
@@ -111,6 +112,10 @@ class TraverseOptions:
             others).
         log_period_s: sampling of the logs (s).
         sensing: what stands between the swing state and the controllers (sensors, estimator, delay).
+        fused: run the 1 kHz path in one system (:class:`~brach_drake.traverse.core.TraverseCore`) where
+            it applies: controller ``pid`` on the true state with no delay, torque on, one sample period
+            for the sequencer, grippers and PIDs. False: the reference composition of systems (the same
+            results, about a dozen Python calls per sample more).
         pushes: per swing, the pushes on the robot during that swing, each Push's ``start_s`` counted from
             the swing's release (:class:`~brach_drake.disturbance.SwingPushes`; body ``arm_right`` /
             frame ``hand_right`` is the swing hand, whichever physical hand swings).
@@ -129,6 +134,7 @@ class TraverseOptions:
     log_period_s: float = 1e-3
     pushes: tuple[tuple[Push, ...], ...] = ()
     sensing: SensingOptions = TRUE_STATE
+    fused: bool = True
 
     def __post_init__(self) -> None:
         owner = "TraverseOptions"
@@ -165,8 +171,9 @@ class TraverseOptions:
                 f"{owner}.controller_params = {self.controller_params!r}: must be RobotParams or None "
                 "(the plant's robot)"
             )
-        if not isinstance(self.zero_torque, bool):
-            raise ValueError(f"{owner}.zero_torque = {self.zero_torque!r}: must be True or False")
+        for name in ("zero_torque", "fused"):
+            if not isinstance(getattr(self, name), bool):
+                raise ValueError(f"{owner}.{name} = {getattr(self, name)!r}: must be True or False")
         check_positive(owner, "time_step_s", self.time_step_s, "s")
         check_positive(owner, "log_period_s", self.log_period_s, "s")
         if not isinstance(self.sequencer, SequencerParams):
@@ -174,24 +181,44 @@ class TraverseOptions:
         if not isinstance(self.gripper, GripperParams):
             raise ValueError(f"{owner}.gripper = {self.gripper!r}: must be a GripperParams")
 
+    @property
+    def runs_fused(self) -> bool:
+        """The 1 kHz path runs in one :class:`~brach_drake.traverse.core.TraverseCore` (``fused``)."""
+        period = self.sequencer.period_s
+        return (
+            self.fused
+            and self.controller == "pid"
+            and not self.zero_torque
+            and self.sensing.true_state
+            and self.sensing.actuator_delay_s == 0.0
+            and self.controller_options.pid.feedforward
+            and self.gripper.period_s == period
+            and self.controller_options.pid.period_s == period
+            and self.hold_pid.period_s == period
+        )
+
 
 @dataclass
 class TraverseParts:
     """Named subsystems of the traverse diagram (``controller``, ``hold_pid`` and ``chain`` None with zero
-    torque).
+    torque). On the fused path (``TraverseOptions.runs_fused``) ``core`` is the
+    :class:`~brach_drake.traverse.core.TraverseCore`, which is also the ``grippers`` (its ``holds``) and the
+    ``sequencer`` (its state, records and phase); ``controller``, ``hold_pid``, ``torque_map`` and
+    ``chain`` are None.
 
     ``logs``: name -> VectorLogSink of ``ladder_state``, ``torque`` (physical shoulder torques),
     ``gripper_state`` and ``sequencer_state``.
     """
 
     ladder_plant: LadderPlant
-    grippers: Grippers
-    sequencer: Sequencer
+    grippers: Grippers | TraverseCore
+    sequencer: Sequencer | TraverseCore
     controller: SwingController | None
     hold_pid: CascadedPid | None
-    torque_map: SwingTorqueMap
+    torque_map: SwingTorqueMap | None
     logs: dict
     chain: ControllerChain | None = None
+    core: TraverseCore | None = None
 
 
 def build_traverse_diagram(
@@ -216,11 +243,12 @@ def build_traverse_diagram(
     retries = not opts.zero_torque and opts.controller in RETRYING_CONTROLLERS
     seq_params = opts.sequencer if retries else replace(opts.sequencer, max_attempts=1)
     nominal = opts.controller_params or params
+    if opts.runs_fused:
+        return _build_fused(builder, lp, params, ladder, plans, opts, seq_params, nominal, meshcat)
     sequencer = builder.AddNamedSystem(
         "sequencer", Sequencer(params, ladder, plans, seq_params, model_params=nominal)
     )
-    x0 = initial_ladder_state(params, ladder, sequencer.plans[0])
-    lp.plant.SetDefaultPositions(x0[: LADDER_STATE.slice("q_swing").stop])  # the positions: hand, q_swing
+    _set_default_positions(lp, params, ladder, sequencer.plans[0])
     grippers = builder.AddNamedSystem("grippers", Grippers(lp, opts.gripper, INITIAL_HOLDS))
     tmap = builder.AddNamedSystem("torque_map", SwingTorqueMap())
     signals = add_signal_demultiplexer(builder, sequencer)  # the sequencer's signal ports, split in C++
@@ -278,14 +306,49 @@ def build_traverse_diagram(
         prediction = nan.get_output_port()
     builder.Connect(prediction, sequencer.GetInputPort("predicted_catch_time_s"))
     builder.Connect(tmap.GetOutputPort("u"), lp.torque_port)
-    dt = opts.log_period_s
-    logs = {
-        "ladder_state": LogVectorOutput(lp.ladder_state_port, builder, dt),
-        "torque": LogVectorOutput(tmap.GetOutputPort("u"), builder, dt),
-        "gripper_state": LogVectorOutput(grippers.GetOutputPort("gripper_state"), builder, dt),
-        "sequencer_state": LogVectorOutput(sequencer.GetOutputPort("sequencer_state"), builder, dt),
-    }
+    logs = _add_logs(builder, lp, tmap.GetOutputPort("u"), grippers, sequencer, opts.log_period_s)
     if meshcat is not None:
         add_traverse_visualizer(builder, lp, meshcat)
     diagram = builder.Build()
     return diagram, TraverseParts(lp, grippers, sequencer, controller, hold, tmap, logs, chain)
+
+
+def _set_default_positions(lp: LadderPlant, params: RobotParams, ladder: Ladder, plan) -> None:
+    """The plant's default state: at rest in swing 0's q0 on bars 1 (left hand) and 0 (right)."""
+    x0 = initial_ladder_state(params, ladder, plan)
+    lp.plant.SetDefaultPositions(x0[: LADDER_STATE.slice("q_swing").stop])  # the positions: hand, q_swing
+
+
+def _add_logs(builder: DiagramBuilder, lp: LadderPlant, torque, grippers, sequencer, dt: float) -> dict:
+    """The traverse's logs (TraverseParts.logs), sampled every ``dt`` s."""
+    return {
+        "ladder_state": LogVectorOutput(lp.ladder_state_port, builder, dt),
+        "torque": LogVectorOutput(torque, builder, dt),
+        "gripper_state": LogVectorOutput(grippers.GetOutputPort("gripper_state"), builder, dt),
+        "sequencer_state": LogVectorOutput(sequencer.GetOutputPort("sequencer_state"), builder, dt),
+    }
+
+
+def _build_fused(builder, lp, params, ladder, plans, opts: TraverseOptions, seq_params, nominal, meshcat):
+    """The diagram of :func:`build_traverse_diagram` with its 1 kHz path in one
+    :class:`~brach_drake.traverse.core.TraverseCore`."""
+    core = builder.AddNamedSystem(
+        "traverse_core",
+        TraverseCore(
+            params, ladder, plans, seq_params, opts.gripper, INITIAL_HOLDS, opts.controller_options.pid,
+            opts.hold_pid, model_params=nominal,
+        ),
+    )  # fmt: skip
+    _set_default_positions(lp, params, ladder, core.plans[0])
+    builder.Connect(lp.ladder_state_port, core.GetInputPort("ladder_state"))
+    builder.Connect(core.GetOutputPort("jaw_forces"), lp.jaw_forces_port)
+    builder.Connect(core.GetOutputPort("u"), lp.torque_port)
+    if any(opts.pushes):
+        pushes = builder.AddNamedSystem("pushes", SwingPushes(lp.plant, opts.pushes))
+        builder.Connect(core.GetOutputPort("swing_clock"), pushes.GetInputPort("swing_clock"))
+        builder.Connect(pushes.GetOutputPort("spatial_forces"), lp.external_forces_port)
+    logs = _add_logs(builder, lp, core.GetOutputPort("u"), core, core, opts.log_period_s)
+    if meshcat is not None:
+        add_traverse_visualizer(builder, lp, meshcat)
+    diagram = builder.Build()
+    return diagram, TraverseParts(lp, core, core, None, None, None, logs, None, core)
