@@ -38,6 +38,7 @@ __all__ = [
     "cascaded_pid_law",
     "law_constants",
     "law_sample",
+    "law_sample_ff_kernel",
 ]
 
 _QA, _VA = SWING_STATE.slice("q_actuated"), SWING_STATE.slice("v_actuated")
@@ -156,6 +157,7 @@ _I_POS, _I_VEL, _E_V_PREV, _TORQUE, _U_CONFIG = (
     PID_STATE.slice(f) for f in ("i_pos", "i_vel", "e_v_prev", "torque", "u_config")
 )
 _STARTED = PID_STATE.index("started")
+_K_QA, _K_QA_END, _K_VA, _K_VA_END = _QA.start, _QA.stop, _VA.start, _VA.stop  # the actuated rows of x
 # the same, as first indices (numba reads them as compile-time constants)
 _K_I_POS, _K_I_VEL, _K_E_V_PREV, _K_TORQUE, _K_U_CONFIG = (
     sl.start for sl in (_I_POS, _I_VEL, _E_V_PREV, _TORQUE, _U_CONFIG)
@@ -218,6 +220,17 @@ def law_sample(constants: tuple, q_d, v_d, x, u_ff, u_add, state: np.ndarray, ou
     _pid_kernel(*constants, q_d, v_d, x[_QA], x[_VA], u_add, state, out)
     if u_ff is not None:
         out[_U_CONFIG] += u_ff
+
+
+@njit(cache=True)
+def law_sample_ff_kernel(kp_p, ki_p, kd_p, kp_v, ki_v, kd_v, dt, tau_max, i_max, anti_windup, q_d, v_d, x,
+                         u_ff, state, out):  # fmt: skip
+    """:func:`law_sample` compiled, with the feedforward ``u_ff`` as the only added torque (arguments: the
+    :func:`law_constants`, then q_d, v_d, x, u_ff, state, out), for compiled callers."""
+    _pid_kernel(kp_p, ki_p, kd_p, kp_v, ki_v, kd_v, dt, tau_max, i_max, anti_windup, q_d, v_d,
+                x[_K_QA:_K_QA_END], x[_K_VA:_K_VA_END], u_ff, state, out)  # fmt: skip
+    for j in range(2):
+        out[_K_U_CONFIG + j] += u_ff[j]
 
 
 @njit(cache=True)

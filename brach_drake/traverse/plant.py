@@ -26,9 +26,11 @@ grippers (:mod:`brach_drake.traverse.simulator`, ``docs/ladder.md``).
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import numpy as np
+from numba import njit
 from pydrake.all import (
     AbstractValue,
     BasicVector,
@@ -214,7 +216,8 @@ class LadderInterface(LeafSystem):
     simulator through :meth:`LadderPlant.set_root`).
     Inputs: ``plant_state`` (10), ``u`` (2: physical shoulder torques [left, right], N m), ``jaw_forces``
     (4, :data:`JAW_FORCES`). Outputs: ``ladder_state`` (10, :data:`LADDER_STATE`, physical), ``actuation``
-    (2: for the plant's actuation input), ``spatial_forces`` (the jaw forces on the plant's arm bodies).
+    (2: for the plant's actuation input), ``spatial_forces`` (the jaw forces on the plant's arm bodies),
+    ``root`` (1: the root hand).
 
     Input ports:
         ``plant_state``: the ladder plant's state, rooted at the holding hand
@@ -225,6 +228,7 @@ class LadderInterface(LeafSystem):
         ``ladder_state``: the physical ladder state (LADDER_STATE)
         ``actuation``: for the plant's actuation input
         ``spatial_forces``: the jaw forces on the plant's arm bodies
+        ``root``: the root hand (LEFT or RIGHT), its state
     """
 
     def __init__(self, params: RobotParams, arm_body_indices):
@@ -232,6 +236,7 @@ class LadderInterface(LeafSystem):
         self.params = params
         self._arms = list(arm_body_indices)
         self._root = self.DeclareDiscreteState(1)
+        self.DeclareStateOutputPort("root", self._root)  # a copy, computed in C++
         self._x = self.DeclareVectorInputPort("plant_state", NUM_STATES)
         self._u = self.DeclareVectorInputPort("u", 2)
         self._f = self.DeclareVectorInputPort("jaw_forces", JAW_FORCES.size)
@@ -260,7 +265,10 @@ class LadderInterface(LeafSystem):
 
     def _calc_state(self, context, output) -> None:
         x = self._x.Eval(context)
-        output.SetFromVector(x if self.root(context) == LEFT else reroot_state(self.params, x))
+        if self.root(context) == LEFT:
+            output.SetFromVector(x)
+        else:  # reroot_state, into the output's own vector
+            _reroot_kernel(self.params.arm_length_m, x, output.get_mutable_value())
 
     def _calc_actuation(self, context, output) -> None:
         u = self._u.Eval(context)
@@ -433,12 +441,35 @@ def reroot_state(params: RobotParams, x_ladder) -> np.ndarray:
     """The ladder state of the same robot with its arms' labels exchanged (based at the other hand).
 
     [p_R, S q, v_R, S v] with S = :func:`~brach_drake.kinematics.swap_roles` on [q1_L, q_sl, q_sr] and
-    p_R, v_R the right hand's position and velocity: an exact involution (the robot is symmetric).
+    p_R, v_R the right hand's position and velocity (:func:`hand_positions`, :func:`hand_velocities`): an
+    exact involution (the robot is symmetric). Compiled (the ladder interface computes it at every step
+    while the right hand is the root); the same operations as those functions, bit for bit.
     """
     x = np.asarray(x_ladder, float)
-    hands, vels = hand_positions(params, x), hand_velocities(params, x)
-    q, v = swap_roles(np.concatenate([x[_QS], x[_VS]])).reshape(2, 3)
-    return np.concatenate([hands[RIGHT], q, vels[RIGHT], v])
+    if x.shape != (NUM_STATES,):
+        raise ValueError(f"ladder state must have shape ({NUM_STATES},), got {x.shape}")
+    out = np.empty(NUM_STATES)
+    _reroot_kernel(params.arm_length_m, x, out)
+    return out
+
+
+_K_HAND, _K_Q1, _K_HAND_V, _K_V1 = (LADDER_STATE.slice(f).start for f in ("hand_left", "q1_left",
+                                                                          "hand_left_velocity", "v1_left"))
+
+
+@njit(cache=True)
+def _reroot_kernel(arm_length, x, out):
+    # hand_positions / hand_velocities' right hand (kinematics.hand_position, _hand_velocity) and swap_roles,
+    # written out in their order of operations
+    q0, q1, q2 = x[_K_Q1], x[_K_Q1 + 1], x[_K_Q1 + 2]
+    v0, v1, v2 = x[_K_V1], x[_K_V1 + 1], x[_K_V1 + 2]
+    s, w = q0 + q1 + q2, v0 + v1 + v2
+    out[_K_HAND] = x[_K_HAND] + (arm_length * math.sin(q0) - arm_length * math.sin(s))
+    out[_K_HAND + 1] = x[_K_HAND + 1] + (arm_length * -math.cos(q0) - arm_length * -math.cos(s))
+    out[_K_HAND_V] = x[_K_HAND_V] + (arm_length * math.cos(q0) * v0 - arm_length * math.cos(s) * w)
+    out[_K_HAND_V + 1] = x[_K_HAND_V + 1] + (arm_length * math.sin(q0) * v0 - arm_length * math.sin(s) * w)
+    out[_K_Q1], out[_K_Q1 + 1], out[_K_Q1 + 2] = s, -q2, -q1
+    out[_K_V1], out[_K_V1 + 1], out[_K_V1 + 2] = w, -v2, -v1
 
 
 def hand_positions(params: RobotParams, x_ladder) -> np.ndarray:
