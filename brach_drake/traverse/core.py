@@ -25,19 +25,21 @@ from __future__ import annotations
 import math
 
 import numpy as np
+from numba import njit
 from pydrake.all import BasicVector, EventStatus, LeafSystem
 
-from ..control.pid import PID_STATE, CascadedPidParams, law_constants, law_sample
+from ..control.pid import PID_STATE, CascadedPidParams, law_constants, law_sample_ff_kernel
 from ..control.reference import SWING_CLOCK
 from ..layout import SWING_STATE
 from ..params import Ladder, RobotParams
 from .gripper import HOLDS_CHANGED, GripperLogic, GripperParams
-from .plant import JAW_FORCES, LEFT, NUM_STATES, RIGHT, swing_torque_to_actuation
+from .plant import JAW_FORCES, LADDER_STATE, NUM_STATES, RIGHT
 from .sequencer import (
     _EPS_S,
     _R_CLOCK_INDEX,
     _R_CLOCK_TIME,
     _R_CMD,
+    _R_HOLD,
     _R_HOLD_ACTIVE,
     _R_U,
     _R_V,
@@ -202,37 +204,24 @@ class TraverseCore(LeafSystem):
         x = self._x.Eval(context)
         s0 = context.get_discrete_state(self._seq).get_value()
         g0 = context.get_discrete_state(self._grip).get_value()
-        p0 = context.get_discrete_state(self._pid).get_value()
         ref = self.sequence.reference(s0, t)
-        x_sw = self.sequence.swing_state(s0, x, ref[_REF_Q])
-        pid = np.zeros(2 * _PID)  # an idle law: memory reset, zero torque
         k = ref[_R_CLOCK_INDEX]
-        if k >= 0:  # the swing controller: the active swing's references (control.reference)
+        swing_on = k >= 0  # the swing controller runs: the active swing's references (control.reference)
+        if swing_on:
             r = self.sequence.refs[int(round(k))].at(ref[_R_CLOCK_TIME], _SWING_SIGNALS)
-            law_sample(
-                self._swing_law, r["q"][_ACTUATED], r["v"][_ACTUATED], x_sw, r["u"], r["u"], p0[_SWING_PID],
-                pid[_SWING_PID],
-            )
-        if ref[_R_HOLD_ACTIVE] >= 0.5:
-            u_ff = ref[_R_U]
-            law_sample(
-                self._hold_law, ref[_REF_Q][_ACTUATED], ref[_R_V][_ACTUATED], x_sw, u_ff, u_ff, p0[_HOLD_PID],
-                pid[_HOLD_PID],
-            )
-        discrete_state.get_mutable_vector(self._pid).SetFromVector(pid)
+            v_swing, u_swing = r["v"], r["u"]
+        else:
+            v_swing, u_swing = _IDLE_V, _IDLE_U
         s1 = self.sequence.update(s0, t, _Inputs(x, g0))
         if s1 is not None:
             discrete_state.get_mutable_vector(self._seq).SetFromVector(s1)
-        else:
-            s1 = s0
-        # the torque the plant applies from the next sample on (SwingTorqueMap of the state after this one)
-        tau = t + self.period_s - s1[self._i_release]
-        active = s1[self._i_phase] == Phase.SWING and tau >= self.period_s - _EPS_S
-        law = pid[_SWING_PID] if active else pid[_HOLD_PID]
-        hand = LEFT if s1[self._i_hold] < 0.5 else RIGHT
-        discrete_state.get_mutable_vector(self._u).SetFromVector(
-            swing_torque_to_actuation(PID_STATE.read(law, "torque"), hand)
-        )
+        after = s0 if s1 is None else s1
+        pid = discrete_state.get_mutable_vector(self._pid).get_mutable_value()
+        _core_kernel(
+            self._swing_law, self._hold_law, self.period_s, x, ref, swing_on, v_swing, u_swing,
+            context.get_discrete_state(self._pid).get_value(), pid, after[self._i_phase], after[self._i_hold],
+            after[self._i_release], t, discrete_state.get_mutable_vector(self._u).get_mutable_value(),
+        )  # fmt: skip
         g1 = self.grippers.step(g0, ref[_R_CMD], t, lambda: x)
         if g1 is None:
             return EventStatus.Succeeded()
@@ -242,3 +231,48 @@ class TraverseCore(LeafSystem):
             return EventStatus.ReachedTermination(self, HOLDS_CHANGED)
         return EventStatus.Succeeded()
 
+
+_IDLE_V, _IDLE_U = np.zeros(3), np.zeros(2)  # the swing law's references while it idles (unused)
+# indices the kernel reads (numba takes module-level ints as constants)
+_K_QS, _K_VS = LADDER_STATE.slice("q_swing").start, LADDER_STATE.slice("v_swing").start
+_K_REF_Q, _K_REF_V, _K_REF_U, _K_REF_U_END = _REF_Q.start, _R_V.start, _R_U.start, _R_U.stop
+_K_QA, _K_QA_END = _ACTUATED.start, _ACTUATED.stop
+_K_TORQUE = PID_STATE.slice("torque").start
+_PHASE_SWING, _HAND_RIGHT = int(Phase.SWING), RIGHT
+_TWO_PI = 2.0 * np.pi
+
+
+@njit(cache=True)
+def _core_kernel(swing_law, hold_law, period, x, ref, swing_on, v_swing, u_swing, pid0, pid, phase_after,
+                 hold_after, t_release_after, t, u):  # fmt: skip
+    """The sample's numbers (module docstring) into ``pid`` (both laws' states) and ``u`` (the torque from the
+    next sample on): the swing state (``plant.swing_state``: the holding hand's coordinates of the ladder
+    state ``x``, swap_roles for the right hand, wrapped to the reference's q), the swing and the hold laws
+    (idle: zero) and the torque map of the sequencer's state after the sample (``phase_after``, ...)."""
+    xs = np.empty(6)
+    q0, q1, q2 = x[_K_QS], x[_K_QS + 1], x[_K_QS + 2]
+    v0, v1, v2 = x[_K_VS], x[_K_VS + 1], x[_K_VS + 2]
+    if ref[_R_HOLD] == _HAND_RIGHT:  # swap_roles, in its order of operations
+        q0, q1, q2, v0, v1, v2 = q0 + q1 + q2, -q2, -q1, v0 + v1 + v2, -v2, -v1
+    xs[0], xs[1], xs[2], xs[3], xs[4], xs[5] = q0, q1, q2, v0, v1, v2
+    for i in range(3):  # kinematics.wrap_to_branch
+        xs[i] = xs[i] - _TWO_PI * np.rint((xs[i] - ref[_K_REF_Q + i]) / _TWO_PI)
+    n = pid.size // 2
+    if swing_on:
+        law_sample_ff_kernel(*swing_law, ref[_K_REF_Q + _K_QA:_K_REF_Q + _K_QA_END], v_swing[_K_QA:_K_QA_END],
+                             xs, u_swing, pid0[:n], pid[:n])  # fmt: skip
+    else:
+        pid[:n] = 0.0
+    if ref[_R_HOLD_ACTIVE] >= 0.5:
+        law_sample_ff_kernel(*hold_law, ref[_K_REF_Q + _K_QA:_K_REF_Q + _K_QA_END],
+                             ref[_K_REF_V + _K_QA:_K_REF_V + _K_QA_END], xs, ref[_K_REF_U:_K_REF_U_END],
+                             pid0[n:], pid[n:])  # fmt: skip
+    else:
+        pid[n:] = 0.0
+    # SwingTorqueMap at the next sample: the swing law from its first sample after the release
+    active = phase_after == _PHASE_SWING and t + period - t_release_after >= period - _EPS_S
+    src = _K_TORQUE if active else n + _K_TORQUE
+    if hold_after < 0.5:  # plant.swing_torque_to_actuation
+        u[0], u[1] = pid[src], pid[src + 1]
+    else:
+        u[0], u[1] = -pid[src + 1], -pid[src]
