@@ -38,6 +38,7 @@ from enum import IntEnum
 from typing import Protocol
 
 import numpy as np
+from numba import njit
 from pydrake.all import (
     BasicVector,
     Demultiplexer,
@@ -228,6 +229,144 @@ _SIGNAL_SLICES = {
 }
 
 
+# -- the references, compiled ------------------------------------------------------------------------------
+# The plans' q_d, v_d (cubic Hermite) and u* (zero-order hold) are Drake PiecewisePolynomials; their
+# pieces' coefficients are copied into one table and evaluated the way Drake's value() does (the piece of
+# t, then sum_j c_j (t - t_piece)^j with pow): Drake's samples to the last bit (tests/test_traverse_core.py).
+_PLAN_ROWS = (("q", 3), ("v", 3), ("u", 2))  # the table's rows: q (3), v (3), u (2)
+_T_Q, _T_V, _T_U = (int(sum(n for _, n in _PLAN_ROWS[:i])) for i in range(3))  # their first rows
+_HEAD = sequencer_state_layout(1)  # the state's head (its indices do not depend on the number of swings)
+_S_PHASE, _S_SWING, _S_HOLD, _S_T_PHASE, _S_RELEASE, _S_ATTEMPT, _S_CLOSE = (
+    _HEAD.index(f)
+    for f in ("phase", "swing", "holding_hand", "t_phase_s", "t_release_s", "attempt", "t_close_s")
+)
+_S_Q_START, _S_Q_TARGET = _HEAD.slice("q_start").start, _HEAD.slice("q_target").start
+_K_Q, _K_V, _K_U, _K_CMD = _REF_Q.start, _R_V.start, _R_U.start, _R_CMD.start
+_PREPARE, _SWING, _DONE, _FAILED = (int(p) for p in (Phase.PREPARE, Phase.SWING, Phase.DONE, Phase.FAILED))
+
+
+@dataclass(frozen=True)
+class PlanTable:
+    """The swings' reference pieces for the compiled sampling (:func:`plan_table`).
+
+    Attributes:
+        breaks: (swings, pieces + 1) the pieces' start times and the end (s), padded with the end.
+        coefficients: (swings, pieces, 8, degree + 1) per piece the rows q (3), v (3), u (2), ascending
+            powers of the time since the piece's start (zero padded).
+        pieces: (swings,) the number of pieces of each swing.
+        durations_s: (swings,) each plan's T.
+    """
+
+    breaks: np.ndarray
+    coefficients: np.ndarray
+    pieces: np.ndarray
+    durations_s: np.ndarray
+
+
+def plan_table(refs) -> PlanTable:
+    """The :class:`PlanTable` of ReferenceTrajectories ``refs`` (their q, v and u must share the breaks)."""
+    breaks = [np.array(r.q.get_segment_times()) for r in refs]
+    for k, r in enumerate(refs):
+        for name, _ in _PLAN_ROWS:
+            if not np.array_equal(np.array(getattr(r, name).get_segment_times()), breaks[k]):
+                raise ValueError(f"Sequencer: plan {k}'s {name} has other breaks than its q")
+    pieces = np.array([len(b) - 1 for b in breaks], np.int64)
+    n = int(pieces.max())
+    degree = max(
+        getattr(r, name).getPolynomial(i, row, 0).GetDegree()
+        for r in refs for name, rows in _PLAN_ROWS for row in range(rows)
+        for i in range(getattr(r, name).get_number_of_segments())
+    )  # fmt: skip
+    table = np.zeros((len(refs), n + 1))
+    coefficients = np.zeros((len(refs), n, sum(rows for _, rows in _PLAN_ROWS), degree + 1))
+    for k, r in enumerate(refs):
+        table[k, : len(breaks[k])] = breaks[k]
+        table[k, len(breaks[k]) :] = breaks[k][-1]
+        row0 = 0
+        for name, rows in _PLAN_ROWS:
+            traj = getattr(r, name)
+            for i in range(pieces[k]):
+                for row in range(rows):
+                    c = traj.getPolynomial(i, row, 0).GetCoefficients()
+                    coefficients[k, i, row0 + row, : len(c)] = c
+            row0 += rows
+    return PlanTable(table, coefficients, pieces, np.array([r.duration_s for r in refs]))
+
+
+@njit(cache=True)
+def plan_sample(breaks, coefficients, pieces, k, t, row, rows, out):
+    """Rows ``row`` to ``row + rows`` of swing ``k``'s table at time ``t`` into ``out`` (as Drake's
+    ``PiecewisePolynomial.value``: t clamped to the plan, its piece found by the same bisection)."""
+    b = breaks[k]
+    n = pieces[k]
+    tc = min(max(t, b[0]), b[n])
+    start, end = 0, n
+    while end - start > 1:  # PiecewiseTrajectory::get_segment_index
+        mid = (start + end) // 2
+        if tc < b[mid]:
+            end = mid
+        elif tc > b[mid]:
+            start = mid
+        else:
+            start = end = mid
+    dt = tc - b[start]
+    for r in range(rows):
+        value = 0.0
+        for j in range(coefficients.shape[3]):
+            value += coefficients[k, start, row + r, j] * math.pow(dt, float(j))
+        out[r] = value
+
+
+@njit(cache=True)
+def no_hold_torque(c, arm_length, singular_ratio, q0, q1, q2):
+    """No hold torque (``hold_gravity_compensation`` off): the signature of ``swing_kernels.hold_torque``."""
+    return 0.0, 0.0
+
+
+@njit(cache=True)
+def reference_kernel(hold_torque, hold_constants, arm_length, singular_ratio, breaks, coefficients, pieces,
+                     durations, period, reposition, xd, t, out):  # fmt: skip
+    """:meth:`SequenceLogic.reference` of the state ``xd`` at ``t`` into ``out`` (layout ``_REFERENCE``);
+    ``hold_torque``: the compiled hold torque (``swing_kernels.hold_torque``, or :func:`no_hold_torque`)."""
+    out[:] = 0.0  # v, u zero unless set below
+    phase, hold = int(xd[_S_PHASE]), int(xd[_S_HOLD])
+    k = min(int(xd[_S_SWING]), durations.size - 1)
+    swing_hand = 1 - hold
+    out[_K_CMD], out[_K_CMD + 1] = 1.0, 1.0
+    out[_R_CLOCK_INDEX] = NO_SWING
+    active = 0.0
+    if phase == _SWING:
+        tau = t - xd[_S_RELEASE]
+        out[_R_CLOCK_INDEX], out[_R_CLOCK_TIME] = float(k), tau
+        # the swing controller's first sample after the release is one period later (it reads the swing
+        # clock before this system's update); until then the hold controller's torque applies
+        active = 1.0 if tau >= period - _EPS_S else 0.0
+        # the swing hand closes once its close command is latched for this attempt (SequenceLogic.update)
+        out[_K_CMD + swing_hand] = 1.0 if xd[_S_CLOSE] >= 0.0 else 0.0
+        # the plan's q (the branch x_hat is wrapped to); the hold controller idles, so no v, u
+        plan_sample(breaks, coefficients, pieces, k, min(max(tau, 0.0), durations[k]), _T_Q, 3,
+                    out[_K_Q:_K_Q + 3])  # fmt: skip
+    else:
+        if phase == _PREPARE or phase == _DONE:
+            x = min(max((t - xd[_S_T_PHASE]) / reposition, 0.0), 1.0)
+            # quintic, rest to rest (pow: Python's x**n)
+            blend = 10.0 * math.pow(x, 3.0) - 15.0 * math.pow(x, 4.0) + 6.0 * math.pow(x, 5.0)
+            rate = (30.0 * math.pow(x, 2.0) - 60.0 * math.pow(x, 3.0) + 30.0 * math.pow(x, 4.0)) / reposition
+        else:  # FAILED: hold the shoulders where they were
+            blend, rate = 1.0, 0.0
+            out[_K_CMD + swing_hand] = 0.0
+        for r in range(3):
+            qs, qt = xd[_S_Q_START + r], xd[_S_Q_TARGET + r]
+            out[_K_Q + r] = qs + (qt - qs) * blend
+            out[_K_V + r] = (qt - qs) * rate
+        if phase != _FAILED:  # both hands hold
+            out[_K_U], out[_K_U + 1] = hold_torque(hold_constants, arm_length, singular_ratio, out[_K_Q],
+                                                   out[_K_Q + 1], out[_K_Q + 2])  # fmt: skip
+    out[_R_ACTIVE], out[_R_HOLD_ACTIVE] = active, 1.0 - active
+    out[_R_HOLD] = float(hold)
+    out[_R_ATTEMPT] = xd[_S_ATTEMPT]
+
+
 @dataclass(frozen=True)
 class SwingRecord:
     """What happened in one swing (times in s from the start of the traverse)."""
@@ -283,9 +422,12 @@ class SequenceLogic:
             raise ValueError(f"Sequencer: model_params = {model_params!r}: must be RobotParams or None")
         model = model_params or params
         # the hold torque of the controller's model, compiled (:func:`hold_torque` is its Drake reference)
-        self._hold = compiled_swing_dynamics(model) if self.sp.hold_gravity_compensation else None
-        self._arm_length_m = model.arm_length_m
-        self._hold_torque_memo: tuple[bytes | None, np.ndarray] = (None, np.zeros(2))  # not state: a cache
+        if self.sp.hold_gravity_compensation:
+            dynamics = compiled_swing_dynamics(model)
+            hold = (dynamics.kernels.hold_torque, dynamics.constants)
+        else:
+            hold = (no_hold_torque, np.zeros(1))
+        self.hold_torque_kernel = (*hold, float(model.arm_length_m), _SINGULAR_RATIO)
         n = ladder.num_bars - 2
         if n < 1:
             raise ValueError(f"Sequencer: a traverse needs at least 3 bars; the ladder has {ladder.num_bars}")
@@ -297,6 +439,13 @@ class SequenceLogic:
         self.plans = plans
         self.refs = as_references(plans)
         self._durations = [r.duration_s for r in self.refs]
+        self.table = plan_table(self.refs)
+        t = self.table
+        # reference_kernel's arguments before (xd, t, out)
+        self.reference_arguments = (
+            *self.hold_torque_kernel, t.breaks, t.coefficients, t.pieces, t.durations_s, self.sp.period_s,
+            self.sp.reposition_s,
+        )
         self.num_swings = n
         self.bars = ladder.bar_positions
         self.state_layout = sequencer_state_layout(n)
@@ -352,59 +501,11 @@ class SequenceLogic:
         }
 
     def reference(self, xd, t: float) -> np.ndarray:
-        """:meth:`reference_at` as one vector of layout ``_REFERENCE`` (what the ports read, every sample)."""
-        i = self._i
-        phase, k, hold = (
-            int(xd[i["phase"]]),
-            min(int(xd[i["swing"]]), self.num_swings - 1),
-            int(xd[i["holding_hand"]]),
-        )
-        swing_hand = 1 - hold
-        out = np.zeros(_REFERENCE.size)  # v, u zero unless set below
-        out[_R_CMD] = 1.0
-        out[_R_CLOCK_INDEX] = NO_SWING
-        active = 0.0
-        if phase == Phase.SWING:
-            ref, duration = self.refs[k], self._durations[k]
-            tau = t - xd[i["t_release_s"]]
-            out[_R_CLOCK_INDEX], out[_R_CLOCK_TIME] = float(k), tau
-            # the swing controller's first sample after the release is one period later (it reads the
-            # swing clock before this system's update); until then the hold controller's torque applies
-            active = 1.0 if tau >= self.sp.period_s - _EPS_S else 0.0
-            # the swing hand closes once its close command is latched for this attempt (:meth:`_update`)
-            out[_R_CMD.start + swing_hand] = 1.0 if xd[i["t_close_s"]] >= 0.0 else 0.0
-            # the plan's q (the branch x_hat is wrapped to); the hold controller idles, so no v, u
-            out[_REF_Q] = ref.q.value(min(max(tau, 0.0), duration)).ravel()
-        else:
-            qs, qt = xd[i["q_start"]], xd[i["q_target"]]
-            if phase in (Phase.PREPARE, Phase.DONE):
-                x = min(max((t - xd[i["t_phase_s"]]) / self.sp.reposition_s, 0.0), 1.0)
-                blend = 10 * x**3 - 15 * x**4 + 6 * x**5  # quintic: rest to rest
-                rate = (30 * x**2 - 60 * x**3 + 30 * x**4) / self.sp.reposition_s
-            else:  # FAILED: hold the shoulders where they were
-                blend, rate = 1.0, 0.0
-                out[_R_CMD.start + swing_hand] = 0.0
-            q = qs + (qt - qs) * blend
-            out[_REF_Q] = q
-            out[_R_V] = (qt - qs) * rate
-            both_hold = phase != Phase.FAILED
-            if both_hold and self._hold is not None:
-                out[_R_U] = self._hold_torque(q)
-        out[_R_ACTIVE], out[_R_HOLD_ACTIVE] = active, 1.0 - active
-        out[_R_HOLD] = float(hold)
-        out[_R_ATTEMPT] = xd[i["attempt"]]
+        """:meth:`reference_at` as one vector of layout ``_REFERENCE`` (what the ports read, every sample;
+        compiled: :func:`reference_kernel`)."""
+        out = np.empty(_REFERENCE.size)
+        reference_kernel(*self.reference_arguments, np.asarray(xd, float), float(t), out)
         return out
-
-    def _hold_torque(self, q) -> np.ndarray:
-        # a pure function of q; q stays constant for hold_s, so remember the last value
-        key = q.tobytes()
-        if self._hold_torque_memo[0] != key:
-            q0, q1, q2 = (float(a) for a in q)
-            tau = self._hold.kernels.hold_torque(
-                self._hold.constants, self._arm_length_m, _SINGULAR_RATIO, q0, q1, q2
-            )
-            self._hold_torque_memo = (key, np.array(tau))
-        return self._hold_torque_memo[1]
 
     def swing_state(self, xd, x_ladder, q_ref) -> np.ndarray:
         """The swing state of ``x_ladder`` in the holding hand's coordinates of ``xd``, wrapped to the
