@@ -44,10 +44,16 @@ from .sequencer import (
     _R_U,
     _R_V,
     _REF_Q,
+    _T_U,
+    _T_V,
+    REFERENCE_SIZE,
     Phase,
     SequenceLogic,
     SequencerParams,
     SwingRecord,
+    compiled_entry,
+    plan_sample,
+    reference_kernel,
 )
 
 __all__ = ["TraverseCore"]
@@ -55,7 +61,6 @@ __all__ = ["TraverseCore"]
 _PID = PID_STATE.size
 _SWING_PID, _HOLD_PID = slice(0, _PID), slice(_PID, 2 * _PID)  # the two laws' states in one vector
 _ACTUATED = SWING_STATE.slice("q_actuated")  # q2, q3: the same rows of q as of x
-_SWING_SIGNALS = ("q", "v", "u")  # the swing references the PID reads (ReferenceTrajectories.at)
 
 
 class _Inputs:
@@ -131,7 +136,12 @@ class TraverseCore(LeafSystem):
             )
         self.period_s = period
         self._initial_holds = self.grippers.check_holds(initial_holds)
-        self._swing_law, self._hold_law = law_constants(swing_pid), law_constants(hold_pid)
+        # the kernel's arguments before (x, s0, t, pid0, pid, ref); the kernel is bound at the first sample
+        self._arguments = (
+            *self.sequence.reference_arguments, law_constants(swing_pid), law_constants(hold_pid)
+        )
+        self._kernel = None
+        self._ref = np.empty(REFERENCE_SIZE)
         layout = self.sequence.state_layout
         self._i_phase, self._i_hold, self._i_release = (
             layout.index(f) for f in ("phase", "holding_hand", "t_release_s")
@@ -204,24 +214,28 @@ class TraverseCore(LeafSystem):
         x = self._x.Eval(context)
         s0 = context.get_discrete_state(self._seq).get_value()
         g0 = context.get_discrete_state(self._grip).get_value()
-        ref = self.sequence.reference(s0, t)
-        k = ref[_R_CLOCK_INDEX]
-        swing_on = k >= 0  # the swing controller runs: the active swing's references (control.reference)
-        if swing_on:
-            r = self.sequence.refs[int(round(k))].at(ref[_R_CLOCK_TIME], _SWING_SIGNALS)
-            v_swing, u_swing = r["v"], r["u"]
+        pid0 = context.get_discrete_state(self._pid).get_value()
+        pid = discrete_state.get_mutable_vector(self._pid).get_mutable_value()
+        ref = self._ref  # scratch: the sequencer's references of this sample
+        arguments = (*self._arguments, x, s0, t, pid0, pid, ref)
+        if self._kernel is None:  # bound at the first sample, to the types of Drake's vectors
+            self._kernel = compiled_entry(_core_kernel, *arguments)
         else:
-            v_swing, u_swing = _IDLE_V, _IDLE_U
+            self._kernel(*arguments)
         s1 = self.sequence.update(s0, t, _Inputs(x, g0))
         if s1 is not None:
             discrete_state.get_mutable_vector(self._seq).SetFromVector(s1)
         after = s0 if s1 is None else s1
-        pid = discrete_state.get_mutable_vector(self._pid).get_mutable_value()
-        _core_kernel(
-            self._swing_law, self._hold_law, self.period_s, x, ref, swing_on, v_swing, u_swing,
-            context.get_discrete_state(self._pid).get_value(), pid, after[self._i_phase], after[self._i_hold],
-            after[self._i_release], t, discrete_state.get_mutable_vector(self._u).get_mutable_value(),
-        )  # fmt: skip
+        # SwingTorqueMap at the next sample, of the state after this one: the swing law from its first sample
+        # after the release (plant.swing_torque_to_actuation)
+        tau = t + self.period_s - after[self._i_release]
+        active = after[self._i_phase] == _PHASE_SWING and tau >= self.period_s - _EPS_S
+        k = _K_TORQUE if active else _PID + _K_TORQUE
+        u = discrete_state.get_mutable_vector(self._u).get_mutable_value()
+        if after[self._i_hold] < 0.5:
+            u[0], u[1] = pid[k], pid[k + 1]
+        else:
+            u[0], u[1] = -pid[k + 1], -pid[k]
         g1 = self.grippers.step(g0, ref[_R_CMD], t, lambda: x)
         if g1 is None:
             return EventStatus.Succeeded()
@@ -232,7 +246,6 @@ class TraverseCore(LeafSystem):
         return EventStatus.Succeeded()
 
 
-_IDLE_V, _IDLE_U = np.zeros(3), np.zeros(2)  # the swing law's references while it idles (unused)
 # indices the kernel reads (numba takes module-level ints as constants)
 _K_QS, _K_VS = LADDER_STATE.slice("q_swing").start, LADDER_STATE.slice("v_swing").start
 _K_REF_Q, _K_REF_V, _K_REF_U, _K_REF_U_END = _REF_Q.start, _R_V.start, _R_U.start, _R_U.stop
@@ -243,12 +256,14 @@ _TWO_PI = 2.0 * np.pi
 
 
 @njit(cache=True)
-def _core_kernel(swing_law, hold_law, period, x, ref, swing_on, v_swing, u_swing, pid0, pid, phase_after,
-                 hold_after, t_release_after, t, u):  # fmt: skip
-    """The sample's numbers (module docstring) into ``pid`` (both laws' states) and ``u`` (the torque from the
-    next sample on): the swing state (``plant.swing_state``: the holding hand's coordinates of the ladder
-    state ``x``, swap_roles for the right hand, wrapped to the reference's q), the swing and the hold laws
-    (idle: zero) and the torque map of the sequencer's state after the sample (``phase_after``, ...)."""
+def _core_kernel(hold_torque, hold_constants, arm_length, singular_ratio, breaks, coefficients, pieces,
+                 durations, period, reposition, swing_law, hold_law, x, s0, t, pid0, pid, ref):  # fmt: skip
+    """The sample's numbers (module docstring): the sequencer's references of (``s0``, ``t``) into ``ref``
+    (:func:`~.sequencer.reference_kernel`), the swing state (``plant.swing_state``: the holding hand's
+    coordinates of the ladder state ``x``, swap_roles for the right hand, wrapped to the reference's q), and
+    the swing and hold laws (idle: zero) on their states ``pid0`` into ``pid``."""
+    reference_kernel(hold_torque, hold_constants, arm_length, singular_ratio, breaks, coefficients, pieces,
+                     durations, period, reposition, s0, t, ref)  # fmt: skip
     xs = np.empty(6)
     q0, q1, q2 = x[_K_QS], x[_K_QS + 1], x[_K_QS + 2]
     v0, v1, v2 = x[_K_VS], x[_K_VS + 1], x[_K_VS + 2]
@@ -258,9 +273,18 @@ def _core_kernel(swing_law, hold_law, period, x, ref, swing_on, v_swing, u_swing
     for i in range(3):  # kinematics.wrap_to_branch
         xs[i] = xs[i] - _TWO_PI * np.rint((xs[i] - ref[_K_REF_Q + i]) / _TWO_PI)
     n = pid.size // 2
-    if swing_on:
-        law_sample_ff_kernel(*swing_law, ref[_K_REF_Q + _K_QA:_K_REF_Q + _K_QA_END], v_swing[_K_QA:_K_QA_END],
-                             xs, u_swing, pid0[:n], pid[:n])  # fmt: skip
+    if ref[_R_CLOCK_INDEX] >= 0:  # the swing law on the active swing's references (ReferenceTrajectories.at)
+        k = int(round(ref[_R_CLOCK_INDEX]))
+        tau = ref[_R_CLOCK_TIME]
+        tc = min(max(tau, 0.0), durations[k])
+        rate = 1.0 if 0.0 <= tau <= durations[k] else 0.0  # a clamped reference is at rest
+        v_d, u_d = np.empty(3), np.empty(2)
+        plan_sample(breaks, coefficients, pieces, k, tc, _T_V, 3, v_d)
+        plan_sample(breaks, coefficients, pieces, k, tc, _T_U, 2, u_d)
+        for i in range(3):
+            v_d[i] = rate * v_d[i]
+        law_sample_ff_kernel(*swing_law, ref[_K_REF_Q + _K_QA:_K_REF_Q + _K_QA_END], v_d[_K_QA:_K_QA_END],
+                             xs, u_d, pid0[:n], pid[:n])  # fmt: skip
     else:
         pid[:n] = 0.0
     if ref[_R_HOLD_ACTIVE] >= 0.5:
@@ -269,10 +293,3 @@ def _core_kernel(swing_law, hold_law, period, x, ref, swing_on, v_swing, u_swing
                              pid0[n:], pid[n:])  # fmt: skip
     else:
         pid[n:] = 0.0
-    # SwingTorqueMap at the next sample: the swing law from its first sample after the release
-    active = phase_after == _PHASE_SWING and t + period - t_release_after >= period - _EPS_S
-    src = _K_TORQUE if active else n + _K_TORQUE
-    if hold_after < 0.5:  # plant.swing_torque_to_actuation
-        u[0], u[1] = pid[src], pid[src + 1]
-    else:
-        u[0], u[1] = -pid[src + 1], -pid[src]

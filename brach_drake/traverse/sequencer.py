@@ -38,7 +38,8 @@ from enum import IntEnum
 from typing import Protocol
 
 import numpy as np
-from numba import njit
+from numba import njit, typeof
+from numba.core.typing.typeof import Purpose
 from pydrake.all import (
     BasicVector,
     Demultiplexer,
@@ -202,6 +203,8 @@ def sequencer_state_layout(num_swings: int) -> Layout:
 _REFERENCE = Layout(
     "SequencerReference", q=3, v=3, u=2, clock=2, active=1, hold_active=1, hold=1, cmd=2, attempt=1
 )
+REFERENCE_SIZE = _REFERENCE.size
+"""Size of the sequencer's references (its ``signals`` port)."""
 _REF_SLICES = {f: _REFERENCE.slice(f) for f in _REFERENCE.fields}
 _REF_VECTORS = ("q", "v", "u", "clock", "cmd")  # the fields reference_at returns as arrays
 _REF_Q, _R_V, _R_U, _R_CMD = (_REF_SLICES[f] for f in ("q", "v", "u", "cmd"))
@@ -315,6 +318,15 @@ def plan_sample(breaks, coefficients, pieces, k, t, row, rows, out):
         for j in range(coefficients.shape[3]):
             value += coefficients[k, start, row + r, j] * math.pow(dt, float(j))
         out[r] = value
+
+
+def compiled_entry(dispatcher, *args):
+    """The compiled specialization of the numba ``dispatcher`` for the types of ``args`` (compiled or loaded
+    from the cache by a first call with them), as a plain callable that skips the dispatcher's argument
+    typing (about 20 us per call with a compiled function among the arguments). Call it only with arguments
+    of exactly those types (arrays of the same dtype, dimension, layout and writability)."""
+    dispatcher(*args)
+    return dispatcher.overloads[tuple(typeof(a, Purpose.argument) for a in args)].entry_point
 
 
 @njit(cache=True)
@@ -467,6 +479,9 @@ class SequenceLogic:
         self._i_mode = [
             GRIPPER_STATE.slice(hand).start + GRIPPER.index("mode") for hand in GRIPPER_STATE.fields
         ]
+        self._reference_kernel = compiled_entry(
+            reference_kernel, *self.reference_arguments, self.default_state(), 0.0, np.empty(_REFERENCE.size)
+        )
 
     def default_state(self) -> np.ndarray:
         """The discrete state before the initialization (PREPARE of swing 0 at its q0)."""
@@ -504,7 +519,7 @@ class SequenceLogic:
         """:meth:`reference_at` as one vector of layout ``_REFERENCE`` (what the ports read, every sample;
         compiled: :func:`reference_kernel`)."""
         out = np.empty(_REFERENCE.size)
-        reference_kernel(*self.reference_arguments, np.asarray(xd, float), float(t), out)
+        self._reference_kernel(*self.reference_arguments, np.array(xd, float), float(t), out)
         return out
 
     def swing_state(self, xd, x_ladder, q_ref) -> np.ndarray:
