@@ -136,11 +136,13 @@ class TraverseCore(LeafSystem):
             )
         self.period_s = period
         self._initial_holds = self.grippers.check_holds(initial_holds)
-        # the kernel's arguments before (x, s0, t, pid0, pid, ref); the kernel is bound at the first sample
+        # _laws_kernel's arguments before (x, ref, pid0, pid); the kernels are bound at the first sample
+        table = self.sequence.table
         self._arguments = (
-            *self.sequence.reference_arguments, law_constants(swing_pid), law_constants(hold_pid)
+            table.breaks, table.coefficients, table.pieces, table.durations_s, law_constants(swing_pid),
+            law_constants(hold_pid),
         )
-        self._kernel = None
+        self._reference = self._laws = None
         self._ref = np.empty(REFERENCE_SIZE)
         layout = self.sequence.state_layout
         self._i_phase, self._i_hold, self._i_release = (
@@ -217,11 +219,12 @@ class TraverseCore(LeafSystem):
         pid0 = context.get_discrete_state(self._pid).get_value()
         pid = discrete_state.get_mutable_vector(self._pid).get_mutable_value()
         ref = self._ref  # scratch: the sequencer's references of this sample
-        arguments = (*self._arguments, x, s0, t, pid0, pid, ref)
-        if self._kernel is None:  # bound at the first sample, to the types of Drake's vectors
-            self._kernel = compiled_entry(_core_kernel, *arguments)
-        else:
-            self._kernel(*arguments)
+        if self._reference is None:  # bound at the first sample, to the types of Drake's vectors
+            self._reference = compiled_entry(reference_kernel, *self.sequence.reference_arguments, s0, t, ref)
+            self._laws = compiled_entry(_laws_kernel, *self._arguments, x, ref, pid0, pid)
+        if self._reference(*self.sequence.reference_arguments, s0, t, ref):
+            self.sequence.write_hold_torque(ref)
+        self._laws(*self._arguments, x, ref, pid0, pid)
         s1 = self.sequence.update(s0, t, _Inputs(x, g0))
         if s1 is not None:
             discrete_state.get_mutable_vector(self._seq).SetFromVector(s1)
@@ -256,14 +259,11 @@ _TWO_PI = 2.0 * np.pi
 
 
 @njit(cache=True)
-def _core_kernel(hold_torque, hold_constants, arm_length, singular_ratio, breaks, coefficients, pieces,
-                 durations, period, reposition, swing_law, hold_law, x, s0, t, pid0, pid, ref):  # fmt: skip
-    """The sample's numbers (module docstring): the sequencer's references of (``s0``, ``t``) into ``ref``
-    (:func:`~.sequencer.reference_kernel`), the swing state (``plant.swing_state``: the holding hand's
-    coordinates of the ladder state ``x``, swap_roles for the right hand, wrapped to the reference's q), and
-    the swing and hold laws (idle: zero) on their states ``pid0`` into ``pid``."""
-    reference_kernel(hold_torque, hold_constants, arm_length, singular_ratio, breaks, coefficients, pieces,
-                     durations, period, reposition, s0, t, ref)  # fmt: skip
+def _laws_kernel(breaks, coefficients, pieces, durations, swing_law, hold_law, x, ref, pid0, pid):
+    """The sample's laws (module docstring) on the sequencer's references ``ref``: the swing state
+    (``plant.swing_state``: the holding hand's coordinates of the ladder state ``x``, swap_roles for the
+    right hand, wrapped to the reference's q), the swing and hold laws (idle: zero) on their states ``pid0``
+    into ``pid``."""
     xs = np.empty(6)
     q0, q1, q2 = x[_K_QS], x[_K_QS + 1], x[_K_QS + 2]
     v0, v1, v2 = x[_K_VS], x[_K_VS + 1], x[_K_VS + 2]

@@ -330,16 +330,9 @@ def compiled_entry(dispatcher, *args):
 
 
 @njit(cache=True)
-def no_hold_torque(c, arm_length, singular_ratio, q0, q1, q2):
-    """No hold torque (``hold_gravity_compensation`` off): the signature of ``swing_kernels.hold_torque``."""
-    return 0.0, 0.0
-
-
-@njit(cache=True)
-def reference_kernel(hold_torque, hold_constants, arm_length, singular_ratio, breaks, coefficients, pieces,
-                     durations, period, reposition, xd, t, out):  # fmt: skip
-    """:meth:`SequenceLogic.reference` of the state ``xd`` at ``t`` into ``out`` (layout ``_REFERENCE``);
-    ``hold_torque``: the compiled hold torque (``swing_kernels.hold_torque``, or :func:`no_hold_torque`)."""
+def reference_kernel(breaks, coefficients, pieces, durations, period, reposition, xd, t, out):
+    """:meth:`SequenceLogic.reference` of the state ``xd`` at ``t`` into ``out`` (layout ``_REFERENCE``),
+    except the hold torque: returns True if it is due (both hands hold), then the caller writes it."""
     out[:] = 0.0  # v, u zero unless set below
     phase, hold = int(xd[_S_PHASE]), int(xd[_S_HOLD])
     k = min(int(xd[_S_SWING]), durations.size - 1)
@@ -371,12 +364,10 @@ def reference_kernel(hold_torque, hold_constants, arm_length, singular_ratio, br
             qs, qt = xd[_S_Q_START + r], xd[_S_Q_TARGET + r]
             out[_K_Q + r] = qs + (qt - qs) * blend
             out[_K_V + r] = (qt - qs) * rate
-        if phase != _FAILED:  # both hands hold
-            out[_K_U], out[_K_U + 1] = hold_torque(hold_constants, arm_length, singular_ratio, out[_K_Q],
-                                                   out[_K_Q + 1], out[_K_Q + 2])  # fmt: skip
     out[_R_ACTIVE], out[_R_HOLD_ACTIVE] = active, 1.0 - active
     out[_R_HOLD] = float(hold)
     out[_R_ATTEMPT] = xd[_S_ATTEMPT]
+    return phase != _SWING and phase != _FAILED  # both hands hold: the hold torque
 
 
 @dataclass(frozen=True)
@@ -434,12 +425,10 @@ class SequenceLogic:
             raise ValueError(f"Sequencer: model_params = {model_params!r}: must be RobotParams or None")
         model = model_params or params
         # the hold torque of the controller's model, compiled (:func:`hold_torque` is its Drake reference)
+        self._hold = None
         if self.sp.hold_gravity_compensation:
-            dynamics = compiled_swing_dynamics(model)
-            hold = (dynamics.kernels.hold_torque, dynamics.constants)
-        else:
-            hold = (no_hold_torque, np.zeros(1))
-        self.hold_torque_kernel = (*hold, float(model.arm_length_m), _SINGULAR_RATIO)
+            self._hold = compiled_swing_dynamics(model)
+            self._hold_arguments = (self._hold.constants, float(model.arm_length_m), _SINGULAR_RATIO)
         n = ladder.num_bars - 2
         if n < 1:
             raise ValueError(f"Sequencer: a traverse needs at least 3 bars; the ladder has {ladder.num_bars}")
@@ -455,8 +444,7 @@ class SequenceLogic:
         t = self.table
         # reference_kernel's arguments before (xd, t, out)
         self.reference_arguments = (
-            *self.hold_torque_kernel, t.breaks, t.coefficients, t.pieces, t.durations_s, self.sp.period_s,
-            self.sp.reposition_s,
+            t.breaks, t.coefficients, t.pieces, t.durations_s, self.sp.period_s, self.sp.reposition_s
         )
         self.num_swings = n
         self.bars = ladder.bar_positions
@@ -479,9 +467,13 @@ class SequenceLogic:
         self._i_mode = [
             GRIPPER_STATE.slice(hand).start + GRIPPER.index("mode") for hand in GRIPPER_STATE.fields
         ]
-        self._reference_kernel = compiled_entry(
-            reference_kernel, *self.reference_arguments, self.default_state(), 0.0, np.empty(_REFERENCE.size)
-        )
+        out = np.empty(_REFERENCE.size)
+        self._reference_kernel = compiled_entry(reference_kernel, *self.reference_arguments,
+                                                self.default_state(), 0.0, out)  # fmt: skip
+        if self._hold is not None:
+            q0, q1, q2 = (float(a) for a in out[_REF_Q])
+            kernel = self._hold.kernels.hold_torque
+            self._hold_kernel = compiled_entry(kernel, *self._hold_arguments, q0, q1, q2)
 
     def default_state(self) -> np.ndarray:
         """The discrete state before the initialization (PREPARE of swing 0 at its q0)."""
@@ -519,8 +511,15 @@ class SequenceLogic:
         """:meth:`reference_at` as one vector of layout ``_REFERENCE`` (what the ports read, every sample;
         compiled: :func:`reference_kernel`)."""
         out = np.empty(_REFERENCE.size)
-        self._reference_kernel(*self.reference_arguments, np.array(xd, float), float(t), out)
+        if self._reference_kernel(*self.reference_arguments, np.array(xd, float), float(t), out):
+            self.write_hold_torque(out)
         return out
+
+    def write_hold_torque(self, ref) -> None:
+        """Write the hold torque of the references ``ref``'s q into its u (:func:`reference_kernel` says when
+        it is due; zero without ``hold_gravity_compensation``)."""
+        if self._hold is not None:
+            ref[_R_U] = self._hold_kernel(*self._hold_arguments, ref[_K_Q], ref[_K_Q + 1], ref[_K_Q + 2])
 
     def swing_state(self, xd, x_ladder, q_ref) -> np.ndarray:
         """The swing state of ``x_ladder`` in the holding hand's coordinates of ``xd``, wrapped to the
