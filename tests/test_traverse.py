@@ -70,7 +70,8 @@ def test_one_advance_to_equals_50_ms_chunks(one_swing_plans):
 def test_sequencer_signals_reach_their_consumers_unchanged(one_swing_plans):
     """The diagram feeds the sequencer's signals through a C++ Demultiplexer of its ``signals`` port; each
     consumer's input equals the sequencer's own named port, while holding and during the swing."""
-    traverse = TraverseSimulator(P, ONE_SWING, one_swing_plans)
+    # the reference composition of systems (the default path runs them fused: tests/test_traverse_core.py)
+    traverse = TraverseSimulator(P, ONE_SWING, one_swing_plans, TraverseOptions(fused=False))
     d, seq = traverse.diagram, traverse.parts.sequencer
     consumers = {
         "q_desired": ("hold_pid", "q_desired"),
@@ -234,6 +235,7 @@ def test_ladder_state_layout_is_the_plants_state_order():
         (dict(controller_options=1.0), "controller_options"),
         (dict(hold_pid=None), "hold_pid"),
         (dict(zero_torque=1), "zero_torque"),
+        (dict(fused="yes"), "fused"),
         (dict(time_step_s=0.0), "time_step_s"),
         (dict(time_step_s=float("nan")), "time_step_s"),
         (dict(log_period_s=-1e-3), "log_period_s"),
