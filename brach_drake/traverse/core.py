@@ -32,10 +32,11 @@ from ..control.pid import PID_STATE, CascadedPidParams, law_constants, law_sampl
 from ..control.reference import SWING_CLOCK
 from ..layout import SWING_STATE
 from ..params import Ladder, RobotParams
-from .gripper import HOLDS_CHANGED, GripperLogic, GripperParams
+from .gripper import HOLDS_CHANGED, GripperLogic, GripperParams, busy_hands
 from .plant import JAW_FORCES, LADDER_STATE, NUM_STATES, RIGHT
 from .sequencer import (
     _EPS_S,
+    _K_CMD,
     _R_CLOCK_INDEX,
     _R_CLOCK_TIME,
     _R_CMD,
@@ -44,6 +45,9 @@ from .sequencer import (
     _R_U,
     _R_V,
     _REF_Q,
+    _S_HOLD,
+    _S_PHASE,
+    _S_RELEASE,
     _T_U,
     _T_V,
     REFERENCE_SIZE,
@@ -59,7 +63,6 @@ from .sequencer import (
 __all__ = ["TraverseCore"]
 
 _PID = PID_STATE.size
-_SWING_PID, _HOLD_PID = slice(0, _PID), slice(_PID, 2 * _PID)  # the two laws' states in one vector
 _ACTUATED = SWING_STATE.slice("q_actuated")  # q2, q3: the same rows of q as of x
 
 
@@ -136,18 +139,15 @@ class TraverseCore(LeafSystem):
             )
         self.period_s = period
         self._initial_holds = self.grippers.check_holds(initial_holds)
-        # _laws_kernel's arguments before (x, ref, pid0, pid); the kernels are bound at the first sample
+        # _laws_kernel's arguments before (x, ref, pid0, pid, g0, s0, t, u); the kernels are bound at the
+        # first sample
         table = self.sequence.table
         self._arguments = (
             table.breaks, table.coefficients, table.pieces, table.durations_s, law_constants(swing_pid),
-            law_constants(hold_pid),
+            law_constants(hold_pid), period,
         )
         self._reference = self._laws = None
         self._ref = np.empty(REFERENCE_SIZE)
-        layout = self.sequence.state_layout
-        self._i_phase, self._i_hold, self._i_release = (
-            layout.index(f) for f in ("phase", "holding_hand", "t_release_s")
-        )
         self._x = self.DeclareVectorInputPort("ladder_state", NUM_STATES)
         self._seq = self.DeclareDiscreteState(self.sequence.default_state())
         self._grip = self.DeclareDiscreteState(self.grippers.initial_state(self._initial_holds))
@@ -218,30 +218,23 @@ class TraverseCore(LeafSystem):
         g0 = context.get_discrete_state(self._grip).get_value()
         pid0 = context.get_discrete_state(self._pid).get_value()
         pid = discrete_state.get_mutable_vector(self._pid).get_mutable_value()
+        u = discrete_state.get_mutable_vector(self._u).get_mutable_value()
         ref = self._ref  # scratch: the sequencer's references of this sample
         if self._reference is None:  # bound at the first sample, to the types of Drake's vectors
             self._reference = compiled_entry(reference_kernel, *self.sequence.reference_arguments, s0, t, ref)
-            self._laws = compiled_entry(_laws_kernel, *self._arguments, x, ref, pid0, pid)
+            self._laws = compiled_entry(_laws_kernel, *self._arguments, x, ref, pid0, pid, g0, s0, t, u)
         if self._reference(*self.sequence.reference_arguments, s0, t, ref):
             self.sequence.write_hold_torque(ref)
-        self._laws(*self._arguments, x, ref, pid0, pid)
+        busy = self._laws(*self._arguments, x, ref, pid0, pid, g0, s0, t, u)
         s1 = self.sequence.update(s0, t, _Inputs(x, g0))
-        if s1 is not None:
+        if s1 is not None:  # a decision: the torque map follows the new state
             discrete_state.get_mutable_vector(self._seq).SetFromVector(s1)
-        after = s0 if s1 is None else s1
-        # SwingTorqueMap at the next sample, of the state after this one: the swing law from its first sample
-        # after the release (plant.swing_torque_to_actuation)
-        tau = t + self.period_s - after[self._i_release]
-        active = after[self._i_phase] == _PHASE_SWING and tau >= self.period_s - _EPS_S
-        k = _K_TORQUE if active else _PID + _K_TORQUE
-        u = discrete_state.get_mutable_vector(self._u).get_mutable_value()
-        if after[self._i_hold] < 0.5:
-            u[0], u[1] = pid[k], pid[k + 1]
-        else:
-            u[0], u[1] = -pid[k + 1], -pid[k]
+            _torque_next(pid, s1[_S_PHASE], s1[_S_HOLD], s1[_S_RELEASE], t, self.period_s, u)
+        if not busy:
+            return None  # the grippers: nothing moves (the common case)
         g1 = self.grippers.step(g0, ref[_R_CMD], t, lambda: x)
         if g1 is None:
-            return EventStatus.Succeeded()
+            return None
         discrete_state.get_mutable_vector(self._grip).SetFromVector(g1)
         discrete_state.get_mutable_vector(self._forces).SetFromVector(self.grippers.jaw_forces(g1))
         if self.grippers.holds(g1) != self.grippers.holds(g0):
@@ -254,16 +247,34 @@ _K_QS, _K_VS = LADDER_STATE.slice("q_swing").start, LADDER_STATE.slice("v_swing"
 _K_REF_Q, _K_REF_V, _K_REF_U, _K_REF_U_END = _REF_Q.start, _R_V.start, _R_U.start, _R_U.stop
 _K_QA, _K_QA_END = _ACTUATED.start, _ACTUATED.stop
 _K_TORQUE = PID_STATE.slice("torque").start
+_K_CMD_END = _R_CMD.stop
 _PHASE_SWING, _HAND_RIGHT = int(Phase.SWING), RIGHT
 _TWO_PI = 2.0 * np.pi
 
 
 @njit(cache=True)
-def _laws_kernel(breaks, coefficients, pieces, durations, swing_law, hold_law, x, ref, pid0, pid):
+def _torque_next(pid, phase, hold, t_release, t, period, u):
+    """SwingTorqueMap at the next sample ``t + period`` of the sequencer's state (``phase``, ``hold``,
+    ``t_release``) after this one, into ``u``: the swing law from its first sample after the release, else
+    the hold law (``pid``: both laws' states), mapped to the physical shoulders
+    (``plant.swing_torque_to_actuation``)."""
+    active = phase == _PHASE_SWING and t + period - t_release >= period - _EPS_S
+    k = _K_TORQUE if active else pid.size // 2 + _K_TORQUE
+    if hold < 0.5:
+        u[0], u[1] = pid[k], pid[k + 1]
+    else:
+        u[0], u[1] = -pid[k + 1], -pid[k]
+
+
+@njit(cache=True)
+def _laws_kernel(breaks, coefficients, pieces, durations, swing_law, hold_law, period, x, ref, pid0, pid, g0,
+                 s0, t, u):  # fmt: skip
     """The sample's laws (module docstring) on the sequencer's references ``ref``: the swing state
     (``plant.swing_state``: the holding hand's coordinates of the ladder state ``x``, swap_roles for the
     right hand, wrapped to the reference's q), the swing and hold laws (idle: zero) on their states ``pid0``
-    into ``pid``."""
+    into ``pid``, and the torque from the next sample on into ``u`` (:func:`_torque_next`, for the
+    sequencer's state ``s0``: the caller redoes it if the sequencer decides). Returns whether the grippers'
+    state ``g0`` may change in this sample (``gripper.busy_hands`` under the references' command)."""
     xs = np.empty(6)
     q0, q1, q2 = x[_K_QS], x[_K_QS + 1], x[_K_QS + 2]
     v0, v1, v2 = x[_K_VS], x[_K_VS + 1], x[_K_VS + 2]
@@ -293,3 +304,6 @@ def _laws_kernel(breaks, coefficients, pieces, durations, swing_law, hold_law, x
                              pid0[n:], pid[n:])  # fmt: skip
     else:
         pid[n:] = 0.0
+    _torque_next(pid, s0[_S_PHASE], s0[_S_HOLD], s0[_S_RELEASE], t, period, u)
+    left, right = busy_hands(g0, ref[_K_CMD:_K_CMD_END])
+    return left or right

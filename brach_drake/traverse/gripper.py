@@ -34,6 +34,7 @@ import math
 from dataclasses import dataclass
 
 import numpy as np
+from numba import njit
 from pydrake.all import BasicVector, DiagramBuilder, EventStatus, LeafSystem
 
 from ..gripper_mode import GripperMode
@@ -145,6 +146,25 @@ class GripperReading:
         )
 
 
+_K_MODE = tuple(_MODE)  # as constants for the compiled check
+_K_JAW_FORCE = tuple(sl.start for sl in _JAW_FORCE)
+
+
+@njit(cache=True)
+def busy_hands(xd, cmd):
+    """Per hand (left, right), whether the grippers' state ``xd`` (:data:`GRIPPER_STATE`) can change in a
+    sample under the commands ``cmd`` (> 0.5 close): a jaw force acts, or a transition is possible (open
+    and commanded closed, or closing, seating, or held and commanded open). Not busy: nothing to do."""
+    busy = [False, False]
+    for h in range(2):
+        mode, f = xd[_K_MODE[h]], _K_JAW_FORCE[h]
+        close = cmd[h] > 0.5
+        held = mode == _HELD_MODES[0] or mode == _HELD_MODES[1]
+        steady = (not close and mode == _OPEN_MODE) or (close and held)
+        busy[h] = xd[f] != 0.0 or xd[f + 1] != 0.0 or not steady
+    return busy[0], busy[1]
+
+
 class GripperLogic:
     """The two grippers' logic on plain values (module docstring): :class:`Grippers` is it as a Drake
     system; the traverse's fused 1 kHz core (:class:`~brach_drake.traverse.core.TraverseCore`) runs it in
@@ -196,7 +216,7 @@ class GripperLogic:
         """One sample at ``t`` from the state ``xd0`` under the commands ``cmd`` (2): the new state, or None
         if nothing moves (no jaw force, no transition; the common case). ``ladder_state()`` returns the
         physical ladder state (called only if needed)."""
-        busy = [not self.steady(xd0, h, cmd[h] > 0.5) for h in (0, 1)]
+        busy = busy_hands(np.asarray(xd0, float), np.asarray(cmd, float))
         if not any(busy):
             return None
         g = self.gripper_params
@@ -238,15 +258,6 @@ class GripperLogic:
             # the force held over the coming sample, from the state now
             GRIPPER.write(gh, jaw_force=self._jaw_force(mode, bar, P[h], V[h]))
         return xd
-
-    @staticmethod
-    def steady(xd, hand: int, close: bool) -> bool:
-        """Nothing to do this sample for ``hand``: no jaw force acting and no transition possible."""
-        mode = xd[_MODE[hand]]
-        f = xd[_JAW_FORCE[hand]]
-        if f[0] != 0.0 or f[1] != 0.0:
-            return False
-        return (not close and mode == _OPEN_MODE) or (close and mode in _HELD_MODES)
 
     @staticmethod
     def holds(xd) -> tuple[int, int]:
