@@ -33,7 +33,7 @@ from ..control.reference import SWING_CLOCK
 from ..layout import SWING_STATE
 from ..params import Ladder, RobotParams
 from .gripper import HOLDS_CHANGED, GripperLogic, GripperParams, busy_hands
-from .plant import JAW_FORCES, LADDER_STATE, NUM_STATES, RIGHT
+from .plant import JAW_FORCES, LADDER_STATE, NUM_STATES, RIGHT, plant_actuation
 from .sequencer import (
     _EPS_S,
     _K_CMD,
@@ -94,9 +94,12 @@ class TraverseCore(LeafSystem):
 
     Input ports:
         ``ladder_state``: the physical ladder state (LADDER_STATE)
+        ``root``: the hand the plant is rooted at (the ladder interface's ``root``)
 
     Output ports:
         ``u``: the physical shoulder torques [left, right] (N m) the plant applies
+        ``actuation``: the same in the plant's labels (``plant.plant_actuation`` of the root), for its
+            actuation input
         ``jaw_forces``: the grippers' jaw forces (JAW_FORCES)
         ``holds``: the bar each hand holds (CLOSED), -1 for none (the simulator applies them)
         ``gripper_state``: the grippers' state (GRIPPER_STATE)
@@ -154,9 +157,13 @@ class TraverseCore(LeafSystem):
         self._forces = self.DeclareDiscreteState(JAW_FORCES.size)
         self._pid = self.DeclareDiscreteState(2 * _PID)
         self._u = self.DeclareDiscreteState(2)
+        self._root = self.DeclareVectorInputPort("root", 1)
+        # the plant's actuation (its labels) of u and the root: kept so by the update and by relabel()
+        self._actuation = self.DeclareDiscreteState(2)
         self.DeclareInitializationDiscreteUpdateEvent(self._initialize)
         self.DeclarePeriodicDiscreteUpdateEvent(period, 0.0, self._update)
         self.DeclareStateOutputPort("u", self._u)
+        self.DeclareStateOutputPort("actuation", self._actuation)
         self.DeclareStateOutputPort("jaw_forces", self._forces)
         self.DeclareVectorOutputPort(
             "holds", BasicVector(2), self._calc_holds, prerequisites_of_calc={self.xd_ticket()}
@@ -189,6 +196,13 @@ class TraverseCore(LeafSystem):
 
     def phase_of(self, xd) -> Phase:
         return self.sequence.phase_of(xd)
+
+    def relabel(self, root_context, root: int) -> None:
+        """After the plant was re-rooted at ``root`` (between updates, by the simulator): the actuation in the
+        new labels (a system cannot see another's state change outside an update)."""
+        context = self.GetMyMutableContextFromRoot(root_context)
+        u = context.get_discrete_state(self._u).get_value()
+        context.get_mutable_discrete_state(self._actuation).SetFromVector(plant_actuation(u, root))
 
     # -- outputs -----------------------------------------------------------------------------------
     def _calc_holds(self, context, output) -> None:
@@ -230,6 +244,11 @@ class TraverseCore(LeafSystem):
         if s1 is not None:  # a decision: the torque map follows the new state
             discrete_state.get_mutable_vector(self._seq).SetFromVector(s1)
             _torque_next(pid, s1[_S_PHASE], s1[_S_HOLD], s1[_S_RELEASE], t, self.period_s, u)
+        xa = discrete_state.get_mutable_vector(self._actuation).get_mutable_value()
+        if self._root.Eval(context)[0] < 0.5:  # plant.plant_actuation
+            xa[0], xa[1] = u[0], u[1]
+        else:
+            xa[0], xa[1] = -u[1], -u[0]
         if not busy:
             return None  # the grippers: nothing moves (the common case)
         g1 = self.grippers.step(g0, ref[_R_CMD], t, lambda: x)

@@ -239,7 +239,10 @@ def build_traverse_diagram(
         raise ValueError(f"build_traverse_diagram: options = {opts!r}: must be a TraverseOptions")
     builder = DiagramBuilder()
     pushed = any(opts.pushes)
-    lp = add_ladder_plant(builder, params, ladder, opts.time_step_s, external_forces=pushed)
+    lp = add_ladder_plant(
+        builder, params, ladder, opts.time_step_s, external_forces=pushed,
+        interface_actuates=not opts.runs_fused,
+    )  # fmt: skip
     retries = not opts.zero_torque and opts.controller in RETRYING_CONTROLLERS
     seq_params = opts.sequencer if retries else replace(opts.sequencer, max_attempts=1)
     nominal = opts.controller_params or params
@@ -342,7 +345,9 @@ def _build_fused(builder, lp, params, ladder, plans, opts: TraverseOptions, seq_
     _set_default_positions(lp, params, ladder, core.plans[0])
     builder.Connect(lp.ladder_state_port, core.GetInputPort("ladder_state"))
     builder.Connect(core.GetOutputPort("jaw_forces"), lp.jaw_forces_port)
-    builder.Connect(core.GetOutputPort("u"), lp.torque_port)
+    builder.Connect(core.GetOutputPort("u"), lp.torque_port)  # for the interface's (unused) actuation
+    builder.Connect(core.GetOutputPort("actuation"), lp.plant_actuation_port)
+    builder.Connect(lp.interface.GetOutputPort("root"), core.GetInputPort("root"))
     if any(opts.pushes):
         pushes = builder.AddNamedSystem("pushes", SwingPushes(lp.plant, opts.pushes))
         builder.Connect(core.GetOutputPort("swing_clock"), pushes.GetInputPort("swing_clock"))

@@ -112,6 +112,7 @@ class LadderPlant:
     hold_constraints: list
     arm_bodies: tuple
     external_forces_port: InputPort | None = None
+    plant_actuation_port: InputPort | None = None
 
     @property
     def num_bars(self) -> int:
@@ -271,9 +272,7 @@ class LadderInterface(LeafSystem):
             _reroot_kernel(self.params.arm_length_m, x, output.get_mutable_value())
 
     def _calc_actuation(self, context, output) -> None:
-        u = self._u.Eval(context)
-        # root RIGHT: the plant's actuation is the right-holding swing model's [tau2, tau3] = [-u_R, -u_L]
-        output.SetFromVector(u if self.root(context) == LEFT else np.array([-u[1], -u[0]]))
+        output.SetFromVector(plant_actuation(self._u.Eval(context), self.root(context)))
 
     def _calc_forces(self, context, output) -> None:
         f = self._f.Eval(context)
@@ -292,6 +291,12 @@ class LadderInterface(LeafSystem):
             F.F_Bq_W = SpatialForce(np.zeros(3), np.array([fh[0], 0.0, fh[1]]))
             forces.append(F)
         output.set_value(forces)
+
+
+def plant_actuation(u, root: int) -> np.ndarray:
+    """The ladder plant's actuation for the physical shoulder torques ``u`` [left, right] (N m) with the
+    plant rooted at ``root``: root RIGHT, the right-holding swing model's [tau2, tau3] = [-u_R, -u_L]."""
+    return np.array(u, float) if root == LEFT else np.array([-u[1], -u[0]])
 
 
 def add_robot_and_bars(
@@ -338,6 +343,7 @@ def add_ladder_plant(
     time_step_s: float = DEFAULT_TIME_STEP_S,
     bar_length_m: float = DEFAULT_BAR_LENGTH_M,
     external_forces: bool = False,
+    interface_actuates: bool = True,
 ) -> LadderPlant:
     """Add the free planar robot, the bars, the hold constraints and the :class:`LadderInterface` to
     ``builder``; finalize the plant.
@@ -345,6 +351,10 @@ def add_ladder_plant(
     With ``external_forces``, ``LadderPlant.external_forces_port`` takes a list of further
     ExternallyAppliedSpatialForce (pushes) applied beside the jaw forces; the plant's labels name the
     swing (tip) arm ``arm_right`` whichever physical hand it is.
+
+    With ``interface_actuates`` False the interface's ``actuation`` stays unconnected and the caller drives
+    ``LadderPlant.plant_actuation_port`` in the plant's labels (:func:`plant_actuation` of the root), as the
+    traverse's fused core does from its state.
 
     All constraints are active in a new context (Drake's default): set holds with ``LadderPlant.set_holds``
     (the traverse simulator does).
@@ -365,7 +375,10 @@ def add_ladder_plant(
     _check_ladder_coordinates(plant)
     interface = builder.AddNamedSystem("ladder_interface", LadderInterface(params, [a.index() for a in arms]))
     builder.Connect(plant.get_state_output_port(), interface.GetInputPort("plant_state"))
-    builder.Connect(interface.GetOutputPort("actuation"), plant.get_actuation_input_port())
+    actuation = plant.get_actuation_input_port()
+    if interface_actuates:
+        builder.Connect(interface.GetOutputPort("actuation"), actuation)
+        actuation = None
     jaw, applied = interface.GetOutputPort("spatial_forces"), plant.get_applied_spatial_force_input_port()
     extra = None
     if external_forces:
@@ -375,7 +388,9 @@ def add_ladder_plant(
         extra = mux.get_input_port(1)
     else:
         builder.Connect(jaw, applied)
-    return LadderPlant(plant, scene_graph, interface, params, ladder, positions, holds, arms, extra)
+    return LadderPlant(
+        plant, scene_graph, interface, params, ladder, positions, holds, arms, extra, actuation
+    )
 
 
 def _check_ladder_coordinates(plant: MultibodyPlant) -> None:
@@ -561,6 +576,7 @@ __all__ = [
     "LadderPlant",
     "add_ladder_plant",
     "add_robot_and_bars",
+    "plant_actuation",
     "reroot_state",
     "nearest_bar",
     "ROOT_JOINTS",

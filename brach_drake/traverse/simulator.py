@@ -56,8 +56,11 @@ class LadderSimulator:
     """A Drake Simulator of a diagram with a ladder plant and grippers whose ``advance_to`` keeps the
     plant's holds and root equal to the grippers' holds (module docstring)."""
 
-    def __init__(self, diagram, ladder_plant: LadderPlant, grippers: Grippers):
+    def __init__(self, diagram, ladder_plant: LadderPlant, grippers: Grippers, on_reroot=None):
+        """``on_reroot(root_context, root)``: called after the plant was re-rooted (the traverse's fused
+        core relabels its actuation there)."""
         self.diagram, self.ladder_plant, self.grippers = diagram, ladder_plant, grippers
+        self._on_reroot = on_reroot
         self._simulator = Simulator(diagram)
         self._initialized = False
 
@@ -81,7 +84,11 @@ class LadderSimulator:
         wanted, applied = self.wanted_holds(), lp.holds(ctx)
         if applied == wanted:
             return False
-        lp.set_root(ctx, _root_for(lp, ctx, wanted))
+        root = _root_for(lp, ctx, wanted)
+        if root != lp.root(ctx):
+            lp.set_root(ctx, root)
+            if self._on_reroot is not None:
+                self._on_reroot(ctx, root)
         lp.set_holds(ctx, wanted)
         return True
 
@@ -142,7 +149,10 @@ class TraverseSimulator:
         self.plans = list(plans) if plans is not None else plan_ladder(params, ladder, **(plan_options or {}))
         self.meshcat = meshcat
         self.diagram, self.parts = build_traverse_diagram(params, ladder, self.plans, self.options, meshcat)
-        self._sim = LadderSimulator(self.diagram, self.parts.ladder_plant, self.parts.grippers)
+        core = self.parts.core
+        self._sim = LadderSimulator(
+            self.diagram, self.parts.ladder_plant, self.parts.grippers, None if core is None else core.relabel
+        )
         self._wall_s = 0.0
 
     # -- state -------------------------------------------------------------------------------------
