@@ -56,6 +56,7 @@ from .sequencer import (
     SequencerParams,
     SwingRecord,
     compiled_entry,
+    decision_due,
     plan_sample,
     reference_kernel,
 )
@@ -146,8 +147,8 @@ class TraverseCore(LeafSystem):
         # first sample
         table = self.sequence.table
         self._arguments = (
-            table.breaks, table.coefficients, table.pieces, table.durations_s, law_constants(swing_pid),
-            law_constants(hold_pid), period,
+            table.breaks, table.coefficients, table.pieces, law_constants(swing_pid), law_constants(hold_pid),
+            *self.sequence.decision_arguments,
         )
         self._reference = self._laws = None
         self._ref = np.empty(REFERENCE_SIZE)
@@ -239,8 +240,8 @@ class TraverseCore(LeafSystem):
             self._laws = compiled_entry(_laws_kernel, *self._arguments, x, ref, pid0, pid, g0, s0, t, u)
         if self._reference(*self.sequence.reference_arguments, s0, t, ref):
             self.sequence.write_hold_torque(ref)
-        busy = self._laws(*self._arguments, x, ref, pid0, pid, g0, s0, t, u)
-        s1 = self.sequence.update(s0, t, _Inputs(x, g0))
+        flags = self._laws(*self._arguments, x, ref, pid0, pid, g0, s0, t, u)
+        s1 = self.sequence.update(s0, t, _Inputs(x, g0)) if flags & _DECISION_DUE else None
         if s1 is not None:  # a decision: the torque map follows the new state
             discrete_state.get_mutable_vector(self._seq).SetFromVector(s1)
             _torque_next(pid, s1[_S_PHASE], s1[_S_HOLD], s1[_S_RELEASE], t, self.period_s, u)
@@ -249,7 +250,7 @@ class TraverseCore(LeafSystem):
             xa[0], xa[1] = u[0], u[1]
         else:
             xa[0], xa[1] = -u[1], -u[0]
-        if not busy:
+        if not flags & _GRIPPERS_BUSY:
             return None  # the grippers: nothing moves (the common case)
         g1 = self.grippers.step(g0, ref[_R_CMD], t, lambda: x)
         if g1 is None:
@@ -267,6 +268,7 @@ _K_REF_Q, _K_REF_V, _K_REF_U, _K_REF_U_END = _REF_Q.start, _R_V.start, _R_U.star
 _K_QA, _K_QA_END = _ACTUATED.start, _ACTUATED.stop
 _K_TORQUE = PID_STATE.slice("torque").start
 _K_CMD_END = _R_CMD.stop
+_GRIPPERS_BUSY, _DECISION_DUE = 1, 2  # the laws kernel's flags
 _PHASE_SWING, _HAND_RIGHT = int(Phase.SWING), RIGHT
 _TWO_PI = 2.0 * np.pi
 
@@ -286,8 +288,9 @@ def _torque_next(pid, phase, hold, t_release, t, period, u):
 
 
 @njit(cache=True)
-def _laws_kernel(breaks, coefficients, pieces, durations, swing_law, hold_law, period, x, ref, pid0, pid, g0,
-                 s0, t, u):  # fmt: skip
+def _laws_kernel(breaks, coefficients, pieces, swing_law, hold_law, durations, reposition_s, hold_s,
+                 close_lead_s, catch_timeout_s, period, retry_timeout_s, x, ref, pid0, pid, g0, s0, t,
+                 u):  # fmt: skip
     """The sample's laws (module docstring) on the sequencer's references ``ref``: the swing state
     (``plant.swing_state``: the holding hand's coordinates of the ladder state ``x``, swap_roles for the
     right hand, wrapped to the reference's q), the swing and hold laws (idle: zero) on their states ``pid0``
@@ -325,4 +328,6 @@ def _laws_kernel(breaks, coefficients, pieces, durations, swing_law, hold_law, p
         pid[n:] = 0.0
     _torque_next(pid, s0[_S_PHASE], s0[_S_HOLD], s0[_S_RELEASE], t, period, u)
     left, right = busy_hands(g0, ref[_K_CMD:_K_CMD_END])
-    return left or right
+    due = decision_due(s0, t, g0, math.nan, durations, reposition_s, hold_s, close_lead_s, catch_timeout_s,
+                       period, retry_timeout_s)  # fmt: skip
+    return (_GRIPPERS_BUSY if left or right else 0) | (_DECISION_DUE if due else 0)

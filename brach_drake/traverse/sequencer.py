@@ -206,6 +206,7 @@ _REFERENCE = Layout(
 REFERENCE_SIZE = _REFERENCE.size
 """Size of the sequencer's references (its ``signals`` port)."""
 _REF_SLICES = {f: _REFERENCE.slice(f) for f in _REFERENCE.fields}
+_NO_GRIPPERS = np.zeros(GRIPPER_STATE.size)  # decision_due reads the grippers only in a swing
 _REF_VECTORS = ("q", "v", "u", "clock", "cmd")  # the fields reference_at returns as arrays
 _REF_Q, _R_V, _R_U, _R_CMD = (_REF_SLICES[f] for f in ("q", "v", "u", "cmd"))
 _R_CLOCK_INDEX = _REF_SLICES["clock"].start + SWING_CLOCK.index("swing_index")
@@ -370,6 +371,68 @@ def reference_kernel(breaks, coefficients, pieces, durations, period, reposition
     return phase != _SWING and phase != _FAILED  # both hands hold: the hold torque
 
 
+@njit(cache=True)
+def catch_time_s(predicted_s, duration_s):
+    """When the swing hand should arrive (s after the release): the controller's prediction, or the plan's T
+    (NaN: no prediction)."""
+    return predicted_s if math.isfinite(predicted_s) else duration_s
+
+
+@njit(cache=True)
+def close_due(tau_attempt, tau, t_catch, close_lead_s, period_s):
+    """The close command is due at swing time ``tau`` for an approach at ``t_catch`` in the attempt begun at
+    ``tau_attempt`` (:meth:`SequenceLogic._close_due`)."""
+    return (
+        t_catch >= tau_attempt + close_lead_s - _EPS_S
+        and tau >= 0.5 * (tau_attempt + t_catch) - _EPS_S
+        and tau + period_s >= t_catch - close_lead_s - _EPS_S
+    )
+
+
+@njit(cache=True)
+def attempt_timed_out(attempt, tau, t_catch, duration_s, catch_timeout_s, t_release_s, t_attempt_s,
+                      retry_timeout_s):  # fmt: skip
+    """No close command in time (:meth:`SequenceLogic._attempt_timed_out`)."""
+    if attempt <= 1:
+        return tau > max(t_catch, duration_s) + catch_timeout_s
+    return t_release_s + tau - t_attempt_s > retry_timeout_s
+
+
+_G_MODE, _G_MODE_START = (
+    tuple(GRIPPER_STATE.slice(h).start + GRIPPER.index(f) for h in GRIPPER_STATE.fields)
+    for f in ("mode", "mode_start_s")
+)
+_S_ATTEMPT_START = _HEAD.index("t_attempt_s")
+
+
+@njit(cache=True)
+def decision_due(xd, t, g, predicted_catch_s, durations, reposition_s, hold_s, close_lead_s, catch_timeout_s,
+                 period_s, retry_timeout_s):  # fmt: skip
+    """False only if :meth:`SequenceLogic.update` at ``t`` would leave the state ``xd`` as it is: done or
+    failed, preparing before the release, or in a swing with no closing of the swing hand's gripper ended in
+    this attempt (``g``: the grippers' state) and no close command or timeout due."""
+    phase = int(xd[_S_PHASE])
+    if phase == _DONE or phase == _FAILED:
+        return False
+    if phase == _PREPARE:
+        return t - xd[_S_T_PHASE] >= reposition_s + hold_s - _EPS_S
+    k = int(xd[_S_SWING])
+    swing_hand = 1 - int(xd[_S_HOLD])
+    mode = g[_G_MODE[swing_hand]]
+    if mode != _OPEN_MODE and mode != _CLOSING_MODE:
+        if g[_G_MODE_START[swing_hand]] > xd[_S_ATTEMPT_START] + _EPS_S:
+            return True
+    tau = t - xd[_S_RELEASE]
+    if xd[_S_CLOSE] >= 0.0:
+        return t - xd[_S_CLOSE] > close_lead_s + catch_timeout_s
+    t_catch = catch_time_s(predicted_catch_s, durations[k])
+    tau_attempt = xd[_S_ATTEMPT_START] - xd[_S_RELEASE]
+    return close_due(tau_attempt, tau, t_catch, close_lead_s, period_s) or attempt_timed_out(
+        xd[_S_ATTEMPT], tau, t_catch, durations[k], catch_timeout_s, xd[_S_RELEASE], xd[_S_ATTEMPT_START],
+        retry_timeout_s,
+    )
+
+
 @dataclass(frozen=True)
 class SwingRecord:
     """What happened in one swing (times in s from the start of the traverse)."""
@@ -442,6 +505,12 @@ class SequenceLogic:
         self._durations = [r.duration_s for r in self.refs]
         self.table = plan_table(self.refs)
         t = self.table
+        # decision_due's arguments after (xd, t, g, predicted catch time)
+        sp = self.sp
+        self.decision_arguments = (
+            t.durations_s, sp.reposition_s, sp.hold_s, sp.close_lead_s, sp.catch_timeout_s, sp.period_s,
+            sp.retry_timeout_s,
+        )
         # reference_kernel's arguments before (xd, t, out)
         self.reference_arguments = (
             t.breaks, t.coefficients, t.pieces, t.durations_s, self.sp.period_s, self.sp.reposition_s
@@ -457,16 +526,8 @@ class SequenceLogic:
                 "attempt", "t_attempt_s", "t_close_s",
             )
         }
-        self._i_hold, self._i_swing, self._i_release = (
-            self._i[f] for f in ("holding_hand", "swing", "t_release_s")
-        )
+        self._i_hold = self._i["holding_hand"]
         self._capture_radius_m = params.capture_radius_m
-        self._i_mode_start = [
-            GRIPPER_STATE.slice(hand).start + GRIPPER.index("mode_start_s") for hand in GRIPPER_STATE.fields
-        ]
-        self._i_mode = [
-            GRIPPER_STATE.slice(hand).start + GRIPPER.index("mode") for hand in GRIPPER_STATE.fields
-        ]
         out = np.empty(_REFERENCE.size)
         self._reference_kernel = compiled_entry(reference_kernel, *self.reference_arguments,
                                                 self.default_state(), 0.0, out)  # fmt: skip
@@ -483,8 +544,7 @@ class SequenceLogic:
     # -- reference ---------------------------------------------------------------------------------
     def _catch_time(self, inputs: SequencerInputs, k: int) -> float:
         """When the swing hand should arrive (s after the release): the controller's prediction or T."""
-        t = inputs.catch_time_s()
-        return t if math.isfinite(t) else self._durations[k]
+        return catch_time_s(inputs.catch_time_s(), self._durations[k])
 
     def _close_due(self, xd, tau: float, t_catch: float) -> bool:
         """The current attempt's close command is due at swing time ``tau`` for an approach at ``t_catch``:
@@ -492,13 +552,9 @@ class SequenceLogic:
         approach of this attempt counts (at least ``close_lead_s`` after its start: right after a miss the
         controller's new plan may not be in effect yet), and only in the attempt's second half (the early,
         far-off turns of a pushed swing are no approaches)."""
-        sp, i = self.sp, self._i
+        i = self._i
         tau_attempt = xd[i["t_attempt_s"]] - xd[i["t_release_s"]]
-        return (
-            t_catch >= tau_attempt + sp.close_lead_s - _EPS_S
-            and tau >= 0.5 * (tau_attempt + t_catch) - _EPS_S
-            and tau + sp.period_s >= t_catch - sp.close_lead_s - _EPS_S
-        )
+        return close_due(tau_attempt, tau, t_catch, self.sp.close_lead_s, self.sp.period_s)
 
     def reference_at(self, xd, t: float) -> dict[str, np.ndarray]:
         """All desired signals at time ``t`` for discrete state ``xd`` (swing coordinates of the role)."""
@@ -553,13 +609,13 @@ class SequenceLogic:
         (the common case)."""
         L = self.state_layout
         phase = int(xd0[self._i["phase"]])
-        if phase in (Phase.DONE, Phase.FAILED) or (
-            phase == Phase.PREPARE
-            and t - xd0[self._i["t_phase_s"]] < self.sp.reposition_s + self.sp.hold_s - _EPS_S
-        ):
-            return None  # nothing to decide
-        if phase == Phase.SWING and not self._swing_needs_update(inputs, xd0, t):
-            return None  # no gripper result, no close due and no timeout in this attempt
+        if phase == Phase.SWING:  # the controller's prediction only where it counts (no close yet)
+            predicted = inputs.catch_time_s() if xd0[self._i["t_close_s"]] < 0.0 else math.nan
+            g = inputs.gripper_state()
+        else:
+            predicted, g = math.nan, _NO_GRIPPERS
+        if not decision_due(np.asarray(xd0, float), float(t), g, predicted, *self.decision_arguments):
+            return None  # nothing to decide (the common case)
         xd = np.array(xd0, float)
         s = L.view(xd.copy())
         x = inputs.ladder_state()
@@ -621,9 +677,10 @@ class SequenceLogic:
         """No close command in time: the first attempt by max(approach, T) + ``catch_timeout_s``, a retry
         ``retry_timeout_s`` after it began."""
         i, sp = self._i, self.sp
-        if xd[i["attempt"]] <= 1:
-            return tau > max(t_catch, self._durations[k]) + sp.catch_timeout_s
-        return xd[i["t_release_s"]] + tau - xd[i["t_attempt_s"]] > sp.retry_timeout_s
+        return attempt_timed_out(
+            xd[i["attempt"]], tau, t_catch, self._durations[k], sp.catch_timeout_s, xd[i["t_release_s"]],
+            xd[i["t_attempt_s"]], sp.retry_timeout_s,
+        )
 
     def _miss(self, xd0, xd, k: int, t: float, x, hold: int) -> None:
         """The current attempt missed: begin the next one (holding hand closed, swing gripper reopened), or
@@ -643,23 +700,6 @@ class SequenceLogic:
             self._write_record(xd, k, t_catch_s=t, hand_error_m=self._distance(x, 1 - hold, k + 2))
         branch = self.reference_at(xd0, t)["q"]
         self._hold_still(xd, t, x, Phase.FAILED, hold, branch)
-
-    def _swing_needs_update(self, inputs: SequencerInputs, xd, t: float) -> bool:
-        """False only if the SWING update below would change nothing: no closing of the swing hand's gripper
-        has ended in this attempt, and no close command or timeout is due."""
-        i = self._i
-        k = int(xd[self._i_swing])
-        swing_hand = 1 - int(xd[self._i_hold])
-        g = inputs.gripper_state()
-        mode = g[self._i_mode[swing_hand]]
-        if mode != _OPEN_MODE and mode != _CLOSING_MODE:
-            if g[self._i_mode_start[swing_hand]] > xd[i["t_attempt_s"]] + _EPS_S:
-                return True
-        tau = t - xd[self._i_release]
-        if xd[i["t_close_s"]] >= 0.0:
-            return t - xd[i["t_close_s"]] > self.sp.close_lead_s + self.sp.catch_timeout_s
-        t_catch = self._catch_time(inputs, k)
-        return self._close_due(xd, tau, t_catch) or self._attempt_timed_out(xd, tau, t_catch, k)
 
     def _distance(self, x_ladder, hand: int, bar: int) -> float:
         return float(np.hypot(*(hand_positions(self.robot, x_ladder)[hand] - self.bars[bar])))
