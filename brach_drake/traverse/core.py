@@ -1,23 +1,26 @@
 """The traverse's 1 kHz path in one system: sequencing, grippers, the swing and hold PIDs and the torque map.
 
 :class:`TraverseCore` is the traverse diagram's default path (controller ``pid``, the true state, no
-delay; :func:`~brach_drake.traverse.diagram.build_traverse_diagram`): what the reference composition of
+delay; :func:`~brach_drake.traverse.diagram.build_traverse_diagram`). What the reference composition of
 systems (:class:`~.sequencer.Sequencer`, :class:`~.gripper.Grippers`, the chain's
 :class:`~brach_drake.control.reference.SwingReference` and :class:`~brach_drake.control.pid.CascadedPid`,
 the hold :class:`~brach_drake.control.pid.CascadedPid`, :class:`~.diagram.SwingTorqueMap`) computes in
-about a dozen Python calls per sample, it computes in one periodic update with the same logic
-(:class:`~.sequencer.SequenceLogic`, :class:`~.gripper.GripperLogic`, :func:`~brach_drake.control.pid.
-law_sample`, ``ReferenceTrajectories.at``), and its outputs are state output ports (copied in C++):
+about ten Python calls per sample, it computes in one periodic update with the same logic and the same
+compiled kernels: the sequencer's references (:func:`~.sequencer.reference_kernel`) and its check for a
+decision (:func:`~.sequencer.decision_due`), the PID law (``control.pid``'s kernel), the grippers' idle
+check (:func:`~.gripper.busy_hands`), and, only when one is due, the sequencer's decision and the
+grippers' step in Python (:class:`~.sequencer.SequenceLogic`, :class:`~.gripper.GripperLogic`). Its
+outputs are state output ports (copied in C++):
 
-* at the sample t_k every part reads the state before the sample, as the reference composition's
-  simultaneous discrete updates do: the sequencer's references of (state, t_k), the swing state of the
-  ladder state re-rooted at the holding hand and wrapped to the reference, both PIDs, the grippers'
-  step under the sequencer's commands, the sequencer's decision;
+* at the sample t_k every part reads what the reference composition's simultaneous discrete updates read:
+  the state of each part before the sample, and the ladder state (the plant's step is an unrestricted
+  update, which Drake runs before the discrete ones: that is the state after its step at t_k);
 * the torque map is direct feedthrough in the reference composition: the plant's step at t_(k+1) applies
   the torque of the PIDs' state after t_k, selected by the sequencer's state after t_k at t_(k+1). So the
-  update at t_k stores that physical torque as the state ``u``, what the plant reads until t_(k+1)'s step.
+  update at t_k stores that torque as the state ``u`` (physical, for the logs) and ``actuation`` (the
+  plant's labels of the root; the simulator relabels it when it re-roots the plant, :meth:`relabel`).
 
-``tests/test_traverse_core.py`` checks the two paths sample for sample.
+``tests/test_traverse_core.py`` checks the two paths sample for sample, to the last bit.
 """
 
 from __future__ import annotations

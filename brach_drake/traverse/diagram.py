@@ -18,6 +18,11 @@ swing torque reaches the plant through the actuator delay (the hold PID's, while
 the default :data:`~brach_drake.control.chain.TRUE_STATE` gives them the true swing state. The controller
 may have its own nominal model (``TraverseOptions.controller_params``: model mismatch).
 
+On the default path (controller ``pid`` on the true state, ``TraverseOptions.runs_fused``) the sequencer,
+the grippers, both PIDs and the torque map are one system, :class:`~brach_drake.traverse.core.TraverseCore`
+(one Python update per sample, the same numbers to the last bit); ``TraverseOptions(fused=False)`` builds
+the composition above for it too.
+
 Built by :func:`build_traverse_diagram`; simulated by
 :class:`~brach_drake.traverse.simulator.TraverseSimulator`.
 """
