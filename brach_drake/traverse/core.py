@@ -36,7 +36,16 @@ from ..control.reference import SWING_CLOCK
 from ..layout import SWING_STATE
 from ..params import Ladder, RobotParams
 from .gripper import HOLDS_CHANGED, GripperLogic, GripperParams, busy_hands
-from .plant import JAW_FORCES, LADDER_STATE, NUM_STATES, RIGHT, plant_actuation
+from .plant import (
+    JAW_FORCES,
+    LADDER_STATE,
+    LEFT,
+    NUM_STATES,
+    RIGHT,
+    plant_actuation,
+    reroot_kernel,
+    reroot_state,
+)
 from .sequencer import (
     _EPS_S,
     _K_CMD,
@@ -97,10 +106,12 @@ class TraverseCore(LeafSystem):
     docstring).
 
     Input ports:
-        ``ladder_state``: the physical ladder state (LADDER_STATE)
+        ``plant_state``: the ladder plant's state (rooted at ``root``)
         ``root``: the hand the plant is rooted at (the ladder interface's ``root``)
 
     Output ports:
+        ``ladder_state``: the physical ladder state this system's last update saw (LADDER_STATE; the
+            plant's state since, up to the update: the logs' ``ladder_state``)
         ``u``: the physical shoulder torques [left, right] (N m) the plant applies
         ``actuation``: the same in the plant's labels (``plant.plant_actuation`` of the root), for its
             actuation input
@@ -145,6 +156,7 @@ class TraverseCore(LeafSystem):
                 "TraverseCore: swing_pid and hold_pid must feed the torque forward (feedforward=True)"
             )
         self.period_s = period
+        self._params, self._arm_length_m = params, params.arm_length_m
         self._initial_holds = self.grippers.check_holds(initial_holds)
         # _laws_kernel's arguments before (x, ref, pid0, pid, g0, s0, t, u); the kernels are bound at the
         # first sample
@@ -155,7 +167,10 @@ class TraverseCore(LeafSystem):
         )
         self._reference = self._laws = None
         self._ref = np.empty(REFERENCE_SIZE)
-        self._x = self.DeclareVectorInputPort("ladder_state", NUM_STATES)
+        self._plant_state = self.DeclareVectorInputPort("plant_state", NUM_STATES)
+        # the physical ladder state of the plant's state (LadderInterface's ``ladder_state``, computed here
+        # so that no Python output runs per sample): what this update saw, for the logs
+        self._ladder = self.DeclareDiscreteState(NUM_STATES)
         self._seq = self.DeclareDiscreteState(self.sequence.default_state())
         self._grip = self.DeclareDiscreteState(self.grippers.initial_state(self._initial_holds))
         self._forces = self.DeclareDiscreteState(JAW_FORCES.size)
@@ -167,6 +182,7 @@ class TraverseCore(LeafSystem):
         self.DeclareInitializationDiscreteUpdateEvent(self._initialize)
         self.DeclarePeriodicDiscreteUpdateEvent(period, 0.0, self._update)
         self.DeclareStateOutputPort("u", self._u)
+        self.DeclareStateOutputPort("ladder_state", self._ladder)
         self.DeclareStateOutputPort("actuation", self._actuation)
         self.DeclareStateOutputPort("jaw_forces", self._forces)
         self.DeclareVectorOutputPort(
@@ -201,6 +217,11 @@ class TraverseCore(LeafSystem):
     def phase_of(self, xd) -> Phase:
         return self.sequence.phase_of(xd)
 
+    def _ladder_state(self, context) -> np.ndarray:
+        root = LEFT if self._root.Eval(context)[0] < 0.5 else RIGHT
+        x = self._plant_state.Eval(context)
+        return np.array(x, float) if root == LEFT else reroot_state(self._params, x)
+
     def relabel(self, root_context, root: int) -> None:
         """After the plant was re-rooted at ``root`` (between updates, by the simulator): the actuation in the
         new labels (a system cannot see another's state change outside an update)."""
@@ -219,8 +240,9 @@ class TraverseCore(LeafSystem):
     # -- events ------------------------------------------------------------------------------------
     def _initialize(self, context, discrete_state):
         seq = self.sequence.initialized(
-            context.get_discrete_state(self._seq).get_value(), context.get_time(), self._x.Eval(context)
+            context.get_discrete_state(self._seq).get_value(), context.get_time(), self._ladder_state(context)
         )
+        discrete_state.get_mutable_vector(self._ladder).SetFromVector(self._ladder_state(context))
         discrete_state.get_mutable_vector(self._seq).SetFromVector(seq)
         discrete_state.get_mutable_vector(self._grip).SetFromVector(
             self.grippers.initial_state(self._initial_holds)
@@ -231,7 +253,12 @@ class TraverseCore(LeafSystem):
 
     def _update(self, context, discrete_state):
         t = context.get_time()
-        x = self._x.Eval(context)
+        x = discrete_state.get_mutable_vector(self._ladder).get_mutable_value()
+        plant_x = self._plant_state.Eval(context)
+        if self._root.Eval(context)[0] < 0.5:  # LadderInterface's ladder_state (reroot_state for RIGHT)
+            x[:] = plant_x
+        else:
+            reroot_kernel(self._arm_length_m, plant_x, x)
         s0 = context.get_discrete_state(self._seq).get_value()
         g0 = context.get_discrete_state(self._grip).get_value()
         pid0 = context.get_discrete_state(self._pid).get_value()

@@ -314,7 +314,8 @@ def build_traverse_diagram(
         prediction = nan.get_output_port()
     builder.Connect(prediction, sequencer.GetInputPort("predicted_catch_time_s"))
     builder.Connect(tmap.GetOutputPort("u"), lp.torque_port)
-    logs = _add_logs(builder, lp, tmap.GetOutputPort("u"), grippers, sequencer, opts.log_period_s)
+    torque = tmap.GetOutputPort("u")
+    logs = _add_logs(builder, lp.ladder_state_port, torque, grippers, sequencer, opts.log_period_s)
     if meshcat is not None:
         add_traverse_visualizer(builder, lp, meshcat)
     diagram = builder.Build()
@@ -327,10 +328,10 @@ def _set_default_positions(lp: LadderPlant, params: RobotParams, ladder: Ladder,
     lp.plant.SetDefaultPositions(x0[: LADDER_STATE.slice("q_swing").stop])  # the positions: hand, q_swing
 
 
-def _add_logs(builder: DiagramBuilder, lp: LadderPlant, torque, grippers, sequencer, dt: float) -> dict:
+def _add_logs(builder: DiagramBuilder, ladder_state, torque, grippers, sequencer, dt: float) -> dict:
     """The traverse's logs (TraverseParts.logs), sampled every ``dt`` s."""
     return {
-        "ladder_state": LogVectorOutput(lp.ladder_state_port, builder, dt),
+        "ladder_state": LogVectorOutput(ladder_state, builder, dt),
         "torque": LogVectorOutput(torque, builder, dt),
         "gripper_state": LogVectorOutput(grippers.GetOutputPort("gripper_state"), builder, dt),
         "sequencer_state": LogVectorOutput(sequencer.GetOutputPort("sequencer_state"), builder, dt),
@@ -348,7 +349,7 @@ def _build_fused(builder, lp, params, ladder, plans, opts: TraverseOptions, seq_
         ),
     )  # fmt: skip
     _set_default_positions(lp, params, ladder, core.plans[0])
-    builder.Connect(lp.ladder_state_port, core.GetInputPort("ladder_state"))
+    builder.Connect(lp.plant.get_state_output_port(), core.GetInputPort("plant_state"))
     builder.Connect(core.GetOutputPort("jaw_forces"), lp.jaw_forces_port)
     builder.Connect(core.GetOutputPort("u"), lp.torque_port)  # for the interface's (unused) actuation
     builder.Connect(core.GetOutputPort("actuation"), lp.plant_actuation_port)
@@ -357,7 +358,8 @@ def _build_fused(builder, lp, params, ladder, plans, opts: TraverseOptions, seq_
         pushes = builder.AddNamedSystem("pushes", SwingPushes(lp.plant, opts.pushes))
         builder.Connect(core.GetOutputPort("swing_clock"), pushes.GetInputPort("swing_clock"))
         builder.Connect(pushes.GetOutputPort("spatial_forces"), lp.external_forces_port)
-    logs = _add_logs(builder, lp, core.GetOutputPort("u"), core, core, opts.log_period_s)
+    state, torque = core.GetOutputPort("ladder_state"), core.GetOutputPort("u")
+    logs = _add_logs(builder, state, torque, core, core, opts.log_period_s)
     if meshcat is not None:
         add_traverse_visualizer(builder, lp, meshcat)
     diagram = builder.Build()

@@ -269,7 +269,7 @@ class LadderInterface(LeafSystem):
         if self.root(context) == LEFT:
             output.SetFromVector(x)
         else:  # reroot_state, into the output's own vector
-            _reroot_kernel(self.params.arm_length_m, x, output.get_mutable_value())
+            reroot_kernel(self.params.arm_length_m, x, output.get_mutable_value())
 
     def _calc_actuation(self, context, output) -> None:
         output.SetFromVector(plant_actuation(self._u.Eval(context), self.root(context)))
@@ -464,7 +464,7 @@ def reroot_state(params: RobotParams, x_ladder) -> np.ndarray:
     if x.shape != (NUM_STATES,):
         raise ValueError(f"ladder state must have shape ({NUM_STATES},), got {x.shape}")
     out = np.empty(NUM_STATES)
-    _reroot_kernel(params.arm_length_m, x, out)
+    reroot_kernel(params.arm_length_m, x, out)
     return out
 
 
@@ -473,7 +473,8 @@ _K_HAND, _K_Q1, _K_HAND_V, _K_V1 = (LADDER_STATE.slice(f).start for f in ("hand_
 
 
 @njit(cache=True)
-def _reroot_kernel(arm_length, x, out):
+def reroot_kernel(arm_length, x, out):
+    """:func:`reroot_state` of ``x`` into ``out`` (compiled; for compiled callers and the fused core)."""
     # hand_positions / hand_velocities' right hand (kinematics.hand_position, _hand_velocity) and swap_roles,
     # written out in their order of operations
     q0, q1, q2 = x[_K_Q1], x[_K_Q1 + 1], x[_K_Q1 + 2]
