@@ -3,8 +3,9 @@
     python benchmarks/traverse.py [--steps 1e-3,2.5e-4] [--repeats 3] [--out benchmarks/results/traverse.json]
 
 For each plant step: wall time and process (CPU) time per simulated second of the whole traverse (plans
-made first, not timed), and each swing's catch error; the machine's load average is recorded too (the
-machine is shared: wall time under load overstates the cost, CPU time less so). The traverse is run
+made first, not timed; the default path, the fused core of ``traverse/core.py``), and each swing's catch
+error; the machine's load average is recorded too (the machine is shared: wall time under load overstates
+the cost, CPU time less so). The traverse is run
 ``--repeats`` times (reset in between; the results are the same sample for sample): the minimum is the
 least disturbed run, the median is reported too.
 """
@@ -51,6 +52,7 @@ def main() -> dict:
         runs.append(
             {
                 "time_step_s": dt,
+                "fused_core": traverse.options.runs_fused,
                 "all_caught": r.all_caught,
                 "hand_error_m": [s.hand_error_m for s in r.swings],
                 "sim_time_s": r.sim_time_s,
