@@ -124,6 +124,8 @@ def test_reroot_state_is_the_right_hand_and_the_role_swap_exactly():
         (dict(sensing=MCU_SENSING), False),
         (dict(zero_torque=True), False),
         (dict(gripper=GripperParams(period_s=2e-3)), False),
+        (dict(time_step_s=2.5e-4), False),  # the plant steps between samples: the torque map's time counts
+        (dict(log_period_s=5e-4), False),
     ],
 )
 def test_the_fused_path_runs_where_it_applies(changes, fused):

@@ -119,8 +119,8 @@ class TraverseOptions:
         sensing: what stands between the swing state and the controllers (sensors, estimator, delay).
         fused: run the 1 kHz path in one system (:class:`~brach_drake.traverse.core.TraverseCore`) where
             it applies: controller ``pid`` on the true state with no delay, torque on, one sample period
-            for the sequencer, grippers and PIDs. False: the reference composition of systems (the same
-            results, about a dozen Python calls per sample more).
+            for the sequencer, grippers, PIDs, the plant's step and the logs. False: the reference
+            composition of systems (the same results, about a dozen Python calls per sample more).
         pushes: per swing, the pushes on the robot during that swing, each Push's ``start_s`` counted from
             the swing's release (:class:`~brach_drake.disturbance.SwingPushes`; body ``arm_right`` /
             frame ``hand_right`` is the swing hand, whichever physical hand swings).
@@ -200,6 +200,8 @@ class TraverseOptions:
             and self.gripper.period_s == period
             and self.controller_options.pid.period_s == period
             and self.hold_pid.period_s == period
+            and self.time_step_s == period  # the plant steps once per sample (the core's torque and
+            and self.log_period_s == period  # ladder state hold from one sample to the next)
         )
 
 
