@@ -1,7 +1,8 @@
 """The traverse's 1 kHz path in one system: sequencing, grippers, the swing and hold PIDs and the torque map.
 
 :class:`TraverseCore` is the traverse diagram's default path (controller ``pid``, the true state, no
-delay; :func:`~brach_drake.traverse.diagram.build_traverse_diagram`). What the reference composition of
+delay, the plant stepping once per sample: ``TraverseOptions.runs_fused``;
+:func:`~brach_drake.traverse.diagram.build_traverse_diagram`). What the reference composition of
 systems (:class:`~.sequencer.Sequencer`, :class:`~.gripper.Grippers`, the chain's
 :class:`~brach_drake.control.reference.SwingReference` and :class:`~brach_drake.control.pid.CascadedPid`,
 the hold :class:`~brach_drake.control.pid.CascadedPid`, :class:`~.diagram.SwingTorqueMap`) computes in
