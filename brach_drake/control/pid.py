@@ -36,6 +36,9 @@ __all__ = [
     "CascadedPid",
     "PidLawState",
     "cascaded_pid_law",
+    "law_constants",
+    "law_sample",
+    "law_sample_ff_kernel",
 ]
 
 _QA, _VA = SWING_STATE.slice("q_actuated"), SWING_STATE.slice("v_actuated")
@@ -154,6 +157,7 @@ _I_POS, _I_VEL, _E_V_PREV, _TORQUE, _U_CONFIG = (
     PID_STATE.slice(f) for f in ("i_pos", "i_vel", "e_v_prev", "torque", "u_config")
 )
 _STARTED = PID_STATE.index("started")
+_K_QA, _K_QA_END, _K_VA, _K_VA_END = _QA.start, _QA.stop, _VA.start, _VA.stop  # the actuated rows of x
 # the same, as first indices (numba reads them as compile-time constants)
 _K_I_POS, _K_I_VEL, _K_E_V_PREV, _K_TORQUE, _K_U_CONFIG = (
     sl.start for sl in (_I_POS, _I_VEL, _E_V_PREV, _TORQUE, _U_CONFIG)
@@ -200,6 +204,33 @@ def _constants(params: CascadedPidParams) -> tuple:
         g_pos.kp, g_pos.ki, g_pos.kd, g_vel.kp, g_vel.ki, g_vel.kd, params.period_s, params.tau_max,
         float(params.integrator_limit), params.anti_windup,
     )  # fmt: skip
+
+
+def law_constants(params: CascadedPidParams) -> tuple:
+    """The law's scalar parameters, for :func:`law_sample`."""
+    return _constants(params)
+
+
+def law_sample(constants: tuple, q_d, v_d, x, u_ff, u_add, state: np.ndarray, out: np.ndarray) -> None:
+    """One active sample of :class:`CascadedPid` on :data:`PID_STATE` vectors (``state`` before -> ``out``
+    after): the law on the actuated joints of the swing state ``x`` (6) with ``u_add`` (2, the feedforward
+    plus any added torque, float arrays) added before saturation; ``u_config`` includes ``u_ff`` (None:
+    no feedforward). ``constants``: :func:`law_constants`. For systems that run the law inside their own
+    update (the traverse's fused core)."""
+    _pid_kernel(*constants, q_d, v_d, x[_QA], x[_VA], u_add, state, out)
+    if u_ff is not None:
+        out[_U_CONFIG] += u_ff
+
+
+@njit(cache=True)
+def law_sample_ff_kernel(kp_p, ki_p, kd_p, kp_v, ki_v, kd_v, dt, tau_max, i_max, anti_windup, q_d, v_d, x,
+                         u_ff, state, out):  # fmt: skip
+    """:func:`law_sample` compiled, with the feedforward ``u_ff`` as the only added torque (arguments: the
+    :func:`law_constants`, then q_d, v_d, x, u_ff, state, out), for compiled callers."""
+    _pid_kernel(kp_p, ki_p, kd_p, kp_v, ki_v, kd_v, dt, tau_max, i_max, anti_windup, q_d, v_d,
+                x[_K_QA:_K_QA_END], x[_K_VA:_K_VA_END], u_ff, state, out)  # fmt: skip
+    for j in range(2):
+        out[_K_U_CONFIG + j] += u_ff[j]
 
 
 @njit(cache=True)
@@ -293,9 +324,7 @@ class CascadedPid(LeafSystem):
             u_add = self._u_add.Eval(context) if u_ff is None else u_ff + self._u_add.Eval(context)
         out = np.empty(PID_STATE.size)
         q_d, v_d = self._q_d.Eval(context), self._v_d.Eval(context)
-        _pid_kernel(*self._constants, _f(q_d), _f(v_d), x[_QA], x[_VA], _f(u_add), xd, out)
-        if u_ff is not None:
-            out[_U_CONFIG] += u_ff
+        law_sample(self._constants, _f(q_d), _f(v_d), x, u_ff, _f(u_add), xd, out)
         discrete_state.get_mutable_vector(self._xd).SetFromVector(out)
 
     def _calc_torque(self, context, output) -> None:

@@ -26,9 +26,11 @@ grippers (:mod:`brach_drake.traverse.simulator`, ``docs/ladder.md``).
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import numpy as np
+from numba import njit
 from pydrake.all import (
     AbstractValue,
     BasicVector,
@@ -110,6 +112,7 @@ class LadderPlant:
     hold_constraints: list
     arm_bodies: tuple
     external_forces_port: InputPort | None = None
+    plant_actuation_port: InputPort | None = None
 
     @property
     def num_bars(self) -> int:
@@ -214,7 +217,8 @@ class LadderInterface(LeafSystem):
     simulator through :meth:`LadderPlant.set_root`).
     Inputs: ``plant_state`` (10), ``u`` (2: physical shoulder torques [left, right], N m), ``jaw_forces``
     (4, :data:`JAW_FORCES`). Outputs: ``ladder_state`` (10, :data:`LADDER_STATE`, physical), ``actuation``
-    (2: for the plant's actuation input), ``spatial_forces`` (the jaw forces on the plant's arm bodies).
+    (2: for the plant's actuation input), ``spatial_forces`` (the jaw forces on the plant's arm bodies),
+    ``root`` (1: the root hand).
 
     Input ports:
         ``plant_state``: the ladder plant's state, rooted at the holding hand
@@ -225,6 +229,7 @@ class LadderInterface(LeafSystem):
         ``ladder_state``: the physical ladder state (LADDER_STATE)
         ``actuation``: for the plant's actuation input
         ``spatial_forces``: the jaw forces on the plant's arm bodies
+        ``root``: the root hand (LEFT or RIGHT), its state
     """
 
     def __init__(self, params: RobotParams, arm_body_indices):
@@ -232,6 +237,7 @@ class LadderInterface(LeafSystem):
         self.params = params
         self._arms = list(arm_body_indices)
         self._root = self.DeclareDiscreteState(1)
+        self.DeclareStateOutputPort("root", self._root)  # a copy, computed in C++
         self._x = self.DeclareVectorInputPort("plant_state", NUM_STATES)
         self._u = self.DeclareVectorInputPort("u", 2)
         self._f = self.DeclareVectorInputPort("jaw_forces", JAW_FORCES.size)
@@ -260,12 +266,13 @@ class LadderInterface(LeafSystem):
 
     def _calc_state(self, context, output) -> None:
         x = self._x.Eval(context)
-        output.SetFromVector(x if self.root(context) == LEFT else reroot_state(self.params, x))
+        if self.root(context) == LEFT:
+            output.SetFromVector(x)
+        else:  # reroot_state, into the output's own vector
+            reroot_kernel(self.params.arm_length_m, x, output.get_mutable_value())
 
     def _calc_actuation(self, context, output) -> None:
-        u = self._u.Eval(context)
-        # root RIGHT: the plant's actuation is the right-holding swing model's [tau2, tau3] = [-u_R, -u_L]
-        output.SetFromVector(u if self.root(context) == LEFT else np.array([-u[1], -u[0]]))
+        output.SetFromVector(plant_actuation(self._u.Eval(context), self.root(context)))
 
     def _calc_forces(self, context, output) -> None:
         f = self._f.Eval(context)
@@ -284,6 +291,12 @@ class LadderInterface(LeafSystem):
             F.F_Bq_W = SpatialForce(np.zeros(3), np.array([fh[0], 0.0, fh[1]]))
             forces.append(F)
         output.set_value(forces)
+
+
+def plant_actuation(u, root: int) -> np.ndarray:
+    """The ladder plant's actuation for the physical shoulder torques ``u`` [left, right] (N m) with the
+    plant rooted at ``root``: root RIGHT, the right-holding swing model's [tau2, tau3] = [-u_R, -u_L]."""
+    return np.array(u, float) if root == LEFT else np.array([-u[1], -u[0]])
 
 
 def add_robot_and_bars(
@@ -330,6 +343,7 @@ def add_ladder_plant(
     time_step_s: float = DEFAULT_TIME_STEP_S,
     bar_length_m: float = DEFAULT_BAR_LENGTH_M,
     external_forces: bool = False,
+    interface_actuates: bool = True,
 ) -> LadderPlant:
     """Add the free planar robot, the bars, the hold constraints and the :class:`LadderInterface` to
     ``builder``; finalize the plant.
@@ -337,6 +351,10 @@ def add_ladder_plant(
     With ``external_forces``, ``LadderPlant.external_forces_port`` takes a list of further
     ExternallyAppliedSpatialForce (pushes) applied beside the jaw forces; the plant's labels name the
     swing (tip) arm ``arm_right`` whichever physical hand it is.
+
+    With ``interface_actuates`` False the interface's ``actuation`` stays unconnected and the caller drives
+    ``LadderPlant.plant_actuation_port`` in the plant's labels (:func:`plant_actuation` of the root), as the
+    traverse's fused core does from its state.
 
     All constraints are active in a new context (Drake's default): set holds with ``LadderPlant.set_holds``
     (the traverse simulator does).
@@ -357,7 +375,10 @@ def add_ladder_plant(
     _check_ladder_coordinates(plant)
     interface = builder.AddNamedSystem("ladder_interface", LadderInterface(params, [a.index() for a in arms]))
     builder.Connect(plant.get_state_output_port(), interface.GetInputPort("plant_state"))
-    builder.Connect(interface.GetOutputPort("actuation"), plant.get_actuation_input_port())
+    actuation = plant.get_actuation_input_port()
+    if interface_actuates:
+        builder.Connect(interface.GetOutputPort("actuation"), actuation)
+        actuation = None
     jaw, applied = interface.GetOutputPort("spatial_forces"), plant.get_applied_spatial_force_input_port()
     extra = None
     if external_forces:
@@ -367,7 +388,9 @@ def add_ladder_plant(
         extra = mux.get_input_port(1)
     else:
         builder.Connect(jaw, applied)
-    return LadderPlant(plant, scene_graph, interface, params, ladder, positions, holds, arms, extra)
+    return LadderPlant(
+        plant, scene_graph, interface, params, ladder, positions, holds, arms, extra, actuation
+    )
 
 
 def _check_ladder_coordinates(plant: MultibodyPlant) -> None:
@@ -433,12 +456,36 @@ def reroot_state(params: RobotParams, x_ladder) -> np.ndarray:
     """The ladder state of the same robot with its arms' labels exchanged (based at the other hand).
 
     [p_R, S q, v_R, S v] with S = :func:`~brach_drake.kinematics.swap_roles` on [q1_L, q_sl, q_sr] and
-    p_R, v_R the right hand's position and velocity: an exact involution (the robot is symmetric).
+    p_R, v_R the right hand's position and velocity (:func:`hand_positions`, :func:`hand_velocities`): an
+    exact involution (the robot is symmetric). Compiled (the ladder interface computes it at every step
+    while the right hand is the root); the same operations as those functions, bit for bit.
     """
     x = np.asarray(x_ladder, float)
-    hands, vels = hand_positions(params, x), hand_velocities(params, x)
-    q, v = swap_roles(np.concatenate([x[_QS], x[_VS]])).reshape(2, 3)
-    return np.concatenate([hands[RIGHT], q, vels[RIGHT], v])
+    if x.shape != (NUM_STATES,):
+        raise ValueError(f"ladder state must have shape ({NUM_STATES},), got {x.shape}")
+    out = np.empty(NUM_STATES)
+    reroot_kernel(params.arm_length_m, x, out)
+    return out
+
+
+_K_HAND, _K_Q1, _K_HAND_V, _K_V1 = (LADDER_STATE.slice(f).start for f in ("hand_left", "q1_left",
+                                                                          "hand_left_velocity", "v1_left"))
+
+
+@njit(cache=True)
+def reroot_kernel(arm_length, x, out):
+    """:func:`reroot_state` of ``x`` into ``out`` (compiled; for compiled callers and the fused core)."""
+    # hand_positions / hand_velocities' right hand (kinematics.hand_position, _hand_velocity) and swap_roles,
+    # written out in their order of operations
+    q0, q1, q2 = x[_K_Q1], x[_K_Q1 + 1], x[_K_Q1 + 2]
+    v0, v1, v2 = x[_K_V1], x[_K_V1 + 1], x[_K_V1 + 2]
+    s, w = q0 + q1 + q2, v0 + v1 + v2
+    out[_K_HAND] = x[_K_HAND] + (arm_length * math.sin(q0) - arm_length * math.sin(s))
+    out[_K_HAND + 1] = x[_K_HAND + 1] + (arm_length * -math.cos(q0) - arm_length * -math.cos(s))
+    out[_K_HAND_V] = x[_K_HAND_V] + (arm_length * math.cos(q0) * v0 - arm_length * math.cos(s) * w)
+    out[_K_HAND_V + 1] = x[_K_HAND_V + 1] + (arm_length * math.sin(q0) * v0 - arm_length * math.sin(s) * w)
+    out[_K_Q1], out[_K_Q1 + 1], out[_K_Q1 + 2] = s, -q2, -q1
+    out[_K_V1], out[_K_V1 + 1], out[_K_V1 + 2] = w, -v2, -v1
 
 
 def hand_positions(params: RobotParams, x_ladder) -> np.ndarray:
@@ -530,6 +577,7 @@ __all__ = [
     "LadderPlant",
     "add_ladder_plant",
     "add_robot_and_bars",
+    "plant_actuation",
     "reroot_state",
     "nearest_bar",
     "ROOT_JOINTS",
