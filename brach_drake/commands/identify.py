@@ -107,8 +107,8 @@ def parse_args(argv=None) -> argparse.Namespace:
     ap.add_argument(
         "--wrist-output-error",
         action="store_true",
-        help="refine the holding arm's combination by output error on the wrist's angle (for logs of "
-        "three periods or more: docs/identification.md)",
+        help="fit the holding arm's combination with the output error on the wrist's angle (for logs of "
+        "three periods or more; worse on one period: docs/identification.md)",
     )
     ap.add_argument(
         "--encoder-offsets",

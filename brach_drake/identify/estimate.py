@@ -61,7 +61,7 @@ from .regressor import (
     nominal_theta,
     swing_regressor,
 )
-from .wrist import WristRefinement, refine_holding_arm
+from .wrist import WristRefinement, refine_jointly
 
 _Q1, _Q2 = SWING_STATE.index("q1"), SWING_STATE.index("q2")  # columns of the logged q (and of v, vdot)
 WRIST_RATE_SOURCES = ("encoder", "encoder+gyro")
@@ -106,8 +106,9 @@ class FitResult:
             by variable projection, q2's and q3's by the centre-of-mass-on-the-axis convention; zero when
             not estimated. The other fields are at the angles corrected by them.
         encoder_offsets_std_rad: their standard deviations (linearized); None when not estimated.
-        wrist_refinement: with ``fit(..., wrist_output_error=True)``, the output-error estimate of the
-            holding arm's combination (:mod:`~brach_drake.identify.wrist`), to which theta is constrained;
+        wrist_refinement: with ``fit(..., wrist_output_error=True)``, the holding arm's combination from
+            the inverse-dynamics rows and the output error on the wrist's angle fitted together
+            (:func:`~brach_drake.identify.wrist.refine_jointly`), to which theta is constrained;
             ``base_std`` keeps the least squares' standard deviation for it (the refinement's own, from its
             residual, is far smaller than its error: docs/identification.md). None otherwise.
     """
@@ -367,9 +368,9 @@ def fit(
     refinement = None
     if wrist_output_error:  # the holding arm's combination by output error on the wrist's angle
         holding_arm = _holding_arm_index(base)
-        refinement = refine_holding_arm(
+        _, refinement = refine_jointly(
             lambda qs, vs, accs: base.columns(regressor(qs, vs, accs))[:, 0, :],
-            xb[: base.size], holding_arm, t, q - offsets.vector,
+            Wb, rhs, xb, holding_arm, t, q - offsets.vector,
         )
 
     # the physically consistent estimate: the SDP

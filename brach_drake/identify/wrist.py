@@ -139,5 +139,60 @@ def refine_holding_arm(
     )
 
 
-__all__ = ["WRIST_INPUT_CUTOFF_HZ", "WristRefinement", "refine_holding_arm", "simulate_wrist",
-           "wrist_row_coefficients"]
+def refine_jointly(
+    base_rows, W: np.ndarray, b: np.ndarray, x0: np.ndarray, index: int, t: np.ndarray, q: np.ndarray,
+    cutoff_hz: float = WRIST_INPUT_CUTOFF_HZ,
+) -> tuple[np.ndarray, WristRefinement]:
+    """All base parameters (and whatever else ``x0`` holds after them, the torque scale) by least squares on
+    the weighted inverse-dynamics rows ``W x = b`` and the output error on the wrist's angle together; the
+    holding arm's combination is ``x0[index]``, the wrist's rows ``base_rows`` act on ``x0[:B]`` (B their
+    columns). First the combination alone (:func:`refine_holding_arm`), whose residual's RMS scales the
+    output error; the two parts then weigh equally in total (each row of ``W`` has unit variance by its
+    weights, the output error's samples are scaled to the same count). Returns (x, the refinement of the
+    combination: its value in x, its linearized standard deviation, the initial state, the output error's
+    RMS after and at ``x0``)."""
+    alone = refine_holding_arm(base_rows, x0[: _size(base_rows, q)], index, t, q, cutoff_hz)
+    dt = float(np.median(np.diff(t)))
+    nyquist = 0.5 / dt
+    bf, af_ = butter(4, min(cutoff_hz, 0.8 * nyquist) / nyquist)
+    qf = filtfilt(bf, af_, q, axis=0)
+    vf = np.gradient(qf, dt, axis=0)
+    af = np.gradient(vf, dt, axis=0)
+    size = _size(base_rows, q)
+    units = np.array([wrist_row_coefficients(base_rows, np.eye(size)[i], qf, vf, af) for i in range(size)])
+    measured = q[:, _Q1]
+    scale = np.where(np.abs(x0) > 1e-6, np.abs(x0), 1e-3)
+    balance = np.sqrt(len(b) / len(measured)) / max(alone.residual_rms_rad, 1e-12)
+
+    def output_error(x: np.ndarray, q1_0: float, v1_0: float) -> np.ndarray:
+        return simulate_wrist(np.tensordot(x[:size], units, axes=1), dt, q1_0, v1_0) - measured
+
+    def residual(p: np.ndarray) -> np.ndarray:
+        x = p[:-2] * scale
+        return np.concatenate([W @ x - b, balance * output_error(x, p[-2], p[-1])])
+
+    p0 = np.concatenate([x0 / scale, [alone.q1_0_rad, alone.v1_0_radps]])
+    sol = least_squares(residual, p0, diff_step=1e-5,
+                        x_scale=np.concatenate([np.full(len(x0), 0.01), [1e-3, 1e-2]]))
+    x = sol.x[:-2] * scale
+    r = sol.fun
+    sigma2 = float(r @ r) / max(len(r) - len(p0), 1)
+    covariance = sigma2 * np.linalg.pinv(sol.jac.T @ sol.jac)
+    oe = output_error(x, sol.x[-2], sol.x[-1])
+    return x, WristRefinement(
+        float(x[index]),
+        float(np.sqrt(covariance[index, index]) * scale[index]),
+        float(sol.x[-2]),
+        float(sol.x[-1]),
+        float(np.sqrt(np.mean(oe**2))),
+        alone.initial_residual_rms_rad,
+    )
+
+
+def _size(base_rows, q: np.ndarray) -> int:
+    """The number of base parameters the wrist's rows act on."""
+    return base_rows(q[:2], np.zeros((2, 3)), np.zeros((2, 3))).shape[1]
+
+
+__all__ = ["WRIST_INPUT_CUTOFF_HZ", "WristRefinement", "refine_holding_arm", "refine_jointly",
+           "simulate_wrist", "wrist_row_coefficients"]
