@@ -343,7 +343,12 @@ def test_the_wrist_simulated_from_the_shoulders_and_the_output_error_refinement(
     # the nominal response (the planner's compiled kernels, RK4, the shoulders exact) is the truth
     from brach_drake.identify.estimate import _holding_arm_index
     from brach_drake.identify.regressor import base_parameters, nominal_theta
-    from brach_drake.identify.wrist import refine_holding_arm, simulate_wrist, wrist_row_coefficients
+    from brach_drake.identify.wrist import (
+        refine_holding_arm,
+        refine_jointly,
+        simulate_wrist,
+        wrist_row_coefficients,
+    )
 
     dt = 0.002
     resp = response(PAPER_ROBOT, load_excitation(), dt_s=dt)
@@ -373,3 +378,15 @@ def test_the_wrist_simulated_from_the_shoulders_and_the_output_error_refinement(
     refined = refine_holding_arm(rows, start, holding, resp.t, q)
     assert refined.value == pytest.approx(x[holding], rel=0.01)
     assert refined.initial_residual_rms_rad > 20 * refined.residual_rms_rad  # guard: the start was visible
+    # and jointly with the inverse-dynamics rows (the response's own torques; shoulder_right's scale 1)
+    from brach_drake.model import B_ACTUATION
+
+    applied = resp.u @ B_ACTUATION.T
+    s3 = -applied[:, :, None] * np.array([0, 0, 1.0])[:, None]
+    W = np.concatenate([base.columns(Y(q, v, resp.vdot)), s3], axis=2).reshape(-1, base.size + 1)
+    b = (applied * np.array([0.0, 1.0, 0.0])).reshape(-1)
+    count = 2 * np.pi / 8192 / np.sqrt(12)  # the GM6020's quantization as the angles' noise floor
+    x_joint, joint = refine_jointly(rows, W, b, np.append(start, 1.0), holding, resp.t, q,
+                                    min_angle_noise_rad=count)
+    assert joint.value == x_joint[holding] == pytest.approx(x[holding], rel=0.01)
+    np.testing.assert_allclose(x_joint[: base.size], x, atol=1e-3 * np.abs(x).max())

@@ -141,14 +141,15 @@ def refine_holding_arm(
 
 def refine_jointly(
     base_rows, W: np.ndarray, b: np.ndarray, x0: np.ndarray, index: int, t: np.ndarray, q: np.ndarray,
-    cutoff_hz: float = WRIST_INPUT_CUTOFF_HZ,
+    cutoff_hz: float = WRIST_INPUT_CUTOFF_HZ, min_angle_noise_rad: float = 0.0,
 ) -> tuple[np.ndarray, WristRefinement]:
     """All base parameters (and whatever else ``x0`` holds after them, the torque scale) by least squares on
     the weighted inverse-dynamics rows ``W x = b`` and the output error on the wrist's angle together; the
     holding arm's combination is ``x0[index]``, the wrist's rows ``base_rows`` act on ``x0[:B]`` (B their
-    columns). First the combination alone (:func:`refine_holding_arm`), whose residual's RMS scales the
-    output error; the two parts then weigh equally in total (each row of ``W`` has unit variance by its
-    weights, the output error's samples are scaled to the same count). Returns (x, the refinement of the
+    columns). First the combination alone (:func:`refine_holding_arm`), whose residual's RMS (at least
+    ``min_angle_noise_rad``: exact angles leave almost none) scales the output error; the two parts then
+    weigh equally in total (each row of ``W`` has unit variance by its weights, the output error's samples
+    are scaled to the same count). Returns (x, the refinement of the
     combination: its value in x, its linearized standard deviation, the initial state, the output error's
     RMS after and at ``x0``)."""
     alone = refine_holding_arm(base_rows, x0[: _size(base_rows, q)], index, t, q, cutoff_hz)
@@ -162,7 +163,7 @@ def refine_jointly(
     units = np.array([wrist_row_coefficients(base_rows, np.eye(size)[i], qf, vf, af) for i in range(size)])
     measured = q[:, _Q1]
     scale = np.where(np.abs(x0) > 1e-6, np.abs(x0), 1e-3)
-    balance = np.sqrt(len(b) / len(measured)) / max(alone.residual_rms_rad, 1e-12)
+    balance = np.sqrt(len(b) / len(measured)) / max(alone.residual_rms_rad, min_angle_noise_rad, 1e-12)
 
     def output_error(x: np.ndarray, q1_0: float, v1_0: float) -> np.ndarray:
         return simulate_wrist(np.tensordot(x[:size], units, axes=1), dt, q1_0, v1_0) - measured
