@@ -32,7 +32,10 @@ N spanning the non-base directions (the prior fixes only what the data cannot se
 m >= ``min_mass_kg`` and the planar pseudo-inertia condition [[I, mx, mz], [mx, m, 0], [mz, 0, m]] >= 0
 (PSD; by the Schur complement, the inertia about the centre of mass I - (mx^2 + mz^2) / m >= 0),
 friction >= 0 and s3 > 0;
-an SDP in Drake's ``MathematicalProgram``, solved by Clarabel. The torque scale of shoulder_left is held at
+an SDP in Drake's ``MathematicalProgram``, solved by Clarabel. With ``wrist_output_error`` the holding arm's
+combination comes from the inverse-dynamics rows and the output error on the wrist's angle fitted together
+(:func:`~brach_drake.identify.wrist.refine_jointly`; for logs of three periods or more) and the SDP is
+constrained to it. The torque scale of shoulder_left is held at
 the prior's (it sets the unit of every other parameter: eq. (1) is homogeneous in (theta, s)); that of
 shoulder_right is fitted relative to it.
 """
