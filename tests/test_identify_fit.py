@@ -390,3 +390,26 @@ def test_the_wrist_simulated_from_the_shoulders_and_the_output_error_refinement(
                                     min_angle_noise_rad=count)
     assert joint.value == x_joint[holding] == pytest.approx(x[holding], rel=0.01)
     np.testing.assert_allclose(x_joint[: base.size], x, atol=1e-3 * np.abs(x).max())
+
+
+def test_the_wrist_output_error_flag_reaches_the_fit(tmp_path, monkeypatch):
+    import brach_drake.commands.identify as command
+
+    seen = {}
+
+    class Reached(Exception):
+        pass
+
+    def recording_fit(*args, **kwargs):
+        seen.update(kwargs)
+        raise Reached
+
+    t = np.arange(0.0, 2.0, 1e-3)
+    log = ExcitationLog(t, np.zeros((len(t), 3)), np.zeros((len(t), 2)))
+    write_session_log(tmp_path / "session.jsonl", log)
+    monkeypatch.setattr(command, "fit", recording_fit)
+    for flag, expected in (([], False), (["--wrist-output-error"], True)):
+        with pytest.raises(Reached):
+            identify_script.main(["--log", str(tmp_path / "session.jsonl"), "--out", str(tmp_path / "r.json"),
+                                  *flag])
+        assert seen["wrist_output_error"] is expected
