@@ -32,7 +32,10 @@ N spanning the non-base directions (the prior fixes only what the data cannot se
 m >= ``min_mass_kg`` and the planar pseudo-inertia condition [[I, mx, mz], [mx, m, 0], [mz, 0, m]] >= 0
 (PSD; by the Schur complement, the inertia about the centre of mass I - (mx^2 + mz^2) / m >= 0),
 friction >= 0 and s3 > 0;
-an SDP in Drake's ``MathematicalProgram``, solved by Clarabel. The torque scale of shoulder_left is held at
+an SDP in Drake's ``MathematicalProgram``, solved by Clarabel. With ``wrist_output_error`` the holding arm's
+combination comes from the inverse-dynamics rows and the output error on the wrist's angle fitted together
+(:func:`~brach_drake.identify.wrist.refine_jointly`; for logs of three periods or more) and the SDP is
+constrained to it. The torque scale of shoulder_left is held at
 the prior's (it sets the unit of every other parameter: eq. (1) is homogeneous in (theta, s)); that of
 shoulder_right is fitted relative to it.
 """
@@ -61,7 +64,7 @@ from .regressor import (
     nominal_theta,
     swing_regressor,
 )
-from .wrist import WristRefinement, refine_holding_arm
+from .wrist import WristRefinement, refine_jointly
 
 _Q1, _Q2 = SWING_STATE.index("q1"), SWING_STATE.index("q2")  # columns of the logged q (and of v, vdot)
 WRIST_RATE_SOURCES = ("encoder", "encoder+gyro")
@@ -106,8 +109,9 @@ class FitResult:
             by variable projection, q2's and q3's by the centre-of-mass-on-the-axis convention; zero when
             not estimated. The other fields are at the angles corrected by them.
         encoder_offsets_std_rad: their standard deviations (linearized); None when not estimated.
-        wrist_refinement: with ``fit(..., wrist_output_error=True)``, the output-error estimate of the
-            holding arm's combination (:mod:`~brach_drake.identify.wrist`), to which theta is constrained;
+        wrist_refinement: with ``fit(..., wrist_output_error=True)``, the holding arm's combination from
+            the inverse-dynamics rows and the output error on the wrist's angle fitted together
+            (:func:`~brach_drake.identify.wrist.refine_jointly`), to which theta is constrained;
             ``base_std`` keeps the least squares' standard deviation for it (the refinement's own, from its
             residual, is far smaller than its error: docs/identification.md). None otherwise.
     """
@@ -367,9 +371,9 @@ def fit(
     refinement = None
     if wrist_output_error:  # the holding arm's combination by output error on the wrist's angle
         holding_arm = _holding_arm_index(base)
-        refinement = refine_holding_arm(
+        _, refinement = refine_jointly(
             lambda qs, vs, accs: base.columns(regressor(qs, vs, accs))[:, 0, :],
-            xb[: base.size], holding_arm, t, q - offsets.vector,
+            Wb, rhs, xb, holding_arm, t, q - offsets.vector,
         )
 
     # the physically consistent estimate: the SDP
