@@ -311,7 +311,7 @@ _PACKED: list = [None, None, None]
 
 
 def _packed(plan: HybridPlan, gains, c: int):
-    """Phases 0..c of ``plan`` and their gains as flat arrays for :func:`_law_rollout_nearest`: knot times,
+    """Phases 0..c of ``plan`` and their gains as flat arrays for ``_law_rollout_nearest``: knot times,
     states, torques, gains padded to the 10 free coordinates (a pinned phase's six of
     :data:`.lqr.PINNED`), and the offsets of each phase."""
     if _PACKED[0] is plan and _PACKED[1] is gains and _PACKED[2][0] == c:
@@ -336,7 +336,7 @@ def predict_catch_approach(prm: np.ndarray, plan: HybridPlan, gains, t: float, x
     """(time s, distance m) of the catching hand's nearest approach to its bar (the first catch of
     ``plan``) over ``horizon_s`` from the free state x at t (phase 0's labelling), predicted under the
     TVLQR law of ``plan`` with the model ``prm`` (:func:`.flight.model_vector`), pinned or free as the plan's
-    phase at each time (through a planned release); compiled (:func:`_law_rollout_nearest`).
+    phase at each time (through a planned release); compiled (``_law_rollout_nearest``).
 
     ``release_s``: the release (phase 0, a release phase) at this time instead of the planned one, the
     phases after it shifted in time with it (their law from the release on); the approach is then sought

@@ -1,6 +1,6 @@
 """A physically built first guess of a leap: pump energy into the swing within the motors' torque-speed line.
 
-The GM6020's line |u| <= tau_s (1 - |w| / w0) (``RobotParams.motor``) caps each shoulder's power at
+The GM6020's line ``|u| <= tau_s (1 - |w| / w0)`` (``RobotParams.motor``) caps each shoulder's power at
 u w <= tau_s w0 / 4 (6.3 W at w = w0 / 2), so a leap that needs more energy than two motors give over one
 forward swing must pump it in over several half-periods before the release, as an acrobot's swing-up does.
 
@@ -18,7 +18,7 @@ The law (:class:`PumpingLaw`), a PD on the shoulders towards targets that move w
 :func:`pumped_swing` rolls the law out on the pinned swing (RK4, torque held over each step, the planner's
 discretization), :func:`release_miss` flies each candidate release state with the shoulders held stiff and
 measures how far the target bar stays from the circle the swing hand can reach around the shoulder
-(| |bar - shoulder| - L |), and :func:`pumping_guess` picks the first release time whose flight passes
+(``| |bar - shoulder| - L |``), and :func:`pumping_guess` picks the first release time whose flight passes
 within ``miss_tolerance_m`` (else the nearest), re-rolls the swing on the problem's knots for that duration
 and returns the decisions of :class:`.shooting.MultiPhaseProblem` (swing torques and duration, flight
 torques and duration) as the AL-iLQR's warm start. :func:`energy_audit` is the independent check of any

@@ -53,11 +53,12 @@ class EncoderOffsets:
         return np.array([self.q1_rad, self.q2_rad, self.q3_rad])
 
     def to_dict(self) -> dict:
+        """{field name: offset (rad)}, the robot file's ``encoder_offsets_rad``."""
         return {f.name: getattr(self, f.name) for f in fields(self)}
 
     @classmethod
     def from_dict(cls, data, where: str = "encoder_offsets_rad") -> EncoderOffsets:
-        """From :meth:`to_dict`'s form; errors name ``where``, the field and the value."""
+        """From :meth:`EncoderOffsets.to_dict`'s form; errors name ``where``, the field and the value."""
         if not isinstance(data, dict):
             raise ValueError(f"{where}: must be an object of {', '.join(f.name for f in fields(cls))}")
         allowed = {f.name for f in fields(cls)}

@@ -7,9 +7,9 @@ systems (:class:`~.sequencer.Sequencer`, :class:`~.gripper.Grippers`, the chain'
 :class:`~brach_drake.control.reference.SwingReference` and :class:`~brach_drake.control.pid.CascadedPid`,
 the hold :class:`~brach_drake.control.pid.CascadedPid`, :class:`~.diagram.SwingTorqueMap`) computes in
 about ten Python calls per sample, it computes in one periodic update with the same logic and the same
-compiled kernels: the sequencer's references (:func:`~.sequencer.reference_kernel`) and its check for a
-decision (:func:`~.sequencer.decision_due`), the PID law (``control.pid``'s kernel), the grippers' idle
-check (:func:`~.gripper.busy_hands`), and, only when one is due, the sequencer's decision and the
+compiled kernels: the sequencer's references (``sequencer.reference_kernel``) and its check for a
+decision (``sequencer.decision_due``), the PID law (``control.pid``'s kernel), the grippers' idle
+check (``gripper.busy_hands``), and, only when one is due, the sequencer's decision and the
 grippers' step in Python (:class:`~.sequencer.SequenceLogic`, :class:`~.gripper.GripperLogic`). Its
 outputs are state output ports (copied in C++):
 
@@ -19,7 +19,8 @@ outputs are state output ports (copied in C++):
 * the torque map is direct feedthrough in the reference composition: the plant's step at t_(k+1) applies
   the torque of the PIDs' state after t_k, selected by the sequencer's state after t_k at t_(k+1). So the
   update at t_k stores that torque as the state ``u`` (physical, for the logs) and ``actuation`` (the
-  plant's labels of the root; the simulator relabels it when it re-roots the plant, :meth:`relabel`).
+  plant's labels of the root; the simulator relabels it when it re-roots the plant,
+  :meth:`TraverseCore.relabel`).
 
 ``tests/test_traverse_core.py`` checks the two paths sample for sample, to the last bit.
 """

@@ -565,14 +565,14 @@ class SequenceLogic:
 
     def reference(self, xd, t: float) -> np.ndarray:
         """:meth:`reference_at` as one vector of layout ``_REFERENCE`` (what the ports read, every sample;
-        compiled: :func:`reference_kernel`)."""
+        compiled: ``reference_kernel``)."""
         out = np.empty(_REFERENCE.size)
         if self._reference_kernel(*self.reference_arguments, np.array(xd, float), float(t), out):
             self.write_hold_torque(out)
         return out
 
     def write_hold_torque(self, ref) -> None:
-        """Write the hold torque of the references ``ref``'s q into its u (:func:`reference_kernel` says when
+        """Write the hold torque of the references ``ref``'s q into its u (``reference_kernel`` says when
         it is due; zero without ``hold_gravity_compensation``)."""
         if self._hold is not None:
             ref[_R_U] = self._hold_kernel(*self._hold_arguments, ref[_K_Q], ref[_K_Q + 1], ref[_K_Q + 2])

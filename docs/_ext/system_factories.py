@@ -245,6 +245,18 @@ def _sequencer(f: Fixtures):
     return Sequencer(f.robot, f.ladder, plan_ladder(f.robot, f.ladder, num_steps=NUM_STEPS))
 
 
+def _traverse_core(f: Fixtures):
+    from brach_drake.traverse.core import TraverseCore
+    from brach_drake.traverse.diagram import INITIAL_HOLDS, TraverseOptions
+    from brach_drake.traverse.plans import plan_ladder
+    from brach_drake.traverse.sequencer import SequencerParams
+
+    o = TraverseOptions()
+    plans = plan_ladder(f.robot, f.ladder, num_steps=NUM_STEPS)
+    return TraverseCore(f.robot, f.ladder, plans, SequencerParams(), o.gripper, INITIAL_HOLDS,
+                        o.controller_options.pid, o.hold_pid)
+
+
 def _swing_motors(f: Fixtures):
     from brach_drake.identify.simulate import SwingMotors
 
@@ -294,6 +306,7 @@ FACTORIES: dict[str, Callable[[Fixtures], object]] = {
     "brach_drake.traverse.gripper.Grippers": _grippers,
     "brach_drake.traverse.plant.LadderInterface": _ladder_interface,
     "brach_drake.traverse.sequencer.Sequencer": _sequencer,
+    "brach_drake.traverse.core.TraverseCore": _traverse_core,
     "brach_drake.identify.simulate.SwingMotors": _swing_motors,
     "brach_drake.identify.simulate.ExcitationTracker": _excitation_tracker,
     "brach_drake.identify.catch.MotorCompensation": _motor_compensation,
