@@ -42,6 +42,7 @@ __all__ = [
     "CatchTimer",
     "SwingGripper",
     "declare_approach_ports",
+    "set_approach",
     "law_approach",
     "predict_approach",
 ]
@@ -173,19 +174,21 @@ _LAW_STEP_S = 2e-3
 """The step of :func:`law_approach`'s prediction (s)."""
 
 
-def declare_approach_ports(system: LeafSystem, initial: tuple[float, float]) -> int:
-    """Declare on ``system`` the discrete state [swing time s, distance m] of the approach it reports to the
-    catch logic, starting at ``initial``, and the output ports ``predicted_catch_time_s`` and
-    ``predicted_catch_gap_m`` that read it; return the state's index."""
-    index = system.DeclareDiscreteState(np.array(initial, float))
-    for i, name in enumerate(("predicted_catch_time_s", "predicted_catch_gap_m")):
-        system.DeclareVectorOutputPort(
-            name,
-            BasicVector(1),
-            lambda c, out, i=i: out.SetFromVector([c.get_discrete_state(index).get_value()[i]]),
-            prerequisites_of_calc={system.xd_ticket()},
-        )
-    return index
+def declare_approach_ports(system: LeafSystem, initial: tuple[float, float]) -> tuple[int, int]:
+    """Declare on ``system`` the discrete state of the approach it reports to the catch logic, [swing time s]
+    and [distance m] (two groups, starting at ``initial``), and the output ports ``predicted_catch_time_s``
+    and ``predicted_catch_gap_m``, each a state output port (a copy of its group, made in C++: the catch
+    logic reads them every tick); return the two groups' indices (for :func:`set_approach`)."""
+    indices = tuple(system.DeclareDiscreteState(np.array([v], float)) for v in initial)
+    for index, name in zip(indices, ("predicted_catch_time_s", "predicted_catch_gap_m"), strict=True):
+        system.DeclareStateOutputPort(name, index)
+    return indices
+
+
+def set_approach(discrete_state, indices: tuple[int, int], approach) -> None:
+    """Write ``approach`` (swing time s, distance m) into the groups of :func:`declare_approach_ports`."""
+    for index, value in zip(indices, approach, strict=True):
+        discrete_state.get_mutable_vector(index).SetAtIndex(0, float(value))
 
 
 # Discrete state of CatchTimer.
@@ -248,21 +251,29 @@ class CatchTimer(LeafSystem):
         init[[_T_CLOSE, _TAU, _D, _T_EARLY_MISS]] = -1.0
         self._s = self.DeclareDiscreteState(init)
         self.DeclarePeriodicDiscreteUpdateEvent(self.params.period_s, 0.0, self._update)
+        # The outputs read every tick (by the gripper, the controller, the logs) are discrete state groups
+        # of their own, written by the update, so that their ports are copies made in C++.
+        self._commands = {
+            name: self.DeclareDiscreteState(np.array([value]))
+            for name, value in self._command_values(init).items()
+        }
+        for name, index in self._commands.items():
+            self.DeclareStateOutputPort(name, index)
         ticket = {self.xd_ticket()}
         for name, size, calc in (
-            (
-                "close_command",
-                1,
-                lambda s: [1.0 if s[_PHASE] in (CatchPhase.CLOSING, CatchPhase.CAUGHT) else 0.0],
-            ),
-            ("hold_command", 1, lambda s: [1.0]),
-            ("attempt", 1, lambda s: [s[_ATTEMPT]]),
             ("phase", 1, lambda s: [s[_PHASE]]),
             ("catch_log", 5, lambda s: [s[_T_CLOSE], s[_TAU], s[_D], s[_MISSES], s[_T_EARLY_MISS]]),
         ):
             self.DeclareVectorOutputPort(
                 name, BasicVector(size), self._make_calc(calc), prerequisites_of_calc=ticket
             )
+
+    @staticmethod
+    def _command_values(s) -> dict[str, float]:
+        """The state-port outputs of the timer's state ``s``: ``close_command``, ``hold_command``,
+        ``attempt``."""
+        closing = s[_PHASE] in (CatchPhase.CLOSING, CatchPhase.CAUGHT)
+        return {"close_command": 1.0 if closing else 0.0, "hold_command": 1.0, "attempt": float(s[_ATTEMPT])}
 
     def phase(self, context) -> float:
         """The :class:`CatchPhase` (as a float) in this system's ``context`` (what ``phase`` outputs)."""
@@ -297,6 +308,8 @@ class CatchTimer(LeafSystem):
                         s[_T_EARLY_MISS] = t
                     self._miss(s, t)
         discrete_state.get_mutable_vector(self._s).SetFromVector(s)
+        for name, value in self._command_values(s).items():
+            discrete_state.get_mutable_vector(self._commands[name]).SetAtIndex(0, value)
 
     def _approach(self, context, t: float) -> tuple[float, float] | None:
         """(tau, d) of the nearest approach if the close command is due now (else None).
@@ -347,16 +360,12 @@ class CatchTimer(LeafSystem):
             s[_PHASE], s[_T_ATTEMPT] = CatchPhase.WAITING, t
 
 
-# Discrete state of SwingGripper.
-_G_MODE, _G_T, _G_GAP = range(3)
-
-
 class SwingGripper(LeafSystem):
     """The swing hand's gripper on the true plant (see the module docstring).
 
     Inputs: ``state`` (6: the plant's true x), ``close_command`` (1). Outputs: ``gripper`` (1:
     GripperMode), ``gap`` (1: distance of the gripper centre from the bar axis when closing ended, m;
-    -1 before). Discrete state (3): mode, time of the last change, gap.
+    -1 before). Discrete state: mode, time of the last change, gap (three groups of one).
 
     Input ports:
         ``state``: the plant's true x
@@ -381,36 +390,31 @@ class SwingGripper(LeafSystem):
         self.period_s = 1.0 / rate_hz
         self._x = self.DeclareVectorInputPort("state", 6)
         self._cmd = self.DeclareVectorInputPort("close_command", 1)
-        self._s = self.DeclareDiscreteState(np.array([0.0, 0.0, -1.0]))
+        # Discrete state: the mode, the time of its last change, the gap; the mode and the gap are state
+        # output ports (read every tick by the catch timer and the logs; copied in C++).
+        self._mode = self.DeclareDiscreteState(np.array([float(GripperMode.OPEN)]))
+        self._t_change = self.DeclareDiscreteState(np.array([0.0]))
+        self._gap = self.DeclareDiscreteState(np.array([-1.0]))
         self.DeclarePeriodicDiscreteUpdateEvent(self.period_s, 0.0, self._update)
-        ticket = {self.xd_ticket()}
-        self.DeclareVectorOutputPort(
-            "gripper",
-            BasicVector(1),
-            lambda c, o: o.SetFromVector([c.get_discrete_state(self._s).get_value()[_G_MODE]]),
-            prerequisites_of_calc=ticket,
-        )
-        self.DeclareVectorOutputPort(
-            "gap",
-            BasicVector(1),
-            lambda c, o: o.SetFromVector([c.get_discrete_state(self._s).get_value()[_G_GAP]]),
-            prerequisites_of_calc=ticket,
-        )
+        self.DeclareStateOutputPort("gripper", self._mode)
+        self.DeclareStateOutputPort("gap", self._gap)
 
     def gap_now(self, x) -> float:
         return float(np.linalg.norm(hand_position(self.plant_params, np.asarray(x)[_Q]) - self.target_bar))
 
     def _update(self, context, discrete_state) -> None:
-        s = np.array(context.get_discrete_state(self._s).get_value())
         t = context.get_time()
         close = float(self._cmd.Eval(context)[0]) > 0.5
-        mode = GripperMode(int(s[_G_MODE]))
+        mode = GripperMode(int(context.get_discrete_state(self._mode).GetAtIndex(0)))
+        t_change = context.get_discrete_state(self._t_change).GetAtIndex(0)
         if mode == GripperMode.OPEN and close:
-            s[_G_MODE], s[_G_T] = GripperMode.CLOSING, t
-        elif mode == GripperMode.CLOSING and t - s[_G_T] >= self.closing_time_s - 0.5 * self.period_s:
+            mode, t_change = GripperMode.CLOSING, t
+        elif mode == GripperMode.CLOSING and t - t_change >= self.closing_time_s - 0.5 * self.period_s:
             gap = self.gap_now(self._x.Eval(context))
             caught = gap <= self.plant_params.capture_radius_m
-            s[_G_MODE], s[_G_T], s[_G_GAP] = (GripperMode.CLOSED if caught else GripperMode.MISSED), t, gap
+            mode, t_change = (GripperMode.CLOSED if caught else GripperMode.MISSED), t
+            discrete_state.get_mutable_vector(self._gap).SetAtIndex(0, gap)
         elif mode == GripperMode.MISSED and not close:
-            s[_G_MODE], s[_G_T] = GripperMode.OPEN, t
-        discrete_state.get_mutable_vector(self._s).SetFromVector(s)
+            mode, t_change = GripperMode.OPEN, t
+        discrete_state.get_mutable_vector(self._mode).SetAtIndex(0, float(mode))
+        discrete_state.get_mutable_vector(self._t_change).SetAtIndex(0, t_change)

@@ -37,7 +37,7 @@ from dataclasses import dataclass, replace
 
 import numpy as np
 from pydrake.common.value import AbstractValue
-from pydrake.systems.framework import BasicVector, LeafSystem
+from pydrake.systems.framework import LeafSystem
 
 from ..kinematics import hand_position
 from ..layout import SWING_STATE
@@ -45,7 +45,7 @@ from ..params import GM6020, RobotParams, check_positive
 from ..planning import EulerSwingDynamics
 from ..replan import TERMINAL_COSTS, ReplanResult, SwingReplanner
 from ..symbolic_dynamics import compiled_swing_dynamics
-from .catch import declare_approach_ports, law_approach
+from .catch import declare_approach_ports, law_approach, set_approach
 from .controller import SwingController
 from .tvlqr import (
     GainSchedule,
@@ -258,9 +258,7 @@ class SwingMpc(LeafSystem):
         # as they do for the other controllers.
         self.DeclarePeriodicUnrestrictedUpdateEvent(o.tick_s, 0.0, self._update)
         self.DeclarePeriodicDiscreteUpdateEvent(o.tick_s, 0.0, self._update_u)
-        self.DeclareVectorOutputPort(
-            "u", BasicVector(2), self._calc_u, prerequisites_of_calc={self.xd_ticket()}
-        )
+        self.DeclareStateOutputPort("u", self._u)  # the held torque, copied in C++
         # The approach reported to the catch logic: [swing time s, distance m] (see law_approach).
         self._approach = declare_approach_ports(self, plan_approach(self.plans[0]))
         self.DeclarePeriodicDiscreteUpdateEvent(o.prediction_period_s, 0.0, self._update_approach)
@@ -398,9 +396,6 @@ class SwingMpc(LeafSystem):
             solve_times_s=mem.solve_times_s + (total,),
         )
 
-    def _calc_u(self, context, output) -> None:
-        output.SetFromVector(context.get_discrete_state(self._u).get_value())
-
     def nearest_approach(self, mem: MpcMemory) -> tuple[float, float]:
         """(time s, distance m) of the active plan's nearest approach of the swing hand to the bar."""
         plan = self.plans[mem.swing_index]
@@ -428,7 +423,7 @@ class SwingMpc(LeafSystem):
                 approach,
                 self.options.prediction_horizon_s,
             )
-        discrete_state.get_mutable_vector(self._approach).SetFromVector(approach)
+        set_approach(discrete_state, self._approach, approach)
 
 
 def add_mpc_controller(builder, plans, x_hat, swing_clock, model, options, name_prefix: str = ""):

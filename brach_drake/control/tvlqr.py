@@ -38,14 +38,14 @@ from pydrake.systems.controllers import (
     FiniteHorizonLinearQuadraticRegulator,
     FiniteHorizonLinearQuadraticRegulatorOptions,
 )
-from pydrake.systems.framework import BasicVector, LeafSystem
+from pydrake.systems.framework import LeafSystem
 from pydrake.trajectories import PiecewisePolynomial
 
 from ..layout import SWING_STATE
 from ..model import SwingModel
 from ..params import GM6020, RobotParams, check_positive
 from ..planning import SwingPlan
-from .catch import declare_approach_ports, law_approach
+from .catch import declare_approach_ports, law_approach, set_approach
 from .controller import SwingController
 
 __all__ = [
@@ -281,9 +281,7 @@ class TvlqrTracker(LeafSystem):
         self._u = self.DeclareDiscreteState(2)
         self.DeclarePeriodicDiscreteUpdateEvent(1.0 / self.rate_hz, 0.0, self._update)
         self.DeclarePeriodicDiscreteUpdateEvent(prediction_period_s, 0.0, self._update_approach)
-        self.DeclareVectorOutputPort(
-            "u", BasicVector(2), self._calc_u, prerequisites_of_calc={self.xd_ticket()}
-        )
+        self.DeclareStateOutputPort("u", self._u)  # the held torque, copied in C++
         self._approach = declare_approach_ports(self, self._plan_approach[0])
 
     def _update(self, context, discrete_state) -> None:
@@ -310,10 +308,7 @@ class TvlqrTracker(LeafSystem):
             self._plan_approach[index],
             self.prediction_horizon_s,
         )
-        discrete_state.get_mutable_vector(self._approach).SetFromVector(approach)
-
-    def _calc_u(self, context, output) -> None:
-        output.SetFromVector(context.get_discrete_state(self._u).get_value())
+        set_approach(discrete_state, self._approach, approach)
 
 
 def plan_approach(plan: SwingPlan) -> tuple[float, float]:
