@@ -191,16 +191,18 @@ def _resolve_push(plant: MultibodyPlant, push: Push) -> tuple:
     return body.index(), np.array(p_BoBq_B, float), np.array(push.force_n)
 
 
+def _spatial_force(resolved: tuple) -> ExternallyAppliedSpatialForce:
+    """The ExternallyAppliedSpatialForce of a resolved push (body index, point, world force)."""
+    index, p, f = resolved
+    force = ExternallyAppliedSpatialForce()
+    force.body_index = index
+    force.p_BoBq_B = p
+    force.F_Bq_W = SpatialForce(np.zeros(3), f)
+    return force
+
+
 def _active_forces(pushes, resolved, t: float) -> list:
-    out = []
-    for push, (index, p, f) in zip(pushes, resolved, strict=True):
-        if push.active(t):
-            force = ExternallyAppliedSpatialForce()
-            force.body_index = index
-            force.p_BoBq_B = p
-            force.F_Bq_W = SpatialForce(np.zeros(3), f)
-            out.append(force)
-    return out
+    return [_spatial_force(r) for push, r in zip(pushes, resolved, strict=True) if push.active(t)]
 
 
 def _check_plant(owner: str, plant: MultibodyPlant) -> None:
@@ -214,6 +216,12 @@ class SpatialForceDisturbance(LeafSystem):
     Resolves body and point names against ``plant`` (finalized) at construction, so a wrong name fails
     early with the names that exist.
 
+    Which pushes act is discrete state (one flag per push), set at the simulator's initialization and
+    updated by events at each window's start and end, so the force is piecewise constant between events:
+    the output is computed once per change, not at every integrator stage, and the integrator steps to
+    each window's edges instead of across them. Outside a simulator (a context whose time was set by
+    hand), :meth:`set_active` sets the flags for the context's time.
+
     Output ports:
         ``spatial_forces``: the ExternallyAppliedSpatialForce of the pushes active at t
     """
@@ -226,18 +234,38 @@ class SpatialForceDisturbance(LeafSystem):
             self._resolved = [_resolve_push(plant, push) for push in self.pushes]
         except ValueError as err:
             raise ValueError(f"SpatialForceDisturbance: {err}") from None
+        self._forces = [_spatial_force(r) for r in self._resolved]
+        self._active = self.DeclareDiscreteState(len(self.pushes))
+        self.DeclareInitializationDiscreteUpdateEvent(self._update)
+        for push in self.pushes:
+            # events at the window's first edge at t >= 0 and every duration after it (its end among them:
+            # start_s + 1 * duration_s is end_s to the bit); later ones change nothing
+            edge = push.start_s if push.start_s >= 0 else push.end_s
+            if edge >= 0:
+                self.DeclarePeriodicDiscreteUpdateEvent(push.duration_s, edge, self._update)
         self.DeclareAbstractOutputPort(
             "spatial_forces",
             lambda: Value[list[ExternallyAppliedSpatialForce]](),
             self._calc,
-            prerequisites_of_calc={self.time_ticket()},
+            prerequisites_of_calc={self.xd_ticket()},
         )
 
     def forces_at(self, t: float) -> list:
         return _active_forces(self.pushes, self._resolved, t)
 
+    def _flags(self, t: float) -> list[float]:
+        return [1.0 if push.active(t) else 0.0 for push in self.pushes]
+
+    def set_active(self, context) -> None:
+        """Set the flags in this system's ``context`` to the pushes active at its time."""
+        context.get_mutable_discrete_state(self._active).SetFromVector(self._flags(context.get_time()))
+
+    def _update(self, context, discrete_state) -> None:
+        discrete_state.get_mutable_vector(self._active).SetFromVector(self._flags(context.get_time()))
+
     def _calc(self, context, output) -> None:
-        output.set_value(self.forces_at(context.get_time()))
+        flags = context.get_discrete_state(self._active).get_value()
+        output.set_value([f for f, on in zip(self._forces, flags, strict=True) if on > 0.5])
 
 
 class SwingPushes(LeafSystem):

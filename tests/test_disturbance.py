@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 from pydrake.multibody.plant import AddMultibodyPlantSceneGraph
 from pydrake.systems.analysis import Simulator
-from pydrake.systems.framework import DiagramBuilder
+from pydrake.systems.framework import DiagramBuilder, EventStatus
 from pydrake.systems.primitives import ConstantVectorSource, LogVectorOutput, Sine
 
 from brach_drake.control.chain import SensingOptions
@@ -51,6 +51,7 @@ def test_push_on_the_hand_acts_through_the_hand_jacobian(rng):
         acc = {}
         for t in (0.05, 0.15, 0.35):  # before, during, after the window
             ctx.SetTime(t)
+            dist.set_active(dist.GetMyMutableContextFromRoot(ctx))
             acc[t] = plant.get_generalized_acceleration_output_port().Eval(pctx).copy()
         h = 1e-6
         J = np.column_stack(
@@ -66,6 +67,7 @@ def test_push_on_the_hand_acts_through_the_hand_jacobian(rng):
         )
         np.testing.assert_array_equal(acc[0.35], acc[0.05])
     ctx.SetTime(0.15)
+    dist.set_active(dist.GetMyMutableContextFromRoot(ctx))
     (f,) = dist.get_output_port().Eval(dist.GetMyContextFromRoot(ctx))
     np.testing.assert_allclose(f.p_BoBq_B, [0.0, 0.0, PAPER_ROBOT.arm_length_m])  # the gripper centre
     assert plant.get_body(f.body_index).name() == "arm_right"
@@ -94,6 +96,35 @@ def test_push_changes_the_swing_by_the_impulse():
     v = plant.GetVelocities(pctx)
     expected = np.linalg.solve(M, (J.T @ force + g) * dt)
     np.testing.assert_allclose(v, expected, rtol=0.02, atol=1e-4)
+
+
+def test_pushes_act_exactly_within_their_windows_during_a_simulation():
+    """The flags are discrete state switched by events: sampled by a simulation at the end of every step,
+    the output is the pushes that acted over that step (start < t <= end: an edge's event is handled at
+    the start of the next step), and the integrator stops at each edge."""
+    pushes = [Push(0.0123, 0.05, (1.0, 0.0, 0.0)), Push(0.04, 0.0301, (0.0, 0.0, 2.0)),
+              Push(-0.01, 0.02, (0.0, 0.0, -1.0))]
+    diagram, plant, dist = _plant_with_push(pushes)
+    sim = Simulator(diagram)
+    ctx = sim.get_mutable_context()
+    plant.SetPositions(plant.GetMyMutableContextFromRoot(ctx), [0.0, 0.0, -np.pi + 0.3])
+    dctx = dist.GetMyContextFromRoot(ctx)
+    seen, times = [], []
+
+    def monitor(root):
+        t = root.get_time()
+        times.append(t)
+        got = [f.F_Bq_W.translational().tolist() for f in dist.get_output_port().Eval(dctx)]
+        seen.append(got == [list(p.force_n) for p in pushes if p.start_s < t <= p.end_s])
+        return EventStatus.DidNothing()
+
+    sim.set_monitor(monitor)
+    sim.Initialize()
+    sim.AdvanceTo(0.12)
+    assert all(seen) and len(seen) > 10
+    for edge in (p.start_s for p in pushes[:2]):
+        assert edge in times  # the integrator stepped to the window's start
+    assert pushes[2].end_s in times and pushes[1].end_s in times
 
 
 def test_random_pushes_are_seeded_and_in_range():
