@@ -217,10 +217,10 @@ def law_distances(c, arm_length, bar, x0, t0, step_s, t_knots, x_knots, u_knots,
     """The swing hand's distance from ``bar`` along the nominal model under a tracking law, into d (n + 1,):
     from x0 at swing time t0, n = len(d) - 1 semi-implicit Euler steps of ``step_s``, each under
     u = clamp(u*_i + K_i (x - x*(t)), +-limit) at t = t0 + k step_s, the knots' law of
-    ``control.tvlqr.GainSchedule.torque`` (x* linear between knots, u* and K held; the last knot's past the
-    end). The hand is the closed-form FK of ``kinematics.hand_position``."""
-    M = u_knots.shape[0]
+    ``control.tvlqr.GainSchedule.torque`` (``law_torque`` of ``control/kernels.py``, appended after this
+    text). The hand is the closed-form FK of ``kinematics.hand_position``."""
     x = x0.copy()
+    zero = np.zeros(6)
     n = d.shape[0] - 1
     for k in range(n + 1):
         s = x[0] + x[1] + x[2]
@@ -229,26 +229,7 @@ def law_distances(c, arm_length, bar, x0, t0, step_s, t_knots, x_knots, u_knots,
         d[k] = math.sqrt(dx * dx + dz * dz)
         if k == n:
             break
-        t = t0 + k * step_s
-        i = np.searchsorted(t_knots, t, side="right") - 1
-        u0 = 0.0
-        u1 = 0.0
-        if i >= M:
-            i = M - 1
-            for j in range(6):
-                e = x[j] - x_knots[M, j]
-                u0 += K[i, 0, j] * e
-                u1 += K[i, 1, j] * e
-        else:
-            if i < 0:
-                i = 0
-            w = min(max((t - t_knots[i]) / (t_knots[i + 1] - t_knots[i]), 0.0), 1.0)
-            for j in range(6):
-                e = x[j] - ((1.0 - w) * x_knots[i, j] + w * x_knots[i + 1, j])
-                u0 += K[i, 0, j] * e
-                u1 += K[i, 1, j] * e
-        u0 = min(max(u_knots[i, 0] + u0, -limit), limit)
-        u1 = min(max(u_knots[i, 1] + u1, -limit), limit)
+        u0, u1 = law_torque(t0 + k * step_s, x, zero, t_knots, x_knots, u_knots, K, limit)
         a0, a1, a2 = accelerations(c, x[0], x[1], x[2], x[3], x[4], x[5], u0, u1)
         x[3] += step_s * a0
         x[4] += step_s * a1

@@ -44,7 +44,7 @@ from ..layout import SWING_STATE
 from ..params import GM6020, RobotParams, check_positive
 from ..planning import EulerSwingDynamics
 from ..replan import TERMINAL_COSTS, ReplanResult, SwingReplanner
-from ..symbolic_dynamics import compiled_swing_dynamics
+from ..symbolic_dynamics import SymbolicSwingDynamics, compiled_swing_dynamics
 from .catch import declare_approach_ports, law_approach, set_approach
 from .controller import SwingController
 from .tvlqr import (
@@ -56,7 +56,9 @@ from .tvlqr import (
     swing_clock,
 )
 
-__all__ = ["MpcOptions", "MpcMemory", "SwingMpc", "closed_loop_warm_start"]
+__all__ = [
+    "MpcOptions", "MpcMemory", "SwingMpc", "closed_loop_warm_start", "law_rollout", "law_rollout_reference"
+]
 
 _Q, _V = SWING_STATE.slice("q"), SWING_STATE.slice("v")
 
@@ -71,16 +73,57 @@ def closed_loop_warm_start(
 ) -> ReplanResult | None:
     """The re-plan's warm start: ``schedule``'s law (torques and gains, acting on the state + ``bias``) rolled
     out on the nominal Euler model from ``x_start`` over the knots ``t_knots`` (a shifted open-loop torque
-    would let an unstable swing drift off in the solver's first rollout); None if the rollout diverges."""
-    x = np.array(x_start, float)[None, :]
-    u = np.empty((len(t_knots) - 1, 2))
-    for j in range(len(t_knots) - 1):
-        u[j] = schedule.torque(t_knots[j], x[0] + bias, limit_nm)
-        x = dynamics.step(x, u[j : j + 1])
-        if not np.all(np.isfinite(x)):
-            return None
+    would let an unstable swing drift off in the solver's first rollout); None if the rollout diverges.
+
+    With compiled dynamics the rollout is one kernel (``control/kernels.py``: ``law_rollout``); otherwise,
+    and as its reference (``tests/test_fast_path.py``), :func:`law_rollout_reference`."""
+    times = np.asarray(t_knots[:-1], float)
+    if dynamics.symbolic is None:
+        rolled = law_rollout_reference(dynamics.step, schedule, x_start, times, limit_nm, bias)
+    else:
+        rolled = law_rollout(dynamics.symbolic, dynamics.dt, dynamics.semi_implicit, schedule, x_start,
+                             times, limit_nm, bias)
+    if rolled is None:
+        return None
+    u = rolled[0]
     n = len(t_knots)
     return ReplanResult(t_knots, np.zeros((n, 6)), u, np.zeros((n - 1, 2, 6)), 0, False, "warm", 0.0, 0.0)
+
+
+def law_rollout(
+    dynamics: SymbolicSwingDynamics,
+    dt_s: float,
+    semi_implicit: bool,
+    schedule: GainSchedule,
+    x_start,
+    times,
+    limit_nm: float,
+    bias=0.0,
+) -> tuple[np.ndarray, np.ndarray] | None:
+    """(torques (n, 2), final state) of n = len(times) Euler steps of ``dt_s`` of the compiled nominal model
+    from ``x_start``, step k under ``schedule``'s law at ``times[k]`` acting on the state + ``bias``; None
+    if a state is not finite (the kernel ``law_rollout``)."""
+    times = np.ascontiguousarray(times, dtype=float)
+    us, x = np.empty((len(times), 2)), np.empty(6)
+    bias = np.broadcast_to(np.asarray(bias, float), (6,)).copy()
+    ok = dynamics.kernels.law_rollout(
+        dynamics.constants, float(dt_s), bool(semi_implicit), np.asarray(x_start, float), bias, times,
+        schedule.t, schedule.x, schedule.u, schedule.K, float(limit_nm), us, x,
+    )
+    return (us, x) if ok else None
+
+
+def law_rollout_reference(step, schedule: GainSchedule, x_start, times, limit_nm: float, bias=0.0):
+    """:func:`law_rollout` in Python, one step at a time with ``step(x (1, 6), u (1, 2))`` (an
+    ``EulerSwingDynamics.step``) and ``schedule.torque``."""
+    x = np.array(x_start, float)[None, :]
+    u = np.empty((len(times), 2))
+    for j, t in enumerate(times):
+        u[j] = schedule.torque(t, x[0] + bias, limit_nm)
+        x = step(x, u[j : j + 1])
+        if not np.all(np.isfinite(x)):
+            return None
+    return u, x[0]
 
 
 @dataclass(frozen=True)
@@ -314,22 +357,19 @@ class SwingMpc(LeafSystem):
         return math.ceil(solve_time_s / o.tick_s - 1e-9) * o.tick_s
 
     def _predict(self, schedule: GainSchedule, x: np.ndarray, t0: float, t1: float) -> np.ndarray:
-        """The nominal model under ``schedule``'s law from (t0, x) to t1 (semi-implicit Euler, 1 tick)."""
+        """The nominal model under ``schedule``'s law from (t0, x) to t1 (semi-implicit Euler, 1 tick; the
+        compiled :func:`law_rollout`; a diverged prediction is not finite)."""
         o = self.options
-        x = np.array(x, float)
         steps = max(0, int(round((t1 - t0) / o.tick_s)))
         if steps == 0:
-            return x
+            return np.array(x, float)
         h = (t1 - t0) / steps
-        acc = self._dynamics.accelerations
-        t = t0
-        for _ in range(steps):
-            u = schedule.torque(t, x, o.torque_limit_nm)
-            a = np.array(acc(x[_Q].tolist(), x[_V].tolist(), u.tolist()))
-            x[_V] += h * a
-            x[_Q] += h * x[_V]
+        times, t = [], t0
+        for _ in range(steps):  # t0 + h + h ...: the times of the steps, summed as the clock runs
+            times.append(t)
             t += h
-        return x
+        rolled = law_rollout(self._dynamics, h, True, schedule, x, times, o.torque_limit_nm)
+        return np.full(6, np.nan) if rolled is None else rolled[1]
 
     def _start(self, replanner: SwingReplanner, t_eff: float, catch: float) -> float | None:
         """The first knot at/after ``t_eff``, or None if no step is left before ``catch``."""
