@@ -6,6 +6,7 @@ import numpy as np
 import pytest
 from pydrake.systems.analysis import Simulator
 
+from brach_drake.control import tvlqr
 from brach_drake.control.robust_swing import RobustSwingOptions, simulate_robust_swing
 from brach_drake.control.tvlqr import (
     DEFAULT_TRACKING_WEIGHTS,
@@ -58,6 +59,28 @@ def test_lqr_gains_match_a_discrete_riccati_recursion(plan):
                 K[i] = Ki
     for i in (0, 150, 280):
         assert np.abs(s.K[i] - K[i]).max() < 0.05 * np.abs(K[i]).max()
+
+
+def test_lqr_gains_on_disk_are_the_solved_ones_to_the_bit(plan, tmp_path, monkeypatch):
+    """The disk layer of lqr_gain_schedule: a solve is written once and read back bit for bit; other weights
+    are another entry; a damaged entry is solved again."""
+    solved = lqr_gain_schedule(plan, DEFAULT_TRACKING_WEIGHTS, PAPER_ROBOT)
+    monkeypatch.setenv("BRACH_DRAKE_CACHE_DIR", str(tmp_path))
+    calls = []
+    monkeypatch.setattr(tvlqr, "solve_lqr_gain_schedule", lambda *args: calls.append(args) or solved)
+    uncached = tvlqr.lqr_gain_schedule.__wrapped__  # below the in-process memo
+    first = uncached(plan, DEFAULT_TRACKING_WEIGHTS, PAPER_ROBOT)
+    second = uncached(plan, DEFAULT_TRACKING_WEIGHTS, None)  # None: the plan's robot, the same entry
+    (entry,) = tmp_path.glob("lqr_gains_*.npz")
+    assert len(calls) == 1
+    for got in (first, second):
+        assert np.array_equal(got.K, solved.K) and np.array_equal(got.u, solved.u)
+        assert np.array_equal(got.t, plan.t) and np.array_equal(got.x, plan.x)
+    uncached(plan, TrackingWeights(Q=2.0 * DEFAULT_TRACKING_WEIGHTS.Q), PAPER_ROBOT)
+    assert len(calls) == 2 and len(list(tmp_path.glob("lqr_gains_*.npz"))) == 2
+    entry.write_bytes(b"not an npz")
+    assert np.array_equal(uncached(plan, DEFAULT_TRACKING_WEIGHTS, PAPER_ROBOT).K, solved.K)
+    assert len(calls) == 3
 
 
 @pytest.mark.parametrize("gains", ["lqr", "ilqr"])

@@ -26,11 +26,16 @@ plan's arrival time would close on the wrong instant.
 
 from __future__ import annotations
 
+import hashlib
+import importlib.metadata
+import json
 import math
+import os
 from bisect import bisect_right
 from collections.abc import Sequence
 from dataclasses import dataclass, field
 from functools import lru_cache
+from pathlib import Path
 
 import numpy as np
 from pydrake.systems.analysis import SimulatorConfig
@@ -45,6 +50,7 @@ from ..layout import SWING_STATE
 from ..model import SwingModel
 from ..params import GM6020, RobotParams, check_positive
 from ..planning import SwingPlan
+from ..symbolic_dynamics import cache_directory
 from .catch import declare_approach_ports, law_approach, set_approach
 from .controller import SwingController
 
@@ -53,6 +59,7 @@ __all__ = [
     "TrackingWeights",
     "DEFAULT_TRACKING_WEIGHTS",
     "lqr_gain_schedule",
+    "solve_lqr_gain_schedule",
     "TvlqrTracker",
     "GAIN_SOURCES",
     "check_rate",
@@ -182,15 +189,56 @@ class TrackingWeights:
 DEFAULT_TRACKING_WEIGHTS = TrackingWeights()
 
 
+_LQR_CACHE_SOURCES = ("control/tvlqr.py", "model.py", "sdf.py", "params.py")
+"""The package's sources a cached LQR gain schedule depends on (with Drake's version): part of its key."""
+
+
+def _lqr_cache_key(plan: SwingPlan, weights: TrackingWeights, params: RobotParams) -> str:
+    """The hash of everything :func:`solve_lqr_gain_schedule` reads: the plan's knots, the weights, the
+    robot, Drake's version and the sources that build the plant (:data:`_LQR_CACHE_SOURCES`)."""
+    h = hashlib.sha256()
+    for a in (plan.t, plan.x, plan.u, weights.Q, weights.R, weights.Qf):
+        h.update(np.ascontiguousarray(a, dtype=float).tobytes())
+    h.update(json.dumps(params.to_dict(), sort_keys=True).encode())
+    h.update(importlib.metadata.version("drake").encode())
+    root = Path(__file__).resolve().parent.parent
+    for name in _LQR_CACHE_SOURCES:
+        h.update((root / name).read_bytes())
+    return h.hexdigest()[:24]
+
+
 @lru_cache(maxsize=16)
 def lqr_gain_schedule(
     plan: SwingPlan, weights: TrackingWeights, params: RobotParams | None = None
 ) -> GainSchedule:
-    """Gains of Drake's FiniteHorizonLinearQuadraticRegulator along ``plan`` on the continuous swing model of
-    ``params`` (default the plan's), sampled at the plan's knots.
+    """:func:`solve_lqr_gain_schedule`, remembered: in the process per (plan, weights, params) object, and
+    on disk (in :func:`~brach_drake.symbolic_dynamics.cache_directory`, as the compiled models are) under
+    the hash of everything the solve reads (:func:`_lqr_cache_key`), so that each campaign worker does not
+    repeat the seconds of Riccati solve. The arrays are stored exactly: a cached schedule equals a solved
+    one to the bit."""
+    params = params or plan.params
+    path = cache_directory() / f"lqr_gains_{_lqr_cache_key(plan, weights, params)}.npz"
+    try:
+        with np.load(path) as stored:
+            return GainSchedule(plan.t, plan.x, stored["u"], stored["K"])
+    except (OSError, ValueError, KeyError):
+        pass  # not cached (or damaged): solve
+    schedule = solve_lqr_gain_schedule(plan, weights, params)
+    tmp = path.with_name(f"{path.stem}.{os.getpid()}.tmp.npz")
+    try:
+        np.savez(tmp, u=schedule.u, K=schedule.K)
+        os.replace(tmp, path)
+    except OSError:
+        tmp.unlink(missing_ok=True)
+    return schedule
 
-    The Riccati solve takes seconds (AutoDiff linearizations of the plant), so it is memoized per (plan,
-    weights, params) object: the controllers of a campaign share one plan and one set of weights."""
+
+def solve_lqr_gain_schedule(
+    plan: SwingPlan, weights: TrackingWeights, params: RobotParams | None = None
+) -> GainSchedule:
+    """Gains of Drake's FiniteHorizonLinearQuadraticRegulator along ``plan`` on the continuous swing model of
+    ``params`` (default the plan's), sampled at the plan's knots (seconds of AutoDiff linearizations of the
+    plant: use :func:`lqr_gain_schedule`, which remembers them)."""
     model = SwingModel(params or plan.params)
     plant = model.plant
     context = plant.CreateDefaultContext()
