@@ -191,9 +191,18 @@ def set_approach(discrete_state, indices: tuple[int, int], approach) -> None:
         discrete_state.get_mutable_vector(index).SetAtIndex(0, float(value))
 
 
+# The phases and gripper modes as plain ints, for the 1 kHz updates (an IntEnum's member look-up and
+# construction cost more than the rest of the comparison).
+_WAITING, _CLOSING, _CAUGHT, _FAILED = (int(p) for p in (CatchPhase.WAITING, CatchPhase.CLOSING,
+                                                        CatchPhase.CAUGHT, CatchPhase.FAILED))
+_G_OPEN, _G_CLOSING, _G_CLOSED, _G_MISSED = (int(m) for m in (GripperMode.OPEN, GripperMode.CLOSING,
+                                                            GripperMode.CLOSED, GripperMode.MISSED))
+
 # Discrete state of CatchTimer.
 _PHASE, _ATTEMPT, _T_ATTEMPT, _T_CLOSE, _TAU, _D, _MISSES, _T_EARLY_MISS = range(8)
 _NTIMER = 8
+_COMMANDS = ("close_command", "hold_command", "attempt")
+"""CatchTimer's outputs that are discrete state groups of their own (state output ports)."""
 
 
 class CatchTimer(LeafSystem):
@@ -253,11 +262,8 @@ class CatchTimer(LeafSystem):
         self.DeclarePeriodicDiscreteUpdateEvent(self.params.period_s, 0.0, self._update)
         # The outputs read every tick (by the gripper, the controller, the logs) are discrete state groups
         # of their own, written by the update, so that their ports are copies made in C++.
-        self._commands = {
-            name: self.DeclareDiscreteState(np.array([value]))
-            for name, value in self._command_values(init).items()
-        }
-        for name, index in self._commands.items():
+        self._commands = tuple(self.DeclareDiscreteState(np.array([v])) for v in self._command_values(init))
+        for name, index in zip(_COMMANDS, self._commands, strict=True):
             self.DeclareStateOutputPort(name, index)
         ticket = {self.xd_ticket()}
         for name, size, calc in (
@@ -269,11 +275,10 @@ class CatchTimer(LeafSystem):
             )
 
     @staticmethod
-    def _command_values(s) -> dict[str, float]:
-        """The state-port outputs of the timer's state ``s``: ``close_command``, ``hold_command``,
-        ``attempt``."""
-        closing = s[_PHASE] in (CatchPhase.CLOSING, CatchPhase.CAUGHT)
-        return {"close_command": 1.0 if closing else 0.0, "hold_command": 1.0, "attempt": float(s[_ATTEMPT])}
+    def _command_values(s) -> tuple[float, float, float]:
+        """The state-port outputs (:data:`_COMMANDS`) of the timer's state ``s``."""
+        phase = s[_PHASE]
+        return (1.0 if phase == _CLOSING or phase == _CAUGHT else 0.0), 1.0, float(s[_ATTEMPT])
 
     def phase(self, context) -> float:
         """The :class:`CatchPhase` (as a float) in this system's ``context`` (what ``phase`` outputs)."""
@@ -289,27 +294,27 @@ class CatchTimer(LeafSystem):
         p = self.params
         s = np.array(context.get_discrete_state(self._s).get_value())
         t = context.get_time()
-        phase = CatchPhase(int(s[_PHASE]))
-        gripper = GripperMode(int(round(float(self._gripper.Eval(context)[0]))))
-        if phase == CatchPhase.CLOSING:
-            if gripper == GripperMode.CLOSED:
-                s[_PHASE] = CatchPhase.CAUGHT
-            elif gripper == GripperMode.MISSED:
+        phase = int(s[_PHASE])
+        gripper = int(round(float(self._gripper.Eval(context)[0])))
+        if phase == _CLOSING:
+            if gripper == _G_CLOSED:
+                s[_PHASE] = _CAUGHT
+            elif gripper == _G_MISSED:
                 self._miss(s, t)
-        elif phase == CatchPhase.WAITING:
+        elif phase == _WAITING:
             approach = self._approach(context, t)
             if approach is not None:
                 tau, d = approach
                 if d <= p.close_margin * self.model_params.capture_radius_m:
-                    s[_PHASE], s[_T_CLOSE], s[_TAU], s[_D] = CatchPhase.CLOSING, t, t + tau, d
+                    s[_PHASE], s[_T_CLOSE], s[_TAU], s[_D] = _CLOSING, t, t + tau, d
                 else:
                     s[_TAU], s[_D] = t + tau, d
                     if s[_ATTEMPT] == 1:
                         s[_T_EARLY_MISS] = t
                     self._miss(s, t)
         discrete_state.get_mutable_vector(self._s).SetFromVector(s)
-        for name, value in self._command_values(s).items():
-            discrete_state.get_mutable_vector(self._commands[name]).SetAtIndex(0, value)
+        for index, value in zip(self._commands, self._command_values(s), strict=True):
+            discrete_state.get_mutable_vector(index).SetAtIndex(0, value)
 
     def _approach(self, context, t: float) -> tuple[float, float] | None:
         """(tau, d) of the nearest approach if the close command is due now (else None).
@@ -354,10 +359,10 @@ class CatchTimer(LeafSystem):
     def _miss(self, s: np.ndarray, t: float) -> None:
         s[_MISSES] += 1
         if s[_ATTEMPT] >= self.params.max_attempts:
-            s[_PHASE] = CatchPhase.FAILED
+            s[_PHASE] = _FAILED
         else:
             s[_ATTEMPT] += 1
-            s[_PHASE], s[_T_ATTEMPT] = CatchPhase.WAITING, t
+            s[_PHASE], s[_T_ATTEMPT] = _WAITING, t
 
 
 class SwingGripper(LeafSystem):
@@ -405,16 +410,16 @@ class SwingGripper(LeafSystem):
     def _update(self, context, discrete_state) -> None:
         t = context.get_time()
         close = float(self._cmd.Eval(context)[0]) > 0.5
-        mode = GripperMode(int(context.get_discrete_state(self._mode).GetAtIndex(0)))
+        mode = int(context.get_discrete_state(self._mode).GetAtIndex(0))
         t_change = context.get_discrete_state(self._t_change).GetAtIndex(0)
-        if mode == GripperMode.OPEN and close:
-            mode, t_change = GripperMode.CLOSING, t
-        elif mode == GripperMode.CLOSING and t - t_change >= self.closing_time_s - 0.5 * self.period_s:
+        if mode == _G_OPEN and close:
+            mode, t_change = _G_CLOSING, t
+        elif mode == _G_CLOSING and t - t_change >= self.closing_time_s - 0.5 * self.period_s:
             gap = self.gap_now(self._x.Eval(context))
             caught = gap <= self.plant_params.capture_radius_m
-            mode, t_change = (GripperMode.CLOSED if caught else GripperMode.MISSED), t
+            mode, t_change = (_G_CLOSED if caught else _G_MISSED), t
             discrete_state.get_mutable_vector(self._gap).SetAtIndex(0, gap)
-        elif mode == GripperMode.MISSED and not close:
-            mode, t_change = GripperMode.OPEN, t
+        elif mode == _G_MISSED and not close:
+            mode, t_change = _G_OPEN, t
         discrete_state.get_mutable_vector(self._mode).SetAtIndex(0, float(mode))
         discrete_state.get_mutable_vector(self._t_change).SetAtIndex(0, t_change)

@@ -167,7 +167,11 @@ class SwingStateEstimator(LeafSystem):
                 f"rate_hz = {rate_hz!r} (need 2 pi bandwidth / rate <= 0.3)"
             )
         self.omega = w
-        self._acc = None if model_params is None else compiled_swing_dynamics(model_params).accelerations
+        # the nominal model's accelerations kernel and constants (called with floats: no conversions)
+        self._acc = None
+        if model_params is not None:
+            dynamics = compiled_swing_dynamics(model_params)
+            self._acc = (dynamics.kernels.accelerations, dynamics.constants)
         self._meas = self.DeclareVectorInputPort("measurements", MEASUREMENTS.size)
         self._u = self.DeclareVectorInputPort("u", 2)
         self._role = self.DeclareVectorInputPort("role", 1)
@@ -212,9 +216,12 @@ class SwingStateEstimator(LeafSystem):
         s[_GYRO] = gyro
         a = (0.0, 0.0)
         if self._acc is not None and self._u.HasValue(context):
-            s[_QH], s[_VH] = qh, vh
-            x = self._estimate(s, z, gyro)
-            a = self._acc(x[_Q].tolist(), x[_V].tolist(), list(self._u.Eval(context)))[_QA]
+            # the estimate after the gyro's integral (as _estimate, in floats): q1 = beta - q2, v1 = gyro - v2
+            accelerations, c = self._acc
+            u = self._u.Eval(context)
+            beta = float(s[_BETA])
+            a = accelerations(c, beta - zl[0], zl[0], zl[1], gyro - vh[0], vh[0], vh[1], float(u[0]),
+                              float(u[1]))[_QA]
         # Semi-implicit step of the third-order observer (triple pole at -w):
         #   qh' = vh + 3 w e,  vh' = a + dh + 3 w^2 e,  dh' = w^3 e,  e = z - qh
         # dh estimates the acceleration the model misses (a push, model error).
