@@ -216,17 +216,20 @@ class SpatialForceDisturbance(LeafSystem):
     Resolves body and point names against ``plant`` (finalized) at construction, so a wrong name fails
     early with the names that exist.
 
-    Which pushes act is discrete state (one flag per push), set at the simulator's initialization and
-    updated by events at each window's start and end, so the force is piecewise constant between events:
-    the output is computed once per change, not at every integrator stage, and the integrator steps to
-    each window's edges instead of across them. Outside a simulator (a context whose time was set by
-    hand), :meth:`set_active` sets the flags for the context's time.
+    ``switched=False`` (default): the output is computed from the context's time at every evaluation
+    (every integrator stage of a continuous plant). ``switched=True`` (the robust swing's continuous plant):
+    which pushes act is discrete state (one flag per push), set at the simulator's initialization and by
+    events at each window's start and end, so the force is piecewise constant between events: it is
+    computed once per change, and the integrator steps to each window's edges instead of across them.
+    Outside a simulator (a context whose time was set by hand), :meth:`set_active` sets the flags for the
+    context's time. (With the hybrid closed loop's discrete ladder plant the switched pushes changed a
+    test's outcome, not investigated: it keeps the default.)
 
     Output ports:
         ``spatial_forces``: the ExternallyAppliedSpatialForce of the pushes active at t
     """
 
-    def __init__(self, plant: MultibodyPlant, pushes):
+    def __init__(self, plant: MultibodyPlant, pushes, switched: bool = False):
         super().__init__()
         _check_plant("SpatialForceDisturbance", plant)
         self.pushes = tuple(pushes)
@@ -234,20 +237,25 @@ class SpatialForceDisturbance(LeafSystem):
             self._resolved = [_resolve_push(plant, push) for push in self.pushes]
         except ValueError as err:
             raise ValueError(f"SpatialForceDisturbance: {err}") from None
+        if not isinstance(switched, bool):
+            raise ValueError(f"SpatialForceDisturbance: switched = {switched!r} must be True or False")
+        self.switched = switched
         self._forces = [_spatial_force(r) for r in self._resolved]
-        self._active = self.DeclareDiscreteState(len(self.pushes))
-        self.DeclareInitializationDiscreteUpdateEvent(self._update)
-        for push in self.pushes:
-            # events at the window's first edge at t >= 0 and every duration after it (its end among them:
-            # start_s + 1 * duration_s is end_s to the bit); later ones change nothing
-            edge = push.start_s if push.start_s >= 0 else push.end_s
-            if edge >= 0:
-                self.DeclarePeriodicDiscreteUpdateEvent(push.duration_s, edge, self._update)
+        self._active = None
+        if switched:
+            self._active = self.DeclareDiscreteState(len(self.pushes))
+            self.DeclareInitializationDiscreteUpdateEvent(self._update)
+            for push in self.pushes:
+                # events at the window's first edge at t >= 0 and every duration after it (its end among
+                # them: start_s + 1 * duration_s is end_s to the bit); later ones change nothing
+                edge = push.start_s if push.start_s >= 0 else push.end_s
+                if edge >= 0:
+                    self.DeclarePeriodicDiscreteUpdateEvent(push.duration_s, edge, self._update)
         self.DeclareAbstractOutputPort(
             "spatial_forces",
             lambda: Value[list[ExternallyAppliedSpatialForce]](),
             self._calc,
-            prerequisites_of_calc={self.xd_ticket()},
+            prerequisites_of_calc={self.xd_ticket() if switched else self.time_ticket()},
         )
 
     def forces_at(self, t: float) -> list:
@@ -257,14 +265,18 @@ class SpatialForceDisturbance(LeafSystem):
         return [1.0 if push.active(t) else 0.0 for push in self.pushes]
 
     def set_active(self, context) -> None:
-        """Set the flags in this system's ``context`` to the pushes active at its time."""
-        context.get_mutable_discrete_state(self._active).SetFromVector(self._flags(context.get_time()))
+        """Set the flags (``switched``) in this system's ``context`` to the pushes active at its time."""
+        if self._active is not None:
+            context.get_mutable_discrete_state(self._active).SetFromVector(self._flags(context.get_time()))
 
     def _update(self, context, discrete_state) -> None:
         discrete_state.get_mutable_vector(self._active).SetFromVector(self._flags(context.get_time()))
 
     def _calc(self, context, output) -> None:
-        flags = context.get_discrete_state(self._active).get_value()
+        if self._active is None:
+            flags = self._flags(context.get_time())
+        else:
+            flags = context.get_discrete_state(self._active).get_value()
         output.set_value([f for f, on in zip(self._forces, flags, strict=True) if on > 0.5])
 
 

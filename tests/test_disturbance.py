@@ -27,12 +27,12 @@ from brach_drake.model import add_swing_robot
 from brach_drake.params import PAPER_ROBOT
 
 
-def _plant_with_push(pushes):
+def _plant_with_push(pushes, switched: bool = False):
     builder = DiagramBuilder()
     plant, _ = AddMultibodyPlantSceneGraph(builder, 0.0)
     add_swing_robot(plant, PAPER_ROBOT)
     plant.Finalize()
-    dist = builder.AddSystem(SpatialForceDisturbance(plant, pushes))
+    dist = builder.AddSystem(SpatialForceDisturbance(plant, pushes, switched))
     builder.Connect(dist.get_output_port(), plant.get_applied_spatial_force_input_port())
     zero = builder.AddSystem(ConstantVectorSource(np.zeros(2)))
     builder.Connect(zero.get_output_port(), plant.get_actuation_input_port())
@@ -104,7 +104,7 @@ def test_pushes_act_exactly_within_their_windows_during_a_simulation():
     the start of the next step), and the integrator stops at each edge."""
     pushes = [Push(0.0123, 0.05, (1.0, 0.0, 0.0)), Push(0.04, 0.0301, (0.0, 0.0, 2.0)),
               Push(-0.01, 0.02, (0.0, 0.0, -1.0))]
-    diagram, plant, dist = _plant_with_push(pushes)
+    diagram, plant, dist = _plant_with_push(pushes, switched=True)
     sim = Simulator(diagram)
     ctx = sim.get_mutable_context()
     plant.SetPositions(plant.GetMyMutableContextFromRoot(ctx), [0.0, 0.0, -np.pi + 0.3])

@@ -133,7 +133,7 @@ def _pushed_swing(pushes, reference: bool) -> np.ndarray:
             forces.append(f)
         dist = builder.AddSystem(_TimedPushes(pushes, forces))
     else:
-        dist = builder.AddSystem(SpatialForceDisturbance(plant, pushes))
+        dist = builder.AddSystem(SpatialForceDisturbance(plant, pushes, switched=True))
     builder.Connect(dist.get_output_port(), plant.get_applied_spatial_force_input_port())
     zero = builder.AddSystem(ConstantVectorSource(np.zeros(2)))
     builder.Connect(zero.get_output_port(), plant.get_actuation_input_port())

@@ -159,7 +159,7 @@ def _build(plant_params: RobotParams, plan: SwingPlan, pushes, o: RobustSwingOpt
     plant.Finalize()
     check_swing_coordinates(plant)
     if pushes:
-        dist = builder.AddNamedSystem("disturbance", SpatialForceDisturbance(plant, pushes))
+        dist = builder.AddNamedSystem("disturbance", SpatialForceDisturbance(plant, pushes, switched=True))
         builder.Connect(dist.get_output_port(), plant.get_applied_spatial_force_input_port())
     clock = builder.AddNamedSystem("swing_clock", SwingClock())
     chain = add_controller_chain(

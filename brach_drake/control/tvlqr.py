@@ -269,7 +269,8 @@ class TvlqrTracker(LeafSystem):
     Output ports: ``u`` (2): the saturated shoulder torques (N m), held between samples;
     ``predicted_catch_time_s``, ``predicted_catch_gap_m`` (1 each): the swing time (s) and distance (m) of
     the hand's nearest approach to the bar under this law (the plan's own until it is near).
-    Discrete state: the held torque (2); the predicted approach (2). The first sample is at t = 0.
+    Discrete state: the held torque (2; the ``u`` port is a copy of it, made in C++); the predicted approach
+    (time, distance: one group each, the same for their ports). The first sample is at t = 0.
 
     Args:
         plans: one SwingPlan per swing index.
