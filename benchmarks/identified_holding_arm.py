@@ -25,16 +25,11 @@ RESULTS = Path(__file__).parent / "results"
 METHODS = {"least_squares": False, "output_error": True}
 
 
-def _cycles(text: str) -> tuple[int, ...]:
-    one = cli.integer(1, 100)
-    return tuple(one(part) for part in text.split(","))
-
-
 def parse_args(argv=None) -> argparse.Namespace:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--seeds", type=cli.seed_range, default=range(0, 5),
                     help="hidden robots A:B (default 0:5)")
-    ap.add_argument("--cycles", type=_cycles, default=(1, 3),
+    ap.add_argument("--cycles", type=cli.integer_list(1, 100), default=(1, 3),
                     help="comma-separated log lengths in excitation periods, each 1..100 (default 1,3)")
     ap.add_argument("--out", type=cli.out_file, default=RESULTS / "identified_holding_arm.json",
                     help="results file (JSON)")

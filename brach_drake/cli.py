@@ -76,12 +76,19 @@ def real_list(
     lo: float | None = None, hi: float | None = None, *, lo_open: bool = False, hi_open: bool = False
 ) -> Callable[[str], tuple[float, ...]]:
     """``type=`` for a comma-separated, non-empty list of finite floats, each in the range."""
-    one = real(lo, hi, lo_open=lo_open, hi_open=hi_open)
+    return _list_of(real(lo, hi, lo_open=lo_open, hi_open=hi_open), "numbers, e.g. 0.3,0.4")
 
-    def parse(text: str) -> tuple[float, ...]:
+
+def integer_list(lo: int | None = None, hi: int | None = None) -> Callable[[str], tuple[int, ...]]:
+    """``type=`` for a comma-separated, non-empty list of integers, each in [lo, hi]."""
+    return _list_of(integer(lo, hi), "integers, e.g. 1,3")
+
+
+def _list_of(one: Callable[[str], object], what: str) -> Callable[[str], tuple]:
+    def parse(text: str) -> tuple:
         items = [s.strip() for s in text.split(",")]
         if not items or any(not s for s in items):
-            raise argparse.ArgumentTypeError(f"{text!r}: expected comma-separated numbers, e.g. 0.3,0.4")
+            raise argparse.ArgumentTypeError(f"{text!r}: expected comma-separated {what}")
         values = []
         for s in items:
             try:

@@ -416,3 +416,16 @@ def test_the_robot_file_reaches_the_library(tmp_path, monkeypatch, command, argv
     with pytest.raises(_Reached):
         mod.main([*argv, *out, "--robot", str(path)])
     assert seen == [robot] and seen[0].name == "reweighed"
+
+
+def test_integer_list_parses_and_refuses_by_item():
+    import argparse
+
+    from brach_drake import cli
+
+    parse = cli.integer_list(1, 100)
+    assert parse("1, 3") == (1, 3)
+    for text, message in (("1,,3", "expected comma-separated integers"), ("1,x", "item 'x'"),
+                          ("0", "item '0'")):
+        with pytest.raises(argparse.ArgumentTypeError, match=message):
+            parse(text)
