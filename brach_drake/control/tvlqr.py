@@ -213,7 +213,7 @@ def lqr_gain_schedule(
 ) -> GainSchedule:
     """:func:`solve_lqr_gain_schedule`, remembered: in the process per (plan, weights, params) object, and
     on disk (in :func:`~brach_drake.symbolic_dynamics.cache_directory`, as the compiled models are) under
-    the hash of everything the solve reads (:func:`_lqr_cache_key`), so that each campaign worker does not
+    the hash of everything the solve reads (``_lqr_cache_key``), so that each campaign worker does not
     repeat the seconds of Riccati solve. The arrays are stored exactly: a cached schedule equals a solved
     one to the bit."""
     params = params or plan.params
