@@ -29,19 +29,13 @@ from brach_drake.identify.hidden import DEFAULT_SPACING_M, hidden_robot, identif
 from brach_drake.params import PAPER_ROBOT
 from brach_drake.planning import plan_swing
 from brach_drake.provenance import with_provenance
+from brach_drake.scripts import hidden_robot_sweep_args
 
 RESULTS = Path(__file__).parent / "results"
 
 
 def parse_args(argv=None) -> argparse.Namespace:
-    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    ap.add_argument("--seeds", type=cli.seed_range, default=range(0, 5),
-                    help="hidden robots A:B (default 0:5)")
-    ap.add_argument("--cycles", type=cli.integer_list(1, 100), default=(1, 3),
-                    help="comma-separated log lengths in excitation periods, each 1..100 (default 1,3)")
-    ap.add_argument("--out", type=cli.out_file, default=RESULTS / "identified_catch.json",
-                    help="results file (JSON)")
-    return ap.parse_args(argv)
+    return hidden_robot_sweep_args(argv, __doc__, RESULTS / "identified_catch.json")
 
 
 def exact_model(true_robot) -> dict:

@@ -20,20 +20,14 @@ from brach_drake.identify.hidden import compare, hidden_robot, identify_hidden, 
 from brach_drake.identify.simulate import ACTUATOR_DELAY_S
 from brach_drake.params import PAPER_ROBOT
 from brach_drake.provenance import with_provenance
+from brach_drake.scripts import hidden_robot_sweep_args
 
 RESULTS = Path(__file__).parent / "results"
 METHODS = {"least_squares": False, "output_error": True}
 
 
 def parse_args(argv=None) -> argparse.Namespace:
-    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    ap.add_argument("--seeds", type=cli.seed_range, default=range(0, 5),
-                    help="hidden robots A:B (default 0:5)")
-    ap.add_argument("--cycles", type=cli.integer_list(1, 100), default=(1, 3),
-                    help="comma-separated log lengths in excitation periods, each 1..100 (default 1,3)")
-    ap.add_argument("--out", type=cli.out_file, default=RESULTS / "identified_holding_arm.json",
-                    help="results file (JSON)")
-    return ap.parse_args(argv)
+    return hidden_robot_sweep_args(argv, __doc__, RESULTS / "identified_holding_arm.json")
 
 
 def _worst(errors: dict, prefixes: tuple[str, ...], keep: bool) -> float:
@@ -49,11 +43,13 @@ def main(argv=None) -> dict:
         for cycles in args.cycles:
             row = {"seed": seed, "cycles": cycles}
             excitation = replace(load_excitation(), cycles=cycles)
-            _, log, _ = identify_hidden(hidden, PAPER_ROBOT, excitation)
+            _, log, least_squares = identify_hidden(hidden, PAPER_ROBOT, excitation)
             truth = true_base(PAPER_ROBOT, hidden)
             for method, output_error in METHODS.items():  # the same log, both ways
-                result = fit(PAPER_ROBOT, log.t, log.q, log.u, actuator_delay_s=ACTUATOR_DELAY_S,
-                             gyro=log.gyro, wrist_output_error=output_error)
+                result = least_squares if not output_error else fit(
+                    PAPER_ROBOT, log.t, log.q, log.u, actuator_delay_s=ACTUATOR_DELAY_S, gyro=log.gyro,
+                    wrist_output_error=True,
+                )
                 rows_ = compare(result, truth).values()
                 errors = {k: v["relative_error"] for k, v in zip(result.base_names, rows_, strict=True)
                           if "relative_error" in v}

@@ -75,6 +75,20 @@ def add_push_arguments(ap: argparse.ArgumentParser) -> None:
                     help="relative mass/inertia spread of the plant (default 0.1)")
 
 
+def hidden_robot_sweep_args(
+    argv: list[str] | None, description: str | None, default_out: Path
+) -> argparse.Namespace:
+    """The identification benchmarks' flags: ``--seeds A:B`` (hidden robots, default 0:5), ``--cycles``
+    (log lengths in excitation periods, default 1,3), ``--out`` (results file, JSON)."""
+    ap = _parser(description)
+    ap.add_argument("--seeds", type=cli.seed_range, default=range(0, 5),
+                    help="hidden robots A:B (default 0:5)")
+    ap.add_argument("--cycles", type=cli.integer_list(1, 100), default=(1, 3),
+                    help="comma-separated log lengths in excitation periods, each 1..100 (default 1,3)")
+    ap.add_argument("--out", type=cli.out_file, default=default_out, help="results file (JSON)")
+    return ap.parse_args(argv)
+
+
 def free_swing_robot(text: str) -> RobotParams:
     """``type=`` for free-swing's ``--robot``: a robot of :data:`FREE_SWING_ROBOTS` by name, or a robot
     file."""

@@ -415,16 +415,13 @@ def test_a_twelve_second_log_with_the_wrist_output_error_meets_every_target():
     # hidden robot 0, three 4 s periods, the joint fit (fit(..., wrist_output_error=True)): every
     # identifiable inertial combination within 3 %, the holding arm's too, and the friction within 10 %
     # (docs/identification.md: worst 2.3 % over seeds 0-4 and 10000-10004, identified_holding_arm.py)
-    from brach_drake.identify.hidden import compare, identify_hidden
+    from brach_drake.identify.hidden import identify_hidden
 
     hidden = hidden_robot(PAPER_ROBOT, seed=0)
-    _, log, _ = identify_hidden(hidden, PAPER_ROBOT, replace(load_excitation(), cycles=3))
-    result = fit(PAPER_ROBOT, log.t, log.q, log.u, actuator_delay_s=ACTUATOR_DELAY_S, gyro=log.gyro,
-                 wrist_output_error=True)
+    summary, _, result = identify_hidden(hidden, PAPER_ROBOT, replace(load_excitation(), cycles=3),
+                                         wrist_output_error=True)
     assert result.wrist_refinement is not None
-    rows = compare(result, true_base(PAPER_ROBOT, hidden)).values()
-    errors = {k: v["relative_error"] for k, v in zip(result.base_names, rows, strict=True)
-              if "relative_error" in v}
+    errors = dict(summary["relative_error"])
     inertial = {k: e for k, e in errors.items() if not k.startswith(("b_", "fc_", "torque_scale"))}
     friction = {k: e for k, e in errors.items() if k.startswith(("b_", "fc_"))}
     assert any(k.startswith("I_arm_left") for k in inertial) and len(friction) == 4

@@ -14,7 +14,6 @@ from __future__ import annotations
 from dataclasses import dataclass, replace
 
 import numpy as np
-from pydrake.multibody.plant import MultibodyPlant
 from pydrake.systems.analysis import Simulator
 from pydrake.systems.framework import DiagramBuilder, LeafSystem
 
@@ -24,11 +23,11 @@ from ..control.reference import SwingClock
 from ..control.wiring import SwingControllerOptions
 from ..kinematics import hand_position
 from ..layout import SWING_INPUT, SWING_STATE
-from ..model import SwingModel, add_swing_robot
+from ..model import SwingModel
 from ..params import RobotParams, check_positive
 from ..planning import SwingPlan, plan_swing
 from .hidden import DEFAULT_SPACING_M
-from .simulate import SwingMotors, motor_friction_nm
+from .simulate import add_robot_with_motors, motor_friction_nm
 
 CATCH_CONTROLLER = "pid_iol"
 """The tracker of the comparison: the paper's u_config + u_task (alpha 1)."""
@@ -104,10 +103,7 @@ def track_on_true_robot(
             f"sample period ({sensing.period_s} s), which the motor compensation's hold takes"
         )
     builder = DiagramBuilder()
-    plant = builder.AddNamedSystem("plant", MultibodyPlant(time_step=0.0))
-    add_swing_robot(plant, true_robot)
-    plant.Finalize()
-    motors = builder.AddNamedSystem("motors", SwingMotors(true_robot))
+    plant, motors = add_robot_with_motors(builder, true_robot)
     builder.Connect(plant.get_state_output_port(), motors.GetInputPort("state"))
     builder.Connect(motors.get_output_port(), plant.get_applied_generalized_force_input_port())
     compensation = builder.AddNamedSystem("motor_compensation", MotorCompensation(model, sensing.period_s))

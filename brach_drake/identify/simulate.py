@@ -121,6 +121,17 @@ class ExcitationLog:
     gyro: np.ndarray | None = None
 
 
+def add_robot_with_motors(builder: DiagramBuilder, robot: RobotParams):
+    """The continuous swing plant of ``robot`` and its :class:`SwingMotors` (state in, not yet connected to
+    the plant's force input): (plant, motors)."""
+    from pydrake.multibody.plant import MultibodyPlant
+
+    plant = builder.AddNamedSystem("plant", MultibodyPlant(time_step=0.0))
+    add_swing_robot(plant, robot)
+    plant.Finalize()
+    return plant, builder.AddNamedSystem("motors", SwingMotors(robot))
+
+
 def simulate_excitation(
     true_robot: RobotParams,
     nominal: RobotParams,
@@ -139,13 +150,8 @@ def simulate_excitation(
             f"simulate_excitation: imu.rate_hz = {imu.rate_hz!r}: must be the telemetry's "
             f"{1.0 / TELEMETRY_PERIOD_S:g} Hz"
         )
-    from pydrake.multibody.plant import MultibodyPlant
-
     builder = DiagramBuilder()
-    plant = builder.AddNamedSystem("plant", MultibodyPlant(time_step=0.0))
-    add_swing_robot(plant, true_robot)
-    plant.Finalize()
-    motors = builder.AddNamedSystem("motors", SwingMotors(true_robot))
+    plant, motors = add_robot_with_motors(builder, true_robot)
     tracker = builder.AddNamedSystem("tracker", ExcitationTracker(nominal, plan))
     read = plant.get_state_output_port()
     if encoder_offsets != NO_OFFSETS:  # measured = true + offset, on the angles only
